@@ -1,0 +1,28 @@
+# Quick start: `make run` (paper scenario on the embedded default fleet) and `make test`.
+# Both create .venv and install the project into it on first use.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= out/paper-ideal
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+.PHONY: install run test bench figures
+install: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/gcs --lockstep --out $(OUT)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python tools/bench_core.py
+
+figures: $(STAMP)
+	$(BIN)/python tools/plot_potentials.py --out out/figures
