@@ -29,6 +29,8 @@ class TruthState:
     euler_rad: np.ndarray  # (n, 3) roll phi, pitch theta, yaw psi (total angles)
     body_rates_rps: np.ndarray  # (n, 3) p, q, r
     specific_force_body_mps2: np.ndarray  # (n, 3) what an ideal accelerometer reads (f = a - g)
+    # (n, 3) body-axis velocity relative to the air mass, trim included: (U0 + u, v, W0 + w)
+    vel_body_air_mps: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -43,4 +45,5 @@ class TruthState:
             self.euler_rad.copy(),
             self.body_rates_rps.copy(),
             self.specific_force_body_mps2.copy(),
+            None if self.vel_body_air_mps is None else self.vel_body_air_mps.copy(),
         )

@@ -1,0 +1,143 @@
+"""Command shaping between guidance setpoints and the servo (ERRATA "Gains at -10 are large").
+
+The Davison servo with poles near -10 s^-1 has large gains: a raw 10 deg heading step asks for
+about 4 rad of aileron, a raw speed step for tens of newtons of thrust. So the firmware feeds
+the servo *shaped* references, updated every loop tick, that a 0.1 s closed loop can follow
+inside the actuator limits. Every limit below is a parameter (``ShaperParams``); the defaults
+are our choice for a 0.93 m-span, 290 g foam airframe (assumed, not from the paper), checked by
+the paper scenario's ``saturated_fraction`` and ``peak_input``.
+
+Speed. ``U_ref`` slews towards the commanded airspeed, clamped to [U_min, U_max], at most
+``accel_mps2`` up and ``decel_mps2`` down (the thrust can only reach -0.35 N, i.e. about
+-0.8 m/s^2 with X_dt = 2.32 /kg, so deceleration is the slower side).
+
+Pitch. ``theta_ref`` (total pitch) slews towards the command at ``pitch_rate_dps`` within
++-``pitch_max_deg``; the servo sees it as a perturbation from trim theta0.
+
+Heading and bank, coordinated. The heading reference is second order: its rate ``r_ref``
+follows a braking curve towards the wrapped heading error e::
+
+    r_des = sign(e) * min(r_max, k_psi |e|, sqrt(2 rdot_max |e|))
+    r_ref -> r_des at |d r_ref / dt| <= rdot_max;  psi_ref += r_ref dt
+
+with r_max = g tan(phi_max) / U_ref (the steady coordinated turn at the bank limit) and
+rdot_max = g * roll_rate_max / U_ref (roll rate limit, small-angle). The bank reference is
+the coordinated-turn bank of that rate, ``phi_ref = atan(U_ref r_ref / g)``, so phi and psi
+(both outputs of the lateral servo) never ask for contradictory things. The roll angle carried
+on the wire (SET_ATTITUDE_TARGET) is the ground station's estimate of the same quantity; this
+firmware recomputes it at its loop rate from the shaped heading, because the guidance arrives
+at 1-2 Hz over the radio and a held bank would overshoot the heading. Both are logged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+
+@dataclass(frozen=True)
+class ShaperParams:
+    """Limits of the shaped references (all assumed: our choice for the paper's airframe)."""
+
+    U_min_mps: float = 9.0  # above stall of a 290 g, 0.93 m-span foam model (assumed)
+    U_max_mps: float = 17.0  # (assumed)
+    # Thrust reaches 5.45 N (X_dt = 2.32 /kg: 12 m/s^2) but only -0.35 N down (-0.8 m/s^2),
+    # so deceleration is slow: 0.25 m/s^2 keeps dt off its lower limit in the paper scenario.
+    accel_mps2: float = 3.0
+    decel_mps2: float = 0.25
+    pitch_max_deg: float = 15.0
+    pitch_rate_dps: float = 10.0
+    phi_max_deg: float = 30.0
+    # Roll damping is strong (L_p = -56.4 /s) against the aileron's L_da = -26.9 /s^2, so full
+    # aileron holds only p = 26.9 * 0.79 / 56.4 = 0.38 rad/s (21.6 deg/s): the roll-rate limit
+    # must sit below that, with margin for the servo's transients.
+    roll_rate_dps: float = 15.0
+    # Heading-error to turn-rate gain. With the field's small-signal stiffness G = C_h (1/s) the
+    # cross-track loop is y'' + k y' + k G y = 0 (zeta = 0.5 sqrt(k / G)); k = 2 with C_h = 2
+    # and the station's 0.2 s look-ahead is damped enough to stop the cluster's vehicles
+    # overshooting into each other, and slow enough for the roll-rate limit (measured: the
+    # paper scenario's checks, tests/gcs/test_paper_scenario.py).
+    k_psi_per_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "U_min_mps",
+            "accel_mps2",
+            "decel_mps2",
+            "pitch_max_deg",
+            "pitch_rate_dps",
+            "phi_max_deg",
+            "roll_rate_dps",
+            "k_psi_per_s",
+        ):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"shaper.{name} must be a finite number > 0; got {value!r}")
+        if not self.U_max_mps > self.U_min_mps:
+            raise ValueError(
+                f"shaper.U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}"
+            )
+        if self.phi_max_deg >= 80:
+            raise ValueError(f"shaper.phi_max_deg must be < 80; got {self.phi_max_deg}")
+
+
+@njit(cache=True)
+def _shape_kernel(U_cmd, theta_cmd, psi_cmd, U_ref, theta_ref, psi_ref, r_ref, phi_ref,
+                  U_min, U_max, up, down, pitch_max, pitch_step, tan_phi_max, roll_rate, k_psi, dt):
+    g = 9.80665
+    two_pi = 2.0 * np.pi
+    for i in range(U_cmd.shape[0]):
+        target = min(max(U_cmd[i], U_min), U_max)
+        U_ref[i] += min(max(target - U_ref[i], -down * dt), up * dt)
+        th = min(max(theta_cmd[i], -pitch_max), pitch_max)
+        theta_ref[i] += min(max(th - theta_ref[i], -pitch_step), pitch_step)
+        U = U_ref[i]
+        r_max = g * tan_phi_max / U
+        rdot_max = g * roll_rate / U
+        e = psi_cmd[i] - psi_ref[i]
+        e = np.pi - ((np.pi - e) % two_pi)
+        mag = min(min(r_max, k_psi * abs(e)), np.sqrt(2.0 * rdot_max * abs(e)))
+        r_des = mag if e >= 0 else -mag
+        r_ref[i] += min(max(r_des - r_ref[i], -rdot_max * dt), rdot_max * dt)
+        p = psi_ref[i] + r_ref[i] * dt
+        psi_ref[i] = np.pi - ((np.pi - p) % two_pi)
+        phi_ref[i] = np.arctan(U * r_ref[i] / g)
+
+
+class CommandShaper:
+    """Shaped references for n vehicles; ``update`` once per loop tick."""
+
+    def __init__(self, n: int, dt_s: float, params: ShaperParams | None = None) -> None:
+        self.p = params or ShaperParams()
+        self.n = n
+        self.dt_s = dt_s
+        self.U_ref = np.zeros(n)
+        self.theta_ref = np.zeros(n)  # total pitch
+        self.psi_ref = np.zeros(n)
+        self.r_ref = np.zeros(n)
+        self.phi_ref = np.zeros(n)
+        self._pitch_max = np.deg2rad(self.p.pitch_max_deg)
+        self._pitch_step = np.deg2rad(self.p.pitch_rate_dps) * dt_s
+        self._tan_phi_max = np.tan(np.deg2rad(self.p.phi_max_deg))
+        self._roll_rate = np.deg2rad(self.p.roll_rate_dps)
+
+    def reset(self, U_mps, theta_rad, psi_rad) -> None:
+        self.U_ref[:] = U_mps
+        self.theta_ref[:] = theta_rad
+        self.psi_ref[:] = psi_rad
+        self.r_ref[:] = 0.0
+        self.phi_ref[:] = 0.0
+
+    def update(self, U_cmd: np.ndarray, theta_cmd: np.ndarray, psi_cmd: np.ndarray) -> None:
+        """Advance all references one tick towards the commands (arrays of shape (n,))."""
+        p = self.p
+        _shape_kernel(
+            np.asarray(U_cmd, dtype=float), np.asarray(theta_cmd, dtype=float),
+            np.asarray(psi_cmd, dtype=float), self.U_ref, self.theta_ref, self.psi_ref,
+            self.r_ref, self.phi_ref, p.U_min_mps, p.U_max_mps, p.accel_mps2, p.decel_mps2,
+            self._pitch_max, self._pitch_step, self._tan_phi_max, self._roll_rate,
+            p.k_psi_per_s, self.dt_s,
+        )

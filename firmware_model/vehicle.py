@@ -1,0 +1,160 @@
+"""A batch of n emulated vehicles: the autopilot loop of Fig. 5, sans-IO.
+
+One ``Fleet.tick()`` is one pass of the SH7145F loop for every vehicle, at ``loop_rate_hz``::
+
+    setpoints (guidance: U, phi, theta, psi)
+      -> command shaper (rate limits, coordinated bank)        command_shaper.py
+      -> autopilot: sensors -> estimator -> servo (Eqs. 9-16)  autopilot_ideal.py | autopilot_avionics.py
+      -> actuators (saturation) -> airframe (Eq. 17) + kinematics  dynamics.py
+      [-> wind, optional]                                       wind.py
+
+Vehicles are batched (struct of arrays) so one process can fly many of them: the lockstep
+simulation and the real-time runner both drive this object, and neither it nor anything it
+owns touches a socket or the wall clock. Randomness comes from the ``numpy.random.Generator``
+passed in, split into one child generator per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_model.airframe import Airframe, load_airframe
+from firmware_model.autopilot_ideal import IdealAutopilot
+from firmware_model.command_shaper import CommandShaper, ShaperParams
+from firmware_model.dynamics import AirframeDynamics
+from firmware_model.servo_design import ServoDesign, design_servo
+
+AVIONICS_KINDS = ("ideal", "emulated")
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """Where a vehicle starts: local NED position (m), heading (rad), airspeed (m/s)."""
+
+    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, -100.0)
+    heading_rad: float = 0.0
+    airspeed_mps: float | None = None  # None: trim speed
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """How the emulated vehicles are built. Defaults are the paper's conditions."""
+
+    loop_rate_hz: float = 100.0  # autopilot loop rate (assumed; the paper gives none)
+    avionics: str = "ideal"  # "ideal": truth-fed float servo; "emulated": SH7145F avionics
+    shaper: ShaperParams = field(default_factory=ShaperParams)
+    origin_lla: tuple[float, float, float] = (35.0, 139.0, 0.0)  # fleet origin, WGS-84
+    gps_rate_hz: float = 5.0  # EB-85A update rate (paper, Table 6)
+    wind: object | None = None  # wind.WindParams, or None for still air (the paper)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.loop_rate_hz) and 1.0 <= self.loop_rate_hz <= 2000.0):
+            raise ValueError(f"loop_rate_hz must be within 1..2000 Hz; got {self.loop_rate_hz!r}")
+        if self.avionics not in AVIONICS_KINDS:
+            raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
+        if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):
+            raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
+
+
+class Fleet:
+    """n emulated vehicles flying the paper's airframe under its robust servo."""
+
+    def __init__(
+        self,
+        initial: list[InitialCondition],
+        params: VehicleParams | None = None,
+        rng: np.random.Generator | None = None,
+        airframe: Airframe | None = None,
+        design: ServoDesign | None = None,
+    ) -> None:
+        if not initial:
+            raise ValueError("a Fleet needs at least one vehicle")
+        self.params = p = params or VehicleParams()
+        self.airframe = af = airframe or load_airframe()
+        self.design = design or design_servo(p.loop_rate_hz, af)
+        self.n = n = len(initial)
+        self.dt_s = 1.0 / p.loop_rate_hz
+        rng = rng if rng is not None else np.random.default_rng(0)
+        child = rng.spawn(3)
+        pos = np.array([ic.pos_ned_m for ic in initial], dtype=float)
+        psi = np.array([ic.heading_rad for ic in initial], dtype=float)
+        dU = np.array(
+            [0.0 if ic.airspeed_mps is None else ic.airspeed_mps - af.U0_mps for ic in initial]
+        )
+        self.dynamics = AirframeDynamics(af, n, self.dt_s, pos, psi, dU)
+        self.shaper = CommandShaper(n, self.dt_s, p.shaper)
+        if p.avionics == "ideal":
+            self.autopilot = IdealAutopilot(self.design, af, n)
+        else:
+            from firmware_model.autopilot_avionics import AvionicsAutopilot
+
+            self.autopilot = AvionicsAutopilot(self.design, af, n, child[0], origin_lla=p.origin_lla)
+        self.wind = None
+        if p.wind is not None:
+            from firmware_model.wind import WindModel
+
+            self.wind = WindModel(p.wind, n, child[1])
+
+        self.truth = self.dynamics.truth  # updated in place every tick
+        self.autopilot.reset(self.truth)
+        U_now = self.truth.airspeed_mps
+        theta_now = self.truth.euler_rad[:, 1]
+        self.shaper.reset(U_now, theta_now, psi)
+        # guidance setpoints: airspeed, roll, total pitch, heading
+        self.sp_U = U_now.copy()
+        self.sp_phi = np.zeros(n)
+        self.sp_theta = theta_now.copy()
+        self.sp_psi = psi.copy()
+        self.ref = np.zeros((n, 4))  # shaped [U, theta (perturbation), phi, psi] fed to the servo
+        self._fill_ref()
+        self.surf_cmd = np.zeros((n, 4))
+        self.surf = np.zeros((n, 4))
+        self.ticks = 0
+
+    # -- guidance in -----------------------------------------------------------------
+    @property
+    def trim_speed_mps(self) -> float:
+        return self.airframe.U0_mps
+
+    @property
+    def time_s(self) -> float:
+        return self.dynamics.time_s
+
+    def set_setpoint(self, i: int, U_mps: float, phi_rad: float, theta_rad: float, psi_rad: float) -> None:
+        """Guidance for vehicle i: airspeed, roll, total pitch and heading."""
+        self.sp_U[i] = U_mps
+        self.sp_phi[i] = phi_rad
+        self.sp_theta[i] = theta_rad
+        self.sp_psi[i] = psi_rad
+
+    def set_setpoints(self, U_mps, phi_rad, theta_rad, psi_rad) -> None:
+        """Guidance for all vehicles at once (arrays of shape (n,))."""
+        self.sp_U[:] = U_mps
+        self.sp_phi[:] = phi_rad
+        self.sp_theta[:] = theta_rad
+        self.sp_psi[:] = psi_rad
+
+    def setpoint(self, i: int) -> tuple[float, float, float, float]:
+        return (float(self.sp_U[i]), float(self.sp_phi[i]), float(self.sp_theta[i]), float(self.sp_psi[i]))
+
+    # -- the loop ----------------------------------------------------------------------
+    def _fill_ref(self) -> None:
+        s = self.shaper
+        self.ref[:, 0] = s.U_ref
+        self.ref[:, 1] = s.theta_ref - self.airframe.theta0_rad
+        self.ref[:, 2] = s.phi_ref
+        self.ref[:, 3] = s.psi_ref
+
+    def tick(self) -> None:
+        """One autopilot loop period for every vehicle."""
+        now = self.dynamics.time_s
+        self.shaper.update(self.sp_U, self.sp_theta, self.sp_psi)
+        self._fill_ref()
+        self.surf_cmd, self.surf = self.autopilot.step(self.truth, self.ref, now)
+        wind_ned = gust_body = None
+        if self.wind is not None:
+            wind_ned, gust_body = self.wind.sample(now, self.truth.airspeed_mps, self.dt_s)
+        self.dynamics.step(self.surf, wind_ned, gust_body)
+        self.ticks += 1

@@ -1,0 +1,111 @@
+"""From the desired velocity field to attitude guidance (Eqs. 4-5), for n vehicles.
+
+The ground station sends each vehicle U, phi, theta and psi (paper Sec. IV, "A ground station
+sends guidance commands U, phi, theta and psi to each UAV"). From the desired velocity v_i of
+``gcs.potential.velocity_field`` (local NED, over ground):
+
+- **Speed, Eq. 4.** ``U_d = |v_i|`` (3-D), clamped to [U_min, U_max]. In still air (the paper)
+  ground speed is airspeed; with wind the airspeed command would be |v_i - wind|, which needs a
+  wind estimate the paper's avionics do not make.
+- **Heading, Eq. 5.** ``psi_d = atan2(v_y, v_x)`` (NED: 0 = north, east positive). atan2, not
+  the printed arctan(v_y / v_x), so that every quadrant is right.
+- **Pitch.** ``theta_d = trim_pitch + gamma_d`` with flight-path angle
+  ``gamma_d = atan2(-v_z, |v_xy|)``, clamped to +-pitch_max. At constant speed the angle of
+  attack stays at trim, so pitching by gamma_d from the trim attitude gives that climb.
+- **Roll.** The coordinated-turn bank for the turn the heading change asks for:
+  ``phi_d = atan(U_d r_d / g)`` with ``r_d = sign(e) min(r_max, k_psi |e|)``,
+  ``e = wrap(psi_d - course)`` (course over ground from the latest position report) and
+  ``r_max = g tan(phi_max) / U_d``. The emulated firmware shapes its own heading reference at
+  its loop rate and derives its bank from it (``firmware_model/command_shaper.py``); a real
+  autopilot that flies attitude targets (ArduPlane) turns by this roll.
+
+The parameters are ground-station choices; none is airframe knowledge except the trim pitch,
+which is the paper's trim condition and is a parameter here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Limits of the attitude guidance (assumed values, chosen for the paper's airframe)."""
+
+    U_min_mps: float = 9.0
+    U_max_mps: float = 17.0
+    pitch_max_deg: float = 15.0
+    phi_max_deg: float = 30.0
+    k_psi_per_s: float = 2.0  # same law as the firmware's shaper (command_shaper.py)
+    trim_pitch_deg: float = -0.447  # paper Sec. III.A: theta0 at the 12.5 m/s trim
+    lead_s: float = 0.2  # evaluate the field this far ahead along each vehicle's velocity (see station.py)
+
+    def __post_init__(self) -> None:
+        for name in ("U_min_mps", "U_max_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "trim_pitch_deg", "lead_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number; got {value!r}")
+        if self.lead_s < 0 or self.lead_s > 5:
+            raise ValueError(f"lead_s must be within 0..5 s; got {self.lead_s!r}")
+        for name in ("U_min_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
+        if self.U_max_mps <= self.U_min_mps:
+            raise ValueError(f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}")
+        if self.phi_max_deg >= 80:
+            raise ValueError(f"phi_max_deg must be < 80; got {self.phi_max_deg}")
+
+
+@dataclass
+class AttitudeCommands:
+    """Guidance for n vehicles: airspeed (m/s), roll, total pitch and heading (rad)."""
+
+    U_mps: np.ndarray
+    phi_rad: np.ndarray
+    theta_rad: np.ndarray
+    psi_rad: np.ndarray
+
+
+def wrap_pi(angle):
+    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+
+
+@njit(cache=True)
+def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, U, phi, theta, psi):
+    g = 9.80665
+    two_pi = 2.0 * np.pi
+    for i in range(v.shape[0]):
+        vh = np.hypot(v[i, 0], v[i, 1])
+        Ui = min(max(np.sqrt(vh * vh + v[i, 2] * v[i, 2]), U_min), U_max)
+        psi_i = np.arctan2(v[i, 1], v[i, 0])
+        gamma = np.arctan2(-v[i, 2], vh)
+        theta[i] = min(max(trim_pitch + gamma, -pitch_max), pitch_max)
+        e = psi_i - course[i]
+        e = np.pi - ((np.pi - e) % two_pi)
+        r = min(g * tan_phi_max / Ui, k_psi * abs(e))
+        if e < 0:
+            r = -r
+        phi[i] = np.arctan(Ui * r / g)
+        U[i] = Ui
+        psi[i] = psi_i
+
+
+def attitude_commands(v_ned: np.ndarray, course_rad: np.ndarray, params: GuidanceParams) -> AttitudeCommands:
+    """Eqs. 4-5 and the pitch/roll rules above, for desired velocities ``v_ned`` (n, 3)."""
+    p = params
+    v = np.ascontiguousarray(v_ned, dtype=float)
+    n = v.shape[0]
+    out = AttitudeCommands(np.empty(n), np.empty(n), np.empty(n), np.empty(n))
+    _commands_kernel(
+        v, np.ascontiguousarray(course_rad, dtype=float), p.U_min_mps, p.U_max_mps,
+        math.radians(p.trim_pitch_deg), math.radians(p.pitch_max_deg),
+        math.tan(math.radians(p.phi_max_deg)), p.k_psi_per_s,
+        out.U_mps, out.phi_rad, out.theta_rad, out.psi_rad,
+    )
+    return out

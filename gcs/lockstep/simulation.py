@@ -1,0 +1,116 @@
+"""The lockstep simulation: n emulated vehicles and the ground station on one virtual clock.
+
+Events on the scheduler (``scheduler.py``), in this order at equal times::
+
+    guidance update (rate_hz)   reports -> station (Eqs. 1-8, 4-5) -> uplink -> setpoints
+    vehicle loop tick (loop_rate_hz)  the autopilot loop of every vehicle (firmware_model.vehicle)
+    record                      one row of the time series
+
+The link between station and vehicles is a seam (:class:`DirectLink` here: the paper's
+simulation, where guidance arrives instantly and the station sees truth or the emulated GPS
+fixes). A MAVLink-and-radio link implements the same two calls and schedules its own deliveries
+on the same clock, so the loop does not change when bytes and the radio are added.
+
+Deterministic: one seed (the fleet file's ``[fleet] seed``) makes every random stream.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+from gcs.fleet import FleetConfig
+from gcs.lockstep.scheduler import PRIORITY_GUIDANCE, PRIORITY_VEHICLE, Scheduler
+from gcs.lockstep.recorder import Recorder
+from gcs.station import FormationStation, GuidanceStep
+
+
+def build_fleet(config: FleetConfig, rng: np.random.Generator) -> Fleet:
+    """The emulated vehicles of a fleet file, placed around the formation centre at t = 0."""
+    centre = np.asarray(config.centre0_m)
+    initial = [
+        InitialCondition(
+            pos_ned_m=tuple(centre + np.asarray(v.offset_m)),
+            heading_rad=float(np.deg2rad(v.heading_deg)),
+        )
+        for v in config.vehicles
+    ]
+    v0 = config.vehicles[0]
+    params = VehicleParams(loop_rate_hz=v0.loop_rate_hz, avionics=v0.avionics, origin_lla=config.origin_lla)
+    return Fleet(initial, params, rng)
+
+
+class DirectLink:
+    """The paper's simulation link: instant guidance, reports from truth or the GPS fixes."""
+
+    def __init__(self, position_source: str) -> None:
+        self.position_source = position_source
+
+    def deliver_reports(self, station: FormationStation, fleet: Fleet, now_s: float) -> None:
+        if self.position_source == "truth":
+            t = fleet.truth
+            station.report_all(now_s, t.pos_ned_m, t.vel_ned_mps)
+            return
+        for i in range(fleet.n):
+            fix = fleet.latest_fix(i)
+            if fix is not None:
+                station.report(i, fix.time_s, fix.pos_ned_m, fix.vel_ned_mps)
+
+    def deliver_commands(self, fleet: Fleet, step: GuidanceStep, now_s: float) -> None:
+        c = step.commands
+        fleet.set_setpoints(c.U_mps, c.phi_rad, c.theta_rad, c.psi_rad)
+
+
+@dataclass
+class LockstepResult:
+    config: FleetConfig
+    timeseries: dict[str, np.ndarray]
+    summary: dict
+
+
+def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
+    """Fly the fleet file's schedule to its end; returns the time series and the summary."""
+    wall0 = time.perf_counter()
+    rng = np.random.default_rng(config.seed)
+    fleet = build_fleet(config, rng)
+    station = FormationStation(config)
+    link = link or DirectLink(config.position_source)
+    sched = Scheduler()
+    n_ticks = int(round(config.duration_s / fleet.dt_s))
+    recorder = Recorder(config, fleet, station, n_ticks + 1)
+    state = {"step": None}
+
+    def guidance(now: float) -> None:
+        link.deliver_reports(station, fleet, now)
+        if station.ready:
+            step = station.guidance(now)
+            link.deliver_commands(fleet, step, now)
+            state["step"] = step
+
+    def tick(now: float) -> None:
+        fleet.tick()
+        # one row per tick: truth at the tick's end, with the references and surfaces that
+        # were applied over the tick and the guidance in force during it
+        recorder.record(fleet.time_s, state["step"])
+
+    end = n_ticks * fleet.dt_s
+    sched.every(1.0 / config.guidance_rate_hz, guidance, priority=PRIORITY_GUIDANCE, until_s=end)
+    sched.at(0.0, lambda now: recorder.record(now, state["step"]), priority=PRIORITY_GUIDANCE + 1)
+    sched.every(fleet.dt_s, tick, priority=PRIORITY_VEHICLE, until_s=end - 0.5 * fleet.dt_s)
+    setup_s = time.perf_counter() - wall0
+    t_run = time.perf_counter()
+    sched.run_until(end)
+    run_s = time.perf_counter() - t_run
+    ts = recorder.finish()
+    from gcs.report import summarise
+
+    summary = summarise(config, ts, fleet)
+    summary["sim_s"] = float(end)
+    summary["wall_s"] = run_s
+    summary["setup_s"] = setup_s
+    summary["realtime_factor"] = float(end / run_s) if run_s > 0 else None
+    summary["events_run"] = sched.events_run
+    return LockstepResult(config, ts, summary)
