@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
@@ -120,7 +120,13 @@ def _table(src: str, data: dict, name: str, allowed: tuple[str, ...]) -> dict:
     return table
 
 
+REQUIRED_PATTERN_KEYS = tuple(f.name for f in fields(Pattern) if f.init and f.default is MISSING and f.default_factory is MISSING)
+
+
 def _pattern(src: str, where: str, values: dict) -> Pattern:
+    missing = [k for k in REQUIRED_PATTERN_KEYS if k not in values]
+    if missing:
+        raise FleetError(src, where, f"missing required keys: {', '.join(missing)}")
     try:
         return Pattern(**values)
     except PatternError as exc:

@@ -1,0 +1,53 @@
+"""Eq. 17 with Tables 1-2: the matrices, their modes, and the data-file choices (ERRATA)."""
+
+import numpy as np
+import pytest
+
+from firmware_model.airframe import airframe_from_dict, load_airframe, modes
+
+
+def test_longitudinal_modes_match_errata():
+    ev = np.sort_complex(modes(load_airframe().lon))
+    # ERRATA "Z_q": short period -17.5 +- 14.9j, phugoid -0.04 +- 0.74j
+    short = ev[np.argmin(ev.real)]
+    assert short.real == pytest.approx(-17.48, abs=0.05)
+    assert abs(short.imag) == pytest.approx(14.93, abs=0.05)
+    phugoid = ev[np.argmax(ev.real)]
+    assert phugoid.real == pytest.approx(-0.042, abs=0.005)
+    assert abs(phugoid.imag) == pytest.approx(0.742, abs=0.005)
+
+
+def test_lateral_spiral_slightly_unstable_and_heading_integrator():
+    ev = modes(load_airframe().lat)
+    real = np.sort(ev.real)
+    assert np.isclose(real, 0.0, atol=1e-9).sum() == 1  # psi integrates r
+    spiral = max(v.real for v in ev if abs(v.imag) < 1e-9 and abs(v.real) > 1e-9 and v.real > 0)
+    assert 0.01 <= spiral <= 0.03  # ERRATA: about +0.01 to +0.03 1/s
+
+
+def test_mislabelled_rows_are_resolved():
+    af = load_airframe()
+    assert af.lat.A[0, 0] == -0.68  # Table 2 "Y_U" is Y_v
+    assert af.lat.B[2, 1] == -226.79  # "N_dt" is N_dr
+    assert af.lon.B[2, 0] == -205.25  # M_de
+    assert np.all(af.lat.B[3:] == 0)  # phi and psi rows of the lateral B are zero
+
+
+def test_y_r_reading_is_a_one_line_change():
+    import tomllib
+    from importlib import resources
+
+    data = tomllib.loads((resources.files("firmware_model") / "data" / "airframe_savanna.toml").read_text())
+    combined = airframe_from_dict(data)
+    data["lateral"]["Y_r_is_combined"] = False
+    literal = airframe_from_dict(data)
+    assert combined.lat.A[0, 2] == pytest.approx(-12.2)
+    assert literal.lat.A[0, 2] == pytest.approx(-24.7)
+
+
+def test_limits_and_trim():
+    af = load_airframe()
+    assert af.U0_mps == 12.5
+    assert np.rad2deg(af.theta0_rad) == pytest.approx(-0.447)
+    np.testing.assert_allclose(af.surface_min, [-0.35, -0.35, -0.79, -0.79])
+    np.testing.assert_allclose(af.surface_max, [0.35, 5.45, 0.79, 0.79])

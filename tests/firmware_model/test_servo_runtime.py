@@ -1,0 +1,63 @@
+"""The float servo runtime: velocity form equals Eq. 16, anti-windup, heading wrap."""
+
+import numpy as np
+
+from firmware_model.servo import FloatServo, wrap_pi
+from firmware_model.servo_design import design_servo
+
+
+def test_velocity_form_equals_position_form_when_unsaturated(rng):
+    d = design_servo(100.0)
+    s = d.lat
+    n = 4
+    servo = FloatServo(s, n, wrap_outputs=(False, False))
+    servo.u_min = np.full(2, -1e9)
+    servo.u_max = np.full(2, 1e9)
+    x = rng.normal(0, 0.05, (n, 5))
+    ref = rng.normal(0, 0.05, (n, 2))
+    servo.reset(x, ref)
+    sigma = np.zeros((n, 2))
+    servo.u_prev = -x @ s.K1.T  # the position form's value with sigma = 0
+    e_prev = x[:, [3, 4]] - ref
+    for _ in range(50):
+        sigma += s.dt_s * e_prev
+        x = x + rng.normal(0, 0.01, x.shape)
+        _, u = servo.update(x, ref)
+        expected = -x @ s.K1.T - sigma @ s.K2.T
+        np.testing.assert_allclose(u, expected, atol=1e-9)
+        e_prev = x[:, [3, 4]] - ref
+
+
+def test_saturated_input_stops_the_integral_growing():
+    d = design_servo(100.0)
+    servo = FloatServo(d.lon, 1)
+    x = np.zeros((1, 4))
+    servo.reset(x, np.zeros((1, 2)))
+    ref = np.array([[5.0, 0.0]])  # a large speed error held (x frozen)
+    history = []
+    for _ in range(500):
+        u_cmd, u = servo.update(x, ref)
+        history.append(u_cmd.copy())
+    assert np.all(u <= d.lon.channel.u_max + 1e-12) and np.all(u >= d.lon.channel.u_min - 1e-12)
+    # velocity form: the command is the held (saturated) value plus one tick's increment,
+    # so it stops growing once the input sits on its limit instead of winding up
+    e = x[:, [0, 3]] - ref
+    increment = -(e @ (d.lon.K2 * d.lon.dt_s).T)
+    assert u[0, 1] == d.lon.channel.u_max[1]  # the thrust sits on its limit
+    np.testing.assert_allclose(history[-1][0, 1] - u[0, 1], increment[0, 1], atol=1e-12)
+    np.testing.assert_allclose(history[100][0, 1], history[-1][0, 1], atol=1e-12)
+
+
+def test_heading_error_wraps_through_pi():
+    d = design_servo(100.0)
+    servo = FloatServo(d.lat, 1, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
+    x = np.array([[0, 0, 0, 0, np.pi - 0.01]])
+    servo.reset(x, np.array([[0.0, -np.pi + 0.01]]))
+    # psi - psi_ref = 2 pi - 0.02 rad: wrapped, the error is -0.02 rad (the short way round)
+    assert servo.e_prev[0, 1] == np.float64(servo.e_prev[0, 1])
+    np.testing.assert_allclose(servo.e_prev[0, 1], -0.02, atol=1e-12)
+    # the state difference across the +-pi seam is wrapped too: no kick from K1
+    x2 = np.array([[0, 0, 0, 0, -np.pi + 0.005]])
+    u_cmd, _ = servo.update(x2, np.array([[0.0, -np.pi + 0.01]]))
+    assert np.all(np.abs(u_cmd) < 1.0)
+    np.testing.assert_allclose(wrap_pi(np.array([3 * np.pi, -3 * np.pi, 0.5])), [np.pi, np.pi, 0.5])

@@ -1,0 +1,60 @@
+"""Benchmarks of the physics core (issue 2): prints figures, asserts nothing.
+
+    python tools/bench_core.py [--repeats N]
+
+1. The paper scenario's real-time factor in lockstep (target >= 100x: 30 s simulated in at
+   most 0.3 s of wall time at a 100 Hz loop). Wall time is the event loop only; the one-off
+   setup (servo design, JIT cache load) is printed beside it.
+2. ``velocity_field`` time per call for n = 10..10000 with the fitted growth exponent, and the
+   peak memory at n = 10000 (tools/bench_potential.py, run as a subprocess so its memory
+   figure is its own).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def bench_lockstep(repeats: int) -> None:
+    from gcs.fleet import load_fleet
+    from gcs.lockstep.simulation import run_lockstep
+
+    cfg = load_fleet()
+    t0 = time.perf_counter()
+    first = run_lockstep(cfg)  # warm: servo design memoised, JIT kernels loaded
+    cold = time.perf_counter() - t0
+    walls, setups = [], []
+    for _ in range(repeats):
+        r = run_lockstep(cfg)
+        walls.append(r.summary["wall_s"])
+        setups.append(r.summary["setup_s"])
+    sim = first.summary["sim_s"]
+    med = statistics.median(walls)
+    print("== lockstep: paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s) ==")
+    print(f"first run in this process (incl. servo design + JIT load): {cold:.3f} s")
+    print(f"event loop wall time over {repeats} runs: median {med:.3f} s, min {min(walls):.3f} s, max {max(walls):.3f} s")
+    print(f"real-time factor: median {sim / med:.0f}x, best {sim / min(walls):.0f}x   (target >= 100x)")
+    print(f"events per run: {first.summary['events_run']}, per-event cost {med / first.summary['events_run'] * 1e6:.1f} us")
+    print(f"setup per run after the first: median {statistics.median(setups) * 1e3:.1f} ms")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7, help="lockstep repeats (default 7)")
+    ap.add_argument("--skip-potential", action="store_true", help="only the lockstep figure")
+    args = ap.parse_args(argv)
+    bench_lockstep(args.repeats)
+    if not args.skip_potential:
+        print(flush=True)
+        script = Path(__file__).with_name("bench_potential.py")
+        return subprocess.call([sys.executable, str(script)])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
