@@ -24,9 +24,43 @@ from firmware_model.airframe import Airframe, load_airframe
 from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
 from firmware_model.dynamics import AirframeDynamics
+from firmware_model.gps import GpsFix, LocalGeodetic
 from firmware_model.servo_design import ServoDesign, design_servo
 
 AVIONICS_KINDS = ("ideal", "emulated")
+
+
+@dataclass(frozen=True)
+class VehicleFix:
+    """One vehicle's latest position fix, as the firmware has it (what GLOBAL_POSITION_INT carries)."""
+
+    time_s: float  # time of validity
+    pos_ned_m: np.ndarray  # (3,)
+    vel_ned_mps: np.ndarray  # (3,)
+    ground_speed_mps: float
+    course_rad: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    fix_seq: int
+
+
+def _ideal_fix(truth, geo, seq: int) -> GpsFix:
+    """An error-free, unquantised fix of every vehicle at the truth's time (ideal sensors)."""
+    lat, lon, alt = geo.ned_to_lla(truth.pos_ned_m)
+    v = truth.vel_ned_mps
+    return GpsFix(
+        time_s=truth.time_s,
+        available_s=truth.time_s,
+        lat_deg=np.asarray(lat),
+        lon_deg=np.asarray(lon),
+        alt_m=np.asarray(alt),
+        pos_ned_m=truth.pos_ned_m.copy(),
+        ground_speed_mps=np.hypot(v[:, 0], v[:, 1]),
+        course_rad=np.mod(np.arctan2(v[:, 1], v[:, 0]), 2 * np.pi),
+        vel_ned_mps=v.copy(),
+        fix_seq=seq,
+    )
 
 
 @dataclass(frozen=True)
@@ -112,6 +146,12 @@ class Fleet:
         self.surf_cmd = np.zeros((n, 4))
         self.surf = np.zeros((n, 4))
         self.ticks = 0
+        # ideal sensors: an exact fix of truth every 1 / gps_rate_hz (in loop ticks)
+        self._geo = LocalGeodetic(p.origin_lla)
+        self._gps_every = max(1, int(round(p.loop_rate_hz / p.gps_rate_hz)))
+        self._fix: GpsFix | None = None
+        if p.avionics == "ideal":
+            self._fix = _ideal_fix(self.truth, self._geo, 0)
 
     # -- guidance in -----------------------------------------------------------------
     @property
@@ -158,3 +198,31 @@ class Fleet:
             wind_ned, gust_body = self.wind.sample(now, self.truth.airspeed_mps, self.dt_s)
         self.dynamics.step(self.surf, wind_ned, gust_body)
         self.ticks += 1
+        if self.params.avionics == "ideal":
+            if self.ticks % self._gps_every == 0:
+                self._fix = _ideal_fix(self.truth, self._geo, self._fix.fix_seq + 1)
+        else:
+            self._fix = self.autopilot.latest_fix or self._fix
+
+    # -- position out ------------------------------------------------------------------
+    def latest_fix(self, i: int) -> VehicleFix | None:
+        """Vehicle i's latest GPS fix available to the firmware (None before the first)."""
+        f = self._fix
+        if f is None:
+            return None
+        return VehicleFix(
+            time_s=float(f.time_s),
+            pos_ned_m=f.pos_ned_m[i].copy(),
+            vel_ned_mps=f.vel_ned_mps[i].copy(),
+            ground_speed_mps=float(f.ground_speed_mps[i]),
+            course_rad=float(f.course_rad[i]),
+            lat_deg=float(f.lat_deg[i]),
+            lon_deg=float(f.lon_deg[i]),
+            alt_m=float(f.alt_m[i]),
+            fix_seq=int(f.fix_seq),
+        )
+
+    @property
+    def latest_fixes(self) -> GpsFix | None:
+        """The latest fix of every vehicle (batched), for in-process consumers."""
+        return self._fix
