@@ -21,7 +21,7 @@ velocity relative to the centre. A fixed-wing aircraft changes its velocity only
 (bank, roll-rate limited) or by thrust, so it lags the field; with the paper's stiff C_h = 2
 that lag lets converging vehicles overshoot into each other. The look-ahead is phase lead
 (v_des = -grad F(r + tau v_rel)), i.e. damping: it lifts the paper cluster's minimum
-separation from 0.003 m without it to above 0.5 m (see README, "Tuning").
+separation from 0.027 m without it to 0.64 m (see README, "Choices the paper leaves open").
 
 Who feeds it: the lockstep simulation (truth or emulated GPS fixes), and, in the real-time
 ground station, GLOBAL_POSITION_INT messages. Nothing here touches a socket or a clock.

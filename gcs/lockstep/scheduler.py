@@ -30,7 +30,7 @@ PRIORITY_RECORD = 40
 
 
 class Component(Protocol):
-    def next_event_s(self) -> float | None: ...
+    def next_event_s(self) -> float | None: ...  # None or math.inf: idle
 
     def poll(self, now_s: float) -> object: ...
 
@@ -101,7 +101,7 @@ class Scheduler:
         def reschedule() -> None:
             t = component.next_event_s()
             old = self._component_events.get(key)
-            if t is None:
+            if t is None or t == math.inf:  # idle until woken
                 if old is not None:
                     old.cancelled = True
                     del self._component_events[key]

@@ -64,6 +64,15 @@ class DirectLink:
         fleet.set_setpoints(c.U_mps, c.phi_rad, c.theta_rad, c.psi_rad)
 
 
+def _servo_summary(fleet: Fleet) -> dict:
+    """Eq. 15 rank tests, pole sets and discrete closed-loop eigenvalues of the servo flown."""
+    from firmware_model.servo_design import servo_report
+
+    rep = servo_report(fleet.design)
+    keep = ("rank_eq15", "n_plus_p", "poles_s", "closed_loop_z", "max_abs_z")
+    return {"loop_rate_hz": rep["loop_rate_hz"], **{ch: {k: rep[ch][k] for k in keep} for ch in ("longitudinal", "lateral")}}
+
+
 @dataclass
 class LockstepResult:
     config: FleetConfig
@@ -113,4 +122,5 @@ def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
     summary["setup_s"] = setup_s
     summary["realtime_factor"] = float(end / run_s) if run_s > 0 else None
     summary["events_run"] = sched.events_run
+    summary["servo"] = _servo_summary(fleet)
     return LockstepResult(config, ts, summary)
