@@ -11,6 +11,9 @@ Tables (every key optional unless marked; unknown keys are errors, to catch typo
     [vehicles]    defaults for every [[vehicle]]: loop_rate_hz, avionics ("ideal" | "emulated")
     [[vehicle]]   name (required), sysid, position_m = [n, e, d] offset from the centre at t = 0,
                   heading_deg, connect (a transport URL, used by the real-time runners)
+    [wind]        optional: steady_ned_mps = [n, e, d], intensity ("none" | "light" | "moderate" |
+                  "severe", Dryden turbulence), altitude_m (for the scale lengths); no table is
+                  still air, as in the paper
     [link]        radio and MAVLink parameters, read by link/ (not validated here)
 
 Errors: :class:`FleetError` carries the file, the key (``[formation] L_e``) and the problem,
@@ -29,7 +32,7 @@ from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern, PatternError
 
 DEFAULT_FLEET = "paper-ideal.toml"
-TOP_LEVEL = ("fleet", "formation", "schedule", "guidance", "vehicles", "vehicle", "link")
+TOP_LEVEL = ("fleet", "formation", "schedule", "guidance", "vehicles", "vehicle", "wind", "link")
 POSITION_SOURCES = ("truth", "gps")
 AVIONICS = ("ideal", "emulated")
 
@@ -73,6 +76,7 @@ class FleetConfig:
     position_source: str
     guidance: GuidanceParams
     vehicles: tuple[VehicleSpec, ...]
+    wind: object | None  # firmware_model.wind.WindParams, or None: still air
     link: dict
     raw: dict
 
@@ -246,6 +250,21 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
     if len({v.loop_rate_hz for v in vehicles}) > 1 or len({v.avionics for v in vehicles}) > 1:
         raise FleetError(src, "[[vehicle]]", "all vehicles of one lockstep fleet must share loop_rate_hz and avionics")
 
+    wind = None
+    if "wind" in data:
+        from firmware_model.wind import WindParams
+
+        wtab = _table(src, data, "wind", ("steady_ned_mps", "intensity", "altitude_m"))
+        kw = dict(wtab)
+        if "steady_ned_mps" in kw:
+            kw["steady_ned_mps"] = _vector(src, "[wind] steady_ned_mps", kw["steady_ned_mps"], 3)
+        if "altitude_m" in kw:
+            kw["altitude_m"] = _number(src, "[wind] altitude_m", kw["altitude_m"], positive=True)
+        try:
+            wind = WindParams(**kw)
+        except ValueError as exc:
+            raise FleetError(src, "[wind]", str(exc)) from None
+
     link = data.get("link", {})
     if not isinstance(link, dict):
         raise FleetError(src, "[link]", "must be a table")
@@ -262,6 +281,7 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
         position_source=position_source,
         guidance=guidance,
         vehicles=tuple(vehicles),
+        wind=wind,
         link=link,
         raw=data,
     )

@@ -39,7 +39,9 @@ def build_fleet(config: FleetConfig, rng: np.random.Generator) -> Fleet:
         for v in config.vehicles
     ]
     v0 = config.vehicles[0]
-    params = VehicleParams(loop_rate_hz=v0.loop_rate_hz, avionics=v0.avionics, origin_lla=config.origin_lla)
+    params = VehicleParams(
+        loop_rate_hz=v0.loop_rate_hz, avionics=v0.avionics, origin_lla=config.origin_lla, wind=config.wind
+    )
     return Fleet(initial, params, rng)
 
 
