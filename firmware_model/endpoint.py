@@ -1,0 +1,509 @@
+"""The vehicle's MAVLink endpoint: sans-IO, one per emulated vehicle of a ``Fleet``.
+
+Owns what one vehicle says and hears on the wire (issue 3, section 3), as the SH7145F's
+telemetry task would: it never touches a socket or the clock. The runner feeds it bytes with
+``receive(data, now_s)`` and sends what ``poll(now_s)`` returns; ``now_s`` is the fleet's time.
+
+What it does (field meanings and scalings are the wire contract's, ``link/wire.py``):
+
+- HEARTBEAT at 1 Hz, truthful about armed / guided / failsafe (mode machine: ``mode.py``).
+- GLOBAL_POSITION_INT once per new GPS fix (``Fleet.latest_fix``), or at a configured rate.
+- ATTITUDE when asked (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE).
+- SET_ATTITUDE_TARGET: accepted when addressed to this sysid or 0 and the vehicle is GUIDED;
+  ``type_mask`` honoured; the quaternion becomes (phi, theta, psi) and ``thrust`` the commanded
+  airspeed (``wire.thrust_to_airspeed``), handed to ``Fleet.set_setpoint``. The firmware's
+  command shaper turns them into servo references (``command_shaper.py``).
+- COMMAND_LONG / COMMAND_INT / SET_MODE -> COMMAND_ACK (see ``_COMMANDS``).
+- Command-loss failsafe: in GUIDED with no valid setpoint for ``failsafe_timeout_s`` the
+  setpoint becomes wings level, the last commanded heading, trim speed and trim pitch; HEARTBEAT
+  reports it (system_status CRITICAL, custom_mode CRUISE) and STATUSTEXT announces it. The
+  next valid setpoint resumes GUIDED, announced again.
+- Bad input is counted in ``counters`` by cause and dropped, never raised.
+
+The vehicle is airborne from the first tick, so it is armed throughout: an arm command is
+acknowledged (already armed), a disarm is refused (``MAV_RESULT_DENIED``), as ArduPlane refuses
+to disarm in flight; the model has no engine-off state to go to.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_model.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMachine
+from link import wire
+from link.wire import mavlink
+
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+MSG_GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+MSG_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
+STREAMABLE = (MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT)  # SET_MESSAGE_INTERVAL accepts these
+REQUESTABLE = (MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_HEARTBEAT, MSG_ATTITUDE,
+               MSG_GLOBAL_POSITION_INT)
+
+_EPS_S = 1e-6  # due-time tolerance: loop times are sums of float periods
+
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 "official" (FIRMWARE_VERSION_TYPE)
+
+ENDPOINT_COUNTERS = (
+    "other_sysid",  # messages addressed to another system (commands, setpoints, mode changes)
+    "other_compid",  # addressed to this system but another component
+    "setpoints_applied",
+    "setpoint_not_guided",  # valid setpoints refused because the mode is not GUIDED
+    "bad_setpoints",  # quaternion not a rotation, NaN thrust
+    "empty_setpoints",  # both attitude and thrust ignored by type_mask
+    "thrust_clamped",  # thrust outside 0..1, clamped
+    "commands",
+    "unsupported_commands",
+    "ignored_messages",  # valid messages this vehicle has no use for
+    "tx_frames",
+    "tx_bytes",
+    "tx_overflow_bytes",  # frames dropped because poll() was not called for too long
+    "failsafe_engaged",
+    "failsafe_cleared",
+)
+
+
+@dataclass(frozen=True)
+class EndpointParams:
+    """How a vehicle's MAVLink endpoint behaves (defaults and their sources)."""
+
+    failsafe_timeout_s: float = 2.0  # assumed: between PX4 COM_OF_LOSS_T (1 s) and ArduPlane (3 s), hardware.md
+    heartbeat_rate_hz: float = 1.0  # confirmed: MAVLink microservice convention, 1 Hz
+    position_rate_hz: float = 0.0  # 0: one GLOBAL_POSITION_INT per new GPS fix (EB-85A 5 Hz, paper)
+    attitude_rate_hz: float = 0.0  # 0: ATTITUDE only on request
+    initial_mode: str = "CRUISE"  # assumed: airborne, holding, until a GCS selects GUIDED
+    origin_lla: tuple[float, float, float] | None = None  # None: the fleet's (VehicleParams.origin_lla)
+    tx_queue_limit_bytes: int = 65536  # assumed: bounds memory if poll() stalls
+
+    def __post_init__(self) -> None:
+        def positive(name: str, allow_zero: bool = False) -> None:
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+            if not ok:
+                bound = ">= 0" if allow_zero else "> 0"
+                raise ValueError(f"endpoint.{name} must be a finite number {bound}; got {v!r}")
+
+        positive("failsafe_timeout_s")
+        positive("heartbeat_rate_hz")
+        positive("position_rate_hz", allow_zero=True)
+        positive("attitude_rate_hz", allow_zero=True)
+        positive("tx_queue_limit_bytes")
+        if self.initial_mode not in ("CRUISE", "GUIDED"):
+            raise ValueError(f"endpoint.initial_mode must be 'CRUISE' or 'GUIDED'; got {self.initial_mode!r}")
+
+
+class VehicleEndpoint:
+    """MAVLink endpoint of vehicle ``index`` of ``fleet``, speaking as ``sysid``/compid 1.
+
+    Parameters
+    ----------
+    fleet : firmware_model.vehicle.Fleet
+        Uses ``setpoint``, ``set_setpoint``, ``latest_fix``, ``truth``, ``trim_speed_mps``,
+        ``time_s`` and ``params.origin_lla``.
+    index : int
+        The vehicle within the fleet.
+    sysid : int
+        MAVLink system id, 1..250.
+    mavlink_version : 1 or 2
+        Wire version of what this endpoint sends (it parses both).
+    params : EndpointParams
+    now_s : float, optional
+        Start time (default ``fleet.time_s``).
+    """
+
+    def __init__(self, fleet, index: int, sysid: int, mavlink_version: int = 2,
+                 params: EndpointParams | None = None, now_s: float | None = None) -> None:
+        if not isinstance(sysid, int) or not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
+            raise ValueError(f"sysid must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}")
+        if not 0 <= index < fleet.n:
+            raise ValueError(f"index must be within 0..{fleet.n - 1}; got {index!r}")
+        self.fleet = fleet
+        self.index = index
+        self.sysid = sysid
+        self.params = p = params or EndpointParams()
+        self.counters: dict[str, int] = {key: 0 for key in ENDPOINT_COUNTERS}
+        self.codec = wire.WireCodec(sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters)
+        self.mav = self.codec.mav
+        now = fleet.time_s if now_s is None else float(now_s)
+        self.mode = ModeMachine(Mode[p.initial_mode], now)
+        self.armed = True
+        self.origin_lla = p.origin_lla or tuple(getattr(getattr(fleet, "params", None), "origin_lla", (0.0, 0.0, 0.0)))
+        U0, _phi0, theta0, psi0 = fleet.setpoint(index)
+        self._trim_theta_rad = theta0  # the fleet starts trimmed: its first pitch setpoint is trim
+        self._last_psi_rad = psi0
+        self._timer_ref_s = now  # last valid setpoint, or the switch into GUIDED
+        self._out = bytearray()
+        # Vehicle 0 sends its first HEARTBEAT at once; the others are spread over the first
+        # period, so a process flying many vehicles does not send them all in one tick.
+        self._next_heartbeat_s = now + (index / fleet.n) / p.heartbeat_rate_hz
+        self._intervals_s: dict[int, float | None] = {
+            MSG_GLOBAL_POSITION_INT: _interval(p.position_rate_hz, per_fix=True),
+            MSG_ATTITUDE: _interval(p.attitude_rate_hz, per_fix=False),
+        }
+        self._next_due_s: dict[int, float] = {MSG_GLOBAL_POSITION_INT: now, MSG_ATTITUDE: now}
+        self._last_fix_seq = None
+        self.last_gcs_heartbeat_s: float | None = None
+        self.statustexts: list[tuple[float, int, str]] = []  # everything announced, for logs
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def guided(self) -> bool:
+        return self.mode.guided
+
+    @property
+    def failsafe(self) -> bool:
+        return self.mode.failsafe
+
+    def status(self) -> wire.VehicleStatus:
+        """What the next HEARTBEAT will say."""
+        return wire.decode_heartbeat(_Fields(self._heartbeat_fields()))
+
+    # -- bytes in ------------------------------------------------------------------------
+    def receive(self, data: bytes, now_s: float) -> None:
+        """Parse ``data`` and act on every complete message; bad input is only counted."""
+        for msg in self.codec.parse(data):
+            handler = _HANDLERS.get(msg.get_msgId())
+            if handler is None:
+                self.counters["ignored_messages"] += 1
+                continue
+            handler(self, msg, float(now_s))
+
+    def _addressed(self, target_system: int, target_component: int) -> bool:
+        if target_system not in (0, self.sysid):
+            self.counters["other_sysid"] += 1
+            return False
+        if target_component not in (0, wire.VEHICLE_COMPID):
+            self.counters["other_compid"] += 1
+            return False
+        return True
+
+    def _on_heartbeat(self, msg, now_s: float) -> None:
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == wire.VEHICLE_COMPID:
+            self.counters["ignored_messages"] += 1  # our own echo on a shared channel
+            return
+        if msg.type == mavlink.MAV_TYPE_GCS:
+            self.last_gcs_heartbeat_s = now_s
+        else:
+            self.counters["ignored_messages"] += 1
+
+    def _on_set_attitude_target(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        if self.mode.state not in ACCEPTS_SETPOINTS:
+            self.counters["setpoint_not_guided"] += 1
+            self.mode.fire(Event.SETPOINT, now_s)  # legal and changes nothing: refused
+            return
+        mask = int(msg.type_mask)
+        use_attitude = not mask & wire.TYPEMASK_ATTITUDE_IGNORE
+        use_thrust = not mask & wire.TYPEMASK_THROTTLE_IGNORE
+        if not (use_attitude or use_thrust):
+            self.counters["empty_setpoints"] += 1
+            return
+        U, phi, theta, psi = self.fleet.setpoint(self.index)
+        try:
+            if use_attitude:
+                phi, theta, psi = wire.quaternion_to_euler(msg.q)
+            if use_thrust:
+                thrust = msg.thrust
+                if mask & wire.TYPEMASK_THRUST_BODY_SET:
+                    thrust = _thrust_body_x(msg, thrust)
+                if not math.isfinite(thrust):
+                    raise ValueError("thrust is not finite")
+                if not 0.0 <= thrust <= 1.0:
+                    self.counters["thrust_clamped"] += 1
+                U = wire.thrust_to_airspeed(thrust)
+        except ValueError:
+            self.counters["bad_setpoints"] += 1
+            return
+        self.fleet.set_setpoint(self.index, U, phi, theta, psi)
+        self._last_psi_rad = psi
+        self._timer_ref_s = now_s
+        self.counters["setpoints_applied"] += 1
+        if self.mode.state is Mode.FAILSAFE:
+            self.mode.fire(Event.SETPOINT, now_s)
+            self.counters["failsafe_cleared"] += 1
+            self._statustext(mavlink.MAV_SEVERITY_NOTICE, "Failsafe cleared: setpoints resumed", now_s)
+        else:
+            self.mode.fire(Event.SETPOINT, now_s)
+
+    def _on_command_long(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg.command, params, msg, now_s)
+
+    def _on_command_int(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(msg.command, params, msg, now_s)
+
+    def _on_set_mode(self, msg, now_s: float) -> None:
+        if msg.target_system not in (0, self.sysid):
+            self.counters["other_sysid"] += 1
+            return
+        result = self._set_mode(float(msg.base_mode), float(msg.custom_mode), now_s)
+        self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg)
+
+    # -- commands ------------------------------------------------------------------------
+    def _command(self, command: int, params: tuple, msg, now_s: float) -> None:
+        self.counters["commands"] += 1
+        handler = _COMMANDS.get(command)
+        if handler is None:
+            self.counters["unsupported_commands"] += 1
+            self._ack(command, mavlink.MAV_RESULT_UNSUPPORTED, msg)
+            return
+        result, follow_up = handler(self, params, now_s)
+        self._ack(command, result, msg)
+        for m in follow_up:
+            self._send(m)
+
+    def _ack(self, command: int, result: int, msg) -> None:
+        self._send(self.mav.command_ack_encode(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _set_mode(self, base_mode: float, custom_mode: float, now_s: float) -> int:
+        base = int(base_mode) if math.isfinite(base_mode) else 0
+        if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            custom = int(custom_mode) if math.isfinite(custom_mode) else -1
+            event = {wire.CUSTOM_MODE_GUIDED: Event.SET_GUIDED,
+                     wire.CUSTOM_MODE_CRUISE: Event.SET_CRUISE}.get(custom)
+        elif base & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED:
+            event = Event.SET_GUIDED  # base-mode-only request (pymavlink set_mode_flag)
+        else:
+            event = None
+        if event is None:
+            self._statustext(mavlink.MAV_SEVERITY_WARNING,
+                             f"Mode change refused: base {base} custom {custom_mode:g}", now_s)
+            return mavlink.MAV_RESULT_DENIED
+        was = self.mode.state
+        new = self.mode.fire(event, now_s)
+        if new is Mode.GUIDED:
+            self._timer_ref_s = now_s  # the setpoint timer starts at the switch
+        if was is Mode.FAILSAFE and new is not Mode.FAILSAFE:
+            self.counters["failsafe_cleared"] += 1
+            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"Failsafe cleared: mode {new.name}", now_s)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_do_set_mode(self, params: tuple, now_s: float):
+        return self._set_mode(params[0], params[1], now_s), ()
+
+    def _cmd_arm_disarm(self, params: tuple, now_s: float):
+        if params[0] == 1.0:
+            return mavlink.MAV_RESULT_ACCEPTED, ()  # already armed: airborne from the start
+        self._statustext(mavlink.MAV_SEVERITY_WARNING, "Disarm refused: airborne", now_s)
+        return mavlink.MAV_RESULT_DENIED, ()
+
+    def _cmd_set_message_interval(self, params: tuple, now_s: float):
+        msg_id, interval_us = params[0], params[1]
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)) or int(msg_id) not in STREAMABLE:
+            return mavlink.MAV_RESULT_DENIED, ()
+        msg_id = int(msg_id)
+        if interval_us < 0:
+            self._intervals_s[msg_id] = None
+        elif interval_us == 0:
+            rate = self.params.position_rate_hz if msg_id == MSG_GLOBAL_POSITION_INT else self.params.attitude_rate_hz
+            self._intervals_s[msg_id] = _interval(rate, per_fix=msg_id == MSG_GLOBAL_POSITION_INT)
+        else:
+            self._intervals_s[msg_id] = interval_us * 1e-6
+        self._next_due_s[msg_id] = now_s
+        return mavlink.MAV_RESULT_ACCEPTED, ()
+
+    def _cmd_request_message(self, params: tuple, now_s: float):
+        msg_id = int(params[0]) if math.isfinite(params[0]) else -1
+        if msg_id not in REQUESTABLE:
+            return mavlink.MAV_RESULT_DENIED, ()
+        m = self._message(msg_id, now_s)
+        if m is None:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, ()  # e.g. no GPS fix yet
+        return mavlink.MAV_RESULT_ACCEPTED, (m,)
+
+    def _cmd_autopilot_capabilities(self, params: tuple, now_s: float):
+        return mavlink.MAV_RESULT_ACCEPTED, (self._autopilot_version(),)
+
+    def _cmd_get_home_position(self, params: tuple, now_s: float):
+        return mavlink.MAV_RESULT_ACCEPTED, (self._home_position(),)
+
+    # -- messages out ----------------------------------------------------------------------
+    def _send(self, msg) -> None:
+        frame = self.codec.pack(msg)
+        if len(self._out) + len(frame) > self.params.tx_queue_limit_bytes:
+            self.counters["tx_overflow_bytes"] += len(frame)
+            return
+        self._out += frame
+        self.counters["tx_frames"] += 1
+        self.counters["tx_bytes"] += len(frame)
+
+    def _statustext(self, severity: int, text: str, now_s: float) -> None:
+        self.statustexts.append((now_s, severity, text))
+        self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+    def _heartbeat_fields(self) -> dict[str, int]:
+        return wire.heartbeat_fields(self.armed, self.mode.guided, self.mode.failsafe)
+
+    def _heartbeat(self):
+        return self.mav.heartbeat_encode(**self._heartbeat_fields())
+
+    def _attitude(self, now_s: float):
+        t = self.fleet.truth
+        phi, theta, psi = (float(v) for v in t.euler_rad[self.index])
+        p, q, r = (float(v) for v in t.body_rates_rps[self.index])
+        psi = math.atan2(math.sin(psi), math.cos(psi))
+        return self.mav.attitude_encode(_boot_ms(now_s), phi, theta, psi, p, q, r)
+
+    def _global_position(self, fix):
+        pos = wire.GlobalPosition(
+            time_s=float(fix.time_s),
+            lat_deg=float(fix.lat_deg),
+            lon_deg=float(fix.lon_deg),
+            alt_m=float(fix.alt_m),
+            relative_alt_m=float(fix.alt_m) - self.origin_lla[2],
+            vel_ned_mps=tuple(float(v) for v in fix.vel_ned_mps),
+            course_rad=float(fix.course_rad),
+        )
+        return pos.encode(self.mav)
+
+    def _autopilot_version(self):
+        caps = mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        if self.codec.version == 2:
+            caps |= mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        return self.mav.autopilot_version_encode(
+            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
+
+    def _home_position(self):
+        lat, lon, alt = self.origin_lla
+        return self.mav.home_position_encode(
+            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def _message(self, msg_id: int, now_s: float):
+        if msg_id == MSG_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        if msg_id == MSG_HOME_POSITION:
+            return self._home_position()
+        if msg_id == MSG_HEARTBEAT:
+            return self._heartbeat()
+        if msg_id == MSG_ATTITUDE:
+            return self._attitude(now_s)
+        if msg_id == MSG_GLOBAL_POSITION_INT:
+            fix = self.fleet.latest_fix(self.index)
+            return None if fix is None else self._global_position(fix)
+        return None
+
+    # -- the periodic part -------------------------------------------------------------------
+    def poll(self, now_s: float) -> bytes:
+        """Run the failsafe timer and the periodic messages; return the bytes to send now."""
+        now_s = float(now_s)
+        if self.mode.state is Mode.GUIDED and now_s - self._timer_ref_s > self.params.failsafe_timeout_s:
+            self._engage_failsafe(now_s)
+        if now_s + _EPS_S >= self._next_heartbeat_s:
+            self._send(self._heartbeat())
+            period = 1.0 / self.params.heartbeat_rate_hz
+            self._next_heartbeat_s += period
+            if self._next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst
+                self._next_heartbeat_s = now_s + period
+        self._poll_position(now_s)
+        self._poll_attitude(now_s)
+        if not self._out:
+            return b""
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    def _engage_failsafe(self, now_s: float) -> None:
+        self.mode.fire(Event.SETPOINT_TIMEOUT, now_s)
+        trim = self.fleet.trim_speed_mps
+        self.fleet.set_setpoint(self.index, trim, 0.0, self._trim_theta_rad, self._last_psi_rad)
+        self.counters["failsafe_engaged"] += 1
+        hdg = math.degrees(self._last_psi_rad) % 360.0
+        self._statustext(
+            mavlink.MAV_SEVERITY_CRITICAL,
+            f"Failsafe: no setpoint {self.params.failsafe_timeout_s:g}s, hdg {hdg:03.0f} {trim:g}m/s",
+            now_s)
+
+    def _poll_position(self, now_s: float) -> None:
+        interval = self._intervals_s[MSG_GLOBAL_POSITION_INT]
+        if interval is None:
+            return
+        if interval == 0.0:  # one per new fix
+            batch = getattr(self.fleet, "latest_fixes", None)  # cheap check before building a fix
+            if batch is not None and batch.fix_seq == self._last_fix_seq:
+                return
+            fix = self.fleet.latest_fix(self.index)
+            if fix is not None and fix.fix_seq != self._last_fix_seq:
+                self._last_fix_seq = fix.fix_seq
+                self._send(self._global_position(fix))
+            return
+        if now_s + _EPS_S >= self._next_due_s[MSG_GLOBAL_POSITION_INT]:
+            fix = self.fleet.latest_fix(self.index)
+            if fix is None:
+                return
+            self._send(self._global_position(fix))
+            self._next_due_s[MSG_GLOBAL_POSITION_INT] = _next_due(self._next_due_s[MSG_GLOBAL_POSITION_INT], interval, now_s)
+
+    def _poll_attitude(self, now_s: float) -> None:
+        interval = self._intervals_s[MSG_ATTITUDE]
+        if interval is None or now_s + _EPS_S < self._next_due_s[MSG_ATTITUDE]:
+            return
+        self._send(self._attitude(now_s))
+        self._next_due_s[MSG_ATTITUDE] = _next_due(self._next_due_s[MSG_ATTITUDE], max(interval, 1e-6), now_s)
+
+
+def _thrust_body_x(msg, thrust: float) -> float:
+    """thrust_body[0] of a SET_ATTITUDE_TARGET with THRUST_BODY_SET (PX4's fixed-wing thrust).
+
+    A MAVLink 2 frame whose extension was truncated away carries zeros. A MAVLink 1 frame has
+    no extension at all, so the plain ``thrust`` is used.
+    """
+    tb = getattr(msg, "thrust_body", None)  # pymavlink releases that know the field
+    if tb is not None:
+        return float(tb[0])
+    frame = msg.get_msgbuf()
+    if frame[0] != mavlink.PROTOCOL_MARKER_V2:
+        return thrust
+    x = wire.thrust_body_x(frame)
+    return 0.0 if x is None else x
+
+
+def _interval(rate_hz: float, per_fix: bool) -> float | None:
+    """Interval (s) for a rate: 0 Hz means per fix (position) or off (attitude)."""
+    if rate_hz > 0:
+        return 1.0 / rate_hz
+    return 0.0 if per_fix else None
+
+
+def _next_due(due_s: float, interval_s: float, now_s: float) -> float:
+    due_s += interval_s
+    return due_s if due_s > now_s else now_s + interval_s
+
+
+def _boot_ms(now_s: float) -> int:
+    return int(round(now_s * 1000)) & 0xFFFFFFFF
+
+
+class _Fields:
+    """Attribute view of a field dict (to decode our own heartbeat fields)."""
+
+    def __init__(self, fields: dict) -> None:
+        self.__dict__.update(fields)
+
+
+_HANDLERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: VehicleEndpoint._on_heartbeat,
+    mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: VehicleEndpoint._on_set_attitude_target,
+    mavlink.MAVLINK_MSG_ID_COMMAND_LONG: VehicleEndpoint._on_command_long,
+    mavlink.MAVLINK_MSG_ID_COMMAND_INT: VehicleEndpoint._on_command_int,
+    mavlink.MAVLINK_MSG_ID_SET_MODE: VehicleEndpoint._on_set_mode,
+}
+
+_COMMANDS = {
+    mavlink.MAV_CMD_DO_SET_MODE: VehicleEndpoint._cmd_do_set_mode,
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: VehicleEndpoint._cmd_arm_disarm,
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: VehicleEndpoint._cmd_set_message_interval,
+    mavlink.MAV_CMD_REQUEST_MESSAGE: VehicleEndpoint._cmd_request_message,
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: VehicleEndpoint._cmd_autopilot_capabilities,
+    mavlink.MAV_CMD_GET_HOME_POSITION: VehicleEndpoint._cmd_get_home_position,
+}

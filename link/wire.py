@@ -1,0 +1,570 @@
+"""The wire contract: which MAVLink messages cross the link and what every field means.
+
+Both sides import this module: the vehicle (``firmware_model/endpoint.py``) and the ground
+station (``gcs/``). Nothing else in the project defines a MAVLink scaling, a mode number or the
+``thrust`` <-> airspeed mapping. It owns no state beyond the frame parser's buffer.
+
+Identity
+--------
+- Vehicle: sysid from configuration (1..250), compid 1 = ``MAV_COMP_ID_AUTOPILOT1``. MAVSDK finds
+  an autopilot from any HEARTBEAT of component 1 (hardware.md).
+- Ground station: sysid 255, compid 190 = ``MAV_COMP_ID_MISSIONPLANNER`` (the MAVProxy/QGC
+  convention).
+- HEARTBEAT ``type`` = MAV_TYPE_FIXED_WING, ``autopilot`` = MAV_AUTOPILOT_ARDUPILOTMEGA, so
+  MAVProxy and QGroundControl decode ``custom_mode`` with ArduPlane's mode table and *name* the
+  modes (GUIDED = 15, CRUISE = 7). No other ArduPilot behaviour is implied.
+
+Messages (MAVLink 2 by default, MAVLink 1 per codec; sizes in hardware.md)
+--------------------------------------------------------------------------
+===================== ========= ===================================================================
+message               direction meaning of the fields used
+===================== ========= ===================================================================
+HEARTBEAT (0)         vehicle   1 Hz. ``base_mode`` = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED,
+                      -> gcs    + SAFETY_ARMED when armed, + GUIDED_ENABLED when flying guidance
+                                setpoints. ``custom_mode`` = GUIDED (15) while guidance is live,
+                                CRUISE (7) when holding (not guided, or command-loss failsafe).
+                                ``system_status`` = ACTIVE, or CRITICAL in failsafe.
+                                :func:`decode_heartbeat` turns it into a :class:`VehicleStatus`.
+GLOBAL_POSITION_INT   vehicle   one per GPS fix (EB-85A, 5 Hz) or at a configured rate.
+(33)                  -> gcs    ``time_boot_ms`` fix time; ``lat``/``lon`` degE7 (WGS-84);
+                                ``alt`` mm above MSL; ``relative_alt`` mm above home (= the fleet
+                                origin); ``vx``/``vy``/``vz`` cm/s NED ground velocity;
+                                ``hdg`` cdeg course over ground 0..35999, 65535 = unknown.
+                                Scaling: :class:`GlobalPosition`.
+ATTITUDE (30)         vehicle   on request only (SET_MESSAGE_INTERVAL / REQUEST_MESSAGE): roll,
+                      -> gcs    pitch, yaw rad (3-2-1, total angles) and body rates rad/s.
+SET_ATTITUDE_TARGET   gcs ->    guidance setpoint. Accepted only when ``target_system`` is the
+(82)                  vehicle   vehicle's sysid or 0 (as PX4) and the vehicle is in GUIDED (as
+                                ArduPlane). ``q`` = [w, x, y, z] attitude of body in NED, read
+                                as 3-2-1 Euler (phi roll, theta *total* pitch, psi heading);
+                                ``thrust`` 0..1 = commanded airspeed through
+                                :func:`thrust_to_airspeed`. ``type_mask``: body-rate bits are
+                                always treated as set (rates ignored, as ArduPlane);
+                                ATTITUDE_IGNORE (128) keeps the current attitude setpoint;
+                                THROTTLE_IGNORE (64) keeps the current speed setpoint;
+                                THRUST_BODY_SET (32, PX4) takes ``thrust_body[0]`` instead of
+                                ``thrust`` (decoded from the raw payload when the installed
+                                pymavlink predates the field).
+COMMAND_LONG (76) /   gcs ->    DO_SET_MODE (param1 base_mode with CUSTOM_MODE_ENABLED, param2
+COMMAND_INT (75)      vehicle   custom_mode 15 GUIDED or 7 CRUISE), SET_MESSAGE_INTERVAL (param1
+                                message id, param2 interval us, -1 off, 0 default),
+                                REQUEST_MESSAGE (param1 message id: AUTOPILOT_VERSION,
+                                HOME_POSITION, HEARTBEAT, ATTITUDE, GLOBAL_POSITION_INT),
+                                COMPONENT_ARM_DISARM, REQUEST_AUTOPILOT_CAPABILITIES,
+                                GET_HOME_POSITION. Anything else: MAV_RESULT_UNSUPPORTED.
+SET_MODE (11)         gcs ->    legacy mode switch, same meaning as DO_SET_MODE; acknowledged
+                      vehicle   with COMMAND_ACK(command=11) as ArduPilot does.
+COMMAND_ACK (77)      vehicle   one per command addressed to the vehicle (or to sysid 0);
+                      -> gcs    ``target_system``/``target_component`` = the sender.
+STATUSTEXT (253)      vehicle   human-readable events: failsafe engaged (severity CRITICAL) and
+                      -> gcs    cleared (NOTICE), refused commands (WARNING).
+AUTOPILOT_VERSION     vehicle   on request. ``capabilities`` = MAVLINK2 (when speaking v2) |
+(148)                 -> gcs    SET_ATTITUDE_TARGET | COMMAND_INT; ``uid`` = sysid.
+HOME_POSITION (242)   vehicle   on request: the fleet origin (lat/lon degE7, alt mm MSL), local
+                      -> gcs    x = y = z = 0, q = identity.
+RADIO_STATUS (109)    radio     sent by the radio modem emulation (``link``), never by the vehicle
+                      -> gcs    endpoint: ``rssi``/``remrssi`` 0..254, ``txbuf`` % free,
+                                ``rxerrors``, ``fixed`` (corrected packets), SiK conventions.
+===================== ========= ===================================================================
+
+Bad input is never raised: :class:`FrameParser` counts it by cause (garbage bytes, CRC failures,
+truncated frames, unknown message ids, bad flags) and drops it.
+
+MAVLink 1 vs 2 in pymavlink
+---------------------------
+pymavlink chooses the wire version per *process*: ``mavutil`` imports
+``pymavlink.dialects.v10.*`` or ``v20.*`` depending on the ``MAVLINK20`` environment variable,
+and the dialect module's global ``WIRE_PROTOCOL_VERSION`` decides how frames are packed. The
+v20 module, however, *parses* both versions and packs v1 when asked
+(``msg.pack(mav, force_mavlink1=True)``), so :class:`WireCodec` always uses
+``dialects.v20.common`` and makes the version a per-codec choice: many vehicles with different
+versions can live in one process.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+import pymap3d
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = [
+    "mavlink",
+    "GCS_SYSID",
+    "GCS_COMPID",
+    "VEHICLE_COMPID",
+    "VEHICLE_MAV_TYPE",
+    "VEHICLE_AUTOPILOT",
+    "CUSTOM_MODE_GUIDED",
+    "CUSTOM_MODE_CRUISE",
+    "MODE_NAMES",
+    "TYPEMASK_BODY_RATES_IGNORE",
+    "TYPEMASK_THRUST_BODY_SET",
+    "TYPEMASK_THROTTLE_IGNORE",
+    "TYPEMASK_ATTITUDE_IGNORE",
+    "AIRSPEED_MIN_MPS",
+    "AIRSPEED_TRIM_MPS",
+    "AIRSPEED_MAX_MPS",
+    "THRUST_AT_TRIM",
+    "thrust_to_airspeed",
+    "airspeed_to_thrust",
+    "euler_to_quaternion",
+    "quaternion_to_euler",
+    "GlobalPosition",
+    "ned_to_geodetic",
+    "geodetic_to_ned",
+    "VehicleStatus",
+    "heartbeat_fields",
+    "decode_heartbeat",
+    "WireCodec",
+    "FrameParser",
+    "PARSER_COUNTERS",
+    "thrust_body_x",
+]
+
+# -- identity ----------------------------------------------------------------------------------
+GCS_SYSID = 255  # MAVProxy / QGroundControl convention
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+VEHICLE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1: MAVSDK's test for "an autopilot"
+VEHICLE_MAV_TYPE = mavlink.MAV_TYPE_FIXED_WING
+VEHICLE_AUTOPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # so GCSs name modes with ArduPlane's table
+SYSID_MIN, SYSID_MAX = 1, 250  # 0 is broadcast; 251..255 are by convention ground software
+
+# -- modes (ArduPlane custom_mode numbers, so MAVProxy/QGC display the names) -------------------
+CUSTOM_MODE_CRUISE = 7  # ArduPlane CRUISE: hold heading and speed (our "holding")
+CUSTOM_MODE_GUIDED = 15  # ArduPlane GUIDED: fly the ground station's attitude targets
+MODE_NAMES = {CUSTOM_MODE_CRUISE: "CRUISE", CUSTOM_MODE_GUIDED: "GUIDED"}
+
+BASE_MODE_ALWAYS = (
+    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+)
+
+# -- SET_ATTITUDE_TARGET type_mask bits (pymavlink's ATTITUDE_TARGET_TYPEMASK) ------------------
+TYPEMASK_BODY_RATES_IGNORE = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+)  # = 7, what MAVSDK sends
+# THRUST_BODY_SET (32) is in current common.xml but not in every pymavlink release.
+TYPEMASK_THRUST_BODY_SET = getattr(mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
+TYPEMASK_THROTTLE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
+TYPEMASK_ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
+# thrust_body (float[3]) is the extension after the 39-byte base payload of SET_ATTITUDE_TARGET.
+_SET_ATTITUDE_TARGET_BASE_LEN = 39
+
+# -- thrust <-> commanded airspeed -------------------------------------------------------------
+# Piecewise linear through three points: the firmware's speed limits at 0 and 1 (the command
+# shaper clamps to the same range: ShaperParams.U_min_mps / U_max_mps, assumed values, checked
+# equal by tests/link/test_wire.py) and trim at exactly 0.5. Why this shape:
+# - the whole 0..1 range maps onto speeds the firmware can actually fly (no dead band);
+# - a generic ground station's "half throttle" (MAVSDK examples, MAVProxy sliders) is trim,
+#   12.5 m/s (Table 1 U0), so a tool that knows nothing of this contract still flies level;
+# - it is monotonic and exactly invertible, and float32 thrust resolves ~1e-6 m/s.
+AIRSPEED_MIN_MPS = 9.0  # assumed: above stall of the 290 g, 0.93 m-span airframe
+AIRSPEED_TRIM_MPS = 12.5  # confirmed: paper Table 1, U0
+AIRSPEED_MAX_MPS = 17.0  # assumed
+THRUST_AT_TRIM = 0.5
+_THRUST_POINTS = (0.0, THRUST_AT_TRIM, 1.0)
+_AIRSPEED_POINTS = (AIRSPEED_MIN_MPS, AIRSPEED_TRIM_MPS, AIRSPEED_MAX_MPS)
+
+
+def thrust_to_airspeed(thrust: float) -> float:
+    """Commanded airspeed (m/s) for a SET_ATTITUDE_TARGET ``thrust`` in 0..1.
+
+    Values outside 0..1 are clamped to the speed limits. Raises ValueError for NaN.
+    """
+    t = float(thrust)
+    if math.isnan(t):
+        raise ValueError("thrust is NaN")
+    return float(np.interp(t, _THRUST_POINTS, _AIRSPEED_POINTS))
+
+
+def airspeed_to_thrust(airspeed_mps: float) -> float:
+    """``thrust`` (0..1) that commands ``airspeed_mps``; clamped to the speed limits."""
+    u = float(airspeed_mps)
+    if math.isnan(u):
+        raise ValueError("airspeed_mps is NaN")
+    return float(np.interp(u, _AIRSPEED_POINTS, _THRUST_POINTS))
+
+
+# -- attitude ------------------------------------------------------------------------------------
+def euler_to_quaternion(phi_rad: float, theta_rad: float, psi_rad: float) -> tuple[float, float, float, float]:
+    """[w, x, y, z] of the 3-2-1 rotation (yaw psi, then pitch theta, then roll phi), body in NED."""
+    cf, sf = math.cos(phi_rad / 2), math.sin(phi_rad / 2)
+    ct, st = math.cos(theta_rad / 2), math.sin(theta_rad / 2)
+    cp, sp = math.cos(psi_rad / 2), math.sin(psi_rad / 2)
+    return (
+        cf * ct * cp + sf * st * sp,
+        sf * ct * cp - cf * st * sp,
+        cf * st * cp + sf * ct * sp,
+        cf * ct * sp - sf * st * cp,
+    )
+
+
+def quaternion_to_euler(q: Iterable[float]) -> tuple[float, float, float]:
+    """(phi, theta, psi) in rad from [w, x, y, z]; psi in (-pi, pi].
+
+    The quaternion is normalised first. Raises ValueError when it is not finite or its norm is
+    outside 0.5..1.5 (not an attitude: a ground station bug, not rounding).
+    """
+    w, x, y, z = (float(v) for v in q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm) or not 0.5 <= norm <= 1.5:
+        raise ValueError(f"quaternion norm {norm!r} is not a rotation")
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return phi, theta, psi
+
+
+# -- position ------------------------------------------------------------------------------------
+HDG_UNKNOWN = 65535  # GLOBAL_POSITION_INT.hdg "unknown"
+_INT16 = (-32768, 32767)
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def _clamp_int(value: float, lo_hi: tuple[int, int]) -> int:
+    return int(min(max(round(value), lo_hi[0]), lo_hi[1]))
+
+
+@dataclass(frozen=True)
+class GlobalPosition:
+    """GLOBAL_POSITION_INT in SI units, with its scaling (resolutions in the field comments).
+
+    ``course_rad`` None means unknown (hdg = 65535).
+    """
+
+    time_s: float  # since vehicle boot; 1 ms
+    lat_deg: float  # 1e-7 deg
+    lon_deg: float  # 1e-7 deg
+    alt_m: float  # above MSL; 1 mm
+    relative_alt_m: float  # above home (the fleet origin); 1 mm
+    vel_ned_mps: tuple[float, float, float]  # 0.01 m/s, int16 range
+    course_rad: float | None  # 0.01 deg, wrapped to [0, 2 pi)
+
+    RESOLUTION = {"time_s": 1e-3, "lat_deg": 1e-7, "lon_deg": 1e-7, "alt_m": 1e-3,
+                  "relative_alt_m": 1e-3, "vel_ned_mps": 1e-2, "course_rad": math.radians(0.01)}
+
+    def fields(self) -> dict[str, int]:
+        """Integer message fields, rounded to the nearest LSB and clamped to the field range."""
+        if self.course_rad is None or not math.isfinite(self.course_rad):
+            hdg = HDG_UNKNOWN
+        else:
+            hdg = int(round(math.degrees(self.course_rad % (2 * math.pi)) * 100)) % 36000
+        vn, ve, vd = self.vel_ned_mps
+        return {
+            "time_boot_ms": int(round(self.time_s * 1000)) & 0xFFFFFFFF,
+            "lat": _clamp_int(self.lat_deg * 1e7, _INT32),
+            "lon": _clamp_int(self.lon_deg * 1e7, _INT32),
+            "alt": _clamp_int(self.alt_m * 1000, _INT32),
+            "relative_alt": _clamp_int(self.relative_alt_m * 1000, _INT32),
+            "vx": _clamp_int(vn * 100, _INT16),
+            "vy": _clamp_int(ve * 100, _INT16),
+            "vz": _clamp_int(vd * 100, _INT16),
+            "hdg": hdg,
+        }
+
+    def encode(self, mav: "mavlink.MAVLink") -> "mavlink.MAVLink_global_position_int_message":
+        return mav.global_position_int_encode(**self.fields())
+
+    @classmethod
+    def from_msg(cls, msg) -> "GlobalPosition":
+        """Decode a GLOBAL_POSITION_INT message (any object with its fields)."""
+        course = None if msg.hdg == HDG_UNKNOWN else math.radians(msg.hdg / 100.0)
+        return cls(
+            time_s=msg.time_boot_ms / 1000.0,
+            lat_deg=msg.lat / 1e7,
+            lon_deg=msg.lon / 1e7,
+            alt_m=msg.alt / 1000.0,
+            relative_alt_m=msg.relative_alt / 1000.0,
+            vel_ned_mps=(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
+            course_rad=course,
+        )
+
+
+def ned_to_geodetic(pos_ned_m, origin_lla: tuple[float, float, float]) -> tuple[float, float, float]:
+    """(lat_deg, lon_deg, alt_m MSL) of a local NED point relative to the fleet origin (pymap3d)."""
+    n, e, d = (float(v) for v in pos_ned_m)
+    lat, lon, alt = pymap3d.ned2geodetic(n, e, d, *origin_lla)
+    return float(lat), float(lon), float(alt)
+
+
+def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float,
+                    origin_lla: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d)."""
+    n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, *origin_lla)
+    return float(n), float(e), float(d)
+
+
+# -- heartbeat -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What a HEARTBEAT says about a vehicle, decoded with this contract."""
+
+    armed: bool
+    guided: bool  # flying the ground station's setpoints
+    failsafe: bool  # command-loss failsafe engaged (system_status CRITICAL)
+    custom_mode: int
+    mode_name: str
+
+
+def heartbeat_fields(armed: bool, guided: bool, failsafe: bool) -> dict[str, int]:
+    """HEARTBEAT fields for a vehicle state (see the table in the module docstring)."""
+    base_mode = BASE_MODE_ALWAYS
+    if armed:
+        base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    if guided and not failsafe:
+        base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    custom_mode = CUSTOM_MODE_GUIDED if guided and not failsafe else CUSTOM_MODE_CRUISE
+    if failsafe:
+        status = mavlink.MAV_STATE_CRITICAL
+    elif armed:
+        status = mavlink.MAV_STATE_ACTIVE
+    else:
+        status = mavlink.MAV_STATE_STANDBY
+    return {
+        "type": VEHICLE_MAV_TYPE,
+        "autopilot": VEHICLE_AUTOPILOT,
+        "base_mode": base_mode,
+        "custom_mode": custom_mode,
+        "system_status": status,
+    }
+
+
+def decode_heartbeat(msg) -> VehicleStatus:
+    """A vehicle's HEARTBEAT as a :class:`VehicleStatus`."""
+    base = int(msg.base_mode)
+    custom = int(msg.custom_mode)
+    return VehicleStatus(
+        armed=bool(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+        guided=bool(base & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED) and custom == CUSTOM_MODE_GUIDED,
+        failsafe=int(msg.system_status) == mavlink.MAV_STATE_CRITICAL,
+        custom_mode=custom,
+        mode_name=MODE_NAMES.get(custom, f"MODE({custom})"),
+    )
+
+
+# -- codec ---------------------------------------------------------------------------------------
+class _NullFile:
+    """pymavlink's MAVLink wants a file for ``send``; the codec only packs, so writes vanish."""
+
+    def write(self, data: bytes) -> None:  # pragma: no cover - never called by WireCodec
+        pass
+
+
+class WireCodec:
+    """A pymavlink ``MAVLink`` codec with a per-codec wire version; sans-IO.
+
+    ``pack(msg)`` returns the frame bytes (and advances the sequence number); ``parser`` turns
+    bytes back into messages with bad input counted (:class:`FrameParser`).
+    """
+
+    def __init__(self, sysid: int, compid: int, mavlink_version: int = 2,
+                 counters: dict[str, int] | None = None) -> None:
+        if mavlink_version not in (1, 2):
+            raise ValueError(f"mavlink_version must be 1 or 2; got {mavlink_version!r}")
+        if not 0 <= int(sysid) <= 255:
+            raise ValueError(f"sysid must be within 0..255; got {sysid!r}")
+        if not 0 <= int(compid) <= 255:
+            raise ValueError(f"compid must be within 0..255; got {compid!r}")
+        self.version = mavlink_version
+        self.mav = mavlink.MAVLink(_NullFile(), int(sysid), int(compid))
+        self.mav.robust_parsing = True
+        self.parser = FrameParser(self.mav, counters)
+
+    @property
+    def sysid(self) -> int:
+        return self.mav.srcSystem
+
+    @property
+    def compid(self) -> int:
+        return self.mav.srcComponent
+
+    def pack(self, msg) -> bytes:
+        """Frame ``msg`` in this codec's version with the next sequence number."""
+        buf = msg.pack(self.mav, force_mavlink1=self.version == 1)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.mav.total_bytes_sent += len(buf)
+        return bytes(buf)
+
+    def parse(self, data: bytes) -> list:
+        """All complete, valid messages in ``data`` (plus what was buffered before)."""
+        return self.parser.feed(data)
+
+
+PARSER_COUNTERS = (
+    "frames_ok",  # valid frames of known messages
+    "garbage_bytes",  # bytes that belong to no frame (between frames, or a bad magic)
+    "crc_errors",  # complete frames whose checksum is wrong
+    "truncated_frames",  # frames cut short: a valid frame starts inside their span
+    "unknown_msgids",  # frames of messages this dialect does not know (CRC not checkable)
+    "bad_flags",  # MAVLink 2 frames with incompatibility flags we do not support
+    "bad_payload",  # frames with a valid CRC that pymavlink could not decode
+)
+
+_MAGIC_V1 = mavlink.PROTOCOL_MARKER_V1  # 0xFE
+_MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2  # 0xFD
+_HEADER_V1 = 6
+_HEADER_V2 = 10
+_SIGNATURE_LEN = 13
+_MAX_FRAME = _HEADER_V2 + 255 + 2 + _SIGNATURE_LEN
+
+
+class FrameParser:
+    """Split a byte stream into MAVLink frames; count and drop everything that is not one.
+
+    Rules (the byte stream may be a UDP datagram sequence, a pty or a serial line):
+
+    - Bytes before a magic (0xFE v1, 0xFD v2) are ``garbage_bytes``.
+    - A frame is decoded when all its bytes are buffered (header + payload + CRC [+ signature]).
+      pymavlink checks length and CRC (with CRC_EXTRA).
+    - *A valid frame beats a candidate that is not (yet) valid.* When a candidate fails its CRC,
+      or is still incomplete, and a complete valid frame starts at a magic inside its span, the
+      candidate was ``truncated_frames`` and parsing resumes at the valid frame. So a frame cut
+      short (UDP datagram end, a serial dropout) costs one frame, not the next one too.
+    - A failed candidate with no valid frame inside is a ``crc_errors``; parsing resumes at the
+      next magic inside its span (never skipping a possible frame start); further failures that
+      start inside that span are counted as garbage, not as more CRC errors.
+    - Unknown message ids cannot be checked (no CRC_EXTRA): counted as ``unknown_msgids`` and
+      treated like a CRC failure, so a garbage magic that happens to name an unknown id cannot
+      swallow the start of the valid frame behind it. (Most parsers consume such a frame whole.)
+
+    Invariant: bytes are consumed without a rescan only when they belong to a frame whose CRC
+    checked, or contain no magic byte. So no valid frame is lost to bad bytes before it.
+    """
+
+    def __init__(self, mav: "mavlink.MAVLink", counters: dict[str, int] | None = None) -> None:
+        self.mav = mav
+        self.counters = counters if counters is not None else {}
+        for key in PARSER_COUNTERS:
+            self.counters.setdefault(key, 0)
+        self.buf = bytearray()
+        self._bad_until = 0  # index in buf up to which a CRC failure is already counted
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held while waiting for the rest of a frame."""
+        return len(self.buf)
+
+    def _frame_len(self, i: int) -> int | None:
+        """Length of the candidate frame at buf[i] (a magic), or None if the header is short."""
+        buf = self.buf
+        if len(buf) - i < 3:
+            return None
+        if buf[i] == _MAGIC_V2:
+            n = _HEADER_V2 + buf[i + 1] + 2
+            if buf[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED:
+                n += _SIGNATURE_LEN
+            return n
+        return _HEADER_V1 + buf[i + 1] + 2
+
+    def _try_decode(self, i: int, n: int):
+        """Decode buf[i:i+n]: (message, None) or (None, cause)."""
+        buf = self.buf
+        if buf[i] == _MAGIC_V2 and buf[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
+            return None, "bad_flags"
+        try:
+            msg = self.mav.decode(bytearray(buf[i:i + n]))
+        except mavlink.MAVError as exc:
+            text = str(exc.message if hasattr(exc, "message") else exc)
+            return None, ("crc_errors" if "CRC" in text else "bad_payload")
+        except Exception:  # noqa: BLE001 - struct/encoding errors inside pymavlink: bad input
+            return None, "bad_payload"
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            return None, "unknown_msgids"
+        return msg, None
+
+    def _valid_inside(self, i: int, end: int) -> int | None:
+        """Start of the first complete valid frame beginning at a magic in (i, end), or None."""
+        buf = self.buf
+        j = i + 1
+        limit = min(end, len(buf))
+        while j < limit:
+            b = buf[j]
+            if b == _MAGIC_V1 or b == _MAGIC_V2:
+                n = self._frame_len(j)
+                if n is not None and j + n <= len(buf):
+                    msg, cause = self._try_decode(j, n)
+                    if msg is not None:
+                        return j
+            j += 1
+        return None
+
+    def _next_magic(self, i: int, end: int) -> int:
+        buf = self.buf
+        j1 = buf.find(bytes((_MAGIC_V1,)), i, end)
+        j2 = buf.find(bytes((_MAGIC_V2,)), i, end)
+        cands = [j for j in (j1, j2) if j >= 0]
+        return min(cands) if cands else end
+
+    def feed(self, data: bytes) -> list:
+        """Append ``data``; return the valid messages completed by it, in order."""
+        c = self.counters
+        buf = self.buf
+        buf += data
+        out = []
+        i = 0
+        while i < len(buf):
+            j = self._next_magic(i, len(buf))
+            if j > i:
+                c["garbage_bytes"] += j - i
+                i = j
+                if i >= len(buf):
+                    break
+            n = self._frame_len(i)
+            if n is None or i + n > len(buf):
+                # Incomplete candidate: a complete valid frame inside it proves it truncated.
+                inside = self._valid_inside(i, i + (n or _MAX_FRAME))
+                if inside is None:
+                    break  # wait for more bytes
+                self._count_failure("truncated_frames", i, inside)
+                i = inside
+                continue
+            msg, cause = self._try_decode(i, n)
+            if msg is not None:
+                c["frames_ok"] += 1
+                out.append(msg)
+                i += n
+                continue
+            inside = self._valid_inside(i, i + n)
+            if inside is not None:
+                self._count_failure("truncated_frames", i, inside)
+                i = inside
+                continue
+            self._count_failure(cause, i, i + n)
+            i = self._next_magic(i + 1, i + n)
+        del buf[:i]
+        self._bad_until = max(0, self._bad_until - i)
+        return out
+
+    def _count_failure(self, cause: str, start: int, end: int) -> None:
+        """Count one failed candidate, unless it starts inside an already counted one."""
+        if start < self._bad_until:
+            self.counters["garbage_bytes"] += 1  # its magic byte: part of a frame already counted
+        else:
+            self.counters[cause] += 1
+        self._bad_until = max(self._bad_until, end)
+
+
+def thrust_body_x(frame: bytes) -> float | None:
+    """thrust_body[0] of a SET_ATTITUDE_TARGET frame (MAVLink 2 extension field), or None.
+
+    Read from the raw frame because pymavlink releases before the field drop it. MAVLink 2
+    truncates trailing zero bytes, so a short extension means zeros; a MAVLink 1 frame, or a
+    v2 frame that ends at the base payload, has no extension (None).
+    """
+    frame = bytes(frame)
+    if len(frame) < _HEADER_V1 + 2 or frame[0] != _MAGIC_V2:
+        return None
+    sig = _SIGNATURE_LEN if frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else 0
+    payload = frame[_HEADER_V2:len(frame) - 2 - sig]
+    if len(payload) <= _SET_ATTITUDE_TARGET_BASE_LEN:
+        return None
+    ext = payload[_SET_ATTITUDE_TARGET_BASE_LEN:_SET_ATTITUDE_TARGET_BASE_LEN + 12].ljust(12, b"\x00")
+    return struct.unpack("<3f", ext)[0]

@@ -1,0 +1,73 @@
+"""The mode / failsafe state machine (firmware_model/mode.py): a table, illegal events raise."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from firmware_model.mode import (
+    ACCEPTS_SETPOINTS,
+    TIMER_RUNNING,
+    TRANSITIONS,
+    Event,
+    Mode,
+    ModeError,
+    ModeMachine,
+)
+
+
+def test_every_state_is_reachable_and_every_target_is_a_state():
+    reachable = {Mode.CRUISE}
+    frontier = [Mode.CRUISE]
+    while frontier:
+        s = frontier.pop()
+        for (src, _ev), dst in TRANSITIONS.items():
+            if src is s and dst not in reachable:
+                reachable.add(dst)
+                frontier.append(dst)
+    assert reachable == set(Mode)
+
+
+def test_timeout_only_where_a_timer_runs():
+    for state in Mode:
+        assert ((state, Event.SETPOINT_TIMEOUT) in TRANSITIONS) == (state in TIMER_RUNNING)
+
+
+def test_mode_changes_are_legal_everywhere():
+    for state, ev in itertools.product(Mode, (Event.SET_GUIDED, Event.SET_CRUISE)):
+        assert (state, ev) in TRANSITIONS
+
+
+@pytest.mark.parametrize("state,event", [
+    (s, e) for s, e in itertools.product(Mode, Event) if (s, e) not in TRANSITIONS
+])
+def test_illegal_transitions_raise_and_leave_the_state(state, event):
+    m = ModeMachine(state)
+    with pytest.raises(ModeError, match=f"{event.name}.*{state.name}"):
+        m.fire(event, 1.0)
+    assert m.state is state and m.history == []
+
+
+def test_failsafe_cycle():
+    m = ModeMachine(Mode.CRUISE, now_s=0.0)
+    assert not m.guided
+    assert m.fire(Event.SETPOINT, 0.5) is Mode.CRUISE  # refused, no change
+    assert m.fire(Event.SET_GUIDED, 1.0) is Mode.GUIDED and m.guided and not m.failsafe
+    assert m.fire(Event.SETPOINT_TIMEOUT, 3.0) is Mode.FAILSAFE and m.failsafe and m.guided
+    assert m.since_s == 3.0
+    assert m.fire(Event.SETPOINT, 4.0) is Mode.GUIDED and not m.failsafe
+    assert [h[1:] for h in m.history] == [
+        (Mode.CRUISE, Event.SET_GUIDED, Mode.GUIDED),
+        (Mode.GUIDED, Event.SETPOINT_TIMEOUT, Mode.FAILSAFE),
+        (Mode.FAILSAFE, Event.SETPOINT, Mode.GUIDED),
+    ]
+
+
+def test_setpoints_are_applied_in_guided_and_failsafe_only():
+    assert ACCEPTS_SETPOINTS == {Mode.GUIDED, Mode.FAILSAFE}
+
+
+def test_bad_initial_state_is_a_named_error():
+    with pytest.raises(ValueError, match="initial mode"):
+        ModeMachine("GUIDED")  # type: ignore[arg-type]
