@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from firmware_model.airframe import Airframe
-from firmware_model.servo import FloatServo
+from firmware_model.servo import FloatServo, _velocity_form_kernel
 from firmware_model.servo_design import ServoDesign
 from firmware_model.truth import TruthState
 
@@ -50,6 +50,27 @@ def perturbation_states(truth: TruthState, airframe: Airframe) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def _ideal_step_kernel(vb, rates, euler, U0, W0, theta0, ref, x, r_lon, r_lat, lon, lat, surf_cmd, surf):
+    """perturbation states -> both channels' velocity-form servo, in one call (n vehicles)."""
+    _perturbation_kernel(vb, rates, euler, U0, W0, theta0, x)
+    for i in range(x.shape[0]):
+        r_lon[i, 0] = ref[i, 0] - U0  # the servo's output u is the speed perturbation
+        r_lon[i, 1] = ref[i, 1]
+        r_lat[i, 0] = ref[i, 2]
+        r_lat[i, 1] = ref[i, 3]
+    (K1T, K2dtT, out_idx, wrap_out, wrap_state, u_min, u_max, x_prev, e_prev, u_prev, u_cmd) = lon
+    _velocity_form_kernel(x[:, :4], r_lon, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out,
+                          wrap_state, u_min, u_max, u_cmd)
+    surf_cmd[:, :2] = u_cmd
+    surf[:, :2] = u_prev
+    (K1T, K2dtT, out_idx, wrap_out, wrap_state, u_min, u_max, x_prev, e_prev, u_prev, u_cmd) = lat
+    _velocity_form_kernel(x[:, 4:], r_lat, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out,
+                          wrap_state, u_min, u_max, u_cmd)
+    surf_cmd[:, 2:] = u_cmd
+    surf[:, 2:] = u_prev
+
+
 class IdealAutopilot:
     """Truth-fed float servo for n vehicles."""
 
@@ -66,6 +87,7 @@ class IdealAutopilot:
         self._U0 = airframe.U0_mps
         self._surf_cmd = np.zeros((n, 4))
         self._surf = np.zeros((n, 4))
+        self._W0 = airframe.U0_mps * np.tan(airframe.theta0_rad)
 
     def _refs(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         np.subtract(ref[:, :2], self._ref_offset, out=self._ref_lon)  # servo output u is the perturbation
@@ -74,21 +96,18 @@ class IdealAutopilot:
 
     def reset(self, truth: TruthState) -> None:
         x = perturbation_states(truth, self.airframe)
-        self.estimate = x
+        self.estimate = x.copy()
         ref = np.stack([self._U0 + x[:, 0], x[:, 3], x[:, 7], x[:, 8]], axis=1)
         r_lon, r_lat = self._refs(ref)
         self.lon.reset(x[:, :4], r_lon)
         self.lat.reset(x[:, 4:], r_lat)
 
     def step(self, truth: TruthState, ref: np.ndarray, now_s: float) -> tuple[np.ndarray, np.ndarray]:
-        x = perturbation_states(truth, self.airframe)
-        self.estimate = x
-        r_lon, r_lat = self._refs(ref)
-        c_lon, u_lon = self.lon.update(x[:, :4], r_lon)
-        c_lat, u_lat = self.lat.update(x[:, 4:], r_lat)
-        sc, s = self._surf_cmd, self._surf
-        sc[:, :2] = c_lon
-        sc[:, 2:] = c_lat
-        s[:, :2] = u_lon
-        s[:, 2:] = u_lat
-        return sc, s
+        """One tick: the same law as ``FloatServo.update`` on both channels, fused in one call."""
+        af = self.airframe
+        _ideal_step_kernel(
+            truth.vel_body_air_mps, truth.body_rates_rps, truth.euler_rad, af.U0_mps, self._W0,
+            af.theta0_rad, np.ascontiguousarray(ref), self.estimate, self._ref_lon, self._ref_lat,
+            self.lon.kernel_state(), self.lat.kernel_state(), self._surf_cmd, self._surf,
+        )
+        return self._surf_cmd, self._surf

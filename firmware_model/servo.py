@@ -101,6 +101,11 @@ class FloatServo:
         self.e_prev = np.ascontiguousarray(self.error(x, y_ref))
         self.u_prev = np.zeros((self.n, 2)) if u is None else np.array(u, dtype=float)
 
+    def kernel_state(self) -> tuple:
+        """Gains and state arrays in ``_velocity_form_kernel``'s argument order (for fused callers)."""
+        return (self._K1T, self._K2dtT, self._out_idx, self._wrap_out, self._wrap_state, self.u_min,
+                self.u_max, self.x_prev, self.e_prev, self.u_prev, self._u_cmd)
+
     def error(self, x: np.ndarray, y_ref: np.ndarray) -> np.ndarray:
         e = x[:, self._out_idx] - y_ref
         if self._wrap_out.any():

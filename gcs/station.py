@@ -64,6 +64,7 @@ class FormationStation:
         self.report_pos = np.full((self.n, 3), np.nan)
         self.report_vel = np.zeros((self.n, 3))
         self.report_time = np.full(self.n, np.nan)
+        self._ready = False
         self._centre0 = np.asarray(config.centre0_m, dtype=float)
         # centre position at each phase start, for the piecewise-linear path
         starts = [ph.start_s for ph in config.phases]
@@ -74,8 +75,10 @@ class FormationStation:
             pos.append(pos[-1] + self._vel[k - 1] * (starts[k] - starts[k - 1]))
         self._centre_at_start = np.array(pos)
 
-    def centre_at(self, t_s: float) -> np.ndarray:
-        k = self.config.phase_index_at(t_s)
+    def centre_at(self, t_s: float, k: int | None = None) -> np.ndarray:
+        """The formation centre at ``t_s`` (``k``: the phase index, if the caller knows it)."""
+        if k is None:
+            k = self.config.phase_index_at(t_s)
         return self._centre_at_start[k] + self._vel[k] * (t_s - self._starts[k])
 
     def report(self, i: int, time_s: float, pos_ned_m, vel_ned_mps) -> None:
@@ -91,7 +94,10 @@ class FormationStation:
 
     @property
     def ready(self) -> bool:
-        return bool(np.all(np.isfinite(self.report_time)))
+        """Every vehicle has reported at least once (sticky: reports never go away)."""
+        if not self._ready:
+            self._ready = bool(np.all(np.isfinite(self.report_time)))
+        return self._ready
 
     def guidance(self, now_s: float) -> GuidanceStep:
         """Commands for every vehicle at ``now_s`` from the latest reports."""
@@ -102,7 +108,7 @@ class FormationStation:
         pattern = self.config.phases[k].pattern
         age = (now_s - self.report_time)[:, None]
         pos_now = self.report_pos + self.report_vel * age
-        centre = self.centre_at(now_s)
+        centre = self.centre_at(now_s, k)
         rel = pos_now - centre
         lead = self.config.guidance.lead_s
         if lead > 0:
