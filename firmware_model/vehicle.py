@@ -27,7 +27,7 @@ from firmware_model.dynamics import AirframeDynamics
 from firmware_model.gps import GpsFix, LocalGeodetic
 from firmware_model.servo_design import ServoDesign, design_servo
 
-AVIONICS_KINDS = ("ideal", "emulated")
+AVIONICS_KINDS = ("ideal", "fixed-servo", "emulated")
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,9 @@ class VehicleParams:
     """How the emulated vehicles are built. Defaults are the paper's conditions."""
 
     loop_rate_hz: float = 100.0  # autopilot loop rate (assumed; the paper gives none)
-    avionics: str = "ideal"  # "ideal": truth-fed float servo; "emulated": SH7145F avionics
+    # "ideal": truth-fed float servo (the paper); "fixed-servo": truth-fed fixed-point servo and
+    # PWM (the arithmetic alone); "emulated": the SH7145F avionics (sensors, estimator, servo)
+    avionics: str = "ideal"
     shaper: ShaperParams = field(default_factory=ShaperParams)
     origin_lla: tuple[float, float, float] = (35.0, 139.0, 0.0)  # fleet origin, WGS-84
     gps_rate_hz: float = 5.0  # EB-85A update rate (paper, Table 6)
@@ -121,6 +123,10 @@ class Fleet:
         self.shaper = CommandShaper(n, self.dt_s, p.shaper)
         if p.avionics == "ideal":
             self.autopilot = IdealAutopilot(self.design, af, n)
+        elif p.avionics == "fixed-servo":
+            from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
+
+            self.autopilot = FixedServoAutopilot(self.design, af, n)
         else:
             from firmware_model.autopilot_avionics import AvionicsAutopilot
 
@@ -150,7 +156,8 @@ class Fleet:
         self._geo = LocalGeodetic(p.origin_lla)
         self._gps_every = max(1, int(round(p.loop_rate_hz / p.gps_rate_hz)))
         self._fix: GpsFix | None = None
-        if p.avionics == "ideal":
+        self._ideal_gps = p.avionics != "emulated"
+        if self._ideal_gps:
             self._fix = _ideal_fix(self.truth, self._geo, 0)
 
     # -- guidance in -----------------------------------------------------------------
@@ -198,7 +205,7 @@ class Fleet:
             wind_ned, gust_body = self.wind.sample(now, self.truth.airspeed_mps, self.dt_s)
         self.dynamics.step(self.surf, wind_ned, gust_body)
         self.ticks += 1
-        if self.params.avionics == "ideal":
+        if self._ideal_gps:
             if self.ticks % self._gps_every == 0:
                 self._fix = _ideal_fix(self.truth, self._geo, self._fix.fix_seq + 1)
         else:

@@ -8,13 +8,16 @@ Tables (every key optional unless marked; unknown keys are errors, to catch typo
                   plus centre_m = [n, e, d], the formation centre's NED position at t = 0
     [[schedule]]  at_s (required) and any [formation] pattern key: a parameter change at at_s
     [guidance]    rate_hz, position_source ("truth" | "gps"), and GuidanceParams keys
-    [vehicles]    defaults for every [[vehicle]]: loop_rate_hz, avionics ("ideal" | "emulated")
+    [vehicles]    defaults for every [[vehicle]]: loop_rate_hz, avionics ("ideal" | "fixed-servo" |
+                  "emulated": truth + float servo, truth + fixed-point servo, or the SH7145F avionics)
     [[vehicle]]   name (required), sysid, position_m = [n, e, d] offset from the centre at t = 0,
                   heading_deg, connect (a transport URL, used by the real-time runners)
     [wind]        optional: steady_ned_mps = [n, e, d], intensity ("none" | "light" | "moderate" |
                   "severe", Dryden turbulence), altitude_m (for the scale lengths); no table is
                   still air, as in the paper
-    [link]        radio and MAVLink parameters, read by link/ (not validated here)
+    [link]        radio and MAVLink parameters, read by link/; plus ``mode`` ("direct" | "mavlink" |
+                  "radio", default "direct"), the ground station's: when ``mode`` is given the
+                  whole table is checked here (gcs/mavlink_station.py ``parse_link_table``)
 
 Errors: :class:`FleetError` carries the file, the key (``[formation] L_e``) and the problem,
 and ``str()`` gives the one line the CLIs print before exiting with code 2.
@@ -34,7 +37,7 @@ from gcs.potential import Pattern, PatternError
 DEFAULT_FLEET = "paper-ideal.toml"
 TOP_LEVEL = ("fleet", "formation", "schedule", "guidance", "vehicles", "vehicle", "wind", "link")
 POSITION_SOURCES = ("truth", "gps")
-AVIONICS = ("ideal", "emulated")
+AVIONICS = ("ideal", "fixed-servo", "emulated")
 
 
 class FleetError(ValueError):
@@ -268,6 +271,10 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
     link = data.get("link", {})
     if not isinstance(link, dict):
         raise FleetError(src, "[link]", "must be a table")
+    if "mode" in link:  # the ground station flies through this link: check the table now
+        from gcs.mavlink_station import parse_link_table
+
+        parse_link_table(link, src, rate, len(vehicles))
     return FleetConfig(
         source=src,
         name=str(fleet.get("name", Path(src).stem)),
