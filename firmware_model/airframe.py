@@ -35,6 +35,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 
 from firmware_model.truth import GRAVITY_MPS2
 
@@ -171,6 +172,16 @@ def _default_airframe() -> Airframe:
     ref = resources.files("firmware_model") / "data" / "airframe_savanna.toml"
     with ref.open("rb") as fh:
         return airframe_from_dict(tomllib.load(fh), "firmware_model/data/airframe_savanna.toml")
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over ``dt`` (exact for held u)."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
 
 
 def modes(channel: LinearChannel) -> np.ndarray:

@@ -28,20 +28,11 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from firmware_model.airframe import Airframe
+from firmware_model.airframe import Airframe, zoh
 from firmware_model.truth import GRAVITY_MPS2, TruthState
 
 # Stacked state: [u, w, q, theta | v, p, r, phi, psi]
 IDX_U, IDX_W, IDX_Q, IDX_THETA, IDX_V, IDX_P, IDX_R, IDX_PHI, IDX_PSI = range(9)
-
-
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = scipy.linalg.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
 
 
 def rotation_body_to_ned(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
@@ -157,7 +148,7 @@ class AirframeDynamics:
         A = scipy.linalg.block_diag(airframe.lon.A, airframe.lat.A)
         B = scipy.linalg.block_diag(airframe.lon.B, airframe.lat.B)
         G = -A[:, [IDX_U, IDX_V, IDX_W]]  # gust (u_g, v_g, w_g) as a disturbance input
-        Ad, BGd = _zoh(A, np.hstack([B, G]), dt_s)
+        Ad, BGd = zoh(A, np.hstack([B, G]), dt_s)
         self._AT, self._BT, self._GT = A.T.copy(), B.T.copy(), G.T.copy()
         self._AdT = Ad.T.copy()
         self._BdT = BGd[:, :4].T.copy()

@@ -40,7 +40,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from firmware_model.airframe import Airframe, LinearChannel, load_airframe
+from firmware_model.airframe import Airframe, LinearChannel, load_airframe, zoh
 
 LON_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0)
 LAT_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0, -11.5)
@@ -94,15 +94,6 @@ def _augmented_continuous(ch: LinearChannel) -> tuple[np.ndarray, np.ndarray]:
     return Aa, Ba
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = scipy.linalg.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
-
-
 def _discrete_closed_loop(servo: ChannelServo, K1: np.ndarray, K2: np.ndarray) -> np.ndarray:
     ch = servo.channel
     n, p = ch.A.shape[0], ch.C.shape[0]
@@ -146,7 +137,7 @@ def design_channel(ch: LinearChannel, poles_s, loop_rate_hz: float) -> ChannelSe
     Aa, Ba = _augmented_continuous(ch)
     Kc = _place(Aa, Ba, poles_s)
 
-    Ad, Bd = _zoh(ch.A, ch.B, dt)
+    Ad, Bd = zoh(ch.A, ch.B, dt)
     Ada = np.block([[Ad, np.zeros((n, p))], [dt * ch.C, np.eye(p)]])
     Bda = np.vstack([Bd, np.zeros((p, Bd.shape[1]))])
     Kd = _place(Ada, Bda, np.exp(poles_s * dt))
