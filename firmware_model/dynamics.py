@@ -29,7 +29,7 @@ import scipy.linalg
 from numba import njit
 
 from firmware_model.airframe import Airframe, zoh
-from firmware_model.truth import GRAVITY_MPS2, TruthState
+from firmware_model.truth import TruthState
 
 # Stacked state: [u, w, q, theta | v, p, r, phi, psi]
 IDX_U, IDX_W, IDX_Q, IDX_THETA, IDX_V, IDX_P, IDX_R, IDX_PHI, IDX_PSI = range(9)

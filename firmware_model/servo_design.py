@@ -38,7 +38,6 @@ from functools import lru_cache
 
 import control
 import numpy as np
-import scipy.linalg
 
 from firmware_model.airframe import Airframe, LinearChannel, load_airframe, zoh
 
@@ -96,7 +95,7 @@ def _augmented_continuous(ch: LinearChannel) -> tuple[np.ndarray, np.ndarray]:
 
 def _discrete_closed_loop(servo: ChannelServo, K1: np.ndarray, K2: np.ndarray) -> np.ndarray:
     ch = servo.channel
-    n, p = ch.A.shape[0], ch.C.shape[0]
+    p = ch.C.shape[0]
     dt = servo.dt_s
     top = np.hstack([servo.Ad - servo.Bd @ K1, -servo.Bd @ K2])
     bottom = np.hstack([dt * ch.C, np.eye(p)])
