@@ -1,0 +1,152 @@
+"""UDP transports: ``udpout:HOST:PORT`` (client) and ``udpin:HOST:PORT`` (server).
+
+One datagram is one :meth:`read` result, so MAVLink-over-UDP framing (one or more whole frames
+per datagram) is preserved. Peer trouble never raises: Linux reports an ICMP "port
+unreachable" as ``ConnectionRefusedError`` on a later call, and that is counted in
+``stats.read_errors``/``stats.write_errors``.
+"""
+
+from __future__ import annotations
+
+import socket
+
+from link.transports import URL_GRAMMAR, Transport, TransportError, check_options
+
+MAX_DATAGRAM_BYTES = 65535
+
+
+def parse_host_port(url: str, rest: str) -> tuple[str, int]:
+    """Parse ``HOST:PORT`` (``[v6addr]:PORT`` allowed); raise TransportError."""
+    host, sep, port_txt = rest.rpartition(":")
+    if not sep or not host:
+        raise TransportError(f"expected HOST:PORT in {url!r}; {URL_GRAMMAR}")
+    host = host.strip("[]")
+    try:
+        port = int(port_txt)
+    except ValueError:
+        raise TransportError(f"port {port_txt!r} is not an integer in {url!r}; {URL_GRAMMAR}") from None
+    if not 0 <= port <= 65535:
+        raise TransportError(f"port {port} out of range 0..65535 in {url!r}; {URL_GRAMMAR}")
+    return host, port
+
+
+def _family(host: str) -> int:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+def _local_for(host: str) -> str:
+    """Bind a client to loopback when it talks to loopback, else to any interface."""
+    if host == "::1":
+        return "::1"
+    if host.startswith("127.") or host == "localhost":
+        return "127.0.0.1"
+    return ""
+
+
+def _format(addr: tuple) -> str:
+    host, port = addr[0], addr[1]
+    return f"udp:[{host}]:{port}" if ":" in host else f"udp:{host}:{port}"
+
+
+class _UdpTransport(Transport):
+    datagram = True
+    def __init__(self, url: str, sock: socket.socket) -> None:
+        super().__init__()
+        self.url = url
+        self.sock = sock
+        sock.setblocking(False)
+        self.endpoint = _format(sock.getsockname())
+        self.peer: tuple | None = None
+
+    def _read_ready(self, max_bytes: int | None = None) -> bytes:
+        try:
+            data, addr = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:  # ConnectionRefusedError from an ICMP unreachable, etc.
+            self.stats.read_errors += 1
+            self.stats.count("read_oserror")
+            return b""
+        self._on_datagram(addr)
+        return data
+
+    def _on_datagram(self, addr: tuple) -> None:
+        pass
+
+    def write(self, data: bytes) -> None:
+        if not data or self.closed:
+            return
+        if self.peer is None:
+            self.stats.bytes_dropped += len(data)
+            self.stats.count("no_peer")
+            return
+        try:
+            self.sock.sendto(bytes(data), self.peer)
+        except OSError:  # refused, ENOBUFS, EAGAIN, network down: count, never raise
+            self.stats.write_errors += 1
+            self.stats.bytes_dropped += len(data)
+            self.stats.count("write_oserror")
+            return
+        self.stats.writes += 1
+        self.stats.bytes_written += len(data)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.sock.close()
+        super().close()
+
+
+class UdpOutTransport(_UdpTransport):
+    """``udpout:HOST:PORT``: sends every write to HOST:PORT and reads the replies.
+
+    The socket binds an ephemeral local port at once (so ``endpoint``, the local address, is
+    known before the first write) and is connected, so only the server's replies are read and
+    a closed server port shows up as counted errors. No options.
+    """
+
+    scheme = "udpout"
+
+    @classmethod
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "UdpOutTransport":
+        check_options(url, options, ())
+        host, port = parse_host_port(url, rest)
+        if port == 0:
+            raise TransportError(f"udpout needs a destination port, not 0, in {url!r}; {URL_GRAMMAR}")
+        sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+        try:
+            sock.bind((_local_for(host), 0))
+            remote = socket.getaddrinfo(host, port, sock.family, socket.SOCK_DGRAM)[0][4]
+            sock.connect(remote)  # replies only from the server; ICMP errors get reported
+        except OSError as exc:
+            sock.close()
+            raise TransportError(f"cannot open {url!r}: {exc}") from None
+        t = cls(url, sock)
+        t.peer = remote
+        return t
+
+
+class UdpInTransport(_UdpTransport):
+    """``udpin:HOST:PORT``: binds HOST:PORT; writes go to the last peer that sent.
+
+    Before any peer has sent, writes are dropped and counted as ``no_peer``. No options.
+    """
+
+    scheme = "udpin"
+
+    @classmethod
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "UdpInTransport":
+        check_options(url, options, ())
+        host, port = parse_host_port(url, rest)
+        sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            sock.close()
+            raise TransportError(f"cannot bind {url!r}: {exc}") from None
+        return cls(url, sock)
+
+    def _on_datagram(self, addr: tuple) -> None:
+        self.peer = addr

@@ -1,0 +1,184 @@
+"""The link budget (link/budget.py), its fleet keys (link/fleet.py) and its CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from link import budget as bud
+from link.cli import main as cli_main
+from link.fleet import FleetLinkError, load_link_config
+from link.radio import RadioParams, analytic
+
+# hardware.md, "MAVLink wire sizes (confirmed, common.xml)"
+HARDWARE_MD_SIZES = {"HEARTBEAT": (17, 21), "ATTITUDE": (36, 40), "GLOBAL_POSITION_INT": (36, 40),
+                     "SET_ATTITUDE_TARGET": (47, 51), "RADIO_STATUS": (17, 21)}
+
+
+@pytest.mark.parametrize("name", sorted(HARDWARE_MD_SIZES))
+def test_wire_sizes_match_the_hardware_table(name):
+    v1, v2 = HARDWARE_MD_SIZES[name]
+    assert bud.frame_bytes(name, 1) == v1
+    assert bud.frame_bytes(name, 2) == v2
+    assert bud.frame_bytes(name, 2, signing=True) == v2 + 13
+
+
+def test_extensions_are_counted_on_request():
+    assert bud.frame_bytes("SET_ATTITUDE_TARGET", 2, extensions=True) == 63  # + thrust_body[3]
+    with pytest.raises(bud.BudgetError, match="cannot be signed"):
+        bud.frame_bytes("HEARTBEAT", 1, signing=True)
+    with pytest.raises(bud.BudgetError, match="unknown MAVLink message 'NOPE'"):
+        bud.frame_bytes("NOPE")
+
+
+def test_sample_frames_have_the_budgeted_size():
+    from pymavlink.dialects.v20 import common as mavlink2
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    for name in ("HEARTBEAT", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET", "ATTITUDE", "SYS_STATUS"):
+        assert len(bud.sample_frame(name, mav)) == bud.frame_bytes(name, 2)
+
+
+def test_physical_limit_for_three_vehicles_is_600_over_273():
+    cfg = bud.BudgetConfig(n_vehicles=3)
+    assert bud.guidance_bytes_per_vehicle(cfg) == 91
+    assert bud.physical_limit_hz(cfg) == pytest.approx(600 / 273)
+    # the zero-overhead maximum with heartbeats is the same arithmetic by hand
+    hb = 21 * (3 + 1)  # three vehicles and the ground, 1 Hz each
+    assert bud.max_rate_hz(cfg, zero_overhead=True) == pytest.approx((600 - hb) / 273, abs=0.001)
+
+
+def test_utilisation_is_the_sum_of_packet_channel_times():
+    p = RadioParams()
+    cfg = bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=0.5, radio=p)
+    # ground: 3 x 51 B per update, heartbeat 1 Hz apart; vehicles: 40 B per update, heartbeat 1 Hz
+    by_hand = (0.5 * analytic.packet_channel_time_s(153, p) + analytic.packet_channel_time_s(21, p)
+               + 3 * (0.5 * analytic.packet_channel_time_s(40, p) + analytic.packet_channel_time_s(21, p)))
+    rho, rho0 = bud.utilisation(cfg)
+    assert rho == pytest.approx(by_hand)
+    assert rho0 == pytest.approx((0.5 * 153 + 21 + 3 * (0.5 * 40 + 21)) * 8 / 4800)
+
+
+def test_equal_rates_share_packets_and_big_bursts_split():
+    cfg = bud.BudgetConfig(n_vehicles=6, guidance_rate_hz=1.0)
+    ground = [b for b in bud.bursts(cfg) if b.radio == "ground"]
+    assert len(ground) == 1 and ground[0].bytes == 6 * 51 + 21
+    assert ground[0].packets == [255, 327 - 255]  # five 51 B frames fill a packet exactly
+    assert bud.pack_frames([279], 255) == [255, 24]
+
+
+def test_max_rate_and_max_vehicles_are_consistent():
+    cfg = bud.BudgetConfig(n_vehicles=3)
+    r = bud.max_rate_hz(cfg)
+    assert 0 < r < bud.physical_limit_hz(cfg)
+    assert bud.utilisation(cfg, guidance_hz=r)[0] <= 1.0 < bud.utilisation(cfg, guidance_hz=r + 0.01)[0]
+    n = bud.max_vehicles(cfg)
+    assert bud.utilisation(cfg, n)[0] <= 1.0 < bud.utilisation(cfg, n + 1)[0]
+    assert bud.max_rate_hz(bud.BudgetConfig(n_vehicles=3, mavlink_version=1)) > r  # v1 frames are smaller
+    assert bud.max_rate_hz(bud.BudgetConfig(n_vehicles=3, signing=True)) < r
+
+
+def test_paper_default_fleet_fits_with_headroom():
+    rep = bud.compute(bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=1.0))
+    assert rep.verdict == "FITS" and rep.headroom > 0.2
+    assert "Verdict: FITS" in bud.format_report(rep)
+
+
+def test_latency_model_bounds_the_emulator():
+    """The analytic mean (P-K, Poisson) is conservative for periodic traffic; the fixed part of
+    the frame last in its burst is a floor its measured latency never beats."""
+    cfg = bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=1.0)
+    table = bud.latency_table(cfg)
+    sim = bud.simulate(cfg, duration_s=60.0, seed=3, phases="staggered")
+    assert sim["collided_transmissions"] == 0 and not any(sim["drops"].values())
+    for key, row in sim["latency"].items():
+        assert row["max_s"] >= table[key]["fixed_s"] - 1e-9  # the frame last in its burst
+        assert row["mean_s"] <= table[key]["total_s"]
+    # carrier-on utilisation measured = air time per second of the budget's packets
+    air = sum(b.rate_hz * (1 if b.radio == "ground" else 3) * sum(cfg.radio.air_time_s(s) for s in b.packets)
+              for b in bud.bursts(cfg))
+    assert sim["utilisation"] == pytest.approx(air, rel=0.01)
+
+
+def test_aligned_vehicles_collide_staggered_ones_do_not():
+    """Vehicles sending on GPS-aligned fixes key up within the sensing delay of each other."""
+    cfg = bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=1.0)
+    aligned = bud.simulate(cfg, duration_s=30.0, seed=1, phases="aligned")
+    staggered = bud.simulate(cfg, duration_s=30.0, seed=1, phases="staggered")
+    assert aligned["drops"]["collision"] > 0 and staggered["drops"]["collision"] == 0
+    free = bud.simulate(cfg, duration_s=30.0, seed=1, phases="random")
+    assert {k for k, v in free["drops"].items() if v} <= {"collision", "half_duplex"}
+    with pytest.raises(bud.BudgetError, match="phases"):
+        bud.simulate(cfg, 1.0, phases="sync")
+
+
+# ------------------------------------------------------------------ fleet keys
+def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
+    cfg = load_link_config(repo_root / "gcs" / "fleets" / "paper-ideal.toml")
+    assert cfg.vehicle_names == ["A", "B", "C"] and cfg.radio == RadioParams()
+    f = tmp_path / "fleet.toml"
+    f.write_text('[fleet]\nduration_s = 1\n[whatever]\nx = 1\n[[vehicle]]\nname = "X"\nsysid = 4\n'
+                 '[[vehicle]]\nname = "Y"\n'
+                 '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
+                 'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n')
+    cfg = load_link_config(f)
+    assert cfg.vehicle_names == ["X", "Y"]
+    assert cfg.radio.air_bps == 9600.0 and cfg.radio.ber == 1e-4
+    b = bud.BudgetConfig.from_table(cfg.budget, cfg.radio, 2)
+    assert b.mavlink_version == 1 and b.guidance_rate_hz == 0.5
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[link]\nair_bps = 'fast'\n", "air_bps"),
+    ("[link]\nairbps = 4800\n", "[link] airbps: unknown key"),
+    ("[link]\nchannel = 45\n", "RadioParams.channel"),
+    ("[link]\npreset = 'lora'\n", "[link] preset"),
+    ("[link\n", "not valid TOML"),
+])
+def test_bad_fleet_link_tables_name_file_and_key(tmp_path, text, words):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(FleetLinkError) as info:
+        load_link_config(f)
+    assert words in str(info.value) and str(f) in str(info.value)
+
+
+# ------------------------------------------------------------------ CLI
+def test_budget_cli_from_arguments_alone(capsys):
+    assert cli_main(["budget", "--vehicles", "3", "--rate", "1.5", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["inputs"]["n_vehicles"] == 3 and rep["inputs"]["guidance_rate_hz"] == 1.5
+    assert rep["physical_limit_hz"] == pytest.approx(600 / 273)
+    assert rep["verdict"] == "DOES NOT FIT"
+
+
+def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
+    fleet = str(repo_root / "gcs" / "fleets" / "paper-ideal.toml")
+    assert cli_main(["budget", "--fleet", fleet, "--mavlink", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "MAVLink 1" in out and "Verdict:" in out and "Physical limit" in out
+    assert cli_main(["budget", "--fleet", fleet, "--signing"]) == 0
+    assert "v2+sig" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["budget", "--uplink", "SET_ATTITUDE_TARGET"], "expected NAME=RATE"),
+    (["budget", "--downlink", "GLOBAL_POSITION_INT=-1"], "rate must be > 0"),
+    (["budget", "--mavlink", "1", "--signing"], "cannot be signed"),
+    (["budget", "--param", "nope=1"], "unknown radio parameter 'nope'"),
+    (["budget", "--fleet", "/nonexistent.toml"], "cannot read"),
+])
+def test_budget_cli_errors_are_one_line_exit_2(capsys, argv, words):
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1
+
+
+def test_tools_budget_script_runs(repo_root):
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, str(repo_root / "tools" / "budget.py"), "--vehicles", "2"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "2 vehicles" in out and "Verdict: FITS" in out
+    assert not math.isnan(len(out))

@@ -1,0 +1,227 @@
+"""Transports over real loopback sockets and real ptys: one suite over every pair kind.
+
+As pyserial runs one test suite over real and virtual ports, ``pair`` yields (near, far)
+transports of each kind: a UDP server with a client attached, and a pty whose slave is opened
+with the ``serial:`` scheme.
+"""
+
+from __future__ import annotations
+
+import os
+import selectors
+import termios
+
+import numpy as np
+import pytest
+
+from link.transports import TransportError, open_transport
+from link.transports.pty import PENDING_LIMIT_BYTES
+
+
+def _udp_pair():
+    server = open_transport("udpin:127.0.0.1:0")
+    client = open_transport("udpout:" + server.endpoint.removeprefix("udp:"))
+    return server, client
+
+
+def _pty_pair():
+    master = open_transport("pty:")
+    slave = open_transport(f"serial:{master.endpoint}?baud=115200")
+    return master, slave
+
+
+PAIRS = {"udp": _udp_pair, "pty": _pty_pair}
+
+
+@pytest.fixture(params=sorted(PAIRS))
+def pair(request):
+    near, far = PAIRS[request.param]()
+    if request.param == "udp":
+        far.write(b"hello")  # the server learns its peer from the first datagram
+        assert near.read(1.0) == b"hello"
+    yield near, far
+    near.close()
+    far.close()
+
+
+def _read_exactly(t, n: int, timeout_s: float = 5.0) -> bytes:
+    out = bytearray()
+    for _ in range(int(timeout_s / 0.05)):
+        out += t.read(0.05)
+        if len(out) >= n:
+            break
+    return bytes(out)
+
+
+def test_bytes_pass_both_ways(pair):
+    near, far = pair
+    near.write(b"\xfd\x09down")
+    assert _read_exactly(far, 6) == b"\xfd\x09down"
+    far.write(b"\xfe\x05up")
+    assert _read_exactly(near, 4) == b"\xfe\x05up"
+    assert near.stats.bytes_written >= 6 and far.stats.bytes_read == 6
+
+
+def test_control_bytes_pass_untouched(pair):
+    """CR, LF, ^C, XON/XOFF, DEL, NUL: a cooked tty would eat or map these."""
+    near, far = pair
+    special = bytes([0x0D, 0x0A, 0x03, 0x11, 0x13, 0x7F, 0x00, 0x1A, 0x04, 0xFF]) * 3
+    near.write(special)
+    assert _read_exactly(far, len(special)) == special
+    far.write(special)
+    assert _read_exactly(near, len(special)) == special
+
+
+def test_random_stream_arrives_intact_and_in_order(pair):
+    near, far = pair
+    rng = np.random.default_rng(4)
+    data = rng.integers(0, 256, 200_000, dtype=np.uint8).tobytes()
+    got = bytearray()
+    for i in range(0, len(data), 1000):
+        near.write(data[i : i + 1000])
+        got += far.read(0.0)
+    got += _read_exactly(far, len(data) - len(got))
+    assert bytes(got) == data
+
+
+def test_read_times_out_empty(pair):
+    near, far = pair
+    assert near.read(0.05) == b""
+    assert far.read(0.0) == b""
+
+
+def test_fileno_works_with_selectors(pair):
+    near, far = pair
+    with selectors.DefaultSelector() as sel:
+        sel.register(far.fileno(), selectors.EVENT_READ)
+        assert sel.select(0.0) == []
+        near.write(b"x")
+        assert sel.select(2.0)
+    assert far.read(1.0) == b"x"
+
+
+def test_vanished_peer_never_raises(pair):
+    near, far = pair
+    far.close()
+    for _ in range(5):
+        near.write(b"into the void")
+        near.read(0.01)
+    assert not near.closed
+    assert far.read(0.0) == b"" and far.write(b"closed") is None
+
+
+def test_context_manager_closes():
+    with open_transport("udpin:127.0.0.1:0") as t:
+        fd = t.fileno()
+        assert fd >= 0
+    assert t.closed
+    with open_transport("pty:") as p:
+        path = p.endpoint
+        assert os.path.exists(path)
+    assert p.closed
+
+
+def test_udpin_before_any_peer_counts_drops():
+    with open_transport("udpin:127.0.0.1:0") as t:
+        t.write(b"nobody")
+        assert t.stats.bytes_dropped == 6 and t.stats.notes["no_peer"] == 1
+
+
+def test_udpin_replies_to_the_last_peer():
+    with open_transport("udpin:127.0.0.1:0") as server:
+        addr = server.endpoint.removeprefix("udp:")
+        with open_transport("udpout:" + addr) as a, open_transport("udpout:" + addr) as b:
+            a.write(b"a")
+            assert server.read(1.0) == b"a"
+            b.write(b"b")
+            assert server.read(1.0) == b"b"
+            server.write(b"reply")
+            assert b.read(1.0) == b"reply"
+            assert a.read(0.05) == b""
+
+
+def test_udpout_to_closed_port_counts_errors():
+    with open_transport("udpin:127.0.0.1:0") as gone:
+        addr = gone.endpoint.removeprefix("udp:")
+    with open_transport("udpout:" + addr) as t:
+        for _ in range(3):
+            t.write(b"ping")
+            assert t.read(0.05) == b""
+        assert t.stats.read_errors + t.stats.write_errors >= 1
+
+
+def test_udpin_ephemeral_port_is_reported():
+    with open_transport("udpin:127.0.0.1:0") as t:
+        host, port = t.endpoint.removeprefix("udp:").rsplit(":", 1)
+        assert host == "127.0.0.1" and int(port) > 0
+
+
+def test_pty_master_and_slave_are_raw():
+    with open_transport("pty:") as p:
+        for fd in (p.master_fd, p.slave_fd):
+            iflag, oflag, cflag, lflag, *_ = termios.tcgetattr(fd)
+            assert not lflag & (termios.ECHO | termios.ICANON | termios.ISIG | termios.IEXTEN)
+            assert not oflag & termios.OPOST
+            assert not iflag & (termios.ICRNL | termios.IXON | termios.ISTRIP | termios.INLCR)
+            assert cflag & termios.CSIZE == termios.CS8
+        assert not os.get_blocking(p.master_fd)
+
+
+def test_pty_link_symlink_made_and_removed(tmp_path):
+    link = tmp_path / "radio0"
+    with open_transport(f"pty:?link={link}") as p:
+        assert os.readlink(link) == p.endpoint
+        with open_transport(f"serial:{link}") as s:
+            s.write(b"via link")
+            assert _read_exactly(p, 8) == b"via link"
+    assert not link.exists() and not link.is_symlink()
+
+
+def test_pty_overflow_with_no_reader_is_bounded_and_counted():
+    with open_transport("pty:") as p:
+        for _ in range(64):
+            p.write(bytes(16384))
+        assert p.pending_bytes <= PENDING_LIMIT_BYTES
+        assert p.stats.bytes_dropped > 0 and p.stats.notes["buffer_full"] >= 1
+
+
+def test_serial_far_end_closing_is_counted_not_raised():
+    p = open_transport("pty:")
+    s = open_transport(f"serial:{p.endpoint}")
+    p.close()
+    assert s.read(0.05) == b""
+    s.write(b"x" * 10)
+    s.close()
+
+
+@pytest.mark.parametrize(
+    "url, words",
+    [
+        ("tcp:127.0.0.1:5760", "unknown transport scheme 'tcp'"),
+        ("nonsense", "no scheme"),
+        ("udpin:127.0.0.1:0?mode=fast", "unknown option 'mode'"),
+        ("udpout:127.0.0.1", "expected HOST:PORT"),
+        ("udpout:127.0.0.1:http", "not an integer"),
+        ("udpout:127.0.0.1:0", "not 0"),
+        ("udpin:127.0.0.1:70000", "out of range"),
+        ("serial:", "needs a device"),
+        ("serial:/dev/null?baud=fast", "baud='fast'"),
+        ("serial:/dev/null?rtscts=maybe", "rtscts='maybe'"),
+        ("serial:/dev/null?parity=E", "unknown option 'parity'"),
+        ("serial:/nonexistent/tty", "cannot open"),
+        ("pty:/dev/ptmx", "takes no device"),
+        ("pty:?link=", "needs a path"),
+        ("pty:?link=a&link=b", "given twice"),
+    ],
+)
+def test_bad_urls_raise_and_restate_grammar(url, words):
+    with pytest.raises(TransportError) as info:
+        open_transport(url)
+    assert words in str(info.value)
+    if "cannot open" not in words:
+        assert "udpout:HOST:PORT" in str(info.value)
+
+
+def test_slash_slash_form_is_accepted():
+    with open_transport("udpin://127.0.0.1:0") as t:
+        assert t.endpoint.startswith("udp:127.0.0.1:")
