@@ -25,6 +25,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model import AVIONICS_KINDS
+
 DEFAULT_CONNECT = "udpout:127.0.0.1:14550"  # where MAVProxy and QGroundControl listen by default
 DEFAULT_CENTRE_M = (0.0, 0.0, -100.0)  # the fleet format's default formation centre
 DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)  # the fleet format's and VehicleParams' default
@@ -163,8 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "in simulated seconds")
     sim.add_argument("--loop-rate", type=_positive(), metavar="HZ", default=None,
                      help="autopilot loop rate (default: the fleet file's, else 100 Hz)")
-    sim.add_argument("--avionics", choices=("ideal", "emulated"), default=None,
-                     help="'ideal': the servo sees truth (the paper's simulation); 'emulated': "
+    sim.add_argument("--avionics", choices=AVIONICS_KINDS, default=None,
+                     help="'ideal': the servo sees truth (the paper's simulation); 'fixed-servo': "
+                          "truth with the SH7145F fixed-point servo and PWM; 'emulated': "
                           "EB-85A GPS, IDG-300/ADXL330 through the 10-bit A/D, fixed point "
                           "(default: the fleet file's, else ideal)")
     sim.add_argument("--rt-priority", type=int, metavar="N", default=None,
@@ -231,8 +234,8 @@ def read_fleet_file(path: str) -> tuple[list[dict], dict]:
             raise UsageError(f"{src}: [vehicles] loop_rate_hz: must be > 0; got {rate}")
         settings["loop_rate_hz"] = rate
     if "avionics" in vdefaults:
-        if vdefaults["avionics"] not in ("ideal", "emulated"):
-            raise UsageError(f"{src}: [vehicles] avionics: must be 'ideal' or 'emulated'; got {vdefaults['avionics']!r}")
+        if vdefaults["avionics"] not in AVIONICS_KINDS:
+            raise UsageError(f"{src}: [vehicles] avionics: must be one of {AVIONICS_KINDS}; got {vdefaults['avionics']!r}")
         settings["avionics"] = vdefaults["avionics"]
     centre = _vec3(src, "[formation] centre_m", formation.get("centre_m", list(DEFAULT_CENTRE_M)))
     course = _num(src, "[formation] course_deg", formation.get("course_deg", 0.0))

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_model import AVIONICS_KINDS
 from firmware_model.airframe import Airframe, load_airframe
 from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
@@ -27,7 +28,6 @@ from firmware_model.dynamics import AirframeDynamics
 from firmware_model.gps import GpsFix, LocalGeodetic
 from firmware_model.servo_design import ServoDesign, design_servo
 
-AVIONICS_KINDS = ("ideal", "fixed-servo", "emulated")
 
 
 @dataclass(frozen=True)

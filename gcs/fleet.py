@@ -31,13 +31,13 @@ from dataclasses import MISSING, dataclass, fields
 from importlib import resources
 from pathlib import Path
 
+from firmware_model import AVIONICS_KINDS as AVIONICS
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern, PatternError
 
 DEFAULT_FLEET = "paper-ideal.toml"
 TOP_LEVEL = ("fleet", "formation", "schedule", "guidance", "vehicles", "vehicle", "wind", "link")
 POSITION_SOURCES = ("truth", "gps")
-AVIONICS = ("ideal", "fixed-servo", "emulated")
 
 
 class FleetError(ValueError):
