@@ -143,7 +143,8 @@ class EstimatorParams:
 
     The defaults are tuned for still air, the paper's scenario, where the Eq. 17 model is the
     truth: low process noise keeps the gyro's 1.6 deg/s quantization out of the servo (the
-    throttle's gains are 406 N/rad on theta and 21 N/(rad/s) on q). In turbulence the model is
+    throttle's gains are 406 N/rad on theta, 21 N/(rad/s) on q and 7.8 N/(m/s) on u, and trim
+    thrust sits only 0.35 N above the throttle's lower limit). In turbulence the model is
     wrong and such a filter trusts it too long; use :meth:`turbulence` (see the module
     docstring, "Caveats").
     """
@@ -154,8 +155,17 @@ class EstimatorParams:
     sigma_accel_phi_rad: float = 0.2  # per 20 Hz sample
     sigma_gps_speed_mps: float = 0.15  # per fix (0.1 m/s velocity noise + quantization)
     sigma_gps_course_rad: float = 0.02  # per fix (0.1 m/s over 12.5 m/s, + sideslip model)
-    accel_noise_mps2: float = 0.1  # process noise density on u_dot, w_dot, v_dot (per sqrt s)
-    angular_accel_noise_rps2: float = 0.1  # on p_dot, q_dot, r_dot
+    # Process noise densities (per sqrt s). In still air the Eq. 17 model *is* the truth, so
+    # these only express trust in the model against the sensors. 0.03 (was 0.1): the servo's
+    # throttle row (21 N per rad/s of q_hat, 7.8 N per m/s of u_hat) turned the gyro's
+    # 1.6 deg/s quantization in q_hat and the GPS speed noise in u_hat into throttle noise that
+    # clipped on the -0.35 N limit. Measured on the paper scenario flown with emulated avionics
+    # and truth positions at the station (isolating this filter): throttle saturation 9.3 % of
+    # ticks at 0.1/0.1, 1.2 % with 0.03 on the angular accelerations alone, 0.2 % with both at
+    # 0.03; the servo fed true q instead of q_hat gives 2.4 %, true u 4.6 %, true u, q, theta 0.
+    # See test_avionics_scenario.py. Turbulence needs the opposite: :meth:`turbulence`.
+    accel_noise_mps2: float = 0.03  # on u_dot, w_dot, v_dot
+    angular_accel_noise_rps2: float = 0.03  # on p_dot, q_dot, r_dot
     kinematic_noise_rps: float = 0.002  # on theta_dot, phi_dot, psi_dot
     gyro_bias_walk_rps: float = 0.0005  # gyro-bias random walk (rad/s per sqrt s)
     gps_course_min_speed_mps: float = 3.0  # below this, course is not used
@@ -165,7 +175,7 @@ class EstimatorParams:
     @classmethod
     def turbulence(cls) -> "EstimatorParams":
         """Preset for flight in Dryden turbulence (``wind.py``): trusts the gyro more."""
-        return cls(angular_accel_noise_rps2=1.0, gyro_bias_walk_rps=0.0002,
+        return cls(angular_accel_noise_rps2=1.0, accel_noise_mps2=0.1, gyro_bias_walk_rps=0.0002,
                    sigma_accel_theta_rad=0.5, sigma_accel_phi_rad=0.5)
 
     def __post_init__(self) -> None:

@@ -154,3 +154,64 @@ def test_fleet_flies_with_emulated_avionics():
     x = truth_perturbation(fleet.truth, AF)
     assert np.all(np.abs(x[:, 7]) < math.radians(35))
     assert np.all(np.isfinite(fleet.surf))
+
+
+def test_integer_sine_table_is_accurate():
+    from firmware_model.autopilot_avionics import SINE_MAX_ERROR, sincos_q16
+
+    a = np.linspace(-7.0, 7.0, 4001)
+    s, c = sincos_q16(np.floor(a * 2**16 + 0.5))
+    assert np.abs(s / 2**16 - np.sin(a)).max() <= SINE_MAX_ERROR
+    assert np.abs(c / 2**16 - np.cos(a)).max() <= SINE_MAX_ERROR
+
+
+def fly_reports(params=None, T=20.0, seed=4):
+    """Turning flight; per new report: (report - truth now, raw fix - truth at its validity,
+    report velocity - truth velocity)."""
+    n = 3
+    dyn = AirframeDynamics(AF, n, 0.01, np.tile([0.0, 0.0, -100.0], (n, 1)), np.zeros(n))
+    ap = AvionicsAutopilot(DESIGN, AF, n, np.random.default_rng(seed), params)
+    ap.reset(dyn.truth)
+    sh = CommandShaper(n, 0.01, ShaperParams())
+    sh.reset(dyn.truth.airspeed_mps.copy(), dyn.truth.euler_rad[:, 1].copy(), np.zeros(n))
+    history, rep, raw, vel = {}, [], [], []
+    last = None
+    for k in range(int(round(T * 100))):
+        t = dyn.time_s
+        history[k] = dyn.truth.pos_ned_m.copy()
+        sh.update(np.full(n, AF.U0_mps), np.full(n, AF.theta0_rad), np.full(n, 0.6 if t > 2.0 else 0.0))
+        ref = np.stack([sh.U_ref, sh.theta_ref - AF.theta0_rad, sh.phi_ref, sh.psi_ref], axis=1)
+        ap.step(dyn.truth, ref, t)
+        f = ap.latest_fix
+        if f is not None and f is not last:
+            last = f
+            rep.append(f.pos_ned_m - history[int(round(f.time_s * 100))])  # at its validity
+            vel.append(f.vel_ned_mps - dyn.truth.vel_ned_mps)
+            g = ap.latest_gps_fix
+            raw.append(g.pos_ned_m - history[int(round(g.time_s * 100))])
+        dyn.step(ap.pwm.to_si(ap.pwm_counts))
+    return np.array(rep), np.array(raw), np.array(vel), ap
+
+
+def test_position_report_smooths_the_gps_jitter_and_keeps_its_slow_error():
+    rep, raw, vel, ap = fly_reports()
+    assert len(rep) == 100 and ap.nav.fixes_used == 100  # one report per fix (epochs 0..19.8 s)
+    jitter_rep = np.std(np.diff(rep[10:], axis=0), axis=(0, 1))
+    jitter_raw = np.std(np.diff(raw[10:], axis=0), axis=(0, 1))
+    # the raw fix-to-fix error steps: about 0.18 m (N, E) and 0.27 m (D), plus quantization
+    assert np.all(jitter_raw[:2] > 0.12) and jitter_raw[2] > 0.2
+    assert np.all(jitter_rep < 0.35 * jitter_raw)
+    # the slow error is kept: the report follows the GPS, not the truth
+    assert np.abs(rep[-20:] - raw[-20:]).mean() < 1.0
+    # dead-reckoning velocity (estimator attitude, heading and airspeed, rotated to NED)
+    assert np.sqrt(np.mean(vel[10:] ** 2)) < 0.3
+
+
+def test_raw_report_is_the_gps_fix():
+    from firmware_model.autopilot_avionics import PositionReportParams
+
+    rep, raw, _, ap = fly_reports(AvionicsParams(report=PositionReportParams(filtered=False)), T=3.0)
+    assert ap.latest_fix is ap.latest_gps_fix
+    np.testing.assert_array_equal(rep[1:], raw[1:])  # the report taken at its own validity time
+    with pytest.raises(ValueError, match="horizontal_time_constant_s"):
+        PositionReportParams(horizontal_time_constant_s=0.0)

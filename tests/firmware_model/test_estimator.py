@@ -203,7 +203,13 @@ def test_late_fixes_are_applied_as_if_on_time():
     # after each arrival the late estimator is where the on-time one is, up to integer roundings
     arrivals = [k for k in range(10, 300) if (k - 10) % 20 == 0]
     at = diffs[arrivals[1:]]
-    assert at[:, [0, 3]].max() <= 64  # u, psi: within 64 LSB = 1e-3 of 0.5 m/s and 0.2 rad errors
+    # u, psi: equal up to integer roundings. Each fix leaves a few LSB of rounding difference
+    # (the one M_delay product against ten stepwise updates), which the filter forgets at the
+    # rate of its GPS gain: the geometric sum is about 16 LSB / L_gps[u, u] (67 LSB for the old
+    # 0.1/0.1 process noise, L = 0.24; 210 LSB = 3.2e-3 m/s for the default, L = 0.076),
+    # against 0.5 m/s and 0.2 rad initial errors.
+    tol = 16.0 / late.observer.L_gps[0, 0]
+    assert at[:, [0, 3]].max() <= tol
     naive, _ = run_delay_pair(compensate=False)
     assert naive[arrivals[1:]][:, 3].max() > 4 * max(at[:, 3].max(), 1)
 
