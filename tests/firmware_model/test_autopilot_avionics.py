@@ -157,7 +157,7 @@ def test_fleet_flies_with_emulated_avionics():
 
 
 def test_integer_sine_table_is_accurate():
-    from firmware_model.autopilot_avionics import SINE_MAX_ERROR, sincos_q16
+    from firmware_model.nav_filter import SINE_MAX_ERROR, sincos_q16
 
     a = np.linspace(-7.0, 7.0, 4001)
     s, c = sincos_q16(np.floor(a * 2**16 + 0.5))
@@ -208,7 +208,7 @@ def test_position_report_smooths_the_gps_jitter_and_keeps_its_slow_error():
 
 
 def test_raw_report_is_the_gps_fix():
-    from firmware_model.autopilot_avionics import PositionReportParams
+    from firmware_model.nav_filter import PositionReportParams
 
     rep, raw, _, ap = fly_reports(AvionicsParams(report=PositionReportParams(filtered=False)), T=3.0)
     assert ap.latest_fix is ap.latest_gps_fix
