@@ -1,11 +1,15 @@
 """``gcs``: the ground station's command line.
 
     gcs [--fleet FILE] --lockstep [--out DIR]   fly the fleet file in the lockstep simulation
+    gcs [--fleet FILE] [--connect NAME=URL ...] [--listen URL] [--speedup K] [--duration S]
+        [--out DIR]                             the real-time ground station over MAVLink
 
 Without ``--fleet`` it flies the embedded default, the paper scenario
 (``gcs/fleets/paper-ideal.toml``, also ``examples/paper-ideal.toml``). A bad fleet file or
 argument prints one line naming the file, key and problem, and exits with code 2 before
-anything starts.
+anything starts. The real-time station (``gcs/realtime.py``) prints ``NAME ENDPOINT`` per
+vehicle, then one status line per vehicle per second; SIGINT/SIGTERM or ``--duration`` stop it
+cleanly (exit 0) after writing ``summary.json`` and ``telemetry.tlog`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -49,6 +53,17 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails",
     )
     ap.add_argument("--quiet", "-q", action="store_true", help="print only errors")
+    rt = ap.add_argument_group("real time (without --lockstep)")
+    rt.add_argument("--connect", action="append", default=[], metavar="NAME=URL",
+                    help="transport URL of vehicle NAME (udpout:HOST:PORT, udpin:HOST:PORT, "
+                         "serial:DEVICE[?baud=N], pty:), over its [[vehicle]] connect (repeatable)")
+    rt.add_argument("--listen", metavar="URL",
+                    help="one transport shared by every vehicle without its own URL, told apart by "
+                         "sysid, e.g. udpin:127.0.0.1:14550 (PORT 0: any; the endpoint is printed)")
+    rt.add_argument("--speedup", type=float, default=1.0, metavar="K",
+                    help="station seconds per wall second, to match firmware-model --speedup K (default 1)")
+    rt.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="stop after S station (simulated) seconds (default: run until SIGINT/SIGTERM)")
     return ap
 
 
@@ -89,11 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcs: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.lockstep:
-        print(
-            "gcs: only the lockstep simulation is available in this version; add --lockstep "
-            "(the real-time ground station over MAVLink is not built yet)",
-            file=sys.stderr,
-        )
+        return _realtime(args, config)
+    if args.connect or args.listen or args.duration is not None or args.speedup != 1.0:
+        print("gcs: --connect, --listen, --speedup and --duration apply only without --lockstep", file=sys.stderr)
         return EXIT_BAD_INPUT
     out_dir = Path(args.out) if args.out else Path("out") / config.name
     if out_dir.exists() and not out_dir.is_dir():
@@ -117,6 +130,74 @@ def main(argv: list[str] | None = None) -> int:
         _print_table(result.summary, out_dir, [])
     if args.check and not all(c["pass"] for c in result.summary["checks"]):
         return EXIT_CHECKS_FAILED
+    return 0
+
+
+def _realtime(args, config) -> int:
+    """The real-time ground station (``gcs/realtime.py``); 2 on bad input, else 0."""
+    import signal
+
+    from gcs.fleet import FleetError
+    from gcs.mavlink_station import link_settings
+    from gcs.realtime import (
+        RealtimeError,
+        RealtimeParams,
+        RealtimeStation,
+        open_ports,
+        resolve_urls,
+    )
+    from link.transports import TransportError
+
+    out_dir = Path(args.out) if args.out else Path("out") / config.name
+    try:
+        if out_dir.exists() and not out_dir.is_dir():
+            raise RealtimeError(f"--out {out_dir}: exists and is not a folder")
+        connect = {}
+        for item in args.connect:
+            name, sep, url = item.partition("=")
+            if not sep or not name or not url:
+                raise RealtimeError(f"argument --connect: expected NAME=URL; got {item!r}")
+            connect[name] = url
+        params = RealtimeParams(speedup=args.speedup, duration_s=args.duration,
+                                status_every_s=0.0 if args.quiet else 1.0)
+        link_settings(config)  # a bad [link] table is a bad fleet file
+        urls = resolve_urls(config, connect, args.listen)
+        ports = open_ports(config, urls)
+    except (RealtimeError, FleetError) as exc:
+        print(f"gcs: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except TransportError as exc:
+        print(f"gcs: argument --connect/--listen: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    station = None
+    stop_requested = []
+
+    def _stop(signum, frame):
+        stop_requested.append(signum)
+        if station is not None:
+            station.stop()
+
+    old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        station = RealtimeStation(config, ports, params, out_dir, stream=sys.stdout)
+        if stop_requested:
+            station.stop()
+        summary = station.run()
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if station is not None:
+            station.close()
+        else:
+            for p in ports:
+                p.transport.close()
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    elif not args.quiet:
+        g = summary["guidance"]
+        print(f"gcs: stopped at {summary['station_s']:.1f} s; {g['updates']} guidance updates"
+              + (f" at {g['achieved_rate_hz']:.2f} Hz" if g["achieved_rate_hz"] else "")
+              + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)", flush=True)
     return 0
 
 

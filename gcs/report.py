@@ -18,6 +18,10 @@
 - ``checks``: the paper scenario's acceptance figures, each with value, threshold and pass.
 - ``sim_s``, ``wall_s`` (the event loop only), ``setup_s`` (building the fleet and designing
   the servo), ``realtime_factor`` = sim_s / wall_s.
+- ``link`` (only when the run flew through MAVLink, ``[link] mode`` = "mavlink" | "radio"): link
+  stats per radio, guidance rate achieved per vehicle, report age at use, frames per type
+  (keys in ``gcs/lockstep/mavlink_link.py``, ``MavlinkLink.finish``). Such a run also writes
+  ``telemetry.tlog`` (pymavlink's tlog format, every frame the ground received and sent).
 """
 
 from __future__ import annotations
@@ -199,6 +203,9 @@ def write_outputs(result, out_dir: str | Path, figures: bool = True) -> list[Pat
         from gcs.plots import plot_run
 
         written += [Path(p) for p in (plot_run(result.timeseries, out) or [])]
+    for name, data in getattr(result, "files", {}).items():  # the link's: telemetry.tlog
+        (out / name).write_bytes(data)
+        written.append(out / name)
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
     written.append(out / "summary.json")
     return written

@@ -14,6 +14,7 @@ errors. Keys (all optional)::
     fec = false
     channel = 0
     topology = "star"           # "star" (the ground radio is the hub) | "mesh"
+    mode = "radio"              # read by gcs, not link/: "direct" | "mavlink" | "radio" (see gcs/mavlink_station.py)
     # budget inputs (link/budget.py)
     mavlink_version = 2         # 1 or 2
     signing = false             # MAVLink 2 signing: +13 bytes per frame
@@ -37,7 +38,7 @@ from link.radio.params import PRESETS, RadioParams, field_names, params_from_map
 
 BUDGET_KEYS = ("mavlink_version", "signing", "mavlink_extensions", "guidance_rate_hz",
                "max_utilisation", "uplink", "downlink", "ground")
-OTHER_KEYS = ("preset", "topology")
+OTHER_KEYS = ("preset", "topology", "mode")  # mode: how gcs --lockstep links station and vehicles (gcs/mavlink_station.py)
 TOPOLOGIES = ("star", "mesh")
 
 

@@ -8,8 +8,14 @@ Events on the scheduler (``scheduler.py``), in this order at equal times::
 
 The link between station and vehicles is a seam (:class:`DirectLink` here: the paper's
 simulation, where guidance arrives instantly and the station sees truth or the emulated GPS
-fixes). A MAVLink-and-radio link implements the same two calls and schedules its own deliveries
-on the same clock, so the loop does not change when bytes and the radio are added.
+fixes). A MAVLink-and-radio link (``mavlink_link.py``, chosen by the fleet's ``[link] mode``)
+implements the same calls and schedules its own deliveries on the same clock, so the loop does
+not change when bytes and the radio are added. The seam::
+
+    install(sched, fleet, station)          optional: put the link's own events on the clock
+    deliver_reports(station, fleet, now)    before each guidance update
+    deliver_commands(fleet, step, now)      after it
+    finish() -> (summary fields, {file name: bytes})   optional: merged into the result
 
 Deterministic: one seed (the fleet file's ``[fleet] seed``) makes every random stream.
 """
@@ -17,7 +23,7 @@ Deterministic: one seed (the fleet file's ``[fleet] seed``) makes every random s
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -65,6 +71,12 @@ class DirectLink:
         c = step.commands
         fleet.set_setpoints(c.U_mps, c.phi_rad, c.theta_rad, c.psi_rad)
 
+    def install(self, sched: Scheduler, fleet: Fleet, station: FormationStation) -> None:
+        """Nothing to schedule: deliveries are instant."""
+
+    def finish(self) -> tuple[dict, dict[str, bytes]]:
+        return {}, {}
+
 
 def _servo_summary(fleet: Fleet) -> dict:
     """Eq. 15 rank tests, pole sets and discrete closed-loop eigenvalues of the servo flown."""
@@ -80,6 +92,7 @@ class LockstepResult:
     config: FleetConfig
     timeseries: dict[str, np.ndarray]
     summary: dict
+    files: dict[str, bytes] = field(default_factory=dict)  # extra outputs of the link (telemetry.tlog)
 
 
 def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
@@ -88,8 +101,14 @@ def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
     rng = np.random.default_rng(config.seed)
     fleet = build_fleet(config, rng)
     station = FormationStation(config)
-    link = link or DirectLink(config.position_source)
+    if link is None:
+        from gcs.lockstep.mavlink_link import link_for
+
+        link = link_for(config)
     sched = Scheduler()
+    install = getattr(link, "install", None)
+    if install is not None:
+        install(sched, fleet, station)
     n_ticks = int(round(config.duration_s / fleet.dt_s))
     recorder = Recorder(config, fleet, station, n_ticks + 1)
     state = {"step": None}
@@ -125,4 +144,6 @@ def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
     summary["realtime_factor"] = float(end / run_s) if run_s > 0 else None
     summary["events_run"] = sched.events_run
     summary["servo"] = _servo_summary(fleet)
-    return LockstepResult(config, ts, summary)
+    extra, files = link.finish() if hasattr(link, "finish") else ({}, {})
+    summary.update(extra)
+    return LockstepResult(config, ts, summary, dict(files))

@@ -1,0 +1,313 @@
+"""The lockstep run through real MAVLink bytes, over a perfect pipe or the MU-2-429 radio model.
+
+Implements the seam of ``simulation.py`` (``install`` / ``deliver_reports`` /
+``deliver_commands`` / ``finish``) so the same loop flies through the wire::
+
+    Fleet --VehicleEndpoint (one per vehicle)--> bytes --pipe | RadioNetwork--> bytes
+      --GroundEndpoint--> FormationStation --GroundEndpoint--> SET_ATTITUDE_TARGET bytes
+      --pipe | RadioNetwork--> VehicleEndpoint --> Fleet setpoints
+
+Events on the virtual clock, in this order at equal times (``scheduler.py`` priorities)::
+
+    10  link deliveries     the pipe (``link.ideal.IdealLink``) or the radio
+                            (``link.radio.RadioNetwork``), attached with ``Scheduler.attach``:
+                            polled at its own ``next_event_s()``, woken after every write
+    11  ground endpoint     heartbeat, mode-switch retries, stale checks (its own times)
+    15  vehicle endpoints   polled every loop tick, before the guidance and the tick, with the
+                            fleet at that time (so a fix made by the previous tick is sent now)
+    20  guidance            reports (GroundEndpoint) -> station -> SET_ATTITUDE_TARGET bytes
+    30  vehicle loop tick
+
+Both links are a star with the ground radio as hub: what the ground writes reaches every
+vehicle (each keeps what is addressed to it) and the vehicles' bytes reach only the ground.
+
+Clocks. Vehicles and station share the virtual clock, so the ground maps ``time_boot_ms`` with
+a known offset of 0 (``GroundParams.clock_offset_s``): report ages are exact.
+
+Position reports. Over MAVLink the station has only what GLOBAL_POSITION_INT carries: the
+vehicles' GPS fixes (``Fleet.latest_fix``; with ideal avionics, exact fixes at the 5 Hz GPS
+rate), whatever ``[guidance] position_source`` says. The vehicles send one per fix unless the
+``[link]`` table sets a rate (``LinkSettings.position_rate_hz``: in "radio" mode the budget's
+default, the guidance rate). Streams at a rate start at chosen phases, like vehicles that
+booted at different times (``stream_phases``):
+
+- "slotted" (default): when the position period is the guidance period, vehicle i reports at
+  ``t_g + i (P - t_g) / n`` into each period P, where ``t_g`` is the channel time the ground's
+  guidance burst takes (UART in + flush gap + carrier sense + air time + turnaround of its
+  packets, ``link.budget`` / ``link.radio.analytic``): a TDMA-like schedule in which no vehicle
+  keys up under the ground's burst. Otherwise it falls back to "staggered";
+- "staggered": vehicle i at (i + 1) / (n + 1) of the period (the budget's ``--phases staggered``);
+- "aligned" and "random": to measure what collisions cost.
+
+The vehicles' heartbeats keep the endpoint's own stagger (i / n s), so a vehicle's HEARTBEAT
+and GLOBAL_POSITION_INT usually go in separate radio packets.
+
+Equivalence (``tests/gcs/test_mavlink_link.py``). With ``radio=False`` and ideal avionics the
+run matches the DirectLink run with ``position_source = "gps"`` (the same 5 Hz fixes) to the
+quantisation of the MAVLink fields (1e-7 deg, 1 mm, 1 cm/s, 1 ms, float32 quaternion and
+thrust): the same checks pass and fail; on the paper scenario the end-of-phase radius errors
+differ by at most 0.048 m, the minimum separation by 0.011 m, positions by 0.10 m after 30 s
+(under 5 mm in the first second; 1 cm/s of velocity moves the commanded heading by ~1e-3 rad
+and the cluster phase amplifies it). Against the DirectLink ``truth`` run (exact reports at
+every 50 Hz update) the difference is the GPS rate, not MAVLink: both 5 Hz runs still pass the
+ring and cluster checks but not the 0.5 m minimum separation (0.375 m direct, 0.386 m MAVLink,
+against 0.638 m from truth) nor zero saturation (0.6 % of ticks).
+
+Outputs (``finish``): ``summary["link"]`` (keys in :meth:`MavlinkLink.finish`) and the file
+``telemetry.tlog``: every frame the ground received and sent, stamped with simulated time from
+``gcs.tlog.LOCKSTEP_EPOCH_S``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware_model.endpoint import EndpointParams, VehicleEndpoint
+from gcs.lockstep.scheduler import PRIORITY_DELIVERY, Scheduler
+from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
+from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
+
+PRIORITY_GROUND = PRIORITY_DELIVERY + 1
+PRIORITY_VEHICLE_IO = PRIORITY_DELIVERY + 5
+GCS_RADIO = "gcs"
+STREAM_PHASES = ("slotted", "staggered", "aligned", "random")
+STALE_PERIODS = 2.5  # a slow stream is stale after this many missed report periods (assumed)
+_LINK_SEED_KEY = 0x4C494E4B  # "LINK": the link's own random stream, independent of the fleet's
+
+
+def _quantiles(x) -> dict:
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"count": 0}
+    p50, p95 = np.percentile(a, [50, 95])
+    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()),
+            "mean_s": float(a.mean())}
+
+
+class MavlinkLink:
+    """The lockstep link through MAVLink frames.
+
+    Parameters
+    ----------
+    config : gcs.fleet.FleetConfig
+        Its ``[link]`` table gives the MAVLink version, the radio parameters and topology
+        (``link/fleet.py``) and the vehicles' position rate (``gcs.mavlink_station.LinkSettings``).
+    radio : bool
+        False: a perfect pipe (zero latency, lossless). True: the MU-2-429 radio model.
+    stream_phases : "slotted" | "staggered" | "aligned" | "random"
+        When the vehicles' rate-driven position streams start (see the module docstring).
+    """
+
+    def __init__(self, config, radio: bool, stream_phases: str = "slotted") -> None:
+        if stream_phases not in STREAM_PHASES:
+            raise ValueError(f"stream_phases must be one of {STREAM_PHASES}; got {stream_phases!r}")
+        self.config = config
+        self.settings = link_settings(config)
+        self.radio = bool(radio)
+        self.stream_phases = stream_phases
+        self.rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(_LINK_SEED_KEY,)))
+        self.installed = False
+
+    # -- the seam ------------------------------------------------------------------------------
+    def install(self, sched: Scheduler, fleet, station) -> None:
+        """Build the endpoints and the link, and put them on the scheduler's clock."""
+        cfg, s = self.config, self.settings
+        self.sched, self.fleet, self.station = sched, fleet, station
+        n = fleet.n
+        self.names = [v.name for v in cfg.vehicles]
+        self.tlog = TlogWriter(epoch_s=LOCKSTEP_EPOCH_S)
+        rate = s.position_rate_hz
+        stale = GroundParams.stale_after_s if rate is None else max(GroundParams.stale_after_s, STALE_PERIODS / rate)
+        self.ground = GroundEndpoint.from_fleet(
+            cfg,
+            GroundParams(stale_after_s=stale, heartbeat_rate_hz=s.ground_heartbeat_rate_hz,
+                         mavlink_version=s.mavlink_version, clock_offset_s=0.0),
+            now_s=0.0, tlog=self.tlog)
+        eparams = EndpointParams(position_rate_hz=rate or 0.0, heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
+                                 origin_lla=cfg.origin_lla)
+        self.phases_s = self._phases(n, rate)
+        self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i])
+                          for i, v in enumerate(cfg.vehicles)]
+        self.by_name = dict(zip(self.names, self.endpoints))
+        radio_names = [GCS_RADIO] + self.names
+        if self.radio:
+            from link.radio.network import RadioNetwork
+
+            hub = GCS_RADIO if s.topology == "star" else None
+            self.net = RadioNetwork(radio_names, s.radio, rng=self.rng, hub=hub)
+            if s.radio.link_budget:
+                self.net.set_position(GCS_RADIO, (0.0, 0.0, 0.0))  # the ground station at the origin
+        else:
+            from link.ideal import IdealLink
+
+            self.net = IdealLink(radio_names, hub=GCS_RADIO)
+        self._wake_net = sched.attach(self.net, self._on_net_output, priority=PRIORITY_DELIVERY)
+        self._wake_ground = sched.attach(self.ground, self._on_ground_output, priority=PRIORITY_GROUND)
+        end = round(cfg.duration_s / fleet.dt_s) * fleet.dt_s
+        sched.every(fleet.dt_s, self._poll_vehicles, priority=PRIORITY_VEHICLE_IO, until_s=end)
+        self._wake_ground()
+        # measurements
+        self.setpoint_times: list[list[float]] = [[] for _ in range(n)]
+        self.report_age_at_use: list[np.ndarray] = []
+        self.guidance_updates = 0
+        self.installed = True
+
+    def _phases(self, n: int, rate: float | None) -> list[float]:
+        if rate is None:
+            return [0.0] * n
+        period = 1.0 / rate
+        if self.stream_phases == "slotted":
+            t_g = self._ground_burst_s(n)
+            if t_g is not None and math.isclose(rate, self.config.guidance_rate_hz) and t_g < period:
+                return [t_g + i * (period - t_g) / n for i in range(n)]
+        if self.stream_phases in ("slotted", "staggered"):
+            return [period * (i + 1) / (n + 1) for i in range(n)]
+        if self.stream_phases == "aligned":
+            return [0.0] * n
+        return [float(x) for x in self.rng.uniform(0.0, period, n)]
+
+    def _ground_burst_s(self, n: int) -> float | None:
+        """Channel time of the ground's guidance-rate burst (radio only), from the budget."""
+        if not self.radio:
+            return None
+        from link.budget import BudgetConfig, bursts
+        from link.radio.analytic import packet_channel_time_s
+
+        p = self.settings.radio
+        cfg = BudgetConfig.from_table(dict(self.settings.budget, guidance_rate_hz=self.config.guidance_rate_hz), p, n)
+        ground = [b for b in bursts(cfg) if b.radio == "ground" and math.isclose(b.rate_hz, cfg.guidance_rate_hz)]
+        if not ground:
+            return None
+        b = ground[0]
+        return b.bytes * p.uart_byte_s + p.flush_gap_s + sum(packet_channel_time_s(k, p) for k in b.packets)
+
+    def deliver_reports(self, station, fleet, now_s: float) -> None:
+        self.ground.feed_station(station)
+
+    def deliver_commands(self, fleet, step, now_s: float) -> None:
+        self.guidance_updates += 1
+        self.report_age_at_use.append(now_s - self.station.report_time)
+        frames = self.ground.commands(step, now_s)
+        self._write(GCS_RADIO, b"".join(frames[v.sysid] for v in self.config.vehicles), now_s)
+        if self.radio and self.settings.radio.link_budget:
+            for name, pos in zip(self.names, fleet.truth.pos_ned_m):
+                self.net.set_position(name, tuple(float(x) for x in pos))
+
+    # -- the plumbing ------------------------------------------------------------------------------
+    def _write(self, radio_id: str, data: bytes, now_s: float) -> None:
+        if data:
+            self.net.receive(radio_id, data, now_s)
+            self._wake_net()
+
+    def _poll_vehicles(self, now_s: float) -> None:
+        wrote = False
+        for name, ep in zip(self.names, self.endpoints):
+            out = ep.poll(now_s)
+            if out:
+                self.net.receive(name, out, now_s)
+                wrote = True
+        if wrote:
+            self._wake_net()
+
+    def _on_ground_output(self, now_s: float, out: dict) -> None:
+        # one shared medium: the ground radio's bytes reach every vehicle (broadcast first)
+        self._write(GCS_RADIO, b"".join(out[k] for k in sorted(out)), now_s)
+
+    def _on_net_output(self, now_s: float, out) -> None:
+        for radio_id, data in out:
+            if radio_id == GCS_RADIO:
+                self.ground.receive(data, now_s)
+                self._wake_ground()
+                continue
+            i = self.names.index(radio_id)
+            ep = self.endpoints[i]
+            before = ep.counters["setpoints_applied"]
+            ep.receive(data, now_s)
+            if ep.counters["setpoints_applied"] > before:
+                self.setpoint_times[i].append(now_s)
+
+    # -- results -------------------------------------------------------------------------------
+    def finish(self) -> tuple[dict, dict[str, bytes]]:
+        """Extra summary fields and files of the run.
+
+        ``summary["link"]``:
+
+        - ``mode`` ("mavlink" | "radio"), ``mavlink_version``, ``position_rate_hz`` (null: one
+          GLOBAL_POSITION_INT per GPS fix), ``stream_phases_s``;
+        - ``guidance_rate_hz`` (the station's), ``guidance_updates``;
+        - ``setpoint_rate_hz``: per vehicle, the SET_ATTITUDE_TARGET rate the vehicle actually
+          applied (count - 1 over first-to-last), ``setpoints_applied``, ``max_setpoint_gap_s``;
+        - ``report_age_at_use_s``: per vehicle and ``all``, the age of the report the station
+          used at each guidance update (count, p50, p95, max, mean);
+        - ``frames``: ground ``rx`` / ``tx`` frames per message type;
+        - ``ground``: the GroundEndpoint's summary (link states, mode switch, counters);
+        - ``vehicles``: each VehicleEndpoint's counters (failsafes, refused setpoints, parser);
+        - ``radio``: ``RadioNetwork.stats()`` (per radio: bytes offered/sent/delivered,
+          air utilisation, drops by cause, latency per message type; channel utilisation and
+          collisions) or the pipe's byte counts;
+        - ``telemetry_tlog_records``.
+        """
+        if not self.installed:
+            raise RuntimeError("MavlinkLink.finish() before install()")
+        now = self.sched.now_s
+        self.net.poll(now)
+        ages = np.array(self.report_age_at_use) if self.report_age_at_use else np.zeros((0, len(self.names)))
+        per_vehicle = {}
+        for i, name in enumerate(self.names):
+            t = np.array(self.setpoint_times[i])
+            rate = float((t.size - 1) / (t[-1] - t[0])) if t.size > 1 and t[-1] > t[0] else None
+            per_vehicle[name] = {
+                "setpoints_applied": int(t.size),
+                "setpoint_rate_hz": rate,
+                "first_setpoint_s": float(t[0]) if t.size else None,
+                "max_setpoint_gap_s": float(np.max(np.diff(t))) if t.size > 1 else None,
+                "report_age_at_use_s": _quantiles(ages[:, i]) if ages.size else {"count": 0},
+            }
+        s = self.settings
+        link = {
+            "mode": "radio" if self.radio else "mavlink",
+            "mavlink_version": s.mavlink_version,
+            "guidance_rate_hz": self.config.guidance_rate_hz,
+            "guidance_updates": self.guidance_updates,
+            "position_rate_hz": s.position_rate_hz,
+            "stream_phases": self.stream_phases if s.position_rate_hz else None,
+            "stream_phases_s": self.phases_s,
+            "per_vehicle": per_vehicle,
+            "report_age_at_use_s": {"all": _quantiles(ages.ravel()) if ages.size else {"count": 0}},
+            "frames": {"rx": self.ground.summary(now)["rx_frames_by_type"],
+                       "tx": dict(sorted(self.ground.tx_types.items()))},
+            "ground": self.ground.summary(now),
+            "vehicles": {name: dict(ep.counters, mode=ep.mode.state.name) for name, ep in zip(self.names, self.endpoints)},
+            "radio": _jsonable(self.net.stats()),
+            "telemetry_tlog_records": self.tlog.records,
+        }
+        return {"link": _jsonable(link)}, {"telemetry.tlog": self.tlog.getvalue()}
+
+
+def _jsonable(x):
+    """Plain JSON types (numpy scalars, tuples, inf/nan as null)."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+def link_for(config):
+    """The link a fleet file asks for: ``[link] mode`` "direct" (default), "mavlink" or "radio"."""
+    mode = config.link.get("mode", "direct") if isinstance(config.link, dict) else "direct"
+    if mode == "direct":
+        from gcs.lockstep.simulation import DirectLink
+
+        return DirectLink(config.position_source)
+    return MavlinkLink(config, radio=(mode == "radio"))

@@ -1,0 +1,587 @@
+"""The ground station's MAVLink face: ``GroundEndpoint``, sans-IO, for every vehicle of a fleet.
+
+Owns what the ground says and hears on the wire; every field meaning and scaling is the wire
+contract's (``link/wire.py``), used, never redefined. It never touches a socket or a clock: the
+runner (``gcs/lockstep/mavlink_link.py`` on the virtual clock, ``gcs/realtime.py`` on
+``time.monotonic()``) feeds it bytes with ``receive(data, now_s)`` and sends what ``poll`` and
+``commands`` return. ``now_s`` is the station clock.
+
+Heard (from any vehicle, one byte stream or many; frames are told apart by their sysid):
+
+- HEARTBEAT (compid 1): armed / guided / failsafe (``wire.decode_heartbeat``) -> link state
+  (``gcs/link_state.py``) and the mode switch's progress.
+- GLOBAL_POSITION_INT -> a position report for ``FormationStation.report``: local NED from
+  lat/lon/alt (``wire.geodetic_to_ned``, the fleet origin), NED velocity from vx/vy/vz.
+- COMMAND_ACK to DO_SET_MODE / SET_MESSAGE_INTERVAL, STATUSTEXT (kept for the log), and
+  RADIO_STATUS (the ground radio's, sysid 51, kept for the summary).
+- ATTITUDE: a clock probe's answer (below).
+- Everything else valid is counted as ignored; frames from sysids the fleet does not list are
+  counted as ``unknown_sysid``; bad bytes are counted by cause (``wire.FrameParser``) and
+  dropped. Nothing on the wire raises.
+
+Time of validity of a report. It is the message's ``time_boot_ms`` (the fix time, on the
+vehicle's clock) mapped to the station clock by a per-vehicle offset, *not* the receive time:
+
+- known offset (``GroundParams.clock_offset_s``): the lockstep run, where vehicles and station
+  share the virtual clock (offset 0), so the report age is exact;
+- estimated (``clock_offset_s = None``, real time): offset = running minimum over samples of
+  (receive time - time_boot). Every sample is at least the true offset plus the fastest link
+  transit, so the minimum over all of them is the tightest estimate. GLOBAL_POSITION_INT
+  samples also hold the fix's age when sent (GPS latency, and with a rate-driven stream a
+  per-vehicle phase: measured 0.08 s apart for two vehicles of one clock, 1 m along track at
+  12.5 m/s), so the ground adds clock probes: it asks each vehicle for ATTITUDE (COMMAND_LONG
+  REQUEST_MESSAGE, ``clock_probes`` answers, retried every ``mode_retry_s``), whose
+  ``time_boot_ms`` is the vehicle's clock when it answers. Report ages are thus
+  *under*-estimated by the fastest transit (~0 on loopback, ~0.15 s through the MU-2). The
+  formation clock is tied to the first vehicle that reports (its offset is the formation
+  epoch: the fleet file's t = 0 is the vehicles' start), so for vehicles on one clock the bias
+  is common to reports and centre; what remains is an uncompensated delay of the commands. A
+  jump back of time_boot by more than 1 s (a reboot) restarts the estimate.
+
+Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
+
+- HEARTBEAT at ``heartbeat_rate_hz`` (MAV_TYPE_GCS), to every vehicle (key 0 of ``poll``);
+- COMMAND_LONG MAV_CMD_DO_SET_MODE (CUSTOM_MODE_ENABLED, ``wire.CUSTOM_MODE_GUIDED``) to each
+  vehicle that has been heard and is not yet guided, every ``mode_retry_s``, until its
+  COMMAND_ACK (ACCEPTED) or HEARTBEAT shows guided. After that the ground never re-sends it:
+  it does not fight a mode change made by someone else (a vehicle in its command-loss failsafe
+  resumes on the next setpoint; no mode switch needed);
+- optionally COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT
+  (``request_position_rate_hz``), until acknowledged; vehicle i's first request goes out at
+  i / n of the position period, and retries at whole periods, so vehicles that apply it on
+  receipt report at staggered phases and do not key their radios up together;
+- when the clock offset is estimated: COMMAND_LONG MAV_CMD_REQUEST_MESSAGE(ATTITUDE) to each
+  heard vehicle, every ``mode_retry_s``, until ``clock_probes`` answers (the clock probes above);
+- ``commands(step, now_s)``: one SET_ATTITUDE_TARGET per vehicle, ``target_system`` = its
+  sysid, compid 1, ``type_mask`` = body rates ignored (7, as MAVSDK), ``q`` from
+  (phi, theta, psi) by ``wire.euler_to_quaternion``, ``thrust`` = ``wire.airspeed_to_thrust(U)``.
+  Setpoints go to every vehicle of the step, guided or not yet (PX4 wants the stream before the
+  switch; ArduPlane and the emulated firmware refuse them until GUIDED).
+
+Which vehicles it expects comes from the fleet's ``[[vehicle]]`` sysids (:meth:`from_fleet`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.link_state import LinkEvent, LinkState, LinkStateMachine
+from link import wire
+from link.wire import mavlink
+
+RADIO_SYSID = 51  # SiK-style RADIO_STATUS source (link/radio/radio_status.py; confirmed SiK '3')
+REBOOT_JUMP_S = 1.0  # time_boot going back by more than this: the vehicle rebooted
+STATUSTEXT_KEEP = 20  # per vehicle, for the summary
+
+GROUND_COUNTERS = (
+    "unknown_sysid",  # valid frames from a sysid the fleet does not list
+    "ignored_messages",  # valid frames the ground has no use for
+    "acks_for_others",  # COMMAND_ACKs addressed to another ground station
+    "positions",
+    "heartbeats",
+    "tx_frames",
+    "tx_bytes",
+)
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """How the ground's MAVLink endpoint behaves (defaults and their sources)."""
+
+    stale_after_s: float = 1.5  # assumed: 7 missed 5 Hz fixes; the runner raises it for slow streams
+    heartbeat_rate_hz: float = 1.0  # confirmed: MAVLink microservice convention, 1 Hz
+    mode_retry_s: float = 1.0  # assumed: the brief's 1 Hz retry (MAVSDK retries commands at ~1 s)
+    mavlink_version: int = 2  # confirmed: what the vehicles speak by default (link/wire.py)
+    clock_offset_s: float | None = None  # vehicle boot clock -> station clock; None: estimate it
+    request_position_rate_hz: float | None = None  # ask vehicles for this GLOBAL_POSITION_INT rate
+    clock_probes: int = 3  # assumed: ATTITUDE answers per vehicle for the offset estimate (0: none)
+
+    def __post_init__(self) -> None:
+        for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"ground.{name} must be a finite number > 0; got {v!r}")
+        if self.mavlink_version not in (1, 2):
+            raise ValueError(f"ground.mavlink_version must be 1 or 2; got {self.mavlink_version!r}")
+        c = self.clock_offset_s
+        if c is not None and not (isinstance(c, (int, float)) and math.isfinite(c)):
+            raise ValueError(f"ground.clock_offset_s must be a finite number or None; got {c!r}")
+        r = self.request_position_rate_hz
+        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise ValueError(f"ground.request_position_rate_hz must be > 0 or None; got {r!r}")
+        if isinstance(self.clock_probes, bool) or not isinstance(self.clock_probes, int) or self.clock_probes < 0:
+            raise ValueError(f"ground.clock_probes must be an integer >= 0; got {self.clock_probes!r}")
+
+
+@dataclass
+class PositionReport:
+    """One decoded GLOBAL_POSITION_INT, ready for the station."""
+
+    time_station_s: float  # time of validity on the station clock
+    received_s: float
+    boot_s: float  # time_boot_ms / 1000 on the vehicle's clock
+    pos_ned_m: np.ndarray  # (3,)
+    vel_ned_mps: np.ndarray  # (3,)
+
+
+@dataclass
+class VehicleLink:
+    """Everything the ground knows about one vehicle's link."""
+
+    index: int
+    name: str
+    sysid: int
+    link: LinkStateMachine
+    status: wire.VehicleStatus | None = None
+    heard_s: float | None = None  # last valid frame of any kind
+    last_heartbeat_s: float | None = None
+    last_position_rx_s: float | None = None
+    report: PositionReport | None = None
+    report_new: bool = False
+    offset_s: float | None = None  # station time - vehicle boot time (known, or the running minimum)
+    offset_from: str | None = None  # "known" | "probe" | "position": the sample that set it
+    probe_samples: int = 0
+    probe_requests: int = 0
+    probe_next_s: float = 0.0
+    engaged: bool = False  # seen guided (ACK ACCEPTED or HEARTBEAT): the mode switch is done
+    engaged_s: float | None = None
+    mode_next_s: float = 0.0
+    mode_requests: int = 0
+    mode_acks: Counter = field(default_factory=Counter)  # MAV_RESULT -> count
+    stream_done: bool = False
+    stream_next_s: float = 0.0
+    stream_requests: int = 0
+    stream_result: int | None = None
+    setpoints_sent: int = 0
+    rx_types: Counter = field(default_factory=Counter)
+    statustexts: list = field(default_factory=list)  # (now_s, severity, text)
+
+    @property
+    def state(self) -> LinkState:
+        return self.link.state
+
+
+def _gcs_heartbeat(mav) -> object:
+    return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                mavlink.MAV_STATE_ACTIVE)
+
+
+def _boot_ms(now_s: float) -> int:
+    return round(max(0.0, now_s) * 1000) & 0xFFFFFFFF
+
+
+class GroundEndpoint:
+    """The ground's end of the MAVLink link to the vehicles ``(name, sysid)``, in fleet order.
+
+    Parameters
+    ----------
+    vehicles : sequence of (name, sysid)
+        Index i is the station's vehicle i.
+    origin_lla : (lat_deg, lon_deg, alt_m)
+        The fleet origin: local NED is relative to it.
+    params : GroundParams
+    now_s : float
+        Station time at start (first heartbeat due then).
+    tlog : gcs.tlog.TlogWriter, optional
+        Every frame received and sent is appended, stamped with the station time.
+    """
+
+    def __init__(self, vehicles, origin_lla, params: GroundParams | None = None, now_s: float = 0.0,
+                 tlog=None) -> None:
+        self.params = p = params or GroundParams()
+        vehicles = list(vehicles)
+        if not vehicles:
+            raise ValueError("GroundEndpoint needs at least one vehicle")
+        sysids = [int(s) for _, s in vehicles]
+        if len(set(sysids)) != len(sysids):
+            raise ValueError(f"vehicle sysids must be unique; got {sysids}")
+        self.origin_lla = tuple(float(v) for v in origin_lla)
+        self.counters: dict[str, int] = {k: 0 for k in GROUND_COUNTERS}
+        self.codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, p.mavlink_version, self.counters)
+        self.mav = self.codec.mav
+        self.tlog = tlog
+        now_s = float(now_s)
+        self.start_s = now_s
+        self.vehicles = [VehicleLink(i, str(name), int(sysid), LinkStateMachine(now_s))
+                         for i, (name, sysid) in enumerate(vehicles)]
+        self.by_sysid = {v.sysid: v for v in self.vehicles}
+        n = len(self.vehicles)
+        period = None if p.request_position_rate_hz is None else 1.0 / p.request_position_rate_hz
+        self._probing = p.clock_offset_s is None and p.clock_probes > 0
+        for v in self.vehicles:
+            v.mode_next_s = now_s
+            v.probe_next_s = now_s
+            v.stream_done = period is None
+            v.stream_next_s = now_s + (v.index / n) * period if period else math.inf
+        # stream retries at whole position periods, so a vehicle re-phased by a retry keeps its slot
+        self._stream_retry_s = None if period is None else period * max(1, round(p.mode_retry_s / period))
+        self._next_heartbeat_s = now_s
+        self.epoch_s: float | None = p.clock_offset_s  # station time of the formation's t = 0
+        self._epoch_vehicle: int | None = None
+        self.tx_types: Counter = Counter()
+        self.rx_types: Counter = Counter()
+        self.radio_status: dict | None = None
+        self.radio_status_count = 0
+        self.now_s = now_s
+
+    @classmethod
+    def from_fleet(cls, config, params: GroundParams | None = None, now_s: float = 0.0, tlog=None) -> GroundEndpoint:
+        """The vehicles of a fleet file (``gcs.fleet.FleetConfig``), in its ``[[vehicle]]`` order."""
+        return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog)
+
+    # -- clocks --------------------------------------------------------------------------------
+    def formation_time(self, now_s: float) -> float:
+        """The formation schedule's time at station time ``now_s`` (see the module docstring)."""
+        return now_s - (self.epoch_s or 0.0)
+
+    # -- bytes in --------------------------------------------------------------------------------
+    def receive(self, data: bytes, now_s: float) -> list:
+        """Parse ``data`` (from any vehicle) and act on every complete frame.
+
+        Returns the valid messages decoded (pymavlink objects), so a runner can learn which
+        sysid is behind which address. Bad input is counted in ``counters``, never raised.
+        """
+        now_s = float(now_s)
+        self.now_s = max(self.now_s, now_s)
+        msgs = self.codec.parse(data)
+        for msg in msgs:
+            if self.tlog is not None:
+                self.tlog.write(now_s, bytes(msg.get_msgbuf()))
+            kind = msg.get_type()
+            self.rx_types[kind] += 1
+            src = msg.get_srcSystem()
+            v = self.by_sysid.get(src)
+            if v is None:
+                if kind == "RADIO_STATUS" and src == RADIO_SYSID:
+                    self._on_radio_status(msg)
+                elif src == wire.GCS_SYSID:
+                    self.counters["ignored_messages"] += 1  # our own echo, or another ground
+                else:
+                    self.counters["unknown_sysid"] += 1
+                continue
+            v.heard_s = now_s
+            v.rx_types[kind] += 1
+            handler = _HANDLERS.get(msg.get_msgId())
+            if handler is None or msg.get_srcComponent() != wire.VEHICLE_COMPID:
+                self.counters["ignored_messages"] += 1
+                continue
+            handler(self, v, msg, now_s)
+        for v in self.vehicles:
+            self._check_stale(v, now_s)
+        return msgs
+
+    def _on_heartbeat(self, v: VehicleLink, msg, now_s: float) -> None:
+        if msg.type == mavlink.MAV_TYPE_GCS:
+            self.counters["ignored_messages"] += 1
+            return
+        self.counters["heartbeats"] += 1
+        status = wire.decode_heartbeat(msg)
+        v.status = status
+        v.last_heartbeat_s = now_s
+        v.link.fire(LinkEvent.HEARTBEAT_FAILSAFE if status.failsafe else LinkEvent.HEARTBEAT, now_s)
+        if status.guided:
+            self._engage(v, now_s)
+
+    def _offset_sample(self, v: VehicleLink, sample: float, probe: bool) -> None:
+        if probe:
+            v.probe_samples += 1
+        if v.offset_s is None or sample < v.offset_s:
+            v.offset_s = sample
+            v.offset_from = "probe" if probe else "position"
+        if self._epoch_vehicle is None or self._epoch_vehicle == v.index:
+            self._epoch_vehicle = v.index
+            self.epoch_s = v.offset_s
+
+    def _on_attitude(self, v: VehicleLink, msg, now_s: float) -> None:
+        if self.params.clock_offset_s is None:  # a clock probe's answer (or a stream someone asked for)
+            self._offset_sample(v, now_s - msg.time_boot_ms / 1000.0, probe=True)
+
+    def _on_global_position(self, v: VehicleLink, msg, now_s: float) -> None:
+        pos = wire.GlobalPosition.from_msg(msg)
+        boot = pos.time_s
+        c = self.params.clock_offset_s
+        if c is not None:
+            v.offset_s, v.offset_from = c, "known"
+        else:
+            if v.report is not None and boot < v.report.boot_s - REBOOT_JUMP_S:  # rebooted
+                v.offset_s = None
+                v.probe_samples = 0
+            self._offset_sample(v, now_s - boot, probe=False)
+        ned = wire.geodetic_to_ned(pos.lat_deg, pos.lon_deg, pos.alt_m, self.origin_lla)
+        v.report = PositionReport(boot + v.offset_s, now_s, boot, np.array(ned), np.array(pos.vel_ned_mps, dtype=float))
+        v.report_new = True
+        v.last_position_rx_s = now_s
+        self.counters["positions"] += 1
+        v.link.fire(LinkEvent.POSITION, now_s)
+
+    def _on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:
+        if msg.target_system not in (0, wire.GCS_SYSID):
+            self.counters["acks_for_others"] += 1
+            return
+        if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            v.mode_acks[int(msg.result)] += 1
+            if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                self._engage(v, now_s)
+        elif msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            v.stream_result = int(msg.result)
+            v.stream_done = True  # accepted, or refused: either way there is nothing to retry
+        elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            if msg.result != mavlink.MAV_RESULT_ACCEPTED:
+                v.probe_samples = self.params.clock_probes  # refused: stop asking, use positions
+        else:
+            self.counters["ignored_messages"] += 1
+
+    def _on_statustext(self, v: VehicleLink, msg, now_s: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
+        v.statustexts.append((now_s, int(msg.severity), text.rstrip("\x00")))
+        del v.statustexts[:-STATUSTEXT_KEEP]
+
+    def _on_radio_status(self, msg) -> None:
+        self.radio_status_count += 1
+        self.radio_status = {k: int(getattr(msg, k)) for k in
+                             ("rssi", "remrssi", "txbuf", "noise", "remnoise", "rxerrors", "fixed")}
+
+    def _engage(self, v: VehicleLink, now_s: float) -> None:
+        if not v.engaged:
+            v.engaged = True
+            v.engaged_s = now_s
+
+    def _check_stale(self, v: VehicleLink, now_s: float) -> None:
+        if v.link.state is LinkState.LIVE and now_s - v.last_position_rx_s > self.params.stale_after_s:
+            v.link.fire(LinkEvent.TIMEOUT, now_s)
+
+    # -- reports out -----------------------------------------------------------------------------
+    def feed_station(self, station) -> int:
+        """Hand every report new since the last call to ``station`` (formation time); returns how many."""
+        epoch = self.epoch_s or 0.0
+        k = 0
+        for v in self.vehicles:
+            if v.report_new:
+                r = v.report
+                station.report(v.index, r.time_station_s - epoch, r.pos_ned_m, r.vel_ned_mps)
+                v.report_new = False
+                k += 1
+        return k
+
+    def report_age_s(self, now_s: float) -> np.ndarray:
+        """(n,) age of each vehicle's latest report at station time ``now_s`` (NaN: none yet)."""
+        return np.array([now_s - v.report.time_station_s if v.report is not None else math.nan
+                         for v in self.vehicles])
+
+    # -- bytes out -------------------------------------------------------------------------------
+    def _pack(self, msg, now_s: float) -> bytes:
+        frame = self.codec.pack(msg)
+        if self.tlog is not None:
+            self.tlog.write(now_s, frame)
+        self.tx_types[msg.get_type()] += 1
+        self.counters["tx_frames"] += 1
+        self.counters["tx_bytes"] += len(frame)
+        return frame
+
+    def next_event_s(self) -> float:
+        """Earliest station time at which :meth:`poll` has something to do."""
+        t = self._next_heartbeat_s
+        for v in self.vehicles:
+            if not v.engaged and v.heard_s is not None:
+                t = min(t, v.mode_next_s)
+            if not v.stream_done and v.heard_s is not None:
+                t = min(t, v.stream_next_s)
+            if self._probing and v.probe_samples < self.params.clock_probes and v.heard_s is not None:
+                t = min(t, v.probe_next_s)
+            if v.link.state is LinkState.LIVE:
+                t = min(t, v.last_position_rx_s + self.params.stale_after_s + 1e-9)
+        return max(t, self.now_s)
+
+    def poll(self, now_s: float) -> dict[int, bytes]:
+        """Heartbeat, mode-switch and stream-request retries due by ``now_s``; stale checks.
+
+        Returns ``{0: bytes for every vehicle, sysid: bytes for that vehicle}`` (keys with
+        nothing to send are left out).
+        """
+        now_s = float(now_s)
+        self.now_s = max(self.now_s, now_s)
+        p = self.params
+        out: dict[int, bytearray] = {}
+        if now_s + 1e-9 >= self._next_heartbeat_s:
+            out.setdefault(0, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s))
+            period = 1.0 / p.heartbeat_rate_hz
+            self._next_heartbeat_s += period
+            if self._next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst
+                self._next_heartbeat_s = now_s + period
+        for v in self.vehicles:
+            self._check_stale(v, now_s)
+            if v.heard_s is None:
+                continue  # never heard: nothing to address, and no radio time wasted on it
+            if not v.engaged and now_s + 1e-9 >= v.mode_next_s:
+                msg = self.mav.command_long_encode(
+                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_SET_MODE, min(v.mode_requests, 255),
+                    float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(wire.CUSTOM_MODE_GUIDED),
+                    0.0, 0.0, 0.0, 0.0, 0.0)
+                out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
+                v.mode_requests += 1
+                v.mode_next_s = now_s + p.mode_retry_s
+            if not v.stream_done and now_s + 1e-9 >= v.stream_next_s:
+                interval_us = 1e6 / p.request_position_rate_hz
+                msg = self.mav.command_long_encode(
+                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, min(v.stream_requests, 255),
+                    float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
+                out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
+                v.stream_requests += 1
+                while v.stream_next_s <= now_s + 1e-9:
+                    v.stream_next_s += self._stream_retry_s
+            if self._probing and v.probe_samples < p.clock_probes and now_s + 1e-9 >= v.probe_next_s:
+                msg = self.mav.command_long_encode(
+                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                    float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
+                v.probe_requests += 1
+                v.probe_next_s = now_s + p.mode_retry_s
+        return {k: bytes(b) for k, b in out.items()}
+
+    def commands(self, step, now_s: float) -> dict[int, bytes]:
+        """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.station.GuidanceStep``: {sysid: frame}."""
+        now_s = float(now_s)
+        c = step.commands
+        out = {}
+        boot = _boot_ms(now_s)
+        for v in self.vehicles:
+            i = v.index
+            q = wire.euler_to_quaternion(float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i]))
+            msg = self.mav.set_attitude_target_encode(
+                boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0.0, 0.0, 0.0,
+                wire.airspeed_to_thrust(float(c.U_mps[i])))
+            out[v.sysid] = self._pack(msg, now_s)
+            v.setpoints_sent += 1
+        return out
+
+    # -- summary --------------------------------------------------------------------------------
+    def summary(self, now_s: float) -> dict:
+        """What the ground saw, per vehicle and in total (JSON-serialisable)."""
+        vehicles = {}
+        for v in self.vehicles:
+            vehicles[v.name] = {
+                "sysid": v.sysid,
+                "link_state": v.state.name,
+                "time_in_state_s": v.link.durations(now_s),
+                "transitions": [(round(t, 6), a.name, e.name, b.name) for t, a, e, b in v.link.history],
+                "mode": None if v.status is None else v.status.mode_name,
+                "engaged_guided_at_s": v.engaged_s,
+                "mode_requests": v.mode_requests,
+                "mode_acks": {_result_name(k): n for k, n in v.mode_acks.items()},
+                "stream_requests": v.stream_requests,
+                "stream_result": None if v.stream_result is None else _result_name(v.stream_result),
+                "setpoints_sent": v.setpoints_sent,
+                "clock_offset_s": v.offset_s,
+                "clock_offset_from": v.offset_from,
+                "clock_probe_requests": v.probe_requests,
+                "rx_frames_by_type": dict(sorted(v.rx_types.items())),
+                "statustexts": [list(s) for s in v.statustexts],
+            }
+        return {
+            "vehicles": vehicles,
+            "rx_frames_by_type": dict(sorted(self.rx_types.items())),
+            "tx_frames_by_type": dict(sorted(self.tx_types.items())),
+            "counters": dict(self.counters),
+            "formation_epoch_s": self.epoch_s,
+            "radio_status": self.radio_status,
+            "radio_status_frames": self.radio_status_count,
+        }
+
+
+def _result_name(result: int) -> str:
+    entry = mavlink.enums["MAV_RESULT"].get(int(result))
+    return entry.name if entry is not None else str(result)
+
+
+_HANDLERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: GroundEndpoint._on_heartbeat,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: GroundEndpoint._on_global_position,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: GroundEndpoint._on_attitude,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK: GroundEndpoint._on_command_ack,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT: GroundEndpoint._on_statustext,
+}
+
+
+# -- the [link] table, as the ground station reads it ------------------------------------------------
+LINK_MODES = ("direct", "mavlink", "radio")
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """The fleet's ``[link]`` table as the ground station uses it.
+
+    ``mode`` (documented in the fleet file's ``[link]``; default "direct"): "direct" is the
+    paper's simulation link (no bytes); "mavlink" runs the lockstep through real MAVLink frames
+    over a perfect pipe; "radio" through the MU-2-429 radio model (``link/radio``). The real-time
+    ``gcs`` always speaks MAVLink; the radio, if any, is ``link-emu`` between the processes.
+    """
+
+    mode: str
+    mavlink_version: int
+    radio: object  # link.radio.params.RadioParams
+    topology: str
+    position_rate_hz: float | None  # vehicles' GLOBAL_POSITION_INT rate; None: one per GPS fix
+    vehicle_heartbeat_rate_hz: float
+    ground_heartbeat_rate_hz: float
+    budget: dict
+
+
+def link_settings(config) -> LinkSettings:
+    """Read and check a ``FleetConfig``'s ``[link]`` table (raises ``gcs.fleet.FleetError``)."""
+    return parse_link_table(config.link, config.source, config.guidance_rate_hz, len(config.vehicles))
+
+
+def parse_link_table(table: dict, source: str, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
+    """``[link]`` -> :class:`LinkSettings`; every error names the file and the key.
+
+    The radio parameters, topology and budget keys are link/'s own (``link/fleet.py``), read
+    with its ``radio_from_table``; ``mode`` is the ground station's and is taken out first.
+    """
+    from gcs.fleet import FleetError
+    from link.budget import GUIDANCE, BudgetConfig, BudgetError
+    from link.fleet import FleetLinkError, radio_from_table
+
+    mode = table.get("mode", "direct")
+    if mode not in LINK_MODES:
+        raise FleetError(source, "[link] mode", f"must be one of {', '.join(LINK_MODES)}; got {mode!r}")
+    rest = {k: v for k, v in table.items() if k != "mode"}
+    try:
+        radio, topology, budget = radio_from_table(rest, "[link]")
+        bcfg = BudgetConfig.from_table(budget, radio, n_vehicles, "[link]")
+    except (FleetLinkError, BudgetError) as exc:
+        raise FleetError(source, "", str(exc)) from None
+    link_rate = budget.get("guidance_rate_hz")
+    if link_rate is not None and not math.isclose(float(link_rate), guidance_rate_hz, rel_tol=1e-9):
+        raise FleetError(source, "[link] guidance_rate_hz",
+                         f"{link_rate:g} Hz differs from [guidance] rate_hz {guidance_rate_hz:g} Hz; "
+                         "the budget (link-emu budget) would describe other traffic than the station sends")
+    up = bcfg.uplink.get("SET_ATTITUDE_TARGET", GUIDANCE)
+    if up != GUIDANCE and not math.isclose(float(up), guidance_rate_hz, rel_tol=1e-9):
+        raise FleetError(source, "[link] uplink.SET_ATTITUDE_TARGET",
+                         f"must be \"guidance\" (the station sends one per guidance update at "
+                         f"{guidance_rate_hz:g} Hz); got {up!r}")
+
+    def rate(value) -> float:
+        return guidance_rate_hz if value == GUIDANCE else float(value)
+
+    downlink = budget.get("downlink")
+    if downlink is not None and "GLOBAL_POSITION_INT" in downlink:
+        position_rate = rate(downlink["GLOBAL_POSITION_INT"])
+    elif mode == "radio":
+        position_rate = rate(bcfg.downlink.get("GLOBAL_POSITION_INT", GUIDANCE))  # the budget's default
+    else:
+        position_rate = None
+    return LinkSettings(
+        mode=mode,
+        mavlink_version=int(bcfg.mavlink_version),
+        radio=radio,
+        topology=topology,
+        position_rate_hz=position_rate,
+        vehicle_heartbeat_rate_hz=rate(bcfg.downlink.get("HEARTBEAT", 1.0)),
+        ground_heartbeat_rate_hz=rate(bcfg.ground.get("HEARTBEAT", 1.0)),
+        budget=budget,
+    )

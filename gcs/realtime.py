@@ -1,0 +1,464 @@
+"""The real-time ground station: ``gcs --fleet FILE`` without ``--lockstep``.
+
+A thin IO shell (DESIGN "Sans-IO cores, thin runners") around two sans-IO cores: the
+``GroundEndpoint`` (``gcs/mavlink_station.py``: bytes <-> reports, setpoints, heartbeats, the
+mode switch) and the ``FormationStation`` (``gcs/station.py``: Eqs. 1-8 and 4-5). It owns the
+clock, the transports and the terminal, nothing else.
+
+Clock. Station time is ``(time.monotonic() - t0) * speedup`` (``--speedup K`` to match
+``firmware-model --speedup K``); every rate and timeout is in station (simulated) seconds. The
+formation schedule runs on the vehicles' clock: its t = 0 is the first reporting vehicle's boot
+(``GroundEndpoint.formation_time``), since the fleet file places the vehicles at t = 0.
+
+Transports (``link.transports.open_transport``), one per distinct URL:
+
+- each vehicle's ``[[vehicle]] connect`` URL from the fleet file, or ``--connect NAME=URL``;
+- or one ``--listen URL`` shared by every vehicle without its own: frames are told apart by
+  their sysid. On a shared ``udpin:`` socket the ground learns each sysid's address from its
+  datagrams and sends that vehicle's frames there (it sets the transport's ``peer`` before
+  writing); broadcasts (the heartbeat) go to every address learned. Frames for a vehicle not
+  heard yet on a shared socket are counted (``unrouted_bytes``) and dropped.
+
+Note: firmware-model reads the same ``connect`` key as *its* URL. A fleet file shared by both
+programs should leave ``connect`` out and give the URLs on the command lines (``--connect`` /
+``--listen`` here, ``--connect`` there).
+
+Each turn: wait (selectors) until the next guidance update, the ground's next event, or bytes;
+feed bytes to the GroundEndpoint; at each guidance update (``[guidance] rate_hz``) hand the new
+reports to the station and, once every vehicle has reported, send the setpoints; write what
+``GroundEndpoint.poll`` returns; once per wall second print one status line per vehicle.
+
+Outputs in ``--out``: ``telemetry.tlog`` (every frame received and sent, wall-clock stamps) and
+``summary.json`` (what the ground saw; keys in :meth:`RealtimeStation.summary`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import selectors
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
+from gcs.station import FormationStation
+from gcs.tlog import TlogWriter
+
+MAX_WAIT_S = 0.05  # wall seconds: wake at least this often (stop requests, status lines)
+FD_SETSIZE = 1024  # select() while every descriptor fits: microsecond timeouts (epoll: 1 ms)
+READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
+STALE_PERIODS = 2.5  # a slow stream is stale after this many missed report periods (assumed)
+
+
+class RealtimeError(ValueError):
+    """A bad argument for the real-time station: the one line to print before exiting with 2."""
+
+
+@dataclass(frozen=True)
+class RealtimeParams:
+    """How the real-time station runs."""
+
+    speedup: float = 1.0  # station seconds per wall second
+    duration_s: float | None = None  # stop after this many station seconds; None: until stopped
+    status_every_s: float = 1.0  # wall seconds between status blocks (0: none)
+
+    def __post_init__(self) -> None:
+        s = self.speedup
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and s > 0):
+            raise RealtimeError(f"argument --speedup: must be a finite number > 0; got {s!r}")
+        d = self.duration_s
+        if d is not None and not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
+            raise RealtimeError(f"argument --duration: must be a finite number > 0; got {d!r}")
+        if not (math.isfinite(self.status_every_s) and self.status_every_s >= 0):
+            raise RealtimeError(f"status_every_s must be >= 0; got {self.status_every_s!r}")
+
+
+@dataclass
+class Port:
+    """One open transport and the vehicles behind it."""
+
+    url: str
+    transport: object  # link.transports.Transport
+    names: list[str]
+    sysids: list[int]
+    peers: dict[int, tuple] = field(default_factory=dict)  # sysid -> address (shared udpin)
+    unrouted_bytes: int = 0
+
+    @property
+    def demux(self) -> bool:
+        """A shared server socket: replies must be addressed per vehicle."""
+        return self.transport.scheme == "udpin" and len(self.sysids) > 1
+
+
+def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[str, str]:
+    """Vehicle name -> URL: ``--connect`` over ``[[vehicle]] connect`` over ``--listen``."""
+    names = [v.name for v in config.vehicles]
+    for name in connect:
+        if name not in names:
+            raise RealtimeError(f"argument --connect: no vehicle named {name!r} in {config.source} "
+                                f"(vehicles: {', '.join(names)})")
+    urls = {}
+    for v in config.vehicles:
+        url = connect.get(v.name) or v.connect or listen
+        if not url:
+            raise RealtimeError(f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it one, "
+                                f"or --connect {v.name}=URL, or --listen URL for every vehicle")
+        urls[v.name] = url
+    return urls
+
+
+def open_ports(config, urls: dict[str, str]) -> list[Port]:
+    """Open one transport per distinct URL (raises ``link.transports.TransportError``)."""
+    from link.transports import open_transport
+
+    groups: dict[str, list] = {}
+    for v in config.vehicles:
+        groups.setdefault(urls[v.name], []).append(v)
+    ports: list[Port] = []
+    try:
+        for url, vs in groups.items():
+            ports.append(Port(url, open_transport(url), [v.name for v in vs], [v.sysid for v in vs]))
+    except Exception:
+        for p in ports:
+            p.transport.close()
+        raise
+    return ports
+
+
+class RealtimeStation:
+    """Fly ``config`` over ``ports`` in real time.
+
+    Parameters
+    ----------
+    config : gcs.fleet.FleetConfig
+    ports : list of Port
+    params : RealtimeParams
+    out_dir : path
+        Created if needed; ``telemetry.tlog`` is written as the run goes.
+    stream : text file
+        Where the status lines go (stdout).
+    clock, wall : callables
+        Monotonic seconds and Unix time (injectable for tests).
+    """
+
+    def __init__(self, config, ports: list[Port], params: RealtimeParams, out_dir, stream=sys.stdout,
+                 clock=time.monotonic, wall=time.time) -> None:
+        self.config = config
+        self.ports = ports
+        self.params = params
+        self.out_dir = Path(out_dir)
+        self.stream = stream
+        self.clock = clock
+        self.settings = s = link_settings(config)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        _warm_up(config)  # before the clock starts: the first update must not wait for a compiler
+        self.t0 = clock()
+        self.wall0 = wall()
+        self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
+        rate = s.position_rate_hz
+        stale = GroundParams.stale_after_s if rate is None else max(GroundParams.stale_after_s, STALE_PERIODS / rate)
+        self.ground = GroundEndpoint.from_fleet(
+            config, GroundParams(stale_after_s=stale, heartbeat_rate_hz=s.ground_heartbeat_rate_hz,
+                                 mavlink_version=s.mavlink_version, request_position_rate_hz=rate),
+            now_s=0.0, tlog=self.tlog)
+        self.station = FormationStation(config)
+        self.by_sysid = {sid: p for p in ports for sid in p.sysids}
+        fds = [p.transport.fileno() for p in ports]
+        self.sel = selectors.SelectSelector() if max(fds) < FD_SETSIZE else selectors.DefaultSelector()
+        for k, p in enumerate(ports):
+            self.sel.register(p.transport.fileno(), selectors.EVENT_READ, k)
+        self._stop = False
+        self.period_s = 1.0 / config.guidance_rate_hz
+        self._next_guidance_s = 0.0
+        self.guidance_times: list[float] = []  # formation time of each update
+        self.station_times: list[float] = []
+        self.rho_err: list[np.ndarray] = []
+        self.min_sep: list[float] = []
+        self.ages: list[np.ndarray] = []
+        self.last_step = None
+        self.late_updates = 0
+        self.max_lateness_s = 0.0
+        self.lateness: list[float] = []
+        self.now_s = 0.0
+        self._seen_states = {v.name: (v.state.name, False) for v in self.ground.vehicles}
+
+    def stop(self) -> None:
+        """Return from :meth:`run` at the next turn (safe from a signal handler)."""
+        self._stop = True
+
+    def station_now(self) -> float:
+        return (self.clock() - self.t0) * self.params.speedup
+
+    # -- IO ------------------------------------------------------------------------------------
+    def _route(self, out: dict[int, bytes], box: dict) -> None:
+        for key, data in out.items():
+            if not data:
+                continue
+            if key == 0:
+                for p in self.ports:
+                    if p.demux:
+                        if not p.peers:
+                            p.unrouted_bytes += len(data)
+                        for addr in dict.fromkeys(p.peers.values()):
+                            box.setdefault((id(p), addr), (p, addr, bytearray()))[2].extend(data)
+                    else:
+                        box.setdefault((id(p), None), (p, None, bytearray()))[2].extend(data)
+                continue
+            p = self.by_sysid.get(key)
+            if p is None:
+                continue
+            if p.demux:
+                addr = p.peers.get(key)
+                if addr is None:
+                    p.unrouted_bytes += len(data)
+                    continue
+                box.setdefault((id(p), addr), (p, addr, bytearray()))[2].extend(data)
+            else:
+                box.setdefault((id(p), None), (p, None, bytearray()))[2].extend(data)
+
+    @staticmethod
+    def _flush(box: dict) -> None:
+        for p, addr, data in box.values():
+            if addr is not None:
+                p.transport.peer = addr
+            p.transport.write(bytes(data))
+
+    def _read(self, ready, now: float) -> None:
+        for key, _ in ready:
+            p = self.ports[key.data]
+            t = p.transport
+            for _ in range(READS_PER_TURN):
+                data = t.read(0.0)
+                if not data:
+                    break
+                msgs = self.ground.receive(data, now)
+                if t.scheme == "udpin":
+                    for m in msgs:
+                        sid = m.get_srcSystem()
+                        if sid in p.sysids:
+                            p.peers[sid] = t.peer
+
+    # -- the loop ---------------------------------------------------------------------------------
+    def turn(self) -> None:
+        now = self.station_now()
+        nxt = min(self._next_guidance_s, self.ground.next_event_s())
+        wait = min(MAX_WAIT_S, max(0.0, (nxt - now) / self.params.speedup))
+        ready = self.sel.select(wait)
+        now = self.station_now()
+        self.now_s = now
+        self._read(ready, now)
+        box: dict = {}
+        self._route(self.ground.poll(now), box)
+        if now + 1e-9 >= self._next_guidance_s:
+            self._guidance(now, box)
+        self._flush(box)
+
+    def _guidance(self, now: float, box: dict) -> None:
+        late = now - self._next_guidance_s
+        self.max_lateness_s = max(self.max_lateness_s, late)
+        self.lateness.append(late)
+        self._next_guidance_s += self.period_s
+        if self._next_guidance_s <= now:  # fell a whole period behind: skip, do not burst
+            self.late_updates += 1
+            self._next_guidance_s = now + self.period_s
+        self.ground.feed_station(self.station)
+        if not self.station.ready:
+            return
+        ft = self.ground.formation_time(now)
+        step = self.station.guidance(ft)
+        self._route(self.ground.commands(step, now), box)
+        self.last_step = step
+        self.guidance_times.append(ft)
+        self.station_times.append(now)
+        self.rho_err.append(step.rho_m - step.pattern.rho_d)
+        rel = step.rel_pos_m
+        if len(rel) > 1:
+            i, j = np.triu_indices(len(rel), 1)
+            self.min_sep.append(float(np.min(np.linalg.norm(rel[i] - rel[j], axis=1))))
+        self.ages.append(self.ground.report_age_s(now))
+
+    def run(self) -> dict:
+        """Fly until :meth:`stop` or ``duration_s``; returns :meth:`summary` (also written)."""
+        every = self.params.status_every_s
+        next_status = self.clock() + every if every > 0 else math.inf
+        self._print_endpoints()
+        try:
+            while not self._stop:
+                if self.params.duration_s is not None and self.station_now() >= self.params.duration_s:
+                    break
+                self.turn()
+                self._print_changes()
+                if self.clock() >= next_status:
+                    self._print_status()
+                    next_status += every
+                    if next_status <= self.clock():
+                        next_status = self.clock() + every
+        finally:
+            self.now_s = self.station_now()
+            summary = self.summary()
+            (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+            self.tlog.close()
+        return summary
+
+    def close(self) -> None:
+        self.sel.close()
+        for p in self.ports:
+            p.transport.close()
+
+    # -- the terminal -------------------------------------------------------------------------------
+    def _out(self, line: str) -> None:
+        self.stream.write(line + "\n")
+
+    def _print_endpoints(self) -> None:
+        for p in self.ports:
+            for name in p.names:
+                self._out(f"{name} {p.transport.endpoint}")
+        self.stream.flush()
+
+    def _print_changes(self) -> None:
+        for v in self.ground.vehicles:
+            seen = (v.state.name, v.engaged)
+            if seen != self._seen_states[v.name]:
+                old_state, old_engaged = self._seen_states[v.name]
+                if v.engaged and not old_engaged:
+                    self._out(f"[{self.now_s:7.2f} s] {v.name}({v.sysid}) GUIDED (mode switch after "
+                              f"{v.mode_requests} request{'s' if v.mode_requests != 1 else ''})")
+                if v.state.name != old_state:
+                    self._out(f"[{self.now_s:7.2f} s] {v.name}({v.sysid}) link {old_state} -> {v.state.name}")
+                self._seen_states[v.name] = seen
+                self.stream.flush()
+
+    def status_lines(self) -> list[str]:
+        """One line per vehicle: link state, mode, report age, radius error, commanded U / psi."""
+        now = self.now_s
+        ft = self.ground.formation_time(now)
+        k = self.config.phase_index_at(ft)
+        rho_d = self.config.phases[k].pattern.rho_d
+        ages = self.ground.report_age_s(now)
+        step = self.last_step
+        lines = []
+        for v in self.ground.vehicles:
+            i = v.index
+            mode = "-" if v.status is None else v.status.mode_name
+            age = "   -  " if not math.isfinite(ages[i]) else f"{ages[i]:5.2f}s"
+            if step is None:
+                err = U = psi = "     -"
+            else:
+                err = f"{float(step.rho_m[i] - step.pattern.rho_d):+6.2f}m"
+                U = f"{float(step.commands.U_mps[i]):5.2f}m/s"
+                psi = f"{math.degrees(float(step.commands.psi_rad[i])):+6.1f}deg"
+            lines.append(f"[{now:7.2f} s] t_form {ft:6.2f} phase {k} rho_d {rho_d:g} | {v.name}({v.sysid}) "
+                         f"{v.state.name:8s} {mode:7s} age {age} rho_err {err} U {U} psi {psi}")
+        return lines
+
+    def _print_status(self) -> None:
+        for line in self.status_lines():
+            self._out(line)
+        self.stream.flush()
+
+    # -- summary ------------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """``summary.json`` of a real-time run.
+
+        - ``fleet``, ``source``, ``runner`` ("realtime"), ``speedup``, ``station_s`` (station
+          seconds run), ``wall_s``, ``formation_epoch_s`` (station time of the formation's t = 0);
+        - ``guidance``: ``rate_hz`` asked, ``updates`` sent, ``achieved_rate_hz`` (count - 1 over
+          first-to-last), ``late_updates`` (a whole period behind: skipped, not burst),
+          ``lateness_s`` (station seconds after the due time: p50, p95, max);
+        - ``phases``: per schedule phase seen, from the ground's view (dead-reckoned reports):
+          ``max_abs_radius_error_m_at_end`` and ``radius_error_m_at_end`` at the last update of
+          the phase, ``settle_s`` (as ``gcs/report.py``), ``complete`` (the run saw its end);
+        - ``min_separation_m``: smallest pairwise distance of the dead-reckoned positions;
+        - ``report_age_at_use_s``: per vehicle (p50, p95, max, mean);
+        - ``ground``: ``GroundEndpoint.summary`` (link states and transitions, mode switch,
+          frames per type, counters); ``ports``: URL, endpoint, transport stats, unrouted bytes;
+        - ``tlog_records``.
+        """
+        from gcs.report import SETTLE_TOL_M
+
+        cfg = self.config
+        names = [v.name for v in cfg.vehicles]
+        t = np.array(self.guidance_times)
+        err = np.array(self.rho_err) if self.rho_err else np.zeros((0, len(names)))
+        phases = []
+        for k, ph in enumerate(cfg.phases):
+            final = k + 1 == len(cfg.phases)
+            end = cfg.duration_s if final else cfg.phases[k + 1].start_s
+            sel = np.flatnonzero((t >= ph.start_s - 1e-9) & (t < end - 1e-9)) if t.size else np.array([], int)
+            if sel.size == 0:
+                continue
+            last = sel[-1]
+            outside = np.any(np.abs(err[sel]) > SETTLE_TOL_M, axis=1)
+            if outside[-1]:
+                settle = None
+            elif not outside.any():
+                settle = 0.0
+            else:
+                settle = float(t[sel[np.flatnonzero(outside)[-1] + 1]] - ph.start_s)
+            phases.append({
+                "index": k, "rho_d": ph.pattern.rho_d, "start_s": ph.start_s, "end_s": end,
+                "complete": bool(t[-1] >= end - 2 * self.period_s),
+                "last_update_s": float(t[last]),
+                "max_abs_radius_error_m_at_end": float(np.max(np.abs(err[last]))),
+                "radius_error_m_at_end": {nm: float(err[last, i]) for i, nm in enumerate(names)},
+                "settle_s": settle,
+            })
+        ages = np.array(self.ages) if self.ages else np.zeros((0, len(names)))
+        st = np.array(self.station_times)
+        return {
+            "fleet": cfg.name,
+            "source": cfg.source,
+            "runner": "realtime",
+            "speedup": self.params.speedup,
+            "station_s": self.now_s,
+            "wall_s": self.now_s / self.params.speedup,
+            "formation_epoch_s": self.ground.epoch_s,
+            "guidance": {
+                "rate_hz": cfg.guidance_rate_hz,
+                "updates": len(self.guidance_times),
+                "achieved_rate_hz": float((st.size - 1) / (st[-1] - st[0])) if st.size > 1 and st[-1] > st[0] else None,
+                "late_updates": self.late_updates,
+                "lateness_s": _quantiles(self.lateness),
+            },
+            "phases": phases,
+            "min_separation_m": min(self.min_sep) if self.min_sep else None,
+            "report_age_at_use_s": {nm: _quantiles(ages[:, i]) for i, nm in enumerate(names)} if ages.size else {},
+            "ground": self.ground.summary(self.now_s),
+            "ports": [{"url": p.url, "endpoint": p.transport.endpoint, "vehicles": p.names,
+                       "unrouted_bytes": p.unrouted_bytes, "stats": vars(p.transport.stats)} for p in self.ports],
+            "tlog_records": self.tlog.records,
+        }
+
+
+def _warm_up(config) -> None:
+    """One guidance evaluation on the start positions, so the compiled kernels (numba) are
+    built before the clock matters rather than at the first update."""
+    st = FormationStation(config)
+    centre = np.asarray(config.centre0_m, dtype=float)
+    pos = np.array([centre + np.asarray(v.offset_m) for v in config.vehicles])
+    vel = np.tile([config.phases[0].pattern.speed_mps, 0.0, 0.0], (len(pos), 1))
+    st.report_all(0.0, pos, vel)
+    st.guidance(0.0)
+
+
+def _quantiles(x) -> dict:
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"count": 0}
+    p50, p95 = np.percentile(a, [50, 95])
+    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()), "mean_s": float(a.mean())}
+
+
+def _json_default(x):
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
