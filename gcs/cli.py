@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _print_table(summary: dict, out_dir: Path, warnings: list[str]) -> None:
+def _print_table(summary: dict, out_dir: Path, warnings: list[str], written: list[Path]) -> None:
     print(f"fleet {summary['fleet']} ({summary['source']}): {len(summary['vehicles'])} vehicles")
     for w in warnings:
         print(f"preflight warning: {w}")
@@ -91,7 +91,7 @@ def _print_table(summary: dict, out_dir: Path, warnings: list[str]) -> None:
     )
     for c in summary["checks"]:
         print(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
-    print(f"wrote {out_dir}/ (summary.json, timeseries.npz, timeseries.csv, fig*.png)")
+    print(f"wrote {out_dir}/ ({', '.join(p.name for p in written)})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,11 +123,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"preflight warning: {w}", file=sys.stderr)
     result = run_lockstep(config)
     result.summary["preflight_warnings"] = warnings
-    write_outputs(result, out_dir, figures=not args.no_figures)
+    written = write_outputs(result, out_dir, figures=not args.no_figures)
     if args.json:
         print(json.dumps(result.summary, indent=2))
     elif not args.quiet:
-        _print_table(result.summary, out_dir, [])
+        _print_table(result.summary, out_dir, [], written)
     if args.check and not all(c["pass"] for c in result.summary["checks"]):
         return EXIT_CHECKS_FAILED
     return 0

@@ -5,6 +5,7 @@
 1. The paper scenario's real-time factor in lockstep (target >= 100x: 30 s simulated in at
    most 0.3 s of wall time at a 100 Hz loop). Wall time is the event loop only; the one-off
    setup (servo design, JIT cache load) is printed beside it.
+   The same with the emulated avionics (issue 3: target >= 100x too).
 2. ``velocity_field`` time per call for n = 10..10000 with the fitted growth exponent, and the
    peak memory at n = 10000 (tools/bench_potential.py, run as a subprocess so its memory
    figure is its own).
@@ -20,11 +21,19 @@ import time
 from pathlib import Path
 
 
-def bench_lockstep(repeats: int) -> None:
+def emulated_variant(cfg):
+    """The paper scenario with the emulated SH7145F avionics (issue 3's lockstep benchmark)."""
+    import dataclasses
+
+    vehicles = tuple(dataclasses.replace(v, avionics="emulated") for v in cfg.vehicles)
+    return dataclasses.replace(cfg, vehicles=vehicles, position_source="gps", name="paper-emulated")
+
+
+def bench_lockstep(repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s)") -> None:
     from gcs.fleet import load_fleet
     from gcs.lockstep.simulation import run_lockstep
 
-    cfg = load_fleet()
+    cfg = cfg or load_fleet()
     t0 = time.perf_counter()
     first = run_lockstep(cfg)  # warm: servo design memoised, JIT kernels loaded
     cold = time.perf_counter() - t0
@@ -35,7 +44,7 @@ def bench_lockstep(repeats: int) -> None:
         setups.append(r.summary["setup_s"])
     sim = first.summary["sim_s"]
     med = statistics.median(walls)
-    print("== lockstep: paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s) ==")
+    print(f"== lockstep: {title} ==")
     print(f"first run in this process (incl. servo design + JIT load): {cold:.3f} s")
     print(f"event loop wall time over {repeats} runs: median {med:.3f} s, min {min(walls):.3f} s, max {max(walls):.3f} s")
     print(f"real-time factor: median {sim / med:.0f}x, best {sim / min(walls):.0f}x   (target >= 100x)")
@@ -49,6 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-potential", action="store_true", help="only the lockstep figure")
     args = ap.parse_args(argv)
     bench_lockstep(args.repeats)
+    print()
+    from gcs.fleet import load_fleet
+
+    bench_lockstep(args.repeats, emulated_variant(load_fleet()),
+                   "paper scenario with emulated avionics (GPS, IMU, A/D, fixed-point estimator and servo)")
     if not args.skip_potential:
         print(flush=True)
         script = Path(__file__).with_name("bench_potential.py")
