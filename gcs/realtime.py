@@ -46,6 +46,7 @@ import numpy as np
 
 from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
 from gcs.station import FormationStation
+from gcs.report import quantiles_s
 from gcs.tlog import TlogWriter
 
 MAX_WAIT_S = 0.05  # wall seconds: wake at least this often (stop requests, status lines)
@@ -378,7 +379,7 @@ class RealtimeStation:
           frames per type, counters); ``ports``: URL, endpoint, transport stats, unrouted bytes;
         - ``tlog_records``.
         """
-        from gcs.report import SETTLE_TOL_M
+        from gcs.report import settle_time_s
 
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
@@ -392,13 +393,7 @@ class RealtimeStation:
             if sel.size == 0:
                 continue
             last = sel[-1]
-            outside = np.any(np.abs(err[sel]) > SETTLE_TOL_M, axis=1)
-            if outside[-1]:
-                settle = None
-            elif not outside.any():
-                settle = 0.0
-            else:
-                settle = float(t[sel[np.flatnonzero(outside)[-1] + 1]] - ph.start_s)
+            settle = settle_time_s(t[sel], err[sel], ph.start_s)
             phases.append({
                 "index": k, "rho_d": ph.pattern.rho_d, "start_s": ph.start_s, "end_s": end,
                 "complete": bool(t[-1] >= end - 2 * self.period_s),
@@ -422,11 +417,11 @@ class RealtimeStation:
                 "updates": len(self.guidance_times),
                 "achieved_rate_hz": float((st.size - 1) / (st[-1] - st[0])) if st.size > 1 and st[-1] > st[0] else None,
                 "late_updates": self.late_updates,
-                "lateness_s": _quantiles(self.lateness),
+                "lateness_s": quantiles_s(self.lateness),
             },
             "phases": phases,
             "min_separation_m": min(self.min_sep) if self.min_sep else None,
-            "report_age_at_use_s": {nm: _quantiles(ages[:, i]) for i, nm in enumerate(names)} if ages.size else {},
+            "report_age_at_use_s": {nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)} if ages.size else {},
             "ground": self.ground.summary(self.now_s),
             "ports": [{"url": p.url, "endpoint": p.transport.endpoint, "vehicles": p.names,
                        "unrouted_bytes": p.unrouted_bytes, "stats": vars(p.transport.stats)} for p in self.ports],
@@ -445,13 +440,6 @@ def _warm_up(config) -> None:
     st.guidance(0.0)
 
 
-def _quantiles(x) -> dict:
-    a = np.asarray(x, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"count": 0}
-    p50, p95 = np.percentile(a, [50, 95])
-    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()), "mean_s": float(a.mean())}
 
 
 def _json_default(x):

@@ -40,6 +40,30 @@ CLUSTER_TOL_M = 2.0  # cluster phase: every UAV within 2.0 m of the centre
 MIN_SEPARATION_M = 0.5
 
 
+def settle_time_s(t: np.ndarray, err: np.ndarray, start_s: float, tol_m: float = SETTLE_TOL_M) -> float | None:
+    """Time from ``start_s`` until every vehicle *stays* within ``tol_m`` of its target.
+
+    ``t`` (k,) and ``err`` (k, n) are one phase's samples; None if some vehicle is outside at
+    the last sample.
+    """
+    outside = np.any(np.abs(err) > tol_m, axis=1)
+    if outside[-1]:
+        return None
+    if not outside.any():
+        return 0.0
+    return float(t[np.flatnonzero(outside)[-1] + 1] - start_s)
+
+
+def quantiles_s(x) -> dict:
+    """count, p50, p95, max and mean of the finite values of ``x`` (seconds)."""
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"count": 0}
+    p50, p95 = np.percentile(a, [50, 95])
+    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()), "mean_s": float(a.mean())}
+
+
 def _min_separation(pos: np.ndarray, t: np.ndarray) -> dict:
     n = pos.shape[1]
     if n < 2:
@@ -63,13 +87,7 @@ def summarise(config, ts: dict, fleet=None) -> dict:
         # samples of this phase: [start, end) -- the sample at a change belongs to the next phase
         sel = np.flatnonzero((t >= start - 1e-9) & ((t <= end + 1e-9) if final else (t < end - 1e-9)))
         last = sel[-1]
-        outside = np.any(np.abs(err[sel]) > SETTLE_TOL_M, axis=1)
-        if outside[-1]:
-            settle = None
-        elif not outside.any():
-            settle = 0.0
-        else:
-            settle = float(t[sel[np.flatnonzero(outside)[-1] + 1]] - start)
+        settle = settle_time_s(t[sel], err[sel], start)
         p = ph.pattern
         phases.append(
             {

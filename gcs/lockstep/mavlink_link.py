@@ -67,6 +67,7 @@ import numpy as np
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
 from gcs.lockstep.scheduler import PRIORITY_DELIVERY, Scheduler
 from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
+from gcs.report import quantiles_s
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
 
 PRIORITY_GROUND = PRIORITY_DELIVERY + 1
@@ -77,14 +78,6 @@ STALE_PERIODS = 2.5  # a slow stream is stale after this many missed report peri
 _LINK_SEED_KEY = 0x4C494E4B  # "LINK": the link's own random stream, independent of the fleet's
 
 
-def _quantiles(x) -> dict:
-    a = np.asarray(x, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"count": 0}
-    p50, p95 = np.percentile(a, [50, 95])
-    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()),
-            "mean_s": float(a.mean())}
 
 
 class MavlinkLink:
@@ -264,7 +257,7 @@ class MavlinkLink:
                 "setpoint_rate_hz": rate,
                 "first_setpoint_s": float(t[0]) if t.size else None,
                 "max_setpoint_gap_s": float(np.max(np.diff(t))) if t.size > 1 else None,
-                "report_age_at_use_s": _quantiles(ages[:, i]) if ages.size else {"count": 0},
+                "report_age_at_use_s": quantiles_s(ages[:, i]) if ages.size else {"count": 0},
             }
         s = self.settings
         link = {
@@ -276,7 +269,7 @@ class MavlinkLink:
             "stream_phases": self.stream_phases if s.position_rate_hz else None,
             "stream_phases_s": self.phases_s,
             "per_vehicle": per_vehicle,
-            "report_age_at_use_s": {"all": _quantiles(ages.ravel()) if ages.size else {"count": 0}},
+            "report_age_at_use_s": {"all": quantiles_s(ages.ravel()) if ages.size else {"count": 0}},
             "frames": {"rx": self.ground.summary(now)["rx_frames_by_type"],
                        "tx": dict(sorted(self.ground.tx_types.items()))},
             "ground": self.ground.summary(now),
