@@ -230,7 +230,7 @@ def _format_stats(stats: dict, final: bool) -> str:
 def run_main(argv: list[str]) -> int:
     from link.ideal import IdealLink
     from link.radio.network import RadioNetwork
-    from link.relay import Relay
+    from link.relay import Relay, print_endpoints
     from link.transports import TransportError, open_transport
 
     args = _run_parser().parse_args(argv)
@@ -287,12 +287,7 @@ def run_main(argv: list[str]) -> int:
         model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub)
     relay = Relay(transports, model, speedup=args.speedup, output_backpressure=args.ideal)
 
-    if args.json:
-        print(json.dumps({"endpoints": {n: t.endpoint for n, t in transports.items()}}))
-    else:
-        for n, t in transports.items():
-            print(f"{n} {t.endpoint}")
-    sys.stdout.flush()
+    print_endpoints(transports, args.json)
 
     def emit(stats: dict, final: bool = False) -> None:
         if args.json:

@@ -14,8 +14,10 @@ pair is lossless end to end.
 
 from __future__ import annotations
 
+import json
 import math
 import selectors
+import sys
 import time
 from collections.abc import Callable, Mapping
 
@@ -142,3 +144,13 @@ class Relay:
         self._sel.close()
         for t in self.transports.values():
             t.close()
+
+
+def print_endpoints(transports: dict, as_json: bool) -> None:
+    """Every endpoint a runner made, one ``NAME ENDPOINT`` line each (or one JSON object), flushed."""
+    if as_json:
+        print(json.dumps({"endpoints": {n: t.endpoint for n, t in transports.items()}}))
+    else:
+        for n, t in transports.items():
+            print(f"{n} {t.endpoint}")
+    sys.stdout.flush()

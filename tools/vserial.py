@@ -27,7 +27,7 @@ from link.cli import _radio_args, _radio_from_args, UsageError
 from link.ideal import IdealLink
 from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
-from link.relay import Relay
+from link.relay import Relay, print_endpoints
 from link.transports import TransportError, open_transport
 
 
@@ -87,12 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     model = PairedLinks(links)
     relay = Relay(transports, model, speedup=args.speedup, output_backpressure=not args.radio)
-    if args.json:
-        print(json.dumps({"endpoints": {n: t.endpoint for n, t in transports.items()}}))
-    else:
-        for n, t in transports.items():
-            print(f"{n} {t.endpoint}")
-    sys.stdout.flush()
+    print_endpoints(transports, args.json)
 
     def emit(stats: dict, final: bool = False) -> None:
         key = "final" if final else "stats"
