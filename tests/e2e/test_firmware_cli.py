@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import re
-import selectors
 import signal
 import subprocess
 import sys
@@ -17,6 +15,7 @@ import pytest
 from firmware_model.cli import build_parser
 from link import wire
 from link.transports import open_transport
+from tests.e2e.procs import read_lines
 
 pytestmark = pytest.mark.e2e
 
@@ -30,27 +29,6 @@ def run(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
 
 def spawn(*args: str) -> subprocess.Popen:
     return subprocess.Popen(CMD + list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def read_lines(proc: subprocess.Popen, n: int, timeout_s: float = 30.0) -> list[str]:
-    """The first ``n`` stdout lines, read from the raw descriptor (no buffering surprises)."""
-    fd = proc.stdout.fileno()
-    buf = b""
-    sel = selectors.DefaultSelector()
-    sel.register(fd, selectors.EVENT_READ)
-    end = time.monotonic() + timeout_s
-    while buf.count(b"\n") < n and time.monotonic() < end:
-        if sel.select(max(0.0, end - time.monotonic())):
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                break
-            buf += chunk
-    sel.close()
-    lines = buf.decode().splitlines()[:n]
-    if len(lines) < n:
-        proc.kill()
-        raise AssertionError(f"printed {lines!r}; stderr: {proc.stderr.read()}")
-    return lines
 
 
 def summary_of(stderr: str) -> dict:

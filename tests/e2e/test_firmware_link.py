@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import selectors
 import signal
 import subprocess
 import sys
@@ -37,6 +35,7 @@ from firmware_model.vehicle import VehicleParams
 from link import wire
 from link.transports import open_transport
 from link.wire import mavlink
+from tests.e2e.procs import read_lines
 
 pytestmark = pytest.mark.e2e
 
@@ -82,27 +81,6 @@ def predicted_turn_window_s(dpsi_rad: float, tol_rad: float, params: VehiclePara
 def spawn(*args: str) -> subprocess.Popen:
     cmd = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "firmware_model.cli"]
     return subprocess.Popen(cmd + list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def read_lines(proc: subprocess.Popen, n: int, timeout_s: float = 30.0) -> list[str]:
-    """The first ``n`` stdout lines, read from the raw descriptor (no buffering surprises)."""
-    fd = proc.stdout.fileno()
-    buf = b""
-    sel = selectors.DefaultSelector()
-    sel.register(fd, selectors.EVENT_READ)
-    end = time.monotonic() + timeout_s
-    while buf.count(b"\n") < n and time.monotonic() < end:
-        if sel.select(max(0.0, end - time.monotonic())):
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                break
-            buf += chunk
-    sel.close()
-    lines = buf.decode().splitlines()[:n]
-    if len(lines) < n:
-        proc.kill()
-        raise AssertionError(f"printed {lines!r}; stderr: {proc.stderr.read()}")
-    return lines
 
 
 def stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> tuple[int, dict, str]:
