@@ -62,10 +62,9 @@ class DirectLink:
             t = fleet.truth
             station.report_all(now_s, t.pos_ned_m, t.vel_ned_mps)
             return
-        for i in range(fleet.n):
-            fix = fleet.latest_fix(i)
-            if fix is not None:
-                station.report(i, fix.time_s, fix.pos_ned_m, fix.vel_ned_mps)
+        fix = fleet.latest_fixes  # one fix record for all vehicles (they share the GPS epoch)
+        if fix is not None:
+            station.report_all(fix.time_s, fix.pos_ned_m, fix.vel_ned_mps)
 
     def deliver_commands(self, fleet: Fleet, step: GuidanceStep, now_s: float) -> None:
         c = step.commands
