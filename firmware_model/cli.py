@@ -85,12 +85,16 @@ def _finite(text: str) -> float:
 
 
 def _sysid(text: str) -> int:
+    from link.wire import SYSID_MAX, SYSID_MIN
+
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer 1..250; got {text!r}") from None
-    if not 1 <= v <= 250:
-        raise argparse.ArgumentTypeError(f"must be within 1..250 (0 is broadcast, 251..255 ground software); got {v}")
+        raise argparse.ArgumentTypeError(f"must be an integer {SYSID_MIN}..{SYSID_MAX}; got {text!r}") from None
+    if not SYSID_MIN <= v <= SYSID_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be within {SYSID_MIN}..{SYSID_MAX} (0 is broadcast, 251..255 ground software); got {v}"
+        )
     return v
 
 
@@ -201,6 +205,8 @@ def _table(src: str, data: dict, name: str) -> dict:
 
 def read_fleet_file(path: str) -> tuple[list[dict], dict]:
     """Vehicles (name, sysid, pos_ned_m, heading_deg, connect) and fleet-wide settings."""
+    from link import wire
+
     src = path
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
@@ -255,8 +261,8 @@ def read_fleet_file(path: str) -> tuple[list[dict], dict]:
             raise UsageError(f"{src}: {where} name: duplicate vehicle name {name!r}")
         names.add(name)
         sysid = v.get("sysid", k + 1)
-        if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 250:
-            raise UsageError(f"{src}: {where} sysid: must be an integer within 1..250; got {sysid!r}")
+        if isinstance(sysid, bool) or not isinstance(sysid, int) or not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
+            raise UsageError(f"{src}: {where} sysid: must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}")
         if sysid in sysids:
             raise UsageError(f"{src}: {where} sysid: duplicate sysid {sysid}")
         sysids.add(sysid)

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from firmware_model import AVIONICS_KINDS as AVIONICS
 from gcs.guidance import GuidanceParams
+from link import wire
 from gcs.potential import Pattern, PatternError
 
 DEFAULT_FLEET = "paper-ideal.toml"
@@ -235,8 +236,11 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
             raise FleetError(src, f"{where} name", f"duplicate vehicle name {name!r}")
         names.add(name)
         sysid = _number(src, f"{where} sysid", v.get("sysid", k + 1), integer=True)
-        if not 1 <= sysid <= 254:
-            raise FleetError(src, f"{where} sysid", f"must be within 1..254 (255 is the ground station); got {sysid}")
+        if not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
+            raise FleetError(
+                src, f"{where} sysid",
+                f"must be within {wire.SYSID_MIN}..{wire.SYSID_MAX} (0 is broadcast, 251..255 ground software); got {sysid}",
+            )
         if sysid in sysids:
             raise FleetError(src, f"{where} sysid", f"duplicate sysid {sysid}")
         sysids.add(sysid)

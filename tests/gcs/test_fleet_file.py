@@ -37,7 +37,8 @@ def test_embedded_default_is_the_example(repo_root):
         (lambda d: d["schedule"][0].update(L_e=float("inf")), "[[schedule]] #1 L_e", "finite"),
         (lambda d: d["fleet"].pop("duration_s"), "[fleet] duration_s", "required"),
         (lambda d: d["vehicle"][1].update(name="A"), "[[vehicle]] #2 name", "duplicate"),
-        (lambda d: d["vehicle"][1].update(sysid=255), "[[vehicle]] #2 sysid", "1..254"),
+        (lambda d: d["vehicle"][1].update(sysid=255), "[[vehicle]] #2 sysid", "1..250"),
+        (lambda d: d["vehicle"][1].update(sysid=251), "[[vehicle]] #2 sysid", "1..250"),  # the vehicle endpoint's range
         (lambda d: d["vehicles"].update(avionics="perfect"), "[vehicles] avionics", "one of"),
         (lambda d: d["guidance"].update(rate_hz=-1), "[guidance] rate_hz", "> 0"),
         (lambda d: d.update(fleets={}), "[fleets]", "unknown table"),
