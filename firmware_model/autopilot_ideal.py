@@ -6,7 +6,7 @@ struct, and the discrete Davison servo runs in float (``servo.py``). Its emulate
 twin, with the same interface, is ``autopilot_avionics.py`` (EB-85A GPS, IDG-300/ADXL330 via
 the 10-bit A/D, fixed-point estimator and servo).
 
-Interface shared by both (called by ``vehicle.Fleet`` once per loop tick)::
+Interface shared by both (called by ``vehicle.VehicleBatch`` once per loop tick)::
 
     reset(truth)                          # start at trim on this truth
     step(truth, ref, now_s) -> (surf_cmd, surf)

@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink endpoint: sans-IO, one per emulated vehicle of a ``Fleet``.
+"""The vehicle's MAVLink endpoint: sans-IO, one per emulated vehicle of a ``VehicleBatch``.
 
 Owns what one vehicle says and hears on the wire (issue 3, section 3), as the SH7145F's
 telemetry task would: it never touches a socket or the clock. The runner feeds it bytes with
@@ -7,11 +7,11 @@ telemetry task would: it never touches a socket or the clock. The runner feeds i
 What it does (field meanings and scalings are the wire contract's, ``link/wire.py``):
 
 - HEARTBEAT at 1 Hz, truthful about armed / guided / failsafe (mode machine: ``mode.py``).
-- GLOBAL_POSITION_INT once per new GPS fix (``Fleet.latest_fix``), or at a configured rate.
+- GLOBAL_POSITION_INT once per new GPS fix (``VehicleBatch.latest_fix``), or at a configured rate.
 - ATTITUDE when asked (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE).
 - SET_ATTITUDE_TARGET: accepted when addressed to this sysid or 0 and the vehicle is GUIDED;
   ``type_mask`` honoured; the quaternion becomes (phi, theta, psi) and ``thrust`` the commanded
-  airspeed (``wire.thrust_to_airspeed``), handed to ``Fleet.set_setpoint``. The firmware's
+  airspeed (``wire.thrust_to_airspeed``), handed to ``VehicleBatch.set_setpoint``. The firmware's
   command shaper turns them into servo references (``command_shaper.py``).
 - COMMAND_LONG / COMMAND_INT / SET_MODE -> COMMAND_ACK (see ``_COMMANDS``).
 - Command-loss failsafe: in GUIDED with no valid setpoint for ``failsafe_timeout_s`` the
@@ -100,7 +100,7 @@ class VehicleEndpoint:
 
     Parameters
     ----------
-    fleet : firmware_model.vehicle.Fleet
+    fleet : firmware_model.vehicle.VehicleBatch
         Uses ``setpoint``, ``set_setpoint``, ``latest_fix``, ``truth``, ``trim_speed_mps``,
         ``time_s`` and ``params.origin_lla``.
     index : int

@@ -1,4 +1,4 @@
-"""Real-time runner: one ``Fleet``, one MAVLink endpoint and one transport per vehicle.
+"""Real-time runner: one ``VehicleBatch``, one MAVLink endpoint and one transport per vehicle.
 
 This is the thin IO shell around the sans-IO cores (DESIGN "Sans-IO cores, thin runners"):
 
@@ -69,7 +69,7 @@ class RealtimeRunner:
 
     Parameters
     ----------
-    fleet : firmware_model.vehicle.Fleet
+    fleet : firmware_model.vehicle.VehicleBatch
     endpoints : list of firmware_model.endpoint.VehicleEndpoint
         One per transport (usually one per vehicle of the fleet).
     transports : list of link.transports.Transport

@@ -1,6 +1,6 @@
 """A batch of n emulated vehicles: the autopilot loop of Fig. 5, sans-IO.
 
-One ``Fleet.tick()`` is one pass of the SH7145F loop for every vehicle, at ``loop_rate_hz``::
+One ``VehicleBatch.tick()`` is one pass of the SH7145F loop for every vehicle, at ``loop_rate_hz``::
 
     setpoints (guidance: U, phi, theta, psi)
       -> command shaper (rate limits, coordinated bank)        command_shaper.py
@@ -94,7 +94,7 @@ class VehicleParams:
             raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
 
 
-class Fleet:
+class VehicleBatch:
     """n emulated vehicles flying the paper's airframe under its robust servo."""
 
     def __init__(
@@ -106,7 +106,7 @@ class Fleet:
         design: ServoDesign | None = None,
     ) -> None:
         if not initial:
-            raise ValueError("a Fleet needs at least one vehicle")
+            raise ValueError("a VehicleBatch needs at least one vehicle")
         self.params = p = params or VehicleParams()
         self.airframe = af = airframe or load_airframe()
         self.design = design or design_servo(p.loop_rate_hz, af)

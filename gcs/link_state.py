@@ -1,14 +1,14 @@
 """The ground station's per-vehicle link state, as a table of data (h11 style).
 
 What the ground knows about each vehicle's link, decided only from what arrives on the wire
-(``gcs/mavlink_station.py`` fires the events; nothing here reads a clock or a socket):
+(``gcs/ground_endpoint.py`` fires the events; nothing here reads a clock or a socket):
 
 - ``UNKNOWN``: no GLOBAL_POSITION_INT from the vehicle yet (a HEARTBEAT may have been heard).
   The formation cannot use it.
 - ``LIVE``: position reports arrive; the latest is younger than the stale timeout
   (``GroundParams.stale_after_s``).
 - ``STALE``: reports arrived once but none for the stale timeout. The station keeps
-  dead-reckoning the last report (``gcs/station.py``), so its error grows with the silence.
+  dead-reckoning the last report (``gcs/formation.py``), so its error grows with the silence.
 - ``FAILSAFE``: the vehicle's own HEARTBEAT says its command-loss failsafe is engaged
   (``system_status`` CRITICAL, ``link/wire.py``): it flies wings level on its last heading at
   trim speed, whatever the ground sends, until a setpoint gets through.

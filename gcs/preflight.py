@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.fleet import FleetConfig
+from hil.fleet_file import FleetConfig
 from gcs.potential import velocity_field
 
 GPS_ACCURACY_M = 2.6  # EB-85A, paper Table 6

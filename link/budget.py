@@ -76,7 +76,7 @@ def frame_bytes(name: str, mavlink_version: int = 2, signing: bool = False,
 
 @dataclass
 class BudgetConfig:
-    """Inputs of the budget (the fleet's ``[link]`` keys, see link/fleet.py)."""
+    """Inputs of the budget (the fleet's ``[link]`` keys, see hil/link_table.py)."""
 
     n_vehicles: int = 3
     guidance_rate_hz: float = 1.0

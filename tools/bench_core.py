@@ -30,8 +30,8 @@ def emulated_variant(cfg):
 
 
 def bench_lockstep(repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s)") -> None:
-    from gcs.fleet import load_fleet
-    from gcs.lockstep.simulation import run_lockstep
+    from hil.fleet_file import load_fleet
+    from hil.lockstep.simulation import run_lockstep
 
     cfg = cfg or load_fleet()
     t0 = time.perf_counter()
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bench_lockstep(args.repeats)
     print()
-    from gcs.fleet import load_fleet
+    from hil.fleet_file import load_fleet
 
     bench_lockstep(args.repeats, emulated_variant(load_fleet()),
                    "paper scenario with emulated avionics (GPS, IMU, A/D, fixed-point estimator and servo)")

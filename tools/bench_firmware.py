@@ -1,6 +1,6 @@
 """Benchmark: how many emulated vehicles one firmware-model process flies in real time.
 
-For each vehicle count N it builds what ``firmware-model --fleet`` builds (one Fleet, one
+For each vehicle count N it builds what ``firmware-model --fleet`` builds (one VehicleBatch, one
 endpoint and one UDP transport per vehicle, the real-time runner), points every vehicle at its
 own port of a sink process, and runs for a few seconds at speedup 1 and the given loop rate.
 The sink is a ground station stand-in: it switches each vehicle to GUIDED and streams
@@ -83,14 +83,14 @@ def bench_one(n: int, seconds: float, loop_rate_hz: float, setpoint_hz: float, a
 
     from firmware_model.endpoint import VehicleEndpoint
     from firmware_model.runner import RealtimeRunner, RunnerParams
-    from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+    from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
     from link.transports import open_transport
 
     sink = subprocess.Popen([sys.executable, __file__, SINK_FLAG, str(n), str(setpoint_hz), str(seconds + 8.0)],
                             stdout=subprocess.PIPE, text=True,
                             preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)))
     ports = sink.stdout.readline().split()
-    fleet = Fleet([InitialCondition((10.0 * (k // 10), 10.0 * (k % 10), -100.0), 0.0) for k in range(n)],
+    fleet = VehicleBatch([InitialCondition((10.0 * (k // 10), 10.0 * (k % 10), -100.0), 0.0) for k in range(n)],
                   VehicleParams(loop_rate_hz=loop_rate_hz, avionics=avionics),
                   rng=np.random.default_rng(1))
     transports = [open_transport(f"udpout:{p}") for p in ports]

@@ -16,7 +16,7 @@ import argparse
 import os
 import sys
 
-from gcs import plots
+from hil import plots
 
 
 def write_figures(out_dir, *, mu_neg=-1.0, mu_pos_fig2=3.0, mu_pos_fig3=1.5, run=None, vehicle=0):

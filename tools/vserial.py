@@ -23,7 +23,7 @@ import sys
 
 import numpy as np
 
-from link.cli import _radio_args, _radio_from_args, UsageError
+from hil.cli.link_emu import _radio_args, _radio_from_args, UsageError
 from link.ideal import IdealLink
 from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.cli import build_parser
+from hil.cli.firmware_model import build_parser
 from link import wire
 from link.transports import open_transport
 from tests.e2e.procs import read_lines
@@ -20,7 +20,7 @@ from tests.e2e.procs import read_lines
 pytestmark = pytest.mark.e2e
 
 FIRMWARE_MODEL = Path(sys.executable).with_name("firmware-model")
-CMD = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "firmware_model.cli"]
+CMD = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "hil.cli.firmware_model"]
 
 
 def run(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:

@@ -79,7 +79,7 @@ def predicted_turn_window_s(dpsi_rad: float, tol_rad: float, params: VehiclePara
 
 # -- process and client helpers -----------------------------------------------------------------
 def spawn(*args: str) -> subprocess.Popen:
-    cmd = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "firmware_model.cli"]
+    cmd = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "hil.cli.firmware_model"]
     return subprocess.Popen(cmd + list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

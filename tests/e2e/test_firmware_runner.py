@@ -1,4 +1,4 @@
-"""The real-time runner in-process: one Fleet, several vehicles, real loopback UDP sockets."""
+"""The real-time runner in-process: one VehicleBatch, several vehicles, real loopback UDP sockets."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from firmware_model.endpoint import VehicleEndpoint
 from firmware_model.runner import RealtimeRunner, RunnerParams
-from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 from link import wire
 from link.transports import open_transport
 
@@ -19,7 +19,7 @@ pytestmark = pytest.mark.e2e
 @pytest.fixture
 def rig():
     n = 3
-    fleet = Fleet([InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)], VehicleParams(),
+    fleet = VehicleBatch([InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)], VehicleParams(),
                   rng=np.random.default_rng(2))
     sinks = [open_transport("udpin:127.0.0.1:0") for _ in range(n)]
     links = [open_transport("udpout:" + s.endpoint.removeprefix("udp:")) for s in sinks]

@@ -8,7 +8,7 @@ import pytest
 
 
 def gcs(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return subprocess.run([sys.executable, "-m", "hil.cli.gcs", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
 def test_lockstep_run_writes_every_output(tmp_path, repo_root):

@@ -28,7 +28,7 @@ SPEEDUP = "4"
 BIN = Path(sys.executable).parent
 GCS = str(BIN / "gcs")
 FIRMWARE = str(BIN / "firmware-model")
-RING_TOL_M = 1.0  # the paper scenario's check (gcs/report.py)
+RING_TOL_M = 1.0  # the paper scenario's check (hil/summary.py)
 
 
 class Lines:

@@ -265,7 +265,7 @@ def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
 
 def test_fleet_file_names_and_link_table(tmp_path, repo_root):
     fleet = tmp_path / "fleet.toml"
-    fleet.write_text((repo_root / "gcs" / "fleets" / "paper-ideal.toml").read_text()
+    fleet.write_text((repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text()
                      + '\n[link]\nair_bps = 9600\nchannel = 12\n')
     proc, ep = start_emu("--fleet", str(fleet), "--port-base", "0", "--duration", "0.3")
     out, _ = proc.communicate(timeout=10)

@@ -139,9 +139,9 @@ def test_seeded_runs_repeat_and_kernels_match_reference():
 
 
 def test_fleet_flies_with_emulated_avionics():
-    from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+    from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 
-    fleet = Fleet(
+    fleet = VehicleBatch(
         [InitialCondition((0.0, 0.0, -100.0), 0.0), InitialCondition((0.0, 20.0, -100.0), 0.5)],
         VehicleParams(avionics="emulated"),
         np.random.default_rng(3),

@@ -1,7 +1,7 @@
 """The vehicle's MAVLink endpoint (firmware_model/endpoint.py) with in-memory bytes.
 
 A ground-station codec (sysid 255, compid 190, ``link.wire``) talks to the endpoint of one
-vehicle of a real ``Fleet``; no sockets, no clock: ``now_s`` is the fleet's time.
+vehicle of a real ``VehicleBatch``; no sockets, no clock: ``now_s`` is the fleet's time.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 
 from firmware_model.command_shaper import ShaperParams
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 from link import wire
 from link.wire import mavlink
 
@@ -79,12 +79,12 @@ class Gcs:
 
 @pytest.fixture(scope="module")
 def design():
-    """The servo design is the slow part of building a Fleet; share it across tests."""
-    return Fleet([InitialCondition()], VehicleParams()).design
+    """The servo design is the slow part of building a VehicleBatch; share it across tests."""
+    return VehicleBatch([InitialCondition()], VehicleParams()).design
 
 
 def make(design, params: EndpointParams | None = None, version: int = 2, heading_deg: float = 30.0):
-    fleet = Fleet([InitialCondition((0.0, 0.0, -100.0), math.radians(heading_deg)),
+    fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), math.radians(heading_deg)),
                    InitialCondition((0.0, 50.0, -100.0), 0.0)],
                   VehicleParams(), rng=np.random.default_rng(1), design=design)
     ep = VehicleEndpoint(fleet, 0, SYSID, version, params)
@@ -376,7 +376,7 @@ def test_bad_parameters_name_themselves(kwargs, match):
 
 
 def test_bad_sysid_is_refused(design):
-    fleet = Fleet([InitialCondition()], VehicleParams(), design=design)
+    fleet = VehicleBatch([InitialCondition()], VehicleParams(), design=design)
     for sysid in (0, 251, 255):
         with pytest.raises(ValueError, match="sysid"):
             VehicleEndpoint(fleet, 0, sysid)

@@ -1,14 +1,14 @@
-"""The Fleet with wind: the steady part moves the track, turbulence is seeded and deterministic."""
+"""The VehicleBatch with wind: the steady part moves the track, turbulence is seeded and deterministic."""
 
 import numpy as np
 import pytest
 
-from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 from firmware_model.wind import WindParams
 
 
 def fly(wind, seed=3, seconds=5.0):
-    f = Fleet([InitialCondition((0, 0, -100), 0.0)], VehicleParams(wind=wind), np.random.default_rng(seed))
+    f = VehicleBatch([InitialCondition((0, 0, -100), 0.0)], VehicleParams(wind=wind), np.random.default_rng(seed))
     for _ in range(int(seconds * 100)):
         f.tick()
     return f

@@ -1,4 +1,4 @@
-"""The link budget (link/budget.py), its fleet keys (link/fleet.py) and its CLI."""
+"""The link budget (link/budget.py), its fleet keys (hil/link_table.py) and its CLI."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import pytest
 
 from link import budget as bud
-from link.cli import main as cli_main
-from link.fleet import FleetLinkError, load_link_config
+from hil.cli.link_emu import main as cli_main
+from hil.link_table import FleetLinkError, load_link_config
 from link.radio import RadioParams, analytic
 
 # hardware.md, "MAVLink wire sizes (confirmed, common.xml)"
@@ -115,7 +115,7 @@ def test_aligned_vehicles_collide_staggered_ones_do_not():
 
 # ------------------------------------------------------------------ fleet keys
 def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
-    cfg = load_link_config(repo_root / "gcs" / "fleets" / "paper-ideal.toml")
+    cfg = load_link_config(repo_root / "hil" / "fleets" / "paper-ideal.toml")
     assert cfg.vehicle_names == ["A", "B", "C"] and cfg.radio == RadioParams()
     f = tmp_path / "fleet.toml"
     f.write_text('[fleet]\nduration_s = 1\n[whatever]\nx = 1\n[[vehicle]]\nname = "X"\nsysid = 4\n'
@@ -154,7 +154,7 @@ def test_budget_cli_from_arguments_alone(capsys):
 
 
 def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
-    fleet = str(repo_root / "gcs" / "fleets" / "paper-ideal.toml")
+    fleet = str(repo_root / "hil" / "fleets" / "paper-ideal.toml")
     assert cli_main(["budget", "--fleet", fleet, "--mavlink", "1"]) == 0
     out = capsys.readouterr().out
     assert "MAVLink 1" in out and "Verdict:" in out and "Physical limit" in out

@@ -5,7 +5,7 @@ import tomllib
 
 import pytest
 
-from gcs.fleet import FleetError, load_fleet, parse_fleet
+from hil.fleet_file import FleetError, load_fleet, parse_fleet
 
 
 @pytest.fixture
@@ -14,7 +14,7 @@ def paper(repo_root):
 
 
 def test_embedded_default_is_the_example(repo_root):
-    assert (repo_root / "examples" / "paper-ideal.toml").read_bytes() == (repo_root / "gcs" / "fleets" / "paper-ideal.toml").read_bytes()
+    assert (repo_root / "examples" / "paper-ideal.toml").read_bytes() == (repo_root / "hil" / "fleets" / "paper-ideal.toml").read_bytes()
     cfg = load_fleet()
     assert cfg.name == "paper-ideal"
     assert [ph.pattern.rho_d for ph in cfg.phases] == [5.0, 0.0, 20.0]

@@ -27,14 +27,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
-from gcs.fleet import FleetConfig
-from gcs.lockstep.scheduler import PRIORITY_GUIDANCE, PRIORITY_VEHICLE, Scheduler
-from gcs.lockstep.recorder import Recorder
-from gcs.station import FormationStation, GuidanceStep
+from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+from hil.fleet_file import FleetConfig
+from link.scheduler import PRIORITY_GUIDANCE, PRIORITY_VEHICLE, Scheduler
+from hil.lockstep.recorder import Recorder
+from gcs.formation import FormationGuidance, GuidanceStep
 
 
-def build_fleet(config: FleetConfig, rng: np.random.Generator) -> Fleet:
+def build_fleet(config: FleetConfig, rng: np.random.Generator) -> VehicleBatch:
     """The emulated vehicles of a fleet file, placed around the formation centre at t = 0."""
     centre = np.asarray(config.centre0_m)
     initial = [
@@ -48,7 +48,7 @@ def build_fleet(config: FleetConfig, rng: np.random.Generator) -> Fleet:
     params = VehicleParams(
         loop_rate_hz=v0.loop_rate_hz, avionics=v0.avionics, origin_lla=config.origin_lla, wind=config.wind
     )
-    return Fleet(initial, params, rng)
+    return VehicleBatch(initial, params, rng)
 
 
 class DirectLink:
@@ -57,7 +57,7 @@ class DirectLink:
     def __init__(self, position_source: str) -> None:
         self.position_source = position_source
 
-    def deliver_reports(self, station: FormationStation, fleet: Fleet, now_s: float) -> None:
+    def deliver_reports(self, station: FormationGuidance, fleet: VehicleBatch, now_s: float) -> None:
         if self.position_source == "truth":
             t = fleet.truth
             station.report_all(now_s, t.pos_ned_m, t.vel_ned_mps)
@@ -66,18 +66,18 @@ class DirectLink:
         if fix is not None:
             station.report_all(fix.time_s, fix.pos_ned_m, fix.vel_ned_mps)
 
-    def deliver_commands(self, fleet: Fleet, step: GuidanceStep, now_s: float) -> None:
+    def deliver_commands(self, fleet: VehicleBatch, step: GuidanceStep, now_s: float) -> None:
         c = step.commands
         fleet.set_setpoints(c.U_mps, c.phi_rad, c.theta_rad, c.psi_rad)
 
-    def install(self, sched: Scheduler, fleet: Fleet, station: FormationStation) -> None:
+    def install(self, sched: Scheduler, fleet: VehicleBatch, station: FormationGuidance) -> None:
         """Nothing to schedule: deliveries are instant."""
 
     def finish(self) -> tuple[dict, dict[str, bytes]]:
         return {}, {}
 
 
-def _servo_summary(fleet: Fleet) -> dict:
+def _servo_summary(fleet: VehicleBatch) -> dict:
     """Eq. 15 rank tests, pole sets and discrete closed-loop eigenvalues of the servo flown."""
     from firmware_model.servo_design import servo_report
 
@@ -99,9 +99,9 @@ def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
     wall0 = time.perf_counter()
     rng = np.random.default_rng(config.seed)
     fleet = build_fleet(config, rng)
-    station = FormationStation(config)
+    station = FormationGuidance(config)
     if link is None:
-        from gcs.lockstep.mavlink_link import link_for
+        from hil.lockstep.mavlink_link import link_for
 
         link = link_for(config)
     sched = Scheduler()
@@ -134,7 +134,7 @@ def run_lockstep(config: FleetConfig, link=None) -> LockstepResult:
     sched.run_until(end)
     run_s = time.perf_counter() - t_run
     ts = recorder.finish()
-    from gcs.report import summarise
+    from hil.summary import summarise
 
     summary = summarise(config, ts, fleet)
     summary["sim_s"] = float(end)

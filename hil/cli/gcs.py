@@ -5,9 +5,9 @@
         [--out DIR]                             the real-time ground station over MAVLink
 
 Without ``--fleet`` it flies the embedded default, the paper scenario
-(``gcs/fleets/paper-ideal.toml``, also ``examples/paper-ideal.toml``). A bad fleet file or
+(``hil/fleets/paper-ideal.toml``, also ``examples/paper-ideal.toml``). A bad fleet file or
 argument prints one line naming the file, key and problem, and exits with code 2 before
-anything starts. The real-time station (``gcs/realtime.py``) prints ``NAME ENDPOINT`` per
+anything starts. The real-time station (``gcs/realtime_station.py``) prints ``NAME ENDPOINT`` per
 vehicle, then one status line per vehicle per second; SIGINT/SIGTERM or ``--duration`` stop it
 cleanly (exit 0) after writing ``summary.json`` and ``telemetry.tlog`` into ``--out``.
 """
@@ -96,7 +96,7 @@ def _print_table(summary: dict, out_dir: Path, warnings: list[str], written: lis
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from gcs.fleet import FleetError, load_fleet
+    from hil.fleet_file import FleetError, load_fleet
 
     try:
         config = load_fleet(args.fleet)
@@ -113,9 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gcs: --out {out_dir}: exists and is not a folder", file=sys.stderr)
         return EXIT_BAD_INPUT
 
-    from gcs.lockstep.simulation import run_lockstep
+    from hil.lockstep.simulation import run_lockstep
     from gcs.preflight import forecast
-    from gcs.report import write_outputs
+    from hil.summary import write_outputs
 
     warnings = [w for f in forecast(config) for w in f.warnings]
     if not args.quiet and not args.json:
@@ -134,12 +134,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _realtime(args, config) -> int:
-    """The real-time ground station (``gcs/realtime.py``); 2 on bad input, else 0."""
+    """The real-time ground station (``gcs/realtime_station.py``); 2 on bad input, else 0."""
     import signal
 
-    from gcs.fleet import FleetError
-    from gcs.mavlink_station import link_settings
-    from gcs.realtime import (
+    from hil.fleet_file import FleetError
+    from gcs.ground_endpoint import link_settings
+    from gcs.realtime_station import (
         RealtimeError,
         RealtimeParams,
         RealtimeStation,

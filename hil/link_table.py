@@ -1,6 +1,6 @@
 """What link/ reads from a fleet file: the optional ``[link]`` table and vehicle names.
 
-The fleet format belongs to ``gcs/fleet.py``; this module reads only ``[[vehicle]]`` entries'
+The fleet format belongs to ``hil/fleet_file.py``; this module reads only ``[[vehicle]]`` entries'
 ``name`` (and ``connect``, a transport URL, when present) and the ``[link]`` table, and
 tolerates everything else. The ``[link]`` table is link/'s own, so unknown keys in it are
 errors. Keys (all optional)::
@@ -14,7 +14,7 @@ errors. Keys (all optional)::
     fec = false
     channel = 0
     topology = "star"           # "star" (the ground radio is the hub) | "mesh"
-    mode = "radio"              # read by gcs, not link/: "direct" | "mavlink" | "radio" (see gcs/mavlink_station.py)
+    mode = "radio"              # read by gcs, not link/: "direct" | "mavlink" | "radio" (see gcs/ground_endpoint.py)
     # budget inputs (link/budget.py)
     mavlink_version = 2         # 1 or 2
     signing = false             # MAVLink 2 signing: +13 bytes per frame
@@ -38,7 +38,7 @@ from link.radio.params import PRESETS, RadioParams, field_names, params_from_map
 
 BUDGET_KEYS = ("mavlink_version", "signing", "mavlink_extensions", "guidance_rate_hz",
                "max_utilisation", "uplink", "downlink", "ground")
-OTHER_KEYS = ("preset", "topology", "mode")  # mode: how gcs --lockstep links station and vehicles (gcs/mavlink_station.py)
+OTHER_KEYS = ("preset", "topology", "mode")  # mode: how gcs --lockstep links station and vehicles (gcs/ground_endpoint.py)
 TOPOLOGIES = ("star", "mesh")
 
 

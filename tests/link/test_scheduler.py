@@ -2,7 +2,7 @@
 
 import pytest
 
-from gcs.lockstep.scheduler import Scheduler
+from link.scheduler import Scheduler
 
 
 def test_events_run_in_time_then_priority_then_insertion_order():

@@ -1,6 +1,6 @@
 """The run's time series: one row per autopilot tick, preallocated, then derived columns.
 
-Keys and shapes (T rows, n vehicles) are the contract that ``gcs.plots`` and the summary read;
+Keys and shapes (T rows, n vehicles) are the contract that ``hil.plots`` and the summary read;
 ``timeseries.npz`` holds exactly these arrays:
 
     t_s (T,)                      names (n,)
@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.vehicle import Fleet
-from gcs.fleet import FleetConfig
+from firmware_model.vehicle import VehicleBatch
+from hil.fleet_file import FleetConfig
 from gcs.potential import pattern_rho
-from gcs.station import FormationStation, GuidanceStep
+from gcs.formation import FormationGuidance, GuidanceStep
 
 
 class Recorder:
-    def __init__(self, config: FleetConfig, fleet: Fleet, station: FormationStation, rows: int) -> None:
+    def __init__(self, config: FleetConfig, fleet: VehicleBatch, station: FormationGuidance, rows: int) -> None:
         self.config, self.fleet, self.station = config, fleet, station
         n = fleet.n
         self.k = 0

@@ -59,8 +59,8 @@ def test_time_series_is_complete_and_consistent(paper_run):
 
 
 def test_lockstep_is_deterministic(paper_run):
-    from gcs.fleet import load_fleet
-    from gcs.lockstep.simulation import run_lockstep
+    from hil.fleet_file import load_fleet
+    from hil.lockstep.simulation import run_lockstep
 
     again = run_lockstep(load_fleet())
     np.testing.assert_array_equal(again.timeseries["pos_ned_m"], paper_run.timeseries["pos_ned_m"])

@@ -1,14 +1,14 @@
 """``firmware-model``: emulated autopilots speaking MAVLink in real time (issue 3, section 5).
 
 One vehicle (``--sysid``, ``--position``, ``--heading``) or one per ``[[vehicle]]`` of a fleet
-file (``--fleet``), all in one process: one ``Fleet``, one endpoint and one transport each
+file (``--fleet``), all in one process: one ``VehicleBatch``, one endpoint and one transport each
 (``runner.py``). On start it prints one line per vehicle, ``NAME ENDPOINT``, flushed: the pty
 device path for ``pty:``, the local UDP address otherwise. SIGINT or SIGTERM stop it cleanly
 (transports closed, a one-line JSON summary on stderr, exit code 0). A bad argument or fleet
 file prints one line naming the option (or file and key) and the problem, and exits with 2
 before anything starts.
 
-Fleet files are the ground station's format (``gcs/fleet.py``); this program reads only what a
+Fleet files are the ground station's format (``hil/fleet_file.py``); this program reads only what a
 vehicle needs and ignores the rest: ``[fleet] seed, origin``; ``[formation] centre_m,
 course_deg``; ``[vehicles] loop_rate_hz, avionics``; ``[[vehicle]] name, sysid, position_m``
 (an NED offset from ``centre_m``), ``heading_deg``, ``connect``.
@@ -363,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from firmware_model.endpoint import EndpointParams, VehicleEndpoint
     from firmware_model.runner import RealtimeRunner, RunnerParams
-    from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
+    from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 
     try:
         vparams = VehicleParams(loop_rate_hz=settings["loop_rate_hz"], avionics=settings["avionics"],
@@ -392,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     try:
-        fleet = Fleet(
+        fleet = VehicleBatch(
             [InitialCondition(pos_ned_m=v.pos_ned_m, heading_rad=math.radians(v.heading_deg)) for v in vehicles],
             vparams,
             rng=np.random.default_rng(settings["seed"]),

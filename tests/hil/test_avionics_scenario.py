@@ -1,6 +1,6 @@
 """The paper scenario (Figs. 7-8) flown with the emulated SH7145F avionics, in lockstep, seeded.
 
-The fleet is the paper's (``gcs/fleets/paper-ideal.toml``) with ``avionics = "emulated"`` (EB-85A
+The fleet is the paper's (``hil/fleets/paper-ideal.toml``) with ``avionics = "emulated"`` (EB-85A
 GPS, IDG-300/ADXL330 through the 10-bit A/D, fixed-point estimator, servo and PWM) and
 ``position_source = "gps"`` (the station flies on the firmware's position reports).
 
@@ -24,15 +24,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.fleet import parse_fleet
-from gcs.lockstep.simulation import run_lockstep
+from hil.fleet_file import parse_fleet
+from hil.lockstep.simulation import run_lockstep
 
 try:
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
-FLEET = Path(__file__).resolve().parents[2] / "gcs" / "fleets" / "paper-ideal.toml"
+FLEET = Path(__file__).resolve().parents[2] / "hil" / "fleets" / "paper-ideal.toml"
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,9 @@
 Implements the seam of ``simulation.py`` (``install`` / ``deliver_reports`` /
 ``deliver_commands`` / ``finish``) so the same loop flies through the wire::
 
-    Fleet --VehicleEndpoint (one per vehicle)--> bytes --pipe | RadioNetwork--> bytes
-      --GroundEndpoint--> FormationStation --GroundEndpoint--> SET_ATTITUDE_TARGET bytes
-      --pipe | RadioNetwork--> VehicleEndpoint --> Fleet setpoints
+    VehicleBatch --VehicleEndpoint (one per vehicle)--> bytes --pipe | RadioNetwork--> bytes
+      --GroundEndpoint--> FormationGuidance --GroundEndpoint--> SET_ATTITUDE_TARGET bytes
+      --pipe | RadioNetwork--> VehicleEndpoint --> VehicleBatch setpoints
 
 Events on the virtual clock, in this order at equal times (``scheduler.py`` priorities)::
 
@@ -25,7 +25,7 @@ Clocks. Vehicles and station share the virtual clock, so the ground maps ``time_
 a known offset of 0 (``GroundParams.clock_offset_s``): report ages are exact.
 
 Position reports. Over MAVLink the station has only what GLOBAL_POSITION_INT carries: the
-vehicles' GPS fixes (``Fleet.latest_fix``; with ideal avionics, exact fixes at the 5 Hz GPS
+vehicles' GPS fixes (``VehicleBatch.latest_fix``; with ideal avionics, exact fixes at the 5 Hz GPS
 rate), whatever ``[guidance] position_source`` says. The vehicles send one per fix unless the
 ``[link]`` table sets a rate (``LinkSettings.position_rate_hz``: in "radio" mode the budget's
 default, the guidance rate). Streams at a rate start at chosen phases, like vehicles that
@@ -65,9 +65,9 @@ import math
 import numpy as np
 
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from gcs.lockstep.scheduler import PRIORITY_DELIVERY, Scheduler
-from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
-from gcs.report import quantiles_s
+from link.scheduler import PRIORITY_DELIVERY, Scheduler
+from gcs.ground_endpoint import GroundEndpoint, GroundParams, link_settings
+from hil.summary import quantiles_s
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
 
 PRIORITY_GROUND = PRIORITY_DELIVERY + 1
@@ -85,9 +85,9 @@ class MavlinkLink:
 
     Parameters
     ----------
-    config : gcs.fleet.FleetConfig
+    config : hil.fleet_file.FleetConfig
         Its ``[link]`` table gives the MAVLink version, the radio parameters and topology
-        (``link/fleet.py``) and the vehicles' position rate (``gcs.mavlink_station.LinkSettings``).
+        (``hil/link_table.py``) and the vehicles' position rate (``gcs.ground_endpoint.LinkSettings``).
     radio : bool
         False: a perfect pipe (zero latency, lossless). True: the MU-2-429 radio model.
     stream_phases : "slotted" | "staggered" | "aligned" | "random"
@@ -300,7 +300,7 @@ def link_for(config):
     """The link a fleet file asks for: ``[link] mode`` "direct" (default), "mavlink" or "radio"."""
     mode = config.link.get("mode", "direct") if isinstance(config.link, dict) else "direct"
     if mode == "direct":
-        from gcs.lockstep.simulation import DirectLink
+        from hil.lockstep.simulation import DirectLink
 
         return DirectLink(config.position_source)
     return MavlinkLink(config, radio=(mode == "radio"))

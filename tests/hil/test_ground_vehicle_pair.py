@@ -1,6 +1,6 @@
-"""The ground's MAVLink endpoint (gcs/mavlink_station.py) against real vehicle endpoints.
+"""The ground's MAVLink endpoint (gcs/ground_endpoint.py) against real vehicle endpoints.
 
-An in-memory pair (h11's ConnectionPair idea): a real ``Fleet`` with one
+An in-memory pair (h11's ConnectionPair idea): a real ``VehicleBatch`` with one
 ``firmware_model.endpoint.VehicleEndpoint`` per vehicle and the ``GroundEndpoint``, joined by
 byte queues with optional one-way delays and drops; no sockets, no clock. The ground's clock may
 be offset from the vehicles' to exercise the time-of-validity mapping.
@@ -18,17 +18,17 @@ from hypothesis import strategies as st
 
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
 from firmware_model.servo_design import design_servo
-from firmware_model.vehicle import Fleet, InitialCondition, VehicleParams
-from gcs.fleet import FleetError, load_fleet, parse_fleet
+from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+from hil.fleet_file import FleetError, load_fleet, parse_fleet
 from gcs.guidance import AttitudeCommands
 from gcs.link_state import LinkState
-from gcs.mavlink_station import (
+from gcs.ground_endpoint import (
     GroundEndpoint,
     GroundParams,
     LinkSettings,
     parse_link_table,
 )
-from gcs.station import FormationStation
+from gcs.formation import FormationGuidance
 from link import wire
 from link.wire import mavlink
 
@@ -46,7 +46,7 @@ class Pair:
     def __init__(self, design, n=2, ground_params=None, endpoint_params=None, offset_s=0.0,
                  delay_down=lambda k: 0.0, seed=3, phases_s=None):
         init = [InitialCondition(pos_ned_m=(10.0 * i, 5.0 * i, -100.0), heading_rad=0.1 * i) for i in range(n)]
-        self.fleet = Fleet(init, VehicleParams(origin_lla=ORIGIN), np.random.default_rng(seed), design=design)
+        self.fleet = VehicleBatch(init, VehicleParams(origin_lla=ORIGIN), np.random.default_rng(seed), design=design)
         ep = endpoint_params or EndpointParams()
         self.sysids = [11 + i for i in range(n)]
         phases_s = phases_s or [0.0] * n  # like vehicles booted at different times (streams at a rate)
@@ -161,7 +161,7 @@ def test_a_heartbeat_showing_guided_ends_the_switch_without_any_request(design):
 # -- reports ---------------------------------------------------------------------------------------
 def test_positions_become_reports_in_local_ned_at_their_fix_time(design):
     p = Pair(design)
-    station = FormationStation(load_fleet())  # any 3-vehicle station; we only read its reports
+    station = FormationGuidance(load_fleet())  # any 3-vehicle station; we only read its reports
     p.run(1.05)  # the pipe delivers at the next tick: the 1.0 s fix has arrived, 1.2 s not yet
     for i, v in enumerate(p.ground.vehicles):
         fix = p.fleet.latest_fix(i)
@@ -280,7 +280,7 @@ def test_stale_at_the_timeout_and_live_again_on_the_next_report(design):
 
 def test_failsafe_follows_the_vehicles_heartbeat_and_clears_on_setpoints(design):
     p = Pair(design)
-    station = FormationStation(parse_fleet(_two_vehicle_fleet()))
+    station = FormationGuidance(parse_fleet(_two_vehicle_fleet()))
     commands = station_commands(p, station)
     p.run(2.0, commands)
     assert all(ep.guided and not ep.failsafe for ep in p.eps)

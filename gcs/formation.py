@@ -9,7 +9,7 @@ formation centre, and turns them into attitude guidance::
 Moving centre. The centre is a virtual leader that starts at the fleet file's ``centre_m`` and
 moves at each phase's ``speed_mps`` along its ``course_deg`` (ERRATA "Moving formation"); a
 schedule change of speed or course changes its velocity from that instant on (piecewise-linear
-path, :meth:`FormationStation.centre_at`).
+path, :meth:`FormationGuidance.centre_at`).
 
 Report age. A report is extrapolated to ``now`` along its reported velocity (dead reckoning
 over the report's age), so the field is evaluated where the vehicle is, not where its last GPS
@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.fleet import FleetConfig
+from hil.fleet_file import FleetConfig
 from gcs.guidance import AttitudeCommands, attitude_commands
 from gcs.potential import Pattern, pattern_rho, velocity_field
 
@@ -57,7 +57,7 @@ class GuidanceStep:
         return pattern_rho(self.rel_pos_m, self.pattern)
 
 
-class FormationStation:
+class FormationGuidance:
     def __init__(self, config: FleetConfig) -> None:
         self.config = config
         self.n = len(config.vehicles)

@@ -1,4 +1,4 @@
-"""The lockstep run through MAVLink bytes (gcs/lockstep/mavlink_link.py).
+"""The lockstep run through MAVLink bytes (hil/lockstep/mavlink_link.py).
 
 Equivalence: over the perfect pipe with ideal avionics, the run is the DirectLink run that sees
 the same 5 Hz GPS fixes (``position_source = "gps"``), up to MAVLink's quantisation. Through
@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from gcs.fleet import load_fleet, parse_fleet
-from gcs.lockstep.mavlink_link import MavlinkLink, link_for
-from gcs.lockstep.simulation import DirectLink, run_lockstep
-from gcs.report import write_outputs
+from hil.fleet_file import load_fleet, parse_fleet
+from hil.lockstep.mavlink_link import MavlinkLink, link_for
+from hil.lockstep.simulation import DirectLink, run_lockstep
+from hil.summary import write_outputs
 from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
 from link import wire
 

@@ -2,7 +2,7 @@
 
 Owns what the ground says and hears on the wire; every field meaning and scaling is the wire
 contract's (``link/wire.py``), used, never redefined. It never touches a socket or a clock: the
-runner (``gcs/lockstep/mavlink_link.py`` on the virtual clock, ``gcs/realtime.py`` on
+runner (``hil/lockstep/mavlink_link.py`` on the virtual clock, ``gcs/realtime_station.py`` on
 ``time.monotonic()``) feeds it bytes with ``receive(data, now_s)`` and sends what ``poll`` and
 ``commands`` return. ``now_s`` is the station clock.
 
@@ -10,7 +10,7 @@ Heard (from any vehicle, one byte stream or many; frames are told apart by their
 
 - HEARTBEAT (compid 1): armed / guided / failsafe (``wire.decode_heartbeat``) -> link state
   (``gcs/link_state.py``) and the mode switch's progress.
-- GLOBAL_POSITION_INT -> a position report for ``FormationStation.report``: local NED from
+- GLOBAL_POSITION_INT -> a position report for ``FormationGuidance.report``: local NED from
   lat/lon/alt (``wire.geodetic_to_ned``, the fleet origin), NED velocity from vx/vy/vz.
 - COMMAND_ACK to DO_SET_MODE / SET_MESSAGE_INTERVAL, STATUSTEXT (kept for the log), and
   RADIO_STATUS (the ground radio's, sysid 51, kept for the summary).
@@ -230,7 +230,7 @@ class GroundEndpoint:
 
     @classmethod
     def from_fleet(cls, config, params: GroundParams | None = None, now_s: float = 0.0, tlog=None) -> GroundEndpoint:
-        """The vehicles of a fleet file (``gcs.fleet.FleetConfig``), in its ``[[vehicle]]`` order."""
+        """The vehicles of a fleet file (``hil.fleet_file.FleetConfig``), in its ``[[vehicle]]`` order."""
         return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog)
 
     # -- clocks --------------------------------------------------------------------------------
@@ -443,7 +443,7 @@ class GroundEndpoint:
         return {k: bytes(b) for k, b in out.items()}
 
     def commands(self, step, now_s: float) -> dict[int, bytes]:
-        """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.station.GuidanceStep``: {sysid: frame}."""
+        """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.formation.GuidanceStep``: {sysid: frame}."""
         now_s = float(now_s)
         c = step.commands
         out = {}
@@ -531,19 +531,19 @@ class LinkSettings:
 
 
 def link_settings(config) -> LinkSettings:
-    """Read and check a ``FleetConfig``'s ``[link]`` table (raises ``gcs.fleet.FleetError``)."""
+    """Read and check a ``FleetConfig``'s ``[link]`` table (raises ``hil.fleet_file.FleetError``)."""
     return parse_link_table(config.link, config.source, config.guidance_rate_hz, len(config.vehicles))
 
 
 def parse_link_table(table: dict, source: str, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
     """``[link]`` -> :class:`LinkSettings`; every error names the file and the key.
 
-    The radio parameters, topology and budget keys are link/'s own (``link/fleet.py``), read
+    The radio parameters, topology and budget keys are link/'s own (``hil/link_table.py``), read
     with its ``radio_from_table``; ``mode`` is the ground station's and is taken out first.
     """
-    from gcs.fleet import FleetError
+    from hil.fleet_file import FleetError
     from link.budget import GUIDANCE, BudgetConfig, BudgetError
-    from link.fleet import FleetLinkError, radio_from_table
+    from hil.link_table import FleetLinkError, radio_from_table
 
     mode = table.get("mode", "direct")
     if mode not in LINK_MODES:

@@ -35,7 +35,7 @@ import sys
 
 import numpy as np
 
-from link.fleet import FleetLinkError, load_link_config
+from hil.link_table import FleetLinkError, load_link_config
 from link.radio.params import PRESETS, RadioParams, params_from_mapping
 
 DEFAULT_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -131,7 +131,7 @@ def _budget_parser() -> argparse.ArgumentParser:
         prog="link-emu budget",
         description="Bandwidth/latency budget of the fleet's MAVLink traffic on the radio channel: wire sizes,"
                     " utilisation, largest guidance rate and fleet, latency per message, verdict."
-                    " Inputs from --fleet's [link] table (keys documented in link/fleet.py) and/or options.",
+                    " Inputs from --fleet's [link] table (keys documented in hil/link_table.py) and/or options.",
     )
     p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table)")
     p.add_argument("--vehicles", type=int, help="number of vehicles (default: the fleet's, else 3)")

@@ -6,7 +6,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from gcs import plots
+from hil import plots
 from gcs.potential import stationary_points
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

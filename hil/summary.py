@@ -20,7 +20,7 @@
   the servo), ``realtime_factor`` = sim_s / wall_s.
 - ``link`` (only when the run flew through MAVLink, ``[link] mode`` = "mavlink" | "radio"): link
   stats per radio, guidance rate achieved per vehicle, report age at use, frames per type
-  (keys in ``gcs/lockstep/mavlink_link.py``, ``MavlinkLink.finish``). Such a run also writes
+  (keys in ``hil/lockstep/mavlink_link.py``, ``MavlinkLink.finish``). Such a run also writes
   ``telemetry.tlog`` (pymavlink's tlog format, every frame the ground received and sent).
 """
 
@@ -218,7 +218,7 @@ def write_outputs(result, out_dir: str | Path, figures: bool = True) -> list[Pat
     write_timeseries_csv(result.timeseries, out / "timeseries.csv")
     written.append(out / "timeseries.csv")
     if figures:
-        from gcs.plots import plot_run
+        from hil.plots import plot_run
 
         written += [Path(p) for p in (plot_run(result.timeseries, out) or [])]
     for name, data in getattr(result, "files", {}).items():  # the link's: telemetry.tlog

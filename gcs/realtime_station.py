@@ -1,8 +1,8 @@
 """The real-time ground station: ``gcs --fleet FILE`` without ``--lockstep``.
 
 A thin IO shell (DESIGN "Sans-IO cores, thin runners") around two sans-IO cores: the
-``GroundEndpoint`` (``gcs/mavlink_station.py``: bytes <-> reports, setpoints, heartbeats, the
-mode switch) and the ``FormationStation`` (``gcs/station.py``: Eqs. 1-8 and 4-5). It owns the
+``GroundEndpoint`` (``gcs/ground_endpoint.py``: bytes <-> reports, setpoints, heartbeats, the
+mode switch) and the ``FormationGuidance`` (``gcs/formation.py``: Eqs. 1-8 and 4-5). It owns the
 clock, the transports and the terminal, nothing else.
 
 Clock. Station time is ``(time.monotonic() - t0) * speedup`` (``--speedup K`` to match
@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.mavlink_station import GroundEndpoint, GroundParams, link_settings
-from gcs.station import FormationStation
-from gcs.report import quantiles_s
+from gcs.ground_endpoint import GroundEndpoint, GroundParams, link_settings
+from gcs.formation import FormationGuidance
+from hil.summary import quantiles_s
 from gcs.tlog import TlogWriter
 
 MAX_WAIT_S = 0.05  # wall seconds: wake at least this often (stop requests, status lines)
@@ -135,7 +135,7 @@ class RealtimeStation:
 
     Parameters
     ----------
-    config : gcs.fleet.FleetConfig
+    config : hil.fleet_file.FleetConfig
     ports : list of Port
     params : RealtimeParams
     out_dir : path
@@ -166,7 +166,7 @@ class RealtimeStation:
             config, GroundParams(stale_after_s=stale, heartbeat_rate_hz=s.ground_heartbeat_rate_hz,
                                  mavlink_version=s.mavlink_version, request_position_rate_hz=rate),
             now_s=0.0, tlog=self.tlog)
-        self.station = FormationStation(config)
+        self.station = FormationGuidance(config)
         self.by_sysid = {sid: p for p in ports for sid in p.sysids}
         fds = [p.transport.fileno() for p in ports]
         self.sel = selectors.SelectSelector() if max(fds) < FD_SETSIZE else selectors.DefaultSelector()
@@ -372,14 +372,14 @@ class RealtimeStation:
           ``lateness_s`` (station seconds after the due time: p50, p95, max);
         - ``phases``: per schedule phase seen, from the ground's view (dead-reckoned reports):
           ``max_abs_radius_error_m_at_end`` and ``radius_error_m_at_end`` at the last update of
-          the phase, ``settle_s`` (as ``gcs/report.py``), ``complete`` (the run saw its end);
+          the phase, ``settle_s`` (as ``hil/summary.py``), ``complete`` (the run saw its end);
         - ``min_separation_m``: smallest pairwise distance of the dead-reckoned positions;
         - ``report_age_at_use_s``: per vehicle (p50, p95, max, mean);
         - ``ground``: ``GroundEndpoint.summary`` (link states and transitions, mode switch,
           frames per type, counters); ``ports``: URL, endpoint, transport stats, unrouted bytes;
         - ``tlog_records``.
         """
-        from gcs.report import settle_time_s
+        from hil.summary import settle_time_s
 
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
@@ -432,7 +432,7 @@ class RealtimeStation:
 def _warm_up(config) -> None:
     """One guidance evaluation on the start positions, so the compiled kernels (numba) are
     built before the clock matters rather than at the first update."""
-    st = FormationStation(config)
+    st = FormationGuidance(config)
     centre = np.asarray(config.centre0_m, dtype=float)
     pos = np.array([centre + np.asarray(v.offset_m) for v in config.vehicles])
     vel = np.tile([config.phases[0].pattern.speed_mps, 0.0, 0.0], (len(pos), 1))

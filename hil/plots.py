@@ -294,7 +294,7 @@ def load_timeseries(path) -> dict[str, np.ndarray]:
 def _require(ts: Mapping[str, np.ndarray], keys: Sequence[str], what: str) -> None:
     missing = [k for k in keys if k not in ts]
     if missing:
-        raise KeyError(f"{what}: time series is missing key(s) {missing} (see gcs.plots module docstring)")
+        raise KeyError(f"{what}: time series is missing key(s) {missing} (see hil.plots module docstring)")
 
 
 def _phase_lines(ax, ts) -> None:

@@ -17,7 +17,7 @@ Tables (every key optional unless marked; unknown keys are errors, to catch typo
                   still air, as in the paper
     [link]        radio and MAVLink parameters, read by link/; plus ``mode`` ("direct" | "mavlink" |
                   "radio", default "direct"), the ground station's: when ``mode`` is given the
-                  whole table is checked here (gcs/mavlink_station.py ``parse_link_table``)
+                  whole table is checked here (gcs/ground_endpoint.py ``parse_link_table``)
 
 Errors: :class:`FleetError` carries the file, the key (``[formation] L_e``) and the problem,
 and ``str()`` gives the one line the CLIs print before exiting with code 2.
@@ -276,7 +276,7 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
     if not isinstance(link, dict):
         raise FleetError(src, "[link]", "must be a table")
     if "mode" in link:  # the ground station flies through this link: check the table now
-        from gcs.mavlink_station import parse_link_table
+        from gcs.ground_endpoint import parse_link_table
 
         parse_link_table(link, src, rate, len(vehicles))
     return FleetConfig(
@@ -301,7 +301,7 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
 def load_fleet(path: str | Path | None = None) -> FleetConfig:
     """Read and validate a fleet file; ``None`` loads the embedded default (the paper scenario)."""
     if path is None:
-        ref = resources.files("gcs") / "fleets" / DEFAULT_FLEET
+        ref = resources.files("hil") / "fleets" / DEFAULT_FLEET
         with ref.open("rb") as fh:
             text = fh.read()
         source = f"<embedded {DEFAULT_FLEET}>"
