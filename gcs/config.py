@@ -1,0 +1,88 @@
+"""What the ground station is told before it flies: its configuration, as plain data.
+
+The station never reads the fleet file itself: the composition layer (``hil/fleet_file.py``)
+validates the file and hands the station a :class:`StationConfig`. Nothing here knows an
+airframe or a sensor; what the station needs to know about the vehicles (span, position error,
+speed envelope) arrives as :class:`VehicleFacts`, the vehicle's own published description
+(``firmware_model/description.py`` for an emulated vehicle, the fleet file for a real one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gcs.guidance import GuidanceParams
+from gcs.potential import Pattern
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of the formation schedule: the pattern flown from ``start_s`` on."""
+
+    start_s: float
+    pattern: Pattern
+
+
+@dataclass(frozen=True)
+class VehicleFacts:
+    """What a vehicle publishes about itself, for the station's preflight and safety checks.
+
+    Every field is in SI units; the sources are the vehicle's (an emulated vehicle's come from
+    its airframe and sensor parameter tables).
+    """
+
+    wingspan_m: float  # the airframe's span: two vehicles closer than this touch
+    gps_accuracy_m: float  # the position error as the vehicle states it (the EB-85A's 2.6 m)
+    gps_relative_m: float  # the part of it that differs between two vehicles of one fleet
+    airspeed_min_mps: float
+    airspeed_trim_mps: float
+    airspeed_max_mps: float
+
+
+@dataclass(frozen=True)
+class StationVehicle:
+    """One vehicle as the station knows it."""
+
+    name: str
+    sysid: int
+    offset_m: tuple[float, float, float]  # where the fleet file places it at t = 0, NED from the centre
+    heading_deg: float
+    url: str | None  # the station's transport URL for it (the fleet file's ``gcs_url``), if any
+
+
+@dataclass(frozen=True)
+class StationLink:
+    """The fleet's ``[link]`` table as the station uses it."""
+
+    mode: str  # "direct" (no bytes: lockstep only) | "mavlink" | "radio"
+    mavlink_version: int
+    position_rate_hz: float | None  # the vehicles' GLOBAL_POSITION_INT rate; None: one per fix
+    vehicle_heartbeat_rate_hz: float
+    ground_heartbeat_rate_hz: float
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """Everything the station needs to fly a fleet."""
+
+    name: str
+    source: str  # where it came from (the fleet file's path), for messages
+    duration_s: float
+    origin_lla: tuple[float, float, float]
+    centre0_m: tuple[float, float, float]
+    phases: tuple[Phase, ...]
+    guidance_rate_hz: float
+    guidance: GuidanceParams
+    vehicles: tuple[StationVehicle, ...]
+    link: StationLink
+    facts: tuple[VehicleFacts, ...]  # one per vehicle, in ``vehicles`` order
+
+    def phase_index_at(self, t_s: float) -> int:
+        idx = 0
+        for k, ph in enumerate(self.phases):
+            if ph.start_s <= t_s + 1e-12:
+                idx = k
+        return idx
+
+    def pattern_at(self, t_s: float) -> Pattern:
+        return self.phases[self.phase_index_at(t_s)].pattern
