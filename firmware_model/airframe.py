@@ -1,9 +1,10 @@
 """The paper's linear airframe: Eq. 17 with Tables 1-2, built from one data file.
 
 Owns the state-space matrices (Eq. 9-10 form) of the longitudinal and lateral perturbation
-models about trim (U0 = 12.5 m/s, theta0 = -0.447 deg), and the actuator limits. The numbers
-live in ``data/airframe_savanna.toml``; the OCR label fixes and the Y_r reading are documented
-there (ERRATA "Model").
+models about trim (U0 = 12.5 m/s, theta0 = -0.447 deg), the actuator limits, and the one
+geometric fact the station needs (the 930 mm span, Table 7). The numbers live in
+``data/airframe_savanna.toml``; the OCR label fixes and the Y_r reading are documented there
+(ERRATA "Model").
 
 Longitudinal, state x = [u, w, q, theta] (m/s, m/s, rad/s, rad), input [de (rad), dt (N)]::
 
@@ -28,6 +29,7 @@ relation psi_dot = r cos(phi)/cos(theta) is used by the navigation kinematics in
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from firmware_model.truth import GRAVITY_MPS2
+from link.units import GRAVITY_MPS2
 
 LON_STATES = ("u", "w", "q", "theta")
 LON_INPUTS = ("de", "dt")
@@ -65,13 +67,19 @@ class LinearChannel:
 
 @dataclass(frozen=True, eq=False)  # identity equality and hash: holds arrays
 class Airframe:
-    """Trim, both channels and the actuator limits (stacked in ``SURFACES`` order)."""
+    """Trim, both channels, the actuator limits (stacked in ``SURFACES`` order) and the span."""
 
     U0_mps: float
     theta0_rad: float
     lon: LinearChannel
     lat: LinearChannel
     source: str
+    wingspan_m: float  # tip to tip (paper Table 7: 930 mm)
+
+    @property
+    def W0_mps(self) -> float:
+        """Body-z velocity at level trim, W0 = U0 tan(theta0) (alpha0 = theta0)."""
+        return self.U0_mps * np.tan(self.theta0_rad)
 
     @property
     def surface_min(self) -> np.ndarray:
@@ -97,6 +105,9 @@ def airframe_from_dict(data: dict, source: str = "<dict>") -> Airframe:
     lo = data["longitudinal"]
     la = data["lateral"]
     lim = data["limits"]
+    span = data.get("geometry", {}).get("wingspan_m")
+    if isinstance(span, bool) or not isinstance(span, (int, float)) or not (math.isfinite(span) and span > 0):
+        raise ValueError(f"{source}: geometry.wingspan_m must be a finite number > 0 (m); got {span!r}")
 
     A_lon = np.array(
         [
@@ -155,7 +166,7 @@ def airframe_from_dict(data: dict, source: str = "<dict>") -> Airframe:
         np.array([lim["da_rad"][0], lim["dr_rad"][0]], dtype=float),
         np.array([lim["da_rad"][1], lim["dr_rad"][1]], dtype=float),
     )
-    return Airframe(U0, float(th0), lon, lat, source)
+    return Airframe(U0, float(th0), lon, lat, source, float(span))
 
 
 def load_airframe(path: str | Path | None = None) -> Airframe:

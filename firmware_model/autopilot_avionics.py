@@ -8,15 +8,14 @@ One loop tick for n vehicles (paper Fig. 5 / Sec. IV, hardware.md)::
     x_hat, shaped ref --fixed-point Davison servo, Eq. 16 (servo_fixed.py)--> u (Q12.20)
     u --16-bit MTU PWM, 1536 steps per surface (servo_fixed.PwmOutput)--> surfaces (SI)
 
-Same interface as the ideal float twin ``autopilot_ideal.IdealAutopilot``: ``reset(truth)``,
-``step(truth, ref, now_s) -> (surf_cmd, surf)``, ``estimate``; and ``latest_fix`` (the
-position report, for GLOBAL_POSITION_INT: see "Position report" below) and ``latest_gps_fix``
-(the last raw EB-85A fix).
+Kind "emulated" of the autopilot seam (``autopilot.py``): ``reset(truth)``,
+``step(truth, ref, now_s) -> (surf_cmd, surf)``, ``estimate``, ``latest_fix`` (the position
+report, for GLOBAL_POSITION_INT: see "Position report" below) and ``reads_truth = False``; and
+``latest_gps_fix`` (the last raw EB-85A fix).
 
 The two channels' servos run as one :class:`servo_fixed.FixedPointServo` on the
-block-diagonal stack of the longitudinal and lateral designs (Eqs. 11-16 per channel; the zero
-blocks change nothing), with the states in the estimator's internal order so every read is a
-slice. ``reset`` emulates the ground set-up: the sensor zeros are calibrated from
+block-diagonal stack of the longitudinal and lateral designs (``servo_stacked.py``: Eqs. 11-16
+per channel, states in the estimator's internal order so every read is a slice). ``reset`` emulates the ground set-up: the sensor zeros are calibrated from
 ``AvionicsParams.calibration_samples`` samples against the reset truth as reference, and the
 estimator starts aligned on the reset truth (the hand-over of a converged estimate); from then
 on truth reaches the firmware only through the sensor models.
@@ -37,27 +36,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from firmware_model.adc import AdcParams, adc_convert, adc_init
-from firmware_model.airframe import SURFACES, Airframe, LinearChannel
-from firmware_model.autopilot_ideal import perturbation_states
-from firmware_model.dynamics import rotation_body_to_ned
-from firmware_model.estimator_fixed import (
-    IFACE_TO_INTERNAL,
-    SERVO_STATES,
-    EstimatorParams,
-    FixedPointEstimator,
-)
+from firmware_model.airframe import Airframe
+from firmware_model.estimator_fixed import EstimatorParams, FixedPointEstimator
 from firmware_model.fixed_point import OUT_FRAC, STATE_FRAC
 from firmware_model.gps import GpsFix, GpsModel, GpsParams, LocalGeodetic
 from firmware_model.imu import ImuParams, imu_init, imu_sample, stack_truth
 from firmware_model.nav_filter import NavFilter, PositionReportParams
-from firmware_model.servo_design import ChannelServo, ServoDesign
-from firmware_model.servo_fixed import FixedPointServo, PwmOutput, PwmParams
+from firmware_model.perturbation import perturbation_states
+from firmware_model.servo_design import ServoDesign
+from firmware_model.servo_fixed import PwmOutput, PwmParams
+from firmware_model.servo_stacked import ref_bias_q16, stacked_fixed_servo
 from firmware_model.truth import TruthState
-
-SERVO_OUTPUTS = ("u", "theta", "phi", "psi")  # = ref columns [U - U0, theta, phi, psi]
 
 
 @dataclass(frozen=True)
@@ -79,60 +70,10 @@ class AvionicsParams:
             raise ValueError(f"AvionicsParams.calibration_samples must be >= 1; got {self.calibration_samples}")
 
 
-def stacked_servo(design: ServoDesign) -> ChannelServo:
-    """Both channels' discrete servos as one block-diagonal ChannelServo, states in
-    ``SERVO_STATES`` order, outputs ``SERVO_OUTPUTS``, inputs ``SURFACES``."""
-    lon, lat = design.lon, design.lat
-    perm = IFACE_TO_INTERNAL
-
-    def blk(a, b):
-        return scipy.linalg.block_diag(a, b)
-
-    A = blk(lon.channel.A, lat.channel.A)[np.ix_(perm, perm)]
-    B = blk(lon.channel.B, lat.channel.B)[perm]
-    C = np.zeros((4, 9))
-    for row, name in enumerate(SERVO_OUTPUTS):
-        C[row, SERVO_STATES.index(name)] = 1.0
-    ch = LinearChannel(
-        "stacked",
-        A,
-        B,
-        C,
-        SERVO_STATES,
-        SURFACES,
-        SERVO_OUTPUTS,
-        np.concatenate([lon.channel.u_min, lat.channel.u_min]),
-        np.concatenate([lon.channel.u_max, lat.channel.u_max]),
-    )
-    return ChannelServo(
-        channel=ch,
-        dt_s=lon.dt_s,
-        poles_s=np.concatenate([lon.poles_s, lat.poles_s]),
-        K1=blk(lon.K1, lat.K1)[:, perm],
-        K2=blk(lon.K2, lat.K2),
-        Ad=blk(lon.Ad, lat.Ad)[np.ix_(perm, perm)],
-        Bd=blk(lon.Bd, lat.Bd)[perm],
-        K1_continuous=blk(lon.K1_continuous, lat.K1_continuous)[:, perm],
-        K2_continuous=blk(lon.K2_continuous, lat.K2_continuous),
-    )
-
-
-def truth_perturbation(truth: TruthState, airframe: Airframe) -> np.ndarray:
-    """(n, 9) [u, w, q, theta, v, p, r, phi, psi] of a truth (``autopilot_ideal`` convention);
-    without ``vel_body_air_mps`` the body velocity is the NED velocity rotated (still air)."""
-    if truth.vel_body_air_mps is None:
-        e = truth.euler_rad
-        R = rotation_body_to_ned(e[:, 0], e[:, 1], e[:, 2])
-        vb = np.einsum("nji,nj->ni", R, truth.vel_ned_mps)
-        truth = TruthState(
-            truth.time_s, truth.pos_ned_m, truth.vel_ned_mps, truth.airspeed_mps, truth.euler_rad,
-            truth.body_rates_rps, truth.specific_force_body_mps2, vb,
-        )
-    return perturbation_states(truth, airframe)
-
-
 class AvionicsAutopilot:
-    """The fixed-point SH7145F loop for n vehicles (module docstring)."""
+    """The fixed-point SH7145F loop for n vehicles (module docstring; an ``autopilot.Autopilot``)."""
+
+    reads_truth = False  # truth reaches it only through the sensor models; it makes its own fixes
 
     def __init__(
         self,
@@ -140,8 +81,9 @@ class AvionicsAutopilot:
         airframe: Airframe,
         n: int,
         rng: np.random.Generator,
+        origin_lla: tuple[float, float, float],
+        *,
         params: AvionicsParams | None = None,
-        origin_lla: tuple[float, float, float] = (35.0, 139.0, 0.0),
     ) -> None:
         if n < 1:
             raise ValueError(f"AvionicsAutopilot needs n >= 1; got {n}")
@@ -158,13 +100,9 @@ class AvionicsAutopilot:
         self.estimator = FixedPointEstimator(
             design, airframe, n, p.imu, p.adc, p.gps.rate_hz, p.estimator, use_kernel=p.use_kernels
         )
-        self.servo = FixedPointServo(
-            stacked_servo(design), n, wrap_outputs=(False, False, False, True),
-            wrap_states=tuple(s == "psi" for s in SERVO_STATES),
-        )
+        self.servo = stacked_fixed_servo(design, n)
         self.pwm = PwmOutput(airframe.surface_min, airframe.surface_max, p.pwm)
-        # ref [U, theta, phi, psi] -> Q16 [U - U0, theta, phi, psi]: floor(ref * 2^16 + bias)
-        self._ref_bias = np.array([0.5 - airframe.U0_mps * 2**STATE_FRAC, 0.5, 0.5, 0.5])
+        self._ref_bias = ref_bias_q16(airframe)  # ref [U, theta, phi, psi] -> Q16 [U - U0, ...]
         self.nav = NavFilter(p.report, airframe, n, design.dt_s, p.gps.rate_hz, self.gps.geo)
         self.latest_fix: GpsFix | None = None  # the report (the nav filter's, or the raw fix)
         self.latest_gps_fix: GpsFix | None = None  # the raw EB-85A fix the estimator used
@@ -184,7 +122,7 @@ class AvionicsAutopilot:
             volts = imu_sample(truth, p.imu, self.imu_state, self._rng_imu, self.dt_s)
             total += adc_convert(volts.volts, p.adc, self.adc_state, self._rng_adc)
         self.estimator.calibrate(total, p.calibration_samples, stack_truth(truth))
-        self.estimator.reset(truth_perturbation(truth, self.airframe))
+        self.estimator.reset(perturbation_states(truth, self.airframe))
         x_q = self.estimator.state_q[:, :9]
         self.servo.reset(x_q, x_q[:, :4])
         u0 = np.zeros((self.n, 4), dtype=np.int64)
@@ -196,7 +134,7 @@ class AvionicsAutopilot:
         self.latest_gps_fix = None
 
     def step(self, truth: TruthState, ref: np.ndarray, now_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """One loop tick; see ``autopilot_ideal`` for the contract. Returns SI (n, 4) arrays
+        """One loop tick; see ``autopilot`` for the contract. Returns SI (n, 4) arrays
         [de, dt, da, dr]: the servo's command before saturation, and what the PWM commands."""
         p = self.params
         ref = np.asarray(ref, dtype=np.float64)

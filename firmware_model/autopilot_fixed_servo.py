@@ -1,14 +1,15 @@
 """Ideal sensors with the SH7145F's fixed-point servo and PWM: the arithmetic, isolated.
 
 This autopilot sees truth exactly, as ``autopilot_ideal.IdealAutopilot`` does, but runs the
-servo the way the SH7145F does (``servo_fixed.FixedPointServo``: Q16.16 states, per-row
-Q-format gains, Q12.20 outputs, saturating integer arithmetic) and outputs through the 16-bit
-timer's PWM quantisation (``servo_fixed.PwmOutput``). Flying the paper scenario with it and
-with the float twin measures what fixed point alone costs (``avionics = "fixed-servo"`` in a
-fleet file), separately from what the emulated sensors and estimator cost
-(``avionics = "emulated"``, ``autopilot_avionics.py``).
+servo the way the SH7145F does (``servo_fixed.FixedPointServo`` on the two channels stacked,
+``servo_stacked.py``: Q16.16 states, per-row Q-format gains, Q12.20 outputs, saturating integer
+arithmetic) and outputs through the 16-bit timer's PWM quantisation (``servo_fixed.PwmOutput``).
+Flying the paper scenario with it and with the float twin measures what fixed point alone
+costs (``avionics = "fixed-servo"`` in a fleet file), separately from what the emulated sensors
+and estimator cost (``avionics = "emulated"``, ``autopilot_avionics.py``).
 
-Same interface as ``autopilot_ideal`` (reset, step -> (surf_cmd, surf), estimate).
+Kind "fixed-servo" of the autopilot seam (``autopilot.py``: reset, step -> (surf_cmd, surf),
+estimate, latest_fix, reads_truth).
 """
 
 from __future__ import annotations
@@ -16,31 +17,39 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.airframe import Airframe
-from firmware_model.autopilot_avionics import SERVO_STATES, stacked_servo, truth_perturbation
 from firmware_model.estimator_fixed import IFACE_TO_INTERNAL
 from firmware_model.fixed_point import STATE_FRAC, to_q
+from firmware_model.perturbation import perturbation_states
 from firmware_model.servo_design import ServoDesign
-from firmware_model.servo_fixed import FixedPointServo, PwmOutput, PwmParams
+from firmware_model.servo_fixed import PwmOutput, PwmParams
+from firmware_model.servo_stacked import ref_bias_q16, stacked_fixed_servo
 from firmware_model.truth import TruthState
 
 
 class FixedServoAutopilot:
-    """Truth-fed fixed-point servo + PWM for n vehicles."""
+    """Truth-fed fixed-point servo + PWM for n vehicles (an ``autopilot.Autopilot``)."""
 
-    def __init__(self, design: ServoDesign, airframe: Airframe, n: int, pwm: PwmParams | None = None, **_unused) -> None:
+    reads_truth = True  # no GPS of its own: the vehicle publishes ideal fixes of truth
+    latest_fix = None
+
+    def __init__(
+        self,
+        design: ServoDesign,
+        airframe: Airframe,
+        n: int,
+        rng: np.random.Generator | None = None,  # unused: no random model
+        origin_lla: tuple[float, float, float] | None = None,  # unused: no GPS
+        *,
+        pwm: PwmParams | None = None,
+    ) -> None:
         self.design, self.airframe, self.n = design, airframe, n
-        self.servo = FixedPointServo(
-            stacked_servo(design), n, wrap_outputs=(False, False, False, True),
-            wrap_states=tuple(s == "psi" for s in SERVO_STATES),
-        )
+        self.servo = stacked_fixed_servo(design, n)
         self.pwm = PwmOutput(airframe.surface_min, airframe.surface_max, pwm)
-        # ref [U, theta, phi, psi] -> Q16 [U - U0, theta, phi, psi]: floor(ref * 2^16 + bias)
-        self._ref_bias = np.array([0.5 - airframe.U0_mps * 2**STATE_FRAC, 0.5, 0.5, 0.5])
+        self._ref_bias = ref_bias_q16(airframe)
         self.estimate = np.zeros((n, 9))
-        self.latest_fix = None
 
     def _state_q(self, truth: TruthState) -> np.ndarray:
-        x = truth_perturbation(truth, self.airframe)
+        x = perturbation_states(truth, self.airframe)
         self.estimate = x
         return to_q(x[:, IFACE_TO_INTERNAL], STATE_FRAC)  # the servo's state order, Q16.16
 

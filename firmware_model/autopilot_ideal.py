@@ -2,18 +2,11 @@
 
 The reproduction of record (Figs. 7-9) runs with the autopilot seeing truth exactly: the
 perturbation states x = [u, w, q, theta] and [v, p, r, phi, psi] are read from the truth
-struct, and the discrete Davison servo runs in float (``servo.py``). Its emulated-avionics
-twin, with the same interface, is ``autopilot_avionics.py`` (EB-85A GPS, IDG-300/ADXL330 via
-the 10-bit A/D, fixed-point estimator and servo).
-
-Interface shared by both (called by ``vehicle.VehicleBatch`` once per loop tick)::
-
-    reset(truth)                          # start at trim on this truth
-    step(truth, ref, now_s) -> (surf_cmd, surf)
-        ref (n, 4): [U_mps total airspeed, theta_rad perturbation from theta0, phi_rad, psi_rad]
-        surf_cmd (n, 4): [de, dt, da, dr] the servo law's value before saturation
-        surf (n, 4): what the autopilot outputs (saturated)
-    estimate (n, 9)                       # [u, w, q, theta, v, p, r, phi, psi] it used
+struct (``perturbation.py``), and the discrete Davison servo runs in float (``servo.py``).
+Kind "ideal" of the autopilot seam (``autopilot.py``, where the per-tick contract is written);
+its twins there are ``autopilot_fixed_servo.py`` (the same truth, SH7145F fixed point) and
+``autopilot_avionics.py`` (EB-85A GPS, IDG-300/ADXL330 via the 10-bit A/D, fixed-point
+estimator and servo).
 """
 
 from __future__ import annotations
@@ -22,38 +15,16 @@ import numpy as np
 from numba import njit
 
 from firmware_model.airframe import Airframe
+from firmware_model.perturbation import perturbation_kernel, perturbation_states
 from firmware_model.servo import FloatServo, _velocity_form_kernel
 from firmware_model.servo_design import ServoDesign
 from firmware_model.truth import TruthState
 
 
 @njit(cache=True)
-def _perturbation_kernel(vb, rates, euler, U0, W0, theta0, out):
-    for i in range(vb.shape[0]):
-        out[i, 0] = vb[i, 0] - U0
-        out[i, 1] = vb[i, 2] - W0
-        out[i, 2] = rates[i, 1]
-        out[i, 3] = euler[i, 1] - theta0
-        out[i, 4] = vb[i, 1]
-        out[i, 5] = rates[i, 0]
-        out[i, 6] = rates[i, 2]
-        out[i, 7] = euler[i, 0]
-        out[i, 8] = euler[i, 2]
-
-
-def perturbation_states(truth: TruthState, airframe: Airframe) -> np.ndarray:
-    """(n, 9) [u, w, q, theta, v, p, r, phi, psi] from truth (theta relative to theta0)."""
-    out = np.empty((truth.n, 9))
-    W0 = airframe.U0_mps * np.tan(airframe.theta0_rad)
-    _perturbation_kernel(truth.vel_body_air_mps, truth.body_rates_rps, truth.euler_rad,
-                         airframe.U0_mps, W0, airframe.theta0_rad, out)
-    return out
-
-
-@njit(cache=True)
 def _ideal_step_kernel(vb, rates, euler, U0, W0, theta0, ref, x, r_lon, r_lat, lon, lat, surf_cmd, surf):
     """perturbation states -> both channels' velocity-form servo, in one call (n vehicles)."""
-    _perturbation_kernel(vb, rates, euler, U0, W0, theta0, x)
+    perturbation_kernel(vb, rates, euler, U0, W0, theta0, x)
     for i in range(x.shape[0]):
         r_lon[i, 0] = ref[i, 0] - U0  # the servo's output u is the speed perturbation
         r_lon[i, 1] = ref[i, 1]
@@ -72,9 +43,19 @@ def _ideal_step_kernel(vb, rates, euler, U0, W0, theta0, ref, x, r_lon, r_lat, l
 
 
 class IdealAutopilot:
-    """Truth-fed float servo for n vehicles."""
+    """Truth-fed float servo for n vehicles (an ``autopilot.Autopilot``)."""
 
-    def __init__(self, design: ServoDesign, airframe: Airframe, n: int, **_unused) -> None:
+    reads_truth = True  # no GPS of its own: the vehicle publishes ideal fixes of truth
+    latest_fix = None
+
+    def __init__(
+        self,
+        design: ServoDesign,
+        airframe: Airframe,
+        n: int,
+        rng: np.random.Generator | None = None,  # unused: no random model
+        origin_lla: tuple[float, float, float] | None = None,  # unused: no GPS
+    ) -> None:
         self.design = design
         self.airframe = airframe
         self.n = n
@@ -87,7 +68,7 @@ class IdealAutopilot:
         self._U0 = airframe.U0_mps
         self._surf_cmd = np.zeros((n, 4))
         self._surf = np.zeros((n, 4))
-        self._W0 = airframe.U0_mps * np.tan(airframe.theta0_rad)
+        self._W0 = airframe.W0_mps
 
     def _refs(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         np.subtract(ref[:, :2], self._ref_offset, out=self._ref_lon)  # servo output u is the perturbation

@@ -36,14 +36,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from link.units import GRAVITY_MPS2
+from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
 
 @dataclass(frozen=True)
 class ShaperParams:
     """Limits of the shaped references (all assumed: our choice for the paper's airframe)."""
 
-    U_min_mps: float = 9.0  # above stall of a 290 g, 0.93 m-span foam model (assumed)
-    U_max_mps: float = 17.0  # (assumed)
+    # the speed envelope of the wire contract (link.wire, where the assumed values are argued)
+    U_min_mps: float = AIRSPEED_MIN_MPS
+    U_max_mps: float = AIRSPEED_MAX_MPS
     # Thrust reaches 5.45 N (X_dt = 2.32 /kg: 12 m/s^2) but only -0.35 N down (-0.8 m/s^2),
     # so deceleration is slow: 0.25 m/s^2 keeps dt off its lower limit in the paper scenario.
     accel_mps2: float = 3.0
@@ -87,7 +90,8 @@ class ShaperParams:
 @njit(cache=True)
 def _shape_kernel(U_cmd, theta_cmd, psi_cmd, U_ref, theta_ref, psi_ref, r_ref, phi_ref,
                   U_min, U_max, up, down, pitch_max, pitch_step, tan_phi_max, roll_rate, k_psi, dt):
-    g = 9.80665
+    """One tick of the shaping above, in place; the wraps are ``link.units.wrap_pi`` inline."""
+    g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     two_pi = 2.0 * np.pi
     for i in range(U_cmd.shape[0]):
         target = min(max(U_cmd[i], U_min), U_max)

@@ -30,6 +30,7 @@ from numba import njit
 
 from firmware_model.airframe import Airframe, zoh
 from firmware_model.truth import TruthState
+from link.units import GRAVITY_MPS2
 
 # Stacked state: [u, w, q, theta | v, p, r, phi, psi]
 IDX_U, IDX_W, IDX_Q, IDX_THETA, IDX_V, IDX_P, IDX_R, IDX_PHI, IDX_PSI = range(9)
@@ -58,7 +59,7 @@ def _step_kernel(x, pos, vel, xdot, u_cmd, u_out, gust, wind, AdT, BdT, GdT, AT,
                  u_min, u_max, U0, W0, theta0, dt, euler, rates, vb_air, airspeed, f_body):
     """One ZOH step of the stacked Eq. 17 model + trapezoid kinematics, in place, n vehicles."""
     n = x.shape[0]
-    g = 9.80665
+    g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     xn = np.empty(9)
     for i in range(n):
         for k in range(4):
@@ -157,7 +158,7 @@ class AirframeDynamics:
         self.u_max = airframe.surface_max.astype(float)
         self.U0 = airframe.U0_mps
         self.theta0 = airframe.theta0_rad
-        self.W0 = self.U0 * np.tan(self.theta0)
+        self.W0 = airframe.W0_mps
 
         self.x = np.zeros((n, 9))
         self.x[:, IDX_PSI] = heading_rad

@@ -352,7 +352,7 @@ class VehicleEndpoint:
         phi, theta, psi = (float(v) for v in t.euler_rad[self.index])
         p, q, r = (float(v) for v in t.body_rates_rps[self.index])
         psi = math.atan2(math.sin(psi), math.cos(psi))
-        return self.mav.attitude_encode(_boot_ms(now_s), phi, theta, psi, p, q, r)
+        return self.mav.attitude_encode(wire.boot_ms(now_s), phi, theta, psi, p, q, r)
 
     def _global_position(self, fix):
         pos = wire.GlobalPosition(
@@ -478,10 +478,6 @@ def _interval(rate_hz: float, per_fix: bool) -> float | None:
 def _next_due(due_s: float, interval_s: float, now_s: float) -> float:
     due_s += interval_s
     return due_s if due_s > now_s else now_s + interval_s
-
-
-def _boot_ms(now_s: float) -> int:
-    return int(round(now_s * 1000)) & 0xFFFFFFFF
 
 
 class _Fields:

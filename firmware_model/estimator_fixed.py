@@ -121,12 +121,13 @@ from firmware_model.fixed_point import (
     to_q,
     wrap_pi_q16,
 )
-from firmware_model.gps import KNOT_MPS, GpsFix
+from firmware_model.gps import KNOT_MPS, GpsFix, GpsParams
 from firmware_model.imu import ImuParams
 from firmware_model.servo_design import ServoDesign
-from firmware_model.truth import GRAVITY_MPS2
+from firmware_model.perturbation import PERTURBATION_STATES
+from link.units import GRAVITY_MPS2
 
-IFACE_STATES = ("u", "w", "q", "theta", "v", "p", "r", "phi", "psi")
+IFACE_STATES = PERTURBATION_STATES  # the interface order [u, w, q, theta, v, p, r, phi, psi]
 INTERNAL_STATES = ("u", "theta", "phi", "psi", "p", "q", "w", "v", "r", "b_p", "b_q")
 SERVO_STATES = INTERNAL_STATES[:9]  # what the servo reads; its outputs (u, theta, phi, psi) are 0:4
 NX = len(INTERNAL_STATES)
@@ -491,7 +492,7 @@ class FixedPointEstimator:
         n: int,
         imu: ImuParams | None = None,
         adc: AdcParams | None = None,
-        gps_rate_hz: float = 5.0,
+        gps_rate_hz: float = GpsParams.rate_hz,
         params: EstimatorParams | None = None,
         use_kernel: bool = True,
     ) -> None:

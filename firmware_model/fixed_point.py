@@ -153,7 +153,7 @@ def matmul_q(x: np.ndarray, fx: int, m_t: np.ndarray, fm: int, fout: int) -> np.
 def wrap_pi_q16(a: np.ndarray) -> np.ndarray:
     """Wrap Q16.16 radians to (-pi, pi] (with the rounded period ``TWO_PI_Q16``).
 
-    Same form as ``servo.wrap_pi``: ``pi - mod(pi - a, 2 pi)``; numpy's ``%`` on integers is the
+    Same form as ``link.units.wrap_pi``: ``pi - mod(pi - a, 2 pi)``; numpy's ``%`` on integers is the
     floor modulo, so the result lies in ``(PI_Q16 - TWO_PI_Q16, PI_Q16]``.
     """
     return PI_Q16 - (PI_Q16 - a) % TWO_PI_Q16

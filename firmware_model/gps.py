@@ -50,6 +50,7 @@ from numba import njit
 from firmware_model.truth import TruthState
 
 KNOT_MPS = 1852.0 / 3600.0
+DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)  # assumed fleet origin (WGS-84 deg, deg, m): the paper gives no site
 CEP_PER_SIGMA = math.sqrt(2.0 * math.log(2.0))  # 1.1774: median radius of a 2-D Gaussian / sigma
 
 
@@ -309,7 +310,7 @@ class GpsModel:
         params: GpsParams,
         n: int,
         rng: np.random.Generator,
-        origin_lla: tuple[float, float, float] = (35.0, 139.0, 0.0),
+        origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA,
         geo: LocalGeodetic | None = None,
     ) -> None:
         self.params = params

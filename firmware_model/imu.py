@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from firmware_model.truth import GRAVITY_MPS2, TruthState
+from firmware_model.truth import TruthState
+from link.units import GRAVITY_MPS2
 
 CHANNELS = ("gyro_x", "gyro_y", "accel_x", "accel_y", "accel_z")
 NOISE_BLOCK = 256  # samples of white noise drawn per Generator call

@@ -2,20 +2,17 @@
 
 This is the thin IO shell around the sans-IO cores (DESIGN "Sans-IO cores, thin runners"):
 
-- the loop ticks the fleet at its loop rate on ``time.monotonic()`` x ``speedup``: tick k is
-  due at ``t0 + k dt / speedup``; until then the runner waits in a selector on every
-  transport, feeding the bytes that arrive to their vehicle's endpoint;
+- the loop ticks the fleet at its loop rate on ``time.monotonic()`` x ``speedup``
+  (``link.loop.SpeedupClock``): tick k is due at ``t0 + k dt / speedup``; until then the
+  runner waits (``link.loop.wait``) on every transport, feeding the bytes that arrive to their
+  vehicle's endpoint;
 - after each tick every endpoint is polled and what it returns is written to its transport;
-- it measures the loop-period jitter (|actual - nominal| tick-to-tick interval), how late each
-  tick started, and how long the work took.
+- it measures (``link.loop.TickStats``, wall seconds) the loop-period jitter (|actual -
+  nominal| tick-to-tick interval), how late each tick started, and how long the work took.
 
 If the process falls more than ``max_lag_s`` behind (suspended, overloaded, or a speedup the
-CPU cannot keep), the schedule is re-anchored instead of bursting to catch up, and the slip
-is counted: real time is then not being kept, and the statistics say so.
-
-The selector is ``select()``-based while every descriptor fits in an fd_set, because its timeout
-has microsecond resolution; ``epoll``'s millisecond timeout would add up to 1 ms of wake-up
-jitter on its own.
+CPU cannot keep), the clock is re-anchored instead of bursting to catch up, and the slip is
+counted: real time is then not being kept, and the statistics say so.
 """
 
 from __future__ import annotations
@@ -26,8 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SAMPLES = 1 << 16  # ring of recent ticks kept for the statistics (~11 min at 100 Hz)
-FD_SETSIZE = 1024
+from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
 
 
 @dataclass(frozen=True)
@@ -42,26 +38,6 @@ class RunnerParams:
             raise ValueError(f"speedup must be a finite number > 0; got {self.speedup!r}")
         if not (np.isfinite(self.max_lag_s) and self.max_lag_s > 0):
             raise ValueError(f"max_lag_s must be > 0; got {self.max_lag_s!r}")
-
-
-class _Ring:
-    def __init__(self, size: int = SAMPLES) -> None:
-        self.a = np.zeros(size)
-        self.n = 0
-
-    def add(self, v: float) -> None:
-        self.a[self.n % self.a.size] = v
-        self.n += 1
-
-    def values(self) -> np.ndarray:
-        return self.a[: min(self.n, self.a.size)]
-
-
-def _quantiles_ms(x: np.ndarray) -> dict[str, float]:
-    if x.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    p50, p99 = np.percentile(x, [50, 99])
-    return {"p50": float(p50 * 1e3), "p99": float(p99 * 1e3), "max": float(x.max() * 1e3)}
 
 
 class RealtimeRunner:
@@ -91,21 +67,32 @@ class RealtimeRunner:
         self.params = params or RunnerParams()
         self.clock = clock
         self.period_wall_s = fleet.dt_s / self.params.speedup
-        fds = [t.fileno() for t in self.transports]
-        self.selector = (selectors.SelectSelector() if max(fds) < FD_SETSIZE
-                         else selectors.DefaultSelector())
+        self.selector = open_selector(t.fileno() for t in self.transports)
         for ep, tr in zip(self.endpoints, self.transports):
             self.selector.register(tr.fileno(), selectors.EVENT_READ, (ep, tr))
+        self.model_clock = SpeedupClock(self.params.speedup, clock, max_lag_s=self.params.max_lag_s)
         self._stop = False
         self.ticks = 0
-        self.slips = 0
-        self.overruns = 0  # ticks that started more than one period late
         self.rx_bytes = 0
         self.tx_bytes = 0
         self.wall_elapsed_s = 0.0
-        self._starts = _Ring()
-        self._lateness = _Ring()
-        self._work = _Ring()
+        # wall seconds; a tick that starts more than one period late is an overrun
+        self.timing = TickStats(period_s=self.period_wall_s, late_threshold=self.period_wall_s)
+
+    @property
+    def overruns(self) -> int:
+        """Ticks that started more than one period late (a slip's tick is not one)."""
+        return self.timing.lateness.above
+
+    @property
+    def slips(self) -> int:
+        """Times the clock was re-anchored (the loop fell more than ``max_lag_s`` behind)."""
+        return self.model_clock.slips
+
+    @property
+    def _work(self):
+        """The work-time samples (``tools/bench_firmware.py`` sums them)."""
+        return self.timing.work
 
     def stop(self) -> None:
         """Ask the loop to return after the current tick (safe from a signal handler)."""
@@ -113,7 +100,7 @@ class RealtimeRunner:
 
     # -- IO -----------------------------------------------------------------------------------
     def _serve(self, timeout_s: float) -> None:
-        events = self.selector.select(timeout_s)
+        events = wait(self.selector, timeout_s)
         now_s = self.fleet.time_s
         for key, _mask in events:
             ep, tr = key.data
@@ -136,49 +123,45 @@ class RealtimeRunner:
     def run(self, duration_s: float | None = None) -> dict:
         """Run until :meth:`stop` (or ``duration_s`` of simulated time); return :meth:`summary`."""
         clock = self.clock
-        period = self.period_wall_s
-        end_ticks = None if duration_s is None else self.ticks + int(round(duration_s / self.fleet.dt_s))
+        mc = self.model_clock
+        dt = self.fleet.dt_s
+        end_ticks = None if duration_s is None else self.ticks + int(round(duration_s / dt))
         t_begin = clock()
-        anchor = t_begin
-        k = 0  # ticks since the anchor
+        mc.anchor(0.0, t_begin)  # model seconds since this run began
+        self.timing.pause()
+        k = 0  # ticks this run
         self._send()  # first heartbeat at once, before the first tick
         while not self._stop and (end_ticks is None or self.ticks < end_ticks):
-            due = anchor + (k + 1) * period
+            due_s = (k + 1) * dt
             while True:
-                timeout = due - clock()
+                timeout = mc.wall_at(due_s) - clock()
                 if timeout <= 0:
                     self._serve(0.0)
                     break
-                self._serve(timeout)
+                self._serve(min(timeout, MAX_WAIT_S))
                 if self._stop:
                     break
             if self._stop:
                 break
             start = clock()
-            late = start - due
-            if late > self.params.max_lag_s:
-                self.slips += 1
-                anchor = start - (k + 1) * period  # re-anchor: this tick is "on time"
-                late = 0.0
-            elif late > period:
-                self.overruns += 1
-            self._starts.add(start)
-            self._lateness.add(late)
+            late = mc.keep_pace(due_s, start)  # 0 after a slip: this tick is "on time"
+            self.timing.started(start, max(late, 0.0))
             self.fleet.tick()
             self.ticks += 1
             k += 1
             self._send()
-            self._work.add(clock() - start)
+            self.timing.finished(clock() - start)
         self.wall_elapsed_s += clock() - t_begin
         return self.summary()
 
     def summary(self) -> dict:
-        """Timing statistics of the recent ticks and the endpoints' counters, as plain data."""
-        starts = self._starts.values()
-        if self._starts.n > self._starts.a.size:  # ring wrapped: order by time
-            starts = np.sort(starts)
-        periods = np.diff(starts)
-        jitter = np.abs(periods - self.period_wall_s)
+        """Timing statistics of the ticks and the endpoints' counters, as plain data.
+
+        ``period_jitter_ms``, ``lateness_ms``, ``work_ms``: ``count``, ``p50``, ``p95``, ``p99``,
+        ``mean`` (the most recent ``link.loop.SAMPLES`` ticks) and ``max`` (all), wall ms;
+        ``busy``: the fraction of the wall time spent in tick work.
+        """
+        t = self.timing
         return {
             "vehicles": len(self.endpoints),
             "ticks": self.ticks,
@@ -186,9 +169,10 @@ class RealtimeRunner:
             "wall_time_s": float(self.wall_elapsed_s),
             "speedup": self.params.speedup,
             "period_wall_ms": self.period_wall_s * 1e3,
-            "period_jitter_ms": _quantiles_ms(jitter),
-            "lateness_ms": _quantiles_ms(np.maximum(self._lateness.values(), 0.0)),
-            "work_ms": _quantiles_ms(self._work.values()),
+            "period_jitter_ms": t.jitter.quantiles(scale=1e3),
+            "lateness_ms": t.lateness.quantiles(scale=1e3),
+            "work_ms": t.work.quantiles(scale=1e3),
+            "busy": t.work.total / self.wall_elapsed_s if self.wall_elapsed_s > 0 else 0.0,
             "overruns": self.overruns,
             "slips": self.slips,
             "rx_bytes": self.rx_bytes,

@@ -24,17 +24,15 @@ import numpy as np
 from numba import njit
 
 from firmware_model.servo_design import ChannelServo
-
-
-def wrap_pi(angle: np.ndarray) -> np.ndarray:
-    """Wrap radians to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+from link.units import wrap_pi
 
 
 @njit(cache=True)
 def _velocity_form_kernel(x, y_ref, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out, wrap_state,
                           u_min, u_max, u_cmd):
-    """u = u_prev - K1 dx - K2 dt e_prev, saturated; updates x_prev, e_prev, u_prev in place."""
+    """u = u_prev - K1 dx - K2 dt e_prev, saturated; updates x_prev, e_prev, u_prev in place.
+
+    The angle wraps are ``link.units.wrap_pi`` written inline (numba cannot call the numpy one)."""
     n, nx = x.shape
     two_pi = 2.0 * np.pi
     for i in range(n):

@@ -4,7 +4,7 @@ One ``VehicleBatch.tick()`` is one pass of the SH7145F loop for every vehicle, a
 
     setpoints (guidance: U, phi, theta, psi)
       -> command shaper (rate limits, coordinated bank)        command_shaper.py
-      -> autopilot: sensors -> estimator -> servo (Eqs. 9-16)  autopilot_ideal.py | autopilot_avionics.py
+      -> autopilot: sensors -> estimator -> servo (Eqs. 9-16)  autopilot.py (the seam and its table)
       -> actuators (saturation) -> airframe (Eq. 17) + kinematics  dynamics.py
       [-> wind, optional]                                       wind.py
 
@@ -20,14 +20,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model import AVIONICS_KINDS
 from firmware_model.airframe import Airframe, load_airframe
+from firmware_model.autopilot import AVIONICS_KINDS, AutopilotFactory
+from firmware_model.autopilot_avionics import AvionicsAutopilot
+from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
 from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
 from firmware_model.dynamics import AirframeDynamics
-from firmware_model.gps import GpsFix, LocalGeodetic
+from firmware_model.gps import DEFAULT_ORIGIN_LLA, GpsFix, GpsParams, LocalGeodetic
 from firmware_model.servo_design import ServoDesign, design_servo
+from firmware_model.wind import WindModel, WindParams
 
+
+#: ``VehicleParams.avionics`` -> the autopilot class; every one is built with the one signature
+#: of ``autopilot.AutopilotFactory``, ``(design, airframe, n, rng, origin_lla)``.
+AUTOPILOTS: dict[str, AutopilotFactory] = {
+    "ideal": IdealAutopilot,
+    "fixed-servo": FixedServoAutopilot,
+    "emulated": AvionicsAutopilot,
+}
 
 
 @dataclass(frozen=True)
@@ -77,13 +88,14 @@ class VehicleParams:
     """How the emulated vehicles are built. Defaults are the paper's conditions."""
 
     loop_rate_hz: float = 100.0  # autopilot loop rate (assumed; the paper gives none)
-    # "ideal": truth-fed float servo (the paper); "fixed-servo": truth-fed fixed-point servo and
-    # PWM (the arithmetic alone); "emulated": the SH7145F avionics (sensors, estimator, servo)
+    # one of AVIONICS_KINDS, the keys of autopilot.AUTOPILOTS: "ideal": truth-fed float servo
+    # (the paper); "fixed-servo": truth-fed fixed-point servo and PWM (the arithmetic alone);
+    # "emulated": the SH7145F avionics (sensors, estimator, servo)
     avionics: str = "ideal"
     shaper: ShaperParams = field(default_factory=ShaperParams)
-    origin_lla: tuple[float, float, float] = (35.0, 139.0, 0.0)  # fleet origin, WGS-84
-    gps_rate_hz: float = 5.0  # EB-85A update rate (paper, Table 6)
-    wind: object | None = None  # wind.WindParams, or None for still air (the paper)
+    origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA  # fleet origin, WGS-84
+    gps_rate_hz: float = GpsParams.rate_hz  # EB-85A update rate (paper, Table 6)
+    wind: WindParams | None = None  # None: still air (the paper)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.loop_rate_hz) and 1.0 <= self.loop_rate_hz <= 2000.0):
@@ -121,20 +133,9 @@ class VehicleBatch:
         )
         self.dynamics = AirframeDynamics(af, n, self.dt_s, pos, psi, dU)
         self.shaper = CommandShaper(n, self.dt_s, p.shaper)
-        if p.avionics == "ideal":
-            self.autopilot = IdealAutopilot(self.design, af, n)
-        elif p.avionics == "fixed-servo":
-            from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
-
-            self.autopilot = FixedServoAutopilot(self.design, af, n)
-        else:
-            from firmware_model.autopilot_avionics import AvionicsAutopilot
-
-            self.autopilot = AvionicsAutopilot(self.design, af, n, child[0], origin_lla=p.origin_lla)
+        self.autopilot = AUTOPILOTS[p.avionics](self.design, af, n, child[0], p.origin_lla)
         self.wind = None
         if p.wind is not None:
-            from firmware_model.wind import WindModel
-
             self.wind = WindModel(p.wind, n, child[1])
 
         self.truth = self.dynamics.truth  # updated in place every tick
@@ -152,11 +153,12 @@ class VehicleBatch:
         self.surf_cmd = np.zeros((n, 4))
         self.surf = np.zeros((n, 4))
         self.ticks = 0
-        # ideal sensors: an exact fix of truth every 1 / gps_rate_hz (in loop ticks)
+        # an autopilot fed truth has no GPS: the vehicle publishes an exact fix of truth every
+        # 1 / gps_rate_hz (in loop ticks); otherwise it publishes the autopilot's own reports
         self._geo = LocalGeodetic(p.origin_lla)
         self._gps_every = max(1, int(round(p.loop_rate_hz / p.gps_rate_hz)))
         self._fix: GpsFix | None = None
-        self._ideal_gps = p.avionics != "emulated"
+        self._ideal_gps = self.autopilot.reads_truth
         if self._ideal_gps:
             self._fix = _ideal_fix(self.truth, self._geo, 0)
 

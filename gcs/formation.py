@@ -29,12 +29,11 @@ ground station, GLOBAL_POSITION_INT messages. Nothing here touches a socket or a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from hil.fleet_file import FleetConfig
+from gcs.config import StationConfig
 from gcs.guidance import AttitudeCommands, attitude_commands
 from gcs.potential import Pattern, pattern_rho, velocity_field
 
@@ -58,7 +57,7 @@ class GuidanceStep:
 
 
 class FormationGuidance:
-    def __init__(self, config: FleetConfig) -> None:
+    def __init__(self, config: StationConfig) -> None:
         self.config = config
         self.n = len(config.vehicles)
         self.report_pos = np.full((self.n, 3), np.nan)
@@ -69,7 +68,7 @@ class FormationGuidance:
         # centre position at each phase start, for the piecewise-linear path
         starts = [ph.start_s for ph in config.phases]
         self._starts = np.array(starts)
-        self._vel = np.array([_centre_velocity(ph.pattern) for ph in config.phases])
+        self._vel = np.array([ph.pattern.centre_velocity_ned_mps for ph in config.phases])
         pos = [self._centre0.copy()]
         for k in range(1, len(starts)):
             pos.append(pos[-1] + self._vel[k - 1] * (starts[k] - starts[k - 1]))
@@ -121,7 +120,3 @@ class FormationGuidance:
         cmds = attitude_commands(v_des, course, self.config.guidance)
         return GuidanceStep(now_s, k, pattern, centre, rel, v_des, cmds)
 
-
-def _centre_velocity(pattern: Pattern) -> np.ndarray:
-    chi = math.radians(pattern.course_deg)
-    return np.array([pattern.speed_mps * math.cos(chi), pattern.speed_mps * math.sin(chi), 0.0])

@@ -58,7 +58,7 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
   Setpoints go to every vehicle of the step, guided or not yet (PX4 wants the stream before the
   switch; ArduPlane and the emulated firmware refuse them until GUIDED).
 
-Which vehicles it expects comes from the fleet's ``[[vehicle]]`` sysids (:meth:`from_fleet`).
+Which vehicles it expects comes from the fleet's ``[[vehicle]]`` sysids (:meth:`from_config`).
 """
 
 from __future__ import annotations
@@ -69,12 +69,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcs.config import StationConfig, StationLink
 from gcs.link_state import LinkEvent, LinkState, LinkStateMachine
 from link import wire
 from link.wire import mavlink
 
 RADIO_SYSID = 51  # SiK-style RADIO_STATUS source (link/radio/radio_status.py; confirmed SiK '3')
 REBOOT_JUMP_S = 1.0  # time_boot going back by more than this: the vehicle rebooted
+STALE_PERIODS = 2.5  # assumed: a slow position stream is stale after this many missed periods
 STATUSTEXT_KEEP = 20  # per vehicle, for the summary
 
 GROUND_COUNTERS = (
@@ -115,6 +117,20 @@ class GroundParams:
             raise ValueError(f"ground.request_position_rate_hz must be > 0 or None; got {r!r}")
         if isinstance(self.clock_probes, bool) or not isinstance(self.clock_probes, int) or self.clock_probes < 0:
             raise ValueError(f"ground.clock_probes must be an integer >= 0; got {self.clock_probes!r}")
+
+    @classmethod
+    def for_link(cls, link: StationLink, **changes) -> GroundParams:
+        """The ground's parameters for a fleet's link, the same in lockstep and real time.
+
+        Heartbeat rate and MAVLink version come from the ``[link]`` table; the stale timeout
+        is raised for slow position streams to ``STALE_PERIODS`` missed report periods (never
+        below the default). ``changes`` set the runner's own fields (the clock offset, the
+        position-rate request).
+        """
+        rate = link.position_rate_hz
+        stale = cls.stale_after_s if rate is None else max(cls.stale_after_s, STALE_PERIODS / rate)
+        return cls(stale_after_s=stale, heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
+                   mavlink_version=link.mavlink_version, **changes)
 
 
 @dataclass
@@ -168,10 +184,6 @@ class VehicleLink:
 def _gcs_heartbeat(mav) -> object:
     return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                 mavlink.MAV_STATE_ACTIVE)
-
-
-def _boot_ms(now_s: float) -> int:
-    return round(max(0.0, now_s) * 1000) & 0xFFFFFFFF
 
 
 class GroundEndpoint:
@@ -229,8 +241,9 @@ class GroundEndpoint:
         self.now_s = now_s
 
     @classmethod
-    def from_fleet(cls, config, params: GroundParams | None = None, now_s: float = 0.0, tlog=None) -> GroundEndpoint:
-        """The vehicles of a fleet file (``hil.fleet_file.FleetConfig``), in its ``[[vehicle]]`` order."""
+    def from_config(cls, config: StationConfig, params: GroundParams | None = None, now_s: float = 0.0,
+                    tlog=None) -> GroundEndpoint:
+        """The vehicles of a station configuration, in its (the fleet file's) order."""
         return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog)
 
     # -- clocks --------------------------------------------------------------------------------
@@ -447,7 +460,7 @@ class GroundEndpoint:
         now_s = float(now_s)
         c = step.commands
         out = {}
-        boot = _boot_ms(now_s)
+        boot = wire.boot_ms(now_s)
         for v in self.vehicles:
             i = v.index
             q = wire.euler_to_quaternion(float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i]))
@@ -504,84 +517,3 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_COMMAND_ACK: GroundEndpoint._on_command_ack,
     mavlink.MAVLINK_MSG_ID_STATUSTEXT: GroundEndpoint._on_statustext,
 }
-
-
-# -- the [link] table, as the ground station reads it ------------------------------------------------
-LINK_MODES = ("direct", "mavlink", "radio")
-
-
-@dataclass(frozen=True)
-class LinkSettings:
-    """The fleet's ``[link]`` table as the ground station uses it.
-
-    ``mode`` (documented in the fleet file's ``[link]``; default "direct"): "direct" is the
-    paper's simulation link (no bytes); "mavlink" runs the lockstep through real MAVLink frames
-    over a perfect pipe; "radio" through the MU-2-429 radio model (``link/radio``). The real-time
-    ``gcs`` always speaks MAVLink; the radio, if any, is ``link-emu`` between the processes.
-    """
-
-    mode: str
-    mavlink_version: int
-    radio: object  # link.radio.params.RadioParams
-    topology: str
-    position_rate_hz: float | None  # vehicles' GLOBAL_POSITION_INT rate; None: one per GPS fix
-    vehicle_heartbeat_rate_hz: float
-    ground_heartbeat_rate_hz: float
-    budget: dict
-
-
-def link_settings(config) -> LinkSettings:
-    """Read and check a ``FleetConfig``'s ``[link]`` table (raises ``hil.fleet_file.FleetError``)."""
-    return parse_link_table(config.link, config.source, config.guidance_rate_hz, len(config.vehicles))
-
-
-def parse_link_table(table: dict, source: str, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
-    """``[link]`` -> :class:`LinkSettings`; every error names the file and the key.
-
-    The radio parameters, topology and budget keys are link/'s own (``hil/link_table.py``), read
-    with its ``radio_from_table``; ``mode`` is the ground station's and is taken out first.
-    """
-    from hil.fleet_file import FleetError
-    from link.budget import GUIDANCE, BudgetConfig, BudgetError
-    from hil.link_table import FleetLinkError, radio_from_table
-
-    mode = table.get("mode", "direct")
-    if mode not in LINK_MODES:
-        raise FleetError(source, "[link] mode", f"must be one of {', '.join(LINK_MODES)}; got {mode!r}")
-    rest = {k: v for k, v in table.items() if k != "mode"}
-    try:
-        radio, topology, budget = radio_from_table(rest, "[link]")
-        bcfg = BudgetConfig.from_table(budget, radio, n_vehicles, "[link]")
-    except (FleetLinkError, BudgetError) as exc:
-        raise FleetError(source, "", str(exc)) from None
-    link_rate = budget.get("guidance_rate_hz")
-    if link_rate is not None and not math.isclose(float(link_rate), guidance_rate_hz, rel_tol=1e-9):
-        raise FleetError(source, "[link] guidance_rate_hz",
-                         f"{link_rate:g} Hz differs from [guidance] rate_hz {guidance_rate_hz:g} Hz; "
-                         "the budget (link-emu budget) would describe other traffic than the station sends")
-    up = bcfg.uplink.get("SET_ATTITUDE_TARGET", GUIDANCE)
-    if up != GUIDANCE and not math.isclose(float(up), guidance_rate_hz, rel_tol=1e-9):
-        raise FleetError(source, "[link] uplink.SET_ATTITUDE_TARGET",
-                         f"must be \"guidance\" (the station sends one per guidance update at "
-                         f"{guidance_rate_hz:g} Hz); got {up!r}")
-
-    def rate(value) -> float:
-        return guidance_rate_hz if value == GUIDANCE else float(value)
-
-    downlink = budget.get("downlink")
-    if downlink is not None and "GLOBAL_POSITION_INT" in downlink:
-        position_rate = rate(downlink["GLOBAL_POSITION_INT"])
-    elif mode == "radio":
-        position_rate = rate(bcfg.downlink.get("GLOBAL_POSITION_INT", GUIDANCE))  # the budget's default
-    else:
-        position_rate = None
-    return LinkSettings(
-        mode=mode,
-        mavlink_version=int(bcfg.mavlink_version),
-        radio=radio,
-        topology=topology,
-        position_rate_hz=position_rate,
-        vehicle_heartbeat_rate_hz=rate(bcfg.downlink.get("HEARTBEAT", 1.0)),
-        ground_heartbeat_rate_hz=rate(bcfg.ground.get("HEARTBEAT", 1.0)),
-        budget=budget,
-    )

@@ -31,15 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-GRAVITY_MPS2 = 9.80665
+from link.units import GRAVITY_MPS2
+from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
 
 @dataclass(frozen=True)
 class GuidanceParams:
     """Limits of the attitude guidance (assumed values, chosen for the paper's airframe)."""
 
-    U_min_mps: float = 9.0
-    U_max_mps: float = 17.0
+    U_min_mps: float = AIRSPEED_MIN_MPS  # the wire contract's speed envelope (link.wire)
+    U_max_mps: float = AIRSPEED_MAX_MPS
     pitch_max_deg: float = 15.0
     phi_max_deg: float = 30.0
     k_psi_per_s: float = 2.0  # same law as the firmware's shaper (command_shaper.py)
@@ -72,13 +73,10 @@ class AttitudeCommands:
     psi_rad: np.ndarray
 
 
-def wrap_pi(angle):
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
-
-
 @njit(cache=True)
 def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, U, phi, theta, psi):
-    g = 9.80665
+    """Eqs. 4-5 and the pitch/roll rules, in place; the wrap is ``link.units.wrap_pi`` inline."""
+    g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     two_pi = 2.0 * np.pi
     for i in range(v.shape[0]):
         vh = np.hypot(v[i, 0], v[i, 1])

@@ -131,7 +131,14 @@ _SCALAR_MAX_N = 10
 
 
 class PatternError(ValueError):
-    """A formation pattern parameter is invalid; the message names it and says why."""
+    """A formation pattern parameter is invalid; the message names it and says why.
+
+    ``param`` is the name of the offending keyword (``"L_e"``), or None when no single one is.
+    """
+
+    def __init__(self, message: str, param: str | None = None) -> None:
+        super().__init__(message)
+        self.param = param
 
 
 # --------------------------------------------------------------------------------------------
@@ -228,10 +235,10 @@ class Pattern:
         def num(name: str, why: str = "") -> float:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise PatternError(f"{name} must be a number{why}; got {value!r}")
+                raise PatternError(f"{name} must be a number{why}; got {value!r}", name)
             value = float(value)
             if not math.isfinite(value):
-                raise PatternError(f"{name} must be finite{why}; got {value!r}")
+                raise PatternError(f"{name} must be finite{why}; got {value!r}", name)
             object.__setattr__(self, name, value)
             return value
 
@@ -240,18 +247,18 @@ class Pattern:
             try:
                 items = tuple(value)
             except TypeError:
-                raise PatternError(f"{name} must be a sequence of {length} numbers ({what}); got {value!r}") from None
+                raise PatternError(f"{name} must be a sequence of {length} numbers ({what}); got {value!r}", name) from None
             if len(items) != length:
                 raise PatternError(
-                    f"{name} must have length {length} ({what}); got {len(items)} values {list(items)!r}"
+                    f"{name} must have length {length} ({what}); got {len(items)} values {list(items)!r}", name
                 )
             out = []
             for item in items:
                 if isinstance(item, bool) or not isinstance(item, (int, float, np.floating, np.integer)):
-                    raise PatternError(f"{name} must hold numbers ({what}); got {item!r}")
+                    raise PatternError(f"{name} must hold numbers ({what}); got {item!r}", name)
                 item = float(item)
                 if not math.isfinite(item):
-                    raise PatternError(f"{name} must hold finite numbers ({what}); got {list(items)!r}")
+                    raise PatternError(f"{name} must hold finite numbers ({what}); got {list(items)!r}", name)
                 out.append(item)
             object.__setattr__(self, name, tuple(out))
             return tuple(out)
@@ -270,48 +277,51 @@ class Pattern:
         euler = vec("euler_deg", 3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees")
 
         if L_e <= 0:
-            raise PatternError(f"L_e must be > 0 (length scale of the exponential term, Eq. 6); got {L_e!r}")
+            raise PatternError(f"L_e must be > 0 (length scale of the exponential term, Eq. 6); got {L_e!r}", "L_e")
         if L_r <= 0:
-            raise PatternError(f"L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got {L_r!r}")
+            raise PatternError(f"L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got {L_r!r}", "L_r")
         if C_h < 0:
             raise PatternError(
                 f"C_h must be >= 0 (amplitude of the hyperbolic term, Eq. 6; negative repels from the "
-                f"pattern); got {C_h!r}"
+                f"pattern); got {C_h!r}", "C_h"
             )
         if C_r < 0:
             raise PatternError(
                 f"C_r must be >= 0 (amplitude of the repulsive potential, Eq. 8; negative attracts "
-                f"vehicles into collision); got {C_r!r}"
+                f"vehicles into collision); got {C_r!r}", "C_r"
             )
         if T0 == 0.0 and T1 == 0.0:
-            raise PatternError("T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]")
+            raise PatternError("T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]", "T")
         if speed < 0:
             raise PatternError(
-                f"speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the direction); got {speed!r}"
+                f"speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the direction); got {speed!r}",
+                "speed_mps",
             )
         if tol <= 0:
-            raise PatternError(f"cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got {tol!r}")
+            raise PatternError(f"cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got {tol!r}", "cutoff_tol_mps")
         if not isinstance(self.plane_hold, (bool, np.bool_)):
-            raise PatternError(f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}")
+            raise PatternError(f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}", "plane_hold")
         object.__setattr__(self, "plane_hold", bool(self.plane_hold))
         if self.C_p is not None:
             C_p = num("C_p", " (amplitude of the plane-hold term)")
             if C_p < 0:
                 raise PatternError(
-                    f"C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); got {C_p!r}"
+                    f"C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); got {C_p!r}",
+                    "C_p",
                 )
         else:
             C_p = C_h
         if self.repulsion_cutoff_m is not None:
             rc = num("repulsion_cutoff_m", " (repulsion cutoff radius)")
             if rc <= 0:
-                raise PatternError(f"repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got {rc!r}")
+                raise PatternError(f"repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got {rc!r}", "repulsion_cutoff_m")
         else:
             rc = default_cutoff_m(C_r, L_r, tol)
         n_max = self.all_pairs_max_n
         if isinstance(n_max, bool) or not isinstance(n_max, (int, np.integer)) or n_max < 0:
             raise PatternError(
-                f"all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got {n_max!r}"
+                f"all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got {n_max!r}",
+                "all_pairs_max_n",
             )
         object.__setattr__(self, "all_pairs_max_n", int(n_max))
 
@@ -350,21 +360,26 @@ class Pattern:
         names = {f.name for f in fields(cls) if f.init}
         unknown = sorted(set(table) - names)
         if unknown:
-            raise PatternError(f"{where}: unknown key(s) {unknown}; known keys are {sorted(names)}")
+            raise PatternError(f"{where}: unknown key(s) {unknown}; known keys are {sorted(names)}", unknown[0])
         required = [f.name for f in fields(cls) if f.init and _is_required(f)]
         missing = [k for k in required if k not in table]
         if missing:
-            raise PatternError(f"{where}: missing key(s) {missing}")
+            raise PatternError(f"{where}: missing key(s) {missing}", missing[0])
         try:
             return cls(**dict(table))
         except PatternError as exc:
-            raise PatternError(f"{where}: {exc}") from None
+            raise PatternError(f"{where}: {exc}", exc.param) from None
 
     # -- convenience ---------------------------------------------------------------------------
     @property
     def dcm(self) -> np.ndarray:
         """The formation plane's DCM (Eq. 7), a copy."""
         return self._derived.R.copy()
+
+    @property
+    def centre_velocity_ned_mps(self) -> np.ndarray:
+        """The virtual leader's velocity u_c (cos chi, sin chi, 0) over ground (read-only)."""
+        return self._derived.drift
 
     @property
     def bifurcation_mu(self) -> float:

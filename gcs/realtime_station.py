@@ -12,29 +12,27 @@ formation schedule runs on the vehicles' clock: its t = 0 is the first reporting
 
 Transports (``link.transports.open_transport``), one per distinct URL:
 
-- each vehicle's ``[[vehicle]] connect`` URL from the fleet file, or ``--connect NAME=URL``;
+- each vehicle's ``[[vehicle]] gcs_url`` from the fleet file, or ``--connect NAME=URL``;
 - or one ``--listen URL`` shared by every vehicle without its own: frames are told apart by
   their sysid. On a shared ``udpin:`` socket the ground learns each sysid's address from its
   datagrams and sends that vehicle's frames there (it sets the transport's ``peer`` before
   writing); broadcasts (the heartbeat) go to every address learned. Frames for a vehicle not
   heard yet on a shared socket are counted (``unrouted_bytes``) and dropped.
 
-Note: firmware-model reads the same ``connect`` key as *its* URL. A fleet file shared by both
-programs should leave ``connect`` out and give the URLs on the command lines (``--connect`` /
-``--listen`` here, ``--connect`` there).
+(``firmware-model`` reads ``[[vehicle]] firmware_url``, its own end of the same link.)
 
-Each turn: wait (selectors) until the next guidance update, the ground's next event, or bytes;
+Each turn: wait (``link.loop``) until the next guidance update, the ground's next event, or bytes;
 feed bytes to the GroundEndpoint; at each guidance update (``[guidance] rate_hz``) hand the new
 reports to the station and, once every vehicle has reported, send the setpoints; write what
 ``GroundEndpoint.poll`` returns; once per wall second print one status line per vehicle.
 
-Outputs in ``--out``: ``telemetry.tlog`` (every frame received and sent, wall-clock stamps) and
-``summary.json`` (what the ground saw; keys in :meth:`RealtimeStation.summary`).
+Outputs: ``telemetry.tlog`` in ``--out`` as the run goes (every frame received and sent,
+wall-clock stamps), and :meth:`RealtimeStation.record`, what the station saw, from which the
+composition layer writes ``summary.json`` in the lockstep run's schema (``hil/summary.py``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import selectors
 import sys
@@ -44,15 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.ground_endpoint import GroundEndpoint, GroundParams, link_settings
+from gcs.config import StationConfig
+from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.formation import FormationGuidance
-from hil.summary import quantiles_s
 from gcs.tlog import TlogWriter
-
-MAX_WAIT_S = 0.05  # wall seconds: wake at least this often (stop requests, status lines)
-FD_SETSIZE = 1024  # select() while every descriptor fits: microsecond timeouts (epoll: 1 ms)
+from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
-STALE_PERIODS = 2.5  # a slow stream is stale after this many missed report periods (assumed)
 
 
 class RealtimeError(ValueError):
@@ -96,7 +91,7 @@ class Port:
 
 
 def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[str, str]:
-    """Vehicle name -> URL: ``--connect`` over ``[[vehicle]] connect`` over ``--listen``."""
+    """Vehicle name -> URL: ``--connect`` over ``[[vehicle]] gcs_url`` over ``--listen``."""
     names = [v.name for v in config.vehicles]
     for name in connect:
         if name not in names:
@@ -104,9 +99,9 @@ def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[st
                                 f"(vehicles: {', '.join(names)})")
     urls = {}
     for v in config.vehicles:
-        url = connect.get(v.name) or v.connect or listen
+        url = connect.get(v.name) or v.url or listen
         if not url:
-            raise RealtimeError(f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it one, "
+            raise RealtimeError(f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it a gcs_url, "
                                 f"or --connect {v.name}=URL, or --listen URL for every vehicle")
         urls[v.name] = url
     return urls
@@ -135,7 +130,7 @@ class RealtimeStation:
 
     Parameters
     ----------
-    config : hil.fleet_file.FleetConfig
+    config : gcs.config.StationConfig
     ports : list of Port
     params : RealtimeParams
     out_dir : path
@@ -146,7 +141,7 @@ class RealtimeStation:
         Monotonic seconds and Unix time (injectable for tests).
     """
 
-    def __init__(self, config, ports: list[Port], params: RealtimeParams, out_dir, stream=sys.stdout,
+    def __init__(self, config: StationConfig, ports: list[Port], params: RealtimeParams, out_dir, stream=sys.stdout,
                  clock=time.monotonic, wall=time.time) -> None:
         self.config = config
         self.ports = ports
@@ -154,36 +149,32 @@ class RealtimeStation:
         self.out_dir = Path(out_dir)
         self.stream = stream
         self.clock = clock
-        self.settings = s = link_settings(config)
+        self.settings = s = config.link  # checked when the fleet was loaded
         self.out_dir.mkdir(parents=True, exist_ok=True)
         _warm_up(config)  # before the clock starts: the first update must not wait for a compiler
-        self.t0 = clock()
+        self.model_clock = SpeedupClock(params.speedup, clock)  # station time 0 is now
         self.wall0 = wall()
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
-        rate = s.position_rate_hz
-        stale = GroundParams.stale_after_s if rate is None else max(GroundParams.stale_after_s, STALE_PERIODS / rate)
-        self.ground = GroundEndpoint.from_fleet(
-            config, GroundParams(stale_after_s=stale, heartbeat_rate_hz=s.ground_heartbeat_rate_hz,
-                                 mavlink_version=s.mavlink_version, request_position_rate_hz=rate),
-            now_s=0.0, tlog=self.tlog)
+        self.ground = GroundEndpoint.from_config(
+            config, GroundParams.for_link(s, request_position_rate_hz=s.position_rate_hz), now_s=0.0, tlog=self.tlog)
         self.station = FormationGuidance(config)
         self.by_sysid = {sid: p for p in ports for sid in p.sysids}
-        fds = [p.transport.fileno() for p in ports]
-        self.sel = selectors.SelectSelector() if max(fds) < FD_SETSIZE else selectors.DefaultSelector()
+        self.sel = open_selector(p.transport.fileno() for p in ports)
         for k, p in enumerate(ports):
             self.sel.register(p.transport.fileno(), selectors.EVENT_READ, k)
         self._stop = False
         self.period_s = 1.0 / config.guidance_rate_hz
         self._next_guidance_s = 0.0
+        # one row per guidance update, from the station's view (dead-reckoned reports)
         self.guidance_times: list[float] = []  # formation time of each update
         self.station_times: list[float] = []
+        self.rel_pos: list[np.ndarray] = []  # (n, 3) relative to the formation centre
+        self.centre: list[np.ndarray] = []  # (3,) the formation centre
         self.rho_err: list[np.ndarray] = []
-        self.min_sep: list[float] = []
         self.ages: list[np.ndarray] = []
         self.last_step = None
         self.late_updates = 0
-        self.max_lateness_s = 0.0
-        self.lateness: list[float] = []
+        self.guidance_timing = TickStats(period_s=self.period_s)  # station seconds
         self.now_s = 0.0
         self._seen_states = {v.name: (v.state.name, False) for v in self.ground.vehicles}
 
@@ -192,7 +183,7 @@ class RealtimeStation:
         self._stop = True
 
     def station_now(self) -> float:
-        return (self.clock() - self.t0) * self.params.speedup
+        return self.model_clock.now_s()
 
     # -- IO ------------------------------------------------------------------------------------
     def _route(self, out: dict[int, bytes], box: dict) -> None:
@@ -245,10 +236,8 @@ class RealtimeStation:
 
     # -- the loop ---------------------------------------------------------------------------------
     def turn(self) -> None:
-        now = self.station_now()
         nxt = min(self._next_guidance_s, self.ground.next_event_s())
-        wait = min(MAX_WAIT_S, max(0.0, (nxt - now) / self.params.speedup))
-        ready = self.sel.select(wait)
+        ready = wait(self.sel, self.model_clock.wait_s(nxt))
         now = self.station_now()
         self.now_s = now
         self._read(ready, now)
@@ -259,9 +248,7 @@ class RealtimeStation:
         self._flush(box)
 
     def _guidance(self, now: float, box: dict) -> None:
-        late = now - self._next_guidance_s
-        self.max_lateness_s = max(self.max_lateness_s, late)
-        self.lateness.append(late)
+        self.guidance_timing.started(now, now - self._next_guidance_s)
         self._next_guidance_s += self.period_s
         if self._next_guidance_s <= now:  # fell a whole period behind: skip, do not burst
             self.late_updates += 1
@@ -276,14 +263,12 @@ class RealtimeStation:
         self.guidance_times.append(ft)
         self.station_times.append(now)
         self.rho_err.append(step.rho_m - step.pattern.rho_d)
-        rel = step.rel_pos_m
-        if len(rel) > 1:
-            i, j = np.triu_indices(len(rel), 1)
-            self.min_sep.append(float(np.min(np.linalg.norm(rel[i] - rel[j], axis=1))))
+        self.rel_pos.append(step.rel_pos_m.copy())
+        self.centre.append(step.centre_ned_m.copy())
         self.ages.append(self.ground.report_age_s(now))
 
-    def run(self) -> dict:
-        """Fly until :meth:`stop` or ``duration_s``; returns :meth:`summary` (also written)."""
+    def run(self) -> StationRecord:
+        """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`)."""
         every = self.params.status_every_s
         next_status = self.clock() + every if every > 0 else math.inf
         self._print_endpoints()
@@ -300,10 +285,8 @@ class RealtimeStation:
                         next_status = self.clock() + every
         finally:
             self.now_s = self.station_now()
-            summary = self.summary()
-            (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
             self.tlog.close()
-        return summary
+        return self.record()
 
     def close(self) -> None:
         self.sel.close()
@@ -361,72 +344,60 @@ class RealtimeStation:
             self._out(line)
         self.stream.flush()
 
-    # -- summary ------------------------------------------------------------------------------------
-    def summary(self) -> dict:
-        """``summary.json`` of a real-time run.
-
-        - ``fleet``, ``source``, ``runner`` ("realtime"), ``speedup``, ``station_s`` (station
-          seconds run), ``wall_s``, ``formation_epoch_s`` (station time of the formation's t = 0);
-        - ``guidance``: ``rate_hz`` asked, ``updates`` sent, ``achieved_rate_hz`` (count - 1 over
-          first-to-last), ``late_updates`` (a whole period behind: skipped, not burst),
-          ``lateness_s`` (station seconds after the due time: p50, p95, max);
-        - ``phases``: per schedule phase seen, from the ground's view (dead-reckoned reports):
-          ``max_abs_radius_error_m_at_end`` and ``radius_error_m_at_end`` at the last update of
-          the phase, ``settle_s`` (as ``hil/summary.py``), ``complete`` (the run saw its end);
-        - ``min_separation_m``: smallest pairwise distance of the dead-reckoned positions;
-        - ``report_age_at_use_s``: per vehicle (p50, p95, max, mean);
-        - ``ground``: ``GroundEndpoint.summary`` (link states and transitions, mode switch,
-          frames per type, counters); ``ports``: URL, endpoint, transport stats, unrouted bytes;
-        - ``tlog_records``.
-        """
-        from hil.summary import settle_time_s
-
+    # -- what the run saw ---------------------------------------------------------------------
+    def record(self) -> StationRecord:
+        """The station's record of the run (the summary is the composition layer's:
+        ``hil.summary.summarise_station_view`` gives it the lockstep run's schema)."""
         cfg = self.config
+        n = len(cfg.vehicles)
         names = [v.name for v in cfg.vehicles]
-        t = np.array(self.guidance_times)
-        err = np.array(self.rho_err) if self.rho_err else np.zeros((0, len(names)))
-        phases = []
-        for k, ph in enumerate(cfg.phases):
-            final = k + 1 == len(cfg.phases)
-            end = cfg.duration_s if final else cfg.phases[k + 1].start_s
-            sel = np.flatnonzero((t >= ph.start_s - 1e-9) & (t < end - 1e-9)) if t.size else np.array([], int)
-            if sel.size == 0:
-                continue
-            last = sel[-1]
-            settle = settle_time_s(t[sel], err[sel], ph.start_s)
-            phases.append({
-                "index": k, "rho_d": ph.pattern.rho_d, "start_s": ph.start_s, "end_s": end,
-                "complete": bool(t[-1] >= end - 2 * self.period_s),
-                "last_update_s": float(t[last]),
-                "max_abs_radius_error_m_at_end": float(np.max(np.abs(err[last]))),
-                "radius_error_m_at_end": {nm: float(err[last, i]) for i, nm in enumerate(names)},
-                "settle_s": settle,
-            })
-        ages = np.array(self.ages) if self.ages else np.zeros((0, len(names)))
-        st = np.array(self.station_times)
-        return {
-            "fleet": cfg.name,
-            "source": cfg.source,
-            "runner": "realtime",
-            "speedup": self.params.speedup,
-            "station_s": self.now_s,
-            "wall_s": self.now_s / self.params.speedup,
-            "formation_epoch_s": self.ground.epoch_s,
-            "guidance": {
-                "rate_hz": cfg.guidance_rate_hz,
-                "updates": len(self.guidance_times),
-                "achieved_rate_hz": float((st.size - 1) / (st[-1] - st[0])) if st.size > 1 and st[-1] > st[0] else None,
-                "late_updates": self.late_updates,
-                "lateness_s": quantiles_s(self.lateness),
-            },
-            "phases": phases,
-            "min_separation_m": min(self.min_sep) if self.min_sep else None,
-            "report_age_at_use_s": {nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)} if ages.size else {},
+        rows = len(self.guidance_times)
+        ages = np.array(self.ages) if self.ages else np.zeros((0, n))
+        link = {
+            "mode": cfg.link.mode,
+            "mavlink_version": cfg.link.mavlink_version,
+            "guidance_rate_hz": cfg.guidance_rate_hz,
+            "guidance_updates": rows,
+            "achieved_guidance_rate_hz": achieved_rate_hz(self.station_times),
+            "late_updates": self.late_updates,
+            "lateness_s": self.guidance_timing.lateness.quantiles(suffix="_s"),
+            "jitter_s": self.guidance_timing.jitter.quantiles(suffix="_s"),
+            "position_rate_hz": cfg.link.position_rate_hz,
+            "report_age_at_use_s": {"all": quantiles_s(ages.ravel()),
+                                    **{nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)}},
+            "frames": {"rx": self.ground.summary(self.now_s)["rx_frames_by_type"],
+                       "tx": dict(sorted(self.ground.tx_types.items()))},
             "ground": self.ground.summary(self.now_s),
             "ports": [{"url": p.url, "endpoint": p.transport.endpoint, "vehicles": p.names,
                        "unrouted_bytes": p.unrouted_bytes, "stats": vars(p.transport.stats)} for p in self.ports],
-            "tlog_records": self.tlog.records,
+            "telemetry_tlog_records": self.tlog.records,
         }
+        return StationRecord(
+            t_s=np.array(self.guidance_times, dtype=float),
+            station_s=np.array(self.station_times, dtype=float),
+            pos_form_m=np.array(self.rel_pos) if rows else np.zeros((0, n, 3)),
+            centre_ned_m=np.array(self.centre) if rows else np.zeros((0, 3)),
+            radius_error_m=np.array(self.rho_err) if rows else np.zeros((0, n)),
+            speedup=self.params.speedup,
+            station_run_s=self.now_s,
+            formation_epoch_s=self.ground.epoch_s,
+            link=link,
+        )
+
+
+@dataclass
+class StationRecord:
+    """What a real-time station saw, one row per guidance update (formation time ``t_s``)."""
+
+    t_s: np.ndarray  # (T,) formation time of each update
+    station_s: np.ndarray  # (T,) station time of each update
+    pos_form_m: np.ndarray  # (T, n, 3) dead-reckoned report positions relative to the centre
+    centre_ned_m: np.ndarray  # (T, 3)
+    radius_error_m: np.ndarray  # (T, n) rho - rho_d of the pattern in force
+    speedup: float
+    station_run_s: float  # station seconds the run lasted
+    formation_epoch_s: float | None  # station time of the formation's t = 0
+    link: dict  # the station's link figures (guidance rate, lateness, report ages, frames, ground)
 
 
 def _warm_up(config) -> None:
@@ -438,15 +409,3 @@ def _warm_up(config) -> None:
     vel = np.tile([config.phases[0].pattern.speed_mps, 0.0, 0.0], (len(pos), 1))
     st.report_all(0.0, pos, vel)
     st.guidance(0.0)
-
-
-
-
-def _json_default(x):
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating,)):
-        return float(x)
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)

@@ -1,38 +1,53 @@
 """What a run writes: ``summary.json``, ``timeseries.npz`` / ``.csv`` and the figures.
 
-``summary.json`` keys:
+``summary.json`` has ONE schema for the lockstep run and the real-time station
+(:func:`summarise` and :func:`summarise_station_view`); ``tests/e2e/test_lockstep_vs_realtime.py``
+flies one fleet both ways and compares them. Keys:
 
-- ``phases``: one object per schedule phase: ``rho_d``, ``mu``, ``T``, ``euler_deg``,
-  ``start_s``, ``end_s``, ``max_abs_radius_error_m_at_end`` (over vehicles, last sample of the
-  phase), ``max_distance_from_centre_m_at_end`` (3-D), and ``settle_s``: time from the phase
-  start until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the
-  rest of the phase; null if some vehicle is outside at the phase's end.
+- ``fleet``, ``source``, ``seed``, ``vehicles``; ``runner`` ("lockstep" | "realtime");
+  ``position_view``: what the figures are computed from: "truth" (lockstep: every loop tick)
+  or "station" (real time: the vehicles' reports dead-reckoned to each guidance update).
+- ``phases``: one object per schedule phase (:func:`phase_table`): ``index``, ``rho_d``,
+  ``mu``, ``T``, ``euler_deg``, ``start_s``, ``end_s``, ``complete`` (the run reached the
+  phase's end), ``last_sample_s``, ``max_abs_radius_error_m_at_end`` (over vehicles, last
+  sample of the phase), ``radius_error_m_at_end`` per vehicle,
+  ``max_distance_from_centre_m_at_end`` (3-D), and ``settle_s``: time from the phase start
+  until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the rest of
+  the phase; null if some vehicle is outside at the phase's end.
 - ``min_separation_m`` (smallest pairwise 3-D distance over the run) with when and which pair.
 - ``peak_input``: per surface ``de``, ``dt``, ``da``, ``dr``: the most negative and most
   positive values the servo law commanded before saturation (``peak_cmd_min``, ``peak_cmd_max``),
   the largest ``|cmd|``, the applied peak, and the ``limit`` [min, max]. The servo runs in
   velocity form with the saturated input fed back (anti-windup), so a commanded value is the
-  applied value of the previous tick plus this tick's increment.
+  applied value of the previous tick plus this tick's increment. Empty in real time (the
+  station does not see the surfaces).
 - ``saturated_fraction``: share of loop ticks in which any vehicle's commanded surface lay
-  outside its limits (``saturated_fraction_by_surface`` per surface).
+  outside its limits (``saturated_fraction_by_surface`` per surface); null in real time.
 - ``checks``: the paper scenario's acceptance figures, each with value, threshold and pass.
-- ``sim_s``, ``wall_s`` (the event loop only), ``setup_s`` (building the fleet and designing
-  the servo), ``realtime_factor`` = sim_s / wall_s.
-- ``link`` (only when the run flew through MAVLink, ``[link] mode`` = "mavlink" | "radio"): link
-  stats per radio, guidance rate achieved per vehicle, report age at use, frames per type
-  (keys in ``hil/lockstep/mavlink_link.py``, ``MavlinkLink.finish``). Such a run also writes
-  ``telemetry.tlog`` (pymavlink's tlog format, every frame the ground received and sent).
+- ``sim_s``, ``wall_s`` (the event loop only), ``setup_s`` (lockstep: building the vehicles and
+  designing the servo), ``realtime_factor`` = sim_s / wall_s.
+- ``link``: when the run flew through MAVLink (lockstep ``[link] mode`` = "mavlink" | "radio",
+  and every real-time run): guidance rate achieved, report age at use (``all`` and per
+  vehicle), frames per type (``rx``, ``tx``), the ground endpoint's summary (``ground``); the
+  lockstep adds per-radio stats and each vehicle endpoint's counters
+  (``hil/lockstep/mavlink_link.py``, ``MavlinkLink.finish``), the real-time station its
+  lateness, jitter and ports (``gcs.realtime_station.RealtimeStation.record``). Such a run also
+  writes ``telemetry.tlog`` (pymavlink's tlog format, every frame the ground received and sent).
+- Real time only: ``speedup``, ``station_s``, ``formation_epoch_s``.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from firmware_model.airframe import SURFACES
+from link.loop import achieved_rate_hz, quantiles_s
 
 SETTLE_TOL_M = 1.0
 RING_TOL_M = 1.0  # issue 2: ring phases within 1.0 m of rho_d at the end of the phase
@@ -54,14 +69,21 @@ def settle_time_s(t: np.ndarray, err: np.ndarray, start_s: float, tol_m: float =
     return float(t[np.flatnonzero(outside)[-1] + 1] - start_s)
 
 
-def quantiles_s(x) -> dict:
-    """count, p50, p95, max and mean of the finite values of ``x`` (seconds)."""
-    a = np.asarray(x, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"count": 0}
-    p50, p95 = np.percentile(a, [50, 95])
-    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()), "mean_s": float(a.mean())}
+def jsonable(x):
+    """Plain JSON types, for ``summary.json``: numpy scalars and arrays, tuples, and
+    non-finite floats as null (JSON has no inf or nan)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    return x
 
 
 def _min_separation(pos: np.ndarray, t: np.ndarray) -> dict:
@@ -74,22 +96,27 @@ def _min_separation(pos: np.ndarray, t: np.ndarray) -> dict:
     return {"min_separation_m": float(d[k, p]), "min_separation_at_s": float(t[k]), "min_separation_pair": [int(i[p]), int(j[p])]}
 
 
-def summarise(config, ts: dict, fleet=None) -> dict:
-    t = ts["t_s"]
-    err = ts["radius_error_m"]
-    rel = ts["pos_form_m"]
-    names = [str(x) for x in ts["names"]]
-    phases = []
-    for k, ph in enumerate(config.phases):
+def phase_table(phases, t: np.ndarray, err: np.ndarray, rel: np.ndarray, names: list[str], end_s: float,
+                complete_tol_s: float = 0.0) -> list[dict]:
+    """One row per schedule phase seen, the same in lockstep and real time.
+
+    Samples of a phase are those in [start, next start) (the sample at a change belongs to the
+    next phase); the last phase's run to ``end_s`` inclusive. ``err`` (T, n) is rho - rho_d,
+    ``rel`` (T, n, 3) the positions relative to the formation centre. A phase is ``complete``
+    when its last sample is within ``complete_tol_s`` of its end (a real-time run may stop
+    early). Phases with no sample are left out.
+    """
+    rows = []
+    for k, ph in enumerate(phases):
         start = ph.start_s
-        final = k + 1 == len(config.phases)
-        end = float(t[-1]) if final else config.phases[k + 1].start_s
-        # samples of this phase: [start, end) -- the sample at a change belongs to the next phase
+        final = k + 1 == len(phases)
+        end = float(end_s) if final else phases[k + 1].start_s
         sel = np.flatnonzero((t >= start - 1e-9) & ((t <= end + 1e-9) if final else (t < end - 1e-9)))
+        if sel.size == 0:
+            continue
         last = sel[-1]
-        settle = settle_time_s(t[sel], err[sel], start)
         p = ph.pattern
-        phases.append(
+        rows.append(
             {
                 "index": k,
                 "rho_d": p.rho_d,
@@ -98,12 +125,24 @@ def summarise(config, ts: dict, fleet=None) -> dict:
                 "euler_deg": list(p.euler_deg),
                 "start_s": float(start),
                 "end_s": float(end),
+                "complete": bool(t[last] >= end - complete_tol_s - 1e-9),
+                "last_sample_s": float(t[last]),
                 "max_abs_radius_error_m_at_end": float(np.max(np.abs(err[last]))),
                 "radius_error_m_at_end": {nm: float(err[last, i]) for i, nm in enumerate(names)},
                 "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel[last], axis=1))),
-                "settle_s": settle,
+                "settle_s": settle_time_s(t[sel], err[sel], start),
             }
         )
+    return rows
+
+
+def summarise(config, ts: dict, fleet=None) -> dict:
+    """``summary.json`` of a lockstep run, from its time series (truth at every loop tick)."""
+    t = ts["t_s"]
+    names = [str(x) for x in ts["names"]]
+    tick_s = float(t[1] - t[0]) if t.size > 1 else 0.0  # the sample before a change ends its phase
+    phases = phase_table(config.phases, t, ts["radius_error_m"], ts["pos_form_m"], names, float(t[-1]),
+                         complete_tol_s=tick_s)
 
     surf_cmd = ts["surf_cmd"][1:]
     surf = ts["surf"][1:]
@@ -127,6 +166,9 @@ def summarise(config, ts: dict, fleet=None) -> dict:
     out = {
         "fleet": config.name,
         "source": config.source,
+        "runner": "lockstep",
+        "position_view": "truth",
+        "seed": config.seed,
         "vehicles": names,
         "phases": phases,
         **_min_separation(ts["pos_ned_m"], t),
@@ -168,15 +210,70 @@ def _checks(summary: dict) -> list[dict]:
                 "pass": summary["min_separation_m"] > MIN_SEPARATION_M,
             }
         )
-    checks.append(
-        {
-            "name": "inputs within limits (saturated_fraction = 0)",
-            "value": summary["saturated_fraction"],
-            "threshold": 0.0,
-            "pass": summary["saturated_fraction"] == 0.0,
-        }
-    )
+    if summary.get("saturated_fraction") is not None:  # the station alone cannot see the surfaces
+        checks.append(
+            {
+                "name": "inputs within limits (saturated_fraction = 0)",
+                "value": summary["saturated_fraction"],
+                "threshold": 0.0,
+                "pass": summary["saturated_fraction"] == 0.0,
+            }
+        )
     return checks
+
+
+def summarise_station_view(config, record) -> dict:
+    """``summary.json`` of a real-time run, in the lockstep run's schema.
+
+    ``record`` is what the real-time station saw (``gcs.realtime_station.StationRecord``): one
+    row per guidance update, positions from the vehicles' reports dead-reckoned to the update
+    (``position_view`` "station"). The surfaces are the vehicles' own business, so the input
+    figures are empty and ``saturated_fraction`` is null; the saturation check is left out.
+    """
+    names = [v.name for v in config.vehicles]
+    # the schedule's span only: before it the vehicles are not yet all reporting, after it they
+    # may stop and their last reports are dead-reckoned into nonsense
+    keep = (record.t_s >= -1e-9) & (record.t_s <= config.duration_s + 1e-9)
+    t, err, rel = record.t_s[keep], record.radius_error_m[keep], record.pos_form_m[keep]
+    period = 1.0 / config.guidance_rate_hz
+    phases = phase_table(config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period)
+    sep = _min_separation(rel, t) if t.size else {"min_separation_m": None}
+    out = {
+        "fleet": config.name,
+        "source": config.source,
+        "runner": "realtime",
+        "position_view": "station",
+        "seed": config.seed,
+        "vehicles": names,
+        "phases": phases,
+        **sep,
+        "peak_input": {},
+        "saturated_fraction": None,
+        "saturated_fraction_by_surface": {},
+    }
+    out["checks"] = _checks(out)
+    sim_s = float(record.station_run_s)
+    out.update({
+        "sim_s": sim_s,
+        "wall_s": sim_s / record.speedup,
+        "realtime_factor": record.speedup,
+        "speedup": record.speedup,
+        "station_s": sim_s,
+        "formation_epoch_s": record.formation_epoch_s,
+        "link": record.link,
+    })
+    return jsonable(out)
+
+
+def write_summary(summary: dict, out_dir: str | Path) -> Path:
+    """Write ``summary.json`` atomically (a temporary file renamed over it): a reader never
+    sees half a file, whatever stops the process."""
+    out = Path(out_dir)
+    path = out / "summary.json"
+    tmp = out / ".summary.json.tmp"
+    tmp.write_text(json.dumps(jsonable(summary), indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
 
 
 CSV_SCALARS = ("airspeed_mps", "cmd_U_mps", "cmd_phi_rad", "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps",
@@ -224,6 +321,5 @@ def write_outputs(result, out_dir: str | Path, figures: bool = True) -> list[Pat
     for name, data in getattr(result, "files", {}).items():  # the link's: telemetry.tlog
         (out / name).write_bytes(data)
         written.append(out / name)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
-    written.append(out / "summary.json")
+    written.append(write_summary(result.summary, out))
     return written

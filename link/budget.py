@@ -2,7 +2,7 @@
 
 Owns the wire sizes of the messages, the traffic per radio, channel utilisation, the largest
 feasible guidance rate and fleet size, the expected latency per message type, and a verdict.
-Optionally checks itself against the emulator (``simulate``) on a virtual clock.
+Optionally checks itself against the emulator (``simulate``) on the scheduler's virtual clock.
 
 Traffic model (stated in every report):
 
@@ -28,6 +28,7 @@ Traffic model (stated in every report):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,7 +36,10 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
 from link.radio import analytic
+from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
+from link.stream_phases import ALIGNED_JITTER_S, stream_phases_s
+from link.scheduler import PRIORITY_DELIVERY, Scheduler
 
 GUIDANCE = "guidance"
 V1_OVERHEAD, V2_OVERHEAD, SIGNATURE = 8, 12, 13
@@ -379,8 +383,7 @@ def sample_frame(name: str, mav) -> bytes:
     return msg.pack(mav, force_mavlink1=False)
 
 
-PHASES = ("random", "staggered", "aligned")
-ALIGNED_JITTER_S = 0.001  # assumed: scatter of GPS-aligned fix outputs across vehicles (1 sigma)
+PHASES = ("random", "staggered", "aligned")  # link.stream_phases rules (the budget has no "slotted")
 
 
 def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases: str = "random") -> dict:
@@ -393,12 +396,14 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
     * ``aligned``: all at half a period, each write scattered by ``ALIGNED_JITTER_S``
       (vehicles that send on GPS-time-aligned fixes).
 
-    Frames carry non-zero fields, so their sizes equal the budget's.
+    The clock is ``link.scheduler.Scheduler``: the radio network is attached to it, and each
+    burst stream is an ``every`` at ``phase + k * period`` (plus |N(0, jitter)|, drawn after the
+    previous write). At equal times the radios' own events run first, then the writes in
+    stream order (the ground's bursts, then each vehicle burst for V1..Vn). Frames carry
+    non-zero fields, so their sizes equal the budget's.
     """
     if phases not in PHASES:
         raise BudgetError(f"phases: must be one of {', '.join(PHASES)}, got {phases!r}")
-    from link.radio.network import RadioNetwork
-
     rng = np.random.default_rng(seed)
     names = ["gcs"] + [f"V{i + 1}" for i in range(cfg.n_vehicles)]
     net = RadioNetwork(names, cfg.radio, rng=np.random.default_rng(seed + 1), hub="gcs")
@@ -418,30 +423,34 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
             return cls(*args).pack(v1)
         return sample_frame(name, mav)
 
-    schedule = []  # [next nominal time, period, radio, [names], jitter_s]
+    streams = []  # (start_s, period_s, radio, [message names], jitter_s)
     for b in bursts(cfg):
         period = 1.0 / b.rate_hz
         if b.radio == "ground":
-            schedule.append([0.0, period, "gcs", [n for n, _ in b.frames], 0.0])
+            streams.append((0.0, period, "gcs", [n for n, _ in b.frames], 0.0))
         else:
-            for i, v in enumerate(names[1:]):
-                phase = {"random": float(rng.uniform(0, period)),
-                         "staggered": period * (i + 1) / (cfg.n_vehicles + 1),
-                         "aligned": period / 2}[phases]
-                jitter = ALIGNED_JITTER_S if phases == "aligned" else 0.0
-                schedule.append([phase, period, v, [n for n, _ in b.frames], jitter])
-    due = [s[0] + abs(float(rng.normal(0, s[4]))) if s[4] else s[0] for s in schedule]
-    t = 0.0
-    while True:
-        t = min(min(due), net.next_event_s())
-        if t > duration_s:
-            break
-        net.poll(t)
-        for k, s in enumerate(schedule):
-            if due[k] <= t:
-                net.receive(s[2], b"".join(frame(n) for n in s[3]), due[k])
-                s[0] += s[1]
-                due[k] = s[0] + (abs(float(rng.normal(0, s[4]))) if s[4] else 0.0)
+            jitter = ALIGNED_JITTER_S if phases == "aligned" else 0.0
+            for v, phase in zip(names[1:], stream_phases_s(phases, cfg.n_vehicles, period, rng)):
+                streams.append((phase, period, v, [n for n, _ in b.frames], jitter))
+
+    sched = Scheduler()
+    # The bytes the radios hand their hosts are not needed: the figures are in net.stats().
+    wake = sched.attach(net, lambda now, out: None, priority=PRIORITY_DELIVERY)
+
+    def writer(radio: str, messages: list[str]) -> Callable[[float], None]:
+        def write(now: float) -> None:
+            net.receive(radio, b"".join(frame(n) for n in messages), now)
+            wake()
+        return write
+
+    def scatter(sigma: float) -> Callable[[], float]:
+        return lambda: abs(float(rng.normal(0.0, sigma)))
+
+    # After the radios' own events at equal times, and in stream order among themselves.
+    for k, (start, period, radio, messages, jitter) in enumerate(streams):
+        sched.every(period, writer(radio, messages), start_s=start, priority=PRIORITY_DELIVERY + 1 + k,
+                    jitter=scatter(jitter) if jitter else None)
+    sched.run_until(duration_s)
     net.poll(duration_s)
     st = net.stats()
     lat: dict[str, dict] = {}

@@ -1,15 +1,17 @@
 """The real-time runner: real transports on one side, a sans-IO link model on the other.
 
-Owns the wall clock and the file descriptors, nothing else. Model time is
-``(time.monotonic() - t0) * speedup``. Each turn waits on every transport (``selectors``)
-until the model's ``next_event_s()`` or incoming bytes, hands the bytes to
-``model.receive``, and writes what ``model.poll`` returns. A radio whose host-side queue is
-full (``host_room == 0``: CTS held off) is not read, so a pty writer blocks exactly as it
-would on a real serial port with RTS/CTS; UDP writers cannot be held off (their datagrams
-would only be lost unseen in the kernel), so UDP is always read and the excess is counted as
-``host_overflow``. With ``output_backpressure`` (the ideal link, which has no rate of its
-own) inputs are also not read while an output transport holds unsent bytes, so a plain pty
-pair is lossless end to end.
+Owns the file descriptors, nothing else; the clock, the selector and the lateness statistics
+are ``link/loop.py``'s. Model time is ``(time.monotonic() - t0) * speedup``, never
+re-anchored: the model processes a late event late, and the lag is measured. Each turn waits
+on every transport (``link.loop.wait``) until the model's ``next_event_s()`` or incoming
+bytes, hands the bytes to ``model.receive``, and writes what ``model.poll`` returns.
+
+A radio whose host-side queue is full (``host_room == 0``: CTS held off) is not read, so a
+pty writer blocks exactly as it would on a real serial port with RTS/CTS; UDP writers cannot
+be held off (their datagrams would only be lost unseen in the kernel), so UDP is always read
+and the excess is counted as ``host_overflow``. With ``output_backpressure`` (the ideal link,
+which has no rate of its own) inputs are also not read while an output transport holds
+unsent bytes, so a plain pty pair is lossless end to end.
 """
 
 from __future__ import annotations
@@ -21,9 +23,9 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 
+from link.loop import MAX_WAIT_S, Samples, SpeedupClock, open_selector, wait
 from link.transports import Transport
 
-MAX_WAIT_S = 0.1  # wake at least this often to notice stop requests and stats deadlines
 LATE_S = 0.005  # wall seconds: an event handled later than this counts as late
 OUTPUT_PAUSE_BYTES = 16384  # with output_backpressure: stop reading while an output holds more
 
@@ -33,23 +35,21 @@ class Relay:
 
     def __init__(self, transports: Mapping[str, Transport], model, speedup: float = 1.0,
                  clock: Callable[[], float] = time.monotonic, output_backpressure: bool = False) -> None:
-        if not speedup > 0:
-            raise ValueError(f"speedup must be > 0, got {speedup!r}")
         self.transports = dict(transports)
         self.model = model
-        self.speedup = float(speedup)
+        self.model_clock = SpeedupClock(speedup, clock)
+        self.speedup = self.model_clock.speedup
         self.clock = clock
-        self.t0 = clock()
         self.stop_requested = False
         self.turns = 0
         self.output_backpressure = output_backpressure
-        self._sel = selectors.DefaultSelector()
+        self._sel = open_selector(t.fileno() for t in self.transports.values())
         self._registered: dict[str, int] = {}  # name -> selector event mask
-        self.max_lag_s = 0.0  # worst lateness of a model event, model seconds (relay health)
-        self.late_events = 0  # events handled more than LATE_S (model time) after they were due
+        # lateness of each model event after it was due, model seconds (the relay's health)
+        self.lag = Samples(threshold=LATE_S * self.speedup)
 
     def model_now_s(self) -> float:
-        return (self.clock() - self.t0) * self.speedup
+        return self.model_clock.now_s()
 
     def _update_registrations(self) -> None:
         """Read a transport unless its radio holds CTS off (or, with ``output_backpressure``,
@@ -72,37 +72,15 @@ class Relay:
                 self._sel.modify(t.fileno(), mask, name)
                 self._registered[name] = mask
 
-    def _wait(self, wait_s: float) -> list:
-        """Wait up to ``wait_s`` for readable transports, to the microsecond: epoll rounds its
-        timeout up to whole milliseconds, so wait the whole milliseconds there and sleep the
-        remainder (bytes arriving in that remainder wait for it, < 1 ms)."""
-        deadline = self.clock() + wait_s
-        whole_ms = math.floor(wait_s * 1e3) / 1e3
-        if not self._registered:
-            time.sleep(wait_s)
-            return []
-        ready = self._sel.select(whole_ms) if whole_ms > 0 else []
-        if ready:
-            return ready
-        rest = deadline - self.clock()
-        if rest > 0:
-            time.sleep(rest)
-        return self._sel.select(0)
-
     def turn(self, max_wait_s: float = MAX_WAIT_S) -> None:
         """One wait-read-model-write cycle."""
         self.turns += 1
         self._update_registrations()
         nxt = self.model.next_event_s()
-        now = self.model_now_s()
-        wait = max_wait_s if math.isinf(nxt) else min(max_wait_s, max(0.0, (nxt - now) / self.speedup))
-        ready = self._wait(wait)
+        ready = wait(self._sel, self.model_clock.wait_s(nxt, max_wait_s))
         now = self.model_now_s()
         if nxt <= now:
-            lag = now - nxt
-            self.max_lag_s = max(self.max_lag_s, lag)
-            if lag > LATE_S * self.speedup:
-                self.late_events += 1
+            self.lag.add(now - nxt)
         for key, events in ready:
             name = key.data
             t = self.transports[name]
@@ -129,16 +107,18 @@ class Relay:
             wall = self.clock()
             if t_end is not None and wall >= t_end:
                 break
-            limit = min(MAX_WAIT_S, next_stats - wall, (t_end - wall) if t_end else MAX_WAIT_S)
+            limit = min(MAX_WAIT_S, next_stats - wall, math.inf if t_end is None else t_end - wall)
             self.turn(max(0.0, limit))
             if self.clock() >= next_stats and on_stats:
                 on_stats(self.model.stats())
                 next_stats += stats_every_s
 
     def stats(self) -> dict:
-        """The relay's own health: turns taken, worst event lateness, late events."""
-        return {"turns": self.turns, "max_lag_s": self.max_lag_s, "late_events": self.late_events,
-                "speedup": self.speedup}
+        """The relay's own health: ``turns`` taken; ``max_lag_s``, the worst lateness of a model
+        event (model seconds, 0 before the first); ``late_events``, those handled more than
+        ``LATE_S`` wall seconds late; ``lag_s``, the lateness quantiles (model seconds)."""
+        return {"turns": self.turns, "max_lag_s": max(0.0, self.lag.max), "late_events": self.lag.above,
+                "speedup": self.speedup, "lag_s": self.lag.quantiles(suffix="_s")}
 
     def close(self) -> None:
         self._sel.close()

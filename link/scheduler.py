@@ -8,10 +8,15 @@ Determinism. Events are ordered by (time, priority, insertion order), so equal-t
 always run in the same order. Periodic events are timed as ``start + k * period`` from an
 integer counter, never by accumulating floats, so a 100 Hz tick is at exactly k/100 s.
 
-Plugging a component in. Anything with a ``next_event_s()`` and a ``poll(now_s)`` (the
-sans-IO shape of the radio channel model) is driven by :meth:`Scheduler.attach`: after each of
-its polls, and whenever :meth:`Scheduler.wake` says its inputs changed, the scheduler asks
-again when it next needs the clock.
+Plugging a component in. A :class:`ClockedComponent` (a ``next_event_s()`` and a
+``poll(now_s)``: the sans-IO shape of the radio network, the ideal link and the ground
+endpoint) is driven by :meth:`Scheduler.attach`: after each of its polls, and whenever the
+``wake()`` that ``attach`` returns says its inputs changed, the scheduler asks again when it
+next needs the clock.
+
+Jittered periodic events (``every(..., jitter=)``) keep their nominal times on the exact grid
+and run ``jitter()`` after them; each draw is made right after the previous occurrence has run,
+so random draws interleave with the other events in time order, not in insertion order.
 """
 
 from __future__ import annotations
@@ -21,18 +26,23 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
-# Priorities at equal times: lower runs first.
-PRIORITY_SCHEDULE = 0
-PRIORITY_DELIVERY = 10
+# Priorities at equal times: lower runs first (hil/lockstep places its events between them).
+PRIORITY_DELIVERY = 10  # link deliveries: what arrives at t is there for everything else at t
 PRIORITY_GUIDANCE = 20
 PRIORITY_VEHICLE = 30
-PRIORITY_RECORD = 40
 
 
-class Component(Protocol):
-    def next_event_s(self) -> float | None: ...  # None or math.inf: idle
+class ClockedComponent(Protocol):
+    """The seam :meth:`Scheduler.attach` drives: a sans-IO core that says when it next needs
+    the clock and does its work when polled at that time."""
 
-    def poll(self, now_s: float) -> object: ...
+    def next_event_s(self) -> float | None:
+        """Earliest time it needs to be polled; ``math.inf`` or None: idle until woken."""
+        ...
+
+    def poll(self, now_s: float) -> object:
+        """Do what is due by ``now_s``; the result goes to ``attach``'s ``on_output``."""
+        ...
 
 
 @dataclass(order=True)
@@ -72,8 +82,15 @@ class Scheduler:
         start_s: float = 0.0,
         priority: int = PRIORITY_VEHICLE,
         until_s: float | None = None,
+        jitter: Callable[[], float] | None = None,
     ) -> None:
-        """Run ``fn`` at ``start_s + k * period_s`` for k = 0, 1, ... (until ``until_s``)."""
+        """Run ``fn`` at ``start_s + k * period_s`` for k = 0, 1, ... (while that is <= ``until_s``).
+
+        With ``jitter``, occurrence k runs ``jitter()`` seconds after its nominal time instead:
+        drawn here for k = 0, and for k + 1 right after occurrence k has run. The nominal
+        times stay on the grid; an occurrence never runs before the previous one (a jittered
+        time already past runs at once).
+        """
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period must be > 0; got {period_s!r}")
         k = 0
@@ -84,12 +101,14 @@ class Scheduler:
             k += 1
             t_next = start_s + k * period_s
             if until_s is None or t_next <= until_s + 1e-12:
-                self.at(t_next, fire, priority)
+                self.at(max(t_next + jitter(), self.now_s) if jitter else t_next, fire, priority)
 
-        self.at(start_s, fire, priority)
+        self.at(max(start_s + jitter(), self.now_s) if jitter else start_s, fire, priority)
 
-    def attach(self, component: Component, on_output: Callable[[float, object], None], priority: int = PRIORITY_DELIVERY) -> Callable[[], None]:
-        """Drive a sans-IO component; returns a ``wake()`` to call when its inputs change."""
+    def attach(self, component: ClockedComponent, on_output: Callable[[float, object], None],
+               priority: int = PRIORITY_DELIVERY) -> Callable[[], None]:
+        """Drive ``component``: poll it at its ``next_event_s()`` and hand each result to
+        ``on_output(now, out)``; returns a ``wake()`` to call when its inputs change."""
         key = id(component)
 
         def run(now: float) -> None:

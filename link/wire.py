@@ -124,6 +124,7 @@ __all__ = [
     "FrameParser",
     "PARSER_COUNTERS",
     "thrust_body_x",
+    "boot_ms",
 ]
 
 # -- identity ----------------------------------------------------------------------------------
@@ -189,6 +190,12 @@ def airspeed_to_thrust(airspeed_mps: float) -> float:
     if math.isnan(u):
         raise ValueError("airspeed_mps is NaN")
     return float(np.interp(u, _AIRSPEED_POINTS, _THRUST_POINTS))
+
+
+def boot_ms(now_s: float) -> int:
+    """``time_boot_ms`` for a clock reading in seconds: whole milliseconds, wrapped to uint32;
+    a (never expected) negative reading is clamped to 0."""
+    return round(max(0.0, float(now_s)) * 1000) & 0xFFFFFFFF
 
 
 # -- attitude ------------------------------------------------------------------------------------
@@ -258,7 +265,7 @@ class GlobalPosition:
             hdg = int(round(math.degrees(self.course_rad % (2 * math.pi)) * 100)) % 36000
         vn, ve, vd = self.vel_ned_mps
         return {
-            "time_boot_ms": int(round(self.time_s * 1000)) & 0xFFFFFFFF,
+            "time_boot_ms": boot_ms(self.time_s),
             "lat": _clamp_int(self.lat_deg * 1e7, _INT32),
             "lon": _clamp_int(self.lon_deg * 1e7, _INT32),
             "alt": _clamp_int(self.alt_m * 1000, _INT32),
@@ -430,7 +437,8 @@ class FrameParser:
       short (UDP datagram end, a serial dropout) costs one frame, not the next one too.
     - A failed candidate with no valid frame inside is a ``crc_errors``; parsing resumes at the
       next magic inside its span (never skipping a possible frame start); further failures that
-      start inside that span are counted as garbage, not as more CRC errors.
+      start inside that span are counted as garbage (their magic byte), not as more CRC errors,
+      and the span's other bytes belong to the one failure counted, not to ``garbage_bytes``.
     - Unknown message ids cannot be checked (no CRC_EXTRA): counted as ``unknown_msgids`` and
       treated like a CRC failure, so a garbage magic that happens to name an unknown id cannot
       swallow the start of the valid frame behind it. (Most parsers consume such a frame whole.)
@@ -513,7 +521,7 @@ class FrameParser:
         while i < len(buf):
             j = self._next_magic(i, len(buf))
             if j > i:
-                c["garbage_bytes"] += j - i
+                c["garbage_bytes"] += j - max(i, min(j, self._bad_until))  # not a counted span
                 i = j
                 if i >= len(buf):
                     break

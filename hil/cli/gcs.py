@@ -1,76 +1,71 @@
 """``gcs``: the ground station's command line.
 
-    gcs [--fleet FILE] --lockstep [--out DIR]   fly the fleet file in the lockstep simulation
-    gcs [--fleet FILE] [--connect NAME=URL ...] [--listen URL] [--speedup K] [--duration S]
-        [--out DIR]                             the real-time ground station over MAVLink
+    gcs fly [--fleet FILE] [--seed N] --lockstep [--out DIR]
+                                        fly the fleet file in the lockstep simulation
+    gcs fly [--fleet FILE] [--seed N] [--connect NAME=URL ...] [--listen URL] [--speedup K]
+        [--duration S] [--out DIR]      the real-time ground station over MAVLink
 
-Without ``--fleet`` it flies the embedded default, the paper scenario
-(``hil/fleets/paper-ideal.toml``, also ``examples/paper-ideal.toml``). A bad fleet file or
-argument prints one line naming the file, key and problem, and exits with code 2 before
-anything starts. The real-time station (``gcs/realtime_station.py``) prints ``NAME ENDPOINT`` per
-vehicle, then one status line per vehicle per second; SIGINT/SIGTERM or ``--duration`` stop it
-cleanly (exit 0) after writing ``summary.json`` and ``telemetry.tlog`` into ``--out``.
+``fly`` is the default command: ``gcs --fleet F --lockstep`` is ``gcs fly --fleet F --lockstep``
+(the table :data:`COMMANDS` has room for more). Without ``--fleet`` it flies the embedded
+default, the paper scenario (``hil/fleets/paper-ideal.toml``, also
+``examples/paper-ideal.toml``). A bad fleet file or argument prints one line naming the file,
+line, key and problem (``hil/cli/common.py``), and exits with code 2 before anything starts.
+The real-time station (``gcs/realtime_station.py``) prints ``NAME ENDPOINT`` per vehicle, then
+one status line per vehicle per second; SIGINT/SIGTERM or ``--duration`` (simulated seconds)
+stop it cleanly (exit 0) after writing ``summary.json`` and ``telemetry.tlog`` into ``--out``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-EXIT_BAD_INPUT = 2
+from hil.cli.common import (
+    DURATION_HELP,
+    URL_HELP,
+    CliParser,
+    fail,
+    guarded,
+    name_url,
+    number,
+    stop_on_signals,
+    transport_url,
+    with_default_subcommand,
+)
+from hil.fleet_file import load_fleet
+
+PROG = "gcs"
 EXIT_CHECKS_FAILED = 1
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
-        self.exit(EXIT_BAD_INPUT, f"gcs: {message} (see gcs --help)\n")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(
-        prog="gcs",
-        description=(
-            "Ground station for fixed-wing formation flight with bifurcating potential fields "
-            "(AIAA 2010, Eqs. 1-8). Evaluates the steering and repulsive potentials for every "
-            "vehicle and sends it attitude guidance (U, phi, theta, psi)."
-        ),
-        epilog="Example: gcs --fleet examples/paper-ideal.toml --lockstep --out out/paper",
-    )
-    ap.add_argument("--fleet", metavar="FILE", help="fleet file (TOML); default: the embedded paper scenario")
-    ap.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)",
-    )
+def _fly_arguments(ap: CliParser) -> None:
+    ap.add_argument("--fleet", metavar="FILE", help="fleet file (TOML, hil/fleet_file.py); "
+                                                    "default: the embedded paper scenario")
+    ap.add_argument("--seed", type=number(int, ge=0), metavar="N",
+                    help="seed of the run's random generators, over the fleet's [fleet] seed")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)")
     ap.add_argument("--out", metavar="DIR", help="output folder (default: out/<fleet name>)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     ap.add_argument("--json", action="store_true", help="print summary.json to stdout instead of the table")
-    ap.add_argument(
-        "--check",
-        action="store_true",
-        help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails",
-    )
+    ap.add_argument("--check", action="store_true",
+                    help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails")
     ap.add_argument("--quiet", "-q", action="store_true", help="print only errors")
     rt = ap.add_argument_group("real time (without --lockstep)")
-    rt.add_argument("--connect", action="append", default=[], metavar="NAME=URL",
-                    help="transport URL of vehicle NAME (udpout:HOST:PORT, udpin:HOST:PORT, "
-                         "serial:DEVICE[?baud=N], pty:), over its [[vehicle]] connect (repeatable)")
-    rt.add_argument("--listen", metavar="URL",
+    rt.add_argument("--connect", action="append", default=[], type=name_url, metavar="NAME=URL",
+                    help="transport URL of vehicle NAME, over its [[vehicle]] gcs_url (repeatable)")
+    rt.add_argument("--listen", metavar="URL", type=transport_url,
                     help="one transport shared by every vehicle without its own URL, told apart by "
                          "sysid, e.g. udpin:127.0.0.1:14550 (PORT 0: any; the endpoint is printed)")
-    rt.add_argument("--speedup", type=float, default=1.0, metavar="K",
+    rt.add_argument("--speedup", type=number(gt=0), default=1.0, metavar="K",
                     help="station seconds per wall second, to match firmware-model --speedup K (default 1)")
-    rt.add_argument("--duration", type=float, default=None, metavar="S",
-                    help="stop after S station (simulated) seconds (default: run until SIGINT/SIGTERM)")
-    return ap
+    rt.add_argument("--duration", type=number(gt=0), default=None, metavar="S", help=DURATION_HELP)
 
 
-def _print_table(summary: dict, out_dir: Path, warnings: list[str], written: list[Path]) -> None:
+
+def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
     print(f"fleet {summary['fleet']} ({summary['source']}): {len(summary['vehicles'])} vehicles")
-    for w in warnings:
-        print(f"preflight warning: {w}")
     print(f"{'phase':>5} {'rho_d':>6} {'start':>6} {'end':>6} {'max|err| at end':>16} {'max dist centre':>16} {'settle':>7}")
     for ph in summary["phases"]:
         settle = "never" if ph["settle_s"] is None else f"{ph['settle_s']:.2f}s"
@@ -94,30 +89,31 @@ def _print_table(summary: dict, out_dir: Path, warnings: list[str], written: lis
     print(f"wrote {out_dir}/ ({', '.join(p.name for p in written)})")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from hil.fleet_file import FleetError, load_fleet
-
-    try:
-        config = load_fleet(args.fleet)
-    except FleetError as exc:
-        print(f"gcs: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if not args.lockstep:
-        return _realtime(args, config)
-    if args.connect or args.listen or args.duration is not None or args.speedup != 1.0:
-        print("gcs: --connect, --listen, --speedup and --duration apply only without --lockstep", file=sys.stderr)
-        return EXIT_BAD_INPUT
+def _out_dir(args, config) -> Path:
     out_dir = Path(args.out) if args.out else Path("out") / config.name
     if out_dir.exists() and not out_dir.is_dir():
-        print(f"gcs: --out {out_dir}: exists and is not a folder", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise fail(PROG, f"argument --out: {out_dir} exists and is not a folder")
+    return out_dir
 
-    from hil.lockstep.simulation import run_lockstep
+
+def fly(args) -> int:
+    """``gcs fly``: everything is checked before anything starts."""
+    config = load_fleet(args.fleet, seed=args.seed)
+    if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
+        raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
+    out_dir = _out_dir(args, config)
+    return _lockstep(args, config, out_dir) if args.lockstep else _realtime(args, config, out_dir)
+
+
+def _lockstep(args, config, out_dir: Path) -> int:
+    # The heavy imports (the vehicle models, matplotlib) come after the checks, so that --help
+    # and bad input answer at once.
     from gcs.preflight import forecast
+    from hil.compose import station_config
+    from hil.lockstep.simulation import run_lockstep
     from hil.summary import write_outputs
 
-    warnings = [w for f in forecast(config) for w in f.warnings]
+    warnings = [w for f in forecast(station_config(config)) for w in f.warnings]
     if not args.quiet and not args.json:
         for w in warnings:
             print(f"preflight warning: {w}", file=sys.stderr)
@@ -127,78 +123,96 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result.summary, indent=2))
     elif not args.quiet:
-        _print_table(result.summary, out_dir, [], written)
+        _print_table(result.summary, out_dir, written)
     if args.check and not all(c["pass"] for c in result.summary["checks"]):
         return EXIT_CHECKS_FAILED
     return 0
 
 
-def _realtime(args, config) -> int:
-    """The real-time ground station (``gcs/realtime_station.py``); 2 on bad input, else 0."""
-    import signal
-
-    from hil.fleet_file import FleetError
-    from gcs.ground_endpoint import link_settings
-    from gcs.realtime_station import (
-        RealtimeError,
-        RealtimeParams,
-        RealtimeStation,
-        open_ports,
-        resolve_urls,
-    )
+def _realtime(args, config, out_dir: Path) -> int:
+    """The real-time ground station (``gcs/realtime_station.py``); ``summary.json`` in the
+    lockstep run's schema (``hil/summary.py``)."""
+    from gcs.realtime_station import RealtimeError, RealtimeParams, RealtimeStation, open_ports, resolve_urls
+    from hil.compose import station_config
+    from hil.summary import summarise_station_view, write_summary
     from link.transports import TransportError
 
-    out_dir = Path(args.out) if args.out else Path("out") / config.name
+    station_cfg = station_config(config)
     try:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise RealtimeError(f"--out {out_dir}: exists and is not a folder")
-        connect = {}
-        for item in args.connect:
-            name, sep, url = item.partition("=")
-            if not sep or not name or not url:
-                raise RealtimeError(f"argument --connect: expected NAME=URL; got {item!r}")
-            connect[name] = url
         params = RealtimeParams(speedup=args.speedup, duration_s=args.duration,
                                 status_every_s=0.0 if args.quiet else 1.0)
-        link_settings(config)  # a bad [link] table is a bad fleet file
-        urls = resolve_urls(config, connect, args.listen)
-        ports = open_ports(config, urls)
-    except (RealtimeError, FleetError) as exc:
-        print(f"gcs: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
+        ports = open_ports(station_cfg, urls)
+    except RealtimeError as exc:
+        raise fail(PROG, str(exc)) from None
     except TransportError as exc:
-        print(f"gcs: argument --connect/--listen: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise fail(PROG, f"argument --connect/--listen: {exc}") from None
     station = None
     stop_requested = []
 
-    def _stop(signum, frame):
-        stop_requested.append(signum)
+    def stop() -> None:
+        stop_requested.append(True)
         if station is not None:
             station.stop()
 
-    old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        station = RealtimeStation(config, ports, params, out_dir, stream=sys.stdout)
-        if stop_requested:
-            station.stop()
-        summary = station.run()
+        with stop_on_signals(stop):
+            station = RealtimeStation(station_cfg, ports, params, out_dir, stream=sys.stdout)
+            if stop_requested:
+                station.stop()
+            record = station.run()
     finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
         if station is not None:
             station.close()
         else:
             for p in ports:
                 p.transport.close()
+    summary = summarise_station_view(config, record)
+    write_summary(summary, out_dir)
     if args.json:
-        print(json.dumps(summary, indent=2, default=str))
+        print(json.dumps(summary, indent=2))
     elif not args.quiet:
-        g = summary["guidance"]
-        print(f"gcs: stopped at {summary['station_s']:.1f} s; {g['updates']} guidance updates"
-              + (f" at {g['achieved_rate_hz']:.2f} Hz" if g["achieved_rate_hz"] else "")
+        link = summary["link"]
+        rate = link.get("achieved_guidance_rate_hz")
+        print(f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
+              + (f" at {rate:.2f} Hz" if rate else "")
               + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)", flush=True)
     return 0
+
+
+#: subcommand -> (help, its arguments, its run); "fly" is the default
+COMMANDS = {
+    "fly": ("fly a fleet file: the lockstep simulation, or the real-time station (the default command)",
+            _fly_arguments, fly),
+}
+
+
+def build_parser() -> CliParser:
+    ap = CliParser(
+        prog=PROG,
+        description=(
+            "Ground station for fixed-wing formation flight with bifurcating potential fields "
+            "(AIAA 2010, Eqs. 1-8). Evaluates the steering and repulsive potentials for every "
+            "vehicle and sends it attitude guidance (U, phi, theta, psi)."
+        ),
+        epilog="Without a command, 'fly' is meant. Example: gcs --fleet examples/paper-ideal.toml "
+               "--lockstep --out out/paper. " + URL_HELP,
+    )
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CliParser)
+    for name, (text, arguments, _run) in COMMANDS.items():
+        p = sub.add_parser(name, help=text, description=text, epilog=URL_HELP)
+        arguments(p)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, tuple(COMMANDS), "fly")
+
+    def body() -> int:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command][2](args)
+
+    return guarded(PROG, body)
 
 
 if __name__ == "__main__":

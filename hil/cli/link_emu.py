@@ -1,15 +1,16 @@
 """``link-emu``: the MU-2-429 radio between real endpoints, in real time; and the link budget.
 
-Owns argument parsing, building the endpoints and the model, printing endpoints and stats,
-and signal handling. The relay loop is ``link/relay.py``; the model ``link/radio/``.
+Owns argument parsing, building the endpoints and the model, printing endpoints and stats;
+the conventions (one-line errors, exit 2, ``--duration``, signals) are ``hil/cli/common.py``'s.
+The relay loop is ``link/relay.py``; the model ``link/radio/``.
 
-Run mode (default)::
+Run (the default command: ``link-emu --transport pty`` is ``link-emu run --transport pty``)::
 
-    link-emu [--transport udp|pty] [--vehicles N | --names A,B,C | --fleet FILE] [options]
+    link-emu run [--transport udp|pty] [--vehicles N | --names A,B,C | --fleet FILE] [options]
 
 makes one endpoint for the ground station (``gcs``) and one per vehicle, prints them one per
 line as ``NAME ENDPOINT`` (or one JSON object with ``--json``), flushes stdout, and relays
-until SIGINT/SIGTERM or ``--duration``, then prints the final stats.
+until SIGINT/SIGTERM or ``--duration`` (simulated seconds), then prints the final stats.
 
 * UDP: each endpoint is a UDP server socket (``udpin``); the program attaches with
   ``udpout:HOST:PORT`` (MAVProxy ``--master=udpout:127.0.0.1:14550``, pymavlink
@@ -19,7 +20,11 @@ until SIGINT/SIGTERM or ``--duration``, then prints the final stats.
 * pty: each endpoint is a virtual serial port (``/dev/pts/N``, optionally symlinked as
   ``--link-dir/NAME``); open it as a serial device at any baud rate.
 
-Budget mode::
+A fleet file (``--fleet``) is read whole through the one schema (``hil/fleet_file.py``): the
+vehicle names from ``[[vehicle]]``, the radio and topology from ``[link]``; a file ``gcs``
+refuses is refused here too.
+
+Budget::
 
     link-emu budget [--fleet FILE] [--vehicles N] [--rate HZ] [--mavlink 1|2] [--signing] ...
 
@@ -28,36 +33,49 @@ Exit codes: 0 on success, 2 on a bad argument or fleet file (one line on stderr)
 
 from __future__ import annotations
 
-import argparse
 import json
-import signal
 import sys
 
 import numpy as np
 
-from hil.link_table import FleetLinkError, load_link_config
+from hil.cli.common import (
+    DURATION_HELP,
+    URL_HELP,
+    CliParser,
+    fail,
+    guarded,
+    name_url,
+    number,
+    stop_on_signals,
+    with_default_subcommand,
+)
+from hil.cli.common import UsageError  # noqa: F401 - tools/vserial.py uses it with _radio_args, _radio_from_args
+from hil.fleet_file import load_fleet
+from link import budget as bud
+from link.ideal import IdealLink
+from link.radio.network import RadioNetwork
 from link.radio.params import PRESETS, RadioParams, params_from_mapping
+from link.relay import Relay, print_endpoints
+from link.transports import TransportError, open_transport
 
+PROG = "link-emu"
 DEFAULT_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 GCS_NAME = "gcs"
 VEHICLE_PORT_OFFSET = 11  # A = base + 11: 14561 with the MAVLink default 14550
+MAX_VEHICLES = 200
 
 
-class UsageError(ValueError):
-    pass
-
-
-def _radio_args(p: argparse.ArgumentParser) -> None:
+def _radio_args(p: CliParser) -> None:
     g = p.add_argument_group("radio parameters (defaults: the MU-2-429, see link/radio/params.py)")
     g.add_argument("--preset", choices=sorted(PRESETS), help="start from a radio preset: mu2 (4800 bps, default),"
                    " sik (64 kbps, 57600 baud), 9600 (a 9600 bps modem)")
-    g.add_argument("--air-bps", type=float, help="air data rate, bit/s (MU-2: 4800)")
-    g.add_argument("--uart-baud", type=int, help="host UART baud rate (MU-2 default 19200)")
-    g.add_argument("--ber", type=float, help="bit-error rate applied to every packet (default 0)")
+    g.add_argument("--air-bps", type=number(gt=0), help="air data rate, bit/s (MU-2: 4800)")
+    g.add_argument("--uart-baud", type=number(int, gt=0), help="host UART baud rate (MU-2 default 19200)")
+    g.add_argument("--ber", type=number(ge=0, lt=0.5), help="bit-error rate applied to every packet (default 0)")
     g.add_argument("--fec", action="store_true", default=None, help="enable RS(255,247) FEC (MU-2-R option)")
-    g.add_argument("--channel", type=int, help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it")
+    g.add_argument("--channel", type=number(int), help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it")
     g.add_argument("--no-rtscts", action="store_true", help="host ignores CTS: a full modem buffer drops bytes")
-    g.add_argument("--flush-gap-ms", type=float, help="send buffered frames after this UART silence (default 5)")
+    g.add_argument("--flush-gap-ms", type=number(ge=0), help="send buffered frames after this UART silence (default 5)")
     g.add_argument("--link-budget", action="store_true", default=None,
                    help="add distance-based bit errors (10 mW, free space; radios at --param nominal_range_m)")
     g.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
@@ -65,6 +83,7 @@ def _radio_args(p: argparse.ArgumentParser) -> None:
 
 
 def _radio_from_args(args, base: RadioParams) -> RadioParams:
+    """``base`` with the radio options applied; ValueError names the option or parameter."""
     if args.preset:
         base = params_from_mapping(PRESETS[args.preset], base)
     values: dict = {}
@@ -80,62 +99,58 @@ def _radio_from_args(args, base: RadioParams) -> RadioParams:
     for item in args.param:
         key, sep, value = item.partition("=")
         if not sep:
-            raise UsageError(f"--param {item!r}: expected KEY=VALUE")
+            raise ValueError(f"argument --param: expected KEY=VALUE; got {item!r}")
         values[key.strip()] = value.strip()
     return params_from_mapping(values, base, "command line")
 
 
-def _run_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="link-emu",
-        description="Emulate the MU-2-429 radio link (4800 bps half-duplex 2FSK, CSMA) between a ground"
-                    " station and vehicles, over UDP sockets or virtual serial ports (ptys), in real time."
-                    " Prints one 'NAME ENDPOINT' line per endpoint, then relays until SIGINT/SIGTERM."
-                    " See also: link-emu budget --help.",
-    )
+def _radio(prog: str, args, base: RadioParams) -> RadioParams:
+    try:
+        return _radio_from_args(args, base)
+    except ValueError as exc:
+        raise fail(prog, str(exc)) from None
+
+
+def _run_arguments(p: CliParser) -> None:
     p.add_argument("--transport", choices=("udp", "pty"), default="udp",
                    help="endpoint kind: udp (UDP server sockets; attach with udpout:HOST:PORT) or pty"
                         " (virtual serial ports) (default udp)")
     who = p.add_argument_group("fleet")
-    who.add_argument("--vehicles", type=int, help="number of vehicles, named A, B, C, ... (default 3)")
+    who.add_argument("--vehicles", type=number(int, ge=1, le=MAX_VEHICLES),
+                     help="number of vehicles, named A, B, C, ... (default 3)")
     who.add_argument("--names", help="comma-separated vehicle names, e.g. A,B,C")
-    who.add_argument("--fleet", help="fleet TOML file: vehicle names from [[vehicle]] name, radio parameters"
-                                     " from the optional [link] table (command-line options override it)")
+    who.add_argument("--fleet", help="fleet TOML file (hil/fleet_file.py, checked whole as gcs does): vehicle names"
+                                     " from [[vehicle]] name, radio parameters and topology from [link]"
+                                     " (command-line options override them)")
     who.add_argument("--gcs-name", default=GCS_NAME, help="name of the ground endpoint (default gcs)")
     where = p.add_argument_group("endpoints")
     where.add_argument("--host", default="127.0.0.1", help="UDP bind address (default 127.0.0.1)")
-    where.add_argument("--port-base", type=int, default=14550,
+    where.add_argument("--port-base", type=number(int, ge=0, le=65535), default=14550,
                        help="UDP port of gcs; vehicle i gets port-base+11+i; 0 = all ephemeral (default 14550)")
     where.add_argument("--link-dir", help="pty mode: also make symlinks DIR/NAME to each pty")
-    where.add_argument("--endpoint", action="append", default=[], metavar="NAME=URL",
-                       help="attach NAME to any transport URL instead (udpout:H:P, udpin:H:P,"
-                            " serial:/dev/ttyUSB0?baud=19200, pty:), e.g. a real radio or device (repeatable)")
+    where.add_argument("--endpoint", action="append", default=[], type=name_url, metavar="NAME=URL",
+                       help="attach NAME to any transport URL instead, e.g. a real radio or device"
+                            " (serial:/dev/ttyUSB0?baud=19200) (repeatable)")
     model = p.add_argument_group("link model")
     model.add_argument("--ideal", action="store_true", help="no radio: relay bytes instantly and losslessly")
     model.add_argument("--mesh", action="store_true",
                        help="every radio delivers everything it hears (default: star, vehicles hear only gcs)")
-    model.add_argument("--seed", type=int, default=0, help="random seed for backoff and bit errors (default 0)")
-    model.add_argument("--speedup", type=float, default=1.0,
+    model.add_argument("--seed", type=number(int, ge=0), default=0,
+                       help="random seed for backoff and bit errors (default 0)")
+    model.add_argument("--speedup", type=number(gt=0), default=1.0,
                        help="model seconds per wall second, e.g. 10 runs the radio 10x fast (default 1)")
     _radio_args(p)
     out = p.add_argument_group("output")
     out.add_argument("--json", action="store_true", help="print endpoints and stats as JSON lines")
-    out.add_argument("--stats", type=float, default=0.0, metavar="SECONDS",
+    out.add_argument("--stats", type=number(ge=0), default=0.0, metavar="SECONDS",
                      help="also print stats every SECONDS of wall time (final stats are always printed)")
-    out.add_argument("--duration", type=float, help="exit after this many wall seconds (default: run until signalled)")
-    return p
+    out.add_argument("--duration", type=number(gt=0), metavar="S", help=DURATION_HELP)
 
 
-def _budget_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="link-emu budget",
-        description="Bandwidth/latency budget of the fleet's MAVLink traffic on the radio channel: wire sizes,"
-                    " utilisation, largest guidance rate and fleet, latency per message, verdict."
-                    " Inputs from --fleet's [link] table (keys documented in hil/link_table.py) and/or options.",
-    )
-    p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table)")
-    p.add_argument("--vehicles", type=int, help="number of vehicles (default: the fleet's, else 3)")
-    p.add_argument("--rate", type=float, help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)")
+def _budget_arguments(p: CliParser) -> None:
+    p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table; hil/fleet_file.py)")
+    p.add_argument("--vehicles", type=number(int, ge=1), help="number of vehicles (default: the fleet's, else 3)")
+    p.add_argument("--rate", type=number(gt=0), help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)")
     p.add_argument("--mavlink", type=int, choices=(1, 2), help="MAVLink version (default 2)")
     p.add_argument("--signing", action="store_true", default=None, help="MAVLink 2 signing (+13 B per frame)")
     p.add_argument("--extensions", action="store_true", default=None,
@@ -144,63 +159,58 @@ def _budget_parser() -> argparse.ArgumentParser:
                                     " (default SET_ATTITUDE_TARGET=guidance)")
     p.add_argument("--downlink", help="each vehicle->ground messages (default GLOBAL_POSITION_INT=guidance,HEARTBEAT=1)")
     p.add_argument("--ground", help="the ground station's own messages (default HEARTBEAT=1)")
-    p.add_argument("--max-utilisation", type=float, help="design limit for the verdict (default 0.8)")
-    p.add_argument("--simulate", type=float, default=0.0, metavar="SECONDS",
-                   help="also run the emulator on a virtual clock for SECONDS and report measured figures")
-    p.add_argument("--seed", type=int, default=0, help="seed for --simulate (default 0)")
+    p.add_argument("--max-utilisation", type=number(gt=0, le=1), help="design limit for the verdict (default 0.8)")
+    p.add_argument("--simulate", type=number(ge=0), default=0.0, metavar="SECONDS",
+                   help="also run the emulator on a virtual clock for SECONDS (simulated) and report measured figures")
+    p.add_argument("--seed", type=number(int, ge=0), default=0, help="seed for --simulate (default 0)")
     p.add_argument("--phases", choices=("random", "staggered", "aligned"), default="random",
                    help="--simulate: vehicle send times: random (free-running clocks, default), staggered"
                         " (vehicle i at i/(n+1) of the period) or aligned (all at once, 1 ms scatter: GPS-aligned fixes)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     _radio_args(p)
-    return p
 
 
-def _parse_streams(text: str, opt: str) -> dict:
+def _parse_streams(prog: str, text: str, opt: str) -> dict:
     out = {}
     for item in filter(None, (s.strip() for s in text.split(","))):
         name, sep, rate = item.partition("=")
         if not sep:
-            raise UsageError(f"{opt} {item!r}: expected NAME=RATE")
+            raise fail(prog, f"argument {opt}: {item!r}: expected NAME=RATE")
         rate = rate.strip()
         if rate != "guidance":
             try:
                 rate = float(rate)
             except ValueError:
-                raise UsageError(f"{opt} {item!r}: RATE must be a number (Hz) or 'guidance'") from None
+                raise fail(prog, f"argument {opt}: {item!r}: RATE must be a number (Hz) or 'guidance'") from None
         out[name.strip().upper()] = rate
     return out
 
 
-def budget_main(argv: list[str]) -> int:
-    from link import budget as bud
-
-    args = _budget_parser().parse_args(argv)
+def budget(args) -> int:
+    prog = f"{PROG} budget"
+    table: dict = {}
+    n = 3
+    radio = RadioParams()
+    if args.fleet:
+        config = load_fleet(args.fleet)
+        radio, table, n = config.link.radio, dict(config.link.budget), len(config.vehicles)
+    radio = _radio(prog, args, radio)
+    if args.vehicles is not None:
+        n = args.vehicles
+    for opt, key in (("rate", "guidance_rate_hz"), ("mavlink", "mavlink_version"), ("signing", "signing"),
+                     ("extensions", "mavlink_extensions"), ("max_utilisation", "max_utilisation")):
+        if getattr(args, opt) is not None:
+            table[key] = getattr(args, opt)
+    for opt in ("uplink", "downlink", "ground"):
+        if getattr(args, opt) is not None:
+            table[opt] = _parse_streams(prog, getattr(args, opt), f"--{opt}")
     try:
-        table: dict = {}
-        n = 3
-        radio = RadioParams()
-        if args.fleet:
-            cfg = load_link_config(args.fleet)
-            radio, table = cfg.radio, dict(cfg.budget)
-            n = len(cfg.vehicle_names) or n
-        radio = _radio_from_args(args, radio)
-        if args.vehicles is not None:
-            n = args.vehicles
-        for opt, key in (("rate", "guidance_rate_hz"), ("mavlink", "mavlink_version"), ("signing", "signing"),
-                         ("extensions", "mavlink_extensions"), ("max_utilisation", "max_utilisation")):
-            if getattr(args, opt) is not None:
-                table[key] = getattr(args, opt)
-        for opt in ("uplink", "downlink", "ground"):
-            if getattr(args, opt) is not None:
-                table[opt] = _parse_streams(getattr(args, opt), f"--{opt}")
-        config = bud.BudgetConfig.from_table(table, radio, n, f"{args.fleet}: [link]" if args.fleet else "budget:")
+        config = bud.BudgetConfig.from_table(table, radio, n, "arguments:")
         report = bud.compute(config)
         if args.simulate > 0:
             report.simulation = bud.simulate(config, args.simulate, args.seed, args.phases)
-    except (FleetLinkError, UsageError, bud.BudgetError, ValueError) as exc:
-        print(f"link-emu budget: error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:  # bud.BudgetError: a combination of options the budget refuses
+        raise fail(prog, str(exc)) from None
     if args.json:
         print(json.dumps(report.to_dict(), default=float))
     else:
@@ -227,58 +237,54 @@ def _format_stats(stats: dict, final: bool) -> str:
             f" packets={ch['transmissions']} collided={ch['collided_transmissions']} | " + " | ".join(parts))
 
 
-def run_main(argv: list[str]) -> int:
-    from link.ideal import IdealLink
-    from link.radio.network import RadioNetwork
-    from link.relay import Relay, print_endpoints
-    from link.transports import TransportError, open_transport
+def _names(args) -> tuple[list[str], RadioParams, str]:
+    """Vehicle names, radio and topology from the fleet file (if any) and the options."""
+    prog = f"{PROG} run"
+    radio, names, topology = RadioParams(), list(DEFAULT_NAMES[:3]), "star"
+    if args.fleet:
+        config = load_fleet(args.fleet)
+        # [[vehicle]] gcs_url / firmware_url are the other programs' business, not link-emu's
+        radio, names, topology = config.link.radio, [v.name for v in config.vehicles], config.link.topology
+    radio = _radio(prog, args, radio)
+    if args.names:
+        names = [n.strip() for n in args.names.split(",") if n.strip()]
+        if not names:
+            raise fail(prog, f"argument --names: no names in {args.names!r}")
+    elif args.vehicles is not None:
+        names = [DEFAULT_NAMES[i] if i < 26 else f"V{i + 1}" for i in range(args.vehicles)]
+    return names, radio, topology
 
-    args = _run_parser().parse_args(argv)
+
+def run(args) -> int:
+    prog = f"{PROG} run"
+    names, radio, topology = _names(args)
+    all_names = [args.gcs_name] + names
+    if len(set(all_names)) != len(all_names):
+        raise fail(prog, f"endpoint names must be unique; got {', '.join(all_names)}")
+    if args.port_base and args.port_base > 65535 - VEHICLE_PORT_OFFSET - len(names):
+        raise fail(prog, f"argument --port-base: {args.port_base} leaves no room for {len(names)} vehicle ports")
+    urls = {}
+    for name, url in args.endpoint:
+        if name not in all_names:
+            raise fail(prog, f"argument --endpoint: {name}={url}: NAME must be one of {', '.join(all_names)}")
+        urls[name] = url
+    for i, name in enumerate(all_names):
+        if name in urls:
+            continue
+        if args.transport == "udp":
+            port = 0 if args.port_base == 0 else args.port_base + (0 if i == 0 else VEHICLE_PORT_OFFSET + i - 1)
+            urls[name] = f"udpin:{args.host}:{port}"
+        else:
+            urls[name] = f"pty:?link={args.link_dir.rstrip('/')}/{name}" if args.link_dir else "pty:"
+
     transports: dict = {}
     try:
-        radio = RadioParams()
-        names: list[str] = []
-        connect: dict[str, str] = {}
-        topology = "star"
-        if args.fleet:
-            cfg = load_link_config(args.fleet)
-            # [[vehicle]] connect URLs are the ground station's business, not link-emu's
-            radio, names, topology = cfg.radio, cfg.vehicle_names, cfg.topology
-        radio = _radio_from_args(args, radio)
-        if args.names:
-            names = [n.strip() for n in args.names.split(",") if n.strip()]
-        elif args.vehicles is not None:
-            if not 1 <= args.vehicles <= 200:
-                raise UsageError(f"--vehicles {args.vehicles}: must be 1..200")
-            names = [DEFAULT_NAMES[i] if i < 26 else f"V{i + 1}" for i in range(args.vehicles)]
-        elif not names:
-            names = list(DEFAULT_NAMES[:3])
-        all_names = [args.gcs_name] + names
-        if len(set(all_names)) != len(all_names):
-            raise UsageError(f"endpoint names must be unique, got {all_names}")
-        if not args.speedup > 0:
-            raise UsageError(f"--speedup {args.speedup}: must be > 0")
-        if not 0 <= args.port_base <= 65535 - VEHICLE_PORT_OFFSET - len(names):
-            raise UsageError(f"--port-base {args.port_base}: out of range")
-        for item in args.endpoint:
-            name, sep, url = item.partition("=")
-            if not sep or name not in all_names:
-                raise UsageError(f"--endpoint {item!r}: expected NAME=URL with NAME one of {', '.join(all_names)}")
-            connect[name] = url
-        for i, name in enumerate(all_names):
-            if name in connect:
-                url = connect[name]
-            elif args.transport == "udp":
-                port = 0 if args.port_base == 0 else args.port_base + (0 if i == 0 else VEHICLE_PORT_OFFSET + i - 1)
-                url = f"udpin:{args.host}:{port}"
-            else:
-                url = f"pty:?link={args.link_dir.rstrip('/')}/{name}" if args.link_dir else "pty:"
-            transports[name] = open_transport(url)
-    except (FleetLinkError, UsageError, TransportError, ValueError) as exc:
+        for name in all_names:
+            transports[name] = open_transport(urls[name])
+    except TransportError as exc:
         for t in transports.values():
             t.close()
-        print(f"link-emu: error: {exc}", file=sys.stderr)
-        return 2
+        raise fail(prog, f"endpoint {name}: {exc}") from None
 
     hub = None if (args.mesh or topology == "mesh") else args.gcs_name
     if args.ideal:
@@ -287,8 +293,6 @@ def run_main(argv: list[str]) -> int:
         model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub)
     relay = Relay(transports, model, speedup=args.speedup, output_backpressure=args.ideal)
 
-    print_endpoints(transports, args.json)
-
     def emit(stats: dict, final: bool = False) -> None:
         if args.json:
             print(json.dumps({"final" if final else "stats": stats}, default=float))
@@ -296,28 +300,66 @@ def run_main(argv: list[str]) -> int:
             print(_format_stats(stats, final))
         sys.stdout.flush()
 
-    def stop(signum, frame):
+    def stop() -> None:
         relay.stop_requested = True
 
-    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        relay.run(args.duration, args.stats, emit)
+        with stop_on_signals(stop):  # before the endpoints are printed: a peer may signal at once
+            print_endpoints(transports, args.json)
+            wall_s = None if args.duration is None else args.duration / args.speedup  # Relay.run: wall seconds
+            relay.run(wall_s, args.stats, emit)
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         model.poll(relay.model_now_s())
         emit(dict(model.stats(), relay=relay.stats()), final=True)
         relay.close()
     return 0
 
 
+#: subcommand -> (help, description, its arguments, its run); "run" is the default
+COMMANDS = {
+    "run": (
+        "emulate the radio link between a ground station and vehicles, in real time (the default command)",
+        "Emulate the MU-2-429 radio link (4800 bps half-duplex 2FSK, CSMA) between a ground station and"
+        " vehicles, over UDP sockets or virtual serial ports (ptys), in real time. Prints one"
+        " 'NAME ENDPOINT' line per endpoint, then relays until SIGINT/SIGTERM or --duration.",
+        _run_arguments, run),
+    "budget": (
+        "the bandwidth and latency budget of the fleet's MAVLink traffic on the radio channel",
+        "Bandwidth/latency budget of the fleet's MAVLink traffic on the radio channel: wire sizes,"
+        " utilisation, largest guidance rate and fleet, latency per message, verdict. Inputs from"
+        " --fleet's [link] table (keys documented in hil/fleet_file.py) and/or options.",
+        _budget_arguments, budget),
+}
+
+
+def build_parser() -> CliParser:
+    ap = CliParser(
+        prog=PROG,
+        description="Emulate the MU-2-429 radio link (4800 bps half-duplex 2FSK, CSMA) between a ground"
+                    " station and vehicles, over UDP sockets or virtual serial ports (ptys), in real time"
+                    " (link-emu run, the default); or compute its link budget (link-emu budget).",
+        epilog="Without a command, 'run' is meant: link-emu --transport pty = link-emu run --transport pty."
+               " See link-emu run --help and link-emu budget --help. " + URL_HELP,
+    )
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CliParser)
+    for name, (text, description, arguments, _run) in COMMANDS.items():
+        arguments(sub.add_parser(name, help=text, description=description, epilog=URL_HELP))
+    return ap
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] == "budget":
-        return budget_main(argv[1:])
-    if argv and argv[0] == "run":
-        argv = argv[1:]
-    return run_main(argv)
+    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, tuple(COMMANDS), "run")
+
+    def body() -> int:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command][3](args)
+
+    return guarded(PROG, body)
+
+
+def budget_main(argv: list[str]) -> int:
+    """``link-emu budget ARGS`` (``tools/budget.py``)."""
+    return main(["budget", *argv])
 
 
 if __name__ == "__main__":

@@ -29,20 +29,20 @@ vehicles' GPS fixes (``VehicleBatch.latest_fix``; with ideal avionics, exact fix
 rate), whatever ``[guidance] position_source`` says. The vehicles send one per fix unless the
 ``[link]`` table sets a rate (``LinkSettings.position_rate_hz``: in "radio" mode the budget's
 default, the guidance rate). Streams at a rate start at chosen phases, like vehicles that
-booted at different times (``stream_phases``):
+booted at different times (``stream_phases``, the one set of rules in ``link/stream_phases.py``
+that the budget's emulator check uses too):
 
 - "slotted" (default): when the position period is the guidance period, vehicle i reports at
   ``t_g + i (P - t_g) / n`` into each period P, where ``t_g`` is the channel time the ground's
   guidance burst takes (UART in + flush gap + carrier sense + air time + turnaround of its
   packets, ``link.budget`` / ``link.radio.analytic``): a TDMA-like schedule in which no vehicle
   keys up under the ground's burst. Otherwise it falls back to "staggered";
-- "staggered": vehicle i at (i + 1) / (n + 1) of the period (the budget's ``--phases staggered``);
-- "aligned" and "random": to measure what collisions cost.
+- "staggered", "aligned" and "random": to measure what collisions cost.
 
 The vehicles' heartbeats keep the endpoint's own stagger (i / n s), so a vehicle's HEARTBEAT
 and GLOBAL_POSITION_INT usually go in separate radio packets.
 
-Equivalence (``tests/gcs/test_mavlink_link.py``). With ``radio=False`` and ideal avionics the
+Equivalence (``tests/hil/test_lockstep_mavlink_link.py``). With ``radio=False`` and ideal avionics the
 run matches the DirectLink run with ``position_source = "gps"`` (the same 5 Hz fixes) to the
 quantisation of the MAVLink fields (1e-7 deg, 1 mm, 1 cm/s, 1 ms, float32 quaternion and
 thrust): the same checks pass and fail; on the paper scenario the end-of-phase radius errors
@@ -65,19 +65,22 @@ import math
 import numpy as np
 
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from link.scheduler import PRIORITY_DELIVERY, Scheduler
-from gcs.ground_endpoint import GroundEndpoint, GroundParams, link_settings
-from hil.summary import quantiles_s
+from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
+from hil.compose import station_config
+from hil.summary import jsonable
+from link.budget import BudgetConfig, bursts
+from link.ideal import IdealLink
+from link.loop import achieved_rate_hz, quantiles_s
+from link.radio.analytic import packet_channel_time_s
+from link.radio.network import RadioNetwork
+from link.scheduler import PRIORITY_DELIVERY, Scheduler
+from link.stream_phases import ALIGNED_JITTER_S, STREAM_PHASES, stream_phases_s
 
 PRIORITY_GROUND = PRIORITY_DELIVERY + 1
 PRIORITY_VEHICLE_IO = PRIORITY_DELIVERY + 5
 GCS_RADIO = "gcs"
-STREAM_PHASES = ("slotted", "staggered", "aligned", "random")
-STALE_PERIODS = 2.5  # a slow stream is stale after this many missed report periods (assumed)
 _LINK_SEED_KEY = 0x4C494E4B  # "LINK": the link's own random stream, independent of the fleet's
-
-
 
 
 class MavlinkLink:
@@ -87,7 +90,7 @@ class MavlinkLink:
     ----------
     config : hil.fleet_file.FleetConfig
         Its ``[link]`` table gives the MAVLink version, the radio parameters and topology
-        (``hil/link_table.py``) and the vehicles' position rate (``gcs.ground_endpoint.LinkSettings``).
+        and the vehicles' position rate (``hil.fleet_file.LinkSettings``).
     radio : bool
         False: a perfect pipe (zero latency, lossless). True: the MU-2-429 radio model.
     stream_phases : "slotted" | "staggered" | "aligned" | "random"
@@ -98,7 +101,7 @@ class MavlinkLink:
         if stream_phases not in STREAM_PHASES:
             raise ValueError(f"stream_phases must be one of {STREAM_PHASES}; got {stream_phases!r}")
         self.config = config
-        self.settings = link_settings(config)
+        self.settings = config.link  # hil.fleet_file.LinkSettings, checked when the fleet was loaded
         self.radio = bool(radio)
         self.stream_phases = stream_phases
         self.rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(_LINK_SEED_KEY,)))
@@ -113,12 +116,9 @@ class MavlinkLink:
         self.names = [v.name for v in cfg.vehicles]
         self.tlog = TlogWriter(epoch_s=LOCKSTEP_EPOCH_S)
         rate = s.position_rate_hz
-        stale = GroundParams.stale_after_s if rate is None else max(GroundParams.stale_after_s, STALE_PERIODS / rate)
-        self.ground = GroundEndpoint.from_fleet(
-            cfg,
-            GroundParams(stale_after_s=stale, heartbeat_rate_hz=s.ground_heartbeat_rate_hz,
-                         mavlink_version=s.mavlink_version, clock_offset_s=0.0),
-            now_s=0.0, tlog=self.tlog)
+        station_cfg = station_config(cfg)
+        self.ground = GroundEndpoint.from_config(
+            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0), now_s=0.0, tlog=self.tlog)
         eparams = EndpointParams(position_rate_hz=rate or 0.0, heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
                                  origin_lla=cfg.origin_lla)
         self.phases_s = self._phases(n, rate)
@@ -127,15 +127,11 @@ class MavlinkLink:
         self.by_name = dict(zip(self.names, self.endpoints))
         radio_names = [GCS_RADIO] + self.names
         if self.radio:
-            from link.radio.network import RadioNetwork
-
             hub = GCS_RADIO if s.topology == "star" else None
             self.net = RadioNetwork(radio_names, s.radio, rng=self.rng, hub=hub)
             if s.radio.link_budget:
                 self.net.set_position(GCS_RADIO, (0.0, 0.0, 0.0))  # the ground station at the origin
         else:
-            from link.ideal import IdealLink
-
             self.net = IdealLink(radio_names, hub=GCS_RADIO)
         self._wake_net = sched.attach(self.net, self._on_net_output, priority=PRIORITY_DELIVERY)
         self._wake_ground = sched.attach(self.ground, self._on_ground_output, priority=PRIORITY_GROUND)
@@ -145,30 +141,21 @@ class MavlinkLink:
         # measurements
         self.setpoint_times: list[list[float]] = [[] for _ in range(n)]
         self.report_age_at_use: list[np.ndarray] = []
-        self.guidance_updates = 0
+        self.guidance_times: list[float] = []
         self.installed = True
 
     def _phases(self, n: int, rate: float | None) -> list[float]:
         if rate is None:
             return [0.0] * n
-        period = 1.0 / rate
-        if self.stream_phases == "slotted":
+        t_g = None
+        if self.stream_phases == "slotted" and math.isclose(rate, self.config.guidance_rate_hz):
             t_g = self._ground_burst_s(n)
-            if t_g is not None and math.isclose(rate, self.config.guidance_rate_hz) and t_g < period:
-                return [t_g + i * (period - t_g) / n for i in range(n)]
-        if self.stream_phases in ("slotted", "staggered"):
-            return [period * (i + 1) / (n + 1) for i in range(n)]
-        if self.stream_phases == "aligned":
-            return [0.0] * n
-        return [float(x) for x in self.rng.uniform(0.0, period, n)]
+        return stream_phases_s(self.stream_phases, n, 1.0 / rate, self.rng, t_g, scatter_s=ALIGNED_JITTER_S)
 
     def _ground_burst_s(self, n: int) -> float | None:
         """Channel time of the ground's guidance-rate burst (radio only), from the budget."""
         if not self.radio:
             return None
-        from link.budget import BudgetConfig, bursts
-        from link.radio.analytic import packet_channel_time_s
-
         p = self.settings.radio
         cfg = BudgetConfig.from_table(dict(self.settings.budget, guidance_rate_hz=self.config.guidance_rate_hz), p, n)
         ground = [b for b in bursts(cfg) if b.radio == "ground" and math.isclose(b.rate_hz, cfg.guidance_rate_hz)]
@@ -181,7 +168,7 @@ class MavlinkLink:
         self.ground.feed_station(station)
 
     def deliver_commands(self, fleet, step, now_s: float) -> None:
-        self.guidance_updates += 1
+        self.guidance_times.append(now_s)
         self.report_age_at_use.append(now_s - self.station.report_time)
         frames = self.ground.commands(step, now_s)
         self._write(GCS_RADIO, b"".join(frames[v.sysid] for v in self.config.vehicles), now_s)
@@ -251,7 +238,7 @@ class MavlinkLink:
         per_vehicle = {}
         for i, name in enumerate(self.names):
             t = np.array(self.setpoint_times[i])
-            rate = float((t.size - 1) / (t[-1] - t[0])) if t.size > 1 and t[-1] > t[0] else None
+            rate = achieved_rate_hz(t)
             per_vehicle[name] = {
                 "setpoints_applied": int(t.size),
                 "setpoint_rate_hz": rate,
@@ -264,7 +251,8 @@ class MavlinkLink:
             "mode": "radio" if self.radio else "mavlink",
             "mavlink_version": s.mavlink_version,
             "guidance_rate_hz": self.config.guidance_rate_hz,
-            "guidance_updates": self.guidance_updates,
+            "guidance_updates": len(self.guidance_times),
+            "achieved_guidance_rate_hz": achieved_rate_hz(self.guidance_times),
             "position_rate_hz": s.position_rate_hz,
             "stream_phases": self.stream_phases if s.position_rate_hz else None,
             "stream_phases_s": self.phases_s,
@@ -274,33 +262,7 @@ class MavlinkLink:
                        "tx": dict(sorted(self.ground.tx_types.items()))},
             "ground": self.ground.summary(now),
             "vehicles": {name: dict(ep.counters, mode=ep.mode.state.name) for name, ep in zip(self.names, self.endpoints)},
-            "radio": _jsonable(self.net.stats()),
+            "radio": jsonable(self.net.stats()),
             "telemetry_tlog_records": self.tlog.records,
         }
-        return {"link": _jsonable(link)}, {"telemetry.tlog": self.tlog.getvalue()}
-
-
-def _jsonable(x):
-    """Plain JSON types (numpy scalars, tuples, inf/nan as null)."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
-
-
-def link_for(config):
-    """The link a fleet file asks for: ``[link] mode`` "direct" (default), "mavlink" or "radio"."""
-    mode = config.link.get("mode", "direct") if isinstance(config.link, dict) else "direct"
-    if mode == "direct":
-        from hil.lockstep.simulation import DirectLink
-
-        return DirectLink(config.position_source)
-    return MavlinkLink(config, radio=(mode == "radio"))
+        return {"link": jsonable(link)}, {"telemetry.tlog": self.tlog.getvalue()}

@@ -19,13 +19,12 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.vehicle import VehicleBatch
-from hil.fleet_file import FleetConfig
 from gcs.potential import pattern_rho
 from gcs.formation import FormationGuidance, GuidanceStep
 
 
 class Recorder:
-    def __init__(self, config: FleetConfig, fleet: VehicleBatch, station: FormationGuidance, rows: int) -> None:
+    def __init__(self, config, fleet: VehicleBatch, station: FormationGuidance, rows: int) -> None:
         self.config, self.fleet, self.station = config, fleet, station
         n = fleet.n
         self.k = 0

@@ -20,6 +20,7 @@ from tests.e2e.procs import read_lines
 pytestmark = pytest.mark.e2e
 
 FIRMWARE_MODEL = Path(sys.executable).with_name("firmware-model")
+PAPER = (Path(__file__).resolve().parents[2] / "examples" / "paper-ideal.toml").read_text()
 CMD = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "hil.cli.firmware_model"]
 
 
@@ -87,13 +88,23 @@ def test_bad_arguments_one_line_exit_2(args, option):
 
 def test_bad_fleet_file_names_file_and_key(tmp_path):
     f = tmp_path / "bad.toml"
-    f.write_text('[[vehicle]]\nname = "A"\nsysid = 1\n\n[[vehicle]]\nname = "B"\nsysid = 1\n')
+    f.write_text(PAPER.replace('name = "B"\nsysid = 2', 'name = "B"\nsysid = 1'))
     out = run("--fleet", str(f))
-    assert out.returncode == 2
+    assert out.returncode == 2 and out.stdout == ""
     (line,) = out.stderr.strip().splitlines()
-    assert str(f) in line and "[[vehicle]] #2 sysid" in line and "duplicate" in line
+    assert line.startswith(f"firmware-model: {f}:") and "[[vehicle]] #2 sysid" in line and "duplicate" in line
     out = run("--fleet", str(tmp_path / "missing.toml"))
     assert out.returncode == 2 and "cannot read" in out.stderr
+
+
+def test_a_fleet_file_other_programs_refuse_is_refused(tmp_path):
+    """The whole file is checked, not only what a vehicle reads: a bad [link] key is refused too."""
+    f = tmp_path / "bad.toml"
+    f.write_text(PAPER + "\n[link]\nber = 0.7\n")
+    out = run("--fleet", str(f), "--connect", "pty:")
+    assert out.returncode == 2 and out.stdout == ""
+    (line,) = out.stderr.strip().splitlines()
+    assert f"{f}:{len(f.read_text().splitlines())}: [link] ber: RadioParams.ber" in line
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -114,8 +125,25 @@ def test_signal_is_a_clean_exit(sig):
         gcs.close()
 
 
+FORMATION = """
+[formation]
+C_h = 2.0
+C_e = 1.0
+L_e = 1.0
+C_r = 2.0
+L_r = 2.0
+mu = 0.0
+rho_d = 5.0
+T = [1.0, 0.0]
+euler_deg = [0.0, 0.0, 0.0]
+speed_mps = 12.5
+course_deg = 45.0
+centre_m = [0.0, 0.0, -80.0]
+"""
+
+
 def test_fleet_file_over_ptys_mavlink1(tmp_path):
-    """Three vehicles from a fleet file (the lead's format, extra keys ignored), one pty each."""
+    """Three vehicles from a fleet file (the one schema), one pty each."""
     f = tmp_path / "fleet.toml"
     f.write_text("""
 [fleet]
@@ -123,12 +151,7 @@ name = "three"
 duration_s = 30.0
 seed = 4
 origin = { lat_deg = 36.0, lon_deg = 140.0, alt_m = 20.0 }
-
-[formation]
-rho_d = 5.0
-course_deg = 45.0
-centre_m = [0.0, 0.0, -80.0]
-
+""" + FORMATION + """
 [vehicles]
 loop_rate_hz = 50.0
 
@@ -183,6 +206,43 @@ position_m = [0.0, -5.0, -10.0]
         assert s["vehicles"] == 3 and re.fullmatch(r"2(\.0)?", str(s["speedup"]))
         assert abs(s["period_wall_ms"] - 1000.0 / 50.0 / 2.0) < 1e-9  # 50 Hz loop at 2x
     finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _fixes(url: str, want: int, timeout_s: float = 15.0) -> list:
+    """The first ``want`` GLOBAL_POSITION_INT a vehicle sends on ``url``."""
+    codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
+    got = []
+    end = time.monotonic() + timeout_s
+    with open_transport(url) as t:
+        while time.monotonic() < end and len(got) < want:
+            got += [m for m in codec.parse(t.read(0.05)) if m.get_type() == "GLOBAL_POSITION_INT"]
+    return got[:want]
+
+
+def test_fleet_wind_is_flown_and_firmware_url_is_each_vehicles_own(tmp_path):
+    """[wind] reaches the vehicles (a 10 m/s east wind drifts them east: vy ~ +10 m/s while they
+    fly north at 12.5 m/s), and a vehicle's firmware_url beats the --connect template."""
+    f = tmp_path / "windy.toml"
+    f.write_text(PAPER.replace('name = "B"\n', 'name = "B"\nfirmware_url = "pty:"\n')
+                 + '\n[wind]\nsteady_ned_mps = [0.0, 10.0, 0.0]\nintensity = "none"\n')
+    gcs = open_transport("udpin:127.0.0.1:0")
+    proc = spawn("--fleet", str(f), "--connect", "udpout:" + gcs.endpoint.removeprefix("udp:"), "--speedup", "4")
+    try:
+        lines = read_lines(proc, 3)
+        endpoints = dict(line.split() for line in lines)
+        assert endpoints["B"].startswith("/dev/") and endpoints["A"].startswith("udp:")
+        fixes = _fixes(f"serial:{endpoints['B']}?baud=57600", 6)
+        assert len(fixes) == 6
+        late = fixes[-1]
+        assert late.vx / 100 > 5.0 and abs(late.vy / 100 - 10.0) < 3.0, (late.vx, late.vy)
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=15)
+        assert proc.returncode == 0, err
+    finally:
+        gcs.close()
         if proc.poll() is None:
             proc.kill()
             proc.wait()

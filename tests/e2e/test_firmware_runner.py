@@ -54,7 +54,10 @@ def test_runs_the_fleet_at_its_rate_times_speedup(rig):
     assert s["slips"] == 0 and s["vehicles"] == 3
     assert s["period_wall_ms"] == pytest.approx(1.0)
     for key in ("period_jitter_ms", "lateness_ms", "work_ms"):
-        assert set(s[key]) == {"p50", "p99", "max"} and s[key]["p50"] >= 0
+        assert {"p50", "p99", "max"} <= set(s[key]) and s[key]["p50"] >= 0  # the keys scripts read
+    assert s["lateness_ms"]["count"] == 300 and s["work_ms"]["count"] == 300
+    assert s["period_jitter_ms"]["count"] == 299  # one interval fewer than ticks
+    assert 0 < s["busy"] < 1
     per_vehicle = _drain(sinks)
     for k, msgs in enumerate(per_vehicle):
         hbs = [m for m in msgs if m.get_type() == "HEARTBEAT"]

@@ -31,24 +31,61 @@ PAPER = (__import__("pathlib").Path(__file__).resolve().parents[2] / "examples" 
 @pytest.mark.parametrize(
     "content,needle",
     [
-        (PAPER.replace("L_e = 1.0", "L_e = -1.0"), "[formation] L_e: L_e must be > 0"),
-        ("[fleet]\nduration_s = 30\n[formation]\nL_e = 1\n", "[formation]: missing required keys: C_h"),
-        ("[fleet\n", "TOML syntax error"),
-        ("[fleet]\nduration_s = -3\n", "[fleet] duration_s: must be > 0"),
+        (PAPER.replace("L_e = 1.0", "L_e = -1.0"), ":16: [formation] L_e: L_e must be > 0"),
+        ("[fleet]\nduration_s = 30\n[formation]\nL_e = 1\n[[vehicle]]\nname = \"A\"\n",
+         ":3: [formation]: missing required keys: C_h"),
+        ("[fleet\n", ":1: TOML syntax error"),
+        ("[fleet]\nduration_s = -3\n", ":2: [fleet] duration_s: must be > 0"),
     ],
 )
 def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
     f = tmp_path / "bad.toml"
     f.write_text(content)
     r = gcs("--fleet", str(f), "--lockstep", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2
+    assert r.returncode == 2 and r.stdout == ""
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(f) in lines[0] and needle in lines[0], r.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"gcs: {f}:") and needle in lines[0], r.stderr
     assert not (tmp_path / "o").exists()  # nothing was started
 
 
-def test_bad_arguments_exit_2():
-    r = gcs("--frobnicate")
-    assert r.returncode == 2 and "gcs --help" in r.stderr
-    r = gcs("--fleet", "/nonexistent.toml", "--lockstep")
-    assert r.returncode == 2 and "cannot read" in r.stderr
+@pytest.mark.parametrize("args,needle", [
+    (["--frobnicate"], "gcs: error: unrecognized arguments: --frobnicate"),
+    (["--fleet", "/nonexistent.toml", "--lockstep"], "gcs: /nonexistent.toml: cannot read"),
+    (["fly", "--seed", "-1"], "gcs fly: error: argument --seed: must be an integer >= 0; got '-1'"),
+    (["--speedup", "inf"], "argument --speedup: must be a finite number > 0; got 'inf'"),
+    (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
+    (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
+    (["--connect", "A"], "argument --connect: expected NAME=URL"),
+    (["sweep"], "gcs: error: unrecognized arguments: sweep"),
+])
+def test_bad_arguments_are_one_line_exit_2(tmp_path, args, needle):
+    r = gcs(*args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv,seed", [
+    (["--lockstep"], 1),  # the embedded fleet's [fleet] seed
+    (["fly", "--lockstep"], 1),
+    (["--lockstep", "--seed", "9"], 9),
+    (["fly", "--seed", "0", "--lockstep"], 0),
+])
+def test_fly_is_the_default_command_and_seed_overrides_the_fleet(monkeypatch, tmp_path, argv, seed):
+    """In-process: the lockstep run gets the fleet with --seed applied (the run itself is
+    test_lockstep_run_writes_every_output's)."""
+    import hil.cli.gcs as cli
+
+    flown = []
+    monkeypatch.setattr(cli, "_lockstep", lambda args, config, out_dir: flown.append(config) or 0)
+    assert cli.main([*argv, "--out", str(tmp_path / "o")]) == 0
+    assert [c.seed for c in flown] == [seed] and flown[0].name == "paper-ideal"
+
+
+def test_help_documents_the_commands_duration_and_urls():
+    top = gcs("--help")
+    assert top.returncode == 0 and "fly" in top.stdout and "udpout:HOST:PORT" in top.stdout
+    fly = gcs("fly", "--help").stdout
+    for word in ("--fleet", "--seed", "--lockstep", "--duration", "simulated", "--speedup", "udpin:HOST:PORT", "pty:"):
+        assert word in fly, word

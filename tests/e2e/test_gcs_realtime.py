@@ -15,12 +15,13 @@ import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
+
+from tests.e2e.procs import Lines
 
 pytestmark = pytest.mark.e2e
 
@@ -29,42 +30,6 @@ BIN = Path(sys.executable).parent
 GCS = str(BIN / "gcs")
 FIRMWARE = str(BIN / "firmware-model")
 RING_TOL_M = 1.0  # the paper scenario's check (hil/summary.py)
-
-
-class Lines:
-    """Collects a process's stdout lines in a thread (a select() on a buffered text pipe would
-    wait for bytes that already sit in Python's buffer)."""
-
-    def __init__(self, proc) -> None:
-        self.proc = proc
-        self.lines: list[str] = []
-        self._cond = threading.Condition()
-        self._thread = threading.Thread(target=self._pump, daemon=True)
-        self._thread.start()
-
-    def _pump(self) -> None:
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append(line.rstrip("\n"))
-                self._cond.notify_all()
-        with self._cond:
-            self.lines.append(None)  # end of output
-            self._cond.notify_all()
-
-    def first(self, n: int, timeout_s: float) -> list[str]:
-        with self._cond:
-            ok = self._cond.wait_for(lambda: len(self.lines) >= n or None in self.lines, timeout_s)
-            got = [x for x in self.lines[:n] if x is not None]
-        if not ok or len(got) < n:
-            self.proc.kill()
-            _, err = self.proc.communicate(timeout=10)
-            raise AssertionError(f"expected {n} endpoint lines within {timeout_s} s; got {got}; "
-                                 f"exit {self.proc.returncode}; stderr: {err[-2000:]}")
-        return got
-
-    def all(self, timeout_s: float = 30.0) -> str:
-        self._thread.join(timeout_s)
-        return "\n".join(x for x in self.lines if x is not None)
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +69,7 @@ def test_both_programs_exit_cleanly(flight):
 
 def test_every_vehicle_goes_guided_and_flies_the_setpoints(flight):
     s = flight["summary"]
-    for name, v in s["ground"]["vehicles"].items():
+    for name, v in s["link"]["ground"]["vehicles"].items():
         assert v["engaged_guided_at_s"] is not None, name
         assert v["mode_acks"] == {"MAV_RESULT_ACCEPTED": 1}
         assert f"{name}({v['sysid']}) GUIDED (mode switch" in flight["stdout"]
@@ -120,11 +85,11 @@ def test_the_first_ring_converges(flight):
     ph0 = s["phases"][0]
     assert ph0["rho_d"] == 5.0 and ph0["complete"]
     assert ph0["max_abs_radius_error_m_at_end"] < RING_TOL_M, ph0
-    assert s["guidance"]["updates"] > 300 and s["guidance"]["achieved_rate_hz"] > 10.0
+    assert s["link"]["guidance_updates"] > 300 and s["link"]["achieved_guidance_rate_hz"] > 10.0
 
 
 def test_one_clock_gives_one_offset(flight):
-    vs = flight["summary"]["ground"]["vehicles"].values()
+    vs = flight["summary"]["link"]["ground"]["vehicles"].values()
     assert {v["clock_offset_from"] for v in vs} <= {"probe", "position"}
     assert all(v["clock_probe_requests"] >= 3 for v in vs)
     offsets = [v["clock_offset_s"] for v in vs]
@@ -133,7 +98,7 @@ def test_one_clock_gives_one_offset(flight):
 
 
 def test_the_ground_sees_the_vehicles_go_stale_when_they_stop(flight):
-    for name, v in flight["summary"]["ground"]["vehicles"].items():
+    for name, v in flight["summary"]["link"]["ground"]["vehicles"].items():
         assert [(a, b) for _, a, _, b in v["transitions"]] == [("UNKNOWN", "LIVE"), ("LIVE", "STALE")], name
         assert v["link_state"] == "STALE"
 
@@ -164,13 +129,13 @@ def test_the_tlog_parses_with_mavutil(flight):
         sources.setdefault(kind, set()).add(m.get_srcSystem())
         assert m._timestamp >= last_t - 1e-6  # wall-clock stamps, in order
         last_t = m._timestamp
-    assert sum(counts.values()) == s["tlog_records"]
+    assert sum(counts.values()) == s["link"]["telemetry_tlog_records"]
     assert sources["HEARTBEAT"] == {1, 2, 3, 255}
     assert sources["GLOBAL_POSITION_INT"] == {1, 2, 3}
-    g = s["ground"]
+    g = s["link"]["ground"]
     assert counts == {k: g["rx_frames_by_type"].get(k, 0) + g["tx_frames_by_type"].get(k, 0)
                       for k in set(g["rx_frames_by_type"]) | set(g["tx_frames_by_type"])}
-    assert counts["SET_ATTITUDE_TARGET"] == 3 * s["guidance"]["updates"]
+    assert counts["SET_ATTITUDE_TARGET"] == 3 * s["link"]["guidance_updates"]
     assert counts["COMMAND_ACK"] == 3 * (1 + 3)  # the mode switch and three clock probes each
     assert abs(last_t - time.time()) < 600  # real time, not the lockstep epoch
 
@@ -184,10 +149,10 @@ def test_duration_alone_stops_it_and_nothing_heard_is_reported(tmp_path, repo_ro
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert 6.0 <= s["station_s"] < 7.0 and time.monotonic() - t < 30
-    assert {v["link_state"] for v in s["ground"]["vehicles"].values()} == {"UNKNOWN"}
-    assert s["guidance"]["updates"] == 0 and set(s["ground"]["tx_frames_by_type"]) == {"HEARTBEAT"}
-    assert abs(s["ground"]["tx_frames_by_type"]["HEARTBEAT"] - (s["station_s"] + 1)) <= 1  # 1 Hz from t = 0
-    assert s["ports"][0]["unrouted_bytes"] > 0  # heartbeats with no vehicle to send them to
+    assert {v["link_state"] for v in s["link"]["ground"]["vehicles"].values()} == {"UNKNOWN"}
+    assert s["link"]["guidance_updates"] == 0 and set(s["link"]["ground"]["tx_frames_by_type"]) == {"HEARTBEAT"}
+    assert abs(s["link"]["ground"]["tx_frames_by_type"]["HEARTBEAT"] - (s["station_s"] + 1)) <= 1  # 1 Hz from t = 0
+    assert s["link"]["ports"][0]["unrouted_bytes"] > 0  # heartbeats with no vehicle to send them to
     assert (out / "telemetry.tlog").stat().st_size > 0
 
 
@@ -210,10 +175,10 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
         fm_lines.all()
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert len(s["ports"]) == 3 and all(p["unrouted_bytes"] == 0 for p in s["ports"])
-    for v in s["ground"]["vehicles"].values():
+    assert len(s["link"]["ports"]) == 3 and all(p["unrouted_bytes"] == 0 for p in s["link"]["ports"])
+    for v in s["link"]["ground"]["vehicles"].values():
         assert v["engaged_guided_at_s"] is not None and v["rx_frames_by_type"]["GLOBAL_POSITION_INT"] > 10
-    assert s["guidance"]["updates"] > 20
+    assert s["link"]["guidance_updates"] > 20
 
 
 @pytest.mark.parametrize("args,needle", [

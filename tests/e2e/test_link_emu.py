@@ -192,6 +192,9 @@ def test_real_time_latency_within_5_ms_of_the_model_at_p95():
         final = stop_emu(proc)
     model = final["radios"]["A"]["latency"]["SET_ATTITUDE_TARGET"]
     assert model["count"] == 20 and model["max_s"] == pytest.approx(expected, abs=1e-6)
+    relay = final["relay"]  # the relay's own health (link/loop.py statistics): consistent figures
+    assert relay["lag_s"]["count"] >= 20 and relay["lag_s"]["max_s"] == relay["max_lag_s"]
+    assert 0 <= relay["late_events"] <= relay["lag_s"]["count"] and relay["turns"] >= relay["lag_s"]["count"]
     p95 = float(np.percentile(np.abs(errors), 95))
     print(f"real-time latency error: p50 {np.median(np.abs(errors)) * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms")
     assert p95 <= 0.005
@@ -265,38 +268,69 @@ def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
 
 def test_fleet_file_names_and_link_table(tmp_path, repo_root):
     fleet = tmp_path / "fleet.toml"
-    fleet.write_text((repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text()
+    fleet.write_text((repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text().replace('"C"', '"Charlie"')
                      + '\n[link]\nair_bps = 9600\nchannel = 12\n')
     proc, ep = start_emu("--fleet", str(fleet), "--port-base", "0", "--duration", "0.3")
     out, _ = proc.communicate(timeout=10)
-    assert list(ep) == ["gcs", "A", "B", "C"]
+    assert list(ep) == ["gcs", "A", "B", "Charlie"]
     assert json.loads(out.splitlines()[-1])["final"]["radios"]["A"]["bytes_offered"] == 0
 
 
+def test_an_empty_fleet_file_is_an_error_not_vehicles_a_b_c(tmp_path):
+    fleet = tmp_path / "empty.toml"
+    fleet.write_text("")
+    r = subprocess.run([str(LINK_EMU), "--fleet", str(fleet), "--port-base", "0"], capture_output=True, text=True,
+                       timeout=10)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip() == f"link-emu: {fleet}: [fleet]: is required"
+
+
 def test_help_explains_every_option():
-    out = subprocess.run([str(LINK_EMU), "--help"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([str(LINK_EMU), "run", "--help"], capture_output=True, text=True, check=True).stdout
     for opt in ("--transport", "--vehicles", "--names", "--fleet", "--port-base", "--link-dir", "--endpoint",
                 "--ideal", "--mesh", "--seed", "--speedup", "--preset", "--air-bps", "--uart-baud", "--ber",
                 "--fec", "--channel", "--no-rtscts", "--flush-gap-ms", "--link-budget", "--param", "--json",
-                "--stats", "--duration"):
-        assert opt in out
+                "--stats", "--duration", "simulated", "udpout:HOST:PORT", "pty:"):
+        assert opt in out, opt
     out = subprocess.run([str(LINK_EMU), "budget", "--help"], capture_output=True, text=True, check=True).stdout
     for opt in ("--fleet", "--vehicles", "--rate", "--mavlink", "--signing", "--simulate", "--json"):
         assert opt in out
+    out = subprocess.run([str(LINK_EMU), "--help"], capture_output=True, text=True, check=True).stdout
+    assert "run" in out and "budget" in out and "udpin:HOST:PORT" in out
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--vehicles", "0"], "--vehicles 0: must be 1..200"),
+    (["--vehicles", "0"], "argument --vehicles: must be an integer within 1..200; got '0'"),
     (["--param", "nope=1"], "unknown radio parameter 'nope'"),
-    (["--endpoint", "Z=pty:"], "--endpoint 'Z=pty:'"),
+    (["--endpoint", "Z=pty:"], "argument --endpoint: Z=pty:: NAME must be one of gcs, A, B, C"),
     (["--endpoint", "A=tcp:1.2.3.4:5"], "unknown transport scheme 'tcp'"),
     (["--channel", "40"], "RadioParams.channel"),
-    (["--fleet", "/nonexistent.toml"], "cannot read"),
+    (["--fleet", "/nonexistent.toml"], "link-emu: /nonexistent.toml: cannot read"),
+    (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
+    (["--duration", "inf"], "argument --duration: must be a finite number > 0; got 'inf'"),
+    (["--duration", "-1"], "argument --duration: must be a finite number > 0; got '-1'"),
+    (["--speedup", "0"], "argument --speedup: must be a finite number > 0"),
+    (["--ber", "nan"], "argument --ber: must be a finite number"),
+    (["--air-bps", "inf"], "argument --air-bps: must be a finite number > 0"),
+    (["--stats", "-1"], "argument --stats: must be a finite number >= 0"),
+    (["--seed", "x"], "argument --seed: must be an integer >= 0"),
+    (["run", "--port-base", "70000"], "argument --port-base: must be an integer within 0..65535"),
+    (["--bogus"], "link-emu: error: unrecognized arguments: --bogus"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(args, words):
-    r = subprocess.run([str(LINK_EMU), "--port-base", "0", *args], capture_output=True, text=True, timeout=10)
-    assert r.returncode == 2 and r.stdout == ""
-    assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = subprocess.run([str(LINK_EMU), "--port-base", "0", *args] if args[0] != "run" else [str(LINK_EMU), *args],
+                       capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2 and r.stdout == ""  # no endpoint printed
+    assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_duration_is_simulated_seconds(tmp_path):
+    """--duration 3 at --speedup 10: 3 model seconds, in 0.3 s of wall time."""
+    r = subprocess.run([str(LINK_EMU), "--port-base", "0", "--json", "--speedup", "10", "--duration", "3"],
+                       capture_output=True, text=True, timeout=20)
+    assert r.returncode == 0, r.stderr
+    final = json.loads(r.stdout.splitlines()[-1])["final"]
+    assert 3.0 <= final["time_s"] < 3.0 + 10 * 0.5  # model seconds; a loaded machine may overshoot a turn
 
 
 def test_periodic_stats_and_ideal_mode():

@@ -51,3 +51,39 @@ def test_limits_and_trim():
     assert np.rad2deg(af.theta0_rad) == pytest.approx(-0.447)
     np.testing.assert_allclose(af.surface_min, [-0.35, -0.35, -0.79, -0.79])
     np.testing.assert_allclose(af.surface_max, [0.35, 5.45, 0.79, 0.79])
+
+
+def _paper_data() -> dict:
+    import tomllib
+    from importlib import resources
+
+    return tomllib.loads((resources.files("firmware_model") / "data" / "airframe_savanna.toml").read_text())
+
+
+def test_span():
+    assert load_airframe().wingspan_m == pytest.approx(0.930)  # Table 7: span 930 mm
+
+
+def test_trim_reads_as_zero_perturbation():
+    """W0 = U0 tan(theta0) is the one trim body velocity of the truth and of the servo's states."""
+    from firmware_model.dynamics import AirframeDynamics
+    from firmware_model.perturbation import perturbation_states
+
+    af = load_airframe()
+    dyn = AirframeDynamics(af, 2, 0.01, np.zeros((2, 3)), np.array([0.0, 2.0]))
+    assert dyn.truth.vel_body_air_mps[:, 2] == pytest.approx(af.W0_mps)
+    assert af.W0_mps < 0  # level trim at theta0 < 0: alpha0 = theta0 is negative
+    x = perturbation_states(dyn.truth, af)
+    np.testing.assert_allclose(x[:, :8], 0.0, atol=1e-12)
+    np.testing.assert_allclose(x[:, 8], [0.0, 2.0])
+
+
+@pytest.mark.parametrize("span", [None, 0.0, -0.93, float("nan"), "0.93", True])
+def test_a_missing_or_bad_span_is_an_error_naming_it(span):
+    data = _paper_data()
+    if span is None:
+        del data["geometry"]
+    else:
+        data["geometry"]["wingspan_m"] = span
+    with pytest.raises(ValueError, match="geometry.wingspan_m"):
+        airframe_from_dict(data)

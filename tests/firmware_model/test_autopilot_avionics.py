@@ -10,22 +10,25 @@ import numpy as np
 import pytest
 
 from firmware_model.airframe import load_airframe
-from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams, truth_perturbation
-from firmware_model.autopilot_ideal import IdealAutopilot, perturbation_states
+from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
+from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
 from firmware_model.dynamics import AirframeDynamics
 from firmware_model.gps import GpsFix
+from firmware_model.perturbation import perturbation_states
 from firmware_model.servo_design import design_servo
+from firmware_model.vehicle import VehicleParams
 
 AF = load_airframe()
 DESIGN = design_servo(100.0, AF)
+ORIGIN = VehicleParams().origin_lla
 
 
 def fly(kind, T, setpoints, n=3, seed=1, params=None):
     """Fly T seconds; ``setpoints(t) -> (U, psi)``. Returns per-tick logs."""
     dyn = AirframeDynamics(AF, n, 0.01, np.tile([0.0, 0.0, -100.0], (n, 1)), np.linspace(0, 1, n))
     if kind == "avionics":
-        ap = AvionicsAutopilot(DESIGN, AF, n, np.random.default_rng(seed), params)
+        ap = AvionicsAutopilot(DESIGN, AF, n, np.random.default_rng(seed), ORIGIN, params=params)
     else:
         ap = IdealAutopilot(DESIGN, AF, n)
     ap.reset(dyn.truth)
@@ -151,7 +154,7 @@ def test_fleet_flies_with_emulated_avionics():
         fleet.tick()
     fix = fleet.latest_fix(0)
     assert fix is not None and fix.fix_seq >= 10
-    x = truth_perturbation(fleet.truth, AF)
+    x = perturbation_states(fleet.truth, AF)
     assert np.all(np.abs(x[:, 7]) < math.radians(35))
     assert np.all(np.isfinite(fleet.surf))
 
@@ -170,7 +173,7 @@ def fly_reports(params=None, T=20.0, seed=4):
     report velocity - truth velocity)."""
     n = 3
     dyn = AirframeDynamics(AF, n, 0.01, np.tile([0.0, 0.0, -100.0], (n, 1)), np.zeros(n))
-    ap = AvionicsAutopilot(DESIGN, AF, n, np.random.default_rng(seed), params)
+    ap = AvionicsAutopilot(DESIGN, AF, n, np.random.default_rng(seed), ORIGIN, params=params)
     ap.reset(dyn.truth)
     sh = CommandShaper(n, 0.01, ShaperParams())
     sh.reset(dyn.truth.airspeed_mps.copy(), dyn.truth.euler_rad[:, 1].copy(), np.zeros(n))

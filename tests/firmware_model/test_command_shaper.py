@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from firmware_model.command_shaper import CommandShaper, ShaperParams
-from firmware_model.truth import GRAVITY_MPS2
+from link.units import GRAVITY_MPS2
 
 
 def run(shaper, U, theta, psi, seconds):

@@ -5,7 +5,7 @@ import pytest
 
 from firmware_model.airframe import load_airframe
 from firmware_model.dynamics import AirframeDynamics, rotation_body_to_ned
-from firmware_model.truth import GRAVITY_MPS2
+from link.units import GRAVITY_MPS2
 
 
 def make(heading_deg, n=1):

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_model.adc import AdcParams, adc_convert, adc_init
 from firmware_model.airframe import load_airframe
-from firmware_model.autopilot_ideal import IdealAutopilot, perturbation_states
+from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
 from firmware_model.dynamics import AirframeDynamics
 from firmware_model.estimator_fixed import (
@@ -26,6 +26,7 @@ from firmware_model.estimator_fixed import (
 from firmware_model.fixed_point import to_q
 from firmware_model.gps import GpsModel, GpsParams
 from firmware_model.imu import ImuParams, imu_init, imu_sample, stack_truth
+from firmware_model.perturbation import perturbation_states
 from firmware_model.servo_design import design_servo
 
 AF = load_airframe()
@@ -49,7 +50,7 @@ class Rig:
         self.imu = imu_init(self.imu_p, n, self.rng_imu)
         self.adc = adc_init(self.adc_p, n, 5, self.rng_adc)
         self.gps = GpsModel(gps or GpsParams(), n, rng_gps)
-        self.est = FixedPointEstimator(DESIGN, AF, n, self.imu_p, self.adc_p, 5.0, est_params, use_kernel=use_kernel)
+        self.est = FixedPointEstimator(DESIGN, AF, n, self.imu_p, self.adc_p, GpsParams().rate_hz, est_params, use_kernel=use_kernel)
         total = np.zeros((n, 5), dtype=np.int64)
         for _ in range(64):
             total += self.sample()
@@ -176,7 +177,7 @@ def run_delay_pair(compensate=True):
     gps_p = GpsParams(velocity_sigma_mps=0.0, latency_s=0.0)  # constant speed: a_x stays 0
     err0 = np.array([0.5, 0, 0, 0, 0.2, 0, 0, 0, 0.2])
     now_rig = Rig(seed=6, gps=gps_p, init_error=err0)
-    late = FixedPointEstimator(DESIGN, AF, now_rig.n, now_rig.imu_p, now_rig.adc_p, 5.0)
+    late = FixedPointEstimator(DESIGN, AF, now_rig.n, now_rig.imu_p, now_rig.adc_p, GpsParams().rate_hz)
     late.zero_c16 = now_rig.est.zero_c16.copy()
     late.reset(perturbation_states(now_rig.dyn.truth, AF) + err0)
     pending = []

@@ -31,7 +31,7 @@ from firmware_model.fixed_point import (
     to_q,
     wrap_pi_q16,
 )
-from firmware_model.servo import wrap_pi
+from link.units import wrap_pi
 
 int32s = st.integers(INT32_MIN, INT32_MAX)
 fracs = st.integers(0, 30)

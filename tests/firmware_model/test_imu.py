@@ -14,7 +14,8 @@ from firmware_model.imu import (
     imu_init,
     imu_sample,
 )
-from firmware_model.truth import GRAVITY_MPS2, TruthState
+from firmware_model.truth import TruthState
+from link.units import GRAVITY_MPS2
 
 G = GRAVITY_MPS2
 

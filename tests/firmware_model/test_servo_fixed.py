@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 
 from firmware_model.airframe import load_airframe
-from firmware_model.autopilot_avionics import stacked_servo
 from firmware_model.fixed_point import OUT_FRAC, STATE_FRAC, to_q
-from firmware_model.servo import FloatServo, wrap_pi
+from firmware_model.servo import FloatServo
 from firmware_model.servo_design import design_servo
 from firmware_model.servo_fixed import FixedPointServo, PwmOutput, PwmParams
+from firmware_model.servo_stacked import stacked_servo
+from link.units import wrap_pi
 
 LSB_X = 2.0**-STATE_FRAC
 LSB_U = 2.0**-OUT_FRAC

@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from firmware_model.servo import FloatServo, wrap_pi
+from firmware_model.servo import FloatServo
 from firmware_model.servo_design import design_servo
+from link.units import wrap_pi
 
 
 def test_velocity_form_equals_position_form_when_unsaturated(rng):

@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from hil.compose import station_config
 from hil.fleet_file import load_fleet
 from gcs.potential import velocity_field
 from gcs.formation import FormationGuidance
@@ -12,7 +13,7 @@ from gcs.formation import FormationGuidance
 
 def test_centre_moves_at_u_c_along_course_piecewise():
     cfg = load_fleet()
-    st = FormationGuidance(cfg)
+    st = FormationGuidance(station_config(cfg))
     np.testing.assert_allclose(st.centre_at(0.0), [0, 0, -100])
     np.testing.assert_allclose(st.centre_at(25.0), [12.5 * 25.0, 0, -100])
 
@@ -20,7 +21,7 @@ def test_centre_moves_at_u_c_along_course_piecewise():
 def test_guidance_needs_every_report_then_uses_the_field():
     cfg = load_fleet()
     cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, lead_s=0.0))
-    st = FormationGuidance(cfg)
+    st = FormationGuidance(station_config(cfg))
     with pytest.raises(RuntimeError, match="A, B, C"):
         st.guidance(0.0)
     pos = np.array([[9.0, 0, -100], [-4, 7, -100], [-4, -7, -100]])
@@ -34,7 +35,7 @@ def test_guidance_needs_every_report_then_uses_the_field():
 def test_old_reports_are_dead_reckoned_to_now():
     cfg = load_fleet()
     cfg = dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, lead_s=0.0))
-    st = FormationGuidance(cfg)
+    st = FormationGuidance(station_config(cfg))
     pos = np.array([[9.0, 0, -100], [-4, 7, -100], [-4, -7, -100]])
     st.report_all(0.0, pos, np.tile([12.5, 0, 0], (3, 1)))
     step = st.guidance(0.4)

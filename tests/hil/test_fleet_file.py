@@ -1,16 +1,38 @@
-"""The fleet file: the paper scenario parses; bad files name the file, key and problem."""
+"""The fleet file's one schema (hil/fleet_file.py): the paper scenario parses; a bad file names
+the file, the line, the key and the problem; URLs, overrides, the seed and the signing key."""
 
 import copy
+import dataclasses
+import os
 import tomllib
 
 import pytest
 
-from hil.fleet_file import FleetError, load_fleet, parse_fleet
+from firmware_model.vehicle import VehicleParams
+from firmware_model.wind import WindParams
+from gcs.guidance import GuidanceParams
+from hil import fleet_file
+from hil.fleet_file import FleetError, LinkSettings, apply_overrides, load_fleet, parse_fleet
+from link.budget import BudgetConfig
+from link.radio.params import PRESETS, RadioParams
+
+KEY_HEX = "00112233445566778899aabbccddeeff" * 2
 
 
 @pytest.fixture
 def paper(repo_root):
     return tomllib.loads((repo_root / "examples" / "paper-ideal.toml").read_text())
+
+
+@pytest.fixture
+def paper_text(repo_root):
+    return (repo_root / "examples" / "paper-ideal.toml").read_text()
+
+
+def write(tmp_path, text, name="fleet.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
 
 
 def test_embedded_default_is_the_example(repo_root):
@@ -22,26 +44,92 @@ def test_embedded_default_is_the_example(repo_root):
     assert cfg.duration_s == 30.0 and len(cfg.vehicles) == 3
     p = cfg.phases[0].pattern
     assert (p.mu, tuple(p.T), p.C_r, p.L_r, p.C_h) == (0.0, (1.0, 0.0), 2.0, 2.0, 2.0)
+    assert [(v.name, v.sysid) for v in cfg.vehicles] == [("A", 1), ("B", 2), ("C", 3)]
+    assert (cfg.loop_rate_hz, cfg.avionics, cfg.wind, cfg.signing_key) == (100.0, "ideal", None, None)
+
+
+def test_defaults_are_the_cores_own(paper):
+    """Keys left out take the core dataclasses' defaults; the schema holds none of its own."""
+    data = copy.deepcopy(paper)
+    data.pop("guidance")
+    data["wind"] = {}
+    cfg = parse_fleet(data, "f.toml")
+    assert cfg.guidance == GuidanceParams() and cfg.wind == WindParams()
+    assert cfg.link.radio == RadioParams() and cfg.link.mode == "direct" and cfg.link.topology == "star"
+    assert cfg.link.budget == {} and cfg.link.position_rate_hz is None
+    budget = BudgetConfig()
+    assert cfg.link.mavlink_version == budget.mavlink_version
+    assert cfg.link.vehicle_heartbeat_rate_hz == budget.downlink["HEARTBEAT"]
+    data["link"] = {"preset": "sik", "ber": 1e-4}
+    radio = parse_fleet(data, "f.toml").link.radio
+    assert radio == dataclasses.replace(RadioParams(), **PRESETS["sik"], ber=1e-4)
+
+
+def test_the_vehicle_defaults_restated_in_the_schema_agree_with_the_vehicle_model():
+    """hil/fleet_file.py restates VehicleParams' defaults and loop-rate range (to stay light)."""
+    v = VehicleParams()
+    assert (v.loop_rate_hz, v.avionics, v.origin_lla) == (
+        fleet_file.DEFAULT_LOOP_RATE_HZ, fleet_file.DEFAULT_AVIONICS, fleet_file.DEFAULT_ORIGIN_LLA)
+    lo, hi = fleet_file.LOOP_RATE_RANGE_HZ
+    for rate in (lo, hi):
+        VehicleParams(loop_rate_hz=rate)
+    for rate in (lo - 0.5, hi + 1.0):
+        with pytest.raises(ValueError):
+            VehicleParams(loop_rate_hz=rate)
 
 
 @pytest.mark.parametrize(
     "edit,key,problem",
     [
-        (lambda d: d["formation"].update(L_e=-1.0), "[formation] L_e", "L_e"),
+        (lambda d: d["formation"].update(L_e=-1.0), "[formation] L_e", "L_e must be > 0"),
         (lambda d: d["formation"].update(L_r=0.0), "[formation] L_r", "L_r"),
         (lambda d: d["formation"].update(C_h=-2.0), "[formation] C_h", "C_h"),
-        (lambda d: d["formation"].update(T=[1.0, 0.0, 0.0]), "[formation] T", "length 2"),
+        (lambda d: d["formation"].update(T=[1.0, 0.0, 0.0]), "[formation] T", "list of 2 numbers"),
         (lambda d: d["formation"].update(mu=float("nan")), "[formation] mu", "finite"),
         (lambda d: d["formation"].update(rho=5.0), "[formation] rho", "unknown key"),
+        (lambda d: d["formation"].pop("mu"), "[formation]", "missing required keys: mu"),
         (lambda d: d["schedule"][1].update(at_s=5.0), "[[schedule]] #2 at_s", "later than"),
+        (lambda d: d["schedule"][1].update(at_s=30.0), "[[schedule]] #2 at_s", "before the end"),
         (lambda d: d["schedule"][0].update(L_e=float("inf")), "[[schedule]] #1 L_e", "finite"),
+        (lambda d: d["schedule"][0].update(L_r=-1.0), "[[schedule]] #1 L_r", "L_r must be > 0"),
         (lambda d: d["fleet"].pop("duration_s"), "[fleet] duration_s", "required"),
+        (lambda d: d["fleet"].update(duration_s="long"), "[fleet] duration_s", "must be a number"),
+        (lambda d: d["fleet"].update(seed=-1), "[fleet] seed", ">= 0"),
+        (lambda d: d["fleet"]["origin"].update(lat_deg=91.0), "[fleet] origin.lat_deg", "<= 90"),
         (lambda d: d["vehicle"][1].update(name="A"), "[[vehicle]] #2 name", "duplicate"),
+        (lambda d: d["vehicle"][1].pop("name"), "[[vehicle]] #2 name", "required"),  # no invented names
+        (lambda d: d["vehicle"][1].update(name="B 2"), "[[vehicle]] #2 name", "without spaces"),
         (lambda d: d["vehicle"][1].update(sysid=255), "[[vehicle]] #2 sysid", "1..250"),
         (lambda d: d["vehicle"][1].update(sysid=251), "[[vehicle]] #2 sysid", "1..250"),  # the vehicle endpoint's range
+        (lambda d: d["vehicle"][2].update(sysid=1), "[[vehicle]] #3 sysid", "duplicate sysid 1"),
+        (lambda d: d["vehicle"][1].update(sysid=True), "[[vehicle]] #2 sysid", "integer"),
+        (lambda d: d["vehicle"][1].update(position_m=[1.0, "x", 0.0]), "[[vehicle]] #2 position_m", "finite numbers"),
+        (lambda d: d["vehicle"][1].update(loop_rate_hz=50.0), "[[vehicle]] #2 loop_rate_hz", "share"),
+        (lambda d: d.update(vehicle=[]), "[[vehicle]]", "at least one"),
         (lambda d: d["vehicles"].update(avionics="perfect"), "[vehicles] avionics", "one of"),
+        (lambda d: d["vehicles"].update(loop_rate_hz=5000.0), "[vehicles] loop_rate_hz", "5..2000"),
         (lambda d: d["guidance"].update(rate_hz=-1), "[guidance] rate_hz", "> 0"),
+        (lambda d: d["guidance"].update(rate_hz=2000.0), "[guidance] rate_hz", "<= 1000"),
+        (lambda d: d["guidance"].update(position_source="radar"), "[guidance] position_source", "one of"),
+        (lambda d: d["guidance"].update(phi_max_deg=85.0), "[guidance] phi_max_deg", "phi_max_deg must be < 80"),
+        (lambda d: d.update(wind={"intensity": "hurricane"}), "[wind] intensity", "WindParams.intensity"),
+        (lambda d: d.update(wind={"steady_ned_mps": [1.0, 2.0]}), "[wind] steady_ned_mps", "list of 3 numbers"),
+        (lambda d: d.update(wind={"gust": 3.0}), "[wind] gust", "unknown key"),
+        (lambda d: d.update(link={"ber": 0.7}), "[link] ber", "RadioParams.ber"),
+        (lambda d: d.update(link={"airbps": 4800}), "[link] airbps", "unknown key"),
+        (lambda d: d.update(link={"preset": "lora"}), "[link] preset", "one of"),
+        (lambda d: d.update(link={"mode": "carrier-pigeon"}), "[link] mode", "one of 'direct', 'mavlink' or 'radio'"),
+        (lambda d: d.update(link={"topology": "ring"}), "[link] topology", "one of"),
+        (lambda d: d.update(link={"mavlink_version": 3}), "[link] mavlink_version", "1 or 2"),
+        (lambda d: d.update(link={"guidance_rate_hz": 2.0}), "[link] guidance_rate_hz",
+         "2 Hz differs from [guidance] rate_hz 50 Hz"),
+        (lambda d: d.update(link={"uplink": {"SET_ATTITUDE_TARGET": 5.0}}), "[link] uplink.SET_ATTITUDE_TARGET",
+         "must be \"guidance\""),
+        (lambda d: d.update(link={"downlink": {"NOPE": 1.0}}), "[link] downlink", "unknown MAVLink message 'NOPE'"),
+        (lambda d: d.update(signing={"key": KEY_HEX}), "[signing] key", "inline keys are refused"),
         (lambda d: d.update(fleets={}), "[fleets]", "unknown table"),
+        (lambda d: d.update(link=3), "[link]", "must be a table"),
+        (lambda d: d.update(vehicle={"name": "A"}), "[[vehicle]]", "array of tables"),
     ],
 )
 def test_bad_values_name_the_key(paper, edit, key, problem):
@@ -49,16 +137,186 @@ def test_bad_values_name_the_key(paper, edit, key, problem):
     edit(data)
     with pytest.raises(FleetError) as info:
         parse_fleet(data, "bad.toml")
-    assert info.value.key == key
-    assert problem in str(info.value)
-    assert str(info.value).startswith(f"bad.toml: {key}: ")
-    assert "\n" not in str(info.value)
+    err = info.value
+    assert err.key == key and err.source == "bad.toml" and err.line is None  # no text: no line
+    assert problem in err.problem
+    assert str(err) == f"bad.toml: {key}: {err.problem}"
+    assert "\n" not in str(err)
+
+
+def test_errors_carry_the_line_of_the_key(tmp_path, paper_text):
+    lines = paper_text.splitlines()
+    cases = [
+        ("L_e = 1.0", "L_e = -1.0", "[formation] L_e"),
+        ('name = "B"\nsysid = 2', 'name = "B"\nsysid = 300', "[[vehicle]] #2 sysid"),
+        ("at_s = 20.0", "at_s = 5.0", "[[schedule]] #2 at_s"),
+        ('avionics = "ideal"', 'avionics = "perfect"', "[vehicles] avionics"),
+        ("origin = {", "origin = { lat_deg = 95.0 }\n#", "[fleet] origin.lat_deg"),
+    ]
+    for old, new, key in cases:
+        assert old in paper_text
+        f = write(tmp_path, paper_text.replace(old, new, 1))
+        with pytest.raises(FleetError) as info:
+            load_fleet(f)
+        err = info.value
+        changed = f.read_text().splitlines()
+        first_changed = next(i for i, (a, b) in enumerate(zip(lines, changed)) if a != b) + 1
+        assert err.key == key and err.line == first_changed, str(err)
+        assert str(err).startswith(f"{f}:{err.line}: {key}: ")
+
+
+def test_a_key_missing_from_its_table_points_at_the_table(tmp_path, paper_text):
+    f = write(tmp_path, paper_text.replace('name = "C"\n', ""))
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    header = [n for n, text in enumerate(f.read_text().splitlines(), 1) if text == "[[vehicle]]"][2]
+    assert (info.value.key, info.value.line) == ("[[vehicle]] #3 name", header)
+    f = write(tmp_path, paper_text + "\n[link]\nguidance_rate_hz = 2.0\n")
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    assert info.value.line == len(f.read_text().splitlines())  # the table appended last
 
 
 def test_unreadable_and_malformed_files(tmp_path):
-    with pytest.raises(FleetError, match="cannot read"):
+    with pytest.raises(FleetError, match="cannot read") as info:
         load_fleet(tmp_path / "missing.toml")
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[fleet\nduration_s = 3\n")
-    with pytest.raises(FleetError, match="TOML syntax error"):
+    assert info.value.line is None and str(info.value).startswith(f"{tmp_path / 'missing.toml'}: ")
+    bad = write(tmp_path, "[fleet]\nduration_s = 3\n[formation\n", "bad.toml")
+    with pytest.raises(FleetError, match="TOML syntax error") as info:
         load_fleet(bad)
+    assert info.value.line == 3 and str(info.value).startswith(f"{bad}:3: TOML syntax error: ")
+    empty = write(tmp_path, "", "empty.toml")
+    with pytest.raises(FleetError, match=r"\[fleet\]: is required"):
+        load_fleet(empty)
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\xff\xfe")
+    with pytest.raises(FleetError, match="not UTF-8"):
+        load_fleet(binary)
+
+
+def test_gcs_url_and_firmware_url(paper):
+    data = copy.deepcopy(paper)
+    data["vehicle"][0].update(gcs_url="udpout:10.0.0.7:14550")
+    data["vehicle"][1].update(firmware_url="udpin:127.0.0.1:14602")
+    cfg = parse_fleet(data, "f.toml")
+    a, b, c = cfg.vehicles
+    assert (a.gcs_url, a.firmware_url) == ("udpout:10.0.0.7:14550", None)
+    assert (b.gcs_url, b.firmware_url) == (None, "udpin:127.0.0.1:14602")
+    assert (c.gcs_url, c.firmware_url) == (None, None)
+    data["vehicle"][2].update(gcs_url="tcp:1.2.3.4:5")
+    with pytest.raises(FleetError, match=r"\[\[vehicle\]\] #3 gcs_url: unknown transport scheme 'tcp'"):
+        parse_fleet(data, "f.toml")
+
+
+def test_the_old_connect_key_is_refused_naming_the_new_keys(tmp_path, paper_text):
+    f = write(tmp_path, paper_text.replace('name = "B"\n', 'name = "B"\nconnect = "udpin:127.0.0.1:0"\n'))
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    err = info.value
+    assert err.key == "[[vehicle]] #2 connect" and "gcs_url" in err.problem and "firmware_url" in err.problem
+    assert f.read_text().splitlines()[err.line - 1].startswith("connect = ")
+
+
+def test_link_settings_defaults_and_rates(paper):
+    def link(table, rate=50.0):
+        data = copy.deepcopy(paper)
+        data["guidance"]["rate_hz"] = rate
+        data["link"] = table
+        return parse_fleet(data, "f.toml").link
+
+    s = link({})
+    assert isinstance(s, LinkSettings) and s.mode == "direct" and s.position_rate_hz is None
+    s = link({"mode": "radio", "guidance_rate_hz": 1.0}, rate=1.0)
+    assert s.position_rate_hz == 1.0 and s.radio.air_bps == 4800.0 and s.topology == "star"
+    assert s.budget == {"guidance_rate_hz": 1.0}
+    s = link({"mode": "mavlink", "downlink": {"GLOBAL_POSITION_INT": 2.0, "HEARTBEAT": 0.5}, "mavlink_version": 1},
+             rate=10.0)
+    assert (s.position_rate_hz, s.vehicle_heartbeat_rate_hz, s.mavlink_version) == (2.0, 0.5, 1)
+    s = link({"mode": "radio", "downlink": {"GLOBAL_POSITION_INT": "guidance"}}, rate=2.0)
+    assert s.position_rate_hz == 2.0
+    s = link({"ber": 0.0})  # no mode: direct, the radio keys still checked and kept
+    assert s.mode == "direct" and s.radio.ber == 0.0
+
+
+def test_overrides_apply_before_validation(repo_root):
+    cfg = load_fleet(overrides={"guidance.rate_hz": 2.0, "link.ber": 1e-3, "formation.C_h": 1.0,
+                                "vehicle.0.sysid": 5, "schedule.1.rho_d": 15.0, "fleet.origin.alt_m": 12.0})
+    assert cfg.guidance_rate_hz == 2.0 and cfg.link.radio.ber == 1e-3
+    assert cfg.phases[0].pattern.C_h == 1.0 and cfg.phases[2].pattern.rho_d == 15.0
+    assert cfg.vehicles[0].sysid == 5 and cfg.origin_lla[2] == 12.0
+    assert cfg.raw["guidance"]["rate_hz"] == 2.0
+    untouched = load_fleet()
+    assert untouched.guidance_rate_hz == 50.0 and untouched.link.radio.ber == 0.0
+    data = tomllib.loads((repo_root / "examples" / "paper-ideal.toml").read_text())
+    assert apply_overrides(data, {"wind.intensity": "moderate"})["wind"] == {"intensity": "moderate"}
+    assert "wind" not in data  # a new dict
+
+
+@pytest.mark.parametrize("path,needle", [
+    ("guidance.rate", "unknown key 'rate'"),
+    ("fleets.name", "unknown table 'fleets'"),
+    ("vehicle.7.sysid", "index 0..2"),
+    ("vehicle.sysid", "index 0..2"),
+    ("fleet.origin.height", "unknown key 'height'"),
+    ("link.ber.x", "no sub-key 'x'"),
+])
+def test_an_unknown_override_path_is_named(path, needle):
+    with pytest.raises(FleetError) as info:
+        load_fleet(overrides={path: 1.0})
+    assert info.value.key == f"override {path}" and needle in info.value.problem
+
+
+def test_an_overridden_value_is_checked_and_has_no_line(repo_root):
+    with pytest.raises(FleetError) as info:
+        load_fleet(repo_root / "examples" / "paper-ideal.toml", overrides={"vehicle.1.sysid": 300})
+    assert info.value.key == "[[vehicle]] #2 sysid" and info.value.line is None  # the file's line would mislead
+
+
+def test_seed_override(repo_root):
+    assert load_fleet().seed == 1
+    assert load_fleet(seed=7).seed == 7
+    assert load_fleet(repo_root / "examples" / "paper.toml", seed=0).seed == 0
+    with pytest.raises(FleetError, match=r"\[fleet\] seed: must be >= 0"):
+        load_fleet(seed=-1)
+
+
+@pytest.fixture
+def with_key(tmp_path, paper_text):
+    def make(content: str, mode: int, key_file: str = "keys/fleet.key"):
+        path = tmp_path / "keys" / "fleet.key"
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(content)
+        os.chmod(path, mode)
+        return write(tmp_path, paper_text + f'\n[signing]\nkey_file = "{key_file}"\n')
+    return make
+
+
+def test_signing_key_file_relative_to_the_fleet_file_mode_600(with_key, tmp_path, monkeypatch):
+    f = with_key(KEY_HEX + "\n", 0o600)
+    monkeypatch.chdir("/")  # relative to the fleet file, not to the working directory
+    cfg = load_fleet(f)
+    assert cfg.signing_key == bytes.fromhex(KEY_HEX) and len(cfg.signing_key) == 32
+    assert KEY_HEX not in repr(cfg.raw)  # the key itself is never in the document
+    f = with_key(KEY_HEX, 0o400, key_file=str(tmp_path / "keys" / "fleet.key"))  # absolute path, no newline
+    assert load_fleet(f).signing_key == bytes.fromhex(KEY_HEX)
+
+
+@pytest.mark.parametrize("content,mode,needle", [
+    (KEY_HEX + "\n", 0o644, "accessible by group or others (mode 0644)"),
+    (KEY_HEX + "\n", 0o640, "accessible by group or others"),
+    (KEY_HEX[:-2] + "zz\n", 0o600, "64 hex digits on one line"),
+    (KEY_HEX[:-2] + "\n", 0o600, "64 hex digits on one line"),
+    (KEY_HEX + "\n" + KEY_HEX + "\n", 0o600, "64 hex digits on one line"),
+])
+def test_signing_key_file_refused(with_key, content, mode, needle):
+    f = with_key(content, mode)
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    assert info.value.key == "[signing] key_file" and needle in info.value.problem
+    assert f.read_text().splitlines()[info.value.line - 1].startswith("key_file = ")
+
+
+def test_a_missing_signing_key_file_is_refused(tmp_path, paper_text):
+    f = write(tmp_path, paper_text + '\n[signing]\nkey_file = "nope.key"\n')
+    with pytest.raises(FleetError, match=r"\[signing\] key_file: cannot read .*nope.key"):
+        load_fleet(f)

@@ -19,15 +19,11 @@ from hypothesis import strategies as st
 from firmware_model.endpoint import EndpointParams, VehicleEndpoint
 from firmware_model.servo_design import design_servo
 from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+from hil.compose import station_config
 from hil.fleet_file import FleetError, load_fleet, parse_fleet
 from gcs.guidance import AttitudeCommands
 from gcs.link_state import LinkState
-from gcs.ground_endpoint import (
-    GroundEndpoint,
-    GroundParams,
-    LinkSettings,
-    parse_link_table,
-)
+from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.formation import FormationGuidance
 from link import wire
 from link.wire import mavlink
@@ -161,7 +157,7 @@ def test_a_heartbeat_showing_guided_ends_the_switch_without_any_request(design):
 # -- reports ---------------------------------------------------------------------------------------
 def test_positions_become_reports_in_local_ned_at_their_fix_time(design):
     p = Pair(design)
-    station = FormationGuidance(load_fleet())  # any 3-vehicle station; we only read its reports
+    station = FormationGuidance(station_config(load_fleet()))  # any 3-vehicle station; we only read its reports
     p.run(1.05)  # the pipe delivers at the next tick: the 1.0 s fix has arrived, 1.2 s not yet
     for i, v in enumerate(p.ground.vehicles):
         fix = p.fleet.latest_fix(i)
@@ -280,7 +276,7 @@ def test_stale_at_the_timeout_and_live_again_on_the_next_report(design):
 
 def test_failsafe_follows_the_vehicles_heartbeat_and_clears_on_setpoints(design):
     p = Pair(design)
-    station = FormationGuidance(parse_fleet(_two_vehicle_fleet()))
+    station = FormationGuidance(station_config(parse_fleet(_two_vehicle_fleet())))
     commands = station_commands(p, station)
     p.run(2.0, commands)
     assert all(ep.guided and not ep.failsafe for ep in p.eps)
@@ -381,29 +377,6 @@ def test_position_stream_requests_are_staggered_and_retried_until_acknowledged(d
 def test_bad_ground_parameters_name_themselves(kwargs, match):
     with pytest.raises(ValueError, match=match):
         GroundParams(**kwargs)
-
-
-def test_link_table_defaults_and_rates():
-    s = parse_link_table({}, "f.toml", 50.0, 3)
-    assert isinstance(s, LinkSettings) and s.mode == "direct" and s.position_rate_hz is None
-    s = parse_link_table({"mode": "radio", "guidance_rate_hz": 1.0}, "f.toml", 1.0, 3)
-    assert s.position_rate_hz == 1.0 and s.radio.air_bps == 4800.0 and s.topology == "star"
-    s = parse_link_table({"mode": "mavlink", "downlink": {"GLOBAL_POSITION_INT": 2.0, "HEARTBEAT": 0.5},
-                          "mavlink_version": 1}, "f.toml", 10.0, 3)
-    assert (s.position_rate_hz, s.vehicle_heartbeat_rate_hz, s.mavlink_version) == (2.0, 0.5, 1)
-
-
-@pytest.mark.parametrize("table,needle", [
-    ({"mode": "carrier-pigeon"}, "f.toml: [link] mode: must be one of direct, mavlink, radio"),
-    ({"mode": "radio", "guidance_rate_hz": 2.0}, "f.toml: [link] guidance_rate_hz: 2 Hz differs from [guidance] rate_hz 1 Hz"),
-    ({"mode": "radio", "air_bsp": 4800}, "f.toml: [link] air_bsp: unknown key"),
-    ({"mode": "radio", "mavlink_version": 3}, "mavlink_version"),
-    ({"mode": "radio", "uplink": {"SET_ATTITUDE_TARGET": 5.0}}, "[link] uplink.SET_ATTITUDE_TARGET"),
-])
-def test_bad_link_tables_name_file_and_key(table, needle):
-    with pytest.raises(FleetError) as exc:
-        parse_link_table(table, "f.toml", 1.0, 3)
-    assert needle in str(exc.value)
 
 
 def test_a_fleet_file_with_a_bad_link_mode_fails_at_load(repo_root):

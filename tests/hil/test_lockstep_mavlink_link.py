@@ -16,8 +16,9 @@ import pytest
 from pymavlink import mavutil
 
 from hil.fleet_file import load_fleet, parse_fleet
-from hil.lockstep.mavlink_link import MavlinkLink, link_for
-from hil.lockstep.simulation import DirectLink, run_lockstep
+from hil.lockstep.links import DirectLink, link_for
+from hil.lockstep.mavlink_link import MavlinkLink
+from hil.lockstep.simulation import run_lockstep
 from hil.summary import write_outputs
 from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
 from link import wire

@@ -1,4 +1,4 @@
-"""The link budget (link/budget.py), its fleet keys (hil/link_table.py) and its CLI."""
+"""The link budget (link/budget.py), its fleet keys ([link] in hil/fleet_file.py) and its CLI."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from link import budget as bud
 from hil.cli.link_emu import main as cli_main
-from hil.link_table import FleetLinkError, load_link_config
+from hil.fleet_file import FleetError, load_fleet
 from link.radio import RadioParams, analytic
 
 # hardware.md, "MAVLink wire sizes (confirmed, common.xml)"
@@ -114,34 +114,41 @@ def test_aligned_vehicles_collide_staggered_ones_do_not():
 
 
 # ------------------------------------------------------------------ fleet keys
+def _fleet(repo_root, extra: str, **replace: str) -> str:
+    text = (repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text()
+    for old, new in replace.items():
+        text = text.replace(old, new)
+    return text + extra
+
+
 def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
-    cfg = load_link_config(repo_root / "hil" / "fleets" / "paper-ideal.toml")
-    assert cfg.vehicle_names == ["A", "B", "C"] and cfg.radio == RadioParams()
+    cfg = load_fleet(repo_root / "hil" / "fleets" / "paper-ideal.toml")
+    assert [v.name for v in cfg.vehicles] == ["A", "B", "C"] and cfg.link.radio == RadioParams()
     f = tmp_path / "fleet.toml"
-    f.write_text('[fleet]\nduration_s = 1\n[whatever]\nx = 1\n[[vehicle]]\nname = "X"\nsysid = 4\n'
-                 '[[vehicle]]\nname = "Y"\n'
-                 '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
-                 'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n')
-    cfg = load_link_config(f)
-    assert cfg.vehicle_names == ["X", "Y"]
-    assert cfg.radio.air_bps == 9600.0 and cfg.radio.ber == 1e-4
-    b = bud.BudgetConfig.from_table(cfg.budget, cfg.radio, 2)
+    f.write_text(_fleet(repo_root, '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
+                                   'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n',
+                        **{"rate_hz = 50.0": "rate_hz = 0.5", 'name = "A"': 'name = "X"', 'name = "B"': 'name = "Y"'}))
+    cfg = load_fleet(f)
+    assert [v.name for v in cfg.vehicles] == ["X", "Y", "C"]
+    assert cfg.link.radio.air_bps == 9600.0 and cfg.link.radio.ber == 1e-4
+    b = bud.BudgetConfig.from_table(cfg.link.budget, cfg.link.radio, len(cfg.vehicles))
     assert b.mavlink_version == 1 and b.guidance_rate_hz == 0.5
 
 
 @pytest.mark.parametrize("text, words", [
-    ("[link]\nair_bps = 'fast'\n", "air_bps"),
+    ("[link]\nair_bps = 'fast'\n", "[link] air_bps: must be a number"),
     ("[link]\nairbps = 4800\n", "[link] airbps: unknown key"),
-    ("[link]\nchannel = 45\n", "RadioParams.channel"),
+    ("[link]\nchannel = 45\n", "[link] channel: RadioParams.channel"),
     ("[link]\npreset = 'lora'\n", "[link] preset"),
-    ("[link\n", "not valid TOML"),
+    ("[link]\nmax_utilisation = 1.5\n", "[link] max_utilisation"),
+    ("[link\n", "TOML syntax error"),
 ])
-def test_bad_fleet_link_tables_name_file_and_key(tmp_path, text, words):
+def test_bad_fleet_link_tables_name_file_and_key(tmp_path, repo_root, text, words):
     f = tmp_path / "bad.toml"
-    f.write_text(text)
-    with pytest.raises(FleetLinkError) as info:
-        load_link_config(f)
-    assert words in str(info.value) and str(f) in str(info.value)
+    f.write_text(_fleet(repo_root, text))
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    assert words in str(info.value) and str(info.value).startswith(f"{f}:")
 
 
 # ------------------------------------------------------------------ CLI
@@ -168,6 +175,7 @@ def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
     (["budget", "--mavlink", "1", "--signing"], "cannot be signed"),
     (["budget", "--param", "nope=1"], "unknown radio parameter 'nope'"),
     (["budget", "--fleet", "/nonexistent.toml"], "cannot read"),
+    (["budget", "--rate", "nan"], "argument --rate: must be a finite number > 0"),
 ])
 def test_budget_cli_errors_are_one_line_exit_2(capsys, argv, words):
     assert cli_main(argv) == 2

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from link.radio import framing
@@ -43,11 +43,13 @@ def _sample_frames() -> dict[str, bytes]:
     signed = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     signed.signing.secret_key = bytes(32)
     signed.signing.sign_outgoing = True
+    signed.signing.link_id = 0xFD  # the signature starts with a magic byte
     return {
         "hb1": v1.heartbeat_encode(6, 8, 0, 0, 4).pack(v1),
         "hb2": v2.heartbeat_encode(6, 8, 0, 0, 4).pack(v2),
         "gpi": v2.global_position_int_encode(1, 2, 3, 4, 5, 6, 7, 8, 9).pack(v2),
         "big": signed.file_transfer_protocol_encode(1, 1, 1, [7] * 251).pack(signed),
+        "hbs": signed.heartbeat_encode(6, 8, 0, 0, 4).pack(signed),  # 21 + 13 B signature
     }
 
 
@@ -57,6 +59,10 @@ NO_MAGIC = st.binary(max_size=5).filter(lambda b: 0xFD not in b and 0xFE not in 
 
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from(sorted(SAMPLES)), NO_MAGIC), max_size=8))
+@example([])
+@example([("hbs", b""), ("hb2", b"")])  # signed then unsigned, back to back
+@example([("big", b""), ("hbs", b"\x00"), ("big", b"")])
+@example([("hb1", b""), ("hb2", b""), ("gpi", b""), ("hbs", b"")])
 def test_units_tile_the_stream_and_recover_every_frame(pieces):
     stream = b"".join(SAMPLES[name] + junk for name, junk in pieces)
     units = framing.scan(stream)

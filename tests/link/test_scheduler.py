@@ -64,3 +64,30 @@ def test_attached_component_is_polled_at_its_own_times_and_on_wake():
     s.run_until(1.0)
     assert c.polled == [0.3, 0.6, 0.7]
     assert outputs == [0.3, 0.6, 0.7]
+
+
+def test_jittered_periodic_events_keep_the_grid_and_draw_after_each_occurrence():
+    s = Scheduler()
+    draws = iter([0.003, 0.001, 0.004, 0.002])
+    log = []
+
+    def jitter():
+        log.append(("draw", s.now_s))
+        return next(draws)
+
+    s.every(0.5, lambda t: log.append(("run", t)), start_s=0.25, jitter=jitter, until_s=1.5)
+    s.run_until(2.0)
+    runs = [t for what, t in log if what == "run"]
+    assert runs == [0.25 + 0.003, 0.75 + 0.001, 1.25 + 0.004]  # start + k * period, then the jitter
+    # the first draw when scheduled; each next one right after the occurrence before it ran
+    assert [what for what, _ in log] == ["draw", "run", "draw", "run", "draw", "run"]
+    assert [t for what, t in log if what == "draw"][1:] == runs[:-1]
+
+
+def test_a_jitter_longer_than_the_period_never_runs_occurrences_out_of_order():
+    s = Scheduler()
+    draws = iter([0.9, 0.0, 0.0])
+    times = []
+    s.every(0.5, times.append, jitter=lambda: next(draws), until_s=1.0)
+    s.run_until(2.0)
+    assert times == [0.9, 0.9, 1.0]  # the second was due at 0.5: run at once, after the first

@@ -8,7 +8,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from link import wire
@@ -306,9 +306,26 @@ def test_parser_bad_incompat_flags():
     assert parser.feed(bytes(frame) + _stream(2)[1]) and parser.counters["bad_flags"] == 1
 
 
+def _bad_frame_holding_a_candidate() -> bytes:
+    """A GLOBAL_POSITION_INT frame whose payload holds a v1 candidate (0xFE, length 3), the CRC
+    left as it was: one bad region with a second failing candidate inside it."""
+    frame = bytearray(_stream(2)[1])
+    frame[14:16] = b"\xfe\x03"
+    return bytes(frame)
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.binary(max_size=60), min_size=12, max_size=12), st.sampled_from([1, 2]),
        st.lists(st.integers(1, 80), min_size=1, max_size=20))
+# b"\xfe\x05" is a 13-byte v1 candidate over the first frame; a 15-byte first piece completes
+# it before the frame: the frame must still be found at the magic inside the failed span
+@example(garbage=[b"\xfe\x05"] + [b""] * 11, version=2, chunks=[15])
+@example(garbage=[b"\xfe\x05"] + [b""] * 11, version=1, chunks=[15])
+@example(garbage=[_bad_frame_holding_a_candidate()] * 12, version=2, chunks=[1])
+@example(garbage=[_bad_frame_holding_a_candidate()] * 12, version=1, chunks=[45])
+@example(garbage=[b"\xfd\x09\x01"] * 12, version=2, chunks=[7])  # a signed header cut short
+@example(garbage=[b"\xfd"] * 12, version=2, chunks=[1])
+@example(garbage=[b"\xfe"] * 12, version=1, chunks=[80])
 def test_parser_recovers_every_valid_frame_from_garbage_in_any_chunking(garbage, version, chunks):
     """Arbitrary bytes between frames (magic bytes included) never cost a valid frame."""
     frames = _stream(12, version)

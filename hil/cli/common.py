@@ -1,0 +1,134 @@
+"""The one command-line convention of ``gcs``, ``firmware-model`` and ``link-emu``.
+
+Owns what the three programs share on their command lines, so that they behave alike:
+
+- :class:`CliParser`: a bad argument is ONE line on stderr, ``PROG: error: MESSAGE``, and exit
+  code 2 (argparse would print its usage too); the same for a bad fleet file
+  (``PROG: FILE:LINE: KEY: PROBLEM``, ``hil.fleet_file.FleetError``), a bad URL or a bad number,
+  always before anything starts (:func:`guarded`);
+- argparse types that check numbers (:func:`number`: finite, in range) and transport URLs
+  (:func:`transport_url`: the grammar of ``link.transports.URL_GRAMMAR``, checked without
+  opening anything, as the fleet file's URLs are);
+- subcommands: :func:`with_default_subcommand` lets ``link-emu --transport pty`` mean
+  ``link-emu run --transport pty`` and ``gcs --lockstep`` mean ``gcs fly --lockstep``;
+- ``--duration S`` is simulated (model) seconds in every program: the wall time is
+  S / ``--speedup`` (:data:`DURATION_HELP`);
+- signal handling: :func:`stop_on_signals`, a context manager that makes SIGINT and SIGTERM call
+  a stop callback and puts the previous handlers back on exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+
+from hil.fleet_file import FleetError, check_transport_url
+from link.transports import URL_GRAMMAR, TransportError
+
+EXIT_BAD_INPUT = 2
+
+DURATION_HELP = ("stop after S simulated (model) seconds; the wall time is S / --speedup "
+                 "(default: run until SIGINT or SIGTERM)")
+URL_HELP = URL_GRAMMAR[:1].upper() + URL_GRAMMAR[1:] + "."
+
+
+class UsageError(Exception):
+    """A bad argument, URL or number: ``PROG: error: MESSAGE``, then exit code 2."""
+
+    def __init__(self, message: str, prog: str | None = None) -> None:
+        super().__init__(f"{prog}: error: {message}" if prog else message)
+        self.prog, self.message = prog, message
+
+
+class CliParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit code 2 (via :func:`guarded`)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{message} (see {self.prog} --help)", self.prog)
+
+
+def guarded(prog: str, body: Callable[[], int]) -> int:
+    """Run a program's ``body``; a bad argument or fleet file is one line on stderr and 2."""
+    try:
+        return body()
+    except UsageError as exc:
+        print(exc, file=sys.stderr, flush=True)
+    except FleetError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr, flush=True)
+    return EXIT_BAD_INPUT
+
+
+def fail(prog: str, message: str) -> UsageError:
+    """The error to raise for a bad argument found after parsing: ``raise fail(prog, ...)``."""
+    return UsageError(message, prog)
+
+
+def with_default_subcommand(argv: Sequence[str], commands: Sequence[str], default: str) -> list[str]:
+    """``argv`` with ``default`` in front unless it starts with a subcommand or asks for help."""
+    argv = list(argv)
+    if argv and (argv[0] in commands or argv[0] in ("-h", "--help")):
+        return argv
+    return [default, *argv]
+
+
+# -- argument types ------------------------------------------------------------------------------
+def number(kind: type = float, *, gt: float | None = None, ge: float | None = None,
+           lt: float | None = None, le: float | None = None) -> Callable[[str], float]:
+    """An argparse type: a finite ``kind`` (float or int) within the given bounds."""
+    what = "a finite number" if kind is float else "an integer"
+    if ge is not None and le is not None:
+        what += f" within {ge:g}..{le:g}"
+    else:
+        bounds = [f"> {gt:g}" if gt is not None else "", f">= {ge:g}" if ge is not None else "",
+                  f"< {lt:g}" if lt is not None else "", f"<= {le:g}" if le is not None else ""]
+        what += " " + " and ".join(b for b in bounds if b) if any(bounds) else ""
+
+    def convert(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}; got {text!r}") from None
+        ok = math.isfinite(value) and (gt is None or value > gt) and (ge is None or value >= ge) \
+            and (lt is None or value < lt) and (le is None or value <= le)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {what}; got {text!r}")
+        return value
+
+    convert.__name__ = kind.__name__  # argparse names the type in some messages
+    return convert
+
+
+def transport_url(text: str) -> str:
+    """An argparse type: a transport URL (``link.transports.URL_GRAMMAR``), checked, not opened."""
+    try:
+        return check_transport_url(text)
+    except TransportError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def name_url(text: str) -> tuple[str, str]:
+    """An argparse type: ``NAME=URL``."""
+    name, sep, url = text.partition("=")
+    if not sep or not name or not url:
+        raise argparse.ArgumentTypeError(f"expected NAME=URL; got {text!r}")
+    return name, transport_url(url)
+
+
+# -- signals --------------------------------------------------------------------------------------
+@contextmanager
+def stop_on_signals(stop: Callable[[], None],
+                    signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Within the block, each of ``signals`` calls ``stop()``; the previous handlers return after."""
+    def handler(signum, frame):  # noqa: ARG001 - the signal module's signature
+        stop()
+
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)

@@ -1,0 +1,52 @@
+"""The vehicle's published description (firmware_model/description.py) against the station's
+VehicleFacts and against the parameter tables each value comes from."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from firmware_model.airframe import load_airframe
+from firmware_model.autopilot import AVIONICS_KINDS
+from firmware_model.description import describe_vehicle
+from firmware_model.gps import GpsParams
+from firmware_model.vehicle import VehicleParams
+from gcs.config import VehicleFacts
+from link import wire
+
+
+def test_keys_are_exactly_the_station_facts_fields():
+    d = describe_vehicle(VehicleParams())
+    assert set(d) == {f.name for f in dataclasses.fields(VehicleFacts)}
+    facts = VehicleFacts(**d)  # the composition layer's move, field for field
+    assert all(isinstance(getattr(facts, k), float) for k in d)
+
+
+def test_values_come_from_the_vehicle_tables():
+    d = describe_vehicle(VehicleParams())
+    assert d["wingspan_m"] == load_airframe().wingspan_m == pytest.approx(0.930)  # paper Table 7: 930 mm
+    assert d["gps_accuracy_m"] == GpsParams().accuracy_m == 2.6  # paper Table 6
+    # independent GPS errors per vehicle today: the relative error is the whole accuracy
+    assert d["gps_relative_m"] == d["gps_accuracy_m"]
+    assert (d["airspeed_min_mps"], d["airspeed_trim_mps"], d["airspeed_max_mps"]) == (
+        wire.AIRSPEED_MIN_MPS, wire.AIRSPEED_TRIM_MPS, wire.AIRSPEED_MAX_MPS)
+    assert d["airspeed_min_mps"] < d["airspeed_trim_mps"] < d["airspeed_max_mps"]
+    assert d["airspeed_trim_mps"] == load_airframe().U0_mps  # the wire's trim is the airframe's
+
+
+def test_every_avionics_kind_describes_the_same_hardware():
+    descriptions = [describe_vehicle(VehicleParams(avionics=k)) for k in AVIONICS_KINDS]
+    assert all(d == descriptions[0] for d in descriptions)
+
+
+def test_the_shaper_and_the_description_share_the_speed_envelope():
+    sp = VehicleParams().shaper
+    d = describe_vehicle(VehicleParams())
+    assert (sp.U_min_mps, sp.U_max_mps) == (d["airspeed_min_mps"], d["airspeed_max_mps"])
+
+
+def test_describe_vehicle_wants_vehicle_params():
+    with pytest.raises(TypeError, match="VehicleParams"):
+        describe_vehicle({"avionics": "ideal"})
+
