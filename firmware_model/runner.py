@@ -89,11 +89,6 @@ class RealtimeRunner:
         """Times the clock was re-anchored (the loop fell more than ``max_lag_s`` behind)."""
         return self.model_clock.slips
 
-    @property
-    def _work(self):
-        """The work-time samples (``tools/bench_firmware.py`` sums them)."""
-        return self.timing.work
-
     def stop(self) -> None:
         """Ask the loop to return after the current tick (safe from a signal handler)."""
         self._stop = True

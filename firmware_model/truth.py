@@ -7,8 +7,7 @@ simulated devices. Every array is batched over the n vehicles of a fleet (first 
 Frames: positions and velocities are local NED (north, east, down) relative to the fleet
 origin, in metres and m/s. Body axes are x forward, y right, z down. Euler angles are the
 3-2-1 (yaw, pitch, roll) sequence, *total* angles (trim included), in radians. The specific
-force is relative to standard gravity, ``link.units.GRAVITY_MPS2`` (its one home; the name is
-re-exported here for older importers).
+force is relative to standard gravity, ``link.units.GRAVITY_MPS2`` (its one home).
 
 The servo's perturbation states read from this struct are ``perturbation.py``'s.
 """
@@ -19,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from link.units import GRAVITY_MPS2  # noqa: F401  (re-exported; defined in link.units)
 
 
 @dataclass

@@ -406,6 +406,6 @@ def _warm_up(config) -> None:
     st = FormationGuidance(config)
     centre = np.asarray(config.centre0_m, dtype=float)
     pos = np.array([centre + np.asarray(v.offset_m) for v in config.vehicles])
-    vel = np.tile([config.phases[0].pattern.speed_mps, 0.0, 0.0], (len(pos), 1))
+    vel = np.tile(config.phases[0].pattern.centre_velocity_ned_mps, (len(pos), 1))
     st.report_all(0.0, pos, vel)
     st.guidance(0.0)

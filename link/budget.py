@@ -80,7 +80,7 @@ def frame_bytes(name: str, mavlink_version: int = 2, signing: bool = False,
 
 @dataclass
 class BudgetConfig:
-    """Inputs of the budget (the fleet's ``[link]`` keys, see hil/link_table.py)."""
+    """Inputs of the budget (the fleet's ``[link]`` keys, documented in hil/fleet_file.py)."""
 
     n_vehicles: int = 3
     guidance_rate_hz: float = 1.0

@@ -110,8 +110,7 @@ def bench_one(n: int, seconds: float, loop_rate_hz: float, setpoint_hz: float, a
         sink.communicate(timeout=5)
     except subprocess.TimeoutExpired:
         sink.kill()
-    work = measured._work.values()
-    summary["busy"] = float(work.sum() / max(summary["wall_time_s"], 1e-9))
+    # summary["busy"] (the runner's own): work time / wall time over the measured run
     summary["cpu_s"] = cpu
     summary["applied"] = sum(ep.counters["setpoints_applied"] for ep in endpoints) - warm_applied
     summary["expected"] = int(n * setpoint_hz * seconds)

@@ -30,7 +30,7 @@ import pytest
 from scipy.integrate import quad
 
 from firmware_model.servo_design import LAT_POLES
-from firmware_model.truth import GRAVITY_MPS2
+from link.units import GRAVITY_MPS2
 from firmware_model.vehicle import VehicleParams
 from link import wire
 from link.transports import open_transport
