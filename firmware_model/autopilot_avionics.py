@@ -24,7 +24,9 @@ Position report (``latest_fix``, what GLOBAL_POSITION_INT and the lockstep stati
 the firmware reports its navigation filter's position (``nav_filter.py``), not the raw fix;
 the raw EB-85A fix goes to the estimator unchanged and is kept as ``latest_gps_fix``.
 
-Randomness: the ``rng`` passed in is split into one child generator per model (GPS, IMU, A/D).
+Randomness: the ``rng`` passed in is split into one child generator per model (GPS, IMU, A/D);
+the GPS error's fleet-common part draws from none of them but from its own stream of the fleet
+seed (``params.gps.common_seed``, ``gps.py``), so that every vehicle of a fleet shares it.
 
 Speed: the integer estimator update and the servo + PWM run as numba-compiled kernels
 (``AvionicsParams.use_kernels``), bit-identical to the numpy reference implementations; the

@@ -9,15 +9,21 @@ across). Every value is SI and comes from this package's parameter tables:
 
 - ``wingspan_m``: the Savanna's 930 mm span (paper Table 7), from the airframe data file
   (``data/airframe_savanna.toml``, read by ``airframe.py``);
-- ``gps_accuracy_m``: the EB-85A's stated positional accuracy, 2.6 m (paper Table 6;
-  ``gps.GpsParams.accuracy_m``, read there as CEP);
-- ``gps_relative_m``: the part of that error which differs between two receivers of one
-  fleet. Today's GPS model draws every vehicle's error independently (``gps.py``), so nothing
-  is common and the relative error is the whole accuracy, 2.6 m. (Real receivers metres apart
-  share most of their error, hardware.md; when the GPS model gains a common part, this value
-  becomes its independent remainder.)
+- ``gps_accuracy_m``: the EB-85A's stated positional accuracy, the total error, 2.6 m (paper
+  Table 6; ``params.gps.accuracy_m``, read in ``gps.py`` as CEP);
+- ``gps_relative_m``: the part of that error which is each receiver's own (multipath,
+  receiver noise), expressed as ``gps_accuracy_m`` is: ``params.gps.own_accuracy_m`` =
+  accuracy x sqrt(1 - common_fraction), 0.54 m CEP with the default split (``gps.py``: the
+  fleet-common part, satellite clock/ephemeris, ionosphere, troposphere, cancels between two
+  receivers of one fleet). With ``common_fraction = 0`` it is the whole accuracy.
 - ``airspeed_min_mps`` / ``airspeed_trim_mps`` / ``airspeed_max_mps``: the speed envelope of
   the wire contract (``link.wire``), which the firmware's command shaper enforces.
+- ``accel_max_mps2`` / ``decel_max_mps2`` / ``bank_max_deg`` / ``roll_rate_max_dps`` /
+  ``heading_gain_per_s``: how the vehicle follows a setpoint, i.e. its command shaper's limits
+  (``command_shaper.ShaperParams`` of ``params.shaper``: accel_mps2, decel_mps2, phi_max_deg,
+  roll_rate_dps, k_psi_per_s). The station's link-designed guidance predicts the vehicle with
+  them (``gcs/predictor.py``); a real vehicle would publish its autopilot's parameters
+  (ArduPlane: LIM_ROLL_CD, the roll rate limit, TECS's speed-rate limits).
 
 The kind of avionics emulation does not change the description. "ideal" and "fixed-servo"
 feed the autopilot truth, but that idealisation exists only in the simulation: they describe
@@ -28,7 +34,6 @@ real 2.6 m GPS whichever kind flies.
 from __future__ import annotations
 
 from firmware_model.airframe import Airframe, load_airframe
-from firmware_model.gps import GpsParams
 from firmware_model.vehicle import VehicleParams
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS, AIRSPEED_TRIM_MPS
 
@@ -42,12 +47,18 @@ def describe_vehicle(params: VehicleParams, airframe: Airframe | None = None) ->
     if not isinstance(params, VehicleParams):
         raise TypeError(f"describe_vehicle needs a VehicleParams; got {type(params).__name__}")
     af = airframe or load_airframe()
-    accuracy_m = float(GpsParams().accuracy_m)  # the receiver the avionics build (AvionicsParams.gps)
+    sh = params.shaper
+    gps = params.gps  # the receiver the emulated avionics build (vehicle.py passes it on)
     return {
         "wingspan_m": float(af.wingspan_m),
-        "gps_accuracy_m": accuracy_m,
-        "gps_relative_m": accuracy_m,  # independent errors per vehicle: nothing is common
+        "gps_accuracy_m": float(gps.accuracy_m),  # the total
+        "gps_relative_m": float(gps.own_accuracy_m),  # each receiver's own part, read as the total is
         "airspeed_min_mps": float(AIRSPEED_MIN_MPS),
         "airspeed_trim_mps": float(AIRSPEED_TRIM_MPS),
         "airspeed_max_mps": float(AIRSPEED_MAX_MPS),
+        "accel_max_mps2": float(sh.accel_mps2),
+        "decel_max_mps2": float(sh.decel_mps2),
+        "bank_max_deg": float(sh.phi_max_deg),
+        "roll_rate_max_dps": float(sh.roll_rate_dps),
+        "heading_gain_per_s": float(sh.k_psi_per_s),
     }

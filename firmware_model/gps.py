@@ -3,16 +3,65 @@
 Owns the error model and the NMEA-resolution quantization of the fixes the autopilot and the
 ground station see (paper Sec. IV / Table 6: 5 Hz, -158 dBm, "positional accuracy 2.6 m").
 
-Error model (all per vehicle, batched over n):
+Error model (batched over n vehicles):
 
-- **Horizontal position**: a first-order Gauss-Markov process per axis (north, east),
-  ``e[k+1] = a e[k] + sigma sqrt(1 - a^2) w``, a = exp(-dt / tau), drawn from its stationary
-  distribution at start. GPS error is time-correlated, not white (hardware.md).
-  **We read the paper's 2.6 m as CEP** (the 50 % circle, how MediaTek-family datasheets quote
-  accuracy; assumed): per-axis sigma = CEP / 1.1774 = 2.21 m, since the radius of a circular
-  Gaussian error has median sigma * sqrt(2 ln 2) = 1.1774 sigma. ``accuracy_is_cep = False``
-  reads it as 1 sigma per axis instead.
-- **Vertical**: the same process with sigma = 1.5 x the horizontal per-axis sigma (assumed).
+- **Total accuracy.** **We read the paper's 2.6 m as CEP** (the 50 % circle, how
+  MediaTek-family datasheets quote accuracy; assumed): per-axis sigma = CEP / 1.1774 = 2.21 m,
+  since the radius of a circular Gaussian error has median sigma * sqrt(2 ln 2) = 1.1774 sigma.
+  ``accuracy_is_cep = False`` reads it as 1 sigma per axis instead. Vertically sigma is 1.5 x
+  the horizontal per-axis sigma (assumed).
+- **A common and an own part.** The position error of each receiver is the sum of two
+  independent first-order Gauss-Markov processes per axis (north, east, down),
+  ``e[k+1] = a e[k] + sigma sqrt(1 - a^2) w``, a = exp(-dt / tau), each started from its
+  stationary distribution. GPS error is time-correlated, not white (hardware.md).
+
+  - the **common** part, one process shared by every receiver of the fleet: satellite clock
+    and ephemeris, ionosphere, troposphere (receivers metres apart tracking the same
+    satellites see the same range errors, hardware.md); variance ``common_fraction`` x the
+    total;
+  - the **own** part, one process per receiver: multipath and receiver noise; variance
+    (1 - ``common_fraction``) x the total.
+
+  So sigma_common^2 + sigma_own^2 = sigma_total^2 on every axis, the total still reads the
+  2.6 m as above, and ``common_fraction = 0`` is the fully independent model (each receiver's
+  error its own; the worst case for a formation's shape).
+- **The split** (``common_fraction``, default :data:`BUDGET_COMMON_FRACTION` = 0.957): from
+  the single-frequency user-range error budget of the GPS textbooks (Parkinson and Spilker;
+  Misra and Enge; the 1-sigma ranges quoted in hardware.md), taking the midpoint of each range
+  (table :data:`ERROR_BUDGET_M`): common = clock/ephemeris 1.5 m, ionosphere 3.5 m,
+  troposphere 0.35 m; own = multipath 0.75 m, receiver noise 0.3 m; common fraction =
+  (1.5^2 + 3.5^2 + 0.35^2) / (that + 0.75^2 + 0.3^2) = 14.62 / 15.28 = 0.957. The ranges are
+  user-range errors; every part passes through the same satellite geometry (DOP) into
+  position, so the variance fraction carries over to each position axis, horizontal and
+  vertical alike (assumed). The EB-85A's own split is not published: assumed, as hardware.md
+  says. The own part is then 0.207 of the total sigma: 0.456 m per horizontal axis, 0.54 m
+  CEP (:attr:`GpsParams.own_accuracy_m`); the difference of two receivers' errors has
+  sqrt(2) x that per axis.
+- **Time constants.** Own part ``own_correlation_time_s`` = 60 s (assumed; today's single
+  process kept, so that ``common_fraction = 0`` reproduces the independent model exactly). It
+  agrees with the measured autocorrelation of a consumer receiver's horizontal error, which
+  bends near 1 minute before a slower long-term part (D. L. Wilson, "Correlation of errors",
+  erols.com/dlwilson/gpscorr.htm: a Garmin 12XL over 20 days, SA off), and lies within the
+  10-900 s range of raw code multipath time constants used in integrity simulations
+  (NAVIGATION, the ION journal, navi.ion.org, table "Multipath and troposphere error models",
+  after Joerger and Pervan 2016/2020). For a moving aircraft multipath
+  decorrelates faster; 60 s is the slow, pessimistic end for a formation. Common part
+  ``common_correlation_time_s`` = 1800 s (assumed): the same ION table gives 900-2700 s for
+  the troposphere; no source was found for one number for the broadcast ionosphere
+  (Klobuchar) residual and the clock/ephemeris error, which change over tens of minutes to
+  hours (ephemeris uploads, the diurnal ionosphere). Over a run of minutes the common part is
+  nearly a constant offset of the whole fleet.
+- **Seeding of the common part** (why every receiver of one fleet sees the same one, even in
+  different processes): it never draws from the vehicle's generator. Its generator is
+  ``default_rng(SeedSequence(common_seed, spawn_key=(GPS_COMMON_SPAWN_KEY,)))``, where
+  ``common_seed`` is the fleet's seed (``hil.compose.vehicle_params`` sets it from
+  ``[fleet] seed``). The process is sampled on the module's epoch grid t_k = phase_s + k /
+  rate_hz, k = 0, 1, 2, ..., from k = 0: its value at a fix is that of the fix's epoch, a pure
+  function of (common_seed, k), whichever fixes a process takes, however many vehicles it
+  flies, and whenever it starts (:class:`CommonGpsError`). The own part draws from the
+  vehicle's generator exactly as the single process did (the same calls, in the same order,
+  with sigma scaled by sqrt(1 - common_fraction)), so ``common_fraction = 0`` gives
+  bit-identical fixes for the same seed.
 - **Velocity**: white noise per fix on the true NED velocity (0.1 m/s per horizontal axis,
   assumed; independent of the position error), from which ground speed and course over ground
   are computed, as the module derives them from Doppler. Vertical velocity is not in
@@ -32,8 +81,9 @@ about the fleet origin (both directions) once, and checks it: within +-5 km hori
 through pymap3d directly.
 
 Sans-IO: :func:`gps_fix` is a pure function of truth, the parameters, the error state
-(:class:`GpsState`) and a seeded Generator; :class:`GpsModel` adds the 5 Hz schedule and the
-latency queue, driven by ``now_s``.
+(:class:`GpsState`, which holds the common part's own generator) and a seeded Generator (the
+own part's); :func:`advance_error` is its error-process step alone; :class:`GpsModel` adds the
+5 Hz schedule and the latency queue, driven by ``now_s``.
 """
 
 from __future__ import annotations
@@ -52,6 +102,29 @@ from firmware_model.truth import TruthState
 KNOT_MPS = 1852.0 / 3600.0
 DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)  # assumed fleet origin (WGS-84 deg, deg, m): the paper gives no site
 CEP_PER_SIGMA = math.sqrt(2.0 * math.log(2.0))  # 1.1774: median radius of a 2-D Gaussian / sigma
+GPS_COMMON_SPAWN_KEY = 0x47505343  # "GPSC": the fleet-common GPS error's stream of the fleet seed
+
+#: The single-frequency user-range error budget, 1 sigma in metres (low, high), and whether
+#: two receivers metres apart share the part (hardware.md, from Parkinson and Spilker; Misra
+#: and Enge). The default split uses the midpoint of each range (module docstring).
+ERROR_BUDGET_M: tuple[tuple[str, float, float, bool], ...] = (
+    ("satellite clock and ephemeris", 1.0, 2.0, True),
+    ("ionosphere after the Klobuchar correction", 2.0, 5.0, True),
+    ("troposphere", 0.2, 0.5, True),
+    ("multipath", 0.5, 1.0, False),
+    ("receiver noise", 0.1, 0.5, False),
+)
+
+
+def budget_common_fraction(budget=ERROR_BUDGET_M) -> float:
+    """The variance fraction of the shared parts, each part at the midpoint of its range."""
+    var = {True: 0.0, False: 0.0}
+    for _, low, high, shared in budget:
+        var[shared] += (0.5 * (low + high)) ** 2
+    return var[True] / (var[True] + var[False])
+
+
+BUDGET_COMMON_FRACTION = budget_common_fraction()  # 14.6225 / 15.275 = 0.9573 (assumed split)
 
 
 @dataclass(frozen=True)
@@ -62,7 +135,12 @@ class GpsParams:
     accuracy_m: float = 2.6  # confirmed number (paper Table 6); its reading is below
     accuracy_is_cep: bool = True  # assumed: 2.6 m read as CEP (see module docstring)
     vertical_factor: float = 1.5  # assumed: vertical sigma / horizontal per-axis sigma
-    correlation_time_s: float = 60.0  # assumed: Gauss-Markov time constant of position error
+    # the split of that total (module docstring): variance fraction shared by the fleet's
+    # receivers; assumed, from the textbook budget's midpoints; 0 = fully independent errors
+    common_fraction: float = BUDGET_COMMON_FRACTION
+    own_correlation_time_s: float = 60.0  # assumed: time constant of each receiver's own part
+    common_correlation_time_s: float = 1800.0  # assumed: time constant of the fleet-common part
+    common_seed: int = 0  # the fleet's seed: seeds the common part alone (hil.compose sets it)
     velocity_sigma_mps: float = 0.1  # assumed: per horizontal axis, white per fix
     latency_s: float = 0.1  # assumed: time of validity -> available to the firmware
     phase_s: float = 0.0  # fix epochs at phase_s + k / rate_hz
@@ -75,7 +153,8 @@ class GpsParams:
         for name in (
             "rate_hz",
             "accuracy_m",
-            "correlation_time_s",
+            "own_correlation_time_s",
+            "common_correlation_time_s",
             "latlon_resolution_arcmin",
             "alt_resolution_m",
             "speed_resolution_kn",
@@ -86,15 +165,42 @@ class GpsParams:
         for name in ("vertical_factor", "velocity_sigma_mps", "latency_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"GpsParams.{name} must be >= 0; got {getattr(self, name)}")
+        if not 0.0 <= self.common_fraction <= 1.0:
+            raise ValueError(f"GpsParams.common_fraction must be within 0..1; got {self.common_fraction}")
+        seed = self.common_seed
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"GpsParams.common_seed must be an integer >= 0; got {self.common_seed!r}")
 
     @property
     def horizontal_sigma_m(self) -> float:
-        """Per-axis 1-sigma of the horizontal error (2.6 / 1.1774 = 2.21 m as CEP)."""
+        """Per-axis 1-sigma of the total horizontal error (2.6 / 1.1774 = 2.21 m as CEP)."""
         return self.accuracy_m / CEP_PER_SIGMA if self.accuracy_is_cep else self.accuracy_m
 
     @property
     def vertical_sigma_m(self) -> float:
+        """1-sigma of the total vertical error."""
         return self.vertical_factor * self.horizontal_sigma_m
+
+    @property
+    def sigma_ned_m(self) -> np.ndarray:
+        """Total 1-sigma per axis [north, east, down]."""
+        return np.array([self.horizontal_sigma_m] * 2 + [self.vertical_sigma_m])
+
+    @property
+    def own_sigma_ned_m(self) -> np.ndarray:
+        """1-sigma per axis of each receiver's own part: total x sqrt(1 - common_fraction)."""
+        return self.sigma_ned_m * math.sqrt(1.0 - self.common_fraction)
+
+    @property
+    def common_sigma_ned_m(self) -> np.ndarray:
+        """1-sigma per axis of the fleet-common part: total x sqrt(common_fraction)."""
+        return self.sigma_ned_m * math.sqrt(self.common_fraction)
+
+    @property
+    def own_accuracy_m(self) -> float:
+        """The own part's accuracy, read as ``accuracy_m`` is (CEP, or 1 sigma per axis):
+        accuracy_m x sqrt(1 - common_fraction), 0.54 m CEP by default."""
+        return self.accuracy_m * math.sqrt(1.0 - self.common_fraction)
 
     @property
     def period_s(self) -> float:
@@ -222,22 +328,86 @@ class LocalGeodetic:
         return ned
 
 
+class CommonGpsError:
+    """The fleet-common part of the error: one Gauss-Markov process per axis, shared by every
+    receiver of the fleet, sampled on the epoch grid t_k = phase_s + k / rate_hz (k >= 0).
+
+    Its generator is its own, seeded from ``params.common_seed`` (the fleet's seed) with the
+    fixed spawn key :data:`GPS_COMMON_SPAWN_KEY`; :meth:`at` is a pure function of
+    (common_seed, k): any model of any process built with the same parameters returns the same
+    values at the same epochs, whatever it asked before (module docstring).
+    """
+
+    def __init__(self, params: GpsParams) -> None:
+        self.params = params
+        self.sigma_ned_m = params.common_sigma_ned_m
+        self.a = math.exp(-params.period_s / params.common_correlation_time_s)
+        self._drive = self.sigma_ned_m * math.sqrt(1.0 - self.a * self.a)
+        self._start()
+
+    def _start(self) -> None:
+        seq = np.random.SeedSequence(self.params.common_seed, spawn_key=(GPS_COMMON_SPAWN_KEY,))
+        self._rng = np.random.default_rng(seq)
+        self.k = 0
+        self.value = self.sigma_ned_m * self._rng.standard_normal(3)  # stationary at epoch 0
+
+    def epoch(self, time_s: float) -> int:
+        """The grid index of the epoch a fix valid at ``time_s`` belongs to (0 before the grid)."""
+        p = self.params
+        return max(0, math.floor((time_s - p.phase_s) * p.rate_hz + 1e-6))
+
+    def at(self, k: int) -> np.ndarray:
+        """(3,) the common error [n, e, d] at epoch k (do not modify the array)."""
+        if k < self.k:  # asked about an earlier epoch: replay the stream from its start
+            self._start()
+        while self.k < k:
+            self.value = self.a * self.value + self._drive * self._rng.standard_normal(3)
+            self.k += 1
+        return self.value
+
+
 @dataclass
 class GpsState:
     """The module's error processes and the last fix (for the altitude-difference climb rate)."""
 
-    pos_error_ned_m: np.ndarray  # (n, 3) Gauss-Markov position error
-    last_time_s: float | None = None
+    own_error_ned_m: np.ndarray  # (n, 3) each receiver's own Gauss-Markov part
+    common: CommonGpsError | None  # the fleet-common part; None when common_fraction = 0
+    pos_error_ned_m: np.ndarray  # (n, 3) the total error at the last fix (own + common)
+    error_time_s: float | None = None  # when the error processes were last advanced
+    last_time_s: float | None = None  # the last fix's time of validity
     last_alt_m: np.ndarray | None = None
     fix_seq: int = 0
 
 
 def gps_init(params: GpsParams, n: int, rng: np.random.Generator) -> GpsState:
-    """Start the error processes from their stationary distribution."""
+    """Start the error processes from their stationary distribution (the own part from
+    ``rng``, the common part from its own generator, module docstring)."""
     if n < 1:
         raise ValueError(f"gps_init needs n >= 1; got {n}")
-    sigma = np.array([params.horizontal_sigma_m] * 2 + [params.vertical_sigma_m])
-    return GpsState(pos_error_ned_m=sigma * rng.standard_normal((n, 3)))
+    own = params.own_sigma_ned_m * rng.standard_normal((n, 3))
+    common = CommonGpsError(params) if params.common_fraction > 0 else None
+    total = own if common is None else own + common.at(0)
+    return GpsState(own_error_ned_m=own, common=common, pos_error_ned_m=total)
+
+
+def advance_error(params: GpsParams, state: GpsState, time_s: float, rng: np.random.Generator) -> np.ndarray:
+    """Advance the error processes to a fix valid at ``time_s``; returns the (n, 3) total error.
+
+    The own part steps from the last time it was advanced (not before the first fix: the
+    stationary start is the first fix's); the common part is its value at the fix's epoch.
+    """
+    own = state.own_error_ned_m
+    if state.error_time_s is not None:
+        dt = max(time_s - state.error_time_s, 0.0)
+        a = math.exp(-dt / params.own_correlation_time_s)
+        own = a * own + params.own_sigma_ned_m * math.sqrt(1.0 - a * a) * rng.standard_normal(own.shape)
+        state.own_error_ned_m = own
+    state.error_time_s = time_s
+    if state.common is None:
+        state.pos_error_ned_m = own
+    else:
+        state.pos_error_ned_m = own + state.common.at(state.common.epoch(time_s))
+    return state.pos_error_ned_m
 
 
 def quantize(x: np.ndarray, step: float) -> np.ndarray:
@@ -255,12 +425,7 @@ def gps_fix(
     """Take one fix valid at ``truth.time_s``; advances the error state (module docstring)."""
     n = truth.n
     t = float(truth.time_s)
-    sigma = np.array([params.horizontal_sigma_m] * 2 + [params.vertical_sigma_m])
-    if state.last_time_s is not None:
-        dt = max(t - state.last_time_s, 0.0)
-        a = math.exp(-dt / params.correlation_time_s)
-        state.pos_error_ned_m = a * state.pos_error_ned_m + sigma * math.sqrt(1.0 - a * a) * rng.standard_normal((n, 3))
-    measured = truth.pos_ned_m + state.pos_error_ned_m
+    measured = truth.pos_ned_m + advance_error(params, state, t, rng)
     lat, lon, alt = geo.ned_to_lla(measured)
     step_deg = params.latlon_resolution_arcmin / 60.0
     lat_q = quantize(lat, step_deg)  # |deg| + minutes: integer degrees are multiples of the step

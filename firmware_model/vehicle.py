@@ -22,7 +22,7 @@ import numpy as np
 
 from firmware_model.airframe import Airframe, load_airframe
 from firmware_model.autopilot import AVIONICS_KINDS, AutopilotFactory
-from firmware_model.autopilot_avionics import AvionicsAutopilot
+from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
 from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
 from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
@@ -95,6 +95,8 @@ class VehicleParams:
     shaper: ShaperParams = field(default_factory=ShaperParams)
     origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA  # fleet origin, WGS-84
     gps_rate_hz: float = GpsParams.rate_hz  # EB-85A update rate (paper, Table 6)
+    gps: GpsParams = field(default_factory=GpsParams)  # the EB-85A of the emulated avionics
+    # (error model, its common/own split and the fleet seed of the common part: gps.py)
     wind: WindParams | None = None  # None: still air (the paper)
 
     def __post_init__(self) -> None:
@@ -104,6 +106,17 @@ class VehicleParams:
             raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
         if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):
             raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
+        if not isinstance(self.gps, GpsParams):
+            raise ValueError(f"gps must be a GpsParams; got {type(self.gps).__name__}")
+        if self.gps.rate_hz != self.gps_rate_hz:  # the ideal fixes and the receiver share one rate
+            raise ValueError(f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})")
+
+
+#: Keyword options beyond the one signature, per kind, taken from the VehicleParams: the GPS
+#: parameters reach the one kind with a receiver (the truth-fed kinds have none).
+AUTOPILOT_OPTIONS = {
+    "emulated": lambda p: {"params": AvionicsParams(gps=p.gps)},
+}
 
 
 class VehicleBatch:
@@ -133,7 +146,8 @@ class VehicleBatch:
         )
         self.dynamics = AirframeDynamics(af, n, self.dt_s, pos, psi, dU)
         self.shaper = CommandShaper(n, self.dt_s, p.shaper)
-        self.autopilot = AUTOPILOTS[p.avionics](self.design, af, n, child[0], p.origin_lla)
+        options = AUTOPILOT_OPTIONS.get(p.avionics, lambda _: {})(p)
+        self.autopilot = AUTOPILOTS[p.avionics](self.design, af, n, child[0], p.origin_lla, **options)
         self.wind = None
         if p.wind is not None:
             self.wind = WindModel(p.wind, n, child[1])

@@ -37,6 +37,13 @@ class VehicleFacts:
     airspeed_min_mps: float
     airspeed_trim_mps: float
     airspeed_max_mps: float
+    # How the vehicle follows a setpoint (its command shaper's limits): what the station's
+    # link-designed guidance (``[guidance] law = "link"``, gcs/predictor.py) predicts it with.
+    accel_max_mps2: float  # the airspeed reference rises at most this fast
+    decel_max_mps2: float  # ... and falls at most this fast (the slow side: little thrust below trim)
+    bank_max_deg: float  # the coordinated-turn bank limit
+    roll_rate_max_dps: float  # the bank's rate limit
+    heading_gain_per_s: float  # heading error -> turn rate gain of the vehicle's own heading loop
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,26 @@ that lag lets converging vehicles overshoot into each other. The look-ahead is p
 (v_des = -grad F(r + tau v_rel)), i.e. damping: it lifts the paper cluster's minimum
 separation from 0.027 m without it to 0.64 m (see README, "Choices the paper leaves open").
 
+Link law (``[guidance] law = "link"``, issue 10; "paper" above is the baseline). Designed for
+the paper's own radio: reports ~0.5 s old at use, commands ~0.5 s in flight, each held for the
+guidance period. It uses only what a real station has: the reports with their time of validity,
+the expected command latency (``command_latency_s``, the link budget's burst time), its own
+guidance period, and the vehicles' published model (``VehicleFacts``). Per update at ``now``:
+
+1. delay and hold compensation (a Smith predictor, ``gcs/predictor.py``): each vehicle is flown
+   in the model from its report's time of validity, under the commands already sent (each from
+   the time it takes effect), to ``now + command_latency_s`` (when the new command takes effect)
+   and on to the middle of the interval it will be held; the field is evaluated there, relative
+   to where the centre will be then;
+2. speed inside the envelope the airframe follows: the speed command is clamped symmetrically
+   about trim (the smaller of the two sides of the envelope), and its change from the predicted
+   speed is limited to what the vehicle's slower side (``decel_max_mps2``) meets over one hold,
+   up and down alike, so a speed-up is never easier than the slow-down that must undo it;
+3. the heading loop's course is the predicted course at the command's effect time.
+
+The field itself (and so its stiffness C_h) is the fleet file's; ``gcs.preflight.loop_margin``
+gives the guidance loop's stability margin for a stiffness at the link's delay and hold.
+
 Who feeds it: the lockstep simulation (truth or emulated GPS fixes), and, in the real-time
 ground station, GLOBAL_POSITION_INT messages. Nothing here touches a socket or a clock.
 """
@@ -36,6 +56,7 @@ import numpy as np
 from gcs.config import StationConfig
 from gcs.guidance import AttitudeCommands, attitude_commands
 from gcs.potential import Pattern, pattern_rho, velocity_field
+from gcs.predictor import CommandHistory, FollowModel, advance, predict, state_from_reports
 
 
 @dataclass
@@ -63,7 +84,20 @@ class FormationGuidance:
         self.report_pos = np.full((self.n, 3), np.nan)
         self.report_vel = np.zeros((self.n, 3))
         self.report_time = np.full(self.n, np.nan)
+        self.prev_report_time = np.full(self.n, np.nan)  # the report before the latest (turn rate)
+        self.prev_report_vel = np.zeros((self.n, 3))
         self._ready = False
+        g = config.guidance
+        self.law = g.law
+        self.hold_s = 1.0 / config.guidance_rate_hz
+        if self.law == "link":
+            self.model = FollowModel.from_facts(config.facts)
+            self.history = CommandHistory(self.n)
+            trim = max(f.airspeed_trim_mps for f in config.facts)
+            lo, hi = max(g.U_min_mps, self.model.U_min_mps), min(g.U_max_mps, self.model.U_max_mps)
+            half = min(trim - lo, hi - trim)
+            self.U_band = (trim - half, trim + half)
+            self.dU_max = self.model.decel_mps2 * self.hold_s
         self._centre0 = np.asarray(config.centre0_m, dtype=float)
         # centre position at each phase start, for the piecewise-linear path
         starts = [ph.start_s for ph in config.phases]
@@ -82,11 +116,17 @@ class FormationGuidance:
 
     def report(self, i: int, time_s: float, pos_ned_m, vel_ned_mps) -> None:
         """Latest position fix of vehicle i (time of validity, NED position and velocity)."""
+        if time_s != self.report_time[i]:
+            self.prev_report_time[i] = self.report_time[i]
+            self.prev_report_vel[i] = self.report_vel[i]
         self.report_time[i] = time_s
         self.report_pos[i] = pos_ned_m
         self.report_vel[i] = vel_ned_mps
 
     def report_all(self, time_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> None:
+        new = self.report_time != time_s
+        self.prev_report_time[new] = self.report_time[new]
+        self.prev_report_vel[new] = self.report_vel[new]
         self.report_time[:] = time_s
         self.report_pos[:] = pos_ned_m
         self.report_vel[:] = vel_ned_mps
@@ -109,6 +149,8 @@ class FormationGuidance:
         pos_now = self.report_pos + self.report_vel * age
         centre = self.centre_at(now_s, k)
         rel = pos_now - centre
+        if self.law == "link":
+            return self._guidance_link(now_s, k, pattern, centre, rel)
         lead = self.config.guidance.lead_s
         if lead > 0:
             # look-ahead: the field at where each vehicle will be, relative to the moving centre
@@ -120,3 +162,23 @@ class FormationGuidance:
         cmds = attitude_commands(v_des, course, self.config.guidance)
         return GuidanceStep(now_s, k, pattern, centre, rel, v_des, cmds)
 
+
+    def _guidance_link(self, now_s: float, k: int, pattern: Pattern, centre: np.ndarray, rel: np.ndarray) -> GuidanceStep:
+        """The link law (module docstring): predict, evaluate over the hold, speed inside the envelope."""
+        g = self.config.guidance
+        t_effect = now_s + g.command_latency_s
+        t_mid = t_effect + 0.5 * self.hold_s
+        state = state_from_reports(self.report_time, self.report_pos, self.report_vel,
+                                   self.prev_report_time, self.prev_report_vel, self.model)
+        at_effect = predict(self.model, self.report_time, *state, t_effect, self.history)
+        at_mid = advance(self.model, at_effect, t_mid, self.history)
+        k_mid = self.config.phase_index_at(t_mid)
+        v_des = velocity_field(at_mid.pos_ned_m - self.centre_at(t_mid, k_mid), self.config.phases[k_mid].pattern)
+        cmds = attitude_commands(v_des, at_effect.course_rad, g)
+        U = np.clip(cmds.U_mps, *self.U_band)
+        # the change from the speed the vehicle is being asked to hold now (its reference), not
+        # from its measured speed: a measured speed swings with every climb and dive
+        U_prev = self.history.U[-1] if self.history.t.size else np.clip(at_effect.speed_mps, *self.U_band)
+        cmds.U_mps = np.clip(U, U_prev - self.dU_max, U_prev + self.dU_max)
+        self.history.add(t_effect, cmds.U_mps, cmds.psi_rad)
+        return GuidanceStep(now_s, k, pattern, centre, rel, v_des, cmds)

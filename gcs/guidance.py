@@ -35,6 +35,9 @@ from link.units import GRAVITY_MPS2
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
 
+LAWS = ("paper", "link")
+
+
 @dataclass(frozen=True)
 class GuidanceParams:
     """Limits of the attitude guidance (assumed values, chosen for the paper's airframe)."""
@@ -46,8 +49,19 @@ class GuidanceParams:
     k_psi_per_s: float = 2.0  # same law as the firmware's shaper (command_shaper.py)
     trim_pitch_deg: float = -0.447  # paper Sec. III.A: theta0 at the 12.5 m/s trim
     lead_s: float = 0.2  # evaluate the field this far ahead along each vehicle's velocity (see station.py)
+    # "paper": the paper's literal law (with lead_s above): the baseline. "link": the guidance
+    # designed for the link's delay and hold (gcs/formation.py, gcs/predictor.py); lead_s unused.
+    law: str = "paper"
+    # law "link": the expected time from the station's write of a guidance burst to the vehicles
+    # applying it (the link budget's channel time of the burst; gcs.preflight.loop_margin)
+    command_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f"law must be one of {LAWS}; got {self.law!r}")
+        c = self.command_latency_s
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or not 0 <= c <= 5:
+            raise ValueError(f"command_latency_s must be within 0..5 s; got {c!r}")
         for name in ("U_min_mps", "U_max_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "trim_pitch_deg", "lead_s"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

@@ -63,3 +63,68 @@ def forecast(config: StationConfig) -> list[PhaseForecast]:
             )
         out.append(PhaseForecast(k, ph.start_s, spacing, tuple(warns)))
     return out
+
+
+@dataclass(frozen=True)
+class LoopMargin:
+    """The guidance loop's stability margin at the link's delay and hold (``loop_margin``)."""
+
+    stiffness_per_s: float  # C_h: the field's small-signal stiffness near rho_d
+    delay_s: float  # the loop's pure delay: report age + command latency + hold / 2 (less what is predicted)
+    lag_s: float  # the vehicle's own first-order lag (1 / its heading gain)
+    crossover_rad_s: float
+    phase_margin_deg: float
+    max_stiffness_per_s: float  # the largest C_h with at least ``min_margin_deg``
+    min_margin_deg: float
+
+    @property
+    def stable(self) -> bool:
+        return self.phase_margin_deg > 0.0
+
+
+def _phase_margin_rad(k: float, delay_s: float, lag_s: float) -> tuple[float, float]:
+    """Crossover and phase margin of L(s) = k e^{-s delay} / (s (1 + s lag))."""
+    # |L(jw)| = k / (w sqrt(1 + (w lag)^2)) = 1  ->  w^2 (1 + w^2 lag^2) = k^2
+    if lag_s > 0:
+        w2 = (-1.0 + np.sqrt(1.0 + 4.0 * lag_s**2 * k**2)) / (2.0 * lag_s**2)
+        w = float(np.sqrt(w2))
+    else:
+        w = float(k)
+    return w, float(np.pi / 2 - w * delay_s - np.arctan(w * lag_s))
+
+
+def loop_margin(stiffness_per_s: float, report_age_s: float, command_latency_s: float, hold_s: float,
+                heading_gain_per_s: float, predicted_s: float = 0.0, min_margin_deg: float = 30.0) -> LoopMargin:
+    """Phase margin of the formation's position loop at the link's delay and hold.
+
+    Near its target the field is a proportional law: the desired velocity relative to the centre
+    is ``-C_h`` times the position error (C_h in s^-1, ``gcs.potential`` Eq. 6: slope C_h near
+    rho_d; the same C_h bounds the radial speed, in m/s). The loop the station closes is then
+    ``L(s) = C_h e^{-s tau} / (s (1 + s / k))``: the kinematic integrator, the vehicle's heading
+    (or speed) response with its gain k (``VehicleFacts.heading_gain_per_s``), and a pure delay
+    ``tau`` = the report's age at use + the command's latency + half the hold (a zero-order hold
+    of period T delays by T/2), less what the station predicts away (``predicted_s``: the
+    link law predicts over all of it, leaving its model's error). Returns the crossover, the
+    phase margin and the largest stiffness that keeps ``min_margin_deg``.
+
+    Measured against it (tools/paper_radio_seeds.py, ideal avionics, paper law, 1 Hz radio):
+    C_h = 2 and 1 have no margin and the fleet does not settle; C_h = 0.5 has about 34 deg and it
+    settles (README, issue 10).
+    """
+    for name, v in (("stiffness_per_s", stiffness_per_s), ("heading_gain_per_s", heading_gain_per_s)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a finite number > 0; got {v!r}")
+    for name, v in (("report_age_s", report_age_s), ("command_latency_s", command_latency_s),
+                    ("hold_s", hold_s), ("predicted_s", predicted_s)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0; got {v!r}")
+    delay = max(report_age_s + command_latency_s + 0.5 * hold_s - predicted_s, 0.0)
+    lag = 1.0 / heading_gain_per_s
+    w, pm = _phase_margin_rad(stiffness_per_s, delay, lag)
+    target = np.radians(min_margin_deg)
+    lo, hi = 1e-4, 100.0
+    for _ in range(80):  # the margin falls monotonically with k
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _phase_margin_rad(mid, delay, lag)[1] >= target else (lo, mid)
+    return LoopMargin(float(stiffness_per_s), float(delay), float(lag), w, float(np.degrees(pm)), float(lo),
+                      float(min_margin_deg))

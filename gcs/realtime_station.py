@@ -45,6 +45,7 @@ import numpy as np
 from gcs.config import StationConfig
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.formation import FormationGuidance
+from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
 from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
@@ -152,6 +153,8 @@ class RealtimeStation:
         self.settings = s = config.link  # checked when the fleet was loaded
         self.out_dir.mkdir(parents=True, exist_ok=True)
         _warm_up(config)  # before the clock starts: the first update must not wait for a compiler
+        # each phase's target rho for the shape error (the field's equilibrium; gcs/shape.py)
+        self.shape_targets = shape_targets([v.offset_m for v in config.vehicles], config.phases)
         self.model_clock = SpeedupClock(params.speedup, clock)  # station time 0 is now
         self.wall0 = wall()
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
@@ -317,26 +320,35 @@ class RealtimeStation:
                 self.stream.flush()
 
     def status_lines(self) -> list[str]:
-        """One line per vehicle: link state, mode, report age, radius error, commanded U / psi."""
+        """One line per vehicle: link state, mode, report age, radius error, shape error (rho about
+        the centroid of the station's own reports, minus the phase's target; ``gcs/shape.py``),
+        commanded U / psi; each line starts with the fleet's centroid offset (``c_off``)."""
         now = self.now_s
         ft = self.ground.formation_time(now)
         k = self.config.phase_index_at(ft)
         rho_d = self.config.phases[k].pattern.rho_d
         ages = self.ground.report_age_s(now)
         step = self.last_step
+        if step is not None:
+            shape = shape_error(step.rel_pos_m, step.pattern, self.shape_targets[step.phase_index])
+            c_off = f"{float(centroid_offset(step.rel_pos_m)):5.2f}m"
+        else:
+            c_off = "    -"
         lines = []
         for v in self.ground.vehicles:
             i = v.index
             mode = "-" if v.status is None else v.status.mode_name
             age = "   -  " if not math.isfinite(ages[i]) else f"{ages[i]:5.2f}s"
             if step is None:
-                err = U = psi = "     -"
+                err = s_err = U = psi = "     -"
             else:
                 err = f"{float(step.rho_m[i] - step.pattern.rho_d):+6.2f}m"
+                s_err = f"{float(shape[i]):+6.2f}m"
                 U = f"{float(step.commands.U_mps[i]):5.2f}m/s"
                 psi = f"{math.degrees(float(step.commands.psi_rad[i])):+6.1f}deg"
-            lines.append(f"[{now:7.2f} s] t_form {ft:6.2f} phase {k} rho_d {rho_d:g} | {v.name}({v.sysid}) "
-                         f"{v.state.name:8s} {mode:7s} age {age} rho_err {err} U {U} psi {psi}")
+            lines.append(f"[{now:7.2f} s] t_form {ft:6.2f} phase {k} rho_d {rho_d:g} c_off {c_off} | "
+                         f"{v.name}({v.sysid}) {v.state.name:8s} {mode:7s} age {age} rho_err {err} "
+                         f"shape_err {s_err} U {U} psi {psi}")
         return lines
 
     def _print_status(self) -> None:
@@ -382,6 +394,7 @@ class RealtimeStation:
             station_run_s=self.now_s,
             formation_epoch_s=self.ground.epoch_s,
             link=link,
+            target_rho_m=self.shape_targets,
         )
 
 
@@ -398,6 +411,8 @@ class StationRecord:
     station_run_s: float  # station seconds the run lasted
     formation_epoch_s: float | None  # station time of the formation's t = 0
     link: dict  # the station's link figures (guidance rate, lateness, report ages, frames, ground)
+    # per phase, the target rho of the shape error (gcs.shape.shape_targets); () if not computed
+    target_rho_m: tuple[float, ...] = ()
 
 
 def _warm_up(config) -> None:

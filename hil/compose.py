@@ -13,6 +13,7 @@ Nothing here has physics or protocol logic: it moves values from one typed recor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -23,9 +24,15 @@ from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
 
 
 def vehicle_params(fleet) -> VehicleParams:
-    """How the fleet's emulated vehicles are built (loop rate, avionics, origin, wind)."""
+    """How the fleet's emulated vehicles are built (loop rate, avionics, origin, wind, GPS).
+
+    The GPS error's fleet-common part is seeded by the fleet's seed alone (``[fleet] seed``, or
+    ``--seed``), so every vehicle of the fleet, in any process, draws the same one
+    (``firmware_model/gps.py``).
+    """
     return VehicleParams(loop_rate_hz=fleet.loop_rate_hz, avionics=fleet.avionics,
-                         origin_lla=fleet.origin_lla, wind=fleet.wind)
+                         origin_lla=fleet.origin_lla, wind=fleet.wind,
+                         gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed))
 
 
 def initial_conditions(fleet) -> list[InitialCondition]:

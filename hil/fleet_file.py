@@ -36,6 +36,13 @@ Tables and keys::
                    [n, e, d], intensity ("none" | "light" | "moderate" | "severe", Dryden),
                    altitude_m, w20_mps, recompute_tol, min_airspeed_mps; no table is still air
                    (the paper)
+    [gps]          optional, the EB-85A error model's firmware_model.gps.GpsParams fields
+                   (GPS_KEYS): accuracy_m, accuracy_is_cep, vertical_factor, common_fraction
+                   (0..1: the variance fraction of the error every receiver of the fleet shares;
+                   0 = fully independent errors), own_correlation_time_s,
+                   common_correlation_time_s; defaults are GpsParams'. The common part is seeded
+                   by [fleet] seed (hil.compose). The module's rate, latency and NMEA formats
+                   are hardware facts, not keys
     [link]         mode ("direct" | "mavlink" | "radio", default "direct": how gcs --lockstep
                    links station and vehicles), preset (a link.radio.params.PRESETS name: "mu2",
                    "sik", "9600"; the radio to start from, default RadioParams()), topology
@@ -85,6 +92,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, Valid
 from pydantic.types import AllowInfNan
 
 from firmware_model import AVIONICS_KINDS
+from firmware_model.gps import GpsParams
 from firmware_model.wind import WindParams
 from gcs.config import Phase
 from gcs.guidance import GuidanceParams
@@ -184,6 +192,7 @@ class FleetConfig:
     guidance: GuidanceParams
     vehicles: tuple[VehicleSpec, ...]
     wind: WindParams | None  # None: still air
+    gps: GpsParams  # the [gps] table (its common_seed is the core's: hil.compose sets the fleet seed)
     link: LinkSettings
     signing_key: bytes | None  # the 32-byte MAVLink 2 signing key from [signing] key_file
     raw: dict  # the parsed document (with the overrides applied)
@@ -258,6 +267,10 @@ REQUIRED_PATTERN_KEYS = tuple(
 )
 GUIDANCE_KEYS = _core_keys(GuidanceParams)
 WIND_KEYS = _core_keys(WindParams)
+# the GpsParams fields a fleet file may set: the error model (gps.py); not the module's rate,
+# latency, epoch phase or NMEA resolutions, nor common_seed (it is [fleet] seed)
+GPS_KEYS = ("accuracy_m", "accuracy_is_cep", "vertical_factor", "common_fraction",
+            "own_correlation_time_s", "common_correlation_time_s")
 RADIO_KEYS = _core_keys(RadioParams)
 BUDGET_KEYS = _core_keys(BudgetConfig, skip=("n_vehicles", "radio"))
 
@@ -356,6 +369,8 @@ class _Vehicle(_Table):
 
 
 _Wind = create_model("_Wind", __base__=_Table, **_core_fields(WindParams))
+_Gps = create_model("_Gps", __base__=_Table,
+                    **_core_fields(GpsParams, skip=tuple(k for k in _core_keys(GpsParams) if k not in GPS_KEYS)))
 _Link = create_model("_Link", __base__=_Table,
                      mode=(Optional[Literal[LINK_MODES]], None),
                      preset=(Optional[Literal[tuple(PRESETS)]], None),
@@ -376,6 +391,7 @@ class _Document(_Table):
     vehicles: Optional[_VehicleDefaults] = None
     vehicle: Annotated[list[_Vehicle], Field(min_length=1)]
     wind: Optional[_Wind] = None
+    gps: Optional[_Gps] = None
     link: Optional[_Link] = None
     signing: Optional[_Signing] = None
 
@@ -392,6 +408,7 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
     ("vehicles",): tuple(_VehicleDefaults.model_fields),
     ("vehicle",): tuple(_Vehicle.model_fields),
     ("wind",): tuple(_Wind.model_fields),
+    ("gps",): tuple(_Gps.model_fields),
     ("link",): tuple(_Link.model_fields),
     ("signing",): tuple(_Signing.model_fields),
 }
@@ -735,6 +752,7 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
         vehicles.append(spec)
 
     wind = None if doc.wind is None else _core(WindParams, _tuples(_given(doc.wind, WIND_KEYS)), ("wind",))
+    gps = _core(GpsParams, _given(doc.gps, GPS_KEYS), ("gps",))
     link = _link(doc.link, rate, len(vehicles))
     key = None if doc.signing is None else _signing_key(doc.signing.key_file, base_dir)
     return FleetConfig(
@@ -751,6 +769,7 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
         guidance=guidance,
         vehicles=tuple(vehicles),
         wind=wind,
+        gps=gps,
         link=link,
         signing_key=key,
         raw=data,

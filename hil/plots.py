@@ -26,7 +26,13 @@ rho_m               (T, n)       pattern coordinate rho (radius for a ring) [m]
 rho_d_m             (T,)         desired rho [m]
 radius_error_m      (T, n)       rho - rho_d [m]
 phase_start_s       (P,)         start time of each phase [s]
+centroid_ned_m      (T, 3)       the fleet's centroid over ground, NED [m]
+centroid_offset_m   (T,)         |centroid - formation centre|, 3-D [m]
+shape_error_m       (T, n)       rho about the centroid - target_rho_m [m]
+target_rho_m        (T,)         the phase's target rho (the field's equilibrium) [m]
 ==================  ===========  ==========================================================
+
+``shape.png`` (:func:`plot_shape`) draws the last four (definitions in ``hil/summary.py``).
 """
 
 from __future__ import annotations
@@ -61,6 +67,7 @@ __all__ = [
     "plot_fig7",
     "plot_fig8",
     "plot_fig9",
+    "plot_shape",
     "plot_run",
     "TIMESERIES_KEYS",
 ]
@@ -72,8 +79,10 @@ TIMESERIES_KEYS = (
     "t_s", "names", "pos_ned_m", "pos_form_m", "vel_ned_mps", "airspeed_mps", "euler_rad",
     "rates_rps", "cmd_U_mps", "cmd_phi_rad", "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps",
     "ref_phi_rad", "ref_theta_rad", "ref_psi_rad", "surf_cmd", "surf", "surf_limits", "rho_m",
-    "rho_d_m", "radius_error_m", "phase_start_s",
+    "rho_d_m", "radius_error_m", "phase_start_s", "centroid_ned_m", "centroid_offset_m",
+    "shape_error_m", "target_rho_m",
 )  # fmt: skip
+SHAPE_KEYS = ("centroid_ned_m", "centroid_offset_m", "shape_error_m", "target_rho_m")
 
 
 def _save(fig: Figure, path) -> Figure:
@@ -523,19 +532,90 @@ def plot_fig9(ts: Mapping[str, np.ndarray], path, vehicle: int | str = 0) -> Fig
     return _save(fig, path)
 
 
+def _phase_samples(t: np.ndarray, starts: np.ndarray) -> list[np.ndarray]:
+    """Sample indices of each phase: [start, next start), the last phase to the end."""
+    out = []
+    for k, t0 in enumerate(starts):
+        if k + 1 < len(starts):
+            out.append(np.flatnonzero((t >= t0 - 1e-9) & (t < starts[k + 1] - 1e-9)))
+        else:
+            out.append(np.flatnonzero(t >= t0 - 1e-9))
+    return out
+
+
+def plot_shape(ts: Mapping[str, np.ndarray], path) -> Figure:
+    """Shape against offset (issue 10): every vehicle's shape error (rho about the fleet's
+    centroid minus the phase's target), the centroid's offset from the virtual centre (3-D and
+    per NED axis), and the radius error about the virtual centre for comparison (same scale as
+    the shape error); phase boundaries dotted, each phase's rho_d and target written on top."""
+    _require(ts, ("t_s", "names", "phase_start_s", "rho_d_m", "radius_error_m", "pos_form_m") + SHAPE_KEYS,
+             "plot_shape")  # fmt: skip
+    names = [str(s) for s in np.asarray(ts["names"])]
+    t = np.asarray(ts["t_s"], dtype=float)
+    shape = np.asarray(ts["shape_error_m"], dtype=float)
+    radius = np.asarray(ts["radius_error_m"], dtype=float)
+    c_rel = np.asarray(ts["pos_form_m"], dtype=float).mean(axis=1)  # centroid - centre, NED
+    c_off = np.asarray(ts["centroid_offset_m"], dtype=float)
+    target = np.asarray(ts["target_rho_m"], dtype=float)
+    starts = np.asarray(ts["phase_start_s"], dtype=float)
+    fig = Figure(figsize=(12, 10.5), layout="constrained")
+    ax_s, ax_c, ax_r = fig.subplots(3, 1, sharex=True)
+    ax_r.sharey(ax_s)
+    for i, name in enumerate(names):
+        ax_s.plot(t, shape[:, i], color=f"C{i % 10}", lw=1.4, label=name)
+        ax_r.plot(t, radius[:, i], color=f"C{i % 10}", lw=1.4, label=name)
+    for ax in (ax_s, ax_r):
+        ax.axhline(0.0, color="k", lw=0.8)
+    ax_s.set_ylabel("shape error [m]")
+    ax_s.set_title("(a) shape error: ρ about the fleet's centroid − target ρ (the field's equilibrium)")
+    ax_c.plot(t, c_off, color="k", lw=1.8, label="|c − centre| (3-D)")
+    for a, lab in enumerate(("north", "east", "down")):
+        ax_c.plot(t, c_rel[:, a], color=f"C{a + 5}", lw=1.0, ls="--", label=f"{lab} component")
+    ax_c.axhline(0.0, color="0.3", lw=0.6)
+    ax_c.set_ylabel("centroid offset [m]")
+    ax_c.set_title("(b) centroid c of the fleet against the virtual centre")
+    ax_r.set_ylabel("radius error [m]")
+    ax_r.set_title("(c) radius error ρ − ρ_d about the virtual centre (for comparison; same scale as (a))")
+    ax_r.set_xlabel("time [s]")
+    rows = []
+    rho_d = _phase_rho_d(ts)
+    for k, sel in enumerate(_phase_samples(t, starts)):
+        if sel.size == 0:
+            continue
+        last = sel[-1]
+        err = np.abs(shape[last])
+        ax_s.annotate(f"ρ_d = {rho_d[k][1]:g} m\ntarget {target[last]:.3g} m", (max(starts[k], t[0]), 1.0),
+                      xycoords=("data", "axes fraction"), xytext=(4, -4), textcoords="offset points",
+                      va="top", fontsize=8, color="0.25")  # fmt: skip
+        rows.append(f"phase {k + 1}: shape |e| median {np.median(err):.2f} / max {np.max(err):.2f} m, "
+                    f"centroid offset {c_off[last]:.2f} m")
+    for ax in (ax_s, ax_c, ax_r):
+        _phase_lines(ax, ts)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right", ncols=2)
+    fig.suptitle("Shape error, centroid offset and radius error of the fleet; at each phase's end:\n"
+                 + "\n".join(rows), fontsize=10)  # fmt: skip
+    return _save(fig, path)
+
+
 def plot_run(ts: Mapping[str, np.ndarray] | str | os.PathLike, out_dir, vehicle: int | str = 0) -> dict[str, Figure]:
-    """Write fig7.png, fig8.png and fig9.png for a run into ``out_dir``.
+    """Write fig7.png, fig8.png, fig9.png and shape.png for a run into ``out_dir``.
 
     ``ts`` is the dict of arrays or a path to ``timeseries.npz``. Returns ``{path: Figure}`` in
-    the order fig7, fig8, fig9 (iterating it gives the paths written).
+    the order fig7, fig8, fig9, shape (iterating it gives the paths written). A time series of
+    a run recorded before the shape keys existed (none of ``SHAPE_KEYS``) gets no shape.png.
     """
     if not isinstance(ts, Mapping):
         ts = load_timeseries(ts)
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     paths = [os.path.join(out_dir, f"fig{k}.png") for k in (7, 8, 9)]
-    return {
+    out = {
         paths[0]: plot_fig7(ts, paths[0]),
         paths[1]: plot_fig8(ts, paths[1], vehicle=vehicle),
         paths[2]: plot_fig9(ts, paths[2], vehicle=vehicle),
     }
+    if any(k in ts for k in SHAPE_KEYS):
+        p = os.path.join(out_dir, "shape.png")
+        out[p] = plot_shape(ts, p)
+    return out

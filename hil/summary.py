@@ -14,7 +14,17 @@ flies one fleet both ways and compares them. Keys:
   ``max_distance_from_centre_m_at_end`` (3-D), and ``settle_s``: time from the phase start
   until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the rest of
   the phase; null if some vehicle is outside at the phase's end.
-- ``min_separation_m`` (smallest pairwise 3-D distance over the run) with when and which pair.
+  Shape and offset (issue 10; definitions below): ``target_rho_m``, ``shape_error_m_at_end``
+  = ``{"median", "max", "per_vehicle"}`` (median and max of |shape error| over vehicles at the
+  phase's last sample; ``per_vehicle`` signed), ``shape_settle_s`` (as ``settle_s``, on the
+  shape error with the same tolerance), ``centroid_offset_m_at_end``, ``max_centroid_offset_m``
+  (over the phase's samples) and ``median_abs_radius_error_m_at_end`` (to set beside the shape
+  error's median).
+- ``min_separation_m`` (smallest pairwise 3-D distance over the run, of the positions the
+  summary has: truth in lockstep, the station's view in real time) with when and which pair.
+- ``true_min_separation_m`` (with ``true_min_separation_at_s``, ``true_min_separation_pair``):
+  the same of the TRUE positions. Lockstep: the truth, so equal to ``min_separation_m``. Real
+  time: null, until truth from the vehicles is available to the station's summary.
 - ``peak_input``: per surface ``de``, ``dt``, ``da``, ``dr``: the most negative and most
   positive values the servo law commanded before saturation (``peak_cmd_min``, ``peak_cmd_max``),
   the largest ``|cmd|``, the applied peak, and the ``limit`` [min, max]. The servo runs in
@@ -34,6 +44,25 @@ flies one fleet both ways and compares them. Keys:
   lateness, jitter and ports (``gcs.realtime_station.RealtimeStation.record``). Such a run also
   writes ``telemetry.tlog`` (pymavlink's tlog format, every frame the ground received and sent).
 - Real time only: ``speedup``, ``station_s``, ``formation_epoch_s``.
+
+Shape and offset (``gcs/shape.py`` computes them, for both runners, from the positions each
+has). Positions ``r_i`` are relative to the virtual (formation) centre, n vehicles:
+
+- **centroid** ``c(t) = mean_i r_i(t)`` (over ground: ``centroid_ned_m`` = centre + c);
+- **centroid offset** ``|c(t)|``: the centroid against the virtual centre, 3-D, per sample;
+- **shape error** of vehicle i: ``rho_i`` of Eq. 7 with the phase's own pattern (its mu, T and
+  Euler angles: ``gcs.potential.pattern_rho``) evaluated on ``r_i - c`` (positions relative to
+  the CENTROID), minus the phase's **target rho**. The target is the field's own equilibrium for
+  that phase: the fleet's start offsets relaxed through the schedule with
+  ``gcs.preflight.equilibrium`` (as ``gcs.preflight.forecast`` does, continued until the field's
+  residual speed is below 1e-5 m/s), then the median rho of the equilibrium about its own
+  centroid (``gcs.shape.shape_targets``, once per run and pattern). For a ring it is rho_d plus
+  the repulsion's push (paper 5 m ring: 5.012 m); for a cluster the equilibrium's circumradius,
+  the repulsion spacing (paper: 0.601 m). A fleet on the field's equilibrium has shape error 0;
+  a common translation of the fleet changes the centroid offset, not the shape error. Vehicles
+  on the right ring but unevenly spaced do show a shape error: their centroid is off the ring's
+  centre (the spacing is set by the repulsion alone, weak at ring distances);
+- **true minimum separation**: the smallest pairwise 3-D distance of the TRUE positions.
 """
 
 from __future__ import annotations
@@ -47,6 +76,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.airframe import SURFACES
+from gcs.shape import shape_series, shape_targets
 from link.loop import achieved_rate_hz, quantiles_s
 
 SETTLE_TOL_M = 1.0
@@ -86,25 +116,29 @@ def jsonable(x):
     return x
 
 
-def _min_separation(pos: np.ndarray, t: np.ndarray) -> dict:
+def _min_separation(pos: np.ndarray | None, t: np.ndarray, key: str = "min_separation") -> dict:
+    """``{key}_m``, ``{key}_at_s``, ``{key}_pair`` of positions (T, n, 3); null without positions."""
+    none = {f"{key}_m": None, f"{key}_at_s": None, f"{key}_pair": None}
+    if pos is None or pos.shape[0] == 0 or pos.shape[1] < 2:
+        return none
     n = pos.shape[1]
-    if n < 2:
-        return {"min_separation_m": None}
     i, j = np.triu_indices(n, 1)
     d = np.linalg.norm(pos[:, i, :] - pos[:, j, :], axis=2)  # (T, pairs)
     k, p = np.unravel_index(np.argmin(d), d.shape)
-    return {"min_separation_m": float(d[k, p]), "min_separation_at_s": float(t[k]), "min_separation_pair": [int(i[p]), int(j[p])]}
+    return {f"{key}_m": float(d[k, p]), f"{key}_at_s": float(t[k]), f"{key}_pair": [int(i[p]), int(j[p])]}
 
 
 def phase_table(phases, t: np.ndarray, err: np.ndarray, rel: np.ndarray, names: list[str], end_s: float,
-                complete_tol_s: float = 0.0) -> list[dict]:
+                complete_tol_s: float = 0.0, shape: dict | None = None) -> list[dict]:
     """One row per schedule phase seen, the same in lockstep and real time.
 
     Samples of a phase are those in [start, next start) (the sample at a change belongs to the
     next phase); the last phase's run to ``end_s`` inclusive. ``err`` (T, n) is rho - rho_d,
-    ``rel`` (T, n, 3) the positions relative to the formation centre. A phase is ``complete``
-    when its last sample is within ``complete_tol_s`` of its end (a real-time run may stop
-    early). Phases with no sample are left out.
+    ``rel`` (T, n, 3) the positions relative to the formation centre, ``shape`` the run's
+    ``shape_error_m`` (T, n), ``centroid_offset_m`` (T,) and ``target_rho_m`` (T,)
+    (``gcs.shape.shape_series``; None: no shape keys). A phase is ``complete`` when its last
+    sample is within ``complete_tol_s`` of its end (a real-time run may stop early). Phases with
+    no sample are left out.
     """
     rows = []
     for k, ph in enumerate(phases):
@@ -133,6 +167,21 @@ def phase_table(phases, t: np.ndarray, err: np.ndarray, rel: np.ndarray, names: 
                 "settle_s": settle_time_s(t[sel], err[sel], start),
             }
         )
+        if shape is not None:
+            se = shape["shape_error_m"]
+            co = shape["centroid_offset_m"]
+            rows[-1].update({
+                "target_rho_m": float(shape["target_rho_m"][last]),
+                "shape_error_m_at_end": {
+                    "median": float(np.median(np.abs(se[last]))),
+                    "max": float(np.max(np.abs(se[last]))),
+                    "per_vehicle": {nm: float(se[last, i]) for i, nm in enumerate(names)},
+                },
+                "shape_settle_s": settle_time_s(t[sel], se[sel], start),
+                "centroid_offset_m_at_end": float(co[last]),
+                "max_centroid_offset_m": float(np.max(co[sel])),
+                "median_abs_radius_error_m_at_end": float(np.median(np.abs(err[last]))),
+            })
     return rows
 
 
@@ -141,8 +190,9 @@ def summarise(config, ts: dict, fleet=None) -> dict:
     t = ts["t_s"]
     names = [str(x) for x in ts["names"]]
     tick_s = float(t[1] - t[0]) if t.size > 1 else 0.0  # the sample before a change ends its phase
+    shape = {k: ts[k] for k in ("shape_error_m", "centroid_offset_m", "target_rho_m")}
     phases = phase_table(config.phases, t, ts["radius_error_m"], ts["pos_form_m"], names, float(t[-1]),
-                         complete_tol_s=tick_s)
+                         complete_tol_s=tick_s, shape=shape)
 
     surf_cmd = ts["surf_cmd"][1:]
     surf = ts["surf"][1:]
@@ -172,6 +222,7 @@ def summarise(config, ts: dict, fleet=None) -> dict:
         "vehicles": names,
         "phases": phases,
         **_min_separation(ts["pos_ned_m"], t),
+        **_min_separation(ts["pos_ned_m"], t, "true_min_separation"),  # the lockstep's positions are the truth
         "peak_input": peak,
         "saturated_fraction": float(np.mean(sat_any)),
         "saturated_fraction_by_surface": sat_by,
@@ -236,8 +287,15 @@ def summarise_station_view(config, record) -> dict:
     keep = (record.t_s >= -1e-9) & (record.t_s <= config.duration_s + 1e-9)
     t, err, rel = record.t_s[keep], record.radius_error_m[keep], record.pos_form_m[keep]
     period = 1.0 / config.guidance_rate_hz
-    phases = phase_table(config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period)
-    sep = _min_separation(rel, t) if t.size else {"min_separation_m": None}
+    # the shape figures from the station's own positions and the targets it flew with
+    phase_idx = np.array([config.phase_index_at(x) for x in t], dtype=int)
+    targets = record.target_rho_m or shape_targets([v.offset_m for v in config.vehicles], config.phases)
+    shape = shape_series(config.phases, phase_idx, rel, targets)
+    phases = phase_table(config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period,
+                         shape=shape)
+    sep = _min_separation(rel, t)
+    # the station sees only its reports; truth from the vehicles is not (yet) available to it
+    true_sep = _min_separation(None, t, "true_min_separation")
     out = {
         "fleet": config.name,
         "source": config.source,
@@ -247,6 +305,7 @@ def summarise_station_view(config, record) -> dict:
         "vehicles": names,
         "phases": phases,
         **sep,
+        **true_sep,
         "peak_input": {},
         "saturated_fraction": None,
         "saturated_fraction_by_surface": {},
@@ -277,7 +336,7 @@ def write_summary(summary: dict, out_dir: str | Path) -> Path:
 
 
 CSV_SCALARS = ("airspeed_mps", "cmd_U_mps", "cmd_phi_rad", "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps",
-               "ref_phi_rad", "ref_theta_rad", "ref_psi_rad", "rho_m", "radius_error_m")
+               "ref_phi_rad", "ref_theta_rad", "ref_psi_rad", "rho_m", "radius_error_m", "shape_error_m")
 
 
 def write_timeseries_csv(ts: dict, path: Path) -> None:
@@ -286,6 +345,7 @@ def write_timeseries_csv(ts: dict, path: Path) -> None:
     header = ["t_s", "vehicle", "phase_index", "rho_d_m", "north_m", "east_m", "down_m", "x_form_m", "y_form_m", "z_form_m",
               "vn_mps", "ve_mps", "vd_mps", "phi_rad", "theta_rad", "psi_rad", "p_rps", "q_rps", "r_rps"]
     header += list(CSV_SCALARS)
+    header += ["target_rho_m", "centroid_offset_m", "centroid_north_m", "centroid_east_m", "centroid_down_m"]
     header += [f"{s}_cmd" for s in SURFACES] + [f"{s}_applied" for s in SURFACES]
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -300,6 +360,8 @@ def write_timeseries_csv(ts: dict, path: Path) -> None:
                 row += [f"{v:.6f}" for v in ts["euler_rad"][k, i]]
                 row += [f"{v:.6f}" for v in ts["rates_rps"][k, i]]
                 row += [f"{ts[key][k, i]:.6f}" for key in CSV_SCALARS]
+                row += [f"{ts['target_rho_m'][k]:.6f}", f"{ts['centroid_offset_m'][k]:.6f}"]
+                row += [f"{v:.4f}" for v in ts["centroid_ned_m"][k]]
                 row += [f"{v:.6f}" for v in ts["surf_cmd"][k, i]]
                 row += [f"{v:.6f}" for v in ts["surf"][k, i]]
                 w.writerow(row)

@@ -17,6 +17,7 @@ vehicle's ``firmware_url`` (else the ``--connect`` template).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -139,7 +140,8 @@ def _url(template: str, index: int, sysid: int, name: str, option: str = "--conn
 
 def resolve(args) -> tuple[list[VehicleConfig], dict]:
     """Vehicles and settings from the arguments (and fleet file); raises UsageError or FleetError."""
-    settings = {"seed": 0, "origin_lla": DEFAULT_ORIGIN_LLA, "loop_rate_hz": None, "avionics": None, "wind": None}
+    settings = {"seed": 0, "origin_lla": DEFAULT_ORIGIN_LLA, "loop_rate_hz": None, "avionics": None, "wind": None,
+                "gps": None}
     template = args.connect or DEFAULT_CONNECT
     if args.fleet is not None:
         for opt, value in (("--sysid", args.sysid), ("--name", args.name),
@@ -148,7 +150,7 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
                 raise fail(PROG, f"argument {opt}: cannot be combined with --fleet (the file gives it per vehicle)")
         config = load_fleet(args.fleet)
         settings.update(seed=config.seed, origin_lla=config.origin_lla, loop_rate_hz=config.loop_rate_hz,
-                        avionics=config.avionics, wind=config.wind)
+                        avionics=config.avionics, wind=config.wind, gps=config.gps)
         vehicles = [
             VehicleConfig(v.name, v.sysid, tuple(c + o for c, o in zip(config.centre0_m, v.offset_m)),
                           v.heading_deg, v.firmware_url or _url(template, k, v.sysid, v.name))
@@ -186,13 +188,17 @@ def run(args) -> int:
     import numpy as np
 
     from firmware_model.endpoint import EndpointParams, VehicleEndpoint
+    from firmware_model.gps import GpsParams
     from firmware_model.runner import RealtimeRunner, RunnerParams
     from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
     from link.transports import open_transport
 
     kwargs = {k: settings[k] for k in ("loop_rate_hz", "avionics") if settings[k] is not None}
+    # the GPS error's fleet-common part is seeded by the fleet's seed alone, as in lockstep
+    # (hil.compose.vehicle_params), so vehicles in separate processes share it
+    gps = dataclasses.replace(settings["gps"] or GpsParams(), common_seed=settings["seed"])
     try:  # every value was checked already (argument types, the fleet schema): a refusal here is a bug
-        vparams = VehicleParams(origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], **kwargs)
+        vparams = VehicleParams(origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], gps=gps, **kwargs)
         eparams = EndpointParams(failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate)
         rparams = RunnerParams(speedup=args.speedup)
     except ValueError as exc:

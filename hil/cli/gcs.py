@@ -155,20 +155,22 @@ def _realtime(args, config, out_dir: Path) -> int:
         if station is not None:
             station.stop()
 
-    try:
-        with stop_on_signals(stop):
+    # the handlers stay until summary.json is written: a signal during the write only repeats
+    # the stop request instead of killing the process halfway
+    with stop_on_signals(stop):
+        try:
             station = RealtimeStation(station_cfg, ports, params, out_dir, stream=sys.stdout)
             if stop_requested:
                 station.stop()
             record = station.run()
-    finally:
-        if station is not None:
-            station.close()
-        else:
-            for p in ports:
-                p.transport.close()
-    summary = summarise_station_view(config, record)
-    write_summary(summary, out_dir)
+        finally:
+            if station is not None:
+                station.close()
+            else:
+                for p in ports:
+                    p.transport.close()
+        summary = summarise_station_view(config, record)
+        write_summary(summary, out_dir)
     if args.json:
         print(json.dumps(summary, indent=2))
     elif not args.quiet:

@@ -12,6 +12,14 @@ Keys and shapes (T rows, n vehicles) are the contract that ``hil.plots`` and the
     surf_cmd, surf (T,n,4)        [de rad, dt N, da rad, dr rad] before / after saturation
     surf_limits (4,2)             rho_m, radius_error_m (T,n)    rho_d_m (T,)
     phase_index (T,)              phase_start_s (P,)             centre_ned_m (T,3)
+
+Shape and offset (definitions in ``gcs/shape.py`` and ``hil/summary.py``), from the truth:
+
+    centroid_ned_m (T,3)          mean of the vehicles' positions, local NED
+    centroid_offset_m (T,)        |centroid - formation centre|, 3-D
+    shape_error_m (T,n)           rho about the centroid (the phase's pattern) - target_rho_m
+    target_rho_m (T,)             the phase's target rho: the field's equilibrium about its
+                                  own centroid (gcs.shape.shape_targets)
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import numpy as np
 from firmware_model.vehicle import VehicleBatch
 from gcs.potential import pattern_rho
 from gcs.formation import FormationGuidance, GuidanceStep
+from gcs.shape import shape_series, shape_targets
 
 
 class Recorder:
@@ -72,6 +81,8 @@ class Recorder:
             if sel.any():
                 rho[sel] = pattern_rho(rel[sel].reshape(-1, 3), ph.pattern).reshape(-1, n)
                 rho_d[sel] = ph.pattern.rho_d
+        targets = shape_targets([v.offset_m for v in st.config.vehicles], st.config.phases)
+        shape = shape_series(cfg.phases, phase_idx, rel, targets)
         af = self.fleet.airframe
         limits = np.stack([af.surface_min, af.surface_max], axis=1)
         ref = self.ref[:k]
@@ -101,4 +112,8 @@ class Recorder:
             "phase_index": phase_idx,
             "phase_start_s": np.array([ph.start_s for ph in cfg.phases]),
             "centre_ned_m": centre,
+            "centroid_ned_m": centre + shape["centroid_rel_m"],
+            "centroid_offset_m": shape["centroid_offset_m"],
+            "shape_error_m": shape["shape_error_m"],
+            "target_rho_m": shape["target_rho_m"],
         }

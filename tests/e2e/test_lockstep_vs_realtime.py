@@ -21,12 +21,18 @@ Bounds, and why. What differs between the two runs is only *when* things happen:
   quantisation) dead reckoning a vehicle turning at up to 0.4 rad/s at 12.5 m/s over up to
   0.2 s is off by at most 1/2 V w tau^2 = 0.10 m.
 
+- guidance starts at the first update after every vehicle has reported, and the 5 Hz fix
+  epochs fall at an arbitrary phase of the station's update grid in real time: the start can
+  differ by up to one fix period, 0.2 s.
+
 A timing offset dt moves a vehicle flying at 12.5 m/s by 12.5 dt along track: 10-15 ms is
-0.13-0.19 m. The ring phases converge (the field is contracting in rho), so such offsets
-do not grow: the end-of-phase radius errors must agree within 0.3 m (0.19 m timing + 0.10 m
-view). The cluster phase ends with the vehicles 0.6-0.7 m from the centre in a slowly
+0.13-0.19 m. The ring phases converge (the field is contracting in rho), so such offsets do
+not grow; but a ring still converging at its phase's end (the 20 m ring: the field's radial
+speed is bounded by C_h = 2 m/s, so it arrives just in time) changes its end-of-phase error by
+up to 2 m/s times the start offset: 0.4 m for 0.2 s. So the end-of-phase radius errors must
+agree within 0.5 m (0.4 m start-up + 0.1 m view); measured 0.18 and 0.35 m in two runs. The cluster phase ends with the vehicles 0.6-0.7 m from the centre in a slowly
 rotating triangle whose orientation depends on the history, but the distance from the centre
-is set by the field's equilibrium: within 0.3 m too. The minimum separation happens during the
+is set by the field's equilibrium: within 0.5 m too. The minimum separation happens during the
 cluster's convergence, where small offsets change the closest approach: within 0.25 m. The
 two runs must pass and fail the same ring and cluster checks.
 """
@@ -49,14 +55,15 @@ pytestmark = pytest.mark.e2e
 
 BIN = Path(sys.executable).parent
 SPEEDUP = "4"
-RADIUS_BOUND_M = 0.3
+RADIUS_BOUND_M = 0.5
 SEPARATION_BOUND_M = 0.25
 SCHEMA_KEYS = {"fleet", "source", "seed", "runner", "position_view", "vehicles", "phases", "min_separation_m",
                "min_separation_at_s", "min_separation_pair", "peak_input", "saturated_fraction",
                "saturated_fraction_by_surface", "checks", "sim_s", "wall_s", "realtime_factor", "link"}
 PHASE_KEYS = {"index", "rho_d", "mu", "T", "euler_deg", "start_s", "end_s", "complete", "last_sample_s",
               "max_abs_radius_error_m_at_end", "radius_error_m_at_end", "max_distance_from_centre_m_at_end",
-              "settle_s"}
+              "settle_s", "target_rho_m", "shape_error_m_at_end", "shape_settle_s", "centroid_offset_m_at_end",
+              "max_centroid_offset_m", "median_abs_radius_error_m_at_end"}
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +84,7 @@ def lockstep(fleet_file):
 def realtime(fleet_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("rt") / "run"
     gcs = subprocess.Popen([str(BIN / "gcs"), "--fleet", str(fleet_file), "--listen", "udpin:127.0.0.1:0",
-                            "--speedup", SPEEDUP, "--duration", "60", "--out", str(out), "--quiet"],
+                            "--speedup", SPEEDUP, "--duration", "2000", "--out", str(out), "--quiet"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = Lines(gcs)
     try:

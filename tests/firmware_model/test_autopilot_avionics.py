@@ -14,7 +14,7 @@ from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
 from firmware_model.autopilot_ideal import IdealAutopilot
 from firmware_model.command_shaper import CommandShaper, ShaperParams
 from firmware_model.dynamics import AirframeDynamics
-from firmware_model.gps import GpsFix
+from firmware_model.gps import GpsFix, GpsParams
 from firmware_model.perturbation import perturbation_states
 from firmware_model.servo_design import design_servo
 from firmware_model.vehicle import VehicleParams
@@ -197,7 +197,8 @@ def fly_reports(params=None, T=20.0, seed=4):
 
 
 def test_position_report_smooths_the_gps_jitter_and_keeps_its_slow_error():
-    rep, raw, vel, ap = fly_reports()
+    # the independent error (common_fraction 0): its fix-to-fix jitter is what the filter smooths
+    rep, raw, vel, ap = fly_reports(AvionicsParams(gps=GpsParams(common_fraction=0.0)))
     assert len(rep) == 100 and ap.nav.fixes_used == 100  # one report per fix (epochs 0..19.8 s)
     jitter_rep = np.std(np.diff(rep[10:], axis=0), axis=(0, 1))
     jitter_raw = np.std(np.diff(raw[10:], axis=0), axis=(0, 1))

@@ -27,8 +27,8 @@ def test_values_come_from_the_vehicle_tables():
     d = describe_vehicle(VehicleParams())
     assert d["wingspan_m"] == load_airframe().wingspan_m == pytest.approx(0.930)  # paper Table 7: 930 mm
     assert d["gps_accuracy_m"] == GpsParams().accuracy_m == 2.6  # paper Table 6
-    # independent GPS errors per vehicle today: the relative error is the whole accuracy
-    assert d["gps_relative_m"] == d["gps_accuracy_m"]
+    # the relative error is the own part of the error (the common part is the fleet's, shared)
+    assert d["gps_relative_m"] == GpsParams().own_accuracy_m < d["gps_accuracy_m"]
     assert (d["airspeed_min_mps"], d["airspeed_trim_mps"], d["airspeed_max_mps"]) == (
         wire.AIRSPEED_MIN_MPS, wire.AIRSPEED_TRIM_MPS, wire.AIRSPEED_MAX_MPS)
     assert d["airspeed_min_mps"] < d["airspeed_trim_mps"] < d["airspeed_max_mps"]

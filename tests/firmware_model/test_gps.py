@@ -1,4 +1,9 @@
-"""EB-85A model (gps.py): 2.6 m CEP Gauss-Markov error, NMEA quantization, latency, geodesy."""
+"""EB-85A model (gps.py): 2.6 m CEP Gauss-Markov error, NMEA quantization, latency, geodesy.
+
+The split of the error into a fleet-common and an own part has its own tests
+(test_gps_common_own.py); the tests here that sample the error across receivers at one instant
+use independent receivers (``common_fraction = 0``), where one fix of many receivers samples
+the whole error distribution."""
 
 import math
 
@@ -38,7 +43,7 @@ def geo():
 
 
 def test_horizontal_error_is_2_6_m_cep(geo):
-    p = GpsParams()
+    p = GpsParams(common_fraction=0.0)  # independent receivers (the default split: test_gps_common_own.py)
     assert p.horizontal_sigma_m == pytest.approx(2.6 / 1.1774, rel=1e-4)
     rng = np.random.default_rng(1)
     n = 20000
@@ -60,13 +65,13 @@ def test_one_sigma_reading_is_selectable():
 
 
 def test_error_is_gauss_markov_correlated(geo):
-    p = GpsParams()
+    p = GpsParams(common_fraction=0.0)  # the whole error is each receiver's own process
     rng = np.random.default_rng(2)
     n = 6000
     st = gps_init(p, n, rng)
     e0 = gps_fix(truth(n, 0.0), p, st, rng, geo).pos_ned_m
     e1 = gps_fix(truth(n, 0.2), p, st, rng, geo).pos_ned_m  # next 5 Hz fix
-    e2 = gps_fix(truth(n, 0.2 + p.correlation_time_s), p, st, rng, geo).pos_ned_m
+    e2 = gps_fix(truth(n, 0.2 + p.own_correlation_time_s), p, st, rng, geo).pos_ned_m
     r_fix = np.corrcoef(e0[:, 0], e1[:, 0])[0, 1]
     r_tau = np.corrcoef(e1[:, 1], e2[:, 1])[0, 1]
     assert r_fix == pytest.approx(math.exp(-0.2 / 60.0), abs=0.002)  # not white: 0.9967
@@ -77,7 +82,7 @@ def test_error_is_gauss_markov_correlated(geo):
     r1 = np.random.default_rng(9)
     track = np.stack([gps_fix(truth(m, 0.2 * k), p, st1, r1, geo).pos_ned_m for k in range(3000)])
     assert track[:, :, :2].std() == pytest.approx(p.horizontal_sigma_m, rel=0.1)
-    lag = int(p.correlation_time_s / 0.2)
+    lag = int(p.own_correlation_time_s / 0.2)
     x = track[:, :, 0]
     rho = np.mean(x[:-lag] * x[lag:]) / np.mean(x * x)
     assert rho == pytest.approx(math.exp(-1.0), abs=0.08)
@@ -168,7 +173,10 @@ def test_local_geodetic_agrees_with_pymap3d(geo):
 @pytest.mark.parametrize(
     "kwargs, name",
     [({"rate_hz": 0.0}, "rate_hz"), ({"accuracy_m": -1.0}, "accuracy_m"), ({"latency_s": -0.1}, "latency_s"),
-     ({"correlation_time_s": 0.0}, "correlation_time_s")],
+     ({"own_correlation_time_s": 0.0}, "own_correlation_time_s"),
+     ({"common_correlation_time_s": -1.0}, "common_correlation_time_s"),
+     ({"common_fraction": -0.01}, "common_fraction"), ({"common_fraction": 1.01}, "common_fraction"),
+     ({"common_seed": -1}, "common_seed"), ({"common_seed": 1.5}, "common_seed")],
 )
 def test_bad_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):

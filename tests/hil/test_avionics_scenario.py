@@ -41,6 +41,7 @@ def run():
     data["fleet"]["name"] = "paper-avionics"
     data["vehicles"]["avionics"] = "emulated"
     data["guidance"]["position_source"] = "gps"
+    data["gps"] = {"common_fraction": 0.0}  # the independent GPS errors these bounds were measured with
     assert data["fleet"]["seed"] == 1
     return run_lockstep(parse_fleet(data, "paper-avionics"))
 

@@ -8,6 +8,7 @@ import tomllib
 
 import pytest
 
+from firmware_model.gps import GpsParams
 from firmware_model.vehicle import VehicleParams
 from firmware_model.wind import WindParams
 from gcs.guidance import GuidanceParams
@@ -115,6 +116,13 @@ def test_the_vehicle_defaults_restated_in_the_schema_agree_with_the_vehicle_mode
         (lambda d: d.update(wind={"intensity": "hurricane"}), "[wind] intensity", "WindParams.intensity"),
         (lambda d: d.update(wind={"steady_ned_mps": [1.0, 2.0]}), "[wind] steady_ned_mps", "list of 3 numbers"),
         (lambda d: d.update(wind={"gust": 3.0}), "[wind] gust", "unknown key"),
+        (lambda d: d.update(gps={"common_fraction": -0.1}), "[gps] common_fraction", "within 0..1"),
+        (lambda d: d.update(gps={"common_fraction": 1.5}), "[gps] common_fraction", "within 0..1"),
+        (lambda d: d.update(gps={"common_fraction": "most"}), "[gps] common_fraction", "must be a number"),
+        (lambda d: d.update(gps={"common_correlation_time_s": 0.0}), "[gps] common_correlation_time_s", "> 0"),
+        (lambda d: d.update(gps={"accuracy_m": -2.6}), "[gps] accuracy_m", "> 0"),
+        (lambda d: d.update(gps={"common_seed": 3}), "[gps] common_seed", "unknown key"),  # it is [fleet] seed
+        (lambda d: d.update(gps={"rate_hz": 10.0}), "[gps] rate_hz", "unknown key"),  # a hardware fact
         (lambda d: d.update(link={"ber": 0.7}), "[link] ber", "RadioParams.ber"),
         (lambda d: d.update(link={"airbps": 4800}), "[link] airbps", "unknown key"),
         (lambda d: d.update(link={"preset": "lora"}), "[link] preset", "one of"),
@@ -320,3 +328,36 @@ def test_a_missing_signing_key_file_is_refused(tmp_path, paper_text):
     f = write(tmp_path, paper_text + '\n[signing]\nkey_file = "nope.key"\n')
     with pytest.raises(FleetError, match=r"\[signing\] key_file: cannot read .*nope.key"):
         load_fleet(f)
+
+
+# -- [gps] ---------------------------------------------------------------------------------------
+def test_gps_table_defaults_are_gps_params_and_the_keys_are_its_fields(paper):
+    assert parse_fleet(copy.deepcopy(paper), "f.toml").gps == GpsParams()  # no table: the core's
+    names = {f.name for f in dataclasses.fields(GpsParams)}
+    assert set(fleet_file.GPS_KEYS) <= names and "common_fraction" in fleet_file.GPS_KEYS
+    assert fleet_file.KNOWN[("gps",)] == fleet_file.GPS_KEYS
+
+
+@pytest.mark.parametrize("table", [{"common_fraction": 0}, {"common_fraction": 1.0},
+                                   {"common_fraction": 0.5, "common_correlation_time_s": 600.0,
+                                    "own_correlation_time_s": 20.0, "accuracy_m": 3.0}])
+def test_gps_table_values_reach_gps_params(paper, table):
+    data = copy.deepcopy(paper)
+    data["gps"] = table
+    assert parse_fleet(data, "f.toml").gps == GpsParams(**table)
+
+
+def test_gps_table_reaches_the_vehicles_with_the_fleet_seed(repo_root):
+    """hil.compose: the vehicles' GPS is the [gps] table, its common part seeded by the fleet
+    seed (also when --seed overrides it); the published relative error is the own part."""
+    from hil.compose import vehicle_facts, vehicle_params
+
+    path = repo_root / "examples" / "paper.toml"
+    for seed, overrides in ((None, {"gps.common_fraction": 0.25}), (7, {})):
+        cfg = load_fleet(path, seed=seed, overrides=overrides)
+        gps = vehicle_params(cfg).gps
+        assert gps == dataclasses.replace(cfg.gps, common_seed=cfg.seed)
+        assert gps.common_seed == (1 if seed is None else seed)  # paper.toml: [fleet] seed = 1
+        facts = vehicle_facts(cfg)[0]
+        assert facts.gps_accuracy_m == cfg.gps.accuracy_m
+        assert facts.gps_relative_m == pytest.approx(cfg.gps.accuracy_m * (1.0 - cfg.gps.common_fraction) ** 0.5)

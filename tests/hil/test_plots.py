@@ -1,4 +1,5 @@
-"""Figures: Figs. 2-3 and the bifurcation diagram, and Figs. 7-9 from a synthetic run."""
+"""Figures: Figs. 2-3 and the bifurcation diagram, and Figs. 7-9 and the shape figure from a
+synthetic run."""
 
 import math
 
@@ -75,6 +76,21 @@ def synthetic_run(T=601, n=3, u_c=12.5):
         "rho_d_m": rho_d,
         "radius_error_m": rho - rho_d[:, None],
         "phase_start_s": phase_start,
+        **synthetic_shape(form, centre, rho_d),
+    }
+
+
+def synthetic_shape(form, centre, rho_d):
+    """The shape keys of a synthetic run: a flat ring's rho about the centroid, target rho_d
+    (0.6 m for the cluster)."""
+    c = form.mean(axis=1)
+    about = form - c[:, None, :]
+    target = np.maximum(rho_d, 0.6)
+    return {
+        "centroid_ned_m": centre + c,
+        "centroid_offset_m": np.linalg.norm(c, axis=1),
+        "shape_error_m": np.hypot(about[..., 0], about[..., 1]) - target[:, None],
+        "target_rho_m": target,
     }
 
 
@@ -103,7 +119,8 @@ def rendered(tmp_path_factory):
     return result
 
 
-@pytest.mark.parametrize("name", ["fig2", "fig3", "bifurcation_fig3", "bifurcation_fig2", "fig7", "fig8", "fig9"])
+@pytest.mark.parametrize("name", ["fig2", "fig3", "bifurcation_fig3", "bifurcation_fig2", "fig7", "fig8", "fig9",
+                                  "shape"])
 def test_every_figure_is_a_nonblank_png(rendered, name):
     _assert_png(rendered["dir"] / f"{name}.png")
 
@@ -162,6 +179,40 @@ def test_fig9_heading_commands_do_not_jump_at_the_wrap(rendered):
     assert [ax.get_ylabel().split()[0] for ax in rendered["fig9"].axes] == ["U", "φ", "θ", "ψ"]
 
 
+def test_shape_figure_sets_shape_error_beside_offset_and_radius_error(rendered):
+    fig = rendered["shape"]
+    ax_s, ax_c, ax_r = fig.axes
+    for ax in fig.axes:
+        assert "[m]" in ax.get_ylabel()  # every panel has units
+        phase_lines = [ln for ln in ax.get_lines() if ln.get_linestyle() == ":" and ln.get_xdata()[0] in (10.0, 20.0)]
+        assert len(phase_lines) == 2
+    assert "time [s]" in ax_r.get_xlabel()
+    assert "shape error" in ax_s.get_ylabel() and "centroid offset" in ax_c.get_ylabel()
+    assert "radius error" in ax_r.get_ylabel()
+    assert ax_s.get_ylim() == ax_r.get_ylim()  # one scale for the two errors
+    ts = synthetic_run()
+    for i, name in enumerate("ABC"):  # every vehicle's shape and radius error, as recorded
+        line = [ln for ln in ax_s.get_lines() if ln.get_label() == name][0]
+        np.testing.assert_array_equal(line.get_ydata(), ts["shape_error_m"][:, i])
+        line = [ln for ln in ax_r.get_lines() if ln.get_label() == name][0]
+        np.testing.assert_array_equal(line.get_ydata(), ts["radius_error_m"][:, i])
+    offset = [ln for ln in ax_c.get_lines() if ln.get_label().startswith("|c")][0]
+    np.testing.assert_array_equal(offset.get_ydata(), ts["centroid_offset_m"])
+    last = np.flatnonzero(ts["t_s"] < 10.0)[-1]  # phase 1's last sample, in the title
+    err = np.abs(ts["shape_error_m"][last])
+    assert f"phase 1: shape |e| median {np.median(err):.2f} / max {err.max():.2f} m" in fig._suptitle.get_text()
+    texts = [t.get_text() for t in ax_s.texts]
+    assert any("ρ_d = 20 m" in t and "target" in t for t in texts), texts
+
+
+def test_a_run_recorded_before_the_shape_keys_gets_no_shape_figure(tmp_path):
+    ts = {k: v for k, v in synthetic_run().items() if k not in plots.SHAPE_KEYS}
+    written = plots.plot_run(ts, tmp_path)
+    assert [p.rsplit("/", 1)[1] for p in written] == ["fig7.png", "fig8.png", "fig9.png"]
+    with pytest.raises(KeyError, match="shape_error_m"):
+        plots.plot_shape(ts, tmp_path / "shape.png")
+
+
 def test_missing_keys_and_unknown_vehicles_are_named(tmp_path):
     ts = synthetic_run()
     broken = dict(ts)
@@ -179,9 +230,9 @@ def test_plot_potentials_main_rejects_a_missing_run_file(tmp_path, capsys):
 
 def test_plot_run_wrote_fig7_8_9_from_the_npz(rendered):
     # the fixture went through plot_run with a path to timeseries.npz (names as a str array,
-    # read without pickles); it returns {path: Figure} in fig7, fig8, fig9 order
+    # read without pickles); it returns {path: Figure} in fig7, fig8, fig9, shape order
     ts = plots.load_timeseries(rendered["dir"] / "timeseries.npz")
     assert ts["names"].dtype.kind == "U" and set(ts) == set(plots.TIMESERIES_KEYS)
-    for name in ("fig7", "fig8", "fig9"):
+    for name in ("fig7", "fig8", "fig9", "shape"):
         assert (rendered["dir"] / f"{name}.png").is_file()
     assert rendered["fig8"]._suptitle.get_text().startswith("Fig. 8. Time histories of UAV B")
