@@ -21,15 +21,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_model.airframe import Airframe, load_airframe
-from firmware_model.autopilot import AVIONICS_KINDS, AutopilotFactory
+from firmware_model.autopilot import AutopilotFactory
 from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
 from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
 from firmware_model.autopilot_ideal import IdealAutopilot
-from firmware_model.command_shaper import CommandShaper, ShaperParams
+from firmware_model.command_shaper import CommandShaper
 from firmware_model.dynamics import AirframeDynamics
-from firmware_model.gps import DEFAULT_ORIGIN_LLA, GpsFix, GpsParams, LocalGeodetic
+from firmware_model.gps import GpsFix, LocalGeodetic
 from firmware_model.servo_design import ServoDesign, design_servo
-from firmware_model.wind import WindModel, WindParams
+from firmware_model.vehicle_params import InitialCondition, VehicleParams
+from firmware_model.wind import WindModel
 
 
 #: ``VehicleParams.avionics`` -> the autopilot class; every one is built with the one signature
@@ -72,44 +73,6 @@ def _ideal_fix(truth, geo, seq: int) -> GpsFix:
         vel_ned_mps=v.copy(),
         fix_seq=seq,
     )
-
-
-@dataclass(frozen=True)
-class InitialCondition:
-    """Where a vehicle starts: local NED position (m), heading (rad), airspeed (m/s)."""
-
-    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, -100.0)
-    heading_rad: float = 0.0
-    airspeed_mps: float | None = None  # None: trim speed
-
-
-@dataclass(frozen=True)
-class VehicleParams:
-    """How the emulated vehicles are built. Defaults are the paper's conditions."""
-
-    loop_rate_hz: float = 100.0  # autopilot loop rate (assumed; the paper gives none)
-    # one of AVIONICS_KINDS, the keys of autopilot.AUTOPILOTS: "ideal": truth-fed float servo
-    # (the paper); "fixed-servo": truth-fed fixed-point servo and PWM (the arithmetic alone);
-    # "emulated": the SH7145F avionics (sensors, estimator, servo)
-    avionics: str = "ideal"
-    shaper: ShaperParams = field(default_factory=ShaperParams)
-    origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA  # fleet origin, WGS-84
-    gps_rate_hz: float = GpsParams.rate_hz  # EB-85A update rate (paper, Table 6)
-    gps: GpsParams = field(default_factory=GpsParams)  # the EB-85A of the emulated avionics
-    # (error model, its common/own split and the fleet seed of the common part: gps.py)
-    wind: WindParams | None = None  # None: still air (the paper)
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.loop_rate_hz) and 1.0 <= self.loop_rate_hz <= 2000.0):
-            raise ValueError(f"loop_rate_hz must be within 1..2000 Hz; got {self.loop_rate_hz!r}")
-        if self.avionics not in AVIONICS_KINDS:
-            raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
-        if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):
-            raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
-        if not isinstance(self.gps, GpsParams):
-            raise ValueError(f"gps must be a GpsParams; got {type(self.gps).__name__}")
-        if self.gps.rate_hz != self.gps_rate_hz:  # the ideal fixes and the receiver share one rate
-            raise ValueError(f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})")
 
 
 #: Keyword options beyond the one signature, per kind, taken from the VehicleParams: the GPS

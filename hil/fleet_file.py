@@ -93,6 +93,7 @@ from pydantic.types import AllowInfNan
 
 from firmware_model import AVIONICS_KINDS
 from firmware_model.gps import GpsParams
+from firmware_model.vehicle_params import LOOP_RATE_RANGE_HZ, VehicleParams
 from firmware_model.wind import WindParams
 from gcs.config import Phase
 from gcs.guidance import GuidanceParams
@@ -124,13 +125,11 @@ ARRAY_TABLES = ("schedule", "vehicle")
 # The schema's own defaults (keys that belong to no core dataclass).
 DEFAULT_CENTRE_M = (0.0, 0.0, -100.0)
 DEFAULT_GUIDANCE_RATE_HZ = 50.0  # the paper's simulation has no link; 50 Hz (assumed)
-# The vehicle builder's (firmware_model.vehicle.VehicleParams) defaults and limits, restated so
-# that reading a fleet file does not import the airframe and servo design (1.3 s of imports);
-# tests/hil/test_fleet_file.py checks they agree with VehicleParams.
-DEFAULT_LOOP_RATE_HZ = 100.0
-DEFAULT_AVIONICS = "ideal"
-DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)
-LOOP_RATE_RANGE_HZ = (5.0, 2000.0)  # VehicleParams: 1..2000 Hz, and not below the 5 Hz GPS rate
+# The vehicle builder's defaults and limits, read from their one home (the light parameter
+# module, so reading a fleet file does not import the airframe and the servo design).
+DEFAULT_LOOP_RATE_HZ = VehicleParams.loop_rate_hz
+DEFAULT_AVIONICS = VehicleParams.avionics
+DEFAULT_ORIGIN_LLA = VehicleParams.origin_lla
 SIGNING_KEY_BYTES = 32
 
 
@@ -314,7 +313,7 @@ def _check_loop_rate(rate: float) -> float:
     lo, hi = LOOP_RATE_RANGE_HZ
     if not lo <= rate <= hi:
         raise ValueError(f"must be within {lo:g}..{hi:g} Hz (the vehicle model's range, not below "
-                         f"its 5 Hz GPS); got {rate!r}")
+                         f"its {lo:g} Hz GPS); got {rate!r}")
     return rate
 
 

@@ -66,8 +66,8 @@ def test_defaults_are_the_cores_own(paper):
     assert radio == dataclasses.replace(RadioParams(), **PRESETS["sik"], ber=1e-4)
 
 
-def test_the_vehicle_defaults_restated_in_the_schema_agree_with_the_vehicle_model():
-    """hil/fleet_file.py restates VehicleParams' defaults and loop-rate range (to stay light)."""
+def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehicle_model():
+    """hil/fleet_file.py reads VehicleParams' defaults and loop-rate range from their one home."""
     v = VehicleParams()
     assert (v.loop_rate_hz, v.avionics, v.origin_lla) == (
         fleet_file.DEFAULT_LOOP_RATE_HZ, fleet_file.DEFAULT_AVIONICS, fleet_file.DEFAULT_ORIGIN_LLA)

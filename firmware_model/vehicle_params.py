@@ -1,0 +1,60 @@
+"""How the emulated vehicles are built and where they start: parameter records only.
+
+Kept apart from ``vehicle.py`` (the batch of vehicles and its loop) so that the fleet file's
+schema (``hil/fleet_file.py``) and the command lines read these defaults and limits from their
+one home without importing the airframe, the servo design and their numerical libraries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_model.autopilot import AVIONICS_KINDS
+from firmware_model.command_shaper import ShaperParams
+from firmware_model.gps import DEFAULT_ORIGIN_LLA, GpsParams
+from firmware_model.wind import WindParams
+
+#: The autopilot loop rates the model accepts: never below the GPS's fix rate (each fix needs a
+#: tick), at most 2000 Hz (assumed: far above what the SH7145F's 49 MHz SH-2 could run).
+LOOP_RATE_RANGE_HZ = (GpsParams.rate_hz, 2000.0)
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """Where a vehicle starts: local NED position (m), heading (rad), airspeed (m/s)."""
+
+    pos_ned_m: tuple[float, float, float] = (0.0, 0.0, -100.0)
+    heading_rad: float = 0.0
+    airspeed_mps: float | None = None  # None: trim speed
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """How the emulated vehicles are built. Defaults are the paper's conditions."""
+
+    loop_rate_hz: float = 100.0  # autopilot loop rate (assumed; the paper gives none)
+    # one of AVIONICS_KINDS, the keys of autopilot.AUTOPILOTS: "ideal": truth-fed float servo
+    # (the paper); "fixed-servo": truth-fed fixed-point servo and PWM (the arithmetic alone);
+    # "emulated": the SH7145F avionics (sensors, estimator, servo)
+    avionics: str = "ideal"
+    shaper: ShaperParams = field(default_factory=ShaperParams)
+    origin_lla: tuple[float, float, float] = DEFAULT_ORIGIN_LLA  # fleet origin, WGS-84
+    gps_rate_hz: float = GpsParams.rate_hz  # EB-85A update rate (paper, Table 6)
+    gps: GpsParams = field(default_factory=GpsParams)  # the EB-85A of the emulated avionics
+    # (error model, its common/own split and the fleet seed of the common part: gps.py)
+    wind: WindParams | None = None  # None: still air (the paper)
+
+    def __post_init__(self) -> None:
+        lo, hi = LOOP_RATE_RANGE_HZ
+        if not (np.isfinite(self.loop_rate_hz) and lo <= self.loop_rate_hz <= hi):
+            raise ValueError(f"loop_rate_hz must be within {lo:g}..{hi:g} Hz; got {self.loop_rate_hz!r}")
+        if self.avionics not in AVIONICS_KINDS:
+            raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
+        if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):
+            raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
+        if not isinstance(self.gps, GpsParams):
+            raise ValueError(f"gps must be a GpsParams; got {type(self.gps).__name__}")
+        if self.gps.rate_hz != self.gps_rate_hz:  # the ideal fixes and the receiver share one rate
+            raise ValueError(f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})")
