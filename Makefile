@@ -18,8 +18,11 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/gcs --lockstep --out $(OUT)
 
+# One BLAS thread per process: the tests run many small numerical processes side by side, and
+# OpenBLAS's threads then only contend (measured: a geodetic fit took 0.4-0.8 s instead of 2 ms
+# on a loaded 2-core machine).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench_core.py

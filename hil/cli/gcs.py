@@ -21,6 +21,7 @@ import json
 import sys
 from pathlib import Path
 
+from hil.campaign.cli import add_sweep_arguments, sweep_main
 from hil.cli.common import (
     DURATION_HELP,
     URL_HELP,
@@ -186,6 +187,8 @@ def _realtime(args, config, out_dir: Path) -> int:
 COMMANDS = {
     "fly": ("fly a fleet file: the lockstep simulation, or the real-time station (the default command)",
             _fly_arguments, fly),
+    "sweep": ("fly a campaign of seeded lockstep flights on Dask into one table and its plots",
+              add_sweep_arguments, sweep_main),
 }
 
 

@@ -56,7 +56,7 @@ def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
     (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
     (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
     (["--connect", "A"], "argument --connect: expected NAME=URL"),
-    (["sweep"], "gcs: error: unrecognized arguments: sweep"),
+    (["launch"], "gcs: error: unrecognized arguments: launch"),
 ])
 def test_bad_arguments_are_one_line_exit_2(tmp_path, args, needle):
     r = gcs(*args, "--out", str(tmp_path / "o"))

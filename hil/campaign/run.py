@@ -1,0 +1,192 @@
+"""Flying a campaign on dask.distributed: the cluster, the tasks, failures, Ctrl-C, resume.
+
+- **The cluster.** By default a ``LocalCluster`` of one single-threaded worker process per core
+  (``processes=True, threads_per_worker=1``: the flights hold the GIL); ``scheduler`` (a
+  ``tcp://HOST:PORT`` address) or ``scheduler_file`` joins an existing cluster instead, started
+  by ``dask scheduler`` / ``dask worker``, dask-jobqueue (SLURM, PBS), dask-kubernetes, ...
+  Workers need this package installed; nothing else is copied to them. What runs on a worker
+  is ``hil/campaign/worker.py``.
+- **The tasks.** One per run not yet in the table, keyed ``hil-flight-<run id>``: a retried or
+  duplicated task is the same task and gives the same row. A task Dask itself gives up on (a
+  worker lost three times while flying it: KilledWorker) becomes a row with that error too.
+- **Ctrl-C** (or SIGTERM): the pending tasks are cancelled, the rows done are written, the
+  cluster is closed; the same command resumes (rows in the table are skipped).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+from distributed import Client, LocalCluster, as_completed
+
+from hil.campaign.progress import Progress
+from hil.campaign.spec import BaseFleet, Run
+from hil.campaign.table import CampaignTable
+from hil.campaign.worker import CampaignSetup, error_text, fly, lead_columns, unpack_row
+
+TASK_PREFIX = "hil-flight-"
+CONNECT_TIMEOUT = "30s"  # to reach an existing scheduler
+REPORT_GRACE_S = 0.1  # after a cancel: time for the scheduler's report to reach this client
+
+
+# -- the cluster ----------------------------------------------------------------------------------
+class ClusterUnreachable(OSError):
+    """The given scheduler cannot be reached."""
+
+
+@contextmanager
+def open_client(scheduler: str | None = None, scheduler_file: str | None = None,
+                n_workers: int | None = None) -> Iterator[Client]:
+    """A Client of the given cluster, or of a new LocalCluster (one worker process per core)."""
+    for name in ("distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.ERROR)  # the campaign prints its own progress
+    if scheduler or scheduler_file:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT) if scheduler \
+                else Client(scheduler_file=scheduler_file, timeout=CONNECT_TIMEOUT)
+        except OSError as exc:  # refused, timed out, a bad address
+            raise ClusterUnreachable(str(exc)) from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    # The worker processes ignore SIGINT (inherited across their exec): a terminal's Ctrl-C goes
+    # to the whole process group, and only this process is to act on it (cancel, write, close).
+    # The scheduler's HTTP server always starts (the dashboard too when bokeh is installed): on
+    # any free port, so that campaigns side by side do not collide on 8787.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, dashboard_address="127.0.0.1:0",
+                               silence_logs=logging.CRITICAL)  # the workers' shutdown chatter
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def dashboard_link(client: Client) -> str | None:
+    """The cluster's dashboard URL, if its scheduler serves one (it needs bokeh)."""
+    try:
+        if not client.run_on_scheduler(lambda: importlib.util.find_spec("bokeh") is not None):
+            return None
+        return client.dashboard_link
+    except Exception:  # noqa: BLE001 - a missing link is not worth failing a campaign for
+        return None
+
+
+def cluster_info(client: Client) -> dict:
+    info = client.scheduler_info()
+    workers = info.get("workers", {})
+    return {"scheduler": info.get("address"), "workers": len(workers),
+            "threads": sum(w.get("nthreads", 0) for w in workers.values())}
+
+
+# -- the campaign's execution -----------------------------------------------------------------------
+def _wait_cancelled(client: Client, keys: list, timeout_s: float = 5.0) -> None:
+    """Wait until the scheduler has acted on a cancel (``Client.cancel`` only sends it).
+
+    Its "cancelled" report to this client follows; a future made for one of the keys before the
+    report arrives would be cancelled by it (a campaign resumed by the same client, in tests).
+    """
+    def known(dask_scheduler, keys):  # runs on the scheduler
+        return [k for k in keys if k in dask_scheduler.tasks]
+
+    end = time.monotonic() + timeout_s
+    while client.run_on_scheduler(known, keys=keys) and time.monotonic() < end:
+        time.sleep(0.02)
+    time.sleep(REPORT_GRACE_S)
+
+
+@dataclass
+class Outcome:
+    """What one execution did."""
+
+    total: int  # runs of the campaign
+    skipped: int  # already in the table
+    flown: int  # rows added now
+    failed: int  # of them, with an error
+    interrupted: bool
+    wall_s: float
+    errors: dict[str, int] = field(default_factory=dict)  # error text -> count (the first few)
+
+
+def execute(client: Client, base: BaseFleet, runs: list[Run], table: CampaignTable, *,
+            keep_dir: str | None = None, progress: Progress | None = None, warm: bool = True,
+            task: Callable = fly) -> Outcome:
+    """Fly every run not in ``table`` on ``client``'s cluster, adding the rows to ``table``.
+
+    The table is flushed as it grows (``CampaignTable.due``), and at the end sorted in the
+    campaign's order. KeyboardInterrupt stops the campaign cleanly: pending tasks are
+    cancelled, the rows done are written, and the Outcome says ``interrupted``.
+    """
+    t0 = time.monotonic()
+    order = {r.run_id: i for i, r in enumerate(runs)}
+    todo = [r for r in runs if r.run_id not in table.done]
+    by_key = {TASK_PREFIX + r.run_id: r for r in todo}
+    outcome = Outcome(total=len(runs), skipped=len(runs) - len(todo), flown=0, failed=0,
+                      interrupted=False, wall_s=0.0)
+    futures: list = []
+    if progress is not None:
+        progress.total, progress.t0 = len(todo), time.monotonic()
+
+    try:
+        if todo:
+            client.register_plugin(CampaignSetup(base, warm))
+            futures = client.map(task, [base.sha256] * len(todo), [r.overrides for r in todo],
+                                 [r.seed for r in todo], [r.run_id for r in todo], [keep_dir] * len(todo),
+                                 key=list(by_key))
+        for future, result in (as_completed(futures, with_results=True, raise_errors=False) if futures else ()):
+            run = by_key[future.key]
+            if future.status == "finished" and isinstance(result, (bytes, dict)):
+                row = unpack_row(result)
+            else:  # the task itself failed (KilledWorker: its worker died three times) or was cancelled
+                exc = result[1] if isinstance(result, tuple) else result
+                row = {**lead_columns(run.run_id, run.seed, run.overrides),
+                       "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
+                       "run_wall_s": None, "worker": None}
+            future.release()
+            if table.add(row):
+                outcome.flown += 1
+                if row.get("error"):
+                    outcome.failed += 1
+                    if len(outcome.errors) < 5 or row["error"] in outcome.errors:
+                        outcome.errors[row["error"]] = outcome.errors.get(row["error"], 0) + 1
+                if progress is not None:
+                    progress.update(failed=bool(row.get("error")))
+            if table.due():
+                table.flush(order, csv=False)  # the CSV at the end: it is for people, not for resuming
+    except KeyboardInterrupt:
+        outcome.interrupted = True
+        pending = [f for f in futures if not f.done()]
+        if pending:
+            try:
+                client.cancel(pending)
+                _wait_cancelled(client, [f.key for f in pending])
+            except Exception:  # noqa: BLE001 - the cluster may be going down too
+                pass
+    finally:
+        for f in futures:  # the client forgets every key now, not when the futures are collected
+            f.release()
+        table.flush(order)
+        if progress is not None:
+            progress.close()
+        outcome.wall_s = time.monotonic() - t0
+    return outcome
