@@ -85,11 +85,16 @@ class StationConfig:
     facts: tuple[VehicleFacts, ...]  # one per vehicle, in ``vehicles`` order
 
     def phase_index_at(self, t_s: float) -> int:
-        idx = 0
-        for k, ph in enumerate(self.phases):
-            if ph.start_s <= t_s + 1e-12:
-                idx = k
-        return idx
+        return phase_index_at(self.phases, t_s)
 
     def pattern_at(self, t_s: float) -> Pattern:
         return self.phases[self.phase_index_at(t_s)].pattern
+
+
+def phase_index_at(phases, t_s: float) -> int:
+    """Index of the schedule phase in force at ``t_s`` (a change at t belongs to the new phase)."""
+    idx = 0
+    for k, ph in enumerate(phases):
+        if ph.start_s <= t_s + 1e-12:
+            idx = k
+    return idx

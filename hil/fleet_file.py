@@ -95,7 +95,7 @@ from firmware_model import AVIONICS_KINDS
 from firmware_model.gps import GpsParams
 from firmware_model.vehicle_params import LOOP_RATE_RANGE_HZ, VehicleParams
 from firmware_model.wind import WindParams
-from gcs.config import Phase
+from gcs.config import Phase, phase_index_at
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern, PatternError
 from link import wire
@@ -207,11 +207,7 @@ class FleetConfig:
         return self.vehicles[0].avionics
 
     def phase_index_at(self, t_s: float) -> int:
-        idx = 0
-        for k, ph in enumerate(self.phases):
-            if ph.start_s <= t_s + 1e-12:
-                idx = k
-        return idx
+        return phase_index_at(self.phases, t_s)
 
     def pattern_at(self, t_s: float) -> Pattern:
         return self.phases[self.phase_index_at(t_s)].pattern
