@@ -28,6 +28,7 @@ to disarm in flight; the model has no engine-off state to go to.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from firmware_model.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMachine
@@ -43,6 +44,7 @@ STREAMABLE = (MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT)  # SET_MESSAGE_INTERVAL acc
 REQUESTABLE = (MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_HEARTBEAT, MSG_ATTITUDE,
                MSG_GLOBAL_POSITION_INT)
 
+STATUSTEXT_KEEP = 32  # announcements kept for logs (all are counted)
 _EPS_S = 1e-6  # due-time tolerance: loop times are sums of float periods
 
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 "official" (FIRMWARE_VERSION_TYPE)
@@ -63,6 +65,7 @@ ENDPOINT_COUNTERS = (
     "tx_overflow_bytes",  # frames dropped because poll() was not called for too long
     "failsafe_engaged",
     "failsafe_cleared",
+    "statustexts",  # STATUSTEXT messages announced (the latest STATUSTEXT_KEEP are kept)
 )
 
 
@@ -146,7 +149,9 @@ class VehicleEndpoint:
         self._next_due_s: dict[int, float] = {MSG_GLOBAL_POSITION_INT: now, MSG_ATTITUDE: now}
         self._last_fix_seq = None
         self.last_gcs_heartbeat_s: float | None = None
-        self.statustexts: list[tuple[float, int, str]] = []  # everything announced, for logs
+        # the latest STATUSTEXT_KEEP announcements, for logs: bounded, since the wire (a flood of
+        # refused mode changes) drives them; counters["statustexts"] counts them all
+        self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=STATUSTEXT_KEEP)
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -339,6 +344,7 @@ class VehicleEndpoint:
 
     def _statustext(self, severity: int, text: str, now_s: float) -> None:
         self.statustexts.append((now_s, severity, text))
+        self.counters["statustexts"] += 1
         self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _heartbeat_fields(self) -> dict[str, int]:

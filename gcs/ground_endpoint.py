@@ -295,7 +295,13 @@ class GroundEndpoint:
         status = wire.decode_heartbeat(msg)
         v.status = status
         v.last_heartbeat_s = now_s
-        v.link.fire(LinkEvent.HEARTBEAT_FAILSAFE if status.failsafe else LinkEvent.HEARTBEAT, now_s)
+        if status.failsafe:
+            event = LinkEvent.HEARTBEAT_FAILSAFE
+        elif v.last_position_rx_s is None:  # never a position: nothing to fly it with, nothing to age
+            event = LinkEvent.HEARTBEAT_UNREPORTED
+        else:
+            event = LinkEvent.HEARTBEAT
+        v.link.fire(event, now_s)
         if status.guided:
             self._engage(v, now_s)
 
@@ -481,6 +487,7 @@ class GroundEndpoint:
                 "link_state": v.state.name,
                 "time_in_state_s": v.link.durations(now_s),
                 "transitions": [(round(t, 6), a.name, e.name, b.name) for t, a, e, b in v.link.history],
+                "transition_count": v.link.transitions,
                 "mode": None if v.status is None else v.status.mode_name,
                 "engaged_guided_at_s": v.engaged_s,
                 "mode_requests": v.mode_requests,

@@ -16,7 +16,11 @@ What the ground knows about each vehicle's link, decided only from what arrives 
 Events:
 
 - ``POSITION``: a GLOBAL_POSITION_INT from the vehicle was decoded.
-- ``HEARTBEAT``: a HEARTBEAT that does not report the failsafe.
+- ``HEARTBEAT``: a HEARTBEAT that does not report the failsafe, from a vehicle that has
+  reported a position at least once.
+- ``HEARTBEAT_UNREPORTED``: the same from a vehicle that never has (heard first in its
+  failsafe, e.g. after the station restarted, or a forged heartbeat): it goes back to
+  ``UNKNOWN``, since there is no position to fly it with, nor any report to age.
 - ``HEARTBEAT_FAILSAFE``: a HEARTBEAT that reports the failsafe.
 - ``TIMEOUT``: the latest report is older than the stale timeout. Only legal in ``LIVE``: the
   timer runs there alone (an unknown vehicle has no report to age, a stale one has already
@@ -33,6 +37,9 @@ never become events).
 from __future__ import annotations
 
 import enum
+from collections import deque
+
+HISTORY_KEEP = 64  # transitions kept per vehicle (the count of all of them is kept too)
 
 
 class LinkStateError(RuntimeError):
@@ -49,6 +56,7 @@ class LinkState(enum.Enum):
 class LinkEvent(enum.Enum):
     POSITION = "POSITION"
     HEARTBEAT = "HEARTBEAT"
+    HEARTBEAT_UNREPORTED = "HEARTBEAT_UNREPORTED"
     HEARTBEAT_FAILSAFE = "HEARTBEAT_FAILSAFE"
     TIMEOUT = "TIMEOUT"
 
@@ -58,7 +66,7 @@ S, E = LinkState, LinkEvent
 #: The whole machine. A (state, event) pair missing here is illegal.
 TRANSITIONS: dict[tuple[LinkState, LinkEvent], LinkState] = {
     (S.UNKNOWN, E.POSITION): S.LIVE,
-    (S.UNKNOWN, E.HEARTBEAT): S.UNKNOWN,  # heard, but no position to fly it with yet
+    (S.UNKNOWN, E.HEARTBEAT_UNREPORTED): S.UNKNOWN,  # heard, but no position to fly it with yet
     (S.UNKNOWN, E.HEARTBEAT_FAILSAFE): S.FAILSAFE,
     (S.LIVE, E.POSITION): S.LIVE,
     (S.LIVE, E.HEARTBEAT): S.LIVE,
@@ -70,6 +78,7 @@ TRANSITIONS: dict[tuple[LinkState, LinkEvent], LinkState] = {
     (S.FAILSAFE, E.POSITION): S.FAILSAFE,  # still its word until a heartbeat says otherwise
     (S.FAILSAFE, E.HEARTBEAT_FAILSAFE): S.FAILSAFE,
     (S.FAILSAFE, E.HEARTBEAT): S.LIVE,  # then the stale check runs (see module docstring)
+    (S.FAILSAFE, E.HEARTBEAT_UNREPORTED): S.UNKNOWN,  # out of failsafe, but never a position
 }
 
 #: States whose report timer runs.
@@ -88,8 +97,11 @@ class LinkStateMachine:
     state : LinkState
     since_s : float
         Time of the last change of state (or of construction).
-    history : list of (now_s, from, event, to)
-        Every transition that changed the state, for the summary and tests.
+    history : deque of (now_s, from, event, to)
+        The latest ``HISTORY_KEEP`` transitions that changed the state, for the summary and
+        tests: bounded, since the wire (a flood of alternating heartbeats) drives them.
+    transitions : int
+        How many transitions changed the state in all.
     """
 
     def __init__(self, now_s: float = 0.0, initial: LinkState = LinkState.UNKNOWN) -> None:
@@ -97,7 +109,8 @@ class LinkStateMachine:
             raise TypeError(f"initial link state must be a LinkState; got {initial!r}")
         self.state = initial
         self.since_s = float(now_s)
-        self.history: list[tuple[float, LinkState, LinkEvent, LinkState]] = []
+        self.history: deque[tuple[float, LinkState, LinkEvent, LinkState]] = deque(maxlen=HISTORY_KEEP)
+        self.transitions = 0
         self.time_in_s = {s: 0.0 for s in LinkState}
         self._t_last = float(now_s)
 
@@ -113,6 +126,7 @@ class LinkStateMachine:
         self._account(now_s)
         if new is not self.state:
             self.history.append((float(now_s), self.state, event, new))
+            self.transitions += 1
             self.since_s = float(now_s)
         self.state = new
         return new

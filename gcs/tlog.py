@@ -48,16 +48,24 @@ class TlogWriter:
         self.scale = float(scale)
         self.records = 0
         self.bytes = 0
+        self._flush_each = not isinstance(self.fh, io.BytesIO)
 
     @classmethod
     def open(cls, path: str | Path, epoch_s: float, scale: float = 1.0) -> TlogWriter:
         return cls(open(path, "wb"), epoch_s, scale)
 
     def write(self, time_s: float, frame: bytes) -> None:
-        """One record: ``frame`` seen or sent at station time ``time_s``."""
+        """One record: ``frame`` seen or sent at station time ``time_s``.
+
+        A file is flushed after every record (one ``write`` of the whole record, then
+        ``flush``): the loss bound after the process is killed (SIGKILL) is the record being
+        written at that instant, which :func:`read_tlog` reports and drops; everything before
+        it is in the kernel's hands. (A power cut can lose what the kernel has not written.)
+        """
         usec = round((self.epoch_s + time_s * self.scale) * 1e6)
-        self.fh.write(_STAMP.pack(max(0, usec)))
-        self.fh.write(frame)
+        self.fh.write(_STAMP.pack(max(0, usec)) + frame)
+        if self._flush_each:
+            self.fh.flush()
         self.records += 1
         self.bytes += _STAMP.size + len(frame)
 
@@ -75,28 +83,41 @@ class TlogWriter:
             self.fh.close()
 
 
-def read_tlog(data: bytes) -> list[tuple[float, bytes]]:
+class TlogRecords(list):
+    """The (unix time s, frame) records of a tlog; ``partial_tail_bytes`` is the size of a last
+    record cut short (a writer killed mid-record), dropped from the list; 0 if none."""
+
+    partial_tail_bytes: int = 0
+
+
+def read_tlog(data: bytes) -> TlogRecords:
     """Split tlog bytes into (unix time s, frame) records; frames are delimited by their
-    MAVLink header (length byte and signature flag). Raises ValueError on a malformed log."""
-    out = []
+    MAVLink header (length byte and signature flag).
+
+    A last record cut short (the writer was killed while writing it) is dropped and reported
+    in ``partial_tail_bytes``; anything else malformed raises ValueError."""
+    out = TlogRecords()
     i = 0
     n = len(data)
     while i < n:
         if i + 9 > n:
-            raise ValueError(f"tlog truncated at byte {i}")
+            out.partial_tail_bytes = n - i
+            break
         (usec,) = _STAMP.unpack_from(data, i)
         j = i + 8
         magic = data[j]
         if magic == 0xFD:
             if j + 3 > n:
-                raise ValueError(f"tlog truncated at byte {j}")
+                out.partial_tail_bytes = n - i
+                break
             length = 10 + data[j + 1] + 2 + (13 if data[j + 2] & 0x01 else 0)
         elif magic == 0xFE:
             length = 6 + data[j + 1] + 2
         else:
             raise ValueError(f"tlog record at byte {i}: no MAVLink magic (0x{magic:02x})")
         if j + length > n:
-            raise ValueError(f"tlog frame at byte {j} truncated")
+            out.partial_tail_bytes = n - i
+            break
         out.append((usec * 1e-6, bytes(data[j:j + length])))
         i = j + length
     return out

@@ -91,9 +91,18 @@ def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
 
 
 def _out_dir(args, config) -> Path:
+    """The output folder, made and proven writable before anything flies (a run that cannot
+    write its results must not fly first and fail at the end)."""
     out_dir = Path(args.out) if args.out else Path("out") / config.name
     if out_dir.exists() and not out_dir.is_dir():
         raise fail(PROG, f"argument --out: {out_dir} exists and is not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise fail(PROG, f"argument --out: {out_dir}: cannot write there ({exc.strerror})") from None
     return out_dir
 
 

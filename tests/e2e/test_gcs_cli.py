@@ -89,3 +89,11 @@ def test_help_documents_the_commands_duration_and_urls():
     fly = gcs("fly", "--help").stdout
     for word in ("--fleet", "--seed", "--lockstep", "--duration", "simulated", "--speedup", "udpin:HOST:PORT", "pty:"):
         assert word in fly, word
+
+
+def test_an_unwritable_output_folder_is_refused_before_flying(tmp_path):
+    """Regression (issue 9, item 8): ``--out /proc/nope`` flew the whole run, then failed with
+    a traceback. Now: one line, exit 2, before the run (no preflight, no flight)."""
+    r = gcs("--lockstep", "--no-figures", "--out", "/proc/nope/x")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and "argument --out: /proc/nope/x: cannot write there" in r.stderr

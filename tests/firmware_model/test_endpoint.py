@@ -380,3 +380,16 @@ def test_bad_sysid_is_refused(design):
     for sysid in (0, 251, 255):
         with pytest.raises(ValueError, match="sysid"):
             VehicleEndpoint(fleet, 0, sysid)
+
+
+def test_refused_mode_changes_keep_memory_bounded(design):
+    """Regression (issue 9, item 3): a flood of refused mode changes grew the STATUSTEXT log
+    7.5 MiB/s; the latest STATUSTEXT_KEEP are kept and every one is counted."""
+    from firmware_model.endpoint import STATUSTEXT_KEEP
+
+    fleet, ep, gcs = make(design)
+    for _ in range(500):
+        ack, _ = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99)  # custom mode 99: refused
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+    assert len(ep.statustexts) == STATUSTEXT_KEEP and ep.counters["statustexts"] == 500
+    assert "Mode change refused" in ep.statustexts[-1][2]

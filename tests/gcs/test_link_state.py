@@ -25,7 +25,7 @@ S, E = LinkState, LinkEvent
 def test_the_documented_transitions():
     m = LinkStateMachine(0.0)
     assert m.state is S.UNKNOWN
-    assert m.fire(E.HEARTBEAT, 0.5) is S.UNKNOWN  # heard, no position yet
+    assert m.fire(E.HEARTBEAT_UNREPORTED, 0.5) is S.UNKNOWN  # heard, no position yet
     assert m.fire(E.POSITION, 1.0) is S.LIVE
     assert m.fire(E.TIMEOUT, 3.0) is S.STALE
     assert m.fire(E.HEARTBEAT, 3.5) is S.STALE  # heartbeats alone do not make it live
@@ -44,7 +44,7 @@ def test_every_pair_missing_from_the_table_raises(state, event):
     assert not m.can(event)
     with pytest.raises(LinkStateError, match=f"{event.name} is illegal in state {state.name}"):
         m.fire(event, 1.0)
-    assert m.state is state and m.history == []  # an illegal event changes nothing
+    assert m.state is state and list(m.history) == []  # an illegal event changes nothing
 
 
 def test_the_timer_runs_only_where_timeout_is_legal():
@@ -78,5 +78,45 @@ def test_any_event_sequence_follows_the_table_or_raises(events):
                 m.fire(e, float(k))
             assert m.state is before
     # the history is a chain of real changes
-    for (_, a, _, b), (_, c, _, _) in zip(m.history, m.history[1:]):
+    for (_, a, _, b), (_, c, _, _) in zip(list(m.history), list(m.history)[1:]):
         assert a is not b and b is c
+
+
+def test_leaving_failsafe_without_ever_a_position_goes_back_to_unknown():
+    """Regression (issue 9, item 1): failsafe -> clean heartbeat before any position report
+    used to make the vehicle LIVE and crash the stale check (``None`` position time)."""
+    m = LinkStateMachine(0.0)
+    assert m.fire(E.HEARTBEAT_FAILSAFE, 0.1) is S.FAILSAFE
+    assert m.fire(E.HEARTBEAT_UNREPORTED, 0.2) is S.UNKNOWN
+    assert m.fire(E.POSITION, 0.3) is S.LIVE
+
+
+def test_two_forged_heartbeats_do_not_crash_the_ground_endpoint():
+    """Regression (issue 9, item 1): two heartbeats, failsafe then clean, from a listed sysid
+    before any GLOBAL_POSITION_INT (a forger, or a station restarted while the vehicles are in
+    failsafe and report slowly) raised TypeError in the stale check."""
+    from gcs.ground_endpoint import GroundEndpoint
+    from link import wire
+
+    ground = GroundEndpoint([("A", 1)], (35.0, 139.0, 0.0))
+    forger = wire.WireCodec(1, wire.VEHICLE_COMPID)
+    for t, failsafe in ((0.5, True), (1.0, False)):
+        frame = forger.pack(forger.mav.heartbeat_encode(**wire.heartbeat_fields(True, True, failsafe)))
+        ground.receive(frame, t)
+        ground.poll(t)
+    assert ground.vehicles[0].state is S.UNKNOWN
+    fix = wire.GlobalPosition(1.1, 35.0, 139.0, 100.0, 100.0, (12.5, 0.0, 0.0), 0.0)
+    ground.receive(forger.pack(fix.encode(forger.mav)), 1.2)
+    assert ground.vehicles[0].state is S.LIVE
+
+
+def test_the_history_is_bounded_whatever_the_wire_sends():
+    """Regression (issue 9, item 3): alternating heartbeats grew the history without bound
+    (+504 MiB in 60 s); now the latest HISTORY_KEEP are kept and all are counted."""
+    from gcs.link_state import HISTORY_KEEP
+
+    m = LinkStateMachine(0.0)
+    for k in range(10_000):
+        m.fire(E.HEARTBEAT_FAILSAFE if k % 2 == 0 else E.HEARTBEAT_UNREPORTED, k * 1e-3)
+    assert len(m.history) == HISTORY_KEEP and m.transitions == 10_000
+    assert m.history[-1][3] is S.UNKNOWN
