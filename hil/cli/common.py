@@ -75,6 +75,20 @@ def with_default_subcommand(argv: Sequence[str], commands: Sequence[str], defaul
     return [default, *argv]
 
 
+def run_subcommand(prog: str, argv: Sequence[str] | None, commands: Sequence[str], default: str,
+                   build_parser: Callable[[], argparse.ArgumentParser],
+                   run_of: Callable[[str], Callable[[argparse.Namespace], int]]) -> int:
+    """A program with subcommands: parse ``argv`` (``default`` when none is named), run the
+    chosen one (``run_of(name)(args)``), and turn bad input into one line and exit 2."""
+    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, commands, default)
+
+    def body() -> int:
+        args = build_parser().parse_args(argv)
+        return run_of(args.command)(args)
+
+    return guarded(prog, body)
+
+
 # -- argument types ------------------------------------------------------------------------------
 def number(kind: type = float, *, gt: float | None = None, ge: float | None = None,
            lt: float | None = None, le: float | None = None) -> Callable[[str], float]:

@@ -27,12 +27,11 @@ from hil.cli.common import (
     URL_HELP,
     CliParser,
     fail,
-    guarded,
     name_url,
     number,
+    run_subcommand,
     stop_on_signals,
     transport_url,
-    with_default_subcommand,
 )
 from hil.fleet_file import load_fleet
 
@@ -220,13 +219,7 @@ def build_parser() -> CliParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, tuple(COMMANDS), "fly")
-
-    def body() -> int:
-        args = build_parser().parse_args(argv)
-        return COMMANDS[args.command][2](args)
-
-    return guarded(PROG, body)
+    return run_subcommand(PROG, argv, tuple(COMMANDS), "fly", build_parser, lambda name: COMMANDS[name][2])
 
 
 if __name__ == "__main__":

@@ -43,11 +43,10 @@ from hil.cli.common import (
     URL_HELP,
     CliParser,
     fail,
-    guarded,
     name_url,
     number,
+    run_subcommand,
     stop_on_signals,
-    with_default_subcommand,
 )
 from hil.cli.common import UsageError  # noqa: F401 - tools/vserial.py uses it with _radio_args, _radio_from_args
 from hil.fleet_file import load_fleet
@@ -348,13 +347,7 @@ def build_parser() -> CliParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, tuple(COMMANDS), "run")
-
-    def body() -> int:
-        args = build_parser().parse_args(argv)
-        return COMMANDS[args.command][3](args)
-
-    return guarded(PROG, body)
+    return run_subcommand(PROG, argv, tuple(COMMANDS), "run", build_parser, lambda name: COMMANDS[name][3])
 
 
 def budget_main(argv: list[str]) -> int:
