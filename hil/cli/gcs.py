@@ -90,11 +90,13 @@ def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
 
 
 def _out_dir(args, config) -> Path:
-    """The output folder, made and proven writable before anything flies (a run that cannot
-    write its results must not fly first and fail at the end)."""
+    """The output folder, proven writable before anything flies (a run that cannot write its
+    results must not fly first and fail at the end), and left as it was found: the folders the
+    probe had to make are removed again, so a later refusal leaves nothing behind."""
     out_dir = Path(args.out) if args.out else Path("out") / config.name
     if out_dir.exists() and not out_dir.is_dir():
         raise fail(PROG, f"argument --out: {out_dir} exists and is not a folder")
+    made = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / ".write-probe"
@@ -102,6 +104,12 @@ def _out_dir(args, config) -> Path:
         probe.unlink()
     except OSError as exc:
         raise fail(PROG, f"argument --out: {out_dir}: cannot write there ({exc.strerror})") from None
+    finally:
+        for p in made:  # deepest first
+            try:
+                p.rmdir()
+            except OSError:
+                pass
     return out_dir
 
 
