@@ -30,32 +30,13 @@ from firmware_model.gps import (
     CommonGpsError,
     GpsModel,
     GpsParams,
-    LocalGeodetic,
     advance_error,
     gps_fix,
     gps_init,
 )
-from firmware_model.truth import TruthState
+from tests.firmware_model.test_gps import ORIGIN, geo, truth  # noqa: F401  (geo: a fixture)
 
-ORIGIN = (35.0, 139.0, 0.0)
 SIGMA_H = 2.6 / CEP_PER_SIGMA  # the total per-axis sigma, the 2.6 m read as CEP
-
-
-def truth(n, t=0.0, pos=None):
-    return TruthState(
-        time_s=t,
-        pos_ned_m=np.zeros((n, 3)) if pos is None else np.asarray(pos, dtype=float),
-        vel_ned_mps=np.tile([12.5, 0.0, 0.0], (n, 1)),
-        airspeed_mps=np.full(n, 12.5),
-        euler_rad=np.zeros((n, 3)),
-        body_rates_rps=np.zeros((n, 3)),
-        specific_force_body_mps2=np.zeros((n, 3)),
-    )
-
-
-@pytest.fixture(scope="module")
-def geo():
-    return LocalGeodetic(ORIGIN)
 
 
 # -- the split --------------------------------------------------------------------------------------
