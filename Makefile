@@ -1,4 +1,6 @@
-# Quick start: `make run` (paper scenario on the embedded default fleet) and `make test`.
+# Quick start: `make run` (the real-time bench on the embedded default fleet: the station, three
+# emulated autopilots in a firmware-model process, real MAVLink over loopback UDP, 2x real time)
+# and `make test`. `make lockstep` flies the same fleet in the deterministic lockstep simulation.
 # Both create .venv and install the project into it on first use.
 PYTHON ?= python3
 VENV   := .venv
@@ -12,10 +14,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: install run test bench figures
+.PHONY: install run lockstep test bench figures
 install: $(STAMP)
 
 run: $(STAMP)
+	$(BIN)/gcs --speedup 2 --out $(OUT)
+
+lockstep: $(STAMP)
 	$(BIN)/gcs --lockstep --out $(OUT)
 
 # One BLAS thread per process: the tests run many small numerical processes side by side, and

@@ -27,6 +27,21 @@ the coordinated-turn bank of that rate, ``phi_ref = atan(U_ref r_ref / g)``, so 
 on the wire (SET_ATTITUDE_TARGET) is the ground station's estimate of the same quantity; this
 firmware recomputes it at its loop rate from the shaped heading, because the guidance arrives
 at 1-2 Hz over the radio and a held bank would overshoot the heading. Both are logged.
+
+Command profile "ardupilot" (``link/wire.py``, "Command profiles"; per vehicle, the
+``attitude`` mask of :class:`CommandShaper`). ArduPlane in GUIDED flies the roll and pitch of
+SET_ATTITUDE_TARGET (``ArduPlane/mode_guided.cpp`` ``ModeGuided::update``: ``nav_roll_cd`` =
+the forced roll clamped to +-``roll_limit_cd``, ``nav_pitch_cd`` = the forced pitch within the
+pitch limits) and reads no heading: its yaw controller only coordinates the turn
+(``AP_YawController``: the yaw rate of the coordinated turn, g tan(phi) / V). So for these
+vehicles the bank is the input and the heading the consequence::
+
+    phi_ref -> clamp(phi_cmd, +-phi_max) at |d phi_ref / dt| <= roll_rate_max
+    r_ref = g tan(phi_ref) / U_ref;  psi_ref += r_ref dt
+
+Speed and pitch are shaped as above (ArduPlane's pitch limits are the clamp; its TECS flies
+the airspeed target). The lateral servo still sees a consistent (phi_ref, psi_ref) pair, now
+derived from the commanded roll rather than the commanded heading; psi_cmd is not read.
 """
 
 from __future__ import annotations
@@ -89,18 +104,21 @@ class ShaperParams:
 
 @njit(cache=True)
 def _shape_kernel(U_cmd, theta_cmd, psi_cmd, U_ref, theta_ref, psi_ref, r_ref, phi_ref,
-                  U_min, U_max, up, down, pitch_max, pitch_step, tan_phi_max, roll_rate, k_psi, dt):
-    """One tick of the shaping above, in place; the wraps are ``link.units.wrap_pi`` inline."""
+                  U_min, U_max, up, down, pitch_min, pitch_max, pitch_step, tan_phi_max, roll_rate, k_psi, dt):
+    """One tick of the shaping above, in place; the wraps are ``link.units.wrap_pi`` inline.
+
+    ``U_min``, ``U_max``, ``pitch_min``, ``pitch_max``, ``tan_phi_max``, ``roll_rate``: per
+    vehicle, shape (n,) (each vehicle's firmware has its own tunables: ``params.py``)."""
     g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     two_pi = 2.0 * np.pi
     for i in range(U_cmd.shape[0]):
-        target = min(max(U_cmd[i], U_min), U_max)
+        target = min(max(U_cmd[i], U_min[i]), U_max[i])
         U_ref[i] += min(max(target - U_ref[i], -down * dt), up * dt)
-        th = min(max(theta_cmd[i], -pitch_max), pitch_max)
+        th = min(max(theta_cmd[i], pitch_min[i]), pitch_max[i])
         theta_ref[i] += min(max(th - theta_ref[i], -pitch_step), pitch_step)
         U = U_ref[i]
-        r_max = g * tan_phi_max / U
-        rdot_max = g * roll_rate / U
+        r_max = g * tan_phi_max[i] / U
+        rdot_max = g * roll_rate[i] / U
         e = psi_cmd[i] - psi_ref[i]
         e = np.pi - ((np.pi - e) % two_pi)
         mag = min(min(r_max, k_psi * abs(e)), np.sqrt(2.0 * rdot_max * abs(e)))
@@ -111,22 +129,53 @@ def _shape_kernel(U_cmd, theta_cmd, psi_cmd, U_ref, theta_ref, psi_ref, r_ref, p
         phi_ref[i] = np.arctan(U * r_ref[i] / g)
 
 
-class CommandShaper:
-    """Shaped references for n vehicles; ``update`` once per loop tick."""
+@njit(cache=True)
+def _attitude_kernel(idx, phi_cmd, U_ref, psi_ref, r_ref, phi_ref, tan_phi_max, roll_rate, dt):
+    """Profile "ardupilot", vehicles ``idx``: bank to the commanded roll, rate-limited; heading
+    from the coordinated turn (module docstring). Speed and pitch are shaped already."""
+    g = GRAVITY_MPS2
+    two_pi = 2.0 * np.pi
+    for i in idx:
+        phi_max = np.arctan(tan_phi_max[i])
+        target = min(max(phi_cmd[i], -phi_max), phi_max)
+        step = roll_rate[i] * dt
+        phi_ref[i] += min(max(target - phi_ref[i], -step), step)
+        r_ref[i] = g * np.tan(phi_ref[i]) / U_ref[i]
+        p = psi_ref[i] + r_ref[i] * dt
+        psi_ref[i] = np.pi - ((np.pi - p) % two_pi)
 
-    def __init__(self, n: int, dt_s: float, params: ShaperParams | None = None) -> None:
+
+class CommandShaper:
+    """Shaped references for n vehicles; ``update`` once per loop tick.
+
+    ``attitude``: (n,) bool, True for the vehicles of command profile "ardupilot" (they bank to
+    the commanded roll); default none of them.
+    """
+
+    def __init__(self, n: int, dt_s: float, params: ShaperParams | None = None,
+                 attitude: np.ndarray | None = None) -> None:
         self.p = params or ShaperParams()
         self.n = n
         self.dt_s = dt_s
+        mask = np.zeros(n, dtype=bool) if attitude is None else np.asarray(attitude, dtype=bool)
+        if mask.shape != (n,):
+            raise ValueError(f"attitude must have shape ({n},); got {mask.shape}")
+        self.attitude = mask
+        self._attitude_idx = np.flatnonzero(mask).astype(np.int64)
         self.U_ref = np.zeros(n)
         self.theta_ref = np.zeros(n)  # total pitch
         self.psi_ref = np.zeros(n)
         self.r_ref = np.zeros(n)
         self.phi_ref = np.zeros(n)
-        self._pitch_max = np.deg2rad(self.p.pitch_max_deg)
         self._pitch_step = np.deg2rad(self.p.pitch_rate_dps) * dt_s
-        self._tan_phi_max = np.tan(np.deg2rad(self.p.phi_max_deg))
-        self._roll_rate = np.deg2rad(self.p.roll_rate_dps)
+        # Per-vehicle limits (rad, m/s), started from the params; a vehicle's firmware changes
+        # its own at run time (PARAM_SET: firmware_model/params.py).
+        self.U_min = np.full(n, float(self.p.U_min_mps))
+        self.U_max = np.full(n, float(self.p.U_max_mps))
+        self.pitch_min = np.full(n, -np.deg2rad(self.p.pitch_max_deg))
+        self.pitch_max = np.full(n, np.deg2rad(self.p.pitch_max_deg))
+        self.phi_max = np.full(n, np.deg2rad(self.p.phi_max_deg))
+        self.roll_rate = np.full(n, np.deg2rad(self.p.roll_rate_dps))
 
     def reset(self, U_mps, theta_rad, psi_rad) -> None:
         self.U_ref[:] = U_mps
@@ -135,13 +184,27 @@ class CommandShaper:
         self.r_ref[:] = 0.0
         self.phi_ref[:] = 0.0
 
-    def update(self, U_cmd: np.ndarray, theta_cmd: np.ndarray, psi_cmd: np.ndarray) -> None:
-        """Advance all references one tick towards the commands (arrays of shape (n,))."""
+    def update(self, U_cmd: np.ndarray, theta_cmd: np.ndarray, psi_cmd: np.ndarray,
+               phi_cmd: np.ndarray | None = None) -> None:
+        """Advance all references one tick towards the commands (arrays of shape (n,)).
+
+        ``phi_cmd`` (the commanded roll) is read for the ``attitude`` vehicles only, and needed
+        when there are any; their ``psi_cmd`` is not read.
+        """
         p = self.p
+        idx = self._attitude_idx
+        if idx.size:
+            if phi_cmd is None:
+                raise ValueError("phi_cmd is needed for the vehicles that fly the commanded roll")
+            held = (self.psi_ref[idx].copy(), self.r_ref[idx].copy(), self.phi_ref[idx].copy())
         _shape_kernel(
             np.asarray(U_cmd, dtype=float), np.asarray(theta_cmd, dtype=float),
             np.asarray(psi_cmd, dtype=float), self.U_ref, self.theta_ref, self.psi_ref,
-            self.r_ref, self.phi_ref, p.U_min_mps, p.U_max_mps, p.accel_mps2, p.decel_mps2,
-            self._pitch_max, self._pitch_step, self._tan_phi_max, self._roll_rate,
+            self.r_ref, self.phi_ref, self.U_min, self.U_max, p.accel_mps2, p.decel_mps2,
+            self.pitch_min, self.pitch_max, self._pitch_step, np.tan(self.phi_max), self.roll_rate,
             p.k_psi_per_s, self.dt_s,
         )
+        if idx.size:
+            self.psi_ref[idx], self.r_ref[idx], self.phi_ref[idx] = held  # undo the heading law
+            _attitude_kernel(idx, np.asarray(phi_cmd, dtype=float), self.U_ref, self.psi_ref,
+                             self.r_ref, self.phi_ref, np.tan(self.phi_max), self.roll_rate, self.dt_s)

@@ -6,18 +6,32 @@ telemetry task would: it never touches a socket or the clock. The runner feeds i
 
 What it does (field meanings and scalings are the wire contract's, ``link/wire.py``):
 
-- HEARTBEAT at 1 Hz, truthful about armed / guided / failsafe (mode machine: ``mode.py``).
+- HEARTBEAT at 1 Hz, truthful about armed / guided / failsafe and the mode (mode machine:
+  ``mode.py``; ``custom_mode`` ArduPlane's number: CRUISE 7, RTL 11, LOITER 12, GUIDED 15).
 - GLOBAL_POSITION_INT once per new GPS fix (``VehicleBatch.latest_fix``), or at a configured rate.
 - ATTITUDE when asked (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE).
+- SYS_STATUS at 1 Hz (``SR0_EXT_STAT``), also on request: the sensors and control loops the
+  vehicle has and their health (``sys_status.py``).
+- Parameters: PARAM_REQUEST_LIST (the whole table, paced at ``param_rate_hz``),
+  PARAM_REQUEST_READ (by name or index) and PARAM_SET, answered with PARAM_VALUE; the table and
+  its refusals are ``params.py``.
+- LOITER and RTL: the firmware's own navigation (``loiter.py``) turns the circle into heading
+  and pitch setpoints at 10 Hz, at AIRSPEED_CRUISE; LOITER circles where it was entered, RTL
+  circles home (the fleet origin, HOME_POSITION), both at WP_LOITER_RAD.
 - SET_ATTITUDE_TARGET: accepted when addressed to this sysid or 0 and the vehicle is GUIDED;
   ``type_mask`` honoured; the quaternion becomes (phi, theta, psi) and ``thrust`` the commanded
   airspeed (``wire.thrust_to_airspeed``), handed to ``VehicleBatch.set_setpoint``. The firmware's
-  command shaper turns them into servo references (``command_shaper.py``).
+  command shaper turns them into servo references (``command_shaper.py``). That is command
+  profile "paper"; a vehicle of profile "ardupilot" reads it as ArduPlane does
+  (``_on_ardupilot_target``: angles per ``wire.ardupilot_axes``, ``thrust`` a throttle) and
+  takes its airspeed from MAV_CMD_DO_CHANGE_SPEED (``_cmd_do_change_speed``).
 - COMMAND_LONG / COMMAND_INT / SET_MODE -> COMMAND_ACK (see ``_COMMANDS``).
-- Command-loss failsafe: in GUIDED with no valid setpoint for ``failsafe_timeout_s`` the
-  setpoint becomes wings level, the last commanded heading, trim speed and trim pitch; HEARTBEAT
-  reports it (system_status CRITICAL, custom_mode CRUISE) and STATUSTEXT announces it. The
-  next valid setpoint resumes GUIDED, announced again.
+- Command-loss failsafe: in GUIDED with no valid setpoint for ``failsafe_timeout_s``
+  (FS_LONG_TIMEOUT) the failsafe action (FS_LONG_ACTN) runs. 0 (default): the setpoint becomes
+  wings level, the last commanded heading, AIRSPEED_CRUISE (trim unless set) and trim pitch;
+  HEARTBEAT reports it (system_status CRITICAL, custom_mode CRUISE); the next valid setpoint
+  resumes GUIDED, announced again. 1: RTL, 2: LOITER (custom_mode RTL / LOITER, CRITICAL), which
+  stay until the next mode change, as ArduPlane's long failsafe does. STATUSTEXT announces it.
 - Bad input is counted in ``counters`` by cause and dropped, never raised.
 
 The vehicle is airborne from the first tick, so it is armed throughout: an arm command is
@@ -31,7 +45,10 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from firmware_model.loiter import LOITER_RADIUS_DEFAULT_M, LoiterNavigator, LoiterTarget, height_hold_pitch
 from firmware_model.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMachine
+from firmware_model.params import BY_NAME, PARAMS, param_name
+from firmware_model.sys_status import GPS_STALE_S, sys_status_encode
 from link import wire
 from link.wire import mavlink
 
@@ -40,9 +57,30 @@ MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 MSG_GLOBAL_POSITION_INT = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 MSG_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
-STREAMABLE = (MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT)  # SET_MESSAGE_INTERVAL accepts these
+MSG_SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
+STREAMABLE = (MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT, MSG_SYS_STATUS)  # SET_MESSAGE_INTERVAL accepts these
 REQUESTABLE = (MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_HEARTBEAT, MSG_ATTITUDE,
-               MSG_GLOBAL_POSITION_INT)
+               MSG_GLOBAL_POSITION_INT, MSG_SYS_STATUS)
+#: the streams as the SR0_* parameters name them (params.py)
+STREAMS = {"position": MSG_GLOBAL_POSITION_INT, "attitude": MSG_ATTITUDE, "sys_status": MSG_SYS_STATUS}
+
+#: custom_mode number -> the mode-change event (DO_SET_MODE / SET_MODE with CUSTOM_MODE_ENABLED)
+MODE_REQUESTS = {
+    wire.CUSTOM_MODE_GUIDED: Event.SET_GUIDED,
+    wire.CUSTOM_MODE_CRUISE: Event.SET_CRUISE,
+    wire.CUSTOM_MODE_LOITER: Event.SET_LOITER,
+    wire.CUSTOM_MODE_RTL: Event.SET_RTL,
+}
+#: mode -> the custom_mode the HEARTBEAT reports when not flying guidance (GUIDED is the wire's)
+HOLDING_MODE = {
+    Mode.CRUISE: wire.CUSTOM_MODE_CRUISE,
+    Mode.GUIDED: wire.CUSTOM_MODE_CRUISE,  # not used: GUIDED reports GUIDED
+    Mode.FAILSAFE: wire.CUSTOM_MODE_CRUISE,  # the wings-level hold
+    Mode.LOITER: wire.CUSTOM_MODE_LOITER,
+    Mode.RTL: wire.CUSTOM_MODE_RTL,
+}
+#: FS_LONG_ACTN -> the failsafe event (params.py: 0 continue = wings level, 1 RTL, 2 LOITER)
+FAILSAFE_ACTIONS = {0: Event.SETPOINT_TIMEOUT, 1: Event.SETPOINT_TIMEOUT_RTL, 2: Event.SETPOINT_TIMEOUT_LOITER}
 
 STATUSTEXT_KEEP = 32  # announcements kept for logs (all are counted)
 _EPS_S = 1e-6  # due-time tolerance: loop times are sums of float periods
@@ -66,6 +104,10 @@ ENDPOINT_COUNTERS = (
     "failsafe_engaged",
     "failsafe_cleared",
     "statustexts",  # STATUSTEXT messages announced (the latest STATUSTEXT_KEEP are kept)
+    "param_values_sent",  # PARAM_VALUE messages queued (list, read, set answers)
+    "param_sets",  # PARAM_SET applied
+    "param_sets_refused",  # PARAM_SET answered with the unchanged value (read-only, range, type)
+    "param_unknown",  # PARAM_REQUEST_READ / PARAM_SET naming no parameter (or a bad index)
 )
 
 
@@ -80,6 +122,25 @@ class EndpointParams:
     initial_mode: str = "CRUISE"  # assumed: airborne, holding, until a GCS selects GUIDED
     origin_lla: tuple[float, float, float] | None = None  # None: the fleet's (VehicleParams.origin_lla)
     tx_queue_limit_bytes: int = 65536  # assumed: bounds memory if poll() stalls
+    failsafe_action: int = 0  # FS_LONG_ACTN: 0 wings level (the behaviour of record), 1 RTL, 2 LOITER
+    loiter_radius_m: float = LOITER_RADIUS_DEFAULT_M  # WP_LOITER_RAD: ArduPlane's 60 m, + clockwise
+    sys_status_rate_hz: float = 1.0  # SR0_EXT_STAT: ArduPilot streams SYS_STATUS at 1-2 Hz
+    param_rate_hz: float = 20.0  # assumed: PARAM_VALUEs per second while sending the whole list
+    # True: heartbeats are spread over the first period by vehicle index (i / n), so a process
+    # flying many vehicles does not send them all in one tick. False: the first heartbeat goes
+    # at the start time, with the position stream's first report: a slotted schedule
+    # (link/stream_phases.py) starts each vehicle there, so its heartbeat shares its report's
+    # radio packet and slot instead of keying up in another vehicle's.
+    heartbeat_stagger: bool = True
+    # > 0: a TDMA slot. The vehicle transmits only at its start time + k x this period (the
+    # slotted schedule, link/stream_phases.py: its report's slot); whatever it has to say in
+    # between (a COMMAND_ACK, a STATUSTEXT) waits for the next slot and goes in that packet,
+    # instead of keying up in another vehicle's. 0: every poll sends what it has.
+    tx_slot_period_s: float = 0.0
+    # "fix": GLOBAL_POSITION_INT carries the latest GPS fix. "truth": the true state at the
+    # send time (a vehicle without a GPS, ideal avionics: the paper's simulation, whose station
+    # has the truth at every guidance update); it needs a position rate.
+    position_source: str = "fix"
 
     def __post_init__(self) -> None:
         def positive(name: str, allow_zero: bool = False) -> None:
@@ -94,6 +155,20 @@ class EndpointParams:
         positive("position_rate_hz", allow_zero=True)
         positive("attitude_rate_hz", allow_zero=True)
         positive("tx_queue_limit_bytes")
+        positive("sys_status_rate_hz", allow_zero=True)
+        positive("param_rate_hz")
+        if self.failsafe_action not in FAILSAFE_ACTIONS:
+            raise ValueError(f"endpoint.failsafe_action must be one of {sorted(FAILSAFE_ACTIONS)}; "
+                             f"got {self.failsafe_action!r}")
+        try:
+            LoiterTarget((0.0, 0.0), self.loiter_radius_m)
+        except ValueError as exc:
+            raise ValueError(f"endpoint.loiter_radius_m: {exc}") from None
+        positive("tx_slot_period_s", allow_zero=True)
+        if self.position_source not in ("fix", "truth"):
+            raise ValueError(f"endpoint.position_source must be 'fix' or 'truth'; got {self.position_source!r}")
+        if self.position_source == "truth" and not self.position_rate_hz:
+            raise ValueError("endpoint.position_source 'truth' needs a position_rate_hz > 0")
         if self.initial_mode not in ("CRUISE", "GUIDED"):
             raise ValueError(f"endpoint.initial_mode must be 'CRUISE' or 'GUIDED'; got {self.initial_mode!r}")
 
@@ -137,16 +212,33 @@ class VehicleEndpoint:
         U0, _phi0, theta0, psi0 = fleet.setpoint(index)
         self._trim_theta_rad = theta0  # the fleet starts trimmed: its first pitch setpoint is trim
         self._last_psi_rad = psi0
+        # the tunables (params.py reads and writes these; the shaper's limits live in the fleet)
+        self.failsafe_timeout_s = p.failsafe_timeout_s  # FS_LONG_TIMEOUT
+        self.failsafe_action = p.failsafe_action  # FS_LONG_ACTN
+        self.loiter_radius_m = p.loiter_radius_m  # WP_LOITER_RAD
+        self.cruise_speed_mps = fleet.trim_speed_mps  # AIRSPEED_CRUISE
+        self.arming_check = 1  # ARMING_CHECK
+        self.avionics = getattr(getattr(fleet, "params", None), "avionics", "ideal")
+        self.nav: LoiterNavigator | None = None  # LOITER / RTL navigation, when flying one
+        self._nav_height_m = 0.0  # the height LOITER / RTL holds (where it was entered)
+        self._param_queue: deque[int] = deque()  # indices still to send of a PARAM_REQUEST_LIST
+        self._next_param_s = now
         self._timer_ref_s = now  # last valid setpoint, or the switch into GUIDED
         self._out = bytearray()
         # Vehicle 0 sends its first HEARTBEAT at once; the others are spread over the first
-        # period, so a process flying many vehicles does not send them all in one tick.
-        self._next_heartbeat_s = now + (index / fleet.n) / p.heartbeat_rate_hz
+        # period unless the schedule is slotted (EndpointParams.heartbeat_stagger).
+        stagger = index / fleet.n if p.heartbeat_stagger else 0.0
+        self._next_heartbeat_s = now + stagger / p.heartbeat_rate_hz
         self._intervals_s: dict[int, float | None] = {
             MSG_GLOBAL_POSITION_INT: _interval(p.position_rate_hz, per_fix=True),
             MSG_ATTITUDE: _interval(p.attitude_rate_hz, per_fix=False),
+            MSG_SYS_STATUS: _interval(p.sys_status_rate_hz, per_fix=False),
         }
-        self._next_due_s: dict[int, float] = {MSG_GLOBAL_POSITION_INT: now, MSG_ATTITUDE: now}
+        self._next_due_s: dict[int, float] = {MSG_GLOBAL_POSITION_INT: now, MSG_ATTITUDE: now,
+                                              MSG_SYS_STATUS: now + (index / fleet.n) / max(p.sys_status_rate_hz, 1.0)}
+        self._next_slot_s = now  # the first TDMA slot (EndpointParams.tx_slot_period_s)
+        self._setpoint_sent_s = now
+        self.last_setpoint_latency_s: float | None = None
         self._last_fix_seq = None
         self.last_gcs_heartbeat_s: float | None = None
         # the latest STATUSTEXT_KEEP announcements, for logs: bounded, since the wire (a flood of
@@ -201,6 +293,10 @@ class VehicleEndpoint:
             self.counters["setpoint_not_guided"] += 1
             self.mode.fire(Event.SETPOINT, now_s)  # legal and changes nothing: refused
             return
+        self._setpoint_sent_s = msg.time_boot_ms / 1000.0  # the sender's clock (the bench shares it)
+        if _profile(self.fleet, self.index) == "ardupilot":
+            self._on_ardupilot_target(msg, now_s)
+            return
         mask = int(msg.type_mask)
         use_attitude = not mask & wire.TYPEMASK_ATTITUDE_IGNORE
         use_thrust = not mask & wire.TYPEMASK_THROTTLE_IGNORE
@@ -224,9 +320,44 @@ class VehicleEndpoint:
             self.counters["bad_setpoints"] += 1
             return
         self.fleet.set_setpoint(self.index, U, phi, theta, psi)
+        self._setpoint_taken(psi, now_s)
+
+    def _on_ardupilot_target(self, msg, now_s: float) -> None:
+        """Command profile "ardupilot": SET_ATTITUDE_TARGET as ArduPlane reads it
+        (``GCS_MAVLINK_Plane::handle_set_attitude_target``; ``link/wire.py`` "Command
+        profiles"): each angle as ``wire.ardupilot_axes`` selects it, ``thrust`` a throttle
+        fraction forced for GUIDED_TIMEOUT (``VehicleBatch.set_forced_throttle``), body rates
+        and thrust_body never read; the airspeed target is DO_CHANGE_SPEED's, untouched here."""
+        axes = wire.ardupilot_axes(msg.type_mask)
+        if not (axes.roll or axes.pitch or axes.yaw or axes.throttle):
+            self.counters["empty_setpoints"] += 1
+            return
+        U, phi, theta, psi = self.fleet.setpoint(self.index)
+        try:
+            if axes.roll or axes.pitch or axes.yaw:
+                q_phi, q_theta, q_psi = wire.quaternion_to_euler(msg.q)
+                phi = q_phi if axes.roll else phi
+                theta = q_theta if axes.pitch else theta
+                psi = q_psi if axes.yaw else psi
+            if axes.throttle:
+                throttle = wire.thrust_to_throttle(msg.thrust)
+                if throttle != msg.thrust:
+                    self.counters["thrust_clamped"] += 1
+        except ValueError:
+            self.counters["bad_setpoints"] += 1
+            return
+        self.fleet.set_setpoint(self.index, U, phi, theta, psi)
+        if axes.throttle:
+            self.fleet.set_forced_throttle(self.index, throttle, now_s)
+        self._setpoint_taken(psi, now_s)
+
+    def _setpoint_taken(self, psi: float, now_s: float) -> None:
+        """A valid setpoint was applied (either profile): failsafe timer, counters, mode."""
         self._last_psi_rad = psi
         self._timer_ref_s = now_s
         self.counters["setpoints_applied"] += 1
+        # from the setpoint's time_boot_ms to its use: its latency when the two clocks agree
+        self.last_setpoint_latency_s = now_s + self.fleet.dt_s - self._setpoint_sent_s  # used by the next tick
         if self.mode.state is Mode.FAILSAFE:
             self.mode.fire(Event.SETPOINT, now_s)
             self.counters["failsafe_cleared"] += 1
@@ -274,8 +405,7 @@ class VehicleEndpoint:
         base = int(base_mode) if math.isfinite(base_mode) else 0
         if base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             custom = int(custom_mode) if math.isfinite(custom_mode) else -1
-            event = {wire.CUSTOM_MODE_GUIDED: Event.SET_GUIDED,
-                     wire.CUSTOM_MODE_CRUISE: Event.SET_CRUISE}.get(custom)
+            event = MODE_REQUESTS.get(custom)
         elif base & mavlink.MAV_MODE_FLAG_GUIDED_ENABLED:
             event = Event.SET_GUIDED  # base-mode-only request (pymavlink set_mode_flag)
         else:
@@ -284,11 +414,16 @@ class VehicleEndpoint:
             self._statustext(mavlink.MAV_SEVERITY_WARNING,
                              f"Mode change refused: base {base} custom {custom_mode:g}", now_s)
             return mavlink.MAV_RESULT_DENIED
-        was = self.mode.state
+        if event in (Event.SET_LOITER, Event.SET_RTL) and self.fleet.latest_fix(self.index) is None:
+            self._statustext(mavlink.MAV_SEVERITY_WARNING,
+                             f"Mode {event.name[4:]} refused: no GPS fix", now_s)
+            return mavlink.MAV_RESULT_DENIED  # as ArduPlane refuses position modes without one
+        was_failsafe = self.mode.failsafe
         new = self.mode.fire(event, now_s)
         if new is Mode.GUIDED:
             self._timer_ref_s = now_s  # the setpoint timer starts at the switch
-        if was is Mode.FAILSAFE and new is not Mode.FAILSAFE:
+        self._start_navigation(now_s)
+        if was_failsafe and not self.mode.failsafe:
             self.counters["failsafe_cleared"] += 1
             self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"Failsafe cleared: mode {new.name}", now_s)
         return mavlink.MAV_RESULT_ACCEPTED
@@ -310,7 +445,8 @@ class VehicleEndpoint:
         if interval_us < 0:
             self._intervals_s[msg_id] = None
         elif interval_us == 0:
-            rate = self.params.position_rate_hz if msg_id == MSG_GLOBAL_POSITION_INT else self.params.attitude_rate_hz
+            rate = {MSG_GLOBAL_POSITION_INT: self.params.position_rate_hz, MSG_ATTITUDE: self.params.attitude_rate_hz,
+                    MSG_SYS_STATUS: self.params.sys_status_rate_hz}[msg_id]
             self._intervals_s[msg_id] = _interval(rate, per_fix=msg_id == MSG_GLOBAL_POSITION_INT)
         else:
             self._intervals_s[msg_id] = interval_us * 1e-6
@@ -328,6 +464,30 @@ class VehicleEndpoint:
 
     def _cmd_autopilot_capabilities(self, params: tuple, now_s: float):
         return mavlink.MAV_RESULT_ACCEPTED, (self._autopilot_version(),)
+
+    def _cmd_do_change_speed(self, params: tuple, now_s: float):
+        """MAV_CMD_DO_CHANGE_SPEED as ArduPlane takes it (``GCS_MAVLINK_Plane::
+        handle_command_DO_CHANGE_SPEED``, ``Plane::do_change_speed``): FAILED outside GUIDED;
+        speed type 0 (airspeed) within the wire's speed envelope (ARSPD_FBW_MIN..MAX there) sets
+        the airspeed target and announces "Set airspeed N m/s", -2 restores trim; anything
+        else FAILED. Speed type 1 (ground speed: ArduPlane's minimum ground speed) and the
+        throttle param3 (ArduPlane's THR_CRUISE) have nothing to set here: UNSUPPORTED / FAILED."""
+        if self.mode.state is not Mode.GUIDED:
+            return mavlink.MAV_RESULT_FAILED, ()
+        try:
+            speed_type, speed, _throttle = wire.decode_change_speed(params)
+        except ValueError:
+            return mavlink.MAV_RESULT_FAILED, ()
+        if speed_type != wire.SPEED_TYPE_AIRSPEED:
+            return mavlink.MAV_RESULT_UNSUPPORTED, ()
+        if speed == wire.SPEED_DEFAULT:
+            speed = self.fleet.trim_speed_mps
+        elif not wire.AIRSPEED_MIN_MPS <= speed <= wire.AIRSPEED_MAX_MPS:
+            return mavlink.MAV_RESULT_FAILED, ()
+        _U, phi, theta, psi = self.fleet.setpoint(self.index)
+        self.fleet.set_setpoint(self.index, speed, phi, theta, psi)
+        self._statustext(mavlink.MAV_SEVERITY_INFO, f"Set airspeed {int(speed)} m/s", now_s)
+        return mavlink.MAV_RESULT_ACCEPTED, ()
 
     def _cmd_get_home_position(self, params: tuple, now_s: float):
         return mavlink.MAV_RESULT_ACCEPTED, (self._home_position(),)
@@ -348,7 +508,8 @@ class VehicleEndpoint:
         self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _heartbeat_fields(self) -> dict[str, int]:
-        return wire.heartbeat_fields(self.armed, self.mode.guided, self.mode.failsafe)
+        return wire.heartbeat_fields(self.armed, self.mode.guided, self.mode.failsafe,
+                                     HOLDING_MODE[self.mode.state])
 
     def _heartbeat(self):
         return self.mav.heartbeat_encode(**self._heartbeat_fields())
@@ -373,7 +534,8 @@ class VehicleEndpoint:
         return pos.encode(self.mav)
 
     def _autopilot_version(self):
-        caps = mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)  # PARAM_VALUE: float cast, as ArduPilot
         if self.codec.version == 2:
             caps |= mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         return self.mav.autopilot_version_encode(
@@ -397,14 +559,126 @@ class VehicleEndpoint:
         if msg_id == MSG_GLOBAL_POSITION_INT:
             fix = self.fleet.latest_fix(self.index)
             return None if fix is None else self._global_position(fix)
+        if msg_id == MSG_SYS_STATUS:
+            return self._sys_status(now_s)
         return None
+
+    def _sys_status(self, now_s: float):
+        fix = self.fleet.latest_fix(self.index)
+        gps_ok = fix is not None and now_s - fix.time_s <= GPS_STALE_S
+        return sys_status_encode(self.mav, self.avionics, gps_ok, self.mode.navigating,
+                                 bool(self.arming_check), self.counters)
+
+    # -- parameters (params.py) ---------------------------------------------------------------
+    def stream_rate_hz(self, stream: str) -> float:
+        """An SR0_* parameter's value: Hz; for position 0 = one per fix, -1 = off; else 0 = off."""
+        interval = self._intervals_s[STREAMS[stream]]
+        if interval is None:
+            return -1.0 if stream == "position" else 0.0
+        return 0.0 if interval == 0.0 else 1.0 / interval
+
+    def set_stream_rate_hz(self, stream: str, rate_hz: float) -> None:
+        msg_id = STREAMS[stream]
+        if rate_hz < 0 or (rate_hz == 0 and stream != "position"):
+            self._intervals_s[msg_id] = None
+        else:
+            self._intervals_s[msg_id] = 0.0 if rate_hz == 0 else 1.0 / rate_hz
+        self._next_due_s[msg_id] = self.fleet.time_s
+
+    def _param_value(self, index: int):
+        spec = PARAMS[index]
+        self.counters["param_values_sent"] += 1
+        return self.mav.param_value_encode(spec.name.encode("ascii"), float(spec.get(self)), spec.mav_type,
+                                           len(PARAMS), index)
+
+    def _on_param_request_list(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        self._param_queue = deque(range(len(PARAMS)))  # a new request restarts the list
+        self._next_param_s = now_s
+
+    def _on_param_request_read(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        index = int(msg.param_index)
+        if index < 0:
+            index = BY_NAME.get(param_name(msg.param_id), -1)
+        if not 0 <= index < len(PARAMS):
+            self.counters["param_unknown"] += 1  # ArduPilot sends nothing either
+            return
+        self._send(self._param_value(index))
+
+    def _on_param_set(self, msg, now_s: float) -> None:
+        if not self._addressed(msg.target_system, msg.target_component):
+            return
+        name = param_name(msg.param_id)
+        index = BY_NAME.get(name)
+        if index is None:
+            self.counters["param_unknown"] += 1
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Unknown parameter {name}", now_s)
+            return
+        spec = PARAMS[index]
+        value = float(msg.param_value)
+        why = spec.refusal(self, value, int(msg.param_type))
+        if why is None:
+            spec.set(self, value)
+            self.counters["param_sets"] += 1
+        else:
+            self.counters["param_sets_refused"] += 1
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{spec.name} refused: {why}", now_s)
+        self._send(self._param_value(index))  # the value now in force, as ArduPilot answers
+
+    def _poll_params(self, now_s: float) -> None:
+        while self._param_queue and now_s + _EPS_S >= self._next_param_s:
+            self._send(self._param_value(self._param_queue.popleft()))
+            self._next_param_s += 1.0 / self.params.param_rate_hz
+            if self._next_param_s <= now_s - 1.0:  # fell far behind: do not burst
+                self._next_param_s = now_s
+
+    # -- LOITER / RTL navigation (loiter.py) ----------------------------------------------------
+    def _position_now(self, now_s: float):
+        """The firmware's position (NED m) and ground speed, its latest fix dead-reckoned to now."""
+        fix = self.fleet.latest_fix(self.index)
+        if fix is None:
+            return None
+        return fix.pos_ned_m + fix.vel_ned_mps * max(0.0, now_s - fix.time_s), fix.ground_speed_mps
+
+    def _start_navigation(self, now_s: float) -> None:
+        """On entering LOITER (centre: here) or RTL (centre: home), or leaving them."""
+        if not self.mode.navigating:
+            self.nav = None
+            return
+        here = self._position_now(now_s)
+        if here is None:  # no fix yet (a failsafe before the first): circle home until one comes
+            pos = (0.0, 0.0, -self._nav_height_m)
+        else:
+            pos = here[0]
+        centre = (0.0, 0.0) if self.mode.state is Mode.RTL else (float(pos[0]), float(pos[1]))
+        self._nav_height_m = -float(pos[2])
+        self.nav = LoiterNavigator(LoiterTarget(centre, self.loiter_radius_m),
+                                   self.fleet.shaper.p.k_psi_per_s, now_s)
+
+    def _poll_navigation(self, now_s: float) -> None:
+        here = self._position_now(now_s)
+        if here is None:
+            return
+        pos, speed = here
+        if self.nav.target.radius_m != self.loiter_radius_m:  # WP_LOITER_RAD changed in flight
+            self.nav.target = LoiterTarget(self.nav.target.centre_ne_m, self.loiter_radius_m)
+        psi = self.nav.update(now_s, (float(pos[0]), float(pos[1])), max(float(speed), 1.0))
+        if psi is None:
+            return
+        theta = height_hold_pitch(self._nav_height_m, -float(pos[2]), self._trim_theta_rad)
+        self.fleet.set_setpoint(self.index, self.cruise_speed_mps, 0.0, theta, psi)
 
     # -- the periodic part -------------------------------------------------------------------
     def poll(self, now_s: float) -> bytes:
         """Run the failsafe timer and the periodic messages; return the bytes to send now."""
         now_s = float(now_s)
-        if self.mode.state is Mode.GUIDED and now_s - self._timer_ref_s > self.params.failsafe_timeout_s:
+        if self.mode.state is Mode.GUIDED and now_s - self._timer_ref_s > self.failsafe_timeout_s:
             self._engage_failsafe(now_s)
+        if self.nav is not None:
+            self._poll_navigation(now_s)
         if now_s + _EPS_S >= self._next_heartbeat_s:
             self._send(self._heartbeat())
             period = 1.0 / self.params.heartbeat_rate_hz
@@ -413,6 +687,15 @@ class VehicleEndpoint:
                 self._next_heartbeat_s = now_s + period
         self._poll_position(now_s)
         self._poll_attitude(now_s)
+        self._poll_sys_status(now_s)
+        if self._param_queue:
+            self._poll_params(now_s)
+        slot = self.params.tx_slot_period_s
+        if slot > 0:
+            if now_s + _EPS_S < self._next_slot_s:
+                return b""  # held for the slot
+            while self._next_slot_s <= now_s + _EPS_S:  # whole periods: the slot keeps its phase
+                self._next_slot_s += slot
         if not self._out:
             return b""
         out = bytes(self._out)
@@ -420,15 +703,24 @@ class VehicleEndpoint:
         return out
 
     def _engage_failsafe(self, now_s: float) -> None:
-        self.mode.fire(Event.SETPOINT_TIMEOUT, now_s)
-        trim = self.fleet.trim_speed_mps
-        self.fleet.set_setpoint(self.index, trim, 0.0, self._trim_theta_rad, self._last_psi_rad)
+        new = self.mode.fire(FAILSAFE_ACTIONS[self.failsafe_action], now_s)
         self.counters["failsafe_engaged"] += 1
-        hdg = math.degrees(self._last_psi_rad) % 360.0
-        self._statustext(
-            mavlink.MAV_SEVERITY_CRITICAL,
-            f"Failsafe: no setpoint {self.params.failsafe_timeout_s:g}s, hdg {hdg:03.0f} {trim:g}m/s",
-            now_s)
+        timeout = f"Failsafe: no setpoint {self.failsafe_timeout_s:g}s"
+        if new is Mode.FAILSAFE:  # FS_LONG_ACTN 0: wings level, last heading
+            speed = self.cruise_speed_mps
+            self.fleet.set_setpoint(self.index, speed, 0.0, self._trim_theta_rad, self._last_psi_rad)
+            hdg = math.degrees(self._last_psi_rad) % 360.0
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, f"{timeout}, hdg {hdg:03.0f} {speed:g}m/s", now_s)
+            return
+        self._start_navigation(now_s)
+        self._statustext(mavlink.MAV_SEVERITY_CRITICAL, f"{timeout}, {new.name}", now_s)
+
+    def _poll_sys_status(self, now_s: float) -> None:
+        interval = self._intervals_s[MSG_SYS_STATUS]
+        if interval is None or now_s + _EPS_S < self._next_due_s[MSG_SYS_STATUS]:
+            return
+        self._send(self._sys_status(now_s))
+        self._next_due_s[MSG_SYS_STATUS] = _next_due(self._next_due_s[MSG_SYS_STATUS], max(interval, 1e-6), now_s)
 
     def _poll_position(self, now_s: float) -> None:
         interval = self._intervals_s[MSG_GLOBAL_POSITION_INT]
@@ -444,7 +736,10 @@ class VehicleEndpoint:
                 self._send(self._global_position(fix))
             return
         if now_s + _EPS_S >= self._next_due_s[MSG_GLOBAL_POSITION_INT]:
-            fix = self.fleet.latest_fix(self.index)
+            if self.params.position_source == "truth":
+                fix = self.fleet.truth_fix(self.index)
+            else:
+                fix = self.fleet.latest_fix(self.index)
             if fix is None:
                 return
             self._send(self._global_position(fix))
@@ -456,6 +751,13 @@ class VehicleEndpoint:
             return
         self._send(self._attitude(now_s))
         self._next_due_s[MSG_ATTITUDE] = _next_due(self._next_due_s[MSG_ATTITUDE], max(interval, 1e-6), now_s)
+
+
+def _profile(fleet, index: int) -> str:
+    """Vehicle ``index``'s command profile (``VehicleBatch.command_profiles``; "paper" for a
+    fleet that has none)."""
+    profiles = getattr(fleet, "command_profiles", None)
+    return profiles[index] if profiles else "paper"
 
 
 def _thrust_body_x(msg, thrust: float) -> float:
@@ -499,6 +801,9 @@ _HANDLERS = {
     mavlink.MAVLINK_MSG_ID_COMMAND_LONG: VehicleEndpoint._on_command_long,
     mavlink.MAVLINK_MSG_ID_COMMAND_INT: VehicleEndpoint._on_command_int,
     mavlink.MAVLINK_MSG_ID_SET_MODE: VehicleEndpoint._on_set_mode,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: VehicleEndpoint._on_param_request_list,
+    mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: VehicleEndpoint._on_param_request_read,
+    mavlink.MAVLINK_MSG_ID_PARAM_SET: VehicleEndpoint._on_param_set,
 }
 
 _COMMANDS = {
@@ -508,4 +813,5 @@ _COMMANDS = {
     mavlink.MAV_CMD_REQUEST_MESSAGE: VehicleEndpoint._cmd_request_message,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: VehicleEndpoint._cmd_autopilot_capabilities,
     mavlink.MAV_CMD_GET_HOME_POSITION: VehicleEndpoint._cmd_get_home_position,
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: VehicleEndpoint._cmd_do_change_speed,
 }

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_model.truth_report import TruthReport
 from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
 
 
@@ -55,7 +56,7 @@ class RealtimeRunner:
     """
 
     def __init__(self, fleet, endpoints, transports, params: RunnerParams | None = None,
-                 clock=time.monotonic) -> None:
+                 clock=time.monotonic, truth=None, truth_rate_hz: float = 10.0) -> None:
         if len(endpoints) != len(transports):
             raise ValueError(f"need one transport per endpoint; got {len(endpoints)} endpoints, "
                              f"{len(transports)} transports")
@@ -72,6 +73,10 @@ class RealtimeRunner:
             self.selector.register(tr.fileno(), selectors.EVENT_READ, (ep, tr))
         self.model_clock = SpeedupClock(self.params.speedup, clock, max_lag_s=self.params.max_lag_s)
         self._stop = False
+        # the truth side channel (firmware_model/truth_report.py): never the radio
+        self.truth = truth
+        self.truth_report = TruthReport([ep.sysid for ep in self.endpoints]) if truth is not None else None
+        self.truth_every = max(1, round(1.0 / (truth_rate_hz * fleet.dt_s)))
         self.ticks = 0
         self.rx_bytes = 0
         self.tx_bytes = 0
@@ -115,13 +120,22 @@ class RealtimeRunner:
                 tr.flush_pending()
 
     # -- the loop ------------------------------------------------------------------------------
-    def run(self, duration_s: float | None = None) -> dict:
-        """Run until :meth:`stop` (or ``duration_s`` of simulated time); return :meth:`summary`."""
+    def run(self, duration_s: float | None = None, start_wall_s: float | None = None) -> dict:
+        """Run until :meth:`stop` (or ``duration_s`` of simulated time); return :meth:`summary`.
+
+        ``start_wall_s``: the wall-clock time (this runner's ``clock``) at which simulated time
+        0 is, shared with other processes on the same machine (``time.monotonic`` is
+        system-wide): the bench gives the station and the vehicles one epoch, so their clocks
+        agree as the lockstep's do. It waits for it first. None: now.
+        """
         clock = self.clock
         mc = self.model_clock
         dt = self.fleet.dt_s
         end_ticks = None if duration_s is None else self.ticks + int(round(duration_s / dt))
-        t_begin = clock()
+        if start_wall_s is not None:
+            while not self._stop and clock() < start_wall_s:
+                time.sleep(min(start_wall_s - clock(), MAX_WAIT_S))
+        t_begin = clock() if start_wall_s is None else start_wall_s
         mc.anchor(0.0, t_begin)  # model seconds since this run began
         self.timing.pause()
         k = 0  # ticks this run
@@ -145,6 +159,8 @@ class RealtimeRunner:
             self.ticks += 1
             k += 1
             self._send()
+            if self.truth is not None and self.ticks % self.truth_every == 0:
+                self.truth.write(self.truth_report.frames(self.fleet, self.endpoints))
             self.timing.finished(clock() - start)
         self.wall_elapsed_s += clock() - t_begin
         return self.summary()
@@ -177,6 +193,8 @@ class RealtimeRunner:
 
     def close(self) -> None:
         """Unregister and close every transport (idempotent)."""
+        if self.truth is not None:
+            self.truth.close()
         for tr in self.transports:
             try:
                 self.selector.unregister(tr.fileno())

@@ -8,6 +8,25 @@ One ``VehicleBatch.tick()`` is one pass of the SH7145F loop for every vehicle, a
       -> actuators (saturation) -> airframe (Eq. 17) + kinematics  dynamics.py
       [-> wind, optional]                                       wind.py
 
+Command profiles (``VehicleParams.command_profiles``, ``link/wire.py`` "Command profiles"): a
+"paper" vehicle flies U, theta and psi of its setpoint; an "ardupilot" vehicle flies phi and
+theta (the shaper banks it to the commanded roll) and its airspeed target U, which its endpoint
+sets from MAV_CMD_DO_CHANGE_SPEED. A throttle forced by SET_ATTITUDE_TARGET
+(:meth:`VehicleBatch.set_forced_throttle`) replaces the airspeed target for
+``guided_timeout_s`` (ArduPlane ``ModeGuided::update``: forced throttle, else TECS). The
+emulated servo has no open-loop throttle path (speed and pitch are one MIMO loop, Eqs. 9-16),
+so a throttle is flown as the airspeed it holds in steady flight at the commanded pitch: the
+steady state of Eq. 17 (:func:`steady_speed_coefficients`), total thrust = throttle x the
+thrust range (0 at the lower limit of dt). Same end state as ArduPlane's direct throttle; the
+servo's dynamics on the way there instead of the motor's.
+
+A steady turn is a ramp in heading, and the lateral servo (velocity form, ``servo.py``) holds a
+ramp only with constant errors: ``K2 e = -K1[:, psi] r``, so phi settles ``c_phi r`` off its
+reference (2.9 deg at the 20 deg bank of a 0.29 rad/s turn). A "paper" vehicle flies heading,
+and this offset is part of its bank; an "ardupilot" vehicle flies the bank, so its roll
+reference is fed to the servo ahead by that offset (:func:`roll_error_per_turn_rate`) and it
+settles on the commanded roll, as ArduPlane's roll loop (integrator, RLL2SRV_I) does.
+
 Vehicles are batched (struct of arrays) so one process can fly many of them: the lockstep
 simulation and the real-time runner both drive this object, and neither it nor anything it
 owns touches a socket or the wall clock. Randomness comes from the ``numpy.random.Generator``
@@ -82,6 +101,24 @@ AUTOPILOT_OPTIONS = {
 }
 
 
+def steady_speed_coefficients(airframe: Airframe) -> tuple[float, float]:
+    """(du/d dt in m/s per N, du/d theta in m/s per rad) of the steady longitudinal state of
+    Eq. 17 with q = 0: A x + B [de, dt] = 0 solved for u, w and de at given dt and theta."""
+    A, B = airframe.lon.A, airframe.lon.B
+    M = np.column_stack([A[:3, 0], A[:3, 1], B[:3, 0]])  # unknowns u, w, de (rows u', w', q')
+    per_dt = np.linalg.solve(M, -B[:3, 1])
+    per_theta = np.linalg.solve(M, -A[:3, 3])
+    return float(per_dt[0]), float(per_theta[0])
+
+
+def roll_error_per_turn_rate(design: ServoDesign) -> float:
+    """phi - phi_ref (rad) per rad/s of steady turn under the lateral servo (module docstring):
+    the phi component of ``-K2^-1 K1[:, psi]``."""
+    lat = design.lat
+    c = -np.linalg.solve(lat.K2, lat.K1[:, lat.channel.states.index("psi")])
+    return float(c[lat.channel.outputs.index("phi")])
+
+
 class VehicleBatch:
     """n emulated vehicles flying the paper's airframe under its robust servo."""
 
@@ -108,7 +145,12 @@ class VehicleBatch:
             [0.0 if ic.airspeed_mps is None else ic.airspeed_mps - af.U0_mps for ic in initial]
         )
         self.dynamics = AirframeDynamics(af, n, self.dt_s, pos, psi, dU)
-        self.shaper = CommandShaper(n, self.dt_s, p.shaper)
+        profiles = p.command_profiles or ("paper",) * n
+        if len(profiles) != n:
+            raise ValueError(f"command_profiles has {len(profiles)} entries for {n} vehicles")
+        self.command_profiles = profiles
+        self.flies_attitude = np.array([q == "ardupilot" for q in profiles], dtype=bool)
+        self.shaper = CommandShaper(n, self.dt_s, p.shaper, self.flies_attitude)
         options = AUTOPILOT_OPTIONS.get(p.avionics, lambda _: {})(p)
         self.autopilot = AUTOPILOTS[p.avionics](self.design, af, n, child[0], p.origin_lla, **options)
         self.wind = None
@@ -125,6 +167,12 @@ class VehicleBatch:
         self.sp_phi = np.zeros(n)
         self.sp_theta = theta_now.copy()
         self.sp_psi = psi.copy()
+        # profile "ardupilot": a throttle forced by SET_ATTITUDE_TARGET (0..1), live until its time
+        self.sp_throttle = np.zeros(n)
+        self.throttle_until_s = np.full(n, -np.inf)
+        self._speed_per_thrust, self._speed_per_pitch = steady_speed_coefficients(af)
+        self._thrust_span = (float(af.lon.u_min[1]), float(af.lon.u_max[1]))  # dt at 0 and full throttle
+        self._roll_error_per_rate = roll_error_per_turn_rate(self.design)
         self.ref = np.zeros((n, 4))  # shaped [U, theta (perturbation), phi, psi] fed to the servo
         self._fill_ref()
         self.surf_cmd = np.zeros((n, 4))
@@ -162,6 +210,27 @@ class VehicleBatch:
         self.sp_theta[:] = theta_rad
         self.sp_psi[:] = psi_rad
 
+    def set_forced_throttle(self, i: int, throttle: float, now_s: float) -> None:
+        """Profile "ardupilot": vehicle i flies ``throttle`` (0..1) instead of its airspeed
+        target until ``now_s + guided_timeout_s`` (module docstring)."""
+        if not self.flies_attitude[i]:
+            raise ValueError(f"vehicle {i} flies command profile {self.command_profiles[i]!r}: no throttle")
+        self.sp_throttle[i] = min(max(float(throttle), 0.0), 1.0)
+        self.throttle_until_s[i] = float(now_s) + self.params.guided_timeout_s
+
+    def throttle_airspeed_mps(self, throttle, theta_rad) -> np.ndarray:
+        """The airspeed a throttle (0..1) holds at total pitch ``theta_rad`` in steady flight."""
+        lo, hi = self._thrust_span
+        dt = lo + np.asarray(throttle, dtype=float) * (hi - lo)
+        dtheta = np.asarray(theta_rad, dtype=float) - self.airframe.theta0_rad
+        return self.airframe.U0_mps + self._speed_per_thrust * dt + self._speed_per_pitch * dtheta
+
+    def _speed_command(self, now_s: float) -> np.ndarray:
+        forced = self.throttle_until_s > now_s + 1e-9
+        if not forced.any():
+            return self.sp_U
+        return np.where(forced, self.throttle_airspeed_mps(self.sp_throttle, self.sp_theta), self.sp_U)
+
     def setpoint(self, i: int) -> tuple[float, float, float, float]:
         return (float(self.sp_U[i]), float(self.sp_phi[i]), float(self.sp_theta[i]), float(self.sp_psi[i]))
 
@@ -172,11 +241,14 @@ class VehicleBatch:
         self.ref[:, 1] = s.theta_ref - self.airframe.theta0_rad
         self.ref[:, 2] = s.phi_ref
         self.ref[:, 3] = s.psi_ref
+        if self.shaper._attitude_idx.size:  # "ardupilot": ahead by the turn's steady roll error
+            idx = self.shaper._attitude_idx
+            self.ref[idx, 2] = s.phi_ref[idx] - self._roll_error_per_rate * s.r_ref[idx]
 
     def tick(self) -> None:
         """One autopilot loop period for every vehicle."""
         now = self.dynamics.time_s
-        self.shaper.update(self.sp_U, self.sp_theta, self.sp_psi)
+        self.shaper.update(self._speed_command(now), self.sp_theta, self.sp_psi, self.sp_phi)
         self._fill_ref()
         self.surf_cmd, self.surf = self.autopilot.step(self.truth, self.ref, now)
         wind_ned = gust_body = None
@@ -207,6 +279,14 @@ class VehicleBatch:
             alt_m=float(f.alt_m[i]),
             fix_seq=int(f.fix_seq),
         )
+
+    def truth_fix(self, i: int) -> VehicleFix:
+        """Vehicle i's true state now, as a fix: what a vehicle without a GPS (ideal avionics:
+        the paper's simulation) reports (``EndpointParams.position_source`` "truth")."""
+        f = _ideal_fix(self.truth, self._geo, -1)
+        return VehicleFix(time_s=float(f.time_s), pos_ned_m=f.pos_ned_m[i].copy(), vel_ned_mps=f.vel_ned_mps[i].copy(),
+                          ground_speed_mps=float(f.ground_speed_mps[i]), course_rad=float(f.course_rad[i]),
+                          lat_deg=float(f.lat_deg[i]), lon_deg=float(f.lon_deg[i]), alt_m=float(f.alt_m[i]), fix_seq=-1)
 
     @property
     def latest_fixes(self) -> GpsFix | None:

@@ -15,6 +15,7 @@ from firmware_model.autopilot import AVIONICS_KINDS
 from firmware_model.command_shaper import ShaperParams
 from firmware_model.gps import DEFAULT_ORIGIN_LLA, GpsParams
 from firmware_model.wind import WindParams
+from link.wire import COMMAND_PROFILES, GUIDED_TIMEOUT_S
 
 #: The autopilot loop rates the model accepts: never below the GPS's fix rate (each fix needs a
 #: tick), at most 2000 Hz (assumed: far above what the SH7145F's 49 MHz SH-2 could run).
@@ -45,11 +46,24 @@ class VehicleParams:
     gps: GpsParams = field(default_factory=GpsParams)  # the EB-85A of the emulated avionics
     # (error model, its common/own split and the fleet seed of the common part: gps.py)
     wind: WindParams | None = None  # None: still air (the paper)
+    # What each vehicle makes of its setpoints (link.wire.COMMAND_PROFILES, "Command profiles"),
+    # one per vehicle in batch order; () = every vehicle "paper". "ardupilot": it banks to the
+    # commanded roll and pitches to the commanded pitch, its airspeed target is set apart
+    # (DO_CHANGE_SPEED), and a throttle in SET_ATTITUDE_TARGET is flown as a throttle.
+    command_profiles: tuple[str, ...] = ()
+    # "ardupilot": a forced throttle lapses this long after the setpoint that carried it
+    # (ArduPlane GUIDED_TIMEOUT, ModeGuided::update); the airspeed target flies again
+    guided_timeout_s: float = GUIDED_TIMEOUT_S
 
     def __post_init__(self) -> None:
         lo, hi = LOOP_RATE_RANGE_HZ
         if not (np.isfinite(self.loop_rate_hz) and lo <= self.loop_rate_hz <= hi):
             raise ValueError(f"loop_rate_hz must be within {lo:g}..{hi:g} Hz; got {self.loop_rate_hz!r}")
+        bad = [p for p in self.command_profiles if p not in COMMAND_PROFILES]
+        if not isinstance(self.command_profiles, tuple) or bad:
+            raise ValueError(f"command_profiles must be a tuple of {COMMAND_PROFILES}; got {self.command_profiles!r}")
+        if not (np.isfinite(self.guided_timeout_s) and self.guided_timeout_s > 0):
+            raise ValueError(f"guided_timeout_s must be > 0; got {self.guided_timeout_s!r}")
         if self.avionics not in AVIONICS_KINDS:
             raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
         if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):

@@ -55,6 +55,9 @@ class StationVehicle:
     offset_m: tuple[float, float, float]  # where the fleet file places it at t = 0, NED from the centre
     heading_deg: float
     url: str | None  # the station's transport URL for it (the fleet file's ``gcs_url``), if any
+    # what its SET_ATTITUDE_TARGET means (link.wire.COMMAND_PROFILES): "paper" (U in thrust,
+    # heading flown) or "ardupilot" (roll and pitch flown, airspeed by DO_CHANGE_SPEED)
+    command_profile: str = "paper"
 
 
 @dataclass(frozen=True)

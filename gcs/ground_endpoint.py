@@ -42,7 +42,8 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
 
 - HEARTBEAT at ``heartbeat_rate_hz`` (MAV_TYPE_GCS), to every vehicle (key 0 of ``poll``);
 - COMMAND_LONG MAV_CMD_DO_SET_MODE (CUSTOM_MODE_ENABLED, ``wire.CUSTOM_MODE_GUIDED``) to each
-  vehicle that has been heard and is not yet guided, every ``mode_retry_s``, until its
+  vehicle that has been heard and is not yet guided, once every vehicle has reported a position
+  (``GroundParams.engage_together``), every ``mode_retry_s``, until its
   COMMAND_ACK (ACCEPTED) or HEARTBEAT shows guided. After that the ground never re-sends it:
   it does not fight a mode change made by someone else (a vehicle in its command-loss failsafe
   resumes on the next setpoint; no mode switch needed);
@@ -54,7 +55,14 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
   heard vehicle, every ``mode_retry_s``, until ``clock_probes`` answers (the clock probes above);
 - ``commands(step, now_s)``: one SET_ATTITUDE_TARGET per vehicle, ``target_system`` = its
   sysid, compid 1, ``type_mask`` = body rates ignored (7, as MAVSDK), ``q`` from
-  (phi, theta, psi) by ``wire.euler_to_quaternion``, ``thrust`` = ``wire.airspeed_to_thrust(U)``.
+  (phi, theta, psi) by ``wire.euler_to_quaternion``, ``thrust`` = ``wire.airspeed_to_thrust(U)``
+  (command profile "paper"). To a vehicle of profile "ardupilot" (``link/wire.py``, "Command
+  profiles"; ``StationVehicle.command_profile``): ``type_mask`` = ``wire.TYPEMASK_ARDUPILOT``
+  (body rates and throttle ignored: ArduPlane flies roll and pitch, TECS the throttle),
+  ``thrust`` 0, and, in the same write, COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED
+  (``wire.change_speed_params(U)``) when ``gcs/speed_command.py`` says it is due (U moved by
+  more than ``[guidance] speed_deadband_mps``, or the last is unacknowledged; at most once per
+  ``speed_interval_s``).
   Setpoints go to every vehicle of the step, guided or not yet (PX4 wants the stream before the
   switch; ArduPlane and the emulated firmware refuse them until GUIDED).
 
@@ -70,7 +78,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.config import StationConfig, StationLink
+from gcs.guidance import GuidanceParams
 from gcs.link_state import LinkEvent, LinkState, LinkStateMachine
+from gcs.speed_command import SpeedCommands
 from link import wire
 from link.wire import mavlink
 
@@ -101,6 +111,17 @@ class GroundParams:
     clock_offset_s: float | None = None  # vehicle boot clock -> station clock; None: estimate it
     request_position_rate_hz: float | None = None  # ask vehicles for this GLOBAL_POSITION_INT rate
     clock_probes: int = 3  # assumed: ATTITUDE answers per vehicle for the offset estimate (0: none)
+    # True: GUIDED is asked of the vehicles only once every one of them has reported a position,
+    # which is when the station can guide them all (gcs.formation.FormationGuidance.ready): a
+    # vehicle switched earlier sits in GUIDED with no setpoint and reaches its command-loss
+    # failsafe (measured over the MU-2 at 1 Hz: 6 failsafes in 20 seeds, all in the first 4 s).
+    engage_together: bool = True
+    # True: the slotted schedule (link/stream_phases.py). The ground transmits only in its
+    # guidance burst: what poll() produces is held and handed over by take_held(), which the
+    # runner calls at every guidance update and sends with that update's setpoints; and
+    # setpoints go only to vehicles that are guided, so that the burst that carries the mode
+    # switch is no longer than the budget's (the setpoints start at the next update).
+    slotted: bool = False
 
     def __post_init__(self) -> None:
         for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s"):
@@ -203,7 +224,8 @@ class GroundEndpoint:
     """
 
     def __init__(self, vehicles, origin_lla, params: GroundParams | None = None, now_s: float = 0.0,
-                 tlog=None) -> None:
+                 tlog=None, profiles=None, speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
+                 speed_interval_s: float = GuidanceParams.speed_interval_s) -> None:
         self.params = p = params or GroundParams()
         vehicles = list(vehicles)
         if not vehicles:
@@ -222,6 +244,11 @@ class GroundEndpoint:
                          for i, (name, sysid) in enumerate(vehicles)]
         self.by_sysid = {v.sysid: v for v in self.vehicles}
         n = len(self.vehicles)
+        # command profiles (link.wire.COMMAND_PROFILES), one per vehicle; None: all "paper"
+        self.profiles = tuple(profiles) if profiles is not None else ("paper",) * n
+        if len(self.profiles) != n or any(q not in wire.COMMAND_PROFILES for q in self.profiles):
+            raise ValueError(f"profiles must be {n} of {wire.COMMAND_PROFILES}; got {profiles!r}")
+        self.speed = SpeedCommands(n, speed_deadband_mps, speed_interval_s)
         period = None if p.request_position_rate_hz is None else 1.0 / p.request_position_rate_hz
         self._probing = p.clock_offset_s is None and p.clock_probes > 0
         for v in self.vehicles:
@@ -232,6 +259,7 @@ class GroundEndpoint:
         # stream retries at whole position periods, so a vehicle re-phased by a retry keeps its slot
         self._stream_retry_s = None if period is None else period * max(1, round(p.mode_retry_s / period))
         self._next_heartbeat_s = now_s
+        self._held: dict[int, bytearray] = {}  # poll()'s output for the next burst (slotted)
         self.epoch_s: float | None = p.clock_offset_s  # station time of the formation's t = 0
         self._epoch_vehicle: int | None = None
         self.tx_types: Counter = Counter()
@@ -244,7 +272,10 @@ class GroundEndpoint:
     def from_config(cls, config: StationConfig, params: GroundParams | None = None, now_s: float = 0.0,
                     tlog=None) -> GroundEndpoint:
         """The vehicles of a station configuration, in its (the fleet file's) order."""
-        return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog)
+        g = config.guidance
+        return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog,
+                   profiles=[v.command_profile for v in config.vehicles],
+                   speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s)
 
     # -- clocks --------------------------------------------------------------------------------
     def formation_time(self, now_s: float) -> float:
@@ -348,6 +379,8 @@ class GroundEndpoint:
         elif msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             v.stream_result = int(msg.result)
             v.stream_done = True  # accepted, or refused: either way there is nothing to retry
+        elif msg.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            self.speed.acknowledged(v.index, msg.result == mavlink.MAV_RESULT_ACCEPTED)
         elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             if msg.result != mavlink.MAV_RESULT_ACCEPTED:
                 v.probe_samples = self.params.clock_probes  # refused: stop asking, use positions
@@ -404,8 +437,9 @@ class GroundEndpoint:
     def next_event_s(self) -> float:
         """Earliest station time at which :meth:`poll` has something to do."""
         t = self._next_heartbeat_s
+        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
         for v in self.vehicles:
-            if not v.engaged and v.heard_s is not None:
+            if not v.engaged and v.heard_s is not None and (all_reported or not self.params.engage_together):
                 t = min(t, v.mode_next_s)
             if not v.stream_done and v.heard_s is not None:
                 t = min(t, v.stream_next_s)
@@ -431,11 +465,12 @@ class GroundEndpoint:
             self._next_heartbeat_s += period
             if self._next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst
                 self._next_heartbeat_s = now_s + period
+        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
         for v in self.vehicles:
             self._check_stale(v, now_s)
             if v.heard_s is None:
                 continue  # never heard: nothing to address, and no radio time wasted on it
-            if not v.engaged and now_s + 1e-9 >= v.mode_next_s:
+            if not v.engaged and now_s + 1e-9 >= v.mode_next_s and (all_reported or not p.engage_together):
                 msg = self.mav.command_long_encode(
                     v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_SET_MODE, min(v.mode_requests, 255),
                     float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(wire.CUSTOM_MODE_GUIDED),
@@ -459,7 +494,17 @@ class GroundEndpoint:
                 out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
                 v.probe_requests += 1
                 v.probe_next_s = now_s + p.mode_retry_s
+        if p.slotted:
+            for k, b in out.items():
+                self._held.setdefault(k, bytearray()).extend(b)
+            return {}
         return {k: bytes(b) for k, b in out.items()}
+
+    def take_held(self) -> dict[int, bytes]:
+        """What poll() held for the guidance burst (``GroundParams.slotted``), and forget it."""
+        held = {k: bytes(b) for k, b in self._held.items() if b}
+        self._held.clear()
+        return held
 
     def commands(self, step, now_s: float) -> dict[int, bytes]:
         """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.formation.GuidanceStep``: {sysid: frame}."""
@@ -468,14 +513,34 @@ class GroundEndpoint:
         out = {}
         boot = wire.boot_ms(now_s)
         for v in self.vehicles:
+            if self.params.slotted and not v.engaged:
+                continue  # refused until guided: no channel time for it in the slotted burst
             i = v.index
             q = wire.euler_to_quaternion(float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i]))
+            if self.profiles[i] == "ardupilot":
+                out[v.sysid] = self._ardupilot_commands(v, q, float(c.U_mps[i]), boot, now_s)
+                continue
             msg = self.mav.set_attitude_target_encode(
                 boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0.0, 0.0, 0.0,
                 wire.airspeed_to_thrust(float(c.U_mps[i])))
             out[v.sysid] = self._pack(msg, now_s)
             v.setpoints_sent += 1
         return out
+
+    def _ardupilot_commands(self, v: VehicleLink, q, U_mps: float, boot: int, now_s: float) -> bytes:
+        """Profile "ardupilot": the attitude setpoint, and the airspeed when it is due."""
+        msg = self.mav.set_attitude_target_encode(
+            boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0)
+        frames = self._pack(msg, now_s)
+        v.setpoints_sent += 1
+        if self.speed.due(v.index, U_mps, now_s):
+            state = self.speed.vehicles[v.index]
+            cmd = self.mav.command_long_encode(
+                v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_CHANGE_SPEED, min(state.commands, 255),
+                *wire.change_speed_params(U_mps))
+            frames += self._pack(cmd, now_s)
+            self.speed.sent(v.index, U_mps, now_s)
+        return frames
 
     # -- summary --------------------------------------------------------------------------------
     def summary(self, now_s: float) -> dict:
@@ -495,6 +560,8 @@ class GroundEndpoint:
                 "stream_requests": v.stream_requests,
                 "stream_result": None if v.stream_result is None else _result_name(v.stream_result),
                 "setpoints_sent": v.setpoints_sent,
+                "command_profile": self.profiles[v.index],
+                **self.speed.summary(v.index),
                 "clock_offset_s": v.offset_s,
                 "clock_offset_from": v.offset_from,
                 "clock_probe_requests": v.probe_requests,

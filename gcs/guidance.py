@@ -13,11 +13,24 @@ sends guidance commands U, phi, theta and psi to each UAV"). From the desired ve
   ``gamma_d = atan2(-v_z, |v_xy|)``, clamped to +-pitch_max. At constant speed the angle of
   attack stays at trim, so pitching by gamma_d from the trim attitude gives that climb.
 - **Roll.** The coordinated-turn bank for the turn the heading change asks for:
-  ``phi_d = atan(U_d r_d / g)`` with ``r_d = sign(e) min(r_max, k_psi |e|)``,
-  ``e = wrap(psi_d - course)`` (course over ground from the latest position report) and
-  ``r_max = g tan(phi_max) / U_d``. The emulated firmware shapes its own heading reference at
+  ``phi_d = atan(U_d r_d / g)`` with ``r_d = sign(e) min(r_max, k_psi |e|, sqrt(2 rdot_max |e|))``,
+  ``e = wrap(psi_d - course)`` (course over ground from the latest position report; wrapped to
+  (-pi, pi], so from course 170 deg to psi_d -170 deg is +20 deg, a right bank),
+  ``r_max = g tan(phi_max) / U_d`` and ``rdot_max = g roll_rate_max / U_d``: the turn rate the
+  vehicle can still take out, at its roll-rate limit, before the heading error is gone (the
+  braking curve of ``firmware_model/command_shaper.py``). Without it a vehicle that flies this
+  roll (profile "ardupilot") overshoots every large heading change: measured on the paper
+  scenario, phase-end radius errors 1.5 / 3.8 / 1.7 m and a 0.10 m minimum separation. The emulated firmware shapes its own heading reference at
   its loop rate and derives its bank from it (``firmware_model/command_shaper.py``); a real
   autopilot that flies attitude targets (ArduPlane) turns by this roll.
+
+What each vehicle flies of these four is its command profile (``link/wire.py``, "Command
+profiles"): under "paper" U, theta and psi (the roll is carried, not flown); under "ardupilot"
+phi and theta are the attitude the vehicle holds (ArduPlane ``ModeGuided::update``), psi is
+carried unflown, and U is the airspeed target the ground sends with MAV_CMD_DO_CHANGE_SPEED
+when it moved by more than ``speed_deadband_mps`` since the last one sent, at most once per
+``speed_interval_s`` (``gcs/ground_endpoint.py``). Under "ardupilot" the heading loop is this
+module's: the roll above closes it, at the guidance rate, through the link.
 
 The parameters are ground-station choices; none is airframe knowledge except the trim pitch,
 which is the paper's trim condition and is a parameter here.
@@ -47,6 +60,9 @@ class GuidanceParams:
     pitch_max_deg: float = 15.0
     phi_max_deg: float = 30.0
     k_psi_per_s: float = 2.0  # same law as the firmware's shaper (command_shaper.py)
+    # the roll rate the ground plans turns with: the vehicles' published roll_rate_max_dps
+    # (gcs.config.VehicleFacts; the emulated firmware's 15 deg/s); ArduPlane: its roll rate limit
+    roll_rate_dps: float = 15.0
     trim_pitch_deg: float = -0.447  # paper Sec. III.A: theta0 at the 12.5 m/s trim
     lead_s: float = 0.2  # evaluate the field this far ahead along each vehicle's velocity (see station.py)
     # "paper": the paper's literal law (with lead_s above): the baseline. "link": the guidance
@@ -55,6 +71,14 @@ class GuidanceParams:
     # law "link": the expected time from the station's write of a guidance burst to the vehicles
     # applying it (the link budget's channel time of the burst; gcs.preflight.loop_margin)
     command_latency_s: float = 0.0
+    # command profile "ardupilot" (the airspeed goes as MAV_CMD_DO_CHANGE_SPEED, not in every
+    # setpoint): send a new airspeed when it moved by more than this since the last one sent
+    # (ArduPlane keeps it in cm/s: new_airspeed_cm) ...
+    speed_deadband_mps: float = 0.25
+    # ... and at most once per this interval per vehicle (each costs an uplink COMMAND_LONG, a
+    # COMMAND_ACK and ArduPlane's "Set airspeed" STATUSTEXT on the downlink); an unacknowledged
+    # one is re-sent after it
+    speed_interval_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -62,13 +86,18 @@ class GuidanceParams:
         c = self.command_latency_s
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or not 0 <= c <= 5:
             raise ValueError(f"command_latency_s must be within 0..5 s; got {c!r}")
-        for name in ("U_min_mps", "U_max_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "trim_pitch_deg", "lead_s"):
+        for name in ("U_min_mps", "U_max_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "roll_rate_dps",
+                     "trim_pitch_deg", "lead_s"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number; got {value!r}")
+        for name, hi in (("speed_deadband_mps", 5.0), ("speed_interval_s", 60.0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= hi:
+                raise ValueError(f"{name} must be within 0..{hi:g}; got {value!r}")
         if self.lead_s < 0 or self.lead_s > 5:
             raise ValueError(f"lead_s must be within 0..5 s; got {self.lead_s!r}")
-        for name in ("U_min_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s"):
+        for name in ("U_min_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "roll_rate_dps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
         if self.U_max_mps <= self.U_min_mps:
@@ -88,7 +117,8 @@ class AttitudeCommands:
 
 
 @njit(cache=True)
-def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, U, phi, theta, psi):
+def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, roll_rate, U, phi, theta,
+                     psi):
     """Eqs. 4-5 and the pitch/roll rules, in place; the wrap is ``link.units.wrap_pi`` inline."""
     g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     two_pi = 2.0 * np.pi
@@ -100,7 +130,7 @@ def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max
         theta[i] = min(max(trim_pitch + gamma, -pitch_max), pitch_max)
         e = psi_i - course[i]
         e = np.pi - ((np.pi - e) % two_pi)
-        r = min(g * tan_phi_max / Ui, k_psi * abs(e))
+        r = min(min(g * tan_phi_max / Ui, k_psi * abs(e)), np.sqrt(2.0 * (g * roll_rate / Ui) * abs(e)))
         if e < 0:
             r = -r
         phi[i] = np.arctan(Ui * r / g)
@@ -117,7 +147,7 @@ def attitude_commands(v_ned: np.ndarray, course_rad: np.ndarray, params: Guidanc
     _commands_kernel(
         v, np.ascontiguousarray(course_rad, dtype=float), p.U_min_mps, p.U_max_mps,
         math.radians(p.trim_pitch_deg), math.radians(p.pitch_max_deg),
-        math.tan(math.radians(p.phi_max_deg)), p.k_psi_per_s,
+        math.tan(math.radians(p.phi_max_deg)), p.k_psi_per_s, math.radians(p.roll_rate_dps),
         out.U_mps, out.phi_rad, out.theta_rad, out.psi_rad,
     )
     return out

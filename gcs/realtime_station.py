@@ -62,6 +62,15 @@ class RealtimeParams:
     speedup: float = 1.0  # station seconds per wall second
     duration_s: float | None = None  # stop after this many station seconds; None: until stopped
     status_every_s: float = 1.0  # wall seconds between status blocks (0: none)
+    # The bench (hil/bench) gives the station and the vehicles it spawns one epoch: station
+    # time 0 is time.monotonic() = start_wall_s, and the vehicles' boot clock is the station's
+    # (clock_offset_s = 0, as in lockstep). None: now, and the offset is estimated.
+    start_wall_s: float | None = None
+    clock_offset_s: float | None = None
+    # the slotted schedule (gcs.ground_endpoint.GroundParams.slotted), as the vehicles fly it
+    slotted: bool = False
+    # ask the vehicles for the fleet's position rate (False: they were started with it)
+    request_position_rate: bool = True
 
     def __post_init__(self) -> None:
         s = self.speedup
@@ -157,9 +166,13 @@ class RealtimeStation:
         self.shape_targets = shape_targets([v.offset_m for v in config.vehicles], config.phases)
         self.model_clock = SpeedupClock(params.speedup, clock)  # station time 0 is now
         self.wall0 = wall()
+        if params.start_wall_s is not None:  # station time 0 is the bench's epoch
+            self.model_clock.anchor(0.0, params.start_wall_s)
+            self.wall0 -= clock() - params.start_wall_s
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
-        self.ground = GroundEndpoint.from_config(
-            config, GroundParams.for_link(s, request_position_rate_hz=s.position_rate_hz), now_s=0.0, tlog=self.tlog)
+        gp = GroundParams.for_link(s, request_position_rate_hz=s.position_rate_hz if params.request_position_rate else None,
+                                   clock_offset_s=params.clock_offset_s, slotted=params.slotted)
+        self.ground = GroundEndpoint.from_config(config, gp, now_s=0.0, tlog=self.tlog)
         self.station = FormationGuidance(config)
         self.by_sysid = {sid: p for p in ports for sid in p.sysids}
         self.sel = open_selector(p.transport.fileno() for p in ports)
@@ -222,8 +235,15 @@ class RealtimeStation:
                 p.transport.peer = addr
             p.transport.write(bytes(data))
 
+    def add_reader(self, fileobj, callback) -> None:
+        """Also wait on ``fileobj`` and call ``callback(now_s)`` when it is readable."""
+        self.sel.register(fileobj, selectors.EVENT_READ, ("extra", callback))
+
     def _read(self, ready, now: float) -> None:
         for key, _ in ready:
+            if isinstance(key.data, tuple):
+                key.data[1](now)
+                continue
             p = self.ports[key.data]
             t = p.transport
             for _ in range(READS_PER_TURN):
@@ -257,6 +277,7 @@ class RealtimeStation:
             self.late_updates += 1
             self._next_guidance_s = now + self.period_s
         self.ground.feed_station(self.station)
+        self._route(self.ground.take_held(), box)  # slotted: what the ground held goes in this burst
         if not self.station.ready:
             return
         ft = self.ground.formation_time(now)
@@ -270,8 +291,9 @@ class RealtimeStation:
         self.centre.append(step.centre_ned_m.copy())
         self.ages.append(self.ground.report_age_s(now))
 
-    def run(self) -> StationRecord:
-        """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`)."""
+    def run(self, hook=None) -> StationRecord:
+        """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`).
+        ``hook()``, if given, is called after every turn (the bench's screen and watchdog)."""
         every = self.params.status_every_s
         next_status = self.clock() + every if every > 0 else math.inf
         self._print_endpoints()
@@ -281,6 +303,8 @@ class RealtimeStation:
                     break
                 self.turn()
                 self._print_changes()
+                if hook is not None:
+                    hook()
                 if self.clock() >= next_status:
                     self._print_status()
                     next_status += every

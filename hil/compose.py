@@ -6,7 +6,9 @@ The composition layer is the only place that knows both sides. It turns a
 - the station's :class:`gcs.config.StationConfig`, with each vehicle's published description
   (:class:`gcs.config.VehicleFacts`, from ``firmware_model.description.describe_vehicle``) so
   that the station's preflight never holds an airframe or sensor constant of its own;
-- the vehicles' :class:`firmware_model.vehicle.VehicleParams` and start conditions.
+- the vehicles' :class:`firmware_model.vehicle.VehicleParams` and start conditions;
+- the vehicles' MAVLink endpoints' parameters and report schedule (:func:`report_schedule`,
+  :func:`endpoint_params`), the same in lockstep and in the real-time ``firmware-model``.
 
 Nothing here has physics or protocol logic: it moves values from one typed record to another.
 """
@@ -19,8 +21,60 @@ import math
 import numpy as np
 
 from firmware_model.description import describe_vehicle
+from firmware_model.endpoint import EndpointParams
 from firmware_model.vehicle import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
+from link.budget import BudgetConfig, slot_times
+from link.stream_phases import ALIGNED_JITTER_S, slotted_fits, stream_phases_s
+
+
+@dataclasses.dataclass(frozen=True)
+class ReportSchedule:
+    """When each vehicle's rate-driven report stream starts (``link/stream_phases.py``)."""
+
+    phases_s: tuple[float, ...]  # per vehicle, within the first period; all 0 without a rate
+    kind: str  # the rule asked for: "slotted" | "staggered" | "aligned" | "random"
+    slotted: bool  # the slotted layout is in force (not its "staggered" fallback)
+
+
+def report_schedule(fleet, radio: bool, kind: str = "slotted", rng: np.random.Generator | None = None) -> ReportSchedule:
+    """The vehicles' report phases for the fleet's ``[link]`` rates.
+
+    "slotted" needs the radio (its channel times come from the link budget at the guidance
+    rate, ``link.budget.slot_times``) and a position rate equal to the guidance rate; otherwise,
+    and when the traffic does not fit the period, it is "staggered".
+    """
+    n = len(fleet.vehicles)
+    rate = fleet.link.position_rate_hz
+    if rate is None:
+        return ReportSchedule((0.0,) * n, kind, False)
+    slots = None
+    if kind == "slotted" and radio and math.isclose(rate, fleet.guidance_rate_hz):
+        s = fleet.link
+        cfg = BudgetConfig.from_table(dict(s.budget, guidance_rate_hz=fleet.guidance_rate_hz), s.radio, n)
+        slots = slot_times(cfg, loop_tick_s=1.0 / fleet.loop_rate_hz)
+    phases = stream_phases_s(kind, n, 1.0 / rate, rng, slots, scatter_s=ALIGNED_JITTER_S)
+    return ReportSchedule(tuple(phases), kind, kind == "slotted" and slotted_fits(n, 1.0 / rate, slots))
+
+
+def endpoint_params(fleet, schedule: ReportSchedule, **changes) -> EndpointParams:
+    """The vehicles' MAVLink endpoint for the fleet's ``[link]``: the position rate, the
+    heartbeat rate, the origin; in the slotted schedule a vehicle's heartbeat goes in its
+    report's slot and packet, and it transmits only in its slot (``tx_slot_period_s``).
+    ``changes`` set the runner's own fields (the failsafe timeout)."""
+    s = fleet.link
+    slot = 1.0 / s.position_rate_hz if schedule.slotted else 0.0
+    # SYS_STATUS (1 Hz by default) is not in the radio's budget (link/budget.py): through the
+    # MU-2 it stays off unless a ground station asks (SET_MESSAGE_INTERVAL, SR0_EXT_STAT)
+    changes.setdefault("sys_status_rate_hz", 0.0 if s.mode == "radio" else EndpointParams.sys_status_rate_hz)
+    kwargs = dict(position_rate_hz=s.position_rate_hz or 0.0, heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
+                  origin_lla=fleet.origin_lla, heartbeat_stagger=not schedule.slotted, tx_slot_period_s=slot)
+    if fleet.avionics == "ideal" and fleet.position_source == "truth" and not s.position_rate_hz:
+        # no GPS: the vehicle reports its true state at the guidance rate, as the paper's
+        # simulation hands the station the truth at every update (the ideal lockstep run)
+        kwargs.update(position_source="truth", position_rate_hz=fleet.guidance_rate_hz)
+    kwargs.update(changes)
+    return EndpointParams(**kwargs)
 
 
 def vehicle_params(fleet) -> VehicleParams:
@@ -32,7 +86,8 @@ def vehicle_params(fleet) -> VehicleParams:
     """
     return VehicleParams(loop_rate_hz=fleet.loop_rate_hz, avionics=fleet.avionics,
                          origin_lla=fleet.origin_lla, wind=fleet.wind,
-                         gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed))
+                         gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed),
+                         command_profiles=tuple(v.command_profile for v in fleet.vehicles))
 
 
 def initial_conditions(fleet) -> list[InitialCondition]:
@@ -61,7 +116,8 @@ def station_config(fleet) -> StationConfig:
         phases=fleet.phases,
         guidance_rate_hz=fleet.guidance_rate_hz,
         guidance=fleet.guidance,
-        vehicles=tuple(StationVehicle(v.name, v.sysid, v.offset_m, v.heading_deg, v.gcs_url)
+        vehicles=tuple(StationVehicle(v.name, v.sysid, v.offset_m, v.heading_deg, v.gcs_url,
+                                      command_profile=v.command_profile)
                        for v in fleet.vehicles),
         link=StationLink(mode=link.mode, mavlink_version=link.mavlink_version,
                          position_rate_hz=link.position_rate_hz,

@@ -22,12 +22,16 @@ Tables and keys::
                    U_max_mps, pitch_max_deg, phi_max_deg, k_psi_per_s, trim_pitch_deg, lead_s)
     [vehicles]     defaults for every [[vehicle]]: loop_rate_hz (5..2000 Hz, default 100) and
                    avionics ("ideal" | "fixed-servo" | "emulated", default "ideal": truth + float
-                   servo, truth + fixed-point servo, or the SH7145F avionics)
+                   servo, truth + fixed-point servo, or the SH7145F avionics), and
+                   command_profile ("paper" | "ardupilot", default "paper": what the vehicle
+                   makes of SET_ATTITUDE_TARGET; link.wire, "Command profiles")
     [[vehicle]]    one per vehicle, at least one: name (required; no spaces; unique),
                    sysid (1..250, link.wire.SYSID_MIN..SYSID_MAX; unique; default its index + 1),
                    position_m = [n, e, d] (offset from centre_m at t = 0, default [0, 0, 0]),
                    heading_deg (default [formation] course_deg), loop_rate_hz, avionics (all
-                   vehicles share them), and two transport URLs (link.transports.URL_GRAMMAR):
+                   vehicles share them), command_profile (per vehicle: a fleet may mix a real
+                   ArduPlane, "ardupilot", with emulated SH7145Fs, "paper"; default [vehicles]
+                   command_profile), and two transport URLs (link.transports.URL_GRAMMAR):
                    gcs_url       the URL the ground station opens to reach this vehicle; a vehicle
                                  with one is external (real): a bench does not spawn it
                    firmware_url  the URL an emulated firmware-model opens for this vehicle
@@ -154,6 +158,7 @@ class VehicleSpec:
     firmware_url: str | None  # the URL an emulated firmware-model opens for it
     loop_rate_hz: float
     avionics: str
+    command_profile: str = "paper"  # link.wire.COMMAND_PROFILES: what its SET_ATTITUDE_TARGET means
 
 
 @dataclass(frozen=True)
@@ -317,6 +322,7 @@ Name = Annotated[Str, AfterValidator(_check_name)]
 Url = Annotated[Str, AfterValidator(_check_url)]
 LoopRate = Annotated[Num, AfterValidator(_check_loop_rate)]
 Avionics = Literal[AVIONICS_KINDS]
+CommandProfile = Literal[wire.COMMAND_PROFILES]
 
 
 class _Table(BaseModel):
@@ -350,6 +356,7 @@ _Guidance = create_model("_Guidance", __base__=_Table,
 class _VehicleDefaults(_Table):
     loop_rate_hz: Optional[LoopRate] = None
     avionics: Optional[Avionics] = None
+    command_profile: Optional[CommandProfile] = None
 
 
 class _Vehicle(_Table):
@@ -359,6 +366,7 @@ class _Vehicle(_Table):
     heading_deg: Optional[Num] = None
     loop_rate_hz: Optional[LoopRate] = None
     avionics: Optional[Avionics] = None
+    command_profile: Optional[CommandProfile] = None
     gcs_url: Optional[Url] = None
     firmware_url: Optional[Url] = None
 
@@ -716,6 +724,7 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
     vdef = doc.vehicles or _VehicleDefaults()
     loop_rate = vdef.loop_rate_hz if vdef.loop_rate_hz is not None else DEFAULT_LOOP_RATE_HZ
     avionics = vdef.avionics or DEFAULT_AVIONICS
+    profile = vdef.command_profile or wire.COMMAND_PROFILES[0]
     vehicles: list[VehicleSpec] = []
     names: set[str] = set()
     sysids: set[int] = set()
@@ -739,6 +748,7 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
             firmware_url=v.firmware_url,
             loop_rate_hz=v.loop_rate_hz if v.loop_rate_hz is not None else loop_rate,
             avionics=v.avionics or avionics,
+            command_profile=v.command_profile or profile,
         )
         if vehicles and (spec.loop_rate_hz, spec.avionics) != (vehicles[0].loop_rate_hz, vehicles[0].avionics):
             key = "loop_rate_hz" if spec.loop_rate_hz != vehicles[0].loop_rate_hz else "avionics"

@@ -252,13 +252,17 @@ def _checks(summary: dict) -> list[dict]:
                     "pass": ph["max_distance_from_centre_m_at_end"] <= CLUSTER_TOL_M,
                 }
             )
-    if summary.get("min_separation_m") is not None:
+    # the truth where it is known (lockstep; real time with emulated vehicles), else the reports
+    sep = summary.get("true_min_separation_m")
+    if sep is None:
+        sep = summary.get("min_separation_m")
+    if sep is not None:
         checks.append(
             {
                 "name": f"min separation > {MIN_SEPARATION_M} m",
-                "value": summary["min_separation_m"],
+                "value": sep,
                 "threshold": MIN_SEPARATION_M,
-                "pass": summary["min_separation_m"] > MIN_SEPARATION_M,
+                "pass": sep > MIN_SEPARATION_M,
             }
         )
     if summary.get("saturated_fraction") is not None:  # the station alone cannot see the surfaces
@@ -273,13 +277,15 @@ def _checks(summary: dict) -> list[dict]:
     return checks
 
 
-def summarise_station_view(config, record) -> dict:
+def summarise_station_view(config, record, truth: dict | None = None) -> dict:
     """``summary.json`` of a real-time run, in the lockstep run's schema.
 
     ``record`` is what the real-time station saw (``gcs.realtime_station.StationRecord``): one
     row per guidance update, positions from the vehicles' reports dead-reckoned to the update
     (``position_view`` "station"). The surfaces are the vehicles' own business, so the input
     figures are empty and ``saturated_fraction`` is null; the saturation check is left out.
+    ``truth``: the bench's truth monitor (``hil.bench.truth_monitor.SeparationMonitor.summary``),
+    whose true minimum separation the separation check then uses, as lockstep's does.
     """
     names = [v.name for v in config.vehicles]
     # the schedule's span only: before it the vehicles are not yet all reporting, after it they
@@ -294,8 +300,11 @@ def summarise_station_view(config, record) -> dict:
     phases = phase_table(config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period,
                          shape=shape)
     sep = _min_separation(rel, t)
-    # the station sees only its reports; truth from the vehicles is not (yet) available to it
+    # the station sees only its reports; the truth comes from the emulators' side channel
     true_sep = _min_separation(None, t, "true_min_separation")
+    if truth is not None:
+        true_sep = {k: truth[k] for k in ("true_min_separation_m", "true_min_separation_at_s",
+                                           "true_min_separation_pair")}
     out = {
         "fleet": config.name,
         "source": config.source,
@@ -321,6 +330,8 @@ def summarise_station_view(config, record) -> dict:
         "formation_epoch_s": record.formation_epoch_s,
         "link": record.link,
     })
+    if truth is not None:
+        out["truth"] = truth
     return jsonable(out)
 
 

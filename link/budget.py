@@ -38,7 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from link.radio import analytic
 from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
-from link.stream_phases import ALIGNED_JITTER_S, stream_phases_s
+from link.stream_phases import ALIGNED_JITTER_S, SlotTimes, stream_phases_s
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
 
 GUIDANCE = "guidance"
@@ -541,3 +541,30 @@ def format_report(rep: BudgetReport) -> str:
 
 def with_radio(cfg: BudgetConfig, **changes) -> BudgetConfig:
     return replace(cfg, radio=cfg.radio.replace(**changes))
+
+
+SLOT_MARGIN_S = 0.02  # assumed: the station's margin after the last report (process wake-up jitter)
+
+
+def slot_times(cfg: BudgetConfig, loop_tick_s: float, margin_s: float = SLOT_MARGIN_S) -> SlotTimes | None:
+    """The channel times of the slotted schedule at the guidance rate (``link.stream_phases``).
+
+    From the budget's bursts at the guidance rate: the ground's (its UART in, flush gap and each
+    packet's channel time) and one vehicle's (the same, split into the lead before its radio
+    keys up and the packets' channel time), and the tail after the last report: its UART out,
+    one vehicle loop tick (``loop_tick_s``: a report leaves at the first tick on or after its
+    due time) and ``margin_s``. None without a burst of each at the guidance rate.
+    """
+    p = cfg.radio
+    at_rate = [b for b in bursts(cfg) if math.isclose(b.rate_hz, cfg.guidance_rate_hz)]
+    ground = [b for b in at_rate if b.radio == "ground"]
+    vehicle = [b for b in at_rate if b.radio == "vehicle"]
+    if not ground or not vehicle:
+        return None
+    g, v = ground[0], vehicle[0]
+    return SlotTimes(
+        ground_burst_s=g.bytes * p.uart_byte_s + p.flush_gap_s + sum(analytic.packet_channel_time_s(k, p) for k in g.packets),
+        report_lead_s=v.bytes * p.uart_byte_s + p.flush_gap_s,
+        report_channel_s=sum(analytic.packet_channel_time_s(k, p) for k in v.packets),
+        tail_s=v.bytes * p.uart_byte_s + loop_tick_s + margin_s,
+    )

@@ -22,8 +22,10 @@ message               direction meaning of the fields used
 HEARTBEAT (0)         vehicle   1 Hz. ``base_mode`` = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED,
                       -> gcs    + SAFETY_ARMED when armed, + GUIDED_ENABLED when flying guidance
                                 setpoints. ``custom_mode`` = GUIDED (15) while guidance is live,
-                                CRUISE (7) when holding (not guided, or command-loss failsafe).
-                                ``system_status`` = ACTIVE, or CRITICAL in failsafe.
+                                CRUISE (7) when holding (not guided, or the command-loss
+                                failsafe's wings-level hold), LOITER (12), RTL (11).
+                                ``system_status`` = ACTIVE, or CRITICAL in failsafe (also in a
+                                LOITER / RTL the failsafe chose, until the next mode change).
                                 :func:`decode_heartbeat` turns it into a :class:`VehicleStatus`.
 GLOBAL_POSITION_INT   vehicle   one per GPS fix (EB-85A, 5 Hz) or at a configured rate.
 (33)                  -> gcs    ``time_boot_ms`` fix time; ``lat``/``lon`` degE7 (WGS-84);
@@ -46,12 +48,16 @@ SET_ATTITUDE_TARGET   gcs ->    guidance setpoint. Accepted only when ``target_s
                                 ``thrust`` (decoded from the raw payload when the installed
                                 pymavlink predates the field).
 COMMAND_LONG (76) /   gcs ->    DO_SET_MODE (param1 base_mode with CUSTOM_MODE_ENABLED, param2
-COMMAND_INT (75)      vehicle   custom_mode 15 GUIDED or 7 CRUISE), SET_MESSAGE_INTERVAL (param1
+COMMAND_INT (75)      vehicle   custom_mode 15 GUIDED, 7 CRUISE, 12 LOITER, 11 RTL), SET_MESSAGE_INTERVAL (param1
                                 message id, param2 interval us, -1 off, 0 default),
                                 REQUEST_MESSAGE (param1 message id: AUTOPILOT_VERSION,
                                 HOME_POSITION, HEARTBEAT, ATTITUDE, GLOBAL_POSITION_INT),
                                 COMPONENT_ARM_DISARM, REQUEST_AUTOPILOT_CAPABILITIES,
                                 GET_HOME_POSITION. Anything else: MAV_RESULT_UNSUPPORTED.
+                                DO_CHANGE_SPEED (178; profile "ardupilot": param1 speed type 0 =
+                                airspeed, param2 m/s within the speed envelope, -2 = back to
+                                trim, param3 throttle % or -1; only in GUIDED, as ArduPlane:
+                                :func:`change_speed_params` / :func:`decode_change_speed`).
 SET_MODE (11)         gcs ->    legacy mode switch, same meaning as DO_SET_MODE; acknowledged
                       vehicle   with COMMAND_ACK(command=11) as ArduPilot does.
 COMMAND_ACK (77)      vehicle   one per command addressed to the vehicle (or to sysid 0);
@@ -62,10 +68,54 @@ AUTOPILOT_VERSION     vehicle   on request. ``capabilities`` = MAVLINK2 (when sp
 (148)                 -> gcs    SET_ATTITUDE_TARGET | COMMAND_INT; ``uid`` = sysid.
 HOME_POSITION (242)   vehicle   on request: the fleet origin (lat/lon degE7, alt mm MSL), local
                       -> gcs    x = y = z = 0, q = identity.
+SYS_STATUS (1)        vehicle   1 Hz (off through the MU-2 radio, whose budget has no room), on
+                      -> gcs    request: sensor present / enabled / health bits
+                                (``firmware_model/sys_status.py``); battery "unknown".
+PARAM_REQUEST_LIST    gcs ->    the parameter protocol (``firmware_model/params.py``): the list
+(21) / _READ (20) /   vehicle   paced at 20 per s, read by name or index, set answered with the
+PARAM_SET (23)                  value in force; PARAM_VALUE (22) back, float-cast values.
 RADIO_STATUS (109)    radio     sent by the radio modem emulation (``link``), never by the vehicle
                       -> gcs    endpoint: ``rssi``/``remrssi`` 0..254, ``txbuf`` % free,
                                 ``rxerrors``, ``fixed`` (corrected packets), SiK conventions.
 ===================== ========= ===================================================================
+
+Command profiles: what SET_ATTITUDE_TARGET means
+------------------------------------------------
+Each vehicle has one (the fleet file's ``command_profile``, per ``[[vehicle]]``, default
+``[vehicles] command_profile``, default "paper"; :data:`COMMAND_PROFILES`):
+
+- ``"paper"``: the paper's SH7145F (Sec. IV: "guidance commands U, phi, theta and psi"). The
+  vehicle tracks U, theta and psi; ``thrust`` is the commanded airspeed
+  (:func:`thrust_to_airspeed`); the roll in ``q`` is carried but the firmware derives its bank
+  from its own shaped heading (``firmware_model/command_shaper.py``). The table above.
+- ``"ardupilot"``: what ArduPlane reads, confirmed in its source (ArduPilot/ardupilot master):
+
+  * ``ArduPlane/GCS_Mavlink.cpp`` ``GCS_MAVLINK_Plane::handle_set_attitude_target``: only in
+    GUIDED; ``type_mask`` is inverted (``^ 0xFF``) and ``attitude_mask = mask & 0b10000111``;
+    roll is taken from ``q`` when ATTITUDE_IGNORE (128) *or* BODY_ROLL_RATE_IGNORE (1) is clear,
+    pitch when 128 or BODY_PITCH_RATE_IGNORE (2) is clear, yaw when 128 or
+    BODY_YAW_RATE_IGNORE (4) is clear: the rate bits select angles, no rate value is ever read.
+    ``thrust`` is taken when THROTTLE_IGNORE (64) is clear, as ``forced_throttle = thrust *
+    100`` (percent). Each axis is stamped with its own time (``last_forced_rpy_ms.x/y/z``,
+    ``last_forced_throttle_ms``). :func:`ardupilot_axes` is that decision.
+  * ``ArduPlane/mode_guided.cpp`` ``ModeGuided::update``: a forced roll younger than
+    ``GUIDED_TIMEOUT`` (default 3 s, ``ArduPlane/Parameters.cpp`` ParametersG2; hard-coded 3000 ms
+    in older releases, ``Plane::calc_nav_roll``) becomes ``nav_roll_cd``, clamped to
+    +-``roll_limit_cd``; a forced pitch becomes ``nav_pitch_cd`` within the pitch limits; a
+    forced throttle is output directly (only when ``THR_CRUISE`` > 1), else TECS
+    (``calc_throttle``) flies the airspeed target. The forced *yaw* is stored and read by no
+    fixed-wing controller: heading follows from the bank (coordinated turn).
+  * ``GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED`` and ``Plane::do_change_speed``
+    (``ArduPlane/commands_logic.cpp``): refused (MAV_RESULT_FAILED) outside GUIDED / AUTO;
+    speed type 0 sets the airspeed target (``new_airspeed_cm``) when within ARSPD_FBW_MIN..MAX
+    (-2: back to the default), announcing "Set airspeed N m/s" in a STATUSTEXT; a throttle
+    param3 in 0 < % <= 100 sets THR_CRUISE.
+
+  So under "ardupilot" the ground sends roll and pitch in ``q`` (the heading too, unflown),
+  THROTTLE_IGNORE set (:data:`TYPEMASK_ARDUPILOT`), and the airspeed with DO_CHANGE_SPEED
+  (``gcs/ground_endpoint.py``: when it moved by more than a deadband, at most once per
+  interval). A sender that clears THROTTLE_IGNORE flies a throttle fraction 0..1
+  (:func:`thrust_to_throttle`), not an airspeed.
 
 Bad input is never raised: :class:`FrameParser` counts it by cause (garbage bytes, CRC failures,
 truncated frames, unknown message ids, bad flags) and drops it.
@@ -101,6 +151,8 @@ __all__ = [
     "VEHICLE_AUTOPILOT",
     "CUSTOM_MODE_GUIDED",
     "CUSTOM_MODE_CRUISE",
+    "CUSTOM_MODE_RTL",
+    "CUSTOM_MODE_LOITER",
     "MODE_NAMES",
     "TYPEMASK_BODY_RATES_IGNORE",
     "TYPEMASK_THRUST_BODY_SET",
@@ -125,6 +177,16 @@ __all__ = [
     "PARSER_COUNTERS",
     "thrust_body_x",
     "boot_ms",
+    "COMMAND_PROFILES",
+    "GUIDED_TIMEOUT_S",
+    "TYPEMASK_ARDUPILOT",
+    "SPEED_TYPE_AIRSPEED",
+    "SPEED_DEFAULT",
+    "ArdupilotAxes",
+    "ardupilot_axes",
+    "thrust_to_throttle",
+    "change_speed_params",
+    "decode_change_speed",
 ]
 
 # -- identity ----------------------------------------------------------------------------------
@@ -138,7 +200,11 @@ SYSID_MIN, SYSID_MAX = 1, 250  # 0 is broadcast; 251..255 are by convention grou
 # -- modes (ArduPlane custom_mode numbers, so MAVProxy/QGC display the names) -------------------
 CUSTOM_MODE_CRUISE = 7  # ArduPlane CRUISE: hold heading and speed (our "holding")
 CUSTOM_MODE_GUIDED = 15  # ArduPlane GUIDED: fly the ground station's attitude targets
-MODE_NAMES = {CUSTOM_MODE_CRUISE: "CRUISE", CUSTOM_MODE_GUIDED: "GUIDED"}
+CUSTOM_MODE_RTL = 11  # ArduPlane RTL: fly to home (the fleet origin) and loiter there
+CUSTOM_MODE_LOITER = 12  # ArduPlane LOITER: circle the point where the mode was entered
+#: The modes the emulated vehicle has (no MANUAL, CIRCLE, AUTO: it flies no mission and has no RC).
+MODE_NAMES = {CUSTOM_MODE_CRUISE: "CRUISE", CUSTOM_MODE_GUIDED: "GUIDED",
+              CUSTOM_MODE_RTL: "RTL", CUSTOM_MODE_LOITER: "LOITER"}
 
 BASE_MODE_ALWAYS = (
     mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -190,6 +256,69 @@ def airspeed_to_thrust(airspeed_mps: float) -> float:
     if math.isnan(u):
         raise ValueError("airspeed_mps is NaN")
     return float(np.interp(u, _AIRSPEED_POINTS, _THRUST_POINTS))
+
+
+# -- command profiles (module docstring, "Command profiles") -----------------------------------
+COMMAND_PROFILES = ("paper", "ardupilot")
+GUIDED_TIMEOUT_S = 3.0  # confirmed: ArduPlane GUIDED_TIMEOUT default (ParametersG2, Parameters.cpp)
+#: the "ardupilot" profile's SET_ATTITUDE_TARGET mask: body rates and throttle ignored (7 | 64);
+#: ArduPlane then takes roll, pitch and yaw from q (attitude bit clear) and keeps TECS on throttle
+TYPEMASK_ARDUPILOT = TYPEMASK_BODY_RATES_IGNORE | TYPEMASK_THROTTLE_IGNORE
+SPEED_TYPE_AIRSPEED = 0  # MAV_CMD_DO_CHANGE_SPEED param1 (SPEED_TYPE_AIRSPEED)
+SPEED_DEFAULT = -2.0  # DO_CHANGE_SPEED param2: back to the default airspeed (Plane::do_change_speed)
+_NO_CHANGE = -1.0  # DO_CHANGE_SPEED param3 (throttle): no change
+
+
+@dataclass(frozen=True)
+class ArdupilotAxes:
+    """Which parts of a SET_ATTITUDE_TARGET ArduPlane takes (``handle_set_attitude_target``)."""
+
+    roll: bool
+    pitch: bool
+    yaw: bool  # stored by ArduPlane, flown by no fixed-wing controller
+    throttle: bool
+
+
+def ardupilot_axes(type_mask: int) -> ArdupilotAxes:
+    """ArduPlane's reading of ``type_mask``, bit by bit (GCS_Mavlink.cpp, see the docstring).
+
+    The mask is inverted; an angle is taken when the attitude bit (128) or that axis's body-rate
+    bit (1 roll, 2 pitch, 4 yaw) is clear; the throttle when bit 64 is clear. Bits 8, 16, 32
+    play no part."""
+    inverted = (int(type_mask) & 0xFF) ^ 0xFF
+    attitude_mask = inverted & 0b10000111
+    return ArdupilotAxes(
+        roll=bool(attitude_mask & 0b10000001) or attitude_mask == 0b10000000,
+        pitch=bool(attitude_mask & 0b10000010) or attitude_mask == 0b10000000,
+        yaw=bool(attitude_mask & 0b10000100) or attitude_mask == 0b10000000,
+        throttle=bool(inverted & 0b01000000),
+    )
+
+
+def thrust_to_throttle(thrust: float) -> float:
+    """Profile "ardupilot": the throttle fraction 0..1 a ``thrust`` commands (ArduPlane's
+    ``forced_throttle = thrust * 100`` percent, its output range 0..100: clamped to 0..1).
+    Raises ValueError for NaN."""
+    t = float(thrust)
+    if math.isnan(t):
+        raise ValueError("thrust is NaN")
+    return min(max(t, 0.0), 1.0)
+
+
+def change_speed_params(airspeed_mps: float) -> tuple[float, float, float, float, float, float, float]:
+    """COMMAND_LONG params 1-7 of MAV_CMD_DO_CHANGE_SPEED setting the airspeed target."""
+    u = float(airspeed_mps)
+    if not math.isfinite(u):
+        raise ValueError(f"airspeed_mps must be finite; got {airspeed_mps!r}")
+    return (float(SPEED_TYPE_AIRSPEED), u, _NO_CHANGE, 0.0, 0.0, 0.0, 0.0)
+
+
+def decode_change_speed(params) -> tuple[int, float, float]:
+    """(speed type, speed m/s, throttle %) of DO_CHANGE_SPEED params; ValueError if not finite."""
+    speed_type, speed, throttle = (float(params[0]), float(params[1]), float(params[2]))
+    if not (math.isfinite(speed_type) and math.isfinite(speed) and math.isfinite(throttle)):
+        raise ValueError("DO_CHANGE_SPEED params are not finite")
+    return int(speed_type), speed, throttle
 
 
 def boot_ms(now_s: float) -> int:
@@ -320,14 +449,18 @@ class VehicleStatus:
     mode_name: str
 
 
-def heartbeat_fields(armed: bool, guided: bool, failsafe: bool) -> dict[str, int]:
-    """HEARTBEAT fields for a vehicle state (see the table in the module docstring)."""
+def heartbeat_fields(armed: bool, guided: bool, failsafe: bool,
+                     holding_mode: int = CUSTOM_MODE_CRUISE) -> dict[str, int]:
+    """HEARTBEAT fields for a vehicle state (see the table in the module docstring).
+
+    ``holding_mode``: the custom_mode reported when not flying guidance setpoints (CRUISE,
+    LOITER or RTL; the command-loss failsafe's wings-level hold is CRUISE)."""
     base_mode = BASE_MODE_ALWAYS
     if armed:
         base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if guided and not failsafe:
         base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    custom_mode = CUSTOM_MODE_GUIDED if guided and not failsafe else CUSTOM_MODE_CRUISE
+    custom_mode = CUSTOM_MODE_GUIDED if guided and not failsafe else int(holding_mode)
     if failsafe:
         status = mavlink.MAV_STATE_CRITICAL
     elif armed:

@@ -31,8 +31,10 @@ from hil.cli.common import (
     CliParser,
     fail,
     guarded,
+    name_url,
     number,
     stop_on_signals,
+    transport_url,
 )
 from hil.fleet_file import DEFAULT_ORIGIN_LLA, LOOP_RATE_RANGE_HZ, check_transport_url, load_fleet
 from link.transports import TransportError
@@ -95,6 +97,16 @@ def build_parser() -> CliParser:
                       help=f"transport URL for every vehicle without its own firmware_url (default "
                            f"{DEFAULT_CONNECT}). May contain {{sysid}}, {{name}} or {{index}}, e.g. "
                            "udpin:127.0.0.1:146{sysid:02d}. pty: prints the device path.")
+    link.add_argument("--vehicle-url", action="append", default=[], type=name_url, metavar="NAME=URL",
+                      help="transport URL of fleet vehicle NAME, over its firmware_url and --connect (repeatable)")
+    link.add_argument("--truth", metavar="URL", default=None, type=transport_url,
+                      help="also send every vehicle's true position (LOCAL_POSITION_NED at 10 Hz, "
+                           "firmware_model/truth_report.py) to this transport: a side channel for a "
+                           "bench's safety monitor, never the radio")
+    link.add_argument("--start-on-stdin", action="store_true",
+                      help="after printing the endpoint lines, wait for one line 'start T' on stdin: "
+                           "simulated time 0 is then at time.monotonic() = T (the bench, hil/bench, "
+                           "gives the station and the vehicles one epoch this way)")
     link.add_argument("--mavlink", type=int, choices=(1, 2), default=2,
                       help="MAVLink wire version sent (both are parsed; default 2)")
     link.add_argument("--failsafe-timeout", type=number(gt=0), metavar="S", default=2.0,
@@ -141,22 +153,30 @@ def _url(template: str, index: int, sysid: int, name: str, option: str = "--conn
 def resolve(args) -> tuple[list[VehicleConfig], dict]:
     """Vehicles and settings from the arguments (and fleet file); raises UsageError or FleetError."""
     settings = {"seed": 0, "origin_lla": DEFAULT_ORIGIN_LLA, "loop_rate_hz": None, "avionics": None, "wind": None,
-                "gps": None}
+                "gps": None, "fleet": None}
     template = args.connect or DEFAULT_CONNECT
     if args.fleet is not None:
         for opt, value in (("--sysid", args.sysid), ("--name", args.name),
                            ("--position", args.position), ("--heading", args.heading)):
             if value is not None:
                 raise fail(PROG, f"argument {opt}: cannot be combined with --fleet (the file gives it per vehicle)")
-        config = load_fleet(args.fleet)
+        config = load_fleet(args.fleet, seed=args.seed)
         settings.update(seed=config.seed, origin_lla=config.origin_lla, loop_rate_hz=config.loop_rate_hz,
-                        avionics=config.avionics, wind=config.wind, gps=config.gps)
+                        avionics=config.avionics, wind=config.wind, gps=config.gps, fleet=config)
+        names = [v.name for v in config.vehicles]
+        given = dict(args.vehicle_url)
+        for name in given:
+            if name not in names:
+                raise fail(PROG, f"argument --vehicle-url: no vehicle named {name!r} in {config.source} "
+                                 f"(vehicles: {', '.join(names)})")
         vehicles = [
             VehicleConfig(v.name, v.sysid, tuple(c + o for c, o in zip(config.centre0_m, v.offset_m)),
-                          v.heading_deg, v.firmware_url or _url(template, k, v.sysid, v.name))
+                          v.heading_deg, given.get(v.name) or v.firmware_url or _url(template, k, v.sysid, v.name))
             for k, v in enumerate(config.vehicles)
         ]
     else:
+        if args.vehicle_url:
+            raise fail(PROG, "argument --vehicle-url: needs --fleet (it names a fleet file's vehicle)")
         sysid = args.sysid if args.sysid is not None else 1
         name = args.name if args.name is not None else f"vehicle{sysid}"
         if not name or any(c.isspace() for c in name):
@@ -198,19 +218,43 @@ def run(args) -> int:
     # (hil.compose.vehicle_params), so vehicles in separate processes share it
     gps = dataclasses.replace(settings["gps"] or GpsParams(), common_seed=settings["seed"])
     try:  # every value was checked already (argument types, the fleet schema): a refusal here is a bug
-        vparams = VehicleParams(origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], gps=gps, **kwargs)
-        eparams = EndpointParams(failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate)
+        if settings["fleet"] is not None:  # the one composition of a fleet's vehicles (hil/compose.py)
+            from hil.compose import vehicle_params
+
+            vparams = dataclasses.replace(vehicle_params(settings["fleet"]), origin_lla=tuple(settings["origin_lla"]),
+                                          gps=gps, **kwargs)
+        else:
+            vparams = VehicleParams(origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], gps=gps, **kwargs)
+        fleet_cfg = settings["fleet"]
+        phases = [0.0] * len(vehicles)
+        if fleet_cfg is not None:
+            # the fleet's [link] rates and report schedule, as the lockstep run (hil/compose.py)
+            from hil.compose import endpoint_params, report_schedule
+
+            schedule = report_schedule(fleet_cfg, radio=fleet_cfg.link.mode == "radio")
+            phases = list(schedule.phases_s)
+            changes = {"failsafe_timeout_s": args.failsafe_timeout}
+            if args.position_rate:
+                changes["position_rate_hz"] = args.position_rate
+            eparams = endpoint_params(fleet_cfg, schedule, **changes)
+        else:
+            eparams = EndpointParams(failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate)
         rparams = RunnerParams(speedup=args.speedup)
     except ValueError as exc:
         raise fail(PROG, str(exc)) from None
 
     transports = []
+    truth = None
     try:
         for v in vehicles:
             transports.append(open_transport(v.url))
+        if args.truth:
+            truth = open_transport(args.truth)
     except TransportError as exc:
         for t in transports:
             t.close()
+        if len(transports) == len(vehicles):
+            raise fail(PROG, f"argument --truth: cannot open {args.truth!r}: {exc}") from None
         raise fail(PROG, f"vehicle {v.name}: cannot open {v.url!r}: {exc}") from None
 
     runner = None
@@ -228,13 +272,16 @@ def run(args) -> int:
                 vparams,
                 rng=np.random.default_rng(settings["seed"]),
             )
-            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams) for i, v in enumerate(vehicles)]
-            runner = RealtimeRunner(fleet, endpoints, transports, rparams)
+            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i])
+                         for i, v in enumerate(vehicles)]
+            runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
+            _warm_up(fleet, endpoints)
             if stop_requested:
                 runner.stop()
             for v, t in zip(vehicles, transports):
                 print(f"{v.name} {t.endpoint}", flush=True)
-            summary = runner.run(args.duration)
+            start = _read_start() if args.start_on_stdin else None
+            summary = runner.run(args.duration, start_wall_s=start)
         summary["names"] = [v.name for v in vehicles]
         print(f"{PROG}: summary " + json.dumps(summary, allow_nan=True), file=sys.stderr, flush=True)
         return 0
@@ -244,6 +291,30 @@ def run(args) -> int:
         else:
             for t in transports:
                 t.close()
+
+
+def _warm_up(fleet, endpoints) -> None:
+    """Compile before the endpoint line (issue 8, cold start): one tick of a copy of the fleet,
+    so the numba kernels are built and the first real tick is on time."""
+    import copy
+
+    twin = copy.deepcopy(fleet)
+    twin.tick()
+
+
+def _read_start() -> float | None:
+    """The bench's start line, ``start T`` (T: time.monotonic() of simulated time 0)."""
+    line = sys.stdin.readline()
+    if not line:
+        return None  # stdin closed: the bench is gone; start now and let SIGTERM end it
+    word, _, value = line.strip().partition(" ")
+    try:
+        t = float(value)
+    except ValueError:
+        t = math.nan
+    if word != "start" or not math.isfinite(t):
+        raise fail(PROG, f"--start-on-stdin: expected 'start T' on stdin; got {line.strip()!r}")
+    return t
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@
                                         fly the fleet file in the lockstep simulation
     gcs fly [--fleet FILE] [--seed N] [--connect NAME=URL ...] [--listen URL] [--speedup K]
         [--duration S] [--out DIR]      the real-time ground station over MAVLink
+    gcs check [--fleet FILE] [--seed N] [--json]   the preflight that flies nothing (hil/preflight_check.py)
 
 ``fly`` is the default command: ``gcs --fleet F --lockstep`` is ``gcs fly --fleet F --lockstep``
 (the table :data:`COMMANDS` has room for more). Without ``--fleet`` it flies the embedded
@@ -33,6 +34,7 @@ from hil.cli.common import (
     stop_on_signals,
     transport_url,
 )
+from hil.cli.gcs_check import add_check_arguments, check_main
 from hil.fleet_file import load_fleet
 
 PROG = "gcs"
@@ -60,7 +62,13 @@ def _fly_arguments(ap: CliParser) -> None:
                          "sysid, e.g. udpin:127.0.0.1:14550 (PORT 0: any; the endpoint is printed)")
     rt.add_argument("--speedup", type=number(gt=0), default=1.0, metavar="K",
                     help="station seconds per wall second, to match firmware-model --speedup K (default 1)")
-    rt.add_argument("--duration", type=number(gt=0), default=None, metavar="S", help=DURATION_HELP)
+    rt.add_argument("--duration", type=number(gt=0), default=None, metavar="S",
+                    help="stop after S simulated (station) seconds; the wall time is S / --speedup "
+                         "(default: the fleet's duration_s when the bench starts the vehicles, else "
+                         "until SIGINT or SIGTERM)")
+    rt.add_argument("--transport", choices=("udp", "pty"), default="udp",
+                    help="how the bench connects the vehicles and the radio it starts: loopback UDP or "
+                         "ptys (virtual serial ports) (default udp)")
 
 
 
@@ -119,7 +127,32 @@ def fly(args) -> int:
     if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
         raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
     out_dir = _out_dir(args, config)
-    return _lockstep(args, config, out_dir) if args.lockstep else _realtime(args, config, out_dir)
+    if args.lockstep:
+        return _lockstep(args, config, out_dir)
+    names = [v.name for v in config.vehicles]
+    for name, _url in args.connect:
+        if name not in names:
+            raise fail(PROG, f"argument --connect: no vehicle named {name!r} in {config.source} "
+                             f"(vehicles: {', '.join(names)})")
+    connect = dict(args.connect)
+    if args.listen is None and any(not (connect.get(v.name) or v.gcs_url) for v in config.vehicles):
+        return _bench(args, config, out_dir)
+    return _realtime(args, config, out_dir)
+
+
+def _bench(args, config, out_dir: Path) -> int:
+    """The one-command bench (``hil/bench``): spawn what the fleet does not connect, fly it in
+    real time, stop every child, write summary.json; the exit code is ``hil.bench.session``'s."""
+    from hil.bench.session import BenchSession
+
+    session = BenchSession(config, out_dir, speedup=args.speedup, transport=args.transport,
+                           connect=dict(args.connect), duration_s=args.duration, check=args.check,
+                           quiet=args.quiet or args.json, fleet_file=args.fleet)
+    with stop_on_signals(session.stop):
+        code = session.run()
+    if args.json and getattr(session, "summary", None) is not None:
+        print(json.dumps(session.summary, indent=2))
+    return code
 
 
 def _lockstep(args, config, out_dir: Path) -> int:
@@ -205,6 +238,9 @@ COMMANDS = {
             _fly_arguments, fly),
     "sweep": ("fly a campaign of seeded lockstep flights on Dask into one table and its plots",
               add_sweep_arguments, sweep_main),
+    "check": ("the preflight that flies nothing: servo ranks and eigenvalues, the field's stationary sets "
+              "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
+              add_check_arguments, check_main),
 }
 
 

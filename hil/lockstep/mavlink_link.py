@@ -32,15 +32,17 @@ default, the guidance rate). Streams at a rate start at chosen phases, like vehi
 booted at different times (``stream_phases``, the one set of rules in ``link/stream_phases.py``
 that the budget's emulator check uses too):
 
-- "slotted" (default): when the position period is the guidance period, vehicle i reports at
-  ``t_g + i (P - t_g) / n`` into each period P, where ``t_g`` is the channel time the ground's
-  guidance burst takes (UART in + flush gap + carrier sense + air time + turnaround of its
-  packets, ``link.budget`` / ``link.radio.analytic``): a TDMA-like schedule in which no vehicle
-  keys up under the ground's burst. Otherwise it falls back to "staggered";
+- "slotted" (default): when the position period is the guidance period, a TDMA-like schedule
+  after the ground's guidance burst, laid out from the link budget's channel times
+  (``hil.compose.report_schedule``, ``link.stream_phases``): each vehicle's report keys up a
+  guard gap after the previous one ends, and the last one is out before the next burst, so no
+  vehicle keys up under the ground's burst or another's report. Otherwise (no radio, another
+  rate, or traffic that does not fit the period) it falls back to "staggered";
 - "staggered", "aligned" and "random": to measure what collisions cost.
 
-The vehicles' heartbeats keep the endpoint's own stagger (i / n s), so a vehicle's HEARTBEAT
-and GLOBAL_POSITION_INT usually go in separate radio packets.
+In the slotted schedule a vehicle's HEARTBEAT goes with its report, in one radio packet and in
+its own slot (``EndpointParams.heartbeat_stagger`` False); otherwise the heartbeats keep the
+endpoint's own stagger (i / n s).
 
 Equivalence (``tests/hil/test_lockstep_mavlink_link.py``). With ``radio=False`` and ideal avionics the
 run matches the DirectLink run with ``position_source = "gps"`` (the same 5 Hz fixes) to the
@@ -64,18 +66,16 @@ import math
 
 import numpy as np
 
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.endpoint import VehicleEndpoint
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
-from hil.compose import station_config
+from hil.compose import endpoint_params, report_schedule, station_config
 from hil.summary import jsonable
-from link.budget import BudgetConfig, bursts
 from link.ideal import IdealLink
 from link.loop import achieved_rate_hz, quantiles_s
-from link.radio.analytic import packet_channel_time_s
 from link.radio.network import RadioNetwork
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
-from link.stream_phases import ALIGNED_JITTER_S, STREAM_PHASES, stream_phases_s
+from link.stream_phases import STREAM_PHASES
 
 PRIORITY_GROUND = PRIORITY_DELIVERY + 1
 PRIORITY_VEHICLE_IO = PRIORITY_DELIVERY + 5
@@ -115,13 +115,13 @@ class MavlinkLink:
         n = fleet.n
         self.names = [v.name for v in cfg.vehicles]
         self.tlog = TlogWriter(epoch_s=LOCKSTEP_EPOCH_S)
-        rate = s.position_rate_hz
         station_cfg = station_config(cfg)
+        self.schedule = report_schedule(cfg, self.radio, self.stream_phases, self.rng)
         self.ground = GroundEndpoint.from_config(
-            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0), now_s=0.0, tlog=self.tlog)
-        eparams = EndpointParams(position_rate_hz=rate or 0.0, heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
-                                 origin_lla=cfg.origin_lla)
-        self.phases_s = self._phases(n, rate)
+            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted),
+            now_s=0.0, tlog=self.tlog)
+        self.phases_s = list(self.schedule.phases_s)
+        eparams = endpoint_params(cfg, self.schedule)
         self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i])
                           for i, v in enumerate(cfg.vehicles)]
         self.by_name = dict(zip(self.names, self.endpoints))
@@ -144,34 +144,21 @@ class MavlinkLink:
         self.guidance_times: list[float] = []
         self.installed = True
 
-    def _phases(self, n: int, rate: float | None) -> list[float]:
-        if rate is None:
-            return [0.0] * n
-        t_g = None
-        if self.stream_phases == "slotted" and math.isclose(rate, self.config.guidance_rate_hz):
-            t_g = self._ground_burst_s(n)
-        return stream_phases_s(self.stream_phases, n, 1.0 / rate, self.rng, t_g, scatter_s=ALIGNED_JITTER_S)
-
-    def _ground_burst_s(self, n: int) -> float | None:
-        """Channel time of the ground's guidance-rate burst (radio only), from the budget."""
-        if not self.radio:
-            return None
-        p = self.settings.radio
-        cfg = BudgetConfig.from_table(dict(self.settings.budget, guidance_rate_hz=self.config.guidance_rate_hz), p, n)
-        ground = [b for b in bursts(cfg) if b.radio == "ground" and math.isclose(b.rate_hz, cfg.guidance_rate_hz)]
-        if not ground:
-            return None
-        b = ground[0]
-        return b.bytes * p.uart_byte_s + p.flush_gap_s + sum(packet_channel_time_s(k, p) for k in b.packets)
-
     def deliver_reports(self, station, fleet, now_s: float) -> None:
         self.ground.feed_station(station)
+        # slotted: what the ground held since the last update goes in this update's burst
+        self._held = self.ground.take_held()
+        if not station.ready:
+            self._write(GCS_RADIO, b"".join(self._held[k] for k in sorted(self._held)), now_s)
+            self._held = {}
 
     def deliver_commands(self, fleet, step, now_s: float) -> None:
         self.guidance_times.append(now_s)
         self.report_age_at_use.append(now_s - self.station.report_time)
         frames = self.ground.commands(step, now_s)
-        self._write(GCS_RADIO, b"".join(frames[v.sysid] for v in self.config.vehicles), now_s)
+        held, self._held = self._held, {}
+        self._write(GCS_RADIO, b"".join(held[k] for k in sorted(held))
+                    + b"".join(frames.get(v.sysid, b"") for v in self.config.vehicles), now_s)
         if self.radio and self.settings.radio.link_budget:
             for name, pos in zip(self.names, fleet.truth.pos_ned_m):
                 self.net.set_position(name, tuple(float(x) for x in pos))

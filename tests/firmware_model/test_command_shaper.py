@@ -55,3 +55,47 @@ def test_speed_slews_asymmetrically_and_clamps():
 def test_bad_parameters_name_themselves(field, value):
     with pytest.raises(ValueError, match=field):
         ShaperParams(**{field: value})
+
+
+def test_firmware_pitch_clamps_at_its_own_limit_and_rate():
+    p = ShaperParams(pitch_max_deg=8.0, pitch_rate_dps=10.0)
+    s = CommandShaper(2, 0.01, p)
+    s.reset(12.5, 0.0, 0.0)
+    U, th, psi, r, phi = run(s, np.full(2, 12.5), np.deg2rad([25.0, -25.0]), np.zeros(2), 2.0)
+    np.testing.assert_allclose(np.rad2deg(th[-1]), [8.0, -8.0])
+    assert np.max(np.abs(np.diff(th, axis=0))) <= np.deg2rad(10.0) * 0.01 + 1e-12  # 10 deg/s
+
+
+def run_attitude(shaper, U, theta, psi, phi, seconds):
+    out = []
+    for _ in range(int(round(seconds / shaper.dt_s))):
+        shaper.update(U, theta, psi, phi)
+        out.append((shaper.U_ref.copy(), shaper.psi_ref.copy(), shaper.r_ref.copy(), shaper.phi_ref.copy()))
+    return [np.array(x) for x in zip(*out)]
+
+
+def test_ardupilot_vehicles_bank_to_the_commanded_roll_and_turn_by_it():
+    """Profile "ardupilot" (vehicle 1) banks to phi_cmd at the roll-rate limit, ignores psi_cmd,
+    and its heading reference turns at the coordinated rate; vehicle 0 (paper) ignores phi_cmd."""
+    p = ShaperParams()
+    s = CommandShaper(2, 0.01, p, attitude=np.array([False, True]))
+    s.reset(12.5, 0.0, 0.0)
+    phi_cmd = np.deg2rad([20.0, 20.0])
+    U, psi, r, phi = run_attitude(s, np.full(2, 12.5), np.zeros(2), np.zeros(2), phi_cmd, 4.0)
+    assert np.max(np.abs(phi[:, 0])) < 1e-12  # paper: heading held, the roll command unread
+    assert phi[-1, 1] == pytest.approx(np.deg2rad(20.0))
+    assert np.max(np.diff(phi[:, 1])) <= np.deg2rad(p.roll_rate_dps) * 0.01 + 1e-12
+    np.testing.assert_allclose(r[:, 1], GRAVITY_MPS2 * np.tan(phi[:, 1]) / 12.5, rtol=1e-12)
+    assert psi[-1, 1] > np.deg2rad(30.0)  # turned right, though psi_cmd stayed 0
+    # the bank limit clamps a larger command
+    s2 = CommandShaper(1, 0.01, p, attitude=np.array([True]))
+    s2.reset(12.5, 0.0, 0.0)
+    _, _, _, phi2 = run_attitude(s2, np.array([12.5]), np.zeros(1), np.zeros(1), np.deg2rad([-50.0]), 4.0)
+    assert phi2[-1, 0] == pytest.approx(-np.deg2rad(p.phi_max_deg))
+
+
+def test_ardupilot_vehicles_need_a_roll_command():
+    s = CommandShaper(1, 0.01, attitude=np.array([True]))
+    s.reset(12.5, 0.0, 0.0)
+    with pytest.raises(ValueError, match="phi_cmd"):
+        s.update(np.array([12.5]), np.zeros(1), np.zeros(1))

@@ -156,8 +156,8 @@ def test_attitude_on_request_and_stopped(design):
     assert gcs.of("ATTITUDE", gcs.run(1.0)) == []
     ack, got = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_ATTITUDE)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and len(gcs.of("ATTITUDE", got)) == 1
-    ack, _ = gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 100_000)
-    assert ack.result == mavlink.MAV_RESULT_DENIED
+    ack, _ = gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_VFR_HUD, 100_000)
+    assert ack.result == mavlink.MAV_RESULT_DENIED  # a message this vehicle does not send
 
 
 def test_request_autopilot_version_and_home(design):

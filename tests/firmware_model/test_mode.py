@@ -8,6 +8,9 @@ import pytest
 
 from firmware_model.mode import (
     ACCEPTS_SETPOINTS,
+    FAILSAFE_EVENTS,
+    MODE_EVENTS,
+    NAVIGATES,
     TIMER_RUNNING,
     TRANSITIONS,
     Event,
@@ -30,13 +33,31 @@ def test_every_state_is_reachable_and_every_target_is_a_state():
 
 
 def test_timeout_only_where_a_timer_runs():
-    for state in Mode:
-        assert ((state, Event.SETPOINT_TIMEOUT) in TRANSITIONS) == (state in TIMER_RUNNING)
+    for state, event in itertools.product(Mode, FAILSAFE_EVENTS):
+        assert ((state, event) in TRANSITIONS) == (state in TIMER_RUNNING)
 
 
 def test_mode_changes_are_legal_everywhere():
-    for state, ev in itertools.product(Mode, (Event.SET_GUIDED, Event.SET_CRUISE)):
+    for state, ev in itertools.product(Mode, MODE_EVENTS):
         assert (state, ev) in TRANSITIONS
+    assert {TRANSITIONS[(Mode.GUIDED, e)] for e in MODE_EVENTS} == {Mode.GUIDED, Mode.CRUISE, Mode.LOITER, Mode.RTL}
+
+
+def test_navigating_modes_refuse_setpoints():
+    for state in NAVIGATES:
+        assert TRANSITIONS[(state, Event.SETPOINT)] is state and state not in ACCEPTS_SETPOINTS
+
+
+@pytest.mark.parametrize("event,target", [(Event.SETPOINT_TIMEOUT_LOITER, Mode.LOITER),
+                                          (Event.SETPOINT_TIMEOUT_RTL, Mode.RTL)])
+def test_failsafe_loiter_and_rtl_stay_until_a_mode_change(event, target):
+    m = ModeMachine(Mode.GUIDED)
+    assert m.fire(event, 1.0) is target and m.failsafe and not m.guided and m.navigating
+    assert m.fire(Event.SETPOINT, 2.0) is target and m.failsafe  # refused: still in failsafe
+    assert m.fire(Event.SET_LOITER, 3.0) is Mode.LOITER and not m.failsafe  # the operator took over
+    m = ModeMachine(Mode.GUIDED)
+    m.fire(event, 1.0)
+    assert m.fire(Event.SET_GUIDED, 2.0) is Mode.GUIDED and not m.failsafe
 
 
 @pytest.mark.parametrize("state,event", [

@@ -361,3 +361,33 @@ def test_gps_table_reaches_the_vehicles_with_the_fleet_seed(repo_root):
         facts = vehicle_facts(cfg)[0]
         assert facts.gps_accuracy_m == cfg.gps.accuracy_m
         assert facts.gps_relative_m == pytest.approx(cfg.gps.accuracy_m * (1.0 - cfg.gps.common_fraction) ** 0.5)
+
+
+def test_command_profile_per_vehicle_with_a_fleet_default(tmp_path, paper_text, repo_root):
+    """[vehicles] command_profile is every vehicle's default, [[vehicle]] command_profile its own;
+    both reach the station's StationVehicle and the vehicles' VehicleParams (hil.compose)."""
+    from hil.compose import station_config, vehicle_params
+
+    default = load_fleet(repo_root / "examples" / "paper-ideal.toml")
+    assert [v.command_profile for v in default.vehicles] == ["paper"] * 3
+    text = paper_text.replace('avionics = "ideal"', 'avionics = "ideal"\ncommand_profile = "ardupilot"', 1)
+    text = text.replace('name = "B"\n', 'name = "B"\ncommand_profile = "paper"\n', 1)
+    fleet = load_fleet(write(tmp_path, text))
+    assert [v.command_profile for v in fleet.vehicles] == ["ardupilot", "paper", "ardupilot"]
+    assert [v.command_profile for v in station_config(fleet).vehicles] == ["ardupilot", "paper", "ardupilot"]
+    assert vehicle_params(fleet).command_profiles == ("ardupilot", "paper", "ardupilot")
+    example = load_fleet(repo_root / "examples" / "paper-ideal-ardupilot.toml")
+    assert {v.command_profile for v in example.vehicles} == {"ardupilot"}
+    # a bad value: one line, the key and its line
+    lines = paper_text.splitlines()
+    bad = paper_text.replace('name = "C"\n', 'name = "C"\ncommand_profile = "px4"\n', 1)
+    f = write(tmp_path, bad)
+    with pytest.raises(FleetError) as info:
+        load_fleet(f)
+    err = info.value
+    first_changed = next(i for i, (a, b) in enumerate(zip(lines, bad.splitlines())) if a != b) + 1
+    assert err.key == "[[vehicle]] #3 command_profile" and err.line == first_changed
+    assert str(err) == f"{f}:{first_changed}: [[vehicle]] #3 command_profile: must be one of 'paper' or 'ardupilot'; got 'px4'"
+    # and as a dotted override, for a run without editing the file
+    over = load_fleet(repo_root / "examples" / "paper-ideal.toml", overrides={"vehicles.command_profile": "ardupilot"})
+    assert {v.command_profile for v in over.vehicles} == {"ardupilot"}

@@ -117,7 +117,7 @@ def test_heartbeat_at_one_hz_as_a_ground_station(design):
 
 
 def test_mode_switch_goes_only_to_heard_vehicles_and_is_retried_until_acknowledged(design):
-    p = Pair(design)
+    p = Pair(design, ground_params=GroundParams(clock_offset_s=0.0, engage_together=False))
     p.downlink_open = [False, False]
     p.run(2.5)
     assert p.sent_of("COMMAND_LONG") == []  # nobody heard: no radio time spent on anyone
@@ -142,6 +142,21 @@ def test_mode_switch_goes_only_to_heard_vehicles_and_is_retried_until_acknowledg
     p.run(3.0)  # no setpoints: the vehicle's command-loss failsafe, which setpoints clear
     assert v0.status.failsafe and v0.state is LinkState.FAILSAFE
     assert len(p.sent_of("COMMAND_LONG", key=p.sysids[0])) == n  # done: no more requests
+
+
+def test_guided_is_asked_of_no_vehicle_until_every_vehicle_has_reported(design):
+    """engage_together (the default): a vehicle switched before the station can guide the whole
+    fleet would sit in GUIDED without setpoints and reach its command-loss failsafe."""
+    p = Pair(design)
+    p.downlink_open = [True, False]  # V1 unheard: the station cannot guide the fleet yet
+    p.run(3.0)
+    assert p.sent_of("COMMAND_LONG") == [] and not p.eps[0].guided
+    p.downlink_open = [True, True]
+    p.run(1.5)
+    for k, sid in enumerate(p.sysids):
+        reqs = p.sent_of("COMMAND_LONG", key=sid)
+        assert reqs and all(m.command == mavlink.MAV_CMD_DO_SET_MODE for _, _, m in reqs)
+        assert min(t for t, _, _ in reqs) >= 3.0 and p.eps[k].guided
 
 
 def test_a_heartbeat_showing_guided_ends_the_switch_without_any_request(design):

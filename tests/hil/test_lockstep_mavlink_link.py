@@ -141,7 +141,11 @@ def test_radio_tlog_is_every_ground_frame_and_parses_with_mavutil(radio_run, tmp
         seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
     expected = {k: frames["rx"].get(k, 0) + frames["tx"].get(k, 0) for k in set(frames["rx"]) | set(frames["tx"])}
     assert seen == expected
-    assert expected["SET_ATTITUDE_TARGET"] == 3 * summary["link"]["guidance_updates"]
+    sent = [v["setpoints_sent"] for v in summary["link"]["ground"]["vehicles"].values()]
+    assert expected["SET_ATTITUDE_TARGET"] == sum(sent)
+    # slotted: setpoints go to a vehicle once it is guided, from the update after the mode switch
+    updates = summary["link"]["guidance_updates"]
+    assert all(updates - 2 <= k < updates for k in sent), (sent, updates)
     assert "RADIO_STATUS" in seen  # the ground radio's own status frames are logged too
 
 
@@ -156,8 +160,13 @@ def test_aligned_report_phases_collide_more_than_slotted(repo_root, radio_run):
     slotted = radio_run.summary["link"]
     assert slotted["stream_phases"] == "slotted"
     aligned = run_lockstep(cfg, MavlinkLink(cfg, radio=True, stream_phases="aligned")).summary["link"]
-    assert aligned["radio"]["channel"]["collided_transmissions"] > 3 * max(1, slotted["radio"]["channel"]["collided_transmissions"])
-    assert aligned["report_age_at_use_s"]["all"]["p95_s"] > slotted["report_age_at_use_s"]["all"]["p95_s"]
+    assert slotted["radio"]["channel"]["collided_transmissions"] == 0
+    assert aligned["radio"]["channel"]["collided_transmissions"] > 30
+    # aligned reports collide every period: the losers are never heard, and the station, which
+    # guides only a fleet whose every vehicle has reported, never flies
+    rx = {n: v["rx_frames_by_type"].get("GLOBAL_POSITION_INT", 0) for n, v in aligned["ground"]["vehicles"].items()}
+    assert min(rx.values()) == 0 and aligned["guidance_updates"] == 0, rx
+    assert slotted["frames"]["rx"]["GLOBAL_POSITION_INT"] >= 3 * 29
     # slots: after the ground's burst, one per vehicle, inside the period
     ph = slotted["stream_phases_s"]
     assert 0.3 < ph[0] < ph[1] < ph[2] < 1.0

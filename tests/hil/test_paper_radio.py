@@ -1,11 +1,11 @@
 """Seeded regressions of examples/paper-radio.toml (issue 10) in lockstep, with thresholds from
-the issue's targets. The 20-seed statistics are tools/paper_radio_seeds.py's, not the suite's.
+the issue's targets. The 20-seed statistics are the campaign's (`gcs sweep --fleet
+examples/paper-radio.toml --seeds 1-20`), not the suite's.
 
-Measured at these seeds (seeds 1-3, default GPS split): shape error at phase ends 0.4-1.5 m,
-true minimum separation 3.6-4.8 m, saturated_fraction <= 0.007, channel 0.71, no failsafe.
-Not met, pinned as known failures: the centroid offset (3.3-5.4 m, the GPS's fleet-common
-error, which no station can see) and collisions (14-22 per run, the vehicles' heartbeats,
-which are not part of the slotted schedule).
+Measured at seeds 1-20 (default GPS split): shape error at phase ends worst 1.71 / 1.02 / 1.97 m,
+true minimum separation >= 3.09 m, saturated_fraction <= 0.005, channel 0.67, no failsafe, no
+collision. Not met, pinned as a known failure: the centroid offset (median 3.4-3.7 m, the GPS's
+fleet-common error, which no station can see).
 """
 
 from __future__ import annotations
@@ -71,6 +71,5 @@ def test_centroid_offset_median():
     assert max(med) <= 3.0, med
 
 
-@pytest.mark.xfail(strict=True, reason="the vehicles' heartbeats are outside the slotted schedule and collide")
-def test_no_collisions():
-    assert all(figures(s)["collisions"] == 0 for s in SEEDS)
+def test_no_collisions_and_no_failsafe_in_the_slotted_schedule():
+    assert all(figures(s)["collisions"] == 0 and figures(s)["failsafes"] == 0 for s in SEEDS)

@@ -1,0 +1,78 @@
+"""When the ground sends a vehicle its airspeed apart from its attitude: MAV_CMD_DO_CHANGE_SPEED.
+
+Under command profile "ardupilot" (``link/wire.py``, "Command profiles") SET_ATTITUDE_TARGET
+carries roll and pitch, with THROTTLE_IGNORE set, and the airspeed U of Eq. 4 travels as a
+MAV_CMD_DO_CHANGE_SPEED (``GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED`` in ArduPlane).
+Why DO_CHANGE_SPEED and not a throttle in ``thrust``:
+
+- ArduPlane's TECS then closes the speed loop on board, at its loop rate, on its airspeed
+  sensor; a throttle from the ground would bypass TECS (``ModeGuided::update`` outputs a forced
+  throttle directly) and close the speed loop through the link, at the guidance rate and its
+  delay (1 Hz and 0.5 s over the MU-2), around an airframe whose throttle-to-speed gain the
+  station does not know (the vehicle publishes its speed envelope, not its thrust curve);
+- the airspeed changes slowly compared with the attitude, so a command only when it moved by
+  more than a deadband costs little of the link.
+
+The cost per command: an uplink COMMAND_LONG, a COMMAND_ACK and ArduPlane's "Set airspeed"
+STATUSTEXT on the downlink. So a vehicle gets one when its commanded airspeed moved by more than
+``deadband_mps`` from the last one sent (ArduPlane keeps the target in cm/s), or when the last
+one is still unacknowledged, and at most once per ``interval_s``. Sans-IO: times are given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass
+class SpeedCommandState:
+    """What the ground last told one vehicle of its airspeed."""
+
+    sent_mps: float | None = None  # the last airspeed sent
+    sent_s: float = -math.inf  # when
+    acked: bool = False  # its COMMAND_ACK said ACCEPTED
+    commands: int = 0  # DO_CHANGE_SPEED sent
+    accepted: int = 0
+    refused: int = 0  # COMMAND_ACK other than ACCEPTED
+
+
+class SpeedCommands:
+    """The deadband and interval rule of the module docstring, for n vehicles."""
+
+    def __init__(self, n: int, deadband_mps: float, interval_s: float) -> None:
+        if not (math.isfinite(deadband_mps) and deadband_mps >= 0):
+            raise ValueError(f"deadband_mps must be >= 0; got {deadband_mps!r}")
+        if not (math.isfinite(interval_s) and interval_s >= 0):
+            raise ValueError(f"interval_s must be >= 0; got {interval_s!r}")
+        self.deadband_mps = float(deadband_mps)
+        self.interval_s = float(interval_s)
+        self.vehicles = [SpeedCommandState() for _ in range(n)]
+
+    def due(self, i: int, airspeed_mps: float, now_s: float) -> bool:
+        """True when vehicle i should be sent ``airspeed_mps`` now."""
+        s = self.vehicles[i]
+        if now_s - s.sent_s < self.interval_s - 1e-9:
+            return False
+        if s.sent_mps is None or not s.acked:
+            return True
+        return abs(airspeed_mps - s.sent_mps) > self.deadband_mps
+
+    def sent(self, i: int, airspeed_mps: float, now_s: float) -> None:
+        s = self.vehicles[i]
+        s.sent_mps, s.sent_s, s.acked = float(airspeed_mps), float(now_s), False
+        s.commands += 1
+
+    def acknowledged(self, i: int, accepted: bool) -> None:
+        """Vehicle i answered the last DO_CHANGE_SPEED (a refusal is re-sent after the interval)."""
+        s = self.vehicles[i]
+        if accepted:
+            s.acked = True
+            s.accepted += 1
+        else:
+            s.refused += 1
+
+    def summary(self, i: int) -> dict:
+        s = self.vehicles[i]
+        return {"speed_commands": s.commands, "speed_accepted": s.accepted, "speed_refused": s.refused,
+                "speed_last_mps": s.sent_mps}

@@ -1,0 +1,420 @@
+"""One bench run: ``gcs --fleet F`` in real time, with the vehicles and the radio it starts.
+
+The order (``plan.py`` says what is spawned):
+
+1. the station's own listening socket (UDP without the radio), so the vehicles have somewhere
+   to send;
+2. ``link-emu`` (radio fleets): its endpoint line gives the ground's and each vehicle's end;
+3. ``firmware-model --fleet F --start-on-stdin --truth URL``: one process for every spawned
+   vehicle. It compiles (a warm-up tick) before it prints its endpoint lines, so the first real
+   tick is on time (issue 8, cold start);
+4. the station's ports; then one epoch for everybody: ``start T`` on firmware-model's stdin,
+   and the station's time 0 at the same ``time.monotonic()`` T. The vehicles' clock is then the
+   station's (offset 0, as in lockstep), which the slotted schedule needs: the ground's burst
+   at k P, vehicle i's report in its slot (``hil.compose.report_schedule``).
+5. the run: ``RealtimeStation`` flies until the fleet's duration (formation time) or
+   ``--duration``; the truth side channel feeds the separation monitor; link-emu's periodic
+   statistics feed the screen; a child that dies ends the run.
+6. the end, however it comes (a signal, a dead child, an exception): every child is stopped
+   (``children.py``), ``summary.json`` is written in the lockstep schema with the truth and
+   the radio's statistics, and the exit code says what happened (:data:`EXIT_CODES`).
+
+A vehicle with a URL is connected as given (a real airframe): the clocks are then not shared,
+and the station estimates each offset as it does without the bench.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from hil.bench.children import ChildError, Children
+from hil.bench.plan import plan as make_plan
+from hil.bench.plan import station_url, tool
+from hil.bench.screen import BenchScreen
+from hil.bench.truth_monitor import SeparationMonitor
+
+EXIT_OK = 0
+EXIT_CHECKS_FAILED = 1
+EXIT_NO_VEHICLE = 3
+EXIT_CHILD_DIED = 4
+EXIT_INTERRUPTED = 130
+EXIT_CODES = {
+    EXIT_OK: "the run ended at its duration (and, with --check, every check passed)",
+    EXIT_CHECKS_FAILED: "with --check: a check failed",
+    2: "bad input (a fleet file, an argument): nothing started",
+    EXIT_NO_VEHICLE: "no vehicle ever reported a position",
+    EXIT_CHILD_DIED: "a process the bench started died (its last words are printed)",
+    EXIT_INTERRUPTED: "interrupted by SIGINT or SIGTERM (summary.json is still written)",
+}
+READY_TIMEOUT_S = 180.0  # assumed: a cold numba cache compiles for up to ~1 min on a loaded 2-core machine
+START_LEAD_S = 0.3  # wall seconds between the start line and time 0: the children read it first
+
+
+class BenchError(RuntimeError):
+    """The bench could not start: one line for the user (exit 4)."""
+
+
+class _Notes:
+    """A text stream whose lines go to the screen as event notes (for RealtimeStation)."""
+
+    def __init__(self, screen: BenchScreen) -> None:
+        self.screen, self.buf = screen, ""
+
+    def write(self, text: str) -> int:
+        self.buf += text
+        while "\n" in self.buf:
+            line, self.buf = self.buf.split("\n", 1)
+            if line:
+                self.screen.note(line)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def fleet_path(config) -> str:
+    """The fleet file to hand the children (the embedded default has no path of its own)."""
+    src = Path(str(config.source))
+    if src.is_file():
+        return str(src.resolve())
+    import hil
+
+    return str(Path(hil.__file__).parent / "fleets" / "paper-ideal.toml")
+
+
+class BenchSession:
+    """The bench for one fleet file; :meth:`run` returns the exit code."""
+
+    def __init__(self, config, out_dir: Path, speedup: float = 1.0, transport: str = "udp",
+                 connect: dict[str, str] | None = None, duration_s: float | None = None, check: bool = False,
+                 quiet: bool = False, live: bool | None = None, stream=sys.stdout, fleet_file: str | None = None,
+                 overrides: list[str] = ()) -> None:
+        from hil.compose import report_schedule, station_config
+
+        self.config = config
+        self.out_dir = Path(out_dir)
+        self.speedup = float(speedup)
+        self.transport = transport
+        self.plan = make_plan(config, connect or {}, transport)
+        self.duration_s = duration_s if duration_s is not None else config.duration_s
+        self.check = check
+        self.quiet = quiet
+        self.stream = stream
+        self.live = live
+        self.fleet_file = fleet_file or fleet_path(config)
+        self.overrides = list(overrides)
+        self.station_cfg = station_config(config)
+        self.schedule = report_schedule(config, radio=self.plan.radio)
+        facts = self.station_cfg.facts
+        self.safety_m = max(f.wingspan_m for f in facts) + max(f.gps_relative_m for f in facts)
+        self.radio_stats: dict | None = None
+        self.radio_final: dict | None = None
+        self.firmware_summary: dict | None = None
+        self.stop_requested = False
+        self.station = None
+        self.alarm_lines: list[str] = []
+        self.dead_child: str | None = None
+
+    def stop(self) -> None:
+        """Stop the run (safe from a signal handler)."""
+        self.stop_requested = True
+        if self.station is not None:
+            self.station.stop()
+
+    # -- starting -------------------------------------------------------------------------------
+    def _seed_args(self) -> list[str]:
+        return ["--seed", str(self.config.seed)]
+
+    def _start_radio(self, kids: Children, tmp: Path) -> dict[str, str]:
+        argv = tool("link-emu") + ["run", "--fleet", self.fleet_file, "--transport", self.transport,
+                                   "--port-base", "0", "--json", "--stats", "1", "--speedup", repr(self.speedup),
+                                   *self._seed_args()]
+        if self.transport == "pty":
+            (tmp / "radio").mkdir()
+            argv += ["--link-dir", str(tmp / "radio")]
+        le = kids.start("link-emu", argv)
+        line = le.lines(1, READY_TIMEOUT_S)[0]
+        try:
+            return json.loads(line)["endpoints"]
+        except (ValueError, KeyError):
+            raise BenchError(f"link-emu: unexpected endpoint line {line!r}") from None
+
+    def _start_vehicles(self, kids: Children, urls: dict[str, str], truth_url: str):
+        argv = tool("firmware-model") + ["--fleet", self.fleet_file, *self._seed_args(), "--speedup", repr(self.speedup),
+                                         "--start-on-stdin", "--truth", truth_url]
+        for name in self.plan.spawned:
+            argv += ["--vehicle-url", f"{name}={urls[name]}"]
+        fm = kids.start("firmware-model", argv, stdin=True)
+        lines = fm.lines(len(self.config.vehicles), READY_TIMEOUT_S)
+        printed = dict(ln.split(" ", 1) for ln in lines)
+        return fm, printed
+
+    # -- the run -------------------------------------------------------------------------------------
+    def run(self) -> int:
+        from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
+        from hil.summary import summarise_station_view, write_summary
+        from link.transports import open_transport
+
+        cfg = self.config
+        names = [v.name for v in cfg.vehicles]
+        sysids = [v.sysid for v in cfg.vehicles]
+        spawned_idx = [names.index(n) for n in self.plan.spawned]
+        monitor = SeparationMonitor([sysids[i] for i in spawned_idx], list(self.plan.spawned), self.safety_m)
+        ports = []
+        truth = listen = None
+        record = None
+        code = EXIT_OK
+        with tempfile.TemporaryDirectory(prefix="gcs-bench-") as tmpdir, Children() as kids, \
+                BenchScreen(self.stream, live=self.live) as screen:
+            self.screen = screen
+            tmp = Path(tmpdir)
+            try:
+                truth = open_transport("udpin:127.0.0.1:0")
+                truth_url = station_url(truth.endpoint)
+                station_urls = dict(self.plan.connected)
+                vehicle_urls: dict[str, str] = {}
+                if self.plan.radio:
+                    eps = self._start_radio(kids, tmp)
+                    for n in self.plan.spawned:
+                        station_urls[n] = station_url(eps["gcs"])
+                        vehicle_urls[n] = station_url(eps[n])
+                elif self.transport == "udp":
+                    listen = open_transport("udpin:127.0.0.1:0")
+                    for n in self.plan.spawned:
+                        vehicle_urls[n] = station_url(listen.endpoint)
+                else:
+                    for n in self.plan.spawned:
+                        vehicle_urls[n] = "pty:"
+                fm, printed = self._start_vehicles(kids, vehicle_urls, truth_url)
+                if not self.plan.radio and self.transport == "pty":
+                    for n in self.plan.spawned:
+                        station_urls[n] = station_url(printed[n])
+                if listen is not None:  # the station's socket is already open: hand it over
+                    ports = _ports_with(self.station_cfg, station_urls, listen)
+                else:
+                    ports = open_ports(self.station_cfg, station_urls)
+                t0 = time.monotonic() + START_LEAD_S
+                fm.send(f"start {t0!r}")
+                all_spawned = not self.plan.connected
+                params = RealtimeParams(speedup=self.speedup, duration_s=self.duration_s, status_every_s=0.0,
+                                        start_wall_s=t0, clock_offset_s=0.0 if all_spawned else None,
+                                        slotted=self.schedule.slotted and all_spawned,
+                                        request_position_rate=not all_spawned)
+                self.station = st = RealtimeStation(self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen))
+                if self.stop_requested:
+                    st.stop()
+                st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
+                record = st.run(hook=lambda: self._turn(kids, monitor))
+            except ChildError as exc:
+                self.dead_child = str(exc)
+            finally:
+                if self.station is not None:
+                    self.station.close()
+                else:
+                    for p in ports:
+                        p.transport.close()
+                    if listen is not None:
+                        listen.close()
+                if truth is not None:
+                    truth.close()
+                codes = kids.stop_all()
+                self._collect(kids)
+            if record is None:
+                screen.note(f"gcs: the bench could not start: {self.dead_child}")
+                return EXIT_CHILD_DIED
+            summary = summarise_station_view(cfg, record, truth=monitor.summary() if spawned_idx else None)
+            summary["bench"] = {
+                "transport": self.transport, "radio": self.plan.radio, "spawned": list(self.plan.spawned),
+                "connected": self.plan.connected, "slotted": self.schedule.slotted,
+                "report_phases_s": list(self.schedule.phases_s), "speedup": self.speedup,
+                "exit_codes_of_children": codes, "child_died": self.dead_child,
+                "interrupted": self.stop_requested,
+                "setpoint_latency_s": dict(zip(self.plan.spawned, monitor.setpoint_latency_s)),
+            }
+            if self.radio_final is not None:
+                radio = summary["link"]["radio"] = self.radio_final.get("final", self.radio_final)
+                # link-emu's own utilisation is over its life, which began before the vehicles'
+                # warm-up; over the run's span (nothing is on the air before time 0):
+                ch = radio.get("channel", {})
+                if "busy_s" in ch and record.station_run_s > 0:
+                    ch["utilisation_over_run"] = ch["busy_s"] / (record.station_run_s)
+            if self.firmware_summary is not None:
+                summary["link"]["vehicles"] = {
+                    n: {k: v for k, v in c.items() if k != "sysid"}
+                    for n, c in zip(self.firmware_summary.get("names", []), self.firmware_summary.get("counters", []))}
+                summary["firmware_timing"] = {k: self.firmware_summary.get(k) for k in
+                                              ("ticks", "sim_time_s", "lateness_ms", "period_jitter_ms", "overruns", "slips")}
+            write_summary(summary, self.out_dir)
+            heard = any(v.heard_s is not None and v.last_position_rx_s is not None for v in self.station.ground.vehicles)
+            checks_ok = all(c["pass"] for c in summary["checks"])
+            if self.dead_child:
+                code = EXIT_CHILD_DIED
+            elif self.stop_requested:
+                code = EXIT_INTERRUPTED
+            elif not heard:
+                code = EXIT_NO_VEHICLE
+            elif self.check and not checks_ok:
+                code = EXIT_CHECKS_FAILED
+            self.summary = summary
+            if not self.quiet:
+                self._final_note(summary, code)
+        return code
+
+    # -- during the run ----------------------------------------------------------------------------------
+    def _read_truth(self, truth, monitor: SeparationMonitor, now: float) -> None:
+        for _ in range(64):
+            data = truth.read(0.0)
+            if not data:
+                break
+            was = monitor.alarms
+            monitor.feed(data, now)
+            if monitor.alarms > was:
+                t, sep = monitor.last_alarm
+                line = (f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance "
+                        f"{monitor.safety_m:.2f} m")
+                self.alarm_lines.append(line)
+                self.screen.note(line)
+
+    _next_view = 0.0
+
+    def _turn(self, kids: Children, monitor: SeparationMonitor) -> None:
+        dead = kids.dead()
+        if dead is not None and self.dead_child is None:
+            self.dead_child = dead.died()
+            self.screen.note(f"gcs: {self.dead_child}; stopping")
+            self.station.stop()
+        self._drain_radio_stats(kids)
+        wall = time.monotonic()
+        if wall >= self._next_view:
+            self._next_view = wall + (0.25 if self.screen.live else 1.0)
+            if not self.quiet:
+                self.screen.show(self.view(monitor))
+
+    def _drain_radio_stats(self, kids: Children) -> None:
+        for c in kids.all:
+            if c.name != "link-emu":
+                continue
+            while True:  # its statistics are JSON lines on stdout, after the endpoint line
+                try:
+                    line = c.stdout.get_nowait()
+                except queue.Empty:
+                    break
+                if line is None:
+                    break
+                try:
+                    doc = json.loads(line)
+                except ValueError:
+                    continue
+                if "stats" in doc:
+                    self.radio_stats = doc["stats"]
+                elif "final" in doc:
+                    self.radio_final = doc
+
+    def _collect(self, kids: Children) -> None:
+        """The children's final words: link-emu's final statistics, firmware-model's summary."""
+        self._drain_radio_stats(kids)
+        for c in kids.all:
+            if c.name != "firmware-model":
+                continue
+            for line in list(c.stderr_tail):
+                if line.startswith("firmware-model: summary "):
+                    try:
+                        self.firmware_summary = json.loads(line[len("firmware-model: summary "):])
+                    except ValueError:
+                        pass
+
+    def view(self, monitor: SeparationMonitor) -> dict:
+        """What the screen shows, as plain data."""
+        import numpy as np
+
+        from gcs.shape import shape_error
+
+        st = self.station
+        now = st.now_s
+        ft = st.ground.formation_time(now)
+        k = self.config.phase_index_at(ft)
+        ages = st.ground.report_age_s(now)
+        step = st.last_step
+        shape = None
+        if step is not None:
+            shape = shape_error(step.rel_pos_m, step.pattern, st.shape_targets[step.phase_index])
+        ch = (self.radio_stats or {}).get("channel", {})
+        rows = []
+        spawned = list(self.plan.spawned)
+        for v in st.ground.vehicles:
+            i = v.index
+            lat = monitor.setpoint_latency_s[spawned.index(v.name)] if v.name in spawned else None
+            rows.append({
+                "name": v.name, "link": v.state.name, "mode": "-" if v.status is None else v.status.mode_name,
+                "age_s": float(ages[i]) if np.isfinite(ages[i]) else None,
+                "rho_err_m": None if step is None else float(step.rho_m[i] - step.pattern.rho_d),
+                "shape_err_m": None if shape is None else float(shape[i]),
+                "U_mps": None if step is None else float(step.commands.U_mps[i]),
+                "phi_deg": None if step is None else math.degrees(float(step.commands.phi_rad[i])),
+                "psi_deg": None if step is None else math.degrees(float(step.commands.psi_rad[i])),
+                "setpoint_latency_s": lat,
+            })
+        return {
+            "fleet": self.config.name,
+            "run": {"station_s": now, "t_form_s": ft, "phase": k, "rho_d": self.config.phases[k].pattern.rho_d,
+                    "duration_s": self.duration_s, "speedup": self.speedup,
+                    "channel_utilisation": ch.get("utilisation"), "collisions": ch.get("collided_transmissions"),
+                    "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
+                    "safety_m": self.safety_m, "alarms": monitor.alarms},
+            "vehicles": rows,
+            "alarm_lines": self.alarm_lines,
+        }
+
+    def _final_note(self, summary: dict, code: int) -> None:
+        link = summary["link"]
+        radio = link.get("radio", {}).get("channel", {}) if isinstance(link.get("radio"), dict) else {}
+        lines = [f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
+                 + (f" at {link['achieved_guidance_rate_hz']:.2f} Hz" if link.get("achieved_guidance_rate_hz") else "")]
+        for ph in summary["phases"]:
+            se = ph.get("shape_error_m_at_end", {})
+            lines.append(f"  phase {ph['index']} rho_d {ph['rho_d']:g}: max|radius err| {ph['max_abs_radius_error_m_at_end']:.3f} m, "
+                         f"shape err max {se.get('max', float('nan')):.3f} m, centroid offset "
+                         f"{ph.get('centroid_offset_m_at_end', float('nan')):.3f} m")
+        if summary.get("true_min_separation_m") is not None:
+            lines.append(f"  true min separation {summary['true_min_separation_m']:.3f} m "
+                         f"(safety {self.safety_m:.2f} m, {summary['truth']['separation_alarms']} alarms)")
+        if radio:
+            lines.append(f"  radio: channel {radio.get('utilisation_over_run', radio.get('utilisation', 0)):.1%}, "
+                         f"{radio.get('collided_transmissions', 0)} collisions")
+        fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
+        lines.append(f"  failsafes {fs}")
+        for c in summary["checks"]:
+            lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
+        lines.append(f"wrote {self.out_dir}/ (summary.json, telemetry.tlog); exit {code}: {EXIT_CODES[code]}")
+        for ln in lines:
+            self.screen.note(ln)
+
+
+def _ports_with(station_cfg, urls: dict[str, str], listen) -> list:
+    """The station's ports when its listening socket for the spawned vehicles is already open:
+    that socket for them (told apart by sysid), one transport per other URL."""
+    from gcs.realtime_station import Port
+    from link.transports import open_transport
+
+    groups: dict[str, list] = {}
+    spawned = []
+    for v in station_cfg.vehicles:
+        if v.name in urls:
+            groups.setdefault(urls[v.name], []).append(v)
+        else:
+            spawned.append(v)
+    ports = [Port("udpin:127.0.0.1:0", listen, [v.name for v in spawned], [v.sysid for v in spawned])]
+    try:
+        for url, vs in groups.items():
+            ports.append(Port(url, open_transport(url), [v.name for v in vs], [v.sysid for v in vs]))
+    except Exception:
+        for p in ports[1:]:
+            p.transport.close()
+        raise
+    return ports
