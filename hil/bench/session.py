@@ -364,7 +364,9 @@ class BenchSession:
             "fleet": self.config.name,
             "run": {"station_s": now, "t_form_s": ft, "phase": k, "rho_d": self.config.phases[k].pattern.rho_d,
                     "duration_s": self.duration_s, "speedup": self.speedup,
-                    "channel_utilisation": ch.get("utilisation"), "collisions": ch.get("collided_transmissions"),
+                    # over the run (link-emu's own figure counts its idle life before time 0)
+                    "channel_utilisation": ch["busy_s"] / now if "busy_s" in ch and now > 0 else None,
+                    "collisions": ch.get("collided_transmissions"),
                     "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
                     "safety_m": self.safety_m, "alarms": monitor.alarms},
             "vehicles": rows,

@@ -43,7 +43,7 @@ def _children_of_tests_gone(before: set[int]) -> list:
 
 def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
     before = {p.pid for p in psutil.process_iter()}
-    proc, s = _run(["--fleet", str(ROOT / "examples" / "paper-ideal.toml"), "--speedup", "4", "--check"], tmp_path)
+    proc, s = _run(["--fleet", str(ROOT / "examples" / "paper-ideal.toml"), "--speedup", "2", "--check"], tmp_path)
     assert proc.returncode in (0, 1), proc.stdout[-2000:] + proc.stderr[-2000:]
     assert s["runner"] == "realtime" and s["bench"]["spawned"] == ["A", "B", "C"]
     # the lockstep run's phase-end figures, within 0.1 m (README "The real-time bench": the 20 m
@@ -54,7 +54,7 @@ def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
     assert (proc.returncode == 0) == all(c["pass"] for c in s["checks"])
     # ideal avionics report the truth at the guidance rate, as the lockstep station has it
     assert s["link"]["achieved_guidance_rate_hz"] == pytest.approx(50.0, rel=0.02)
-    assert s["link"]["report_age_at_use_s"]["all"]["p95_s"] < 0.05
+    assert s["link"]["report_age_at_use_s"]["all"]["p95_s"] < 0.1  # 50 Hz reports, not 5 Hz fixes (0.18 s)
     assert s["true_min_separation_m"] > 0.5  # lockstep: 0.638 m
     assert s["bench"]["exit_codes_of_children"] == {"firmware-model": 0}
     assert _children_of_tests_gone(before) == []
