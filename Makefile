@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: install run lockstep test bench figures
+.PHONY: install run lockstep test bench figures mutation
 install: $(STAMP)
 
 run: $(STAMP)
@@ -34,3 +34,15 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	$(BIN)/python tools/plot_potentials.py --out out/figures
+
+# Mutation testing (issue 12, docs/mutation.md): mutmut on each module where a silent bug is
+# dangerous, with that module's tests only; prints killed / total per module and writes
+# out/mutation/scores.json. Not part of `make test`: it takes the better part of an hour on 2
+# cores. One module: `$(BIN)/python tools/mutation.py gcs/guidance.py`.
+MUTATION_STAMP := $(VENV)/.mutation-stamp
+$(MUTATION_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/pip install -q -e '.[test,mutation]'
+	touch $(MUTATION_STAMP)
+
+mutation: $(MUTATION_STAMP)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python tools/mutation.py

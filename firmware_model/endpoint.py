@@ -33,6 +33,15 @@ What it does (field meanings and scalings are the wire contract's, ``link/wire.p
   resumes GUIDED, announced again. 1: RTL, 2: LOITER (custom_mode RTL / LOITER, CRITICAL), which
   stay until the next mode change, as ArduPlane's long failsafe does. STATUSTEXT announces it.
 - Bad input is counted in ``counters`` by cause and dropped, never raised.
+- Signing (with a key, ``signing=``; ``link/signing.py``): every frame sent is signed, and
+  every frame received must be correctly signed, or it is dropped before any handler and
+  counted by kind (``signing_unsigned``, ``signing_bad_signature``, ``signing_replay``,
+  ``signing_too_old``). That covers SET_ATTITUDE_TARGET, COMMAND_LONG / COMMAND_INT, SET_MODE,
+  PARAM_SET, and the requests too: PARAM_REQUEST_LIST / _READ, REQUEST_MESSAGE and
+  SET_MESSAGE_INTERVAL change what the vehicle puts on a 4800 bps channel (a forged
+  PARAM_REQUEST_LIST alone is 20 frames a second), and a ground HEARTBEAT is what the vehicle
+  believes about its ground station. Only RADIO_STATUS is taken unsigned (the local modem's,
+  which has no key), as the spec advises and ArduPilot does.
 
 The vehicle is airborne from the first tick, so it is armed throughout: an arm command is
 acknowledged (already armed), a disarm is refused (``MAV_RESULT_DENIED``), as ArduPlane refuses
@@ -190,10 +199,14 @@ class VehicleEndpoint:
     params : EndpointParams
     now_s : float, optional
         Start time (default ``fleet.time_s``).
+    signing : link.signing.LinkSigning, optional
+        The fleet's key: everything sent is signed, and only correctly signed frames are acted
+        on (module docstring, "Signing").
     """
 
     def __init__(self, fleet, index: int, sysid: int, mavlink_version: int = 2,
-                 params: EndpointParams | None = None, now_s: float | None = None) -> None:
+                 params: EndpointParams | None = None, now_s: float | None = None,
+                 signing=None) -> None:
         if not isinstance(sysid, int) or not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
             raise ValueError(f"sysid must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}")
         if not 0 <= index < fleet.n:
@@ -203,7 +216,7 @@ class VehicleEndpoint:
         self.sysid = sysid
         self.params = p = params or EndpointParams()
         self.counters: dict[str, int] = {key: 0 for key in ENDPOINT_COUNTERS}
-        self.codec = wire.WireCodec(sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters)
+        self.codec = wire.WireCodec(sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters, signing=signing)
         self.mav = self.codec.mav
         now = fleet.time_s if now_s is None else float(now_s)
         self.mode = ModeMachine(Mode[p.initial_mode], now)
@@ -241,6 +254,9 @@ class VehicleEndpoint:
         self.last_setpoint_latency_s: float | None = None
         self._last_fix_seq = None
         self.last_gcs_heartbeat_s: float | None = None
+        # HEARTBEATs from the ground station's sysid (255): what binds a udpin runner's peer
+        # (firmware_model/runner.py, link/peer_binding.py)
+        self.ground_heartbeats = 0
         # the latest STATUSTEXT_KEEP announcements, for logs: bounded, since the wire (a flood of
         # refused mode changes) drives them; counters["statustexts"] counts them all
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=STATUSTEXT_KEEP)
@@ -283,6 +299,8 @@ class VehicleEndpoint:
             return
         if msg.type == mavlink.MAV_TYPE_GCS:
             self.last_gcs_heartbeat_s = now_s
+            if msg.get_srcSystem() == wire.GCS_SYSID:
+                self.ground_heartbeats += 1
         else:
             self.counters["ignored_messages"] += 1
 

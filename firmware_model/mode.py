@@ -37,6 +37,7 @@ Events:
 from __future__ import annotations
 
 import enum
+from collections import deque
 
 
 class ModeError(RuntimeError):
@@ -61,6 +62,8 @@ class Event(enum.Enum):
     SETPOINT_TIMEOUT_LOITER = "SETPOINT_TIMEOUT_LOITER"
     SETPOINT_TIMEOUT_RTL = "SETPOINT_TIMEOUT_RTL"
 
+
+HISTORY_KEEP = 64  # mode transitions kept (all are counted)
 
 #: The whole machine. A (state, event) pair missing here is illegal.
 TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
@@ -114,8 +117,9 @@ class ModeMachine:
     state : Mode
     since_s : float
         Time of the last transition into ``state`` (or of construction).
-    history : list of (now_s, from, event, to)
-        Every transition that changed the state, for logs and tests.
+    history : deque of (now_s, from, event, to)
+        The latest ``HISTORY_KEEP`` transitions that changed the state, for logs and tests:
+        bounded, since the wire (a flood of mode changes) drives them; ``transitions`` counts all.
     """
 
     def __init__(self, initial: Mode = Mode.CRUISE, now_s: float = 0.0) -> None:
@@ -123,7 +127,8 @@ class ModeMachine:
             raise ValueError(f"initial mode must be a Mode; got {initial!r}")
         self.state = initial
         self.since_s = float(now_s)
-        self.history: list[tuple[float, Mode, Event, Mode]] = []
+        self.history: deque[tuple[float, Mode, Event, Mode]] = deque(maxlen=HISTORY_KEEP)
+        self.transitions = 0
         self._failsafe_entry = False  # the state was entered by a failsafe event
 
     def can(self, event: Event) -> bool:
@@ -141,6 +146,7 @@ class ModeMachine:
             self._failsafe_entry = False  # a mode change, or FAILSAFE resumed by a setpoint
         if new is not self.state:
             self.history.append((float(now_s), self.state, event, new))
+            self.transitions += 1
             self.since_s = float(now_s)
         self.state = new
         return new

@@ -10,6 +10,14 @@ This is the thin IO shell around the sans-IO cores (DESIGN "Sans-IO cores, thin 
 - it measures (``link.loop.TickStats``, wall seconds) the loop-period jitter (|actual -
   nominal| tick-to-tick interval), how late each tick started, and how long the work took.
 
+On a ``udpin:`` transport the runner binds its peer (``link/peer_binding.py``): telemetry goes
+to the first address whose datagram carried a valid HEARTBEAT from the ground station's sysid
+(255), not to whoever sent last; datagrams from any other address are then counted
+(``peer_binding`` in the summary: ``foreign_frames_by_type["datagram"]``) and dropped unread.
+Datagrams that arrive before any ground heartbeat are served (there is nothing to tell them
+from yet) but answered nowhere. The binding moves to a new address only after the bound one
+has been silent for ``link.peer_binding.REBIND_AFTER_S`` (a restarted station).
+
 If the process falls more than ``max_lag_s`` behind (suspended, overloaded, or a speedup the
 CPU cannot keep), the clock is re-anchored instead of bursting to catch up, and the slip is
 counted: real time is then not being kept, and the statistics say so.
@@ -25,6 +33,7 @@ import numpy as np
 
 from firmware_model.truth_report import TruthReport
 from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
+from link.peer_binding import PeerBinding
 
 
 @dataclass(frozen=True)
@@ -71,6 +80,11 @@ class RealtimeRunner:
         self.selector = open_selector(t.fileno() for t in self.transports)
         for ep, tr in zip(self.endpoints, self.transports):
             self.selector.register(tr.fileno(), selectors.EVENT_READ, (ep, tr))
+        # udpin: the peer is bound to the ground station's first heartbeat (module docstring)
+        self.bindings = {id(tr): PeerBinding() for tr in self.transports if getattr(tr, "scheme", None) == "udpin"}
+        for tr in self.transports:
+            if id(tr) in self.bindings:
+                tr.follow_sender = False
         self.model_clock = SpeedupClock(self.params.speedup, clock, max_lag_s=self.params.max_lag_s)
         self._stop = False
         # the truth side channel (firmware_model/truth_report.py): never the radio
@@ -83,6 +97,11 @@ class RealtimeRunner:
         self.wall_elapsed_s = 0.0
         # wall seconds; a tick that starts more than one period late is an overrun
         self.timing = TickStats(period_s=self.period_wall_s, late_threshold=self.period_wall_s)
+        # cold start (issue 8 item 7): the first tick's lateness, and the largest over the first
+        # simulated second (ticks that first run a kernel: a GPS fix, an accelerometer sample),
+        # wall seconds, taken before a slip's re-anchoring could report them as on time
+        self.first_tick_lateness_s: float | None = None
+        self.startup_max_lateness_s: float | None = None
 
     @property
     def overruns(self) -> int:
@@ -107,7 +126,26 @@ class RealtimeRunner:
             data = tr.read(0.0)
             if data:
                 self.rx_bytes += len(data)
-                ep.receive(data, now_s)
+                binding = self.bindings.get(id(tr))
+                if binding is None:
+                    ep.receive(data, now_s)
+                else:
+                    self._receive_bound(ep, tr, binding, data, now_s)
+
+    @staticmethod
+    def _receive_bound(ep, tr, binding: PeerBinding, data: bytes, now_s: float) -> None:
+        """A udpin datagram: dropped if it is not from the bound peer, else served; a ground
+        heartbeat in it binds its sender when the binding is free."""
+        src = tr.last_source
+        if binding.source is not None and src != binding.source and not binding.free(now_s):
+            binding.offer(src, "datagram", False, now_s)  # counted as foreign
+            return
+        before = ep.ground_heartbeats
+        ep.receive(data, now_s)
+        heartbeat = ep.ground_heartbeats > before
+        if src == binding.source or heartbeat or binding.source is None:
+            binding.offer(src, "datagram", heartbeat, now_s)  # accept, (re)bind, or count as unbound
+        tr.peer = binding.source
 
     def _send(self) -> None:
         now_s = self.fleet.time_s
@@ -153,6 +191,11 @@ class RealtimeRunner:
             if self._stop:
                 break
             start = clock()
+            raw_late = start - mc.wall_at(due_s)
+            if self.first_tick_lateness_s is None:
+                self.first_tick_lateness_s = raw_late
+            if due_s <= 1.0:
+                self.startup_max_lateness_s = max(raw_late, self.startup_max_lateness_s or raw_late)
             late = mc.keep_pace(due_s, start)  # 0 after a slip: this tick is "on time"
             self.timing.started(start, max(late, 0.0))
             self.fleet.tick()
@@ -186,9 +229,13 @@ class RealtimeRunner:
             "busy": t.work.total / self.wall_elapsed_s if self.wall_elapsed_s > 0 else 0.0,
             "overruns": self.overruns,
             "slips": self.slips,
+            "first_tick_lateness_ms": None if self.first_tick_lateness_s is None else self.first_tick_lateness_s * 1e3,
+            "startup_max_lateness_ms": None if self.startup_max_lateness_s is None else self.startup_max_lateness_s * 1e3,
             "rx_bytes": self.rx_bytes,
             "tx_bytes": self.tx_bytes,
             "counters": [dict(ep.counters, sysid=ep.sysid) for ep in self.endpoints],
+            "peer_binding": [dict(self.bindings[id(tr)].summary(), sysid=ep.sysid)
+                             for ep, tr in zip(self.endpoints, self.transports) if id(tr) in self.bindings],
         }
 
     def close(self) -> None:

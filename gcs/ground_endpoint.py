@@ -36,17 +36,16 @@ vehicle's clock) mapped to the station clock by a per-vehicle offset, *not* the 
   formation clock is tied to the first vehicle that reports (its offset is the formation
   epoch: the fleet file's t = 0 is the vehicles' start), so for vehicles on one clock the bias
   is common to reports and centre; what remains is an uncompensated delay of the commands. A
-  jump back of time_boot by more than 1 s (a reboot) restarts the estimate.
+  reboot (time_boot going back, confirmed by the reports after it: "Plausibility" below) restarts
+  the estimate.
 
 Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
 
 - HEARTBEAT at ``heartbeat_rate_hz`` (MAV_TYPE_GCS), to every vehicle (key 0 of ``poll``);
 - COMMAND_LONG MAV_CMD_DO_SET_MODE (CUSTOM_MODE_ENABLED, ``wire.CUSTOM_MODE_GUIDED``) to each
-  vehicle that has been heard and is not yet guided, once every vehicle has reported a position
-  (``GroundParams.engage_together``), every ``mode_retry_s``, until its
-  COMMAND_ACK (ACCEPTED) or HEARTBEAT shows guided. After that the ground never re-sends it:
-  it does not fight a mode change made by someone else (a vehicle in its command-loss failsafe
-  resumes on the next setpoint; no mode switch needed);
+  heard vehicle that the mode rule below wants in GUIDED and that is not (the first time: once
+  every vehicle has reported a position, ``GroundParams.engage_together``), every
+  ``mode_retry_s``, until its COMMAND_ACK (ACCEPTED) or HEARTBEAT shows guided;
 - optionally COMMAND_LONG MAV_CMD_SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT
   (``request_position_rate_hz``), until acknowledged; vehicle i's first request goes out at
   i / n of the position period, and retries at whole periods, so vehicles that apply it on
@@ -67,12 +66,71 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
   switch; ArduPlane and the emulated firmware refuse them until GUIDED).
 
 Which vehicles it expects comes from the fleet's ``[[vehicle]]`` sysids (:meth:`from_config`).
+
+Signing (``signing=``, a ``link.signing.LinkSigning``): everything sent is signed, one stream
+per destination (link ID = target sysid, 0 for the broadcast heartbeat); what is received must
+be correctly signed (RADIO_STATUS excepted) or it is dropped before any handler and counted
+(``signing_<kind>`` in ``counters``). Each message :meth:`receive` returns carries its verdict
+(``wire.signing_verdict(msg).kind == "ok"``: signed), for binding a route on the first signed
+frame. The real-time station persists its timestamp next to the key (``link/signing.py``).
+
+Identities (issue 9, item 3; ``link/peer_binding.py``). When the runner says where bytes came
+from (``receive(data, now_s, source)``: the real-time station passes (port, address)), each
+vehicle's sysid is bound to the source of its first binding frame: its first HEARTBEAT, or with
+signing on its first correctly signed frame (``wire.signing_verdict``). Frames of that sysid
+from any other source are counted per vehicle and kind (``foreign_frames_by_type``), dropped
+before any handler, and raise the alarm ``foreign_source``; frames before the first binding
+frame are counted (``unbound_frames_by_type``) and dropped. The binding moves to a new source
+only after the bound one has been silent for ``link.peer_binding.REBIND_AFTER_S`` (a restarted
+vehicle process on a new port; alarm ``rebind``). Without a source (lockstep, one byte stream)
+nothing is bound. The runner routes a vehicle's frames to its bound address
+(:meth:`bound_source`).
+
+The mode rule (issue 9, item 2): the station wants every vehicle in GUIDED unless a person has
+taken it over. It re-requests GUIDED from any heard vehicle whose latest HEARTBEAT (or the ACK
+of its own request) shows another mode, except:
+
+- **taken over**: an engaged vehicle left GUIDED for a mode an operator chose *and the change
+  is explained*: a COMMAND_ACK (ACCEPTED) to a mode change (DO_SET_MODE, SET_MODE) addressed to
+  another ground station (target sysid 251..254: ground software by convention, not ours),
+  overheard within
+  ``TAKEOVER_WINDOW_S`` before the HEARTBEAT that shows the new mode (ArduPilot acknowledges to
+  the GCS that asked, and a shared radio carries that to every station), or the station's own
+  operator said so (:meth:`take_over`, for a CLI or the fleet's tooling). It lasts until the
+  vehicle is back in GUIDED (handed back), reboots (a new clock timeline, below), or
+  :meth:`hand_back`. Alarm ``taken_over``;
+- **the wings-level command-loss failsafe** (HEARTBEAT CRITICAL with CRUISE, FS_LONG_ACTN 0) of
+  an engaged vehicle: the next setpoint resumes it, no mode switch is needed.
+
+So a vehicle never engaged is engaged whatever it reports; a restarted vehicle (back in CRUISE),
+one whose GUIDED was a forged HEARTBEAT, and one switched to CRUISE by an unexplained command (a
+third process, or a command from sysid 255 that was not ours) are asked again (alarm
+``mode_lost``). A vehicle whose failsafe chose LOITER or RTL (FS_LONG_ACTN 2 / 1: CRITICAL with
+LOITER / RTL) is recovering, not taken over: it is asked for GUIDED again as long as it is heard,
+so as soon as its link is live again. Limits: an operator's change the station cannot hear
+explained (another GCS on a separate link) is fought until the station is told
+(:meth:`take_over`); an unsigned forger commanding as another GCS sysid is indistinguishable
+from an operator (with signing the vehicle refuses its command in the first place).
+
+Plausibility (issue 9, item 4): every GLOBAL_POSITION_INT passes ``gcs/plausibility.py`` (range,
+jump against the vehicle's maximum airspeed, time_boot_ms monotonic with a reboot told apart from
+a forgery). A refused report is counted by reason (``rejected_positions_by_reason``), raises the
+alarm ``position_rejected``, and is not followed: the last accepted report stays the one
+dead-reckoned and the stale timeout runs from it. ATTITUDE clock probes more than the gate's
+tolerance ahead of the clock offset are refused the same way (``rejected_probes``). A confirmed
+new timeline (a reboot) restarts the clock-offset estimate (with a known offset that vehicle's
+is estimated from then on), freezes the formation epoch if it was that vehicle's, and ends a
+takeover (alarm ``reboot``).
+
+Alarms are counted by kind (``alarm_counts``); one line per vehicle and kind at most every
+``ALARM_PERIOD_S`` goes to :meth:`take_alarms` (the real-time station prints them), and the
+latest ``ALARMS_KEEP`` lines to the summary.
 """
 
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,20 +138,29 @@ import numpy as np
 from gcs.config import StationConfig, StationLink
 from gcs.guidance import GuidanceParams
 from gcs.link_state import LinkEvent, LinkState, LinkStateMachine
+from gcs.plausibility import PlausibilityParams, ReportGate
 from gcs.speed_command import SpeedCommands
 from link import wire
+from link.peer_binding import ACCEPT, BOUND, FOREIGN, REBOUND, PeerBinding
 from link.wire import mavlink
 
 RADIO_SYSID = 51  # SiK-style RADIO_STATUS source (link/radio/radio_status.py; confirmed SiK '3')
-REBOOT_JUMP_S = 1.0  # time_boot going back by more than this: the vehicle rebooted
 STALE_PERIODS = 2.5  # assumed: a slow position stream is stale after this many missed periods
 STATUSTEXT_KEEP = 20  # per vehicle, for the summary
+TAKEOVER_WINDOW_S = 3.0  # assumed: an operator's mode ACK explains a HEARTBEAT this much later (1 Hz)
+ALARM_PERIOD_S = 1.0  # one alarm line per vehicle and kind at most this often (all are counted)
+ALARMS_KEEP = 32  # latest alarm lines kept for the summary
+_MODE_COMMANDS = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_ID_SET_MODE)  # what a mode ACK answers
 
 GROUND_COUNTERS = (
     "unknown_sysid",  # valid frames from a sysid the fleet does not list
     "ignored_messages",  # valid frames the ground has no use for
     "acks_for_others",  # COMMAND_ACKs addressed to another ground station
     "positions",
+    "rejected_positions",  # GLOBAL_POSITION_INT refused by the plausibility gates (by reason per vehicle)
+    "rejected_probes",  # ATTITUDE clock probes ahead of the clock offset
+    "foreign_source_frames",  # frames of a bound vehicle's sysid from another source, dropped
+    "unbound_frames",  # frames of a vehicle before its first binding frame, dropped
     "heartbeats",
     "tx_frames",
     "tx_bytes",
@@ -184,8 +251,21 @@ class VehicleLink:
     probe_samples: int = 0
     probe_requests: int = 0
     probe_next_s: float = 0.0
-    engaged: bool = False  # seen guided (ACK ACCEPTED or HEARTBEAT): the mode switch is done
+    engaged: bool = False  # seen guided (ACK ACCEPTED or HEARTBEAT) at least once
     engaged_s: float | None = None
+    guided_now: bool = False  # the latest word (HEARTBEAT, or our mode request's ACK): in GUIDED
+    mode_request_open: bool = False  # a GUIDED request of ours awaits its answer
+    reengagements: int = 0  # back in GUIDED after having left it
+    mode_lost: int = 0  # left GUIDED without an explanation (asked again)
+    taken_over: str | None = None  # why a person has it (the mode rule): not asked for GUIDED
+    takeovers: int = 0
+    foreign_mode_ack: tuple | None = None  # (now_s, gcs sysid) of an ACCEPTED mode change for another GCS
+    gate: ReportGate | None = None
+    binding: PeerBinding = field(default_factory=PeerBinding)
+    rejected: Counter = field(default_factory=Counter)  # plausibility reason -> refused reports
+    new_timelines: int = 0  # confirmed reboots (time_boot_ms restarted)
+    offset_known: bool = True  # GroundParams.clock_offset_s applies (until a reboot)
+    alarm_s: dict = field(default_factory=dict)  # alarm kind -> last line's time (rate limit)
     mode_next_s: float = 0.0
     mode_requests: int = 0
     mode_acks: Counter = field(default_factory=Counter)  # MAV_RESULT -> count
@@ -195,7 +275,7 @@ class VehicleLink:
     stream_result: int | None = None
     setpoints_sent: int = 0
     rx_types: Counter = field(default_factory=Counter)
-    statustexts: list = field(default_factory=list)  # (now_s, severity, text)
+    statustexts: deque = field(default_factory=lambda: deque(maxlen=STATUSTEXT_KEEP))  # (now_s, severity, text)
 
     @property
     def state(self) -> LinkState:
@@ -221,11 +301,14 @@ class GroundEndpoint:
         Station time at start (first heartbeat due then).
     tlog : gcs.tlog.TlogWriter, optional
         Every frame received and sent is appended, stamped with the station time.
+    facts : sequence of gcs.config.VehicleFacts, optional
+        One per vehicle: the plausibility gates' bounds (maximum airspeed, GPS error); None:
+        the wire's speed envelope and the EB-85A's error (``gcs.plausibility.PlausibilityParams``).
     """
 
     def __init__(self, vehicles, origin_lla, params: GroundParams | None = None, now_s: float = 0.0,
                  tlog=None, profiles=None, speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
-                 speed_interval_s: float = GuidanceParams.speed_interval_s) -> None:
+                 speed_interval_s: float = GuidanceParams.speed_interval_s, signing=None, facts=None) -> None:
         self.params = p = params or GroundParams()
         vehicles = list(vehicles)
         if not vehicles:
@@ -235,7 +318,9 @@ class GroundEndpoint:
             raise ValueError(f"vehicle sysids must be unique; got {sysids}")
         self.origin_lla = tuple(float(v) for v in origin_lla)
         self.counters: dict[str, int] = {k: 0 for k in GROUND_COUNTERS}
-        self.codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, p.mavlink_version, self.counters)
+        # signing (link.signing.LinkSigning): sign all, accept only correctly signed (+ RADIO_STATUS)
+        self.codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, p.mavlink_version, self.counters,
+                                    signing=signing)
         self.mav = self.codec.mav
         self.tlog = tlog
         now_s = float(now_s)
@@ -267,27 +352,45 @@ class GroundEndpoint:
         self.radio_status: dict | None = None
         self.radio_status_count = 0
         self.now_s = now_s
+        if facts is not None and len(facts) != n:
+            raise ValueError(f"facts must be one per vehicle ({n}); got {len(facts)}")
+        for v in self.vehicles:
+            gate = PlausibilityParams() if facts is None else PlausibilityParams.for_vehicle(facts[v.index])
+            v.gate = ReportGate(gate, self.origin_lla)
+        self.alarm_counts: Counter = Counter()  # alarm kind -> how many (every one, lines or not)
+        self.alarms: deque = deque(maxlen=ALARMS_KEEP)  # (now_s, vehicle, kind, text): the latest lines
+        self._new_alarms: deque = deque(maxlen=ALARMS_KEEP)  # lines not yet taken by take_alarms()
+        self._epoch_frozen = False  # the epoch vehicle rebooted: the formation clock stays put
 
     @classmethod
     def from_config(cls, config: StationConfig, params: GroundParams | None = None, now_s: float = 0.0,
-                    tlog=None) -> GroundEndpoint:
+                    tlog=None, signing=None) -> GroundEndpoint:
         """The vehicles of a station configuration, in its (the fleet file's) order."""
         g = config.guidance
         return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog,
                    profiles=[v.command_profile for v in config.vehicles],
-                   speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s)
+                   speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s,
+                   signing=signing, facts=config.facts)
 
     # -- clocks --------------------------------------------------------------------------------
+    def fix_epoch(self, epoch_s: float) -> None:
+        """The formation's t = 0 is station time ``epoch_s``, not the first reporter's boot
+        (the bench: the station and the vehicles it spawned share one epoch)."""
+        self.epoch_s = float(epoch_s)
+        self._epoch_frozen = True
+
     def formation_time(self, now_s: float) -> float:
         """The formation schedule's time at station time ``now_s`` (see the module docstring)."""
         return now_s - (self.epoch_s or 0.0)
 
     # -- bytes in --------------------------------------------------------------------------------
-    def receive(self, data: bytes, now_s: float) -> list:
+    def receive(self, data: bytes, now_s: float, source=None) -> list:
         """Parse ``data`` (from any vehicle) and act on every complete frame.
 
-        Returns the valid messages decoded (pymavlink objects), so a runner can learn which
-        sysid is behind which address. Bad input is counted in ``counters``, never raised.
+        ``source``: where the bytes came from (hashable, e.g. ``(port index, address)``), for
+        the identity binding (module docstring, "Identities"); None: one trusted stream.
+        Returns the valid messages decoded (pymavlink objects; dropped ones included). Bad
+        input is counted in ``counters``, never raised.
         """
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
@@ -307,6 +410,8 @@ class GroundEndpoint:
                 else:
                     self.counters["unknown_sysid"] += 1
                 continue
+            if source is not None and not self._from_bound_source(v, msg, kind, source, now_s):
+                continue
             v.heard_s = now_s
             v.rx_types[kind] += 1
             handler = _HANDLERS.get(msg.get_msgId())
@@ -317,6 +422,80 @@ class GroundEndpoint:
         for v in self.vehicles:
             self._check_stale(v, now_s)
         return msgs
+
+    @staticmethod
+    def _binding_frame(msg) -> bool:
+        """May ``msg`` bind its sysid to its source? Signed: a correctly signed frame; else a
+        vehicle's HEARTBEAT."""
+        verdict = wire.signing_verdict(msg)
+        if verdict is not None:
+            return verdict.kind == "ok"
+        return (msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT and msg.get_srcComponent() == wire.VEHICLE_COMPID
+                and msg.type != mavlink.MAV_TYPE_GCS)
+
+    def _from_bound_source(self, v: VehicleLink, msg, kind: str, source, now_s: float) -> bool:
+        """The identity binding (module docstring): True if the frame may be acted on."""
+        b = v.binding
+        previous = b.source
+        verdict = b.offer(source, kind, self._binding_frame(msg), now_s)
+        if verdict is ACCEPT or verdict is BOUND:
+            return True
+        if verdict is REBOUND:
+            self._alarm(v, "rebind", f"address {previous} silent; bound to {source}", now_s)
+            return True
+        if verdict is FOREIGN:
+            self.counters["foreign_source_frames"] += 1
+            self._alarm(v, "foreign_source", f"{kind} from {source}, not its address {b.source}: dropped "
+                        f"({sum(b.foreign.values())} so far)", now_s)
+        else:
+            self.counters["unbound_frames"] += 1
+        return False
+
+    def bound_source(self, sysid: int):
+        """The source a vehicle's sysid is bound to (what the runner routes its frames to), or None."""
+        v = self.by_sysid.get(sysid)
+        return None if v is None else v.binding.source
+
+    # -- alarms and the operator ---------------------------------------------------------------
+    def _alarm(self, v: VehicleLink, kind: str, text: str, now_s: float) -> None:
+        self.alarm_counts[kind] += 1
+        last = v.alarm_s.get(kind)
+        if last is not None and now_s - last < ALARM_PERIOD_S:
+            return
+        v.alarm_s[kind] = now_s
+        line = (round(now_s, 6), f"{v.name}({v.sysid})", kind, text)
+        self.alarms.append(line)
+        self._new_alarms.append(line)
+
+    def take_alarms(self) -> list:
+        """Alarm lines (now_s, vehicle, kind, text) raised since the last call (at most ALARMS_KEEP)."""
+        out = list(self._new_alarms)
+        self._new_alarms.clear()
+        return out
+
+    def take_over(self, index: int, reason: str, now_s: float | None = None) -> None:
+        """The station's operator has vehicle ``index``: the station stops asking it for GUIDED."""
+        v = self.vehicles[index]
+        if v.taken_over is None:
+            v.takeovers += 1
+        v.taken_over = str(reason)
+        self._alarm(v, "taken_over", v.taken_over, self.now_s if now_s is None else float(now_s))
+
+    def hand_back(self, index: int) -> None:
+        """Vehicle ``index`` is the station's again: GUIDED is asked for if it is not in it."""
+        v = self.vehicles[index]
+        v.taken_over = None
+        v.mode_next_s = min(v.mode_next_s, self.now_s)
+
+    def _wants_guided(self, v: VehicleLink, all_reported: bool) -> bool:
+        """The mode rule (module docstring): should GUIDED be asked of ``v`` now?"""
+        if v.heard_s is None or v.guided_now or v.taken_over is not None:
+            return False
+        if not v.engaged:
+            return all_reported or not self.params.engage_together
+        s = v.status
+        # the wings-level command-loss failsafe: the next setpoint resumes it
+        return not (s is not None and s.failsafe and s.custom_mode == wire.CUSTOM_MODE_CRUISE)
 
     def _on_heartbeat(self, v: VehicleLink, msg, now_s: float) -> None:
         if msg.type == mavlink.MAV_TYPE_GCS:
@@ -335,6 +514,23 @@ class GroundEndpoint:
         v.link.fire(event, now_s)
         if status.guided:
             self._engage(v, now_s)
+        else:
+            self._left_guided(v, status, now_s)
+
+    def _left_guided(self, v: VehicleLink, status: wire.VehicleStatus, now_s: float) -> None:
+        """A HEARTBEAT in another mode than GUIDED: taken over, or asked again (the mode rule)."""
+        was_guided, v.guided_now = v.guided_now, False
+        if not v.engaged or v.taken_over is not None or status.failsafe:
+            return  # never engaged: engage it; a failsafe: recovery, not a takeover
+        ack = v.foreign_mode_ack
+        if ack is not None and now_s - ack[0] <= TAKEOVER_WINDOW_S:
+            v.foreign_mode_ack = None
+            v.takeovers += 1
+            v.taken_over = f"mode {status.mode_name} set by GCS {ack[1]}"
+            self._alarm(v, "taken_over", v.taken_over, now_s)
+        elif was_guided:
+            v.mode_lost += 1
+            self._alarm(v, "mode_lost", f"left GUIDED for {status.mode_name}, unexplained: GUIDED asked again", now_s)
 
     def _offset_sample(self, v: VehicleLink, sample: float, probe: bool) -> None:
         if probe:
@@ -342,26 +538,56 @@ class GroundEndpoint:
         if v.offset_s is None or sample < v.offset_s:
             v.offset_s = sample
             v.offset_from = "probe" if probe else "position"
-        if self._epoch_vehicle is None or self._epoch_vehicle == v.index:
+        if self.params.clock_offset_s is None and not self._epoch_frozen and (
+                self._epoch_vehicle is None or self._epoch_vehicle == v.index):
             self._epoch_vehicle = v.index
             self.epoch_s = v.offset_s
 
+    def _known_offset(self, v: VehicleLink) -> float | None:
+        """The vehicle's known clock offset (GroundParams.clock_offset_s until it reboots), or None."""
+        return self.params.clock_offset_s if v.offset_known else None
+
     def _on_attitude(self, v: VehicleLink, msg, now_s: float) -> None:
-        if self.params.clock_offset_s is None:  # a clock probe's answer (or a stream someone asked for)
-            self._offset_sample(v, now_s - msg.time_boot_ms / 1000.0, probe=True)
+        if self._known_offset(v) is None:  # a clock probe's answer (or a stream someone asked for)
+            sample = now_s - msg.time_boot_ms / 1000.0
+            if v.offset_s is not None and sample < v.offset_s - v.gate.params.clock_tolerance_s:
+                self.counters["rejected_probes"] += 1  # a time from the future: not a clock sample
+                self._alarm(v, "probe_rejected", f"ATTITUDE time_boot {msg.time_boot_ms / 1000.0:.3f} s "
+                            f"ahead of the clock by {v.offset_s - sample:.3f} s", now_s)
+                return
+            self._offset_sample(v, sample, probe=True)
+
+    def _new_timeline(self, v: VehicleLink, boot_s: float, now_s: float) -> None:
+        """A confirmed reboot (gcs/plausibility.py): a new clock, and the operator's hold ends."""
+        v.new_timelines += 1
+        v.offset_known = False
+        v.offset_s = v.offset_from = None
+        v.probe_samples = 0
+        if self._epoch_vehicle == v.index:
+            self._epoch_frozen = True
+        v.taken_over = None
+        self._alarm(v, "reboot", f"time_boot_ms restarted at {boot_s:.3f} s: clock offset re-estimated", now_s)
 
     def _on_global_position(self, v: VehicleLink, msg, now_s: float) -> None:
         pos = wire.GlobalPosition.from_msg(msg)
         boot = pos.time_s
-        c = self.params.clock_offset_s
+        c = self._known_offset(v)
+        verdict = v.gate.check(boot, pos.lat_deg, pos.lon_deg, pos.alt_m, pos.vel_ned_mps, now_s,
+                               c if c is not None else v.offset_s)
+        if not verdict.accepted:
+            v.rejected[verdict.reason] += 1
+            self.counters["rejected_positions"] += 1
+            self._alarm(v, "position_rejected", f"{verdict.reason}: lat {pos.lat_deg:.7f} lon {pos.lon_deg:.7f} "
+                        f"alt {pos.alt_m:.1f} m time_boot {boot:.3f} s: not followed", now_s)
+            return
+        if verdict.new_timeline:
+            self._new_timeline(v, boot, now_s)
+            c = self._known_offset(v)
         if c is not None:
             v.offset_s, v.offset_from = c, "known"
         else:
-            if v.report is not None and boot < v.report.boot_s - REBOOT_JUMP_S:  # rebooted
-                v.offset_s = None
-                v.probe_samples = 0
             self._offset_sample(v, now_s - boot, probe=False)
-        ned = wire.geodetic_to_ned(pos.lat_deg, pos.lon_deg, pos.alt_m, self.origin_lla)
+        ned = verdict.pos_ned_m
         v.report = PositionReport(boot + v.offset_s, now_s, boot, np.array(ned), np.array(pos.vel_ned_mps, dtype=float))
         v.report_new = True
         v.last_position_rx_s = now_s
@@ -371,11 +597,17 @@ class GroundEndpoint:
     def _on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:
         if msg.target_system not in (0, wire.GCS_SYSID):
             self.counters["acks_for_others"] += 1
+            if (msg.command in _MODE_COMMANDS and msg.result == mavlink.MAV_RESULT_ACCEPTED
+                    and wire.SYSID_MAX < msg.target_system < wire.GCS_SYSID):
+                v.foreign_mode_ack = (now_s, int(msg.target_system))  # an operator's mode change
+                s = v.status
+                if v.engaged and v.taken_over is None and s is not None and not s.guided and not s.failsafe:
+                    self._left_guided(v, s, now_s)  # its HEARTBEAT came first
             return
         if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
             v.mode_acks[int(msg.result)] += 1
-            if msg.result == mavlink.MAV_RESULT_ACCEPTED:
-                self._engage(v, now_s)
+            if msg.result == mavlink.MAV_RESULT_ACCEPTED and v.mode_request_open:
+                self._engage(v, now_s)  # our GUIDED request (not someone else's as sysid 255)
         elif msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             v.stream_result = int(msg.result)
             v.stream_done = True  # accepted, or refused: either way there is nothing to retry
@@ -390,7 +622,6 @@ class GroundEndpoint:
     def _on_statustext(self, v: VehicleLink, msg, now_s: float) -> None:
         text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
         v.statustexts.append((now_s, int(msg.severity), text.rstrip("\x00")))
-        del v.statustexts[:-STATUSTEXT_KEEP]
 
     def _on_radio_status(self, msg) -> None:
         self.radio_status_count += 1
@@ -398,6 +629,11 @@ class GroundEndpoint:
                              ("rssi", "remrssi", "txbuf", "noise", "remnoise", "rxerrors", "fixed")}
 
     def _engage(self, v: VehicleLink, now_s: float) -> None:
+        if v.engaged and not v.guided_now:
+            v.reengagements += 1
+        v.guided_now = True
+        v.mode_request_open = False
+        v.taken_over = None  # back in GUIDED: handed back
         if not v.engaged:
             v.engaged = True
             v.engaged_s = now_s
@@ -439,7 +675,7 @@ class GroundEndpoint:
         t = self._next_heartbeat_s
         all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
         for v in self.vehicles:
-            if not v.engaged and v.heard_s is not None and (all_reported or not self.params.engage_together):
+            if self._wants_guided(v, all_reported):
                 t = min(t, v.mode_next_s)
             if not v.stream_done and v.heard_s is not None:
                 t = min(t, v.stream_next_s)
@@ -470,13 +706,14 @@ class GroundEndpoint:
             self._check_stale(v, now_s)
             if v.heard_s is None:
                 continue  # never heard: nothing to address, and no radio time wasted on it
-            if not v.engaged and now_s + 1e-9 >= v.mode_next_s and (all_reported or not p.engage_together):
+            if now_s + 1e-9 >= v.mode_next_s and self._wants_guided(v, all_reported):
                 msg = self.mav.command_long_encode(
                     v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_SET_MODE, min(v.mode_requests, 255),
                     float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(wire.CUSTOM_MODE_GUIDED),
                     0.0, 0.0, 0.0, 0.0, 0.0)
                 out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
                 v.mode_requests += 1
+                v.mode_request_open = True
                 v.mode_next_s = now_s + p.mode_retry_s
             if not v.stream_done and now_s + 1e-9 >= v.stream_next_s:
                 interval_us = 1e6 / p.request_position_rate_hz
@@ -555,6 +792,11 @@ class GroundEndpoint:
                 "transition_count": v.link.transitions,
                 "mode": None if v.status is None else v.status.mode_name,
                 "engaged_guided_at_s": v.engaged_s,
+                "guided_now": v.guided_now,
+                "reengagements": v.reengagements,
+                "mode_lost": v.mode_lost,
+                "taken_over": v.taken_over,
+                "takeovers": v.takeovers,
                 "mode_requests": v.mode_requests,
                 "mode_acks": {_result_name(k): n for k, n in v.mode_acks.items()},
                 "stream_requests": v.stream_requests,
@@ -567,6 +809,9 @@ class GroundEndpoint:
                 "clock_probe_requests": v.probe_requests,
                 "rx_frames_by_type": dict(sorted(v.rx_types.items())),
                 "statustexts": [list(s) for s in v.statustexts],
+                "address": v.binding.summary(),
+                "rejected_positions_by_reason": dict(sorted(v.rejected.items())),
+                "new_timelines": v.new_timelines,
             }
         return {
             "vehicles": vehicles,
@@ -574,6 +819,8 @@ class GroundEndpoint:
             "tx_frames_by_type": dict(sorted(self.tx_types.items())),
             "counters": dict(self.counters),
             "formation_epoch_s": self.epoch_s,
+            "alarm_counts": dict(sorted(self.alarm_counts.items())),
+            "alarms": [list(a) for a in self.alarms],
             "radio_status": self.radio_status,
             "radio_status_frames": self.radio_status_count,
         }

@@ -14,10 +14,13 @@ Transports (``link.transports.open_transport``), one per distinct URL:
 
 - each vehicle's ``[[vehicle]] gcs_url`` from the fleet file, or ``--connect NAME=URL``;
 - or one ``--listen URL`` shared by every vehicle without its own: frames are told apart by
-  their sysid. On a shared ``udpin:`` socket the ground learns each sysid's address from its
-  datagrams and sends that vehicle's frames there (it sets the transport's ``peer`` before
-  writing); broadcasts (the heartbeat) go to every address learned. Frames for a vehicle not
-  heard yet on a shared socket are counted (``unrouted_bytes``) and dropped.
+  their sysid. On a ``udpin:`` socket (shared or not) each vehicle's address is the one its
+  sysid is bound to (``GroundEndpoint`` "Identities": its first HEARTBEAT, or first signed
+  frame; frames of that sysid from elsewhere are counted, dropped and raise an alarm, printed
+  as an ``ALARM`` line) and the ground sends that vehicle's frames there (it sets the
+  transport's ``peer`` before writing); broadcasts (the heartbeat) go to every bound address.
+  Frames for a vehicle not bound yet on a udpin socket are counted (``unrouted_bytes``) and
+  dropped.
 
 (``firmware-model`` reads ``[[vehicle]] firmware_url``, its own end of the same link.)
 
@@ -91,13 +94,17 @@ class Port:
     transport: object  # link.transports.Transport
     names: list[str]
     sysids: list[int]
-    peers: dict[int, tuple] = field(default_factory=dict)  # sysid -> address (shared udpin)
+    peers: dict[int, tuple] = field(default_factory=dict)  # sysid -> its bound address (udpin)
     unrouted_bytes: int = 0
+
+    def __post_init__(self) -> None:
+        if self.demux:  # replies go to the bound addresses, never to whoever sent last
+            self.transport.follow_sender = False
 
     @property
     def demux(self) -> bool:
-        """A shared server socket: replies must be addressed per vehicle."""
-        return self.transport.scheme == "udpin" and len(self.sysids) > 1
+        """A server socket: replies must be addressed per vehicle (to its bound address)."""
+        return self.transport.scheme == "udpin"
 
 
 def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[str, str]:
@@ -152,7 +159,7 @@ class RealtimeStation:
     """
 
     def __init__(self, config: StationConfig, ports: list[Port], params: RealtimeParams, out_dir, stream=sys.stdout,
-                 clock=time.monotonic, wall=time.time) -> None:
+                 clock=time.monotonic, wall=time.time, signing=None) -> None:
         self.config = config
         self.ports = ports
         self.params = params
@@ -165,15 +172,15 @@ class RealtimeStation:
         # each phase's target rho for the shape error (the field's equilibrium; gcs/shape.py)
         self.shape_targets = shape_targets([v.offset_m for v in config.vehicles], config.phases)
         self.model_clock = SpeedupClock(params.speedup, clock)  # station time 0 is now
+        self.wall = wall
         self.wall0 = wall()
-        if params.start_wall_s is not None:  # station time 0 is the bench's epoch
-            self.model_clock.anchor(0.0, params.start_wall_s)
-            self.wall0 -= clock() - params.start_wall_s
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
         gp = GroundParams.for_link(s, request_position_rate_hz=s.position_rate_hz if params.request_position_rate else None,
                                    clock_offset_s=params.clock_offset_s, slotted=params.slotted)
-        self.ground = GroundEndpoint.from_config(config, gp, now_s=0.0, tlog=self.tlog)
+        self.ground = GroundEndpoint.from_config(config, gp, now_s=0.0, tlog=self.tlog, signing=signing)
         self.station = FormationGuidance(config)
+        if params.start_wall_s is not None:
+            self.start_at(params.start_wall_s)
         self.by_sysid = {sid: p for p in ports for sid in p.sysids}
         self.sel = open_selector(p.transport.fileno() for p in ports)
         for k, p in enumerate(ports):
@@ -193,6 +200,16 @@ class RealtimeStation:
         self.guidance_timing = TickStats(period_s=self.period_s)  # station seconds
         self.now_s = 0.0
         self._seen_states = {v.name: (v.state.name, False) for v in self.ground.vehicles}
+
+    def start_at(self, start_wall_s: float) -> None:
+        """Make station time 0 the ``clock()`` time ``start_wall_s``: the bench's one epoch for
+        the station and the vehicles it spawned (call it after construction, which warms up for
+        up to seconds, and before :meth:`run`). The formation's t = 0 is then station time 0
+        whoever reports first (a connected real airframe booted long before)."""
+        self.model_clock.anchor(0.0, start_wall_s)
+        self.wall0 = self.wall() - (self.clock() - start_wall_s)
+        self.tlog.epoch_s = self.wall0
+        self.ground.fix_epoch(0.0)
 
     def stop(self) -> None:
         """Return from :meth:`run` at the next turn (safe from a signal handler)."""
@@ -250,12 +267,19 @@ class RealtimeStation:
                 data = t.read(0.0)
                 if not data:
                     break
-                msgs = self.ground.receive(data, now)
-                if t.scheme == "udpin":
-                    for m in msgs:
-                        sid = m.get_srcSystem()
-                        if sid in p.sysids:
-                            p.peers[sid] = t.peer
+                self.ground.receive(data, now, (key.data, t.last_source if p.demux else None))
+            if p.demux:  # route to the addresses the ground has bound
+                for sid in p.sysids:
+                    src = self.ground.bound_source(sid)
+                    if src is not None and src[0] == key.data:
+                        p.peers[sid] = src[1]
+                    else:
+                        p.peers.pop(sid, None)
+        alarms = self.ground.take_alarms()
+        for when, who, kind, text in alarms:
+            self._out(f"[{when:7.2f} s] ALARM {who} {kind}: {text}")
+        if alarms:
+            self.stream.flush()
 
     # -- the loop ---------------------------------------------------------------------------------
     def turn(self) -> None:
@@ -316,6 +340,7 @@ class RealtimeStation:
         return self.record()
 
     def close(self) -> None:
+        self.ground.codec.close()  # signing: persist the last timestamp (a crash is covered by the store's bound)
         self.sel.close()
         for p in self.ports:
             p.transport.close()

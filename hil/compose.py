@@ -8,7 +8,9 @@ The composition layer is the only place that knows both sides. It turns a
   that the station's preflight never holds an airframe or sensor constant of its own;
 - the vehicles' :class:`firmware_model.vehicle.VehicleParams` and start conditions;
 - the vehicles' MAVLink endpoints' parameters and report schedule (:func:`report_schedule`,
-  :func:`endpoint_params`), the same in lockstep and in the real-time ``firmware-model``.
+  :func:`endpoint_params`), the same in lockstep and in the real-time ``firmware-model``;
+- each endpoint's MAVLink 2 signing from the fleet's key (:func:`link_signing`), and a key
+  given on a command line instead (:func:`with_signing_key_file`).
 
 Nothing here has physics or protocol logic: it moves values from one typed record to another.
 """
@@ -17,6 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +29,14 @@ from firmware_model.endpoint import EndpointParams
 from firmware_model.vehicle import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
 from link.budget import BudgetConfig, slot_times
+from link.signing import (
+    LinkSigning,
+    SigningKeyError,
+    TimestampStore,
+    TimestampStoreError,
+    load_key_file,
+    timestamp_file_for,
+)
 from link.stream_phases import ALIGNED_JITTER_S, slotted_fits, stream_phases_s
 
 
@@ -125,3 +137,33 @@ def station_config(fleet) -> StationConfig:
                          ground_heartbeat_rate_hz=link.ground_heartbeat_rate_hz),
         facts=vehicle_facts(fleet),
     )
+
+
+def with_signing_key_file(fleet, key_file):
+    """``fleet`` with the key in ``key_file`` (``--signing-key FILE``; over the fleet's own).
+
+    Raises ``link.signing.SigningKeyError`` (one line naming the file) for a file that is not a
+    private 64-hex-digit key, or when the fleet speaks MAVLink 1. As a fleet file's
+    ``[signing] key_file``, it sets the budget's signing (+13 B per frame)."""
+    key = load_key_file(key_file)
+    if fleet.link.mavlink_version != 2:
+        raise SigningKeyError(f"signing key file {key_file}: signing needs MAVLink 2; the fleet's "
+                              "[link] mavlink_version is 1")
+    link = dataclasses.replace(fleet.link, budget={**fleet.link.budget, "signing": True})
+    return dataclasses.replace(fleet, signing_key=key, signing_key_file=Path(key_file), link=link)
+
+
+def link_signing(fleet, timestamp_source, persist: bool = False) -> LinkSigning | None:
+    """The fleet's signing for one endpoint, or None when the fleet has no key.
+
+    ``timestamp_source``: the endpoint's clock in signing units (``link.signing``). ``persist``:
+    keep the signer's timestamp in ``KEYFILE.gcs-timestamp`` beside the key file (the real-time
+    station: monotonic across restarts)."""
+    if fleet.signing_key is None:
+        return None
+    store = timestamp_file_for(fleet.signing_key_file) if persist and fleet.signing_key_file else None
+    if store is not None:  # before anything flies: a corrupt or unwritable timestamp file is an error
+        TimestampStore(store).resume_timestamp()
+        if not os.access(store.parent, os.W_OK):
+            raise TimestampStoreError(f"signing timestamp file {store}: its folder is not writable")
+    return LinkSigning(fleet.signing_key, timestamp_source, store_path=store)

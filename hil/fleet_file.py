@@ -59,6 +59,9 @@ Tables and keys::
     [signing]      key_file: a file holding the 32-byte MAVLink 2 signing key as 64 hex digits on
                    one line; a relative path is relative to the fleet file; refused if missing,
                    malformed or accessible by group or others (chmod 600). Keys are never inline.
+                   One key for the whole fleet (station and every vehicle); it turns signing on
+                   everywhere (link/signing.py), needs [link] mavlink_version 2 and sets the
+                   budget's signing (+13 B per frame; [link] signing = false is refused)
 
 Derived: the vehicles' GLOBAL_POSITION_INT rate (``LinkSettings.position_rate_hz``) is [link]
 downlink GLOBAL_POSITION_INT when given, in "radio" mode the budget's default (the guidance
@@ -200,6 +203,7 @@ class FleetConfig:
     link: LinkSettings
     signing_key: bytes | None  # the 32-byte MAVLink 2 signing key from [signing] key_file
     raw: dict  # the parsed document (with the overrides applied)
+    signing_key_file: Path | None = None  # where signing_key came from (the station keeps its timestamp beside it)
 
     @property
     def loop_rate_hz(self) -> float:
@@ -622,11 +626,14 @@ def _pattern(values: dict, where: KeyPath) -> Pattern:
         raise _Fail((*where, exc.param) if exc.param else where, str(exc)) from None
 
 
+def _signing_key_path(key_file: str, base_dir: Path) -> Path:
+    path = Path(key_file).expanduser()
+    return path if path.is_absolute() else base_dir / path
+
+
 def _signing_key(key_file: str, base_dir: Path) -> bytes:
     where = ("signing", "key_file")
-    path = Path(key_file).expanduser()
-    if not path.is_absolute():
-        path = base_dir / path
+    path = _signing_key_path(key_file, base_dir)
     try:
         st = path.stat()
     except OSError as exc:
@@ -760,6 +767,13 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
     gps = _core(GpsParams, _given(doc.gps, GPS_KEYS), ("gps",))
     link = _link(doc.link, rate, len(vehicles))
     key = None if doc.signing is None else _signing_key(doc.signing.key_file, base_dir)
+    if key is not None:  # signed traffic: the budget and the slots count the 13-byte signature
+        if link.mavlink_version != 2:
+            raise _Fail(("signing", "key_file"), "signing needs MAVLink 2 ([link] mavlink_version = 1 "
+                                                 "frames cannot carry a signature)")
+        if link.budget.get("signing") is False:
+            raise _Fail(("link", "signing"), "false contradicts [signing] key_file (every frame is signed)")
+        link = dataclasses.replace(link, budget={**link.budget, "signing": True})
     return FleetConfig(
         source=source,
         name=fleet.name if fleet.name is not None else Path(source).stem,
@@ -778,6 +792,7 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
         link=link,
         signing_key=key,
         raw=data,
+        signing_key_file=None if doc.signing is None else _signing_key_path(doc.signing.key_file, base_dir),
     )
 
 

@@ -83,6 +83,32 @@ not signed!": MAVLink 1 frames, which cannot carry a signature, are ``unsigned``
 Bad input on the wire is never raised: a frame whose length does not match its header, or
 with unknown incompatibility flags, is a ``malformed`` verdict. Keys are never logged,
 formatted into messages or shown in ``repr``.
+
+On an endpoint (:class:`LinkSigning`, used by ``link.wire.WireCodec``)
+-----------------------------------------------------------------------
+One :class:`LinkSigning` per endpoint says everything: the key, the clock, the optional
+timestamp file. The codec signs every frame it packs and verifies every frame it parses; a
+frame whose verdict is not accepted is counted (``signing_<kind>`` among the endpoint's
+counters: ``signing_unsigned``, ``signing_bad_signature``, ``signing_replay``,
+``signing_too_old``, ``signing_malformed``; accepted: ``signing_ok``,
+``signing_unsigned_allowed``) and dropped before any handler sees it, so with a key nothing
+but RADIO_STATUS acts on an endpoint unless correctly signed -- requests included (the spec:
+"All other packets will be rejected if not signed!"; see ``firmware_model/endpoint.py``).
+
+Link IDs. With ``link_id=None`` (the default) each frame is signed with link ID = its
+``target_system`` (0 for a message without one, as HEARTBEAT): the runners group an
+endpoint's output per destination (``GroundEndpoint.poll``'s keys) and may reorder it
+*between* destinations (sorted keys in lockstep, per-address datagrams in real time), but
+never within one. Every destination's bytes are then one stream (link ID, sysid, compid) whose
+timestamps increase in the order they reach the wire, which the receivers' replay rule needs.
+A receiver keeps a separate last timestamp per link ID, so a frame meant for vehicle 2 can
+never make a frame for vehicle 1 look like a replay.
+
+Timestamp files. The station persists its signer's timestamp (:func:`timestamp_file_for`:
+``KEYFILE.gcs-timestamp`` next to the key file), so its timestamps stay monotonic across
+restarts and clock steps back. The vehicles do not persist theirs: their timestamps never lag
+the wall clock (``max(previous + 1, now)``), so a restarted vehicle starts above everything it
+sent before unless the wall clock went back or it sent more than 100 000 frames per second.
 """
 
 from __future__ import annotations
@@ -94,7 +120,7 @@ import re
 import stat
 import struct
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -125,6 +151,9 @@ __all__ = [
     "Signer",
     "Verdict",
     "Verifier",
+    "LinkSigning",
+    "link_id_of",
+    "timestamp_file_for",
 ]
 
 KEY_LEN = 32  # spec: "The secret key is 32 bytes of binary data"
@@ -403,13 +432,14 @@ class Signer:
                              "an observed timestamp is beyond 2104)")
         return ts
 
-    def sign(self, frame: bytes) -> bytes:
+    def sign(self, frame: bytes, link_id: int | None = None) -> bytes:
         """The signed version of one complete, unsigned MAVLink 2 ``frame``.
 
         Sets incompat flag 0x01, recomputes the CRC (which covers the flags) and appends link
-        ID, timestamp and signature. Raises ValueError for anything else (a MAVLink 1 frame,
-        an already signed frame, a length that does not match the header): outgoing frames
-        come from our own codec, so that is a programming error, not wire input.
+        ID (``link_id``, default this signer's), timestamp and signature. Raises ValueError
+        for anything else (a MAVLink 1 frame, an already signed frame, a length that does not
+        match the header): outgoing frames come from our own codec, so that is a programming
+        error, not wire input.
         """
         frame = bytes(frame)
         if len(frame) < _HEADER_V2 + _CRC_LEN or frame[0] != _MAGIC_V2:
@@ -419,6 +449,9 @@ class Signer:
         if len(frame) != _HEADER_V2 + frame[1] + _CRC_LEN:
             raise ValueError(f"frame length {len(frame)} does not match its header "
                              f"(payload {frame[1]})")
+        link = self.link_id if link_id is None else link_id
+        if not isinstance(link, int) or not 0 <= link <= 255:
+            raise ValueError(f"link_id must be an integer within 0..255; got {link!r}")
         msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
         body = bytearray(frame[:-_CRC_LEN])
         body[2] |= IFLAG_SIGNED
@@ -428,7 +461,7 @@ class Signer:
         if self._store is not None:
             self._store.record(ts)  # before the frame leaves: the persistence bound relies on it
         self._last = ts
-        signed = bytes(body) + struct.pack("<H", crc.crc) + struct.pack("<BQ", self.link_id, ts)[:7]
+        signed = bytes(body) + struct.pack("<H", crc.crc) + struct.pack("<BQ", link, ts)[:7]
         self.frames_signed += 1
         return signed + _stamp_block(self._key, signed)
 
@@ -474,11 +507,13 @@ class Verifier:
         streams are evicted beyond it (counted in ``counters["evicted_streams"]``).
     counters
         Optional dict to count in (one key per verdict kind, plus ``evicted_streams``).
+    counter_prefix
+        Prepended to those keys (an endpoint counts ``signing_replay`` etc. among its own).
     """
 
     def __init__(self, key: bytes, *, accept_unsigned=DEFAULT_ACCEPT_UNSIGNED,
                  now_timestamp: Callable[[], int], max_streams: int = MAX_STREAMS,
-                 counters: dict[str, int] | None = None) -> None:
+                 counters: dict[str, int] | None = None, counter_prefix: str = "") -> None:
         self._key = _check_key(key)
         try:
             self.accept_unsigned = frozenset(int(m) for m in accept_unsigned)
@@ -493,8 +528,9 @@ class Verifier:
         self._streams: OrderedDict[tuple[int, int, int], int] = OrderedDict()
         self._highest = 0
         self.counters = counters if counters is not None else {}
-        for kind in VERDICTS + ("evicted_streams",):
-            self.counters.setdefault(kind, 0)
+        self._names = {kind: f"{counter_prefix}{kind}" for kind in VERDICTS + ("evicted_streams",)}
+        for name in self._names.values():
+            self.counters.setdefault(name, 0)
 
     def __repr__(self) -> str:  # never the key
         return f"Verifier(streams={len(self._streams)}, counters={self.counters})"
@@ -514,7 +550,7 @@ class Verifier:
         return max(int(self._now()), self._highest)
 
     def _count(self, verdict: Verdict) -> Verdict:
-        self.counters[verdict.kind] += 1
+        self.counters[self._names[verdict.kind]] += 1
         return verdict
 
     def verify(self, frame: bytes) -> Verdict:
@@ -561,6 +597,67 @@ class Verifier:
         self._streams.move_to_end(stream)
         if len(self._streams) > self.max_streams:
             self._streams.popitem(last=False)
-            self.counters["evicted_streams"] += 1
+            self.counters[self._names["evicted_streams"]] += 1
         self._highest = max(self._highest, ts)
         return "ok"
+
+
+# -- one endpoint's signing ------------------------------------------------------------------------
+def link_id_of(msg) -> int:
+    """The link ID a frame of ``msg`` is signed with: its ``target_system`` (0 when the message
+    has none, or it is out of range); see "Link IDs" in the module docstring."""
+    target = getattr(msg, "target_system", 0)
+    return target if isinstance(target, int) and 0 <= target <= 255 else 0
+
+
+def timestamp_file_for(key_file, owner: str = "gcs") -> Path:
+    """Where ``owner``'s signing timestamp is persisted: ``KEYFILE.<owner>-timestamp``, next to
+    the key file (one per key, so a new key starts afresh)."""
+    key_file = Path(key_file)
+    return key_file.with_name(f"{key_file.name}.{owner}-timestamp")
+
+
+@dataclass(frozen=True)
+class LinkSigning:
+    """How one endpoint signs what it sends and verifies what it hears.
+
+    Parameters
+    ----------
+    key
+        The 32-byte secret key (never in ``repr``).
+    timestamp_source
+        The clock in signing units: ``unix_timestamp_source(time.time)`` in real time, the
+        virtual clock in lockstep.
+    store_path
+        Optional :class:`TimestampStore` file for the signer (the station's).
+    accept_unsigned
+        Message ids accepted without a valid signature (default RADIO_STATUS).
+    link_id
+        None: per frame, the message's target system (:func:`link_id_of`); else this one.
+    """
+
+    key: bytes = field(repr=False)
+    timestamp_source: Callable[[], int] = field(repr=False)
+    store_path: Path | None = None
+    accept_unsigned: frozenset = DEFAULT_ACCEPT_UNSIGNED
+    link_id: int | None = None
+
+    def __post_init__(self) -> None:
+        _check_key(self.key)
+        if not callable(self.timestamp_source):
+            raise ValueError("timestamp_source must be a callable returning a signing timestamp")
+        if self.link_id is not None and not (isinstance(self.link_id, int) and 0 <= self.link_id <= 255):
+            raise ValueError(f"link_id must be None or an integer within 0..255; got {self.link_id!r}")
+
+    def signer(self) -> Signer:
+        """A new :class:`Signer` (resuming from the store, when there is one)."""
+        store = None if self.store_path is None else TimestampStore(self.store_path)
+        return Signer(self.key, 0 if self.link_id is None else self.link_id, self.timestamp_source, store=store)
+
+    def verifier(self, counters: dict[str, int] | None = None, counter_prefix: str = "signing_") -> Verifier:
+        """A new :class:`Verifier` counting into ``counters`` as ``signing_<kind>``."""
+        return Verifier(self.key, accept_unsigned=self.accept_unsigned, now_timestamp=self.timestamp_source,
+                        counters=counters, counter_prefix=counter_prefix)
+
+    def link_id_for(self, msg) -> int:
+        return link_id_of(msg) if self.link_id is None else self.link_id

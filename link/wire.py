@@ -117,6 +117,13 @@ Each vehicle has one (the fleet file's ``command_profile``, per ``[[vehicle]]``,
   interval). A sender that clears THROTTLE_IGNORE flies a throttle fraction 0..1
   (:func:`thrust_to_throttle`), not an airspeed.
 
+Signing (MAVLink 2 message signing, ``link/signing.py``): a :class:`WireCodec` given a
+``LinkSigning`` signs every frame it packs (incompat flag 0x01, CRC recomputed, 13-byte
+signature; link ID = the message's ``target_system``) and drops, counted by kind, every
+received frame that is not correctly signed, RADIO_STATUS excepted. A message kept carries its
+verdict (:func:`signing_verdict`), so a receiver can tell a signed frame from one accepted
+unsigned. Without a key nothing is signed and nothing checked (signatures are ignored).
+
 Bad input is never raised: :class:`FrameParser` counts it by cause (garbage bytes, CRC failures,
 truncated frames, unknown message ids, bad flags) and drops it.
 
@@ -142,7 +149,10 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from link.signing import LinkSigning, Verdict
+
 __all__ = [
+    "signing_verdict",
     "mavlink",
     "GCS_SYSID",
     "GCS_COMPID",
@@ -505,9 +515,11 @@ class WireCodec:
     """
 
     def __init__(self, sysid: int, compid: int, mavlink_version: int = 2,
-                 counters: dict[str, int] | None = None) -> None:
+                 counters: dict[str, int] | None = None, signing: LinkSigning | None = None) -> None:
         if mavlink_version not in (1, 2):
             raise ValueError(f"mavlink_version must be 1 or 2; got {mavlink_version!r}")
+        if signing is not None and mavlink_version != 2:
+            raise ValueError("signing needs MAVLink 2: MAVLink 1 frames cannot carry a signature")
         if not 0 <= int(sysid) <= 255:
             raise ValueError(f"sysid must be within 0..255; got {sysid!r}")
         if not 0 <= int(compid) <= 255:
@@ -516,6 +528,10 @@ class WireCodec:
         self.mav = mavlink.MAVLink(_NullFile(), int(sysid), int(compid))
         self.mav.robust_parsing = True
         self.parser = FrameParser(self.mav, counters)
+        # MAVLink 2 signing (link/signing.py): sign every frame packed, verify every frame parsed
+        self.signing = signing
+        self.signer = None if signing is None else signing.signer()
+        self.verifier = None if signing is None else signing.verifier(self.parser.counters)
 
     @property
     def sysid(self) -> int:
@@ -528,14 +544,44 @@ class WireCodec:
     def pack(self, msg) -> bytes:
         """Frame ``msg`` in this codec's version with the next sequence number."""
         buf = msg.pack(self.mav, force_mavlink1=self.version == 1)
+        if self.signer is not None:
+            buf = self.signer.sign(buf, self.signing.link_id_for(msg))
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)
         return bytes(buf)
 
     def parse(self, data: bytes) -> list:
-        """All complete, valid messages in ``data`` (plus what was buffered before)."""
-        return self.parser.feed(data)
+        """All complete, valid messages in ``data`` (plus what was buffered before).
+
+        With signing, only the frames the verifier accepts (correctly signed, or accepted
+        unsigned: RADIO_STATUS); each carries its verdict (:func:`signing_verdict`). The others
+        are counted by kind (``signing_<kind>``) and dropped here, before any handler.
+        """
+        msgs = self.parser.feed(data)
+        if self.verifier is None:
+            return msgs
+        kept = []
+        for msg in msgs:
+            verdict = self.verifier.verify(msg.get_msgbuf())
+            if not verdict.accepted:
+                continue
+            msg.signing_verdict = verdict
+            if verdict.kind == "ok":
+                self.signer.observe(verdict.timestamp)  # spec: a newer incoming timestamp is ours
+            kept.append(msg)
+        return kept
+
+    def close(self) -> None:
+        """Persist the signer's timestamp (a clean shutdown); a no-op without signing."""
+        if self.signer is not None:
+            self.signer.close()
+
+
+def signing_verdict(msg) -> Verdict | None:
+    """The signing verdict of a message a signing :class:`WireCodec` accepted (``kind`` "ok":
+    correctly signed; "unsigned_allowed": RADIO_STATUS), or None when nothing verified it."""
+    return getattr(msg, "signing_verdict", None)
 
 
 PARSER_COUNTERS = (

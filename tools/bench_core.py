@@ -9,6 +9,11 @@
 2. ``velocity_field`` time per call for n = 10..10000 with the fitted growth exponent, and the
    peak memory at n = 10000 (tools/bench_potential.py, run as a subprocess so its memory
    figure is its own).
+
+``--all`` then runs issue 8's benchmarks, each a script of its own: ``tools/bench_lockstep.py``
+(the full stack in lockstep, warm and cold, and the whole ``gcs --lockstep`` process),
+``tools/bench_station.py`` (the real-time station's cost per vehicle) and
+``tools/bench_cold_start.py`` (the first real-time ticks on a cold and a warm numba cache).
 """
 
 from __future__ import annotations
@@ -56,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7, help="lockstep repeats (default 7)")
     ap.add_argument("--skip-potential", action="store_true", help="only the lockstep figure")
+    ap.add_argument("--all", action="store_true",
+                    help="then run tools/bench_lockstep.py, bench_station.py and bench_cold_start.py (minutes)")
     args = ap.parse_args(argv)
     bench_lockstep(args.repeats)
     print()
@@ -63,11 +70,16 @@ def main(argv: list[str] | None = None) -> int:
 
     bench_lockstep(args.repeats, emulated_variant(load_fleet()),
                    "paper scenario with emulated avionics (GPS, IMU, A/D, fixed-point estimator and servo)")
+    code = 0
     if not args.skip_potential:
         print(flush=True)
         script = Path(__file__).with_name("bench_potential.py")
-        return subprocess.call([sys.executable, str(script)])
-    return 0
+        code = subprocess.call([sys.executable, str(script)])
+    if args.all:
+        for name in ("bench_lockstep.py", "bench_station.py", "bench_cold_start.py"):
+            print(flush=True)
+            code = subprocess.call([sys.executable, str(Path(__file__).with_name(name))]) or code
+    return code
 
 
 if __name__ == "__main__":

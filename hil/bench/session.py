@@ -94,7 +94,7 @@ class BenchSession:
     def __init__(self, config, out_dir: Path, speedup: float = 1.0, transport: str = "udp",
                  connect: dict[str, str] | None = None, duration_s: float | None = None, check: bool = False,
                  quiet: bool = False, live: bool | None = None, stream=sys.stdout, fleet_file: str | None = None,
-                 overrides: list[str] = ()) -> None:
+                 overrides: list[str] = (), signing=None) -> None:
         from hil.compose import report_schedule, station_config
 
         self.config = config
@@ -109,6 +109,7 @@ class BenchSession:
         self.live = live
         self.fleet_file = fleet_file or fleet_path(config)
         self.overrides = list(overrides)
+        self.signing = signing  # the station's link.signing.LinkSigning (the fleet's key), or None
         self.station_cfg = station_config(config)
         self.schedule = report_schedule(config, radio=self.plan.radio)
         facts = self.station_cfg.facts
@@ -150,6 +151,8 @@ class BenchSession:
                                          "--start-on-stdin", "--truth", truth_url]
         for name in self.plan.spawned:
             argv += ["--vehicle-url", f"{name}={urls[name]}"]
+        if self.config.signing_key_file is not None:  # the key may be gcs --signing-key's, not the fleet file's
+            argv += ["--signing-key", str(self.config.signing_key_file)]
         fm = kids.start("firmware-model", argv, stdin=True)
         lines = fm.lines(len(self.config.vehicles), READY_TIMEOUT_S)
         printed = dict(ln.split(" ", 1) for ln in lines)
@@ -158,7 +161,7 @@ class BenchSession:
     # -- the run -------------------------------------------------------------------------------------
     def run(self) -> int:
         from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
-        from hil.summary import summarise_station_view, write_summary
+        from hil.summary import write_summary
         from link.transports import open_transport
 
         cfg = self.config
@@ -199,16 +202,19 @@ class BenchSession:
                     ports = _ports_with(self.station_cfg, station_urls, listen)
                 else:
                     ports = open_ports(self.station_cfg, station_urls)
-                t0 = time.monotonic() + START_LEAD_S
-                fm.send(f"start {t0!r}")
                 all_spawned = not self.plan.connected
                 params = RealtimeParams(speedup=self.speedup, duration_s=self.duration_s, status_every_s=0.0,
-                                        start_wall_s=t0, clock_offset_s=0.0 if all_spawned else None,
+                                        clock_offset_s=0.0 if all_spawned else None,
                                         slotted=self.schedule.slotted and all_spawned,
                                         request_position_rate=not all_spawned)
-                self.station = st = RealtimeStation(self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen))
+                # the station warms up (compiles) before the epoch is chosen: its first update on time
+                self.station = st = RealtimeStation(self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen),
+                                                    signing=self.signing)
                 if self.stop_requested:
                     st.stop()
+                t0 = time.monotonic() + START_LEAD_S
+                fm.send(f"start {t0!r}")
+                st.start_at(t0)
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
             except ChildError as exc:
@@ -228,7 +234,7 @@ class BenchSession:
             if record is None:
                 screen.note(f"gcs: the bench could not start: {self.dead_child}")
                 return EXIT_CHILD_DIED
-            summary = summarise_station_view(cfg, record, truth=monitor.summary() if spawned_idx else None)
+            summary = _summary(cfg, record, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
             summary["bench"] = {
                 "transport": self.transport, "radio": self.plan.radio, "spawned": list(self.plan.spawned),
                 "connected": self.plan.connected, "slotted": self.schedule.slotted,
@@ -420,3 +426,39 @@ def _ports_with(station_cfg, urls: dict[str, str], listen) -> list:
             p.transport.close()
         raise
     return ports
+
+
+def _summary(config, record, monitor: SeparationMonitor, all_truth: bool) -> dict:
+    """``summary.json`` of a bench run, in the lockstep schema.
+
+    When every vehicle is emulated, the phase figures (radius, shape and centroid errors) are
+    the TRUTH's at each guidance update, from the side channel, as lockstep's are: the station's
+    own view hides the GPS error the receivers share (the centroid offset), so it cannot be
+    compared with lockstep. The station's view is kept beside it (``station_view``). With a
+    connected vehicle there is no truth for it, and the station's view is the summary's.
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from gcs.potential import pattern_rho
+    from hil.summary import summarise_station_view
+
+    truth = monitor.summary() if monitor.index else None
+    station = summarise_station_view(config, record, truth=truth)
+    if not all_truth or record.t_s.size == 0:
+        return station
+    pos = monitor.truth_at(record.station_s)
+    if pos is None:
+        return station
+    rel = pos - record.centre_ned_m[:, None, :]
+    err = np.empty(rel.shape[:2])
+    for k, t in enumerate(record.t_s):
+        pattern = config.phases[config.phase_index_at(float(t))].pattern
+        err[k] = pattern_rho(rel[k], pattern) - pattern.rho_d
+    truth_record = dataclasses.replace(record, pos_form_m=rel, radius_error_m=err)
+    out = summarise_station_view(config, truth_record, truth=truth)
+    out["position_view"] = "truth"
+    out["station_view"] = {k: station[k] for k in ("phases", "min_separation_m", "min_separation_at_s",
+                                                    "min_separation_pair", "checks")}
+    return out

@@ -12,6 +12,7 @@ airframe) are monitored on the station's GPS view instead, by the caller.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -19,6 +20,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from link import wire
 
 
+TRACK_DT_S = 0.1  # the side channel's period (10 Hz): one sample per vehicle per period
+TRACK_KEEP = 36_000  # samples kept per vehicle: one hour at 10 Hz (bounded memory)
 ALARM_HYSTERESIS = 0.1  # assumed: an alarm clears 10 % above the safety distance (one alarm per excursion)
 
 
@@ -44,6 +47,9 @@ class SeparationMonitor:
         self.codec = wire.WireCodec(0, 0)
         self.foreign = 0  # frames for a sysid that is not an emulated vehicle of the fleet
         self.setpoint_latency_s: list[float | None] = [None] * n  # each vehicle's last setpoint
+        # the true track of each vehicle (truth_at): bounded rings, TRACK_KEEP samples each
+        self.track_t = [deque(maxlen=TRACK_KEEP) for _ in range(n)]
+        self.track_x = [deque(maxlen=TRACK_KEEP) for _ in range(n)]
 
     def feed(self, data: bytes, now_s: float) -> None:
         """Bytes from the side channel at station time ``now_s``."""
@@ -55,8 +61,32 @@ class SeparationMonitor:
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 self.update(k, (msg.x, msg.y, msg.z), now_s)
+                self._record(k, msg.time_boot_ms / 1000.0, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
             elif mid == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT and msg.name == "sp_lat":
                 self.setpoint_latency_s[k] = float(msg.value)
+
+    def _record(self, k: int, t_s: float, pos, vel) -> None:
+        """Keep vehicle k's true state at its own time ``t_s`` (the vehicle clock; the bench's
+        shared epoch makes it the station's), at most every ``TRACK_DT_S``, in a bounded ring."""
+        last = self.track_t[k]
+        if last and t_s - last[-1] < TRACK_DT_S - 1e-9:
+            return
+        self.track_t[k].append(t_s)
+        self.track_x[k].append((*pos, *vel))
+
+    def truth_at(self, times_s) -> np.ndarray | None:
+        """Every vehicle's true position at each of ``times_s`` (T, n, 3): the latest sample at
+        or before each time, moved on by its true velocity; None if a vehicle has no sample."""
+        times = np.asarray(times_s, dtype=float)
+        out = np.full((times.size, len(self.track_t), 3), np.nan)
+        for k in range(len(self.track_t)):
+            if not self.track_t[k]:
+                return None
+            t = np.asarray(self.track_t[k])
+            x = np.asarray(self.track_x[k])
+            j = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 1)
+            out[:, k, :] = x[j, :3] + x[j, 3:] * (times - t[j])[:, None]
+        return out
 
     def update(self, k: int, pos_ned_m, now_s: float) -> None:
         self.pos[k] = pos_ned_m

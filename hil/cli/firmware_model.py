@@ -109,6 +109,10 @@ def build_parser() -> CliParser:
                            "gives the station and the vehicles one epoch this way)")
     link.add_argument("--mavlink", type=int, choices=(1, 2), default=2,
                       help="MAVLink wire version sent (both are parsed; default 2)")
+    link.add_argument("--signing-key", metavar="FILE", default=None,
+                      help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the "
+                           "fleet file's [signing] key_file: every frame sent is signed, and only correctly "
+                           "signed frames are acted on (RADIO_STATUS excepted); link/signing.py")
     link.add_argument("--failsafe-timeout", type=number(gt=0), metavar="S", default=2.0,
                       help="simulated seconds without a valid setpoint in GUIDED before the command-loss "
                            "failsafe (wings level, last heading, trim speed); default 2.0, between "
@@ -192,7 +196,23 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise fail(PROG, f"argument --origin: latitude must be within -90..90 and longitude -180..180; got {lat} {lon}")
         settings["origin_lla"] = (lat, lon, alt)
+    settings["signing_key"] = _signing_key(args, settings["fleet"])
     return vehicles, settings
+
+
+def _signing_key(args, fleet) -> bytes | None:
+    """The signing key: ``--signing-key FILE``, else the fleet file's; None: no signing."""
+    from link.signing import SigningKeyError, load_key_file
+
+    key = fleet.signing_key if fleet is not None else None
+    if args.signing_key is not None:
+        try:
+            key = load_key_file(args.signing_key)
+        except SigningKeyError as exc:
+            raise fail(PROG, f"argument --signing-key: {exc}") from None
+    if key is not None and args.mavlink != 2:
+        raise fail(PROG, "argument --mavlink: signing needs MAVLink 2 (MAVLink 1 frames cannot carry a signature)")
+    return key
 
 
 def run(args) -> int:
@@ -272,7 +292,14 @@ def run(args) -> int:
                 vparams,
                 rng=np.random.default_rng(settings["seed"]),
             )
-            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i])
+            signing = None
+            if settings["signing_key"] is not None:  # wall-clock timestamps (link/signing.py)
+                import time
+
+                from link.signing import LinkSigning, unix_timestamp_source
+
+                signing = LinkSigning(settings["signing_key"], unix_timestamp_source(time.time))
+            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signing)
                          for i, v in enumerate(vehicles)]
             runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
             _warm_up(fleet, endpoints)

@@ -49,6 +49,11 @@ def _fly_arguments(ap: CliParser) -> None:
     ap.add_argument("--lockstep", action="store_true",
                     help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)")
     ap.add_argument("--out", metavar="DIR", help="output folder (default: out/<fleet name>)")
+    ap.add_argument("--signing-key", metavar="FILE",
+                    help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the fleet "
+                         "file's [signing] key_file: the station signs everything it sends and accepts only "
+                         "correctly signed frames (RADIO_STATUS excepted); in real time its timestamp is "
+                         "kept in FILE.gcs-timestamp beside it (link/signing.py)")
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     ap.add_argument("--json", action="store_true", help="print summary.json to stdout instead of the table")
     ap.add_argument("--check", action="store_true",
@@ -124,6 +129,14 @@ def _out_dir(args, config) -> Path:
 def fly(args) -> int:
     """``gcs fly``: everything is checked before anything starts."""
     config = load_fleet(args.fleet, seed=args.seed)
+    if args.signing_key is not None:
+        from hil.compose import with_signing_key_file
+        from link.signing import SigningKeyError
+
+        try:
+            config = with_signing_key_file(config, args.signing_key)
+        except SigningKeyError as exc:
+            raise fail(PROG, f"argument --signing-key: {exc}") from None
     if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
         raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
     out_dir = _out_dir(args, config)
@@ -147,7 +160,8 @@ def _bench(args, config, out_dir: Path) -> int:
 
     session = BenchSession(config, out_dir, speedup=args.speedup, transport=args.transport,
                            connect=dict(args.connect), duration_s=args.duration, check=args.check,
-                           quiet=args.quiet or args.json, fleet_file=args.fleet)
+                           quiet=args.quiet or args.json, fleet_file=args.fleet,
+                           signing=_station_signing(config))
     with stop_on_signals(session.stop):
         code = session.run()
     if args.json and getattr(session, "summary", None) is not None:
@@ -209,7 +223,8 @@ def _realtime(args, config, out_dir: Path) -> int:
     # the stop request instead of killing the process halfway
     with stop_on_signals(stop):
         try:
-            station = RealtimeStation(station_cfg, ports, params, out_dir, stream=sys.stdout)
+            station = RealtimeStation(station_cfg, ports, params, out_dir, stream=sys.stdout,
+                                      signing=_station_signing(config))
             if stop_requested:
                 station.stop()
             record = station.run()
@@ -229,7 +244,35 @@ def _realtime(args, config, out_dir: Path) -> int:
         print(f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
               + (f" at {rate:.2f} Hz" if rate else "")
               + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)", flush=True)
-    return 0
+    # the bench's exit codes (hil/bench/session.py EXIT_CODES), for the station alone too
+    from hil.bench.session import EXIT_CHECKS_FAILED as FAILED, EXIT_INTERRUPTED, EXIT_NO_VEHICLE
+
+    heard = any(v.last_position_rx_s is not None for v in station.ground.vehicles)
+    if stop_requested:
+        code = EXIT_INTERRUPTED
+    elif not heard:
+        code = EXIT_NO_VEHICLE
+        if not args.quiet:
+            print("gcs: no vehicle ever reported a position", file=sys.stderr, flush=True)
+    elif args.check and not all(c["pass"] for c in summary["checks"]):
+        code = FAILED
+    else:
+        code = 0
+    return code
+
+
+def _station_signing(config):
+    """The real-time station's signing: wall-clock timestamps, persisted beside the key file
+    (raises fail() when that file is corrupt or cannot be written)."""
+    import time
+
+    from hil.compose import link_signing
+    from link.signing import TimestampStoreError, unix_timestamp_source
+
+    try:
+        return link_signing(config, unix_timestamp_source(time.time), persist=True)
+    except TimestampStoreError as exc:
+        raise fail(PROG, f"signing: {exc}") from None
 
 
 #: subcommand -> (help, its arguments, its run); "fly" is the default

@@ -24,6 +24,11 @@ vehicle (each keeps what is addressed to it) and the vehicles' bytes reach only 
 Clocks. Vehicles and station share the virtual clock, so the ground maps ``time_boot_ms`` with
 a known offset of 0 (``GroundParams.clock_offset_s``): report ages are exact.
 
+Signing. With a fleet key (``[signing] key_file``) the ground and every vehicle sign what they
+send and drop what is not correctly signed (``link/signing.py``), timestamps on the virtual
+clock; ``summary["link"]["ground"]["counters"]`` and ``["vehicles"]`` count the verdicts
+(``signing_ok``, ``signing_replay``, ...). The run stays deterministic.
+
 Position reports. Over MAVLink the station has only what GLOBAL_POSITION_INT carries: the
 vehicles' GPS fixes (``VehicleBatch.latest_fix``; with ideal avionics, exact fixes at the 5 Hz GPS
 rate), whatever ``[guidance] position_source`` says. The vehicles send one per fix unless the
@@ -69,12 +74,13 @@ import numpy as np
 from firmware_model.endpoint import VehicleEndpoint
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
-from hil.compose import endpoint_params, report_schedule, station_config
+from hil.compose import endpoint_params, link_signing, report_schedule, station_config
 from hil.summary import jsonable
 from link.ideal import IdealLink
 from link.loop import achieved_rate_hz, quantiles_s
 from link.radio.network import RadioNetwork
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
+from link.signing import TICKS_PER_S
 from link.stream_phases import STREAM_PHASES
 
 PRIORITY_GROUND = PRIORITY_DELIVERY + 1
@@ -117,12 +123,16 @@ class MavlinkLink:
         self.tlog = TlogWriter(epoch_s=LOCKSTEP_EPOCH_S)
         station_cfg = station_config(cfg)
         self.schedule = report_schedule(cfg, self.radio, self.stream_phases, self.rng)
+        # signing (the fleet's key): every endpoint signs on the virtual clock, in 10 us units
+        # from the run's start (the 2010 tlog epoch is before signing's 2015 one)
+        self.signing = link_signing(cfg, lambda: int(round(sched.now_s * TICKS_PER_S)))
         self.ground = GroundEndpoint.from_config(
             station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted),
-            now_s=0.0, tlog=self.tlog)
+            now_s=0.0, tlog=self.tlog, signing=self.signing)
         self.phases_s = list(self.schedule.phases_s)
         eparams = endpoint_params(cfg, self.schedule)
-        self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i])
+        self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i],
+                                          signing=self.signing)
                           for i, v in enumerate(cfg.vehicles)]
         self.by_name = dict(zip(self.names, self.endpoints))
         radio_names = [GCS_RADIO] + self.names

@@ -28,6 +28,9 @@ DROP_CAUSES = ("overflow", "host_overflow", "rx_overflow", "collision", "bit_err
 BYTE_DROPS = ("overflow", "host_overflow")  # counted in bytes; the others in packets
 
 
+
+LATENCY_NAMES_KEPT = 64  # message names with their own latency figures; the rest share "OTHER"
+
 class LatencyStats:
     """Latency samples of one message type (seconds)."""
 
@@ -86,6 +89,8 @@ class RadioMetrics:
         self.queue_max_bytes = max(self.queue_max_bytes, depth_bytes)
 
     def add_latency(self, name: str, latency_s: float) -> None:
+        if name not in self.latency and len(self.latency) >= LATENCY_NAMES_KEPT:
+            name = "OTHER"  # bounded: invented message ids on the wire do not grow the table
         stats = self.latency.get(name)
         if stats is None:
             stats = self.latency[name] = LatencyStats()

@@ -57,6 +57,7 @@ class _UdpTransport(Transport):
         sock.setblocking(False)
         self.endpoint = _format(sock.getsockname())
         self.peer: tuple | None = None
+        self.last_source: tuple | None = None  # the sender of the datagram read last
 
     def _read_ready(self, max_bytes: int | None = None) -> bytes:
         try:
@@ -71,7 +72,7 @@ class _UdpTransport(Transport):
         return data
 
     def _on_datagram(self, addr: tuple) -> None:
-        pass
+        self.last_source = addr
 
     def write(self, data: bytes) -> None:
         if not data or self.closed:
@@ -132,9 +133,13 @@ class UdpInTransport(_UdpTransport):
     """``udpin:HOST:PORT``: binds HOST:PORT; writes go to the last peer that sent.
 
     Before any peer has sent, writes are dropped and counted as ``no_peer``. No options.
+    An owner that decides itself where replies go (the identity binding,
+    ``link/peer_binding.py``) sets ``follow_sender = False`` and ``peer`` as it decides;
+    ``last_source`` is the sender of the datagram read last either way.
     """
 
     scheme = "udpin"
+    follow_sender = True
 
     @classmethod
     def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "UdpInTransport":
@@ -149,4 +154,6 @@ class UdpInTransport(_UdpTransport):
         return cls(url, sock)
 
     def _on_datagram(self, addr: tuple) -> None:
-        self.peer = addr
+        self.last_source = addr
+        if self.follow_sender:
+            self.peer = addr

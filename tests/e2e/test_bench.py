@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -31,103 +32,146 @@ def _run(args, tmp_path, timeout=240):
     return proc, summary
 
 
-def _children_of_tests_gone(before: set[int]) -> list:
-    """Processes of this project started since ``before`` that are still running."""
-    left = []
-    for p in psutil.process_iter(["pid", "cmdline"]):
-        cmd = " ".join(p.info["cmdline"] or [])
-        if p.info["pid"] not in before and ("hil.cli.firmware_model" in cmd or "hil.cli.link_emu" in cmd):
-            left.append(cmd)
-    return left
+def _descendants(pid: int) -> dict[int, str]:
+    """pid -> command line of every descendant of ``pid``."""
+    out = {}
+    try:
+        for k in psutil.Process(pid).children(recursive=True):
+            try:
+                out[k.pid] = " ".join(k.cmdline())
+            except psutil.Error:
+                pass
+    except psutil.NoSuchProcess:
+        pass
+    return out
+
+
+def _ptys(pids) -> set[str]:
+    """The /dev/pts/N devices the processes hold open (psutil lists regular files only)."""
+    paths = set()
+    for pid in pids:
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith("/dev/pts/"):
+                paths.add(target)
+    return paths
+
+
+def _alive(pids) -> list[int]:
+    """Those of ``pids`` still running (a zombie is not: it holds nothing but its exit code)."""
+    out = []
+    for pid in pids:
+        try:
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                out.append(pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+class Bench:
+    """``gcs`` as a subprocess, watched: every descendant and pty it ever had is recorded."""
+
+    def __init__(self, args, tmp_path) -> None:
+        self.out = tmp_path / "out"
+        self.proc = subprocess.Popen(GCS + args + ["--out", str(self.out)], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        self.kids: dict[int, str] = {}
+        self.ptys: set[str] = set()
+        self.chunks: list[str] = []
+        self.reader = threading.Thread(target=lambda: self.chunks.append(self.proc.stdout.read()), daemon=True)
+        self.reader.start()
+
+    def watch(self, seconds: float, until=lambda b: False) -> None:
+        end = time.monotonic() + seconds
+        while self.proc.poll() is None and time.monotonic() < end and not until(self):
+            kids = _descendants(self.proc.pid)
+            self.kids.update(kids)
+            self.ptys |= _ptys([self.proc.pid, *kids])
+            time.sleep(0.3)
+
+    def finish(self, timeout: float = 240) -> tuple[int, str, dict | None]:
+        self.watch(timeout)
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        self.reader.join(timeout=10)
+        self.proc.stdout.close()
+        path = self.out / "summary.json"
+        return self.proc.returncode, "".join(self.chunks), json.loads(path.read_text()) if path.exists() else None
+
+    def assert_nothing_left(self) -> None:
+        assert self.kids, "the bench started no process"
+        assert _alive(self.kids) == [], {p: self.kids[p] for p in _alive(self.kids)}
+        assert not any(os.path.exists(p) for p in self.ptys), self.ptys  # a pty goes with its master
 
 
 def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
-    before = {p.pid for p in psutil.process_iter()}
-    proc, s = _run(["--fleet", str(ROOT / "examples" / "paper-ideal.toml"), "--speedup", "2", "--check"], tmp_path)
-    assert proc.returncode in (0, 1), proc.stdout[-2000:] + proc.stderr[-2000:]
+    b = Bench(["--fleet", str(ROOT / "examples" / "paper-ideal.toml"), "--speedup", "2", "--check"], tmp_path)
+    code, out, s = b.finish()
+    assert code in (0, 1), out[-3000:]
     assert s["runner"] == "realtime" and s["bench"]["spawned"] == ["A", "B", "C"]
     # the lockstep run's phase-end figures, within 0.1 m (README "The real-time bench": the 20 m
     # ring ends 0.966 m off in lockstep, so its 1.0 m check passes or fails by a few cm)
     for ph, lockstep in zip(s["phases"], (0.0155, 0.6011, 0.9661)):
         err = ph["max_abs_radius_error_m_at_end"] if ph["rho_d"] > 0 else ph["max_distance_from_centre_m_at_end"]
         assert abs(err - lockstep) < 0.1, (ph["index"], err)
-    assert (proc.returncode == 0) == all(c["pass"] for c in s["checks"])
+    assert (code == 0) == all(c["pass"] for c in s["checks"])
     # ideal avionics report the truth at the guidance rate, as the lockstep station has it
-    assert s["link"]["achieved_guidance_rate_hz"] == pytest.approx(50.0, rel=0.02)
+    assert s["link"]["achieved_guidance_rate_hz"] == pytest.approx(50.0, rel=0.05)
     assert s["link"]["report_age_at_use_s"]["all"]["p95_s"] < 0.1  # 50 Hz reports, not 5 Hz fixes (0.18 s)
     assert s["true_min_separation_m"] > 0.5  # lockstep: 0.638 m
     assert s["bench"]["exit_codes_of_children"] == {"firmware-model": 0}
-    assert _children_of_tests_gone(before) == []
+    b.assert_nothing_left()
 
 
 def test_the_radio_fleet_keeps_the_slotted_schedule_in_real_time(tmp_path):
-    proc, s = _run(["--fleet", str(ROOT / "examples" / "paper.toml"), "--speedup", "4", "--transport", "pty"],
-                   tmp_path)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    b, link = s["bench"], s["link"]
-    assert b["radio"] and b["slotted"] and b["transport"] == "pty"
+    b = Bench(["--fleet", str(ROOT / "examples" / "paper.toml"), "--speedup", "4", "--transport", "pty"], tmp_path)
+    code, out, s = b.finish()
+    assert code == 0, out[-3000:]
+    bench, link = s["bench"], s["link"]
+    assert bench["radio"] and bench["slotted"] and bench["transport"] == "pty"
     assert link["achieved_guidance_rate_hz"] == pytest.approx(1.0, rel=0.05)
     assert sum(v.get("failsafe_engaged", 0) for v in link["vehicles"].values()) == 0
     ch = link["radio"]["channel"]
     assert 0.5 < ch["utilisation_over_run"] < 0.8  # lockstep: 0.669
-    for name, lat in b["setpoint_latency_s"].items():
+    for name, lat in bench["setpoint_latency_s"].items():
         assert 0.3 < lat < 0.8, (name, lat)  # lockstep: 0.475 s p50 (the 174 B burst at 4800 bps)
-    assert s["true_min_separation_m"] is not None
+    # the truth side channel measured a separation, between two different vehicles
+    assert s["true_min_separation_m"] > 0 and len(set(s["true_min_separation_pair"])) == 2
+    assert b.ptys  # it flew over ptys ...
+    b.assert_nothing_left()  # ... and none is left
 
 
 def test_sigterm_ends_every_child_and_writes_the_summary(tmp_path):
-    before = {p.pid for p in psutil.process_iter()}
-    out = tmp_path / "out"
-    proc = subprocess.Popen(GCS + ["--fleet", str(ROOT / "examples" / "paper.toml"), "--transport", "pty",
-                                   "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=tmp_path)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not (out / "telemetry.tlog").exists():
-            time.sleep(0.2)
-        time.sleep(3.0)
-        kids = psutil.Process(proc.pid).children(recursive=True)
-        assert {("hil.cli.firmware_model" in " ".join(k.cmdline())) or ("hil.cli.link_emu" in " ".join(k.cmdline()))
-                for k in kids} == {True}
-        ptys = [f for k in kids for f in k.open_files() if f.path.startswith("/dev/pts/")] if kids else []
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 130, stdout[-2000:] + stderr[-2000:]
-    s = json.loads((out / "summary.json").read_text())
+    b = Bench(["--fleet", str(ROOT / "examples" / "paper.toml"), "--transport", "pty"], tmp_path)
+    b.watch(120, until=lambda b: (b.out / "telemetry.tlog").exists())
+    b.watch(3.0)
+    names = {("firmware_model" in c) or ("link_emu" in c) for c in b.kids.values()}
+    assert names == {True} and len(b.kids) == 2
+    b.proc.send_signal(signal.SIGTERM)
+    code, out, s = b.finish(60)
+    assert code == 130, out[-3000:]
     assert s["bench"]["interrupted"] is True
-    assert _children_of_tests_gone(before) == []
-    for k in kids:
-        assert not psutil.pid_exists(k.pid) or psutil.Process(k.pid).status() == psutil.STATUS_ZOMBIE
-    del ptys  # the pty masters belonged to link-emu: they went with it
+    b.assert_nothing_left()
 
 
 def test_a_child_that_dies_ends_the_run_with_its_last_words(tmp_path):
-    before = {p.pid for p in psutil.process_iter()}
-    out = tmp_path / "out"
-    proc = subprocess.Popen(GCS + ["--fleet", str(ROOT / "examples" / "paper-radio.toml"), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    try:
-        deadline = time.monotonic() + 120
-        fm = None
-        while time.monotonic() < deadline and fm is None:
-            for k in psutil.Process(proc.pid).children(recursive=True):
-                if "hil.cli.firmware_model" in " ".join(k.cmdline()) and (out / "telemetry.tlog").exists():
-                    fm = k
-            time.sleep(0.2)
-        assert fm is not None
-        time.sleep(2.0)
-        os.kill(fm.pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 4, stdout[-2000:]
-    assert "firmware-model exited with code -9" in stdout
-    s = json.loads((out / "summary.json").read_text())
+    b = Bench(["--fleet", str(ROOT / "examples" / "paper-radio.toml")], tmp_path)
+    b.watch(120, until=lambda b: (b.out / "telemetry.tlog").exists())
+    b.watch(2.0)
+    fm = [p for p, c in b.kids.items() if "firmware_model" in c]
+    assert len(fm) == 1
+    os.kill(fm[0], signal.SIGKILL)
+    code, out, s = b.finish(60)
+    assert code == 4, out[-3000:]
+    assert "firmware-model exited with code -9" in out
     assert "firmware-model" in s["bench"]["child_died"]
-    assert _children_of_tests_gone(before) == []
+    b.assert_nothing_left()

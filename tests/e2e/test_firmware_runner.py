@@ -54,7 +54,8 @@ def test_runs_the_fleet_at_its_rate_times_speedup(rig):
     assert s["slips"] == 0 and s["vehicles"] == 3
     assert s["period_wall_ms"] == pytest.approx(1.0)
     for key in ("period_jitter_ms", "lateness_ms", "work_ms"):
-        assert {"p50", "p99", "max"} <= set(s[key]) and s[key]["p50"] >= 0  # the keys scripts read
+        assert {"p50", "p99", "max"} <= set(s[key])  # the keys scripts read, and percentiles in order
+        assert 0 <= s[key]["p50"] <= s[key]["p99"] <= s[key]["max"], (key, s[key])
     assert s["lateness_ms"]["count"] == 300 and s["work_ms"]["count"] == 300
     assert s["period_jitter_ms"]["count"] == 299  # one interval fewer than ticks
     assert 0 < s["busy"] < 1

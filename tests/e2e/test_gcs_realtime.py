@@ -36,23 +36,25 @@ RING_TOL_M = 1.0  # the paper scenario's check (hil/summary.py)
 def flight(tmp_path_factory, repo_root):
     fleet = str(repo_root / "examples" / "paper-ideal.toml")  # no connect keys: URLs on the command lines
     out = tmp_path_factory.mktemp("gcs-rt") / "run"
-    gcs = subprocess.Popen([GCS, "--fleet", fleet, "--listen", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
-                            "--duration", "240", "--out", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = Lines(gcs)
-    try:
-        endpoints = lines.first(3, 60)
-        port = endpoints[0].rsplit(":", 1)[1]
-        fm = subprocess.run([FIRMWARE, "--fleet", fleet, "--connect", f"udpout:127.0.0.1:{port}",
-                             "--speedup", SPEEDUP, "--duration", "33"], capture_output=True, text=True, timeout=90,
-                            check=False)
-        time.sleep(1.5)  # 6 station seconds: the stale timeout (1.5 s) passes
-        gcs.send_signal(signal.SIGINT)
-        gcs.wait(timeout=30)
-        stdout, stderr = lines.all(), gcs.stderr.read()
-    finally:
-        if gcs.poll() is None:
-            gcs.kill()
+    # the with block closes the two pipes and reaps the process however the fixture ends
+    with subprocess.Popen([GCS, "--fleet", fleet, "--listen", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
+                           "--duration", "240", "--out", str(out)],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as gcs:
+        lines = Lines(gcs)
+        try:
+            endpoints = lines.first(3, 60)
+            port = endpoints[0].rsplit(":", 1)[1]
+            fm = subprocess.run([FIRMWARE, "--fleet", fleet, "--connect", f"udpout:127.0.0.1:{port}",
+                                 "--speedup", SPEEDUP, "--duration", "33"], capture_output=True, text=True,
+                                timeout=90, check=False)
+            time.sleep(1.5)  # 6 station seconds: the stale timeout (1.5 s) passes
+            gcs.send_signal(signal.SIGINT)
+            gcs.wait(timeout=30)
+            stdout, stderr = lines.all(), gcs.stderr.read()
+        finally:
+            if gcs.poll() is None:
+                gcs.kill()
+            lines.all()  # the reader thread is done with stdout before the with block closes it
     summary = json.loads((out / "summary.json").read_text())
     fm_summary = json.loads(fm.stderr.split("firmware-model: summary ", 1)[1])
     return {"gcs_rc": gcs.returncode, "endpoints": endpoints, "stdout": stdout, "stderr": stderr,
@@ -60,7 +62,7 @@ def flight(tmp_path_factory, repo_root):
 
 
 def test_both_programs_exit_cleanly(flight):
-    assert flight["gcs_rc"] == 0, flight["stderr"]
+    assert flight["gcs_rc"] == 130, flight["stderr"]  # interrupted (SIGINT): hil/bench/session.py EXIT_CODES
     assert flight["fm"].returncode == 0, flight["fm"].stderr
     assert flight["stderr"] == ""
     names = [line.split()[0] for line in flight["endpoints"]]
@@ -122,13 +124,16 @@ def test_the_tlog_parses_with_mavutil(flight):
     counts: dict = {}
     sources: dict = {}
     last_t = 0.0
-    while (m := conn.recv_match()) is not None:
-        kind = m.get_type()
-        assert kind != "BAD_DATA"
-        counts[kind] = counts.get(kind, 0) + 1
-        sources.setdefault(kind, set()).add(m.get_srcSystem())
-        assert m._timestamp >= last_t - 1e-6  # wall-clock stamps, in order
-        last_t = m._timestamp
+    try:
+        while (m := conn.recv_match()) is not None:
+            kind = m.get_type()
+            assert kind != "BAD_DATA"
+            counts[kind] = counts.get(kind, 0) + 1
+            sources.setdefault(kind, set()).add(m.get_srcSystem())
+            assert m._timestamp >= last_t - 1e-6  # wall-clock stamps, in order
+            last_t = m._timestamp
+    finally:
+        conn.close()
     assert sum(counts.values()) == s["link"]["telemetry_tlog_records"]
     assert sources["HEARTBEAT"] == {1, 2, 3, 255}
     assert sources["GLOBAL_POSITION_INT"] == {1, 2, 3}
@@ -146,7 +151,8 @@ def test_duration_alone_stops_it_and_nothing_heard_is_reported(tmp_path, repo_ro
     r = subprocess.run([GCS, "--fleet", str(repo_root / "examples" / "paper-ideal.toml"), "--listen",
                         "udpin:127.0.0.1:0", "--speedup", SPEEDUP, "--duration", "6", "--out", str(out)],
                        capture_output=True, text=True, timeout=60, check=False)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 3, r.stderr  # no vehicle ever reported (hil/bench/session.py EXIT_CODES)
+    assert "no vehicle ever reported a position" in r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert 6.0 <= s["station_s"] < 7.0 and time.monotonic() - t < 30
     assert {v["link_state"] for v in s["link"]["ground"]["vehicles"].values()} == {"UNKNOWN"}
@@ -158,21 +164,22 @@ def test_duration_alone_stops_it_and_nothing_heard_is_reported(tmp_path, repo_ro
 
 def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
     fleet = str(repo_root / "examples" / "paper-ideal.toml")
-    fm = subprocess.Popen([FIRMWARE, "--fleet", fleet, "--connect", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
-                           "--duration", "200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with subprocess.Popen([FIRMWARE, "--fleet", fleet, "--connect", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
+                           "--duration", "200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as fm:
         fm_lines = Lines(fm)
-        args = []
-        for line in fm_lines.first(3, 60):
-            name, endpoint = line.split()
-            args += ["--connect", f"{name}=udpout:{endpoint.split(':', 1)[1]}"]
-        out = tmp_path / "per-vehicle"
-        r = subprocess.run([GCS, "--fleet", fleet, *args, "--speedup", SPEEDUP, "--duration", "12",
-                            "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=90, check=False)
-    finally:
-        fm.send_signal(signal.SIGINT)
-        fm.wait(timeout=30)
-        fm_lines.all()
+        try:
+            args = []
+            for line in fm_lines.first(3, 60):
+                name, endpoint = line.split()
+                args += ["--connect", f"{name}=udpout:{endpoint.split(':', 1)[1]}"]
+            out = tmp_path / "per-vehicle"
+            r = subprocess.run([GCS, "--fleet", fleet, *args, "--speedup", SPEEDUP, "--duration", "12",
+                                "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=90,
+                               check=False)
+        finally:
+            fm.send_signal(signal.SIGINT)
+            fm.wait(timeout=30)
+            fm_lines.all()
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert len(s["link"]["ports"]) == 3 and all(p["unrouted_bytes"] == 0 for p in s["link"]["ports"])
@@ -182,7 +189,7 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
 
 
 @pytest.mark.parametrize("args,needle", [
-    ([], "[[vehicle]] A: no connect URL"),
+    (["--transport", "serial"], "argument --transport: invalid choice"),  # without URLs the bench starts
     (["--connect", "Z=udpin:127.0.0.1:0"], "no vehicle named 'Z'"),
     (["--listen", "udpin:127.0.0.1:0", "--connect", "A"], "expected NAME=URL"),
     (["--listen", "bogus:thing"], "unknown transport scheme"),

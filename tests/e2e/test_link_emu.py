@@ -92,14 +92,20 @@ def start_emu(*args: str) -> tuple[subprocess.Popen, dict]:
                             stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if not line:
-        proc.wait(5)
-        raise AssertionError(f"link-emu printed no endpoints: {proc.stderr.read()}")
+        proc.kill()  # it has exited already, or hangs: either way reaped, pipes closed
+        _, err = proc.communicate()
+        raise AssertionError(f"link-emu printed no endpoints: {err}")
     return proc, json.loads(line)["endpoints"]
 
 
 def stop_emu(proc: subprocess.Popen, sig=signal.SIGTERM) -> dict:
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=10)
+    try:
+        out, err = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()  # reaped, pipes closed, and the test still fails
+        proc.communicate()
+        raise
     assert proc.returncode == 0, err
     lines = [json.loads(l) for l in out.splitlines() if l.strip()]
     assert "final" in lines[-1], out
@@ -249,23 +255,32 @@ def test_overload_udp_is_counted_and_pty_is_held_off_by_rtscts():
 
 def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
     base = 47350
-    proc = subprocess.Popen([str(LINK_EMU), "--port-base", str(base), "--vehicles", "2", "--duration", "0.3"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    out, err = proc.communicate(timeout=10)
+    # the with blocks close the pipes and reap the process on every path, a timeout included
+    with subprocess.Popen([str(LINK_EMU), "--port-base", str(base), "--vehicles", "2", "--duration", "0.3"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+        try:
+            out, err = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
     assert proc.returncode == 0, err
     lines = out.splitlines()
     assert lines[:3] == [f"gcs udp:127.0.0.1:{base}", f"A udp:127.0.0.1:{base + 11}", f"B udp:127.0.0.1:{base + 12}"]
     assert lines[-1].startswith("final t=")
-    proc = subprocess.Popen([str(LINK_EMU), "--transport", "pty", "--names", "X,Y", "--link-dir", str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        rows = [proc.stdout.readline().split() for _ in range(3)]
-        assert [r[0] for r in rows] == ["gcs", "X", "Y"]
-        for name, dev in rows:
-            assert dev.startswith("/dev/pts/") and os.readlink(tmp_path / name) == dev
-    finally:
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=10)
+    with subprocess.Popen([str(LINK_EMU), "--transport", "pty", "--names", "X,Y", "--link-dir", str(tmp_path)],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+        try:
+            rows = [proc.stdout.readline().split() for _ in range(3)]
+            assert [r[0] for r in rows] == ["gcs", "X", "Y"]
+            for name, dev in rows:
+                assert dev.startswith("/dev/pts/") and os.readlink(tmp_path / name) == dev
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                out, _ = proc.communicate(timeout=10)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
     assert proc.returncode == 0 and "final" in out
     assert not (tmp_path / "X").exists()
 

@@ -99,3 +99,46 @@ def test_ardupilot_vehicles_need_a_roll_command():
     s.reset(12.5, 0.0, 0.0)
     with pytest.raises(ValueError, match="phi_cmd"):
         s.update(np.array([12.5]), np.zeros(1), np.zeros(1))
+
+
+# -- the first tick from rest, and the edges of the limits (mutation testing, docs/mutation.md) ---
+def test_the_first_tick_from_rest_moves_each_reference_by_one_rate_step():
+    """From rest, one 10 ms tick moves the pitch by pitch_rate dt, the turn rate by rdot_max dt
+    (a heading step to the right) and an "ardupilot" vehicle's bank by roll_rate dt: the rate
+    limits hold from the first tick, not only between later ones."""
+    p = ShaperParams()
+    dt, U = 0.01, 12.5
+    s = CommandShaper(2, dt, p, attitude=np.array([False, True]))
+    s.reset(U, 0.0, 0.0)
+    s.update(np.full(2, U), np.deg2rad([10.0, 10.0]), np.deg2rad([90.0, 0.0]), np.deg2rad([0.0, 20.0]))
+    np.testing.assert_allclose(s.theta_ref, np.deg2rad(p.pitch_rate_dps) * dt, rtol=1e-12)
+    rdot_max = GRAVITY_MPS2 * np.deg2rad(p.roll_rate_dps) / U
+    assert s.r_ref[0] == pytest.approx(rdot_max * dt, rel=1e-12)
+    assert s.phi_ref[1] == pytest.approx(np.deg2rad(p.roll_rate_dps) * dt, rel=1e-12)
+
+
+def test_an_ardupilot_heading_reference_wraps_through_pi():
+    s = CommandShaper(1, 0.01, attitude=np.array([True]))
+    s.reset(12.5, 0.0, np.pi - 1e-4)
+    s.phi_ref[:] = np.deg2rad(30.0)  # banked right: the heading grows through +pi
+    s.update(np.array([12.5]), np.zeros(1), np.zeros(1), np.deg2rad([30.0]))
+    turned = np.pi - 1e-4 + GRAVITY_MPS2 * np.tan(np.deg2rad(30.0)) / 12.5 * 0.01
+    assert s.psi_ref[0] == pytest.approx(turned - 2 * np.pi, abs=1e-12)  # in (-pi, pi]
+
+
+def test_the_attitude_mask_is_kept_and_must_have_one_flag_per_vehicle():
+    s = CommandShaper(2, 0.01, attitude=[0, 1])
+    assert s.n == 2 and s.attitude.tolist() == [False, True]
+    with pytest.raises(ValueError, match=r"attitude must have shape \(2,\); got \(3,\)"):
+        CommandShaper(2, 0.01, attitude=np.array([True, False, True]))
+
+
+def test_shaper_limits_at_their_edges():
+    assert ShaperParams(phi_max_deg=79.9).phi_max_deg == 79.9
+    with pytest.raises(ValueError, match="shaper.phi_max_deg must be < 80"):
+        ShaperParams(phi_max_deg=80.0)
+    with pytest.raises(ValueError, match="shaper.U_max_mps must exceed U_min_mps"):
+        ShaperParams(U_min_mps=12.0, U_max_mps=12.0)
+    s = CommandShaper(1, 0.01, attitude=np.array([True]))
+    with pytest.raises(ValueError, match="^phi_cmd is needed for the vehicles that fly the commanded roll$"):
+        s.update(np.array([12.5]), np.zeros(1), np.zeros(1))

@@ -67,7 +67,7 @@ def test_illegal_transitions_raise_and_leave_the_state(state, event):
     m = ModeMachine(state)
     with pytest.raises(ModeError, match=f"{event.name}.*{state.name}"):
         m.fire(event, 1.0)
-    assert m.state is state and m.history == []
+    assert m.state is state and list(m.history) == []
 
 
 def test_failsafe_cycle():
@@ -92,3 +92,41 @@ def test_setpoints_are_applied_in_guided_and_failsafe_only():
 def test_bad_initial_state_is_a_named_error():
     with pytest.raises(ValueError, match="initial mode"):
         ModeMachine("GUIDED")  # type: ignore[arg-type]
+
+
+def test_can_says_exactly_which_events_fire():
+    """``can`` is the table: True where ``fire`` succeeds, False where it raises."""
+    for state, event in itertools.product(Mode, Event):
+        m = ModeMachine(state)
+        if m.can(event):
+            assert m.fire(event, 1.0) is TRANSITIONS[(state, event)]
+        else:
+            with pytest.raises(ModeError):
+                m.fire(event, 1.0)
+
+
+def test_a_new_machine_starts_at_its_time_and_not_in_failsafe():
+    assert ModeMachine().since_s == 0.0 and ModeMachine(Mode.GUIDED, 12.5).since_s == 12.5
+    m = ModeMachine(Mode.GUIDED, 3.0)
+    assert m.failsafe is False  # a bool, as summaries and the heartbeat's state read it
+    m.fire(Event.SETPOINT_TIMEOUT_LOITER, 4.0)
+    assert m.failsafe is True
+    m.fire(Event.SET_GUIDED, 5.0)  # a mode change clears the failsafe's own LOITER
+    assert m.failsafe is False
+    m.fire(Event.SETPOINT_TIMEOUT, 6.0)
+    m.fire(Event.SETPOINT, 6.5)  # FAILSAFE resumed by a setpoint
+    assert m.state is Mode.GUIDED and m.failsafe is False
+
+
+def test_the_history_keeps_the_latest_transitions_and_all_are_counted():
+    from firmware_model.mode import HISTORY_KEEP
+
+    m = ModeMachine(Mode.CRUISE, 0.0)
+    assert m.transitions == 0 and len(m.history) == 0
+    n = HISTORY_KEEP + 6
+    for k in range(n):  # CRUISE <-> LOITER, a real change each time
+        m.fire(Event.SET_LOITER if k % 2 == 0 else Event.SET_CRUISE, float(k))
+    m.fire(Event.SET_CRUISE, float(n))  # no change: neither kept nor counted
+    assert m.transitions == n
+    assert len(m.history) == HISTORY_KEEP and m.history[0][0] == float(n - HISTORY_KEEP)
+    assert m.history[-1] == (float(n - 1), Mode.LOITER, Event.SET_CRUISE, Mode.CRUISE)

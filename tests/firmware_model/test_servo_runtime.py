@@ -62,3 +62,47 @@ def test_heading_error_wraps_through_pi():
     u_cmd, _ = servo.update(x2, np.array([[0.0, -np.pi + 0.01]]))
     assert np.all(np.abs(u_cmd) < 1.0)
     np.testing.assert_allclose(wrap_pi(np.array([3 * np.pi, -3 * np.pi, 0.5])), [np.pi, np.pi, 0.5])
+
+
+def test_a_servo_never_reset_starts_from_rest_at_trim(rng):
+    """Before any reset the servo is at x = 0, no error history and trim input (u = 0):
+    its first update is the one a servo reset to those values gives."""
+    d = design_servo(100.0)
+    x = rng.normal(0, 0.05, (3, 5))
+    ref = rng.normal(0, 0.05, (3, 2))
+    fresh = FloatServo(d.lat, 3, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
+    reset = FloatServo(d.lat, 3, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
+    reset.reset(np.zeros((3, 5)), np.zeros((3, 2)))
+    for _ in range(3):
+        u_cmd_f, u_f = fresh.update(x, ref)
+        u_cmd_r, u_r = reset.update(x, ref)
+        assert u_f.shape == u_cmd_f.shape == (3, 2)
+        np.testing.assert_array_equal(u_cmd_f, u_cmd_r)
+        np.testing.assert_array_equal(u_f, u_r)
+        x = x + rng.normal(0, 0.01, x.shape)
+
+
+def test_reset_keeps_no_reference_to_the_callers_arrays(rng):
+    d = design_servo(100.0)
+    servo = FloatServo(d.lon, 2)
+    x0 = rng.normal(0, 0.05, (2, 4))
+    u0 = np.array([[0.01, 1.0], [-0.02, 2.0]])
+    x0_before, u0_before = x0.copy(), u0.copy()
+    servo.reset(x0, np.zeros((2, 2)), u0)
+    for _ in range(3):
+        servo.update(x0_before + rng.normal(0, 0.01, x0.shape), np.zeros((2, 2)))
+    np.testing.assert_array_equal(x0, x0_before)  # the servo's state history is its own
+    np.testing.assert_array_equal(u0, u0_before)
+
+
+def test_an_integer_trim_input_is_taken_as_float():
+    """reset(u=...) with integers (say, a throttle trim of 2) continues in float: the first
+    updates are the same as from the float trim."""
+    d = design_servo(100.0)
+    x = np.zeros((1, 4))
+    x1 = np.array([[0.3, -0.1, 0.02, 0.01]])
+    a, b = FloatServo(d.lon, 1), FloatServo(d.lon, 1)
+    a.reset(x, np.zeros((1, 2)), np.array([[0, 2]]))
+    b.reset(x, np.zeros((1, 2)), np.array([[0.0, 2.0]]))
+    for x_k in (x1, 2 * x1):
+        np.testing.assert_array_equal(a.update(x_k, np.zeros((1, 2)))[1], b.update(x_k, np.zeros((1, 2)))[1])

@@ -98,3 +98,35 @@ def test_ground_pitch_clamps_at_its_own_limit_both_ways():
 def test_bad_profile_parameters(name, value):
     with pytest.raises(ValueError, match=name):
         GuidanceParams(**{name: value})
+
+
+# -- the parameter limits, at their edges (mutation testing, docs/mutation.md) --------------------
+@pytest.mark.parametrize("name,value", [
+    ("command_latency_s", 0.0), ("command_latency_s", 5.0),
+    ("lead_s", 0.0), ("lead_s", 5.0),
+    ("speed_deadband_mps", 0.0), ("speed_deadband_mps", 5.0),
+    ("speed_interval_s", 0.0), ("speed_interval_s", 60.0),
+    ("U_min_mps", 0.5), ("pitch_max_deg", 0.5), ("phi_max_deg", 0.5), ("k_psi_per_s", 0.5),
+    ("roll_rate_dps", 0.5), ("phi_max_deg", 79.9),
+])
+def test_guidance_parameters_on_their_limits_are_accepted(name, value):
+    assert getattr(GuidanceParams(**{name: value}), name) == value
+
+
+@pytest.mark.parametrize("name,value", [
+    ("law", "fast"),
+    ("command_latency_s", 5.5), ("command_latency_s", -0.1), ("command_latency_s", True),
+    ("command_latency_s", "1"), ("command_latency_s", float("inf")),
+    ("lead_s", 5.5),
+    ("speed_deadband_mps", 5.5), ("speed_deadband_mps", True), ("speed_interval_s", 60.5),
+    ("U_min_mps", True), ("pitch_max_deg", True), ("trim_pitch_deg", "0"),
+    ("phi_max_deg", 80.0),
+])
+def test_guidance_parameters_past_their_limits_are_refused_by_name(name, value):
+    with pytest.raises(ValueError, match=name):
+        GuidanceParams(**{name: value})
+
+
+def test_a_speed_envelope_of_zero_width_is_refused():
+    with pytest.raises(ValueError, match="U_max_mps must exceed U_min_mps"):
+        GuidanceParams(U_min_mps=12.0, U_max_mps=12.0)

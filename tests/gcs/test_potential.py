@@ -525,3 +525,19 @@ def test_formation_centre_moves_at_u_c_along_course():
     np.testing.assert_allclose(track, [[0, 0, 0], [12.5, 0, 0], [25.0, 0, 0]], atol=1e-12)
     c = advance_centre([0.0, 0.0, 0.0], 4.0, make(course_deg=180.0, speed_mps=2.0))
     np.testing.assert_allclose(c, [-8.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_the_cutoff_bound_counts_each_vehicles_neighbours_beyond_r_c_exactly():
+    """m_i = n - 1 minus the neighbours within r_c, and the bounds are m_i C_r exp(-r_c/L_r)
+    (potential) and that over L_r (gradient): three vehicles together, one far away."""
+    C_r, L_r, rc = 2.0, 3.0, 10.0
+    pos = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 4.0, 0.0], [50.0, 0.0, 0.0]])
+    b = cutoff_error_bound(pos, C_r, L_r, rc)
+    assert b.outside.tolist() == [1, 1, 1, 3] and b.cutoff_m == rc
+    per_pair = C_r * math.exp(-rc / L_r)
+    np.testing.assert_allclose(b.potential, b.outside * per_pair, rtol=1e-15)
+    np.testing.assert_allclose(b.grad_mps, b.outside * per_pair / L_r, rtol=1e-15)
+    one = cutoff_error_bound(pos[:1], C_r, L_r, rc)  # no pair: nothing to bound
+    assert one.outside.tolist() == [0] and one.outside.dtype == np.int64 and one.cutoff_m == rc
+    with pytest.raises(TypeError, match=r"^cutoff_error_bound\(positions, C_r, L_r, cutoff_m\): L_r is required$"):
+        cutoff_error_bound(pos, C_r)

@@ -223,10 +223,14 @@ def test_a_reboot_restarts_the_offset_estimate(design):
     p.run(3.0)
     assert p.ground.vehicles[0].offset_s == pytest.approx(50.01, abs=1e-6)  # the pipe's one tick
     later = p.ground_now
-    # a vehicle whose time_boot starts again at 0 s while the ground clock runs on
-    mav = wire.WireCodec(p.sysids[0], 1).mav
-    frame = wire.WireCodec(p.sysids[0], 1).pack(wire.GlobalPosition(0.2, 35.0, 139.0, 100.0, 100.0, (12.5, 0, 0), 0.0).encode(mav))
-    p.ground.receive(frame, later)
+    # a vehicle whose time_boot starts again at 0 s while the ground clock runs on; the jump
+    # back and two consistent reports after it confirm the reboot (gcs/plausibility.py)
+    codec = wire.WireCodec(p.sysids[0], 1)
+    for k in range(3):
+        boot = 0.2 + 0.2 * k
+        frame = codec.pack(wire.GlobalPosition(boot, 35.0, 139.0, 100.0, 100.0, (12.5, 0, 0), 0.0).encode(codec.mav))
+        p.ground.receive(frame, later + 0.2 * k)
+        assert (p.ground.vehicles[0].new_timelines == 1) == (k == 2)
     assert p.ground.vehicles[0].offset_s == pytest.approx(later - 0.2)
 
 
@@ -323,7 +327,9 @@ def test_bad_bytes_are_counted_and_valid_frames_around_them_still_work(design):
     p.run(0.3)
     codec = wire.WireCodec(p.sysids[0], 1)
     mav = codec.mav
-    good = codec.pack(wire.GlobalPosition(5.0, 35.0001, 139.0, 90.0, 90.0, (12.0, 1.0, 0.0), 0.1).encode(mav))
+    fix = p.fleet.latest_fix(0)  # a plausible next report: just after the latest fix, where it was
+    lat, lon, alt = wire.ned_to_geodetic(fix.pos_ned_m, ORIGIN)
+    good = codec.pack(wire.GlobalPosition(fix.time_s + 0.05, lat, lon, alt, alt, (12.0, 1.0, 0.0), 0.1).encode(mav))
     bad_crc = bytearray(good)
     bad_crc[-1] ^= 0xFF
     data = b"\x00garbage\xfe\x03" + bytes(bad_crc) + good[:15] + good + b"\xfd\x09"
@@ -331,7 +337,7 @@ def test_bad_bytes_are_counted_and_valid_frames_around_them_still_work(design):
     g.receive(data, p.ground_now)
     c = g.counters
     assert c["garbage_bytes"] > 0 and c["crc_errors"] + c["truncated_frames"] >= 2
-    assert g.vehicles[0].report.boot_s == pytest.approx(5.0)
+    assert g.vehicles[0].report.boot_s == pytest.approx(fix.time_s + 0.05)
 
 
 @settings(max_examples=150, deadline=None)
@@ -340,7 +346,13 @@ def test_random_bytes_never_raise(data):
     g = GroundEndpoint([("A", 1), ("B", 2)], ORIGIN)
     g.receive(data, 1.0)
     g.poll(1.5)
-    assert g.counters["frames_ok"] >= 0
+    c = g.counters
+    # no byte is garbage twice, and valid frames do not overlap: the shortest (MAVLink 1, empty
+    # payload) is 8 bytes, so no more of them than fit in the input
+    assert c["garbage_bytes"] <= len(data)
+    assert c["frames_ok"] <= len(data) // 8
+    if c["frames_ok"] == 0:  # nothing valid heard: nothing believed
+        assert all(v.report is None for v in g.vehicles) and c["positions"] == c["heartbeats"] == 0
 
 
 def test_unknown_sysids_are_counted_and_the_ground_radios_status_is_kept():

@@ -45,7 +45,10 @@ def direct_gps(repo_root):
 
 @pytest.fixture(scope="module")
 def mav_pipe(repo_root):
-    return run_lockstep(parse_fleet(_paper(repo_root, link={"mode": "mavlink"}), "paper-mavlink"))
+    # the GPS fixes over MAVLink (with position_source "truth" an ideal vehicle reports its
+    # truth at the guidance rate instead: hil.compose.endpoint_params)
+    return run_lockstep(parse_fleet(_paper(repo_root, link={"mode": "mavlink"}, guidance={"position_source": "gps"}),
+                                    "paper-mavlink"))
 
 
 def _radio_config(repo_root):
@@ -136,9 +139,12 @@ def test_radio_tlog_is_every_ground_frame_and_parses_with_mavutil(radio_run, tmp
     assert records[0][0] >= LOCKSTEP_EPOCH_S and records[-1][0] <= LOCKSTEP_EPOCH_S + 30.0 + 1e-6
     conn = mavutil.mavlink_connection(str(tmp_path / "telemetry.tlog"))
     seen: dict = {}
-    while (m := conn.recv_match()) is not None:
-        assert m.get_type() != "BAD_DATA"
-        seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    try:
+        while (m := conn.recv_match()) is not None:
+            assert m.get_type() != "BAD_DATA"
+            seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    finally:
+        conn.close()
     expected = {k: frames["rx"].get(k, 0) + frames["tx"].get(k, 0) for k in set(frames["rx"]) | set(frames["tx"])}
     assert seen == expected
     sent = [v["setpoints_sent"] for v in summary["link"]["ground"]["vehicles"].values()]
@@ -185,3 +191,14 @@ def test_the_realistic_example_flies_through_the_radio(repo_root, tmp_path):
     codec = wire.WireCodec(0, 0)
     kinds = {codec.parse(f)[0].get_type() for _, f in read_tlog((tmp_path / "telemetry.tlog").read_bytes())}
     assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_ACK"} <= kinds
+
+
+def test_ideal_vehicles_report_their_truth_at_the_guidance_rate(repo_root):
+    """No GPS (ideal avionics, position_source "truth"): each vehicle reports its true state at
+    the 50 Hz guidance rate (hil.compose.endpoint_params), so over MAVLink the station has what
+    the ideal lockstep station has, and every check of the paper scenario passes."""
+    run = run_lockstep(parse_fleet(_paper(repo_root, link={"mode": "mavlink"}), "paper-mavlink-truth"))
+    link = run.summary["link"]
+    assert link["frames"]["rx"]["GLOBAL_POSITION_INT"] >= 3 * 1500
+    assert link["report_age_at_use_s"]["all"]["max_s"] <= 0.02 + 1e-9  # one vehicle tick at most
+    assert all(c["pass"] for c in run.summary["checks"]), run.summary["checks"]

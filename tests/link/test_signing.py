@@ -515,3 +515,90 @@ def test_a_restarted_receiver_accepts_a_signer_that_has_run_for_an_hour():
     assert restarted.verify(ours.sign(sat_frame())).kind == "ok"
     late = ref.set_attitude_target_encode(1, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5).pack(ref)
     assert restarted.verify(late).kind == "too_old"
+
+
+# -- one endpoint's signing: LinkSigning in the WireCodec -------------------------------------------
+def link_signing(key: bytes = KEY, c=None, **kw) -> signing.LinkSigning:
+    return signing.LinkSigning(key, c or clock(), **kw)
+
+
+def test_codec_signs_every_frame_and_pymavlink_verifies_them():
+    codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=link_signing())
+    mav = codec.mav
+    frames = [codec.pack(mav.heartbeat_encode(6, 8, 0, 0, 4)),
+              codec.pack(mav.set_attitude_target_encode(1, 2, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5)),
+              codec.pack(mav.command_long_encode(3, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0))]
+    rx = pymavlink_receiver()
+    rx.signing.allow_unsigned_callback = lambda mav, msgid: False
+    got = [m for f in frames for m in rx.parse_buffer(f)]
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG"]
+    assert rx.signing.goodsig_count == 3 and rx.signing.badsig_count == 0
+    # link ID = the target system: one stream per destination (module docstring, "Link IDs")
+    assert [f[-13] for f in frames] == [0, 2, 3]
+    stamps = [_sent_ts(f) for f in frames]
+    assert stamps == [T0, T0 + 1, T0 + 2]
+
+
+def test_codec_accepts_pymavlink_signed_frames_and_tags_them():
+    ref = pymavlink_signer(sysid=1, compid=1, link_id=7)
+    codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=link_signing())
+    hb = bytes(ref.heartbeat_encode(1, 3, 0, 15, 4).pack(ref))
+    msgs = codec.parse(hb)
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+    verdict = wire.signing_verdict(msgs[0])
+    assert verdict.kind == "ok" and verdict.link_id == 7 and verdict.sysid == 1
+    assert codec.parse(hb) == []  # the same frame again: a replay, dropped
+    assert codec.parser.counters["signing_ok"] == 1 and codec.parser.counters["signing_replay"] == 1
+    # a correctly signed incoming timestamp ahead of ours becomes ours (spec), +1
+    out = codec.pack(codec.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    assert _sent_ts(out) == ref.signing.timestamp
+
+
+def test_codec_drops_unsigned_and_badly_signed_frames_counted_by_kind():
+    codec = wire.WireCodec(1, 1, signing=link_signing())
+    forged = Signer(OTHER_KEY, 0, clock()).sign(sat_frame())
+    got = codec.parse(sat_frame() + forged + radio_status_frame())
+    assert [m.get_type() for m in got] == ["RADIO_STATUS"]  # accepted unsigned (spec)
+    assert wire.signing_verdict(got[0]).kind == "unsigned_allowed"
+    c = codec.parser.counters
+    assert (c["signing_unsigned"], c["signing_bad_signature"], c["signing_unsigned_allowed"]) == (1, 1, 1)
+    assert c["frames_ok"] == 3  # the parser saw three valid frames; the verifier kept one
+
+
+def test_codec_without_signing_tags_nothing_and_refuses_signing_with_mavlink1():
+    codec = wire.WireCodec(1, 1)
+    msgs = codec.parse(Signer(OTHER_KEY, 0, clock()).sign(sat_frame()))
+    assert len(msgs) == 1 and wire.signing_verdict(msgs[0]) is None
+    assert not any(k.startswith("signing_") for k in codec.parser.counters)
+    with pytest.raises(ValueError, match="MAVLink 2"):
+        wire.WireCodec(1, 1, 1, signing=link_signing())
+
+
+def test_codec_fixed_link_id_and_verifier_prefix():
+    codec = wire.WireCodec(1, 1, signing=link_signing(link_id=9))
+    frame = codec.pack(codec.mav.command_ack_encode(176, 0, 0, 0, 255, 190))
+    assert frame[-13] == 9
+    counters: dict = {}
+    ver = link_signing().verifier(counters, counter_prefix="sig.")
+    ver.verify(sat_frame())
+    assert counters["sig.unsigned"] == 1 and "unsigned" not in counters
+    with pytest.raises(ValueError, match="link_id"):
+        link_signing(link_id=256)
+    assert KEY.hex() not in repr(link_signing())
+
+
+def test_codec_timestamp_store_resumes_above_a_crashed_run(tmp_path):
+    path = signing.timestamp_file_for(tmp_path / "fleet.key")
+    assert path.name == "fleet.key.gcs-timestamp"
+    c = clock()
+    first = wire.WireCodec(255, 190, signing=link_signing(c=c, store_path=path))
+    sent = [first.pack(first.mav.heartbeat_encode(6, 8, 0, 0, 4)) for _ in range(5)]
+    # no close(): a crash; the restart's clock is 10 s behind
+    c.t = T0 - 10 * signing.TICKS_PER_S
+    second = wire.WireCodec(255, 190, signing=link_signing(c=c, store_path=path))
+    sent.append(second.pack(second.mav.heartbeat_encode(6, 8, 0, 0, 4)))
+    rx = wire.WireCodec(1, 1, signing=link_signing(c=clock()))
+    assert len(rx.parse(b"".join(sent))) == 6 and rx.parser.counters["signing_replay"] == 0
+    assert _sent_ts(sent[-1]) == T0 + signing.RESTART_MARGIN
+    second.close()
+    assert int(path.read_text()) == T0 + signing.RESTART_MARGIN
