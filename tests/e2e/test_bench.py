@@ -175,3 +175,27 @@ def test_a_child_that_dies_ends_the_run_with_its_last_words(tmp_path):
     assert "firmware-model exited with code -9" in out
     assert "firmware-model" in s["bench"]["child_died"]
     b.assert_nothing_left()
+
+
+def test_the_radio_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
+    """README "Real time against lockstep": the first phase of examples/paper-radio.toml (30 s,
+    seed 1) on the bench at 4x and in lockstep: shape error and centroid offset at its end within
+    0.1 m, no failsafe, no collision, setpoint latency within 0.1 s of lockstep's 0.475 s."""
+    from hil.fleet_file import load_fleet
+    from hil.lockstep.simulation import run_lockstep
+
+    fleet = ROOT / "examples" / "paper-radio.toml"
+    lock = run_lockstep(load_fleet(fleet, seed=1)).summary
+    b = Bench(["--fleet", str(fleet), "--seed", "1", "--speedup", "4", "--duration", "31"], tmp_path)
+    code, out, s = b.finish()
+    assert code == 0, out[-3000:]
+    assert s["position_view"] == "truth"
+    ph, ref = s["phases"][0], lock["phases"][0]
+    assert ph["complete"], ph
+    assert abs(ph["shape_error_m_at_end"]["max"] - ref["shape_error_m_at_end"]["max"]) < 0.1, (ph, ref)
+    assert abs(ph["centroid_offset_m_at_end"] - ref["centroid_offset_m_at_end"]) < 0.1, (ph, ref)
+    assert sum(v.get("failsafe_engaged", 0) for v in s["link"]["vehicles"].values()) == 0
+    assert s["link"]["radio"]["channel"]["collided_transmissions"] == 0
+    for lat in s["bench"]["setpoint_latency_s"].values():
+        assert abs(lat - 0.475) < 0.1
+    b.assert_nothing_left()

@@ -96,7 +96,7 @@ def realtime(fleet_file, tmp_path_factory):
         fm_summary = json.loads(fm.stderr.split("firmware-model: summary ", 1)[1])
         gcs.terminate()
         gcs.wait(timeout=30)
-        assert gcs.returncode == 0, gcs.stderr.read()
+        assert gcs.returncode == 130, gcs.stderr.read()  # stopped by SIGTERM: "interrupted" (EXIT_CODES)
     finally:
         if gcs.poll() is None:
             gcs.kill()
