@@ -395,6 +395,7 @@ class GroundEndpoint:
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
         msgs = self.codec.parse(data)
+        touched: dict[int, VehicleLink] = {}
         for msg in msgs:
             if self.tlog is not None:
                 self.tlog.write(now_s, bytes(msg.get_msgbuf()))
@@ -419,7 +420,10 @@ class GroundEndpoint:
                 self.counters["ignored_messages"] += 1
                 continue
             handler(self, v, msg, now_s)
-        for v in self.vehicles:
+            touched[v.index] = v
+        # the vehicles this datagram spoke for; every other vehicle's timeout is poll()'s (each
+        # turn), so a datagram costs O(its frames), not O(fleet): the station carries more vehicles
+        for v in touched.values():
             self._check_stale(v, now_s)
         return msgs
 
