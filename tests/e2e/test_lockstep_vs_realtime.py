@@ -2,7 +2,7 @@
 
 The fleet is the paper scenario through MAVLink bytes on an ideal link (``[link] mode =
 "mavlink"``): in lockstep the frames cross a perfect pipe on the virtual clock; in real time
-``gcs`` and ``firmware-model`` are separate processes on loopback UDP at ``--speedup 4``. Both
+``gcs`` and ``firmware-model`` are separate processes on loopback UDP at ``--speedup 2``. Both
 runs fly the same vehicles (same seed, same start), the same 5 Hz GPS fixes and 50 Hz guidance.
 
 Bounds, and why. What differs between the two runs is only *when* things happen:
@@ -10,7 +10,7 @@ Bounds, and why. What differs between the two runs is only *when* things happen:
 - in real time the station's 50 Hz updates fall at an arbitrary phase against the vehicles'
   100 Hz loop (up to one loop period, 10 ms, later or earlier than in lockstep), and each
   setpoint reaches the vehicle after the loopback transit and the receiving process's next
-  turn (measured below 1 ms at speedup 4, i.e. < 4 ms of station time);
+  turn (measured below 1 ms of wall time, i.e. < 2 ms of station time at speedup 2; at 4x a CI machine running the rest of the suite beside it fell a few updates short of 50 Hz);
 - the formation clock is tied to the vehicles' boot through the clock-offset estimate
   (``gcs/ground_endpoint.py``), exact in lockstep, good to about a millisecond on loopback;
 - the vehicles keep real time (no slip of their loop; checked: a slip moves the vehicles'
@@ -54,7 +54,7 @@ from tests.e2e.procs import Lines
 pytestmark = pytest.mark.e2e
 
 BIN = Path(sys.executable).parent
-SPEEDUP = "4"
+SPEEDUP = "2"
 RADIUS_BOUND_M = 0.5
 SEPARATION_BOUND_M = 0.25
 SCHEMA_KEYS = {"fleet", "source", "seed", "runner", "position_view", "vehicles", "phases", "min_separation_m",
@@ -107,7 +107,7 @@ def realtime(fleet_file, tmp_path_factory):
     # The bounds hold while both processes keep real time; a slip (a loop re-anchored after
     # falling 0.25 s behind: an overloaded machine) shifts the vehicles' clock against the
     # formation's, by the slip itself.
-    assert fm_summary["slips"] == 0, ("the vehicles did not keep real time at --speedup 4: the comparison is void",
+    assert fm_summary["slips"] == 0, ("the vehicles did not keep real time at --speedup 2: the comparison is void",
                                       fm_summary["slips"])
     return summary
 
