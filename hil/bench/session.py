@@ -38,16 +38,14 @@ from hil.bench.plan import plan as make_plan
 from hil.bench.plan import station_url, tool
 from hil.bench.screen import BenchScreen
 from hil.bench.truth_monitor import SeparationMonitor
+from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
+    EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_CHILD_DIED, EXIT_INTERRUPTED, EXIT_NO_VEHICLE, EXIT_OK,
+)
 
-EXIT_OK = 0
-EXIT_CHECKS_FAILED = 1
-EXIT_NO_VEHICLE = 3
-EXIT_CHILD_DIED = 4
-EXIT_INTERRUPTED = 130
 EXIT_CODES = {
     EXIT_OK: "the run ended at its duration (and, with --check, every check passed)",
     EXIT_CHECKS_FAILED: "with --check: a check failed",
-    2: "bad input (a fleet file, an argument): nothing started",
+    EXIT_BAD_INPUT: "bad input (a fleet file, an argument): nothing started",
     EXIT_NO_VEHICLE: "no vehicle ever reported a position",
     EXIT_CHILD_DIED: "a process the bench started died (its last words are printed)",
     EXIT_INTERRUPTED: "interrupted by SIGINT or SIGTERM (summary.json is still written)",

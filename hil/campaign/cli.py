@@ -35,7 +35,7 @@ from hil.fleet_file import FleetError
 
 PROG = "gcs sweep"
 SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (Parquet, CSV) and its plots"
-EXIT_INTERRUPTED = 130
+from hil.cli.common import EXIT_INTERRUPTED  # noqa: E402 - the one table of exit codes
 SHOW_ERRORS = 3
 
 

@@ -30,6 +30,13 @@ from hil.fleet_file import FleetError, check_transport_url
 from link.transports import URL_GRAMMAR, TransportError
 
 EXIT_BAD_INPUT = 2
+# The exit codes every run of gcs shares (the lockstep run, the station, the bench, gcs check):
+# one table, here, so that they cannot drift apart. hil/bench/session.py EXIT_CODES says each.
+EXIT_OK = 0
+EXIT_CHECKS_FAILED = 1
+EXIT_NO_VEHICLE = 3
+EXIT_CHILD_DIED = 4
+EXIT_INTERRUPTED = 130
 
 DURATION_HELP = ("stop after S simulated (model) seconds; the wall time is S / --speedup "
                  "(default: run until SIGINT or SIGTERM)")

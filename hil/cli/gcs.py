@@ -24,6 +24,9 @@ from pathlib import Path
 
 from hil.campaign.cli import add_sweep_arguments, sweep_main
 from hil.cli.common import (
+    EXIT_CHECKS_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_NO_VEHICLE,
     DURATION_HELP,
     URL_HELP,
     CliParser,
@@ -38,7 +41,6 @@ from hil.cli.gcs_check import add_check_arguments, check_main
 from hil.fleet_file import load_fleet
 
 PROG = "gcs"
-EXIT_CHECKS_FAILED = 1
 
 
 def _fly_arguments(ap: CliParser) -> None:
@@ -244,8 +246,7 @@ def _realtime(args, config, out_dir: Path) -> int:
         print(f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
               + (f" at {rate:.2f} Hz" if rate else "")
               + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)", flush=True)
-    # the bench's exit codes (hil/bench/session.py EXIT_CODES), for the station alone too
-    from hil.bench.session import EXIT_CHECKS_FAILED as FAILED, EXIT_INTERRUPTED, EXIT_NO_VEHICLE
+    # the exit codes of every gcs run (hil/cli/common.py; meanings: hil/bench/session.py EXIT_CODES)
 
     heard = any(v.last_position_rx_s is not None for v in station.ground.vehicles)
     if stop_requested:
@@ -255,7 +256,7 @@ def _realtime(args, config, out_dir: Path) -> int:
         if not args.quiet:
             print("gcs: no vehicle ever reported a position", file=sys.stderr, flush=True)
     elif args.check and not all(c["pass"] for c in summary["checks"]):
-        code = FAILED
+        code = EXIT_CHECKS_FAILED
     else:
         code = 0
     return code

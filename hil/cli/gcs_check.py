@@ -12,9 +12,8 @@ distance, the link budget's verdict and the guidance loop's margin, then one lin
 
 from __future__ import annotations
 
-from hil.cli.common import CliParser, number
+from hil.cli.common import EXIT_CHECKS_FAILED, CliParser, number
 
-EXIT_CHECKS_FAILED = 1
 
 
 def add_check_arguments(ap: CliParser) -> None:
