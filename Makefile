@@ -25,9 +25,10 @@ lockstep: $(STAMP)
 
 # One BLAS thread per process: the tests run many small numerical processes side by side, and
 # OpenBLAS's threads then only contend (measured: a geodetic fit took 0.4-0.8 s instead of 2 ms
-# on a loaded 2-core machine).
+# on a loaded 2-core machine). Two pytest-xdist workers, one per core; the tests marked
+# `realtime` all run on one of them (tests/conftest.py).
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench_core.py

@@ -758,10 +758,15 @@ class VehicleEndpoint:
                 fix = self.fleet.truth_fix(self.index)
             else:
                 fix = self.fleet.latest_fix(self.index)
+            due = _next_due(self._next_due_s[MSG_GLOBAL_POSITION_INT], interval, now_s)
             if fix is None:
                 return
+            if fix.fix_seq >= 0 and fix.fix_seq == self._last_fix_seq:
+                self._next_due_s[MSG_GLOBAL_POSITION_INT] = due  # no new fix (a GPS dropout): none sent
+                return
+            self._last_fix_seq = fix.fix_seq
             self._send(self._global_position(fix))
-            self._next_due_s[MSG_GLOBAL_POSITION_INT] = _next_due(self._next_due_s[MSG_GLOBAL_POSITION_INT], interval, now_s)
+            self._next_due_s[MSG_GLOBAL_POSITION_INT] = due
 
     def _poll_attitude(self, now_s: float) -> None:
         interval = self._intervals_s[MSG_ATTITUDE]

@@ -186,6 +186,11 @@ class VehicleBatch:
         self._ideal_gps = self.autopilot.reads_truth
         if self._ideal_gps:
             self._fix = _ideal_fix(self.truth, self._geo, 0)
+        for i, a, b in p.gps_dropouts:
+            if not (0 <= i < n and 0 <= a < b):
+                raise ValueError(f"gps_dropouts: ({i}, {a}, {b}) is not (vehicle index, start, end > start)")
+        self._dropouts = p.gps_dropouts
+        self._held: dict[int, VehicleFix | None] = {}  # vehicle index -> its fix held in a dropout
 
     # -- guidance in -----------------------------------------------------------------
     @property
@@ -256,15 +261,37 @@ class VehicleBatch:
             wind_ned, gust_body = self.wind.sample(now, self.truth.airspeed_mps, self.dt_s)
         self.dynamics.step(self.surf, wind_ned, gust_body)
         self.ticks += 1
+        if self._dropouts:
+            self._hold_dropped_fixes(self.dynamics.time_s)
         if self._ideal_gps:
             if self.ticks % self._gps_every == 0:
                 self._fix = _ideal_fix(self.truth, self._geo, self._fix.fix_seq + 1)
         else:
             self._fix = self.autopilot.latest_fix or self._fix
 
+    def _hold_dropped_fixes(self, now_s: float) -> None:
+        """GPS dropouts (``VehicleParams.gps_dropouts``): on entering a window the vehicle's
+        latest fix is held (before this tick's new one), and released when the window ends.
+        What the firmware reports goes dark; the flight itself, on the autopilot's own sensors,
+        goes on (the avionics' estimator is not deprived: a limit of this model)."""
+        for i, a, b in self._dropouts:
+            if a <= now_s < b:
+                if i not in self._held:
+                    self._held[i] = self._fix_of(i)
+            elif i in self._held and not any(j == i and a2 <= now_s < b2 for j, a2, b2 in self._dropouts):
+                del self._held[i]
+
+    def in_gps_dropout(self, i: int) -> bool:
+        return i in self._held
+
     # -- position out ------------------------------------------------------------------
     def latest_fix(self, i: int) -> VehicleFix | None:
         """Vehicle i's latest GPS fix available to the firmware (None before the first)."""
+        if self._held and i in self._held:
+            return self._held[i]
+        return self._fix_of(i)
+
+    def _fix_of(self, i: int) -> VehicleFix | None:
         f = self._fix
         if f is None:
             return None

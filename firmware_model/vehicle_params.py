@@ -54,6 +54,9 @@ class VehicleParams:
     # "ardupilot": a forced throttle lapses this long after the setpoint that carried it
     # (ArduPlane GUIDED_TIMEOUT, ModeGuided::update); the airspeed target flies again
     guided_timeout_s: float = GUIDED_TIMEOUT_S
+    # GPS dropouts (the fleet's [[fault]] gps_dropout): (vehicle index, start s, end s); in a
+    # window the vehicle's GPS gives no new fix, so it reports none (its latest fix is held)
+    gps_dropouts: tuple[tuple[int, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         lo, hi = LOOP_RATE_RANGE_HZ

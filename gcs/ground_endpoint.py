@@ -13,7 +13,8 @@ Heard (from any vehicle, one byte stream or many; frames are told apart by their
 - GLOBAL_POSITION_INT -> a position report for ``FormationGuidance.report``: local NED from
   lat/lon/alt (``wire.geodetic_to_ned``, the fleet origin), NED velocity from vx/vy/vz.
 - COMMAND_ACK to DO_SET_MODE / SET_MESSAGE_INTERVAL, STATUSTEXT (kept for the log), and
-  RADIO_STATUS (the ground radio's, sysid 51, kept for the summary).
+  RADIO_STATUS (the ground radio's, sysid 51: kept for the summary, and its ``txbuf`` slows the
+  setpoint stream down as ArduPilot does, ``gcs/stream_slowdown.py``).
 - ATTITUDE: a clock probe's answer (below).
 - Everything else valid is counted as ignored; frames from sysids the fleet does not list are
   counted as ``unknown_sysid``; bad bytes are counted by cause (``wire.FrameParser``) and
@@ -140,6 +141,7 @@ from gcs.guidance import GuidanceParams
 from gcs.link_state import LinkEvent, LinkState, LinkStateMachine
 from gcs.plausibility import PlausibilityParams, ReportGate
 from gcs.speed_command import SpeedCommands
+from gcs.stream_slowdown import StreamSlowdown
 from link import wire
 from link.peer_binding import ACCEPT, BOUND, FOREIGN, REBOUND, PeerBinding
 from link.wire import mavlink
@@ -189,9 +191,15 @@ class GroundParams:
     # setpoints go only to vehicles that are guided, so that the burst that carries the mode
     # switch is no longer than the budget's (the setpoints start at the next update).
     slotted: bool = False
+    # ArduPilot's adaptive flow control (gcs/stream_slowdown.py): the ground radio's RADIO_STATUS
+    # txbuf slows the setpoint stream down when the modem's buffer fills, never to a gap longer
+    # than backoff_gap_max_s (assumed: three quarters of the emulated firmware's 2 s command-loss
+    # timeout, EndpointParams.failsafe_timeout_s)
+    radio_backoff: bool = True
+    backoff_gap_max_s: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s"):
+        for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s", "backoff_gap_max_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"ground.{name} must be a finite number > 0; got {v!r}")
@@ -351,6 +359,9 @@ class GroundEndpoint:
         self.rx_types: Counter = Counter()
         self.radio_status: dict | None = None
         self.radio_status_count = 0
+        self.slowdown = StreamSlowdown()
+        # the setpoint stream's period (the guidance period, from_config); None: no back-off
+        self.setpoint_period_s: float | None = None
         self.now_s = now_s
         if facts is not None and len(facts) != n:
             raise ValueError(f"facts must be one per vehicle ({n}); got {len(facts)}")
@@ -367,10 +378,12 @@ class GroundEndpoint:
                     tlog=None, signing=None) -> GroundEndpoint:
         """The vehicles of a station configuration, in its (the fleet file's) order."""
         g = config.guidance
-        return cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog,
-                   profiles=[v.command_profile for v in config.vehicles],
-                   speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s,
-                   signing=signing, facts=config.facts)
+        ground = cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog,
+                     profiles=[v.command_profile for v in config.vehicles],
+                     speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s,
+                     signing=signing, facts=config.facts)
+        ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
+        return ground
 
     # -- clocks --------------------------------------------------------------------------------
     def fix_epoch(self, epoch_s: float) -> None:
@@ -631,6 +644,8 @@ class GroundEndpoint:
         self.radio_status_count += 1
         self.radio_status = {k: int(getattr(msg, k)) for k in
                              ("rssi", "remrssi", "txbuf", "noise", "remnoise", "rxerrors", "fixed")}
+        if self.params.radio_backoff:
+            self.slowdown.on_txbuf(self.radio_status["txbuf"])
 
     def _engage(self, v: VehicleLink, now_s: float) -> None:
         if v.engaged and not v.guided_now:
@@ -750,6 +765,10 @@ class GroundEndpoint:
     def commands(self, step, now_s: float) -> dict[int, bytes]:
         """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.formation.GuidanceStep``: {sysid: frame}."""
         now_s = float(now_s)
+        period = self.setpoint_period_s
+        if self.params.radio_backoff and period is not None \
+                and not self.slowdown.due(now_s, period, self.params.backoff_gap_max_s):
+            return {}  # held back: the ground radio's buffer is filling (gcs/stream_slowdown.py)
         c = step.commands
         out = {}
         boot = wire.boot_ms(now_s)
@@ -827,6 +846,7 @@ class GroundEndpoint:
             "alarms": [list(a) for a in self.alarms],
             "radio_status": self.radio_status,
             "radio_status_frames": self.radio_status_count,
+            "backoff": self.slowdown.summary(),
         }
 
 

@@ -99,15 +99,48 @@ def vehicle_params(fleet) -> VehicleParams:
     return VehicleParams(loop_rate_hz=fleet.loop_rate_hz, avionics=fleet.avionics,
                          origin_lla=fleet.origin_lla, wind=fleet.wind,
                          gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed),
-                         command_profiles=tuple(v.command_profile for v in fleet.vehicles))
+                         command_profiles=tuple(v.command_profile for v in fleet.vehicles),
+                         gps_dropouts=gps_dropouts(fleet))
 
 
-def initial_conditions(fleet) -> list[InitialCondition]:
-    """Each vehicle's start: the fleet file's offset from the formation centre, and heading."""
-    centre = np.asarray(fleet.centre0_m)
-    return [InitialCondition(pos_ned_m=tuple(centre + np.asarray(v.offset_m)),
-                             heading_rad=math.radians(v.heading_deg))
+def gps_dropouts(fleet, names=None) -> tuple[tuple[int, float, float], ...]:
+    """The fleet's ``[[fault]] gps_dropout`` windows as (index, start, end) of the vehicles
+    ``names`` (default: the fleet's, in order; a firmware-model may fly some of them only)."""
+    names = [v.name for v in fleet.vehicles] if names is None else list(names)
+    return tuple(sorted((names.index(f.vehicle), f.at_s, f.end_s) for f in fleet.faults
+                        if f.kind == "gps_dropout" and f.vehicle in names))
+
+
+def initial_conditions(fleet, at_s: float = 0.0) -> list[InitialCondition]:
+    """Each vehicle's start: the fleet file's offset from the formation centre, and heading.
+
+    ``at_s`` > 0: vehicles that join in flight at formation time ``at_s`` (``firmware-model
+    --in-flight-at``: an autopilot process restarted while its airframe flies on): the same
+    offsets from where the centre is then (``centre_at``), on that phase's course."""
+    if at_s <= 0.0:
+        centre = np.asarray(fleet.centre0_m)
+        return [InitialCondition(pos_ned_m=tuple(centre + np.asarray(v.offset_m)),
+                                 heading_rad=math.radians(v.heading_deg))
+                for v in fleet.vehicles]
+    centre = centre_at(fleet, at_s)
+    course = math.radians(fleet.pattern_at(at_s).course_deg)
+    return [InitialCondition(pos_ned_m=tuple(float(x) for x in centre + np.asarray(v.offset_m)), heading_rad=course)
             for v in fleet.vehicles]
+
+
+def centre_at(fleet, t_s: float) -> np.ndarray:
+    """The formation centre (NED m) at formation time ``t_s``: from ``centre_m``, each phase's
+    centre velocity (``Pattern.centre_velocity_ned_mps``) over its span, as the station moves it
+    (``gcs.formation.FormationGuidance.centre_at``)."""
+    pos = np.asarray(fleet.centre0_m, dtype=float)
+    phases = fleet.phases
+    for k, ph in enumerate(phases):
+        end = phases[k + 1].start_s if k + 1 < len(phases) else math.inf
+        span = min(t_s, end) - ph.start_s
+        if span <= 0:
+            break
+        pos = pos + np.asarray(ph.pattern.centre_velocity_ned_mps) * span
+    return pos
 
 
 def vehicle_facts(fleet) -> tuple[VehicleFacts, ...]:

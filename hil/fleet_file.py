@@ -63,6 +63,13 @@ Tables and keys::
                    everywhere (link/signing.py), needs [link] mavlink_version 2 and sets the
                    budget's signing (+13 B per frame; [link] signing = false is refused)
 
+    [[fault]]      scripted faults (issue 9, item 7), in fleet time: kind "radio_outage" (every
+                   frame on the air lost, both ways, from at_s for duration_s: ``link/outage.py``,
+                   in lockstep and in link-emu) or "gps_dropout" (vehicle: a [[vehicle]] name;
+                   its GPS gives no new fix from at_s for duration_s: ``firmware_model/vehicle.py``);
+                   at_s >= 0 and before duration_s, duration_s > 0; windows of one kind (and
+                   vehicle) must not overlap
+
 Derived: the vehicles' GLOBAL_POSITION_INT rate (``LinkSettings.position_rate_hz``) is [link]
 downlink GLOBAL_POSITION_INT when given, in "radio" mode the budget's default (the guidance
 rate), else None (one per GPS fix); the heartbeat rates are downlink / ground HEARTBEAT.
@@ -128,7 +135,8 @@ DEFAULT_FLEET = "paper-ideal.toml"
 POSITION_SOURCES = ("truth", "gps")
 LINK_MODES = ("direct", "mavlink", "radio")
 TOPOLOGIES = ("star", "mesh")
-ARRAY_TABLES = ("schedule", "vehicle")
+ARRAY_TABLES = ("schedule", "vehicle", "fault")
+FAULT_KINDS = ("radio_outage", "gps_dropout")
 # The schema's own defaults (keys that belong to no core dataclass).
 DEFAULT_CENTRE_M = (0.0, 0.0, -100.0)
 DEFAULT_GUIDANCE_RATE_HZ = 50.0  # the paper's simulation has no link; 50 Hz (assumed)
@@ -162,6 +170,20 @@ class VehicleSpec:
     loop_rate_hz: float
     avionics: str
     command_profile: str = "paper"  # link.wire.COMMAND_PROFILES: what its SET_ATTITUDE_TARGET means
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One ``[[fault]]``: ``kind`` (``FAULT_KINDS``) from ``at_s`` for ``duration_s`` (fleet time)."""
+
+    kind: str
+    at_s: float
+    duration_s: float
+    vehicle: str | None = None  # gps_dropout: the vehicle's name
+
+    @property
+    def end_s(self) -> float:
+        return self.at_s + self.duration_s
 
 
 @dataclass(frozen=True)
@@ -204,6 +226,11 @@ class FleetConfig:
     signing_key: bytes | None  # the 32-byte MAVLink 2 signing key from [signing] key_file
     raw: dict  # the parsed document (with the overrides applied)
     signing_key_file: Path | None = None  # where signing_key came from (the station keeps its timestamp beside it)
+    faults: tuple[FaultSpec, ...] = ()  # the [[fault]] script, in the file's order
+
+    def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
+        """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""
+        return tuple(sorted((f.at_s, f.end_s) for f in self.faults if f.kind == kind and f.vehicle == vehicle))
 
     @property
     def loop_rate_hz(self) -> float:
@@ -390,6 +417,13 @@ class _Signing(_Table):
     key_file: Str
 
 
+class _Fault(_Table):
+    kind: Literal[FAULT_KINDS]
+    at_s: Annotated[Num, Field(ge=0)]
+    duration_s: Annotated[Num, Field(gt=0)]
+    vehicle: Optional[Name] = None
+
+
 class _Document(_Table):
     fleet: _Fleet
     formation: Optional[_Formation] = None
@@ -401,6 +435,7 @@ class _Document(_Table):
     gps: Optional[_Gps] = None
     link: Optional[_Link] = None
     signing: Optional[_Signing] = None
+    fault: list[_Fault] = []
 
 
 TOP_LEVEL = tuple(_Document.model_fields)
@@ -418,6 +453,7 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
     ("gps",): tuple(_Gps.model_fields),
     ("link",): tuple(_Link.model_fields),
     ("signing",): tuple(_Signing.model_fields),
+    ("fault",): tuple(_Fault.model_fields),
 }
 FREE_TABLES = {("link", "uplink"), ("link", "downlink"), ("link", "ground")}  # MESSAGE = rate
 SPECIAL_UNKNOWN = {
@@ -774,6 +810,11 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
         if link.budget.get("signing") is False:
             raise _Fail(("link", "signing"), "false contradicts [signing] key_file (every frame is signed)")
         link = dataclasses.replace(link, budget={**link.budget, "signing": True})
+    faults = _faults(doc.fault, duration, names)
+    for k, f in enumerate(faults):
+        if f.kind == "radio_outage" and link.mode != "radio":
+            raise _Fail(("fault", k, "kind"), f"a radio_outage needs the radio ([link] mode = \"radio\"; "
+                                              f"this fleet's is {link.mode!r})")
     return FleetConfig(
         source=source,
         name=fleet.name if fleet.name is not None else Path(source).stem,
@@ -793,7 +834,28 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
         signing_key=key,
         raw=data,
         signing_key_file=None if doc.signing is None else _signing_key_path(doc.signing.key_file, base_dir),
+        faults=faults,
     )
+
+
+def _faults(items, duration_s: float, names: set[str]) -> tuple[FaultSpec, ...]:
+    faults: list[FaultSpec] = []
+    for k, f in enumerate(items):
+        where = ("fault", k)
+        if f.kind == "gps_dropout" and f.vehicle is None:
+            raise _Fail((*where, "vehicle"), "a gps_dropout needs the vehicle it happens to")
+        if f.kind != "gps_dropout" and f.vehicle is not None:
+            raise _Fail((*where, "vehicle"), f"a {f.kind} is not any one vehicle's; remove vehicle")
+        if f.vehicle is not None and f.vehicle not in names:
+            raise _Fail((*where, "vehicle"), f"no [[vehicle]] named {f.vehicle!r}")
+        if f.at_s >= duration_s:
+            raise _Fail((*where, "at_s"), f"must be before the end of the run ({duration_s:g} s); got {f.at_s:g}")
+        spec = FaultSpec(f.kind, f.at_s, f.duration_s, f.vehicle)
+        for other in faults:
+            if (other.kind, other.vehicle) == (spec.kind, spec.vehicle) and other.at_s < spec.end_s and spec.at_s < other.end_s:
+                raise _Fail((*where, "at_s"), f"overlaps the {other.kind} from {other.at_s:g} s to {other.end_s:g} s")
+        faults.append(spec)
+    return tuple(faults)
 
 
 def _parse(data: dict, source: str, text: str | None, overridden: set[KeyPath], base_dir: Path) -> FleetConfig:

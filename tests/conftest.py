@@ -41,3 +41,13 @@ def paper_run():
     from hil.lockstep.simulation import run_lockstep
 
     return run_lockstep(load_fleet(ROOT / "examples" / "paper-ideal.toml"))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``realtime`` race the wall clock (real processes at a speed-up, rates and
+    deadlines measured in seconds): under pytest-xdist (``make test`` runs ``-n 2 --dist
+    loadgroup``) they all go to one worker, so two real-time benches never share the machine's
+    two cores; the other worker runs the deterministic tests beside them."""
+    for item in items:
+        if item.get_closest_marker("realtime") is not None:
+            item.add_marker(pytest.mark.xdist_group("realtime"))

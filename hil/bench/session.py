@@ -41,6 +41,7 @@ from hil.bench.truth_monitor import SeparationMonitor
 from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
     EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_CHILD_DIED, EXIT_INTERRUPTED, EXIT_NO_VEHICLE, EXIT_OK,
 )
+from hil.fault_report import fault_lines, fault_report
 
 EXIT_CODES = {
     EXIT_OK: "the run ended at its duration (and, with --check, every check passed)",
@@ -119,6 +120,7 @@ class BenchSession:
         self.station = None
         self.alarm_lines: list[str] = []
         self.dead_child: str | None = None
+        self.radio_child = None  # link-emu, for radio fleets
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -133,11 +135,11 @@ class BenchSession:
     def _start_radio(self, kids: Children, tmp: Path) -> dict[str, str]:
         argv = tool("link-emu") + ["run", "--fleet", self.fleet_file, "--transport", self.transport,
                                    "--port-base", "0", "--json", "--stats", "1", "--speedup", repr(self.speedup),
-                                   *self._seed_args()]
+                                   "--start-on-stdin", *self._seed_args()]
         if self.transport == "pty":
             (tmp / "radio").mkdir()
             argv += ["--link-dir", str(tmp / "radio")]
-        le = kids.start("link-emu", argv)
+        le = self.radio_child = kids.start("link-emu", argv, stdin=True)
         line = le.lines(1, READY_TIMEOUT_S)[0]
         try:
             return json.loads(line)["endpoints"]
@@ -212,6 +214,8 @@ class BenchSession:
                     st.stop()
                 t0 = time.monotonic() + START_LEAD_S
                 fm.send(f"start {t0!r}")
+                if self.radio_child is not None:  # the radio on the same epoch: its fault windows are fleet time
+                    self.radio_child.send(f"start {t0!r}")
                 st.start_at(t0)
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
@@ -243,8 +247,7 @@ class BenchSession:
             }
             if self.radio_final is not None:
                 radio = summary["link"]["radio"] = self.radio_final.get("final", self.radio_final)
-                # link-emu's own utilisation is over its life, which began before the vehicles'
-                # warm-up; over the run's span (nothing is on the air before time 0):
+                # over the station's run (link-emu's clock starts at the bench's epoch too)
                 ch = radio.get("channel", {})
                 if "busy_s" in ch and record.station_run_s > 0:
                     ch["utilisation_over_run"] = ch["busy_s"] / (record.station_run_s)
@@ -254,6 +257,8 @@ class BenchSession:
                     for n, c in zip(self.firmware_summary.get("names", []), self.firmware_summary.get("counters", []))}
                 summary["firmware_timing"] = {k: self.firmware_summary.get(k) for k in
                                               ("ticks", "sim_time_s", "lateness_ms", "period_jitter_ms", "overruns", "slips")}
+            if cfg.faults:
+                summary["faults"] = fault_report(cfg, summary)
             write_summary(summary, self.out_dir)
             heard = any(v.heard_s is not None and v.last_position_rx_s is not None for v in self.station.ground.vehicles)
             checks_ok = all(c["pass"] for c in summary["checks"])
@@ -395,6 +400,7 @@ class BenchSession:
                          f"{radio.get('collided_transmissions', 0)} collisions")
         fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
         lines.append(f"  failsafes {fs}")
+        lines += [f"  {ln}" for ln in fault_lines(summary.get("faults", []))]
         for c in summary["checks"]:
             lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
         lines.append(f"wrote {self.out_dir}/ (summary.json, telemetry.tlog); exit {code}: {EXIT_CODES[code]}")

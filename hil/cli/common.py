@@ -153,3 +153,44 @@ def stop_on_signals(stop: Callable[[], None],
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+START_ON_STDIN_HELP = ("after printing the endpoint lines, wait for one line 'start T' on stdin: simulated "
+                       "time 0 is then at time.monotonic() = T (the bench, hil/bench, gives the station, the "
+                       "vehicles and the radio one epoch this way)")
+
+
+def read_start_line(prog: str) -> float | None:
+    """The bench's start line on stdin, ``start T`` (T: time.monotonic() of simulated time 0);
+    None when stdin is closed (the bench is gone: start now and let SIGTERM end it)."""
+    line = sys.stdin.readline()
+    if not line:
+        return None
+    word, _, value = line.strip().partition(" ")
+    try:
+        t = float(value)
+    except ValueError:
+        t = math.nan
+    if word != "start" or not math.isfinite(t):
+        raise fail(prog, f"--start-on-stdin: expected 'start T' on stdin; got {line.strip()!r}")
+    return t
+
+
+def stop_on_stdin_eof(stop: Callable[[], None]) -> None:
+    """After the start line: when stdin closes, call ``stop()`` (from a daemon thread).
+
+    The bench holds the write end of its children's stdin; when the bench dies, however it dies
+    (SIGKILL included), the pipe closes and the child stops on its own instead of flying on as an
+    orphan. Lines after the start line are read and ignored."""
+    import threading
+
+    def watch() -> None:
+        try:
+            for _line in sys.stdin:
+                pass
+        except (OSError, ValueError):
+            pass
+        stop()
+
+    threading.Thread(target=watch, name="stdin-eof", daemon=True).start()
+

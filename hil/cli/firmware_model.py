@@ -27,9 +27,12 @@ from dataclasses import dataclass
 from firmware_model import AVIONICS_KINDS
 from hil.cli.common import (
     DURATION_HELP,
+    START_ON_STDIN_HELP,
     URL_HELP,
     CliParser,
     fail,
+    read_start_line,
+    stop_on_stdin_eof,
     guarded,
     name_url,
     number,
@@ -103,10 +106,13 @@ def build_parser() -> CliParser:
                       help="also send every vehicle's true position (LOCAL_POSITION_NED at 10 Hz, "
                            "firmware_model/truth_report.py) to this transport: a side channel for a "
                            "bench's safety monitor, never the radio")
+    link.add_argument("--in-flight-at", type=number(ge=0), metavar="T",
+                      help="with --fleet: start the vehicles in flight where the fleet's formation is at "
+                           "formation time T s (each at its offset from the centre, on that phase's course): "
+                           "an autopilot process restarted while its airframe flies on. Its clock still "
+                           "starts at 0, as a rebooted autopilot's does")
     link.add_argument("--start-on-stdin", action="store_true",
-                      help="after printing the endpoint lines, wait for one line 'start T' on stdin: "
-                           "simulated time 0 is then at time.monotonic() = T (the bench, hil/bench, "
-                           "gives the station and the vehicles one epoch this way)")
+                      help=START_ON_STDIN_HELP)
     link.add_argument("--mavlink", type=int, choices=(1, 2), default=2,
                       help="MAVLink wire version sent (both are parsed; default 2)")
     link.add_argument("--signing-key", metavar="FILE", default=None,
@@ -178,9 +184,17 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
                           v.heading_deg, given.get(v.name) or v.firmware_url or _url(template, k, v.sysid, v.name))
             for k, v in enumerate(config.vehicles)
         ]
+        if args.in_flight_at is not None:  # an autopilot restarted in flight: where the formation is now
+            from hil.compose import initial_conditions
+
+            ics = initial_conditions(config, args.in_flight_at)
+            vehicles = [dataclasses.replace(v, pos_ned_m=tuple(ic.pos_ned_m), heading_deg=math.degrees(ic.heading_rad))
+                        for v, ic in zip(vehicles, ics)]
     else:
         if args.vehicle_url:
             raise fail(PROG, "argument --vehicle-url: needs --fleet (it names a fleet file's vehicle)")
+        if args.in_flight_at is not None:
+            raise fail(PROG, "argument --in-flight-at: needs --fleet (the formation it joins)")
         sysid = args.sysid if args.sysid is not None else 1
         name = args.name if args.name is not None else f"vehicle{sysid}"
         if not name or any(c.isspace() for c in name):
@@ -307,7 +321,9 @@ def run(args) -> int:
                 runner.stop()
             for v, t in zip(vehicles, transports):
                 print(f"{v.name} {t.endpoint}", flush=True)
-            start = _read_start() if args.start_on_stdin else None
+            start = read_start_line(PROG) if args.start_on_stdin else None
+            if start is not None:
+                stop_on_stdin_eof(stop)  # the bench is gone: stop, do not fly on as an orphan
             summary = runner.run(args.duration, start_wall_s=start)
         summary["names"] = [v.name for v in vehicles]
         print(f"{PROG}: summary " + json.dumps(summary, allow_nan=True), file=sys.stderr, flush=True)
@@ -327,21 +343,6 @@ def _warm_up(fleet, endpoints) -> None:
 
     twin = copy.deepcopy(fleet)
     twin.tick()
-
-
-def _read_start() -> float | None:
-    """The bench's start line, ``start T`` (T: time.monotonic() of simulated time 0)."""
-    line = sys.stdin.readline()
-    if not line:
-        return None  # stdin closed: the bench is gone; start now and let SIGTERM end it
-    word, _, value = line.strip().partition(" ")
-    try:
-        t = float(value)
-    except ValueError:
-        t = math.nan
-    if word != "start" or not math.isfinite(t):
-        raise fail(PROG, f"--start-on-stdin: expected 'start T' on stdin; got {line.strip()!r}")
-    return t
 
 
 def main(argv: list[str] | None = None) -> int:

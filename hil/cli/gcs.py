@@ -38,6 +38,7 @@ from hil.cli.common import (
     transport_url,
 )
 from hil.cli.gcs_check import add_check_arguments, check_main
+from hil.fault_report import fault_lines
 from hil.fleet_file import load_fleet
 
 PROG = "gcs"
@@ -99,6 +100,8 @@ def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
         f"simulated {summary['sim_s']:.1f} s in {summary['wall_s']:.3f} s wall "
         f"({summary['realtime_factor']:.0f}x real time; setup {summary['setup_s']:.2f} s)"
     )
+    for line in fault_lines(summary.get("faults", [])):
+        print(line)
     for c in summary["checks"]:
         print(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
     print(f"wrote {out_dir}/ ({', '.join(p.name for p in written)})")

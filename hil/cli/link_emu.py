@@ -35,14 +35,18 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 import numpy as np
 
 from hil.cli.common import (
     DURATION_HELP,
+    START_ON_STDIN_HELP,
     URL_HELP,
     CliParser,
     fail,
+    read_start_line,
+    stop_on_stdin_eof,
     name_url,
     number,
     run_subcommand,
@@ -144,6 +148,8 @@ def _run_arguments(p: CliParser) -> None:
     out.add_argument("--stats", type=number(ge=0), default=0.0, metavar="SECONDS",
                      help="also print stats every SECONDS of wall time (final stats are always printed)")
     out.add_argument("--duration", type=number(gt=0), metavar="S", help=DURATION_HELP)
+    model.add_argument("--start-on-stdin", action="store_true", help=START_ON_STDIN_HELP
+                       + "; the fleet's [[fault]] radio_outage windows are in that time")
 
 
 def _budget_arguments(p: CliParser) -> None:
@@ -236,14 +242,16 @@ def _format_stats(stats: dict, final: bool) -> str:
             f" packets={ch['transmissions']} collided={ch['collided_transmissions']} | " + " | ".join(parts))
 
 
-def _names(args) -> tuple[list[str], RadioParams, str]:
-    """Vehicle names, radio and topology from the fleet file (if any) and the options."""
+def _names(args) -> tuple[list[str], RadioParams, str, tuple]:
+    """Vehicle names, radio, topology and radio outages ([[fault]], fleet time) from the fleet
+    file (if any) and the options."""
     prog = f"{PROG} run"
-    radio, names, topology = RadioParams(), list(DEFAULT_NAMES[:3]), "star"
+    radio, names, topology, outages = RadioParams(), list(DEFAULT_NAMES[:3]), "star", ()
     if args.fleet:
         config = load_fleet(args.fleet)
         # [[vehicle]] gcs_url / firmware_url are the other programs' business, not link-emu's
         radio, names, topology = config.link.radio, [v.name for v in config.vehicles], config.link.topology
+        outages = config.fault_windows("radio_outage")
     radio = _radio(prog, args, radio)
     if args.names:
         names = [n.strip() for n in args.names.split(",") if n.strip()]
@@ -251,12 +259,12 @@ def _names(args) -> tuple[list[str], RadioParams, str]:
             raise fail(prog, f"argument --names: no names in {args.names!r}")
     elif args.vehicles is not None:
         names = [DEFAULT_NAMES[i] if i < 26 else f"V{i + 1}" for i in range(args.vehicles)]
-    return names, radio, topology
+    return names, radio, topology, outages
 
 
 def run(args) -> int:
     prog = f"{PROG} run"
-    names, radio, topology = _names(args)
+    names, radio, topology, outages = _names(args)
     all_names = [args.gcs_name] + names
     if len(set(all_names)) != len(all_names):
         raise fail(prog, f"endpoint names must be unique; got {', '.join(all_names)}")
@@ -289,7 +297,7 @@ def run(args) -> int:
     if args.ideal:
         model = IdealLink(all_names, hub=hub)
     else:
-        model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub)
+        model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub, outages=outages)
     relay = Relay(transports, model, speedup=args.speedup, output_backpressure=args.ideal)
 
     def emit(stats: dict, final: bool = False) -> None:
@@ -305,6 +313,12 @@ def run(args) -> int:
     try:
         with stop_on_signals(stop):  # before the endpoints are printed: a peer may signal at once
             print_endpoints(transports, args.json)
+            if args.start_on_stdin:
+                start = read_start_line(f"{PROG} run")
+                if start is not None:
+                    relay.model_clock.anchor(0.0, start)  # the bench's epoch
+                    stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
+                    time.sleep(max(0.0, start - time.monotonic()))
             wall_s = None if args.duration is None else args.duration / args.speedup  # Relay.run: wall seconds
             relay.run(wall_s, args.stats, emit)
     finally:

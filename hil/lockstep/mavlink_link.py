@@ -101,15 +101,19 @@ class MavlinkLink:
         False: a perfect pipe (zero latency, lossless). True: the MU-2-429 radio model.
     stream_phases : "slotted" | "staggered" | "aligned" | "random"
         When the vehicles' rate-driven position streams start (see the module docstring).
+    ground_changes : dict, optional
+        ``gcs.ground_endpoint.GroundParams`` fields to change (e.g. ``radio_backoff=False``, to
+        measure what the back-off buys).
     """
 
-    def __init__(self, config, radio: bool, stream_phases: str = "slotted") -> None:
+    def __init__(self, config, radio: bool, stream_phases: str = "slotted", ground_changes: dict | None = None) -> None:
         if stream_phases not in STREAM_PHASES:
             raise ValueError(f"stream_phases must be one of {STREAM_PHASES}; got {stream_phases!r}")
         self.config = config
         self.settings = config.link  # hil.fleet_file.LinkSettings, checked when the fleet was loaded
         self.radio = bool(radio)
         self.stream_phases = stream_phases
+        self.ground_changes = dict(ground_changes or {})
         self.rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(_LINK_SEED_KEY,)))
         self.installed = False
 
@@ -127,7 +131,8 @@ class MavlinkLink:
         # from the run's start (the 2010 tlog epoch is before signing's 2015 one)
         self.signing = link_signing(cfg, lambda: int(round(sched.now_s * TICKS_PER_S)))
         self.ground = GroundEndpoint.from_config(
-            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted),
+            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted,
+                                               **self.ground_changes),
             now_s=0.0, tlog=self.tlog, signing=self.signing)
         self.phases_s = list(self.schedule.phases_s)
         eparams = endpoint_params(cfg, self.schedule)
@@ -138,7 +143,8 @@ class MavlinkLink:
         radio_names = [GCS_RADIO] + self.names
         if self.radio:
             hub = GCS_RADIO if s.topology == "star" else None
-            self.net = RadioNetwork(radio_names, s.radio, rng=self.rng, hub=hub)
+            self.net = RadioNetwork(radio_names, s.radio, rng=self.rng, hub=hub,
+                                    outages=cfg.fault_windows("radio_outage"))
             if s.radio.link_budget:
                 self.net.set_position(GCS_RADIO, (0.0, 0.0, 0.0))  # the ground station at the origin
         else:

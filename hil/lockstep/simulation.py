@@ -29,6 +29,7 @@ from firmware_model.servo_design import servo_report
 from firmware_model.vehicle import VehicleBatch
 from gcs.formation import FormationGuidance
 from hil.compose import initial_conditions, station_config, vehicle_params
+from hil.fault_report import fault_report
 from hil.lockstep.links import StationLink, link_for
 from hil.lockstep.recorder import Recorder
 from hil.summary import summarise
@@ -99,4 +100,6 @@ def run_lockstep(config, link: StationLink | None = None) -> LockstepResult:
     summary["servo"] = _servo_summary(vehicles)
     extra, files = link.finish()
     summary.update(extra)
+    if config.faults:
+        summary["faults"] = fault_report(config, summary)
     return LockstepResult(config, ts, summary, dict(files))

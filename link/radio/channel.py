@@ -17,6 +17,13 @@ Rules (parameters in ``params.py``):
 * A packet is lost at a receiver if any other audible carrier overlaps it (collision: both
   packets are lost where both are heard; no capture effect), if the receiver was itself
   transmitting or turning around (half duplex), or by bit errors.
+* Radio CRC: the modem's CRC (``crc_bytes`` > 0) drops a packet with bit errors
+  (``"bit_errors"``). A modem without one (``crc_bytes = 0``, no FEC) delivers it with its
+  errors (``"corrupted"``: the drawn bits flipped), and the MAVLink checksum, and with signing
+  the signature, are all that stand between the flipped bits and the autopilot.
+* Outages (``outages``: fleet-time windows, the fleet's ``[[fault]] radio_outage``): every
+  packet on air during one is lost at every receiver (``"outage"``), as under a jammer or a
+  blocked antenna; carrier sense still hears the carriers.
 * Addressing: with a ``hub`` (the ground radio, MU-2 destination IDs, assumed) vehicle radios
   deliver only the hub's packets and the hub delivers everyone's; without one every radio
   delivers everything it hears. Unaddressed packets still occupy the channel and collide.
@@ -57,8 +64,10 @@ class LinkInfo:
 class Channel:
     """The medium shared by ``len(params)`` radios, indexed 0..n-1."""
 
-    def __init__(self, params: list[RadioParams], rng: np.random.Generator, hub: int | None) -> None:
+    def __init__(self, params: list[RadioParams], rng: np.random.Generator, hub: int | None,
+                 outages: tuple[tuple[float, float], ...] = ()) -> None:
         self.params = params
+        self.outages = tuple((float(a), float(b)) for a, b in outages)
         self.n = len(params)
         self.rng = rng
         self.hub = hub
@@ -118,11 +127,16 @@ class Channel:
         self.busy_time_s += max(0.0, tx.end_s - max(tx.start_s, self._busy_until))
         self._busy_until = max(self._busy_until, tx.end_s)
 
-    def finish(self, tx: Transmission) -> list[tuple[int, str, LinkInfo]]:
-        """Fate of ``tx`` at every other radio: (dst, outcome, link), outcome one of ``"ok"``,
-        ``"collision"``, ``"half_duplex"``, ``"bit_errors"``, ``"out_of_range"``, or
-        ``"fixed"`` (delivered after FEC corrected byte errors). Unaddressed and
-        other-channel radios are left out."""
+    def in_outage(self, tx: Transmission) -> bool:
+        return any(a < tx.end_s and tx.start_s < b for a, b in self.outages)
+
+    def finish(self, tx: Transmission) -> list[tuple[int, str, LinkInfo, bytes | None]]:
+        """Fate of ``tx`` at every other radio: (dst, outcome, link, payload), outcome one of
+        ``"ok"``, ``"collision"``, ``"half_duplex"``, ``"bit_errors"``, ``"out_of_range"``,
+        ``"outage"``, ``"fixed"`` (delivered after FEC corrected byte errors) or
+        ``"corrupted"`` (delivered with bit errors: no radio CRC; ``payload`` is what arrives,
+        else None: ``tx.payload``). Unaddressed and other-channel radios are left out."""
+        outage = bool(self.outages) and self.in_outage(tx)
         overlapping = [q for q in self._recent
                        if q is not tx and q.start_s < tx.end_s and q.deaf_end_s > tx.start_s]
         if any(q.channel == tx.channel and q.src != tx.src and q.end_s > tx.start_s for q in overlapping):
@@ -133,7 +147,10 @@ class Channel:
                 continue
             info = self.link(tx.src, dst)
             if not info.audible:
-                fates.append((dst, "out_of_range", info))
+                fates.append((dst, "out_of_range", info, None))
+                continue
+            if outage:
+                fates.append((dst, "outage", info, None))
                 continue
             outcome = OK
             for q in overlapping:
@@ -146,10 +163,35 @@ class Channel:
                             and self.link(q.src, dst).audible):
                         outcome = "collision"
                         break
+            payload = None
             if outcome == OK and info.ber > 0.0:
-                outcome = self._draw_errors(len(tx.payload), info.ber, self.params[dst])
-            fates.append((dst, outcome, info))
+                p = self.params[dst]
+                if not p.fec and p.crc_bytes == 0:
+                    payload = self._flip_bits(tx.payload, info.ber, p)
+                    if payload is None:
+                        outcome = "bit_errors"  # the sync word or header: the packet is not found
+                    elif payload != tx.payload:
+                        outcome = "corrupted"
+                    else:
+                        payload = None
+                else:
+                    outcome = self._draw_errors(len(tx.payload), info.ber, p)
+            fates.append((dst, outcome, info, payload))
         return fates
+
+    def _flip_bits(self, payload: bytes, ber: float, p: RadioParams) -> bytes | None:
+        """The payload as a receiver without a radio CRC gets it: each bit flipped with
+        probability ``ber``; an error in the sync word or header loses the packet (None)."""
+        rng = self.rng
+        if rng.binomial(8 * (p.sync_bytes + p.header_bytes), ber):
+            return None
+        n = rng.binomial(8 * len(payload), ber)
+        if not n:
+            return payload
+        data = bytearray(payload)
+        for bit in rng.choice(8 * len(payload), size=n, replace=False):
+            data[bit // 8] ^= 1 << (bit % 8)
+        return bytes(data)
 
     def _draw_errors(self, payload_bytes: int, ber: float, p: RadioParams) -> str:
         rng = self.rng

@@ -13,6 +13,10 @@ Drop causes (``DROP_CAUSES``):
 * ``bit_errors``    a packet lost at this receiver to bit errors (BER and/or link budget)
 * ``half_duplex``   a packet missed because this radio was transmitting or turning around
 * ``out_of_range``  a packet addressed to this radio arrived below its sensitivity
+* ``outage``        a packet on air during a radio outage (``[[fault]] radio_outage``)
+
+Not a drop: ``corrupted_packets``, delivered with bit errors by a modem without a CRC
+(``crc_bytes = 0``), for the MAVLink checksum to catch.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 
 LATENCY_WINDOW = 4096
 DROP_CAUSES = ("overflow", "host_overflow", "rx_overflow", "collision", "bit_errors",
-               "half_duplex", "out_of_range")
+               "half_duplex", "out_of_range", "outage")
 BYTE_DROPS = ("overflow", "host_overflow")  # counted in bytes; the others in packets
 
 
@@ -77,6 +81,7 @@ class RadioMetrics:
     queue_samples: int = 0
     queue_sum_bytes: int = 0
     fec_fixed: int = 0  # packets with byte errors that FEC corrected (RADIO_STATUS.fixed)
+    corrupted_packets: int = 0  # delivered with bit errors (no radio CRC: crc_bytes = 0)
     drops: dict[str, int] = field(default_factory=lambda: {c: 0 for c in DROP_CAUSES})
     latency: dict[str, LatencyStats] = field(default_factory=dict)
 
@@ -120,6 +125,7 @@ class RadioMetrics:
             "holds": self.holds,
             "cts_deasserts": self.cts_deasserts,
             "fec_fixed": self.fec_fixed,
+            "corrupted_packets": self.corrupted_packets,
             "drops": dict(self.drops),
             "latency": {name: s.summary() for name, s in sorted(self.latency.items())},
         }

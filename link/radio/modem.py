@@ -439,8 +439,8 @@ class Modem:
         self._tx = None
         self._last_deaf_end_s = tx.deaf_end_s
         self._go("sent", tx.deaf_end_s)
-        for dst, outcome, info in self.channel.finish(tx):
-            self.peers[dst].on_air_packet(tx, outcome, info.rx_dbm, t)
+        for dst, outcome, info, payload in self.channel.finish(tx):
+            self.peers[dst].on_air_packet(tx, outcome, info.rx_dbm, t, payload)
 
     def update_next(self, t: float, after_fire: bool = False) -> None:
         """Recompute ``next_s``; after :meth:`fire` an IDLE modem must look strictly ahead."""
@@ -454,10 +454,14 @@ class Modem:
             self.next_s = self.timer_s
 
     # =================================================================== air -> host
-    def on_air_packet(self, tx: Transmission, outcome: str, rx_dbm: float, t: float) -> None:
-        """The channel's verdict on ``tx`` at this radio, at the end of its carrier."""
+    def on_air_packet(self, tx: Transmission, outcome: str, rx_dbm: float, t: float,
+                      payload: bytes | None = None) -> None:
+        """The channel's verdict on ``tx`` at this radio, at the end of its carrier;
+        ``payload``: what arrived, when it is not ``tx.payload`` (``"corrupted"``)."""
         m = self.metrics
-        if outcome not in ("ok", "fixed"):
+        if outcome == "corrupted":
+            m.corrupted_packets += 1
+        elif outcome not in ("ok", "fixed"):
             m.drop(outcome)
             for mark in tx.marks:
                 if mark.last and mark.frag:
@@ -480,7 +484,7 @@ class Modem:
             m.drop("rx_overflow")
             return
         m.packets_received += 1
-        self._push_out(tx.payload, complete, t)
+        self._push_out(tx.payload if payload is None else payload, complete, t)
 
     def out_backlog(self, t: float) -> int:
         """Bytes in the air->host buffer at model time ``t`` (not yet out of the UART),

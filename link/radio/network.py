@@ -60,10 +60,14 @@ class RadioNetwork:
         radio delivers everything it hears (broadcast mesh).
     start_s
         Model time at which the link starts (for utilisation figures).
+    outages
+        (start, end) model-time windows in which every packet on air is lost (``channel.py``;
+        the fleet's ``[[fault]] radio_outage``).
     """
 
     def __init__(self, names: Sequence[str], params: RadioParams | Mapping[str, RadioParams] | None = None,
-                 *, rng: np.random.Generator, hub=FIRST, start_s: float = 0.0) -> None:
+                 *, rng: np.random.Generator, hub=FIRST, start_s: float = 0.0,
+                 outages: tuple[tuple[float, float], ...] = ()) -> None:
         names = list(names)
         if not names:
             raise ValueError("RadioNetwork needs at least one radio name")
@@ -85,7 +89,7 @@ class RadioNetwork:
         self.names = names
         self.hub = hub
         self._index = {n: i for i, n in enumerate(names)}
-        self.channel = Channel(plist, rng, None if hub is None else self._index[hub])
+        self.channel = Channel(plist, rng, None if hub is None else self._index[hub], outages)
         self.modems = [Modem(i, n, plist[i], rng, self.channel) for i, n in enumerate(names)]
         for m in self.modems:
             m.peers = self.modems

@@ -20,6 +20,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
+
 ROOT = Path(__file__).resolve().parents[2]
 GCS = [sys.executable, "-m", "hil.cli.gcs"]
 
@@ -160,6 +162,21 @@ def test_sigterm_ends_every_child_and_writes_the_summary(tmp_path):
     code, out, s = b.finish(60)
     assert code == 130, out[-3000:]
     assert s["bench"]["interrupted"] is True
+    b.assert_nothing_left()
+
+
+def test_a_killed_bench_leaves_no_child_flying(tmp_path):
+    """SIGKILL gives the bench no chance to stop its children (their own process groups): each
+    sees its stdin close and stops on its own (hil.cli.common.stop_on_stdin_eof)."""
+    b = Bench(["--fleet", str(ROOT / "examples" / "paper-radio.toml")], tmp_path)
+    b.watch(120, until=lambda b: (b.out / "telemetry.tlog").exists())
+    b.watch(2.0)
+    assert len(b.kids) == 2
+    b.proc.kill()
+    b.finish(10)
+    end = time.monotonic() + 15
+    while _alive(b.kids) and time.monotonic() < end:
+        time.sleep(0.2)
     b.assert_nothing_left()
 
 

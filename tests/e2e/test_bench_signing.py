@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

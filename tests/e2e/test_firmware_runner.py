@@ -13,7 +13,7 @@ from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
 from link import wire
 from link.transports import open_transport
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
 
 @pytest.fixture

@@ -23,7 +23,7 @@ from pymavlink import mavutil
 
 from tests.e2e.procs import Lines
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
 SPEEDUP = "4"
 BIN = Path(sys.executable).parent

@@ -51,7 +51,7 @@ from hil.fleet_file import parse_fleet
 from hil.lockstep.simulation import run_lockstep
 from tests.e2e.procs import Lines
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 
 BIN = Path(sys.executable).parent
 SPEEDUP = "2"

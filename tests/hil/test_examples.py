@@ -72,6 +72,25 @@ def test_tilted_ring_holds_a_tilted_ring(capsys):
     assert result.summary["true_min_separation_m"] > 5.0
 
 
+# -- paper radio with faults -----------------------------------------------------------------------
+def test_paper_radio_faults_flies_its_fault_script():
+    """examples/paper-radio-faults.toml: the summary says what each fault did (hil/fault_report.py)."""
+    config = load_fleet(EXAMPLES / "paper-radio-faults.toml")
+    assert [(f.kind, f.at_s, f.end_s, f.vehicle) for f in config.faults] == [
+        ("radio_outage", 40.0, 45.0, None), ("gps_dropout", 75.0, 85.0, "B")]
+    result = run_lockstep(config)
+    outage, dropout = result.summary["faults"]
+    assert outage["packets_lost"] > 0
+    assert {n: v["failsafes"] for n, v in outage["vehicles"].items()} == {"A": 1, "B": 1, "C": 1}
+    for v in outage["vehicles"].values():
+        t_stale, state = v["link_states"][0]
+        assert state == "STALE" and 40.0 < t_stale < 45.0
+        assert v["link_states"][-1][1] == "LIVE" and v["link_states"][-1][0] < 45.0 + 2.0
+    states = [s for _t, s in dropout["link_states"]]
+    assert states == ["STALE", "LIVE"] and 75.0 < dropout["link_states"][0][0] < 75.0 + 3.5
+    assert result.summary["true_min_separation_m"] > 1.47  # the safety distance (gcs check)
+
+
 # -- line ------------------------------------------------------------------------------------------
 def test_line_holds_each_line(capsys):
     code, doc = check_json("line.toml", capsys)
@@ -161,6 +180,7 @@ def mixed_bench(tmp_path_factory):
 
 
 @pytest.mark.e2e
+@pytest.mark.realtime
 def test_real_airframe_mixed_bench_flies_the_external_vehicle(mixed_bench):
     summary, fm_summary, device = mixed_bench
     assert summary["bench"]["spawned"] == ["A", "B"] and summary["bench"]["radio"] is True
@@ -179,6 +199,7 @@ def test_real_airframe_mixed_bench_flies_the_external_vehicle(mixed_bench):
 
 
 @pytest.mark.e2e
+@pytest.mark.realtime
 def test_real_airframe_mixed_bench_keeps_the_benchs_formation_epoch(mixed_bench):
     summary, _, _ = mixed_bench
     assert abs(summary["formation_epoch_s"]) < 1.0, summary["formation_epoch_s"]

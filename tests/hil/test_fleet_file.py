@@ -138,6 +138,24 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (lambda d: d.update(fleets={}), "[fleets]", "unknown table"),
         (lambda d: d.update(link=3), "[link]", "must be a table"),
         (lambda d: d.update(vehicle={"name": "A"}), "[[vehicle]]", "array of tables"),
+        (lambda d: d.update(fault=[{"kind": "jam", "at_s": 1.0, "duration_s": 1.0}]), "[[fault]] #1 kind", "one of"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "at_s": 1.0, "duration_s": 1.0}]),
+         "[[fault]] #1 vehicle", "needs the vehicle"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "Z", "at_s": 1.0, "duration_s": 1.0}]),
+         "[[fault]] #1 vehicle", "no [[vehicle]] named 'Z'"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 30.0, "duration_s": 1.0}]),
+         "[[fault]] #1 at_s", "before the end of the run (30 s)"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 0.0}]),
+         "[[fault]] #1 duration_s", "> 0"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": -1.0, "duration_s": 1.0}]),
+         "[[fault]] #1 at_s", ">= 0"),
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
+                                   {"kind": "gps_dropout", "vehicle": "A", "at_s": 3.0, "duration_s": 1.0}]),
+         "[[fault]] #2 at_s", "overlaps the gps_dropout from 1 s to 6 s"),
+        (lambda d: d.update(fault=[{"kind": "radio_outage", "at_s": 1.0, "duration_s": 1.0}]),
+         "[[fault]] #1 kind", "needs the radio"),  # paper-ideal has no radio
+        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 1.0,
+                                    "radius_m": 3.0}]), "[[fault]] #1 radius_m", "unknown key"),
     ],
 )
 def test_bad_values_name_the_key(paper, edit, key, problem):
@@ -391,3 +409,15 @@ def test_command_profile_per_vehicle_with_a_fleet_default(tmp_path, paper_text, 
     # and as a dotted override, for a run without editing the file
     over = load_fleet(repo_root / "examples" / "paper-ideal.toml", overrides={"vehicles.command_profile": "ardupilot"})
     assert {v.command_profile for v in over.vehicles} == {"ardupilot"}
+
+
+def test_faults_of_one_vehicle_may_not_overlap_but_different_vehicles_may(paper):
+    data = copy.deepcopy(paper)
+    data["fault"] = [{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
+                     {"kind": "gps_dropout", "vehicle": "B", "at_s": 3.0, "duration_s": 1.0},
+                     {"kind": "gps_dropout", "vehicle": "A", "at_s": 6.0, "duration_s": 1.0}]
+    config = parse_fleet(data, "ok.toml")
+    assert config.fault_windows("gps_dropout", "A") == ((1.0, 6.0), (6.0, 7.0))
+    assert config.fault_windows("gps_dropout", "B") == ((3.0, 4.0),)
+    assert config.fault_windows("radio_outage") == ()
+

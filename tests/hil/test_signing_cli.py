@@ -23,6 +23,7 @@ from link import wire
 from link.signing import LinkSigning, unix_timestamp_source
 from link.wire import mavlink
 from tests.e2e.procs import read_lines
+from tests.fleet_toml import dump_fleet
 
 KEY_HEX = bytes(range(32)).hex()
 
@@ -85,7 +86,7 @@ def test_gcs_lockstep_with_a_signing_key_signs_every_frame(repo_root, tmp_path, 
     data["fleet"]["duration_s"] = 4.0
     data["schedule"] = []
     fleet = tmp_path / "pipe.toml"
-    fleet.write_text(_toml(data))
+    fleet.write_text(dump_fleet(data))
     path = key_file(tmp_path, name="cli.key")
     out = tmp_path / "out"
     assert gcs_cli.main(["--fleet", str(fleet), "--lockstep", "--signing-key", str(path), "--out", str(out),
@@ -96,38 +97,6 @@ def test_gcs_lockstep_with_a_signing_key_signs_every_frame(repo_root, tmp_path, 
     for v in summary["link"]["vehicles"].values():
         assert v["signing_ok"] > 0 and v["mode"] == "GUIDED"
     assert not (tmp_path / "cli.key.gcs-timestamp").exists()  # lockstep: the virtual clock, nothing kept
-
-
-def _toml(data: dict) -> str:
-    """A small TOML writer for the fleet documents of these tests (tables, arrays of tables)."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    lines = []
-
-    def table(name, d):
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)
-                   and not (isinstance(v, list) and v and isinstance(v[0], dict))}
-        lines.append(f"[{name}]")
-        lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
-        for k, v in d.items():
-            if isinstance(v, dict):
-                table(f"{name}.{k}", v)
-
-    for name, d in data.items():
-        if isinstance(d, list):
-            for item in d:
-                lines.append(f"[[{name}]]")
-                lines.extend(f"{k} = {value(v)}" for k, v in item.items())
-        else:
-            table(name, d)
-    return "\n".join(lines) + "\n"
 
 
 @pytest.mark.e2e

@@ -22,7 +22,7 @@ def tx(src, start_s, end_s, params=P, payload=b"x" * 40, channel=None):
 
 
 def fates(ch, t):
-    return {dst: outcome for dst, outcome, _ in ch.finish(t)}
+    return {dst: outcome for dst, outcome, *_ in ch.finish(t)}
 
 
 def test_busy_time_is_the_union_of_carriers_and_every_start_is_counted():

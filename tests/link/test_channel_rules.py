@@ -78,7 +78,7 @@ def test_an_inaudible_carrier_does_not_collide_at_the_receiver(interferer):
     ground, other = _tx(0, 0.0), _tx(2, 0.01)  # fully overlapping on air
     ch.start(ground)
     ch.start(other)
-    fates = {dst: outcome for dst, outcome, _ in ch.finish(ground)}
+    fates = {dst: outcome for dst, outcome, *_ in ch.finish(ground)}
     assert fates[1] == OK
     # the interferer itself: transmitting (B), or below sensitivity ("far")
     assert fates[2] == ("half_duplex" if interferer == "B" else "out_of_range")
@@ -90,7 +90,7 @@ def test_an_audible_carrier_does_collide_at_the_receiver():
     ground, other = _tx(0, 0.0), _tx(2, 0.01)
     ch.start(ground)
     ch.start(other)
-    fates = {dst: outcome for dst, outcome, _ in ch.finish(ground)}
+    fates = {dst: outcome for dst, outcome, *_ in ch.finish(ground)}
     assert fates[1] == "collision"
 
 
