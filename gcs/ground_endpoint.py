@@ -69,7 +69,10 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``):
 Which vehicles it expects comes from the fleet's ``[[vehicle]]`` sysids (:meth:`from_config`).
 
 Signing (``signing=``, a ``link.signing.LinkSigning``): everything sent is signed, one stream
-per destination (link ID = target sysid, 0 for the broadcast heartbeat); what is received must
+per destination (link ID = target sysid, 0 for the broadcast heartbeat; with per-vehicle keys,
+where no key is common, each heartbeat goes to one vehicle, in turn, on its link ID and signed
+with its key: the channel carries one heartbeat per beat as before, and each vehicle hears the
+station every n beats); what is received must
 be correctly signed (RADIO_STATUS excepted) or it is dropped before any handler and counted
 (``signing_<kind>`` in ``counters``). Each message :meth:`receive` returns carries its verdict
 (``wire.signing_verdict(msg).kind == "ok"``: signed), for binding a route on the first signed
@@ -360,6 +363,7 @@ class GroundEndpoint:
         self.radio_status: dict | None = None
         self.radio_status_count = 0
         self.slowdown = StreamSlowdown()
+        self._heartbeats_sent = 0
         # the setpoint stream's period (the guidance period, from_config); None: no back-off
         self.setpoint_period_s: float | None = None
         self.now_s = now_s
@@ -680,8 +684,8 @@ class GroundEndpoint:
                          for v in self.vehicles])
 
     # -- bytes out -------------------------------------------------------------------------------
-    def _pack(self, msg, now_s: float) -> bytes:
-        frame = self.codec.pack(msg)
+    def _pack(self, msg, now_s: float, link_id: int | None = None) -> bytes:
+        frame = self.codec.pack(msg, link_id)
         if self.tlog is not None:
             self.tlog.write(now_s, frame)
         self.tx_types[msg.get_type()] += 1
@@ -715,7 +719,13 @@ class GroundEndpoint:
         p = self.params
         out: dict[int, bytearray] = {}
         if now_s + 1e-9 >= self._next_heartbeat_s:
-            out.setdefault(0, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s))
+            signing = self.codec.signing
+            if signing is not None and signing.per_vehicle:  # no common key: one vehicle per beat, in turn
+                v = self.vehicles[self._heartbeats_sent % len(self.vehicles)]
+                out.setdefault(v.sysid, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s, v.sysid))
+            else:
+                out.setdefault(0, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s))
+            self._heartbeats_sent += 1
             period = 1.0 / p.heartbeat_rate_hz
             self._next_heartbeat_s += period
             if self._next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst

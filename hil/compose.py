@@ -9,8 +9,9 @@ The composition layer is the only place that knows both sides. It turns a
 - the vehicles' :class:`firmware_model.vehicle.VehicleParams` and start conditions;
 - the vehicles' MAVLink endpoints' parameters and report schedule (:func:`report_schedule`,
   :func:`endpoint_params`), the same in lockstep and in the real-time ``firmware-model``;
-- each endpoint's MAVLink 2 signing from the fleet's key (:func:`link_signing`), and a key
-  given on a command line instead (:func:`with_signing_key_file`).
+- each endpoint's MAVLink 2 signing from the fleet's key or the vehicles' own
+  (:func:`link_signing`, :func:`vehicle_signing`), and a key given on a command line instead
+  (:func:`with_signing_key_file`).
 
 Nothing here has physics or protocol logic: it moves values from one typed record to another.
 """
@@ -187,16 +188,32 @@ def with_signing_key_file(fleet, key_file):
 
 
 def link_signing(fleet, timestamp_source, persist: bool = False) -> LinkSigning | None:
-    """The fleet's signing for one endpoint, or None when the fleet has no key.
+    """The station's signing for the fleet, or None when the fleet has no key.
 
     ``timestamp_source``: the endpoint's clock in signing units (``link.signing``). ``persist``:
     keep the signer's timestamp in ``KEYFILE.gcs-timestamp`` beside the key file (the real-time
-    station: monotonic across restarts)."""
-    if fleet.signing_key is None:
+    station: monotonic across restarts; with per-vehicle keys and no fleet key, beside the first
+    vehicle's key file). With per-vehicle keys the station signs and verifies each vehicle with
+    its own (``LinkSigning.link_keys`` / ``sender_keys``)."""
+    if fleet.signing_key is None and not fleet.per_vehicle_keys:
         return None
-    store = timestamp_file_for(fleet.signing_key_file) if persist and fleet.signing_key_file else None
+    key_file = fleet.signing_key_file or next((v.signing_key_file for v in fleet.vehicles if v.signing_key_file), None)
+    store = timestamp_file_for(key_file) if persist and key_file else None
     if store is not None:  # before anything flies: a corrupt or unwritable timestamp file is an error
         TimestampStore(store).resume_timestamp()
         if not os.access(store.parent, os.W_OK):
             raise TimestampStoreError(f"signing timestamp file {store}: its folder is not writable")
-    return LinkSigning(fleet.signing_key, timestamp_source, store_path=store)
+    if not fleet.per_vehicle_keys:
+        return LinkSigning(fleet.signing_key, timestamp_source, store_path=store)
+    keys = {v.sysid: fleet.vehicle_key(i) for i, v in enumerate(fleet.vehicles)}
+    return LinkSigning(None, timestamp_source, store_path=store, link_keys=keys, sender_keys=keys)
+
+
+def vehicle_signing(fleet, index: int, timestamp_source) -> LinkSigning | None:
+    """Vehicle ``index``'s signing: the fleet's key, or with per-vehicle keys its own (or the
+    fleet's), taking only the frames signed for its link ID (``LinkSigning.link_filter``)."""
+    key = fleet.vehicle_key(index)
+    if key is None:
+        return None
+    link_filter = fleet.vehicles[index].sysid if fleet.per_vehicle_keys else None
+    return LinkSigning(key, timestamp_source, link_filter=link_filter)

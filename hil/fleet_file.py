@@ -35,7 +35,8 @@ Tables and keys::
                    gcs_url       the URL the ground station opens to reach this vehicle; a vehicle
                                  with one is external (real): a bench does not spawn it
                    firmware_url  the URL an emulated firmware-model opens for this vehicle
-                   (the old ``connect`` key, which meant either, is refused)
+                   (the old ``connect`` key, which meant either, is refused); and
+                   signing_key_file: the vehicle's own signing key (as [signing] key_file)
     [wind]         optional, every firmware_model.wind.WindParams field: steady_ned_mps =
                    [n, e, d], intensity ("none" | "light" | "moderate" | "severe", Dryden),
                    altitude_m, w20_mps, recompute_tol, min_airspeed_mps; no table is still air
@@ -61,7 +62,11 @@ Tables and keys::
                    malformed or accessible by group or others (chmod 600). Keys are never inline.
                    One key for the whole fleet (station and every vehicle); it turns signing on
                    everywhere (link/signing.py), needs [link] mavlink_version 2 and sets the
-                   budget's signing (+13 B per frame; [link] signing = false is refused)
+                   budget's signing (+13 B per frame; [link] signing = false is refused).
+                   Per-vehicle keys ([[vehicle]] signing_key_file): each vehicle's stream is
+                   signed with its own key (a vehicle without one: the fleet key, which is
+                   then required), so one lost key commands one vehicle only; the station's
+                   HEARTBEAT goes to one vehicle per beat, in turn (gcs/ground_endpoint.py)
 
     [[fault]]      scripted faults (issue 9, item 7), in fleet time: kind "radio_outage" (every
                    frame on the air lost, both ways, from at_s for duration_s: ``link/outage.py``,
@@ -97,7 +102,7 @@ import stat
 import tomllib
 import types
 import typing
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
@@ -170,6 +175,9 @@ class VehicleSpec:
     loop_rate_hz: float
     avionics: str
     command_profile: str = "paper"  # link.wire.COMMAND_PROFILES: what its SET_ATTITUDE_TARGET means
+    # its own MAVLink 2 signing key ([[vehicle]] signing_key_file), or None: the fleet's, if any
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_key_file: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -231,6 +239,17 @@ class FleetConfig:
     def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
         """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""
         return tuple(sorted((f.at_s, f.end_s) for f in self.faults if f.kind == kind and f.vehicle == vehicle))
+
+    @property
+    def per_vehicle_keys(self) -> bool:
+        """Some vehicle has a signing key of its own: each vehicle's stream is then signed with
+        its key (its own, else the fleet's), and nothing with a common one (link/signing.py)."""
+        return any(v.signing_key is not None for v in self.vehicles)
+
+    def vehicle_key(self, index: int) -> bytes | None:
+        """Vehicle ``index``'s signing key: its own, else the fleet's, else None (unsigned)."""
+        own = self.vehicles[index].signing_key
+        return own if own is not None else self.signing_key
 
     @property
     def loop_rate_hz(self) -> float:
@@ -400,6 +419,7 @@ class _Vehicle(_Table):
     command_profile: Optional[CommandProfile] = None
     gcs_url: Optional[Url] = None
     firmware_url: Optional[Url] = None
+    signing_key_file: Optional[Str] = None
 
 
 _Wind = create_model("_Wind", __base__=_Table, **_core_fields(WindParams))
@@ -667,8 +687,7 @@ def _signing_key_path(key_file: str, base_dir: Path) -> Path:
     return path if path.is_absolute() else base_dir / path
 
 
-def _signing_key(key_file: str, base_dir: Path) -> bytes:
-    where = ("signing", "key_file")
+def _signing_key(key_file: str, base_dir: Path, where: KeyPath = ("signing", "key_file")) -> bytes:
     path = _signing_key_path(key_file, base_dir)
     try:
         st = path.stat()
@@ -792,6 +811,9 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
             loop_rate_hz=v.loop_rate_hz if v.loop_rate_hz is not None else loop_rate,
             avionics=v.avionics or avionics,
             command_profile=v.command_profile or profile,
+            signing_key=None if v.signing_key_file is None else _signing_key(v.signing_key_file, base_dir,
+                                                                             (*where, "signing_key_file")),
+            signing_key_file=None if v.signing_key_file is None else _signing_key_path(v.signing_key_file, base_dir),
         )
         if vehicles and (spec.loop_rate_hz, spec.avionics) != (vehicles[0].loop_rate_hz, vehicles[0].avionics):
             key = "loop_rate_hz" if spec.loop_rate_hz != vehicles[0].loop_rate_hz else "avionics"
@@ -803,12 +825,18 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
     gps = _core(GpsParams, _given(doc.gps, GPS_KEYS), ("gps",))
     link = _link(doc.link, rate, len(vehicles))
     key = None if doc.signing is None else _signing_key(doc.signing.key_file, base_dir)
-    if key is not None:  # signed traffic: the budget and the slots count the 13-byte signature
+    own = [k for k, v in enumerate(vehicles) if v.signing_key is not None]
+    if key is not None or own:  # signed traffic: the budget and the slots count the 13-byte signature
+        where = ("signing", "key_file") if key is not None else ("vehicle", own[0], "signing_key_file")
         if link.mavlink_version != 2:
-            raise _Fail(("signing", "key_file"), "signing needs MAVLink 2 ([link] mavlink_version = 1 "
-                                                 "frames cannot carry a signature)")
+            raise _Fail(where, "signing needs MAVLink 2 ([link] mavlink_version = 1 frames cannot carry "
+                               "a signature)")
         if link.budget.get("signing") is False:
-            raise _Fail(("link", "signing"), "false contradicts [signing] key_file (every frame is signed)")
+            raise _Fail(("link", "signing"), "false contradicts the signing keys (every frame is signed)")
+        if own and key is None and len(own) < len(vehicles):
+            k = next(k for k in range(len(vehicles)) if k not in own)
+            raise _Fail(("vehicle", k, "signing_key_file"), "missing: with per-vehicle keys every vehicle "
+                                                            "needs one (or give a fleet key, [signing] key_file)")
         link = dataclasses.replace(link, budget={**link.budget, "signing": True})
     faults = _faults(doc.fault, duration, names)
     for k, f in enumerate(faults):

@@ -104,6 +104,14 @@ timestamps increase in the order they reach the wire, which the receivers' repla
 A receiver keeps a separate last timestamp per link ID, so a frame meant for vehicle 2 can
 never make a frame for vehicle 1 look like a replay.
 
+Per-vehicle keys. A fleet may give each vehicle its own key (``[[vehicle]] signing_key_file``),
+so that one airframe's key, if it is lost, commands no other. The station then signs each
+vehicle's stream with that vehicle's key (``LinkSigning.link_keys``: link ID -> key; its
+HEARTBEAT goes once per vehicle, link ID = the vehicle's sysid, as no key is common) and
+verifies each sender with its own (``LinkSigning.sender_keys``: sysid -> key). A vehicle with
+its own key takes only the frames signed for its link ID or link 0 (``LinkSigning.link_filter``):
+the others on a shared radio are another vehicle's (``other_link``, counted, never verified).
+
 Timestamp files. The station persists its signer's timestamp (:func:`timestamp_file_for`:
 ``KEYFILE.gcs-timestamp`` next to the key file), so its timestamps stay monotonic across
 restarts and clock steps back. The vehicles do not persist theirs: their timestamps never lag
@@ -177,6 +185,7 @@ VERDICTS = (
     "too_old",  # new stream more than 60 s behind the current timestamp
     "unsigned_allowed",  # not correctly signed, but its message id is accepted unsigned
     "malformed",  # not one complete MAVLink frame (length/header inconsistent, unknown flags)
+    "other_link",  # signed for another link ID (per-vehicle keys: another vehicle's stream)
 )
 
 _MAGIC_V1 = 0xFE
@@ -398,9 +407,13 @@ class Signer:
         is given every timestamp before the frame carrying it is returned.
     """
 
-    def __init__(self, key: bytes, link_id: int, timestamp_source: Callable[[], int], *,
-                 store: TimestampStore | None = None) -> None:
-        self._key = _check_key(key)
+    def __init__(self, key: bytes | None, link_id: int, timestamp_source: Callable[[], int], *,
+                 store: TimestampStore | None = None, link_keys=None) -> None:
+        self._key = None if key is None else _check_key(key)
+        # per-vehicle keys: the key of each link ID (one timestamp sequence for all of them)
+        self._link_keys = {int(k): _check_key(v) for k, v in (link_keys or {}).items()}
+        if self._key is None and not self._link_keys:
+            raise ValueError("a Signer needs a key, or a key per link ID")
         if not isinstance(link_id, int) or not 0 <= link_id <= 255:
             raise ValueError(f"link_id must be an integer within 0..255; got {link_id!r}")
         if not callable(timestamp_source):
@@ -452,6 +465,9 @@ class Signer:
         link = self.link_id if link_id is None else link_id
         if not isinstance(link, int) or not 0 <= link <= 255:
             raise ValueError(f"link_id must be an integer within 0..255; got {link!r}")
+        key = self._link_keys.get(link, self._key)
+        if key is None:
+            raise ValueError(f"no signing key for link ID {link} (per-vehicle keys: no key is common)")
         msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
         body = bytearray(frame[:-_CRC_LEN])
         body[2] |= IFLAG_SIGNED
@@ -463,7 +479,7 @@ class Signer:
         self._last = ts
         signed = bytes(body) + struct.pack("<H", crc.crc) + struct.pack("<BQ", link, ts)[:7]
         self.frames_signed += 1
-        return signed + _stamp_block(self._key, signed)
+        return signed + _stamp_block(key, signed)
 
     def close(self) -> None:
         """Persist the last timestamp (a clean shutdown); the store's bound covers a crash."""
@@ -511,10 +527,17 @@ class Verifier:
         Prepended to those keys (an endpoint counts ``signing_replay`` etc. among its own).
     """
 
-    def __init__(self, key: bytes, *, accept_unsigned=DEFAULT_ACCEPT_UNSIGNED,
+    def __init__(self, key: bytes | None, *, accept_unsigned=DEFAULT_ACCEPT_UNSIGNED,
                  now_timestamp: Callable[[], int], max_streams: int = MAX_STREAMS,
-                 counters: dict[str, int] | None = None, counter_prefix: str = "") -> None:
-        self._key = _check_key(key)
+                 counters: dict[str, int] | None = None, counter_prefix: str = "",
+                 sender_keys=None, link_filter: int | None = None) -> None:
+        self._key = None if key is None else _check_key(key)
+        # per-vehicle keys: each sender's key by its sysid (a sender without one: ``key``)
+        self._sender_keys = {int(k): _check_key(v) for k, v in (sender_keys or {}).items()}
+        if self._key is None and not self._sender_keys:
+            raise ValueError("a Verifier needs a key, or a key per sender")
+        # per-vehicle keys, a vehicle: only link 0 and this link ID are its streams
+        self.link_filter = link_filter
         try:
             self.accept_unsigned = frozenset(int(m) for m in accept_unsigned)
         except (TypeError, ValueError):
@@ -576,14 +599,18 @@ class Verifier:
             return self._count(Verdict(kind, msgid, sysid, compid))
         link_id = frame[-13]
         ts = int.from_bytes(frame[-12:-6], "little")
-        kind = self._check_signed(frame, (link_id, sysid, compid), ts)
+        if self.link_filter is not None and link_id not in (0, self.link_filter):
+            kind = "other_link"
+        else:
+            kind = self._check_signed(frame, (link_id, sysid, compid), ts)
         if kind != "ok" and msgid in self.accept_unsigned:
             kind = "unsigned_allowed"
         return self._count(Verdict(kind, msgid, sysid, compid, link_id, ts))
 
     def _check_signed(self, frame: bytes, stream: tuple[int, int, int], ts: int) -> str:
         # 1. The hash first: nothing below runs for a frame signed without the key.
-        if not hmac.compare_digest(_stamp_block(self._key, frame[:-6]), frame[-6:]):
+        key = self._sender_keys.get(stream[1], self._key)
+        if key is None or not hmac.compare_digest(_stamp_block(key, frame[:-6]), frame[-6:]):
             return "bad_signature"
         # 2. The timestamp rules.
         last = self._streams.get(stream)
@@ -634,16 +661,26 @@ class LinkSigning:
         Message ids accepted without a valid signature (default RADIO_STATUS).
     link_id
         None: per frame, the message's target system (:func:`link_id_of`); else this one.
+    link_keys, sender_keys
+        Per-vehicle keys (module docstring), the station's: the key to sign each link ID with,
+        and each sender's (sysid) to verify with; ``key`` may then be None (no common key).
+    link_filter
+        Per-vehicle keys, a vehicle's: its sysid (frames signed for another link ID are
+        ``other_link``).
     """
 
-    key: bytes = field(repr=False)
+    key: bytes | None = field(repr=False)
     timestamp_source: Callable[[], int] = field(repr=False)
     store_path: Path | None = None
     accept_unsigned: frozenset = DEFAULT_ACCEPT_UNSIGNED
     link_id: int | None = None
+    link_keys: dict | None = field(default=None, repr=False)
+    sender_keys: dict | None = field(default=None, repr=False)
+    link_filter: int | None = None
 
     def __post_init__(self) -> None:
-        _check_key(self.key)
+        if self.key is not None or not (self.link_keys and self.sender_keys):
+            _check_key(self.key)
         if not callable(self.timestamp_source):
             raise ValueError("timestamp_source must be a callable returning a signing timestamp")
         if self.link_id is not None and not (isinstance(self.link_id, int) and 0 <= self.link_id <= 255):
@@ -652,12 +689,19 @@ class LinkSigning:
     def signer(self) -> Signer:
         """A new :class:`Signer` (resuming from the store, when there is one)."""
         store = None if self.store_path is None else TimestampStore(self.store_path)
-        return Signer(self.key, 0 if self.link_id is None else self.link_id, self.timestamp_source, store=store)
+        return Signer(self.key, 0 if self.link_id is None else self.link_id, self.timestamp_source, store=store,
+                      link_keys=self.link_keys)
 
     def verifier(self, counters: dict[str, int] | None = None, counter_prefix: str = "signing_") -> Verifier:
         """A new :class:`Verifier` counting into ``counters`` as ``signing_<kind>``."""
         return Verifier(self.key, accept_unsigned=self.accept_unsigned, now_timestamp=self.timestamp_source,
-                        counters=counters, counter_prefix=counter_prefix)
+                        counters=counters, counter_prefix=counter_prefix, sender_keys=self.sender_keys,
+                        link_filter=self.link_filter)
+
+    @property
+    def per_vehicle(self) -> bool:
+        """Per-vehicle keys on the station's side: no key is common, so nothing is broadcast."""
+        return self.key is None
 
     def link_id_for(self, msg) -> int:
         return link_id_of(msg) if self.link_id is None else self.link_id

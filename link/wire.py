@@ -541,11 +541,12 @@ class WireCodec:
     def compid(self) -> int:
         return self.mav.srcComponent
 
-    def pack(self, msg) -> bytes:
-        """Frame ``msg`` in this codec's version with the next sequence number."""
+    def pack(self, msg, link_id: int | None = None) -> bytes:
+        """Frame ``msg`` in this codec's version with the next sequence number; with signing,
+        signed on ``link_id`` (default: the signing's rule, ``LinkSigning.link_id_for``)."""
         buf = msg.pack(self.mav, force_mavlink1=self.version == 1)
         if self.signer is not None:
-            buf = self.signer.sign(buf, self.signing.link_id_for(msg))
+            buf = self.signer.sign(buf, self.signing.link_id_for(msg) if link_id is None else link_id)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)

@@ -210,12 +210,13 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise fail(PROG, f"argument --origin: latitude must be within -90..90 and longitude -180..180; got {lat} {lon}")
         settings["origin_lla"] = (lat, lon, alt)
-    settings["signing_key"] = _signing_key(args, settings["fleet"])
+    settings["signing_keys"], settings["per_vehicle_keys"] = _signing_keys(args, settings["fleet"], len(vehicles))
     return vehicles, settings
 
 
-def _signing_key(args, fleet) -> bytes | None:
-    """The signing key: ``--signing-key FILE``, else the fleet file's; None: no signing."""
+def _signing_keys(args, fleet, n: int) -> tuple[list[bytes | None], bool]:
+    """Each vehicle's signing key (None: no signing) and whether they are per-vehicle keys: a
+    vehicle's own ([[vehicle]] signing_key_file), else ``--signing-key FILE``, else the fleet's."""
     from link.signing import SigningKeyError, load_key_file
 
     key = fleet.signing_key if fleet is not None else None
@@ -224,9 +225,11 @@ def _signing_key(args, fleet) -> bytes | None:
             key = load_key_file(args.signing_key)
         except SigningKeyError as exc:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
-    if key is not None and args.mavlink != 2:
+    own = [v.signing_key for v in fleet.vehicles] if fleet is not None else [None] * n
+    keys = [k if k is not None else key for k in own]
+    if any(k is not None for k in keys) and args.mavlink != 2:
         raise fail(PROG, "argument --mavlink: signing needs MAVLink 2 (MAVLink 1 frames cannot carry a signature)")
-    return key
+    return keys, any(k is not None for k in own)
 
 
 def run(args) -> int:
@@ -306,14 +309,17 @@ def run(args) -> int:
                 vparams,
                 rng=np.random.default_rng(settings["seed"]),
             )
-            signing = None
-            if settings["signing_key"] is not None:  # wall-clock timestamps (link/signing.py)
+            signings = [None] * len(vehicles)
+            if any(k is not None for k in settings["signing_keys"]):  # wall-clock timestamps (link/signing.py)
                 import time
 
                 from link.signing import LinkSigning, unix_timestamp_source
 
-                signing = LinkSigning(settings["signing_key"], unix_timestamp_source(time.time))
-            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signing)
+                clock = unix_timestamp_source(time.time)
+                per_vehicle = settings["per_vehicle_keys"]
+                signings = [None if k is None else LinkSigning(k, clock, link_filter=v.sysid if per_vehicle else None)
+                            for k, v in zip(settings["signing_keys"], vehicles)]
+            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signings[i])
                          for i, v in enumerate(vehicles)]
             runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
             _warm_up(fleet, endpoints)

@@ -55,16 +55,19 @@ class Attacker:
         The signing clock the forger stamps its frames with (as close to genuine as it can be).
     replay_delay_s : float
         How long after hearing a genuine frame it sends it again.
+    key : bytes
+        What it signs its ``bad_signature`` frames with (default: a key of its own; with
+        per-vehicle keys, one vehicle's key, lost: what that costs the others).
     """
 
     def __init__(self, sysids, origin_lla, timestamp_source, replay_delay_s: float = 0.5,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: np.random.Generator | None = None, key: bytes = ATTACKER_KEY) -> None:
         self.sysids = [int(s) for s in sysids]
         self.origin_lla = tuple(origin_lla)
         self.as_ground = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
         self.as_vehicle = {s: wire.WireCodec(s, wire.VEHICLE_COMPID) for s in self.sysids}
         self._clock = timestamp_source
-        self.forger = Signer(ATTACKER_KEY, 0, timestamp_source)
+        self.forger = Signer(key, 0, timestamp_source)  # not the fleet's; or one vehicle's key, lost
         self.replay_delay_s = float(replay_delay_s)
         self.rng = rng or np.random.default_rng(0x41545441)
         self._heard = wire.WireCodec(0, 0)  # parses overheard bytes (no key: it cannot verify)
@@ -146,8 +149,9 @@ class AttackedMavlinkLink(MavlinkLink):
     """``MavlinkLink`` with an :class:`Attacker` on the air from ``start_s``, every ``period_s``."""
 
     def __init__(self, config, radio: bool = False, start_s: float = 2.0, period_s: float = 0.1,
-                 replay_delay_s: float = 0.5, **kw) -> None:
+                 replay_delay_s: float = 0.5, key: bytes = ATTACKER_KEY, **kw) -> None:
         super().__init__(config, radio, **kw)
+        self.key = key
         self.start_s = float(start_s)
         self.period_s = float(period_s)
         self.replay_delay_s = float(replay_delay_s)
@@ -156,7 +160,7 @@ class AttackedMavlinkLink(MavlinkLink):
         super().install(sched, fleet, station)
         clock = self.signing.timestamp_source if self.signing is not None else (lambda: int(sched.now_s * 1e5))
         self.attacker = Attacker([v.sysid for v in self.config.vehicles], self.config.origin_lla, clock,
-                                 self.replay_delay_s)
+                                 self.replay_delay_s, key=self.key)
         end = round(self.config.duration_s / fleet.dt_s) * fleet.dt_s
         sched.every(self.period_s, self._attack, priority=PRIORITY_ATTACKER, start_s=self.start_s, until_s=end)
 

@@ -74,7 +74,7 @@ import numpy as np
 from firmware_model.endpoint import VehicleEndpoint
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
-from hil.compose import endpoint_params, link_signing, report_schedule, station_config
+from hil.compose import endpoint_params, link_signing, report_schedule, station_config, vehicle_signing
 from hil.summary import jsonable
 from link.ideal import IdealLink
 from link.loop import achieved_rate_hz, quantiles_s
@@ -136,8 +136,9 @@ class MavlinkLink:
             now_s=0.0, tlog=self.tlog, signing=self.signing)
         self.phases_s = list(self.schedule.phases_s)
         eparams = endpoint_params(cfg, self.schedule)
+        clock = self.signing.timestamp_source if self.signing is not None else None
         self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i],
-                                          signing=self.signing)
+                                          signing=None if clock is None else vehicle_signing(cfg, i, clock))
                           for i, v in enumerate(cfg.vehicles)]
         self.by_name = dict(zip(self.names, self.endpoints))
         radio_names = [GCS_RADIO] + self.names

@@ -421,3 +421,39 @@ def test_faults_of_one_vehicle_may_not_overlap_but_different_vehicles_may(paper)
     assert config.fault_windows("gps_dropout", "B") == ((3.0, 4.0),)
     assert config.fault_windows("radio_outage") == ()
 
+
+
+def _vehicle_keys(tmp_path, paper_text, names=("A", "B", "C"), mode=0o600, extra=""):
+    text = paper_text
+    for i, name in enumerate(names):
+        path = tmp_path / f"{name}.key"
+        path.write_text(bytes(range(i, i + 32)).hex() + "\n")
+        os.chmod(path, mode)
+        text = text.replace(f'name = "{name}"\n', f'name = "{name}"\nsigning_key_file = "{name}.key"\n', 1)
+    return write(tmp_path, text + extra)
+
+
+def test_per_vehicle_keys_are_each_vehicles_and_sign_the_budget(tmp_path, paper_text):
+    cfg = load_fleet(_vehicle_keys(tmp_path, paper_text))
+    assert cfg.per_vehicle_keys and cfg.signing_key is None
+    assert [cfg.vehicle_key(i) for i in range(3)] == [bytes(range(i, i + 32)) for i in range(3)]
+    assert cfg.link.budget["signing"] is True
+    assert cfg.link.ground_heartbeat_rate_hz == 1.0  # one per beat, to each vehicle in turn
+    assert "signing_key=" not in repr(cfg.vehicles[0])  # never shown
+
+
+def test_a_vehicle_without_its_own_key_needs_the_fleet_key(tmp_path, paper_text):
+    with pytest.raises(FleetError) as info:
+        load_fleet(_vehicle_keys(tmp_path, paper_text, names=("A", "B")))
+    assert info.value.key == "[[vehicle]] #3 signing_key_file" and "every vehicle needs one" in info.value.problem
+    (tmp_path / "fleet.key").write_text(KEY_HEX + "\n")
+    os.chmod(tmp_path / "fleet.key", 0o600)
+    cfg = load_fleet(_vehicle_keys(tmp_path, paper_text, names=("A", "B"),
+                                   extra='\n[signing]\nkey_file = "fleet.key"\n'))
+    assert cfg.vehicle_key(2) == bytes.fromhex(KEY_HEX) and cfg.per_vehicle_keys
+
+
+def test_a_readable_vehicle_key_is_refused_naming_the_vehicle(tmp_path, paper_text):
+    with pytest.raises(FleetError) as info:
+        load_fleet(_vehicle_keys(tmp_path, paper_text, mode=0o644))
+    assert info.value.key == "[[vehicle]] #1 signing_key_file" and "chmod 600" in info.value.problem

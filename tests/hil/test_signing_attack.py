@@ -26,11 +26,17 @@ from hil.lockstep.simulation import run_lockstep
 DURATION_S = 12.0  # the 5 m ring and the start of the cluster phase (at 10 s)
 
 
-def _fleet(repo_root, tmp_path, signed: bool):
+def _document(repo_root) -> dict:
+    """The paper scenario's first 12 s over the MAVLink pipe, as a fleet document."""
     data = tomllib.loads((repo_root / "examples" / "paper-ideal.toml").read_text())
     data["fleet"]["duration_s"] = DURATION_S
     data["schedule"] = [c for c in data.get("schedule", []) if c["at_s"] < DURATION_S]
     data.setdefault("link", {})["mode"] = "mavlink"
+    return data
+
+
+def _fleet(repo_root, tmp_path, signed: bool):
+    data = _document(repo_root)
     if signed:
         key = tmp_path / "fleet.key"
         if not key.exists():
@@ -99,3 +105,31 @@ def test_without_the_key_the_same_attacker_takes_the_formation_apart(repo_root, 
     err = attacked.summary["phases"][0]["max_abs_radius_error_m_at_end"]
     assert err > 5.0
     print(f"\nunsigned fleet, same attacker: modes {sorted(modes)}, radius error at 10 s {err:.1f} m")
+
+
+def test_with_per_vehicle_keys_a_lost_key_commands_only_its_own_vehicle(repo_root, tmp_path):
+    """Per-vehicle keys ([[vehicle]] signing_key_file): the attacker signs its forgeries with
+    vehicle A's key, as if A's airframe had been captured. A obeys them (its key is lost); B and C
+    refuse every one, stay in GUIDED, and the station refuses the positions forged for them."""
+    data = _document(repo_root)
+    keys = {}  # one per vehicle, no fleet key
+    for i, v in enumerate(data["vehicle"]):
+        path = tmp_path / f"{v['name']}.key"
+        keys[v["name"]] = bytes(range(40 + i, 72 + i))
+        path.write_text(keys[v["name"]].hex() + "\n")
+        path.chmod(0o600)
+        v["signing_key_file"] = path.name
+    cfg = parse_fleet(data, str(tmp_path / "fleet.toml"))
+    alone = run_lockstep(cfg).summary["link"]
+    assert all(v["mode"] == "GUIDED" and v["signing_bad_signature"] == 0 for v in alone["vehicles"].values())
+    s = run_lockstep(cfg, link=AttackedMavlinkLink(cfg, key=keys["A"])).summary
+    vehicles, ground = s["link"]["vehicles"], s["link"]["ground"]
+    assert vehicles["A"]["param_sets"] > 0  # the lost key's vehicle obeys the attacker (FS_LONG_TIMEOUT = 60 s)
+    forged = s["link"]["attacker"]["bad_signature_to_vehicles"]
+    for name in ("B", "C"):
+        v = vehicles[name]
+        assert v["mode"] == "GUIDED" and v["param_sets"] == 0 and v["failsafe_engaged"] == 0, (name, v)
+        assert v["signing_bad_signature"] == forged, name  # every frame signed with A's key, on link 0
+        assert v["signing_ok"] > 0
+    assert ground["counters"]["signing_bad_signature"] > 0  # B's and C's forged positions
+    assert ground["vehicles"]["B"]["link_state"] == ground["vehicles"]["C"]["link_state"] == "LIVE"
