@@ -50,6 +50,7 @@ from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.formation import FormationGuidance
 from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
+from gcs.update_record import UpdateRecord
 from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
 
@@ -188,13 +189,9 @@ class RealtimeStation:
         self._stop = False
         self.period_s = 1.0 / config.guidance_rate_hz
         self._next_guidance_s = 0.0
-        # one row per guidance update, from the station's view (dead-reckoned reports)
-        self.guidance_times: list[float] = []  # formation time of each update
-        self.station_times: list[float] = []
-        self.rel_pos: list[np.ndarray] = []  # (n, 3) relative to the formation centre
-        self.centre: list[np.ndarray] = []  # (3,) the formation centre
-        self.rho_err: list[np.ndarray] = []
-        self.ages: list[np.ndarray] = []
+        # one row per guidance update, from the station's view (dead-reckoned reports), in
+        # columns (gcs/update_record.py)
+        self.updates = UpdateRecord(len(config.vehicles))
         self.last_step = None
         self.late_updates = 0
         self.guidance_timing = TickStats(period_s=self.period_s)  # station seconds
@@ -308,12 +305,8 @@ class RealtimeStation:
         step = self.station.guidance(ft)
         self._route(self.ground.commands(step, now), box)
         self.last_step = step
-        self.guidance_times.append(ft)
-        self.station_times.append(now)
-        self.rho_err.append(step.rho_m - step.pattern.rho_d)
-        self.rel_pos.append(step.rel_pos_m.copy())
-        self.centre.append(step.centre_ned_m.copy())
-        self.ages.append(self.ground.report_age_s(now))
+        self.updates.add(ft, now, step.rho_m - step.pattern.rho_d, step.rel_pos_m, step.centre_ned_m,
+                         self.ground.report_age_s(now))
 
     def run(self, hook=None) -> StationRecord:
         """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`).
@@ -412,14 +405,15 @@ class RealtimeStation:
         cfg = self.config
         n = len(cfg.vehicles)
         names = [v.name for v in cfg.vehicles]
-        rows = len(self.guidance_times)
-        ages = np.array(self.ages) if self.ages else np.zeros((0, n))
+        u = self.updates
+        rows = len(u)
+        ages = u.ages_s
         link = {
             "mode": cfg.link.mode,
             "mavlink_version": cfg.link.mavlink_version,
             "guidance_rate_hz": cfg.guidance_rate_hz,
             "guidance_updates": rows,
-            "achieved_guidance_rate_hz": achieved_rate_hz(self.station_times),
+            "achieved_guidance_rate_hz": achieved_rate_hz(u.station_s),
             "late_updates": self.late_updates,
             "lateness_s": self.guidance_timing.lateness.quantiles(suffix="_s"),
             "jitter_s": self.guidance_timing.jitter.quantiles(suffix="_s"),
@@ -434,11 +428,11 @@ class RealtimeStation:
             "telemetry_tlog_records": self.tlog.records,
         }
         return StationRecord(
-            t_s=np.array(self.guidance_times, dtype=float),
-            station_s=np.array(self.station_times, dtype=float),
-            pos_form_m=np.array(self.rel_pos) if rows else np.zeros((0, n, 3)),
-            centre_ned_m=np.array(self.centre) if rows else np.zeros((0, 3)),
-            radius_error_m=np.array(self.rho_err) if rows else np.zeros((0, n)),
+            t_s=u.t_form_s,
+            station_s=u.station_s,
+            pos_form_m=u.rel_pos_m,
+            centre_ned_m=u.centre_ned_m,
+            radius_error_m=u.radius_error_m,
             speedup=self.params.speedup,
             station_run_s=self.now_s,
             formation_epoch_s=self.ground.epoch_s,

@@ -27,6 +27,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -175,7 +176,7 @@ def run_floods(name, proc, addr, floods, intro, seconds, rate_hz) -> list[tuple]
     try:
         intro(sock, addr)
         time.sleep(1.0)
-        for kind, make in floods.items():
+        for kind, make in floods:
             _drain(sock)
             before = ps.memory_info().rss
             sent = flood(sock, addr, make, seconds, rate_hz, rng)
@@ -200,8 +201,21 @@ def _first_line(proc, timeout_s: float = 120.0) -> str:
         if line.strip():
             return line.strip()
         if proc.poll() is not None:
-            raise RuntimeError(f"{proc.args[0]} exited: {proc.stderr.read()}")
+            raise RuntimeError(f"{proc.args[0]} exited: {proc.stderr.read() if proc.stderr else 'see its stderr file'}")
     raise RuntimeError(f"{proc.args[0]}: no endpoint line in {timeout_s} s")
+
+
+def _pick(floods: dict, kinds: str | None) -> list:
+    """(kind, maker) pairs: all of ``floods``, or the ``kinds`` named, in that order."""
+    if kinds is None:
+        return list(floods.items())
+    names = [k.strip() for k in kinds.split(",") if k.strip()]
+    return [(k, floods[k]) for k in names if k in floods]
+
+
+def _discard(stream) -> None:
+    for _line in stream:
+        pass
 
 
 def _addr(endpoint: str) -> tuple[str, int]:
@@ -214,6 +228,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="flood length per kind (default 60 s)")
     ap.add_argument("--rate", type=float, default=20000.0, help="frames per second sent (default 20000)")
     ap.add_argument("--only", choices=("firmware-model", "gcs"), default=None)
+    ap.add_argument("--kinds", default=None, metavar="NAME,NAME",
+                    help="flood only these kinds (as printed, e.g. 'random bytes'); a kind named twice is "
+                         "flooded twice in a row (is its growth a step or a slope?)")
     args = ap.parse_args(argv)
     total = 8 * args.seconds + 60
     rows = []
@@ -224,7 +241,7 @@ def main(argv=None) -> int:
                               env=env)
         try:
             _name, endpoint = _first_line(fm).split()
-            rows += run_floods("firmware-model", fm, _addr(endpoint), vehicle_floods(1), _intro_vehicle,
+            rows += run_floods("firmware-model", fm, _addr(endpoint), _pick(vehicle_floods(1), args.kinds), _intro_vehicle,
                                args.seconds, args.rate)
         finally:
             fm.send_signal(signal.SIGINT)
@@ -236,16 +253,23 @@ def main(argv=None) -> int:
     if args.only in (None, "gcs"):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
+            errors = open(Path(tmp) / "gcs.stderr", "w+")  # a file: a full pipe would block the station
             gcs = subprocess.Popen([str(BIN / "gcs"), "--fleet", str(ROOT / "examples" / "paper-ideal.toml"),
                                     "--listen", "udpin:127.0.0.1:0", "--out", str(out), "--duration", str(total)],
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                                   stdout=subprocess.PIPE, stderr=errors, text=True, env=env)
             try:
                 endpoint = _first_line(gcs).split()[1]
-                rows += run_floods("gcs", gcs, _addr(endpoint), station_floods(), _intro_station,
+                # its status and alarm lines must be read, or a full pipe blocks the station
+                # (measured: after the first 60 s flood it stopped reading its socket at all)
+                threading.Thread(target=_discard, args=(gcs.stdout,), daemon=True).start()
+                rows += run_floods("gcs", gcs, _addr(endpoint), _pick(station_floods(), args.kinds), _intro_station,
                                    args.seconds, args.rate)
             finally:
                 gcs.send_signal(signal.SIGINT)
-                _out, err = gcs.communicate(timeout=120)
+                gcs.wait(timeout=120)
+                errors.seek(0)
+                err = errors.read()
+                errors.close()
             summary = out / "summary.json"
             if summary.exists():
                 c = json.loads(summary.read_text())["link"]["ground"]["counters"]

@@ -159,7 +159,7 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
         marks: dict = {}
 
         def hook() -> None:  # CPU at the second update (steady state) and at the end
-            k = len(station.guidance_times)
+            k = len(station.updates)
             if k >= 2 and "cpu2" not in marks:
                 marks["cpu2"], marks["k2"] = time.process_time(), k
 

@@ -50,7 +50,8 @@ OUT = Path("out/mutation")
 # module -> the tests that exercise it in-process (a superset is harmless: mutmut narrows each
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
 MODULES: dict[str, tuple[str, ...]] = {
-    "gcs/potential.py": ("tests/gcs/test_potential.py", "tests/gcs/test_field_analysis.py"),
+    "gcs/potential.py": ("tests/gcs/test_potential.py", "tests/gcs/test_potential_edges.py",
+                         "tests/gcs/test_field_analysis.py"),
     "gcs/guidance.py": ("tests/gcs/test_guidance.py", "tests/gcs/test_formation.py"),
     "firmware_model/servo.py": (
         "tests/firmware_model/test_servo_runtime.py",
@@ -69,6 +70,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "link/radio/channel.py": (
         "tests/link/test_channel_rules.py",
         "tests/link/test_channel_accounting.py",
+        "tests/link/test_channel_faults.py",
         "tests/link/test_radio_model.py",
     ),
     "link/radio/modem.py": (
@@ -82,12 +84,14 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_parser_rules.py",
         "tests/link/test_wire_profiles.py",
         "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
     ),
     "firmware_model/endpoint.py": (
         "tests/firmware_model/test_endpoint.py",
         "tests/firmware_model/test_ardupilot_profile.py",
         "tests/firmware_model/test_mode.py",
         "tests/firmware_model/test_loiter.py",
+        "tests/firmware_model/test_gps_dropout.py",
     ),
 }
 

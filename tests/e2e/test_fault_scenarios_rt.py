@@ -28,7 +28,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
+from gcs.tlog import read_tlog
 from hil.compose import vehicle_facts
 from hil.fleet_file import parse_fleet
 from hil.preflight_check import safety_distance_m
@@ -201,7 +203,7 @@ def vehicle_restart(tmp_path_factory):
         stdout = lines.all()
     summary = json.loads((out / "summary.json").read_text())
     return {"summary": summary, "stdout": stdout, "gcs_rc": gcs.returncode, "gcs_err": gcs_err,
-            "first_err": first_err, "second": _fm_summary(second_err), "killed_at": killed_at}
+            "first_err": first_err, "second": _fm_summary(second_err), "killed_at": killed_at, "fleet": fleet}
 
 
 def test_the_restarted_vehicles_are_reacquired_and_guided_again(vehicle_restart):
@@ -253,7 +255,8 @@ def station_restart(tmp_path_factory):
         lines1.all()
         stdout2 = lines2.all() if lines2 is not None else ""
     return {"fm": _fm_summary(fm_err), "fm_rc": fm.returncode, "summary": json.loads((second_out / "summary.json").read_text()),
-            "gcs2_rc": gcs2.returncode, "gcs2_err": gcs2_err, "stdout": stdout2}
+            "gcs2_rc": gcs2.returncode, "gcs2_err": gcs2_err, "stdout": stdout2, "first_out": first_out,
+            "fleet": fleet}
 
 
 def test_the_vehicles_fail_safe_when_the_station_dies(station_restart):
@@ -272,3 +275,31 @@ def test_the_new_station_takes_the_vehicles_back_into_the_ring(station_restart):
     # the vehicles' clock is the formation's: the new station resumes the schedule where it is
     assert s["phases"][0]["complete"]
     assert s["phases"][0]["max_abs_radius_error_m_at_end"] < RING_TOL_M, s["phases"][0]
+
+
+def test_the_killed_stations_tlog_is_whole_and_readable(station_restart):
+    """SIGKILL leaves no partial record (the tlog is flushed per record) and no summary.json
+    (written atomically, at the end); pymavlink reads the tlog as mavlogdump would."""
+    first = station_restart["first_out"]
+    assert not (first / "summary.json").exists()
+    data = (first / "telemetry.tlog").read_bytes()
+    records = read_tlog(data)
+    assert len(records) > 100 and records.partial_tail_bytes == 0
+    conn = mavutil.mavlink_connection(str(first / "telemetry.tlog"))
+    kinds = set()
+    try:
+        while (m := conn.recv_match()) is not None:
+            assert m.get_type() != "BAD_DATA"
+            kinds.add(m.get_type())
+    finally:
+        conn.close()
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET"} <= kinds
+
+
+def test_no_command_was_corrupted_and_the_fleet_kept_clear(station_restart, vehicle_restart):
+    for run, counters in ((station_restart, station_restart["fm"]["counters"]),
+                          (vehicle_restart, vehicle_restart["second"]["counters"])):
+        for c in counters:
+            assert c["crc_errors"] == c["bad_setpoints"] == c["other_sysid"] == 0, c
+        cfg = parse_fleet(tomllib.loads(run["fleet"].read_text()), str(run["fleet"]))
+        assert run["summary"]["min_separation_m"] >= safety_distance_m(vehicle_facts(cfg))[0]

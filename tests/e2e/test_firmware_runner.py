@@ -50,7 +50,9 @@ def test_runs_the_fleet_at_its_rate_times_speedup(rig):
     s = runner.run(3.0)
     wall = time.monotonic() - t0
     assert s["ticks"] == 300 and abs(fleet.time_s - 3.0) < 1e-9
-    assert 0.3 * 0.9 <= wall < 0.3 + 1.0  # 3 s simulated at 10x
+    # 3 s simulated at 10x: paced, it cannot finish early (a loaded machine only makes it later,
+    # so no upper bound here: that it kept the pace is slips == 0 and the lateness figures)
+    assert wall >= 0.3 * 0.9
     assert s["slips"] == 0 and s["vehicles"] == 3
     assert s["period_wall_ms"] == pytest.approx(1.0)
     for key in ("period_jitter_ms", "lateness_ms", "work_ms"):
@@ -101,7 +103,7 @@ def test_a_stalled_process_slips_instead_of_bursting(rig):
     assert s["slips"] == 1 and s["ticks"] == 100
     # Re-anchored: the 80 ticks after the jump are still paced (2 ms each at 5x). A catch-up
     # burst would have run them back to back, finishing the 1 s of flight in about 0.05 s.
-    assert 0.9 * 0.2 <= wall < 1.0
+    assert wall >= 0.9 * 0.2  # paced; no upper bound (a loaded machine is only slower)
     assert s["lateness_ms"]["max"] < 100.0  # the jump is not reported as lateness
     runner.close()
 
