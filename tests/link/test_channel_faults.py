@@ -20,6 +20,7 @@ def tx(src, start_s, end_s, payload=b"\x55" * 40, params=P):
 
 @pytest.mark.parametrize("start,end,lost", [
     (9.5, 9.9, False),     # ends before the window
+    (9.5, 10.0, False),    # ends as it starts
     (9.5, 10.01, True),    # its tail is in it
     (12.0, 12.2, True),    # inside
     (14.99, 15.3, True),   # its head is in it
@@ -81,3 +82,42 @@ def test_with_a_radio_crc_bit_errors_lose_the_packet():
         outcomes.add(outcome)
         assert data is None
     assert outcomes <= {OK, "bit_errors"} and "bit_errors" in outcomes
+
+
+def _flip_rate(params, payload, ber, packets, seed=11):
+    ch = Channel([params] * 2, np.random.default_rng(seed), hub=None)
+    flipped = lost = 0
+    for k in range(packets):
+        t = tx(0, k, k + 0.5, payload, params)
+        ch.start(t)
+        ((_dst, outcome, _info, data),) = ch.finish(t)
+        if outcome == "bit_errors":
+            lost += 1
+        elif outcome == "corrupted":
+            flipped += sum(bin(a ^ b).count("1") for a, b in zip(data, payload))
+        else:
+            assert outcome == OK and data is None  # delivered intact: tx.payload itself
+    return flipped / (8 * len(payload) * packets), lost / packets
+
+
+def test_each_payload_bit_is_flipped_once_at_the_bit_error_rate():
+    # no sync word or header to lose: every packet arrives; 64 bits at 0.2: distinct bits drawn,
+    # so the flipped fraction is the rate (a bit drawn twice would flip back)
+    p = RadioParams(radio_status=False, ber=0.2, crc_bytes=0, sync_bytes=0, header_bytes=0)
+    rate, lost = _flip_rate(p, bytes(8), 0.2, 3000)
+    assert lost == 0 and abs(rate - 0.2) < 0.006
+
+
+def test_a_sync_or_header_bit_error_loses_the_packet_at_its_rate():
+    p = RadioParams(radio_status=False, ber=0.01, crc_bytes=0)
+    _rate, lost = _flip_rate(p, bytes(16), 0.01, 6000)
+    expected = 1.0 - (1.0 - 0.01) ** (8 * (p.sync_bytes + p.header_bytes))
+    assert abs(lost - expected) < 0.02
+
+
+def test_without_a_crc_an_unflipped_packet_is_delivered_as_sent():
+    p = RadioParams(radio_status=False, ber=1e-12, crc_bytes=0)
+    ch = Channel([p] * 2, np.random.default_rng(1), hub=None)
+    t = tx(0, 0.0, 0.5, b"abc", p)
+    ch.start(t)
+    assert ch.finish(t)[0][1:] == (OK, ch.link(0, 1), None)
