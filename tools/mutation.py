@@ -77,6 +77,8 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_radio_model.py",
         "tests/link/test_channel_rules.py",
         "tests/link/test_framing.py",
+        "tests/link/test_modem_faults.py",
+        "tests/link/test_channel_faults.py",
     ),
     # edited concurrently by other engineers: run last (module docstring)
     "link/wire.py": (
