@@ -210,13 +210,13 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise fail(PROG, f"argument --origin: latitude must be within -90..90 and longitude -180..180; got {lat} {lon}")
         settings["origin_lla"] = (lat, lon, alt)
-    settings["signing_keys"], settings["per_vehicle_keys"] = _signing_keys(args, settings["fleet"], len(vehicles))
+    settings["signing_key"] = _signing_key(args, settings["fleet"])
     return vehicles, settings
 
 
-def _signing_keys(args, fleet, n: int) -> tuple[list[bytes | None], bool]:
-    """Each vehicle's signing key (None: no signing) and whether they are per-vehicle keys: a
-    vehicle's own ([[vehicle]] signing_key_file), else ``--signing-key FILE``, else the fleet's."""
+def _signing_key(args, fleet) -> bytes | None:
+    """The fleet-wide signing key: ``--signing-key FILE``, else the fleet file's; None: none. A
+    fleet's vehicles with keys of their own keep them (``hil.compose.vehicle_signing``)."""
     from link.signing import SigningKeyError, load_key_file
 
     key = fleet.signing_key if fleet is not None else None
@@ -225,11 +225,10 @@ def _signing_keys(args, fleet, n: int) -> tuple[list[bytes | None], bool]:
             key = load_key_file(args.signing_key)
         except SigningKeyError as exc:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
-    own = [v.signing_key for v in fleet.vehicles] if fleet is not None else [None] * n
-    keys = [k if k is not None else key for k in own]
-    if any(k is not None for k in keys) and args.mavlink != 2:
+    signed = key is not None or (fleet is not None and fleet.per_vehicle_keys)
+    if signed and args.mavlink != 2:
         raise fail(PROG, "argument --mavlink: signing needs MAVLink 2 (MAVLink 1 frames cannot carry a signature)")
-    return keys, any(k is not None for k in own)
+    return key
 
 
 def run(args) -> int:
@@ -309,16 +308,7 @@ def run(args) -> int:
                 vparams,
                 rng=np.random.default_rng(settings["seed"]),
             )
-            signings = [None] * len(vehicles)
-            if any(k is not None for k in settings["signing_keys"]):  # wall-clock timestamps (link/signing.py)
-                import time
-
-                from link.signing import LinkSigning, unix_timestamp_source
-
-                clock = unix_timestamp_source(time.time)
-                per_vehicle = settings["per_vehicle_keys"]
-                signings = [None if k is None else LinkSigning(k, clock, link_filter=v.sysid if per_vehicle else None)
-                            for k, v in zip(settings["signing_keys"], vehicles)]
+            signings = _signings(settings, len(vehicles))
             endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signings[i])
                          for i, v in enumerate(vehicles)]
             runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
@@ -340,6 +330,25 @@ def run(args) -> int:
         else:
             for t in transports:
                 t.close()
+
+
+def _signings(settings, n: int) -> list:
+    """Each vehicle endpoint's signing, on wall-clock timestamps (link/signing.py): a fleet's by
+    the one composition (``hil.compose.vehicle_signing``: its own key or the fleet's, its link
+    only with per-vehicle keys), a lone vehicle's from ``--signing-key``; None: unsigned."""
+    import time
+
+    from link.signing import LinkSigning, unix_timestamp_source
+
+    clock = unix_timestamp_source(time.time)
+    fleet = settings["fleet"]
+    if fleet is not None:
+        from hil.compose import vehicle_signing
+
+        keyed = dataclasses.replace(fleet, signing_key=settings["signing_key"])  # --signing-key over the file's
+        return [vehicle_signing(keyed, i, clock) for i in range(n)]
+    key = settings["signing_key"]
+    return [None if key is None else LinkSigning(key, clock) for _ in range(n)]
 
 
 def _warm_up(fleet, endpoints) -> None:
