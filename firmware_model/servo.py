@@ -77,15 +77,14 @@ class FloatServo:
         wrap_states: tuple[bool, ...] | None = None,
     ) -> None:
         ch = servo.channel
-        self.servo = servo
         self.n = n
         self._K1T = servo.K1.T.copy()
         self._K2dtT = (servo.K2 * servo.dt_s).T.copy()
         self._out_idx = np.array([ch.states.index(name) for name in ch.outputs], dtype=np.int64)
         self._wrap_out = np.array(wrap_outputs, dtype=bool)
-        self._wrap_state = (
-            np.zeros(len(ch.states), dtype=bool) if wrap_states is None else np.array(wrap_states, dtype=bool)
-        )
+        if wrap_states is None:
+            wrap_states = (False,) * len(ch.states)
+        self._wrap_state = np.array(wrap_states, dtype=bool)
         self.u_min = np.asarray(ch.u_min, dtype=float)
         self.u_max = np.asarray(ch.u_max, dtype=float)
         self.x_prev = np.zeros((n, len(ch.states)))
@@ -95,8 +94,10 @@ class FloatServo:
 
     def reset(self, x: np.ndarray, y_ref: np.ndarray, u: np.ndarray | None = None) -> None:
         """Start from state x with zero error history and input u (default trim, 0)."""
-        self.x_prev = np.array(x, dtype=float, copy=True)
-        self.e_prev = np.ascontiguousarray(self.error(x, y_ref))
+        self.x_prev = np.array(x, dtype=float)  # a copy, in float whatever the caller's dtype
+        # the error from the float copy: an integer x and y_ref would give an integer error
+        # history, and the kernel would truncate every error it stores there
+        self.e_prev = np.ascontiguousarray(self.error(self.x_prev, y_ref))
         self.u_prev = np.zeros((self.n, 2)) if u is None else np.array(u, dtype=float)
 
     def kernel_state(self) -> tuple:

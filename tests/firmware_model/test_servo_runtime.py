@@ -106,3 +106,45 @@ def test_an_integer_trim_input_is_taken_as_float():
     b.reset(x, np.zeros((1, 2)), np.array([[0.0, 2.0]]))
     for x_k in (x1, 2 * x1):
         np.testing.assert_array_equal(a.update(x_k, np.zeros((1, 2)))[1], b.update(x_k, np.zeros((1, 2)))[1])
+
+
+def test_an_integer_state_and_reference_at_reset_are_taken_as_float():
+    """reset(x, y_ref) with integer arrays (a vehicle at rest, a whole-number reference)
+    keeps its state and error history in float: the updates match the float reset's. (Before
+    the fix the error history was an integer array and each stored error was truncated: the
+    second update's elevator differed by 0.6 mrad.)"""
+    d = design_servo(100.0)
+    x1 = np.array([[0.3, -0.1, 0.02, 0.01]])
+    a, b = FloatServo(d.lon, 1), FloatServo(d.lon, 1)
+    a.reset(np.zeros((1, 4), dtype=np.int64), np.array([[1, 0]]))
+    b.reset(np.zeros((1, 4)), np.array([[1.0, 0.0]]))
+    assert a.x_prev.dtype == a.e_prev.dtype == np.float64
+    for x_k in (x1, 2 * x1, 3 * x1):
+        np.testing.assert_array_equal(a.update(x_k, np.zeros((1, 2)))[1], b.update(x_k, np.zeros((1, 2)))[1])
+
+
+def test_wrap_flags_given_as_0_and_1_mark_only_the_flagged_output():
+    """wrap_outputs=(0, 1) means "wrap the second output only", as (False, True) does: the
+    first output's error of 4 rad is kept, the second's 2 pi - 0.02 is wrapped to -0.02."""
+    d = design_servo(100.0)
+    servo = FloatServo(d.lat, 1, wrap_outputs=(0, 1), wrap_states=(0, 0, 0, 0, 1))
+    out0 = d.lat.channel.states.index(d.lat.channel.outputs[0])
+    x = np.zeros((1, 5))
+    x[0, out0] = 4.0
+    x[0, 4] = np.pi - 0.01
+    servo.reset(x, np.array([[0.0, -np.pi + 0.01]]))
+    np.testing.assert_allclose(servo.e_prev[0], [4.0, -0.02], atol=1e-12)
+
+
+def test_without_wrap_states_no_state_difference_is_wrapped():
+    """By default no state is an angle: a 4 rad step of a state between two ticks is taken
+    whole by K1 (wrapped, it would be 4 - 2 pi), as in the position form u = -K1 x."""
+    d = design_servo(100.0)
+    plain = FloatServo(d.lon, 1)
+    x0 = np.zeros((1, 4))
+    plain.reset(x0, np.zeros((1, 2)))
+    x1 = x0.copy()
+    x1[0, 0] = 4.0
+    u_cmd, _ = plain.update(x1, np.zeros((1, 2)))
+    # velocity form, one tick: u = u_prev - K1 (x1 - x0) - K2 dt e_prev, with e_prev = 0
+    np.testing.assert_allclose(u_cmd[0], -(d.lon.K1 @ (x1 - x0)[0]), rtol=1e-12)
