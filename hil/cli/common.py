@@ -157,12 +157,14 @@ def stop_on_signals(stop: Callable[[], None],
 
 START_ON_STDIN_HELP = ("after printing the endpoint lines, wait for one line 'start T' on stdin: simulated "
                        "time 0 is then at time.monotonic() = T (the bench, hil/bench, gives the station, the "
-                       "vehicles and the radio one epoch this way)")
+                       "vehicles and the radio one epoch this way); stdin closed before that line, or after "
+                       "it, stops the process (the bench is gone)")
 
 
 def read_start_line(prog: str) -> float | None:
     """The bench's start line on stdin, ``start T`` (T: time.monotonic() of simulated time 0);
-    None when stdin is closed (the bench is gone: start now and let SIGTERM end it)."""
+    None when stdin closes before it: the bench is gone (killed during its children's start-up),
+    and the caller must stop without running, not run on as an orphan."""
     line = sys.stdin.readline()
     if not line:
         return None

@@ -317,8 +317,13 @@ def run(args) -> int:
                 runner.stop()
             for v, t in zip(vehicles, transports):
                 print(f"{v.name} {t.endpoint}", flush=True)
-            start = read_start_line(PROG) if args.start_on_stdin else None
-            if start is not None:
+            start = None
+            if args.start_on_stdin:
+                start = read_start_line(PROG)
+                if start is None:
+                    print(f"{PROG}: stdin closed before the start line (the bench is gone): not flying",
+                          file=sys.stderr, flush=True)
+                    return 1
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not fly on as an orphan
             summary = runner.run(args.duration, start_wall_s=start)
         summary["names"] = [v.name for v in vehicles]

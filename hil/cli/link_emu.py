@@ -315,10 +315,13 @@ def run(args) -> int:
             print_endpoints(transports, args.json)
             if args.start_on_stdin:
                 start = read_start_line(f"{PROG} run")
-                if start is not None:
-                    relay.model_clock.anchor(0.0, start)  # the bench's epoch
-                    stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
-                    time.sleep(max(0.0, start - time.monotonic()))
+                if start is None:
+                    print(f"{PROG}: stdin closed before the start line (the bench is gone): not relaying",
+                          file=sys.stderr, flush=True)
+                    return 1
+                relay.model_clock.anchor(0.0, start)  # the bench's epoch
+                stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
+                time.sleep(max(0.0, start - time.monotonic()))
             wall_s = None if args.duration is None else args.duration / args.speedup  # Relay.run: wall seconds
             relay.run(wall_s, args.stats, emit)
     finally:

@@ -135,6 +135,62 @@ def _wait_t_form(lines: Lines, t_form: float, timeout_s: float) -> float:
     raise AssertionError(f"formation time never reached {t_form} s; stdout: {lines.all(1)[-2000:]}")
 
 
+VEHICLE_STATE = re.compile(r"\| (\w+)\(\d+\) (\w+)\s+(\w+)")
+
+
+def _wait_flying(lines: Lines, n: int, t_form: float, flown_s: float, timeout_s: float) -> float:
+    """Wait until the station's formation time is at least ``t_form`` and its status lines
+    have shown all ``n`` vehicles LIVE and GUIDED for ``flown_s`` of formation time: on a
+    loaded machine the vehicles' process can start seconds after the station, whose clock
+    runs from its own start. Returns the formation time then."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        latest: dict[str, tuple[float, str, str]] = {}
+        with lines._cond:
+            for line in lines.lines:
+                if line and (m := VEHICLE_STATE.search(line)) and (t := T_FORM.search(line)):
+                    latest[m.group(1)] = (float(t.group(1)), m.group(2), m.group(3))
+        flying = [v for v in latest.values() if v[1] == "LIVE" and v[2] == "GUIDED"]
+        if len(flying) == n:
+            now = _last_t_form(lines)
+            guided_since = max(_guided_since(lines, name) for name in latest)
+            if now >= max(t_form, guided_since + flown_s):
+                return now
+        time.sleep(0.1)
+    raise AssertionError(f"the vehicles were not all flown in GUIDED by t_form {t_form} s; "
+                         f"stdout: {lines.all(1)[-2000:]}")
+
+
+def _guided_since(lines: Lines, name: str) -> float:
+    """The formation time from which the station's lines show ``name`` LIVE and GUIDED."""
+    since = float("inf")
+    with lines._cond:
+        for line in lines.lines:
+            if line and (m := VEHICLE_STATE.search(line)) and m.group(1) == name and (t := T_FORM.search(line)):
+                if m.group(2) == "LIVE" and m.group(3) == "GUIDED":
+                    since = min(since, float(t.group(1)))
+                else:
+                    since = float("inf")
+    return since
+
+
+def _reap(procs, lines=()) -> None:
+    """Kill what still runs, let the stdout readers finish, and close every pipe (a failing
+    fixture must not leave open pipes behind: they are ResourceWarnings, i.e. errors, in
+    whichever test runs next)."""
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait(10)
+    for ln in lines:
+        if ln is not None:
+            ln.all()
+    for p in procs:
+        for f in (() if p is None else (p.stdin, p.stdout, p.stderr)):
+            if f is not None and not f.closed:
+                f.close()
+
+
 def _firmware(fleet: Path, port: str, *extra, stdin: bool = False) -> subprocess.Popen:
     return subprocess.Popen([FIRMWARE, "--fleet", str(fleet), "--connect", f"udpout:127.0.0.1:{port}",
                              "--speedup", repr(SPEEDUP), *extra],
@@ -161,14 +217,23 @@ def _fm_summary(stderr: str) -> dict:
     return json.loads(stderr.split("firmware-model: summary ", 1)[1].splitlines()[0])
 
 
-KILL_AT_S = 12.0  # formation time: the ring has converged
-RESTART_LEAD_S = 6.0  # wall seconds from launching the new firmware-model to its start
+KILL_AT_S = 6.0  # formation time: not before this...
+FLOWN_S = 4.0  # ...and not before all vehicles have flown this long in GUIDED (formation seconds)
+RESTART_LEAD_S = 22.0  # wall seconds from launching the new firmware-model to its start (the old
+# one flies meanwhile: a longer lead costs no wall time, the run's length is RING_S)
+SILENCE_S = 2.0  # wall seconds between the kill of the old process and the start of the new
+RING_S = 80.0  # the ring phase: the new process starts near 50 s and has the rest to re-form it
 
 
 @pytest.fixture(scope="module")
 def vehicle_restart(tmp_path_factory):
+    """The new process is launched while the old one still flies and waits on stdin for its
+    start: its start-up (imports and JIT warm-up; over 10 s on a loaded machine) costs no
+    silence. The old one is SIGKILLed SILENCE_S before that start. (Measured on the shared 2-core
+    machine at a load average of 8: the start-up took 10.6 s alone and more than 12 s beside the
+    station and the old process.)"""
     tmp = tmp_path_factory.mktemp("vehicle-restart")
-    fleet = _ring_fleet(tmp, 50.0)
+    fleet = _ring_fleet(tmp, RING_S)
     out = tmp / "out"
     gcs = _station(fleet, "udpin:127.0.0.1:0", 200.0, out)
     lines = Lines(gcs)
@@ -176,10 +241,7 @@ def vehicle_restart(tmp_path_factory):
     try:
         port = lines.first(3, 60)[0].rsplit(":", 1)[1]
         first = _firmware(fleet, port)
-        killed_at = _wait_t_form(lines, KILL_AT_S, 60)
-        first.kill()
-        first_err = _finish(first, 10)
-        time.sleep(2.0 / SPEEDUP)  # 2 s of silence: the station sees the vehicles go stale
+        _wait_flying(lines, 3, KILL_AT_S, FLOWN_S, 120)
         # the new process flies from a wall time chosen ahead (past its start-up), where the
         # formation is then: the station's formation time, extrapolated from its last line
         t_form, read_at = _t_form_line(lines)
@@ -187,19 +249,22 @@ def vehicle_restart(tmp_path_factory):
         rejoin_at = t_form + (start - read_at) * SPEEDUP
         second = _firmware(fleet, port, "--in-flight-at", f"{rejoin_at:.3f}", "--start-on-stdin", stdin=True)
         read_lines(second, 3, 60)  # its endpoint lines: warmed up
-        assert time.monotonic() < start, "the new firmware-model took longer than RESTART_LEAD_S to start"
+        kill_at = start - SILENCE_S
+        assert time.monotonic() < kill_at, (
+            f"the new firmware-model took longer than {RESTART_LEAD_S - SILENCE_S} s to start")
+        time.sleep(kill_at - time.monotonic())
+        killed_at = _last_t_form(lines)
+        first.kill()
+        first_err = _finish(first, 10)
         second.stdin.write(f"start {start!r}\n")
         second.stdin.flush()
-        _wait_t_form(lines, 51.0, 90)  # past the phase end (50 s): the phase is complete
+        _wait_t_form(lines, RING_S + 1.0, 90)  # past the phase end: the phase is complete
         gcs.send_signal(signal.SIGINT)
         gcs_err = _finish(gcs)
         second.send_signal(signal.SIGINT)
         second_err = _finish(second)
     finally:
-        for p in (gcs, first, second):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(10)
+        _reap([gcs, first, second], [lines])
         stdout = lines.all()
     summary = json.loads((out / "summary.json").read_text())
     return {"summary": summary, "stdout": stdout, "gcs_rc": gcs.returncode, "gcs_err": gcs_err,
@@ -225,18 +290,21 @@ def test_the_restarted_vehicles_fly_back_into_the_ring(vehicle_restart):
     assert ph["complete"] and ph["max_abs_radius_error_m_at_end"] < RING_TOL_M, ph
 
 
+STATION_RING_S = 55.0  # long enough for a new station slow to start (a loaded machine) to re-form it
+
+
 @pytest.fixture(scope="module")
 def station_restart(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("station-restart")
-    fleet = _ring_fleet(tmp, 45.0)
+    fleet = _ring_fleet(tmp, STATION_RING_S)
     first_out, second_out = tmp / "first", tmp / "second"
     gcs1 = _station(fleet, "udpin:127.0.0.1:0", 200.0, first_out)
     lines1 = Lines(gcs1)
     fm = gcs2 = lines2 = None
     try:
         port = lines1.first(3, 60)[0].rsplit(":", 1)[1]
-        fm = _firmware(fleet, port, "--duration", "44")
-        _wait_t_form(lines1, KILL_AT_S, 60)
+        fm = _firmware(fleet, port, "--duration", repr(STATION_RING_S - 1.0))
+        _wait_flying(lines1, 3, KILL_AT_S, FLOWN_S, 120)
         gcs1.kill()
         _finish(gcs1, 10)
         time.sleep(3.0 / SPEEDUP)  # 3 s without a station: past the vehicles' 2 s failsafe timeout
@@ -248,11 +316,7 @@ def station_restart(tmp_path_factory):
         gcs2.send_signal(signal.SIGINT)
         gcs2_err = _finish(gcs2)
     finally:
-        for p in (gcs1, fm, gcs2):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait(10)
-        lines1.all()
+        _reap([gcs1, fm, gcs2], [lines1, lines2])
         stdout2 = lines2.all() if lines2 is not None else ""
     return {"fm": _fm_summary(fm_err), "fm_rc": fm.returncode, "summary": json.loads((second_out / "summary.json").read_text()),
             "gcs2_rc": gcs2.returncode, "gcs2_err": gcs2_err, "stdout": stdout2, "first_out": first_out,
