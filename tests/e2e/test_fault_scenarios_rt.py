@@ -290,7 +290,8 @@ def test_the_restarted_vehicles_fly_back_into_the_ring(vehicle_restart):
     assert ph["complete"] and ph["max_abs_radius_error_m_at_end"] < RING_TOL_M, ph
 
 
-STATION_RING_S = 55.0  # long enough for a new station slow to start (a loaded machine) to re-form it
+STATION_RING_S = 70.0  # long enough for a new station slow to start (a loaded machine: over 10 s) to
+# take the vehicles back from their failsafe and re-form the ring
 
 
 @pytest.fixture(scope="module")
