@@ -298,9 +298,9 @@ def ardupilot_axes(type_mask: int) -> ArdupilotAxes:
     inverted = (int(type_mask) & 0xFF) ^ 0xFF
     attitude_mask = inverted & 0b10000111
     return ArdupilotAxes(
-        roll=bool(attitude_mask & 0b10000001) or attitude_mask == 0b10000000,
-        pitch=bool(attitude_mask & 0b10000010) or attitude_mask == 0b10000000,
-        yaw=bool(attitude_mask & 0b10000100) or attitude_mask == 0b10000000,
+        roll=bool(attitude_mask & 0b10000001),  # bit 7 here: attitude taken, every angle
+        pitch=bool(attitude_mask & 0b10000010),
+        yaw=bool(attitude_mask & 0b10000100),
         throttle=bool(inverted & 0b01000000),
     )
 
@@ -600,7 +600,6 @@ _MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2  # 0xFD
 _HEADER_V1 = 6
 _HEADER_V2 = 10
 _SIGNATURE_LEN = 13
-_MAX_FRAME = _HEADER_V2 + 255 + 2 + _SIGNATURE_LEN
 
 
 class FrameParser:
@@ -660,8 +659,7 @@ class FrameParser:
         try:
             msg = self.mav.decode(bytearray(buf[i:i + n]))
         except mavlink.MAVError as exc:
-            text = str(exc.message if hasattr(exc, "message") else exc)
-            return None, ("crc_errors" if "CRC" in text else "bad_payload")
+            return None, ("crc_errors" if "CRC" in str(exc) else "bad_payload")
         except Exception:  # noqa: BLE001 - struct/encoding errors inside pymavlink: bad input
             return None, "bad_payload"
         if isinstance(msg, mavlink.MAVLink_unknown):
@@ -698,17 +696,16 @@ class FrameParser:
         buf += data
         out = []
         i = 0
-        while i < len(buf):
+        while True:
             j = self._next_magic(i, len(buf))
-            if j > i:
-                c["garbage_bytes"] += j - max(i, min(j, self._bad_until))  # not a counted span
-                i = j
-                if i >= len(buf):
-                    break
+            c["garbage_bytes"] += j - max(i, min(j, self._bad_until))  # not a counted span
+            i = j
             n = self._frame_len(i)
-            if n is None or i + n > len(buf):
+            if n is None:
+                break  # no magic left, or a header too short to size: wait for more bytes
+            if i + n > len(buf):
                 # Incomplete candidate: a complete valid frame inside it proves it truncated.
-                inside = self._valid_inside(i, i + (n or _MAX_FRAME))
+                inside = self._valid_inside(i, i + n)
                 if inside is None:
                     break  # wait for more bytes
                 self._count_failure("truncated_frames", i, inside)
