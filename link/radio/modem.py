@@ -7,9 +7,9 @@ injected ``numpy.random.Generator``.
 Host side. Bytes the host writes wait in a host-side queue (the host's serial driver,
 ``host_queue_bytes``) and cross the UART one byte per ``uart_bits_per_byte / uart_baud``
 seconds into the modem buffer (``modem_buffer_bytes``). With ``rtscts`` the modem drops CTS
-when fewer than ``cts_off_free_bytes`` are free and the host's UART stops until
-``cts_on_free_bytes`` are free again; without it, bytes arriving at a full buffer are lost
-(``overflow``). Received packets leave towards the host through the same UART rate.
+when at most ``cts_off_free_bytes`` are free (``RadioParams.cts_off_level``) and the host's
+UART stops until ``cts_on_free_bytes`` are free again; without it, bytes arriving at a full
+buffer are lost (``overflow``). Received packets leave towards the host through the same UART rate.
 
 Packetiser (frame-aware, as SiK in MAVLink mode). A packet carries at most
 ``packet_max_bytes`` and only whole MAVLink frames (``framing.py``); a frame longer than a
@@ -208,7 +208,7 @@ class Modem:
             accepted = min(k, p.modem_buffer_bytes - len(self._buf))
             if accepted < k:  # no RTS/CTS: the tail of this burst met a full buffer
                 self.metrics.drop("overflow", k - accepted)
-                runs = _pop_runs(deque(runs), accepted) if accepted else []
+                runs = _pop_runs(deque(runs), accepted)
             self._buf += chunk[:accepted]
             for run in runs:
                 if self._buf_runs and self._buf_runs[-1][1] == run[1]:
@@ -231,27 +231,25 @@ class Modem:
                 self._uart_next_done = max(t, self._uart_free_s) + self._bt
 
     # =================================================================== packetiser
-    def _scan(self) -> list:
-        """Units of the buffer: [kind, start, length, msgid]; kind in cont/frame/raw/partial."""
+    def _scan(self) -> list[framing.Unit]:
+        """Units of the buffer (``framing.Unit``), kind in cont/frame/raw/partial: the rest of a
+        split frame first, then what ``framing.scan`` finds; all raw without frame awareness
+        (only a frame-aware modem splits frames, so then there is no rest)."""
         if self._units is None:
-            units = []
-            start = 0
-            if self._cont is not None:
-                units.append(["cont", 0, self._cont[0], -1])
-                start = self._cont[0]
-            if self.p.frame_aware:
-                for u in framing.scan(self._buf, start):
-                    units.append([u.kind, u.start, u.length, u.msgid])
-            elif len(self._buf) > start:
-                units.append(["raw", start, len(self._buf) - start, -1])
-            self._units = units
+            if not self.p.frame_aware:
+                self._units = [framing.Unit(0, len(self._buf), "raw")] if self._buf else []
+            elif self._cont is None:
+                self._units = framing.scan(self._buf)
+            else:
+                rest = self._cont[0]
+                self._units = [framing.Unit(0, rest, "cont")] + framing.scan(self._buf, rest)
         return self._units
 
-    def _formable(self) -> tuple[int, list | None]:
+    def _formable(self) -> tuple[int, framing.Unit | None]:
         """Bytes that may go in a packet now (trailing partial frame excluded) and the partial."""
         units = self._scan()
-        if units and units[-1][0] == "partial":
-            return units[-1][1], units[-1]
+        if units and units[-1].kind == "partial":
+            return units[-1].start, units[-1]
         return len(self._buf), None
 
     def _predicted_last_in_s(self) -> float:
@@ -263,6 +261,8 @@ class Modem:
         return self._uart_next_done + (len(self._backlog) - 1) * self._bt
 
     def _time_buffer_reaches(self, n_bytes: int) -> float:
+        if self.p.rtscts:  # the buffer stops at the CTS-off level, where it is ready anyway
+            n_bytes = min(n_bytes, self.p.cts_off_level)
         need = n_bytes - len(self._buf)
         if need <= 0:
             return -INF
@@ -291,8 +291,8 @@ class Modem:
         if partial is None:
             target = p.packet_max_bytes
         else:
-            need = framing.frame_length(self._buf, partial[1])
-            target = partial[1] + (need if need else 3)
+            need = framing.frame_length(self._buf, partial.start)
+            target = partial.start + (need if need else 3)
         last = self._predicted_last_in_s()
         coming = bool(self._backlog)  # bytes still crossing the UART may complete a frame
         t_gap = last + p.flush_gap_s if (formable or coming) else INF
@@ -308,16 +308,17 @@ class Modem:
         n = 0
         heartbeat = False
         new_cont = None
-        for kind, start, length, msgid in self._scan():
+        for unit in self._scan():
+            kind, start, length, msgid = unit.kind, unit.start, unit.length, unit.msgid
             if room == 0:
                 break
-            if kind == "cont":
-                remaining, key, name, t_first, frag = self._cont
-                take = min(remaining, room)
-                last = take == remaining
+            if kind == "cont":  # length: what is left of the split frame
+                _, key, name, t_first, frag = self._cont
+                take = min(length, room)
+                last = take == length
                 marks.append(FrameMark(n + take, name, t_first, key, frag, last))
                 if not last:
-                    new_cont = (remaining - take, key, name, t_first, frag + 1)
+                    new_cont = (length - take, key, name, t_first, frag + 1)
             elif kind == "frame":
                 if length > room and n:
                     break
@@ -357,9 +358,9 @@ class Modem:
         """When the host wrote the byte now at ``_buf[index]``."""
         for count, t_write in self._buf_runs:
             if index < count:
-                return t_write
+                break
             index -= count
-        return self._buf_runs[-1][1]
+        return t_write
 
     # =================================================================== state machine
     def _go(self, event: str, timer_s: float = INF) -> None:
@@ -530,15 +531,12 @@ class Modem:
 
     def poll_out(self, t: float) -> bytes:
         """Bytes fully out of the UART by ``t``; records latency of frames completed."""
-        if not self._out or self._out[0].start_s > t + TIME_EPS_S:
-            return b""
         parts = []
         m = self.metrics
         bt = self._bt
         while self._out:
             c = self._out[0]
-            if c.start_s > t + TIME_EPS_S:
-                break
+            # a chunk not started by t has done <= 0: it yields nothing and ends the loop
             done = min(len(c.data), int((t - c.start_s) / bt + COUNT_EPS))
             while c.next_mark < len(c.marks) and c.marks[c.next_mark][0] <= done:
                 end, name, t_first = c.marks[c.next_mark]

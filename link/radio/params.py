@@ -58,7 +58,7 @@ class RadioParams:
     uart_bits_per_byte: int = 10  # confirmed: 8N1 = start + 8 data + stop
     rtscts: bool = True  # confirmed the modem has RTS/CTS; assumed the host honours CTS
     modem_buffer_bytes: int = 1024  # assumed: host->air buffer inside the modem (not in datasheets)
-    cts_off_free_bytes: int = 17  # assumed: CTS drops when fewer bytes free (SiK serial.c)
+    cts_off_free_bytes: int = 17  # assumed: CTS drops when at most this many bytes are free (SiK serial.c)
     cts_on_free_bytes: int = 34  # assumed: CTS returns when this many free again (SiK serial.c)
     host_queue_bytes: int = 4096  # assumed: host serial driver buffer (Linux UART_XMIT_SIZE, 1 page)
     uart_out_buffer_bytes: int = 1024  # assumed: air->host buffer inside the modem

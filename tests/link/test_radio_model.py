@@ -17,25 +17,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 from link.radio import RadioNetwork, RadioParams, RadioState, RadioStateError, TRANSITIONS
 from link.radio import analytic, framing
 from link.radio.modem import TIME_EPS_S
+from tests.link.radio_taps import tap_air
 
 RES = 1e-9  # the model clock's resolution (modem.TIME_EPS_S)
 
 
 def net_of(names=("gcs", "A"), seed=1, hub="gcs", **params):
     return RadioNetwork(list(names), RadioParams(**params), rng=np.random.default_rng(seed), hub=hub)
-
-
-def tap_air(net):
-    """Record every packet payload the channel carries."""
-    seen = []
-    start = net.channel.start
-
-    def spy(tx):
-        seen.append(tx)
-        start(tx)
-
-    net.channel.start = spy
-    return seen
 
 
 # ------------------------------------------------------------------ latency, exact
