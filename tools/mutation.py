@@ -79,6 +79,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_framing.py",
         "tests/link/test_modem_faults.py",
         "tests/link/test_channel_faults.py",
+        "tests/link/test_modem_edges.py",
     ),
     # edited concurrently by other engineers: run last (module docstring)
     "link/wire.py": (
@@ -87,6 +88,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_wire_profiles.py",
         "tests/link/test_signing.py",
         "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
     ),
     "firmware_model/endpoint.py": (
         "tests/firmware_model/test_endpoint.py",
@@ -94,6 +96,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/firmware_model/test_mode.py",
         "tests/firmware_model/test_loiter.py",
         "tests/firmware_model/test_gps_dropout.py",
+        "tests/firmware_model/test_endpoint_edges.py",
     ),
 }
 
