@@ -233,7 +233,8 @@ class VehicleEndpoint:
         self.arming_check = 1  # ARMING_CHECK
         self.avionics = getattr(getattr(fleet, "params", None), "avionics", "ideal")
         self.nav: LoiterNavigator | None = None  # LOITER / RTL navigation, when flying one
-        self._nav_height_m = 0.0  # the height LOITER / RTL holds (where it was entered)
+        self._nav_height_m: float | None = None  # the height LOITER / RTL holds (where it was
+        # entered; None: entered before any fix, the first fix's height is then held)
         self._param_queue: deque[int] = deque()  # indices still to send of a PARAM_REQUEST_LIST
         self._next_param_s = now
         self._timer_ref_s = now  # last valid setpoint, or the switch into GUIDED
@@ -667,12 +668,13 @@ class VehicleEndpoint:
             self.nav = None
             return
         here = self._position_now(now_s)
-        if here is None:  # no fix yet (a failsafe before the first): circle home until one comes
-            pos = (0.0, 0.0, -self._nav_height_m)
+        if here is None:  # no fix yet (a failsafe before the first): circle home until one comes,
+            centre = (0.0, 0.0)  # at the height where that fix finds the vehicle (not at 0 m)
+            self._nav_height_m = None
         else:
             pos = here[0]
-        centre = (0.0, 0.0) if self.mode.state is Mode.RTL else (float(pos[0]), float(pos[1]))
-        self._nav_height_m = -float(pos[2])
+            centre = (0.0, 0.0) if self.mode.state is Mode.RTL else (float(pos[0]), float(pos[1]))
+            self._nav_height_m = -float(pos[2])
         self.nav = LoiterNavigator(LoiterTarget(centre, self.loiter_radius_m),
                                    self.fleet.shaper.p.k_psi_per_s, now_s)
 
@@ -681,6 +683,8 @@ class VehicleEndpoint:
         if here is None:
             return
         pos, speed = here
+        if self._nav_height_m is None:  # entered before the first fix: hold the height it gives
+            self._nav_height_m = -float(pos[2])
         if self.nav.target.radius_m != self.loiter_radius_m:  # WP_LOITER_RAD changed in flight
             self.nav.target = LoiterTarget(self.nav.target.centre_ne_m, self.loiter_radius_m)
         psi = self.nav.update(now_s, (float(pos[0]), float(pos[1])), max(float(speed), 1.0))

@@ -39,7 +39,9 @@ vehicle sinks in the steady 15 deg bank (measured: 11 m in 150 s), with it the e
 within a metre; a radius below the turn at the bank limit, V^2 / (g tan ROLL_LIMIT_DEG), is
 flown wider (the bank saturates).
 RTL loiters about home at the same radius (ArduPlane's RTL_RADIUS 0 = WP_LOITER_RAD) and at the
-height where it was entered (ArduPlane climbs or descends to RTL_ALTITUDE).
+height where it was entered (ArduPlane climbs or descends to RTL_ALTITUDE). Entered before the
+first GPS fix (a failsafe early in the flight), either circles home at the height where that
+first fix finds the vehicle (``endpoint.py``).
 """
 
 from __future__ import annotations

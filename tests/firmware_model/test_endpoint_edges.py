@@ -977,15 +977,23 @@ def test_navigation_on_a_minimal_fleet_uses_at_least_1_m_s_and_holds_the_height(
     assert fleet.sp[0] == (11.0, 0.0, 0.0, 0.0)
 
 
-def test_a_failsafe_loiter_before_the_first_fix_circles_home():
+@pytest.mark.parametrize("action, mode", [(2, Mode.LOITER), (1, Mode.RTL)])
+def test_a_failsafe_loiter_before_the_first_fix_circles_home_at_the_first_fixs_height(action, mode):
+    """A failsafe LOITER / RTL entered before any fix circles home and holds the height where
+    the first fix finds the vehicle. (It held 0 m: the vehicle found at 80 m pitched down
+    towards the ground, with the height hold's full nose-down pitch.)"""
     fleet = StubFleet(None)
-    ep = VehicleEndpoint(fleet, 0, SYSID, params=EndpointParams(failsafe_action=2, initial_mode="GUIDED"))
+    ep = VehicleEndpoint(fleet, 0, SYSID, params=EndpointParams(failsafe_action=action, initial_mode="GUIDED"))
     ep.poll(2.5)
-    assert ep.mode.state is Mode.LOITER and ep.nav.target.centre_ne_m == (0.0, 0.0)
-    assert ep.statustexts[-1][2] == "Failsafe: no setpoint 2s, LOITER"
-    fleet.fix = stub_fix(t=2.6, pos=(0.0, 0.0, 0.0))
+    assert ep.mode.state is mode and ep.nav.target.centre_ne_m == (0.0, 0.0)
+    assert ep.statustexts[-1][2] == f"Failsafe: no setpoint 2s, {mode.name}"
+    fleet.fix = stub_fix(t=2.6, pos=(30.0, 0.0, -80.0))
     ep.poll(2.6)
-    assert fleet.sp[0][2] == height_hold_pitch(0.0, 0.0, 0.04) == 0.04
+    assert fleet.sp[0][2] == height_hold_pitch(80.0, 80.0, 0.04) == 0.04  # level at 80 m: trim pitch
+    assert height_hold_pitch(0.0, 80.0, 0.04) < 0.04  # what holding 0 m would have commanded
+    fleet.fix = stub_fix(t=2.7, seq=1, pos=(31.0, 0.0, -78.0))  # 2 m below the held height
+    ep.poll(2.7)
+    assert fleet.sp[0][2] == height_hold_pitch(80.0, 78.0, 0.04) > 0.04  # climbs back to 80 m
 
 
 # -- a minimal fleet -------------------------------------------------------------------------------
