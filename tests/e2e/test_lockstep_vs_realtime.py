@@ -34,7 +34,9 @@ agree within 0.5 m (0.4 m start-up + 0.1 m view); measured 0.18 and 0.35 m in tw
 rotating triangle whose orientation depends on the history, but the distance from the centre
 is set by the field's equilibrium: within 0.5 m too. The minimum separation happens during the
 cluster's convergence, where small offsets change the closest approach: within 0.25 m. The
-two runs must pass and fail the same ring and cluster checks.
+two runs must pass and fail the same ring and cluster checks wherever the lockstep figure is
+farther than 0.5 m from the check's tolerance (the 20 m ring, 0.964 m off against 1 m, is not:
+seen once to end over 1 m in real time, within the 0.5 m bound).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from pathlib import Path
 import pytest
 
 from hil.fleet_file import parse_fleet
+from hil.summary import CLUSTER_TOL_M, RING_TOL_M
 from hil.lockstep.simulation import run_lockstep
 from tests.e2e.procs import Lines
 
@@ -132,8 +135,21 @@ def test_the_same_flight_within_the_derived_bounds(lockstep, realtime):
             key = "max_distance_from_centre_m_at_end"
         assert abs(rp[key] - lp[key]) <= RADIUS_BOUND_M, (lp["index"], lp[key], rp[key])
     assert abs(realtime["min_separation_m"] - lockstep["min_separation_m"]) <= SEPARATION_BOUND_M
-    ring_and_cluster = lambda run: [c["pass"] for c in run["checks"] if c["name"].startswith("phase")]  # noqa: E731
-    assert ring_and_cluster(realtime) == ring_and_cluster(lockstep)
+    # The same ring and cluster verdicts, wherever the bound decides them: a lockstep figure
+    # within RADIUS_BOUND_M of its check's tolerance (the 20 m ring ends 0.964 m off, against 1 m)
+    # may fall either side of it in real time, within the bound checked above.
+    checks = lambda run: [c for c in run["checks"] if c["name"].startswith("phase")]  # noqa: E731
+    decided = 0
+    for lp, lc, rc in zip(lockstep["phases"], checks(lockstep), checks(realtime)):
+        assert lc["name"] == rc["name"]
+        if lp["rho_d"] > 0:
+            margin = abs(lp["max_abs_radius_error_m_at_end"] - RING_TOL_M)
+        else:
+            margin = abs(lp["max_distance_from_centre_m_at_end"] - CLUSTER_TOL_M)
+        if margin > RADIUS_BOUND_M:
+            assert rc["pass"] == lc["pass"], (lc, rc)
+            decided += 1
+    assert decided >= 2  # the 5 m ring and the cluster
 
 
 def test_the_same_guidance_rate(lockstep, realtime):
