@@ -73,6 +73,11 @@ def test_a_servo_never_reset_starts_from_rest_at_trim(rng):
     fresh = FloatServo(d.lat, 3, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
     reset = FloatServo(d.lat, 3, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
     reset.reset(np.zeros((3, 5)), np.zeros((3, 2)))
+    # the same state too, as fused callers read it (kernel_state): one error per output
+    for a, b in zip(fresh.kernel_state()[7:], reset.kernel_state()[7:]):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    assert fresh.e_prev.shape == (3, 2)
     for _ in range(3):
         u_cmd_f, u_f = fresh.update(x, ref)
         u_cmd_r, u_r = reset.update(x, ref)
