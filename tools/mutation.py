@@ -51,7 +51,7 @@ OUT = Path("out/mutation")
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
 MODULES: dict[str, tuple[str, ...]] = {
     "gcs/potential.py": ("tests/gcs/test_potential.py", "tests/gcs/test_potential_edges.py",
-                         "tests/gcs/test_field_analysis.py"),
+                         "tests/gcs/test_potential_survivors.py", "tests/gcs/test_field_analysis.py"),
     "gcs/guidance.py": ("tests/gcs/test_guidance.py", "tests/gcs/test_formation.py"),
     "firmware_model/servo.py": (
         "tests/firmware_model/test_servo_runtime.py",
