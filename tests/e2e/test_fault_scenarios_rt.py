@@ -19,6 +19,7 @@ loopback UDP at 2x real time.
 from __future__ import annotations
 
 import json
+import math
 import re
 import signal
 import subprocess
@@ -145,32 +146,25 @@ def _wait_flying(lines: Lines, n: int, t_form: float, flown_s: float, timeout_s:
     runs from its own start. Returns the formation time then."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        latest: dict[str, tuple[float, str, str]] = {}
-        with lines._cond:
-            for line in lines.lines:
-                if line and (m := VEHICLE_STATE.search(line)) and (t := T_FORM.search(line)):
-                    latest[m.group(1)] = (float(t.group(1)), m.group(2), m.group(3))
-        flying = [v for v in latest.values() if v[1] == "LIVE" and v[2] == "GUIDED"]
-        if len(flying) == n:
+        since = _guided_since(lines)
+        if len(since) == n and max(since.values()) < math.inf:
             now = _last_t_form(lines)
-            guided_since = max(_guided_since(lines, name) for name in latest)
-            if now >= max(t_form, guided_since + flown_s):
+            if now >= max(t_form, max(since.values()) + flown_s):
                 return now
         time.sleep(0.1)
     raise AssertionError(f"the vehicles were not all flown in GUIDED by t_form {t_form} s; "
                          f"stdout: {lines.all(1)[-2000:]}")
 
 
-def _guided_since(lines: Lines, name: str) -> float:
-    """The formation time from which the station's lines show ``name`` LIVE and GUIDED."""
-    since = float("inf")
+def _guided_since(lines: Lines) -> dict[str, float]:
+    """For each vehicle in the station's lines, the formation time from which they show it LIVE
+    and GUIDED without a break (inf: its latest line does not)."""
+    since: dict[str, float] = {}
     with lines._cond:
         for line in lines.lines:
-            if line and (m := VEHICLE_STATE.search(line)) and m.group(1) == name and (t := T_FORM.search(line)):
-                if m.group(2) == "LIVE" and m.group(3) == "GUIDED":
-                    since = min(since, float(t.group(1)))
-                else:
-                    since = float("inf")
+            if line and (m := VEHICLE_STATE.search(line)) and (t := T_FORM.search(line)):
+                name, flying = m.group(1), m.group(2) == "LIVE" and m.group(3) == "GUIDED"
+                since[name] = min(since.get(name, math.inf), float(t.group(1))) if flying else math.inf
     return since
 
 
