@@ -11,6 +11,6 @@ one of :data:`AVIONICS_KINDS`, the keys of the table ``firmware_model.vehicle.AU
 Importing the package (or the kinds) loads no numerical module.
 """
 
-from firmware_model.autopilot import AVIONICS_KINDS
+from firmware_model.autopilots.seam import AVIONICS_KINDS
 
 __all__ = ["AVIONICS_KINDS"]

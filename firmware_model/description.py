@@ -33,8 +33,8 @@ real 2.6 m GPS whichever kind flies.
 
 from __future__ import annotations
 
-from firmware_model.airframe import Airframe, load_airframe
 from firmware_model.vehicle import VehicleParams
+from firmware_model.world.airframe import Airframe, load_airframe
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS, AIRSPEED_TRIM_MPS
 
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.truth_report import TruthReport
+from firmware_model.world.truth_report import TruthReport
 from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
 from link.peer_binding import PeerBinding
 
@@ -56,7 +56,7 @@ class RealtimeRunner:
     Parameters
     ----------
     fleet : firmware_model.vehicle.VehicleBatch
-    endpoints : list of firmware_model.endpoint.VehicleEndpoint
+    endpoints : list of firmware_model.firmware.endpoint.VehicleEndpoint
         One per transport (usually one per vehicle of the fleet).
     transports : list of link.transports.Transport
     params : RunnerParams
@@ -64,11 +64,21 @@ class RealtimeRunner:
         Wall clock in seconds (default ``time.monotonic``).
     """
 
-    def __init__(self, fleet, endpoints, transports, params: RunnerParams | None = None,
-                 clock=time.monotonic, truth=None, truth_rate_hz: float = 10.0) -> None:
+    def __init__(
+        self,
+        fleet,
+        endpoints,
+        transports,
+        params: RunnerParams | None = None,
+        clock=time.monotonic,
+        truth=None,
+        truth_rate_hz: float = 10.0,
+    ) -> None:
         if len(endpoints) != len(transports):
-            raise ValueError(f"need one transport per endpoint; got {len(endpoints)} endpoints, "
-                             f"{len(transports)} transports")
+            raise ValueError(
+                f"need one transport per endpoint; got {len(endpoints)} endpoints, "
+                f"{len(transports)} transports"
+            )
         if not endpoints:
             raise ValueError("need at least one endpoint")
         self.fleet = fleet
@@ -81,13 +91,15 @@ class RealtimeRunner:
         for ep, tr in zip(self.endpoints, self.transports):
             self.selector.register(tr.fileno(), selectors.EVENT_READ, (ep, tr))
         # udpin: the peer is bound to the ground station's first heartbeat (module docstring)
-        self.bindings = {id(tr): PeerBinding() for tr in self.transports if getattr(tr, "scheme", None) == "udpin"}
+        self.bindings = {
+            id(tr): PeerBinding() for tr in self.transports if getattr(tr, "scheme", None) == "udpin"
+        }
         for tr in self.transports:
             if id(tr) in self.bindings:
                 tr.follow_sender = False
         self.model_clock = SpeedupClock(self.params.speedup, clock, max_lag_s=self.params.max_lag_s)
         self._stop = False
-        # the truth side channel (firmware_model/truth_report.py): never the radio
+        # the truth side channel (firmware_model/world/truth_report.py): never the radio
         self.truth = truth
         self.truth_report = TruthReport([ep.sysid for ep in self.endpoints]) if truth is not None else None
         self.truth_every = max(1, round(1.0 / (truth_rate_hz * fleet.dt_s)))
@@ -229,13 +241,20 @@ class RealtimeRunner:
             "busy": t.work.total / self.wall_elapsed_s if self.wall_elapsed_s > 0 else 0.0,
             "overruns": self.overruns,
             "slips": self.slips,
-            "first_tick_lateness_ms": None if self.first_tick_lateness_s is None else self.first_tick_lateness_s * 1e3,
-            "startup_max_lateness_ms": None if self.startup_max_lateness_s is None else self.startup_max_lateness_s * 1e3,
+            "first_tick_lateness_ms": None
+            if self.first_tick_lateness_s is None
+            else self.first_tick_lateness_s * 1e3,
+            "startup_max_lateness_ms": None
+            if self.startup_max_lateness_s is None
+            else self.startup_max_lateness_s * 1e3,
             "rx_bytes": self.rx_bytes,
             "tx_bytes": self.tx_bytes,
             "counters": [dict(ep.counters, sysid=ep.sysid) for ep in self.endpoints],
-            "peer_binding": [dict(self.bindings[id(tr)].summary(), sysid=ep.sysid)
-                             for ep, tr in zip(self.endpoints, self.transports) if id(tr) in self.bindings],
+            "peer_binding": [
+                dict(self.bindings[id(tr)].summary(), sysid=ep.sysid)
+                for ep, tr in zip(self.endpoints, self.transports)
+                if id(tr) in self.bindings
+            ],
         }
 
     def close(self) -> None:

@@ -35,22 +35,21 @@ passed in, split into one child generator per model.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.airframe import Airframe, load_airframe
-from firmware_model.autopilot import AutopilotFactory
-from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
-from firmware_model.autopilot_fixed_servo import FixedServoAutopilot
-from firmware_model.autopilot_ideal import IdealAutopilot
-from firmware_model.command_shaper import CommandShaper
-from firmware_model.dynamics import AirframeDynamics
-from firmware_model.gps import GpsFix, LocalGeodetic
-from firmware_model.servo_design import ServoDesign, design_servo
+from firmware_model.autopilots.avionics import AvionicsAutopilot, AvionicsParams
+from firmware_model.autopilots.fixed_servo import FixedServoAutopilot
+from firmware_model.autopilots.ideal import IdealAutopilot
+from firmware_model.autopilots.seam import AutopilotFactory
+from firmware_model.firmware.command_shaper import CommandShaper
+from firmware_model.firmware.servo_design import ServoDesign, design_servo
+from firmware_model.sensors.gps import GpsFix, LocalGeodetic
 from firmware_model.vehicle_params import InitialCondition, VehicleParams
-from firmware_model.wind import WindModel
-
+from firmware_model.world.airframe import Airframe, load_airframe
+from firmware_model.world.dynamics import AirframeDynamics
+from firmware_model.world.wind import WindModel
 
 #: ``VehicleParams.avionics`` -> the autopilot class; every one is built with the one signature
 #: of ``autopilot.AutopilotFactory``, ``(design, airframe, n, rng, origin_lla)``.
@@ -141,9 +140,7 @@ class VehicleBatch:
         child = rng.spawn(3)
         pos = np.array([ic.pos_ned_m for ic in initial], dtype=float)
         psi = np.array([ic.heading_rad for ic in initial], dtype=float)
-        dU = np.array(
-            [0.0 if ic.airspeed_mps is None else ic.airspeed_mps - af.U0_mps for ic in initial]
-        )
+        dU = np.array([0.0 if ic.airspeed_mps is None else ic.airspeed_mps - af.U0_mps for ic in initial])
         self.dynamics = AirframeDynamics(af, n, self.dt_s, pos, psi, dU)
         profiles = p.command_profiles or ("paper",) * n
         if len(profiles) != n:
@@ -311,9 +308,17 @@ class VehicleBatch:
         """Vehicle i's true state now, as a fix: what a vehicle without a GPS (ideal avionics:
         the paper's simulation) reports (``EndpointParams.position_source`` "truth")."""
         f = _ideal_fix(self.truth, self._geo, -1)
-        return VehicleFix(time_s=float(f.time_s), pos_ned_m=f.pos_ned_m[i].copy(), vel_ned_mps=f.vel_ned_mps[i].copy(),
-                          ground_speed_mps=float(f.ground_speed_mps[i]), course_rad=float(f.course_rad[i]),
-                          lat_deg=float(f.lat_deg[i]), lon_deg=float(f.lon_deg[i]), alt_m=float(f.alt_m[i]), fix_seq=-1)
+        return VehicleFix(
+            time_s=float(f.time_s),
+            pos_ned_m=f.pos_ned_m[i].copy(),
+            vel_ned_mps=f.vel_ned_mps[i].copy(),
+            ground_speed_mps=float(f.ground_speed_mps[i]),
+            course_rad=float(f.course_rad[i]),
+            lat_deg=float(f.lat_deg[i]),
+            lon_deg=float(f.lon_deg[i]),
+            alt_m=float(f.alt_m[i]),
+            fix_seq=-1,
+        )
 
     @property
     def latest_fixes(self) -> GpsFix | None:

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.autopilot import AVIONICS_KINDS
-from firmware_model.command_shaper import ShaperParams
-from firmware_model.gps import DEFAULT_ORIGIN_LLA, GpsParams
-from firmware_model.wind import WindParams
+from firmware_model.autopilots.seam import AVIONICS_KINDS
+from firmware_model.firmware.command_shaper import ShaperParams
+from firmware_model.sensors.gps import DEFAULT_ORIGIN_LLA, GpsParams
+from firmware_model.world.wind import WindParams
 from link.wire import COMMAND_PROFILES, GUIDED_TIMEOUT_S
 
 #: The autopilot loop rates the model accepts: never below the GPS's fix rate (each fix needs a
@@ -64,7 +64,9 @@ class VehicleParams:
             raise ValueError(f"loop_rate_hz must be within {lo:g}..{hi:g} Hz; got {self.loop_rate_hz!r}")
         bad = [p for p in self.command_profiles if p not in COMMAND_PROFILES]
         if not isinstance(self.command_profiles, tuple) or bad:
-            raise ValueError(f"command_profiles must be a tuple of {COMMAND_PROFILES}; got {self.command_profiles!r}")
+            raise ValueError(
+                f"command_profiles must be a tuple of {COMMAND_PROFILES}; got {self.command_profiles!r}"
+            )
         if not (np.isfinite(self.guided_timeout_s) and self.guided_timeout_s > 0):
             raise ValueError(f"guided_timeout_s must be > 0; got {self.guided_timeout_s!r}")
         if self.avionics not in AVIONICS_KINDS:
@@ -74,4 +76,6 @@ class VehicleParams:
         if not isinstance(self.gps, GpsParams):
             raise ValueError(f"gps must be a GpsParams; got {type(self.gps).__name__}")
         if self.gps.rate_hz != self.gps_rate_hz:  # the ideal fixes and the receiver share one rate
-            raise ValueError(f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})")
+            raise ValueError(
+                f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})"
+            )

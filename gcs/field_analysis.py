@@ -79,7 +79,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.potential import Pattern, fold_mu, steering_curvature, steering_slope, stationary_points
+from gcs.potential import Pattern, fold_mu, stationary_points, steering_curvature, steering_slope
 
 __all__ = ["StationarySet", "FieldAnalysis", "analyse_pattern", "rho_range"]
 
@@ -130,8 +130,12 @@ class StationarySet:
         elif self.shape in ("ellipse", "parabola", "hyperbola"):
             where = f"{self.shape} rho={self.rho:.3g} m"
         else:
-            where = {"point": "point on the axis (cluster)", "rays": "two rays from the axis (rho=0)",
-                     "half-line": "half-line y'=0 (rho=0)", "axis": "axis point"}[self.shape]
+            where = {
+                "point": "point on the axis (cluster)",
+                "rays": "two rays from the axis (rho=0)",
+                "half-line": "half-line y'=0 (rho=0)",
+                "axis": "axis point",
+            }[self.shape]
         extruded = ", extruded along z'" if self.extruded else ""
         return f"{where} ({self.kind}{extruded})"
 
@@ -156,8 +160,12 @@ class StationarySet:
         elif self.shape == "rays":
             phi = math.acos(-T0 / T1)
             l = np.linspace(0.0, extent, (count + 1) // 2)
-            rot = np.vstack([np.column_stack([l * math.cos(s * phi), l * math.sin(s * phi), np.zeros(l.size)])
-                             for s in (1.0, -1.0)])
+            rot = np.vstack(
+                [
+                    np.column_stack([l * math.cos(s * phi), l * math.sin(s * phi), np.zeros(l.size)])
+                    for s in (1.0, -1.0)
+                ]
+            )
         else:  # ring, ellipse, parabola, hyperbola: l = rho / (T0 + T1 cos phi), l >= 0
             phi = np.linspace(-math.pi, math.pi, 8 * count, endpoint=False)
             den = T0 + T1 * np.cos(phi)
@@ -244,8 +252,11 @@ def analyse_pattern(pattern: Pattern) -> FieldAnalysis:
             if not lo <= pt.rho <= hi:
                 continue
             curv = float(steering_curvature(pt.rho, *args))
-            sets.append(StationarySet(pt.rho, pt.kind, _level_shape(pt.rho, T0, T1), curv, curv * grad_scale,
-                                      extruded, p))
+            sets.append(
+                StationarySet(
+                    pt.rho, pt.kind, _level_shape(pt.rho, T0, T1), curv, curv * grad_scale, extruded, p
+                )
+            )
         slope0 = float(steering_slope(0.0, *args))
         has_zero = any(s.rho == 0.0 for s in sets)
         if T0 != 0.0 and slope0 != 0.0 and not has_zero:

@@ -162,18 +162,27 @@ class FormationGuidance:
         cmds = attitude_commands(v_des, course, self.config.guidance)
         return GuidanceStep(now_s, k, pattern, centre, rel, v_des, cmds)
 
-
-    def _guidance_link(self, now_s: float, k: int, pattern: Pattern, centre: np.ndarray, rel: np.ndarray) -> GuidanceStep:
+    def _guidance_link(
+        self, now_s: float, k: int, pattern: Pattern, centre: np.ndarray, rel: np.ndarray
+    ) -> GuidanceStep:
         """The link law (module docstring): predict, evaluate over the hold, speed inside the envelope."""
         g = self.config.guidance
         t_effect = now_s + g.command_latency_s
         t_mid = t_effect + 0.5 * self.hold_s
-        state = state_from_reports(self.report_time, self.report_pos, self.report_vel,
-                                   self.prev_report_time, self.prev_report_vel, self.model)
+        state = state_from_reports(
+            self.report_time,
+            self.report_pos,
+            self.report_vel,
+            self.prev_report_time,
+            self.prev_report_vel,
+            self.model,
+        )
         at_effect = predict(self.model, self.report_time, *state, t_effect, self.history)
         at_mid = advance(self.model, at_effect, t_mid, self.history)
         k_mid = self.config.phase_index_at(t_mid)
-        v_des = velocity_field(at_mid.pos_ned_m - self.centre_at(t_mid, k_mid), self.config.phases[k_mid].pattern)
+        v_des = velocity_field(
+            at_mid.pos_ned_m - self.centre_at(t_mid, k_mid), self.config.phases[k_mid].pattern
+        )
         cmds = attitude_commands(v_des, at_effect.course_rad, g)
         U = np.clip(cmds.U_mps, *self.U_band)
         # the change from the speed the vehicle is being asked to hold now (its reference), not

@@ -214,7 +214,11 @@ class GroundParams:
         r = self.request_position_rate_hz
         if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise ValueError(f"ground.request_position_rate_hz must be > 0 or None; got {r!r}")
-        if isinstance(self.clock_probes, bool) or not isinstance(self.clock_probes, int) or self.clock_probes < 0:
+        if (
+            isinstance(self.clock_probes, bool)
+            or not isinstance(self.clock_probes, int)
+            or self.clock_probes < 0
+        ):
             raise ValueError(f"ground.clock_probes must be an integer >= 0; got {self.clock_probes!r}")
 
     @classmethod
@@ -228,8 +232,12 @@ class GroundParams:
         """
         rate = link.position_rate_hz
         stale = cls.stale_after_s if rate is None else max(cls.stale_after_s, STALE_PERIODS / rate)
-        return cls(stale_after_s=stale, heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
-                   mavlink_version=link.mavlink_version, **changes)
+        return cls(
+            stale_after_s=stale,
+            heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
+            mavlink_version=link.mavlink_version,
+            **changes,
+        )
 
 
 @dataclass
@@ -286,7 +294,9 @@ class VehicleLink:
     stream_result: int | None = None
     setpoints_sent: int = 0
     rx_types: Counter = field(default_factory=Counter)
-    statustexts: deque = field(default_factory=lambda: deque(maxlen=STATUSTEXT_KEEP))  # (now_s, severity, text)
+    statustexts: deque = field(
+        default_factory=lambda: deque(maxlen=STATUSTEXT_KEEP)
+    )  # (now_s, severity, text)
 
     @property
     def state(self) -> LinkState:
@@ -294,8 +304,9 @@ class VehicleLink:
 
 
 def _gcs_heartbeat(mav) -> object:
-    return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                mavlink.MAV_STATE_ACTIVE)
+    return mav.heartbeat_encode(
+        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+    )
 
 
 class GroundEndpoint:
@@ -317,9 +328,19 @@ class GroundEndpoint:
         the wire's speed envelope and the EB-85A's error (``gcs.plausibility.PlausibilityParams``).
     """
 
-    def __init__(self, vehicles, origin_lla, params: GroundParams | None = None, now_s: float = 0.0,
-                 tlog=None, profiles=None, speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
-                 speed_interval_s: float = GuidanceParams.speed_interval_s, signing=None, facts=None) -> None:
+    def __init__(
+        self,
+        vehicles,
+        origin_lla,
+        params: GroundParams | None = None,
+        now_s: float = 0.0,
+        tlog=None,
+        profiles=None,
+        speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
+        speed_interval_s: float = GuidanceParams.speed_interval_s,
+        signing=None,
+        facts=None,
+    ) -> None:
         self.params = p = params or GroundParams()
         vehicles = list(vehicles)
         if not vehicles:
@@ -330,14 +351,17 @@ class GroundEndpoint:
         self.origin_lla = tuple(float(v) for v in origin_lla)
         self.counters: dict[str, int] = {k: 0 for k in GROUND_COUNTERS}
         # signing (link.signing.LinkSigning): sign all, accept only correctly signed (+ RADIO_STATUS)
-        self.codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, p.mavlink_version, self.counters,
-                                    signing=signing)
+        self.codec = wire.WireCodec(
+            wire.GCS_SYSID, wire.GCS_COMPID, p.mavlink_version, self.counters, signing=signing
+        )
         self.mav = self.codec.mav
         self.tlog = tlog
         now_s = float(now_s)
         self.start_s = now_s
-        self.vehicles = [VehicleLink(i, str(name), int(sysid), LinkStateMachine(now_s))
-                         for i, (name, sysid) in enumerate(vehicles)]
+        self.vehicles = [
+            VehicleLink(i, str(name), int(sysid), LinkStateMachine(now_s))
+            for i, (name, sysid) in enumerate(vehicles)
+        ]
         self.by_sysid = {v.sysid: v for v in self.vehicles}
         n = len(self.vehicles)
         # command profiles (link.wire.COMMAND_PROFILES), one per vehicle; None: all "paper"
@@ -378,14 +402,28 @@ class GroundEndpoint:
         self._epoch_frozen = False  # the epoch vehicle rebooted: the formation clock stays put
 
     @classmethod
-    def from_config(cls, config: StationConfig, params: GroundParams | None = None, now_s: float = 0.0,
-                    tlog=None, signing=None) -> GroundEndpoint:
+    def from_config(
+        cls,
+        config: StationConfig,
+        params: GroundParams | None = None,
+        now_s: float = 0.0,
+        tlog=None,
+        signing=None,
+    ) -> GroundEndpoint:
         """The vehicles of a station configuration, in its (the fleet file's) order."""
         g = config.guidance
-        ground = cls([(v.name, v.sysid) for v in config.vehicles], config.origin_lla, params, now_s, tlog,
-                     profiles=[v.command_profile for v in config.vehicles],
-                     speed_deadband_mps=g.speed_deadband_mps, speed_interval_s=g.speed_interval_s,
-                     signing=signing, facts=config.facts)
+        ground = cls(
+            [(v.name, v.sysid) for v in config.vehicles],
+            config.origin_lla,
+            params,
+            now_s,
+            tlog,
+            profiles=[v.command_profile for v in config.vehicles],
+            speed_deadband_mps=g.speed_deadband_mps,
+            speed_interval_s=g.speed_interval_s,
+            signing=signing,
+            facts=config.facts,
+        )
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
         return ground
 
@@ -451,8 +489,11 @@ class GroundEndpoint:
         verdict = wire.signing_verdict(msg)
         if verdict is not None:
             return verdict.kind == "ok"
-        return (msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT and msg.get_srcComponent() == wire.VEHICLE_COMPID
-                and msg.type != mavlink.MAV_TYPE_GCS)
+        return (
+            msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+            and msg.get_srcComponent() == wire.VEHICLE_COMPID
+            and msg.type != mavlink.MAV_TYPE_GCS
+        )
 
     def _from_bound_source(self, v: VehicleLink, msg, kind: str, source, now_s: float) -> bool:
         """The identity binding (module docstring): True if the frame may be acted on."""
@@ -466,8 +507,13 @@ class GroundEndpoint:
             return True
         if verdict is FOREIGN:
             self.counters["foreign_source_frames"] += 1
-            self._alarm(v, "foreign_source", f"{kind} from {source}, not its address {b.source}: dropped "
-                        f"({sum(b.foreign.values())} so far)", now_s)
+            self._alarm(
+                v,
+                "foreign_source",
+                f"{kind} from {source}, not its address {b.source}: dropped "
+                f"({sum(b.foreign.values())} so far)",
+                now_s,
+            )
         else:
             self.counters["unbound_frames"] += 1
         return False
@@ -551,7 +597,9 @@ class GroundEndpoint:
             self._alarm(v, "taken_over", v.taken_over, now_s)
         elif was_guided:
             v.mode_lost += 1
-            self._alarm(v, "mode_lost", f"left GUIDED for {status.mode_name}, unexplained: GUIDED asked again", now_s)
+            self._alarm(
+                v, "mode_lost", f"left GUIDED for {status.mode_name}, unexplained: GUIDED asked again", now_s
+            )
 
     def _offset_sample(self, v: VehicleLink, sample: float, probe: bool) -> None:
         if probe:
@@ -559,8 +607,11 @@ class GroundEndpoint:
         if v.offset_s is None or sample < v.offset_s:
             v.offset_s = sample
             v.offset_from = "probe" if probe else "position"
-        if self.params.clock_offset_s is None and not self._epoch_frozen and (
-                self._epoch_vehicle is None or self._epoch_vehicle == v.index):
+        if (
+            self.params.clock_offset_s is None
+            and not self._epoch_frozen
+            and (self._epoch_vehicle is None or self._epoch_vehicle == v.index)
+        ):
             self._epoch_vehicle = v.index
             self.epoch_s = v.offset_s
 
@@ -573,8 +624,13 @@ class GroundEndpoint:
             sample = now_s - msg.time_boot_ms / 1000.0
             if v.offset_s is not None and sample < v.offset_s - v.gate.params.clock_tolerance_s:
                 self.counters["rejected_probes"] += 1  # a time from the future: not a clock sample
-                self._alarm(v, "probe_rejected", f"ATTITUDE time_boot {msg.time_boot_ms / 1000.0:.3f} s "
-                            f"ahead of the clock by {v.offset_s - sample:.3f} s", now_s)
+                self._alarm(
+                    v,
+                    "probe_rejected",
+                    f"ATTITUDE time_boot {msg.time_boot_ms / 1000.0:.3f} s "
+                    f"ahead of the clock by {v.offset_s - sample:.3f} s",
+                    now_s,
+                )
                 return
             self._offset_sample(v, sample, probe=True)
 
@@ -587,19 +643,33 @@ class GroundEndpoint:
         if self._epoch_vehicle == v.index:
             self._epoch_frozen = True
         v.taken_over = None
-        self._alarm(v, "reboot", f"time_boot_ms restarted at {boot_s:.3f} s: clock offset re-estimated", now_s)
+        self._alarm(
+            v, "reboot", f"time_boot_ms restarted at {boot_s:.3f} s: clock offset re-estimated", now_s
+        )
 
     def _on_global_position(self, v: VehicleLink, msg, now_s: float) -> None:
         pos = wire.GlobalPosition.from_msg(msg)
         boot = pos.time_s
         c = self._known_offset(v)
-        verdict = v.gate.check(boot, pos.lat_deg, pos.lon_deg, pos.alt_m, pos.vel_ned_mps, now_s,
-                               c if c is not None else v.offset_s)
+        verdict = v.gate.check(
+            boot,
+            pos.lat_deg,
+            pos.lon_deg,
+            pos.alt_m,
+            pos.vel_ned_mps,
+            now_s,
+            c if c is not None else v.offset_s,
+        )
         if not verdict.accepted:
             v.rejected[verdict.reason] += 1
             self.counters["rejected_positions"] += 1
-            self._alarm(v, "position_rejected", f"{verdict.reason}: lat {pos.lat_deg:.7f} lon {pos.lon_deg:.7f} "
-                        f"alt {pos.alt_m:.1f} m time_boot {boot:.3f} s: not followed", now_s)
+            self._alarm(
+                v,
+                "position_rejected",
+                f"{verdict.reason}: lat {pos.lat_deg:.7f} lon {pos.lon_deg:.7f} "
+                f"alt {pos.alt_m:.1f} m time_boot {boot:.3f} s: not followed",
+                now_s,
+            )
             return
         if verdict.new_timeline:
             self._new_timeline(v, boot, now_s)
@@ -609,7 +679,9 @@ class GroundEndpoint:
         else:
             self._offset_sample(v, now_s - boot, probe=False)
         ned = verdict.pos_ned_m
-        v.report = PositionReport(boot + v.offset_s, now_s, boot, np.array(ned), np.array(pos.vel_ned_mps, dtype=float))
+        v.report = PositionReport(
+            boot + v.offset_s, now_s, boot, np.array(ned), np.array(pos.vel_ned_mps, dtype=float)
+        )
         v.report_new = True
         v.last_position_rx_s = now_s
         self.counters["positions"] += 1
@@ -618,8 +690,11 @@ class GroundEndpoint:
     def _on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:
         if msg.target_system not in (0, wire.GCS_SYSID):
             self.counters["acks_for_others"] += 1
-            if (msg.command in _MODE_COMMANDS and msg.result == mavlink.MAV_RESULT_ACCEPTED
-                    and wire.SYSID_MAX < msg.target_system < wire.GCS_SYSID):
+            if (
+                msg.command in _MODE_COMMANDS
+                and msg.result == mavlink.MAV_RESULT_ACCEPTED
+                and wire.SYSID_MAX < msg.target_system < wire.GCS_SYSID
+            ):
                 v.foreign_mode_ack = (now_s, int(msg.target_system))  # an operator's mode change
                 s = v.status
                 if v.engaged and v.taken_over is None and s is not None and not s.guided and not s.failsafe:
@@ -646,8 +721,10 @@ class GroundEndpoint:
 
     def _on_radio_status(self, msg) -> None:
         self.radio_status_count += 1
-        self.radio_status = {k: int(getattr(msg, k)) for k in
-                             ("rssi", "remrssi", "txbuf", "noise", "remnoise", "rxerrors", "fixed")}
+        self.radio_status = {
+            k: int(getattr(msg, k))
+            for k in ("rssi", "remrssi", "txbuf", "noise", "remnoise", "rxerrors", "fixed")
+        }
         if self.params.radio_backoff:
             self.slowdown.on_txbuf(self.radio_status["txbuf"])
 
@@ -680,8 +757,9 @@ class GroundEndpoint:
 
     def report_age_s(self, now_s: float) -> np.ndarray:
         """(n,) age of each vehicle's latest report at station time ``now_s`` (NaN: none yet)."""
-        return np.array([now_s - v.report.time_station_s if v.report is not None else math.nan
-                         for v in self.vehicles])
+        return np.array(
+            [now_s - v.report.time_station_s if v.report is not None else math.nan for v in self.vehicles]
+        )
 
     # -- bytes out -------------------------------------------------------------------------------
     def _pack(self, msg, now_s: float, link_id: int | None = None) -> bytes:
@@ -722,7 +800,9 @@ class GroundEndpoint:
             signing = self.codec.signing
             if signing is not None and signing.per_vehicle:  # no common key: one vehicle per beat, in turn
                 v = self.vehicles[self._heartbeats_sent % len(self.vehicles)]
-                out.setdefault(v.sysid, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s, v.sysid))
+                out.setdefault(v.sysid, bytearray()).extend(
+                    self._pack(_gcs_heartbeat(self.mav), now_s, v.sysid)
+                )
             else:
                 out.setdefault(0, bytearray()).extend(self._pack(_gcs_heartbeat(self.mav), now_s))
             self._heartbeats_sent += 1
@@ -737,9 +817,18 @@ class GroundEndpoint:
                 continue  # never heard: nothing to address, and no radio time wasted on it
             if now_s + 1e-9 >= v.mode_next_s and self._wants_guided(v, all_reported):
                 msg = self.mav.command_long_encode(
-                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_SET_MODE, min(v.mode_requests, 255),
-                    float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(wire.CUSTOM_MODE_GUIDED),
-                    0.0, 0.0, 0.0, 0.0, 0.0)
+                    v.sysid,
+                    wire.VEHICLE_COMPID,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    min(v.mode_requests, 255),
+                    float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                    float(wire.CUSTOM_MODE_GUIDED),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
                 out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
                 v.mode_requests += 1
                 v.mode_request_open = True
@@ -747,16 +836,36 @@ class GroundEndpoint:
             if not v.stream_done and now_s + 1e-9 >= v.stream_next_s:
                 interval_us = 1e6 / p.request_position_rate_hz
                 msg = self.mav.command_long_encode(
-                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, min(v.stream_requests, 255),
-                    float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
+                    v.sysid,
+                    wire.VEHICLE_COMPID,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    min(v.stream_requests, 255),
+                    float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+                    float(interval_us),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
                 out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
                 v.stream_requests += 1
                 while v.stream_next_s <= now_s + 1e-9:
                     v.stream_next_s += self._stream_retry_s
             if self._probing and v.probe_samples < p.clock_probes and now_s + 1e-9 >= v.probe_next_s:
                 msg = self.mav.command_long_encode(
-                    v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                    float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                    v.sysid,
+                    wire.VEHICLE_COMPID,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    float(mavlink.MAVLINK_MSG_ID_ATTITUDE),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
                 out.setdefault(v.sysid, bytearray()).extend(self._pack(msg, now_s))
                 v.probe_requests += 1
                 v.probe_next_s = now_s + p.mode_retry_s
@@ -776,8 +885,11 @@ class GroundEndpoint:
         """One SET_ATTITUDE_TARGET per vehicle for a ``gcs.formation.GuidanceStep``: {sysid: frame}."""
         now_s = float(now_s)
         period = self.setpoint_period_s
-        if self.params.radio_backoff and period is not None \
-                and not self.slowdown.due(now_s, period, self.params.backoff_gap_max_s):
+        if (
+            self.params.radio_backoff
+            and period is not None
+            and not self.slowdown.due(now_s, period, self.params.backoff_gap_max_s)
+        ):
             return {}  # held back: the ground radio's buffer is filling (gcs/stream_slowdown.py)
         c = step.commands
         out = {}
@@ -791,8 +903,16 @@ class GroundEndpoint:
                 out[v.sysid] = self._ardupilot_commands(v, q, float(c.U_mps[i]), boot, now_s)
                 continue
             msg = self.mav.set_attitude_target_encode(
-                boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0.0, 0.0, 0.0,
-                wire.airspeed_to_thrust(float(c.U_mps[i])))
+                boot,
+                v.sysid,
+                wire.VEHICLE_COMPID,
+                wire.TYPEMASK_BODY_RATES_IGNORE,
+                q,
+                0.0,
+                0.0,
+                0.0,
+                wire.airspeed_to_thrust(float(c.U_mps[i])),
+            )
             out[v.sysid] = self._pack(msg, now_s)
             v.setpoints_sent += 1
         return out
@@ -800,14 +920,19 @@ class GroundEndpoint:
     def _ardupilot_commands(self, v: VehicleLink, q, U_mps: float, boot: int, now_s: float) -> bytes:
         """Profile "ardupilot": the attitude setpoint, and the airspeed when it is due."""
         msg = self.mav.set_attitude_target_encode(
-            boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0)
+            boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0
+        )
         frames = self._pack(msg, now_s)
         v.setpoints_sent += 1
         if self.speed.due(v.index, U_mps, now_s):
             state = self.speed.vehicles[v.index]
             cmd = self.mav.command_long_encode(
-                v.sysid, wire.VEHICLE_COMPID, mavlink.MAV_CMD_DO_CHANGE_SPEED, min(state.commands, 255),
-                *wire.change_speed_params(U_mps))
+                v.sysid,
+                wire.VEHICLE_COMPID,
+                mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                min(state.commands, 255),
+                *wire.change_speed_params(U_mps),
+            )
             frames += self._pack(cmd, now_s)
             self.speed.sent(v.index, U_mps, now_s)
         return frames

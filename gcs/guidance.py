@@ -18,10 +18,10 @@ sends guidance commands U, phi, theta and psi to each UAV"). From the desired ve
   (-pi, pi], so from course 170 deg to psi_d -170 deg is +20 deg, a right bank),
   ``r_max = g tan(phi_max) / U_d`` and ``rdot_max = g roll_rate_max / U_d``: the turn rate the
   vehicle can still take out, at its roll-rate limit, before the heading error is gone (the
-  braking curve of ``firmware_model/command_shaper.py``). Without it a vehicle that flies this
+  braking curve of ``firmware_model/firmware/command_shaper.py``). Without it a vehicle that flies this
   roll (profile "ardupilot") overshoots every large heading change: measured on the paper
   scenario, phase-end radius errors 1.5 / 3.8 / 1.7 m and a 0.10 m minimum separation. The emulated firmware shapes its own heading reference at
-  its loop rate and derives its bank from it (``firmware_model/command_shaper.py``); a real
+  its loop rate and derives its bank from it (``firmware_model/firmware/command_shaper.py``); a real
   autopilot that flies attitude targets (ArduPlane) turns by this roll.
 
 What each vehicle flies of these four is its command profile (``link/wire.py``, "Command
@@ -46,7 +46,6 @@ from numba import njit
 
 from link.units import GRAVITY_MPS2
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
-
 
 LAWS = ("paper", "link")
 
@@ -86,8 +85,16 @@ class GuidanceParams:
         c = self.command_latency_s
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or not 0 <= c <= 5:
             raise ValueError(f"command_latency_s must be within 0..5 s; got {c!r}")
-        for name in ("U_min_mps", "U_max_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "roll_rate_dps",
-                     "trim_pitch_deg", "lead_s"):
+        for name in (
+            "U_min_mps",
+            "U_max_mps",
+            "pitch_max_deg",
+            "phi_max_deg",
+            "k_psi_per_s",
+            "roll_rate_dps",
+            "trim_pitch_deg",
+            "lead_s",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number; got {value!r}")
@@ -117,8 +124,9 @@ class AttitudeCommands:
 
 
 @njit(cache=True)
-def _commands_kernel(v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, roll_rate, U, phi, theta,
-                     psi):
+def _commands_kernel(
+    v, course, U_min, U_max, trim_pitch, pitch_max, tan_phi_max, k_psi, roll_rate, U, phi, theta, psi
+):
     """Eqs. 4-5 and the pitch/roll rules, in place; the wrap is ``link.units.wrap_pi`` inline."""
     g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
     two_pi = 2.0 * np.pi
@@ -145,9 +153,18 @@ def attitude_commands(v_ned: np.ndarray, course_rad: np.ndarray, params: Guidanc
     n = v.shape[0]
     out = AttitudeCommands(np.empty(n), np.empty(n), np.empty(n), np.empty(n))
     _commands_kernel(
-        v, np.ascontiguousarray(course_rad, dtype=float), p.U_min_mps, p.U_max_mps,
-        math.radians(p.trim_pitch_deg), math.radians(p.pitch_max_deg),
-        math.tan(math.radians(p.phi_max_deg)), p.k_psi_per_s, math.radians(p.roll_rate_dps),
-        out.U_mps, out.phi_rad, out.theta_rad, out.psi_rad,
+        v,
+        np.ascontiguousarray(course_rad, dtype=float),
+        p.U_min_mps,
+        p.U_max_mps,
+        math.radians(p.trim_pitch_deg),
+        math.radians(p.pitch_max_deg),
+        math.tan(math.radians(p.phi_max_deg)),
+        p.k_psi_per_s,
+        math.radians(p.roll_rate_dps),
+        out.U_mps,
+        out.phi_rad,
+        out.theta_rad,
+        out.psi_rad,
     )
     return out

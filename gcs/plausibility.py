@@ -51,8 +51,17 @@ import numpy as np
 
 from link import wire
 
-REASONS = ("lat_range", "lon_range", "alt_range", "distance_range", "speed_range",
-           "time_repeat", "time_back", "time_ahead", "jump")
+REASONS = (
+    "lat_range",
+    "lon_range",
+    "alt_range",
+    "distance_range",
+    "speed_range",
+    "time_repeat",
+    "time_back",
+    "time_ahead",
+    "jump",
+)
 
 
 @dataclass(frozen=True)
@@ -80,15 +89,26 @@ class PlausibilityParams:
                 raise ValueError(f"plausibility.{name} must be a finite number >= 0; got {v!r}")
         lo, hi = self.alt_band_m
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ValueError(f"plausibility.alt_band_m must be (low, high) with low < high; got {self.alt_band_m!r}")
-        if isinstance(self.reboot_confirm, bool) or not isinstance(self.reboot_confirm, int) or self.reboot_confirm < 1:
-            raise ValueError(f"plausibility.reboot_confirm must be an integer >= 1; got {self.reboot_confirm!r}")
+            raise ValueError(
+                f"plausibility.alt_band_m must be (low, high) with low < high; got {self.alt_band_m!r}"
+            )
+        if (
+            isinstance(self.reboot_confirm, bool)
+            or not isinstance(self.reboot_confirm, int)
+            or self.reboot_confirm < 1
+        ):
+            raise ValueError(
+                f"plausibility.reboot_confirm must be an integer >= 1; got {self.reboot_confirm!r}"
+            )
 
     @classmethod
     def for_vehicle(cls, facts, **changes) -> PlausibilityParams:
         """The bounds for a vehicle's published description (``gcs.config.VehicleFacts``)."""
-        return cls(airspeed_max_mps=float(facts.airspeed_max_mps), gps_accuracy_m=float(facts.gps_accuracy_m),
-                   **changes)
+        return cls(
+            airspeed_max_mps=float(facts.airspeed_max_mps),
+            gps_accuracy_m=float(facts.gps_accuracy_m),
+            **changes,
+        )
 
     @property
     def ground_speed_max_mps(self) -> float:
@@ -135,8 +155,16 @@ class ReportGate:
         self._candidate: _Timeline | None = None
         self.new_timelines = 0
 
-    def check(self, boot_s: float, lat_deg: float, lon_deg: float, alt_m: float, vel_ned_mps,
-              received_s: float, offset_s: float | None) -> Verdict:
+    def check(
+        self,
+        boot_s: float,
+        lat_deg: float,
+        lon_deg: float,
+        alt_m: float,
+        vel_ned_mps,
+        received_s: float,
+        offset_s: float | None,
+    ) -> Verdict:
         """Judge one report. ``offset_s``: the vehicle's clock offset (station time - fix time)
         as the station has it (known, or its running minimum), None while it has none."""
         p = self.params

@@ -247,10 +247,13 @@ class Pattern:
             try:
                 items = tuple(value)
             except TypeError:
-                raise PatternError(f"{name} must be a sequence of {length} numbers ({what}); got {value!r}", name) from None
+                raise PatternError(
+                    f"{name} must be a sequence of {length} numbers ({what}); got {value!r}", name
+                ) from None
             if len(items) != length:
                 raise PatternError(
-                    f"{name} must have length {length} ({what}); got {len(items)} values {list(items)!r}", name
+                    f"{name} must have length {length} ({what}); got {len(items)} values {list(items)!r}",
+                    name,
                 )
             out = []
             for item in items:
@@ -277,30 +280,44 @@ class Pattern:
         euler = vec("euler_deg", 3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees")
 
         if L_e <= 0:
-            raise PatternError(f"L_e must be > 0 (length scale of the exponential term, Eq. 6); got {L_e!r}", "L_e")
+            raise PatternError(
+                f"L_e must be > 0 (length scale of the exponential term, Eq. 6); got {L_e!r}", "L_e"
+            )
         if L_r <= 0:
-            raise PatternError(f"L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got {L_r!r}", "L_r")
+            raise PatternError(
+                f"L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got {L_r!r}", "L_r"
+            )
         if C_h < 0:
             raise PatternError(
                 f"C_h must be >= 0 (amplitude of the hyperbolic term, Eq. 6; negative repels from the "
-                f"pattern); got {C_h!r}", "C_h"
+                f"pattern); got {C_h!r}",
+                "C_h",
             )
         if C_r < 0:
             raise PatternError(
                 f"C_r must be >= 0 (amplitude of the repulsive potential, Eq. 8; negative attracts "
-                f"vehicles into collision); got {C_r!r}", "C_r"
+                f"vehicles into collision); got {C_r!r}",
+                "C_r",
             )
         if T0 == 0.0 and T1 == 0.0:
-            raise PatternError("T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]", "T")
+            raise PatternError(
+                "T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]", "T"
+            )
         if speed < 0:
             raise PatternError(
                 f"speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the direction); got {speed!r}",
                 "speed_mps",
             )
         if tol <= 0:
-            raise PatternError(f"cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got {tol!r}", "cutoff_tol_mps")
+            raise PatternError(
+                f"cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got {tol!r}",
+                "cutoff_tol_mps",
+            )
         if not isinstance(self.plane_hold, (bool, np.bool_)):
-            raise PatternError(f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}", "plane_hold")
+            raise PatternError(
+                f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}",
+                "plane_hold",
+            )
         object.__setattr__(self, "plane_hold", bool(self.plane_hold))
         if self.C_p is not None:
             C_p = num("C_p", " (amplitude of the plane-hold term)")
@@ -314,7 +331,10 @@ class Pattern:
         if self.repulsion_cutoff_m is not None:
             rc = num("repulsion_cutoff_m", " (repulsion cutoff radius)")
             if rc <= 0:
-                raise PatternError(f"repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got {rc!r}", "repulsion_cutoff_m")
+                raise PatternError(
+                    f"repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got {rc!r}",
+                    "repulsion_cutoff_m",
+                )
         else:
             rc = default_cutoff_m(C_r, L_r, tol)
         n_max = self.all_pairs_max_n
@@ -347,12 +367,12 @@ class Pattern:
         )
 
     # -- construction helpers ----------------------------------------------------------------
-    def replace(self, **changes: Any) -> "Pattern":
+    def replace(self, **changes: Any) -> Pattern:
         """Return a copy with ``changes`` applied (the next phase's pattern), validated again."""
         return replace(self, **changes)
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], *, where: str = "[formation]") -> "Pattern":
+    def from_table(cls, table: Mapping[str, Any], *, where: str = "[formation]") -> Pattern:
         """Build from a fleet file table; an unknown or missing key raises ``PatternError``.
 
         ``where`` prefixes the message, e.g. ``"fleet.toml [formation]"``.
@@ -360,7 +380,9 @@ class Pattern:
         names = {f.name for f in fields(cls) if f.init}
         unknown = sorted(set(table) - names)
         if unknown:
-            raise PatternError(f"{where}: unknown key(s) {unknown}; known keys are {sorted(names)}", unknown[0])
+            raise PatternError(
+                f"{where}: unknown key(s) {unknown}; known keys are {sorted(names)}", unknown[0]
+            )
         required = [f.name for f in fields(cls) if f.init and _is_required(f)]
         missing = [k for k in required if k not in table]
         if missing:
@@ -510,7 +532,9 @@ def _neighbour_pairs(pos: np.ndarray, cutoff_m: float):
     return i, j, diff, r
 
 
-def _repulsion_cutoff(pos: np.ndarray, C_r: float, L_r: float, cutoff_m: float, want_pot: bool, want_grad: bool):
+def _repulsion_cutoff(
+    pos: np.ndarray, C_r: float, L_r: float, cutoff_m: float, want_pot: bool, want_grad: bool
+):
     n = pos.shape[0]
     i, j, diff, r = _neighbour_pairs(pos, cutoff_m)
     ex = np.exp(r * (-1.0 / L_r))
@@ -574,7 +598,9 @@ class CutoffBound(NamedTuple):
     cutoff_m: float | None  # None when the exact sum is used (bounds are 0)
 
 
-def cutoff_error_bound(positions, pattern_or_C_r, L_r: float | None = None, cutoff_m: float | None = None) -> CutoffBound:
+def cutoff_error_bound(
+    positions, pattern_or_C_r, L_r: float | None = None, cutoff_m: float | None = None
+) -> CutoffBound:
     """Bound of the cutoff repulsion's error, ``m_i (C_r/L_r) exp(-r_c/L_r)`` (and ``m_i C_r ...``).
 
     Call as ``cutoff_error_bound(positions, pattern)`` (the cutoff ``velocity_field`` uses for

@@ -51,7 +51,7 @@ class FollowModel:
     heading_gain_per_s: float
 
     @classmethod
-    def from_facts(cls, facts) -> "FollowModel":
+    def from_facts(cls, facts) -> FollowModel:
         """The most conservative of a fleet's ``VehicleFacts`` (slowest response, narrowest envelope)."""
         return cls(
             U_min_mps=max(f.airspeed_min_mps for f in facts),
@@ -65,8 +65,27 @@ class FollowModel:
 
 
 @njit(cache=True)
-def _predict_kernel(pos, U, psi, r, vz, t0, t1, cmd_t, cmd_U, cmd_psi, n_cmd,
-                    U_min, U_max, up, down, tan_bank, roll_rate, k, dt):
+def _predict_kernel(
+    pos,
+    U,
+    psi,
+    r,
+    vz,
+    t0,
+    t1,
+    cmd_t,
+    cmd_U,
+    cmd_psi,
+    n_cmd,
+    U_min,
+    U_max,
+    up,
+    down,
+    tan_bank,
+    roll_rate,
+    k,
+    dt,
+):
     """Advance every vehicle from its own t0[i] to t1 in place (see the module docstring)."""
     g = GRAVITY_MPS2
     two_pi = 2.0 * np.pi
@@ -113,11 +132,19 @@ class Prediction:
 
     @property
     def vel_ned_mps(self) -> np.ndarray:
-        return np.column_stack([self.speed_mps * np.cos(self.course_rad), self.speed_mps * np.sin(self.course_rad), self.vz_mps])
+        return np.column_stack(
+            [self.speed_mps * np.cos(self.course_rad), self.speed_mps * np.sin(self.course_rad), self.vz_mps]
+        )
 
-    def copy(self) -> "Prediction":
-        return Prediction(self.time_s, self.pos_ned_m.copy(), self.speed_mps.copy(), self.course_rad.copy(),
-                          self.turn_rate_rps.copy(), self.vz_mps.copy())
+    def copy(self) -> Prediction:
+        return Prediction(
+            self.time_s,
+            self.pos_ned_m.copy(),
+            self.speed_mps.copy(),
+            self.course_rad.copy(),
+            self.turn_rate_rps.copy(),
+            self.vz_mps.copy(),
+        )
 
 
 class CommandHistory:
@@ -131,13 +158,19 @@ class CommandHistory:
         self.psi = np.zeros((0, n))
 
     def add(self, effect_s: float, U_mps: np.ndarray, psi_rad: np.ndarray) -> None:
-        self.t = np.append(self.t, effect_s)[-self.keep:]
-        self.U = np.vstack([self.U, np.asarray(U_mps, dtype=float)[None, :]])[-self.keep:]
-        self.psi = np.vstack([self.psi, np.asarray(psi_rad, dtype=float)[None, :]])[-self.keep:]
+        self.t = np.append(self.t, effect_s)[-self.keep :]
+        self.U = np.vstack([self.U, np.asarray(U_mps, dtype=float)[None, :]])[-self.keep :]
+        self.psi = np.vstack([self.psi, np.asarray(psi_rad, dtype=float)[None, :]])[-self.keep :]
 
 
-def state_from_reports(time_s: np.ndarray, pos: np.ndarray, vel: np.ndarray,
-                       prev_time_s: np.ndarray, prev_vel: np.ndarray, model: FollowModel):
+def state_from_reports(
+    time_s: np.ndarray,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    prev_time_s: np.ndarray,
+    prev_vel: np.ndarray,
+    model: FollowModel,
+):
     """Initial model state per vehicle from its latest report (and the one before, for the turn rate)."""
     pos = np.array(pos, dtype=float)
     vel = np.asarray(vel, dtype=float)
@@ -153,24 +186,62 @@ def state_from_reports(time_s: np.ndarray, pos: np.ndarray, vel: np.ndarray,
     return pos, speed, course, r, vel[:, 2].copy()
 
 
-def predict(model: FollowModel, t0_s: np.ndarray, pos: np.ndarray, speed: np.ndarray, course: np.ndarray,
-            turn_rate: np.ndarray, vz: np.ndarray, t1_s: float, history: CommandHistory,
-            dt_s: float = 0.02) -> Prediction:
+def predict(
+    model: FollowModel,
+    t0_s: np.ndarray,
+    pos: np.ndarray,
+    speed: np.ndarray,
+    course: np.ndarray,
+    turn_rate: np.ndarray,
+    vz: np.ndarray,
+    t1_s: float,
+    history: CommandHistory,
+    dt_s: float = 0.02,
+) -> Prediction:
     """Every vehicle's state at ``t1_s``, flown from its own ``t0_s`` under the commands of ``history``."""
     pos = np.array(pos, dtype=float)
     U = np.array(speed, dtype=float)
     psi = np.array(course, dtype=float)
     r = np.array(turn_rate, dtype=float)
     vz = np.array(vz, dtype=float)
-    _predict_kernel(pos, U, psi, r, vz, np.asarray(t0_s, dtype=float), float(t1_s),
-                    history.t, history.U, history.psi, history.t.size,
-                    model.U_min_mps, model.U_max_mps, model.accel_mps2, model.decel_mps2,
-                    math.tan(model.bank_max_rad), model.roll_rate_max_rps, model.heading_gain_per_s, dt_s)
+    _predict_kernel(
+        pos,
+        U,
+        psi,
+        r,
+        vz,
+        np.asarray(t0_s, dtype=float),
+        float(t1_s),
+        history.t,
+        history.U,
+        history.psi,
+        history.t.size,
+        model.U_min_mps,
+        model.U_max_mps,
+        model.accel_mps2,
+        model.decel_mps2,
+        math.tan(model.bank_max_rad),
+        model.roll_rate_max_rps,
+        model.heading_gain_per_s,
+        dt_s,
+    )
     return Prediction(float(t1_s), pos, U, psi, r, vz)
 
 
-def advance(model: FollowModel, state: Prediction, t1_s: float, history: CommandHistory, dt_s: float = 0.02) -> Prediction:
+def advance(
+    model: FollowModel, state: Prediction, t1_s: float, history: CommandHistory, dt_s: float = 0.02
+) -> Prediction:
     """``state`` flown on to ``t1_s``."""
     n = state.pos_ned_m.shape[0]
-    return predict(model, np.full(n, state.time_s), state.pos_ned_m, state.speed_mps, state.course_rad,
-                   state.turn_rate_rps, state.vz_mps, t1_s, history, dt_s)
+    return predict(
+        model,
+        np.full(n, state.time_s),
+        state.pos_ned_m,
+        state.speed_mps,
+        state.course_rad,
+        state.turn_rate_rps,
+        state.vz_mps,
+        t1_s,
+        history,
+        dt_s,
+    )

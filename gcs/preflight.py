@@ -30,7 +30,9 @@ class PhaseForecast:
     warnings: tuple[str, ...]
 
 
-def equilibrium(rel0: np.ndarray, pattern, dt_s: float = 0.05, steps: int = 2000, seed: int = 0) -> np.ndarray:
+def equilibrium(
+    rel0: np.ndarray, pattern, dt_s: float = 0.05, steps: int = 2000, seed: int = 0
+) -> np.ndarray:
     """Relax positions under the field (relative to the centre) to a stationary pattern."""
     rng = np.random.default_rng(seed)
     rel = np.asarray(rel0, dtype=float) + rng.normal(0.0, 1e-3, np.shape(rel0))  # break symmetry
@@ -59,7 +61,11 @@ def forecast(config: StationConfig) -> list[PhaseForecast]:
             warns.append(
                 f"phase {k} (from {ph.start_s:g} s, rho_d={ph.pattern.rho_d:g}): the field settles the vehicles "
                 f"{spacing:.2f} m apart, below their stated {accuracy_m:g} m position accuracy"
-                + (f" and within {spacing / span_m:.1f} wingspans ({span_m:g} m)" if spacing < 2 * span_m else "")
+                + (
+                    f" and within {spacing / span_m:.1f} wingspans ({span_m:g} m)"
+                    if spacing < 2 * span_m
+                    else ""
+                )
             )
         out.append(PhaseForecast(k, ph.start_s, spacing, tuple(warns)))
     return out
@@ -93,8 +99,15 @@ def _phase_margin_rad(k: float, delay_s: float, lag_s: float) -> tuple[float, fl
     return w, float(np.pi / 2 - w * delay_s - np.arctan(w * lag_s))
 
 
-def loop_margin(stiffness_per_s: float, report_age_s: float, command_latency_s: float, hold_s: float,
-                heading_gain_per_s: float, predicted_s: float = 0.0, min_margin_deg: float = 30.0) -> LoopMargin:
+def loop_margin(
+    stiffness_per_s: float,
+    report_age_s: float,
+    command_latency_s: float,
+    hold_s: float,
+    heading_gain_per_s: float,
+    predicted_s: float = 0.0,
+    min_margin_deg: float = 30.0,
+) -> LoopMargin:
     """Phase margin of the formation's position loop at the link's delay and hold.
 
     Near its target the field is a proportional law: the desired velocity relative to the centre
@@ -114,8 +127,12 @@ def loop_margin(stiffness_per_s: float, report_age_s: float, command_latency_s: 
     for name, v in (("stiffness_per_s", stiffness_per_s), ("heading_gain_per_s", heading_gain_per_s)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a finite number > 0; got {v!r}")
-    for name, v in (("report_age_s", report_age_s), ("command_latency_s", command_latency_s),
-                    ("hold_s", hold_s), ("predicted_s", predicted_s)):
+    for name, v in (
+        ("report_age_s", report_age_s),
+        ("command_latency_s", command_latency_s),
+        ("hold_s", hold_s),
+        ("predicted_s", predicted_s),
+    ):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0; got {v!r}")
     delay = max(report_age_s + command_latency_s + 0.5 * hold_s - predicted_s, 0.0)
@@ -126,5 +143,12 @@ def loop_margin(stiffness_per_s: float, report_age_s: float, command_latency_s: 
     for _ in range(80):  # the margin falls monotonically with k
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _phase_margin_rad(mid, delay, lag)[1] >= target else (lo, mid)
-    return LoopMargin(float(stiffness_per_s), float(delay), float(lag), w, float(np.degrees(pm)), float(lo),
-                      float(min_margin_deg))
+    return LoopMargin(
+        float(stiffness_per_s),
+        float(delay),
+        float(lag),
+        w,
+        float(np.degrees(pm)),
+        float(lo),
+        float(min_margin_deg),
+    )

@@ -46,12 +46,13 @@ from pathlib import Path
 import numpy as np
 
 from gcs.config import StationConfig
-from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.formation import FormationGuidance
+from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
 from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
+
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
 
 
@@ -113,14 +114,18 @@ def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[st
     names = [v.name for v in config.vehicles]
     for name in connect:
         if name not in names:
-            raise RealtimeError(f"argument --connect: no vehicle named {name!r} in {config.source} "
-                                f"(vehicles: {', '.join(names)})")
+            raise RealtimeError(
+                f"argument --connect: no vehicle named {name!r} in {config.source} "
+                f"(vehicles: {', '.join(names)})"
+            )
     urls = {}
     for v in config.vehicles:
         url = connect.get(v.name) or v.url or listen
         if not url:
-            raise RealtimeError(f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it a gcs_url, "
-                                f"or --connect {v.name}=URL, or --listen URL for every vehicle")
+            raise RealtimeError(
+                f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it a gcs_url, "
+                f"or --connect {v.name}=URL, or --listen URL for every vehicle"
+            )
         urls[v.name] = url
     return urls
 
@@ -159,8 +164,17 @@ class RealtimeStation:
         Monotonic seconds and Unix time (injectable for tests).
     """
 
-    def __init__(self, config: StationConfig, ports: list[Port], params: RealtimeParams, out_dir, stream=sys.stdout,
-                 clock=time.monotonic, wall=time.time, signing=None) -> None:
+    def __init__(
+        self,
+        config: StationConfig,
+        ports: list[Port],
+        params: RealtimeParams,
+        out_dir,
+        stream=sys.stdout,
+        clock=time.monotonic,
+        wall=time.time,
+        signing=None,
+    ) -> None:
         self.config = config
         self.ports = ports
         self.params = params
@@ -176,8 +190,12 @@ class RealtimeStation:
         self.wall = wall
         self.wall0 = wall()
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
-        gp = GroundParams.for_link(s, request_position_rate_hz=s.position_rate_hz if params.request_position_rate else None,
-                                   clock_offset_s=params.clock_offset_s, slotted=params.slotted)
+        gp = GroundParams.for_link(
+            s,
+            request_position_rate_hz=s.position_rate_hz if params.request_position_rate else None,
+            clock_offset_s=params.clock_offset_s,
+            slotted=params.slotted,
+        )
         self.ground = GroundEndpoint.from_config(config, gp, now_s=0.0, tlog=self.tlog, signing=signing)
         self.station = FormationGuidance(config)
         if params.start_wall_s is not None:
@@ -305,8 +323,14 @@ class RealtimeStation:
         step = self.station.guidance(ft)
         self._route(self.ground.commands(step, now), box)
         self.last_step = step
-        self.updates.add(ft, now, step.rho_m - step.pattern.rho_d, step.rel_pos_m, step.centre_ned_m,
-                         self.ground.report_age_s(now))
+        self.updates.add(
+            ft,
+            now,
+            step.rho_m - step.pattern.rho_d,
+            step.rel_pos_m,
+            step.centre_ned_m,
+            self.ground.report_age_s(now),
+        )
 
     def run(self, hook=None) -> StationRecord:
         """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`).
@@ -354,8 +378,10 @@ class RealtimeStation:
             if seen != self._seen_states[v.name]:
                 old_state, old_engaged = self._seen_states[v.name]
                 if v.engaged and not old_engaged:
-                    self._out(f"[{self.now_s:7.2f} s] {v.name}({v.sysid}) GUIDED (mode switch after "
-                              f"{v.mode_requests} request{'s' if v.mode_requests != 1 else ''})")
+                    self._out(
+                        f"[{self.now_s:7.2f} s] {v.name}({v.sysid}) GUIDED (mode switch after "
+                        f"{v.mode_requests} request{'s' if v.mode_requests != 1 else ''})"
+                    )
                 if v.state.name != old_state:
                     self._out(f"[{self.now_s:7.2f} s] {v.name}({v.sysid}) link {old_state} -> {v.state.name}")
                 self._seen_states[v.name] = seen
@@ -388,9 +414,11 @@ class RealtimeStation:
                 s_err = f"{float(shape[i]):+6.2f}m"
                 U = f"{float(step.commands.U_mps[i]):5.2f}m/s"
                 psi = f"{math.degrees(float(step.commands.psi_rad[i])):+6.1f}deg"
-            lines.append(f"[{now:7.2f} s] t_form {ft:6.2f} phase {k} rho_d {rho_d:g} c_off {c_off} | "
-                         f"{v.name}({v.sysid}) {v.state.name:8s} {mode:7s} age {age} rho_err {err} "
-                         f"shape_err {s_err} U {U} psi {psi}")
+            lines.append(
+                f"[{now:7.2f} s] t_form {ft:6.2f} phase {k} rho_d {rho_d:g} c_off {c_off} | "
+                f"{v.name}({v.sysid}) {v.state.name:8s} {mode:7s} age {age} rho_err {err} "
+                f"shape_err {s_err} U {U} psi {psi}"
+            )
         return lines
 
     def _print_status(self) -> None:
@@ -403,7 +431,6 @@ class RealtimeStation:
         """The station's record of the run (the summary is the composition layer's:
         ``hil.summary.summarise_station_view`` gives it the lockstep run's schema)."""
         cfg = self.config
-        n = len(cfg.vehicles)
         names = [v.name for v in cfg.vehicles]
         u = self.updates
         rows = len(u)
@@ -418,13 +445,25 @@ class RealtimeStation:
             "lateness_s": self.guidance_timing.lateness.quantiles(suffix="_s"),
             "jitter_s": self.guidance_timing.jitter.quantiles(suffix="_s"),
             "position_rate_hz": cfg.link.position_rate_hz,
-            "report_age_at_use_s": {"all": quantiles_s(ages.ravel()),
-                                    **{nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)}},
-            "frames": {"rx": self.ground.summary(self.now_s)["rx_frames_by_type"],
-                       "tx": dict(sorted(self.ground.tx_types.items()))},
+            "report_age_at_use_s": {
+                "all": quantiles_s(ages.ravel()),
+                **{nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)},
+            },
+            "frames": {
+                "rx": self.ground.summary(self.now_s)["rx_frames_by_type"],
+                "tx": dict(sorted(self.ground.tx_types.items())),
+            },
             "ground": self.ground.summary(self.now_s),
-            "ports": [{"url": p.url, "endpoint": p.transport.endpoint, "vehicles": p.names,
-                       "unrouted_bytes": p.unrouted_bytes, "stats": vars(p.transport.stats)} for p in self.ports],
+            "ports": [
+                {
+                    "url": p.url,
+                    "endpoint": p.transport.endpoint,
+                    "vehicles": p.names,
+                    "unrouted_bytes": p.unrouted_bytes,
+                    "stats": vars(p.transport.stats),
+                }
+                for p in self.ports
+            ],
             "telemetry_tlog_records": self.tlog.records,
         }
         return StationRecord(

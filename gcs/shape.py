@@ -128,5 +128,9 @@ def shape_series(phases, phase_index: np.ndarray, rel: np.ndarray, targets) -> d
             err[sel] = shape_error(rel[sel], ph.pattern, targets[k])
             target[sel] = targets[k]
     c = centroid(rel) if T else np.zeros((0, 3))
-    return {"centroid_rel_m": c, "centroid_offset_m": np.linalg.norm(c, axis=-1), "shape_error_m": err,
-            "target_rho_m": target}
+    return {
+        "centroid_rel_m": c,
+        "centroid_offset_m": np.linalg.norm(c, axis=-1),
+        "shape_error_m": err,
+        "target_rho_m": target,
+    }

@@ -74,5 +74,9 @@ class SpeedCommands:
 
     def summary(self, i: int) -> dict:
         s = self.vehicles[i]
-        return {"speed_commands": s.commands, "speed_accepted": s.accepted, "speed_refused": s.refused,
-                "speed_last_mps": s.sent_mps}
+        return {
+            "speed_commands": s.commands,
+            "speed_accepted": s.accepted,
+            "speed_refused": s.refused,
+            "speed_last_mps": s.sent_mps,
+        }

@@ -74,14 +74,22 @@ class StreamSlowdown:
         unless holding it would leave a gap longer than ``gap_max_s`` until the next (the
         vehicles' command-loss timeout, less a margin: the back-off never trips a failsafe)."""
         last = self.last_sent_s
-        if self.slowdown_s > 0.0 and last is not None and now_s + _EPS_S < last + period_s + self.slowdown_s \
-                and now_s + period_s - last <= gap_max_s + _EPS_S:
+        if (
+            self.slowdown_s > 0.0
+            and last is not None
+            and now_s + _EPS_S < last + period_s + self.slowdown_s
+            and now_s + period_s - last <= gap_max_s + _EPS_S
+        ):
             self.held_back += 1
             return False
         self.last_sent_s = now_s
         return True
 
     def summary(self) -> dict:
-        return {"slowdown_s": self.slowdown_s, "max_slowdown_s": self.max_slowdown_s,
-                "radio_status_reports": self.reports, "low_txbuf_reports": self.low_reports,
-                "setpoint_bursts_held_back": self.held_back}
+        return {
+            "slowdown_s": self.slowdown_s,
+            "max_slowdown_s": self.max_slowdown_s,
+            "radio_status_reports": self.reports,
+            "low_txbuf_reports": self.low_reports,
+            "setpoint_bursts_held_back": self.held_back,
+        }

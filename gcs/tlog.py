@@ -40,7 +40,9 @@ class TlogWriter:
         Wall seconds per station second (1 / speedup in real time; 1 in lockstep).
     """
 
-    def __init__(self, fh: BinaryIO | None = None, epoch_s: float = LOCKSTEP_EPOCH_S, scale: float = 1.0) -> None:
+    def __init__(
+        self, fh: BinaryIO | None = None, epoch_s: float = LOCKSTEP_EPOCH_S, scale: float = 1.0
+    ) -> None:
         if not scale > 0:
             raise ValueError(f"tlog scale must be > 0; got {scale!r}")
         self.fh = fh if fh is not None else io.BytesIO()
@@ -118,6 +120,6 @@ def read_tlog(data: bytes) -> TlogRecords:
         if j + length > n:
             out.partial_tail_bytes = n - i
             break
-        out.append((usec * 1e-6, bytes(data[j:j + length])))
+        out.append((usec * 1e-6, bytes(data[j : j + length])))
         i = j + length
     return out

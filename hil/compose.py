@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.description import describe_vehicle
-from firmware_model.endpoint import EndpointParams
+from firmware_model.firmware.endpoint import EndpointParams
 from firmware_model.vehicle import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
 from link.budget import BudgetConfig, slot_times
@@ -50,7 +50,9 @@ class ReportSchedule:
     slotted: bool  # the slotted layout is in force (not its "staggered" fallback)
 
 
-def report_schedule(fleet, radio: bool, kind: str = "slotted", rng: np.random.Generator | None = None) -> ReportSchedule:
+def report_schedule(
+    fleet, radio: bool, kind: str = "slotted", rng: np.random.Generator | None = None
+) -> ReportSchedule:
     """The vehicles' report phases for the fleet's ``[link]`` rates.
 
     "slotted" needs the radio (its channel times come from the link budget at the guidance
@@ -80,8 +82,13 @@ def endpoint_params(fleet, schedule: ReportSchedule, **changes) -> EndpointParam
     # SYS_STATUS (1 Hz by default) is not in the radio's budget (link/budget.py): through the
     # MU-2 it stays off unless a ground station asks (SET_MESSAGE_INTERVAL, SR0_EXT_STAT)
     changes.setdefault("sys_status_rate_hz", 0.0 if s.mode == "radio" else EndpointParams.sys_status_rate_hz)
-    kwargs = dict(position_rate_hz=s.position_rate_hz or 0.0, heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
-                  origin_lla=fleet.origin_lla, heartbeat_stagger=not schedule.slotted, tx_slot_period_s=slot)
+    kwargs = dict(
+        position_rate_hz=s.position_rate_hz or 0.0,
+        heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
+        origin_lla=fleet.origin_lla,
+        heartbeat_stagger=not schedule.slotted,
+        tx_slot_period_s=slot,
+    )
     if fleet.avionics == "ideal" and fleet.position_source == "truth" and not s.position_rate_hz:
         # no GPS: the vehicle reports its true state at the guidance rate, as the paper's
         # simulation hands the station the truth at every update (the ideal lockstep run)
@@ -95,21 +102,30 @@ def vehicle_params(fleet) -> VehicleParams:
 
     The GPS error's fleet-common part is seeded by the fleet's seed alone (``[fleet] seed``, or
     ``--seed``), so every vehicle of the fleet, in any process, draws the same one
-    (``firmware_model/gps.py``).
+    (``firmware_model/sensors/gps.py``).
     """
-    return VehicleParams(loop_rate_hz=fleet.loop_rate_hz, avionics=fleet.avionics,
-                         origin_lla=fleet.origin_lla, wind=fleet.wind,
-                         gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed),
-                         command_profiles=tuple(v.command_profile for v in fleet.vehicles),
-                         gps_dropouts=gps_dropouts(fleet))
+    return VehicleParams(
+        loop_rate_hz=fleet.loop_rate_hz,
+        avionics=fleet.avionics,
+        origin_lla=fleet.origin_lla,
+        wind=fleet.wind,
+        gps=dataclasses.replace(fleet.gps, common_seed=fleet.seed),
+        command_profiles=tuple(v.command_profile for v in fleet.vehicles),
+        gps_dropouts=gps_dropouts(fleet),
+    )
 
 
 def gps_dropouts(fleet, names=None) -> tuple[tuple[int, float, float], ...]:
     """The fleet's ``[[fault]] gps_dropout`` windows as (index, start, end) of the vehicles
     ``names`` (default: the fleet's, in order; a firmware-model may fly some of them only)."""
     names = [v.name for v in fleet.vehicles] if names is None else list(names)
-    return tuple(sorted((names.index(f.vehicle), f.at_s, f.end_s) for f in fleet.faults
-                        if f.kind == "gps_dropout" and f.vehicle in names))
+    return tuple(
+        sorted(
+            (names.index(f.vehicle), f.at_s, f.end_s)
+            for f in fleet.faults
+            if f.kind == "gps_dropout" and f.vehicle in names
+        )
+    )
 
 
 def initial_conditions(fleet, at_s: float = 0.0) -> list[InitialCondition]:
@@ -120,13 +136,20 @@ def initial_conditions(fleet, at_s: float = 0.0) -> list[InitialCondition]:
     offsets from where the centre is then (``centre_at``), on that phase's course."""
     if at_s <= 0.0:
         centre = np.asarray(fleet.centre0_m)
-        return [InitialCondition(pos_ned_m=tuple(centre + np.asarray(v.offset_m)),
-                                 heading_rad=math.radians(v.heading_deg))
-                for v in fleet.vehicles]
+        return [
+            InitialCondition(
+                pos_ned_m=tuple(centre + np.asarray(v.offset_m)), heading_rad=math.radians(v.heading_deg)
+            )
+            for v in fleet.vehicles
+        ]
     centre = centre_at(fleet, at_s)
     course = math.radians(fleet.pattern_at(at_s).course_deg)
-    return [InitialCondition(pos_ned_m=tuple(float(x) for x in centre + np.asarray(v.offset_m)), heading_rad=course)
-            for v in fleet.vehicles]
+    return [
+        InitialCondition(
+            pos_ned_m=tuple(float(x) for x in centre + np.asarray(v.offset_m)), heading_rad=course
+        )
+        for v in fleet.vehicles
+    ]
 
 
 def centre_at(fleet, t_s: float) -> np.ndarray:
@@ -162,13 +185,19 @@ def station_config(fleet) -> StationConfig:
         phases=fleet.phases,
         guidance_rate_hz=fleet.guidance_rate_hz,
         guidance=fleet.guidance,
-        vehicles=tuple(StationVehicle(v.name, v.sysid, v.offset_m, v.heading_deg, v.gcs_url,
-                                      command_profile=v.command_profile)
-                       for v in fleet.vehicles),
-        link=StationLink(mode=link.mode, mavlink_version=link.mavlink_version,
-                         position_rate_hz=link.position_rate_hz,
-                         vehicle_heartbeat_rate_hz=link.vehicle_heartbeat_rate_hz,
-                         ground_heartbeat_rate_hz=link.ground_heartbeat_rate_hz),
+        vehicles=tuple(
+            StationVehicle(
+                v.name, v.sysid, v.offset_m, v.heading_deg, v.gcs_url, command_profile=v.command_profile
+            )
+            for v in fleet.vehicles
+        ),
+        link=StationLink(
+            mode=link.mode,
+            mavlink_version=link.mavlink_version,
+            position_rate_hz=link.position_rate_hz,
+            vehicle_heartbeat_rate_hz=link.vehicle_heartbeat_rate_hz,
+            ground_heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
+        ),
         facts=vehicle_facts(fleet),
     )
 
@@ -181,8 +210,9 @@ def with_signing_key_file(fleet, key_file):
     ``[signing] key_file``, it sets the budget's signing (+13 B per frame)."""
     key = load_key_file(key_file)
     if fleet.link.mavlink_version != 2:
-        raise SigningKeyError(f"signing key file {key_file}: signing needs MAVLink 2; the fleet's "
-                              "[link] mavlink_version is 1")
+        raise SigningKeyError(
+            f"signing key file {key_file}: signing needs MAVLink 2; the fleet's [link] mavlink_version is 1"
+        )
     link = dataclasses.replace(fleet.link, budget={**fleet.link.budget, "signing": True})
     return dataclasses.replace(fleet, signing_key=key, signing_key_file=Path(key_file), link=link)
 
@@ -197,7 +227,9 @@ def link_signing(fleet, timestamp_source, persist: bool = False) -> LinkSigning 
     its own (``LinkSigning.link_keys`` / ``sender_keys``)."""
     if fleet.signing_key is None and not fleet.per_vehicle_keys:
         return None
-    key_file = fleet.signing_key_file or next((v.signing_key_file for v in fleet.vehicles if v.signing_key_file), None)
+    key_file = fleet.signing_key_file or next(
+        (v.signing_key_file for v in fleet.vehicles if v.signing_key_file), None
+    )
     store = timestamp_file_for(key_file) if persist and key_file else None
     if store is not None:  # before anything flies: a corrupt or unwritable timestamp file is an error
         TimestampStore(store).resume_timestamp()

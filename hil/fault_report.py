@@ -37,9 +37,13 @@ def fault_report(config, summary: dict) -> list[dict]:
         entry = {"kind": f.kind, "at_s": f.at_s, "end_s": f.end_s}
         if f.kind == "radio_outage":
             entry["packets_lost"] = sum((r.get("drops") or {}).get("outage", 0) for r in radios.values())
-            entry["vehicles"] = {v.name: {"failsafes": (counters.get(v.name) or {}).get("failsafe_engaged"),
-                                          "link_states": changes(v.name, f.at_s, f.end_s)}
-                                 for v in config.vehicles}
+            entry["vehicles"] = {
+                v.name: {
+                    "failsafes": (counters.get(v.name) or {}).get("failsafe_engaged"),
+                    "link_states": changes(v.name, f.at_s, f.end_s),
+                }
+                for v in config.vehicles
+            }
         else:
             entry["vehicle"] = f.vehicle
             entry["link_states"] = changes(f.vehicle, f.at_s, f.end_s)
@@ -54,10 +58,15 @@ def fault_lines(faults: list[dict]) -> list[str]:
         head = f"fault {f['kind']} {f['at_s']:g}-{f['end_s']:g} s"
         if f["kind"] == "radio_outage":
             fs = ", ".join(f"{n} {v['failsafes']}" for n, v in f["vehicles"].items())
-            states = "; ".join(f"{n} " + " ".join(f"{s}@{t:.1f}" for t, s in v["link_states"])
-                               for n, v in f["vehicles"].items() if v["link_states"])
-            lines.append(f"{head}: {f['packets_lost']} packets lost on air; failsafes {fs}"
-                         + (f"; ground: {states}" if states else ""))
+            states = "; ".join(
+                f"{n} " + " ".join(f"{s}@{t:.1f}" for t, s in v["link_states"])
+                for n, v in f["vehicles"].items()
+                if v["link_states"]
+            )
+            lines.append(
+                f"{head}: {f['packets_lost']} packets lost on air; failsafes {fs}"
+                + (f"; ground: {states}" if states else "")
+            )
         else:
             states = " ".join(f"{s}@{t:.1f}" for t, s in f["link_states"]) or "no change"
             lines.append(f"{head} on {f['vehicle']}: ground: {states}")

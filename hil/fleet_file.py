@@ -37,11 +37,11 @@ Tables and keys::
                    firmware_url  the URL an emulated firmware-model opens for this vehicle
                    (the old ``connect`` key, which meant either, is refused); and
                    signing_key_file: the vehicle's own signing key (as [signing] key_file)
-    [wind]         optional, every firmware_model.wind.WindParams field: steady_ned_mps =
+    [wind]         optional, every firmware_model.world.wind.WindParams field: steady_ned_mps =
                    [n, e, d], intensity ("none" | "light" | "moderate" | "severe", Dryden),
                    altitude_m, w20_mps, recompute_tol, min_airspeed_mps; no table is still air
                    (the paper)
-    [gps]          optional, the EB-85A error model's firmware_model.gps.GpsParams fields
+    [gps]          optional, the EB-85A error model's firmware_model.sensors.gps.GpsParams fields
                    (GPS_KEYS): accuracy_m, accuracy_is_cep, vertical_factor, common_fraction
                    (0..1: the variance fraction of the error every receiver of the fleet shares;
                    0 = fully independent errors), own_correlation_time_s,
@@ -111,9 +111,9 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, Valid
 from pydantic.types import AllowInfNan
 
 from firmware_model import AVIONICS_KINDS
-from firmware_model.gps import GpsParams
+from firmware_model.sensors.gps import GpsParams
 from firmware_model.vehicle_params import LOOP_RATE_RANGE_HZ, VehicleParams
-from firmware_model.wind import WindParams
+from firmware_model.world.wind import WindParams
 from gcs.config import Phase, phase_index_at
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern, PatternError
@@ -233,12 +233,16 @@ class FleetConfig:
     link: LinkSettings
     signing_key: bytes | None  # the 32-byte MAVLink 2 signing key from [signing] key_file
     raw: dict  # the parsed document (with the overrides applied)
-    signing_key_file: Path | None = None  # where signing_key came from (the station keeps its timestamp beside it)
+    signing_key_file: Path | None = (
+        None  # where signing_key came from (the station keeps its timestamp beside it)
+    )
     faults: tuple[FaultSpec, ...] = ()  # the [[fault]] script, in the file's order
 
     def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
         """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""
-        return tuple(sorted((f.at_s, f.end_s) for f in self.faults if f.kind == kind and f.vehicle == vehicle))
+        return tuple(
+            sorted((f.at_s, f.end_s) for f in self.faults if f.kind == kind and f.vehicle == vehicle)
+        )
 
     @property
     def per_vehicle_keys(self) -> bool:
@@ -312,15 +316,22 @@ def _core_fields(cls, skip: tuple[str, ...] = ()) -> dict:
 
 PATTERN_KEYS = _core_keys(Pattern)
 REQUIRED_PATTERN_KEYS = tuple(
-    f.name for f in fields(Pattern)
+    f.name
+    for f in fields(Pattern)
     if f.init and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
 )
 GUIDANCE_KEYS = _core_keys(GuidanceParams)
 WIND_KEYS = _core_keys(WindParams)
 # the GpsParams fields a fleet file may set: the error model (gps.py); not the module's rate,
 # latency, epoch phase or NMEA resolutions, nor common_seed (it is [fleet] seed)
-GPS_KEYS = ("accuracy_m", "accuracy_is_cep", "vertical_factor", "common_fraction",
-            "own_correlation_time_s", "common_correlation_time_s")
+GPS_KEYS = (
+    "accuracy_m",
+    "accuracy_is_cep",
+    "vertical_factor",
+    "common_fraction",
+    "own_correlation_time_s",
+    "common_correlation_time_s",
+)
 RADIO_KEYS = _core_keys(RadioParams)
 BUDGET_KEYS = _core_keys(BudgetConfig, skip=("n_vehicles", "radio"))
 
@@ -333,8 +344,10 @@ def _check_name(name: str) -> str:
 
 def _check_sysid(sysid: int) -> int:
     if not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
-        raise ValueError(f"must be within {wire.SYSID_MIN}..{wire.SYSID_MAX} "
-                         f"(0 is broadcast, 251..255 ground software); got {sysid}")
+        raise ValueError(
+            f"must be within {wire.SYSID_MIN}..{wire.SYSID_MAX} "
+            f"(0 is broadcast, 251..255 ground software); got {sysid}"
+        )
     return sysid
 
 
@@ -363,8 +376,10 @@ def _check_url(url: str) -> str:
 def _check_loop_rate(rate: float) -> float:
     lo, hi = LOOP_RATE_RANGE_HZ
     if not lo <= rate <= hi:
-        raise ValueError(f"must be within {lo:g}..{hi:g} Hz (the vehicle model's range, not below "
-                         f"its {lo:g} Hz GPS); got {rate!r}")
+        raise ValueError(
+            f"must be within {lo:g}..{hi:g} Hz (the vehicle model's range, not below "
+            f"its {lo:g} Hz GPS); got {rate!r}"
+        )
     return rate
 
 
@@ -380,57 +395,68 @@ class _Table(BaseModel):
 
 
 class _Origin(_Table):
-    lat_deg: Optional[Annotated[Num, Field(ge=-90, le=90)]] = None
-    lon_deg: Optional[Annotated[Num, Field(ge=-180, le=180)]] = None
-    alt_m: Optional[Num] = None
+    lat_deg: Annotated[Num, Field(ge=-90, le=90)] | None = None
+    lon_deg: Annotated[Num, Field(ge=-180, le=180)] | None = None
+    alt_m: Num | None = None
 
 
 class _Fleet(_Table):
-    name: Optional[Str] = None
-    description: Optional[Str] = None
+    name: Str | None = None
+    description: Str | None = None
     duration_s: Annotated[Num, Field(gt=0)]
-    seed: Optional[Annotated[Int, Field(ge=0)]] = None
-    origin: Optional[_Origin] = None
+    seed: Annotated[Int, Field(ge=0)] | None = None
+    origin: _Origin | None = None
 
 
-_Formation = create_model("_Formation", __base__=_Table, **_core_fields(Pattern),
-                          centre_m=(Optional[_vector(3)], None))
-_Schedule = create_model("_Schedule", __base__=_Table, at_s=(Annotated[Num, Field(gt=0)], ...),
-                         **_core_fields(Pattern))
-_Guidance = create_model("_Guidance", __base__=_Table,
-                         rate_hz=(Optional[Annotated[Num, Field(gt=0, le=1000)]], None),
-                         position_source=(Optional[Literal[POSITION_SOURCES]], None),
-                         **_core_fields(GuidanceParams))
+_Formation = create_model(
+    "_Formation", __base__=_Table, **_core_fields(Pattern), centre_m=(Optional[_vector(3)], None)
+)
+_Schedule = create_model(
+    "_Schedule", __base__=_Table, at_s=(Annotated[Num, Field(gt=0)], ...), **_core_fields(Pattern)
+)
+_Guidance = create_model(
+    "_Guidance",
+    __base__=_Table,
+    rate_hz=(Optional[Annotated[Num, Field(gt=0, le=1000)]], None),
+    position_source=(Optional[Literal[POSITION_SOURCES]], None),
+    **_core_fields(GuidanceParams),
+)
 
 
 class _VehicleDefaults(_Table):
-    loop_rate_hz: Optional[LoopRate] = None
-    avionics: Optional[Avionics] = None
-    command_profile: Optional[CommandProfile] = None
+    loop_rate_hz: LoopRate | None = None
+    avionics: Avionics | None = None
+    command_profile: CommandProfile | None = None
 
 
 class _Vehicle(_Table):
     name: Name
-    sysid: Optional[Annotated[Int, AfterValidator(_check_sysid)]] = None
-    position_m: Optional[_vector(3)] = None
-    heading_deg: Optional[Num] = None
-    loop_rate_hz: Optional[LoopRate] = None
-    avionics: Optional[Avionics] = None
-    command_profile: Optional[CommandProfile] = None
-    gcs_url: Optional[Url] = None
-    firmware_url: Optional[Url] = None
-    signing_key_file: Optional[Str] = None
+    sysid: Annotated[Int, AfterValidator(_check_sysid)] | None = None
+    position_m: _vector(3) | None = None
+    heading_deg: Num | None = None
+    loop_rate_hz: LoopRate | None = None
+    avionics: Avionics | None = None
+    command_profile: CommandProfile | None = None
+    gcs_url: Url | None = None
+    firmware_url: Url | None = None
+    signing_key_file: Str | None = None
 
 
 _Wind = create_model("_Wind", __base__=_Table, **_core_fields(WindParams))
-_Gps = create_model("_Gps", __base__=_Table,
-                    **_core_fields(GpsParams, skip=tuple(k for k in _core_keys(GpsParams) if k not in GPS_KEYS)))
-_Link = create_model("_Link", __base__=_Table,
-                     mode=(Optional[Literal[LINK_MODES]], None),
-                     preset=(Optional[Literal[tuple(PRESETS)]], None),
-                     topology=(Optional[Literal[TOPOLOGIES]], None),
-                     **_core_fields(RadioParams),
-                     **_core_fields(BudgetConfig, skip=("n_vehicles", "radio")))
+_Gps = create_model(
+    "_Gps",
+    __base__=_Table,
+    **_core_fields(GpsParams, skip=tuple(k for k in _core_keys(GpsParams) if k not in GPS_KEYS)),
+)
+_Link = create_model(
+    "_Link",
+    __base__=_Table,
+    mode=(Optional[Literal[LINK_MODES]], None),
+    preset=(Optional[Literal[tuple(PRESETS)]], None),
+    topology=(Optional[Literal[TOPOLOGIES]], None),
+    **_core_fields(RadioParams),
+    **_core_fields(BudgetConfig, skip=("n_vehicles", "radio")),
+)
 
 
 class _Signing(_Table):
@@ -441,20 +467,20 @@ class _Fault(_Table):
     kind: Literal[FAULT_KINDS]
     at_s: Annotated[Num, Field(ge=0)]
     duration_s: Annotated[Num, Field(gt=0)]
-    vehicle: Optional[Name] = None
+    vehicle: Name | None = None
 
 
 class _Document(_Table):
     fleet: _Fleet
-    formation: Optional[_Formation] = None
+    formation: _Formation | None = None
     schedule: list[_Schedule] = []
-    guidance: Optional[_Guidance] = None
-    vehicles: Optional[_VehicleDefaults] = None
+    guidance: _Guidance | None = None
+    vehicles: _VehicleDefaults | None = None
     vehicle: Annotated[list[_Vehicle], Field(min_length=1)]
-    wind: Optional[_Wind] = None
-    gps: Optional[_Gps] = None
-    link: Optional[_Link] = None
-    signing: Optional[_Signing] = None
+    wind: _Wind | None = None
+    gps: _Gps | None = None
+    link: _Link | None = None
+    signing: _Signing | None = None
     fault: list[_Fault] = []
 
 
@@ -478,8 +504,8 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
 FREE_TABLES = {("link", "uplink"), ("link", "downlink"), ("link", "ground")}  # MESSAGE = rate
 SPECIAL_UNKNOWN = {
     ("vehicle", "connect"): "no longer accepted: it meant the ground's URL to gcs and the vehicle's "
-                            "to firmware-model; use gcs_url (the URL the ground station opens to reach "
-                            "this vehicle) and/or firmware_url (the URL an emulated firmware-model opens for it)",
+    "to firmware-model; use gcs_url (the URL the ground station opens to reach "
+    "this vehicle) and/or firmware_url (the URL an emulated firmware-model opens for it)",
 }
 SIGNING_HINT = "inline keys are refused: put the 64 hex digits in a file (chmod 600) and give key_file"
 
@@ -584,9 +610,15 @@ def _unknown(loc: tuple) -> str:
 
 
 _TYPE_WORDS = {
-    "float_type": "a number", "int_type": "an integer", "bool_type": "true or false",
-    "string_type": "a string", "dict_type": "a table", "model_type": "a table",
-    "model_attributes_type": "a table", "list_type": "a list", "tuple_type": "a list",
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+    "list_type": "a list",
+    "tuple_type": "a list",
 }
 
 
@@ -651,6 +683,7 @@ def _core(make, given: dict, where: KeyPath):
     reading the message: the first key whose removal makes the build pass, else the first key
     refused on its own, else the table.
     """
+
     def fail(key: str, problem: str) -> _Fail:
         return _Fail((*where, key), problem.removeprefix(f"{key}: "))  # no "KEY: KEY: ..."
 
@@ -697,17 +730,25 @@ def _signing_key(key_file: str, base_dir: Path, where: KeyPath = ("signing", "ke
         raise _Fail(where, f"{str(path)!r} is not a regular file")
     mode = stat.S_IMODE(st.st_mode)
     if mode & 0o077:
-        raise _Fail(where, f"{str(path)!r} is accessible by group or others (mode {mode:04o}); "
-                           f"a signing key must be private: chmod 600 it")
+        raise _Fail(
+            where,
+            f"{str(path)!r} is accessible by group or others (mode {mode:04o}); "
+            f"a signing key must be private: chmod 600 it",
+        )
     try:
         text = path.read_text(encoding="ascii")
     except (OSError, UnicodeDecodeError) as exc:
-        raise _Fail(where, f"cannot read {str(path)!r}: {getattr(exc, 'strerror', None) or 'not ASCII text'}") from None
+        raise _Fail(
+            where, f"cannot read {str(path)!r}: {getattr(exc, 'strerror', None) or 'not ASCII text'}"
+        ) from None
     lines = text.splitlines()
     digits = lines[0].strip() if len(lines) == 1 else ""
     if len(digits) != 2 * SIGNING_KEY_BYTES or not all(c in "0123456789abcdefABCDEF" for c in digits):
-        raise _Fail(where, f"{str(path)!r} must hold the {SIGNING_KEY_BYTES}-byte key as "
-                           f"{2 * SIGNING_KEY_BYTES} hex digits on one line")
+        raise _Fail(
+            where,
+            f"{str(path)!r} must hold the {SIGNING_KEY_BYTES}-byte key as "
+            f"{2 * SIGNING_KEY_BYTES} hex digits on one line",
+        )
     return bytes.fromhex(digits)
 
 
@@ -721,17 +762,23 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
     base = RadioParams() if preset is None else dataclasses.replace(RadioParams(), **PRESETS[preset])
     radio = _core(lambda **kw: dataclasses.replace(base, **kw), _given(link, RADIO_KEYS), where)
     budget = _given(link, BUDGET_KEYS)
-    bcfg = _core(lambda **kw: BudgetConfig(n_vehicles=n_vehicles, radio=radio, **kw), budget, where)  # BudgetError is a ValueError
+    bcfg = _core(
+        lambda **kw: BudgetConfig(n_vehicles=n_vehicles, radio=radio, **kw), budget, where
+    )  # BudgetError is a ValueError
     link_rate = budget.get("guidance_rate_hz")
     if link_rate is not None and not math.isclose(float(link_rate), guidance_rate_hz, rel_tol=1e-9):
-        raise _Fail((*where, "guidance_rate_hz"),
-                    f"{link_rate:g} Hz differs from [guidance] rate_hz {guidance_rate_hz:g} Hz; "
-                    "the budget (link-emu budget) would describe other traffic than the station sends")
+        raise _Fail(
+            (*where, "guidance_rate_hz"),
+            f"{link_rate:g} Hz differs from [guidance] rate_hz {guidance_rate_hz:g} Hz; "
+            "the budget (link-emu budget) would describe other traffic than the station sends",
+        )
     up = bcfg.uplink.get("SET_ATTITUDE_TARGET", GUIDANCE)
     if up != GUIDANCE and not math.isclose(float(up), guidance_rate_hz, rel_tol=1e-9):
-        raise _Fail((*where, "uplink", "SET_ATTITUDE_TARGET"),
-                    f"must be \"guidance\" (the station sends one per guidance update at "
-                    f"{guidance_rate_hz:g} Hz); got {up!r}")
+        raise _Fail(
+            (*where, "uplink", "SET_ATTITUDE_TARGET"),
+            f'must be "guidance" (the station sends one per guidance update at '
+            f"{guidance_rate_hz:g} Hz); got {up!r}",
+        )
 
     def rate(value) -> float:
         return guidance_rate_hz if value == GUIDANCE else float(value)
@@ -759,8 +806,10 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
     fleet = doc.fleet
     duration = fleet.duration_s
     origin = fleet.origin or _Origin()
-    origin_lla = tuple(v if v is not None else d for v, d in
-                       zip((origin.lat_deg, origin.lon_deg, origin.alt_m), DEFAULT_ORIGIN_LLA))
+    origin_lla = tuple(
+        v if v is not None else d
+        for v, d in zip((origin.lat_deg, origin.lon_deg, origin.alt_m), DEFAULT_ORIGIN_LLA)
+    )
 
     form = doc.formation
     centre0 = tuple(form.centre_m) if form is not None and form.centre_m is not None else DEFAULT_CENTRE_M
@@ -811,14 +860,23 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
             loop_rate_hz=v.loop_rate_hz if v.loop_rate_hz is not None else loop_rate,
             avionics=v.avionics or avionics,
             command_profile=v.command_profile or profile,
-            signing_key=None if v.signing_key_file is None else _signing_key(v.signing_key_file, base_dir,
-                                                                             (*where, "signing_key_file")),
-            signing_key_file=None if v.signing_key_file is None else _signing_key_path(v.signing_key_file, base_dir),
+            signing_key=None
+            if v.signing_key_file is None
+            else _signing_key(v.signing_key_file, base_dir, (*where, "signing_key_file")),
+            signing_key_file=None
+            if v.signing_key_file is None
+            else _signing_key_path(v.signing_key_file, base_dir),
         )
-        if vehicles and (spec.loop_rate_hz, spec.avionics) != (vehicles[0].loop_rate_hz, vehicles[0].avionics):
+        if vehicles and (spec.loop_rate_hz, spec.avionics) != (
+            vehicles[0].loop_rate_hz,
+            vehicles[0].avionics,
+        ):
             key = "loop_rate_hz" if spec.loop_rate_hz != vehicles[0].loop_rate_hz else "avionics"
-            raise _Fail((*where, key), "all vehicles of one fleet must share loop_rate_hz and avionics "
-                                       f"(#1 has {vehicles[0].loop_rate_hz:g} Hz, {vehicles[0].avionics!r})")
+            raise _Fail(
+                (*where, key),
+                "all vehicles of one fleet must share loop_rate_hz and avionics "
+                f"(#1 has {vehicles[0].loop_rate_hz:g} Hz, {vehicles[0].avionics!r})",
+            )
         vehicles.append(spec)
 
     wind = None if doc.wind is None else _core(WindParams, _tuples(_given(doc.wind, WIND_KEYS)), ("wind",))
@@ -829,20 +887,26 @@ def _build(doc: _Document, data: dict, source: str, base_dir: Path) -> FleetConf
     if key is not None or own:  # signed traffic: the budget and the slots count the 13-byte signature
         where = ("signing", "key_file") if key is not None else ("vehicle", own[0], "signing_key_file")
         if link.mavlink_version != 2:
-            raise _Fail(where, "signing needs MAVLink 2 ([link] mavlink_version = 1 frames cannot carry "
-                               "a signature)")
+            raise _Fail(
+                where, "signing needs MAVLink 2 ([link] mavlink_version = 1 frames cannot carry a signature)"
+            )
         if link.budget.get("signing") is False:
             raise _Fail(("link", "signing"), "false contradicts the signing keys (every frame is signed)")
         if own and key is None and len(own) < len(vehicles):
             k = next(k for k in range(len(vehicles)) if k not in own)
-            raise _Fail(("vehicle", k, "signing_key_file"), "missing: with per-vehicle keys every vehicle "
-                                                            "needs one (or give a fleet key, [signing] key_file)")
+            raise _Fail(
+                ("vehicle", k, "signing_key_file"),
+                "missing: with per-vehicle keys every vehicle "
+                "needs one (or give a fleet key, [signing] key_file)",
+            )
         link = dataclasses.replace(link, budget={**link.budget, "signing": True})
     faults = _faults(doc.fault, duration, names)
     for k, f in enumerate(faults):
         if f.kind == "radio_outage" and link.mode != "radio":
-            raise _Fail(("fault", k, "kind"), f"a radio_outage needs the radio ([link] mode = \"radio\"; "
-                                              f"this fleet's is {link.mode!r})")
+            raise _Fail(
+                ("fault", k, "kind"),
+                f'a radio_outage needs the radio ([link] mode = "radio"; this fleet\'s is {link.mode!r})',
+            )
     return FleetConfig(
         source=source,
         name=fleet.name if fleet.name is not None else Path(source).stem,
@@ -877,20 +941,30 @@ def _faults(items, duration_s: float, names: set[str]) -> tuple[FaultSpec, ...]:
         if f.vehicle is not None and f.vehicle not in names:
             raise _Fail((*where, "vehicle"), f"no [[vehicle]] named {f.vehicle!r}")
         if f.at_s >= duration_s:
-            raise _Fail((*where, "at_s"), f"must be before the end of the run ({duration_s:g} s); got {f.at_s:g}")
+            raise _Fail(
+                (*where, "at_s"), f"must be before the end of the run ({duration_s:g} s); got {f.at_s:g}"
+            )
         spec = FaultSpec(f.kind, f.at_s, f.duration_s, f.vehicle)
         for other in faults:
-            if (other.kind, other.vehicle) == (spec.kind, spec.vehicle) and other.at_s < spec.end_s and spec.at_s < other.end_s:
-                raise _Fail((*where, "at_s"), f"overlaps the {other.kind} from {other.at_s:g} s to {other.end_s:g} s")
+            if (
+                (other.kind, other.vehicle) == (spec.kind, spec.vehicle)
+                and other.at_s < spec.end_s
+                and spec.at_s < other.end_s
+            ):
+                raise _Fail(
+                    (*where, "at_s"), f"overlaps the {other.kind} from {other.at_s:g} s to {other.end_s:g} s"
+                )
         faults.append(spec)
     return tuple(faults)
 
 
-def _parse(data: dict, source: str, text: str | None, overridden: set[KeyPath], base_dir: Path) -> FleetConfig:
+def _parse(
+    data: dict, source: str, text: str | None, overridden: set[KeyPath], base_dir: Path
+) -> FleetConfig:
     sections = _sections(text)
 
     def error(path: KeyPath, problem: str) -> FleetError:
-        hidden = any(path[:len(o)] == o for o in overridden)  # the value came from an override
+        hidden = any(path[: len(o)] == o for o in overridden)  # the value came from an override
         return FleetError(source, _key(path), problem, None if hidden else _line_of(sections, path))
 
     try:
@@ -899,8 +973,14 @@ def _parse(data: dict, source: str, text: str | None, overridden: set[KeyPath], 
         errors = exc.errors()
         first = errors[0]
         if first["type"] == "missing":  # an unknown key beside it is likely its misspelling: say that
-            first = next((e for e in errors if e["type"] == "extra_forbidden"
-                          and tuple(e["loc"][:-1]) == tuple(first["loc"][:-1])), first)
+            first = next(
+                (
+                    e
+                    for e in errors
+                    if e["type"] == "extra_forbidden" and tuple(e["loc"][:-1]) == tuple(first["loc"][:-1])
+                ),
+                first,
+            )
         path, problem = _problem(first, data)
         raise error(path, problem) from None
     try:
@@ -917,6 +997,7 @@ def parse_fleet(data: dict, source: str = "<fleet>") -> FleetConfig:
 
 def _override_path(data: dict, dotted: str, source: str) -> KeyPath:
     """``"vehicle.0.sysid"`` -> ``("vehicle", 0, "sysid")``, checked against the schema."""
+
     def bad(problem: str) -> FleetError:
         return FleetError(source, f"override {dotted}", problem)
 
@@ -930,8 +1011,11 @@ def _override_path(data: dict, dotted: str, source: str) -> KeyPath:
         items = data.get(table)
         n = len(items) if isinstance(items, list) else 0
         if not rest or not rest[0].isdigit() or int(rest[0]) >= n:
-            raise bad(f"needs an index 0..{n - 1} of the file's [[{table}]] tables, then a key"
-                      if n else f"the file has no [[{table}]] table")
+            raise bad(
+                f"needs an index 0..{n - 1} of the file's [[{table}]] tables, then a key"
+                if n
+                else f"the file has no [[{table}]] table"
+            )
         path.append(int(rest.pop(0)))
     known = KNOWN[(table,)]
     if not rest or rest[0] not in known:
@@ -966,8 +1050,9 @@ def apply_overrides(data: dict, overrides: dict[str, Any] | None, *, source: str
     return out
 
 
-def load_fleet(path: str | Path | None = None, *, seed: int | None = None,
-               overrides: dict[str, Any] | None = None) -> FleetConfig:
+def load_fleet(
+    path: str | Path | None = None, *, seed: int | None = None, overrides: dict[str, Any] | None = None
+) -> FleetConfig:
     """Read and validate a fleet file; ``None`` loads the embedded default (the paper scenario).
 
     ``seed`` replaces ``[fleet] seed``; ``overrides`` are dotted keys (:func:`apply_overrides`).
@@ -994,7 +1079,7 @@ def load_fleet(path: str | Path | None = None, *, seed: int | None = None,
         m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", message)
         line = int(m.group(1)) if m else None
         if m:
-            message = f"{message[:m.start()]} (column {m.group(2)})"
+            message = f"{message[: m.start()]} (column {m.group(2)})"
         raise FleetError(source, "", f"TOML syntax error: {message}", line) from None
     changes = dict(overrides or {})
     if seed is not None:

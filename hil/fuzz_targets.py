@@ -10,7 +10,7 @@ inputs each, atheris or this module's :class:`Mutator`).
 target         input (one datagram / chunk / file)          the bar, checked by ``serve()``
 =============  ===========================================  ====================================
 ``vehicle``    ``VehicleEndpoint.receive``                  a DO_SET_MODE GUIDED is ACKed
-               (``firmware_model/endpoint.py``)             ACCEPTED, a setpoint is applied (the
+               (``firmware_model/firmware/endpoint.py``)             ACCEPTED, a setpoint is applied (the
                                                             fleet's heading is the one sent), a
                                                             GPS fix is sent (GLOBAL_POSITION_INT)
 ``station``    ``GroundEndpoint.receive``                   the genuine vehicles' heartbeats are
@@ -49,14 +49,37 @@ from link import wire
 from link.wire import mavlink
 
 # messages the structured mutator builds: everything the endpoints handle, and some they do not
-FUZZ_MESSAGES = ("HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_INT", "SET_MODE",
-                 "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "GLOBAL_POSITION_INT",
-                 "ATTITUDE", "COMMAND_ACK", "STATUSTEXT", "RADIO_STATUS", "SYS_STATUS",
-                 "AUTOPILOT_VERSION", "HOME_POSITION", "PARAM_VALUE", "LOCAL_POSITION_NED")
+FUZZ_MESSAGES = (
+    "HEARTBEAT",
+    "SET_ATTITUDE_TARGET",
+    "COMMAND_LONG",
+    "COMMAND_INT",
+    "SET_MODE",
+    "PARAM_REQUEST_LIST",
+    "PARAM_REQUEST_READ",
+    "PARAM_SET",
+    "GLOBAL_POSITION_INT",
+    "ATTITUDE",
+    "COMMAND_ACK",
+    "STATUSTEXT",
+    "RADIO_STATUS",
+    "SYS_STATUS",
+    "AUTOPILOT_VERSION",
+    "HOME_POSITION",
+    "PARAM_VALUE",
+    "LOCAL_POSITION_NED",
+)
 _FLOATS = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1e38, -1e38, 1e-45, 1.0, -1.0, 15.0, 7.0, 0.5)
-_INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 1),
-               "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-               "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+_INT_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 
 
 class ServiceLost(AssertionError):
@@ -70,8 +93,14 @@ def _class_of(name: str):
 class Mutator:
     """Random and mutated inputs from a corpus of valid ones (sans-IO; ``rng`` injected)."""
 
-    def __init__(self, corpus: list[bytes], rng: np.random.Generator, structured: bool = True,
-                 max_len: int = 600, tokens: tuple[bytes, ...] = ()) -> None:
+    def __init__(
+        self,
+        corpus: list[bytes],
+        rng: np.random.Generator,
+        structured: bool = True,
+        max_len: int = 600,
+        tokens: tuple[bytes, ...] = (),
+    ) -> None:
         if not corpus:
             raise ValueError("the corpus must hold at least one valid input")
         self.corpus = [bytes(c) for c in corpus]
@@ -88,7 +117,9 @@ class Mutator:
         if r < 0.3:
             return int(self.rng.choice([lo, hi, 0, 1, lo + 1, hi - 1]))
         if r < 0.6:
-            return int(self.rng.integers(0, min(hi, 300) + 1)) if lo >= 0 else int(self.rng.integers(-300, 301))
+            return (
+                int(self.rng.integers(0, min(hi, 300) + 1)) if lo >= 0 else int(self.rng.integers(-300, 301))
+            )
         return int(lo + int(self.rng.random() * (hi - lo)))
 
     def _float(self) -> float:
@@ -110,8 +141,10 @@ class Mutator:
         """A valid frame (correct CRC) of a message with random field values and ids."""
         name = FUZZ_MESSAGES[int(self.rng.integers(len(FUZZ_MESSAGES)))]
         cls = _class_of(name)
-        ids = (int(self.rng.choice([1, 2, 3, 7, 51, 255, 0, int(self.rng.integers(256))])),
-               int(self.rng.choice([1, 190, 68, 0, int(self.rng.integers(256))])))
+        ids = (
+            int(self.rng.choice([1, 2, 3, 7, 51, 255, 0, int(self.rng.integers(256))])),
+            int(self.rng.choice([1, 190, 68, 0, int(self.rng.integers(256))])),
+        )
         codec = self._codec
         codec.mav.srcSystem, codec.mav.srcComponent = ids  # one codec for every identity: bounded
         args = []
@@ -145,23 +178,24 @@ class Mutator:
                 for _ in range(int(self.rng.integers(1, 9))):
                     b[int(self.rng.integers(n))] ^= 1 << int(self.rng.integers(8))
             elif op == 1 and n:  # set a byte
-                b[int(self.rng.integers(n))] = int(self.rng.choice([0, 0xFF, 0xFD, 0xFE, 0x7F, 0x80,
-                                                                     int(self.rng.integers(256))]))
+                b[int(self.rng.integers(n))] = int(
+                    self.rng.choice([0, 0xFF, 0xFD, 0xFE, 0x7F, 0x80, int(self.rng.integers(256))])
+                )
             elif op == 2:  # insert random bytes
                 at = int(self.rng.integers(n + 1))
                 b[at:at] = bytes(self.rng.integers(0, 256, int(self.rng.integers(1, 16)), dtype=np.uint8))
             elif op == 3 and n:  # delete a span
                 at = int(self.rng.integers(n))
-                del b[at:at + int(self.rng.integers(1, 16))]
+                del b[at : at + int(self.rng.integers(1, 16))]
             elif op == 4 and n:  # truncate
-                del b[int(self.rng.integers(n)):]
+                del b[int(self.rng.integers(n)) :]
             elif op == 5:  # splice another corpus item in
                 other = self.pick()
                 at = int(self.rng.integers(len(b) + 1))
-                b[at:at] = other[int(self.rng.integers(len(other) + 1)):]
+                b[at:at] = other[int(self.rng.integers(len(other) + 1)) :]
             elif op == 6 and n:  # repeat a chunk
                 at = int(self.rng.integers(n))
-                b[at:at] = b[at:at + int(self.rng.integers(1, 64))] * int(self.rng.integers(1, 5))
+                b[at:at] = b[at : at + int(self.rng.integers(1, 64))] * int(self.rng.integers(1, 5))
             elif op == 7 and n > 1:  # a frame's length byte
                 b[1] = int(self.rng.integers(256))
             elif op == 8 and n > 2:  # incompat flags: signed, unknown
@@ -176,7 +210,9 @@ class Mutator:
                 b[at:at] = self.tokens[int(self.rng.integers(len(self.tokens)))]
             elif op == 12 and n:  # a token over a span
                 at = int(self.rng.integers(n))
-                b[at:at + int(self.rng.integers(1, 12))] = self.tokens[int(self.rng.integers(len(self.tokens)))]
+                b[at : at + int(self.rng.integers(1, 12))] = self.tokens[
+                    int(self.rng.integers(len(self.tokens)))
+                ]
         return bytes(b[: self.max_len])
 
     def next(self) -> bytes:
@@ -220,12 +256,16 @@ class VehicleTarget:
     SYSID = 1
 
     def __init__(self, rng: np.random.Generator, design=None) -> None:
-        from firmware_model.endpoint import VehicleEndpoint
+        from firmware_model.firmware.endpoint import VehicleEndpoint
         from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 
         self.rng = rng
-        self.fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), 0.0)], VehicleParams(),
-                                  rng=np.random.default_rng(int(rng.integers(2**32))), design=design)
+        self.fleet = VehicleBatch(
+            [InitialCondition((0.0, 0.0, -100.0), 0.0)],
+            VehicleParams(),
+            rng=np.random.default_rng(int(rng.integers(2**32))),
+            design=design,
+        )
         self.ep = VehicleEndpoint(self.fleet, 0, self.SYSID)
         self.gcs = _ground_codec()
         self.inputs = 0
@@ -248,13 +288,43 @@ class VehicleTarget:
         now = self.fleet.time_s
         heading = float(self.rng.uniform(-3.0, 3.0))
         q = wire.euler_to_quaternion(0.0, 0.0, heading)
-        valid = (g.pack(m.command_long_encode(s, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                              float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), 0, 0, 0, 0, 0, 0))
-                 + g.pack(m.command_long_encode(s, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                                                float(wire.CUSTOM_MODE_GUIDED), 0, 0, 0, 0, 0))
-                 + g.pack(m.set_attitude_target_encode(wire.boot_ms(now), s, 1, wire.TYPEMASK_BODY_RATES_IGNORE,
-                                                       list(q), 0, 0, 0, 0.5)))
+        valid = (
+            g.pack(
+                m.command_long_encode(
+                    s,
+                    1,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+            + g.pack(
+                m.command_long_encode(
+                    s,
+                    1,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    0,
+                    float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                    float(wire.CUSTOM_MODE_GUIDED),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+            + g.pack(
+                m.set_attitude_target_encode(
+                    wire.boot_ms(now), s, 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0, 0.5
+                )
+            )
+        )
         before = self.ep.counters["setpoints_applied"]
         self.ep.receive(valid, now)
         got = self.gcs.parse(self.ep.poll(now))
@@ -269,16 +339,24 @@ class VehicleTarget:
         fixes = 0
         for _ in range(int(round(0.25 / self.fleet.dt_s))):
             self.fleet.tick()
-            fixes += sum(x.get_type() == "GLOBAL_POSITION_INT" for x in self.gcs.parse(self.ep.poll(self.fleet.time_s)))
+            fixes += sum(
+                x.get_type() == "GLOBAL_POSITION_INT" for x in self.gcs.parse(self.ep.poll(self.fleet.time_s))
+            )
         if not fixes:
             raise ServiceLost("vehicle: no GLOBAL_POSITION_INT sent in 0.25 s (5 Hz GPS)")
 
     def stats(self) -> dict:
         c = self.ep.counters
-        return {"inputs": self.inputs, "rounds": self.rounds, "frames_ok": c["frames_ok"],
-                "crc_errors": c["crc_errors"], "garbage_bytes": c["garbage_bytes"],
-                "statustexts_kept": len(self.ep.statustexts), "tx_bytes": self.tx_bytes,
-                "parser_pending_bytes": self.ep.codec.parser.pending_bytes}
+        return {
+            "inputs": self.inputs,
+            "rounds": self.rounds,
+            "frames_ok": c["frames_ok"],
+            "crc_errors": c["crc_errors"],
+            "garbage_bytes": c["garbage_bytes"],
+            "statustexts_kept": len(self.ep.statustexts),
+            "tx_bytes": self.tx_bytes,
+            "parser_pending_bytes": self.ep.codec.parser.pending_bytes,
+        }
 
 
 # -- the station endpoint -------------------------------------------------------------------------
@@ -294,8 +372,9 @@ class StationTarget:
 
         self.rng = rng
         self.now_s = 0.0
-        self.ground = GroundEndpoint([("A", 1), ("B", 2), ("C", 3)], self.ORIGIN,
-                                     GroundParams(clock_offset_s=0.0), now_s=0.0)
+        self.ground = GroundEndpoint(
+            [("A", 1), ("B", 2), ("C", 3)], self.ORIGIN, GroundParams(clock_offset_s=0.0), now_s=0.0
+        )
         self.vehicles = {s: wire.WireCodec(s, wire.VEHICLE_COMPID) for s in (1, 2, 3)}
         self.inputs = 0
         self.rounds = 0
@@ -305,20 +384,27 @@ class StationTarget:
         c = self.vehicles[sysid]
         n, e, d = self.SPEED_MPS * t, 20.0 * sysid, -100.0
         lat, lon, alt = wire.ned_to_geodetic((n, e, d), self.ORIGIN)
-        return c.pack(wire.GlobalPosition(t, lat, lon, alt, -d, (self.SPEED_MPS, 0.0, 0.0), 0.0).encode(c.mav))
+        return c.pack(
+            wire.GlobalPosition(t, lat, lon, alt, -d, (self.SPEED_MPS, 0.0, 0.0), 0.0).encode(c.mav)
+        )
 
     def _heartbeat(self, sysid: int) -> bytes:
         c = self.vehicles[sysid]
-        return c.pack(c.mav.heartbeat_encode(**wire.heartbeat_fields(armed=True, guided=True, failsafe=False)))
+        return c.pack(
+            c.mav.heartbeat_encode(**wire.heartbeat_fields(armed=True, guided=True, failsafe=False))
+        )
 
     def corpus(self) -> list[bytes]:
         out = []
         for s in (1, 2, 3):
             c = self.vehicles[s]
-            out += [self._heartbeat(s), self._position(s, 1.0),
-                    c.pack(c.mav.command_ack_encode(176, 0, 0, 0, 255, 190)),
-                    c.pack(c.mav.statustext_encode(2, b"Failsafe: no setpoint 2s")),
-                    c.pack(c.mav.attitude_encode(1000, 0.1, 0.0, 1.0, 0, 0, 0))]
+            out += [
+                self._heartbeat(s),
+                self._position(s, 1.0),
+                c.pack(c.mav.command_ack_encode(176, 0, 0, 0, 255, 190)),
+                c.pack(c.mav.statustext_encode(2, b"Failsafe: no setpoint 2s")),
+                c.pack(c.mav.attitude_encode(1000, 0.1, 0.0, 1.0, 0, 0, 0)),
+            ]
         radio = wire.WireCodec(51, 68)
         out.append(radio.pack(radio.mav.radio_status_encode(200, 190, 80, 10, 5, 3, 1)))
         return out
@@ -345,8 +431,11 @@ class StationTarget:
         self.handled_positions += 3
         n = len(self.ground.vehicles)
         zeros = np.zeros(n)
-        step = SimpleNamespace(commands=SimpleNamespace(U_mps=np.full(n, self.SPEED_MPS), phi_rad=zeros,
-                                                        theta_rad=zeros, psi_rad=zeros))
+        step = SimpleNamespace(
+            commands=SimpleNamespace(
+                U_mps=np.full(n, self.SPEED_MPS), phi_rad=zeros, theta_rad=zeros, psi_rad=zeros
+            )
+        )
         out = self.ground.commands(step, self.now_s)
         for s in (1, 2, 3):
             msgs = wire.WireCodec(s, 1).parse(out.get(s, b""))
@@ -355,12 +444,18 @@ class StationTarget:
 
     def stats(self) -> dict:
         c = self.ground.counters
-        return {"inputs": self.inputs, "rounds": self.rounds, "frames_ok": c["frames_ok"],
-                "positions": c["positions"], "rejected_positions": c.get("rejected_positions", 0),
-                "unknown_sysid": c["unknown_sysid"], "garbage_bytes": c["garbage_bytes"],
-                "link_history_kept": sum(len(v.link.history) for v in self.ground.vehicles),
-                "statustexts_kept": sum(len(v.statustexts) for v in self.ground.vehicles),
-                "parser_pending_bytes": self.ground.codec.parser.pending_bytes}
+        return {
+            "inputs": self.inputs,
+            "rounds": self.rounds,
+            "frames_ok": c["frames_ok"],
+            "positions": c["positions"],
+            "rejected_positions": c.get("rejected_positions", 0),
+            "unknown_sysid": c["unknown_sysid"],
+            "garbage_bytes": c["garbage_bytes"],
+            "link_history_kept": sum(len(v.link.history) for v in self.ground.vehicles),
+            "statustexts_kept": sum(len(v.statustexts) for v in self.ground.vehicles),
+            "parser_pending_bytes": self.ground.codec.parser.pending_bytes,
+        }
 
 
 # -- the radio model (link-emu) --------------------------------------------------------------------
@@ -376,8 +471,9 @@ class RadioTarget:
         from link.radio.params import RadioParams
 
         self.rng = rng
-        self.net = RadioNetwork(list(self.RADIOS), RadioParams(), rng=np.random.default_rng(int(rng.integers(2**32))),
-                                hub="gcs")
+        self.net = RadioNetwork(
+            list(self.RADIOS), RadioParams(), rng=np.random.default_rng(int(rng.integers(2**32))), hub="gcs"
+        )
         self.now_s = 0.0
         self.inputs = 0
         self.rounds = 0
@@ -389,11 +485,13 @@ class RadioTarget:
         g, m = self.ground, self.ground.mav
         v, vm = self.vehicle, self.vehicle.mav
         lat, lon, alt = wire.ned_to_geodetic((10.0, 20.0, -100.0), (35.0, 139.0, 100.0))
-        return [g.pack(m.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4)),
-                g.pack(m.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5)),
-                g.pack(m.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0)),
-                v.pack(vm.heartbeat_encode(**wire.heartbeat_fields(True, True, False))),
-                v.pack(wire.GlobalPosition(1.0, lat, lon, alt, 100.0, (12.5, 0, 0), 0.0).encode(vm))]
+        return [
+            g.pack(m.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4)),
+            g.pack(m.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5)),
+            g.pack(m.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0)),
+            v.pack(vm.heartbeat_encode(**wire.heartbeat_fields(True, True, False))),
+            v.pack(wire.GlobalPosition(1.0, lat, lon, alt, 100.0, (12.5, 0, 0), 0.0).encode(vm)),
+        ]
 
     def _advance(self, until_s: float) -> list:
         out = []
@@ -428,7 +526,9 @@ class RadioTarget:
         self._advance(self.now_s + 5.0)  # the last packets' air time and UART out
         marker = float(self.rounds)
         up = self.ground.pack(self.ground.mav.command_long_encode(1, 1, 31000, 0, marker, 0, 0, 0, 0, 0, 0))
-        down = self.vehicle.pack(self.vehicle.mav.command_ack_encode(31000, 0, int(self.rounds) % 256, 0, 255, 190))
+        down = self.vehicle.pack(
+            self.vehicle.mav.command_ack_encode(31000, 0, int(self.rounds) % 256, 0, 255, 190)
+        )
         self.net.receive("gcs", up, self.now_s)
         got = self._advance(self.now_s + 2.0)  # the uplink's air time (half duplex), then the reply
         self.net.receive("V1", down, self.now_s)
@@ -450,16 +550,55 @@ class RadioTarget:
             for k, v in s["radios"][r]["drops"].items():
                 drops[k] = drops.get(k, 0) + v
             latency_keys += len(s["radios"][r]["latency"])
-        return {"inputs": self.inputs, "rounds": self.rounds, "model_s": round(self.now_s, 3),
-                "delivered_bytes": self.delivered_bytes, "drops": drops,
-                "latency_table_entries": latency_keys}  # per message name: grows with invented ids
+        return {
+            "inputs": self.inputs,
+            "rounds": self.rounds,
+            "model_s": round(self.now_s, 3),
+            "delivered_bytes": self.delivered_bytes,
+            "drops": drops,
+            "latency_table_entries": latency_keys,
+        }  # per message name: grows with invented ids
 
 
-FLEET_TOKENS = (b"=", b"[", b"]", b"[[vehicle]]\n", b"[[schedule]]\n", b"[signing]\n", b'"', b"'", b"\n", b",",
-                b"{", b"}", b"nan", b"inf", b"-inf", b"1e999", b"-1", b"0", b"300", b"1e-320", b"true", b"0x7f",
-                b"sysid = 0\n", b"rate_hz = 0\n", b"duration_s = -1\n", b'key_file = "/dev/zero"\n',
-                b'key = "00"\n', b'mode = "radio"\n', b"at_s = 1e308\n", b"\x00", b"\xff", b"\xc3\xa9",
-                b"1979-05-27T07:32:00Z", b'"""', b"[fleet]\n", b"[link]\n", b"mavlink_version = 1\n")
+FLEET_TOKENS = (
+    b"=",
+    b"[",
+    b"]",
+    b"[[vehicle]]\n",
+    b"[[schedule]]\n",
+    b"[signing]\n",
+    b'"',
+    b"'",
+    b"\n",
+    b",",
+    b"{",
+    b"}",
+    b"nan",
+    b"inf",
+    b"-inf",
+    b"1e999",
+    b"-1",
+    b"0",
+    b"300",
+    b"1e-320",
+    b"true",
+    b"0x7f",
+    b"sysid = 0\n",
+    b"rate_hz = 0\n",
+    b"duration_s = -1\n",
+    b'key_file = "/dev/zero"\n',
+    b'key = "00"\n',
+    b'mode = "radio"\n',
+    b"at_s = 1e308\n",
+    b"\x00",
+    b"\xff",
+    b"\xc3\xa9",
+    b"1979-05-27T07:32:00Z",
+    b'"""',
+    b"[fleet]\n",
+    b"[link]\n",
+    b"mavlink_version = 1\n",
+)
 
 
 # -- the fleet loader -------------------------------------------------------------------------------
@@ -509,8 +648,11 @@ class FleetTarget:
     def serve(self) -> None:
         self.rounds += 1
         again = self._load(self.valid)
-        if (again.vehicles, again.phases, again.link) != (self.reference.vehicles, self.reference.phases,
-                                                          self.reference.link):
+        if (again.vehicles, again.phases, again.link) != (
+            self.reference.vehicles,
+            self.reference.phases,
+            self.reference.link,
+        ):
             raise ServiceLost("fleet: a valid file loads differently after garbage")
 
     def stats(self) -> dict:
@@ -536,8 +678,18 @@ def frame_with_crc(msgid: int, payload: bytes, sysid: int = 1, compid: int = 1, 
     if entry is None:
         raise ValueError(f"unknown message id {msgid}")
     payload = bytes(payload[:255])
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq & 0xFF, sysid & 0xFF, compid & 0xFF,
-                         msgid & 0xFFFF, msgid >> 16)
+    header = struct.pack(
+        "<BBBBBBBHB",
+        0xFD,
+        len(payload),
+        0,
+        0,
+        seq & 0xFF,
+        sysid & 0xFF,
+        compid & 0xFF,
+        msgid & 0xFFFF,
+        msgid >> 16,
+    )
     crc = mavlink.x25crc(header[1:] + payload)
     crc.accumulate(bytes([entry.crc_extra]))
     return header + payload + struct.pack("<H", crc.crc)

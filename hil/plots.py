@@ -152,8 +152,13 @@ def plot_steering_pair(
         pts = stationary_points(rho_d, mu, C_h, C_e, L_e, rho_min=0.0 if ring else None)
         pts_in = [p for p in pts if rho_range[0] <= p.rho <= rho_range[1]]
         n_min = sum(p.kind == "min" for p in pts_in if not (ring and p.rho == 0.0))
-        verdict = "one well at ρ_d" if n_min == 1 else f"{n_min} wells, ρ_d a maximum" if any(
-            p.kind == "max" and p.rho == rho_d for p in pts) else f"{n_min} wells"
+        verdict = (
+            "one well at ρ_d"
+            if n_min == 1
+            else f"{n_min} wells, ρ_d a maximum"
+            if any(p.kind == "max" and p.rho == rho_d for p in pts)
+            else f"{n_min} wells"
+        )
         ax3 = fig.add_subplot(2, 2, col + 1, projection="3d")
         ax3.plot_surface(EE, NN, F, cmap="viridis", linewidth=0, antialiased=True, rcount=60, ccount=60)
         ax3.set_xlabel("east y [m]")
@@ -361,7 +366,9 @@ def plot_fig7(ts: Mapping[str, np.ndarray], path) -> Figure:
         colour = f"C{(k + 5) % 10}"
         label = f"phase {k + 1} (t ≥ {t0:g} s): ρ_d = {rho_d:g} m"
         if rho_d > 0:
-            ax_f.plot(rho_d * np.sin(theta), rho_d * np.cos(theta), ls="--", color=colour, lw=1.2, label=label)
+            ax_f.plot(
+                rho_d * np.sin(theta), rho_d * np.cos(theta), ls="--", color=colour, lw=1.2, label=label
+            )
         else:
             ax_f.plot(0.0, 0.0, marker="+", ms=14, mew=2, color=colour, ls="", label=label + " (cluster)")
     for i, name in enumerate(names):
@@ -376,7 +383,9 @@ def plot_fig7(ts: Mapping[str, np.ndarray], path) -> Figure:
     ax_f.set_ylabel("x′ north of the formation centre [m]")
     ax_f.set_title("(a) relative to the moving formation centre; dashed: target ring of each phase")
     h, lab = ax_f.get_legend_handles_labels()
-    ax_f.legend(h + [start], lab + ["start"], fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3)
+    ax_f.legend(
+        h + [start], lab + ["start"], fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3
+    )
     ax_f.grid(alpha=0.3)
     e_span, n_span = _span(ground[..., 1]), _span(ground[..., 0])
     scale = "" if max(e_span, n_span) < 3 * max(min(e_span, n_span), 1e-9) else " (axes not to scale)"
@@ -384,7 +393,9 @@ def plot_fig7(ts: Mapping[str, np.ndarray], path) -> Figure:
     ax_g.set_ylabel("north [m]")
     ax_g.set_title(f"(b) over ground, NED origin of the fleet{scale}")
     h, lab = ax_g.get_legend_handles_labels()
-    ax_g.legend(h + [start], lab + ["start"], fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=4)
+    ax_g.legend(
+        h + [start], lab + ["start"], fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=4
+    )
     ax_g.grid(alpha=0.3)
     t = np.asarray(ts["t_s"], dtype=float)
     fig.suptitle(f"Fig. 7. Formation transition of {len(names)} UAVs, t = {t[0]:g}-{t[-1]:g} s")
@@ -497,8 +508,21 @@ def _saturation_summary(cmd: np.ndarray, limits: np.ndarray) -> str:
 def plot_fig9(ts: Mapping[str, np.ndarray], path, vehicle: int | str = 0) -> Figure:
     """Fig. 9: controlled variables U, phi, theta, psi against the ground station's commands
     (cmd_*) and the shaped references the servo tracks (ref_*)."""
-    keys = ("t_s", "names", "airspeed_mps", "euler_rad", "phase_start_s", "cmd_U_mps", "cmd_phi_rad",
-            "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps", "ref_phi_rad", "ref_theta_rad", "ref_psi_rad")
+    keys = (
+        "t_s",
+        "names",
+        "airspeed_mps",
+        "euler_rad",
+        "phase_start_s",
+        "cmd_U_mps",
+        "cmd_phi_rad",
+        "cmd_theta_rad",
+        "cmd_psi_rad",
+        "ref_U_mps",
+        "ref_phi_rad",
+        "ref_theta_rad",
+        "ref_psi_rad",
+    )
     _require(ts, keys, "plot_fig9")  # fmt: skip
     i, name = _vehicle_index(ts, vehicle)
     t = np.asarray(ts["t_s"], dtype=float)
@@ -528,7 +552,9 @@ def plot_fig9(ts: Mapping[str, np.ndarray], path, vehicle: int | str = 0) -> Fig
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
     axs[-1].set_xlabel("time [s]")
-    fig.suptitle(f"Fig. 9. Time histories of speed and Euler angles of UAV {name}: response, command, shaped reference")
+    fig.suptitle(
+        f"Fig. 9. Time histories of speed and Euler angles of UAV {name}: response, command, shaped reference"
+    )
     return _save(fig, path)
 
 
@@ -587,8 +613,10 @@ def plot_shape(ts: Mapping[str, np.ndarray], path) -> Figure:
         ax_s.annotate(f"ρ_d = {rho_d[k][1]:g} m\ntarget {target[last]:.3g} m", (max(starts[k], t[0]), 1.0),
                       xycoords=("data", "axes fraction"), xytext=(4, -4), textcoords="offset points",
                       va="top", fontsize=8, color="0.25")  # fmt: skip
-        rows.append(f"phase {k + 1}: shape |e| median {np.median(err):.2f} / max {np.max(err):.2f} m, "
-                    f"centroid offset {c_off[last]:.2f} m")
+        rows.append(
+            f"phase {k + 1}: shape |e| median {np.median(err):.2f} / max {np.max(err):.2f} m, "
+            f"centroid offset {c_off[last]:.2f} m"
+        )
     for ax in (ax_s, ax_c, ax_r):
         _phase_lines(ax, ts)
         ax.grid(alpha=0.3)
@@ -598,7 +626,9 @@ def plot_shape(ts: Mapping[str, np.ndarray], path) -> Figure:
     return _save(fig, path)
 
 
-def plot_run(ts: Mapping[str, np.ndarray] | str | os.PathLike, out_dir, vehicle: int | str = 0) -> dict[str, Figure]:
+def plot_run(
+    ts: Mapping[str, np.ndarray] | str | os.PathLike, out_dir, vehicle: int | str = 0
+) -> dict[str, Figure]:
     """Write fig7.png, fig8.png, fig9.png and shape.png for a run into ``out_dir``.
 
     ``ts`` is the dict of arrays or a path to ``timeseries.npz``. Returns ``{path: Figure}`` in

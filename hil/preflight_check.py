@@ -4,7 +4,7 @@ For one validated fleet file (:func:`run_preflight`) it answers five questions, 
 module that owns the answer, and returns one JSON-ready document whose ``checks`` say pass or
 fail (:func:`format_report` is its human table):
 
-1. **Vehicles** (Eqs. 9-16, ``firmware_model.servo_design``): per channel the Eq. 15 rank test
+1. **Vehicles** (Eqs. 9-16, ``firmware_model.firmware.servo_design``): per channel the Eq. 15 rank test
    ``rank [[A, B], [C, 0]] = n + p``, the controllability rank of the Eq. 14 augmented pair,
    the observability rank of ``(A, C)`` (information: the servo feeds back the whole state),
    and the discrete closed loop at the loop rate (largest |z|, its ``max Re s = ln|z| / dt``).
@@ -81,11 +81,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.airframe import load_airframe
-from firmware_model.estimator_fixed import INTERNAL_STATES, design_observer
-from firmware_model.servo_design import design_servo, rank_test
-from firmware_model.servo_stacked import stacked_fixed_servo, stacked_servo
+from firmware_model.firmware.estimator_fixed import INTERNAL_STATES, design_observer
+from firmware_model.firmware.servo_design import design_servo, rank_test
+from firmware_model.firmware.servo_stacked import stacked_fixed_servo, stacked_servo
 from firmware_model.vehicle import AUTOPILOTS
+from firmware_model.world.airframe import load_airframe
 from gcs.field_analysis import analyse_pattern
 from gcs.potential import pattern_rho
 from gcs.preflight import equilibrium, loop_margin
@@ -93,24 +93,42 @@ from hil.compose import report_schedule, station_config
 from hil.summary import jsonable
 from link import budget as bud
 
-__all__ = ["AUTOPILOT_ANALYSIS", "PROFILE_NOTES", "MIN_MARGIN_DEG", "Check", "LoopDelays", "loop_delays",
-           "report_ages_s", "run_preflight", "format_report"]
+__all__ = [
+    "AUTOPILOT_ANALYSIS",
+    "PROFILE_NOTES",
+    "MIN_MARGIN_DEG",
+    "Check",
+    "LoopDelays",
+    "loop_delays",
+    "report_ages_s",
+    "run_preflight",
+    "format_report",
+]
 
 MIN_MARGIN_DEG = 30.0  # the loop's design margin (issue 10; gcs.preflight.loop_margin's default)
 REPORT_AGE_UPDATES = 1000  # guidance updates over which each vehicle's report age is averaged
 
 #: ``avionics`` kind -> (the servo gains it runs, whether an estimator feeds the servo, what applies)
 AUTOPILOT_ANALYSIS = {
-    "ideal": ("float", False,
-              "truth-fed float servo: the rank tests and the discrete design's eigenvalues apply as they are; "
-              "no estimator (state feedback on truth)"),
-    "fixed-servo": ("fixed-point", False,
-                    "truth-fed fixed-point servo: the rank tests apply; the closed loop is computed with the "
-                    "SH7145F's quantised gains (PWM quantisation is outside the linear analysis); no estimator"),
-    "emulated": ("fixed-point", True,
-                 "SH7145F avionics: the rank tests apply; the closed loop with the quantised gains, and the "
-                 "estimator's observability and convergence (servo and observer by separation of their "
-                 "linear parts; sensor quantisation is outside the linear analysis)"),
+    "ideal": (
+        "float",
+        False,
+        "truth-fed float servo: the rank tests and the discrete design's eigenvalues apply as they are; "
+        "no estimator (state feedback on truth)",
+    ),
+    "fixed-servo": (
+        "fixed-point",
+        False,
+        "truth-fed fixed-point servo: the rank tests apply; the closed loop is computed with the "
+        "SH7145F's quantised gains (PWM quantisation is outside the linear analysis); no estimator",
+    ),
+    "emulated": (
+        "fixed-point",
+        True,
+        "SH7145F avionics: the rank tests apply; the closed loop with the quantised gains, and the "
+        "estimator's observability and convergence (servo and observer by separation of their "
+        "linear parts; sensor quantisation is outside the linear analysis)",
+    ),
 }
 
 
@@ -118,8 +136,8 @@ AUTOPILOT_ANALYSIS = {
 PROFILE_NOTES = {
     "paper": "",
     "ardupilot": "flies the commanded roll and pitch: its heading loop is the station's, closed through the link "
-                 "at the guidance rate, which the loop model (the vehicle's own heading gain as its lag) does not "
-                 "include",
+    "at the guidance rate, which the loop model (the vehicle's own heading gain as its lag) does not "
+    "include",
 }
 
 
@@ -142,8 +160,15 @@ class Check:
         return {"==": v == t, "<": v < t, "<=": v <= t, ">=": v >= t}[self.relation]
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "value": self.value, "threshold": self.threshold, "pass": self.passed,
-                "relation": self.relation, "unit": self.unit, "detail": self.detail}
+        return {
+            "name": self.name,
+            "value": self.value,
+            "threshold": self.threshold,
+            "pass": self.passed,
+            "relation": self.relation,
+            "unit": self.unit,
+            "detail": self.detail,
+        }
 
 
 # -- 1. vehicles -------------------------------------------------------------------------------------
@@ -170,9 +195,16 @@ def _channel(servo) -> dict:
     rank, needed = rank_test(ch)
     Aa = np.block([[ch.A, np.zeros((n, p))], [ch.C, np.zeros((p, p))]])  # Eq. 14
     Ba = np.vstack([ch.B, np.zeros((p, m))])
-    return {"states": n, "outputs": p, "rank_eq15": rank, "n_plus_p": needed,
-            "controllability_rank_eq14": _rank(_ctrb(Aa, Ba)), "observability_rank": _rank(_obsv(ch.A, ch.C)),
-            "poles_s": servo.poles_s.tolist(), **_loop_figures(servo.closed_loop_z, servo.dt_s)}
+    return {
+        "states": n,
+        "outputs": p,
+        "rank_eq15": rank,
+        "n_plus_p": needed,
+        "controllability_rank_eq14": _rank(_ctrb(Aa, Ba)),
+        "observability_rank": _rank(_obsv(ch.A, ch.C)),
+        "poles_s": servo.poles_s.tolist(),
+        **_loop_figures(servo.closed_loop_z, servo.dt_s),
+    }
 
 
 def _autopilot_summary(kind: str) -> str:
@@ -190,53 +222,116 @@ def vehicle_analysis(fleet) -> tuple[dict, list[Check]]:
     design = design_servo(rate, airframe)
     channels = {"longitudinal": _channel(design.lon), "lateral": _channel(design.lat)}
     if gains == "float":
-        closed = {"gains": "float", **_loop_figures(
-            np.concatenate([design.lon.closed_loop_z, design.lat.closed_loop_z]), design.dt_s)}
+        closed = {
+            "gains": "float",
+            **_loop_figures(
+                np.concatenate([design.lon.closed_loop_z, design.lat.closed_loop_z]), design.dt_s
+            ),
+        }
     else:
         stacked = stacked_servo(design)
         fixed = stacked_fixed_servo(design, 1)
         K1 = fixed.K1q / 2.0 ** fixed.k1_frac[:, None]
         K2 = fixed.K2dtq / 2.0 ** fixed.k2_frac[:, None] / stacked.dt_s
         quantised = dataclasses.replace(stacked, K1=K1, K2=K2)
-        closed = {"gains": "fixed-point", "max_gain_quantisation": float(max(np.max(np.abs(K1 - stacked.K1)),
-                                                                           np.max(np.abs(K2 - stacked.K2)))),
-                  **_loop_figures(quantised.closed_loop_z, design.dt_s)}
+        closed = {
+            "gains": "fixed-point",
+            "max_gain_quantisation": float(
+                max(np.max(np.abs(K1 - stacked.K1)), np.max(np.abs(K2 - stacked.K2)))
+            ),
+            **_loop_figures(quantised.closed_loop_z, design.dt_s),
+        }
     observer = None
     if has_observer:
         ob = design_observer(design, airframe, fleet.gps.rate_hz)
         H = np.vstack([ob.H_gyro, ob.H_accel, ob.H_gps])
         radius = ob.closed_loop_radius()
         period = ob.period_ticks * ob.dt_s
-        observer = {"states": len(INTERNAL_STATES), "state_names": list(INTERNAL_STATES),
-                    "measurements": "gyro p, q every tick; accelerometer theta, phi every "
-                                    f"{ob.accel_decimation}th tick; GPS speed and course per fix",
-                    "observability_rank": _rank(_obsv(ob.Ad, H)),
-                    "observability_rank_gyro_only": _rank(_obsv(ob.Ad, ob.H_gyro)),
-                    "fix_period_s": period, "error_spectral_radius_per_fix": radius,
-                    "slowest_time_constant_s": -period / math.log(radius) if 0 < radius < 1 else None,
-                    "converges": radius < 1.0}
-    shared = {"avionics": kind, "loop_rate_hz": rate, "autopilot": _autopilot_summary(kind), "applies": applies,
-              "servo": channels, "closed_loop": closed, "observer": observer}
+        observer = {
+            "states": len(INTERNAL_STATES),
+            "state_names": list(INTERNAL_STATES),
+            "measurements": "gyro p, q every tick; accelerometer theta, phi every "
+            f"{ob.accel_decimation}th tick; GPS speed and course per fix",
+            "observability_rank": _rank(_obsv(ob.Ad, H)),
+            "observability_rank_gyro_only": _rank(_obsv(ob.Ad, ob.H_gyro)),
+            "fix_period_s": period,
+            "error_spectral_radius_per_fix": radius,
+            "slowest_time_constant_s": -period / math.log(radius) if 0 < radius < 1 else None,
+            "converges": radius < 1.0,
+        }
+    shared = {
+        "avionics": kind,
+        "loop_rate_hz": rate,
+        "autopilot": _autopilot_summary(kind),
+        "applies": applies,
+        "servo": channels,
+        "closed_loop": closed,
+        "observer": observer,
+    }
     names = ", ".join(v.name for v in fleet.vehicles)
     checks = []
     for key, ch in channels.items():
-        checks.append(Check(f"vehicles {names}: servo Eq. 15 rank, {key}", ch["rank_eq15"], ch["n_plus_p"], "==",
-                            "", f"rank [[A, B], [C, 0]] must be n + p = {ch['states']} + {ch['outputs']}"))
-        checks.append(Check(f"vehicles {names}: Eq. 14 controllability rank, {key}",
-                            ch["controllability_rank_eq14"], ch["n_plus_p"], "==", "",
-                            "the augmented pair must be controllable for the poles to be placed"))
-    checks.append(Check(f"vehicles {names}: servo closed loop at {rate:g} Hz, max |z| ({closed['gains']} gains)",
-                        closed["max_abs_z"], 1.0, "<", "",
-                        f"max Re s = {closed['max_real_s_per_s']:.2f} 1/s"))
+        checks.append(
+            Check(
+                f"vehicles {names}: servo Eq. 15 rank, {key}",
+                ch["rank_eq15"],
+                ch["n_plus_p"],
+                "==",
+                "",
+                f"rank [[A, B], [C, 0]] must be n + p = {ch['states']} + {ch['outputs']}",
+            )
+        )
+        checks.append(
+            Check(
+                f"vehicles {names}: Eq. 14 controllability rank, {key}",
+                ch["controllability_rank_eq14"],
+                ch["n_plus_p"],
+                "==",
+                "",
+                "the augmented pair must be controllable for the poles to be placed",
+            )
+        )
+    checks.append(
+        Check(
+            f"vehicles {names}: servo closed loop at {rate:g} Hz, max |z| ({closed['gains']} gains)",
+            closed["max_abs_z"],
+            1.0,
+            "<",
+            "",
+            f"max Re s = {closed['max_real_s_per_s']:.2f} 1/s",
+        )
+    )
     if observer is not None:
-        checks.append(Check(f"vehicles {names}: estimator observability rank", observer["observability_rank"],
-                            observer["states"], "==", "", observer["measurements"]))
-        checks.append(Check(f"vehicles {names}: estimator error, spectral radius per fix",
-                            observer["error_spectral_radius_per_fix"], 1.0, "<", "",
-                            "the periodic Kalman gains' one-fix error transition must converge"))
-    vehicles = [{"name": v.name, "sysid": v.sysid, "command_profile": v.command_profile,
-                 "command_profile_note": PROFILE_NOTES.get(v.command_profile, ""), **shared}
-                for v in fleet.vehicles]
+        checks.append(
+            Check(
+                f"vehicles {names}: estimator observability rank",
+                observer["observability_rank"],
+                observer["states"],
+                "==",
+                "",
+                observer["measurements"],
+            )
+        )
+        checks.append(
+            Check(
+                f"vehicles {names}: estimator error, spectral radius per fix",
+                observer["error_spectral_radius_per_fix"],
+                1.0,
+                "<",
+                "",
+                "the periodic Kalman gains' one-fix error transition must converge",
+            )
+        )
+    vehicles = [
+        {
+            "name": v.name,
+            "sysid": v.sysid,
+            "command_profile": v.command_profile,
+            "command_profile_note": PROFILE_NOTES.get(v.command_profile, ""),
+            **shared,
+        }
+        for v in fleet.vehicles
+    ]
     return {"shared": shared, "vehicles": vehicles}, checks
 
 
@@ -264,28 +359,76 @@ def phase_analysis(fleet, config) -> tuple[list[dict], list[Check]]:
         else:
             spacing = math.inf
         field = {
-            "mu_star": a.mu_star, "mu_fold": a.mu_fold, "mu_margin": a.mu_margin, "regime": a.regime,
-            "regime_text": a.describe_regime(), "curvature_at_rho_d": a.curvature_at_rho_d,
-            "stiffness_per_s": a.stiffness_per_s, "flat": a.flat,
-            "stationary_sets": [{"rho_m": s.rho, "kind": s.kind, "shape": s.shape, "curvature": s.curvature,
-                                 "stiffness_per_s": s.stiffness_per_s, "extruded": s.extruded,
-                                 "text": s.describe()} for s in a.sets],
+            "mu_star": a.mu_star,
+            "mu_fold": a.mu_fold,
+            "mu_margin": a.mu_margin,
+            "regime": a.regime,
+            "regime_text": a.describe_regime(),
+            "curvature_at_rho_d": a.curvature_at_rho_d,
+            "stiffness_per_s": a.stiffness_per_s,
+            "flat": a.flat,
+            "stationary_sets": [
+                {
+                    "rho_m": s.rho,
+                    "kind": s.kind,
+                    "shape": s.shape,
+                    "curvature": s.curvature,
+                    "stiffness_per_s": s.stiffness_per_s,
+                    "extruded": s.extruded,
+                    "text": s.describe(),
+                }
+                for s in a.sets
+            ],
         }
-        phases.append({
-            "index": k, "start_s": ph.start_s, "end_s": end,
-            "pattern": {"mu": p.mu, "rho_d": p.rho_d, "T": list(p.T), "euler_deg": list(p.euler_deg), "C_h": p.C_h,
-                        "C_e": p.C_e, "L_e": p.L_e, "C_r": p.C_r, "L_r": p.L_r, "plane_hold": p.plane_hold},
-            "field": field,
-            "equilibrium": {"min_spacing_m": spacing, "rho_m": pattern_rho(rel, p).tolist(),
-                            "safety_distance_m": safety, "wingspan_m": span, "gps_relative_m": relative,
-                            "safe": spacing >= safety},
-        })
-        checks.append(Check(f"phase {k} (rho_d {p.rho_d:g} m): field has a stable pattern", len(a.minima), 1, ">=",
-                            "sets", a.describe_regime()))
+        phases.append(
+            {
+                "index": k,
+                "start_s": ph.start_s,
+                "end_s": end,
+                "pattern": {
+                    "mu": p.mu,
+                    "rho_d": p.rho_d,
+                    "T": list(p.T),
+                    "euler_deg": list(p.euler_deg),
+                    "C_h": p.C_h,
+                    "C_e": p.C_e,
+                    "L_e": p.L_e,
+                    "C_r": p.C_r,
+                    "L_r": p.L_r,
+                    "plane_hold": p.plane_hold,
+                },
+                "field": field,
+                "equilibrium": {
+                    "min_spacing_m": spacing,
+                    "rho_m": pattern_rho(rel, p).tolist(),
+                    "safety_distance_m": safety,
+                    "wingspan_m": span,
+                    "gps_relative_m": relative,
+                    "safe": spacing >= safety,
+                },
+            }
+        )
+        checks.append(
+            Check(
+                f"phase {k} (rho_d {p.rho_d:g} m): field has a stable pattern",
+                len(a.minima),
+                1,
+                ">=",
+                "sets",
+                a.describe_regime(),
+            )
+        )
         if n >= 2:  # one vehicle has no spacing to keep
-            checks.append(Check(f"phase {k} (rho_d {p.rho_d:g} m): equilibrium spacing >= safety distance",
-                                spacing, safety, ">=", "m",
-                                f"wingspan {span:g} m + GPS relative error {relative:.2f} m"))
+            checks.append(
+                Check(
+                    f"phase {k} (rho_d {p.rho_d:g} m): equilibrium spacing >= safety distance",
+                    spacing,
+                    safety,
+                    ">=",
+                    "m",
+                    f"wingspan {span:g} m + GPS relative error {relative:.2f} m",
+                )
+            )
     return phases, checks
 
 
@@ -301,21 +444,38 @@ def link_analysis(fleet) -> tuple[dict, list[Check], bud.BudgetReport]:
     rep = bud.compute(cfg)
     applies = fleet.link.mode == "radio"
     doc = {
-        "mode": fleet.link.mode, "applies": applies,
-        "reason": "the station's guidance and the reports share the radio channel" if applies else
-                  f"[link] mode = {fleet.link.mode!r}: no radio between station and vehicles; the figures are "
-                  "what these rates would cost over the fleet's radio",
-        "air_bps": cfg.radio.air_bps, "uart_baud": cfg.radio.uart_baud, "n_vehicles": cfg.n_vehicles,
-        "guidance_rate_hz": cfg.guidance_rate_hz, "utilisation": rep.utilisation,
-        "utilisation_zero_overhead": rep.utilisation_zero_overhead, "max_utilisation": cfg.max_utilisation,
-        "headroom": rep.headroom, "verdict": rep.verdict, "max_rate_hz": rep.max_rate_hz,
-        "max_rate_design_hz": rep.max_rate_design_hz, "latency_s": rep.latency,
+        "mode": fleet.link.mode,
+        "applies": applies,
+        "reason": "the station's guidance and the reports share the radio channel"
+        if applies
+        else f"[link] mode = {fleet.link.mode!r}: no radio between station and vehicles; the figures are "
+        "what these rates would cost over the fleet's radio",
+        "air_bps": cfg.radio.air_bps,
+        "uart_baud": cfg.radio.uart_baud,
+        "n_vehicles": cfg.n_vehicles,
+        "guidance_rate_hz": cfg.guidance_rate_hz,
+        "utilisation": rep.utilisation,
+        "utilisation_zero_overhead": rep.utilisation_zero_overhead,
+        "max_utilisation": cfg.max_utilisation,
+        "headroom": rep.headroom,
+        "verdict": rep.verdict,
+        "max_rate_hz": rep.max_rate_hz,
+        "max_rate_design_hz": rep.max_rate_design_hz,
+        "latency_s": rep.latency,
     }
     checks = []
     if applies:
-        checks.append(Check("link budget: channel utilisation within the design limit", rep.utilisation,
-                            cfg.max_utilisation, "<=", "", f"verdict {rep.verdict}; {cfg.n_vehicles} vehicles at "
-                            f"{cfg.guidance_rate_hz:g} Hz, {cfg.radio.air_bps:g} bps"))
+        checks.append(
+            Check(
+                "link budget: channel utilisation within the design limit",
+                rep.utilisation,
+                cfg.max_utilisation,
+                "<=",
+                "",
+                f"verdict {rep.verdict}; {cfg.n_vehicles} vehicles at "
+                f"{cfg.guidance_rate_hz:g} Hz, {cfg.radio.air_bps:g} bps",
+            )
+        )
     return doc, checks, rep
 
 
@@ -336,8 +496,14 @@ class LoopDelays:
         return float(np.mean(list(self.report_age_s.values())))
 
 
-def report_ages_s(send_phases_s, report_period_s: float, latency_s: float, guidance_period_s: float,
-                  age_at_send_s: float, updates: int = REPORT_AGE_UPDATES) -> np.ndarray:
+def report_ages_s(
+    send_phases_s,
+    report_period_s: float,
+    latency_s: float,
+    guidance_period_s: float,
+    age_at_send_s: float,
+    updates: int = REPORT_AGE_UPDATES,
+) -> np.ndarray:
     """Mean age at use of each vehicle's reports: sent at ``phase + k period``, arriving
     ``latency_s`` later, the station taking the latest arrived one at each update ``j P``
     (deliveries before guidance at equal times, as in the lockstep), plus ``age_at_send_s``."""
@@ -359,11 +525,15 @@ def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDel
     hold = 1.0 / fleet.guidance_rate_hz
     fix_period = 1.0 / fleet.gps.rate_hz
     radio = mode == "radio"
-    rep = budget_report if budget_report is not None else (bud.compute(budget_config(fleet)) if radio else None)
+    rep = (
+        budget_report if budget_report is not None else (bud.compute(budget_config(fleet)) if radio else None)
+    )
     if radio:
         latency = rep.latency["SET_ATTITUDE_TARGET up"]["fixed_s"]
-        latency_source = ("link budget: SET_ATTITUDE_TARGET's fixed latency, last frame of the ground's burst "
-                          "(UART, flush gap, carrier sense, air time; no queueing in the slotted schedule)")
+        latency_source = (
+            "link budget: SET_ATTITUDE_TARGET's fixed latency, last frame of the ground's burst "
+            "(UART, flush gap, carrier sense, air time; no queueing in the slotted schedule)"
+        )
         down = rep.latency.get("GLOBAL_POSITION_INT down", {}).get("fixed_s", 0.0)
     else:
         latency = 0.0
@@ -378,8 +548,10 @@ def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDel
         age_source = f"direct link, position_source gps: the latest {fleet.gps.rate_hz:g} Hz fix, half a fix period old"
     elif fleet.link.position_rate_hz is None:
         ages = np.full(n, 0.5 * fix_period + down)
-        age_source = (f"one GLOBAL_POSITION_INT per {fleet.gps.rate_hz:g} Hz fix: half a fix period old, plus "
-                      f"{down:.3f} s downlink")
+        age_source = (
+            f"one GLOBAL_POSITION_INT per {fleet.gps.rate_hz:g} Hz fix: half a fix period old, plus "
+            f"{down:.3f} s downlink"
+        )
     else:
         rate = fleet.link.position_rate_hz
         period = 1.0 / rate
@@ -387,16 +559,29 @@ def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDel
         phases = list(sched.phases_s)
         ages = report_ages_s(phases, period, down, hold, 0.5 * fix_period)
         schedule = "slotted after the ground's burst" if sched.slotted else "staggered"
-        age_source = (f"GLOBAL_POSITION_INT at {rate:g} Hz, {schedule}; the fix it carries half a "
-                      f"{fleet.gps.rate_hz:g} Hz period old; {down:.3f} s downlink (link budget); used at the "
-                      f"next {fleet.guidance_rate_hz:g} Hz update")
-    return LoopDelays(hold, float(latency), latency_source, dict(zip(names, (float(a) for a in ages))), age_source,
-                      None if phases is None else [float(x) for x in phases])
+        age_source = (
+            f"GLOBAL_POSITION_INT at {rate:g} Hz, {schedule}; the fix it carries half a "
+            f"{fleet.gps.rate_hz:g} Hz period old; {down:.3f} s downlink (link budget); used at the "
+            f"next {fleet.guidance_rate_hz:g} Hz update"
+        )
+    return LoopDelays(
+        hold,
+        float(latency),
+        latency_source,
+        dict(zip(names, (float(a) for a in ages))),
+        age_source,
+        None if phases is None else [float(x) for x in phases],
+    )
 
 
 def _margin_doc(m) -> dict:
-    return {"delay_s": m.delay_s, "crossover_rad_s": m.crossover_rad_s, "phase_margin_deg": m.phase_margin_deg,
-            "max_stiffness_per_s": m.max_stiffness_per_s, "stable": m.stable}
+    return {
+        "delay_s": m.delay_s,
+        "crossover_rad_s": m.crossover_rad_s,
+        "phase_margin_deg": m.phase_margin_deg,
+        "max_stiffness_per_s": m.max_stiffness_per_s,
+        "stable": m.stable,
+    }
 
 
 def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tuple[dict, list[Check]]:
@@ -406,45 +591,94 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
     span = None
     if g.law == "link":
         span = age + g.command_latency_s + 0.5 * delays.hold_s
-    stiff = [(ph["index"], ph["field"]["stiffness_per_s"]) for ph in phases
-             if ph["field"]["stiffness_per_s"] is not None and ph["field"]["stiffness_per_s"] > 0]
+    stiff = [
+        (ph["index"], ph["field"]["stiffness_per_s"])
+        for ph in phases
+        if ph["field"]["stiffness_per_s"] is not None and ph["field"]["stiffness_per_s"] > 0
+    ]
 
     def margin(k: float, report_age: float, predicted: float = 0.0):
-        return loop_margin(k, report_age, delays.command_latency_s, delays.hold_s, gain, predicted_s=predicted,
-                           min_margin_deg=MIN_MARGIN_DEG)
+        return loop_margin(
+            k,
+            report_age,
+            delays.command_latency_s,
+            delays.hold_s,
+            gain,
+            predicted_s=predicted,
+            min_margin_deg=MIN_MARGIN_DEG,
+        )
 
     doc = {
-        "law": g.law, "guidance_rate_hz": fleet.guidance_rate_hz, "hold_s": delays.hold_s,
-        "command_latency_s": delays.command_latency_s, "command_latency_source": delays.command_latency_source,
-        "report_age_s": age, "report_age_per_vehicle_s": delays.report_age_s,
-        "report_age_source": delays.report_age_source, "report_send_phases_s": delays.send_phases_s,
-        "heading_gain_per_s": gain, "lag_s": 1.0 / gain, "predicted_s": 0.0,
-        "prediction_span_s": span, "configured_command_latency_s": g.command_latency_s,
+        "law": g.law,
+        "guidance_rate_hz": fleet.guidance_rate_hz,
+        "hold_s": delays.hold_s,
+        "command_latency_s": delays.command_latency_s,
+        "command_latency_source": delays.command_latency_source,
+        "report_age_s": age,
+        "report_age_per_vehicle_s": delays.report_age_s,
+        "report_age_source": delays.report_age_source,
+        "report_send_phases_s": delays.send_phases_s,
+        "heading_gain_per_s": gain,
+        "lag_s": 1.0 / gain,
+        "predicted_s": 0.0,
+        "prediction_span_s": span,
+        "configured_command_latency_s": g.command_latency_s,
         "min_margin_deg": MIN_MARGIN_DEG,
     }
     checks = []
     if not stiff:
-        doc.update(stiffness_per_s=None, stiffest_phase=None, delay_s=None, crossover_rad_s=None, phase_margin_deg=None,
-                   max_stiffness_per_s=None, stable=None, worst_vehicle=None, if_prediction_exact=None)
-        checks.append(Check("guidance loop: a phase with a stiffness to close the loop on", None, None, ">=", "1/s",
-                            "no phase's field has a minimum with positive stiffness"))
+        doc.update(
+            stiffness_per_s=None,
+            stiffest_phase=None,
+            delay_s=None,
+            crossover_rad_s=None,
+            phase_margin_deg=None,
+            max_stiffness_per_s=None,
+            stable=None,
+            worst_vehicle=None,
+            if_prediction_exact=None,
+        )
+        checks.append(
+            Check(
+                "guidance loop: a phase with a stiffness to close the loop on",
+                None,
+                None,
+                ">=",
+                "1/s",
+                "no phase's field has a minimum with positive stiffness",
+            )
+        )
         return doc, checks
     k_phase, k = max(stiff, key=lambda x: x[1])
     m = margin(k, age)
     worst_name = max(delays.report_age_s, key=delays.report_age_s.get)
     worst = margin(k, delays.report_age_s[worst_name])
     exact = margin(k, age, span) if span is not None else None
-    doc.update(stiffness_per_s=k, stiffest_phase=k_phase, **_margin_doc(m),
-               worst_vehicle={"name": worst_name, "report_age_s": delays.report_age_s[worst_name],
-                              **_margin_doc(worst)},
-               if_prediction_exact=None if exact is None else _margin_doc(exact))
+    doc.update(
+        stiffness_per_s=k,
+        stiffest_phase=k_phase,
+        **_margin_doc(m),
+        worst_vehicle={
+            "name": worst_name,
+            "report_age_s": delays.report_age_s[worst_name],
+            **_margin_doc(worst),
+        },
+        if_prediction_exact=None if exact is None else _margin_doc(exact),
+    )
     for ph in phases:
         s = ph["field"]["stiffness_per_s"]
         ph["loop"] = None if s is None or s <= 0 else {"stiffness_per_s": s, **_margin_doc(margin(s, age))}
-    checks.append(Check(f"guidance loop: stiffest phase's stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
-                        k, m.max_stiffness_per_s, "<=", "1/s",
-                        f"phase {k_phase}: margin {m.phase_margin_deg:+.1f} deg at {m.crossover_rad_s:.3f} rad/s, "
-                        f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s"))
+    checks.append(
+        Check(
+            f"guidance loop: stiffest phase's stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
+            k,
+            m.max_stiffness_per_s,
+            "<=",
+            "1/s",
+            f"phase {k_phase}: margin {m.phase_margin_deg:+.1f} deg at {m.crossover_rad_s:.3f} rad/s, "
+            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s",
+        )
+    )
     return doc, checks
 
 
@@ -460,11 +694,19 @@ def run_preflight(fleet) -> dict:
     loop, c5 = loop_analysis(fleet, config, phases, delays)
     checks = [c.to_dict() for c in (*c1, *c23, *c4, *c5)]
     doc = {
-        "fleet": {"name": fleet.name, "source": fleet.source, "seed": fleet.seed, "vehicles": len(fleet.vehicles),
-                  "avionics": fleet.avionics, "loop_rate_hz": fleet.loop_rate_hz,
-                  "guidance_rate_hz": fleet.guidance_rate_hz, "law": fleet.guidance.law,
-                  "position_source": fleet.position_source, "link_mode": fleet.link.mode,
-                  "duration_s": fleet.duration_s},
+        "fleet": {
+            "name": fleet.name,
+            "source": fleet.source,
+            "seed": fleet.seed,
+            "vehicles": len(fleet.vehicles),
+            "avionics": fleet.avionics,
+            "loop_rate_hz": fleet.loop_rate_hz,
+            "guidance_rate_hz": fleet.guidance_rate_hz,
+            "law": fleet.guidance.law,
+            "position_source": fleet.position_source,
+            "link_mode": fleet.link.mode,
+            "duration_s": fleet.duration_s,
+        },
         "pass": all(c["pass"] for c in checks),
         "checks": checks,
         "vehicles": vehicles["vehicles"],
@@ -485,54 +727,72 @@ def format_report(doc: dict) -> str:
     f = doc["fleet"]
     L: list[str] = []
     add = L.append
-    add(f"gcs check: fleet {f['name']} ({f['source']}): {f['vehicles']} vehicles, avionics {f['avionics']} at "
+    add(
+        f"gcs check: fleet {f['name']} ({f['source']}): {f['vehicles']} vehicles, avionics {f['avionics']} at "
         f"{f['loop_rate_hz']:g} Hz, guidance {f['guidance_rate_hz']:g} Hz (law {f['law']}, positions "
-        f"{f['position_source']}), link {f['link_mode']}")
+        f"{f['position_source']}), link {f['link_mode']}"
+    )
     add("")
     v0 = doc["vehicles"][0]
-    add("Vehicles: the robust servo, Eqs. 9-16 (firmware_model/servo_design.py)")
+    add("Vehicles: the robust servo, Eqs. 9-16 (firmware_model/firmware/servo_design.py)")
     add(f"  autopilot {v0['avionics']!r}: {v0['autopilot']}")
     add(f"  applies: {v0['applies']}")
-    add(f"  {'vehicle':8s} {'sysid':>5s} {'profile':9s} {'channel':12s} {'Eq.15 rank':>10s} {'ctrb Eq.14':>10s} "
-        f"{'obsv (A,C)':>10s} {'max|z|':>7s} {'max Re s':>9s}")
+    add(
+        f"  {'vehicle':8s} {'sysid':>5s} {'profile':9s} {'channel':12s} {'Eq.15 rank':>10s} {'ctrb Eq.14':>10s} "
+        f"{'obsv (A,C)':>10s} {'max|z|':>7s} {'max Re s':>9s}"
+    )
     for v in doc["vehicles"]:
         for key, ch in v["servo"].items():
-            add(f"  {v['name']:8s} {v['sysid']:>5d} {v['command_profile']:9s} {key:12s} "
+            add(
+                f"  {v['name']:8s} {v['sysid']:>5d} {v['command_profile']:9s} {key:12s} "
                 f"{ch['rank_eq15']:>4d} = {ch['n_plus_p']:<3d} "
                 f"{ch['controllability_rank_eq14']:>6d}/{ch['n_plus_p']:<3d} "
                 f"{ch['observability_rank']:>6d}/{ch['states']:<3d} "
-                f"{ch['max_abs_z']:>7.4f} {ch['max_real_s_per_s']:>9.2f}")
+                f"{ch['max_abs_z']:>7.4f} {ch['max_real_s_per_s']:>9.2f}"
+            )
     for profile in dict.fromkeys(v["command_profile"] for v in doc["vehicles"]):
         note = next(v["command_profile_note"] for v in doc["vehicles"] if v["command_profile"] == profile)
         if note:
             who = ", ".join(v["name"] for v in doc["vehicles"] if v["command_profile"] == profile)
             add(f"  command profile {profile!r} ({who}): {note}")
     cl = v0["closed_loop"]
-    add(f"  closed loop as flown ({cl['gains']} gains, both channels): max|z| {cl['max_abs_z']:.5f}, max Re s "
-        f"{cl['max_real_s_per_s']:.3f} 1/s: {'stable' if cl['stable'] else 'UNSTABLE'}")
+    add(
+        f"  closed loop as flown ({cl['gains']} gains, both channels): max|z| {cl['max_abs_z']:.5f}, max Re s "
+        f"{cl['max_real_s_per_s']:.3f} 1/s: {'stable' if cl['stable'] else 'UNSTABLE'}"
+    )
     ob = v0["observer"]
     if ob is not None:
-        add(f"  estimator ({ob['states']} states; {ob['measurements']}): observability rank "
+        add(
+            f"  estimator ({ob['states']} states; {ob['measurements']}): observability rank "
             f"{ob['observability_rank']}/{ob['states']} (gyro alone {ob['observability_rank_gyro_only']}), "
             f"error spectral radius per {ob['fix_period_s']:g} s fix {ob['error_spectral_radius_per_fix']:.4f} "
             f"(slowest time constant {_num(ob['slowest_time_constant_s'], '.1f')} s): "
-            f"{'converges' if ob['converges'] else 'DIVERGES'}")
+            f"{'converges' if ob['converges'] else 'DIVERGES'}"
+        )
     add("")
-    add("Phases: the field's stationary sets for one vehicle (Eqs. 6-7, gcs/field_analysis.py) and the "
-        "equilibrium spacing with repulsion (Eq. 8, gcs/preflight.py)")
-    add(f"  {'phase':>5s} {'from':>6s} {'rho_d':>6s} {'mu':>6s} {'mu*':>6s} {'regime':12s} {'spacing':>8s} "
-        f"{'safety':>7s} {'':6s}  stationary sets")
+    add(
+        "Phases: the field's stationary sets for one vehicle (Eqs. 6-7, gcs/field_analysis.py) and the "
+        "equilibrium spacing with repulsion (Eq. 8, gcs/preflight.py)"
+    )
+    add(
+        f"  {'phase':>5s} {'from':>6s} {'rho_d':>6s} {'mu':>6s} {'mu*':>6s} {'regime':12s} {'spacing':>8s} "
+        f"{'safety':>7s} {'':6s}  stationary sets"
+    )
     for ph in doc["phases"]:
         p, fl, eq = ph["pattern"], ph["field"], ph["equilibrium"]
         spacing = _num(eq["min_spacing_m"], ".2f", "inf")
         verdict = "SAFE" if eq["safe"] else "UNSAFE"
         sets = "; ".join(s["text"] for s in fl["stationary_sets"]) or fl["regime_text"]
-        add(f"  {ph['index']:>5d} {ph['start_s']:>5g}s {p['rho_d']:>6g} {p['mu']:>6g} "
+        add(
+            f"  {ph['index']:>5d} {ph['start_s']:>5g}s {p['rho_d']:>6g} {p['mu']:>6g} "
             f"{_num(fl['mu_star'], '6.3g'):>6s} "
-            f"{fl['regime']:12s} {spacing:>7s}m {eq['safety_distance_m']:>6.2f}m {verdict:6s}  {sets}")
+            f"{fl['regime']:12s} {spacing:>7s}m {eq['safety_distance_m']:>6.2f}m {verdict:6s}  {sets}"
+        )
     e0 = doc["phases"][0]["equilibrium"]
-    add(f"  safety distance = wingspan {e0['wingspan_m']:g} m + GPS relative error {e0['gps_relative_m']:.2f} m "
-        "(the fleet's largest); mu* = C_h L_e / (2 C_e)")
+    add(
+        f"  safety distance = wingspan {e0['wingspan_m']:g} m + GPS relative error {e0['gps_relative_m']:.2f} m "
+        "(the fleet's largest); mu* = C_h L_e / (2 C_e)"
+    )
     for ph in doc["phases"]:
         fl = ph["field"]
         fold = f", subcritical fold at mu = {fl['mu_fold']:.4g}" if fl["mu_fold"] is not None else ""
@@ -540,11 +800,15 @@ def format_report(doc: dict) -> str:
         add(f"  phase {ph['index']}: {fl['regime_text']}{fold}; equilibrium rho {rho} m")
     add("")
     lk = doc["link"]
-    add(f"Link budget (link/budget.py): {lk['n_vehicles']} vehicles at {lk['guidance_rate_hz']:g} Hz over "
-        f"{lk['air_bps']:g} bps" + ("" if lk["applies"] else f" (n/a: {lk['reason']})"))
-    add(f"  utilisation {lk['utilisation'] * 100:.1f} % of the channel (zero overhead "
+    add(
+        f"Link budget (link/budget.py): {lk['n_vehicles']} vehicles at {lk['guidance_rate_hz']:g} Hz over "
+        f"{lk['air_bps']:g} bps" + ("" if lk["applies"] else f" (n/a: {lk['reason']})")
+    )
+    add(
+        f"  utilisation {lk['utilisation'] * 100:.1f} % of the channel (zero overhead "
         f"{lk['utilisation_zero_overhead'] * 100:.1f} %), design limit {lk['max_utilisation'] * 100:.0f} %: "
-        f"{lk['verdict']}; largest guidance rate {lk['max_rate_design_hz']:.3f} Hz at the limit")
+        f"{lk['verdict']}; largest guidance rate {lk['max_rate_design_hz']:.3f} Hz at the limit"
+    )
     add("")
     lp = doc["loop"]
     add(f"Guidance loop (gcs/preflight.py loop_margin, {lp['min_margin_deg']:g} deg design margin)")
@@ -556,34 +820,48 @@ def format_report(doc: dict) -> str:
     if lp["stiffness_per_s"] is None:
         add("  no phase has a stable pattern with positive stiffness: no loop to close")
     else:
-        add(f"  delay {lp['delay_s']:.3f} s = report age + command latency + hold / 2 (no prediction credited)")
+        add(
+            f"  delay {lp['delay_s']:.3f} s = report age + command latency + hold / 2 (no prediction credited)"
+        )
         add(f"  {'phase':>5s} {'stiffness':>10s} {'crossover':>10s} {'margin':>8s}")
         for ph in doc["phases"]:
             m = ph.get("loop")
             if m is None:
                 add(f"  {ph['index']:>5d} {'-':>10s}")
                 continue
-            add(f"  {ph['index']:>5d} {m['stiffness_per_s']:>8.3g}/s {m['crossover_rad_s']:>6.3f}rad/s "
-                f"{m['phase_margin_deg']:>+7.1f}°{'' if m['stable'] else ' UNSTABLE'}")
-        add(f"  largest stiffness with {lp['min_margin_deg']:g} deg: {lp['max_stiffness_per_s']:.3f} 1/s; "
-            f"the stiffest phase ({lp['stiffest_phase']}) has {lp['stiffness_per_s']:.3g} 1/s")
+            add(
+                f"  {ph['index']:>5d} {m['stiffness_per_s']:>8.3g}/s {m['crossover_rad_s']:>6.3f}rad/s "
+                f"{m['phase_margin_deg']:>+7.1f}°{'' if m['stable'] else ' UNSTABLE'}"
+            )
+        add(
+            f"  largest stiffness with {lp['min_margin_deg']:g} deg: {lp['max_stiffness_per_s']:.3f} 1/s; "
+            f"the stiffest phase ({lp['stiffest_phase']}) has {lp['stiffness_per_s']:.3g} 1/s"
+        )
         w = lp["worst_vehicle"]
-        add(f"  oldest reports ({w['name']}, {w['report_age_s']:.3f} s): delay {w['delay_s']:.3f} s, margin "
-            f"{w['phase_margin_deg']:+.1f} deg, largest stiffness {w['max_stiffness_per_s']:.3f} 1/s")
+        add(
+            f"  oldest reports ({w['name']}, {w['report_age_s']:.3f} s): delay {w['delay_s']:.3f} s, margin "
+            f"{w['phase_margin_deg']:+.1f} deg, largest stiffness {w['max_stiffness_per_s']:.3f} 1/s"
+        )
         ex = lp["if_prediction_exact"]
         if ex is not None:
-            add(f"  law link predicts over {lp['prediction_span_s']:.3f} s (not credited); were it exact: delay "
+            add(
+                f"  law link predicts over {lp['prediction_span_s']:.3f} s (not credited); were it exact: delay "
                 f"{ex['delay_s']:.3f} s, margin {ex['phase_margin_deg']:+.1f} deg, largest stiffness "
-                f"{ex['max_stiffness_per_s']:.3f} 1/s")
+                f"{ex['max_stiffness_per_s']:.3f} 1/s"
+            )
     add("")
     add("Checks")
     for c in doc["checks"]:
         value = _num(c["value"], ".4g")
         threshold = _num(c["threshold"], ".4g")
         unit = f" {c['unit']}" if c["unit"] else ""
-        add(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {value}{unit} (needs {c['relation']} {threshold}{unit}"
-            + (f"; {c['detail']})" if c["detail"] else ")"))
+        add(
+            f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {value}{unit} (needs {c['relation']} {threshold}{unit}"
+            + (f"; {c['detail']})" if c["detail"] else ")")
+        )
     failed = sum(1 for c in doc["checks"] if not c["pass"])
-    add(f"result: {'PASS' if doc['pass'] else 'FAIL'} ({len(doc['checks']) - failed} of {len(doc['checks'])} "
-        f"checks pass)")
+    add(
+        f"result: {'PASS' if doc['pass'] else 'FAIL'} ({len(doc['checks']) - failed} of {len(doc['checks'])} "
+        f"checks pass)"
+    )
     return "\n".join(L)

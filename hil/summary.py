@@ -75,9 +75,8 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.airframe import SURFACES
+from firmware_model.world.airframe import SURFACES
 from gcs.shape import shape_series, shape_targets
-from link.loop import achieved_rate_hz, quantiles_s
 
 SETTLE_TOL_M = 1.0
 RING_TOL_M = 1.0  # issue 2: ring phases within 1.0 m of rho_d at the end of the phase
@@ -85,7 +84,9 @@ CLUSTER_TOL_M = 2.0  # cluster phase: every UAV within 2.0 m of the centre
 MIN_SEPARATION_M = 0.5
 
 
-def settle_time_s(t: np.ndarray, err: np.ndarray, start_s: float, tol_m: float = SETTLE_TOL_M) -> float | None:
+def settle_time_s(
+    t: np.ndarray, err: np.ndarray, start_s: float, tol_m: float = SETTLE_TOL_M
+) -> float | None:
     """Time from ``start_s`` until every vehicle *stays* within ``tol_m`` of its target.
 
     ``t`` (k,) and ``err`` (k, n) are one phase's samples; None if some vehicle is outside at
@@ -128,8 +129,16 @@ def _min_separation(pos: np.ndarray | None, t: np.ndarray, key: str = "min_separ
     return {f"{key}_m": float(d[k, p]), f"{key}_at_s": float(t[k]), f"{key}_pair": [int(i[p]), int(j[p])]}
 
 
-def phase_table(phases, t: np.ndarray, err: np.ndarray, rel: np.ndarray, names: list[str], end_s: float,
-                complete_tol_s: float = 0.0, shape: dict | None = None) -> list[dict]:
+def phase_table(
+    phases,
+    t: np.ndarray,
+    err: np.ndarray,
+    rel: np.ndarray,
+    names: list[str],
+    end_s: float,
+    complete_tol_s: float = 0.0,
+    shape: dict | None = None,
+) -> list[dict]:
     """One row per schedule phase seen, the same in lockstep and real time.
 
     Samples of a phase are those in [start, next start) (the sample at a change belongs to the
@@ -170,18 +179,20 @@ def phase_table(phases, t: np.ndarray, err: np.ndarray, rel: np.ndarray, names: 
         if shape is not None:
             se = shape["shape_error_m"]
             co = shape["centroid_offset_m"]
-            rows[-1].update({
-                "target_rho_m": float(shape["target_rho_m"][last]),
-                "shape_error_m_at_end": {
-                    "median": float(np.median(np.abs(se[last]))),
-                    "max": float(np.max(np.abs(se[last]))),
-                    "per_vehicle": {nm: float(se[last, i]) for i, nm in enumerate(names)},
-                },
-                "shape_settle_s": settle_time_s(t[sel], se[sel], start),
-                "centroid_offset_m_at_end": float(co[last]),
-                "max_centroid_offset_m": float(np.max(co[sel])),
-                "median_abs_radius_error_m_at_end": float(np.median(np.abs(err[last]))),
-            })
+            rows[-1].update(
+                {
+                    "target_rho_m": float(shape["target_rho_m"][last]),
+                    "shape_error_m_at_end": {
+                        "median": float(np.median(np.abs(se[last]))),
+                        "max": float(np.max(np.abs(se[last]))),
+                        "per_vehicle": {nm: float(se[last, i]) for i, nm in enumerate(names)},
+                    },
+                    "shape_settle_s": settle_time_s(t[sel], se[sel], start),
+                    "centroid_offset_m_at_end": float(co[last]),
+                    "max_centroid_offset_m": float(np.max(co[sel])),
+                    "median_abs_radius_error_m_at_end": float(np.median(np.abs(err[last]))),
+                }
+            )
     return rows
 
 
@@ -191,8 +202,16 @@ def summarise(config, ts: dict, fleet=None) -> dict:
     names = [str(x) for x in ts["names"]]
     tick_s = float(t[1] - t[0]) if t.size > 1 else 0.0  # the sample before a change ends its phase
     shape = {k: ts[k] for k in ("shape_error_m", "centroid_offset_m", "target_rho_m")}
-    phases = phase_table(config.phases, t, ts["radius_error_m"], ts["pos_form_m"], names, float(t[-1]),
-                         complete_tol_s=tick_s, shape=shape)
+    phases = phase_table(
+        config.phases,
+        t,
+        ts["radius_error_m"],
+        ts["pos_form_m"],
+        names,
+        float(t[-1]),
+        complete_tol_s=tick_s,
+        shape=shape,
+    )
 
     surf_cmd = ts["surf_cmd"][1:]
     surf = ts["surf"][1:]
@@ -222,7 +241,9 @@ def summarise(config, ts: dict, fleet=None) -> dict:
         "vehicles": names,
         "phases": phases,
         **_min_separation(ts["pos_ned_m"], t),
-        **_min_separation(ts["pos_ned_m"], t, "true_min_separation"),  # the lockstep's positions are the truth
+        **_min_separation(
+            ts["pos_ned_m"], t, "true_min_separation"
+        ),  # the lockstep's positions are the truth
         "peak_input": peak,
         "saturated_fraction": float(np.mean(sat_any)),
         "saturated_fraction_by_surface": sat_by,
@@ -297,14 +318,17 @@ def summarise_station_view(config, record, truth: dict | None = None) -> dict:
     phase_idx = np.array([config.phase_index_at(x) for x in t], dtype=int)
     targets = record.target_rho_m or shape_targets([v.offset_m for v in config.vehicles], config.phases)
     shape = shape_series(config.phases, phase_idx, rel, targets)
-    phases = phase_table(config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period,
-                         shape=shape)
+    phases = phase_table(
+        config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period, shape=shape
+    )
     sep = _min_separation(rel, t)
     # the station sees only its reports; the truth comes from the emulators' side channel
     true_sep = _min_separation(None, t, "true_min_separation")
     if truth is not None:
-        true_sep = {k: truth[k] for k in ("true_min_separation_m", "true_min_separation_at_s",
-                                           "true_min_separation_pair")}
+        true_sep = {
+            k: truth[k]
+            for k in ("true_min_separation_m", "true_min_separation_at_s", "true_min_separation_pair")
+        }
     out = {
         "fleet": config.name,
         "source": config.source,
@@ -321,15 +345,17 @@ def summarise_station_view(config, record, truth: dict | None = None) -> dict:
     }
     out["checks"] = _checks(out)
     sim_s = float(record.station_run_s)
-    out.update({
-        "sim_s": sim_s,
-        "wall_s": sim_s / record.speedup,
-        "realtime_factor": record.speedup,
-        "speedup": record.speedup,
-        "station_s": sim_s,
-        "formation_epoch_s": record.formation_epoch_s,
-        "link": record.link,
-    })
+    out.update(
+        {
+            "sim_s": sim_s,
+            "wall_s": sim_s / record.speedup,
+            "realtime_factor": record.speedup,
+            "speedup": record.speedup,
+            "station_s": sim_s,
+            "formation_epoch_s": record.formation_epoch_s,
+            "link": record.link,
+        }
+    )
     if truth is not None:
         out["truth"] = truth
     return jsonable(out)
@@ -346,15 +372,46 @@ def write_summary(summary: dict, out_dir: str | Path) -> Path:
     return path
 
 
-CSV_SCALARS = ("airspeed_mps", "cmd_U_mps", "cmd_phi_rad", "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps",
-               "ref_phi_rad", "ref_theta_rad", "ref_psi_rad", "rho_m", "radius_error_m", "shape_error_m")
+CSV_SCALARS = (
+    "airspeed_mps",
+    "cmd_U_mps",
+    "cmd_phi_rad",
+    "cmd_theta_rad",
+    "cmd_psi_rad",
+    "ref_U_mps",
+    "ref_phi_rad",
+    "ref_theta_rad",
+    "ref_psi_rad",
+    "rho_m",
+    "radius_error_m",
+    "shape_error_m",
+)
 
 
 def write_timeseries_csv(ts: dict, path: Path) -> None:
     """Long format: one row per (time, vehicle)."""
     names = [str(x) for x in ts["names"]]
-    header = ["t_s", "vehicle", "phase_index", "rho_d_m", "north_m", "east_m", "down_m", "x_form_m", "y_form_m", "z_form_m",
-              "vn_mps", "ve_mps", "vd_mps", "phi_rad", "theta_rad", "psi_rad", "p_rps", "q_rps", "r_rps"]
+    header = [
+        "t_s",
+        "vehicle",
+        "phase_index",
+        "rho_d_m",
+        "north_m",
+        "east_m",
+        "down_m",
+        "x_form_m",
+        "y_form_m",
+        "z_form_m",
+        "vn_mps",
+        "ve_mps",
+        "vd_mps",
+        "phi_rad",
+        "theta_rad",
+        "psi_rad",
+        "p_rps",
+        "q_rps",
+        "r_rps",
+    ]
     header += list(CSV_SCALARS)
     header += ["target_rho_m", "centroid_offset_m", "centroid_north_m", "centroid_east_m", "centroid_down_m"]
     header += [f"{s}_cmd" for s in SURFACES] + [f"{s}_applied" for s in SURFACES]

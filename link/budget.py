@@ -38,8 +38,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from link.radio import analytic
 from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
-from link.stream_phases import ALIGNED_JITTER_S, SlotTimes, stream_phases_s
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
+from link.stream_phases import ALIGNED_JITTER_S, SlotTimes, stream_phases_s
 
 GUIDANCE = "guidance"
 V1_OVERHEAD, V2_OVERHEAD, SIGNATURE = 8, 12, 13
@@ -58,8 +58,7 @@ def _message_class(dialect, name: str):
     return getattr(dialect, f"MAVLink_{name.lower()}_message", None)
 
 
-def frame_bytes(name: str, mavlink_version: int = 2, signing: bool = False,
-                extensions: bool = False) -> int:
+def frame_bytes(name: str, mavlink_version: int = 2, signing: bool = False, extensions: bool = False) -> int:
     """Wire size of one frame of message ``name`` (see the module docstring for the rules)."""
     cls2 = _message_class(mavlink2, name)
     if cls2 is None:
@@ -105,12 +104,16 @@ class BudgetConfig:
             if not isinstance(table, dict):
                 raise BudgetError(f"{key}: must be a table of message = rate_hz")
             for name, rate in table.items():
-                if rate != GUIDANCE and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0):
-                    raise BudgetError(f"{key}.{name}: rate must be > 0 Hz or \"guidance\", got {rate!r}")
+                if rate != GUIDANCE and (
+                    isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0
+                ):
+                    raise BudgetError(f'{key}.{name}: rate must be > 0 Hz or "guidance", got {rate!r}')
                 frame_bytes(name, self.mavlink_version, self.signing, self.mavlink_extensions)
 
     @classmethod
-    def from_table(cls, budget: dict, radio: RadioParams, n_vehicles: int, where: str = "[link]") -> "BudgetConfig":
+    def from_table(
+        cls, budget: dict, radio: RadioParams, n_vehicles: int, where: str = "[link]"
+    ) -> BudgetConfig:
         kwargs = dict(budget)
         try:
             return cls(n_vehicles=n_vehicles, radio=radio, **kwargs)
@@ -167,7 +170,7 @@ def bursts(cfg: BudgetConfig, n_vehicles: int | None = None, guidance_hz: float 
         ground.setdefault(cfg.rate(rate, guidance_hz), []).append(("ground", name))
     for rate, items in ground.items():
         frames = []
-        for vehicle in range(n):  # per vehicle, its uplink messages in order
+        for _vehicle in range(n):  # per vehicle, its uplink messages in order
             frames += [(name, cfg.frame(name)) for kind, name in items if kind == "uplink"]
         frames += [(name, cfg.frame(name)) for kind, name in items if kind == "ground"]
         out.append(Burst("ground", rate, frames))
@@ -185,7 +188,9 @@ def _copies(b: Burst, n: int) -> int:
     return 1 if b.radio == "ground" else n
 
 
-def utilisation(cfg: BudgetConfig, n_vehicles: int | None = None, guidance_hz: float | None = None) -> tuple[float, float]:
+def utilisation(
+    cfg: BudgetConfig, n_vehicles: int | None = None, guidance_hz: float | None = None
+) -> tuple[float, float]:
     """(with overheads, zero overhead) fraction of channel time used."""
     n = cfg.n_vehicles if n_vehicles is None else n_vehicles
     p = cfg.radio
@@ -212,8 +217,13 @@ def physical_limit_hz(cfg: BudgetConfig, n_vehicles: int | None = None) -> float
     return math.inf if per == 0 else cfg.radio.air_bps / 8.0 / (n * per)
 
 
-def max_rate_hz(cfg: BudgetConfig, limit: float = 1.0, zero_overhead: bool = False,
-                n_vehicles: int | None = None, step_hz: float = 0.001) -> float:
+def max_rate_hz(
+    cfg: BudgetConfig,
+    limit: float = 1.0,
+    zero_overhead: bool = False,
+    n_vehicles: int | None = None,
+    step_hz: float = 0.001,
+) -> float:
     """Largest guidance rate (on a ``step_hz`` grid) whose utilisation stays <= ``limit``."""
     top = physical_limit_hz(cfg, n_vehicles)
     if math.isinf(top):
@@ -290,8 +300,14 @@ def latency_table(cfg: BudgetConfig) -> dict[str, dict]:
             fixed = tx_end[i] + end_in_pkt * bt
             row = table.setdefault(f"{name} {direction(b.radio)}", {"fixed_s": 0.0})
             if fixed >= row["fixed_s"]:
-                row.update(fixed_s=fixed, queueing_s=wq, total_s=fixed + wq,
-                           packet_bytes=sizes[i], radio=b.radio, rate_hz=b.rate_hz)
+                row.update(
+                    fixed_s=fixed,
+                    queueing_s=wq,
+                    total_s=fixed + wq,
+                    packet_bytes=sizes[i],
+                    radio=b.radio,
+                    rate_hz=b.rate_hz,
+                )
     return table
 
 
@@ -314,16 +330,39 @@ class BudgetReport:
     simulation: dict | None = None
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("sizes", "per_radio", "utilisation",
-             "utilisation_zero_overhead", "physical_limit_hz", "max_rate_zero_overhead_hz",
-             "max_rate_hz", "max_rate_design_hz", "max_vehicles", "max_vehicles_design",
-             "latency", "verdict", "headroom", "simulation")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "sizes",
+                "per_radio",
+                "utilisation",
+                "utilisation_zero_overhead",
+                "physical_limit_hz",
+                "max_rate_zero_overhead_hz",
+                "max_rate_hz",
+                "max_rate_design_hz",
+                "max_vehicles",
+                "max_vehicles_design",
+                "latency",
+                "verdict",
+                "headroom",
+                "simulation",
+            )
+        }
         c = self.cfg
-        d["inputs"] = {"n_vehicles": c.n_vehicles, "guidance_rate_hz": c.guidance_rate_hz,
-                       "mavlink_version": c.mavlink_version, "signing": c.signing,
-                       "mavlink_extensions": c.mavlink_extensions, "max_utilisation": c.max_utilisation,
-                       "uplink": c.uplink, "downlink": c.downlink, "ground": c.ground,
-                       "air_bps": c.radio.air_bps, "fec": c.radio.fec}
+        d["inputs"] = {
+            "n_vehicles": c.n_vehicles,
+            "guidance_rate_hz": c.guidance_rate_hz,
+            "mavlink_version": c.mavlink_version,
+            "signing": c.signing,
+            "mavlink_extensions": c.mavlink_extensions,
+            "max_utilisation": c.max_utilisation,
+            "uplink": c.uplink,
+            "downlink": c.downlink,
+            "ground": c.ground,
+            "air_bps": c.radio.air_bps,
+            "fec": c.radio.fec,
+        }
         return d
 
 
@@ -332,25 +371,51 @@ def compute(cfg: BudgetConfig) -> BudgetReport:
     names = dict.fromkeys(list(cfg.uplink) + list(cfg.downlink) + list(cfg.ground))
     sizes = {}
     for name in names:
-        row = {"v1": frame_bytes(name, 1) if _message_class(mavlink1, name) else None,
-               "v2": frame_bytes(name, 2), "v2_signed": frame_bytes(name, 2, True),
-               "used": cfg.frame(name)}
+        row = {
+            "v1": frame_bytes(name, 1) if _message_class(mavlink1, name) else None,
+            "v2": frame_bytes(name, 2),
+            "v2_signed": frame_bytes(name, 2, True),
+            "used": cfg.frame(name),
+        }
         sizes[name] = row
     per_radio = []
     p = cfg.radio
     for b in bursts(cfg):
-        per_radio.append({"radio": b.radio, "rate_hz": b.rate_hz,
-                          "frames": [n for n, _ in b.frames], "burst_bytes": b.bytes,
-                          "packets": b.packets, "copies": _copies(b, cfg.n_vehicles),
-                          "channel_s_per_burst": sum(analytic.packet_channel_time_s(s, p) for s in b.packets)})
+        per_radio.append(
+            {
+                "radio": b.radio,
+                "rate_hz": b.rate_hz,
+                "frames": [n for n, _ in b.frames],
+                "burst_bytes": b.bytes,
+                "packets": b.packets,
+                "copies": _copies(b, cfg.n_vehicles),
+                "channel_s_per_burst": sum(analytic.packet_channel_time_s(s, p) for s in b.packets),
+            }
+        )
     rho, rho0 = utilisation(cfg)
-    verdict = ("FITS" if rho <= cfg.max_utilisation else
-               "MARGINAL (fits the channel, not the design limit)" if rho < 1 else "DOES NOT FIT")
+    verdict = (
+        "FITS"
+        if rho <= cfg.max_utilisation
+        else "MARGINAL (fits the channel, not the design limit)"
+        if rho < 1
+        else "DOES NOT FIT"
+    )
     return BudgetReport(
-        cfg, sizes, per_radio, rho, rho0, physical_limit_hz(cfg),
-        max_rate_hz(cfg, 1.0, zero_overhead=True), max_rate_hz(cfg, 1.0),
-        max_rate_hz(cfg, cfg.max_utilisation), max_vehicles(cfg, 1.0),
-        max_vehicles(cfg, cfg.max_utilisation), latency_table(cfg), verdict, 1.0 - rho)
+        cfg,
+        sizes,
+        per_radio,
+        rho,
+        rho0,
+        physical_limit_hz(cfg),
+        max_rate_hz(cfg, 1.0, zero_overhead=True),
+        max_rate_hz(cfg, 1.0),
+        max_rate_hz(cfg, cfg.max_utilisation),
+        max_vehicles(cfg, 1.0),
+        max_vehicles(cfg, cfg.max_utilisation),
+        latency_table(cfg),
+        verdict,
+        1.0 - rho,
+    )
 
 
 # ---------------------------------------------------------------------- emulator check
@@ -358,8 +423,17 @@ def _nonzero_value(ftype: str):
     """A value whose every little-endian byte is non-zero (so nothing gets truncated)."""
     if ftype in ("float", "double"):
         return 1.0
-    size = {"int8_t": 1, "uint8_t": 1, "uint8_t_mavlink_version": 1, "int16_t": 2, "uint16_t": 2,
-            "int32_t": 4, "uint32_t": 4, "int64_t": 8, "uint64_t": 8}.get(ftype, 1)
+    size = {
+        "int8_t": 1,
+        "uint8_t": 1,
+        "uint8_t_mavlink_version": 1,
+        "int16_t": 2,
+        "uint16_t": 2,
+        "int32_t": 4,
+        "uint32_t": 4,
+        "int64_t": 8,
+        "uint64_t": 8,
+    }.get(ftype, 1)
     return int.from_bytes(b"\x01" * size, "little")
 
 
@@ -370,8 +444,11 @@ def sample_frame(name: str, mav) -> bytes:
     cls1 = _message_class(mavlink1, name)
     base = set(cls1.fieldnames) if cls1 is not None else set(cls.fieldnames)
     args = []
-    for fname, ftype, alen in zip(cls.fieldnames, cls.fieldtypes,
-                                  [cls.array_lengths[cls.ordered_fieldnames.index(f)] for f in cls.fieldnames]):
+    for fname, ftype, alen in zip(
+        cls.fieldnames,
+        cls.fieldtypes,
+        [cls.array_lengths[cls.ordered_fieldnames.index(f)] for f in cls.fieldnames],
+    ):
         if fname not in base:  # a MAVLink 2 extension field: left zero, so it is truncated
             args.append("" if ftype == "char" else ([0] * alen if alen else 0))
         elif ftype == "char":
@@ -418,8 +495,13 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
     def frame(name: str) -> bytes:
         if cfg.mavlink_version == 1:
             cls = _message_class(mavlink1, name)
-            args = [("x" * max(1, a)) if t == "char" else ([_nonzero_value(t)] * a if a else _nonzero_value(t))
-                    for t, a in zip(cls.fieldtypes, [cls.array_lengths[cls.ordered_fieldnames.index(f)] for f in cls.fieldnames])]
+            args = [
+                ("x" * max(1, a)) if t == "char" else ([_nonzero_value(t)] * a if a else _nonzero_value(t))
+                for t, a in zip(
+                    cls.fieldtypes,
+                    [cls.array_lengths[cls.ordered_fieldnames.index(f)] for f in cls.fieldnames],
+                )
+            ]
             return cls(*args).pack(v1)
         return sample_frame(name, mav)
 
@@ -441,6 +523,7 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
         def write(now: float) -> None:
             net.receive(radio, b"".join(frame(n) for n in messages), now)
             wake()
+
         return write
 
     def scatter(sigma: float) -> Callable[[], float]:
@@ -448,8 +531,13 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
 
     # After the radios' own events at equal times, and in stream order among themselves.
     for k, (start, period, radio, messages, jitter) in enumerate(streams):
-        sched.every(period, writer(radio, messages), start_s=start, priority=PRIORITY_DELIVERY + 1 + k,
-                    jitter=scatter(jitter) if jitter else None)
+        sched.every(
+            period,
+            writer(radio, messages),
+            start_s=start,
+            priority=PRIORITY_DELIVERY + 1 + k,
+            jitter=scatter(jitter) if jitter else None,
+        )
     sched.run_until(duration_s)
     net.poll(duration_s)
     st = net.stats()
@@ -469,10 +557,16 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
     for r in st["radios"].values():
         for k, v in r["drops"].items():
             drops[k] = drops.get(k, 0) + v
-    return {"duration_s": duration_s, "seed": seed, "phases": phases, "utilisation": st["channel"]["utilisation"],
-            "transmissions": st["channel"]["transmissions"],
-            "collided_transmissions": st["channel"]["collided_transmissions"],
-            "drops": drops, "latency": lat}
+    return {
+        "duration_s": duration_s,
+        "seed": seed,
+        "phases": phases,
+        "utilisation": st["channel"]["utilisation"],
+        "transmissions": st["channel"]["transmissions"],
+        "collided_transmissions": st["channel"]["collided_transmissions"],
+        "drops": drops,
+        "latency": lat,
+    }
 
 
 # ---------------------------------------------------------------------- text report
@@ -480,62 +574,91 @@ def format_report(rep: BudgetReport) -> str:
     c, p = rep.cfg, rep.cfg.radio
     L = []
     add = L.append
-    add(f"Link budget: {c.n_vehicles} vehicles, guidance {c.guidance_rate_hz:g} Hz, MAVLink {c.mavlink_version}"
+    add(
+        f"Link budget: {c.n_vehicles} vehicles, guidance {c.guidance_rate_hz:g} Hz, MAVLink {c.mavlink_version}"
         f"{' signed' if c.signing else ''}, air {p.air_bps:g} bps{' + RS(255,247) FEC' if p.fec else ''},"
-        f" UART {p.uart_baud} baud, channel {p.channel} ({p.frequency_hz / 1e6:.4f} MHz)")
+        f" UART {p.uart_baud} baud, channel {p.channel} ({p.frequency_hz / 1e6:.4f} MHz)"
+    )
     add("")
     add("Wire size per frame (bytes)            v1    v2  v2+sig  used")
     for name, s in rep.sizes.items():
         v1 = "-" if s["v1"] is None else str(s["v1"])
         add(f"  {name:34s} {v1:>4s} {s['v2']:5d} {s['v2_signed']:7d} {s['used']:5d}")
-    add("  (MAVLink 2 truncates trailing zero payload bytes, so real frames can be shorter;"
-        " signing adds 13 B; RADIO_STATUS is injected locally and never goes on air)")
+    add(
+        "  (MAVLink 2 truncates trailing zero payload bytes, so real frames can be shorter;"
+        " signing adds 13 B; RADIO_STATUS is injected locally and never goes on air)"
+    )
     add("")
-    add(f"Per packet: {p.preamble_bytes}+{p.sync_bytes}+{p.header_bytes}+{p.crc_bytes} B framing"
+    add(
+        f"Per packet: {p.preamble_bytes}+{p.sync_bytes}+{p.header_bytes}+{p.crc_bytes} B framing"
         f", carrier sense {p.carrier_sense_s * 1e3:g} ms, turnaround {p.turnaround_s * 1e3:g} ms;"
-        f" air time of a full {p.packet_max_bytes} B packet {p.air_time_s(p.packet_max_bytes) * 1e3:.1f} ms")
+        f" air time of a full {p.packet_max_bytes} B packet {p.air_time_s(p.packet_max_bytes) * 1e3:.1f} ms"
+    )
     add("Traffic (bursts = frames written together; frame-aware packing into packets):")
     for r in rep.per_radio:
         who = "ground radio" if r["radio"] == "ground" else f"each vehicle (x{r['copies']})"
-        add(f"  {who:22s} {r['rate_hz']:6.3g} Hz  {r['burst_bytes']:4d} B in packets {r['packets']}"
-            f"  -> {r['channel_s_per_burst'] * 1e3:.1f} ms of channel per burst")
+        add(
+            f"  {who:22s} {r['rate_hz']:6.3g} Hz  {r['burst_bytes']:4d} B in packets {r['packets']}"
+            f"  -> {r['channel_s_per_burst'] * 1e3:.1f} ms of channel per burst"
+        )
     add("")
-    add(f"Channel utilisation: {rep.utilisation * 100:.1f}% with overheads,"
-        f" {rep.utilisation_zero_overhead * 100:.1f}% zero-overhead (MAVLink bytes x 8 / air_bps)")
+    add(
+        f"Channel utilisation: {rep.utilisation * 100:.1f}% with overheads,"
+        f" {rep.utilisation_zero_overhead * 100:.1f}% zero-overhead (MAVLink bytes x 8 / air_bps)"
+    )
     gb = guidance_bytes_per_vehicle(c)
-    add(f"Physical limit (zero overhead, guidance frames only, {gb} B per vehicle per update):"
-        f" {rep.physical_limit_hz:.3f} Hz for {c.n_vehicles} vehicles = {p.air_bps / 8:g} B/s / ({c.n_vehicles} x {gb} B)")
+    add(
+        f"Physical limit (zero overhead, guidance frames only, {gb} B per vehicle per update):"
+        f" {rep.physical_limit_hz:.3f} Hz for {c.n_vehicles} vehicles = {p.air_bps / 8:g} B/s / ({c.n_vehicles} x {gb} B)"
+    )
     add(f"Largest guidance rate, zero overhead, all streams:  {rep.max_rate_zero_overhead_hz:.3f} Hz")
     add(f"Largest guidance rate with the modelled overheads:  {rep.max_rate_hz:.3f} Hz (utilisation 100%)")
-    add(f"                         at the design limit {c.max_utilisation * 100:.0f}%:   {rep.max_rate_design_hz:.3f} Hz")
-    add(f"Largest fleet at {c.guidance_rate_hz:g} Hz: {rep.max_vehicles} vehicles (100%),"
-        f" {rep.max_vehicles_design} within the design limit")
+    add(
+        f"                         at the design limit {c.max_utilisation * 100:.0f}%:   {rep.max_rate_design_hz:.3f} Hz"
+    )
+    add(
+        f"Largest fleet at {c.guidance_rate_hz:g} Hz: {rep.max_vehicles} vehicles (100%),"
+        f" {rep.max_vehicles_design} within the design limit"
+    )
     add("")
-    add("Expected latency (s), up = ground->vehicle, down = vehicle->ground, for the frame last in its"
-        " burst:")
+    add(
+        "Expected latency (s), up = ground->vehicle, down = vehicle->ground, for the frame last in its burst:"
+    )
     add("  fixed = UART in + flush gap + carrier sense + air + UART out;")
-    add("  queueing = Pollaczek-Khinchine M/G/1 mean wait on the shared channel (Poisson packets;"
-        " collisions not included)")
+    add(
+        "  queueing = Pollaczek-Khinchine M/G/1 mean wait on the shared channel (Poisson packets;"
+        " collisions not included)"
+    )
     for name, row in rep.latency.items():
-        add(f"  {name:30s} fixed {row['fixed_s']:.3f}  queueing {row['queueing_s']:.3f}  total {row['total_s']:.3f}"
-            f"  ({row['radio']}, packet {row['packet_bytes']} B)")
+        add(
+            f"  {name:30s} fixed {row['fixed_s']:.3f}  queueing {row['queueing_s']:.3f}  total {row['total_s']:.3f}"
+            f"  ({row['radio']}, packet {row['packet_bytes']} B)"
+        )
     if rep.simulation:
         s = rep.simulation
         add("")
-        add(f"Emulator check ({s['duration_s']:g} s on a virtual clock, seed {s['seed']}, {s['phases']} vehicle phases):"
+        add(
+            f"Emulator check ({s['duration_s']:g} s on a virtual clock, seed {s['seed']}, {s['phases']} vehicle phases):"
             f" utilisation {s['utilisation'] * 100:.1f}%, {s['transmissions']} packets,"
-            f" {s['collided_transmissions']} collided, drops {({k: v for k, v in s['drops'].items() if v})}")
+            f" {s['collided_transmissions']} collided, drops { ({k: v for k, v in s['drops'].items() if v}) }"
+        )
         lost = sum(s["drops"].values())
         if lost > 0.01 * s["transmissions"]:
-            add(f"  WARNING: {lost} packet receptions lost ({', '.join(k for k, v in s['drops'].items() if v)})"
+            add(
+                f"  WARNING: {lost} packet receptions lost ({', '.join(k for k, v in s['drops'].items() if v)})"
                 f" with {s['phases']} vehicle phases: radios keying up within the sensing delay collide;"
-                " schedule the vehicles' sends (--phases staggered: vehicle i at i/(n+1) of the period)")
+                " schedule the vehicles' sends (--phases staggered: vehicle i at i/(n+1) of the period)"
+            )
         for name, row in sorted(s["latency"].items()):
-            add(f"  {name:30s} measured mean {row['mean_s']:.3f}  p50 {row['p50_s']:.3f}  p95 {row['p95_s']:.3f}"
-                f"  (n={row['count']})")
+            add(
+                f"  {name:30s} measured mean {row['mean_s']:.3f}  p50 {row['p50_s']:.3f}  p95 {row['p95_s']:.3f}"
+                f"  (n={row['count']})"
+            )
     add("")
-    add(f"Verdict: {rep.verdict}: {rep.utilisation * 100:.1f}% of the channel,"
-        f" headroom {rep.headroom * 100:.1f}% (design limit {c.max_utilisation * 100:.0f}%)")
+    add(
+        f"Verdict: {rep.verdict}: {rep.utilisation * 100:.1f}% of the channel,"
+        f" headroom {rep.headroom * 100:.1f}% (design limit {c.max_utilisation * 100:.0f}%)"
+    )
     return "\n".join(L)
 
 
@@ -563,7 +686,9 @@ def slot_times(cfg: BudgetConfig, loop_tick_s: float, margin_s: float = SLOT_MAR
         return None
     g, v = ground[0], vehicle[0]
     return SlotTimes(
-        ground_burst_s=g.bytes * p.uart_byte_s + p.flush_gap_s + sum(analytic.packet_channel_time_s(k, p) for k in g.packets),
+        ground_burst_s=g.bytes * p.uart_byte_s
+        + p.flush_gap_s
+        + sum(analytic.packet_channel_time_s(k, p) for k in g.packets),
         report_lead_s=v.bytes * p.uart_byte_s + p.flush_gap_s,
         report_channel_s=sum(analytic.packet_channel_time_s(k, p) for k in v.packets),
         tail_s=v.bytes * p.uart_byte_s + loop_tick_s + margin_s,

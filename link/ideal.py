@@ -58,6 +58,11 @@ class IdealLink:
         return 1 << 20
 
     def stats(self) -> dict:
-        return {"time_s": self.now_s, "ideal": True,
-                "radios": {n: {"bytes_offered": self.bytes_in[n], "bytes_delivered": self.bytes_out[n]}
-                           for n in self.names}}
+        return {
+            "time_s": self.now_s,
+            "ideal": True,
+            "radios": {
+                n: {"bytes_offered": self.bytes_in[n], "bytes_delivered": self.bytes_out[n]}
+                for n in self.names
+            },
+        }

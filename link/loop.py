@@ -49,10 +49,14 @@ class SpeedupClock:
         ``math.inf``: never re-anchor (lateness is only measured).
     """
 
-    def __init__(self, speedup: float = 1.0, clock: Callable[[], float] = time.monotonic,
-                 max_lag_s: float = math.inf) -> None:
-        if isinstance(speedup, bool) or not isinstance(speedup, (int, float)) or not (
-                math.isfinite(speedup) and speedup > 0):
+    def __init__(
+        self, speedup: float = 1.0, clock: Callable[[], float] = time.monotonic, max_lag_s: float = math.inf
+    ) -> None:
+        if (
+            isinstance(speedup, bool)
+            or not isinstance(speedup, (int, float))
+            or not (math.isfinite(speedup) and speedup > 0)
+        ):
             raise ValueError(f"speedup must be a finite number > 0; got {speedup!r}")
         if not max_lag_s > 0:
             raise ValueError(f"max_lag_s must be > 0; got {max_lag_s!r}")
@@ -169,8 +173,9 @@ class TickStats:
     Times are in whatever unit the caller uses (wall or model seconds), consistently.
     """
 
-    def __init__(self, period_s: float | None = None, size: int = SAMPLES,
-                 late_threshold: float = math.inf) -> None:
+    def __init__(
+        self, period_s: float | None = None, size: int = SAMPLES, late_threshold: float = math.inf
+    ) -> None:
         self.period_s = period_s
         self.lateness = Samples(size, late_threshold)
         self.jitter = Samples(size)
@@ -200,7 +205,13 @@ def quantiles_s(x) -> dict:
     if a.size == 0:
         return {"count": 0}
     p50, p95 = np.percentile(a, [50, 95])
-    return {"count": int(a.size), "p50_s": float(p50), "p95_s": float(p95), "max_s": float(a.max()), "mean_s": float(a.mean())}
+    return {
+        "count": int(a.size),
+        "p50_s": float(p50),
+        "p95_s": float(p95),
+        "max_s": float(a.max()),
+        "mean_s": float(a.mean()),
+    }
 
 
 def achieved_rate_hz(times_s) -> float | None:
@@ -209,4 +220,3 @@ def achieved_rate_hz(times_s) -> float | None:
     if t.size < 2 or not t[-1] > t[0]:
         return None
     return float((t.size - 1) / (t[-1] - t[0]))
-

@@ -87,6 +87,10 @@ class PeerBinding:
         return FOREIGN
 
     def summary(self) -> dict:
-        return {"source": None if self.source is None else str(self.source), "binds": self.binds,
-                "rebinds": self.rebinds, "foreign_frames_by_type": dict(sorted(self.foreign.items())),
-                "unbound_frames_by_type": dict(sorted(self.unbound.items()))}
+        return {
+            "source": None if self.source is None else str(self.source),
+            "binds": self.binds,
+            "rebinds": self.rebinds,
+            "foreign_frames_by_type": dict(sorted(self.foreign.items())),
+            "unbound_frames_by_type": dict(sorted(self.unbound.items())),
+        }

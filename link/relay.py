@@ -33,8 +33,14 @@ OUTPUT_PAUSE_BYTES = 16384  # with output_backpressure: stop reading while an ou
 class Relay:
     """Relays bytes between ``transports`` (name -> Transport) through ``model``."""
 
-    def __init__(self, transports: Mapping[str, Transport], model, speedup: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic, output_backpressure: bool = False) -> None:
+    def __init__(
+        self,
+        transports: Mapping[str, Transport],
+        model,
+        speedup: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+        output_backpressure: bool = False,
+    ) -> None:
         self.transports = dict(transports)
         self.model = model
         self.model_clock = SpeedupClock(speedup, clock)
@@ -55,7 +61,8 @@ class Relay:
         """Read a transport unless its radio holds CTS off (or, with ``output_backpressure``,
         some output is backed up); watch for writability while it holds unsent bytes."""
         backed_up = self.output_backpressure and any(
-            t.pending_bytes > OUTPUT_PAUSE_BYTES for t in self.transports.values())
+            t.pending_bytes > OUTPUT_PAUSE_BYTES for t in self.transports.values()
+        )
         for name, t in self.transports.items():
             read = t.datagram or (self.model.host_room(name) > 0 and not backed_up)
             mask = (selectors.EVENT_READ if read else 0) | (selectors.EVENT_WRITE if t.pending_bytes else 0)
@@ -98,8 +105,12 @@ class Relay:
             if t.pending_bytes:
                 t.flush_pending()
 
-    def run(self, duration_s: float | None = None, stats_every_s: float = 0.0,
-            on_stats: Callable[[dict], None] | None = None) -> None:
+    def run(
+        self,
+        duration_s: float | None = None,
+        stats_every_s: float = 0.0,
+        on_stats: Callable[[dict], None] | None = None,
+    ) -> None:
         """Relay until :attr:`stop_requested` or ``duration_s`` wall seconds."""
         t_end = None if duration_s is None else self.clock() + duration_s
         next_stats = self.clock() + stats_every_s if stats_every_s > 0 else math.inf
@@ -117,8 +128,13 @@ class Relay:
         """The relay's own health: ``turns`` taken; ``max_lag_s``, the worst lateness of a model
         event (model seconds, 0 before the first); ``late_events``, those handled more than
         ``LATE_S`` wall seconds late; ``lag_s``, the lateness quantiles (model seconds)."""
-        return {"turns": self.turns, "max_lag_s": max(0.0, self.lag.max), "late_events": self.lag.above,
-                "speedup": self.speedup, "lag_s": self.lag.quantiles(suffix="_s")}
+        return {
+            "turns": self.turns,
+            "max_lag_s": max(0.0, self.lag.max),
+            "late_events": self.lag.above,
+            "speedup": self.speedup,
+            "lag_s": self.lag.quantiles(suffix="_s"),
+        }
 
     def close(self) -> None:
         self._sel.close()

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 # Priorities at equal times: lower runs first (hil/lockstep places its events between them).
 PRIORITY_DELIVERY = 10  # link deliveries: what arrives at t is there for everything else at t
@@ -105,8 +106,12 @@ class Scheduler:
 
         self.at(max(start_s + jitter(), self.now_s) if jitter else start_s, fire, priority)
 
-    def attach(self, component: ClockedComponent, on_output: Callable[[float, object], None],
-               priority: int = PRIORITY_DELIVERY) -> Callable[[], None]:
+    def attach(
+        self,
+        component: ClockedComponent,
+        on_output: Callable[[float, object], None],
+        priority: int = PRIORITY_DELIVERY,
+    ) -> Callable[[], None]:
         """Drive ``component``: poll it at its ``next_event_s()`` and hand each result to
         ``on_output(now, out)``; returns a ``wake()`` to call when its inputs change."""
         key = id(component)

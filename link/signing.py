@@ -93,7 +93,7 @@ counters: ``signing_unsigned``, ``signing_bad_signature``, ``signing_replay``,
 ``signing_too_old``, ``signing_malformed``; accepted: ``signing_ok``,
 ``signing_unsigned_allowed``) and dropped before any handler sees it, so with a key nothing
 but RADIO_STATUS acts on an endpoint unless correctly signed -- requests included (the spec:
-"All other packets will be rejected if not signed!"; see ``firmware_model/endpoint.py``).
+"All other packets will be rejected if not signed!"; see ``firmware_model/firmware/endpoint.py``).
 
 Link IDs. With ``link_id=None`` (the default) each frame is signed with link ID = its
 ``target_system`` (0 for a message without one, as HEARTBEAT): the runners group an
@@ -128,9 +128,9 @@ import re
 import stat
 import struct
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from pymavlink.dialects.v20 import common as _dialect
 
@@ -234,7 +234,8 @@ def load_key_file(path) -> bytes:
         if mode & 0o077:
             raise SigningKeyError(
                 f"signing key file {path}: mode {mode:#o} lets group or others read or write it; "
-                f"it must be 0o600 or stricter (chmod 600 {path})")
+                f"it must be 0o600 or stricter (chmod 600 {path})"
+            )
         try:
             raw = os.read(fd, 4096)
         except OSError as exc:
@@ -248,7 +249,7 @@ def load_key_file(path) -> bytes:
     if "\n" in text or "\r" in text:
         raise SigningKeyError(f"signing key file {path}: more than one line; expected 64 hex characters")
     if not _HEX_KEY.fullmatch(text):
-        what = (f"{len(text)} characters" if len(text) != 64 else "64 characters, not all hex digits")
+        what = f"{len(text)} characters" if len(text) != 64 else "64 characters, not all hex digits"
         raise SigningKeyError(f"signing key file {path}: holds {what}; expected 64 hex characters")
     return bytes.fromhex(text)
 
@@ -308,8 +309,10 @@ class TimestampStore:
         if int(save_every) < 1:
             raise ValueError(f"save_every must be >= 1 timestamp unit; got {save_every!r}")
         if int(margin) < int(save_every):
-            raise ValueError(f"margin ({margin!r}) must be >= save_every ({save_every!r}), "
-                             "else a crash can reuse timestamps")
+            raise ValueError(
+                f"margin ({margin!r}) must be >= save_every ({save_every!r}), "
+                "else a crash can reuse timestamps"
+            )
         self.path = Path(path)
         self.save_every = int(save_every)
         self.margin = int(margin)
@@ -327,10 +330,10 @@ class TimestampStore:
             value = int(text.strip())
         except ValueError:
             raise TimestampStoreError(
-                f"signing timestamp file {self.path}: not one decimal integer") from None
+                f"signing timestamp file {self.path}: not one decimal integer"
+            ) from None
         if not 0 <= value <= TIMESTAMP_MAX:
-            raise TimestampStoreError(
-                f"signing timestamp file {self.path}: {value} is outside 0..2**48-1")
+            raise TimestampStoreError(f"signing timestamp file {self.path}: {value} is outside 0..2**48-1")
         return value
 
     def resume_timestamp(self) -> int | None:
@@ -364,7 +367,9 @@ class TimestampStore:
                 tmp.unlink()
             except OSError:
                 pass
-            raise TimestampStoreError(f"signing timestamp file {self.path}: cannot be written ({exc})") from None
+            raise TimestampStoreError(
+                f"signing timestamp file {self.path}: cannot be written ({exc})"
+            ) from None
         try:  # make the rename itself durable; not every filesystem allows fsync on a directory
             dfd = os.open(self.path.parent, os.O_RDONLY)
             try:
@@ -382,8 +387,9 @@ def _crc_extra(msgid: int) -> int:
     try:
         return _dialect.mavlink_map[msgid].crc_extra
     except KeyError:
-        raise ValueError(f"cannot sign message id {msgid}: not in the v20 common dialect "
-                         "(CRC_EXTRA unknown)") from None
+        raise ValueError(
+            f"cannot sign message id {msgid}: not in the v20 common dialect (CRC_EXTRA unknown)"
+        ) from None
 
 
 def _stamp_block(key: bytes, signed_part: bytes) -> bytes:
@@ -407,8 +413,15 @@ class Signer:
         is given every timestamp before the frame carrying it is returned.
     """
 
-    def __init__(self, key: bytes | None, link_id: int, timestamp_source: Callable[[], int], *,
-                 store: TimestampStore | None = None, link_keys=None) -> None:
+    def __init__(
+        self,
+        key: bytes | None,
+        link_id: int,
+        timestamp_source: Callable[[], int],
+        *,
+        store: TimestampStore | None = None,
+        link_keys=None,
+    ) -> None:
         self._key = None if key is None else _check_key(key)
         # per-vehicle keys: the key of each link ID (one timestamp sequence for all of them)
         self._link_keys = {int(k): _check_key(v) for k, v in (link_keys or {}).items()}
@@ -441,8 +454,10 @@ class Signer:
         now = int(self._source())
         ts = max(self._last + 1, now)
         if ts > TIMESTAMP_MAX:
-            raise ValueError(f"signing timestamp {ts} overflows 48 bits (timestamp_source or "
-                             "an observed timestamp is beyond 2104)")
+            raise ValueError(
+                f"signing timestamp {ts} overflows 48 bits (timestamp_source or "
+                "an observed timestamp is beyond 2104)"
+            )
         return ts
 
     def sign(self, frame: bytes, link_id: int | None = None) -> bytes:
@@ -460,8 +475,7 @@ class Signer:
         if frame[2] & IFLAG_SIGNED:
             raise ValueError("frame is already signed")
         if len(frame) != _HEADER_V2 + frame[1] + _CRC_LEN:
-            raise ValueError(f"frame length {len(frame)} does not match its header "
-                             f"(payload {frame[1]})")
+            raise ValueError(f"frame length {len(frame)} does not match its header (payload {frame[1]})")
         link = self.link_id if link_id is None else link_id
         if not isinstance(link, int) or not 0 <= link <= 255:
             raise ValueError(f"link_id must be an integer within 0..255; got {link!r}")
@@ -527,10 +541,18 @@ class Verifier:
         Prepended to those keys (an endpoint counts ``signing_replay`` etc. among its own).
     """
 
-    def __init__(self, key: bytes | None, *, accept_unsigned=DEFAULT_ACCEPT_UNSIGNED,
-                 now_timestamp: Callable[[], int], max_streams: int = MAX_STREAMS,
-                 counters: dict[str, int] | None = None, counter_prefix: str = "",
-                 sender_keys=None, link_filter: int | None = None) -> None:
+    def __init__(
+        self,
+        key: bytes | None,
+        *,
+        accept_unsigned=DEFAULT_ACCEPT_UNSIGNED,
+        now_timestamp: Callable[[], int],
+        max_streams: int = MAX_STREAMS,
+        counters: dict[str, int] | None = None,
+        counter_prefix: str = "",
+        sender_keys=None,
+        link_filter: int | None = None,
+    ) -> None:
         self._key = None if key is None else _check_key(key)
         # per-vehicle keys: each sender's key by its sysid (a sender without one: ``key``)
         self._sender_keys = {int(k): _check_key(v) for k, v in (sender_keys or {}).items()}
@@ -541,7 +563,9 @@ class Verifier:
         try:
             self.accept_unsigned = frozenset(int(m) for m in accept_unsigned)
         except (TypeError, ValueError):
-            raise ValueError(f"accept_unsigned must be a set of message ids; got {accept_unsigned!r}") from None
+            raise ValueError(
+                f"accept_unsigned must be a set of message ids; got {accept_unsigned!r}"
+            ) from None
         if not callable(now_timestamp):
             raise ValueError("now_timestamp must be a callable returning a signing timestamp")
         if not isinstance(max_streams, int) or max_streams < 1:
@@ -689,14 +713,25 @@ class LinkSigning:
     def signer(self) -> Signer:
         """A new :class:`Signer` (resuming from the store, when there is one)."""
         store = None if self.store_path is None else TimestampStore(self.store_path)
-        return Signer(self.key, 0 if self.link_id is None else self.link_id, self.timestamp_source, store=store,
-                      link_keys=self.link_keys)
+        return Signer(
+            self.key,
+            0 if self.link_id is None else self.link_id,
+            self.timestamp_source,
+            store=store,
+            link_keys=self.link_keys,
+        )
 
     def verifier(self, counters: dict[str, int] | None = None, counter_prefix: str = "signing_") -> Verifier:
         """A new :class:`Verifier` counting into ``counters`` as ``signing_<kind>``."""
-        return Verifier(self.key, accept_unsigned=self.accept_unsigned, now_timestamp=self.timestamp_source,
-                        counters=counters, counter_prefix=counter_prefix, sender_keys=self.sender_keys,
-                        link_filter=self.link_filter)
+        return Verifier(
+            self.key,
+            accept_unsigned=self.accept_unsigned,
+            now_timestamp=self.timestamp_source,
+            counters=counters,
+            counter_prefix=counter_prefix,
+            sender_keys=self.sender_keys,
+            link_filter=self.link_filter,
+        )
 
     @property
     def per_vehicle(self) -> bool:

@@ -27,9 +27,9 @@ phase 0 of each period.
 
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import dataclass
+
+import numpy as np
 
 STREAM_PHASES = ("slotted", "staggered", "aligned", "random")
 ALIGNED_JITTER_S = 0.001  # assumed: scatter of GPS-aligned fix outputs across vehicles (1 sigma)
@@ -54,15 +54,23 @@ def slotted_fits(n: int, period_s: float, slots: SlotTimes | None) -> bool:
     return slots is not None and n > 0 and slots.guard_s(n, period_s) >= 0.0
 
 
-def stream_phases_s(kind: str, n: int, period_s: float, rng: np.random.Generator | None = None,
-                    slots: SlotTimes | None = None, scatter_s: float = 0.0) -> list[float]:
+def stream_phases_s(
+    kind: str,
+    n: int,
+    period_s: float,
+    rng: np.random.Generator | None = None,
+    slots: SlotTimes | None = None,
+    scatter_s: float = 0.0,
+) -> list[float]:
     """Start time (s, within the first period) of each of ``n`` vehicles' streams."""
     if kind not in STREAM_PHASES:
         raise ValueError(f"stream phases must be one of {', '.join(STREAM_PHASES)}; got {kind!r}")
     if kind == "slotted" and slotted_fits(n, period_s, slots):
         g = slots.guard_s(n, period_s)
-        return [slots.ground_burst_s + g + i * (slots.report_channel_s + g) - slots.report_lead_s
-                for i in range(n)]
+        return [
+            slots.ground_burst_s + g + i * (slots.report_channel_s + g) - slots.report_lead_s
+            for i in range(n)
+        ]
     if kind in ("slotted", "staggered"):
         return [period_s * (i + 1) / (n + 1) for i in range(n)]
     if (kind == "random" or scatter_s > 0) and rng is None:

@@ -1,6 +1,6 @@
 """The wire contract: which MAVLink messages cross the link and what every field means.
 
-Both sides import this module: the vehicle (``firmware_model/endpoint.py``) and the ground
+Both sides import this module: the vehicle (``firmware_model/firmware/endpoint.py``) and the ground
 station (``gcs/``). Nothing else in the project defines a MAVLink scaling, a mode number or the
 ``thrust`` <-> airspeed mapping. It owns no state beyond the frame parser's buffer.
 
@@ -70,8 +70,8 @@ HOME_POSITION (242)   vehicle   on request: the fleet origin (lat/lon degE7, alt
                       -> gcs    x = y = z = 0, q = identity.
 SYS_STATUS (1)        vehicle   1 Hz (off through the MU-2 radio, whose budget has no room), on
                       -> gcs    request: sensor present / enabled / health bits
-                                (``firmware_model/sys_status.py``); battery "unknown".
-PARAM_REQUEST_LIST    gcs ->    the parameter protocol (``firmware_model/params.py``): the list
+                                (``firmware_model/firmware/sys_status.py``); battery "unknown".
+PARAM_REQUEST_LIST    gcs ->    the parameter protocol (``firmware_model/firmware/params.py``): the list
 (21) / _READ (20) /   vehicle   paced at 20 per s, read by name or index, set answered with the
 PARAM_SET (23)                  value in force; PARAM_VALUE (22) back, float-cast values.
 RADIO_STATUS (109)    radio     sent by the radio modem emulation (``link``), never by the vehicle
@@ -87,7 +87,7 @@ Each vehicle has one (the fleet file's ``command_profile``, per ``[[vehicle]]``,
 - ``"paper"``: the paper's SH7145F (Sec. IV: "guidance commands U, phi, theta and psi"). The
   vehicle tracks U, theta and psi; ``thrust`` is the commanded airspeed
   (:func:`thrust_to_airspeed`); the roll in ``q`` is carried but the firmware derives its bank
-  from its own shaped heading (``firmware_model/command_shaper.py``). The table above.
+  from its own shaped heading (``firmware_model/firmware/command_shaper.py``). The table above.
 - ``"ardupilot"``: what ArduPlane reads, confirmed in its source (ArduPilot/ardupilot master):
 
   * ``ArduPlane/GCS_Mavlink.cpp`` ``GCS_MAVLINK_Plane::handle_set_attitude_target``: only in
@@ -142,8 +142,8 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 import pymap3d
@@ -213,12 +213,14 @@ CUSTOM_MODE_GUIDED = 15  # ArduPlane GUIDED: fly the ground station's attitude t
 CUSTOM_MODE_RTL = 11  # ArduPlane RTL: fly to home (the fleet origin) and loiter there
 CUSTOM_MODE_LOITER = 12  # ArduPlane LOITER: circle the point where the mode was entered
 #: The modes the emulated vehicle has (no MANUAL, CIRCLE, AUTO: it flies no mission and has no RC).
-MODE_NAMES = {CUSTOM_MODE_CRUISE: "CRUISE", CUSTOM_MODE_GUIDED: "GUIDED",
-              CUSTOM_MODE_RTL: "RTL", CUSTOM_MODE_LOITER: "LOITER"}
+MODE_NAMES = {
+    CUSTOM_MODE_CRUISE: "CRUISE",
+    CUSTOM_MODE_GUIDED: "GUIDED",
+    CUSTOM_MODE_RTL: "RTL",
+    CUSTOM_MODE_LOITER: "LOITER",
+}
 
-BASE_MODE_ALWAYS = (
-    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-)
+BASE_MODE_ALWAYS = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
 
 # -- SET_ATTITUDE_TARGET type_mask bits (pymavlink's ATTITUDE_TARGET_TYPEMASK) ------------------
 TYPEMASK_BODY_RATES_IGNORE = (
@@ -338,7 +340,9 @@ def boot_ms(now_s: float) -> int:
 
 
 # -- attitude ------------------------------------------------------------------------------------
-def euler_to_quaternion(phi_rad: float, theta_rad: float, psi_rad: float) -> tuple[float, float, float, float]:
+def euler_to_quaternion(
+    phi_rad: float, theta_rad: float, psi_rad: float
+) -> tuple[float, float, float, float]:
     """[w, x, y, z] of the 3-2-1 rotation (yaw psi, then pitch theta, then roll phi), body in NED."""
     cf, sf = math.cos(phi_rad / 2), math.sin(phi_rad / 2)
     ct, st = math.cos(theta_rad / 2), math.sin(theta_rad / 2)
@@ -393,8 +397,15 @@ class GlobalPosition:
     vel_ned_mps: tuple[float, float, float]  # 0.01 m/s, int16 range
     course_rad: float | None  # 0.01 deg, wrapped to [0, 2 pi)
 
-    RESOLUTION = {"time_s": 1e-3, "lat_deg": 1e-7, "lon_deg": 1e-7, "alt_m": 1e-3,
-                  "relative_alt_m": 1e-3, "vel_ned_mps": 1e-2, "course_rad": math.radians(0.01)}
+    RESOLUTION = {
+        "time_s": 1e-3,
+        "lat_deg": 1e-7,
+        "lon_deg": 1e-7,
+        "alt_m": 1e-3,
+        "relative_alt_m": 1e-3,
+        "vel_ned_mps": 1e-2,
+        "course_rad": math.radians(0.01),
+    }
 
     def fields(self) -> dict[str, int]:
         """Integer message fields, rounded to the nearest LSB and clamped to the field range."""
@@ -415,11 +426,11 @@ class GlobalPosition:
             "hdg": hdg,
         }
 
-    def encode(self, mav: "mavlink.MAVLink") -> "mavlink.MAVLink_global_position_int_message":
+    def encode(self, mav: mavlink.MAVLink) -> mavlink.MAVLink_global_position_int_message:
         return mav.global_position_int_encode(**self.fields())
 
     @classmethod
-    def from_msg(cls, msg) -> "GlobalPosition":
+    def from_msg(cls, msg) -> GlobalPosition:
         """Decode a GLOBAL_POSITION_INT message (any object with its fields)."""
         course = None if msg.hdg == HDG_UNKNOWN else math.radians(msg.hdg / 100.0)
         return cls(
@@ -440,8 +451,9 @@ def ned_to_geodetic(pos_ned_m, origin_lla: tuple[float, float, float]) -> tuple[
     return float(lat), float(lon), float(alt)
 
 
-def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float,
-                    origin_lla: tuple[float, float, float]) -> tuple[float, float, float]:
+def geodetic_to_ned(
+    lat_deg: float, lon_deg: float, alt_m: float, origin_lla: tuple[float, float, float]
+) -> tuple[float, float, float]:
     """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d)."""
     n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, *origin_lla)
     return float(n), float(e), float(d)
@@ -459,8 +471,9 @@ class VehicleStatus:
     mode_name: str
 
 
-def heartbeat_fields(armed: bool, guided: bool, failsafe: bool,
-                     holding_mode: int = CUSTOM_MODE_CRUISE) -> dict[str, int]:
+def heartbeat_fields(
+    armed: bool, guided: bool, failsafe: bool, holding_mode: int = CUSTOM_MODE_CRUISE
+) -> dict[str, int]:
     """HEARTBEAT fields for a vehicle state (see the table in the module docstring).
 
     ``holding_mode``: the custom_mode reported when not flying guidance setpoints (CRUISE,
@@ -514,8 +527,14 @@ class WireCodec:
     bytes back into messages with bad input counted (:class:`FrameParser`).
     """
 
-    def __init__(self, sysid: int, compid: int, mavlink_version: int = 2,
-                 counters: dict[str, int] | None = None, signing: LinkSigning | None = None) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        mavlink_version: int = 2,
+        counters: dict[str, int] | None = None,
+        signing: LinkSigning | None = None,
+    ) -> None:
         if mavlink_version not in (1, 2):
             raise ValueError(f"mavlink_version must be 1 or 2; got {mavlink_version!r}")
         if signing is not None and mavlink_version != 2:
@@ -626,7 +645,7 @@ class FrameParser:
     checked, or contain no magic byte. So no valid frame is lost to bad bytes before it.
     """
 
-    def __init__(self, mav: "mavlink.MAVLink", counters: dict[str, int] | None = None) -> None:
+    def __init__(self, mav: mavlink.MAVLink, counters: dict[str, int] | None = None) -> None:
         self.mav = mav
         self.counters = counters if counters is not None else {}
         for key in PARSER_COUNTERS:
@@ -657,7 +676,7 @@ class FrameParser:
         if buf[i] == _MAGIC_V2 and buf[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
             return None, "bad_flags"
         try:
-            msg = self.mav.decode(bytearray(buf[i:i + n]))
+            msg = self.mav.decode(bytearray(buf[i : i + n]))
         except mavlink.MAVError as exc:
             return None, ("crc_errors" if "CRC" in str(exc) else "bad_payload")
         except Exception:  # noqa: BLE001 - struct/encoding errors inside pymavlink: bad input
@@ -748,8 +767,8 @@ def thrust_body_x(frame: bytes) -> float | None:
     if len(frame) < _HEADER_V1 + 2 or frame[0] != _MAGIC_V2:
         return None
     sig = _SIGNATURE_LEN if frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else 0
-    payload = frame[_HEADER_V2:len(frame) - 2 - sig]
+    payload = frame[_HEADER_V2 : len(frame) - 2 - sig]
     if len(payload) <= _SET_ATTITUDE_TARGET_BASE_LEN:
         return None
-    ext = payload[_SET_ATTITUDE_TARGET_BASE_LEN:_SET_ATTITUDE_TARGET_BASE_LEN + 12].ljust(12, b"\x00")
+    ext = payload[_SET_ATTITUDE_TARGET_BASE_LEN : _SET_ATTITUDE_TARGET_BASE_LEN + 12].ljust(12, b"\x00")
     return struct.unpack("<3f", ext)[0]

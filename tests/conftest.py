@@ -17,10 +17,17 @@ ROOT = Path(__file__).resolve().parents[1]
 # examples; a failure prints its reproduction blob. too_slow is a wall-clock check, off so a
 # loaded machine cannot fail a deterministic test. A test's own @settings(max_examples=...)
 # still applies. HYPOTHESIS_PROFILE=explore draws fresh random examples for a bug hunt.
-settings.register_profile("deterministic", derandomize=True, max_examples=100, deadline=None,
-                          print_blob=True, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("explore", max_examples=1000, deadline=None, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile(
+    "deterministic",
+    derandomize=True,
+    max_examples=100,
+    deadline=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.register_profile(
+    "explore", max_examples=1000, deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
+)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 

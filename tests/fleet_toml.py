@@ -19,8 +19,11 @@ def dump_fleet(data: dict) -> str:
     lines: list[str] = []
 
     def table(name, d):
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)
-                   and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        scalars = {
+            k: v
+            for k, v in d.items()
+            if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
+        }
         lines.append(f"[{name}]")
         lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
         for k, v in d.items():

@@ -62,8 +62,12 @@ def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
 
 def test_imports_flow_downwards_only():
     edges = _imports(_modules())
-    bad = sorted(f"{m} -> {t}" for m, ts in edges.items() for t in ts
-                 if t.split(".")[0] not in ALLOWED[m.split(".")[0]])
+    bad = sorted(
+        f"{m} -> {t}"
+        for m, ts in edges.items()
+        for t in ts
+        if t.split(".")[0] not in ALLOWED[m.split(".")[0]]
+    )
     assert not bad, "imports against the layer picture:\n" + "\n".join(bad)
 
 

@@ -42,9 +42,9 @@ from distributed import as_completed
 
 from hil.campaign import worker as campaign_worker
 from hil.campaign.run import execute, open_client
-from hil.campaign.worker import CampaignSetup, fly, pack_row, unpack_row
 from hil.campaign.spec import BaseFleet, Run, run_id
 from hil.campaign.table import CampaignTable, summary_row
+from hil.campaign.worker import CampaignSetup, fly, pack_row, unpack_row
 from hil.compose import station_config
 from hil.fleet_file import load_fleet
 from hil.lockstep.simulation import run_lockstep
@@ -86,8 +86,17 @@ def single_runs(client, base: BaseFleet, runs: list[Run], worker: str) -> list[d
     """Each flight alone: one task at a time, on one worker, the others idle."""
     rows = []
     for r in runs:
-        f = client.submit(fly, base.sha256, r.overrides, r.seed, r.run_id, None, key="bench-single-" + r.run_id,
-                          workers=[worker], allow_other_workers=False)
+        f = client.submit(
+            fly,
+            base.sha256,
+            r.overrides,
+            r.seed,
+            r.run_id,
+            None,
+            key="bench-single-" + r.run_id,
+            workers=[worker],
+            allow_other_workers=False,
+        )
         rows.append(unpack_row(f.result()))
         f.release()
     return rows
@@ -139,7 +148,9 @@ def throughput(client, name: str, n: int, n_workers: int, rounds: int, out: Path
         if errors:
             raise SystemExit(f"{name}: {len(errors)} flights failed: {errors[0]}")
         with OtherLoad() as load:
-            outcome = execute(client, base, _runs(base, m, f"parallel-{k}"), CampaignTable(out / f"{name}-{k}", []))
+            outcome = execute(
+                client, base, _runs(base, m, f"parallel-{k}"), CampaignTable(out / f"{name}-{k}", [])
+            )
         parallel_load.append(load.cores)
         single += these
         walls.append(outcome.wall_s)
@@ -147,19 +158,32 @@ def throughput(client, name: str, n: int, n_workers: int, rounds: int, out: Path
         effs.append(sum(r["run_wall_s"] for r in these) / (n_workers * outcome.wall_s))
         effs_core.append(sum(r["wall_s"] for r in these) / (n_workers * outcome.wall_s))
     wall = sum(walls)
-    return {"name": name, "n": m * rounds, "rounds": rounds, "wall_s": wall, "failed": failed,
-            "runs_per_min": m * rounds / wall * 60.0, "eff_task": statistics.median(effs), "effs": effs,
-            "eff_core": statistics.median(effs_core), "sim_s": single[0]["sim_s"], "single": single,
-            "core_sum_s": sum(r["wall_s"] for r in single), "task_sum_s": sum(r["run_wall_s"] for r in single),
-            "other_serial": max(serial_load), "other_parallel": max(parallel_load)}
+    return {
+        "name": name,
+        "n": m * rounds,
+        "rounds": rounds,
+        "wall_s": wall,
+        "failed": failed,
+        "runs_per_min": m * rounds / wall * 60.0,
+        "eff_task": statistics.median(effs),
+        "effs": effs,
+        "eff_core": statistics.median(effs_core),
+        "sim_s": single[0]["sim_s"],
+        "single": single,
+        "core_sum_s": sum(r["wall_s"] for r in single),
+        "task_sum_s": sum(r["run_wall_s"] for r in single),
+        "other_serial": max(serial_load),
+        "other_parallel": max(parallel_load),
+    }
 
 
 # -- per-flight breakdown (runs inside a worker) ----------------------------------------------------
 def breakdown(base_sha256: str, seeds: list[int]) -> dict:
     """Time each stage of ``hil.campaign.worker.fly`` for ``seeds``, then profile them (worker side)."""
     base = campaign_worker._BASES[base_sha256]
-    stages: dict[str, list[float]] = {k: [] for k in ("fleet", "preflight", "setup", "event_loop",
-                                                      "summary", "row", "task")}
+    stages: dict[str, list[float]] = {
+        k: [] for k in ("fleet", "preflight", "setup", "event_loop", "summary", "row", "task")
+    }
     for seed in seeds:
         t0 = time.perf_counter()
         config = base.config({}, seed)
@@ -192,8 +216,16 @@ def breakdown(base_sha256: str, seeds: list[int]) -> dict:
 # -- scale ------------------------------------------------------------------------------------------
 def cheap_flight(base_sha256, overrides, seed, rid, keep_dir=None):
     """A trivially cheap task with a row shaped like a flight's (seed, a varied key, 150 numbers)."""
-    row = {"run_id": rid, "seed": seed, **dict(overrides), "error": None, "run_wall_s": 0.0, "worker": "w",
-           "fleet": "paper-ideal", "source": "examples/paper-ideal.toml"}
+    row = {
+        "run_id": rid,
+        "seed": seed,
+        **dict(overrides),
+        "error": None,
+        "run_wall_s": 0.0,
+        "worker": "w",
+        "fleet": "paper-ideal",
+        "source": "examples/paper-ideal.toml",
+    }
     row.update({f"metric.{i}": seed * 1e-3 + i / 7.0 for i in range(N_METRICS)})
     return pack_row(row)
 
@@ -210,41 +242,74 @@ def scale(client, sizes: list[int], out: Path) -> list[dict]:
         rss1 = proc.memory_info().rss
         # plain Dask: the same tasks (other keys), submitted and collected, no table
         t0 = time.perf_counter()
-        futures = [client.submit(cheap_flight, base.sha256, r.overrides, r.seed, r.run_id, None,
-                                 key="bench-plain-" + r.run_id) for r in runs]
+        futures = [
+            client.submit(
+                cheap_flight, base.sha256, r.overrides, r.seed, r.run_id, None, key="bench-plain-" + r.run_id
+            )
+            for r in runs
+        ]
         for f, _row in as_completed(futures, with_results=True):
             f.release()
         plain_s = time.perf_counter() - t0
         folder = out / f"scale-{n}"
-        results.append({"n": n, "wall_s": outcome.wall_s, "plain_s": plain_s, "flushes": table.flushes,
-                        "arrow_mb": table.table.nbytes / 1e6, "columns": table.table.num_columns,
-                        "parquet_mb": (folder / "table.parquet").stat().st_size / 1e6,
-                        "csv_mb": (folder / "table.csv").stat().st_size / 1e6,
-                        "rss_mb": (rss1 - rss0) / 1e6, "rows": table.n_rows})
+        results.append(
+            {
+                "n": n,
+                "wall_s": outcome.wall_s,
+                "plain_s": plain_s,
+                "flushes": table.flushes,
+                "arrow_mb": table.table.nbytes / 1e6,
+                "columns": table.table.num_columns,
+                "parquet_mb": (folder / "table.parquet").stat().st_size / 1e6,
+                "csv_mb": (folder / "table.csv").stat().st_size / 1e6,
+                "rss_mb": (rss1 - rss0) / 1e6,
+                "rows": table.n_rows,
+            }
+        )
         del futures
     return results
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2, help="LocalCluster workers (default: the cores)")
-    ap.add_argument("--ideal-flights", type=int, default=100, help="flights of paper-ideal.toml per phase (default 100)")
-    ap.add_argument("--paper-flights", type=int, default=40, help="flights of paper.toml per phase (default 40)")
-    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds of the throughput figures (default 2)")
-    ap.add_argument("--ceiling-flights", type=int, default=10, help="flights per process for the ceiling (default 10)")
-    ap.add_argument("--breakdown-flights", type=int, default=10, help="flights timed stage by stage (default 10)")
+    ap.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 2, help="LocalCluster workers (default: the cores)"
+    )
+    ap.add_argument(
+        "--ideal-flights", type=int, default=100, help="flights of paper-ideal.toml per phase (default 100)"
+    )
+    ap.add_argument(
+        "--paper-flights", type=int, default=40, help="flights of paper.toml per phase (default 40)"
+    )
+    ap.add_argument(
+        "--rounds", type=int, default=2, help="interleaved rounds of the throughput figures (default 2)"
+    )
+    ap.add_argument(
+        "--ceiling-flights", type=int, default=10, help="flights per process for the ceiling (default 10)"
+    )
+    ap.add_argument(
+        "--breakdown-flights", type=int, default=10, help="flights timed stage by stage (default 10)"
+    )
     ap.add_argument("--scale", default="100,1000,10000", help="scale sizes (default 100,1000,10000)")
     ap.add_argument("--skip-scale", action="store_true")
     args = ap.parse_args(argv)
-    print(f"machine: {os.cpu_count()} cores, load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}; "
-          f"python {sys.version.split()[0]}", flush=True)
-    print(f"== 0. the machine's ceiling: the same flights without Dask, alone and {args.workers} processes at once ==")
+    print(
+        f"machine: {os.cpu_count()} cores, load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}; "
+        f"python {sys.version.split()[0]}",
+        flush=True,
+    )
+    print(
+        f"== 0. the machine's ceiling: the same flights without Dask, alone and {args.workers} processes at once =="
+    )
     ceilings = {}
     for name in FLEETS:
         alone, together, speedup = machine_ceiling(FLEETS[name], args.workers, args.ceiling_flights)
         ceilings[name] = speedup / args.workers
-        print(f"{name:>5}: {alone * 1e3:.0f} ms a flight alone, {together * 1e3:.0f} ms a flight with {args.workers} "
-              f"processes at once: {speedup:.2f}x, {ceilings[name]:.0%} parallel efficiency at best", flush=True)
+        print(
+            f"{name:>5}: {alone * 1e3:.0f} ms a flight alone, {together * 1e3:.0f} ms a flight with {args.workers} "
+            f"processes at once: {speedup:.2f}x, {ceilings[name]:.0%} parallel efficiency at best",
+            flush=True,
+        )
     with tempfile.TemporaryDirectory() as tmp, open_client(n_workers=args.workers) as client:
         out = Path(tmp)
         print(f"LocalCluster: {args.workers} worker processes x 1 thread", flush=True)
@@ -253,43 +318,68 @@ def main(argv: list[str] | None = None) -> int:
         for name, n in (("ideal", args.ideal_flights), ("paper", args.paper_flights)):
             r = throughput(client, name, n, args.workers, args.rounds, out)
             rows.append(r)
-            print(f"{name:>5} ({FLEETS[name].name}, {r['sim_s']:g} s simulated): {r['n']} flights in {r['wall_s']:.2f} s "
-                  f"= {r['runs_per_min']:.0f} runs/min on {args.workers} workers ({r['failed']} failed)")
-            print(f"       one at a time: event-loop core {r['core_sum_s']:.2f} s in all "
-                  f"(median {statistics.median(x['wall_s'] for x in r['single']) * 1e3:.0f} ms), whole task "
-                  f"{r['task_sum_s']:.2f} s (median {statistics.median(x['run_wall_s'] for x in r['single']) * 1e3:.0f} ms)")
-            print(f"       parallel efficiency (median of {r['rounds']} rounds, each one at a time then in parallel): "
-                  f"{r['eff_task']:.1%} against the whole tasks (rounds {', '.join(f'{e:.0%}' for e in r['effs'])}; "
-                  f"{r['eff_task'] / ceilings[name]:.0%} of the machine's ceiling), {r['eff_core']:.1%} against the cores alone")
-            print(f"       other processes on the machine meanwhile: at most {r['other_serial']:.2f} cores busy (one at a "
-                  f"time), {r['other_parallel']:.2f} (in parallel)", flush=True)
+            print(
+                f"{name:>5} ({FLEETS[name].name}, {r['sim_s']:g} s simulated): {r['n']} flights in {r['wall_s']:.2f} s "
+                f"= {r['runs_per_min']:.0f} runs/min on {args.workers} workers ({r['failed']} failed)"
+            )
+            print(
+                f"       one at a time: event-loop core {r['core_sum_s']:.2f} s in all "
+                f"(median {statistics.median(x['wall_s'] for x in r['single']) * 1e3:.0f} ms), whole task "
+                f"{r['task_sum_s']:.2f} s (median {statistics.median(x['run_wall_s'] for x in r['single']) * 1e3:.0f} ms)"
+            )
+            print(
+                f"       parallel efficiency (median of {r['rounds']} rounds, each one at a time then in parallel): "
+                f"{r['eff_task']:.1%} against the whole tasks (rounds {', '.join(f'{e:.0%}' for e in r['effs'])}; "
+                f"{r['eff_task'] / ceilings[name]:.0%} of the machine's ceiling), {r['eff_core']:.1%} against the cores alone"
+            )
+            print(
+                f"       other processes on the machine meanwhile: at most {r['other_serial']:.2f} cores busy (one at a "
+                f"time), {r['other_parallel']:.2f} (in parallel)",
+                flush=True,
+            )
 
         print("\n== 2. per-flight cost in a warm worker (medians) ==")
         worker = min(client.scheduler_info()["workers"])
         for r in rows:
             base = BaseFleet.read(FLEETS[r["name"]])
-            b = client.submit(breakdown, base.sha256, list(range(1, args.breakdown_flights + 1)),
-                              workers=[worker], pure=False).result()
+            b = client.submit(
+                breakdown,
+                base.sha256,
+                list(range(1, args.breakdown_flights + 1)),
+                workers=[worker],
+                pure=False,
+            ).result()
             st, sim = b["stages"], r["sim_s"]
             parts = ", ".join(f"{k} {v * 1e3:.1f}" for k, v in st.items() if k != "task")
-            print(f"{r['name']:>5}: {st['task'] * 1e3:.1f} ms a flight = {sim / st['task']:.0f}x real time "
-                  f"(event loop alone {st['event_loop'] * 1e3:.1f} ms = {sim / st['event_loop']:.0f}x)")
+            print(
+                f"{r['name']:>5}: {st['task'] * 1e3:.1f} ms a flight = {sim / st['task']:.0f}x real time "
+                f"(event loop alone {st['event_loop'] * 1e3:.1f} ms = {sim / st['event_loop']:.0f}x)"
+            )
             print(f"       stages [ms]: {parts}")
             print("       where the time goes (cProfile in the worker, by own time):")
-            lines = [ln for ln in b["profile"].splitlines() if ln.strip() and not ln.lstrip().startswith(("Ordered", "List"))]
+            lines = [
+                ln
+                for ln in b["profile"].splitlines()
+                if ln.strip() and not ln.lstrip().startswith(("Ordered", "List"))
+            ]
             head = next(i for i, ln in enumerate(lines) if "ncalls" in ln)
-            for ln in lines[head:head + 11]:
+            for ln in lines[head : head + 11]:
                 print("         " + ln.strip()[:150])
             sys.stdout.flush()
 
         if not args.skip_scale:
             print("\n== 3. scale: a trivially cheap task, a 160-column row ==")
-            print(f"{'flights':>8} {'campaign':>9} {'per task':>9} {'plain dask':>11} {'per task':>9} "
-                  f"{'flushes':>8} {'arrow':>8} {'parquet':>8} {'csv':>8} {'client rss':>11}")
+            print(
+                f"{'flights':>8} {'campaign':>9} {'per task':>9} {'plain dask':>11} {'per task':>9} "
+                f"{'flushes':>8} {'arrow':>8} {'parquet':>8} {'csv':>8} {'client rss':>11}"
+            )
             for s in scale(client, [int(x) for x in args.scale.split(",")], out):
-                print(f"{s['n']:>8} {s['wall_s']:>8.2f}s {s['wall_s'] / s['n'] * 1e3:>7.2f}ms {s['plain_s']:>10.2f}s "
-                      f"{s['plain_s'] / s['n'] * 1e3:>7.2f}ms {s['flushes']:>8} {s['arrow_mb']:>6.2f}MB "
-                      f"{s['parquet_mb']:>6.2f}MB {s['csv_mb']:>6.2f}MB {s['rss_mb']:>+9.1f}MB", flush=True)
+                print(
+                    f"{s['n']:>8} {s['wall_s']:>8.2f}s {s['wall_s'] / s['n'] * 1e3:>7.2f}ms {s['plain_s']:>10.2f}s "
+                    f"{s['plain_s'] / s['n'] * 1e3:>7.2f}ms {s['flushes']:>8} {s['arrow_mb']:>6.2f}MB "
+                    f"{s['parquet_mb']:>6.2f}MB {s['csv_mb']:>6.2f}MB {s['rss_mb']:>+9.1f}MB",
+                    flush=True,
+                )
     return 0
 
 

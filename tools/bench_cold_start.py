@@ -67,11 +67,26 @@ def vehicle_run(fleet: str, cold: bool, speedup: float, duration_s: float) -> di
     port = sink.getsockname()[1]
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as tmp:
         t0 = time.monotonic()
-        proc = subprocess.Popen([sys.executable, "-m", "hil.cli.firmware_model", "--fleet", fleet,
-                                 "--connect", f"udpout:127.0.0.1:{port}", "--speedup", str(speedup),
-                                 "--duration", str(duration_s)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                                env=_env(cold, tmp))
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hil.cli.firmware_model",
+                "--fleet",
+                fleet,
+                "--connect",
+                f"udpout:127.0.0.1:{port}",
+                "--speedup",
+                str(speedup),
+                "--duration",
+                str(duration_s),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+            env=_env(cold, tmp),
+        )
         first_line = proc.stdout.readline()
         t_line = time.monotonic() - t0
         out, err = proc.communicate(timeout=600)
@@ -86,8 +101,13 @@ def vehicle_run(fleet: str, cold: bool, speedup: float, duration_s: float) -> di
 
 def station_run(fleet: str, cold: bool) -> dict:
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as tmp:
-        p = subprocess.run([sys.executable, "-c", _STATION, fleet], capture_output=True, text=True, cwd=ROOT,
-                           env=_env(cold, tmp))
+        p = subprocess.run(
+            [sys.executable, "-c", _STATION, fleet],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            env=_env(cold, tmp),
+        )
     if p.returncode != 0:
         return {"error": p.stderr[-400:]}
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -95,15 +115,21 @@ def station_run(fleet: str, cold: bool) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fleet", action="append", help="fleet files (default: examples/paper-ideal.toml and "
-                                                     "examples/paper.toml)")
+    ap.add_argument(
+        "--fleet",
+        action="append",
+        help="fleet files (default: examples/paper-ideal.toml and examples/paper.toml)",
+    )
     ap.add_argument("--runs", type=int, default=2, help="runs per fleet and cache state (default 2)")
     ap.add_argument("--speedup", type=float, default=1.0, help="firmware-model --speedup (default 1)")
     ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run (default 3)")
     args = ap.parse_args(argv)
     fleets = args.fleet or ["examples/paper-ideal.toml", "examples/paper.toml"]
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; speedup {args.speedup:g}, "
-          f"{args.duration:g} s per run", flush=True)
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; speedup {args.speedup:g}, "
+        f"{args.duration:g} s per run",
+        flush=True,
+    )
     print("== vehicle side: firmware-model, the first ticks after its endpoint line (wall ms late) ==")
     for fleet in fleets:
         for cold in (True, False):
@@ -113,10 +139,13 @@ def main(argv: list[str] | None = None) -> int:
                 if "error" in r:
                     print(f"{fleet} {label}: {r['error']}")
                     continue
-                print(f"{fleet} {label}: endpoint line after {r['endpoint_line_s']:.1f} s; first tick "
-                      f"{r['first_tick_lateness_ms']:.2f} ms late; first second max {r['startup_max_lateness_ms']:.2f} ms; "
-                      f"run max {r['lateness_ms']['max']:.2f} ms, p99 {r['lateness_ms']['p99']:.2f} ms; "
-                      f"slips {r['slips']}; overruns {r['overruns']} of {r['ticks']} ticks", flush=True)
+                print(
+                    f"{fleet} {label}: endpoint line after {r['endpoint_line_s']:.1f} s; first tick "
+                    f"{r['first_tick_lateness_ms']:.2f} ms late; first second max {r['startup_max_lateness_ms']:.2f} ms; "
+                    f"run max {r['lateness_ms']['max']:.2f} ms, p99 {r['lateness_ms']['p99']:.2f} ms; "
+                    f"slips {r['slips']}; overruns {r['overruns']} of {r['ticks']} ticks",
+                    flush=True,
+                )
     print()
     print("== station side: RealtimeStation's construction (after the bench's epoch), wall s ==")
     for fleet in fleets:
@@ -128,9 +157,12 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             w = statistics.median(r["warm_up"] for r in ok)
             s = statistics.median(r["shape_targets"] for r in ok)
-            print(f"{fleet} {'cold cache' if cold else 'warm cache'}: _warm_up {w:.3f} s + shape_targets {s:.3f} s "
-                  f"= {w + s:.3f} s; the bench's first guidance update about {max(0.0, w + s - 0.3):.2f} s late "
-                  f"(median of {len(ok)})", flush=True)
+            print(
+                f"{fleet} {'cold cache' if cold else 'warm cache'}: _warm_up {w:.3f} s + shape_targets {s:.3f} s "
+                f"= {w + s:.3f} s; the bench's first guidance update about {max(0.0, w + s - 0.3):.2f} s late "
+                f"(median of {len(ok)})",
+                flush=True,
+            )
     return 0
 
 

@@ -34,7 +34,9 @@ def emulated_variant(cfg):
     return dataclasses.replace(cfg, vehicles=vehicles, position_source="gps", name="paper-emulated")
 
 
-def bench_lockstep(repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s)") -> None:
+def bench_lockstep(
+    repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s)"
+) -> None:
     from hil.fleet_file import load_fleet
     from hil.lockstep.simulation import run_lockstep
 
@@ -51,9 +53,13 @@ def bench_lockstep(repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz
     med = statistics.median(walls)
     print(f"== lockstep: {title} ==")
     print(f"first run in this process (incl. servo design + JIT load): {cold:.3f} s")
-    print(f"event loop wall time over {repeats} runs: median {med:.3f} s, min {min(walls):.3f} s, max {max(walls):.3f} s")
+    print(
+        f"event loop wall time over {repeats} runs: median {med:.3f} s, min {min(walls):.3f} s, max {max(walls):.3f} s"
+    )
     print(f"real-time factor: median {sim / med:.0f}x, best {sim / min(walls):.0f}x   (target >= 100x)")
-    print(f"events per run: {first.summary['events_run']}, per-event cost {med / first.summary['events_run'] * 1e6:.1f} us")
+    print(
+        f"events per run: {first.summary['events_run']}, per-event cost {med / first.summary['events_run'] * 1e6:.1f} us"
+    )
     print(f"setup per run after the first: median {statistics.median(setups) * 1e3:.1f} ms")
 
 
@@ -61,15 +67,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7, help="lockstep repeats (default 7)")
     ap.add_argument("--skip-potential", action="store_true", help="only the lockstep figure")
-    ap.add_argument("--all", action="store_true",
-                    help="then run tools/bench_lockstep.py, bench_station.py and bench_cold_start.py (minutes)")
+    ap.add_argument(
+        "--all",
+        action="store_true",
+        help="then run tools/bench_lockstep.py, bench_station.py and bench_cold_start.py (minutes)",
+    )
     args = ap.parse_args(argv)
     bench_lockstep(args.repeats)
     print()
     from hil.fleet_file import load_fleet
 
-    bench_lockstep(args.repeats, emulated_variant(load_fleet()),
-                   "paper scenario with emulated avionics (GPS, IMU, A/D, fixed-point estimator and servo)")
+    bench_lockstep(
+        args.repeats,
+        emulated_variant(load_fleet()),
+        "paper scenario with emulated avionics (GPS, IMU, A/D, fixed-point estimator and servo)",
+    )
     code = 0
     if not args.skip_potential:
         print(flush=True)

@@ -58,15 +58,34 @@ def sink_main(n: int, setpoint_hz: float, seconds: float) -> int:
             for m in codec.parse(transports[k].read(0.0)):
                 if m.get_type() == "HEARTBEAT" and k not in sysid:
                     sysid[k] = m.get_srcSystem()
-                    transports[k].write(codec.pack(codec.mav.command_long_encode(
-                        sysid[k], 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0)))
+                    transports[k].write(
+                        codec.pack(
+                            codec.mav.command_long_encode(
+                                sysid[k],
+                                1,
+                                mavlink.MAV_CMD_DO_SET_MODE,
+                                0,
+                                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                wire.CUSTOM_MODE_GUIDED,
+                                0,
+                                0,
+                                0,
+                                0,
+                                0,
+                            )
+                        )
+                    )
                     next_sp[k] = time.monotonic() + (k % 25) / (25 * setpoint_hz)  # spread the stream
         now = time.monotonic()
         for k, due in next_sp.items():
             if now >= due:
-                transports[k].write(codec.pack(codec.mav.set_attitude_target_encode(
-                    0, sysid[k], 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0, thrust)))
+                transports[k].write(
+                    codec.pack(
+                        codec.mav.set_attitude_target_encode(
+                            0, sysid[k], 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0, thrust
+                        )
+                    )
+                )
                 sent += 1
                 next_sp[k] = due + 1.0 / setpoint_hz
     try:
@@ -81,18 +100,23 @@ def sink_main(n: int, setpoint_hz: float, seconds: float) -> int:
 def bench_one(n: int, seconds: float, loop_rate_hz: float, setpoint_hz: float, avionics: str) -> dict:
     import numpy as np
 
-    from firmware_model.endpoint import VehicleEndpoint
+    from firmware_model.firmware.endpoint import VehicleEndpoint
     from firmware_model.runner import RealtimeRunner, RunnerParams
-    from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+    from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
     from link.transports import open_transport
 
-    sink = subprocess.Popen([sys.executable, __file__, SINK_FLAG, str(n), str(setpoint_hz), str(seconds + 8.0)],
-                            stdout=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)))
+    sink = subprocess.Popen(
+        [sys.executable, __file__, SINK_FLAG, str(n), str(setpoint_hz), str(seconds + 8.0)],
+        stdout=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0)),
+    )
     ports = sink.stdout.readline().split()
-    fleet = VehicleBatch([InitialCondition((10.0 * (k // 10), 10.0 * (k % 10), -100.0), 0.0) for k in range(n)],
-                  VehicleParams(loop_rate_hz=loop_rate_hz, avionics=avionics),
-                  rng=np.random.default_rng(1))
+    fleet = VehicleBatch(
+        [InitialCondition((10.0 * (k // 10), 10.0 * (k % 10), -100.0), 0.0) for k in range(n)],
+        VehicleParams(loop_rate_hz=loop_rate_hz, avionics=avionics),
+        rng=np.random.default_rng(1),
+    )
     transports = [open_transport(f"udpout:{p}") for p in ports]
     endpoints = [VehicleEndpoint(fleet, k, k + 1) for k in range(n)]
     runner = RealtimeRunner(fleet, endpoints, transports, RunnerParams(speedup=1.0))
@@ -122,15 +146,23 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == SINK_FLAG:
         return sink_main(int(argv[1]), float(argv[2]), float(argv[3]))
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--counts", type=int, nargs="+", default=[1, 10, 25, 50, 75, 100, 150],
-                   help="vehicle counts to try (1..250: one sysid each)")
+    p.add_argument(
+        "--counts",
+        type=int,
+        nargs="+",
+        default=[1, 10, 25, 50, 75, 100, 150],
+        help="vehicle counts to try (1..250: one sysid each)",
+    )
     p.add_argument("--seconds", type=float, default=5.0, help="measured run per count (after 1 s warm-up)")
     p.add_argument("--loop-rate", type=float, default=100.0, help="autopilot loop rate, Hz")
     p.add_argument("--setpoint-hz", type=float, default=4.0, help="SET_ATTITUDE_TARGET rate per vehicle")
     p.add_argument("--avionics", choices=("ideal", "emulated"), default="ideal")
-    p.add_argument("--fifo", action="store_true",
-                   help="run the vehicle process under SCHED_FIFO (needs privileges): separates the "
-                        "loop's own jitter from CPU contention by other processes")
+    p.add_argument(
+        "--fifo",
+        action="store_true",
+        help="run the vehicle process under SCHED_FIFO (needs privileges): separates the "
+        "loop's own jitter from CPU contention by other processes",
+    )
     a = p.parse_args(argv)
     if any(not 1 <= n <= 250 for n in a.counts):
         p.error(f"--counts must be within 1..250 (one MAVLink sysid per vehicle); got {a.counts}")
@@ -142,18 +174,25 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, AttributeError) as exc:
             sched = f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
     load = os.getloadavg()
-    print(f"firmware-model real-time capacity: loop {a.loop_rate:g} Hz, {a.seconds:g} s per count, "
-          f"{a.setpoint_hz:g} Hz setpoints per vehicle, avionics {a.avionics}; "
-          f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {sched}")
-    print(f"{'N':>5} {'jit p50':>8} {'jit p99':>8} {'jit max':>8} {'late p99':>9} {'work p50':>9} "
-          f"{'work p99':>9} {'busy':>6} {'overrun':>8} {'slips':>6} {'setpoints':>12}   (ms)")
+    print(
+        f"firmware-model real-time capacity: loop {a.loop_rate:g} Hz, {a.seconds:g} s per count, "
+        f"{a.setpoint_hz:g} Hz setpoints per vehicle, avionics {a.avionics}; "
+        f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, {sched}"
+    )
+    print(
+        f"{'N':>5} {'jit p50':>8} {'jit p99':>8} {'jit max':>8} {'late p99':>9} {'work p50':>9} "
+        f"{'work p99':>9} {'busy':>6} {'overrun':>8} {'slips':>6} {'setpoints':>12}   (ms)"
+    )
     best = None
     for n in a.counts:
         s = bench_one(n, a.seconds, a.loop_rate, a.setpoint_hz, a.avionics)
         j, w, late = s["period_jitter_ms"], s["work_ms"], s["lateness_ms"]
-        print(f"{n:>5} {j['p50']:>8.3f} {j['p99']:>8.3f} {j['max']:>8.2f} {late['p99']:>9.3f} "
-              f"{w['p50']:>9.3f} {w['p99']:>9.3f} {s['busy']:>6.2f} {s['overruns']:>8d} {s['slips']:>6d} "
-              f"{s['applied']:>5d}/{s['expected']:<6d}", flush=True)
+        print(
+            f"{n:>5} {j['p50']:>8.3f} {j['p99']:>8.3f} {j['max']:>8.2f} {late['p99']:>9.3f} "
+            f"{w['p50']:>9.3f} {w['p99']:>9.3f} {s['busy']:>6.2f} {s['overruns']:>8d} {s['slips']:>6d} "
+            f"{s['applied']:>5d}/{s['expected']:<6d}",
+            flush=True,
+        )
         if j["p99"] < 2.0 and s["slips"] == 0 and s["overruns"] <= 0.01 * s["ticks"]:
             best = n
     print(f"largest N in real time with p99 jitter < 2 ms, no slips, overruns <= 1 %: {best}")

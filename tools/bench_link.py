@@ -59,10 +59,18 @@ def bench_lockstep(n_radios: int, params: RadioParams, model_s: float, rate_hz: 
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
     st = net.stats()
-    return {"radios": n_radios, "air_bps": params.air_bps, "model_s": model_s, "wall_s": wall,
-            "events": net.events, "events_per_s": net.events / cpu, "model_s_per_wall_s": model_s / wall,
-            "utilisation": st["channel"]["utilisation"], "collided": st["channel"]["collided_transmissions"],
-            "packets": st["channel"]["transmissions"]}
+    return {
+        "radios": n_radios,
+        "air_bps": params.air_bps,
+        "model_s": model_s,
+        "wall_s": wall,
+        "events": net.events,
+        "events_per_s": net.events / cpu,
+        "model_s_per_wall_s": model_s / wall,
+        "utilisation": st["channel"]["utilisation"],
+        "collided": st["channel"]["collided_transmissions"],
+        "packets": st["channel"]["transmissions"],
+    }
 
 
 def _cpu_s(pid: int) -> float:
@@ -101,11 +109,19 @@ def bench_realtime(n_radios: int, wall_s: float, preset: str, rate_hz: float) ->
         c.close()
     final = json.loads(out.strip().splitlines()[-1])["final"]
     offered = sum(r["bytes_offered"] for r in final["radios"].values())
-    return {"radios": n_radios, "preset": preset, "wall_s": elapsed, "cpu_fraction": cpu / elapsed,
-            "cpu_per_radio": cpu / elapsed / n_radios, "offered_Bps": offered / final["elapsed_s"],
-            "utilisation": final["channel"]["utilisation"], "packets": final["channel"]["transmissions"],
-            "collided": final["channel"]["collided_transmissions"], "relay": final["relay"],
-            "client_rx_Bps": received / elapsed}
+    return {
+        "radios": n_radios,
+        "preset": preset,
+        "wall_s": elapsed,
+        "cpu_fraction": cpu / elapsed,
+        "cpu_per_radio": cpu / elapsed / n_radios,
+        "offered_Bps": offered / final["elapsed_s"],
+        "utilisation": final["channel"]["utilisation"],
+        "packets": final["channel"]["transmissions"],
+        "collided": final["channel"]["collided_transmissions"],
+        "relay": final["relay"],
+        "client_rx_Bps": received / elapsed,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,29 +132,37 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [4, 10] if args.quick else [4, 10, 50]
     if args.only in (None, "lockstep"):
         print("== lockstep: sans-IO RadioNetwork on a virtual clock, every radio sending GLOBAL_POSITION_INT")
-        print(f"{'radios':>6} {'air bps':>8} {'model s':>8} {'events':>8} {'events/s':>10} {'model s/wall s':>15}"
-              f" {'util':>6} {'packets':>8} {'collided':>8}")
+        print(
+            f"{'radios':>6} {'air bps':>8} {'model s':>8} {'events':>8} {'events/s':>10} {'model s/wall s':>15}"
+            f" {'util':>6} {'packets':>8} {'collided':>8}"
+        )
         for preset in ("mu2", "sik"):
             params = params_from_mapping(PRESETS[preset])
             for n in sizes:
                 # offered load: each radio alone offers ~1/3 of the channel, all together several times it
                 rate = params.air_bps / 8 / 40 / 3
                 r = bench_lockstep(n, params, 60.0 if args.quick else 300.0, rate)
-                print(f"{r['radios']:6d} {r['air_bps']:8.0f} {r['model_s']:8.0f} {r['events']:8d}"
-                      f" {r['events_per_s']:10.0f} {r['model_s_per_wall_s']:15.1f} {r['utilisation']:6.2f}"
-                      f" {r['packets']:8d} {r['collided']:8d}")
+                print(
+                    f"{r['radios']:6d} {r['air_bps']:8.0f} {r['model_s']:8.0f} {r['events']:8d}"
+                    f" {r['events_per_s']:10.0f} {r['model_s_per_wall_s']:15.1f} {r['utilisation']:6.2f}"
+                    f" {r['packets']:8d} {r['collided']:8d}"
+                )
     if args.only in (None, "realtime"):
         print("== real time: link-emu process over UDP at full channel load (CPU from /proc/PID/stat)")
-        print(f"{'radios':>6} {'preset':>6} {'wall s':>6} {'CPU %':>6} {'CPU %/radio':>11} {'offered B/s':>11}"
-              f" {'util':>5} {'max lag ms':>10} {'late ev':>7}")
+        print(
+            f"{'radios':>6} {'preset':>6} {'wall s':>6} {'CPU %':>6} {'CPU %/radio':>11} {'offered B/s':>11}"
+            f" {'util':>5} {'max lag ms':>10} {'late ev':>7}"
+        )
         for preset in ("mu2", "sik"):
             for n in sizes:
                 rate = (8.0 if preset == "mu2" else 100.0) * (4 / n)  # total ~ 8x / 1.3x the channel
                 r = bench_realtime(n, 8.0 if args.quick else 15.0, preset, max(rate, 0.5))
                 speed = r["relay"]["speedup"]
-                print(f"{r['radios']:6d} {r['preset']:>6} {r['wall_s']:6.1f} {r['cpu_fraction'] * 100:6.1f}"
-                      f" {r['cpu_per_radio'] * 100:11.2f} {r['offered_Bps']:11.0f} {r['utilisation']:5.2f}"
-                      f" {r['relay']['max_lag_s'] / speed * 1e3:10.2f} {r['relay']['late_events']:7d}")
+                print(
+                    f"{r['radios']:6d} {r['preset']:>6} {r['wall_s']:6.1f} {r['cpu_fraction'] * 100:6.1f}"
+                    f" {r['cpu_per_radio'] * 100:11.2f} {r['offered_Bps']:11.0f} {r['utilisation']:5.2f}"
+                    f" {r['relay']['max_lag_s'] / speed * 1e3:10.2f} {r['relay']['late_events']:7d}"
+                )
     return 0
 
 

@@ -103,28 +103,43 @@ def bench_full_stack(fleet: str, repeats: int, profile: bool) -> None:
     rows = []
     loop_cpu = _LoopCpu()
     try:
-        for k in range(1 + repeats):
+        for _k in range(1 + repeats):
             w0, c0 = time.perf_counter(), time.process_time()
             r = run_lockstep(cfg)
-            rows.append((r.summary["wall_s"], r.summary["setup_s"], time.perf_counter() - w0,
-                         time.process_time() - c0, loop_cpu.cpu_s[-1]))
+            rows.append(
+                (
+                    r.summary["wall_s"],
+                    r.summary["setup_s"],
+                    time.perf_counter() - w0,
+                    time.process_time() - c0,
+                    loop_cpu.cpu_s[-1],
+                )
+            )
     finally:
         loop_cpu.close()
     sim = r.summary["sim_s"]
-    print(f"== lockstep, full stack: {fleet} ({len(cfg.vehicles)} vehicles, [link] mode {cfg.link.mode}, "
-          f"avionics {cfg.vehicles[0].avionics}, {sim:g} s simulated) ==")
+    print(
+        f"== lockstep, full stack: {fleet} ({len(cfg.vehicles)} vehicles, [link] mode {cfg.link.mode}, "
+        f"avionics {cfg.vehicles[0].avionics}, {sim:g} s simulated) =="
+    )
     loop, setup, call, cpu, lcpu = rows[0]
-    print(f"cold (first run in this process): event loop {loop:.3f} s wall = {sim / loop:.0f}x real time "
-          f"({lcpu:.3f} s CPU = {sim / lcpu:.0f}x); setup {setup:.3f} s; whole run_lockstep call {call:.3f} s wall, "
-          f"{cpu:.3f} s CPU ({sim / call:.0f}x over the whole call)")
+    print(
+        f"cold (first run in this process): event loop {loop:.3f} s wall = {sim / loop:.0f}x real time "
+        f"({lcpu:.3f} s CPU = {sim / lcpu:.0f}x); setup {setup:.3f} s; whole run_lockstep call {call:.3f} s wall, "
+        f"{cpu:.3f} s CPU ({sim / call:.0f}x over the whole call)"
+    )
     warm = rows[1:]
     loops = [r[0] for r in warm]
     med, med_cpu = statistics.median(loops), statistics.median(r[4] for r in warm)
-    print(f"warm (runs 2..{len(rows)}): event loop median {med:.3f} s wall = {sim / med:.0f}x real time "
-          f"(best {sim / min(loops):.0f}x, worst {sim / max(loops):.0f}x), {med_cpu:.3f} s CPU = {sim / med_cpu:.0f}x "
-          f"(target >= 100x); setup median {statistics.median(r[1] for r in warm) * 1e3:.0f} ms; whole call median "
-          f"{statistics.median(r[2] for r in warm):.3f} s wall, {statistics.median(r[3] for r in warm):.3f} s CPU")
-    print(f"events per run {r.summary['events_run']}, {med_cpu / r.summary['events_run'] * 1e6:.1f} us CPU per event (warm)")
+    print(
+        f"warm (runs 2..{len(rows)}): event loop median {med:.3f} s wall = {sim / med:.0f}x real time "
+        f"(best {sim / min(loops):.0f}x, worst {sim / max(loops):.0f}x), {med_cpu:.3f} s CPU = {sim / med_cpu:.0f}x "
+        f"(target >= 100x); setup median {statistics.median(r[1] for r in warm) * 1e3:.0f} ms; whole call median "
+        f"{statistics.median(r[2] for r in warm):.3f} s wall, {statistics.median(r[3] for r in warm):.3f} s CPU"
+    )
+    print(
+        f"events per run {r.summary['events_run']}, {med_cpu / r.summary['events_run'] * 1e6:.1f} us CPU per event (warm)"
+    )
     if profile:
         from link.scheduler import Scheduler
 
@@ -149,27 +164,36 @@ def bench_full_stack(fleet: str, repeats: int, profile: bool) -> None:
 
 
 def bench_cold_cache(fleet: str) -> None:
-    code = ("import json, sys, time; t0 = time.perf_counter(); from hil.fleet_file import load_fleet; "
-            "from hil.lockstep.simulation import run_lockstep; t1 = time.perf_counter(); "
-            "r = run_lockstep(load_fleet(sys.argv[1])); "
-            "print(json.dumps({'imports': t1 - t0, 'call': time.perf_counter() - t1, "
-            "'setup_s': r.summary['setup_s'], 'wall_s': r.summary['wall_s'], 'sim_s': r.summary['sim_s']}))")
+    code = (
+        "import json, sys, time; t0 = time.perf_counter(); from hil.fleet_file import load_fleet; "
+        "from hil.lockstep.simulation import run_lockstep; t1 = time.perf_counter(); "
+        "r = run_lockstep(load_fleet(sys.argv[1])); "
+        "print(json.dumps({'imports': t1 - t0, 'call': time.perf_counter() - t1, "
+        "'setup_s': r.summary['setup_s'], 'wall_s': r.summary['wall_s'], 'sim_s': r.summary['sim_s']}))"
+    )
     print(f"== lockstep in a fresh process: {fleet} ==")
-    for label, cache in (("cold numba cache (empty NUMBA_CACHE_DIR)", True), ("warm numba cache (the project's)", False)):
+    for label, cache in (
+        ("cold numba cache (empty NUMBA_CACHE_DIR)", True),
+        ("warm numba cache (the project's)", False),
+    ):
         with tempfile.TemporaryDirectory(prefix="numba-cold-") as tmp:
             env = dict(os.environ)
             if cache:
                 env["NUMBA_CACHE_DIR"] = tmp
             w0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", code, fleet], capture_output=True, text=True, env=env, cwd=ROOT)
+            out = subprocess.run(
+                [sys.executable, "-c", code, fleet], capture_output=True, text=True, env=env, cwd=ROOT
+            )
             whole = time.perf_counter() - w0
         if out.returncode != 0:
             print(f"{label}: failed: {out.stderr[-500:]}")
             continue
         d = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"{label}: process {whole:.2f} s; imports {d['imports']:.2f} s; setup {d['setup_s']:.2f} s; "
-              f"event loop {d['wall_s']:.3f} s = {d['sim_s'] / d['wall_s']:.0f}x real time "
-              f"({d['sim_s'] / d['call']:.1f}x over run_lockstep's whole call)")
+        print(
+            f"{label}: process {whole:.2f} s; imports {d['imports']:.2f} s; setup {d['setup_s']:.2f} s; "
+            f"event loop {d['wall_s']:.3f} s = {d['sim_s'] / d['wall_s']:.0f}x real time "
+            f"({d['sim_s'] / d['call']:.1f}x over run_lockstep's whole call)"
+        )
 
 
 def bench_process(fleet: str) -> None:
@@ -178,18 +202,28 @@ def bench_process(fleet: str) -> None:
         for label, extra in (("--no-figures", ["--no-figures"]), ("with figures", [])):
             out = Path(tmp) / label.strip("-").replace(" ", "-")
             w0 = time.perf_counter()
-            p = subprocess.run(GCS + ["--fleet", fleet, "--lockstep", "--quiet", "--out", str(out), *extra],
-                               capture_output=True, text=True, cwd=ROOT)
+            p = subprocess.run(
+                GCS + ["--fleet", fleet, "--lockstep", "--quiet", "--out", str(out), *extra],
+                capture_output=True,
+                text=True,
+                cwd=ROOT,
+            )
             whole = time.perf_counter() - w0
             if p.returncode != 0:
                 print(f"{label}: exit {p.returncode}: {p.stderr[-500:]}")
                 continue
             s = json.loads((out / "summary.json").read_text())
-            print(f"{label}: process {whole:.2f} s wall for {s['sim_s']:g} s simulated; the core's own figure "
-                  f"wall_s {s['wall_s']:.3f} s ({s['realtime_factor']:.0f}x), setup_s {s['setup_s']:.2f} s; "
-                  f"everything else {whole - s['wall_s'] - s['setup_s']:.2f} s")
-        p = subprocess.run([sys.executable, "-c", _STAGES, fleet, str(Path(tmp) / "stages")], capture_output=True,
-                           text=True, cwd=ROOT)
+            print(
+                f"{label}: process {whole:.2f} s wall for {s['sim_s']:g} s simulated; the core's own figure "
+                f"wall_s {s['wall_s']:.3f} s ({s['realtime_factor']:.0f}x), setup_s {s['setup_s']:.2f} s; "
+                f"everything else {whole - s['wall_s'] - s['setup_s']:.2f} s"
+            )
+        p = subprocess.run(
+            [sys.executable, "-c", _STAGES, fleet, str(Path(tmp) / "stages")],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
     if p.returncode != 0:
         print(f"stages: failed: {p.stderr[-800:]}")
         return
@@ -201,9 +235,14 @@ def bench_process(fleet: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fleet", default="examples/paper.toml", help="the full-stack fleet (default examples/paper.toml)")
-    ap.add_argument("--process-fleet", default="examples/paper-ideal.toml",
-                    help="the fleet of the whole-process figure (default examples/paper-ideal.toml)")
+    ap.add_argument(
+        "--fleet", default="examples/paper.toml", help="the full-stack fleet (default examples/paper.toml)"
+    )
+    ap.add_argument(
+        "--process-fleet",
+        default="examples/paper-ideal.toml",
+        help="the fleet of the whole-process figure (default examples/paper-ideal.toml)",
+    )
     ap.add_argument("--repeats", type=int, default=5, help="warm runs after the first (default 5)")
     ap.add_argument("--profile", action="store_true", help="print a cProfile of one warm full-stack run")
     ap.add_argument("--process-only", action="store_true", help="only the whole-process figure (3.)")

@@ -57,15 +57,21 @@ def vehicle_floods(target: int):
     ef = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
 
     def set_mode(k):  # refused: custom mode 99 (each one a STATUSTEXT: the 7.5 MiB/s finding)
-        return g.pack(m.command_long_encode(target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, ef, 99.0, 0, 0, 0, 0, 0))
+        return g.pack(
+            m.command_long_encode(target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, ef, 99.0, 0, 0, 0, 0, 0)
+        )
 
     def mode_flip(k):  # accepted, alternating GUIDED / CRUISE (each a mode transition)
         mode = wire.CUSTOM_MODE_GUIDED if k % 2 else wire.CUSTOM_MODE_CRUISE
-        return g.pack(m.command_long_encode(target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, ef, float(mode), 0, 0, 0, 0, 0))
+        return g.pack(
+            m.command_long_encode(target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, ef, float(mode), 0, 0, 0, 0, 0)
+        )
 
     def setpoint(k):
         q = wire.euler_to_quaternion(0.1 * np.sin(k), 0.0, 0.01 * k)
-        return g.pack(m.set_attitude_target_encode(k, target, 1, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0, 0, 0, 0.5))
+        return g.pack(
+            m.set_attitude_target_encode(k, target, 1, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0, 0, 0, 0.5)
+        )
 
     def param_set(k):  # unknown names: each refused with a STATUSTEXT
         return g.pack(m.param_set_encode(target, 1, f"NOPE_{k % 100000}".encode(), 1.0, 9))
@@ -74,16 +80,39 @@ def vehicle_floods(target: int):
         return g.pack(m.param_request_list_encode(target, 1))
 
     def request(k):
-        return g.pack(m.command_long_encode(target, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                            float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 0, 0, 0, 0, 0, 0))
+        return g.pack(
+            m.command_long_encode(
+                target,
+                1,
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                float(mavlink.MAVLINK_MSG_ID_ATTITUDE),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
 
     def heartbeat(k):
-        return g.pack(m.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                         mavlink.MAV_STATE_ACTIVE))
+        return g.pack(
+            m.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        )
 
-    return {"COMMAND_LONG refused DO_SET_MODE": set_mode, "COMMAND_LONG DO_SET_MODE GUIDED/CRUISE": mode_flip,
-            "SET_ATTITUDE_TARGET": setpoint, "PARAM_SET unknown": param_set, "PARAM_REQUEST_LIST": param_list,
-            "COMMAND_LONG REQUEST_MESSAGE": request, "HEARTBEAT (GCS)": heartbeat, "random bytes": None}
+    return {
+        "COMMAND_LONG refused DO_SET_MODE": set_mode,
+        "COMMAND_LONG DO_SET_MODE GUIDED/CRUISE": mode_flip,
+        "SET_ATTITUDE_TARGET": setpoint,
+        "PARAM_SET unknown": param_set,
+        "PARAM_REQUEST_LIST": param_list,
+        "COMMAND_LONG REQUEST_MESSAGE": request,
+        "HEARTBEAT (GCS)": heartbeat,
+        "random bytes": None,
+    }
 
 
 def station_floods():
@@ -99,9 +128,15 @@ def station_floods():
     def position(k):  # plausible and implausible alike (random places and times)
         c = codecs[GCS_SYSIDS[k % 3]]
         rng = np.random.default_rng(k)
-        pos = wire.GlobalPosition(k * 1e-3 + rng.uniform(-5, 5), ORIGIN[0] + rng.uniform(-1e-3, 1e-3),
-                                  ORIGIN[1] + rng.uniform(-1e-3, 1e-3), 100 + rng.uniform(-5, 5), 100.0,
-                                  (12.0, 0.0, 0.0), 0.0)
+        pos = wire.GlobalPosition(
+            k * 1e-3 + rng.uniform(-5, 5),
+            ORIGIN[0] + rng.uniform(-1e-3, 1e-3),
+            ORIGIN[1] + rng.uniform(-1e-3, 1e-3),
+            100 + rng.uniform(-5, 5),
+            100.0,
+            (12.0, 0.0, 0.0),
+            0.0,
+        )
         return c.pack(pos.encode(c.mav))
 
     def statustext(k):
@@ -122,9 +157,16 @@ def station_floods():
     def unknown(k):
         return stranger.pack(stranger.mav.heartbeat_encode(**wire.heartbeat_fields(True, False, False)))
 
-    return {"HEARTBEAT failsafe/clean": heartbeat_flip, "GLOBAL_POSITION_INT": position, "STATUSTEXT": statustext,
-            "COMMAND_ACK": ack, "ATTITUDE": attitude, "RADIO_STATUS": radio_status, "unknown sysid": unknown,
-            "random bytes": None}
+    return {
+        "HEARTBEAT failsafe/clean": heartbeat_flip,
+        "GLOBAL_POSITION_INT": position,
+        "STATUSTEXT": statustext,
+        "COMMAND_ACK": ack,
+        "ATTITUDE": attitude,
+        "RADIO_STATUS": radio_status,
+        "unknown sysid": unknown,
+        "random bytes": None,
+    }
 
 
 def _intro_station(sock, addr) -> None:
@@ -135,8 +177,14 @@ def _intro_station(sock, addr) -> None:
 
 def _intro_vehicle(sock, addr) -> None:
     g = _codec(wire.GCS_SYSID, wire.GCS_COMPID)
-    sock.sendto(g.pack(g.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                              mavlink.MAV_STATE_ACTIVE)), addr)
+    sock.sendto(
+        g.pack(
+            g.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+        ),
+        addr,
+    )
 
 
 def flood(sock, addr, make, seconds: float, rate_hz: float, rng) -> int:
@@ -184,8 +232,11 @@ def run_floods(name, proc, addr, floods, intro, seconds, rate_hz) -> list[tuple]
             time.sleep(0.5)
             after = ps.memory_info().rss
             rows.append((name, kind, sent, before / MiB, after / MiB, (after - before) / MiB))
-            print(f"{name:15s} {kind:40s} {sent:9d} frames  RSS {before / MiB:7.1f} -> {after / MiB:7.1f} MiB"
-                  f"  growth {(after - before) / MiB:+6.2f} MiB", flush=True)
+            print(
+                f"{name:15s} {kind:40s} {sent:9d} frames  RSS {before / MiB:7.1f} -> {after / MiB:7.1f} MiB"
+                f"  growth {(after - before) / MiB:+6.2f} MiB",
+                flush=True,
+            )
             if proc.poll() is not None:
                 print(f"{name} exited with {proc.returncode}", flush=True)
                 break
@@ -201,7 +252,9 @@ def _first_line(proc, timeout_s: float = 120.0) -> str:
         if line.strip():
             return line.strip()
         if proc.poll() is not None:
-            raise RuntimeError(f"{proc.args[0]} exited: {proc.stderr.read() if proc.stderr else 'see its stderr file'}")
+            raise RuntimeError(
+                f"{proc.args[0]} exited: {proc.stderr.read() if proc.stderr else 'see its stderr file'}"
+            )
     raise RuntimeError(f"{proc.args[0]}: no endpoint line in {timeout_s} s")
 
 
@@ -228,42 +281,89 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="flood length per kind (default 60 s)")
     ap.add_argument("--rate", type=float, default=20000.0, help="frames per second sent (default 20000)")
     ap.add_argument("--only", choices=("firmware-model", "gcs"), default=None)
-    ap.add_argument("--kinds", default=None, metavar="NAME,NAME",
-                    help="flood only these kinds (as printed, e.g. 'random bytes'); a kind named twice is "
-                         "flooded twice in a row (is its growth a step or a slope?)")
+    ap.add_argument(
+        "--kinds",
+        default=None,
+        metavar="NAME,NAME",
+        help="flood only these kinds (as printed, e.g. 'random bytes'); a kind named twice is "
+        "flooded twice in a row (is its growth a step or a slope?)",
+    )
     args = ap.parse_args(argv)
     total = 8 * args.seconds + 60
     rows = []
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     if args.only in (None, "firmware-model"):
-        fm = subprocess.Popen([str(BIN / "firmware-model"), "--sysid", "1", "--connect", "udpin:127.0.0.1:0",
-                               "--duration", str(total)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=env)
+        fm = subprocess.Popen(
+            [
+                str(BIN / "firmware-model"),
+                "--sysid",
+                "1",
+                "--connect",
+                "udpin:127.0.0.1:0",
+                "--duration",
+                str(total),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         try:
             _name, endpoint = _first_line(fm).split()
-            rows += run_floods("firmware-model", fm, _addr(endpoint), _pick(vehicle_floods(1), args.kinds), _intro_vehicle,
-                               args.seconds, args.rate)
+            rows += run_floods(
+                "firmware-model",
+                fm,
+                _addr(endpoint),
+                _pick(vehicle_floods(1), args.kinds),
+                _intro_vehicle,
+                args.seconds,
+                args.rate,
+            )
         finally:
             fm.send_signal(signal.SIGINT)
             _out, err = fm.communicate(timeout=60)
         if "summary " in err:
             c = json.loads(err.split("summary ", 1)[1].splitlines()[0])["counters"][0]
-            print(f"firmware-model decoded {c.get('frames_ok', 0)} valid frames in all "
-                  f"(garbage {c.get('garbage_bytes', 0)} B, CRC errors {c.get('crc_errors', 0)})", flush=True)
+            print(
+                f"firmware-model decoded {c.get('frames_ok', 0)} valid frames in all "
+                f"(garbage {c.get('garbage_bytes', 0)} B, CRC errors {c.get('crc_errors', 0)})",
+                flush=True,
+            )
     if args.only in (None, "gcs"):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             errors = open(Path(tmp) / "gcs.stderr", "w+")  # a file: a full pipe would block the station
-            gcs = subprocess.Popen([str(BIN / "gcs"), "--fleet", str(ROOT / "examples" / "paper-ideal.toml"),
-                                    "--listen", "udpin:127.0.0.1:0", "--out", str(out), "--duration", str(total)],
-                                   stdout=subprocess.PIPE, stderr=errors, text=True, env=env)
+            gcs = subprocess.Popen(
+                [
+                    str(BIN / "gcs"),
+                    "--fleet",
+                    str(ROOT / "examples" / "paper-ideal.toml"),
+                    "--listen",
+                    "udpin:127.0.0.1:0",
+                    "--out",
+                    str(out),
+                    "--duration",
+                    str(total),
+                ],
+                stdout=subprocess.PIPE,
+                stderr=errors,
+                text=True,
+                env=env,
+            )
             try:
                 endpoint = _first_line(gcs).split()[1]
                 # its status and alarm lines must be read, or a full pipe blocks the station
                 # (measured: after the first 60 s flood it stopped reading its socket at all)
                 threading.Thread(target=_discard, args=(gcs.stdout,), daemon=True).start()
-                rows += run_floods("gcs", gcs, _addr(endpoint), _pick(station_floods(), args.kinds), _intro_station,
-                                   args.seconds, args.rate)
+                rows += run_floods(
+                    "gcs",
+                    gcs,
+                    _addr(endpoint),
+                    _pick(station_floods(), args.kinds),
+                    _intro_station,
+                    args.seconds,
+                    args.rate,
+                )
             finally:
                 gcs.send_signal(signal.SIGINT)
                 gcs.wait(timeout=120)
@@ -274,17 +374,24 @@ def main(argv=None) -> int:
             if summary.exists():
                 c = json.loads(summary.read_text())["link"]["ground"]["counters"]
                 print("gcs counters:", c, flush=True)
-                print(f"gcs decoded {c.get('frames_ok', 0)} valid frames in all (rejected positions "
-                      f"{c.get('rejected_positions', 0)}, foreign-source {c.get('foreign_source_frames', 0)})",
-                      flush=True)
-                print(f"gcs summary.json: {summary.stat().st_size} bytes (target < 1 000 000); "
-                      f"telemetry.tlog: {(out / 'telemetry.tlog').stat().st_size / MiB:.1f} MiB on disk", flush=True)
+                print(
+                    f"gcs decoded {c.get('frames_ok', 0)} valid frames in all (rejected positions "
+                    f"{c.get('rejected_positions', 0)}, foreign-source {c.get('foreign_source_frames', 0)})",
+                    flush=True,
+                )
+                print(
+                    f"gcs summary.json: {summary.stat().st_size} bytes (target < 1 000 000); "
+                    f"telemetry.tlog: {(out / 'telemetry.tlog').stat().st_size / MiB:.1f} MiB on disk",
+                    flush=True,
+                )
             else:
                 print(f"gcs wrote no summary.json (exit {gcs.returncode}): {err.strip()[-500:]}", flush=True)
     if rows:
         worst = max(rows, key=lambda r: r[5])
-        print(f"largest growth: {worst[0]} {worst[1]}: {worst[5]:+.2f} MiB in {args.seconds:g} s "
-              f"(target <= 10 MiB in 60 s)")
+        print(
+            f"largest growth: {worst[0]} {worst[1]}: {worst[5]:+.2f} MiB in {args.seconds:g} s "
+            f"(target <= 10 MiB in 60 s)"
+        )
     return 0
 
 

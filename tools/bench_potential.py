@@ -125,8 +125,12 @@ print(rss_before, status_kib("VmHWM"), reset, resource.getrusage(resource.RUSAGE
 def rss_growth_kib(n: int, spacing: float, max_n: int) -> tuple[int, int, bool, int]:
     """In a fresh process: (VmRSS before the call, peak VmHWM during it, whether the peak
     counter could be reset, ru_maxrss) in KiB."""
-    code = _RSS_CHILD.format(tools=os.path.dirname(os.path.abspath(__file__)), n=n, spacing=spacing, max_n=max_n)
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    code = _RSS_CHILD.format(
+        tools=os.path.dirname(os.path.abspath(__file__)), n=n, spacing=spacing, max_n=max_n
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout.split()
     return int(out[0]), int(out[1]), out[2] == "1", int(out[3])
 
 
@@ -171,7 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         row.append(time_call(lambda: numpy_cutoff_velocity(pos, p), min_time_s=min_time / 2, runs=3)[0])
         cells = [f"{t * 1e6:10.0f}us" if t == t else f"{'-':>12}" for t in row]
         print(f"  {n:>5} " + " ".join(cells))
-    print(f"  in use: plain-float for n <= {P._SCALAR_MAX_N}, exact numpy for n <= {p.all_pairs_max_n}, KD cutoff above")
+    print(
+        f"  in use: plain-float for n <= {P._SCALAR_MAX_N}, exact numpy for n <= {p.all_pairs_max_n}, KD cutoff above"
+    )
 
     # 3. scaling ----------------------------------------------------------------------------
     spacing = rc * math.sqrt(math.pi / TARGET_NEIGHBOURS)
@@ -189,8 +195,12 @@ def main(argv: list[str] | None = None) -> int:
     fit_n = np.array([100, 1000, 10000], dtype=float)
     slope = np.polyfit(np.log(fit_n), np.log([medians[int(n)] for n in fit_n]), 1)[0]
     nlogn = np.polyfit(np.log(fit_n), np.log(fit_n * np.log(fit_n)), 1)[0]
-    print(f"  fitted growth exponent over n = 100..10000: {slope:.2f} (n log n would give {nlogn:.2f}, n^2 gives 2)")
-    print(f"  target <= 5 ms at n = 1000: {'met' if medians[1000] <= 5e-3 else 'MISSED'} ({medians[1000] * 1e3:.2f} ms)")
+    print(
+        f"  fitted growth exponent over n = 100..10000: {slope:.2f} (n log n would give {nlogn:.2f}, n^2 gives 2)"
+    )
+    print(
+        f"  target <= 5 ms at n = 1000: {'met' if medians[1000] <= 5e-3 else 'MISSED'} ({medians[1000] * 1e3:.2f} ms)"
+    )
 
     # 4. exact vs cutoff at n = 1000 ----------------------------------------------------------
     pos = grid_positions(1000, spacing)
@@ -218,8 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  tracemalloc peak (numpy buffers, not the KD-tree's C++ heap): {peak / 2**20:.1f} MiB "
           f"for {n_pairs} pairs ({peak / max(n_pairs, 1):.0f} B/pair)")  # fmt: skip
     if was_reset:
-        print(f"  fresh process, peak RSS (VmHWM, reset just before the call) - RSS before: "
-              f"{(hwm - rss_before) / 1024:.1f} MiB (includes the KD-tree); RSS before {rss_before / 1024:.1f} MiB")
+        print(
+            f"  fresh process, peak RSS (VmHWM, reset just before the call) - RSS before: "
+            f"{(hwm - rss_before) / 1024:.1f} MiB (includes the KD-tree); RSS before {rss_before / 1024:.1f} MiB"
+        )
     else:
         print(f"  fresh process: could not reset VmHWM; ru_maxrss {maxrss / 1024:.1f} MiB, RSS before the call "
               f"{rss_before / 1024:.1f} MiB (an upper bound only)")  # fmt: skip

@@ -113,15 +113,35 @@ print(json.dumps({"sent": sent, "received": got}))
 def fleet_text(n: int, rate_hz: float) -> tuple[str, list, float]:
     """A fleet file of n ideal vehicles on one ring (no radio); its offsets and ring radius."""
     rho_d = max(MIN_RING_M, SPACING_M * n / (2 * math.pi))
-    offsets = [[rho_d * math.cos(2 * math.pi * k / n), rho_d * math.sin(2 * math.pi * k / n), 0.0] for k in range(n)]
+    offsets = [
+        [rho_d * math.cos(2 * math.pi * k / n), rho_d * math.sin(2 * math.pi * k / n), 0.0] for k in range(n)
+    ]
     lines = [
-        "[fleet]", f'name = "station-bench-{n}"', "duration_s = 3600.0", "seed = 1",
-        "[formation]", "C_h = 2.0", "C_e = 1.0", "L_e = 1.0", "C_r = 2.0", "L_r = 2.0", "mu = 0.0",
-        f"rho_d = {rho_d!r}", "T = [1.0, 0.0]", "euler_deg = [0.0, 0.0, 0.0]", "speed_mps = 12.5",
-        "[guidance]", f"rate_hz = {rate_hz!r}", 'position_source = "gps"',
-        "[vehicles]", 'avionics = "ideal"',
-        "[link]", 'mode = "mavlink"', f"guidance_rate_hz = {rate_hz!r}",
-        'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 1.0 }', "ground = { HEARTBEAT = 1.0 }",
+        "[fleet]",
+        f'name = "station-bench-{n}"',
+        "duration_s = 3600.0",
+        "seed = 1",
+        "[formation]",
+        "C_h = 2.0",
+        "C_e = 1.0",
+        "L_e = 1.0",
+        "C_r = 2.0",
+        "L_r = 2.0",
+        "mu = 0.0",
+        f"rho_d = {rho_d!r}",
+        "T = [1.0, 0.0]",
+        "euler_deg = [0.0, 0.0, 0.0]",
+        "speed_mps = 12.5",
+        "[guidance]",
+        f"rate_hz = {rate_hz!r}",
+        'position_source = "gps"',
+        "[vehicles]",
+        'avionics = "ideal"',
+        "[link]",
+        'mode = "mavlink"',
+        f"guidance_rate_hz = {rate_hz!r}",
+        'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 1.0 }',
+        "ground = { HEARTBEAT = 1.0 }",
     ]
     for k, off in enumerate(offsets):
         lines += ["[[vehicle]]", f'name = "V{k + 1}"', f"sysid = {k + 1}", f"position_m = {off!r}"]
@@ -145,17 +165,37 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
         # vehicles' interpreter start
         c0 = time.perf_counter()
         t0 = time.monotonic() + 3.0 + 0.02 * n
-        params = RealtimeParams(speedup=1.0, duration_s=duration_s, status_every_s=0.0, start_wall_s=t0,
-                                clock_offset_s=0.0, request_position_rate=False)
+        params = RealtimeParams(
+            speedup=1.0,
+            duration_s=duration_s,
+            status_every_s=0.0,
+            start_wall_s=t0,
+            clock_offset_s=0.0,
+            request_position_rate=False,
+        )
         devnull = open(os.devnull, "w")
         station = RealtimeStation(cfg, ports, params, Path(tmp) / "out", stream=devnull)
         build_s = time.perf_counter() - c0
-        job = {"n": n, "t0": t0, "duration_s": duration_s, "port": port, "offsets": offsets,
-               "centre0": list(fleet.centre0_m), "speed": 12.5, "origin": list(fleet.origin_lla),
-               "per_vehicle": per_vehicle}
+        job = {
+            "n": n,
+            "t0": t0,
+            "duration_s": duration_s,
+            "port": port,
+            "offsets": offsets,
+            "centre0": list(fleet.centre0_m),
+            "speed": 12.5,
+            "origin": list(fleet.origin_lla),
+            "per_vehicle": per_vehicle,
+        }
         env = dict(os.environ, PYTHONPATH=str(ROOT))
-        veh = subprocess.Popen([sys.executable, "-c", _VEHICLES, json.dumps(job)], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        veh = subprocess.Popen(
+            [sys.executable, "-c", _VEHICLES, json.dumps(job)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+            env=env,
+        )
         marks: dict = {}
 
         def hook() -> None:  # CPU at the second update (steady state) and at the end
@@ -179,9 +219,16 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
         raise RuntimeError(f"synthetic vehicles failed: {err[-800:]}")
     vehicles = json.loads(out.strip().splitlines()[-1])
     updates = len(record.t_s)
-    res = {"n": n, "rho_d": rho_d, "build_s": build_s, "updates": updates, "late": record.link["late_updates"],
-           "rate_hz": record.link["achieved_guidance_rate_hz"], "vehicles": vehicles,
-           "lateness_max_s": record.link["lateness_s"].get("max_s")}
+    res = {
+        "n": n,
+        "rho_d": rho_d,
+        "build_s": build_s,
+        "updates": updates,
+        "late": record.link["late_updates"],
+        "rate_hz": record.link["achieved_guidance_rate_hz"],
+        "vehicles": vehicles,
+        "lateness_max_s": record.link["lateness_s"].get("max_s"),
+    }
     if "cpu2" in marks and updates > marks["k2"]:
         res["cpu_per_update_s"] = (cpu_end - marks["cpu2"]) / (updates - marks["k2"])
         res["cpu_per_update_per_vehicle_s"] = res["cpu_per_update_s"] / n
@@ -210,8 +257,10 @@ def formation_law_cost(n: int, repeats: int) -> float:
         cfg = station_config(load_fleet(path))
     if n > 250:
         _, offsets, rho_d = fleet_text(n, 1.0)
-        vehicles = tuple(StationVehicle(name=f"V{k + 1}", sysid=k + 1, offset_m=tuple(off), heading_deg=0.0, url=None)
-                         for k, off in enumerate(offsets))
+        vehicles = tuple(
+            StationVehicle(name=f"V{k + 1}", sysid=k + 1, offset_m=tuple(off), heading_deg=0.0, url=None)
+            for k, off in enumerate(offsets)
+        )
         phases = tuple(dataclasses.replace(ph, pattern=ph.pattern.replace(rho_d=rho_d)) for ph in cfg.phases)
         cfg = dataclasses.replace(cfg, vehicles=vehicles, facts=(cfg.facts[0],) * n, phases=phases)
     st = FormationGuidance(cfg)
@@ -248,10 +297,21 @@ def receive_cost(n: int, seconds: int = 5) -> dict:
     for k in range(seconds * n):
         i, t = k % n, k / n
         c = codecs[i]
-        ned = (fleet.centre0_m[0] + 12.5 * t + offsets[i][0], fleet.centre0_m[1] + offsets[i][1], fleet.centre0_m[2])
+        ned = (
+            fleet.centre0_m[0] + 12.5 * t + offsets[i][0],
+            fleet.centre0_m[1] + offsets[i][1],
+            fleet.centre0_m[2],
+        )
         lat, lon, alt = wire.ned_to_geodetic(ned, fleet.origin_lla)
-        pos = wire.GlobalPosition(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=-ned[2],
-                                  vel_ned_mps=(12.5, 0.0, 0.0), course_rad=0.0)
+        pos = wire.GlobalPosition(
+            time_s=t,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=alt,
+            relative_alt_m=-ned[2],
+            vel_ned_mps=(12.5, 0.0, 0.0),
+            course_rad=0.0,
+        )
         datagrams.append((t, c.pack(c.mav.heartbeat_encode(**hb)) + c.pack(pos.encode(c.mav))))
     warm = n  # the first second: every vehicle heard, bound and LIVE
     for k, (t, d) in enumerate(datagrams[:warm]):
@@ -272,76 +332,111 @@ def receive_cost(n: int, seconds: int = 5) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", default="10,100,250", help="fleet sizes through the wire, comma-separated (<= 250)")
+    ap.add_argument(
+        "--n", default="10,100,250", help="fleet sizes through the wire, comma-separated (<= 250)"
+    )
     ap.add_argument("--law-n", default="10,100,300,1000", help="fleet sizes for the formation law alone")
-    ap.add_argument("--duration", type=float, default=12.0, help="station seconds per fleet size (default 12)")
-    ap.add_argument("--sockets", choices=("per-vehicle", "one"), default="per-vehicle",
-                    help="the vehicles send from one socket each, or all from one (default per-vehicle)")
-    ap.add_argument("--profile", type=int, default=None, metavar="N", help="also profile the station at N vehicles")
+    ap.add_argument(
+        "--duration", type=float, default=12.0, help="station seconds per fleet size (default 12)"
+    )
+    ap.add_argument(
+        "--sockets",
+        choices=("per-vehicle", "one"),
+        default="per-vehicle",
+        help="the vehicles send from one socket each, or all from one (default per-vehicle)",
+    )
+    ap.add_argument(
+        "--profile", type=int, default=None, metavar="N", help="also profile the station at N vehicles"
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     sizes = [int(x) for x in args.n.split(",") if x]
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; guidance 1 Hz; "
-          f"{args.duration:g} s per size; vehicles' sockets: {args.sockets}", flush=True)
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; guidance 1 Hz; "
+        f"{args.duration:g} s per size; vehicles' sockets: {args.sockets}",
+        flush=True,
+    )
     print("== the station through the wire (UDP, MAVLink 2, no radio) ==")
     per_vehicle_io = []
     for n in sizes:
         if n > 250:
-            print(f"N = {n}: beyond the 250 system ids MAVLink leaves for vehicles (link.wire.SYSID_MAX); skipped")
+            print(
+                f"N = {n}: beyond the 250 system ids MAVLink leaves for vehicles (link.wire.SYSID_MAX); skipped"
+            )
             continue
         r = run_station(n, args.duration, args.sockets == "per-vehicle")
         sat = r["vehicles"]["received"].get("SET_ATTITUDE_TARGET", 0)
         if "cpu_per_update_per_vehicle_s" not in r:
-            print(f"N = {n}: only {r['updates']} guidance updates; no steady-state figure "
-                  f"(vehicles sent {r['vehicles']['sent']}, got {r['vehicles']['received']})")
+            print(
+                f"N = {n}: only {r['updates']} guidance updates; no steady-state figure "
+                f"(vehicles sent {r['vehicles']['sent']}, got {r['vehicles']['received']})"
+            )
             continue
         c = r["cpu_per_update_per_vehicle_s"]
         per_vehicle_io.append((n, c))
-        print(f"N = {n:4d}: {r['cpu_per_update_s'] * 1e3:8.2f} ms CPU per update = {c * 1e6:7.1f} us per vehicle; "
-              f"{r['updates']} updates at {r['rate_hz'] or 0:.3f} Hz ({r['late']} late, max lateness "
-              f"{(r['lateness_max_s'] or 0) * 1e3:.1f} ms); SET_ATTITUDE_TARGET received {sat} "
-              f"(~{sat / n:.1f} per vehicle); one core at 1 Hz if the cost per vehicle stayed flat: {1.0 / c:,.0f} vehicles; station built in "
-              f"{r['build_s']:.2f} s", flush=True)
+        print(
+            f"N = {n:4d}: {r['cpu_per_update_s'] * 1e3:8.2f} ms CPU per update = {c * 1e6:7.1f} us per vehicle; "
+            f"{r['updates']} updates at {r['rate_hz'] or 0:.3f} Hz ({r['late']} late, max lateness "
+            f"{(r['lateness_max_s'] or 0) * 1e3:.1f} ms); SET_ATTITUDE_TARGET received {sat} "
+            f"(~{sat / n:.1f} per vehicle); one core at 1 Hz if the cost per vehicle stayed flat: {1.0 / c:,.0f} vehicles; station built in "
+            f"{r['build_s']:.2f} s",
+            flush=True,
+        )
     print()
     print("== the formation law alone (FormationGuidance.guidance, in-process, CPU per update) ==")
     law = {}
     for n in [int(x) for x in args.law_n.split(",") if x]:
         law[n] = formation_law_cost(n, repeats=20 if n <= 300 else 5)
-        print(f"N = {n:5d}: {law[n] * 1e3:8.2f} ms per update = {law[n] / n * 1e6:6.1f} us per vehicle", flush=True)
+        print(
+            f"N = {n:5d}: {law[n] * 1e3:8.2f} ms per update = {law[n] / n * 1e6:6.1f} us per vehicle",
+            flush=True,
+        )
     print()
     print("== the GroundEndpoint alone (sans-IO, in-process, CPU) ==")
     recv = {}
     for n in [x for x in sizes if x <= 250]:
         recv[n] = receive_cost(n)
-        print(f"N = {n:4d}: receive {recv[n]['per_datagram_s'] * 1e6:7.1f} us per datagram (one vehicle's "
-              f"HEARTBEAT + GLOBAL_POSITION_INT); poll + next_event_s {recv[n]['per_turn_s'] * 1e6:7.1f} us per turn",
-              flush=True)
+        print(
+            f"N = {n:4d}: receive {recv[n]['per_datagram_s'] * 1e6:7.1f} us per datagram (one vehicle's "
+            f"HEARTBEAT + GLOBAL_POSITION_INT); poll + next_event_s {recv[n]['per_turn_s'] * 1e6:7.1f} us per turn",
+            flush=True,
+        )
     if len(recv) >= 2:
         (n1, r1), (n2, r2) = sorted(recv.items())[0], sorted(recv.items())[-1]
         slope = (r2["per_datagram_s"] - r1["per_datagram_s"]) / (n2 - n1)
         base = r1["per_datagram_s"] - slope * n1
         tslope = (r2["per_turn_s"] - r1["per_turn_s"]) / (n2 - n1)
-        print(f"fit: receive = {base * 1e6:.1f} us + {slope * 1e9:.0f} ns x N per datagram, poll + next_event_s = "
-              f"{tslope * 1e9:.0f} ns x N per turn; one datagram per vehicle per second, so the receive side "
-              f"alone at N vehicles costs N ({base * 1e6:.1f} us + {slope * 1e9:.0f} ns N) per second:")
+        print(
+            f"fit: receive = {base * 1e6:.1f} us + {slope * 1e9:.0f} ns x N per datagram, poll + next_event_s = "
+            f"{tslope * 1e9:.0f} ns x N per turn; one datagram per vehicle per second, so the receive side "
+            f"alone at N vehicles costs N ({base * 1e6:.1f} us + {slope * 1e9:.0f} ns N) per second:"
+        )
         for n in (300, 1000):
-            print(f"  N = {n}: {n * (base + slope * n) * 1e3:.0f} ms per second "
-                  f"({n * slope * n * 1e3:.0f} ms of it the per-datagram scan of every vehicle)")
+            print(
+                f"  N = {n}: {n * (base + slope * n) * 1e3:.0f} ms per second "
+                f"({n * slope * n * 1e3:.0f} ms of it the per-datagram scan of every vehicle)"
+            )
     if per_vehicle_io:
         n_ref, c_ref = per_vehicle_io[-1]
         io_per_vehicle = c_ref - law.get(n_ref, formation_law_cost(n_ref, 20)) / n_ref
         print()
-        print(f"per-vehicle cost outside the formation law at N = {n_ref} (wire, endpoint, tlog, loop): "
-              f"{io_per_vehicle * 1e6:.1f} us per update")
+        print(
+            f"per-vehicle cost outside the formation law at N = {n_ref} (wire, endpoint, tlog, loop): "
+            f"{io_per_vehicle * 1e6:.1f} us per update"
+        )
         for n in sorted(law):
             est = n * io_per_vehicle + law[n]
-            print(f"lower bound at N = {n:5d}: {est * 1e3:8.1f} ms CPU per 1 Hz update = {est * 100:.1f} % of one core "
-                  f"(the per-vehicle cost held at its N = {n_ref} value; the scans of every vehicle per datagram "
-                  f"and per turn grow with N)")
+            print(
+                f"lower bound at N = {n:5d}: {est * 1e3:8.1f} ms CPU per 1 Hz update = {est * 100:.1f} % of one core "
+                f"(the per-vehicle cost held at its N = {n_ref} value; the scans of every vehicle per datagram "
+                f"and per turn grow with N)"
+            )
     if args.profile:
         r = run_station(args.profile, args.duration, args.sockets == "per-vehicle", profile=True)
         print()
-        print(f"== cProfile of the station at N = {args.profile} (whole run: by own time, then cumulative) ==")
+        print(
+            f"== cProfile of the station at N = {args.profile} (whole run: by own time, then cumulative) =="
+        )
         print(r.get("profile", "")[:6000])
     return 0
 

@@ -56,8 +56,12 @@ def figures(s: dict) -> dict:
 
 
 def run(args: list[str], out: Path, timeout: float) -> dict:
-    proc = subprocess.run(GCS + args + ["--out", str(out), "--quiet", "--no-figures"], capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run(
+        GCS + args + ["--out", str(out), "--quiet", "--no-figures"],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     if not (out / "summary.json").exists():
         raise SystemExit(f"gcs {' '.join(args)}: exit {proc.returncode}: {proc.stderr.strip()[-500:]}")
     return json.loads((out / "summary.json").read_text())
@@ -76,8 +80,11 @@ def main(argv: list[str] | None = None) -> int:
             base = run(["--fleet", a.fleet, "--lockstep", "--seed", str(seed)], Path(tmp) / f"l{seed}", 600)
             rows.append({"seed": seed, "mode": "lockstep", **figures(base)})
             for k in a.speedup.split(","):
-                s = run(["--fleet", a.fleet, "--seed", str(seed), "--speedup", k], Path(tmp) / f"b{seed}-{k}",
-                        600 + 2 * base["sim_s"] / float(k))
+                s = run(
+                    ["--fleet", a.fleet, "--seed", str(seed), "--speedup", k],
+                    Path(tmp) / f"b{seed}-{k}",
+                    600 + 2 * base["sim_s"] / float(k),
+                )
                 rows.append({"seed": seed, "mode": f"bench {k}x", **figures(s)})
     if a.json:
         print(json.dumps(rows, indent=2))
@@ -86,13 +93,17 @@ def main(argv: list[str] | None = None) -> int:
     def fmt(xs):
         return "/".join("-" if x is None else f"{x:.2f}" for x in xs)
 
-    print(f"{'seed':>4} {'mode':10} {'shape at phase ends (m)':>24} {'centroid (m)':>18} {'min sep':>7} "
-          f"{'fs':>3} {'coll':>4} {'chan':>5} {'latency (s)':>18}")
+    print(
+        f"{'seed':>4} {'mode':10} {'shape at phase ends (m)':>24} {'centroid (m)':>18} {'min sep':>7} "
+        f"{'fs':>3} {'coll':>4} {'chan':>5} {'latency (s)':>18}"
+    )
     for r in rows:
-        print(f"{r['seed']:>4} {r['mode']:10} {fmt(r['shape']):>24} {fmt(r['centroid']):>18} "
-              f"{'-' if r['sep'] is None else format(r['sep'], '.2f'):>7} {r['failsafes']:>3} "
-              f"{'-' if r['collisions'] is None else r['collisions']:>4} "
-              f"{'-' if r['channel'] is None else format(100 * r['channel'], '.0f') + '%':>5} {fmt(r['latency']):>18}")
+        print(
+            f"{r['seed']:>4} {r['mode']:10} {fmt(r['shape']):>24} {fmt(r['centroid']):>18} "
+            f"{'-' if r['sep'] is None else format(r['sep'], '.2f'):>7} {r['failsafes']:>3} "
+            f"{'-' if r['collisions'] is None else r['collisions']:>4} "
+            f"{'-' if r['channel'] is None else format(100 * r['channel'], '.0f') + '%':>5} {fmt(r['latency']):>18}"
+        )
     return 0
 
 

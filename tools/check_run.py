@@ -156,12 +156,20 @@ def _check_tlog(out: Path, summary: dict, link: dict, bad, facts: list[str]) -> 
     frames = link.get("frames", {})
     ground = link.get("ground", {})
     for direction, got in (("tx", tx), ("rx", rx)):
-        for where, want in ((f"link.frames.{direction}", frames.get(direction)),
-                            (f"link.ground.{direction}_frames_by_type", ground.get(f"{direction}_frames_by_type"))):
+        for where, want in (
+            (f"link.frames.{direction}", frames.get(direction)),
+            (f"link.ground.{direction}_frames_by_type", ground.get(f"{direction}_frames_by_type")),
+        ):
             if want is not None and dict(got) != {k: int(v) for k, v in want.items()}:
-                diff = {k: (got.get(k, 0), want.get(k, 0)) for k in sorted(set(got) | set(want))
-                        if got.get(k, 0) != want.get(k, 0)}
-                bad(name, f"{direction} frames by type differ from summary.json {where} (tlog, summary): {diff}")
+                diff = {
+                    k: (got.get(k, 0), want.get(k, 0))
+                    for k in sorted(set(got) | set(want))
+                    if got.get(k, 0) != want.get(k, 0)
+                }
+                bad(
+                    name,
+                    f"{direction} frames by type differ from summary.json {where} (tlog, summary): {diff}",
+                )
     # time stamps
     times = np.array([t for t, _ in records])
     if len(times) > 1 and np.any(np.diff(times) < -1e-6):
@@ -171,8 +179,11 @@ def _check_tlog(out: Path, summary: dict, link: dict, bad, facts: list[str]) -> 
         if summary["runner"] == "lockstep":
             lo, hi = LOCKSTEP_EPOCH_S - 1e-6, LOCKSTEP_EPOCH_S + sim_s + 1e-3
             if times[0] < lo or times[-1] > hi:
-                bad(name, f"stamps {times[0] - LOCKSTEP_EPOCH_S:.6f}..{times[-1] - LOCKSTEP_EPOCH_S:.6f} s from the "
-                          f"lockstep epoch, outside the run's 0..{sim_s:.6f} s")
+                bad(
+                    name,
+                    f"stamps {times[0] - LOCKSTEP_EPOCH_S:.6f}..{times[-1] - LOCKSTEP_EPOCH_S:.6f} s from the "
+                    f"lockstep epoch, outside the run's 0..{sim_s:.6f} s",
+                )
         else:
             span = float(times[-1] - times[0])
             run_wall = sim_s / float(summary.get("speedup") or 1.0)
@@ -183,21 +194,33 @@ def _check_tlog(out: Path, summary: dict, link: dict, bad, facts: list[str]) -> 
     n = len(summary["vehicles"])
     sent = sum(int(v.get("setpoints_sent", 0)) for v in ground.get("vehicles", {}).values())
     if ground.get("vehicles") and sent != tx.get("SET_ATTITUDE_TARGET", 0):
-        bad(name, f"{tx.get('SET_ATTITUDE_TARGET', 0)} SET_ATTITUDE_TARGET frames, summary.json setpoints_sent "
-                  f"sums to {sent}")
+        bad(
+            name,
+            f"{tx.get('SET_ATTITUDE_TARGET', 0)} SET_ATTITUDE_TARGET frames, summary.json setpoints_sent "
+            f"sums to {sent}",
+        )
     if updates is not None:
         if tx.get("SET_ATTITUDE_TARGET", 0) > updates * n:
-            bad(name, f"{tx['SET_ATTITUDE_TARGET']} SET_ATTITUDE_TARGET frames, more than {updates} guidance "
-                      f"updates x {n} vehicles")
+            bad(
+                name,
+                f"{tx['SET_ATTITUDE_TARGET']} SET_ATTITUDE_TARGET frames, more than {updates} guidance "
+                f"updates x {n} vehicles",
+            )
         rate = link.get("guidance_rate_hz")
         if summary["runner"] == "lockstep" and rate:
             most = math.floor(sim_s * float(rate) + 1e-6) + 1
             if updates > most:
-                bad("summary.json", f"link.guidance_updates is {updates}, a {sim_s:g} s lockstep run at "
-                                    f"{rate:g} Hz has at most {most}")
+                bad(
+                    "summary.json",
+                    f"link.guidance_updates is {updates}, a {sim_s:g} s lockstep run at "
+                    f"{rate:g} Hz has at most {most}",
+                )
     positions = ground.get("counters", {}).get("positions")
     if positions is not None and positions > rx.get("GLOBAL_POSITION_INT", 0):
-        bad("summary.json", f"{positions} positions accepted, {rx.get('GLOBAL_POSITION_INT', 0)} received in the tlog")
+        bad(
+            "summary.json",
+            f"{positions} positions accepted, {rx.get('GLOBAL_POSITION_INT', 0)} received in the tlog",
+        )
     facts.append(f"{len(records)} tlog records ({sum(rx.values())} rx, {sum(tx.values())} tx)")
     if updates is not None:
         facts.append(f"{updates} guidance updates")

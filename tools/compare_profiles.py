@@ -52,15 +52,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("fleets", nargs="+")
     args = ap.parse_args(argv)
-    print(f"{'fleet':28s} {'profile':10s} {'phase-end max |rho - rho_d| (m)':34s} {'min sep':>8s} "
-          f"{'saturated':>9s} {'DO_CHANGE_SPEED':>15s}")
+    print(
+        f"{'fleet':28s} {'profile':10s} {'phase-end max |rho - rho_d| (m)':34s} {'min sep':>8s} "
+        f"{'saturated':>9s} {'DO_CHANGE_SPEED':>15s}"
+    )
     for path in args.fleets:
         for profile in COMMAND_PROFILES:
             f = figures(path, profile)
             ends = " / ".join(f"{x:.3f}" for x in f["phase_end_m"])
             sc = "-" if f["speed_commands"] is None else str(f["speed_commands"])
-            print(f"{path:28s} {profile:10s} {ends:34s} {f['min_separation_m']:8.3f} "
-                  f"{f['saturated_fraction']:9.3f} {sc:>15s}", flush=True)
+            print(
+                f"{path:28s} {profile:10s} {ends:34s} {f['min_separation_m']:8.3f} "
+                f"{f['saturated_fraction']:9.3f} {sc:>15s}",
+                flush=True,
+            )
     return 0
 
 

@@ -46,7 +46,10 @@ SCENARIOS = {
     "ber1e-3": {"link": {"ber": 1e-3}},
     "ber1e-4-nocrc": {"link": {"ber": 1e-4, "crc_bytes": 0}},
     "ber1e-3-nocrc": {"link": {"ber": 1e-3, "crc_bytes": 0}},
-    "gps": {"fault": [{"kind": "gps_dropout", "vehicle": "B", "at_s": 35.0, "duration_s": 10.0}], "end_s": 45.0},
+    "gps": {
+        "fault": [{"kind": "gps_dropout", "vehicle": "B", "at_s": 35.0, "duration_s": 10.0}],
+        "end_s": 45.0,
+    },
     "overflow": {"rate": 4.0},
     "overflow-nobackoff": {"rate": 4.0, "ground": {"radio_backoff": False}},
 }
@@ -83,7 +86,8 @@ def figures(name: str, scenario: dict, seed: int, base: dict) -> dict:
         recovery = float(max(firsts) - end)
     gcs = radios["gcs"]
     return {
-        "scenario": name, "seed": seed,
+        "scenario": name,
+        "seed": seed,
         "min_sep_m": round(s["true_min_separation_m"], 2),
         "shape_m": [round(p["shape_error_m_at_end"]["median"], 2) for p in s["phases"]],
         "failsafes": sum(v["failsafe_engaged"] for v in L["vehicles"].values()),
@@ -92,7 +96,7 @@ def figures(name: str, scenario: dict, seed: int, base: dict) -> dict:
         "air_drops": drops,
         "corrupted": sum(r["corrupted_packets"] for r in radios.values()),
         "parser_refused": sum(v[k] for v in L["vehicles"].values() for k in BAD)
-                          + sum(L["ground"]["counters"][k] for k in BAD),
+        + sum(L["ground"]["counters"][k] for k in BAD),
         "host_overflow_B": gcs["drops"]["host_overflow"],
         "gcs_queue_max_B": gcs["queue_max_bytes"],
         "held_back": L["ground"]["backoff"]["setpoint_bursts_held_back"],
@@ -110,7 +114,9 @@ def seeds(text: str) -> list[int]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", default="1-3", help="seeds, e.g. 1-5 or 1,7,9 (default 1-3)")
-    p.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated, of: " + ", ".join(SCENARIOS))
+    p.add_argument(
+        "--scenarios", default=",".join(SCENARIOS), help="comma-separated, of: " + ", ".join(SCENARIOS)
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per run")
     args = p.parse_args(argv)
     base = tomllib.loads((ROOT / "examples" / "paper-radio.toml").read_text())
@@ -120,10 +126,12 @@ def main(argv=None) -> int:
             if args.json:
                 print(json.dumps(row))
             else:
-                print(f"{name:19s} seed {seed:2d}  sep {row['min_sep_m']:5.2f}  shape {row['shape_m']}  fs {row['failsafes']}"
-                      f"  gap {row['max_gap_s']:4.2f}  recovery {row['recovery_s']}  drops {row['air_drops']}"
-                      f"  corrupted {row['corrupted']}  refused {row['parser_refused']}"
-                      f"  overflow {row['host_overflow_B']} B  queue {row['gcs_queue_max_B']} B  held {row['held_back']}")
+                print(
+                    f"{name:19s} seed {seed:2d}  sep {row['min_sep_m']:5.2f}  shape {row['shape_m']}  fs {row['failsafes']}"
+                    f"  gap {row['max_gap_s']:4.2f}  recovery {row['recovery_s']}  drops {row['air_drops']}"
+                    f"  corrupted {row['corrupted']}  refused {row['parser_refused']}"
+                    f"  overflow {row['host_overflow_B']} B  queue {row['gcs_queue_max_B']} B  held {row['held_back']}"
+                )
             sys.stdout.flush()
     return 0
 

@@ -65,8 +65,9 @@ def _on_alarm(signum, frame):  # noqa: ARG001
 class Soak:
     """One target's run (in a child process): feed, serve, measure."""
 
-    def __init__(self, name: str, frames: int, seed: int, serve_every: int, timeout_s: float,
-                 crash_dir: Path) -> None:
+    def __init__(
+        self, name: str, frames: int, seed: int, serve_every: int, timeout_s: float, crash_dir: Path
+    ) -> None:
         import numpy as np
 
         from hil.fuzz_targets import TARGETS, ServiceLost, mutator_for
@@ -102,31 +103,48 @@ class Soak:
         except Hang:
             return self.crash(data, f"hang: input {self.inputs} took more than {self.timeout_s} s")
         except Exception as exc:  # noqa: BLE001 - the bar: nothing escapes
-            return self.crash(data, f"crash on input {self.inputs}: {type(exc).__name__}: {exc}\n"
-                                    + traceback.format_exc(limit=8))
+            return self.crash(
+                data,
+                f"crash on input {self.inputs}: {type(exc).__name__}: {exc}\n"
+                + traceback.format_exc(limit=8),
+            )
         self.slowest_s = max(self.slowest_s, time.perf_counter() - start)
         if self.inputs % max(1, self.frames // 10) == 0:
             self.rss.setdefault("after_10pct", rss_mib())
             self.rss["peak"] = max(self.rss.get("peak", 0.0), rss_mib())
-            print(f"{self.name}: {self.inputs} inputs, {self.inputs / (time.perf_counter() - self.t0):.0f}/s, "
-                  f"RSS {rss_mib():.0f} MiB", file=sys.stderr, flush=True)
+            print(
+                f"{self.name}: {self.inputs} inputs, {self.inputs / (time.perf_counter() - self.t0):.0f}/s, "
+                f"RSS {rss_mib():.0f} MiB",
+                file=sys.stderr,
+                flush=True,
+            )
         return None
 
     def result(self, ok: bool = True, failure: str | None = None) -> dict:
         wall = time.perf_counter() - self.t0
         self.rss["end"] = rss_mib()
         self.rss["peak"] = max(self.rss.get("peak", 0.0), self.rss["end"])
-        return {"target": self.name, "ok": ok, "failure": failure, "inputs": self.inputs, "wall_s": round(wall, 1),
-                "inputs_per_s": round(self.inputs / wall) if wall > 0 else None,
-                "slowest_input_ms": round(self.slowest_s * 1e3, 2),
-                "rss_mib": {k: round(v, 1) for k, v in self.rss.items()}, "stats": self.target.stats()}
+        return {
+            "target": self.name,
+            "ok": ok,
+            "failure": failure,
+            "inputs": self.inputs,
+            "wall_s": round(wall, 1),
+            "inputs_per_s": round(self.inputs / wall) if wall > 0 else None,
+            "slowest_input_ms": round(self.slowest_s * 1e3, 2),
+            "rss_mib": {k: round(v, 1) for k, v in self.rss.items()},
+            "stats": self.target.stats(),
+        }
 
     def bounded(self, res: dict, growth_mib: float) -> dict:
         r = res["rss_mib"]
         grew = r["end"] - r.get("after_10pct", r["start"])
         res["rss_growth_after_10pct_mib"] = round(grew, 1)
         if res["ok"] and grew > growth_mib:
-            res["ok"], res["failure"] = False, f"memory: RSS grew {grew:.0f} MiB after the first 10 % (> {growth_mib:g})"
+            res["ok"], res["failure"] = (
+                False,
+                f"memory: RSS grew {grew:.0f} MiB after the first 10 % (> {growth_mib:g})",
+            )
         return res
 
 
@@ -156,11 +174,11 @@ def run_atheris(soak_args: dict) -> None:
     import link.wire
 
     with atheris.instrument_imports(include=["link", "firmware_model", "gcs", "hil"]):
-        import hil.fuzz_targets as ft  # instrumented with what it imports
-        import firmware_model.endpoint  # noqa: F401
+        import firmware_model.firmware.endpoint  # noqa: F401
         import gcs.ground_endpoint  # noqa: F401
-        import link.radio.network  # noqa: F401
         import hil.fleet_file  # noqa: F401
+        import hil.fuzz_targets as ft  # instrumented with what it imports
+        import link.radio.network  # noqa: F401
     for cls in (link.wire.FrameParser, link.wire.WireCodec, link.signing.Verifier):  # imported before
         for attr, fn in list(vars(cls).items()):
             if callable(fn) and hasattr(fn, "__code__"):
@@ -175,8 +193,12 @@ def run_atheris(soak_args: dict) -> None:
 
     def test_one(data: bytes) -> None:
         if is_frames and len(data) >= 3 and data[0] & 1:  # payload bytes in a frame with a valid CRC
-            data = ft.frame_with_crc(msgids[data[1] % len(msgids)], data[3:], sysid=data[2] % 4 or 255,
-                                     compid=1 if data[2] < 128 else 190)
+            data = ft.frame_with_crc(
+                msgids[data[1] % len(msgids)],
+                data[3:],
+                sysid=data[2] % 4 or 255,
+                compid=1 if data[2] < 128 else 190,
+            )
         broke = soak.one(data)
         if broke is not None or soak.inputs >= soak.frames:
             res = broke or soak.result()
@@ -185,15 +207,32 @@ def run_atheris(soak_args: dict) -> None:
             os._exit(0 if res["ok"] else 1)
 
     max_len = 20000 if not is_frames else 600
-    atheris.Setup([sys.argv[0], f"-runs={soak.frames + 1000}", f"-timeout={int(max(1, soak.timeout_s))}",
-                   f"-max_len={max_len}", f"-seed={soak_args['seed'] + 1}", "-rss_limit_mb=4096",
-                   "-print_final_stats=0", f"-artifact_prefix={soak_args['crash_dir']}/", str(corpus_dir)], test_one)
+    atheris.Setup(
+        [
+            sys.argv[0],
+            f"-runs={soak.frames + 1000}",
+            f"-timeout={int(max(1, soak.timeout_s))}",
+            f"-max_len={max_len}",
+            f"-seed={soak_args['seed'] + 1}",
+            "-rss_limit_mb=4096",
+            "-print_final_stats=0",
+            f"-artifact_prefix={soak_args['crash_dir']}/",
+            str(corpus_dir),
+        ],
+        test_one,
+    )
     atheris.Fuzz()
 
 
 def child(args) -> int:
-    soak_args = dict(name=args.child, frames=args.frames, seed=args.seed, serve_every=args.serve_every,
-                     timeout_s=args.timeout_s, crash_dir=Path(args.crash_dir))
+    soak_args = dict(
+        name=args.child,
+        frames=args.frames,
+        seed=args.seed,
+        serve_every=args.serve_every,
+        timeout_s=args.timeout_s,
+        crash_dir=Path(args.crash_dir),
+    )
     if args.engine == "atheris":
         run_atheris(soak_args)
         return 1  # not reached: the callback exits
@@ -226,11 +265,30 @@ def parent(args) -> int:
     while pending or running:
         while pending and len(running) < args.jobs:
             name = pending.pop(0)
-            argv = [sys.executable, __file__, "--child", name, "--frames", str(args.frames), "--seed", str(args.seed),
-                    "--serve-every", str(args.serve_every), "--timeout-s", str(args.timeout_s), "--engine", engine,
-                    "--crash-dir", args.crash_dir, "--rss-growth-mib", str(args.rss_growth_mib)]
+            argv = [
+                sys.executable,
+                __file__,
+                "--child",
+                name,
+                "--frames",
+                str(args.frames),
+                "--seed",
+                str(args.seed),
+                "--serve-every",
+                str(args.serve_every),
+                "--timeout-s",
+                str(args.timeout_s),
+                "--engine",
+                engine,
+                "--crash-dir",
+                args.crash_dir,
+                "--rss-growth-mib",
+                str(args.rss_growth_mib),
+            ]
             env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONHASHSEED="0")
-            running.append((name, subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)))
+            running.append(
+                (name, subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT))
+            )
         name, proc = running.pop(0)
         out, _ = proc.communicate()
         lines = [ln for ln in out.splitlines() if ln.startswith("{")]
@@ -243,12 +301,18 @@ def parent(args) -> int:
                 if res["ok"] and res["rss_growth_after_10pct_mib"] > args.rss_growth_mib:
                     res["ok"], res["failure"] = False, "memory: RSS grew after the first 10 %"
         else:
-            res = {"target": name, "ok": False, "engine": engine,
-                   "failure": f"the child exited {proc.returncode} without a result (a crash below Python?)"}
+            res = {
+                "target": name,
+                "ok": False,
+                "engine": engine,
+                "failure": f"the child exited {proc.returncode} without a result (a crash below Python?)",
+            }
         results.append(res)
         _print_row(res)
-    print(f"total: {sum(r.get('inputs', 0) for r in results)} inputs in {time.perf_counter() - t0:.0f} s wall; "
-          f"{'every target kept its bar' if all(r['ok'] for r in results) else 'FAILED'}")
+    print(
+        f"total: {sum(r.get('inputs', 0) for r in results)} inputs in {time.perf_counter() - t0:.0f} s wall; "
+        f"{'every target kept its bar' if all(r['ok'] for r in results) else 'FAILED'}"
+    )
     if args.json:
         print(json.dumps(results))
     return 0 if all(r["ok"] for r in results) else 1
@@ -259,10 +323,13 @@ def _print_row(r: dict) -> None:
         print(f"{r['target']:8s} FAILED: {r['failure']}", flush=True)
         return
     rss = r["rss_mib"]
-    print(f"{r['target']:8s} {r['engine']:8s} {r['inputs']:>9d} inputs  {r['inputs_per_s']:>6d}/s  "
-          f"{r['wall_s']:>7.1f} s  serve rounds {r['stats']['rounds']:>5d}  slowest {r['slowest_input_ms']:.1f} ms  "
-          f"RSS start {rss['start']:.0f} / 10% {rss.get('after_10pct', float('nan')):.0f} / end {rss['end']:.0f} / "
-          f"peak {rss['peak']:.0f} MiB  {'ok' if r['ok'] else 'FAILED: ' + str(r['failure'])}", flush=True)
+    print(
+        f"{r['target']:8s} {r['engine']:8s} {r['inputs']:>9d} inputs  {r['inputs_per_s']:>6d}/s  "
+        f"{r['wall_s']:>7.1f} s  serve rounds {r['stats']['rounds']:>5d}  slowest {r['slowest_input_ms']:.1f} ms  "
+        f"RSS start {rss['start']:.0f} / 10% {rss.get('after_10pct', float('nan')):.0f} / end {rss['end']:.0f} / "
+        f"peak {rss['peak']:.0f} MiB  {'ok' if r['ok'] else 'FAILED: ' + str(r['failure'])}",
+        flush=True,
+    )
     print(f"         {json.dumps(r['stats'])}", flush=True)
 
 
@@ -272,7 +339,9 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=1_000_000, help="inputs per target (default 1 000 000)")
     ap.add_argument("--engine", choices=("auto", "atheris", "random"), default="auto")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--serve-every", type=int, default=1000, help="valid traffic every N inputs (default 1000)")
+    ap.add_argument(
+        "--serve-every", type=int, default=1000, help="valid traffic every N inputs (default 1000)"
+    )
     ap.add_argument("--timeout-s", type=float, default=5.0, help="one input longer than this is a hang")
     ap.add_argument("--rss-growth-mib", type=float, default=50.0)
     ap.add_argument("--jobs", type=int, default=2, help="targets run at once (default 2)")

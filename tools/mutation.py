@@ -26,7 +26,7 @@ that decorator is the identity, so the code mutmut mutates is the code that runs
 kernel called from another module's kernel is still called. Tests that start a subprocess (the
 e2e suite) import the original source, not the mutant, so they are not selected.
 
-The order puts ``link/wire.py`` and ``firmware_model/endpoint.py`` last: other engineers edit
+The order puts ``link/wire.py`` and ``firmware_model/firmware/endpoint.py`` last: other engineers edit
 them, and each run copies the source as it is when that module's turn comes.
 """
 
@@ -50,19 +50,23 @@ OUT = Path("out/mutation")
 # module -> the tests that exercise it in-process (a superset is harmless: mutmut narrows each
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
 MODULES: dict[str, tuple[str, ...]] = {
-    "gcs/potential.py": ("tests/gcs/test_potential.py", "tests/gcs/test_potential_edges.py",
-                         "tests/gcs/test_potential_survivors.py", "tests/gcs/test_field_analysis.py"),
+    "gcs/potential.py": (
+        "tests/gcs/test_potential.py",
+        "tests/gcs/test_potential_edges.py",
+        "tests/gcs/test_potential_survivors.py",
+        "tests/gcs/test_field_analysis.py",
+    ),
     "gcs/guidance.py": ("tests/gcs/test_guidance.py", "tests/gcs/test_formation.py"),
-    "firmware_model/servo.py": (
+    "firmware_model/firmware/servo.py": (
         "tests/firmware_model/test_servo_runtime.py",
         "tests/firmware_model/test_servo_fixed.py",
         "tests/firmware_model/test_servo_design.py",
     ),
-    "firmware_model/command_shaper.py": (
+    "firmware_model/firmware/command_shaper.py": (
         "tests/firmware_model/test_command_shaper.py",
         "tests/firmware_model/test_ardupilot_profile.py",
     ),
-    "firmware_model/mode.py": (
+    "firmware_model/firmware/mode.py": (
         "tests/firmware_model/test_mode.py",
         "tests/firmware_model/test_loiter.py",
         "tests/firmware_model/test_endpoint.py",
@@ -90,7 +94,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_signing_per_vehicle.py",
         "tests/link/test_wire_edges.py",
     ),
-    "firmware_model/endpoint.py": (
+    "firmware_model/firmware/endpoint.py": (
         "tests/firmware_model/test_endpoint.py",
         "tests/firmware_model/test_ardupilot_profile.py",
         "tests/firmware_model/test_mode.py",
@@ -110,7 +114,9 @@ def has_kernels(module: str) -> bool:
 
 def without_njit(source: str) -> str:
     """The source with each top-level ``@njit(...)`` decorator line commented out (same lines)."""
-    return NJIT_LINE.sub(lambda m: "# " + m.group(0) + "  # off: NUMBA_DISABLE_JIT (tools/mutation.py)", source)
+    return NJIT_LINE.sub(
+        lambda m: "# " + m.group(0) + "  # off: NUMBA_DISABLE_JIT (tools/mutation.py)", source
+    )
 
 
 def mutants_dir(module: str) -> Path:
@@ -175,8 +181,9 @@ def tally(module: str) -> dict:
         "score": killed / total if total else float("nan"),
         "score_of_checked": killed / checked if checked else float("nan"),
         "counts": counts,
-        "not_killed": sorted(n for s, names in by_status.items()
-                             if s not in STATUS_KILLED + ("not checked",) for n in names),
+        "not_killed": sorted(
+            n for s, names in by_status.items() if s not in STATUS_KILLED + ("not checked",) for n in names
+        ),
     }
 
 
@@ -194,12 +201,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("modules", nargs="*", help=f"modules to run (default all: {', '.join(MODULES)})")
     ap.add_argument("--max-children", type=int, default=2, help="parallel mutant workers (default 2)")
     ap.add_argument("--survivors", action="store_true", help="list the last run's surviving mutants")
-    ap.add_argument("--resume", action="store_true",
-                    help="keep the last run's results and test only the mutants without one")
-    ap.add_argument("--recheck", action="store_true",
-                    help="keep the last run's results and retest only the mutants it did not kill")
-    ap.add_argument("--minutes", type=float, default=None,
-                    help="stop each module after this long (interrupted: the rest stay 'not checked')")
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the last run's results and test only the mutants without one",
+    )
+    ap.add_argument(
+        "--recheck",
+        action="store_true",
+        help="keep the last run's results and retest only the mutants it did not kill",
+    )
+    ap.add_argument(
+        "--minutes",
+        type=float,
+        default=None,
+        help="stop each module after this long (interrupted: the rest stay 'not checked')",
+    )
     ap.add_argument("--one", help=argparse.SUPPRESS)  # the per-module subprocess
     ap.add_argument("--names", nargs="*", default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -225,8 +242,16 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(ROOT / mutants_dir(module), ignore_errors=True)
         t0 = time.monotonic()
         child = subprocess.Popen(
-            [sys.executable, __file__, "--one", module, "--max-children", str(args.max_children),
-             "--names", *names],
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                module,
+                "--max-children",
+                str(args.max_children),
+                "--names",
+                *names,
+            ],
             cwd=ROOT,
         )
         try:
@@ -246,11 +271,15 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
 
     print()
-    print(f"{'module':34s} {'killed':>6s} {'checked':>7s} {'total':>6s} {'score':>7s} {'time':>7s}  not killed")
+    print(
+        f"{'module':34s} {'killed':>6s} {'checked':>7s} {'total':>6s} {'score':>7s} {'time':>7s}  not killed"
+    )
     for r in rows:
         rest = {k: v for k, v in r["counts"].items() if k not in STATUS_KILLED}
-        print(f"{r['module']:34s} {r['killed']:6d} {r['checked']:7d} {r['total']:6d} {100 * r['score']:6.1f}% "
-              f"{r['seconds']:6.0f}s  {rest or ''}")
+        print(
+            f"{r['module']:34s} {r['killed']:6d} {r['checked']:7d} {r['total']:6d} {100 * r['score']:6.1f}% "
+            f"{r['seconds']:6.0f}s  {rest or ''}"
+        )
     (ROOT / OUT).mkdir(parents=True, exist_ok=True)
     scores = ROOT / OUT / "scores.json"
     previous = json.loads(scores.read_text()) if scores.exists() else {}

@@ -132,25 +132,45 @@ def main(argv: list[str] | None = None) -> int:
         fig["seed"] = seed
         rows.append(fig)
         if args.per_seed:
-            ph = " ".join(f"{p['shape_error_max_m']:5.2f}/{p['centroid_offset_m']:5.2f}" for p in fig["phases"])
-            print(f"seed {seed:3d}  shape/offset {ph}  minsep {fig['min_separation_m']:5.2f}  "
-                  f"sat {fig['saturated_fraction']:.3f}  fs {fig['failsafes']}  "
-                  f"ch {fig['channel_utilisation'] if fig['channel_utilisation'] is None else round(fig['channel_utilisation'], 3)}  "
-                  f"coll {fig['collisions']}", flush=True)
+            ph = " ".join(
+                f"{p['shape_error_max_m']:5.2f}/{p['centroid_offset_m']:5.2f}" for p in fig["phases"]
+            )
+            print(
+                f"seed {seed:3d}  shape/offset {ph}  minsep {fig['min_separation_m']:5.2f}  "
+                f"sat {fig['saturated_fraction']:.3f}  fs {fig['failsafes']}  "
+                f"ch {fig['channel_utilisation'] if fig['channel_utilisation'] is None else round(fig['channel_utilisation'], 3)}  "
+                f"coll {fig['collisions']}",
+                flush=True,
+            )
     n_ph = len(rows[0]["phases"])
-    out = {"fleet": args.fleet, "seeds": [seeds[0], seeds[-1]] if seeds == list(range(seeds[0], seeds[-1] + 1)) else seeds,
-           "overrides": overrides, "safety_distance_m": safety, "phases": []}
+    out = {
+        "fleet": args.fleet,
+        "seeds": [seeds[0], seeds[-1]] if seeds == list(range(seeds[0], seeds[-1] + 1)) else seeds,
+        "overrides": overrides,
+        "safety_distance_m": safety,
+        "phases": [],
+    }
     for k in range(n_ph):
         sh = np.array([r["phases"][k]["shape_error_max_m"] for r in rows])
         co = np.array([r["phases"][k]["centroid_offset_m"] for r in rows])
-        out["phases"].append({
-            "shape_error_m": {"median": float(np.median(sh)), "max": float(sh.max()), "worst_seed": rows[int(sh.argmax())]["seed"]},
-            "centroid_offset_m": {"median": float(np.median(co)), "max": float(co.max())},
-        })
+        out["phases"].append(
+            {
+                "shape_error_m": {
+                    "median": float(np.median(sh)),
+                    "max": float(sh.max()),
+                    "worst_seed": rows[int(sh.argmax())]["seed"],
+                },
+                "centroid_offset_m": {"median": float(np.median(co)), "max": float(co.max())},
+            }
+        )
     ms = np.array([r["min_separation_m"] for r in rows])
     sat = np.array([r["saturated_fraction"] for r in rows])
     ch = [r["channel_utilisation"] for r in rows if r["channel_utilisation"] is not None]
-    out["min_separation_m"] = {"min": float(ms.min()), "median": float(np.median(ms)), "worst_seed": rows[int(ms.argmin())]["seed"]}
+    out["min_separation_m"] = {
+        "min": float(ms.min()),
+        "median": float(np.median(ms)),
+        "worst_seed": rows[int(ms.argmin())]["seed"],
+    }
     out["saturated_fraction"] = {"max": float(sat.max()), "median": float(np.median(sat))}
     out["failsafes"] = int(sum(r["failsafes"] for r in rows))
     out["channel_utilisation"] = {"max": max(ch), "median": float(np.median(ch))} if ch else None
@@ -161,15 +181,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.fleet}  seeds {args.seeds}  overrides {overrides or '-'}  safety distance {safety:.2f} m")
     for k, p in enumerate(out["phases"]):
         s, c = p["shape_error_m"], p["centroid_offset_m"]
-        print(f"  phase {k}: shape error median {s['median']:.2f} m, max {s['max']:.2f} m (seed {s['worst_seed']}); "
-              f"centroid offset median {c['median']:.2f} m, max {c['max']:.2f} m")
+        print(
+            f"  phase {k}: shape error median {s['median']:.2f} m, max {s['max']:.2f} m (seed {s['worst_seed']}); "
+            f"centroid offset median {c['median']:.2f} m, max {c['max']:.2f} m"
+        )
     m = out["min_separation_m"]
     print(f"  min separation: min {m['min']:.2f} m (seed {m['worst_seed']}), median {m['median']:.2f} m")
-    print(f"  saturated_fraction: max {out['saturated_fraction']['max']:.3f}, median {out['saturated_fraction']['median']:.3f}")
+    print(
+        f"  saturated_fraction: max {out['saturated_fraction']['max']:.3f}, median {out['saturated_fraction']['median']:.3f}"
+    )
     print(f"  failsafes: {out['failsafes']}")
     if out["channel_utilisation"]:
-        print(f"  channel utilisation: max {out['channel_utilisation']['max']:.3f}, median {out['channel_utilisation']['median']:.3f}; "
-              f"collided transmissions: {out['collisions']}")
+        print(
+            f"  channel utilisation: max {out['channel_utilisation']['max']:.3f}, median {out['channel_utilisation']['median']:.3f}; "
+            f"collided transmissions: {out['collisions']}"
+        )
     return 0
 
 

@@ -45,9 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/figures", help="output directory (default out/figures)")
     parser.add_argument("--mu-neg", type=float, default=-1.0, help="mu for panels (a) (default -1)")
-    parser.add_argument("--mu-pos-fig2", type=float, default=3.0, help="mu for Fig. 2(b) (default 3 > mu* = 1.5)")
-    parser.add_argument("--mu-pos-fig3", type=float, default=1.5, help="mu for Fig. 3(b) (default 1.5 > mu* = 1/3)")
-    parser.add_argument("--run", metavar="TIMESERIES_NPZ", help="also plot Figs. 7-9 from this timeseries.npz")
+    parser.add_argument(
+        "--mu-pos-fig2", type=float, default=3.0, help="mu for Fig. 2(b) (default 3 > mu* = 1.5)"
+    )
+    parser.add_argument(
+        "--mu-pos-fig3", type=float, default=1.5, help="mu for Fig. 3(b) (default 1.5 > mu* = 1/3)"
+    )
+    parser.add_argument(
+        "--run", metavar="TIMESERIES_NPZ", help="also plot Figs. 7-9 from this timeseries.npz"
+    )
     parser.add_argument("--vehicle", default="0", help="vehicle index or name for Figs. 8-9 (default 0)")
     args = parser.parse_args(argv)
     if args.run and not os.path.isfile(args.run):

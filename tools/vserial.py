@@ -23,7 +23,7 @@ import sys
 
 import numpy as np
 
-from hil.cli.link_emu import _radio_args, _radio_from_args, UsageError
+from hil.cli.link_emu import UsageError, _radio_args, _radio_from_args
 from link.ideal import IdealLink
 from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
@@ -74,8 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         links = {}
         for i in range(args.pairs):
             a, b = f"a{i}", f"b{i}"
-            model = (RadioNetwork([a, b], radio, rng=np.random.default_rng(args.seed + i), hub=None)
-                     if args.radio else IdealLink([a, b], hub=None))
+            model = (
+                RadioNetwork([a, b], radio, rng=np.random.default_rng(args.seed + i), hub=None)
+                if args.radio
+                else IdealLink([a, b], hub=None)
+            )
             for name in (a, b):
                 url = f"pty:?link={args.link_dir.rstrip('/')}/{name}" if args.link_dir else "pty:"
                 transports[name] = open_transport(url)
@@ -91,7 +94,11 @@ def main(argv: list[str] | None = None) -> int:
 
     def emit(stats: dict, final: bool = False) -> None:
         key = "final" if final else "stats"
-        print(json.dumps({key: stats}, default=float) if args.json else f"{key} {json.dumps(stats, default=float)}")
+        print(
+            json.dumps({key: stats}, default=float)
+            if args.json
+            else f"{key} {json.dumps(stats, default=float)}"
+        )
         sys.stdout.flush()
 
     def stop(signum, frame):

@@ -32,13 +32,22 @@ class Child:
         self.name = name
         self.argv = argv
         self.proc = subprocess.Popen(
-            argv, stdin=subprocess.PIPE if stdin else subprocess.DEVNULL, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True, bufsize=1, start_new_session=True, env=env)
+            argv,
+            stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+            env=env,
+        )
         self.stdout: queue.Queue[str | None] = queue.Queue()
         self.stderr_tail: deque[str] = deque(maxlen=TAIL_LINES)
         self.stderr_lines: queue.Queue[str] = queue.Queue(maxsize=1000)
-        self._threads = [threading.Thread(target=self._pump_out, daemon=True),
-                         threading.Thread(target=self._pump_err, daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._pump_out, daemon=True),
+            threading.Thread(target=self._pump_err, daemon=True),
+        ]
         for t in self._threads:
             t.start()
 
@@ -64,12 +73,16 @@ class Child:
             try:
                 line = self.stdout.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
-                raise ChildError(f"{self.name} printed {len(out)} of {count} endpoint lines in {timeout_s:g} s"
-                                 + self._last_words()) from None
+                raise ChildError(
+                    f"{self.name} printed {len(out)} of {count} endpoint lines in {timeout_s:g} s"
+                    + self._last_words()
+                ) from None
             if line is None:
                 self.proc.wait()
-                raise ChildError(f"{self.name} exited with code {self.proc.returncode} before it was ready"
-                                 + self._last_words())
+                raise ChildError(
+                    f"{self.name} exited with code {self.proc.returncode} before it was ready"
+                    + self._last_words()
+                )
             out.append(line)
         return out
 

@@ -55,7 +55,7 @@ def plan(config, connect: dict[str, str], transport: str) -> BenchPlan:
 def station_url(endpoint: str) -> str:
     """The transport URL that attaches to a printed endpoint (``udp:H:P`` or a device path)."""
     if endpoint.startswith("udp:"):
-        return "udpout:" + endpoint[len("udp:"):]
+        return "udpout:" + endpoint[len("udp:") :]
     if endpoint.startswith("/"):
         return "serial:" + endpoint
     raise ValueError(f"cannot attach to endpoint {endpoint!r}")

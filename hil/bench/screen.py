@@ -63,10 +63,13 @@ class BenchScreen:
         vs = " | ".join(
             f"{v['name']} {v['link']} {v['mode']} age {_f(v['age_s'], '.2f')}s rho_err {_f(v['rho_err_m'], '+.2f')}m "
             f"lat {_f(v['setpoint_latency_s'], '.3f')}s"
-            for v in view["vehicles"])
-        return (f"[{run['station_s']:7.2f} s] t_form {run['t_form_s']:6.2f} phase {run['phase']} "
-                f"chan {_f(run['channel_utilisation'], '.0%')} coll {_f(run['collisions'], 'd')} "
-                f"min_sep {_f(run['min_separation_m'], '.2f')}m alarms {run['alarms']} | {vs}")
+            for v in view["vehicles"]
+        )
+        return (
+            f"[{run['station_s']:7.2f} s] t_form {run['t_form_s']:6.2f} phase {run['phase']} "
+            f"chan {_f(run['channel_utilisation'], '.0%')} coll {_f(run['collisions'], 'd')} "
+            f"min_sep {_f(run['min_separation_m'], '.2f')}m alarms {run['alarms']} | {vs}"
+        )
 
     @staticmethod
     def render(view: dict):
@@ -76,16 +79,37 @@ class BenchScreen:
             f"(rho_d {run['rho_d']:g} m)   speedup {run['speedup']:g}x\n"
             f"channel {_f(run['channel_utilisation'], '.1%')}  collisions {_f(run['collisions'], 'd')}   "
             f"min separation {_f(run['min_separation_m'], '.2f')} m (safety {run['safety_m']:.2f} m)   "
-            f"alarms {run['alarms']}")
+            f"alarms {run['alarms']}"
+        )
         t = Table(expand=False)
-        for col in ("vehicle", "link", "mode", "report age", "rho err", "shape err", "U", "phi", "psi",
-                    "setpoint latency"):
+        for col in (
+            "vehicle",
+            "link",
+            "mode",
+            "report age",
+            "rho err",
+            "shape err",
+            "U",
+            "phi",
+            "psi",
+            "setpoint latency",
+        ):
             t.add_column(col, justify="right" if col not in ("vehicle", "link", "mode") else "left")
         for v in view["vehicles"]:
-            t.add_row(v["name"], v["link"], v["mode"], _f(v["age_s"], ".2f") + " s", _f(v["rho_err_m"], "+.2f") + " m",
-                      _f(v["shape_err_m"], "+.2f") + " m", _f(v["U_mps"], ".1f") + " m/s",
-                      _f(v["phi_deg"], "+.1f") + " deg", _f(v["psi_deg"], "+.1f") + " deg",
-                      _f(v["setpoint_latency_s"], ".3f") + " s")
-        alarms = Text("\n".join(view["alarm_lines"][-5:]) or "no alarms",
-                      style="bold red" if view["alarm_lines"] else "green")
+            t.add_row(
+                v["name"],
+                v["link"],
+                v["mode"],
+                _f(v["age_s"], ".2f") + " s",
+                _f(v["rho_err_m"], "+.2f") + " m",
+                _f(v["shape_err_m"], "+.2f") + " m",
+                _f(v["U_mps"], ".1f") + " m/s",
+                _f(v["phi_deg"], "+.1f") + " deg",
+                _f(v["psi_deg"], "+.1f") + " deg",
+                _f(v["setpoint_latency_s"], ".3f") + " s",
+            )
+        alarms = Text(
+            "\n".join(view["alarm_lines"][-5:]) or "no alarms",
+            style="bold red" if view["alarm_lines"] else "green",
+        )
         return Group(head, t, alarms)

@@ -39,7 +39,12 @@ from hil.bench.plan import station_url, tool
 from hil.bench.screen import BenchScreen
 from hil.bench.truth_monitor import SeparationMonitor
 from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
-    EXIT_BAD_INPUT, EXIT_CHECKS_FAILED, EXIT_CHILD_DIED, EXIT_INTERRUPTED, EXIT_NO_VEHICLE, EXIT_OK,
+    EXIT_BAD_INPUT,
+    EXIT_CHECKS_FAILED,
+    EXIT_CHILD_DIED,
+    EXIT_INTERRUPTED,
+    EXIT_NO_VEHICLE,
+    EXIT_OK,
 )
 from hil.fault_report import fault_lines, fault_report
 
@@ -90,10 +95,22 @@ def fleet_path(config) -> str:
 class BenchSession:
     """The bench for one fleet file; :meth:`run` returns the exit code."""
 
-    def __init__(self, config, out_dir: Path, speedup: float = 1.0, transport: str = "udp",
-                 connect: dict[str, str] | None = None, duration_s: float | None = None, check: bool = False,
-                 quiet: bool = False, live: bool | None = None, stream=sys.stdout, fleet_file: str | None = None,
-                 overrides: list[str] = (), signing=None) -> None:
+    def __init__(
+        self,
+        config,
+        out_dir: Path,
+        speedup: float = 1.0,
+        transport: str = "udp",
+        connect: dict[str, str] | None = None,
+        duration_s: float | None = None,
+        check: bool = False,
+        quiet: bool = False,
+        live: bool | None = None,
+        stream=sys.stdout,
+        fleet_file: str | None = None,
+        overrides: list[str] = (),
+        signing=None,
+    ) -> None:
         from hil.compose import report_schedule, station_config
 
         self.config = config
@@ -133,9 +150,22 @@ class BenchSession:
         return ["--seed", str(self.config.seed)]
 
     def _start_radio(self, kids: Children, tmp: Path) -> dict[str, str]:
-        argv = tool("link-emu") + ["run", "--fleet", self.fleet_file, "--transport", self.transport,
-                                   "--port-base", "0", "--json", "--stats", "1", "--speedup", repr(self.speedup),
-                                   "--start-on-stdin", *self._seed_args()]
+        argv = tool("link-emu") + [
+            "run",
+            "--fleet",
+            self.fleet_file,
+            "--transport",
+            self.transport,
+            "--port-base",
+            "0",
+            "--json",
+            "--stats",
+            "1",
+            "--speedup",
+            repr(self.speedup),
+            "--start-on-stdin",
+            *self._seed_args(),
+        ]
         if self.transport == "pty":
             (tmp / "radio").mkdir()
             argv += ["--link-dir", str(tmp / "radio")]
@@ -147,11 +177,21 @@ class BenchSession:
             raise BenchError(f"link-emu: unexpected endpoint line {line!r}") from None
 
     def _start_vehicles(self, kids: Children, urls: dict[str, str], truth_url: str):
-        argv = tool("firmware-model") + ["--fleet", self.fleet_file, *self._seed_args(), "--speedup", repr(self.speedup),
-                                         "--start-on-stdin", "--truth", truth_url]
+        argv = tool("firmware-model") + [
+            "--fleet",
+            self.fleet_file,
+            *self._seed_args(),
+            "--speedup",
+            repr(self.speedup),
+            "--start-on-stdin",
+            "--truth",
+            truth_url,
+        ]
         for name in self.plan.spawned:
             argv += ["--vehicle-url", f"{name}={urls[name]}"]
-        if self.config.signing_key_file is not None:  # the key may be gcs --signing-key's, not the fleet file's
+        if (
+            self.config.signing_key_file is not None
+        ):  # the key may be gcs --signing-key's, not the fleet file's
             argv += ["--signing-key", str(self.config.signing_key_file)]
         fm = kids.start("firmware-model", argv, stdin=True)
         lines = fm.lines(len(self.config.vehicles), READY_TIMEOUT_S)
@@ -173,8 +213,11 @@ class BenchSession:
         truth = listen = None
         record = None
         code = EXIT_OK
-        with tempfile.TemporaryDirectory(prefix="gcs-bench-") as tmpdir, Children() as kids, \
-                BenchScreen(self.stream, live=self.live) as screen:
+        with (
+            tempfile.TemporaryDirectory(prefix="gcs-bench-") as tmpdir,
+            Children() as kids,
+            BenchScreen(self.stream, live=self.live) as screen,
+        ):
             self.screen = screen
             tmp = Path(tmpdir)
             try:
@@ -203,18 +246,25 @@ class BenchSession:
                 else:
                     ports = open_ports(self.station_cfg, station_urls)
                 all_spawned = not self.plan.connected
-                params = RealtimeParams(speedup=self.speedup, duration_s=self.duration_s, status_every_s=0.0,
-                                        clock_offset_s=0.0 if all_spawned else None,
-                                        slotted=self.schedule.slotted and all_spawned,
-                                        request_position_rate=not all_spawned)
+                params = RealtimeParams(
+                    speedup=self.speedup,
+                    duration_s=self.duration_s,
+                    status_every_s=0.0,
+                    clock_offset_s=0.0 if all_spawned else None,
+                    slotted=self.schedule.slotted and all_spawned,
+                    request_position_rate=not all_spawned,
+                )
                 # the station warms up (compiles) before the epoch is chosen: its first update on time
-                self.station = st = RealtimeStation(self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen),
-                                                    signing=self.signing)
+                self.station = st = RealtimeStation(
+                    self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen), signing=self.signing
+                )
                 if self.stop_requested:
                     st.stop()
                 t0 = time.monotonic() + START_LEAD_S
                 fm.send(f"start {t0!r}")
-                if self.radio_child is not None:  # the radio on the same epoch: its fault windows are fleet time
+                if (
+                    self.radio_child is not None
+                ):  # the radio on the same epoch: its fault windows are fleet time
                     self.radio_child.send(f"start {t0!r}")
                 st.start_at(t0)
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
@@ -238,10 +288,15 @@ class BenchSession:
                 return EXIT_CHILD_DIED
             summary = _summary(cfg, record, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
             summary["bench"] = {
-                "transport": self.transport, "radio": self.plan.radio, "spawned": list(self.plan.spawned),
-                "connected": self.plan.connected, "slotted": self.schedule.slotted,
-                "report_phases_s": list(self.schedule.phases_s), "speedup": self.speedup,
-                "exit_codes_of_children": codes, "child_died": self.dead_child,
+                "transport": self.transport,
+                "radio": self.plan.radio,
+                "spawned": list(self.plan.spawned),
+                "connected": self.plan.connected,
+                "slotted": self.schedule.slotted,
+                "report_phases_s": list(self.schedule.phases_s),
+                "speedup": self.speedup,
+                "exit_codes_of_children": codes,
+                "child_died": self.dead_child,
                 "interrupted": self.stop_requested,
                 "setpoint_latency_s": dict(zip(self.plan.spawned, monitor.setpoint_latency_s)),
             }
@@ -254,13 +309,21 @@ class BenchSession:
             if self.firmware_summary is not None:
                 summary["link"]["vehicles"] = {
                     n: {k: v for k, v in c.items() if k != "sysid"}
-                    for n, c in zip(self.firmware_summary.get("names", []), self.firmware_summary.get("counters", []))}
-                summary["firmware_timing"] = {k: self.firmware_summary.get(k) for k in
-                                              ("ticks", "sim_time_s", "lateness_ms", "period_jitter_ms", "overruns", "slips")}
+                    for n, c in zip(
+                        self.firmware_summary.get("names", []), self.firmware_summary.get("counters", [])
+                    )
+                }
+                summary["firmware_timing"] = {
+                    k: self.firmware_summary.get(k)
+                    for k in ("ticks", "sim_time_s", "lateness_ms", "period_jitter_ms", "overruns", "slips")
+                }
             if cfg.faults:
                 summary["faults"] = fault_report(cfg, summary)
             write_summary(summary, self.out_dir)
-            heard = any(v.heard_s is not None and v.last_position_rx_s is not None for v in self.station.ground.vehicles)
+            heard = any(
+                v.heard_s is not None and v.last_position_rx_s is not None
+                for v in self.station.ground.vehicles
+            )
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
                 code = EXIT_CHILD_DIED
@@ -285,8 +348,10 @@ class BenchSession:
             monitor.feed(data, now)
             if monitor.alarms > was:
                 t, sep = monitor.last_alarm
-                line = (f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance "
-                        f"{monitor.safety_m:.2f} m")
+                line = (
+                    f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance "
+                    f"{monitor.safety_m:.2f} m"
+                )
                 self.alarm_lines.append(line)
                 self.screen.note(line)
 
@@ -334,7 +399,7 @@ class BenchSession:
             for line in list(c.stderr_tail):
                 if line.startswith("firmware-model: summary "):
                     try:
-                        self.firmware_summary = json.loads(line[len("firmware-model: summary "):])
+                        self.firmware_summary = json.loads(line[len("firmware-model: summary ") :])
                     except ValueError:
                         pass
 
@@ -359,25 +424,36 @@ class BenchSession:
         for v in st.ground.vehicles:
             i = v.index
             lat = monitor.setpoint_latency_s[spawned.index(v.name)] if v.name in spawned else None
-            rows.append({
-                "name": v.name, "link": v.state.name, "mode": "-" if v.status is None else v.status.mode_name,
-                "age_s": float(ages[i]) if np.isfinite(ages[i]) else None,
-                "rho_err_m": None if step is None else float(step.rho_m[i] - step.pattern.rho_d),
-                "shape_err_m": None if shape is None else float(shape[i]),
-                "U_mps": None if step is None else float(step.commands.U_mps[i]),
-                "phi_deg": None if step is None else math.degrees(float(step.commands.phi_rad[i])),
-                "psi_deg": None if step is None else math.degrees(float(step.commands.psi_rad[i])),
-                "setpoint_latency_s": lat,
-            })
+            rows.append(
+                {
+                    "name": v.name,
+                    "link": v.state.name,
+                    "mode": "-" if v.status is None else v.status.mode_name,
+                    "age_s": float(ages[i]) if np.isfinite(ages[i]) else None,
+                    "rho_err_m": None if step is None else float(step.rho_m[i] - step.pattern.rho_d),
+                    "shape_err_m": None if shape is None else float(shape[i]),
+                    "U_mps": None if step is None else float(step.commands.U_mps[i]),
+                    "phi_deg": None if step is None else math.degrees(float(step.commands.phi_rad[i])),
+                    "psi_deg": None if step is None else math.degrees(float(step.commands.psi_rad[i])),
+                    "setpoint_latency_s": lat,
+                }
+            )
         return {
             "fleet": self.config.name,
-            "run": {"station_s": now, "t_form_s": ft, "phase": k, "rho_d": self.config.phases[k].pattern.rho_d,
-                    "duration_s": self.duration_s, "speedup": self.speedup,
-                    # over the run (link-emu's own figure counts its idle life before time 0)
-                    "channel_utilisation": ch["busy_s"] / now if "busy_s" in ch and now > 0 else None,
-                    "collisions": ch.get("collided_transmissions"),
-                    "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
-                    "safety_m": self.safety_m, "alarms": monitor.alarms},
+            "run": {
+                "station_s": now,
+                "t_form_s": ft,
+                "phase": k,
+                "rho_d": self.config.phases[k].pattern.rho_d,
+                "duration_s": self.duration_s,
+                "speedup": self.speedup,
+                # over the run (link-emu's own figure counts its idle life before time 0)
+                "channel_utilisation": ch["busy_s"] / now if "busy_s" in ch and now > 0 else None,
+                "collisions": ch.get("collided_transmissions"),
+                "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
+                "safety_m": self.safety_m,
+                "alarms": monitor.alarms,
+            },
             "vehicles": rows,
             "alarm_lines": self.alarm_lines,
         }
@@ -385,19 +461,31 @@ class BenchSession:
     def _final_note(self, summary: dict, code: int) -> None:
         link = summary["link"]
         radio = link.get("radio", {}).get("channel", {}) if isinstance(link.get("radio"), dict) else {}
-        lines = [f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
-                 + (f" at {link['achieved_guidance_rate_hz']:.2f} Hz" if link.get("achieved_guidance_rate_hz") else "")]
+        lines = [
+            f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
+            + (
+                f" at {link['achieved_guidance_rate_hz']:.2f} Hz"
+                if link.get("achieved_guidance_rate_hz")
+                else ""
+            )
+        ]
         for ph in summary["phases"]:
             se = ph.get("shape_error_m_at_end", {})
-            lines.append(f"  phase {ph['index']} rho_d {ph['rho_d']:g}: max|radius err| {ph['max_abs_radius_error_m_at_end']:.3f} m, "
-                         f"shape err max {se.get('max', float('nan')):.3f} m, centroid offset "
-                         f"{ph.get('centroid_offset_m_at_end', float('nan')):.3f} m")
+            lines.append(
+                f"  phase {ph['index']} rho_d {ph['rho_d']:g}: max|radius err| {ph['max_abs_radius_error_m_at_end']:.3f} m, "
+                f"shape err max {se.get('max', float('nan')):.3f} m, centroid offset "
+                f"{ph.get('centroid_offset_m_at_end', float('nan')):.3f} m"
+            )
         if summary.get("true_min_separation_m") is not None:
-            lines.append(f"  true min separation {summary['true_min_separation_m']:.3f} m "
-                         f"(safety {self.safety_m:.2f} m, {summary['truth']['separation_alarms']} alarms)")
+            lines.append(
+                f"  true min separation {summary['true_min_separation_m']:.3f} m "
+                f"(safety {self.safety_m:.2f} m, {summary['truth']['separation_alarms']} alarms)"
+            )
         if radio:
-            lines.append(f"  radio: channel {radio.get('utilisation_over_run', radio.get('utilisation', 0)):.1%}, "
-                         f"{radio.get('collided_transmissions', 0)} collisions")
+            lines.append(
+                f"  radio: channel {radio.get('utilisation_over_run', radio.get('utilisation', 0)):.1%}, "
+                f"{radio.get('collided_transmissions', 0)} collisions"
+            )
         fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
         lines.append(f"  failsafes {fs}")
         lines += [f"  {ln}" for ln in fault_lines(summary.get("faults", []))]
@@ -463,6 +551,8 @@ def _summary(config, record, monitor: SeparationMonitor, all_truth: bool) -> dic
     truth_record = dataclasses.replace(record, pos_form_m=rel, radius_error_m=err)
     out = summarise_station_view(config, truth_record, truth=truth)
     out["position_view"] = "truth"
-    out["station_view"] = {k: station[k] for k in ("phases", "min_separation_m", "min_separation_at_s",
-                                                    "min_separation_pair", "checks")}
+    out["station_view"] = {
+        k: station[k]
+        for k in ("phases", "min_separation_m", "min_separation_at_s", "min_separation_pair", "checks")
+    }
     return out

@@ -1,7 +1,7 @@
 """The true minimum separation, from the emulators' truth side channel, and its alarm.
 
 ``firmware-model --truth URL`` sends each emulated vehicle's true position as
-LOCAL_POSITION_NED (``firmware_model/truth_report.py``). :class:`SeparationMonitor` is the
+LOCAL_POSITION_NED (``firmware_model/world/truth_report.py``). :class:`SeparationMonitor` is the
 sans-IO core: it keeps the latest true position per sysid, and after each update the smallest
 pairwise distance among vehicles heard within ``max_age_s``; an alarm is raised when it falls
 below the fleet's safety distance (the vehicles' wingspan plus the GPS's relative error,
@@ -18,7 +18,6 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from link import wire
-
 
 TRACK_DT_S = 0.1  # the side channel's period (10 Hz): one sample per vehicle per period
 TRACK_KEEP = 36_000  # samples kept per vehicle: one hour at 10 Hz (bounded memory)

@@ -28,44 +28,99 @@ import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-from hil.campaign.record import CampaignMismatch, check_same_campaign, new_record, read_record, utc_now, write_record
-from hil.campaign.spec import BaseFleet, SpecError, merge_variations, parse_seeds, parse_set, points, read_campaign_file, runs
+from hil.campaign.record import (
+    CampaignMismatch,
+    check_same_campaign,
+    new_record,
+    read_record,
+    utc_now,
+    write_record,
+)
+from hil.campaign.spec import (
+    BaseFleet,
+    SpecError,
+    merge_variations,
+    parse_seeds,
+    parse_set,
+    points,
+    read_campaign_file,
+    runs,
+)
 from hil.cli.common import CliParser, fail, guarded, number
 from hil.fleet_file import FleetError
 
 PROG = "gcs sweep"
 SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (Parquet, CSV) and its plots"
 from hil.cli.common import EXIT_INTERRUPTED  # noqa: E402 - the one table of exit codes
+
 SHOW_ERRORS = 3
 
 
 def add_sweep_arguments(ap) -> None:
     """The ``gcs sweep`` options, on ``ap`` (an argparse parser or subparser)."""
-    ap.add_argument("--fleet", metavar="FILE", help="the base fleet file (default: the campaign file's "
-                                                    "fleet, else the embedded paper scenario)")
-    ap.add_argument("--campaign", metavar="FILE", help="a campaign file (TOML: fleet, seeds, sample, "
-                                                       "sample_seed, out, [set]); options add to it")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=SPEC", dest="variations",
-                    help="vary a dotted fleet key (repeatable): V1,V2,... | A:B:linN | A:B:logN | "
-                         "uniform(A,B) | loguniform(A,B) | normal(MU,SIGMA) | randint(A,B) | choice(V1,...); "
-                         "KEY+KEY2=... gives several keys one value")
+    ap.add_argument(
+        "--fleet",
+        metavar="FILE",
+        help="the base fleet file (default: the campaign file's fleet, else the embedded paper scenario)",
+    )
+    ap.add_argument(
+        "--campaign",
+        metavar="FILE",
+        help="a campaign file (TOML: fleet, seeds, sample, sample_seed, out, [set]); options add to it",
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=SPEC",
+        dest="variations",
+        help="vary a dotted fleet key (repeatable): V1,V2,... | A:B:linN | A:B:logN | "
+        "uniform(A,B) | loguniform(A,B) | normal(MU,SIGMA) | randint(A,B) | choice(V1,...); "
+        "KEY+KEY2=... gives several keys one value",
+    )
     ap.add_argument("--seeds", metavar="SPEC", help="seeds: 1-100, 1,5,9 or both (default: the fleet's seed)")
-    ap.add_argument("--sample", type=number(int, ge=1), metavar="N",
-                    help="draw N points from the distributions (times the value lists, times the seeds)")
-    ap.add_argument("--sample-seed", type=number(int, ge=0), metavar="S", help="seed of the draws (default 0)")
+    ap.add_argument(
+        "--sample",
+        type=number(int, ge=1),
+        metavar="N",
+        help="draw N points from the distributions (times the value lists, times the seeds)",
+    )
+    ap.add_argument(
+        "--sample-seed", type=number(int, ge=0), metavar="S", help="seed of the draws (default 0)"
+    )
     ap.add_argument("--out", metavar="DIR", help="campaign folder (default: out/sweep-<fleet name>)")
     where = ap.add_argument_group("where it flies (default: a LocalCluster, one worker process per core)")
-    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="the scheduler of an existing Dask cluster")
-    where.add_argument("--scheduler-file", metavar="FILE", help="the scheduler file of an existing Dask cluster")
-    where.add_argument("--workers", type=number(int, ge=1), metavar="N",
-                       help="LocalCluster worker processes (default: the cores)")
-    ap.add_argument("--keep-runs", action="store_true", help="write each run's folder in OUT/runs/ (off: "
-                                                             "10 000 run folders are many files)")
+    where.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="the scheduler of an existing Dask cluster"
+    )
+    where.add_argument(
+        "--scheduler-file", metavar="FILE", help="the scheduler file of an existing Dask cluster"
+    )
+    where.add_argument(
+        "--workers",
+        type=number(int, ge=1),
+        metavar="N",
+        help="LocalCluster worker processes (default: the cores)",
+    )
+    ap.add_argument(
+        "--keep-runs",
+        action="store_true",
+        help="write each run's folder in OUT/runs/ (off: 10 000 run folders are many files)",
+    )
     ap.add_argument("--retry-failed", action="store_true", help="fly again the runs whose row has an error")
-    ap.add_argument("--no-plots", action="store_true", help="skip the plots (python -m hil.campaign.plots OUT draws them)")
-    ap.add_argument("--dry-run", action="store_true", help="check every variation, print the runs, fly nothing")
-    ap.add_argument("--progress-interval", type=number(gt=0), default=10.0, metavar="S",
-                    help="seconds between progress lines when stderr is not a terminal (default 10)")
+    ap.add_argument(
+        "--no-plots", action="store_true", help="skip the plots (python -m hil.campaign.plots OUT draws them)"
+    )
+    ap.add_argument(
+        "--dry-run", action="store_true", help="check every variation, print the runs, fly nothing"
+    )
+    ap.add_argument(
+        "--progress-interval",
+        type=number(gt=0),
+        default=10.0,
+        metavar="S",
+        help="seconds between progress lines when stderr is not a terminal (default 10)",
+    )
     ap.add_argument("--quiet", "-q", action="store_true", help="print only errors")
 
 
@@ -79,7 +134,9 @@ def _check_points(base: BaseFleet, pts: list[dict]) -> None:
         try:
             base.config(point)
         except FleetError as exc:
-            raise FleetError(exc.source, exc.key, f"{exc.problem} (variation {_describe(point)})", exc.line) from None
+            raise FleetError(
+                exc.source, exc.key, f"{exc.problem} (variation {_describe(point)})", exc.line
+            ) from None
 
 
 @contextmanager
@@ -114,15 +171,22 @@ def _sweep(args) -> int:
     if args.workers and (args.scheduler or args.scheduler_file):
         raise fail(PROG, "--workers sizes the LocalCluster; an existing cluster has its own workers")
     if args.scheduler_file and not Path(args.scheduler_file).is_file():
-        raise fail(PROG, f"argument --scheduler-file: {args.scheduler_file} is not a file "
-                         "(dask scheduler --scheduler-file FILE writes it)")
+        raise fail(
+            PROG,
+            f"argument --scheduler-file: {args.scheduler_file} is not a file "
+            "(dask scheduler --scheduler-file FILE writes it)",
+        )
     try:
         cf = read_campaign_file(args.campaign) if args.campaign else None
         base = BaseFleet.read(args.fleet or (cf.fleet if cf else None))
-        variations = merge_variations(cf.variations if cf else (), tuple(parse_set(s) for s in args.variations))
+        variations = merge_variations(
+            cf.variations if cf else (), tuple(parse_set(s) for s in args.variations)
+        )
         seeds = parse_seeds(args.seeds) if args.seeds else (cf.seeds if cf and cf.seeds else None)
         sample = args.sample if args.sample is not None else (cf.sample if cf else None)
-        sample_seed = args.sample_seed if args.sample_seed is not None else ((cf.sample_seed if cf else None) or 0)
+        sample_seed = (
+            args.sample_seed if args.sample_seed is not None else ((cf.sample_seed if cf else None) or 0)
+        )
         pts = points(variations, sample, sample_seed)
     except SpecError as exc:
         raise fail(PROG, str(exc)) from None
@@ -140,8 +204,10 @@ def _sweep(args) -> int:
     except CampaignMismatch as exc:
         raise fail(PROG, str(exc)) from None
     say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
-    say(f"{PROG}: {base.source}: {len(pts)} variation{'s' * (len(pts) != 1)} x {len(seeds)} "
-        f"seed{'s' * (len(seeds) != 1)} = {len(campaign_runs)} runs, all checked")
+    say(
+        f"{PROG}: {base.source}: {len(pts)} variation{'s' * (len(pts) != 1)} x {len(seeds)} "
+        f"seed{'s' * (len(seeds) != 1)} = {len(campaign_runs)} runs, all checked"
+    )
     if args.dry_run:
         for r in campaign_runs[:20]:
             say(f"  {r.run_id} seed {r.seed}" + (f": {_describe(dict(r.overrides))}" if r.overrides else ""))
@@ -154,34 +220,57 @@ def _sweep(args) -> int:
     from hil.campaign.run import ClusterUnreachable, cluster_info, dashboard_link, execute, open_client
     from hil.campaign.table import CSV, PARQUET, CampaignTable
 
-    record = new_record(base=base, variations=variations, sample=sample, sample_seed=sample_seed, seeds=seeds,
-                        n_runs=len(campaign_runs), varied=varied, command=sys.argv, previous=previous)
+    record = new_record(
+        base=base,
+        variations=variations,
+        sample=sample,
+        sample_seed=sample_seed,
+        seeds=seeds,
+        n_runs=len(campaign_runs),
+        varied=varied,
+        command=sys.argv,
+        previous=previous,
+    )
     table = CampaignTable(out, varied, drop_failed=args.retry_failed)
     keep_dir = str((out / "runs").resolve()) if args.keep_runs else None
-    progress = None if args.quiet else Progress(len(campaign_runs), interval_s=args.progress_interval, prog=PROG)
+    progress = (
+        None if args.quiet else Progress(len(campaign_runs), interval_s=args.progress_interval, prog=PROG)
+    )
     try:
         with _sigterm_interrupts(), open_client(args.scheduler, args.scheduler_file, args.workers) as client:
             record["cluster"] = info = cluster_info(client)
             write_record(out, record)
             link = dashboard_link(client)
-            say(f"{PROG}: cluster {info['scheduler']}: {info['workers']} workers, {info['threads']} threads"
-                + (f"; dashboard {link}" if link else ""))
+            say(
+                f"{PROG}: cluster {info['scheduler']}: {info['workers']} workers, {info['threads']} threads"
+                + (f"; dashboard {link}" if link else "")
+            )
             outcome = execute(client, base, campaign_runs, table, keep_dir=keep_dir, progress=progress)
     except ClusterUnreachable as exc:
         raise fail(PROG, f"cannot reach the cluster: {exc}") from None
     record["finished_utc"] = utc_now()
-    record["outcome"] = {"skipped": outcome.skipped, "flown": outcome.flown, "failed": outcome.failed,
-                         "interrupted": outcome.interrupted, "wall_s": round(outcome.wall_s, 3),
-                         "rows": table.n_rows}
+    record["outcome"] = {
+        "skipped": outcome.skipped,
+        "flown": outcome.flown,
+        "failed": outcome.failed,
+        "interrupted": outcome.interrupted,
+        "wall_s": round(outcome.wall_s, 3),
+        "rows": table.n_rows,
+    }
     write_record(out, record)
     rate = outcome.flown / outcome.wall_s * 60.0 if outcome.wall_s > 0 else 0.0
-    say(f"{PROG}: {outcome.flown} runs flown ({outcome.failed} failed), {outcome.skipped} already in the table, "
-        f"in {outcome.wall_s:.1f} s ({rate:.0f} runs/min)")
+    say(
+        f"{PROG}: {outcome.flown} runs flown ({outcome.failed} failed), {outcome.skipped} already in the table, "
+        f"in {outcome.wall_s:.1f} s ({rate:.0f} runs/min)"
+    )
     for text, count in list(outcome.errors.items())[:SHOW_ERRORS]:
         say(f"  {count} x {text[:300]}")
     if outcome.interrupted:
-        print(f"{PROG}: interrupted; {table.n_rows} rows in {out / PARQUET}; the same command resumes",
-              file=sys.stderr, flush=True)
+        print(
+            f"{PROG}: interrupted; {table.n_rows} rows in {out / PARQUET}; the same command resumes",
+            file=sys.stderr,
+            flush=True,
+        )
         return EXIT_INTERRUPTED
     written = [PARQUET, CSV, "campaign.json"]
     if not args.no_plots and table.n_rows:
@@ -196,8 +285,11 @@ def _sweep(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = CliParser(prog=PROG, description=SWEEP_HELP[:1].upper() + SWEEP_HELP[1:] + ". Every variation is "
-                   "checked before anything flies; runs already in OUT/table.parquet are skipped.")
+    ap = CliParser(
+        prog=PROG,
+        description=SWEEP_HELP[:1].upper() + SWEEP_HELP[1:] + ". Every variation is "
+        "checked before anything flies; runs already in OUT/table.parquet are skipped.",
+    )
     add_sweep_arguments(ap)
     return guarded(PROG, lambda: sweep_main(ap.parse_args(sys.argv[1:] if argv is None else argv)))
 

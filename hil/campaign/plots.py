@@ -79,7 +79,7 @@ def varied_or_guess(table: pa.Table) -> list[str]:
     if keys or "seed" not in table.column_names or "error" not in table.column_names:
         return keys
     names = table.column_names
-    return names[names.index("seed") + 1:names.index("error")]
+    return names[names.index("seed") + 1 : names.index("error")]
 
 
 class Levels:
@@ -99,8 +99,12 @@ class Levels:
                 self.labels = [f"{v:g}" for v in distinct]
                 self._index = {v: i for i, v in enumerate(distinct)}
             else:
-                self.edges = (np.geomspace(lo, hi, n_bins + 1) if self.log else np.linspace(lo, hi, n_bins + 1))
-                mids = np.sqrt(self.edges[:-1] * self.edges[1:]) if self.log else 0.5 * (self.edges[:-1] + self.edges[1:])
+                self.edges = np.geomspace(lo, hi, n_bins + 1) if self.log else np.linspace(lo, hi, n_bins + 1)
+                mids = (
+                    np.sqrt(self.edges[:-1] * self.edges[1:])
+                    if self.log
+                    else 0.5 * (self.edges[:-1] + self.edges[1:])
+                )
                 self.positions = [float(m) for m in mids]
                 self.labels = [f"{a:.3g}..{b:.3g}" for a, b in zip(self.edges[:-1], self.edges[1:])]
         else:
@@ -155,10 +159,15 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
 
 
-def plot_against(table: pa.Table, x_key: str, metrics: list[str], out: Path, split_key: str | None = None) -> Path:
+def plot_against(
+    table: pa.Table, x_key: str, metrics: list[str], out: Path, split_key: str | None = None
+) -> Path:
     """One figure: each metric against ``x_key`` (median and IQR), one line per ``split_key`` value."""
-    ok = np.array([e is None for e in table.column("error").to_pylist()]) if "error" in table.column_names \
+    ok = (
+        np.array([e is None for e in table.column("error").to_pylist()])
+        if "error" in table.column_names
         else np.ones(table.num_rows, dtype=bool)
+    )
     xs = table.column(x_key).to_pylist()
     xl = Levels(xs, MAX_LEVELS, N_BINS)
     xi = [xl.index(v) for v in xs]
@@ -205,8 +214,11 @@ def plot_against(table: pa.Table, x_key: str, metrics: list[str], out: Path, spl
 
 def plot_over_seeds(table: pa.Table, metrics: list[str], out: Path) -> Path:
     """No varied key: each metric's distribution over the seeds (histogram, median, IQR)."""
-    ok = np.array([e is None for e in table.column("error").to_pylist()]) if "error" in table.column_names \
+    ok = (
+        np.array([e is None for e in table.column("error").to_pylist()])
+        if "error" in table.column_names
         else np.ones(table.num_rows, dtype=bool)
+    )
     fig, axes = _panels(max(1, len(metrics)))
     for ax, metric in zip(axes, metrics):
         ys = _values(table, metric, ok)
@@ -259,11 +271,17 @@ def plot_campaign(out_dir: str | Path, metrics=DEFAULT_METRICS) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hil.campaign.plots",
-                                 description="Redraw a campaign's plots from its table (OUTDIR/table.parquet).")
+    ap = argparse.ArgumentParser(
+        prog="python -m hil.campaign.plots",
+        description="Redraw a campaign's plots from its table (OUTDIR/table.parquet).",
+    )
     ap.add_argument("out_dir", metavar="OUTDIR", help="the campaign folder (gcs sweep --out)")
-    ap.add_argument("--metric", action="append", metavar="PATTERN",
-                    help="a column to plot, fnmatch pattern (repeatable; default: " + ", ".join(DEFAULT_METRICS) + ")")
+    ap.add_argument(
+        "--metric",
+        action="append",
+        metavar="PATTERN",
+        help="a column to plot, fnmatch pattern (repeatable; default: " + ", ".join(DEFAULT_METRICS) + ")",
+    )
     args = ap.parse_args(argv)
     if not (Path(args.out_dir) / "table.parquet").exists():
         print(f"{ap.prog}: error: {args.out_dir}/table.parquet not found", file=sys.stderr)

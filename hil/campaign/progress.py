@@ -22,8 +22,9 @@ def _clock(seconds: float) -> str:
 class Progress:
     """``sweep: 120/400 runs, 3 failed, 512 runs/min, ETA 0:33`` on ``stream``."""
 
-    def __init__(self, total: int, stream: TextIO | None = None, interval_s: float = 10.0,
-                 prog: str = "sweep") -> None:
+    def __init__(
+        self, total: int, stream: TextIO | None = None, interval_s: float = 10.0, prog: str = "sweep"
+    ) -> None:
         self.total, self.prog = total, prog
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
@@ -43,8 +44,10 @@ class Progress:
     def line(self) -> str:
         rate = self.rate_per_min()
         eta = _clock((self.total - self.done) / (rate / 60.0)) if rate > 0 else "?"
-        return (f"{self.prog}: {self.done}/{self.total} runs, {self.failed} failed, "
-                f"{rate:.0f} runs/min, ETA {eta}")
+        return (
+            f"{self.prog}: {self.done}/{self.total} runs, {self.failed} failed, "
+            f"{rate:.0f} runs/min, ETA {eta}"
+        )
 
     def update(self, failed: bool = False) -> None:
         self.done += 1

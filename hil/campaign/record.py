@@ -21,7 +21,7 @@ import os
 import platform
 import socket
 import subprocess
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
@@ -37,7 +37,7 @@ class CampaignMismatch(ValueError):
 
 
 def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 def package_version() -> str | None:
@@ -51,20 +51,33 @@ def git_state(where: Path | None = None) -> dict | None:
     """The commit of the checkout this package runs from, and whether it has local changes."""
     where = where or Path(__file__).resolve().parent
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True,
-                                text=True, timeout=10)
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10
+        )
         if commit.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=where,
-                               capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
-    return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip()) if dirty.returncode == 0 else None}
+    return {
+        "commit": commit.stdout.strip(),
+        "dirty": bool(dirty.stdout.strip()) if dirty.returncode == 0 else None,
+    }
 
 
 def machine() -> dict:
-    return {"hostname": socket.gethostname(), "cpu_count": os.cpu_count(),
-            "python": platform.python_version(), "platform": platform.platform()}
+    return {
+        "hostname": socket.gethostname(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
 
 
 def read_record(out_dir: str | Path) -> dict | None:
@@ -77,19 +90,25 @@ def read_record(out_dir: str | Path) -> dict | None:
         raise CampaignMismatch(f"{path}: unreadable ({exc}); use another --out") from None
 
 
-def check_same_campaign(previous: dict | None, out_dir: str | Path, base_sha256: str, varied: list[str]) -> None:
+def check_same_campaign(
+    previous: dict | None, out_dir: str | Path, base_sha256: str, varied: list[str]
+) -> None:
     """Refuse to add to a folder of another campaign (the table's rows would not be comparable)."""
     if previous is None:
         return
     where = Path(out_dir) / CAMPAIGN_JSON
     was = previous.get("base_fleet", {})
     if was.get("sha256") != base_sha256:
-        raise CampaignMismatch(f"{where}: this folder holds a campaign of another base fleet "
-                               f"({was.get('source')}, sha256 {str(was.get('sha256'))[:12]}); "
-                               "use another --out")
+        raise CampaignMismatch(
+            f"{where}: this folder holds a campaign of another base fleet "
+            f"({was.get('source')}, sha256 {str(was.get('sha256'))[:12]}); "
+            "use another --out"
+        )
     if list(previous.get("varied_keys", [])) != list(varied):
-        raise CampaignMismatch(f"{where}: this folder's campaign varies {', '.join(previous.get('varied_keys', [])) or 'nothing'}"
-                               f", not {', '.join(varied) or 'nothing'}; use another --out")
+        raise CampaignMismatch(
+            f"{where}: this folder's campaign varies {', '.join(previous.get('varied_keys', [])) or 'nothing'}"
+            f", not {', '.join(varied) or 'nothing'}; use another --out"
+        )
 
 
 def write_record(out_dir: str | Path, record: dict) -> Path:
@@ -102,8 +121,9 @@ def write_record(out_dir: str | Path, record: dict) -> Path:
     return path
 
 
-def new_record(*, base, variations, sample, sample_seed, seeds, n_runs, varied, command,
-               previous: dict | None) -> dict:
+def new_record(
+    *, base, variations, sample, sample_seed, seeds, n_runs, varied, command, previous: dict | None
+) -> dict:
     """The record of an invocation, before it flies (``cluster`` and ``outcome`` come later)."""
     history = list((previous or {}).get("history", []))
     if previous is not None:

@@ -43,15 +43,19 @@ class ClusterUnreachable(OSError):
 
 
 @contextmanager
-def open_client(scheduler: str | None = None, scheduler_file: str | None = None,
-                n_workers: int | None = None) -> Iterator[Client]:
+def open_client(
+    scheduler: str | None = None, scheduler_file: str | None = None, n_workers: int | None = None
+) -> Iterator[Client]:
     """A Client of the given cluster, or of a new LocalCluster (one worker process per core)."""
     for name in ("distributed", "tornado"):
         logging.getLogger(name).setLevel(logging.ERROR)  # the campaign prints its own progress
     if scheduler or scheduler_file:
         try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT) if scheduler \
+            client = (
+                Client(scheduler, timeout=CONNECT_TIMEOUT)
+                if scheduler
                 else Client(scheduler_file=scheduler_file, timeout=CONNECT_TIMEOUT)
+            )
         except OSError as exc:  # refused, timed out, a bad address
             raise ClusterUnreachable(str(exc)) from None
         try:
@@ -66,9 +70,13 @@ def open_client(scheduler: str | None = None, scheduler_file: str | None = None,
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address="127.0.0.1:0",
-                               silence_logs=logging.CRITICAL)  # the workers' shutdown chatter
+        cluster = LocalCluster(
+            n_workers=n_workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.CRITICAL,
+        )  # the workers' shutdown chatter
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)
@@ -95,8 +103,11 @@ def dashboard_link(client: Client) -> str | None:
 def cluster_info(client: Client) -> dict:
     info = client.scheduler_info()
     workers = info.get("workers", {})
-    return {"scheduler": info.get("address"), "workers": len(workers),
-            "threads": sum(w.get("nthreads", 0) for w in workers.values())}
+    return {
+        "scheduler": info.get("address"),
+        "workers": len(workers),
+        "threads": sum(w.get("nthreads", 0) for w in workers.values()),
+    }
 
 
 # -- the campaign's execution -----------------------------------------------------------------------
@@ -106,6 +117,7 @@ def _wait_cancelled(client: Client, keys: list, timeout_s: float = 5.0) -> None:
     Its "cancelled" report to this client follows; a future made for one of the keys before the
     report arrives would be cancelled by it (a campaign resumed by the same client, in tests).
     """
+
     def known(dask_scheduler, keys):  # runs on the scheduler
         return [k for k in keys if k in dask_scheduler.tasks]
 
@@ -128,9 +140,17 @@ class Outcome:
     errors: dict[str, int] = field(default_factory=dict)  # error text -> count (the first few)
 
 
-def execute(client: Client, base: BaseFleet, runs: list[Run], table: CampaignTable, *,
-            keep_dir: str | None = None, progress: Progress | None = None, warm: bool = True,
-            task: Callable = fly) -> Outcome:
+def execute(
+    client: Client,
+    base: BaseFleet,
+    runs: list[Run],
+    table: CampaignTable,
+    *,
+    keep_dir: str | None = None,
+    progress: Progress | None = None,
+    warm: bool = True,
+    task: Callable = fly,
+) -> Outcome:
     """Fly every run not in ``table`` on ``client``'s cluster, adding the rows to ``table``.
 
     The table is flushed as it grows (``CampaignTable.due``), and at the end sorted in the
@@ -141,8 +161,9 @@ def execute(client: Client, base: BaseFleet, runs: list[Run], table: CampaignTab
     order = {r.run_id: i for i, r in enumerate(runs)}
     todo = [r for r in runs if r.run_id not in table.done]
     by_key = {TASK_PREFIX + r.run_id: r for r in todo}
-    outcome = Outcome(total=len(runs), skipped=len(runs) - len(todo), flown=0, failed=0,
-                      interrupted=False, wall_s=0.0)
+    outcome = Outcome(
+        total=len(runs), skipped=len(runs) - len(todo), flown=0, failed=0, interrupted=False, wall_s=0.0
+    )
     futures: list = []
     if progress is not None:
         progress.total, progress.t0 = len(todo), time.monotonic()
@@ -150,18 +171,27 @@ def execute(client: Client, base: BaseFleet, runs: list[Run], table: CampaignTab
     try:
         if todo:
             client.register_plugin(CampaignSetup(base, warm))
-            futures = client.map(task, [base.sha256] * len(todo), [r.overrides for r in todo],
-                                 [r.seed for r in todo], [r.run_id for r in todo], [keep_dir] * len(todo),
-                                 key=list(by_key))
-        for future, result in (as_completed(futures, with_results=True, raise_errors=False) if futures else ()):
+            futures = client.map(
+                task,
+                [base.sha256] * len(todo),
+                [r.overrides for r in todo],
+                [r.seed for r in todo],
+                [r.run_id for r in todo],
+                [keep_dir] * len(todo),
+                key=list(by_key),
+            )
+        for future, result in as_completed(futures, with_results=True, raise_errors=False) if futures else ():
             run = by_key[future.key]
             if future.status == "finished" and isinstance(result, (bytes, dict)):
                 row = unpack_row(result)
             else:  # the task itself failed (KilledWorker: its worker died three times) or was cancelled
                 exc = result[1] if isinstance(result, tuple) else result
-                row = {**lead_columns(run.run_id, run.seed, run.overrides),
-                       "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
-                       "run_wall_s": None, "worker": None}
+                row = {
+                    **lead_columns(run.run_id, run.seed, run.overrides),
+                    "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
+                    "run_wall_s": None,
+                    "worker": None,
+                }
             future.release()
             if table.add(row):
                 outcome.flown += 1

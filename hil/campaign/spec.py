@@ -205,7 +205,9 @@ def _check_keys(keys_text: str, where: str) -> tuple[str, ...]:
     keys = tuple(k.strip() for k in keys_text.split("+"))
     for k in keys:
         if not k or not all(part for part in k.split(".")) or any(c.isspace() for c in k):
-            raise SpecError(f"{where}: {keys_text.strip()!r} is not a dotted fleet key (e.g. guidance.rate_hz)")
+            raise SpecError(
+                f"{where}: {keys_text.strip()!r} is not a dotted fleet key (e.g. guidance.rate_hz)"
+            )
         if k in RESERVED_KEYS:
             raise SpecError(f"{where}: {k} cannot be varied: {RESERVED_KEYS[k]}")
     if len(set(keys)) != len(keys):
@@ -252,7 +254,7 @@ def parse_seeds(spec: Any, where: str = "argument --seeds") -> tuple[int, ...]:
     for item in items:
         if isinstance(item, bool) or not isinstance(item, (int, str)):
             raise SpecError(f"{where}: expected seeds like 1-100 or 1,5,9; got {item!r}")
-        for part in (_split(item) if isinstance(item, str) else [str(item)]):
+        for part in _split(item) if isinstance(item, str) else [str(item)]:
             m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
             if not m:
                 raise SpecError(f"{where}: expected seeds like 1-100 or 1,5,9 (integers >= 0); got {part!r}")
@@ -330,8 +332,9 @@ def read_campaign_file(path: str | Path) -> CampaignFile:
     table = data.get("set", {})
     if not isinstance(table, dict):
         raise SpecError(f"{path}: set: must be a table of KEY = values")
-    variations = tuple(parse_spec(_check_keys(k, f"{path}: [set]"), v, f"{path}: [set] {k}")
-                       for k, v in _flatten_set(table))
+    variations = tuple(
+        parse_spec(_check_keys(k, f"{path}: [set]"), v, f"{path}: [set] {k}") for k, v in _flatten_set(table)
+    )
     return CampaignFile(
         path=str(path),
         fleet=str(path.parent / fleet) if fleet is not None else None,
@@ -365,7 +368,7 @@ class BaseFleet:
     sha256: str
 
     @classmethod
-    def read(cls, path: str | Path | None) -> "BaseFleet":
+    def read(cls, path: str | Path | None) -> BaseFleet:
         """Read and check a fleet file (None: the embedded default); raises FleetError."""
         load_fleet(path)  # the file's own errors, with their lines
         if path is None:
@@ -401,8 +404,9 @@ class Run:
 
 def run_id(base_sha256: str, overrides, seed: int) -> str:
     """The id of a flight: a hash of the base fleet's content, the sorted overrides and the seed."""
-    blob = json.dumps([base_sha256, sorted([k, v] for k, v in overrides), seed],
-                      separators=(",", ":"), sort_keys=True)
+    blob = json.dumps(
+        [base_sha256, sorted([k, v] for k, v in overrides), seed], separators=(",", ":"), sort_keys=True
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -420,8 +424,10 @@ def points(variations: tuple[Variation, ...], sample: int | None, sample_seed: i
     axes = [v for v in variations if v.values is not None]
     dists = [v for v in variations if v.distribution is not None]
     if dists and not sample:
-        raise SpecError(f"argument --set {'+'.join(dists[0].keys)}: {dists[0].spec} is a distribution; "
-                        "give --sample N (how many points to draw)")
+        raise SpecError(
+            f"argument --set {'+'.join(dists[0].keys)}: {dists[0].spec} is a distribution; "
+            "give --sample N (how many points to draw)"
+        )
     if sample and not dists:
         raise SpecError("argument --sample: no --set is a distribution (uniform(A,B), loguniform(A,B), ...)")
     drawn = sample_points(tuple(dists), sample, sample_seed) if dists else [{}]

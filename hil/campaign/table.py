@@ -118,7 +118,7 @@ def _array(values: list, kind: pa.DataType) -> pa.Array:
         return pa.array([_as_text(v) for v in values], pa.string())
     if kind == pa.float64():
         return pa.array([None if v is None else float(v) for v in values], pa.float64())
-    if kind == pa.int64() and any(v is not None and abs(v) >= 2 ** 63 for v in values):
+    if kind == pa.int64() and any(v is not None and abs(v) >= 2**63 for v in values):
         return pa.array([_as_text(v) for v in values], pa.string())
     return pa.array(values, kind)
 
@@ -156,7 +156,9 @@ def rows_to_table(rows: list[dict], columns: list[str] | None = None) -> pa.Tabl
 def concat(a: pa.Table, b: pa.Table) -> pa.Table:
     """``a`` then ``b``: columns of both (a's order first), each in a type both fit."""
     names = list(dict.fromkeys([*a.column_names, *b.column_names]))
-    if a.num_rows == 0 and all(n in b.column_names or pa.types.is_null(a.schema.field(n).type) for n in a.column_names):
+    if a.num_rows == 0 and all(
+        n in b.column_names or pa.types.is_null(a.schema.field(n).type) for n in a.column_names
+    ):
         return pa.table({n: b.column(n) if n in b.column_names else pa.nulls(b.num_rows) for n in names})
     cols = {}
     for name in names:
@@ -255,4 +257,3 @@ def _atomic(path: Path, write) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     write(str(tmp))
     os.replace(tmp, path)
-

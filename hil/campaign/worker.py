@@ -4,7 +4,7 @@
   worker that joins or is restarted later, runs :func:`prepare_worker` once: it keeps the base
   fleet (by content hash) for the tasks, imports the models and flies a one-second warm-up of
   the base fleet, which loads the numba kernels and designs the servo (memoised in
-  ``firmware_model.servo_design`` by what it depends on: loop rate, airframe). The preflight
+  ``firmware_model.firmware.servo_design`` by what it depends on: loop rate, airframe). The preflight
   forecast is memoised here by the station's configuration, which the seed does not change.
   Then each task flies in the warm process.
 - **The flight task.** :func:`fly` is a pure function of (base fleet, variation, seed): the
@@ -128,8 +128,10 @@ def fly(base_sha256: str, overrides: tuple, seed: int, run_id: str, keep_dir: st
     try:
         base = _BASES.get(base_sha256)
         if base is None:
-            raise RuntimeError(f"this worker was not given the campaign's base fleet {base_sha256[:16]} "
-                               "(its CampaignSetup plugin did not run)")
+            raise RuntimeError(
+                f"this worker was not given the campaign's base fleet {base_sha256[:16]} "
+                "(its CampaignSetup plugin did not run)"
+            )
         result = fly_config(base.config(dict(overrides), seed))
         if keep_dir is not None:
             write_outputs(result, Path(keep_dir) / run_id, figures=False)

@@ -38,8 +38,10 @@ EXIT_NO_VEHICLE = 3
 EXIT_CHILD_DIED = 4
 EXIT_INTERRUPTED = 130
 
-DURATION_HELP = ("stop after S simulated (model) seconds; the wall time is S / --speedup "
-                 "(default: run until SIGINT or SIGTERM)")
+DURATION_HELP = (
+    "stop after S simulated (model) seconds; the wall time is S / --speedup "
+    "(default: run until SIGINT or SIGTERM)"
+)
 URL_HELP = URL_GRAMMAR[:1].upper() + URL_GRAMMAR[1:] + "."
 
 
@@ -82,9 +84,14 @@ def with_default_subcommand(argv: Sequence[str], commands: Sequence[str], defaul
     return [default, *argv]
 
 
-def run_subcommand(prog: str, argv: Sequence[str] | None, commands: Sequence[str], default: str,
-                   build_parser: Callable[[], argparse.ArgumentParser],
-                   run_of: Callable[[str], Callable[[argparse.Namespace], int]]) -> int:
+def run_subcommand(
+    prog: str,
+    argv: Sequence[str] | None,
+    commands: Sequence[str],
+    default: str,
+    build_parser: Callable[[], argparse.ArgumentParser],
+    run_of: Callable[[str], Callable[[argparse.Namespace], int]],
+) -> int:
     """A program with subcommands: parse ``argv`` (``default`` when none is named), run the
     chosen one (``run_of(name)(args)``), and turn bad input into one line and exit 2."""
     argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, commands, default)
@@ -97,15 +104,25 @@ def run_subcommand(prog: str, argv: Sequence[str] | None, commands: Sequence[str
 
 
 # -- argument types ------------------------------------------------------------------------------
-def number(kind: type = float, *, gt: float | None = None, ge: float | None = None,
-           lt: float | None = None, le: float | None = None) -> Callable[[str], float]:
+def number(
+    kind: type = float,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+) -> Callable[[str], float]:
     """An argparse type: a finite ``kind`` (float or int) within the given bounds."""
     what = "a finite number" if kind is float else "an integer"
     if ge is not None and le is not None:
         what += f" within {ge:g}..{le:g}"
     else:
-        bounds = [f"> {gt:g}" if gt is not None else "", f">= {ge:g}" if ge is not None else "",
-                  f"< {lt:g}" if lt is not None else "", f"<= {le:g}" if le is not None else ""]
+        bounds = [
+            f"> {gt:g}" if gt is not None else "",
+            f">= {ge:g}" if ge is not None else "",
+            f"< {lt:g}" if lt is not None else "",
+            f"<= {le:g}" if le is not None else "",
+        ]
         what += " " + " and ".join(b for b in bounds if b) if any(bounds) else ""
 
     def convert(text: str):
@@ -113,8 +130,13 @@ def number(kind: type = float, *, gt: float | None = None, ge: float | None = No
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {what}; got {text!r}") from None
-        ok = math.isfinite(value) and (gt is None or value > gt) and (ge is None or value >= ge) \
-            and (lt is None or value < lt) and (le is None or value <= le)
+        ok = (
+            math.isfinite(value)
+            and (gt is None or value > gt)
+            and (ge is None or value >= ge)
+            and (lt is None or value < lt)
+            and (le is None or value <= le)
+        )
         if not ok:
             raise argparse.ArgumentTypeError(f"must be {what}; got {text!r}")
         return value
@@ -141,9 +163,11 @@ def name_url(text: str) -> tuple[str, str]:
 
 # -- signals --------------------------------------------------------------------------------------
 @contextmanager
-def stop_on_signals(stop: Callable[[], None],
-                    signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+def stop_on_signals(
+    stop: Callable[[], None], signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)
+) -> Iterator[None]:
     """Within the block, each of ``signals`` calls ``stop()``; the previous handlers return after."""
+
     def handler(signum, frame):  # noqa: ARG001 - the signal module's signature
         stop()
 
@@ -155,10 +179,12 @@ def stop_on_signals(stop: Callable[[], None],
             signal.signal(sig, old)
 
 
-START_ON_STDIN_HELP = ("after printing the endpoint lines, wait for one line 'start T' on stdin: simulated "
-                       "time 0 is then at time.monotonic() = T (the bench, hil/bench, gives the station, the "
-                       "vehicles and the radio one epoch this way); stdin closed before that line, or after "
-                       "it, stops the process (the bench is gone)")
+START_ON_STDIN_HELP = (
+    "after printing the endpoint lines, wait for one line 'start T' on stdin: simulated "
+    "time 0 is then at time.monotonic() = T (the bench, hil/bench, gives the station, the "
+    "vehicles and the radio one epoch this way); stdin closed before that line, or after "
+    "it, stops the process (the bench is gone)"
+)
 
 
 def read_start_line(prog: str) -> float | None:
@@ -195,4 +221,3 @@ def stop_on_stdin_eof(stop: Callable[[], None]) -> None:
         stop()
 
     threading.Thread(target=watch, name="stdin-eof", daemon=True).start()
-

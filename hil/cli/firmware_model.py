@@ -31,12 +31,12 @@ from hil.cli.common import (
     URL_HELP,
     CliParser,
     fail,
-    read_start_line,
-    stop_on_stdin_eof,
     guarded,
     name_url,
     number,
+    read_start_line,
     stop_on_signals,
+    stop_on_stdin_eof,
     transport_url,
 )
 from hil.fleet_file import DEFAULT_ORIGIN_LLA, LOOP_RATE_RANGE_HZ, check_transport_url, load_fleet
@@ -64,7 +64,8 @@ def build_parser() -> CliParser:
             "Emulated autopilots (the paper's SH7145F servo on its linear airframe) speaking "
             "MAVLink in real time. Each vehicle sends HEARTBEAT (1 Hz) and GLOBAL_POSITION_INT "
             "(per GPS fix), accepts SET_ATTITUDE_TARGET in GUIDED, answers COMMAND_LONG, and "
-            "falls back to wings level / last heading / trim speed when setpoints stop."),
+            "falls back to wings level / last heading / trim speed when setpoints stop."
+        ),
         epilog=(
             f"{URL_HELP} udpout: sends to a ground station listening there; udpin: listens; "
             "pty: makes a virtual serial port and prints its path. On start it prints one line per "
@@ -72,78 +73,164 @@ def build_parser() -> CliParser:
             "clean exit, code 0, with a one-line JSON summary (timing, per-vehicle counters of bad "
             "input) on stderr. A bad argument or fleet file: one line on stderr, code 2. Examples: "
             "firmware-model --sysid 1 --connect udpout:127.0.0.1:14551 ; "
-            "firmware-model --fleet fleet.toml --connect pty: --speedup 2"),
+            "firmware-model --fleet fleet.toml --connect pty: --speedup 2"
+        ),
     )
     src = p.add_argument_group("what to fly")
-    src.add_argument("--sysid", type=number(int, ge=SYSID_MIN, le=SYSID_MAX), default=None,
-                     help=f"MAVLink system id of the single vehicle, {SYSID_MIN}..{SYSID_MAX} (default 1). "
-                          "Component id is always 1 (the autopilot).")
-    src.add_argument("--name", default=None,
-                     help="name printed for the single vehicle (default vehicle<SYSID>)")
-    src.add_argument("--fleet", metavar="FILE", default=None,
-                     help="fly one vehicle per [[vehicle]] of this fleet file (the one fleet schema, "
-                          "hil/fleet_file.py, checked whole as gcs does): name, sysid, position_m from "
-                          "[formation] centre_m, heading_deg, firmware_url; [fleet] seed and origin; "
-                          "loop_rate_hz and avionics; [wind]. "
-                          "Cannot be combined with --sysid, --name, --position or --heading.")
-    src.add_argument("--position", nargs=3, type=number(), metavar=("N", "E", "D"), default=None,
-                     help="initial NED position in metres relative to the fleet origin "
-                          "(default 0 0 -100: 100 m above the origin)")
-    src.add_argument("--heading", type=number(), metavar="DEG", default=None,
-                     help="initial heading in degrees, 0 = north, 90 = east (default 0)")
-    src.add_argument("--origin", nargs=3, type=number(), metavar=("LAT", "LON", "ALT"), default=None,
-                     help="fleet origin, WGS-84 degrees and metres MSL; GLOBAL_POSITION_INT and "
-                          "HOME_POSITION are relative to it (default: the fleet file's, else "
-                          f"{' '.join(f'{v:g}' for v in DEFAULT_ORIGIN_LLA)})")
+    src.add_argument(
+        "--sysid",
+        type=number(int, ge=SYSID_MIN, le=SYSID_MAX),
+        default=None,
+        help=f"MAVLink system id of the single vehicle, {SYSID_MIN}..{SYSID_MAX} (default 1). "
+        "Component id is always 1 (the autopilot).",
+    )
+    src.add_argument(
+        "--name", default=None, help="name printed for the single vehicle (default vehicle<SYSID>)"
+    )
+    src.add_argument(
+        "--fleet",
+        metavar="FILE",
+        default=None,
+        help="fly one vehicle per [[vehicle]] of this fleet file (the one fleet schema, "
+        "hil/fleet_file.py, checked whole as gcs does): name, sysid, position_m from "
+        "[formation] centre_m, heading_deg, firmware_url; [fleet] seed and origin; "
+        "loop_rate_hz and avionics; [wind]. "
+        "Cannot be combined with --sysid, --name, --position or --heading.",
+    )
+    src.add_argument(
+        "--position",
+        nargs=3,
+        type=number(),
+        metavar=("N", "E", "D"),
+        default=None,
+        help="initial NED position in metres relative to the fleet origin "
+        "(default 0 0 -100: 100 m above the origin)",
+    )
+    src.add_argument(
+        "--heading",
+        type=number(),
+        metavar="DEG",
+        default=None,
+        help="initial heading in degrees, 0 = north, 90 = east (default 0)",
+    )
+    src.add_argument(
+        "--origin",
+        nargs=3,
+        type=number(),
+        metavar=("LAT", "LON", "ALT"),
+        default=None,
+        help="fleet origin, WGS-84 degrees and metres MSL; GLOBAL_POSITION_INT and "
+        "HOME_POSITION are relative to it (default: the fleet file's, else "
+        f"{' '.join(f'{v:g}' for v in DEFAULT_ORIGIN_LLA)})",
+    )
     link = p.add_argument_group("link")
-    link.add_argument("--connect", metavar="URL", default=None,
-                      help=f"transport URL for every vehicle without its own firmware_url (default "
-                           f"{DEFAULT_CONNECT}). May contain {{sysid}}, {{name}} or {{index}}, e.g. "
-                           "udpin:127.0.0.1:146{sysid:02d}. pty: prints the device path.")
-    link.add_argument("--vehicle-url", action="append", default=[], type=name_url, metavar="NAME=URL",
-                      help="transport URL of fleet vehicle NAME, over its firmware_url and --connect (repeatable)")
-    link.add_argument("--truth", metavar="URL", default=None, type=transport_url,
-                      help="also send every vehicle's true position (LOCAL_POSITION_NED at 10 Hz, "
-                           "firmware_model/truth_report.py) to this transport: a side channel for a "
-                           "bench's safety monitor, never the radio")
-    link.add_argument("--in-flight-at", type=number(ge=0), metavar="T",
-                      help="with --fleet: start the vehicles in flight where the fleet's formation is at "
-                           "formation time T s (each at its offset from the centre, on that phase's course): "
-                           "an autopilot process restarted while its airframe flies on. Its clock still "
-                           "starts at 0, as a rebooted autopilot's does")
-    link.add_argument("--start-on-stdin", action="store_true",
-                      help=START_ON_STDIN_HELP)
-    link.add_argument("--mavlink", type=int, choices=(1, 2), default=2,
-                      help="MAVLink wire version sent (both are parsed; default 2)")
-    link.add_argument("--signing-key", metavar="FILE", default=None,
-                      help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the "
-                           "fleet file's [signing] key_file: every frame sent is signed, and only correctly "
-                           "signed frames are acted on (RADIO_STATUS excepted); link/signing.py")
-    link.add_argument("--failsafe-timeout", type=number(gt=0), metavar="S", default=2.0,
-                      help="simulated seconds without a valid setpoint in GUIDED before the command-loss "
-                           "failsafe (wings level, last heading, trim speed); default 2.0, between "
-                           "PX4's 1 s and ArduPlane's 3 s")
-    link.add_argument("--position-rate", type=number(ge=0), metavar="HZ", default=0.0,
-                      help="GLOBAL_POSITION_INT rate; 0 (default) sends one per new GPS fix")
+    link.add_argument(
+        "--connect",
+        metavar="URL",
+        default=None,
+        help=f"transport URL for every vehicle without its own firmware_url (default "
+        f"{DEFAULT_CONNECT}). May contain {{sysid}}, {{name}} or {{index}}, e.g. "
+        "udpin:127.0.0.1:146{sysid:02d}. pty: prints the device path.",
+    )
+    link.add_argument(
+        "--vehicle-url",
+        action="append",
+        default=[],
+        type=name_url,
+        metavar="NAME=URL",
+        help="transport URL of fleet vehicle NAME, over its firmware_url and --connect (repeatable)",
+    )
+    link.add_argument(
+        "--truth",
+        metavar="URL",
+        default=None,
+        type=transport_url,
+        help="also send every vehicle's true position (LOCAL_POSITION_NED at 10 Hz, "
+        "firmware_model/world/truth_report.py) to this transport: a side channel for a "
+        "bench's safety monitor, never the radio",
+    )
+    link.add_argument(
+        "--in-flight-at",
+        type=number(ge=0),
+        metavar="T",
+        help="with --fleet: start the vehicles in flight where the fleet's formation is at "
+        "formation time T s (each at its offset from the centre, on that phase's course): "
+        "an autopilot process restarted while its airframe flies on. Its clock still "
+        "starts at 0, as a rebooted autopilot's does",
+    )
+    link.add_argument("--start-on-stdin", action="store_true", help=START_ON_STDIN_HELP)
+    link.add_argument(
+        "--mavlink",
+        type=int,
+        choices=(1, 2),
+        default=2,
+        help="MAVLink wire version sent (both are parsed; default 2)",
+    )
+    link.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        default=None,
+        help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the "
+        "fleet file's [signing] key_file: every frame sent is signed, and only correctly "
+        "signed frames are acted on (RADIO_STATUS excepted); link/signing.py",
+    )
+    link.add_argument(
+        "--failsafe-timeout",
+        type=number(gt=0),
+        metavar="S",
+        default=2.0,
+        help="simulated seconds without a valid setpoint in GUIDED before the command-loss "
+        "failsafe (wings level, last heading, trim speed); default 2.0, between "
+        "PX4's 1 s and ArduPlane's 3 s",
+    )
+    link.add_argument(
+        "--position-rate",
+        type=number(ge=0),
+        metavar="HZ",
+        default=0.0,
+        help="GLOBAL_POSITION_INT rate; 0 (default) sends one per new GPS fix",
+    )
     sim = p.add_argument_group("simulation")
-    sim.add_argument("--seed", type=number(int, ge=0), default=None,
-                     help="seed of the random generator (sensor noise, offsets); default: the fleet "
-                          "file's, else 0. Same seed, same vehicles.")
-    sim.add_argument("--speedup", type=number(gt=0), metavar="K", default=1.0,
-                     help="run K times faster than real time (default 1); timeouts and rates are "
-                          "in simulated seconds")
+    sim.add_argument(
+        "--seed",
+        type=number(int, ge=0),
+        default=None,
+        help="seed of the random generator (sensor noise, offsets); default: the fleet "
+        "file's, else 0. Same seed, same vehicles.",
+    )
+    sim.add_argument(
+        "--speedup",
+        type=number(gt=0),
+        metavar="K",
+        default=1.0,
+        help="run K times faster than real time (default 1); timeouts and rates are in simulated seconds",
+    )
     lo, hi = LOOP_RATE_RANGE_HZ
-    sim.add_argument("--loop-rate", type=number(ge=lo, le=hi), metavar="HZ", default=None,
-                     help=f"autopilot loop rate, {lo:g}..{hi:g} Hz (default: the fleet file's, else 100 Hz)")
-    sim.add_argument("--avionics", choices=AVIONICS_KINDS, default=None,
-                     help="'ideal': the servo sees truth (the paper's simulation); 'fixed-servo': "
-                          "truth with the SH7145F fixed-point servo and PWM; 'emulated': "
-                          "EB-85A GPS, IDG-300/ADXL330 through the 10-bit A/D, fixed point "
-                          "(default: the fleet file's, else ideal)")
-    sim.add_argument("--rt-priority", type=number(int, ge=1, le=99), metavar="N", default=None,
-                     help="run under the SCHED_FIFO real-time scheduler at priority N (1..99; "
-                          "needs root or CAP_SYS_NICE). On a loaded machine this is what keeps the "
-                          "loop-period jitter under 2 ms (tools/bench_firmware.py --fifo measures it)")
+    sim.add_argument(
+        "--loop-rate",
+        type=number(ge=lo, le=hi),
+        metavar="HZ",
+        default=None,
+        help=f"autopilot loop rate, {lo:g}..{hi:g} Hz (default: the fleet file's, else 100 Hz)",
+    )
+    sim.add_argument(
+        "--avionics",
+        choices=AVIONICS_KINDS,
+        default=None,
+        help="'ideal': the servo sees truth (the paper's simulation); 'fixed-servo': "
+        "truth with the SH7145F fixed-point servo and PWM; 'emulated': "
+        "EB-85A GPS, IDG-300/ADXL330 through the 10-bit A/D, fixed point "
+        "(default: the fleet file's, else ideal)",
+    )
+    sim.add_argument(
+        "--rt-priority",
+        type=number(int, ge=1, le=99),
+        metavar="N",
+        default=None,
+        help="run under the SCHED_FIFO real-time scheduler at priority N (1..99; "
+        "needs root or CAP_SYS_NICE). On a loaded machine this is what keeps the "
+        "loop-period jitter under 2 ms (tools/bench_firmware.py --fifo measures it)",
+    )
     sim.add_argument("--duration", type=number(gt=0), metavar="S", default=None, help=DURATION_HELP)
     return p
 
@@ -152,8 +239,11 @@ def _url(template: str, index: int, sysid: int, name: str, option: str = "--conn
     try:
         url = template.format(sysid=sysid, index=index, name=name)
     except (KeyError, IndexError, ValueError) as exc:
-        raise fail(PROG, f"argument {option}: bad placeholder in {template!r} ({exc}); "
-                         "use {sysid}, {name} or {index}") from None
+        raise fail(
+            PROG,
+            f"argument {option}: bad placeholder in {template!r} ({exc}); "
+            "use {sysid}, {name} or {index}",
+        ) from None
     try:
         return check_transport_url(url)
     except TransportError as exc:
@@ -162,34 +252,66 @@ def _url(template: str, index: int, sysid: int, name: str, option: str = "--conn
 
 def resolve(args) -> tuple[list[VehicleConfig], dict]:
     """Vehicles and settings from the arguments (and fleet file); raises UsageError or FleetError."""
-    settings = {"seed": 0, "origin_lla": DEFAULT_ORIGIN_LLA, "loop_rate_hz": None, "avionics": None, "wind": None,
-                "gps": None, "fleet": None}
+    settings = {
+        "seed": 0,
+        "origin_lla": DEFAULT_ORIGIN_LLA,
+        "loop_rate_hz": None,
+        "avionics": None,
+        "wind": None,
+        "gps": None,
+        "fleet": None,
+    }
     template = args.connect or DEFAULT_CONNECT
     if args.fleet is not None:
-        for opt, value in (("--sysid", args.sysid), ("--name", args.name),
-                           ("--position", args.position), ("--heading", args.heading)):
+        for opt, value in (
+            ("--sysid", args.sysid),
+            ("--name", args.name),
+            ("--position", args.position),
+            ("--heading", args.heading),
+        ):
             if value is not None:
-                raise fail(PROG, f"argument {opt}: cannot be combined with --fleet (the file gives it per vehicle)")
+                raise fail(
+                    PROG, f"argument {opt}: cannot be combined with --fleet (the file gives it per vehicle)"
+                )
         config = load_fleet(args.fleet, seed=args.seed)
-        settings.update(seed=config.seed, origin_lla=config.origin_lla, loop_rate_hz=config.loop_rate_hz,
-                        avionics=config.avionics, wind=config.wind, gps=config.gps, fleet=config)
+        settings.update(
+            seed=config.seed,
+            origin_lla=config.origin_lla,
+            loop_rate_hz=config.loop_rate_hz,
+            avionics=config.avionics,
+            wind=config.wind,
+            gps=config.gps,
+            fleet=config,
+        )
         names = [v.name for v in config.vehicles]
         given = dict(args.vehicle_url)
         for name in given:
             if name not in names:
-                raise fail(PROG, f"argument --vehicle-url: no vehicle named {name!r} in {config.source} "
-                                 f"(vehicles: {', '.join(names)})")
+                raise fail(
+                    PROG,
+                    f"argument --vehicle-url: no vehicle named {name!r} in {config.source} "
+                    f"(vehicles: {', '.join(names)})",
+                )
         vehicles = [
-            VehicleConfig(v.name, v.sysid, tuple(c + o for c, o in zip(config.centre0_m, v.offset_m)),
-                          v.heading_deg, given.get(v.name) or v.firmware_url or _url(template, k, v.sysid, v.name))
+            VehicleConfig(
+                v.name,
+                v.sysid,
+                tuple(c + o for c, o in zip(config.centre0_m, v.offset_m)),
+                v.heading_deg,
+                given.get(v.name) or v.firmware_url or _url(template, k, v.sysid, v.name),
+            )
             for k, v in enumerate(config.vehicles)
         ]
         if args.in_flight_at is not None:  # an autopilot restarted in flight: where the formation is now
             from hil.compose import initial_conditions
 
             ics = initial_conditions(config, args.in_flight_at)
-            vehicles = [dataclasses.replace(v, pos_ned_m=tuple(ic.pos_ned_m), heading_deg=math.degrees(ic.heading_rad))
-                        for v, ic in zip(vehicles, ics)]
+            vehicles = [
+                dataclasses.replace(
+                    v, pos_ned_m=tuple(ic.pos_ned_m), heading_deg=math.degrees(ic.heading_rad)
+                )
+                for v, ic in zip(vehicles, ics)
+            ]
     else:
         if args.vehicle_url:
             raise fail(PROG, "argument --vehicle-url: needs --fleet (it names a fleet file's vehicle)")
@@ -208,7 +330,10 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
     if args.origin is not None:
         lat, lon, alt = args.origin
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            raise fail(PROG, f"argument --origin: latitude must be within -90..90 and longitude -180..180; got {lat} {lon}")
+            raise fail(
+                PROG,
+                f"argument --origin: latitude must be within -90..90 and longitude -180..180; got {lat} {lon}",
+            )
         settings["origin_lla"] = (lat, lon, alt)
     settings["signing_key"] = _signing_key(args, settings["fleet"])
     return vehicles, settings
@@ -227,7 +352,9 @@ def _signing_key(args, fleet) -> bytes | None:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
     signed = key is not None or (fleet is not None and fleet.per_vehicle_keys)
     if signed and args.mavlink != 2:
-        raise fail(PROG, "argument --mavlink: signing needs MAVLink 2 (MAVLink 1 frames cannot carry a signature)")
+        raise fail(
+            PROG, "argument --mavlink: signing needs MAVLink 2 (MAVLink 1 frames cannot carry a signature)"
+        )
     return key
 
 
@@ -243,9 +370,9 @@ def run(args) -> int:
     # bad input answer at once.
     import numpy as np
 
-    from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-    from firmware_model.gps import GpsParams
+    from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
     from firmware_model.runner import RealtimeRunner, RunnerParams
+    from firmware_model.sensors.gps import GpsParams
     from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
     from link.transports import open_transport
 
@@ -257,10 +384,13 @@ def run(args) -> int:
         if settings["fleet"] is not None:  # the one composition of a fleet's vehicles (hil/compose.py)
             from hil.compose import vehicle_params
 
-            vparams = dataclasses.replace(vehicle_params(settings["fleet"]), origin_lla=tuple(settings["origin_lla"]),
-                                          gps=gps, **kwargs)
+            vparams = dataclasses.replace(
+                vehicle_params(settings["fleet"]), origin_lla=tuple(settings["origin_lla"]), gps=gps, **kwargs
+            )
         else:
-            vparams = VehicleParams(origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], gps=gps, **kwargs)
+            vparams = VehicleParams(
+                origin_lla=tuple(settings["origin_lla"]), wind=settings["wind"], gps=gps, **kwargs
+            )
         fleet_cfg = settings["fleet"]
         phases = [0.0] * len(vehicles)
         if fleet_cfg is not None:
@@ -274,7 +404,9 @@ def run(args) -> int:
                 changes["position_rate_hz"] = args.position_rate
             eparams = endpoint_params(fleet_cfg, schedule, **changes)
         else:
-            eparams = EndpointParams(failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate)
+            eparams = EndpointParams(
+                failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate
+            )
         rparams = RunnerParams(speedup=args.speedup)
     except ValueError as exc:
         raise fail(PROG, str(exc)) from None
@@ -304,13 +436,20 @@ def run(args) -> int:
     try:
         with stop_on_signals(stop):
             fleet = VehicleBatch(
-                [InitialCondition(pos_ned_m=v.pos_ned_m, heading_rad=math.radians(v.heading_deg)) for v in vehicles],
+                [
+                    InitialCondition(pos_ned_m=v.pos_ned_m, heading_rad=math.radians(v.heading_deg))
+                    for v in vehicles
+                ],
                 vparams,
                 rng=np.random.default_rng(settings["seed"]),
             )
             signings = _signings(settings, len(vehicles))
-            endpoints = [VehicleEndpoint(fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signings[i])
-                         for i, v in enumerate(vehicles)]
+            endpoints = [
+                VehicleEndpoint(
+                    fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signings[i]
+                )
+                for i, v in enumerate(vehicles)
+            ]
             runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
             _warm_up(fleet, endpoints)
             if stop_requested:
@@ -321,8 +460,11 @@ def run(args) -> int:
             if args.start_on_stdin:
                 start = read_start_line(PROG)
                 if start is None:
-                    print(f"{PROG}: stdin closed before the start line (the bench is gone): not flying",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"{PROG}: stdin closed before the start line (the bench is gone): not flying",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                     return 1
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not fly on as an orphan
             summary = runner.run(args.duration, start_wall_s=start)
@@ -350,7 +492,9 @@ def _signings(settings, n: int) -> list:
     if fleet is not None:
         from hil.compose import vehicle_signing
 
-        keyed = dataclasses.replace(fleet, signing_key=settings["signing_key"])  # --signing-key over the file's
+        keyed = dataclasses.replace(
+            fleet, signing_key=settings["signing_key"]
+        )  # --signing-key over the file's
         return [vehicle_signing(keyed, i, clock) for i in range(n)]
     key = settings["signing_key"]
     return [None if key is None else LinkSigning(key, clock) for _ in range(n)]

@@ -27,7 +27,6 @@ from hil.cli.common import (
     EXIT_CHECKS_FAILED,
     EXIT_INTERRUPTED,
     EXIT_NO_VEHICLE,
-    DURATION_HELP,
     URL_HELP,
     CliParser,
     fail,
@@ -45,44 +44,85 @@ PROG = "gcs"
 
 
 def _fly_arguments(ap: CliParser) -> None:
-    ap.add_argument("--fleet", metavar="FILE", help="fleet file (TOML, hil/fleet_file.py); "
-                                                    "default: the embedded paper scenario")
-    ap.add_argument("--seed", type=number(int, ge=0), metavar="N",
-                    help="seed of the run's random generators, over the fleet's [fleet] seed")
-    ap.add_argument("--lockstep", action="store_true",
-                    help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)")
+    ap.add_argument(
+        "--fleet",
+        metavar="FILE",
+        help="fleet file (TOML, hil/fleet_file.py); default: the embedded paper scenario",
+    )
+    ap.add_argument(
+        "--seed",
+        type=number(int, ge=0),
+        metavar="N",
+        help="seed of the run's random generators, over the fleet's [fleet] seed",
+    )
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)",
+    )
     ap.add_argument("--out", metavar="DIR", help="output folder (default: out/<fleet name>)")
-    ap.add_argument("--signing-key", metavar="FILE",
-                    help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the fleet "
-                         "file's [signing] key_file: the station signs everything it sends and accepts only "
-                         "correctly signed frames (RADIO_STATUS excepted); in real time its timestamp is "
-                         "kept in FILE.gcs-timestamp beside it (link/signing.py)")
+    ap.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key file (64 hex digits on one line, chmod 600), over the fleet "
+        "file's [signing] key_file: the station signs everything it sends and accepts only "
+        "correctly signed frames (RADIO_STATUS excepted); in real time its timestamp is "
+        "kept in FILE.gcs-timestamp beside it (link/signing.py)",
+    )
     ap.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     ap.add_argument("--json", action="store_true", help="print summary.json to stdout instead of the table")
-    ap.add_argument("--check", action="store_true",
-                    help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails")
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails",
+    )
     ap.add_argument("--quiet", "-q", action="store_true", help="print only errors")
     rt = ap.add_argument_group("real time (without --lockstep)")
-    rt.add_argument("--connect", action="append", default=[], type=name_url, metavar="NAME=URL",
-                    help="transport URL of vehicle NAME, over its [[vehicle]] gcs_url (repeatable)")
-    rt.add_argument("--listen", metavar="URL", type=transport_url,
-                    help="one transport shared by every vehicle without its own URL, told apart by "
-                         "sysid, e.g. udpin:127.0.0.1:14550 (PORT 0: any; the endpoint is printed)")
-    rt.add_argument("--speedup", type=number(gt=0), default=1.0, metavar="K",
-                    help="station seconds per wall second, to match firmware-model --speedup K (default 1)")
-    rt.add_argument("--duration", type=number(gt=0), default=None, metavar="S",
-                    help="stop after S simulated (station) seconds; the wall time is S / --speedup "
-                         "(default: the fleet's duration_s when the bench starts the vehicles, else "
-                         "until SIGINT or SIGTERM)")
-    rt.add_argument("--transport", choices=("udp", "pty"), default="udp",
-                    help="how the bench connects the vehicles and the radio it starts: loopback UDP or "
-                         "ptys (virtual serial ports) (default udp)")
-
+    rt.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        type=name_url,
+        metavar="NAME=URL",
+        help="transport URL of vehicle NAME, over its [[vehicle]] gcs_url (repeatable)",
+    )
+    rt.add_argument(
+        "--listen",
+        metavar="URL",
+        type=transport_url,
+        help="one transport shared by every vehicle without its own URL, told apart by "
+        "sysid, e.g. udpin:127.0.0.1:14550 (PORT 0: any; the endpoint is printed)",
+    )
+    rt.add_argument(
+        "--speedup",
+        type=number(gt=0),
+        default=1.0,
+        metavar="K",
+        help="station seconds per wall second, to match firmware-model --speedup K (default 1)",
+    )
+    rt.add_argument(
+        "--duration",
+        type=number(gt=0),
+        default=None,
+        metavar="S",
+        help="stop after S simulated (station) seconds; the wall time is S / --speedup "
+        "(default: the fleet's duration_s when the bench starts the vehicles, else "
+        "until SIGINT or SIGTERM)",
+    )
+    rt.add_argument(
+        "--transport",
+        choices=("udp", "pty"),
+        default="udp",
+        help="how the bench connects the vehicles and the radio it starts: loopback UDP or "
+        "ptys (virtual serial ports) (default udp)",
+    )
 
 
 def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
     print(f"fleet {summary['fleet']} ({summary['source']}): {len(summary['vehicles'])} vehicles")
-    print(f"{'phase':>5} {'rho_d':>6} {'start':>6} {'end':>6} {'max|err| at end':>16} {'max dist centre':>16} {'settle':>7}")
+    print(
+        f"{'phase':>5} {'rho_d':>6} {'start':>6} {'end':>6} {'max|err| at end':>16} {'max dist centre':>16} {'settle':>7}"
+    )
     for ph in summary["phases"]:
         settle = "never" if ph["settle_s"] is None else f"{ph['settle_s']:.2f}s"
         print(
@@ -150,8 +190,11 @@ def fly(args) -> int:
     names = [v.name for v in config.vehicles]
     for name, _url in args.connect:
         if name not in names:
-            raise fail(PROG, f"argument --connect: no vehicle named {name!r} in {config.source} "
-                             f"(vehicles: {', '.join(names)})")
+            raise fail(
+                PROG,
+                f"argument --connect: no vehicle named {name!r} in {config.source} "
+                f"(vehicles: {', '.join(names)})",
+            )
     connect = dict(args.connect)
     if args.listen is None and any(not (connect.get(v.name) or v.gcs_url) for v in config.vehicles):
         return _bench(args, config, out_dir)
@@ -163,10 +206,18 @@ def _bench(args, config, out_dir: Path) -> int:
     real time, stop every child, write summary.json; the exit code is ``hil.bench.session``'s."""
     from hil.bench.session import BenchSession
 
-    session = BenchSession(config, out_dir, speedup=args.speedup, transport=args.transport,
-                           connect=dict(args.connect), duration_s=args.duration, check=args.check,
-                           quiet=args.quiet or args.json, fleet_file=args.fleet,
-                           signing=_station_signing(config))
+    session = BenchSession(
+        config,
+        out_dir,
+        speedup=args.speedup,
+        transport=args.transport,
+        connect=dict(args.connect),
+        duration_s=args.duration,
+        check=args.check,
+        quiet=args.quiet or args.json,
+        fleet_file=args.fleet,
+        signing=_station_signing(config),
+    )
     with stop_on_signals(session.stop):
         code = session.run()
     if args.json and getattr(session, "summary", None) is not None:
@@ -208,8 +259,9 @@ def _realtime(args, config, out_dir: Path) -> int:
 
     station_cfg = station_config(config)
     try:
-        params = RealtimeParams(speedup=args.speedup, duration_s=args.duration,
-                                status_every_s=0.0 if args.quiet else 1.0)
+        params = RealtimeParams(
+            speedup=args.speedup, duration_s=args.duration, status_every_s=0.0 if args.quiet else 1.0
+        )
         urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
         ports = open_ports(station_cfg, urls)
     except RealtimeError as exc:
@@ -228,8 +280,9 @@ def _realtime(args, config, out_dir: Path) -> int:
     # the stop request instead of killing the process halfway
     with stop_on_signals(stop):
         try:
-            station = RealtimeStation(station_cfg, ports, params, out_dir, stream=sys.stdout,
-                                      signing=_station_signing(config))
+            station = RealtimeStation(
+                station_cfg, ports, params, out_dir, stream=sys.stdout, signing=_station_signing(config)
+            )
             if stop_requested:
                 station.stop()
             record = station.run()
@@ -246,9 +299,12 @@ def _realtime(args, config, out_dir: Path) -> int:
     elif not args.quiet:
         link = summary["link"]
         rate = link.get("achieved_guidance_rate_hz")
-        print(f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
-              + (f" at {rate:.2f} Hz" if rate else "")
-              + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)", flush=True)
+        print(
+            f"gcs: stopped at {summary['station_s']:.1f} s; {link.get('guidance_updates', 0)} guidance updates"
+            + (f" at {rate:.2f} Hz" if rate else "")
+            + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)",
+            flush=True,
+        )
     # the exit codes of every gcs run (hil/cli/common.py; meanings: hil/bench/session.py EXIT_CODES)
 
     heard = any(v.last_position_rx_s is not None for v in station.ground.vehicles)
@@ -281,13 +337,22 @@ def _station_signing(config):
 
 #: subcommand -> (help, its arguments, its run); "fly" is the default
 COMMANDS = {
-    "fly": ("fly a fleet file: the lockstep simulation, or the real-time station (the default command)",
-            _fly_arguments, fly),
-    "sweep": ("fly a campaign of seeded lockstep flights on Dask into one table and its plots",
-              add_sweep_arguments, sweep_main),
-    "check": ("the preflight that flies nothing: servo ranks and eigenvalues, the field's stationary sets "
-              "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
-              add_check_arguments, check_main),
+    "fly": (
+        "fly a fleet file: the lockstep simulation, or the real-time station (the default command)",
+        _fly_arguments,
+        fly,
+    ),
+    "sweep": (
+        "fly a campaign of seeded lockstep flights on Dask into one table and its plots",
+        add_sweep_arguments,
+        sweep_main,
+    ),
+    "check": (
+        "the preflight that flies nothing: servo ranks and eigenvalues, the field's stationary sets "
+        "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
+        add_check_arguments,
+        check_main,
+    ),
 }
 
 
@@ -300,7 +365,7 @@ def build_parser() -> CliParser:
             "vehicle and sends it attitude guidance (U, phi, theta, psi)."
         ),
         epilog="Without a command, 'fly' is meant. Example: gcs --fleet examples/paper-ideal.toml "
-               "--lockstep --out out/paper. " + URL_HELP,
+        "--lockstep --out out/paper. " + URL_HELP,
     )
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CliParser)
     for name, (text, arguments, _run) in COMMANDS.items():

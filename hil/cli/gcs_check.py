@@ -15,12 +15,18 @@ from __future__ import annotations
 from hil.cli.common import EXIT_CHECKS_FAILED, CliParser, number
 
 
-
 def add_check_arguments(ap: CliParser) -> None:
-    ap.add_argument("--fleet", metavar="FILE", help="fleet file (TOML, hil/fleet_file.py); "
-                                                    "default: the embedded paper scenario")
-    ap.add_argument("--seed", type=number(int, ge=0), metavar="N",
-                    help="over the fleet's [fleet] seed (it also breaks the equilibrium's symmetry)")
+    ap.add_argument(
+        "--fleet",
+        metavar="FILE",
+        help="fleet file (TOML, hil/fleet_file.py); default: the embedded paper scenario",
+    )
+    ap.add_argument(
+        "--seed",
+        type=number(int, ge=0),
+        metavar="N",
+        help="over the fleet's [fleet] seed (it also breaks the equilibrium's symmetry)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
 
 

@@ -44,15 +44,15 @@ from hil.cli.common import (
     START_ON_STDIN_HELP,
     URL_HELP,
     CliParser,
+    UsageError,  # noqa: F401 - tools/vserial.py uses it with _radio_args, _radio_from_args
     fail,
-    read_start_line,
-    stop_on_stdin_eof,
     name_url,
     number,
+    read_start_line,
     run_subcommand,
     stop_on_signals,
+    stop_on_stdin_eof,
 )
-from hil.cli.common import UsageError  # noqa: F401 - tools/vserial.py uses it with _radio_args, _radio_from_args
 from hil.fleet_file import load_fleet
 from link import budget as bud
 from link.ideal import IdealLink
@@ -70,19 +70,40 @@ MAX_VEHICLES = 200
 
 def _radio_args(p: CliParser) -> None:
     g = p.add_argument_group("radio parameters (defaults: the MU-2-429, see link/radio/params.py)")
-    g.add_argument("--preset", choices=sorted(PRESETS), help="start from a radio preset: mu2 (4800 bps, default),"
-                   " sik (64 kbps, 57600 baud), 9600 (a 9600 bps modem)")
+    g.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="start from a radio preset: mu2 (4800 bps, default),"
+        " sik (64 kbps, 57600 baud), 9600 (a 9600 bps modem)",
+    )
     g.add_argument("--air-bps", type=number(gt=0), help="air data rate, bit/s (MU-2: 4800)")
     g.add_argument("--uart-baud", type=number(int, gt=0), help="host UART baud rate (MU-2 default 19200)")
-    g.add_argument("--ber", type=number(ge=0, lt=0.5), help="bit-error rate applied to every packet (default 0)")
+    g.add_argument(
+        "--ber", type=number(ge=0, lt=0.5), help="bit-error rate applied to every packet (default 0)"
+    )
     g.add_argument("--fec", action="store_true", default=None, help="enable RS(255,247) FEC (MU-2-R option)")
-    g.add_argument("--channel", type=number(int), help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it")
-    g.add_argument("--no-rtscts", action="store_true", help="host ignores CTS: a full modem buffer drops bytes")
-    g.add_argument("--flush-gap-ms", type=number(ge=0), help="send buffered frames after this UART silence (default 5)")
-    g.add_argument("--link-budget", action="store_true", default=None,
-                   help="add distance-based bit errors (10 mW, free space; radios at --param nominal_range_m)")
-    g.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="set any RadioParams field, e.g. --param carrier_sense_s=0.01 (repeatable)")
+    g.add_argument(
+        "--channel", type=number(int), help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it"
+    )
+    g.add_argument(
+        "--no-rtscts", action="store_true", help="host ignores CTS: a full modem buffer drops bytes"
+    )
+    g.add_argument(
+        "--flush-gap-ms", type=number(ge=0), help="send buffered frames after this UART silence (default 5)"
+    )
+    g.add_argument(
+        "--link-budget",
+        action="store_true",
+        default=None,
+        help="add distance-based bit errors (10 mW, free space; radios at --param nominal_range_m)",
+    )
+    g.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set any RadioParams field, e.g. --param carrier_sense_s=0.01 (repeatable)",
+    )
 
 
 def _radio_from_args(args, base: RadioParams) -> RadioParams:
@@ -90,8 +111,14 @@ def _radio_from_args(args, base: RadioParams) -> RadioParams:
     if args.preset:
         base = params_from_mapping(PRESETS[args.preset], base)
     values: dict = {}
-    for opt, key in (("air_bps", "air_bps"), ("uart_baud", "uart_baud"), ("ber", "ber"),
-                     ("fec", "fec"), ("channel", "channel"), ("link_budget", "link_budget")):
+    for opt, key in (
+        ("air_bps", "air_bps"),
+        ("uart_baud", "uart_baud"),
+        ("ber", "ber"),
+        ("fec", "fec"),
+        ("channel", "channel"),
+        ("link_budget", "link_budget"),
+    ):
         v = getattr(args, opt)
         if v is not None:
             values[key] = v
@@ -115,62 +142,122 @@ def _radio(prog: str, args, base: RadioParams) -> RadioParams:
 
 
 def _run_arguments(p: CliParser) -> None:
-    p.add_argument("--transport", choices=("udp", "pty"), default="udp",
-                   help="endpoint kind: udp (UDP server sockets; attach with udpout:HOST:PORT) or pty"
-                        " (virtual serial ports) (default udp)")
+    p.add_argument(
+        "--transport",
+        choices=("udp", "pty"),
+        default="udp",
+        help="endpoint kind: udp (UDP server sockets; attach with udpout:HOST:PORT) or pty"
+        " (virtual serial ports) (default udp)",
+    )
     who = p.add_argument_group("fleet")
-    who.add_argument("--vehicles", type=number(int, ge=1, le=MAX_VEHICLES),
-                     help="number of vehicles, named A, B, C, ... (default 3)")
+    who.add_argument(
+        "--vehicles",
+        type=number(int, ge=1, le=MAX_VEHICLES),
+        help="number of vehicles, named A, B, C, ... (default 3)",
+    )
     who.add_argument("--names", help="comma-separated vehicle names, e.g. A,B,C")
-    who.add_argument("--fleet", help="fleet TOML file (hil/fleet_file.py, checked whole as gcs does): vehicle names"
-                                     " from [[vehicle]] name, radio parameters and topology from [link]"
-                                     " (command-line options override them)")
+    who.add_argument(
+        "--fleet",
+        help="fleet TOML file (hil/fleet_file.py, checked whole as gcs does): vehicle names"
+        " from [[vehicle]] name, radio parameters and topology from [link]"
+        " (command-line options override them)",
+    )
     who.add_argument("--gcs-name", default=GCS_NAME, help="name of the ground endpoint (default gcs)")
     where = p.add_argument_group("endpoints")
     where.add_argument("--host", default="127.0.0.1", help="UDP bind address (default 127.0.0.1)")
-    where.add_argument("--port-base", type=number(int, ge=0, le=65535), default=14550,
-                       help="UDP port of gcs; vehicle i gets port-base+11+i; 0 = all ephemeral (default 14550)")
+    where.add_argument(
+        "--port-base",
+        type=number(int, ge=0, le=65535),
+        default=14550,
+        help="UDP port of gcs; vehicle i gets port-base+11+i; 0 = all ephemeral (default 14550)",
+    )
     where.add_argument("--link-dir", help="pty mode: also make symlinks DIR/NAME to each pty")
-    where.add_argument("--endpoint", action="append", default=[], type=name_url, metavar="NAME=URL",
-                       help="attach NAME to any transport URL instead, e.g. a real radio or device"
-                            " (serial:/dev/ttyUSB0?baud=19200) (repeatable)")
+    where.add_argument(
+        "--endpoint",
+        action="append",
+        default=[],
+        type=name_url,
+        metavar="NAME=URL",
+        help="attach NAME to any transport URL instead, e.g. a real radio or device"
+        " (serial:/dev/ttyUSB0?baud=19200) (repeatable)",
+    )
     model = p.add_argument_group("link model")
     model.add_argument("--ideal", action="store_true", help="no radio: relay bytes instantly and losslessly")
-    model.add_argument("--mesh", action="store_true",
-                       help="every radio delivers everything it hears (default: star, vehicles hear only gcs)")
-    model.add_argument("--seed", type=number(int, ge=0), default=0,
-                       help="random seed for backoff and bit errors (default 0)")
-    model.add_argument("--speedup", type=number(gt=0), default=1.0,
-                       help="model seconds per wall second, e.g. 10 runs the radio 10x fast (default 1)")
+    model.add_argument(
+        "--mesh",
+        action="store_true",
+        help="every radio delivers everything it hears (default: star, vehicles hear only gcs)",
+    )
+    model.add_argument(
+        "--seed", type=number(int, ge=0), default=0, help="random seed for backoff and bit errors (default 0)"
+    )
+    model.add_argument(
+        "--speedup",
+        type=number(gt=0),
+        default=1.0,
+        help="model seconds per wall second, e.g. 10 runs the radio 10x fast (default 1)",
+    )
     _radio_args(p)
     out = p.add_argument_group("output")
     out.add_argument("--json", action="store_true", help="print endpoints and stats as JSON lines")
-    out.add_argument("--stats", type=number(ge=0), default=0.0, metavar="SECONDS",
-                     help="also print stats every SECONDS of wall time (final stats are always printed)")
+    out.add_argument(
+        "--stats",
+        type=number(ge=0),
+        default=0.0,
+        metavar="SECONDS",
+        help="also print stats every SECONDS of wall time (final stats are always printed)",
+    )
     out.add_argument("--duration", type=number(gt=0), metavar="S", help=DURATION_HELP)
-    model.add_argument("--start-on-stdin", action="store_true", help=START_ON_STDIN_HELP
-                       + "; the fleet's [[fault]] radio_outage windows are in that time")
+    model.add_argument(
+        "--start-on-stdin",
+        action="store_true",
+        help=START_ON_STDIN_HELP + "; the fleet's [[fault]] radio_outage windows are in that time",
+    )
 
 
 def _budget_arguments(p: CliParser) -> None:
     p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table; hil/fleet_file.py)")
-    p.add_argument("--vehicles", type=number(int, ge=1), help="number of vehicles (default: the fleet's, else 3)")
-    p.add_argument("--rate", type=number(gt=0), help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)")
+    p.add_argument(
+        "--vehicles", type=number(int, ge=1), help="number of vehicles (default: the fleet's, else 3)"
+    )
+    p.add_argument(
+        "--rate", type=number(gt=0), help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)"
+    )
     p.add_argument("--mavlink", type=int, choices=(1, 2), help="MAVLink version (default 2)")
     p.add_argument("--signing", action="store_true", default=None, help="MAVLink 2 signing (+13 B per frame)")
-    p.add_argument("--extensions", action="store_true", default=None,
-                   help="count MAVLink 2 extension fields (e.g. SET_ATTITUDE_TARGET.thrust_body)")
-    p.add_argument("--uplink", help="ground->each vehicle messages, NAME=RATE[,NAME=RATE]; RATE in Hz or 'guidance'"
-                                    " (default SET_ATTITUDE_TARGET=guidance)")
-    p.add_argument("--downlink", help="each vehicle->ground messages (default GLOBAL_POSITION_INT=guidance,HEARTBEAT=1)")
+    p.add_argument(
+        "--extensions",
+        action="store_true",
+        default=None,
+        help="count MAVLink 2 extension fields (e.g. SET_ATTITUDE_TARGET.thrust_body)",
+    )
+    p.add_argument(
+        "--uplink",
+        help="ground->each vehicle messages, NAME=RATE[,NAME=RATE]; RATE in Hz or 'guidance'"
+        " (default SET_ATTITUDE_TARGET=guidance)",
+    )
+    p.add_argument(
+        "--downlink", help="each vehicle->ground messages (default GLOBAL_POSITION_INT=guidance,HEARTBEAT=1)"
+    )
     p.add_argument("--ground", help="the ground station's own messages (default HEARTBEAT=1)")
-    p.add_argument("--max-utilisation", type=number(gt=0, le=1), help="design limit for the verdict (default 0.8)")
-    p.add_argument("--simulate", type=number(ge=0), default=0.0, metavar="SECONDS",
-                   help="also run the emulator on a virtual clock for SECONDS (simulated) and report measured figures")
+    p.add_argument(
+        "--max-utilisation", type=number(gt=0, le=1), help="design limit for the verdict (default 0.8)"
+    )
+    p.add_argument(
+        "--simulate",
+        type=number(ge=0),
+        default=0.0,
+        metavar="SECONDS",
+        help="also run the emulator on a virtual clock for SECONDS (simulated) and report measured figures",
+    )
     p.add_argument("--seed", type=number(int, ge=0), default=0, help="seed for --simulate (default 0)")
-    p.add_argument("--phases", choices=("random", "staggered", "aligned"), default="random",
-                   help="--simulate: vehicle send times: random (free-running clocks, default), staggered"
-                        " (vehicle i at i/(n+1) of the period) or aligned (all at once, 1 ms scatter: GPS-aligned fixes)")
+    p.add_argument(
+        "--phases",
+        choices=("random", "staggered", "aligned"),
+        default="random",
+        help="--simulate: vehicle send times: random (free-running clocks, default), staggered"
+        " (vehicle i at i/(n+1) of the period) or aligned (all at once, 1 ms scatter: GPS-aligned fixes)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     _radio_args(p)
 
@@ -186,7 +273,9 @@ def _parse_streams(prog: str, text: str, opt: str) -> dict:
             try:
                 rate = float(rate)
             except ValueError:
-                raise fail(prog, f"argument {opt}: {item!r}: RATE must be a number (Hz) or 'guidance'") from None
+                raise fail(
+                    prog, f"argument {opt}: {item!r}: RATE must be a number (Hz) or 'guidance'"
+                ) from None
         out[name.strip().upper()] = rate
     return out
 
@@ -202,8 +291,13 @@ def budget(args) -> int:
     radio = _radio(prog, args, radio)
     if args.vehicles is not None:
         n = args.vehicles
-    for opt, key in (("rate", "guidance_rate_hz"), ("mavlink", "mavlink_version"), ("signing", "signing"),
-                     ("extensions", "mavlink_extensions"), ("max_utilisation", "max_utilisation")):
+    for opt, key in (
+        ("rate", "guidance_rate_hz"),
+        ("mavlink", "mavlink_version"),
+        ("signing", "signing"),
+        ("extensions", "mavlink_extensions"),
+        ("max_utilisation", "max_utilisation"),
+    ):
         if getattr(args, opt) is not None:
             table[key] = getattr(args, opt)
     for opt in ("uplink", "downlink", "ground"):
@@ -226,20 +320,28 @@ def budget(args) -> int:
 def _format_stats(stats: dict, final: bool) -> str:
     head = "final" if final else "stats"
     if stats.get("ideal"):
-        parts = [f"{n}: in={r['bytes_offered']} out={r['bytes_delivered']}" for n, r in stats["radios"].items()]
+        parts = [
+            f"{n}: in={r['bytes_offered']} out={r['bytes_delivered']}" for n, r in stats["radios"].items()
+        ]
         return f"{head} t={stats['time_s']:.1f}s ideal | " + " | ".join(parts)
     ch = stats["channel"]
     parts = []
     for name, r in stats["radios"].items():
         drops = {k: v for k, v in r["drops"].items() if v}
-        parts.append(f"{name}: offered={r['bytes_offered']} sent={r['bytes_sent']} delivered={r['bytes_delivered']}"
-                     f" air={r['air_utilisation'] * 100:.1f}% queue={r['queue_bytes']}(max {r['queue_max_bytes']})"
-                     f" drops={drops or 0}")
+        parts.append(
+            f"{name}: offered={r['bytes_offered']} sent={r['bytes_sent']} delivered={r['bytes_delivered']}"
+            f" air={r['air_utilisation'] * 100:.1f}% queue={r['queue_bytes']}(max {r['queue_max_bytes']})"
+            f" drops={drops or 0}"
+        )
     if "relay" in stats:
         r = stats["relay"]
-        parts.append(f"relay: turns={r['turns']} max_lag={r['max_lag_s'] * 1e3:.1f}ms late={r['late_events']}")
-    return (f"{head} t={stats['time_s']:.1f}s channel={ch['utilisation'] * 100:.1f}%"
-            f" packets={ch['transmissions']} collided={ch['collided_transmissions']} | " + " | ".join(parts))
+        parts.append(
+            f"relay: turns={r['turns']} max_lag={r['max_lag_s'] * 1e3:.1f}ms late={r['late_events']}"
+        )
+    return (
+        f"{head} t={stats['time_s']:.1f}s channel={ch['utilisation'] * 100:.1f}%"
+        f" packets={ch['transmissions']} collided={ch['collided_transmissions']} | " + " | ".join(parts)
+    )
 
 
 def _names(args) -> tuple[list[str], RadioParams, str, tuple]:
@@ -269,7 +371,9 @@ def run(args) -> int:
     if len(set(all_names)) != len(all_names):
         raise fail(prog, f"endpoint names must be unique; got {', '.join(all_names)}")
     if args.port_base and args.port_base > 65535 - VEHICLE_PORT_OFFSET - len(names):
-        raise fail(prog, f"argument --port-base: {args.port_base} leaves no room for {len(names)} vehicle ports")
+        raise fail(
+            prog, f"argument --port-base: {args.port_base} leaves no room for {len(names)} vehicle ports"
+        )
     urls = {}
     for name, url in args.endpoint:
         if name not in all_names:
@@ -279,7 +383,9 @@ def run(args) -> int:
         if name in urls:
             continue
         if args.transport == "udp":
-            port = 0 if args.port_base == 0 else args.port_base + (0 if i == 0 else VEHICLE_PORT_OFFSET + i - 1)
+            port = (
+                0 if args.port_base == 0 else args.port_base + (0 if i == 0 else VEHICLE_PORT_OFFSET + i - 1)
+            )
             urls[name] = f"udpin:{args.host}:{port}"
         else:
             urls[name] = f"pty:?link={args.link_dir.rstrip('/')}/{name}" if args.link_dir else "pty:"
@@ -316,13 +422,18 @@ def run(args) -> int:
             if args.start_on_stdin:
                 start = read_start_line(f"{PROG} run")
                 if start is None:
-                    print(f"{PROG}: stdin closed before the start line (the bench is gone): not relaying",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"{PROG}: stdin closed before the start line (the bench is gone): not relaying",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                     return 1
                 relay.model_clock.anchor(0.0, start)  # the bench's epoch
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
                 time.sleep(max(0.0, start - time.monotonic()))
-            wall_s = None if args.duration is None else args.duration / args.speedup  # Relay.run: wall seconds
+            wall_s = (
+                None if args.duration is None else args.duration / args.speedup
+            )  # Relay.run: wall seconds
             relay.run(wall_s, args.stats, emit)
     finally:
         model.poll(relay.model_now_s())
@@ -338,13 +449,17 @@ COMMANDS = {
         "Emulate the MU-2-429 radio link (4800 bps half-duplex 2FSK, CSMA) between a ground station and"
         " vehicles, over UDP sockets or virtual serial ports (ptys), in real time. Prints one"
         " 'NAME ENDPOINT' line per endpoint, then relays until SIGINT/SIGTERM or --duration.",
-        _run_arguments, run),
+        _run_arguments,
+        run,
+    ),
     "budget": (
         "the bandwidth and latency budget of the fleet's MAVLink traffic on the radio channel",
         "Bandwidth/latency budget of the fleet's MAVLink traffic on the radio channel: wire sizes,"
         " utilisation, largest guidance rate and fleet, latency per message, verdict. Inputs from"
         " --fleet's [link] table (keys documented in hil/fleet_file.py) and/or options.",
-        _budget_arguments, budget),
+        _budget_arguments,
+        budget,
+    ),
 }
 
 
@@ -352,10 +467,10 @@ def build_parser() -> CliParser:
     ap = CliParser(
         prog=PROG,
         description="Emulate the MU-2-429 radio link (4800 bps half-duplex 2FSK, CSMA) between a ground"
-                    " station and vehicles, over UDP sockets or virtual serial ports (ptys), in real time"
-                    " (link-emu run, the default); or compute its link budget (link-emu budget).",
+        " station and vehicles, over UDP sockets or virtual serial ports (ptys), in real time"
+        " (link-emu run, the default); or compute its link budget (link-emu budget).",
         epilog="Without a command, 'run' is meant: link-emu --transport pty = link-emu run --transport pty."
-               " See link-emu run --help and link-emu budget --help. " + URL_HELP,
+        " See link-emu run --help and link-emu budget --help. " + URL_HELP,
     )
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CliParser)
     for name, (text, description, arguments, _run) in COMMANDS.items():

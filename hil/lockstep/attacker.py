@@ -60,8 +60,15 @@ class Attacker:
         per-vehicle keys, one vehicle's key, lost: what that costs the others).
     """
 
-    def __init__(self, sysids, origin_lla, timestamp_source, replay_delay_s: float = 0.5,
-                 rng: np.random.Generator | None = None, key: bytes = ATTACKER_KEY) -> None:
+    def __init__(
+        self,
+        sysids,
+        origin_lla,
+        timestamp_source,
+        replay_delay_s: float = 0.5,
+        rng: np.random.Generator | None = None,
+        key: bytes = ATTACKER_KEY,
+    ) -> None:
         self.sysids = [int(s) for s in sysids]
         self.origin_lla = tuple(origin_lla)
         self.as_ground = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
@@ -98,13 +105,46 @@ class Attacker:
         q = wire.euler_to_quaternion(0.0, 0.0, math.radians(90.0))
         custom = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         return [
-            g.pack(m.set_attitude_target_encode(wire.boot_ms(now_s), sysid, 1, wire.TYPEMASK_BODY_RATES_IGNORE,
-                                                list(q), 0, 0, 0, 1.0)),
-            g.pack(m.command_long_encode(sysid, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, custom,
-                                         float(wire.CUSTOM_MODE_CRUISE), 0, 0, 0, 0, 0)),
-            g.pack(m.command_int_encode(sysid, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0, custom,
-                                        float(wire.CUSTOM_MODE_RTL), 0, 0, 0, 0, 0)),
-            g.pack(m.set_mode_encode(sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_LOITER)),
+            g.pack(
+                m.set_attitude_target_encode(
+                    wire.boot_ms(now_s), sysid, 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0, 1.0
+                )
+            ),
+            g.pack(
+                m.command_long_encode(
+                    sysid,
+                    1,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    0,
+                    custom,
+                    float(wire.CUSTOM_MODE_CRUISE),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            ),
+            g.pack(
+                m.command_int_encode(
+                    sysid,
+                    1,
+                    0,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    0,
+                    0,
+                    custom,
+                    float(wire.CUSTOM_MODE_RTL),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            ),
+            g.pack(
+                m.set_mode_encode(sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_LOITER)
+            ),
             g.pack(m.param_set_encode(sysid, 1, b"FS_LONG_TIMEOUT", 60.0, mavlink.MAV_PARAM_TYPE_REAL32)),
         ]
 
@@ -131,7 +171,10 @@ class Attacker:
         self.rounds += 1
         out: dict[str, list[bytes]] = {"vehicles": [], "ground": []}
         for sysid in self.sysids:
-            for dest, frames in (("vehicles", self._commands(sysid, now_s)), ("ground", self._positions(sysid, now_s))):
+            for dest, frames in (
+                ("vehicles", self._commands(sysid, now_s)),
+                ("ground", self._positions(sysid, now_s)),
+            ):
                 out[dest] += frames
                 self.sent[("unsigned", dest)] += len(frames)
                 far = bool(self.rng.random() < 0.5)
@@ -148,8 +191,16 @@ class Attacker:
 class AttackedMavlinkLink(MavlinkLink):
     """``MavlinkLink`` with an :class:`Attacker` on the air from ``start_s``, every ``period_s``."""
 
-    def __init__(self, config, radio: bool = False, start_s: float = 2.0, period_s: float = 0.1,
-                 replay_delay_s: float = 0.5, key: bytes = ATTACKER_KEY, **kw) -> None:
+    def __init__(
+        self,
+        config,
+        radio: bool = False,
+        start_s: float = 2.0,
+        period_s: float = 0.1,
+        replay_delay_s: float = 0.5,
+        key: bytes = ATTACKER_KEY,
+        **kw,
+    ) -> None:
         super().__init__(config, radio, **kw)
         self.key = key
         self.start_s = float(start_s)
@@ -158,11 +209,20 @@ class AttackedMavlinkLink(MavlinkLink):
 
     def install(self, sched, fleet, station) -> None:
         super().install(sched, fleet, station)
-        clock = self.signing.timestamp_source if self.signing is not None else (lambda: int(sched.now_s * 1e5))
-        self.attacker = Attacker([v.sysid for v in self.config.vehicles], self.config.origin_lla, clock,
-                                 self.replay_delay_s, key=self.key)
+        clock = (
+            self.signing.timestamp_source if self.signing is not None else (lambda: int(sched.now_s * 1e5))
+        )
+        self.attacker = Attacker(
+            [v.sysid for v in self.config.vehicles],
+            self.config.origin_lla,
+            clock,
+            self.replay_delay_s,
+            key=self.key,
+        )
         end = round(self.config.duration_s / fleet.dt_s) * fleet.dt_s
-        sched.every(self.period_s, self._attack, priority=PRIORITY_ATTACKER, start_s=self.start_s, until_s=end)
+        sched.every(
+            self.period_s, self._attack, priority=PRIORITY_ATTACKER, start_s=self.start_s, until_s=end
+        )
 
     def _write(self, radio_id: str, data: bytes, now_s: float) -> None:
         if data and radio_id == GCS_RADIO:

@@ -67,11 +67,9 @@ Outputs (``finish``): ``summary["link"]`` (keys in :meth:`MavlinkLink.finish`) a
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from firmware_model.endpoint import VehicleEndpoint
+from firmware_model.firmware.endpoint import VehicleEndpoint
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
 from hil.compose import endpoint_params, link_signing, report_schedule, station_config, vehicle_signing
@@ -106,7 +104,9 @@ class MavlinkLink:
         measure what the back-off buys).
     """
 
-    def __init__(self, config, radio: bool, stream_phases: str = "slotted", ground_changes: dict | None = None) -> None:
+    def __init__(
+        self, config, radio: bool, stream_phases: str = "slotted", ground_changes: dict | None = None
+    ) -> None:
         if stream_phases not in STREAM_PHASES:
             raise ValueError(f"stream_phases must be one of {STREAM_PHASES}; got {stream_phases!r}")
         self.config = config
@@ -131,21 +131,36 @@ class MavlinkLink:
         # from the run's start (the 2010 tlog epoch is before signing's 2015 one)
         self.signing = link_signing(cfg, lambda: int(round(sched.now_s * TICKS_PER_S)))
         self.ground = GroundEndpoint.from_config(
-            station_cfg, GroundParams.for_link(station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted,
-                                               **self.ground_changes),
-            now_s=0.0, tlog=self.tlog, signing=self.signing)
+            station_cfg,
+            GroundParams.for_link(
+                station_cfg.link, clock_offset_s=0.0, slotted=self.schedule.slotted, **self.ground_changes
+            ),
+            now_s=0.0,
+            tlog=self.tlog,
+            signing=self.signing,
+        )
         self.phases_s = list(self.schedule.phases_s)
         eparams = endpoint_params(cfg, self.schedule)
         clock = self.signing.timestamp_source if self.signing is not None else None
-        self.endpoints = [VehicleEndpoint(fleet, i, v.sysid, s.mavlink_version, eparams, now_s=self.phases_s[i],
-                                          signing=None if clock is None else vehicle_signing(cfg, i, clock))
-                          for i, v in enumerate(cfg.vehicles)]
+        self.endpoints = [
+            VehicleEndpoint(
+                fleet,
+                i,
+                v.sysid,
+                s.mavlink_version,
+                eparams,
+                now_s=self.phases_s[i],
+                signing=None if clock is None else vehicle_signing(cfg, i, clock),
+            )
+            for i, v in enumerate(cfg.vehicles)
+        ]
         self.by_name = dict(zip(self.names, self.endpoints))
         radio_names = [GCS_RADIO] + self.names
         if self.radio:
             hub = GCS_RADIO if s.topology == "star" else None
-            self.net = RadioNetwork(radio_names, s.radio, rng=self.rng, hub=hub,
-                                    outages=cfg.fault_windows("radio_outage"))
+            self.net = RadioNetwork(
+                radio_names, s.radio, rng=self.rng, hub=hub, outages=cfg.fault_windows("radio_outage")
+            )
             if s.radio.link_budget:
                 self.net.set_position(GCS_RADIO, (0.0, 0.0, 0.0))  # the ground station at the origin
         else:
@@ -174,8 +189,12 @@ class MavlinkLink:
         self.report_age_at_use.append(now_s - self.station.report_time)
         frames = self.ground.commands(step, now_s)
         held, self._held = self._held, {}
-        self._write(GCS_RADIO, b"".join(held[k] for k in sorted(held))
-                    + b"".join(frames.get(v.sysid, b"") for v in self.config.vehicles), now_s)
+        self._write(
+            GCS_RADIO,
+            b"".join(held[k] for k in sorted(held))
+            + b"".join(frames.get(v.sysid, b"") for v in self.config.vehicles),
+            now_s,
+        )
         if self.radio and self.settings.radio.link_budget:
             for name, pos in zip(self.names, fleet.truth.pos_ned_m):
                 self.net.set_position(name, tuple(float(x) for x in pos))
@@ -262,10 +281,15 @@ class MavlinkLink:
             "stream_phases_s": self.phases_s,
             "per_vehicle": per_vehicle,
             "report_age_at_use_s": {"all": quantiles_s(ages.ravel()) if ages.size else {"count": 0}},
-            "frames": {"rx": self.ground.summary(now)["rx_frames_by_type"],
-                       "tx": dict(sorted(self.ground.tx_types.items()))},
+            "frames": {
+                "rx": self.ground.summary(now)["rx_frames_by_type"],
+                "tx": dict(sorted(self.ground.tx_types.items())),
+            },
             "ground": self.ground.summary(now),
-            "vehicles": {name: dict(ep.counters, mode=ep.mode.state.name) for name, ep in zip(self.names, self.endpoints)},
+            "vehicles": {
+                name: dict(ep.counters, mode=ep.mode.state.name)
+                for name, ep in zip(self.names, self.endpoints)
+            },
             "radio": jsonable(self.net.stats()),
             "telemetry_tlog_records": self.tlog.records,
         }

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.vehicle import VehicleBatch
-from gcs.potential import pattern_rho
 from gcs.formation import FormationGuidance, GuidanceStep
+from gcs.potential import pattern_rho
 from gcs.shape import shape_series, shape_targets
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.servo_design import servo_report
+from firmware_model.firmware.servo_design import servo_report
 from firmware_model.vehicle import VehicleBatch
 from gcs.formation import FormationGuidance
 from hil.compose import initial_conditions, station_config, vehicle_params
@@ -45,7 +45,10 @@ def _servo_summary(vehicles: VehicleBatch) -> dict:
     """Eq. 15 rank tests, pole sets and discrete closed-loop eigenvalues of the servo flown."""
     rep = servo_report(vehicles.design)
     keep = ("rank_eq15", "n_plus_p", "poles_s", "closed_loop_z", "max_abs_z")
-    return {"loop_rate_hz": rep["loop_rate_hz"], **{ch: {k: rep[ch][k] for k in keep} for ch in ("longitudinal", "lateral")}}
+    return {
+        "loop_rate_hz": rep["loop_rate_hz"],
+        **{ch: {k: rep[ch][k] for k in keep} for ch in ("longitudinal", "lateral")},
+    }
 
 
 @dataclass

@@ -3,9 +3,16 @@
 Entry point: :class:`RadioNetwork` with ``receive`` / ``poll`` / ``next_event_s``.
 """
 
-from link.radio.modem import RadioState, RadioStateError, TRANSITIONS
+from link.radio.modem import TRANSITIONS, RadioState, RadioStateError
 from link.radio.network import RadioNetwork
 from link.radio.params import PRESETS, RadioParams, params_from_mapping
 
-__all__ = ["RadioNetwork", "RadioParams", "RadioState", "RadioStateError", "TRANSITIONS",
-           "PRESETS", "params_from_mapping"]
+__all__ = [
+    "RadioNetwork",
+    "RadioParams",
+    "RadioState",
+    "RadioStateError",
+    "TRANSITIONS",
+    "PRESETS",
+    "params_from_mapping",
+]

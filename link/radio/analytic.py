@@ -65,8 +65,7 @@ def fspl_db(distance_m: float, frequency_hz: float) -> float:
 
 def rx_power_dbm(distance_m: float, p: RadioParams) -> float:
     """Received power over free space between two such radios."""
-    return (p.tx_power_dbm + 2.0 * p.antenna_gain_dbi - p.extra_loss_db
-            - fspl_db(distance_m, p.frequency_hz))
+    return p.tx_power_dbm + 2.0 * p.antenna_gain_dbi - p.extra_loss_db - fspl_db(distance_m, p.frequency_hz)
 
 
 def ber_from_rx_power(rx_dbm: float, p: RadioParams) -> float:
@@ -103,7 +102,7 @@ def packet_success_prob(payload_bytes: int, ber: float, p: RadioParams) -> float
     p_byte = 1.0 - (1.0 - ber) ** 8
     prob = (1.0 - ber) ** (8 * p.sync_bytes)
     for n_block in fec_blocks(payload_bytes, p):  # P(at most t byte errors in the block)
-        prob *= sum(math.comb(n_block, i) * p_byte ** i * (1.0 - p_byte) ** (n_block - i) for i in range(t + 1))
+        prob *= sum(math.comb(n_block, i) * p_byte**i * (1.0 - p_byte) ** (n_block - i) for i in range(t + 1))
     return prob
 
 

@@ -64,8 +64,13 @@ class LinkInfo:
 class Channel:
     """The medium shared by ``len(params)`` radios, indexed 0..n-1."""
 
-    def __init__(self, params: list[RadioParams], rng: np.random.Generator, hub: int | None,
-                 outages: tuple[tuple[float, float], ...] = ()) -> None:
+    def __init__(
+        self,
+        params: list[RadioParams],
+        rng: np.random.Generator,
+        hub: int | None,
+        outages: tuple[tuple[float, float], ...] = (),
+    ) -> None:
         self.params = params
         self.outages = tuple((float(a), float(b)) for a, b in outages)
         self.n = len(params)
@@ -112,8 +117,7 @@ class Channel:
     def busy(self, dst: int, t0: float, t1: float) -> bool:
         delay = self.params[dst].sense_delay_s
         for q in self._recent:
-            if (q.src != dst and q.end_s > t0 and q.start_s + delay <= t1
-                    and self.link(q.src, dst).audible):
+            if q.src != dst and q.end_s > t0 and q.start_s + delay <= t1 and self.link(q.src, dst).audible:
                 return True
         return False
 
@@ -137,8 +141,9 @@ class Channel:
         ``"corrupted"`` (delivered with bit errors: no radio CRC; ``payload`` is what arrives,
         else None: ``tx.payload``). Unaddressed and other-channel radios are left out."""
         outage = bool(self.outages) and self.in_outage(tx)
-        overlapping = [q for q in self._recent
-                       if q is not tx and q.start_s < tx.end_s and q.deaf_end_s > tx.start_s]
+        overlapping = [
+            q for q in self._recent if q is not tx and q.start_s < tx.end_s and q.deaf_end_s > tx.start_s
+        ]
         if any(q.channel == tx.channel and q.src != tx.src and q.end_s > tx.start_s for q in overlapping):
             self.collided += 1
         fates = []
@@ -159,8 +164,12 @@ class Channel:
                     break
             if outcome == OK:
                 for q in overlapping:
-                    if (q.src != tx.src and q.channel == tx.channel and q.end_s > tx.start_s
-                            and self.link(q.src, dst).audible):
+                    if (
+                        q.src != tx.src
+                        and q.channel == tx.channel
+                        and q.end_s > tx.start_s
+                        and self.link(q.src, dst).audible
+                    ):
                         outcome = "collision"
                         break
             payload = None

@@ -27,13 +27,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 LATENCY_WINDOW = 4096
-DROP_CAUSES = ("overflow", "host_overflow", "rx_overflow", "collision", "bit_errors",
-               "half_duplex", "out_of_range", "outage")
+DROP_CAUSES = (
+    "overflow",
+    "host_overflow",
+    "rx_overflow",
+    "collision",
+    "bit_errors",
+    "half_duplex",
+    "out_of_range",
+    "outage",
+)
 BYTE_DROPS = ("overflow", "host_overflow")  # counted in bytes; the others in packets
 
 
-
 LATENCY_NAMES_KEPT = 64  # message names with their own latency figures; the rest share "OTHER"
+
 
 class LatencyStats:
     """Latency samples of one message type (seconds)."""
@@ -57,8 +65,15 @@ class LatencyStats:
             return {"count": 0}
         arr = np.fromiter(self.recent, float)
         p50, p95, p99 = np.percentile(arr, [50, 95, 99])
-        return {"count": self.count, "mean_s": self.total_s / self.count, "min_s": self.min_s,
-                "p50_s": float(p50), "p95_s": float(p95), "p99_s": float(p99), "max_s": self.max_s}
+        return {
+            "count": self.count,
+            "mean_s": self.total_s / self.count,
+            "min_s": self.min_s,
+            "p50_s": float(p50),
+            "p95_s": float(p95),
+            "p99_s": float(p99),
+            "max_s": self.max_s,
+        }
 
 
 @dataclass

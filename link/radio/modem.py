@@ -124,15 +124,16 @@ def _pop_runs(runs: deque, n: int) -> list[list]:
 class Modem:
     """One radio: its UARTs, buffers, packetiser and CSMA state machine."""
 
-    def __init__(self, index: int, name: str, params: RadioParams, rng: np.random.Generator,
-                 channel: Channel) -> None:
+    def __init__(
+        self, index: int, name: str, params: RadioParams, rng: np.random.Generator, channel: Channel
+    ) -> None:
         self.index = index
         self.name = name
         self.p = params
         self.rng = rng
         self.channel = channel
         self.metrics = RadioMetrics()
-        self.peers: list["Modem"] = []  # all modems, set by the network
+        self.peers: list[Modem] = []  # all modems, set by the network
         self._bt = params.uart_byte_s
         # host -> modem
         self._backlog = bytearray()
@@ -356,7 +357,7 @@ class Modem:
 
     def _t_write_at(self, index: int) -> float:
         """When the host wrote the byte now at ``_buf[index]``."""
-        for count, t_write in self._buf_runs:
+        for count, t_write in self._buf_runs:  # noqa: B007 (the last one is the answer)
             if index < count:
                 break
             index -= count
@@ -455,8 +456,9 @@ class Modem:
             self.next_s = self.timer_s
 
     # =================================================================== air -> host
-    def on_air_packet(self, tx: Transmission, outcome: str, rx_dbm: float, t: float,
-                      payload: bytes | None = None) -> None:
+    def on_air_packet(
+        self, tx: Transmission, outcome: str, rx_dbm: float, t: float, payload: bytes | None = None
+    ) -> None:
         """The channel's verdict on ``tx`` at this radio, at the end of its carrier;
         ``payload``: what arrived, when it is not ``tx.payload`` (``"corrupted"``)."""
         m = self.metrics
@@ -543,7 +545,7 @@ class Modem:
                 m.add_latency(name, c.start_s + end * bt - t_first)
                 c.next_mark += 1
             if done > c.sent:
-                parts.append(c.data[c.sent:done])
+                parts.append(c.data[c.sent : done])
                 if not c.injected:
                     m.bytes_delivered += done - c.sent
                 c.sent = done

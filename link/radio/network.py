@@ -65,9 +65,16 @@ class RadioNetwork:
         the fleet's ``[[fault]] radio_outage``).
     """
 
-    def __init__(self, names: Sequence[str], params: RadioParams | Mapping[str, RadioParams] | None = None,
-                 *, rng: np.random.Generator, hub=FIRST, start_s: float = 0.0,
-                 outages: tuple[tuple[float, float], ...] = ()) -> None:
+    def __init__(
+        self,
+        names: Sequence[str],
+        params: RadioParams | Mapping[str, RadioParams] | None = None,
+        *,
+        rng: np.random.Generator,
+        hub=FIRST,
+        start_s: float = 0.0,
+        outages: tuple[tuple[float, float], ...] = (),
+    ) -> None:
         names = list(names)
         if not names:
             raise ValueError("RadioNetwork needs at least one radio name")

@@ -81,16 +81,39 @@ class RadioParams:
     radio_status: bool = True  # inject RADIO_STATUS after each host HEARTBEAT (SiK tdm.c, confirmed)
 
     def __post_init__(self) -> None:
-        positive = ("air_bps", "uart_baud", "uart_bits_per_byte", "packet_max_bytes",
-                    "modem_buffer_bytes", "host_queue_bytes", "uart_out_buffer_bytes",
-                    "backoff_max_slots", "fec_n", "fec_k", "nominal_range_m")
+        positive = (
+            "air_bps",
+            "uart_baud",
+            "uart_bits_per_byte",
+            "packet_max_bytes",
+            "modem_buffer_bytes",
+            "host_queue_bytes",
+            "uart_out_buffer_bytes",
+            "backoff_max_slots",
+            "fec_n",
+            "fec_k",
+            "nominal_range_m",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"RadioParams.{name} must be > 0, got {getattr(self, name)!r}")
-        non_negative = ("preamble_bytes", "sync_bytes", "header_bytes", "crc_bytes",
-                        "turnaround_s", "carrier_sense_s", "sense_delay_s", "backoff_slot_s",
-                        "tx_limit_s", "tx_pause_s", "flush_gap_s", "partial_flush_s",
-                        "cts_off_free_bytes", "cts_on_free_bytes", "extra_loss_db")
+        non_negative = (
+            "preamble_bytes",
+            "sync_bytes",
+            "header_bytes",
+            "crc_bytes",
+            "turnaround_s",
+            "carrier_sense_s",
+            "sense_delay_s",
+            "backoff_slot_s",
+            "tx_limit_s",
+            "tx_pause_s",
+            "flush_gap_s",
+            "partial_flush_s",
+            "cts_off_free_bytes",
+            "cts_on_free_bytes",
+            "extra_loss_db",
+        )
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f"RadioParams.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -157,7 +180,7 @@ class RadioParams:
     def max_air_time_s(self) -> float:
         return self.air_time_s(self.packet_max_bytes)
 
-    def replace(self, **changes) -> "RadioParams":
+    def replace(self, **changes) -> RadioParams:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
 
@@ -166,7 +189,9 @@ def field_names() -> list[str]:
     return [f.name for f in fields(RadioParams)]
 
 
-def params_from_mapping(values: dict, base: RadioParams | None = None, where: str = "radio parameters") -> RadioParams:
+def params_from_mapping(
+    values: dict, base: RadioParams | None = None, where: str = "radio parameters"
+) -> RadioParams:
     """Build RadioParams from a mapping (a TOML table, CLI ``KEY=VALUE`` pairs).
 
     Raises ValueError naming ``where`` and the key for an unknown key or a bad value.
@@ -208,8 +233,14 @@ PRESETS: dict[str, dict] = {
     "mu2": {},
     # A 3DR/RFD SiK radio at its default air rate (64 kbps, 57600 baud UART; confirmed SiK
     # defaults), overheads assumed similar in bytes, shorter turnaround (assumed).
-    "sik": {"air_bps": 64000.0, "uart_baud": 57600, "turnaround_s": 0.0005,
-            "carrier_sense_s": 0.001, "sense_delay_s": 0.0005, "backoff_slot_s": 0.002},
+    "sik": {
+        "air_bps": 64000.0,
+        "uart_baud": 57600,
+        "turnaround_s": 0.0005,
+        "carrier_sense_s": 0.001,
+        "sense_delay_s": 0.0005,
+        "backoff_slot_s": 0.002,
+    },
     # A generic 9600 bps narrowband modem (assumed), otherwise MU-2-like.
     "9600": {"air_bps": 9600.0},
 }

@@ -37,8 +37,12 @@ class RadioStatusEncoder:
 
     def encode(self, status: RadioStatus, mavlink_version: int = 2) -> bytes:
         msg = self._mav.radio_status_encode(
-            min(255, max(0, status.rssi)), min(255, max(0, status.remrssi)),
-            min(100, max(0, status.txbuf)), min(255, max(0, status.noise)),
-            min(255, max(0, status.remnoise)), status.rxerrors & 0xFFFF, status.fixed & 0xFFFF,
+            min(255, max(0, status.rssi)),
+            min(255, max(0, status.remrssi)),
+            min(100, max(0, status.txbuf)),
+            min(255, max(0, status.noise)),
+            min(255, max(0, status.remnoise)),
+            status.rxerrors & 0xFFFF,
+            status.fixed & 0xFFFF,
         )
         return msg.pack(self._mav, force_mavlink1=(mavlink_version == 1))

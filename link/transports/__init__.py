@@ -104,7 +104,7 @@ class Transport:
 
     # -- options -----------------------------------------------------------------------
     @classmethod
-    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "Transport":
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> Transport:
         """Build the transport from the URL remainder (after ``scheme:``) and its options."""
         raise NotImplementedError
 
@@ -153,7 +153,7 @@ class Transport:
     def close(self) -> None:
         self.closed = True
 
-    def __enter__(self) -> "Transport":
+    def __enter__(self) -> Transport:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -190,9 +190,7 @@ def check_options(url: str, options: dict[str, str], allowed: tuple[str, ...]) -
     for key in options:
         if key not in allowed:
             allowed_txt = ", ".join(allowed) if allowed else "none"
-            raise TransportError(
-                f"unknown option {key!r} in {url!r} (allowed: {allowed_txt}); {URL_GRAMMAR}"
-            )
+            raise TransportError(f"unknown option {key!r} in {url!r} (allowed: {allowed_txt}); {URL_GRAMMAR}")
 
 
 def open_transport(url: str) -> Transport:

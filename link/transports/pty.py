@@ -50,7 +50,7 @@ class PtyTransport(Transport):
         self._pending = bytearray()
 
     @classmethod
-    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "PtyTransport":
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> PtyTransport:
         check_options(url, options, ("link",))
         if rest:
             raise TransportError(f"pty takes no device ({rest!r}) in {url!r}; {URL_GRAMMAR}")

@@ -34,14 +34,16 @@ class SerialTransport(Transport):
         self.endpoint = port.port
 
     @classmethod
-    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "SerialTransport":
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> SerialTransport:
         check_options(url, options, ("baud", "rtscts"))
         if not rest:
             raise TransportError(f"serial needs a device path in {url!r}; {URL_GRAMMAR}")
         try:
             baud = int(options.get("baud", DEFAULT_BAUD))
         except ValueError:
-            raise TransportError(f"option baud={options['baud']!r} is not an integer in {url!r}; {URL_GRAMMAR}") from None
+            raise TransportError(
+                f"option baud={options['baud']!r} is not an integer in {url!r}; {URL_GRAMMAR}"
+            ) from None
         if baud <= 0:
             raise TransportError(f"option baud={baud} must be positive in {url!r}; {URL_GRAMMAR}")
         rtscts = _parse_bool(url, "rtscts", options.get("rtscts", "0"))

@@ -50,6 +50,7 @@ def _format(addr: tuple) -> str:
 
 class _UdpTransport(Transport):
     datagram = True
+
     def __init__(self, url: str, sock: socket.socket) -> None:
         super().__init__()
         self.url = url
@@ -111,7 +112,7 @@ class UdpOutTransport(_UdpTransport):
     scheme = "udpout"
 
     @classmethod
-    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "UdpOutTransport":
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> UdpOutTransport:
         check_options(url, options, ())
         host, port = parse_host_port(url, rest)
         if port == 0:
@@ -142,7 +143,7 @@ class UdpInTransport(_UdpTransport):
     follow_sender = True
 
     @classmethod
-    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> "UdpInTransport":
+    def from_url(cls, url: str, rest: str, options: dict[str, str]) -> UdpInTransport:
         check_options(url, options, ())
         host, port = parse_host_port(url, rest)
         sock = socket.socket(_family(host), socket.SOCK_DGRAM)

@@ -59,8 +59,10 @@ class Lines:
         if not ok or len(got) < n:
             self.proc.kill()
             _, err = self.proc.communicate(timeout=10)
-            raise AssertionError(f"expected {n} endpoint lines within {timeout_s} s; got {got}; "
-                                 f"exit {self.proc.returncode}; stderr: {err[-2000:]}")
+            raise AssertionError(
+                f"expected {n} endpoint lines within {timeout_s} s; got {got}; "
+                f"exit {self.proc.returncode}; stderr: {err[-2000:]}"
+            )
         return got
 
     def all(self, timeout_s: float = 30.0) -> str:

@@ -28,8 +28,9 @@ GCS = [sys.executable, "-m", "hil.cli.gcs"]
 
 def _run(args, tmp_path, timeout=240):
     out = tmp_path / "out"
-    proc = subprocess.run(GCS + args + ["--out", str(out)], capture_output=True, text=True, timeout=timeout,
-                          cwd=tmp_path)
+    proc = subprocess.run(
+        GCS + args + ["--out", str(out)], capture_output=True, text=True, timeout=timeout, cwd=tmp_path
+    )
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
     return proc, summary
 
@@ -83,12 +84,19 @@ class Bench:
 
     def __init__(self, args, tmp_path) -> None:
         self.out = tmp_path / "out"
-        self.proc = subprocess.Popen(GCS + args + ["--out", str(self.out)], stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        self.proc = subprocess.Popen(
+            GCS + args + ["--out", str(self.out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=tmp_path,
+        )
         self.kids: dict[int, str] = {}
         self.ptys: set[str] = set()
         self.chunks: list[str] = []
-        self.reader = threading.Thread(target=lambda: self.chunks.append(self.proc.stdout.read()), daemon=True)
+        self.reader = threading.Thread(
+            target=lambda: self.chunks.append(self.proc.stdout.read()), daemon=True
+        )
         self.reader.start()
 
     def watch(self, seconds: float, until=lambda b: False) -> None:
@@ -107,7 +115,11 @@ class Bench:
         self.reader.join(timeout=10)
         self.proc.stdout.close()
         path = self.out / "summary.json"
-        return self.proc.returncode, "".join(self.chunks), json.loads(path.read_text()) if path.exists() else None
+        return (
+            self.proc.returncode,
+            "".join(self.chunks),
+            json.loads(path.read_text()) if path.exists() else None,
+        )
 
     def assert_nothing_left(self) -> None:
         assert self.kids, "the bench started no process"
@@ -123,7 +135,11 @@ def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
     # the lockstep run's phase-end figures, within 0.1 m (README "The real-time bench": the 20 m
     # ring ends 0.966 m off in lockstep, so its 1.0 m check passes or fails by a few cm)
     for ph, lockstep in zip(s["phases"], (0.0155, 0.6011, 0.9661)):
-        err = ph["max_abs_radius_error_m_at_end"] if ph["rho_d"] > 0 else ph["max_distance_from_centre_m_at_end"]
+        err = (
+            ph["max_abs_radius_error_m_at_end"]
+            if ph["rho_d"] > 0
+            else ph["max_distance_from_centre_m_at_end"]
+        )
         assert abs(err - lockstep) < 0.1, (ph["index"], err)
     assert (code == 0) == all(c["pass"] for c in s["checks"])
     # ideal avionics report the truth at the guidance rate, as the lockstep station has it
@@ -135,7 +151,9 @@ def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
 
 
 def test_the_radio_fleet_keeps_the_slotted_schedule_in_real_time(tmp_path):
-    b = Bench(["--fleet", str(ROOT / "examples" / "paper.toml"), "--speedup", "4", "--transport", "pty"], tmp_path)
+    b = Bench(
+        ["--fleet", str(ROOT / "examples" / "paper.toml"), "--speedup", "4", "--transport", "pty"], tmp_path
+    )
     code, out, s = b.finish()
     assert code == 0, out[-3000:]
     bench, link = s["bench"], s["link"]

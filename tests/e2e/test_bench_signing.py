@@ -29,9 +29,26 @@ def test_a_signed_bench_flies_with_every_frame_signed(tmp_path):
     fleet = tmp_path / "signed.toml"
     fleet.write_text(text + '\n[signing]\nkey_file = "fleet.key"\n')
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "hil.cli.gcs", "--fleet", str(fleet), "--speedup", "4",
-                           "--duration", "6", "--quiet", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli.gcs",
+            "--fleet",
+            str(fleet),
+            "--speedup",
+            "4",
+            "--duration",
+            "6",
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     ground = summary["link"]["ground"]["counters"]
@@ -60,9 +77,26 @@ def test_a_bench_with_per_vehicle_keys_signs_each_vehicle_with_its_own(tmp_path)
     fleet = tmp_path / "per-vehicle.toml"
     fleet.write_text(text)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "hil.cli.gcs", "--fleet", str(fleet), "--speedup", "4",
-                           "--duration", "6", "--quiet", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli.gcs",
+            "--fleet",
+            str(fleet),
+            "--speedup",
+            "4",
+            "--duration",
+            "6",
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     refused = ("signing_unsigned", "signing_bad_signature", "signing_replay", "signing_too_old")

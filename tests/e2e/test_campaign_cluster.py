@@ -48,16 +48,27 @@ def short_fleet(folder: Path) -> Path:
 
 
 def sweep_command(fleet: Path, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "hil.campaign.cli", "--fleet", str(fleet), *SETS, "--out", str(out),
-            "--no-plots", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "hil.campaign.cli",
+        "--fleet",
+        str(fleet),
+        *SETS,
+        "--out",
+        str(out),
+        "--no-plots",
+        *extra,
+    ]
 
 
 def start(args: list, log: Path) -> subprocess.Popen:
     """A process in a session of its own (so that it and its children can be signalled together)."""
     fh = log.open("wb")
     try:
-        return subprocess.Popen([str(a) for a in args], stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT,
-                                start_new_session=True)
+        return subprocess.Popen(
+            [str(a) for a in args], stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True
+        )
     finally:
         fh.close()
 
@@ -132,10 +143,19 @@ def campaign(tmp_path_factory):
         stopped = not live_in_group(first.pid)
     finally:
         stop_group(first)
-    second = subprocess.run([str(a) for a in cmd], capture_output=True, text=True, cwd=ROOT, timeout=TIMEOUT_S)
-    return {"fleet": fleet, "out": out, "tmp": tmp, "first_rc": first.returncode,
-            "first_log": (tmp / "first.log").read_text(), "rows_after_ctrl_c": rows_after_ctrl_c,
-            "stopped": stopped, "second": second}
+    second = subprocess.run(
+        [str(a) for a in cmd], capture_output=True, text=True, cwd=ROOT, timeout=TIMEOUT_S
+    )
+    return {
+        "fleet": fleet,
+        "out": out,
+        "tmp": tmp,
+        "first_rc": first.returncode,
+        "first_log": (tmp / "first.log").read_text(),
+        "rows_after_ctrl_c": rows_after_ctrl_c,
+        "stopped": stopped,
+        "second": second,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -145,8 +165,25 @@ def dask_cluster(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("cluster")
     sched_file = tmp / "scheduler.json"
-    procs = [start([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--dashboard-address", "127.0.0.1:0",
-                    "--scheduler-file", sched_file, "--idle-timeout", "600"], tmp / "scheduler.log")]
+    procs = [
+        start(
+            [
+                DASK,
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--dashboard-address",
+                "127.0.0.1:0",
+                "--scheduler-file",
+                sched_file,
+                "--idle-timeout",
+                "600",
+            ],
+            tmp / "scheduler.log",
+        )
+    ]
     try:
         end = time.monotonic() + 60
         while not (sched_file.exists() and sched_file.read_text().strip()) and time.monotonic() < end:
@@ -154,13 +191,38 @@ def dask_cluster(tmp_path_factory):
             time.sleep(0.05)
         address = json.loads(sched_file.read_text())["address"]
         for name in ("w0", "w1"):
-            procs.append(start([DASK, "worker", address, "--name", name, "--host", "127.0.0.1", "--nthreads", "1",
-                                "--nworkers", "1", "--no-dashboard", "--death-timeout", "60"], tmp / f"{name}.log"))
+            procs.append(
+                start(
+                    [
+                        DASK,
+                        "worker",
+                        address,
+                        "--name",
+                        name,
+                        "--host",
+                        "127.0.0.1",
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--no-dashboard",
+                        "--death-timeout",
+                        "60",
+                    ],
+                    tmp / f"{name}.log",
+                )
+            )
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=60)
             names = {w["name"]: address for address, w in client.scheduler_info()["workers"].items()}
-        yield {"address": address, "scheduler_file": sched_file, "scheduler": procs[0], "workers": dict(zip(("w0", "w1"), procs[1:])),
-               "names": names, "tmp": tmp}
+        yield {
+            "address": address,
+            "scheduler_file": sched_file,
+            "scheduler": procs[0],
+            "workers": dict(zip(("w0", "w1"), procs[1:])),
+            "names": names,
+            "tmp": tmp,
+        }
     finally:
         for p in reversed(procs):
             stop_group(p)
@@ -174,8 +236,10 @@ def test_ctrl_c_keeps_what_is_done_and_the_same_command_resumes(campaign):
     assert 8 <= campaign["rows_after_ctrl_c"] < N_RUNS
     second = campaign["second"]
     assert second.returncode == 0, second.stderr
-    assert f"{N_RUNS - campaign['rows_after_ctrl_c']} runs flown (0 failed), " \
-           f"{campaign['rows_after_ctrl_c']} already in the table" in second.stdout, second.stdout
+    assert (
+        f"{N_RUNS - campaign['rows_after_ctrl_c']} runs flown (0 failed), "
+        f"{campaign['rows_after_ctrl_c']} already in the table" in second.stdout
+    ), second.stdout
     rows = rows_by_id(campaign["out"])
     assert len(rows) == N_RUNS and all(r["error"] is None for r in rows.values())
     record = json.loads((campaign["out"] / "campaign.json").read_text())
@@ -184,14 +248,33 @@ def test_ctrl_c_keeps_what_is_done_and_the_same_command_resumes(campaign):
 
 def test_a_row_equals_the_single_gcs_lockstep_flight(campaign, tmp_path):
     """Issue 11 determinism: the row of (rate_hz = 25, seed 7) is `gcs --fleet F' --lockstep --seed 7`."""
-    row = next(r for r in rows_by_id(campaign["out"]).values() if r["guidance.rate_hz"] == 25 and r["seed"] == 7)
+    row = next(
+        r for r in rows_by_id(campaign["out"]).values() if r["guidance.rate_hz"] == 25 and r["seed"] == 7
+    )
     varied = tmp_path / "varied.toml"  # F': the base fleet with the row's variation applied
     text = campaign["fleet"].read_text()
     assert text.count("rate_hz = 50.0") == 1
     varied.write_text(text.replace("rate_hz = 50.0", "rate_hz = 25"))
-    r = subprocess.run([sys.executable, "-m", "hil.cli.gcs", "--fleet", str(varied), "--lockstep", "--seed", "7",
-                        "--out", str(tmp_path / "single"), "--no-figures", "--quiet"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=TIMEOUT_S)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli.gcs",
+            "--fleet",
+            str(varied),
+            "--lockstep",
+            "--seed",
+            "7",
+            "--out",
+            str(tmp_path / "single"),
+            "--no-figures",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=TIMEOUT_S,
+    )
     assert r.returncode == 0, r.stderr
     single = flatten(json.loads((tmp_path / "single" / "summary.json").read_text()))
     compared = [k for k in single if k not in TIMING_COLUMNS and k != "source"]  # source: the file's name
@@ -201,8 +284,13 @@ def test_a_row_equals_the_single_gcs_lockstep_flight(campaign, tmp_path):
 
 def test_the_same_campaign_on_a_dask_cluster_gives_the_same_table(campaign, dask_cluster, tmp_path):
     out = tmp_path / "cluster"
-    r = subprocess.run(sweep_command(campaign["fleet"], out, "--scheduler", dask_cluster["address"]),
-                       capture_output=True, text=True, cwd=ROOT, timeout=TIMEOUT_S)
+    r = subprocess.run(
+        sweep_command(campaign["fleet"], out, "--scheduler", dask_cluster["address"]),
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=TIMEOUT_S,
+    )
     assert r.returncode == 0, r.stderr
     assert f"cluster {dask_cluster['address']}: 2 workers" in r.stdout, r.stdout
     local, remote = rows_by_id(campaign["out"]), rows_by_id(out)
@@ -213,8 +301,17 @@ def test_the_same_campaign_on_a_dask_cluster_gives_the_same_table(campaign, dask
 
 def test_a_worker_killed_mid_campaign_loses_and_doubles_no_row(campaign, dask_cluster, tmp_path):
     out, log = tmp_path / "killed", tmp_path / "killed.log"
-    proc = start(sweep_command(campaign["fleet"], out, "--scheduler-file", dask_cluster["scheduler_file"],
-                               "--progress-interval", "0.05"), log)
+    proc = start(
+        sweep_command(
+            campaign["fleet"],
+            out,
+            "--scheduler-file",
+            dask_cluster["scheduler_file"],
+            "--progress-interval",
+            "0.05",
+        ),
+        log,
+    )
     try:
         wait_for_rows(proc, log, 10)
         victim = dask_cluster["workers"]["w1"]
@@ -228,5 +325,7 @@ def test_a_worker_killed_mid_campaign_loses_and_doubles_no_row(campaign, dask_cl
     assert set(killed) == set(local) and len(killed) == N_RUNS
     assert all(without_timing(killed[k]) == without_timing(local[k]) for k in local)
     assert all(row["error"] is None for row in killed.values())
-    assert {row["worker"] for row in killed.values()} == set(dask_cluster["names"].values())  # w1 flew, then died
+    assert {row["worker"] for row in killed.values()} == set(
+        dask_cluster["names"].values()
+    )  # w1 flew, then died
     assert f"{N_RUNS} runs flown (0 failed)" in log.read_text()

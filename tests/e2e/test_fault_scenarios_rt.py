@@ -72,11 +72,21 @@ OUTAGE = (14.0, 5.0)
 @pytest.fixture(scope="module")
 def outage_bench(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("outage-rt")
-    fleet = _write_fleet(tmp, "paper-radio.toml", fleet={"duration_s": 30.0}, schedule=None,
-                         fault=[{"kind": "radio_outage", "at_s": OUTAGE[0], "duration_s": OUTAGE[1]}])
+    fleet = _write_fleet(
+        tmp,
+        "paper-radio.toml",
+        fleet={"duration_s": 30.0},
+        schedule=None,
+        fault=[{"kind": "radio_outage", "at_s": OUTAGE[0], "duration_s": OUTAGE[1]}],
+    )
     out = tmp / "out"
-    proc = subprocess.run([GCS, "--fleet", str(fleet), "--speedup", repr(SPEEDUP), "--out", str(out)],
-                          capture_output=True, text=True, timeout=240, cwd=tmp)
+    proc = subprocess.run(
+        [GCS, "--fleet", str(fleet), "--speedup", repr(SPEEDUP), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp,
+    )
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
     return fleet, proc, summary
 
@@ -152,8 +162,9 @@ def _wait_flying(lines: Lines, n: int, t_form: float, flown_s: float, timeout_s:
             if now >= max(t_form, max(since.values()) + flown_s):
                 return now
         time.sleep(0.1)
-    raise AssertionError(f"the vehicles were not all flown in GUIDED by t_form {t_form} s; "
-                         f"stdout: {lines.all(1)[-2000:]}")
+    raise AssertionError(
+        f"the vehicles were not all flown in GUIDED by t_form {t_form} s; stdout: {lines.all(1)[-2000:]}"
+    )
 
 
 def _guided_since(lines: Lines) -> dict[str, float]:
@@ -180,22 +191,49 @@ def _reap(procs, lines=()) -> None:
         if ln is not None:
             ln.all()
     for p in procs:
-        for f in (() if p is None else (p.stdin, p.stdout, p.stderr)):
+        for f in () if p is None else (p.stdin, p.stdout, p.stderr):
             if f is not None and not f.closed:
                 f.close()
 
 
 def _firmware(fleet: Path, port: str, *extra, stdin: bool = False) -> subprocess.Popen:
-    return subprocess.Popen([FIRMWARE, "--fleet", str(fleet), "--connect", f"udpout:127.0.0.1:{port}",
-                             "--speedup", repr(SPEEDUP), *extra],
-                            stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
-                            stdout=subprocess.PIPE if stdin else subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [
+            FIRMWARE,
+            "--fleet",
+            str(fleet),
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            repr(SPEEDUP),
+            *extra,
+        ],
+        stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+        stdout=subprocess.PIPE if stdin else subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _station(fleet: Path, listen: str, duration_s: float, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([GCS, "--fleet", str(fleet), "--listen", listen, "--speedup", repr(SPEEDUP),
-                             "--duration", repr(duration_s), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [
+            GCS,
+            "--fleet",
+            str(fleet),
+            "--listen",
+            listen,
+            "--speedup",
+            repr(SPEEDUP),
+            "--duration",
+            repr(duration_s),
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _finish(proc: subprocess.Popen, timeout_s: float = 60.0) -> str:
@@ -245,7 +283,8 @@ def vehicle_restart(tmp_path_factory):
         read_lines(second, 3, 60)  # its endpoint lines: warmed up
         kill_at = start - SILENCE_S
         assert time.monotonic() < kill_at, (
-            f"the new firmware-model took longer than {RESTART_LEAD_S - SILENCE_S} s to start")
+            f"the new firmware-model took longer than {RESTART_LEAD_S - SILENCE_S} s to start"
+        )
         time.sleep(kill_at - time.monotonic())
         killed_at = _last_t_form(lines)
         first.kill()
@@ -261,8 +300,16 @@ def vehicle_restart(tmp_path_factory):
         _reap([gcs, first, second], [lines])
         stdout = lines.all()
     summary = json.loads((out / "summary.json").read_text())
-    return {"summary": summary, "stdout": stdout, "gcs_rc": gcs.returncode, "gcs_err": gcs_err,
-            "first_err": first_err, "second": _fm_summary(second_err), "killed_at": killed_at, "fleet": fleet}
+    return {
+        "summary": summary,
+        "stdout": stdout,
+        "gcs_rc": gcs.returncode,
+        "gcs_err": gcs_err,
+        "first_err": first_err,
+        "second": _fm_summary(second_err),
+        "killed_at": killed_at,
+        "fleet": fleet,
+    }
 
 
 def test_the_restarted_vehicles_are_reacquired_and_guided_again(vehicle_restart):
@@ -313,9 +360,16 @@ def station_restart(tmp_path_factory):
     finally:
         _reap([gcs1, fm, gcs2], [lines1, lines2])
         stdout2 = lines2.all() if lines2 is not None else ""
-    return {"fm": _fm_summary(fm_err), "fm_rc": fm.returncode, "summary": json.loads((second_out / "summary.json").read_text()),
-            "gcs2_rc": gcs2.returncode, "gcs2_err": gcs2_err, "stdout": stdout2, "first_out": first_out,
-            "fleet": fleet}
+    return {
+        "fm": _fm_summary(fm_err),
+        "fm_rc": fm.returncode,
+        "summary": json.loads((second_out / "summary.json").read_text()),
+        "gcs2_rc": gcs2.returncode,
+        "gcs2_err": gcs2_err,
+        "stdout": stdout2,
+        "first_out": first_out,
+        "fleet": fleet,
+    }
 
 
 def test_the_vehicles_fail_safe_when_the_station_dies(station_restart):
@@ -356,8 +410,10 @@ def test_the_killed_stations_tlog_is_whole_and_readable(station_restart):
 
 
 def test_no_command_was_corrupted_and_the_fleet_kept_clear(station_restart, vehicle_restart):
-    for run, counters in ((station_restart, station_restart["fm"]["counters"]),
-                          (vehicle_restart, vehicle_restart["second"]["counters"])):
+    for run, counters in (
+        (station_restart, station_restart["fm"]["counters"]),
+        (vehicle_restart, vehicle_restart["second"]["counters"]),
+    ):
         for c in counters:
             assert c["crc_errors"] == c["bad_setpoints"] == c["other_sysid"] == 0, c
         cfg = parse_fleet(tomllib.loads(run["fleet"].read_text()), str(run["fleet"]))

@@ -61,23 +61,26 @@ def test_help_explains_every_option():
         assert word in text or word.lower() in text.lower()
 
 
-@pytest.mark.parametrize("args,option", [
-    (["--speedup", "0"], "--speedup"),
-    (["--speedup", "fast"], "--speedup"),
-    (["--sysid", "0"], "--sysid"),
-    (["--sysid", "300"], "--sysid"),
-    (["--mavlink", "3"], "--mavlink"),
-    (["--heading", "nan"], "--heading"),
-    (["--position", "1", "2"], "--position"),
-    (["--failsafe-timeout", "-1"], "--failsafe-timeout"),
-    (["--avionics", "perfect"], "--avionics"),
-    (["--loop-rate", "5000"], "--loop-rate"),
-    (["--rt-priority", "0"], "--rt-priority"),  # refused by VehicleParams, named as the option
-    (["--connect", "tcp:127.0.0.1:5760"], "--connect"),
-    (["--connect", "udpin:127.0.0.1:{port}"], "--connect"),
-    (["--fleet", "x.toml", "--sysid", "2"], "--sysid"),
-    (["--bogus"], "--bogus"),
-])
+@pytest.mark.parametrize(
+    "args,option",
+    [
+        (["--speedup", "0"], "--speedup"),
+        (["--speedup", "fast"], "--speedup"),
+        (["--sysid", "0"], "--sysid"),
+        (["--sysid", "300"], "--sysid"),
+        (["--mavlink", "3"], "--mavlink"),
+        (["--heading", "nan"], "--heading"),
+        (["--position", "1", "2"], "--position"),
+        (["--failsafe-timeout", "-1"], "--failsafe-timeout"),
+        (["--avionics", "perfect"], "--avionics"),
+        (["--loop-rate", "5000"], "--loop-rate"),
+        (["--rt-priority", "0"], "--rt-priority"),  # refused by VehicleParams, named as the option
+        (["--connect", "tcp:127.0.0.1:5760"], "--connect"),
+        (["--connect", "udpin:127.0.0.1:{port}"], "--connect"),
+        (["--fleet", "x.toml", "--sysid", "2"], "--sysid"),
+        (["--bogus"], "--bogus"),
+    ],
+)
 def test_bad_arguments_one_line_exit_2(args, option):
     out = run(*args)
     assert out.returncode == 2
@@ -145,13 +148,16 @@ centre_m = [0.0, 0.0, -80.0]
 def test_fleet_file_over_ptys_mavlink1(tmp_path):
     """Three vehicles from a fleet file (the one schema), one pty each."""
     f = tmp_path / "fleet.toml"
-    f.write_text("""
+    f.write_text(
+        """
 [fleet]
 name = "three"
 duration_s = 30.0
 seed = 4
 origin = { lat_deg = 36.0, lon_deg = 140.0, alt_m = 20.0 }
-""" + FORMATION + """
+"""
+        + FORMATION
+        + """
 [vehicles]
 loop_rate_hz = 50.0
 
@@ -170,7 +176,8 @@ heading_deg = 90.0
 name = "C"
 sysid = 13
 position_m = [0.0, -5.0, -10.0]
-""")
+"""
+    )
     proc = spawn("--fleet", str(f), "--connect", "pty:", "--mavlink", "1", "--speedup", "2")
     try:
         lines = read_lines(proc, 3)
@@ -185,8 +192,9 @@ position_m = [0.0, -5.0, -10.0]
             got = []
             end = time.monotonic() + 10.0
             while time.monotonic() < end and not (
-                    any(m.get_type() == "HEARTBEAT" for m in got)
-                    and any(m.get_type() == "GLOBAL_POSITION_INT" for m in got)):
+                any(m.get_type() == "HEARTBEAT" for m in got)
+                and any(m.get_type() == "GLOBAL_POSITION_INT" for m in got)
+            ):
                 got += codec.parse(t.read(0.05))
             t.close()
             hb = next(m for m in got if m.get_type() == "HEARTBEAT")
@@ -226,10 +234,14 @@ def test_fleet_wind_is_flown_and_firmware_url_is_each_vehicles_own(tmp_path):
     """[wind] reaches the vehicles (a 10 m/s east wind drifts them east: vy ~ +10 m/s while they
     fly north at 12.5 m/s), and a vehicle's firmware_url beats the --connect template."""
     f = tmp_path / "windy.toml"
-    f.write_text(PAPER.replace('name = "B"\n', 'name = "B"\nfirmware_url = "pty:"\n')
-                 + '\n[wind]\nsteady_ned_mps = [0.0, 10.0, 0.0]\nintensity = "none"\n')
+    f.write_text(
+        PAPER.replace('name = "B"\n', 'name = "B"\nfirmware_url = "pty:"\n')
+        + '\n[wind]\nsteady_ned_mps = [0.0, 10.0, 0.0]\nintensity = "none"\n'
+    )
     gcs = open_transport("udpin:127.0.0.1:0")
-    proc = spawn("--fleet", str(f), "--connect", "udpout:" + gcs.endpoint.removeprefix("udp:"), "--speedup", "4")
+    proc = spawn(
+        "--fleet", str(f), "--connect", "udpout:" + gcs.endpoint.removeprefix("udp:"), "--speedup", "4"
+    )
     try:
         lines = read_lines(proc, 3)
         endpoints = dict(line.split() for line in lines)

@@ -29,11 +29,11 @@ from pathlib import Path
 import pytest
 from scipy.integrate import quad
 
-from firmware_model.servo_design import LAT_POLES
-from link.units import GRAVITY_MPS2
+from firmware_model.firmware.servo_design import LAT_POLES
 from firmware_model.vehicle import VehicleParams
 from link import wire
 from link.transports import open_transport
+from link.units import GRAVITY_MPS2
 from link.wire import mavlink
 from tests.e2e.procs import read_lines
 
@@ -79,7 +79,9 @@ def predicted_turn_window_s(dpsi_rad: float, tol_rad: float, params: VehiclePara
 
 # -- process and client helpers -----------------------------------------------------------------
 def spawn(*args: str) -> subprocess.Popen:
-    cmd = [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "hil.cli.firmware_model"]
+    cmd = (
+        [str(FIRMWARE_MODEL)] if FIRMWARE_MODEL.exists() else [sys.executable, "-m", "hil.cli.firmware_model"]
+    )
     return subprocess.Popen(cmd + list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -132,8 +134,17 @@ class Client:
         while time.monotonic() < end:
             now = time.monotonic()
             if now >= self.next_hb:
-                self.write(self.codec.pack(self.mav.heartbeat_encode(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)))
+                self.write(
+                    self.codec.pack(
+                        self.mav.heartbeat_encode(
+                            mavlink.MAV_TYPE_GCS,
+                            mavlink.MAV_AUTOPILOT_INVALID,
+                            0,
+                            0,
+                            mavlink.MAV_STATE_ACTIVE,
+                        )
+                    )
+                )
                 self.next_hb = now + 1.0
             if setpoints and now >= next_sp:
                 self.send_setpoint()
@@ -151,9 +162,19 @@ class Client:
 
     def setpoint_frame(self, codec, heading_deg: float, target: int) -> bytes:
         q = wire.euler_to_quaternion(0.0, 0.0, math.radians(heading_deg))
-        return codec.pack(codec.mav.set_attitude_target_encode(
-            int(self.sim_now() * 1000), target, 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0,
-            wire.airspeed_to_thrust(wire.AIRSPEED_TRIM_MPS)))
+        return codec.pack(
+            codec.mav.set_attitude_target_encode(
+                int(self.sim_now() * 1000),
+                target,
+                1,
+                wire.TYPEMASK_BODY_RATES_IGNORE,
+                list(q),
+                0,
+                0,
+                0,
+                wire.airspeed_to_thrust(wire.AIRSPEED_TRIM_MPS),
+            )
+        )
 
     def send_setpoint(self) -> None:
         """One valid setpoint, every other time wrapped in bad input of one kind or another."""
@@ -162,7 +183,11 @@ class Client:
         good = self.setpoint_frame(self.codec, TARGET_DEG, SYSID)
         kind = k % 4
         if kind == 1:  # garbage, then the frame
-            junk = bytes((0x55 + i * 37) % 256 for i in range(23)).replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00")
+            junk = (
+                bytes((0x55 + i * 37) % 256 for i in range(23))
+                .replace(b"\xfd", b"\x00")
+                .replace(b"\xfe", b"\x00")
+            )
             self._emit(junk, good)
             self.sent_garbage_bytes += len(junk)
         elif kind == 2:  # a copy with a flipped payload bit, then the frame
@@ -211,19 +236,37 @@ def fly(kind: str) -> dict:
     c = Client(gcs_t, datagrams=kind == "udp")
     rec["client"] = c
     try:
-        assert c.pump(20.0, until=lambda: c.msgs("HEARTBEAT") and c.sim_ref), "no HEARTBEAT/fix from the vehicle"
+        assert c.pump(20.0, until=lambda: c.msgs("HEARTBEAT") and c.sim_ref), (
+            "no HEARTBEAT/fix from the vehicle"
+        )
         rec["first_heartbeat"] = c.msgs("HEARTBEAT")[0][2]
         # 1. GUIDED
         t_mode = time.monotonic()
-        c.write(c.codec.pack(c.mav.command_long_encode(
-            SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0)))
+        c.write(
+            c.codec.pack(
+                c.mav.command_long_encode(
+                    SYSID,
+                    1,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    0,
+                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    wire.CUSTOM_MODE_GUIDED,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
+        )
         assert c.pump(5.0, until=lambda: c.msgs("COMMAND_ACK", t_mode)), "no COMMAND_ACK to DO_SET_MODE"
         rec["mode_ack"] = c.msgs("COMMAND_ACK", t_mode)[0][2]
         # 2. the turn, with bad input interleaved
         rec["t_cmd_sim"] = c.sim_now()
         rec["t_cmd_wall"] = time.monotonic()
-        earliest, latest = predicted_turn_window_s(math.radians(TARGET_DEG), math.radians(TOL_DEG), VehicleParams())
+        earliest, latest = predicted_turn_window_s(
+            math.radians(TARGET_DEG), math.radians(TOL_DEG), VehicleParams()
+        )
         rec["window_s"] = (earliest, latest + 1.0 / (SETPOINT_WALL_HZ / SPEEDUP) + SCHEDULING_ALLOWANCE_S)
 
         def held() -> bool:
@@ -309,17 +352,26 @@ def test_bad_bytes_are_counted_and_do_not_stop_valid_traffic(flight):
 def test_failsafe_engages_and_clears(flight):
     c = flight["client"]
     assert flight["failsafe"], "no HEARTBEAT with system_status CRITICAL after the stream stopped"
-    fs_hb = [(w, s, m) for w, s, m in c.msgs("HEARTBEAT", flight["t_stop_wall"])
-             if m.system_status == mavlink.MAV_STATE_CRITICAL][0]
+    fs_hb = [
+        (w, s, m)
+        for w, s, m in c.msgs("HEARTBEAT", flight["t_stop_wall"])
+        if m.system_status == mavlink.MAV_STATE_CRITICAL
+    ][0]
     status = wire.decode_heartbeat(fs_hb[2])
     assert status.failsafe and not status.guided and status.mode_name == "CRUISE"
     texts = [(w, s, m) for w, s, m in c.msgs("STATUSTEXT", flight["t_stop_wall"])]
     fs_texts = [t for t in texts if t[2].severity == mavlink.MAV_SEVERITY_CRITICAL]
     assert fs_texts and "Failsafe" in fs_texts[0][2].text
     delay = fs_texts[0][1] - flight["t_last_sp_sim"]
-    assert FAILSAFE_TIMEOUT_S - SCHEDULING_ALLOWANCE_S <= delay <= FAILSAFE_TIMEOUT_S + 1.0 + SCHEDULING_ALLOWANCE_S
+    assert (
+        FAILSAFE_TIMEOUT_S - SCHEDULING_ALLOWANCE_S
+        <= delay
+        <= FAILSAFE_TIMEOUT_S + 1.0 + SCHEDULING_ALLOWANCE_S
+    )
     # holding the last heading through the failsafe
-    fixes = [m for w, _, m in c.msgs("GLOBAL_POSITION_INT", flight["t_stop_wall"]) if w < flight["t_resume_wall"]]
+    fixes = [
+        m for w, _, m in c.msgs("GLOBAL_POSITION_INT", flight["t_stop_wall"]) if w < flight["t_resume_wall"]
+    ]
     assert fixes and all(abs(_course_deg(m) - TARGET_DEG) < TOL_DEG for m in fixes)
     assert flight["cleared"], "the failsafe did not clear on new setpoints"
     cleared = [m for _, _, m in c.msgs("STATUSTEXT", flight["t_resume_wall"]) if "cleared" in m.text]

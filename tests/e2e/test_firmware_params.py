@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from firmware_model.params import BY_NAME, PARAMS
+from firmware_model.firmware.params import BY_NAME, PARAMS
 from link import wire
 from link.transports import open_transport
 from link.wire import mavlink
@@ -70,7 +70,9 @@ def test_param_list_read_and_set_over_udp(vehicle):
     got = of("PARAM_VALUE", g.wait(lambda ms: len(of("PARAM_VALUE", ms)) >= len(PARAMS)))
     assert sorted(m.param_index for m in got) == list(range(len(PARAMS)))
     values = {m.param_id: m.param_value for m in got}
-    assert values["FS_LONG_TIMEOUT"] == 2.0 and values["WP_LOITER_RAD"] == 60.0 and values["ARMING_CHECK"] == 1
+    assert (
+        values["FS_LONG_TIMEOUT"] == 2.0 and values["WP_LOITER_RAD"] == 60.0 and values["ARMING_CHECK"] == 1
+    )
     g.send(g.mav.param_request_read_encode(SYSID, 1, b"", BY_NAME["ROLL_LIMIT_DEG"]))
     (m,) = of("PARAM_VALUE", g.wait(lambda ms: of("PARAM_VALUE", ms)))
     assert m.param_id == "ROLL_LIMIT_DEG" and abs(m.param_value - 30.0) < 1e-4
@@ -82,8 +84,21 @@ def test_param_list_read_and_set_over_udp(vehicle):
     assert of("PARAM_VALUE", got)[0].param_value == 100.0  # refused: the current value echoed
     assert "read-only" in of("STATUSTEXT", got)[0].text
     # the new timeout is in force: GUIDED, one setpoint, then silence -> failsafe after 1 s
-    g.send(g.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                     mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0))
+    g.send(
+        g.mav.command_long_encode(
+            SYSID,
+            1,
+            mavlink.MAV_CMD_DO_SET_MODE,
+            0,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            wire.CUSTOM_MODE_GUIDED,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    )
     g.wait(lambda ms: any(a.command == mavlink.MAV_CMD_DO_SET_MODE for a in of("COMMAND_ACK", ms)))
     got = g.wait(lambda ms: any("Failsafe" in t.text for t in of("STATUSTEXT", ms)), timeout_s=10.0)
     assert any("no setpoint 1s" in t.text for t in of("STATUSTEXT", got))

@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from firmware_model.endpoint import VehicleEndpoint
+from firmware_model.firmware.endpoint import VehicleEndpoint
 from firmware_model.runner import RealtimeRunner, RunnerParams
-from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 from link.transports import open_transport
 
@@ -19,8 +19,11 @@ pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
 @pytest.fixture
 def rig():
     n = 3
-    fleet = VehicleBatch([InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)], VehicleParams(),
-                  rng=np.random.default_rng(2))
+    fleet = VehicleBatch(
+        [InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)],
+        VehicleParams(),
+        rng=np.random.default_rng(2),
+    )
     sinks = [open_transport("udpin:127.0.0.1:0") for _ in range(n)]
     links = [open_transport("udpout:" + s.endpoint.removeprefix("udp:")) for s in sinks]
     endpoints = [VehicleEndpoint(fleet, k, 20 + k) for k in range(n)]
@@ -78,8 +81,13 @@ def test_inbound_bytes_reach_the_right_endpoint(rig):
     runner.run(0.2)  # the vehicles send first, so the sinks learn their peers
     _drain(sinks)
     gcs = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
-    sinks[1].write(gcs.pack(gcs.mav.command_long_encode(21, 1, wire.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                                        1, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0)))
+    sinks[1].write(
+        gcs.pack(
+            gcs.mav.command_long_encode(
+                21, 1, wire.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0
+            )
+        )
+    )
     runner.run(0.5)
     assert [ep.guided for ep in endpoints] == [False, True, False]
     acks = [m for m in _drain(sinks)[1] if m.get_type() == "COMMAND_ACK"]
@@ -109,7 +117,10 @@ def test_a_stalled_process_slips_instead_of_bursting(rig):
 
 
 def test_bad_runner_parameters_name_themselves():
-    for kwargs, match in (({"speedup": 0}, "speedup"), ({"speedup": float("inf")}, "speedup"),
-                          ({"max_lag_s": -1.0}, "max_lag_s")):
+    for kwargs, match in (
+        ({"speedup": 0}, "speedup"),
+        ({"speedup": float("inf")}, "speedup"),
+        ({"max_lag_s": -1.0}, "max_lag_s"),
+    ):
         with pytest.raises(ValueError, match=match):
             RunnerParams(**kwargs)

@@ -28,8 +28,11 @@ def test_json_on_the_paper_fleet_fails_with_one_document(repo_root):
 
 def test_a_bad_fleet_file_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text((Path(__file__).resolve().parents[2] / "examples" / "paper.toml").read_text()
-                   .replace("L_r = 2.0", "L_r = -2.0"))
+    bad.write_text(
+        (Path(__file__).resolve().parents[2] / "examples" / "paper.toml")
+        .read_text()
+        .replace("L_r = 2.0", "L_r = -2.0")
+    )
     r = gcs("check", "--fleet", str(bad), "--json")
     assert r.returncode == 2
     assert r.stdout == ""

@@ -8,12 +8,21 @@ import pytest
 
 
 def gcs(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "hil.cli.gcs", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "hil.cli.gcs", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
 
 
 def test_lockstep_run_writes_every_output(tmp_path, repo_root):
     out = tmp_path / "run"
-    r = gcs("--fleet", str(repo_root / "examples" / "paper-ideal.toml"), "--lockstep", "--out", str(out), "--check")
+    r = gcs(
+        "--fleet",
+        str(repo_root / "examples" / "paper-ideal.toml"),
+        "--lockstep",
+        "--out",
+        str(out),
+        "--check",
+    )
     assert r.returncode == 0, r.stderr
     assert "preflight warning" in r.stderr and "1.04 m apart" in r.stderr  # ERRATA: the cluster is tight
     assert "[PASS]" in r.stdout and "[FAIL]" not in r.stdout
@@ -25,15 +34,19 @@ def test_lockstep_run_writes_every_output(tmp_path, repo_root):
     assert {"t_s", "vehicle", "radius_error_m", "de_cmd", "da_applied"} <= set(header)
 
 
-PAPER = (__import__("pathlib").Path(__file__).resolve().parents[2] / "examples" / "paper-ideal.toml").read_text()
+PAPER = (
+    __import__("pathlib").Path(__file__).resolve().parents[2] / "examples" / "paper-ideal.toml"
+).read_text()
 
 
 @pytest.mark.parametrize(
     "content,needle",
     [
         (PAPER.replace("L_e = 1.0", "L_e = -1.0"), ":16: [formation] L_e: L_e must be > 0"),
-        ("[fleet]\nduration_s = 30\n[formation]\nL_e = 1\n[[vehicle]]\nname = \"A\"\n",
-         ":3: [formation]: missing required keys: C_h"),
+        (
+            '[fleet]\nduration_s = 30\n[formation]\nL_e = 1\n[[vehicle]]\nname = "A"\n',
+            ":3: [formation]: missing required keys: C_h",
+        ),
         ("[fleet\n", ":1: TOML syntax error"),
         ("[fleet]\nduration_s = -3\n", ":2: [fleet] duration_s: must be > 0"),
     ],
@@ -48,16 +61,19 @@ def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
     assert not (tmp_path / "o").exists()  # nothing was started
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--frobnicate"], "gcs: error: unrecognized arguments: --frobnicate"),
-    (["--fleet", "/nonexistent.toml", "--lockstep"], "gcs: /nonexistent.toml: cannot read"),
-    (["fly", "--seed", "-1"], "gcs fly: error: argument --seed: must be an integer >= 0; got '-1'"),
-    (["--speedup", "inf"], "argument --speedup: must be a finite number > 0; got 'inf'"),
-    (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
-    (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
-    (["--connect", "A"], "argument --connect: expected NAME=URL"),
-    (["launch"], "gcs: error: unrecognized arguments: launch"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--frobnicate"], "gcs: error: unrecognized arguments: --frobnicate"),
+        (["--fleet", "/nonexistent.toml", "--lockstep"], "gcs: /nonexistent.toml: cannot read"),
+        (["fly", "--seed", "-1"], "gcs fly: error: argument --seed: must be an integer >= 0; got '-1'"),
+        (["--speedup", "inf"], "argument --speedup: must be a finite number > 0; got 'inf'"),
+        (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
+        (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
+        (["--connect", "A"], "argument --connect: expected NAME=URL"),
+        (["launch"], "gcs: error: unrecognized arguments: launch"),
+    ],
+)
 def test_bad_arguments_are_one_line_exit_2(tmp_path, args, needle):
     r = gcs(*args, "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and r.stdout == ""
@@ -66,12 +82,15 @@ def test_bad_arguments_are_one_line_exit_2(tmp_path, args, needle):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("argv,seed", [
-    (["--lockstep"], 1),  # the embedded fleet's [fleet] seed
-    (["fly", "--lockstep"], 1),
-    (["--lockstep", "--seed", "9"], 9),
-    (["fly", "--seed", "0", "--lockstep"], 0),
-])
+@pytest.mark.parametrize(
+    "argv,seed",
+    [
+        (["--lockstep"], 1),  # the embedded fleet's [fleet] seed
+        (["fly", "--lockstep"], 1),
+        (["--lockstep", "--seed", "9"], 9),
+        (["fly", "--seed", "0", "--lockstep"], 0),
+    ],
+)
 def test_fly_is_the_default_command_and_seed_overrides_the_fleet(monkeypatch, tmp_path, argv, seed):
     """In-process: the lockstep run gets the fleet with --seed applied (the run itself is
     test_lockstep_run_writes_every_output's)."""
@@ -87,7 +106,16 @@ def test_help_documents_the_commands_duration_and_urls():
     top = gcs("--help")
     assert top.returncode == 0 and "fly" in top.stdout and "udpout:HOST:PORT" in top.stdout
     fly = gcs("fly", "--help").stdout
-    for word in ("--fleet", "--seed", "--lockstep", "--duration", "simulated", "--speedup", "udpin:HOST:PORT", "pty:"):
+    for word in (
+        "--fleet",
+        "--seed",
+        "--lockstep",
+        "--duration",
+        "simulated",
+        "--speedup",
+        "udpin:HOST:PORT",
+        "pty:",
+    ):
         assert word in fly, word
 
 

@@ -37,16 +37,45 @@ def flight(tmp_path_factory, repo_root):
     fleet = str(repo_root / "examples" / "paper-ideal.toml")  # no connect keys: URLs on the command lines
     out = tmp_path_factory.mktemp("gcs-rt") / "run"
     # the with block closes the two pipes and reaps the process however the fixture ends
-    with subprocess.Popen([GCS, "--fleet", fleet, "--listen", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
-                           "--duration", "240", "--out", str(out)],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as gcs:
+    with subprocess.Popen(
+        [
+            GCS,
+            "--fleet",
+            fleet,
+            "--listen",
+            "udpin:127.0.0.1:0",
+            "--speedup",
+            SPEEDUP,
+            "--duration",
+            "240",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as gcs:
         lines = Lines(gcs)
         try:
             endpoints = lines.first(3, 60)
             port = endpoints[0].rsplit(":", 1)[1]
-            fm = subprocess.run([FIRMWARE, "--fleet", fleet, "--connect", f"udpout:127.0.0.1:{port}",
-                                 "--speedup", SPEEDUP, "--duration", "33"], capture_output=True, text=True,
-                                timeout=90, check=False)
+            fm = subprocess.run(
+                [
+                    FIRMWARE,
+                    "--fleet",
+                    fleet,
+                    "--connect",
+                    f"udpout:127.0.0.1:{port}",
+                    "--speedup",
+                    SPEEDUP,
+                    "--duration",
+                    "33",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=90,
+                check=False,
+            )
             time.sleep(1.5)  # 6 station seconds: the stale timeout (1.5 s) passes
             gcs.send_signal(signal.SIGINT)
             gcs.wait(timeout=30)
@@ -57,8 +86,16 @@ def flight(tmp_path_factory, repo_root):
             lines.all()  # the reader thread is done with stdout before the with block closes it
     summary = json.loads((out / "summary.json").read_text())
     fm_summary = json.loads(fm.stderr.split("firmware-model: summary ", 1)[1])
-    return {"gcs_rc": gcs.returncode, "endpoints": endpoints, "stdout": stdout, "stderr": stderr,
-            "fm": fm, "fm_summary": fm_summary, "summary": summary, "out": out}
+    return {
+        "gcs_rc": gcs.returncode,
+        "endpoints": endpoints,
+        "stdout": stdout,
+        "stderr": stderr,
+        "fm": fm,
+        "fm_summary": fm_summary,
+        "summary": summary,
+        "out": out,
+    }
 
 
 def test_both_programs_exit_cleanly(flight):
@@ -66,7 +103,9 @@ def test_both_programs_exit_cleanly(flight):
     assert flight["fm"].returncode == 0, flight["fm"].stderr
     assert flight["stderr"] == ""
     names = [line.split()[0] for line in flight["endpoints"]]
-    assert names == ["A", "B", "C"] and len({line.split()[1] for line in flight["endpoints"]}) == 1  # one shared socket
+    assert (
+        names == ["A", "B", "C"] and len({line.split()[1] for line in flight["endpoints"]}) == 1
+    )  # one shared socket
 
 
 def test_every_vehicle_goes_guided_and_flies_the_setpoints(flight):
@@ -138,8 +177,10 @@ def test_the_tlog_parses_with_mavutil(flight):
     assert sources["HEARTBEAT"] == {1, 2, 3, 255}
     assert sources["GLOBAL_POSITION_INT"] == {1, 2, 3}
     g = s["link"]["ground"]
-    assert counts == {k: g["rx_frames_by_type"].get(k, 0) + g["tx_frames_by_type"].get(k, 0)
-                      for k in set(g["rx_frames_by_type"]) | set(g["tx_frames_by_type"])}
+    assert counts == {
+        k: g["rx_frames_by_type"].get(k, 0) + g["tx_frames_by_type"].get(k, 0)
+        for k in set(g["rx_frames_by_type"]) | set(g["tx_frames_by_type"])
+    }
     assert counts["SET_ATTITUDE_TARGET"] == 3 * s["link"]["guidance_updates"]
     assert counts["COMMAND_ACK"] == 3 * (1 + 3)  # the mode switch and three clock probes each
     assert abs(last_t - time.time()) < 600  # real time, not the lockstep epoch
@@ -148,24 +189,58 @@ def test_the_tlog_parses_with_mavutil(flight):
 def test_duration_alone_stops_it_and_nothing_heard_is_reported(tmp_path, repo_root):
     out = tmp_path / "idle"
     t = time.monotonic()
-    r = subprocess.run([GCS, "--fleet", str(repo_root / "examples" / "paper-ideal.toml"), "--listen",
-                        "udpin:127.0.0.1:0", "--speedup", SPEEDUP, "--duration", "6", "--out", str(out)],
-                       capture_output=True, text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [
+            GCS,
+            "--fleet",
+            str(repo_root / "examples" / "paper-ideal.toml"),
+            "--listen",
+            "udpin:127.0.0.1:0",
+            "--speedup",
+            SPEEDUP,
+            "--duration",
+            "6",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 3, r.stderr  # no vehicle ever reported (hil/bench/session.py EXIT_CODES)
     assert "no vehicle ever reported a position" in r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert 6.0 <= s["station_s"] < 7.0 and time.monotonic() - t < 30
     assert {v["link_state"] for v in s["link"]["ground"]["vehicles"].values()} == {"UNKNOWN"}
-    assert s["link"]["guidance_updates"] == 0 and set(s["link"]["ground"]["tx_frames_by_type"]) == {"HEARTBEAT"}
-    assert abs(s["link"]["ground"]["tx_frames_by_type"]["HEARTBEAT"] - (s["station_s"] + 1)) <= 1  # 1 Hz from t = 0
+    assert s["link"]["guidance_updates"] == 0 and set(s["link"]["ground"]["tx_frames_by_type"]) == {
+        "HEARTBEAT"
+    }
+    assert (
+        abs(s["link"]["ground"]["tx_frames_by_type"]["HEARTBEAT"] - (s["station_s"] + 1)) <= 1
+    )  # 1 Hz from t = 0
     assert s["link"]["ports"][0]["unrouted_bytes"] > 0  # heartbeats with no vehicle to send them to
     assert (out / "telemetry.tlog").stat().st_size > 0
 
 
 def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
     fleet = str(repo_root / "examples" / "paper-ideal.toml")
-    with subprocess.Popen([FIRMWARE, "--fleet", fleet, "--connect", "udpin:127.0.0.1:0", "--speedup", SPEEDUP,
-                           "--duration", "200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as fm:
+    with subprocess.Popen(
+        [
+            FIRMWARE,
+            "--fleet",
+            fleet,
+            "--connect",
+            "udpin:127.0.0.1:0",
+            "--speedup",
+            SPEEDUP,
+            "--duration",
+            "200",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as fm:
         fm_lines = Lines(fm)
         try:
             args = []
@@ -173,9 +248,25 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
                 name, endpoint = line.split()
                 args += ["--connect", f"{name}=udpout:{endpoint.split(':', 1)[1]}"]
             out = tmp_path / "per-vehicle"
-            r = subprocess.run([GCS, "--fleet", fleet, *args, "--speedup", SPEEDUP, "--duration", "12",
-                                "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=90,
-                               check=False)
+            r = subprocess.run(
+                [
+                    GCS,
+                    "--fleet",
+                    fleet,
+                    *args,
+                    "--speedup",
+                    SPEEDUP,
+                    "--duration",
+                    "12",
+                    "--out",
+                    str(out),
+                    "--quiet",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=90,
+                check=False,
+            )
         finally:
             fm.send_signal(signal.SIGINT)
             fm.wait(timeout=30)
@@ -188,18 +279,26 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
     assert s["link"]["guidance_updates"] > 20
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--transport", "serial"], "argument --transport: invalid choice"),  # without URLs the bench starts
-    (["--connect", "Z=udpin:127.0.0.1:0"], "no vehicle named 'Z'"),
-    (["--listen", "udpin:127.0.0.1:0", "--connect", "A"], "expected NAME=URL"),
-    (["--listen", "bogus:thing"], "unknown transport scheme"),
-    (["--listen", "udpin:127.0.0.1:0", "--speedup", "0"], "--speedup: must be a finite number > 0"),
-    (["--listen", "udpin:127.0.0.1:0", "--lockstep"], "apply only without --lockstep"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--transport", "serial"], "argument --transport: invalid choice"),  # without URLs the bench starts
+        (["--connect", "Z=udpin:127.0.0.1:0"], "no vehicle named 'Z'"),
+        (["--listen", "udpin:127.0.0.1:0", "--connect", "A"], "expected NAME=URL"),
+        (["--listen", "bogus:thing"], "unknown transport scheme"),
+        (["--listen", "udpin:127.0.0.1:0", "--speedup", "0"], "--speedup: must be a finite number > 0"),
+        (["--listen", "udpin:127.0.0.1:0", "--lockstep"], "apply only without --lockstep"),
+    ],
+)
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, repo_root, args, needle):
     out = tmp_path / "never"
-    r = subprocess.run([GCS, "--fleet", str(repo_root / "examples" / "paper-ideal.toml"), *args, "--out", str(out)],
-                       capture_output=True, text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [GCS, "--fleet", str(repo_root / "examples" / "paper-ideal.toml"), *args, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr

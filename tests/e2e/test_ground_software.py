@@ -43,17 +43,35 @@ def _stop(proc: subprocess.Popen) -> None:
 @pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
 def test_mavproxy_shows_parameters_and_modes(tmp_path):
     port = _free_udp_port()
-    mpx = subprocess.Popen([shutil.which("mavproxy.py"), f"--master=udp:127.0.0.1:{port}", "--nowait",
-                            f"--state-basedir={tmp_path}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True, cwd=tmp_path, env=dict(os.environ, TERM="dumb"))
+    mpx = subprocess.Popen(
+        [
+            shutil.which("mavproxy.py"),
+            f"--master=udp:127.0.0.1:{port}",
+            "--nowait",
+            f"--state-basedir={tmp_path}",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+        env=dict(os.environ, TERM="dumb"),
+    )
     fm = spawn("--connect", f"udpout:127.0.0.1:{port}", "--speedup", "1")
     lines = Lines(mpx)
     try:
         end = time.monotonic() + 60
-        while time.monotonic() < end and not any("Received" in x and "parameters" in x for x in lines.lines if x):
+        while time.monotonic() < end and not any(
+            "Received" in x and "parameters" in x for x in lines.lines if x
+        ):
             time.sleep(0.2)
-        for cmd in ("param show FS_LONG*", "param set WP_LOITER_RAD 80", "param show WP_LOITER_RAD",
-                    "mode LOITER", "status SYS_STATUS"):
+        for cmd in (
+            "param show FS_LONG*",
+            "param set WP_LOITER_RAD 80",
+            "param show WP_LOITER_RAD",
+            "mode LOITER",
+            "status SYS_STATUS",
+        ):
             mpx.stdin.write(cmd + "\n")
             mpx.stdin.flush()
             time.sleep(1.5)

@@ -88,8 +88,9 @@ main()
 
 
 def start_emu(*args: str) -> tuple[subprocess.Popen, dict]:
-    proc = subprocess.Popen([str(LINK_EMU), "--json", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [str(LINK_EMU), "--json", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     line = proc.stdout.readline()
     if not line:
         proc.kill()  # it has exited already, or hangs: either way reaped, pipes closed
@@ -113,14 +114,23 @@ def stop_emu(proc: subprocess.Popen, sig=signal.SIGTERM) -> dict:
 
 
 def attach_url(transport: str, endpoint: str) -> str:
-    return f"udpout:{endpoint.removeprefix('udp:')}" if transport == "udp" else f"serial:{endpoint}?baud=19200"
+    return (
+        f"udpout:{endpoint.removeprefix('udp:')}" if transport == "udp" else f"serial:{endpoint}?baud=19200"
+    )
 
 
-def peer(url: str, sysid: int, kind: str, n: int, period: float, delay: float, listen: float) -> subprocess.Popen:
+def peer(
+    url: str, sysid: int, kind: str, n: int, period: float, delay: float, listen: float
+) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
-    p = subprocess.Popen([sys.executable, "-c", PEER, url, str(sysid), kind, str(n), str(period), str(delay),
-                          str(listen)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env=env)
+    p = subprocess.Popen(
+        [sys.executable, "-c", PEER, url, str(sysid), kind, str(n), str(period), str(delay), str(listen)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     assert p.stdout.readline().strip() == "ready", p.stderr.read()
     return p
 
@@ -143,8 +153,20 @@ def test_two_processes_exchange_mavlink_with_the_configured_losses(transport, si
     in time so CSMA keeps them apart; the radio's BER drops whole packets, nothing corrupt,
     and the bit-error losses follow the analytic packet error rate."""
     ber, n, speedup, period = 1e-3, 100, 20.0, 0.03
-    proc, ep = start_emu("--transport", transport, "--port-base", "0", "--vehicles", "1",
-                         "--ber", str(ber), "--seed", "7", "--speedup", str(speedup))
+    proc, ep = start_emu(
+        "--transport",
+        transport,
+        "--port-base",
+        "0",
+        "--vehicles",
+        "1",
+        "--ber",
+        str(ber),
+        "--seed",
+        "7",
+        "--speedup",
+        str(speedup),
+    )
     try:
         a = peer(attach_url(transport, ep["A"]), 1, "gpi", n, period, 0.3, 0.6)
         g = peer(attach_url(transport, ep["gcs"]), 255, "sat", n, period, 0.3 + period / 2, 0.6 - period / 2)
@@ -179,6 +201,7 @@ def test_real_time_delivery_is_never_earlier_than_the_model_and_its_error_is_pri
     wall-clock bound fails on a loaded one (issue 12: no wall-clock assertions)."""
     proc, ep = start_emu("--transport", "pty", "--vehicles", "1")
     import serial
+
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     frame = mav.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5).pack(mav)
     expected = analytic.isolated_frame_latency_s(len(frame), RadioParams())
@@ -214,6 +237,7 @@ def test_overload_udp_is_counted_and_pty_is_held_off_by_rtscts():
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     frame = mav.set_attitude_target_encode(0, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5).pack(mav)
     from link.transports import open_transport
+
     # UDP cannot push back: the host-side queue fills and the excess is counted
     proc, ep = start_emu("--transport", "udp", "--port-base", "0", "--vehicles", "1")
     try:
@@ -235,6 +259,7 @@ def test_overload_udp_is_counted_and_pty_is_held_off_by_rtscts():
     try:
         fd = os.open(ep["gcs"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         import tty
+
         tty.setraw(fd)
         written = 0
         deadline = time.monotonic() + 1.2
@@ -256,8 +281,12 @@ def test_overload_udp_is_counted_and_pty_is_held_off_by_rtscts():
 def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
     base = 47350
     # the with blocks close the pipes and reap the process on every path, a timeout included
-    with subprocess.Popen([str(LINK_EMU), "--port-base", str(base), "--vehicles", "2", "--duration", "0.3"],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+    with subprocess.Popen(
+        [str(LINK_EMU), "--port-base", str(base), "--vehicles", "2", "--duration", "0.3"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as proc:
         try:
             out, err = proc.communicate(timeout=10)
         finally:
@@ -265,10 +294,18 @@ def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
                 proc.kill()
     assert proc.returncode == 0, err
     lines = out.splitlines()
-    assert lines[:3] == [f"gcs udp:127.0.0.1:{base}", f"A udp:127.0.0.1:{base + 11}", f"B udp:127.0.0.1:{base + 12}"]
+    assert lines[:3] == [
+        f"gcs udp:127.0.0.1:{base}",
+        f"A udp:127.0.0.1:{base + 11}",
+        f"B udp:127.0.0.1:{base + 12}",
+    ]
     assert lines[-1].startswith("final t=")
-    with subprocess.Popen([str(LINK_EMU), "--transport", "pty", "--names", "X,Y", "--link-dir", str(tmp_path)],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+    with subprocess.Popen(
+        [str(LINK_EMU), "--transport", "pty", "--names", "X,Y", "--link-dir", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    ) as proc:
         try:
             rows = [proc.stdout.readline().split() for _ in range(3)]
             assert [r[0] for r in rows] == ["gcs", "X", "Y"]
@@ -287,8 +324,10 @@ def test_text_endpoint_lines_udp_ports_and_pty_symlinks(tmp_path):
 
 def test_fleet_file_names_and_link_table(tmp_path, repo_root):
     fleet = tmp_path / "fleet.toml"
-    fleet.write_text((repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text().replace('"C"', '"Charlie"')
-                     + '\n[link]\nair_bps = 9600\nchannel = 12\n')
+    fleet.write_text(
+        (repo_root / "hil" / "fleets" / "paper-ideal.toml").read_text().replace('"C"', '"Charlie"')
+        + "\n[link]\nair_bps = 9600\nchannel = 12\n"
+    )
     proc, ep = start_emu("--fleet", str(fleet), "--port-base", "0", "--duration", "0.3")
     out, _ = proc.communicate(timeout=10)
     assert list(ep) == ["gcs", "A", "B", "Charlie"]
@@ -298,63 +337,105 @@ def test_fleet_file_names_and_link_table(tmp_path, repo_root):
 def test_an_empty_fleet_file_is_an_error_not_vehicles_a_b_c(tmp_path):
     fleet = tmp_path / "empty.toml"
     fleet.write_text("")
-    r = subprocess.run([str(LINK_EMU), "--fleet", str(fleet), "--port-base", "0"], capture_output=True, text=True,
-                       timeout=10)
+    r = subprocess.run(
+        [str(LINK_EMU), "--fleet", str(fleet), "--port-base", "0"], capture_output=True, text=True, timeout=10
+    )
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip() == f"link-emu: {fleet}: [fleet]: is required"
 
 
 def test_help_explains_every_option():
     out = subprocess.run([str(LINK_EMU), "run", "--help"], capture_output=True, text=True, check=True).stdout
-    for opt in ("--transport", "--vehicles", "--names", "--fleet", "--port-base", "--link-dir", "--endpoint",
-                "--ideal", "--mesh", "--seed", "--speedup", "--preset", "--air-bps", "--uart-baud", "--ber",
-                "--fec", "--channel", "--no-rtscts", "--flush-gap-ms", "--link-budget", "--param", "--json",
-                "--stats", "--duration", "simulated", "udpout:HOST:PORT", "pty:"):
+    for opt in (
+        "--transport",
+        "--vehicles",
+        "--names",
+        "--fleet",
+        "--port-base",
+        "--link-dir",
+        "--endpoint",
+        "--ideal",
+        "--mesh",
+        "--seed",
+        "--speedup",
+        "--preset",
+        "--air-bps",
+        "--uart-baud",
+        "--ber",
+        "--fec",
+        "--channel",
+        "--no-rtscts",
+        "--flush-gap-ms",
+        "--link-budget",
+        "--param",
+        "--json",
+        "--stats",
+        "--duration",
+        "simulated",
+        "udpout:HOST:PORT",
+        "pty:",
+    ):
         assert opt in out, opt
-    out = subprocess.run([str(LINK_EMU), "budget", "--help"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [str(LINK_EMU), "budget", "--help"], capture_output=True, text=True, check=True
+    ).stdout
     for opt in ("--fleet", "--vehicles", "--rate", "--mavlink", "--signing", "--simulate", "--json"):
         assert opt in out
     out = subprocess.run([str(LINK_EMU), "--help"], capture_output=True, text=True, check=True).stdout
     assert "run" in out and "budget" in out and "udpin:HOST:PORT" in out
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--vehicles", "0"], "argument --vehicles: must be an integer within 1..200; got '0'"),
-    (["--param", "nope=1"], "unknown radio parameter 'nope'"),
-    (["--endpoint", "Z=pty:"], "argument --endpoint: Z=pty:: NAME must be one of gcs, A, B, C"),
-    (["--endpoint", "A=tcp:1.2.3.4:5"], "unknown transport scheme 'tcp'"),
-    (["--channel", "40"], "RadioParams.channel"),
-    (["--fleet", "/nonexistent.toml"], "link-emu: /nonexistent.toml: cannot read"),
-    (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
-    (["--duration", "inf"], "argument --duration: must be a finite number > 0; got 'inf'"),
-    (["--duration", "-1"], "argument --duration: must be a finite number > 0; got '-1'"),
-    (["--speedup", "0"], "argument --speedup: must be a finite number > 0"),
-    (["--ber", "nan"], "argument --ber: must be a finite number"),
-    (["--air-bps", "inf"], "argument --air-bps: must be a finite number > 0"),
-    (["--stats", "-1"], "argument --stats: must be a finite number >= 0"),
-    (["--seed", "x"], "argument --seed: must be an integer >= 0"),
-    (["run", "--port-base", "70000"], "argument --port-base: must be an integer within 0..65535"),
-    (["--bogus"], "link-emu: error: unrecognized arguments: --bogus"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--vehicles", "0"], "argument --vehicles: must be an integer within 1..200; got '0'"),
+        (["--param", "nope=1"], "unknown radio parameter 'nope'"),
+        (["--endpoint", "Z=pty:"], "argument --endpoint: Z=pty:: NAME must be one of gcs, A, B, C"),
+        (["--endpoint", "A=tcp:1.2.3.4:5"], "unknown transport scheme 'tcp'"),
+        (["--channel", "40"], "RadioParams.channel"),
+        (["--fleet", "/nonexistent.toml"], "link-emu: /nonexistent.toml: cannot read"),
+        (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
+        (["--duration", "inf"], "argument --duration: must be a finite number > 0; got 'inf'"),
+        (["--duration", "-1"], "argument --duration: must be a finite number > 0; got '-1'"),
+        (["--speedup", "0"], "argument --speedup: must be a finite number > 0"),
+        (["--ber", "nan"], "argument --ber: must be a finite number"),
+        (["--air-bps", "inf"], "argument --air-bps: must be a finite number > 0"),
+        (["--stats", "-1"], "argument --stats: must be a finite number >= 0"),
+        (["--seed", "x"], "argument --seed: must be an integer >= 0"),
+        (["run", "--port-base", "70000"], "argument --port-base: must be an integer within 0..65535"),
+        (["--bogus"], "link-emu: error: unrecognized arguments: --bogus"),
+    ],
+)
 def test_bad_arguments_are_one_line_and_exit_2(args, words):
-    r = subprocess.run([str(LINK_EMU), "--port-base", "0", *args] if args[0] != "run" else [str(LINK_EMU), *args],
-                       capture_output=True, text=True, timeout=10)
+    r = subprocess.run(
+        [str(LINK_EMU), "--port-base", "0", *args] if args[0] != "run" else [str(LINK_EMU), *args],
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
     assert r.returncode == 2 and r.stdout == ""  # no endpoint printed
     assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_duration_is_simulated_seconds(tmp_path):
     """--duration 3 at --speedup 10: 3 model seconds, in 0.3 s of wall time."""
-    r = subprocess.run([str(LINK_EMU), "--port-base", "0", "--json", "--speedup", "10", "--duration", "3"],
-                       capture_output=True, text=True, timeout=20)
+    r = subprocess.run(
+        [str(LINK_EMU), "--port-base", "0", "--json", "--speedup", "10", "--duration", "3"],
+        capture_output=True,
+        text=True,
+        timeout=20,
+    )
     assert r.returncode == 0, r.stderr
     final = json.loads(r.stdout.splitlines()[-1])["final"]
     assert 3.0 <= final["time_s"] < 3.0 + 10 * 0.5  # model seconds; a loaded machine may overshoot a turn
 
 
 def test_periodic_stats_and_ideal_mode():
-    proc = subprocess.Popen([str(LINK_EMU), "--ideal", "--port-base", "0", "--json", "--stats", "0.2",
-                             "--duration", "0.7"], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [str(LINK_EMU), "--ideal", "--port-base", "0", "--json", "--stats", "0.2", "--duration", "0.7"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     out, _ = proc.communicate(timeout=10)
     lines = [json.loads(l) for l in out.splitlines()]
     assert "endpoints" in lines[0] and "final" in lines[-1]

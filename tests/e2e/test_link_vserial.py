@@ -26,17 +26,43 @@ from link.radio.params import params_from_mapping
 pytestmark = pytest.mark.e2e
 
 VSERIAL = Path(__file__).resolve().parents[2] / "tools" / "vserial.py"
-FAST = ["--air-bps", "4000000", "--uart-baud", "4000000", "--param", "carrier_sense_s=0.0001",
-        "--param", "sense_delay_s=0.00005", "--param", "turnaround_s=0.0001", "--param", "flush_gap_s=0.0002",
-        "--param", "backoff_slot_s=0.00001"]
-FAST_PARAMS = {"air_bps": 4e6, "uart_baud": 4000000, "carrier_sense_s": 1e-4, "sense_delay_s": 5e-5,
-               "turnaround_s": 1e-4, "flush_gap_s": 2e-4, "backoff_slot_s": 1e-5}
+FAST = [
+    "--air-bps",
+    "4000000",
+    "--uart-baud",
+    "4000000",
+    "--param",
+    "carrier_sense_s=0.0001",
+    "--param",
+    "sense_delay_s=0.00005",
+    "--param",
+    "turnaround_s=0.0001",
+    "--param",
+    "flush_gap_s=0.0002",
+    "--param",
+    "backoff_slot_s=0.00001",
+]
+FAST_PARAMS = {
+    "air_bps": 4e6,
+    "uart_baud": 4000000,
+    "carrier_sense_s": 1e-4,
+    "sense_delay_s": 5e-5,
+    "turnaround_s": 1e-4,
+    "flush_gap_s": 2e-4,
+    "backoff_slot_s": 1e-5,
+}
 
 
-def pump(n_bytes: int, args: list[str], timeout_s: float, reader_delay_s: float = 0.0) -> tuple[bool, float, dict]:
+def pump(
+    n_bytes: int, args: list[str], timeout_s: float, reader_delay_s: float = 0.0
+) -> tuple[bool, float, dict]:
     """Write n random bytes into a0, read them from b0; (intact, elapsed_s, final stats)."""
-    proc = subprocess.Popen([sys.executable, str(VSERIAL), "--json", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(VSERIAL), "--json", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         ep = json.loads(proc.stdout.readline())["endpoints"]
         a = serial.Serial(ep["a0"], 115200, timeout=0, write_timeout=None)
@@ -45,7 +71,7 @@ def pump(n_bytes: int, args: list[str], timeout_s: float, reader_delay_s: float 
 
         def writer():  # blocks whenever the radio holds CTS off: backpressure reaches us
             for i in range(0, n_bytes, 4096):
-                a.write(data[i:i + 4096])
+                a.write(data[i : i + 4096])
 
         t0 = time.monotonic()
         th = threading.Thread(target=writer, daemon=True)
@@ -98,10 +124,16 @@ def test_plain_pair_without_radio_is_lossless(reader_delay_s):
 
 
 def test_vserial_prints_pairs_and_symlinks(tmp_path):
-    r = subprocess.run([sys.executable, str(VSERIAL), "--pairs", "2", "--link-dir", str(tmp_path),
-                        "--duration", "0.2"], capture_output=True, text=True, timeout=10)
+    r = subprocess.run(
+        [sys.executable, str(VSERIAL), "--pairs", "2", "--link-dir", str(tmp_path), "--duration", "0.2"],
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
     assert r.returncode == 0, r.stderr
     names = [line.split()[0] for line in r.stdout.splitlines()[:4]]
     assert names == ["a0", "b0", "a1", "b1"]
-    bad = subprocess.run([sys.executable, str(VSERIAL), "--pairs", "0"], capture_output=True, text=True, timeout=10)
+    bad = subprocess.run(
+        [sys.executable, str(VSERIAL), "--pairs", "0"], capture_output=True, text=True, timeout=10
+    )
     assert bad.returncode == 2 and "--pairs 0" in bad.stderr

@@ -50,8 +50,8 @@ from pathlib import Path
 import pytest
 
 from hil.fleet_file import parse_fleet
-from hil.summary import CLUSTER_TOL_M, RING_TOL_M
 from hil.lockstep.simulation import run_lockstep
+from hil.summary import CLUSTER_TOL_M, RING_TOL_M
 from tests.e2e.procs import Lines
 
 pytestmark = [pytest.mark.e2e, pytest.mark.realtime]
@@ -60,13 +60,47 @@ BIN = Path(sys.executable).parent
 SPEEDUP = "2"
 RADIUS_BOUND_M = 0.5
 SEPARATION_BOUND_M = 0.25
-SCHEMA_KEYS = {"fleet", "source", "seed", "runner", "position_view", "vehicles", "phases", "min_separation_m",
-               "min_separation_at_s", "min_separation_pair", "peak_input", "saturated_fraction",
-               "saturated_fraction_by_surface", "checks", "sim_s", "wall_s", "realtime_factor", "link"}
-PHASE_KEYS = {"index", "rho_d", "mu", "T", "euler_deg", "start_s", "end_s", "complete", "last_sample_s",
-              "max_abs_radius_error_m_at_end", "radius_error_m_at_end", "max_distance_from_centre_m_at_end",
-              "settle_s", "target_rho_m", "shape_error_m_at_end", "shape_settle_s", "centroid_offset_m_at_end",
-              "max_centroid_offset_m", "median_abs_radius_error_m_at_end"}
+SCHEMA_KEYS = {
+    "fleet",
+    "source",
+    "seed",
+    "runner",
+    "position_view",
+    "vehicles",
+    "phases",
+    "min_separation_m",
+    "min_separation_at_s",
+    "min_separation_pair",
+    "peak_input",
+    "saturated_fraction",
+    "saturated_fraction_by_surface",
+    "checks",
+    "sim_s",
+    "wall_s",
+    "realtime_factor",
+    "link",
+}
+PHASE_KEYS = {
+    "index",
+    "rho_d",
+    "mu",
+    "T",
+    "euler_deg",
+    "start_s",
+    "end_s",
+    "complete",
+    "last_sample_s",
+    "max_abs_radius_error_m_at_end",
+    "radius_error_m_at_end",
+    "max_distance_from_centre_m_at_end",
+    "settle_s",
+    "target_rho_m",
+    "shape_error_m_at_end",
+    "shape_settle_s",
+    "centroid_offset_m_at_end",
+    "max_centroid_offset_m",
+    "median_abs_radius_error_m_at_end",
+}
 
 
 @pytest.fixture(scope="module")
@@ -86,15 +120,45 @@ def lockstep(fleet_file):
 @pytest.fixture(scope="module")
 def realtime(fleet_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("rt") / "run"
-    gcs = subprocess.Popen([str(BIN / "gcs"), "--fleet", str(fleet_file), "--listen", "udpin:127.0.0.1:0",
-                            "--speedup", SPEEDUP, "--duration", "2000", "--out", str(out), "--quiet"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    gcs = subprocess.Popen(
+        [
+            str(BIN / "gcs"),
+            "--fleet",
+            str(fleet_file),
+            "--listen",
+            "udpin:127.0.0.1:0",
+            "--speedup",
+            SPEEDUP,
+            "--duration",
+            "2000",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     lines = Lines(gcs)
     try:
         port = lines.first(3, 60)[0].rsplit(":", 1)[1]
-        fm = subprocess.run([str(BIN / "firmware-model"), "--fleet", str(fleet_file), "--connect",
-                             f"udpout:127.0.0.1:{port}", "--speedup", SPEEDUP, "--duration", "32"],
-                            capture_output=True, text=True, timeout=120, check=False)
+        fm = subprocess.run(
+            [
+                str(BIN / "firmware-model"),
+                "--fleet",
+                str(fleet_file),
+                "--connect",
+                f"udpout:127.0.0.1:{port}",
+                "--speedup",
+                SPEEDUP,
+                "--duration",
+                "32",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
         assert fm.returncode == 0, fm.stderr
         fm_summary = json.loads(fm.stderr.split("firmware-model: summary ", 1)[1])
         gcs.terminate()
@@ -110,8 +174,10 @@ def realtime(fleet_file, tmp_path_factory):
     # The bounds hold while both processes keep real time; a slip (a loop re-anchored after
     # falling 0.25 s behind: an overloaded machine) shifts the vehicles' clock against the
     # formation's, by the slip itself.
-    assert fm_summary["slips"] == 0, ("the vehicles did not keep real time at --speedup 2: the comparison is void",
-                                      fm_summary["slips"])
+    assert fm_summary["slips"] == 0, (
+        "the vehicles did not keep real time at --speedup 2: the comparison is void",
+        fm_summary["slips"],
+    )
     return summary
 
 

@@ -20,7 +20,9 @@ BIN = Path(sys.executable).parent
 
 
 def _closed_before_start(argv: list[str], n_lines: int) -> tuple[int, str]:
-    proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         read_lines(proc, n_lines, 120)  # its endpoint lines: it waits for the start line now
         proc.stdin.close()
@@ -37,16 +39,26 @@ def _closed_before_start(argv: list[str], n_lines: int) -> tuple[int, str]:
 
 def test_firmware_model_stops_when_stdin_closes_before_the_start_line():
     code, err = _closed_before_start(
-        [str(BIN / "firmware-model"), "--fleet", str(ROOT / "examples" / "paper-ideal.toml"),
-         "--connect", "udpout:127.0.0.1:9", "--start-on-stdin"], 3)
+        [
+            str(BIN / "firmware-model"),
+            "--fleet",
+            str(ROOT / "examples" / "paper-ideal.toml"),
+            "--connect",
+            "udpout:127.0.0.1:9",
+            "--start-on-stdin",
+        ],
+        3,
+    )
     assert code == 1, err[-2000:]
-    assert err.strip().splitlines()[-1] == ("firmware-model: stdin closed before the start line "
-                                             "(the bench is gone): not flying")
+    assert err.strip().splitlines()[-1] == (
+        "firmware-model: stdin closed before the start line (the bench is gone): not flying"
+    )
     assert "summary" not in err  # it never flew
 
 
 def test_link_emu_stops_when_stdin_closes_before_the_start_line():
     code, err = _closed_before_start(
-        [str(BIN / "link-emu"), "run", "--json", "--start-on-stdin"], 1)  # one JSON line of endpoints
+        [str(BIN / "link-emu"), "run", "--json", "--start-on-stdin"], 1
+    )  # one JSON line of endpoints
     assert code == 1, err[-2000:]
     assert "link-emu: stdin closed before the start line (the bench is gone): not relaying" in err

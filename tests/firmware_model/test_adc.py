@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from firmware_model.adc import AdcParams, adc_convert, adc_init, ideal_counts
-from firmware_model.imu import GyroParams
+from firmware_model.sensors.adc import AdcParams, adc_convert, adc_init, ideal_counts
+from firmware_model.sensors.imu import GyroParams
 
 
 @pytest.fixture
@@ -87,8 +87,12 @@ def test_seeded_runs_repeat():
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"bits": 0}, "bits"), ({"vref_v": 0.0}, "vref_v"), ({"offset_error_lsb": -1.0}, "offset_error_lsb"),
-     ({"random_error_lsb": 1.5}, "random_error_lsb")],
+    [
+        ({"bits": 0}, "bits"),
+        ({"vref_v": 0.0}, "vref_v"),
+        ({"offset_error_lsb": -1.0}, "offset_error_lsb"),
+        ({"random_error_lsb": 1.5}, "random_error_lsb"),
+    ],
 )
 def test_bad_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):

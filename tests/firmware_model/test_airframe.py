@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from firmware_model.airframe import airframe_from_dict, load_airframe, modes
+from firmware_model.world.airframe import airframe_from_dict, load_airframe, modes
 
 
 def test_longitudinal_modes_match_errata():
@@ -66,8 +66,8 @@ def test_span():
 
 def test_trim_reads_as_zero_perturbation():
     """W0 = U0 tan(theta0) is the one trim body velocity of the truth and of the servo's states."""
-    from firmware_model.dynamics import AirframeDynamics
-    from firmware_model.perturbation import perturbation_states
+    from firmware_model.firmware.perturbation import perturbation_states
+    from firmware_model.world.dynamics import AirframeDynamics
 
     af = load_airframe()
     dyn = AirframeDynamics(af, 2, 0.01, np.zeros((2, 3)), np.array([0.0, 2.0]))

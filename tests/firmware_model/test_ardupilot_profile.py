@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.endpoint import VehicleEndpoint
+from firmware_model.firmware.endpoint import VehicleEndpoint
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from gcs.ground_endpoint import GroundEndpoint
 from link import wire
@@ -25,8 +25,10 @@ SYSID = 3
 
 
 def fleet(profile: str, n: int = 1) -> VehicleBatch:
-    return VehicleBatch([InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)],
-                        VehicleParams(command_profiles=(profile,) * n))
+    return VehicleBatch(
+        [InitialCondition((0.0, 20.0 * k, -100.0), 0.0) for k in range(n)],
+        VehicleParams(command_profiles=(profile,) * n),
+    )
 
 
 def fly(f: VehicleBatch, seconds: float, every_tick=None) -> None:
@@ -85,8 +87,9 @@ class Ground:
         return [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == command][-1], got
 
     def guided(self) -> None:
-        ack, _ = self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                              wire.CUSTOM_MODE_GUIDED)
+        ack, _ = self.command(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_GUIDED
+        )
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
 
     def target(self, phi_deg: float, theta_deg: float, psi_deg: float, mask: int, thrust: float):
@@ -117,13 +120,17 @@ def test_attitude_target_is_read_as_arduplane_reads_it():
     g.target(10.0, 2.0, 45.0, wire.TYPEMASK_ARDUPILOT, 0.9)  # throttle ignored: thrust unread
     U, phi, theta, psi = g.f.setpoint(0)
     assert U == U0 and math.degrees(phi) == pytest.approx(10.0, abs=1e-4)
-    assert math.degrees(theta) == pytest.approx(2.0, abs=1e-4) and math.degrees(psi) == pytest.approx(45.0, abs=1e-4)
+    assert math.degrees(theta) == pytest.approx(2.0, abs=1e-4) and math.degrees(psi) == pytest.approx(
+        45.0, abs=1e-4
+    )
     assert not np.isfinite(g.f.throttle_until_s[0]) or g.f.throttle_until_s[0] < g.f.time_s
     # attitude ignored but the roll-rate bit clear: ArduPlane still takes the roll from q
     g.target(-5.0, 7.0, 90.0, wire.TYPEMASK_ATTITUDE_IGNORE | 0b110 | wire.TYPEMASK_THROTTLE_IGNORE, 0.0)
     _, phi, theta, psi = g.f.setpoint(0)
     assert math.degrees(phi) == pytest.approx(-5.0, abs=1e-4)
-    assert math.degrees(theta) == pytest.approx(2.0, abs=1e-4) and math.degrees(psi) == pytest.approx(45.0, abs=1e-4)
+    assert math.degrees(theta) == pytest.approx(2.0, abs=1e-4) and math.degrees(psi) == pytest.approx(
+        45.0, abs=1e-4
+    )
     # thrust not ignored: a throttle, forced for GUIDED_TIMEOUT, flown as the airspeed it holds
     g.target(0.0, 0.0, 0.0, wire.TYPEMASK_BODY_RATES_IGNORE, 0.06)
     assert g.f.sp_throttle[0] == pytest.approx(0.06) and g.f.setpoint(0)[0] == U0
@@ -138,7 +145,9 @@ def test_throttle_speed_grows_with_throttle_and_trim_throttle_holds_trim():
     f = fleet("ardupilot")
     lo, hi = f._thrust_span
     trim_throttle = -lo / (hi - lo)  # dt = 0: the trim thrust
-    assert float(f.throttle_airspeed_mps(trim_throttle, f.airframe.theta0_rad)) == pytest.approx(f.airframe.U0_mps)
+    assert float(f.throttle_airspeed_mps(trim_throttle, f.airframe.theta0_rad)) == pytest.approx(
+        f.airframe.U0_mps
+    )
     speeds = f.throttle_airspeed_mps(np.array([0.0, 0.1, 0.2]), f.airframe.theta0_rad)
     assert np.all(np.diff(speeds) > 0)
     with pytest.raises(ValueError, match="no throttle"):
@@ -150,16 +159,29 @@ def test_ground_sends_attitude_and_change_speed_that_the_vehicle_flies():
     airspeed by DO_CHANGE_SPEED when it moved by more than the deadband, at most per interval."""
     f = fleet("ardupilot")
     ep = VehicleEndpoint(f, 0, SYSID)
-    ground = GroundEndpoint([("A", SYSID)], (35.0, 139.0, 0.0), profiles=["ardupilot"],
-                            speed_deadband_mps=0.25, speed_interval_s=1.0)
+    ground = GroundEndpoint(
+        [("A", SYSID)],
+        (35.0, 139.0, 0.0),
+        profiles=["ardupilot"],
+        speed_deadband_mps=0.25,
+        speed_interval_s=1.0,
+    )
     g = Ground(f)
     g.ep = ep
     g.guided()
 
     class Step:
         def __init__(self, U, phi):
-            self.commands = type("C", (), {"U_mps": np.array([U]), "phi_rad": np.array([phi]),
-                                           "theta_rad": np.array([0.0]), "psi_rad": np.array([0.0])})
+            self.commands = type(
+                "C",
+                (),
+                {
+                    "U_mps": np.array([U]),
+                    "phi_rad": np.array([phi]),
+                    "theta_rad": np.array([0.0]),
+                    "psi_rad": np.array([0.0]),
+                },
+            )
 
     def exchange(U, phi, now):
         frames = ground.commands(Step(U, phi), now)[SYSID]

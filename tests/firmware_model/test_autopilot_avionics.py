@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.airframe import load_airframe
-from firmware_model.autopilot_avionics import AvionicsAutopilot, AvionicsParams
-from firmware_model.autopilot_ideal import IdealAutopilot
-from firmware_model.command_shaper import CommandShaper, ShaperParams
-from firmware_model.dynamics import AirframeDynamics
-from firmware_model.gps import GpsFix, GpsParams
-from firmware_model.perturbation import perturbation_states
-from firmware_model.servo_design import design_servo
+from firmware_model.autopilots.avionics import AvionicsAutopilot, AvionicsParams
+from firmware_model.autopilots.ideal import IdealAutopilot
+from firmware_model.firmware.command_shaper import CommandShaper, ShaperParams
+from firmware_model.firmware.perturbation import perturbation_states
+from firmware_model.firmware.servo_design import design_servo
+from firmware_model.sensors.gps import GpsFix, GpsParams
 from firmware_model.vehicle import VehicleParams
+from firmware_model.world.airframe import load_airframe
+from firmware_model.world.dynamics import AirframeDynamics
 
 AF = load_airframe()
 DESIGN = design_servo(100.0, AF)
@@ -33,11 +33,13 @@ def fly(kind, T, setpoints, n=3, seed=1, params=None):
         ap = IdealAutopilot(DESIGN, AF, n)
     ap.reset(dyn.truth)
     sh = CommandShaper(n, 0.01, ShaperParams())
-    sh.reset(dyn.truth.airspeed_mps.copy(), dyn.truth.euler_rad[:, 1].copy(), dyn.truth.euler_rad[:, 2].copy())
+    sh.reset(
+        dyn.truth.airspeed_mps.copy(), dyn.truth.euler_rad[:, 1].copy(), dyn.truth.euler_rad[:, 2].copy()
+    )
     ref = np.zeros((n, 4))
     psi0 = dyn.truth.euler_rad[:, 2].copy()
     log = {"x": [], "surf": [], "cmd": [], "est": [], "fix_seq": []}
-    for k in range(int(round(T * 100))):
+    for _k in range(int(round(T * 100))):
         t = dyn.time_s
         U, dpsi = setpoints(t)
         sh.update(np.full(n, U), np.full(n, AF.theta0_rad), psi0 + dpsi)
@@ -109,7 +111,9 @@ def test_outputs_are_pwm_quantized_within_limits(heading_runs):
     sat = (cmd < lo) | (cmd > hi)  # where the command was beyond a limit, the output sits on it
     assert np.all(np.isclose(surf[sat], np.broadcast_to(np.where(cmd > hi, hi, lo), cmd.shape)[sat]))
     inside = ~sat
-    assert np.all(np.abs(surf[inside] - cmd[inside]) <= 0.51 * np.broadcast_to(ap.pwm.si_per_count, cmd.shape)[inside])
+    assert np.all(
+        np.abs(surf[inside] - cmd[inside]) <= 0.51 * np.broadcast_to(ap.pwm.si_per_count, cmd.shape)[inside]
+    )
     assert np.mean(sat) < 0.05  # the shaped references keep the surfaces off their limits
 
 
@@ -142,7 +146,7 @@ def test_seeded_runs_repeat_and_kernels_match_reference():
 
 
 def test_fleet_flies_with_emulated_avionics():
-    from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+    from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 
     fleet = VehicleBatch(
         [InitialCondition((0.0, 0.0, -100.0), 0.0), InitialCondition((0.0, 20.0, -100.0), 0.5)],
@@ -160,7 +164,7 @@ def test_fleet_flies_with_emulated_avionics():
 
 
 def test_integer_sine_table_is_accurate():
-    from firmware_model.nav_filter import SINE_MAX_ERROR, sincos_q16
+    from firmware_model.firmware.nav_filter import SINE_MAX_ERROR, sincos_q16
 
     a = np.linspace(-7.0, 7.0, 4001)
     s, c = sincos_q16(np.floor(a * 2**16 + 0.5))
@@ -212,7 +216,7 @@ def test_position_report_smooths_the_gps_jitter_and_keeps_its_slow_error():
 
 
 def test_raw_report_is_the_gps_fix():
-    from firmware_model.nav_filter import PositionReportParams
+    from firmware_model.firmware.nav_filter import PositionReportParams
 
     rep, raw, _, ap = fly_reports(AvionicsParams(report=PositionReportParams(filtered=False)), T=3.0)
     assert ap.latest_fix is ap.latest_gps_fix

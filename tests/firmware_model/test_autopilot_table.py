@@ -1,4 +1,4 @@
-"""The autopilot seam (firmware_model/autopilot.py): one Protocol, one table, one signature."""
+"""The autopilot seam (firmware_model/autopilots/seam.py): one Protocol, one table, one signature."""
 
 from __future__ import annotations
 
@@ -12,12 +12,11 @@ import numpy as np
 import pytest
 
 import firmware_model
-from firmware_model.airframe import load_airframe
-from firmware_model.autopilot import AVIONICS_KINDS, Autopilot
-from firmware_model.vehicle import AUTOPILOTS
-from firmware_model.dynamics import AirframeDynamics
-from firmware_model.servo_design import design_servo
-from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
+from firmware_model.autopilots.seam import AVIONICS_KINDS, Autopilot
+from firmware_model.firmware.servo_design import design_servo
+from firmware_model.vehicle import AUTOPILOTS, InitialCondition, VehicleBatch, VehicleParams
+from firmware_model.world.airframe import load_airframe
+from firmware_model.world.dynamics import AirframeDynamics
 
 AF = load_airframe()
 DESIGN = design_servo(100.0, AF)
@@ -36,7 +35,7 @@ def test_every_kind_has_the_one_constructor_signature(kind):
     assert tuple(p.name for p in params[: len(SIGNATURE)]) == SIGNATURE
     assert all(p.kind is p.POSITIONAL_OR_KEYWORD for p in params[: len(SIGNATURE)])
     # anything beyond the five is keyword-only and optional; no catch-all
-    for p in params[len(SIGNATURE):]:
+    for p in params[len(SIGNATURE) :]:
         assert p.kind is p.KEYWORD_ONLY and p.default is not p.empty, (kind, p)
     assert not any(p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL) for p in params)
 
@@ -90,12 +89,23 @@ def _project_imports(path: Path) -> set[str]:
     return names
 
 
-@pytest.mark.parametrize("path", sorted(PACKAGE.glob("autopilot_*.py")), ids=lambda p: p.name)
+AUTOPILOT_FILES = sorted(
+    p for p in (PACKAGE / "autopilots").glob("*.py") if p.stem not in {"__init__", "seam"}
+)
+
+
+def test_the_three_autopilot_files_are_found():
+    assert [p.stem for p in AUTOPILOT_FILES] == ["avionics", "fixed_servo", "ideal"]
+
+
+@pytest.mark.parametrize("path", AUTOPILOT_FILES, ids=lambda p: p.name)
 def test_no_autopilot_imports_another(path):
-    siblings = {f"firmware_model.{p.stem}" for p in PACKAGE.glob("autopilot_*.py")} - {f"firmware_model.{path.stem}"}
+    siblings = {f"firmware_model.autopilots.{p.stem}" for p in AUTOPILOT_FILES} - {
+        f"firmware_model.autopilots.{path.stem}"
+    }
     imported = _project_imports(path)
     assert not imported & siblings
-    assert "firmware_model.autopilot" not in imported and "firmware_model.vehicle" not in imported
+    assert "firmware_model.autopilots.seam" not in imported and "firmware_model.vehicle" not in imported
 
 
 def test_naming_the_kinds_loads_no_numerical_module():

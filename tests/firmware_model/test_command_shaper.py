@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from firmware_model.command_shaper import CommandShaper, ShaperParams
+from firmware_model.firmware.command_shaper import CommandShaper, ShaperParams
 from link.units import GRAVITY_MPS2
 
 
@@ -11,7 +11,15 @@ def run(shaper, U, theta, psi, seconds):
     out = []
     for _ in range(int(seconds / shaper.dt_s)):
         shaper.update(U, theta, psi)
-        out.append((shaper.U_ref.copy(), shaper.theta_ref.copy(), shaper.psi_ref.copy(), shaper.r_ref.copy(), shaper.phi_ref.copy()))
+        out.append(
+            (
+                shaper.U_ref.copy(),
+                shaper.theta_ref.copy(),
+                shaper.psi_ref.copy(),
+                shaper.r_ref.copy(),
+                shaper.phi_ref.copy(),
+            )
+        )
     return [np.array(x) for x in zip(*out)]
 
 
@@ -51,7 +59,9 @@ def test_speed_slews_asymmetrically_and_clamps():
     np.testing.assert_allclose(U[-1], [p.U_max_mps, p.U_min_mps])
 
 
-@pytest.mark.parametrize("field,value", [("roll_rate_dps", 0.0), ("U_min_mps", float("nan")), ("phi_max_deg", 85.0)])
+@pytest.mark.parametrize(
+    "field,value", [("roll_rate_dps", 0.0), ("U_min_mps", float("nan")), ("phi_max_deg", 85.0)]
+)
 def test_bad_parameters_name_themselves(field, value):
     with pytest.raises(ValueError, match=field):
         ShaperParams(**{field: value})

@@ -7,11 +7,11 @@ import dataclasses
 
 import pytest
 
-from firmware_model.airframe import load_airframe
-from firmware_model.autopilot import AVIONICS_KINDS
+from firmware_model.autopilots.seam import AVIONICS_KINDS
 from firmware_model.description import describe_vehicle
-from firmware_model.gps import GpsParams
+from firmware_model.sensors.gps import GpsParams
 from firmware_model.vehicle import VehicleParams
+from firmware_model.world.airframe import load_airframe
 from gcs.config import VehicleFacts
 from link import wire
 
@@ -30,7 +30,10 @@ def test_values_come_from_the_vehicle_tables():
     # the relative error is the own part of the error (the common part is the fleet's, shared)
     assert d["gps_relative_m"] == GpsParams().own_accuracy_m < d["gps_accuracy_m"]
     assert (d["airspeed_min_mps"], d["airspeed_trim_mps"], d["airspeed_max_mps"]) == (
-        wire.AIRSPEED_MIN_MPS, wire.AIRSPEED_TRIM_MPS, wire.AIRSPEED_MAX_MPS)
+        wire.AIRSPEED_MIN_MPS,
+        wire.AIRSPEED_TRIM_MPS,
+        wire.AIRSPEED_MAX_MPS,
+    )
     assert d["airspeed_min_mps"] < d["airspeed_trim_mps"] < d["airspeed_max_mps"]
     assert d["airspeed_trim_mps"] == load_airframe().U0_mps  # the wire's trim is the airframe's
 
@@ -49,4 +52,3 @@ def test_the_shaper_and_the_description_share_the_speed_envelope():
 def test_describe_vehicle_wants_vehicle_params():
     with pytest.raises(TypeError, match="VehicleParams"):
         describe_vehicle({"avionics": "ideal"})
-

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from firmware_model.airframe import load_airframe
-from firmware_model.dynamics import AirframeDynamics, rotation_body_to_ned
+from firmware_model.world.airframe import load_airframe
+from firmware_model.world.dynamics import AirframeDynamics, rotation_body_to_ned
 from link.units import GRAVITY_MPS2
 
 
@@ -39,7 +39,9 @@ def test_specific_force_at_trim_is_minus_gravity_in_body_axes():
 def test_rotation_is_proper(rng):
     ang = rng.uniform(-np.pi, np.pi, (50, 3))
     R = rotation_body_to_ned(ang[:, 0], ang[:, 1] / 2, ang[:, 2])
-    np.testing.assert_allclose(R @ np.transpose(R, (0, 2, 1)), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        R @ np.transpose(R, (0, 2, 1)), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
 
 

@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink endpoint (firmware_model/endpoint.py) with in-memory bytes.
+"""The vehicle's MAVLink endpoint (firmware_model/firmware/endpoint.py) with in-memory bytes.
 
 A ground-station codec (sysid 255, compid 190, ``link.wire``) talks to the endpoint of one
 vehicle of a real ``VehicleBatch``; no sockets, no clock: ``now_s`` is the fleet's time.
@@ -12,9 +12,9 @@ import struct
 import numpy as np
 import pytest
 
-from firmware_model.command_shaper import ShaperParams
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
+from firmware_model.firmware.command_shaper import ShaperParams
+from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 from link.wire import mavlink
 
@@ -64,17 +64,29 @@ class Gcs:
         return (acks[-1] if acks else None), got
 
     def guided(self):
-        ack, _ = self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                              wire.CUSTOM_MODE_GUIDED)
+        ack, _ = self.command(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_GUIDED
+        )
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         return ack
 
-    def setpoint(self, phi=0.0, theta=0.0, psi=0.0, U=12.5, mask=wire.TYPEMASK_BODY_RATES_IGNORE,
-                 target=SYSID, thrust=None):
+    def setpoint(
+        self,
+        phi=0.0,
+        theta=0.0,
+        psi=0.0,
+        U=12.5,
+        mask=wire.TYPEMASK_BODY_RATES_IGNORE,
+        target=SYSID,
+        thrust=None,
+    ):
         q = wire.euler_to_quaternion(phi, theta, psi)
         t = wire.airspeed_to_thrust(U) if thrust is None else thrust
-        self.send(self.mav.set_attitude_target_encode(int(self.fleet.time_s * 1000), target, 1, mask,
-                                                      list(q), 0, 0, 0, t))
+        self.send(
+            self.mav.set_attitude_target_encode(
+                int(self.fleet.time_s * 1000), target, 1, mask, list(q), 0, 0, 0, t
+            )
+        )
 
 
 @pytest.fixture(scope="module")
@@ -84,9 +96,15 @@ def design():
 
 
 def make(design, params: EndpointParams | None = None, version: int = 2, heading_deg: float = 30.0):
-    fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), math.radians(heading_deg)),
-                   InitialCondition((0.0, 50.0, -100.0), 0.0)],
-                  VehicleParams(), rng=np.random.default_rng(1), design=design)
+    fleet = VehicleBatch(
+        [
+            InitialCondition((0.0, 0.0, -100.0), math.radians(heading_deg)),
+            InitialCondition((0.0, 50.0, -100.0), 0.0),
+        ],
+        VehicleParams(),
+        rng=np.random.default_rng(1),
+        design=design,
+    )
     ep = VehicleEndpoint(fleet, 0, SYSID, version, params)
     return fleet, ep, Gcs(fleet, ep, version)
 
@@ -172,7 +190,11 @@ def test_request_autopilot_version_and_home(design):
     ack, got = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
     (home,) = gcs.of("HOME_POSITION", got)
     lat, lon, alt = fleet.params.origin_lla
-    assert (home.latitude, home.longitude, home.altitude) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1e3))
+    assert (home.latitude, home.longitude, home.altitude) == (
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round(alt * 1e3),
+    )
     ack, got = gcs.command(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and gcs.of("AUTOPILOT_VERSION", got)
 
@@ -205,9 +227,13 @@ def test_mode_switches_by_command_long_and_set_mode(design):
     assert wire.decode_heartbeat(gcs.of("HEARTBEAT", gcs.run(1.0))[-1]).mode_name == "GUIDED"
     ack, _ = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99)
     assert ack.result == mavlink.MAV_RESULT_DENIED and ep.guided
-    gcs.send(gcs.mav.set_mode_encode(SYSID, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_CRUISE))
+    gcs.send(
+        gcs.mav.set_mode_encode(SYSID, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_CRUISE)
+    )
     acks = gcs.of("COMMAND_ACK", gcs.run(0.0))
-    assert acks[-1].command == mavlink.MAVLINK_MSG_ID_SET_MODE and acks[-1].result == mavlink.MAV_RESULT_ACCEPTED
+    assert (
+        acks[-1].command == mavlink.MAVLINK_MSG_ID_SET_MODE and acks[-1].result == mavlink.MAV_RESULT_ACCEPTED
+    )
     assert not ep.guided
 
 
@@ -248,11 +274,26 @@ def test_type_mask_ignore_bits(design):
 def test_thrust_body_set_uses_the_extension(design):
     fleet, ep, gcs = make(design)
     gcs.guided()
-    frame = bytearray(gcs.codec.pack(gcs.mav.set_attitude_target_encode(
-        0, SYSID, 1, 7 | wire.TYPEMASK_THRUST_BODY_SET, list(wire.euler_to_quaternion(0, 0, 0.3)), 0, 0, 0, 0.0)))
+    frame = bytearray(
+        gcs.codec.pack(
+            gcs.mav.set_attitude_target_encode(
+                0,
+                SYSID,
+                1,
+                7 | wire.TYPEMASK_THRUST_BODY_SET,
+                list(wire.euler_to_quaternion(0, 0, 0.3)),
+                0,
+                0,
+                0,
+                0.0,
+            )
+        )
+    )
     payload = bytes(frame[10:-2]) + struct.pack("<f", 1.0)  # thrust_body[0] = 1.0 -> max speed
     header = bytes([0xFD, len(payload)]) + bytes(frame[2:10])
-    crc = mavlink.x25crc(header[1:] + payload + bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])).crc
+    crc = mavlink.x25crc(
+        header[1:] + payload + bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])
+    ).crc
     gcs.send_raw(header + payload + struct.pack("<H", crc))
     assert math.isclose(fleet.setpoint(0)[0], wire.AIRSPEED_MAX_MPS)
 
@@ -329,8 +370,14 @@ def test_failsafe_timer_starts_at_the_switch_to_guided(design):
 def test_garbage_crc_and_truncation_are_counted_and_valid_setpoints_still_apply(design):
     fleet, ep, gcs = make(design)
     gcs.guided()
-    good = [gcs.codec.pack(gcs.mav.set_attitude_target_encode(
-        0, SYSID, 1, 7, list(wire.euler_to_quaternion(0, 0, k / 10)), 0, 0, 0, 0.5)) for k in range(1, 5)]
+    good = [
+        gcs.codec.pack(
+            gcs.mav.set_attitude_target_encode(
+                0, SYSID, 1, 7, list(wire.euler_to_quaternion(0, 0, k / 10)), 0, 0, 0, 0.5
+            )
+        )
+        for k in range(1, 5)
+    ]
     bad_crc = bytearray(good[0])
     bad_crc[15] ^= 0xFF
     gcs.send_raw(b"\x55" * 17 + good[0])
@@ -364,12 +411,15 @@ def test_wire_speed_range_is_the_shapers_and_trim_is_the_airframes(design):
     assert wire.AIRSPEED_TRIM_MPS == fleet.trim_speed_mps == fleet.airframe.U0_mps
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"failsafe_timeout_s": 0.0}, "failsafe_timeout_s"),
-    ({"heartbeat_rate_hz": float("nan")}, "heartbeat_rate_hz"),
-    ({"position_rate_hz": -1.0}, "position_rate_hz"),
-    ({"initial_mode": "AUTO"}, "initial_mode"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"failsafe_timeout_s": 0.0}, "failsafe_timeout_s"),
+        ({"heartbeat_rate_hz": float("nan")}, "heartbeat_rate_hz"),
+        ({"position_rate_hz": -1.0}, "position_rate_hz"),
+        ({"initial_mode": "AUTO"}, "initial_mode"),
+    ],
+)
 def test_bad_parameters_name_themselves(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EndpointParams(**kwargs)
@@ -385,7 +435,7 @@ def test_bad_sysid_is_refused(design):
 def test_refused_mode_changes_keep_memory_bounded(design):
     """Regression (issue 9, item 3): a flood of refused mode changes grew the STATUSTEXT log
     7.5 MiB/s; the latest STATUSTEXT_KEEP are kept and every one is counted."""
-    from firmware_model.endpoint import STATUSTEXT_KEEP
+    from firmware_model.firmware.endpoint import STATUSTEXT_KEEP
 
     fleet, ep, gcs = make(design)
     for _ in range(500):

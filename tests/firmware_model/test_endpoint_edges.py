@@ -1,4 +1,4 @@
-"""The vehicle endpoint (firmware_model/endpoint.py) at its edges: exact answers and boundaries.
+"""The vehicle endpoint (firmware_model/firmware/endpoint.py) at its edges: exact answers and boundaries.
 
 What the mutation triage (issue 12) found untested: the exact COMMAND_ACK of every command and
 its refusals, the parameter protocol (list pacing, read by index / name, set / refuse), the
@@ -20,11 +20,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from firmware_model.endpoint import ENDPOINT_COUNTERS, FLIGHT_SW_VERSION, EndpointParams, VehicleEndpoint
-from firmware_model.loiter import LoiterTarget, height_hold_pitch, loiter_heading
-from firmware_model.mode import Mode
-from firmware_model.params import PARAMS
-from firmware_model.sys_status import GPS, NAVIGATION, PREARM
+from firmware_model.firmware.endpoint import (
+    ENDPOINT_COUNTERS,
+    FLIGHT_SW_VERSION,
+    EndpointParams,
+    VehicleEndpoint,
+)
+from firmware_model.firmware.loiter import LoiterTarget, height_hold_pitch, loiter_heading
+from firmware_model.firmware.mode import Mode
+from firmware_model.firmware.params import PARAMS
+from firmware_model.firmware.sys_status import GPS, NAVIGATION, PREARM
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleFix, VehicleParams
 from link import wire
 from link.signing import LinkSigning
@@ -54,8 +59,16 @@ def batch(design, n=2, heading_deg=30.0, **vehicle):
 class Bench:
     """A ground codec and one endpoint; every call says when it happens (``t``)."""
 
-    def __init__(self, fleet, index=0, params=None, version=2, now_s=None, gcs=(wire.GCS_SYSID, wire.GCS_COMPID),
-                 signing=None):
+    def __init__(
+        self,
+        fleet,
+        index=0,
+        params=None,
+        version=2,
+        now_s=None,
+        gcs=(wire.GCS_SYSID, wire.GCS_COMPID),
+        signing=None,
+    ):
         self.fleet = fleet
         self.ep = VehicleEndpoint(fleet, index, SYSID, version, params, now_s=now_s, signing=signing)
         self.codec = wire.WireCodec(*gcs, version)
@@ -78,8 +91,18 @@ class Bench:
         ack, got = self.command(t, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, custom)
         return ack.result, got
 
-    def setpoint(self, t: float, phi=0.0, theta=0.0, psi=0.0, thrust=0.5, mask=wire.TYPEMASK_BODY_RATES_IGNORE,
-                 target=SYSID, compid=1, boot_ms=None):
+    def setpoint(
+        self,
+        t: float,
+        phi=0.0,
+        theta=0.0,
+        psi=0.0,
+        thrust=0.5,
+        mask=wire.TYPEMASK_BODY_RATES_IGNORE,
+        target=SYSID,
+        compid=1,
+        boot_ms=None,
+    ):
         q = list(wire.euler_to_quaternion(phi, theta, psi))
         boot = int(round(t * 1000)) if boot_ms is None else boot_ms
         self.send(self.mav.set_attitude_target_encode(boot, target, compid, mask, q, 0, 0, 0, thrust), t)
@@ -129,28 +152,40 @@ class StubFleet:
 
 
 def stub_fix(t=0.0, seq=0, pos=(100.0, -20.0, -80.0), vel=(3.0, 4.0, 0.0), speed=5.0):
-    return VehicleFix(time_s=t, pos_ned_m=np.array(pos), vel_ned_mps=np.array(vel), ground_speed_mps=speed,
-                      course_rad=0.9, lat_deg=35.001, lon_deg=139.002, alt_m=80.0, fix_seq=seq)
+    return VehicleFix(
+        time_s=t,
+        pos_ned_m=np.array(pos),
+        vel_ned_mps=np.array(vel),
+        ground_speed_mps=speed,
+        course_rad=0.9,
+        lat_deg=35.001,
+        lon_deg=139.002,
+        alt_m=80.0,
+        fix_seq=seq,
+    )
 
 
 # -- configuration -------------------------------------------------------------------------------
-@pytest.mark.parametrize("kwargs,message", [
-    ({"failsafe_timeout_s": 0.0}, "endpoint.failsafe_timeout_s must be a finite number > 0; got 0.0"),
-    ({"heartbeat_rate_hz": math.inf}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got inf"),
-    ({"heartbeat_rate_hz": -1.0}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got -1.0"),
-    ({"heartbeat_rate_hz": "1"}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got '1'"),
-    ({"position_rate_hz": -0.5}, "endpoint.position_rate_hz must be a finite number >= 0; got -0.5"),
-    ({"attitude_rate_hz": math.nan}, "endpoint.attitude_rate_hz must be a finite number >= 0; got nan"),
-    ({"tx_queue_limit_bytes": 0}, "endpoint.tx_queue_limit_bytes must be a finite number > 0; got 0"),
-    ({"sys_status_rate_hz": -1.0}, "endpoint.sys_status_rate_hz must be a finite number >= 0; got -1.0"),
-    ({"param_rate_hz": 0.0}, "endpoint.param_rate_hz must be a finite number > 0; got 0.0"),
-    ({"tx_slot_period_s": -0.1}, "endpoint.tx_slot_period_s must be a finite number >= 0; got -0.1"),
-    ({"failsafe_action": 3}, "endpoint.failsafe_action must be one of [0, 1, 2]; got 3"),
-    ({"loiter_radius_m": 10.0}, "endpoint.loiter_radius_m: loiter radius must be finite"),
-    ({"position_source": "gps"}, "endpoint.position_source must be 'fix' or 'truth'; got 'gps'"),
-    ({"position_source": "truth"}, "endpoint.position_source 'truth' needs a position_rate_hz > 0"),
-    ({"initial_mode": "LOITER"}, "endpoint.initial_mode must be 'CRUISE' or 'GUIDED'; got 'LOITER'"),
-])
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"failsafe_timeout_s": 0.0}, "endpoint.failsafe_timeout_s must be a finite number > 0; got 0.0"),
+        ({"heartbeat_rate_hz": math.inf}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got inf"),
+        ({"heartbeat_rate_hz": -1.0}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got -1.0"),
+        ({"heartbeat_rate_hz": "1"}, "endpoint.heartbeat_rate_hz must be a finite number > 0; got '1'"),
+        ({"position_rate_hz": -0.5}, "endpoint.position_rate_hz must be a finite number >= 0; got -0.5"),
+        ({"attitude_rate_hz": math.nan}, "endpoint.attitude_rate_hz must be a finite number >= 0; got nan"),
+        ({"tx_queue_limit_bytes": 0}, "endpoint.tx_queue_limit_bytes must be a finite number > 0; got 0"),
+        ({"sys_status_rate_hz": -1.0}, "endpoint.sys_status_rate_hz must be a finite number >= 0; got -1.0"),
+        ({"param_rate_hz": 0.0}, "endpoint.param_rate_hz must be a finite number > 0; got 0.0"),
+        ({"tx_slot_period_s": -0.1}, "endpoint.tx_slot_period_s must be a finite number >= 0; got -0.1"),
+        ({"failsafe_action": 3}, "endpoint.failsafe_action must be one of [0, 1, 2]; got 3"),
+        ({"loiter_radius_m": 10.0}, "endpoint.loiter_radius_m: loiter radius must be finite"),
+        ({"position_source": "gps"}, "endpoint.position_source must be 'fix' or 'truth'; got 'gps'"),
+        ({"position_source": "truth"}, "endpoint.position_source 'truth' needs a position_rate_hz > 0"),
+        ({"initial_mode": "LOITER"}, "endpoint.initial_mode must be 'CRUISE' or 'GUIDED'; got 'LOITER'"),
+    ],
+)
 def test_bad_endpoint_parameters_are_refused_with_their_reason(kwargs, message):
     with pytest.raises(ValueError) as info:
         EndpointParams(**kwargs)
@@ -158,12 +193,26 @@ def test_bad_endpoint_parameters_are_refused_with_their_reason(kwargs, message):
 
 
 def test_the_edges_of_the_endpoint_parameters_are_accepted():
-    p = EndpointParams(position_rate_hz=0.0, attitude_rate_hz=0.0, sys_status_rate_hz=0.0, tx_slot_period_s=0.0,
-                       failsafe_action=2, loiter_radius_m=-60.0, initial_mode="GUIDED")
+    p = EndpointParams(
+        position_rate_hz=0.0,
+        attitude_rate_hz=0.0,
+        sys_status_rate_hz=0.0,
+        tx_slot_period_s=0.0,
+        failsafe_action=2,
+        loiter_radius_m=-60.0,
+        initial_mode="GUIDED",
+    )
     assert (p.position_rate_hz, p.failsafe_action, p.loiter_radius_m) == (0.0, 2, -60.0)
-    assert EndpointParams(failsafe_action=1, position_source="truth", position_rate_hz=5).position_source == "truth"
-    assert EndpointParams(failsafe_timeout_s=1e-3, heartbeat_rate_hz=100, param_rate_hz=0.5,
-                          tx_queue_limit_bytes=1).tx_queue_limit_bytes == 1
+    assert (
+        EndpointParams(failsafe_action=1, position_source="truth", position_rate_hz=5).position_source
+        == "truth"
+    )
+    assert (
+        EndpointParams(
+            failsafe_timeout_s=1e-3, heartbeat_rate_hz=100, param_rate_hz=0.5, tx_queue_limit_bytes=1
+        ).tx_queue_limit_bytes
+        == 1
+    )
 
 
 def test_sysid_and_index_bounds(design):
@@ -181,7 +230,9 @@ def test_a_new_endpoint_has_zero_counters_and_says_what_its_heartbeat_will(desig
     b = Bench(batch(design))
     ep = b.ep
     assert all(ep.counters[k] == 0 for k in ENDPOINT_COUNTERS)
-    assert ep.last_setpoint_latency_s is None and ep.last_gcs_heartbeat_s is None and ep.ground_heartbeats == 0
+    assert (
+        ep.last_setpoint_latency_s is None and ep.last_gcs_heartbeat_s is None and ep.ground_heartbeats == 0
+    )
     assert ep.armed is True and ep.nav is None and ep.mode.state is Mode.CRUISE
     (hb,) = of(b.poll(0.0), "HEARTBEAT")
     assert ep.status() == wire.decode_heartbeat(hb)
@@ -203,7 +254,11 @@ def test_start_time_initial_guided_and_the_failsafe_at_its_exact_boundary(design
     got = b.poll(7.001)
     assert ep.failsafe and ep.mode.state is Mode.FAILSAFE and ep.counters["failsafe_engaged"] == 1
     assert texts(got) == [(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: no setpoint 2s, hdg 030 12.5m/s")]
-    assert ep.statustexts[-1] == (7.001, mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: no setpoint 2s, hdg 030 12.5m/s")
+    assert ep.statustexts[-1] == (
+        7.001,
+        mavlink.MAV_SEVERITY_CRITICAL,
+        "Failsafe: no setpoint 2s, hdg 030 12.5m/s",
+    )
 
 
 def test_failsafe_boundary_counts_from_the_last_setpoint_and_flies_its_heading(design):
@@ -251,8 +306,9 @@ def test_failsafe_with_a_changed_timeout_and_cruise_speed(design):
     assert fleet.setpoint(0)[0] == 14.0
 
 
-@pytest.mark.parametrize("action,mode,custom", [(1, Mode.RTL, wire.CUSTOM_MODE_RTL),
-                                                (2, Mode.LOITER, wire.CUSTOM_MODE_LOITER)])
+@pytest.mark.parametrize(
+    "action,mode,custom", [(1, Mode.RTL, wire.CUSTOM_MODE_RTL), (2, Mode.LOITER, wire.CUSTOM_MODE_LOITER)]
+)
 def test_failsafe_rtl_and_loiter_navigate_and_a_mode_change_clears_them(design, action, mode, custom):
     fleet = batch(design)
     b = Bench(fleet, params=EndpointParams(failsafe_action=action))
@@ -260,7 +316,11 @@ def test_failsafe_rtl_and_loiter_navigate_and_a_mode_change_clears_them(design, 
     b.mode(0.0, wire.CUSTOM_MODE_GUIDED)
     got = b.poll(2.01)
     assert texts(got) == [(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: no setpoint 2s, {mode.name}")]
-    assert ep.statustexts[-1] == (2.01, mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe: no setpoint 2s, {mode.name}")
+    assert ep.statustexts[-1] == (
+        2.01,
+        mavlink.MAV_SEVERITY_CRITICAL,
+        f"Failsafe: no setpoint 2s, {mode.name}",
+    )
     assert ep.mode.state is mode and ep.failsafe and ep.nav is not None
     fix = fleet.latest_fix(0)
     here = fix.pos_ned_m + fix.vel_ned_mps * (2.01 - fix.time_s)
@@ -320,8 +380,12 @@ def test_mode_requests_exact_answers(design):
         assert ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == mavlink.MAV_RESULT_DENIED
         assert texts(got) == [(mavlink.MAV_SEVERITY_WARNING, text)] and ep.mode.state is Mode.CRUISE
         assert ep.statustexts[-1] == (1.0, mavlink.MAV_SEVERITY_WARNING, text)
-    for custom, mode in ((wire.CUSTOM_MODE_LOITER, Mode.LOITER), (wire.CUSTOM_MODE_RTL, Mode.RTL),
-                         (wire.CUSTOM_MODE_GUIDED, Mode.GUIDED), (wire.CUSTOM_MODE_CRUISE, Mode.CRUISE)):
+    for custom, mode in (
+        (wire.CUSTOM_MODE_LOITER, Mode.LOITER),
+        (wire.CUSTOM_MODE_RTL, Mode.RTL),
+        (wire.CUSTOM_MODE_GUIDED, Mode.GUIDED),
+        (wire.CUSTOM_MODE_CRUISE, Mode.CRUISE),
+    ):
         result, got = b.mode(2.0 + custom, custom)
         assert result == mavlink.MAV_RESULT_ACCEPTED and ep.mode.state is mode and texts(got) == []
         assert ep.mode.since_s == 2.0 + custom and ep.mode.history[-1][0] == 2.0 + custom
@@ -347,7 +411,10 @@ def test_set_mode_message_addressing_and_ack(design):
     assert of(b.poll(0.0), "COMMAND_ACK") == [] and b.ep.counters["other_sysid"] == 2 and not b.ep.guided
     b.send(b.mav.set_mode_encode(0, CUSTOM, wire.CUSTOM_MODE_GUIDED))
     (ack,) = of(b.poll(0.0), "COMMAND_ACK")
-    assert (ack.command, ack.result) == (mavlink.MAVLINK_MSG_ID_SET_MODE, mavlink.MAV_RESULT_ACCEPTED) and b.ep.guided
+    assert (ack.command, ack.result) == (
+        mavlink.MAVLINK_MSG_ID_SET_MODE,
+        mavlink.MAV_RESULT_ACCEPTED,
+    ) and b.ep.guided
     b.send(b.mav.set_mode_encode(SYSID, CUSTOM, 42))
     (ack,) = of(b.poll(0.0), "COMMAND_ACK")
     assert ack.result == mavlink.MAV_RESULT_DENIED and b.ep.guided
@@ -359,7 +426,11 @@ def test_ack_answers_the_sender_and_commands_are_counted(design):
     ep = b.ep
     ack, _ = b.command(0.0, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert (ack.command, ack.result, ack.progress, ack.result_param2) == (
-        mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED, 0, 0)
+        mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+        mavlink.MAV_RESULT_ACCEPTED,
+        0,
+        0,
+    )
     assert (ack.target_system, ack.target_component) == (254, 191)
     for p1 in (0.0, 2.0):
         ack, got = b.command(0.0 + p1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, p1)
@@ -384,9 +455,16 @@ def test_command_int_is_a_command_too(design):
 
     assert command_int(SYSID + 1, 1, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, wire.CUSTOM_MODE_GUIDED) == []
     assert command_int(SYSID, 2, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, wire.CUSTOM_MODE_GUIDED) == []
-    assert (b.ep.counters["other_sysid"], b.ep.counters["other_compid"], b.ep.counters["commands"]) == (1, 1, 0)
+    assert (b.ep.counters["other_sysid"], b.ep.counters["other_compid"], b.ep.counters["commands"]) == (
+        1,
+        1,
+        0,
+    )
     (ack,) = command_int(SYSID, 0, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, wire.CUSTOM_MODE_GUIDED)
-    assert (ack.command, ack.result) == (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED) and b.ep.guided
+    assert (ack.command, ack.result) == (
+        mavlink.MAV_CMD_DO_SET_MODE,
+        mavlink.MAV_RESULT_ACCEPTED,
+    ) and b.ep.guided
     assert b.ep.mode.since_s == 0.5
     (ack,) = command_int(0, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 15.0)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and b.fleet.setpoint(0)[0] == 15.0
@@ -414,7 +492,10 @@ def test_request_message_answers_each_message_after_its_ack(design):
         ack, got = b.command(0.2, mavlink.MAV_CMD_REQUEST_MESSAGE, bad)
         assert ack.result == mavlink.MAV_RESULT_DENIED and len(got) == 1
     ack, got = b.command(0.2, mavlink.MAV_CMD_GET_HOME_POSITION)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and [m.get_type() for m in got] == ["COMMAND_ACK", "HOME_POSITION"]
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and [m.get_type() for m in got] == [
+        "COMMAND_ACK",
+        "HOME_POSITION",
+    ]
     ack, got = b.command(0.2, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     assert [m.get_type() for m in got] == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
@@ -426,11 +507,20 @@ def test_autopilot_version_and_home_position_fields(design):
         b = Bench(fleet, version=version)
         _, got = b.command(0.0, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         (av,) = of(got, "AUTOPILOT_VERSION")
-        assert av.capabilities == (mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                                   | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                                   | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink2)
+        assert av.capabilities == (
+            mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            | mavlink2
+        )
         assert av.flight_sw_version == FLIGHT_SW_VERSION == 0x000100FF
-        assert (av.middleware_sw_version, av.os_sw_version, av.board_version, av.vendor_id, av.product_id) == (0,) * 5
+        assert (
+            av.middleware_sw_version,
+            av.os_sw_version,
+            av.board_version,
+            av.vendor_id,
+            av.product_id,
+        ) == (0,) * 5
         assert list(av.flight_custom_version) == [0] * 8 and list(av.os_custom_version) == [0] * 8
         assert list(av.middleware_custom_version) == [0] * 8 and av.uid == SYSID
     b = Bench(fleet)
@@ -466,19 +556,28 @@ def test_do_change_speed_envelope_edges_and_what_it_keeps(design):
 
 # -- message intervals and streams ---------------------------------------------------------------
 def test_set_message_interval_refusals_and_the_configured_default(design):
-    b = Bench(batch(design), params=EndpointParams(position_rate_hz=2.0, attitude_rate_hz=5.0, sys_status_rate_hz=4.0))
+    b = Bench(
+        batch(design),
+        params=EndpointParams(position_rate_hz=2.0, attitude_rate_hz=5.0, sys_status_rate_hz=4.0),
+    )
 
     def interval(msg_id, us):
         ack, _ = b.command(0.0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, us)
         return ack.result
 
-    for msg_id, us in ((math.nan, 1e5), (mavlink.MAVLINK_MSG_ID_ATTITUDE, math.nan),
-                       (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 1e5), (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1e5)):
+    for msg_id, us in (
+        (math.nan, 1e5),
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE, math.nan),
+        (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 1e5),
+        (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1e5),
+    ):
         assert interval(msg_id, us) == mavlink.MAV_RESULT_DENIED
     assert b.value("SR0_EXTRA1") == 5.0
-    for msg_id, name, default, off in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, "SR0_EXTRA1", 5.0, 0.0),
-                                       (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, "SR0_POSITION", 2.0, -1.0),
-                                       (mavlink.MAVLINK_MSG_ID_SYS_STATUS, "SR0_EXT_STAT", 4.0, 0.0)):
+    for msg_id, name, default, off in (
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE, "SR0_EXTRA1", 5.0, 0.0),
+        (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, "SR0_POSITION", 2.0, -1.0),
+        (mavlink.MAVLINK_MSG_ID_SYS_STATUS, "SR0_EXT_STAT", 4.0, 0.0),
+    ):
         assert b.value(name) == default
         assert interval(msg_id, -1) == mavlink.MAV_RESULT_ACCEPTED and b.value(name) == off
         assert interval(msg_id, 0) == mavlink.MAV_RESULT_ACCEPTED and b.value(name) == default
@@ -494,7 +593,9 @@ def test_interval_zero_restores_one_position_per_fix(design):
     for _ in range(20):  # the next GPS fix
         fleet.tick()
     assert of(b.poll(0.2), "GLOBAL_POSITION_INT") == []
-    _, got = b.command(0.2, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0)
+    _, got = b.command(
+        0.2, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0
+    )
     assert len(of(got, "GLOBAL_POSITION_INT")) == 1  # the new fix, once
     assert b.value("SR0_POSITION") == 0.0 and of(b.poll(0.3), "GLOBAL_POSITION_INT") == []
 
@@ -536,8 +637,21 @@ def test_heartbeats_are_staggered_by_index_and_do_not_burst_after_a_stall(design
     assert len(of(b.poll(0.0), "HEARTBEAT")) == 1
     b = Bench(fleet)
     assert [len(of(b.poll(t), "HEARTBEAT")) for t in (0.0, 0.99, 2.0, 2.0, 2.9, 3.0, 10.5, 11.4, 11.5)] == [
-        1, 0, 1, 0, 0, 1, 1, 0, 1]
-    assert [len(of(b.poll(t), "HEARTBEAT")) for t in (12.75, 13.4, 13.5)] == [1, 0, 1]  # late, not stalled: phase kept
+        1,
+        0,
+        1,
+        0,
+        0,
+        1,
+        1,
+        0,
+        1,
+    ]
+    assert [len(of(b.poll(t), "HEARTBEAT")) for t in (12.75, 13.4, 13.5)] == [
+        1,
+        0,
+        1,
+    ]  # late, not stalled: phase kept
 
 
 def test_sys_status_says_gps_health_to_its_staleness_boundary_and_navigation(design):
@@ -592,7 +706,9 @@ def test_a_rate_position_stream_sends_each_fix_once_and_truth_every_time(design)
     b = Bench(fleet, params=EndpointParams(position_rate_hz=10.0))
     sent = []
     for _ in range(60):  # 0.6 s at 100 Hz: GPS fixes at 0, 0.2, 0.4, 0.6 s
-        sent += [(round(fleet.time_s, 2), m.time_boot_ms) for m in of(b.poll(fleet.time_s), "GLOBAL_POSITION_INT")]
+        sent += [
+            (round(fleet.time_s, 2), m.time_boot_ms) for m in of(b.poll(fleet.time_s), "GLOBAL_POSITION_INT")
+        ]
         fleet.tick()
     assert sent == [(0.0, 0), (0.2, 200), (0.4, 600 - 200)]
     fleet = batch(design)
@@ -627,7 +743,9 @@ def test_due_within_the_tolerance_is_due(design):
     assert {m.get_type() for m in got} == {"HEARTBEAT", "SYS_STATUS"}
     b.command(0.0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 500_000)
     assert len(of(b.poll(0.5 - eps), "ATTITUDE")) == 1
-    b = Bench(batch(design), params=EndpointParams(position_rate_hz=2.0, position_source="truth", param_rate_hz=4.0))
+    b = Bench(
+        batch(design), params=EndpointParams(position_rate_hz=2.0, position_source="truth", param_rate_hz=4.0)
+    )
     assert len(of(b.poll(0.0), "GLOBAL_POSITION_INT")) == 1
     assert len(of(b.poll(0.5 - eps), "GLOBAL_POSITION_INT")) == 1
     b.send(b.mav.param_request_list_encode(SYSID, 1), 1.0)
@@ -635,9 +753,13 @@ def test_due_within_the_tolerance_is_due(design):
     assert [pv.param_index for pv in of(b.poll(1.25 - eps), "PARAM_VALUE")] == [1]
     b = Bench(batch(design), params=EndpointParams(tx_slot_period_s=0.5))
     b.poll(0.0)
-    b.send(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.3)
+    b.send(
+        b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.3
+    )
     assert of(b.poll(0.5 - eps), "COMMAND_ACK")  # the slot at 0.5 s
-    b.send(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.6)
+    b.send(
+        b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.6
+    )
     assert b.ep.poll(0.6) == b"" and of(b.poll(1.0), "COMMAND_ACK")  # the next slot is 1 s
 
 
@@ -647,8 +769,24 @@ def test_gps_health_to_the_exact_staleness_boundary():
     codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
 
     def health(t):
-        ep.receive(codec.pack(codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                            mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0, 0, 0, 0, 0, 0)), t)
+        ep.receive(
+            codec.pack(
+                codec.mav.command_long_encode(
+                    SYSID,
+                    1,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            ),
+            t,
+        )
         (s,) = of(codec.parse(ep.poll(t)), "SYS_STATUS")
         return bool(s.onboard_control_sensors_health & GPS)
 
@@ -693,8 +831,12 @@ def test_setpoint_latency_thrust_edges_and_addressing(design):
     assert (ep.counters["other_sysid"], ep.counters["other_compid"]) == (2, 2)
     assert fleet.setpoint(0)[3] == pytest.approx(0.4, abs=1e-6) and ep.counters["setpoints_applied"] == 4
     for _ in range(2):
-        b.setpoint(2.0, mask=wire.TYPEMASK_BODY_RATES_IGNORE | wire.TYPEMASK_ATTITUDE_IGNORE
-                   | wire.TYPEMASK_THROTTLE_IGNORE)
+        b.setpoint(
+            2.0,
+            mask=wire.TYPEMASK_BODY_RATES_IGNORE
+            | wire.TYPEMASK_ATTITUDE_IGNORE
+            | wire.TYPEMASK_THROTTLE_IGNORE,
+        )
     assert ep.counters["empty_setpoints"] == 2 and ep.counters["setpoints_applied"] == 4
     assert fleet.setpoint(1) == other
 
@@ -708,15 +850,23 @@ def test_thrust_body_set_without_the_extension(design):
         b = Bench(fleet, version=version)
         b.mode(0.0, wire.CUSTOM_MODE_GUIDED)
         b.setpoint(0.0, psi=0.2, thrust=0.75, mask=mask)
-        assert fleet.setpoint(0)[0] == pytest.approx(speed, abs=1e-5) and b.ep.counters["setpoints_applied"] == 1
-    frame = bytearray(b.codec.pack(b.mav.set_attitude_target_encode(0, SYSID, 1, mask, [1, 0, 0, 0], 0, 0, 0, 0.5)))
+        assert (
+            fleet.setpoint(0)[0] == pytest.approx(speed, abs=1e-5) and b.ep.counters["setpoints_applied"] == 1
+        )
+    frame = bytearray(
+        b.codec.pack(b.mav.set_attitude_target_encode(0, SYSID, 1, mask, [1, 0, 0, 0], 0, 0, 0, 0.5))
+    )
     assert frame[0] == 0xFE  # the last one was MAVLink 1
     b2 = Bench(batch(design))
     b2.mode(0.0, wire.CUSTOM_MODE_GUIDED)
-    v2 = bytearray(b2.codec.pack(b2.mav.set_attitude_target_encode(0, SYSID, 1, mask, [1, 0, 0, 0], 0, 0, 0, 0.5)))
+    v2 = bytearray(
+        b2.codec.pack(b2.mav.set_attitude_target_encode(0, SYSID, 1, mask, [1, 0, 0, 0], 0, 0, 0, 0.5))
+    )
     payload = bytes(v2[10:-2]).ljust(39, b"\x00") + struct.pack("<f", 0.25)
     header = bytes([0xFD, len(payload)]) + bytes(v2[2:10])
-    crc = mavlink.x25crc(header[1:] + payload + bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])).crc
+    crc = mavlink.x25crc(
+        header[1:] + payload + bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])
+    ).crc
     b2.ep.receive(header + payload + struct.pack("<H", crc), 0.0)
     assert b2.fleet.setpoint(0)[0] == pytest.approx(wire.thrust_to_airspeed(0.25), abs=1e-5)
 
@@ -724,7 +874,7 @@ def test_thrust_body_set_without_the_extension(design):
 def test_thrust_body_from_a_pymavlink_that_knows_the_field():
     """pymavlink releases with the extension field give thrust_body; this one does not, so the
     helper is fed such a message directly."""
-    from firmware_model.endpoint import _thrust_body_x
+    from firmware_model.firmware.endpoint import _thrust_body_x
 
     assert _thrust_body_x(SimpleNamespace(thrust_body=[0.25, 0.75, 0.5]), 0.5) == 0.25
 
@@ -753,7 +903,10 @@ def test_ardupilot_profile_reads_each_axis_alone(design):
     # throttle only: the angles stay, the throttle is forced for GUIDED_TIMEOUT
     b.setpoint(2.0, 0.0, 0.0, 0.0, thrust=0.3, mask=wire.TYPEMASK_ATTITUDE_IGNORE | 0b111)
     assert fleet.setpoint(0) == pytest.approx((U0, angles[0], angles[1], angles[2]), abs=1e-6)
-    assert fleet.sp_throttle[0] == pytest.approx(0.3) and fleet.throttle_until_s[0] == 2.0 + wire.GUIDED_TIMEOUT_S
+    assert (
+        fleet.sp_throttle[0] == pytest.approx(0.3)
+        and fleet.throttle_until_s[0] == 2.0 + wire.GUIDED_TIMEOUT_S
+    )
     assert ep.counters["thrust_clamped"] == 0 and ep.counters["setpoints_applied"] == 4
     b.setpoint(3.0, thrust=1.5, mask=wire.TYPEMASK_ATTITUDE_IGNORE | 0b111)
     assert fleet.sp_throttle[0] == 1.0 and ep.counters["thrust_clamped"] == 1
@@ -772,8 +925,11 @@ def test_ardupilot_profile_bad_targets_are_counted(design):
     fleet, b = ardupilot_bench(design)
     before = fleet.setpoint(0)
     b.send(b.mav.set_attitude_target_encode(0, SYSID, 1, wire.TYPEMASK_ARDUPILOT, [0, 0, 0, 0], 0, 0, 0, 0.5))
-    b.send(b.mav.set_attitude_target_encode(0, SYSID, 1, wire.TYPEMASK_ATTITUDE_IGNORE | 0b111,
-                                            [1, 0, 0, 0], 0, 0, 0, math.nan))
+    b.send(
+        b.mav.set_attitude_target_encode(
+            0, SYSID, 1, wire.TYPEMASK_ATTITUDE_IGNORE | 0b111, [1, 0, 0, 0], 0, 0, 0, math.nan
+        )
+    )
     assert b.ep.counters["bad_setpoints"] == 2 and fleet.setpoint(0) == before
     assert b.ep.counters["setpoints_applied"] == 0 and not fleet.throttle_until_s[0] > 0.0
     b.poll(2.01)  # the bad targets did not feed the failsafe timer
@@ -784,8 +940,11 @@ def test_ardupilot_profile_bad_targets_are_counted(design):
 def test_unhandled_messages_are_counted_and_the_rest_of_the_buffer_still_acts(design):
     b = Bench(batch(design))
     ignored = b.codec.pack(b.mav.vfr_hud_encode(12.0, 12.0, 30, 50, 100.0, 0.0))
-    cmd = b.codec.pack(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM,
-                                                 wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0))
+    cmd = b.codec.pack(
+        b.mav.command_long_encode(
+            SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0
+        )
+    )
     b.ep.receive(ignored + ignored + cmd, 0.0)
     assert b.ep.counters["ignored_messages"] == 2 and b.ep.guided
 
@@ -796,7 +955,9 @@ def test_heartbeats_heard(design):
 
     def heartbeat(t, sysid, compid, mav_type):
         codec = wire.WireCodec(sysid, compid)
-        ep.receive(codec.pack(codec.mav.heartbeat_encode(mav_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4)), t)
+        ep.receive(
+            codec.pack(codec.mav.heartbeat_encode(mav_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4)), t
+        )
 
     for t in (1.0, 1.5):
         heartbeat(t, SYSID + 1, wire.VEHICLE_COMPID, mavlink.MAV_TYPE_FIXED_WING)  # another vehicle
@@ -827,17 +988,25 @@ def test_param_request_list_is_the_whole_table_paced_and_restartable(design):
         pv = got[i][1]
         assert (pv.param_id, pv.param_type, pv.param_count) == (spec.name, spec.mav_type, len(PARAMS))
     assert got[0][1].param_value == 2.0 and got[3][1].param_value == 0.0 and got[5][1].param_value == 1.0
-    assert got[13][1].param_value == 200.0 and got[14][1].param_value == 60.0 and got[15][1].param_value == 1.0
+    assert (
+        got[13][1].param_value == 200.0 and got[14][1].param_value == 60.0 and got[15][1].param_value == 1.0
+    )
     assert b.ep.counters["param_values_sent"] == len(PARAMS)
     # a new request restarts the list; after a long pause it goes on at its pace, without a burst
     b.send(b.mav.param_request_list_encode(0, 1), 10.0)
     assert [pv.param_index for pv in of(b.poll(10.0), "PARAM_VALUE")] == [0]
-    assert [pv.param_index for pv in of(b.poll(11.5), "PARAM_VALUE")] == [1, 2]  # due 10.25 = now - 1.25: caught up
+    assert [pv.param_index for pv in of(b.poll(11.5), "PARAM_VALUE")] == [
+        1,
+        2,
+    ]  # due 10.25 = now - 1.25: caught up
     # due 11.75 = now - 0.75: within a second, the backlog goes out
     assert [pv.param_index for pv in of(b.poll(12.5), "PARAM_VALUE")] == [3, 4, 5, 6]
     b.send(b.mav.param_request_list_encode(0, 1), 20.0)
     b.poll(20.0)
-    assert [pv.param_index for pv in of(b.poll(21.5), "PARAM_VALUE")] == [1, 2]  # next due 20.5 = now - 1: caught up
+    assert [pv.param_index for pv in of(b.poll(21.5), "PARAM_VALUE")] == [
+        1,
+        2,
+    ]  # next due 20.5 = now - 1: caught up
     assert [pv.param_index for pv in of(b.poll(30.0), "PARAM_VALUE")] == [3, 4]
 
 
@@ -867,7 +1036,13 @@ def test_param_set_applies_refuses_and_answers_the_value_in_force(design):
     refusals = [
         ("FS_LONG_ACTN", 0, mavlink.MAV_PARAM_TYPE_INT32, 2.0, "FS_LONG_ACTN refused: type 6, not 2"),
         ("SCHED_LOOP_RATE", 50, mavlink.MAV_PARAM_TYPE_INT16, 100.0, "SCHED_LOOP_RATE refused: read-only"),
-        ("FS_LONG_TIMEOUT", 0.05, mavlink.MAV_PARAM_TYPE_REAL32, 2.0, "FS_LONG_TIMEOUT refused: range 0.1..300"),
+        (
+            "FS_LONG_TIMEOUT",
+            0.05,
+            mavlink.MAV_PARAM_TYPE_REAL32,
+            2.0,
+            "FS_LONG_TIMEOUT refused: range 0.1..300",
+        ),
     ]
     for name, value, mav_type, now, text in refusals:
         got = b.param_set(0.0, name, value, mav_type)
@@ -877,7 +1052,9 @@ def test_param_set_applies_refuses_and_answers_the_value_in_force(design):
         assert ep.statustexts[-1] == (0.0, mavlink.MAV_SEVERITY_WARNING, text)
     assert ep.counters["param_sets_refused"] == 3 and ep.counters["param_sets"] == 2
     got = b.param_set(0.0, "NO_SUCH", 1.0)
-    assert of(got, "PARAM_VALUE") == [] and texts(got) == [(mavlink.MAV_SEVERITY_WARNING, "Unknown parameter NO_SUCH")]
+    assert of(got, "PARAM_VALUE") == [] and texts(got) == [
+        (mavlink.MAV_SEVERITY_WARNING, "Unknown parameter NO_SUCH")
+    ]
     assert ep.statustexts[-1] == (0.0, mavlink.MAV_SEVERITY_WARNING, "Unknown parameter NO_SUCH")
     b.send(b.mav.param_set_encode(SYSID, 1, b"\xe9T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
     assert texts(b.poll(0.0)) == [(mavlink.MAV_SEVERITY_WARNING, "Unknown parameter ?T")]  # ASCII on the wire
@@ -903,7 +1080,9 @@ def test_stream_rate_parameters_drive_the_streams(design):
     assert len(of(got, "ATTITUDE")) == 1 and b.value("SR0_EXTRA1") == 4.0
     assert [len(of(b.poll(t), "ATTITUDE")) for t in (0.5, 0.74, 0.75)] == [0, 0, 1]
     b.param_set(1.0, "SR0_EXTRA1", 0.0)
-    assert b.value("SR0_EXTRA1") == 0.0 and [m for t in (1.0, 1.3, 2.0) for m in of(b.poll(t), "ATTITUDE")] == []
+    assert (
+        b.value("SR0_EXTRA1") == 0.0 and [m for t in (1.0, 1.3, 2.0) for m in of(b.poll(t), "ATTITUDE")] == []
+    )
     got = b.param_set(2.0, "SR0_EXT_STAT", 2.0)
     assert len(of(got, "SYS_STATUS")) == 1
     assert [len(of(b.poll(t), "SYS_STATUS")) for t in (2.0, 2.4, 2.5)] == [0, 0, 1]
@@ -943,8 +1122,12 @@ def test_loiter_flies_cruise_speed_level_at_its_height_and_takes_a_new_radius(de
     assert (U, phi) == (14.0, 0.0)
     assert theta == pytest.approx(fleet.airframe.theta0_rad, abs=1e-9)  # at the height where it was entered
     target = LoiterTarget((float(fix.pos_ned_m[0]), float(fix.pos_ned_m[1])), 60.0)
-    expect = loiter_heading((float(fix.pos_ned_m[0]), float(fix.pos_ned_m[1])), target, fix.ground_speed_mps,
-                            fleet.shaper.p.k_psi_per_s)
+    expect = loiter_heading(
+        (float(fix.pos_ned_m[0]), float(fix.pos_ned_m[1])),
+        target,
+        fix.ground_speed_mps,
+        fleet.shaper.p.k_psi_per_s,
+    )
     assert psi == pytest.approx(expect, abs=1e-12)
     b.send(b.mav.param_set_encode(SYSID, 1, b"WP_LOITER_RAD", -80, mavlink.MAV_PARAM_TYPE_INT16), 0.05)
     assert b.ep.loiter_radius_m == -80.0 and b.ep.nav.target.radius_m == 60.0  # taken at the next poll
@@ -983,7 +1166,9 @@ def test_a_failsafe_loiter_before_the_first_fix_circles_home_at_the_first_fixs_h
     the first fix finds the vehicle. (It held 0 m: the vehicle found at 80 m pitched down
     towards the ground, with the height hold's full nose-down pitch.)"""
     fleet = StubFleet(None)
-    ep = VehicleEndpoint(fleet, 0, SYSID, params=EndpointParams(failsafe_action=action, initial_mode="GUIDED"))
+    ep = VehicleEndpoint(
+        fleet, 0, SYSID, params=EndpointParams(failsafe_action=action, initial_mode="GUIDED")
+    )
     ep.poll(2.5)
     assert ep.mode.state is mode and ep.nav.target.centre_ne_m == (0.0, 0.0)
     assert ep.statustexts[-1][2] == f"Failsafe: no setpoint 2s, {mode.name}"
@@ -999,8 +1184,9 @@ def test_a_failsafe_loiter_before_the_first_fix_circles_home_at_the_first_fixs_h
 # -- a minimal fleet -------------------------------------------------------------------------------
 def _mode_frame(custom: int, codec=None) -> bytes:
     codec = codec or wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
-    return codec.pack(codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM, custom,
-                                                    0, 0, 0, 0, 0))
+    return codec.pack(
+        codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM, custom, 0, 0, 0, 0, 0)
+    )
 
 
 def test_a_fleet_without_params_profiles_or_batched_fixes():
@@ -1014,15 +1200,27 @@ def test_a_fleet_without_params_profiles_or_batched_fixes():
     assert codec.parse(ep.poll(0.1)) == []  # the same fix: not again
     fleet.fix = stub_fix(t=0.2, seq=1)
     assert [m.get_type() for m in codec.parse(ep.poll(0.2))] == ["GLOBAL_POSITION_INT"]
-    ep.receive(codec.pack(codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_GET_HOME_POSITION, 0,
-                                                        0, 0, 0, 0, 0, 0, 0)), 0.3)
+    ep.receive(
+        codec.pack(
+            codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)
+        ),
+        0.3,
+    )
     (home,) = of(codec.parse(ep.poll(0.3)), "HOME_POSITION")
     assert (home.latitude, home.longitude, home.altitude) == (0, 0, 0)
     ep.receive(_mode_frame(wire.CUSTOM_MODE_GUIDED, codec), 0.3)
     q = list(wire.euler_to_quaternion(0.0, 0.0, 1.0))
-    ep.receive(codec.pack(codec.mav.set_attitude_target_encode(300, SYSID, 1, wire.TYPEMASK_BODY_RATES_IGNORE, q,
-                                                               0, 0, 0, 0.75)), 0.3)
-    assert fleet.sp[0] == pytest.approx((wire.thrust_to_airspeed(0.75), 0.0, 0.0, 1.0), abs=1e-6)  # profile "paper"
+    ep.receive(
+        codec.pack(
+            codec.mav.set_attitude_target_encode(
+                300, SYSID, 1, wire.TYPEMASK_BODY_RATES_IGNORE, q, 0, 0, 0, 0.75
+            )
+        ),
+        0.3,
+    )
+    assert fleet.sp[0] == pytest.approx(
+        (wire.thrust_to_airspeed(0.75), 0.0, 0.0, 1.0), abs=1e-6
+    )  # profile "paper"
     p = EndpointParams(origin_lla=ORIGIN)
     ep = VehicleEndpoint(fleet, 0, SYSID, params=p)
     assert ep.origin_lla == ORIGIN
@@ -1037,9 +1235,15 @@ def test_the_tx_queue_limit_drops_whole_frames_and_counts_them(design):
     b.poll(0.0)  # the first heartbeat, position and SYS_STATUS
     c = b.ep.counters
     frames, sent, dropped = c["tx_frames"], c["tx_bytes"], c["tx_overflow_bytes"]
-    arm = b.codec.pack(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    arm = b.codec.pack(
+        b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    )
     b.ep.receive(arm * 3, 0.5)  # three acks queued without a poll: two fit exactly, the third is dropped
-    assert (c["tx_frames"] - frames, c["tx_bytes"] - sent, c["tx_overflow_bytes"] - dropped) == (2, 2 * ack_len, ack_len)
+    assert (c["tx_frames"] - frames, c["tx_bytes"] - sent, c["tx_overflow_bytes"] - dropped) == (
+        2,
+        2 * ack_len,
+        ack_len,
+    )
     out = b.ep.poll(0.5)
     assert len(out) == 2 * ack_len and [m.get_type() for m in b.codec.parse(out)] == ["COMMAND_ACK"] * 2
     assert b.ep.poll(0.6) == b""
@@ -1048,7 +1252,9 @@ def test_the_tx_queue_limit_drops_whole_frames_and_counts_them(design):
 def test_a_tdma_slot_holds_what_is_said_until_the_slot_and_keeps_its_phase(design):
     b = Bench(batch(design), params=EndpointParams(tx_slot_period_s=0.5))
     assert [m.get_type() for m in b.poll(0.0)][:1] == ["HEARTBEAT"]
-    b.send(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.2)
+    b.send(
+        b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), 0.2
+    )
     assert b.ep.poll(0.2) == b"" and b.ep.poll(0.49) == b""  # held: nothing at all goes out
     assert [m.get_type() for m in b.poll(0.5)] == ["COMMAND_ACK"]
     b.command(0.7, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -1064,6 +1270,9 @@ def test_signed_endpoint_signs_what_it_sends_and_drops_unsigned_commands(design)
     b = Bench(fleet, signing=signing)
     out = b.ep.poll(0.0)
     assert out[0] == 0xFD and out[2] & mavlink.MAVLINK_IFLAG_SIGNED
-    b.send(b.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM, wire.CUSTOM_MODE_GUIDED,
-                                     0, 0, 0, 0, 0))
+    b.send(
+        b.mav.command_long_encode(
+            SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, CUSTOM, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0
+        )
+    )
     assert not b.ep.guided and b.ep.counters["signing_unsigned"] == 1 and b.ep.counters["commands"] == 0

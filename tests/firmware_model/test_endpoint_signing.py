@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from firmware_model.endpoint import VehicleEndpoint
-from firmware_model.mode import Mode
+from firmware_model.firmware.endpoint import VehicleEndpoint
+from firmware_model.firmware.mode import Mode
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 from link.signing import TICKS_PER_S, LinkSigning, Signer
@@ -37,8 +37,12 @@ class Link:
     """One signed vehicle, its signing ground codec and an attacker's unsigned codec."""
 
     def __init__(self, design, key: bytes = KEY) -> None:
-        self.fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), math.radians(30.0))], VehicleParams(),
-                                  rng=np.random.default_rng(1), design=design)
+        self.fleet = VehicleBatch(
+            [InitialCondition((0.0, 0.0, -100.0), math.radians(30.0))],
+            VehicleParams(),
+            rng=np.random.default_rng(1),
+            design=design,
+        )
         self.clock = lambda: T0 + int(round(self.fleet.time_s * TICKS_PER_S))
         self.ep = VehicleEndpoint(self.fleet, 0, SYSID, signing=LinkSigning(key, self.clock))
         self.gcs = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=LinkSigning(KEY, self.clock))
@@ -59,14 +63,37 @@ class Link:
             self.poll()
 
     def set_mode(self, codec, custom_mode: int) -> bytes:
-        return codec.pack(codec.mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                                        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                                        custom_mode, 0, 0, 0, 0, 0))
+        return codec.pack(
+            codec.mav.command_long_encode(
+                SYSID,
+                1,
+                mavlink.MAV_CMD_DO_SET_MODE,
+                0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                custom_mode,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
 
     def setpoint(self, codec, psi_deg: float) -> bytes:
         q = wire.euler_to_quaternion(0.0, 0.0, math.radians(psi_deg))
-        return codec.pack(codec.mav.set_attitude_target_encode(
-            int(self.fleet.time_s * 1000), SYSID, 1, wire.TYPEMASK_BODY_RATES_IGNORE, list(q), 0, 0, 0, 0.5))
+        return codec.pack(
+            codec.mav.set_attitude_target_encode(
+                int(self.fleet.time_s * 1000),
+                SYSID,
+                1,
+                wire.TYPEMASK_BODY_RATES_IGNORE,
+                list(q),
+                0,
+                0,
+                0,
+                0.5,
+            )
+        )
 
     def rejected(self) -> dict:
         return {k: self.ep.counters[k] for k in REJECTED}
@@ -74,7 +101,7 @@ class Link:
 
 def forged(frame: bytes) -> bytes:
     """``frame`` (signed) re-signed with the attacker's key: a signature that does not verify."""
-    body = bytearray(frame[:-13 - 2])  # header and payload: no signature, no CRC
+    body = bytearray(frame[: -13 - 2])  # header and payload: no signature, no CRC
     body[2] &= ~0x01
     crc = mavlink2.x25crc(body[1:])
     crc.accumulate(bytes([mavlink2.mavlink_map[body[7]].crc_extra]))
@@ -93,7 +120,9 @@ def test_signed_commands_act_and_everything_the_vehicle_sends_is_signed(design):
     # what the vehicle sent: every frame signed and accepted by the signing ground codec
     assert all(wire.signing_verdict(m).kind == "ok" for m in link.rx)
     assert {m.get_type() for m in link.rx} >= {"HEARTBEAT", "GLOBAL_POSITION_INT", "COMMAND_ACK"}
-    assert link.gcs.parser.counters["signing_ok"] == len(link.rx) and link.rejected() == dict.fromkeys(REJECTED, 0)
+    assert link.gcs.parser.counters["signing_ok"] == len(link.rx) and link.rejected() == dict.fromkeys(
+        REJECTED, 0
+    )
 
 
 def test_vehicle_frames_verify_under_pymavlink_and_pymavlink_signed_commands_act(design):
@@ -101,8 +130,19 @@ def test_vehicle_frames_verify_under_pymavlink_and_pymavlink_signed_commands_act
     ref = mavlink2.MAVLink(None, wire.GCS_SYSID, wire.GCS_COMPID)
     ref.signing.secret_key, ref.signing.sign_outgoing, ref.signing.link_id = KEY, True, 3
     ref.signing.timestamp = link.clock()
-    frame = ref.command_long_encode(SYSID, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                    wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0).pack(ref)
+    frame = ref.command_long_encode(
+        SYSID,
+        1,
+        mavlink.MAV_CMD_DO_SET_MODE,
+        0,
+        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        wire.CUSTOM_MODE_GUIDED,
+        0,
+        0,
+        0,
+        0,
+        0,
+    ).pack(ref)
     link.send(bytes(frame))
     assert link.ep.mode.state is Mode.GUIDED
     out = link.ep.poll(link.fleet.time_s)
@@ -129,13 +169,32 @@ def test_state_changing_messages_are_refused_unless_correctly_signed(design, kin
     attacks = [
         link.set_mode(codec, wire.CUSTOM_MODE_CRUISE),
         link.setpoint(codec, 90.0),
-        codec.pack(mav.command_int_encode(SYSID, 1, 0, mavlink.MAV_CMD_DO_SET_MODE, 0, 0,
-                                          mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_RTL, 0, 0, 0, 0, 0)),
-        codec.pack(mav.set_mode_encode(SYSID, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_LOITER)),
+        codec.pack(
+            mav.command_int_encode(
+                SYSID,
+                1,
+                0,
+                mavlink.MAV_CMD_DO_SET_MODE,
+                0,
+                0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                wire.CUSTOM_MODE_RTL,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        ),
+        codec.pack(
+            mav.set_mode_encode(SYSID, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, wire.CUSTOM_MODE_LOITER)
+        ),
         codec.pack(mav.param_set_encode(SYSID, 1, b"FS_LONG_TIMEOUT", 60.0, mavlink.MAV_PARAM_TYPE_REAL32)),
         codec.pack(mav.param_request_list_encode(SYSID, 1)),
         codec.pack(mav.param_request_read_encode(SYSID, 1, b"FS_LONG_ACTN", -1)),
-        codec.pack(mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 1e4, 0, 0, 0, 0, 0)),
+        codec.pack(
+            mav.command_long_encode(SYSID, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 1e4, 0, 0, 0, 0, 0)
+        ),
         codec.pack(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4)),
     ]
     if kind == "bad_signature":
@@ -176,7 +235,9 @@ def test_a_restarted_station_resumes_without_replays(design, tmp_path):
     its clock stepped back, so the vehicle takes the new station's commands."""
     link = Link(design)
     store = tmp_path / "fleet.key.gcs-timestamp"
-    gcs1 = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=LinkSigning(KEY, link.clock, store_path=store))
+    gcs1 = wire.WireCodec(
+        wire.GCS_SYSID, wire.GCS_COMPID, signing=LinkSigning(KEY, link.clock, store_path=store)
+    )
     link.send(link.set_mode(gcs1, wire.CUSTOM_MODE_GUIDED))
     for _ in range(50):
         link.send(link.setpoint(gcs1, 0.0))

@@ -9,12 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.adc import AdcParams, adc_convert, adc_init
-from firmware_model.airframe import load_airframe
-from firmware_model.autopilot_ideal import IdealAutopilot
-from firmware_model.command_shaper import CommandShaper, ShaperParams
-from firmware_model.dynamics import AirframeDynamics
-from firmware_model.estimator_fixed import (
+from firmware_model.autopilots.ideal import IdealAutopilot
+from firmware_model.firmware.command_shaper import CommandShaper, ShaperParams
+from firmware_model.firmware.estimator_fixed import (
     IFACE_TO_INTERNAL,
     NX,
     AttitudeConstants,
@@ -23,11 +20,14 @@ from firmware_model.estimator_fixed import (
     accel_attitude_q16,
     design_observer,
 )
-from firmware_model.fixed_point import to_q
-from firmware_model.gps import GpsModel, GpsParams
-from firmware_model.imu import ImuParams, imu_init, imu_sample, stack_truth
-from firmware_model.perturbation import perturbation_states
-from firmware_model.servo_design import design_servo
+from firmware_model.firmware.fixed_point import to_q
+from firmware_model.firmware.perturbation import perturbation_states
+from firmware_model.firmware.servo_design import design_servo
+from firmware_model.sensors.adc import AdcParams, adc_convert, adc_init
+from firmware_model.sensors.gps import GpsModel, GpsParams
+from firmware_model.sensors.imu import ImuParams, imu_init, imu_sample, stack_truth
+from firmware_model.world.airframe import load_airframe
+from firmware_model.world.dynamics import AirframeDynamics
 
 AF = load_airframe()
 DESIGN = design_servo(100.0, AF)
@@ -43,14 +43,18 @@ class Rig:
         self.ap = IdealAutopilot(DESIGN, AF, n)
         self.ap.reset(self.dyn.truth)
         self.shaper = CommandShaper(n, 0.01, ShaperParams())
-        self.shaper.reset(self.dyn.truth.airspeed_mps.copy(), self.dyn.truth.euler_rad[:, 1].copy(), np.zeros(n))
+        self.shaper.reset(
+            self.dyn.truth.airspeed_mps.copy(), self.dyn.truth.euler_rad[:, 1].copy(), np.zeros(n)
+        )
         r = np.random.default_rng(seed)
         self.imu_p, self.adc_p = ImuParams(), AdcParams()
         self.rng_imu, self.rng_adc, rng_gps = r.spawn(3)
         self.imu = imu_init(self.imu_p, n, self.rng_imu)
         self.adc = adc_init(self.adc_p, n, 5, self.rng_adc)
         self.gps = GpsModel(gps or GpsParams(), n, rng_gps)
-        self.est = FixedPointEstimator(DESIGN, AF, n, self.imu_p, self.adc_p, GpsParams().rate_hz, est_params, use_kernel=use_kernel)
+        self.est = FixedPointEstimator(
+            DESIGN, AF, n, self.imu_p, self.adc_p, GpsParams().rate_hz, est_params, use_kernel=use_kernel
+        )
         total = np.zeros((n, 5), dtype=np.int64)
         for _ in range(64):
             total += self.sample()
@@ -228,8 +232,11 @@ def test_fixes_later_than_one_period_are_dropped():
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"accel_decimation": 3}, "accel_decimation"), ({"sigma_gyro_rps": 0.0}, "sigma_gyro_rps"),
-     ({"gps_accel_smoothing": 0.3}, "gps_accel_smoothing")],
+    [
+        ({"accel_decimation": 3}, "accel_decimation"),
+        ({"sigma_gyro_rps": 0.0}, "sigma_gyro_rps"),
+        ({"gps_accel_smoothing": 0.3}, "gps_accel_smoothing"),
+    ],
 )
 def test_bad_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):

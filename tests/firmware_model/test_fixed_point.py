@@ -8,7 +8,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from firmware_model.fixed_point import (
+from firmware_model.firmware.fixed_point import (
     ASIN_MAX_ERROR_RAD,
     ATAN2_MAX_ERROR_RAD,
     HALF_PI_Q16,
@@ -46,8 +46,10 @@ def exact_round_half_up(num: int, shift: int) -> int:
 def test_sat_add_and_sub_are_the_clipped_exact_results(a, b):
     k = min(len(a), len(b))
     a, b = np.array(a[:k], dtype=np.int64), np.array(b[:k], dtype=np.int64)
-    for got, exact in ((sat_add(a, b), [x + y for x, y in zip(a.tolist(), b.tolist())]),
-                       (sat_sub(a, b), [x - y for x, y in zip(a.tolist(), b.tolist())])):
+    for got, exact in (
+        (sat_add(a, b), [x + y for x, y in zip(a.tolist(), b.tolist())]),
+        (sat_sub(a, b), [x - y for x, y in zip(a.tolist(), b.tolist())]),
+    ):
         want = [min(max(v, INT32_MIN), INT32_MAX) for v in exact]
         assert got.tolist() == want
 
@@ -94,7 +96,9 @@ def test_mul_q_rounds_to_half_an_lsb_or_saturates(a, b, fa, fb, fout):
         assert abs(Fraction(got, 2**fout) - exact) <= Fraction(1, 2 ** (fout + 1))
 
 
-@given(st.lists(int32s, min_size=6, max_size=6), st.lists(st.integers(-(2**27), 2**27), min_size=6, max_size=6))
+@given(
+    st.lists(int32s, min_size=6, max_size=6), st.lists(st.integers(-(2**27), 2**27), min_size=6, max_size=6)
+)
 def test_matmul_q_is_one_rounding_of_the_exact_sum(x, m):
     x = np.array(x, dtype=np.int64).reshape(2, 3)
     M = np.array(m, dtype=np.int64).reshape(3, 2)

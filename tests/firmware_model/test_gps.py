@@ -11,7 +11,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from firmware_model.gps import (
+from firmware_model.sensors.gps import (
     CEP_PER_SIGMA,
     KNOT_MPS,
     GpsModel,
@@ -20,7 +20,7 @@ from firmware_model.gps import (
     gps_fix,
     gps_init,
 )
-from firmware_model.truth import TruthState
+from firmware_model.world.truth import TruthState
 
 ORIGIN = (35.0, 139.0, 0.0)
 
@@ -95,8 +95,13 @@ def test_nmea_quantization_steps(geo):
     st = gps_init(p, n, rng)
     vel = (7.3, -3.1, 0.4)
     f = gps_fix(truth(n, pos=rng.uniform(-500, 500, (n, 3)), vel=vel), p, st, rng, geo)
-    for value, step in ((f.lat_deg, 1e-4 / 60), (f.lon_deg, 1e-4 / 60), (f.alt_m, 0.1),
-                        (f.ground_speed_mps / KNOT_MPS, 0.01), (np.degrees(f.course_rad), 0.01)):
+    for value, step in (
+        (f.lat_deg, 1e-4 / 60),
+        (f.lon_deg, 1e-4 / 60),
+        (f.alt_m, 0.1),
+        (f.ground_speed_mps / KNOT_MPS, 0.01),
+        (np.degrees(f.course_rad), 0.01),
+    ):
         k = value / step
         assert np.max(np.abs(k - np.rint(k))) < 1e-6
     # 0.0001 arcmin of latitude is 0.185 m
@@ -172,11 +177,17 @@ def test_local_geodetic_agrees_with_pymap3d(geo):
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"rate_hz": 0.0}, "rate_hz"), ({"accuracy_m": -1.0}, "accuracy_m"), ({"latency_s": -0.1}, "latency_s"),
-     ({"own_correlation_time_s": 0.0}, "own_correlation_time_s"),
-     ({"common_correlation_time_s": -1.0}, "common_correlation_time_s"),
-     ({"common_fraction": -0.01}, "common_fraction"), ({"common_fraction": 1.01}, "common_fraction"),
-     ({"common_seed": -1}, "common_seed"), ({"common_seed": 1.5}, "common_seed")],
+    [
+        ({"rate_hz": 0.0}, "rate_hz"),
+        ({"accuracy_m": -1.0}, "accuracy_m"),
+        ({"latency_s": -0.1}, "latency_s"),
+        ({"own_correlation_time_s": 0.0}, "own_correlation_time_s"),
+        ({"common_correlation_time_s": -1.0}, "common_correlation_time_s"),
+        ({"common_fraction": -0.01}, "common_fraction"),
+        ({"common_fraction": 1.01}, "common_fraction"),
+        ({"common_seed": -1}, "common_seed"),
+        ({"common_seed": 1.5}, "common_seed"),
+    ],
 )
 def test_bad_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):

@@ -1,4 +1,4 @@
-"""The EB-85A error's fleet-common and own parts (firmware_model/gps.py).
+"""The EB-85A error's fleet-common and own parts (firmware_model/sensors/gps.py).
 
 What is pinned: the default split is the textbook budget's midpoints; the parts add up to the
 2.6 m total; the difference of two receivers' errors has variance 2 sigma_own^2 and the fleet
@@ -23,7 +23,7 @@ import sys
 import numpy as np
 import pytest
 
-from firmware_model.gps import (
+from firmware_model.sensors.gps import (
     BUDGET_COMMON_FRACTION,
     CEP_PER_SIGMA,
     GPS_COMMON_SPAWN_KEY,
@@ -158,7 +158,7 @@ def test_every_receiver_and_every_model_of_a_fleet_sees_the_same_common_part(geo
 def test_the_common_part_is_the_same_in_another_process(geo):
     code = (  # a vehicle of the same fleet in another process: 2 receivers, its own generator
         "import json, numpy as np\n"
-        "from firmware_model.gps import GpsParams, advance_error, gps_init\n"
+        "from firmware_model.sensors.gps import GpsParams, advance_error, gps_init\n"
         "p, rng = GpsParams(common_seed=5), np.random.default_rng(123)\n"
         "st = gps_init(p, 2, rng)\n"
         "for k in range(16):\n"

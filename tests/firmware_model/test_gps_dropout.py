@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.adc import AdcParams, ideal_counts
-from firmware_model.imu import (
+from firmware_model.sensors.adc import AdcParams, ideal_counts
+from firmware_model.sensors.imu import (
     CHANNELS,
     AccelParams,
     GyroParams,
@@ -14,7 +14,7 @@ from firmware_model.imu import (
     imu_init,
     imu_sample,
 )
-from firmware_model.truth import TruthState
+from firmware_model.world.truth import TruthState
 from link.units import GRAVITY_MPS2
 
 G = GRAVITY_MPS2

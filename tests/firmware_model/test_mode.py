@@ -1,4 +1,4 @@
-"""The mode / failsafe state machine (firmware_model/mode.py): a table, illegal events raise."""
+"""The mode / failsafe state machine (firmware_model/firmware/mode.py): a table, illegal events raise."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from firmware_model.mode import (
+from firmware_model.firmware.mode import (
     ACCEPTS_SETPOINTS,
     FAILSAFE_EVENTS,
     MODE_EVENTS,
@@ -40,7 +40,12 @@ def test_timeout_only_where_a_timer_runs():
 def test_mode_changes_are_legal_everywhere():
     for state, ev in itertools.product(Mode, MODE_EVENTS):
         assert (state, ev) in TRANSITIONS
-    assert {TRANSITIONS[(Mode.GUIDED, e)] for e in MODE_EVENTS} == {Mode.GUIDED, Mode.CRUISE, Mode.LOITER, Mode.RTL}
+    assert {TRANSITIONS[(Mode.GUIDED, e)] for e in MODE_EVENTS} == {
+        Mode.GUIDED,
+        Mode.CRUISE,
+        Mode.LOITER,
+        Mode.RTL,
+    }
 
 
 def test_navigating_modes_refuse_setpoints():
@@ -48,8 +53,9 @@ def test_navigating_modes_refuse_setpoints():
         assert TRANSITIONS[(state, Event.SETPOINT)] is state and state not in ACCEPTS_SETPOINTS
 
 
-@pytest.mark.parametrize("event,target", [(Event.SETPOINT_TIMEOUT_LOITER, Mode.LOITER),
-                                          (Event.SETPOINT_TIMEOUT_RTL, Mode.RTL)])
+@pytest.mark.parametrize(
+    "event,target", [(Event.SETPOINT_TIMEOUT_LOITER, Mode.LOITER), (Event.SETPOINT_TIMEOUT_RTL, Mode.RTL)]
+)
 def test_failsafe_loiter_and_rtl_stay_until_a_mode_change(event, target):
     m = ModeMachine(Mode.GUIDED)
     assert m.fire(event, 1.0) is target and m.failsafe and not m.guided and m.navigating
@@ -60,9 +66,9 @@ def test_failsafe_loiter_and_rtl_stay_until_a_mode_change(event, target):
     assert m.fire(Event.SET_GUIDED, 2.0) is Mode.GUIDED and not m.failsafe
 
 
-@pytest.mark.parametrize("state,event", [
-    (s, e) for s, e in itertools.product(Mode, Event) if (s, e) not in TRANSITIONS
-])
+@pytest.mark.parametrize(
+    "state,event", [(s, e) for s, e in itertools.product(Mode, Event) if (s, e) not in TRANSITIONS]
+)
 def test_illegal_transitions_raise_and_leave_the_state(state, event):
     m = ModeMachine(state)
     with pytest.raises(ModeError, match=f"{event.name}.*{state.name}"):
@@ -119,7 +125,7 @@ def test_a_new_machine_starts_at_its_time_and_not_in_failsafe():
 
 
 def test_the_history_keeps_the_latest_transitions_and_all_are_counted():
-    from firmware_model.mode import HISTORY_KEEP
+    from firmware_model.firmware.mode import HISTORY_KEEP
 
     m = ModeMachine(Mode.CRUISE, 0.0)
     assert m.transitions == 0 and len(m.history) == 0

@@ -1,4 +1,4 @@
-"""The parameter protocol of the vehicle endpoint and every parameter's effect (firmware_model/params.py).
+"""The parameter protocol of the vehicle endpoint and every parameter's effect (firmware_model/firmware/params.py).
 
 In memory: a ground codec talks to the endpoint of one vehicle of a real ``VehicleBatch``; each
 parameter is set over the wire and the vehicle is flown to show the knob changed what it does.
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from firmware_model.params import BY_NAME, PARAMS, REAL32
+from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.firmware.params import BY_NAME, PARAMS, REAL32
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 from link.wire import mavlink
@@ -25,9 +25,15 @@ def design():
 
 
 def make(design, params: EndpointParams | None = None, avionics: str = "ideal"):
-    fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), math.radians(30.0)),
-                          InitialCondition((0.0, 50.0, -100.0), 0.0)],
-                         VehicleParams(avionics=avionics), rng=np.random.default_rng(1), design=design)
+    fleet = VehicleBatch(
+        [
+            InitialCondition((0.0, 0.0, -100.0), math.radians(30.0)),
+            InitialCondition((0.0, 50.0, -100.0), 0.0),
+        ],
+        VehicleParams(avionics=avionics),
+        rng=np.random.default_rng(1),
+        design=design,
+    )
     ep = VehicleEndpoint(fleet, 0, SYSID, 2, params)
     return fleet, ep, Gcs(fleet, ep)
 
@@ -69,7 +75,9 @@ def test_request_list_sends_every_parameter_once_paced(design):
     values = [(t, m) for t, m in got if m.get_type() == "PARAM_VALUE"]
     assert [m.param_index for _, m in values] == list(range(len(PARAMS)))
     assert [m.param_id for _, m in values] == [p.name for p in PARAMS]
-    assert all(m.param_count == len(PARAMS) and m.param_type == p.mav_type for (_, m), p in zip(values, PARAMS))
+    assert all(
+        m.param_count == len(PARAMS) and m.param_type == p.mav_type for (_, m), p in zip(values, PARAMS)
+    )
     times = np.array([t for t, _ in values])
     assert np.all(np.diff(times) >= 1.0 / EndpointParams().param_rate_hz - fleet.dt_s / 2)
 
@@ -140,9 +148,14 @@ def test_fs_long_timeout(design):
     assert 1.0 < ep.mode.since_s - t_last <= 1.0 + fleet.dt_s + 1e-9
 
 
-@pytest.mark.parametrize("action,mode,custom", [(0, "FAILSAFE", wire.CUSTOM_MODE_CRUISE),
-                                                (1, "RTL", wire.CUSTOM_MODE_RTL),
-                                                (2, "LOITER", wire.CUSTOM_MODE_LOITER)])
+@pytest.mark.parametrize(
+    "action,mode,custom",
+    [
+        (0, "FAILSAFE", wire.CUSTOM_MODE_CRUISE),
+        (1, "RTL", wire.CUSTOM_MODE_RTL),
+        (2, "LOITER", wire.CUSTOM_MODE_LOITER),
+    ],
+)
 def test_fs_long_actn(design, action, mode, custom):
     fleet, ep, gcs = make(design)
     set_ok(gcs, "FS_LONG_ACTN", action)
@@ -164,7 +177,10 @@ def test_fs_long_actn(design, action, mode, custom):
 
 def test_sched_loop_rate_and_gps_rate_are_the_vehicle_s(design):
     fleet, ep, gcs = make(design)
-    for name, expected in (("SCHED_LOOP_RATE", fleet.params.loop_rate_hz), ("GPS_RATE_MS", 1000 / fleet.params.gps_rate_hz)):
+    for name, expected in (
+        ("SCHED_LOOP_RATE", fleet.params.loop_rate_hz),
+        ("GPS_RATE_MS", 1000 / fleet.params.gps_rate_hz),
+    ):
         gcs.send(gcs.mav.param_request_read_encode(SYSID, 1, name.encode(), -1))
         (v,) = gcs.of("PARAM_VALUE", gcs.run(0.0))
         assert v.param_value == expected
@@ -251,13 +267,21 @@ def test_rll_rate_max(design):
     assert rate_dps.max() > 3.0
 
 
-@pytest.mark.parametrize("name,value,command_deg", [("PTCH_LIM_MAX_DEG", 5.0, 12.0), ("PTCH_LIM_MIN_DEG", -3.0, -12.0)])
+@pytest.mark.parametrize(
+    "name,value,command_deg", [("PTCH_LIM_MAX_DEG", 5.0, 12.0), ("PTCH_LIM_MIN_DEG", -3.0, -12.0)]
+)
 def test_pitch_limits(design, name, value, command_deg):
     fleet, ep, gcs = make(design)
     gcs.guided()
     set_ok(gcs, name, value)
-    gcs.run(3.0, every_tick=lambda t: gcs.setpoint(theta=math.radians(command_deg), psi=math.radians(30))
-            if round(t * 100) % 50 == 0 else None)
+    gcs.run(
+        3.0,
+        every_tick=lambda t: (
+            gcs.setpoint(theta=math.radians(command_deg), psi=math.radians(30))
+            if round(t * 100) % 50 == 0
+            else None
+        ),
+    )
     assert math.degrees(fleet.shaper.theta_ref[0]) == pytest.approx(value)
     assert math.degrees(fleet.shaper.theta_ref[1]) != pytest.approx(value)
 
@@ -276,9 +300,9 @@ def test_wp_loiter_rad_sets_the_circle_and_its_direction(design):
         bearings.append(math.atan2(d[1], d[0]))
 
     gcs.run(90.0, every_tick=watch)
-    late = np.array(radii[int(50 / fleet.dt_s):])
+    late = np.array(radii[int(50 / fleet.dt_s) :])
     assert np.all(np.abs(late - 100.0) <= 2.0), (late.min(), late.max())
-    turn = np.diff(np.unwrap(bearings[int(50 / fleet.dt_s):]))
+    turn = np.diff(np.unwrap(bearings[int(50 / fleet.dt_s) :]))
     assert np.all(turn < 0)  # negative radius: counter-clockwise
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from firmware_model.airframe import load_airframe
-from firmware_model.servo_design import LAT_POLES, LON_POLES, design_servo, rank_test, servo_report
+from firmware_model.firmware.servo_design import LAT_POLES, LON_POLES, design_servo, rank_test, servo_report
+from firmware_model.world.airframe import load_airframe
 
 
 def test_rank_test_eq15_both_channels():

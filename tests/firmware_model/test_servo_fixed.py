@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.airframe import load_airframe
-from firmware_model.fixed_point import OUT_FRAC, STATE_FRAC, to_q
-from firmware_model.servo import FloatServo
-from firmware_model.servo_design import design_servo
-from firmware_model.servo_fixed import FixedPointServo, PwmOutput, PwmParams
-from firmware_model.servo_stacked import stacked_servo
+from firmware_model.firmware.fixed_point import OUT_FRAC, STATE_FRAC, to_q
+from firmware_model.firmware.servo import FloatServo
+from firmware_model.firmware.servo_design import design_servo
+from firmware_model.firmware.servo_fixed import FixedPointServo, PwmOutput, PwmParams
+from firmware_model.firmware.servo_stacked import stacked_servo
+from firmware_model.world.airframe import load_airframe
 from link.units import wrap_pi
 
 LSB_X = 2.0**-STATE_FRAC
@@ -33,7 +33,7 @@ class StackedFloat:
     """The two FloatServos (lon, lat) seen through the stacked servo's state/output order."""
 
     def __init__(self, design, n):
-        from firmware_model.estimator_fixed import SERVO_STATES
+        from firmware_model.firmware.estimator_fixed import SERVO_STATES
 
         self.lon = FloatServo(design.lon, n)
         self.lat = FloatServo(design.lat, n, wrap_outputs=(False, True), wrap_states=(False,) * 4 + (True,))
@@ -130,8 +130,16 @@ def run_pair(servo, wraps, x, ref, design=None, u0=None):
         )
         float_terms = dxf @ servo.K1.T + e_prev_f @ (servo.K2 * servo.dt_s).T
         rec["iota"].append(fixed_terms - float_terms)
-        for key, v in (("uf", uf), ("ucf", ucf), ("uq", uq * LSB_U), ("ucq", ucq * LSB_U), ("eq", e_prev_q * LSB_X),
-                       ("ef", e_prev_f), ("dxq", dxq * LSB_X), ("dxf", dxf)):
+        for key, v in (
+            ("uf", uf),
+            ("ucf", ucf),
+            ("uq", uq * LSB_U),
+            ("ucq", ucq * LSB_U),
+            ("eq", e_prev_q * LSB_X),
+            ("ef", e_prev_f),
+            ("dxq", dxq * LSB_X),
+            ("dxf", dxf),
+        ):
             rec[key].append(np.array(v, dtype=float))
     return qs, {k: np.array(v) for k, v in rec.items()}
 
@@ -141,8 +149,9 @@ def run_pair(servo, wraps, x, ref, design=None, u0=None):
 def test_each_tick_is_the_float_update_up_to_two_roundings(design, which, saturating):
     servo, wo, ws = channel_setup(design, which)
     rng = np.random.default_rng(42 if saturating else 7)
-    x, ref = trajectory(servo, rng, 600, 0.02 if saturating else 0.002, 0.5 if saturating else 0.002,
-                        psi_cross=True)
+    x, ref = trajectory(
+        servo, rng, 600, 0.02 if saturating else 0.002, 0.5 if saturating else 0.002, psi_cross=True
+    )
     qs, r = run_pair(servo, (wo, ws), x, ref, design)
     du_prev = np.vstack([np.zeros((1,) + r["uq"].shape[1:]), (r["uq"] - r["uf"])[:-1]])
     du_cmd = r["ucq"] - r["ucf"]

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from firmware_model.servo import FloatServo
-from firmware_model.servo_design import design_servo
+from firmware_model.firmware.servo import FloatServo
+from firmware_model.firmware.servo_design import design_servo
 from link.units import wrap_pi
 
 

@@ -1,4 +1,4 @@
-"""SYS_STATUS (firmware_model/sys_status.py): what each avionics kind has, and its health."""
+"""SYS_STATUS (firmware_model/firmware/sys_status.py): what each avionics kind has, and its health."""
 
 from __future__ import annotations
 
@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 
 from firmware_model import AVIONICS_KINDS
-from firmware_model.endpoint import VehicleEndpoint
-from firmware_model.sys_status import AVIONICS_SENSORS, GPS, NAVIGATION, PREARM, comm_figures, sensor_bits
+from firmware_model.firmware.endpoint import VehicleEndpoint
+from firmware_model.firmware.sys_status import (
+    AVIONICS_SENSORS,
+    GPS,
+    NAVIGATION,
+    PREARM,
+    comm_figures,
+    sensor_bits,
+)
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from link import wire
 from link.wire import mavlink
@@ -18,8 +25,11 @@ def test_every_avionics_kind_says_what_it_has():
     assert set(AVIONICS_SENSORS) == set(AVIONICS_KINDS)
     for bits in AVIONICS_SENSORS.values():
         assert bits & mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO and bits & GPS
-        assert not bits & (mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                           | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE)  # none on the airframe
+        assert not bits & (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+        )  # none on the airframe
 
 
 def test_gps_without_fix_is_unhealthy_and_so_are_position_control_and_prearm():
@@ -47,7 +57,10 @@ def test_sys_status_at_1_hz_from_the_vehicle_and_on_request(avionics):
     got = gcs.run(3.0)
     sts = gcs.of("SYS_STATUS", got)
     assert len(sts) == 3 and all(s.onboard_control_sensors_health & GPS for s in sts)
-    assert sts[-1].onboard_control_sensors_present == sts[-1].onboard_control_sensors_present | AVIONICS_SENSORS[avionics]
+    assert (
+        sts[-1].onboard_control_sensors_present
+        == sts[-1].onboard_control_sensors_present | AVIONICS_SENSORS[avionics]
+    )
     assert sts[-1].battery_remaining == -1 and sts[-1].voltage_battery == 0xFFFF
     ack, got = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYS_STATUS)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and len(gcs.of("SYS_STATUS", got)) == 1

@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 
-from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
-from firmware_model.wind import WindParams
+from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
+from firmware_model.world.wind import WindParams
 
 
 def fly(wind, seed=3, seconds=5.0):
-    f = VehicleBatch([InitialCondition((0, 0, -100), 0.0)], VehicleParams(wind=wind), np.random.default_rng(seed))
+    f = VehicleBatch(
+        [InitialCondition((0, 0, -100), 0.0)], VehicleParams(wind=wind), np.random.default_rng(seed)
+    )
     for _ in range(int(seconds * 100)):
         f.tick()
     return f

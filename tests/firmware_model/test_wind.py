@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.wind import FT, KNOT_MPS, WindModel, WindParams, _lag2_integrals
+from firmware_model.world.wind import FT, KNOT_MPS, WindModel, WindParams, _lag2_integrals
 
 
 def run(params, n, steps, dt, V, seed=0):
@@ -96,8 +96,12 @@ def test_lag_integrals_series_and_closed_form_agree():
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"intensity": "storm"}, "intensity"), ({"altitude_m": 1000.0}, "altitude_m"),
-     ({"altitude_m": 1.0}, "altitude_m"), ({"w20_mps": -1.0}, "w20_mps")],
+    [
+        ({"intensity": "storm"}, "intensity"),
+        ({"altitude_m": 1000.0}, "altitude_m"),
+        ({"altitude_m": 1.0}, "altitude_m"),
+        ({"w20_mps": -1.0}, "w20_mps"),
+    ],
 )
 def test_bad_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):

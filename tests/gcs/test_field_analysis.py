@@ -17,8 +17,18 @@ import pytest
 from gcs.field_analysis import analyse_pattern, rho_range
 from gcs.potential import Pattern, bifurcation_mu, fold_mu, total_potential, velocity_field
 
-BASE = dict(C_h=2.0, C_e=1.0, L_e=1.0, C_r=0.0, L_r=2.0, mu=0.0, rho_d=5.0, T=(1.0, 0.0),
-            euler_deg=(0.0, 0.0, 0.0), speed_mps=12.5)
+BASE = dict(
+    C_h=2.0,
+    C_e=1.0,
+    L_e=1.0,
+    C_r=0.0,
+    L_r=2.0,
+    mu=0.0,
+    rho_d=5.0,
+    T=(1.0, 0.0),
+    euler_deg=(0.0, 0.0, 0.0),
+    speed_mps=12.5,
+)
 TILTED = (20.0, -35.0, 60.0)
 FIG2 = dict(C_h=3.0, C_e=3.0, L_e=3.0, rho_d=0.0, T=(0.0, 1.0))  # paper Fig. 2
 FIG3 = dict(C_h=0.2, C_e=1.5, L_e=5.0, rho_d=10.0, T=(1.0, 0.0))  # paper Fig. 3
@@ -49,18 +59,21 @@ def stationary_on_set(p: Pattern, s) -> float:
     return float(np.max(np.abs(v)))
 
 
-@pytest.mark.parametrize("changes", [
-    dict(),                                       # the paper's 5 m ring
-    dict(rho_d=0.0),                              # the paper's cluster
-    dict(rho_d=20.0, euler_deg=TILTED),           # a tilted ring
-    dict(T=(0.0, 1.0), euler_deg=TILTED),         # a tilted line
-    dict(T=(1.0, 0.5), euler_deg=TILTED),         # ellipse
-    dict(T=(1.0, 1.0)),                           # parabola (+ the half-line where grad rho = 0)
-    dict(T=(0.5, 1.0), euler_deg=TILTED),         # hyperbola
-    dict(mu=1.6, euler_deg=TILTED),               # split ring
-    dict(mu=1.6, rho_d=0.0),                      # split cluster: a ring
-    dict(plane_hold=False, euler_deg=TILTED),     # a cylinder
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(),  # the paper's 5 m ring
+        dict(rho_d=0.0),  # the paper's cluster
+        dict(rho_d=20.0, euler_deg=TILTED),  # a tilted ring
+        dict(T=(0.0, 1.0), euler_deg=TILTED),  # a tilted line
+        dict(T=(1.0, 0.5), euler_deg=TILTED),  # ellipse
+        dict(T=(1.0, 1.0)),  # parabola (+ the half-line where grad rho = 0)
+        dict(T=(0.5, 1.0), euler_deg=TILTED),  # hyperbola
+        dict(mu=1.6, euler_deg=TILTED),  # split ring
+        dict(mu=1.6, rho_d=0.0),  # split cluster: a ring
+        dict(plane_hold=False, euler_deg=TILTED),  # a cylinder
+    ],
+)
 def test_every_listed_set_is_stationary(changes):
     p = pattern(**changes)
     a = analyse_pattern(p)
@@ -69,11 +82,19 @@ def test_every_listed_set_is_stationary(changes):
         assert stationary_on_set(p, s) < 1e-9, s.describe()
 
 
-@pytest.mark.parametrize("changes", [
-    dict(), dict(rho_d=20.0, euler_deg=TILTED), dict(mu=1.6, euler_deg=TILTED), dict(mu=1.6, rho_d=0.0),
-    dict(T=(1.0, 0.5), euler_deg=TILTED, mu=1.3),
-    dict(C_h=3.0, C_e=3.0, L_e=3.0, mu=1.47, euler_deg=TILTED),  # Fig. 2's constants as a ring: subcritical
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(),
+        dict(rho_d=20.0, euler_deg=TILTED),
+        dict(mu=1.6, euler_deg=TILTED),
+        dict(mu=1.6, rho_d=0.0),
+        dict(T=(1.0, 0.5), euler_deg=TILTED, mu=1.3),
+        dict(
+            C_h=3.0, C_e=3.0, L_e=3.0, mu=1.47, euler_deg=TILTED
+        ),  # Fig. 2's constants as a ring: subcritical
+    ],
+)
 def test_rings_and_ellipses_match_the_brute_force_extrema_along_a_ray(changes):
     p = pattern(**changes)
     a = analyse_pattern(p)
@@ -125,11 +146,16 @@ def brute_count(p: Pattern) -> int:
     return len(brute_extrema(p, (1.0, 0.0, 0.0), 1e-3, 2.0 * (p.rho_d + 6.0)))
 
 
-@pytest.mark.parametrize("changes", [
-    dict(),                                       # the paper's ring, L_e = 1: supercritical
-    dict(euler_deg=TILTED, T=(1.0, 0.5)),         # a tilted ellipse: mu* does not depend on T or the angles
-    dict(rho_d=0.0, T=(0.0, 1.0), C_e=0.5, L_e=2.0, euler_deg=TILTED),  # a line, L_e = 2: still supercritical
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(),  # the paper's ring, L_e = 1: supercritical
+        dict(euler_deg=TILTED, T=(1.0, 0.5)),  # a tilted ellipse: mu* does not depend on T or the angles
+        dict(
+            rho_d=0.0, T=(0.0, 1.0), C_e=0.5, L_e=2.0, euler_deg=TILTED
+        ),  # a line, L_e = 2: still supercritical
+    ],
+)
 def test_the_number_of_stationary_sets_changes_across_mu_star(changes):
     p0 = pattern(**changes)
     mu_star = bifurcation_mu(p0.C_h, p0.C_e, p0.L_e)
@@ -150,11 +176,23 @@ def test_subcritical_figures_change_at_the_fold_and_at_mu_star(fig):
     a0 = analyse_pattern(p0)
     assert (a0.mu_star, a0.mu_fold) == (pytest.approx(mu_star), pytest.approx(mu_f))
     counts = {}
-    for label, mu in (("below fold", mu_f * 0.98), ("between", 0.5 * (mu_f + mu_star)), ("above", mu_star * 1.05)):
+    for label, mu in (
+        ("below fold", mu_f * 0.98),
+        ("between", 0.5 * (mu_f + mu_star)),
+        ("above", mu_star * 1.05),
+    ):
         p = p0.replace(mu=mu)
         a = analyse_pattern(p)
-        counts[label] = (brute_count(p), sum(1 for s in a.sets if s.shape not in ("axis", "half-line")), a.regime)
-    assert counts == {"below fold": (1, 1, "single"), "between": (5, 5, "subcritical"), "above": (3, 3, "split")}
+        counts[label] = (
+            brute_count(p),
+            sum(1 for s in a.sets if s.shape not in ("axis", "half-line")),
+            a.regime,
+        )
+    assert counts == {
+        "below fold": (1, 1, "single"),
+        "between": (5, 5, "subcritical"),
+        "above": (3, 3, "split"),
+    }
 
 
 def test_a_cluster_splits_into_a_ring_and_drops_the_unreachable_inner_set():
@@ -162,7 +200,7 @@ def test_a_cluster_splits_into_a_ring_and_drops_the_unreachable_inner_set():
     a = analyse_pattern(p)
     assert [(s.shape, s.kind) for s in a.sets] == [("point", "max"), ("ring", "min")]
     assert rho_range(p.T) == (0.0, math.inf)
-    (t, kind), = brute_extrema(p, (0.0, 1.0, 0.0), 1e-3, 5.0)
+    ((t, kind),) = brute_extrema(p, (0.0, 1.0, 0.0), 1e-3, 5.0)
     assert kind == "min" and t == pytest.approx(a.sets[1].rho, abs=1e-3)
 
 

@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from gcs.formation import FormationGuidance
+from gcs.potential import velocity_field
 from hil.compose import station_config
 from hil.fleet_file import load_fleet
-from gcs.potential import velocity_field
-from gcs.formation import FormationGuidance
 
 
 def test_centre_moves_at_u_c_along_course_piecewise():

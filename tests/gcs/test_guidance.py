@@ -32,7 +32,10 @@ def test_roll_is_the_coordinated_bank_of_the_turn_asked_for():
     np.testing.assert_allclose(np.rad2deg(c.phi_rad), [p.phi_max_deg, -p.phi_max_deg])
 
 
-@pytest.mark.parametrize("name,value", [("U_min_mps", -1.0), ("phi_max_deg", 89.0), ("lead_s", -0.1), ("k_psi_per_s", float("nan"))])
+@pytest.mark.parametrize(
+    "name,value",
+    [("U_min_mps", -1.0), ("phi_max_deg", 89.0), ("lead_s", -0.1), ("k_psi_per_s", float("nan"))],
+)
 def test_bad_guidance_parameters(name, value):
     with pytest.raises(ValueError, match=name):
         GuidanceParams(**{name: value})
@@ -53,15 +56,18 @@ def coordinated_bank_deg(course_deg, desired_deg, V, p):
     return math.degrees(math.atan(V * math.copysign(r, e) / G))
 
 
-@pytest.mark.parametrize("course_deg,desired_deg,sign", [
-    (170.0, -170.0, +1),   # across +-180: 20 deg to the right, not 340 to the left
-    (-170.0, 170.0, -1),
-    (179.0, -179.0, +1),
-    (350.0, 10.0, +1),     # course reported 0..360 (GLOBAL_POSITION_INT hdg), heading -180..180
-    (10.0, -10.0, -1),
-    (0.0, 1.0, +1),        # small: the linear part of the rule
-    (90.0, -60.0, -1),     # 150 deg to the left: bank-limited
-])
+@pytest.mark.parametrize(
+    "course_deg,desired_deg,sign",
+    [
+        (170.0, -170.0, +1),  # across +-180: 20 deg to the right, not 340 to the left
+        (-170.0, 170.0, -1),
+        (179.0, -179.0, +1),
+        (350.0, 10.0, +1),  # course reported 0..360 (GLOBAL_POSITION_INT hdg), heading -180..180
+        (10.0, -10.0, -1),
+        (0.0, 1.0, +1),  # small: the linear part of the rule
+        (90.0, -60.0, -1),  # 150 deg to the left: bank-limited
+    ],
+)
 def test_bank_sign_and_size_across_pi_match_the_coordinated_turn(course_deg, desired_deg, sign):
     p = GuidanceParams()
     V = 12.5
@@ -75,13 +81,18 @@ def test_bank_sign_and_size_across_pi_match_the_coordinated_turn(course_deg, des
 
 
 def test_bank_from_170_to_minus_170_is_plus_not_minus_30():
-    c = attitude_commands(np.array([[-12.5 * math.cos(math.radians(10)), -12.5 * math.sin(math.radians(10)), 0.0]]),
-                          np.array([math.radians(170.0)]), GuidanceParams())
+    c = attitude_commands(
+        np.array([[-12.5 * math.cos(math.radians(10)), -12.5 * math.sin(math.radians(10)), 0.0]]),
+        np.array([math.radians(170.0)]),
+        GuidanceParams(),
+    )
     phi = math.degrees(c.phi_rad[0])
     assert phi > 0 and phi != pytest.approx(-30.0)
     # 20 deg of error at 12.5 m/s: the braking curve, sqrt(2 rdot_max e), below the bank limit
-    assert phi == pytest.approx(math.degrees(math.atan(math.sqrt(
-        2 * G * math.radians(15.0) / 12.5 * math.radians(20.0)) * 12.5 / G)), abs=1e-9)
+    assert phi == pytest.approx(
+        math.degrees(math.atan(math.sqrt(2 * G * math.radians(15.0) / 12.5 * math.radians(20.0)) * 12.5 / G)),
+        abs=1e-9,
+    )
 
 
 def test_ground_pitch_clamps_at_its_own_limit_both_ways():
@@ -89,39 +100,64 @@ def test_ground_pitch_clamps_at_its_own_limit_both_ways():
     v = np.array([[5.0, 0.0, -10.0], [5.0, 0.0, 10.0], [12.5, 0.0, -1.0]])  # steep climb, steep dive, gentle
     c = attitude_commands(v, np.zeros(3), p)
     np.testing.assert_allclose(np.rad2deg(c.theta_rad[:2]), [15.0, -15.0])
-    assert math.degrees(c.theta_rad[2]) == pytest.approx(p.trim_pitch_deg + math.degrees(math.atan2(1.0, 12.5)))
+    assert math.degrees(c.theta_rad[2]) == pytest.approx(
+        p.trim_pitch_deg + math.degrees(math.atan2(1.0, 12.5))
+    )
     tight = attitude_commands(v[:1], np.zeros(1), GuidanceParams(pitch_max_deg=5.0))
     assert math.degrees(tight.theta_rad[0]) == pytest.approx(5.0)
 
 
-@pytest.mark.parametrize("name,value", [("roll_rate_dps", 0.0), ("speed_deadband_mps", -0.1), ("speed_interval_s", 61.0)])
+@pytest.mark.parametrize(
+    "name,value", [("roll_rate_dps", 0.0), ("speed_deadband_mps", -0.1), ("speed_interval_s", 61.0)]
+)
 def test_bad_profile_parameters(name, value):
     with pytest.raises(ValueError, match=name):
         GuidanceParams(**{name: value})
 
 
 # -- the parameter limits, at their edges (mutation testing, docs/mutation.md) --------------------
-@pytest.mark.parametrize("name,value", [
-    ("command_latency_s", 0.0), ("command_latency_s", 5.0),
-    ("lead_s", 0.0), ("lead_s", 5.0),
-    ("speed_deadband_mps", 0.0), ("speed_deadband_mps", 5.0),
-    ("speed_interval_s", 0.0), ("speed_interval_s", 60.0),
-    ("U_min_mps", 0.5), ("pitch_max_deg", 0.5), ("phi_max_deg", 0.5), ("k_psi_per_s", 0.5),
-    ("roll_rate_dps", 0.5), ("phi_max_deg", 79.9),
-])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("command_latency_s", 0.0),
+        ("command_latency_s", 5.0),
+        ("lead_s", 0.0),
+        ("lead_s", 5.0),
+        ("speed_deadband_mps", 0.0),
+        ("speed_deadband_mps", 5.0),
+        ("speed_interval_s", 0.0),
+        ("speed_interval_s", 60.0),
+        ("U_min_mps", 0.5),
+        ("pitch_max_deg", 0.5),
+        ("phi_max_deg", 0.5),
+        ("k_psi_per_s", 0.5),
+        ("roll_rate_dps", 0.5),
+        ("phi_max_deg", 79.9),
+    ],
+)
 def test_guidance_parameters_on_their_limits_are_accepted(name, value):
     assert getattr(GuidanceParams(**{name: value}), name) == value
 
 
-@pytest.mark.parametrize("name,value", [
-    ("law", "fast"),
-    ("command_latency_s", 5.5), ("command_latency_s", -0.1), ("command_latency_s", True),
-    ("command_latency_s", "1"), ("command_latency_s", float("inf")),
-    ("lead_s", 5.5),
-    ("speed_deadband_mps", 5.5), ("speed_deadband_mps", True), ("speed_interval_s", 60.5),
-    ("U_min_mps", True), ("pitch_max_deg", True), ("trim_pitch_deg", "0"),
-    ("phi_max_deg", 80.0),
-])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("law", "fast"),
+        ("command_latency_s", 5.5),
+        ("command_latency_s", -0.1),
+        ("command_latency_s", True),
+        ("command_latency_s", "1"),
+        ("command_latency_s", float("inf")),
+        ("lead_s", 5.5),
+        ("speed_deadband_mps", 5.5),
+        ("speed_deadband_mps", True),
+        ("speed_interval_s", 60.5),
+        ("U_min_mps", True),
+        ("pitch_max_deg", True),
+        ("trim_pitch_deg", "0"),
+        ("phi_max_deg", 80.0),
+    ],
+)
 def test_guidance_parameters_past_their_limits_are_refused_by_name(name, value):
     with pytest.raises(ValueError, match=name):
         GuidanceParams(**{name: value})

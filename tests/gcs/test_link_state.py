@@ -34,11 +34,17 @@ def test_the_documented_transitions():
     assert m.fire(E.POSITION, 5.2) is S.FAILSAFE  # the vehicle's word outranks its reports
     assert m.fire(E.HEARTBEAT, 6.0) is S.LIVE
     assert [(t, a, b) for t, a, _, b in m.history] == [
-        (1.0, S.UNKNOWN, S.LIVE), (3.0, S.LIVE, S.STALE), (4.0, S.STALE, S.LIVE),
-        (5.0, S.LIVE, S.FAILSAFE), (6.0, S.FAILSAFE, S.LIVE)]
+        (1.0, S.UNKNOWN, S.LIVE),
+        (3.0, S.LIVE, S.STALE),
+        (4.0, S.STALE, S.LIVE),
+        (5.0, S.LIVE, S.FAILSAFE),
+        (6.0, S.FAILSAFE, S.LIVE),
+    ]
 
 
-@pytest.mark.parametrize("state,event", [(s, e) for s, e in itertools.product(S, E) if (s, e) not in TRANSITIONS])
+@pytest.mark.parametrize(
+    "state,event", [(s, e) for s, e in itertools.product(S, E) if (s, e) not in TRANSITIONS]
+)
 def test_every_pair_missing_from_the_table_raises(state, event):
     m = LinkStateMachine(0.0, initial=state)
     assert not m.can(event)

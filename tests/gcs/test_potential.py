@@ -12,12 +12,12 @@ from scipy.optimize import brentq
 from gcs.potential import (
     Pattern,
     PatternError,
+    advance_centre,
     bifurcation_mu,
     cutoff_error_bound,
     default_cutoff_m,
     fold_mu,
     formation_centre,
-    advance_centre,
     pattern_rho,
     repulsive_gradient,
     repulsive_potential,
@@ -50,7 +50,9 @@ def fd_gradient(positions: np.ndarray, pattern: Pattern, h: float = 1e-5) -> np.
             p_minus = pos.copy()
             p_plus[i, k] += h
             p_minus[i, k] -= h
-            grad[i, k] = (total_potential(p_plus, pattern)[i] - total_potential(p_minus, pattern)[i]) / (2 * h)
+            grad[i, k] = (total_potential(p_plus, pattern)[i] - total_potential(p_minus, pattern)[i]) / (
+                2 * h
+            )
     return grad
 
 
@@ -91,7 +93,9 @@ def test_bad_parameter_raises_pattern_error_naming_it(name, value, why):
 
 
 def test_error_message_says_why():
-    with pytest.raises(PatternError, match=r"L_e must be > 0 \(length scale of the exponential term, Eq. 6\); got -1.0"):
+    with pytest.raises(
+        PatternError, match=r"L_e must be > 0 \(length scale of the exponential term, Eq. 6\); got -1.0"
+    ):
         make(L_e=-1.0)
 
 
@@ -135,7 +139,9 @@ def test_steering_potential_is_eq6_elementwise():
     e = rho - 10.0
     assert F.shape == rho.shape
     for val, ee in zip(F.ravel(), e.ravel()):
-        assert val == pytest.approx(0.2 * math.sqrt(ee**2 + 1) + 1.5 * 1.5 * math.exp(-(ee**2) / 5.0), rel=1e-14)
+        assert val == pytest.approx(
+            0.2 * math.sqrt(ee**2 + 1) + 1.5 * 1.5 * math.exp(-(ee**2) / 5.0), rel=1e-14
+        )
 
 
 @settings(max_examples=60, deadline=None)
@@ -207,7 +213,9 @@ def test_kd_tree_path_with_cutoff_beyond_every_pair_equals_exact_sum(pattern, n,
     kd = pattern.replace(all_pairs_max_n=0, repulsion_cutoff_m=1e4)
     assert kd.cutoff_for(n) == 1e4 and pattern.cutoff_for(n) is None
     np.testing.assert_allclose(velocity_field(pos, kd), velocity_field(pos, pattern), atol=1e-12)
-    np.testing.assert_allclose(total_potential(pos, kd), total_potential(pos, pattern), rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(
+        total_potential(pos, kd), total_potential(pos, pattern), rtol=1e-13, atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("euler", [(0.0, 0.0, 0.0), (25.0, -40.0, 130.0)])
@@ -317,7 +325,9 @@ def test_cutoff_bound_is_tight_for_one_pair_just_beyond_r_c():
     p = make(all_pairs_max_n=0)
     rc = p.cutoff_for(2)
     pos = np.array([[0.0, 0.0, 0.0], [rc * (1 + 1e-12) + 1e-9, 0.0, 0.0]])
-    err = np.linalg.norm(repulsive_gradient(pos, p.C_r, p.L_r) - repulsive_gradient(pos, p.C_r, p.L_r, cutoff_m=rc), axis=1)
+    err = np.linalg.norm(
+        repulsive_gradient(pos, p.C_r, p.L_r) - repulsive_gradient(pos, p.C_r, p.L_r, cutoff_m=rc), axis=1
+    )
     bound = cutoff_error_bound(pos, p.C_r, p.L_r, rc)
     assert list(bound.outside) == [1, 1]
     assert np.all(err <= bound.grad_mps) and np.all(err >= 0.999999 * bound.grad_mps)
@@ -433,7 +443,13 @@ def test_supercritical_pitchfork_when_L_e_below_2():
 
 
 @settings(max_examples=60, deadline=None)
-@given(rho_d=st.floats(-10, 10), mu=st.floats(-3, 5), C_h=st.floats(0.05, 3), C_e=st.floats(0.05, 3), L_e=st.floats(0.3, 10))
+@given(
+    rho_d=st.floats(-10, 10),
+    mu=st.floats(-3, 5),
+    C_h=st.floats(0.05, 3),
+    C_e=st.floats(0.05, 3),
+    L_e=st.floats(0.3, 10),
+)
 def test_stationary_points_alternate_min_max_and_have_zero_slope(rho_d, mu, C_h, C_e, L_e):
     pts = stationary_points(rho_d, mu, C_h, C_e, L_e)
     assume(all(p.kind != "inflection" for p in pts))
@@ -539,5 +555,7 @@ def test_the_cutoff_bound_counts_each_vehicles_neighbours_beyond_r_c_exactly():
     np.testing.assert_allclose(b.grad_mps, b.outside * per_pair / L_r, rtol=1e-15)
     one = cutoff_error_bound(pos[:1], C_r, L_r, rc)  # no pair: nothing to bound
     assert one.outside.tolist() == [0] and one.outside.dtype == np.int64 and one.cutoff_m == rc
-    with pytest.raises(TypeError, match=r"^cutoff_error_bound\(positions, C_r, L_r, cutoff_m\): L_r is required$"):
+    with pytest.raises(
+        TypeError, match=r"^cutoff_error_bound\(positions, C_r, L_r, cutoff_m\): L_r is required$"
+    ):
         cutoff_error_bound(pos, C_r)

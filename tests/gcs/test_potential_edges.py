@@ -34,21 +34,26 @@ def test_rho_of_a_line_and_of_a_mixed_pattern_is_t_dot_l_x():
     assert np.allclose(pattern_rho(pos, mixed), 0.5 * l + 2.0 * pos[:, 0])
 
 
-@pytest.mark.parametrize("C_h,C_e,L_e,expected", [
-    (3.0, 3.0, 2.0, None),        # L_e = 2: the pitchfork is supercritical, no fold
-    (3.0, 3.0, 1.5, None),
-    (3.0, 0.0, 3.0, None),        # C_e = 0: no bifurcation at all
-    (0.0, 3.0, 3.0, None),        # C_h = 0
-    (3.0, 1.0, 3.0, 4.5 * math.sqrt(2 / 3) * math.exp(0.5 - 1 / 3)),  # C_e = 1 is an ordinary value
-    (1.0, 3.0, 3.0, 0.5 * math.sqrt(2 / 3) * math.exp(0.5 - 1 / 3)),  # C_h = 1 too
-])
+@pytest.mark.parametrize(
+    "C_h,C_e,L_e,expected",
+    [
+        (3.0, 3.0, 2.0, None),  # L_e = 2: the pitchfork is supercritical, no fold
+        (3.0, 3.0, 1.5, None),
+        (3.0, 0.0, 3.0, None),  # C_e = 0: no bifurcation at all
+        (0.0, 3.0, 3.0, None),  # C_h = 0
+        (3.0, 1.0, 3.0, 4.5 * math.sqrt(2 / 3) * math.exp(0.5 - 1 / 3)),  # C_e = 1 is an ordinary value
+        (1.0, 3.0, 3.0, 0.5 * math.sqrt(2 / 3) * math.exp(0.5 - 1 / 3)),  # C_h = 1 too
+    ],
+)
 def test_the_fold_exists_exactly_when_l_e_exceeds_2_and_both_gains_are_nonzero(C_h, C_e, L_e, expected):
     got = fold_mu(C_h, C_e, L_e)
     assert got == pytest.approx(expected) if expected is not None else got is None
 
 
 def test_bifurcation_mu_names_the_zero_gain():
-    with pytest.raises(ValueError, match=r"^C_e must be non-zero for a bifurcation \(mu\* = C_h L_e / \(2 C_e\)\)$"):
+    with pytest.raises(
+        ValueError, match=r"^C_e must be non-zero for a bifurcation \(mu\* = C_h L_e / \(2 C_e\)\)$"
+    ):
         bifurcation_mu(1.0, 0.0, 1.0)
 
 
@@ -76,7 +81,9 @@ def test_the_exact_sum_has_a_zero_bound_of_integer_counts():
     b = cutoff_error_bound(np.zeros((3, 3)) + np.arange(3)[:, None], 2.0, 2.0, None)
     assert b.cutoff_m is None and b.outside.dtype == np.int64 and b.outside.tolist() == [0, 0, 0]
     assert b.potential.tolist() == b.grad_mps.tolist() == [0.0, 0.0, 0.0]
-    with pytest.raises(TypeError, match=r"^cutoff_error_bound\(positions, C_r, L_r, cutoff_m\): L_r is required$"):
+    with pytest.raises(
+        TypeError, match=r"^cutoff_error_bound\(positions, C_r, L_r, cutoff_m\): L_r is required$"
+    ):
         cutoff_error_bound(np.zeros((2, 3)), 2.0)
 
 
@@ -89,14 +96,19 @@ def test_the_cutoff_repulsion_matches_the_exact_one_on_coincident_and_close_pair
     assert np.all(np.isfinite(cut))
     far = 4 * 2.0 / 2.0 * math.exp(-20.0 / 2.0)  # the bound: what the far vehicle can add
     assert np.allclose(cut, exact, atol=far)
-    assert np.allclose(repulsive_potential(pos, 2.0, 2.0, cutoff_m=20.0), repulsive_potential(pos, 2.0, 2.0), atol=far * 2)
+    assert np.allclose(
+        repulsive_potential(pos, 2.0, 2.0, cutoff_m=20.0), repulsive_potential(pos, 2.0, 2.0), atol=far * 2
+    )
 
 
-@pytest.mark.parametrize("table,param", [
-    ({**PAPER, "rho": 5.0}, "rho"),                           # unknown
-    ({k: v for k, v in PAPER.items() if k != "mu"}, "mu"),   # missing
-    ({**PAPER, "L_e": -1.0}, "L_e"),                          # invalid, named by the core
-])
+@pytest.mark.parametrize(
+    "table,param",
+    [
+        ({**PAPER, "rho": 5.0}, "rho"),  # unknown
+        ({k: v for k, v in PAPER.items() if k != "mu"}, "mu"),  # missing
+        ({**PAPER, "L_e": -1.0}, "L_e"),  # invalid, named by the core
+    ],
+)
 def test_a_bad_table_names_its_key(table, param):
     with pytest.raises(PatternError) as info:
         Pattern.from_table(table, where="f.toml [formation]")
@@ -118,8 +130,10 @@ WHY = {
     "C_p": " (amplitude of the plane-hold term)",
     "repulsion_cutoff_m": " (repulsion cutoff radius)",
 }
-WHAT = {"T": (2, "pattern selector of Eq. 7, rho = T . [l, x']"),
-        "euler_deg": (3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees")}
+WHAT = {
+    "T": (2, "pattern selector of Eq. 7, rho = T . [l, x']"),
+    "euler_deg": (3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees"),
+}
 
 
 def _refusal(**changes) -> PatternError:
@@ -144,7 +158,10 @@ def test_a_vector_names_itself_its_length_and_its_meaning(name):
     err = _refusal(**{name: 3.0})
     assert (str(err), err.param) == (f"{name} must be a sequence of {n} numbers ({what}); got 3.0", name)
     err = _refusal(**{name: [1.0] * (n + 1)})
-    assert (str(err), err.param) == (f"{name} must have length {n} ({what}); got {n + 1} values {[1.0] * (n + 1)!r}", name)
+    assert (str(err), err.param) == (
+        f"{name} must have length {n} ({what}); got {n + 1} values {[1.0] * (n + 1)!r}",
+        name,
+    )
     err = _refusal(**{name: ["a"] + [1.0] * (n - 1)})
     assert (str(err), err.param) == (f"{name} must hold numbers ({what}); got 'a'", name)
     bad = [float("nan")] + [1.0] * (n - 1)
@@ -152,38 +169,85 @@ def test_a_vector_names_itself_its_length_and_its_meaning(name):
     assert err.param == name and str(err).startswith(f"{name} must hold finite numbers ({what}); got [nan")
 
 
-@pytest.mark.parametrize("changes,message,param", [
-    ({"L_e": 0.0}, "L_e must be > 0 (length scale of the exponential term, Eq. 6); got 0.0", "L_e"),
-    ({"L_r": 0.0}, "L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got 0.0", "L_r"),
-    ({"C_h": -0.5}, "C_h must be >= 0 (amplitude of the hyperbolic term, Eq. 6; negative repels from the "
-                    "pattern); got -0.5", "C_h"),
-    ({"C_r": -0.5}, "C_r must be >= 0 (amplitude of the repulsive potential, Eq. 8; negative attracts "
-                    "vehicles into collision); got -0.5", "C_r"),
-    ({"T": (0.0, 0.0)}, "T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]", "T"),
-    ({"speed_mps": -1.0}, "speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the "
-                          "direction); got -1.0", "speed_mps"),
-    ({"cutoff_tol_mps": 0.0}, "cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got 0.0",
-     "cutoff_tol_mps"),
-    ({"plane_hold": 1}, "plane_hold must be true or false (plane-hold term on z'); got 1", "plane_hold"),
-    ({"C_p": -1.0}, "C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); "
-                    "got -1.0", "C_p"),
-    ({"repulsion_cutoff_m": 0.0}, "repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got 0.0",
-     "repulsion_cutoff_m"),
-    ({"all_pairs_max_n": -1}, "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion "
-                              "sum); got -1", "all_pairs_max_n"),
-    ({"all_pairs_max_n": True}, "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion "
-                                "sum); got True", "all_pairs_max_n"),
-    ({"all_pairs_max_n": 2.0}, "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion "
-                               "sum); got 2.0", "all_pairs_max_n"),
-])
+@pytest.mark.parametrize(
+    "changes,message,param",
+    [
+        ({"L_e": 0.0}, "L_e must be > 0 (length scale of the exponential term, Eq. 6); got 0.0", "L_e"),
+        ({"L_r": 0.0}, "L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got 0.0", "L_r"),
+        (
+            {"C_h": -0.5},
+            "C_h must be >= 0 (amplitude of the hyperbolic term, Eq. 6; negative repels from the "
+            "pattern); got -0.5",
+            "C_h",
+        ),
+        (
+            {"C_r": -0.5},
+            "C_r must be >= 0 (amplitude of the repulsive potential, Eq. 8; negative attracts "
+            "vehicles into collision); got -0.5",
+            "C_r",
+        ),
+        (
+            {"T": (0.0, 0.0)},
+            "T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]",
+            "T",
+        ),
+        (
+            {"speed_mps": -1.0},
+            "speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the direction); got -1.0",
+            "speed_mps",
+        ),
+        (
+            {"cutoff_tol_mps": 0.0},
+            "cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got 0.0",
+            "cutoff_tol_mps",
+        ),
+        ({"plane_hold": 1}, "plane_hold must be true or false (plane-hold term on z'); got 1", "plane_hold"),
+        (
+            {"C_p": -1.0},
+            "C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); got -1.0",
+            "C_p",
+        ),
+        (
+            {"repulsion_cutoff_m": 0.0},
+            "repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got 0.0",
+            "repulsion_cutoff_m",
+        ),
+        (
+            {"all_pairs_max_n": -1},
+            "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got -1",
+            "all_pairs_max_n",
+        ),
+        (
+            {"all_pairs_max_n": True},
+            "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got True",
+            "all_pairs_max_n",
+        ),
+        (
+            {"all_pairs_max_n": 2.0},
+            "all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got 2.0",
+            "all_pairs_max_n",
+        ),
+    ],
+)
 def test_each_range_rule_is_stated_to_the_letter(changes, message, param):
     err = _refusal(**changes)
     assert (str(err), err.param) == (message, param)
 
 
 def test_the_edges_of_the_ranges_are_accepted_and_stored_as_given():
-    p = Pattern(**{**PAPER, "C_h": 0.0, "C_r": 0.0, "speed_mps": 0.0, "all_pairs_max_n": np.int64(0),
-                   "plane_hold": np.bool_(True), "C_p": 0.0, "repulsion_cutoff_m": 1e-9, "mu": 1})
+    p = Pattern(
+        **{
+            **PAPER,
+            "C_h": 0.0,
+            "C_r": 0.0,
+            "speed_mps": 0.0,
+            "all_pairs_max_n": np.int64(0),
+            "plane_hold": np.bool_(True),
+            "C_p": 0.0,
+            "repulsion_cutoff_m": 1e-9,
+            "mu": 1,
+        }
+    )
     assert (p.C_h, p.C_r, p.speed_mps, p.all_pairs_max_n, p.C_p) == (0.0, 0.0, 0.0, 0, 0.0)
     assert p.plane_hold is True and type(p.all_pairs_max_n) is int and type(p.mu) is float
     assert p.cutoff_for(1) == 1e-9  # above all_pairs_max_n = 0: the cutoff given
@@ -212,7 +276,9 @@ def test_at_mu_star_the_centres_kind_is_what_the_potential_shows(L_e):
     h = 0.05
     f0 = float(steering_potential(5.0, 5.0, mu, C_h, C_e, L_e))
     side = float(steering_potential(5.0 + h, 5.0, mu, C_h, C_e, L_e))
-    expected = "min" if side > f0 else "max"  # quartic sign C_h (2 - L_e) / (8 L_e); L_e = 2: sextic C_h / 24 > 0
+    expected = (
+        "min" if side > f0 else "max"
+    )  # quartic sign C_h (2 - L_e) / (8 L_e); L_e = 2: sextic C_h / 24 > 0
     assert centre == [expected] and expected == ("min" if L_e <= 2.0 else "max")
 
 
@@ -250,7 +316,9 @@ def test_at_all_pairs_max_n_the_field_uses_the_exact_sum():
     p = _repulsion_only(all_pairs_max_n=n, repulsion_cutoff_m=2.0)
     v = velocity_field(pos, p)
     assert np.allclose(v, -_brute_repulsion_gradient(pos, 2.0, 2.0) + p.centre_velocity_ned_mps, atol=1e-12)
-    q = _repulsion_only(all_pairs_max_n=n - 1, repulsion_cutoff_m=2.0)  # one fewer: the cutoff, no pair inside
+    q = _repulsion_only(
+        all_pairs_max_n=n - 1, repulsion_cutoff_m=2.0
+    )  # one fewer: the cutoff, no pair inside
     assert np.allclose(velocity_field(pos, q), q.centre_velocity_ned_mps)
 
 
@@ -263,9 +331,13 @@ def test_the_exact_sum_is_exact_across_its_row_blocks():
     p = _repulsion_only(all_pairs_max_n=5000)
     v = velocity_field(pos, p)
     assert np.allclose(v, -_brute_repulsion_gradient(pos, 2.0, 2.0) + p.centre_velocity_ned_mps, atol=1e-10)
-    assert np.allclose(repulsive_potential(pos, 2.0, 2.0)[-3:],
-                       [2.0 * np.exp(-np.linalg.norm(pos[k] - np.delete(pos, k, 0), axis=1) / 2.0).sum()
-                        for k in range(n - 3, n)])
+    assert np.allclose(
+        repulsive_potential(pos, 2.0, 2.0)[-3:],
+        [
+            2.0 * np.exp(-np.linalg.norm(pos[k] - np.delete(pos, k, 0), axis=1) / 2.0).sum()
+            for k in range(n - 3, n)
+        ],
+    )
 
 
 def test_stationary_points_refuses_a_zero_length_scale():

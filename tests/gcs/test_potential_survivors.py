@@ -30,8 +30,18 @@ from gcs.potential import (
     velocity_field,
 )
 
-PAPER = dict(C_h=2.0, C_e=1.0, L_e=3.0, C_r=2.0, L_r=2.0, mu=0.0, rho_d=5.0, T=(1.0, 0.0),
-             euler_deg=(0.0, 0.0, 0.0), speed_mps=12.5)
+PAPER = dict(
+    C_h=2.0,
+    C_e=1.0,
+    L_e=3.0,
+    C_r=2.0,
+    L_r=2.0,
+    mu=0.0,
+    rho_d=5.0,
+    T=(1.0, 0.0),
+    euler_deg=(0.0, 0.0, 0.0),
+    speed_mps=12.5,
+)
 EPS = np.finfo(float).eps
 
 
@@ -128,8 +138,8 @@ def _outer_s(points, rho_d):
     "L_e, frac, which",
     [
         (1.0, 1.000001, "min"),  # supercritical, just past mu*: a tiny delta (s = 2e-6)
-        (2.5, 0.99, "max"),      # subcritical band: the inner maximum
-        (2.3, None, "min"),      # subcritical band near the fold: the outer minimum
+        (2.5, 0.99, "max"),  # subcritical band: the inner maximum
+        (2.3, None, "min"),  # subcritical band near the fold: the outer minimum
     ],
 )
 def test_outer_stationary_points_are_within_the_requested_root_tolerance(L_e, frac, which):
@@ -168,7 +178,11 @@ def test_at_the_fold_itself_the_outer_pair_is_one_inflection_on_each_side():
     mu = 1.8158861587115687
     assert mu == pytest.approx(fold_mu(C_h, C_e, L_e), rel=1e-14)
     pts = stationary_points(rho_d, mu, C_h, C_e, L_e)
-    assert pts == [StationaryPoint(2.0, "inflection"), StationaryPoint(3.0, "min"), StationaryPoint(4.0, "inflection")]
+    assert pts == [
+        StationaryPoint(2.0, "inflection"),
+        StationaryPoint(3.0, "min"),
+        StationaryPoint(4.0, "inflection"),
+    ]
     for rho in (2.0, 4.0):  # a fold: slope and curvature both vanish there
         assert float(steering_slope(rho, rho_d, mu, C_h, C_e, L_e)) == pytest.approx(0.0, abs=1e-14)
         assert float(steering_curvature(rho, rho_d, mu, C_h, C_e, L_e)) == pytest.approx(0.0, abs=1e-14)
@@ -185,8 +199,8 @@ def _kind_from_the_potential(rho_d, mu, C_h, C_e, L_e, h=0.05):
     "C_h, C_e, L_e, mu",
     [
         (1.0, 1.0625, 2.125, 1.0),  # L_e just above 2: quartic C_h (2 - L_e) / (8 L_e) < 0, max
-        (1.0, 0.5, 3.0, 3.0),       # C_e != 1: the quartic's mu C_e term
-        (1.0, 0.5, 2.0, 2.0),       # L_e = 2: the sextic decides, C_h / 24 > 0 for any C_e
+        (1.0, 0.5, 3.0, 3.0),  # C_e != 1: the quartic's mu C_e term
+        (1.0, 0.5, 2.0, 2.0),  # L_e = 2: the sextic decides, C_h / 24 > 0 for any C_e
     ],
 )
 def test_at_mu_star_the_centres_kind_matches_the_potential_for_other_gains(C_h, C_e, L_e, mu):

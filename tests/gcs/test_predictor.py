@@ -58,8 +58,9 @@ def test_prediction_over_latency_and_hold_follows_the_vehicle(dU, dpsi_deg):
     _fly(vehicles, latency)  # the command is in flight: the vehicle keeps its previous setpoint
     vehicles.set_setpoints(U_cmd, np.zeros(vehicles.n), np.full(vehicles.n, math.radians(-0.447)), psi_cmd)
     _fly(vehicles, hold)
-    state = state_from_reports(np.full(vehicles.n, t_report), pos, vel, np.full(vehicles.n, np.nan),
-                               np.zeros_like(vel), model)
+    state = state_from_reports(
+        np.full(vehicles.n, t_report), pos, vel, np.full(vehicles.n, np.nan), np.zeros_like(vel), model
+    )
     pred = predict(model, np.full(vehicles.n, t_report), *state, t_report + latency + hold, hist)
     err = np.linalg.norm(pred.pos_ned_m[:, :2] - vehicles.truth.pos_ned_m[:, :2], axis=1)
     travelled = np.linalg.norm(vehicles.truth.pos_ned_m[:, :2] - pos[:, :2], axis=1)
@@ -102,11 +103,15 @@ def test_turn_rate_is_estimated_from_two_reports():
     vel_prev = np.array([[12.5, 0.0, 0.0]])
     r = 0.3
     vel = np.array([[12.5 * math.cos(r * 0.5), 12.5 * math.sin(r * 0.5), 0.0]])
-    _, _, _, rate, _ = state_from_reports(np.array([1.5]), np.zeros((1, 3)), vel, np.array([1.0]), vel_prev, model)
+    _, _, _, rate, _ = state_from_reports(
+        np.array([1.5]), np.zeros((1, 3)), vel, np.array([1.0]), vel_prev, model
+    )
     assert rate[0] == pytest.approx(r)
     # clipped to the coordinated turn at the bank limit
     vel_fast = np.array([[0.0, 12.5, 0.0]])
-    _, _, _, rate, _ = state_from_reports(np.array([1.5]), np.zeros((1, 3)), vel_fast, np.array([1.0]), vel_prev, model)
+    _, _, _, rate, _ = state_from_reports(
+        np.array([1.5]), np.zeros((1, 3)), vel_fast, np.array([1.0]), vel_prev, model
+    )
     assert rate[0] == pytest.approx(9.80665 * math.tan(math.radians(30)) / 12.5)
 
 

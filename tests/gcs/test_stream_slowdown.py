@@ -8,14 +8,26 @@ import pytest
 from gcs.stream_slowdown import SLOWDOWN_MAX_S, StreamSlowdown
 
 
-@pytest.mark.parametrize("start,txbuf,after", [
-    (0.0, 10, 0.060), (0.0, 19, 0.060), (0.0, 20, 0.020), (0.0, 49, 0.020), (0.0, 50, 0.0),
-    (1.0, 10, 1.060), (2.0, 10, 2.0),    # no more than 2 s (it stops growing at 2 s)
-    (1.98, 10, 2.04),                    # ArduPilot adds once more below 2 s: the cap is a guard
-    (1.0, 96, 0.960), (0.2, 96, 0.180),  # "plenty": -40 ms above 200 ms, else the -20 ms rule
-    (0.2, 91, 0.180), (0.01, 91, 0.0),   # "enough": -20 ms, never below 0
-    (0.5, 70, 0.5), (0.5, 90, 0.5), (0.5, 95, 0.48),
-])
+@pytest.mark.parametrize(
+    "start,txbuf,after",
+    [
+        (0.0, 10, 0.060),
+        (0.0, 19, 0.060),
+        (0.0, 20, 0.020),
+        (0.0, 49, 0.020),
+        (0.0, 50, 0.0),
+        (1.0, 10, 1.060),
+        (2.0, 10, 2.0),  # no more than 2 s (it stops growing at 2 s)
+        (1.98, 10, 2.04),  # ArduPilot adds once more below 2 s: the cap is a guard
+        (1.0, 96, 0.960),
+        (0.2, 96, 0.180),  # "plenty": -40 ms above 200 ms, else the -20 ms rule
+        (0.2, 91, 0.180),
+        (0.01, 91, 0.0),  # "enough": -20 ms, never below 0
+        (0.5, 70, 0.5),
+        (0.5, 90, 0.5),
+        (0.5, 95, 0.48),
+    ],
+)
 def test_each_txbuf_band_moves_the_slowdown_as_ardupilot_does(start, txbuf, after):
     s = StreamSlowdown(slowdown_s=start)
     s.on_txbuf(txbuf)

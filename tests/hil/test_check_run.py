@@ -51,8 +51,13 @@ def _copy(run_folder, tmp_path):
 
 
 def test_a_real_run_folder_is_consistent(repo_root, run_folder):
-    r = subprocess.run([sys.executable, str(repo_root / "tools" / "check_run.py"), str(run_folder)],
-                       capture_output=True, text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [sys.executable, str(repo_root / "tools" / "check_run.py"), str(run_folder)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     lines = r.stdout.strip().splitlines()
     assert r.returncode == 0, lines
     assert len(lines) == 1 and "consistent" in lines[0] and "201 guidance updates" in lines[0]
@@ -79,7 +84,9 @@ def test_a_summary_that_disagrees_with_the_tlog_is_named(repo_root, run_folder, 
     rc, lines = _check(repo_root, d)
     assert rc == 1
     text = "\n".join(lines)
-    assert "rx frames by type differ from summary.json link.frames.rx" in text and "GLOBAL_POSITION_INT" in text
+    assert (
+        "rx frames by type differ from summary.json link.frames.rx" in text and "GLOBAL_POSITION_INT" in text
+    )
     assert "link.guidance_updates is 900" in text
     assert "setpoints_sent sums to" in text
 
@@ -104,12 +111,17 @@ def test_missing_files_and_reordered_records_are_problems(repo_root, run_folder,
     records = read_tlog(raw)
     (_t0, f0), (t1, _f1) = records[0], records[-1]
     stamp = struct.Struct(">Q")
-    swapped = stamp.pack(round(t1 * 1e6)) + f0 + raw[8 + len(f0):]  # the first record stamped last
+    swapped = stamp.pack(round(t1 * 1e6)) + f0 + raw[8 + len(f0) :]  # the first record stamped last
     (d / "telemetry.tlog").write_bytes(swapped)
     rc, lines = _check(repo_root, d)
     assert rc == 1
     text = "\n".join(lines)
     assert "timeseries.npz: missing" in text and "time stamps go back" in text
-    r = subprocess.run([sys.executable, str(repo_root / "tools" / "check_run.py"), str(d)],
-                       capture_output=True, text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [sys.executable, str(repo_root / "tools" / "check_run.py"), str(d)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 1 and r.stdout.strip().splitlines() == lines

@@ -23,6 +23,8 @@ def test_vehicles_join_in_flight_at_their_offsets_on_the_phase_course(repo_root)
     fleet = load_fleet(repo_root / "examples" / "paper-radio.toml")
     at0 = initial_conditions(fleet)
     at20 = initial_conditions(fleet, 20.0)
-    for v, a, b in zip(fleet.vehicles, at0, at20):
-        assert np.allclose(np.subtract(b.pos_ned_m, a.pos_ned_m), centre_at(fleet, 20.0) - np.asarray(fleet.centre0_m))
+    for _v, a, b in zip(fleet.vehicles, at0, at20):
+        assert np.allclose(
+            np.subtract(b.pos_ned_m, a.pos_ned_m), centre_at(fleet, 20.0) - np.asarray(fleet.centre0_m)
+        )
         assert b.heading_rad == pytest.approx(np.radians(fleet.pattern_at(20.0).course_deg))

@@ -77,7 +77,9 @@ def test_paper_radio_faults_flies_its_fault_script():
     """examples/paper-radio-faults.toml: the summary says what each fault did (hil/fault_report.py)."""
     config = load_fleet(EXAMPLES / "paper-radio-faults.toml")
     assert [(f.kind, f.at_s, f.end_s, f.vehicle) for f in config.faults] == [
-        ("radio_outage", 40.0, 45.0, None), ("gps_dropout", 75.0, 85.0, "B")]
+        ("radio_outage", 40.0, 45.0, None),
+        ("gps_dropout", 75.0, 85.0, "B"),
+    ]
     result = run_lockstep(config)
     outage, dropout = result.summary["faults"]
     assert outage["packets_lost"] > 0
@@ -113,7 +115,9 @@ def test_split_rings_end_on_two_rings(capsys):
     field = doc["phases"][0]["field"]
     assert doc["phases"][0]["pattern"]["mu"] > field["mu_star"] == 8.0
     assert field["regime"] == "split"
-    rings = sorted(s["rho_m"] for s in field["stationary_sets"] if s["shape"] == "ring" and s["kind"] == "min")
+    rings = sorted(
+        s["rho_m"] for s in field["stationary_sets"] if s["shape"] == "ring" and s["kind"] == "min"
+    )
     assert len(rings) == 2 and rings[0] < 10.0 < rings[1]
     config = load_fleet(EXAMPLES / "split-rings.toml")
     result = run_lockstep(config)  # 30 s, ideal avionics
@@ -145,8 +149,11 @@ def test_real_airframe_fleet_mixes_one_external_vehicle(capsys):
 def only_vehicle(text: str, name: str) -> str:
     """The fleet file's text with every [[vehicle]] table but ``name``'s removed."""
     parts = re.split(r"(?m)^(?=\[\[vehicle\]\]|\[link\])", text)
-    keep = [p for p in parts
-            if not p.startswith("[[vehicle]]") or re.search(rf'(?m)^name = "{re.escape(name)}"', p)]
+    keep = [
+        p
+        for p in parts
+        if not p.startswith("[[vehicle]]") or re.search(rf'(?m)^name = "{re.escape(name)}"', p)
+    ]
     return "".join(keep)
 
 
@@ -158,17 +165,48 @@ def mixed_bench(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("mixed")
     r_only = tmp_path / "R-only.toml"
     r_only.write_text(only_vehicle((EXAMPLES / "real-airframe.toml").read_text(), "R"))
-    fm = subprocess.Popen([sys.executable, "-m", "hil.cli.firmware_model", "--fleet", str(r_only),
-                           "--connect", "pty:", "--speedup", "4"],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    fm = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli.firmware_model",
+            "--fleet",
+            str(r_only),
+            "--connect",
+            "pty:",
+            "--speedup",
+            "4",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
+    )
     try:
         [line] = read_lines(fm, 1, timeout_s=180.0)
         name, device = line.split()
         assert name == "R" and device.startswith("/dev/")
         out = tmp_path / "out"
-        bench = subprocess.run([sys.executable, "-m", "hil.cli.gcs", "--fleet", str(EXAMPLES / "real-airframe.toml"),
-                                "--speedup", "4", "--duration", "40", "--connect", f"R=serial:{device}?baud=57600",
-                                "--out", str(out)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        bench = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "hil.cli.gcs",
+                "--fleet",
+                str(EXAMPLES / "real-airframe.toml"),
+                "--speedup",
+                "4",
+                "--duration",
+                "40",
+                "--connect",
+                f"R=serial:{device}?baud=57600",
+                "--out",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=tmp_path,
+        )
     finally:
         fm.terminate()
         _, fm_err = fm.communicate(timeout=30)
@@ -195,7 +233,9 @@ def test_real_airframe_mixed_bench_flies_the_external_vehicle(mixed_bench):
     assert r_counters["setpoint_not_guided"] == 0 and r_counters["bad_setpoints"] == 0
     # A and B, spawned, applied theirs too (the bench's firmware-model counters)
     for n in "AB":
-        assert summary["link"]["vehicles"][n]["setpoints_applied"] >= 0.9 * updates, summary["link"]["vehicles"][n]
+        assert summary["link"]["vehicles"][n]["setpoints_applied"] >= 0.9 * updates, summary["link"][
+            "vehicles"
+        ][n]
 
 
 @pytest.mark.e2e

@@ -23,7 +23,6 @@ counters). The stated bounds:
 
 from __future__ import annotations
 
-import copy
 import tomllib
 
 import numpy as np
@@ -37,7 +36,7 @@ from hil.lockstep.simulation import run_lockstep
 from hil.preflight_check import safety_distance_m
 from link import wire
 
-FAILSAFE_TIMEOUT_S = 2.0  # firmware_model.endpoint.EndpointParams.failsafe_timeout_s
+FAILSAFE_TIMEOUT_S = 2.0  # firmware_model.firmware.endpoint.EndpointParams.failsafe_timeout_s
 GUIDANCE_PERIOD_S = 1.0  # examples/paper-radio.toml
 RECOVERY_S = 2.0  # stated: a setpoint is applied again within this of the link's return
 STATE_CHANGING = {"SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_SET"}
@@ -71,7 +70,9 @@ class WatchedLink(MavlinkLink):
 
         def parse_ground(data):
             msgs = ground_parse(data)
-            self.ground_parsed += [bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+            self.ground_parsed += [
+                bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"
+            ]
             return msgs
 
         self.ground.codec.parse = parse_ground
@@ -81,8 +82,11 @@ class WatchedLink(MavlinkLink):
     def _watch(self, parse, name):
         def parse_vehicle(data):
             msgs = parse(data)
-            self.vehicle_parsed += [(name, bytes(m.get_msgbuf())) for m in msgs if m.get_type() in STATE_CHANGING]
+            self.vehicle_parsed += [
+                (name, bytes(m.get_msgbuf())) for m in msgs if m.get_type() in STATE_CHANGING
+            ]
             return msgs
+
         return parse_vehicle
 
     def _receive(self, radio_id, data, now_s):
@@ -137,8 +141,10 @@ def test_an_outage_loses_every_packet_on_air_and_the_ground_hears_nothing_in_it(
     assert all(r["drops"]["outage"] > 0 for r in radios.values())
     t0, t1 = OUTAGE[0], OUTAGE[0] + OUTAGE[1]
     vehicles = {v.sysid for v in cfg.vehicles}
-    heard_s = np.array([t for t, frame in read_tlog(result.files["telemetry.tlog"])
-                        if _src(frame) in vehicles]) - LOCKSTEP_EPOCH_S
+    heard_s = (
+        np.array([t for t, frame in read_tlog(result.files["telemetry.tlog"]) if _src(frame) in vehicles])
+        - LOCKSTEP_EPOCH_S
+    )
     # the ground radio's own RADIO_STATUS still reaches its host (it never goes on air), but
     # nothing from a vehicle between the last packet that ended before the outage and
     # the first that started after it (one packet is at most ~0.3 s on air)
@@ -173,7 +179,9 @@ def test_the_link_returns_and_every_vehicle_is_guided_and_live_again(outage_run)
     for i, name in enumerate(link.names):
         sp = np.array(link.setpoint_times[i])
         first_after = sp[sp >= t1].min()
-        assert first_after - t1 <= RECOVERY_S, f"{name}: first setpoint {first_after - t1:.2f} s after the link returned"
+        assert first_after - t1 <= RECOVERY_S, (
+            f"{name}: first setpoint {first_after - t1:.2f} s after the link returned"
+        )
         assert s["link"]["vehicles"][name]["mode"] == "GUIDED"
         states = [b for _t, _a, _e, b in _transitions(s, name)]
         assert states[-1] == "LIVE" and "STALE" in states or "FAILSAFE" in states
@@ -190,9 +198,18 @@ def test_the_outage_keeps_the_fleet_clear_and_every_command_intact(outage_run):
 
 
 # -- bit errors ------------------------------------------------------------------------------------
-@pytest.fixture(scope="module", params=[(1e-4, 2, 1), (1e-3, 2, 1), (1e-4, 0, 1), (1e-3, 0, 1), (1e-3, 0, 2), (1e-3, 0, 3)],
-                ids=["ber1e-4-crc", "ber1e-3-crc", "ber1e-4-nocrc", "ber1e-3-nocrc", "ber1e-3-nocrc-seed2",
-                     "ber1e-3-nocrc-seed3"])
+@pytest.fixture(
+    scope="module",
+    params=[(1e-4, 2, 1), (1e-3, 2, 1), (1e-4, 0, 1), (1e-3, 0, 1), (1e-3, 0, 2), (1e-3, 0, 3)],
+    ids=[
+        "ber1e-4-crc",
+        "ber1e-3-crc",
+        "ber1e-4-nocrc",
+        "ber1e-3-nocrc",
+        "ber1e-3-nocrc-seed2",
+        "ber1e-3-nocrc-seed3",
+    ],
+)
 def ber_run(repo_root, request):
     ber, crc, seed = request.param
     cfg = _fleet(repo_root, 30.0, link={"ber": ber, "crc_bytes": crc}, seed=seed)
@@ -209,7 +226,14 @@ def test_no_corrupted_frame_is_ever_accepted(ber_run):
         assert sum(r["corrupted_packets"] for r in radios.values()) == 0
     else:  # no radio CRC: corrupted packets reach the MAVLink parsers, whose checksum drops them
         assert sum(r["corrupted_packets"] for r in radios.values()) > 0
-        bad = ("crc_errors", "truncated_frames", "garbage_bytes", "unknown_msgids", "bad_flags", "bad_payload")
+        bad = (
+            "crc_errors",
+            "truncated_frames",
+            "garbage_bytes",
+            "unknown_msgids",
+            "bad_flags",
+            "bad_payload",
+        )
         vehicles = sum(v[k] for v in s["link"]["vehicles"].values() for k in bad)
         ground = sum(s["link"]["ground"]["counters"][k] for k in bad)
         assert vehicles > 0 and ground > 0

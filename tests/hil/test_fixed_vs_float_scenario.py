@@ -21,12 +21,16 @@ RADIUS_BOUND_M = 0.02
 
 def test_fixed_point_servo_tracks_the_float_servo_over_the_paper_scenario(paper_run):
     cfg = load_fleet()
-    fixed_cfg = dataclasses.replace(cfg, vehicles=tuple(dataclasses.replace(v, avionics="fixed-servo") for v in cfg.vehicles))
+    fixed_cfg = dataclasses.replace(
+        cfg, vehicles=tuple(dataclasses.replace(v, avionics="fixed-servo") for v in cfg.vehicles)
+    )
     fixed = run_lockstep(fixed_cfg)
     a, b = paper_run.timeseries, fixed.timeseries
     surf_diff = np.abs(a["surf"] - b["surf"]).max(axis=(0, 1))
     radius_diff = float(np.abs(a["radius_error_m"] - b["radius_error_m"]).max())
-    print(f"\nfixed vs float: max surface difference [de, dt, da, dr] = {surf_diff}, radius error {radius_diff:.4f} m")
+    print(
+        f"\nfixed vs float: max surface difference [de, dt, da, dr] = {surf_diff}, radius error {radius_diff:.4f} m"
+    )
     assert np.all(surf_diff <= SURFACE_BOUND), surf_diff
     assert radius_diff <= RADIUS_BOUND_M
     assert np.any(surf_diff > 0)  # the integer path really ran

@@ -8,9 +8,9 @@ import tomllib
 
 import pytest
 
-from firmware_model.gps import GpsParams
+from firmware_model.sensors.gps import GpsParams
 from firmware_model.vehicle import VehicleParams
-from firmware_model.wind import WindParams
+from firmware_model.world.wind import WindParams
 from gcs.guidance import GuidanceParams
 from hil import fleet_file
 from hil.fleet_file import FleetError, LinkSettings, apply_overrides, load_fleet, parse_fleet
@@ -37,7 +37,9 @@ def write(tmp_path, text, name="fleet.toml"):
 
 
 def test_embedded_default_is_the_example(repo_root):
-    assert (repo_root / "examples" / "paper-ideal.toml").read_bytes() == (repo_root / "hil" / "fleets" / "paper-ideal.toml").read_bytes()
+    assert (repo_root / "examples" / "paper-ideal.toml").read_bytes() == (
+        repo_root / "hil" / "fleets" / "paper-ideal.toml"
+    ).read_bytes()
     cfg = load_fleet()
     assert cfg.name == "paper-ideal"
     assert [ph.pattern.rho_d for ph in cfg.phases] == [5.0, 0.0, 20.0]
@@ -70,7 +72,10 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
     """hil/fleet_file.py reads VehicleParams' defaults and loop-rate range from their one home."""
     v = VehicleParams()
     assert (v.loop_rate_hz, v.avionics, v.origin_lla) == (
-        fleet_file.DEFAULT_LOOP_RATE_HZ, fleet_file.DEFAULT_AVIONICS, fleet_file.DEFAULT_ORIGIN_LLA)
+        fleet_file.DEFAULT_LOOP_RATE_HZ,
+        fleet_file.DEFAULT_AVIONICS,
+        fleet_file.DEFAULT_ORIGIN_LLA,
+    )
     lo, hi = fleet_file.LOOP_RATE_RANGE_HZ
     for rate in (lo, hi):
         VehicleParams(loop_rate_hz=rate)
@@ -101,10 +106,18 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (lambda d: d["vehicle"][1].pop("name"), "[[vehicle]] #2 name", "required"),  # no invented names
         (lambda d: d["vehicle"][1].update(name="B 2"), "[[vehicle]] #2 name", "without spaces"),
         (lambda d: d["vehicle"][1].update(sysid=255), "[[vehicle]] #2 sysid", "1..250"),
-        (lambda d: d["vehicle"][1].update(sysid=251), "[[vehicle]] #2 sysid", "1..250"),  # the vehicle endpoint's range
+        (
+            lambda d: d["vehicle"][1].update(sysid=251),
+            "[[vehicle]] #2 sysid",
+            "1..250",
+        ),  # the vehicle endpoint's range
         (lambda d: d["vehicle"][2].update(sysid=1), "[[vehicle]] #3 sysid", "duplicate sysid 1"),
         (lambda d: d["vehicle"][1].update(sysid=True), "[[vehicle]] #2 sysid", "integer"),
-        (lambda d: d["vehicle"][1].update(position_m=[1.0, "x", 0.0]), "[[vehicle]] #2 position_m", "finite numbers"),
+        (
+            lambda d: d["vehicle"][1].update(position_m=[1.0, "x", 0.0]),
+            "[[vehicle]] #2 position_m",
+            "finite numbers",
+        ),
         (lambda d: d["vehicle"][1].update(loop_rate_hz=50.0), "[[vehicle]] #2 loop_rate_hz", "share"),
         (lambda d: d.update(vehicle=[]), "[[vehicle]]", "at least one"),
         (lambda d: d["vehicles"].update(avionics="perfect"), "[vehicles] avionics", "one of"),
@@ -112,50 +125,124 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (lambda d: d["guidance"].update(rate_hz=-1), "[guidance] rate_hz", "> 0"),
         (lambda d: d["guidance"].update(rate_hz=2000.0), "[guidance] rate_hz", "<= 1000"),
         (lambda d: d["guidance"].update(position_source="radar"), "[guidance] position_source", "one of"),
-        (lambda d: d["guidance"].update(phi_max_deg=85.0), "[guidance] phi_max_deg", "phi_max_deg must be < 80"),
+        (
+            lambda d: d["guidance"].update(phi_max_deg=85.0),
+            "[guidance] phi_max_deg",
+            "phi_max_deg must be < 80",
+        ),
         (lambda d: d.update(wind={"intensity": "hurricane"}), "[wind] intensity", "WindParams.intensity"),
-        (lambda d: d.update(wind={"steady_ned_mps": [1.0, 2.0]}), "[wind] steady_ned_mps", "list of 3 numbers"),
+        (
+            lambda d: d.update(wind={"steady_ned_mps": [1.0, 2.0]}),
+            "[wind] steady_ned_mps",
+            "list of 3 numbers",
+        ),
         (lambda d: d.update(wind={"gust": 3.0}), "[wind] gust", "unknown key"),
         (lambda d: d.update(gps={"common_fraction": -0.1}), "[gps] common_fraction", "within 0..1"),
         (lambda d: d.update(gps={"common_fraction": 1.5}), "[gps] common_fraction", "within 0..1"),
         (lambda d: d.update(gps={"common_fraction": "most"}), "[gps] common_fraction", "must be a number"),
-        (lambda d: d.update(gps={"common_correlation_time_s": 0.0}), "[gps] common_correlation_time_s", "> 0"),
+        (
+            lambda d: d.update(gps={"common_correlation_time_s": 0.0}),
+            "[gps] common_correlation_time_s",
+            "> 0",
+        ),
         (lambda d: d.update(gps={"accuracy_m": -2.6}), "[gps] accuracy_m", "> 0"),
-        (lambda d: d.update(gps={"common_seed": 3}), "[gps] common_seed", "unknown key"),  # it is [fleet] seed
+        (
+            lambda d: d.update(gps={"common_seed": 3}),
+            "[gps] common_seed",
+            "unknown key",
+        ),  # it is [fleet] seed
         (lambda d: d.update(gps={"rate_hz": 10.0}), "[gps] rate_hz", "unknown key"),  # a hardware fact
         (lambda d: d.update(link={"ber": 0.7}), "[link] ber", "RadioParams.ber"),
         (lambda d: d.update(link={"airbps": 4800}), "[link] airbps", "unknown key"),
         (lambda d: d.update(link={"preset": "lora"}), "[link] preset", "one of"),
-        (lambda d: d.update(link={"mode": "carrier-pigeon"}), "[link] mode", "one of 'direct', 'mavlink' or 'radio'"),
+        (
+            lambda d: d.update(link={"mode": "carrier-pigeon"}),
+            "[link] mode",
+            "one of 'direct', 'mavlink' or 'radio'",
+        ),
         (lambda d: d.update(link={"topology": "ring"}), "[link] topology", "one of"),
         (lambda d: d.update(link={"mavlink_version": 3}), "[link] mavlink_version", "1 or 2"),
-        (lambda d: d.update(link={"guidance_rate_hz": 2.0}), "[link] guidance_rate_hz",
-         "2 Hz differs from [guidance] rate_hz 50 Hz"),
-        (lambda d: d.update(link={"uplink": {"SET_ATTITUDE_TARGET": 5.0}}), "[link] uplink.SET_ATTITUDE_TARGET",
-         "must be \"guidance\""),
-        (lambda d: d.update(link={"downlink": {"NOPE": 1.0}}), "[link] downlink", "unknown MAVLink message 'NOPE'"),
+        (
+            lambda d: d.update(link={"guidance_rate_hz": 2.0}),
+            "[link] guidance_rate_hz",
+            "2 Hz differs from [guidance] rate_hz 50 Hz",
+        ),
+        (
+            lambda d: d.update(link={"uplink": {"SET_ATTITUDE_TARGET": 5.0}}),
+            "[link] uplink.SET_ATTITUDE_TARGET",
+            'must be "guidance"',
+        ),
+        (
+            lambda d: d.update(link={"downlink": {"NOPE": 1.0}}),
+            "[link] downlink",
+            "unknown MAVLink message 'NOPE'",
+        ),
         (lambda d: d.update(signing={"key": KEY_HEX}), "[signing] key", "inline keys are refused"),
         (lambda d: d.update(fleets={}), "[fleets]", "unknown table"),
         (lambda d: d.update(link=3), "[link]", "must be a table"),
         (lambda d: d.update(vehicle={"name": "A"}), "[[vehicle]]", "array of tables"),
-        (lambda d: d.update(fault=[{"kind": "jam", "at_s": 1.0, "duration_s": 1.0}]), "[[fault]] #1 kind", "one of"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "at_s": 1.0, "duration_s": 1.0}]),
-         "[[fault]] #1 vehicle", "needs the vehicle"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "Z", "at_s": 1.0, "duration_s": 1.0}]),
-         "[[fault]] #1 vehicle", "no [[vehicle]] named 'Z'"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 30.0, "duration_s": 1.0}]),
-         "[[fault]] #1 at_s", "before the end of the run (30 s)"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 0.0}]),
-         "[[fault]] #1 duration_s", "> 0"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": -1.0, "duration_s": 1.0}]),
-         "[[fault]] #1 at_s", ">= 0"),
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
-                                   {"kind": "gps_dropout", "vehicle": "A", "at_s": 3.0, "duration_s": 1.0}]),
-         "[[fault]] #2 at_s", "overlaps the gps_dropout from 1 s to 6 s"),
-        (lambda d: d.update(fault=[{"kind": "radio_outage", "at_s": 1.0, "duration_s": 1.0}]),
-         "[[fault]] #1 kind", "needs the radio"),  # paper-ideal has no radio
-        (lambda d: d.update(fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 1.0,
-                                    "radius_m": 3.0}]), "[[fault]] #1 radius_m", "unknown key"),
+        (
+            lambda d: d.update(fault=[{"kind": "jam", "at_s": 1.0, "duration_s": 1.0}]),
+            "[[fault]] #1 kind",
+            "one of",
+        ),
+        (
+            lambda d: d.update(fault=[{"kind": "gps_dropout", "at_s": 1.0, "duration_s": 1.0}]),
+            "[[fault]] #1 vehicle",
+            "needs the vehicle",
+        ),
+        (
+            lambda d: d.update(
+                fault=[{"kind": "gps_dropout", "vehicle": "Z", "at_s": 1.0, "duration_s": 1.0}]
+            ),
+            "[[fault]] #1 vehicle",
+            "no [[vehicle]] named 'Z'",
+        ),
+        (
+            lambda d: d.update(
+                fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 30.0, "duration_s": 1.0}]
+            ),
+            "[[fault]] #1 at_s",
+            "before the end of the run (30 s)",
+        ),
+        (
+            lambda d: d.update(
+                fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 0.0}]
+            ),
+            "[[fault]] #1 duration_s",
+            "> 0",
+        ),
+        (
+            lambda d: d.update(
+                fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": -1.0, "duration_s": 1.0}]
+            ),
+            "[[fault]] #1 at_s",
+            ">= 0",
+        ),
+        (
+            lambda d: d.update(
+                fault=[
+                    {"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
+                    {"kind": "gps_dropout", "vehicle": "A", "at_s": 3.0, "duration_s": 1.0},
+                ]
+            ),
+            "[[fault]] #2 at_s",
+            "overlaps the gps_dropout from 1 s to 6 s",
+        ),
+        (
+            lambda d: d.update(fault=[{"kind": "radio_outage", "at_s": 1.0, "duration_s": 1.0}]),
+            "[[fault]] #1 kind",
+            "needs the radio",
+        ),  # paper-ideal has no radio
+        (
+            lambda d: d.update(
+                fault=[
+                    {"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 1.0, "radius_m": 3.0}
+                ]
+            ),
+            "[[fault]] #1 radius_m",
+            "unknown key",
+        ),
     ],
 )
 def test_bad_values_name_the_key(paper, edit, key, problem):
@@ -255,8 +342,10 @@ def test_link_settings_defaults_and_rates(paper):
     s = link({"mode": "radio", "guidance_rate_hz": 1.0}, rate=1.0)
     assert s.position_rate_hz == 1.0 and s.radio.air_bps == 4800.0 and s.topology == "star"
     assert s.budget == {"guidance_rate_hz": 1.0}
-    s = link({"mode": "mavlink", "downlink": {"GLOBAL_POSITION_INT": 2.0, "HEARTBEAT": 0.5}, "mavlink_version": 1},
-             rate=10.0)
+    s = link(
+        {"mode": "mavlink", "downlink": {"GLOBAL_POSITION_INT": 2.0, "HEARTBEAT": 0.5}, "mavlink_version": 1},
+        rate=10.0,
+    )
     assert (s.position_rate_hz, s.vehicle_heartbeat_rate_hz, s.mavlink_version) == (2.0, 0.5, 1)
     s = link({"mode": "radio", "downlink": {"GLOBAL_POSITION_INT": "guidance"}}, rate=2.0)
     assert s.position_rate_hz == 2.0
@@ -265,8 +354,16 @@ def test_link_settings_defaults_and_rates(paper):
 
 
 def test_overrides_apply_before_validation(repo_root):
-    cfg = load_fleet(overrides={"guidance.rate_hz": 2.0, "link.ber": 1e-3, "formation.C_h": 1.0,
-                                "vehicle.0.sysid": 5, "schedule.1.rho_d": 15.0, "fleet.origin.alt_m": 12.0})
+    cfg = load_fleet(
+        overrides={
+            "guidance.rate_hz": 2.0,
+            "link.ber": 1e-3,
+            "formation.C_h": 1.0,
+            "vehicle.0.sysid": 5,
+            "schedule.1.rho_d": 15.0,
+            "fleet.origin.alt_m": 12.0,
+        }
+    )
     assert cfg.guidance_rate_hz == 2.0 and cfg.link.radio.ber == 1e-3
     assert cfg.phases[0].pattern.C_h == 1.0 and cfg.phases[2].pattern.rho_d == 15.0
     assert cfg.vehicles[0].sysid == 5 and cfg.origin_lla[2] == 12.0
@@ -278,14 +375,17 @@ def test_overrides_apply_before_validation(repo_root):
     assert "wind" not in data  # a new dict
 
 
-@pytest.mark.parametrize("path,needle", [
-    ("guidance.rate", "unknown key 'rate'"),
-    ("fleets.name", "unknown table 'fleets'"),
-    ("vehicle.7.sysid", "index 0..2"),
-    ("vehicle.sysid", "index 0..2"),
-    ("fleet.origin.height", "unknown key 'height'"),
-    ("link.ber.x", "no sub-key 'x'"),
-])
+@pytest.mark.parametrize(
+    "path,needle",
+    [
+        ("guidance.rate", "unknown key 'rate'"),
+        ("fleets.name", "unknown table 'fleets'"),
+        ("vehicle.7.sysid", "index 0..2"),
+        ("vehicle.sysid", "index 0..2"),
+        ("fleet.origin.height", "unknown key 'height'"),
+        ("link.ber.x", "no sub-key 'x'"),
+    ],
+)
 def test_an_unknown_override_path_is_named(path, needle):
     with pytest.raises(FleetError) as info:
         load_fleet(overrides={path: 1.0})
@@ -295,7 +395,9 @@ def test_an_unknown_override_path_is_named(path, needle):
 def test_an_overridden_value_is_checked_and_has_no_line(repo_root):
     with pytest.raises(FleetError) as info:
         load_fleet(repo_root / "examples" / "paper-ideal.toml", overrides={"vehicle.1.sysid": 300})
-    assert info.value.key == "[[vehicle]] #2 sysid" and info.value.line is None  # the file's line would mislead
+    assert (
+        info.value.key == "[[vehicle]] #2 sysid" and info.value.line is None
+    )  # the file's line would mislead
 
 
 def test_seed_override(repo_root):
@@ -314,6 +416,7 @@ def with_key(tmp_path, paper_text):
         path.write_text(content)
         os.chmod(path, mode)
         return write(tmp_path, paper_text + f'\n[signing]\nkey_file = "{key_file}"\n')
+
     return make
 
 
@@ -327,13 +430,16 @@ def test_signing_key_file_relative_to_the_fleet_file_mode_600(with_key, tmp_path
     assert load_fleet(f).signing_key == bytes.fromhex(KEY_HEX)
 
 
-@pytest.mark.parametrize("content,mode,needle", [
-    (KEY_HEX + "\n", 0o644, "accessible by group or others (mode 0644)"),
-    (KEY_HEX + "\n", 0o640, "accessible by group or others"),
-    (KEY_HEX[:-2] + "zz\n", 0o600, "64 hex digits on one line"),
-    (KEY_HEX[:-2] + "\n", 0o600, "64 hex digits on one line"),
-    (KEY_HEX + "\n" + KEY_HEX + "\n", 0o600, "64 hex digits on one line"),
-])
+@pytest.mark.parametrize(
+    "content,mode,needle",
+    [
+        (KEY_HEX + "\n", 0o644, "accessible by group or others (mode 0644)"),
+        (KEY_HEX + "\n", 0o640, "accessible by group or others"),
+        (KEY_HEX[:-2] + "zz\n", 0o600, "64 hex digits on one line"),
+        (KEY_HEX[:-2] + "\n", 0o600, "64 hex digits on one line"),
+        (KEY_HEX + "\n" + KEY_HEX + "\n", 0o600, "64 hex digits on one line"),
+    ],
+)
 def test_signing_key_file_refused(with_key, content, mode, needle):
     f = with_key(content, mode)
     with pytest.raises(FleetError) as info:
@@ -356,9 +462,19 @@ def test_gps_table_defaults_are_gps_params_and_the_keys_are_its_fields(paper):
     assert fleet_file.KNOWN[("gps",)] == fleet_file.GPS_KEYS
 
 
-@pytest.mark.parametrize("table", [{"common_fraction": 0}, {"common_fraction": 1.0},
-                                   {"common_fraction": 0.5, "common_correlation_time_s": 600.0,
-                                    "own_correlation_time_s": 20.0, "accuracy_m": 3.0}])
+@pytest.mark.parametrize(
+    "table",
+    [
+        {"common_fraction": 0},
+        {"common_fraction": 1.0},
+        {
+            "common_fraction": 0.5,
+            "common_correlation_time_s": 600.0,
+            "own_correlation_time_s": 20.0,
+            "accuracy_m": 3.0,
+        },
+    ],
+)
 def test_gps_table_values_reach_gps_params(paper, table):
     data = copy.deepcopy(paper)
     data["gps"] = table
@@ -378,7 +494,9 @@ def test_gps_table_reaches_the_vehicles_with_the_fleet_seed(repo_root):
         assert gps.common_seed == (1 if seed is None else seed)  # paper.toml: [fleet] seed = 1
         facts = vehicle_facts(cfg)[0]
         assert facts.gps_accuracy_m == cfg.gps.accuracy_m
-        assert facts.gps_relative_m == pytest.approx(cfg.gps.accuracy_m * (1.0 - cfg.gps.common_fraction) ** 0.5)
+        assert facts.gps_relative_m == pytest.approx(
+            cfg.gps.accuracy_m * (1.0 - cfg.gps.common_fraction) ** 0.5
+        )
 
 
 def test_command_profile_per_vehicle_with_a_fleet_default(tmp_path, paper_text, repo_root):
@@ -405,22 +523,28 @@ def test_command_profile_per_vehicle_with_a_fleet_default(tmp_path, paper_text, 
     err = info.value
     first_changed = next(i for i, (a, b) in enumerate(zip(lines, bad.splitlines())) if a != b) + 1
     assert err.key == "[[vehicle]] #3 command_profile" and err.line == first_changed
-    assert str(err) == f"{f}:{first_changed}: [[vehicle]] #3 command_profile: must be one of 'paper' or 'ardupilot'; got 'px4'"
+    assert (
+        str(err)
+        == f"{f}:{first_changed}: [[vehicle]] #3 command_profile: must be one of 'paper' or 'ardupilot'; got 'px4'"
+    )
     # and as a dotted override, for a run without editing the file
-    over = load_fleet(repo_root / "examples" / "paper-ideal.toml", overrides={"vehicles.command_profile": "ardupilot"})
+    over = load_fleet(
+        repo_root / "examples" / "paper-ideal.toml", overrides={"vehicles.command_profile": "ardupilot"}
+    )
     assert {v.command_profile for v in over.vehicles} == {"ardupilot"}
 
 
 def test_faults_of_one_vehicle_may_not_overlap_but_different_vehicles_may(paper):
     data = copy.deepcopy(paper)
-    data["fault"] = [{"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
-                     {"kind": "gps_dropout", "vehicle": "B", "at_s": 3.0, "duration_s": 1.0},
-                     {"kind": "gps_dropout", "vehicle": "A", "at_s": 6.0, "duration_s": 1.0}]
+    data["fault"] = [
+        {"kind": "gps_dropout", "vehicle": "A", "at_s": 1.0, "duration_s": 5.0},
+        {"kind": "gps_dropout", "vehicle": "B", "at_s": 3.0, "duration_s": 1.0},
+        {"kind": "gps_dropout", "vehicle": "A", "at_s": 6.0, "duration_s": 1.0},
+    ]
     config = parse_fleet(data, "ok.toml")
     assert config.fault_windows("gps_dropout", "A") == ((1.0, 6.0), (6.0, 7.0))
     assert config.fault_windows("gps_dropout", "B") == ((3.0, 4.0),)
     assert config.fault_windows("radio_outage") == ()
-
 
 
 def _vehicle_keys(tmp_path, paper_text, names=("A", "B", "C"), mode=0o600, extra=""):
@@ -445,11 +569,15 @@ def test_per_vehicle_keys_are_each_vehicles_and_sign_the_budget(tmp_path, paper_
 def test_a_vehicle_without_its_own_key_needs_the_fleet_key(tmp_path, paper_text):
     with pytest.raises(FleetError) as info:
         load_fleet(_vehicle_keys(tmp_path, paper_text, names=("A", "B")))
-    assert info.value.key == "[[vehicle]] #3 signing_key_file" and "every vehicle needs one" in info.value.problem
+    assert (
+        info.value.key == "[[vehicle]] #3 signing_key_file"
+        and "every vehicle needs one" in info.value.problem
+    )
     (tmp_path / "fleet.key").write_text(KEY_HEX + "\n")
     os.chmod(tmp_path / "fleet.key", 0o600)
-    cfg = load_fleet(_vehicle_keys(tmp_path, paper_text, names=("A", "B"),
-                                   extra='\n[signing]\nkey_file = "fleet.key"\n'))
+    cfg = load_fleet(
+        _vehicle_keys(tmp_path, paper_text, names=("A", "B"), extra='\n[signing]\nkey_file = "fleet.key"\n')
+    )
     assert cfg.vehicle_key(2) == bytes.fromhex(KEY_HEX) and cfg.per_vehicle_keys
 
 

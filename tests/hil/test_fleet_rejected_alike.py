@@ -86,9 +86,16 @@ def _programs(f: Path, out: Path) -> dict[str, tuple]:
     """Each program's main and argv; every run names an output folder or a transport."""
     return {
         "gcs lockstep": ("gcs", gcs.main, ["--fleet", str(f), "--lockstep", "--out", str(out / "lockstep")]),
-        "gcs real time": ("gcs", gcs.main, ["fly", "--fleet", str(f), "--listen", "udpin:127.0.0.1:0",
-                                            "--out", str(out / "realtime")]),
-        "firmware-model": ("firmware-model", firmware_model.main, ["--fleet", str(f), "--connect", "udpin:127.0.0.1:0"]),
+        "gcs real time": (
+            "gcs",
+            gcs.main,
+            ["fly", "--fleet", str(f), "--listen", "udpin:127.0.0.1:0", "--out", str(out / "realtime")],
+        ),
+        "firmware-model": (
+            "firmware-model",
+            firmware_model.main,
+            ["--fleet", str(f), "--connect", "udpin:127.0.0.1:0"],
+        ),
         "link-emu": ("link-emu", link_emu.main, ["--fleet", str(f), "--port-base", "0"]),
         "link-emu budget": ("link-emu", link_emu.main, ["budget", "--fleet", str(f)]),
     }

@@ -15,9 +15,21 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.mark.soak
 def test_a_million_inputs_into_each_target_keep_every_bar(tmp_path):
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "fuzz_soak.py"), "--frames", "1000000",
-                           "--engine", "random", "--crash-dir", str(tmp_path)],
-                          capture_output=True, text=True, timeout=4 * 3600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "tools" / "fuzz_soak.py"),
+            "--frames",
+            "1000000",
+            "--engine",
+            "random",
+            "--crash-dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=4 * 3600,
+    )
     print(proc.stdout)
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert "every target kept its bar" in proc.stdout

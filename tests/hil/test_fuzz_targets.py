@@ -23,8 +23,12 @@ from hil.fuzz_targets import (
 )
 from link import wire
 
-BOUNDED = settings(max_examples=40, deadline=None, derandomize=True,
-                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+BOUNDED = settings(
+    max_examples=40,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 
 def frames_strategy(corpus: list[bytes]):
@@ -32,9 +36,15 @@ def frames_strategy(corpus: list[bytes]):
     arbitrary payloads and a correct CRC (so the handlers are reached, not only the parser)."""
     overwritten = st.builds(
         lambda frame, edits: bytes(_edit(frame, edits)),
-        st.sampled_from(corpus), st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=6))
-    structured = st.builds(lambda msgid, payload, sysid: frame_with_crc(msgid, payload, sysid, 190 if sysid == 255 else 1),
-                           st.sampled_from(FUZZ_MSGIDS), st.binary(max_size=80), st.sampled_from([0, 1, 2, 3, 51, 255]))
+        st.sampled_from(corpus),
+        st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=6),
+    )
+    structured = st.builds(
+        lambda msgid, payload, sysid: frame_with_crc(msgid, payload, sysid, 190 if sysid == 255 else 1),
+        st.sampled_from(FUZZ_MSGIDS),
+        st.binary(max_size=80),
+        st.sampled_from([0, 1, 2, 3, 51, 255]),
+    )
     one = st.one_of(st.binary(max_size=300), overwritten, structured)
     return st.lists(one, min_size=1, max_size=25)
 

@@ -27,15 +27,21 @@ class Clock:
 
 
 def ground(clock) -> GroundEndpoint:
-    return GroundEndpoint([("A", 1), ("B", 2)], ORIGIN, GroundParams(clock_offset_s=0.0), now_s=0.0,
-                          signing=LinkSigning(KEY, clock))
+    return GroundEndpoint(
+        [("A", 1), ("B", 2)],
+        ORIGIN,
+        GroundParams(clock_offset_s=0.0),
+        now_s=0.0,
+        signing=LinkSigning(KEY, clock),
+    )
 
 
 def vehicle_frames(codec, t: float) -> bytes:
     lat, lon, alt = wire.ned_to_geodetic((12.5 * t, 0.0, -100.0), ORIGIN)
     pos = wire.GlobalPosition(t, lat, lon, alt, 100.0, (12.5, 0.0, 0.0), 0.0)
-    return (codec.pack(codec.mav.heartbeat_encode(**wire.heartbeat_fields(True, True, False)))
-            + codec.pack(pos.encode(codec.mav)))
+    return codec.pack(codec.mav.heartbeat_encode(**wire.heartbeat_fields(True, True, False))) + codec.pack(
+        pos.encode(codec.mav)
+    )
 
 
 def test_signed_vehicle_frames_are_taken_and_tagged_unsigned_and_forged_are_refused():
@@ -77,8 +83,9 @@ def test_everything_the_station_sends_is_signed_per_destination_and_verifies_und
     g.receive(vehicle_frames(v1, 0.2) + vehicle_frames(v2, 0.2), 0.2)
     out = g.poll(0.2)
     zeros = np.zeros(2)
-    step = SimpleNamespace(commands=SimpleNamespace(U_mps=np.full(2, 12.5), phi_rad=zeros, theta_rad=zeros,
-                                                    psi_rad=zeros))
+    step = SimpleNamespace(
+        commands=SimpleNamespace(U_mps=np.full(2, 12.5), phi_rad=zeros, theta_rad=zeros, psi_rad=zeros)
+    )
     cmds = g.commands(step, 0.2)
     frames = {k: out.get(k, b"") + cmds.get(k, b"") for k in set(out) | set(cmds)}
     rx = mavlink2.MAVLink(None, 1, 1)
@@ -90,4 +97,5 @@ def test_everything_the_station_sends_is_signed_per_destination_and_verifies_und
         assert got and all(m.get_type() != "BAD_DATA" for m in got), key
         assert {bytes(m.get_msgbuf())[-13] for m in got} == {key}  # link ID = the destination (0: broadcast)
     assert rx.signing.badsig_count == 0 and rx.signing.goodsig_count == sum(
-        len(wire.WireCodec(9, 9).parse(d)) for d in frames.values())
+        len(wire.WireCodec(9, 9).parse(d)) for d in frames.values()
+    )

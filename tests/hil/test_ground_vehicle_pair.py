@@ -1,7 +1,7 @@
 """The ground's MAVLink endpoint (gcs/ground_endpoint.py) against real vehicle endpoints.
 
 An in-memory pair (h11's ConnectionPair idea): a real ``VehicleBatch`` with one
-``firmware_model.endpoint.VehicleEndpoint`` per vehicle and the ``GroundEndpoint``, joined by
+``firmware_model.firmware.endpoint.VehicleEndpoint`` per vehicle and the ``GroundEndpoint``, joined by
 byte queues with optional one-way delays and drops; no sockets, no clock. The ground's clock may
 be offset from the vehicles' to exercise the time-of-validity mapping.
 """
@@ -16,15 +16,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
-from firmware_model.servo_design import design_servo
-from firmware_model.vehicle import VehicleBatch, InitialCondition, VehicleParams
-from hil.compose import station_config
-from hil.fleet_file import FleetError, load_fleet, parse_fleet
+from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.firmware.servo_design import design_servo
+from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
+from gcs.formation import FormationGuidance
+from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.guidance import AttitudeCommands
 from gcs.link_state import LinkState
-from gcs.ground_endpoint import GroundEndpoint, GroundParams
-from gcs.formation import FormationGuidance
+from hil.compose import station_config
+from hil.fleet_file import FleetError, load_fleet, parse_fleet
 from link import wire
 from link.wire import mavlink
 
@@ -39,18 +39,34 @@ def design():
 class Pair:
     """Ground + n vehicles over in-memory queues. Ground time = vehicle time + ``offset_s``."""
 
-    def __init__(self, design, n=2, ground_params=None, endpoint_params=None, offset_s=0.0,
-                 delay_down=lambda k: 0.0, seed=3, phases_s=None):
-        init = [InitialCondition(pos_ned_m=(10.0 * i, 5.0 * i, -100.0), heading_rad=0.1 * i) for i in range(n)]
-        self.fleet = VehicleBatch(init, VehicleParams(origin_lla=ORIGIN), np.random.default_rng(seed), design=design)
+    def __init__(
+        self,
+        design,
+        n=2,
+        ground_params=None,
+        endpoint_params=None,
+        offset_s=0.0,
+        delay_down=lambda k: 0.0,
+        seed=3,
+        phases_s=None,
+    ):
+        init = [
+            InitialCondition(pos_ned_m=(10.0 * i, 5.0 * i, -100.0), heading_rad=0.1 * i) for i in range(n)
+        ]
+        self.fleet = VehicleBatch(
+            init, VehicleParams(origin_lla=ORIGIN), np.random.default_rng(seed), design=design
+        )
         ep = endpoint_params or EndpointParams()
         self.sysids = [11 + i for i in range(n)]
         phases_s = phases_s or [0.0] * n  # like vehicles booted at different times (streams at a rate)
-        self.eps = [VehicleEndpoint(self.fleet, i, s, 2, ep, now_s=phases_s[i]) for i, s in enumerate(self.sysids)]
+        self.eps = [
+            VehicleEndpoint(self.fleet, i, s, 2, ep, now_s=phases_s[i]) for i, s in enumerate(self.sysids)
+        ]
         self.offset_s = offset_s
         gp = ground_params or GroundParams(clock_offset_s=offset_s)
-        self.ground = GroundEndpoint([(f"V{i}", s) for i, s in enumerate(self.sysids)], ORIGIN, gp,
-                                     now_s=self.ground_now)
+        self.ground = GroundEndpoint(
+            [(f"V{i}", s) for i, s in enumerate(self.sysids)], ORIGIN, gp, now_s=self.ground_now
+        )
         self.delay_down = delay_down
         self.down: deque = deque()  # (due ground time, bytes)
         self.k = [0] * n  # outputs per vehicle (the argument of delay_down)
@@ -100,6 +116,7 @@ def station_commands(pair, station):
         if not station.ready:
             return {}
         return pair.ground.commands(station.guidance(pair.ground.formation_time(now)), now)
+
     return commands
 
 
@@ -128,7 +145,11 @@ def test_mode_switch_goes_only_to_heard_vehicles_and_is_retried_until_acknowledg
     times = [t for t, _, _ in reqs]
     assert len(reqs) == 3 and np.allclose(np.diff(times), 1.0)
     for k, (_, _, m) in enumerate(reqs):
-        assert (m.target_system, m.target_component, m.command) == (p.sysids[0], 1, mavlink.MAV_CMD_DO_SET_MODE)
+        assert (m.target_system, m.target_component, m.command) == (
+            p.sysids[0],
+            1,
+            mavlink.MAV_CMD_DO_SET_MODE,
+        )
         assert m.param1 == mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and m.param2 == wire.CUSTOM_MODE_GUIDED
         assert m.confirmation == k
     assert not p.sent_of("COMMAND_LONG", key=p.sysids[1])  # V1 still unheard
@@ -172,7 +193,9 @@ def test_a_heartbeat_showing_guided_ends_the_switch_without_any_request(design):
 # -- reports ---------------------------------------------------------------------------------------
 def test_positions_become_reports_in_local_ned_at_their_fix_time(design):
     p = Pair(design)
-    station = FormationGuidance(station_config(load_fleet()))  # any 3-vehicle station; we only read its reports
+    station = FormationGuidance(
+        station_config(load_fleet())
+    )  # any 3-vehicle station; we only read its reports
     p.run(1.05)  # the pipe delivers at the next tick: the 1.0 s fix has arrived, 1.2 s not yet
     for i, v in enumerate(p.ground.vehicles):
         fix = p.fleet.latest_fix(i)
@@ -205,13 +228,23 @@ def test_clock_probes_give_one_offset_to_vehicles_on_one_clock(design):
     ep = EndpointParams(position_rate_hz=1.0)
     runs = {}
     for probes in (0, 3):
-        p = Pair(design, ground_params=GroundParams(clock_offset_s=None, clock_probes=probes), offset_s=20.0,
-                 endpoint_params=ep, phases_s=[0.0, 0.55], delay_down=lambda k: 0.05)
+        p = Pair(
+            design,
+            ground_params=GroundParams(clock_offset_s=None, clock_probes=probes),
+            offset_s=20.0,
+            endpoint_params=ep,
+            phases_s=[0.0, 0.55],
+            delay_down=lambda k: 0.05,
+        )
         p.run(4.0)
         runs[probes] = [v.offset_s for v in p.ground.vehicles]
         if probes:
-            probes_sent = [m for _, _, m in p.sent_of("COMMAND_LONG") if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE]
-            assert len(probes_sent) == 2 * probes and all(m.param1 == mavlink.MAVLINK_MSG_ID_ATTITUDE for m in probes_sent)
+            probes_sent = [
+                m for _, _, m in p.sent_of("COMMAND_LONG") if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+            ]
+            assert len(probes_sent) == 2 * probes and all(
+                m.param1 == mavlink.MAVLINK_MSG_ID_ATTITUDE for m in probes_sent
+            )
             assert all(v.probe_samples == probes for v in p.ground.vehicles)
     assert runs[0][1] - runs[0][0] == pytest.approx(0.15, abs=1e-6)  # fix 0.15 s old when sent
     assert runs[3] == [pytest.approx(20.05, abs=1e-6)] * 2  # the link's 50 ms, for both
@@ -228,7 +261,9 @@ def test_a_reboot_restarts_the_offset_estimate(design):
     codec = wire.WireCodec(p.sysids[0], 1)
     for k in range(3):
         boot = 0.2 + 0.2 * k
-        frame = codec.pack(wire.GlobalPosition(boot, 35.0, 139.0, 100.0, 100.0, (12.5, 0, 0), 0.0).encode(codec.mav))
+        frame = codec.pack(
+            wire.GlobalPosition(boot, 35.0, 139.0, 100.0, 100.0, (12.5, 0, 0), 0.0).encode(codec.mav)
+        )
         p.ground.receive(frame, later + 0.2 * k)
         assert (p.ground.vehicles[0].new_timelines == 1) == (k == 2)
     assert p.ground.vehicles[0].offset_s == pytest.approx(later - 0.2)
@@ -241,8 +276,18 @@ class _Step:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(9.0, 17.0), st.floats(-0.5, 0.5), st.floats(-0.25, 0.25),
-                          st.floats(-math.pi + 1e-3, math.pi)), min_size=2, max_size=2))
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(9.0, 17.0),
+            st.floats(-0.5, 0.5),
+            st.floats(-0.25, 0.25),
+            st.floats(-math.pi + 1e-3, math.pi),
+        ),
+        min_size=2,
+        max_size=2,
+    )
+)
 def test_setpoints_carry_the_commands_through_the_wire_contract(design, cmds):
     g = GroundEndpoint([("A", 4), ("B", 9)], ORIGIN)
     U, phi, theta, psi = (list(x) for x in zip(*cmds))
@@ -312,12 +357,28 @@ def test_failsafe_follows_the_vehicles_heartbeat_and_clears_on_setpoints(design)
 
 def _two_vehicle_fleet() -> dict:
     return {
-        "fleet": {"duration_s": 30.0, "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1], "alt_m": ORIGIN[2]}},
-        "formation": {"C_h": 2.0, "C_e": 1.0, "L_e": 1.0, "C_r": 2.0, "L_r": 2.0, "mu": 0.0, "rho_d": 5.0,
-                      "T": [1.0, 0.0], "euler_deg": [0.0, 0.0, 0.0], "speed_mps": 12.5, "course_deg": 0.0,
-                      "centre_m": [0.0, 0.0, -100.0]},
-        "vehicle": [{"name": "V0", "sysid": 11, "position_m": [0.0, 0.0, 0.0]},
-                    {"name": "V1", "sysid": 12, "position_m": [10.0, 5.0, 0.0]}],
+        "fleet": {
+            "duration_s": 30.0,
+            "origin": {"lat_deg": ORIGIN[0], "lon_deg": ORIGIN[1], "alt_m": ORIGIN[2]},
+        },
+        "formation": {
+            "C_h": 2.0,
+            "C_e": 1.0,
+            "L_e": 1.0,
+            "C_r": 2.0,
+            "L_r": 2.0,
+            "mu": 0.0,
+            "rho_d": 5.0,
+            "T": [1.0, 0.0],
+            "euler_deg": [0.0, 0.0, 0.0],
+            "speed_mps": 12.5,
+            "course_deg": 0.0,
+            "centre_m": [0.0, 0.0, -100.0],
+        },
+        "vehicle": [
+            {"name": "V0", "sysid": 11, "position_m": [0.0, 0.0, 0.0]},
+            {"name": "V1", "sysid": 12, "position_m": [10.0, 5.0, 0.0]},
+        ],
     }
 
 
@@ -329,7 +390,9 @@ def test_bad_bytes_are_counted_and_valid_frames_around_them_still_work(design):
     mav = codec.mav
     fix = p.fleet.latest_fix(0)  # a plausible next report: just after the latest fix, where it was
     lat, lon, alt = wire.ned_to_geodetic(fix.pos_ned_m, ORIGIN)
-    good = codec.pack(wire.GlobalPosition(fix.time_s + 0.05, lat, lon, alt, alt, (12.0, 1.0, 0.0), 0.1).encode(mav))
+    good = codec.pack(
+        wire.GlobalPosition(fix.time_s + 0.05, lat, lon, alt, alt, (12.0, 1.0, 0.0), 0.1).encode(mav)
+    )
     bad_crc = bytearray(good)
     bad_crc[-1] ^= 0xFF
     data = b"\x00garbage\xfe\x03" + bytes(bad_crc) + good[:15] + good + b"\xfd\x09"
@@ -362,8 +425,15 @@ def test_unknown_sysids_are_counted_and_the_ground_radios_status_is_kept():
     g.receive(other.pack(other.mav.heartbeat_encode(**wire.heartbeat_fields(True, False, False))), 0.1)
     g.receive(radio.pack(radio.mav.radio_status_encode(200, 190, 90, 30, 31, 2, 0)), 0.2)
     assert g.counters["unknown_sysid"] == 1
-    assert g.radio_status == {"rssi": 200, "remrssi": 190, "txbuf": 90, "noise": 30, "remnoise": 31,
-                              "rxerrors": 2, "fixed": 0}
+    assert g.radio_status == {
+        "rssi": 200,
+        "remrssi": 190,
+        "txbuf": 90,
+        "noise": 30,
+        "remnoise": 31,
+        "rxerrors": 2,
+        "fixed": 0,
+    }
     assert g.vehicles[0].state is LinkState.UNKNOWN and g.vehicles[0].heard_s is None
 
 
@@ -378,7 +448,11 @@ def test_position_stream_requests_are_staggered_and_retried_until_acknowledged(d
     p = Pair(design, n=3, ground_params=GroundParams(clock_offset_s=0.0, request_position_rate_hz=1.0))
     p.uplink_open = [False, True, True]
     p.run(2.7)
-    reqs = [(t, k, m) for t, k, m in p.sent_of("COMMAND_LONG") if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    reqs = [
+        (t, k, m)
+        for t, k, m in p.sent_of("COMMAND_LONG")
+        if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    ]
     by = {s: [round(t, 6) for t, k, _ in reqs if k == s] for s in p.sysids}
     assert by[p.sysids[1]] == [pytest.approx(1 / 3, abs=0.011)]  # acknowledged at once
     assert by[p.sysids[2]] == [pytest.approx(2 / 3, abs=0.011)]
@@ -394,13 +468,16 @@ def test_position_stream_requests_are_staggered_and_retried_until_acknowledged(d
 
 
 # -- parameters and the [link] table ----------------------------------------------------------------
-@pytest.mark.parametrize("kwargs,match", [
-    ({"stale_after_s": 0.0}, "ground.stale_after_s"),
-    ({"heartbeat_rate_hz": float("nan")}, "ground.heartbeat_rate_hz"),
-    ({"mavlink_version": 3}, "ground.mavlink_version"),
-    ({"request_position_rate_hz": -1.0}, "ground.request_position_rate_hz"),
-    ({"clock_probes": 1.5}, "ground.clock_probes"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"stale_after_s": 0.0}, "ground.stale_after_s"),
+        ({"heartbeat_rate_hz": float("nan")}, "ground.heartbeat_rate_hz"),
+        ({"mavlink_version": 3}, "ground.mavlink_version"),
+        ({"request_position_rate_hz": -1.0}, "ground.request_position_rate_hz"),
+        ({"clock_probes": 1.5}, "ground.clock_probes"),
+    ],
+)
 def test_bad_ground_parameters_name_themselves(kwargs, match):
     with pytest.raises(ValueError, match=match):
         GroundParams(**kwargs)

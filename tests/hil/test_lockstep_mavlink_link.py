@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
 from hil.fleet_file import load_fleet, parse_fleet
 from hil.lockstep.links import DirectLink, link_for
 from hil.lockstep.mavlink_link import MavlinkLink
 from hil.lockstep.simulation import run_lockstep
 from hil.summary import write_outputs
-from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
 from link import wire
 
 # MAVLink quantisation (1e-7 deg ~ 1.1 cm, 1 cm/s, 1 ms) amplified by the field over 30 s:
@@ -47,13 +47,22 @@ def direct_gps(repo_root):
 def mav_pipe(repo_root):
     # the GPS fixes over MAVLink (with position_source "truth" an ideal vehicle reports its
     # truth at the guidance rate instead: hil.compose.endpoint_params)
-    return run_lockstep(parse_fleet(_paper(repo_root, link={"mode": "mavlink"}, guidance={"position_source": "gps"}),
-                                    "paper-mavlink"))
+    return run_lockstep(
+        parse_fleet(
+            _paper(repo_root, link={"mode": "mavlink"}, guidance={"position_source": "gps"}), "paper-mavlink"
+        )
+    )
 
 
 def _radio_config(repo_root):
-    return parse_fleet(_paper(repo_root, guidance={"rate_hz": 1.0, "position_source": "gps"},
-                              link={"mode": "radio", "guidance_rate_hz": 1.0}), "paper-radio")
+    return parse_fleet(
+        _paper(
+            repo_root,
+            guidance={"rate_hz": 1.0, "position_source": "gps"},
+            link={"mode": "radio", "guidance_rate_hz": 1.0},
+        ),
+        "paper-radio",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +88,10 @@ def test_pipe_run_matches_the_direct_run_on_the_same_fixes(direct_gps, mav_pipe)
     assert [c["pass"] for c in a["checks"]] == [c["pass"] for c in b["checks"]]
     for pa, pb in zip(a["phases"], b["phases"]):
         assert abs(pa["max_abs_radius_error_m_at_end"] - pb["max_abs_radius_error_m_at_end"]) < PHASE_TOL_M
-        assert abs(pa["max_distance_from_centre_m_at_end"] - pb["max_distance_from_centre_m_at_end"]) < PHASE_TOL_M
+        assert (
+            abs(pa["max_distance_from_centre_m_at_end"] - pb["max_distance_from_centre_m_at_end"])
+            < PHASE_TOL_M
+        )
     assert abs(a["min_separation_m"] - b["min_separation_m"]) < SEPARATION_TOL_M
     d = np.abs(direct_gps.timeseries["pos_ned_m"] - mav_pipe.timeseries["pos_ned_m"])
     assert d.max() < POS_TOL_M
@@ -135,7 +147,11 @@ def test_radio_tlog_is_every_ground_frame_and_parses_with_mavutil(radio_run, tmp
     frames = summary["link"]["frames"]
     data = (tmp_path / "telemetry.tlog").read_bytes()
     records = read_tlog(data)
-    assert len(records) == summary["link"]["telemetry_tlog_records"] == sum(frames["rx"].values()) + sum(frames["tx"].values())
+    assert (
+        len(records)
+        == summary["link"]["telemetry_tlog_records"]
+        == sum(frames["rx"].values()) + sum(frames["tx"].values())
+    )
     assert records[0][0] >= LOCKSTEP_EPOCH_S and records[-1][0] <= LOCKSTEP_EPOCH_S + 30.0 + 1e-6
     conn = mavutil.mavlink_connection(str(tmp_path / "telemetry.tlog"))
     seen: dict = {}
@@ -145,7 +161,9 @@ def test_radio_tlog_is_every_ground_frame_and_parses_with_mavutil(radio_run, tmp
             seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
     finally:
         conn.close()
-    expected = {k: frames["rx"].get(k, 0) + frames["tx"].get(k, 0) for k in set(frames["rx"]) | set(frames["tx"])}
+    expected = {
+        k: frames["rx"].get(k, 0) + frames["tx"].get(k, 0) for k in set(frames["rx"]) | set(frames["tx"])
+    }
     assert seen == expected
     sent = [v["setpoints_sent"] for v in summary["link"]["ground"]["vehicles"].values()]
     assert expected["SET_ATTITUDE_TARGET"] == sum(sent)
@@ -170,7 +188,10 @@ def test_aligned_report_phases_collide_more_than_slotted(repo_root, radio_run):
     assert aligned["radio"]["channel"]["collided_transmissions"] > 30
     # aligned reports collide every period: the losers are never heard, and the station, which
     # guides only a fleet whose every vehicle has reported, never flies
-    rx = {n: v["rx_frames_by_type"].get("GLOBAL_POSITION_INT", 0) for n, v in aligned["ground"]["vehicles"].items()}
+    rx = {
+        n: v["rx_frames_by_type"].get("GLOBAL_POSITION_INT", 0)
+        for n, v in aligned["ground"]["vehicles"].items()
+    }
     assert min(rx.values()) == 0 and aligned["guidance_updates"] == 0, rx
     assert slotted["frames"]["rx"]["GLOBAL_POSITION_INT"] >= 3 * 29
     # slots: after the ground's burst, one per vehicle, inside the period

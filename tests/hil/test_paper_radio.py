@@ -65,7 +65,9 @@ def test_shape_error_median_over_the_seeds():
     assert med[2] <= 1.6, med  # the 20 m ring: target 1.0 m not met (1.2-1.5 m measured)
 
 
-@pytest.mark.xfail(strict=True, reason="centroid offset is the GPS's common error (3-5 m), invisible to the station")
+@pytest.mark.xfail(
+    strict=True, reason="centroid offset is the GPS's common error (3-5 m), invisible to the station"
+)
 def test_centroid_offset_median():
     med = [np.median([figures(s)["phases"][k]["centroid_offset_m"] for s in SEEDS]) for k in range(3)]
     assert max(med) <= 3.0, med

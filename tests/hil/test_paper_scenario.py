@@ -38,7 +38,15 @@ def test_inputs_never_saturate(paper_run):
 
 def test_summary_has_the_documented_keys(paper_run):
     s = paper_run.summary
-    for key in ("phases", "min_separation_m", "peak_input", "saturated_fraction", "sim_s", "wall_s", "realtime_factor"):
+    for key in (
+        "phases",
+        "min_separation_m",
+        "peak_input",
+        "saturated_fraction",
+        "sim_s",
+        "wall_s",
+        "realtime_factor",
+    ):
         assert key in s
     assert set(s["peak_input"]) == {"de", "dt", "da", "dr"}
     for p in s["phases"]:

@@ -7,8 +7,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from hil import plots
 from gcs.potential import stationary_points
+from hil import plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -48,7 +48,8 @@ def synthetic_run(T=601, n=3, u_c=12.5):
     lag = np.roll(np.arange(T), 5)
     lag[:5] = 0
     surf_cmd = np.stack(
-        [0.5 * np.sin(0.5 * t), 2.0 + 4.0 * np.sin(0.2 * t), 0.9 * np.sin(0.7 * t), 0.3 * np.cos(0.7 * t)], axis=-1
+        [0.5 * np.sin(0.5 * t), 2.0 + 4.0 * np.sin(0.2 * t), 0.9 * np.sin(0.7 * t), 0.3 * np.cos(0.7 * t)],
+        axis=-1,
     )[:, None, :] * np.ones((1, n, 1))
     limits = np.array([[-0.35, 0.35], [-0.35, 5.45], [-0.79, 0.79], [-0.79, 0.79]])
     surf = np.clip(surf_cmd, limits[:, 0], limits[:, 1])
@@ -119,8 +120,9 @@ def rendered(tmp_path_factory):
     return result
 
 
-@pytest.mark.parametrize("name", ["fig2", "fig3", "bifurcation_fig3", "bifurcation_fig2", "fig7", "fig8", "fig9",
-                                  "shape"])
+@pytest.mark.parametrize(
+    "name", ["fig2", "fig3", "bifurcation_fig3", "bifurcation_fig2", "fig7", "fig8", "fig9", "shape"]
+)
 def test_every_figure_is_a_nonblank_png(rendered, name):
     _assert_png(rendered["dir"] / f"{name}.png")
 
@@ -161,10 +163,16 @@ def test_fig7_draws_each_phase_ring_and_marks_starts(rendered):
 def test_fig8_shows_saturation_limits_and_phase_lines(rendered):
     fig = rendered["fig8"]
     surf_ax = fig.axes[4]
-    dashed_levels = sorted({round(ln.get_ydata()[0], 2) for ln in surf_ax.get_lines() if ln.get_linestyle() == "--"})
+    dashed_levels = sorted(
+        {round(ln.get_ydata()[0], 2) for ln in surf_ax.get_lines() if ln.get_linestyle() == "--"}
+    )
     assert dashed_levels == [-0.79, -0.35, 0.35, 0.79]
     assert "[N]" in fig.axes[5].get_ylabel()
-    phase_lines = [ln for ln in fig.axes[0].get_lines() if ln.get_linestyle() == ":" and ln.get_xdata()[0] in (10.0, 20.0)]
+    phase_lines = [
+        ln
+        for ln in fig.axes[0].get_lines()
+        if ln.get_linestyle() == ":" and ln.get_xdata()[0] in (10.0, 20.0)
+    ]
     assert len(phase_lines) == 2
     assert "UAV B" in fig._suptitle.get_text() and "beyond saturation" in fig._suptitle.get_text()
     for ax in fig.axes:
@@ -184,7 +192,9 @@ def test_shape_figure_sets_shape_error_beside_offset_and_radius_error(rendered):
     ax_s, ax_c, ax_r = fig.axes
     for ax in fig.axes:
         assert "[m]" in ax.get_ylabel()  # every panel has units
-        phase_lines = [ln for ln in ax.get_lines() if ln.get_linestyle() == ":" and ln.get_xdata()[0] in (10.0, 20.0)]
+        phase_lines = [
+            ln for ln in ax.get_lines() if ln.get_linestyle() == ":" and ln.get_xdata()[0] in (10.0, 20.0)
+        ]
         assert len(phase_lines) == 2
     assert "time [s]" in ax_r.get_xlabel()
     assert "shape error" in ax_s.get_ylabel() and "centroid offset" in ax_c.get_ylabel()
@@ -200,7 +210,9 @@ def test_shape_figure_sets_shape_error_beside_offset_and_radius_error(rendered):
     np.testing.assert_array_equal(offset.get_ydata(), ts["centroid_offset_m"])
     last = np.flatnonzero(ts["t_s"] < 10.0)[-1]  # phase 1's last sample, in the title
     err = np.abs(ts["shape_error_m"][last])
-    assert f"phase 1: shape |e| median {np.median(err):.2f} / max {err.max():.2f} m" in fig._suptitle.get_text()
+    assert (
+        f"phase 1: shape |e| median {np.median(err):.2f} / max {err.max():.2f} m" in fig._suptitle.get_text()
+    )
     texts = [t.get_text() for t in ax_s.texts]
     assert any("ρ_d = 20 m" in t and "target" in t for t in texts), texts
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -33,7 +33,7 @@ from tests.conftest import ROOT
 EXAMPLES = ROOT / "examples"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _check(name: str | None, seed: int | None = None, overrides: tuple = ()) -> dict:
     path = None if name is None else EXAMPLES / name
     return run_preflight(load_fleet(path, seed=seed, overrides=dict(overrides)))
@@ -121,12 +121,22 @@ def test_loop_figures_are_loop_margins_at_the_fleets_delays(name):
     age = float(np.mean(list(loop["report_age_per_vehicle_s"].values())))
     assert loop["report_age_s"] == pytest.approx(age)
     k = max(ph.pattern.C_h for ph in fleet.phases)  # mu = 0 in every phase: the stiffness is C_h
-    m = loop_margin(k, age, loop["command_latency_s"], loop["hold_s"], min(f.heading_gain_per_s for f in facts))
+    m = loop_margin(
+        k, age, loop["command_latency_s"], loop["hold_s"], min(f.heading_gain_per_s for f in facts)
+    )
     assert loop["stiffness_per_s"] == pytest.approx(k)
     assert loop["delay_s"] == pytest.approx(age + loop["command_latency_s"] + 0.5 * loop["hold_s"])
-    assert (loop["delay_s"], loop["phase_margin_deg"], loop["crossover_rad_s"], loop["max_stiffness_per_s"]) == \
-        (pytest.approx(m.delay_s), pytest.approx(m.phase_margin_deg), pytest.approx(m.crossover_rad_s),
-         pytest.approx(m.max_stiffness_per_s))
+    assert (
+        loop["delay_s"],
+        loop["phase_margin_deg"],
+        loop["crossover_rad_s"],
+        loop["max_stiffness_per_s"],
+    ) == (
+        pytest.approx(m.delay_s),
+        pytest.approx(m.phase_margin_deg),
+        pytest.approx(m.crossover_rad_s),
+        pytest.approx(m.max_stiffness_per_s),
+    )
     c = named(check(name), "guidance loop")
     assert c["pass"] is (k <= m.max_stiffness_per_s)
 
@@ -142,7 +152,9 @@ def test_the_radio_fleets_loop_margins():
     assert paper["phase_margin_deg"] < -60 and paper["stable"] is False
     assert named(check("paper.toml"), "guidance loop")["pass"] is False
     # the link law's prediction is shown, not credited
-    assert radio["predicted_s"] == 0.0 and radio["prediction_span_s"] == pytest.approx(radio["delay_s"], abs=0.05)
+    assert radio["predicted_s"] == 0.0 and radio["prediction_span_s"] == pytest.approx(
+        radio["delay_s"], abs=0.05
+    )
     assert radio["if_prediction_exact"]["phase_margin_deg"] > radio["phase_margin_deg"]
 
 
@@ -157,11 +169,14 @@ def test_the_report_age_model_matches_the_lockstep_measurement():
     assert loop_delays(fleet).send_phases_s == pytest.approx(link["stream_phases_s"])
 
 
-@pytest.mark.parametrize("overrides, age", [
-    ({}, 0.0),                                                  # direct, truth
-    ({"guidance.position_source": "gps"}, 0.1),                 # direct, the 5 Hz fixes: half a period
-    ({"link.mode": "mavlink", "guidance.position_source": "gps"}, 0.1),  # one report per fix, no delay
-])
+@pytest.mark.parametrize(
+    "overrides, age",
+    [
+        ({}, 0.0),  # direct, truth
+        ({"guidance.position_source": "gps"}, 0.1),  # direct, the 5 Hz fixes: half a period
+        ({"link.mode": "mavlink", "guidance.position_source": "gps"}, 0.1),  # one report per fix, no delay
+    ],
+)
 def test_report_ages_without_a_radio(overrides, age):
     fleet = load_fleet(EXAMPLES / "paper-ideal.toml", overrides=overrides)
     d = loop_delays(fleet)
@@ -182,8 +197,9 @@ def test_report_ages_of_a_periodic_stream():
 def test_every_autopilot_kind_says_what_applies():
     assert set(AUTOPILOT_ANALYSIS) == set(AUTOPILOTS)
     for kind in AUTOPILOTS:
-        analysis, checks = vehicle_analysis(load_fleet(EXAMPLES / "paper-ideal.toml",
-                                                       overrides={"vehicles.avionics": kind}))
+        analysis, checks = vehicle_analysis(
+            load_fleet(EXAMPLES / "paper-ideal.toml", overrides={"vehicles.avionics": kind})
+        )
         v = analysis["vehicles"][0]
         gains, observer, _ = AUTOPILOT_ANALYSIS[kind]
         assert v["avionics"] == kind and v["closed_loop"]["gains"] == gains
@@ -206,7 +222,12 @@ def test_the_field_of_each_phase_and_its_bifurcation_value():
     assert [s["shape"] for s in doc["phases"][1]["field"]["stationary_sets"]] == ["point"]
     split = check("paper.toml", **{"schedule.1.mu": 1.5})  # the 20 m ring past mu* = 1
     f = split["phases"][2]["field"]
-    assert f["regime"] == "split" and [s["kind"] for s in f["stationary_sets"]] == ["max", "min", "max", "min"]
+    assert f["regime"] == "split" and [s["kind"] for s in f["stationary_sets"]] == [
+        "max",
+        "min",
+        "max",
+        "min",
+    ]
 
 
 def test_the_document_is_plain_json():

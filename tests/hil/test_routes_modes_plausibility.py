@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_model.endpoint import EndpointParams, VehicleEndpoint
+from firmware_model.firmware.endpoint import EndpointParams, VehicleEndpoint
 from firmware_model.runner import RealtimeRunner, RunnerParams
 from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 from gcs.formation import FormationGuidance
@@ -35,7 +35,7 @@ GUIDED, CRUISE, LOITER = wire.CUSTOM_MODE_GUIDED, wire.CUSTOM_MODE_CRUISE, wire.
 
 @pytest.fixture(scope="module")
 def design():
-    from firmware_model.servo_design import design_servo
+    from firmware_model.firmware.servo_design import design_servo
 
     return design_servo(100.0)
 
@@ -50,8 +50,11 @@ def _flying_pair(design, **kw):
 
 
 def _mode_requests(p, sysid, since_s=-math.inf):
-    return [m for t, _, m in p.sent_of("COMMAND_LONG", key=sysid)
-            if m.command == mavlink.MAV_CMD_DO_SET_MODE and t >= since_s]
+    return [
+        m
+        for t, _, m in p.sent_of("COMMAND_LONG", key=sysid)
+        if m.command == mavlink.MAV_CMD_DO_SET_MODE and t >= since_s
+    ]
 
 
 def _heartbeat(sysid, guided, failsafe=False, mode=CRUISE):
@@ -67,9 +70,21 @@ def _position(sysid, boot_s, pos_ned_m, vel=(12.5, 0.0, 0.0)):
 
 def _set_mode(src_sysid, target, mode):
     c = wire.WireCodec(src_sysid, wire.GCS_COMPID)
-    return c.pack(c.mav.command_long_encode(target, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode),
-                                            0, 0, 0, 0, 0))
+    return c.pack(
+        c.mav.command_long_encode(
+            target,
+            1,
+            mavlink.MAV_CMD_DO_SET_MODE,
+            0,
+            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(mode),
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    )
 
 
 # -- item 3: routes and identities ------------------------------------------------------------------
@@ -93,7 +108,9 @@ def test_a_fuzzer_on_the_shared_socket_no_longer_takes_a_vehicles_route():
     g.receive(_heartbeat(2, False), 0.1, real_b)
     g.receive(_position(2, 0.1, (0.0, 0.0, -100.0)), 0.1, real_b)
     for k in range(5):  # valid frames with B's sysid from the fuzzer's address
-        g.receive(_heartbeat(2, True) + _position(2, 0.2 + 0.1 * k, (1.0, 0.0, -100.0)), 0.2 + 0.1 * k, fuzzer)
+        g.receive(
+            _heartbeat(2, True) + _position(2, 0.2 + 0.1 * k, (1.0, 0.0, -100.0)), 0.2 + 0.1 * k, fuzzer
+        )
     assert g.bound_source(2) == real_b
     v = g.vehicles[1]
     assert dict(v.binding.foreign) == {"HEARTBEAT": 5, "GLOBAL_POSITION_INT": 5}
@@ -133,13 +150,18 @@ def test_a_restarted_vehicle_on_a_new_port_is_rebound_after_its_old_address_fall
 
 def test_firmware_model_on_udpin_answers_the_first_ground_heartbeat_and_drops_the_rest():
     """Found: firmware-model on udpin: sent its telemetry to whoever sent last."""
-    fleet = VehicleBatch([InitialCondition((0.0, 0.0, -100.0), 0.0)], VehicleParams(), rng=np.random.default_rng(2))
+    fleet = VehicleBatch(
+        [InitialCondition((0.0, 0.0, -100.0), 0.0)], VehicleParams(), rng=np.random.default_rng(2)
+    )
     server = open_transport("udpin:127.0.0.1:0")
     to = "udpout:" + server.endpoint.removeprefix("udp:")
     fuzzer, gcs, late_gcs = open_transport(to), open_transport(to), open_transport(to)
     gcs_codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
-    ground_hb = gcs_codec.pack(gcs_codec.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                                              0, 0, mavlink.MAV_STATE_ACTIVE))
+    ground_hb = gcs_codec.pack(
+        gcs_codec.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+    )
     try:
         fuzzer.write(b"\xfd\x09garbage" * 3)  # before any ground: served, answered nowhere
         gcs.write(ground_hb)  # the ground station: binds
@@ -267,12 +289,15 @@ def test_a_latitude_of_214_7_degrees_is_refused(design):
     p.run(1.0)
     before = p.ground.vehicles[0].report
     c = wire.WireCodec(p.sysids[0], 1)
-    msg = c.mav.global_position_int_encode(wire.boot_ms(p.fleet.time_s), 2_147_000_000, 1_390_000_000, 100_000,
-                                           100_000, 1250, 0, 0, 0)
+    msg = c.mav.global_position_int_encode(
+        wire.boot_ms(p.fleet.time_s), 2_147_000_000, 1_390_000_000, 100_000, 100_000, 1250, 0, 0, 0
+    )
     p.ground.receive(c.pack(msg), p.ground_now)
     v = p.ground.vehicles[0]
     assert v.report is before and dict(v.rejected) == {"lat_range": 1}
-    assert p.ground.summary(p.ground_now)["vehicles"]["V0"]["rejected_positions_by_reason"] == {"lat_range": 1}
+    assert p.ground.summary(p.ground_now)["vehicles"]["V0"]["rejected_positions_by_reason"] == {
+        "lat_range": 1
+    }
     assert p.ground.counters["rejected_positions"] == 1
 
 
@@ -283,7 +308,9 @@ def test_a_plausible_looking_fix_300_m_east_is_refused(design):
     fix = p.fleet.latest_fix(0)
     v = p.ground.vehicles[0]
     before = v.report
-    p.ground.receive(_forged(p, 0, fix.time_s + 0.1, fix.pos_ned_m + np.array([0.0, 300.0, 0.0])), p.ground_now)
+    p.ground.receive(
+        _forged(p, 0, fix.time_s + 0.1, fix.pos_ned_m + np.array([0.0, 300.0, 0.0])), p.ground_now
+    )
     assert dict(v.rejected) == {"jump": 1} and v.report is before
     p.run(1.0)  # the real reports go on being followed
     assert v.state is LinkState.LIVE and v.report.boot_s > fix.time_s + 0.5
@@ -327,7 +354,7 @@ def test_a_vehicle_whose_reports_are_all_refused_goes_stale(design):
     p.run(1.0)
     p.downlink_open = [False]
     v = p.ground.vehicles[0]
-    for k in range(10):  # forged reports 300 m off, 0.2 s apart: none followed
+    for _k in range(10):  # forged reports 300 m off, 0.2 s apart: none followed
         fix = p.fleet.latest_fix(0)
         p.ground.receive(_forged(p, 0, fix.time_s, fix.pos_ned_m + np.array([0.0, 300.0, 0.0])), p.ground_now)
         p.run(0.2)

@@ -18,13 +18,29 @@ from hil.compose import station_config
 from hil.fleet_file import load_fleet
 from hil.summary import summarise, summarise_station_view
 
-SHAPE_PHASE_KEYS = {"target_rho_m", "shape_error_m_at_end", "shape_settle_s", "centroid_offset_m_at_end",
-                    "max_centroid_offset_m", "median_abs_radius_error_m_at_end"}
+SHAPE_PHASE_KEYS = {
+    "target_rho_m",
+    "shape_error_m_at_end",
+    "shape_settle_s",
+    "centroid_offset_m_at_end",
+    "max_centroid_offset_m",
+    "median_abs_radius_error_m_at_end",
+}
 
 
 def ring_pattern(rho_d=5.0, euler_deg=(0.0, 0.0, 0.0), **kw) -> Pattern:
-    args = dict(C_h=2.0, C_e=1.0, L_e=1.0, C_r=2.0, L_r=2.0, mu=0.0, rho_d=rho_d, T=(1.0, 0.0),
-                euler_deg=euler_deg, speed_mps=12.5)
+    args = dict(
+        C_h=2.0,
+        C_e=1.0,
+        L_e=1.0,
+        C_r=2.0,
+        L_r=2.0,
+        mu=0.0,
+        rho_d=rho_d,
+        T=(1.0, 0.0),
+        euler_deg=euler_deg,
+        speed_mps=12.5,
+    )
     args.update(kw)
     return Pattern(**args)
 
@@ -163,8 +179,9 @@ def test_the_lockstep_time_series_has_the_shape_keys(paper_run):
     for key in ("centroid_ned_m", "centroid_offset_m", "shape_error_m", "target_rho_m"):
         assert np.all(np.isfinite(ts[key])), key
     np.testing.assert_allclose(ts["centroid_ned_m"], ts["pos_ned_m"].mean(axis=1), atol=1e-9)
-    np.testing.assert_allclose(ts["centroid_offset_m"],
-                               np.linalg.norm(ts["centroid_ned_m"] - ts["centre_ned_m"], axis=1), atol=1e-9)
+    np.testing.assert_allclose(
+        ts["centroid_offset_m"], np.linalg.norm(ts["centroid_ned_m"] - ts["centre_ned_m"], axis=1), atol=1e-9
+    )
 
 
 def test_the_lockstep_summary_has_the_shape_figures(paper_run, paper_config):
@@ -193,7 +210,10 @@ def test_the_lockstep_summary_has_the_shape_figures(paper_run, paper_config):
     cluster = [p for p in s["phases"] if p["rho_d"] == 0][0]
     # the ideal cluster reaches the field's equilibrium triangle: no shape error, settled
     assert cluster["shape_error_m_at_end"]["max"] <= 0.1
-    assert cluster["shape_settle_s"] is not None and cluster["shape_settle_s"] < cluster["end_s"] - cluster["start_s"]
+    assert (
+        cluster["shape_settle_s"] is not None
+        and cluster["shape_settle_s"] < cluster["end_s"] - cluster["start_s"]
+    )
     assert cluster["centroid_offset_m_at_end"] <= 0.1
 
 
@@ -201,10 +221,18 @@ def test_the_lockstep_summary_has_the_shape_figures(paper_run, paper_config):
 
 
 def _record_from(ts, targets, rows) -> StationRecord:
-    return StationRecord(t_s=ts["t_s"][rows], station_s=ts["t_s"][rows], pos_form_m=ts["pos_form_m"][rows],
-                         centre_ned_m=ts["centre_ned_m"][rows], radius_error_m=ts["radius_error_m"][rows],
-                         speedup=1.0, station_run_s=float(ts["t_s"][rows][-1]), formation_epoch_s=0.0,
-                         link={}, target_rho_m=targets)
+    return StationRecord(
+        t_s=ts["t_s"][rows],
+        station_s=ts["t_s"][rows],
+        pos_form_m=ts["pos_form_m"][rows],
+        centre_ned_m=ts["centre_ned_m"][rows],
+        radius_error_m=ts["radius_error_m"][rows],
+        speedup=1.0,
+        station_run_s=float(ts["t_s"][rows][-1]),
+        formation_epoch_s=0.0,
+        link={},
+        target_rho_m=targets,
+    )
 
 
 def test_the_station_view_gives_the_same_figures_from_the_same_positions(paper_run, paper_config):

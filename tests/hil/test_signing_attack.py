@@ -56,10 +56,14 @@ def runs(repo_root, tmp_path_factory):
 
 
 def _figures(summary: dict) -> dict:
-    return {"min_separation_m": summary["min_separation_m"],
-            "phases": [(p["max_abs_radius_error_m_at_end"], p["max_distance_from_centre_m_at_end"], p["settle_s"])
-                       for p in summary["phases"]],
-            "saturated_fraction": summary["saturated_fraction"]}
+    return {
+        "min_separation_m": summary["min_separation_m"],
+        "phases": [
+            (p["max_abs_radius_error_m_at_end"], p["max_distance_from_centre_m_at_end"], p["settle_s"])
+            for p in summary["phases"]
+        ],
+        "saturated_fraction": summary["saturated_fraction"],
+    }
 
 
 def test_no_attack_frame_is_accepted_and_each_is_counted_by_kind(runs):
@@ -68,8 +72,14 @@ def test_no_attack_frame_is_accepted_and_each_is_counted_by_kind(runs):
     sent = link["attacker"]
     n = len(link["vehicles"])
     assert sent["rounds"] == 101  # 10 Hz at 2.0, 2.1, ..., 12.0 s
-    assert min(sent[f"{kind}_to_{dest}"] for kind in ("unsigned", "bad_signature", "replay")
-               for dest in ("vehicles", "ground")) > 0
+    assert (
+        min(
+            sent[f"{kind}_to_{dest}"]
+            for kind in ("unsigned", "bad_signature", "replay")
+            for dest in ("vehicles", "ground")
+        )
+        > 0
+    )
     vehicles, ground = link["vehicles"], link["ground"]["counters"]
     # every vehicle hears everything on the air (one medium): each injected frame once per vehicle
     for kind in ("unsigned", "bad_signature", "replay"):
@@ -80,9 +90,11 @@ def test_no_attack_frame_is_accepted_and_each_is_counted_by_kind(runs):
         assert v["failsafe_engaged"] == 0 and v["param_sets"] == 0
     print("\nattack on a signed flight (12 s, 3 vehicles, 10 Hz from t = 2 s):")
     for kind in ("unsigned", "bad_signature", "replay"):
-        print(f"  {kind:14s} sent to vehicles {sent[f'{kind}_to_vehicles']:5d} (refused "
-              f"{sum(v[f'signing_{kind}'] for v in vehicles.values()):5d} = x{n}), to the ground "
-              f"{sent[f'{kind}_to_ground']:4d} (refused {ground[f'signing_{kind}']:4d}); accepted 0")
+        print(
+            f"  {kind:14s} sent to vehicles {sent[f'{kind}_to_vehicles']:5d} (refused "
+            f"{sum(v[f'signing_{kind}'] for v in vehicles.values()):5d} = x{n}), to the ground "
+            f"{sent[f'{kind}_to_ground']:4d} (refused {ground[f'signing_{kind}']:4d}); accepted 0"
+        )
 
 
 def test_the_attacked_flight_is_the_flight_without_the_attacker(runs):
@@ -124,7 +136,9 @@ def test_with_per_vehicle_keys_a_lost_key_commands_only_its_own_vehicle(repo_roo
     assert all(v["mode"] == "GUIDED" and v["signing_bad_signature"] == 0 for v in alone["vehicles"].values())
     s = run_lockstep(cfg, link=AttackedMavlinkLink(cfg, key=keys["A"])).summary
     vehicles, ground = s["link"]["vehicles"], s["link"]["ground"]
-    assert vehicles["A"]["param_sets"] > 0  # the lost key's vehicle obeys the attacker (FS_LONG_TIMEOUT = 60 s)
+    assert (
+        vehicles["A"]["param_sets"] > 0
+    )  # the lost key's vehicle obeys the attacker (FS_LONG_TIMEOUT = 60 s)
     forged = s["link"]["attacker"]["bad_signature_to_vehicles"]
     for name in ("B", "C"):
         v = vehicles[name]

@@ -74,11 +74,15 @@ def test_a_fleet_key_turns_on_the_budgets_signing_and_needs_mavlink2(repo_root, 
     assert cfg.signing_key == bytes(range(32)) and cfg.signing_key_file == tmp_path / "fleet.key"
     assert cfg.link.budget["signing"] is True
     with pytest.raises(FleetError, match=r"\[signing\] key_file: signing needs MAVLink 2"):
-        parse_fleet(paper(repo_root, signing={"key_file": "fleet.key"}, link={"mavlink_version": 1}),
-                    str(tmp_path / "f.toml"))
+        parse_fleet(
+            paper(repo_root, signing={"key_file": "fleet.key"}, link={"mavlink_version": 1}),
+            str(tmp_path / "f.toml"),
+        )
     with pytest.raises(FleetError, match=r"\[link\] signing: false contradicts"):
-        parse_fleet(paper(repo_root, signing={"key_file": "fleet.key"}, link={"signing": False}),
-                    str(tmp_path / "f.toml"))
+        parse_fleet(
+            paper(repo_root, signing={"key_file": "fleet.key"}, link={"signing": False}),
+            str(tmp_path / "f.toml"),
+        )
 
 
 def test_gcs_lockstep_with_a_signing_key_signs_every_frame(repo_root, tmp_path, capsys):
@@ -89,8 +93,22 @@ def test_gcs_lockstep_with_a_signing_key_signs_every_frame(repo_root, tmp_path, 
     fleet.write_text(dump_fleet(data))
     path = key_file(tmp_path, name="cli.key")
     out = tmp_path / "out"
-    assert gcs_cli.main(["--fleet", str(fleet), "--lockstep", "--signing-key", str(path), "--out", str(out),
-                         "--no-figures", "--quiet"]) == 0
+    assert (
+        gcs_cli.main(
+            [
+                "--fleet",
+                str(fleet),
+                "--lockstep",
+                "--signing-key",
+                str(path),
+                "--out",
+                str(out),
+                "--no-figures",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     ground = summary["link"]["ground"]["counters"]
     assert ground["signing_ok"] > 0 and ground["signing_unsigned"] == ground["signing_bad_signature"] == 0
@@ -108,28 +126,58 @@ def test_a_firmware_model_process_with_a_key_answers_only_signed_commands(tmp_pa
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.2)
     port = sock.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.firmware_model", "--sysid", "7", "--connect",
-                             f"udpout:127.0.0.1:{port}", "--signing-key", str(path), "--duration", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil.cli.firmware_model",
+            "--sysid",
+            "7",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--signing-key",
+            str(path),
+            "--duration",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         read_lines(proc, 1, 120.0)
         ref = mavlink2.MAVLink(None, 255, 190)
         ref.robust_parsing = True
         ref.signing.secret_key = bytes(range(32))
         ref.signing.allow_unsigned_callback = lambda mav, msgid: False
-        station = wire.WireCodec(255, 190, signing=LinkSigning(bytes(range(32)), unix_timestamp_source(time.time)))
+        station = wire.WireCodec(
+            255, 190, signing=LinkSigning(bytes(range(32)), unix_timestamp_source(time.time))
+        )
         plain = wire.WireCodec(255, 190)
 
         def mode_cmd(codec, custom):
-            return codec.pack(codec.mav.command_long_encode(7, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                                            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom, 0, 0, 0, 0, 0))
+            return codec.pack(
+                codec.mav.command_long_encode(
+                    7,
+                    1,
+                    mavlink.MAV_CMD_DO_SET_MODE,
+                    0,
+                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    custom,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+            )
 
         def heard(seconds):
             msgs, end = [], time.monotonic() + seconds
             while time.monotonic() < end:
                 try:
                     data, addr = sock.recvfrom(65536)
-                except socket.timeout:
+                except TimeoutError:
                     continue
                 msgs += ref.parse_buffer(data) or []
             return msgs, addr
@@ -139,13 +187,17 @@ def test_a_firmware_model_process_with_a_key_answers_only_signed_commands(tmp_pa
         assert ref.signing.goodsig_count == len(first) and ref.signing.badsig_count == 0
         old = mode_cmd(station, wire.CUSTOM_MODE_RTL)  # captured, never delivered until later
         sock.sendto(mode_cmd(plain, wire.CUSTOM_MODE_GUIDED), addr)
-        forged = wire.WireCodec(255, 190, signing=LinkSigning(bytes(range(1, 33)), unix_timestamp_source(time.time)))
+        forged = wire.WireCodec(
+            255, 190, signing=LinkSigning(bytes(range(1, 33)), unix_timestamp_source(time.time))
+        )
         sock.sendto(mode_cmd(forged, wire.CUSTOM_MODE_GUIDED), addr)
         sock.sendto(mode_cmd(station, wire.CUSTOM_MODE_GUIDED), addr)
         sock.sendto(old, addr)  # older than the command just accepted: a replay
         got, _ = heard(1.5)
         acks = [m for m in got if m.get_type() == "COMMAND_ACK"]
-        assert [(a.command, a.result) for a in acks] == [(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED)]
+        assert [(a.command, a.result) for a in acks] == [
+            (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_ACCEPTED)
+        ]
         beats = [m for m in got if m.get_type() == "HEARTBEAT"]
         assert beats and beats[-1].custom_mode == wire.CUSTOM_MODE_GUIDED
     finally:
@@ -154,22 +206,31 @@ def test_a_firmware_model_process_with_a_key_answers_only_signed_commands(tmp_pa
         sock.close()
     assert proc.returncode == 0, err
     line = next(ln for ln in err.splitlines() if ln.startswith("firmware-model: summary "))
-    counters = json.loads(line[len("firmware-model: summary "):])["counters"][0]
-    assert (counters["signing_unsigned"], counters["signing_bad_signature"], counters["signing_replay"]) == (1, 1, 1)
+    counters = json.loads(line[len("firmware-model: summary ") :])["counters"][0]
+    assert (counters["signing_unsigned"], counters["signing_bad_signature"], counters["signing_replay"]) == (
+        1,
+        1,
+        1,
+    )
 
 
-def test_link_emu_budget_of_a_signed_fleet_counts_the_signature_and_says_what_rate_fits(repo_root, tmp_path, capsys):
+def test_link_emu_budget_of_a_signed_fleet_counts_the_signature_and_says_what_rate_fits(
+    repo_root, tmp_path, capsys
+):
     """Issue 9, item 2, "The budget": the MU-2 fleet at 1 Hz, signed, is 92 % of the channel;
     the budget prints the largest rate within the 80 % design limit (0.671 Hz)."""
     from hil.cli import link_emu
 
     key_file(tmp_path)
     fleet = tmp_path / "radio-signed.toml"
-    fleet.write_text((repo_root / "examples" / "paper-radio.toml").read_text()
-                     + '\n[signing]\nkey_file = "fleet.key"\n')
+    fleet.write_text(
+        (repo_root / "examples" / "paper-radio.toml").read_text() + '\n[signing]\nkey_file = "fleet.key"\n'
+    )
     assert link_emu.main(["budget", "--fleet", str(fleet), "--json"]) == 0
     signed = json.loads(capsys.readouterr().out)
-    assert link_emu.main(["budget", "--fleet", str(repo_root / "examples" / "paper-radio.toml"), "--json"]) == 0
+    assert (
+        link_emu.main(["budget", "--fleet", str(repo_root / "examples" / "paper-radio.toml"), "--json"]) == 0
+    )
     plain = json.loads(capsys.readouterr().out)
     assert signed["inputs"]["signing"] is True and plain["inputs"]["signing"] is False
     assert signed["utilisation"] == pytest.approx(0.920, abs=5e-4)

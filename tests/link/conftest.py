@@ -27,7 +27,9 @@ class Frames:
 
     def global_position_int(self, version: int = 2, i: int = 1) -> bytes:
         mav = self.v1 if version == 1 else self.v2
-        return mav.global_position_int_encode(i, 350000000, 1390000000, 100000, 100000, 1250, 3, -2, 9000).pack(mav)
+        return mav.global_position_int_encode(
+            i, 350000000, 1390000000, 100000, 100000, 1250, 3, -2, 9000
+        ).pack(mav)
 
     def heartbeat(self, version: int = 2) -> bytes:
         mav = self.v1 if version == 1 else self.v2

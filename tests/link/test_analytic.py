@@ -31,7 +31,9 @@ def test_channels_span_the_paper_band():
 def test_free_space_loss_at_429_mhz():
     # 20 log10(4 pi d f / c): 1 km at 429.25 MHz = 85.1 dB, +6.02 dB per doubling
     assert analytic.fspl_db(1000, 429.25e6) == pytest.approx(85.1, abs=0.05)
-    assert analytic.fspl_db(2000, 429.25e6) - analytic.fspl_db(1000, 429.25e6) == pytest.approx(6.0206, abs=1e-3)
+    assert analytic.fspl_db(2000, 429.25e6) - analytic.fspl_db(1000, 429.25e6) == pytest.approx(
+        6.0206, abs=1e-3
+    )
     p = RadioParams()
     assert analytic.rx_power_dbm(1000, p) == pytest.approx(10 - 85.1, abs=0.05)
 
@@ -53,7 +55,9 @@ def test_packet_success_probability_against_monte_carlo():
             blocks_ok = np.all(rng.binomial(blocks, p_byte, (n, len(blocks))) <= 4, axis=1)
             ok = (sync_ok & blocks_ok).mean()
         assert ok == pytest.approx(q, abs=4 * np.sqrt(q * (1 - q) / n))
-    assert analytic.packet_success_prob(60, 3e-3, RadioParams(fec=True)) > analytic.packet_success_prob(60, 3e-3, RadioParams())
+    assert analytic.packet_success_prob(60, 3e-3, RadioParams(fec=True)) > analytic.packet_success_prob(
+        60, 3e-3, RadioParams()
+    )
 
 
 def test_rssi_scale_is_sik():

@@ -7,14 +7,19 @@ import math
 
 import pytest
 
-from link import budget as bud
 from hil.cli.link_emu import main as cli_main
 from hil.fleet_file import FleetError, load_fleet
+from link import budget as bud
 from link.radio import RadioParams, analytic
 
 # hardware.md, "MAVLink wire sizes (confirmed, common.xml)"
-HARDWARE_MD_SIZES = {"HEARTBEAT": (17, 21), "ATTITUDE": (36, 40), "GLOBAL_POSITION_INT": (36, 40),
-                     "SET_ATTITUDE_TARGET": (47, 51), "RADIO_STATUS": (17, 21)}
+HARDWARE_MD_SIZES = {
+    "HEARTBEAT": (17, 21),
+    "ATTITUDE": (36, 40),
+    "GLOBAL_POSITION_INT": (36, 40),
+    "SET_ATTITUDE_TARGET": (47, 51),
+    "RADIO_STATUS": (17, 21),
+}
 
 
 @pytest.mark.parametrize("name", sorted(HARDWARE_MD_SIZES))
@@ -35,6 +40,7 @@ def test_extensions_are_counted_on_request():
 
 def test_sample_frames_have_the_budgeted_size():
     from pymavlink.dialects.v20 import common as mavlink2
+
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     for name in ("HEARTBEAT", "GLOBAL_POSITION_INT", "SET_ATTITUDE_TARGET", "ATTITUDE", "SYS_STATUS"):
         assert len(bud.sample_frame(name, mav)) == bud.frame_bytes(name, 2)
@@ -53,8 +59,11 @@ def test_utilisation_is_the_sum_of_packet_channel_times():
     p = RadioParams()
     cfg = bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=0.5, radio=p)
     # ground: 3 x 51 B per update, heartbeat 1 Hz apart; vehicles: 40 B per update, heartbeat 1 Hz
-    by_hand = (0.5 * analytic.packet_channel_time_s(153, p) + analytic.packet_channel_time_s(21, p)
-               + 3 * (0.5 * analytic.packet_channel_time_s(40, p) + analytic.packet_channel_time_s(21, p)))
+    by_hand = (
+        0.5 * analytic.packet_channel_time_s(153, p)
+        + analytic.packet_channel_time_s(21, p)
+        + 3 * (0.5 * analytic.packet_channel_time_s(40, p) + analytic.packet_channel_time_s(21, p))
+    )
     rho, rho0 = bud.utilisation(cfg)
     assert rho == pytest.approx(by_hand)
     assert rho0 == pytest.approx((0.5 * 153 + 21 + 3 * (0.5 * 40 + 21)) * 8 / 4800)
@@ -96,8 +105,10 @@ def test_latency_model_bounds_the_emulator():
         assert row["max_s"] >= table[key]["fixed_s"] - 1e-9  # the frame last in its burst
         assert row["mean_s"] <= table[key]["total_s"]
     # carrier-on utilisation measured = air time per second of the budget's packets
-    air = sum(b.rate_hz * (1 if b.radio == "ground" else 3) * sum(cfg.radio.air_time_s(s) for s in b.packets)
-              for b in bud.bursts(cfg))
+    air = sum(
+        b.rate_hz * (1 if b.radio == "ground" else 3) * sum(cfg.radio.air_time_s(s) for s in b.packets)
+        for b in bud.bursts(cfg)
+    )
     assert sim["utilisation"] == pytest.approx(air, rel=0.01)
 
 
@@ -125,9 +136,14 @@ def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
     cfg = load_fleet(repo_root / "hil" / "fleets" / "paper-ideal.toml")
     assert [v.name for v in cfg.vehicles] == ["A", "B", "C"] and cfg.link.radio == RadioParams()
     f = tmp_path / "fleet.toml"
-    f.write_text(_fleet(repo_root, '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
-                                   'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n',
-                        **{"rate_hz = 50.0": "rate_hz = 0.5", 'name = "A"': 'name = "X"', 'name = "B"': 'name = "Y"'}))
+    f.write_text(
+        _fleet(
+            repo_root,
+            '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
+            'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n',
+            **{"rate_hz = 50.0": "rate_hz = 0.5", 'name = "A"': 'name = "X"', 'name = "B"': 'name = "Y"'},
+        )
+    )
     cfg = load_fleet(f)
     assert [v.name for v in cfg.vehicles] == ["X", "Y", "C"]
     assert cfg.link.radio.air_bps == 9600.0 and cfg.link.radio.ber == 1e-4
@@ -135,14 +151,17 @@ def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
     assert b.mavlink_version == 1 and b.guidance_rate_hz == 0.5
 
 
-@pytest.mark.parametrize("text, words", [
-    ("[link]\nair_bps = 'fast'\n", "[link] air_bps: must be a number"),
-    ("[link]\nairbps = 4800\n", "[link] airbps: unknown key"),
-    ("[link]\nchannel = 45\n", "[link] channel: RadioParams.channel"),
-    ("[link]\npreset = 'lora'\n", "[link] preset"),
-    ("[link]\nmax_utilisation = 1.5\n", "[link] max_utilisation"),
-    ("[link\n", "TOML syntax error"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[link]\nair_bps = 'fast'\n", "[link] air_bps: must be a number"),
+        ("[link]\nairbps = 4800\n", "[link] airbps: unknown key"),
+        ("[link]\nchannel = 45\n", "[link] channel: RadioParams.channel"),
+        ("[link]\npreset = 'lora'\n", "[link] preset"),
+        ("[link]\nmax_utilisation = 1.5\n", "[link] max_utilisation"),
+        ("[link\n", "TOML syntax error"),
+    ],
+)
 def test_bad_fleet_link_tables_name_file_and_key(tmp_path, repo_root, text, words):
     f = tmp_path / "bad.toml"
     f.write_text(_fleet(repo_root, text))
@@ -169,14 +188,17 @@ def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
     assert "v2+sig" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["budget", "--uplink", "SET_ATTITUDE_TARGET"], "expected NAME=RATE"),
-    (["budget", "--downlink", "GLOBAL_POSITION_INT=-1"], "rate must be > 0"),
-    (["budget", "--mavlink", "1", "--signing"], "cannot be signed"),
-    (["budget", "--param", "nope=1"], "unknown radio parameter 'nope'"),
-    (["budget", "--fleet", "/nonexistent.toml"], "cannot read"),
-    (["budget", "--rate", "nan"], "argument --rate: must be a finite number > 0"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["budget", "--uplink", "SET_ATTITUDE_TARGET"], "expected NAME=RATE"),
+        (["budget", "--downlink", "GLOBAL_POSITION_INT=-1"], "rate must be > 0"),
+        (["budget", "--mavlink", "1", "--signing"], "cannot be signed"),
+        (["budget", "--param", "nope=1"], "unknown radio parameter 'nope'"),
+        (["budget", "--fleet", "/nonexistent.toml"], "cannot read"),
+        (["budget", "--rate", "nan"], "argument --rate: must be a finite number > 0"),
+    ],
+)
 def test_budget_cli_errors_are_one_line_exit_2(capsys, argv, words):
     assert cli_main(argv) == 2
     err = capsys.readouterr().err.strip()
@@ -186,7 +208,12 @@ def test_budget_cli_errors_are_one_line_exit_2(capsys, argv, words):
 def test_tools_budget_script_runs(repo_root):
     import subprocess
     import sys
-    out = subprocess.run([sys.executable, str(repo_root / "tools" / "budget.py"), "--vehicles", "2"],
-                         capture_output=True, text=True, check=True).stdout
+
+    out = subprocess.run(
+        [sys.executable, str(repo_root / "tools" / "budget.py"), "--vehicles", "2"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "2 vehicles" in out and "Verdict: FITS" in out
     assert not math.isnan(len(out))

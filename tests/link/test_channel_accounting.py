@@ -17,8 +17,14 @@ P = RadioParams(radio_status=False)
 
 
 def tx(src, start_s, end_s, params=P, payload=b"x" * 40, channel=None):
-    return Transmission(src, params.channel if channel is None else channel, start_s, end_s,
-                        end_s + params.turnaround_s, payload)
+    return Transmission(
+        src,
+        params.channel if channel is None else channel,
+        start_s,
+        end_s,
+        end_s + params.turnaround_s,
+        payload,
+    )
 
 
 def fates(ch, t):
@@ -169,7 +175,8 @@ def test_fec_corrects_up_to_t_bytes_per_block_at_the_analytic_rate(sync_bytes, p
     f = loss_fractions(p, payload_bytes, seed=11)
     delivered = analytic.packet_success_prob(payload_bytes, ber, p)
     clean = (1.0 - ber) ** (8 * sync_bytes) * math.prod(
-        (1.0 - (1.0 - (1.0 - ber) ** 8)) ** n for n in analytic.fec_blocks(payload_bytes, p))
+        (1.0 - (1.0 - (1.0 - ber) ** 8)) ** n for n in analytic.fec_blocks(payload_bytes, p)
+    )
     assert 0.05 < delivered - clean and 0.05 < 1.0 - delivered  # all three outcomes are common
     assert set(f) == {OK, "fixed", "bit_errors"}
     assert within(f.get(OK, 0.0) + f.get("fixed", 0.0), delivered), (f, delivered)

@@ -18,14 +18,17 @@ def tx(src, start_s, end_s, payload=b"\x55" * 40, params=P):
     return Transmission(src, params.channel, start_s, end_s, end_s + params.turnaround_s, payload)
 
 
-@pytest.mark.parametrize("start,end,lost", [
-    (9.5, 9.9, False),     # ends before the window
-    (9.5, 10.0, False),    # ends as it starts
-    (9.5, 10.01, True),    # its tail is in it
-    (12.0, 12.2, True),    # inside
-    (14.99, 15.3, True),   # its head is in it
-    (15.0, 15.2, False),   # starts as it ends
-])
+@pytest.mark.parametrize(
+    "start,end,lost",
+    [
+        (9.5, 9.9, False),  # ends before the window
+        (9.5, 10.0, False),  # ends as it starts
+        (9.5, 10.01, True),  # its tail is in it
+        (12.0, 12.2, True),  # inside
+        (14.99, 15.3, True),  # its head is in it
+        (15.0, 15.2, False),  # starts as it ends
+    ],
+)
 def test_an_outage_loses_what_touches_its_window_at_every_receiver(start, end, lost):
     ch = Channel([P] * 3, np.random.default_rng(0), hub=None, outages=((10.0, 15.0),))
     t = tx(0, start, end)
@@ -37,6 +40,7 @@ def test_an_outage_loses_what_touches_its_window_at_every_receiver(start, end, l
 def test_the_network_counts_outage_drops_and_still_hands_the_host_its_radio_status():
     net = RadioNetwork(["gcs", "A"], RadioParams(), rng=np.random.default_rng(1), outages=((0.0, 100.0),))
     from link import wire
+
     c = wire.WireCodec(255, 190)
     hb = c.pack(c.mav.heartbeat_encode(6, 8, 0, 0, 4))
     net.receive("gcs", hb, 0.0)

@@ -12,7 +12,10 @@ def test_v1_v2_and_signed_frames_are_found_whole(frames):
     stream = frames.heartbeat(1) + frames.set_attitude_target(2) + frames.big_signed()
     units = framing.scan(stream)
     assert [(u.kind, u.length, u.msgid, u.version) for u in units] == [
-        ("frame", 17, 0, 1), ("frame", 51, 82, 2), ("frame", 279, 110, 2)]
+        ("frame", 17, 0, 1),
+        ("frame", 51, 82, 2),
+        ("frame", 279, 110, 2),
+    ]
 
 
 def test_junk_between_frames_is_raw_and_tail_is_partial(frames):
@@ -71,6 +74,6 @@ def test_units_tile_the_stream_and_recover_every_frame(pieces):
         assert u.start == pos and u.length > 0
         pos = u.end
     assert pos == len(stream)
-    found = [stream[u.start:u.end] for u in units if u.kind == "frame"]
+    found = [stream[u.start : u.end] for u in units if u.kind == "frame"]
     assert found == [SAMPLES[name] for name, _ in pieces]
     assert not any(u.kind == "partial" for u in units)

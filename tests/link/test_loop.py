@@ -82,8 +82,15 @@ def test_without_a_limit_the_clock_never_re_anchors():
     assert c.slips == 0
 
 
-@pytest.mark.parametrize("kwargs, name", [({"speedup": 0.0}, "speedup"), ({"speedup": math.inf}, "speedup"),
-                                          ({"speedup": True}, "speedup"), ({"max_lag_s": 0.0}, "max_lag_s")])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"speedup": 0.0}, "speedup"),
+        ({"speedup": math.inf}, "speedup"),
+        ({"speedup": True}, "speedup"),
+        ({"max_lag_s": 0.0}, "max_lag_s"),
+    ],
+)
 def test_bad_clock_parameters_name_themselves(kwargs, name):
     with pytest.raises(ValueError, match=name):
         SpeedupClock(clock=FakeClock(), **kwargs)
@@ -98,7 +105,9 @@ def test_quantiles_are_those_of_the_samples():
     q = s.quantiles(scale=1e3)
     p50, p95, p99 = np.percentile(x, [50, 95, 99]) * 1e3
     assert q["count"] == x.size
-    assert q["p50"] == pytest.approx(p50) and q["p95"] == pytest.approx(p95) and q["p99"] == pytest.approx(p99)
+    assert (
+        q["p50"] == pytest.approx(p50) and q["p95"] == pytest.approx(p95) and q["p99"] == pytest.approx(p99)
+    )
     assert q["max"] == pytest.approx(x.max() * 1e3) and q["mean"] == pytest.approx(x.mean() * 1e3)
     assert set(s.quantiles(suffix="_s")) == {"count", "p50_s", "p95_s", "p99_s", "max_s", "mean_s"}
 

@@ -22,10 +22,18 @@ from link.radio.channel import Channel, Transmission
 from link.radio.modem import Modem
 from tests.link.radio_taps import tap_air
 
-BT = 2.0 ** -10  # UART byte time of DY: 10 bits at 10240 baud
-DY = dict(air_bps=4096.0, uart_baud=10240, carrier_sense_s=8 * BT, sense_delay_s=2 * BT,
-          turnaround_s=4 * BT, flush_gap_s=8 * BT, partial_flush_s=64 * BT,
-          backoff_slot_s=8 * BT, radio_status=False)
+BT = 2.0**-10  # UART byte time of DY: 10 bits at 10240 baud
+DY = dict(
+    air_bps=4096.0,
+    uart_baud=10240,
+    carrier_sense_s=8 * BT,
+    sense_delay_s=2 * BT,
+    turnaround_s=4 * BT,
+    flush_gap_s=8 * BT,
+    partial_flush_s=64 * BT,
+    backoff_slot_s=8 * BT,
+    radio_status=False,
+)
 EXACT = 1e-12
 
 
@@ -182,8 +190,14 @@ def test_rtscts_thresholds_and_the_byte_clock_after_cts_returns():
     48 B packets of 120 byte times on air. Host writes 300 B at t = 0. Worked by hand in
     byte times: key-ups at 56, 188, 320, 452, 584, 716 (48 B each) and 848 (12 B); CTS
     drops at 144, 236, 368, 500 and returns at each key-up from 188 to 584."""
-    p = dy(frame_aware=False, post_tx_backoff=False, modem_buffer_bytes=100,
-           cts_off_free_bytes=4, cts_on_free_bytes=52, packet_max_bytes=48)
+    p = dy(
+        frame_aware=False,
+        post_tx_backoff=False,
+        modem_buffer_bytes=100,
+        cts_off_free_bytes=4,
+        cts_on_free_bytes=52,
+        packet_max_bytes=48,
+    )
     assert air_s(p, 48) == 120 * BT
     net = net_of(p)
     air = tap_air(net)
@@ -209,8 +223,7 @@ def test_rtscts_thresholds_and_the_byte_clock_after_cts_returns():
 def test_a_full_buffer_of_an_incomplete_frame_keys_up_when_cts_drops(frames):
     """Buffer 300 B (CTS off at 283 B): 240 B of whole frames then a 279 B frame. The buffer
     fills mid-frame; "a full buffer holding CTS off: send now" -- at the byte that drops CTS."""
-    p = RadioParams(modem_buffer_bytes=300, cts_off_free_bytes=17, cts_on_free_bytes=34,
-                    radio_status=False)
+    p = RadioParams(modem_buffer_bytes=300, cts_off_free_bytes=17, cts_on_free_bytes=34, radio_status=False)
     small = b"".join(frames.global_position_int(i=k) for k in range(6))
     data = small + frames.big_signed()
     net = net_of(p)
@@ -225,8 +238,7 @@ def test_a_full_buffer_of_an_incomplete_frame_keys_up_when_cts_drops(frames):
 
 def test_a_frame_longer_than_the_cts_off_level_gets_through(frames):
     """No whole frame can ever form: the buffer full of it goes raw (no deadlock)."""
-    p = RadioParams(modem_buffer_bytes=289, cts_off_free_bytes=17, cts_on_free_bytes=34,
-                    radio_status=False)
+    p = RadioParams(modem_buffer_bytes=289, cts_off_free_bytes=17, cts_on_free_bytes=34, radio_status=False)
     big = frames.big_signed()
     assert len(big) > p.cts_off_level
     net = net_of(p)
@@ -246,9 +258,11 @@ def test_frames_written_at_different_times_keep_their_own_write_times(frames):
     bt = p.uart_byte_s
     n = len(f1 + f2 + f3)  # the UART never idles: the last byte is in at n byte times
     end = n * bt + p.flush_gap_s + p.carrier_sense_s + air_s(p, n)
-    for name, out_bytes, t_write in (("SET_ATTITUDE_TARGET", len(f1), 0.0),
-                                     ("GLOBAL_POSITION_INT", len(f1 + f2), 0.001),
-                                     ("HEARTBEAT", n, 0.002)):
+    for name, out_bytes, t_write in (
+        ("SET_ATTITUDE_TARGET", len(f1), 0.0),
+        ("GLOBAL_POSITION_INT", len(f1 + f2), 0.001),
+        ("HEARTBEAT", n, 0.002),
+    ):
         lat = _latency(net, "A", name)
         assert lat["count"] == 1
         assert lat["max_s"] == pytest.approx(end + out_bytes * bt - t_write, abs=1e-9)
@@ -281,8 +295,11 @@ def test_an_incomplete_frame_does_not_make_the_radio_listen_before_the_partial_f
     run_until(net, 10 * bt + p.partial_flush_s + p.carrier_sense_s / 2)
     assert m.state is RadioState.CS and len(listening) == 0
     run_until(net, 1.0)
-    assert [(w[1], w[2]) for w in listening] == [pytest.approx(
-        (10 * bt + p.partial_flush_s, 10 * bt + p.partial_flush_s + p.carrier_sense_s), abs=1e-9)]
+    assert [(w[1], w[2]) for w in listening] == [
+        pytest.approx(
+            (10 * bt + p.partial_flush_s, 10 * bt + p.partial_flush_s + p.carrier_sense_s), abs=1e-9
+        )
+    ]
     assert m.spin_guards == 0
 
 
@@ -349,8 +366,9 @@ def test_a_partial_flush_shorter_than_the_flush_gap_does_not_hurry_whole_frames(
     net = net_of(p)
     air = tap_air(net)
     run_until(net, 2.0, [(0.0, "gcs", g)])
-    assert air[0].start_s == pytest.approx(len(g) * p.uart_byte_s + p.flush_gap_s + p.carrier_sense_s,
-                                           abs=1e-9)
+    assert air[0].start_s == pytest.approx(
+        len(g) * p.uart_byte_s + p.flush_gap_s + p.carrier_sense_s, abs=1e-9
+    )
     assert net.modem("gcs").spin_guards == 0
 
 
@@ -433,7 +451,7 @@ def test_a_frame_with_a_lost_fragment_is_never_counted_and_leaves_no_state(frame
     outages = tuple((starts[i] + 1e-4, starts[i] + 2e-4) for i in lost)
     net = net_of(p, outages=outages)
     got = run_until(net, 3.0, [(0.0, "gcs", g)])
-    kept = b"".join(g[size * i:size * i + size] for i in range(n) if i not in lost)
+    kept = b"".join(g[size * i : size * i + size] for i in range(n) if i not in lost)
     assert bytes(got["A"]) == kept  # what arrived passes through, nothing is rebuilt
     st = net.stats()["radios"]["A"]
     assert st["drops"]["outage"] == len(lost) and st["packets_received"] == n - len(lost)
@@ -466,8 +484,10 @@ def test_a_packet_of_three_frames_leaves_the_uart_frame_by_frame(frames):
 @pytest.mark.parametrize("room, delivered", [(40, True), (39, False)])
 def test_a_packet_that_exactly_fills_the_host_side_buffer_is_delivered(frames, room, delivered):
     g = frames.global_position_int()
-    params = {"gcs": RadioParams(radio_status=False),
-              "A": RadioParams(radio_status=False, uart_out_buffer_bytes=room)}
+    params = {
+        "gcs": RadioParams(radio_status=False),
+        "A": RadioParams(radio_status=False, uart_out_buffer_bytes=room),
+    }
     net = net_of(params)
     got = run_until(net, 2.0, [(0.0, "gcs", g)])
     st = net.stats()["radios"]["A"]
@@ -502,7 +522,7 @@ def test_busy_senses_back_off_whole_slots_and_each_is_counted_once():
     mine = [w for w in listening if w[0] == 0]
     busy = [w for w in mine if w[3]]
     assert len(busy) >= 2 and not mine[-1][3] and all(w[3] for w in mine[:-1])
-    for (_, t0, t1, _), (_, n0, _, _) in zip(mine, mine[1:]):
+    for (_, _t0, t1, _), (_, n0, _, _) in zip(mine, mine[1:]):
         slots = (n0 - t1) / p.backoff_slot_s
         assert slots == int(slots) and 1 <= slots <= p.backoff_max_slots
     assert all(t1 - t0 == p.carrier_sense_s for _, t0, t1, _ in mine)
@@ -688,8 +708,7 @@ def test_without_rtscts_the_bytes_that_meet_a_full_buffer_are_lost(frames):
     assert st["drops"]["overflow"] == 219 and st["cts_deasserts"] == 0
     assert st["bytes_accepted"] == 300
     assert [tx.payload for tx in air] == [data[:240], data[240:300]]
-    assert air[0].start_s == pytest.approx(519 * p.uart_byte_s + p.flush_gap_s + p.carrier_sense_s,
-                                           abs=1e-9)
+    assert air[0].start_s == pytest.approx(519 * p.uart_byte_s + p.flush_gap_s + p.carrier_sense_s, abs=1e-9)
     assert bytes(got["A"]) == data[:300] and net.modem("gcs").spin_guards == 0
 
 
@@ -709,8 +728,9 @@ def test_a_uart_slower_than_the_flush_gap_does_not_split_a_host_write(frames):
     air = tap_air(net)
     got = run_until(net, 5.0, [(0.0, "gcs", hb1), (w, "gcs", hb2 + g)])
     assert [tx.payload for tx in air] == [hb1, hb2 + g]
-    assert air[1].start_s == pytest.approx(w + len(hb2 + g) * bt + p.flush_gap_s + p.carrier_sense_s,
-                                           abs=1e-9)
+    assert air[1].start_s == pytest.approx(
+        w + len(hb2 + g) * bt + p.flush_gap_s + p.carrier_sense_s, abs=1e-9
+    )
     assert bytes(got["A"]) == hb1 + hb2 + g
 
 

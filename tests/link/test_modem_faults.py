@@ -51,8 +51,13 @@ def test_radio_status_reports_the_free_buffer_and_the_last_peer():
     def ground_heartbeat(t: float) -> list:
         net.receive("gcs", gcs.pack(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4)), t)
         out = _run(net, t + 0.5)
-        return [m for name, d in out if name == "gcs" for m in wire.WireCodec(0, 0).parse(d)
-                if m.get_type() == "RADIO_STATUS"]
+        return [
+            m
+            for name, d in out
+            if name == "gcs"
+            for m in wire.WireCodec(0, 0).parse(d)
+            if m.get_type() == "RADIO_STATUS"
+        ]
 
     first = ground_heartbeat(0.0)  # no peer heard yet: remote fields 0; A hears this one
     assert len(first) == 1 and (first[0].remrssi, first[0].remnoise) == (0, 0) and first[0].txbuf == 100

@@ -41,8 +41,9 @@ def heartbeat(mav) -> bytes:
 
 
 def gpi(mav, k: int) -> bytes:
-    return bytes(mav.global_position_int_encode(k, 350000000 + k, 1390000000, 100000, 1000, 3, -2, 1, 9000)
-                 .pack(mav))
+    return bytes(
+        mav.global_position_int_encode(k, 350000000 + k, 1390000000, 100000, 1000, 3, -2, 1, 9000).pack(mav)
+    )
 
 
 def sat(mav, k: int) -> bytes:
@@ -129,7 +130,7 @@ def test_signed_frames_interleaved_with_unsigned_ones(chunk):
     step = chunk or len(MIXED_DATA)
     msgs = []
     for i in range(0, len(MIXED_DATA), step):
-        msgs += p.feed(MIXED_DATA[i:i + step])
+        msgs += p.feed(MIXED_DATA[i : i + step])
     assert _kinds(msgs) == MIXED_EXPECTED
     assert c == clean(c, len(MIXED))
     assert p.pending_bytes == 0
@@ -141,8 +142,10 @@ def test_signed_frames_interleaved_with_unsigned_ones_in_every_split():
         assert _kinds(msgs) == MIXED_EXPECTED and c == clean(c, len(MIXED)) and pending == 0, k
 
 
-@given(st.lists(st.binary(max_size=20), min_size=10, max_size=10),
-       st.lists(st.integers(1, 60), min_size=1, max_size=8))
+@given(
+    st.lists(st.binary(max_size=20), min_size=10, max_size=10),
+    st.lists(st.integers(1, 60), min_size=1, max_size=8),
+)
 @example(garbage=[b"\xfd\x09\x01"] + [b""] * 9, chunks=[15])  # a signed header cut short
 @example(garbage=[b""] * 10, chunks=[21])  # the signature arrives after its unsigned length
 @example(garbage=[b"\xfe\x05"] * 10, chunks=[14])  # the split-frame case before signed frames
@@ -154,7 +157,7 @@ def test_signed_stream_survives_garbage_in_any_chunking(garbage, chunks):
     msgs, i, k = [], 0, 0
     while i < len(data):
         step = chunks[k % len(chunks)]
-        msgs += p.feed(data[i:i + step])
+        msgs += p.feed(data[i : i + step])
         i += step
         k += 1
     assert _kinds(msgs) == MIXED_EXPECTED
@@ -174,7 +177,7 @@ def _bad_frame_holding(inner: bytes, at: int) -> bytes:
     """A GLOBAL_POSITION_INT frame (40 B) whose payload holds ``inner`` at payload offset
     ``at``, with its CRC then broken."""
     payload = bytearray(range(1, 29))  # 28 bytes, no magic
-    payload[at:at + len(inner)] = inner
+    payload[at : at + len(inner)] = inner
     payload = bytes(payload[:28])
     frame = bytearray(_v2_frame(33, payload, wire.mavlink.MAVLink_global_position_int_message.crc_extra))
     frame[-1] ^= 0x55
@@ -192,10 +195,14 @@ def _trailer() -> bytes:
     return heartbeat(mavlink2.MAVLink(None, srcSystem=7, srcComponent=1))
 
 
-@pytest.mark.parametrize("inner,at", [
-    (INNER_SHORT, 4),  # wholly inside the outer frame's span
-    (INNER_LONG_HEADER, 20),  # starts inside, ends 14 bytes into the next (valid) frame
-], ids=["inside", "overhanging"])
+@pytest.mark.parametrize(
+    "inner,at",
+    [
+        (INNER_SHORT, 4),  # wholly inside the outer frame's span
+        (INNER_LONG_HEADER, 20),  # starts inside, ends 14 bytes into the next (valid) frame
+    ],
+    ids=["inside", "overhanging"],
+)
 def test_a_bad_region_with_a_failing_candidate_inside_is_one_crc_error(inner, at):
     outer = _bad_frame_holding(inner, at)
     data = outer + _trailer()
@@ -203,10 +210,14 @@ def test_a_bad_region_with_a_failing_candidate_inside_is_one_crc_error(inner, at
     j = 10 + at
     n = 6 + inner[1] + 2
     p, c = parser()
-    p.feed(data[j:j + n])
+    p.feed(data[j : j + n])
     assert sum(c[f] for f in FAILURES) == 1 and c["frames_ok"] == 0
-    expected = {**{k: 0 for k in wire.PARSER_COUNTERS},
-                "frames_ok": 1, "crc_errors": 1, "garbage_bytes": 1}  # the inner magic byte
+    expected = {
+        **{k: 0 for k in wire.PARSER_COUNTERS},
+        "frames_ok": 1,
+        "crc_errors": 1,
+        "garbage_bytes": 1,
+    }  # the inner magic byte
     for k in range(len(data) + 1):
         msgs, c, pending = fed_in_two(data, k)
         assert [m.get_srcSystem() for m in msgs] == [7], k
@@ -237,5 +248,9 @@ def test_a_frame_behind_fe05_survives_every_split(kind):
         msgs, c, pending = fed_in_two(data, k)
         assert [bytes(m.get_msgbuf()) for m in msgs] == [frame], k
         judged_alone = candidate_end <= k < len(data)
-        assert c == {**clean(c, 1), "crc_errors": int(judged_alone), "truncated_frames": int(not judged_alone)}, k
+        assert c == {
+            **clean(c, 1),
+            "crc_errors": int(judged_alone),
+            "truncated_frames": int(not judged_alone),
+        }, k
         assert pending == 0

@@ -14,9 +14,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from link.radio import RadioNetwork, RadioParams, RadioState, RadioStateError, TRANSITIONS
-from link.radio import analytic, framing
-from link.radio.modem import TIME_EPS_S
+from link.radio import TRANSITIONS, RadioNetwork, RadioParams, RadioState, RadioStateError, analytic, framing
 from tests.link.radio_taps import tap_air
 
 RES = 1e-9  # the model clock's resolution (modem.TIME_EPS_S)
@@ -27,17 +25,24 @@ def net_of(names=("gcs", "A"), seed=1, hub="gcs", **params):
 
 
 # ------------------------------------------------------------------ latency, exact
-@pytest.mark.parametrize("params", [
-    {},
-    {"uart_baud": 57600},
-    {"fec": True},
-    {"air_bps": 9600.0, "flush_gap_s": 0.02},
-    {"preamble_bytes": 10, "turnaround_s": 0.01, "carrier_sense_s": 0.02},
-])
+@pytest.mark.parametrize(
+    "params",
+    [
+        {},
+        {"uart_baud": 57600},
+        {"fec": True},
+        {"air_bps": 9600.0, "flush_gap_s": 0.02},
+        {"preamble_bytes": 10, "turnaround_s": 0.01, "carrier_sense_s": 0.02},
+    ],
+)
 @pytest.mark.parametrize("kind", ["hb1", "sat2", "gpi2", "gpi1"])
 def test_isolated_frame_latency_matches_analytic_exactly(frames, params, kind, lockstep):
-    frame = {"hb1": frames.heartbeat(1), "sat2": frames.set_attitude_target(2),
-             "gpi2": frames.global_position_int(2), "gpi1": frames.global_position_int(1)}[kind]
+    frame = {
+        "hb1": frames.heartbeat(1),
+        "sat2": frames.set_attitude_target(2),
+        "gpi2": frames.global_position_int(2),
+        "gpi1": frames.global_position_int(1),
+    }[kind]
     p = RadioParams(radio_status=False, **params)
     net = RadioNetwork(["gcs", "A"], p, rng=np.random.default_rng(0))
     t0 = 3.25
@@ -85,7 +90,7 @@ def test_saturation_throughput_within_one_percent(frames, params):
         while net.host_room("gcs") >= len(frame):
             net.receive("gcs", frame, t)
         t = min(net.next_event_s(), until)
-        for name, data in net.poll(t):
+        for _name, data in net.poll(t):
             if t > warmup:
                 delivered += len(data)
     measured = delivered / (until - warmup)
@@ -97,8 +102,10 @@ def test_saturation_throughput_within_one_percent(frames, params):
 def test_packets_carry_whole_frames_up_to_255_bytes(frames, lockstep):
     net = net_of()
     air = tap_air(net)
-    mixed = [frames.set_attitude_target(i=k) + frames.global_position_int(i=k) + frames.heartbeat(1)
-             for k in range(36)]  # 3888 B: fits the host queue
+    mixed = [
+        frames.set_attitude_target(i=k) + frames.global_position_int(i=k) + frames.heartbeat(1)
+        for k in range(36)
+    ]  # 3888 B: fits the host queue
     lockstep(net, [(0.0, "gcs", b"".join(mixed))], until_s=60.0)
     assert air and all(len(tx.payload) <= 255 for tx in air)
     for tx in air:
@@ -128,7 +135,9 @@ def test_incomplete_frame_waits_for_partial_flush(frames, lockstep):
     lockstep(net, [(0.0, "gcs", hb[:10])], until_s=5.0)
     assert len(air) == 1 and air[0].payload == hb[:10]
     # sent raw only after the partial-flush silence, not the short flush gap
-    assert air[0].start_s == pytest.approx(10 * p.uart_byte_s + p.partial_flush_s + p.carrier_sense_s, abs=RES)
+    assert air[0].start_s == pytest.approx(
+        10 * p.uart_byte_s + p.partial_flush_s + p.carrier_sense_s, abs=RES
+    )
 
 
 # ------------------------------------------------------------------ overload
@@ -138,7 +147,7 @@ def test_overload_with_rtscts_holds_the_host_and_stays_bounded(frames):
     frame = frames.global_position_int()
     t = 0.0
     depths = []
-    for step in range(2000):  # a writer that ignores host_room: offers ~20x the air rate
+    for _step in range(2000):  # a writer that ignores host_room: offers ~20x the air rate
         net.receive("gcs", frame * 3, t)
         t += 0.01
         net.poll(t)
@@ -168,7 +177,10 @@ def test_overload_without_rtscts_drops_in_the_modem(frames):
     assert st["drops"]["overflow"] > 0 and st["cts_deasserts"] == 0
     assert len(m._buf) <= p.modem_buffer_bytes
     # every offered byte is accounted for: on air, queued, or dropped
-    assert st["bytes_offered"] == st["bytes_sent"] + m.queue_bytes() + st["drops"]["overflow"] + st["drops"]["host_overflow"]
+    assert (
+        st["bytes_offered"]
+        == st["bytes_sent"] + m.queue_bytes() + st["drops"]["overflow"] + st["drops"]["host_overflow"]
+    )
 
 
 def test_receiver_output_buffer_overflow_is_counted(frames, lockstep):
@@ -192,7 +204,7 @@ def test_small_buffer_full_of_an_incomplete_frame_does_not_deadlock(frames):
     while t < 30.0 and len(got) < len(data):
         room = net.host_room("gcs")
         if room and i < len(data):
-            net.receive("gcs", data[i:i + room], t)
+            net.receive("gcs", data[i : i + room], t)
             i += room
         t = min(net.next_event_s(), t + 0.05)
         for _, chunk in net.poll(t):
@@ -211,7 +223,7 @@ def test_random_bytes_arrive_intact_and_in_order_at_zero_ber(frame_aware):
     while len(got) < len(data) and t < 60:
         room = net.host_room("a")
         if room and i < len(data):
-            net.receive("a", data[i:i + room], t)
+            net.receive("a", data[i : i + room], t)
             i += room
         t = min(net.next_event_s(), t + 0.01)
         for name, chunk in net.poll(t):
@@ -280,8 +292,12 @@ def test_half_duplex_a_transmitting_radio_misses_what_it_is_sent(frames, lockste
 
 
 def test_radios_on_other_channels_neither_hear_nor_collide(frames, lockstep):
-    params = {"gcs": RadioParams(channel=5), "A": RadioParams(channel=5), "B": RadioParams(channel=6),
-              "C": RadioParams(channel=6)}
+    params = {
+        "gcs": RadioParams(channel=5),
+        "A": RadioParams(channel=5),
+        "B": RadioParams(channel=6),
+        "C": RadioParams(channel=6),
+    }
     net = RadioNetwork(["gcs", "A", "B", "C"], params, rng=np.random.default_rng(0), hub=None)
     f = frames.global_position_int()
     got, _ = lockstep(net, [(0.0, "A", f), (0.0, "C", f)], until_s=2.0)

@@ -14,8 +14,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from link import signing, wire
 from link.signing import (
     NEW_STREAM_LIMIT,
-    SigningKeyError,
     Signer,
+    SigningKeyError,
     TimestampStore,
     TimestampStoreError,
     Verifier,
@@ -55,8 +55,9 @@ def radio_status_frame(mav=None) -> bytes:
     return bytes(mav.radio_status_encode(200, 190, 80, 10, 5, 3, 1).pack(mav))
 
 
-def pymavlink_signer(key: bytes = KEY, link_id: int = 0, timestamp: int = T0, sysid: int = 255,
-                     compid: int = 190) -> mavlink2.MAVLink:
+def pymavlink_signer(
+    key: bytes = KEY, link_id: int = 0, timestamp: int = T0, sysid: int = 255, compid: int = 190
+) -> mavlink2.MAVLink:
     mav = v2(sysid, compid)
     mav.signing.secret_key = key
     mav.signing.sign_outgoing = True
@@ -164,8 +165,10 @@ def test_the_same_frame_twice_is_a_replay_and_an_older_timestamp_too():
 def test_streams_are_per_link_sysid_compid():
     """The same timestamp on another link ID, sysid or compid is another stream, not a replay."""
     ts_clock = clock()
-    frames = [Signer(KEY, link, ts_clock).sign(sat_frame(v2(sysid, compid)))
-              for link, sysid, compid in [(0, 255, 190), (1, 255, 190), (0, 254, 190), (0, 255, 191)]]
+    frames = [
+        Signer(KEY, link, ts_clock).sign(sat_frame(v2(sysid, compid)))
+        for link, sysid, compid in [(0, 255, 190), (1, 255, 190), (0, 254, 190), (0, 255, 191)]
+    ]
     ver = verifier()
     assert [ver.verify(f).kind for f in frames] == ["ok"] * 4
     assert ver.streams == 4
@@ -219,8 +222,11 @@ def test_unsigned_command_is_refused_and_unsigned_radio_status_accepted():
     for frame in (sat_v2, sat_v1):
         verdict = ver.verify(frame)
         assert verdict.kind == "unsigned" and not verdict.accepted and verdict.msgid == 82
-    rs_v1 = bytes(mavlink1.MAVLink(None, 51, 68).radio_status_encode(200, 190, 80, 10, 5, 3, 1)
-                  .pack(mavlink1.MAVLink(None, 51, 68)))
+    rs_v1 = bytes(
+        mavlink1.MAVLink(None, 51, 68)
+        .radio_status_encode(200, 190, 80, 10, 5, 3, 1)
+        .pack(mavlink1.MAVLink(None, 51, 68))
+    )
     for frame in (radio_status_frame(), rs_v1):
         verdict = ver.verify(frame)
         assert verdict.kind == "unsigned_allowed" and verdict.accepted and verdict.msgid == 109
@@ -240,8 +246,14 @@ def test_badly_signed_radio_status_is_accepted_as_unsigned():
 def test_malformed_frames_are_counted_not_raised():
     good = Signer(KEY, 0, clock()).sign(sat_frame())
     ver = verifier()
-    for frame in (b"", b"\xfd", good[:-1], good + b"\x00", b"\x00" * 20,
-                  bytes([0xFD, good[1], 0x02]) + good[3:]):  # unknown incompat flag
+    for frame in (
+        b"",
+        b"\xfd",
+        good[:-1],
+        good + b"\x00",
+        b"\x00" * 20,
+        bytes([0xFD, good[1], 0x02]) + good[3:],
+    ):  # unknown incompat flag
         assert ver.verify(frame).kind == "malformed"
     assert ver.counters["malformed"] == 6
 
@@ -283,11 +295,15 @@ def _signed_sample(sysid: int, link_id: int, thrust: float, ts: int) -> bytes:
     return Signer(KEY, link_id, clock(ts)).sign(frame)
 
 
-@settings(max_examples=300, derandomize=True, deadline=None,
-          suppress_health_check=[HealthCheck.too_slow])
-@given(sysid=st.integers(1, 250), link_id=st.integers(0, 255),
-       thrust=st.floats(0.0, 1.0, allow_nan=False), ts=st.integers(T0 - 10**6, T0),
-       where=st.floats(0.0, 1.0, exclude_max=True), bit=st.integers(0, 7))
+@settings(max_examples=300, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    sysid=st.integers(1, 250),
+    link_id=st.integers(0, 255),
+    thrust=st.floats(0.0, 1.0, allow_nan=False),
+    ts=st.integers(T0 - 10**6, T0),
+    where=st.floats(0.0, 1.0, exclude_max=True),
+    bit=st.integers(0, 7),
+)
 def test_any_single_bit_flip_is_rejected(sysid, link_id, thrust, ts, where, bit):
     signed = _signed_sample(sysid, link_id, thrust, ts)
     flipped = bytearray(signed)
@@ -339,13 +355,16 @@ def test_key_file_open_to_group_or_others_is_refused(tmp_path, mode):
     assert KEY.hex() not in str(err.value)
 
 
-@pytest.mark.parametrize("text, problem", [
-    ("abc", "holds 3 characters"),
-    (KEY.hex()[:-1] + "g", "not all hex"),
-    (KEY.hex() + "00", "holds 66 characters"),
-    (KEY.hex()[:32] + "\n" + KEY.hex()[32:], "more than one line"),
-    ("", "holds 0 characters"),
-])
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("abc", "holds 3 characters"),
+        (KEY.hex()[:-1] + "g", "not all hex"),
+        (KEY.hex() + "00", "holds 66 characters"),
+        (KEY.hex()[:32] + "\n" + KEY.hex()[32:], "more than one line"),
+        ("", "holds 0 characters"),
+    ],
+)
 def test_key_file_that_is_not_64_hex_characters_is_refused(tmp_path, text, problem):
     path = tmp_path / "k"
     path.write_text(text)
@@ -525,9 +544,11 @@ def link_signing(key: bytes = KEY, c=None, **kw) -> signing.LinkSigning:
 def test_codec_signs_every_frame_and_pymavlink_verifies_them():
     codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=link_signing())
     mav = codec.mav
-    frames = [codec.pack(mav.heartbeat_encode(6, 8, 0, 0, 4)),
-              codec.pack(mav.set_attitude_target_encode(1, 2, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5)),
-              codec.pack(mav.command_long_encode(3, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0))]
+    frames = [
+        codec.pack(mav.heartbeat_encode(6, 8, 0, 0, 4)),
+        codec.pack(mav.set_attitude_target_encode(1, 2, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.5)),
+        codec.pack(mav.command_long_encode(3, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0)),
+    ]
     rx = pymavlink_receiver()
     rx.signing.allow_unsigned_callback = lambda mav, msgid: False
     got = [m for f in frames for m in rx.parse_buffer(f)]

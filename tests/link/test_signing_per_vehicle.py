@@ -97,7 +97,7 @@ def test_the_ground_endpoint_sends_each_heartbeat_to_one_vehicle_in_turn_on_its_
     for beat in range(6):
         out = ground.poll(float(beat))
         assert 0 not in out and len(out) == 1
-        (sysid, data), = out.items()
+        ((sysid, data),) = out.items()
         turns.append(sysid)
         for other, codec in codecs.items():
             got = [m.get_type() for m in codec.parse(bytes(data))]

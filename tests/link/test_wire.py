@@ -35,11 +35,13 @@ def _rotation(phi: float, theta: float, psi: float) -> np.ndarray:
 
 def _quat_matrix(q) -> np.ndarray:
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # -- quaternion ------------------------------------------------------------------------------
@@ -175,8 +177,13 @@ def test_heartbeat_encoding_round_trip(armed, guided, failsafe):
     assert msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     expected_mode = "GUIDED" if guided and not failsafe else "CRUISE"
     assert status.mode_name == expected_mode
-    assert msg.system_status == (mavlink.MAV_STATE_CRITICAL if failsafe else
-                                 mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY)
+    assert msg.system_status == (
+        mavlink.MAV_STATE_CRITICAL
+        if failsafe
+        else mavlink.MAV_STATE_ACTIVE
+        if armed
+        else mavlink.MAV_STATE_STANDBY
+    )
 
 
 def test_mode_numbers_are_arduplane_names():
@@ -199,13 +206,16 @@ def _messages(mav):
     }
 
 
-@pytest.mark.parametrize("name,v2,v1", [
-    ("HEARTBEAT", 21, 17),
-    ("ATTITUDE", 40, 36),
-    ("GLOBAL_POSITION_INT", 40, 36),
-    ("SET_ATTITUDE_TARGET", 51, 47),
-    ("RADIO_STATUS", 21, 17),
-])
+@pytest.mark.parametrize(
+    "name,v2,v1",
+    [
+        ("HEARTBEAT", 21, 17),
+        ("ATTITUDE", 40, 36),
+        ("GLOBAL_POSITION_INT", 40, 36),
+        ("SET_ATTITUDE_TARGET", 51, 47),
+        ("RADIO_STATUS", 21, 17),
+    ],
+)
 def test_frame_sizes_match_hardware_table(name, v2, v1):
     for version, size, magic in ((2, v2, 0xFD), (1, v1, 0xFE)):
         codec = wire.WireCodec(1, 1, version)
@@ -230,13 +240,21 @@ def test_codec_version_is_per_codec_and_sequence_advances():
 
 def test_thrust_body_read_from_the_raw_extension():
     codec = wire.WireCodec(255, 190)
-    frame = bytearray(codec.pack(codec.mav.set_attitude_target_encode(
-        1, 1, 1, 7 | wire.TYPEMASK_THRUST_BODY_SET, [1, 0, 0, 0], 0, 0, 0, 0.2)))
+    frame = bytearray(
+        codec.pack(
+            codec.mav.set_attitude_target_encode(
+                1, 1, 1, 7 | wire.TYPEMASK_THRUST_BODY_SET, [1, 0, 0, 0], 0, 0, 0, 0.2
+            )
+        )
+    )
     assert wire.thrust_body_x(frame) is None  # this pymavlink sends no extension
     # Append thrust_body = [0.75, 0, 0] (v2 drops trailing zeros: only 4 bytes) and re-CRC.
     payload = bytes(frame[10:-2]) + struct.pack("<f", 0.75)
-    frame = _v2_frame(mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, payload,
-                      mavlink.MAVLink_set_attitude_target_message.crc_extra)
+    frame = _v2_frame(
+        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        payload,
+        mavlink.MAVLink_set_attitude_target_message.crc_extra,
+    )
     assert wire.thrust_body_x(frame) == 0.75
     (msg,) = wire.WireCodec(1, 1).parse(frame)  # pymavlink still decodes the base fields
     assert math.isclose(msg.thrust, 0.2, rel_tol=1e-6)
@@ -257,11 +275,21 @@ def _stream(n: int, version: int = 2, seed: int = 1) -> list[bytes]:
         if k % 3 == 0:
             m = codec.mav.heartbeat_encode(**wire.heartbeat_fields(True, k % 2 == 0, False))
         elif k % 3 == 1:
-            m = codec.mav.global_position_int_encode(k, rng.randrange(-10**9, 10**9), k * 7, 100000, 0,
-                                                     rng.randrange(-3000, 3000), 0, 0, k % 36000)
+            m = codec.mav.global_position_int_encode(
+                k,
+                rng.randrange(-(10**9), 10**9),
+                k * 7,
+                100000,
+                0,
+                rng.randrange(-3000, 3000),
+                0,
+                0,
+                k % 36000,
+            )
         else:
-            m = codec.mav.set_attitude_target_encode(k, 5, 1, 7, list(wire.euler_to_quaternion(0.1, 0.0, k / 10)),
-                                                     0, 0, 0, 0.5)
+            m = codec.mav.set_attitude_target_encode(
+                k, 5, 1, 7, list(wire.euler_to_quaternion(0.1, 0.0, k / 10)), 0, 0, 0, 0.5
+            )
         frames.append(codec.pack(m))
     return frames
 
@@ -277,8 +305,17 @@ def test_parser_counts_garbage_crc_truncation_and_unknown_ids():
     bad_crc = bytearray(frames[1])
     bad_crc[12] ^= 0x40
     unknown = _v2_frame(42000, b"\x01\x02\x03", 0)
-    data = (b"\x00\x11garbage" + frames[0] + bytes(bad_crc) + frames[2] + frames[3]
-            + frames[4][:25] + frames[5] + unknown + frames[6])
+    data = (
+        b"\x00\x11garbage"
+        + frames[0]
+        + bytes(bad_crc)
+        + frames[2]
+        + frames[3]
+        + frames[4][:25]
+        + frames[5]
+        + unknown
+        + frames[6]
+    )
     msgs = parser.feed(data)
     assert _seqs(msgs) == [0, 2, 3, 5, 6]
     assert counters["garbage_bytes"] == 9
@@ -315,8 +352,11 @@ def _bad_frame_holding_a_candidate() -> bytes:
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(st.binary(max_size=60), min_size=12, max_size=12), st.sampled_from([1, 2]),
-       st.lists(st.integers(1, 80), min_size=1, max_size=20))
+@given(
+    st.lists(st.binary(max_size=60), min_size=12, max_size=12),
+    st.sampled_from([1, 2]),
+    st.lists(st.integers(1, 80), min_size=1, max_size=20),
+)
 # b"\xfe\x05" is a 13-byte v1 candidate over the first frame; a 15-byte first piece completes
 # it before the frame: the frame must still be found at the magic inside the failed span
 @example(garbage=[b"\xfe\x05"] + [b""] * 11, version=2, chunks=[15])
@@ -334,15 +374,24 @@ def test_parser_recovers_every_valid_frame_from_garbage_in_any_chunking(garbage,
     msgs, i, k = [], 0, 0
     while i < len(data):
         step = chunks[k % len(chunks)]
-        msgs += parser.feed(data[i:i + step])
+        msgs += parser.feed(data[i : i + step])
         i += step
         k += 1
     assert _seqs(msgs) == list(range(12))
     c = parser.counters
     assert c["frames_ok"] == 12
     # garbage is always counted under some cause, and nothing is counted without garbage
-    bad = sum(c[k] for k in ("garbage_bytes", "crc_errors", "truncated_frames", "unknown_msgids",
-                             "bad_flags", "bad_payload"))
+    bad = sum(
+        c[k]
+        for k in (
+            "garbage_bytes",
+            "crc_errors",
+            "truncated_frames",
+            "unknown_msgids",
+            "bad_flags",
+            "bad_payload",
+        )
+    )
     assert (bad > 0) == any(garbage)
 
 

@@ -59,13 +59,16 @@ def new_parser(counters=None):
 
 def hb_frame(version: int = 2, sysid: int = 7) -> bytes:
     mav = apm(version, sysid)
-    return bytes(mav.heartbeat_encode(FIXED_WING, ARDUPILOTMEGA, CUSTOM | STABILIZE, CRUISE, ACTIVE).pack(mav))
+    return bytes(
+        mav.heartbeat_encode(FIXED_WING, ARDUPILOTMEGA, CUSTOM | STABILIZE, CRUISE, ACTIVE).pack(mav)
+    )
 
 
 def gpi_frame(version: int = 2, sysid: int = 7, k: int = 1) -> bytes:
     mav = apm(version, sysid)
-    return bytes(mav.global_position_int_encode(k, 351234567, 1391234567, 12345, 2345, 123, -45, 6, 9000)
-                 .pack(mav))
+    return bytes(
+        mav.global_position_int_encode(k, 351234567, 1391234567, 12345, 2345, 123, -45, 6, 9000).pack(mav)
+    )
 
 
 def bad_crc(frame: bytes) -> bytes:
@@ -76,17 +79,29 @@ def bad_crc(frame: bytes) -> bytes:
     return bytes(out)
 
 
-def v2_frame(msgid: int, payload: bytes, crc_extra: int, flags: int = 0, seq: int = 0, sysid: int = 9) -> bytes:
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), flags, 0, seq, sysid, 1, msgid & 0xFFFF, msgid >> 16)
+def v2_frame(
+    msgid: int, payload: bytes, crc_extra: int, flags: int = 0, seq: int = 0, sysid: int = 9
+) -> bytes:
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, len(payload), flags, 0, seq, sysid, 1, msgid & 0xFFFF, msgid >> 16
+    )
     crc = apm2.x25crc(header[1:] + payload + bytes([crc_extra])).crc
     return header + payload + struct.pack("<H", crc)
 
 
 # -- thrust <-> airspeed: the three points, between them, the clamps, NaN ------------------------
-@pytest.mark.parametrize("thrust,airspeed", [
-    (0.0, 9.0), (0.25, 10.75), (0.5, 12.5), (0.75, 14.75), (1.0, 17.0),
-    (0.1, 9.7), (0.9, 16.1),
-])
+@pytest.mark.parametrize(
+    "thrust,airspeed",
+    [
+        (0.0, 9.0),
+        (0.25, 10.75),
+        (0.5, 12.5),
+        (0.75, 14.75),
+        (1.0, 17.0),
+        (0.1, 9.7),
+        (0.9, 16.1),
+    ],
+)
 def test_thrust_airspeed_points_and_interpolation(thrust, airspeed):
     """Linear on each side of trim: 9 + 7 t below 0.5, 12.5 + 9 (t - 0.5) above."""
     assert math.isclose(wire.thrust_to_airspeed(thrust), airspeed, abs_tol=1e-12)
@@ -95,16 +110,28 @@ def test_thrust_airspeed_points_and_interpolation(thrust, airspeed):
     assert type(wire.airspeed_to_thrust(airspeed)) is float
 
 
-@pytest.mark.parametrize("airspeed,thrust", [
-    (0.0, 0.0), (8.999, 0.0), (-5.0, 0.0), (-math.inf, 0.0),
-    (17.001, 1.0), (40.0, 1.0), (math.inf, 1.0), (9, 0.0), (17, 1.0),
-])
+@pytest.mark.parametrize(
+    "airspeed,thrust",
+    [
+        (0.0, 0.0),
+        (8.999, 0.0),
+        (-5.0, 0.0),
+        (-math.inf, 0.0),
+        (17.001, 1.0),
+        (40.0, 1.0),
+        (math.inf, 1.0),
+        (9, 0.0),
+        (17, 1.0),
+    ],
+)
 def test_airspeed_to_thrust_clamps_to_the_speed_limits(airspeed, thrust):
     assert wire.airspeed_to_thrust(airspeed) == thrust
 
 
-@pytest.mark.parametrize("thrust,airspeed", [(-math.inf, 9.0), (-1e-9, 9.0), (1 + 1e-9, 17.0), (math.inf, 17.0),
-                                             (1, 17.0), (0, 9.0)])
+@pytest.mark.parametrize(
+    "thrust,airspeed",
+    [(-math.inf, 9.0), (-1e-9, 9.0), (1 + 1e-9, 17.0), (math.inf, 17.0), (1, 17.0), (0, 9.0)],
+)
 def test_thrust_to_airspeed_clamps_to_the_speed_limits(thrust, airspeed):
     assert wire.thrust_to_airspeed(thrust) == airspeed
 
@@ -122,10 +149,22 @@ def test_nan_is_refused_with_its_own_message():
 
 
 # -- command profile "ardupilot" --------------------------------------------------------------------
-@pytest.mark.parametrize("thrust,throttle", [
-    (0.0, 0.0), (1.0, 1.0), (0.5, 0.5), (1e-9, 1e-9), (0.999, 0.999),
-    (-1e-9, 0.0), (1.000001, 1.0), (-math.inf, 0.0), (math.inf, 1.0), (3, 1.0), (-2, 0.0),
-])
+@pytest.mark.parametrize(
+    "thrust,throttle",
+    [
+        (0.0, 0.0),
+        (1.0, 1.0),
+        (0.5, 0.5),
+        (1e-9, 1e-9),
+        (0.999, 0.999),
+        (-1e-9, 0.0),
+        (1.000001, 1.0),
+        (-math.inf, 0.0),
+        (math.inf, 1.0),
+        (3, 1.0),
+        (-2, 0.0),
+    ],
+)
 def test_thrust_to_throttle_is_the_fraction_clamped_to_0_1(thrust, throttle):
     got = wire.thrust_to_throttle(thrust)
     assert got == throttle and type(got) is float
@@ -143,7 +182,14 @@ def test_change_speed_params_are_all_seven_exactly():
     msg = mav.command_long_encode(1, 1, apm2.MAV_CMD_DO_CHANGE_SPEED, 0, *wire.change_speed_params(15.5))
     (back,) = apm().parse_buffer(msg.pack(mav))
     assert [back.param1, back.param2, back.param3, back.param4, back.param5, back.param6, back.param7] == [
-        0.0, 15.5, -1.0, 0.0, 0.0, 0.0, 0.0]
+        0.0,
+        15.5,
+        -1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    ]
     assert wire.decode_change_speed([back.param1, back.param2, back.param3]) == (0, 15.5, -1.0)
 
 
@@ -153,10 +199,17 @@ def test_change_speed_params_refuse_a_non_finite_speed_naming_it(bad):
         wire.change_speed_params(bad)
 
 
-@pytest.mark.parametrize("params", [
-    (math.nan, 12.0, -1.0), (math.inf, 12.0, -1.0), (0.0, math.nan, -1.0), (0.0, -math.inf, -1.0),
-    (0.0, 12.0, math.nan), (0.0, 12.0, math.inf),
-])
+@pytest.mark.parametrize(
+    "params",
+    [
+        (math.nan, 12.0, -1.0),
+        (math.inf, 12.0, -1.0),
+        (0.0, math.nan, -1.0),
+        (0.0, -math.inf, -1.0),
+        (0.0, 12.0, math.nan),
+        (0.0, 12.0, math.inf),
+    ],
+)
 def test_decode_change_speed_refuses_any_non_finite_param(params):
     with pytest.raises(ValueError, match=exact("DO_CHANGE_SPEED params are not finite")):
         wire.decode_change_speed(params)
@@ -197,10 +250,13 @@ def test_heartbeat_fields_exactly(armed, guided, failsafe, holding):
     # pymavlink names the mode with ArduPlane's table, as a ground station would
     mav = apm()
     (msg,) = apm().parse_buffer(mav.heartbeat_encode(**got).pack(mav))
-    assert mavutil.mode_string_v10(msg) == {CRUISE: "CRUISE", GUIDED: "GUIDED", RTL: "RTL", LOITER: "LOITER"}[
-        expected["custom_mode"]]
-    assert wire.decode_heartbeat(msg) == wire.VehicleStatus(armed, flying_guided, failsafe, expected["custom_mode"],
-                                                            mavutil.mode_string_v10(msg))
+    assert (
+        mavutil.mode_string_v10(msg)
+        == {CRUISE: "CRUISE", GUIDED: "GUIDED", RTL: "RTL", LOITER: "LOITER"}[expected["custom_mode"]]
+    )
+    assert wire.decode_heartbeat(msg) == wire.VehicleStatus(
+        armed, flying_guided, failsafe, expected["custom_mode"], mavutil.mode_string_v10(msg)
+    )
 
 
 def test_heartbeat_fields_default_holding_is_cruise_and_mode_is_an_int():
@@ -213,25 +269,29 @@ def test_heartbeat_fields_default_holding_is_cruise_and_mode_is_an_int():
 
 def _heartbeat(base_mode: int, custom_mode: int, status: int):
     mav = apm()
-    (msg,) = apm().parse_buffer(mav.heartbeat_encode(FIXED_WING, ARDUPILOTMEGA, base_mode, custom_mode,
-                                                     status).pack(mav))
+    (msg,) = apm().parse_buffer(
+        mav.heartbeat_encode(FIXED_WING, ARDUPILOTMEGA, base_mode, custom_mode, status).pack(mav)
+    )
     return msg
 
 
-@pytest.mark.parametrize("base,custom,status,expected", [
-    # guided needs the flag *and* custom_mode GUIDED
-    (CUSTOM | GUIDED_FLAG, CRUISE, ACTIVE, (False, False, False, CRUISE, "CRUISE")),
-    (CUSTOM, GUIDED, ACTIVE, (False, False, False, GUIDED, "GUIDED")),
-    (CUSTOM | GUIDED_FLAG, GUIDED, ACTIVE, (False, True, False, GUIDED, "GUIDED")),
-    (ARMED, LOITER, STANDBY, (True, False, False, LOITER, "LOITER")),
-    (ARMED | GUIDED_FLAG | STABILIZE | CUSTOM, RTL, CRITICAL, (True, False, True, RTL, "RTL")),
-    # only CRITICAL is the failsafe; EMERGENCY and the others are not
-    (0xFF, GUIDED, EMERGENCY, (True, True, False, GUIDED, "GUIDED")),
-    (0xFF & ~ARMED, 0, CRITICAL, (False, False, True, 0, "MODE(0)")),
-    # modes the vehicle does not have are named by number
-    (CUSTOM, 99, ACTIVE, (False, False, False, 99, "MODE(99)")),
-    (CUSTOM, 10, ACTIVE, (False, False, False, 10, "MODE(10)")),  # ArduPlane AUTO: not ours
-])
+@pytest.mark.parametrize(
+    "base,custom,status,expected",
+    [
+        # guided needs the flag *and* custom_mode GUIDED
+        (CUSTOM | GUIDED_FLAG, CRUISE, ACTIVE, (False, False, False, CRUISE, "CRUISE")),
+        (CUSTOM, GUIDED, ACTIVE, (False, False, False, GUIDED, "GUIDED")),
+        (CUSTOM | GUIDED_FLAG, GUIDED, ACTIVE, (False, True, False, GUIDED, "GUIDED")),
+        (ARMED, LOITER, STANDBY, (True, False, False, LOITER, "LOITER")),
+        (ARMED | GUIDED_FLAG | STABILIZE | CUSTOM, RTL, CRITICAL, (True, False, True, RTL, "RTL")),
+        # only CRITICAL is the failsafe; EMERGENCY and the others are not
+        (0xFF, GUIDED, EMERGENCY, (True, True, False, GUIDED, "GUIDED")),
+        (0xFF & ~ARMED, 0, CRITICAL, (False, False, True, 0, "MODE(0)")),
+        # modes the vehicle does not have are named by number
+        (CUSTOM, 99, ACTIVE, (False, False, False, 99, "MODE(99)")),
+        (CUSTOM, 10, ACTIVE, (False, False, False, 10, "MODE(10)")),  # ArduPlane AUTO: not ours
+    ],
+)
 def test_decode_heartbeat_of_pymavlink_messages(base, custom, status, expected):
     s = wire.decode_heartbeat(_heartbeat(base, custom, status))
     assert (s.armed, s.guided, s.failsafe, s.custom_mode, s.mode_name) == expected
@@ -250,19 +310,31 @@ def test_decode_heartbeat_of_any_object_with_the_fields():
 
 
 # -- quaternion <-> Euler -----------------------------------------------------------------------------
-@pytest.mark.parametrize("q,euler", [
-    ((0.5, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ((1.5, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-    ((0.0, 1.5, 0.0, 0.0), (math.pi, 0.0, 0.0)), ((0.0, 0.0, 0.0, 0.5), (0.0, 0.0, math.pi)),
-    ((0.0, 0.0, 0.0, -1.5), (0.0, 0.0, math.pi)),
-])
+@pytest.mark.parametrize(
+    "q,euler",
+    [
+        ((0.5, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((1.5, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        ((0.0, 1.5, 0.0, 0.0), (math.pi, 0.0, 0.0)),
+        ((0.0, 0.0, 0.0, 0.5), (0.0, 0.0, math.pi)),
+        ((0.0, 0.0, 0.0, -1.5), (0.0, 0.0, math.pi)),
+    ],
+)
 def test_quaternion_norm_limits_are_inclusive(q, euler):
     assert wire.quaternion_to_euler(q) == euler
 
 
-@pytest.mark.parametrize("q,norm", [
-    ((0.4999999, 0, 0, 0), "0.4999999"), ((1.5000001, 0, 0, 0), "1.5000001"), ((0, 0, 0, 0), "0.0"),
-    ((0, 3, 0, 4), "5.0"), ((math.nan, 0, 0, 0), "nan"), ((0, 0, math.inf, 0), "inf"),
-])
+@pytest.mark.parametrize(
+    "q,norm",
+    [
+        ((0.4999999, 0, 0, 0), "0.4999999"),
+        ((1.5000001, 0, 0, 0), "1.5000001"),
+        ((0, 0, 0, 0), "0.0"),
+        ((0, 3, 0, 4), "5.0"),
+        ((math.nan, 0, 0, 0), "nan"),
+        ((0, 0, math.inf, 0), "inf"),
+    ],
+)
 def test_quaternion_outside_the_norm_limits_is_refused_naming_the_norm(q, norm):
     with pytest.raises(ValueError, match=exact(f"quaternion norm {norm} is not a rotation")):
         wire.quaternion_to_euler(q)
@@ -278,8 +350,7 @@ def test_pitch_of_exactly_90_degrees_survives_rounding():
     assert wire.quaternion_to_euler((-s, 0.0, s, 0.0))[1] == -math.pi / 2
 
 
-@given(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi),
-       st.floats(0.6, 1.4))
+@given(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi), st.floats(0.6, 1.4))
 @example(0.0, 0.0, math.pi, 1.0)  # psi = +pi, not -pi
 @example(-2.0, 1.2, -3.0, 0.6)
 @example(3.0, -1.4, 0.5, 1.4)
@@ -294,8 +365,9 @@ def test_quaternion_to_euler_matches_pymavlink(phi, theta, psi, scale):
     assert -math.pi < got[2] <= math.pi
 
 
-@pytest.mark.parametrize("euler", [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.5),
-                                   (-0.7, 0.3, 2.5)])
+@pytest.mark.parametrize(
+    "euler", [(0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.5), (-0.7, 0.3, 2.5)]
+)
 def test_euler_to_quaternion_matches_pymavlink(euler):
     ref = Quaternion(list(euler)).q
     np.testing.assert_allclose(wire.euler_to_quaternion(*euler), ref, atol=1e-15)
@@ -303,11 +375,19 @@ def test_euler_to_quaternion_matches_pymavlink(euler):
 
 # -- GLOBAL_POSITION_INT -------------------------------------------------------------------------------
 def test_global_position_fields_round_to_the_nearest_lsb():
-    pos = wire.GlobalPosition(12.3456, 35.12345678, -139.00000006, 100.0006, -0.0016,
-                              (1.236, -1.236, 0.004), math.radians(123.456))
+    pos = wire.GlobalPosition(
+        12.3456, 35.12345678, -139.00000006, 100.0006, -0.0016, (1.236, -1.236, 0.004), math.radians(123.456)
+    )
     assert pos.fields() == {
-        "time_boot_ms": 12346, "lat": 351234568, "lon": -1390000001, "alt": 100001, "relative_alt": -2,
-        "vx": 124, "vy": -124, "vz": 0, "hdg": 12346,
+        "time_boot_ms": 12346,
+        "lat": 351234568,
+        "lon": -1390000001,
+        "alt": 100001,
+        "relative_alt": -2,
+        "vx": 124,
+        "vy": -124,
+        "vz": 0,
+        "hdg": 12346,
     }
     assert all(type(v) is int for v in pos.fields().values())
 
@@ -323,39 +403,67 @@ def test_global_position_clamps_every_field_to_its_range():
     assert (far["lat"], far["lon"]) == (2**31 - 1, -(2**31))
 
 
-@pytest.mark.parametrize("course,hdg", [
-    (0.0, 0), (math.pi / 2, 9000), (math.pi, 18000), (-math.pi / 2, 27000), (3 * math.pi, 18000),
-    (2 * math.pi, 0), (2 * math.pi - 1e-7, 0),  # 359.99999 deg rounds to 36000: wrapped to 0
-    (math.radians(359.994), 35999), (math.radians(0.006), 1), (math.radians(-0.004), 0),
-    (None, 65535), (math.nan, 65535), (math.inf, 65535), (-math.inf, 65535),
-])
+@pytest.mark.parametrize(
+    "course,hdg",
+    [
+        (0.0, 0),
+        (math.pi / 2, 9000),
+        (math.pi, 18000),
+        (-math.pi / 2, 27000),
+        (3 * math.pi, 18000),
+        (2 * math.pi, 0),
+        (2 * math.pi - 1e-7, 0),  # 359.99999 deg rounds to 36000: wrapped to 0
+        (math.radians(359.994), 35999),
+        (math.radians(0.006), 1),
+        (math.radians(-0.004), 0),
+        (None, 65535),
+        (math.nan, 65535),
+        (math.inf, 65535),
+        (-math.inf, 65535),
+    ],
+)
 def test_global_position_hdg_in_centidegrees_wrapped(course, hdg):
     f = wire.GlobalPosition(0, 0, 0, 0, 0, (0, 0, 0), course).fields()
     assert f["hdg"] == hdg and type(f["hdg"]) is int
 
 
-@pytest.mark.parametrize("now_s,ms", [
-    (0.0, 0), (0.5, 500), (0.0016, 2), (1.0, 1000), (-0.4, 0), (-100.0, 0), (12, 12000),
-    (2**32 / 1000, 0), (2**32 / 1000 + 1.0, 1000), ((2**32 - 1) / 1000, 2**32 - 1),
-])
+@pytest.mark.parametrize(
+    "now_s,ms",
+    [
+        (0.0, 0),
+        (0.5, 500),
+        (0.0016, 2),
+        (1.0, 1000),
+        (-0.4, 0),
+        (-100.0, 0),
+        (12, 12000),
+        (2**32 / 1000, 0),
+        (2**32 / 1000 + 1.0, 1000),
+        ((2**32 - 1) / 1000, 2**32 - 1),
+    ],
+)
 def test_boot_ms_rounds_clamps_and_wraps_to_uint32(now_s, ms):
     assert wire.boot_ms(now_s) == ms
 
 
 @pytest.mark.parametrize("version", [1, 2])
 def test_global_position_encodes_the_bytes_pymavlink_does(version):
-    pos = wire.GlobalPosition(3.5, 35.1234567, 139.7654321, 123.456, 23.456, (1.5, -2.25, 0.75),
-                              math.radians(271.5))
+    pos = wire.GlobalPosition(
+        3.5, 35.1234567, 139.7654321, 123.456, 23.456, (1.5, -2.25, 0.75), math.radians(271.5)
+    )
     codec = wire.WireCodec(7, wire.VEHICLE_COMPID, version)
     ref = apm(version, 7, 1)
-    expected = ref.global_position_int_encode(3500, 351234567, 1397654321, 123456, 23456, 150, -225, 75,
-                                              27150).pack(ref)
+    expected = ref.global_position_int_encode(
+        3500, 351234567, 1397654321, 123456, 23456, 150, -225, 75, 27150
+    ).pack(ref)
     assert codec.pack(pos.encode(codec.mav)) == bytes(expected)
 
 
 def test_global_position_from_a_pymavlink_message_in_si_units():
     ref = apm()
-    frame = ref.global_position_int_encode(1500, -351234567, 1397654321, -12345, 2345, -123, 45, -6, 9000).pack(ref)
+    frame = ref.global_position_int_encode(
+        1500, -351234567, 1397654321, -12345, 2345, -123, 45, -6, 9000
+    ).pack(ref)
     (msg,) = wire.WireCodec(255, 190).parse(bytes(frame))
     pos = wire.GlobalPosition.from_msg(msg)
     assert pos.time_s == 1.5
@@ -391,22 +499,27 @@ def test_codec_accepts_ids_within_a_byte(sysid, compid):
     assert (frame[5], frame[6]) == (sysid, compid)
 
 
-@pytest.mark.parametrize("args,message", [
-    ((-1, 1), "sysid must be within 0..255; got -1"),
-    ((256, 1), "sysid must be within 0..255; got 256"),
-    ((1, -1), "compid must be within 0..255; got -1"),
-    ((1, 256), "compid must be within 0..255; got 256"),
-    ((1, 1, 0), "mavlink_version must be 1 or 2; got 0"),
-    ((1, 1, 3), "mavlink_version must be 1 or 2; got 3"),
-    ((1, 1, "2"), "mavlink_version must be 1 or 2; got '2'"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        ((-1, 1), "sysid must be within 0..255; got -1"),
+        ((256, 1), "sysid must be within 0..255; got 256"),
+        ((1, -1), "compid must be within 0..255; got -1"),
+        ((1, 256), "compid must be within 0..255; got 256"),
+        ((1, 1, 0), "mavlink_version must be 1 or 2; got 0"),
+        ((1, 1, 3), "mavlink_version must be 1 or 2; got 3"),
+        ((1, 1, "2"), "mavlink_version must be 1 or 2; got '2'"),
+    ],
+)
 def test_codec_refuses_bad_ids_and_versions_naming_them(args, message):
     with pytest.raises(ValueError, match=exact(message)):
         wire.WireCodec(*args)
 
 
 def test_codec_refuses_signing_with_mavlink1_exactly():
-    with pytest.raises(ValueError, match=exact("signing needs MAVLink 2: MAVLink 1 frames cannot carry a signature")):
+    with pytest.raises(
+        ValueError, match=exact("signing needs MAVLink 2: MAVLink 1 frames cannot carry a signature")
+    ):
         wire.WireCodec(1, 1, 1, signing=signing.LinkSigning(KEY, lambda: T0))
 
 
@@ -449,8 +562,12 @@ def test_codec_keeps_accepted_frames_after_refused_ones_and_tags_each():
     rx = wire.WireCodec(255, 190, signing=rx_signing)
     plain = wire.WireCodec(1, 1)
     hb = wire.heartbeat_fields(True, False, False)
-    data = (plain.pack(plain.mav.heartbeat_encode(**hb)) + tx.pack(tx.mav.heartbeat_encode(**hb))
-            + plain.pack(plain.mav.heartbeat_encode(**hb)) + tx.pack(tx.mav.heartbeat_encode(**hb)))
+    data = (
+        plain.pack(plain.mav.heartbeat_encode(**hb))
+        + tx.pack(tx.mav.heartbeat_encode(**hb))
+        + plain.pack(plain.mav.heartbeat_encode(**hb))
+        + tx.pack(tx.mav.heartbeat_encode(**hb))
+    )
     got = rx.parse(data)
     assert [wire.signing_verdict(m).kind for m in got] == ["ok", "ok"]
     assert [wire.signing_verdict(m).timestamp for m in got] == [T0, T0 + 1]
@@ -496,14 +613,18 @@ def _sat_frame(thrust_body: bytes, signed: bool = False) -> bytes:
 
 
 @pytest.mark.parametrize("signed", [False, True])
-@pytest.mark.parametrize("ext,value", [
-    (struct.pack("<3f", -0.625, 0.5, 0.25), -0.625),
-    (struct.pack("<f", 0.75), 0.75),  # trailing zeros truncated
-    # a short extension is zero-padded: 3 bytes, then 1 byte (never space-padded)
-    (b"\x00\x00\x80", struct.unpack("<f", b"\x00\x00\x80\x00")[0]), (b"\x00\x00\x80\x3f", 1.0),
-    (b"\x01", struct.unpack("<f", b"\x01\x00\x00\x00")[0]),
-    (struct.pack("<3f", 0.0, 2.0, 3.0), 0.0),
-])
+@pytest.mark.parametrize(
+    "ext,value",
+    [
+        (struct.pack("<3f", -0.625, 0.5, 0.25), -0.625),
+        (struct.pack("<f", 0.75), 0.75),  # trailing zeros truncated
+        # a short extension is zero-padded: 3 bytes, then 1 byte (never space-padded)
+        (b"\x00\x00\x80", struct.unpack("<f", b"\x00\x00\x80\x00")[0]),
+        (b"\x00\x00\x80\x3f", 1.0),
+        (b"\x01", struct.unpack("<f", b"\x01\x00\x00\x00")[0]),
+        (struct.pack("<3f", 0.0, 2.0, 3.0), 0.0),
+    ],
+)
 def test_thrust_body_x_reads_the_extension(ext, value, signed):
     frame = _sat_frame(ext, signed)
     assert wire.thrust_body_x(frame) == value
@@ -679,12 +800,15 @@ def _decoder_raising(exc: Exception):
     return Raising(None)
 
 
-@pytest.mark.parametrize("exc,cause", [
-    (wire.mavlink.MAVError("invalid MAVLink CRC in msgID 0 0x1234 should be 0x4321"), "crc_errors"),
-    (wire.mavlink.MAVError("Bad message of type X length 3 needs 9"), "bad_payload"),
-    (struct.error("unpack requires a buffer of 9 bytes"), "bad_payload"),
-    (UnicodeDecodeError("ascii", b"\xff", 0, 1, "bad"), "bad_payload"),
-])
+@pytest.mark.parametrize(
+    "exc,cause",
+    [
+        (wire.mavlink.MAVError("invalid MAVLink CRC in msgID 0 0x1234 should be 0x4321"), "crc_errors"),
+        (wire.mavlink.MAVError("Bad message of type X length 3 needs 9"), "bad_payload"),
+        (struct.error("unpack requires a buffer of 9 bytes"), "bad_payload"),
+        (UnicodeDecodeError("ascii", b"\xff", 0, 1, "bad"), "bad_payload"),
+    ],
+)
 def test_decoder_errors_are_classified_by_cause(exc, cause):
     p = wire.FrameParser(_decoder_raising(exc))
     assert p.feed(hb_frame() + b"\x00") == []
@@ -702,7 +826,9 @@ def test_after_a_bad_frame_parsing_resumes_at_its_end_not_at_a_later_magic():
     assert counters_of(p) == expect(frames_ok=2, crc_errors=1)
 
 
-def _v1_frame(msgid: int, payload: bytes, crc_extra: int, seq: int = 0, sysid: int = 9, compid: int = 1) -> bytes:
+def _v1_frame(
+    msgid: int, payload: bytes, crc_extra: int, seq: int = 0, sysid: int = 9, compid: int = 1
+) -> bytes:
     header = bytes([0xFE, len(payload), seq, sysid, compid, msgid])
     crc = apm1.x25crc(header[1:] + payload + bytes([crc_extra])).crc
     return header + payload + struct.pack("<H", crc)

@@ -12,8 +12,12 @@ def arduplane(type_mask: int) -> tuple[bool, bool, bool, bool]:
     """ArduPlane's GCS_MAVLINK_Plane::handle_set_attitude_target, transcribed independently."""
     m = type_mask ^ 0xFF
     att = m & 0b10000111
-    return (bool(att & 0b10000001) or att == 0b10000000, bool(att & 0b10000010) or att == 0b10000000,
-            bool(att & 0b10000100) or att == 0b10000000, bool(m & 0b01000000))
+    return (
+        bool(att & 0b10000001) or att == 0b10000000,
+        bool(att & 0b10000010) or att == 0b10000000,
+        bool(att & 0b10000100) or att == 0b10000000,
+        bool(m & 0b01000000),
+    )
 
 
 @pytest.mark.parametrize("mask", range(256))

@@ -54,10 +54,15 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from firmware_model.loiter import LOITER_RADIUS_DEFAULT_M, LoiterNavigator, LoiterTarget, height_hold_pitch
-from firmware_model.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMachine
-from firmware_model.params import BY_NAME, PARAMS, param_name
-from firmware_model.sys_status import GPS_STALE_S, sys_status_encode
+from firmware_model.firmware.loiter import (
+    LOITER_RADIUS_DEFAULT_M,
+    LoiterNavigator,
+    LoiterTarget,
+    height_hold_pitch,
+)
+from firmware_model.firmware.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMachine
+from firmware_model.firmware.params import BY_NAME, PARAMS, param_name
+from firmware_model.firmware.sys_status import GPS_STALE_S, sys_status_encode
 from link import wire
 from link.wire import mavlink
 
@@ -68,8 +73,14 @@ MSG_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
 MSG_SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
 STREAMABLE = (MSG_ATTITUDE, MSG_GLOBAL_POSITION_INT, MSG_SYS_STATUS)  # SET_MESSAGE_INTERVAL accepts these
-REQUESTABLE = (MSG_AUTOPILOT_VERSION, MSG_HOME_POSITION, MSG_HEARTBEAT, MSG_ATTITUDE,
-               MSG_GLOBAL_POSITION_INT, MSG_SYS_STATUS)
+REQUESTABLE = (
+    MSG_AUTOPILOT_VERSION,
+    MSG_HOME_POSITION,
+    MSG_HEARTBEAT,
+    MSG_ATTITUDE,
+    MSG_GLOBAL_POSITION_INT,
+    MSG_SYS_STATUS,
+)
 #: the streams as the SR0_* parameters name them (params.py)
 STREAMS = {"position": MSG_GLOBAL_POSITION_INT, "attitude": MSG_ATTITUDE, "sys_status": MSG_SYS_STATUS}
 
@@ -89,7 +100,11 @@ HOLDING_MODE = {
     Mode.RTL: wire.CUSTOM_MODE_RTL,
 }
 #: FS_LONG_ACTN -> the failsafe event (params.py: 0 continue = wings level, 1 RTL, 2 LOITER)
-FAILSAFE_ACTIONS = {0: Event.SETPOINT_TIMEOUT, 1: Event.SETPOINT_TIMEOUT_RTL, 2: Event.SETPOINT_TIMEOUT_LOITER}
+FAILSAFE_ACTIONS = {
+    0: Event.SETPOINT_TIMEOUT,
+    1: Event.SETPOINT_TIMEOUT_RTL,
+    2: Event.SETPOINT_TIMEOUT_LOITER,
+}
 
 STATUSTEXT_KEEP = 32  # announcements kept for logs (all are counted)
 _EPS_S = 1e-6  # due-time tolerance: loop times are sums of float periods
@@ -124,7 +139,9 @@ ENDPOINT_COUNTERS = (
 class EndpointParams:
     """How a vehicle's MAVLink endpoint behaves (defaults and their sources)."""
 
-    failsafe_timeout_s: float = 2.0  # assumed: between PX4 COM_OF_LOSS_T (1 s) and ArduPlane (3 s), hardware.md
+    failsafe_timeout_s: float = (
+        2.0  # assumed: between PX4 COM_OF_LOSS_T (1 s) and ArduPlane (3 s), hardware.md
+    )
     heartbeat_rate_hz: float = 1.0  # confirmed: MAVLink microservice convention, 1 Hz
     position_rate_hz: float = 0.0  # 0: one GLOBAL_POSITION_INT per new GPS fix (EB-85A 5 Hz, paper)
     attitude_rate_hz: float = 0.0  # 0: ATTITUDE only on request
@@ -167,15 +184,19 @@ class EndpointParams:
         positive("sys_status_rate_hz", allow_zero=True)
         positive("param_rate_hz")
         if self.failsafe_action not in FAILSAFE_ACTIONS:
-            raise ValueError(f"endpoint.failsafe_action must be one of {sorted(FAILSAFE_ACTIONS)}; "
-                             f"got {self.failsafe_action!r}")
+            raise ValueError(
+                f"endpoint.failsafe_action must be one of {sorted(FAILSAFE_ACTIONS)}; "
+                f"got {self.failsafe_action!r}"
+            )
         try:
             LoiterTarget((0.0, 0.0), self.loiter_radius_m)
         except ValueError as exc:
             raise ValueError(f"endpoint.loiter_radius_m: {exc}") from None
         positive("tx_slot_period_s", allow_zero=True)
         if self.position_source not in ("fix", "truth"):
-            raise ValueError(f"endpoint.position_source must be 'fix' or 'truth'; got {self.position_source!r}")
+            raise ValueError(
+                f"endpoint.position_source must be 'fix' or 'truth'; got {self.position_source!r}"
+            )
         if self.position_source == "truth" and not self.position_rate_hz:
             raise ValueError("endpoint.position_source 'truth' needs a position_rate_hz > 0")
         if self.initial_mode not in ("CRUISE", "GUIDED"):
@@ -204,11 +225,20 @@ class VehicleEndpoint:
         on (module docstring, "Signing").
     """
 
-    def __init__(self, fleet, index: int, sysid: int, mavlink_version: int = 2,
-                 params: EndpointParams | None = None, now_s: float | None = None,
-                 signing=None) -> None:
+    def __init__(
+        self,
+        fleet,
+        index: int,
+        sysid: int,
+        mavlink_version: int = 2,
+        params: EndpointParams | None = None,
+        now_s: float | None = None,
+        signing=None,
+    ) -> None:
         if not isinstance(sysid, int) or not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
-            raise ValueError(f"sysid must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}")
+            raise ValueError(
+                f"sysid must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}"
+            )
         if not 0 <= index < fleet.n:
             raise ValueError(f"index must be within 0..{fleet.n - 1}; got {index!r}")
         self.fleet = fleet
@@ -216,12 +246,16 @@ class VehicleEndpoint:
         self.sysid = sysid
         self.params = p = params or EndpointParams()
         self.counters: dict[str, int] = {key: 0 for key in ENDPOINT_COUNTERS}
-        self.codec = wire.WireCodec(sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters, signing=signing)
+        self.codec = wire.WireCodec(
+            sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters, signing=signing
+        )
         self.mav = self.codec.mav
         now = fleet.time_s if now_s is None else float(now_s)
         self.mode = ModeMachine(Mode[p.initial_mode], now)
         self.armed = True
-        self.origin_lla = p.origin_lla or tuple(getattr(getattr(fleet, "params", None), "origin_lla", (0.0, 0.0, 0.0)))
+        self.origin_lla = p.origin_lla or tuple(
+            getattr(getattr(fleet, "params", None), "origin_lla", (0.0, 0.0, 0.0))
+        )
         U0, _phi0, theta0, psi0 = fleet.setpoint(index)
         self._trim_theta_rad = theta0  # the fleet starts trimmed: its first pitch setpoint is trim
         self._last_psi_rad = psi0
@@ -248,8 +282,11 @@ class VehicleEndpoint:
             MSG_ATTITUDE: _interval(p.attitude_rate_hz, per_fix=False),
             MSG_SYS_STATUS: _interval(p.sys_status_rate_hz, per_fix=False),
         }
-        self._next_due_s: dict[int, float] = {MSG_GLOBAL_POSITION_INT: now, MSG_ATTITUDE: now,
-                                              MSG_SYS_STATUS: now + (index / fleet.n) / max(p.sys_status_rate_hz, 1.0)}
+        self._next_due_s: dict[int, float] = {
+            MSG_GLOBAL_POSITION_INT: now,
+            MSG_ATTITUDE: now,
+            MSG_SYS_STATUS: now + (index / fleet.n) / max(p.sys_status_rate_hz, 1.0),
+        }
         self._next_slot_s = now  # the first TDMA slot (EndpointParams.tx_slot_period_s)
         self._setpoint_sent_s = now
         self.last_setpoint_latency_s: float | None = None
@@ -376,7 +413,9 @@ class VehicleEndpoint:
         self._timer_ref_s = now_s
         self.counters["setpoints_applied"] += 1
         # from the setpoint's time_boot_ms to its use: its latency when the two clocks agree
-        self.last_setpoint_latency_s = now_s + self.fleet.dt_s - self._setpoint_sent_s  # used by the next tick
+        self.last_setpoint_latency_s = (
+            now_s + self.fleet.dt_s - self._setpoint_sent_s
+        )  # used by the next tick
         if self.mode.state is Mode.FAILSAFE:
             self.mode.fire(Event.SETPOINT, now_s)
             self.counters["failsafe_cleared"] += 1
@@ -417,8 +456,9 @@ class VehicleEndpoint:
             self._send(m)
 
     def _ack(self, command: int, result: int, msg) -> None:
-        self._send(self.mav.command_ack_encode(
-            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        self._send(
+            self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     def _set_mode(self, base_mode: float, custom_mode: float, now_s: float) -> int:
         base = int(base_mode) if math.isfinite(base_mode) else 0
@@ -430,12 +470,16 @@ class VehicleEndpoint:
         else:
             event = None
         if event is None:
-            self._statustext(mavlink.MAV_SEVERITY_WARNING,
-                             f"Mode change refused: base {base} custom {custom_mode:g}", now_s)
+            self._statustext(
+                mavlink.MAV_SEVERITY_WARNING,
+                f"Mode change refused: base {base} custom {custom_mode:g}",
+                now_s,
+            )
             return mavlink.MAV_RESULT_DENIED
         if event in (Event.SET_LOITER, Event.SET_RTL) and self.fleet.latest_fix(self.index) is None:
-            self._statustext(mavlink.MAV_SEVERITY_WARNING,
-                             f"Mode {event.name[4:]} refused: no GPS fix", now_s)
+            self._statustext(
+                mavlink.MAV_SEVERITY_WARNING, f"Mode {event.name[4:]} refused: no GPS fix", now_s
+            )
             return mavlink.MAV_RESULT_DENIED  # as ArduPlane refuses position modes without one
         was_failsafe = self.mode.failsafe
         new = self.mode.fire(event, now_s)
@@ -464,8 +508,11 @@ class VehicleEndpoint:
         if interval_us < 0:
             self._intervals_s[msg_id] = None
         elif interval_us == 0:
-            rate = {MSG_GLOBAL_POSITION_INT: self.params.position_rate_hz, MSG_ATTITUDE: self.params.attitude_rate_hz,
-                    MSG_SYS_STATUS: self.params.sys_status_rate_hz}[msg_id]
+            rate = {
+                MSG_GLOBAL_POSITION_INT: self.params.position_rate_hz,
+                MSG_ATTITUDE: self.params.attitude_rate_hz,
+                MSG_SYS_STATUS: self.params.sys_status_rate_hz,
+            }[msg_id]
             self._intervals_s[msg_id] = _interval(rate, per_fix=msg_id == MSG_GLOBAL_POSITION_INT)
         else:
             self._intervals_s[msg_id] = interval_us * 1e-6
@@ -527,8 +574,9 @@ class VehicleEndpoint:
         self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _heartbeat_fields(self) -> dict[str, int]:
-        return wire.heartbeat_fields(self.armed, self.mode.guided, self.mode.failsafe,
-                                     HOLDING_MODE[self.mode.state])
+        return wire.heartbeat_fields(
+            self.armed, self.mode.guided, self.mode.failsafe, HOLDING_MODE[self.mode.state]
+        )
 
     def _heartbeat(self):
         return self.mav.heartbeat_encode(**self._heartbeat_fields())
@@ -553,18 +601,31 @@ class VehicleEndpoint:
         return pos.encode(self.mav)
 
     def _autopilot_version(self):
-        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)  # PARAM_VALUE: float cast, as ArduPilot
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        )  # PARAM_VALUE: float cast, as ArduPilot
         if self.codec.version == 2:
             caps |= mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         return self.mav.autopilot_version_encode(
-            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
+            caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid
+        )
 
     def _home_position(self):
         lat, lon, alt = self.origin_lla
         return self.mav.home_position_encode(
-            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+        )
 
     def _message(self, msg_id: int, now_s: float):
         if msg_id == MSG_AUTOPILOT_VERSION:
@@ -585,8 +646,9 @@ class VehicleEndpoint:
     def _sys_status(self, now_s: float):
         fix = self.fleet.latest_fix(self.index)
         gps_ok = fix is not None and now_s - fix.time_s <= GPS_STALE_S
-        return sys_status_encode(self.mav, self.avionics, gps_ok, self.mode.navigating,
-                                 bool(self.arming_check), self.counters)
+        return sys_status_encode(
+            self.mav, self.avionics, gps_ok, self.mode.navigating, bool(self.arming_check), self.counters
+        )
 
     # -- parameters (params.py) ---------------------------------------------------------------
     def stream_rate_hz(self, stream: str) -> float:
@@ -607,8 +669,9 @@ class VehicleEndpoint:
     def _param_value(self, index: int):
         spec = PARAMS[index]
         self.counters["param_values_sent"] += 1
-        return self.mav.param_value_encode(spec.name.encode("ascii"), float(spec.get(self)), spec.mav_type,
-                                           len(PARAMS), index)
+        return self.mav.param_value_encode(
+            spec.name.encode("ascii"), float(spec.get(self)), spec.mav_type, len(PARAMS), index
+        )
 
     def _on_param_request_list(self, msg, now_s: float) -> None:
         if not self._addressed(msg.target_system, msg.target_component):
@@ -675,8 +738,9 @@ class VehicleEndpoint:
             pos = here[0]
             centre = (0.0, 0.0) if self.mode.state is Mode.RTL else (float(pos[0]), float(pos[1]))
             self._nav_height_m = -float(pos[2])
-        self.nav = LoiterNavigator(LoiterTarget(centre, self.loiter_radius_m),
-                                   self.fleet.shaper.p.k_psi_per_s, now_s)
+        self.nav = LoiterNavigator(
+            LoiterTarget(centre, self.loiter_radius_m), self.fleet.shaper.p.k_psi_per_s, now_s
+        )
 
     def _poll_navigation(self, now_s: float) -> None:
         here = self._position_now(now_s)
@@ -742,7 +806,9 @@ class VehicleEndpoint:
         if interval is None or now_s + _EPS_S < self._next_due_s[MSG_SYS_STATUS]:
             return
         self._send(self._sys_status(now_s))
-        self._next_due_s[MSG_SYS_STATUS] = _next_due(self._next_due_s[MSG_SYS_STATUS], max(interval, 1e-6), now_s)
+        self._next_due_s[MSG_SYS_STATUS] = _next_due(
+            self._next_due_s[MSG_SYS_STATUS], max(interval, 1e-6), now_s
+        )
 
     def _poll_position(self, now_s: float) -> None:
         interval = self._intervals_s[MSG_GLOBAL_POSITION_INT]

@@ -106,9 +106,7 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from firmware_model.adc import AdcParams
-from firmware_model.airframe import Airframe
-from firmware_model.fixed_point import (
+from firmware_model.firmware.fixed_point import (
     INT32_MAX,
     INT32_MIN,
     STATE_FRAC,
@@ -121,10 +119,12 @@ from firmware_model.fixed_point import (
     to_q,
     wrap_pi_q16,
 )
-from firmware_model.gps import KNOT_MPS, GpsFix, GpsParams
-from firmware_model.imu import ImuParams
-from firmware_model.servo_design import ServoDesign
-from firmware_model.perturbation import PERTURBATION_STATES
+from firmware_model.firmware.perturbation import PERTURBATION_STATES
+from firmware_model.firmware.servo_design import ServoDesign
+from firmware_model.sensors.adc import AdcParams
+from firmware_model.sensors.gps import KNOT_MPS, GpsFix, GpsParams
+from firmware_model.sensors.imu import ImuParams
+from firmware_model.world.airframe import Airframe
 from link.units import GRAVITY_MPS2
 
 IFACE_STATES = PERTURBATION_STATES  # the interface order [u, w, q, theta, v, p, r, phi, psi]
@@ -174,14 +174,21 @@ class EstimatorParams:
     riccati_periods: int = 400  # iterations of the periodic Riccati recursion (converges)
 
     @classmethod
-    def turbulence(cls) -> "EstimatorParams":
+    def turbulence(cls) -> EstimatorParams:
         """Preset for flight in Dryden turbulence (``wind.py``): trusts the gyro more."""
-        return cls(angular_accel_noise_rps2=1.0, accel_noise_mps2=0.1, gyro_bias_walk_rps=0.0002,
-                   sigma_accel_theta_rad=0.5, sigma_accel_phi_rad=0.5)
+        return cls(
+            angular_accel_noise_rps2=1.0,
+            accel_noise_mps2=0.1,
+            gyro_bias_walk_rps=0.0002,
+            sigma_accel_theta_rad=0.5,
+            sigma_accel_phi_rad=0.5,
+        )
 
     def __post_init__(self) -> None:
         if int(self.accel_decimation) != self.accel_decimation or self.accel_decimation < 1:
-            raise ValueError(f"EstimatorParams.accel_decimation must be an integer >= 1; got {self.accel_decimation}")
+            raise ValueError(
+                f"EstimatorParams.accel_decimation must be an integer >= 1; got {self.accel_decimation}"
+            )
         for name in (
             "sigma_gyro_rps",
             "sigma_accel_theta_rad",
@@ -270,7 +277,9 @@ def design_observer(
         )
     D = int(p.accel_decimation)
     if P_ticks % D:
-        raise ValueError(f"EstimatorParams.accel_decimation ({D}) must divide the ticks per GPS fix ({P_ticks})")
+        raise ValueError(
+            f"EstimatorParams.accel_decimation ({D}) must divide the ticks per GPS fix ({P_ticks})"
+        )
     U0 = airframe.U0_mps
     Ad, Bd = _internal_model(design)
 
@@ -379,11 +388,15 @@ class AttitudeConstants:
     invg: int  # 1/g in Q(invg_frac)
 
     @classmethod
-    def for_airframe(cls, airframe: Airframe) -> "AttitudeConstants":
+    def for_airframe(cls, airframe: Airframe) -> AttitudeConstants:
         f, inv = _const_q(1.0 / GRAVITY_MPS2)
         U0, th0 = airframe.U0_mps, airframe.theta0_rad
         return cls(
-            int(to_q(U0, STATE_FRAC)), int(to_q(U0 * math.tan(th0), STATE_FRAC)), int(to_q(th0, STATE_FRAC)), f, inv
+            int(to_q(U0, STATE_FRAC)),
+            int(to_q(U0 * math.tan(th0), STATE_FRAC)),
+            int(to_q(th0, STATE_FRAC)),
+            f,
+            inv,
         )
 
 
@@ -418,8 +431,30 @@ def accel_attitude_q16(
 
 
 @njit(cache=True)
-def _imu_kernel(counts, xe, Mpred, pred_frac, zero, kg, gyro_frac, L, gain_frac, full,
-                acc_sum, acc_cnt, ka, accel_frac, U0_q, W0_q, th0_q, invg, invg_frac, ax, att, x_out):
+def _imu_kernel(
+    counts,
+    xe,
+    Mpred,
+    pred_frac,
+    zero,
+    kg,
+    gyro_frac,
+    L,
+    gain_frac,
+    full,
+    acc_sum,
+    acc_cnt,
+    ka,
+    accel_frac,
+    U0_q,
+    W0_q,
+    th0_q,
+    invg,
+    invg_frac,
+    ax,
+    att,
+    x_out,
+):
     """Steps 1-3 of the module docstring for n vehicles in one compiled pass; the same integer
     operations, in the same order, as :meth:`FixedPointEstimator.step_reference`."""
     n = counts.shape[0]
@@ -580,11 +615,15 @@ class FixedPointEstimator:
     # -- runtime ------------------------------------------------------------------------
     def gyro_q16(self, counts: np.ndarray) -> np.ndarray:
         """(n, 2) [p, q] Q16 rad/s from (n, 5) counts, calibrated zero, nominal scale."""
-        return (((counts[:, 0:2] << 16) - self.zero_c16[:, 0:2]) * self._kg + (1 << (self._gyro_frac - 1))) >> self._gyro_frac
+        return (
+            ((counts[:, 0:2] << 16) - self.zero_c16[:, 0:2]) * self._kg + (1 << (self._gyro_frac - 1))
+        ) >> self._gyro_frac
 
     def accel_q16(self, mean_c16: np.ndarray) -> np.ndarray:
         """(n, 3) specific force Q16 m/s^2 from mean accelerometer counts in 1/65536 counts."""
-        return ((mean_c16 - self.zero_c16[:, 2:5]) * self._ka + (1 << (self._accel_frac - 1))) >> self._accel_frac
+        return (
+            (mean_c16 - self.zero_c16[:, 2:5]) * self._ka + (1 << (self._accel_frac - 1))
+        ) >> self._accel_frac
 
     def step(self, counts: np.ndarray, fix: GpsFix | None, now_s: float) -> np.ndarray:
         """One loop tick; returns the (n, 9) Q16 state in SERVO_STATES order (a new array).
@@ -601,11 +640,28 @@ class FixedPointEstimator:
         x = np.empty((self.n, NX), dtype=np.int64)
         c = self.att_const
         _imu_kernel(
-            counts, self.xe, self._Mpred, self.pred_frac, self.zero_c16, self._kg, self._gyro_frac,
+            counts,
+            self.xe,
+            self._Mpred,
+            self.pred_frac,
+            self.zero_c16,
+            self._kg,
+            self._gyro_frac,
             self._Li[phase // self.D] if full else self._Lg[phase],
             self.imu_gain_frac if full else self.gyro_gain_frac,
-            full, self._acc_sum, self._acc_cnt, self._ka, self._accel_frac, c.U0_q, c.W0_q, c.theta0_q,
-            c.invg, c.invg_frac, self.ax_gps_q, self.last_accel_attitude_q, x,
+            full,
+            self._acc_sum,
+            self._acc_cnt,
+            self._ka,
+            self._accel_frac,
+            c.U0_q,
+            c.W0_q,
+            c.theta0_q,
+            c.invg,
+            c.invg_frac,
+            self.ax_gps_q,
+            self.last_accel_attitude_q,
+            x,
         )
         if full:
             self._acc_cnt = 0
@@ -652,7 +708,9 @@ class FixedPointEstimator:
         speed_ckn = np.floor(fix.ground_speed_mps / KNOT_MPS * 100.0 + 0.5).astype(np.int64)
         course_cdeg = np.floor(np.degrees(fix.course_rad) * 100.0 + 0.5).astype(np.int64)
         speed = (speed_ckn * self._ckn + (1 << (self._ckn_frac - 17))) >> (self._ckn_frac - 16)
-        chi = wrap_pi_q16((course_cdeg * self._cdeg + (1 << (self._cdeg_frac - 17))) >> (self._cdeg_frac - 16))
+        chi = wrap_pi_q16(
+            (course_cdeg * self._cdeg + (1 << (self._cdeg_frac - 17))) >> (self._cdeg_frac - 16)
+        )
         u_meas = speed - self._U0_q
         beta = (xb[:, 7] * self._invU0 + (1 << (self._invU0_frac - 1))) >> self._invU0_frac
         nu_c = wrap_pi_q16(chi - xb[:, 3] - beta)

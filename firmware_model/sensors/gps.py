@@ -97,7 +97,7 @@ import numpy as np
 import pymap3d
 from numba import njit
 
-from firmware_model.truth import TruthState
+from firmware_model.world.truth import TruthState
 
 KNOT_MPS = 1852.0 / 3600.0
 DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)  # assumed fleet origin (WGS-84 deg, deg, m): the paper gives no site

@@ -23,13 +23,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from firmware_model.servo_design import ChannelServo
+from firmware_model.firmware.servo_design import ChannelServo
 from link.units import wrap_pi
 
 
 @njit(cache=True)
-def _velocity_form_kernel(x, y_ref, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out, wrap_state,
-                          u_min, u_max, u_cmd):
+def _velocity_form_kernel(
+    x, y_ref, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out, wrap_state, u_min, u_max, u_cmd
+):
     """u = u_prev - K1 dx - K2 dt e_prev, saturated; updates x_prev, e_prev, u_prev in place.
 
     The angle wraps are ``link.units.wrap_pi`` written inline (numba cannot call the numpy one)."""
@@ -102,8 +103,19 @@ class FloatServo:
 
     def kernel_state(self) -> tuple:
         """Gains and state arrays in ``_velocity_form_kernel``'s argument order (for fused callers)."""
-        return (self._K1T, self._K2dtT, self._out_idx, self._wrap_out, self._wrap_state, self.u_min,
-                self.u_max, self.x_prev, self.e_prev, self.u_prev, self._u_cmd)
+        return (
+            self._K1T,
+            self._K2dtT,
+            self._out_idx,
+            self._wrap_out,
+            self._wrap_state,
+            self.u_min,
+            self.u_max,
+            self.x_prev,
+            self.e_prev,
+            self.u_prev,
+            self._u_cmd,
+        )
 
     def error(self, x: np.ndarray, y_ref: np.ndarray) -> np.ndarray:
         e = x[:, self._out_idx] - y_ref
@@ -117,8 +129,18 @@ class FloatServo:
         Both returned arrays are owned by the servo and overwritten by the next call.
         """
         _velocity_form_kernel(
-            np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y_ref, dtype=float),
-            self.x_prev, self.e_prev, self.u_prev, self._K1T, self._K2dtT, self._out_idx,
-            self._wrap_out, self._wrap_state, self.u_min, self.u_max, self._u_cmd,
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(y_ref, dtype=float),
+            self.x_prev,
+            self.e_prev,
+            self.u_prev,
+            self._K1T,
+            self._K2dtT,
+            self._out_idx,
+            self._wrap_out,
+            self._wrap_state,
+            self.u_min,
+            self.u_max,
+            self._u_cmd,
         )
         return self._u_cmd, self.u_prev

@@ -136,7 +136,9 @@ def mul_q(a: np.ndarray, fa: int, b: np.ndarray, fb: int, fout: int) -> np.ndarr
     if shift < 0:  # a left shift: saturate first, the shifted product could overflow 64 bits
         k = -shift
         shifted = prod << min(k, 62)
-        return np.where(prod > (INT32_MAX >> k), INT32_MAX, np.where(prod < (INT32_MIN >> k), INT32_MIN, sat32(shifted)))
+        return np.where(
+            prod > (INT32_MAX >> k), INT32_MAX, np.where(prod < (INT32_MIN >> k), INT32_MIN, sat32(shifted))
+        )
     return sat32(rshift_round(prod, shift))
 
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from firmware_model.truth import TruthState
+from firmware_model.world.truth import TruthState
 from link.units import GRAVITY_MPS2
 
 CHANNELS = ("gyro_x", "gyro_y", "accel_x", "accel_y", "accel_z")
@@ -122,9 +122,7 @@ class ImuParams:
 
     def full_scale_si(self) -> np.ndarray:
         """Measurement range per channel in SI units (rad/s, m/s^2)."""
-        return np.array(
-            [math.radians(self.gyro.range_dps)] * 2 + [self.accel.range_g * GRAVITY_MPS2] * 3
-        )
+        return np.array([math.radians(self.gyro.range_dps)] * 2 + [self.accel.range_g * GRAVITY_MPS2] * 3)
 
     def bandwidth_hz(self) -> np.ndarray:
         return np.array([self.gyro.bandwidth_hz] * 2 + [self.accel.bandwidth_hz] * 3)
@@ -237,8 +235,18 @@ def imu_sample(
     else:
         volts = np.empty((n, 5))
         _sample_kernel(
-            truth.body_rates_rps, truth.specific_force_body_mps2, state.sensitivity, state.zero_v,
-            state.lo_v, state.hi_v, state._a, state._one_minus_a, state._drive_sigma, noise, state.volts, volts,
+            truth.body_rates_rps,
+            truth.specific_force_body_mps2,
+            state.sensitivity,
+            state.zero_v,
+            state.lo_v,
+            state.hi_v,
+            state._a,
+            state._one_minus_a,
+            state._drive_sigma,
+            noise,
+            state.volts,
+            volts,
         )
     state.volts = volts
     return ImuVolts(volts)

@@ -33,6 +33,7 @@ from numba import njit
 
 RANDOM_BLOCK = 256  # conversions of random error drawn per Generator call
 
+
 @dataclass(frozen=True)
 class AdcParams:
     """SH7145F A/D converter. Each default says whether it is confirmed or assumed."""

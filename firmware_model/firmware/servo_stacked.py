@@ -16,11 +16,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from firmware_model.airframe import SURFACES, Airframe, LinearChannel
-from firmware_model.estimator_fixed import IFACE_TO_INTERNAL, SERVO_STATES
-from firmware_model.fixed_point import STATE_FRAC
-from firmware_model.servo_design import ChannelServo, ServoDesign
-from firmware_model.servo_fixed import FixedPointServo
+from firmware_model.firmware.estimator_fixed import IFACE_TO_INTERNAL, SERVO_STATES
+from firmware_model.firmware.fixed_point import STATE_FRAC
+from firmware_model.firmware.servo_design import ChannelServo, ServoDesign
+from firmware_model.firmware.servo_fixed import FixedPointServo
+from firmware_model.world.airframe import SURFACES, Airframe, LinearChannel
 
 SERVO_OUTPUTS = ("u", "theta", "phi", "psi")  # = ref columns [U - U0, theta, phi, psi]
 WRAP_OUTPUTS = tuple(name == "psi" for name in SERVO_OUTPUTS)

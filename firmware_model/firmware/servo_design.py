@@ -31,15 +31,14 @@ eigenvalues that the continuous gains would give if simply run at the loop rate)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import warnings
+from dataclasses import dataclass
 from functools import lru_cache
 
 import control
 import numpy as np
 
-from firmware_model.airframe import Airframe, LinearChannel, load_airframe, zoh
+from firmware_model.world.airframe import Airframe, LinearChannel, load_airframe, zoh
 
 LON_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0)
 LAT_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0, -11.5)
@@ -173,9 +172,7 @@ def servo_report(design: ServoDesign) -> dict:
     for key, servo in (("longitudinal", design.lon), ("lateral", design.lat)):
         rank, needed = rank_test(servo.channel)
         z = servo.closed_loop_z
-        z_emulated = np.linalg.eigvals(
-            _discrete_closed_loop(servo, servo.K1_continuous, servo.K2_continuous)
-        )
+        z_emulated = np.linalg.eigvals(_discrete_closed_loop(servo, servo.K1_continuous, servo.K2_continuous))
         out[key] = {
             "rank_eq15": rank,
             "n_plus_p": needed,
@@ -193,7 +190,7 @@ def servo_report(design: ServoDesign) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the servo design report: ``python -m firmware_model.servo_design [--rate HZ]``."""
+    """Print the servo design report: ``python -m firmware_model.firmware.servo_design [--rate HZ]``."""
     import argparse
     import json
 

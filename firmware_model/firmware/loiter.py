@@ -68,11 +68,18 @@ class LoiterTarget:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_m) and abs(self.radius_m) >= LOITER_RADIUS_MIN_M):
-            raise ValueError(f"loiter radius must be finite with |R| >= {LOITER_RADIUS_MIN_M:g} m; got {self.radius_m!r}")
+            raise ValueError(
+                f"loiter radius must be finite with |R| >= {LOITER_RADIUS_MIN_M:g} m; got {self.radius_m!r}"
+            )
 
 
-def loiter_heading(pos_ne_m: tuple[float, float], target: LoiterTarget, speed_mps: float,
-                   k_psi_per_s: float, gain: float = FIELD_GAIN) -> float:
+def loiter_heading(
+    pos_ne_m: tuple[float, float],
+    target: LoiterTarget,
+    speed_mps: float,
+    k_psi_per_s: float,
+    gain: float = FIELD_GAIN,
+) -> float:
     """Heading setpoint (rad, 0 = north, clockwise, in (-pi, pi]) at ``pos_ne_m`` (module docstring)."""
     dn = pos_ne_m[0] - target.centre_ne_m[0]
     de = pos_ne_m[1] - target.centre_ne_m[1]

@@ -106,7 +106,9 @@ NAVIGATES = frozenset({Mode.LOITER, Mode.RTL})
 #: Accepted mode changes (the operator's, or a ground station's).
 MODE_EVENTS = frozenset({Event.SET_GUIDED, Event.SET_CRUISE, Event.SET_LOITER, Event.SET_RTL})
 #: The command-loss failsafe's events, one per action.
-FAILSAFE_EVENTS = frozenset({Event.SETPOINT_TIMEOUT, Event.SETPOINT_TIMEOUT_LOITER, Event.SETPOINT_TIMEOUT_RTL})
+FAILSAFE_EVENTS = frozenset(
+    {Event.SETPOINT_TIMEOUT, Event.SETPOINT_TIMEOUT_LOITER, Event.SETPOINT_TIMEOUT_RTL}
+)
 
 
 class ModeMachine:

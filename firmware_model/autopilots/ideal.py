@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from firmware_model.airframe import Airframe
-from firmware_model.perturbation import perturbation_kernel, perturbation_states
-from firmware_model.servo import FloatServo, _velocity_form_kernel
-from firmware_model.servo_design import ServoDesign
-from firmware_model.truth import TruthState
+from firmware_model.firmware.perturbation import perturbation_kernel, perturbation_states
+from firmware_model.firmware.servo import FloatServo, _velocity_form_kernel
+from firmware_model.firmware.servo_design import ServoDesign
+from firmware_model.world.airframe import Airframe
+from firmware_model.world.truth import TruthState
 
 
 @njit(cache=True)
@@ -31,13 +31,39 @@ def _ideal_step_kernel(vb, rates, euler, U0, W0, theta0, ref, x, r_lon, r_lat, l
         r_lat[i, 0] = ref[i, 2]
         r_lat[i, 1] = ref[i, 3]
     (K1T, K2dtT, out_idx, wrap_out, wrap_state, u_min, u_max, x_prev, e_prev, u_prev, u_cmd) = lon
-    _velocity_form_kernel(x[:, :4], r_lon, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out,
-                          wrap_state, u_min, u_max, u_cmd)
+    _velocity_form_kernel(
+        x[:, :4],
+        r_lon,
+        x_prev,
+        e_prev,
+        u_prev,
+        K1T,
+        K2dtT,
+        out_idx,
+        wrap_out,
+        wrap_state,
+        u_min,
+        u_max,
+        u_cmd,
+    )
     surf_cmd[:, :2] = u_cmd
     surf[:, :2] = u_prev
     (K1T, K2dtT, out_idx, wrap_out, wrap_state, u_min, u_max, x_prev, e_prev, u_prev, u_cmd) = lat
-    _velocity_form_kernel(x[:, 4:], r_lat, x_prev, e_prev, u_prev, K1T, K2dtT, out_idx, wrap_out,
-                          wrap_state, u_min, u_max, u_cmd)
+    _velocity_form_kernel(
+        x[:, 4:],
+        r_lat,
+        x_prev,
+        e_prev,
+        u_prev,
+        K1T,
+        K2dtT,
+        out_idx,
+        wrap_out,
+        wrap_state,
+        u_min,
+        u_max,
+        u_cmd,
+    )
     surf_cmd[:, 2:] = u_cmd
     surf[:, 2:] = u_prev
 
@@ -87,8 +113,19 @@ class IdealAutopilot:
         """One tick: the same law as ``FloatServo.update`` on both channels, fused in one call."""
         af = self.airframe
         _ideal_step_kernel(
-            truth.vel_body_air_mps, truth.body_rates_rps, truth.euler_rad, af.U0_mps, self._W0,
-            af.theta0_rad, np.ascontiguousarray(ref), self.estimate, self._ref_lon, self._ref_lat,
-            self.lon.kernel_state(), self.lat.kernel_state(), self._surf_cmd, self._surf,
+            truth.vel_body_air_mps,
+            truth.body_rates_rps,
+            truth.euler_rad,
+            af.U0_mps,
+            self._W0,
+            af.theta0_rad,
+            np.ascontiguousarray(ref),
+            self.estimate,
+            self._ref_lon,
+            self._ref_lat,
+            self.lon.kernel_state(),
+            self.lat.kernel_state(),
+            self._surf_cmd,
+            self._surf,
         )
         return self._surf_cmd, self._surf

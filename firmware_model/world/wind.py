@@ -66,7 +66,9 @@ class WindParams:
         if self.w20_mps is not None and not self.w20_mps >= 0:
             raise ValueError(f"WindParams.w20_mps must be >= 0; got {self.w20_mps}")
         if len(self.steady_ned_mps) != 3 or not all(math.isfinite(v) for v in self.steady_ned_mps):
-            raise ValueError(f"WindParams.steady_ned_mps must be three finite numbers; got {self.steady_ned_mps}")
+            raise ValueError(
+                f"WindParams.steady_ned_mps must be three finite numbers; got {self.steady_ned_mps}"
+            )
         if not (self.recompute_tol >= 0 and self.min_airspeed_mps > 0):
             raise ValueError("WindParams.recompute_tol must be >= 0 and min_airspeed_mps > 0")
 

@@ -62,10 +62,10 @@ ARMING_CHECK        INT32         0..1             1: SYS_STATUS reports the pre
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
-from firmware_model.loiter import LOITER_RADIUS_MIN_M
+from firmware_model.firmware.loiter import LOITER_RADIUS_MIN_M
 from link.wire import mavlink
 
 PARAM_ID_LEN = 16  # MAVLink param_id: 16 chars, NUL-padded when shorter
@@ -74,8 +74,16 @@ REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
-INTEGER_TYPES = frozenset({mavlink.MAV_PARAM_TYPE_UINT8, INT8, mavlink.MAV_PARAM_TYPE_UINT16, INT16,
-                           mavlink.MAV_PARAM_TYPE_UINT32, INT32})
+INTEGER_TYPES = frozenset(
+    {
+        mavlink.MAV_PARAM_TYPE_UINT8,
+        INT8,
+        mavlink.MAV_PARAM_TYPE_UINT16,
+        INT16,
+        mavlink.MAV_PARAM_TYPE_UINT32,
+        INT32,
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -112,7 +120,7 @@ class ParamSpec:
         return None if self.check is None else self.check(ep, value)
 
 
-# -- accessors of the vehicle objects (ep: firmware_model.endpoint.VehicleEndpoint) -----------------
+# -- accessors of the vehicle objects (ep: firmware_model.firmware.endpoint.VehicleEndpoint) -----------------
 def _shaper(ep):
     return ep.fleet.shaper
 
@@ -124,6 +132,7 @@ def _shaper_get(attr: str, scale: Callable[[float], float] = float):
 def _shaper_set(attr: str, scale: Callable[[float], float] = float):
     def setter(ep, value: float) -> None:
         getattr(_shaper(ep), attr)[ep.index] = scale(value)
+
     return setter
 
 
@@ -175,39 +184,170 @@ def _check_radius(ep, value: float) -> str | None:
 
 #: The table, in index order (PARAM_VALUE.param_index).
 PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("FS_LONG_TIMEOUT", REAL32, "s", 0.1, 300.0, lambda ep: ep.failsafe_timeout_s, _set_fs_timeout,
-              "command-loss failsafe timeout in GUIDED"),
-    ParamSpec("FS_LONG_ACTN", INT8, "", 0, 2, lambda ep: ep.failsafe_action, _set_fs_action,
-              "failsafe action: 0 wings level (continue), 1 RTL, 2 LOITER"),
-    ParamSpec("SCHED_LOOP_RATE", INT16, "Hz", 0, 2000, lambda ep: ep.fleet.params.loop_rate_hz, None,
-              "the servo is designed for the loop period; set at start (--loop-rate)"),
-    ParamSpec("SR0_POSITION", REAL32, "Hz", -1.0, 50.0, lambda ep: ep.stream_rate_hz("position"),
-              lambda ep, v: ep.set_stream_rate_hz("position", v),
-              "GLOBAL_POSITION_INT rate; 0 one per GPS fix, -1 off"),
-    ParamSpec("SR0_EXTRA1", REAL32, "Hz", 0.0, 50.0, lambda ep: ep.stream_rate_hz("attitude"),
-              lambda ep, v: ep.set_stream_rate_hz("attitude", v), "ATTITUDE rate, 0 off"),
-    ParamSpec("SR0_EXT_STAT", REAL32, "Hz", 0.0, 50.0, lambda ep: ep.stream_rate_hz("sys_status"),
-              lambda ep, v: ep.set_stream_rate_hz("sys_status", v), "SYS_STATUS rate, 0 off"),
-    ParamSpec("AIRSPEED_MIN", REAL32, "m/s", 9.0, 12.5, _shaper_get("U_min"), _shaper_set("U_min"),
-              "the command shaper's speed floor", _check_speed_min),
-    ParamSpec("AIRSPEED_MAX", REAL32, "m/s", 12.5, 17.0, _shaper_get("U_max"), _shaper_set("U_max"),
-              "the command shaper's speed ceiling", _check_speed_max),
-    ParamSpec("AIRSPEED_CRUISE", REAL32, "m/s", 9.0, 17.0, lambda ep: ep.cruise_speed_mps, _set_cruise,
-              "speed of LOITER, RTL and the wings-level failsafe", _check_cruise),
-    ParamSpec("ROLL_LIMIT_DEG", REAL32, "deg", 5.0, 60.0, _shaper_get("phi_max", math.degrees),
-              _shaper_set("phi_max", math.radians), "bank limit of the command shaper"),
-    ParamSpec("PTCH_LIM_MAX_DEG", REAL32, "deg", 1.0, 45.0, _shaper_get("pitch_max", math.degrees),
-              _shaper_set("pitch_max", math.radians), "total-pitch ceiling of the command shaper"),
-    ParamSpec("PTCH_LIM_MIN_DEG", REAL32, "deg", -45.0, -1.0, _shaper_get("pitch_min", math.degrees),
-              _shaper_set("pitch_min", math.radians), "total-pitch floor of the command shaper"),
-    ParamSpec("RLL_RATE_MAX", REAL32, "deg/s", 1.0, 20.0, _shaper_get("roll_rate", math.degrees),
-              _shaper_set("roll_rate", math.radians), "roll-rate limit of the command shaper"),
-    ParamSpec("GPS_RATE_MS", INT16, "ms", 0, 10000, lambda ep: round(1000.0 / ep.fleet.params.gps_rate_hz), None,
-              "the fleet's GPS fixes share one epoch grid; set at start (VehicleParams.gps_rate_hz)"),
-    ParamSpec("WP_LOITER_RAD", INT16, "m", -1000, 1000, lambda ep: ep.loiter_radius_m, _set_loiter_radius,
-              "LOITER / RTL radius, + clockwise", _check_radius),
-    ParamSpec("ARMING_CHECK", INT32, "", 0, 1, lambda ep: ep.arming_check, _set_arming_check,
-              "1: SYS_STATUS reports the pre-arm check; 0: not"),
+    ParamSpec(
+        "FS_LONG_TIMEOUT",
+        REAL32,
+        "s",
+        0.1,
+        300.0,
+        lambda ep: ep.failsafe_timeout_s,
+        _set_fs_timeout,
+        "command-loss failsafe timeout in GUIDED",
+    ),
+    ParamSpec(
+        "FS_LONG_ACTN",
+        INT8,
+        "",
+        0,
+        2,
+        lambda ep: ep.failsafe_action,
+        _set_fs_action,
+        "failsafe action: 0 wings level (continue), 1 RTL, 2 LOITER",
+    ),
+    ParamSpec(
+        "SCHED_LOOP_RATE",
+        INT16,
+        "Hz",
+        0,
+        2000,
+        lambda ep: ep.fleet.params.loop_rate_hz,
+        None,
+        "the servo is designed for the loop period; set at start (--loop-rate)",
+    ),
+    ParamSpec(
+        "SR0_POSITION",
+        REAL32,
+        "Hz",
+        -1.0,
+        50.0,
+        lambda ep: ep.stream_rate_hz("position"),
+        lambda ep, v: ep.set_stream_rate_hz("position", v),
+        "GLOBAL_POSITION_INT rate; 0 one per GPS fix, -1 off",
+    ),
+    ParamSpec(
+        "SR0_EXTRA1",
+        REAL32,
+        "Hz",
+        0.0,
+        50.0,
+        lambda ep: ep.stream_rate_hz("attitude"),
+        lambda ep, v: ep.set_stream_rate_hz("attitude", v),
+        "ATTITUDE rate, 0 off",
+    ),
+    ParamSpec(
+        "SR0_EXT_STAT",
+        REAL32,
+        "Hz",
+        0.0,
+        50.0,
+        lambda ep: ep.stream_rate_hz("sys_status"),
+        lambda ep, v: ep.set_stream_rate_hz("sys_status", v),
+        "SYS_STATUS rate, 0 off",
+    ),
+    ParamSpec(
+        "AIRSPEED_MIN",
+        REAL32,
+        "m/s",
+        9.0,
+        12.5,
+        _shaper_get("U_min"),
+        _shaper_set("U_min"),
+        "the command shaper's speed floor",
+        _check_speed_min,
+    ),
+    ParamSpec(
+        "AIRSPEED_MAX",
+        REAL32,
+        "m/s",
+        12.5,
+        17.0,
+        _shaper_get("U_max"),
+        _shaper_set("U_max"),
+        "the command shaper's speed ceiling",
+        _check_speed_max,
+    ),
+    ParamSpec(
+        "AIRSPEED_CRUISE",
+        REAL32,
+        "m/s",
+        9.0,
+        17.0,
+        lambda ep: ep.cruise_speed_mps,
+        _set_cruise,
+        "speed of LOITER, RTL and the wings-level failsafe",
+        _check_cruise,
+    ),
+    ParamSpec(
+        "ROLL_LIMIT_DEG",
+        REAL32,
+        "deg",
+        5.0,
+        60.0,
+        _shaper_get("phi_max", math.degrees),
+        _shaper_set("phi_max", math.radians),
+        "bank limit of the command shaper",
+    ),
+    ParamSpec(
+        "PTCH_LIM_MAX_DEG",
+        REAL32,
+        "deg",
+        1.0,
+        45.0,
+        _shaper_get("pitch_max", math.degrees),
+        _shaper_set("pitch_max", math.radians),
+        "total-pitch ceiling of the command shaper",
+    ),
+    ParamSpec(
+        "PTCH_LIM_MIN_DEG",
+        REAL32,
+        "deg",
+        -45.0,
+        -1.0,
+        _shaper_get("pitch_min", math.degrees),
+        _shaper_set("pitch_min", math.radians),
+        "total-pitch floor of the command shaper",
+    ),
+    ParamSpec(
+        "RLL_RATE_MAX",
+        REAL32,
+        "deg/s",
+        1.0,
+        20.0,
+        _shaper_get("roll_rate", math.degrees),
+        _shaper_set("roll_rate", math.radians),
+        "roll-rate limit of the command shaper",
+    ),
+    ParamSpec(
+        "GPS_RATE_MS",
+        INT16,
+        "ms",
+        0,
+        10000,
+        lambda ep: round(1000.0 / ep.fleet.params.gps_rate_hz),
+        None,
+        "the fleet's GPS fixes share one epoch grid; set at start (VehicleParams.gps_rate_hz)",
+    ),
+    ParamSpec(
+        "WP_LOITER_RAD",
+        INT16,
+        "m",
+        -1000,
+        1000,
+        lambda ep: ep.loiter_radius_m,
+        _set_loiter_radius,
+        "LOITER / RTL radius, + clockwise",
+        _check_radius,
+    ),
+    ParamSpec(
+        "ARMING_CHECK",
+        INT32,
+        "",
+        0,
+        1,
+        lambda ep: ep.arming_check,
+        _set_arming_check,
+        "1: SYS_STATUS reports the pre-arm check; 0: not",
+    ),
 )
 
 BY_NAME: dict[str, int] = {p.name: i for i, p in enumerate(PARAMS)}

@@ -43,10 +43,10 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 if TYPE_CHECKING:  # annotations only: importing them here would load numba at package import
     import numpy as np
 
-    from firmware_model.airframe import Airframe
-    from firmware_model.gps import GpsFix
-    from firmware_model.servo_design import ServoDesign
-    from firmware_model.truth import TruthState
+    from firmware_model.firmware.servo_design import ServoDesign
+    from firmware_model.sensors.gps import GpsFix
+    from firmware_model.world.airframe import Airframe
+    from firmware_model.world.truth import TruthState
 
 
 @runtime_checkable

@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from firmware_model.airframe import Airframe
-from firmware_model.dynamics import rotation_body_to_ned
-from firmware_model.truth import TruthState
+from firmware_model.world.airframe import Airframe
+from firmware_model.world.dynamics import rotation_body_to_ned
+from firmware_model.world.truth import TruthState
 
 # the interface order of the nine states (the two channels of Eq. 17 stacked)
 PERTURBATION_STATES = ("u", "w", "q", "theta", "v", "p", "r", "phi", "psi")
@@ -51,6 +51,7 @@ def perturbation_states(truth: TruthState, airframe: Airframe) -> np.ndarray:
         R = rotation_body_to_ned(e[:, 0], e[:, 1], e[:, 2])
         vb = np.einsum("nji,nj->ni", R, truth.vel_ned_mps)
     out = np.empty((truth.n, 9))
-    perturbation_kernel(vb, truth.body_rates_rps, truth.euler_rad, airframe.U0_mps,
-                        airframe.W0_mps, airframe.theta0_rad, out)
+    perturbation_kernel(
+        vb, truth.body_rates_rps, truth.euler_rad, airframe.U0_mps, airframe.W0_mps, airframe.theta0_rad, out
+    )
     return out

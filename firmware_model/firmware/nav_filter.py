@@ -35,10 +35,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
-from firmware_model.airframe import Airframe
-from firmware_model.estimator_fixed import AttitudeConstants
-from firmware_model.fixed_point import STATE_FRAC
-from firmware_model.gps import GpsFix, LocalGeodetic
+from firmware_model.firmware.estimator_fixed import AttitudeConstants
+from firmware_model.firmware.fixed_point import STATE_FRAC
+from firmware_model.sensors.gps import GpsFix, LocalGeodetic
+from firmware_model.world.airframe import Airframe
+
 
 @dataclass(frozen=True)
 class PositionReportParams:
@@ -66,7 +67,10 @@ class PositionReportParams:
 
 SINE_TABLE_BITS = 10  # 1024 entries per turn
 _SINE_TABLE = np.array(
-    [int(round(math.sin(2.0 * math.pi * i / 2**SINE_TABLE_BITS) * 2**STATE_FRAC)) for i in range(2**SINE_TABLE_BITS + 1)],
+    [
+        int(round(math.sin(2.0 * math.pi * i / 2**SINE_TABLE_BITS) * 2**STATE_FRAC))
+        for i in range(2**SINE_TABLE_BITS + 1)
+    ],
     dtype=np.int64,
 )
 # Q16 rad -> Q16 table position: (a * _RAD_TO_POS) >> _RAD_TO_POS_FRAC; the constant
@@ -139,7 +143,10 @@ def _nav_kernel(x, p, v_prev, ring, table, c, K_q, p_gps, v_out):
         hd = np.int64(1) << (dt_frac - 1)
         for a in range(3):
             # trapezoid over the tick: the previous and the current velocity estimate
-            p[i, a] = min(max(p[i, a] + (((v_prev[i, a] + v_out[i, a]) * dt_q + hd) >> (dt_frac + 1)), -2147483648), 2147483647)
+            p[i, a] = min(
+                max(p[i, a] + (((v_prev[i, a] + v_out[i, a]) * dt_q + hd) >> (dt_frac + 1)), -2147483648),
+                2147483647,
+            )
             v_prev[i, a] = v_out[i, a]
             ring[slot, i, a] = p[i, a]
     if fix_flag != 0:
@@ -163,8 +170,15 @@ class NavFilter:
     ``fix period / time constant`` per axis (N, E horizontal; D vertical).
     """
 
-    def __init__(self, params: PositionReportParams, airframe: Airframe, n: int, dt_s: float,
-                 gps_rate_hz: float, geo: LocalGeodetic) -> None:
+    def __init__(
+        self,
+        params: PositionReportParams,
+        airframe: Airframe,
+        n: int,
+        dt_s: float,
+        gps_rate_hz: float,
+        geo: LocalGeodetic,
+    ) -> None:
         self.params = params
         self.n = n
         self.dt_s = dt_s
@@ -176,9 +190,17 @@ class NavFilter:
         self._dt_q = int(round(dt_s * 2**self._dt_frac))
         period = 1.0 / gps_rate_hz
         self._K_frac = 30
-        self._K_q = np.array([int(round(min(period / tc, 1.0) * 2**self._K_frac)) for tc in (
-            params.horizontal_time_constant_s, params.horizontal_time_constant_s, params.vertical_time_constant_s)],
-            dtype=np.int64)
+        self._K_q = np.array(
+            [
+                int(round(min(period / tc, 1.0) * 2**self._K_frac))
+                for tc in (
+                    params.horizontal_time_constant_s,
+                    params.horizontal_time_constant_s,
+                    params.vertical_time_constant_s,
+                )
+            ],
+            dtype=np.int64,
+        )
         self._K_one = np.full(3, 1 << self._K_frac, dtype=np.int64)
         self.p_q = np.zeros((n, 3), dtype=np.int64)
         self.v_q = np.zeros((n, 3), dtype=np.int64)
@@ -189,8 +211,23 @@ class NavFilter:
         self.fixes_dropped_late = 0
         self._initialised = False
         self._none = np.zeros((n, 3), dtype=np.int64)
-        self._consts = np.array([0, self._U0_q, self._W0_q, self._th0_q, self._dt_q, self._dt_frac, _RAD_TO_POS,
-                                 _RAD_TO_POS_FRAC, 0, 0, 0, self._K_frac], dtype=np.int64)
+        self._consts = np.array(
+            [
+                0,
+                self._U0_q,
+                self._W0_q,
+                self._th0_q,
+                self._dt_q,
+                self._dt_frac,
+                _RAD_TO_POS,
+                _RAD_TO_POS_FRAC,
+                0,
+                0,
+                0,
+                self._K_frac,
+            ],
+            dtype=np.int64,
+        )
 
     def reset(self, pos_ned_m: np.ndarray, x_q: np.ndarray) -> None:
         """Start dead reckoning from ``pos_ned_m`` (replaced by the first fix) at estimate x_q."""
@@ -236,9 +273,16 @@ class NavFilter:
         vel = self.v_q * (1.0 / 2**STATE_FRAC)
         lat, lon, alt = self.geo.ned_to_lla(pos)
         return replace(
-            fix, time_s=float(now_s), available_s=float(now_s), lat_deg=lat, lon_deg=lon, alt_m=alt,
-            pos_ned_m=pos, ground_speed_mps=np.hypot(vel[:, 0], vel[:, 1]),
-            course_rad=np.mod(np.arctan2(vel[:, 1], vel[:, 0]), 2.0 * math.pi), vel_ned_mps=vel,
+            fix,
+            time_s=float(now_s),
+            available_s=float(now_s),
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=alt,
+            pos_ned_m=pos,
+            ground_speed_mps=np.hypot(vel[:, 0], vel[:, 1]),
+            course_rad=np.mod(np.arctan2(vel[:, 1], vel[:, 0]), 2.0 * math.pi),
+            vel_ned_mps=vel,
         )
 
     @property

@@ -1,6 +1,6 @@
 """The truth side channel: where each emulated vehicle really is, for the bench's safety monitor.
 
-An emulated vehicle knows its true position (``firmware_model/truth.py``); a real one does not,
+An emulated vehicle knows its true position (``firmware_model/world/truth.py``); a real one does not,
 and neither does a ground station, which has only the GPS (GLOBAL_POSITION_INT). The bench
 (``hil/bench``) still wants the true minimum separation between emulated vehicles, as the
 lockstep run reports it (``true_min_separation_m``), so ``firmware-model --truth URL`` sends it
@@ -31,13 +31,22 @@ class TruthReport:
         pos, vel = fleet.truth.pos_ned_m, fleet.truth.vel_ned_mps
         out = bytearray()
         for i, c in enumerate(self.codecs):
-            msg = c.mav.local_position_ned_encode(boot, float(pos[i, 0]), float(pos[i, 1]), float(pos[i, 2]),
-                                                  float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]))
+            msg = c.mav.local_position_ned_encode(
+                boot,
+                float(pos[i, 0]),
+                float(pos[i, 1]),
+                float(pos[i, 2]),
+                float(vel[i, 0]),
+                float(vel[i, 1]),
+                float(vel[i, 2]),
+            )
             out += c.pack(msg)
         for i, ep in enumerate(endpoints):
             applied = ep.counters["setpoints_applied"]
             if applied != self._applied[i] and ep.last_setpoint_latency_s is not None:
                 self._applied[i] = applied
-                msg = self.codecs[i].mav.named_value_float_encode(boot, b"sp_lat", float(ep.last_setpoint_latency_s))
+                msg = self.codecs[i].mav.named_value_float_encode(
+                    boot, b"sp_lat", float(ep.last_setpoint_latency_s)
+                )
                 out += self.codecs[i].pack(msg)
         return bytes(out)

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-
 @dataclass
 class TruthState:
     """Batched truth for n vehicles at time ``time_s``."""
@@ -38,7 +37,7 @@ class TruthState:
     def n(self) -> int:
         return self.pos_ned_m.shape[0]
 
-    def copy(self) -> "TruthState":
+    def copy(self) -> TruthState:
         return TruthState(
             self.time_s,
             self.pos_ned_m.copy(),

@@ -28,8 +28,8 @@ import numpy as np
 import scipy.linalg
 from numba import njit
 
-from firmware_model.airframe import Airframe, zoh
-from firmware_model.truth import TruthState
+from firmware_model.world.airframe import Airframe, zoh
+from firmware_model.world.truth import TruthState
 from link.units import GRAVITY_MPS2
 
 # Stacked state: [u, w, q, theta | v, p, r, phi, psi]
@@ -55,8 +55,33 @@ def rotation_body_to_ned(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) ->
 
 
 @njit(cache=True)
-def _step_kernel(x, pos, vel, xdot, u_cmd, u_out, gust, wind, AdT, BdT, GdT, AT, BT, GT,
-                 u_min, u_max, U0, W0, theta0, dt, euler, rates, vb_air, airspeed, f_body):
+def _step_kernel(
+    x,
+    pos,
+    vel,
+    xdot,
+    u_cmd,
+    u_out,
+    gust,
+    wind,
+    AdT,
+    BdT,
+    GdT,
+    AT,
+    BT,
+    GT,
+    u_min,
+    u_max,
+    U0,
+    W0,
+    theta0,
+    dt,
+    euler,
+    rates,
+    vb_air,
+    airspeed,
+    f_body,
+):
     """One ZOH step of the stacked Eq. 17 model + trapezoid kinematics, in place, n vehicles."""
     n = x.shape[0]
     g = GRAVITY_MPS2  # a module global: numba compiles it in as a constant
@@ -196,26 +221,72 @@ class AirframeDynamics:
         x0 = self.x.copy()
         AdT = np.eye(9)
         zeros = np.zeros_like(self._BdT)
-        _step_kernel(self.x, t.pos_ned_m, t.vel_ned_mps, self._xdot, self.u_applied, self.u_applied,
-                     self.gust_body, self.wind_ned, AdT, zeros, np.zeros_like(self._GdT),
-                     self._AT, self._BT, self._GT, self.u_min, self.u_max, self.U0, self.W0,
-                     self.theta0, 0.0, t.euler_rad, t.body_rates_rps, t.vel_body_air_mps,
-                     t.airspeed_mps, t.specific_force_body_mps2)
+        _step_kernel(
+            self.x,
+            t.pos_ned_m,
+            t.vel_ned_mps,
+            self._xdot,
+            self.u_applied,
+            self.u_applied,
+            self.gust_body,
+            self.wind_ned,
+            AdT,
+            zeros,
+            np.zeros_like(self._GdT),
+            self._AT,
+            self._BT,
+            self._GT,
+            self.u_min,
+            self.u_max,
+            self.U0,
+            self.W0,
+            self.theta0,
+            0.0,
+            t.euler_rad,
+            t.body_rates_rps,
+            t.vel_body_air_mps,
+            t.airspeed_mps,
+            t.specific_force_body_mps2,
+        )
         self.x[:] = x0
         t.pos_ned_m[:] = saved
 
-    def step(self, surf: np.ndarray, wind_ned: np.ndarray | None = None, gust_body: np.ndarray | None = None) -> np.ndarray:
+    def step(
+        self, surf: np.ndarray, wind_ned: np.ndarray | None = None, gust_body: np.ndarray | None = None
+    ) -> np.ndarray:
         """Advance one period with surface commands (n, 4) held; returns what was applied."""
         if wind_ned is not None:
             self.wind_ned[:] = wind_ned
         if gust_body is not None:
             self.gust_body[:] = gust_body
         t = self.truth
-        _step_kernel(self.x, t.pos_ned_m, t.vel_ned_mps, self._xdot, np.asarray(surf, dtype=float),
-                     self.u_applied, self.gust_body, self.wind_ned, self._AdT, self._BdT, self._GdT,
-                     self._AT, self._BT, self._GT, self.u_min, self.u_max, self.U0, self.W0,
-                     self.theta0, self.dt_s, t.euler_rad, t.body_rates_rps, t.vel_body_air_mps,
-                     t.airspeed_mps, t.specific_force_body_mps2)
+        _step_kernel(
+            self.x,
+            t.pos_ned_m,
+            t.vel_ned_mps,
+            self._xdot,
+            np.asarray(surf, dtype=float),
+            self.u_applied,
+            self.gust_body,
+            self.wind_ned,
+            self._AdT,
+            self._BdT,
+            self._GdT,
+            self._AT,
+            self._BT,
+            self._GT,
+            self.u_min,
+            self.u_max,
+            self.U0,
+            self.W0,
+            self.theta0,
+            self.dt_s,
+            t.euler_rad,
+            t.body_rates_rps,
+            t.vel_body_air_mps,
+            t.airspeed_mps,
+            t.specific_force_body_mps2,
+        )
         self.ticks += 1
         t.time_s = self.ticks * self.dt_s
         return self.u_applied

@@ -39,18 +39,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.adc import AdcParams, adc_convert, adc_init
-from firmware_model.airframe import Airframe
-from firmware_model.estimator_fixed import EstimatorParams, FixedPointEstimator
-from firmware_model.fixed_point import OUT_FRAC, STATE_FRAC
-from firmware_model.gps import GpsFix, GpsModel, GpsParams, LocalGeodetic
-from firmware_model.imu import ImuParams, imu_init, imu_sample, stack_truth
-from firmware_model.nav_filter import NavFilter, PositionReportParams
-from firmware_model.perturbation import perturbation_states
-from firmware_model.servo_design import ServoDesign
-from firmware_model.servo_fixed import PwmOutput, PwmParams
-from firmware_model.servo_stacked import ref_bias_q16, stacked_fixed_servo
-from firmware_model.truth import TruthState
+from firmware_model.firmware.estimator_fixed import EstimatorParams, FixedPointEstimator
+from firmware_model.firmware.fixed_point import OUT_FRAC, STATE_FRAC
+from firmware_model.firmware.nav_filter import NavFilter, PositionReportParams
+from firmware_model.firmware.perturbation import perturbation_states
+from firmware_model.firmware.servo_design import ServoDesign
+from firmware_model.firmware.servo_fixed import PwmOutput, PwmParams
+from firmware_model.firmware.servo_stacked import ref_bias_q16, stacked_fixed_servo
+from firmware_model.sensors.adc import AdcParams, adc_convert, adc_init
+from firmware_model.sensors.gps import GpsFix, GpsModel, GpsParams, LocalGeodetic
+from firmware_model.sensors.imu import ImuParams, imu_init, imu_sample, stack_truth
+from firmware_model.world.airframe import Airframe
+from firmware_model.world.truth import TruthState
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,9 @@ class AvionicsParams:
 
     def __post_init__(self) -> None:
         if self.calibration_samples < 1:
-            raise ValueError(f"AvionicsParams.calibration_samples must be >= 1; got {self.calibration_samples}")
+            raise ValueError(
+                f"AvionicsParams.calibration_samples must be >= 1; got {self.calibration_samples}"
+            )
 
 
 class AvionicsAutopilot:

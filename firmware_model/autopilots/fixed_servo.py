@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware_model.airframe import Airframe
-from firmware_model.estimator_fixed import IFACE_TO_INTERNAL
-from firmware_model.fixed_point import STATE_FRAC, to_q
-from firmware_model.perturbation import perturbation_states
-from firmware_model.servo_design import ServoDesign
-from firmware_model.servo_fixed import PwmOutput, PwmParams
-from firmware_model.servo_stacked import ref_bias_q16, stacked_fixed_servo
-from firmware_model.truth import TruthState
+from firmware_model.firmware.estimator_fixed import IFACE_TO_INTERNAL
+from firmware_model.firmware.fixed_point import STATE_FRAC, to_q
+from firmware_model.firmware.perturbation import perturbation_states
+from firmware_model.firmware.servo_design import ServoDesign
+from firmware_model.firmware.servo_fixed import PwmOutput, PwmParams
+from firmware_model.firmware.servo_stacked import ref_bias_q16, stacked_fixed_servo
+from firmware_model.world.airframe import Airframe
+from firmware_model.world.truth import TruthState
 
 
 class FixedServoAutopilot:
@@ -59,5 +59,7 @@ class FixedServoAutopilot:
 
     def step(self, truth: TruthState, ref: np.ndarray, now_s: float) -> tuple[np.ndarray, np.ndarray]:
         x_q = self._state_q(truth)
-        _, _, _, u_cmd, surf = self.servo.update_with_pwm(x_q, np.asarray(ref, dtype=np.float64), self._ref_bias, self.pwm)
+        _, _, _, u_cmd, surf = self.servo.update_with_pwm(
+            x_q, np.asarray(ref, dtype=np.float64), self._ref_bias, self.pwm
+        )
         return u_cmd, surf

@@ -40,9 +40,15 @@ ACCEL = mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
 AHRS = mavlink.MAV_SYS_STATUS_AHRS
 PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-           | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-NAVIGATION = mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+CONTROL = (
+    mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+NAVIGATION = (
+    mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+)
 # No geofence: not present, not enabled, and "healthy" (not breached), as ArduPilot reports a
 # fence that has not failed; ground software (MAVProxy's fence module) reads a clear health bit
 # as a breach.
@@ -58,7 +64,9 @@ AVIONICS_SENSORS: dict[str, int] = {
 COMM_ERROR_COUNTERS = ("crc_errors", "truncated_frames", "bad_flags", "bad_payload")
 
 
-def sensor_bits(avionics: str, gps_healthy: bool, navigating: bool, arming_check: bool) -> tuple[int, int, int]:
+def sensor_bits(
+    avionics: str, gps_healthy: bool, navigating: bool, arming_check: bool
+) -> tuple[int, int, int]:
     """(present, enabled, health) bitmasks of SYS_STATUS for a vehicle's state."""
     sensors = AVIONICS_SENSORS[avionics]
     present = sensors | CONTROL | NAVIGATION | PREARM
@@ -79,8 +87,9 @@ def comm_figures(counters: dict[str, int]) -> tuple[int, int]:
     return min(rate, 10000), min(errors, 0xFFFF)
 
 
-def sys_status_encode(mav, avionics: str, gps_healthy: bool, navigating: bool, arming_check: bool,
-                      counters: dict[str, int]):
+def sys_status_encode(
+    mav, avionics: str, gps_healthy: bool, navigating: bool, arming_check: bool, counters: dict[str, int]
+):
     """The SYS_STATUS message (pymavlink ``mav``) for a vehicle's state."""
     present, enabled, health = sensor_bits(avionics, gps_healthy, navigating, arming_check)
     drop, errors = comm_figures(counters)

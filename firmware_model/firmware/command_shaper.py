@@ -103,8 +103,27 @@ class ShaperParams:
 
 
 @njit(cache=True)
-def _shape_kernel(U_cmd, theta_cmd, psi_cmd, U_ref, theta_ref, psi_ref, r_ref, phi_ref,
-                  U_min, U_max, up, down, pitch_min, pitch_max, pitch_step, tan_phi_max, roll_rate, k_psi, dt):
+def _shape_kernel(
+    U_cmd,
+    theta_cmd,
+    psi_cmd,
+    U_ref,
+    theta_ref,
+    psi_ref,
+    r_ref,
+    phi_ref,
+    U_min,
+    U_max,
+    up,
+    down,
+    pitch_min,
+    pitch_max,
+    pitch_step,
+    tan_phi_max,
+    roll_rate,
+    k_psi,
+    dt,
+):
     """One tick of the shaping above, in place; the wraps are ``link.units.wrap_pi`` inline.
 
     ``U_min``, ``U_max``, ``pitch_min``, ``pitch_max``, ``tan_phi_max``, ``roll_rate``: per
@@ -152,8 +171,9 @@ class CommandShaper:
     the commanded roll); default none of them.
     """
 
-    def __init__(self, n: int, dt_s: float, params: ShaperParams | None = None,
-                 attitude: np.ndarray | None = None) -> None:
+    def __init__(
+        self, n: int, dt_s: float, params: ShaperParams | None = None, attitude: np.ndarray | None = None
+    ) -> None:
         self.p = params or ShaperParams()
         self.n = n
         self.dt_s = dt_s
@@ -169,7 +189,7 @@ class CommandShaper:
         self.phi_ref = np.zeros(n)
         self._pitch_step = np.deg2rad(self.p.pitch_rate_dps) * dt_s
         # Per-vehicle limits (rad, m/s), started from the params; a vehicle's firmware changes
-        # its own at run time (PARAM_SET: firmware_model/params.py).
+        # its own at run time (PARAM_SET: firmware_model/firmware/params.py).
         self.U_min = np.full(n, float(self.p.U_min_mps))
         self.U_max = np.full(n, float(self.p.U_max_mps))
         self.pitch_min = np.full(n, -np.deg2rad(self.p.pitch_max_deg))
@@ -184,8 +204,9 @@ class CommandShaper:
         self.r_ref[:] = 0.0
         self.phi_ref[:] = 0.0
 
-    def update(self, U_cmd: np.ndarray, theta_cmd: np.ndarray, psi_cmd: np.ndarray,
-               phi_cmd: np.ndarray | None = None) -> None:
+    def update(
+        self, U_cmd: np.ndarray, theta_cmd: np.ndarray, psi_cmd: np.ndarray, phi_cmd: np.ndarray | None = None
+    ) -> None:
         """Advance all references one tick towards the commands (arrays of shape (n,)).
 
         ``phi_cmd`` (the commanded roll) is read for the ``attitude`` vehicles only, and needed
@@ -198,13 +219,36 @@ class CommandShaper:
                 raise ValueError("phi_cmd is needed for the vehicles that fly the commanded roll")
             held = (self.psi_ref[idx].copy(), self.r_ref[idx].copy(), self.phi_ref[idx].copy())
         _shape_kernel(
-            np.asarray(U_cmd, dtype=float), np.asarray(theta_cmd, dtype=float),
-            np.asarray(psi_cmd, dtype=float), self.U_ref, self.theta_ref, self.psi_ref,
-            self.r_ref, self.phi_ref, self.U_min, self.U_max, p.accel_mps2, p.decel_mps2,
-            self.pitch_min, self.pitch_max, self._pitch_step, np.tan(self.phi_max), self.roll_rate,
-            p.k_psi_per_s, self.dt_s,
+            np.asarray(U_cmd, dtype=float),
+            np.asarray(theta_cmd, dtype=float),
+            np.asarray(psi_cmd, dtype=float),
+            self.U_ref,
+            self.theta_ref,
+            self.psi_ref,
+            self.r_ref,
+            self.phi_ref,
+            self.U_min,
+            self.U_max,
+            p.accel_mps2,
+            p.decel_mps2,
+            self.pitch_min,
+            self.pitch_max,
+            self._pitch_step,
+            np.tan(self.phi_max),
+            self.roll_rate,
+            p.k_psi_per_s,
+            self.dt_s,
         )
         if idx.size:
             self.psi_ref[idx], self.r_ref[idx], self.phi_ref[idx] = held  # undo the heading law
-            _attitude_kernel(idx, np.asarray(phi_cmd, dtype=float), self.U_ref, self.psi_ref,
-                             self.r_ref, self.phi_ref, np.tan(self.phi_max), self.roll_rate, self.dt_s)
+            _attitude_kernel(
+                idx,
+                np.asarray(phi_cmd, dtype=float),
+                self.U_ref,
+                self.psi_ref,
+                self.r_ref,
+                self.phi_ref,
+                np.tan(self.phi_max),
+                self.roll_rate,
+                self.dt_s,
+            )

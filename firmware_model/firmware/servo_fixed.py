@@ -49,10 +49,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 from numba import njit
 
-from firmware_model.fixed_point import (
+from firmware_model.firmware.fixed_point import (
     INT32_MAX,
     INT32_MIN,
     OUT_FRAC,
@@ -64,14 +63,16 @@ from firmware_model.fixed_point import (
     to_q,
     wrap_pi_q16,
 )
-from firmware_model.servo_design import ChannelServo
+from firmware_model.firmware.servo_design import ChannelServo
 
 
 def _row_formats(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-row fractional bits and the quantized gains (rows x cols), overflow-safe headroom."""
     rows, cols = K.shape
     headroom = max(1, math.ceil(math.log2(cols)))
-    fracs = np.array([frac_bits_for(float(np.max(np.abs(K[i]))), headroom_bits=headroom) for i in range(rows)])
+    fracs = np.array(
+        [frac_bits_for(float(np.max(np.abs(K[i]))), headroom_bits=headroom) for i in range(rows)]
+    )
     Kq = np.stack([to_q(K[i], int(fracs[i])) for i in range(rows)])
     return fracs, Kq
 
@@ -142,9 +143,7 @@ class FixedPointServo:
         """Start from state x with zero error history and input u (default trim, 0)."""
         self.x_prev = np.array(x_q, dtype=np.int64, copy=True)
         self.e_prev = self.error(self.x_prev, y_ref_q)
-        self.u_prev = (
-            np.zeros_like(self.u_prev) if u_q is None else np.array(u_q, dtype=np.int64, copy=True)
-        )
+        self.u_prev = np.zeros_like(self.u_prev) if u_q is None else np.array(u_q, dtype=np.int64, copy=True)
 
     def error(self, x_q: np.ndarray, y_ref_q: np.ndarray) -> np.ndarray:
         e = x_q[:, self._out] - y_ref_q
@@ -167,7 +166,7 @@ class FixedPointServo:
         return u_cmd, u
 
     def update_with_pwm(
-        self, x_q: np.ndarray, ref_si: np.ndarray, ref_bias: np.ndarray, pwm: "PwmOutput"
+        self, x_q: np.ndarray, ref_si: np.ndarray, ref_bias: np.ndarray, pwm: PwmOutput
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Fused tick: y_ref_q = floor(ref_si * 2**16 + ref_bias), then :meth:`update`, then the
         PWM counts and their Q16 value. Returns (u_cmd Q20, PWM counts, applied u Q16, and
@@ -179,18 +178,75 @@ class FixedPointServo:
         u_cmd_si = np.empty((n, m))
         surf_si = np.empty((n, m))
         _servo_pwm_kernel(
-            x_q, ref_si, ref_bias, self.x_prev, self.e_prev, self.u_prev, self._K1qT, self._s1, self._h1,
-            self._K2qT, self._s2, self._h2, self._out_idx, self._wrap_state_mask, self._wrap_out_mask,
-            self.u_min_q, self.u_max_q, pwm.scale_q, pwm._bias, pwm._shift, pwm.c_min, pwm.c_max,
-            pwm._si_per_count_q, pwm._q16_bias, pwm.u_min, pwm.si_per_count, u_cmd, counts, u16, u_cmd_si, surf_si,
+            x_q,
+            ref_si,
+            ref_bias,
+            self.x_prev,
+            self.e_prev,
+            self.u_prev,
+            self._K1qT,
+            self._s1,
+            self._h1,
+            self._K2qT,
+            self._s2,
+            self._h2,
+            self._out_idx,
+            self._wrap_state_mask,
+            self._wrap_out_mask,
+            self.u_min_q,
+            self.u_max_q,
+            pwm.scale_q,
+            pwm._bias,
+            pwm._shift,
+            pwm.c_min,
+            pwm.c_max,
+            pwm._si_per_count_q,
+            pwm._q16_bias,
+            pwm.u_min,
+            pwm.si_per_count,
+            u_cmd,
+            counts,
+            u16,
+            u_cmd_si,
+            surf_si,
         )
         return u_cmd, counts, u16, u_cmd_si, surf_si
 
 
 @njit(cache=True)
-def _servo_pwm_kernel(x, ref_si, ref_bias, x_prev, e_prev, u_prev, K1T, s1, h1, K2T, s2, h2, out_idx,
-                      wrap_state, wrap_out, u_min, u_max, pscale, pbias, pshift, cmin, cmax, spc, q16bias,
-                      surf_min, si_per_count, u_cmd, counts, u16, u_cmd_si, surf_si):
+def _servo_pwm_kernel(
+    x,
+    ref_si,
+    ref_bias,
+    x_prev,
+    e_prev,
+    u_prev,
+    K1T,
+    s1,
+    h1,
+    K2T,
+    s2,
+    h2,
+    out_idx,
+    wrap_state,
+    wrap_out,
+    u_min,
+    u_max,
+    pscale,
+    pbias,
+    pshift,
+    cmin,
+    cmax,
+    spc,
+    q16bias,
+    surf_min,
+    si_per_count,
+    u_cmd,
+    counts,
+    u16,
+    u_cmd_si,
+    surf_si,
+):
     """FixedPointServo.update + PwmOutput.counts + PwmOutput.to_q16 (+ the SI views) for n
     vehicles, in place on the servo's state arrays (same operations, same order)."""
     n, nx = x.shape
