@@ -11,10 +11,10 @@ OUT    ?= out/paper-ideal
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,dev]'
 	touch $(STAMP)
 
-.PHONY: install run lockstep test bench figures mutation
+.PHONY: install run lockstep test check lint types layers wheel docs bench figures mutation
 install: $(STAMP)
 
 run: $(STAMP)
@@ -30,13 +30,32 @@ lockstep: $(STAMP)
 test: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
+# The checks `.ci/run` makes before the tests; each fails CI on its own.
+check: lint types layers docs wheel
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+types: $(STAMP)
+	$(BIN)/mypy
+
+layers: $(STAMP)
+	$(BIN)/lint-imports
+
+docs: $(STAMP)
+	$(BIN)/mkdocs build --strict --quiet --site-dir out/site
+
+wheel: $(STAMP)
+	PYTHON=$(BIN)/python tools/wheel_check.sh
+
 bench: $(STAMP)
 	$(BIN)/python tools/bench_core.py
 
 figures: $(STAMP)
 	$(BIN)/python tools/plot_potentials.py --out out/figures
 
-# Mutation testing (issue 12, docs/mutation.md): mutmut on each module where a silent bug is
+# Mutation testing (docs/mutation.md): mutmut on each module where a silent bug is
 # dangerous, with that module's tests only; prints killed / total per module and writes
 # out/mutation/scores.json. Not part of `make test`: it takes the better part of an hour on 2
 # cores. One module: `$(BIN)/python tools/mutation.py gcs/guidance.py`.
