@@ -9,6 +9,7 @@ speed envelope) arrives as :class:`VehicleFacts`, the vehicle's own published de
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from gcs.guidance import GuidanceParams
@@ -94,7 +95,7 @@ class StationConfig:
         return self.phases[self.phase_index_at(t_s)].pattern
 
 
-def phase_index_at(phases, t_s: float) -> int:
+def phase_index_at(phases: Sequence[Phase], t_s: float) -> int:
     """Index of the schedule phase in force at ``t_s`` (a change at t belongs to the new phase)."""
     idx = 0
     for k, ph in enumerate(phases):

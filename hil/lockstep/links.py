@@ -17,11 +17,15 @@ station computes, ``deliver_commands`` after; ``install`` once before the clock 
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from firmware_model.vehicle import VehicleBatch
 from gcs.formation import FormationGuidance, GuidanceStep
 from hil.lockstep.mavlink_link import MavlinkLink
+
+if TYPE_CHECKING:
+    from hil.fleet_file import FleetConfig
 from link.scheduler import Scheduler
 
 
@@ -35,13 +39,13 @@ class StationLink(Protocol):
 
     def deliver_commands(self, vehicles: VehicleBatch, step: GuidanceStep, now_s: float) -> None: ...
 
-    def finish(self) -> tuple[dict, dict[str, bytes]]: ...
+    def finish(self) -> tuple[dict[str, Any], dict[str, bytes]]: ...
 
 
 class DirectLink:
     """The paper's simulation link: instant guidance, reports from truth or the GPS fixes."""
 
-    def __init__(self, fleet) -> None:
+    def __init__(self, fleet: FleetConfig) -> None:
         self.position_source = fleet.position_source
 
     def install(self, sched: Scheduler, vehicles: VehicleBatch, station: FormationGuidance) -> None:
@@ -60,18 +64,18 @@ class DirectLink:
         c = step.commands
         vehicles.set_setpoints(c.U_mps, c.phi_rad, c.theta_rad, c.psi_rad)
 
-    def finish(self) -> tuple[dict, dict[str, bytes]]:
+    def finish(self) -> tuple[dict[str, Any], dict[str, bytes]]:
         return {}, {}
 
 
 #: ``[link] mode`` -> a factory of the link for a fleet.
-LINKS = {
+LINKS: dict[str, Callable[[FleetConfig], StationLink]] = {
     "direct": DirectLink,
     "mavlink": lambda fleet: MavlinkLink(fleet, radio=False),
     "radio": lambda fleet: MavlinkLink(fleet, radio=True),
 }
 
 
-def link_for(fleet) -> StationLink:
+def link_for(fleet: FleetConfig) -> StationLink:
     """The link a fleet file asks for (``[link] mode``, default "direct")."""
     return LINKS[fleet.link.mode](fleet)
