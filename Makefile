@@ -26,9 +26,14 @@ lockstep: $(STAMP)
 # One BLAS thread per process: the tests run many small numerical processes side by side, and
 # OpenBLAS's threads then only contend (measured: a geodetic fit took 0.4-0.8 s instead of 2 ms
 # on a loaded 2-core machine). Two pytest-xdist workers, one per core; the tests marked
-# `realtime` all run on one of them (tests/conftest.py).
+# `realtime` all run on one of them (tests/conftest.py). pytest's JUnit XML goes to out/junit.xml,
+# and tools/test_report.py turns it into docs/generated/tests.md, the count and time the docs
+# include; it prints nothing, so pytest's summary stays the last line, and pytest's exit code
+# is the target's.
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	rm -f out/junit.xml
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup --junitxml=out/junit.xml; \
+	status=$$?; if [ -s out/junit.xml ]; then $(BIN)/python tools/test_report.py out/junit.xml; fi; exit $$status
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench_core.py
@@ -36,9 +41,10 @@ bench: $(STAMP)
 figures: $(STAMP)
 	$(BIN)/python tools/plot_potentials.py --out out/figures
 
-# Mutation testing (issue 12, docs/mutation.md): mutmut on each module where a silent bug is
+# Mutation testing (docs/mutation.md): mutmut on each module where a silent bug is
 # dangerous, with that module's tests only; prints killed / total per module and writes
-# out/mutation/scores.json. Not part of `make test`: it takes the better part of an hour on 2
+# out/mutation/scores.json, and docs/generated/mutation-scores.json with the table the docs include
+# (docs/generated/mutation.md). Not part of `make test`: it takes the better part of an hour on 2
 # cores. One module: `$(BIN)/python tools/mutation.py gcs/guidance.py`.
 MUTATION_STAMP := $(VENV)/.mutation-stamp
 $(MUTATION_STAMP): $(STAMP) pyproject.toml

@@ -1,10 +1,14 @@
-"""Mutation testing of the modules where a silent bug is dangerous (issue 12), one mutmut run each.
+"""Mutation testing of the modules where a silent bug is dangerous, one mutmut run each.
+
+A suite can pass while single-line bugs planted in these modules go unnoticed; a mutation run
+plants each such bug (a mutant) and counts the ones some test catches.
 
 Usage (``make mutation`` runs the first form; it is not part of ``make test``)::
 
     python tools/mutation.py                      # every module of MODULES, in order
     python tools/mutation.py gcs/guidance.py ...  # only these
     python tools/mutation.py --survivors gcs/guidance.py   # list the surviving mutants' diffs
+    python tools/mutation.py --render             # rewrite docs/generated/mutation.md only
 
 For each module: a fresh mutants directory ``out/mutation/<module>/`` (a copy of the source
 packages and ``tests/``), mutmut (``[tool.mutmut]`` in pyproject.toml) told to mutate only that
@@ -16,6 +20,15 @@ Printed per module, and written to ``out/mutation/scores.json``: killed (a test 
 mutant ran past mutmut's CPU limit: ``timeout``), survived (every test passed), no tests (no
 selected test executes the function), total, and the score ``killed / total``. The equivalent
 mutants, with the reason each cannot be killed, are listed in ``docs/mutation.md``.
+
+The docs' scores come from here, not from retyping: every run also updates the committed record
+``docs/generated/mutation-scores.json`` (per module: mutants, tested, killed, score, the date,
+the seconds, the machine's load average when the module started, ``--max-children``, and the
+kind of run: fresh, ``--resume``, ``--recheck``, time-boxed) and renders it into
+``docs/generated/mutation.md``, the table ``docs/mutation.md`` includes. ``equivalent`` is the
+one figure a run cannot measure (it is the triage's count of the survivors no test can kill):
+the record keeps it from the module's previous entry, and whoever triages edits it there and
+runs ``--render``. A ``note`` (free text) is kept only until the module's next run.
 
 Numba kernels: mutmut never mutates a decorated function (other than ``staticmethod`` /
 ``classmethod``), and the heart of the guidance, the shaper and the servo is ``@njit`` kernels.
@@ -46,6 +59,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = Path("out/mutation")
+RECORD = Path("docs/generated/mutation-scores.json")
+SNIPPET = Path("docs/generated/mutation.md")
 
 # module -> the tests that exercise it in-process (a superset is harmless: mutmut narrows each
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
@@ -187,6 +202,69 @@ def tally(module: str) -> dict:
     }
 
 
+def record_rows(record: dict, rows: list[dict], kind: str, max_children: int, date: str) -> dict:
+    """``record`` (module -> entry, the committed scores) with this run's ``rows`` merged in.
+
+    A recheck or resume adds its seconds to the entry's and keeps its start's load; a fresh
+    run replaces the entry. ``equivalent`` is carried from the previous entry (triage, not
+    measurement); ``note`` is dropped by any run of the module.
+    """
+    merged = {m: dict(e) for m, e in record.items()}
+    for r in rows:
+        old = merged.get(r["module"], {})
+        entry = {
+            "mutants": r["total"],
+            "tested": r["checked"],
+            "killed": r["killed"],
+            "score": round(r["score"], 4),
+            "equivalent": old.get("equivalent"),
+            "date": date,
+            "kind": kind,
+            "seconds": r["seconds"],
+            "load_avg": r["load_avg"],
+            "max_children": max_children,
+        }
+        if kind in ("recheck", "resume") and old.get("seconds") is not None:
+            entry["seconds"] = round(old["seconds"] + r["seconds"], 1)
+            entry["kind"] = f"{old.get('kind', 'fresh')} + {kind}"
+            entry["load_avg"] = old.get("load_avg", r["load_avg"])
+        merged[r["module"]] = entry
+    return merged
+
+
+def render(record: dict) -> str:
+    """The markdown table of ``record``, modules in ``MODULES`` order, then any others."""
+    lines = [
+        "<!-- written by tools/mutation.py from docs/generated/mutation-scores.json; do not edit by hand -->",
+        "",
+        "| module | mutants | tested | killed | score (killed / total) | equivalent "
+        "| killed / non-equivalent | date | run |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---|",
+    ]
+    order = [m for m in MODULES if m in record] + sorted(m for m in record if m not in MODULES)
+    for module in order:
+        e = record[module]
+        eq = e.get("equivalent")
+        non_eq = e["mutants"] - eq if eq is not None else None
+        of_non_eq = f"{100 * e['killed'] / non_eq:.0f} %" if non_eq else "n/a"
+        if e.get("note"):
+            run = e["note"]
+        else:
+            run = f"{e['kind']}, {e['seconds']:.0f} s, load {e['load_avg']:.1f}, --max-children {e['max_children']}"
+        lines.append(
+            f"| {module} | {e['mutants']} | {e['tested']} | {e['killed']} | **{100 * e['score']:.1f} %** "
+            f"| {'?' if eq is None else eq} | {of_non_eq} | {e['date']} | {run} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_docs(record: dict) -> None:
+    """Write the committed record and the snippet the docs include."""
+    (ROOT / RECORD).parent.mkdir(parents=True, exist_ok=True)
+    (ROOT / RECORD).write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+    (ROOT / SNIPPET).write_text(render(record))
+
+
 def survivors(module: str) -> None:
     """Print every mutant that was not killed, with its diff (``mutmut show``)."""
     from mutmut.__main__ import cli
@@ -217,11 +295,19 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="stop each module after this long (interrupted: the rest stay 'not checked')",
     )
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help=f"only rewrite {SNIPPET} from {RECORD} (after editing an 'equivalent' count)",
+    )
     ap.add_argument("--one", help=argparse.SUPPRESS)  # the per-module subprocess
     ap.add_argument("--names", nargs="*", default=[], help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
         return run_one(args.one, args.max_children, args.names)
+    if args.render:
+        write_docs(json.loads((ROOT / RECORD).read_text()))
+        return 0
     modules = args.modules or list(MODULES)
     unknown = [m for m in modules if m not in MODULES]
     if unknown:
@@ -241,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (args.resume or args.recheck):
             shutil.rmtree(ROOT / mutants_dir(module), ignore_errors=True)
         t0 = time.monotonic()
+        load_avg = os.getloadavg()[0]
         child = subprocess.Popen(
             [
                 sys.executable,
@@ -268,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         row = tally(module)
         row["seconds"] = round(elapsed, 1)
+        row["load_avg"] = round(load_avg, 1)
         rows.append(row)
 
     print()
@@ -285,6 +373,12 @@ def main(argv: list[str] | None = None) -> int:
     previous = json.loads(scores.read_text()) if scores.exists() else {}
     previous.update({r["module"]: r for r in rows})
     scores.write_text(json.dumps(previous, indent=1))
+    if rows:
+        kind = "recheck" if args.recheck else "resume" if args.resume else "fresh"
+        if args.minutes is not None:
+            kind += f", time-boxed {args.minutes:g} min"
+        record = json.loads((ROOT / RECORD).read_text()) if (ROOT / RECORD).exists() else {}
+        write_docs(record_rows(record, rows, kind, args.max_children, time.strftime("%Y-%m-%d")))
     return 1 if failed else 0
 
 
