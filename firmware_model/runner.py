@@ -109,7 +109,8 @@ class RealtimeRunner:
         self.wall_elapsed_s = 0.0
         # wall seconds; a tick that starts more than one period late is an overrun
         self.timing = TickStats(period_s=self.period_wall_s, late_threshold=self.period_wall_s)
-        # cold start (issue 8 item 7): the first tick's lateness, and the largest over the first
+        # cold start (a tick that first runs a numba kernel compiles it, and is late by that):
+        # the first tick's lateness, and the largest over the first
         # simulated second (ticks that first run a kernel: a GPS fix, an accelerometer sample),
         # wall seconds, taken before a slip's re-anchoring could report them as on time
         self.first_tick_lateness_s: float | None = None

@@ -21,9 +21,9 @@ velocity relative to the centre. A fixed-wing aircraft changes its velocity only
 (bank, roll-rate limited) or by thrust, so it lags the field; with the paper's stiff C_h = 2
 that lag lets converging vehicles overshoot into each other. The look-ahead is phase lead
 (v_des = -grad F(r + tau v_rel)), i.e. damping: it lifts the paper cluster's minimum
-separation from 0.027 m without it to 0.64 m (see README, "Choices the paper leaves open").
+separation from 0.027 m without it to 0.64 m (docs/design/paper-choices.md, "Look-ahead").
 
-Link law (``[guidance] law = "link"``, issue 10; "paper" above is the baseline). Designed for
+Link law (``[guidance] law = "link"``; "paper" above, the law as printed, is the baseline). Designed for
 the paper's own radio: reports ~0.5 s old at use, commands ~0.5 s in flight, each held for the
 guidance period. It uses only what a real station has: the reports with their time of validity,
 the expected command latency (``command_latency_s``, the link budget's burst time), its own

@@ -1,4 +1,4 @@
-"""Plausibility gates on a vehicle's position reports (issue 9, item 4), sans-IO.
+"""Plausibility gates on a vehicle's position reports, sans-IO.
 
 A GLOBAL_POSITION_INT is a claim made by whoever could key a radio on the channel. Before the
 station flies the formation (Eqs. 1-8) with it, each report of a vehicle passes

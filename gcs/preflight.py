@@ -122,7 +122,7 @@ def loop_margin(
 
     Measured against it (tools/paper_radio_seeds.py, ideal avionics, paper law, 1 Hz radio):
     C_h = 2 and 1 have no margin and the fleet does not settle; C_h = 0.5 has about 34 deg and it
-    settles (README, issue 10).
+    settles (docs/results/paper-radio.md).
     """
     for name, v in (("stiffness_per_s", stiffness_per_s), ("heading_gain_per_s", heading_gain_per_s)):
         if not (np.isfinite(v) and v > 0):

@@ -1,4 +1,4 @@
-"""The formation's shape told apart from its offset (issue 10): centroid, centroid offset, shape
+"""The formation's shape told apart from its offset: centroid, centroid offset, shape
 error and its target, for any set of positions (truth in lockstep, the station's dead-reckoned
 reports in real time). Sans-IO: plain functions of positions and patterns.
 

@@ -4,8 +4,9 @@ A SiK-style modem tells its own host how full its transmit buffer is: RADIO_STAT
 the percentage of the buffer free (``link/radio/radio_status.py``; the emulated MU-2 injects one
 after each HEARTBEAT its host writes). ArduPilot turns it into a slowdown of every stream it
 sends (``GCS_MAVLINK::handle_radio_status``, libraries/GCS_MAVLink/GCS_Common.cpp), and this is
-that rule, applied by the ground station to its setpoint stream (issue 9, item 7: "the station
-backs off on RADIO_STATUS txbuf as ArduPilot does"):
+that rule, applied by the ground station to its setpoint stream, so that a station commanding
+faster than the link carries holds its setpoints back instead of overflowing the ground radio's
+host buffer (where they would be lost or reach the vehicles truncated):
 
 =============  ====================================  ================================
 ``txbuf``      and                                    slowdown

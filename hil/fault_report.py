@@ -1,4 +1,4 @@
-"""What each scripted fault did (the fleet's ``[[fault]]`` tables, issue 9 item 7), from a run's
+"""What each scripted fault did (the fleet's ``[[fault]]`` tables), from a run's
 summary: ``summary["faults"]``, one entry per fault, the same for lockstep and the bench.
 
 - ``radio_outage``: the packets lost on air to it (every radio's ``drops["outage"]``), and per

@@ -1,4 +1,4 @@
-"""Fuzz targets (issue 9, item 6): the four places network or file input reaches, each with the
+"""Fuzz targets: the four places network or file input reaches, each with the
 bar it must keep while being fed garbage.
 
 Sans-IO harnesses around the real cores; randomness is a ``numpy.random.Generator`` passed in,
@@ -83,7 +83,7 @@ _INT_RANGES = {
 
 
 class ServiceLost(AssertionError):
-    """A target stopped serving valid traffic after garbage (the bar of issue 9, item 6)."""
+    """A target stopped serving valid traffic after garbage: garbage may be refused, never lose service."""
 
 
 def _class_of(name: str):

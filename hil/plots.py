@@ -570,7 +570,7 @@ def _phase_samples(t: np.ndarray, starts: np.ndarray) -> list[np.ndarray]:
 
 
 def plot_shape(ts: Mapping[str, np.ndarray], path) -> Figure:
-    """Shape against offset (issue 10): every vehicle's shape error (rho about the fleet's
+    """Shape against offset (the radius error alone mixes the two): every vehicle's shape error (rho about the fleet's
     centroid minus the phase's target), the centroid's offset from the virtual centre (3-D and
     per NED axis), and the radius error about the virtual centre for comparison (same scale as
     the shape error); phase boundaries dotted, each phase's rho_d and target written on top."""

@@ -14,7 +14,7 @@ flies one fleet both ways and compares them. Keys:
   ``max_distance_from_centre_m_at_end`` (3-D), and ``settle_s``: time from the phase start
   until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the rest of
   the phase; null if some vehicle is outside at the phase's end.
-  Shape and offset (issue 10; definitions below): ``target_rho_m``, ``shape_error_m_at_end``
+  Shape and offset (definitions below): ``target_rho_m``, ``shape_error_m_at_end``
   = ``{"median", "max", "per_vehicle"}`` (median and max of |shape error| over vehicles at the
   phase's last sample; ``per_vehicle`` signed), ``shape_settle_s`` (as ``settle_s``, on the
   shape error with the same tolerance), ``centroid_offset_m_at_end``, ``max_centroid_offset_m``
@@ -79,7 +79,7 @@ from firmware_model.world.airframe import SURFACES
 from gcs.shape import shape_series, shape_targets
 
 SETTLE_TOL_M = 1.0
-RING_TOL_M = 1.0  # issue 2: ring phases within 1.0 m of rho_d at the end of the phase
+RING_TOL_M = 1.0  # the paper scenario's check: ring phases within 1.0 m of rho_d at the phase end
 CLUSTER_TOL_M = 2.0  # cluster phase: every UAV within 2.0 m of the centre
 MIN_SEPARATION_M = 0.5
 

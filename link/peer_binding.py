@@ -1,4 +1,4 @@
-"""Who may speak for a system: an address bound on first contact (issue 9, item 3), sans-IO.
+"""Who may speak for a system: an address bound on first contact, sans-IO.
 
 MAVLink frames carry their sender's system id, and anyone on the channel can write any sysid.
 Both ends of the link therefore tie a peer's identity to where its frames come from:

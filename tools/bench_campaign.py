@@ -1,4 +1,4 @@
-"""Benchmarks of campaigns (issue 11, ``gcs sweep``): prints figures, asserts nothing.
+"""Benchmarks of campaigns (``gcs sweep``): prints figures, asserts nothing.
 
     python tools/bench_campaign.py [--workers 2] [--ideal-flights 100] [--paper-flights 40] [--rounds 2]
                                    [--scale 100,1000,10000] [--skip-scale]

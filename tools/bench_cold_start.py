@@ -1,4 +1,4 @@
-"""Cold start (issue 8 item 7): how late the first real-time ticks are. Prints figures, asserts nothing.
+"""Cold start: how late the first real-time ticks are. Prints figures, asserts nothing.
 
     python tools/bench_cold_start.py [--fleet FILE ...] [--runs N] [--speedup K]
 

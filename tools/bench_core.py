@@ -1,16 +1,16 @@
-"""Benchmarks of the physics core (issue 2): prints figures, asserts nothing.
+"""Benchmarks of the physics core: prints figures, asserts nothing.
 
     python tools/bench_core.py [--repeats N]
 
 1. The paper scenario's real-time factor in lockstep (target >= 100x: 30 s simulated in at
    most 0.3 s of wall time at a 100 Hz loop). Wall time is the event loop only; the one-off
    setup (servo design, JIT cache load) is printed beside it.
-   The same with the emulated avionics (issue 3: target >= 100x too).
+   The same with the emulated avionics (target >= 100x too).
 2. ``velocity_field`` time per call for n = 10..10000 with the fitted growth exponent, and the
    peak memory at n = 10000 (tools/bench_potential.py, run as a subprocess so its memory
    figure is its own).
 
-``--all`` then runs issue 8's benchmarks, each a script of its own: ``tools/bench_lockstep.py``
+``--all`` then runs the benchmarks of the full stack and of real time, each a script of its own: ``tools/bench_lockstep.py``
 (the full stack in lockstep, warm and cold, and the whole ``gcs --lockstep`` process),
 ``tools/bench_station.py`` (the real-time station's cost per vehicle) and
 ``tools/bench_cold_start.py`` (the first real-time ticks on a cold and a warm numba cache).
@@ -27,7 +27,7 @@ from pathlib import Path
 
 
 def emulated_variant(cfg):
-    """The paper scenario with the emulated SH7145F avionics (issue 3's lockstep benchmark)."""
+    """The paper scenario with the emulated SH7145F avionics (the lockstep benchmark's second fleet)."""
     import dataclasses
 
     vehicles = tuple(dataclasses.replace(v, avionics="emulated") for v in cfg.vehicles)

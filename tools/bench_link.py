@@ -1,4 +1,4 @@
-"""Benchmarks of the link emulator (issue 4 section 6). Prints figures; asserts nothing.
+"""Benchmarks of the link emulator. Prints figures; asserts nothing.
 
 1. Lockstep: model events per second of the sans-IO RadioNetwork on a virtual clock, and
    model seconds simulated per wall second, for 4 / 10 / 50 radios under full channel load.

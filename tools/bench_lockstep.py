@@ -1,4 +1,4 @@
-"""Benchmarks of ``gcs --lockstep`` (issue 8, "Benchmarks"): prints figures, asserts nothing.
+"""Benchmarks of ``gcs --lockstep``: prints figures, asserts nothing.
 
     python tools/bench_lockstep.py [--fleet FILE] [--repeats N] [--profile] [--process-only]
 

@@ -1,16 +1,17 @@
-"""Bounded memory under a flood of each message kind (issue 9, item 5): prints figures, asserts nothing.
+"""Bounded memory under a flood of each message kind: prints figures, asserts nothing.
 
 Starts a ``firmware-model`` (one vehicle, ``udpin:``) and a real-time ``gcs`` station
 (``examples/paper-ideal.toml``, ``--listen udpin:``) as subprocesses, then floods each over
-loopback UDP, one message kind at a time, for ``--seconds`` each (default 60, the issue's
-figure), and prints the resident set size (psutil) before and after every flood, its growth, and
-at the end the size of the station's ``summary.json``. Targets: at most 10 MiB of growth per
+loopback UDP, one message kind at a time, for ``--seconds`` each (default 60: the length at
+which a station blocked on its full stdout pipe, and a per-update record growing by 2.3 MiB a
+minute at 50 Hz, both showed), and prints the resident set size (psutil) before and after every
+flood, its growth, and at the end the size of the station's ``summary.json``. Targets: at most 10 MiB of growth per
 kind, and a summary under 1 MB.
 
 The flood is sent from one socket that introduces itself first (a ground HEARTBEAT from
 sysid 255 to the vehicle, a vehicle HEARTBEAT per sysid to the station), so the frames are
 not dropped by the identity binding (``link/peer_binding.py``) but reach every handler: the
-worst case for memory. The kinds are those the issue found growing (refused mode changes that
+worst case for memory. The kinds are those once found growing (refused mode changes that
 each raise a STATUSTEXT; alternating heartbeats that each change the link state) and every
 other kind each program handles, plus random bytes.
 

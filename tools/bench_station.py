@@ -1,4 +1,4 @@
-"""The real-time station loop's cost per vehicle (issue 8, "Benchmarks"): prints figures, asserts nothing.
+"""The real-time station loop's cost per vehicle: prints figures, asserts nothing.
 
     python tools/bench_station.py [--n 10,100,250] [--duration S] [--sockets per-vehicle|one] [--profile N]
 

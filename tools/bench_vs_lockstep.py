@@ -1,8 +1,8 @@
-"""The real-time bench against lockstep, side by side, for one fleet at a few seeds (issue 10).
+"""The real-time bench against lockstep, side by side, for one fleet at a few seeds.
 
 For each seed: the lockstep run (``gcs --fleet F --lockstep --seed N``) and the one-command bench
 (``gcs --fleet F --seed N --speedup K``: firmware-model and link-emu as processes, real MAVLink
-bytes over loopback UDP), and the figures issue 10 bounds: each phase's shape error at its end
+bytes over loopback UDP), and the figures whose differences are bounded (docs/guide/bench.md): each phase's shape error at its end
 (max over the vehicles), the centroid offset, the true minimum separation, failsafes,
 collisions, the channel's utilisation and the setpoint latency. It prints one row per run and
 the differences bench - lockstep::
@@ -11,7 +11,7 @@ the differences bench - lockstep::
 
 Real time and lockstep do not fly the same trajectory (the processes' ticks fall at other
 moments than the virtual clock's, so the GPS noise and the guidance meet differently): the
-comparison is statistical, against lockstep's spread over seeds (the README's bounds).
+comparison is statistical, against lockstep's spread over seeds (the bounds in docs/guide/bench.md).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Run-folder checker (issue 9, item 8): do a run's tlog, time series and summary agree?
+"""Run-folder checker: do a run's tlog, time series and summary agree?
 
     .venv/bin/python tools/check_run.py OUT_DIR
 

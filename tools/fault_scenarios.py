@@ -1,4 +1,4 @@
-"""The scripted fault scenarios of issue 9 (item 7) in lockstep, over several seeds: one table.
+"""The scripted fault scenarios (docs/guide/faults.md) in lockstep, over several seeds: one table.
 
     python tools/fault_scenarios.py [--seeds 1-5] [--json]
 

@@ -1,4 +1,4 @@
-"""The fidelity map (issue 10): shape error and true minimum separation against guidance rate.
+"""The fidelity map: shape error and true minimum separation against guidance rate.
 
 For the paper's pattern sequence on the paper's hardware (``examples/paper-radio.toml``:
 emulated avionics, EB-85A GPS, the MU-2-429 radio), flown by the campaign runner over the

@@ -1,4 +1,4 @@
-"""Soak: >= 1 000 000 random and mutated inputs into each place input reaches (issue 9, item 6).
+"""Soak: >= 1 000 000 random and mutated inputs into each place input reaches.
 
 The four targets and their bars are ``hil/fuzz_targets.py``'s: the vehicle endpoint, the
 station endpoint, the link emulator's radio network and the fleet loader. Each runs in its own

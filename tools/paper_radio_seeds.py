@@ -1,6 +1,7 @@
 """Fly a fleet over a range of seeds in lockstep (one process) and print the formation statistics.
 
-This is the script that measures issue 10's targets for ``examples/paper-radio.toml``: per
+This is the script that measures the targets set for ``examples/paper-radio.toml``
+(docs/results/paper-radio.md): per
 phase, at the phase's last sample, the median and worst **shape error** (each vehicle's pattern
 coordinate rho measured about the fleet's own centroid, minus the rho the field's equilibrium
 gives it: ``gcs.preflight.equilibrium``), the median and worst **centroid offset** (fleet
@@ -65,7 +66,7 @@ def equilibrium_rho(config) -> list[np.ndarray]:
 
 
 def seed_figures(config, ts: dict, summary: dict, rho_eq: list[np.ndarray]) -> dict:
-    """The issue-10 figures of one run."""
+    """The figures of one run that the fleet's targets bound (module docstring)."""
     t, pos, centre = ts["t_s"], ts["pos_ned_m"], ts["centre_ned_m"]
     phases = []
     for k, ph in enumerate(config.phases):

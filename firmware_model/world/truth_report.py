@@ -4,7 +4,8 @@ An emulated vehicle knows its true position (``firmware_model/world/truth.py``);
 and neither does a ground station, which has only the GPS (GLOBAL_POSITION_INT). The bench
 (``hil/bench``) still wants the true minimum separation between emulated vehicles, as the
 lockstep run reports it (``true_min_separation_m``), so ``firmware-model --truth URL`` sends it
-on a channel of its own: never the radio, whose budget it would spend (4800 bps, issue 10).
+on a channel of its own: never the radio, whose budget it would spend (4800 bps, two thirds of it
+already used by the formation's own traffic at 1 Hz).
 
 One LOCAL_POSITION_NED per vehicle (its sysid, compid 1), ``time_boot_ms`` the vehicle clock,
 x/y/z the true NED position from the fleet origin (m), vx/vy/vz the true velocity (m/s); and a

@@ -1,8 +1,8 @@
-"""The one-command bench (issue 8): `gcs --fleet F` in real time spawns firmware-model (and
+"""The one-command bench: `gcs --fleet F` in real time spawns firmware-model (and
 link-emu for radio fleets), flies, stops every child, and writes summary.json.
 
 Real processes, real MAVLink bytes over loopback UDP and ptys. Bounds against lockstep are the
-ones stated in the README ("The real-time bench"): the ideal fleet passes the same checks as
+ones stated in docs/guide/bench.md: the ideal fleet passes the same checks as
 the ideal lockstep run; the radio fleet keeps the slotted schedule's rates and has no failsafe.
 """
 
@@ -132,7 +132,7 @@ def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
     code, out, s = b.finish()
     assert code in (0, 1), out[-3000:]
     assert s["runner"] == "realtime" and s["bench"]["spawned"] == ["A", "B", "C"]
-    # the lockstep run's phase-end figures, within 0.1 m (README "The real-time bench": the 20 m
+    # the lockstep run's phase-end figures, within 0.1 m (docs/guide/bench.md: the 20 m
     # ring ends 0.966 m off in lockstep, so its 1.0 m check passes or fails by a few cm)
     for ph, lockstep in zip(s["phases"], (0.0155, 0.6011, 0.9661)):
         err = (
@@ -213,7 +213,7 @@ def test_a_child_that_dies_ends_the_run_with_its_last_words(tmp_path):
 
 
 def test_the_radio_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
-    """README "Real time against lockstep": the first phase of examples/paper-radio.toml (30 s,
+    """docs/guide/bench.md, "Real time against lockstep": the first phase of examples/paper-radio.toml (30 s,
     seed 1) on the bench at 4x and in lockstep: shape error and centroid offset at its end within
     0.1 m, no failsafe, no collision, setpoint latency within 0.1 s of lockstep's 0.475 s."""
     from hil.fleet_file import load_fleet

@@ -1,4 +1,4 @@
-"""The one-command bench with a signing key (issue 9, item 2): ``gcs --fleet F`` where F names
+"""The one-command bench with a signing key: ``gcs --fleet F`` where F names
 ``[signing] key_file`` spawns ``firmware-model --fleet F``, and the key reaches it through the
 fleet file (and ``--signing-key``): every frame on the wire is signed and accepted, nothing is
 refused, every vehicle is flown in GUIDED, and the station's timestamp is kept beside the key."""

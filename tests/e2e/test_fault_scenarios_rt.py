@@ -1,4 +1,4 @@
-"""Scripted faults in real time (issue 9, item 7, the scenarios marked (rt)), real processes on
+"""Scripted faults in real time (those that need real processes and the wall clock), real processes on
 loopback UDP at 2x real time.
 
 - **A 5 s radio outage**, on the bench (``gcs --fleet F``: link-emu and firmware-model spawned,

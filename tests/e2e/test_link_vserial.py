@@ -1,6 +1,6 @@
 """Integrity through virtual serial port pairs (tools/vserial.py), with and without the radio.
 
-Issue 4 section 5: with zero bit-error rate a random byte stream through a pty pair arrives
+Virtual serial ports: with zero bit-error rate a random byte stream through a pty pair arrives
 intact and in order, at the configured rate: 1 MB at a fast air rate, 2 kB at 4800 bps by
 default and 20 kB at 4800 bps under ``-m soak`` (about 40 s of air time). "At the configured
 rate" is checked without a timed assert on this machine's speed: the stream can never arrive

@@ -433,7 +433,7 @@ def test_bad_sysid_is_refused(design):
 
 
 def test_refused_mode_changes_keep_memory_bounded(design):
-    """Regression (issue 9, item 3): a flood of refused mode changes grew the STATUSTEXT log
+    """Regression: a flood of refused mode changes grew the STATUSTEXT log
     7.5 MiB/s; the latest STATUSTEXT_KEEP are kept and every one is counted."""
     from firmware_model.firmware.endpoint import STATUSTEXT_KEEP
 

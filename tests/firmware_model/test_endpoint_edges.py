@@ -1,6 +1,6 @@
 """The vehicle endpoint (firmware_model/firmware/endpoint.py) at its edges: exact answers and boundaries.
 
-What the mutation triage (issue 12) found untested: the exact COMMAND_ACK of every command and
+What the mutation triage (docs/mutation.md) found untested: the exact COMMAND_ACK of every command and
 its refusals, the parameter protocol (list pacing, read by index / name, set / refuse), the
 message intervals and the phase of every stream, the failsafe's exact boundary and its
 announcements, the counters of refused input, and what the endpoint reads of its fleet.

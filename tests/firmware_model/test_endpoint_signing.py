@@ -1,4 +1,4 @@
-"""The vehicle endpoint with a signing key (issue 9, item 2): only correctly signed frames act.
+"""The vehicle endpoint with a signing key: only correctly signed frames act.
 
 A signing ground codec (``link.wire.WireCodec`` with a ``LinkSigning``) and pymavlink's own
 signing (the reference implementation) talk to one vehicle of a real ``VehicleBatch``; an

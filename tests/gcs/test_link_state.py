@@ -89,7 +89,7 @@ def test_any_event_sequence_follows_the_table_or_raises(events):
 
 
 def test_leaving_failsafe_without_ever_a_position_goes_back_to_unknown():
-    """Regression (issue 9, item 1): failsafe -> clean heartbeat before any position report
+    """Regression: failsafe -> clean heartbeat before any position report
     used to make the vehicle LIVE and crash the stale check (``None`` position time)."""
     m = LinkStateMachine(0.0)
     assert m.fire(E.HEARTBEAT_FAILSAFE, 0.1) is S.FAILSAFE
@@ -98,7 +98,7 @@ def test_leaving_failsafe_without_ever_a_position_goes_back_to_unknown():
 
 
 def test_two_forged_heartbeats_do_not_crash_the_ground_endpoint():
-    """Regression (issue 9, item 1): two heartbeats, failsafe then clean, from a listed sysid
+    """Regression: two heartbeats, failsafe then clean, from a listed sysid
     before any GLOBAL_POSITION_INT (a forger, or a station restarted while the vehicles are in
     failsafe and report slowly) raised TypeError in the stale check."""
     from gcs.ground_endpoint import GroundEndpoint
@@ -117,7 +117,7 @@ def test_two_forged_heartbeats_do_not_crash_the_ground_endpoint():
 
 
 def test_the_history_is_bounded_whatever_the_wire_sends():
-    """Regression (issue 9, item 3): alternating heartbeats grew the history without bound
+    """Regression: alternating heartbeats grew the history without bound
     (+504 MiB in 60 s); now the latest HISTORY_KEEP are kept and all are counted."""
     from gcs.link_state import HISTORY_KEEP
 

@@ -1,6 +1,6 @@
 """The tlog writer and reader: flushed per record, and a partial last record reported and dropped.
 
-Regression (issue 9, item 7): after SIGKILL the tlog ended in a partial record, which
+Regression: after SIGKILL the tlog ended in a partial record, which
 ``read_tlog`` rejected ("tlog truncated at byte 473134").
 """
 

@@ -1,8 +1,8 @@
-"""The example fleets of issue 8 item 9, each loaded, preflighted and flown.
+"""The example fleets (``examples/``), each loaded, preflighted and flown.
 
 Per example: the file loads through the one schema; ``gcs check --json`` (the command, run
 in-process) gives the verdicts the file's header promises; a lockstep flight meets the figure
-the README states for it. The figures are measured in the rotated formation frame of Eq. 7
+the docs state for it (docs/guide/fleet-file.md, "Example fleets"). The figures are measured in the rotated formation frame of Eq. 7
 (``r' = R r``, ``R = gcs.dcm.dcm(euler_deg)``) from the run's true positions:
 
 - ``tilted-ring.toml``: at the end of the tilt every vehicle is on the 10 m ring (|l - 10| and

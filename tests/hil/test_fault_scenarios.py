@@ -1,4 +1,4 @@
-"""Scripted faults in lockstep (issue 9, item 7): the paper's fleet over the MU-2 model
+"""Scripted faults in lockstep: the paper's fleet over the MU-2 model
 (``examples/paper-radio.toml``), with a ``[[fault]]`` script or a degraded radio.
 
 Each scenario asserts on safety (the true minimum separation against the fleet's safety

@@ -1,4 +1,4 @@
-"""Issue 3: the fixed-point servo against the floating-point one over the paper scenario.
+"""The fixed-point servo against the floating-point one over the paper scenario.
 
 Both runs see truth (ideal sensors), so the difference is the SH7145F arithmetic alone:
 Q16.16 states, per-row Q-format gains, Q12.20 outputs and the 16-bit timer's PWM

@@ -1,4 +1,4 @@
-"""Every program rejects what any program rejects (issue 7, "one fleet schema").
+"""Every program rejects what any program rejects: the three read one fleet schema.
 
 A malformed fleet file given to ``gcs``, ``firmware-model --fleet`` or ``link-emu --fleet`` (and
 ``link-emu budget --fleet``) is refused with exit code 2 and the same one line,

@@ -1,4 +1,4 @@
-"""The soak of issue 9, item 6, as a test: ``tools/fuzz_soak.py`` with 1 000 000 inputs into each
+"""The fuzzing soak as a test: ``tools/fuzz_soak.py`` with 1 000 000 inputs into each
 of the four targets must keep every bar (exit code 0). Long (about 15-45 min on 2 cores):
 ``pytest -m soak tests/hil/test_fuzz_soak.py``."""
 

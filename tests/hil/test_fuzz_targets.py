@@ -1,4 +1,4 @@
-"""Fuzzing in the default suite (issue 9, item 6): seeded, bounded Hypothesis runs into the four
+"""Fuzzing in the default suite: seeded, bounded Hypothesis runs into the four
 places input reaches, each held to its bar (``hil/fuzz_targets.py``): nothing escapes, and valid
 traffic after the garbage is still served. The long run is ``tools/fuzz_soak.py``."""
 

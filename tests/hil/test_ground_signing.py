@@ -1,4 +1,4 @@
-"""The station with a signing key (issue 9, item 2, "The station"): it signs everything it sends
+"""The station with a signing key: it signs everything it sends
 (one stream per destination, link ID = target sysid), accepts only correctly signed frames
 (RADIO_STATUS excepted), counts the others by kind, and tags what it accepted as signed."""
 

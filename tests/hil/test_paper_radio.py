@@ -1,5 +1,5 @@
-"""Seeded regressions of examples/paper-radio.toml (issue 10) in lockstep, with thresholds from
-the issue's targets. The 20-seed statistics are the campaign's (`gcs sweep --fleet
+"""Seeded regressions of examples/paper-radio.toml in lockstep, with thresholds from the
+fleet's targets (docs/results/paper-radio.md). The 20-seed statistics are the campaign's (`gcs sweep --fleet
 examples/paper-radio.toml --seeds 1-20`), not the suite's.
 
 Measured at seeds 1-20 (default GPS split): shape error at phase ends worst 1.71 / 1.02 / 1.97 m,

@@ -1,4 +1,4 @@
-"""The paper scenario (Figs. 7-8), flown in lockstep: the issue's thresholds, seeded.
+"""The paper scenario (Figs. 7-8), flown in lockstep: the paper's checks, seeded.
 
 These are the reproduction-of-record checks. Tests elsewhere must not loosen them.
 """

@@ -1,6 +1,7 @@
-"""Issue 9, items 2-4: routes and identities, the GUIDED re-request rule, plausibility gates.
+"""Routes and identities, the GUIDED re-request rule, plausibility gates.
 
-Each test first plays the attack or fault the issue found, then checks the station's answer.
+Each test first plays the attack or fault (a forged or misrouted frame, a restarted vehicle, a
+forged report), then checks the station's answer.
 The ground runs against real vehicle endpoints over the in-memory ``Pair`` of
 ``test_ground_vehicle_pair.py`` (no sockets, no clock); the firmware-model's udpin binding runs
 over real loopback UDP.

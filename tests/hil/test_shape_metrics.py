@@ -1,4 +1,4 @@
-"""Shape told from offset (issue 10): centroid offset, shape error and its target, true minimum
+"""Shape told from offset: centroid offset, shape error and its target, true minimum
 separation; the same code for lockstep (truth) and real time (the station's view)."""
 
 from __future__ import annotations

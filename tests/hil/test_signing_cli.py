@@ -1,4 +1,4 @@
-"""Signing on the command lines (issue 9, item 2, "Keys"): ``--signing-key FILE`` of
+"""Signing on the command lines: ``--signing-key FILE`` of
 ``firmware-model`` and ``gcs``, the fleet file's ``[signing] key_file``, a key file that group
 or others can read refused with one line and exit 2; and a real ``firmware-model`` process with
 a key over UDP that answers only correctly signed commands."""
@@ -217,7 +217,7 @@ def test_a_firmware_model_process_with_a_key_answers_only_signed_commands(tmp_pa
 def test_link_emu_budget_of_a_signed_fleet_counts_the_signature_and_says_what_rate_fits(
     repo_root, tmp_path, capsys
 ):
-    """Issue 9, item 2, "The budget": the MU-2 fleet at 1 Hz, signed, is 92 % of the channel;
+    """What signing costs the budget: the MU-2 fleet at 1 Hz, signed, is 92 % of the channel;
     the budget prints the largest rate within the 80 % design limit (0.671 Hz)."""
     from hil.cli import link_emu
 

@@ -1,4 +1,4 @@
-"""Radio outages and a modem without a CRC (link/radio/channel.py, issue 9 item 7): an outage
+"""Radio outages and a modem without a CRC (link/radio/channel.py, as a fleet's ``[[fault]]`` scripts them): an outage
 loses every packet that touches its window at every receiver; without a radio CRC a packet with
 bit errors is delivered with exactly the drawn bits flipped; with one it is dropped."""
 

@@ -1,6 +1,6 @@
 """The MU-2-429 channel model on a virtual clock (lockstep): measured against the analytic model.
 
-Issue 4 section 5 in lockstep: per-frame latency matches the analytic model exactly (to the
+The radio model's contract in lockstep: per-frame latency matches the analytic model exactly (to the
 clock resolution), saturation throughput within 1 %, overload fills the queue and is counted
 with bounded memory, integrity at zero BER, losses at the configured BER within statistical
 bounds; plus the CSMA, half-duplex, channel, FEC, link-budget and RADIO_STATUS behaviour.
