@@ -7,6 +7,7 @@ xfail reasons, and fail with exit 2 and one line on a file that is not JUnit XML
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -55,6 +56,8 @@ def _junit(tmp_path: Path) -> Path:
             str(tmp_path / "test_outcomes.py"),
         ],
         cwd=tmp_path,
+        # the outer run's PYTEST_ADDOPTS, xdist worker ids and the like are not the inner run's
+        env={k: v for k, v in os.environ.items() if not k.startswith("PYTEST")},
         capture_output=True,
         check=False,  # one test fails on purpose
         timeout=120,
