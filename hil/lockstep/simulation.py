@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,8 +36,11 @@ from hil.lockstep.recorder import Recorder
 from hil.summary import summarise
 from link.scheduler import PRIORITY_GUIDANCE, PRIORITY_VEHICLE, Scheduler
 
+if TYPE_CHECKING:
+    from hil.fleet_file import FleetConfig
 
-def build_vehicles(config, rng: np.random.Generator) -> VehicleBatch:
+
+def build_vehicles(config: FleetConfig, rng: np.random.Generator) -> VehicleBatch:
     """The emulated vehicles of a fleet file, placed around the formation centre at t = 0."""
     return VehicleBatch(initial_conditions(config), vehicle_params(config), rng)
 
@@ -53,13 +57,13 @@ def _servo_summary(vehicles: VehicleBatch) -> dict:
 
 @dataclass
 class LockstepResult:
-    config: object  # hil.fleet_file.FleetConfig
+    config: FleetConfig
     timeseries: dict[str, np.ndarray]
     summary: dict
     files: dict[str, bytes] = field(default_factory=dict)  # extra outputs of the link (telemetry.tlog)
 
 
-def run_lockstep(config, link: StationLink | None = None) -> LockstepResult:
+def run_lockstep(config: FleetConfig, link: StationLink | None = None) -> LockstepResult:
     """Fly the fleet file's schedule to its end; returns the time series and the summary."""
     wall0 = time.perf_counter()
     rng = np.random.default_rng(config.seed)
