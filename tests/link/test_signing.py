@@ -81,7 +81,7 @@ def with_timestamp(frame: bytes, ts: int, key: bytes | None = None) -> bytes:
     """``frame`` with its signature block's timestamp replaced; re-signed with ``key`` or left
     with the old (now wrong) signature."""
     body = frame[:-12] + ts.to_bytes(6, "little")
-    sig = signing._stamp_block(key, body) if key is not None else frame[-6:]
+    sig = signing.frames._stamp_block(key, body) if key is not None else frame[-6:]
     return body + sig
 
 

@@ -1,13 +1,10 @@
-"""MAVLink 2 message signing: key files, the signer, the verifier, the persisted timestamp.
+"""MAVLink 2 frame signing: the signer, the verifier and its verdicts (sans-IO cores).
 
-Owns the signing rules of the MAVLink specification (mavlink-devguide
-``en/guide/message_signing.md``, the text of mavlink.io's "Message Signing" page) as sans-IO
-cores: :class:`Signer` turns an unsigned MAVLink 2 frame into a signed one, :class:`Verifier`
-gives one :class:`Verdict` per received frame. Neither reads a clock, a file or a socket; the
-clock is injected (``timestamp_source`` / ``now_timestamp``: callables returning the current
-timestamp in signing units, e.g. ``unix_timestamp_source(time.time)`` in a runner). The thin IO
-pieces are the key file (:func:`load_key_file`, :func:`write_key_file`) and the
-:class:`TimestampStore`. pymavlink's signing (``dialects/v20/common.py``: ``sign_packet``,
+The signing rules of the MAVLink specification (mavlink-devguide ``en/guide/message_signing.md``,
+the text of mavlink.io's "Message Signing" page): :class:`Signer` turns an unsigned MAVLink 2
+frame into a signed one, :class:`Verifier` gives one :class:`Verdict` per received frame.
+Neither reads a clock, a file or a socket; the clock is injected (``timestamp_source`` /
+``now_timestamp``). pymavlink's signing (``dialects/v20/common.py``: ``sign_packet``,
 ``check_signature``) is the reference implementation; the tests check byte-for-byte interop.
 
 The frame (spec)
@@ -41,16 +38,8 @@ Sending (spec "timestamp" rules; ArduPilot ``GCS_Signing.cpp`` @62f4e2174687)
   for replay attacks" (``signing.timestamp = key.timestamp + 60UL * 100UL * 1000UL``).
 - "When a correctly signed message is decoded the timestamp should be replaced by the timestamp
   of the incoming message if that timestamp is greater": :meth:`Signer.observe`.
-- Persistence bound (:class:`TimestampStore`): a timestamp is written, atomically and *before*
-  the frame that carries it is handed out, whenever it is at least ``save_every`` (default
-  3 000 000 units = 30 s, ArduPilot's save period) past the last one written. So every
-  timestamp sent is < written + ``save_every`` <= written + ``margin`` (6 000 000 = 60 s):
-  after a crash or SIGKILL the restarted signer starts above everything sent before, and a
-  second crash right after the restart is covered too (its first frame is written). Writes
-  happen at most once per 30 s of timestamp, i.e. once per 30 s of wall clock (plus one at
-  start and one after a forward clock jump); a timestamp outruns the clock only above 100 000
-  frames/s. The spec's "store two copies, update the smaller" tip is replaced by an atomic
-  ``os.replace``.
+- Why a stored timestamp is safe after a crash (the persistence bound):
+  ``link/signing/timestamps.py``.
 
 Receiving (spec "Accepting signed packets"; order as the C library ``mavlink_helpers.h``)
 --------------------------------------------------------------------------------------
@@ -83,96 +72,25 @@ not signed!": MAVLink 1 frames, which cannot carry a signature, are ``unsigned``
 Bad input on the wire is never raised: a frame whose length does not match its header, or
 with unknown incompatibility flags, is a ``malformed`` verdict. Keys are never logged,
 formatted into messages or shown in ``repr``.
-
-On an endpoint (:class:`LinkSigning`, used by ``link.wire.WireCodec``)
------------------------------------------------------------------------
-One :class:`LinkSigning` per endpoint says everything: the key, the clock, the optional
-timestamp file. The codec signs every frame it packs and verifies every frame it parses; a
-frame whose verdict is not accepted is counted (``signing_<kind>`` among the endpoint's
-counters: ``signing_unsigned``, ``signing_bad_signature``, ``signing_replay``,
-``signing_too_old``, ``signing_malformed``; accepted: ``signing_ok``,
-``signing_unsigned_allowed``) and dropped before any handler sees it, so with a key nothing
-but RADIO_STATUS acts on an endpoint unless correctly signed -- requests included (the spec:
-"All other packets will be rejected if not signed!"; see ``firmware_model/firmware/endpoint.py``).
-
-Link IDs. With ``link_id=None`` (the default) each frame is signed with link ID = its
-``target_system`` (0 for a message without one, as HEARTBEAT): the runners group an
-endpoint's output per destination (``GroundEndpoint.poll``'s keys) and may reorder it
-*between* destinations (sorted keys in lockstep, per-address datagrams in real time), but
-never within one. Every destination's bytes are then one stream (link ID, sysid, compid) whose
-timestamps increase in the order they reach the wire, which the receivers' replay rule needs.
-A receiver keeps a separate last timestamp per link ID, so a frame meant for vehicle 2 can
-never make a frame for vehicle 1 look like a replay.
-
-Per-vehicle keys. A fleet may give each vehicle its own key (``[[vehicle]] signing_key_file``),
-so that one airframe's key, if it is lost, commands no other. The station then signs each
-vehicle's stream with that vehicle's key (``LinkSigning.link_keys``: link ID -> key; its
-HEARTBEAT goes once per vehicle, link ID = the vehicle's sysid, as no key is common) and
-verifies each sender with its own (``LinkSigning.sender_keys``: sysid -> key). A vehicle with
-its own key takes only the frames signed for its link ID or link 0 (``LinkSigning.link_filter``):
-the others on a shared radio are another vehicle's (``other_link``, counted, never verified).
-
-Timestamp files. The station persists its signer's timestamp (:func:`timestamp_file_for`:
-``KEYFILE.gcs-timestamp`` next to the key file), so its timestamps stay monotonic across
-restarts and clock steps back. The vehicles do not persist theirs: their timestamps never lag
-the wall clock (``max(previous + 1, now)``), so a restarted vehicle starts above everything it
-sent before unless the wall clock went back or it sent more than 100 000 frames per second.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
-import os
-import re
-import stat
 import struct
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as _dialect
 
-__all__ = [
-    "KEY_LEN",
-    "SIGNATURE_BLOCK_LEN",
-    "IFLAG_SIGNED",
-    "EPOCH_2015_UNIX_S",
-    "TICKS_PER_S",
-    "TIMESTAMP_MAX",
-    "NEW_STREAM_LIMIT",
-    "RESTART_MARGIN",
-    "SAVE_EVERY",
-    "MAX_STREAMS",
-    "RADIO_STATUS_MSGID",
-    "DEFAULT_ACCEPT_UNSIGNED",
-    "VERDICTS",
-    "SigningKeyError",
-    "TimestampStoreError",
-    "load_key_file",
-    "write_key_file",
-    "key_from_passphrase",
-    "timestamp_from_unix",
-    "unix_timestamp_source",
-    "TimestampStore",
-    "Signer",
-    "Verdict",
-    "Verifier",
-    "LinkSigning",
-    "link_id_of",
-    "timestamp_file_for",
-]
+from link.signing.keys import check_key
+from link.signing.timestamps import TICKS_PER_S, TIMESTAMP_MAX, TimestampStore
 
-KEY_LEN = 32  # spec: "The secret key is 32 bytes of binary data"
 SIGNATURE_BLOCK_LEN = 13  # link ID 1 + timestamp 6 + signature 6 (pymavlink MAVLINK_SIGNATURE_BLOCK_LEN)
 IFLAG_SIGNED = 0x01  # MAVLINK_IFLAG_SIGNED
-EPOCH_2015_UNIX_S = 1420070400  # spec: "an offset in seconds of 1420070400"
-TICKS_PER_S = 100_000  # 10 us units
-TIMESTAMP_MAX = (1 << 48) - 1  # 48-bit field: about 89 years after 2015
 NEW_STREAM_LIMIT = 60 * TICKS_PER_S  # spec: "6 million (one minute)"; C MAVLINK_SIGNING_TIMESTAMP_LIMIT 60
-RESTART_MARGIN = 60 * TICKS_PER_S  # ArduPilot load_signing_key(): stored + 60 s
-SAVE_EVERY = 30 * TICKS_PER_S  # ArduPilot save_signing_timestamp(): every 30 s
 MAX_STREAMS = 256
 RADIO_STATUS_MSGID = _dialect.MAVLINK_MSG_ID_RADIO_STATUS  # 109
 DEFAULT_ACCEPT_UNSIGNED = frozenset({RADIO_STATUS_MSGID})
@@ -193,196 +111,8 @@ _MAGIC_V2 = 0xFD
 _HEADER_V1 = 6
 _HEADER_V2 = 10
 _CRC_LEN = 2
-_HEX_KEY = re.compile(r"[0-9a-fA-F]{64}")
 
 
-class SigningKeyError(ValueError):
-    """A signing key file that cannot be used; the message names the file and the problem."""
-
-
-class TimestampStoreError(ValueError):
-    """A signing timestamp file that cannot be read or written; the message names the file."""
-
-
-# -- keys ----------------------------------------------------------------------------------------
-def _check_key(key) -> bytes:
-    if not isinstance(key, (bytes, bytearray)) or len(key) != KEY_LEN:
-        got = f"{len(key)} bytes" if isinstance(key, (bytes, bytearray)) else type(key).__name__
-        raise ValueError(f"signing key must be {KEY_LEN} bytes; got {got}")
-    return bytes(key)
-
-
-def load_key_file(path) -> bytes:
-    """The 32-byte key in ``path``: 64 hex characters on one line (surrounding whitespace ok).
-
-    Raises :class:`SigningKeyError`, naming the file and the problem, when the file is missing,
-    unreadable, not a regular file, readable or writable by group or others (``mode & 0o077``),
-    or not 64 hex characters. The key itself never appears in a message.
-    """
-    path = Path(path)
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except FileNotFoundError:
-        raise SigningKeyError(f"signing key file {path}: does not exist") from None
-    except OSError as exc:
-        raise SigningKeyError(f"signing key file {path}: cannot be read ({exc.strerror})") from None
-    try:
-        st = os.fstat(fd)  # the file opened, not whatever the name points to by now
-        if not stat.S_ISREG(st.st_mode):
-            raise SigningKeyError(f"signing key file {path}: not a regular file")
-        mode = stat.S_IMODE(st.st_mode)
-        if mode & 0o077:
-            raise SigningKeyError(
-                f"signing key file {path}: mode {mode:#o} lets group or others read or write it; "
-                f"it must be 0o600 or stricter (chmod 600 {path})"
-            )
-        try:
-            raw = os.read(fd, 4096)
-        except OSError as exc:
-            raise SigningKeyError(f"signing key file {path}: cannot be read ({exc.strerror})") from None
-    finally:
-        os.close(fd)
-    try:
-        text = raw.decode("ascii").strip()
-    except UnicodeDecodeError:
-        raise SigningKeyError(f"signing key file {path}: not ASCII; expected 64 hex characters") from None
-    if "\n" in text or "\r" in text:
-        raise SigningKeyError(f"signing key file {path}: more than one line; expected 64 hex characters")
-    if not _HEX_KEY.fullmatch(text):
-        what = f"{len(text)} characters" if len(text) != 64 else "64 characters, not all hex digits"
-        raise SigningKeyError(f"signing key file {path}: holds {what}; expected 64 hex characters")
-    return bytes.fromhex(text)
-
-
-def write_key_file(path, key: bytes) -> None:
-    """Create ``path`` with mode 0o600 holding ``key`` as 64 hex characters and a newline.
-
-    Refuses (SigningKeyError) to overwrite an existing file.
-    """
-    key = _check_key(key)
-    path = Path(path)
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        raise SigningKeyError(f"signing key file {path}: already exists; not overwritten") from None
-    except OSError as exc:
-        raise SigningKeyError(f"signing key file {path}: cannot be created ({exc.strerror})") from None
-    try:
-        os.fchmod(fd, 0o600)  # whatever the umask
-        os.write(fd, (key.hex() + "\n").encode("ascii"))
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def key_from_passphrase(passphrase: str) -> bytes:
-    """SHA-256 of a passphrase: the spec's recommended key, MAVProxy's ``passphrase_to_key``."""
-    return hashlib.sha256(passphrase.encode("ascii")).digest()
-
-
-# -- timestamps ------------------------------------------------------------------------------------
-def timestamp_from_unix(unix_s: float) -> int:
-    """Signing timestamp (10 us since 2015-01-01 00:00:00 UTC) of a Unix time in seconds.
-
-    Times before 2015 give 0 (as pymavlink's ``max(time.time(), epoch_offset)``).
-    """
-    return max(0, int((float(unix_s) - EPOCH_2015_UNIX_S) * TICKS_PER_S))
-
-
-def unix_timestamp_source(clock: Callable[[], float]) -> Callable[[], int]:
-    """A ``timestamp_source`` for :class:`Signer` / :class:`Verifier` from a Unix clock
-    (a runner passes ``time.time``; tests pass a fake)."""
-    return lambda: timestamp_from_unix(clock())
-
-
-class TimestampStore:
-    """The last signing timestamp of one signer, persisted in a file (one decimal line).
-
-    :meth:`resume_timestamp` gives the stored value + ``margin`` (ArduPilot: 60 s);
-    :meth:`record` writes a timestamp atomically when it is at least ``save_every`` (30 s of
-    units) past the last written one; :meth:`save` writes unconditionally. With
-    ``margin >= save_every`` every timestamp handed out is below the next start (module
-    docstring). One file per signer (per link ID).
-    """
-
-    def __init__(self, path, *, save_every: int = SAVE_EVERY, margin: int = RESTART_MARGIN) -> None:
-        if int(save_every) < 1:
-            raise ValueError(f"save_every must be >= 1 timestamp unit; got {save_every!r}")
-        if int(margin) < int(save_every):
-            raise ValueError(
-                f"margin ({margin!r}) must be >= save_every ({save_every!r}), "
-                "else a crash can reuse timestamps"
-            )
-        self.path = Path(path)
-        self.save_every = int(save_every)
-        self.margin = int(margin)
-        self.writes = 0
-        self._saved: int | None = None  # last value written or loaded
-
-    def _read(self) -> int | None:
-        try:
-            text = self.path.read_text(encoding="ascii")
-        except FileNotFoundError:
-            return None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise TimestampStoreError(f"signing timestamp file {self.path}: cannot be read ({exc})") from None
-        try:
-            value = int(text.strip())
-        except ValueError:
-            raise TimestampStoreError(
-                f"signing timestamp file {self.path}: not one decimal integer"
-            ) from None
-        if not 0 <= value <= TIMESTAMP_MAX:
-            raise TimestampStoreError(f"signing timestamp file {self.path}: {value} is outside 0..2**48-1")
-        return value
-
-    def resume_timestamp(self) -> int | None:
-        """The stored timestamp + margin (the lowest timestamp safe to send), or None when no
-        file exists yet. Raises TimestampStoreError for a corrupt file."""
-        stored = self._read()
-        if stored is None:
-            return None
-        self._saved = stored
-        return min(stored + self.margin, TIMESTAMP_MAX)
-
-    def record(self, timestamp: int) -> bool:
-        """Call before sending ``timestamp``; writes it when due. True if it wrote."""
-        if self._saved is not None and timestamp < self._saved + self.save_every:
-            return False
-        self.save(timestamp)
-        return True
-
-    def save(self, timestamp: int) -> None:
-        """Write ``timestamp`` atomically (temporary file, fsync, os.replace); never lowers it."""
-        value = int(timestamp) if self._saved is None else max(int(timestamp), self._saved)
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        try:
-            with open(tmp, "w", encoding="ascii") as fh:
-                fh.write(f"{value}\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, self.path)
-        except OSError as exc:
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
-            raise TimestampStoreError(
-                f"signing timestamp file {self.path}: cannot be written ({exc})"
-            ) from None
-        try:  # make the rename itself durable; not every filesystem allows fsync on a directory
-            dfd = os.open(self.path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
-        self._saved = value
-        self.writes += 1
-
-
-# -- frames ------------------------------------------------------------------------------------------
 def _crc_extra(msgid: int) -> int:
     try:
         return _dialect.mavlink_map[msgid].crc_extra
@@ -422,9 +152,9 @@ class Signer:
         store: TimestampStore | None = None,
         link_keys=None,
     ) -> None:
-        self._key = None if key is None else _check_key(key)
+        self._key = None if key is None else check_key(key)
         # per-vehicle keys: the key of each link ID (one timestamp sequence for all of them)
-        self._link_keys = {int(k): _check_key(v) for k, v in (link_keys or {}).items()}
+        self._link_keys = {int(k): check_key(v) for k, v in (link_keys or {}).items()}
         if self._key is None and not self._link_keys:
             raise ValueError("a Signer needs a key, or a key per link ID")
         if not isinstance(link_id, int) or not 0 <= link_id <= 255:
@@ -553,9 +283,9 @@ class Verifier:
         sender_keys=None,
         link_filter: int | None = None,
     ) -> None:
-        self._key = None if key is None else _check_key(key)
+        self._key = None if key is None else check_key(key)
         # per-vehicle keys: each sender's key by its sysid (a sender without one: ``key``)
-        self._sender_keys = {int(k): _check_key(v) for k, v in (sender_keys or {}).items()}
+        self._sender_keys = {int(k): check_key(v) for k, v in (sender_keys or {}).items()}
         if self._key is None and not self._sender_keys:
             raise ValueError("a Verifier needs a key, or a key per sender")
         # per-vehicle keys, a vehicle: only link 0 and this link ID are its streams
@@ -651,92 +381,3 @@ class Verifier:
             self.counters[self._names["evicted_streams"]] += 1
         self._highest = max(self._highest, ts)
         return "ok"
-
-
-# -- one endpoint's signing ------------------------------------------------------------------------
-def link_id_of(msg) -> int:
-    """The link ID a frame of ``msg`` is signed with: its ``target_system`` (0 when the message
-    has none, or it is out of range); see "Link IDs" in the module docstring."""
-    target = getattr(msg, "target_system", 0)
-    return target if isinstance(target, int) and 0 <= target <= 255 else 0
-
-
-def timestamp_file_for(key_file, owner: str = "gcs") -> Path:
-    """Where ``owner``'s signing timestamp is persisted: ``KEYFILE.<owner>-timestamp``, next to
-    the key file (one per key, so a new key starts afresh)."""
-    key_file = Path(key_file)
-    return key_file.with_name(f"{key_file.name}.{owner}-timestamp")
-
-
-@dataclass(frozen=True)
-class LinkSigning:
-    """How one endpoint signs what it sends and verifies what it hears.
-
-    Parameters
-    ----------
-    key
-        The 32-byte secret key (never in ``repr``).
-    timestamp_source
-        The clock in signing units: ``unix_timestamp_source(time.time)`` in real time, the
-        virtual clock in lockstep.
-    store_path
-        Optional :class:`TimestampStore` file for the signer (the station's).
-    accept_unsigned
-        Message ids accepted without a valid signature (default RADIO_STATUS).
-    link_id
-        None: per frame, the message's target system (:func:`link_id_of`); else this one.
-    link_keys, sender_keys
-        Per-vehicle keys (module docstring), the station's: the key to sign each link ID with,
-        and each sender's (sysid) to verify with; ``key`` may then be None (no common key).
-    link_filter
-        Per-vehicle keys, a vehicle's: its sysid (frames signed for another link ID are
-        ``other_link``).
-    """
-
-    key: bytes | None = field(repr=False)
-    timestamp_source: Callable[[], int] = field(repr=False)
-    store_path: Path | None = None
-    accept_unsigned: frozenset = DEFAULT_ACCEPT_UNSIGNED
-    link_id: int | None = None
-    link_keys: dict | None = field(default=None, repr=False)
-    sender_keys: dict | None = field(default=None, repr=False)
-    link_filter: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.key is not None or not (self.link_keys and self.sender_keys):
-            _check_key(self.key)
-        if not callable(self.timestamp_source):
-            raise ValueError("timestamp_source must be a callable returning a signing timestamp")
-        if self.link_id is not None and not (isinstance(self.link_id, int) and 0 <= self.link_id <= 255):
-            raise ValueError(f"link_id must be None or an integer within 0..255; got {self.link_id!r}")
-
-    def signer(self) -> Signer:
-        """A new :class:`Signer` (resuming from the store, when there is one)."""
-        store = None if self.store_path is None else TimestampStore(self.store_path)
-        return Signer(
-            self.key,
-            0 if self.link_id is None else self.link_id,
-            self.timestamp_source,
-            store=store,
-            link_keys=self.link_keys,
-        )
-
-    def verifier(self, counters: dict[str, int] | None = None, counter_prefix: str = "signing_") -> Verifier:
-        """A new :class:`Verifier` counting into ``counters`` as ``signing_<kind>``."""
-        return Verifier(
-            self.key,
-            accept_unsigned=self.accept_unsigned,
-            now_timestamp=self.timestamp_source,
-            counters=counters,
-            counter_prefix=counter_prefix,
-            sender_keys=self.sender_keys,
-            link_filter=self.link_filter,
-        )
-
-    @property
-    def per_vehicle(self) -> bool:
-        """Per-vehicle keys on the station's side: no key is common, so nothing is broadcast."""
-        return self.key is None
-
-    def link_id_for(self, msg) -> int:
-        return link_id_of(msg) if self.link_id is None else self.link_id
