@@ -60,7 +60,7 @@ t['run_lockstep: setup (vehicles, servo design, JIT cache load)'] = r.summary['s
 t['run_lockstep: event loop (wall_s)'] = r.summary['wall_s']
 t['run_lockstep: summary'] = whole - r.summary['setup_s'] - r.summary['wall_s']
 t1 = time.perf_counter(); write_outputs(r, sys.argv[2], figures=False); t['timeseries.npz/.csv, summary.json'] = time.perf_counter() - t1
-t1 = time.perf_counter(); import hil.plots; t['import hil.plots (matplotlib)'] = time.perf_counter() - t1
+t1 = time.perf_counter(); import hil.plots.run; t['import hil.plots.run (matplotlib)'] = time.perf_counter() - t1
 t1 = time.perf_counter(); hil.plots.plot_run(r.timeseries, sys.argv[2]); t['figures (fig7-9.png)'] = time.perf_counter() - t1
 t['total in the interpreter'] = time.perf_counter() - t0
 print(json.dumps(t))

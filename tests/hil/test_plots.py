@@ -248,3 +248,22 @@ def test_plot_run_wrote_fig7_8_9_from_the_npz(rendered):
     for name in ("fig7", "fig8", "fig9", "shape"):
         assert (rendered["dir"] / f"{name}.png").is_file()
     assert rendered["fig8"]._suptitle.get_text().startswith("Fig. 8. Time histories of UAV B")
+
+
+def test_reading_a_run_does_not_import_matplotlib():
+    # hil.plots draws lazily: the time-series keys and the loader come without matplotlib, the
+    # first figure function brings it (a fresh interpreter: this file has imported it already)
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "from hil.plots import SHAPE_KEYS, TIMESERIES_KEYS, load_timeseries\n"
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported by reading a run'\n"
+        "from hil.plots import plot_fig2\n"
+        "assert plot_fig2.__module__ == 'hil.plots.fields' and 'matplotlib' in sys.modules\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
