@@ -1,4 +1,4 @@
-"""MAVLink 2 signing (link/signing.py), with pymavlink's signing as the reference implementation."""
+"""MAVLink 2 signing (link/signing/), with pymavlink's signing as the reference implementation."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def v2(sysid: int = 255, compid: int = 190) -> mavlink2.MAVLink:
 
 
 def sat_frame(mav=None, i: int = 1) -> bytes:
-    """An unsigned SET_ATTITUDE_TARGET frame (the command the issue's attacker forged)."""
+    """An unsigned SET_ATTITUDE_TARGET frame (the command an attacker forges to steer a vehicle)."""
     mav = mav or v2()
     return bytes(mav.set_attitude_target_encode(i, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5).pack(mav))
 
@@ -507,7 +507,7 @@ def test_sign_refuses_frames_it_cannot_sign():
 # -- the current FrameParser and signed frames ------------------------------------------------------
 def test_current_frame_parser_parses_signed_frames_whole():
     """link/wire.py as it stands: a signed frame (13 bytes longer) is one frame, and a garbage
-    signature passes too -- the parser never checks signatures (issue 9, item 5)."""
+    signature passes too -- the parser never checks signatures (the codec verifies them only when given a LinkSigning)."""
     codec = wire.WireCodec(1, 1)
     unsigned = sat_frame()
     signed = Signer(KEY, 0, clock()).sign(unsigned)

@@ -1,4 +1,4 @@
-"""Per-vehicle signing keys (link/signing.py, "Per-vehicle keys"): the station signs each link ID
+"""Per-vehicle signing keys (link/signing/endpoint.py, "Per-vehicle keys"): the station signs each link ID
 with its vehicle's key and verifies each sender with its own; a vehicle takes only its own link
 (and link 0); one vehicle's key signs nothing another vehicle accepts. pymavlink is the
 reference: what the station signs for B verifies under pymavlink with B's key alone."""
