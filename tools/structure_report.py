@@ -24,12 +24,20 @@ CLASS_LIMIT = 250
 
 def _sources(rev: str | None) -> dict[str, str]:
     if rev is None:
-        return {str(p.relative_to(ROOT)): p.read_text() for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+        return {
+            str(p.relative_to(ROOT)): p.read_text() for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")
+        }
     names = subprocess.run(
-        ["git", "ls-tree", "-r", "--name-only", rev, *PACKAGES], cwd=ROOT, capture_output=True, text=True, check=True
+        ["git", "ls-tree", "-r", "--name-only", rev, *PACKAGES],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout.split()
     return {
-        n: subprocess.run(["git", "show", f"{rev}:{n}"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+        n: subprocess.run(
+            ["git", "show", f"{rev}:{n}"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout
         for n in names
         if n.endswith(".py")
     }
@@ -53,15 +61,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rev", help="a git revision (default: the working tree)")
     args = parser.parse_args(argv)
     sources = _sources(args.rev)
-    big_modules = sorted(((code_lines(t), n) for n, t in sources.items() if code_lines(t) > MODULE_LIMIT), reverse=True)
+    big_modules = sorted(
+        ((code_lines(t), n) for n, t in sources.items() if code_lines(t) > MODULE_LIMIT), reverse=True
+    )
     big_classes = sorted(
-        ((size, f"{n}:{name}") for n, t in sources.items() for name, size in classes(t) if size > CLASS_LIMIT),
+        (
+            (size, f"{n}:{name}")
+            for n, t in sources.items()
+            for name, size in classes(t)
+            if size > CLASS_LIMIT
+        ),
         reverse=True,
     )
     if args.rev is None:
         readme = (ROOT / "README.md").read_text()
     else:
-        readme = subprocess.run(["git", "show", f"{args.rev}:README.md"], cwd=ROOT, capture_output=True, text=True).stdout
+        readme = subprocess.run(
+            ["git", "show", f"{args.rev}:README.md"], cwd=ROOT, capture_output=True, text=True
+        ).stdout
     print(f"modules over {MODULE_LIMIT} lines of code: {len(big_modules)}")
     for size, name in big_modules:
         print(f"  {size:5d}  {name}")
