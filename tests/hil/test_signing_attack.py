@@ -6,7 +6,7 @@ badly signed and replayed commands to every vehicle and positions and heartbeats
 None is accepted: each is refused by kind (``signing_unsigned``, ``signing_bad_signature``,
 ``signing_replay``), every vehicle stays in GUIDED, and the formation's figures are those of the
 run without the attacker. The bound is zero: a refused frame leaves no trace in any state
-(``link/signing.py``: only a correctly signed frame changes the verifier's table), and the
+(``link/signing/frames.py``: only a correctly signed frame changes the verifier's table), and the
 lockstep run is deterministic, so the two runs' time series are equal to the last bit.
 Without the key the same attacker does take the formation apart: it puts a vehicle in LOITER.
 """
