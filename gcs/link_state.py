@@ -1,4 +1,5 @@
-"""The ground station's per-vehicle link state, as a table of data (h11 style).
+"""The ground station's per-vehicle link state, as a table of data (h11 style, on the one
+table-driven machine, ``link.state_table.StateMachine``).
 
 What the ground knows about each vehicle's link, decided only from what arrives on the wire
 (``gcs/ground_endpoint.py`` fires the events; nothing here reads a clock or a socket):
@@ -37,7 +38,8 @@ never become events).
 from __future__ import annotations
 
 import enum
-from collections import deque
+
+from link.state_table import StateMachine
 
 HISTORY_KEEP = 64  # transitions kept per vehicle (the count of all of them is kept too)
 
@@ -89,8 +91,12 @@ HAS_POSITION = frozenset({S.LIVE, S.STALE, S.FAILSAFE})
 del S, E
 
 
-class LinkStateMachine:
-    """One vehicle's link state and its history.
+def _illegal(state: LinkState, event: LinkEvent) -> str:
+    return f"link event {event.name} is illegal in state {state.name}"
+
+
+class LinkStateMachine(StateMachine[LinkState, LinkEvent]):
+    """One vehicle's link state, its history, and the time spent in each state.
 
     Attributes
     ----------
@@ -102,42 +108,34 @@ class LinkStateMachine:
         tests: bounded, since the wire (a flood of alternating heartbeats) drives them.
     transitions : int
         How many transitions changed the state in all.
+    time_in_s : dict of LinkState to float
+        Seconds spent in each state up to the latest event (:meth:`durations`).
     """
 
     def __init__(self, now_s: float = 0.0, initial: LinkState = LinkState.UNKNOWN) -> None:
         if not isinstance(initial, LinkState):
             raise TypeError(f"initial link state must be a LinkState; got {initial!r}")
-        self.state = initial
-        self.since_s = float(now_s)
-        self.history: deque[tuple[float, LinkState, LinkEvent, LinkState]] = deque(maxlen=HISTORY_KEEP)
-        self.transitions = 0
+        super().__init__(
+            TRANSITIONS, initial, now_s, error=LinkStateError, message=_illegal, history_keep=HISTORY_KEEP
+        )
         self.time_in_s = {s: 0.0 for s in LinkState}
         self._t_last = float(now_s)
 
-    def can(self, event: LinkEvent) -> bool:
-        return (self.state, event) in TRANSITIONS
-
     def fire(self, event: LinkEvent, now_s: float) -> LinkState:
         """Apply ``event``; return the new state. Raises LinkStateError if it is illegal here."""
-        try:
-            new = TRANSITIONS[(self.state, event)]
-        except KeyError:
-            raise LinkStateError(f"link event {event.name} is illegal in state {self.state.name}") from None
-        self._account(now_s)
-        if new is not self.state:
-            self.history.append((float(now_s), self.state, event, new))
-            self.transitions += 1
-            self.since_s = float(now_s)
-        self.state = new
+        old = self.state
+        new = super().fire(event, now_s)
+        self._account(now_s, old)
         return new
 
-    def _account(self, now_s: float) -> None:
+    def _account(self, now_s: float, state: LinkState) -> None:
+        """Add the time since the last event to ``state``'s (the state held until ``now_s``)."""
         now_s = float(now_s)
         if now_s > self._t_last:
-            self.time_in_s[self.state] += now_s - self._t_last
+            self.time_in_s[state] += now_s - self._t_last
             self._t_last = now_s
 
     def durations(self, now_s: float) -> dict[str, float]:
         """Seconds spent in each state up to ``now_s``."""
-        self._account(now_s)
+        self._account(now_s, self.state)
         return {s.name: t for s, t in self.time_in_s.items()}

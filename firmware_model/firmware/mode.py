@@ -1,7 +1,8 @@
 """The vehicle's flight-mode and command-loss failsafe state machine, as a table of data.
 
-Written in h11's style: the legal transitions are one dict ``(state, event) -> state``, and an
-event the table does not list for the current state raises :class:`ModeError` (a programming
+Written in h11's style on the one table-driven machine, ``link.state_table.StateMachine``: the
+legal transitions are one dict ``(state, event) -> state``, and an event the table does not
+list for the current state raises :class:`ModeError` (a programming
 error in the caller, never a consequence of bytes on the wire: the endpoint decides which events
 to fire, and bad wire input is counted there before it gets here).
 
@@ -37,7 +38,8 @@ Events:
 from __future__ import annotations
 
 import enum
-from collections import deque
+
+from link.state_table import StateMachine
 
 
 class ModeError(RuntimeError):
@@ -111,7 +113,11 @@ FAILSAFE_EVENTS = frozenset(
 )
 
 
-class ModeMachine:
+def _illegal(state: Mode, event: Event) -> str:
+    return f"event {event.name} is illegal in mode {state.name}"
+
+
+class ModeMachine(StateMachine[Mode, Event]):
     """The current mode and its transitions; sans-IO (the endpoint passes ``now_s``).
 
     Attributes
@@ -127,30 +133,19 @@ class ModeMachine:
     def __init__(self, initial: Mode = Mode.CRUISE, now_s: float = 0.0) -> None:
         if not isinstance(initial, Mode):
             raise ValueError(f"initial mode must be a Mode; got {initial!r}")
-        self.state = initial
-        self.since_s = float(now_s)
-        self.history: deque[tuple[float, Mode, Event, Mode]] = deque(maxlen=HISTORY_KEEP)
-        self.transitions = 0
+        super().__init__(
+            TRANSITIONS, initial, now_s, error=ModeError, message=_illegal, history_keep=HISTORY_KEEP
+        )
         self._failsafe_entry = False  # the state was entered by a failsafe event
-
-    def can(self, event: Event) -> bool:
-        return (self.state, event) in TRANSITIONS
 
     def fire(self, event: Event, now_s: float) -> Mode:
         """Apply ``event``; return the new state. Raises ModeError if it is illegal here."""
-        try:
-            new = TRANSITIONS[(self.state, event)]
-        except KeyError:
-            raise ModeError(f"event {event.name} is illegal in mode {self.state.name}") from None
+        old = self.state
+        new = super().fire(event, now_s)
         if event in FAILSAFE_EVENTS:
             self._failsafe_entry = True
-        elif event in MODE_EVENTS or new is not self.state:
+        elif event in MODE_EVENTS or new is not old:
             self._failsafe_entry = False  # a mode change, or FAILSAFE resumed by a setpoint
-        if new is not self.state:
-            self.history.append((float(now_s), self.state, event, new))
-            self.transitions += 1
-            self.since_s = float(now_s)
-        self.state = new
         return new
 
     @property

@@ -26,7 +26,8 @@ silence (ARIB STD-T67, unconfirmed numbers).
 Status. After each HEARTBEAT from its host the modem writes a RADIO_STATUS frame back to the
 host (``radio_status.py``), as SiK does; it never goes on air.
 
-Radio state machine, a table of data (``TRANSITIONS``; an illegal transition raises)::
+Radio state machine, a table of data (``TRANSITIONS``, run by ``link.state_table.StateMachine``;
+an illegal transition raises :class:`RadioStateError`)::
 
     IDLE --data_ready--> CS --clear--> TX --sent--> TURNAROUND --done--> IDLE
                          CS --busy--> BACKOFF --expired--> CS
@@ -37,6 +38,7 @@ Radio state machine, a table of data (``TRANSITIONS``; an illegal transition rai
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -49,6 +51,7 @@ from link.radio.channel import Channel, Transmission
 from link.radio.metrics import RadioMetrics
 from link.radio.params import RadioParams
 from link.radio.radio_status import RadioStatus, RadioStatusEncoder
+from link.state_table import StateMachine
 
 TIME_EPS_S = 1e-9  # the model's clock resolution: events this close count as simultaneous
 COUNT_EPS = 1e-6  # fraction of a byte time tolerated when counting completed UART bytes
@@ -80,6 +83,10 @@ TRANSITIONS: dict[tuple[RadioState, str], RadioState] = {
 
 class RadioStateError(RuntimeError):
     """An event the radio state machine has no transition for."""
+
+
+def _illegal(radio: str, state: RadioState, event: str) -> str:
+    return f"radio {radio}: no transition from {state.value} on {event!r}"
 
 
 @dataclass(slots=True)
@@ -147,8 +154,14 @@ class Modem:
         self._cont: tuple | None = None  # (remaining, key, name, t_first, next frag) of a split frame
         self._units: list | None = None  # scan cache of _buf
         self._serial = 0
-        # state machine
-        self.state = RadioState.IDLE
+        # state machine: no history kept (a transition per packet; the metrics count what matters)
+        self._radio = StateMachine(
+            TRANSITIONS,
+            RadioState.IDLE,
+            error=RadioStateError,
+            message=functools.partial(_illegal, name),
+            history_keep=0,
+        )
         self.timer_s = INF
         self._cs_start_s = 0.0
         self._tx: Transmission | None = None
@@ -364,11 +377,13 @@ class Modem:
         return t_write
 
     # =================================================================== state machine
-    def _go(self, event: str, timer_s: float = INF) -> None:
-        new = TRANSITIONS.get((self.state, event))
-        if new is None:
-            raise RadioStateError(f"radio {self.name}: no transition from {self.state.value} on {event!r}")
-        self.state = new
+    @property
+    def state(self) -> RadioState:
+        return self._radio.state
+
+    def _go(self, event: str, t: float, timer_s: float = INF) -> None:
+        """Take the transition ``event`` at ``t``; the new state's timer runs out at ``timer_s``."""
+        self._radio.fire(event, t)
         self.timer_s = timer_s
 
     def fire(self, t: float) -> None:
@@ -380,24 +395,24 @@ class Modem:
         elif st is RadioState.CS:
             self._end_carrier_sense(t)
         elif st is RadioState.BACKOFF:
-            self._go("expired", t + self.p.carrier_sense_s)
+            self._go("expired", t, t + self.p.carrier_sense_s)
             self._cs_start_s = t
         elif st is RadioState.HOLD:
-            self._go("expired", t + self.p.carrier_sense_s)
+            self._go("expired", t, t + self.p.carrier_sense_s)
             self._cs_start_s = t
         elif st is RadioState.TX:
             self._end_tx(t)
         elif st is RadioState.TURNAROUND:
             if self.p.post_tx_backoff and self._ready(t):
-                self._go("more", t + self._backoff_s())
+                self._go("more", t, t + self._backoff_s())
             else:
-                self._go("done")
+                self._go("done", t)
                 self._try_start(t)
         self.update_next(t, after_fire=True)
 
     def _try_start(self, t: float) -> None:
         if self._ready(t):
-            self._go("data_ready", t + self.p.carrier_sense_s)
+            self._go("data_ready", t, t + self.p.carrier_sense_s)
             self._cs_start_s = t
 
     def _end_carrier_sense(self, t: float) -> None:
@@ -405,19 +420,19 @@ class Modem:
         if self.channel.busy(self.index, self._cs_start_s, t):
             self.metrics.busy_senses += 1
             self.metrics.backoffs += 1
-            self._go("busy", t + self._backoff_s())
+            self._go("busy", t, t + self._backoff_s())
             return
         if p.tx_limit_s:
             if t - self._last_deaf_end_s >= p.tx_pause_s - p.turnaround_s:
                 self._burst_start_s = t
             elif t + p.max_air_time_s - self._burst_start_s > p.tx_limit_s:
                 self.metrics.holds += 1
-                self._go("hold", self._last_deaf_end_s - p.turnaround_s + p.tx_pause_s)
+                self._go("hold", t, self._last_deaf_end_s - p.turnaround_s + p.tx_pause_s)
                 return
         self.metrics.sample_queue(self.queue_bytes())
         payload, marks, heartbeat = self._take_packet(t)
         if not payload:
-            self._go("empty")
+            self._go("empty", t)
             return
         air = p.air_time_s(len(payload))
         tx = Transmission(self.index, p.channel, t, t + air, t + air + p.turnaround_s, payload, marks)
@@ -427,7 +442,7 @@ class Modem:
         m.bytes_sent += len(payload)
         m.packets_sent += 1
         m.air_time_s += air
-        self._go("clear", tx.end_s)
+        self._go("clear", t, tx.end_s)
         if heartbeat and p.radio_status:
             self._inject_status(t)
 
@@ -440,7 +455,7 @@ class Modem:
         tx = self._tx
         self._tx = None
         self._last_deaf_end_s = tx.deaf_end_s
-        self._go("sent", tx.deaf_end_s)
+        self._go("sent", t, tx.deaf_end_s)
         for dst, outcome, info, payload in self.channel.finish(tx):
             self.peers[dst].on_air_packet(tx, outcome, info.rx_dbm, t, payload)
 

@@ -371,7 +371,7 @@ def test_state_machine_is_a_table_and_illegal_transitions_raise():
     assert TRANSITIONS[(RadioState.TX, "sent")] is RadioState.TURNAROUND
     m = net_of().modem("A")
     with pytest.raises(RadioStateError, match="no transition from IDLE on 'sent'"):
-        m._go("sent")
+        m._go("sent", 0.0)
 
 
 def test_arib_transmit_time_limit_pauses_the_sender(frames, lockstep):
