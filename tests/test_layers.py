@@ -4,8 +4,14 @@
     gcs/   firmware_model/    the station and the vehicle, side by side; never each other
     link/                     wire contract, transports, radio, scheduler, real-time loop
 
+Inside hil, the command lines (``hil/cli``) sit above what they start: nothing under
+``hil/campaign`` or ``hil/bench`` imports ``hil/cli`` (the exit codes both sides share are
+``hil/exit_codes.py``, below them). The tests' scaffolding (``tests/support``) is no part of the
+product: no product module imports ``tests``.
+
 Every import counts, at module level or inside a function (an import moved into a function to
-dodge a circle is still a circle).
+dodge a circle is still a circle). ``lint-imports`` checks the same layers from the contracts in
+pyproject.toml.
 """
 
 from __future__ import annotations
@@ -69,6 +75,40 @@ def test_imports_flow_downwards_only():
         if t.split(".")[0] not in ALLOWED[m.split(".")[0]]
     )
     assert not bad, "imports against the layer picture:\n" + "\n".join(bad)
+
+
+#: inside hil: package -> the hil packages it must not import (they sit above it)
+BELOW_THE_CLI = {"hil.campaign": {"hil.cli"}, "hil.bench": {"hil.cli"}}
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def test_the_campaign_and_the_bench_do_not_import_the_command_lines():
+    edges = _imports(_modules())
+    bad = sorted(
+        f"{m} -> {t}"
+        for m, ts in edges.items()
+        for low, above in BELOW_THE_CLI.items()
+        if _within(m, low)
+        for t in ts
+        if any(_within(t, a) for a in above)
+    )
+    assert not bad, "imports from below the command lines up into them:\n" + "\n".join(bad)
+
+
+def test_no_product_module_imports_the_tests_scaffolding():
+    bad = []
+    for m, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            bad += [f"{m} -> {nm}" for nm in names if nm.split(".")[0] == "tests"]
+    assert not bad, "product modules importing the tests:\n" + "\n".join(sorted(bad))
 
 
 def test_no_import_circles():

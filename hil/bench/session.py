@@ -7,7 +7,7 @@ The order (``plan.py`` says what is spawned):
 2. ``link-emu`` (radio fleets): its endpoint line gives the ground's and each vehicle's end;
 3. ``firmware-model --fleet F --start-on-stdin --truth URL``: one process for every spawned
    vehicle. It compiles (a warm-up tick) before it prints its endpoint lines, so the first real
-   tick is on time (issue 8, cold start);
+   tick is on time, not late by the compile (the cold start);
 4. the station's ports; then one epoch for everybody: ``start T`` on firmware-model's stdin,
    and the station's time 0 at the same ``time.monotonic()`` T. The vehicles' clock is then the
    station's (offset 0, as in lockstep), which the slotted schedule needs: the ground's burst
@@ -17,7 +17,7 @@ The order (``plan.py`` says what is spawned):
    statistics feed the screen; a child that dies ends the run.
 6. the end, however it comes (a signal, a dead child, an exception): every child is stopped
    (``children.py``), ``summary.json`` is written in the lockstep schema with the truth and
-   the radio's statistics, and the exit code says what happened (:data:`EXIT_CODES`).
+   the radio's statistics, and the exit code says what happened (``hil.exit_codes.ExitCode``).
 
 A vehicle with a URL is connected as given (a real airframe): the clocks are then not shared,
 and the station estimates each offset as it does without the bench.
@@ -38,30 +38,15 @@ from hil.bench.plan import plan as make_plan
 from hil.bench.plan import station_url, tool
 from hil.bench.screen import BenchScreen
 from hil.bench.truth_monitor import SeparationMonitor
-from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
-    EXIT_BAD_INPUT,
-    EXIT_CHECKS_FAILED,
-    EXIT_CHILD_DIED,
-    EXIT_INTERRUPTED,
-    EXIT_NO_VEHICLE,
-    EXIT_OK,
-)
+from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines, fault_report
 
-EXIT_CODES = {
-    EXIT_OK: "the run ended at its duration (and, with --check, every check passed)",
-    EXIT_CHECKS_FAILED: "with --check: a check failed",
-    EXIT_BAD_INPUT: "bad input (a fleet file, an argument): nothing started",
-    EXIT_NO_VEHICLE: "no vehicle ever reported a position",
-    EXIT_CHILD_DIED: "a process the bench started died (its last words are printed)",
-    EXIT_INTERRUPTED: "interrupted by SIGINT or SIGTERM (summary.json is still written)",
-}
 READY_TIMEOUT_S = 180.0  # assumed: a cold numba cache compiles for up to ~1 min on a loaded 2-core machine
 START_LEAD_S = 0.3  # wall seconds between the start line and time 0: the children read it first
 
 
 class BenchError(RuntimeError):
-    """The bench could not start: one line for the user (exit 4)."""
+    """The bench could not start: one line for the user (``ExitCode.CHILD_DIED``)."""
 
 
 class _Notes:
@@ -212,7 +197,7 @@ class BenchSession:
         ports = []
         truth = listen = None
         record = None
-        code = EXIT_OK
+        code = ExitCode.OK
         with (
             tempfile.TemporaryDirectory(prefix="gcs-bench-") as tmpdir,
             Children() as kids,
@@ -285,7 +270,7 @@ class BenchSession:
                 self._collect(kids)
             if record is None:
                 screen.note(f"gcs: the bench could not start: {self.dead_child}")
-                return EXIT_CHILD_DIED
+                return ExitCode.CHILD_DIED
             summary = _summary(cfg, record, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
             summary["bench"] = {
                 "transport": self.transport,
@@ -326,13 +311,13 @@ class BenchSession:
             )
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
-                code = EXIT_CHILD_DIED
+                code = ExitCode.CHILD_DIED
             elif self.stop_requested:
-                code = EXIT_INTERRUPTED
+                code = ExitCode.INTERRUPTED
             elif not heard:
-                code = EXIT_NO_VEHICLE
+                code = ExitCode.NO_VEHICLE
             elif self.check and not checks_ok:
-                code = EXIT_CHECKS_FAILED
+                code = ExitCode.CHECKS_FAILED
             self.summary = summary
             if not self.quiet:
                 self._final_note(summary, code)
@@ -491,7 +476,9 @@ class BenchSession:
         lines += [f"  {ln}" for ln in fault_lines(summary.get("faults", []))]
         for c in summary["checks"]:
             lines.append(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
-        lines.append(f"wrote {self.out_dir}/ (summary.json, telemetry.tlog); exit {code}: {EXIT_CODES[code]}")
+        lines.append(
+            f"wrote {self.out_dir}/ (summary.json, telemetry.tlog); exit {code}: {ExitCode(code).meaning}"
+        )
         for ln in lines:
             self.screen.note(ln)
 

@@ -3,7 +3,8 @@
 Owns what the three programs share on their command lines, so that they behave alike:
 
 - :class:`CliParser`: a bad argument is ONE line on stderr, ``PROG: error: MESSAGE``, and exit
-  code 2 (argparse would print its usage too); the same for a bad fleet file
+  code 2 (``ExitCode.BAD_INPUT``; every code is ``hil/exit_codes.py``'s; argparse would print its
+  usage too); the same for a bad fleet file
   (``PROG: FILE:LINE: KEY: PROBLEM``, ``hil.fleet_file.FleetError``), a bad URL or a bad number,
   always before anything starts (:func:`guarded`);
 - argparse types that check numbers (:func:`number`: finite, in range) and transport URLs
@@ -26,17 +27,9 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
+from hil.exit_codes import ExitCode
 from hil.fleet_file import FleetError, check_transport_url
 from link.transports import URL_GRAMMAR, TransportError
-
-EXIT_BAD_INPUT = 2
-# The exit codes every run of gcs shares (the lockstep run, the station, the bench, gcs check):
-# one table, here, so that they cannot drift apart. hil/bench/session.py EXIT_CODES says each.
-EXIT_OK = 0
-EXIT_CHECKS_FAILED = 1
-EXIT_NO_VEHICLE = 3
-EXIT_CHILD_DIED = 4
-EXIT_INTERRUPTED = 130
 
 DURATION_HELP = (
     "stop after S simulated (model) seconds; the wall time is S / --speedup "
@@ -68,7 +61,7 @@ def guarded(prog: str, body: Callable[[], int]) -> int:
         print(exc, file=sys.stderr, flush=True)
     except FleetError as exc:
         print(f"{prog}: {exc}", file=sys.stderr, flush=True)
-    return EXIT_BAD_INPUT
+    return ExitCode.BAD_INPUT
 
 
 def fail(prog: str, message: str) -> UsageError:

@@ -22,11 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from hil.campaign.cli import add_sweep_arguments, sweep_main
 from hil.cli.common import (
-    EXIT_CHECKS_FAILED,
-    EXIT_INTERRUPTED,
-    EXIT_NO_VEHICLE,
     URL_HELP,
     CliParser,
     fail,
@@ -37,6 +33,8 @@ from hil.cli.common import (
     transport_url,
 )
 from hil.cli.gcs_check import add_check_arguments, check_main
+from hil.cli.sweep import add_sweep_arguments, sweep_main
+from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines
 from hil.fleet_file import load_fleet
 
@@ -74,7 +72,7 @@ def _fly_arguments(ap: CliParser) -> None:
     ap.add_argument(
         "--check",
         action="store_true",
-        help=f"exit with code {EXIT_CHECKS_FAILED} if any of the scenario's checks fails",
+        help=f"exit with code {ExitCode.CHECKS_FAILED} if any of the scenario's checks fails",
     )
     ap.add_argument("--quiet", "-q", action="store_true", help="print only errors")
     rt = ap.add_argument_group("real time (without --lockstep)")
@@ -245,8 +243,8 @@ def _lockstep(args, config, out_dir: Path) -> int:
     elif not args.quiet:
         _print_table(result.summary, out_dir, written)
     if args.check and not all(c["pass"] for c in result.summary["checks"]):
-        return EXIT_CHECKS_FAILED
-    return 0
+        return ExitCode.CHECKS_FAILED
+    return ExitCode.OK
 
 
 def _realtime(args, config, out_dir: Path) -> int:
@@ -305,19 +303,18 @@ def _realtime(args, config, out_dir: Path) -> int:
             + f"; wrote {out_dir}/ (summary.json, telemetry.tlog)",
             flush=True,
         )
-    # the exit codes of every gcs run (hil/cli/common.py; meanings: hil/bench/session.py EXIT_CODES)
-
+    # the exit codes of every gcs run, with their meanings: hil/exit_codes.py
     heard = any(v.last_position_rx_s is not None for v in station.ground.vehicles)
     if stop_requested:
-        code = EXIT_INTERRUPTED
+        code = ExitCode.INTERRUPTED
     elif not heard:
-        code = EXIT_NO_VEHICLE
+        code = ExitCode.NO_VEHICLE
         if not args.quiet:
             print("gcs: no vehicle ever reported a position", file=sys.stderr, flush=True)
     elif args.check and not all(c["pass"] for c in summary["checks"]):
-        code = EXIT_CHECKS_FAILED
+        code = ExitCode.CHECKS_FAILED
     else:
-        code = 0
+        code = ExitCode.OK
     return code
 
 

@@ -12,7 +12,8 @@ distance, the link budget's verdict and the guidance loop's margin, then one lin
 
 from __future__ import annotations
 
-from hil.cli.common import EXIT_CHECKS_FAILED, CliParser, number
+from hil.cli.common import CliParser, number
+from hil.exit_codes import ExitCode
 
 
 def add_check_arguments(ap: CliParser) -> None:
@@ -40,4 +41,4 @@ def check_main(args) -> int:
     fleet = load_fleet(args.fleet, seed=args.seed)
     doc = run_preflight(fleet)
     print(json.dumps(doc, indent=2) if args.json else format_report(doc), flush=True)
-    return 0 if doc["pass"] else EXIT_CHECKS_FAILED
+    return ExitCode.OK if doc["pass"] else ExitCode.CHECKS_FAILED

@@ -51,7 +51,7 @@ def sweep_command(fleet: Path, out: Path, *extra: str) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "hil.campaign.cli",
+        "hil.cli.sweep",
         "--fleet",
         str(fleet),
         *SETS,

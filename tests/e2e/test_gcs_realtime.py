@@ -99,7 +99,7 @@ def flight(tmp_path_factory, repo_root):
 
 
 def test_both_programs_exit_cleanly(flight):
-    assert flight["gcs_rc"] == 130, flight["stderr"]  # interrupted (SIGINT): hil/bench/session.py EXIT_CODES
+    assert flight["gcs_rc"] == 130, flight["stderr"]  # ExitCode.INTERRUPTED (SIGINT), hil/exit_codes.py
     assert flight["fm"].returncode == 0, flight["fm"].stderr
     assert flight["stderr"] == ""
     names = [line.split()[0] for line in flight["endpoints"]]
@@ -208,7 +208,7 @@ def test_duration_alone_stops_it_and_nothing_heard_is_reported(tmp_path, repo_ro
         timeout=60,
         check=False,
     )
-    assert r.returncode == 3, r.stderr  # no vehicle ever reported (hil/bench/session.py EXIT_CODES)
+    assert r.returncode == 3, r.stderr  # ExitCode.NO_VEHICLE: no vehicle ever reported (hil/exit_codes.py)
     assert "no vehicle ever reported a position" in r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert 6.0 <= s["station_s"] < 7.0 and time.monotonic() - t < 30

@@ -163,7 +163,9 @@ def realtime(fleet_file, tmp_path_factory):
         fm_summary = json.loads(fm.stderr.split("firmware-model: summary ", 1)[1])
         gcs.terminate()
         gcs.wait(timeout=30)
-        assert gcs.returncode == 130, gcs.stderr.read()  # stopped by SIGTERM: "interrupted" (EXIT_CODES)
+        assert gcs.returncode == 130, (
+            gcs.stderr.read()
+        )  # stopped by SIGTERM: ExitCode.INTERRUPTED (hil/exit_codes.py)
     finally:
         if gcs.poll() is None:
             gcs.kill()

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from gcs.preflight import forecast
-from hil.campaign import cli, plots
+from hil.campaign import plots
 from hil.campaign.progress import Progress
 from hil.campaign.run import execute
 from hil.campaign.spec import (
@@ -43,6 +43,7 @@ from hil.campaign.table import (
 )
 from hil.campaign.worker import CampaignSetup, prepare_worker, unpack_row
 from hil.campaign.worker import fly as packed_fly
+from hil.cli import sweep as cli
 from hil.compose import station_config
 from hil.fleet_file import load_fleet
 from hil.lockstep.simulation import run_lockstep

@@ -5,7 +5,7 @@
               [--scheduler tcp://HOST:PORT | --scheduler-file FILE] [--workers N]
               [--keep-runs] [--retry-failed] [--no-plots] [--dry-run]
 
-Also ``python -m hil.campaign.cli ...``. The grammar of ``--set`` and ``--seeds`` and the
+Also ``python -m hil.cli.sweep ...``. The grammar of ``--set`` and ``--seeds`` and the
 campaign file are in ``hil/campaign/spec.py``. Every variation is applied to the base fleet and
 checked with the fleet schema before anything flies; a bad one is one line naming the file, the
 key, the problem and the variation, and exit code 2. Then the runs not yet in ``OUT/table.parquet``
@@ -16,8 +16,9 @@ fly on Dask (``hil/campaign/run.py``, ``hil/campaign/worker.py``). The folder ge
 runs included: their ``error`` says why), 130 when stopped by Ctrl-C or SIGTERM (the rows done
 are kept; the same command resumes).
 
-The lead wires :func:`add_sweep_arguments` and :func:`sweep_main` into ``hil/cli/gcs.py`` as
-the ``sweep`` subcommand (the table ``COMMANDS``).
+``hil/cli/gcs.py`` wires :func:`add_sweep_arguments` and :func:`sweep_main` in as the ``sweep``
+subcommand (the table ``COMMANDS``). The campaign itself (spec, runs on Dask, table, plots) is
+``hil/campaign``, which knows nothing of command lines; this is its command line.
 """
 
 from __future__ import annotations
@@ -47,11 +48,11 @@ from hil.campaign.spec import (
     runs,
 )
 from hil.cli.common import CliParser, fail, guarded, number
+from hil.exit_codes import ExitCode
 from hil.fleet_file import FleetError
 
 PROG = "gcs sweep"
 SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (Parquet, CSV) and its plots"
-from hil.cli.common import EXIT_INTERRUPTED  # noqa: E402 - the one table of exit codes
 
 SHOW_ERRORS = 3
 
@@ -162,7 +163,7 @@ def sweep_main(args) -> int:
         return _sweep(args)
     except KeyboardInterrupt:  # before the flights (checking, starting the cluster) or after them
         print(f"{PROG}: interrupted", file=sys.stderr, flush=True)
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
 
 
 def _sweep(args) -> int:
@@ -213,7 +214,7 @@ def _sweep(args) -> int:
             say(f"  {r.run_id} seed {r.seed}" + (f": {_describe(dict(r.overrides))}" if r.overrides else ""))
         if len(campaign_runs) > 20:
             say(f"  ... and {len(campaign_runs) - 20} more")
-        return 0
+        return ExitCode.OK
 
     # Dask, pyarrow and the models come after the checks, so that --help and bad input answer at once.
     from hil.campaign.progress import Progress
@@ -271,7 +272,7 @@ def _sweep(args) -> int:
             file=sys.stderr,
             flush=True,
         )
-        return EXIT_INTERRUPTED
+        return ExitCode.INTERRUPTED
     written = [PARQUET, CSV, "campaign.json"]
     if not args.no_plots and table.n_rows:
         from hil.campaign.plots import plot_campaign  # matplotlib: only when drawing
@@ -281,7 +282,7 @@ def _sweep(args) -> int:
     if keep_dir:
         written.append("runs/")
     say(f"wrote {out}/ ({', '.join(written)})")
-    return 0
+    return ExitCode.OK
 
 
 def main(argv: list[str] | None = None) -> int:
