@@ -1,6 +1,7 @@
-"""Soak: >= 1 000 000 random and mutated inputs into each place input reaches (issue 9, item 6).
+"""Soak: >= 1 000 000 random and mutated inputs into each place input reaches.
 
-The four targets and their bars are ``hil/fuzz_targets.py``'s: the vehicle endpoint, the
+The four targets and their bars are ``tests/support/fuzz_targets.py``'s (test scaffolding, run
+from this repository: the fleet target's corpus is its ``examples/``): the vehicle endpoint, the
 station endpoint, the link emulator's radio network and the fleet loader. Each runs in its own
 process (``--jobs`` at a time), fed one input at a time; every ``--serve-every`` inputs the
 target is given valid traffic and must serve it (a mode ACKed, a setpoint applied, a fix sent;
@@ -12,9 +13,9 @@ Engines:
 - ``atheris`` (default when it imports): libFuzzer's coverage-guided mutation of a seed corpus
   of valid inputs, with this project's modules instrumented. Half the inputs (first byte odd)
   are turned into a frame of a handled message with those payload bytes and a correct CRC
-  (``hil.fuzz_targets.frame_with_crc``), since no mutator guesses a CRC; the fleet target takes
+  (``tests.support.fuzz_targets.frame_with_crc``), since no mutator guesses a CRC; the fleet target takes
   the bytes as the file. libFuzzer's ``-timeout`` catches a hang.
-- ``random``: ``hil.fuzz_targets.Mutator`` (a third random bytes, the rest mutated valid
+- ``random``: ``tests.support.fuzz_targets.Mutator`` (a third random bytes, the rest mutated valid
   inputs, half of those structure-aware with random field values and a correct CRC), seeded.
   A SIGALRM per input (``--timeout-s``) catches a hang.
 
@@ -24,6 +25,9 @@ sampled every 10 % of the run and printed (start, after 10 %, end, peak); ``--rs
 is the allowed growth after the first 10 % (default 50 MiB). Printed per target: inputs,
 inputs per second, serve rounds, the slowest input, RSS. Exit code 0 when every target kept
 its bar, 1 otherwise (the failing input is saved to ``--crash-dir``).
+
+The fleet target writes each input to a file in a ``tempfile`` directory: ``TMPDIR=/dev/shm``
+keeps them in memory (about four times the inputs per second of a disk ``/tmp``).
 
 Usage::
 
@@ -70,14 +74,14 @@ class Soak:
     ) -> None:
         import numpy as np
 
-        from hil.fuzz_targets import TARGETS, ServiceLost, mutator_for
+        from tests.support.fuzz_targets import ServiceLost, make_target, mutator_for
 
         self.np = np
         self.ServiceLost = ServiceLost
         self.name, self.frames, self.serve_every = name, frames, serve_every
         self.timeout_s, self.crash_dir = timeout_s, crash_dir
         self.rng = np.random.default_rng(seed)
-        self.target = TARGETS[name](np.random.default_rng(seed + 1))
+        self.target = make_target(name, np.random.default_rng(seed + 1), ROOT)
         self.mutator = mutator_for(self.target, np.random.default_rng(seed + 2))
         self.inputs = 0
         self.slowest_s = 0.0
@@ -173,12 +177,12 @@ def run_atheris(soak_args: dict) -> None:
     import link.signing
     import link.wire
 
-    with atheris.instrument_imports(include=["link", "firmware_model", "gcs", "hil"]):
+    with atheris.instrument_imports(include=["link", "firmware_model", "gcs", "hil", "tests.support"]):
         import firmware_model.firmware.endpoint  # noqa: F401
         import gcs.ground_endpoint  # noqa: F401
         import hil.fleet_file  # noqa: F401
-        import hil.fuzz_targets as ft  # instrumented with what it imports
         import link.radio.network  # noqa: F401
+        import tests.support.fuzz_targets as ft  # instrumented with what it imports
     for cls in (link.wire.FrameParser, link.wire.WireCodec, link.signing.Verifier):  # imported before
         for attr, fn in list(vars(cls).items()):
             if callable(fn) and hasattr(fn, "__code__"):

@@ -1,15 +1,20 @@
-"""Fuzzing in the default suite (issue 9, item 6): seeded, bounded Hypothesis runs into the four
-places input reaches, each held to its bar (``hil/fuzz_targets.py``): nothing escapes, and valid
+"""Fuzzing in the default suite: seeded, bounded Hypothesis runs into the four
+places input reaches, each held to its bar (``tests/support/fuzz_targets.py``): nothing escapes, and valid
 traffic after the garbage is still served. The long run is ``tools/fuzz_soak.py``."""
 
 from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil.fuzz_targets import (
+from link import wire
+from tests.support.fuzz_targets import (
     FUZZ_MSGIDS,
     FleetTarget,
     Mutator,
@@ -17,11 +22,12 @@ from hil.fuzz_targets import (
     ServiceLost,
     StationTarget,
     VehicleTarget,
+    fleet_examples,
     frame_with_crc,
+    make_target,
     mutator_for,
     vehicle_corpus,
 )
-from link import wire
 
 BOUNDED = settings(
     max_examples=40,
@@ -98,10 +104,33 @@ def test_radio_network_survives_and_still_carries_frames(inputs):
 
 
 @pytest.fixture(scope="module")
-def fleet_target():
-    target = FleetTarget(np.random.default_rng(1))
+def fleet_target(repo_root):
+    target = make_target("fleet", np.random.default_rng(1), repo_root)
     yield target
     target.close()
+
+
+def test_the_fleet_target_reads_the_root_it_is_given_and_writes_to_a_temporary_directory(tmp_path, repo_root):
+    """The corpus comes from the root the caller names (not from a path beside the module,
+    which an installed copy would not have), and the per-input file from ``tempfile``."""
+    (tmp_path / "examples").mkdir()
+    shutil.copy(repo_root / "examples" / "paper.toml", tmp_path / "examples" / "only.toml")
+    target = make_target("fleet", np.random.default_rng(1), tmp_path)
+    try:
+        assert target.examples == [tmp_path / "examples" / "only.toml"]
+        assert target.corpus() == [(repo_root / "examples" / "paper.toml").read_bytes()]
+        assert target.path.parent.parent == Path(tempfile.gettempdir())
+        target.feed(b"[fleet\n")
+        target.serve()
+        assert target.stats()["refused"] == 1
+    finally:
+        target.close()
+    assert not target.path.parent.exists()
+    assert fleet_examples(repo_root) == sorted((repo_root / "examples").glob("*.toml"))
+    with pytest.raises(FileNotFoundError, match="repository root"):
+        make_target("fleet", np.random.default_rng(1), tmp_path / "nowhere")
+    with pytest.raises(ValueError):
+        FleetTarget(np.random.default_rng(1), [])
 
 
 @BOUNDED

@@ -1,14 +1,14 @@
-"""An attacker during a signed flight (issue 9, item 7, last bullet), in lockstep.
+"""An attacker during a signed flight, in lockstep.
 
 The paper scenario over the MAVLink pipe with the fleet's key, flown twice: alone, and with an
-attacker (``hil/lockstep/attacker.py``) injecting, at 10 Hz from t = 2 s to the end, unsigned,
+attacker (``tests/support/attacker.py``) injecting, at 10 Hz from t = 2 s to the end, unsigned,
 badly signed and replayed commands to every vehicle and positions and heartbeats to the ground.
 None is accepted: each is refused by kind (``signing_unsigned``, ``signing_bad_signature``,
 ``signing_replay``), every vehicle stays in GUIDED, and the formation's figures are those of the
 run without the attacker. The bound is zero: a refused frame leaves no trace in any state
 (``link/signing.py``: only a correctly signed frame changes the verifier's table), and the
 lockstep run is deterministic, so the two runs' time series are equal to the last bit.
-Without the key the same attacker does take the formation apart (the issue's finding, item 5).
+Without the key the same attacker does take the formation apart (what signing is there to stop).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from hil.fleet_file import parse_fleet
-from hil.lockstep.attacker import AttackedMavlinkLink
 from hil.lockstep.simulation import run_lockstep
+from tests.support.attacker import AttackedMavlinkLink
 
 DURATION_S = 12.0  # the 5 m ring and the start of the cluster phase (at 10 s)
 

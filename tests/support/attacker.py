@@ -1,11 +1,14 @@
-"""An attacker on the lockstep link (issue 9, item 7, last bullet): forged, unsigned and replayed
-commands and positions, injected during a flight.
+"""An attacker on the lockstep link: forged, unsigned and replayed commands and positions,
+injected during a flight, to show that a signed fleet refuses every one of them.
+
+Test scaffolding (``tests/hil/test_signing_attack.py``), not part of the product: it builds on
+the lockstep link of ``hil/lockstep/mavlink_link.py`` from outside.
 
 :class:`Attacker` is the sans-IO core: it hears every frame on the air (``overhear``: what the
 ground and the vehicles transmit, as a third radio on the channel would) and, when polled,
 returns the frames it injects to the vehicles and to the ground, in three kinds:
 
-- ``unsigned``: what the issue's attacker sent (``issue 9``, item 5), with no signature:
+- ``unsigned``: what an attacker on an unsigned fleet's channel sends, with no signature:
   SET_ATTITUDE_TARGET (heading 90 deg, full thrust), COMMAND_LONG / COMMAND_INT / SET_MODE mode
   changes (CRUISE, RTL, LOITER), PARAM_SET FS_LONG_TIMEOUT = 60 s, all as the ground station
   (sysid 255, compid 190); GLOBAL_POSITION_INT 300 m east of each vehicle and HEARTBEATs saying

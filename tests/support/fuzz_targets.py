@@ -1,10 +1,12 @@
-"""Fuzz targets (issue 9, item 6): the four places network or file input reaches, each with the
-bar it must keep while being fed garbage.
+"""Fuzz targets: the four places network or file input reaches, each with the bar it must keep
+while being fed garbage.
 
 Sans-IO harnesses around the real cores; randomness is a ``numpy.random.Generator`` passed in,
 time is each harness's own virtual clock. Driven by the seeded Hypothesis tests
 (``tests/hil/test_fuzz_targets.py``) and by the soak (``tools/fuzz_soak.py``, >= 1 000 000
-inputs each, atheris or this module's :class:`Mutator`).
+inputs each, atheris or this module's :class:`Mutator`). Test scaffolding, not part of the
+product: the fleet target's corpus is the repository's ``examples/*.toml``, from the root its
+caller names (:func:`make_target`), and its one file per input goes in a temporary directory.
 
 =============  ===========================================  ====================================
 target         input (one datagram / chunk / file)          the bar, checked by ``serve()``
@@ -40,6 +42,7 @@ from __future__ import annotations
 import math
 import struct
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -83,7 +86,7 @@ _INT_RANGES = {
 
 
 class ServiceLost(AssertionError):
-    """A target stopped serving valid traffic after garbage (the bar of issue 9, item 6)."""
+    """A target stopped serving valid traffic after garbage (the bar every target keeps)."""
 
 
 def _class_of(name: str):
@@ -603,19 +606,28 @@ FLEET_TOKENS = (
 
 # -- the fleet loader -------------------------------------------------------------------------------
 class FleetTarget:
-    """``load_fleet`` on fleet files mutated from the repository's examples."""
+    """``load_fleet`` on fleet files mutated from valid ones (the repository's examples).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    examples : sequence of Path
+        The valid fleet files, the corpus; the first is the one every serve round reloads
+        (:func:`fleet_examples` gives the repository's).
+    """
 
     name = "fleet"
 
-    def __init__(self, rng: np.random.Generator, examples: list[Path] | None = None) -> None:
+    def __init__(self, rng: np.random.Generator, examples: Sequence[Path]) -> None:
         from hil import fleet_file
 
         self.fleet_file = fleet_file
         self.rng = rng
-        root = Path(__file__).resolve().parents[1]
-        self.examples = sorted(examples or (root / "examples").glob("*.toml"))
-        shm = Path("/dev/shm")  # a file per input: in memory where there is one (8x faster here)
-        self._dir = tempfile.TemporaryDirectory(prefix="fuzz-fleet-", dir=shm if shm.is_dir() else None)
+        self.examples = sorted(Path(p) for p in examples)
+        if not self.examples:
+            raise ValueError("the fleet target needs at least one valid fleet file")
+        # one file per input, where tempfile says (TMPDIR=/dev/shm: in memory, ~4x faster than disk)
+        self._dir = tempfile.TemporaryDirectory(prefix="fuzz-fleet-")
         self.path = Path(self._dir.name) / "fuzz.toml"
         self.valid = self.examples[0].read_bytes()
         self.reference = self._load(self.valid)
@@ -669,6 +681,22 @@ def mutator_for(target, rng: np.random.Generator) -> Mutator:
 
 
 TARGETS = {"vehicle": VehicleTarget, "station": StationTarget, "radio": RadioTarget, "fleet": FleetTarget}
+
+
+def fleet_examples(root: Path) -> list[Path]:
+    """The repository's example fleet files, under ``root`` (the repository root)."""
+    found = sorted((Path(root) / "examples").glob("*.toml"))
+    if not found:
+        raise FileNotFoundError(f"no examples/*.toml under {root}: give the repository root")
+    return found
+
+
+def make_target(name: str, rng: np.random.Generator, root: Path):
+    """The target ``name`` of :data:`TARGETS`; ``root``, the repository root, gives the fleet
+    target its corpus (the other targets build theirs from the wire contract)."""
+    if name == "fleet":
+        return FleetTarget(rng, fleet_examples(root))
+    return TARGETS[name](rng)
 
 
 def frame_with_crc(msgid: int, payload: bytes, sysid: int = 1, compid: int = 1, seq: int = 0) -> bytes:
