@@ -1,4 +1,4 @@
-"""``gcs check``: the preflight that flies nothing (issue 8 item 5; issue 10's field stiffness).
+"""``gcs check``: the preflight that flies nothing, from the servo to the guidance loop's stiffness.
 
 For one validated fleet file (:func:`run_preflight`) it answers five questions, each with the
 module that owns the answer, and returns one JSON-ready document whose ``checks`` say pass or
@@ -92,6 +92,7 @@ from gcs.preflight import equilibrium, loop_margin
 from hil.compose import report_schedule, station_config
 from hil.summary import jsonable
 from link import budget as bud
+from link.text_table import text_table
 
 __all__ = [
     "AUTOPILOT_ANALYSIS",
@@ -105,7 +106,7 @@ __all__ = [
     "format_report",
 ]
 
-MIN_MARGIN_DEG = 30.0  # the loop's design margin (issue 10; gcs.preflight.loop_margin's default)
+MIN_MARGIN_DEG = 30.0  # the loop's design margin (gcs.preflight.loop_margin's default)
 REPORT_AGE_UPDATES = 1000  # guidance updates over which each vehicle's report age is averaged
 
 #: ``avionics`` kind -> (the servo gains it runs, whether an estimator feeds the servo, what applies)
@@ -172,16 +173,18 @@ class Check:
 
 
 # -- 1. vehicles -------------------------------------------------------------------------------------
-def _rank(M: np.ndarray) -> int:
-    return int(np.linalg.matrix_rank(M))
+def _controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
+    """Rank of ``[B, AB, ..., A^(n-1) B]`` (python-control's ``ctrb``)."""
+    import control  # here, not at the top: importing python-control takes about 1.6 s
+
+    return int(np.linalg.matrix_rank(control.ctrb(A, B)))
 
 
-def _ctrb(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    return np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(A.shape[0])])
+def _observability_rank(A: np.ndarray, C: np.ndarray) -> int:
+    """Rank of ``[C; CA; ...; C A^(n-1)]`` (python-control's ``obsv``)."""
+    import control  # here, not at the top: importing python-control takes about 1.6 s
 
-
-def _obsv(A: np.ndarray, C: np.ndarray) -> np.ndarray:
-    return np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(A.shape[0])])
+    return int(np.linalg.matrix_rank(control.obsv(A, C)))
 
 
 def _loop_figures(z: np.ndarray, dt_s: float) -> dict:
@@ -200,8 +203,8 @@ def _channel(servo) -> dict:
         "outputs": p,
         "rank_eq15": rank,
         "n_plus_p": needed,
-        "controllability_rank_eq14": _rank(_ctrb(Aa, Ba)),
-        "observability_rank": _rank(_obsv(ch.A, ch.C)),
+        "controllability_rank_eq14": _controllability_rank(Aa, Ba),
+        "observability_rank": _observability_rank(ch.A, ch.C),
         "poles_s": servo.poles_s.tolist(),
         **_loop_figures(servo.closed_loop_z, servo.dt_s),
     }
@@ -252,8 +255,8 @@ def vehicle_analysis(fleet) -> tuple[dict, list[Check]]:
             "state_names": list(INTERNAL_STATES),
             "measurements": "gyro p, q every tick; accelerometer theta, phi every "
             f"{ob.accel_decimation}th tick; GPS speed and course per fix",
-            "observability_rank": _rank(_obsv(ob.Ad, H)),
-            "observability_rank_gyro_only": _rank(_obsv(ob.Ad, ob.H_gyro)),
+            "observability_rank": _observability_rank(ob.Ad, H),
+            "observability_rank_gyro_only": _observability_rank(ob.Ad, ob.H_gyro),
             "fix_period_s": period,
             "error_spectral_radius_per_fix": radius,
             "slowest_time_constant_s": -period / math.log(radius) if 0 < radius < 1 else None,
@@ -723,7 +726,8 @@ def _num(x, fmt: str = ".3g", none: str = "-") -> str:
 
 
 def format_report(doc: dict) -> str:
-    """The document of :func:`run_preflight` as a readable table."""
+    """The document of :func:`run_preflight` as readable text, its tables laid out by rich
+    (``link.text_table``)."""
     f = doc["fleet"]
     L: list[str] = []
     add = L.append
@@ -737,19 +741,35 @@ def format_report(doc: dict) -> str:
     add("Vehicles: the robust servo, Eqs. 9-16 (firmware_model/firmware/servo_design.py)")
     add(f"  autopilot {v0['avionics']!r}: {v0['autopilot']}")
     add(f"  applies: {v0['applies']}")
-    add(
-        f"  {'vehicle':8s} {'sysid':>5s} {'profile':9s} {'channel':12s} {'Eq.15 rank':>10s} {'ctrb Eq.14':>10s} "
-        f"{'obsv (A,C)':>10s} {'max|z|':>7s} {'max Re s':>9s}"
-    )
-    for v in doc["vehicles"]:
-        for key, ch in v["servo"].items():
-            add(
-                f"  {v['name']:8s} {v['sysid']:>5d} {v['command_profile']:9s} {key:12s} "
-                f"{ch['rank_eq15']:>4d} = {ch['n_plus_p']:<3d} "
-                f"{ch['controllability_rank_eq14']:>6d}/{ch['n_plus_p']:<3d} "
-                f"{ch['observability_rank']:>6d}/{ch['states']:<3d} "
-                f"{ch['max_abs_z']:>7.4f} {ch['max_real_s_per_s']:>9.2f}"
+    L += text_table(
+        (
+            "vehicle",
+            "sysid",
+            "profile",
+            "channel",
+            "Eq.15 rank",
+            "ctrb Eq.14",
+            "obsv (A,C)",
+            "max|z|",
+            "max Re s",
+        ),
+        [
+            (
+                v["name"],
+                v["sysid"],
+                v["command_profile"],
+                key,
+                f"{ch['rank_eq15']} = {ch['n_plus_p']}",
+                f"{ch['controllability_rank_eq14']}/{ch['n_plus_p']}",
+                f"{ch['observability_rank']}/{ch['states']}",
+                f"{ch['max_abs_z']:.4f}",
+                f"{ch['max_real_s_per_s']:.2f}",
             )
+            for v in doc["vehicles"]
+            for key, ch in v["servo"].items()
+        ],
+        right=(1, 4, 5, 6, 7, 8),
+    )
     for profile in dict.fromkeys(v["command_profile"] for v in doc["vehicles"]):
         note = next(v["command_profile_note"] for v in doc["vehicles"] if v["command_profile"] == profile)
         if note:
@@ -774,20 +794,28 @@ def format_report(doc: dict) -> str:
         "Phases: the field's stationary sets for one vehicle (Eqs. 6-7, gcs/field_analysis.py) and the "
         "equilibrium spacing with repulsion (Eq. 8, gcs/preflight.py)"
     )
-    add(
-        f"  {'phase':>5s} {'from':>6s} {'rho_d':>6s} {'mu':>6s} {'mu*':>6s} {'regime':12s} {'spacing':>8s} "
-        f"{'safety':>7s} {'':6s}  stationary sets"
-    )
+    rows = []
     for ph in doc["phases"]:
         p, fl, eq = ph["pattern"], ph["field"], ph["equilibrium"]
-        spacing = _num(eq["min_spacing_m"], ".2f", "inf")
-        verdict = "SAFE" if eq["safe"] else "UNSAFE"
-        sets = "; ".join(s["text"] for s in fl["stationary_sets"]) or fl["regime_text"]
-        add(
-            f"  {ph['index']:>5d} {ph['start_s']:>5g}s {p['rho_d']:>6g} {p['mu']:>6g} "
-            f"{_num(fl['mu_star'], '6.3g'):>6s} "
-            f"{fl['regime']:12s} {spacing:>7s}m {eq['safety_distance_m']:>6.2f}m {verdict:6s}  {sets}"
+        rows.append(
+            (
+                ph["index"],
+                f"{ph['start_s']:g}s",
+                f"{p['rho_d']:g}",
+                f"{p['mu']:g}",
+                _num(fl["mu_star"], ".3g"),
+                fl["regime"],
+                _num(eq["min_spacing_m"], ".2f", "inf") + "m",
+                f"{eq['safety_distance_m']:.2f}m",
+                "SAFE" if eq["safe"] else "UNSAFE",
+                "; ".join(s["text"] for s in fl["stationary_sets"]) or fl["regime_text"],
+            )
         )
+    L += text_table(
+        ("phase", "from", "rho_d", "mu", "mu*", "regime", "spacing", "safety", "", "stationary sets"),
+        rows,
+        right=(0, 1, 2, 3, 4, 6, 7),
+    )
     e0 = doc["phases"][0]["equilibrium"]
     add(
         f"  safety distance = wingspan {e0['wingspan_m']:g} m + GPS relative error {e0['gps_relative_m']:.2f} m "
@@ -823,16 +851,21 @@ def format_report(doc: dict) -> str:
         add(
             f"  delay {lp['delay_s']:.3f} s = report age + command latency + hold / 2 (no prediction credited)"
         )
-        add(f"  {'phase':>5s} {'stiffness':>10s} {'crossover':>10s} {'margin':>8s}")
+        rows = []
         for ph in doc["phases"]:
             m = ph.get("loop")
             if m is None:
-                add(f"  {ph['index']:>5d} {'-':>10s}")
+                rows.append((ph["index"], "-", "", ""))
                 continue
-            add(
-                f"  {ph['index']:>5d} {m['stiffness_per_s']:>8.3g}/s {m['crossover_rad_s']:>6.3f}rad/s "
-                f"{m['phase_margin_deg']:>+7.1f}°{'' if m['stable'] else ' UNSTABLE'}"
+            rows.append(
+                (
+                    ph["index"],
+                    f"{m['stiffness_per_s']:.3g}/s",
+                    f"{m['crossover_rad_s']:.3f}rad/s",
+                    f"{m['phase_margin_deg']:+.1f}°" + ("" if m["stable"] else " UNSTABLE"),
+                )
             )
+        L += text_table(("phase", "stiffness", "crossover", "margin"), rows, right=(0, 1, 2, 3))
         add(
             f"  largest stiffness with {lp['min_margin_deg']:g} deg: {lp['max_stiffness_per_s']:.3f} 1/s; "
             f"the stiffest phase ({lp['stiffest_phase']}) has {lp['stiffness_per_s']:.3g} 1/s"

@@ -40,6 +40,7 @@ from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
 from link.stream_phases import ALIGNED_JITTER_S, SlotTimes, stream_phases_s
+from link.text_table import text_table
 
 GUIDANCE = "guidance"
 V1_OVERHEAD, V2_OVERHEAD, SIGNATURE = 8, 12, 13
@@ -571,6 +572,7 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
 
 # ---------------------------------------------------------------------- text report
 def format_report(rep: BudgetReport) -> str:
+    """The report as readable text, its tables laid out by rich (``link.text_table``)."""
     c, p = rep.cfg, rep.cfg.radio
     L = []
     add = L.append
@@ -580,10 +582,15 @@ def format_report(rep: BudgetReport) -> str:
         f" UART {p.uart_baud} baud, channel {p.channel} ({p.frequency_hz / 1e6:.4f} MHz)"
     )
     add("")
-    add("Wire size per frame (bytes)            v1    v2  v2+sig  used")
-    for name, s in rep.sizes.items():
-        v1 = "-" if s["v1"] is None else str(s["v1"])
-        add(f"  {name:34s} {v1:>4s} {s['v2']:5d} {s['v2_signed']:7d} {s['used']:5d}")
+    add("Wire size per frame (bytes)")
+    L += text_table(
+        ("message", "v1", "v2", "v2+sig", "used"),
+        [
+            (name, "-" if s["v1"] is None else s["v1"], s["v2"], s["v2_signed"], s["used"])
+            for name, s in rep.sizes.items()
+        ],
+        right=(1, 2, 3, 4),
+    )
     add(
         "  (MAVLink 2 truncates trailing zero payload bytes, so real frames can be shorter;"
         " signing adds 13 B; RADIO_STATUS is injected locally and never goes on air)"
@@ -595,12 +602,20 @@ def format_report(rep: BudgetReport) -> str:
         f" air time of a full {p.packet_max_bytes} B packet {p.air_time_s(p.packet_max_bytes) * 1e3:.1f} ms"
     )
     add("Traffic (bursts = frames written together; frame-aware packing into packets):")
-    for r in rep.per_radio:
-        who = "ground radio" if r["radio"] == "ground" else f"each vehicle (x{r['copies']})"
-        add(
-            f"  {who:22s} {r['rate_hz']:6.3g} Hz  {r['burst_bytes']:4d} B in packets {r['packets']}"
-            f"  -> {r['channel_s_per_burst'] * 1e3:.1f} ms of channel per burst"
-        )
+    L += text_table(
+        ("radio", "rate Hz", "burst B", "in packets B", "channel per burst ms"),
+        [
+            (
+                "ground radio" if r["radio"] == "ground" else f"each vehicle (x{r['copies']})",
+                f"{r['rate_hz']:.3g}",
+                r["burst_bytes"],
+                r["packets"],
+                f"{r['channel_s_per_burst'] * 1e3:.1f}",
+            )
+            for r in rep.per_radio
+        ],
+        right=(1, 2, 4),
+    )
     add("")
     add(
         f"Channel utilisation: {rep.utilisation * 100:.1f}% with overheads,"
@@ -629,11 +644,21 @@ def format_report(rep: BudgetReport) -> str:
         "  queueing = Pollaczek-Khinchine M/G/1 mean wait on the shared channel (Poisson packets;"
         " collisions not included)"
     )
-    for name, row in rep.latency.items():
-        add(
-            f"  {name:30s} fixed {row['fixed_s']:.3f}  queueing {row['queueing_s']:.3f}  total {row['total_s']:.3f}"
-            f"  ({row['radio']}, packet {row['packet_bytes']} B)"
-        )
+    L += text_table(
+        ("message", "fixed", "queueing", "total", "radio", "packet B"),
+        [
+            (
+                name,
+                f"{row['fixed_s']:.3f}",
+                f"{row['queueing_s']:.3f}",
+                f"{row['total_s']:.3f}",
+                row["radio"],
+                row["packet_bytes"],
+            )
+            for name, row in rep.latency.items()
+        ],
+        right=(1, 2, 3, 5),
+    )
     if rep.simulation:
         s = rep.simulation
         add("")
@@ -649,11 +674,15 @@ def format_report(rep: BudgetReport) -> str:
                 f" with {s['phases']} vehicle phases: radios keying up within the sensing delay collide;"
                 " schedule the vehicles' sends (--phases staggered: vehicle i at i/(n+1) of the period)"
             )
-        for name, row in sorted(s["latency"].items()):
-            add(
-                f"  {name:30s} measured mean {row['mean_s']:.3f}  p50 {row['p50_s']:.3f}  p95 {row['p95_s']:.3f}"
-                f"  (n={row['count']})"
-            )
+        add("  measured latency (s):")
+        L += text_table(
+            ("message", "mean", "p50", "p95", "n"),
+            [
+                (name, f"{row['mean_s']:.3f}", f"{row['p50_s']:.3f}", f"{row['p95_s']:.3f}", row["count"])
+                for name, row in sorted(s["latency"].items())
+            ],
+            right=(1, 2, 3, 4),
+        )
     add("")
     add(
         f"Verdict: {rep.verdict}: {rep.utilisation * 100:.1f}% of the channel,"

@@ -1,15 +1,17 @@
 """The campaign's progress line: runs done, failures, runs per minute and the ETA.
 
-``gcs sweep: 120/400 runs, 3 failed, 512 runs/min, ETA 0:33``: rewritten in place on a
-terminal (every quarter second), else one line every ``interval_s``. The rate is counted from
-the first run back, so that the workers' one-off setup does not drag the ETA.
+``gcs sweep: 120/400 runs, 3 failed, 512 runs/min, ETA 0:33``. On a terminal ``rich.progress``
+draws it in place beside a bar (refreshed every quarter second, put away at the end); on
+anything else it is one line every ``interval_s``, for logs. The rate is counted from the first
+run back, so that the workers' one-off setup does not drag the ETA; both displays show the same
+line (:meth:`Progress.line`).
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 TTY_REFRESH_S = 0.25
 
@@ -20,7 +22,12 @@ def _clock(seconds: float) -> str:
 
 
 class Progress:
-    """``sweep: 120/400 runs, 3 failed, 512 runs/min, ETA 0:33`` on ``stream``."""
+    """``sweep: 120/400 runs, 3 failed, 512 runs/min, ETA 0:33`` on ``stream``.
+
+    ``total`` and ``t0`` may be set after construction (``hil/campaign/run.py`` does, once it
+    knows how many runs the table lacks); the display starts at the first :meth:`update` and
+    ends at :meth:`close`.
+    """
 
     def __init__(
         self, total: int, stream: TextIO | None = None, interval_s: float = 10.0, prog: str = "sweep"
@@ -33,6 +40,8 @@ class Progress:
         self.done = self.failed = 0
         self._first = self.t0
         self._shown = -1.0
+        self._live: Any = None  # the rich.progress display on a terminal, from the first update
+        self._task: Any = None
 
     def rate_per_min(self) -> float:
         """Runs per minute since the first run came back (the workers' setup left out), else overall."""
@@ -55,19 +64,52 @@ class Progress:
         now = time.monotonic()
         if self.done == 1:
             self._first = now
-        if now - self._shown >= self.interval_s or self.done == self.total:
+        if self.tty:
+            self._draw()
+        elif now - self._shown >= self.interval_s or self.done == self.total:
             self._shown = now
             self._print()
 
-    def _print(self, end: str = "") -> None:
-        if self.tty:
-            self.stream.write("\r" + self.line() + "\x1b[K" + end)
+    def _draw(self) -> None:
+        """Start the terminal display if need be, and move its bar to the runs done."""
+        if self._live is None:
+            from rich.console import Console  # rich: only on a terminal
+            from rich.progress import BarColumn, ProgressColumn
+            from rich.progress import Progress as RichProgress
+            from rich.text import Text
+
+            owner = self
+
+            class LineColumn(ProgressColumn):
+                """This progress line's own text (its rate and ETA, not rich's estimates)."""
+
+                def render(self, task) -> Text:  # noqa: ARG002 - the line is the owner's
+                    return Text(owner.line(), no_wrap=True, overflow="ellipsis")
+
+            self._live = RichProgress(
+                LineColumn(),
+                BarColumn(bar_width=20),
+                console=Console(file=self.stream),
+                refresh_per_second=1.0 / TTY_REFRESH_S,
+                redirect_stdout=False,
+                redirect_stderr=False,
+            )
+            self._task = self._live.add_task(self.prog, total=self.total or None)
+            self._live.update(self._task, completed=self.done)
+            self._live.start()
         else:
-            self.stream.write(self.line() + "\n")
+            self._live.update(self._task, total=self.total or None, completed=self.done)
+
+    def _print(self) -> None:
+        self.stream.write(self.line() + "\n")
         self.stream.flush()
 
     def close(self) -> None:
         if self.tty:
-            self._print("\n")
+            if self._live is None:  # nothing came back: the line once, as on a log
+                self._print()
+            else:
+                self._live.update(self._task, completed=self.done)
+                self._live.stop()  # the last drawing stays on the terminal
         elif self._shown < 0 or self.done != self.total:
             self._print()

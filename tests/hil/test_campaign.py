@@ -452,6 +452,24 @@ def test_progress_line():
     assert re.fullmatch(r"sweep: 3/10 runs, 1 failed, \d+ runs/min, ETA \d+:\d\d", line), line
 
 
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_on_a_terminal_is_drawn_by_rich_with_the_same_line(monkeypatch):
+    monkeypatch.setenv("TERM", "xterm")
+    monkeypatch.setenv("COLUMNS", "120")  # rich's terminal width when it cannot ask the terminal
+    p = Progress(0, _Terminal(), prog="gcs sweep")
+    p.total = 4  # as hil/campaign/run.py sets it, once it knows what the table lacks
+    p.update(), p.update(failed=True), p.update(), p.update()
+    p.close()
+    text = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", p.stream.getvalue())  # the terminal's control codes
+    assert p._live is not None and not p._live.live.is_started  # a rich display, put away at the end
+    last = [ln for ln in text.splitlines() if ln.strip()][-1]
+    assert re.match(r"gcs sweep: 4/4 runs, 1 failed, \d+ runs/min, ETA 0:00\b", last), last
+
+
 # -- plots ------------------------------------------------------------------------------------------
 def _synthetic_table(out: Path, varied: list[str], rows: list[dict]) -> None:
     table = CampaignTable(out, varied)

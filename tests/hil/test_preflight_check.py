@@ -238,6 +238,46 @@ def test_the_document_is_plain_json():
         assert {"name", "value", "threshold", "pass"} <= set(c)
 
 
+def test_the_table_carries_every_figure_in_its_own_column():
+    doc = check("paper-radio.toml")
+    rows = [ln.split() for ln in format_report(doc).splitlines() if ln.startswith("  ")]
+    for v in doc["vehicles"]:
+        for key, ch in v["servo"].items():
+            assert [
+                v["name"],
+                str(v["sysid"]),
+                v["command_profile"],
+                key,
+                *f"{ch['rank_eq15']} = {ch['n_plus_p']}".split(),
+                f"{ch['controllability_rank_eq14']}/{ch['n_plus_p']}",
+                f"{ch['observability_rank']}/{ch['states']}",
+                f"{ch['max_abs_z']:.4f}",
+                f"{ch['max_real_s_per_s']:.2f}",
+            ] in rows
+    for ph in doc["phases"]:
+        p, fl, eq = ph["pattern"], ph["field"], ph["equilibrium"]
+        sets = "; ".join(s["text"] for s in fl["stationary_sets"]) or fl["regime_text"]
+        assert [
+            str(ph["index"]),
+            f"{ph['start_s']:g}s",
+            f"{p['rho_d']:g}",
+            f"{p['mu']:g}",
+            f"{fl['mu_star']:.3g}",
+            fl["regime"],
+            f"{eq['min_spacing_m']:.2f}m",
+            f"{eq['safety_distance_m']:.2f}m",
+            "SAFE" if eq["safe"] else "UNSAFE",
+            *sets.split(),
+        ] in rows
+        m = ph["loop"]
+        assert [
+            str(ph["index"]),
+            f"{m['stiffness_per_s']:.3g}/s",
+            f"{m['crossover_rad_s']:.3f}rad/s",
+            f"{m['phase_margin_deg']:+.1f}°",
+        ] in rows
+
+
 @pytest.mark.parametrize("name, code", [("paper-radio.toml", 0), ("paper.toml", 1)])
 def test_the_command_prints_the_table_and_exits_by_the_checks(name, code, capsys):
     args = build_parser().parse_args(["check", "--fleet", str(EXAMPLES / name)])

@@ -94,6 +94,36 @@ def test_paper_default_fleet_fits_with_headroom():
     assert "Verdict: FITS" in bud.format_report(rep)
 
 
+def _rows(text: str) -> list[list[str]]:
+    return [ln.split() for ln in text.splitlines() if ln.startswith("  ")]
+
+
+def test_the_report_tables_carry_every_figure_in_its_own_column():
+    rep = bud.compute(bud.BudgetConfig(n_vehicles=3, guidance_rate_hz=1.0))
+    rep.simulation = bud.simulate(rep.cfg, 20.0, 1, "staggered")
+    rows = _rows(bud.format_report(rep))
+    assert ["message", "v1", "v2", "v2+sig", "used"] in rows
+    for name, size in rep.sizes.items():
+        v1 = "-" if size["v1"] is None else str(size["v1"])
+        assert [name, v1, str(size["v2"]), str(size["v2_signed"]), str(size["used"])] in rows
+    for r in rep.per_radio:
+        who = ["ground", "radio"] if r["radio"] == "ground" else ["each", "vehicle", f"(x{r['copies']})"]
+        packets = str(r["packets"]).split()
+        figures = [
+            f"{r['rate_hz']:.3g}",
+            str(r["burst_bytes"]),
+            *packets,
+            f"{r['channel_s_per_burst'] * 1e3:.1f}",
+        ]
+        assert who + figures in rows
+    for name, row in rep.latency.items():
+        figures = [f"{row['fixed_s']:.3f}", f"{row['queueing_s']:.3f}", f"{row['total_s']:.3f}"]
+        assert name.split() + figures + [row["radio"], str(row["packet_bytes"])] in rows
+    for name, row in rep.simulation["latency"].items():
+        figures = [f"{row[k]:.3f}" for k in ("mean_s", "p50_s", "p95_s")] + [str(row["count"])]
+        assert name.split() + figures in rows
+
+
 def test_latency_model_bounds_the_emulator():
     """The analytic mean (P-K, Poisson) is conservative for periodic traffic; the fixed part of
     the frame last in its burst is a floor its measured latency never beats."""
