@@ -29,11 +29,10 @@ import selectors
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from firmware_model.world.truth_report import TruthReport
 from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
 from link.peer_binding import PeerBinding
+from link.validate import Check
 
 
 @dataclass(frozen=True)
@@ -44,10 +43,7 @@ class RunnerParams:
     max_lag_s: float = 0.25  # assumed: beyond this lag the schedule is re-anchored (a slip)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.speedup, (int, float)) and np.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be a finite number > 0; got {self.speedup!r}")
-        if not (np.isfinite(self.max_lag_s) and self.max_lag_s > 0):
-            raise ValueError(f"max_lag_s must be > 0; got {self.max_lag_s!r}")
+        Check(self).positive("speedup", "max_lag_s")
 
 
 class RealtimeRunner:

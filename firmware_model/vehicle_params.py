@@ -1,7 +1,7 @@
 """How the emulated vehicles are built and where they start: parameter records only.
 
 Kept apart from ``vehicle.py`` (the batch of vehicles and its loop) so that the fleet file's
-schema (``hil/fleet_file.py``) and the command lines read these defaults and limits from their
+schema (``hil/fleet/``) and the command lines read these defaults and limits from their
 one home without importing the airframe, the servo design and their numerical libraries.
 """
 
@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from firmware_model.autopilots.seam import AVIONICS_KINDS
 from firmware_model.firmware.command_shaper import ShaperParams
 from firmware_model.sensors.gps import DEFAULT_ORIGIN_LLA, GpsParams
 from firmware_model.world.wind import WindParams
+from link.validate import Check
 from link.wire import COMMAND_PROFILES, GUIDED_TIMEOUT_S
 
 #: The autopilot loop rates the model accepts: never below the GPS's fix rate (each fix needs a
@@ -59,23 +58,23 @@ class VehicleParams:
     gps_dropouts: tuple[tuple[int, float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        check = Check(self)
         lo, hi = LOOP_RATE_RANGE_HZ
-        if not (np.isfinite(self.loop_rate_hz) and lo <= self.loop_rate_hz <= hi):
-            raise ValueError(f"loop_rate_hz must be within {lo:g}..{hi:g} Hz; got {self.loop_rate_hz!r}")
+        check.number("loop_rate_hz", ge=lo, le=hi)
         bad = [p for p in self.command_profiles if p not in COMMAND_PROFILES]
-        if not isinstance(self.command_profiles, tuple) or bad:
-            raise ValueError(
-                f"command_profiles must be a tuple of {COMMAND_PROFILES}; got {self.command_profiles!r}"
-            )
-        if not (np.isfinite(self.guided_timeout_s) and self.guided_timeout_s > 0):
-            raise ValueError(f"guided_timeout_s must be > 0; got {self.guided_timeout_s!r}")
-        if self.avionics not in AVIONICS_KINDS:
-            raise ValueError(f"avionics must be one of {AVIONICS_KINDS}; got {self.avionics!r}")
-        if not (np.isfinite(self.gps_rate_hz) and 0 < self.gps_rate_hz <= self.loop_rate_hz):
-            raise ValueError(f"gps_rate_hz must be > 0 and <= loop_rate_hz; got {self.gps_rate_hz!r}")
-        if not isinstance(self.gps, GpsParams):
-            raise ValueError(f"gps must be a GpsParams; got {type(self.gps).__name__}")
-        if self.gps.rate_hz != self.gps_rate_hz:  # the ideal fixes and the receiver share one rate
-            raise ValueError(
-                f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})"
-            )
+        check.rule(
+            isinstance(self.command_profiles, tuple) and not bad,
+            f"command_profiles must be a tuple of {COMMAND_PROFILES}; got {self.command_profiles!r}",
+            "command_profiles",
+        )
+        check.positive("guided_timeout_s")
+        check.one_of("avionics", AVIONICS_KINDS)
+        check.number("gps_rate_hz", gt=0, le=self.loop_rate_hz, why="at most loop_rate_hz")
+        check.rule(
+            isinstance(self.gps, GpsParams), f"gps must be a GpsParams; got {type(self.gps).__name__}", "gps"
+        )
+        check.rule(  # the ideal fixes and the receiver share one rate
+            self.gps.rate_hz == self.gps_rate_hz,
+            f"gps.rate_hz ({self.gps.rate_hz!r}) must equal gps_rate_hz ({self.gps_rate_hz!r})",
+            "gps_rate_hz",
+        )

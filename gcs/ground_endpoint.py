@@ -147,6 +147,7 @@ from gcs.speed_command import SpeedCommands
 from gcs.stream_slowdown import StreamSlowdown
 from link import wire
 from link.peer_binding import ACCEPT, BOUND, FOREIGN, REBOUND, PeerBinding
+from link.validate import Check
 from link.wire import mavlink
 
 RADIO_SYSID = 51  # SiK-style RADIO_STATUS source (link/radio/radio_status.py; confirmed SiK '3')
@@ -202,24 +203,12 @@ class GroundParams:
     backoff_gap_max_s: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s", "backoff_gap_max_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"ground.{name} must be a finite number > 0; got {v!r}")
-        if self.mavlink_version not in (1, 2):
-            raise ValueError(f"ground.mavlink_version must be 1 or 2; got {self.mavlink_version!r}")
-        c = self.clock_offset_s
-        if c is not None and not (isinstance(c, (int, float)) and math.isfinite(c)):
-            raise ValueError(f"ground.clock_offset_s must be a finite number or None; got {c!r}")
-        r = self.request_position_rate_hz
-        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
-            raise ValueError(f"ground.request_position_rate_hz must be > 0 or None; got {r!r}")
-        if (
-            isinstance(self.clock_probes, bool)
-            or not isinstance(self.clock_probes, int)
-            or self.clock_probes < 0
-        ):
-            raise ValueError(f"ground.clock_probes must be an integer >= 0; got {self.clock_probes!r}")
+        check = Check(self, "ground.")
+        check.positive("stale_after_s", "heartbeat_rate_hz", "mode_retry_s", "backoff_gap_max_s")
+        check.one_of("mavlink_version", (1, 2))
+        check.number("clock_offset_s", optional=True)
+        check.number("request_position_rate_hz", gt=0, optional=True)
+        check.integer("clock_probes", ge=0)
 
     @classmethod
     def for_link(cls, link: StationLink, **changes) -> GroundParams:

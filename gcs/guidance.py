@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 
 from link.units import GRAVITY_MPS2
+from link.validate import Check
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
 LAWS = ("paper", "link")
@@ -80,37 +81,22 @@ class GuidanceParams:
     speed_interval_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.law not in LAWS:
-            raise ValueError(f"law must be one of {LAWS}; got {self.law!r}")
-        c = self.command_latency_s
-        if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or not 0 <= c <= 5:
-            raise ValueError(f"command_latency_s must be within 0..5 s; got {c!r}")
-        for name in (
-            "U_min_mps",
+        check = Check(self)
+        check.one_of("law", LAWS)
+        check.number("command_latency_s", ge=0, le=5)
+        check.positive("U_min_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "roll_rate_dps")
+        check.number("U_max_mps")
+        check.number("trim_pitch_deg")
+        check.number("lead_s", ge=0, le=5)
+        check.number("speed_deadband_mps", ge=0, le=5)
+        check.number("speed_interval_s", ge=0, le=60)
+        check.rule(
+            self.U_max_mps > self.U_min_mps,
+            f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}",
             "U_max_mps",
-            "pitch_max_deg",
-            "phi_max_deg",
-            "k_psi_per_s",
-            "roll_rate_dps",
-            "trim_pitch_deg",
-            "lead_s",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name} must be a finite number; got {value!r}")
-        for name, hi in (("speed_deadband_mps", 5.0), ("speed_interval_s", 60.0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= hi:
-                raise ValueError(f"{name} must be within 0..{hi:g}; got {value!r}")
-        if self.lead_s < 0 or self.lead_s > 5:
-            raise ValueError(f"lead_s must be within 0..5 s; got {self.lead_s!r}")
-        for name in ("U_min_mps", "pitch_max_deg", "phi_max_deg", "k_psi_per_s", "roll_rate_dps"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0; got {getattr(self, name)!r}")
-        if self.U_max_mps <= self.U_min_mps:
-            raise ValueError(f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}")
-        if self.phi_max_deg >= 80:
-            raise ValueError(f"phi_max_deg must be < 80; got {self.phi_max_deg}")
+            "U_min_mps",
+        )
+        check.rule(self.phi_max_deg < 80, f"phi_max_deg must be < 80; got {self.phi_max_deg}", "phi_max_deg")
 
 
 @dataclass

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from link import wire
+from link.validate import Check
 
 REASONS = (
     "lat_range",
@@ -79,27 +80,16 @@ class PlausibilityParams:
     reboot_confirm: int = 2  # consistent reports after the jump that confirm a new timeline
 
     def __post_init__(self) -> None:
-        for name in ("airspeed_max_mps", "max_range_m", "clock_tolerance_s", "reboot_jump_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"plausibility.{name} must be a finite number > 0; got {v!r}")
-        for name in ("wind_max_mps", "gps_accuracy_m", "speed_allowance_mps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"plausibility.{name} must be a finite number >= 0; got {v!r}")
+        check = Check(self, "plausibility.")
+        check.positive("airspeed_max_mps", "max_range_m", "clock_tolerance_s", "reboot_jump_s")
+        check.non_negative("wind_max_mps", "gps_accuracy_m", "speed_allowance_mps")
         lo, hi = self.alt_band_m
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ValueError(
-                f"plausibility.alt_band_m must be (low, high) with low < high; got {self.alt_band_m!r}"
-            )
-        if (
-            isinstance(self.reboot_confirm, bool)
-            or not isinstance(self.reboot_confirm, int)
-            or self.reboot_confirm < 1
-        ):
-            raise ValueError(
-                f"plausibility.reboot_confirm must be an integer >= 1; got {self.reboot_confirm!r}"
-            )
+        check.rule(
+            math.isfinite(lo) and math.isfinite(hi) and lo < hi,
+            f"alt_band_m must be (low, high) with low < high; got {self.alt_band_m!r}",
+            "alt_band_m",
+        )
+        check.integer("reboot_confirm", ge=1)
 
     @classmethod
     def for_vehicle(cls, facts, **changes) -> PlausibilityParams:

@@ -96,6 +96,7 @@ from scipy.optimize import brentq
 from scipy.spatial import cKDTree
 
 from gcs.dcm import dcm
+from link.validate import Check, ParamError
 
 __all__ = [
     "PatternError",
@@ -130,15 +131,16 @@ _EXACT_BLOCK_ROWS = 1000
 _SCALAR_MAX_N = 10
 
 
-class PatternError(ValueError):
+class PatternError(ParamError):
     """A formation pattern parameter is invalid; the message names it and says why.
 
-    ``param`` is the name of the offending keyword (``"L_e"``), or None when no single one is.
+    ``field`` (also ``param``) is the name of the offending keyword (``"L_e"``), or None when no
+    single one is.
     """
 
-    def __init__(self, message: str, param: str | None = None) -> None:
-        super().__init__(message)
-        self.param = param
+    @property
+    def param(self) -> str | None:
+        return self.field
 
 
 # --------------------------------------------------------------------------------------------
@@ -232,118 +234,59 @@ class Pattern:
     _derived: _Derived = field(init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self) -> None:
-        def num(name: str, why: str = "") -> float:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise PatternError(f"{name} must be a number{why}; got {value!r}", name)
-            value = float(value)
-            if not math.isfinite(value):
-                raise PatternError(f"{name} must be finite{why}; got {value!r}", name)
+        check = Check(self, error=PatternError)
+
+        def num(name: str, why: str, because: str = "", **bounds) -> float | None:
+            value = check.number(name, why=why, because=because, **bounds)
+            if value is not None:
+                object.__setattr__(self, name, value)  # numpy scalars and ints become floats
+            return value
+
+        def vec(name: str, length: int, why: str) -> tuple[float, ...]:
+            value = check.vector(name, length, why)
             object.__setattr__(self, name, value)
             return value
 
-        def vec(name: str, length: int, what: str) -> tuple[float, ...]:
-            value = getattr(self, name)
-            try:
-                items = tuple(value)
-            except TypeError:
-                raise PatternError(
-                    f"{name} must be a sequence of {length} numbers ({what}); got {value!r}", name
-                ) from None
-            if len(items) != length:
-                raise PatternError(
-                    f"{name} must have length {length} ({what}); got {len(items)} values {list(items)!r}",
-                    name,
-                )
-            out = []
-            for item in items:
-                if isinstance(item, bool) or not isinstance(item, (int, float, np.floating, np.integer)):
-                    raise PatternError(f"{name} must hold numbers ({what}); got {item!r}", name)
-                item = float(item)
-                if not math.isfinite(item):
-                    raise PatternError(f"{name} must hold finite numbers ({what}); got {list(items)!r}", name)
-                out.append(item)
-            object.__setattr__(self, name, tuple(out))
-            return tuple(out)
-
-        C_h = num("C_h", " (amplitude of the hyperbolic term, Eq. 6)")
-        C_e = num("C_e", " (amplitude of the exponential term, Eq. 6)")
-        L_e = num("L_e", " (length scale of the exponential term, Eq. 6)")
-        C_r = num("C_r", " (amplitude of the repulsive potential, Eq. 8)")
-        L_r = num("L_r", " (length scale of the repulsive potential, Eq. 8)")
-        mu = num("mu", " (bifurcation parameter, Eq. 6)")
-        num("rho_d", " (desired pattern coordinate, Eq. 6)")
-        speed = num("speed_mps", " (formation speed u_c, Eq. 2)")
-        course = num("course_deg", " (course of the formation centre)")
-        tol = num("cutoff_tol_mps", " (per-pair tolerance of the repulsion cutoff)")
+        C_h = num("C_h", "amplitude of the hyperbolic term, Eq. 6", "negative repels from the pattern", ge=0)
+        C_e = num("C_e", "amplitude of the exponential term, Eq. 6")
+        L_e = num("L_e", "length scale of the exponential term, Eq. 6", gt=0)
+        C_r = num(
+            "C_r",
+            "amplitude of the repulsive potential, Eq. 8",
+            "negative attracts vehicles into collision",
+            ge=0,
+        )
+        L_r = num("L_r", "length scale of the repulsive potential, Eq. 8", gt=0)
+        mu = num("mu", "bifurcation parameter, Eq. 6")
+        num("rho_d", "desired pattern coordinate, Eq. 6")
+        speed = num("speed_mps", "formation speed u_c, Eq. 2", "set course_deg for the direction", ge=0)
+        course = num("course_deg", "course of the formation centre")
+        tol = num("cutoff_tol_mps", "per-pair tolerance of the repulsion cutoff", gt=0)
         T0, T1 = vec("T", 2, "pattern selector of Eq. 7, rho = T . [l, x']")
         euler = vec("euler_deg", 3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees")
-
-        if L_e <= 0:
-            raise PatternError(
-                f"L_e must be > 0 (length scale of the exponential term, Eq. 6); got {L_e!r}", "L_e"
-            )
-        if L_r <= 0:
-            raise PatternError(
-                f"L_r must be > 0 (length scale of the repulsive potential, Eq. 8); got {L_r!r}", "L_r"
-            )
-        if C_h < 0:
-            raise PatternError(
-                f"C_h must be >= 0 (amplitude of the hyperbolic term, Eq. 6; negative repels from the "
-                f"pattern); got {C_h!r}",
-                "C_h",
-            )
-        if C_r < 0:
-            raise PatternError(
-                f"C_r must be >= 0 (amplitude of the repulsive potential, Eq. 8; negative attracts "
-                f"vehicles into collision); got {C_r!r}",
-                "C_r",
-            )
-        if T0 == 0.0 and T1 == 0.0:
-            raise PatternError(
-                "T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]", "T"
-            )
-        if speed < 0:
-            raise PatternError(
-                f"speed_mps must be >= 0 (formation speed u_c, Eq. 2; set course_deg for the direction); got {speed!r}",
-                "speed_mps",
-            )
-        if tol <= 0:
-            raise PatternError(
-                f"cutoff_tol_mps must be > 0 (per-pair tolerance of the repulsion cutoff); got {tol!r}",
-                "cutoff_tol_mps",
-            )
-        if not isinstance(self.plane_hold, (bool, np.bool_)):
-            raise PatternError(
-                f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}",
-                "plane_hold",
-            )
+        check.rule(
+            (T0, T1) != (0.0, 0.0),
+            "T must not be all zero (pattern selector of Eq. 7: rho = T . [l, x']); got [0, 0]",
+            "T",
+        )
+        check.rule(
+            isinstance(self.plane_hold, (bool, np.bool_)),
+            f"plane_hold must be true or false (plane-hold term on z'); got {self.plane_hold!r}",
+            "plane_hold",
+        )
         object.__setattr__(self, "plane_hold", bool(self.plane_hold))
-        if self.C_p is not None:
-            C_p = num("C_p", " (amplitude of the plane-hold term)")
-            if C_p < 0:
-                raise PatternError(
-                    f"C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); got {C_p!r}",
-                    "C_p",
-                )
-        else:
-            C_p = C_h
-        if self.repulsion_cutoff_m is not None:
-            rc = num("repulsion_cutoff_m", " (repulsion cutoff radius)")
-            if rc <= 0:
-                raise PatternError(
-                    f"repulsion_cutoff_m must be > 0 (repulsion cutoff radius) or unset; got {rc!r}",
-                    "repulsion_cutoff_m",
-                )
-        else:
-            rc = default_cutoff_m(C_r, L_r, tol)
-        n_max = self.all_pairs_max_n
-        if isinstance(n_max, bool) or not isinstance(n_max, (int, np.integer)) or n_max < 0:
-            raise PatternError(
-                f"all_pairs_max_n must be an integer >= 0 (largest n using the exact repulsion sum); got {n_max!r}",
-                "all_pairs_max_n",
-            )
-        object.__setattr__(self, "all_pairs_max_n", int(n_max))
+        C_p = num(
+            "C_p",
+            "amplitude of the plane-hold term",
+            "negative pushes out of the plane",
+            ge=0,
+            optional=True,
+        )
+        C_p = C_h if C_p is None else C_p
+        rc = num("repulsion_cutoff_m", "repulsion cutoff radius", gt=0, optional=True)
+        rc = default_cutoff_m(C_r, L_r, tol) if rc is None else rc
+        n_max = check.integer("all_pairs_max_n", ge=0, why="largest n using the exact repulsion sum")
+        object.__setattr__(self, "all_pairs_max_n", n_max)
 
         chi = math.radians(course)
         drift = np.array([speed * math.cos(chi), speed * math.sin(chi), 0.0])

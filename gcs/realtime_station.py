@@ -52,11 +52,12 @@ from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
 from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
+from link.validate import Check, ParamError
 
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
 
 
-class RealtimeError(ValueError):
+class RealtimeError(ParamError):
     """A bad argument for the real-time station: the one line to print before exiting with 2."""
 
 
@@ -78,14 +79,10 @@ class RealtimeParams:
     request_position_rate: bool = True
 
     def __post_init__(self) -> None:
-        s = self.speedup
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and s > 0):
-            raise RealtimeError(f"argument --speedup: must be a finite number > 0; got {s!r}")
-        d = self.duration_s
-        if d is not None and not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
-            raise RealtimeError(f"argument --duration: must be a finite number > 0; got {d!r}")
-        if not (math.isfinite(self.status_every_s) and self.status_every_s >= 0):
-            raise RealtimeError(f"status_every_s must be >= 0; got {self.status_every_s!r}")
+        check = Check(self, error=RealtimeError)
+        check.number("speedup", gt=0, label="argument --speedup:")
+        check.number("duration_s", gt=0, optional=True, label="argument --duration:")
+        check.number("status_every_s", ge=0)
 
 
 @dataclass

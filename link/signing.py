@@ -134,6 +134,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as _dialect
 
+from link.validate import Check
+
 __all__ = [
     "KEY_LEN",
     "SIGNATURE_BLOCK_LEN",
@@ -703,12 +705,19 @@ class LinkSigning:
     link_filter: int | None = None
 
     def __post_init__(self) -> None:
+        check = Check(self)
         if self.key is not None or not (self.link_keys and self.sender_keys):
-            _check_key(self.key)
-        if not callable(self.timestamp_source):
-            raise ValueError("timestamp_source must be a callable returning a signing timestamp")
-        if self.link_id is not None and not (isinstance(self.link_id, int) and 0 <= self.link_id <= 255):
-            raise ValueError(f"link_id must be None or an integer within 0..255; got {self.link_id!r}")
+            try:
+                _check_key(self.key)
+            except ValueError as exc:
+                check.fail(str(exc), "key")
+        check.rule(
+            callable(self.timestamp_source),
+            "timestamp_source must be a callable returning a signing timestamp",
+            "timestamp_source",
+        )
+        if self.link_id is not None:
+            check.integer("link_id", ge=0, le=255)
 
     def signer(self) -> Signer:
         """A new :class:`Signer` (resuming from the store, when there is one)."""

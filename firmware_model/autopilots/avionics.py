@@ -51,6 +51,7 @@ from firmware_model.sensors.gps import GpsFix, GpsModel, GpsParams, LocalGeodeti
 from firmware_model.sensors.imu import ImuParams, imu_init, imu_sample, stack_truth
 from firmware_model.world.airframe import Airframe
 from firmware_model.world.truth import TruthState
+from link.validate import Check
 
 
 @dataclass(frozen=True)
@@ -68,10 +69,7 @@ class AvionicsParams:
     # the numpy reference path; both give the same integers)
 
     def __post_init__(self) -> None:
-        if self.calibration_samples < 1:
-            raise ValueError(
-                f"AvionicsParams.calibration_samples must be >= 1; got {self.calibration_samples}"
-            )
+        Check(self, "AvionicsParams.").integer("calibration_samples", ge=1)
 
 
 class AvionicsAutopilot:

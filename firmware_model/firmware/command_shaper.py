@@ -52,6 +52,7 @@ import numpy as np
 from numba import njit
 
 from link.units import GRAVITY_MPS2
+from link.validate import Check
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
 
@@ -81,7 +82,8 @@ class ShaperParams:
     k_psi_per_s: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in (
+        check = Check(self, "shaper.")
+        check.positive(
             "U_min_mps",
             "accel_mps2",
             "decel_mps2",
@@ -90,16 +92,14 @@ class ShaperParams:
             "phi_max_deg",
             "roll_rate_dps",
             "k_psi_per_s",
-        ):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"shaper.{name} must be a finite number > 0; got {value!r}")
-        if not self.U_max_mps > self.U_min_mps:
-            raise ValueError(
-                f"shaper.U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}"
-            )
-        if self.phi_max_deg >= 80:
-            raise ValueError(f"shaper.phi_max_deg must be < 80; got {self.phi_max_deg}")
+        )
+        check.rule(
+            self.U_max_mps > self.U_min_mps,
+            f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}",
+            "U_max_mps",
+            "U_min_mps",
+        )
+        check.rule(self.phi_max_deg < 80, f"phi_max_deg must be < 80; got {self.phi_max_deg}", "phi_max_deg")
 
 
 @njit(cache=True)

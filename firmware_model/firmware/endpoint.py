@@ -64,6 +64,7 @@ from firmware_model.firmware.mode import ACCEPTS_SETPOINTS, Event, Mode, ModeMac
 from firmware_model.firmware.params import BY_NAME, PARAMS, param_name
 from firmware_model.firmware.sys_status import GPS_STALE_S, sys_status_encode
 from link import wire
+from link.validate import Check
 from link.wire import mavlink
 
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
@@ -169,38 +170,33 @@ class EndpointParams:
     position_source: str = "fix"
 
     def __post_init__(self) -> None:
-        def positive(name: str, allow_zero: bool = False) -> None:
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
-            if not ok:
-                bound = ">= 0" if allow_zero else "> 0"
-                raise ValueError(f"endpoint.{name} must be a finite number {bound}; got {v!r}")
-
-        positive("failsafe_timeout_s")
-        positive("heartbeat_rate_hz")
-        positive("position_rate_hz", allow_zero=True)
-        positive("attitude_rate_hz", allow_zero=True)
-        positive("tx_queue_limit_bytes")
-        positive("sys_status_rate_hz", allow_zero=True)
-        positive("param_rate_hz")
-        if self.failsafe_action not in FAILSAFE_ACTIONS:
-            raise ValueError(
-                f"endpoint.failsafe_action must be one of {sorted(FAILSAFE_ACTIONS)}; "
-                f"got {self.failsafe_action!r}"
-            )
+        check = Check(self, "endpoint.")
+        check.positive("failsafe_timeout_s", "heartbeat_rate_hz", "tx_queue_limit_bytes", "param_rate_hz")
+        check.non_negative("position_rate_hz", "attitude_rate_hz", "sys_status_rate_hz", "tx_slot_period_s")
+        check.rule(
+            self.failsafe_action in FAILSAFE_ACTIONS,
+            f"failsafe_action must be one of {sorted(FAILSAFE_ACTIONS)}; got {self.failsafe_action!r}",
+            "failsafe_action",
+        )
         try:
             LoiterTarget((0.0, 0.0), self.loiter_radius_m)
         except ValueError as exc:
-            raise ValueError(f"endpoint.loiter_radius_m: {exc}") from None
-        positive("tx_slot_period_s", allow_zero=True)
-        if self.position_source not in ("fix", "truth"):
-            raise ValueError(
-                f"endpoint.position_source must be 'fix' or 'truth'; got {self.position_source!r}"
-            )
-        if self.position_source == "truth" and not self.position_rate_hz:
-            raise ValueError("endpoint.position_source 'truth' needs a position_rate_hz > 0")
-        if self.initial_mode not in ("CRUISE", "GUIDED"):
-            raise ValueError(f"endpoint.initial_mode must be 'CRUISE' or 'GUIDED'; got {self.initial_mode!r}")
+            check.fail(f"loiter_radius_m: {exc}", "loiter_radius_m")
+        check.rule(
+            self.position_source in ("fix", "truth"),
+            f"position_source must be 'fix' or 'truth'; got {self.position_source!r}",
+            "position_source",
+        )
+        check.rule(
+            self.position_source != "truth" or bool(self.position_rate_hz),
+            "position_source 'truth' needs a position_rate_hz > 0",
+            "position_rate_hz",
+        )
+        check.rule(
+            self.initial_mode in ("CRUISE", "GUIDED"),
+            f"initial_mode must be 'CRUISE' or 'GUIDED'; got {self.initial_mode!r}",
+            "initial_mode",
+        )
 
 
 class VehicleEndpoint:

@@ -126,6 +126,7 @@ from firmware_model.sensors.gps import KNOT_MPS, GpsFix, GpsParams
 from firmware_model.sensors.imu import ImuParams
 from firmware_model.world.airframe import Airframe
 from link.units import GRAVITY_MPS2
+from link.validate import Check
 
 IFACE_STATES = PERTURBATION_STATES  # the interface order [u, w, q, theta, v, p, r, phi, psi]
 INTERNAL_STATES = ("u", "theta", "phi", "psi", "p", "q", "w", "v", "r", "b_p", "b_q")
@@ -185,11 +186,13 @@ class EstimatorParams:
         )
 
     def __post_init__(self) -> None:
-        if int(self.accel_decimation) != self.accel_decimation or self.accel_decimation < 1:
-            raise ValueError(
-                f"EstimatorParams.accel_decimation must be an integer >= 1; got {self.accel_decimation}"
-            )
-        for name in (
+        check = Check(self, "EstimatorParams.")
+        check.rule(
+            int(self.accel_decimation) == self.accel_decimation and self.accel_decimation >= 1,
+            f"accel_decimation must be an integer >= 1; got {self.accel_decimation}",
+            "accel_decimation",
+        )
+        check.positive(
             "sigma_gyro_rps",
             "sigma_accel_theta_rad",
             "sigma_accel_phi_rad",
@@ -199,16 +202,18 @@ class EstimatorParams:
             "angular_accel_noise_rps2",
             "kinematic_noise_rps",
             "gyro_bias_walk_rps",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"EstimatorParams.{name} must be > 0; got {getattr(self, name)}")
+        )
         shift = -math.log2(self.gps_accel_smoothing) if self.gps_accel_smoothing > 0 else -1
-        if not (0 < self.gps_accel_smoothing <= 1 and abs(shift - round(shift)) < 1e-12):
-            raise ValueError(
-                f"EstimatorParams.gps_accel_smoothing must be 1, 1/2, 1/4, ... (a shift); got {self.gps_accel_smoothing}"
-            )
-        if self.riccati_periods < 1:
-            raise ValueError(f"EstimatorParams.riccati_periods must be >= 1; got {self.riccati_periods}")
+        check.rule(
+            0 < self.gps_accel_smoothing <= 1 and abs(shift - round(shift)) < 1e-12,
+            f"gps_accel_smoothing must be 1, 1/2, 1/4, ... (a shift); got {self.gps_accel_smoothing}",
+            "gps_accel_smoothing",
+        )
+        check.rule(
+            self.riccati_periods >= 1,
+            f"riccati_periods must be >= 1; got {self.riccati_periods}",
+            "riccati_periods",
+        )
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from link.validate import Check
+
 NAV_RATE_HZ = 10.0  # ArduPlane runs update_navigation at 10 Hz
 FIELD_GAIN = 2.0  # k: radial error -> heading offset; see the time constant in the docstring
 LOITER_RADIUS_DEFAULT_M = 60.0  # ArduPlane WP_LOITER_RAD default; + clockwise
@@ -67,10 +69,11 @@ class LoiterTarget:
     radius_m: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.radius_m) and abs(self.radius_m) >= LOITER_RADIUS_MIN_M):
-            raise ValueError(
-                f"loiter radius must be finite with |R| >= {LOITER_RADIUS_MIN_M:g} m; got {self.radius_m!r}"
-            )
+        Check(self).rule(
+            math.isfinite(self.radius_m) and abs(self.radius_m) >= LOITER_RADIUS_MIN_M,
+            f"loiter radius must be finite with |R| >= {LOITER_RADIUS_MIN_M:g} m; got {self.radius_m!r}",
+            "radius_m",
+        )
 
 
 def loiter_heading(

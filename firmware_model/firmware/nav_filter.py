@@ -39,6 +39,7 @@ from firmware_model.firmware.estimator_fixed import AttitudeConstants
 from firmware_model.firmware.fixed_point import STATE_FRAC
 from firmware_model.sensors.gps import GpsFix, LocalGeodetic
 from firmware_model.world.airframe import Airframe
+from link.validate import Check
 
 
 @dataclass(frozen=True)
@@ -60,9 +61,9 @@ class PositionReportParams:
     vertical_time_constant_s: float = 10.0  # no vertical Doppler in GGA/RMC/VTG: rely on DR longer
 
     def __post_init__(self) -> None:
-        for name in ("horizontal_time_constant_s", "vertical_time_constant_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"PositionReportParams.{name} must be > 0; got {getattr(self, name)}")
+        Check(self, "PositionReportParams.").positive(
+            "horizontal_time_constant_s", "vertical_time_constant_s", finite=False
+        )
 
 
 SINE_TABLE_BITS = 10  # 1024 entries per turn

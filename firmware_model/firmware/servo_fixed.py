@@ -64,6 +64,7 @@ from firmware_model.firmware.fixed_point import (
     wrap_pi_q16,
 )
 from firmware_model.firmware.servo_design import ChannelServo
+from link.validate import Check
 
 
 def _row_formats(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -298,16 +299,24 @@ class PwmParams:
     pulse_max_us: float = 2000.0  # assumed: positive limit (throttle: maximum)
 
     def __post_init__(self) -> None:
-        if not (self.pphi_hz > 0 and self.prescaler > 0 and self.frame_s > 0):
-            raise ValueError("PwmParams.pphi_hz, prescaler and frame_s must be > 0")
-        if not 0 < self.pulse_min_us < self.pulse_max_us:
-            raise ValueError(
-                f"PwmParams needs 0 < pulse_min_us < pulse_max_us; got {self.pulse_min_us}, {self.pulse_max_us}"
-            )
-        if self.frame_counts > 65535:
-            raise ValueError(f"PwmParams: frame of {self.frame_counts} counts overflows the 16-bit timer")
-        if self.pulse_max_us * 1e-6 > self.frame_s:
-            raise ValueError("PwmParams.pulse_max_us does not fit in frame_s")
+        check = Check(self, "PwmParams.")
+        check.positive("pphi_hz", "prescaler", "frame_s", finite=False)
+        check.rule(
+            0 < self.pulse_min_us < self.pulse_max_us,
+            f"needs 0 < pulse_min_us < pulse_max_us; got {self.pulse_min_us}, {self.pulse_max_us}",
+            "pulse_min_us",
+            "pulse_max_us",
+        )
+        check.rule(
+            self.frame_counts <= 65535,
+            f"frame of {self.frame_counts} counts overflows the 16-bit timer",
+            "frame_s",
+            "pphi_hz",
+            "prescaler",
+        )
+        check.rule(
+            self.pulse_max_us * 1e-6 <= self.frame_s, "pulse_max_us does not fit in frame_s", "pulse_max_us"
+        )
 
     @property
     def tick_s(self) -> float:

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from link.validate import Check
+
 RANDOM_BLOCK = 256  # conversions of random error drawn per Generator call
 
 
@@ -45,17 +47,15 @@ class AdcParams:
     random_error_lsb: int = 1  # assumed: per-conversion error, uniform integer in [-r, r]
 
     def __post_init__(self) -> None:
-        if not 1 <= self.bits <= 16:
-            raise ValueError(f"AdcParams.bits must be in 1..16; got {self.bits}")
-        if not self.vref_v > 0:
-            raise ValueError(f"AdcParams.vref_v must be > 0; got {self.vref_v}")
-        for name in ("offset_error_lsb", "gain_error_lsb"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"AdcParams.{name} must be >= 0; got {getattr(self, name)}")
-        if self.random_error_lsb < 0 or int(self.random_error_lsb) != self.random_error_lsb:
-            raise ValueError(
-                f"AdcParams.random_error_lsb must be a non-negative integer; got {self.random_error_lsb}"
-            )
+        check = Check(self, "AdcParams.")
+        check.rule(1 <= self.bits <= 16, f"bits must be in 1..16; got {self.bits}", "bits")
+        check.positive("vref_v")
+        check.non_negative("offset_error_lsb", "gain_error_lsb", "random_error_lsb")
+        check.rule(
+            int(self.random_error_lsb) == self.random_error_lsb,
+            f"random_error_lsb must be a non-negative integer; got {self.random_error_lsb}",
+            "random_error_lsb",
+        )
 
     @property
     def max_count(self) -> int:

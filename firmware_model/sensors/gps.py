@@ -98,6 +98,7 @@ import pymap3d
 from numba import njit
 
 from firmware_model.world.truth import TruthState
+from link.validate import Check
 
 KNOT_MPS = 1852.0 / 3600.0
 DEFAULT_ORIGIN_LLA = (35.0, 139.0, 0.0)  # assumed fleet origin (WGS-84 deg, deg, m): the paper gives no site
@@ -150,7 +151,8 @@ class GpsParams:
     course_resolution_deg: float = 0.01  # assumed: RMC/VTG course
 
     def __post_init__(self) -> None:
-        for name in (
+        check = Check(self, "GpsParams.")
+        check.positive(
             "rate_hz",
             "accuracy_m",
             "own_correlation_time_s",
@@ -159,17 +161,10 @@ class GpsParams:
             "alt_resolution_m",
             "speed_resolution_kn",
             "course_resolution_deg",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"GpsParams.{name} must be > 0; got {getattr(self, name)}")
-        for name in ("vertical_factor", "velocity_sigma_mps", "latency_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"GpsParams.{name} must be >= 0; got {getattr(self, name)}")
-        if not 0.0 <= self.common_fraction <= 1.0:
-            raise ValueError(f"GpsParams.common_fraction must be within 0..1; got {self.common_fraction}")
-        seed = self.common_seed
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"GpsParams.common_seed must be an integer >= 0; got {self.common_seed!r}")
+        )
+        check.non_negative("vertical_factor", "velocity_sigma_mps", "latency_s")
+        check.number("common_fraction", ge=0, le=1)
+        check.integer("common_seed", ge=0)
 
     @property
     def horizontal_sigma_m(self) -> float:

@@ -45,6 +45,7 @@ from numba import njit
 
 from firmware_model.world.truth import TruthState
 from link.units import GRAVITY_MPS2
+from link.validate import Check
 
 CHANNELS = ("gyro_x", "gyro_y", "accel_x", "accel_y", "accel_z")
 NOISE_BLOCK = 256  # samples of white noise drawn per Generator call
@@ -84,31 +85,21 @@ class ImuParams:
     supply_v: float = 3.3  # confirmed: the board runs at 3.3 V; outputs clamp to 0..supply
 
     def __post_init__(self) -> None:
-        g, a = self.gyro, self.accel
-        for name, value in (
-            ("gyro.sensitivity_v_per_dps", g.sensitivity_v_per_dps),
-            ("gyro.range_dps", g.range_dps),
-            ("gyro.bandwidth_hz", g.bandwidth_hz),
-            ("accel.sensitivity_v_per_g", a.sensitivity_v_per_g),
-            ("accel.range_g", a.range_g),
-            ("accel.bandwidth_hz", a.bandwidth_hz),
-            ("supply_v", self.supply_v),
-        ):
-            if not value > 0:
-                raise ValueError(f"ImuParams.{name} must be > 0; got {value}")
-        for name, value in (
-            ("gyro.zero_rate_sigma_v", g.zero_rate_sigma_v),
-            ("gyro.noise_density_dps_rthz", g.noise_density_dps_rthz),
-            ("gyro.sensitivity_sigma_frac", g.sensitivity_sigma_frac),
-            ("accel.zero_g_sigma_v", a.zero_g_sigma_v),
-            ("accel.sensitivity_sigma_frac", a.sensitivity_sigma_frac),
-        ):
-            if value < 0:
-                raise ValueError(f"ImuParams.{name} must be >= 0; got {value}")
-        if len(a.noise_density_ug_rthz) != 3 or min(a.noise_density_ug_rthz) < 0:
-            raise ValueError(
-                f"ImuParams.accel.noise_density_ug_rthz must be three values >= 0; got {a.noise_density_ug_rthz}"
-            )
+        gyro = Check(self.gyro, "ImuParams.", "gyro.")
+        accel = Check(self.accel, "ImuParams.", "accel.")
+        gyro.positive("sensitivity_v_per_dps", "range_dps", "bandwidth_hz", finite=False)
+        accel.positive("sensitivity_v_per_g", "range_g", "bandwidth_hz", finite=False)
+        Check(self, "ImuParams.").positive("supply_v", finite=False)
+        gyro.non_negative(
+            "zero_rate_sigma_v", "noise_density_dps_rthz", "sensitivity_sigma_frac", finite=False
+        )
+        accel.non_negative("zero_g_sigma_v", "sensitivity_sigma_frac", finite=False)
+        density = self.accel.noise_density_ug_rthz
+        accel.rule(
+            len(density) == 3 and min(density) >= 0,
+            f"noise_density_ug_rthz must be three values >= 0; got {density}",
+            "noise_density_ug_rthz",
+        )
 
     # Nominal per-channel constants, in CHANNELS order (what the firmware assumes).
     def nominal_zero_v(self) -> np.ndarray:

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from link.validate import Check
+
 FT = 0.3048
 KNOT_MPS = 1852.0 / 3600.0
 W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}  # MIL-F-8785C 3.7.3.4
@@ -55,22 +57,19 @@ class WindParams:
     min_airspeed_mps: float = 1.0  # T = L / max(V, this)
 
     def __post_init__(self) -> None:
-        if self.intensity not in W20_KT:
-            raise ValueError(f"WindParams.intensity must be one of {tuple(W20_KT)}; got {self.intensity!r}")
+        check = Check(self, "WindParams.")
+        check.one_of("intensity", tuple(W20_KT))
         lo, hi = LOW_ALTITUDE_RANGE_M
-        if not lo <= self.altitude_m <= hi:
-            raise ValueError(
-                f"WindParams.altitude_m must be within {lo:.2f}..{hi:.1f} m (the Dryden low-altitude "
-                f"model, 10..1000 ft); got {self.altitude_m}"
-            )
-        if self.w20_mps is not None and not self.w20_mps >= 0:
-            raise ValueError(f"WindParams.w20_mps must be >= 0; got {self.w20_mps}")
-        if len(self.steady_ned_mps) != 3 or not all(math.isfinite(v) for v in self.steady_ned_mps):
-            raise ValueError(
-                f"WindParams.steady_ned_mps must be three finite numbers; got {self.steady_ned_mps}"
-            )
-        if not (self.recompute_tol >= 0 and self.min_airspeed_mps > 0):
-            raise ValueError("WindParams.recompute_tol must be >= 0 and min_airspeed_mps > 0")
+        check.rule(
+            lo <= self.altitude_m <= hi,
+            f"altitude_m must be within {lo:.2f}..{hi:.1f} m (the Dryden low-altitude "
+            f"model, 10..1000 ft); got {self.altitude_m}",
+            "altitude_m",
+        )
+        check.number("w20_mps", ge=0, optional=True)
+        check.vector("steady_ned_mps", 3, "north, east, down, m/s")
+        check.non_negative("recompute_tol")
+        check.positive("min_airspeed_mps")
 
     @property
     def w20(self) -> float:

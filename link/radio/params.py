@@ -22,6 +22,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 
+from link.validate import Check
+
 CHANNEL_0_HZ = 429.25e6  # confirmed: paper, 429.25-429.7375 MHz
 CHANNEL_SPACING_HZ = 12.5e3  # derived: (429.7375 - 429.25) MHz / 39 = 12.5 kHz
 N_CHANNELS = 40  # confirmed: paper
@@ -81,7 +83,8 @@ class RadioParams:
     radio_status: bool = True  # inject RADIO_STATUS after each host HEARTBEAT (SiK tdm.c, confirmed)
 
     def __post_init__(self) -> None:
-        positive = (
+        check = Check(self, "RadioParams.")
+        check.positive(
             "air_bps",
             "uart_baud",
             "uart_bits_per_byte",
@@ -93,11 +96,9 @@ class RadioParams:
             "fec_n",
             "fec_k",
             "nominal_range_m",
+            finite=False,
         )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"RadioParams.{name} must be > 0, got {getattr(self, name)!r}")
-        non_negative = (
+        check.non_negative(
             "preamble_bytes",
             "sync_bytes",
             "header_bytes",
@@ -113,31 +114,48 @@ class RadioParams:
             "cts_off_free_bytes",
             "cts_on_free_bytes",
             "extra_loss_db",
+            finite=False,
         )
-        for name in non_negative:
-            if getattr(self, name) < 0:
-                raise ValueError(f"RadioParams.{name} must be >= 0, got {getattr(self, name)!r}")
-        if not 0 <= self.channel < N_CHANNELS:
-            raise ValueError(f"RadioParams.channel must be 0..{N_CHANNELS - 1}, got {self.channel}")
-        if self.packet_max_bytes > 255:
-            raise ValueError("RadioParams.packet_max_bytes must be <= 255 (the @DT length is one byte)")
-        if not 0 <= self.ber < 0.5:
-            raise ValueError(f"RadioParams.ber must be in [0, 0.5), got {self.ber!r}")
-        if not 0 < self.ber_at_sensitivity < 0.5:
-            raise ValueError("RadioParams.ber_at_sensitivity must be in (0, 0.5)")
-        if self.fec_k >= self.fec_n:
-            raise ValueError("RadioParams.fec_k must be < fec_n")
-        if self.sense_delay_s > self.carrier_sense_s:
-            raise ValueError("RadioParams.sense_delay_s must not exceed carrier_sense_s")
-        if self.cts_on_free_bytes < self.cts_off_free_bytes:
-            raise ValueError("RadioParams.cts_on_free_bytes must be >= cts_off_free_bytes")
-        if self.modem_buffer_bytes - self.cts_on_free_bytes < self.packet_max_bytes:
-            raise ValueError(
-                "RadioParams.modem_buffer_bytes must hold a full packet below the CTS thresholds "
-                f"({self.modem_buffer_bytes} - {self.cts_on_free_bytes} < {self.packet_max_bytes})"
-            )
-        if self.tx_limit_s and self.tx_limit_s < self.max_air_time_s:
-            raise ValueError("RadioParams.tx_limit_s must be 0 (off) or longer than one packet")
+        check.rule(
+            0 <= self.channel < N_CHANNELS,
+            f"channel must be 0..{N_CHANNELS - 1}, got {self.channel}",
+            "channel",
+        )
+        check.rule(
+            self.packet_max_bytes <= 255,
+            "packet_max_bytes must be <= 255 (the @DT length is one byte)",
+            "packet_max_bytes",
+        )
+        check.rule(0 <= self.ber < 0.5, f"ber must be in [0, 0.5), got {self.ber!r}", "ber")
+        check.rule(
+            0 < self.ber_at_sensitivity < 0.5, "ber_at_sensitivity must be in (0, 0.5)", "ber_at_sensitivity"
+        )
+        check.rule(self.fec_k < self.fec_n, "fec_k must be < fec_n", "fec_k", "fec_n")
+        check.rule(
+            self.sense_delay_s <= self.carrier_sense_s,
+            "sense_delay_s must not exceed carrier_sense_s",
+            "sense_delay_s",
+            "carrier_sense_s",
+        )
+        check.rule(
+            self.cts_on_free_bytes >= self.cts_off_free_bytes,
+            "cts_on_free_bytes must be >= cts_off_free_bytes",
+            "cts_on_free_bytes",
+            "cts_off_free_bytes",
+        )
+        check.rule(
+            self.modem_buffer_bytes - self.cts_on_free_bytes >= self.packet_max_bytes,
+            "modem_buffer_bytes must hold a full packet below the CTS thresholds "
+            f"({self.modem_buffer_bytes} - {self.cts_on_free_bytes} < {self.packet_max_bytes})",
+            "modem_buffer_bytes",
+            "cts_on_free_bytes",
+            "packet_max_bytes",
+        )
+        check.rule(
+            not self.tx_limit_s or self.tx_limit_s >= self.max_air_time_s,
+            "tx_limit_s must be 0 (off) or longer than one packet",
+            "tx_limit_s",
+        )
 
     # --- derived quantities -------------------------------------------------------------
     @property

@@ -204,7 +204,7 @@ def test_a_vector_names_itself_its_length_and_its_meaning(name):
         ({"plane_hold": 1}, "plane_hold must be true or false (plane-hold term on z'); got 1", "plane_hold"),
         (
             {"C_p": -1.0},
-            "C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane); got -1.0",
+            "C_p must be >= 0 (amplitude of the plane-hold term; negative pushes out of the plane) or unset; got -1.0",
             "C_p",
         ),
         (
