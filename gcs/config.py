@@ -1,6 +1,6 @@
 """What the ground station is told before it flies: its configuration, as plain data.
 
-The station never reads the fleet file itself: the composition layer (``hil/fleet_file.py``)
+The station never reads the fleet file itself: the composition layer (``hil/fleet/``)
 validates the file and hands the station a :class:`StationConfig`. Nothing here knows an
 airframe or a sensor; what the station needs to know about the vehicles (span, position error,
 speed envelope) arrives as :class:`VehicleFacts`, the vehicle's own published description

@@ -1,7 +1,7 @@
 """From one validated fleet file to each side's own configuration.
 
 The composition layer is the only place that knows both sides. It turns a
-:class:`hil.fleet_file.FleetConfig` into:
+:class:`hil.fleet.FleetConfig` into:
 
 - the station's :class:`gcs.config.StationConfig`, with each vehicle's published description
   (:class:`gcs.config.VehicleFacts`, from ``firmware_model.description.describe_vehicle``) so
@@ -29,7 +29,7 @@ from firmware_model.description import describe_vehicle
 from firmware_model.firmware.endpoint import EndpointParams
 from firmware_model.vehicle import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
-from link.budget import BudgetConfig, slot_times
+from link.budget import slot_times
 from link.signing import (
     LinkSigning,
     SigningKeyError,
@@ -65,9 +65,7 @@ def report_schedule(
         return ReportSchedule((0.0,) * n, kind, False)
     slots = None
     if kind == "slotted" and radio and math.isclose(rate, fleet.guidance_rate_hz):
-        s = fleet.link
-        cfg = BudgetConfig.from_table(dict(s.budget, guidance_rate_hz=fleet.guidance_rate_hz), s.radio, n)
-        slots = slot_times(cfg, loop_tick_s=1.0 / fleet.loop_rate_hz)
+        slots = slot_times(fleet.link.budget, loop_tick_s=1.0 / fleet.loop_rate_hz)
     phases = stream_phases_s(kind, n, 1.0 / rate, rng, slots, scatter_s=ALIGNED_JITTER_S)
     return ReportSchedule(tuple(phases), kind, kind == "slotted" and slotted_fits(n, 1.0 / rate, slots))
 
@@ -213,7 +211,7 @@ def with_signing_key_file(fleet, key_file):
         raise SigningKeyError(
             f"signing key file {key_file}: signing needs MAVLink 2; the fleet's [link] mavlink_version is 1"
         )
-    link = dataclasses.replace(fleet.link, budget={**fleet.link.budget, "signing": True})
+    link = dataclasses.replace(fleet.link, budget=dataclasses.replace(fleet.link.budget, signing=True))
     return dataclasses.replace(fleet, signing_key=key, signing_key_file=Path(key_file), link=link)
 
 

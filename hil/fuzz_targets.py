@@ -21,7 +21,7 @@ target         input (one datagram / chunk / file)          the bar, checked by 
                (``link/radio``, what ``link-emu`` runs)     reaches every vehicle and one from a
                                                             vehicle reaches the ground, intact
 ``fleet``      ``load_fleet`` on a file                     only ``FleetError`` (one line), and a
-               (``hil/fleet_file.py``)                      valid file still loads, unchanged
+               (``hil/fleet/``)                      valid file still loads, unchanged
 =============  ===========================================  ====================================
 
 Every harness also keeps the first bar: no exception escapes ``feed`` (a ``FleetError`` is the
@@ -608,9 +608,9 @@ class FleetTarget:
     name = "fleet"
 
     def __init__(self, rng: np.random.Generator, examples: list[Path] | None = None) -> None:
-        from hil import fleet_file
+        from hil import fleet
 
-        self.fleet_file = fleet_file
+        self.fleet = fleet
         self.rng = rng
         root = Path(__file__).resolve().parents[1]
         self.examples = sorted(examples or (root / "examples").glob("*.toml"))
@@ -631,13 +631,13 @@ class FleetTarget:
 
     def _load(self, data: bytes):
         self.path.write_bytes(data)
-        return self.fleet_file.load_fleet(self.path)
+        return self.fleet.load_fleet(self.path)
 
     def feed(self, data: bytes) -> None:
         self.inputs += 1
         try:
             self._load(data)
-        except self.fleet_file.FleetError as exc:
+        except self.fleet.FleetError as exc:
             text = str(exc)
             if "\n" in text or not text:
                 raise ServiceLost(f"fleet: the error is not one line: {text!r}") from None

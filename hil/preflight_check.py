@@ -215,7 +215,7 @@ def _autopilot_summary(kind: str) -> str:
 
 def vehicle_analysis(fleet) -> tuple[dict, list[Check]]:
     """The servo (and estimator) analysis every vehicle of the fleet shares (one airframe, one
-    avionics kind and loop rate per fleet, ``hil/fleet_file.py``)."""
+    avionics kind and loop rate per fleet, ``hil/fleet/``)."""
     kind, rate = fleet.avionics, fleet.loop_rate_hz
     gains, has_observer, applies = AUTOPILOT_ANALYSIS[kind]
     airframe = load_airframe()
@@ -434,9 +434,8 @@ def phase_analysis(fleet, config) -> tuple[list[dict], list[Check]]:
 
 # -- 4. link budget ------------------------------------------------------------------------------------
 def budget_config(fleet) -> bud.BudgetConfig:
-    """The budget of the fleet's ``[link]`` keys at the fleet's guidance rate."""
-    table = dict(fleet.link.budget, guidance_rate_hz=fleet.guidance_rate_hz)
-    return bud.BudgetConfig.from_table(table, fleet.link.radio, len(fleet.vehicles))
+    """The budget of the fleet's ``[link]`` keys at the fleet's guidance rate (built with it)."""
+    return fleet.link.budget
 
 
 def link_analysis(fleet) -> tuple[dict, list[Check], bud.BudgetReport]:
@@ -684,7 +683,7 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
 
 # -- the document ------------------------------------------------------------------------------------
 def run_preflight(fleet) -> dict:
-    """Every check of the module docstring for a validated ``hil.fleet_file.FleetConfig``: one
+    """Every check of the module docstring for a validated ``hil.fleet.FleetConfig``: one
     JSON-ready document ``{"fleet", "pass", "checks", "vehicles", "phases", "link", "loop"}``."""
     config = station_config(fleet)
     vehicles, c1 = vehicle_analysis(fleet)

@@ -40,6 +40,7 @@ from link.radio.network import RadioNetwork
 from link.radio.params import RadioParams
 from link.scheduler import PRIORITY_DELIVERY, Scheduler
 from link.stream_phases import ALIGNED_JITTER_S, SlotTimes, stream_phases_s
+from link.validate import Check, ParamError, is_number
 
 GUIDANCE = "guidance"
 V1_OVERHEAD, V2_OVERHEAD, SIGNATURE = 8, 12, 13
@@ -50,8 +51,8 @@ DEFAULT_DOWNLINK = {"GLOBAL_POSITION_INT": GUIDANCE, "HEARTBEAT": 1.0}
 DEFAULT_GROUND = {"HEARTBEAT": 1.0}
 
 
-class BudgetError(ValueError):
-    """Bad budget input; the message names the key."""
+class BudgetError(ParamError):
+    """Bad budget input; the message names the key (``field``: the BudgetConfig field)."""
 
 
 def _message_class(dialect, name: str):
@@ -69,17 +70,17 @@ def frame_bytes(name: str, mavlink_version: int = 2, signing: bool = False, exte
         if cls1 is None:
             raise BudgetError(f"message {name!r} does not exist in MAVLink 1")
         if signing:
-            raise BudgetError("signing: MAVLink 1 frames cannot be signed")
+            raise BudgetError("signing: MAVLink 1 frames cannot be signed", "signing")
         return V1_OVERHEAD + base
     if mavlink_version != 2:
-        raise BudgetError(f"mavlink_version: must be 1 or 2, got {mavlink_version!r}")
+        raise BudgetError(f"mavlink_version: must be 1 or 2, got {mavlink_version!r}", "mavlink_version")
     ext = max(cls2.unpacker.size - base, KNOWN_EXTENSION_BYTES.get(name.upper(), 0))
     return V2_OVERHEAD + base + (ext if extensions else 0) + (SIGNATURE if signing else 0)
 
 
 @dataclass
 class BudgetConfig:
-    """Inputs of the budget (the fleet's ``[link]`` keys, documented in hil/fleet_file.py)."""
+    """Inputs of the budget (the fleet's ``[link]`` keys, documented in hil/fleet/)."""
 
     n_vehicles: int = 3
     guidance_rate_hz: float = 1.0
@@ -93,29 +94,41 @@ class BudgetConfig:
     radio: RadioParams = field(default_factory=RadioParams)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n_vehicles, int) and self.n_vehicles >= 1):
-            raise BudgetError(f"n_vehicles: must be an integer >= 1, got {self.n_vehicles!r}")
-        if not self.guidance_rate_hz > 0:
-            raise BudgetError(f"guidance_rate_hz: must be > 0, got {self.guidance_rate_hz!r}")
-        if not 0 < self.max_utilisation <= 1:
-            raise BudgetError(f"max_utilisation: must be in (0, 1], got {self.max_utilisation!r}")
+        check = Check(self, error=BudgetError)
+        check.integer("n_vehicles", ge=1)
+        check.number("guidance_rate_hz", gt=0, label="guidance_rate_hz:")
+        check.number("max_utilisation", gt=0, le=1, label="max_utilisation:")
         for key in ("uplink", "downlink", "ground"):
             table = getattr(self, key)
-            if not isinstance(table, dict):
-                raise BudgetError(f"{key}: must be a table of message = rate_hz")
+            check.rule(isinstance(table, dict), f"{key}: must be a table of message = rate_hz", key)
             for name, rate in table.items():
-                if rate != GUIDANCE and (
-                    isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0
-                ):
-                    raise BudgetError(f'{key}.{name}: rate must be > 0 Hz or "guidance", got {rate!r}')
-                frame_bytes(name, self.mavlink_version, self.signing, self.mavlink_extensions)
+                check.rule(
+                    rate == GUIDANCE or (is_number(rate) and rate > 0),
+                    f'{key}.{name}: rate must be > 0 Hz or "guidance", got {rate!r}',
+                    key,
+                )
+                try:
+                    frame_bytes(name, self.mavlink_version, self.signing, self.mavlink_extensions)
+                except BudgetError as exc:
+                    if exc.field is not None:  # mavlink_version, signing: the setting, not the table
+                        raise
+                    check.fail(f"{key}.{name}: {exc}", key)
 
     @classmethod
     def from_table(
-        cls, budget: dict, radio: RadioParams, n_vehicles: int, where: str = "[link]"
+        cls,
+        budget: dict,
+        radio: RadioParams,
+        n_vehicles: int,
+        where: str = "[link]",
+        base: BudgetConfig | None = None,
     ) -> BudgetConfig:
+        """The budget of ``budget``'s keys (over ``base``'s values, else the defaults); a
+        refusal is a BudgetError whose message starts with ``where``."""
         kwargs = dict(budget)
         try:
+            if base is not None:
+                return replace(base, n_vehicles=n_vehicles, radio=radio, **kwargs)
             return cls(n_vehicles=n_vehicles, radio=radio, **kwargs)
         except (BudgetError, TypeError) as exc:
             raise BudgetError(f"{where} {exc}") from None

@@ -44,7 +44,7 @@ def repo_root() -> Path:
 @pytest.fixture(scope="session")
 def paper_run():
     """The paper scenario (examples/paper-ideal.toml) flown once per test session."""
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from hil.lockstep.simulation import run_lockstep
 
     return run_lockstep(load_fleet(ROOT / "examples" / "paper-ideal.toml"))

@@ -46,7 +46,7 @@ from hil.campaign.spec import BaseFleet, Run, run_id
 from hil.campaign.table import CampaignTable, summary_row
 from hil.campaign.worker import CampaignSetup, fly, pack_row, unpack_row
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[1]

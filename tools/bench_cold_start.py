@@ -39,7 +39,7 @@ _STATION = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 import gcs.realtime_station as rs
 from gcs.shape import shape_targets
 t1 = time.perf_counter()

@@ -37,7 +37,7 @@ def emulated_variant(cfg):
 def bench_lockstep(
     repeats: int, cfg=None, title="paper scenario (3 UAVs, 100 Hz loop, guidance 50 Hz, 30 s)"
 ) -> None:
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from hil.lockstep.simulation import run_lockstep
 
     cfg = cfg or load_fleet()
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bench_lockstep(args.repeats)
     print()
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
 
     bench_lockstep(
         args.repeats,

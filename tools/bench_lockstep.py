@@ -52,7 +52,7 @@ from hil.compose import station_config
 from hil.lockstep.simulation import run_lockstep
 from hil.summary import write_outputs
 t['import lockstep modules'] = time.perf_counter() - t1
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 t1 = time.perf_counter(); cfg = load_fleet(sys.argv[1]); t['load_fleet'] = time.perf_counter() - t1
 t1 = time.perf_counter(); forecast(station_config(cfg)); t['preflight forecast'] = time.perf_counter() - t1
 t1 = time.perf_counter(); r = run_lockstep(cfg); whole = time.perf_counter() - t1
@@ -68,7 +68,7 @@ print(json.dumps(t))
 
 
 def _load(path):
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
 
     return load_fleet(path)
 
@@ -165,7 +165,7 @@ def bench_full_stack(fleet: str, repeats: int, profile: bool) -> None:
 
 def bench_cold_cache(fleet: str) -> None:
     code = (
-        "import json, sys, time; t0 = time.perf_counter(); from hil.fleet_file import load_fleet; "
+        "import json, sys, time; t0 = time.perf_counter(); from hil.fleet import load_fleet; "
         "from hil.lockstep.simulation import run_lockstep; t1 = time.perf_counter(); "
         "r = run_lockstep(load_fleet(sys.argv[1])); "
         "print(json.dumps({'imports': t1 - t0, 'call': time.perf_counter() - t1, "

@@ -43,7 +43,7 @@ from link.wire import mavlink  # noqa: E402
 BIN = Path(sys.executable).parent
 MiB = 1024 * 1024
 GCS_SYSIDS = (1, 2, 3)  # examples/paper-ideal.toml: A, B, C
-ORIGIN = (35.0, 139.0, 0.0)  # hil/fleet_file.py DEFAULT_ORIGIN_LLA is the paper fleet's
+ORIGIN = (35.0, 139.0, 0.0)  # hil/fleet/ DEFAULT_ORIGIN_LLA is the paper fleet's
 
 
 def _codec(sysid: int, compid: int) -> wire.WireCodec:

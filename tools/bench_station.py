@@ -139,7 +139,6 @@ def fleet_text(n: int, rate_hz: float) -> tuple[str, list, float]:
         'avionics = "ideal"',
         "[link]",
         'mode = "mavlink"',
-        f"guidance_rate_hz = {rate_hz!r}",
         'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 1.0 }',
         "ground = { HEARTBEAT = 1.0 }",
     ]
@@ -151,7 +150,7 @@ def fleet_text(n: int, rate_hz: float) -> tuple[str, list, float]:
 def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = False) -> dict:
     from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
     from hil.compose import station_config
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
 
     with tempfile.TemporaryDirectory(prefix="bench-station-") as tmp:
         text, offsets, rho_d = fleet_text(n, 1.0)
@@ -248,7 +247,7 @@ def formation_law_cost(n: int, repeats: int) -> float:
     from gcs.config import StationVehicle
     from gcs.formation import FormationGuidance
     from hil.compose import station_config
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
 
     with tempfile.TemporaryDirectory(prefix="bench-law-") as tmp:
         text, _, _ = fleet_text(min(n, 250), 1.0)
@@ -281,7 +280,7 @@ def receive_cost(n: int, seconds: int = 5) -> dict:
     ``next_event_s`` (what every turn of the loop runs), for n vehicles all LIVE."""
     from gcs.ground_endpoint import GroundEndpoint, GroundParams
     from hil.compose import station_config
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from link import wire
 
     with tempfile.TemporaryDirectory(prefix="bench-recv-") as tmp:

@@ -5,7 +5,7 @@ guidance rate and fleet, latency per message type, verdict.
     python tools/budget.py --vehicles 3 --rate 1.5 --mavlink 1
     python tools/budget.py --simulate 120          # also measure it on the emulator
 
-Options and the fleet's ``[link]`` keys: ``python tools/budget.py --help`` and hil/fleet_file.py.
+Options and the fleet's ``[link]`` keys: ``python tools/budget.py --help`` and hil/fleet/.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from hil.fleet_file import load_fleet  # noqa: E402
+from hil.fleet import load_fleet  # noqa: E402
 from hil.lockstep.simulation import run_lockstep  # noqa: E402
 from link.wire import COMMAND_PROFILES  # noqa: E402
 

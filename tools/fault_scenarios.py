@@ -34,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hil.fleet_file import parse_fleet  # noqa: E402
+from hil.fleet import parse_fleet  # noqa: E402
 from hil.lockstep.mavlink_link import MavlinkLink  # noqa: E402
 from hil.lockstep.simulation import run_lockstep  # noqa: E402
 
@@ -63,7 +63,6 @@ def fleet(base: dict, scenario: dict, seed: int, duration_s: float = 60.0):
     data["link"].update(scenario.get("link", {}))
     if "rate" in scenario:
         data["guidance"]["rate_hz"] = scenario["rate"]
-        data["link"]["guidance_rate_hz"] = scenario["rate"]
         data["link"].setdefault("downlink", {})["GLOBAL_POSITION_INT"] = 1.0
     return parse_fleet(data, str(ROOT / "examples" / "paper-radio.toml"))
 

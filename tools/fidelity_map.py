@@ -11,7 +11,7 @@ the seeds, with the spread (min..max) as a band.
 Fly the campaign (200 lockstep runs, ~10 min on 2 cores), then draw::
 
     gcs sweep --fleet examples/paper-radio.toml \\
-        --set guidance.rate_hz+link.guidance_rate_hz=0.25,0.5,1,2,5 \\
+        --set guidance.rate_hz=0.25,0.5,1,2,5 \\
         --set guidance.law=paper,link --set gps.common_fraction=0,0.9573 \\
         --seeds 1-10 --out out/fidelity-map
     python tools/fidelity_map.py out/fidelity-map --png docs/fidelity-map.png

@@ -176,7 +176,7 @@ def run_atheris(soak_args: dict) -> None:
     with atheris.instrument_imports(include=["link", "firmware_model", "gcs", "hil"]):
         import firmware_model.firmware.endpoint  # noqa: F401
         import gcs.ground_endpoint  # noqa: F401
-        import hil.fleet_file  # noqa: F401
+        import hil.fleet  # noqa: F401
         import hil.fuzz_targets as ft  # instrumented with what it imports
         import link.radio.network  # noqa: F401
     for cls in (link.wire.FrameParser, link.wire.WireCodec, link.signing.Verifier):  # imported before

@@ -15,7 +15,7 @@ Usage::
     python tools/paper_radio_seeds.py [--fleet examples/paper-radio.toml] [--seeds 1-20]
         [--set guidance.law=paper --set gps.common_fraction=0 ...] [--per-seed] [--json]
 
-``--set KEY=VALUE`` is a dotted fleet-file override (``hil.fleet_file.apply_overrides``; VALUE
+``--set KEY=VALUE`` is a dotted fleet-file override (``hil.fleet.apply_overrides``; VALUE
 is read as TOML, so ``law=paper`` needs no quotes: a bare word is taken as a string).
 """
 
@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 from gcs.potential import pattern_rho  # noqa: E402
 from gcs.preflight import equilibrium  # noqa: E402
 from hil.compose import station_config  # noqa: E402
-from hil.fleet_file import load_fleet  # noqa: E402
+from hil.fleet import load_fleet  # noqa: E402
 from hil.lockstep.simulation import run_lockstep  # noqa: E402
 
 

@@ -39,7 +39,7 @@ class BenchPlan:
 
 
 def plan(config, connect: dict[str, str], transport: str) -> BenchPlan:
-    """The bench for ``config`` (a ``hil.fleet_file.FleetConfig``) and ``--connect``."""
+    """The bench for ``config`` (a ``hil.fleet.FleetConfig``) and ``--connect``."""
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {TRANSPORTS}; got {transport!r}")
     connected, spawned = {}, []

@@ -47,7 +47,7 @@ from hil.campaign.spec import (
     runs,
 )
 from hil.cli.common import CliParser, fail, guarded, number
-from hil.fleet_file import FleetError
+from hil.fleet import FleetError
 
 PROG = "gcs sweep"
 SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (Parquet, CSV) and its plots"

@@ -238,7 +238,7 @@ def plot_over_seeds(table: pa.Table, metrics: list[str], out: Path) -> Path:
 
 def _distinct_keys(table: pa.Table, keys: list[str]) -> list[str]:
     """``keys`` without those equal to an earlier one in every row (keys varied together, as in
-    ``--set guidance.rate_hz+link.guidance_rate_hz=...``): one axis each."""
+    ``--set link.downlink.HEARTBEAT+link.ground.HEARTBEAT=...``): one axis each."""
     out: list[str] = []
     for k in keys:
         values = table.column(k).to_pylist()

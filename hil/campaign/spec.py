@@ -3,11 +3,10 @@
 A variation is written ``KEY=SPEC`` (``gcs sweep --set``, or an entry of a campaign file's
 ``[set]`` table)::
 
-    KEY    a dotted fleet key as hil.fleet_file.apply_overrides takes it: guidance.rate_hz,
+    KEY    a dotted fleet key as hil.fleet.apply_overrides takes it: guidance.rate_hz,
            link.ber, vehicle.0.position_m (array tables take a 0-based index);
            KEY+KEY2 gives several keys one value together, e.g.
-           guidance.rate_hz+link.guidance_rate_hz=0.5,1,2 for a radio fleet whose link budget
-           must name the guidance rate too
+           link.downlink.HEARTBEAT+link.ground.HEARTBEAT=0.5,1 for both radios' heartbeats
     SPEC   V1,V2,...          these values, each a TOML value (2, 0.5, 1e-3, true, "text",
                               [1, 0]) or a bare word (emulated)
            A:B:linN           N evenly spaced values from A to B, both included
@@ -39,8 +38,8 @@ A campaign file (TOML) holds the same, with paths relative to the file::
     sample_seed = 0
     out = "out/ber-sweep"
     [set]
-    "guidance.rate_hz+link.guidance_rate_hz" = [0.5, 1.0]   # a list: these values
-    "link.ber" = "1e-5:1e-3:log3"                            # a string: SPEC as above
+    "guidance.rate_hz" = [0.5, 1.0]    # a list: these values
+    "link.ber" = "1e-5:1e-3:log3"      # a string: SPEC as above
     "formation.C_r" = "uniform(1, 3)"
 
 ``[set]`` keys may also be written as TOML tables (``[set.guidance] rate_hz = [...]``).
@@ -48,7 +47,7 @@ Command-line options add to or replace what the file says. Errors are :class:`Sp
 naming where (``--set``, ``--seeds``, the file and key) and what is wrong.
 
 :class:`BaseFleet` is the base fleet file's content; ``BaseFleet.config(overrides, seed)`` is the
-FleetConfig a run flies, the same as ``hil.fleet_file.load_fleet(FILE, seed=, overrides=)``.
+FleetConfig a run flies, the same as ``hil.fleet.load_fleet(FILE, seed=, overrides=)``.
 """
 
 from __future__ import annotations
@@ -67,7 +66,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.fleet_file import DEFAULT_FLEET, FleetConfig, apply_overrides, load_fleet, parse_fleet
+from hil.fleet import DEFAULT_FLEET, FleetConfig, apply_overrides, load_fleet, parse_fleet
 
 NICE_DIGITS = 12  # significant digits of generated values (ranges, draws)
 RESERVED_KEYS = {"fleet.seed": "use --seeds (the seed of each run)"}

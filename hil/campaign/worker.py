@@ -33,7 +33,7 @@ from gcs.preflight import forecast
 from hil.campaign.spec import BaseFleet
 from hil.campaign.table import cell, summary_row
 from hil.compose import station_config
-from hil.fleet_file import FleetConfig, parse_fleet
+from hil.fleet import FleetConfig, parse_fleet
 from hil.lockstep.simulation import LockstepResult, run_lockstep
 from hil.summary import write_outputs
 

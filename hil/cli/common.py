@@ -4,7 +4,7 @@ Owns what the three programs share on their command lines, so that they behave a
 
 - :class:`CliParser`: a bad argument is ONE line on stderr, ``PROG: error: MESSAGE``, and exit
   code 2 (argparse would print its usage too); the same for a bad fleet file
-  (``PROG: FILE:LINE: KEY: PROBLEM``, ``hil.fleet_file.FleetError``), a bad URL or a bad number,
+  (``PROG: FILE:LINE: KEY: PROBLEM``, ``hil.fleet.FleetError``), a bad URL or a bad number,
   always before anything starts (:func:`guarded`);
 - argparse types that check numbers (:func:`number`: finite, in range) and transport URLs
   (:func:`transport_url`: the grammar of ``link.transports.URL_GRAMMAR``, checked without
@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
-from hil.fleet_file import FleetError, check_transport_url
+from hil.fleet import FleetError, check_transport_url
 from link.transports import URL_GRAMMAR, TransportError
 
 EXIT_BAD_INPUT = 2

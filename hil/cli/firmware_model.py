@@ -8,7 +8,7 @@ device path for ``pty:``, the local UDP address otherwise. SIGINT or SIGTERM sto
 file prints one line naming the option (or file, line and key) and the problem, and exits with
 2 before anything starts (``hil/cli/common.py``).
 
-A fleet file is read whole through the one schema (``hil/fleet_file.py``), so this program
+A fleet file is read whole through the one schema (``hil/fleet/``), so this program
 refuses what ``gcs`` and ``link-emu`` refuse. What a vehicle uses of it: ``[fleet] seed,
 origin``; ``[formation] centre_m`` and the vehicles' start (``position_m`` from the centre,
 ``heading_deg``); ``[vehicles]`` / ``[[vehicle]] loop_rate_hz, avionics``; ``[wind]``; and each
@@ -25,6 +25,7 @@ import sys
 from dataclasses import dataclass
 
 from firmware_model import AVIONICS_KINDS
+from firmware_model.vehicle_params import LOOP_RATE_RANGE_HZ
 from hil.cli.common import (
     DURATION_HELP,
     START_ON_STDIN_HELP,
@@ -39,7 +40,7 @@ from hil.cli.common import (
     stop_on_stdin_eof,
     transport_url,
 )
-from hil.fleet_file import DEFAULT_ORIGIN_LLA, LOOP_RATE_RANGE_HZ, check_transport_url, load_fleet
+from hil.fleet import DEFAULT_ORIGIN_LLA, check_transport_url, load_fleet
 from link.transports import TransportError
 from link.wire import SYSID_MAX, SYSID_MIN
 
@@ -92,7 +93,7 @@ def build_parser() -> CliParser:
         metavar="FILE",
         default=None,
         help="fly one vehicle per [[vehicle]] of this fleet file (the one fleet schema, "
-        "hil/fleet_file.py, checked whole as gcs does): name, sysid, position_m from "
+        "hil/fleet/, checked whole as gcs does): name, sysid, position_m from "
         "[formation] centre_m, heading_deg, firmware_url; [fleet] seed and origin; "
         "loop_rate_hz and avionics; [wind]. "
         "Cannot be combined with --sysid, --name, --position or --heading.",

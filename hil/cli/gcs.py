@@ -38,7 +38,7 @@ from hil.cli.common import (
 )
 from hil.cli.gcs_check import add_check_arguments, check_main
 from hil.fault_report import fault_lines
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 PROG = "gcs"
 
@@ -47,7 +47,7 @@ def _fly_arguments(ap: CliParser) -> None:
     ap.add_argument(
         "--fleet",
         metavar="FILE",
-        help="fleet file (TOML, hil/fleet_file.py); default: the embedded paper scenario",
+        help="fleet file (TOML, hil/fleet/); default: the embedded paper scenario",
     )
     ap.add_argument(
         "--seed",

@@ -19,7 +19,7 @@ def add_check_arguments(ap: CliParser) -> None:
     ap.add_argument(
         "--fleet",
         metavar="FILE",
-        help="fleet file (TOML, hil/fleet_file.py); default: the embedded paper scenario",
+        help="fleet file (TOML, hil/fleet/); default: the embedded paper scenario",
     )
     ap.add_argument(
         "--seed",
@@ -34,7 +34,7 @@ def check_main(args) -> int:
     """Load the fleet (a bad one raises FleetError: one line and exit 2), check, print."""
     import json
 
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from hil.preflight_check import format_report, run_preflight
 
     fleet = load_fleet(args.fleet, seed=args.seed)

@@ -20,7 +20,7 @@ until SIGINT/SIGTERM or ``--duration`` (simulated seconds), then prints the fina
 * pty: each endpoint is a virtual serial port (``/dev/pts/N``, optionally symlinked as
   ``--link-dir/NAME``); open it as a serial device at any baud rate.
 
-A fleet file (``--fleet``) is read whole through the one schema (``hil/fleet_file.py``): the
+A fleet file (``--fleet``) is read whole through the one schema (``hil/fleet/``): the
 vehicle names from ``[[vehicle]]``, the radio and topology from ``[link]``; a file ``gcs``
 refuses is refused here too.
 
@@ -53,7 +53,7 @@ from hil.cli.common import (
     stop_on_signals,
     stop_on_stdin_eof,
 )
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from link import budget as bud
 from link.ideal import IdealLink
 from link.radio.network import RadioNetwork
@@ -158,7 +158,7 @@ def _run_arguments(p: CliParser) -> None:
     who.add_argument("--names", help="comma-separated vehicle names, e.g. A,B,C")
     who.add_argument(
         "--fleet",
-        help="fleet TOML file (hil/fleet_file.py, checked whole as gcs does): vehicle names"
+        help="fleet TOML file (hil/fleet/, checked whole as gcs does): vehicle names"
         " from [[vehicle]] name, radio parameters and topology from [link]"
         " (command-line options override them)",
     )
@@ -216,12 +216,14 @@ def _run_arguments(p: CliParser) -> None:
 
 
 def _budget_arguments(p: CliParser) -> None:
-    p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table; hil/fleet_file.py)")
+    p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table; hil/fleet/)")
     p.add_argument(
         "--vehicles", type=number(int, ge=1), help="number of vehicles (default: the fleet's, else 3)"
     )
     p.add_argument(
-        "--rate", type=number(gt=0), help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)"
+        "--rate",
+        type=number(gt=0),
+        help="guidance rate, Hz (default: the fleet's [guidance] rate_hz, else 1.0)",
     )
     p.add_argument("--mavlink", type=int, choices=(1, 2), help="MAVLink version (default 2)")
     p.add_argument("--signing", action="store_true", default=None, help="MAVLink 2 signing (+13 B per frame)")
@@ -283,11 +285,10 @@ def _parse_streams(prog: str, text: str, opt: str) -> dict:
 def budget(args) -> int:
     prog = f"{PROG} budget"
     table: dict = {}
-    n = 3
-    radio = RadioParams()
+    base = bud.BudgetConfig()  # the fleet's budget, at its guidance rate, when one is given
     if args.fleet:
-        config = load_fleet(args.fleet)
-        radio, table, n = config.link.radio, dict(config.link.budget), len(config.vehicles)
+        base = load_fleet(args.fleet).link.budget
+    radio, n = base.radio, base.n_vehicles
     radio = _radio(prog, args, radio)
     if args.vehicles is not None:
         n = args.vehicles
@@ -304,7 +305,7 @@ def budget(args) -> int:
         if getattr(args, opt) is not None:
             table[opt] = _parse_streams(prog, getattr(args, opt), f"--{opt}")
     try:
-        config = bud.BudgetConfig.from_table(table, radio, n, "arguments:")
+        config = bud.BudgetConfig.from_table(table, radio, n, "arguments:", base=base)
         report = bud.compute(config)
         if args.simulate > 0:
             report.simulation = bud.simulate(config, args.simulate, args.seed, args.phases)
@@ -456,7 +457,7 @@ COMMANDS = {
         "the bandwidth and latency budget of the fleet's MAVLink traffic on the radio channel",
         "Bandwidth/latency budget of the fleet's MAVLink traffic on the radio channel: wire sizes,"
         " utilisation, largest guidance rate and fleet, latency per message, verdict. Inputs from"
-        " --fleet's [link] table (keys documented in hil/fleet_file.py) and/or options.",
+        " --fleet's [link] table (keys documented in hil/fleet/) and/or options.",
         _budget_arguments,
         budget,
     ),

@@ -92,9 +92,9 @@ class MavlinkLink:
 
     Parameters
     ----------
-    config : hil.fleet_file.FleetConfig
+    config : hil.fleet.FleetConfig
         Its ``[link]`` table gives the MAVLink version, the radio parameters and topology
-        and the vehicles' position rate (``hil.fleet_file.LinkSettings``).
+        and the vehicles' position rate (``hil.fleet.LinkSettings``).
     radio : bool
         False: a perfect pipe (zero latency, lossless). True: the MU-2-429 radio model.
     stream_phases : "slotted" | "staggered" | "aligned" | "random"
@@ -110,7 +110,7 @@ class MavlinkLink:
         if stream_phases not in STREAM_PHASES:
             raise ValueError(f"stream_phases must be one of {STREAM_PHASES}; got {stream_phases!r}")
         self.config = config
-        self.settings = config.link  # hil.fleet_file.LinkSettings, checked when the fleet was loaded
+        self.settings = config.link  # hil.fleet.LinkSettings, checked when the fleet was loaded
         self.radio = bool(radio)
         self.stream_phases = stream_phases
         self.ground_changes = dict(ground_changes or {})

@@ -53,7 +53,7 @@ def _servo_summary(vehicles: VehicleBatch) -> dict:
 
 @dataclass
 class LockstepResult:
-    config: object  # hil.fleet_file.FleetConfig
+    config: object  # hil.fleet.FleetConfig
     timeseries: dict[str, np.ndarray]
     summary: dict
     files: dict[str, bytes] = field(default_factory=dict)  # extra outputs of the link (telemetry.tlog)

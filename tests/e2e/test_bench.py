@@ -216,7 +216,7 @@ def test_the_radio_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
     """README "Real time against lockstep": the first phase of examples/paper-radio.toml (30 s,
     seed 1) on the bench at 4x and in lockstep: shape error and centroid offset at its end within
     0.1 m, no failsafe, no collision, setpoint latency within 0.1 s of lockstep's 0.475 s."""
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from hil.lockstep.simulation import run_lockstep
 
     fleet = ROOT / "examples" / "paper-radio.toml"

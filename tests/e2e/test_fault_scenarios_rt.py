@@ -33,7 +33,7 @@ from pymavlink import mavutil
 
 from gcs.tlog import read_tlog
 from hil.compose import vehicle_facts
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.preflight_check import safety_distance_m
 from tests.e2e.procs import Lines, read_lines
 from tests.fleet_toml import dump_fleet

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.lockstep.simulation import run_lockstep
 from hil.summary import CLUSTER_TOL_M, RING_TOL_M
 from tests.e2e.procs import Lines

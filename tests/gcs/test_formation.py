@@ -8,7 +8,7 @@ import pytest
 from gcs.formation import FormationGuidance
 from gcs.potential import velocity_field
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 
 def test_centre_moves_at_u_c_along_course_piecewise():

@@ -17,7 +17,7 @@ import pytest
 from firmware_model.vehicle import VehicleBatch
 from gcs.predictor import CommandHistory, FollowModel, predict, state_from_reports
 from hil.compose import initial_conditions, station_config, vehicle_params
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 FLEET = Path(__file__).resolve().parents[2] / "examples" / "paper-radio.toml"
 

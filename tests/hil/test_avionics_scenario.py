@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.lockstep.simulation import run_lockstep
 
 try:

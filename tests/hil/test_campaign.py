@@ -44,7 +44,7 @@ from hil.campaign.table import (
 from hil.campaign.worker import CampaignSetup, prepare_worker, unpack_row
 from hil.campaign.worker import fly as packed_fly
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -79,8 +79,8 @@ def short_fleet(tmp_path: Path) -> Path:
         ('fleet.description="a,b",plain', ("fleet.description",), ("a,b", "plain")),
         ("wind.intensity=light", ("wind.intensity",), ("light",)),
         (
-            "guidance.rate_hz+link.guidance_rate_hz=0.5,1",
-            ("guidance.rate_hz", "link.guidance_rate_hz"),
+            "link.downlink.HEARTBEAT+link.ground.HEARTBEAT=0.5,1",
+            ("link.downlink.HEARTBEAT", "link.ground.HEARTBEAT"),
             (0.5, 1),
         ),
     ],
@@ -167,7 +167,7 @@ def test_grid_is_the_product_of_the_lists_times_the_sample_times_the_seeds():
 def test_campaign_file_and_the_command_line_on_top(tmp_path):
     (tmp_path / "c.toml").write_text(
         'fleet = "../examples/paper.toml"\nseeds = [1, "3-4"]\nsample = 3\nout = "o"\n'
-        '[set]\n"guidance.rate_hz+link.guidance_rate_hz" = [0.5, 1.0]\n"link.ber" = "1e-5:1e-3:log3"\n'
+        '[set]\n"link.downlink.HEARTBEAT+link.ground.HEARTBEAT" = [0.5, 1.0]\n"link.ber" = "1e-5:1e-3:log3"\n'
         '[set.formation]\nC_r = "uniform(1, 3)"\n'
     )
     (tmp_path / "examples").mkdir()
@@ -175,7 +175,7 @@ def test_campaign_file_and_the_command_line_on_top(tmp_path):
     assert Path(cf.fleet) == tmp_path / "../examples/paper.toml" and cf.out == str(tmp_path / "o")
     assert cf.seeds == (1, 3, 4) and cf.sample == 3
     assert [v.keys for v in cf.variations] == [
-        ("guidance.rate_hz", "link.guidance_rate_hz"),
+        ("link.downlink.HEARTBEAT", "link.ground.HEARTBEAT"),
         ("link.ber",),
         ("formation.C_r",),
     ]
@@ -200,8 +200,8 @@ def test_campaign_file_and_the_command_line_on_top(tmp_path):
         (PAPER_IDEAL, ["link.ber=0,2"], "[link] ber"),
         (
             PAPER,
-            ["guidance.rate_hz=0.5"],
-            "[link] guidance_rate_hz: 1 Hz differs from [guidance] rate_hz 0.5 Hz",
+            ["link.guidance_rate_hz=0.5"],
+            "override link.guidance_rate_hz: no longer accepted: the budget runs at the one guidance rate",
         ),
         (PAPER_IDEAL, ["link.ber=uniform(0,1)"], "give --sample N"),
     ],
@@ -214,12 +214,12 @@ def test_a_bad_variation_is_one_line_and_exit_2_before_anything_runs(tmp_path, c
     assert not (tmp_path / "o").exists()
 
 
-def test_linked_keys_make_a_radio_fleet_variation_valid(capsys):
+def test_one_rate_key_varies_a_radio_fleets_guidance_and_budget_together(capsys):
     argv = [
         "--fleet",
         str(PAPER),
         "--set",
-        "guidance.rate_hz+link.guidance_rate_hz=0.5,1",
+        "guidance.rate_hz=0.5,1",
         "--seeds",
         "1-3",
         "--dry-run",

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from gcs.tlog import read_tlog
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.lockstep.simulation import run_lockstep
 from hil.summary import write_outputs
 

@@ -8,7 +8,7 @@ import pytest
 
 from gcs.formation import FormationGuidance
 from hil.compose import centre_at, initial_conditions, station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 
 @pytest.mark.parametrize("example", ["paper-radio.toml", "split-rings.toml", "line.toml"])

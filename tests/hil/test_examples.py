@@ -30,7 +30,7 @@ import pytest
 
 from gcs.dcm import dcm
 from hil.cli.gcs import main as gcs_main
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 from tests.e2e.procs import read_lines
 

@@ -30,7 +30,7 @@ import pytest
 
 from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
 from hil.compose import vehicle_facts
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.lockstep.mavlink_link import GCS_RADIO, MavlinkLink
 from hil.lockstep.simulation import run_lockstep
 from hil.preflight_check import safety_distance_m
@@ -50,7 +50,6 @@ def _fleet(repo_root, duration_s: float, faults=(), link=None, seed: int = 1, gu
     data["link"].update(link or {})
     if guidance_rate_hz is not None:
         data["guidance"]["rate_hz"] = guidance_rate_hz
-        data["link"]["guidance_rate_hz"] = guidance_rate_hz
         data["link"].setdefault("downlink", {})["GLOBAL_POSITION_INT"] = 1.0
     return parse_fleet(data, str(repo_root / "examples" / "paper-radio.toml"))
 

@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 
 SURFACE_BOUND = np.array([0.005, 0.25, 0.03, 0.01])  # de rad, dt N, da rad, dr rad

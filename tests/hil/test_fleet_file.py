@@ -1,4 +1,4 @@
-"""The fleet file's one schema (hil/fleet_file.py): the paper scenario parses; a bad file names
+"""The fleet file's one schema (hil/fleet/): the paper scenario parses; a bad file names
 the file, the line, the key and the problem; URLs, overrides, the seed and the signing key."""
 
 import copy
@@ -12,8 +12,7 @@ from firmware_model.sensors.gps import GpsParams
 from firmware_model.vehicle import VehicleParams
 from firmware_model.world.wind import WindParams
 from gcs.guidance import GuidanceParams
-from hil import fleet_file
-from hil.fleet_file import FleetError, LinkSettings, apply_overrides, load_fleet, parse_fleet
+from hil.fleet import FleetError, LinkSettings, apply_overrides, load_fleet, parse_fleet, schema
 from link.budget import BudgetConfig
 from link.radio.params import PRESETS, RadioParams
 
@@ -59,8 +58,8 @@ def test_defaults_are_the_cores_own(paper):
     cfg = parse_fleet(data, "f.toml")
     assert cfg.guidance == GuidanceParams() and cfg.wind == WindParams()
     assert cfg.link.radio == RadioParams() and cfg.link.mode == "direct" and cfg.link.topology == "star"
-    assert cfg.link.budget == {} and cfg.link.position_rate_hz is None
-    budget = BudgetConfig()
+    budget = BudgetConfig(n_vehicles=len(cfg.vehicles), guidance_rate_hz=cfg.guidance_rate_hz)
+    assert cfg.link.budget == budget and cfg.link.position_rate_hz is None
     assert cfg.link.mavlink_version == budget.mavlink_version
     assert cfg.link.vehicle_heartbeat_rate_hz == budget.downlink["HEARTBEAT"]
     data["link"] = {"preset": "sik", "ber": 1e-4}
@@ -69,14 +68,14 @@ def test_defaults_are_the_cores_own(paper):
 
 
 def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehicle_model():
-    """hil/fleet_file.py reads VehicleParams' defaults and loop-rate range from their one home."""
+    """hil/fleet/ reads VehicleParams' defaults and loop-rate range from their one home."""
     v = VehicleParams()
     assert (v.loop_rate_hz, v.avionics, v.origin_lla) == (
-        fleet_file.DEFAULT_LOOP_RATE_HZ,
-        fleet_file.DEFAULT_AVIONICS,
-        fleet_file.DEFAULT_ORIGIN_LLA,
+        schema.DEFAULT_LOOP_RATE_HZ,
+        schema.DEFAULT_AVIONICS,
+        schema.DEFAULT_ORIGIN_LLA,
     )
-    lo, hi = fleet_file.LOOP_RATE_RANGE_HZ
+    lo, hi = schema.LOOP_RATE_RANGE_HZ
     for rate in (lo, hi):
         VehicleParams(loop_rate_hz=rate)
     for rate in (lo - 0.5, hi + 1.0):
@@ -165,7 +164,7 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (
             lambda d: d.update(link={"guidance_rate_hz": 2.0}),
             "[link] guidance_rate_hz",
-            "2 Hz differs from [guidance] rate_hz 50 Hz",
+            "no longer accepted: the budget runs at the one guidance rate, [guidance] rate_hz",
         ),
         (
             lambda d: d.update(link={"uplink": {"SET_ATTITUDE_TARGET": 5.0}}),
@@ -284,7 +283,7 @@ def test_a_key_missing_from_its_table_points_at_the_table(tmp_path, paper_text):
         load_fleet(f)
     header = [n for n, text in enumerate(f.read_text().splitlines(), 1) if text == "[[vehicle]]"][2]
     assert (info.value.key, info.value.line) == ("[[vehicle]] #3 name", header)
-    f = write(tmp_path, paper_text + "\n[link]\nguidance_rate_hz = 2.0\n")
+    f = write(tmp_path, paper_text + "\n[link]\nmax_utilisation = 2.0\n")
     with pytest.raises(FleetError) as info:
         load_fleet(f)
     assert info.value.line == len(f.read_text().splitlines())  # the table appended last
@@ -339,9 +338,9 @@ def test_link_settings_defaults_and_rates(paper):
 
     s = link({})
     assert isinstance(s, LinkSettings) and s.mode == "direct" and s.position_rate_hz is None
-    s = link({"mode": "radio", "guidance_rate_hz": 1.0}, rate=1.0)
+    s = link({"mode": "radio", "max_utilisation": 0.7}, rate=1.0)
     assert s.position_rate_hz == 1.0 and s.radio.air_bps == 4800.0 and s.topology == "star"
-    assert s.budget == {"guidance_rate_hz": 1.0}
+    assert s.budget == BudgetConfig(n_vehicles=3, guidance_rate_hz=1.0, max_utilisation=0.7)  # built once
     s = link(
         {"mode": "mavlink", "downlink": {"GLOBAL_POSITION_INT": 2.0, "HEARTBEAT": 0.5}, "mavlink_version": 1},
         rate=10.0,
@@ -433,11 +432,11 @@ def test_signing_key_file_relative_to_the_fleet_file_mode_600(with_key, tmp_path
 @pytest.mark.parametrize(
     "content,mode,needle",
     [
-        (KEY_HEX + "\n", 0o644, "accessible by group or others (mode 0644)"),
-        (KEY_HEX + "\n", 0o640, "accessible by group or others"),
-        (KEY_HEX[:-2] + "zz\n", 0o600, "64 hex digits on one line"),
-        (KEY_HEX[:-2] + "\n", 0o600, "64 hex digits on one line"),
-        (KEY_HEX + "\n" + KEY_HEX + "\n", 0o600, "64 hex digits on one line"),
+        (KEY_HEX + "\n", 0o644, "mode 0o644 lets group or others read or write it"),
+        (KEY_HEX + "\n", 0o640, "lets group or others read or write it; it must be 0o600 or stricter"),
+        (KEY_HEX[:-2] + "zz\n", 0o600, "not all hex digits; expected 64 hex characters"),
+        (KEY_HEX[:-2] + "\n", 0o600, "holds 62 characters; expected 64 hex characters"),
+        (KEY_HEX + "\n" + KEY_HEX + "\n", 0o600, "more than one line; expected 64 hex characters"),
     ],
 )
 def test_signing_key_file_refused(with_key, content, mode, needle):
@@ -450,7 +449,9 @@ def test_signing_key_file_refused(with_key, content, mode, needle):
 
 def test_a_missing_signing_key_file_is_refused(tmp_path, paper_text):
     f = write(tmp_path, paper_text + '\n[signing]\nkey_file = "nope.key"\n')
-    with pytest.raises(FleetError, match=r"\[signing\] key_file: cannot read .*nope.key"):
+    with pytest.raises(
+        FleetError, match=r"\[signing\] key_file: signing key file .*nope.key: does not exist"
+    ):
         load_fleet(f)
 
 
@@ -458,8 +459,8 @@ def test_a_missing_signing_key_file_is_refused(tmp_path, paper_text):
 def test_gps_table_defaults_are_gps_params_and_the_keys_are_its_fields(paper):
     assert parse_fleet(copy.deepcopy(paper), "f.toml").gps == GpsParams()  # no table: the core's
     names = {f.name for f in dataclasses.fields(GpsParams)}
-    assert set(fleet_file.GPS_KEYS) <= names and "common_fraction" in fleet_file.GPS_KEYS
-    assert fleet_file.KNOWN[("gps",)] == fleet_file.GPS_KEYS
+    assert set(schema.GPS_KEYS) <= names and "common_fraction" in schema.GPS_KEYS
+    assert schema.KNOWN[("gps",)] == schema.GPS_KEYS
 
 
 @pytest.mark.parametrize(
@@ -561,7 +562,7 @@ def test_per_vehicle_keys_are_each_vehicles_and_sign_the_budget(tmp_path, paper_
     cfg = load_fleet(_vehicle_keys(tmp_path, paper_text))
     assert cfg.per_vehicle_keys and cfg.signing_key is None
     assert [cfg.vehicle_key(i) for i in range(3)] == [bytes(range(i, i + 32)) for i in range(3)]
-    assert cfg.link.budget["signing"] is True
+    assert cfg.link.budget.signing is True
     assert cfg.link.ground_heartbeat_rate_hz == 1.0  # one per beat, to each vehicle in turn
     assert "signing_key=" not in repr(cfg.vehicles[0])  # never shown
 

@@ -17,7 +17,7 @@ import pytest
 
 import link.transports
 from hil.cli import firmware_model, gcs, link_emu
-from hil.fleet_file import FleetError, load_fleet
+from hil.fleet import FleetError, load_fleet
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = (ROOT / "examples" / "paper-ideal.toml").read_text()
@@ -50,7 +50,7 @@ VARIANTS = {
     "bad link key": PAPER + "\n[link]\nairbps = 4800\n",
     "bad link value": PAPER + "\n[link]\nber = 0.7\n",
     "bad link mode": PAPER + '\n[link]\nmode = "carrier-pigeon"\n',
-    "link rate differs": PAPER + "\n[link]\nguidance_rate_hz = 1.0\n",
+    "second rate key": PAPER + "\n[link]\nguidance_rate_hz = 1.0\n",
     "bad budget message": PAPER + "\n[link]\ndownlink = { NOPE = 1.0 }\n",
     "bad wind": PAPER + '\n[wind]\nintensity = "hurricane"\n',
     "bad wind vector": PAPER + "\n[wind]\nsteady_ned_mps = [1.0, 2.0]\n",

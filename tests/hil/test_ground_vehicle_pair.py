@@ -24,7 +24,7 @@ from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.guidance import AttitudeCommands
 from gcs.link_state import LinkState
 from hil.compose import station_config
-from hil.fleet_file import FleetError, load_fleet, parse_fleet
+from hil.fleet import FleetError, load_fleet, parse_fleet
 from link import wire
 from link.wire import mavlink
 

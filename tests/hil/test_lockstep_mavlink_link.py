@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 
 from gcs.tlog import LOCKSTEP_EPOCH_S, read_tlog
-from hil.fleet_file import load_fleet, parse_fleet
+from hil.fleet import load_fleet, parse_fleet
 from hil.lockstep.links import DirectLink, link_for
 from hil.lockstep.mavlink_link import MavlinkLink
 from hil.lockstep.simulation import run_lockstep
@@ -59,7 +59,7 @@ def _radio_config(repo_root):
         _paper(
             repo_root,
             guidance={"rate_hz": 1.0, "position_source": "gps"},
-            link={"mode": "radio", "guidance_rate_hz": 1.0},
+            link={"mode": "radio"},
         ),
         "paper-radio",
     )
@@ -73,7 +73,7 @@ def radio_run(repo_root):
 # -- the seam ----------------------------------------------------------------------------------------
 def test_the_fleet_file_chooses_the_link(repo_root):
     assert isinstance(link_for(load_fleet()), DirectLink)
-    cfg = parse_fleet(_paper(repo_root, link={"mode": "radio", "guidance_rate_hz": 50.0}), "x")
+    cfg = parse_fleet(_paper(repo_root, link={"mode": "radio"}), "x")
     link = link_for(cfg)
     assert isinstance(link, MavlinkLink) and link.radio
 

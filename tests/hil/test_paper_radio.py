@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -67,7 +67,7 @@ def test_time_series_is_complete_and_consistent(paper_run):
 
 
 def test_lockstep_is_deterministic(paper_run):
-    from hil.fleet_file import load_fleet
+    from hil.fleet import load_fleet
     from hil.lockstep.simulation import run_lockstep
 
     again = run_lockstep(load_fleet())

@@ -16,7 +16,7 @@ from gcs.preflight import forecast, loop_margin
 from hil.cli.gcs import build_parser
 from hil.cli.gcs_check import check_main
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.lockstep.simulation import run_lockstep
 from hil.preflight_check import (
     AUTOPILOT_ANALYSIS,
@@ -95,7 +95,7 @@ def test_the_budget_verdict_is_the_budget_modules():
 
 
 def test_a_rate_the_channel_cannot_carry_fails_the_budget_check():
-    doc = check("paper.toml", **{"guidance.rate_hz": 1.25, "link.guidance_rate_hz": 1.25})
+    doc = check("paper.toml", **{"guidance.rate_hz": 1.25})
     c = named(doc, "link budget")
     assert c["value"] == pytest.approx(0.952, abs=0.001)  # paper.toml's header: 95.2 % at 1.25 Hz
     assert c["pass"] is False and doc["link"]["verdict"].startswith("MARGINAL")

@@ -23,7 +23,7 @@ from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.link_state import LinkState
 from gcs.plausibility import PlausibilityParams, ReportGate
 from hil.compose import station_config
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from link import wire
 from link.peer_binding import ACCEPT, BOUND, FOREIGN, REBIND_AFTER_S, REBOUND, UNBOUND, PeerBinding
 from link.transports import open_transport

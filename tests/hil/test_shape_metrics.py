@@ -15,7 +15,7 @@ from gcs.preflight import equilibrium, forecast
 from gcs.realtime_station import RealtimeParams, RealtimeStation, StationRecord, open_ports
 from gcs.shape import centroid_offset, relaxed_equilibrium, shape_error, shape_series, shape_targets
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.summary import summarise, summarise_station_view
 
 SHAPE_PHASE_KEYS = {

@@ -19,7 +19,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from hil.fleet_file import parse_fleet
+from hil.fleet import parse_fleet
 from hil.lockstep.attacker import AttackedMavlinkLink
 from hil.lockstep.simulation import run_lockstep
 

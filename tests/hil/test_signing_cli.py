@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hil.cli import firmware_model as fm_cli
 from hil.cli import gcs as gcs_cli
-from hil.fleet_file import FleetError, parse_fleet
+from hil.fleet import FleetError, parse_fleet
 from link import wire
 from link.signing import LinkSigning, unix_timestamp_source
 from link.wire import mavlink
@@ -72,7 +72,7 @@ def test_a_fleet_key_turns_on_the_budgets_signing_and_needs_mavlink2(repo_root, 
     key_file(tmp_path)
     cfg = parse_fleet(paper(repo_root, signing={"key_file": "fleet.key"}), str(tmp_path / "f.toml"))
     assert cfg.signing_key == bytes(range(32)) and cfg.signing_key_file == tmp_path / "fleet.key"
-    assert cfg.link.budget["signing"] is True
+    assert cfg.link.budget.signing is True
     with pytest.raises(FleetError, match=r"\[signing\] key_file: signing needs MAVLink 2"):
         parse_fleet(
             paper(repo_root, signing={"key_file": "fleet.key"}, link={"mavlink_version": 1}),

@@ -1,4 +1,4 @@
-"""The link budget (link/budget.py), its fleet keys ([link] in hil/fleet_file.py) and its CLI."""
+"""The link budget (link/budget.py), its fleet keys ([link] in hil/fleet/) and its CLI."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import pytest
 
 from hil.cli.link_emu import main as cli_main
-from hil.fleet_file import FleetError, load_fleet
+from hil.fleet import FleetError, load_fleet
 from link import budget as bud
 from link.radio import RadioParams, analytic
 
@@ -139,7 +139,7 @@ def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
     f.write_text(
         _fleet(
             repo_root,
-            '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\nguidance_rate_hz = 0.5\n'
+            '[link]\npreset = "9600"\nber = 1e-4\nmavlink_version = 1\n'
             'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 0.5 }\n',
             **{"rate_hz = 50.0": "rate_hz = 0.5", 'name = "A"': 'name = "X"', 'name = "B"': 'name = "Y"'},
         )
@@ -147,8 +147,8 @@ def test_fleet_link_table_and_vehicle_names(tmp_path, repo_root):
     cfg = load_fleet(f)
     assert [v.name for v in cfg.vehicles] == ["X", "Y", "C"]
     assert cfg.link.radio.air_bps == 9600.0 and cfg.link.radio.ber == 1e-4
-    b = bud.BudgetConfig.from_table(cfg.link.budget, cfg.link.radio, len(cfg.vehicles))
-    assert b.mavlink_version == 1 and b.guidance_rate_hz == 0.5
+    b = cfg.link.budget  # the fleet's own: its vehicles, its radio, its one guidance rate
+    assert (b.mavlink_version, b.guidance_rate_hz, b.n_vehicles, b.radio) == (1, 0.5, 3, cfg.link.radio)
 
 
 @pytest.mark.parametrize(
@@ -186,6 +186,16 @@ def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
     assert "MAVLink 1" in out and "Verdict:" in out and "Physical limit" in out
     assert cli_main(["budget", "--fleet", fleet, "--signing"]) == 0
     assert "v2+sig" in capsys.readouterr().out
+
+
+def test_budget_cli_with_a_fleet_runs_at_its_one_guidance_rate(capsys, repo_root):
+    # the fleet's [guidance] rate_hz (50 Hz here), not the budget's 1 Hz default; --rate still wins
+    fleet = str(repo_root / "hil" / "fleets" / "paper-ideal.toml")
+    assert cli_main(["budget", "--fleet", fleet, "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["inputs"]["guidance_rate_hz"] == 50.0 and rep["inputs"]["n_vehicles"] == 3
+    assert cli_main(["budget", "--fleet", fleet, "--rate", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["inputs"]["guidance_rate_hz"] == 2.0
 
 
 @pytest.mark.parametrize(

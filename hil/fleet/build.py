@@ -1,0 +1,307 @@
+"""A fleet document the schema accepted -> :class:`hil.fleet.config.FleetConfig` (the second pass).
+
+The cores' own dataclasses check the values: each refuses with a ``link.validate.ParamError``
+that names its field, and the field is the fleet file's key (``[link] ber`` is
+``RadioParams.ber``), so a refusal is reported at that key and its line. Then the rules across
+tables run: the schedule's times, unique vehicle names and sysids, one loop rate and avionics
+per fleet, the signing keys (read by ``link.signing.load_key_file``) and MAVLink 2, the link
+budget at the one guidance rate (``[guidance] rate_hz``), the fault script. Every refusal is a
+:class:`hil.fleet.errors.Fail` at a key path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from pydantic import BaseModel
+
+from firmware_model.sensors.gps import GpsParams
+from firmware_model.world.wind import WindParams
+from gcs.config import Phase
+from gcs.guidance import GuidanceParams
+from gcs.potential import Pattern
+from hil.fleet.config import FaultSpec, FleetConfig, LinkSettings, VehicleSpec
+from hil.fleet.errors import Fail, KeyPath
+from hil.fleet.schema import (
+    BUDGET_KEYS,
+    DEFAULT_AVIONICS,
+    DEFAULT_CENTRE_M,
+    DEFAULT_GUIDANCE_RATE_HZ,
+    DEFAULT_LOOP_RATE_HZ,
+    DEFAULT_ORIGIN_LLA,
+    GPS_KEYS,
+    GUIDANCE_KEYS,
+    LINK_MODES,
+    PATTERN_KEYS,
+    POSITION_SOURCES,
+    RADIO_KEYS,
+    REQUIRED_PATTERN_KEYS,
+    TOPOLOGIES,
+    WIND_KEYS,
+    Document,
+    Origin,
+    VehicleDefaults,
+)
+from link import wire
+from link.budget import GUIDANCE, BudgetConfig
+from link.radio.params import PRESETS, RadioParams
+from link.signing import SigningKeyError, load_key_file
+from link.validate import ParamError
+
+
+def given(model: BaseModel | None, keys: tuple[str, ...]) -> dict:
+    """The keys of ``keys`` the document gives in ``model`` (pass-1 types), in ``keys`` order."""
+    if model is None:
+        return {}
+    return {k: getattr(model, k) for k in keys if k in model.model_fields_set}
+
+
+def _tuples(values: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+
+
+def core(make, keys: dict, where: KeyPath):
+    """``make(**keys)``, a core object; its refusal is reported at the field it names.
+
+    A rule across fields names them all (``fec_k``, ``fec_n``): the first the document gives is
+    the key reported. A refusal that names no field is the table's."""
+    try:
+        return make(**keys)
+    except ValueError as exc:
+        fields = exc.fields if isinstance(exc, ParamError) else ()
+        key = next((f for f in fields if f in keys), fields[0] if fields else None)
+        text = str(exc)
+        if key is None:
+            raise Fail(where, text) from None
+        raise Fail((*where, key), text.removeprefix(f"{key}: ")) from None  # no "KEY: KEY: ..."
+
+
+def _pattern(values: dict, where: KeyPath) -> Pattern:
+    missing = [k for k in REQUIRED_PATTERN_KEYS if k not in values]
+    if missing:
+        raise Fail(where, f"missing required keys: {', '.join(missing)}")
+    return core(Pattern, _tuples(values), where)
+
+
+def _phases(doc: Document, duration_s: float) -> list[Phase]:
+    """``[formation]`` and every ``[[schedule]]``: the pattern from each change on."""
+    base = given(doc.formation, PATTERN_KEYS)
+    phases = [Phase(0.0, _pattern(base, ("formation",)))]
+    last_t, current = 0.0, dict(base)
+    for k, item in enumerate(doc.schedule):
+        where = ("schedule", k)
+        t = item.at_s
+        if t <= last_t:
+            raise Fail((*where, "at_s"), f"must be later than the previous change ({last_t:g} s); got {t:g}")
+        if t >= duration_s:
+            raise Fail((*where, "at_s"), f"must be before the end of the run ({duration_s:g} s); got {t:g}")
+        last_t = t
+        current.update(given(item, PATTERN_KEYS))
+        phases.append(Phase(t, _pattern(current, where)))
+    return phases
+
+
+def key_file_path(key_file: str, base_dir: Path) -> Path:
+    """``key_file`` as the fleet file means it: a relative path is relative to the fleet file."""
+    path = Path(key_file).expanduser()
+    return path if path.is_absolute() else base_dir / path
+
+
+def _signing_key(key_file: str, base_dir: Path, where: KeyPath) -> bytes:
+    try:
+        return load_key_file(key_file_path(key_file, base_dir))
+    except SigningKeyError as exc:
+        raise Fail(where, str(exc)) from None
+
+
+def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleSpec]:
+    vdef = doc.vehicles or VehicleDefaults()
+    loop_rate = vdef.loop_rate_hz if vdef.loop_rate_hz is not None else DEFAULT_LOOP_RATE_HZ
+    avionics = vdef.avionics or DEFAULT_AVIONICS
+    profile = vdef.command_profile or wire.COMMAND_PROFILES[0]
+    vehicles: list[VehicleSpec] = []
+    sysids: set[int] = set()
+    for k, v in enumerate(doc.vehicle):
+        where = ("vehicle", k)
+        if any(v.name == other.name for other in vehicles):
+            raise Fail((*where, "name"), f"duplicate vehicle name {v.name!r}")
+        sysid = v.sysid if v.sysid is not None else k + 1
+        if sysid in sysids:
+            raise Fail((*where, "sysid"), f"duplicate sysid {sysid}")
+        sysids.add(sysid)
+        if sysid > wire.SYSID_MAX:  # a default past the range: too many vehicles without sysids
+            raise Fail((*where, "sysid"), f"the default (its index + 1) is past {wire.SYSID_MAX}; give one")
+        key_file = v.signing_key_file
+        spec = VehicleSpec(
+            name=v.name,
+            sysid=sysid,
+            offset_m=tuple(v.position_m) if v.position_m is not None else (0.0, 0.0, 0.0),
+            heading_deg=v.heading_deg if v.heading_deg is not None else course_deg,
+            gcs_url=v.gcs_url,
+            firmware_url=v.firmware_url,
+            loop_rate_hz=v.loop_rate_hz if v.loop_rate_hz is not None else loop_rate,
+            avionics=v.avionics or avionics,
+            command_profile=v.command_profile or profile,
+            signing_key=None
+            if key_file is None
+            else _signing_key(key_file, base_dir, (*where, "signing_key_file")),
+            signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
+        )
+        first = vehicles[0] if vehicles else spec
+        if (spec.loop_rate_hz, spec.avionics) != (first.loop_rate_hz, first.avionics):
+            key = "loop_rate_hz" if spec.loop_rate_hz != first.loop_rate_hz else "avionics"
+            raise Fail(
+                (*where, key),
+                "all vehicles of one fleet must share loop_rate_hz and avionics "
+                f"(#1 has {first.loop_rate_hz:g} Hz, {first.avionics!r})",
+            )
+        vehicles.append(spec)
+    return vehicles
+
+
+def _link(doc_link, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
+    """``[link]`` -> LinkSettings: the radio, the budget at the guidance rate, the station's rates."""
+    where = ("link",)
+    link = doc_link
+    mode = (link.mode if link is not None else None) or LINK_MODES[0]
+    preset = link.preset if link is not None else None
+    topology = (link.topology if link is not None else None) or TOPOLOGIES[0]
+    base = RadioParams() if preset is None else dataclasses.replace(RadioParams(), **PRESETS[preset])
+    radio = core(lambda **kw: dataclasses.replace(base, **kw), given(link, RADIO_KEYS), where)
+    keys = given(link, BUDGET_KEYS)
+
+    def make(**kw) -> BudgetConfig:
+        return BudgetConfig(n_vehicles=n_vehicles, radio=radio, guidance_rate_hz=guidance_rate_hz, **kw)
+
+    budget = core(make, keys, where)
+    up = budget.uplink.get("SET_ATTITUDE_TARGET", GUIDANCE)
+    if up != GUIDANCE and not math.isclose(float(up), guidance_rate_hz, rel_tol=1e-9):
+        raise Fail(
+            (*where, "uplink", "SET_ATTITUDE_TARGET"),
+            f'must be "guidance" (the station sends one per guidance update at '
+            f"{guidance_rate_hz:g} Hz); got {up!r}",
+        )
+    downlink = keys.get("downlink")
+    if downlink is not None and "GLOBAL_POSITION_INT" in downlink:
+        position_rate = budget.rate(downlink["GLOBAL_POSITION_INT"])
+    elif mode == "radio":
+        position_rate = budget.rate(budget.downlink.get("GLOBAL_POSITION_INT", GUIDANCE))  # the default
+    else:
+        position_rate = None
+    return LinkSettings(
+        mode=mode,
+        mavlink_version=int(budget.mavlink_version),
+        radio=radio,
+        topology=topology,
+        position_rate_hz=position_rate,
+        vehicle_heartbeat_rate_hz=budget.rate(budget.downlink.get("HEARTBEAT", 1.0)),
+        ground_heartbeat_rate_hz=budget.rate(budget.ground.get("HEARTBEAT", 1.0)),
+        budget=budget,
+    )
+
+
+def _signed(
+    doc: Document, link: LinkSettings, vehicles: list[VehicleSpec], fleet_key: bytes | None
+) -> LinkSettings:
+    """``link`` for the fleet's signing keys: checked usable together, and with a budget that
+    counts the 13-byte signature when there are any."""
+    own = [k for k, v in enumerate(vehicles) if v.signing_key is not None]
+    if fleet_key is None and not own:
+        return link
+    where = ("signing", "key_file") if fleet_key is not None else ("vehicle", own[0], "signing_key_file")
+    if link.mavlink_version != 2:
+        raise Fail(
+            where, "signing needs MAVLink 2 ([link] mavlink_version = 1 frames cannot carry a signature)"
+        )
+    if given(doc.link, ("signing",)).get("signing") is False:
+        raise Fail(("link", "signing"), "false contradicts the signing keys (every frame is signed)")
+    if own and fleet_key is None and len(own) < len(vehicles):
+        k = next(k for k in range(len(vehicles)) if k not in own)
+        raise Fail(
+            ("vehicle", k, "signing_key_file"),
+            "missing: with per-vehicle keys every vehicle needs one (or give a fleet key, [signing] key_file)",
+        )
+    return dataclasses.replace(link, budget=dataclasses.replace(link.budget, signing=True))
+
+
+def _faults(items, duration_s: float, names: set[str], link_mode: str) -> tuple[FaultSpec, ...]:
+    faults: list[FaultSpec] = []
+    for k, f in enumerate(items):
+        where = ("fault", k)
+        if f.kind == "gps_dropout" and f.vehicle is None:
+            raise Fail((*where, "vehicle"), "a gps_dropout needs the vehicle it happens to")
+        if f.kind != "gps_dropout" and f.vehicle is not None:
+            raise Fail((*where, "vehicle"), f"a {f.kind} is not any one vehicle's; remove vehicle")
+        if f.vehicle is not None and f.vehicle not in names:
+            raise Fail((*where, "vehicle"), f"no [[vehicle]] named {f.vehicle!r}")
+        if f.at_s >= duration_s:
+            raise Fail(
+                (*where, "at_s"), f"must be before the end of the run ({duration_s:g} s); got {f.at_s:g}"
+            )
+        spec = FaultSpec(f.kind, f.at_s, f.duration_s, f.vehicle)
+        for other in faults:
+            same = (other.kind, other.vehicle) == (spec.kind, spec.vehicle)
+            if same and other.at_s < spec.end_s and spec.at_s < other.end_s:
+                raise Fail(
+                    (*where, "at_s"), f"overlaps the {other.kind} from {other.at_s:g} s to {other.end_s:g} s"
+                )
+        faults.append(spec)
+    for k, f in enumerate(faults):
+        if f.kind == "radio_outage" and link_mode != "radio":
+            raise Fail(
+                ("fault", k, "kind"),
+                f'a radio_outage needs the radio ([link] mode = "radio"; this fleet\'s is {link_mode!r})',
+            )
+    return tuple(faults)
+
+
+def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig:
+    """The FleetConfig of ``doc`` (``data``: the document as parsed; ``base_dir``: where
+    relative key files are). Raises :class:`Fail`."""
+    fleet = doc.fleet
+    duration = fleet.duration_s
+    origin = fleet.origin or Origin()
+    origin_lla = tuple(
+        v if v is not None else d
+        for v, d in zip((origin.lat_deg, origin.lon_deg, origin.alt_m), DEFAULT_ORIGIN_LLA)
+    )
+    form = doc.formation
+    centre0 = tuple(form.centre_m) if form is not None and form.centre_m is not None else DEFAULT_CENTRE_M
+    phases = _phases(doc, duration)
+
+    g = doc.guidance
+    rate = g.rate_hz if g is not None and g.rate_hz is not None else DEFAULT_GUIDANCE_RATE_HZ
+    position_source = (g.position_source if g is not None else None) or POSITION_SOURCES[0]
+    guidance = core(GuidanceParams, given(g, GUIDANCE_KEYS), ("guidance",))
+
+    vehicles = _vehicles(doc, phases[0].pattern.course_deg, base_dir)
+    wind = None if doc.wind is None else core(WindParams, _tuples(given(doc.wind, WIND_KEYS)), ("wind",))
+    gps = core(GpsParams, given(doc.gps, GPS_KEYS), ("gps",))
+    link = _link(doc.link, rate, len(vehicles))
+    key_file = doc.signing.key_file if doc.signing is not None else None
+    key = None if key_file is None else _signing_key(key_file, base_dir, ("signing", "key_file"))
+    link = _signed(doc, link, vehicles, key)
+    faults = _faults(doc.fault, duration, {v.name for v in vehicles}, link.mode)
+    return FleetConfig(
+        source=source,
+        name=fleet.name if fleet.name is not None else Path(source).stem,
+        description=fleet.description or "",
+        duration_s=duration,
+        seed=fleet.seed if fleet.seed is not None else 0,
+        origin_lla=origin_lla,
+        centre0_m=centre0,
+        phases=tuple(phases),
+        guidance_rate_hz=rate,
+        position_source=position_source,
+        guidance=guidance,
+        vehicles=tuple(vehicles),
+        wind=wind,
+        gps=gps,
+        link=link,
+        signing_key=key,
+        raw=data,
+        signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
+        faults=faults,
+    )
