@@ -36,7 +36,7 @@ from hil.cli.gcs_check import add_check_arguments, check_main
 from hil.cli.sweep import add_sweep_arguments, sweep_main
 from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 PROG = "gcs"
 
@@ -45,7 +45,7 @@ def _fly_arguments(ap: CliParser) -> None:
     ap.add_argument(
         "--fleet",
         metavar="FILE",
-        help="fleet file (TOML, hil/fleet_file.py); default: the embedded paper scenario",
+        help="fleet file (TOML, hil/fleet/); default: the embedded paper scenario",
     )
     ap.add_argument(
         "--seed",

@@ -49,7 +49,7 @@ from hil.campaign.spec import (
 )
 from hil.cli.common import CliParser, fail, guarded, number
 from hil.exit_codes import ExitCode
-from hil.fleet_file import FleetError
+from hil.fleet import FleetError
 
 PROG = "gcs sweep"
 SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (Parquet, CSV) and its plots"

@@ -25,7 +25,7 @@ from gcs.formation import FormationGuidance, GuidanceStep
 from hil.lockstep.mavlink_link import MavlinkLink
 
 if TYPE_CHECKING:
-    from hil.fleet_file import FleetConfig
+    from hil.fleet import FleetConfig
 from link.scheduler import Scheduler
 
 

@@ -37,7 +37,7 @@ from hil.summary import summarise
 from link.scheduler import PRIORITY_GUIDANCE, PRIORITY_VEHICLE, Scheduler
 
 if TYPE_CHECKING:
-    from hil.fleet_file import FleetConfig
+    from hil.fleet import FleetConfig
 
 
 def build_vehicles(config: FleetConfig, rng: np.random.Generator) -> VehicleBatch:

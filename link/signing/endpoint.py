@@ -41,6 +41,7 @@ from pathlib import Path
 from link.signing.frames import DEFAULT_ACCEPT_UNSIGNED, Signer, Verifier
 from link.signing.keys import check_key
 from link.signing.timestamps import TimestampStore
+from link.validate import Check
 
 
 def link_id_of(msg) -> int:
@@ -85,12 +86,19 @@ class LinkSigning:
     link_filter: int | None = None
 
     def __post_init__(self) -> None:
+        check = Check(self)
         if self.key is not None or not (self.link_keys and self.sender_keys):
-            check_key(self.key)
-        if not callable(self.timestamp_source):
-            raise ValueError("timestamp_source must be a callable returning a signing timestamp")
-        if self.link_id is not None and not (isinstance(self.link_id, int) and 0 <= self.link_id <= 255):
-            raise ValueError(f"link_id must be None or an integer within 0..255; got {self.link_id!r}")
+            try:
+                check_key(self.key)
+            except ValueError as exc:
+                check.fail(str(exc), "key")
+        check.rule(
+            callable(self.timestamp_source),
+            "timestamp_source must be a callable returning a signing timestamp",
+            "timestamp_source",
+        )
+        if self.link_id is not None:
+            check.integer("link_id", ge=0, le=255)
 
     def signer(self) -> Signer:
         """A new :class:`Signer` (resuming from the store, when there is one)."""

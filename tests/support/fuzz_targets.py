@@ -23,7 +23,7 @@ target         input (one datagram / chunk / file)          the bar, checked by 
                (``link/radio``, what ``link-emu`` runs)     reaches every vehicle and one from a
                                                             vehicle reaches the ground, intact
 ``fleet``      ``load_fleet`` on a file                     only ``FleetError`` (one line), and a
-               (``hil/fleet_file.py``)                      valid file still loads, unchanged
+               (``hil/fleet/``)                      valid file still loads, unchanged
 =============  ===========================================  ====================================
 
 Every harness also keeps the first bar: no exception escapes ``feed`` (a ``FleetError`` is the
@@ -619,9 +619,9 @@ class FleetTarget:
     name = "fleet"
 
     def __init__(self, rng: np.random.Generator, examples: Sequence[Path]) -> None:
-        from hil import fleet_file
+        from hil import fleet
 
-        self.fleet_file = fleet_file
+        self.fleet = fleet
         self.rng = rng
         self.examples = sorted(Path(p) for p in examples)
         if not self.examples:
@@ -643,13 +643,13 @@ class FleetTarget:
 
     def _load(self, data: bytes):
         self.path.write_bytes(data)
-        return self.fleet_file.load_fleet(self.path)
+        return self.fleet.load_fleet(self.path)
 
     def feed(self, data: bytes) -> None:
         self.inputs += 1
         try:
             self._load(data)
-        except self.fleet_file.FleetError as exc:
+        except self.fleet.FleetError as exc:
             text = str(exc)
             if "\n" in text or not text:
                 raise ServiceLost(f"fleet: the error is not one line: {text!r}") from None
