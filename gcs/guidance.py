@@ -29,7 +29,7 @@ profiles"): under "paper" U, theta and psi (the roll is carried, not flown); und
 phi and theta are the attitude the vehicle holds (ArduPlane ``ModeGuided::update``), psi is
 carried unflown, and U is the airspeed target the ground sends with MAV_CMD_DO_CHANGE_SPEED
 when it moved by more than ``speed_deadband_mps`` since the last one sent, at most once per
-``speed_interval_s`` (``gcs/ground_endpoint.py``). Under "ardupilot" the heading loop is this
+``speed_interval_s`` (``gcs/speed_command.py``). Under "ardupilot" the heading loop is this
 module's: the roll above closes it, at the guidance rate, through the link.
 
 The parameters are ground-station choices; none is airframe knowledge except the trim pitch,

@@ -1,7 +1,7 @@
 """The ground station's per-vehicle link state, as a table of data (h11 style).
 
 What the ground knows about each vehicle's link, decided only from what arrives on the wire
-(``gcs/ground_endpoint.py`` fires the events; nothing here reads a clock or a socket):
+(``gcs/ground_intake.py`` fires the events; nothing here reads a clock or a socket):
 
 - ``UNKNOWN``: no GLOBAL_POSITION_INT from the vehicle yet (a HEARTBEAT may have been heard).
   The formation cannot use it.

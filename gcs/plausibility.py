@@ -1,8 +1,8 @@
-"""Plausibility gates on a vehicle's position reports (issue 9, item 4), sans-IO.
+"""Plausibility gates on a vehicle's position reports, sans-IO.
 
 A GLOBAL_POSITION_INT is a claim made by whoever could key a radio on the channel. Before the
 station flies the formation (Eqs. 1-8) with it, each report of a vehicle passes
-:class:`ReportGate` (one per vehicle, fed by ``gcs/ground_endpoint.py``); a report that fails
+:class:`ReportGate` (one per vehicle, fed by ``gcs/ground_intake.py``); a report that fails
 is not followed: it is counted by reason, the vehicle's last accepted report stays the one
 dead-reckoned (``gcs/formation.py``), and when nothing plausible arrives for the stale timeout
 the vehicle goes STALE (``gcs/link_state.py``), the rule the station applies to any vehicle

@@ -15,7 +15,7 @@ Transports (``link.transports.open_transport``), one per distinct URL:
 - each vehicle's ``[[vehicle]] gcs_url`` from the fleet file, or ``--connect NAME=URL``;
 - or one ``--listen URL`` shared by every vehicle without its own: frames are told apart by
   their sysid. On a ``udpin:`` socket (shared or not) each vehicle's address is the one its
-  sysid is bound to (``GroundEndpoint`` "Identities": its first HEARTBEAT, or first signed
+  sysid is bound to (``gcs/ground_intake.py`` "Identities": its first HEARTBEAT, or first signed
   frame; frames of that sysid from elsewhere are counted, dropped and raise an alarm, printed
   as an ``ALARM`` line) and the ground sends that vehicle's frames there (it sets the
   transport's ``peer`` before writing); broadcasts (the heartbeat) go to every bound address.

@@ -16,38 +16,63 @@ Why DO_CHANGE_SPEED and not a throttle in ``thrust``:
 The cost per command: an uplink COMMAND_LONG, a COMMAND_ACK and ArduPlane's "Set airspeed"
 STATUSTEXT on the downlink. So a vehicle gets one when its commanded airspeed moved by more than
 ``deadband_mps`` from the last one sent (ArduPlane keeps the target in cm/s), or when the last
-one is still unacknowledged, and at most once per ``interval_s``. Sans-IO: times are given.
+one is still unacknowledged, and at most once per ``interval_s``. The command and its answers are a
+``gcs.command_retry.CommandRetry``, as every retried command of the ground. Sans-IO: times are given.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from gcs.command_retry import CommandRetry
+from link import wire
+from link.wire import mavlink
 
 
-@dataclass
 class SpeedCommandState:
-    """What the ground last told one vehicle of its airspeed."""
+    """What the ground last told one vehicle of its airspeed: a DO_CHANGE_SPEED ``CommandRetry``."""
 
-    sent_mps: float | None = None  # the last airspeed sent
-    sent_s: float = -math.inf  # when
-    acked: bool = False  # its COMMAND_ACK said ACCEPTED
-    commands: int = 0  # DO_CHANGE_SPEED sent
-    accepted: int = 0
-    refused: int = 0  # COMMAND_ACK other than ACCEPTED
+    def __init__(self, sysid: int) -> None:
+        # no retry period of its own: the deadband and interval rule says when (SpeedCommands.due)
+        self.retry = CommandRetry(mavlink.MAV_CMD_DO_CHANGE_SPEED, sysid, None)
+        self.sent_mps: float | None = None  # the last airspeed sent
+
+    @property
+    def sent_s(self) -> float:  # when (-inf: never)
+        return self.retry.sent_s
+
+    @property
+    def acked(self) -> bool:  # its COMMAND_ACK said ACCEPTED
+        return self.retry.sent > 0 and not self.retry.pending
+
+    @property
+    def commands(self) -> int:  # DO_CHANGE_SPEED sent
+        return self.retry.sent
+
+    @property
+    def accepted(self) -> int:
+        return self.retry.results[mavlink.MAV_RESULT_ACCEPTED]
+
+    @property
+    def refused(self) -> int:  # COMMAND_ACK other than ACCEPTED
+        return sum(self.retry.results.values()) - self.accepted
 
 
 class SpeedCommands:
-    """The deadband and interval rule of the module docstring, for n vehicles."""
+    """The deadband and interval rule of the module docstring, for the vehicles ``sysids``.
 
-    def __init__(self, n: int, deadband_mps: float, interval_s: float) -> None:
+    Each vehicle's COMMAND_ACKs reach its ``retry`` by command id (``gcs/ground_handshake.py``):
+    a refusal leaves it pending, so it is sent again after the interval.
+    """
+
+    def __init__(self, sysids, deadband_mps: float, interval_s: float) -> None:
         if not (math.isfinite(deadband_mps) and deadband_mps >= 0):
             raise ValueError(f"deadband_mps must be >= 0; got {deadband_mps!r}")
         if not (math.isfinite(interval_s) and interval_s >= 0):
             raise ValueError(f"interval_s must be >= 0; got {interval_s!r}")
         self.deadband_mps = float(deadband_mps)
         self.interval_s = float(interval_s)
-        self.vehicles = [SpeedCommandState() for _ in range(n)]
+        self.vehicles = [SpeedCommandState(s) for s in sysids]
 
     def due(self, i: int, airspeed_mps: float, now_s: float) -> bool:
         """True when vehicle i should be sent ``airspeed_mps`` now."""
@@ -58,19 +83,12 @@ class SpeedCommands:
             return True
         return abs(airspeed_mps - s.sent_mps) > self.deadband_mps
 
-    def sent(self, i: int, airspeed_mps: float, now_s: float) -> None:
+    def send(self, i: int, mav, airspeed_mps: float, now_s: float):
+        """The DO_CHANGE_SPEED for vehicle i (a pymavlink message), counted as sent."""
         s = self.vehicles[i]
-        s.sent_mps, s.sent_s, s.acked = float(airspeed_mps), float(now_s), False
-        s.commands += 1
-
-    def acknowledged(self, i: int, accepted: bool) -> None:
-        """Vehicle i answered the last DO_CHANGE_SPEED (a refusal is re-sent after the interval)."""
-        s = self.vehicles[i]
-        if accepted:
-            s.acked = True
-            s.accepted += 1
-        else:
-            s.refused += 1
+        msg = s.retry.send(mav, now_s, *wire.change_speed_params(airspeed_mps))
+        s.sent_mps = float(airspeed_mps)
+        return msg
 
     def summary(self, i: int) -> dict:
         s = self.vehicles[i]

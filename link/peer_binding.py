@@ -1,9 +1,9 @@
-"""Who may speak for a system: an address bound on first contact (issue 9, item 3), sans-IO.
+"""Who may speak for a system: an address bound on first contact, sans-IO.
 
 MAVLink frames carry their sender's system id, and anyone on the channel can write any sysid.
 Both ends of the link therefore tie a peer's identity to where its frames come from:
 
-- the ground station (``gcs/ground_endpoint.py``): each vehicle's sysid is bound to the source
+- the ground station (``gcs/ground_intake.py``): each vehicle's sysid is bound to the source
   (transport and address) of its first binding frame: its first HEARTBEAT, or with MAVLink 2
   signing on its first correctly signed frame;
 - ``firmware-model`` on ``udpin:`` (``firmware_model/runner.py``): its telemetry goes to the

@@ -1,0 +1,85 @@
+"""How the ground's MAVLink endpoint behaves: :class:`GroundParams` (defaults and their sources).
+
+Read by every service of ``gcs/ground_endpoint.py``: the handshake (heartbeat rate, retries,
+stream request, clock probes: ``gcs/ground_handshake.py``), the intake (stale timeout, clock
+offset: ``gcs/ground_intake.py``) and the setpoints (slotted schedule, radio back-off:
+``gcs/ground_setpoints.py``). :meth:`GroundParams.for_link` derives them from a fleet's
+``[link]`` table, the same in lockstep and real time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gcs.config import StationLink
+
+STALE_PERIODS = 2.5  # assumed: a slow position stream is stale after this many missed periods
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """How the ground's MAVLink endpoint behaves (defaults and their sources)."""
+
+    stale_after_s: float = 1.5  # assumed: 7 missed 5 Hz fixes; the runner raises it for slow streams
+    heartbeat_rate_hz: float = 1.0  # confirmed: MAVLink microservice convention, 1 Hz
+    mode_retry_s: float = 1.0  # assumed: the brief's 1 Hz retry (MAVSDK retries commands at ~1 s)
+    mavlink_version: int = 2  # confirmed: what the vehicles speak by default (link/wire.py)
+    clock_offset_s: float | None = None  # vehicle boot clock -> station clock; None: estimate it
+    request_position_rate_hz: float | None = None  # ask vehicles for this GLOBAL_POSITION_INT rate
+    clock_probes: int = 3  # assumed: ATTITUDE answers per vehicle for the offset estimate (0: none)
+    # True: GUIDED is asked of the vehicles only once every one of them has reported a position,
+    # which is when the station can guide them all (gcs.formation.FormationGuidance.ready): a
+    # vehicle switched earlier sits in GUIDED with no setpoint and reaches its command-loss
+    # failsafe (measured over the MU-2 at 1 Hz: 6 failsafes in 20 seeds, all in the first 4 s).
+    engage_together: bool = True
+    # True: the slotted schedule (link/stream_phases.py). The ground transmits only in its
+    # guidance burst: what poll() produces is held and handed over by take_held(), which the
+    # runner calls at every guidance update and sends with that update's setpoints; and
+    # setpoints go only to vehicles that are guided, so that the burst that carries the mode
+    # switch is no longer than the budget's (the setpoints start at the next update).
+    slotted: bool = False
+    # ArduPilot's adaptive flow control (gcs/stream_slowdown.py): the ground radio's RADIO_STATUS
+    # txbuf slows the setpoint stream down when the modem's buffer fills, never to a gap longer
+    # than backoff_gap_max_s (assumed: three quarters of the emulated firmware's 2 s command-loss
+    # timeout, EndpointParams.failsafe_timeout_s)
+    radio_backoff: bool = True
+    backoff_gap_max_s: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name in ("stale_after_s", "heartbeat_rate_hz", "mode_retry_s", "backoff_gap_max_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"ground.{name} must be a finite number > 0; got {v!r}")
+        if self.mavlink_version not in (1, 2):
+            raise ValueError(f"ground.mavlink_version must be 1 or 2; got {self.mavlink_version!r}")
+        c = self.clock_offset_s
+        if c is not None and not (isinstance(c, (int, float)) and math.isfinite(c)):
+            raise ValueError(f"ground.clock_offset_s must be a finite number or None; got {c!r}")
+        r = self.request_position_rate_hz
+        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise ValueError(f"ground.request_position_rate_hz must be > 0 or None; got {r!r}")
+        if (
+            isinstance(self.clock_probes, bool)
+            or not isinstance(self.clock_probes, int)
+            or self.clock_probes < 0
+        ):
+            raise ValueError(f"ground.clock_probes must be an integer >= 0; got {self.clock_probes!r}")
+
+    @classmethod
+    def for_link(cls, link: StationLink, **changes) -> GroundParams:
+        """The ground's parameters for a fleet's link, the same in lockstep and real time.
+
+        Heartbeat rate and MAVLink version come from the ``[link]`` table; the stale timeout
+        is raised for slow position streams to ``STALE_PERIODS`` missed report periods (never
+        below the default). ``changes`` set the runner's own fields (the clock offset, the
+        position-rate request).
+        """
+        rate = link.position_rate_hz
+        stale = cls.stale_after_s if rate is None else max(cls.stale_after_s, STALE_PERIODS / rate)
+        return cls(
+            stale_after_s=stale,
+            heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
+            mavlink_version=link.mavlink_version,
+            **changes,
+        )

@@ -1,0 +1,123 @@
+"""The ground station's setpoints: one SET_ATTITUDE_TARGET per vehicle and guidance update, per
+command profile (``link/wire.py``, "Command profiles"; ``StationVehicle.command_profile``).
+
+- profile "paper" (:func:`paper_setpoint`): ``target_system`` = the vehicle's sysid, compid 1,
+  ``type_mask`` = body rates ignored (7, as MAVSDK), ``q`` from (phi, theta, psi) by
+  ``wire.euler_to_quaternion``, ``thrust`` = ``wire.airspeed_to_thrust(U)`` (Eq. 4's U);
+- profile "ardupilot" (:func:`ardupilot_setpoint`): ``type_mask`` = ``wire.TYPEMASK_ARDUPILOT``
+  (body rates and throttle ignored: ArduPlane flies roll and pitch, TECS the throttle),
+  ``thrust`` 0, and, in the same write, COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED
+  (``wire.change_speed_params(U)``) when ``gcs/speed_command.py`` says it is due (U moved by
+  more than ``[guidance] speed_deadband_mps``, or the last is unacknowledged; at most once per
+  ``speed_interval_s``).
+
+Setpoints go to every vehicle of the step, guided or not yet (PX4 wants the stream before the
+switch; ArduPlane and the emulated firmware refuse them until GUIDED), except with the slotted
+schedule (``GroundParams.slotted``), where only engaged vehicles get them. The ground radio's
+RADIO_STATUS ``txbuf`` holds whole bursts back (``gcs/stream_slowdown.py``), never for longer
+than ``GroundParams.backoff_gap_max_s``. Sans-IO: ``now_s`` is given.
+"""
+
+from __future__ import annotations
+
+from gcs.ground_params import GroundParams
+from gcs.ground_vehicle import VehicleLink
+from gcs.speed_command import SpeedCommands
+from gcs.stream_slowdown import StreamSlowdown
+from link import wire
+
+
+def paper_setpoint(
+    mav, sysid: int, boot_ms: int, phi_rad: float, theta_rad: float, psi_rad: float, U_mps: float
+):
+    """Profile "paper": the attitude and the airspeed as ``thrust`` (a pymavlink message)."""
+    q = wire.euler_to_quaternion(phi_rad, theta_rad, psi_rad)
+    return mav.set_attitude_target_encode(
+        boot_ms,
+        sysid,
+        wire.VEHICLE_COMPID,
+        wire.TYPEMASK_BODY_RATES_IGNORE,
+        q,
+        0.0,
+        0.0,
+        0.0,
+        wire.airspeed_to_thrust(U_mps),
+    )
+
+
+def ardupilot_setpoint(mav, sysid: int, boot_ms: int, phi_rad: float, theta_rad: float, psi_rad: float):
+    """Profile "ardupilot": roll and pitch (throttle ignored; the airspeed goes by DO_CHANGE_SPEED)."""
+    q = wire.euler_to_quaternion(phi_rad, theta_rad, psi_rad)
+    return mav.set_attitude_target_encode(
+        boot_ms, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0
+    )
+
+
+class Setpoints:
+    """The setpoint stream of the module docstring, for every vehicle.
+
+    Parameters
+    ----------
+    vehicles : list of VehicleLink
+    params : GroundParams
+    profiles : sequence of str or None
+        One of ``wire.COMMAND_PROFILES`` per vehicle; None: all "paper".
+    speed : SpeedCommands
+        The DO_CHANGE_SPEED rule (its retries are in the vehicles' ``commands``).
+    slowdown : StreamSlowdown
+        Fed by the intake's RADIO_STATUS.
+    mav, pack
+        The encoder and the endpoint's frame writer ``pack(msg, now_s) -> bytes``.
+    """
+
+    def __init__(
+        self,
+        vehicles: list[VehicleLink],
+        params: GroundParams,
+        profiles,
+        speed: SpeedCommands,
+        slowdown: StreamSlowdown,
+        mav,
+        pack,
+    ) -> None:
+        self.vehicles = vehicles
+        self.params = params
+        n = len(vehicles)
+        self.profiles = tuple(profiles) if profiles is not None else ("paper",) * n
+        if len(self.profiles) != n or any(q not in wire.COMMAND_PROFILES for q in self.profiles):
+            raise ValueError(f"profiles must be {n} of {wire.COMMAND_PROFILES}; got {profiles!r}")
+        self.speed = speed
+        self.slowdown = slowdown
+        self.mav = mav
+        self.pack = pack
+
+    def commands(self, step, now_s: float, period_s: float | None) -> dict[int, bytes]:
+        """The frames for a ``gcs.formation.GuidanceStep``: {sysid: bytes}.
+
+        ``period_s``: the stream's period (the guidance period); None: no back-off.
+        """
+        period = period_s
+        if (
+            self.params.radio_backoff
+            and period is not None
+            and not self.slowdown.due(now_s, period, self.params.backoff_gap_max_s)
+        ):
+            return {}  # held back: the ground radio's buffer is filling (gcs/stream_slowdown.py)
+        c = step.commands
+        out = {}
+        boot = wire.boot_ms(now_s)
+        for v in self.vehicles:
+            if self.params.slotted and not v.engaged:
+                continue  # refused until guided: no channel time for it in the slotted burst
+            i = v.index
+            phi, theta, psi = float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i])
+            U_mps = float(c.U_mps[i])
+            if self.profiles[i] == "ardupilot":
+                frames = self.pack(ardupilot_setpoint(self.mav, v.sysid, boot, phi, theta, psi), now_s)
+                if self.speed.due(i, U_mps, now_s):
+                    frames += self.pack(self.speed.send(i, self.mav, U_mps, now_s), now_s)
+            else:
+                frames = self.pack(paper_setpoint(self.mav, v.sysid, boot, phi, theta, psi, U_mps), now_s)
+            out[v.sysid] = frames
+            v.setpoints_sent += 1
+        return out
