@@ -299,11 +299,8 @@ class GroundEndpoint:
 
     def next_event_s(self) -> float:
         """Earliest station time at which :meth:`poll` has something to do."""
-        t = self.handshake.next_heartbeat_s
         all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        for v in self.vehicles:
-            t = self.handshake.next_event_s(v, all_reported, t)
-            t = min(t, self.intake.stale_due_s(v))
+        t = min(self.handshake.next_event_s(all_reported), self.intake.next_stale_s())
         return max(t, self.now_s)
 
     def poll(self, now_s: float) -> dict[int, bytes]:
@@ -316,12 +313,9 @@ class GroundEndpoint:
         self.now_s = max(self.now_s, now_s)
         out: dict[int, bytearray] = {}
         self.handshake.heartbeat(now_s, out)
+        self.intake.check_all_stale(now_s)  # before or after the requests: they do not read it
         all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        for v in self.vehicles:
-            self.intake.check_stale(v, now_s)
-            if v.heard_s is None:
-                continue  # never heard: nothing to address, and no radio time wasted on it
-            self.handshake.requests(v, now_s, all_reported, out)
+        self.handshake.requests(now_s, all_reported, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)

@@ -87,23 +87,23 @@ class Handshake:
         stream_retry_s = None if period is None else period * max(1, round(p.mode_retry_s / period))
         self.probing = p.clock_offset_s is None and p.clock_probes > 0
         for v in vehicles:
-            v.commands[mavlink.MAV_CMD_DO_SET_MODE] = CommandRetry(
-                mavlink.MAV_CMD_DO_SET_MODE, v.sysid, p.mode_retry_s, first_s=now_s
-            )
-            v.commands[mavlink.MAV_CMD_SET_MESSAGE_INTERVAL] = CommandRetry(
+            v.mode = CommandRetry(mavlink.MAV_CMD_DO_SET_MODE, v.sysid, p.mode_retry_s, first_s=now_s)
+            v.stream = CommandRetry(
                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                 v.sysid,
                 stream_retry_s,
                 first_s=now_s + (v.index / n) * period if period else math.inf,
                 keep_phase=True,
             )
-            v.commands[mavlink.MAV_CMD_REQUEST_MESSAGE] = CommandRetry(
+            v.probe = CommandRetry(
                 mavlink.MAV_CMD_REQUEST_MESSAGE,
                 v.sysid,
                 p.mode_retry_s,
                 first_s=now_s,
                 count_confirmation=False,  # each probe asks for a new sample: not a retransmission
             )
+            for retry in (v.mode, v.stream, v.probe):
+                v.commands[retry.command] = retry  # where its COMMAND_ACK finds it
         self.next_heartbeat_s = now_s
         self.heartbeats_sent = 0
         self._answered = {
@@ -113,14 +113,18 @@ class Handshake:
         }
 
     # -- out -------------------------------------------------------------------------------------
-    def next_event_s(self, v: VehicleLink, all_reported: bool, t: float) -> float:
-        """The earlier of ``t`` and the next time ``v`` is due a request."""
-        if self.rule.wants_guided(v, all_reported):
-            t = min(t, v.mode.next_s)
-        if not v.stream_done and v.heard_s is not None:
-            t = min(t, v.stream.next_s)
-        if self._probes_wanted(v) and v.heard_s is not None:
-            t = min(t, v.probe.next_s)
+    def next_event_s(self, all_reported: bool) -> float:
+        """The next time a heartbeat or a request is due."""
+        t = self.next_heartbeat_s
+        wants_guided = self.rule.wants_guided
+        probing, probes = self.probing, self.params.clock_probes
+        for v in self.vehicles:
+            if wants_guided(v, all_reported):
+                t = min(t, v.mode.next_s)
+            if v.heard_s is not None:
+                t = min(t, v.stream.next_s)  # inf: not requested, or answered
+                if probing and v.probe_samples < probes:
+                    t = min(t, v.probe.next_s)
         return t
 
     def heartbeat(self, now_s: float, out: dict) -> None:
@@ -140,29 +144,34 @@ class Handshake:
         if self.next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst
             self.next_heartbeat_s = now_s + period
 
-    def requests(self, v: VehicleLink, now_s: float, all_reported: bool, out: dict) -> None:
-        """The mode, stream and probe requests due to a heard ``v`` by ``now_s``, into ``out``."""
+    def requests(self, now_s: float, all_reported: bool, out: dict) -> None:
+        """The mode, stream and probe requests due by ``now_s`` to every heard vehicle, into
+        ``out`` ({sysid: bytearray}). (Run every turn of the station's loop: the retries' due
+        times are compared here, not by a call per retry.)"""
         mav = self.codec.mav
-        if v.mode.due(now_s) and self.rule.wants_guided(v, all_reported):
-            msg = v.mode.send(
-                mav,
-                now_s,
-                float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                float(wire.CUSTOM_MODE_GUIDED),
-            )
-            out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
-        if v.stream.due(now_s):
-            interval_us = 1e6 / self.params.request_position_rate_hz
-            msg = v.stream.send(
-                mav, now_s, float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), float(interval_us)
-            )
-            out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
-        if self._probes_wanted(v) and v.probe.due(now_s):
-            msg = v.probe.send(mav, now_s, float(mavlink.MAVLINK_MSG_ID_ATTITUDE))
-            out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
-
-    def _probes_wanted(self, v: VehicleLink) -> bool:
-        return self.probing and v.probe_samples < self.params.clock_probes
+        due_s = now_s + _EPS_S  # CommandRetry.due
+        wants_guided = self.rule.wants_guided
+        probing, probes = self.probing, self.params.clock_probes
+        for v in self.vehicles:
+            if v.heard_s is None:
+                continue  # never heard: nothing to address, and no radio time wasted on it
+            if due_s >= v.mode.next_s and wants_guided(v, all_reported):
+                msg = v.mode.send(
+                    mav,
+                    now_s,
+                    float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                    float(wire.CUSTOM_MODE_GUIDED),
+                )
+                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+            if due_s >= v.stream.next_s:
+                interval_us = 1e6 / self.params.request_position_rate_hz
+                msg = v.stream.send(
+                    mav, now_s, float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), float(interval_us)
+                )
+                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+            if probing and v.probe_samples < probes and due_s >= v.probe.next_s:
+                msg = v.probe.send(mav, now_s, float(mavlink.MAVLINK_MSG_ID_ATTITUDE))
+                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
 
     # -- in --------------------------------------------------------------------------------------
     def on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:

@@ -20,7 +20,6 @@ from gcs.link_state import LinkState, LinkStateMachine
 from gcs.plausibility import PlausibilityParams, ReportGate
 from link import wire
 from link.peer_binding import PeerBinding
-from link.wire import mavlink
 
 STATUSTEXT_KEEP = 20  # per vehicle, for the summary
 
@@ -68,6 +67,10 @@ class VehicleLink:
     offset_known: bool = True  # GroundParams.clock_offset_s applies (until a reboot)
     alarm_s: dict = field(default_factory=dict)  # alarm kind -> last line's time (rate limit)
     commands: dict[int, CommandRetry] = field(default_factory=dict)  # MAV_CMD id -> its retry
+    # the handshake's retries (gcs/ground_handshake.py), also in commands: by what they ask
+    mode: CommandRetry | None = None  # DO_SET_MODE GUIDED
+    stream: CommandRetry | None = None  # SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT
+    probe: CommandRetry | None = None  # REQUEST_MESSAGE ATTITUDE (the clock probes)
     setpoints_sent: int = 0
     rx_types: Counter = field(default_factory=Counter)
     statustexts: deque = field(
@@ -77,22 +80,6 @@ class VehicleLink:
     @property
     def state(self) -> LinkState:
         return self.link.state
-
-    # -- the retried commands (gcs/ground_handshake.py), by what they ask --------------------------
-    @property
-    def mode(self) -> CommandRetry:
-        """DO_SET_MODE GUIDED."""
-        return self.commands[mavlink.MAV_CMD_DO_SET_MODE]
-
-    @property
-    def stream(self) -> CommandRetry:
-        """SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT."""
-        return self.commands[mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
-
-    @property
-    def probe(self) -> CommandRetry:
-        """REQUEST_MESSAGE ATTITUDE (the clock probes)."""
-        return self.commands[mavlink.MAV_CMD_REQUEST_MESSAGE]
 
     @property
     def mode_requests(self) -> int:
