@@ -2,7 +2,7 @@
 table-driven machine, ``link.state_table.StateMachine``).
 
 What the ground knows about each vehicle's link, decided only from what arrives on the wire
-(``gcs/ground_endpoint.py`` fires the events; nothing here reads a clock or a socket):
+(``gcs/ground_intake.py`` fires the events; nothing here reads a clock or a socket):
 
 - ``UNKNOWN``: no GLOBAL_POSITION_INT from the vehicle yet (a HEARTBEAT may have been heard).
   The formation cannot use it.
