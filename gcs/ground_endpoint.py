@@ -893,35 +893,24 @@ class GroundEndpoint:
             return {}  # held back: the ground radio's buffer is filling (gcs/stream_slowdown.py)
         c = step.commands
         out = {}
-        boot = wire.boot_ms(now_s)
         for v in self.vehicles:
             if self.params.slotted and not v.engaged:
                 continue  # refused until guided: no channel time for it in the slotted burst
             i = v.index
             q = wire.euler_to_quaternion(float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i]))
             if self.profiles[i] == "ardupilot":
-                out[v.sysid] = self._ardupilot_commands(v, q, float(c.U_mps[i]), boot, now_s)
+                out[v.sysid] = self._ardupilot_commands(v, q, float(c.U_mps[i]), now_s)
                 continue
-            msg = self.mav.set_attitude_target_encode(
-                boot,
-                v.sysid,
-                wire.VEHICLE_COMPID,
-                wire.TYPEMASK_BODY_RATES_IGNORE,
-                q,
-                0.0,
-                0.0,
-                0.0,
-                wire.airspeed_to_thrust(float(c.U_mps[i])),
-            )
+            thrust = wire.airspeed_to_thrust(float(c.U_mps[i]))
+            mask = wire.TYPEMASK_BODY_RATES_IGNORE
+            msg = wire.Setpoint(now_s, v.sysid, wire.VEHICLE_COMPID, mask, q, thrust=thrust).encode(self.mav)
             out[v.sysid] = self._pack(msg, now_s)
             v.setpoints_sent += 1
         return out
 
-    def _ardupilot_commands(self, v: VehicleLink, q, U_mps: float, boot: int, now_s: float) -> bytes:
+    def _ardupilot_commands(self, v: VehicleLink, q, U_mps: float, now_s: float) -> bytes:
         """Profile "ardupilot": the attitude setpoint, and the airspeed when it is due."""
-        msg = self.mav.set_attitude_target_encode(
-            boot, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0
-        )
+        msg = wire.Setpoint(now_s, v.sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q).encode(self.mav)
         frames = self._pack(msg, now_s)
         v.setpoints_sent += 1
         if self.speed.due(v.index, U_mps, now_s):

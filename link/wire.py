@@ -46,7 +46,7 @@ SET_ATTITUDE_TARGET   gcs ->    guidance setpoint. Accepted only when ``target_s
                                 THROTTLE_IGNORE (64) keeps the current speed setpoint;
                                 THRUST_BODY_SET (32, PX4) takes ``thrust_body[0]`` instead of
                                 ``thrust`` (decoded from the raw payload when the installed
-                                pymavlink predates the field).
+                                pymavlink predates the field). Fields: :class:`Setpoint`.
 COMMAND_LONG (76) /   gcs ->    DO_SET_MODE (param1 base_mode with CUSTOM_MODE_ENABLED, param2
 COMMAND_INT (75)      vehicle   custom_mode 15 GUIDED, 7 CRUISE, 12 LOITER, 11 RTL), SET_MESSAGE_INTERVAL (param1
                                 message id, param2 interval us, -1 off, 0 default),
@@ -164,6 +164,9 @@ __all__ = [
     "CUSTOM_MODE_RTL",
     "CUSTOM_MODE_LOITER",
     "MODE_NAMES",
+    "TYPEMASK_BODY_ROLL_RATE_IGNORE",
+    "TYPEMASK_BODY_PITCH_RATE_IGNORE",
+    "TYPEMASK_BODY_YAW_RATE_IGNORE",
     "TYPEMASK_BODY_RATES_IGNORE",
     "TYPEMASK_THRUST_BODY_SET",
     "TYPEMASK_THROTTLE_IGNORE",
@@ -177,6 +180,7 @@ __all__ = [
     "euler_to_quaternion",
     "quaternion_to_euler",
     "GlobalPosition",
+    "Setpoint",
     "ned_to_geodetic",
     "geodetic_to_ned",
     "VehicleStatus",
@@ -223,10 +227,13 @@ MODE_NAMES = {
 BASE_MODE_ALWAYS = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
 
 # -- SET_ATTITUDE_TARGET type_mask bits (pymavlink's ATTITUDE_TARGET_TYPEMASK) ------------------
+# The one definition of the bits: :class:`Setpoint` and :func:`ardupilot_axes` read a mask with
+# these names, the ground builds one from them; no other module spells a bit.
+TYPEMASK_BODY_ROLL_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE  # 1
+TYPEMASK_BODY_PITCH_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE  # 2
+TYPEMASK_BODY_YAW_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE  # 4
 TYPEMASK_BODY_RATES_IGNORE = (
-    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+    TYPEMASK_BODY_ROLL_RATE_IGNORE | TYPEMASK_BODY_PITCH_RATE_IGNORE | TYPEMASK_BODY_YAW_RATE_IGNORE
 )  # = 7, what MAVSDK sends
 # THRUST_BODY_SET (32) is in current common.xml but not in every pymavlink release.
 TYPEMASK_THRUST_BODY_SET = getattr(mavlink, "ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET", 32)
@@ -294,16 +301,16 @@ class ArdupilotAxes:
 def ardupilot_axes(type_mask: int) -> ArdupilotAxes:
     """ArduPlane's reading of ``type_mask``, bit by bit (GCS_Mavlink.cpp, see the docstring).
 
-    The mask is inverted; an angle is taken when the attitude bit (128) or that axis's body-rate
-    bit (1 roll, 2 pitch, 4 yaw) is clear; the throttle when bit 64 is clear. Bits 8, 16, 32
-    play no part."""
-    inverted = (int(type_mask) & 0xFF) ^ 0xFF
-    attitude_mask = inverted & 0b10000111
+    The mask is inverted (only its low byte, the wire's uint8); an angle is taken when the
+    attitude bit (128) or that axis's body-rate bit (1 roll, 2 pitch, 4 yaw) is clear; the
+    throttle when bit 64 is clear. Bits 8, 16, 32 play no part."""
+    taken = (int(type_mask) & 0xFF) ^ 0xFF  # ArduPlane's ``^ 0xFF``: a set bit is a field taken
+    attitude = bool(taken & TYPEMASK_ATTITUDE_IGNORE)  # attitude taken: every angle
     return ArdupilotAxes(
-        roll=bool(attitude_mask & 0b10000001),  # bit 7 here: attitude taken, every angle
-        pitch=bool(attitude_mask & 0b10000010),
-        yaw=bool(attitude_mask & 0b10000100),
-        throttle=bool(inverted & 0b01000000),
+        roll=attitude or bool(taken & TYPEMASK_BODY_ROLL_RATE_IGNORE),
+        pitch=attitude or bool(taken & TYPEMASK_BODY_PITCH_RATE_IGNORE),
+        yaw=attitude or bool(taken & TYPEMASK_BODY_YAW_RATE_IGNORE),
+        throttle=bool(taken & TYPEMASK_THROTTLE_IGNORE),
     )
 
 
@@ -442,6 +449,108 @@ class GlobalPosition:
             vel_ned_mps=(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
             course_rad=course,
         )
+
+
+# -- guidance setpoint ---------------------------------------------------------------------------
+#: pymavlink releases that know SET_ATTITUDE_TARGET's ``thrust_body`` extension decode (and encode)
+#: it; the others drop it, and :meth:`Setpoint.from_msg` reads it from the raw frame instead.
+_PYMAVLINK_THRUST_BODY = "thrust_body" in mavlink.MAVLink_set_attitude_target_message.fieldnames
+_NO_THRUST_BODY = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """SET_ATTITUDE_TARGET: the ground's guidance setpoint, its fields in wire order.
+
+    ``time_s`` goes as ``time_boot_ms`` (1 ms, :func:`boot_ms`); ``q``, the rates and the thrusts
+    are float32 on the wire. What a vehicle takes of it is the ``type_mask`` (the TYPEMASK_*
+    bits, read by the properties below, or by :func:`ardupilot_axes` for the "ardupilot"
+    profile) and its command profile (the module docstring): neither side reads a bit itself.
+    """
+
+    time_s: float  # the sender's clock (time_boot_ms)
+    target_system: int  # the vehicle's sysid, or 0: every vehicle
+    target_component: int  # VEHICLE_COMPID, or 0
+    type_mask: int  # TYPEMASK_* bits: the fields to ignore, or THRUST_BODY_SET
+    q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # [w, x, y, z], body in NED
+    body_rates_rps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # roll, pitch, yaw; never flown
+    thrust: float = 0.0  # 0..1: airspeed (profile "paper") or throttle ("ardupilot")
+    # the MAVLink 2 extension (PX4's fixed-wing thrust); zeros when a v2 frame's extension was
+    # truncated away, None when the frame has none (MAVLink 1)
+    thrust_body: tuple[float, float, float] | None = _NO_THRUST_BODY
+
+    @property
+    def uses_attitude(self) -> bool:
+        """ATTITUDE_IGNORE clear: ``q`` is the attitude setpoint."""
+        return not self.type_mask & TYPEMASK_ATTITUDE_IGNORE
+
+    @property
+    def uses_thrust(self) -> bool:
+        """THROTTLE_IGNORE clear: the thrust is the speed (or throttle) setpoint."""
+        return not self.type_mask & TYPEMASK_THROTTLE_IGNORE
+
+    @property
+    def thrust_body_set(self) -> bool:
+        """THRUST_BODY_SET (PX4): ``thrust_body[0]`` instead of ``thrust``."""
+        return bool(self.type_mask & TYPEMASK_THRUST_BODY_SET)
+
+    def euler_rad(self) -> tuple[float, float, float]:
+        """(phi, theta, psi) of ``q`` (:func:`quaternion_to_euler`: ValueError if not a rotation)."""
+        return quaternion_to_euler(self.q)
+
+    def commanded_thrust(self) -> float:
+        """The thrust flown: ``thrust_body[0]`` with THRUST_BODY_SET, unless the frame has no
+        extension at all (MAVLink 1), where the plain ``thrust`` is all there is."""
+        if self.thrust_body_set and self.thrust_body is not None:
+            return self.thrust_body[0]
+        return self.thrust
+
+    def encode(self, mav: mavlink.MAVLink) -> mavlink.MAVLink_set_attitude_target_message:
+        """The pymavlink message. A non-zero ``thrust_body`` needs a pymavlink that knows the
+        field (ValueError otherwise); zeros are what MAVLink 2 sends without one."""
+        extension = {}
+        if self.thrust_body is not None and any(self.thrust_body):
+            if not _PYMAVLINK_THRUST_BODY:
+                raise ValueError("this pymavlink predates SET_ATTITUDE_TARGET.thrust_body")
+            extension["thrust_body"] = list(self.thrust_body)
+        roll_rate, pitch_rate, yaw_rate = self.body_rates_rps
+        return mav.set_attitude_target_encode(
+            boot_ms(self.time_s),
+            self.target_system,
+            self.target_component,
+            self.type_mask,
+            self.q,
+            roll_rate,
+            pitch_rate,
+            yaw_rate,
+            self.thrust,
+            **extension,
+        )
+
+    @classmethod
+    def from_msg(cls, msg) -> Setpoint:
+        """Decode a SET_ATTITUDE_TARGET as parsed (its frame tells MAVLink 1 from 2)."""
+        return cls(
+            time_s=msg.time_boot_ms / 1000.0,
+            target_system=int(msg.target_system),
+            target_component=int(msg.target_component),
+            type_mask=int(msg.type_mask),
+            q=tuple(float(v) for v in msg.q),
+            body_rates_rps=(float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)),
+            thrust=float(msg.thrust),
+            thrust_body=_thrust_body_of(msg),
+        )
+
+
+def _thrust_body_of(msg) -> tuple[float, float, float] | None:
+    """``thrust_body`` of a parsed SET_ATTITUDE_TARGET: None for a MAVLink 1 frame (or a message
+    never framed), else pymavlink's field where it has one, else the raw extension."""
+    frame = msg.get_msgbuf()
+    if not frame or frame[0] != _MAGIC_V2:
+        return None
+    if _PYMAVLINK_THRUST_BODY:
+        return tuple(float(v) for v in msg.thrust_body)
+    return _thrust_body(frame) or _NO_THRUST_BODY  # a v2 frame ending at the base: zeros truncated
 
 
 def ned_to_geodetic(pos_ned_m, origin_lla: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -763,6 +872,12 @@ def thrust_body_x(frame: bytes) -> float | None:
     truncates trailing zero bytes, so a short extension means zeros; a MAVLink 1 frame, or a
     v2 frame that ends at the base payload, has no extension (None).
     """
+    thrust_body = _thrust_body(frame)
+    return None if thrust_body is None else thrust_body[0]
+
+
+def _thrust_body(frame: bytes) -> tuple[float, float, float] | None:
+    """The whole thrust_body of a SET_ATTITUDE_TARGET frame, or None (:func:`thrust_body_x`)."""
     frame = bytes(frame)
     if len(frame) < _HEADER_V1 + 2 or frame[0] != _MAGIC_V2:
         return None
@@ -771,4 +886,4 @@ def thrust_body_x(frame: bytes) -> float | None:
     if len(payload) <= _SET_ATTITUDE_TARGET_BASE_LEN:
         return None
     ext = payload[_SET_ATTITUDE_TARGET_BASE_LEN : _SET_ATTITUDE_TARGET_BASE_LEN + 12].ljust(12, b"\x00")
-    return struct.unpack("<3f", ext)[0]
+    return struct.unpack("<3f", ext)

@@ -7,8 +7,8 @@ ArduPlane's where ArduPlane has one, so ground software that knows ArduPlane (MA
 Mission Planner, MAVSDK) shows them with its own help text; where the meaning differs the
 entry says so. Read-only entries say why they cannot change at run time.
 
-The endpoint (``endpoint.py``) serves the table: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (by name
-or index) and PARAM_SET, answered with PARAM_VALUE. Values go on the wire as float32 cast from
+The endpoint's parameter service (``mavlink/parameters.py``) serves the table: PARAM_REQUEST_LIST,
+PARAM_REQUEST_READ (by name or index) and PARAM_SET, answered with PARAM_VALUE. Values go on the wire as float32 cast from
 the value (ArduPilot's convention, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), with the type
 of the entry. A refused PARAM_SET (read-only, out of range, not an integer for an integer
 entry, a wrong type, NaN) is answered, as ArduPilot does, with a PARAM_VALUE carrying the

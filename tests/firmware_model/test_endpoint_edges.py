@@ -871,14 +871,6 @@ def test_thrust_body_set_without_the_extension(design):
     assert b2.fleet.setpoint(0)[0] == pytest.approx(wire.thrust_to_airspeed(0.25), abs=1e-5)
 
 
-def test_thrust_body_from_a_pymavlink_that_knows_the_field():
-    """pymavlink releases with the extension field give thrust_body; this one does not, so the
-    helper is fed such a message directly."""
-    from firmware_model.firmware.endpoint import _thrust_body_x
-
-    assert _thrust_body_x(SimpleNamespace(thrust_body=[0.25, 0.75, 0.5]), 0.5) == 0.25
-
-
 def ardupilot_bench(design):
     fleet = batch(design, command_profiles=("ardupilot", "ardupilot"))
     b = Bench(fleet)
