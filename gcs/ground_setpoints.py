@@ -28,29 +28,20 @@ from link import wire
 
 
 def paper_setpoint(
-    mav, sysid: int, boot_ms: int, phi_rad: float, theta_rad: float, psi_rad: float, U_mps: float
+    mav, sysid: int, now_s: float, phi_rad: float, theta_rad: float, psi_rad: float, U_mps: float
 ):
     """Profile "paper": the attitude and the airspeed as ``thrust`` (a pymavlink message)."""
     q = wire.euler_to_quaternion(phi_rad, theta_rad, psi_rad)
-    return mav.set_attitude_target_encode(
-        boot_ms,
-        sysid,
-        wire.VEHICLE_COMPID,
-        wire.TYPEMASK_BODY_RATES_IGNORE,
-        q,
-        0.0,
-        0.0,
-        0.0,
-        wire.airspeed_to_thrust(U_mps),
-    )
+    thrust = wire.airspeed_to_thrust(U_mps)
+    return wire.Setpoint(
+        now_s, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_BODY_RATES_IGNORE, q, thrust=thrust
+    ).encode(mav)
 
 
-def ardupilot_setpoint(mav, sysid: int, boot_ms: int, phi_rad: float, theta_rad: float, psi_rad: float):
+def ardupilot_setpoint(mav, sysid: int, now_s: float, phi_rad: float, theta_rad: float, psi_rad: float):
     """Profile "ardupilot": roll and pitch (throttle ignored; the airspeed goes by DO_CHANGE_SPEED)."""
     q = wire.euler_to_quaternion(phi_rad, theta_rad, psi_rad)
-    return mav.set_attitude_target_encode(
-        boot_ms, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q, 0.0, 0.0, 0.0, 0.0
-    )
+    return wire.Setpoint(now_s, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q).encode(mav)
 
 
 class Setpoints:
@@ -105,7 +96,6 @@ class Setpoints:
             return {}  # held back: the ground radio's buffer is filling (gcs/stream_slowdown.py)
         c = step.commands
         out = {}
-        boot = wire.boot_ms(now_s)
         for v in self.vehicles:
             if self.params.slotted and not v.engaged:
                 continue  # refused until guided: no channel time for it in the slotted burst
@@ -113,11 +103,11 @@ class Setpoints:
             phi, theta, psi = float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i])
             U_mps = float(c.U_mps[i])
             if self.profiles[i] == "ardupilot":
-                frames = self.pack(ardupilot_setpoint(self.mav, v.sysid, boot, phi, theta, psi), now_s)
+                frames = self.pack(ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi), now_s)
                 if self.speed.due(i, U_mps, now_s):
                     frames += self.pack(self.speed.send(i, self.mav, U_mps, now_s), now_s)
             else:
-                frames = self.pack(paper_setpoint(self.mav, v.sysid, boot, phi, theta, psi, U_mps), now_s)
+                frames = self.pack(paper_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, U_mps), now_s)
             out[v.sysid] = frames
             v.setpoints_sent += 1
         return out
