@@ -12,6 +12,13 @@ be held off (their datagrams would only be lost unseen in the kernel), so UDP is
 and the excess is counted as ``host_overflow``. With ``output_backpressure`` (the ideal link,
 which has no rate of its own) inputs are also not read while an output transport holds
 unsent bytes, so a plain pty pair is lossless end to end.
+
+Every endpoint has one peer. A UDP server endpoint (``udpin``) that replied to whoever sent
+last would hand the return path to any local process that sends it one datagram, empty or
+not; so the relay binds each such endpoint to the first sender of a valid MAVLink frame
+(``UdpInTransport.bind_first_valid``), never moves it, and counts the datagrams of other
+senders (:meth:`Relay.stats` ``foreign_datagrams``), with a warning line through ``warn`` at
+most every ``WARN_EVERY_S`` wall seconds per endpoint.
 """
 
 from __future__ import annotations
@@ -25,9 +32,11 @@ from collections.abc import Callable, Mapping
 
 from link.loop import MAX_WAIT_S, Samples, SpeedupClock, open_selector, wait
 from link.transports import Transport
+from link.wire import holds_valid_frame
 
 LATE_S = 0.005  # wall seconds: an event handled later than this counts as late
 OUTPUT_PAUSE_BYTES = 16384  # with output_backpressure: stop reading while an output holds more
+WARN_EVERY_S = 5.0  # wall seconds between two foreign-sender warnings of one endpoint
 
 
 class Relay:
@@ -40,8 +49,14 @@ class Relay:
         speedup: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         output_backpressure: bool = False,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         self.transports = dict(transports)
+        self.warn = warn
+        for t in self.transports.values():  # one peer per endpoint (the module docstring)
+            if hasattr(t, "bind_first_valid") and t.peer is None:
+                t.bind_first_valid(holds_valid_frame)
+        self._warned: dict[str, tuple[int, float]] = {}  # name -> (foreign count warned, wall time)
         self.model = model
         self.model_clock = SpeedupClock(speedup, clock)
         self.speedup = self.model_clock.speedup
@@ -99,6 +114,8 @@ class Relay:
             data = t.read(0.0, max_bytes=max(room, 1))
             if data:
                 self.model.receive(name, data, now)
+            elif getattr(t, "foreign_datagrams", 0):
+                self._warn_foreign(name, t)
         for name, data in self.model.poll(now):
             self.transports[name].write(data)
         for t in self.transports.values():
@@ -121,8 +138,21 @@ class Relay:
             limit = min(MAX_WAIT_S, next_stats - wall, math.inf if t_end is None else t_end - wall)
             self.turn(max(0.0, limit))
             if self.clock() >= next_stats and on_stats:
-                on_stats(self.model.stats())
+                on_stats(dict(self.model.stats(), relay=self.stats()))
                 next_stats += stats_every_s
+
+    def _warn_foreign(self, name: str, t) -> None:
+        warned, at = self._warned.get(name, (0, -math.inf))
+        wall = self.clock()
+        if t.foreign_datagrams > warned and wall - at >= WARN_EVERY_S:
+            self._warned[name] = (t.foreign_datagrams, wall)
+            if self.warn is not None:
+                src = t.last_foreign
+                self.warn(
+                    f"endpoint {name}: {t.foreign_datagrams - warned} datagram(s) from a foreign sender"
+                    f" ({src[0]}:{src[1]}) dropped; bound to {t.peer[0]}:{t.peer[1]}"
+                    f" ({t.foreign_datagrams} in all)"
+                )
 
     def stats(self) -> dict:
         """The relay's own health: ``turns`` taken; ``max_lag_s``, the worst lateness of a model
@@ -134,6 +164,12 @@ class Relay:
             "late_events": self.lag.above,
             "speedup": self.speedup,
             "lag_s": self.lag.quantiles(suffix="_s"),
+            "foreign_datagrams": {
+                n: t.foreign_datagrams for n, t in self.transports.items() if hasattr(t, "foreign_datagrams")
+            },
+            "unbound_datagrams": {
+                n: t.unbound_datagrams for n, t in self.transports.items() if hasattr(t, "unbound_datagrams")
+            },
         }
 
     def close(self) -> None:

@@ -621,6 +621,12 @@ _HEADER_V2 = 10
 _SIGNATURE_LEN = 13
 
 
+def holds_valid_frame(data: bytes) -> bool:
+    """Does ``data`` (one datagram) hold at least one complete MAVLink frame whose CRC checks?
+    A fresh parser each call: nothing is buffered between calls."""
+    return bool(FrameParser(mavlink.MAVLink(None, srcSystem=0, srcComponent=0)).feed(bytes(data)))
+
+
 class FrameParser:
     """Split a byte stream into MAVLink frames; count and drop everything that is not one.
 

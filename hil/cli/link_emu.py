@@ -12,7 +12,9 @@ makes one endpoint for the ground station (``gcs``) and one per vehicle, prints 
 line as ``NAME ENDPOINT`` (or one JSON object with ``--json``), flushes stdout, and relays
 until SIGINT/SIGTERM or ``--duration`` (simulated seconds), then prints the final stats.
 
-* UDP: each endpoint is a UDP server socket (``udpin``); the program attaches with
+* UDP: each endpoint is a UDP server socket (``udpin``) bound to one peer, the first sender
+  of a valid MAVLink frame; other senders' datagrams are dropped, counted (the stats'
+  ``relay.foreign_datagrams``) and warned of on stderr (``link/relay.py``). The program attaches with
   ``udpout:HOST:PORT`` (MAVProxy ``--master=udpout:127.0.0.1:14550``, pymavlink
   ``mavlink_connection("udpout:127.0.0.1:14550")``). Ports: gcs = ``--port-base`` (14550),
   vehicle i (0-based) = port-base + 11 + i (A = 14561, B = 14562, ...); ``--port-base 0``
@@ -404,7 +406,13 @@ def run(args) -> int:
         model = IdealLink(all_names, hub=hub)
     else:
         model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub, outages=outages)
-    relay = Relay(transports, model, speedup=args.speedup, output_backpressure=args.ideal)
+    relay = Relay(
+        transports,
+        model,
+        speedup=args.speedup,
+        output_backpressure=args.ideal,
+        warn=lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True),
+    )
 
     def emit(stats: dict, final: bool = False) -> None:
         if args.json:

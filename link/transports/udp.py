@@ -134,13 +134,55 @@ class UdpInTransport(_UdpTransport):
     """``udpin:HOST:PORT``: binds HOST:PORT; writes go to the last peer that sent.
 
     Before any peer has sent, writes are dropped and counted as ``no_peer``. No options.
-    An owner that decides itself where replies go (the identity binding,
-    ``link/peer_binding.py``) sets ``follow_sender = False`` and ``peer`` as it decides;
-    ``last_source`` is the sender of the datagram read last either way.
+    Following the last sender lets any local process take the replies with one empty
+    datagram, so this default is for a socket that must accept several senders and whose
+    owner decides itself where replies go (the identity binding, ``link/peer_binding.py``):
+    it sets ``follow_sender = False`` and ``peer`` as it decides; ``last_source`` is the
+    sender of the datagram read last either way. A socket with one peer calls
+    :meth:`bind_first_valid` (or :meth:`bind_to`) instead.
     """
 
     scheme = "udpin"
     follow_sender = True
+    # with bind_first_valid / bind_to: the one peer's datagrams only (see _on_datagram)
+    _accept = None
+    foreign_datagrams = 0  # dropped: from another sender than the bound peer
+    unbound_datagrams = 0  # dropped: before the peer was bound, and not a valid first datagram
+    last_foreign: tuple | None = None  # the sender of the latest foreign datagram
+
+    def bind_first_valid(self, valid) -> None:
+        """Bind the peer to the first sender whose datagram ``valid(data)`` accepts (a valid
+        MAVLink frame, say) and never move it: every datagram from another sender is dropped
+        unread and counted in ``foreign_datagrams`` (before the binding: ``unbound_datagrams``)."""
+        self.follow_sender = False
+        self._accept = valid
+
+    def bind_to(self, addr: tuple) -> None:
+        """Bind the peer to ``addr`` (told by whoever started it); others as :meth:`bind_first_valid`."""
+        self.follow_sender = False
+        self._accept = lambda data: False
+        self.peer = tuple(addr)
+
+    def _read_ready(self, max_bytes: int | None = None) -> bytes:
+        if self._accept is None:
+            return super()._read_ready(max_bytes)
+        self.last_source = None
+        data = super()._read_ready(max_bytes)
+        addr = self.last_source
+        if addr is None:  # no datagram
+            return data
+        if self.peer is None:
+            if not self._accept(data):
+                self.unbound_datagrams += 1
+                self.stats.count("unbound_datagram")
+                return b""
+            self.peer = addr
+        elif addr != self.peer:
+            self.foreign_datagrams += 1
+            self.last_foreign = addr
+            self.stats.count("foreign_datagram")
+            return b""
+        return data
 
     @classmethod
     def from_url(cls, url: str, rest: str, options: dict[str, str]) -> UdpInTransport:

@@ -1,0 +1,97 @@
+"""The relay's UDP endpoints keep their one peer: a local process that sends them datagrams
+(empty, or anything else) neither takes the return path nor reaches the link model; its
+datagrams are counted and warned of. Real sockets on 127.0.0.1, real MAVLink frames."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+from link import wire
+from link.ideal import IdealLink
+from link.relay import Relay
+from link.transports import open_transport
+
+
+def _heartbeat(sysid: int) -> bytes:
+    c = wire.WireCodec(sysid, 1)
+    return c.pack(c.mav.heartbeat_encode(1, 8, 0, 0, 4, 3))
+
+
+def _addr(t) -> tuple[str, int]:
+    host, port = t.endpoint.removeprefix("udp:").rsplit(":", 1)
+    return host, int(port)
+
+
+def _drain(sock: socket.socket) -> list[bytes]:
+    got = []
+    while True:
+        try:
+            got.append(sock.recv(65535))
+        except BlockingIOError:
+            return got
+
+
+def test_empty_datagrams_from_a_third_process_do_not_take_the_return_path():
+    ground, vehicle = open_transport("udpin:127.0.0.1:0"), open_transport("udpin:127.0.0.1:0")
+    warnings: list[str] = []
+    relay = Relay({"gcs": ground, "A": vehicle}, IdealLink(["gcs", "A"]), warn=warnings.append)
+    station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
+    plane = open_transport("udpout:" + vehicle.endpoint.removeprefix("udp:"))
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker.bind(("127.0.0.1", 0))
+    attacker.setblocking(False)
+    try:
+        station.write(_heartbeat(255))
+        plane.write(_heartbeat(1))
+        for _ in range(20):
+            relay.turn(0.01)
+        heard_by_station = []
+        for k in range(40):  # 20 Hz of empty datagrams at both ports, the vehicle reporting meanwhile
+            attacker.sendto(b"", _addr(ground))
+            attacker.sendto(b"", _addr(vehicle))
+            attacker.sendto(b"\x00garbage", _addr(ground))
+            if k % 4 == 0:
+                plane.write(_heartbeat(1))
+                station.write(_heartbeat(255))
+            for _ in range(5):
+                relay.turn(0.002)
+            heard_by_station.append(station.read(0.0))
+            time.sleep(0.005)
+        for _ in range(20):
+            relay.turn(0.005)
+            heard_by_station.append(station.read(0.0))
+        stolen = _drain(attacker)
+        assert stolen == []  # the attacker got none of the vehicle's telemetry
+        assert sum(1 for d in heard_by_station if d) >= 5  # the station kept hearing the vehicle
+        assert plane.read(0.2)  # and the vehicle the station
+        stats = relay.stats()
+        assert stats["foreign_datagrams"]["gcs"] == 80 and stats["foreign_datagrams"]["A"] == 40
+        assert 1 <= len(warnings) <= 2  # rate-limited: not one line per datagram
+        assert "foreign sender" in warnings[0]
+    finally:
+        attacker.close()
+        station.close()
+        plane.close()
+        relay.close()
+
+
+def test_the_first_valid_frame_binds_the_port_not_the_first_datagram():
+    """An attacker that speaks first with junk does not win the binding: it must be a frame."""
+    ground = open_transport("udpin:127.0.0.1:0")
+    relay = Relay({"gcs": ground, "A": open_transport("udpin:127.0.0.1:0")}, IdealLink(["gcs", "A"]))
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker.bind(("127.0.0.1", 0))
+    station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
+    try:
+        attacker.sendto(b"", _addr(ground))
+        attacker.sendto(b"\xfd\x09junk", _addr(ground))
+        station.write(_heartbeat(255))
+        for _ in range(20):
+            relay.turn(0.01)
+        assert ground.peer == _addr(station)
+        assert relay.stats()["unbound_datagrams"]["gcs"] == 2
+    finally:
+        attacker.close()
+        station.close()
+        relay.close()
