@@ -7,6 +7,18 @@ pairwise distance among vehicles heard within ``max_age_s``; an alarm is raised 
 below the fleet's safety distance (the vehicles' wingspan plus the GPS's relative error,
 ``gcs.config.VehicleFacts``), and counted once per excursion. Vehicles without truth (a real
 airframe) are monitored on the station's GPS view instead, by the caller.
+
+The channel is plain UDP on loopback, unsigned, so anyone on the machine can send to it. The
+monitor therefore binds its sender (``link/peer_binding.py``): the first source whose datagram
+holds a valid LOCAL_POSITION_NED of a fleet sysid (the firmware-model process, which speaks
+first: it sends from its first tick), never re-bound. Datagrams from any other source are
+dropped unparsed and counted (``foreign_datagrams``). A bound frame whose ``time_boot_ms``
+moves backwards, or further forwards than the station's clock did since that vehicle's
+previous frame plus ``TIME_JUMP_SLACK_S``, is refused and counted (``time_jumps``): one forged
+time far ahead would otherwise stop the track from taking any later sample.
+
+The true track (:class:`TruthTrack`) covers the whole run in bounded memory: the recent
+``RECENT_SAMPLES`` at the full rate, older samples decimated by two per level.
 """
 
 from __future__ import annotations
@@ -18,10 +30,60 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from link import wire
+from link.peer_binding import ACCEPT, BOUND, PeerBinding
 
 TRACK_DT_S = 0.1  # the side channel's period (10 Hz): one sample per vehicle per period
-TRACK_KEEP = 36_000  # samples kept per vehicle: one hour at 10 Hz (bounded memory)
+RECENT_SAMPLES = 6_000  # full-rate samples kept per vehicle: the last 10 minutes at 10 Hz
+LEVEL_SAMPLES = 3_000  # samples per older level; level j keeps every 2**j-th sample
+TIME_JUMP_SLACK_S = 1.0  # assumed: a frame's vehicle time may lead the station's elapsed time by this
 ALARM_HYSTERESIS = 0.1  # assumed: an alarm clears 10 % above the safety distance (one alarm per excursion)
+
+
+class TruthTrack:
+    """One vehicle's true states over the whole run, in bounded memory.
+
+    Level 0 holds the most recent ``recent`` samples (the full rate); a sample leaving a full
+    level goes to the next, which keeps every second one it receives (level j: every 2**j-th
+    sample, ``level`` of them). Memory grows with the logarithm of the run's length; a 4-hour
+    run at 10 Hz needs 6 levels. Samples are (time, (x, y, z, vx, vy, vz)).
+    """
+
+    def __init__(self, recent: int = RECENT_SAMPLES, level: int = LEVEL_SAMPLES) -> None:
+        if recent < 1 or level < 1:
+            raise ValueError(f"recent and level must be >= 1; got {recent!r}, {level!r}")
+        self.caps = (recent, level)
+        self.levels: list[deque] = [deque()]
+        self.received = [0]
+        self.last_t: float | None = None
+        self.count = 0
+
+    def __len__(self) -> int:
+        return sum(len(lv) for lv in self.levels)
+
+    def append(self, t_s: float, state) -> None:
+        self.last_t = t_s
+        self.count += 1
+        self._push(0, (t_s, tuple(state)))
+
+    def _push(self, j: int, item) -> None:
+        if j == len(self.levels):
+            self.levels.append(deque())
+            self.received.append(0)
+        if j > 0:
+            self.received[j] += 1
+            if self.received[j] % 2 == 0:  # keep the first of every two
+                return
+        lv = self.levels[j]
+        lv.append(item)
+        if len(lv) > self.caps[0 if j == 0 else 1]:
+            self._push(j + 1, lv.popleft())
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Times (m,) and states (m, 6) of every kept sample, oldest first."""
+        items = [it for lv in reversed(self.levels) for it in lv]
+        t = np.array([it[0] for it in items], dtype=float)
+        x = np.array([it[1] for it in items], dtype=float).reshape(len(items), 6)
+        return t, x
 
 
 class SeparationMonitor:
@@ -46,45 +108,101 @@ class SeparationMonitor:
         self.codec = wire.WireCodec(0, 0)
         self.foreign = 0  # frames for a sysid that is not an emulated vehicle of the fleet
         self.setpoint_latency_s: list[float | None] = [None] * n  # each vehicle's last setpoint
-        # the true track of each vehicle (truth_at): bounded rings, TRACK_KEEP samples each
-        self.track_t = [deque(maxlen=TRACK_KEEP) for _ in range(n)]
-        self.track_x = [deque(maxlen=TRACK_KEEP) for _ in range(n)]
+        # the one sender of the channel: bound on its first valid frame, never moved
+        self.sender = PeerBinding(rebind_after_s=math.inf)
+        self.foreign_datagrams = 0  # from another source than the bound sender: dropped unread
+        self.time_jumps = 0  # bound frames refused for an implausible time_boot_ms
+        self._vehicle_t = [None] * n  # (vehicle time, station time) of each vehicle's last frame
+        # the true track of each vehicle (truth_at), the whole run in bounded memory
+        self.tracks = [TruthTrack() for _ in range(n)]
+        self.extrapolated = {"before_first": 0, "after_last": 0, "max_s": 0.0}
 
-    def feed(self, data: bytes, now_s: float) -> None:
-        """Bytes from the side channel at station time ``now_s``."""
-        for msg in self.codec.parse(data):
+    def feed(self, data: bytes, now_s: float, source=None) -> None:
+        """One datagram from the side channel, from ``source`` (its address), at station time
+        ``now_s``. ``source`` None: one caller-vouched source (a test feeding bytes)."""
+        source = "caller" if source is None else source
+        if self.sender.source is None:
+            msgs = wire.WireCodec(0, 0).parse(data)  # a parser of its own: nothing buffered
+            binding = any(
+                m.get_msgId() == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and m.get_srcSystem() in self.index
+                for m in msgs
+            )
+            if self.sender.offer(source, "datagram", binding, now_s) != BOUND:
+                self.foreign_datagrams += 1
+                return
+        elif self.sender.offer(source, "datagram", False, now_s) != ACCEPT:
+            self.foreign_datagrams += 1
+            return
+        else:
+            msgs = self.codec.parse(data)
+        for msg in msgs:
             k = self.index.get(msg.get_srcSystem())
             if k is None:
                 self.foreign += 1
                 continue
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                t_s = msg.time_boot_ms / 1000.0
+                if not self._plausible(k, t_s, now_s):
+                    self.time_jumps += 1
+                    continue
                 self.update(k, (msg.x, msg.y, msg.z), now_s)
-                self._record(k, msg.time_boot_ms / 1000.0, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
+                self._record(k, t_s, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
             elif mid == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT and msg.name == "sp_lat":
                 self.setpoint_latency_s[k] = float(msg.value)
 
+    def _plausible(self, k: int, t_s: float, now_s: float) -> bool:
+        """Vehicle k's clock may not run backwards, nor ahead of the station's by more than
+        ``TIME_JUMP_SLACK_S`` since k's last accepted frame (the two clocks run at one rate)."""
+        last = self._vehicle_t[k]
+        if last is not None:
+            dv, ds = t_s - last[0], now_s - last[1]
+            if dv < -1e-3 or dv > max(ds, 0.0) + TIME_JUMP_SLACK_S:
+                return False
+        self._vehicle_t[k] = (t_s, now_s)
+        return True
+
     def _record(self, k: int, t_s: float, pos, vel) -> None:
         """Keep vehicle k's true state at its own time ``t_s`` (the vehicle clock; the bench's
-        shared epoch makes it the station's), at most every ``TRACK_DT_S``, in a bounded ring."""
-        last = self.track_t[k]
-        if last and t_s - last[-1] < TRACK_DT_S - 1e-9:
+        shared epoch makes it the station's), at most every ``TRACK_DT_S``."""
+        track = self.tracks[k]
+        if track.last_t is not None and t_s - track.last_t < TRACK_DT_S - 1e-9:
             return
-        self.track_t[k].append(t_s)
-        self.track_x[k].append((*pos, *vel))
+        track.append(t_s, (*pos, *vel))
 
     def truth_at(self, times_s) -> np.ndarray | None:
-        """Every vehicle's true position at each of ``times_s`` (T, n, 3): the latest sample at
-        or before each time, moved on by its true velocity; None if a vehicle has no sample."""
+        """Every vehicle's true position at each of ``times_s`` (T, n, 3); None if a vehicle has
+        no sample.
+
+        Exact at a kept sample. Between two kept samples at most 1.5 ``TRACK_DT_S`` apart, the
+        earlier one moved on by its true velocity; between decimated (older) samples, the cubic
+        Hermite curve through both (positions and velocities). Outside the span of the history
+        (before a vehicle's first sample, or more than 2 ``TRACK_DT_S`` after its last) the
+        nearest sample is moved along its velocity, and that is counted in
+        :attr:`extrapolated` (``before_first``, ``after_last``, ``max_s``), which the summary
+        reports."""
         times = np.asarray(times_s, dtype=float)
-        out = np.full((times.size, len(self.track_t), 3), np.nan)
-        for k in range(len(self.track_t)):
-            if not self.track_t[k]:
+        out = np.full((times.size, len(self.tracks), 3), np.nan)
+        for k, track in enumerate(self.tracks):
+            if not len(track):
                 return None
-            t = np.asarray(self.track_t[k])
-            x = np.asarray(self.track_x[k])
-            j = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 1)
-            out[:, k, :] = x[j, :3] + x[j, 3:] * (times - t[j])[:, None]
+            t, x = track.arrays()
+            j = np.searchsorted(t, times, side="right") - 1
+            before = j < 0
+            j = np.clip(j, 0, t.size - 1)
+            dt = times - t[j]
+            out[:, k, :] = x[j, :3] + x[j, 3:] * dt[:, None]
+            nxt = np.minimum(j + 1, t.size - 1)
+            gap = t[nxt] - t[j]
+            wide = (~before) & (nxt > j) & (gap > 1.5 * TRACK_DT_S + 1e-9)
+            if wide.any():
+                out[wide, k, :] = _hermite(t[j[wide]], x[j[wide]], t[nxt[wide]], x[nxt[wide]], times[wide])
+            after = (j == t.size - 1) & (dt > 2 * TRACK_DT_S)
+            ex = self.extrapolated
+            ex["before_first"] += int(before.sum())
+            ex["after_last"] += int(after.sum())
+            if before.any() or after.any():
+                ex["max_s"] = max(ex["max_s"], float(np.max(np.abs(dt[before | after]))))
         return out
 
     def update(self, k: int, pos_ned_m, now_s: float) -> None:
@@ -119,5 +237,22 @@ class SeparationMonitor:
             "safety_distance_m": self.safety_m,
             "separation_alarms": self.alarms,
             "truth_updates": self.updates,
-            "truth_foreign_frames": self.foreign,
+            "truth_foreign_frames": self.foreign + self.foreign_datagrams,
+            "truth_foreign_sysid_frames": self.foreign,
+            "truth_foreign_datagrams": self.foreign_datagrams,
+            "truth_sender": None if self.sender.source is None else str(self.sender.source),
+            "truth_time_jumps": self.time_jumps,
+            "truth_track_samples": [len(tr) for tr in self.tracks],
+            "truth_at_extrapolated": dict(self.extrapolated),
         }
+
+
+def _hermite(t0, x0, t1, x1, t) -> np.ndarray:
+    """Positions on the cubic Hermite curves through states x0 at t0 and x1 at t1 ((m, 6) each)."""
+    h = (t1 - t0)[:, None]
+    s = ((t - t0)[:, None]) / h
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    return h00 * x0[:, :3] + h10 * h * x0[:, 3:] + h01 * x1[:, :3] + h11 * h * x1[:, 3:]
