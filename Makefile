@@ -18,10 +18,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/gcs --speedup 2 --out $(OUT)
+	$(BIN)/gcs --speedup 2 --force --out $(OUT)
 
 lockstep: $(STAMP)
-	$(BIN)/gcs --lockstep --out $(OUT)
+	$(BIN)/gcs --lockstep --force --out $(OUT)
 
 # One BLAS thread per process: the tests run many small numerical processes side by side, and
 # OpenBLAS's threads then only contend (measured: a geodetic fit took 0.4-0.8 s instead of 2 ms
@@ -36,7 +36,7 @@ bench: $(STAMP)
 figures: $(STAMP)
 	$(BIN)/python tools/plot_potentials.py --out out/figures
 
-# Mutation testing (issue 12, docs/mutation.md): mutmut on each module where a silent bug is
+# Mutation testing (docs/mutation.md): mutmut on each module where a silent bug is
 # dangerous, with that module's tests only; prints killed / total per module and writes
 # out/mutation/scores.json. Not part of `make test`: it takes the better part of an hour on 2
 # cores. One module: `$(BIN)/python tools/mutation.py gcs/guidance.py`.

@@ -51,7 +51,7 @@ from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
-from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
+from link.loop import SpeedupClock, TickStats, open_selector, wait
 
 READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
 
@@ -434,21 +434,17 @@ class RealtimeStation:
         names = [v.name for v in cfg.vehicles]
         u = self.updates
         rows = len(u)
-        ages = u.ages_s
         link = {
             "mode": cfg.link.mode,
             "mavlink_version": cfg.link.mavlink_version,
             "guidance_rate_hz": cfg.guidance_rate_hz,
             "guidance_updates": rows,
-            "achieved_guidance_rate_hz": achieved_rate_hz(u.station_s),
+            "achieved_guidance_rate_hz": u.achieved_rate_hz(),
             "late_updates": self.late_updates,
             "lateness_s": self.guidance_timing.lateness.quantiles(suffix="_s"),
             "jitter_s": self.guidance_timing.jitter.quantiles(suffix="_s"),
             "position_rate_hz": cfg.link.position_rate_hz,
-            "report_age_at_use_s": {
-                "all": quantiles_s(ages.ravel()),
-                **{nm: quantiles_s(ages[:, i]) for i, nm in enumerate(names)},
-            },
+            "report_age_at_use_s": u.ages_summary(names),
             "frames": {
                 "rx": self.ground.summary(self.now_s)["rx_frames_by_type"],
                 "tx": dict(sorted(self.ground.tx_types.items())),
@@ -477,6 +473,7 @@ class RealtimeStation:
             formation_epoch_s=self.ground.epoch_s,
             link=link,
             target_rho_m=self.shape_targets,
+            rows_flushed=u.flushed,
         )
 
 
@@ -495,6 +492,8 @@ class StationRecord:
     link: dict  # the station's link figures (guidance rate, lateness, report ages, frames, ground)
     # per phase, the target rho of the shape error (gcs.shape.shape_targets); () if not computed
     target_rho_m: tuple[float, ...] = ()
+    # the rows before these, handed to the record's sinks (gcs/update_record.py) and not held here
+    rows_flushed: int = 0
 
 
 def _warm_up(config) -> None:

@@ -14,7 +14,7 @@ flies one fleet both ways and compares them. Keys:
   ``max_distance_from_centre_m_at_end`` (3-D), and ``settle_s``: time from the phase start
   until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the rest of
   the phase; null if some vehicle is outside at the phase's end.
-  Shape and offset (issue 10; definitions below): ``target_rho_m``, ``shape_error_m_at_end``
+  Shape and offset (definitions below): ``target_rho_m``, ``shape_error_m_at_end``
   = ``{"median", "max", "per_vehicle"}`` (median and max of |shape error| over vehicles at the
   phase's last sample; ``per_vehicle`` signed), ``shape_settle_s`` (as ``settle_s``, on the
   shape error with the same tolerance), ``centroid_offset_m_at_end``, ``max_centroid_offset_m``
@@ -79,7 +79,7 @@ from firmware_model.world.airframe import SURFACES
 from gcs.shape import shape_series, shape_targets
 
 SETTLE_TOL_M = 1.0
-RING_TOL_M = 1.0  # issue 2: ring phases within 1.0 m of rho_d at the end of the phase
+RING_TOL_M = 1.0  # the acceptance rule: ring phases within 1.0 m of rho_d at the end of the phase
 CLUSTER_TOL_M = 2.0  # cluster phase: every UAV within 2.0 m of the centre
 MIN_SEPARATION_M = 0.5
 
@@ -196,6 +196,144 @@ def phase_table(
     return rows
 
 
+class StationView:
+    """The station-view summary figures, computed as the rows go by (bounded memory).
+
+    Fed blocks of a real-time run's guidance updates (``gcs.update_record.Block``: the record
+    hands its older rows here before it drops them, and the rows it still holds at the end),
+    it keeps per phase only what :func:`phase_table` reads (the last sample, the settle
+    bookkeeping, the largest centroid offset) and the smallest pairwise separation so far, so
+    :meth:`phase_rows` and :meth:`min_separation` equal :func:`phase_table` and
+    :func:`_min_separation` over every row at once (``tests/hil/test_station_view.py``).
+    Rows outside the schedule's span are left out, as :func:`summarise_station_view` does.
+    """
+
+    def __init__(self, config, targets) -> None:
+        self.config = config
+        self.targets = tuple(targets)
+        self.duration_s = float(config.duration_s)
+        self.rows_in = 0  # rows fed, in the span or not
+        self._phase: dict[int, dict] = {}
+        self._sep: tuple | None = None  # (distance, time, pair)
+
+    def feed_block(self, block) -> None:
+        self.feed(block.t_form_s, block.radius_error_m, block.rel_pos_m)
+
+    def feed(self, t, err, rel) -> None:
+        """Rows (k,), (k, n), (k, n, 3), oldest first, after every row fed before."""
+        t, err, rel = np.asarray(t, dtype=float), np.asarray(err, dtype=float), np.asarray(rel, dtype=float)
+        self.rows_in += int(t.size)
+        keep = (t >= -1e-9) & (t <= self.duration_s + 1e-9)
+        t, err, rel = t[keep], err[keep], rel[keep]
+        if t.size == 0:
+            return
+        cfg = self.config
+        phase_idx = np.array([cfg.phase_index_at(x) for x in t], dtype=int)
+        shape = shape_series(cfg.phases, phase_idx, rel, self.targets)
+        sep = _min_separation(rel, t)
+        if sep["min_separation_m"] is not None and (
+            self._sep is None or sep["min_separation_m"] < self._sep[0]
+        ):
+            self._sep = (sep["min_separation_m"], sep["min_separation_at_s"], sep["min_separation_pair"])
+        se, co = shape["shape_error_m"], shape["centroid_offset_m"]
+        phases = cfg.phases
+        for k, ph in enumerate(phases):
+            start = ph.start_s
+            final = k + 1 == len(phases)
+            end = self.duration_s if final else phases[k + 1].start_s
+            sel = np.flatnonzero((t >= start - 1e-9) & ((t <= end + 1e-9) if final else (t < end - 1e-9)))
+            if sel.size == 0:
+                continue
+            st = self._phase.setdefault(
+                k, {"end": end, "radius": _Settle(), "shape": _Settle(), "max_co": -math.inf}
+            )
+            st["radius"].feed(t[sel], err[sel])
+            st["shape"].feed(t[sel], se[sel])
+            st["max_co"] = max(st["max_co"], float(np.max(co[sel])))
+            last = sel[-1]
+            st["last"] = (
+                t[last],
+                err[last].copy(),
+                rel[last].copy(),
+                se[last].copy(),
+                co[last],
+                shape["target_rho_m"][last],
+            )
+
+    def min_separation(self) -> dict:
+        if self._sep is None:
+            return _min_separation(None, np.zeros(0))
+        d, at, pair = self._sep
+        return {"min_separation_m": d, "min_separation_at_s": at, "min_separation_pair": pair}
+
+    def phase_rows(self, names: list[str], complete_tol_s: float = 0.0) -> list[dict]:
+        """:func:`phase_table`'s rows (with the shape keys) of every row fed."""
+        rows = []
+        for k, ph in enumerate(self.config.phases):
+            st = self._phase.get(k)
+            if st is None:
+                continue
+            t_last, err, rel, se, co, target = st["last"]
+            start, end, p = ph.start_s, st["end"], ph.pattern
+            rows.append(
+                {
+                    "index": k,
+                    "rho_d": p.rho_d,
+                    "mu": p.mu,
+                    "T": list(p.T),
+                    "euler_deg": list(p.euler_deg),
+                    "start_s": float(start),
+                    "end_s": float(end),
+                    "complete": bool(t_last >= end - complete_tol_s - 1e-9),
+                    "last_sample_s": float(t_last),
+                    "max_abs_radius_error_m_at_end": float(np.max(np.abs(err))),
+                    "radius_error_m_at_end": {nm: float(err[i]) for i, nm in enumerate(names)},
+                    "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel, axis=1))),
+                    "settle_s": st["radius"].settle_s(start),
+                    "target_rho_m": float(target),
+                    "shape_error_m_at_end": {
+                        "median": float(np.median(np.abs(se))),
+                        "max": float(np.max(np.abs(se))),
+                        "per_vehicle": {nm: float(se[i]) for i, nm in enumerate(names)},
+                    },
+                    "shape_settle_s": st["shape"].settle_s(start),
+                    "centroid_offset_m_at_end": float(co),
+                    "max_centroid_offset_m": float(st["max_co"]),
+                    "median_abs_radius_error_m_at_end": float(np.median(np.abs(err))),
+                }
+            )
+        return rows
+
+
+class _Settle:
+    """:func:`settle_time_s` of a phase's samples fed in blocks: whether any sample and the
+    latest one were outside the tolerance, and the time of the first sample after the last
+    outside one."""
+
+    def __init__(self, tol_m: float = SETTLE_TOL_M) -> None:
+        self.tol_m = tol_m
+        self.any_outside = False
+        self.last_outside = False
+        self.after_t: float | None = None
+
+    def feed(self, t: np.ndarray, err: np.ndarray) -> None:
+        outside = np.any(np.abs(err) > self.tol_m, axis=1)
+        if outside.any():
+            self.any_outside = True
+            j = int(np.flatnonzero(outside)[-1])
+            self.after_t = float(t[j + 1]) if j + 1 < t.size else None
+        elif self.last_outside:
+            self.after_t = float(t[0])
+        self.last_outside = bool(outside[-1])
+
+    def settle_s(self, start_s: float) -> float | None:
+        if self.last_outside:
+            return None
+        if not self.any_outside:
+            return 0.0
+        return float(self.after_t - start_s)
+
+
 def summarise(config, ts: dict, fleet=None) -> dict:
     """``summary.json`` of a lockstep run, from its time series (truth at every loop tick)."""
     t = ts["t_s"]
@@ -298,7 +436,42 @@ def _checks(summary: dict) -> list[dict]:
     return checks
 
 
-def summarise_station_view(config, record, truth: dict | None = None) -> dict:
+def flight_failures(config, summary: dict, unheard: list[str]) -> list[dict]:
+    """What a real-time run did not fly of what its checks check, as failed checks (one each).
+
+    The scenario's checks (:func:`_checks`) are made only of the phases the run has samples of,
+    so a run that flew nothing would pass them all. This says what is missing: each vehicle in
+    ``unheard`` (never a position report), no guidance update at all, and each schedule phase
+    that the run's formation time should have reached (its start at least two guidance periods
+    before the run's end, and before the fleet's duration) but that has no sample."""
+    out = [
+        {"name": f"vehicle {nm} heard (a position report)", "value": 0.0, "threshold": 1.0, "pass": False}
+        for nm in unheard
+    ]
+    updates = int(summary.get("link", {}).get("guidance_updates", 0) or 0)
+    if updates == 0:
+        out.append({"name": "guidance updates > 0", "value": 0.0, "threshold": 1.0, "pass": False})
+    epoch = summary.get("formation_epoch_s")
+    flown_s = 0.0 if epoch is None else float(summary.get("station_s", 0.0)) - float(epoch)
+    end_s = min(flown_s, float(config.duration_s))
+    margin_s = 2.0 / config.guidance_rate_hz
+    seen = {ph["index"] for ph in summary.get("phases", [])}
+    for k, ph in enumerate(config.phases):
+        if k not in seen and ph.start_s + margin_s <= end_s:
+            out.append(
+                {
+                    "name": f"phase {k} (rho_d={ph.pattern.rho_d:g}, from {ph.start_s:g} s) reached",
+                    "value": 0.0,
+                    "threshold": 1.0,
+                    "pass": False,
+                }
+            )
+    return out
+
+
+def summarise_station_view(
+    config, record, truth: dict | None = None, view: StationView | None = None
+) -> dict:
     """``summary.json`` of a real-time run, in the lockstep run's schema.
 
     ``record`` is what the real-time station saw (``gcs.realtime_station.StationRecord``): one
@@ -309,21 +482,19 @@ def summarise_station_view(config, record, truth: dict | None = None) -> dict:
     whose true minimum separation the separation check then uses, as lockstep's does.
     """
     names = [v.name for v in config.vehicles]
-    # the schedule's span only: before it the vehicles are not yet all reporting, after it they
-    # may stop and their last reports are dead-reckoned into nonsense
-    keep = (record.t_s >= -1e-9) & (record.t_s <= config.duration_s + 1e-9)
-    t, err, rel = record.t_s[keep], record.radius_error_m[keep], record.pos_form_m[keep]
     period = 1.0 / config.guidance_rate_hz
-    # the shape figures from the station's own positions and the targets it flew with
-    phase_idx = np.array([config.phase_index_at(x) for x in t], dtype=int)
-    targets = record.target_rho_m or shape_targets([v.offset_m for v in config.vehicles], config.phases)
-    shape = shape_series(config.phases, phase_idx, rel, targets)
-    phases = phase_table(
-        config.phases, t, err, rel, names, config.duration_s, complete_tol_s=2 * period, shape=shape
-    )
-    sep = _min_separation(rel, t)
+    # the schedule's span only (StationView): before it the vehicles are not yet all reporting,
+    # after it they may stop and their last reports are dead-reckoned into nonsense. The shape
+    # figures come from the station's own positions and the targets it flew with. The rows the
+    # record handed on before (``record.rows_flushed``) are already in ``view``.
+    if view is None:
+        targets = record.target_rho_m or shape_targets([v.offset_m for v in config.vehicles], config.phases)
+        view = StationView(config, targets)
+    view.feed(record.t_s, record.radius_error_m, record.pos_form_m)
+    phases = view.phase_rows(names, complete_tol_s=2 * period)
+    sep = view.min_separation()
     # the station sees only its reports; the truth comes from the emulators' side channel
-    true_sep = _min_separation(None, t, "true_min_separation")
+    true_sep = _min_separation(None, record.t_s, "true_min_separation")
     if truth is not None:
         true_sep = {
             k: truth[k]
@@ -358,6 +529,9 @@ def summarise_station_view(config, record, truth: dict | None = None) -> dict:
     )
     if truth is not None:
         out["truth"] = truth
+    missing = int(getattr(record, "rows_flushed", 0)) + int(record.t_s.size) - view.rows_in
+    if missing > 0:  # a record that dropped rows no view was given: say the figures lack them
+        out["rows_missing_from_summary"] = missing
     return jsonable(out)
 
 

@@ -1,20 +1,30 @@
-"""Bounded memory under a flood of each message kind (issue 9, item 5): prints figures, asserts nothing.
+"""Bounded memory under a flood of each message kind: prints figures, asserts nothing.
 
 Starts a ``firmware-model`` (one vehicle, ``udpin:``) and a real-time ``gcs`` station
 (``examples/paper-ideal.toml``, ``--listen udpin:``) as subprocesses, then floods each over
-loopback UDP, one message kind at a time, for ``--seconds`` each (default 60, the issue's
-figure), and prints the resident set size (psutil) before and after every flood, its growth, and
+loopback UDP, one message kind at a time, for ``--seconds`` each (default 60, the
+acceptance figure), and prints the resident set size (psutil) before and after every flood, its growth, and
 at the end the size of the station's ``summary.json``. Targets: at most 10 MiB of growth per
 kind, and a summary under 1 MB.
 
 The flood is sent from one socket that introduces itself first (a ground HEARTBEAT from
 sysid 255 to the vehicle, a vehicle HEARTBEAT per sysid to the station), so the frames are
 not dropped by the identity binding (``link/peer_binding.py``) but reach every handler: the
-worst case for memory. The kinds are those the issue found growing (refused mode changes that
+worst case for memory. The kinds are those once found growing (refused mode changes that
 each raise a STATUSTEXT; alternating heartbeats that each change the link state) and every
 other kind each program handles, plus random bytes.
 
     .venv/bin/python tools/bench_memory.py --seconds 60
+
+A long run instead (``--bench-duration S``): the one-command bench (``gcs --fleet
+examples/paper-ideal.toml``, its vehicles spawned) at ``--speedup 16`` (``--speedup``) for S
+simulated seconds, sampling the gcs process's resident set size once a wall second; it prints
+the RSS at a tenth of the flight (from the station's first line, past the warm-up) and at nine
+tenths (before the summary's imports), the growth and the growth per simulated hour. Target: flat (the
+per-update record is a bounded ring, ``gcs/update_record.py``; the truth history decimates,
+``hil/bench/truth_monitor.py``).
+
+    .venv/bin/python tools/bench_memory.py --bench-duration 600
 """
 
 from __future__ import annotations
@@ -276,8 +286,72 @@ def _addr(endpoint: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def bench_growth(duration_s: float, speedup: float, fleet: Path) -> int:
+    """RSS of a bench's gcs process over a long run (the module docstring)."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [str(BIN / "gcs"), "--fleet", str(fleet), "--speedup", repr(speedup)]
+        cmd += ["--duration", repr(duration_s), "--out", str(Path(tmp) / "run")]
+        gcs = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        proc = psutil.Process(gcs.pid)
+        flying: list[float] = []  # wall time of the station's first line: the flight begins
+
+        def watch() -> None:
+            for _line in gcs.stdout:
+                if not flying:
+                    flying.append(time.monotonic() - t0)
+
+        samples: list[tuple[float, int]] = []
+        t0 = time.monotonic()
+        threading.Thread(target=watch, daemon=True).start()
+        while gcs.poll() is None:
+            try:
+                samples.append((time.monotonic() - t0, proc.memory_info().rss))
+            except psutil.Error:
+                break
+            time.sleep(1.0)
+        err = gcs.stderr.read()
+        wall = time.monotonic() - t0
+        summary = Path(tmp) / "run" / "summary.json"
+        updates = json.loads(summary.read_text())["link"]["guidance_updates"] if summary.exists() else None
+    if gcs.returncode != 0 or not flying:
+        print(f"gcs exit {gcs.returncode} after {wall:.0f} s: {err.strip()[-500:]}")
+        return 1
+    # the flight only: from a tenth of it (past the first updates) to nine tenths (before the
+    # summary's imports and figures at the end)
+    fly_s = duration_s / speedup
+    a, b = flying[0] + 0.1 * fly_s, flying[0] + 0.9 * fly_s
+    kept = [r for t, r in samples if a <= t <= b]
+    if len(kept) < 2:
+        print(f"too few RSS samples during the flight ({len(kept)}); run longer")
+        return 1
+    start, end, peak = kept[0], kept[-1], max(kept)
+    print(
+        f"gcs --fleet {fleet.name} --speedup {speedup:g} --duration {duration_s:g}: {wall:.0f} s wall"
+        f" (flight from {flying[0]:.0f} s), {updates} guidance updates"
+    )
+    sim = 0.8 * duration_s
+    print(
+        f"gcs RSS {start / MiB:.1f} MiB at 10 % of the flight, {end / MiB:.1f} MiB at 90 % (peak"
+        f" {peak / MiB:.1f}; {samples[-1][1] / MiB:.1f} at the end, with the summary): growth"
+        f" {(end - start) / MiB:+.2f} MiB over {sim:.0f} simulated s"
+        f" ({(end - start) / MiB / sim * 3600:+.1f} MiB per simulated hour)"
+    )
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--bench-duration",
+        type=float,
+        metavar="S",
+        help="instead of the floods: a bench run of S simulated seconds and its gcs RSS growth",
+    )
+    ap.add_argument("--speedup", type=float, default=16.0, help="with --bench-duration (default 16)")
+    ap.add_argument(
+        "--fleet", type=Path, default=ROOT / "examples" / "paper-ideal.toml", help="with --bench-duration"
+    )
     ap.add_argument("--seconds", type=float, default=60.0, help="flood length per kind (default 60 s)")
     ap.add_argument("--rate", type=float, default=20000.0, help="frames per second sent (default 20000)")
     ap.add_argument("--only", choices=("firmware-model", "gcs"), default=None)
@@ -289,6 +363,8 @@ def main(argv=None) -> int:
         "flooded twice in a row (is its growth a step or a slope?)",
     )
     args = ap.parse_args(argv)
+    if args.bench_duration is not None:
+        return bench_growth(args.bench_duration, args.speedup, args.fleet)
     total = 8 * args.seconds + 60
     rows = []
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")

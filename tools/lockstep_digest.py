@@ -57,6 +57,7 @@ def fly(fleet: str | None, seed: int) -> dict:
         "--json",
         "--no-figures",
         "--quiet",
+        "--force",  # the same folder for every digest: it holds the previous digest's files
         "--seed",
         str(seed),
         "--out",

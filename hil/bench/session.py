@@ -7,17 +7,23 @@ The order (``plan.py`` says what is spawned):
 2. ``link-emu`` (radio fleets): its endpoint line gives the ground's and each vehicle's end;
 3. ``firmware-model --fleet F --start-on-stdin --truth URL``: one process for every spawned
    vehicle. It compiles (a warm-up tick) before it prints its endpoint lines, so the first real
-   tick is on time (issue 8, cold start);
+   tick is on time (a cold start would make it late);
 4. the station's ports; then one epoch for everybody: ``start T`` on firmware-model's stdin,
    and the station's time 0 at the same ``time.monotonic()`` T. The vehicles' clock is then the
    station's (offset 0, as in lockstep), which the slotted schedule needs: the ground's burst
    at k P, vehicle i's report in its slot (``hil.compose.report_schedule``).
 5. the run: ``RealtimeStation`` flies until the fleet's duration (formation time) or
-   ``--duration``; the truth side channel feeds the separation monitor; link-emu's periodic
-   statistics feed the screen; a child that dies ends the run.
+   ``--duration``; the truth side channel feeds the separation monitor (bound to its first
+   valid sender, ``truth_monitor.py``); link-emu's periodic statistics feed the screen and
+   say how many datagrams of foreign senders its ports dropped; every alarm is counted and
+   its lines are rate-limited (``alarms.py``); the station's older per-update rows go to the
+   summary's running figures (``hil.summary.StationView``); a child that dies ends the run.
 6. the end, however it comes (a signal, a dead child, an exception): every child is stopped
    (``children.py``), ``summary.json`` is written in the lockstep schema with the truth and
-   the radio's statistics, and the exit code says what happened (:data:`EXIT_CODES`).
+   the radio's statistics and the alarms by kind (an ``ATTACKED`` line when foreign traffic
+   was refused), and the exit code says what happened (:data:`EXIT_CODES`); with ``--check``
+   what the run did not fly (a vehicle never heard, no guidance update, a phase not reached)
+   fails as a check of its own (``hil.summary.flight_failures``).
 
 A vehicle with a URL is connected as given (a real airframe): the clocks are then not shared,
 and the station estimates each offset as it does without the bench.
@@ -33,11 +39,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from hil.bench.alarms import AlarmLog
 from hil.bench.children import ChildError, Children
 from hil.bench.plan import plan as make_plan
 from hil.bench.plan import station_url, tool
 from hil.bench.screen import BenchScreen
-from hil.bench.truth_monitor import SeparationMonitor
+from hil.bench.truth_monitor import TIME_SLACK_S, SeparationMonitor
 from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
     EXIT_BAD_INPUT,
     EXIT_CHECKS_FAILED,
@@ -135,9 +142,11 @@ class BenchSession:
         self.firmware_summary: dict | None = None
         self.stop_requested = False
         self.station = None
-        self.alarm_lines: list[str] = []
+        self.alarms = None  # an AlarmLog once the screen is up (hil/bench/alarms.py)
+        self._radio_foreign: dict[str, int] = {}  # link-emu's foreign datagrams per port, so far
         self.dead_child: str | None = None
         self.radio_child = None  # link-emu, for radio fleets
+        self.views = (None, None)  # hil.summary.StationView of the station and of the truth
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -201,14 +210,20 @@ class BenchSession:
     # -- the run -------------------------------------------------------------------------------------
     def run(self) -> int:
         from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
-        from hil.summary import write_summary
+        from hil.summary import flight_failures, write_summary
         from link.transports import open_transport
 
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
         sysids = [v.sysid for v in cfg.vehicles]
         spawned_idx = [names.index(n) for n in self.plan.spawned]
-        monitor = SeparationMonitor([sysids[i] for i in spawned_idx], list(self.plan.spawned), self.safety_m)
+        monitor = SeparationMonitor(
+            [sysids[i] for i in spawned_idx],
+            list(self.plan.spawned),
+            self.safety_m,
+            # a station turn up to a wall second late still takes the frames that came meanwhile
+            time_slack_s=TIME_SLACK_S + self.speedup,
+        )
         ports = []
         truth = listen = None
         record = None
@@ -219,6 +234,7 @@ class BenchSession:
             BenchScreen(self.stream, live=self.live) as screen,
         ):
             self.screen = screen
+            self.alarms = AlarmLog(screen.note)
             tmp = Path(tmpdir)
             try:
                 truth = open_transport("udpin:127.0.0.1:0")
@@ -260,6 +276,7 @@ class BenchSession:
                 )
                 if self.stop_requested:
                     st.stop()
+                self._attach_views(st, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
                 t0 = time.monotonic() + START_LEAD_S
                 fm.send(f"start {t0!r}")
                 if (
@@ -286,7 +303,7 @@ class BenchSession:
             if record is None:
                 screen.note(f"gcs: the bench could not start: {self.dead_child}")
                 return EXIT_CHILD_DIED
-            summary = _summary(cfg, record, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
+            summary = _summary(cfg, record, monitor, self.views)
             summary["bench"] = {
                 "transport": self.transport,
                 "radio": self.plan.radio,
@@ -319,11 +336,16 @@ class BenchSession:
                 }
             if cfg.faults:
                 summary["faults"] = fault_report(cfg, summary)
-            write_summary(summary, self.out_dir)
-            heard = any(
-                v.heard_s is not None and v.last_position_rx_s is not None
+            self.alarms.finish(record.station_run_s)
+            summary["alarms"] = self.alarms.summary()
+            unheard = [
+                v.name
                 for v in self.station.ground.vehicles
-            )
+                if v.heard_s is None or v.last_position_rx_s is None
+            ]
+            heard = len(unheard) < len(self.station.ground.vehicles)
+            summary["checks"] += flight_failures(cfg, summary, unheard)
+            write_summary(summary, self.out_dir)
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
                 code = EXIT_CHILD_DIED
@@ -338,22 +360,62 @@ class BenchSession:
                 self._final_note(summary, code)
         return code
 
+    def _attach_views(self, st, monitor: SeparationMonitor, all_truth: bool) -> None:
+        """The summary's figures as the station's rows go by (``gcs/update_record.py`` hands its
+        older rows on): the station's view, and with every vehicle emulated the truth's at the
+        same updates. A row reaches the truth view half a record after its update, when the
+        truth samples at or before it have long arrived."""
+        from hil.summary import StationView
+
+        station_view = StationView(self.config, st.shape_targets)
+        st.updates.sinks.append(station_view.feed_block)
+        truth_view = None
+        if all_truth and monitor.index:
+            truth_view = StationView(self.config, st.shape_targets)
+
+            def feed_truth(block) -> None:
+                rows = _truth_rows(self.config, monitor, block.t_form_s, block.station_s, block.centre_ned_m)
+                if rows is None:
+                    truth_view.incomplete = True  # a vehicle without truth yet: no truth view
+                    return
+                truth_view.feed(block.t_form_s, rows[1], rows[0])
+
+            truth_view.incomplete = False
+            st.updates.sinks.append(feed_truth)
+        self.views = (station_view, truth_view)
+
     # -- during the run ----------------------------------------------------------------------------------
     def _read_truth(self, truth, monitor: SeparationMonitor, now: float) -> None:
         for _ in range(64):
             data = truth.read(0.0)
             if not data:
                 break
-            was = monitor.alarms
-            monitor.feed(data, now)
-            if monitor.alarms > was:
+            was = (monitor.alarms, monitor.foreign_datagrams, monitor.time_jumps)
+            monitor.feed(data, now, truth.last_source)
+            if monitor.alarms > was[0]:
                 t, sep = monitor.last_alarm
-                line = (
+                self.alarms.alarm(
+                    "separation",
+                    t,
                     f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance "
-                    f"{monitor.safety_m:.2f} m"
+                    f"{monitor.safety_m:.2f} m",
                 )
-                self.alarm_lines.append(line)
-                self.screen.note(line)
+            if monitor.foreign_datagrams > was[1]:
+                src = truth.last_source
+                self.alarms.alarm(
+                    "truth-foreign",
+                    now,
+                    f"[{now:7.2f} s] ALARM truth channel: a datagram from {src[0]}:{src[1]} dropped "
+                    f"(bound to {monitor.sender.source[0]}:{monitor.sender.source[1]})"
+                    if monitor.sender.source is not None and isinstance(src, tuple)
+                    else f"[{now:7.2f} s] ALARM truth channel: a datagram before the firmware-model's dropped",
+                )
+            if monitor.time_jumps > was[2]:
+                self.alarms.alarm(
+                    "truth-time",
+                    now,
+                    f"[{now:7.2f} s] ALARM truth channel: a frame with an implausible time_boot_ms refused",
+                )
 
     _next_view = 0.0
 
@@ -387,8 +449,26 @@ class BenchSession:
                     continue
                 if "stats" in doc:
                     self.radio_stats = doc["stats"]
+                    self._radio_alarms(doc["stats"])
                 elif "final" in doc:
                     self.radio_final = doc
+                    self._radio_alarms(doc["final"])
+
+    def _radio_alarms(self, stats: dict) -> None:
+        """An alarm for each datagram link-emu dropped from a foreign sender since its last
+        statistics (``link/relay.py``: every port is bound to its one peer)."""
+        foreign = stats.get("relay", {}).get("foreign_datagrams", {})
+        now = self.station.now_s if self.station is not None else 0.0
+        for port, n in sorted(foreign.items()):
+            new = int(n) - self._radio_foreign.get(port, 0)
+            if new > 0 and self.alarms is not None:
+                self._radio_foreign[port] = int(n)
+                self.alarms.alarm(
+                    "radio-foreign",
+                    now,
+                    f"[{now:7.2f} s] ALARM link-emu port {port}: {new} datagram(s) from a foreign sender dropped",
+                    count=new,
+                )
 
     def _collect(self, kids: Children) -> None:
         """The children's final words: link-emu's final statistics, firmware-model's summary."""
@@ -455,7 +535,7 @@ class BenchSession:
                 "alarms": monitor.alarms,
             },
             "vehicles": rows,
-            "alarm_lines": self.alarm_lines,
+            "alarm_lines": list(self.alarms.lines) if self.alarms is not None else [],
         }
 
     def _final_note(self, summary: dict, code: int) -> None:
@@ -485,6 +565,15 @@ class BenchSession:
             lines.append(
                 f"  radio: channel {radio.get('utilisation_over_run', radio.get('utilisation', 0)):.1%}, "
                 f"{radio.get('collided_transmissions', 0)} collisions"
+            )
+        foreign = {
+            k: n for k, n in summary.get("alarms", {}).get("by_kind", {}).items() if k != "separation" and n
+        }
+        if foreign:
+            lines.append(
+                "  ATTACKED: foreign traffic refused ("
+                + ", ".join(f"{k} {n}" for k, n in foreign.items())
+                + "); every port stayed bound to its own peer"
             )
         fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
         lines.append(f"  failsafes {fs}")
@@ -520,7 +609,25 @@ def _ports_with(station_cfg, urls: dict[str, str], listen) -> list:
     return ports
 
 
-def _summary(config, record, monitor: SeparationMonitor, all_truth: bool) -> dict:
+def _truth_rows(config, monitor: SeparationMonitor, t_s, station_s, centre_ned_m):
+    """The truth's positions relative to the centre (k, n, 3) and radius errors (k, n) at the
+    updates of station times ``station_s``; None while a vehicle has no truth sample."""
+    import numpy as np
+
+    from gcs.potential import pattern_rho
+
+    pos = monitor.truth_at(station_s)
+    if pos is None:
+        return None
+    rel = pos - np.asarray(centre_ned_m)[:, None, :]
+    err = np.empty(rel.shape[:2])
+    for k, t in enumerate(t_s):
+        pattern = config.phases[config.phase_index_at(float(t))].pattern
+        err[k] = pattern_rho(rel[k], pattern) - pattern.rho_d
+    return rel, err
+
+
+def _summary(config, record, monitor: SeparationMonitor, views=(None, None)) -> dict:
     """``summary.json`` of a bench run, in the lockstep schema.
 
     When every vehicle is emulated, the phase figures (radius, shape and centroid errors) are
@@ -528,29 +635,26 @@ def _summary(config, record, monitor: SeparationMonitor, all_truth: bool) -> dic
     own view hides the GPS error the receivers share (the centroid offset), so it cannot be
     compared with lockstep. The station's view is kept beside it (``station_view``). With a
     connected vehicle there is no truth for it, and the station's view is the summary's.
+    ``views``: the station's and the truth's ``hil.summary.StationView`` that the record's
+    older rows went to during the run (``BenchSession._attach_views``); the truth's is None
+    without truth for every vehicle.
     """
     import dataclasses
 
-    import numpy as np
-
-    from gcs.potential import pattern_rho
     from hil.summary import summarise_station_view
 
+    station_view, truth_view = views
     truth = monitor.summary() if monitor.index else None
-    station = summarise_station_view(config, record, truth=truth)
-    if not all_truth or record.t_s.size == 0:
+    station = summarise_station_view(config, record, truth=truth, view=station_view)
+    if truth_view is None or truth_view.incomplete or (record.t_s.size == 0 and truth_view.rows_in == 0):
         return station
-    pos = monitor.truth_at(record.station_s)
-    if pos is None:
+    rows = _truth_rows(config, monitor, record.t_s, record.station_s, record.centre_ned_m)
+    if rows is None:
         return station
-    rel = pos - record.centre_ned_m[:, None, :]
-    err = np.empty(rel.shape[:2])
-    for k, t in enumerate(record.t_s):
-        pattern = config.phases[config.phase_index_at(float(t))].pattern
-        err[k] = pattern_rho(rel[k], pattern) - pattern.rho_d
-    truth_record = dataclasses.replace(record, pos_form_m=rel, radius_error_m=err)
-    out = summarise_station_view(config, truth_record, truth=truth)
+    truth_record = dataclasses.replace(record, pos_form_m=rows[0], radius_error_m=rows[1])
+    out = summarise_station_view(config, truth_record, truth=truth, view=truth_view)
     out["position_view"] = "truth"
+    out["truth"]["truth_at_extrapolated"] = dict(monitor.extrapolated)
     out["station_view"] = {
         k: station[k]
         for k in ("phases", "min_separation_m", "min_separation_at_s", "min_separation_pair", "checks")

@@ -13,9 +13,11 @@ monitor therefore binds its sender (``link/peer_binding.py``): the first source 
 holds a valid LOCAL_POSITION_NED of a fleet sysid (the firmware-model process, which speaks
 first: it sends from its first tick), never re-bound. Datagrams from any other source are
 dropped unparsed and counted (``foreign_datagrams``). A bound frame whose ``time_boot_ms``
-moves backwards, or further forwards than the station's clock did since that vehicle's
-previous frame plus ``TIME_JUMP_SLACK_S``, is refused and counted (``time_jumps``): one forged
-time far ahead would otherwise stop the track from taking any later sample.
+moves backwards, or lies ahead of the station's clock by more than ``time_slack_s`` (the
+bench's one epoch makes the two clocks the same; the slack covers a late turn of the
+station), is refused and counted (``time_jumps``): one forged time far ahead would otherwise
+stop the track from taking any later sample. Each frame is judged against the station's
+clock, not against the last accepted frame, so a refusal never makes the next one likelier.
 
 The true track (:class:`TruthTrack`) covers the whole run in bounded memory: the recent
 ``RECENT_SAMPLES`` at the full rate, older samples decimated by two per level.
@@ -35,7 +37,7 @@ from link.peer_binding import ACCEPT, BOUND, PeerBinding
 TRACK_DT_S = 0.1  # the side channel's period (10 Hz): one sample per vehicle per period
 RECENT_SAMPLES = 6_000  # full-rate samples kept per vehicle: the last 10 minutes at 10 Hz
 LEVEL_SAMPLES = 3_000  # samples per older level; level j keeps every 2**j-th sample
-TIME_JUMP_SLACK_S = 1.0  # assumed: a frame's vehicle time may lead the station's elapsed time by this
+TIME_SLACK_S = 2.0  # assumed: station seconds a frame's vehicle time may lead the station's clock
 ALARM_HYSTERESIS = 0.1  # assumed: an alarm clears 10 % above the safety distance (one alarm per excursion)
 
 
@@ -89,7 +91,15 @@ class TruthTrack:
 class SeparationMonitor:
     """Latest true positions per sysid; the minimum separation so far; alarms."""
 
-    def __init__(self, sysids: list[int], names: list[str], safety_m: float, max_age_s: float = 0.5) -> None:
+    def __init__(
+        self,
+        sysids: list[int],
+        names: list[str],
+        safety_m: float,
+        max_age_s: float = 0.5,
+        time_slack_s: float = TIME_SLACK_S,
+    ) -> None:
+        self.time_slack_s = float(time_slack_s)
         self.index = {sid: k for k, sid in enumerate(sysids)}
         self.names = names
         self.safety_m = float(safety_m)
@@ -112,7 +122,7 @@ class SeparationMonitor:
         self.sender = PeerBinding(rebind_after_s=math.inf)
         self.foreign_datagrams = 0  # from another source than the bound sender: dropped unread
         self.time_jumps = 0  # bound frames refused for an implausible time_boot_ms
-        self._vehicle_t = [None] * n  # (vehicle time, station time) of each vehicle's last frame
+        self._vehicle_t = [-math.inf] * n  # vehicle time of each vehicle's last accepted frame
         # the true track of each vehicle (truth_at), the whole run in bounded memory
         self.tracks = [TruthTrack() for _ in range(n)]
         self.extrapolated = {"before_first": 0, "after_last": 0, "max_s": 0.0}
@@ -152,14 +162,11 @@ class SeparationMonitor:
                 self.setpoint_latency_s[k] = float(msg.value)
 
     def _plausible(self, k: int, t_s: float, now_s: float) -> bool:
-        """Vehicle k's clock may not run backwards, nor ahead of the station's by more than
-        ``TIME_JUMP_SLACK_S`` since k's last accepted frame (the two clocks run at one rate)."""
-        last = self._vehicle_t[k]
-        if last is not None:
-            dv, ds = t_s - last[0], now_s - last[1]
-            if dv < -1e-3 or dv > max(ds, 0.0) + TIME_JUMP_SLACK_S:
-                return False
-        self._vehicle_t[k] = (t_s, now_s)
+        """Vehicle k's clock may not run backwards, nor lead the station's clock by more than
+        ``time_slack_s`` (the bench's shared epoch)."""
+        if t_s < self._vehicle_t[k] - 1e-3 or t_s > now_s + self.time_slack_s:
+            return False
+        self._vehicle_t[k] = max(self._vehicle_t[k], t_s)
         return True
 
     def _record(self, k: int, t_s: float, pos, vel) -> None:

@@ -14,6 +14,9 @@ line, key and problem (``hil/cli/common.py``), and exits with code 2 before anyt
 The real-time station (``gcs/realtime_station.py``) prints ``NAME ENDPOINT`` per vehicle, then
 one status line per vehicle per second; SIGINT/SIGTERM or ``--duration`` (simulated seconds)
 stop it cleanly (exit 0) after writing ``summary.json`` and ``telemetry.tlog`` into ``--out``.
+One run writes into a ``--out`` folder at a time (an ``fcntl`` lock on its ``OUT_LOCK`` file),
+and only into a new or empty one unless ``--force`` (``make run`` and ``make lockstep`` pass it:
+they write ``out/paper-ideal`` again and again); a refusal is one line, exit 2.
 """
 
 from __future__ import annotations
@@ -60,7 +63,15 @@ def _fly_arguments(ap: CliParser) -> None:
         action="store_true",
         help="run the deterministic lockstep simulation (virtual clock, emulated vehicles in-process)",
     )
-    ap.add_argument("--out", metavar="DIR", help="output folder (default: out/<fleet name>)")
+    ap.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default: out/<fleet name>); it must be empty or new unless --force,"
+        " and one run at a time writes there (a lock file, OUT_LOCK)",
+    )
+    ap.add_argument(
+        "--force", action="store_true", help="write into a --out folder that holds an earlier run's files"
+    )
     ap.add_argument(
         "--signing-key",
         metavar="FILE",
@@ -171,8 +182,48 @@ def _out_dir(args, config) -> Path:
     return out_dir
 
 
+OUT_LOCK = ".gcs-run.lock"  # in the --out folder: held (fcntl) for the whole of a run
+_held_locks: list = []  # the open lock file of the run in progress (closing it releases the lock)
+
+
+def _claim_out_dir(args, out_dir: Path) -> None:
+    """Take the output folder for this run: an exclusive ``fcntl`` lock on ``OUT_LOCK`` inside it,
+    held until the process ends, so a second run into the same folder is refused at once (two
+    writers would each print "wrote ..." and one summary would be lost); then refuse a folder
+    that holds anything but the lock file unless ``--force``. Both refusals are one line, exit 2."""
+    import fcntl
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fh = open(out_dir / OUT_LOCK, "a")  # noqa: SIM115 - held open for the run
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise fail(
+            PROG, f"argument --out: {out_dir}: another run is writing there (lock {OUT_LOCK})"
+        ) from None
+    others = sorted(p.name for p in out_dir.iterdir() if p.name != OUT_LOCK)
+    if others and not getattr(args, "force", False):
+        fh.close()
+        raise fail(
+            PROG,
+            f"argument --out: {out_dir} already holds a run ({', '.join(others[:3])}"
+            f"{', ...' if len(others) > 3 else ''}); choose another folder or pass --force",
+        )
+    _held_locks.append(fh)
+
+
 def fly(args) -> int:
-    """``gcs fly``: everything is checked before anything starts."""
+    """``gcs fly``: everything is checked before anything starts; the --out lock is released
+    when the run returns (or with the process)."""
+    try:
+        return _fly(args)
+    finally:
+        while _held_locks:
+            _held_locks.pop().close()
+
+
+def _fly(args) -> int:
     config = load_fleet(args.fleet, seed=args.seed)
     if args.signing_key is not None:
         from hil.compose import with_signing_key_file
@@ -186,6 +237,7 @@ def fly(args) -> int:
         raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
     out_dir = _out_dir(args, config)
     if args.lockstep:
+        _claim_out_dir(args, out_dir)
         return _lockstep(args, config, out_dir)
     names = [v.name for v in config.vehicles]
     for name, _url in args.connect:
@@ -195,6 +247,7 @@ def fly(args) -> int:
                 f"argument --connect: no vehicle named {name!r} in {config.source} "
                 f"(vehicles: {', '.join(names)})",
             )
+    _claim_out_dir(args, out_dir)
     connect = dict(args.connect)
     if args.listen is None and any(not (connect.get(v.name) or v.gcs_url) for v in config.vehicles):
         return _bench(args, config, out_dir)
@@ -254,7 +307,7 @@ def _realtime(args, config, out_dir: Path) -> int:
     lockstep run's schema (``hil/summary.py``)."""
     from gcs.realtime_station import RealtimeError, RealtimeParams, RealtimeStation, open_ports, resolve_urls
     from hil.compose import station_config
-    from hil.summary import summarise_station_view, write_summary
+    from hil.summary import StationView, flight_failures, summarise_station_view, write_summary
     from link.transports import TransportError
 
     station_cfg = station_config(config)
@@ -283,6 +336,8 @@ def _realtime(args, config, out_dir: Path) -> int:
             station = RealtimeStation(
                 station_cfg, ports, params, out_dir, stream=sys.stdout, signing=_station_signing(config)
             )
+            view = StationView(config, station.shape_targets)  # the summary, as the rows go by
+            station.updates.sinks.append(view.feed_block)
             if stop_requested:
                 station.stop()
             record = station.run()
@@ -292,7 +347,9 @@ def _realtime(args, config, out_dir: Path) -> int:
             else:
                 for p in ports:
                     p.transport.close()
-        summary = summarise_station_view(config, record)
+        summary = summarise_station_view(config, record, view=view)
+        unheard = [v.name for v in station.ground.vehicles if v.last_position_rx_s is None]
+        summary["checks"] += flight_failures(config, summary, unheard)
         write_summary(summary, out_dir)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -316,6 +373,10 @@ def _realtime(args, config, out_dir: Path) -> int:
             print("gcs: no vehicle ever reported a position", file=sys.stderr, flush=True)
     elif args.check and not all(c["pass"] for c in summary["checks"]):
         code = EXIT_CHECKS_FAILED
+        if not args.quiet:
+            for c in summary["checks"]:
+                if not c["pass"]:
+                    print(f"gcs: [FAIL] {c['name']}: {c['value']:.3f}", file=sys.stderr, flush=True)
     else:
         code = 0
     return code
