@@ -44,7 +44,7 @@ from hil.bench.children import ChildError, Children
 from hil.bench.plan import plan as make_plan
 from hil.bench.plan import station_url, tool
 from hil.bench.screen import BenchScreen
-from hil.bench.truth_monitor import TIME_SLACK_S, SeparationMonitor
+from hil.bench.truth_monitor import TIME_SLACK_S, SeparationMonitor, owned_by
 from hil.cli.common import (  # noqa: F401 - re-exported with EXIT_CODES
     EXIT_BAD_INPUT,
     EXIT_CHECKS_FAILED,
@@ -223,7 +223,9 @@ class BenchSession:
             self.safety_m,
             # a station turn up to a wall second late still takes the frames that came meanwhile
             time_slack_s=TIME_SLACK_S + self.speedup,
+            vouch=self._truth_vouch,
         )
+        self._fm_pid: int | None = None  # firmware-model's process: the one sender of the truth
         ports = []
         truth = listen = None
         record = None
@@ -254,6 +256,7 @@ class BenchSession:
                     for n in self.plan.spawned:
                         vehicle_urls[n] = "pty:"
                 fm, printed = self._start_vehicles(kids, vehicle_urls, truth_url)
+                self._fm_pid = fm.proc.pid
                 if not self.plan.radio and self.transport == "pty":
                     for n in self.plan.spawned:
                         station_urls[n] = station_url(printed[n])
@@ -359,6 +362,10 @@ class BenchSession:
             if not self.quiet:
                 self._final_note(summary, code)
         return code
+
+    def _truth_vouch(self, source) -> bool:
+        """Only a socket of the firmware-model process this bench started may send the truth."""
+        return self._fm_pid is not None and owned_by(self._fm_pid, source)
 
     def _attach_views(self, st, monitor: SeparationMonitor, all_truth: bool) -> None:
         """The summary's figures as the station's rows go by (``gcs/update_record.py`` hands its

@@ -19,6 +19,11 @@ station), is refused and counted (``time_jumps``): one forged time far ahead wou
 stop the track from taking any later sample. Each frame is judged against the station's
 clock, not against the last accepted frame, so a refusal never makes the next one likelier.
 
+Trust on first use alone would hand the channel to a process that speaks before the
+firmware-model does (the bench opens the port before it starts the vehicles), so the bench
+also vouches for the sender: :func:`owned_by` tells whether a local UDP address is a socket
+of the firmware-model process it started (Linux ``/proc``), and only such a source may bind.
+
 The true track (:class:`TruthTrack`) covers the whole run in bounded memory: the recent
 ``RECENT_SAMPLES`` at the full rate, older samples decimated by two per level.
 """
@@ -26,6 +31,7 @@ The true track (:class:`TruthTrack`) covers the whole run in bounded memory: the
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 
 import numpy as np
@@ -98,8 +104,12 @@ class SeparationMonitor:
         safety_m: float,
         max_age_s: float = 0.5,
         time_slack_s: float = TIME_SLACK_S,
+        vouch=None,
     ) -> None:
         self.time_slack_s = float(time_slack_s)
+        # vouch(source) -> bool: may this source bind (the bench: a socket of its firmware-model)?
+        self.vouch = vouch
+        self._refused_sources: dict = {}  # sources vouch refused (bounded: a flood cannot grow it)
         self.index = {sid: k for k, sid in enumerate(sysids)}
         self.names = names
         self.safety_m = float(safety_m)
@@ -137,6 +147,10 @@ class SeparationMonitor:
                 m.get_msgId() == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and m.get_srcSystem() in self.index
                 for m in msgs
             )
+            if binding and self.vouch is not None:
+                binding = source not in self._refused_sources and bool(self.vouch(source))
+                if not binding and len(self._refused_sources) < 256:
+                    self._refused_sources[source] = True
             if self.sender.offer(source, "datagram", binding, now_s) != BOUND:
                 self.foreign_datagrams += 1
                 return
@@ -263,3 +277,37 @@ def _hermite(t0, x0, t1, x1, t) -> np.ndarray:
     h01 = -2 * s**3 + 3 * s**2
     h11 = s**3 - s**2
     return h00 * x0[:, :3] + h10 * h * x0[:, 3:] + h01 * x1[:, :3] + h11 * h * x1[:, 3:]
+
+
+def owned_by(pid: int, source) -> bool:
+    """Is ``source`` (host, port) a UDP socket of process ``pid``? Linux ``/proc``: the socket's
+    inode from ``/proc/net/udp`` (IPv4) or ``udp6``, then ``pid``'s descriptors. False when the
+    answer cannot be had."""
+    if not (isinstance(source, tuple) and len(source) >= 2):
+        return False
+    port = int(source[1])
+    inodes = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as fh:
+                next(fh, None)
+                for row in fh:
+                    cols = row.split()
+                    if len(cols) > 9 and int(cols[1].rsplit(":", 1)[1], 16) == port:
+                        inodes.add(cols[9])
+        except OSError:
+            continue
+    if not inodes:
+        return False
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return False
+    for fd in fds:
+        try:
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link[8:-1] in inodes:
+            return True
+    return False

@@ -167,7 +167,7 @@ def _out_dir(args, config) -> Path:
         raise fail(PROG, f"argument --out: {out_dir} exists and is not a folder")
     made = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        _mkdir(out_dir)
         probe = out_dir / ".write-probe"
         probe.write_bytes(b"")
         probe.unlink()
@@ -182,6 +182,18 @@ def _out_dir(args, config) -> Path:
     return out_dir
 
 
+def _mkdir(path: Path, tries: int = 5) -> None:
+    """``mkdir -p`` that survives a parallel run's probe removing a shared empty parent
+    between our making it and making the folder inside it (FileNotFoundError: try again)."""
+    for k in range(tries):
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            return
+        except FileNotFoundError:
+            if k + 1 == tries:
+                raise
+
+
 OUT_LOCK = ".gcs-run.lock"  # in the --out folder: held (fcntl) for the whole of a run
 _held_locks: list = []  # the open lock file of the run in progress (closing it releases the lock)
 
@@ -193,7 +205,7 @@ def _claim_out_dir(args, out_dir: Path) -> None:
     that holds anything but the lock file unless ``--force``. Both refusals are one line, exit 2."""
     import fcntl
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _mkdir(out_dir)
     fh = open(out_dir / OUT_LOCK, "a")  # noqa: SIM115 - held open for the run
     try:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)

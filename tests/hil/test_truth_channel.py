@@ -159,3 +159,46 @@ def test_the_truth_history_covers_a_two_hour_run_on_a_ring():
     assert m.extrapolated["before_first"] == 0 and m.extrapolated["after_last"] == 0
     m.truth_at([-5.0])  # before the history: said so
     assert m.extrapolated["before_first"] == 1 and m.extrapolated["max_s"] == 5.0
+
+
+def test_a_forger_that_speaks_first_does_not_bind_when_the_sender_is_vouched_for():
+    """The bench opens its port before the vehicles start, so a forger may speak first: only
+    the firmware-model process's socket may bind (``owned_by``), here a child process's."""
+    import os
+    import subprocess
+    import sys
+
+    from hil.bench.truth_monitor import owned_by
+
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import socket, sys; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM);"
+            " s.bind(('127.0.0.1', 0)); print(s.getsockname()[1], flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = int(child.stdout.readline())
+        assert owned_by(child.pid, ("127.0.0.1", port)) and not owned_by(os.getpid(), ("127.0.0.1", port))
+    finally:
+        child.stdin.close()
+        child.wait(timeout=10)
+        child.stdout.close()
+    b = _Bench()
+    try:
+        emulator = b.emulator.sock.getsockname()
+        b.monitor.vouch = lambda src: src == emulator  # what owned_by answers for the bench's child
+        for k in range(5):  # the forger first: valid frames that would bind a first-come port
+            b.attacker.sendto(_frame(1 + k % 3, 0.0, (0, 0, -50)), b.addr)
+        b.read(0.0)
+        assert b.monitor.sender.source is None and b.monitor.foreign_datagrams == 5
+        for k in range(5):
+            b.emulate(0.1 * k)
+            b.read(0.1 * k)
+        assert b.monitor.sender.source == emulator and b.monitor.summary()["true_min_separation_m"] == 20.0
+    finally:
+        b.close()
