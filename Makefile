@@ -18,10 +18,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/gcs --speedup 2 --out $(OUT)
+	$(BIN)/gcs --speedup 2 --force --out $(OUT)
 
 lockstep: $(STAMP)
-	$(BIN)/gcs --lockstep --out $(OUT)
+	$(BIN)/gcs --lockstep --force --out $(OUT)
 
 # One BLAS thread per process: the tests run many small numerical processes side by side, and
 # OpenBLAS's threads then only contend (measured: a geodetic fit took 0.4-0.8 s instead of 2 ms
