@@ -15,10 +15,13 @@ unsent bytes, so a plain pty pair is lossless end to end.
 
 Every endpoint has one peer. A UDP server endpoint (``udpin``) that replied to whoever sent
 last would hand the return path to any local process that sends it one datagram, empty or
-not; so the relay binds each such endpoint to the first sender of a valid MAVLink frame
-(``UdpInTransport.bind_first_valid``), never moves it, and counts the datagrams of other
-senders (:meth:`Relay.stats` ``foreign_datagrams``), with a warning line through ``warn`` at
-most every ``WARN_EVERY_S`` wall seconds per endpoint.
+not; so the relay binds each such endpoint to its first sender (``UdpInTransport.bind_first_valid``),
+never moves it, and counts the datagrams of other senders (:meth:`Relay.stats` ``foreign_datagrams``), with a warning line through ``warn`` at
+most every ``WARN_EVERY_S`` wall seconds per endpoint. The first sender must send a valid
+MAVLink frame or an empty datagram (how a UDP client that has nothing to say yet announces
+itself: ``udpout`` peers and the tests' MAVLink peers do): junk binds nothing. Either way the
+binding is trust on first use, like any UDP port without keys: a process that speaks before
+the real peer wins it, which the bench avoids by starting the peers itself, at once.
 """
 
 from __future__ import annotations
@@ -39,6 +42,11 @@ OUTPUT_PAUSE_BYTES = 16384  # with output_backpressure: stop reading while an ou
 WARN_EVERY_S = 5.0  # wall seconds between two foreign-sender warnings of one endpoint
 
 
+def announces_or_holds_frame(data: bytes) -> bool:
+    """May ``data``, a first datagram, bind an endpoint: empty (an announcement) or a valid frame."""
+    return not data or holds_valid_frame(data)
+
+
 class Relay:
     """Relays bytes between ``transports`` (name -> Transport) through ``model``."""
 
@@ -55,7 +63,7 @@ class Relay:
         self.warn = warn
         for t in self.transports.values():  # one peer per endpoint (the module docstring)
             if hasattr(t, "bind_first_valid") and t.peer is None:
-                t.bind_first_valid(holds_valid_frame)
+                t.bind_first_valid(announces_or_holds_frame)
         self._warned: dict[str, tuple[int, float]] = {}  # name -> (foreign count warned, wall time)
         self.model = model
         self.model_clock = SpeedupClock(speedup, clock)

@@ -76,21 +76,47 @@ def test_empty_datagrams_from_a_third_process_do_not_take_the_return_path():
         relay.close()
 
 
-def test_the_first_valid_frame_binds_the_port_not_the_first_datagram():
-    """An attacker that speaks first with junk does not win the binding: it must be a frame."""
+def test_junk_does_not_bind_the_port_a_frame_does():
+    """An attacker that speaks first with junk does not win the binding: it must be a frame (or
+    an empty announcement, see the next test)."""
     ground = open_transport("udpin:127.0.0.1:0")
     relay = Relay({"gcs": ground, "A": open_transport("udpin:127.0.0.1:0")}, IdealLink(["gcs", "A"]))
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     attacker.bind(("127.0.0.1", 0))
     station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
     try:
-        attacker.sendto(b"", _addr(ground))
         attacker.sendto(b"\xfd\x09junk", _addr(ground))
+        attacker.sendto(b"\x00" * 300, _addr(ground))
         station.write(_heartbeat(255))
         for _ in range(20):
             relay.turn(0.01)
         assert ground.peer == _addr(station)
         assert relay.stats()["unbound_datagrams"]["gcs"] == 2
+    finally:
+        attacker.close()
+        station.close()
+        relay.close()
+
+
+def test_an_empty_datagram_announces_the_first_peer_and_nothing_after_moves_it():
+    """A udpout peer with nothing to say yet announces itself with an empty datagram and is
+    bound; a second sender's empty datagrams and frames are then foreign and dropped."""
+    ground = open_transport("udpin:127.0.0.1:0")
+    relay = Relay({"gcs": ground, "A": open_transport("udpin:127.0.0.1:0")}, IdealLink(["gcs", "A"]))
+    station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker.bind(("127.0.0.1", 0))
+    try:
+        station.sock.send(b"")
+        for _ in range(10):
+            relay.turn(0.01)
+        assert ground.peer == _addr(station)
+        attacker.sendto(b"", _addr(ground))
+        attacker.sendto(_heartbeat(255), _addr(ground))
+        for _ in range(10):
+            relay.turn(0.01)
+        assert ground.peer == _addr(station)
+        assert relay.stats()["foreign_datagrams"]["gcs"] == 2
     finally:
         attacker.close()
         station.close()
