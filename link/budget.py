@@ -224,17 +224,46 @@ def max_rate_hz(
     n_vehicles: int | None = None,
     step_hz: float = 0.001,
 ) -> float:
-    """Largest guidance rate (on a ``step_hz`` grid) whose utilisation stays <= ``limit``."""
+    """Largest guidance rate (on a ``step_hz`` grid) whose utilisation stays <= ``limit``.
+
+    The utilisation grows with the guidance rate (the guidance bursts are sent more often),
+    except at the rates of the other messages, where the guidance frames join their bursts and
+    share their packets. So: a bisection over the grid for the first, and a look at each of
+    those few rates for the second; the same answer as trying every grid rate up to the
+    physical limit, in ~40 evaluations instead of up to top / step_hz (one per mHz: minutes
+    for a fast radio)."""
     top = physical_limit_hz(cfg, n_vehicles)
     if math.isinf(top):
         return math.inf
-    best = 0.0
-    for k in range(1, int(top / step_hz) + 2):
-        r = k * step_hz
-        rho, rho0 = utilisation(cfg, n_vehicles, r)
-        if (rho0 if zero_overhead else rho) <= limit + 1e-12:
-            best = r
-    return best
+    k_max = int(top / step_hz) + 1  # the grid is step_hz * (1 .. k_max)
+
+    def fits(k: int) -> bool:
+        rho, rho0 = utilisation(cfg, n_vehicles, k * step_hz)
+        return (rho0 if zero_overhead else rho) <= limit + 1e-12
+
+    fixed = {
+        float(r) for table in (cfg.uplink, cfg.downlink, cfg.ground) for r in table.values() if r != GUIDANCE
+    }
+    shared = {
+        k
+        for r in fixed
+        for k in range(int(r / step_hz) - 1, int(r / step_hz) + 2)
+        if 1 <= k <= k_max and k * step_hz in fixed
+    }
+    lo, hi = 0, k_max + 1  # lo fits (0: none yet), hi does not, among the grid rates not shared
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        probe = next((k for k in range(mid, hi) if k not in shared), None)
+        if probe is None:
+            probe = next((k for k in range(mid - 1, lo, -1) if k not in shared), None)
+        if probe is None:
+            break
+        if fits(probe):
+            lo = probe
+        else:
+            hi = probe
+    best = max([lo, *(k for k in shared if k > lo and fits(k))])
+    return best * step_hz if best else 0.0
 
 
 def max_vehicles(cfg: BudgetConfig, limit: float = 1.0, cap: int = 1000) -> int:
@@ -463,6 +492,14 @@ def sample_frame(name: str, mav) -> bytes:
 PHASES = ("random", "staggered", "aligned")  # link.stream_phases rules (the budget has no "slotted")
 
 
+MAX_SIMULATED_WRITES = 200_000  # about 20 s of CPU at ~0.1 ms a write (the emulator's cost per burst)
+
+
+def simulated_writes(cfg: BudgetConfig, duration_s: float) -> float:
+    """How many bursts :func:`simulate` writes in ``duration_s``: its cost, known beforehand."""
+    return duration_s * sum(_copies(b, cfg.n_vehicles) * b.rate_hz for b in bursts(cfg))
+
+
 def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases: str = "random") -> dict:
     """Run the emulator on a virtual clock with the budget's traffic; measured figures.
 
@@ -481,6 +518,12 @@ def simulate(cfg: BudgetConfig, duration_s: float = 120.0, seed: int = 0, phases
     """
     if phases not in PHASES:
         raise BudgetError(f"phases: must be one of {', '.join(PHASES)}, got {phases!r}")
+    writes = simulated_writes(cfg, duration_s)
+    if writes > MAX_SIMULATED_WRITES:
+        raise BudgetError(
+            f"simulate: {duration_s:g} s of this traffic is {writes:.3g} bursts to emulate, more than "
+            f"{MAX_SIMULATED_WRITES} (about 20 s of CPU): shorten it or lower the rates"
+        )
     rng = np.random.default_rng(seed)
     names = ["gcs"] + [f"V{i + 1}" for i in range(cfg.n_vehicles)]
     net = RadioNetwork(names, cfg.radio, rng=np.random.default_rng(seed + 1), hub="gcs")

@@ -3,18 +3,23 @@
     gcs sweep [--fleet FILE] [--campaign FILE] [--set KEY=SPEC ...] [--seeds SPEC]
               [--sample N] [--sample-seed S] [--out DIR]
               [--scheduler tcp://HOST:PORT | --scheduler-file FILE] [--workers N]
-              [--keep-runs] [--retry-failed] [--no-plots] [--dry-run]
+              [--keep-runs] [--retry-failed] [--no-plots] [--dry-run] [--max-flights N]
 
 Also ``python -m hil.campaign.cli ...``. The grammar of ``--set`` and ``--seeds`` and the
 campaign file are in ``hil/campaign/spec.py``. Every variation is applied to the base fleet and
 checked with the fleet schema before anything flies; a bad one is one line naming the file, the
-key, the problem and the variation, and exit code 2. Then the runs not yet in ``OUT/table.parquet``
+key, the problem and the variation, and exit code 2. So is a campaign of more flights than
+``--max-flights`` (default 10 000, at most 1 000 000), counted from the specs before any run
+list is built, and ``--dry-run`` too. Then the runs not yet in ``OUT/table.parquet``
 fly on Dask (``hil/campaign/run.py``, ``hil/campaign/worker.py``). The folder gets ``table.parquet``, ``table.csv``
 (``hil/campaign/table.py``), ``campaign.json`` (``hil/campaign/record.py``), ``plots/``
 (``hil/campaign/plots.py``) and, with ``--keep-runs``, ``runs/RUN_ID/`` (each run's
 ``summary.json``, time series, ``telemetry.tlog``). Exit code 0 when every run has a row (failed
 runs included: their ``error`` says why), 130 when stopped by Ctrl-C or SIGTERM (the rows done
-are kept; the same command resumes).
+are kept; the same command resumes). A signal while flying stops the submitting within
+``hil.campaign.run.POLL_S``, cancels the tasks on the cluster, writes the rows done and closes
+the cluster; one during the cluster's start stops the campaign as soon as the cluster is up (a
+half-started LocalCluster cannot be closed cleanly); a second signal stops at once.
 
 The lead wires :func:`add_sweep_arguments` and :func:`sweep_main` into ``hil/cli/gcs.py`` as
 the ``sweep`` subcommand (the table ``COMMANDS``).
@@ -37,8 +42,12 @@ from hil.campaign.record import (
     write_record,
 )
 from hil.campaign.spec import (
+    DEFAULT_MAX_FLIGHTS,
+    MAX_FLIGHTS,
+    MAX_SEED,
     BaseFleet,
     SpecError,
+    campaign_size,
     merge_variations,
     parse_seeds,
     parse_set,
@@ -54,6 +63,7 @@ SWEEP_HELP = "fly a campaign: fleet variations x seeds on Dask, into one table (
 from hil.cli.common import EXIT_INTERRUPTED  # noqa: E402 - the one table of exit codes
 
 SHOW_ERRORS = 3
+MAX_WORKERS = 1024  # LocalCluster processes on one machine
 
 
 def add_sweep_arguments(ap) -> None:
@@ -81,12 +91,23 @@ def add_sweep_arguments(ap) -> None:
     ap.add_argument("--seeds", metavar="SPEC", help="seeds: 1-100, 1,5,9 or both (default: the fleet's seed)")
     ap.add_argument(
         "--sample",
-        type=number(int, ge=1),
+        type=number(int, ge=1, le=MAX_FLIGHTS),
         metavar="N",
         help="draw N points from the distributions (times the value lists, times the seeds)",
     )
     ap.add_argument(
-        "--sample-seed", type=number(int, ge=0), metavar="S", help="seed of the draws (default 0)"
+        "--sample-seed",
+        type=number(int, ge=0, le=MAX_SEED),
+        metavar="S",
+        help="seed of the draws (default 0)",
+    )
+    ap.add_argument(
+        "--max-flights",
+        type=number(int, ge=1, le=MAX_FLIGHTS),
+        default=DEFAULT_MAX_FLIGHTS,
+        metavar="N",
+        help=f"refuse a campaign of more than N flights (points x seeds), --dry-run too "
+        f"(default {DEFAULT_MAX_FLIGHTS})",
     )
     ap.add_argument("--out", metavar="DIR", help="campaign folder (default: out/sweep-<fleet name>)")
     where = ap.add_argument_group("where it flies (default: a LocalCluster, one worker process per core)")
@@ -98,7 +119,7 @@ def add_sweep_arguments(ap) -> None:
     )
     where.add_argument(
         "--workers",
-        type=number(int, ge=1),
+        type=number(int, ge=1, le=MAX_WORKERS),
         metavar="N",
         help="LocalCluster worker processes (default: the cores)",
     )
@@ -116,7 +137,7 @@ def add_sweep_arguments(ap) -> None:
     )
     ap.add_argument(
         "--progress-interval",
-        type=number(gt=0),
+        type=number(ge=0.01, le=3600),
         default=10.0,
         metavar="S",
         help="seconds between progress lines when stderr is not a terminal (default 10)",
@@ -140,20 +161,24 @@ def _check_points(base: BaseFleet, pts: list[dict]) -> None:
 
 
 @contextmanager
-def _sigterm_interrupts():
-    """SIGTERM stops the campaign as Ctrl-C does (KeyboardInterrupt in the main thread)."""
+def _stop_on_signals(stop: threading.Event):
+    """SIGINT and SIGTERM set ``stop``: the flight loop polls it (``hil.campaign.run.execute``)
+    and stops cleanly; a second signal raises KeyboardInterrupt at once (the user insists)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum, frame):  # noqa: ARG001 - the signal module's signature
-        raise KeyboardInterrupt
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
 
-    old = signal.signal(signal.SIGTERM, handler)
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler_before in old.items():
+            signal.signal(sig, handler_before)
 
 
 def sweep_main(args) -> int:
@@ -176,17 +201,26 @@ def _sweep(args) -> int:
             f"argument --scheduler-file: {args.scheduler_file} is not a file "
             "(dask scheduler --scheduler-file FILE writes it)",
         )
+    limit = args.max_flights
     try:
-        cf = read_campaign_file(args.campaign) if args.campaign else None
+        cf = read_campaign_file(args.campaign, limit) if args.campaign else None
         base = BaseFleet.read(args.fleet or (cf.fleet if cf else None))
         variations = merge_variations(
-            cf.variations if cf else (), tuple(parse_set(s) for s in args.variations)
+            cf.variations if cf else (), tuple(parse_set(s, limit) for s in args.variations)
         )
-        seeds = parse_seeds(args.seeds) if args.seeds else (cf.seeds if cf and cf.seeds else None)
+        seeds = (
+            parse_seeds(args.seeds, limit=limit) if args.seeds else (cf.seeds if cf and cf.seeds else None)
+        )
         sample = args.sample if args.sample is not None else (cf.sample if cf else None)
         sample_seed = (
             args.sample_seed if args.sample_seed is not None else ((cf.sample_seed if cf else None) or 0)
         )
+        n_flights = campaign_size(variations, sample, len(seeds) if seeds else 1)
+        if n_flights > limit:
+            raise SpecError(
+                f"the campaign is {n_flights} flights (points x seeds), more than --max-flights "
+                f"{limit}: narrow it, or raise --max-flights (at most {MAX_FLIGHTS})"
+            )
         pts = points(variations, sample, sample_seed)
     except SpecError as exc:
         raise fail(PROG, str(exc)) from None
@@ -236,8 +270,12 @@ def _sweep(args) -> int:
     progress = (
         None if args.quiet else Progress(len(campaign_runs), interval_s=args.progress_interval, prog=PROG)
     )
+    stop = threading.Event()
     try:
-        with _sigterm_interrupts(), open_client(args.scheduler, args.scheduler_file, args.workers) as client:
+        with (
+            _stop_on_signals(stop),
+            open_client(args.scheduler, args.scheduler_file, args.workers, stop) as client,
+        ):
             record["cluster"] = info = cluster_info(client)
             write_record(out, record)
             link = dashboard_link(client)
@@ -245,7 +283,9 @@ def _sweep(args) -> int:
                 f"{PROG}: cluster {info['scheduler']}: {info['workers']} workers, {info['threads']} threads"
                 + (f"; dashboard {link}" if link else "")
             )
-            outcome = execute(client, base, campaign_runs, table, keep_dir=keep_dir, progress=progress)
+            outcome = execute(
+                client, base, campaign_runs, table, keep_dir=keep_dir, progress=progress, stop=stop
+            )
     except ClusterUnreachable as exc:
         raise fail(PROG, f"cannot reach the cluster: {exc}") from None
     record["finished_utc"] = utc_now()

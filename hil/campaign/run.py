@@ -7,14 +7,17 @@
   Workers need this package installed; nothing else is copied to them. What runs on a worker
   is ``hil/campaign/worker.py``.
 - **The tasks.** One per run not yet in the table, keyed ``hil-flight-<run id>``: a retried or
-  duplicated task is the same task and gives the same row. A task Dask itself gives up on (a
+  duplicated task is the same task and gives the same row. They are submitted lazily, a few per
+  worker thread at a time (:func:`execute`), so that a campaign of any size is a small graph. A task Dask itself gives up on (a
   worker lost three times while flying it: KilledWorker) becomes a row with that error too.
-- **Ctrl-C** (or SIGTERM): the pending tasks are cancelled, the rows done are written, the
-  cluster is closed; the same command resumes (rows in the table are skipped).
+- **Ctrl-C** (or SIGTERM): nothing more is submitted, the tasks on the cluster are cancelled,
+  the rows done are written, the cluster is closed; the same command resumes (rows in the
+  table are skipped).
 """
 
 from __future__ import annotations
 
+import asyncio
 import importlib.util
 import logging
 import os
@@ -25,7 +28,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-from distributed import Client, LocalCluster, as_completed
+from distributed import Client, LocalCluster, wait
 
 from hil.campaign.progress import Progress
 from hil.campaign.spec import BaseFleet, Run
@@ -35,6 +38,10 @@ from hil.campaign.worker import CampaignSetup, error_text, fly, lead_columns, un
 TASK_PREFIX = "hil-flight-"
 CONNECT_TIMEOUT = "30s"  # to reach an existing scheduler
 REPORT_GRACE_S = 0.1  # after a cancel: time for the scheduler's report to reach this client
+QUICK_CLOSE_S = 0.5  # an interrupted campaign's workers: time to leave the flight they are in
+POLL_S = 0.2  # how often the flight loop looks at the stop request
+MIN_WINDOW = 8  # tasks kept on the cluster at least, whatever its size
+WINDOW_PER_THREAD = 4  # and per worker thread: a few queued behind each running flight
 
 
 # -- the cluster ----------------------------------------------------------------------------------
@@ -44,9 +51,16 @@ class ClusterUnreachable(OSError):
 
 @contextmanager
 def open_client(
-    scheduler: str | None = None, scheduler_file: str | None = None, n_workers: int | None = None
+    scheduler: str | None = None,
+    scheduler_file: str | None = None,
+    n_workers: int | None = None,
+    stop: threading.Event | None = None,
 ) -> Iterator[Client]:
-    """A Client of the given cluster, or of a new LocalCluster (one worker process per core)."""
+    """A Client of the given cluster, or of a new LocalCluster (one worker process per core).
+
+    With ``stop`` set when the block ends (the campaign was interrupted), the LocalCluster's
+    worker processes are given :data:`QUICK_CLOSE_S` to finish the flight they are in, not the
+    nanny's default 5 s: that flight's task is cancelled, its result is not wanted."""
     for name in ("distributed", "tornado"):
         logging.getLogger(name).setLevel(logging.ERROR)  # the campaign prints its own progress
     if scheduler or scheduler_file:
@@ -87,7 +101,20 @@ def open_client(
         finally:
             client.close()
     finally:
+        if stop is not None and stop.is_set():
+            _close_workers_quickly(cluster)
         cluster.close()
+
+
+def _close_workers_quickly(cluster: LocalCluster) -> None:
+    async def close_all(nannies) -> None:
+        await asyncio.gather(*(n.close(timeout=QUICK_CLOSE_S) for n in nannies), return_exceptions=True)
+
+    nannies = [w for w in cluster.workers.values() if hasattr(w, "kill")]  # processes, not threads
+    try:
+        cluster.sync(close_all, nannies)
+    except Exception:  # noqa: BLE001 - cluster.close() below closes what is left, in its own time
+        pass
 
 
 def dashboard_link(client: Client) -> str | None:
@@ -140,6 +167,54 @@ class Outcome:
     errors: dict[str, int] = field(default_factory=dict)  # error text -> count (the first few)
 
 
+def _window(client: Client) -> int:
+    """How many tasks to keep submitted at once: a few per worker thread, so that no worker
+    waits for its next task while the client holds the rest back."""
+    try:
+        threads = sum(w.get("nthreads", 0) for w in client.scheduler_info().get("workers", {}).values())
+    except Exception:  # noqa: BLE001 - a count is only a size hint
+        threads = 0
+    return max(MIN_WINDOW, WINDOW_PER_THREAD * threads)
+
+
+def _row_of(future, run: Run) -> dict:
+    """The row of a finished task: its own, or one whose ``error`` says why it has none."""
+    if future.status == "finished":
+        result = future.result()
+        if isinstance(result, (bytes, dict)):
+            return unpack_row(result)
+        exc: object = f"the task returned {type(result).__name__}, not a row"
+    elif future.status == "error":  # the flight raised, or Dask gave up (KilledWorker)
+        exc = future.exception()
+    else:
+        exc = f"the task was {future.status}"
+    return {
+        **lead_columns(run.run_id, run.seed, run.overrides),
+        "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
+        "run_wall_s": None,
+        "worker": None,
+    }
+
+
+def _register_setup(client: Client, setup: CampaignSetup, stop: threading.Event) -> None:
+    """Register the workers' setup (their warm-up flights can take many seconds) while polling
+    ``stop``, so that a signal meanwhile is acted on within :data:`POLL_S`, not at the end."""
+    failure: list[BaseException] = []
+
+    def register() -> None:
+        try:
+            client.register_plugin(setup)
+        except Exception as exc:  # noqa: BLE001 - handed to the main thread below
+            failure.append(exc)
+
+    thread = threading.Thread(target=register, name="campaign-setup", daemon=True)
+    thread.start()
+    while thread.is_alive() and not stop.is_set():
+        thread.join(POLL_S)
+    if failure and not stop.is_set():
+        raise failure[0]
+
+
 def execute(
     client: Client,
     base: BaseFleet,
@@ -150,62 +225,78 @@ def execute(
     progress: Progress | None = None,
     warm: bool = True,
     task: Callable = fly,
+    stop: threading.Event | None = None,
+    window: int | None = None,
 ) -> Outcome:
     """Fly every run not in ``table`` on ``client``'s cluster, adding the rows to ``table``.
 
-    The table is flushed as it grows (``CampaignTable.due``), and at the end sorted in the
-    campaign's order. KeyboardInterrupt stops the campaign cleanly: pending tasks are
-    cancelled, the rows done are written, and the Outcome says ``interrupted``.
+    The tasks are submitted lazily: at most ``window`` (default: a few per worker thread) are
+    on the cluster at once, and each finished one makes room for the next, so that a campaign
+    of any size is a small graph on the scheduler and a small set of futures here. The table
+    is flushed as it grows (``CampaignTable.due``), and at the end sorted in the campaign's
+    order. ``stop`` set (by the SIGINT/SIGTERM handler of ``gcs sweep``; it is polled every
+    :data:`POLL_S`) or a KeyboardInterrupt stops the campaign cleanly: nothing more is
+    submitted, the tasks on the cluster are cancelled, the rows done are written, and the
+    Outcome says ``interrupted``.
     """
     t0 = time.monotonic()
     order = {r.run_id: i for i, r in enumerate(runs)}
-    todo = [r for r in runs if r.run_id not in table.done]
-    by_key = {TASK_PREFIX + r.run_id: r for r in todo}
+    todo = iter([r for r in runs if r.run_id not in table.done])
+    n_todo = len(runs) - sum(1 for r in runs if r.run_id in table.done)
     outcome = Outcome(
-        total=len(runs), skipped=len(runs) - len(todo), flown=0, failed=0, interrupted=False, wall_s=0.0
+        total=len(runs), skipped=len(runs) - n_todo, flown=0, failed=0, interrupted=False, wall_s=0.0
     )
-    futures: list = []
+    stop = stop or threading.Event()
+    inflight: dict = {}  # future -> its run
     if progress is not None:
-        progress.total, progress.t0 = len(todo), time.monotonic()
+        progress.total, progress.t0 = n_todo, time.monotonic()
+
+    def top_up() -> None:
+        while len(inflight) < size and not stop.is_set():
+            run = next(todo, None)
+            if run is None:
+                return
+            future = client.submit(
+                task,
+                base.sha256,
+                run.overrides,
+                run.seed,
+                run.run_id,
+                keep_dir,
+                key=TASK_PREFIX + run.run_id,
+            )
+            inflight[future] = run
 
     try:
-        if todo:
-            client.register_plugin(CampaignSetup(base, warm))
-            futures = client.map(
-                task,
-                [base.sha256] * len(todo),
-                [r.overrides for r in todo],
-                [r.seed for r in todo],
-                [r.run_id for r in todo],
-                [keep_dir] * len(todo),
-                key=list(by_key),
-            )
-        for future, result in as_completed(futures, with_results=True, raise_errors=False) if futures else ():
-            run = by_key[future.key]
-            if future.status == "finished" and isinstance(result, (bytes, dict)):
-                row = unpack_row(result)
-            else:  # the task itself failed (KilledWorker: its worker died three times) or was cancelled
-                exc = result[1] if isinstance(result, tuple) else result
-                row = {
-                    **lead_columns(run.run_id, run.seed, run.overrides),
-                    "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
-                    "run_wall_s": None,
-                    "worker": None,
-                }
-            future.release()
-            if table.add(row):
-                outcome.flown += 1
-                if row.get("error"):
-                    outcome.failed += 1
-                    if len(outcome.errors) < 5 or row["error"] in outcome.errors:
-                        outcome.errors[row["error"]] = outcome.errors.get(row["error"], 0) + 1
-                if progress is not None:
-                    progress.update(failed=bool(row.get("error")))
+        if n_todo:
+            _register_setup(client, CampaignSetup(base, warm), stop)
+        size = window or _window(client)
+        top_up()
+        while inflight and not stop.is_set():
+            try:
+                done = wait(list(inflight), timeout=POLL_S, return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                continue
+            for future in done:
+                run = inflight.pop(future)
+                row = _row_of(future, run)
+                future.release()
+                if table.add(row):
+                    outcome.flown += 1
+                    if row.get("error"):
+                        outcome.failed += 1
+                        if len(outcome.errors) < 5 or row["error"] in outcome.errors:
+                            outcome.errors[row["error"]] = outcome.errors.get(row["error"], 0) + 1
+                    if progress is not None:
+                        progress.update(failed=bool(row.get("error")))
             if table.due():
                 table.flush(order, csv=False)  # the CSV at the end: it is for people, not for resuming
+            top_up()
+        if stop.is_set():
+            raise KeyboardInterrupt
     except KeyboardInterrupt:
         outcome.interrupted = True
-        pending = [f for f in futures if not f.done()]
+        pending = [f for f in inflight if not f.done()]
         if pending:
             try:
                 client.cancel(pending)
@@ -213,7 +304,7 @@ def execute(
             except Exception:  # noqa: BLE001 - the cluster may be going down too
                 pass
     finally:
-        for f in futures:  # the client forgets every key now, not when the futures are collected
+        for f in inflight:  # the client forgets every key now, not when the futures are collected
             f.release()
         table.flush(order)
         if progress is not None:

@@ -19,6 +19,14 @@ A variation is written ``KEY=SPEC`` (``gcs sweep --set``, or an entry of a campa
            choice(V1,V2,...)  one of the values, equally likely
 
 Seeds are ``1-100``, ``1,5,9`` or both (``1-10,20``); by default the base fleet's own seed.
+Seeds are integers within 0..:data:`MAX_SEED` (2**32 - 1).
+
+A campaign's size, its flights (grid points times samples times seeds), is counted from the
+specs before any list is built (:func:`campaign_size`): ``gcs sweep`` refuses one larger than
+its ``--max-flights`` (:data:`DEFAULT_MAX_FLIGHTS`, at most :data:`MAX_FLIGHTS`) with one line,
+so that ``--seeds 1-1000000`` answers at once instead of filling the memory with a task graph.
+Seed ranges and ``A:B:linN`` ranges given a ``limit`` are refused as they are parsed when they
+alone exceed it.
 
 The runs are the cartesian product of the value lists and ranges (the first variation varies
 slowest), times the ``--sample`` points of the distributions, times the seeds (fastest). Each
@@ -69,6 +77,9 @@ import numpy as np
 
 from hil.fleet_file import DEFAULT_FLEET, FleetConfig, apply_overrides, load_fleet, parse_fleet
 
+MAX_SEED = 2**32 - 1  # numpy's legacy seeding range, and what every tool takes
+DEFAULT_MAX_FLIGHTS = 10_000  # a day of 2-core flights of the paper's 30 s scenario
+MAX_FLIGHTS = 1_000_000  # the largest campaign whose run list and table stay in memory (~1 GB)
 NICE_DIGITS = 12  # significant digits of generated values (ranges, draws)
 RESERVED_KEYS = {"fleet.seed": "use --seeds (the seed of each run)"}
 CAMPAIGN_FILE_KEYS = ("fleet", "seeds", "sample", "sample_seed", "out", "set")
@@ -122,10 +133,14 @@ def nice(value: float) -> float:
     return float(f"{value:.{NICE_DIGITS}g}")
 
 
-def _range(lo_text: str, hi_text: str, kind: str, n_text: str, where: str) -> tuple:
+def _range(lo_text: str, hi_text: str, kind: str, n_text: str, where: str, limit: int | None = None) -> tuple:
     lo, hi, n = _number(lo_text, where), _number(hi_text, where), int(n_text)
     if n < 1:
         raise SpecError(f"{where}: {kind}{n} needs at least one value")
+    if limit is not None and n > limit:
+        raise SpecError(
+            f"{where}: {kind}{n} is {n} values, more than the {limit} flights allowed (--max-flights)"
+        )
     if kind == "log":
         if lo <= 0 or hi <= 0:
             raise SpecError(f"{where}: a log range needs A, B > 0; got {lo:g}:{hi:g}")
@@ -215,8 +230,9 @@ def _check_keys(keys_text: str, where: str) -> tuple[str, ...]:
     return keys
 
 
-def parse_spec(keys: tuple[str, ...], spec: Any, where: str) -> Variation:
-    """A variation from its keys and its SPEC: a string (the grammar above), a list, or a value."""
+def parse_spec(keys: tuple[str, ...], spec: Any, where: str, limit: int | None = None) -> Variation:
+    """A variation from its keys and its SPEC: a string (the grammar above), a list, or a value;
+    a range of more than ``limit`` values is refused before it is built."""
     if isinstance(spec, list):
         if not spec:
             raise SpecError(f"{where}: an empty list of values")
@@ -228,7 +244,7 @@ def parse_spec(keys: tuple[str, ...], spec: Any, where: str) -> Variation:
         raise SpecError(f"{where}: no values")
     m = _RANGE.match(text)
     if m:
-        return Variation(keys, text, values=_range(m.group(1), m.group(2), m.group(3), m.group(4), where))
+        return Variation(keys, text, values=_range(*m.groups(), where, limit))
     m = _DISTRIBUTION.match(text)
     if m:
         return Variation(keys, text, distribution=_distribution(m.group(1), m.group(2), where))
@@ -238,19 +254,22 @@ def parse_spec(keys: tuple[str, ...], spec: Any, where: str) -> Variation:
     return Variation(keys, text, values=tuple(parse_value(p) for p in parts))
 
 
-def parse_set(text: str) -> Variation:
-    """``--set KEY[+KEY2...]=SPEC`` -> a Variation."""
+def parse_set(text: str, limit: int | None = None) -> Variation:
+    """``--set KEY[+KEY2...]=SPEC`` -> a Variation (a range of more than ``limit`` values refused)."""
     keys_text, sep, spec = text.partition("=")
     if not sep:
         raise SpecError(f"argument --set: expected KEY=SPEC (e.g. guidance.rate_hz=0.5,1,2); got {text!r}")
     where = f"argument --set {keys_text.strip()}"
-    return parse_spec(_check_keys(keys_text, "argument --set"), spec, where)
+    return parse_spec(_check_keys(keys_text, "argument --set"), spec, where, limit)
 
 
-def parse_seeds(spec: Any, where: str = "argument --seeds") -> tuple[int, ...]:
-    """``"1-100"``, ``"1,5,9"``, ``"1-10,20"``, an int or a list of ints -> the seeds (ordered, unique)."""
+def parse_seeds(spec: Any, where: str = "argument --seeds", limit: int | None = None) -> tuple[int, ...]:
+    """``"1-100"``, ``"1,5,9"``, ``"1-10,20"``, an int or a list of ints -> the seeds (ordered, unique).
+
+    Each seed is within 0..MAX_SEED; more than ``limit`` seeds are refused before the list is built."""
     items: list = spec if isinstance(spec, list) else [spec]
     seeds: list[int] = []
+    count = 0
     for item in items:
         if isinstance(item, bool) or not isinstance(item, (int, str)):
             raise SpecError(f"{where}: expected seeds like 1-100 or 1,5,9; got {item!r}")
@@ -261,6 +280,14 @@ def parse_seeds(spec: Any, where: str = "argument --seeds") -> tuple[int, ...]:
             lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
             if hi < lo:
                 raise SpecError(f"{where}: the range {part.strip()!r} is empty")
+            if hi > MAX_SEED:
+                raise SpecError(f"{where}: seeds are within 0..{MAX_SEED}; got {part.strip()!r}")
+            count += hi - lo + 1
+            if limit is not None and count > limit:
+                raise SpecError(
+                    f"{where}: more than {limit} seeds, the most flights allowed "
+                    f"(--max-flights); {part.strip()!r} alone is {hi - lo + 1}"
+                )
             seeds.extend(range(lo, hi + 1))
     if not seeds:
         raise SpecError(f"{where}: no seeds")
@@ -303,8 +330,9 @@ def _flatten_set(table: dict, prefix: str = "") -> list[tuple[str, Any]]:
     return out
 
 
-def read_campaign_file(path: str | Path) -> CampaignFile:
-    """Read and check a campaign file (see the module docstring)."""
+def read_campaign_file(path: str | Path, limit: int | None = None) -> CampaignFile:
+    """Read and check a campaign file (see the module docstring); seed lists and ranges of more
+    than ``limit`` values are refused before they are built."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -316,10 +344,10 @@ def read_campaign_file(path: str | Path) -> CampaignFile:
     if unknown:
         raise SpecError(f"{path}: {unknown[0]}: unknown key (known: {', '.join(CAMPAIGN_FILE_KEYS)})")
 
-    def integer(key: str, lo: int) -> int | None:
+    def integer(key: str, lo: int, hi: int) -> int | None:
         v = data.get(key)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
-            raise SpecError(f"{path}: {key}: must be an integer >= {lo}; got {v!r}")
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi):
+            raise SpecError(f"{path}: {key}: must be an integer within {lo}..{hi}; got {v!r}")
         return v
 
     def text(key: str) -> str | None:
@@ -333,15 +361,16 @@ def read_campaign_file(path: str | Path) -> CampaignFile:
     if not isinstance(table, dict):
         raise SpecError(f"{path}: set: must be a table of KEY = values")
     variations = tuple(
-        parse_spec(_check_keys(k, f"{path}: [set]"), v, f"{path}: [set] {k}") for k, v in _flatten_set(table)
+        parse_spec(_check_keys(k, f"{path}: [set]"), v, f"{path}: [set] {k}", limit)
+        for k, v in _flatten_set(table)
     )
     return CampaignFile(
         path=str(path),
         fleet=str(path.parent / fleet) if fleet is not None else None,
         variations=variations,
-        seeds=parse_seeds(data["seeds"], f"{path}: seeds") if "seeds" in data else None,
-        sample=integer("sample", 1),
-        sample_seed=integer("sample_seed", 0),
+        seeds=parse_seeds(data["seeds"], f"{path}: seeds", limit) if "seeds" in data else None,
+        sample=integer("sample", 1, MAX_FLIGHTS),
+        sample_seed=integer("sample_seed", 0, MAX_SEED),
         out=str(path.parent / out) if out is not None else None,
     )
 
@@ -417,6 +446,17 @@ def sample_points(variations: tuple[Variation, ...], n: int, sample_seed: int) -
         stream = np.random.SeedSequence([sample_seed, *v.keys[0].encode()])
         columns.append((v.keys, v.distribution.draw(np.random.default_rng(stream), n)))
     return [{k: vals[j] for keys, vals in columns for k in keys} for j in range(n)]
+
+
+def campaign_size(variations: tuple[Variation, ...], sample: int | None, n_seeds: int) -> int:
+    """The flights of a campaign, counted without building it: the grid's points (the product of
+    the value lists' lengths) times the ``sample`` points, times the seeds (an upper bound: a
+    flight that two points name alike flies once)."""
+    size = (sample or 1) * n_seeds
+    for v in variations:
+        if v.values is not None:
+            size *= len(v.values)
+    return size
 
 
 def points(variations: tuple[Variation, ...], sample: int | None, sample_seed: int = 0) -> list[dict]:

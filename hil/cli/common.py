@@ -11,6 +11,10 @@ Owns what the three programs share on their command lines, so that they behave a
   opening anything, as the fleet file's URLs are);
 - subcommands: :func:`with_default_subcommand` lets ``link-emu --transport pty`` mean
   ``link-emu run --transport pty`` and ``gcs --lockstep`` mean ``gcs fly --lockstep``;
+- every numeric option has a stated range, checked at parse time and shown in ``--help`` (the
+  formatter appends ``[range ...]`` to the help of every :func:`number` option); the shared
+  ones are here: seeds (:func:`seed`, 0..2**32-1, numpy's legacy seeding range), speed-ups
+  (:data:`SPEEDUP_RANGE`), durations (:data:`DURATION_RANGE_S`), ports;
 - ``--duration S`` is simulated (model) seconds in every program: the wall time is
   S / ``--speedup`` (:data:`DURATION_HELP`);
 - signal handling: :func:`stop_on_signals`, a context manager that makes SIGINT and SIGTERM call
@@ -30,6 +34,14 @@ from hil.fleet_file import FleetError, check_transport_url
 from link.transports import URL_GRAMMAR, TransportError
 
 EXIT_BAD_INPUT = 2
+
+SEED_MAX = 2**32 - 1  # numpy's legacy seeding range; what every tool's --seed takes
+# Real-time speed-up: the loops run on the wall clock K times fast. Above 64 the station's
+# guidance loop (50 Hz simulated, so 3.2 kHz of wall-clock updates at 64) and the vehicles'
+# 100 Hz loops no longer keep their deadlines on a desktop core (docs: gcs --speedup 32 --duration
+# 20 keeps guidance on time, 64 is the edge); below 0.1 a 30 s scenario takes over 5 minutes.
+SPEEDUP_RANGE = (0.1, 64.0)
+DURATION_RANGE_S = (0.001, 86400.0)  # simulated seconds: up to a day
 # The exit codes every run of gcs shares (the lockstep run, the station, the bench, gcs check):
 # one table, here, so that they cannot drift apart. hil/bench/session.py EXIT_CODES says each.
 EXIT_OK = 0
@@ -54,7 +66,12 @@ class UsageError(Exception):
 
 
 class CliParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit code 2 (via :func:`guarded`)."""
+    """An ArgumentParser whose errors are one line and exit code 2 (via :func:`guarded`), and
+    whose help states every numeric option's range (:class:`RangeHelpFormatter`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", RangeHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(f"{message} (see {self.prog} --help)", self.prog)
@@ -115,15 +132,16 @@ def number(
     """An argparse type: a finite ``kind`` (float or int) within the given bounds."""
     what = "a finite number" if kind is float else "an integer"
     if ge is not None and le is not None:
-        what += f" within {ge:g}..{le:g}"
+        span = f"{_num(ge)}..{_num(le)}"
     else:
         bounds = [
-            f"> {gt:g}" if gt is not None else "",
-            f">= {ge:g}" if ge is not None else "",
-            f"< {lt:g}" if lt is not None else "",
-            f"<= {le:g}" if le is not None else "",
+            f"> {_num(gt)}" if gt is not None else "",
+            f">= {_num(ge)}" if ge is not None else "",
+            f"< {_num(lt)}" if lt is not None else "",
+            f"<= {_num(le)}" if le is not None else "",
         ]
-        what += " " + " and ".join(b for b in bounds if b) if any(bounds) else ""
+        span = " and ".join(b for b in bounds if b)
+    what += f" within {span}" if ge is not None and le is not None else (f" {span}" if span else "")
 
     def convert(text: str):
         try:
@@ -142,7 +160,38 @@ def number(
         return value
 
     convert.__name__ = kind.__name__  # argparse names the type in some messages
+    convert.range_text = span  # type: ignore[attr-defined] # shown in --help by RangeHelpFormatter
     return convert
+
+
+def _num(value: float) -> str:
+    """A bound as people write it: 65535, 4294967295, 0.1, 1e+09 (integers up to 2**32 in full)."""
+    return str(int(value)) if float(value).is_integer() and abs(value) <= 2**32 else f"{value:g}"
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed, an integer within 0..SEED_MAX."""
+    return _SEED(text)
+
+
+_SEED = number(int, ge=0, le=SEED_MAX)
+seed.range_text = _SEED.range_text  # type: ignore[attr-defined]
+seed.__name__ = "int"
+
+SPEEDUP = number(ge=SPEEDUP_RANGE[0], le=SPEEDUP_RANGE[1])
+DURATION = number(ge=DURATION_RANGE_S[0], le=DURATION_RANGE_S[1])
+PORT = number(int, ge=0, le=65535)
+
+
+class RangeHelpFormatter(argparse.HelpFormatter):
+    """Appends ``[range ...]`` to the help of every option whose type states a range."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        span = getattr(action.type, "range_text", "")
+        if span and action.help is not argparse.SUPPRESS:
+            text = f"{text} [range {span}]" if text else f"[range {span}]"
+        return text
 
 
 def transport_url(text: str) -> str:

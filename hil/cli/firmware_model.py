@@ -26,7 +26,10 @@ from dataclasses import dataclass
 
 from firmware_model import AVIONICS_KINDS
 from hil.cli.common import (
+    DURATION,
     DURATION_HELP,
+    DURATION_RANGE_S,
+    SPEEDUP,
     START_ON_STDIN_HELP,
     URL_HELP,
     CliParser,
@@ -35,6 +38,7 @@ from hil.cli.common import (
     name_url,
     number,
     read_start_line,
+    seed,
     stop_on_signals,
     stop_on_stdin_eof,
     transport_url,
@@ -46,6 +50,9 @@ from link.wire import SYSID_MAX, SYSID_MIN
 PROG = "firmware-model"
 DEFAULT_CONNECT = "udpout:127.0.0.1:14550"  # where MAVProxy and QGroundControl listen by default
 DEFAULT_POSITION_M = (0.0, 0.0, -100.0)  # a lone vehicle: 100 m above the origin
+POSITION_MAX_M = 100_000.0  # --position: within 100 km of the origin (the flat-earth frame's reach)
+ORIGIN_ALT_RANGE_M = (-500.0, 20_000.0)  # --origin ALT (LAT and LON are checked after parsing)
+POSITION_RATE_MAX_HZ = 100.0  # --position-rate: at most the default loop rate
 
 
 @dataclass(frozen=True)
@@ -100,7 +107,7 @@ def build_parser() -> CliParser:
     src.add_argument(
         "--position",
         nargs=3,
-        type=number(),
+        type=number(ge=-POSITION_MAX_M, le=POSITION_MAX_M),
         metavar=("N", "E", "D"),
         default=None,
         help="initial NED position in metres relative to the fleet origin "
@@ -108,7 +115,7 @@ def build_parser() -> CliParser:
     )
     src.add_argument(
         "--heading",
-        type=number(),
+        type=number(ge=-360, le=360),
         metavar="DEG",
         default=None,
         help="initial heading in degrees, 0 = north, 90 = east (default 0)",
@@ -116,11 +123,12 @@ def build_parser() -> CliParser:
     src.add_argument(
         "--origin",
         nargs=3,
-        type=number(),
+        type=number(ge=ORIGIN_ALT_RANGE_M[0], le=ORIGIN_ALT_RANGE_M[1]),
         metavar=("LAT", "LON", "ALT"),
         default=None,
         help="fleet origin, WGS-84 degrees and metres MSL; GLOBAL_POSITION_INT and "
-        "HOME_POSITION are relative to it (default: the fleet file's, else "
+        "HOME_POSITION are relative to it; LAT within -90..90, LON within -180..180 "
+        "(default: the fleet file's, else "
         f"{' '.join(f'{v:g}' for v in DEFAULT_ORIGIN_LLA)})",
     )
     link = p.add_argument_group("link")
@@ -151,7 +159,7 @@ def build_parser() -> CliParser:
     )
     link.add_argument(
         "--in-flight-at",
-        type=number(ge=0),
+        type=number(ge=0, le=DURATION_RANGE_S[1]),
         metavar="T",
         help="with --fleet: start the vehicles in flight where the fleet's formation is at "
         "formation time T s (each at its offset from the centre, on that phase's course): "
@@ -176,7 +184,7 @@ def build_parser() -> CliParser:
     )
     link.add_argument(
         "--failsafe-timeout",
-        type=number(gt=0),
+        type=number(ge=0.05, le=60),
         metavar="S",
         default=2.0,
         help="simulated seconds without a valid setpoint in GUIDED before the command-loss "
@@ -185,7 +193,7 @@ def build_parser() -> CliParser:
     )
     link.add_argument(
         "--position-rate",
-        type=number(ge=0),
+        type=number(ge=0, le=POSITION_RATE_MAX_HZ),
         metavar="HZ",
         default=0.0,
         help="GLOBAL_POSITION_INT rate; 0 (default) sends one per new GPS fix",
@@ -193,14 +201,14 @@ def build_parser() -> CliParser:
     sim = p.add_argument_group("simulation")
     sim.add_argument(
         "--seed",
-        type=number(int, ge=0),
+        type=seed,
         default=None,
         help="seed of the random generator (sensor noise, offsets); default: the fleet "
         "file's, else 0. Same seed, same vehicles.",
     )
     sim.add_argument(
         "--speedup",
-        type=number(gt=0),
+        type=SPEEDUP,
         metavar="K",
         default=1.0,
         help="run K times faster than real time (default 1); timeouts and rates are in simulated seconds",
@@ -231,7 +239,7 @@ def build_parser() -> CliParser:
         "needs root or CAP_SYS_NICE). On a loaded machine this is what keeps the "
         "loop-period jitter under 2 ms (tools/bench_firmware.py --fifo measures it)",
     )
-    sim.add_argument("--duration", type=number(gt=0), metavar="S", default=None, help=DURATION_HELP)
+    sim.add_argument("--duration", type=DURATION, metavar="S", default=None, help=DURATION_HELP)
     return p
 
 

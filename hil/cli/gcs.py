@@ -24,15 +24,17 @@ from pathlib import Path
 
 from hil.campaign.cli import add_sweep_arguments, sweep_main
 from hil.cli.common import (
+    DURATION,
     EXIT_CHECKS_FAILED,
     EXIT_INTERRUPTED,
     EXIT_NO_VEHICLE,
+    SPEEDUP,
     URL_HELP,
     CliParser,
     fail,
     name_url,
-    number,
     run_subcommand,
+    seed,
     stop_on_signals,
     transport_url,
 )
@@ -51,7 +53,7 @@ def _fly_arguments(ap: CliParser) -> None:
     )
     ap.add_argument(
         "--seed",
-        type=number(int, ge=0),
+        type=seed,
         metavar="N",
         help="seed of the run's random generators, over the fleet's [fleet] seed",
     )
@@ -95,14 +97,14 @@ def _fly_arguments(ap: CliParser) -> None:
     )
     rt.add_argument(
         "--speedup",
-        type=number(gt=0),
+        type=SPEEDUP,
         default=1.0,
         metavar="K",
         help="station seconds per wall second, to match firmware-model --speedup K (default 1)",
     )
     rt.add_argument(
         "--duration",
-        type=number(gt=0),
+        type=DURATION,
         default=None,
         metavar="S",
         help="stop after S simulated (station) seconds; the wall time is S / --speedup "

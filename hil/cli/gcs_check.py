@@ -12,7 +12,7 @@ distance, the link budget's verdict and the guidance loop's margin, then one lin
 
 from __future__ import annotations
 
-from hil.cli.common import EXIT_CHECKS_FAILED, CliParser, number
+from hil.cli.common import EXIT_CHECKS_FAILED, CliParser, seed
 
 
 def add_check_arguments(ap: CliParser) -> None:
@@ -23,7 +23,7 @@ def add_check_arguments(ap: CliParser) -> None:
     )
     ap.add_argument(
         "--seed",
-        type=number(int, ge=0),
+        type=seed,
         metavar="N",
         help="over the fleet's [fleet] seed (it also breaks the equilibrium's symmetry)",
     )

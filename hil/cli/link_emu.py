@@ -34,13 +34,17 @@ Exit codes: 0 on success, 2 on a bad argument or fleet file (one line on stderr)
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 
 import numpy as np
 
 from hil.cli.common import (
+    DURATION,
     DURATION_HELP,
+    PORT,
+    SPEEDUP,
     START_ON_STDIN_HELP,
     URL_HELP,
     CliParser,
@@ -50,6 +54,7 @@ from hil.cli.common import (
     number,
     read_start_line,
     run_subcommand,
+    seed,
     stop_on_signals,
     stop_on_stdin_eof,
 )
@@ -66,6 +71,8 @@ DEFAULT_NAMES = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
 GCS_NAME = "gcs"
 VEHICLE_PORT_OFFSET = 11  # A = base + 11: 14561 with the MAVLink default 14550
 MAX_VEHICLES = 200
+RATE_RANGE_HZ = (0.001, 1000.0)  # message rates: the budget's 1 mHz grid up to a kHz
+SIMULATE_MAX_S = 3600.0  # --simulate: an hour of simulated traffic (the burst count is bounded too)
 
 
 def _radio_args(p: CliParser) -> None:
@@ -76,20 +83,26 @@ def _radio_args(p: CliParser) -> None:
         help="start from a radio preset: mu2 (4800 bps, default),"
         " sik (64 kbps, 57600 baud), 9600 (a 9600 bps modem)",
     )
-    g.add_argument("--air-bps", type=number(gt=0), help="air data rate, bit/s (MU-2: 4800)")
-    g.add_argument("--uart-baud", type=number(int, gt=0), help="host UART baud rate (MU-2 default 19200)")
+    g.add_argument("--air-bps", type=number(ge=50, le=1e9), help="air data rate, bit/s (MU-2: 4800)")
+    g.add_argument(
+        "--uart-baud", type=number(int, ge=50, le=10_000_000), help="host UART baud rate (MU-2 default 19200)"
+    )
     g.add_argument(
         "--ber", type=number(ge=0, lt=0.5), help="bit-error rate applied to every packet (default 0)"
     )
     g.add_argument("--fec", action="store_true", default=None, help="enable RS(255,247) FEC (MU-2-R option)")
     g.add_argument(
-        "--channel", type=number(int), help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it"
+        "--channel",
+        type=number(int, ge=0, le=39),
+        help="radio channel 0..39 (429.25 + 0.0125 k MHz); all radios share it",
     )
     g.add_argument(
         "--no-rtscts", action="store_true", help="host ignores CTS: a full modem buffer drops bytes"
     )
     g.add_argument(
-        "--flush-gap-ms", type=number(ge=0), help="send buffered frames after this UART silence (default 5)"
+        "--flush-gap-ms",
+        type=number(ge=0, le=1000),
+        help="send buffered frames after this UART silence (default 5)",
     )
     g.add_argument(
         "--link-budget",
@@ -102,7 +115,8 @@ def _radio_args(p: CliParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="set any RadioParams field, e.g. --param carrier_sense_s=0.01 (repeatable)",
+        help="set any RadioParams field, e.g. --param carrier_sense_s=0.01 (repeatable); "
+        "each value is checked: finite, and in the field's range (link/radio/params.py)",
     )
 
 
@@ -167,7 +181,7 @@ def _run_arguments(p: CliParser) -> None:
     where.add_argument("--host", default="127.0.0.1", help="UDP bind address (default 127.0.0.1)")
     where.add_argument(
         "--port-base",
-        type=number(int, ge=0, le=65535),
+        type=PORT,
         default=14550,
         help="UDP port of gcs; vehicle i gets port-base+11+i; 0 = all ephemeral (default 14550)",
     )
@@ -189,11 +203,11 @@ def _run_arguments(p: CliParser) -> None:
         help="every radio delivers everything it hears (default: star, vehicles hear only gcs)",
     )
     model.add_argument(
-        "--seed", type=number(int, ge=0), default=0, help="random seed for backoff and bit errors (default 0)"
+        "--seed", type=seed, default=0, help="random seed for backoff and bit errors (default 0)"
     )
     model.add_argument(
         "--speedup",
-        type=number(gt=0),
+        type=SPEEDUP,
         default=1.0,
         help="model seconds per wall second, e.g. 10 runs the radio 10x fast (default 1)",
     )
@@ -202,12 +216,12 @@ def _run_arguments(p: CliParser) -> None:
     out.add_argument("--json", action="store_true", help="print endpoints and stats as JSON lines")
     out.add_argument(
         "--stats",
-        type=number(ge=0),
+        type=number(ge=0, le=3600),
         default=0.0,
         metavar="SECONDS",
         help="also print stats every SECONDS of wall time (final stats are always printed)",
     )
-    out.add_argument("--duration", type=number(gt=0), metavar="S", help=DURATION_HELP)
+    out.add_argument("--duration", type=DURATION, metavar="S", help=DURATION_HELP)
     model.add_argument(
         "--start-on-stdin",
         action="store_true",
@@ -218,10 +232,14 @@ def _run_arguments(p: CliParser) -> None:
 def _budget_arguments(p: CliParser) -> None:
     p.add_argument("--fleet", help="fleet TOML file ([[vehicle]] count, [link] table; hil/fleet_file.py)")
     p.add_argument(
-        "--vehicles", type=number(int, ge=1), help="number of vehicles (default: the fleet's, else 3)"
+        "--vehicles",
+        type=number(int, ge=1, le=MAX_VEHICLES),
+        help="number of vehicles (default: the fleet's, else 3)",
     )
     p.add_argument(
-        "--rate", type=number(gt=0), help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)"
+        "--rate",
+        type=number(ge=RATE_RANGE_HZ[0], le=RATE_RANGE_HZ[1]),
+        help="guidance rate, Hz (default: [link] guidance_rate_hz, else 1.0)",
     )
     p.add_argument("--mavlink", type=int, choices=(1, 2), help="MAVLink version (default 2)")
     p.add_argument("--signing", action="store_true", default=None, help="MAVLink 2 signing (+13 B per frame)")
@@ -245,12 +263,13 @@ def _budget_arguments(p: CliParser) -> None:
     )
     p.add_argument(
         "--simulate",
-        type=number(ge=0),
+        type=number(ge=0, le=SIMULATE_MAX_S),
         default=0.0,
         metavar="SECONDS",
-        help="also run the emulator on a virtual clock for SECONDS (simulated) and report measured figures",
+        help="also run the emulator on a virtual clock for SECONDS (simulated) and report measured "
+        f"figures; at most {bud.MAX_SIMULATED_WRITES} bursts (about 20 s of CPU), refused beforehand",
     )
-    p.add_argument("--seed", type=number(int, ge=0), default=0, help="seed for --simulate (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed for --simulate (default 0)")
     p.add_argument(
         "--phases",
         choices=("random", "staggered", "aligned"),
@@ -270,12 +289,16 @@ def _parse_streams(prog: str, text: str, opt: str) -> dict:
             raise fail(prog, f"argument {opt}: {item!r}: expected NAME=RATE")
         rate = rate.strip()
         if rate != "guidance":
+            lo, hi = RATE_RANGE_HZ
             try:
                 rate = float(rate)
             except ValueError:
+                rate = math.nan
+            if not lo <= rate <= hi:
                 raise fail(
-                    prog, f"argument {opt}: {item!r}: RATE must be a number (Hz) or 'guidance'"
-                ) from None
+                    prog,
+                    f"argument {opt}: {item!r}: RATE must be a number within {lo:g}..{hi:g} (Hz) or 'guidance'",
+                )
         out[name.strip().upper()] = rate
     return out
 

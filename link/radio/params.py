@@ -81,6 +81,10 @@ class RadioParams:
     radio_status: bool = True  # inject RADIO_STATUS after each host HEARTBEAT (SiK tdm.c, confirmed)
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, bool) and isinstance(value, (int, float)) and not math.isfinite(value):
+                raise ValueError(f"RadioParams.{f.name} must be a finite number, got {value!r}")
         positive = (
             "air_bps",
             "uart_baud",

@@ -329,3 +329,47 @@ def test_a_worker_killed_mid_campaign_loses_and_doubles_no_row(campaign, dask_cl
         dask_cluster["names"].values()
     )  # w1 flew, then died
     assert f"{N_RUNS} runs flown (0 failed)" in log.read_text()
+
+
+def test_sigterm_stops_a_big_campaign_within_5_s(tmp_path):
+    """100 000 flights (the tasks are submitted a few at a time, not as one graph): a SIGTERM to
+    the campaign's process while it flies stops it within 5 s, exit code 130, the rows done
+    written, and nothing of it left running."""
+    fleet = short_fleet(tmp_path)
+    cmd = [
+        sys.executable,
+        "-m",
+        "hil.campaign.cli",
+        "--fleet",
+        fleet,
+        "--seeds",
+        "1-100000",
+        "--max-flights",
+        "100000",
+        "--workers",
+        "1",
+        "--progress-interval",
+        "0.1",
+        "--out",
+        tmp_path / "big",
+        "--no-plots",
+    ]
+    proc = start(cmd, tmp_path / "big.log")
+    try:
+        wait_for_rows(proc, tmp_path / "big.log", 1)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        took = time.monotonic() - t0
+        end = time.monotonic() + 5.0
+        while live_in_group(proc.pid) and time.monotonic() < end:
+            time.sleep(0.05)
+        left = live_in_group(proc.pid)
+    finally:
+        stop_group(proc)
+    log = (tmp_path / "big.log").read_text(errors="replace")
+    assert proc.returncode == 130, log
+    assert took < 5.0, f"stopped {took:.1f} s after SIGTERM"
+    assert not left, "a process of the campaign is still running"
+    assert "the same command resumes" in log and "Traceback" not in log, log
+    assert pq.read_table(tmp_path / "big" / "table.parquet").num_rows >= 1

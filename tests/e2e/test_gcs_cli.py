@@ -66,9 +66,16 @@ def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
     [
         (["--frobnicate"], "gcs: error: unrecognized arguments: --frobnicate"),
         (["--fleet", "/nonexistent.toml", "--lockstep"], "gcs: /nonexistent.toml: cannot read"),
-        (["fly", "--seed", "-1"], "gcs fly: error: argument --seed: must be an integer >= 0; got '-1'"),
-        (["--speedup", "inf"], "argument --speedup: must be a finite number > 0; got 'inf'"),
-        (["--duration", "nan"], "argument --duration: must be a finite number > 0; got 'nan'"),
+        (
+            ["fly", "--seed", "-1"],
+            "gcs fly: error: argument --seed: must be an integer within 0..4294967295; got '-1'",
+        ),
+        (["--speedup", "1e9"], "argument --speedup: must be a finite number within 0.1..64; got '1e9'"),
+        (["--speedup", "inf"], "argument --speedup: must be a finite number within 0.1..64; got 'inf'"),
+        (
+            ["--duration", "nan"],
+            "argument --duration: must be a finite number within 0.001..86400; got 'nan'",
+        ),
         (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
         (["--connect", "A"], "argument --connect: expected NAME=URL"),
         (["launch"], "gcs: error: unrecognized arguments: launch"),

@@ -228,6 +228,38 @@ def test_linked_keys_make_a_radio_fleet_variation_valid(capsys):
     assert "2 variations x 3 seeds = 6 runs, all checked" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--seeds", "1-1000000"], "argument --seeds: more than 10000 seeds"),
+        (["--seeds", "1-1000000", "--dry-run"], "argument --seeds: more than 10000 seeds"),
+        (["--seeds", "1-10**9"], "expected seeds like"),
+        (["--seeds", "0-4294967296"], "seeds are within 0..4294967295"),
+        (["--seeds", "1-5000", "--set", "guidance.rate_hz=5,10,20"], "15000 flights (points x seeds)"),
+        (["--set", "guidance.rate_hz=1:50:lin100000000"], "lin100000000 is 100000000 values"),
+        (["--seeds", "1-200", "--max-flights", "100", "--dry-run"], "more than 100 seeds"),
+        (["--max-flights", "2000000"], "--max-flights: must be an integer within 1..1000000"),
+        (["--set", "link.ber=uniform(0,0.1)", "--sample", "20000"], "20000 flights"),
+    ],
+)
+def test_a_campaign_larger_than_max_flights_is_refused_at_once(tmp_path, capsys, args, needle):
+    """Counted from the specs before any list is built: a million seeds answer in milliseconds."""
+    import time
+
+    t0 = time.process_time()
+    assert cli.main(["--fleet", str(PAPER_IDEAL), "--out", str(tmp_path / "o"), *args]) == 2
+    assert time.process_time() - t0 < 2.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gcs sweep: ") and needle in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_max_flights_raises_the_limit(capsys):
+    argv = ["--fleet", str(PAPER_IDEAL), "--seeds", "1-20000", "--max-flights", "20000", "--dry-run"]
+    assert cli.main(argv) == 0
+    assert "1 variation x 20000 seeds = 20000 runs, all checked" in capsys.readouterr().out
+
+
 # -- the table --------------------------------------------------------------------------------------
 def test_flatten_every_scalar_with_dotted_paths():
     flat = flatten(

@@ -192,11 +192,22 @@ def test_budget_cli_text_with_fleet_and_both_versions(capsys, repo_root):
     "argv, words",
     [
         (["budget", "--uplink", "SET_ATTITUDE_TARGET"], "expected NAME=RATE"),
-        (["budget", "--downlink", "GLOBAL_POSITION_INT=-1"], "rate must be > 0"),
+        (["budget", "--downlink", "GLOBAL_POSITION_INT=-1"], "RATE must be a number within 0.001..1000"),
+        (["budget", "--downlink", "GLOBAL_POSITION_INT=nan"], "RATE must be a number within 0.001..1000"),
         (["budget", "--mavlink", "1", "--signing"], "cannot be signed"),
         (["budget", "--param", "nope=1"], "unknown radio parameter 'nope'"),
         (["budget", "--fleet", "/nonexistent.toml"], "cannot read"),
-        (["budget", "--rate", "nan"], "argument --rate: must be a finite number > 0"),
+        (["budget", "--rate", "nan"], "argument --rate: must be a finite number within 0.001..1000"),
+        (["budget", "--rate", "1e6"], "argument --rate: must be a finite number within 0.001..1000"),
+        (["budget", "--simulate", "1e7"], "argument --simulate: must be a finite number within 0..3600"),
+        (["budget", "--rate", "1000", "--simulate", "60"], "more than 200000 (about 20 s of CPU)"),
+        (["budget", "--param", "carrier_sense_s=nan"], "RadioParams.carrier_sense_s must be a finite number"),
+        (["budget", "--param", "turnaround_s=inf"], "RadioParams.turnaround_s must be a finite number"),
+        (["budget", "--param", "air_bps=-1"], "RadioParams.air_bps must be > 0"),
+        (
+            ["budget", "--air-bps", "1e12"],
+            "argument --air-bps: must be a finite number within 50..1000000000",
+        ),
     ],
 )
 def test_budget_cli_errors_are_one_line_exit_2(capsys, argv, words):
@@ -217,3 +228,56 @@ def test_tools_budget_script_runs(repo_root):
     ).stdout
     assert "2 vehicles" in out and "Verdict: FITS" in out
     assert not math.isnan(len(out))
+
+
+# -- the largest guidance rate: a bisection, the same answer as the grid scan ---------------------
+def _scan_max_rate_hz(cfg, limit=1.0, zero_overhead=False, n_vehicles=None, step_hz=0.001):
+    """The former max_rate_hz: every grid rate up to the physical limit, the largest that fits."""
+    top = bud.physical_limit_hz(cfg, n_vehicles)
+    best = 0.0
+    for k in range(1, int(top / step_hz) + 2):
+        rho, rho0 = bud.utilisation(cfg, n_vehicles, k * step_hz)
+        if (rho0 if zero_overhead else rho) <= limit + 1e-12:
+            best = k * step_hz
+    return best
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"n_vehicles": 1},
+        {"n_vehicles": 7, "signing": True},
+        {"mavlink_version": 1},
+        {"downlink": {"GLOBAL_POSITION_INT": "guidance", "HEARTBEAT": 1.0, "SYS_STATUS": 0.5}},
+        # a fixed rate near the answer: there the guidance frames share the heartbeat's bursts
+        {"n_vehicles": 9, "downlink": {"GLOBAL_POSITION_INT": "guidance", "HEARTBEAT": 1.5}},
+    ],
+)
+@pytest.mark.parametrize("limit, zero_overhead", [(1.0, False), (0.8, False), (1.0, True), (0.3, False)])
+def test_max_rate_equals_the_grid_scan_on_ordinary_inputs(changes, limit, zero_overhead):
+    cfg = bud.BudgetConfig(**changes)
+    assert bud.max_rate_hz(cfg, limit, zero_overhead) == _scan_max_rate_hz(cfg, limit, zero_overhead)
+
+
+def test_max_rate_equals_the_grid_scan_where_a_shared_burst_fits_above_the_line():
+    """A fixed rate whose shared burst fits although slightly lower rates do not."""
+    for n in range(1, 13):
+        cfg = bud.BudgetConfig(n_vehicles=n)
+        for limit in (0.5, 0.9):
+            assert bud.max_rate_hz(cfg, limit, n_vehicles=n) == _scan_max_rate_hz(cfg, limit, n_vehicles=n)
+
+
+def test_max_rate_is_fast_on_a_fast_radio():
+    """1 Mbit/s (the scan: 33 s) and 1 Tbit/s (the scan: ~10**12 grid rates); the bisection ~40."""
+    import time
+
+    for air_bps in (1e6, 1e12):
+        cfg = bud.BudgetConfig(radio=RadioParams(air_bps=air_bps))
+        t0 = time.process_time()
+        rate = bud.max_rate_hz(cfg)
+        assert time.process_time() - t0 < 2.0
+        assert 0 < rate <= bud.physical_limit_hz(cfg) + 0.001
+        assert (
+            bud.utilisation(cfg, None, rate)[0] <= 1.0 + 1e-12 < bud.utilisation(cfg, None, rate + 0.001)[0]
+        )
