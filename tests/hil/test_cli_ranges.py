@@ -55,7 +55,7 @@ def test_values_outside_the_ranges_are_refused_at_parse_time(prog, parser):
 
 def test_speedup_range_is_the_stated_one():
     lo, hi = SPEEDUP_RANGE
-    for prog, parser in PARSERS:
+    for _prog, parser in PARSERS:
         for action in parser._actions:
             if "--speedup" in action.option_strings:
                 assert action.type(str(hi)) == hi and action.type(str(lo)) == lo
