@@ -35,6 +35,14 @@ from firmware_model.world.truth_report import TruthReport
 from link.loop import MAX_WAIT_S, SpeedupClock, TickStats, open_selector, wait
 from link.peer_binding import PeerBinding
 
+# What one wait's serve reads from a transport, at most: bytes arriving faster than they can be
+# parsed (a flood, a babbling peer) wait in the kernel buffer instead of delaying the ticks.
+READ_BYTES_PER_SERVE = 4096  # a stream read (pty, serial): ~1.5 ms of parsing
+# A datagram from the ground is one station turn's frames for this vehicle (a few MAVLink frames
+# of at most 280 B each, signed), or a radio's delivery of at most its UART out buffer (1024 B,
+# link-emu): a larger one is not from the station, and is dropped before parsing (and counted).
+MAX_DATAGRAM_BYTES = 2048
+
 
 @dataclass(frozen=True)
 class RunnerParams:
@@ -105,11 +113,12 @@ class RealtimeRunner:
         self.truth_every = max(1, round(1.0 / (truth_rate_hz * fleet.dt_s)))
         self.ticks = 0
         self.rx_bytes = 0
+        self.oversize_datagrams = 0  # larger than MAX_DATAGRAM_BYTES: dropped unparsed
         self.tx_bytes = 0
         self.wall_elapsed_s = 0.0
         # wall seconds; a tick that starts more than one period late is an overrun
         self.timing = TickStats(period_s=self.period_wall_s, late_threshold=self.period_wall_s)
-        # cold start (issue 8 item 7): the first tick's lateness, and the largest over the first
+        # cold start (a kernel compiled on first use makes early ticks late): the first tick's lateness, and the largest over the first
         # simulated second (ticks that first run a kernel: a GPS fix, an accelerometer sample),
         # wall seconds, taken before a slip's re-anchoring could report them as on time
         self.first_tick_lateness_s: float | None = None
@@ -135,7 +144,11 @@ class RealtimeRunner:
         now_s = self.fleet.time_s
         for key, _mask in events:
             ep, tr = key.data
-            data = tr.read(0.0)
+            datagram = getattr(tr, "datagram", False)
+            data = tr.read(0.0) if datagram else tr.read(0.0, READ_BYTES_PER_SERVE)
+            if datagram and len(data) > MAX_DATAGRAM_BYTES:
+                self.oversize_datagrams += 1
+                continue
             if data:
                 self.rx_bytes += len(data)
                 binding = self.bindings.get(id(tr))
@@ -248,6 +261,7 @@ class RealtimeRunner:
             if self.startup_max_lateness_s is None
             else self.startup_max_lateness_s * 1e3,
             "rx_bytes": self.rx_bytes,
+            "oversize_datagrams": self.oversize_datagrams,
             "tx_bytes": self.tx_bytes,
             "counters": [dict(ep.counters, sysid=ep.sysid) for ep in self.endpoints],
             "peer_binding": [

@@ -21,6 +21,11 @@ Transports (``link.transports.open_transport``), one per distinct URL:
   transport's ``peer`` before writing); broadcasts (the heartbeat) go to every bound address.
   Frames for a vehicle not bound yet on a udpin socket are counted (``unrouted_bytes``) and
   dropped.
+- Reads are budgeted per turn and transport, in bytes parsed and wall time as well as in reads
+  (:data:`READ_BYTES_PER_TURN`, :data:`READ_WALL_S_PER_TURN`, :data:`READS_PER_TURN`), so that
+  a flood of bytes waits in (or overflows) the kernel buffer instead of starving guidance; a
+  datagram larger than any vehicle sends (:data:`MAX_DATAGRAM_BYTES`) is dropped unparsed and
+  counted (``oversize_datagrams``).
 
 (``firmware-model`` reads ``[[vehicle]] firmware_url``, its own end of the same link.)
 
@@ -53,7 +58,16 @@ from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
 from link.loop import SpeedupClock, TickStats, achieved_rate_hz, open_selector, quantiles_s, wait
 
-READS_PER_TURN = 64  # datagrams or chunks read per transport per turn, at most
+# What one loop turn reads from one transport, at most: the reading is budgeted so that bytes
+# arriving faster than they can be parsed (a flood, a babbling peer) wait in the kernel buffer
+# (or are dropped there) instead of starving the guidance updates. Parsing costs ~0.4 ms per KB.
+READS_PER_TURN = 64  # datagrams or chunks read
+READ_BYTES_PER_TURN = 16 * 1024  # bytes handed to the parser: ~6 ms, and ~50 vehicles' frames
+READ_WALL_S_PER_TURN = 0.004  # wall seconds spent reading and parsing
+# A datagram from a vehicle is one loop tick's frames (a few MAVLink frames of at most 280 B
+# each, signed), or a radio's delivery of at most its UART out buffer (1024 B, link-emu): one
+# larger than this is not from a vehicle, and is dropped before parsing (and counted).
+MAX_DATAGRAM_BYTES = 2048
 
 
 class RealtimeError(ValueError):
@@ -98,6 +112,12 @@ class Port:
     sysids: list[int]
     peers: dict[int, tuple] = field(default_factory=dict)  # sysid -> its bound address (udpin)
     unrouted_bytes: int = 0
+    oversize_datagrams: int = 0  # larger than MAX_DATAGRAM_BYTES: dropped unparsed
+    oversize_bytes: int = 0
+    parsed_bytes: int = 0  # handed to the ground endpoint
+    last_turn_bytes: int = 0  # of them in the latest turn that read this port
+    max_turn_bytes: int = 0  # the most in one turn
+    budget_stops: int = 0  # turns whose read budget (bytes or time) left data for the next
 
     def __post_init__(self) -> None:
         if self.demux:  # replies go to the bound addresses, never to whoever sent last
@@ -277,12 +297,7 @@ class RealtimeStation:
                 key.data[1](now)
                 continue
             p = self.ports[key.data]
-            t = p.transport
-            for _ in range(READS_PER_TURN):
-                data = t.read(0.0)
-                if not data:
-                    break
-                self.ground.receive(data, now, (key.data, t.last_source if p.demux else None))
+            self._read_port(key.data, p, now)
             if p.demux:  # route to the addresses the ground has bound
                 for sid in p.sysids:
                     src = self.ground.bound_source(sid)
@@ -295,6 +310,31 @@ class RealtimeStation:
             self._out(f"[{when:7.2f} s] ALARM {who} {kind}: {text}")
         if alarms:
             self.stream.flush()
+
+    def _read_port(self, index: int, p: Port, now: float) -> None:
+        """Read ``p`` within the turn's budget: READS_PER_TURN reads, READ_BYTES_PER_TURN bytes
+        parsed, READ_WALL_S_PER_TURN wall seconds; oversize datagrams are dropped unparsed."""
+        t = p.transport
+        datagram = getattr(t, "datagram", False)
+        budget = READ_BYTES_PER_TURN
+        deadline = time.monotonic() + READ_WALL_S_PER_TURN
+        parsed = 0
+        for _ in range(READS_PER_TURN):
+            data = t.read(0.0) if datagram else t.read(0.0, budget - parsed)
+            if not data:
+                break
+            if datagram and len(data) > MAX_DATAGRAM_BYTES:
+                p.oversize_datagrams += 1
+                p.oversize_bytes += len(data)
+            else:
+                self.ground.receive(data, now, (index, t.last_source if p.demux else None))
+                parsed += len(data)
+            if parsed >= budget or time.monotonic() >= deadline:
+                p.budget_stops += 1
+                break
+        p.parsed_bytes += parsed
+        p.last_turn_bytes = parsed
+        p.max_turn_bytes = max(p.max_turn_bytes, parsed)
 
     # -- the loop ---------------------------------------------------------------------------------
     def turn(self) -> None:
@@ -460,6 +500,10 @@ class RealtimeStation:
                     "endpoint": p.transport.endpoint,
                     "vehicles": p.names,
                     "unrouted_bytes": p.unrouted_bytes,
+                    "oversize_datagrams": p.oversize_datagrams,
+                    "oversize_bytes": p.oversize_bytes,
+                    "max_turn_bytes": p.max_turn_bytes,
+                    "budget_stops": p.budget_stops,
                     "stats": vars(p.transport.stats),
                 }
                 for p in self.ports

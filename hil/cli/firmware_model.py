@@ -1,4 +1,4 @@
-"""``firmware-model``: emulated autopilots speaking MAVLink in real time (issue 3, section 5).
+"""``firmware-model``: emulated autopilots speaking MAVLink in real time.
 
 One vehicle (``--sysid``, ``--position``, ``--heading``) or one per ``[[vehicle]]`` of a fleet
 file (``--fleet``), all in one process: one ``VehicleBatch``, one endpoint and one transport each
@@ -509,7 +509,7 @@ def _signings(settings, n: int) -> list:
 
 
 def _warm_up(fleet, endpoints) -> None:
-    """Compile before the endpoint line (issue 8, cold start): one tick of a copy of the fleet,
+    """Compile before the endpoint line (a cold start would make the first ticks late): one tick of a copy of the fleet,
     so the numba kernels are built and the first real tick is on time."""
     import copy
 

@@ -1,4 +1,4 @@
-"""``gcs sweep`` as a user runs it (issue 11): real processes, a real Dask cluster on loopback.
+"""``gcs sweep`` as a user runs it: real processes, a real Dask cluster on loopback.
 
 - On the default LocalCluster, a terminal's Ctrl-C (SIGINT to the whole process group) stops the
   campaign cleanly and keeps what is done; the same command resumes and completes the table.
@@ -247,7 +247,7 @@ def test_ctrl_c_keeps_what_is_done_and_the_same_command_resumes(campaign):
 
 
 def test_a_row_equals_the_single_gcs_lockstep_flight(campaign, tmp_path):
-    """Issue 11 determinism: the row of (rate_hz = 25, seed 7) is `gcs --fleet F' --lockstep --seed 7`."""
+    """Determinism: the row of (rate_hz = 25, seed 7) is `gcs --fleet F' --lockstep --seed 7`."""
     row = next(
         r for r in rows_by_id(campaign["out"]).values() if r["guidance.rate_hz"] == 25 and r["seed"] == 7
     )

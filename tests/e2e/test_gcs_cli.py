@@ -127,7 +127,7 @@ def test_help_documents_the_commands_duration_and_urls():
 
 
 def test_an_unwritable_output_folder_is_refused_before_flying(tmp_path):
-    """Regression (issue 9, item 8): ``--out /proc/nope`` flew the whole run, then failed with
+    """Regression: ``--out /proc/nope`` flew the whole run, then failed with
     a traceback. Now: one line, exit 2, before the run (no preflight, no flight)."""
     r = gcs("--lockstep", "--no-figures", "--out", "/proc/nope/x")
     assert r.returncode == 2 and r.stdout == ""

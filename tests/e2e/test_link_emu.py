@@ -1,6 +1,6 @@
 """link-emu end to end: real processes exchanging MAVLink through it over UDP and over ptys.
 
-Issue 4 section 5 through link-emu: every delivered frame passes its CRC and the losses match
+The radio model through link-emu: every delivered frame passes its CRC and the losses match
 the configured bit-error rate within statistical bounds; real-time delivery never earlier than
 the analytic model (its lateness is printed, not asserted); overload is counted (UDP) or held off by RTS/CTS (pty) with bounded
 queues; endpoints are printed as ``NAME ENDPOINT`` lines or JSON; SIGINT/SIGTERM exit cleanly
@@ -198,7 +198,7 @@ def test_real_time_delivery_is_never_earlier_than_the_model_and_its_error_is_pri
     """The relay delivers each frame intact, no earlier than the model's latency (causality: a
     loaded machine can only make it later). How much later is a figure, not a test: it is
     printed (``pytest -s -k real_time_delivery``; 0.9-4.8 ms at p95 on a quiet machine), since a
-    wall-clock bound fails on a loaded one (issue 12: no wall-clock assertions)."""
+    wall-clock bound fails on a loaded one (tests assert behaviour, not wall-clock speed)."""
     proc, ep = start_emu("--transport", "pty", "--vehicles", "1")
     import serial
 

@@ -349,7 +349,7 @@ def fly(*args):
 
 # -- the flight task --------------------------------------------------------------------------------
 def test_a_row_equals_the_single_flight_of_its_variation_and_seed(tmp_path):
-    """Issue 11: a row equals `gcs --fleet F' --lockstep --seed N` (F' = base + the row's variation)."""
+    """A row equals `gcs --fleet F' --lockstep --seed N` (F' = base + the row's variation)."""
     path = short_fleet(tmp_path)
     base = BaseFleet.read(path)
     prepare_worker(base, warm=False)
