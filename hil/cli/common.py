@@ -36,11 +36,14 @@ from link.transports import URL_GRAMMAR, TransportError
 EXIT_BAD_INPUT = 2
 
 SEED_MAX = 2**32 - 1  # numpy's legacy seeding range; what every tool's --seed takes
-# Real-time speed-up: the loops run on the wall clock K times fast. Above 64 the station's
-# guidance loop (50 Hz simulated, so 3.2 kHz of wall-clock updates at 64) and the vehicles'
-# 100 Hz loops no longer keep their deadlines on a desktop core (docs: gcs --speedup 32 --duration
-# 20 keeps guidance on time, 64 is the edge); below 0.1 a 30 s scenario takes over 5 minutes.
-SPEEDUP_RANGE = (0.1, 64.0)
+# Real-time speed-up: the loops run on the wall clock K times fast, so the CPU they need grows
+# with K. Measured (2-core machine): the paper bench (station + 3 vehicles) costs 0.157 CPU s per
+# simulated second (gcs --fleet examples/paper-ideal.toml --speedup 1, --duration 20 minus 2), so
+# two idle cores carry about K = 13; under load guidance stays on time only to K = 1..4 (gcs
+# --speedup K --duration 20: 49.1 Hz and 14 late updates at 1, 40.6 Hz and 80 late at 4, under
+# 2 Hz at 8..64). 32 leaves room for a machine a few times faster; above it no loop keeps up.
+# Below 0.1, a 30 s scenario takes over 5 minutes.
+SPEEDUP_RANGE = (0.1, 32.0)
 DURATION_RANGE_S = (0.001, 86400.0)  # simulated seconds: up to a day
 # The exit codes every run of gcs shares (the lockstep run, the station, the bench, gcs check):
 # one table, here, so that they cannot drift apart. hil/bench/session.py EXIT_CODES says each.

@@ -95,6 +95,32 @@ def test_inbound_bytes_reach_the_right_endpoint(rig):
     runner.close()
 
 
+def test_oversize_datagrams_are_dropped_unparsed_and_counted(rig):
+    """A datagram larger than any station turn's frames (a flood) is counted and not parsed: a
+    GUIDED request inside one does nothing; the same request alone is obeyed."""
+    from firmware_model.runner import MAX_DATAGRAM_BYTES
+
+    fleet, endpoints, links, sinks = rig
+    runner = RealtimeRunner(fleet, endpoints, links, RunnerParams(speedup=10.0))
+    runner.run(0.2)  # the vehicles send first, so the sinks learn their peers
+    _drain(sinks)
+    gcs = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)
+    guided = gcs.pack(
+        gcs.mav.command_long_encode(
+            21, 1, wire.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, wire.CUSTOM_MODE_GUIDED, 0, 0, 0, 0, 0
+        )
+    )
+    for _ in range(3):
+        sinks[1].write(guided + bytes(MAX_DATAGRAM_BYTES))  # a valid frame, then padding
+    runner.run(0.5)
+    assert runner.oversize_datagrams == 3 and runner.summary()["oversize_datagrams"] == 3
+    assert [ep.guided for ep in endpoints] == [False, False, False]
+    sinks[1].write(guided)
+    runner.run(0.8)
+    assert [ep.guided for ep in endpoints] == [False, True, False]
+    runner.close()
+
+
 def test_a_stalled_process_slips_instead_of_bursting(rig):
     fleet, endpoints, links, sinks = rig
     jumped = []

@@ -70,8 +70,8 @@ def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
             ["fly", "--seed", "-1"],
             "gcs fly: error: argument --seed: must be an integer within 0..4294967295; got '-1'",
         ),
-        (["--speedup", "1e9"], "argument --speedup: must be a finite number within 0.1..64; got '1e9'"),
-        (["--speedup", "inf"], "argument --speedup: must be a finite number within 0.1..64; got 'inf'"),
+        (["--speedup", "1e9"], "argument --speedup: must be a finite number within 0.1..32; got '1e9'"),
+        (["--speedup", "inf"], "argument --speedup: must be a finite number within 0.1..32; got 'inf'"),
         (
             ["--duration", "nan"],
             "argument --duration: must be a finite number within 0.001..86400; got 'nan'",

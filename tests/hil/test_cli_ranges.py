@@ -61,5 +61,5 @@ def test_speedup_range_is_the_stated_one():
                 assert action.type(str(hi)) == hi and action.type(str(lo)) == lo
                 with pytest.raises(argparse.ArgumentTypeError):
                     action.type(str(hi * 1.01))
-    with pytest.raises(UsageError, match="must be a finite number within 0.1..64; got '1e9'"):
+    with pytest.raises(UsageError, match="must be a finite number within 0.1..32; got '1e9'"):
         gcs.build_parser().parse_args(["fly", "--speedup", "1e9"])
