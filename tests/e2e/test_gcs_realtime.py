@@ -286,7 +286,10 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
         (["--connect", "Z=udpin:127.0.0.1:0"], "no vehicle named 'Z'"),
         (["--listen", "udpin:127.0.0.1:0", "--connect", "A"], "expected NAME=URL"),
         (["--listen", "bogus:thing"], "unknown transport scheme"),
-        (["--listen", "udpin:127.0.0.1:0", "--speedup", "0"], "--speedup: must be a finite number > 0"),
+        (
+            ["--listen", "udpin:127.0.0.1:0", "--speedup", "0"],
+            "--speedup: must be a finite number within 0.1..32",
+        ),
         (["--listen", "udpin:127.0.0.1:0", "--lockstep"], "apply only without --lockstep"),
     ],
 )
