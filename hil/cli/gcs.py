@@ -26,12 +26,14 @@ import sys
 from pathlib import Path
 
 from hil.cli.common import (
+    DURATION,
+    SPEEDUP,
     URL_HELP,
     CliParser,
     fail,
     name_url,
-    number,
     run_subcommand,
+    seed,
     stop_on_signals,
     transport_url,
 )
@@ -52,7 +54,7 @@ def _fly_arguments(ap: CliParser) -> None:
     )
     ap.add_argument(
         "--seed",
-        type=number(int, ge=0),
+        type=seed,
         metavar="N",
         help="seed of the run's random generators, over the fleet's [fleet] seed",
     )
@@ -104,14 +106,14 @@ def _fly_arguments(ap: CliParser) -> None:
     )
     rt.add_argument(
         "--speedup",
-        type=number(gt=0),
+        type=SPEEDUP,
         default=1.0,
         metavar="K",
         help="station seconds per wall second, to match firmware-model --speedup K (default 1)",
     )
     rt.add_argument(
         "--duration",
-        type=number(gt=0),
+        type=DURATION,
         default=None,
         metavar="S",
         help="stop after S simulated (station) seconds; the wall time is S / --speedup "

@@ -84,6 +84,10 @@ class RadioParams:
 
     def __post_init__(self) -> None:
         check = Check(self, "RadioParams.")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, bool) and isinstance(value, (int, float)):
+                check.rule(math.isfinite(value), f"{f.name} must be a finite number, got {value!r}", f.name)
         check.positive(
             "air_bps",
             "uart_baud",
