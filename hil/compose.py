@@ -21,13 +21,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from firmware_model.description import describe_vehicle
 from firmware_model.firmware.endpoint import EndpointParams
-from firmware_model.vehicle import InitialCondition, VehicleParams
+from firmware_model.vehicle_params import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
 from link.budget import slot_times
 from link.signing import (
@@ -40,6 +43,9 @@ from link.signing import (
 )
 from link.stream_phases import ALIGNED_JITTER_S, slotted_fits, stream_phases_s
 
+if TYPE_CHECKING:  # hil.fleet's loader composes a fleet's parts with this module's helpers
+    from hil.fleet import FleetConfig
+
 
 @dataclasses.dataclass(frozen=True)
 class ReportSchedule:
@@ -51,7 +57,7 @@ class ReportSchedule:
 
 
 def report_schedule(
-    fleet, radio: bool, kind: str = "slotted", rng: np.random.Generator | None = None
+    fleet: FleetConfig, radio: bool, kind: str = "slotted", rng: np.random.Generator | None = None
 ) -> ReportSchedule:
     """The vehicles' report phases for the fleet's ``[link]`` rates.
 
@@ -70,17 +76,18 @@ def report_schedule(
     return ReportSchedule(tuple(phases), kind, kind == "slotted" and slotted_fits(n, 1.0 / rate, slots))
 
 
-def endpoint_params(fleet, schedule: ReportSchedule, **changes) -> EndpointParams:
+def endpoint_params(fleet: FleetConfig, schedule: ReportSchedule, **changes: Any) -> EndpointParams:
     """The vehicles' MAVLink endpoint for the fleet's ``[link]``: the position rate, the
     heartbeat rate, the origin; in the slotted schedule a vehicle's heartbeat goes in its
     report's slot and packet, and it transmits only in its slot (``tx_slot_period_s``).
     ``changes`` set the runner's own fields (the failsafe timeout)."""
     s = fleet.link
-    slot = 1.0 / s.position_rate_hz if schedule.slotted else 0.0
+    # a slotted schedule has a position rate (report_schedule)
+    slot = 1.0 / s.position_rate_hz if schedule.slotted and s.position_rate_hz is not None else 0.0
     # SYS_STATUS (1 Hz by default) is not in the radio's budget (link/budget.py): through the
     # MU-2 it stays off unless a ground station asks (SET_MESSAGE_INTERVAL, SR0_EXT_STAT)
     changes.setdefault("sys_status_rate_hz", 0.0 if s.mode == "radio" else EndpointParams.sys_status_rate_hz)
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         position_rate_hz=s.position_rate_hz or 0.0,
         heartbeat_rate_hz=s.vehicle_heartbeat_rate_hz,
         origin_lla=fleet.origin_lla,
@@ -95,7 +102,7 @@ def endpoint_params(fleet, schedule: ReportSchedule, **changes) -> EndpointParam
     return EndpointParams(**kwargs)
 
 
-def vehicle_params(fleet) -> VehicleParams:
+def vehicle_params(fleet: FleetConfig) -> VehicleParams:
     """How the fleet's emulated vehicles are built (loop rate, avionics, origin, wind, GPS).
 
     The GPS error's fleet-common part is seeded by the fleet's seed alone (``[fleet] seed``, or
@@ -113,20 +120,22 @@ def vehicle_params(fleet) -> VehicleParams:
     )
 
 
-def gps_dropouts(fleet, names=None) -> tuple[tuple[int, float, float], ...]:
+def gps_dropouts(
+    fleet: FleetConfig, names: Iterable[str] | None = None
+) -> tuple[tuple[int, float, float], ...]:
     """The fleet's ``[[fault]] gps_dropout`` windows as (index, start, end) of the vehicles
     ``names`` (default: the fleet's, in order; a firmware-model may fly some of them only)."""
-    names = [v.name for v in fleet.vehicles] if names is None else list(names)
+    known = [v.name for v in fleet.vehicles] if names is None else list(names)
     return tuple(
         sorted(
-            (names.index(f.vehicle), f.at_s, f.end_s)
+            (known.index(f.vehicle), f.at_s, f.end_s)
             for f in fleet.faults
-            if f.kind == "gps_dropout" and f.vehicle in names
+            if f.kind == "gps_dropout" and f.vehicle in known
         )
     )
 
 
-def initial_conditions(fleet, at_s: float = 0.0) -> list[InitialCondition]:
+def initial_conditions(fleet: FleetConfig, at_s: float = 0.0) -> list[InitialCondition]:
     """Each vehicle's start: the fleet file's offset from the formation centre, and heading.
 
     ``at_s`` > 0: vehicles that join in flight at formation time ``at_s`` (``firmware-model
@@ -136,21 +145,25 @@ def initial_conditions(fleet, at_s: float = 0.0) -> list[InitialCondition]:
         centre = np.asarray(fleet.centre0_m)
         return [
             InitialCondition(
-                pos_ned_m=tuple(centre + np.asarray(v.offset_m)), heading_rad=math.radians(v.heading_deg)
+                pos_ned_m=_ned(centre + np.asarray(v.offset_m)), heading_rad=math.radians(v.heading_deg)
             )
             for v in fleet.vehicles
         ]
     centre = centre_at(fleet, at_s)
     course = math.radians(fleet.pattern_at(at_s).course_deg)
     return [
-        InitialCondition(
-            pos_ned_m=tuple(float(x) for x in centre + np.asarray(v.offset_m)), heading_rad=course
-        )
+        InitialCondition(pos_ned_m=_ned(centre + np.asarray(v.offset_m)), heading_rad=course)
         for v in fleet.vehicles
     ]
 
 
-def centre_at(fleet, t_s: float) -> np.ndarray:
+def _ned(pos: npt.NDArray[np.float64]) -> tuple[float, float, float]:
+    """A NED position array as the (north, east, down) tuple a start condition holds."""
+    n, e, d = pos
+    return float(n), float(e), float(d)
+
+
+def centre_at(fleet: FleetConfig, t_s: float) -> npt.NDArray[np.float64]:
     """The formation centre (NED m) at formation time ``t_s``: from ``centre_m``, each phase's
     centre velocity (``Pattern.centre_velocity_ned_mps``) over its span, as the station moves it
     (``gcs.formation.FormationGuidance.centre_at``)."""
@@ -165,13 +178,13 @@ def centre_at(fleet, t_s: float) -> np.ndarray:
     return pos
 
 
-def vehicle_facts(fleet) -> tuple[VehicleFacts, ...]:
+def vehicle_facts(fleet: FleetConfig) -> tuple[VehicleFacts, ...]:
     """What each vehicle publishes about itself (every vehicle of a fleet is the same airframe)."""
     facts = VehicleFacts(**describe_vehicle(vehicle_params(fleet)))
     return tuple(facts for _ in fleet.vehicles)
 
 
-def station_config(fleet) -> StationConfig:
+def station_config(fleet: FleetConfig) -> StationConfig:
     """The ground station's view of the fleet file."""
     link = fleet.link
     return StationConfig(
@@ -200,7 +213,7 @@ def station_config(fleet) -> StationConfig:
     )
 
 
-def with_signing_key_file(fleet, key_file):
+def with_signing_key_file(fleet: FleetConfig, key_file: str | os.PathLike[str]) -> FleetConfig:
     """``fleet`` with the key in ``key_file`` (``--signing-key FILE``; over the fleet's own).
 
     Raises ``link.signing.SigningKeyError`` (one line naming the file) for a file that is not a
@@ -215,7 +228,9 @@ def with_signing_key_file(fleet, key_file):
     return dataclasses.replace(fleet, signing_key=key, signing_key_file=Path(key_file), link=link)
 
 
-def link_signing(fleet, timestamp_source, persist: bool = False) -> LinkSigning | None:
+def link_signing(
+    fleet: FleetConfig, timestamp_source: Callable[[], int], persist: bool = False
+) -> LinkSigning | None:
     """The station's signing for the fleet, or None when the fleet has no key.
 
     ``timestamp_source``: the endpoint's clock in signing units (``link.signing``). ``persist``:
@@ -239,7 +254,9 @@ def link_signing(fleet, timestamp_source, persist: bool = False) -> LinkSigning 
     return LinkSigning(None, timestamp_source, store_path=store, link_keys=keys, sender_keys=keys)
 
 
-def vehicle_signing(fleet, index: int, timestamp_source) -> LinkSigning | None:
+def vehicle_signing(
+    fleet: FleetConfig, index: int, timestamp_source: Callable[[], int]
+) -> LinkSigning | None:
     """Vehicle ``index``'s signing: the fleet's key, or with per-vehicle keys its own (or the
     fleet's), taking only the frames signed for its link ID (``LinkSigning.link_filter``)."""
     key = fleet.vehicle_key(index)

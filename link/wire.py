@@ -142,7 +142,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -332,7 +332,7 @@ def change_speed_params(airspeed_mps: float) -> tuple[float, float, float, float
     return (float(SPEED_TYPE_AIRSPEED), u, _NO_CHANGE, 0.0, 0.0, 0.0, 0.0)
 
 
-def decode_change_speed(params) -> tuple[int, float, float]:
+def decode_change_speed(params: Sequence[float]) -> tuple[int, float, float]:
     """(speed type, speed m/s, throttle %) of DO_CHANGE_SPEED params; ValueError if not finite."""
     speed_type, speed, throttle = (float(params[0]), float(params[1]), float(params[2]))
     if not (math.isfinite(speed_type) and math.isfinite(speed) and math.isfinite(throttle)):
@@ -437,7 +437,7 @@ class GlobalPosition:
         return mav.global_position_int_encode(**self.fields())
 
     @classmethod
-    def from_msg(cls, msg) -> GlobalPosition:
+    def from_msg(cls, msg: mavlink.MAVLink_global_position_int_message) -> GlobalPosition:
         """Decode a GLOBAL_POSITION_INT message (any object with its fields)."""
         course = None if msg.hdg == HDG_UNKNOWN else math.radians(msg.hdg / 100.0)
         return cls(
@@ -528,32 +528,35 @@ class Setpoint:
         )
 
     @classmethod
-    def from_msg(cls, msg) -> Setpoint:
+    def from_msg(cls, msg: mavlink.MAVLink_set_attitude_target_message) -> Setpoint:
         """Decode a SET_ATTITUDE_TARGET as parsed (its frame tells MAVLink 1 from 2)."""
         return cls(
             time_s=msg.time_boot_ms / 1000.0,
             target_system=int(msg.target_system),
             target_component=int(msg.target_component),
             type_mask=int(msg.type_mask),
-            q=tuple(float(v) for v in msg.q),
+            q=(float(msg.q[0]), float(msg.q[1]), float(msg.q[2]), float(msg.q[3])),
             body_rates_rps=(float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)),
             thrust=float(msg.thrust),
             thrust_body=_thrust_body_of(msg),
         )
 
 
-def _thrust_body_of(msg) -> tuple[float, float, float] | None:
+def _thrust_body_of(msg: mavlink.MAVLink_set_attitude_target_message) -> tuple[float, float, float] | None:
     """``thrust_body`` of a parsed SET_ATTITUDE_TARGET: None for a MAVLink 1 frame (or a message
     never framed), else pymavlink's field where it has one, else the raw extension."""
     frame = msg.get_msgbuf()
     if not frame or frame[0] != _MAGIC_V2:
         return None
     if _PYMAVLINK_THRUST_BODY:
-        return tuple(float(v) for v in msg.thrust_body)
+        x, y, z = msg.thrust_body
+        return (float(x), float(y), float(z))
     return _thrust_body(frame) or _NO_THRUST_BODY  # a v2 frame ending at the base: zeros truncated
 
 
-def ned_to_geodetic(pos_ned_m, origin_lla: tuple[float, float, float]) -> tuple[float, float, float]:
+def ned_to_geodetic(
+    pos_ned_m: Iterable[float], origin_lla: tuple[float, float, float]
+) -> tuple[float, float, float]:
     """(lat_deg, lon_deg, alt_m MSL) of a local NED point relative to the fleet origin (pymap3d)."""
     n, e, d = (float(v) for v in pos_ned_m)
     lat, lon, alt = pymap3d.ned2geodetic(n, e, d, *origin_lla)
@@ -608,7 +611,7 @@ def heartbeat_fields(
     }
 
 
-def decode_heartbeat(msg) -> VehicleStatus:
+def decode_heartbeat(msg: mavlink.MAVLink_heartbeat_message) -> VehicleStatus:
     """A vehicle's HEARTBEAT as a :class:`VehicleStatus`."""
     base = int(msg.base_mode)
     custom = int(msg.custom_mode)
@@ -663,24 +666,24 @@ class WireCodec:
 
     @property
     def sysid(self) -> int:
-        return self.mav.srcSystem
+        return int(self.mav.srcSystem)
 
     @property
     def compid(self) -> int:
-        return self.mav.srcComponent
+        return int(self.mav.srcComponent)
 
-    def pack(self, msg, link_id: int | None = None) -> bytes:
+    def pack(self, msg: mavlink.MAVLink_message, link_id: int | None = None) -> bytes:
         """Frame ``msg`` in this codec's version with the next sequence number; with signing,
         signed on ``link_id`` (default: the signing's rule, ``LinkSigning.link_id_for``)."""
         buf = msg.pack(self.mav, force_mavlink1=self.version == 1)
-        if self.signer is not None:
+        if self.signing is not None and self.signer is not None:
             buf = self.signer.sign(buf, self.signing.link_id_for(msg) if link_id is None else link_id)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)
         return bytes(buf)
 
-    def parse(self, data: bytes) -> list:
+    def parse(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """All complete, valid messages in ``data`` (plus what was buffered before).
 
         With signing, only the frames the verifier accepts (correctly signed, or accepted
@@ -690,13 +693,13 @@ class WireCodec:
         msgs = self.parser.feed(data)
         if self.verifier is None:
             return msgs
-        kept = []
+        kept: list[mavlink.MAVLink_message] = []
         for msg in msgs:
             verdict = self.verifier.verify(msg.get_msgbuf())
             if not verdict.accepted:
                 continue
             msg.signing_verdict = verdict
-            if verdict.kind == "ok":
+            if verdict.kind == "ok" and self.signer is not None and verdict.timestamp is not None:
                 self.signer.observe(verdict.timestamp)  # spec: a newer incoming timestamp is ours
             kept.append(msg)
         return kept
@@ -707,7 +710,7 @@ class WireCodec:
             self.signer.close()
 
 
-def signing_verdict(msg) -> Verdict | None:
+def signing_verdict(msg: mavlink.MAVLink_message) -> Verdict | None:
     """The signing verdict of a message a signing :class:`WireCodec` accepted (``kind`` "ok":
     correctly signed; "unsigned_allowed": RADIO_STATUS), or None when nothing verified it."""
     return getattr(msg, "signing_verdict", None)
@@ -785,7 +788,7 @@ class FrameParser:
             return n
         return _HEADER_V1 + buf[i + 1] + 2
 
-    def _try_decode(self, i: int, n: int):
+    def _try_decode(self, i: int, n: int) -> tuple[mavlink.MAVLink_message | None, str | None]:
         """Decode buf[i:i+n]: (message, None) or (None, cause)."""
         buf = self.buf
         if buf[i] == _MAGIC_V2 and buf[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
@@ -823,7 +826,7 @@ class FrameParser:
         cands = [j for j in (j1, j2) if j >= 0]
         return min(cands) if cands else end
 
-    def feed(self, data: bytes) -> list:
+    def feed(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Append ``data``; return the valid messages completed by it, in order."""
         c = self.counters
         buf = self.buf
@@ -856,6 +859,7 @@ class FrameParser:
                 self._count_failure("truncated_frames", i, inside)
                 i = inside
                 continue
+            assert cause is not None  # _try_decode gives a message or a cause, never neither
             self._count_failure(cause, i, i + n)
             i = self._next_magic(i + 1, i + n)
         del buf[:i]

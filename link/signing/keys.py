@@ -35,7 +35,7 @@ def check_key(key) -> bytes:
     return bytes(key)
 
 
-def load_key_file(path) -> bytes:
+def load_key_file(path: str | os.PathLike[str]) -> bytes:
     """The 32-byte key in ``path``: 64 hex characters on one line (surrounding whitespace ok).
 
     Raises :class:`SigningKeyError`, naming the file and the problem, when the file is missing,
