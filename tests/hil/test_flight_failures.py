@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gcs.realtime_station import StationRecord
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.summary import flight_failures, summarise_station_view
 
 

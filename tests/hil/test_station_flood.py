@@ -13,7 +13,7 @@ import pytest
 
 from gcs import realtime_station as rs
 from hil.compose import station_config
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 
 OVERSIZE = 65_000  # the probe's datagrams
 SMALL = 1_500  # under MAX_DATAGRAM_BYTES: parsed (random bytes, no frame in them)

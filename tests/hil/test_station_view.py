@@ -12,7 +12,7 @@ import pytest
 from gcs.realtime_station import StationRecord
 from gcs.shape import shape_series, shape_targets
 from gcs.update_record import UpdateRecord
-from hil.fleet_file import load_fleet
+from hil.fleet import load_fleet
 from hil.summary import StationView, _min_separation, phase_table, summarise_station_view
 from link.loop import achieved_rate_hz, quantiles_s
 
