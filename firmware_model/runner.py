@@ -2,7 +2,7 @@
 
 This is the thin IO shell around the sans-IO cores (DESIGN "Sans-IO cores, thin runners"):
 
-- the loop ticks the fleet at its loop rate on ``time.monotonic()`` x ``speedup``
+- the loop ticks the vehicle batch at its loop rate on ``time.monotonic()`` x ``speedup``
   (``link.loop.SpeedupClock``): tick k is due at ``t0 + k dt / speedup``; until then the
   runner waits (``link.loop.wait``) on every transport, feeding the bytes that arrive to their
   vehicle's endpoint;
@@ -55,11 +55,11 @@ class RunnerParams:
 
 
 class RealtimeRunner:
-    """Drive ``fleet`` and its ``endpoints`` over ``transports`` in real time.
+    """Drive ``batch`` and its ``endpoints`` over ``transports`` in real time.
 
     Parameters
     ----------
-    fleet : firmware_model.vehicle.VehicleBatch
+    batch : firmware_model.vehicle.VehicleBatch
     endpoints : list of firmware_model.firmware.endpoint.VehicleEndpoint
         One per transport (usually one per vehicle of the fleet).
     transports : list of link.transports.Transport
@@ -70,7 +70,7 @@ class RealtimeRunner:
 
     def __init__(
         self,
-        fleet,
+        batch,
         endpoints,
         transports,
         params: RunnerParams | None = None,
@@ -85,12 +85,12 @@ class RealtimeRunner:
             )
         if not endpoints:
             raise ValueError("need at least one endpoint")
-        self.fleet = fleet
+        self.batch = batch
         self.endpoints = list(endpoints)
         self.transports = list(transports)
         self.params = params or RunnerParams()
         self.clock = clock
-        self.period_wall_s = fleet.dt_s / self.params.speedup
+        self.period_wall_s = batch.dt_s / self.params.speedup
         self.selector = open_selector(t.fileno() for t in self.transports)
         for ep, tr in zip(self.endpoints, self.transports):
             self.selector.register(tr.fileno(), selectors.EVENT_READ, (ep, tr))
@@ -106,7 +106,7 @@ class RealtimeRunner:
         # the truth side channel (firmware_model/world/truth_report.py): never the radio
         self.truth = truth
         self.truth_report = TruthReport([ep.sysid for ep in self.endpoints]) if truth is not None else None
-        self.truth_every = max(1, round(1.0 / (truth_rate_hz * fleet.dt_s)))
+        self.truth_every = max(1, round(1.0 / (truth_rate_hz * batch.dt_s)))
         self.ticks = 0
         self.rx_bytes = 0
         self.oversize_datagrams = 0  # larger than MAX_DATAGRAM_BYTES: dropped unparsed
@@ -138,7 +138,7 @@ class RealtimeRunner:
     # -- IO -----------------------------------------------------------------------------------
     def _serve(self, timeout_s: float) -> None:
         events = wait(self.selector, timeout_s)
-        now_s = self.fleet.time_s
+        now_s = self.batch.time_s
         for key, _mask in events:
             ep, tr = key.data
             datagram = getattr(tr, "datagram", False)
@@ -170,7 +170,7 @@ class RealtimeRunner:
         tr.peer = binding.source
 
     def _send(self) -> None:
-        now_s = self.fleet.time_s
+        now_s = self.batch.time_s
         for ep, tr in zip(self.endpoints, self.transports):
             out = ep.poll(now_s)
             if out:
@@ -190,7 +190,7 @@ class RealtimeRunner:
         """
         clock = self.clock
         mc = self.model_clock
-        dt = self.fleet.dt_s
+        dt = self.batch.dt_s
         end_ticks = None if duration_s is None else self.ticks + int(round(duration_s / dt))
         if start_wall_s is not None:
             while not self._stop and clock() < start_wall_s:
@@ -220,12 +220,12 @@ class RealtimeRunner:
                 self.startup_max_lateness_s = max(raw_late, self.startup_max_lateness_s or raw_late)
             late = mc.keep_pace(due_s, start)  # 0 after a slip: this tick is "on time"
             self.timing.started(start, max(late, 0.0))
-            self.fleet.tick()
+            self.batch.tick()
             self.ticks += 1
             k += 1
             self._send()
             if self.truth is not None and self.ticks % self.truth_every == 0:
-                self.truth.write(self.truth_report.frames(self.fleet, self.endpoints))
+                self.truth.write(self.truth_report.frames(self.batch, self.endpoints))
             self.timing.finished(clock() - start)
         self.wall_elapsed_s += clock() - t_begin
         return self.summary()
@@ -241,7 +241,7 @@ class RealtimeRunner:
         return {
             "vehicles": len(self.endpoints),
             "ticks": self.ticks,
-            "sim_time_s": float(self.fleet.time_s),
+            "sim_time_s": float(self.batch.time_s),
             "wall_time_s": float(self.wall_elapsed_s),
             "speedup": self.params.speedup,
             "period_wall_ms": self.period_wall_s * 1e3,

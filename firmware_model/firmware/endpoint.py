@@ -220,22 +220,22 @@ class EndpointParams:
 
 
 class VehicleEndpoint:
-    """MAVLink endpoint of vehicle ``index`` of ``fleet``, speaking as ``sysid``/compid 1.
+    """MAVLink endpoint of vehicle ``index`` of ``batch``, speaking as ``sysid``/compid 1.
 
     Parameters
     ----------
-    fleet : firmware_model.vehicle.VehicleBatch
+    batch : firmware_model.vehicle.VehicleBatch
         Uses ``setpoint``, ``set_setpoint``, ``latest_fix``, ``truth``, ``trim_speed_mps``,
         ``time_s`` and ``params.origin_lla``.
     index : int
-        The vehicle within the fleet.
+        The vehicle within the batch.
     sysid : int
         MAVLink system id, 1..250.
     mavlink_version : 1 or 2
         Wire version of what this endpoint sends (it parses both).
     params : EndpointParams
     now_s : float, optional
-        Start time (default ``fleet.time_s``).
+        Start time (default ``batch.time_s``).
     signing : link.signing.LinkSigning, optional
         The fleet's key: everything sent is signed, and only correctly signed frames are acted
         on (module docstring, "Signing").
@@ -263,7 +263,7 @@ class VehicleEndpoint:
 
     def __init__(
         self,
-        fleet,
+        batch,
         index: int,
         sysid: int,
         mavlink_version: int = 2,
@@ -275,9 +275,9 @@ class VehicleEndpoint:
             raise ValueError(
                 f"sysid must be an integer within {wire.SYSID_MIN}..{wire.SYSID_MAX}; got {sysid!r}"
             )
-        if not 0 <= index < fleet.n:
-            raise ValueError(f"index must be within 0..{fleet.n - 1}; got {index!r}")
-        self.fleet = fleet
+        if not 0 <= index < batch.n:
+            raise ValueError(f"index must be within 0..{batch.n - 1}; got {index!r}")
+        self.batch = batch
         self.index = index
         self.sysid = sysid
         self.params = p = params or EndpointParams()
@@ -286,18 +286,18 @@ class VehicleEndpoint:
             sysid, wire.VEHICLE_COMPID, mavlink_version, self.counters, signing=signing
         )
         self.mav = self.codec.mav
-        now = fleet.time_s if now_s is None else float(now_s)
+        now = batch.time_s if now_s is None else float(now_s)
         self.mode = ModeMachine(Mode[p.initial_mode], now)
-        fleet_params = getattr(fleet, "params", None)
-        origin_lla = p.origin_lla or tuple(getattr(fleet_params, "origin_lla", (0.0, 0.0, 0.0)))
-        avionics = getattr(fleet_params, "avionics", "ideal")
+        batch_params = getattr(batch, "params", None)
+        origin_lla = p.origin_lla or tuple(getattr(batch_params, "origin_lla", (0.0, 0.0, 0.0)))
+        avionics = getattr(batch_params, "avionics", "ideal")
         counters = self.counters
         self.outbox = Outbox(self.codec, counters, p.tx_queue_limit_bytes, p.tx_slot_period_s, now)
-        self.telemetry = Telemetry(self.codec, sysid, fleet, index, self.mode, origin_lla, avionics, counters)
-        self.streams = Streams(p, self.telemetry, self.outbox, fleet, index, now)
+        self.telemetry = Telemetry(self.codec, sysid, batch, index, self.mode, origin_lla, avionics, counters)
+        self.streams = Streams(p, self.telemetry, self.outbox, batch, index, now)
         self.parameters = ParameterService(self, self.outbox, counters, p.param_rate_hz, now)
         self.navigation = Navigation(
-            fleet,
+            batch,
             index,
             self.mode,
             self.outbox,
@@ -307,9 +307,9 @@ class VehicleEndpoint:
             p.loiter_radius_m,
             now,
         )
-        self.setpoints = SetpointIntake(fleet, index, self.mode, self.navigation, counters, now)
+        self.setpoints = SetpointIntake(batch, index, self.mode, self.navigation, counters, now)
         self.commands = Commands(
-            fleet, index, self.mode, self.navigation, self.streams, self.telemetry, self.outbox, counters
+            batch, index, self.mode, self.navigation, self.streams, self.telemetry, self.outbox, counters
         )
         self.last_gcs_heartbeat_s: float | None = None
         # HEARTBEATs from the ground station's sysid (255): what binds a udpin runner's peer

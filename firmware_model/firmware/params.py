@@ -122,7 +122,7 @@ class ParamSpec:
 
 # -- accessors of the vehicle objects (ep: firmware_model.firmware.endpoint.VehicleEndpoint) -----------------
 def _shaper(ep):
-    return ep.fleet.shaper
+    return ep.batch.shaper
 
 
 def _shaper_get(attr: str, scale: Callable[[float], float] = float):
@@ -210,7 +210,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         "Hz",
         0,
         2000,
-        lambda ep: ep.fleet.params.loop_rate_hz,
+        lambda ep: ep.batch.params.loop_rate_hz,
         None,
         "the servo is designed for the loop period; set at start (--loop-rate)",
     ),
@@ -323,7 +323,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         "ms",
         0,
         10000,
-        lambda ep: round(1000.0 / ep.fleet.params.gps_rate_hz),
+        lambda ep: round(1000.0 / ep.batch.params.gps_rate_hz),
         None,
         "the fleet's GPS fixes share one epoch grid; set at start (VehicleParams.gps_rate_hz)",
     ),

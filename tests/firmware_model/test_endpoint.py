@@ -25,33 +25,33 @@ class Gcs:
     """The ground side of an in-memory link to one endpoint, ticking the fleet itself."""
 
     def __init__(self, fleet, ep: VehicleEndpoint, version: int = 2) -> None:
-        self.fleet = fleet
+        self.batch = fleet
         self.ep = ep
         self.codec = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, version)
         self.mav = self.codec.mav
         self.rx: list = []  # (time_s, message)
 
     def send(self, msg) -> None:
-        self.ep.receive(self.codec.pack(msg), self.fleet.time_s)
+        self.ep.receive(self.codec.pack(msg), self.batch.time_s)
 
     def send_raw(self, data: bytes) -> None:
-        self.ep.receive(data, self.fleet.time_s)
+        self.ep.receive(data, self.batch.time_s)
 
     def run(self, duration_s: float, every_tick=None) -> list:
         """Tick the fleet for ``duration_s`` and poll the endpoint after each tick."""
         start = len(self.rx)
         self._poll()
-        for _ in range(int(round(duration_s / self.fleet.dt_s))):
+        for _ in range(int(round(duration_s / self.batch.dt_s))):
             if every_tick is not None:
-                every_tick(self.fleet.time_s)
-            self.fleet.tick()
+                every_tick(self.batch.time_s)
+            self.batch.tick()
             self._poll()
         return self.rx[start:]
 
     def _poll(self) -> None:
-        out = self.ep.poll(self.fleet.time_s)
+        out = self.ep.poll(self.batch.time_s)
         for m in self.codec.parse(out):
-            self.rx.append((self.fleet.time_s, m))
+            self.rx.append((self.batch.time_s, m))
 
     def of(self, kind: str, msgs=None) -> list:
         return [m for _, m in (self.rx if msgs is None else msgs) if m.get_type() == kind]
@@ -84,7 +84,7 @@ class Gcs:
         t = wire.airspeed_to_thrust(U) if thrust is None else thrust
         self.send(
             self.mav.set_attitude_target_encode(
-                int(self.fleet.time_s * 1000), target, 1, mask, list(q), 0, 0, 0, t
+                int(self.batch.time_s * 1000), target, 1, mask, list(q), 0, 0, 0, t
             )
         )
 

@@ -69,7 +69,7 @@ class Bench:
         gcs=(wire.GCS_SYSID, wire.GCS_COMPID),
         signing=None,
     ):
-        self.fleet = fleet
+        self.batch = fleet
         self.ep = VehicleEndpoint(fleet, index, SYSID, version, params, now_s=now_s, signing=signing)
         self.codec = wire.WireCodec(*gcs, version)
         self.mav = self.codec.mav
@@ -467,7 +467,7 @@ def test_command_int_is_a_command_too(design):
     ) and b.ep.guided
     assert b.ep.mode.since_s == 0.5
     (ack,) = command_int(0, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 15.0)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and b.fleet.setpoint(0)[0] == 15.0
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and b.batch.setpoint(0)[0] == 15.0
     assert b.ep.statustexts[-1] == (0.5, mavlink.MAV_SEVERITY_INFO, "Set airspeed 15 m/s")
     assert b.ep.counters["commands"] == 2
 
@@ -868,7 +868,7 @@ def test_thrust_body_set_without_the_extension(design):
         header[1:] + payload + bytes([mavlink.MAVLink_set_attitude_target_message.crc_extra])
     ).crc
     b2.ep.receive(header + payload + struct.pack("<H", crc), 0.0)
-    assert b2.fleet.setpoint(0)[0] == pytest.approx(wire.thrust_to_airspeed(0.25), abs=1e-5)
+    assert b2.batch.setpoint(0)[0] == pytest.approx(wire.thrust_to_airspeed(0.25), abs=1e-5)
 
 
 def ardupilot_bench(design):

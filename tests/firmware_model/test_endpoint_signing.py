@@ -37,29 +37,29 @@ class Link:
     """One signed vehicle, its signing ground codec and an attacker's unsigned codec."""
 
     def __init__(self, design, key: bytes = KEY) -> None:
-        self.fleet = VehicleBatch(
+        self.batch = VehicleBatch(
             [InitialCondition((0.0, 0.0, -100.0), math.radians(30.0))],
             VehicleParams(),
             rng=np.random.default_rng(1),
             design=design,
         )
-        self.clock = lambda: T0 + int(round(self.fleet.time_s * TICKS_PER_S))
-        self.ep = VehicleEndpoint(self.fleet, 0, SYSID, signing=LinkSigning(key, self.clock))
+        self.clock = lambda: T0 + int(round(self.batch.time_s * TICKS_PER_S))
+        self.ep = VehicleEndpoint(self.batch, 0, SYSID, signing=LinkSigning(key, self.clock))
         self.gcs = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=LinkSigning(KEY, self.clock))
         self.plain = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID)  # the attacker's: no key
         self.rx: list = []
 
     def send(self, frame: bytes) -> None:
-        self.ep.receive(frame, self.fleet.time_s)
+        self.ep.receive(frame, self.batch.time_s)
 
     def poll(self) -> list:
-        got = self.gcs.parse(self.ep.poll(self.fleet.time_s))
+        got = self.gcs.parse(self.ep.poll(self.batch.time_s))
         self.rx += got
         return got
 
     def tick(self, seconds: float) -> None:
-        for _ in range(int(round(seconds / self.fleet.dt_s))):
-            self.fleet.tick()
+        for _ in range(int(round(seconds / self.batch.dt_s))):
+            self.batch.tick()
             self.poll()
 
     def set_mode(self, codec, custom_mode: int) -> bytes:
@@ -83,7 +83,7 @@ class Link:
         q = wire.euler_to_quaternion(0.0, 0.0, math.radians(psi_deg))
         return codec.pack(
             codec.mav.set_attitude_target_encode(
-                int(self.fleet.time_s * 1000),
+                int(self.batch.time_s * 1000),
                 SYSID,
                 1,
                 wire.TYPEMASK_BODY_RATES_IGNORE,
@@ -145,7 +145,7 @@ def test_vehicle_frames_verify_under_pymavlink_and_pymavlink_signed_commands_act
     ).pack(ref)
     link.send(bytes(frame))
     assert link.ep.mode.state is Mode.GUIDED
-    out = link.ep.poll(link.fleet.time_s)
+    out = link.ep.poll(link.batch.time_s)
     rx = mavlink2.MAVLink(None, 255, 190)
     rx.robust_parsing = True
     rx.signing.secret_key = KEY
@@ -210,7 +210,7 @@ def test_state_changing_messages_are_refused_unless_correctly_signed(design, kin
         link.send(f)
     link.tick(0.5)
     assert link.ep.mode.state is Mode.GUIDED  # no CRUISE, RTL or LOITER
-    _U, _phi, _theta, psi = link.fleet.setpoint(0)
+    _U, _phi, _theta, psi = link.batch.setpoint(0)
     assert abs(psi) < math.radians(15)  # the heading the station set (0 or 10 deg), not 90
     assert link.ep.counters["setpoints_applied"] == before["setpoints_applied"]
     assert link.ep.counters["param_sets"] == before["param_sets"] and link.ep.failsafe_timeout_s == 2.0
@@ -241,7 +241,7 @@ def test_a_restarted_station_resumes_without_replays(design, tmp_path):
     link.send(link.set_mode(gcs1, wire.CUSTOM_MODE_GUIDED))
     for _ in range(50):
         link.send(link.setpoint(gcs1, 0.0))
-        link.fleet.tick()
+        link.batch.tick()
     # killed (no close), restarted with its clock 5 s behind
     back = lambda: link.clock() - 5 * TICKS_PER_S  # noqa: E731
     gcs2 = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, signing=LinkSigning(KEY, back, store_path=store))

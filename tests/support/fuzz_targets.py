@@ -263,13 +263,13 @@ class VehicleTarget:
         from firmware_model.vehicle import InitialCondition, VehicleBatch, VehicleParams
 
         self.rng = rng
-        self.fleet = VehicleBatch(
+        self.batch = VehicleBatch(
             [InitialCondition((0.0, 0.0, -100.0), 0.0)],
             VehicleParams(),
             rng=np.random.default_rng(int(rng.integers(2**32))),
             design=design,
         )
-        self.ep = VehicleEndpoint(self.fleet, 0, self.SYSID)
+        self.ep = VehicleEndpoint(self.batch, 0, self.SYSID)
         self.gcs = _ground_codec()
         self.inputs = 0
         self.rounds = 0
@@ -280,7 +280,7 @@ class VehicleTarget:
 
     def feed(self, data: bytes) -> None:
         self.inputs += 1
-        now = self.fleet.time_s
+        now = self.batch.time_s
         self.ep.receive(data, now)
         self.tx_bytes += len(self.ep.poll(now))
 
@@ -288,7 +288,7 @@ class VehicleTarget:
         """Valid traffic after the garbage: mode ACKed, setpoint applied, a fix sent."""
         self.rounds += 1
         g, m, s = self.gcs, self.gcs.mav, self.SYSID
-        now = self.fleet.time_s
+        now = self.batch.time_s
         heading = float(self.rng.uniform(-3.0, 3.0))
         q = wire.euler_to_quaternion(0.0, 0.0, heading)
         valid = (
@@ -336,14 +336,14 @@ class VehicleTarget:
             raise ServiceLost(f"vehicle: DO_SET_MODE GUIDED not ACKed ACCEPTED (got {acks})")
         if self.ep.counters["setpoints_applied"] != before + 1:
             raise ServiceLost("vehicle: a valid setpoint in GUIDED was not applied")
-        psi = self.fleet.setpoint(0)[3]
+        psi = self.batch.setpoint(0)[3]
         if abs(math.remainder(psi - heading, 2 * math.pi)) > 1e-5:
             raise ServiceLost(f"vehicle: heading setpoint {psi!r} is not the {heading!r} sent")
         fixes = 0
-        for _ in range(int(round(0.25 / self.fleet.dt_s))):
-            self.fleet.tick()
+        for _ in range(int(round(0.25 / self.batch.dt_s))):
+            self.batch.tick()
             fixes += sum(
-                x.get_type() == "GLOBAL_POSITION_INT" for x in self.gcs.parse(self.ep.poll(self.fleet.time_s))
+                x.get_type() == "GLOBAL_POSITION_INT" for x in self.gcs.parse(self.ep.poll(self.batch.time_s))
             )
         if not fixes:
             raise ServiceLost("vehicle: no GLOBAL_POSITION_INT sent in 0.25 s (5 Hz GPS)")
@@ -621,7 +621,7 @@ class FleetTarget:
     def __init__(self, rng: np.random.Generator, examples: Sequence[Path]) -> None:
         from hil import fleet
 
-        self.fleet = fleet
+        self.batch = fleet
         self.rng = rng
         self.examples = sorted(Path(p) for p in examples)
         if not self.examples:
@@ -643,13 +643,13 @@ class FleetTarget:
 
     def _load(self, data: bytes):
         self.path.write_bytes(data)
-        return self.fleet.load_fleet(self.path)
+        return self.batch.load_fleet(self.path)
 
     def feed(self, data: bytes) -> None:
         self.inputs += 1
         try:
             self._load(data)
-        except self.fleet.FleetError as exc:
+        except self.batch.FleetError as exc:
             text = str(exc)
             if "\n" in text or not text:
                 raise ServiceLost(f"fleet: the error is not one line: {text!r}") from None

@@ -32,12 +32,12 @@ from link.wire import mavlink
 
 
 class Commands:
-    """Runs the commands addressed to vehicle ``index`` of ``fleet`` (the endpoint has checked
+    """Runs the commands addressed to vehicle ``index`` of ``batch`` (the endpoint has checked
     the addressing) and acknowledges each.
 
     Parameters
     ----------
-    fleet, index : the vehicle (``setpoint``, ``set_setpoint``, ``trim_speed_mps``)
+    batch, index : the vehicle (``setpoint``, ``set_setpoint``, ``trim_speed_mps``)
     mode : ModeMachine
     navigation : Navigation
         Mode changes.
@@ -53,7 +53,7 @@ class Commands:
 
     def __init__(
         self,
-        fleet,
+        batch,
         index: int,
         mode: ModeMachine,
         navigation: Navigation,
@@ -62,7 +62,7 @@ class Commands:
         outbox: Outbox,
         counters: dict[str, int],
     ) -> None:
-        self.fleet = fleet
+        self.batch = batch
         self.index = index
         self.mode = mode
         self.navigation = navigation
@@ -147,11 +147,11 @@ class Commands:
         if speed_type != wire.SPEED_TYPE_AIRSPEED:
             return mavlink.MAV_RESULT_UNSUPPORTED, ()
         if speed == wire.SPEED_DEFAULT:
-            speed = self.fleet.trim_speed_mps
+            speed = self.batch.trim_speed_mps
         elif not wire.AIRSPEED_MIN_MPS <= speed <= wire.AIRSPEED_MAX_MPS:
             return mavlink.MAV_RESULT_FAILED, ()
-        _U, phi, theta, psi = self.fleet.setpoint(self.index)
-        self.fleet.set_setpoint(self.index, speed, phi, theta, psi)
+        _U, phi, theta, psi = self.batch.setpoint(self.index)
+        self.batch.set_setpoint(self.index, speed, phi, theta, psi)
         self.outbox.statustext(mavlink.MAV_SEVERITY_INFO, f"Set airspeed {int(speed)} m/s", now_s)
         return mavlink.MAV_RESULT_ACCEPTED, ()
 

@@ -39,7 +39,7 @@ FAILSAFE_ACTIONS = {
 
 
 class Navigation:
-    """Mode changes, the failsafe timer and LOITER / RTL for vehicle ``index`` of ``fleet``.
+    """Mode changes, the failsafe timer and LOITER / RTL for vehicle ``index`` of ``batch``.
 
     Its tunables are parameters (``params.py``, through the endpoint): ``failsafe_timeout_s``
     (FS_LONG_TIMEOUT), ``failsafe_action`` (FS_LONG_ACTN), ``loiter_radius_m`` (WP_LOITER_RAD),
@@ -47,7 +47,7 @@ class Navigation:
 
     Parameters
     ----------
-    fleet, index : the vehicle (``setpoint``, ``set_setpoint``, ``latest_fix``, ``trim_speed_mps``,
+    batch, index : the vehicle (``setpoint``, ``set_setpoint``, ``latest_fix``, ``trim_speed_mps``,
         ``shaper``)
     mode : ModeMachine
         The vehicle's mode, shared with the services that read it.
@@ -63,7 +63,7 @@ class Navigation:
 
     def __init__(
         self,
-        fleet,
+        batch,
         index: int,
         mode: ModeMachine,
         outbox: Outbox,
@@ -73,18 +73,18 @@ class Navigation:
         loiter_radius_m: float,
         now_s: float,
     ) -> None:
-        self.fleet = fleet
+        self.batch = batch
         self.index = index
         self.mode = mode
         self.outbox = outbox
         self.counters = counters
-        _U0, _phi0, theta0, psi0 = fleet.setpoint(index)
-        self.trim_theta_rad = theta0  # the fleet starts trimmed: its first pitch setpoint is trim
+        _U0, _phi0, theta0, psi0 = batch.setpoint(index)
+        self.trim_theta_rad = theta0  # the batch starts trimmed: its first pitch setpoint is trim
         self.last_psi_rad = psi0  # the last commanded heading: the wings-level failsafe keeps it
         self.failsafe_timeout_s = failsafe_timeout_s  # FS_LONG_TIMEOUT
         self.failsafe_action = failsafe_action  # FS_LONG_ACTN
         self.loiter_radius_m = loiter_radius_m  # WP_LOITER_RAD
-        self.cruise_speed_mps = fleet.trim_speed_mps  # AIRSPEED_CRUISE
+        self.cruise_speed_mps = batch.trim_speed_mps  # AIRSPEED_CRUISE
         self.nav: LoiterNavigator | None = None  # LOITER / RTL navigation, when flying one
         self._nav_height_m: float | None = None  # the height LOITER / RTL holds (where it was
         # entered; None: entered before any fix, the first fix's height is then held)
@@ -108,7 +108,7 @@ class Navigation:
                 now_s,
             )
             return mavlink.MAV_RESULT_DENIED
-        if event in (Event.SET_LOITER, Event.SET_RTL) and self.fleet.latest_fix(self.index) is None:
+        if event in (Event.SET_LOITER, Event.SET_RTL) and self.batch.latest_fix(self.index) is None:
             self.outbox.statustext(
                 mavlink.MAV_SEVERITY_WARNING, f"Mode {event.name[4:]} refused: no GPS fix", now_s
             )
@@ -148,7 +148,7 @@ class Navigation:
         timeout = f"Failsafe: no setpoint {self.failsafe_timeout_s:g}s"
         if new is Mode.FAILSAFE:  # FS_LONG_ACTN 0: wings level, last heading
             speed = self.cruise_speed_mps
-            self.fleet.set_setpoint(self.index, speed, 0.0, self.trim_theta_rad, self.last_psi_rad)
+            self.batch.set_setpoint(self.index, speed, 0.0, self.trim_theta_rad, self.last_psi_rad)
             hdg = math.degrees(self.last_psi_rad) % 360.0
             self.outbox.statustext(
                 mavlink.MAV_SEVERITY_CRITICAL, f"{timeout}, hdg {hdg:03.0f} {speed:g}m/s", now_s
@@ -160,7 +160,7 @@ class Navigation:
     # -- LOITER / RTL (loiter.py) ---------------------------------------------------------------
     def _position_now(self, now_s: float):
         """The firmware's position (NED m) and ground speed, its latest fix dead-reckoned to now."""
-        fix = self.fleet.latest_fix(self.index)
+        fix = self.batch.latest_fix(self.index)
         if fix is None:
             return None
         return fix.pos_ned_m + fix.vel_ned_mps * max(0.0, now_s - fix.time_s), fix.ground_speed_mps
@@ -179,7 +179,7 @@ class Navigation:
             centre = (0.0, 0.0) if self.mode.state is Mode.RTL else (float(pos[0]), float(pos[1]))
             self._nav_height_m = -float(pos[2])
         self.nav = LoiterNavigator(
-            LoiterTarget(centre, self.loiter_radius_m), self.fleet.shaper.p.k_psi_per_s, now_s
+            LoiterTarget(centre, self.loiter_radius_m), self.batch.shaper.p.k_psi_per_s, now_s
         )
 
     def _poll_navigation(self, now_s: float) -> None:
@@ -195,4 +195,4 @@ class Navigation:
         if psi is None:
             return
         theta = height_hold_pitch(self._nav_height_m, -float(pos[2]), self.trim_theta_rad)
-        self.fleet.set_setpoint(self.index, self.cruise_speed_mps, 0.0, theta, psi)
+        self.batch.set_setpoint(self.index, self.cruise_speed_mps, 0.0, theta, psi)

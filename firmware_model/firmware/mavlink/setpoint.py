@@ -19,22 +19,22 @@ from firmware_model.firmware.mode import ACCEPTS_SETPOINTS, Event, ModeMachine
 from link import wire
 
 
-def command_profile(fleet, index: int) -> str:
+def command_profile(batch, index: int) -> str:
     """Vehicle ``index``'s command profile (``VehicleBatch.command_profiles``; "paper" for a
-    fleet that has none)."""
-    profiles = getattr(fleet, "command_profiles", None)
+    batch that has none)."""
+    profiles = getattr(batch, "command_profiles", None)
     return profiles[index] if profiles else "paper"
 
 
 class SetpointIntake:
-    """Takes SET_ATTITUDE_TARGET for vehicle ``index`` of ``fleet``.
+    """Takes SET_ATTITUDE_TARGET for vehicle ``index`` of ``batch``.
 
     ``last_latency_s``: from the latest applied setpoint's ``time_boot_ms`` to the tick that
     uses it (its latency when the two clocks agree, as on the bench); None before the first.
 
     Parameters
     ----------
-    fleet, index : the vehicle (``setpoint``, ``set_setpoint``, ``set_forced_throttle``, ``dt_s``,
+    batch, index : the vehicle (``setpoint``, ``set_setpoint``, ``set_forced_throttle``, ``dt_s``,
         ``command_profiles``)
     mode : ModeMachine
         Refused setpoints are fired at it too (a legal no-op).
@@ -49,14 +49,14 @@ class SetpointIntake:
 
     def __init__(
         self,
-        fleet,
+        batch,
         index: int,
         mode: ModeMachine,
         navigation: Navigation,
         counters: dict[str, int],
         now_s: float,
     ) -> None:
-        self.fleet = fleet
+        self.batch = batch
         self.index = index
         self.mode = mode
         self.navigation = navigation
@@ -71,7 +71,7 @@ class SetpointIntake:
             return
         sp = wire.Setpoint.from_msg(msg)
         self._sent_s = sp.time_s  # the sender's clock (the bench shares it)
-        if command_profile(self.fleet, self.index) == "ardupilot":
+        if command_profile(self.batch, self.index) == "ardupilot":
             self._take_ardupilot(sp, now_s)
         else:
             self._take_paper(sp, now_s)
@@ -81,7 +81,7 @@ class SetpointIntake:
         if not (sp.uses_attitude or sp.uses_thrust):
             self.counters["empty_setpoints"] += 1
             return
-        U, phi, theta, psi = self.fleet.setpoint(self.index)
+        U, phi, theta, psi = self.batch.setpoint(self.index)
         try:
             if sp.uses_attitude:
                 phi, theta, psi = sp.euler_rad()
@@ -95,7 +95,7 @@ class SetpointIntake:
         except ValueError:
             self.counters["bad_setpoints"] += 1
             return
-        self.fleet.set_setpoint(self.index, U, phi, theta, psi)
+        self.batch.set_setpoint(self.index, U, phi, theta, psi)
         self._taken(psi, now_s)
 
     def _take_ardupilot(self, sp: wire.Setpoint, now_s: float) -> None:
@@ -108,7 +108,7 @@ class SetpointIntake:
         if not (axes.roll or axes.pitch or axes.yaw or axes.throttle):
             self.counters["empty_setpoints"] += 1
             return
-        U, phi, theta, psi = self.fleet.setpoint(self.index)
+        U, phi, theta, psi = self.batch.setpoint(self.index)
         try:
             if axes.roll or axes.pitch or axes.yaw:
                 q_phi, q_theta, q_psi = sp.euler_rad()
@@ -122,14 +122,14 @@ class SetpointIntake:
         except ValueError:
             self.counters["bad_setpoints"] += 1
             return
-        self.fleet.set_setpoint(self.index, U, phi, theta, psi)
+        self.batch.set_setpoint(self.index, U, phi, theta, psi)
         if axes.throttle:
-            self.fleet.set_forced_throttle(self.index, throttle, now_s)
+            self.batch.set_forced_throttle(self.index, throttle, now_s)
         self._taken(psi, now_s)
 
     def _taken(self, psi: float, now_s: float) -> None:
         """A valid setpoint was applied (either profile)."""
         self.counters["setpoints_applied"] += 1
         # from the setpoint's time_boot_ms to its use: its latency when the two clocks agree
-        self.last_latency_s = now_s + self.fleet.dt_s - self._sent_s  # used by the next tick
+        self.last_latency_s = now_s + self.batch.dt_s - self._sent_s  # used by the next tick
         self.navigation.setpoint_taken(psi, now_s)

@@ -34,7 +34,7 @@ def interval(rate_hz: float, per_fix: bool) -> float | None:
 
 
 class Streams:
-    """The periodic messages of vehicle ``index`` of ``fleet``.
+    """The periodic messages of vehicle ``index`` of ``batch``.
 
     An interval per stream: None off, 0.0 one per new fix (position only), else seconds.
 
@@ -47,20 +47,20 @@ class Streams:
         Builds the messages.
     outbox : Outbox
         Where they go.
-    fleet, index : the vehicle (``n``, ``time_s``, ``latest_fix``, ``latest_fixes``, ``truth_fix``)
+    batch, index : the vehicle (``n``, ``time_s``, ``latest_fix``, ``latest_fixes``, ``truth_fix``)
     now_s : float
         Start time.
     """
 
-    def __init__(self, params, telemetry: Telemetry, outbox: Outbox, fleet, index: int, now_s: float):
+    def __init__(self, params, telemetry: Telemetry, outbox: Outbox, batch, index: int, now_s: float):
         self.params = p = params
         self.telemetry = telemetry
         self.outbox = outbox
-        self.fleet = fleet
+        self.batch = batch
         self.index = index
         # Vehicle 0 sends its first HEARTBEAT at once; the others are spread over the first
         # period unless the schedule is slotted (EndpointParams.heartbeat_stagger).
-        stagger = index / fleet.n if p.heartbeat_stagger else 0.0
+        stagger = index / batch.n if p.heartbeat_stagger else 0.0
         self._next_heartbeat_s = now_s + stagger / p.heartbeat_rate_hz
         self._intervals_s: dict[int, float | None] = {
             MSG_GLOBAL_POSITION_INT: interval(p.position_rate_hz, per_fix=True),
@@ -70,7 +70,7 @@ class Streams:
         self._next_due_s: dict[int, float] = {
             MSG_GLOBAL_POSITION_INT: now_s,
             MSG_ATTITUDE: now_s,
-            MSG_SYS_STATUS: now_s + (index / fleet.n) / max(p.sys_status_rate_hz, 1.0),
+            MSG_SYS_STATUS: now_s + (index / batch.n) / max(p.sys_status_rate_hz, 1.0),
         }
         self._last_fix_seq = None
 
@@ -88,7 +88,7 @@ class Streams:
             self._intervals_s[msg_id] = None
         else:
             self._intervals_s[msg_id] = 0.0 if rate_hz == 0 else 1.0 / rate_hz
-        self._next_due_s[msg_id] = self.fleet.time_s
+        self._next_due_s[msg_id] = self.batch.time_s
 
     def set_message_interval(self, msg_id: float, interval_us: float, now_s: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL (param1 message id, param2 us: -1 off, 0 default): its result."""
@@ -136,19 +136,19 @@ class Streams:
         if interval_s is None:
             return
         if interval_s == 0.0:  # one per new fix
-            batch = getattr(self.fleet, "latest_fixes", None)  # cheap check before building a fix
-            if batch is not None and batch.fix_seq == self._last_fix_seq:
+            fixes = getattr(self.batch, "latest_fixes", None)  # cheap check before building a fix
+            if fixes is not None and fixes.fix_seq == self._last_fix_seq:
                 return
-            fix = self.fleet.latest_fix(self.index)
+            fix = self.batch.latest_fix(self.index)
             if fix is not None and fix.fix_seq != self._last_fix_seq:
                 self._last_fix_seq = fix.fix_seq
                 self.outbox.send(self.telemetry.global_position(fix))
             return
         if now_s + EPS_S >= self._next_due_s[MSG_GLOBAL_POSITION_INT]:
             if self.params.position_source == "truth":
-                fix = self.fleet.truth_fix(self.index)
+                fix = self.batch.truth_fix(self.index)
             else:
-                fix = self.fleet.latest_fix(self.index)
+                fix = self.batch.latest_fix(self.index)
             due = next_due(self._next_due_s[MSG_GLOBAL_POSITION_INT], interval_s, now_s)
             if fix is None:
                 return

@@ -49,7 +49,7 @@ class Telemetry:
     codec : link.wire.WireCodec
         Its ``mav`` encodes; its ``version`` decides AUTOPILOT_VERSION's MAVLINK2 capability.
     sysid : int
-    fleet, index : the vehicle (``truth``, ``latest_fix``)
+    batch, index : the vehicle (``truth``, ``latest_fix``)
     mode : ModeMachine
         The vehicle's mode, shared with the services that change it.
     origin_lla : (lat deg, lon deg, alt m)
@@ -64,7 +64,7 @@ class Telemetry:
         self,
         codec,
         sysid: int,
-        fleet,
+        batch,
         index: int,
         mode: ModeMachine,
         origin_lla: tuple[float, float, float],
@@ -74,7 +74,7 @@ class Telemetry:
         self.codec = codec
         self.mav = codec.mav
         self.sysid = sysid
-        self.fleet = fleet
+        self.batch = batch
         self.index = index
         self.mode = mode
         self.origin_lla = origin_lla
@@ -96,7 +96,7 @@ class Telemetry:
         return self.mav.heartbeat_encode(**self.heartbeat_fields())
 
     def attitude(self, now_s: float):
-        t = self.fleet.truth
+        t = self.batch.truth
         phi, theta, psi = (float(v) for v in t.euler_rad[self.index])
         p, q, r = (float(v) for v in t.body_rates_rps[self.index])
         psi = math.atan2(math.sin(psi), math.cos(psi))
@@ -142,7 +142,7 @@ class Telemetry:
         )
 
     def sys_status(self, now_s: float):
-        fix = self.fleet.latest_fix(self.index)
+        fix = self.batch.latest_fix(self.index)
         gps_ok = fix is not None and now_s - fix.time_s <= GPS_STALE_S
         return sys_status_encode(
             self.mav, self.avionics, gps_ok, self.mode.navigating, bool(self.arming_check), self.counters
@@ -159,7 +159,7 @@ class Telemetry:
         if msg_id == MSG_ATTITUDE:
             return self.attitude(now_s)
         if msg_id == MSG_GLOBAL_POSITION_INT:
-            fix = self.fleet.latest_fix(self.index)
+            fix = self.batch.latest_fix(self.index)
             return None if fix is None else self.global_position(fix)
         if msg_id == MSG_SYS_STATUS:
             return self.sys_status(now_s)
