@@ -39,8 +39,9 @@ that decorator is the identity, so the code mutmut mutates is the code that runs
 kernel called from another module's kernel is still called. Tests that start a subprocess (the
 e2e suite) import the original source, not the mutant, so they are not selected.
 
-The order puts ``link/wire.py`` and ``firmware_model/firmware/endpoint.py`` last: other engineers edit
-them, and each run copies the source as it is when that module's turn comes.
+The order puts ``link/wire.py``, ``firmware_model/firmware/endpoint.py`` and the endpoint's services
+(``firmware_model/firmware/mavlink/*.py``) last: other engineers edit them, and each run copies the
+source as it is when that module's turn comes.
 """
 
 from __future__ import annotations
@@ -61,6 +62,31 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = Path("out/mutation")
 RECORD = Path("docs/generated/mutation-scores.json")
 SNIPPET = Path("docs/generated/mutation.md")
+
+# The tests of the vehicle's MAVLink endpoint and of its services (firmware_model/firmware/mavlink/).
+_ENDPOINT_TESTS = (
+    "tests/firmware_model/test_endpoint.py",
+    "tests/firmware_model/test_endpoint_edges.py",
+    "tests/firmware_model/test_endpoint_signing.py",
+    "tests/firmware_model/test_ardupilot_profile.py",
+    "tests/firmware_model/test_mode.py",
+    "tests/firmware_model/test_loiter.py",
+    "tests/firmware_model/test_gps_dropout.py",
+    "tests/firmware_model/test_params.py",
+    "tests/firmware_model/test_sys_status.py",
+)
+# The services the endpoint dispatches to, one mutation run each (endpoint.py alone is the
+# dispatch: the services hold the protocol logic).
+_ENDPOINT_SERVICES = (
+    "commands",
+    "navigation",
+    "outbox",
+    "parameters",
+    "setpoint",
+    "streams",
+    "telemetry",
+    "timing",
+)
 
 # module -> the tests that exercise it in-process (a superset is harmless: mutmut narrows each
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
@@ -86,6 +112,14 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/firmware_model/test_loiter.py",
         "tests/firmware_model/test_endpoint.py",
     ),
+    # the one table-driven state machine both mode.py (vehicle modes) and modem.py (the radio)
+    # run on: its own tests, and the two machines' tests, which drive it through their tables
+    "link/state_table.py": (
+        "tests/link/test_state_table.py",
+        "tests/firmware_model/test_mode.py",
+        "tests/link/test_modem_edges.py",
+        "tests/link/test_radio_model.py",
+    ),
     "link/radio/channel.py": (
         "tests/link/test_channel_rules.py",
         "tests/link/test_channel_accounting.py",
@@ -109,14 +143,10 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_signing_per_vehicle.py",
         "tests/link/test_wire_edges.py",
     ),
-    "firmware_model/firmware/endpoint.py": (
-        "tests/firmware_model/test_endpoint.py",
-        "tests/firmware_model/test_ardupilot_profile.py",
-        "tests/firmware_model/test_mode.py",
-        "tests/firmware_model/test_loiter.py",
-        "tests/firmware_model/test_gps_dropout.py",
-        "tests/firmware_model/test_endpoint_edges.py",
-    ),
+    # the vehicle's MAVLink endpoint: a dispatcher over its services in firmware/mavlink/, each
+    # exercised through the endpoint (real frames in, real frames out) by the same tests
+    "firmware_model/firmware/endpoint.py": _ENDPOINT_TESTS,
+    **{f"firmware_model/firmware/mavlink/{name}.py": _ENDPOINT_TESTS for name in _ENDPOINT_SERVICES},
 }
 
 STATUS_KILLED = ("killed", "timeout")
