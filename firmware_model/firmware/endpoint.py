@@ -222,6 +222,12 @@ class EndpointParams:
 class VehicleEndpoint:
     """MAVLink endpoint of vehicle ``index`` of ``batch``, speaking as ``sysid``/compid 1.
 
+    The services (``firmware/mavlink/``) are its attributes ``outbox``, ``telemetry``,
+    ``streams``, ``parameters``, ``navigation``, ``setpoints`` and ``commands``; the vehicle's
+    state they share is ``mode`` and ``counters``. The tunables the parameter table reads and
+    writes, and the state logs read, are the endpoint's attributes as before, kept by the
+    service that uses them (``_Delegated``).
+
     Parameters
     ----------
     batch : firmware_model.vehicle.VehicleBatch
@@ -239,12 +245,6 @@ class VehicleEndpoint:
     signing : link.signing.LinkSigning, optional
         The fleet's key: everything sent is signed, and only correctly signed frames are acted
         on (module docstring, "Signing").
-
-    The services (``firmware/mavlink/``) are its attributes ``outbox``, ``telemetry``,
-    ``streams``, ``parameters``, ``navigation``, ``setpoints`` and ``commands``; the vehicle's
-    state they share is ``mode`` and ``counters``. The tunables the parameter table reads and
-    writes, and the state logs read, are the endpoint's attributes as before, kept by the
-    service that uses them (``_Delegated``).
     """
 
     # the parameter table's tunables (params.py)
