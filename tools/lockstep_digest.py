@@ -1,6 +1,7 @@
 """Lockstep summaries of every example fleet, to the last digit: a guard for refactors.
 
-    .venv/bin/python tools/lockstep_digest.py --write out/digest.json     # before a change
+    .venv/bin/python tools/lockstep_digest.py --write out/digest.json     # before a change (or the record,
+    #   tools/data/lockstep-digest-seed1.json, written before the restructuring)
     .venv/bin/python tools/lockstep_digest.py --compare out/digest.json   # after it
 
 Flies each fleet file in ``examples/`` (and the embedded default) in lockstep at one seed
