@@ -134,6 +134,23 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_channel_faults.py",
         "tests/link/test_modem_edges.py",
     ),
+    # the modem's host UART and packetiser, split out of modem.py: the same tests drive them
+    "link/radio/host_uart.py": (
+        "tests/link/test_radio_model.py",
+        "tests/link/test_channel_rules.py",
+        "tests/link/test_framing.py",
+        "tests/link/test_modem_faults.py",
+        "tests/link/test_channel_faults.py",
+        "tests/link/test_modem_edges.py",
+    ),
+    "link/radio/packetiser.py": (
+        "tests/link/test_radio_model.py",
+        "tests/link/test_channel_rules.py",
+        "tests/link/test_framing.py",
+        "tests/link/test_modem_faults.py",
+        "tests/link/test_channel_faults.py",
+        "tests/link/test_modem_edges.py",
+    ),
     # edited concurrently by other engineers: run last (module docstring)
     "link/wire.py": (
         "tests/link/test_wire.py",

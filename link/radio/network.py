@@ -130,7 +130,7 @@ class RadioNetwork:
             data = m.poll_out(now_s)
             if data:
                 out.append((m.name, data))
-            if not m._out:
+            if not m.host_out.chunks:
                 self._out_active.discard(i)
         return out
 

@@ -456,7 +456,7 @@ def test_a_frame_with_a_lost_fragment_is_never_counted_and_leaves_no_state(frame
     st = net.stats()["radios"]["A"]
     assert st["drops"]["outage"] == len(lost) and st["packets_received"] == n - len(lost)
     assert _latency(net, "A", "GLOBAL_POSITION_INT")["count"] == 0
-    assert not net.modem("A")._frags  # the reassembly table is empty again: bounded memory
+    assert not net.modem("A").host_out.frags  # the reassembly table is empty again: bounded memory
 
 
 # ------------------------------------------------------------------ air -> host

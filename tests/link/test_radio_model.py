@@ -158,8 +158,8 @@ def test_overload_with_rtscts_holds_the_host_and_stays_bounded(frames):
     assert max(depths) <= p.host_queue_bytes + p.modem_buffer_bytes
     m = net.modem("gcs")
     # every offered byte is accounted for: accepted by the modem, still queued in the host, or dropped
-    assert st["bytes_offered"] == st["bytes_accepted"] + st["drops"]["host_overflow"] + len(m._backlog)
-    assert len(net.modem("A")._out) <= 4  # receiver side drains: no unbounded list
+    assert st["bytes_offered"] == st["bytes_accepted"] + st["drops"]["host_overflow"] + len(m.host_in.backlog)
+    assert len(net.modem("A").host_out.chunks) <= 4  # receiver side drains: no unbounded list
 
 
 def test_overload_without_rtscts_drops_in_the_modem(frames):
@@ -175,7 +175,7 @@ def test_overload_without_rtscts_drops_in_the_modem(frames):
     st = net.stats()["radios"]["gcs"]
     m = net.modem("gcs")
     assert st["drops"]["overflow"] > 0 and st["cts_deasserts"] == 0
-    assert len(m._buf) <= p.modem_buffer_bytes
+    assert len(m.host_in.buf) <= p.modem_buffer_bytes
     # every offered byte is accounted for: on air, queued, or dropped
     assert (
         st["bytes_offered"]
