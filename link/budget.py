@@ -34,8 +34,6 @@ Traffic model (stated in every report):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from pymavlink.dialects.v10 import common as mavlink1
 
 from link.budget_analytic import (
@@ -68,7 +66,7 @@ from link.budget_config import (
     message_class,
     with_radio,
 )
-from link.budget_report import format_report
+from link.budget_report import BudgetReport, format_report
 from link.budget_simulate import MAX_SIMULATED_WRITES, PHASES, sample_frame, simulate, simulated_writes
 from link.radio import analytic
 
@@ -106,61 +104,6 @@ __all__ = [
     "utilisation",
     "with_radio",
 ]
-
-
-@dataclass
-class BudgetReport:
-    cfg: BudgetConfig
-    sizes: dict[str, dict]
-    per_radio: list[dict]
-    utilisation: float
-    utilisation_zero_overhead: float
-    physical_limit_hz: float
-    max_rate_zero_overhead_hz: float
-    max_rate_hz: float
-    max_rate_design_hz: float
-    max_vehicles: int
-    max_vehicles_design: int
-    latency: dict[str, dict]
-    verdict: str
-    headroom: float
-    simulation: dict | None = None
-
-    def to_dict(self) -> dict:
-        d = {
-            k: getattr(self, k)
-            for k in (
-                "sizes",
-                "per_radio",
-                "utilisation",
-                "utilisation_zero_overhead",
-                "physical_limit_hz",
-                "max_rate_zero_overhead_hz",
-                "max_rate_hz",
-                "max_rate_design_hz",
-                "max_vehicles",
-                "max_vehicles_design",
-                "latency",
-                "verdict",
-                "headroom",
-                "simulation",
-            )
-        }
-        c = self.cfg
-        d["inputs"] = {
-            "n_vehicles": c.n_vehicles,
-            "guidance_rate_hz": c.guidance_rate_hz,
-            "mavlink_version": c.mavlink_version,
-            "signing": c.signing,
-            "mavlink_extensions": c.mavlink_extensions,
-            "max_utilisation": c.max_utilisation,
-            "uplink": c.uplink,
-            "downlink": c.downlink,
-            "ground": c.ground,
-            "air_bps": c.radio.air_bps,
-            "fec": c.radio.fec,
-        }
-        return d
 
 
 def compute(cfg: BudgetConfig) -> BudgetReport:

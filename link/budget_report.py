@@ -1,4 +1,5 @@
-"""The link budget as readable text: :func:`format_report` of a ``link.budget.BudgetReport``.
+"""The link budget's result: :class:`BudgetReport` (what ``link.budget.compute`` finds) and its
+readable text, :func:`format_report`.
 
 Part of the bandwidth/latency budget of the paper's link: 429 MHz MU-2 radios, 4800 bps 2FSK, half duplex, one channel for the fleet: the inputs, the wire sizes, the traffic per
 radio, the utilisation and the largest guidance rate and fleet, the latency per message type,
@@ -7,13 +8,66 @@ the emulator check when run, and the verdict; its tables laid out by rich (``lin
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 from link.budget_analytic import guidance_bytes_per_vehicle
+from link.budget_config import BudgetConfig
 from link.text_table import text_table
 
-if TYPE_CHECKING:
-    from link.budget import BudgetReport
+
+@dataclass
+class BudgetReport:
+    cfg: BudgetConfig
+    sizes: dict[str, dict]
+    per_radio: list[dict]
+    utilisation: float
+    utilisation_zero_overhead: float
+    physical_limit_hz: float
+    max_rate_zero_overhead_hz: float
+    max_rate_hz: float
+    max_rate_design_hz: float
+    max_vehicles: int
+    max_vehicles_design: int
+    latency: dict[str, dict]
+    verdict: str
+    headroom: float
+    simulation: dict | None = None
+
+    def to_dict(self) -> dict:
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "sizes",
+                "per_radio",
+                "utilisation",
+                "utilisation_zero_overhead",
+                "physical_limit_hz",
+                "max_rate_zero_overhead_hz",
+                "max_rate_hz",
+                "max_rate_design_hz",
+                "max_vehicles",
+                "max_vehicles_design",
+                "latency",
+                "verdict",
+                "headroom",
+                "simulation",
+            )
+        }
+        c = self.cfg
+        d["inputs"] = {
+            "n_vehicles": c.n_vehicles,
+            "guidance_rate_hz": c.guidance_rate_hz,
+            "mavlink_version": c.mavlink_version,
+            "signing": c.signing,
+            "mavlink_extensions": c.mavlink_extensions,
+            "max_utilisation": c.max_utilisation,
+            "uplink": c.uplink,
+            "downlink": c.downlink,
+            "ground": c.ground,
+            "air_bps": c.radio.air_bps,
+            "fec": c.radio.fec,
+        }
+        return d
 
 
 def format_report(rep: BudgetReport) -> str:
