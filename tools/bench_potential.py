@@ -35,8 +35,9 @@ import tracemalloc
 
 import numpy as np
 
-from gcs import potential as P
-from gcs.potential import Pattern, velocity_field
+from gcs.potential import Pattern, cutoff_error_bound, velocity_field
+from gcs.potential import field as F
+from gcs.potential import repulsion as R
 
 PAPER = Pattern(C_h=2.0, C_e=1.0, L_e=1.0, C_r=2.0, L_r=2.0, mu=0.0, rho_d=5.0, T=(1.0, 0.0),
                 euler_deg=(0.0, 0.0, 0.0), speed_mps=12.5)  # fmt: skip
@@ -78,20 +79,20 @@ def interior_neighbours(spacing_m: float, cutoff_m: float) -> int:
 def mean_neighbours(pos: np.ndarray, cutoff_m: float) -> float:
     if len(pos) < 2:
         return 0.0
-    i, _, _, _ = P._neighbour_pairs(pos, cutoff_m)
+    i, _, _, _ = R._neighbour_pairs(pos, cutoff_m)
     return 2.0 * i.size / len(pos)
 
 
 def numpy_exact_velocity(pos: np.ndarray, p: Pattern) -> np.ndarray:
     """velocity_field's vectorised exact path, forced (for comparison at small n)."""
-    v = P._attractive_gradient(pos, p)
-    v += P._repulsion_exact(pos, p.C_r, p.L_r, False, True)[1]
+    v = F._attractive_gradient(pos, p)
+    v += R._repulsion_exact(pos, p.C_r, p.L_r, False, True)[1]
     return p._derived.drift - v
 
 
 def numpy_cutoff_velocity(pos: np.ndarray, p: Pattern) -> np.ndarray:
-    v = P._attractive_gradient(pos, p)
-    v += P._repulsion_cutoff(pos, p.C_r, p.L_r, p._derived.cutoff_m, False, True)[1]
+    v = F._attractive_gradient(pos, p)
+    v += R._repulsion_cutoff(pos, p.C_r, p.L_r, p._derived.cutoff_m, False, True)[1]
     return p._derived.drift - v
 
 
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         pos = grid_positions(n, 9.0)
         row = []
         if n <= 32:
-            row.append(time_call(lambda: P._velocity_scalar(pos, p), min_time_s=min_time / 2, runs=3)[0])
+            row.append(time_call(lambda: F._velocity_scalar(pos, p), min_time_s=min_time / 2, runs=3)[0])
         else:
             row.append(float("nan"))
         row.append(time_call(lambda: numpy_exact_velocity(pos, p), min_time_s=min_time / 2, runs=3)[0])
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         cells = [f"{t * 1e6:10.0f}us" if t == t else f"{'-':>12}" for t in row]
         print(f"  {n:>5} " + " ".join(cells))
     print(
-        f"  in use: plain-float for n <= {P._SCALAR_MAX_N}, exact numpy for n <= {p.all_pairs_max_n}, KD cutoff above"
+        f"  in use: plain-float for n <= {F._SCALAR_MAX_N}, exact numpy for n <= {p.all_pairs_max_n}, KD cutoff above"
     )
 
     # 3. scaling ----------------------------------------------------------------------------
@@ -188,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     medians = {}
     for n in ns:
         pos = grid_positions(n, spacing)
-        path = "plain-float" if n <= P._SCALAR_MAX_N else "exact" if n <= p.all_pairs_max_n else "KD cutoff"
+        path = "plain-float" if n <= F._SCALAR_MAX_N else "exact" if n <= p.all_pairs_max_n else "KD cutoff"
         med, mn = time_call(lambda: velocity_field(pos, p), min_time_s=min_time, runs=runs)
         medians[n] = med
         print(f"  {n:>6} {path:>12} {mean_neighbours(pos, rc):>10.1f} {med * 1e3:>8.3f}ms {mn * 1e3:>8.3f}ms")
@@ -208,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     med_e, mn_e = time_call(lambda: velocity_field(pos, exact_p), min_time_s=min_time, runs=max(3, runs // 2))
     med_c, mn_c = time_call(lambda: velocity_field(pos, p), min_time_s=min_time, runs=runs)
     err = np.linalg.norm(velocity_field(pos, exact_p) - velocity_field(pos, p), axis=1)
-    bound = P.cutoff_error_bound(pos, p)
+    bound = cutoff_error_bound(pos, p)
     print("\n[4] n = 1000, same grid: exact all-pairs vs cutoff")
     print(f"  exact all-pairs : {med_e * 1e3:8.2f} ms ({mn_e * 1e3:.2f})")
     print(f"  KD-tree cutoff  : {med_c * 1e3:8.2f} ms ({mn_c * 1e3:.2f})   speed-up {med_e / med_c:.1f}x")

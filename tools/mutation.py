@@ -91,7 +91,25 @@ _ENDPOINT_SERVICES = (
 # module -> the tests that exercise it in-process (a superset is harmless: mutmut narrows each
 # mutant to the tests that executed its function; a smaller set makes the stats run shorter).
 MODULES: dict[str, tuple[str, ...]] = {
-    "gcs/potential.py": (
+    "gcs/potential/pattern.py": (
+        "tests/gcs/test_potential.py",
+        "tests/gcs/test_potential_edges.py",
+        "tests/gcs/test_potential_survivors.py",
+        "tests/gcs/test_field_analysis.py",
+    ),
+    "gcs/potential/steering.py": (
+        "tests/gcs/test_potential.py",
+        "tests/gcs/test_potential_edges.py",
+        "tests/gcs/test_potential_survivors.py",
+        "tests/gcs/test_field_analysis.py",
+    ),
+    "gcs/potential/repulsion.py": (
+        "tests/gcs/test_potential.py",
+        "tests/gcs/test_potential_edges.py",
+        "tests/gcs/test_potential_survivors.py",
+        "tests/gcs/test_field_analysis.py",
+    ),
+    "gcs/potential/field.py": (
         "tests/gcs/test_potential.py",
         "tests/gcs/test_potential_edges.py",
         "tests/gcs/test_potential_survivors.py",
