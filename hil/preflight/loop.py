@@ -1,0 +1,220 @@
+"""Preflight question 5, the guidance loop: its delays (hold, command latency, report age)
+and its phase margin and largest stiffness (``gcs.preflight.loop_margin``).
+
+Where the numbers come from is in ``hil/preflight_check.py``'s docstring.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.preflight import loop_margin
+from hil.compose import report_schedule
+from hil.preflight.checks import MIN_MARGIN_DEG, REPORT_AGE_UPDATES, Check
+from hil.preflight.link_budget import budget_config
+from link import budget as bud
+
+
+@dataclass(frozen=True)
+class LoopDelays:
+    """The guidance loop's delay inputs (module docstring, "Where the loop's numbers come from")."""
+
+    hold_s: float
+    command_latency_s: float
+    command_latency_source: str
+    report_age_s: dict[str, float]  # per vehicle name
+    report_age_source: str
+    send_phases_s: list[float] | None  # the vehicles' report stream phases, when rate-driven
+
+    @property
+    def mean_report_age_s(self) -> float:
+        return float(np.mean(list(self.report_age_s.values())))
+
+
+def report_ages_s(
+    send_phases_s,
+    report_period_s: float,
+    latency_s: float,
+    guidance_period_s: float,
+    age_at_send_s: float,
+    updates: int = REPORT_AGE_UPDATES,
+) -> np.ndarray:
+    """Mean age at use of each vehicle's reports: sent at ``phase + k period``, arriving
+    ``latency_s`` later, the station taking the latest arrived one at each update ``j P``
+    (deliveries before guidance at equal times, as in the lockstep), plus ``age_at_send_s``."""
+    phases = np.asarray(send_phases_s, dtype=float)
+    start = int(math.ceil((phases.max() + latency_s + report_period_s) / guidance_period_s)) + 1
+    t = (start + np.arange(updates)) * guidance_period_s
+    ages = np.empty(phases.size)
+    for i, phase in enumerate(phases):
+        k = np.floor((t - latency_s - phase) / report_period_s + 1e-9)  # the latest arrived send
+        ages[i] = float(np.mean(t - (phase + k * report_period_s))) + age_at_send_s
+    return ages
+
+
+def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDelays:
+    """Hold, command latency and report ages of the fleet's guidance loop (module docstring)."""
+    names = [v.name for v in fleet.vehicles]
+    n = len(names)
+    mode = fleet.link.mode
+    hold = 1.0 / fleet.guidance_rate_hz
+    fix_period = 1.0 / fleet.gps.rate_hz
+    radio = mode == "radio"
+    rep = (
+        budget_report if budget_report is not None else (bud.compute(budget_config(fleet)) if radio else None)
+    )
+    if radio:
+        latency = rep.latency["SET_ATTITUDE_TARGET up"]["fixed_s"]
+        latency_source = (
+            "link budget: SET_ATTITUDE_TARGET's fixed latency, last frame of the ground's burst "
+            "(UART, flush gap, carrier sense, air time; no queueing in the slotted schedule)"
+        )
+        down = rep.latency.get("GLOBAL_POSITION_INT down", {}).get("fixed_s", 0.0)
+    else:
+        latency = 0.0
+        latency_source = f"[link] mode {mode!r}: setpoints delivered without delay"
+        down = 0.0
+    phases = None
+    if mode == "direct" and fleet.position_source == "truth":
+        ages = np.zeros(n)
+        age_source = "direct link, position_source truth: the station reads truth at each update"
+    elif mode == "direct":
+        ages = np.full(n, 0.5 * fix_period)
+        age_source = f"direct link, position_source gps: the latest {fleet.gps.rate_hz:g} Hz fix, half a fix period old"
+    elif fleet.link.position_rate_hz is None:
+        ages = np.full(n, 0.5 * fix_period + down)
+        age_source = (
+            f"one GLOBAL_POSITION_INT per {fleet.gps.rate_hz:g} Hz fix: half a fix period old, plus "
+            f"{down:.3f} s downlink"
+        )
+    else:
+        rate = fleet.link.position_rate_hz
+        period = 1.0 / rate
+        sched = report_schedule(fleet, radio)  # the lockstep link's own schedule ("slotted")
+        phases = list(sched.phases_s)
+        ages = report_ages_s(phases, period, down, hold, 0.5 * fix_period)
+        schedule = "slotted after the ground's burst" if sched.slotted else "staggered"
+        age_source = (
+            f"GLOBAL_POSITION_INT at {rate:g} Hz, {schedule}; the fix it carries half a "
+            f"{fleet.gps.rate_hz:g} Hz period old; {down:.3f} s downlink (link budget); used at the "
+            f"next {fleet.guidance_rate_hz:g} Hz update"
+        )
+    return LoopDelays(
+        hold,
+        float(latency),
+        latency_source,
+        dict(zip(names, (float(a) for a in ages))),
+        age_source,
+        None if phases is None else [float(x) for x in phases],
+    )
+
+
+def _margin_doc(m) -> dict:
+    return {
+        "delay_s": m.delay_s,
+        "crossover_rad_s": m.crossover_rad_s,
+        "phase_margin_deg": m.phase_margin_deg,
+        "max_stiffness_per_s": m.max_stiffness_per_s,
+        "stable": m.stable,
+    }
+
+
+def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tuple[dict, list[Check]]:
+    gain = min(f.heading_gain_per_s for f in config.facts)
+    g = fleet.guidance
+    age = delays.mean_report_age_s
+    span = None
+    if g.law == "link":
+        span = age + g.command_latency_s + 0.5 * delays.hold_s
+    stiff = [
+        (ph["index"], ph["field"]["stiffness_per_s"])
+        for ph in phases
+        if ph["field"]["stiffness_per_s"] is not None and ph["field"]["stiffness_per_s"] > 0
+    ]
+
+    def margin(k: float, report_age: float, predicted: float = 0.0):
+        return loop_margin(
+            k,
+            report_age,
+            delays.command_latency_s,
+            delays.hold_s,
+            gain,
+            predicted_s=predicted,
+            min_margin_deg=MIN_MARGIN_DEG,
+        )
+
+    doc = {
+        "law": g.law,
+        "guidance_rate_hz": fleet.guidance_rate_hz,
+        "hold_s": delays.hold_s,
+        "command_latency_s": delays.command_latency_s,
+        "command_latency_source": delays.command_latency_source,
+        "report_age_s": age,
+        "report_age_per_vehicle_s": delays.report_age_s,
+        "report_age_source": delays.report_age_source,
+        "report_send_phases_s": delays.send_phases_s,
+        "heading_gain_per_s": gain,
+        "lag_s": 1.0 / gain,
+        "predicted_s": 0.0,
+        "prediction_span_s": span,
+        "configured_command_latency_s": g.command_latency_s,
+        "min_margin_deg": MIN_MARGIN_DEG,
+    }
+    checks = []
+    if not stiff:
+        doc.update(
+            stiffness_per_s=None,
+            stiffest_phase=None,
+            delay_s=None,
+            crossover_rad_s=None,
+            phase_margin_deg=None,
+            max_stiffness_per_s=None,
+            stable=None,
+            worst_vehicle=None,
+            if_prediction_exact=None,
+        )
+        checks.append(
+            Check(
+                "guidance loop: a phase with a stiffness to close the loop on",
+                None,
+                None,
+                ">=",
+                "1/s",
+                "no phase's field has a minimum with positive stiffness",
+            )
+        )
+        return doc, checks
+    k_phase, k = max(stiff, key=lambda x: x[1])
+    m = margin(k, age)
+    worst_name = max(delays.report_age_s, key=delays.report_age_s.get)
+    worst = margin(k, delays.report_age_s[worst_name])
+    exact = margin(k, age, span) if span is not None else None
+    doc.update(
+        stiffness_per_s=k,
+        stiffest_phase=k_phase,
+        **_margin_doc(m),
+        worst_vehicle={
+            "name": worst_name,
+            "report_age_s": delays.report_age_s[worst_name],
+            **_margin_doc(worst),
+        },
+        if_prediction_exact=None if exact is None else _margin_doc(exact),
+    )
+    for ph in phases:
+        s = ph["field"]["stiffness_per_s"]
+        ph["loop"] = None if s is None or s <= 0 else {"stiffness_per_s": s, **_margin_doc(margin(s, age))}
+    checks.append(
+        Check(
+            f"guidance loop: stiffest phase's stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
+            k,
+            m.max_stiffness_per_s,
+            "<=",
+            "1/s",
+            f"phase {k_phase}: margin {m.phase_margin_deg:+.1f} deg at {m.crossover_rad_s:.3f} rad/s, "
+            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s",
+        )
+    )
+    return doc, checks
