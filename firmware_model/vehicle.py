@@ -8,7 +8,7 @@ One ``VehicleBatch.tick()`` is one pass of the SH7145F loop for every vehicle, a
       -> actuators (saturation) -> airframe (Eq. 17) + kinematics  dynamics.py
       [-> wind, optional]                                       wind.py
 
-Command profiles (``VehicleParams.command_profiles``, ``link/wire.py`` "Command profiles"): a
+Command profiles (``VehicleParams.command_profiles``, ``link/wire/`` "Command profiles"): a
 "paper" vehicle flies U, theta and psi of its setpoint; an "ardupilot" vehicle flies phi and
 theta (the shaper banks it to the commanded roll) and its airspeed target U, which its endpoint
 sets from MAV_CMD_DO_CHANGE_SPEED. A throttle forced by SET_ATTITUDE_TARGET

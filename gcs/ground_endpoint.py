@@ -1,7 +1,7 @@
 """The ground station's MAVLink face: ``GroundEndpoint``, sans-IO, for every vehicle of a fleet.
 
 Owns what the ground says and hears on the wire; every field meaning and scaling is the wire
-contract's (``link/wire.py``), used, never redefined. It never touches a socket or a clock: the
+contract's (``link/wire/``), used, never redefined. It never touches a socket or a clock: the
 runner (``hil/lockstep/mavlink_link.py`` on the virtual clock, ``gcs/realtime_station.py`` on
 ``time.monotonic()``) feeds it bytes with ``receive(data, now_s)`` and sends what ``poll`` and
 ``commands`` return. ``now_s`` is the station clock.

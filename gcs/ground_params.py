@@ -24,7 +24,7 @@ class GroundParams:
     stale_after_s: float = 1.5  # assumed: 7 missed 5 Hz fixes; the runner raises it for slow streams
     heartbeat_rate_hz: float = 1.0  # confirmed: MAVLink microservice convention, 1 Hz
     mode_retry_s: float = 1.0  # assumed: the brief's 1 Hz retry (MAVSDK retries commands at ~1 s)
-    mavlink_version: int = 2  # confirmed: what the vehicles speak by default (link/wire.py)
+    mavlink_version: int = 2  # confirmed: what the vehicles speak by default (link/wire/)
     clock_offset_s: float | None = None  # vehicle boot clock -> station clock; None: estimate it
     request_position_rate_hz: float | None = None  # ask vehicles for this GLOBAL_POSITION_INT rate
     clock_probes: int = 3  # assumed: ATTITUDE answers per vehicle for the offset estimate (0: none)

@@ -1,5 +1,5 @@
 """The ground station's setpoints: one SET_ATTITUDE_TARGET per vehicle and guidance update, per
-command profile (``link/wire.py``, "Command profiles"; ``StationVehicle.command_profile``).
+command profile (``link/wire/``, "Command profiles"; ``StationVehicle.command_profile``).
 
 - profile "paper" (:func:`paper_setpoint`): ``target_system`` = the vehicle's sysid, compid 1,
   ``type_mask`` = body rates ignored (7, as MAVSDK), ``q`` from (phi, theta, psi) by

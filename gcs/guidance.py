@@ -24,7 +24,7 @@ sends guidance commands U, phi, theta and psi to each UAV"). From the desired ve
   its loop rate and derives its bank from it (``firmware_model/firmware/command_shaper.py``); a real
   autopilot that flies attitude targets (ArduPlane) turns by this roll.
 
-What each vehicle flies of these four is its command profile (``link/wire.py``, "Command
+What each vehicle flies of these four is its command profile (``link/wire/``, "Command
 profiles"): under "paper" U, theta and psi (the roll is carried, not flown); under "ardupilot"
 phi and theta are the attitude the vehicle holds (ArduPlane ``ModeGuided::update``), psi is
 carried unflown, and U is the airspeed target the ground sends with MAV_CMD_DO_CHANGE_SPEED

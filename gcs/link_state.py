@@ -11,7 +11,7 @@ What the ground knows about each vehicle's link, decided only from what arrives 
 - ``STALE``: reports arrived once but none for the stale timeout. The station keeps
   dead-reckoning the last report (``gcs/formation.py``), so its error grows with the silence.
 - ``FAILSAFE``: the vehicle's own HEARTBEAT says its command-loss failsafe is engaged
-  (``system_status`` CRITICAL, ``link/wire.py``): it flies wings level on its last heading at
+  (``system_status`` CRITICAL, ``link/wire/``): it flies wings level on its last heading at
   trim speed, whatever the ground sends, until a setpoint gets through.
 
 Events:

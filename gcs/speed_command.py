@@ -1,6 +1,6 @@
 """When the ground sends a vehicle its airspeed apart from its attitude: MAV_CMD_DO_CHANGE_SPEED.
 
-Under command profile "ardupilot" (``link/wire.py``, "Command profiles") SET_ATTITUDE_TARGET
+Under command profile "ardupilot" (``link/wire/``, "Command profiles") SET_ATTITUDE_TARGET
 carries roll and pitch, with THROTTLE_IGNORE set, and the airspeed U of Eq. 4 travels as a
 MAV_CMD_DO_CHANGE_SPEED (``GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED`` in ArduPlane).
 Why DO_CHANGE_SPEED and not a throttle in ``thrust``:

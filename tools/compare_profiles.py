@@ -4,7 +4,7 @@
 
 Each fleet is flown as written with every vehicle's ``command_profile`` set to "paper" and
 then to "ardupilot" (the loader's dotted override ``vehicles.command_profile`` and, for
-vehicles that name one, ``vehicle.K.command_profile``; ``link/wire.py``, "Command profiles").
+vehicles that name one, ``vehicle.K.command_profile``; ``link/wire/``, "Command profiles").
 Printed per run: the phase-end max |rho - rho_d| of each phase, the minimum separation, the
 saturated fraction, and (over MAVLink) the DO_CHANGE_SPEED commands sent. Deterministic: the
 fleet's seed.

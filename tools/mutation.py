@@ -39,7 +39,7 @@ that decorator is the identity, so the code mutmut mutates is the code that runs
 kernel called from another module's kernel is still called. Tests that start a subprocess (the
 e2e suite) import the original source, not the mutant, so they are not selected.
 
-The order puts ``link/wire.py``, ``firmware_model/firmware/endpoint.py`` and the endpoint's services
+The order puts ``link/wire/``, ``firmware_model/firmware/endpoint.py`` and the endpoint's services
 (``firmware_model/firmware/mavlink/*.py``) last: other engineers edit them, and each run copies the
 source as it is when that module's turn comes.
 """
@@ -153,7 +153,63 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_modem_edges.py",
     ),
     # edited concurrently by other engineers: run last (module docstring)
-    "link/wire.py": (
+    "link/wire/identity.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/units.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/profiles.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/position.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/setpoint.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/heartbeat.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/frames.py": (
+        "tests/link/test_wire.py",
+        "tests/link/test_parser_rules.py",
+        "tests/link/test_wire_profiles.py",
+        "tests/link/test_signing.py",
+        "tests/link/test_signing_per_vehicle.py",
+        "tests/link/test_wire_edges.py",
+    ),
+    "link/wire/codec.py": (
         "tests/link/test_wire.py",
         "tests/link/test_parser_rules.py",
         "tests/link/test_wire_profiles.py",

@@ -28,7 +28,7 @@ on the wire (SET_ATTITUDE_TARGET) is the ground station's estimate of the same q
 firmware recomputes it at its loop rate from the shaped heading, because the guidance arrives
 at 1-2 Hz over the radio and a held bank would overshoot the heading. Both are logged.
 
-Command profile "ardupilot" (``link/wire.py``, "Command profiles"; per vehicle, the
+Command profile "ardupilot" (``link/wire/``, "Command profiles"; per vehicle, the
 ``attitude`` mask of :class:`CommandShaper`). ArduPlane in GUIDED flies the roll and pitch of
 SET_ATTITUDE_TARGET (``ArduPlane/mode_guided.cpp`` ``ModeGuided::update``: ``nav_roll_cd`` =
 the forced roll clamped to +-``roll_limit_cd``, ``nav_pitch_cd`` = the forced pitch within the

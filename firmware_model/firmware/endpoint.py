@@ -4,7 +4,7 @@ Owns what one vehicle says and hears on the wire (issue 3, section 3), as the SH
 telemetry task would: it never touches a socket or the clock. The runner feeds it bytes with
 ``receive(data, now_s)`` and sends what ``poll(now_s)`` returns; ``now_s`` is the fleet's time.
 
-What it does (field meanings and scalings are the wire contract's, ``link/wire.py``):
+What it does (field meanings and scalings are the wire contract's, ``link/wire/``):
 
 - HEARTBEAT at 1 Hz, truthful about armed / guided / failsafe and the mode (mode machine:
   ``mode.py``; ``custom_mode`` ArduPlane's number: CRUISE 7, RTL 11, LOITER 12, GUIDED 15).

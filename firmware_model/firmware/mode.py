@@ -6,7 +6,7 @@ list for the current state raises :class:`ModeError` (a programming
 error in the caller, never a consequence of bytes on the wire: the endpoint decides which events
 to fire, and bad wire input is counted there before it gets here).
 
-States (what the HEARTBEAT says about each is the wire contract's, ``link/wire.py``):
+States (what the HEARTBEAT says about each is the wire contract's, ``link/wire/``):
 
 - ``CRUISE``: not under guidance. The vehicle holds its current setpoint (at start: trim speed,
   wings level, initial heading). Setpoints are refused, as ArduPlane accepts

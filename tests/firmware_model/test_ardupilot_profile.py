@@ -1,4 +1,4 @@
-"""Command profile "ardupilot" (link/wire.py, "Command profiles") on the emulated vehicle.
+"""Command profile "ardupilot" (link/wire/, "Command profiles") on the emulated vehicle.
 
 The vehicle banks to the commanded roll and pitches to the commanded pitch (the paper profile,
 given the same setpoint, holds its heading and stays level: the test fails if the roll is

@@ -41,7 +41,7 @@ def test_bad_guidance_parameters(name, value):
         GuidanceParams(**{name: value})
 
 
-# -- the roll and pitch a vehicle of command profile "ardupilot" flies (link/wire.py) -------------
+# -- the roll and pitch a vehicle of command profile "ardupilot" flies (link/wire/) -------------
 G = 9.80665  # standard gravity, written here so the reference below is independent of the code
 
 

@@ -1,4 +1,4 @@
-"""FrameParser rules (link/wire.py) that a one-line bug breaks silently: signed MAVLink 2
+"""FrameParser rules (link/wire/) that a one-line bug breaks silently: signed MAVLink 2
 frames, one count per bad region, and a valid frame behind a failed candidate in any split.
 
 Reference frames come from pymavlink (the project's codec), signed frames from pymavlink's

@@ -506,7 +506,7 @@ def test_sign_refuses_frames_it_cannot_sign():
 
 # -- the current FrameParser and signed frames ------------------------------------------------------
 def test_current_frame_parser_parses_signed_frames_whole():
-    """link/wire.py as it stands: a signed frame (13 bytes longer) is one frame, and a garbage
+    """link/wire/ as it stands: a signed frame (13 bytes longer) is one frame, and a garbage
     signature passes too -- the parser never checks signatures
     (verifying is the endpoints' job, with ``link.signing.Verifier``)."""
     codec = wire.WireCodec(1, 1)

@@ -1,4 +1,4 @@
-"""The wire contract (link/wire.py): codec helpers as properties, frame sizes, the frame parser."""
+"""The wire contract (link/wire/): codec helpers as properties, frame sizes, the frame parser."""
 
 from __future__ import annotations
 

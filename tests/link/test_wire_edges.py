@@ -1,4 +1,4 @@
-"""Edges of the wire contract (link/wire.py) the other wire tests leave open: exact field values
+"""Edges of the wire contract (link/wire/) the other wire tests leave open: exact field values
 and error messages, every conversion at its limits and clamps, the codec's bookkeeping, and the
 frame parser's counting rules across feeds (found by mutation testing, tools/mutation.py).
 

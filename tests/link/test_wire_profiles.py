@@ -1,4 +1,4 @@
-"""The wire contract's command profiles (link/wire.py, "Command profiles"): ArduPlane's type_mask
+"""The wire contract's command profiles (link/wire/, "Command profiles"): ArduPlane's type_mask
 reading bit by bit, the throttle meaning of thrust, and DO_CHANGE_SPEED's params."""
 
 import math

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from link import wire
 from link.signing import LinkSigning
 from link.wire import mavlink
+from link.wire import setpoint as wire_setpoint
 
 f32 = st.floats(allow_nan=False, width=32)
 angle = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -133,7 +134,7 @@ def test_mavlink1_has_no_thrust_body_so_the_plain_thrust_is_flown():
 def test_thrust_body_from_a_pymavlink_that_knows_the_field(monkeypatch):
     """pymavlink releases with the extension decode thrust_body themselves (this one does not:
     the flag is set and the parsed message given the field, as such a release would)."""
-    monkeypatch.setattr(wire, "_PYMAVLINK_THRUST_BODY", True)
+    monkeypatch.setattr(wire_setpoint, "_PYMAVLINK_THRUST_BODY", True)
     mask = wire.TYPEMASK_BODY_RATES_IGNORE | wire.TYPEMASK_THRUST_BODY_SET
     for version, expected in ((2, (0.25, 0.75, 0.5)), (1, None)):  # a v1 frame has none, whatever
         codec = _codec(version)
@@ -146,7 +147,7 @@ def test_thrust_body_from_a_pymavlink_that_knows_the_field(monkeypatch):
 
 def test_encode_refuses_a_thrust_body_this_pymavlink_cannot_send():
     sp = wire.Setpoint(1.0, 7, 1, wire.TYPEMASK_THRUST_BODY_SET, thrust_body=(0.5, 0.0, 0.0))
-    if wire._PYMAVLINK_THRUST_BODY:
+    if wire_setpoint._PYMAVLINK_THRUST_BODY:
         assert list(sp.encode(_codec().mav).thrust_body) == [0.5, 0.0, 0.0]
     else:
         with pytest.raises(ValueError, match="thrust_body"):

@@ -1,5 +1,5 @@
 """SET_ATTITUDE_TARGET intake: the station's guidance setpoints, read as the vehicle's command
-profile reads them (``link/wire.py``, "Command profiles"), decoded by ``link.wire.Setpoint``.
+profile reads them (``link/wire/``, "Command profiles"), decoded by ``link.wire.Setpoint``.
 
 Accepted only in GUIDED or its failsafe hold (``mode.ACCEPTS_SETPOINTS``; the endpoint has
 checked the addressing). Profile "paper": the quaternion becomes (phi, theta, psi) and the thrust
