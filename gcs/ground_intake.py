@@ -241,6 +241,7 @@ class TelemetryIntake:
             pos.vel_ned_mps,
             now_s,
             c if c is not None else v.offset_s,
+            offset_known=c is not None,
         )
         if not verdict.accepted:
             v.rejected[verdict.reason] += 1

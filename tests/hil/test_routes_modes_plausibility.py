@@ -317,6 +317,57 @@ def test_a_plausible_looking_fix_300_m_east_is_refused(design):
     assert v.state is LinkState.LIVE and v.report.boot_s > fix.time_s + 0.5
 
 
+class _ForgerAhead:
+    """A source-address forger on an unsigned fleet: every GLOBAL_POSITION_INT vehicle 0 sends
+    is copied as it arrives, its time_boot_ms ``ahead_s`` later and its position walked
+    ``walk_m`` further east at every frame (the real frame's velocity kept)."""
+
+    def __init__(self, p, ahead_s=0.4, walk_m=4.0, copies=1):
+        self.p, self.ahead_s, self.walk_m, self.copies = p, ahead_s, walk_m, copies
+        self.codec = wire.WireCodec(0, 0)
+        self.frames = 0
+        self._receive = p.ground.receive
+        p.ground.receive = self.receive
+
+    def receive(self, data, now_s, *args):
+        self._receive(data, now_s, *args)
+        for msg in self.codec.parse(data):
+            if msg.get_type() != "GLOBAL_POSITION_INT" or msg.get_srcSystem() != self.p.sysids[0]:
+                continue
+            pos = wire.GlobalPosition.from_msg(msg)
+            ned = np.asarray(wire.geodetic_to_ned(pos.lat_deg, pos.lon_deg, pos.alt_m, ORIGIN))
+            for k in range(self.copies):
+                self.frames += 1
+                boot = pos.time_s + self.ahead_s + 0.01 * k
+                walked = ned + np.array([0.0, self.walk_m * self.frames, 0.0])
+                self._receive(_position(self.p.sysids[0], boot, walked, pos.vel_ned_mps), now_s)
+
+
+@pytest.mark.parametrize("offset", ["known", "estimated"])
+@pytest.mark.parametrize("copies", [1, 5])
+def test_a_forger_copying_reports_ahead_of_the_vehicle_no_longer_locks_it_out(design, offset, copies):
+    """Found: a forger copying V0's reports 0.4 s ahead, walked 4 m per frame, was followed, and
+    the station refused 815 real reports as time_repeat (the fixed 11.4 m allowance per report
+    let the forged track drift at hundreds of m/s)."""
+    gp = GroundParams(clock_offset_s=0.0) if offset == "known" else GroundParams(clock_probes=0)
+    p, commands = _flying_pair(design, ground_params=gp)
+    v = p.ground.vehicles[0]
+    accepted_before = p.ground.counters["positions"]
+    forger = _ForgerAhead(p, copies=copies)
+    p.run(6.0, commands)
+    assert forger.frames > 20
+    fix = p.fleet.latest_fix(0)
+    # the real vehicle is followed: its latest report is its own fix, on its own clock
+    assert v.state is LinkState.LIVE
+    assert v.report.boot_s <= fix.time_s + 1e-6
+    assert np.linalg.norm(v.report.pos_ned_m - fix.pos_ned_m) < 10.0
+    real_refused = v.rejected.get("time_repeat", 0)
+    real_sent = p.ground.counters["positions"] - accepted_before + real_refused
+    assert real_refused <= 5, dict(v.rejected)
+    assert sum(v.rejected.values()) - real_refused >= forger.frames - 5, dict(v.rejected)
+    assert real_sent > 0
+
+
 def test_a_forged_time_boot_no_longer_shifts_the_formation_clock(design):
     """Found: a forged time_boot_ms shifted the formation clock by 1.95 s for every vehicle."""
     gp = GroundParams(clock_offset_s=None, clock_probes=0)
