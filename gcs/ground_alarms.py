@@ -54,6 +54,7 @@ class AlarmLog:
         self.counts: Counter = Counter()  # alarm kind -> how many (every one, lines or not)
         self.lines: deque = deque(maxlen=ALARMS_KEEP)  # the latest lines
         self._new: deque = deque(maxlen=ALARMS_KEEP)  # lines not yet taken by take()
+        self._station_s: dict[str, float] = {}  # kind -> time of its latest station line
 
     def raise_(self, v: VehicleLink, kind: str, text: str, now_s: float) -> None:
         """Count an alarm of ``kind`` for ``v``; a line unless one went out within ALARM_PERIOD_S."""
@@ -63,6 +64,21 @@ class AlarmLog:
             return
         v.alarm_s[kind] = now_s
         line = (round(now_s, 6), f"{v.name}({v.sysid})", kind, text)
+        self.lines.append(line)
+        self._new.append(line)
+
+    def raise_station(self, kind: str, text: str, now_s: float, count: int = 1) -> None:
+        """Count ``count`` alarms of ``kind`` that no vehicle's record holds (frames refused
+        before their sender is known, e.g. unsigned to a signed station); a line at most every
+        ALARM_PERIOD_S per kind."""
+        if count <= 0:
+            return
+        self.counts[kind] += count
+        last = self._station_s.get(kind)
+        if last is not None and now_s - last < ALARM_PERIOD_S:
+            return
+        self._station_s[kind] = now_s
+        line = (round(now_s, 6), "station", kind, text)
         self.lines.append(line)
         self._new.append(line)
 

@@ -42,8 +42,11 @@ each heartbeat goes to one vehicle in turn, ``gcs/ground_handshake.py``); what i
 be correctly signed (RADIO_STATUS excepted) or it is dropped before any handler and counted
 (``signing_<kind>`` in ``counters``). Each message :meth:`receive` returns carries its verdict
 (``wire.signing_verdict(msg).kind == "ok"``: signed), for binding a route on the first signed
-frame. The real-time station persists its timestamp next to the key (``link/signing.py``). The
-runner routes a vehicle's frames to its bound address (:meth:`bound_source`).
+frame. Refused frames raise the alarm ``unsigned_frames`` (no signature) or ``bad_signature``
+(a signature not made with the key, or a malformed one), one alarm per frame, one line per kind
+at most every ``gcs.ground_alarms.ALARM_PERIOD_S``: a flood of them is an attack the summary
+shows, as ``foreign_source`` shows one on an unsigned fleet. The real-time station persists its
+timestamp next to the key (``link/signing.py``). The runner routes a vehicle's frames to its bound address (:meth:`bound_source`).
 """
 
 from __future__ import annotations
@@ -90,6 +93,12 @@ GROUND_COUNTERS = (
     "heartbeats",
     "tx_frames",
     "tx_bytes",
+)
+# refused frames that raise an alarm: (counter of link/signing, alarm kind)
+SIGNING_ALARMS = (
+    ("signing_unsigned", "unsigned_frames"),
+    ("signing_bad_signature", "bad_signature"),
+    ("signing_malformed", "bad_signature"),
 )
 
 
@@ -227,7 +236,18 @@ class GroundEndpoint:
         """
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
+        c = self.counters
+        refused = [c.get(counter, 0) for counter, _ in SIGNING_ALARMS]
         msgs = self.codec.parse(data)
+        for (counter, kind), before in zip(SIGNING_ALARMS, refused):
+            if c.get(counter, 0) > before:
+                self.alarm_log.raise_station(
+                    kind,
+                    f"{c[counter] - before} frame(s) refused ({counter}, {c[counter]} so far)"
+                    + (f" from {source}" if source is not None else ""),
+                    now_s,
+                    c[counter] - before,
+                )
         touched: dict[int, VehicleLink] = {}
         for msg in msgs:
             if self.tlog is not None:

@@ -99,3 +99,26 @@ def test_everything_the_station_sends_is_signed_per_destination_and_verifies_und
     assert rx.signing.badsig_count == 0 and rx.signing.goodsig_count == sum(
         len(wire.WireCodec(9, 9).parse(d)) for d in frames.values()
     )
+
+
+def test_a_flood_of_unsigned_and_badly_signed_frames_raises_rate_limited_alarms():
+    """Found: a signed fleet under an unsigned flood refused ~2 436 frames but raised no alarm
+    (an unsigned fleet raises foreign_source for the same flood)."""
+    clock = Clock()
+    g = ground(clock)
+    signed = wire.WireCodec(1, 1, signing=LinkSigning(KEY, clock))
+    plain = wire.WireCodec(2, 1)
+    forger = wire.WireCodec(1, 1, signing=LinkSigning(bytes(range(1, 33)), clock))
+    g.receive(vehicle_frames(signed, 0.1), 0.1)
+    for k in range(100):  # 5 s of 20 Hz: two unsigned and two badly signed frames each
+        t = 0.2 + 0.05 * k
+        clock.t += 50_000 * 100
+        g.receive(vehicle_frames(plain, t) + vehicle_frames(forger, t), t, source=(0, ("127.0.0.1", 9)))
+    c = g.counters
+    assert c["signing_unsigned"] == 200 and c["signing_bad_signature"] == 200
+    assert g.alarm_counts["unsigned_frames"] == 200 and g.alarm_counts["bad_signature"] == 200
+    lines = [a for a in g.take_alarms() if a[2] in ("unsigned_frames", "bad_signature")]
+    assert 8 <= len(lines) <= 12  # one line per kind per second, not one per frame
+    assert all(who == "station" for _, who, _, _ in lines)
+    assert "refused (signing_unsigned, 2 so far)" in next(a[3] for a in lines if a[2] == "unsigned_frames")
+    assert g.vehicles[0].report is not None and g.vehicles[1].report is None
