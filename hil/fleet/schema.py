@@ -52,28 +52,181 @@ Bool = Annotated[bool, Strict()]
 Str = Annotated[str, Strict()]
 
 
-def _vector(n: int):
-    return Annotated[list[Num], Field(min_length=n, max_length=n)]
+def _vector(n: int, *validators):
+    return Annotated[list[Num], Field(min_length=n, max_length=n), *validators]
 
 
-def _schema_type(hint):
-    """A core dataclass field's type hint -> the strict pydantic type of its fleet-file key."""
+# The range of every numeric key (table, key) -> (low, high, unit, what), inclusive at both ends
+# (a bound the core needs strictly, e.g. a positive duration, is the core's to refuse, with its
+# reason). Ranges are what a user of a small fixed-wing fleet can mean, wide enough for any
+# fleet file the project ships; a value outside is a typo or a unit mistake.
+DAY_S = 86_400.0
+RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
+    ("fleet", "duration_s"): (0.0, DAY_S, "s", "how long the fleet flies: up to a day"),
+    ("fleet", "seed"): (0, 2**32 - 1, "", "the random seed: an unsigned 32-bit integer"),
+    ("origin", "alt_m"): (-500.0, 10_000.0, "m", "the origin's altitude above MSL"),
+    # the formation's pattern (gcs.potential.Pattern; the paper's Eqs. 1-8)
+    ("pattern", "C_h"): (0.0, 1000.0, "", "the attraction gain"),
+    ("pattern", "C_e"): (0.0, 1000.0, "", "the circulation gain"),
+    ("pattern", "L_e"): (0.0, 10_000.0, "m", "the circulation length scale"),
+    ("pattern", "C_r"): (0.0, 1000.0, "", "the repulsion gain"),
+    ("pattern", "L_r"): (0.0, 10_000.0, "m", "the repulsion length scale"),
+    ("pattern", "mu"): (0.0, 1000.0, "", "the bifurcation parameter"),
+    ("pattern", "rho_d"): (0.0, 10_000.0, "m", "the ring's radius"),
+    ("pattern", "T"): (-1000.0, 1000.0, "", "the pattern's shape vector, each element"),
+    ("pattern", "euler_deg"): (-360.0, 360.0, "deg", "the pattern plane's Euler angles, each"),
+    ("pattern", "speed_mps"): (0.0, 100.0, "m/s", "the formation's speed"),
+    ("pattern", "course_deg"): (-360.0, 360.0, "deg", "the formation's course"),
+    ("pattern", "C_p"): (0.0, 1000.0, "", "the plane-hold gain"),
+    ("pattern", "repulsion_cutoff_m"): (0.0, 100_000.0, "m", "the distance beyond which repulsion is cut"),
+    ("pattern", "cutoff_tol_mps"): (0.0, 10.0, "m/s", "the repulsion cut-off's tolerance"),
+    ("pattern", "all_pairs_max_n"): (0, 100_000, "", "the fleet size up to which every pair is summed"),
+    ("formation", "centre_m"): (-100_000.0, 100_000.0, "m", "the centre's NED position, each element"),
+    ("schedule", "at_s"): (0.0, DAY_S, "s", "when the phase starts"),
+    # [guidance] (gcs.guidance.GuidanceParams)
+    ("guidance", "rate_hz"): (0.0, 1000.0, "Hz", "the guidance rate"),
+    ("guidance", "U_min_mps"): (0.0, 100.0, "m/s", "the lowest commanded airspeed"),
+    ("guidance", "U_max_mps"): (0.0, 100.0, "m/s", "the highest commanded airspeed"),
+    ("guidance", "pitch_max_deg"): (0.0, 90.0, "deg", "the pitch limit"),
+    ("guidance", "phi_max_deg"): (0.0, 90.0, "deg", "the bank limit"),
+    ("guidance", "k_psi_per_s"): (0.0, 100.0, "1/s", "the heading gain"),
+    ("guidance", "roll_rate_dps"): (0.0, 720.0, "deg/s", "the roll-rate limit"),
+    ("guidance", "trim_pitch_deg"): (-90.0, 90.0, "deg", "the trim pitch"),
+    ("guidance", "lead_s"): (0.0, 10.0, "s", "the guidance lead"),
+    ("guidance", "command_latency_s"): (0.0, 10.0, "s", "the command latency predicted"),
+    ("guidance", "speed_deadband_mps"): (0.0, 100.0, "m/s", "the speed command's dead band"),
+    ("guidance", "speed_interval_s"): (0.0, 3600.0, "s", "the speed command's interval"),
+    # [[vehicle]]
+    ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
+    ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),
+    # [wind] (firmware_model.world.wind.WindParams)
+    ("wind", "steady_ned_mps"): (-50.0, 50.0, "m/s", "the steady wind, each element"),
+    ("wind", "altitude_m"): (0.0, 20_000.0, "m", "the altitude of the gust model"),
+    ("wind", "w20_mps"): (0.0, 50.0, "m/s", "the wind at 20 ft"),
+    ("wind", "recompute_tol"): (0.0, 1.0, "", "the gust filter's recompute tolerance"),
+    ("wind", "min_airspeed_mps"): (0.0, 100.0, "m/s", "the gust model's lowest airspeed"),
+    # [gps] (firmware_model.sensors.gps.GpsParams)
+    ("gps", "accuracy_m"): (0.0, 1000.0, "m", "the stated position accuracy"),
+    ("gps", "vertical_factor"): (0.0, 100.0, "", "vertical error / horizontal error"),
+    ("gps", "common_fraction"): (0.0, 1.0, "", "the part of the error common to the fleet"),
+    ("gps", "own_correlation_time_s"): (0.0, 1e6, "s", "the own error's correlation time"),
+    ("gps", "common_correlation_time_s"): (0.0, 1e6, "s", "the common error's correlation time"),
+    # [link] (link.radio.params.RadioParams, link.budget.BudgetConfig)
+    ("link", "air_bps"): (0.0, 1e8, "bit/s", "the air rate"),
+    ("link", "channel"): (0, 255, "", "the radio channel"),
+    ("link", "packet_max_bytes"): (0, 65_535, "bytes", "the largest air packet"),
+    ("link", "preamble_bytes"): (0, 255, "bytes", "the preamble"),
+    ("link", "sync_bytes"): (0, 255, "bytes", "the sync word"),
+    ("link", "header_bytes"): (0, 255, "bytes", "the packet header"),
+    ("link", "crc_bytes"): (0, 255, "bytes", "the packet CRC"),
+    ("link", "fec_n"): (0, 255, "bytes", "the FEC code length"),
+    ("link", "fec_k"): (0, 255, "bytes", "the FEC data length"),
+    ("link", "turnaround_s"): (0.0, 1.0, "s", "the radio's turnaround"),
+    ("link", "carrier_sense_s"): (0.0, 1.0, "s", "the carrier-sense time"),
+    ("link", "sense_delay_s"): (0.0, 1.0, "s", "the carrier-sense delay"),
+    ("link", "backoff_slot_s"): (0.0, 1.0, "s", "the back-off slot"),
+    ("link", "backoff_max_slots"): (0, 1024, "", "the most back-off slots"),
+    ("link", "tx_limit_s"): (0.0, 3600.0, "s", "the longest transmission (0: none)"),
+    ("link", "tx_pause_s"): (0.0, 3600.0, "s", "the pause after the longest transmission"),
+    ("link", "uart_baud"): (0, 4_000_000, "baud", "the UART rate"),
+    ("link", "uart_bits_per_byte"): (0, 16, "bits", "UART bits per byte (start, data, stop)"),
+    ("link", "modem_buffer_bytes"): (0, 1 << 20, "bytes", "the modem buffer"),
+    ("link", "cts_off_free_bytes"): (0, 1 << 20, "bytes", "free space below which CTS drops"),
+    ("link", "cts_on_free_bytes"): (0, 1 << 20, "bytes", "free space above which CTS rises"),
+    ("link", "host_queue_bytes"): (0, 1 << 24, "bytes", "the host's queue"),
+    ("link", "uart_out_buffer_bytes"): (0, 1 << 20, "bytes", "the UART output buffer"),
+    ("link", "flush_gap_s"): (0.0, 1.0, "s", "the gap that flushes a packet"),
+    ("link", "partial_flush_s"): (0.0, 10.0, "s", "the time that flushes a partial packet"),
+    ("link", "ber"): (0.0, 0.5, "", "the bit error rate"),
+    ("link", "tx_power_dbm"): (-50.0, 50.0, "dBm", "the transmit power"),
+    ("link", "antenna_gain_dbi"): (-30.0, 50.0, "dBi", "the antenna gain"),
+    ("link", "extra_loss_db"): (0.0, 300.0, "dB", "extra path loss"),
+    ("link", "sensitivity_dbm"): (-200.0, 0.0, "dBm", "the receiver sensitivity"),
+    ("link", "ber_at_sensitivity"): (0.0, 0.5, "", "the bit error rate at the sensitivity"),
+    ("link", "noise_floor_dbm"): (-250.0, 0.0, "dBm", "the noise floor"),
+    ("link", "nominal_range_m"): (0.0, 1e6, "m", "the nominal range"),
+    ("link", "mavlink_version"): (1, 2, "", "the MAVLink version"),
+    ("link", "uplink"): (0.0, 1000.0, "Hz", "a message's rate"),
+    ("link", "downlink"): (0.0, 1000.0, "Hz", "a message's rate"),
+    ("link", "ground"): (0.0, 1000.0, "Hz", "a message's rate"),
+    ("link", "max_utilisation"): (0.0, 1.0, "", "the largest channel utilisation allowed"),
+    ("fault", "at_s"): (0.0, DAY_S, "s", "when the fault starts"),
+    ("fault", "duration_s"): (0.0, DAY_S, "s", "how long the fault lasts"),
+}
+
+
+def _bound(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _range_text(table: str, key: str) -> str:
+    lo, hi, unit, what = RANGES[(table, key)]
+    return f"{what}: {_bound(lo)}..{_bound(hi)}" + (f" {unit}" if unit else "")
+
+
+def _in_range(table: str, key: str):
+    """A validator: the value (or each element of a vector) within the key's range."""
+    lo, hi, unit, what = RANGES[(table, key)]
+    within = f"{_bound(lo)}..{_bound(hi)}" + (f" {unit}" if unit else "")
+
+    def check(value):
+        values = value if isinstance(value, list) else [value]
+        if not all(lo <= v <= hi for v in values):
+            raise ValueError(f"must be within {within} ({what}); got {value!r}")
+        return value
+
+    return AfterValidator(check)
+
+
+def _rates_in_range(table: str, key: str):
+    """A validator: every number of a ``MESSAGE = rate`` table within the key's range (the
+    words, e.g. "guidance", are the core's to check)."""
+    lo, hi, unit, what = RANGES[(table, key)]
+
+    def check(table_value):
+        for message, rate in table_value.items():
+            number = isinstance(rate, (int, float)) and not isinstance(rate, bool)
+            if number and not lo <= rate <= hi:
+                raise ValueError(
+                    f"{key}.{message}: must be within {_bound(lo)}..{_bound(hi)} {unit} ({what}); got {rate!r}"
+                )
+        return table_value
+
+    return AfterValidator(check)
+
+
+def _ranged(table: str, key: str, base=None):
+    """``base`` (Num; Int for an integer range) limited to the key's range, the range in its
+    description."""
+    lo, hi, _, _ = RANGES[(table, key)]
+    if base is None:
+        base = Int if isinstance(lo, int) and isinstance(hi, int) else Num
+    return Annotated[base, _in_range(table, key), Field(description=_range_text(table, key))]
+
+
+def _schema_type(hint, table: str = "", key: str = ""):
+    """A core dataclass field's type hint -> the strict pydantic type of its fleet-file key
+    (a number within its range, ``RANGES[(table, key)]``)."""
     if hint is float:
-        return Num
+        return _ranged(table, key, Num)
     if hint is bool:
         return Bool
     if hint is int:
-        return Int
+        return _ranged(table, key, Int)
     if hint is str:
         return Str
     if hint is dict or typing.get_origin(hint) is dict:
+        if (table, key) in RANGES:  # MESSAGE = rate: the numbers within the range
+            return Annotated[
+                dict[Str, Any], _rates_in_range(table, key), Field(description=_range_text(table, key))
+            ]
         return dict[Str, Any]
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is tuple and args and Ellipsis not in args:
-        return _vector(len(args))
+        return _vector(len(args), _in_range(table, key), Field(description=_range_text(table, key)))
     if origin in (Union, types.UnionType):
         (only,) = [a for a in args if a is not type(None)]  # TOML has no null: None is "not given"
-        return _schema_type(only)
+        return _schema_type(only, table, key)
     raise TypeError(f"no fleet-file type for {hint!r}")
 
 
@@ -81,10 +234,11 @@ def _core_keys(cls, skip: tuple[str, ...] = ()) -> tuple[str, ...]:
     return tuple(f.name for f in fields(cls) if f.init and f.name not in skip)
 
 
-def _core_fields(cls, skip: tuple[str, ...] = ()) -> dict:
-    """Optional pydantic fields for a core dataclass's keywords; None means "the core's default"."""
+def _core_fields(cls, table: str, skip: tuple[str, ...] = ()) -> dict:
+    """Optional pydantic fields for a core dataclass's keywords; None means "the core's default".
+    ``table``: where their ranges are (``RANGES``)."""
     hints = typing.get_type_hints(cls)
-    return {name: (Optional[_schema_type(hints[name])], None) for name in _core_keys(cls, skip)}
+    return {name: (Optional[_schema_type(hints[name], table, name)], None) for name in _core_keys(cls, skip)}
 
 
 PATTERN_KEYS = _core_keys(Pattern)
@@ -171,29 +325,42 @@ class _Table(BaseModel):
 class Origin(_Table):
     lat_deg: Annotated[Num, Field(ge=-90, le=90)] | None = None
     lon_deg: Annotated[Num, Field(ge=-180, le=180)] | None = None
-    alt_m: Num | None = None
+    alt_m: _ranged("origin", "alt_m") | None = None
 
 
 class FleetTable(_Table):
     name: Str | None = None
     description: Str | None = None
-    duration_s: Annotated[Num, Field(gt=0)]
-    seed: Annotated[Int, Field(ge=0)] | None = None
+    duration_s: Annotated[_ranged("fleet", "duration_s"), Field(gt=0)]
+    seed: _ranged("fleet", "seed") | None = None
     origin: Origin | None = None
 
 
 Formation = create_model(
-    "Formation", __base__=_Table, **_core_fields(Pattern), centre_m=(Optional[_vector(3)], None)
+    "Formation",
+    __base__=_Table,
+    **_core_fields(Pattern, "pattern"),
+    centre_m=(
+        Optional[
+            _vector(
+                3, _in_range("formation", "centre_m"), Field(description=_range_text("formation", "centre_m"))
+            )
+        ],
+        None,
+    ),
 )
 Schedule = create_model(
-    "Schedule", __base__=_Table, at_s=(Annotated[Num, Field(gt=0)], ...), **_core_fields(Pattern)
+    "Schedule",
+    __base__=_Table,
+    at_s=(Annotated[_ranged("schedule", "at_s"), Field(gt=0)], ...),
+    **_core_fields(Pattern, "pattern"),
 )
 Guidance = create_model(
     "Guidance",
     __base__=_Table,
-    rate_hz=(Optional[Annotated[Num, Field(gt=0, le=1000)]], None),
+    rate_hz=(Optional[Annotated[_ranged("guidance", "rate_hz"), Field(gt=0)]], None),
     position_source=(Optional[Literal[POSITION_SOURCES]], None),
-    **_core_fields(GuidanceParams),
+    **_core_fields(GuidanceParams, "guidance"),
 )
 
 
@@ -206,8 +373,13 @@ class VehicleDefaults(_Table):
 class Vehicle(_Table):
     name: Name
     sysid: Annotated[Int, AfterValidator(_check_sysid)] | None = None
-    position_m: _vector(3) | None = None
-    heading_deg: Num | None = None
+    position_m: (
+        _vector(
+            3, _in_range("vehicle", "position_m"), Field(description=_range_text("vehicle", "position_m"))
+        )
+        | None
+    ) = None
+    heading_deg: _ranged("vehicle", "heading_deg") | None = None
     loop_rate_hz: LoopRate | None = None
     avionics: Avionics | None = None
     command_profile: CommandProfile | None = None
@@ -216,11 +388,11 @@ class Vehicle(_Table):
     signing_key_file: Str | None = None
 
 
-Wind = create_model("Wind", __base__=_Table, **_core_fields(WindParams))
+Wind = create_model("Wind", __base__=_Table, **_core_fields(WindParams, "wind"))
 Gps = create_model(
     "Gps",
     __base__=_Table,
-    **_core_fields(GpsParams, skip=tuple(k for k in _core_keys(GpsParams) if k not in GPS_KEYS)),
+    **_core_fields(GpsParams, "gps", skip=tuple(k for k in _core_keys(GpsParams) if k not in GPS_KEYS)),
 )
 Link = create_model(
     "Link",
@@ -228,8 +400,8 @@ Link = create_model(
     mode=(Optional[Literal[LINK_MODES]], None),
     preset=(Optional[Literal[tuple(PRESETS)]], None),
     topology=(Optional[Literal[TOPOLOGIES]], None),
-    **_core_fields(RadioParams),
-    **_core_fields(BudgetConfig, skip=("n_vehicles", "radio", "guidance_rate_hz")),
+    **_core_fields(RadioParams, "link"),
+    **_core_fields(BudgetConfig, "link", skip=("n_vehicles", "radio", "guidance_rate_hz")),
 )
 
 
@@ -239,8 +411,8 @@ class Signing(_Table):
 
 class Fault(_Table):
     kind: Literal[FAULT_KINDS]
-    at_s: Annotated[Num, Field(ge=0)]
-    duration_s: Annotated[Num, Field(gt=0)]
+    at_s: _ranged("fault", "at_s")
+    duration_s: Annotated[_ranged("fault", "duration_s"), Field(gt=0)]
     vehicle: Name | None = None
 
 

@@ -107,7 +107,7 @@ def test_a_fleet_file_other_programs_refuse_is_refused(tmp_path):
     out = run("--fleet", str(f), "--connect", "pty:")
     assert out.returncode == 2 and out.stdout == ""
     (line,) = out.stderr.strip().splitlines()
-    assert f"{f}:{len(f.read_text().splitlines())}: [link] ber: RadioParams.ber" in line
+    assert f"{f}:{len(f.read_text().splitlines())}: [link] ber: must be within 0..0.5" in line
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

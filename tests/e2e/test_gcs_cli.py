@@ -42,13 +42,16 @@ PAPER = (
 @pytest.mark.parametrize(
     "content,needle",
     [
-        (PAPER.replace("L_e = 1.0", "L_e = -1.0"), ":16: [formation] L_e: L_e must be > 0"),
+        (
+            PAPER.replace("L_e = 1.0", "L_e = -1.0"),
+            ":16: [formation] L_e: must be within 0..10000 m (the circulation length scale); got -1.0",
+        ),
         (
             '[fleet]\nduration_s = 30\n[formation]\nL_e = 1\n[[vehicle]]\nname = "A"\n',
             ":3: [formation]: missing required keys: C_h",
         ),
         ("[fleet\n", ":1: TOML syntax error"),
-        ("[fleet]\nduration_s = -3\n", ":2: [fleet] duration_s: must be > 0"),
+        ("[fleet]\nduration_s = -3\n", ":2: [fleet] duration_s: must be within 0..86400 s"),
     ],
 )
 def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):

@@ -195,7 +195,7 @@ def test_campaign_file_and_the_command_line_on_top(tmp_path):
         (
             PAPER_IDEAL,
             ["guidance.rate_hz=5,-1"],
-            "[guidance] rate_hz: must be > 0; got -1 (variation guidance.rate_hz=-1)",
+            "[guidance] rate_hz: must be within 0..1000 Hz (the guidance rate); got -1.0 (variation guidance.rate_hz=-1)",
         ),
         (PAPER_IDEAL, ["guidance.rate=5"], "override guidance.rate: unknown key 'rate'"),
         (PAPER_IDEAL, ["link.ber=0,2"], "[link] ber"),

@@ -86,9 +86,17 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
 @pytest.mark.parametrize(
     "edit,key,problem",
     [
-        (lambda d: d["formation"].update(L_e=-1.0), "[formation] L_e", "L_e must be > 0"),
+        (
+            lambda d: d["formation"].update(L_e=-1.0),
+            "[formation] L_e",
+            "must be within 0..10000 m (the circulation length scale); got -1.0",
+        ),
         (lambda d: d["formation"].update(L_r=0.0), "[formation] L_r", "L_r"),
-        (lambda d: d["formation"].update(C_h=-2.0), "[formation] C_h", "C_h"),
+        (
+            lambda d: d["formation"].update(C_h=-2.0),
+            "[formation] C_h",
+            "must be within 0..1000 (the attraction gain)",
+        ),
         (lambda d: d["formation"].update(T=[1.0, 0.0, 0.0]), "[formation] T", "list of 2 numbers"),
         (lambda d: d["formation"].update(mu=float("nan")), "[formation] mu", "finite"),
         (lambda d: d["formation"].update(rho=5.0), "[formation] rho", "unknown key"),
@@ -96,10 +104,10 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (lambda d: d["schedule"][1].update(at_s=5.0), "[[schedule]] #2 at_s", "later than"),
         (lambda d: d["schedule"][1].update(at_s=30.0), "[[schedule]] #2 at_s", "before the end"),
         (lambda d: d["schedule"][0].update(L_e=float("inf")), "[[schedule]] #1 L_e", "finite"),
-        (lambda d: d["schedule"][0].update(L_r=-1.0), "[[schedule]] #1 L_r", "L_r must be > 0"),
+        (lambda d: d["schedule"][0].update(L_r=-1.0), "[[schedule]] #1 L_r", "must be within 0..10000 m"),
         (lambda d: d["fleet"].pop("duration_s"), "[fleet] duration_s", "required"),
         (lambda d: d["fleet"].update(duration_s="long"), "[fleet] duration_s", "must be a number"),
-        (lambda d: d["fleet"].update(seed=-1), "[fleet] seed", ">= 0"),
+        (lambda d: d["fleet"].update(seed=-1), "[fleet] seed", "must be within 0..4294967295"),
         (lambda d: d["fleet"]["origin"].update(lat_deg=91.0), "[fleet] origin.lat_deg", "<= 90"),
         (lambda d: d["vehicle"][1].update(name="A"), "[[vehicle]] #2 name", "duplicate"),
         (lambda d: d["vehicle"][1].pop("name"), "[[vehicle]] #2 name", "required"),  # no invented names
@@ -121,8 +129,12 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
         (lambda d: d.update(vehicle=[]), "[[vehicle]]", "at least one"),
         (lambda d: d["vehicles"].update(avionics="perfect"), "[vehicles] avionics", "one of"),
         (lambda d: d["vehicles"].update(loop_rate_hz=5000.0), "[vehicles] loop_rate_hz", "5..2000"),
-        (lambda d: d["guidance"].update(rate_hz=-1), "[guidance] rate_hz", "> 0"),
-        (lambda d: d["guidance"].update(rate_hz=2000.0), "[guidance] rate_hz", "<= 1000"),
+        (lambda d: d["guidance"].update(rate_hz=-1), "[guidance] rate_hz", "must be within 0..1000 Hz"),
+        (
+            lambda d: d["guidance"].update(rate_hz=2000.0),
+            "[guidance] rate_hz",
+            "must be within 0..1000 Hz (the guidance rate); got 2000.0",
+        ),
         (lambda d: d["guidance"].update(position_source="radar"), "[guidance] position_source", "one of"),
         (
             lambda d: d["guidance"].update(phi_max_deg=85.0),
@@ -144,14 +156,18 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
             "[gps] common_correlation_time_s",
             "> 0",
         ),
-        (lambda d: d.update(gps={"accuracy_m": -2.6}), "[gps] accuracy_m", "> 0"),
+        (lambda d: d.update(gps={"accuracy_m": -2.6}), "[gps] accuracy_m", "must be within 0..1000 m"),
         (
             lambda d: d.update(gps={"common_seed": 3}),
             "[gps] common_seed",
             "unknown key",
         ),  # it is [fleet] seed
         (lambda d: d.update(gps={"rate_hz": 10.0}), "[gps] rate_hz", "unknown key"),  # a hardware fact
-        (lambda d: d.update(link={"ber": 0.7}), "[link] ber", "RadioParams.ber"),
+        (
+            lambda d: d.update(link={"ber": 0.7}),
+            "[link] ber",
+            "must be within 0..0.5 (the bit error rate); got 0.7",
+        ),
         (lambda d: d.update(link={"airbps": 4800}), "[link] airbps", "unknown key"),
         (lambda d: d.update(link={"preset": "lora"}), "[link] preset", "one of"),
         (
@@ -160,7 +176,11 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
             "one of 'direct', 'mavlink' or 'radio'",
         ),
         (lambda d: d.update(link={"topology": "ring"}), "[link] topology", "one of"),
-        (lambda d: d.update(link={"mavlink_version": 3}), "[link] mavlink_version", "1 or 2"),
+        (
+            lambda d: d.update(link={"mavlink_version": 3}),
+            "[link] mavlink_version",
+            "must be within 1..2 (the MAVLink version); got 3",
+        ),
         (
             lambda d: d.update(link={"guidance_rate_hz": 2.0}),
             "[link] guidance_rate_hz",
@@ -216,7 +236,7 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
                 fault=[{"kind": "gps_dropout", "vehicle": "A", "at_s": -1.0, "duration_s": 1.0}]
             ),
             "[[fault]] #1 at_s",
-            ">= 0",
+            "must be within 0..86400 s (when the fault starts); got -1.0",
         ),
         (
             lambda d: d.update(
@@ -403,7 +423,7 @@ def test_seed_override(repo_root):
     assert load_fleet().seed == 1
     assert load_fleet(seed=7).seed == 7
     assert load_fleet(repo_root / "examples" / "paper.toml", seed=0).seed == 0
-    with pytest.raises(FleetError, match=r"\[fleet\] seed: must be >= 0"):
+    with pytest.raises(FleetError, match=r"\[fleet\] seed: must be within 0\.\.4294967295"):
         load_fleet(seed=-1)
 
 
@@ -586,3 +606,64 @@ def test_a_readable_vehicle_key_is_refused_naming_the_vehicle(tmp_path, paper_te
     with pytest.raises(FleetError) as info:
         load_fleet(_vehicle_keys(tmp_path, paper_text, mode=0o644))
     assert info.value.key == "[[vehicle]] #1 signing_key_file" and "chmod 600" in info.value.problem
+
+
+def _numeric(annotation) -> bool:
+    text = str(annotation)
+    return "float" in text or "int" in text or "dict" in text
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        schema.FleetTable,
+        schema.Origin,
+        schema.Formation,
+        schema.Schedule,
+        schema.Guidance,
+        schema.Vehicle,
+        schema.Wind,
+        schema.Gps,
+        schema.Link,
+        schema.Fault,
+    ],
+)
+def test_every_numeric_key_states_its_range(model, repo_root):
+    """Every number a fleet file holds has a range, in its description and in the guide."""
+    guide = (repo_root / "docs" / "guide" / "fleet-file.md").read_text()
+    for key, field in model.model_fields.items():
+        if not _numeric(field.annotation) or key in ("sysid", "loop_rate_hz", "lat_deg", "lon_deg"):
+            continue  # sysid, loop rate, latitude and longitude have their own checks
+        text = str(field.annotation) + str(field.description or "")
+        assert ".." in text, (model.__name__, key)
+        assert f"| `{key}` |" in guide, key
+
+
+@pytest.mark.parametrize(
+    "edit, key, problem",
+    [
+        (lambda d: d["formation"].update(speed_mps=340.0), "[formation] speed_mps", "0..100 m/s"),
+        (lambda d: d["formation"].update(rho_d=1e7), "[formation] rho_d", "0..10000 m"),
+        (lambda d: d["fleet"].update(duration_s=1e9), "[fleet] duration_s", "0..86400 s"),
+        (lambda d: d["fleet"].update(seed=2**40), "[fleet] seed", "0..4294967295"),
+        (lambda d: d["vehicle"][0].update(position_m=[0.0, 1e6, 0.0]), "[[vehicle]] #1 position_m", "each"),
+        (lambda d: d.update(wind={"steady_ned_mps": [80.0, 0.0, 0.0]}), "[wind] steady_ned_mps", "-50..50"),
+        (lambda d: d.update(link={"uart_baud": 10**9}), "[link] uart_baud", "0..4000000 baud"),
+        (
+            lambda d: d.update(link={"downlink": {"GLOBAL_POSITION_INT": 1e9}}),
+            "[link] downlink",
+            "downlink.GLOBAL_POSITION_INT: must be within 0..1000 Hz",
+        ),
+    ],
+)
+def test_out_of_range_values_are_refused_naming_the_range(paper, edit, key, problem):
+    data = copy.deepcopy(paper)
+    edit(data)
+    with pytest.raises(FleetError) as info:
+        parse_fleet(data, "bad.toml")
+    assert info.value.key == key and problem in info.value.problem, str(info.value)
+
+
+def test_every_example_fleet_is_within_the_ranges(repo_root):
+    for path in sorted((repo_root / "examples").glob("*.toml")):
+        load_fleet(path)
