@@ -21,7 +21,9 @@ most every ``WARN_EVERY_S`` wall seconds per endpoint. The first sender must sen
 MAVLink frame or an empty datagram (how a UDP client that has nothing to say yet announces
 itself: ``udpout`` peers and the tests' MAVLink peers do): junk binds nothing. Either way the
 binding is trust on first use, like any UDP port without keys: a process that speaks before
-the real peer wins it, which the bench avoids by starting the peers itself, at once.
+the real peer wins it (an attacker's empty datagram did, before the bench's vehicles spoke:
+no vehicle ever reported). So whoever started the peers names them instead
+(``UdpInTransport.bind_to``; the bench on link-emu's start line, ``start T NAME=udp:H:P``).
 """
 
 from __future__ import annotations

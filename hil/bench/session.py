@@ -270,7 +270,8 @@ class BenchSession:
                 if (
                     self.radio_child is not None
                 ):  # the radio on the same epoch: its fault windows are fleet time
-                    self.radio_child.send(f"start {t0!r}")
+                    peers = _radio_peers(self.transport, eps, ports, printed, self.plan.spawned)
+                    self.radio_child.send(" ".join([f"start {t0!r}", *peers]))
                 st.start_at(t0)
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
@@ -577,6 +578,20 @@ class BenchSession:
         )
         for ln in lines:
             self.screen.note(ln)
+
+
+def _radio_peers(transport: str, eps: dict, ports, printed: dict, spawned) -> list[str]:
+    """link-emu's endpoints' peers, ``NAME=udp:HOST:PORT``, for its start line: the station's
+    socket for the ground endpoint, firmware-model's for each vehicle's. link-emu binds each
+    endpoint to its peer before it reads a datagram, so a local process that sends first (an
+    empty datagram, an announcement, is enough to bind a UDP endpoint on first use) takes
+    none of them. Over ptys there is nothing to bind."""
+    if transport != "udp":
+        return []
+    gcs_url = station_url(eps["gcs"])
+    peers = [f"gcs={p.transport.endpoint}" for p in ports if p.url == gcs_url][:1]
+    peers += [f"{n}={printed[n]}" for n in spawned if printed.get(n, "").startswith("udp:")]
+    return peers
 
 
 def _ports_with(station_cfg, urls: dict[str, str], listen) -> list:

@@ -231,20 +231,35 @@ START_ON_STDIN_HELP = (
 )
 
 
-def read_start_line(prog: str) -> float | None:
+def read_start_line(prog: str, peers: dict | None = None) -> float | None:
     """The bench's start line on stdin, ``start T`` (T: time.monotonic() of simulated time 0);
     None when stdin closes before it: the bench is gone (killed during its children's start-up),
-    and the caller must stop without running, not run on as an orphan."""
+    and the caller must stop without running, not run on as an orphan.
+
+    With ``peers`` (a dict, filled in) the line may also name each endpoint's one peer,
+    ``start T NAME=udp:HOST:PORT ...``: the address the bench knows its own process holds, so no
+    other local process can take the endpoint by speaking first."""
     line = sys.stdin.readline()
     if not line:
         return None
-    word, _, value = line.strip().partition(" ")
+    word, *values = line.split()
     try:
-        t = float(value)
+        t = float(values[0]) if values else math.nan
     except ValueError:
         t = math.nan
+    named = {}
+    for token in values[1:]:
+        name, _, endpoint = token.partition("=")
+        host, _, port = endpoint.removeprefix("udp:").rpartition(":")
+        if peers is None or not name or not endpoint.startswith("udp:") or not port.isdigit():
+            t = math.nan
+            break
+        named[name] = (host, int(port))
     if word != "start" or not math.isfinite(t):
-        raise fail(prog, f"--start-on-stdin: expected 'start T' on stdin; got {line.strip()!r}")
+        want = "'start T'" if peers is None else "'start T [NAME=udp:HOST:PORT ...]'"
+        raise fail(prog, f"--start-on-stdin: expected {want} on stdin; got {line.strip()!r}")
+    if peers is not None:
+        peers.update(named)
     return t
 
 

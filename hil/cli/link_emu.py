@@ -450,7 +450,8 @@ def run(args) -> int:
         with stop_on_signals(stop):  # before the endpoints are printed: a peer may signal at once
             print_endpoints(transports, args.json)
             if args.start_on_stdin:
-                start = read_start_line(f"{PROG} run")
+                peers: dict = {}
+                start = read_start_line(f"{PROG} run", peers)
                 if start is None:
                     print(
                         f"{PROG}: stdin closed before the start line (the bench is gone): not relaying",
@@ -458,6 +459,11 @@ def run(args) -> int:
                         flush=True,
                     )
                     return 1
+                for name, addr in peers.items():  # the bench's own processes: bound before any read
+                    t = transports.get(name)
+                    if t is None or not hasattr(t, "bind_to"):
+                        raise fail(f"{PROG} run", f"start line: {name!r} is not a UDP endpoint")
+                    t.bind_to(addr)
                 relay.model_clock.anchor(0.0, start)  # the bench's epoch
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
                 time.sleep(max(0.0, start - time.monotonic()))
