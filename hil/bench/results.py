@@ -148,7 +148,7 @@ def bench_summary(config, record, monitor: SeparationMonitor, views=(None, None)
     compared with lockstep. The station's view is kept beside it (``station_view``). With a
     connected vehicle there is no truth for it, and the station's view is the summary's.
     ``views``: the station's and the truth's ``hil.summary.StationView`` that the record's
-    older rows went to during the run (``BenchSession._attach_views``); the truth's is None
+    older rows went to during the run (``attach_views``); the truth's is None
     without truth for every vehicle.
     """
     import dataclasses
