@@ -43,11 +43,14 @@ class Lines:
         self._thread.start()
 
     def _pump(self) -> None:
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append(line.rstrip("\n"))
-                self.times.append(time.monotonic())
-                self._cond.notify_all()
+        try:
+            for line in self.proc.stdout:
+                with self._cond:
+                    self.lines.append(line.rstrip("\n"))
+                    self.times.append(time.monotonic())
+                    self._cond.notify_all()
+        except (ValueError, OSError):
+            pass  # the pipe was closed under us (first() timed out and reaped the process)
         with self._cond:
             self.lines.append(None)  # end of output
             self._cond.notify_all()
