@@ -77,6 +77,23 @@ _ENDPOINT_TESTS = (
 )
 # The services the endpoint dispatches to, one mutation run each (endpoint.py alone is the
 # dispatch: the services hold the protocol logic).
+_MODEM_TESTS = (
+    "tests/link/test_radio_model.py",
+    "tests/link/test_channel_rules.py",
+    "tests/link/test_framing.py",
+    "tests/link/test_modem_faults.py",
+    "tests/link/test_channel_faults.py",
+    "tests/link/test_modem_edges.py",
+)
+_WIRE_TESTS = (
+    "tests/link/test_wire.py",
+    "tests/link/test_parser_rules.py",
+    "tests/link/test_wire_profiles.py",
+    "tests/link/test_signing.py",
+    "tests/link/test_signing_per_vehicle.py",
+    "tests/link/test_wire_edges.py",
+)
+_WIRE_MODULES = ("identity", "units", "profiles", "position", "setpoint", "heartbeat", "frames", "codec")
 _ENDPOINT_SERVICES = (
     "commands",
     "navigation",
@@ -144,96 +161,10 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/link/test_channel_faults.py",
         "tests/link/test_radio_model.py",
     ),
-    "link/radio/modem.py": (
-        "tests/link/test_radio_model.py",
-        "tests/link/test_channel_rules.py",
-        "tests/link/test_framing.py",
-        "tests/link/test_modem_faults.py",
-        "tests/link/test_channel_faults.py",
-        "tests/link/test_modem_edges.py",
-    ),
-    # the modem's host UART and packetiser, split out of modem.py: the same tests drive them
-    "link/radio/host_uart.py": (
-        "tests/link/test_radio_model.py",
-        "tests/link/test_channel_rules.py",
-        "tests/link/test_framing.py",
-        "tests/link/test_modem_faults.py",
-        "tests/link/test_channel_faults.py",
-        "tests/link/test_modem_edges.py",
-    ),
-    "link/radio/packetiser.py": (
-        "tests/link/test_radio_model.py",
-        "tests/link/test_channel_rules.py",
-        "tests/link/test_framing.py",
-        "tests/link/test_modem_faults.py",
-        "tests/link/test_channel_faults.py",
-        "tests/link/test_modem_edges.py",
-    ),
+    # the modem and its host UART and packetiser, split out of modem.py: the same tests drive them
+    **{f"link/radio/{name}.py": _MODEM_TESTS for name in ("modem", "host_uart", "packetiser")},
     # edited concurrently by other engineers: run last (module docstring)
-    "link/wire/identity.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/units.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/profiles.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/position.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/setpoint.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/heartbeat.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/frames.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
-    "link/wire/codec.py": (
-        "tests/link/test_wire.py",
-        "tests/link/test_parser_rules.py",
-        "tests/link/test_wire_profiles.py",
-        "tests/link/test_signing.py",
-        "tests/link/test_signing_per_vehicle.py",
-        "tests/link/test_wire_edges.py",
-    ),
+    **{f"link/wire/{name}.py": _WIRE_TESTS for name in _WIRE_MODULES},
     # the vehicle's MAVLink endpoint: a dispatcher over its services in firmware/mavlink/, each
     # exercised through the endpoint (real frames in, real frames out) by the same tests
     "firmware_model/firmware/endpoint.py": _ENDPOINT_TESTS,
