@@ -53,7 +53,7 @@ import numpy as np
 from gcs.config import StationConfig
 from gcs.formation import FormationGuidance
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
-from gcs.shape import centroid_offset, shape_error, shape_targets
+from gcs.shape import centroid_offset, shape_components, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
 from link.loop import SpeedupClock, TickStats, open_selector, wait
@@ -425,9 +425,9 @@ class RealtimeStation:
                 self.stream.flush()
 
     def status_lines(self) -> list[str]:
-        """One line per vehicle: link state, mode, report age, radius error, shape error (rho about
-        the centroid of the station's own reports, minus the phase's target; ``gcs/shape.py``),
-        commanded U / psi; each line starts with the fleet's centroid offset (``c_off``)."""
+        """One line per vehicle: link state, mode, report age, radius error, shape error (the 3-D
+        distance from the phase's target pattern about the centroid of the station's own reports,
+        and its out-of-plane part ``h``; ``gcs/shape.py``), commanded U / psi; each line starts with the fleet's centroid offset (``c_off``)."""
         now = self.now_s
         ft = self.ground.formation_time(now)
         k = self.config.phase_index_at(ft)
@@ -435,7 +435,9 @@ class RealtimeStation:
         ages = self.ground.report_age_s(now)
         step = self.last_step
         if step is not None:
-            shape = shape_error(step.rel_pos_m, step.pattern, self.shape_targets[step.phase_index])
+            in_plane, height = shape_components(
+                step.rel_pos_m, step.pattern, self.shape_targets[step.phase_index]
+            )
             c_off = f"{float(centroid_offset(step.rel_pos_m)):5.2f}m"
         else:
             c_off = "    -"
@@ -448,7 +450,7 @@ class RealtimeStation:
                 err = s_err = U = psi = "     -"
             else:
                 err = f"{float(step.rho_m[i] - step.pattern.rho_d):+6.2f}m"
-                s_err = f"{float(shape[i]):+6.2f}m"
+                s_err = f"{float(math.hypot(in_plane[i], height[i])):5.2f}m h {float(height[i]):+5.2f}m"
                 U = f"{float(step.commands.U_mps[i]):5.2f}m/s"
                 psi = f"{math.degrees(float(step.commands.psi_rad[i])):+6.1f}deg"
             lines.append(

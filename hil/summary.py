@@ -15,8 +15,12 @@ flies one fleet both ways and compares them. Keys:
   until every vehicle *stays* within ``settle_tol_m`` (1 m) of its target rho_d for the rest of
   the phase; null if some vehicle is outside at the phase's end.
   Shape and offset (definitions below): ``target_rho_m``, ``shape_error_m_at_end``
-  = ``{"median", "max", "per_vehicle"}`` (median and max of |shape error| over vehicles at the
-  phase's last sample; ``per_vehicle`` signed), ``shape_settle_s`` (as ``settle_s``, on the
+  = ``{"median", "max", "per_vehicle", "in_plane", "out_of_plane"}`` (median and max over
+  vehicles of the 3-D shape error at the phase's last sample, ``per_vehicle`` its value, >= 0;
+  ``in_plane`` and ``out_of_plane`` the same three keys of its two components, ``per_vehicle``
+  signed), the error budget ``gps_floor_m_at_end`` and ``guidance_residual_m_at_end`` (the
+  same three keys, 3-D; null where the run has no GPS fixes beside the truth: real time),
+  ``shape_settle_s`` (as ``settle_s``, on the
   shape error with the same tolerance), ``centroid_offset_m_at_end``, ``max_centroid_offset_m``
   (over the phase's samples) and ``median_abs_radius_error_m_at_end`` (to set beside the shape
   error's median).
@@ -50,9 +54,12 @@ has). Positions ``r_i`` are relative to the virtual (formation) centre, n vehicl
 
 - **centroid** ``c(t) = mean_i r_i(t)`` (over ground: ``centroid_ned_m`` = centre + c);
 - **centroid offset** ``|c(t)|``: the centroid against the virtual centre, 3-D, per sample;
-- **shape error** of vehicle i: ``rho_i`` of Eq. 7 with the phase's own pattern (its mu, T and
-  Euler angles: ``gcs.potential.pattern_rho``) evaluated on ``r_i - c`` (positions relative to
-  the CENTROID), minus the phase's **target rho**. The target is the field's own equilibrium for
+- **shape error** of vehicle i: its 3-D distance from the nearest point of the phase's
+  pattern laid about the CENTROID. In plane: ``rho_i`` of Eq. 7 with the phase's own pattern
+  (its mu, T and Euler angles: ``gcs.potential.pattern_rho``) evaluated on ``r_i - c``, minus
+  the phase's **target rho**; out of plane: ``z'`` of ``r_i - c`` in the pattern plane's frame
+  (altitude about the fleet's mean for the paper's flat patterns); the shape error is the
+  hypot of the two. The target is the field's own equilibrium for
   that phase: the fleet's start offsets relaxed through the schedule with
   ``gcs.preflight.equilibrium`` (as ``gcs.preflight.forecast`` does, continued until the field's
   residual speed is below 1e-5 m/s), then the median rho of the equilibrium about its own
@@ -62,6 +69,11 @@ has). Positions ``r_i`` are relative to the virtual (formation) centre, n vehicl
   a common translation of the fleet changes the centroid offset, not the shape error. Vehicles
   on the right ring but unevenly spaced do show a shape error: their centroid is off the ring's
   centre (the spacing is set by the repulsion alone, weak at ring distances);
+- **GPS floor** and **guidance residual** (lockstep, ``gcs.shape.error_budget``): the shape
+  error a perfect controller would leave with the run's own GPS errors (each vehicle's fix
+  minus its truth at the fix's time of validity; the fleet-common part cancels), and the shape
+  error of the fixes themselves. A floor near the total says the sensors limit the formation;
+  a residual near it, guidance;
 - **true minimum separation**: the smallest pairwise 3-D distance of the TRUE positions.
 """
 
@@ -117,6 +129,37 @@ def jsonable(x):
     return x
 
 
+def _at_end(row: np.ndarray, names: list[str]) -> dict:
+    """``{"median", "max", "per_vehicle"}`` of one sample's per-vehicle figures: median and max
+    of their magnitudes, ``per_vehicle`` as they are (signed components stay signed)."""
+    row = np.asarray(row, dtype=float)
+    return {
+        "median": float(np.median(np.abs(row))),
+        "max": float(np.max(np.abs(row))),
+        "per_vehicle": {nm: float(row[i]) for i, nm in enumerate(names)},
+    }
+
+
+def shape_at_end(shape: dict, last: int, names: list[str]) -> dict:
+    """``shape_error_m_at_end`` of the sample ``last``: the 3-D error's median, max and
+    per-vehicle values, and beside them its ``in_plane`` and ``out_of_plane`` components."""
+    out = _at_end(shape["shape_error_m"][last], names)
+    out["in_plane"] = _at_end(shape["shape_in_plane_m"][last], names)
+    out["out_of_plane"] = _at_end(shape["shape_out_of_plane_m"][last], names)
+    return out
+
+
+def budget_at_end(shape: dict, last: int, names: list[str]) -> dict:
+    """``gps_floor_m_at_end`` and ``guidance_residual_m_at_end`` of the sample ``last`` (null
+    each when the run has no fixes to split the error with)."""
+    out = {}
+    for key in ("gps_floor_m", "guidance_residual_m"):
+        row = shape.get(key)
+        ok = row is not None and np.all(np.isfinite(row[last]))
+        out[f"{key}_at_end"] = _at_end(row[last], names) if ok else None
+    return out
+
+
 def _min_separation(pos: np.ndarray | None, t: np.ndarray, key: str = "min_separation") -> dict:
     """``{key}_m``, ``{key}_at_s``, ``{key}_pair`` of positions (T, n, 3); null without positions."""
     none = {f"{key}_m": None, f"{key}_at_s": None, f"{key}_pair": None}
@@ -144,8 +187,10 @@ def phase_table(
     Samples of a phase are those in [start, next start) (the sample at a change belongs to the
     next phase); the last phase's run to ``end_s`` inclusive. ``err`` (T, n) is rho - rho_d,
     ``rel`` (T, n, 3) the positions relative to the formation centre, ``shape`` the run's
-    ``shape_error_m`` (T, n), ``centroid_offset_m`` (T,) and ``target_rho_m`` (T,)
-    (``gcs.shape.shape_series``; None: no shape keys). A phase is ``complete`` when its last
+    ``shape_error_m``, ``shape_in_plane_m``, ``shape_out_of_plane_m`` (T, n),
+    ``centroid_offset_m`` (T,) and ``target_rho_m`` (T,) (``gcs.shape.shape_series``; None: no
+    shape keys), with ``gps_floor_m`` and ``guidance_residual_m`` (T, n) if the run has them
+    (``gcs.shape.budget_series``; else those keys are null). A phase is ``complete`` when its last
     sample is within ``complete_tol_s`` of its end (a real-time run may stop early). Phases with
     no sample are left out.
     """
@@ -182,11 +227,8 @@ def phase_table(
             rows[-1].update(
                 {
                     "target_rho_m": float(shape["target_rho_m"][last]),
-                    "shape_error_m_at_end": {
-                        "median": float(np.median(np.abs(se[last]))),
-                        "max": float(np.max(np.abs(se[last]))),
-                        "per_vehicle": {nm: float(se[last, i]) for i, nm in enumerate(names)},
-                    },
+                    "shape_error_m_at_end": shape_at_end(shape, last, names),
+                    **budget_at_end(shape, last, names),
                     "shape_settle_s": settle_time_s(t[sel], se[sel], start),
                     "centroid_offset_m_at_end": float(co[last]),
                     "max_centroid_offset_m": float(np.max(co[sel])),
@@ -194,6 +236,9 @@ def phase_table(
                 }
             )
     return rows
+
+
+_SHAPE_ROW_KEYS = ("shape_error_m", "shape_in_plane_m", "shape_out_of_plane_m")
 
 
 class StationView:
@@ -255,7 +300,7 @@ class StationView:
                 t[last],
                 err[last].copy(),
                 rel[last].copy(),
-                se[last].copy(),
+                {key: shape[key][last : last + 1].copy() for key in _SHAPE_ROW_KEYS},
                 co[last],
                 shape["target_rho_m"][last],
             )
@@ -273,7 +318,7 @@ class StationView:
             st = self._phase.get(k)
             if st is None:
                 continue
-            t_last, err, rel, se, co, target = st["last"]
+            t_last, err, rel, sh, co, target = st["last"]
             start, end, p = ph.start_s, st["end"], ph.pattern
             rows.append(
                 {
@@ -291,11 +336,8 @@ class StationView:
                     "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel, axis=1))),
                     "settle_s": st["radius"].settle_s(start),
                     "target_rho_m": float(target),
-                    "shape_error_m_at_end": {
-                        "median": float(np.median(np.abs(se))),
-                        "max": float(np.max(np.abs(se))),
-                        "per_vehicle": {nm: float(se[i]) for i, nm in enumerate(names)},
-                    },
+                    "shape_error_m_at_end": shape_at_end(sh, 0, names),
+                    **budget_at_end(sh, 0, names),
                     "shape_settle_s": st["shape"].settle_s(start),
                     "centroid_offset_m_at_end": float(co),
                     "max_centroid_offset_m": float(st["max_co"]),
@@ -339,7 +381,8 @@ def summarise(config, ts: dict, fleet=None) -> dict:
     t = ts["t_s"]
     names = [str(x) for x in ts["names"]]
     tick_s = float(t[1] - t[0]) if t.size > 1 else 0.0  # the sample before a change ends its phase
-    shape = {k: ts[k] for k in ("shape_error_m", "centroid_offset_m", "target_rho_m")}
+    shape = {k: ts[k] for k in (*_SHAPE_ROW_KEYS, "centroid_offset_m", "target_rho_m")}
+    shape.update({k: ts[k] for k in ("gps_floor_m", "guidance_residual_m") if k in ts})
     phases = phase_table(
         config.phases,
         t,
@@ -559,6 +602,8 @@ CSV_SCALARS = (
     "rho_m",
     "radius_error_m",
     "shape_error_m",
+    "shape_in_plane_m",
+    "shape_out_of_plane_m",
 )
 
 

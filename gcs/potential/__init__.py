@@ -92,7 +92,7 @@ from gcs.potential.field import (
     total_potential,
     velocity_field,
 )
-from gcs.potential.pattern import Pattern, PatternError, default_cutoff_m, pattern_rho
+from gcs.potential.pattern import Pattern, PatternError, default_cutoff_m, pattern_frame, pattern_rho
 from gcs.potential.repulsion import (
     CutoffBound,
     cutoff_error_bound,
@@ -119,6 +119,7 @@ __all__ = [
     "steering_slope",
     "steering_curvature",
     "pattern_rho",
+    "pattern_frame",
     "repulsive_potential",
     "repulsive_gradient",
     "total_potential",

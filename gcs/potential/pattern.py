@@ -2,7 +2,8 @@
 
 ``Pattern`` holds one phase's parameters of Eqs. 2 and 6-8 and validates them; its precomputed
 ``_Derived`` quantities (the DCM of Eq. 7, the drift u_c of Eq. 2, the repulsion cutoff) feed
-the hot path. ``pattern_rho`` is the pattern coordinate ``rho_i = T . [l_i, x'_i]`` of Eq. 7.
+the hot path. ``pattern_rho`` is the pattern coordinate ``rho_i = T . [l_i, x'_i]`` of Eq. 7,
+``pattern_frame`` the positions in the formation plane's frame (x', y', z').
 Frames and conventions are in the ``gcs.potential`` package docstring.
 """
 
@@ -282,3 +283,12 @@ def pattern_rho(positions, pattern: Pattern) -> np.ndarray:
     x = rp[:, 0]
     l = np.hypot(x, rp[:, 1])
     return d.T0 * l + d.T1 * x
+
+
+def pattern_frame(positions, pattern: Pattern) -> np.ndarray:
+    """Positions (n, 3) in the formation plane's frame, r' = R r (Eq. 7's DCM); shape (n, 3).
+
+    ``[:, :2]`` is the plane (x', y'), ``[:, 2]`` the out-of-plane coordinate z' that the
+    plane-hold term holds at 0.
+    """
+    return _rotated(_as_positions(positions), pattern._derived).copy()

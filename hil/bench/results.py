@@ -85,9 +85,11 @@ def final_note(session, summary: dict, code: int) -> None:
     ]
     for ph in summary["phases"]:
         se = ph.get("shape_error_m_at_end", {})
+        nan = {"max": float("nan")}
         lines.append(
             f"  phase {ph['index']} rho_d {ph['rho_d']:g}: max|radius err| {ph['max_abs_radius_error_m_at_end']:.3f} m, "
-            f"shape err max {se.get('max', float('nan')):.3f} m, centroid offset "
+            f"shape err max {se.get('max', float('nan')):.3f} m (3-D; in plane "
+            f"{se.get('in_plane', nan)['max']:.3f}, out of plane {se.get('out_of_plane', nan)['max']:.3f}), centroid offset "
             f"{ph.get('centroid_offset_m_at_end', float('nan')):.3f} m"
         )
     if summary.get("true_min_separation_m") is not None:

@@ -11,7 +11,7 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
     """What the screen shows, as plain data."""
     import numpy as np
 
-    from gcs.shape import shape_error
+    from gcs.shape import shape_components
 
     st = session.station
     now = st.now_s
@@ -19,9 +19,10 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
     k = session.config.phase_index_at(ft)
     ages = st.ground.report_age_s(now)
     step = st.last_step
-    shape = None
+    shape = height = None
     if step is not None:
-        shape = shape_error(step.rel_pos_m, step.pattern, st.shape_targets[step.phase_index])
+        in_plane, height = shape_components(step.rel_pos_m, step.pattern, st.shape_targets[step.phase_index])
+        shape = np.hypot(in_plane, height)  # 3-D; its out-of-plane part beside it
     ch = (session.radio_stats or {}).get("channel", {})
     rows = []
     spawned = list(session.plan.spawned)
@@ -36,6 +37,7 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
                 "age_s": float(ages[i]) if np.isfinite(ages[i]) else None,
                 "rho_err_m": None if step is None else float(step.rho_m[i] - step.pattern.rho_d),
                 "shape_err_m": None if shape is None else float(shape[i]),
+                "shape_h_m": None if height is None else float(height[i]),
                 "U_mps": None if step is None else float(step.commands.U_mps[i]),
                 "phi_deg": None if step is None else math.degrees(float(step.commands.phi_rad[i])),
                 "psi_deg": None if step is None else math.degrees(float(step.commands.psi_rad[i])),

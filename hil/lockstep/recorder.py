@@ -17,9 +17,20 @@ Shape and offset (definitions in ``gcs/shape.py`` and ``hil/summary.py``), from 
 
     centroid_ned_m (T,3)          mean of the vehicles' positions, local NED
     centroid_offset_m (T,)        |centroid - formation centre|, 3-D
-    shape_error_m (T,n)           rho about the centroid (the phase's pattern) - target_rho_m
+    shape_error_m (T,n)           3-D distance from the target pattern about the centroid
+    shape_in_plane_m (T,n)        its in-plane part: rho about the centroid - target_rho_m
+    shape_out_of_plane_m (T,n)    its out-of-plane part: z' about the centroid (NED, + below)
     target_rho_m (T,)             the phase's target rho: the field's equilibrium about its
                                   own centroid (gcs.shape.shape_targets)
+
+The error budget (``gcs.shape.error_budget``), from the GPS fixes and the truth:
+
+    fix_pos_ned_m (T,n,3)         the latest fix of each vehicle at the tick (what the firmware
+                                  and its reports carry; NaN before the first), local NED
+    fix_time_s (T,)               that fix's time of validity
+    gps_floor_m (T,n)             the shape error a perfect controller would leave (the fixes'
+                                  own errors about their centroid), 3-D
+    guidance_residual_m (T,n)     the shape error of the fixes themselves, 3-D
 """
 
 from __future__ import annotations
@@ -29,7 +40,7 @@ import numpy as np
 from firmware_model.vehicle import VehicleBatch
 from gcs.formation import FormationGuidance, GuidanceStep
 from gcs.potential import pattern_rho
-from gcs.shape import shape_series, shape_targets
+from gcs.shape import budget_series, shape_series, shape_targets
 
 
 class Recorder:
@@ -46,6 +57,8 @@ class Recorder:
         self.ref = np.full((rows, n, 4), np.nan)  # U, theta(pert), phi, psi (fleet.ref order)
         self.surf_cmd = np.full((rows, n, 4), np.nan)
         self.surf = np.full((rows, n, 4), np.nan)
+        self.fix_pos = z3()
+        self.fix_t = np.full(rows, np.nan)
 
     def record(self, t_s: float, step: GuidanceStep | None) -> None:
         k, f = self.k, self.fleet
@@ -63,6 +76,10 @@ class Recorder:
         self.ref[k] = f.ref
         self.surf_cmd[k] = f.surf_cmd
         self.surf[k] = f.surf
+        fix = f.latest_fixes
+        if fix is not None:
+            self.fix_pos[k] = fix.pos_ned_m
+            self.fix_t[k] = fix.time_s
         self.k = k + 1
 
     def finish(self) -> dict[str, np.ndarray]:
@@ -83,6 +100,7 @@ class Recorder:
                 rho_d[sel] = ph.pattern.rho_d
         targets = shape_targets([v.offset_m for v in st.config.vehicles], st.config.phases)
         shape = shape_series(cfg.phases, phase_idx, rel, targets)
+        budget = self._budget(t, pos, phase_idx, targets)
         af = self.fleet.airframe
         limits = np.stack([af.surface_min, af.surface_max], axis=1)
         ref = self.ref[:k]
@@ -115,5 +133,26 @@ class Recorder:
             "centroid_ned_m": centre + shape["centroid_rel_m"],
             "centroid_offset_m": shape["centroid_offset_m"],
             "shape_error_m": shape["shape_error_m"],
+            "shape_in_plane_m": shape["shape_in_plane_m"],
+            "shape_out_of_plane_m": shape["shape_out_of_plane_m"],
             "target_rho_m": shape["target_rho_m"],
+            **budget,
         }
+
+    def _budget(self, t, pos, phase_idx, targets) -> dict[str, np.ndarray]:
+        """The fixes, and the error budget of each tick from its latest fix and the truth at
+        that fix's time of validity (the nearest tick), both relative to the centre then."""
+        k = self.k
+        fix_pos, fix_t = self.fix_pos[:k], self.fix_t[:k]
+        T, n = pos.shape[:2]
+        have = np.isfinite(fix_t)
+        j = np.clip(np.searchsorted(t, np.where(have, fix_t, 0.0) - 0.5 * self._tick_s(t)), 0, max(T - 1, 0))
+        centre_v = np.array([self.station.centre_at(x) for x in np.where(have, fix_t, 0.0)]).reshape(T, 3)
+        truth_rel = pos[j] - centre_v[:, None, :]
+        nav_rel = np.where(have[:, None, None], fix_pos - centre_v[:, None, :], np.nan)
+        budget = budget_series(self.config.phases, phase_idx, truth_rel, nav_rel, targets)
+        return {"fix_pos_ned_m": fix_pos, "fix_time_s": fix_t, **budget}
+
+    @staticmethod
+    def _tick_s(t) -> float:
+        return float(t[1] - t[0]) if t.size > 1 else 0.0

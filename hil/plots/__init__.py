@@ -23,32 +23,36 @@ first figure function used imports its module (and matplotlib with it).
 Run time series (the dict of arrays that ``gcs --lockstep --out DIR`` writes as
 ``timeseries.npz``; T samples, n vehicles, P phases):
 
-==================  ===========  ==========================================================
-key                 shape        meaning
-==================  ===========  ==========================================================
-t_s                 (T,)         time [s]
-names               (n,)         vehicle names
-pos_ned_m           (T, n, 3)    position over ground, NED [m]
-pos_form_m          (T, n, 3)    position relative to the moving formation centre, NED [m]
-vel_ned_mps         (T, n, 3)    velocity over ground, NED [m/s]
-airspeed_mps        (T, n)       airspeed U [m/s]
-euler_rad           (T, n, 3)    roll, pitch, yaw [rad]
-rates_rps           (T, n, 3)    p, q, r [rad/s]
-cmd_*               (T, n)       guidance commands U [m/s], phi, theta, psi [rad]
-ref_*               (T, n)       shaped references the servo tracks, same units
-surf_cmd, surf      (T, n, 4)    de [rad], dt [N], da [rad], dr [rad]; before / after saturation
-surf_limits         (4, 2)       min, max of each input
-rho_m               (T, n)       pattern coordinate rho (radius for a ring) [m]
-rho_d_m             (T,)         desired rho [m]
-radius_error_m      (T, n)       rho - rho_d [m]
-phase_start_s       (P,)         start time of each phase [s]
-centroid_ned_m      (T, 3)       the fleet's centroid over ground, NED [m]
-centroid_offset_m   (T,)         |centroid - formation centre|, 3-D [m]
-shape_error_m       (T, n)       rho about the centroid - target_rho_m [m]
-target_rho_m        (T,)         the phase's target rho (the field's equilibrium) [m]
-==================  ===========  ==========================================================
+====================  ===========  ==========================================================
+key                   shape        meaning
+====================  ===========  ==========================================================
+t_s                   (T,)         time [s]
+names                 (n,)         vehicle names
+pos_ned_m             (T, n, 3)    position over ground, NED [m]
+pos_form_m            (T, n, 3)    position relative to the moving formation centre, NED [m]
+vel_ned_mps           (T, n, 3)    velocity over ground, NED [m/s]
+airspeed_mps          (T, n)       airspeed U [m/s]
+euler_rad             (T, n, 3)    roll, pitch, yaw [rad]
+rates_rps             (T, n, 3)    p, q, r [rad/s]
+cmd_*                 (T, n)       guidance commands U [m/s], phi, theta, psi [rad]
+ref_*                 (T, n)       shaped references the servo tracks, same units
+surf_cmd, surf        (T, n, 4)    de [rad], dt [N], da [rad], dr [rad]; before / after saturation
+surf_limits           (4, 2)       min, max of each input
+rho_m                 (T, n)       pattern coordinate rho (radius for a ring) [m]
+rho_d_m               (T,)         desired rho [m]
+radius_error_m        (T, n)       rho - rho_d [m]
+phase_start_s         (P,)         start time of each phase [s]
+centroid_ned_m        (T, 3)       the fleet's centroid over ground, NED [m]
+centroid_offset_m     (T,)         |centroid - formation centre|, 3-D [m]
+shape_error_m         (T, n)       3-D distance from the target pattern about the centroid [m]
+shape_in_plane_m      (T, n)       its in-plane part, rho about the centroid - target_rho_m [m]
+shape_out_of_plane_m  (T, n)       its out-of-plane part, z' about the centroid (NED) [m]
+gps_floor_m           (T, n)       shape error a perfect controller leaves (own GPS errors) [m]
+guidance_residual_m   (T, n)       shape error of the GPS fixes themselves [m]
+target_rho_m          (T,)         the phase's target rho (the field's equilibrium) [m]
+====================  ===========  ==========================================================
 
-``shape.png`` (:func:`plot_shape`) draws the last four (definitions in ``hil/summary.py``).
+``shape.png`` (:func:`plot_shape`) draws the shape keys (definitions in ``hil/summary.py``).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ TIMESERIES_KEYS = (
     "rates_rps", "cmd_U_mps", "cmd_phi_rad", "cmd_theta_rad", "cmd_psi_rad", "ref_U_mps",
     "ref_phi_rad", "ref_theta_rad", "ref_psi_rad", "surf_cmd", "surf", "surf_limits", "rho_m",
     "rho_d_m", "radius_error_m", "phase_start_s", "centroid_ned_m", "centroid_offset_m",
-    "shape_error_m", "target_rho_m",
+    "shape_error_m", "shape_in_plane_m", "shape_out_of_plane_m", "target_rho_m",
 )  # fmt: skip
 SHAPE_KEYS = ("centroid_ned_m", "centroid_offset_m", "shape_error_m", "target_rho_m")
 

@@ -96,6 +96,8 @@ PHASE_KEYS = {
     "settle_s",
     "target_rho_m",
     "shape_error_m_at_end",
+    "gps_floor_m_at_end",
+    "guidance_residual_m_at_end",
     "shape_settle_s",
     "centroid_offset_m_at_end",
     "max_centroid_offset_m",

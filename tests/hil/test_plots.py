@@ -82,15 +82,18 @@ def synthetic_run(T=601, n=3, u_c=12.5):
 
 
 def synthetic_shape(form, centre, rho_d):
-    """The shape keys of a synthetic run: a flat ring's rho about the centroid, target rho_d
-    (0.6 m for the cluster)."""
+    """The shape keys of a synthetic run: a flat ring about the centroid, target rho_d (0.6 m for
+    the cluster); in plane rho - target, out of plane the height (NED down) about the centroid."""
     c = form.mean(axis=1)
     about = form - c[:, None, :]
     target = np.maximum(rho_d, 0.6)
+    in_plane = np.hypot(about[..., 0], about[..., 1]) - target[:, None]
     return {
         "centroid_ned_m": centre + c,
         "centroid_offset_m": np.linalg.norm(c, axis=1),
-        "shape_error_m": np.hypot(about[..., 0], about[..., 1]) - target[:, None],
+        "shape_error_m": np.hypot(in_plane, about[..., 2]),
+        "shape_in_plane_m": in_plane,
+        "shape_out_of_plane_m": about[..., 2],
         "target_rho_m": target,
     }
 
@@ -204,6 +207,9 @@ def test_shape_figure_sets_shape_error_beside_offset_and_radius_error(rendered):
     for i, name in enumerate("ABC"):  # every vehicle's shape and radius error, as recorded
         line = [ln for ln in ax_s.get_lines() if ln.get_label() == name][0]
         np.testing.assert_array_equal(line.get_ydata(), ts["shape_error_m"][:, i])
+        for key, what in (("shape_in_plane_m", "in plane"), ("shape_out_of_plane_m", "out of plane")):
+            line = [ln for ln in ax_s.get_lines() if ln.get_label() == f"{name} {what}"][0]
+            np.testing.assert_array_equal(line.get_ydata(), ts[key][:, i])
         line = [ln for ln in ax_r.get_lines() if ln.get_label() == name][0]
         np.testing.assert_array_equal(line.get_ydata(), ts["radius_error_m"][:, i])
     offset = [ln for ln in ax_c.get_lines() if ln.get_label().startswith("|c")][0]

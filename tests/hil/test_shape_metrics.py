@@ -13,7 +13,15 @@ from hypothesis import strategies as st
 from gcs.potential import Pattern, pattern_rho
 from gcs.preflight import equilibrium, forecast
 from gcs.realtime_station import RealtimeParams, RealtimeStation, StationRecord, open_ports
-from gcs.shape import centroid_offset, relaxed_equilibrium, shape_error, shape_series, shape_targets
+from gcs.shape import (
+    centroid_offset,
+    error_budget,
+    relaxed_equilibrium,
+    shape_components,
+    shape_error,
+    shape_series,
+    shape_targets,
+)
 from hil.compose import station_config
 from hil.fleet import load_fleet
 from hil.summary import summarise, summarise_station_view
@@ -75,7 +83,69 @@ def test_a_translated_ring_has_no_shape_error_and_its_offset_is_the_translation(
 def test_a_scaled_ring_has_the_scale_change_as_shape_error(scale):
     p = ring_pattern()
     rel = ring(5.0 * scale, pattern=p) + np.array([-2.0, 1.0, 0.5])
-    np.testing.assert_allclose(shape_error(rel, p, 5.0), 5.0 * (scale - 1.0), atol=1e-12)
+    np.testing.assert_allclose(shape_error(rel, p, 5.0), 5.0 * abs(scale - 1.0), atol=1e-12)
+    in_plane, out_of_plane = shape_components(rel, p, 5.0)
+    np.testing.assert_allclose(in_plane, 5.0 * (scale - 1.0), atol=1e-12)  # signed: inside < 0
+    np.testing.assert_allclose(out_of_plane, 0.0, atol=1e-12)
+
+
+def test_height_off_the_plane_is_a_shape_error_and_its_out_of_plane_part():
+    # every vehicle on the right radius about the centroid; two of four are 1 m above and below
+    # the fleet's mean height (NED down -1 and +1): in plane 0, out of plane +-1, 3-D 1 m
+    p = ring_pattern()
+    rel = ring(5.0, n=4, pattern=p) + np.array(
+        [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    )
+    in_plane, out_of_plane = shape_components(rel, p, 5.0)
+    np.testing.assert_allclose(in_plane, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out_of_plane, [-1.0, 1.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(shape_error(rel, p, 5.0), [1.0, 1.0, 0.0, 0.0], atol=1e-12)
+    # both parts at once: sqrt((rho - rho_t)^2 + h^2)
+    rel2 = ring(5.3, n=4, pattern=p) + np.array(
+        [[0.0, 0.0, -0.4], [0.0, 0.0, 0.4], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    )
+    np.testing.assert_allclose(shape_error(rel2, p, 5.0), [0.5, 0.5, 0.3, 0.3], atol=1e-12)
+
+
+def test_a_tilted_ring_measures_height_along_its_own_normal():
+    tilted = ring_pattern(euler_deg=(25.0, -40.0, 70.0))
+    normal = tilted.dcm[2]  # z' of r' = R r
+    rel = ring(5.0, n=4, pattern=tilted)
+    rel[0] += 0.7 * normal
+    rel[1] -= 0.7 * normal
+    np.testing.assert_allclose(shape_components(rel, tilted, 5.0)[1], [0.7, -0.7, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(shape_error(rel, tilted, 5.0), [0.7, 0.7, 0.0, 0.0], atol=1e-12)
+
+
+def test_a_line_is_measured_from_its_own_line_in_3d():
+    line = ring_pattern(rho_d=3.0, T=(0.0, 1.0))  # rho = x': the line x' = 3 in the plane
+    rel = np.array([[3.4, -2.0, 0.3], [3.4, 2.0, -0.3], [3.4, 5.0, 0.0]])  # centroid x' = 3.4
+    rel[:, 0] -= 3.4  # about the centroid x' = 0: the target x' = 3 is 3 m off for every vehicle
+    rel += np.array([3.0, 0.0, 0.0])
+    about_c = rel - rel.mean(axis=0)
+    want = np.hypot(about_c[:, 0] - 3.0, about_c[:, 2])
+    np.testing.assert_allclose(shape_error(rel, line, 3.0), want, atol=1e-12)
+
+
+def test_the_gps_floor_is_the_receivers_own_errors_about_their_centroid():
+    p = ring_pattern(rho_d=20.0)
+    truth = ring(20.0, n=3, pattern=p)
+    common = np.array([2.0, -1.5, 0.8])  # the fleet-common part moves every fix alike: no floor
+    np.testing.assert_allclose(
+        np.hypot(*error_budget(truth, truth + common, p, 20.0)["gps_floor"]), 0.0, atol=1e-9
+    )
+    own = np.array([[0.3, 0.0, 0.0], [0.0, 0.0, -0.4], [0.0, 0.0, 0.0]])
+    own[2] = -own[:2].sum(axis=0)  # about their centroid already
+    nav = truth + common + own  # the guidance flew the fixes, not the truth, onto the ring
+    b = error_budget(truth, nav, p, 20.0)
+    residual = np.hypot(*b["guidance_residual"])
+    np.testing.assert_allclose(residual, shape_error(nav, p, 20.0), atol=1e-12)
+    floor = np.hypot(*b["gps_floor"])
+    # a perfect controller would put every fix on the ring: the truth is then off by each
+    # receiver's own error, radially and out of plane (the along-ring part is no shape error)
+    radial = np.einsum("ij,ij->i", own, truth / np.linalg.norm(truth, axis=1, keepdims=True))
+    np.testing.assert_allclose(floor, np.hypot(radial, own[:, 2]), atol=0.01)
+    assert floor[1] == pytest.approx(0.4, abs=0.01)  # the 0.4 m height error, all of it
 
 
 def test_a_rotated_tilted_ring_is_measured_in_its_own_plane():
@@ -110,8 +180,8 @@ def test_uneven_spacing_on_the_right_ring_is_a_shape_error_bounded_by_the_centro
     assert np.max(np.abs(pattern_rho(rel, p) - 5.0)) < 1e-12
     e = shape_error(rel, p, 5.0)
     off = float(centroid_offset(rel))
-    assert off > 0.1 and np.max(np.abs(e)) > 0.1
-    assert np.all(np.abs(e) <= off + 1e-12)
+    assert off > 0.1 and np.max(e) > 0.1
+    assert np.all(e <= off + 1e-12)
 
 
 def test_one_vehicle_has_no_shape():
@@ -178,6 +248,9 @@ def test_the_lockstep_time_series_has_the_shape_keys(paper_run):
     assert ts["shape_error_m"].shape == (T, n) and ts["target_rho_m"].shape == (T,)
     for key in ("centroid_ned_m", "centroid_offset_m", "shape_error_m", "target_rho_m"):
         assert np.all(np.isfinite(ts[key])), key
+    np.testing.assert_allclose(
+        ts["shape_error_m"], np.hypot(ts["shape_in_plane_m"], ts["shape_out_of_plane_m"]), atol=1e-12
+    )
     np.testing.assert_allclose(ts["centroid_ned_m"], ts["pos_ned_m"].mean(axis=1), atol=1e-9)
     np.testing.assert_allclose(
         ts["centroid_offset_m"], np.linalg.norm(ts["centroid_ned_m"] - ts["centre_ned_m"], axis=1), atol=1e-9
@@ -199,6 +272,12 @@ def test_the_lockstep_summary_has_the_shape_figures(paper_run, paper_config):
         per = np.array([e["per_vehicle"][nm] for nm in names])
         assert e["median"] == pytest.approx(np.median(np.abs(per)))
         assert e["max"] == pytest.approx(np.max(np.abs(per)))
+        in_plane = np.array([e["in_plane"]["per_vehicle"][nm] for nm in names])
+        height = np.array([e["out_of_plane"]["per_vehicle"][nm] for nm in names])
+        np.testing.assert_allclose(per, np.hypot(in_plane, height), atol=1e-12)  # 3-D
+        assert e["out_of_plane"]["max"] == pytest.approx(np.max(np.abs(height)))
+        for key in ("gps_floor_m_at_end", "guidance_residual_m_at_end"):
+            assert set(p[key]) == {"median", "max", "per_vehicle"}, key
         assert 0 <= p["centroid_offset_m_at_end"] <= p["max_centroid_offset_m"]
         radius = np.array([p["radius_error_m_at_end"][nm] for nm in names])
         assert p["median_abs_radius_error_m_at_end"] == pytest.approx(np.median(np.abs(radius)))
@@ -206,7 +285,7 @@ def test_the_lockstep_summary_has_the_shape_figures(paper_run, paper_config):
             # flat ring: rho about the centroid differs from rho about the centre by at most
             # the centroid offset (triangle inequality)
             bound = np.abs(radius) + p["centroid_offset_m_at_end"] + abs(p["target_rho_m"] - p["rho_d"])
-            assert np.all(np.abs(per) <= bound + 1e-9), (p["index"], per, bound)
+            assert np.all(np.abs(in_plane) <= bound + 1e-9), (p["index"], in_plane, bound)
     cluster = [p for p in s["phases"] if p["rho_d"] == 0][0]
     # the ideal cluster reaches the field's equilibrium triangle: no shape error, settled
     assert cluster["shape_error_m_at_end"]["max"] <= 0.1
@@ -280,7 +359,7 @@ def test_the_status_lines_show_the_shape_error_beside_the_radius_error(tmp_path,
         want = shape_error(step.rel_pos_m, step.pattern, station.shape_targets[0])
         assert len(lines) == 3
         for line, e in zip(lines, want):
-            assert f" shape_err {e:+6.2f}m " in line and " rho_err " in line, line
+            assert f" shape_err {e:5.2f}m h " in line and " rho_err " in line, line
             assert f" c_off {float(centroid_offset(step.rel_pos_m)):5.2f}m |" in line, line
         assert station.record().target_rho_m == station.shape_targets
     finally:
