@@ -16,6 +16,17 @@ across). Every value is SI and comes from this package's parameter tables:
   accuracy x sqrt(1 - common_fraction), 0.54 m CEP with the default split (``gps.py``: the
   fleet-common part, satellite clock/ephemeris, ionosphere, troposphere, cancels between two
   receivers of one fleet). With ``common_fraction = 0`` it is the whole accuracy.
+- ``gps_sigma_ned_m``, ``gps_common_fraction``, ``gps_own_correlation``: the GPS error model
+  itself, from which the station bounds the relative error of two receivers (its safety
+  distance, ``gcs/safety.py``): total 1-sigma per axis (``params.gps.sigma_ned_m``: 2.21 /
+  2.21 / 3.31 m), the fleet-common variance fraction (``params.gps.common_fraction``) and the
+  correlation of two receivers' own parts (0: the model draws them independently). None for
+  the kinds fed truth ("ideal", "fixed-servo"): their reports carry no GPS error, so the
+  separation they can keep is bounded by their report alone.
+- ``position_report_error_m``: the largest error of a position report itself, its
+  resolution (GLOBAL_POSITION_INT: 1e-7 deg of latitude and longitude, 1 mm of altitude;
+  half a step per axis, the longest degree of latitude): :data:`POSITION_REPORT_ERROR_M`,
+  7.9 mm.
 - ``airspeed_min_mps`` / ``airspeed_trim_mps`` / ``airspeed_max_mps``: the speed envelope of
   the wire contract (``link.wire``), which the firmware's command shaper enforces.
 - ``accel_max_mps2`` / ``decel_max_mps2`` / ``bank_max_deg`` / ``roll_rate_max_dps`` /
@@ -25,30 +36,39 @@ across). Every value is SI and comes from this package's parameter tables:
   them (``gcs/predictor.py``); a real vehicle would publish its autopilot's parameters
   (ArduPlane: LIM_ROLL_CD, the roll rate limit, TECS's speed-rate limits).
 
-The kind of avionics emulation does not change the description. "ideal" and "fixed-servo"
-feed the autopilot truth, but that idealisation exists only in the simulation: they describe
-the same aircraft with the same EB-85A, so the station's preflight warns about the paper's
-real 2.6 m GPS whichever kind flies.
+The kind of avionics emulation changes only the GPS error model: "ideal" and "fixed-servo"
+feed the autopilot truth and report it, so they publish no GPS error model (their safety
+distance is their span plus their report's error). They describe the same aircraft with the
+same EB-85A otherwise: ``gps_accuracy_m`` and ``gps_relative_m`` state the hardware's figures
+whichever kind flies (the station's plausibility checks use them).
 """
 
 from __future__ import annotations
 
-from firmware_model.vehicle import VehicleParams
+import math
+
+from firmware_model.vehicle import AUTOPILOTS, VehicleParams
 from firmware_model.world.airframe import Airframe, load_airframe
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS, AIRSPEED_TRIM_MPS
+
+#: metres of the longest degree of latitude (WGS-84, at the poles: pi / 180 a (1 - e^2) / (1 - e^2)^1.5)
+_M_PER_DEG_MAX = 111_694.0
+#: GLOBAL_POSITION_INT's resolution error, half a step per axis: 1e-7 deg north and east, 1 mm down
+POSITION_REPORT_ERROR_M = math.sqrt(2 * (0.5e-7 * _M_PER_DEG_MAX) ** 2 + 0.0005**2)
 
 
 def describe_vehicle(params: VehicleParams, airframe: Airframe | None = None) -> dict:
     """The vehicle's published facts (module docstring), as a dict of floats.
 
-    ``params.avionics`` does not enter: every kind describes the same hardware. ``airframe``
-    defaults to the paper's, as ``vehicle.VehicleBatch`` does.
+    ``params.avionics`` enters only as whether the kind reports truth (no GPS error model).
+    ``airframe`` defaults to the paper's, as ``vehicle.VehicleBatch`` does.
     """
     if not isinstance(params, VehicleParams):
         raise TypeError(f"describe_vehicle needs a VehicleParams; got {type(params).__name__}")
     af = airframe or load_airframe()
     sh = params.shaper
     gps = params.gps  # the receiver the emulated avionics build (vehicle.py passes it on)
+    reads_truth = bool(AUTOPILOTS[params.avionics].reads_truth)
     return {
         "wingspan_m": float(af.wingspan_m),
         "gps_accuracy_m": float(gps.accuracy_m),  # the total
@@ -61,4 +81,8 @@ def describe_vehicle(params: VehicleParams, airframe: Airframe | None = None) ->
         "bank_max_deg": float(sh.phi_max_deg),
         "roll_rate_max_dps": float(sh.roll_rate_dps),
         "heading_gain_per_s": float(sh.k_psi_per_s),
+        "gps_sigma_ned_m": None if reads_truth else tuple(float(v) for v in gps.sigma_ned_m),
+        "gps_common_fraction": float(gps.common_fraction),
+        "gps_own_correlation": 0.0,  # the model draws each receiver's own part independently
+        "position_report_error_m": POSITION_REPORT_ERROR_M,
     }

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern
+from gcs.safety import GpsErrorModel
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,20 @@ class VehicleFacts:
     bank_max_deg: float  # the coordinated-turn bank limit
     roll_rate_max_dps: float  # the bank's rate limit
     heading_gain_per_s: float  # heading error -> turn rate gain of the vehicle's own heading loop
+    # The GPS error model behind gps_accuracy_m, for the safety distance (gcs/safety.py): total
+    # 1-sigma per axis (north, east, down), the variance fraction every receiver of the fleet
+    # shares, and the correlation of two receivers' own parts. None: no GPS error (ideal
+    # sensors: the vehicle reports its truth).
+    gps_sigma_ned_m: tuple[float, float, float] | None = None
+    gps_common_fraction: float = 0.0
+    gps_own_correlation: float = 0.0
+    position_report_error_m: float = 0.0  # the largest error of a position report itself (its resolution)
+
+    def gps_error_model(self) -> GpsErrorModel | None:
+        """The GPS error model for ``gcs.safety.safety_distance`` (None: no GPS error)."""
+        if self.gps_sigma_ned_m is None:
+            return None
+        return GpsErrorModel(tuple(self.gps_sigma_ned_m), self.gps_common_fraction, self.gps_own_correlation)
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@ The paper's cluster is physically tight (ERRATA "Scenario"): three vehicles at r
 C_h = C_r = L_r = 2 settle on a triangle with sides of about 1.0 m, for 0.93 m-span aircraft
 whose GPS is good to 2.6 m. A ground station should say so before flight. For every phase we
 find the equilibrium the field alone would settle on (massless vehicles, ``r' = v - v_centre``,
-integrated from the fleet's start offsets) and warn when its spacing is below the vehicles'
-stated position accuracy or their wingspan.
+integrated from the fleet's start offsets) and warn when its spacing is below the safety
+distance: the wingspan plus the 95 % radius of two vehicles' relative position error
+(``gcs.safety.safety_distance``).
 
 The span and the position accuracy are the vehicles' own published facts
 (``gcs.config.VehicleFacts``), never constants of the station: an emulated vehicle describes
@@ -20,6 +21,7 @@ import numpy as np
 
 from gcs.config import StationConfig
 from gcs.potential import velocity_field
+from gcs.safety import safety_distance
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,8 @@ def equilibrium(
 
 def forecast(config: StationConfig) -> list[PhaseForecast]:
     """The field's equilibrium spacing per phase, with a warning where it is unsafe."""
-    accuracy_m = max(f.gps_accuracy_m for f in config.facts)
-    span_m = max(f.wingspan_m for f in config.facts)
+    sd = safety_distance(config.facts)
+    span_m = sd.span_m
     rel = np.array([v.offset_m for v in config.vehicles], dtype=float)
     out = []
     for k, ph in enumerate(config.phases):
@@ -57,10 +59,10 @@ def forecast(config: StationConfig) -> list[PhaseForecast]:
             d = np.linalg.norm(rel[:, None, :] - rel[None, :, :], axis=2)
             spacing = float(np.min(d[np.triu_indices(n, 1)]))
         warns = []
-        if spacing < accuracy_m:
+        if spacing < sd.safety_m:
             warns.append(
                 f"phase {k} (from {ph.start_s:g} s, rho_d={ph.pattern.rho_d:g}): the field settles the vehicles "
-                f"{spacing:.2f} m apart, below their stated {accuracy_m:g} m position accuracy"
+                f"{spacing:.2f} m apart, below their {sd.safety_m:.2f} m safety distance ({sd.derivation()})"
                 + (
                     f" and within {spacing / span_m:.1f} wingspans ({span_m:g} m)"
                     if spacing < 2 * span_m

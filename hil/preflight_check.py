@@ -21,10 +21,13 @@ fail (:func:`format_report` is its human table):
    field has a stable (minimum) set.
 3. **Spacing per phase** (``gcs.preflight.equilibrium``, chained from the start offsets as
    ``gcs.preflight.forecast`` does, symmetry broken with the fleet's seed): the equilibrium's
-   smallest spacing against the safety distance, the largest wingspan plus the largest GPS
-   relative error of the fleet's ``VehicleFacts`` (``firmware_model/description.py``: 0.93 m and
-   the EB-85A's own part, 0.54 m CEP with the default common/own split, 2.6 m when
-   ``[gps] common_fraction = 0``).
+   smallest spacing against the safety distance (``gcs.safety.safety_distance``, derivation
+   shown): the largest wingspan plus the 95 % radius (3-D) of two vehicles' relative position
+   error, from the GPS error model of the fleet's ``VehicleFacts``
+   (``firmware_model/description.py``): 0.93 m + 2.21 m = 3.14 m for the EB-85A at the default
+   common/own split (the own parts of two receivers add, the common part cancels), 5.70 m at
+   ``[gps] common_fraction = 0.8``, 11.58 m at 0; span + the reports' resolution (0.95 m) for
+   vehicles that report their truth (ideal sensors).
 4. **Link budget** (``link.budget.compute`` on the fleet's ``[link]`` keys at its guidance
    rate, as ``link-emu budget --fleet`` does): channel utilisation against the budget's
    ``max_utilisation`` (its verdict FITS). It applies only with ``[link] mode = "radio"``;

@@ -36,6 +36,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from gcs.safety import safety_distance
 from hil.bench.alarms import AlarmLog
 from hil.bench.children import ChildError, Children
 from hil.bench.plan import plan as make_plan
@@ -118,7 +119,7 @@ class BenchSession:
         self.station_cfg = station_config(config)
         self.schedule = report_schedule(config, radio=self.plan.radio)
         facts = self.station_cfg.facts
-        self.safety_m = max(f.wingspan_m for f in facts) + max(f.gps_relative_m for f in facts)
+        self.safety_m = safety_distance(facts).safety_m  # span + 95 % relative error (gcs/safety.py)
         self.radio_stats: dict | None = None
         self.radio_final: dict | None = None
         self.firmware_summary: dict | None = None

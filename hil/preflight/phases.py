@@ -11,18 +11,20 @@ import numpy as np
 from gcs.field_analysis import analyse_pattern
 from gcs.potential import pattern_rho
 from gcs.preflight import equilibrium
+from gcs.safety import safety_distance
 from hil.preflight.checks import Check
 
 
 def safety_distance_m(facts) -> tuple[float, float, float]:
-    """(safety, wingspan, GPS relative error): the largest span + the largest relative error."""
-    span = max(f.wingspan_m for f in facts)
-    relative = max(f.gps_relative_m for f in facts)
-    return span + relative, span, relative
+    """(safety, wingspan, relative error): the largest span + the 95 % radius of the worst
+    pair's relative position error (``gcs.safety.safety_distance``: a bound, not a CEP)."""
+    sd = safety_distance(facts)
+    return sd.safety_m, sd.span_m, sd.relative_m
 
 
 def phase_analysis(fleet, config) -> tuple[list[dict], list[Check]]:
-    safety, span, relative = safety_distance_m(config.facts)
+    sd = safety_distance(config.facts)
+    safety, span, relative = sd.safety_m, sd.span_m, sd.relative_m
     rel = np.array([v.offset_m for v in config.vehicles], dtype=float)
     ends = [ph.start_s for ph in config.phases[1:]] + [config.duration_s]
     phases, checks = [], []
@@ -81,7 +83,9 @@ def phase_analysis(fleet, config) -> tuple[list[dict], list[Check]]:
                     "rho_m": pattern_rho(rel, p).tolist(),
                     "safety_distance_m": safety,
                     "wingspan_m": span,
-                    "gps_relative_m": relative,
+                    "gps_relative_m": relative,  # 95 % radius of two vehicles' relative error
+                    "relative_sigma_ned_m": list(sd.relative_sigma_ned_m),
+                    "safety_derivation": sd.derivation(),
                     "safe": spacing >= safety,
                 },
             }
@@ -104,7 +108,7 @@ def phase_analysis(fleet, config) -> tuple[list[dict], list[Check]]:
                     safety,
                     ">=",
                     "m",
-                    f"wingspan {span:g} m + GPS relative error {relative:.2f} m",
+                    f"wingspan {span:g} m + 95 % radius of two vehicles' relative position error {relative:.2f} m",
                 )
             )
     return phases, checks

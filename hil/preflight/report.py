@@ -101,10 +101,7 @@ def format_report(doc: dict) -> str:
         right=(0, 1, 2, 3, 4, 6, 7),
     )
     e0 = doc["phases"][0]["equilibrium"]
-    add(
-        f"  safety distance = wingspan {e0['wingspan_m']:g} m + GPS relative error {e0['gps_relative_m']:.2f} m "
-        "(the fleet's largest); mu* = C_h L_e / (2 C_e)"
-    )
+    add(f"  {e0['safety_derivation']} (the fleet's worst pair, gcs/safety.py); mu* = C_h L_e / (2 C_e)")
     for ph in doc["phases"]:
         fl = ph["field"]
         fold = f", subcritical fold at mu = {fl['mu_fold']:.4g}" if fl["mu_fold"] is not None else ""

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from firmware_model.autopilots.seam import AVIONICS_KINDS
 from firmware_model.description import describe_vehicle
 from firmware_model.sensors.gps import GpsParams
-from firmware_model.vehicle import VehicleParams
+from firmware_model.vehicle import AUTOPILOTS, VehicleParams
 from firmware_model.world.airframe import load_airframe
 from gcs.config import VehicleFacts
 from link import wire
@@ -20,7 +21,9 @@ def test_keys_are_exactly_the_station_facts_fields():
     d = describe_vehicle(VehicleParams())
     assert set(d) == {f.name for f in dataclasses.fields(VehicleFacts)}
     facts = VehicleFacts(**d)  # the composition layer's move, field for field
-    assert all(isinstance(getattr(facts, k), float) for k in d)
+    assert all(isinstance(getattr(facts, k), float) for k in d if k != "gps_sigma_ned_m")
+    emulated = describe_vehicle(VehicleParams(avionics="emulated"))["gps_sigma_ned_m"]
+    assert len(emulated) == 3 and all(isinstance(v, float) for v in emulated)
 
 
 def test_values_come_from_the_vehicle_tables():
@@ -39,8 +42,16 @@ def test_values_come_from_the_vehicle_tables():
 
 
 def test_every_avionics_kind_describes_the_same_hardware():
-    descriptions = [describe_vehicle(VehicleParams(avionics=k)) for k in AVIONICS_KINDS]
-    assert all(d == descriptions[0] for d in descriptions)
+    # the same airframe and receiver; only the kinds fed truth publish no GPS error model
+    descriptions = {k: describe_vehicle(VehicleParams(avionics=k)) for k in AVIONICS_KINDS}
+    model = {k: d.pop("gps_sigma_ned_m") for k, d in descriptions.items()}
+    first = next(iter(descriptions.values()))
+    assert all(d == first for d in descriptions.values())
+    for k in AVIONICS_KINDS:
+        if AUTOPILOTS[k].reads_truth:
+            assert model[k] is None, k
+        else:
+            np.testing.assert_allclose(model[k], GpsParams().sigma_ned_m)  # 2.21 / 2.21 / 3.31 m
 
 
 def test_the_shaper_and_the_description_share_the_speed_envelope():

@@ -11,6 +11,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from firmware_model.description import POSITION_REPORT_ERROR_M
 from firmware_model.vehicle import AUTOPILOTS
 from gcs.preflight import forecast, loop_margin
 from hil.cli.gcs import build_parser
@@ -48,20 +49,33 @@ def named(doc: dict, prefix: str) -> dict:
     return c
 
 
-@pytest.mark.parametrize("name", [None, "paper-ideal.toml", "paper.toml"])
-def test_the_paper_cluster_is_reported_unsafe(name):
-    doc = check(name)
+def test_the_paper_cluster_is_reported_unsafe():
+    doc = check("paper.toml")
     cluster = doc["phases"][1]
     assert cluster["pattern"]["rho_d"] == 0.0
     eq = cluster["equilibrium"]
     assert eq["min_spacing_m"] == pytest.approx(1.04, abs=0.01)  # ERRATA: about 1.0 m
     assert eq["wingspan_m"] == pytest.approx(0.93)
+    # span + the 95 % radius of two EB-85A receivers' relative error (gcs/safety.py)
     assert eq["safety_distance_m"] == pytest.approx(0.93 + eq["gps_relative_m"])
+    assert eq["safety_distance_m"] == pytest.approx(3.14, abs=0.01)
+    assert "95% radius" in eq["safety_derivation"] and "0.645" in eq["safety_derivation"]
     assert eq["safe"] is False
     c = named(doc, "phase 1 (rho_d 0 m): equilibrium spacing")
     assert c["pass"] is False and c["value"] < c["threshold"]
     assert doc["pass"] is False
     assert [ph["equilibrium"]["safe"] for ph in doc["phases"]] == [True, False, True]
+
+
+@pytest.mark.parametrize("name", [None, "paper-ideal.toml"])
+def test_ideal_sensors_clear_the_paper_cluster_by_centimetres(name):
+    # vehicles that report their truth need only their span plus their reports' resolution;
+    # the paper's 1.04 m cluster clears 0.95 m by 9 cm
+    eq = check(name)["phases"][1]["equilibrium"]
+    assert eq["safety_distance_m"] == pytest.approx(0.93 + 2 * POSITION_REPORT_ERROR_M)
+    assert "no GPS error" in eq["safety_derivation"]
+    assert eq["min_spacing_m"] - eq["safety_distance_m"] == pytest.approx(0.09, abs=0.01)
+    assert eq["safe"] is True
 
 
 def test_the_spacing_is_the_preflight_forecasts():
@@ -71,16 +85,20 @@ def test_the_spacing_is_the_preflight_forecasts():
     assert [ph["equilibrium"]["min_spacing_m"] for ph in doc["phases"]] == pytest.approx(want, abs=1e-9)
 
 
-def test_paper_radio_clears_the_safety_distance_even_with_independent_gps_errors():
+def test_paper_radio_clears_the_safety_distance_at_the_default_split_only():
     doc = check("paper-radio.toml")
     cluster = doc["phases"][1]["equilibrium"]
     assert cluster["min_spacing_m"] == pytest.approx(4.78, abs=0.01)  # examples/paper-radio.toml's comment
-    assert cluster["safety_distance_m"] == pytest.approx(1.47, abs=0.01)  # 0.93 + 0.54 (default split)
+    assert cluster["safety_distance_m"] == pytest.approx(3.14, abs=0.01)  # 0.93 + 2.21 (default split)
     assert all(ph["equilibrium"]["safe"] for ph in doc["phases"])
-    worst = check("paper-radio.toml", **{"gps.common_fraction": 0.0})
-    assert worst["phases"][1]["equilibrium"]["safety_distance_m"] == pytest.approx(0.93 + 2.6)
-    assert worst["phases"][1]["equilibrium"]["safe"] is True  # 4.78 m against 3.53 m
     assert doc["pass"] is True
+    # the pessimistic corner of the budget (80 % common) and independent receivers: the
+    # cluster's 4.78 m is inside the bound, and gcs check says so
+    for split, want in ((0.8, 5.70), (0.0, 11.58)):
+        worst = check("paper-radio.toml", **{"gps.common_fraction": split})
+        eq = worst["phases"][1]["equilibrium"]
+        assert eq["safety_distance_m"] == pytest.approx(want, abs=0.02), split
+        assert eq["safe"] is False and worst["pass"] is False, split
 
 
 def test_the_budget_verdict_is_the_budget_modules():
