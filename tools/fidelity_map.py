@@ -1,29 +1,42 @@
-"""The fidelity map: shape error and true minimum separation against guidance rate.
+"""The fidelity map: shape error and true minimum separation against guidance rate and GPS split.
 
 For the paper's pattern sequence on the paper's hardware (``examples/paper-radio.toml``:
 emulated avionics, EB-85A GPS, the MU-2-429 radio), flown by the campaign runner over the
 guidance rate (0.25-5 Hz; the vehicles report at the same rate and the link budget's channel
 load goes with it), the guidance law (the paper's literal law, "paper", and the link-designed
-guidance, "link") and the GPS error's fleet-common share (0: independent receivers, the worst
-case; 0.9573: the model's default, ``firmware_model/sensors/gps.py``). Each point is the median over
-the seeds, with the spread (min..max) as a band.
+guidance, "link") and the GPS error's fleet-common share ``[gps] common_fraction``, an axis,
+not a hidden constant: 0 (independent receivers, the worst case), 0.5, 0.8 (the pessimistic
+corner of the textbook error budget), 0.9, 0.9573 (the model's default, the budget's midpoints,
+``firmware_model/sensors/gps.py``) and 1 (no own error: guidance alone). Each point is the
+median over the seeds, with the spread (min..max) as a band; every row of the table says how
+many seeds it covers and which.
 
-Fly the campaign (200 lockstep runs, ~10 min on 2 cores), then draw::
+The full map (1200 lockstep runs, about an hour on 2 free cores)::
 
-    gcs sweep --fleet examples/paper-radio.toml \\
-        --set guidance.rate_hz=0.25,0.5,1,2,5 \\
-        --set guidance.law=paper,link --set gps.common_fraction=0,0.9573 \\
+    gcs sweep --fleet examples/paper-radio.toml \
+        --set guidance.rate_hz=0.25,0.5,1,2,5 \
+        --set guidance.law=paper,link --set gps.common_fraction=0,0.5,0.8,0.9,0.9573,1.0 \
         --seeds 1-10 --out out/fidelity-map
     python tools/fidelity_map.py out/fidelity-map --png docs/fidelity-map.png
 
-It prints the table of medians and writes the figure. The shape error of a run is the worst
-phase's max over the vehicles at its end (``summary.json`` ``phases[k].shape_error_m_at_end``);
-the separation is the run's true minimum; the channel is the radio model's utilisation.
+The split alone at the fleet's own rate and law (60 runs)::
+
+    gcs sweep --fleet examples/paper-radio.toml \
+        --set gps.common_fraction=0,0.5,0.8,0.9,0.9573,1.0 --seeds 1-10 --out out/fidelity-split
+    python tools/fidelity_map.py out/fidelity-split --png docs/fidelity-split.png
+
+It prints the table of medians and writes the figure (against the rate when the campaign
+varies it, else against the split). The shape error of a run is the worst phase's 3-D shape
+error, max over the vehicles at its end (``summary.json`` ``phases[k].shape_error_m_at_end``),
+with its in-plane and out-of-plane parts and the error budget's GPS floor and guidance residual
+(each the worst phase's); the separation is the run's true minimum; the channel is the radio
+model's utilisation.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -48,13 +61,41 @@ def _col(t: dict, key: str) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in t[key]], dtype=float)
 
 
+def _same(values: np.ndarray, v) -> np.ndarray:
+    if isinstance(v, float) and math.isnan(v):
+        return np.isnan(values.astype(float))
+    return values == v
+
+
+def _levels(values: np.ndarray) -> list[float]:
+    finite = sorted(set(float(v) for v in values if np.isfinite(v)))
+    return finite + ([math.nan] if np.isnan(values).any() else [])
+
+
+def _seed_range(seeds) -> str:
+    s = sorted(int(x) for x in set(seeds.tolist()))
+    if not s:
+        return "-"
+    return f"{s[0]}-{s[-1]}" if s == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
+
+
 def figures(out_dir: Path) -> tuple[list[dict], float]:
     """One row per (law, split, rate): medians and spreads over the seeds."""
     t = read_table(out_dir).to_pydict()
     n_phases = sum(1 for k in t if k.endswith(".shape_error_m_at_end.max") and k.startswith("phases."))
-    shape = np.nanmax(
-        np.stack([_col(t, f"phases.{k}.shape_error_m_at_end.max") for k in range(n_phases)]), axis=0
-    )
+
+    def worst_phase(key: str) -> np.ndarray:
+        cols = [_col(t, f"phases.{k}.{key}") for k in range(n_phases) if f"phases.{k}.{key}" in t]
+        return np.nanmax(np.stack(cols), axis=0) if cols else np.full(len(t["error"]), np.nan)
+
+    shape = worst_phase("shape_error_m_at_end.max")
+    parts = {
+        "in_plane": worst_phase("shape_error_m_at_end.in_plane.max"),
+        "out_of_plane": worst_phase("shape_error_m_at_end.out_of_plane.max"),
+        "floor": worst_phase("gps_floor_m_at_end.max"),
+        "residual": worst_phase("guidance_residual_m_at_end.max"),
+    }
+    seed = np.array(t["seed"])
     centroid = np.nanmax(
         np.stack([_col(t, f"phases.{k}.centroid_offset_m_at_end") for k in range(n_phases)]), axis=0
     )
@@ -64,12 +105,15 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
     fs = sum(_col(t, f"link.vehicles.{n}.failsafe_engaged") for n in "ABC")
     sat = _col(t, "saturated_fraction")
     err = np.array([bool(e) for e in t["error"]])
-    rate, law, split = _col(t, RATE), np.array(t[LAW]), _col(t, SPLIT)
+    n = len(t["error"])
+    rate = _col(t, RATE) if RATE in t else np.full(n, np.nan)
+    law = np.array(t[LAW]) if LAW in t else np.array(["link"] * n)
+    split = _col(t, SPLIT) if SPLIT in t else np.full(n, np.nan)
     rows = []
-    for lw in sorted(set(law)):
-        for sp in sorted(set(split)):
-            for r in sorted(set(rate)):
-                m = (law == lw) & (split == sp) & (rate == r) & ~err
+    for lw in sorted(set(law.tolist())):
+        for sp in _levels(split):
+            for r in _levels(rate):
+                m = _same(law, lw) & _same(split, sp) & _same(rate, r) & ~err
                 if not m.any():
                     continue
                 rows.append(
@@ -78,6 +122,7 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
                         "common_fraction": sp,
                         "rate_hz": r,
                         "seeds": int(m.sum()),
+                        "seed_range": _seed_range(seed[m]),
                         "shape_med": float(np.median(shape[m])),
                         "shape_min": float(shape[m].min()),
                         "shape_max": float(shape[m].max()),
@@ -85,6 +130,10 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
                         "sep_min": float(sep[m].min()),
                         "sep_max": float(sep[m].max()),
                         "centroid_med": float(np.median(centroid[m])),
+                        **{
+                            f"{k}_med": float(np.nanmedian(v[m])) if np.isfinite(v[m]).any() else math.nan
+                            for k, v in parts.items()
+                        },
                         "channel_med": float(np.median(chan[m])),
                         "collisions_med": float(np.median(coll[m])),
                         "failsafes_med": float(np.median(fs[m])),
@@ -95,63 +144,83 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
 
 
 def draw(rows: list[dict], png: Path) -> Path:
+    rates = {r["rate_hz"] for r in rows if math.isfinite(r["rate_hz"])}
+    x_key = "rate_hz" if len(rates) > 1 else "common_fraction"
+    group_key = "common_fraction" if x_key == "rate_hz" else "rate_hz"
     fig, (ax1, ax2, ax3, ax4) = plt.subplots(4, 1, figsize=(8, 12), sharex=True)
-    styles = {
-        ("paper", 0.0): ("tab:red", "--"),
-        ("paper", 0.9573): ("tab:red", "-"),
-        ("link", 0.0): ("tab:blue", "--"),
-        ("link", 0.9573): ("tab:blue", "-"),
-    }
-    for (lw, sp), (color, ls) in styles.items():
-        rs = [r for r in rows if r["law"] == lw and r["common_fraction"] == sp]
+    law_color = {"paper": "tab:red", "link": "tab:blue"}
+    groups = sorted(
+        {(r["law"], r[group_key]) for r in rows}, key=lambda g: (g[0], -1 if math.isnan(g[1]) else g[1])
+    )
+    levels = sorted({g[1] for g in groups if math.isfinite(g[1])})
+    styles = ["--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), "-"]
+    seed_text = sorted({r["seed_range"] for r in rows})
+    for lw, gv in groups:
+        rs = sorted(
+            (r for r in rows if r["law"] == lw and _same(np.array([r[group_key]]), gv)[0]),
+            key=lambda r: r[x_key],
+        )
         if not rs:
             continue
-        x = np.array([r["rate_hz"] for r in rs])
-        label = f"law {lw}, GPS common {sp:g}"
+        color = law_color.get(lw, "tab:green")
+        ls = styles[levels.index(gv) % len(styles)] if gv in levels else "-"
+        x = np.array([r[x_key] for r in rs])
+        label = f"law {lw}" + (
+            f", GPS common {gv:g}" if group_key == "common_fraction" and math.isfinite(gv) else ""
+        )
+        if x_key == "common_fraction":
+            ax1.plot(x, [r["floor_med"] for r in rs], ":", color="k", marker=".", label="GPS floor (median)")
+            ax1.plot(
+                x,
+                [r["residual_med"] for r in rs],
+                "--",
+                color="0.4",
+                marker=".",
+                label="guidance residual (median)",
+            )
         for ax, key in ((ax1, "shape"), (ax2, "sep")):
             med = np.array([r[f"{key}_med"] for r in rs])
-            ax.plot(x, med, ls, color=color, marker="o", label=label)
+            ax.plot(x, med, linestyle=ls, color=color, marker="o", label=label)
             ax.fill_between(
-                x,
-                [r[f"{key}_min"] for r in rs],
-                [r[f"{key}_max"] for r in rs],
-                color=color,
-                alpha=0.08 if ls == "--" else 0.15,
+                x, [r[f"{key}_min"] for r in rs], [r[f"{key}_max"] for r in rs], color=color, alpha=0.1
             )
-        ax3.plot(x, [100 * r["channel_med"] for r in rs], ls, color=color, marker="s", label=label)
+        ax3.plot(x, [100 * r["channel_med"] for r in rs], linestyle=ls, color=color, marker="s", label=label)
         ax4.plot(
-            x, [r["failsafes_med"] for r in rs], ls, color=color, marker="v", label=f"failsafes, {label}"
+            x,
+            [r["failsafes_med"] for r in rs],
+            linestyle=ls,
+            color=color,
+            marker="v",
+            label=f"failsafes, {label}",
         )
-        if lw == "link" and sp > 0:
-            ax4.plot(
-                x,
-                [r["collisions_med"] for r in rs],
-                ":",
-                color="k",
-                marker="x",
-                label="collisions (link, common)",
-            )
-    ax1.axhline(1.0, color="grey", lw=0.8, ls=":")
-    ax1.text(0.26, 1.05, "target median 1.0 m", color="grey", fontsize=8)
-    ax1.set_ylabel("shape error at phase end (m)\nworst phase, max over vehicles")
+        ax4.plot(
+            x,
+            [r["collisions_med"] for r in rs],
+            linestyle=ls,
+            color="k",
+            marker="x",
+            alpha=0.5,
+            label=f"collisions, {label}",
+        )
+    ax1.set_ylabel("3-D shape error at phase end (m)\nworst phase, max over vehicles")
     ax1.set_yscale("log")
-    ax2.axhline(1.5, color="grey", lw=0.8, ls=":")
-    ax2.text(0.26, 1.6, "1.5 m floor", color="grey", fontsize=8)
     ax2.set_ylabel("true minimum separation (m)")
     ax3.axhline(80, color="grey", lw=0.8, ls=":")
-    ax3.text(0.26, 72, "80 % design limit", color="grey", fontsize=8)
     ax3.set_ylabel("MU-2 channel utilisation (%)")
     ax4.set_ylabel("per run (median):\nfailsafes, collisions")
     ax4.set_yscale("symlog", linthresh=1)
     ax4.set_ylim(bottom=0)
-    ax4.set_xlabel("guidance rate (Hz) = report rate")
-    ax4.set_xscale("log")
-    ax4.set_xticks([0.25, 0.5, 1, 2, 5])
-    ax4.set_xticklabels(["0.25", "0.5", "1", "2", "5"])
-    ax4.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-    ax1.legend(fontsize=8)
-    ax4.legend(fontsize=7, ncol=2)
-    ax1.set_title("paper-radio.toml over the MU-2: median over seeds (band: min..max)")
+    if x_key == "rate_hz":
+        ax4.set_xlabel("guidance rate (Hz) = report rate")
+        ax4.set_xscale("log")
+        ax4.set_xticks(sorted(rates))
+        ax4.set_xticklabels([f"{r:g}" for r in sorted(rates)])
+        ax4.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    else:
+        ax4.set_xlabel("[gps] common_fraction: the fleet-common share of the GPS error variance")
+    ax1.legend(fontsize=7, ncol=2)
+    ax4.legend(fontsize=6, ncol=2)
+    ax1.set_title(f"paper-radio.toml over the MU-2, seeds {', '.join(seed_text)}: median (band: min..max)")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
@@ -167,13 +236,15 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.campaign)
     rows, errors = figures(out)
     print(
-        f"{'law':5} {'GPS common':>10} {'rate':>5} {'seeds':>5} {'shape med (min..max)':>22} "
+        f"{'law':5} {'GPS common':>10} {'rate':>5} {'seeds':>11} {'3-D shape med (min..max)':>24} "
+        f"{'in pl.':>6} {'out pl.':>7} {'floor':>5} {'resid.':>6} "
         f"{'sep med (min..max)':>20} {'centroid':>8} {'channel':>7} {'coll':>5} {'fs':>4} {'sat':>6}"
     )
     for r in rows:
         print(
-            f"{r['law']:5} {r['common_fraction']:>10g} {r['rate_hz']:>5g} {r['seeds']:>5} "
-            f"{r['shape_med']:>7.2f} ({r['shape_min']:.2f}..{r['shape_max']:.2f}) "
+            f"{r['law']:5} {r['common_fraction']:>10g} {r['rate_hz']:>5g} {r['seed_range']:>7} ({r['seeds']:>2}) "
+            f"{r['shape_med']:>9.2f} ({r['shape_min']:.2f}..{r['shape_max']:.2f}) "
+            f"{r['in_plane_med']:>6.2f} {r['out_of_plane_med']:>7.2f} {r['floor_med']:>5.2f} {r['residual_med']:>6.2f} "
             f"{r['sep_med']:>7.2f} ({r['sep_min']:.2f}..{r['sep_max']:.2f}) {r['centroid_med']:>8.2f} "
             f"{100 * r['channel_med']:>6.1f}% {r['collisions_med']:>5g} {r['failsafes_med']:>4g} {r['sat_med']:>6.3f}"
         )
