@@ -20,7 +20,9 @@ across). Every value is SI and comes from this package's parameter tables:
   itself, from which the station bounds the relative error of two receivers (its safety
   distance, ``gcs/safety.py``): total 1-sigma per axis (``params.gps.sigma_ned_m``: 2.21 /
   2.21 / 3.31 m), the fleet-common variance fraction (``params.gps.common_fraction``) and the
-  correlation of two receivers' own parts (0: the model draws them independently). None for
+  correlation of two receivers' own parts (0: the model draws them independently), and
+  ``gps_resolution_ned_m``, a fix's quantization step per axis (NMEA 0.0001 arcmin of
+  latitude and longitude at the longest degree, 0.185 m; 0.1 m of altitude). None for
   the kinds fed truth ("ideal", "fixed-servo"): their reports carry no GPS error, so the
   separation they can keep is bounded by their report alone.
 - ``position_report_error_m``: the largest error of a position report itself, its
@@ -84,5 +86,10 @@ def describe_vehicle(params: VehicleParams, airframe: Airframe | None = None) ->
         "gps_sigma_ned_m": None if reads_truth else tuple(float(v) for v in gps.sigma_ned_m),
         "gps_common_fraction": float(gps.common_fraction),
         "gps_own_correlation": 0.0,  # the model draws each receiver's own part independently
+        "gps_resolution_ned_m": (
+            float(gps.latlon_resolution_arcmin / 60.0 * _M_PER_DEG_MAX),
+            float(gps.latlon_resolution_arcmin / 60.0 * _M_PER_DEG_MAX),
+            float(gps.alt_resolution_m),
+        ),
         "position_report_error_m": POSITION_REPORT_ERROR_M,
     }

@@ -53,13 +53,19 @@ class VehicleFacts:
     gps_sigma_ned_m: tuple[float, float, float] | None = None
     gps_common_fraction: float = 0.0
     gps_own_correlation: float = 0.0
+    gps_resolution_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # a fix's quantization step per axis
     position_report_error_m: float = 0.0  # the largest error of a position report itself (its resolution)
 
     def gps_error_model(self) -> GpsErrorModel | None:
         """The GPS error model for ``gcs.safety.safety_distance`` (None: no GPS error)."""
         if self.gps_sigma_ned_m is None:
             return None
-        return GpsErrorModel(tuple(self.gps_sigma_ned_m), self.gps_common_fraction, self.gps_own_correlation)
+        return GpsErrorModel(
+            tuple(self.gps_sigma_ned_m),
+            self.gps_common_fraction,
+            self.gps_own_correlation,
+            tuple(self.gps_resolution_ned_m),
+        )
 
 
 @dataclass(frozen=True)

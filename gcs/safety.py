@@ -18,8 +18,13 @@ total, independent per axis (north, east, down) with total 1-sigma ``sigma_ned_m
 receivers of one fleet the common part cancels, and the own parts (correlation ``rho`` between
 the two receivers' own parts; 0 in the model) leave per axis
 
-    var(d_a) = sigma_own_i,a^2 + sigma_own_j,a^2 - 2 rho sigma_own_i,a sigma_own_j,a,
-    sigma_own,a^2 = (1 - common_fraction) sigma_a^2.
+    var(d_a) = sigma_own_i,a^2 + sigma_own_j,a^2 - 2 rho sigma_own_i,a sigma_own_j,a
+               + (q_i,a^2 + q_j,a^2) / 12,
+    sigma_own,a^2 = (1 - common_fraction) sigma_a^2,
+
+the last term the two fixes' quantization (step ``q`` per axis, uniform and independent; the
+EB-85A's NMEA 0.185 m of latitude and 0.1 m of altitude), which alone is what two receivers
+differ by with ``common_fraction = 1``.
 
 A vehicle without GPS error (ideal sensors: it reports its truth) contributes nothing but its
 position report's own error (``position_report_error_m``, a bound: the report's resolution),
@@ -31,8 +36,9 @@ Brent's method on ``P(|d| <= R)``, computed by Gauss-Legendre quadrature of the 
 two last axes with the first one's probability in closed form (erf); for ``s = (s, s, 0)`` it
 is ``s sqrt(-2 ln 0.05) = 2.448 s``. For the paper's EB-85A (2.6 m CEP, vertical 1.5 x,
 common fraction 0.957, own parts independent): sigma_own = 0.456 m per horizontal axis and
-0.684 m vertically, relative 0.645 / 0.645 / 0.968 m, R95 = 2.20 m (horizontal alone: 1.58 m),
-and with the 0.93 m span a safety distance of 3.13 m.
+0.684 m vertically, relative 0.650 / 0.650 / 0.969 m with the quantization, R95 = 2.21 m
+(horizontal alone: 1.59 m), and with the 0.93 m span and the reports' 0.016 m a safety
+distance of 3.15 m.
 
 Sans-IO; :func:`safety_distance` is a function of (span, GPS model, report error) per vehicle,
 so facts published per vehicle plug in unchanged.
@@ -64,6 +70,7 @@ class GpsErrorModel:
     sigma_ned_m: tuple[float, float, float]
     common_fraction: float
     own_correlation: float = 0.0
+    resolution_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the fix's quantization step per axis
 
     @property
     def own_sigma_ned_m(self) -> np.ndarray:
@@ -78,7 +85,10 @@ def relative_sigma_ned_m(a: GpsErrorModel | None, b: GpsErrorModel | None) -> np
         return np.asarray((a or b).sigma_ned_m, dtype=float)
     sa, sb = a.own_sigma_ned_m, b.own_sigma_ned_m
     rho = min(a.own_correlation, b.own_correlation)
-    return np.sqrt(np.maximum(sa**2 + sb**2 - 2.0 * rho * sa * sb, 0.0))
+    quant = (
+        np.asarray(a.resolution_ned_m, dtype=float) ** 2 + np.asarray(b.resolution_ned_m, dtype=float) ** 2
+    ) / 12.0
+    return np.sqrt(np.maximum(sa**2 + sb**2 - 2.0 * rho * sa * sb, 0.0) + quant)
 
 
 def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ fail (:func:`format_report` is its human table):
    smallest spacing against the safety distance (``gcs.safety.safety_distance``, derivation
    shown): the largest wingspan plus the 95 % radius (3-D) of two vehicles' relative position
    error, from the GPS error model of the fleet's ``VehicleFacts``
-   (``firmware_model/description.py``): 0.93 m + 2.21 m = 3.14 m for the EB-85A at the default
+   (``firmware_model/description.py``): 0.93 m + 2.22 m = 3.15 m for the EB-85A at the default
    common/own split (the own parts of two receivers add, the common part cancels), 5.70 m at
    ``[gps] common_fraction = 0.8``, 11.58 m at 0; span + the reports' resolution (0.95 m) for
    vehicles that report their truth (ideal sensors).

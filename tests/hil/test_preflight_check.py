@@ -58,8 +58,8 @@ def test_the_paper_cluster_is_reported_unsafe():
     assert eq["wingspan_m"] == pytest.approx(0.93)
     # span + the 95 % radius of two EB-85A receivers' relative error (gcs/safety.py)
     assert eq["safety_distance_m"] == pytest.approx(0.93 + eq["gps_relative_m"])
-    assert eq["safety_distance_m"] == pytest.approx(3.14, abs=0.01)
-    assert "95% radius" in eq["safety_derivation"] and "0.645" in eq["safety_derivation"]
+    assert eq["safety_distance_m"] == pytest.approx(3.15, abs=0.01)
+    assert "95% radius" in eq["safety_derivation"] and "0.650" in eq["safety_derivation"]
     assert eq["safe"] is False
     c = named(doc, "phase 1 (rho_d 0 m): equilibrium spacing")
     assert c["pass"] is False and c["value"] < c["threshold"]
@@ -89,7 +89,7 @@ def test_paper_radio_clears_the_safety_distance_at_the_default_split_only():
     doc = check("paper-radio.toml")
     cluster = doc["phases"][1]["equilibrium"]
     assert cluster["min_spacing_m"] == pytest.approx(4.78, abs=0.01)  # examples/paper-radio.toml's comment
-    assert cluster["safety_distance_m"] == pytest.approx(3.14, abs=0.01)  # 0.93 + 2.21 (default split)
+    assert cluster["safety_distance_m"] == pytest.approx(3.15, abs=0.01)  # 0.93 + 2.22 (default split)
     assert all(ph["equilibrium"]["safe"] for ph in doc["phases"])
     assert doc["pass"] is True
     # the pessimistic corner of the budget (80 % common) and independent receivers: the

@@ -40,14 +40,19 @@ def _facts(**params) -> VehicleFacts:
 def test_the_paper_airframe_and_gps_need_more_than_2_5_m():
     sd = safety_distance([_facts(avionics="emulated")] * 3)
     # EB-85A 2.6 m CEP, vertical 1.5 x, common 0.957: own 0.456 m per horizontal axis; two
-    # receivers differ by 0.645 / 0.645 / 0.968 m per axis; their 95 % sphere 2.20 m
-    np.testing.assert_allclose(sd.relative_sigma_ned_m, [0.6453, 0.6453, 0.9680], atol=1e-3)
-    assert sd.relative_m == pytest.approx(2.196 + 2 * POSITION_REPORT_ERROR_M, abs=2e-3)
-    assert sd.safety_m == pytest.approx(3.14, abs=0.01) and sd.safety_m >= 2.5
+    # receivers differ by 0.645 / 0.645 / 0.968 m per axis, 0.650 / 0.650 / 0.969 m with the
+    # NMEA quantization (0.185 m, 0.1 m); their 95 % sphere 2.21 m
+    own = math.sqrt(2 * (1 - GpsParams().common_fraction)) * np.asarray(GpsParams().sigma_ned_m)
+    np.testing.assert_allclose(own, [0.6453, 0.6453, 0.9680], atol=1e-3)
+    quant = np.array([0.1862, 0.1862, 0.1]) ** 2 * 2 / 12
+    np.testing.assert_allclose(sd.relative_sigma_ned_m, np.sqrt(own**2 + quant), atol=1e-4)
+    assert sd.relative_m == pytest.approx(radius_95_m(sd.relative_sigma_ned_m) + 2 * POSITION_REPORT_ERROR_M)
+    assert sd.relative_m == pytest.approx(2.22, abs=0.01)
+    assert sd.safety_m == pytest.approx(3.15, abs=0.01) and sd.safety_m >= 2.5
     text = sd.derivation()
-    assert "wingspan 0.93 m" in text and "95% radius" in text and "0.645" in text
+    assert "wingspan 0.93 m" in text and "95% radius" in text and "0.650" in text
     # the horizontal plane alone would give the 1.58 m: not a CEP (0.54 m), a bound
-    assert radius_95_m(sd.relative_sigma_ned_m[:2] + (0.0,)) == pytest.approx(1.58, abs=0.01)
+    assert radius_95_m((own[0], own[1], 0.0)) == pytest.approx(1.58, abs=0.01)
 
 
 def test_ideal_sensors_leave_the_span_and_the_reports_resolution():
@@ -60,16 +65,22 @@ def test_ideal_sensors_leave_the_span_and_the_reports_resolution():
     assert mixed.safety_m > safety_distance([_facts(avionics="emulated")] * 2).safety_m
 
 
-@pytest.mark.parametrize("common_fraction", [0.0, 0.8, GpsParams().common_fraction])
+@pytest.mark.parametrize("common_fraction", [0.0, 0.8, GpsParams().common_fraction, 1.0])
 def test_the_gps_models_own_draws_stay_inside_the_radius_95_percent_of_the_time(common_fraction):
     params = GpsParams(common_fraction=common_fraction, common_seed=3)
     n = 40_000  # one fleet of 40000 receivers: 20000 pairs sharing the common part
     state = gps_init(params, n, np.random.default_rng(11))
     d = state.pos_error_ned_m[0::2] - state.pos_error_ned_m[1::2]
+    q = np.array([params.latlon_resolution_arcmin / 60 * 111_694.0] * 2 + [params.alt_resolution_m])
+    rng = np.random.default_rng(5)
+    d += q * (rng.uniform(-0.5, 0.5, d.shape) - rng.uniform(-0.5, 0.5, d.shape))  # both fixes quantized
     facts = _facts(avionics="emulated", gps=params)
     r95 = safety_distance([facts, facts]).relative_m - 2 * POSITION_REPORT_ERROR_M
     inside = float(np.mean(np.linalg.norm(d, axis=1) <= r95))
-    assert inside == pytest.approx(0.95, abs=0.005), (common_fraction, r95, inside)
+    if common_fraction < 1.0:
+        assert inside == pytest.approx(0.95, abs=0.005), (common_fraction, r95, inside)
+    else:  # quantization alone is not Gaussian: the Gaussian of its variance is conservative
+        assert 0.95 <= inside < 0.99, (common_fraction, r95, inside)
 
 
 def test_the_preflight_warns_below_the_safety_distance(repo_root):
