@@ -28,6 +28,22 @@ of radius ``rho_d`` (a cluster when ``rho_d = 0``), ``T = [0 1]`` a line ``x' = 
   Eq. 1 says, only ``grad_i F^R_i`` enters (not the gradient of the fleet's total repulsive
   energy, which would be twice it); ``-grad`` pushes vehicles apart.
 
+Ring spacing (an extension beyond the paper; ``Pattern.C_s``, default 0: off)
+---------------------------------------------------------------------------
+In the paper's field nothing but the repulsion spaces the vehicles along a ring, and at ring
+spacings it is weak: three vehicles on a 20 m ring are 34.6 m apart, where Eq. 8's push is
+``(C_r / L_r) exp(-s / L_r)``, 1e-5 m/s for paper-radio's C_r = 4, L_r = 3. Vehicles reach the
+ring unevenly spaced and stay so for minutes; their centroid is then off the ring's centre, and
+the formation's shape (``gcs/shape.py``, measured about the centroid) is off by up to 1.4 m
+with no GPS error at all (``examples/paper-radio.toml`` with ``[gps] common_fraction = 1``,
+seeds 1-3). ``ring_spacing_velocity`` adds, for a ring (T = [1 0], rho_d > 0), a velocity
+along the ring from the angular gaps to each vehicle's neighbours, ``C_s l_i (g+ - g-) / 2``,
+bounded at C_h as the steering term's pull is: a consensus on the angles whose only fixed point
+is even spacing (its slowest mode decays at ``C_s (1 - cos(2 pi / n))``, 1.5 C_s for three
+vehicles). It has no radial part and vanishes on an evenly spaced ring, so the ring, the
+cluster and the line of Eqs. 6-8 are unchanged; the paper's literal field is ``C_s = 0``
+(``examples/paper.toml``).
+
 Singular points (documented convention)
 ---------------------------------------
 - ``l_i = 0`` (a vehicle exactly on the formation axis): ``grad l`` is undefined; its in-plane
@@ -88,6 +104,7 @@ from gcs.dcm import dcm
 from gcs.potential.field import (
     advance_centre,
     formation_centre,
+    ring_spacing_velocity,
     total_gradient,
     total_potential,
     velocity_field,
@@ -124,6 +141,7 @@ __all__ = [
     "repulsive_gradient",
     "total_potential",
     "total_gradient",
+    "ring_spacing_velocity",
     "velocity_field",
     "cutoff_error_bound",
     "default_cutoff_m",

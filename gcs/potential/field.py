@@ -105,7 +105,8 @@ def velocity_field(positions, pattern: Pattern) -> np.ndarray:
     p = pattern
     n = pos.shape[0]
     if n <= _SCALAR_MAX_N:
-        return _velocity_scalar(pos, p)
+        v = _velocity_scalar(pos, p)
+        return v if p.C_s == 0.0 else v + ring_spacing_velocity(pos, p)
     v = _attractive_gradient(pos, p)
     if n > 1 and p.C_r != 0.0:
         if n <= p.all_pairs_max_n:
@@ -114,7 +115,51 @@ def velocity_field(positions, pattern: Pattern) -> np.ndarray:
             v += _repulsion_cutoff(pos, p.C_r, p.L_r, p._derived.cutoff_m, False, True)[1]
     np.negative(v, out=v)
     v += p._derived.drift
+    if p.C_s != 0.0:
+        v += ring_spacing_velocity(pos, p)
     return v
+
+
+def ring_spacing_velocity(positions, pattern: Pattern) -> np.ndarray:
+    """The ring spacing term (``Pattern.C_s``), shape (n, 3), NED [m/s].
+
+    For a ring (T = [1 0], rho_d > 0) and n >= 2: with theta_i each vehicle's angle in the
+    formation plane about the centre, sorted around the ring, ``g+`` the angular gap to the
+    next vehicle and ``g-`` to the previous one, vehicle i moves along the ring (tangent
+    ``(-y', x') / l`` in the plane) at ``w = C_s l_i (g+ - g-) / 2``, bounded as the steering
+    term's radial pull is, at C_h: ``w / sqrt(1 + (w / C_h)^2)``. On angles this is the
+    consensus ``theta_i' = C_s (theta_{i+1} - 2 theta_i + theta_{i-1}) / 2``, whose fixed point
+    is every gap 2 pi / n (even spacing) and whose slowest mode decays at
+    ``C_s (1 - cos(2 pi / n))`` (n = 3: 1.5 C_s). It moves no vehicle off the ring and vanishes
+    on an evenly spaced one. Zero for any other pattern, a vehicle on the axis, or C_s = 0.
+    """
+    pos = _as_positions(positions)
+    p = pattern
+    n = pos.shape[0]
+    out = np.zeros((n, 3))
+    d = p._derived
+    if p.C_s == 0.0 or n < 2 or d.T1 != 0.0 or d.T0 == 0.0 or p.rho_d <= 0.0:
+        return out
+    rp = _rotated(pos, d)
+    x, y = rp[:, 0], rp[:, 1]
+    l = np.hypot(x, y)
+    theta = np.arctan2(y, x)
+    order = np.argsort(theta, kind="stable")
+    th = theta[order]
+    ahead = np.roll(th, -1) - th
+    ahead[-1] += 2.0 * np.pi
+    behind = np.roll(ahead, 1)
+    speed = np.empty(n)
+    speed[order] = 0.5 * p.C_s * (ahead - behind)
+    safe = np.where(l > 0.0, l, 1.0)
+    t = np.zeros((n, 3))
+    t[:, 0] = np.where(l > 0.0, -y / safe, 0.0)
+    t[:, 1] = np.where(l > 0.0, x / safe, 0.0)
+    raw = speed * l
+    if p.C_h > 0.0:  # bounded as the steering term's radial pull is: at C_h m/s
+        raw = raw / np.sqrt(1.0 + (raw / p.C_h) ** 2)
+    out = raw[:, None] * t
+    return out if d.flat else out @ d.R
 
 
 def _velocity_scalar(pos: np.ndarray, p: Pattern) -> np.ndarray:

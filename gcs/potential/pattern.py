@@ -94,6 +94,13 @@ class Pattern:
     cutoff_tol_mps : float, default 1e-6
         Per-omitted-pair velocity tolerance of the automatic cutoff rule [m/s] (assumed: far
         below GPS-derived velocity noise).
+    C_s : float, default 0
+        Angular spacing gain of a ring [1/s] (extension beyond the paper, ``gcs.potential``
+        package docstring "Ring spacing"): each vehicle on a ring (T = [1 0], rho_d > 0) moves
+        along the ring at ``C_s l_i (gap ahead - gap behind) / 2`` [m/s], its angular gaps to
+        its neighbours in the plane, bounded at C_h m/s. 0 (the default) is the paper's field:
+        the spacing is left
+        to the repulsion alone, exp(-s / L_r), weak at ring spacings.
     all_pairs_max_n : int, default 40
         Largest n that uses the exact all-pairs repulsion (measured with
         tools/bench_potential.py: on the dev machine the vectorised all-pairs sum is faster
@@ -116,6 +123,7 @@ class Pattern:
     repulsion_cutoff_m: float | None = None
     cutoff_tol_mps: float = 1e-6
     all_pairs_max_n: int = 40
+    C_s: float = 0.0
     _derived: _Derived = field(init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -147,6 +155,7 @@ class Pattern:
         speed = num("speed_mps", "formation speed u_c, Eq. 2", "set course_deg for the direction", ge=0)
         course = num("course_deg", "course of the formation centre")
         tol = num("cutoff_tol_mps", "per-pair tolerance of the repulsion cutoff", gt=0)
+        num("C_s", "angular spacing gain of a ring", "negative bunches the vehicles", ge=0)
         T0, T1 = vec("T", 2, "pattern selector of Eq. 7, rho = T . [l, x']")
         euler = vec("euler_deg", 3, "Phi, Theta, Psi of the formation plane, Eq. 7, in degrees")
         check.rule(

@@ -81,6 +81,7 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("pattern", "repulsion_cutoff_m"): (0.0, 100_000.0, "m", "the distance beyond which repulsion is cut"),
     ("pattern", "cutoff_tol_mps"): (0.0, 10.0, "m/s", "the repulsion cut-off's tolerance"),
     ("pattern", "all_pairs_max_n"): (0, 100_000, "", "the fleet size up to which every pair is summed"),
+    ("pattern", "C_s"): (0.0, 100.0, "1/s", "the ring's angular spacing gain"),
     ("formation", "centre_m"): (-100_000.0, 100_000.0, "m", "the centre's NED position, each element"),
     ("schedule", "at_s"): (0.0, DAY_S, "s", "when the phase starts"),
     # [guidance] (gcs.guidance.GuidanceParams)
