@@ -3,10 +3,11 @@ fleet's targets (docs/results/paper-radio.md). The 20-seed statistics are the ca
 examples/paper-radio.toml --seeds 1-20`), not the suite's.
 
 Measured at seeds 1-3 (default GPS split; ``tools/paper_radio_seeds.py --seeds 1-3``): 3-D
-shape error at phase ends median 1.56 / 0.85 / 1.47 m, worst 1.57 / 0.92 / 1.51 m; the GPS
-floor's median 1.40 / 0.79 / 0.82 m and the guidance residual's 0.46 / 0.26 / 1.50 m (the 5 m
-ring is limited by the receivers, the 20 m ring by guidance); true minimum separation >= 3.59
-m, saturated_fraction <= 0.005, channel 0.67, no failsafe, no collision. Not met, pinned as a known failure: the centroid offset (median 3.4-3.7 m, the GPS's
+shape error at phase ends median 1.52 / 0.85 / 0.83 m; the GPS floor's median 1.41 / 0.80 /
+0.81 m and the guidance residual's 0.13 / 0.25 / 0.18 m (every phase is limited by the
+receivers' own errors, none by guidance, since the ring spacing term, C_s); true minimum
+separation >= 3.62 m against the 3.15 m safety distance, saturated_fraction <= 0.006, channel
+0.67, no failsafe, no collision. Not met, pinned as a known failure: the centroid offset (median 3.4-3.7 m, the GPS's
 fleet-common error, which no station can see).
 """
 
@@ -64,13 +65,15 @@ def _median(key: str) -> list[float]:
 
 def test_shape_error_median_over_the_seeds():
     med = _median("shape_error_max_m")  # 3-D
-    assert med[0] <= 1.8 and med[1] <= 1.0 and med[2] <= 1.7, med
+    assert med[0] <= 1.8 and med[1] <= 1.0 and med[2] <= 1.0, med
 
 
-def test_the_error_budget_says_what_limits_each_ring():
-    floor, residual = _median("gps_floor_max_m"), _median("guidance_residual_max_m")
-    assert floor[0] > residual[0], (floor, residual)  # the 5 m ring: the receivers' own errors
-    assert residual[2] > floor[2], (floor, residual)  # the 20 m ring: guidance (its spacing)
+def test_guidance_leaves_little_beyond_the_gps_floor():
+    # the issue's targets: guidance residual median <= 0.3 m, shape <= floor + 0.3 m
+    shape, floor = _median("shape_error_max_m"), _median("gps_floor_max_m")
+    residual = _median("guidance_residual_max_m")
+    assert max(residual) <= 0.3, residual
+    assert all(s <= f + 0.3 for s, f in zip(shape, floor)), (shape, floor)
 
 
 @pytest.mark.xfail(
