@@ -87,6 +87,9 @@ class StationConfig:
     vehicles: tuple[StationVehicle, ...]
     link: StationLink
     facts: tuple[VehicleFacts, ...]  # one per vehicle, in ``vehicles`` order
+    # "ground": the station evaluates the field and sends setpoints; "onboard": every vehicle
+    # evaluates it and the station commands the formation (gcs/formation_commander.py)
+    guidance_where: str = "ground"
 
     def phase_index_at(self, t_s: float) -> int:
         return phase_index_at(self.phases, t_s)

@@ -95,13 +95,16 @@ class ModeRule:
     def __init__(self, alarms: AlarmLog, engage_together: bool) -> None:
         self.alarms = alarms
         self.engage_together = engage_together
+        # before its first engagement a vehicle must also be ready for GUIDED (onboard guidance:
+        # it holds the formation, gcs/formation_commander.py); by default every vehicle is
+        self.ready = lambda v: True
 
     def wants_guided(self, v: VehicleLink, all_reported: bool) -> bool:
         """Should GUIDED be asked of ``v`` now?"""
         if v.heard_s is None or v.guided_now or v.taken_over is not None:
             return False
         if not v.engaged:
-            return all_reported or not self.engage_together
+            return (all_reported or not self.engage_together) and self.ready(v)
         s = v.status
         # the wings-level command-loss failsafe: the next setpoint resumes it
         return not (s is not None and s.failsafe and s.custom_mode == wire.CUSTOM_MODE_CRUISE)

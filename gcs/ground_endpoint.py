@@ -23,6 +23,8 @@ ArduPilot's GCS_MAVLink keeps one file per protocol behind ``GCS_Common``:
 ``gcs/ground_setpoints.py``    SET_ATTITUDE_TARGET per command profile ("paper", "ardupilot"),
                                DO_CHANGE_SPEED (``gcs/speed_command.py``), the radio back-off
 ``gcs/ground_summary.py``      the summary
+``gcs/formation_commander.py`` onboard guidance: the formation's changes (MAV_CMD_USER_1..3)
+                               instead of setpoints, and the separation alarm
 =============================  ===============================================================
 
 Heard (from any vehicle, one byte stream or many; frames are told apart by their sysid): the
@@ -54,6 +56,8 @@ from __future__ import annotations
 from collections import Counter
 
 from gcs.config import StationConfig
+from gcs.formation import FormationGuidance
+from gcs.formation_commander import FormationCommander, formation_changes
 from gcs.ground_alarms import ALARM_PERIOD_S, ALARMS_KEEP, TAKEOVER_WINDOW_S, AlarmLog, ModeRule
 from gcs.ground_handshake import Handshake
 from gcs.ground_intake import RADIO_SYSID, ClockOffsets, RouteBinding, TelemetryIntake
@@ -80,6 +84,10 @@ __all__ = [
     "PositionReport",
     "VehicleLink",
 ]
+
+# a formation part unanswered for this many guidance periods is sent again: its COMMAND_ACK
+# waits for the vehicle's report slot (up to a period) and crosses the channel once more
+FORMATION_RETRY_PERIODS = 3
 
 GROUND_COUNTERS = (
     "unknown_sysid",  # valid frames from a sysid the fleet does not list
@@ -174,6 +182,7 @@ class GroundEndpoint:
             mavlink.MAVLINK_MSG_ID_COMMAND_ACK: self.handshake.on_command_ack,
             mavlink.MAVLINK_MSG_ID_STATUSTEXT: self.intake.on_statustext,
         }
+        self.commander: FormationCommander | None = None  # onboard guidance (command_formation)
 
     @classmethod
     def from_config(
@@ -199,7 +208,30 @@ class GroundEndpoint:
             facts=config.facts,
         )
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
+        if config.guidance_where == "onboard":
+            centre = FormationGuidance(config).centre_at
+            safety = max(f.wingspan_m for f in config.facts) + max(f.gps_relative_m for f in config.facts)
+            ground.command_formation(formation_changes(config.phases, centre), safety)
         return ground
+
+    def command_formation(self, changes, safety_m: float) -> None:
+        """Onboard guidance: send ``changes`` (``link.wire.FormationChange``, schedule order)
+        instead of setpoints, ask a vehicle for GUIDED once it holds the first, and raise the
+        separation alarm below ``safety_m`` (``gcs/formation_commander.py``)."""
+        period = self.setpoint_period_s or 1.0 / self.params.heartbeat_rate_hz
+        self.commander = FormationCommander(
+            self.vehicles,
+            changes,
+            FORMATION_RETRY_PERIODS * max(period, self.params.mode_retry_s),
+            period,
+            self._pack,
+            self.mav,
+            self.alarm_log,
+            safety_m,
+        )
+        self.mode_rule.ready = self.commander.ready
+        for command in wire.FORMATION_COMMANDS:
+            self.handshake.answers[command] = self.commander.answered
 
     # -- what the services hold, as the endpoint's attributes ------------------------------------
     @property
@@ -321,6 +353,8 @@ class GroundEndpoint:
         """Earliest station time at which :meth:`poll` has something to do."""
         all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
         t = min(self.handshake.next_event_s(all_reported), self.intake.next_stale_s())
+        if self.commander is not None:
+            t = min(t, self.commander.next_event_s())
         return max(t, self.now_s)
 
     def poll(self, now_s: float) -> dict[int, bytes]:
@@ -336,6 +370,8 @@ class GroundEndpoint:
         self.intake.check_all_stale(now_s)  # before or after the requests: they do not read it
         all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
         self.handshake.requests(now_s, all_reported, out)
+        if self.commander is not None:
+            self.commander.requests(now_s, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)
@@ -349,7 +385,12 @@ class GroundEndpoint:
         return held
 
     def commands(self, step, now_s: float) -> dict[int, bytes]:
-        """The setpoints for a ``gcs.formation.GuidanceStep`` (``gcs/ground_setpoints.py``): {sysid: bytes}."""
+        """The setpoints for a ``gcs.formation.GuidanceStep`` (``gcs/ground_setpoints.py``): {sysid: bytes}.
+
+        Onboard guidance: no setpoints; the reports are checked for the separation alarm."""
+        if self.commander is not None:
+            self.commander.monitor(float(now_s))
+            return {}
         return self.setpoints.commands(step, float(now_s), self.setpoint_period_s)
 
     # -- summary ---------------------------------------------------------------------------------

@@ -111,6 +111,9 @@ class Handshake:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._stream_answered,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._probe_answered,
         }
+        # MAV_CMD id -> (v, msg, result, now_s): another service's commands (the formation
+        # commander's changes, gcs/formation_commander.py), answered through the same retries
+        self.answers: dict = {}
 
     # -- out -------------------------------------------------------------------------------------
     def next_event_s(self, all_reported: bool) -> float:
@@ -189,6 +192,8 @@ class Handshake:
         answered = self._answered.get(retry.command)
         if answered is not None:
             answered(v, result, was_pending, now_s)
+        elif retry.command in self.answers:
+            self.answers[retry.command](v, msg, result, now_s)
 
     def _mode_answered(self, v: VehicleLink, result: int, was_pending: bool, now_s: float) -> None:
         if result == mavlink.MAV_RESULT_ACCEPTED and was_pending:

@@ -65,4 +65,5 @@ def ground_summary(ground, now_s: float) -> dict:
         "radio_status": ground.radio_status,
         "radio_status_frames": ground.radio_status_count,
         "backoff": ground.slowdown.summary(),
+        **({} if ground.commander is None else {"formation": ground.commander.summary()}),
     }

@@ -9,6 +9,9 @@ The composition layer is the only place that knows both sides. It turns a
 - the vehicles' :class:`firmware_model.vehicle.VehicleParams` and start conditions;
 - the vehicles' MAVLink endpoints' parameters and report schedule (:func:`report_schedule`,
   :func:`endpoint_params`), the same in lockstep and in the real-time ``firmware-model``;
+- under onboard guidance (``[guidance] where = "onboard"``) each vehicle's own guidance: the
+  field law (``hil/onboard_law.py``, the station's field code), its rate and neighbour timeout,
+  and its neighbour-loss failsafe (:func:`onboard_guidance`);
 - each endpoint's MAVLink 2 signing from the fleet's key or the vehicles' own
   (:func:`link_signing`, :func:`vehicle_signing`), and a key given on a command line instead
   (:func:`with_signing_key_file`).
@@ -30,8 +33,10 @@ import numpy.typing as npt
 
 from firmware_model.description import describe_vehicle
 from firmware_model.firmware.endpoint import EndpointParams
+from firmware_model.firmware.onboard import OnboardParams
 from firmware_model.vehicle_params import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
+from hil.onboard_law import FieldLaw
 from link.budget import slot_times
 from link.signing import (
     LinkSigning,
@@ -94,12 +99,44 @@ def endpoint_params(fleet: FleetConfig, schedule: ReportSchedule, **changes: Any
         heartbeat_stagger=not schedule.slotted,
         tx_slot_period_s=slot,
     )
+    if fleet.guidance_where == "onboard":  # a vehicle that lost its neighbours circles
+        kwargs.update(failsafe_action=ONBOARD_FAILSAFE_ACTIONS[fleet.onboard_failsafe])
     if fleet.avionics == "ideal" and fleet.position_source == "truth" and not s.position_rate_hz:
         # no GPS: the vehicle reports its true state at the guidance rate, as the paper's
         # simulation hands the station the truth at every update (the ideal lockstep run)
         kwargs.update(position_source="truth", position_rate_hz=fleet.guidance_rate_hz)
     kwargs.update(changes)
     return EndpointParams(**kwargs)
+
+
+#: ``[guidance] onboard_failsafe`` -> FS_LONG_ACTN (firmware/mavlink/navigation.py)
+ONBOARD_FAILSAFE_ACTIONS = {"loiter": 2, "rtl": 1}
+
+
+@dataclasses.dataclass(frozen=True)
+class OnboardSetup:
+    """What a vehicle endpoint needs to fly the field itself (``VehicleEndpoint`` keywords)."""
+
+    fleet: FleetConfig
+    onboard_params: OnboardParams
+    fleet_sysids: tuple[int, ...]
+
+    def kwargs(self) -> dict[str, Any]:
+        """One vehicle's keywords: its own law (each remembers its last speed command)."""
+        f = self.fleet
+        law = FieldLaw(f.phases[0].pattern, f.guidance, vehicle_facts(f), 1.0 / self.onboard_params.rate_hz)
+        return {"onboard_law": law, "onboard_params": self.onboard_params, "fleet_sysids": self.fleet_sysids}
+
+
+def onboard_guidance(fleet: FleetConfig) -> OnboardSetup | None:
+    """The vehicles' own guidance under ``[guidance] where = "onboard"`` (None: the ground's)."""
+    if fleet.guidance_where != "onboard":
+        return None
+    return OnboardSetup(
+        fleet,
+        OnboardParams(rate_hz=fleet.onboard_rate_hz, neighbour_timeout_s=fleet.neighbour_timeout_s),
+        tuple(v.sysid for v in fleet.vehicles),
+    )
 
 
 def vehicle_params(fleet: FleetConfig) -> VehicleParams:
@@ -210,6 +247,7 @@ def station_config(fleet: FleetConfig) -> StationConfig:
             ground_heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
         ),
         facts=vehicle_facts(fleet),
+        guidance_where=fleet.guidance_where,
     )
 
 

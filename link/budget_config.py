@@ -67,6 +67,10 @@ class BudgetConfig:
     downlink: dict = field(default_factory=lambda: dict(DEFAULT_DOWNLINK))
     ground: dict = field(default_factory=lambda: dict(DEFAULT_GROUND))
     radio: RadioParams = field(default_factory=RadioParams)
+    # onboard guidance ([guidance] where = "onboard"): the vehicles fly the field, so the
+    # "guidance" rate is their report rate (the reports are what the loop closes on) and the
+    # uplink carries no setpoints; the report names it so
+    onboard: bool = False
 
     def __post_init__(self) -> None:
         check = Check(self, error=BudgetError)

@@ -64,6 +64,7 @@ class BudgetReport:
             "uplink": c.uplink,
             "downlink": c.downlink,
             "ground": c.ground,
+            **({"onboard": True} if c.onboard else {}),
             "air_bps": c.radio.air_bps,
             "fec": c.radio.fec,
         }
@@ -80,6 +81,11 @@ def format_report(rep: BudgetReport) -> str:
         f"{' signed' if c.signing else ''}, air {p.air_bps:g} bps{' + RS(255,247) FEC' if p.fec else ''},"
         f" UART {p.uart_baud} baud, channel {p.channel} ({p.frequency_hz / 1e6:.4f} MHz)"
     )
+    if c.onboard:
+        add(
+            "Onboard guidance: the vehicles evaluate the field; the uplink carries no setpoints, and the"
+            ' "guidance" rate below is the vehicles\' report rate (what their loop closes on)'
+        )
     add("")
     add("Wire size per frame (bytes)")
     L += text_table(
@@ -125,8 +131,9 @@ def format_report(rep: BudgetReport) -> str:
         f"Physical limit (zero overhead, guidance frames only, {gb} B per vehicle per update):"
         f" {rep.physical_limit_hz:.3f} Hz for {c.n_vehicles} vehicles = {p.air_bps / 8:g} B/s / ({c.n_vehicles} x {gb} B)"
     )
-    add(f"Largest guidance rate, zero overhead, all streams:  {rep.max_rate_zero_overhead_hz:.3f} Hz")
-    add(f"Largest guidance rate with the modelled overheads:  {rep.max_rate_hz:.3f} Hz (utilisation 100%)")
+    what = "report" if c.onboard else "guidance"
+    add(f"Largest {what} rate, zero overhead, all streams:  {rep.max_rate_zero_overhead_hz:.3f} Hz")
+    add(f"Largest {what} rate with the modelled overheads:  {rep.max_rate_hz:.3f} Hz (utilisation 100%)")
     add(
         f"                         at the design limit {c.max_utilisation * 100:.0f}%:   {rep.max_rate_design_hz:.3f} Hz"
     )

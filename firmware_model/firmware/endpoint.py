@@ -32,6 +32,10 @@ What it does (field meanings and scalings are the wire contract's, ``link/wire/`
   HEARTBEAT reports it (system_status CRITICAL, custom_mode CRUISE); the next valid setpoint
   resumes GUIDED, announced again. 1: RTL, 2: LOITER (custom_mode RTL / LOITER, CRITICAL), which
   stay until the next mode change, as ArduPlane's long failsafe does. STATUSTEXT announces it.
+- Onboard guidance (``onboard_law=``, ``firmware/onboard.py``): the vehicle evaluates the
+  formation field itself; it takes every neighbour's GLOBAL_POSITION_INT it overhears and the
+  ground's formation changes (COMMAND_LONG MAV_CMD_USER_1..3, ``link.wire.FormationChange``),
+  and its own output is a setpoint like a ground one.
 - Bad input is counted in ``counters`` by cause and dropped, never raised.
 - Signing (with a key, ``signing=``; ``link/signing.py``): every frame sent is signed, and
   every frame received must be correctly signed, or it is dropped before any handler and
@@ -81,6 +85,7 @@ from firmware_model.firmware.mavlink.telemetry import (
     Telemetry,
 )
 from firmware_model.firmware.mode import Mode, ModeMachine
+from firmware_model.firmware.onboard import OnboardGuidance, OnboardParams
 from link import wire
 from link.validate import Check
 from link.wire import mavlink
@@ -245,6 +250,10 @@ class VehicleEndpoint:
     signing : link.signing.LinkSigning, optional
         The fleet's key: everything sent is signed, and only correctly signed frames are acted
         on (module docstring, "Signing").
+    onboard_law : firmware_model.firmware.onboard.OnboardLaw, optional
+        Given: the vehicle flies the field itself (``onboard``, an ``OnboardGuidance``) with
+        ``onboard_params`` (default ``OnboardParams()``), its neighbours the other sysids of
+        ``fleet_sysids``.
     """
 
     # the parameter table's tunables (params.py)
@@ -270,6 +279,9 @@ class VehicleEndpoint:
         params: EndpointParams | None = None,
         now_s: float | None = None,
         signing=None,
+        onboard_law=None,
+        onboard_params: OnboardParams | None = None,
+        fleet_sysids=(),
     ) -> None:
         if not isinstance(sysid, int) or not wire.SYSID_MIN <= sysid <= wire.SYSID_MAX:
             raise ValueError(
@@ -308,8 +320,30 @@ class VehicleEndpoint:
             now,
         )
         self.setpoints = SetpointIntake(batch, index, self.mode, self.navigation, counters, now)
+        self.onboard: OnboardGuidance | None = None
+        if onboard_law is not None:
+            self.onboard = OnboardGuidance(
+                batch,
+                index,
+                sysid,
+                fleet_sysids,
+                self.mode,
+                self.navigation,
+                onboard_law,
+                onboard_params or OnboardParams(),
+                origin_lla,
+                now,
+            )
         self.commands = Commands(
-            batch, index, self.mode, self.navigation, self.streams, self.telemetry, self.outbox, counters
+            batch,
+            index,
+            self.mode,
+            self.navigation,
+            self.streams,
+            self.telemetry,
+            self.outbox,
+            counters,
+            self.onboard,
         )
         self.last_gcs_heartbeat_s: float | None = None
         # HEARTBEATs from the ground station's sysid (255): what binds a udpin runner's peer
@@ -319,7 +353,7 @@ class VehicleEndpoint:
 
     def _routes(self) -> dict:
         """The handler table: message id -> (the service's handler, the addressing it needs)."""
-        return {
+        routes = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: (self._on_heartbeat, _UNADDRESSED),
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: (self.setpoints.on_set_attitude_target, _COMPONENT),
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: (self.commands.on_command_long, _COMPONENT),
@@ -329,6 +363,12 @@ class VehicleEndpoint:
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: (self.parameters.on_request_read, _COMPONENT),
             mavlink.MAVLINK_MSG_ID_PARAM_SET: (self.parameters.on_set, _COMPONENT),
         }
+        if self.onboard is not None:  # the neighbours' reports: broadcasts, overheard
+            routes[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = (
+                self.onboard.on_global_position,
+                _UNADDRESSED,
+            )
+        return routes
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -388,6 +428,8 @@ class VehicleEndpoint:
     def poll(self, now_s: float) -> bytes:
         """Run the failsafe timer and the periodic messages; return the bytes to send now."""
         now_s = float(now_s)
+        if self.onboard is not None:
+            self.onboard.poll(now_s)  # its own guidance, a setpoint before the failsafe timer
         self.navigation.poll(now_s)  # the failsafe timer, then LOITER / RTL
         self.streams.poll(now_s)  # HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, SYS_STATUS
         self.parameters.poll(now_s)  # the rest of a PARAM_REQUEST_LIST

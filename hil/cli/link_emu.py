@@ -61,6 +61,7 @@ from hil.cli.common import (
     stop_on_stdin_eof,
 )
 from hil.fleet import load_fleet
+from hil.preflight_check import run_preflight
 from link import budget as bud
 from link.ideal import IdealLink
 from link.radio.network import RadioNetwork
@@ -309,8 +310,10 @@ def budget(args) -> int:
     prog = f"{PROG} budget"
     table: dict = {}
     base = bud.BudgetConfig()  # the fleet's budget, at its guidance rate, when one is given
+    fleet = None
     if args.fleet:
-        base = load_fleet(args.fleet).link.budget
+        fleet = load_fleet(args.fleet)
+        base = fleet.link.budget
     radio, n = base.radio, base.n_vehicles
     radio = _radio(prog, args, radio)
     if args.vehicles is not None:
@@ -334,11 +337,50 @@ def budget(args) -> int:
             report.simulation = bud.simulate(config, args.simulate, args.seed, args.phases)
     except ValueError as exc:  # bud.BudgetError: a combination of options the budget refuses
         raise fail(prog, str(exc)) from None
+    onboard = fleet is not None and fleet.guidance_where == "onboard" and not table
+    loop = onboard_loop(fleet, report) if onboard else None
     if args.json:
-        print(json.dumps(report.to_dict(), default=float))
+        print(json.dumps({**report.to_dict(), **({"onboard_loop": loop} if loop else {})}, default=float))
     else:
         print(bud.format_report(report))
+        if loop:
+            print(format_onboard_loop(loop))
     return 0
+
+
+def onboard_loop(fleet, report) -> dict:
+    """The guidance loops of an onboard fleet (``hil.preflight.loop``) at this budget's latency:
+    the report age of the neighbours and the margins of the two loops."""
+    loop = run_preflight(fleet)["loop"]
+    return {
+        "report_rate_hz": fleet.link.position_rate_hz,
+        "neighbour_report_age_s": loop["report_age_s"],
+        "neighbour_delay_s": loop["delay_s"],
+        "stiffness_per_s": loop["stiffness_per_s"],
+        "margin_at_neighbour_delay_deg": loop["phase_margin_deg"],
+        "max_stiffness_at_neighbour_delay_per_s": loop["max_stiffness_per_s"],
+        **loop.get("onboard", {}),
+    }
+
+
+def format_onboard_loop(loop: dict) -> str:
+    own, nb = loop["own_state"], loop.get("neighbours")
+    lines = [
+        "",
+        f"Onboard guidance loop: neighbours' reports at {loop['report_rate_hz']:g} Hz, "
+        f"{loop['neighbour_report_age_s']:.3f} s old at use (delay {loop['neighbour_delay_s']:.3f} s)",
+        f"  C_h = {loop['stiffness_per_s']:g}/s at the neighbours' delay: margin "
+        f"{loop['margin_at_neighbour_delay_deg']:+.1f} deg, largest C_h with 30 deg "
+        f"{loop['max_stiffness_at_neighbour_delay_per_s']:.3f}/s",
+        f"  C_h on the own fix (delay {own['delay_s']:.3f} s): margin {own['phase_margin_deg']:+.1f} deg, "
+        f"largest {own['max_stiffness_per_s']:.3f}/s",
+    ]
+    if nb:
+        lines.append(
+            f"  repulsion through the neighbours (stiffness {nb['stiffness_per_s']:.3f}/s at "
+            f"{nb['spacing_m']:.2f} m): margin {nb['phase_margin_deg']:+.1f} deg"
+        )
+    return "\n".join(lines)
 
 
 def _format_stats(stats: dict, final: bool) -> str:

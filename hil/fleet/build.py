@@ -33,6 +33,7 @@ from hil.fleet.schema import (
     DEFAULT_ORIGIN_LLA,
     GPS_KEYS,
     GUIDANCE_KEYS,
+    GUIDANCE_WHERE,
     LINK_MODES,
     PATTERN_KEYS,
     POSITION_SOURCES,
@@ -161,8 +162,13 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
     return vehicles
 
 
-def _link(doc_link, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
-    """``[link]`` -> LinkSettings: the radio, the budget at the guidance rate, the station's rates."""
+def _link(doc_link, guidance_rate_hz: float, n_vehicles: int, guidance_where: str = "ground") -> LinkSettings:
+    """``[link]`` -> LinkSettings: the radio, the budget at the guidance rate, the station's rates.
+
+    Onboard guidance sends no setpoints: the uplink may not name SET_ATTITUDE_TARGET; unless the
+    file gives them, the uplink is empty, the ground's burst has one COMMAND_LONG per guidance
+    period and the downlink its COMMAND_ACK (the air time of the formation's changes, one part
+    per period to one vehicle: ``gcs/formation_commander.py``)."""
     where = ("link",)
     link = doc_link
     mode = (link.mode if link is not None else None) or LINK_MODES[0]
@@ -171,9 +177,26 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
     base = RadioParams() if preset is None else dataclasses.replace(RadioParams(), **PRESETS[preset])
     radio = core(lambda **kw: dataclasses.replace(base, **kw), given(link, RADIO_KEYS), where)
     keys = given(link, BUDGET_KEYS)
+    if guidance_where == "onboard":
+        if "SET_ATTITUDE_TARGET" in keys.get("uplink", {}):
+            raise Fail(
+                (*where, "uplink", "SET_ATTITUDE_TARGET"),
+                'must not be given with [guidance] where = "onboard": the vehicles fly their own field',
+            )
+        keys.setdefault("uplink", {})
+        if "ground" not in keys:
+            keys["ground"] = {**BudgetConfig().ground, "COMMAND_LONG": GUIDANCE}
+        if "downlink" not in keys:
+            keys["downlink"] = {**BudgetConfig().downlink, "COMMAND_ACK": GUIDANCE}
 
     def make(**kw) -> BudgetConfig:
-        return BudgetConfig(n_vehicles=n_vehicles, radio=radio, guidance_rate_hz=guidance_rate_hz, **kw)
+        return BudgetConfig(
+            n_vehicles=n_vehicles,
+            radio=radio,
+            guidance_rate_hz=guidance_rate_hz,
+            onboard=guidance_where == "onboard",
+            **kw,
+        )
 
     budget = core(make, keys, where)
     up = budget.uplink.get("SET_ATTITUDE_TARGET", GUIDANCE)
@@ -230,9 +253,9 @@ def _faults(items, duration_s: float, names: set[str], link_mode: str) -> tuple[
     faults: list[FaultSpec] = []
     for k, f in enumerate(items):
         where = ("fault", k)
-        if f.kind == "gps_dropout" and f.vehicle is None:
-            raise Fail((*where, "vehicle"), "a gps_dropout needs the vehicle it happens to")
-        if f.kind != "gps_dropout" and f.vehicle is not None:
+        if f.kind in VEHICLE_FAULTS and f.vehicle is None:
+            raise Fail((*where, "vehicle"), f"a {f.kind} needs the vehicle it happens to")
+        if f.kind not in VEHICLE_FAULTS and f.vehicle is not None:
             raise Fail((*where, "vehicle"), f"a {f.kind} is not any one vehicle's; remove vehicle")
         if f.vehicle is not None and f.vehicle not in names:
             raise Fail((*where, "vehicle"), f"no [[vehicle]] named {f.vehicle!r}")
@@ -249,12 +272,46 @@ def _faults(items, duration_s: float, names: set[str], link_mode: str) -> tuple[
                 )
         faults.append(spec)
     for k, f in enumerate(faults):
+        if f.kind == "radio_silence" and link_mode == "direct":
+            raise Fail(
+                ("fault", k, "kind"),
+                'a radio_silence needs MAVLink frames ([link] mode = "mavlink" or "radio"; this fleet\'s is "direct")',
+            )
         if f.kind == "radio_outage" and link_mode != "radio":
             raise Fail(
                 ("fault", k, "kind"),
                 f'a radio_outage needs the radio ([link] mode = "radio"; this fleet\'s is {link_mode!r})',
             )
     return tuple(faults)
+
+
+VEHICLE_FAULTS = ("gps_dropout", "radio_silence")  # the faults that happen to one vehicle
+# the pattern's keys a formation change carries (link.wire.FormationChange); the rest are the
+# vehicles' configuration under onboard guidance, so the schedule may not change them
+CHANGE_KEYS = ("mu", "rho_d", "T", "euler_deg", "speed_mps", "course_deg")
+
+
+def _onboard(doc: Document, link: LinkSettings) -> None:
+    """The rules of ``[guidance] where = "onboard"``: the vehicles must hear each other (MAVLink
+    frames; over the radio a mesh), and the schedule changes only what a change carries."""
+    if link.mode == "direct":
+        raise Fail(
+            ("guidance", "where"),
+            '"onboard" needs MAVLink frames between the vehicles ([link] mode = "mavlink" or "radio")',
+        )
+    if link.mode == "radio" and link.topology != "mesh":
+        raise Fail(
+            ("link", "topology"),
+            'must be "mesh" with [guidance] where = "onboard": each vehicle hears its neighbours\' reports',
+        )
+    for k, item in enumerate(doc.schedule):
+        for key in sorted(item.model_fields_set & set(PATTERN_KEYS)):
+            if key not in CHANGE_KEYS and key != "at_s":
+                raise Fail(
+                    ("schedule", k, key),
+                    f'cannot change in flight with [guidance] where = "onboard": a formation change '
+                    f"carries {', '.join(CHANGE_KEYS)}; the field's gains are the vehicles' configuration",
+                )
 
 
 def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig:
@@ -279,11 +336,19 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
     vehicles = _vehicles(doc, phases[0].pattern.course_deg, base_dir)
     wind = None if doc.wind is None else core(WindParams, _tuples(given(doc.wind, WIND_KEYS)), ("wind",))
     gps = core(GpsParams, given(doc.gps, GPS_KEYS), ("gps",))
-    link = _link(doc.link, rate, len(vehicles))
+    guidance_where = (g.where if g is not None else None) or GUIDANCE_WHERE[0]
+    link = _link(doc.link, rate, len(vehicles), guidance_where)
     key_file = doc.signing.key_file if doc.signing is not None else None
     key = None if key_file is None else _signing_key(key_file, base_dir, ("signing", "key_file"))
     link = _signed(doc, link, vehicles, key)
     faults = _faults(doc.fault, duration, {v.name for v in vehicles}, link.mode)
+    if guidance_where == "onboard":
+        _onboard(doc, link)
+    onboard = {
+        k: getattr(g, k)
+        for k in ("onboard_rate_hz", "neighbour_timeout_s", "onboard_failsafe")
+        if g is not None and getattr(g, k) is not None
+    }
     return FleetConfig(
         source=source,
         name=fleet.name if fleet.name is not None else Path(source).stem,
@@ -304,4 +369,6 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
         raw=data,
         signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
         faults=faults,
+        guidance_where=guidance_where,
+        **onboard,
     )

@@ -41,7 +41,7 @@ class FaultSpec:
     kind: str
     at_s: float
     duration_s: float
-    vehicle: str | None = None  # gps_dropout: the vehicle's name
+    vehicle: str | None = None  # gps_dropout, radio_silence: the vehicle's name
 
     @property
     def end_s(self) -> float:
@@ -93,6 +93,13 @@ class FleetConfig:
         None  # where signing_key came from (the station keeps its timestamp beside it)
     )
     faults: tuple[FaultSpec, ...] = ()  # the [[fault]] script, in the file's order
+    # [guidance] where: "ground" (the station flies the field) or "onboard" (every vehicle does,
+    # firmware_model/firmware/onboard.py), with the vehicles' rate, neighbour timeout and
+    # neighbour-loss failsafe ("loiter" | "rtl": FS_LONG_ACTN 2 | 1)
+    guidance_where: str = "ground"
+    onboard_rate_hz: float = 10.0
+    neighbour_timeout_s: float = 3.0
+    onboard_failsafe: str = "loiter"
 
     def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
         """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""

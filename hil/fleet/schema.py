@@ -33,10 +33,16 @@ from link.transports.udp import parse_host_port
 
 DEFAULT_FLEET = "paper-ideal.toml"
 POSITION_SOURCES = ("truth", "gps")
+# [guidance] where: who evaluates the field. "ground": the station, which sends setpoints (the
+# paper's experiment); "onboard": every vehicle, from its own fix and its neighbours' overheard
+# reports, the station commanding the formation (firmware_model/firmware/onboard.py)
+GUIDANCE_WHERE = ("ground", "onboard")
+# [guidance] onboard_failsafe: FS_LONG_ACTN of an onboard vehicle that has lost every neighbour
+ONBOARD_FAILSAFES = ("loiter", "rtl")
 LINK_MODES = ("direct", "mavlink", "radio")
 TOPOLOGIES = ("star", "mesh")
 ARRAY_TABLES = ("schedule", "vehicle", "fault")
-FAULT_KINDS = ("radio_outage", "gps_dropout")
+FAULT_KINDS = ("radio_outage", "gps_dropout", "radio_silence")
 # The schema's own defaults (keys that belong to no core dataclass).
 DEFAULT_CENTRE_M = (0.0, 0.0, -100.0)
 DEFAULT_GUIDANCE_RATE_HZ = 50.0  # the paper's simulation has no link; 50 Hz (assumed)
@@ -96,6 +102,8 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("guidance", "command_latency_s"): (0.0, 10.0, "s", "the command latency predicted"),
     ("guidance", "speed_deadband_mps"): (0.0, 100.0, "m/s", "the speed command's dead band"),
     ("guidance", "speed_interval_s"): (0.0, 3600.0, "s", "the speed command's interval"),
+    ("guidance", "onboard_rate_hz"): (0.0, 1000.0, "Hz", "the rate of the vehicles' own field evaluation"),
+    ("guidance", "neighbour_timeout_s"): (0.0, 3600.0, "s", "how long an unheard neighbour stays in the sum"),
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),
@@ -260,8 +268,9 @@ GPS_KEYS = (
     "common_correlation_time_s",
 )
 RADIO_KEYS = _core_keys(RadioParams)
-# the budget's vehicle count is the fleet's, its radio [link]'s, its guidance rate [guidance]'s
-BUDGET_KEYS = _core_keys(BudgetConfig, skip=("n_vehicles", "radio", "guidance_rate_hz"))
+# the budget's vehicle count is the fleet's, its radio [link]'s, its guidance rate and onboard
+# flag [guidance]'s
+BUDGET_KEYS = _core_keys(BudgetConfig, skip=("n_vehicles", "radio", "guidance_rate_hz", "onboard"))
 
 
 def _check_name(name: str) -> str:
@@ -360,6 +369,10 @@ Guidance = create_model(
     __base__=_Table,
     rate_hz=(Optional[Annotated[_ranged("guidance", "rate_hz"), Field(gt=0)]], None),
     position_source=(Optional[Literal[POSITION_SOURCES]], None),
+    where=(Optional[Literal[GUIDANCE_WHERE]], None),
+    onboard_rate_hz=(Optional[Annotated[_ranged("guidance", "onboard_rate_hz"), Field(gt=0)]], None),
+    neighbour_timeout_s=(Optional[Annotated[_ranged("guidance", "neighbour_timeout_s"), Field(gt=0)]], None),
+    onboard_failsafe=(Optional[Literal[ONBOARD_FAILSAFES]], None),
     **_core_fields(GuidanceParams, "guidance"),
 )
 
@@ -401,7 +414,7 @@ Link = create_model(
     preset=(Optional[Literal[tuple(PRESETS)]], None),
     topology=(Optional[Literal[TOPOLOGIES]], None),
     **_core_fields(RadioParams, "link"),
-    **_core_fields(BudgetConfig, "link", skip=("n_vehicles", "radio", "guidance_rate_hz")),
+    **_core_fields(BudgetConfig, "link", skip=("n_vehicles", "radio", "guidance_rate_hz", "onboard")),
 )
 
 

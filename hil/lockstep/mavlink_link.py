@@ -60,6 +60,19 @@ every 50 Hz update) the difference is the GPS rate, not MAVLink: both 5 Hz runs 
 ring and cluster checks but not the 0.5 m minimum separation (0.375 m direct, 0.386 m MAVLink,
 against 0.638 m from truth) nor zero saturation (0.6 % of ticks).
 
+Onboard guidance (``[guidance] where = "onboard"``). Every vehicle evaluates the field itself
+(``firmware_model/firmware/onboard.py``, its law the station's field code through
+``hil.compose.onboard_guidance``), so the link is no longer a star: over the radio the fleet's
+``[link] topology`` is "mesh" (every radio delivers what it hears, with the radio model's
+collisions, hidden terminals and range as they are) and over the pipe every write reaches
+every other endpoint. Each vehicle's endpoint takes its neighbours' GLOBAL_POSITION_INT and the
+ground's formation changes; the ground sends no setpoints (``GroundEndpoint.commands`` checks
+the reports for the separation alarm instead) and ``summary["link"]["onboard"]`` has each
+vehicle's onboard counters and the ground's formation delivery.
+
+Radio silence (``[[fault]] radio_silence``, a vehicle): what the vehicle's endpoint writes to its
+radio in the window is lost (its transmitter is off); it still hears the others.
+
 Outputs (``finish``): ``summary["link"]`` (keys in :meth:`MavlinkLink.finish`) and the file
 ``telemetry.tlog``: every frame the ground received and sent, stamped with simulated time from
 ``gcs.tlog.LOCKSTEP_EPOCH_S``.
@@ -72,7 +85,14 @@ import numpy as np
 from firmware_model.firmware.endpoint import VehicleEndpoint
 from gcs.ground_endpoint import GroundEndpoint, GroundParams
 from gcs.tlog import LOCKSTEP_EPOCH_S, TlogWriter
-from hil.compose import endpoint_params, link_signing, report_schedule, station_config, vehicle_signing
+from hil.compose import (
+    endpoint_params,
+    link_signing,
+    onboard_guidance,
+    report_schedule,
+    station_config,
+    vehicle_signing,
+)
 from hil.summary import jsonable
 from link.ideal import IdealLink
 from link.loop import achieved_rate_hz, quantiles_s
@@ -142,6 +162,7 @@ class MavlinkLink:
         self.phases_s = list(self.schedule.phases_s)
         eparams = endpoint_params(cfg, self.schedule)
         clock = self.signing.timestamp_source if self.signing is not None else None
+        self.onboard = onboard_guidance(cfg)
         self.endpoints = [
             VehicleEndpoint(
                 fleet,
@@ -151,20 +172,25 @@ class MavlinkLink:
                 eparams,
                 now_s=self.phases_s[i],
                 signing=None if clock is None else vehicle_signing(cfg, i, clock),
+                **({} if self.onboard is None else self.onboard.kwargs()),  # one law per vehicle
             )
             for i, v in enumerate(cfg.vehicles)
         ]
+        self.silences = {i: cfg.fault_windows("radio_silence", name) for i, name in enumerate(self.names)}
+        self.silenced_bytes = [0] * n
         self.by_name = dict(zip(self.names, self.endpoints))
         radio_names = [GCS_RADIO] + self.names
         if self.radio:
             hub = GCS_RADIO if s.topology == "star" else None
+            if self.onboard is not None:
+                hub = None  # the fleet file's mesh: each vehicle hears the others
             self.net = RadioNetwork(
                 radio_names, s.radio, rng=self.rng, hub=hub, outages=cfg.fault_windows("radio_outage")
             )
             if s.radio.link_budget:
                 self.net.set_position(GCS_RADIO, (0.0, 0.0, 0.0))  # the ground station at the origin
         else:
-            self.net = IdealLink(radio_names, hub=GCS_RADIO)
+            self.net = IdealLink(radio_names, hub=GCS_RADIO if self.onboard is None else None)
         self._wake_net = sched.attach(self.net, self._on_net_output, priority=PRIORITY_DELIVERY)
         self._wake_ground = sched.attach(self.ground, self._on_ground_output, priority=PRIORITY_GROUND)
         end = round(cfg.duration_s / fleet.dt_s) * fleet.dt_s
@@ -205,10 +231,16 @@ class MavlinkLink:
             self.net.receive(radio_id, data, now_s)
             self._wake_net()
 
+    def _silent(self, i: int, now_s: float) -> bool:
+        return any(a <= now_s < b for a, b in self.silences[i])
+
     def _poll_vehicles(self, now_s: float) -> None:
         wrote = False
-        for name, ep in zip(self.names, self.endpoints):
+        for i, (name, ep) in enumerate(zip(self.names, self.endpoints)):
             out = ep.poll(now_s)
+            if out and self.silences[i] and self._silent(i, now_s):
+                self.silenced_bytes[i] += len(out)  # [[fault]] radio_silence: its transmitter off
+                continue
             if out:
                 self.net.receive(name, out, now_s)
                 wrote = True
@@ -293,4 +325,11 @@ class MavlinkLink:
             "radio": jsonable(self.net.stats()),
             "telemetry_tlog_records": self.tlog.records,
         }
+        if self.onboard is not None:
+            link["onboard"] = {
+                "vehicles": {name: ep.onboard.summary() for name, ep in zip(self.names, self.endpoints)},
+                "formation": self.ground.commander.summary(),
+            }
+        if any(self.silences.values()):
+            link["silenced_bytes"] = dict(zip(self.names, self.silenced_bytes))
         return {"link": jsonable(link)}, {"telemetry.tlog": self.tlog.getvalue()}

@@ -55,8 +55,47 @@ def report_ages_s(
     return ages
 
 
+def onboard_loop_delays(fleet, rep: bud.BudgetReport | None) -> LoopDelays:
+    """Onboard guidance (``[guidance] where = "onboard"``): each vehicle evaluates the field at
+    ``onboard_rate_hz`` (the hold) and applies its output at its next loop tick (no command
+    latency); its own fix is dead-reckoned to now, so the loop's delay is its neighbours' report
+    age alone: each report half a GPS fix period old when sent, the downlink's latency (link
+    budget), and held until the next report, taken at the vehicle's next evaluation."""
+    names = [v.name for v in fleet.vehicles]
+    n = len(names)
+    hold = 1.0 / fleet.onboard_rate_hz
+    fix_period = 1.0 / fleet.gps.rate_hz
+    radio = fleet.link.mode == "radio"
+    down = rep.latency.get("GLOBAL_POSITION_INT down", {}).get("fixed_s", 0.0) if rep is not None else 0.0
+    rate = fleet.link.position_rate_hz
+    phases = None
+    if rate is None:
+        ages = np.full(n, 0.5 * fix_period + down)
+        what = f"one GLOBAL_POSITION_INT per {fleet.gps.rate_hz:g} Hz fix"
+    else:
+        sched = report_schedule(fleet, radio)
+        phases = list(sched.phases_s)
+        ages = report_ages_s(phases, 1.0 / rate, down, hold, 0.5 * fix_period)
+        what = f"GLOBAL_POSITION_INT at {rate:g} Hz"
+    return LoopDelays(
+        hold,
+        0.0,
+        f"onboard: the vehicle's own output, applied at its next loop tick ({1.0 / fleet.loop_rate_hz:g} s)",
+        dict(zip(names, (float(a) for a in ages))),
+        f"onboard: the neighbours' reports ({what}, the fix half a {fleet.gps.rate_hz:g} Hz period old, "
+        f"{down:.3f} s downlink) at the vehicles' {fleet.onboard_rate_hz:g} Hz evaluation; the own fix is "
+        "dead-reckoned to now",
+        None if phases is None else [float(x) for x in phases],
+    )
+
+
 def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDelays:
     """Hold, command latency and report ages of the fleet's guidance loop (module docstring)."""
+    if fleet.guidance_where == "onboard":
+        rep = budget_report
+        if rep is None and fleet.link.mode == "radio":
+            rep = bud.compute(budget_config(fleet))
+        return onboard_loop_delays(fleet, rep)
     names = [v.name for v in fleet.vehicles]
     n = len(names)
     mode = fleet.link.mode
@@ -112,6 +151,49 @@ def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDel
     )
 
 
+def _onboard_loops(fleet, phases, delays: LoopDelays, gain: float, k: float, k_phase: int):
+    """Onboard guidance closes two loops (the figures above are the first, as the ground's are
+    for its delay): the attraction (stiffness C_h, Eq. 6) acts on the vehicle's own fix,
+    dead-reckoned to now, so its delay is half the vehicle's hold; the neighbours enter through
+    the repulsion (Eq. 8) alone, whose stiffness at the closest equilibrium spacing d is
+    ``C_r / L_r^2 exp(-d / L_r)`` (the slope of its gradient), at the neighbours' report age."""
+    age = delays.mean_report_age_s
+    own = loop_margin(k, 0.0, 0.0, delays.hold_s, gain, min_margin_deg=MIN_MARGIN_DEG)
+    rep = []
+    for ph in phases:
+        pat, d = ph["pattern"], ph["equilibrium"]["min_spacing_m"]
+        if d is not None and math.isfinite(d) and pat["C_r"] > 0 and pat["L_r"] > 0:
+            rep.append((pat["C_r"] / pat["L_r"] ** 2 * math.exp(-d / pat["L_r"]), ph["index"], d))
+    doc = {"own_state": {"stiffness_per_s": k, **_margin_doc(own)}}
+    checks = [
+        Check(
+            f"onboard attraction loop (own fix): stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
+            k,
+            own.max_stiffness_per_s,
+            "<=",
+            "1/s",
+            f"phase {k_phase}: margin {own.phase_margin_deg:+.1f} deg, delay {own.delay_s:.3f} s (half the "
+            f"{delays.hold_s:g} s hold; the own fix dead-reckoned to now)",
+        )
+    ]
+    if rep:
+        k_r, r_phase, d = max(rep)
+        nb = loop_margin(k_r, age, 0.0, delays.hold_s, gain, min_margin_deg=MIN_MARGIN_DEG)
+        doc["neighbours"] = {"stiffness_per_s": k_r, "phase": r_phase, "spacing_m": d, **_margin_doc(nb)}
+        checks.append(
+            Check(
+                f"onboard repulsion loop (neighbours' reports): stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
+                k_r,
+                nb.max_stiffness_per_s,
+                "<=",
+                "1/s",
+                f"phase {r_phase}: C_r/L_r^2 exp(-d/L_r) at the {d:.2f} m spacing; margin "
+                f"{nb.phase_margin_deg:+.1f} deg, delay {nb.delay_s:.3f} s (the neighbours' report age)",
+            )
+        )
+    return doc, checks
+
+
 def _margin_doc(m) -> dict:
     return {
         "delay_s": m.delay_s,
@@ -127,7 +209,7 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
     g = fleet.guidance
     age = delays.mean_report_age_s
     span = None
-    if g.law == "link":
+    if g.law == "link" and fleet.guidance_where == "ground":
         span = age + g.command_latency_s + 0.5 * delays.hold_s
     stiff = [
         (ph["index"], ph["field"]["stiffness_per_s"])
@@ -147,6 +229,7 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
         )
 
     doc = {
+        "where": fleet.guidance_where,
         "law": g.law,
         "guidance_rate_hz": fleet.guidance_rate_hz,
         "hold_s": delays.hold_s,
@@ -206,6 +289,10 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
     for ph in phases:
         s = ph["field"]["stiffness_per_s"]
         ph["loop"] = None if s is None or s <= 0 else {"stiffness_per_s": s, **_margin_doc(margin(s, age))}
+    if fleet.guidance_where == "onboard":
+        onboard_doc, onboard_checks = _onboard_loops(fleet, phases, delays, gain, k, k_phase)
+        doc["onboard"] = onboard_doc
+        return doc, [*checks, *onboard_checks]
     checks.append(
         Check(
             f"guidance loop: stiffest phase's stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",

@@ -6,7 +6,7 @@ station (``gcs/``). Nothing else in the project defines a MAVLink scaling, a mod
 
 Its modules, by concern: ``identity`` (ids, mode numbers, type_mask bits), ``units`` (scaling,
 attitude, geodetic), ``profiles`` (command profiles), ``position`` (GLOBAL_POSITION_INT),
-``setpoint`` (SET_ATTITUDE_TARGET), ``heartbeat``, ``frames`` (the frame parser) and ``codec``
+``setpoint`` (SET_ATTITUDE_TARGET), ``formation`` (the formation change of onboard guidance), ``heartbeat``, ``frames`` (the frame parser) and ``codec``
 (the per-codec version and signing); every public name is re-exported here.
 
 Identity
@@ -63,6 +63,9 @@ COMMAND_INT (75)      vehicle   custom_mode 15 GUIDED, 7 CRUISE, 12 LOITER, 11 R
                                 airspeed, param2 m/s within the speed envelope, -2 = back to
                                 trim, param3 throttle % or -1; only in GUIDED, as ArduPlane:
                                 :func:`change_speed_params` / :func:`decode_change_speed`).
+                                USER_1..3 (31010-31012): one formation change for a vehicle
+                                that evaluates the field itself (onboard guidance; each part
+                                acknowledged): :class:`FormationChange`, ``formation.py``.
 SET_MODE (11)         gcs ->    legacy mode switch, same meaning as DO_SET_MODE; acknowledged
                       vehicle   with COMMAND_ACK(command=11) as ArduPilot does.
 COMMAND_ACK (77)      vehicle   one per command addressed to the vehicle (or to sysid 0);
@@ -148,6 +151,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink
 
 from link.wire.codec import WireCodec, signing_verdict
+from link.wire.formation import FORMATION_COMMANDS, FormationChange, FormationParts
 from link.wire.frames import PARSER_COUNTERS, FrameParser, holds_valid_frame, thrust_body_x
 from link.wire.heartbeat import VehicleStatus, decode_heartbeat, heartbeat_fields
 from link.wire.identity import (
@@ -202,6 +206,9 @@ from link.wire.units import (
 
 __all__ = [
     "mavlink",
+    "FORMATION_COMMANDS",
+    "FormationChange",
+    "FormationParts",
     "signing_verdict",
     "GCS_SYSID",
     "GCS_COMPID",

@@ -12,6 +12,9 @@ REQUEST_MESSAGE                     ACCEPTED and the message (``telemetry.REQUES
 REQUEST_AUTOPILOT_CAPABILITIES      ACCEPTED and AUTOPILOT_VERSION
 GET_HOME_POSITION                   ACCEPTED and HOME_POSITION
 DO_CHANGE_SPEED                     the airspeed target, as ArduPlane (``_cmd_do_change_speed``)
+USER_1, USER_2, USER_3              a part of a formation change (``link.wire.FormationChange``)
+                                    to a vehicle flying onboard guidance: ACCEPTED or DENIED
+                                    (malformed); UNSUPPORTED without onboard guidance
 anything else                       UNSUPPORTED
 =================================== =============================================================
 
@@ -29,6 +32,7 @@ from firmware_model.firmware.mavlink.telemetry import REQUESTABLE, Telemetry
 from firmware_model.firmware.mode import Mode, ModeMachine
 from link import wire
 from link.wire import mavlink
+from link.wire.formation import change_index
 
 
 class Commands:
@@ -49,6 +53,8 @@ class Commands:
         The COMMAND_ACKs, the answers, the STATUSTEXTs.
     counters : dict
         The endpoint's (``commands``, ``unsupported_commands``).
+    onboard : firmware_model.firmware.onboard.OnboardGuidance, optional
+        Takes the formation changes (None: the vehicle does not fly the field itself).
     """
 
     def __init__(
@@ -61,7 +67,9 @@ class Commands:
         telemetry: Telemetry,
         outbox: Outbox,
         counters: dict[str, int],
+        onboard=None,
     ) -> None:
+        self.onboard = onboard
         self.batch = batch
         self.index = index
         self.mode = mode
@@ -86,6 +94,13 @@ class Commands:
 
     def _command(self, command: int, params: tuple, msg, now_s: float) -> None:
         self.counters["commands"] += 1
+        if self.onboard is not None and command in wire.FORMATION_COMMANDS:
+            # a part of a formation change (firmware/onboard.py): ACCEPTED, or DENIED if
+            # malformed; result_param2 names the change (the ground matches retransmissions)
+            result = self.onboard.on_change_part(command, params, now_s)
+            k = change_index(params)
+            self._ack(command, result, msg, -1 if k is None else k)
+            return
         handler = _COMMANDS.get(command)
         if handler is None:
             self.counters["unsupported_commands"] += 1
@@ -96,10 +111,10 @@ class Commands:
         for m in follow_up:
             self.outbox.send(m)
 
-    def _ack(self, command: int, result: int, msg) -> None:
+    def _ack(self, command: int, result: int, msg, result_param2: int = 0) -> None:
         self.outbox.send(
             self.outbox.mav.command_ack_encode(
-                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                command, result, 0, result_param2, msg.get_srcSystem(), msg.get_srcComponent()
             )
         )
 
