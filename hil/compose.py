@@ -124,7 +124,13 @@ class OnboardSetup:
     def kwargs(self) -> dict[str, Any]:
         """One vehicle's keywords: its own law (each remembers its last speed command)."""
         f = self.fleet
-        law = FieldLaw(f.phases[0].pattern, f.guidance, vehicle_facts(f), 1.0 / self.onboard_params.rate_hz)
+        law = FieldLaw(
+            f.phases[0].pattern,
+            f.guidance,
+            vehicle_facts(f),
+            1.0 / self.onboard_params.rate_hz,
+            f.onboard_relative_speed_mps,
+        )
         return {"onboard_law": law, "onboard_params": self.onboard_params, "fleet_sysids": self.fleet_sysids}
 
 

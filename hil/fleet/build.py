@@ -346,7 +346,7 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
         _onboard(doc, link)
     onboard = {
         k: getattr(g, k)
-        for k in ("onboard_rate_hz", "neighbour_timeout_s", "onboard_failsafe")
+        for k in ("onboard_rate_hz", "neighbour_timeout_s", "onboard_failsafe", "onboard_relative_speed_mps")
         if g is not None and getattr(g, k) is not None
     }
     return FleetConfig(

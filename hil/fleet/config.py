@@ -100,6 +100,9 @@ class FleetConfig:
     onboard_rate_hz: float = 10.0
     neighbour_timeout_s: float = 3.0
     onboard_failsafe: str = "loiter"
+    onboard_relative_speed_mps: float | None = (
+        None  # the onboard field's far-field bound (hil/onboard_law.py)
+    )
 
     def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
         """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""

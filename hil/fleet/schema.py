@@ -104,6 +104,12 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("guidance", "speed_interval_s"): (0.0, 3600.0, "s", "the speed command's interval"),
     ("guidance", "onboard_rate_hz"): (0.0, 1000.0, "Hz", "the rate of the vehicles' own field evaluation"),
     ("guidance", "neighbour_timeout_s"): (0.0, 3600.0, "s", "how long an unheard neighbour stays in the sum"),
+    ("guidance", "onboard_relative_speed_mps"): (
+        0.0,
+        100.0,
+        "m/s",
+        "the onboard field's bound on the relative speed",
+    ),
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),
@@ -373,6 +379,10 @@ Guidance = create_model(
     onboard_rate_hz=(Optional[Annotated[_ranged("guidance", "onboard_rate_hz"), Field(gt=0)]], None),
     neighbour_timeout_s=(Optional[Annotated[_ranged("guidance", "neighbour_timeout_s"), Field(gt=0)]], None),
     onboard_failsafe=(Optional[Literal[ONBOARD_FAILSAFES]], None),
+    onboard_relative_speed_mps=(
+        Optional[Annotated[_ranged("guidance", "onboard_relative_speed_mps"), Field(gt=0)]],
+        None,
+    ),
     **_core_fields(GuidanceParams, "guidance"),
 )
 
