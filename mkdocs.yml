@@ -87,6 +87,7 @@ nav:
   - Results:
       - The paper scenario: results/paper-scenario.md
       - The paper over its own radio: results/paper-radio.md
+      - The field onboard: results/paper-radio-onboard.md
       - Benchmarks: results/benchmarks.md
       - Validation: results/validation.md
       - Mutation testing: mutation.md

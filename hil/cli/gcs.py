@@ -129,6 +129,22 @@ def _fly_arguments(ap: CliParser) -> None:
     )
 
 
+def formation_line(onboard: dict) -> str:
+    """Onboard guidance: the formation's changes, who holds them, and who has not acknowledged."""
+    f = onboard["formation"]
+    missing = f["unacknowledged"]
+    who = (
+        "every vehicle holds every change"
+        if not missing
+        else "NOT acknowledged: " + ", ".join(f"{name} change {k}" for name, k in missing)
+    )
+    dropouts = ", ".join(f"{n} {v['neighbour_dropouts']}" for n, v in onboard["vehicles"].items())
+    return (
+        f"onboard guidance: {f['changes']} formation changes, {who}; {f['late']} late; "
+        f"neighbour dropouts {dropouts}; separation alarms {f['separation_alarms']}"
+    )
+
+
 def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
     print(f"fleet {summary['fleet']} ({summary['source']}): {len(summary['vehicles'])} vehicles")
     print(
@@ -153,6 +169,9 @@ def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
     )
     for line in fault_lines(summary.get("faults", [])):
         print(line)
+    onboard = (summary.get("link") or {}).get("onboard")
+    if onboard:
+        print(formation_line(onboard))
     for c in summary["checks"]:
         print(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")
     print(f"wrote {out_dir}/ ({', '.join(p.name for p in written)})")

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.cli.gcs import formation_line
 from hil.cli.gcs import main as gcs_main
 from hil.cli.link_emu import main as link_emu_main
 from hil.compose import station_config
@@ -123,3 +124,14 @@ def test_the_budget_and_the_check_know_onboard_guidance(capsys):
     assert doc["loop"]["command_latency_s"] == 0.0 and doc["loop"]["hold_s"] == pytest.approx(0.1)
     # the delay asked of the neighbours' reports alone: C_h = 2 has no margin there
     assert doc["loop"]["phase_margin_deg"] < 0 < doc["loop"]["onboard"]["own_state"]["phase_margin_deg"]
+
+
+def test_the_run_table_shows_who_has_not_acknowledged():
+    onboard = {
+        "formation": {"changes": 3, "unacknowledged": [["B", 2]], "late": 0, "separation_alarms": 0},
+        "vehicles": {"A": {"neighbour_dropouts": 0}, "B": {"neighbour_dropouts": 1}},
+    }
+    line = formation_line(onboard)
+    assert "NOT acknowledged: B change 2" in line and "neighbour dropouts A 0, B 1" in line
+    onboard["formation"]["unacknowledged"] = []
+    assert "every vehicle holds every change" in formation_line(onboard)
