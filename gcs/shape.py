@@ -36,6 +36,7 @@ import numpy as np
 
 from gcs.potential import pattern_rho, velocity_field
 from gcs.preflight import equilibrium
+from link.design_cache import cached_arrays, library_versions, source_digest
 
 RELAX_CHUNK_STEPS = 2000  # gcs.preflight.equilibrium's default: the forecast's own relaxation
 RELAX_MAX_CHUNKS = 60  # at most 6000 s of relaxation (0.05 s steps)
@@ -85,7 +86,9 @@ def shape_targets(offsets_m, phases) -> tuple[float, ...]:
     equilibrium reached from the previous phase's (the first from the start ``offsets_m``).
 
     Computed once per pattern: a pattern seen again in the schedule keeps its first target. The
-    answer is remembered per (offsets, schedule), so the runs of one campaign relax it once.
+    answer is remembered per (offsets, schedule), so the runs of one campaign relax it once, and
+    kept in the design cache (``link/design_cache.py``, keyed by the offsets, each phase's
+    pattern and the source of the field's modules), so a start reads it.
     """
     offsets = tuple(tuple(float(x) for x in row) for row in np.asarray(offsets_m, dtype=float).reshape(-1, 3))
     return _shape_targets(offsets, tuple(phases))
@@ -93,6 +96,32 @@ def shape_targets(offsets_m, phases) -> tuple[float, ...]:
 
 @lru_cache(maxsize=64)
 def _shape_targets(offsets: tuple, phases: tuple) -> tuple[float, ...]:
+    key = (
+        np.array(offsets, dtype=float),
+        tuple(repr(ph.pattern) for ph in phases),
+        (RELAX_TOL_MPS, RELAX_CHUNK_STEPS, RELAX_MAX_CHUNKS),
+        library_versions("numpy", "scipy"),
+        source_digest(*_FIELD_MODULES),
+    )
+    targets = cached_arrays(
+        "shape-targets", key, lambda: {"rho_t": np.array(_relax_targets(offsets, phases))}
+    )
+    return tuple(float(t) for t in targets["rho_t"])
+
+
+# the modules whose code decides the relaxed targets
+_FIELD_MODULES = (
+    __name__,
+    "gcs.preflight",
+    "gcs.potential",
+    "gcs.potential.field",
+    "gcs.potential.pattern",
+    "gcs.potential.steering",
+    "gcs.potential.repulsion",
+)
+
+
+def _relax_targets(offsets: tuple, phases: tuple) -> tuple[float, ...]:
     rel = np.array(offsets, dtype=float).reshape(-1, 3)
     cache: dict = {}
     out = []

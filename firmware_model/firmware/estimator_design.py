@@ -16,7 +16,9 @@ psi + v/U0 once per fix.
 The gains are those of the *periodic steady-state Kalman filter* of this schedule (IMU every
 tick, GPS at phase 0 of each P = loop rate / GPS rate ticks), designed in float offline
 (:func:`design_observer`) from the noise levels in :class:`EstimatorParams` and converted to
-Q formats; the runtime indexes them by the phase since the last fix's time of validity.
+Q formats; the runtime indexes them by the phase since the last fix's time of validity. The
+recursion's results are kept in the design cache (``link/design_cache.py``), keyed
+by a hash of the model, noise and schedule matrices, so a vehicle's set-up reads them.
 
 **Why the accelerometer attitude is weighted lightly.** In Eq. 17 the accelerometer reads
 only the aerodynamic and control specific force (f_x = X_u u + X_w w + X_dt dt,
@@ -54,11 +56,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from firmware_model.firmware.perturbation import PERTURBATION_STATES
 from firmware_model.firmware.servo_design import ServoDesign
-from firmware_model.world.airframe import Airframe
+from firmware_model.world.airframe import Airframe, block_diag
+from link.design_cache import cached_arrays, library_versions, source_digest
 from link.units import GRAVITY_MPS2
 from link.validate import Check
 
@@ -193,8 +195,8 @@ class ObserverDesign:
 
 def _internal_model(design: ServoDesign) -> tuple[np.ndarray, np.ndarray]:
     """Ad (11, 11), Bd (11, 4) in INTERNAL order from the two channels' ZOH matrices."""
-    Ad9 = scipy.linalg.block_diag(design.lon.Ad, design.lat.Ad)  # interface order
-    Bd9 = scipy.linalg.block_diag(design.lon.Bd, design.lat.Bd)
+    Ad9 = block_diag(design.lon.Ad, design.lat.Ad)  # interface order
+    Bd9 = block_diag(design.lon.Bd, design.lat.Bd)
     perm = IFACE_TO_INTERNAL
     Ad = np.eye(NX)
     Ad[:9, :9] = Ad9[np.ix_(perm, perm)]
@@ -231,7 +233,7 @@ def design_observer(
     H_accel[1, _I["r"]] = -U0 / GRAVITY_MPS2  # a_y = V r_hat: phi_acc = phi + U0/g (r_hat - r)
     H_imu = np.vstack([H_gyro, H_accel])
     R_gyro = np.eye(2) * p.sigma_gyro_rps**2
-    R_imu = scipy.linalg.block_diag(R_gyro, np.diag([p.sigma_accel_theta_rad**2, p.sigma_accel_phi_rad**2]))
+    R_imu = block_diag(R_gyro, np.diag([p.sigma_accel_theta_rad**2, p.sigma_accel_phi_rad**2]))
     H_gps = np.zeros((2, NX))
     H_gps[0, _I["u"]] = 1.0
     H_gps[1, _I["psi"]] = 1.0
@@ -245,6 +247,34 @@ def design_observer(
     q[[_I["b_p"], _I["b_q"]]] = p.gyro_bias_walk_rps**2
     Qd = np.diag(q * dt)
 
+    def compute() -> dict[str, np.ndarray]:
+        return _periodic_gains(
+            Ad, H_imu, R_imu, H_gyro, R_gyro, H_gps, R_gps, Qd, P_ticks, D, p.riccati_periods
+        )
+
+    key = (Ad, H_imu, R_imu, H_gyro, R_gyro, H_gps, R_gps, Qd, P_ticks, D, p.riccati_periods)
+    gains = cached_arrays("observer", (*key, library_versions("numpy"), source_digest(__name__)), compute)
+    return ObserverDesign(
+        dt_s=dt,
+        period_ticks=P_ticks,
+        accel_decimation=D,
+        Ad=Ad,
+        Bd=Bd,
+        H_gyro=H_gyro,
+        H_accel=H_accel,
+        H_gps=H_gps,
+        L_gyro=gains["L_gyro"],
+        L_imu=gains["L_imu"],
+        L_gps=gains["L_gps"],
+        M_delay=gains["M_delay"],
+        P_post=gains["P_post"],
+    )
+
+
+def _periodic_gains(Ad, H_imu, R_imu, H_gyro, R_gyro, H_gps, R_gps, Qd, P_ticks: int, D: int, periods: int):
+    """The periodic Riccati recursion of :func:`design_observer` (float, about 0.15 s): the
+    gains at each phase, the GPS gain, the covariance after the fix and the delayed-fix gains."""
+
     def update(Pm, H, R):
         S = H @ Pm @ H.T + R
         L = np.linalg.solve(S, H @ Pm).T
@@ -256,7 +286,7 @@ def design_observer(
     L_imu = np.zeros((P_ticks // D, NX, 4))
     L_gps = np.zeros((NX, 2))
     P_post = Pc
-    for _ in range(p.riccati_periods):
+    for _ in range(periods):
         prev = L_gps.copy()
         for j in range(P_ticks):
             Pm = Ad @ Pc @ Ad.T + Qd
@@ -269,25 +299,14 @@ def design_observer(
                 P_post = Pc.copy()
         if np.max(np.abs(L_gps - prev)) < 1e-13:
             break
-    out = ObserverDesign(
-        dt_s=dt,
-        period_ticks=P_ticks,
-        accel_decimation=D,
-        Ad=Ad,
-        Bd=Bd,
-        H_gyro=H_gyro,
-        H_accel=H_accel,
-        H_gps=H_gps,
-        L_gyro=L_gyro,
-        L_imu=L_imu,
-        L_gps=L_gps,
-        M_delay=np.zeros((P_ticks, NX, 2)),
-        P_post=P_post,
-    )
+    M_delay = np.zeros((P_ticks, NX, 2))
     Phi = np.eye(NX)
     for dd in range(P_ticks):
         if dd > 0:
-            H, L = out.phase_gain(dd)
+            if dd % D == 0:
+                H, L = H_imu, L_imu[dd // D]
+            else:
+                H, L = H_gyro, L_gyro[dd]
             Phi = (np.eye(NX) - L @ H) @ Ad @ Phi
-        out.M_delay[dd] = Phi @ L_gps
-    return out
+        M_delay[dd] = Phi @ L_gps
+    return {"L_gyro": L_gyro, "L_imu": L_imu, "L_gps": L_gps, "M_delay": M_delay, "P_post": P_post}

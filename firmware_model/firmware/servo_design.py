@@ -27,6 +27,12 @@ on the discrete augmented system::
 so the discrete loop's closed-loop eigenvalues are exactly exp(p dt) (reported by
 :func:`servo_report`, together with the continuous Eq. 14 design for comparison and the
 eigenvalues that the continuous gains would give if simply run at the loop rate).
+
+Each placement's gain matrix is kept in the design cache (``link/design_cache.py``),
+keyed by a hash of (A, B, poles) and the versions of python-control, scipy and numpy: a start
+with a warm cache reads the very gains ``control.place`` returned and imports neither control
+nor scipy (importing control alone costs about 1.6 s; each YT placement about 0.25 s). The
+placed eigenvalues are checked on every call, cached or not.
 """
 
 from __future__ import annotations
@@ -35,10 +41,10 @@ import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 
-import control
 import numpy as np
 
 from firmware_model.world.airframe import Airframe, LinearChannel, load_airframe, zoh
+from link.design_cache import cached_arrays, library_versions, source_digest
 
 LON_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0)
 LAT_POLES = (-10.0, -10.0, -10.5, -10.5, -11.0, -11.0, -11.5)
@@ -101,14 +107,25 @@ def _discrete_closed_loop(servo: ChannelServo, K1: np.ndarray, K2: np.ndarray) -
     return np.vstack([top, bottom])
 
 
-def _place(A: np.ndarray, B: np.ndarray, poles) -> np.ndarray:
-    """control.place, quiet about YT's robustness-criterion iterations (not an error).
+def place(A: np.ndarray, B: np.ndarray, poles) -> np.ndarray:
+    """``control.place``, quiet about YT's robustness-criterion iterations (not an error)."""
+    import control
 
-    The placed eigenvalues are checked instead: a miss of more than 1e-6 raises.
-    """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Convergence was not reached")
-        K = np.asarray(control.place(A, B, poles))
+        return np.asarray(control.place(A, B, poles))
+
+
+def _place(A: np.ndarray, B: np.ndarray, poles) -> np.ndarray:
+    """:func:`place`, from the design cache when it holds these (A, B, poles).
+
+    The placed eigenvalues are checked either way: a miss of more than 1e-6 raises.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    poles_arr = np.asarray(poles)
+    key = (A, B, poles_arr, library_versions("control", "scipy", "numpy"), source_digest(__name__))
+    K = cached_arrays("place", key, lambda: {"K": place(A, B, poles)})["K"]
     got = np.sort_complex(np.linalg.eigvals(A - B @ K))
     want = np.sort_complex(np.asarray(poles, dtype=complex))
     if np.max(np.abs(got - want)) > 1e-6 * max(1.0, np.max(np.abs(want))):

@@ -14,13 +14,12 @@ A shared component of the two fixed-point autopilots (``autopilot_fixed_servo``,
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from firmware_model.firmware.estimator_fixed import IFACE_TO_INTERNAL, SERVO_STATES
 from firmware_model.firmware.fixed_point import STATE_FRAC
 from firmware_model.firmware.servo_design import ChannelServo, ServoDesign
 from firmware_model.firmware.servo_fixed import FixedPointServo
-from firmware_model.world.airframe import SURFACES, Airframe, LinearChannel
+from firmware_model.world.airframe import SURFACES, Airframe, LinearChannel, block_diag
 
 SERVO_OUTPUTS = ("u", "theta", "phi", "psi")  # = ref columns [U - U0, theta, phi, psi]
 WRAP_OUTPUTS = tuple(name == "psi" for name in SERVO_OUTPUTS)
@@ -34,7 +33,7 @@ def stacked_servo(design: ServoDesign) -> ChannelServo:
     perm = IFACE_TO_INTERNAL
 
     def blk(a, b):
-        return scipy.linalg.block_diag(a, b)
+        return block_diag(a, b)
 
     A = blk(lon.channel.A, lat.channel.A)[np.ix_(perm, perm)]
     B = blk(lon.channel.B, lat.channel.B)[perm]

@@ -78,7 +78,8 @@ Geodetic conversion: WGS-84 by pymap3d. pymap3d costs about 0.3 ms per call, too
 lockstep fleet, so :class:`LocalGeodetic` fits a cubic expansion of pymap3d's own conversion
 about the fleet origin (both directions) once, and checks it: within +-5 km horizontally and
 +-1 km vertically it agrees with pymap3d to about a micrometre. Points outside that box go
-through pymap3d directly.
+through pymap3d directly. The fit's coefficients are kept in the design cache
+(``link/design_cache.py``) per origin and extent; the check runs every time.
 
 Sans-IO: :func:`gps_fix` is a pure function of truth, the parameters, the error state
 (:class:`GpsState`, which holds the common part's own generator) and a seeded Generator (the
@@ -98,6 +99,7 @@ import pymap3d
 from numba import njit
 
 from firmware_model.world.truth import TruthState
+from link.design_cache import cached_arrays, library_versions, source_digest
 from link.validate import Check
 
 KNOT_MPS = 1852.0 / 3600.0
@@ -259,15 +261,32 @@ class LocalGeodetic:
             raise ValueError("LocalGeodetic extent_m and vertical_extent_m must be > 0")
         self.origin_lla = (lat0, lon0, h0)
         self._scale_ned = np.array([extent_m, extent_m, vertical_extent_m])
+        fit = cached_arrays(
+            "geodetic",
+            (
+                *self.origin_lla,
+                self._scale_ned,
+                library_versions("numpy", "pymap3d"),
+                source_digest(__name__),
+            ),
+            self._fit,
+        )
+        self._coef_fwd, self._scale_lla, self._coef_inv = fit["coef_fwd"], fit["scale_lla"], fit["coef_inv"]
+        self.max_fit_error_m = self._check_fit()
+
+    def _fit(self) -> dict[str, np.ndarray]:
+        """The two least-squares fits over a 9 x 9 x 9 grid (kept in the design cache,
+        ``link/design_cache.py``: on a loaded machine one lstsq can take 0.5 s)."""
+        lat0, lon0, h0 = self.origin_lla
         g = np.linspace(-1.0, 1.0, 9)
         grid = np.array(list(itertools.product(g, g, g)))
         ned = grid * self._scale_ned
         lat, lon, alt = pymap3d.ned2geodetic(ned[:, 0], ned[:, 1], ned[:, 2], lat0, lon0, h0)
         dlla = np.stack([lat - lat0, lon - lon0, alt - h0], axis=1)
-        self._coef_fwd, *_ = np.linalg.lstsq(self._features(grid), dlla, rcond=None)
-        self._scale_lla = np.abs(dlla).max(axis=0)
-        self._coef_inv, *_ = np.linalg.lstsq(self._features(dlla / self._scale_lla), ned, rcond=None)
-        self.max_fit_error_m = self._check_fit()
+        coef_fwd, *_ = np.linalg.lstsq(self._features(grid), dlla, rcond=None)
+        scale_lla = np.abs(dlla).max(axis=0)
+        coef_inv, *_ = np.linalg.lstsq(self._features(dlla / scale_lla), ned, rcond=None)
+        return {"coef_fwd": coef_fwd, "scale_lla": scale_lla, "coef_inv": coef_inv}
 
     @staticmethod
     def _features(x: np.ndarray) -> np.ndarray:

@@ -37,8 +37,8 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
+from link.design_cache import cached_arrays, library_versions, source_digest
 from link.units import GRAVITY_MPS2
 
 LON_STATES = ("u", "w", "q", "theta")
@@ -186,13 +186,38 @@ def _default_airframe() -> Airframe:
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over ``dt`` (exact for held u)."""
+    """Zero-order-hold discretisation (Ad, Bd) of x' = A x + B u over ``dt`` (exact for held u).
+
+    ``scipy.linalg.expm`` of the block matrix, kept in the design cache
+    (``link/design_cache.py``): scipy is imported only when the cache misses.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
     n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = scipy.linalg.expm(M * dt)
+
+    def compute() -> dict[str, np.ndarray]:
+        import scipy.linalg
+
+        M = np.zeros((n + m, n + m))
+        M[:n, :n] = A
+        M[:n, n:] = B
+        return {"E": scipy.linalg.expm(M * dt)}
+
+    key = (A, B, float(dt), library_versions("numpy", "scipy"), source_digest(__name__))
+    E = cached_arrays("zoh", key, compute)["E"]
     return E[:n, :n], E[:n, n:]
+
+
+def block_diag(*blocks: np.ndarray) -> np.ndarray:
+    """The float matrix with ``blocks`` on its diagonal and zeros elsewhere (as
+    ``scipy.linalg.block_diag``, which would import scipy for a copy)."""
+    blocks = tuple(np.atleast_2d(np.asarray(b, dtype=float)) for b in blocks)
+    out = np.zeros((sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)))
+    r = c = 0
+    for b in blocks:
+        out[r : r + b.shape[0], c : c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
 
 
 def modes(channel: LinearChannel) -> np.ndarray:

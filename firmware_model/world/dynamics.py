@@ -25,10 +25,9 @@ sees x - x_gust in its u, v, w columns: ``xdot = A (x - G g) + B u``.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
-from firmware_model.world.airframe import Airframe, zoh
+from firmware_model.world.airframe import Airframe, block_diag, zoh
 from firmware_model.world.truth import TruthState
 from link.units import GRAVITY_MPS2
 
@@ -171,8 +170,8 @@ class AirframeDynamics:
         self.airframe = airframe
         self.n = n
         self.dt_s = dt_s
-        A = scipy.linalg.block_diag(airframe.lon.A, airframe.lat.A)
-        B = scipy.linalg.block_diag(airframe.lon.B, airframe.lat.B)
+        A = block_diag(airframe.lon.A, airframe.lat.A)
+        B = block_diag(airframe.lon.B, airframe.lat.B)
         G = -A[:, [IDX_U, IDX_V, IDX_W]]  # gust (u_g, v_g, w_g) as a disturbance input
         Ad, BGd = zoh(A, np.hstack([B, G]), dt_s)
         self._AT, self._BT, self._GT = A.T.copy(), B.T.copy(), G.T.copy()

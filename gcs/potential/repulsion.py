@@ -12,7 +12,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from gcs.potential.pattern import Pattern, _as_positions
 
@@ -47,6 +46,10 @@ def _neighbour_pairs(pos: np.ndarray, cutoff_m: float):
     Components are gathered from contiguous 1-D coordinate arrays with ``np.take`` (several
     times faster than 2-D fancy indexing ``pos[i]``).
     """
+    from scipy.spatial import (
+        cKDTree,
+    )  # here: scipy.spatial costs 0.3 s to import, and only the cutoff sum needs it
+
     tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(cutoff_m, output_type="ndarray")
     i = np.ascontiguousarray(pairs[:, 0])

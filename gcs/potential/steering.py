@@ -12,7 +12,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 def steering_potential(rho, rho_d, mu, C_h, C_e, L_e):
@@ -85,6 +84,8 @@ def fold_mu(C_h: float, C_e: float, L_e: float) -> float | None:
 def _outer_roots_s(mu: float, C_h: float, C_e: float, L_e: float) -> list[tuple[float, str]]:
     """Roots s = (rho - rho_d)^2 > 0 of h(s) = C_h/sqrt(1+s) - k exp(-s/L_e), with the kind
     of the stationary points at rho_d +- sqrt(s)."""
+    from scipy.optimize import brentq  # here: scipy.optimize costs 0.35 s to import
+
     k = 2.0 * mu * C_e / L_e
     if k <= 0.0 or C_h <= 0.0:
         # h > 0 for every s (C_h > 0, k <= 0): only rho_d. With C_h = 0 and k > 0, h < 0: none.

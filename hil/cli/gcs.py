@@ -5,6 +5,7 @@
     gcs fly [--fleet FILE] [--seed N] [--connect NAME=URL ...] [--listen URL] [--speedup K]
         [--duration S] [--out DIR]      the real-time ground station over MAVLink
     gcs check [--fleet FILE] [--seed N] [--json]   the preflight that flies nothing (hil/preflight_check.py)
+    gcs warmup [--quiet]                fill the kernel and design caches (hil/warmup.py)
 
 ``fly`` is the default command: ``gcs --fleet F --lockstep`` is ``gcs fly --fleet F --lockstep``
 (the table :data:`COMMANDS` has room for more). Without ``--fleet`` it flies the embedded
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import json
 import sys
+from importlib import import_module
 from pathlib import Path
 
 from hil.cli.common import (
@@ -36,9 +38,8 @@ from hil.cli.common import (
     seed,
     stop_on_signals,
     transport_url,
+    with_default_subcommand,
 )
-from hil.cli.gcs_check import add_check_arguments, check_main
-from hil.cli.sweep import add_sweep_arguments, sweep_main
 from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines
 from hil.fleet import load_fleet
@@ -407,7 +408,9 @@ def _station_signing(config):
         raise fail(PROG, f"signing: {exc}") from None
 
 
-#: subcommand -> (help, its arguments, its run); "fly" is the default
+#: subcommand -> (help, its arguments, its run); "fly" is the default. A name "module:function"
+#: is imported when that subcommand is parsed or run, so a flight does not import the
+#: campaign's modules (``gcs sweep``) nor the preflight's (``gcs check``).
 COMMANDS = {
     "fly": (
         "fly a fleet file: the lockstep simulation, or the real-time station (the default command)",
@@ -416,19 +419,35 @@ COMMANDS = {
     ),
     "sweep": (
         "fly a campaign of seeded lockstep flights on Dask into one table and its plots",
-        add_sweep_arguments,
-        sweep_main,
+        "hil.cli.sweep:add_sweep_arguments",
+        "hil.cli.sweep:sweep_main",
     ),
     "check": (
         "the preflight that flies nothing: servo ranks and eigenvalues, the field's stationary sets "
         "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
-        add_check_arguments,
-        check_main,
+        "hil.cli.gcs_check:add_check_arguments",
+        "hil.cli.gcs_check:check_main",
+    ),
+    "warmup": (
+        "fill the numba kernel cache and the design cache, so that the first flight starts warm "
+        "(make install runs it)",
+        "hil.cli.warmup:add_warmup_arguments",
+        "hil.cli.warmup:warmup_main",
     ),
 }
 
 
-def build_parser() -> CliParser:
+def _resolve(target):
+    """A COMMANDS entry's function: itself, or "module:function" imported now."""
+    if isinstance(target, str):
+        module, name = target.split(":")
+        return getattr(import_module(module), name)
+    return target
+
+
+def build_parser(only: str | None = None) -> CliParser:
+    """The parser; with ``only`` a subcommand's name, only that subcommand gets its arguments
+    (the others are listed with their help), so parsing one imports nothing of the others."""
     ap = CliParser(
         prog=PROG,
         description=(
@@ -442,12 +461,22 @@ def build_parser() -> CliParser:
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=CliParser)
     for name, (text, arguments, _run) in COMMANDS.items():
         p = sub.add_parser(name, help=text, description=text, epilog=URL_HELP)
-        arguments(p)
+        if only is None or only == name:
+            _resolve(arguments)(p)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_subcommand(PROG, argv, tuple(COMMANDS), "fly", build_parser, lambda name: COMMANDS[name][2])
+    argv = with_default_subcommand(sys.argv[1:] if argv is None else argv, tuple(COMMANDS), "fly")
+    chosen = argv[0] if argv and argv[0] in COMMANDS else None
+    return run_subcommand(
+        PROG,
+        argv,
+        tuple(COMMANDS),
+        "fly",
+        lambda: build_parser(chosen),
+        lambda name: _resolve(COMMANDS[name][2]),
+    )
 
 
 if __name__ == "__main__":
