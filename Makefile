@@ -12,10 +12,16 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test,dev]'
+	$(BIN)/gcs warmup --quiet
 	touch $(STAMP)
 
-.PHONY: install run lockstep test check lint types layers wheel docs bench figures mutation
+.PHONY: install warmup run lockstep test check lint types layers wheel docs bench figures mutation
 install: $(STAMP)
+
+# Fill numba's kernel cache and the design cache (hil/warmup.py), so the first flight after an
+# install compiles nothing and designs nothing; `make install` runs it. Safe to run again.
+warmup: $(STAMP)
+	$(BIN)/gcs warmup
 
 run: $(STAMP)
 	$(BIN)/gcs --speedup 2 --force --out $(OUT)
@@ -54,8 +60,14 @@ docs: $(STAMP)
 wheel: $(STAMP)
 	PYTHON=$(BIN)/python tools/wheel_check.sh
 
+# The benchmark harness (tools/bench.py, pyperf): start-up and warm loop figures against their
+# targets, as a table; the raw values and the machine's state in out/bench/bench.json.
+# BENCH_BASELINE=TREE (a checkout of an earlier commit) measures its start-up in the same run;
+# BENCH_ARGS are pyperf's (default --fast; --rigorous for more processes and values).
+BENCH_ARGS ?= --fast
 bench: $(STAMP)
-	$(BIN)/python tools/bench_core.py
+	mkdir -p out/bench && rm -f out/bench/bench.json
+	$(BIN)/python tools/bench.py $(BENCH_ARGS) -o out/bench/bench.json $(if $(BENCH_BASELINE),--baseline $(BENCH_BASELINE))
 
 figures: $(STAMP)
 	$(BIN)/python tools/plot_potentials.py --out out/figures
