@@ -54,6 +54,7 @@ from __future__ import annotations
 from collections import Counter
 
 from gcs.config import StationConfig
+from gcs.due_index import DueIndex
 from gcs.ground_alarms import ALARM_PERIOD_S, ALARMS_KEEP, TAKEOVER_WINDOW_S, AlarmLog, ModeRule
 from gcs.ground_handshake import Handshake
 from gcs.ground_intake import RADIO_SYSID, ClockOffsets, RouteBinding, TelemetryIntake
@@ -80,6 +81,10 @@ __all__ = [
     "PositionReport",
     "VehicleLink",
 ]
+
+# poll() looks at the vehicles the heap has due up to now + this: wider than the retries' and the
+# stale timeout's own tolerances (1e-9 s), so none is missed; each is then judged exactly
+_DUE_MARGIN_S = 1e-6
 
 GROUND_COUNTERS = (
     "unknown_sysid",  # valid frames from a sysid the fleet does not list
@@ -174,6 +179,11 @@ class GroundEndpoint:
             mavlink.MAVLINK_MSG_ID_COMMAND_ACK: self.handshake.on_command_ack,
             mavlink.MAVLINK_MSG_ID_STATUSTEXT: self.intake.on_statustext,
         }
+        # the per-vehicle timers in a heap (gcs/due_index.py), so a loop turn costs O(log N):
+        # touched when a vehicle is heard, sent to, taken over or handed back; all of them
+        # once, when the last vehicle's first position makes the fleet "all reported"
+        self._unreported = {v.index for v in self.vehicles if v.last_position_rx_s is None}
+        self._due = DueIndex(len(self.vehicles), self._vehicle_due_s)
 
     @classmethod
     def from_config(
@@ -249,6 +259,7 @@ class GroundEndpoint:
                     c[counter] - before,
                 )
         touched: dict[int, VehicleLink] = {}
+        heard: dict[int, VehicleLink] = {}
         for msg in msgs:
             if self.tlog is not None:
                 self.tlog.write(now_s, bytes(msg.get_msgbuf()))
@@ -267,6 +278,7 @@ class GroundEndpoint:
             if source is not None and not self.routes.admit(v, msg, kind, source, now_s):
                 continue
             v.heard_s = now_s
+            heard[v.index] = v
             v.rx_types[kind] += 1
             handler = self._handlers.get(msg.get_msgId())
             if handler is None or msg.get_srcComponent() != wire.VEHICLE_COMPID:
@@ -278,6 +290,12 @@ class GroundEndpoint:
         # turn), so a datagram costs O(its frames), not O(fleet): the station carries more vehicles
         for v in touched.values():
             self.intake.check_stale(v, now_s)
+        for i, v in heard.items():
+            self._due.touch(i)
+            if self._unreported and v.last_position_rx_s is not None and i in self._unreported:
+                self._unreported.discard(i)
+                if not self._unreported:
+                    self._due.touch_all()  # all reported: GUIDED may now be asked of every vehicle
         return msgs
 
     def bound_source(self, sysid: int):
@@ -293,10 +311,12 @@ class GroundEndpoint:
     def take_over(self, index: int, reason: str, now_s: float | None = None) -> None:
         """The station's operator has vehicle ``index``: the station stops asking it for GUIDED."""
         self.mode_rule.take_over(self.vehicles[index], reason, self.now_s if now_s is None else float(now_s))
+        self._due.touch(index)
 
     def hand_back(self, index: int) -> None:
         """Vehicle ``index`` is the station's again: GUIDED is asked for if it is not in it."""
         self.mode_rule.hand_back(self.vehicles[index], self.now_s)
+        self._due.touch(index)
 
     # -- reports out -----------------------------------------------------------------------------
     def feed_station(self, station) -> int:
@@ -317,25 +337,30 @@ class GroundEndpoint:
         self.counters["tx_bytes"] += len(frame)
         return frame
 
+    def _vehicle_due_s(self, index: int) -> float:
+        """Vehicle ``index``'s earliest timer: a request's retry or its link's stale timeout."""
+        v = self.vehicles[index]
+        return min(self.handshake.vehicle_due_s(v, not self._unreported), self.intake.stale_due_s(v))
+
     def next_event_s(self) -> float:
         """Earliest station time at which :meth:`poll` has something to do."""
-        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        t = min(self.handshake.next_event_s(all_reported), self.intake.next_stale_s())
+        t = min(self.handshake.next_heartbeat_s, self._due.first_s())
         return max(t, self.now_s)
 
     def poll(self, now_s: float) -> dict[int, bytes]:
         """Heartbeat, mode-switch and stream-request retries due by ``now_s``; stale checks.
 
         Returns ``{0: bytes for every vehicle, sysid: bytes for that vehicle}`` (keys with
-        nothing to send are left out).
+        nothing to send are left out). Only the vehicles the timer heap has due by ``now_s``
+        are looked at (in index order); every other one has nothing due.
         """
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
         out: dict[int, bytearray] = {}
         self.handshake.heartbeat(now_s, out)
-        self.intake.check_all_stale(now_s)  # before or after the requests: they do not read it
-        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        self.handshake.requests(now_s, all_reported, out)
+        due = [self.vehicles[i] for i in self._due.take_due(now_s + _DUE_MARGIN_S)]
+        self.intake.check_all_stale(now_s, due)  # before or after the requests: they do not read it
+        self.handshake.requests(now_s, not self._unreported, out, due)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)

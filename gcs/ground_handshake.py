@@ -113,18 +113,16 @@ class Handshake:
         }
 
     # -- out -------------------------------------------------------------------------------------
-    def next_event_s(self, all_reported: bool) -> float:
-        """The next time a heartbeat or a request is due."""
-        t = self.next_heartbeat_s
-        wants_guided = self.rule.wants_guided
-        probing, probes = self.probing, self.params.clock_probes
-        for v in self.vehicles:
-            if wants_guided(v, all_reported):
-                t = min(t, v.mode.next_s)
-            if v.heard_s is not None:
-                t = min(t, v.stream.next_s)  # inf: not requested, or answered
-                if probing and v.probe_samples < probes:
-                    t = min(t, v.probe.next_s)
+    def vehicle_due_s(self, v: VehicleLink, all_reported: bool) -> float:
+        """The next time a request to ``v`` is due (inf: none); the station's heartbeat is
+        ``next_heartbeat_s``. The endpoint keeps these in its timer heap (``gcs/due_index.py``)."""
+        t = math.inf
+        if self.rule.wants_guided(v, all_reported):
+            t = v.mode.next_s
+        if v.heard_s is not None:
+            t = min(t, v.stream.next_s)  # inf: not requested, or answered
+            if self.probing and v.probe_samples < self.params.clock_probes:
+                t = min(t, v.probe.next_s)
         return t
 
     def heartbeat(self, now_s: float, out: dict) -> None:
@@ -144,15 +142,16 @@ class Handshake:
         if self.next_heartbeat_s <= now_s:  # fell behind (a stall): do not burst
             self.next_heartbeat_s = now_s + period
 
-    def requests(self, now_s: float, all_reported: bool, out: dict) -> None:
-        """The mode, stream and probe requests due by ``now_s`` to every heard vehicle, into
-        ``out`` ({sysid: bytearray}). (Run every turn of the station's loop: the retries' due
-        times are compared here, not by a call per retry.)"""
+    def requests(self, now_s: float, all_reported: bool, out: dict, vehicles=None) -> None:
+        """The mode, stream and probe requests due by ``now_s`` to every heard vehicle of
+        ``vehicles`` (default: all; the endpoint passes those its timer heap says are due, in
+        index order), into ``out`` ({sysid: bytearray}). The retries' due times are compared
+        here, not by a call per retry."""
         mav = self.codec.mav
         due_s = now_s + _EPS_S  # CommandRetry.due
         wants_guided = self.rule.wants_guided
         probing, probes = self.probing, self.params.clock_probes
-        for v in self.vehicles:
+        for v in self.vehicles if vehicles is None else vehicles:
             if v.heard_s is None:
                 continue  # never heard: nothing to address, and no radio time wasted on it
             if due_s >= v.mode.next_s and wants_guided(v, all_reported):

@@ -285,21 +285,19 @@ class TelemetryIntake:
         if v.link.state is LinkState.LIVE and now_s - v.last_position_rx_s > self.params.stale_after_s:
             v.link.fire(LinkEvent.TIMEOUT, now_s)
 
-    def check_all_stale(self, now_s: float) -> None:
-        """Every vehicle's stale timeout (each turn of the station's loop)."""
+    def check_all_stale(self, now_s: float, vehicles=None) -> None:
+        """The stale timeout of every vehicle of ``vehicles`` (default: all; the endpoint passes
+        those its timer heap says are due)."""
         stale_after_s = self.params.stale_after_s
-        for v in self.vehicles:
+        for v in self.vehicles if vehicles is None else vehicles:
             if v.link.state is LinkState.LIVE and now_s - v.last_position_rx_s > stale_after_s:
                 v.link.fire(LinkEvent.TIMEOUT, now_s)
 
-    def next_stale_s(self) -> float:
-        """When the first live link goes stale unless a position comes (inf: none is live)."""
-        t = math.inf
-        stale_after_s = self.params.stale_after_s
-        for v in self.vehicles:
-            if v.link.state is LinkState.LIVE:
-                t = min(t, v.last_position_rx_s + stale_after_s + 1e-9)
-        return t
+    def stale_due_s(self, v: VehicleLink) -> float:
+        """When ``v``'s live link goes stale unless a position comes (inf: it is not live)."""
+        if v.link.state is LinkState.LIVE:
+            return v.last_position_rx_s + self.params.stale_after_s + 1e-9
+        return math.inf
 
     def feed_station(self, station) -> int:
         """Hand every report new since the last call to ``station`` (formation time); returns how many."""

@@ -492,3 +492,73 @@ def test_a_fleet_file_with_a_bad_link_mode_fails_at_load(repo_root):
         parse_fleet(data, "paper.toml")
     data["link"] = {"ber": 0.0}  # no mode: the table is link/'s alone, as before
     parse_fleet(data, "paper.toml")
+
+
+# -- the timer heap (gcs/due_index.py) -------------------------------------------------------------
+def _scanned_next_event_s(g) -> float:
+    """next_event_s as the full scan over every vehicle computed it before the timer heap."""
+    all_reported = all(v.last_position_rx_s is not None for v in g.vehicles)
+    t = g.handshake.next_heartbeat_s
+    for v in g.vehicles:
+        if g.mode_rule.wants_guided(v, all_reported):
+            t = min(t, v.mode.next_s)
+        if v.heard_s is not None:
+            t = min(t, v.stream.next_s)
+            if g.handshake.probing and v.probe_samples < g.params.clock_probes:
+                t = min(t, v.probe.next_s)
+        if v.link.state is LinkState.LIVE:
+            t = min(t, v.last_position_rx_s + g.params.stale_after_s + 1e-9)
+    return max(t, g.now_s)
+
+
+def test_timer_heap_answers_as_the_full_scan_through_drops_takeovers_and_stale_links(design):
+    """Each tick, the heap's next_event_s equals the scan over every vehicle, while links drop
+    and come back (retries, stale timeouts), a vehicle is taken over and handed back, and the
+    clock probes run (no known clock offset)."""
+    rng = np.random.default_rng(7)
+    p = Pair(
+        design, n=5, ground_params=GroundParams(clock_offset_s=None), phases_s=[0.0, 0.13, 0.41, 0.07, 0.77]
+    )
+    p.downlink_open = [False] * 5
+    checked = 0
+    states = set()
+    for k in range(1500):  # 15 s at 100 Hz
+        t = k * p.fleet.dt_s
+        if k % 50 == 0:
+            p.downlink_open = [bool(x) for x in rng.random(5) < (0.2 if t < 3.0 else 0.8)]
+            p.uplink_open = [bool(x) for x in rng.random(5) < 0.7]
+        if k == 600:
+            p.ground.take_over(2, "operator")
+        if k == 900:
+            p.ground.hand_back(2)
+        assert p.ground.next_event_s() == _scanned_next_event_s(p.ground), f"tick {k}"
+        p.step()
+        states.update(v.link.state for v in p.ground.vehicles)
+        checked += 1
+    assert checked == 1500
+    # the run went through what the timers are for: a live link went stale, a stream request
+    # was answered, the mode request was retried
+    assert LinkState.LIVE in states and len(states) > 2, states
+    assert any(v.stream.next_s == math.inf for v in p.ground.vehicles)
+    assert len(p.sent_of("COMMAND_LONG")) > 5
+
+
+def test_a_poll_with_nothing_due_looks_at_no_vehicle(design, monkeypatch):
+    """With every vehicle heard and its requests answered, a poll between heartbeats hands the
+    handshake no vehicle at all: the turn's cost does not grow with the fleet."""
+    p = Pair(design, n=4)
+    p.run(3.5)
+    g = p.ground
+    seen = []
+    real = g.handshake.requests
+
+    def requests(now_s, all_reported, out, vehicles=None):
+        seen.append(None if vehicles is None else list(vehicles))
+        return real(now_s, all_reported, out, vehicles)
+
+    monkeypatch.setattr(g.handshake, "requests", requests)
+    now = p.ground_now
+    nxt = g.next_event_s()
+    assert nxt > now
+    g.poll(now + 0.5 * (nxt - now))
+    assert seen == [[]]
