@@ -11,7 +11,9 @@ are unstable (a loaded machine). Figures are printed; nothing is asserted.
 Benchmarks (each a pyperf benchmark of its own name):
 
 - ``start/no-figures``: the whole process ``gcs --lockstep --no-figures`` on the embedded
-  ideal fleet (interpreter start, imports, set-up, the 30 s flight, writing its files);
+  ideal fleet (interpreter start, imports, set-up, the 30 s flight, writing its files), in
+  the process's CPU seconds (user + system, from its rusage: on a machine shared with other
+  work the wall time mostly measures the others), or wall seconds with ``--wall``;
 - ``start/figures``: the same, drawing the figures;
 - ``start/check-paper-radio``: ``gcs check --fleet examples/paper-radio.toml``;
 - ``loop/ideal`` and ``loop/paper``: the event loop alone (``summary["wall_s"]``) of a warm
@@ -29,6 +31,8 @@ campaign and station rows are ``tools/bench_campaign.py``'s and ``tools/bench_st
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -41,12 +45,12 @@ SIM_S = 30.0  # both fleets fly 30 simulated seconds
 _GCS = "import sys; from hil.cli.gcs import main; raise SystemExit(main(sys.argv[1:]))"
 
 
-def _commands(out: str) -> dict[str, list[str]]:
+def _commands(out: str, tree: Path) -> dict[str, list[str]]:
     fly = ["--lockstep", "--quiet", "--force", "--out", out]
     return {
         "start/no-figures": [*fly, "--no-figures"],
         "start/figures": fly,
-        "start/check-paper-radio": ["check", "--fleet", str(ROOT / "examples" / "paper-radio.toml")],
+        "start/check-paper-radio": ["check", "--fleet", str(tree / "examples" / "paper-radio.toml")],
     }
 
 
@@ -71,18 +75,45 @@ def _loop_time(loops: int, fleet: str | None) -> float:
     return sum(run_lockstep(cfg).summary["wall_s"] for _ in range(loops))
 
 
+def _command_cpu(loops: int, command: list[str], env_extra: dict, cwd: str) -> float:
+    """pyperf's time function for a whole process: the CPU seconds (user + system) that
+    ``loops`` runs of ``command`` took, read from each child's own rusage (``os.wait4``).
+    On a loaded machine this moves far less than the wall time."""
+    env = {**os.environ, **env_extra}
+    total = 0.0
+    for _ in range(loops):
+        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, cwd=cwd)
+        _pid, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err = proc.stderr.read() if proc.stderr else b""
+        if proc.stderr:
+            proc.stderr.close()
+        if proc.returncode != 0:
+            raise RuntimeError(f"{command} exited {proc.returncode}: {err.decode(errors='replace')[-400:]}")
+        total += usage.ru_utime + usage.ru_stime
+    return total
+
+
 def _add_cmdline_args(cmd: list[str], args) -> None:
+    if args.wall:
+        cmd.append("--wall")
     if args.baseline:
         cmd.extend(["--baseline", args.baseline])
     if args.only:
         cmd.extend(["--only", args.only])
 
 
-def _env_command(tree: Path | None, argv: list[str]) -> list[str]:
+def _start(runner, name: str, tree: Path | None, argv: list[str], wall: bool):
+    """One start-up benchmark: the whole process on ``tree`` (None: this one), wall or CPU.
+    The process runs in the tree's folder: ``python -c`` puts the working folder first on
+    ``sys.path``, before ``PYTHONPATH``."""
     command = [sys.executable, "-c", _GCS, *argv]
-    if tree is None:
-        return command
-    return ["env", f"PYTHONPATH={tree}", *command]
+    env_extra = {} if tree is None else {"PYTHONPATH": str(tree)}
+    cwd = str(tree or ROOT)
+    if wall:
+        env = ["env", "-C", cwd, *(f"{k}={v}" for k, v in env_extra.items())]
+        return runner.bench_command(name, [*env, *command])
+    return runner.bench_time_func(name, _command_cpu, command, env_extra, cwd)
 
 
 def _row(name: str, results: dict, baseline: dict) -> str:
@@ -106,9 +137,12 @@ def _row(name: str, results: dict, baseline: dict) -> str:
     )
 
 
-def print_table(results: dict, baseline: dict, baseline_tree: str | None) -> None:
+def print_table(results: dict, baseline: dict, baseline_tree: str | None, clock: str) -> None:
     print()
-    print(f"before: {baseline_tree or '(no --baseline)'}; after: {ROOT}; medians of pyperf's values")
+    print(
+        f"before: {baseline_tree or '(no --baseline)'}; after: {ROOT}; medians of pyperf's values; "
+        f"start-up in {clock} seconds of the whole process, loops in simulated per wall seconds"
+    )
     print("| what | before | after | values | target | |")
     print("|---|---|---|---|---|---|")
     for name in TARGETS:
@@ -121,6 +155,9 @@ def main() -> int:
         "--baseline", metavar="TREE", help="a checkout of the commit to compare the start-up figures with"
     )
     runner.argparser.add_argument(
+        "--wall", action="store_true", help="time the start-up in wall seconds, not the process's CPU seconds"
+    )
+    runner.argparser.add_argument(
         "--only", metavar="PREFIX", help="only the benchmarks whose name starts with PREFIX (start/, loop/)"
     )
     args = runner.parse_args()
@@ -128,14 +165,15 @@ def main() -> int:
     baseline_tree = Path(args.baseline).resolve() if args.baseline else None
     results: dict = {}
     baseline: dict = {}
-    for name, argv in _commands(out).items():
+    for name, argv in _commands(out, ROOT).items():
         if args.only and not name.startswith(args.only):
             continue
         if baseline_tree is not None:
-            b = runner.bench_command(f"{name} (baseline)", _env_command(baseline_tree, argv))
+            base_argv = _commands(out, baseline_tree)[name]
+            b = _start(runner, f"{name} (baseline)", baseline_tree, base_argv, args.wall)
             if b is not None:
                 baseline[name] = b
-        r = runner.bench_command(name, _env_command(None, argv))
+        r = _start(runner, name, None, argv, args.wall)
         if r is not None:
             results[name] = r
     for name, fleet in (("loop/ideal", None), ("loop/paper", str(ROOT / "examples" / "paper.toml"))):
@@ -145,7 +183,7 @@ def main() -> int:
         if r is not None:
             results[name] = r
     if not args.worker:
-        print_table(results, baseline, args.baseline)
+        print_table(results, baseline, args.baseline, "wall" if args.wall else "CPU")
     return 0
 
 
