@@ -68,6 +68,7 @@ has). Positions ``r_i`` are relative to the virtual (formation) centre, n vehicl
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -589,24 +590,48 @@ def write_timeseries_csv(ts: dict, path: Path) -> None:
     header += list(CSV_SCALARS)
     header += ["target_rho_m", "centroid_offset_m", "centroid_north_m", "centroid_east_m", "centroid_down_m"]
     header += [f"{s}_cmd" for s in SURFACES] + [f"{s}_applied" for s in SURFACES]
+    # the numbers of every row as one (T * n, m) float block, formatted with one % template per
+    # row: the same text as formatting each value with its f-string format, several times faster
+    T, n = ts["t_s"].shape[0], len(names)
+
+    def each_vehicle(a):  # (T, n, c)
+        return np.asarray(a, dtype=float).reshape(T, n, -1)
+
+    def each_sample(a):  # (T, c), the same in every vehicle's row
+        a = np.asarray(a, dtype=float).reshape(T, 1, -1)
+        return np.broadcast_to(a, (T, n, a.shape[2]))
+
+    blocks = [
+        ("%.4f", each_vehicle(ts["pos_ned_m"])),
+        ("%.4f", each_vehicle(ts["pos_form_m"])),
+        ("%.4f", each_vehicle(ts["vel_ned_mps"])),
+        ("%.6f", each_vehicle(ts["euler_rad"])),
+        ("%.6f", each_vehicle(ts["rates_rps"])),
+        *(("%.6f", np.asarray(ts[key], dtype=float).reshape(T, n, 1)) for key in CSV_SCALARS),
+        ("%.6f", each_sample(ts["target_rho_m"])),
+        ("%.6f", each_sample(ts["centroid_offset_m"])),
+        ("%.4f", each_sample(ts["centroid_ned_m"])),
+        ("%.6f", each_vehicle(ts["surf_cmd"])),
+        ("%.6f", each_vehicle(ts["surf"])),
+    ]
+    row_fmt = (
+        ",".join(["%.4f", "%s", "%d", "%g"] + [f for f, b in blocks for _ in range(b.shape[2])]) + "\r\n"
+    )
+    values = np.concatenate([b for _, b in blocks], axis=2).reshape(T * n, -1).tolist()
+    quoted = []
+    for nm in names:  # csv's quoting of a name (a comma or a quote in it)
+        buf = io.StringIO()
+        csv.writer(buf).writerow([nm])
+        quoted.append(buf.getvalue()[:-2])
+    t_s, phase, rho_d = ts["t_s"].tolist(), ts["phase_index"].tolist(), ts["rho_d_m"].tolist()
+    lines = [
+        row_fmt % (t_s[k], quoted[i], int(phase[k]), rho_d[k], *values[k * n + i])
+        for k in range(T)
+        for i in range(n)
+    ]
     with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        T = ts["t_s"].shape[0]
-        for k in range(T):
-            for i, nm in enumerate(names):
-                row = [f"{ts['t_s'][k]:.4f}", nm, int(ts["phase_index"][k]), f"{ts['rho_d_m'][k]:g}"]
-                row += [f"{v:.4f}" for v in ts["pos_ned_m"][k, i]]
-                row += [f"{v:.4f}" for v in ts["pos_form_m"][k, i]]
-                row += [f"{v:.4f}" for v in ts["vel_ned_mps"][k, i]]
-                row += [f"{v:.6f}" for v in ts["euler_rad"][k, i]]
-                row += [f"{v:.6f}" for v in ts["rates_rps"][k, i]]
-                row += [f"{ts[key][k, i]:.6f}" for key in CSV_SCALARS]
-                row += [f"{ts['target_rho_m'][k]:.6f}", f"{ts['centroid_offset_m'][k]:.6f}"]
-                row += [f"{v:.4f}" for v in ts["centroid_ned_m"][k]]
-                row += [f"{v:.6f}" for v in ts["surf_cmd"][k, i]]
-                row += [f"{v:.6f}" for v in ts["surf"][k, i]]
-                w.writerow(row)
+        csv.writer(fh).writerow(header)
+        fh.write("".join(lines))
 
 
 def write_outputs(result, out_dir: str | Path, figures: bool = True) -> list[Path]:
