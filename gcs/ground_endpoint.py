@@ -184,6 +184,7 @@ class GroundEndpoint:
         # once, when the last vehicle's first position makes the fleet "all reported"
         self._unreported = {v.index for v in self.vehicles if v.last_position_rx_s is None}
         self._due = DueIndex(len(self.vehicles), self._vehicle_due_s)
+        self._changed: set[int] = set()  # heard or timed since take_changed(): the runner's status lines
 
     @classmethod
     def from_config(
@@ -290,6 +291,7 @@ class GroundEndpoint:
         # turn), so a datagram costs O(its frames), not O(fleet): the station carries more vehicles
         for v in touched.values():
             self.intake.check_stale(v, now_s)
+        self._changed.update(heard)
         for i, v in heard.items():
             self._due.touch(i)
             if self._unreported and v.last_position_rx_s is not None and i in self._unreported:
@@ -312,11 +314,13 @@ class GroundEndpoint:
         """The station's operator has vehicle ``index``: the station stops asking it for GUIDED."""
         self.mode_rule.take_over(self.vehicles[index], reason, self.now_s if now_s is None else float(now_s))
         self._due.touch(index)
+        self._changed.add(index)
 
     def hand_back(self, index: int) -> None:
         """Vehicle ``index`` is the station's again: GUIDED is asked for if it is not in it."""
         self.mode_rule.hand_back(self.vehicles[index], self.now_s)
         self._due.touch(index)
+        self._changed.add(index)
 
     # -- reports out -----------------------------------------------------------------------------
     def feed_station(self, station) -> int:
@@ -358,7 +362,9 @@ class GroundEndpoint:
         self.now_s = max(self.now_s, now_s)
         out: dict[int, bytearray] = {}
         self.handshake.heartbeat(now_s, out)
-        due = [self.vehicles[i] for i in self._due.take_due(now_s + _DUE_MARGIN_S)]
+        due_index = self._due.take_due(now_s + _DUE_MARGIN_S)
+        self._changed.update(due_index)
+        due = [self.vehicles[i] for i in due_index]
         self.intake.check_all_stale(now_s, due)  # before or after the requests: they do not read it
         self.handshake.requests(now_s, not self._unreported, out, due)
         if self.params.slotted:
@@ -366,6 +372,13 @@ class GroundEndpoint:
                 self._held.setdefault(k, bytearray()).extend(b)
             return {}
         return {k: bytes(b) for k, b in out.items()}
+
+    def take_changed(self) -> list:
+        """The vehicles (``VehicleLink``, in index order) heard, timed out or handed over since
+        the last call: the only ones whose link state or engagement can have changed."""
+        changed = [self.vehicles[i] for i in sorted(self._changed)]
+        self._changed.clear()
+        return changed
 
     def take_held(self) -> dict[int, bytes]:
         """What poll() held for the guidance burst (``GroundParams.slotted``), and forget it."""

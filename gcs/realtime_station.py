@@ -410,7 +410,7 @@ class RealtimeStation:
         self.stream.flush()
 
     def _print_changes(self) -> None:
-        for v in self.ground.vehicles:
+        for v in self.ground.take_changed():  # not every vehicle every turn: O(what changed)
             seen = (v.state.name, v.engaged)
             if seen != self._seen_states[v.name]:
                 old_state, old_engaged = self._seen_states[v.name]

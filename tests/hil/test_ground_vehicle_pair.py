@@ -562,3 +562,24 @@ def test_a_poll_with_nothing_due_looks_at_no_vehicle(design, monkeypatch):
     assert nxt > now
     g.poll(now + 0.5 * (nxt - now))
     assert seen == [[]]
+
+
+def test_take_changed_names_every_vehicle_whose_link_state_or_engagement_changed(design):
+    """What the real-time station's status lines scan instead of the whole fleet each turn."""
+    p = Pair(design, n=3, ground_params=GroundParams(clock_offset_s=0.0, engage_together=False))
+    g = p.ground
+    p.downlink_open = [True, False, True]
+    seen = {v.index: (v.state, v.engaged) for v in g.vehicles}
+    for _ in range(600):  # 6 s: two vehicles heard and engaged; then vehicle 2 goes quiet
+        if p.fleet.time_s > 3.0:
+            p.downlink_open[2] = False
+        p.step()
+        named = {v.index for v in g.take_changed()}
+        for v in g.vehicles:
+            now = (v.state, v.engaged)
+            if now != seen[v.index]:
+                assert v.index in named, (p.fleet.time_s, v.index, seen[v.index], now)
+            seen[v.index] = now
+    assert g.vehicles[0].engaged and g.vehicles[2].engaged and not g.vehicles[1].engaged
+    assert g.vehicles[2].state is not LinkState.LIVE  # it went stale: a timed change
+    assert 1 not in {v.index for v in g.take_changed()}
