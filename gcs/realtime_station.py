@@ -218,6 +218,12 @@ class RealtimeStation:
         if params.start_wall_s is not None:
             self.start_at(params.start_wall_s)
         self.by_sysid = {sid: p for p in ports for sid in p.sysids}
+        # each demux port's sysids heard since its routes were last updated, with their place in
+        # its sysids: a turn updates the routes of those only, not of every vehicle behind it
+        self._route_of = {
+            sid: (k, j) for k, p in enumerate(ports) if p.demux for j, sid in enumerate(p.sysids)
+        }
+        self._routes_pending: list[set] = [set() for _ in ports]
         self.sel = open_selector(p.transport.fileno() for p in ports)
         for k, p in enumerate(ports):
             self.sel.register(p.transport.fileno(), selectors.EVENT_READ, k)
@@ -294,9 +300,15 @@ class RealtimeStation:
                 key.data[1](now)
                 continue
             p = self.ports[key.data]
-            self._read_port(key.data, p, now)
-            if p.demux:  # route to the addresses the ground has bound
-                for sid in p.sysids:
+            for sid in self._read_port(key.data, p, now):
+                where = self._route_of.get(sid)
+                if where is not None:
+                    self._routes_pending[where[0]].add(where[1])
+            if p.demux and self._routes_pending[key.data]:  # route to the addresses the ground has bound
+                pending = self._routes_pending[key.data]
+                order = sorted(pending)
+                pending.clear()
+                for sid in (p.sysids[j] for j in order):  # a binding changes only when its sysid is heard
                     src = self.ground.bound_source(sid)
                     if src is not None and src[0] == key.data:
                         p.peers[sid] = src[1]
@@ -308,9 +320,11 @@ class RealtimeStation:
         if alarms:
             self.stream.flush()
 
-    def _read_port(self, index: int, p: Port, now: float) -> None:
+    def _read_port(self, index: int, p: Port, now: float) -> set:
         """Read ``p`` within the turn's budget: READS_PER_TURN reads, READ_BYTES_PER_TURN bytes
-        parsed, READ_WALL_S_PER_TURN wall seconds; oversize datagrams are dropped unparsed."""
+        parsed, READ_WALL_S_PER_TURN wall seconds; oversize datagrams are dropped unparsed.
+        Returns the sysids of the messages decoded."""
+        heard: set = set()
         t = p.transport
         datagram = getattr(t, "datagram", False)
         budget = READ_BYTES_PER_TURN
@@ -324,7 +338,8 @@ class RealtimeStation:
                 p.oversize_datagrams += 1
                 p.oversize_bytes += len(data)
             else:
-                self.ground.receive(data, now, (index, t.last_source if p.demux else None))
+                msgs = self.ground.receive(data, now, (index, t.last_source if p.demux else None))
+                heard.update(m.get_srcSystem() for m in msgs)
                 parsed += len(data)
             if parsed >= budget or time.monotonic() >= deadline:
                 p.budget_stops += 1
@@ -332,6 +347,7 @@ class RealtimeStation:
         p.parsed_bytes += parsed
         p.last_turn_bytes = parsed
         p.max_turn_bytes = max(p.max_turn_bytes, parsed)
+        return heard
 
     # -- the loop ---------------------------------------------------------------------------------
     def turn(self) -> None:
