@@ -20,6 +20,7 @@ import numpy as np
 
 from gcs.config import StationConfig
 from gcs.potential import velocity_field
+from link.design_cache import cached_arrays, library_versions, source_digest
 
 
 @dataclass(frozen=True)
@@ -42,14 +43,47 @@ def equilibrium(
     return rel
 
 
+# the modules whose code decides the field's equilibria (a part of the design cache's key)
+FIELD_MODULES = (
+    __name__,
+    "gcs.potential",
+    "gcs.potential.field",
+    "gcs.potential.pattern",
+    "gcs.potential.steering",
+    "gcs.potential.repulsion",
+)
+
+
+def _equilibria(rel0: np.ndarray, patterns) -> np.ndarray:
+    """(phases, n, 3): :func:`equilibrium` of each pattern in turn, each from the previous one's,
+    the first from ``rel0``; kept in the design cache (``link/design_cache.py``): 2000 field
+    evaluations per phase are most of a short flight's set-up."""
+
+    def compute() -> dict[str, np.ndarray]:
+        rel, out = rel0, []
+        for pattern in patterns:
+            rel = equilibrium(rel, pattern)
+            out.append(rel)
+        return {"rel": np.array(out).reshape(len(patterns), *np.shape(rel0))}
+
+    key = (
+        np.asarray(rel0, dtype=float),
+        tuple(repr(p) for p in patterns),
+        library_versions("numpy", "scipy"),
+        source_digest(*FIELD_MODULES),
+    )
+    return cached_arrays("equilibria", key, compute)["rel"]
+
+
 def forecast(config: StationConfig) -> list[PhaseForecast]:
     """The field's equilibrium spacing per phase, with a warning where it is unsafe."""
     accuracy_m = max(f.gps_accuracy_m for f in config.facts)
     span_m = max(f.wingspan_m for f in config.facts)
-    rel = np.array([v.offset_m for v in config.vehicles], dtype=float)
+    rel0 = np.array([v.offset_m for v in config.vehicles], dtype=float)
     out = []
-    for k, ph in enumerate(config.phases):
-        rel = equilibrium(rel, ph.pattern)
+    for k, (ph, rel) in enumerate(
+        zip(config.phases, _equilibria(rel0, [ph.pattern for ph in config.phases]))
+    ):
         n = rel.shape[0]
         if n < 2:
             spacing = float("inf")

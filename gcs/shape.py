@@ -35,7 +35,7 @@ from functools import lru_cache
 import numpy as np
 
 from gcs.potential import pattern_rho, velocity_field
-from gcs.preflight import equilibrium
+from gcs.preflight import FIELD_MODULES, equilibrium
 from link.design_cache import cached_arrays, library_versions, source_digest
 
 RELAX_CHUNK_STEPS = 2000  # gcs.preflight.equilibrium's default: the forecast's own relaxation
@@ -109,16 +109,7 @@ def _shape_targets(offsets: tuple, phases: tuple) -> tuple[float, ...]:
     return tuple(float(t) for t in targets["rho_t"])
 
 
-# the modules whose code decides the relaxed targets
-_FIELD_MODULES = (
-    __name__,
-    "gcs.preflight",
-    "gcs.potential",
-    "gcs.potential.field",
-    "gcs.potential.pattern",
-    "gcs.potential.steering",
-    "gcs.potential.repulsion",
-)
+_FIELD_MODULES = (__name__, *FIELD_MODULES)  # the modules whose code decides the relaxed targets
 
 
 def _relax_targets(offsets: tuple, phases: tuple) -> tuple[float, ...]:
