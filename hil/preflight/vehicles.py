@@ -1,5 +1,7 @@
 """Preflight question 1, the vehicles (Eqs. 9-16): rank tests, controllability and
-observability (python-control's ``ctrb``/``obsv``), the discrete closed loop, the estimator.
+observability (the matrices of python-control's ``ctrb``/``obsv``, built here the same way:
+importing python-control costs about 1.6 s, the matrices microseconds), the discrete closed
+loop, the estimator.
 
 See ``hil/preflight_check.py`` for what applies per autopilot kind.
 """
@@ -20,18 +22,37 @@ from firmware_model.world.airframe import load_airframe
 from hil.preflight.checks import AUTOPILOT_ANALYSIS, PROFILE_NOTES, Check
 
 
-def _controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
-    """Rank of ``[B, AB, ..., A^(n-1) B]`` (python-control's ``ctrb``)."""
-    import control  # here, not at the top: importing python-control takes about 1.6 s
+def ctrb(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``[B, AB, ..., A^(n-1) B]``, each block A times the previous (as ``control.ctrb``)."""
+    A, B = np.atleast_2d(np.asarray(A, dtype=float)), np.asarray(B, dtype=float).reshape(len(A), -1)
+    n, m = A.shape[0], B.shape[1]
+    out = np.zeros((n, n * m))
+    out[:, :m] = B
+    for k in range(1, n):
+        out[:, k * m : (k + 1) * m] = np.dot(A, out[:, (k - 1) * m : k * m])
+    return out
 
-    return int(np.linalg.matrix_rank(control.ctrb(A, B)))
+
+def obsv(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``[C; CA; ...; C A^(n-1)]``, each block the previous times A (as ``control.obsv``)."""
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    C = np.asarray(C, dtype=float).reshape(-1, len(A))
+    n, p = A.shape[0], C.shape[0]
+    out = np.zeros((n * p, n))
+    out[:p, :] = C
+    for k in range(1, n):
+        out[k * p : (k + 1) * p, :] = np.dot(out[(k - 1) * p : k * p, :], A)
+    return out
+
+
+def _controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
+    """Rank of the controllability matrix (:func:`ctrb`)."""
+    return int(np.linalg.matrix_rank(ctrb(A, B)))
 
 
 def _observability_rank(A: np.ndarray, C: np.ndarray) -> int:
-    """Rank of ``[C; CA; ...; C A^(n-1)]`` (python-control's ``obsv``)."""
-    import control  # here, not at the top: importing python-control takes about 1.6 s
-
-    return int(np.linalg.matrix_rank(control.obsv(A, C)))
+    """Rank of the observability matrix (:func:`obsv`)."""
+    return int(np.linalg.matrix_rank(obsv(A, C)))
 
 
 def _loop_figures(z: np.ndarray, dt_s: float) -> dict:

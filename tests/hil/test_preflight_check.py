@@ -286,3 +286,23 @@ def test_the_command_prints_the_table_and_exits_by_the_checks(name, code, capsys
     assert out == format_report(check(name)) + "\n"
     assert ("result: PASS" in out) is (code == 0) and ("[FAIL]" in out) is (code == 1)
     assert ("UNSAFE" in out) is (name == "paper.toml")  # the paper's cluster
+
+
+def test_controllability_and_observability_matrices_are_python_controls():
+    """The check builds ctrb/obsv itself (python-control costs 1.6 s to import): the same
+    matrices, bit for bit, for both channels' Eq. 14 systems and for random ones."""
+    import control
+
+    from firmware_model.world.airframe import load_airframe
+    from hil.preflight.vehicles import ctrb, obsv
+
+    af = load_airframe()
+    rng = np.random.default_rng(5)
+    cases = [(ch.A, ch.B, ch.C) for ch in (af.lon, af.lat)]
+    cases += [
+        (rng.normal(size=(n, n)), rng.normal(size=(n, m)), rng.normal(size=(p, n)))
+        for n, m, p in ((3, 1, 1), (6, 2, 3))
+    ]
+    for A, B, C in cases:
+        assert ctrb(A, B).tobytes() == np.asarray(control.ctrb(A, B)).tobytes()
+        assert obsv(A, C).tobytes() == np.asarray(control.obsv(A, C)).tobytes()
