@@ -56,6 +56,7 @@ from __future__ import annotations
 from collections import Counter
 
 from gcs.config import StationConfig
+from gcs.due_index import DueIndex
 from gcs.formation import FormationGuidance
 from gcs.formation_commander import FormationCommander, formation_changes
 from gcs.ground_alarms import ALARM_PERIOD_S, ALARMS_KEEP, TAKEOVER_WINDOW_S, AlarmLog, ModeRule
@@ -88,6 +89,9 @@ __all__ = [
 # a formation part unanswered for this many guidance periods is sent again: its COMMAND_ACK
 # waits for the vehicle's report slot (up to a period) and crosses the channel once more
 FORMATION_RETRY_PERIODS = 3
+# poll() looks at the vehicles the heap has due up to now + this: wider than the retries' and the
+# stale timeout's own tolerances (1e-9 s), so none is missed; each is then judged exactly
+_DUE_MARGIN_S = 1e-6
 
 GROUND_COUNTERS = (
     "unknown_sysid",  # valid frames from a sysid the fleet does not list
@@ -183,6 +187,12 @@ class GroundEndpoint:
             mavlink.MAVLINK_MSG_ID_STATUSTEXT: self.intake.on_statustext,
         }
         self.commander: FormationCommander | None = None  # onboard guidance (command_formation)
+        # the per-vehicle timers in a heap (gcs/due_index.py), so a loop turn costs O(log N):
+        # touched when a vehicle is heard, sent to, taken over or handed back; all of them
+        # once, when the last vehicle's first position makes the fleet "all reported"
+        self._unreported = {v.index for v in self.vehicles if v.last_position_rx_s is None}
+        self._due = DueIndex(len(self.vehicles), self._vehicle_due_s)
+        self._changed: set[int] = set()  # heard or timed since take_changed(): the runner's status lines
 
     @classmethod
     def from_config(
@@ -281,6 +291,7 @@ class GroundEndpoint:
                     c[counter] - before,
                 )
         touched: dict[int, VehicleLink] = {}
+        heard: dict[int, VehicleLink] = {}
         for msg in msgs:
             if self.tlog is not None:
                 self.tlog.write(now_s, bytes(msg.get_msgbuf()))
@@ -299,6 +310,7 @@ class GroundEndpoint:
             if source is not None and not self.routes.admit(v, msg, kind, source, now_s):
                 continue
             v.heard_s = now_s
+            heard[v.index] = v
             v.rx_types[kind] += 1
             handler = self._handlers.get(msg.get_msgId())
             if handler is None or msg.get_srcComponent() != wire.VEHICLE_COMPID:
@@ -310,6 +322,13 @@ class GroundEndpoint:
         # turn), so a datagram costs O(its frames), not O(fleet): the station carries more vehicles
         for v in touched.values():
             self.intake.check_stale(v, now_s)
+        self._changed.update(heard)
+        for i, v in heard.items():
+            self._due.touch(i)
+            if self._unreported and v.last_position_rx_s is not None and i in self._unreported:
+                self._unreported.discard(i)
+                if not self._unreported:
+                    self._due.touch_all()  # all reported: GUIDED may now be asked of every vehicle
         return msgs
 
     def bound_source(self, sysid: int):
@@ -325,10 +344,14 @@ class GroundEndpoint:
     def take_over(self, index: int, reason: str, now_s: float | None = None) -> None:
         """The station's operator has vehicle ``index``: the station stops asking it for GUIDED."""
         self.mode_rule.take_over(self.vehicles[index], reason, self.now_s if now_s is None else float(now_s))
+        self._due.touch(index)
+        self._changed.add(index)
 
     def hand_back(self, index: int) -> None:
         """Vehicle ``index`` is the station's again: GUIDED is asked for if it is not in it."""
         self.mode_rule.hand_back(self.vehicles[index], self.now_s)
+        self._due.touch(index)
+        self._changed.add(index)
 
     # -- reports out -----------------------------------------------------------------------------
     def feed_station(self, station) -> int:
@@ -349,10 +372,14 @@ class GroundEndpoint:
         self.counters["tx_bytes"] += len(frame)
         return frame
 
+    def _vehicle_due_s(self, index: int) -> float:
+        """Vehicle ``index``'s earliest timer: a request's retry or its link's stale timeout."""
+        v = self.vehicles[index]
+        return min(self.handshake.vehicle_due_s(v, not self._unreported), self.intake.stale_due_s(v))
+
     def next_event_s(self) -> float:
         """Earliest station time at which :meth:`poll` has something to do."""
-        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        t = min(self.handshake.next_event_s(all_reported), self.intake.next_stale_s())
+        t = min(self.handshake.next_heartbeat_s, self._due.first_s())
         if self.commander is not None:
             t = min(t, self.commander.next_event_s())
         return max(t, self.now_s)
@@ -361,15 +388,18 @@ class GroundEndpoint:
         """Heartbeat, mode-switch and stream-request retries due by ``now_s``; stale checks.
 
         Returns ``{0: bytes for every vehicle, sysid: bytes for that vehicle}`` (keys with
-        nothing to send are left out).
+        nothing to send are left out). Only the vehicles the timer heap has due by ``now_s``
+        are looked at (in index order); every other one has nothing due.
         """
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
         out: dict[int, bytearray] = {}
         self.handshake.heartbeat(now_s, out)
-        self.intake.check_all_stale(now_s)  # before or after the requests: they do not read it
-        all_reported = all(v.last_position_rx_s is not None for v in self.vehicles)
-        self.handshake.requests(now_s, all_reported, out)
+        due_index = self._due.take_due(now_s + _DUE_MARGIN_S)
+        self._changed.update(due_index)
+        due = [self.vehicles[i] for i in due_index]
+        self.intake.check_all_stale(now_s, due)  # before or after the requests: they do not read it
+        self.handshake.requests(now_s, not self._unreported, out, due)
         if self.commander is not None:
             self.commander.requests(now_s, out)
         if self.params.slotted:
@@ -377,6 +407,13 @@ class GroundEndpoint:
                 self._held.setdefault(k, bytearray()).extend(b)
             return {}
         return {k: bytes(b) for k, b in out.items()}
+
+    def take_changed(self) -> list:
+        """The vehicles (``VehicleLink``, in index order) heard, timed out or handed over since
+        the last call: the only ones whose link state or engagement can have changed."""
+        changed = [self.vehicles[i] for i in sorted(self._changed)]
+        self._changed.clear()
+        return changed
 
     def take_held(self) -> dict[int, bytes]:
         """What poll() held for the guidance burst (``GroundParams.slotted``), and forget it."""
