@@ -78,6 +78,7 @@ nav:
       - Scripted faults: guide/faults.md
       - Campaigns: guide/campaigns.md
       - Real airframes: guide/real-airframes.md
+      - The live web view: guide/web-view.md
       - MAVProxy and MAVSDK: guide/ground-software.md
       - Troubleshooting: guide/troubleshooting.md
   - Design:

@@ -45,6 +45,7 @@ import math
 import selectors
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,8 @@ READ_WALL_S_PER_TURN = 0.004  # wall seconds spent reading and parsing
 # each, signed), or a radio's delivery of at most its UART out buffer (1024 B, link-emu): one
 # larger than this is not from a vehicle, and is dropped before parsing (and counted).
 MAX_DATAGRAM_BYTES = 2048
+ALARM_LINES_KEEP = 10  # the latest alarm lines, for the web view (gcs/web)
+MESSAGES_KEEP = 2048  # received messages held between two guidance updates for the web view
 
 
 class RealtimeError(ParamError):
@@ -232,6 +235,12 @@ class RealtimeStation:
         self.guidance_timing = TickStats(period_s=self.period_s)  # station seconds
         self.now_s = 0.0
         self._seen_states = {v.name: (v.state.name, False) for v in self.ground.vehicles}
+        # observers of each guidance update: hook(station, step, now_s), after the setpoints are
+        # routed (the web view, gcs/web); they must return at once
+        self.update_hooks: list = []
+        self.alarm_lines: deque = deque(maxlen=ALARM_LINES_KEEP)  # {"t_s", "who", "kind", "text"}
+        self.keep_messages = False  # hold the received messages for take_messages()
+        self._messages: list = []
 
     def start_at(self, start_wall_s: float) -> None:
         """Make station time 0 the ``clock()`` time ``start_wall_s``: the bench's one epoch for
@@ -305,6 +314,7 @@ class RealtimeStation:
         alarms = self.ground.take_alarms()
         for when, who, kind, text in alarms:
             self._out(f"[{when:7.2f} s] ALARM {who} {kind}: {text}")
+            self.alarm_lines.append({"t_s": when, "who": str(who), "kind": kind, "text": text})
         if alarms:
             self.stream.flush()
 
@@ -324,7 +334,9 @@ class RealtimeStation:
                 p.oversize_datagrams += 1
                 p.oversize_bytes += len(data)
             else:
-                self.ground.receive(data, now, (index, t.last_source if p.demux else None))
+                msgs = self.ground.receive(data, now, (index, t.last_source if p.demux else None))
+                if self.keep_messages and len(self._messages) < MESSAGES_KEEP:
+                    self._messages.extend(msgs)
                 parsed += len(data)
             if parsed >= budget or time.monotonic() >= deadline:
                 p.budget_stops += 1
@@ -368,6 +380,14 @@ class RealtimeStation:
             step.centre_ned_m,
             self.ground.report_age_s(now),
         )
+        for hook in self.update_hooks:
+            hook(self, step, now)
+
+    def take_messages(self) -> list:
+        """The MAVLink messages received since the last call (pymavlink objects; held only while
+        ``keep_messages``, at most MESSAGES_KEEP between two calls)."""
+        msgs, self._messages = self._messages, []
+        return msgs
 
     def run(self, hook=None) -> StationRecord:
         """Fly until :meth:`stop` or ``duration_s``; returns what the station saw (:meth:`record`).

@@ -99,6 +99,7 @@ class BenchSession:
         fleet_file: str | None = None,
         overrides: list[str] = (),
         signing=None,
+        web: str | None = None,
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -129,6 +130,8 @@ class BenchSession:
         self.dead_child: str | None = None
         self.radio_child = None  # link-emu, for radio fleets
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
+        self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
+        self.web_feed = None
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -209,6 +212,8 @@ class BenchSession:
                 if self.stop_requested:
                     st.stop()
                 attach_views(self, st, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
+                if self.web is not None:
+                    self._start_web(st, monitor)
                 t0 = time.monotonic() + START_LEAD_S
                 fm.send(f"start {t0!r}")
                 if (
@@ -222,6 +227,8 @@ class BenchSession:
             except ChildError as exc:
                 self.dead_child = str(exc)
             finally:
+                if self.web_feed is not None:
+                    self.web_feed.close()
                 if self.station is not None:
                     self.station.close()
                 else:
@@ -261,6 +268,20 @@ class BenchSession:
             if not self.quiet:
                 final_note(self, summary, code)
         return code
+
+    def _start_web(self, st, monitor: SeparationMonitor) -> None:
+        """The live view (``hil/web_view.py``) with the bench's figures; its URL is a note."""
+        from hil.bench.view import web_extras
+        from hil.web_view import start_web
+
+        self.web_feed = start_web(
+            st,
+            self.web,
+            duration_s=self.duration_s,
+            extra=lambda: web_extras(self, monitor),
+            safety_m=self.safety_m,
+        )
+        self.screen.note(f"web {self.web_feed.url}")
 
     def _truth_vouch(self, source) -> bool:
         """Only a socket of the firmware-model process this bench started may send the truth."""

@@ -61,3 +61,26 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
         "vehicles": rows,
         "alarm_lines": list(session.alarms.lines) if session.alarms is not None else [],
     }
+
+
+def web_extras(session, monitor: SeparationMonitor) -> dict:
+    """What the bench adds to each web ``update`` message (``gcs/web/message.py``): each
+    vehicle's setpoint latency (the truth side channel), the channel's utilisation and
+    collisions (link-emu's statistics), the least separation so far, and the bench's alarm lines."""
+    st = session.station
+    spawned = list(session.plan.spawned)
+    lat = [
+        monitor.setpoint_latency_s[spawned.index(v.name)] if v.name in spawned else None
+        for v in st.ground.vehicles
+    ]
+    ch = (session.radio_stats or {}).get("channel", {})
+    now = st.now_s
+    link = {
+        "channel_utilisation": ch["busy_s"] / now if "busy_s" in ch and now > 0 else None,
+        "collisions": ch.get("collided_transmissions"),
+        "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
+    }
+    out: dict = {"setpoint_latency_s": lat, "link": link}
+    if session.alarms is not None:
+        out["alarms"] = [*st.alarm_lines, *list(session.alarms.lines)[-10:]]
+    return out

@@ -197,6 +197,17 @@ def transport_url(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def web_address(text: str) -> str:
+    """An argparse type: ``[HOST:]PORT`` for ``--web`` (checked here, bound when the run starts)."""
+    from gcs.web.server import WebError, parse_address
+
+    try:
+        parse_address(text)
+    except WebError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("argument --web: ")) from None
+    return text
+
+
 def name_url(text: str) -> tuple[str, str]:
     """An argparse type: ``NAME=URL``."""
     name, sep, url = text.partition("=")

@@ -36,6 +36,7 @@ from hil.cli.common import (
     seed,
     stop_on_signals,
     transport_url,
+    web_address,
 )
 from hil.cli.gcs_check import add_check_arguments, check_main
 from hil.cli.sweep import add_sweep_arguments, sweep_main
@@ -119,6 +120,14 @@ def _fly_arguments(ap: CliParser) -> None:
         help="stop after S simulated (station) seconds; the wall time is S / --speedup "
         "(default: the fleet's duration_s when the bench starts the vehicles, else "
         "until SIGINT or SIGTERM)",
+    )
+    rt.add_argument(
+        "--web",
+        type=web_address,
+        metavar="[HOST:]PORT",
+        help="serve the live view (the formation, the ground track, the link, the vehicles) "
+        "and its WebSocket feed on HOST:PORT, loopback unless HOST is given (PORT 0: any; the "
+        "address is printed); docs/guide/web-view.md",
     )
     rt.add_argument(
         "--transport",
@@ -245,8 +254,10 @@ def _fly(args) -> int:
             config = with_signing_key_file(config, args.signing_key)
         except SigningKeyError as exc:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
-    if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
-        raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
+    if args.lockstep and (
+        args.connect or args.listen or args.duration is not None or args.speedup != 1.0 or args.web
+    ):
+        raise fail(PROG, "--connect, --listen, --speedup, --duration and --web apply only without --lockstep")
     out_dir = _out_dir(args, config)
     if args.lockstep:
         _claim_out_dir(args, out_dir)
@@ -282,9 +293,15 @@ def _bench(args, config, out_dir: Path) -> int:
         quiet=args.quiet or args.json,
         fleet_file=args.fleet,
         signing=_station_signing(config),
+        web=args.web,
     )
+    from gcs.web import WebError
+
     with stop_on_signals(session.stop):
-        code = session.run()
+        try:
+            code = session.run()
+        except WebError as exc:
+            raise fail(PROG, str(exc)) from None
     if args.json and getattr(session, "summary", None) is not None:
         print(json.dumps(session.summary, indent=2))
     return code
@@ -333,7 +350,7 @@ def _realtime(args, config, out_dir: Path) -> int:
         raise fail(PROG, str(exc)) from None
     except TransportError as exc:
         raise fail(PROG, f"argument --connect/--listen: {exc}") from None
-    station = None
+    station = feed = None
     stop_requested = []
 
     def stop() -> None:
@@ -350,10 +367,14 @@ def _realtime(args, config, out_dir: Path) -> int:
             )
             view = StationView(config, station.shape_targets)  # the summary, as the rows go by
             station.updates.sinks.append(view.feed_block)
+            if args.web is not None:
+                feed = _start_web(station, args.web, args.duration, args.quiet)
             if stop_requested:
                 station.stop()
             record = station.run()
         finally:
+            if feed is not None:
+                feed.close()
             if station is not None:
                 station.close()
             else:
@@ -391,6 +412,20 @@ def _realtime(args, config, out_dir: Path) -> int:
     else:
         code = ExitCode.OK
     return code
+
+
+def _start_web(station, address: str, duration_s, quiet: bool):
+    """The live view on ``address`` (``hil/web_view.py``); its URL is printed."""
+    from gcs.web import WebError
+    from hil.web_view import start_web
+
+    try:
+        feed = start_web(station, address, duration_s=duration_s)
+    except WebError as exc:
+        raise fail(PROG, str(exc)) from None
+    if not quiet:
+        print(f"web {feed.url}", flush=True)
+    return feed
 
 
 def _station_signing(config):

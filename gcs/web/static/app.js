@@ -1,0 +1,122 @@
+// The live view: one WebSocket (/ws) from the station, a `hello` then one `update` per guidance
+// update (schema: docs/guide/web-view.md). Draws at the display's frame rate from the newest
+// update; the tables are refreshed ten times a second. window.__web holds counters for tests.
+import { Extent, colour, drawChannel, drawFormation, drawGround, drawTimeline } from "./views.js";
+
+const TRAIL_FORM = 250, TRAIL_GROUND = 1500, TABLE_EVERY_MS = 100, CHANNEL_EVERY_S = 0.5, CHANNEL_KEEP = 240;
+const $ = (id) => document.getElementById(id);
+const st = {
+  hello: null, msg: null, dirty: false, trails: [], ground: [], channel: [], lastChannel: null,
+  extents: { plan: new Extent(8), side: new Extent(8), ground: new Extent(30) }, tableAt: 0,
+};
+window.__web = { updates: 0, seq: null, latencies_ms: [], hello: null };
+
+const fmt = (x, d = 2, unit = "") => (x === null || x === undefined ? "–" : `${x.toFixed(d)}${unit}`);
+
+function onHello(h) {
+  st.hello = h; window.__web.hello = h;
+  $("fleet").textContent = `${h.fleet}`;
+  $("schema").textContent = h.schema;
+  st.trails = h.vehicles.map(() => []); st.ground = h.vehicles.map(() => []);
+  st.channel = []; st.lastChannel = null;
+  const rows = (tbody, cells) => {
+    tbody.replaceChildren(...h.vehicles.map((v, i) => {
+      const tr = document.createElement("tr"); tr.dataset.name = v.name;
+      cells.forEach((c) => { const td = document.createElement("td"); td.className = c; tr.append(td); });
+      tr.cells[0].innerHTML = `<span class="swatch" style="background:${colour(i)}"></span>`;
+      tr.cells[0].append(v.name);
+      return tr;
+    }));
+  };
+  rows($("vehicles").tBodies[0], ["name", "sysid num", "mode", "link", "shape num", "rho num", "north num", "east num", "speed num"]);
+  rows($("link").tBodies[0], ["name", "age num", "latency num", "link", "mode"]);
+  [...$("vehicles").tBodies[0].rows].forEach((tr, i) => { tr.cells[1].textContent = h.vehicles[i].sysid; });
+}
+
+function onUpdate(m) {
+  const w = window.__web;
+  w.updates += 1; w.seq = m.seq;
+  const lat = Date.now() - m.wall_s * 1000;
+  w.latencies_ms.push(lat); if (w.latencies_ms.length > 2000) w.latencies_ms.shift();
+  st.msg = m; st.dirty = true;
+  m.vehicles.forEach((v, i) => {
+    const t = st.trails[i], g = st.ground[i];
+    if (!t) return;
+    t.push(v.rel_ned_m); if (t.length > TRAIL_FORM) t.shift();
+    const last = g[g.length - 1];
+    if (!last || Math.hypot(v.ned_m[0] - last[0], v.ned_m[1] - last[1]) > 0.5) { g.push(v.ned_m); if (g.length > TRAIL_GROUND) g.shift(); }
+  });
+  const L = m.link || {};
+  const prev = st.channel[st.channel.length - 1];
+  if (!prev || m.station_s - prev.t >= CHANNEL_EVERY_S) {
+    const dc = L.collisions !== null && L.collisions !== undefined && st.lastChannel !== null ? L.collisions - st.lastChannel : 0;
+    if (L.collisions !== null && L.collisions !== undefined) st.lastChannel = L.collisions;
+    st.channel.push({ t: m.station_s, u: L.channel_utilisation, dc });
+    if (st.channel.length > CHANNEL_KEEP) st.channel.shift();
+  }
+}
+
+function refreshTables(m) {
+  const h = st.hello;
+  $("clock").textContent = `station ${m.station_s.toFixed(2)} s · formation ${m.t_form_s.toFixed(2)} s · phase ${m.phase} (ρd ${m.rho_d} m) · update ${m.seq}`;
+  $("next-change").textContent = m.next_change
+    ? `next: ρd ${m.next_change.rho_d} m at ${m.next_change.at_s} s (in ${m.next_change.in_s.toFixed(1)} s)`
+    : "last phase";
+  const vrows = $("vehicles").tBodies[0].rows, lrows = $("link").tBodies[0].rows;
+  m.vehicles.forEach((v, i) => {
+    const r = vrows[i], l = lrows[i];
+    if (!r) return;
+    r.cells[2].textContent = v.mode ?? "–";
+    r.cells[3].textContent = v.link; r.cells[3].className = `link state-${v.link}`;
+    r.cells[4].textContent = fmt(v.shape_err_m, 2, " m");
+    r.cells[5].textContent = fmt(v.rho_err_m, 2, " m");
+    r.cells[6].textContent = fmt(v.ned_m[0], 1, " m");
+    r.cells[7].textContent = fmt(v.ned_m[1], 1, " m");
+    r.cells[8].textContent = fmt(v.U_mps, 2, " m/s");
+    l.cells[1].textContent = fmt(v.age_s, 2, " s");
+    l.cells[2].textContent = v.setpoint_latency_s === null ? "–" : fmt(v.setpoint_latency_s * 1000, 0, " ms");
+    l.cells[3].textContent = v.link; l.cells[3].className = `link state-${v.link}`;
+    l.cells[4].textContent = v.mode ?? "–";
+  });
+  const L = m.link || {};
+  $("channel-note").textContent = L.channel_utilisation === null || L.channel_utilisation === undefined
+    ? "no radio model on this link (no channel figures)"
+    : `utilisation ${(100 * L.channel_utilisation).toFixed(1)} % · collisions ${L.collisions ?? "–"}` +
+      (L.min_separation_m !== null && L.min_separation_m !== undefined ? ` · min separation ${L.min_separation_m.toFixed(2)} m` : "");
+  const al = m.alarms || [];
+  const items = al.slice(-10).reverse().map((a) => {
+    const li = document.createElement("li");
+    li.textContent = typeof a === "string" ? a : `[${a.t_s.toFixed(2)} s] ${a.who} ${a.kind}: ${a.text}`;
+    return li;
+  });
+  $("alarms").replaceChildren(...items);
+  void h;
+}
+
+function frame(now) {
+  if (st.dirty && st.msg) {
+    st.dirty = false;
+    const m = st.msg;
+    drawFormation($("plan"), st.hello, m, st.trails, st.extents.plan, "plan");
+    drawFormation($("side"), st.hello, m, st.trails, st.extents.side, "side");
+    drawGround($("ground"), st.hello, m, st.ground, st.extents.ground);
+    drawTimeline($("timeline"), st.hello, m.t_form_s);
+    drawChannel($("channel"), st.channel);
+    if (now - st.tableAt >= TABLE_EVERY_MS) { st.tableAt = now; refreshTables(m); }
+  }
+  requestAnimationFrame(frame);
+}
+
+function connect() {
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  const conn = $("connection");
+  ws.onopen = () => { conn.textContent = "live"; conn.className = "live"; };
+  ws.onmessage = (e) => {
+    const m = JSON.parse(e.data);
+    if (m.type === "hello") onHello(m); else if (m.type === "update" && st.hello) onUpdate(m);
+  };
+  ws.onclose = () => { conn.textContent = "disconnected: retrying"; conn.className = "lost"; setTimeout(connect, 1000); };
+}
+
+connect();
+requestAnimationFrame(frame);
