@@ -14,8 +14,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test,dev]'
 	touch $(STAMP)
 
-.PHONY: install run lockstep test check lint types layers wheel docs bench figures mutation
-install: $(STAMP)
+.PHONY: install browser run lockstep test check lint types layers wheel docs bench figures mutation
+install: $(STAMP) browser
+
+# The browser test of the live web view (tests/e2e/test_web_view.py) drives Debian's Chromium
+# through Playwright (a test extra); as root, install it with apt-get when it is missing. Without
+# it (not root, no package mirror) that test is skipped and says why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || [ "$$(id -u)" != 0 ] || \
+		{ apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; } || \
+		echo "make: chromium could not be installed; the browser test will be skipped"
 
 run: $(STAMP)
 	$(BIN)/gcs --speedup 2 --force --out $(OUT)
