@@ -29,6 +29,11 @@ Transports (``link.transports.open_transport``), one per distinct URL:
 
 (``firmware-model`` reads ``[[vehicle]] firmware_url``, its own end of the same link.)
 
+Mirrors (``--mirror URL``, ``gcs/mirror.py``): more transports that get a copy of every frame
+the ground accepted from the fleet, as mavlink-router shares a link; what arrives from them is
+refused and counted (an ``ALARM`` line for the first of each message name) unless
+``--mirror-allow-commands``, and then routed to the vehicle it targets like the station's own.
+
 Each turn: wait (``link.loop``) until the next guidance update, the ground's next event, or bytes;
 feed bytes to the GroundEndpoint; at each guidance update (``[guidance] rate_hz``) hand the new
 reports to the station and, once every vehicle has reported, send the setpoints; write what
@@ -50,10 +55,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from gcs.config import StationConfig
 from gcs.formation import FormationGuidance
-from gcs.ground_endpoint import GroundEndpoint, GroundParams
+from gcs.ground_endpoint import RADIO_SYSID, GroundEndpoint, GroundParams
 from gcs.shape import centroid_offset, shape_error, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
@@ -194,6 +200,7 @@ class RealtimeStation:
         clock=time.monotonic,
         wall=time.time,
         signing=None,
+        mirrors=(),
     ) -> None:
         self.config = config
         self.ports = ports
@@ -241,6 +248,10 @@ class RealtimeStation:
         self.alarm_lines: deque = deque(maxlen=ALARM_LINES_KEEP)  # {"t_s", "who", "kind", "text"}
         self.keep_messages = False  # hold the received messages for take_messages()
         self._messages: list = []
+        # read-only copies of the vehicles' traffic for other ground software (gcs/mirror.py)
+        self.mirrors = list(mirrors)
+        for m in self.mirrors:
+            self.add_reader(m.transport.fileno(), lambda now, m=m: self._read_mirror(m, now))
 
     def start_at(self, start_wall_s: float) -> None:
         """Make station time 0 the ``clock()`` time ``start_wall_s``: the bench's one epoch for
@@ -337,6 +348,8 @@ class RealtimeStation:
                 msgs = self.ground.receive(data, now, (index, t.last_source if p.demux else None))
                 if self.keep_messages and len(self._messages) < MESSAGES_KEEP:
                     self._messages.extend(msgs)
+                if self.mirrors:
+                    self._mirror_out(index, p, msgs)
                 parsed += len(data)
             if parsed >= budget or time.monotonic() >= deadline:
                 p.budget_stops += 1
@@ -344,6 +357,48 @@ class RealtimeStation:
         p.parsed_bytes += parsed
         p.last_turn_bytes = parsed
         p.max_turn_bytes = max(p.max_turn_bytes, parsed)
+
+    # -- mirrors (gcs/mirror.py) ------------------------------------------------------------------
+    def _mirror_out(self, index: int, p: Port, msgs: list) -> None:
+        """Copy to every mirror the frames of ``msgs`` that the ground accepted as the fleet's:
+        a vehicle's sysid of this port, from the address it is bound to; or the radio's status."""
+        source = (index, p.transport.last_source) if p.demux else None
+        for msg in msgs:
+            src = msg.get_srcSystem()
+            if self.by_sysid.get(src) is p:
+                if source is not None and self.ground.bound_source(src) != source:
+                    continue
+            elif not (src == RADIO_SYSID and msg.get_type() == "RADIO_STATUS"):
+                continue
+            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+                continue  # the answer to the station's command: ground software would take it for its own
+            frame = bytes(msg.get_msgbuf())
+            for m in self.mirrors:
+                m.copy(frame)
+
+    def _read_mirror(self, m, now: float) -> None:
+        """Frames from a mirror: refused and counted (an alarm line for the first of each
+        message name), or, with ``allow_commands``, routed to the vehicle they target."""
+        from gcs.mirror import target_of
+
+        before = set(m.refused)
+        items = m.take()
+        for kind in sorted(set(m.refused) - before):
+            text = f"{kind} refused: a mirror is read-only (--mirror-allow-commands forwards it)"
+            self._out(f"[{now:7.2f} s] ALARM mirror {m.url} command_refused: {text}")
+            self.alarm_lines.append(
+                {"t_s": now, "who": f"mirror {m.url}", "kind": "command_refused", "text": text}
+            )
+        if not items:
+            return
+        out: dict[int, bytearray] = {}
+        for msg, frame in items:
+            target = target_of(msg)
+            if target == 0 or target in self.by_sysid:
+                out.setdefault(target, bytearray()).extend(frame)
+        box: dict = {}
+        self._route({k: bytes(v) for k, v in out.items()}, box)
+        self._flush(box)
 
     # -- the loop ---------------------------------------------------------------------------------
     def turn(self) -> None:
@@ -357,6 +412,8 @@ class RealtimeStation:
         if now + 1e-9 >= self._next_guidance_s:
             self._guidance(now, box)
         self._flush(box)
+        for m in self.mirrors:
+            m.flush()
 
     def _guidance(self, now: float, box: dict) -> None:
         self.guidance_timing.started(now, now - self._next_guidance_s)
@@ -411,6 +468,15 @@ class RealtimeStation:
         finally:
             self.now_s = self.station_now()
             self.tlog.close()
+            for m in self.mirrors:
+                refused = ", ".join(f"{k} {n}" for k, n in sorted(m.refused.items())) or "none"
+                self._out(
+                    f"mirror {m.url}: {m.copied_frames} frames copied; received {m.received_frames} "
+                    f"({m.heartbeats} heartbeats); refused {sum(m.refused.values())} ({refused}); "
+                    f"forwarded {sum(m.forwarded.values())}"
+                )
+            if self.mirrors:
+                self.stream.flush()
         return self.record()
 
     def close(self) -> None:
@@ -418,6 +484,8 @@ class RealtimeStation:
         self.sel.close()
         for p in self.ports:
             p.transport.close()
+        for m in self.mirrors:
+            m.transport.close()
 
     # -- the terminal -------------------------------------------------------------------------------
     def _out(self, line: str) -> None:
@@ -427,6 +495,11 @@ class RealtimeStation:
         for p in self.ports:
             for name in p.names:
                 self._out(f"{name} {p.transport.endpoint}")
+        for m in self.mirrors:
+            self._out(
+                f"mirror {m.url} {m.transport.endpoint}"
+                + (" (commands forwarded)" if m.allow_commands else "")
+            )
         self.stream.flush()
 
     def _print_changes(self) -> None:
@@ -523,6 +596,8 @@ class RealtimeStation:
             ],
             "telemetry_tlog_records": self.tlog.records,
         }
+        if self.mirrors:
+            link["mirrors"] = [m.summary() for m in self.mirrors]
         return StationRecord(
             t_s=u.t_form_s,
             station_s=u.station_s,

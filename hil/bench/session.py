@@ -100,6 +100,7 @@ class BenchSession:
         overrides: list[str] = (),
         signing=None,
         web: str | None = None,
+        mirrors: list = (),
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -132,6 +133,7 @@ class BenchSession:
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
         self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
         self.web_feed = None
+        self.mirrors = list(mirrors)  # gcs.mirror.Mirror, open: the station closes them
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -207,7 +209,13 @@ class BenchSession:
                 )
                 # the station warms up (compiles) before the epoch is chosen: its first update on time
                 self.station = st = RealtimeStation(
-                    self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen), signing=self.signing
+                    self.station_cfg,
+                    ports,
+                    params,
+                    self.out_dir,
+                    stream=_Notes(screen),
+                    signing=self.signing,
+                    mirrors=self.mirrors,
                 )
                 if self.stop_requested:
                     st.stop()
@@ -234,6 +242,8 @@ class BenchSession:
                 else:
                     for p in ports:
                         p.transport.close()
+                    for m in self.mirrors:
+                        m.transport.close()
                     if listen is not None:
                         listen.close()
                 if truth is not None:

@@ -122,6 +122,22 @@ def _fly_arguments(ap: CliParser) -> None:
         "until SIGINT or SIGTERM)",
     )
     rt.add_argument(
+        "--mirror",
+        action="append",
+        default=[],
+        type=transport_url,
+        metavar="URL",
+        help="a read-only copy of every vehicle's traffic for other ground software, e.g. "
+        "udpout:127.0.0.1:14551 for QGroundControl or MAVProxy listening there (repeatable); "
+        "what arrives from it is refused and counted",
+    )
+    rt.add_argument(
+        "--mirror-allow-commands",
+        action="store_true",
+        help="forward what arrives from a --mirror to the vehicle it targets (route binding "
+        "and signing still apply)",
+    )
+    rt.add_argument(
         "--web",
         type=web_address,
         metavar="[HOST:]PORT",
@@ -255,9 +271,19 @@ def _fly(args) -> int:
         except SigningKeyError as exc:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
     if args.lockstep and (
-        args.connect or args.listen or args.duration is not None or args.speedup != 1.0 or args.web
+        args.connect
+        or args.listen
+        or args.duration is not None
+        or args.speedup != 1.0
+        or args.web
+        or args.mirror
     ):
-        raise fail(PROG, "--connect, --listen, --speedup, --duration and --web apply only without --lockstep")
+        raise fail(
+            PROG,
+            "--connect, --listen, --speedup, --duration, --web and --mirror apply only without --lockstep",
+        )
+    if args.mirror_allow_commands and not args.mirror:
+        raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
     out_dir = _out_dir(args, config)
     if args.lockstep:
         _claim_out_dir(args, out_dir)
@@ -294,6 +320,7 @@ def _bench(args, config, out_dir: Path) -> int:
         fleet_file=args.fleet,
         signing=_station_signing(config),
         web=args.web,
+        mirrors=_open_mirrors(args),
     )
     from gcs.web import WebError
 
@@ -346,6 +373,12 @@ def _realtime(args, config, out_dir: Path) -> int:
         )
         urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
         ports = open_ports(station_cfg, urls)
+        try:
+            mirrors = _open_mirrors(args)
+        except BaseException:
+            for p in ports:
+                p.transport.close()
+            raise
     except RealtimeError as exc:
         raise fail(PROG, str(exc)) from None
     except TransportError as exc:
@@ -363,7 +396,13 @@ def _realtime(args, config, out_dir: Path) -> int:
     with stop_on_signals(stop):
         try:
             station = RealtimeStation(
-                station_cfg, ports, params, out_dir, stream=sys.stdout, signing=_station_signing(config)
+                station_cfg,
+                ports,
+                params,
+                out_dir,
+                stream=sys.stdout,
+                signing=_station_signing(config),
+                mirrors=mirrors,
             )
             view = StationView(config, station.shape_targets)  # the summary, as the rows go by
             station.updates.sinks.append(view.feed_block)
@@ -380,6 +419,8 @@ def _realtime(args, config, out_dir: Path) -> int:
             else:
                 for p in ports:
                     p.transport.close()
+                for m in mirrors:
+                    m.transport.close()
         summary = summarise_station_view(config, record, view=view)
         unheard = [v.name for v in station.ground.vehicles if v.last_position_rx_s is None]
         summary["checks"] += flight_failures(config, summary, unheard)
@@ -412,6 +453,17 @@ def _realtime(args, config, out_dir: Path) -> int:
     else:
         code = ExitCode.OK
     return code
+
+
+def _open_mirrors(args) -> list:
+    """The ``--mirror`` transports (``gcs/mirror.py``), opened before anything flies."""
+    from gcs.mirror import open_mirrors
+    from link.transports import TransportError
+
+    try:
+        return open_mirrors(args.mirror, allow_commands=args.mirror_allow_commands)
+    except TransportError as exc:
+        raise fail(PROG, f"argument --mirror: {exc}") from None
 
 
 def _start_web(station, address: str, duration_s, quiet: bool):

@@ -130,3 +130,60 @@ def test_mavsdk_offboard_start_set_attitude_stop():
     finally:
         _stop(fm)
     assert mode == "HOLD"
+
+
+@pytest.mark.realtime
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def test_mavproxy_on_a_mirror_sees_every_vehicle_and_its_command_is_refused(tmp_path):
+    """``gcs --mirror udpout:...`` to MAVProxy: it detects vehicles 1, 2 and 3, and a mode change
+    typed there is refused and counted (the vehicle stays GUIDED)."""
+    import json
+    import sys
+
+    port = _free_udp_port()
+    mpx = subprocess.Popen(
+        [
+            shutil.which("mavproxy.py"),
+            f"--master=udpin:127.0.0.1:{port}",
+            "--nowait",
+            f"--state-basedir={tmp_path}",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+        env=dict(os.environ, TERM="dumb"),
+    )
+    out = tmp_path / "out"
+    bench = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli.gcs", "--mirror", f"udpout:127.0.0.1:{port}", "--duration", "25"]
+        + ["--no-figures", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+    )
+    lines = Lines(mpx)
+    bench_lines = Lines(bench)
+    try:
+        end = time.monotonic() + 90
+        want = {f"Detected vehicle {k}:1" for k in (1, 2, 3)}
+        while time.monotonic() < end and not all(any(w in x for x in lines.lines if x) for w in want):
+            time.sleep(0.2)
+        for cmd in ("vehicle 2", "mode RTL"):
+            mpx.stdin.write(cmd + "\n")
+            mpx.stdin.flush()
+            time.sleep(2.0)
+        bench.wait(timeout=120)
+    finally:
+        _stop(bench)
+        mpx.stdin.write("exit\n")
+        _stop(mpx)
+    text = lines.all()
+    assert all(w in text for w in want), text[-3000:]
+    assert "DO_SET_MODE: ACCEPTED" not in text  # the station's own ACKs are not copied
+    summary = json.loads((out / "summary.json").read_text())
+    mirror = summary["link"]["mirrors"][0]
+    assert mirror["refused"].get("COMMAND_LONG", 0) >= 1 and mirror["copied_frames"] > 1000
+    assert "command_refused: COMMAND_LONG refused" in bench_lines.all()
