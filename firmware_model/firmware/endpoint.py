@@ -26,6 +26,8 @@ What it does (field meanings and scalings are the wire contract's, ``link/wire/`
   (``mavlink/setpoint.py``: angles per ``wire.ardupilot_axes``, ``thrust`` a throttle) and
   takes its airspeed from MAV_CMD_DO_CHANGE_SPEED (``mavlink/commands.py``).
 - COMMAND_LONG / COMMAND_INT / SET_MODE -> COMMAND_ACK (``mavlink/commands.py``, its ``_COMMANDS``).
+- The mission protocol for the mission, fence and rally lists, all empty (``mavlink/mission.py``):
+  MISSION_COUNT 0, an upload of n > 0 refused NO_SPACE, as ArduPlane answers them.
 - Command-loss failsafe: in GUIDED with no valid setpoint for ``failsafe_timeout_s``
   (FS_LONG_TIMEOUT) the failsafe action (FS_LONG_ACTN) runs. 0 (default): the setpoint becomes
   wings level, the last commanded heading, AIRSPEED_CRUISE (trim unless set) and trim pitch;
@@ -53,7 +55,7 @@ owns it (``VehicleEndpoint._routes``); ``poll`` runs the services' periodic part
 order. The services are ``firmware/mavlink/`` (its ``__init__`` has the map): ``outbox.py``
 (frames out, the TDMA slot, STATUSTEXT), ``telemetry.py`` (the messages built from the vehicle's
 state), ``streams.py`` (the stream schedule), ``parameters.py`` (the PARAM_* protocol),
-``commands.py``, ``setpoint.py`` (SET_ATTITUDE_TARGET) and ``navigation.py`` (mode changes, the
+``commands.py``, ``mission.py`` (MISSION_*), ``setpoint.py`` (SET_ATTITUDE_TARGET) and ``navigation.py`` (mode changes, the
 failsafe, LOITER / RTL).
 """
 
@@ -63,6 +65,7 @@ from dataclasses import dataclass
 
 from firmware_model.firmware.loiter import LOITER_RADIUS_DEFAULT_M, LoiterTarget
 from firmware_model.firmware.mavlink.commands import Commands
+from firmware_model.firmware.mavlink.mission import MissionService
 from firmware_model.firmware.mavlink.navigation import FAILSAFE_ACTIONS, MODE_REQUESTS, Navigation
 from firmware_model.firmware.mavlink.outbox import STATUSTEXT_KEEP, Outbox
 from firmware_model.firmware.mavlink.parameters import ParameterService
@@ -153,6 +156,8 @@ ENDPOINT_COUNTERS = (
     "param_sets",  # PARAM_SET applied
     "param_sets_refused",  # PARAM_SET answered with the unchanged value (read-only, range, type)
     "param_unknown",  # PARAM_REQUEST_READ / PARAM_SET naming no parameter (or a bad index)
+    "mission_requests",  # MISSION_REQUEST_LIST / _REQUEST(_INT) / COUNT / CLEAR_ALL (mission/mission.py)
+    "mission_refused",  # of them answered with a MISSION_ACK other than ACCEPTED
 )
 
 
@@ -311,6 +316,7 @@ class VehicleEndpoint:
         self.commands = Commands(
             batch, index, self.mode, self.navigation, self.streams, self.telemetry, self.outbox, counters
         )
+        self.mission = MissionService(self.outbox, mavlink_version, counters)
         self.last_gcs_heartbeat_s: float | None = None
         # HEARTBEATs from the ground station's sysid (255): what binds a udpin runner's peer
         # (firmware_model/runner.py, link/peer_binding.py)
@@ -328,6 +334,14 @@ class VehicleEndpoint:
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: (self.parameters.on_request_list, _COMPONENT),
             mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: (self.parameters.on_request_read, _COMPONENT),
             mavlink.MAVLINK_MSG_ID_PARAM_SET: (self.parameters.on_set, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: (self.mission.on_request_list, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: (self.mission.on_request_item, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: (self.mission.on_request_item, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_COUNT: (self.mission.on_count, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: (self.mission.on_clear_all, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: (self.mission.on_item, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM: (self.mission.on_item, _COMPONENT),
+            mavlink.MAVLINK_MSG_ID_MISSION_ACK: (self.mission.on_ack, _COMPONENT),
         }
 
     # -- state ---------------------------------------------------------------------------

@@ -1,9 +1,26 @@
-"""Preflight question 4, the link budget (``link.budget.compute`` on the fleet's ``[link]`` keys)."""
+"""Preflight question 4, the link budget (``link.budget.compute`` on the fleet's ``[link]`` keys),
+and what connecting ground software costs on that channel: QGroundControl's connect sequence,
+measured through link-emu's radio model by ``tools/qgc_connect.py`` and kept in
+``qgc_connect.json`` beside this module (shown when the fleet's radio has the measured bit rate)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from hil.preflight.checks import Check
 from link import budget as bud
+
+CONNECT_RECORD = Path(__file__).with_name("qgc_connect.json")
+
+
+def connect_record(air_bps: float) -> dict | None:
+    """The measured connect figures for a channel of ``air_bps`` (None: none measured there)."""
+    try:
+        doc = json.loads(CONNECT_RECORD.read_text())
+    except (OSError, ValueError):
+        return None
+    return doc if float(doc.get("air_bps", -1)) == float(air_bps) else None
 
 
 def budget_config(fleet) -> bud.BudgetConfig:
@@ -34,6 +51,7 @@ def link_analysis(fleet) -> tuple[dict, list[Check], bud.BudgetReport]:
         "max_rate_hz": rep.max_rate_hz,
         "max_rate_design_hz": rep.max_rate_design_hz,
         "latency_s": rep.latency,
+        "ground_connect": connect_record(cfg.radio.air_bps),
     }
     checks = []
     if applies:

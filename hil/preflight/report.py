@@ -121,6 +121,19 @@ def format_report(doc: dict) -> str:
         f"{lk['utilisation_zero_overhead'] * 100:.1f} %), design limit {lk['max_utilisation'] * 100:.0f} %: "
         f"{lk['verdict']}; largest guidance rate {lk['max_rate_design_hz']:.3f} Hz at the limit"
     )
+    gc = lk.get("ground_connect")
+    if gc:
+        times = ", ".join(
+            f"{n} vehicle{'s' if n != '1' else ''} {t:.1f} s"
+            for n, t in gc["connect_s"].items()
+            if t is not None
+        )
+        late = sorted({s for steps in gc["timed_out"].values() for s in steps})
+        add(
+            f"  QGroundControl's connect over this channel: {times} from the first HEARTBEAT "
+            f"(measured through link-emu, {gc['fleet']}, tools/qgc_connect.py); steps timed out: "
+            f"{', '.join(late) or 'none'}"
+        )
     add("")
     lp = doc["loop"]
     add(f"Guidance loop (gcs/preflight.py loop_margin, {lp['min_margin_deg']:g} deg design margin)")

@@ -490,7 +490,8 @@ def test_request_message_answers_each_message_after_its_ack(design):
         assert [m.get_type() for m in got] == ["COMMAND_ACK", kind]
     for bad in (math.nan, mavlink.MAVLINK_MSG_ID_VFR_HUD, -1.0):
         ack, got = b.command(0.2, mavlink.MAV_CMD_REQUEST_MESSAGE, bad)
-        assert ack.result == mavlink.MAV_RESULT_DENIED and len(got) == 1
+        # FAILED, as ArduPilot answers a message id it does not send (GCS_Common.cpp)
+        assert ack.result == mavlink.MAV_RESULT_FAILED and len(got) == 1
     ack, got = b.command(0.2, mavlink.MAV_CMD_GET_HOME_POSITION)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and [m.get_type() for m in got] == [
         "COMMAND_ACK",
@@ -510,6 +511,7 @@ def test_autopilot_version_and_home_position_fields(design):
         assert av.capabilities == (
             mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT  # the (empty) lists of mission.py
             | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
             | mavlink2
         )

@@ -13,6 +13,7 @@ module              class                 what it holds
 ``streams.py``      ``Streams``           stream scheduling: rates, SET_MESSAGE_INTERVAL, SR0_* values
 ``parameters.py``   ``ParameterService``  PARAM_REQUEST_LIST / _READ / PARAM_SET (table: ``params.py``)
 ``commands.py``     ``Commands``          COMMAND_LONG / COMMAND_INT / SET_MODE and their COMMAND_ACKs
+``mission.py``      ``MissionService``    MISSION_*: the mission, fence and rally lists (empty)
 ``setpoint.py``     ``SetpointIntake``    SET_ATTITUDE_TARGET (``link.wire.Setpoint``), both profiles
 ``navigation.py``   ``Navigation``        mode requests, the command-loss failsafe, LOITER / RTL
 ``timing.py``                             due-time arithmetic the schedules share

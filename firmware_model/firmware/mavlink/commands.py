@@ -7,11 +7,15 @@ command                             result
 DO_SET_MODE                         the mode change (``navigation.py``): ACCEPTED or DENIED
 COMPONENT_ARM_DISARM                arm: ACCEPTED (armed already, airborne); disarm: DENIED
 SET_MESSAGE_INTERVAL                the stream's new interval (``streams.py``), or DENIED
-REQUEST_MESSAGE                     ACCEPTED and the message (``telemetry.REQUESTABLE``); DENIED;
-                                    TEMPORARILY_REJECTED for a position before the first fix
+REQUEST_MESSAGE                     ACCEPTED and the message (``telemetry.REQUESTABLE``);
+                                    TEMPORARILY_REJECTED for a position before the first fix;
+                                    FAILED for any other id, as ArduPilot answers a message it
+                                    has no id for (PROTOCOL_VERSION, COMPONENT_METADATA,
+                                    AVAILABLE_MODES: QGroundControl's connect asks for them)
 REQUEST_AUTOPILOT_CAPABILITIES      ACCEPTED and AUTOPILOT_VERSION
 GET_HOME_POSITION                   ACCEPTED and HOME_POSITION
 DO_CHANGE_SPEED                     the airspeed target, as ArduPlane (``_cmd_do_change_speed``)
+REQUEST_PROTOCOL_VERSION            UNSUPPORTED, as ArduPilot (it has no handler for it)
 anything else                       UNSUPPORTED
 =================================== =============================================================
 
@@ -119,7 +123,7 @@ class Commands:
     def _cmd_request_message(self, params: tuple, now_s: float):
         msg_id = int(params[0]) if math.isfinite(params[0]) else -1
         if msg_id not in REQUESTABLE:
-            return mavlink.MAV_RESULT_DENIED, ()
+            return mavlink.MAV_RESULT_FAILED, ()  # ArduPilot: an id it has no message for
         m = self.telemetry.message(msg_id, now_s)
         if m is None:
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, ()  # e.g. no GPS fix yet

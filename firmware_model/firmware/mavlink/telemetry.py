@@ -115,9 +115,13 @@ class Telemetry:
         return pos.encode(self.mav)
 
     def autopilot_version(self):
+        # what the vehicle serves, no more: the mission protocol with MISSION_REQUEST_INT
+        # (mission.py; no MISSION_FENCE or MISSION_RALLY, for it keeps neither list, nor
+        # MISSION_FLOAT, FTP or COMPASS_CALIBRATION, which ArduPlane also says)
         caps = (
             mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         )  # PARAM_VALUE: float cast, as ArduPilot
         if self.codec.version == 2:
