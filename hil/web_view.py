@@ -27,14 +27,16 @@ def start_web(
     hello = hello_message(station.config, duration_s=duration_s, safety_m=safety_m)
     feed = WebFeed(host, port, hello).start()
     station.keep_messages = True
-    period = 1.0 / MAX_PAGE_RATE_HZ
-    state = {"seq": 0, "next": 0.0}
+    # an update closer than 3/4 of a period to the last one sent is skipped: a 50 Hz station's
+    # jitter passes, a faster one (--speedup) is thinned to MAX_PAGE_RATE_HZ
+    min_gap_s = 0.75 / MAX_PAGE_RATE_HZ
+    state = {"seq": 0, "last": -1.0}
 
     def hook(st, step, now_s: float) -> None:
         wall = clock()
-        if wall < state["next"]:
+        if wall - state["last"] < min_gap_s:
             return
-        state["next"] = max(state["next"] + period, wall + 0.5 * period)
+        state["last"] = wall
         state["seq"] += 1
         feed.publish(update_message(st, step, now_s, state["seq"], extra() if extra is not None else None))
 

@@ -114,6 +114,7 @@ def test_page_shows_the_bench_live(tmp_path):
                 page = ctx.new_page()
                 blocked = []
                 page.on("request", lambda r: None if r.url.startswith(url) else blocked.append(r.url))
+                page.goto("about:blank")  # the browser and its renderer up: then the page is opened
                 t0 = time.monotonic()
                 page.goto(url)
                 page.wait_for_function(

@@ -207,3 +207,25 @@ def test_a_taken_port_is_one_line(station):
             WebFeed("127.0.0.1", feed.port, {}).start()
     finally:
         feed.close()
+
+
+def test_the_page_rate_passes_a_jittery_50_hz_and_thins_a_faster_station(station):
+    clock = [0.0]
+    feed = start_web(station, "127.0.0.1:0", clock=lambda: clock[0])
+    try:
+        step = _step(station, 3.0)
+        hook = station.update_hooks[0]
+        sent = []
+        feed.publish = lambda msg: sent.append(msg["seq"])
+        jitter = [0.0, 0.019, 0.0395, 0.0601, 0.0799, 0.1]  # 50 Hz, +-1 ms
+        for t in jitter:
+            clock[0] = t
+            hook(station, step, t)
+        assert sent == [1, 2, 3, 4, 5, 6]
+        sent.clear()
+        for k in range(100):  # 100 Hz (--speedup 2): every other one
+            clock[0] = 1.0 + k * 0.01
+            hook(station, step, clock[0])
+        assert len(sent) == 50
+    finally:
+        feed.close()

@@ -1,13 +1,15 @@
 // The live view: one WebSocket (/ws) from the station, a `hello` then one `update` per guidance
 // update (schema: docs/guide/web-view.md). Draws at the display's frame rate from the newest
-// update; the tables are refreshed ten times a second. window.__web holds counters for tests.
+// update, at most DRAW_EVERY_MS apart (software-rendered canvases are the page's main cost, and
+// a browser on the station's machine competes with it for the CPU); the tables are refreshed
+// ten times a second. window.__web holds counters for tests.
 import { Extent, colour, drawChannel, drawFormation, drawGround, drawTimeline } from "./views.js";
 
-const TRAIL_FORM = 250, TRAIL_GROUND = 1500, TABLE_EVERY_MS = 100, CHANNEL_EVERY_S = 0.5, CHANNEL_KEEP = 240;
+const DRAW_EVERY_MS = 40, TRAIL_FORM = 250, TRAIL_GROUND = 1500, TABLE_EVERY_MS = 100, CHANNEL_EVERY_S = 0.5, CHANNEL_KEEP = 240;
 const $ = (id) => document.getElementById(id);
 const st = {
   hello: null, msg: null, dirty: false, trails: [], ground: [], channel: [], lastChannel: null,
-  extents: { plan: new Extent(8), side: new Extent(8), ground: new Extent(30) }, tableAt: 0,
+  extents: { plan: new Extent(8), side: new Extent(8), ground: new Extent(30) }, tableAt: 0, drawAt: 0,
 };
 window.__web = { updates: 0, seq: null, latencies_ms: [], hello: null };
 
@@ -94,8 +96,8 @@ function refreshTables(m) {
 }
 
 function frame(now) {
-  if (st.dirty && st.msg) {
-    st.dirty = false;
+  if (st.dirty && st.msg && now - st.drawAt >= DRAW_EVERY_MS) {
+    st.dirty = false; st.drawAt = now;
     const m = st.msg;
     drawFormation($("plan"), st.hello, m, st.trails, st.extents.plan, "plan");
     drawFormation($("side"), st.hello, m, st.trails, st.extents.side, "side");

@@ -1,0 +1,201 @@
+"""The live web view's two targets, measured on a real bench (``gcs --web``) in headless Chromium.
+
+    python tools/bench_web.py [--duration 30] [--pairs 2] [--json]
+
+1. **Update-to-page latency** (target <= 150 ms on loopback): the page's receive time
+   (``Date.now()`` in its WebSocket handler) minus the station's ``wall_s`` stamp, taken when the
+   station built the message at its guidance update. One machine, one clock. The first 3 s after
+   the page opens are left out (its load).
+2. **The station's guidance timing with the page open** (target: p99 loop lateness within 5 %
+   of the same bench without ``--web``): ``summary.json`` link.lateness_s.p99_s of runs with and
+   without the page, alternated in ``--pairs`` pairs so that the machine's load falls on both.
+
+Each run is the default 3-vehicle bench at 50 Hz guidance for ``--duration`` seconds. Chromium
+is Debian's (``/usr/bin/chromium``), driven by Playwright's Python API, as in
+``tests/e2e/test_web_view.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.e2e.test_web_view import CHROMIUM_ARGS  # noqa: E402
+
+GCS = [sys.executable, "-m", "hil.cli.gcs"]
+
+
+def _q(values, q):
+    v = sorted(values)
+    return v[min(len(v) - 1, int(q * len(v)))] if v else None
+
+
+def _ws_client(url: str, proc) -> dict:
+    """A plain WebSocket reader in this process (no browser): the server's own cost."""
+    import asyncio
+
+    import aiohttp
+
+    async def read():
+        lat = []
+        async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
+            t_end = None
+            async for m in ws:
+                msg = json.loads(m.data)
+                if msg["type"] != "update":
+                    continue
+                now = time.time()
+                if t_end is None:
+                    t_end = time.monotonic() + 3.0  # warm-up left out, as for the page
+                    continue
+                if time.monotonic() >= t_end:
+                    lat.append((now - msg["wall_s"]) * 1e3)
+                if proc.poll() is not None or len(lat) > 1900:
+                    break
+        return lat
+
+    lat = asyncio.run(read())
+    return {
+        "page_shown_s": 0.0,
+        "page_updates_hz": float("nan"),
+        "latency_n": len(lat),
+        "latency_p50_ms": _q(lat, 0.5),
+        "latency_p95_ms": _q(lat, 0.95),
+        "latency_p99_ms": _q(lat, 0.99),
+        "latency_max_ms": max(lat) if lat else None,
+    }
+
+
+def run(duration_s: float, web: bool, out: Path, client: str = "chromium") -> dict:
+    argv = GCS + ["--duration", str(duration_s), "--no-figures", "--force", "--out", str(out)]
+    if web:
+        argv += ["--web", "127.0.0.1:0"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    page = {}
+    try:
+        if web:
+            url = None
+            for line in proc.stdout:
+                if line.startswith("web http://"):
+                    url = line.split()[1]
+                    break
+            page = _watch(url, proc) if client == "chromium" else _ws_client(url, proc)
+        proc.communicate(timeout=duration_s + 120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    summary = json.loads((out / "summary.json").read_text())
+    lateness = summary["link"]["lateness_s"]
+    return {
+        "web": web,
+        "lateness_p99_ms": lateness["p99_s"] * 1e3,
+        "lateness_p50_ms": lateness["p50_s"] * 1e3,
+        **page,
+    }
+
+
+def _watch(url: str, proc) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            profile, executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS
+        )
+        try:
+            page = ctx.new_page()
+            t0 = time.monotonic()
+            page.goto(url)
+            page.wait_for_function(
+                "() => document.querySelectorAll('#vehicles tbody tr').length > 0", timeout=60_000
+            )
+            shown_s = time.monotonic() - t0
+            time.sleep(3.0)
+            page.evaluate(
+                "() => { window.__web.latencies_ms = []; window.__web.updates0 = window.__web.updates; }"
+            )
+            t1 = time.monotonic()
+            while proc.poll() is None:
+                got = page.evaluate(
+                    "() => [window.__web.latencies_ms.length, window.__web.updates - window.__web.updates0]"
+                )
+                if got[0] > 1900:
+                    break
+                time.sleep(0.5)
+            lat, n = page.evaluate(
+                "() => [window.__web.latencies_ms, window.__web.updates - window.__web.updates0]"
+            )
+            rate = n / max(1e-9, time.monotonic() - t1)
+        finally:
+            ctx.close()
+    return {
+        "page_shown_s": shown_s,
+        "page_updates_hz": rate,
+        "latency_n": len(lat),
+        "latency_p50_ms": _q(lat, 0.5),
+        "latency_p95_ms": _q(lat, 0.95),
+        "latency_p99_ms": _q(lat, 0.99),
+        "latency_max_ms": max(lat) if lat else None,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--pairs", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--client",
+        choices=("chromium", "ws"),
+        default="chromium",
+        help="what watches: the page in headless Chromium, or a plain WebSocket reader (the server's cost alone)",
+    )
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp:
+        for k in range(args.pairs):
+            for web in (False, True) if k % 2 == 0 else (True, False):
+                rows.append(run(args.duration, web, Path(tmp) / f"run{len(rows)}", args.client))
+    without = [r["lateness_p99_ms"] for r in rows if not r["web"]]
+    with_ = [r["lateness_p99_ms"] for r in rows if r["web"]]
+    doc = {
+        "runs": rows,
+        "lateness_p99_ms_without": statistics.median(without),
+        "lateness_p99_ms_with": statistics.median(with_),
+        "lateness_ratio": statistics.median(with_) / statistics.median(without),
+        "latency_p95_ms": statistics.median(r["latency_p95_ms"] for r in rows if r["web"]),
+        "latency_p50_ms": statistics.median(r["latency_p50_ms"] for r in rows if r["web"]),
+    }
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        for r in rows:
+            extra = (
+                f"; page shown {r['page_shown_s']:.2f} s, {r['page_updates_hz']:.1f} updates/s, latency "
+                f"p50 {r['latency_p50_ms']:.1f} p95 {r['latency_p95_ms']:.1f} p99 {r['latency_p99_ms']:.1f} "
+                f"max {r['latency_max_ms']:.1f} ms (n {r['latency_n']})"
+                if r["web"]
+                else ""
+            )
+            print(
+                f"{'with page   ' if r['web'] else 'without web '} loop lateness p99 {r['lateness_p99_ms']:.2f} ms{extra}"
+            )
+        print(
+            f"p99 lateness: without {doc['lateness_p99_ms_without']:.2f} ms, with the page "
+            f"{doc['lateness_p99_ms_with']:.2f} ms (ratio {doc['lateness_ratio']:.3f}); update-to-page latency "
+            f"p50 {doc['latency_p50_ms']:.1f} ms, p95 {doc['latency_p95_ms']:.1f} ms"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
