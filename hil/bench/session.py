@@ -100,6 +100,8 @@ class BenchSession:
         fleet_file: str | None = None,
         overrides: list[str] = (),
         signing=None,
+        web: str | None = None,
+        mirrors: list = (),
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -130,6 +132,9 @@ class BenchSession:
         self.dead_child: str | None = None
         self.radio_child = None  # link-emu, for radio fleets
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
+        self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
+        self.web_feed = None
+        self.mirrors = list(mirrors)  # gcs.mirror.Mirror, open: the station closes them
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -205,11 +210,19 @@ class BenchSession:
                 )
                 # the station warms up (compiles) before the epoch is chosen: its first update on time
                 self.station = st = RealtimeStation(
-                    self.station_cfg, ports, params, self.out_dir, stream=_Notes(screen), signing=self.signing
+                    self.station_cfg,
+                    ports,
+                    params,
+                    self.out_dir,
+                    stream=_Notes(screen),
+                    signing=self.signing,
+                    mirrors=self.mirrors,
                 )
                 if self.stop_requested:
                     st.stop()
                 attach_views(self, st, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
+                if self.web is not None:
+                    self._start_web(st, monitor)
                 t0 = time.monotonic() + START_LEAD_S
                 fm.send(f"start {t0!r}")
                 if (
@@ -223,11 +236,15 @@ class BenchSession:
             except ChildError as exc:
                 self.dead_child = str(exc)
             finally:
+                if self.web_feed is not None:
+                    self.web_feed.close()
                 if self.station is not None:
                     self.station.close()
                 else:
                     for p in ports:
                         p.transport.close()
+                    for m in self.mirrors:
+                        m.transport.close()
                     if listen is not None:
                         listen.close()
                 if truth is not None:
@@ -262,6 +279,20 @@ class BenchSession:
             if not self.quiet:
                 final_note(self, summary, code)
         return code
+
+    def _start_web(self, st, monitor: SeparationMonitor) -> None:
+        """The live view (``hil/web_view.py``) with the bench's figures; its URL is a note."""
+        from hil.bench.view import web_extras
+        from hil.web_view import start_web
+
+        self.web_feed = start_web(
+            st,
+            self.web,
+            duration_s=self.duration_s,
+            extra=lambda: web_extras(self, monitor),
+            safety_m=self.safety_m,
+        )
+        self.screen.note(f"web {self.web_feed.url}")
 
     def _truth_vouch(self, source) -> bool:
         """Only a socket of the firmware-model process this bench started may send the truth."""

@@ -38,6 +38,7 @@ from hil.cli.common import (
     seed,
     stop_on_signals,
     transport_url,
+    web_address,
     with_default_subcommand,
 )
 from hil.exit_codes import ExitCode
@@ -120,6 +121,30 @@ def _fly_arguments(ap: CliParser) -> None:
         help="stop after S simulated (station) seconds; the wall time is S / --speedup "
         "(default: the fleet's duration_s when the bench starts the vehicles, else "
         "until SIGINT or SIGTERM)",
+    )
+    rt.add_argument(
+        "--mirror",
+        action="append",
+        default=[],
+        type=transport_url,
+        metavar="URL",
+        help="a read-only copy of every vehicle's traffic for other ground software, e.g. "
+        "udpout:127.0.0.1:14551 for QGroundControl or MAVProxy listening there (repeatable); "
+        "what arrives from it is refused and counted",
+    )
+    rt.add_argument(
+        "--mirror-allow-commands",
+        action="store_true",
+        help="forward what arrives from a --mirror to the vehicle it targets (route binding "
+        "and signing still apply)",
+    )
+    rt.add_argument(
+        "--web",
+        type=web_address,
+        metavar="[HOST:]PORT",
+        help="serve the live view (the formation, the ground track, the link, the vehicles) "
+        "and its WebSocket feed on HOST:PORT, loopback unless HOST is given (PORT 0: any; the "
+        "address is printed); docs/guide/web-view.md",
     )
     rt.add_argument(
         "--transport",
@@ -265,8 +290,20 @@ def _fly(args) -> int:
             config = with_signing_key_file(config, args.signing_key)
         except SigningKeyError as exc:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
-    if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
-        raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
+    if args.lockstep and (
+        args.connect
+        or args.listen
+        or args.duration is not None
+        or args.speedup != 1.0
+        or args.web
+        or args.mirror
+    ):
+        raise fail(
+            PROG,
+            "--connect, --listen, --speedup, --duration, --web and --mirror apply only without --lockstep",
+        )
+    if args.mirror_allow_commands and not args.mirror:
+        raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
     out_dir = _out_dir(args, config)
     if args.lockstep:
         _claim_out_dir(args, out_dir)
@@ -302,9 +339,16 @@ def _bench(args, config, out_dir: Path) -> int:
         quiet=args.quiet or args.json,
         fleet_file=args.fleet,
         signing=_station_signing(config),
+        web=args.web,
+        mirrors=_open_mirrors(args),
     )
+    from gcs.web import WebError
+
     with stop_on_signals(session.stop):
-        code = session.run()
+        try:
+            code = session.run()
+        except WebError as exc:
+            raise fail(PROG, str(exc)) from None
     if args.json and getattr(session, "summary", None) is not None:
         print(json.dumps(session.summary, indent=2))
     return code
@@ -349,11 +393,17 @@ def _realtime(args, config, out_dir: Path) -> int:
         )
         urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
         ports = open_ports(station_cfg, urls)
+        try:
+            mirrors = _open_mirrors(args)
+        except BaseException:
+            for p in ports:
+                p.transport.close()
+            raise
     except RealtimeError as exc:
         raise fail(PROG, str(exc)) from None
     except TransportError as exc:
         raise fail(PROG, f"argument --connect/--listen: {exc}") from None
-    station = None
+    station = feed = None
     stop_requested = []
 
     def stop() -> None:
@@ -366,19 +416,31 @@ def _realtime(args, config, out_dir: Path) -> int:
     with stop_on_signals(stop):
         try:
             station = RealtimeStation(
-                station_cfg, ports, params, out_dir, stream=sys.stdout, signing=_station_signing(config)
+                station_cfg,
+                ports,
+                params,
+                out_dir,
+                stream=sys.stdout,
+                signing=_station_signing(config),
+                mirrors=mirrors,
             )
             view = StationView(config, station.shape_targets)  # the summary, as the rows go by
             station.updates.sinks.append(view.feed_block)
+            if args.web is not None:
+                feed = _start_web(station, args.web, args.duration, args.quiet)
             if stop_requested:
                 station.stop()
             record = station.run()
         finally:
+            if feed is not None:
+                feed.close()
             if station is not None:
                 station.close()
             else:
                 for p in ports:
                     p.transport.close()
+                for m in mirrors:
+                    m.transport.close()
         summary = summarise_station_view(config, record, view=view)
         unheard = [v.name for v in station.ground.vehicles if v.last_position_rx_s is None]
         summary["checks"] += flight_failures(config, summary, unheard)
@@ -411,6 +473,31 @@ def _realtime(args, config, out_dir: Path) -> int:
     else:
         code = ExitCode.OK
     return code
+
+
+def _open_mirrors(args) -> list:
+    """The ``--mirror`` transports (``gcs/mirror.py``), opened before anything flies."""
+    from gcs.mirror import open_mirrors
+    from link.transports import TransportError
+
+    try:
+        return open_mirrors(args.mirror, allow_commands=args.mirror_allow_commands)
+    except TransportError as exc:
+        raise fail(PROG, f"argument --mirror: {exc}") from None
+
+
+def _start_web(station, address: str, duration_s, quiet: bool):
+    """The live view on ``address`` (``hil/web_view.py``); its URL is printed."""
+    from gcs.web import WebError
+    from hil.web_view import start_web
+
+    try:
+        feed = start_web(station, address, duration_s=duration_s)
+    except WebError as exc:
+        raise fail(PROG, str(exc)) from None
+    if not quiet:
+        print(f"web {feed.url}", flush=True)
+    return feed
 
 
 def _station_signing(config):
