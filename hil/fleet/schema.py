@@ -282,14 +282,17 @@ def _check_sysid(sysid: int) -> int:
 def check_transport_url(url: str) -> str:
     """``url`` if it follows ``link.transports.URL_GRAMMAR`` (nothing is opened); else TransportError.
 
-    The scheme, and for UDP the options and ``HOST:PORT``, are checked here; a device or a busy
+    The scheme, and for UDP and TCP the options and ``HOST:PORT``, are checked here; a device or a busy
     port can only be found out by opening it.
     """
     scheme, rest, options = parse_url(url)
     if scheme not in SCHEMES:
         raise TransportError(f"unknown transport scheme {scheme!r} in {url!r}; {URL_GRAMMAR}")
-    if scheme in ("udpin", "udpout"):
+    if scheme in ("udpin", "udpout", "tcpin"):
         check_options(url, options, ())
+        parse_host_port(url, rest)
+    elif scheme == "tcp":
+        check_options(url, options, ("timeout",))
         parse_host_port(url, rest)
     return url
 

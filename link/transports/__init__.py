@@ -9,6 +9,10 @@ URL grammar (``open_transport`` restates it in every error)::
     udpout:HOST:PORT             UDP client: sends to HOST:PORT, receives the replies
     udpin:HOST:PORT              UDP server: binds HOST:PORT (PORT 0 = ephemeral); replies go
                                  to the last peer that sent a datagram
+    tcp:HOST:PORT[?timeout=S]    TCP client: connects to HOST:PORT (retrying for S seconds,
+                                 default 10), reconnects if the server drops it
+    tcpin:HOST:PORT              TCP server: listens on HOST:PORT (PORT 0 = ephemeral) and
+                                 serves one peer at a time
     serial:DEVICE[?baud=N][&rtscts=0|1]
                                  a pyserial device (baud default 57600, rtscts default 0)
     pty:[?link=PATH]             a new pseudo-terminal pair; ``endpoint`` is the slave device
@@ -42,13 +46,15 @@ __all__ = [
 
 URL_GRAMMAR = (
     "transport URLs are: 'udpout:HOST:PORT' | 'udpin:HOST:PORT' (PORT 0 = ephemeral) | "
-    "'serial:DEVICE[?baud=N][&rtscts=0|1]' | 'pty:[?link=PATH]'"
+    "'tcp:HOST:PORT[?timeout=S]' | 'tcpin:HOST:PORT' | 'serial:DEVICE[?baud=N][&rtscts=0|1]' | 'pty:[?link=PATH]'"
 )
 
 # scheme -> "module:class", imported on first use (pyserial's protocol_handler_packages idea).
 SCHEMES: dict[str, str] = {
     "udpout": "link.transports.udp:UdpOutTransport",
     "udpin": "link.transports.udp:UdpInTransport",
+    "tcp": "link.transports.tcp:TcpClientTransport",
+    "tcpin": "link.transports.tcp:TcpServerTransport",
     "serial": "link.transports.serial_port:SerialTransport",
     "pty": "link.transports.pty:PtyTransport",
 }

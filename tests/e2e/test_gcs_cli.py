@@ -79,7 +79,7 @@ def test_bad_fleet_file_is_one_line_and_exit_2(tmp_path, content, needle):
             ["--duration", "nan"],
             "argument --duration: must be a finite number within 0.001..86400; got 'nan'",
         ),
-        (["--listen", "tcp:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcp'"),
+        (["--listen", "tcpx:127.0.0.1:5"], "argument --listen: unknown transport scheme 'tcpx'"),
         (["--connect", "A"], "argument --connect: expected NAME=URL"),
         (["launch"], "gcs: error: unrecognized arguments: launch"),
     ],

@@ -391,7 +391,7 @@ def test_help_explains_every_option():
         (["--vehicles", "0"], "argument --vehicles: must be an integer within 1..200; got '0'"),
         (["--param", "nope=1"], "unknown radio parameter 'nope'"),
         (["--endpoint", "Z=pty:"], "argument --endpoint: Z=pty:: NAME must be one of gcs, A, B, C"),
-        (["--endpoint", "A=tcp:1.2.3.4:5"], "unknown transport scheme 'tcp'"),
+        (["--endpoint", "A=tcpx:1.2.3.4:5"], "unknown transport scheme 'tcpx'"),
         (["--channel", "40"], "argument --channel: must be an integer within 0..39"),
         (["--fleet", "/nonexistent.toml"], "link-emu: /nonexistent.toml: cannot read"),
         (

@@ -335,8 +335,8 @@ def test_gcs_url_and_firmware_url(paper):
     assert (a.gcs_url, a.firmware_url) == ("udpout:10.0.0.7:14550", None)
     assert (b.gcs_url, b.firmware_url) == (None, "udpin:127.0.0.1:14602")
     assert (c.gcs_url, c.firmware_url) == (None, None)
-    data["vehicle"][2].update(gcs_url="tcp:1.2.3.4:5")
-    with pytest.raises(FleetError, match=r"\[\[vehicle\]\] #3 gcs_url: unknown transport scheme 'tcp'"):
+    data["vehicle"][2].update(gcs_url="tcpx:1.2.3.4:5")
+    with pytest.raises(FleetError, match=r"\[\[vehicle\]\] #3 gcs_url: unknown transport scheme 'tcpx'"):
         parse_fleet(data, "f.toml")
 
 
@@ -667,3 +667,16 @@ def test_out_of_range_values_are_refused_naming_the_range(paper, edit, key, prob
 def test_every_example_fleet_is_within_the_ranges(repo_root):
     for path in sorted((repo_root / "examples").glob("*.toml")):
         load_fleet(path)
+
+
+def test_tcp_urls_are_checked_like_udp(paper):
+    """An ArduPilot SITL's TCP port is a valid gcs_url; a bad option or address is a fleet error."""
+    data = copy.deepcopy(paper)
+    data["vehicle"][0].update(gcs_url="tcp:127.0.0.1:5760?timeout=5")
+    assert parse_fleet(data, "f.toml").vehicles[0].gcs_url == "tcp:127.0.0.1:5760?timeout=5"
+    data["vehicle"][0].update(gcs_url="tcp:127.0.0.1:5760?retries=2")
+    with pytest.raises(FleetError, match=r"gcs_url: unknown option 'retries'"):
+        parse_fleet(data, "f.toml")
+    data["vehicle"][0].update(gcs_url="tcp:127.0.0.1")
+    with pytest.raises(FleetError, match=r"gcs_url: expected HOST:PORT"):
+        parse_fleet(data, "f.toml")

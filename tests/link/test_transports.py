@@ -30,7 +30,13 @@ def _pty_pair():
     return master, slave
 
 
-PAIRS = {"udp": _udp_pair, "pty": _pty_pair}
+def _tcp_pair():
+    server = open_transport("tcpin:127.0.0.1:0")
+    client = open_transport(server.endpoint + "?timeout=2")
+    return server, client
+
+
+PAIRS = {"udp": _udp_pair, "pty": _pty_pair, "tcp": _tcp_pair}
 
 
 @pytest.fixture(params=sorted(PAIRS))
@@ -39,6 +45,9 @@ def pair(request):
     if request.param == "udp":
         far.write(b"hello")  # the server learns its peer from the first datagram
         assert near.read(1.0) == b"hello"
+    if request.param == "tcp":
+        near.read(1.0)  # the server accepts its peer when the listening socket is readable
+        assert near.connected and far.connected
     yield near, far
     near.close()
     far.close()
@@ -197,7 +206,10 @@ def test_serial_far_end_closing_is_counted_not_raised():
 @pytest.mark.parametrize(
     "url, words",
     [
-        ("tcp:127.0.0.1:5760", "unknown transport scheme 'tcp'"),
+        ("tcpx:127.0.0.1:5760", "unknown transport scheme 'tcpx'"),
+        ("tcp:127.0.0.1:0", "not 0"),
+        ("tcp:127.0.0.1:5760?retries=3", "unknown option 'retries'"),
+        ("tcp:127.0.0.1:5760?timeout=soon", "timeout='soon'"),
         ("nonsense", "no scheme"),
         ("udpin:127.0.0.1:0?mode=fast", "unknown option 'mode'"),
         ("udpout:127.0.0.1", "expected HOST:PORT"),
@@ -225,3 +237,84 @@ def test_bad_urls_raise_and_restate_grammar(url, words):
 def test_slash_slash_form_is_accepted():
     with open_transport("udpin://127.0.0.1:0") as t:
         assert t.endpoint.startswith("udp:127.0.0.1:")
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_tcp_client_fails_plainly_when_nobody_listens():
+    port = _free_tcp_port()
+    with pytest.raises(TransportError, match="cannot connect"):
+        open_transport(f"tcp:127.0.0.1:{port}?timeout=0.3")
+
+
+def test_tcp_client_waits_for_a_server_that_starts_late():
+    """A SITL process listens a moment after it starts: opening retries until it does."""
+    import threading
+
+    port = _free_tcp_port()
+    opened = {}
+    timer = threading.Timer(0.4, lambda: opened.update(s=open_transport(f"tcpin:127.0.0.1:{port}")))
+    timer.start()
+    with open_transport(f"tcp:127.0.0.1:{port}?timeout=5") as client:
+        timer.join()
+        server = opened["s"]
+        server.read(1.0)
+        client.write(b"late")
+        assert _read_exactly(server, 4) == b"late"
+        server.close()
+
+
+def test_tcp_client_reconnects_on_a_stable_fileno():
+    """The server drops the client and comes back: the client's descriptor (registered once in
+    the station's selector) stays the same, is quiet meanwhile, and carries the new connection."""
+    server = open_transport("tcpin:127.0.0.1:0")
+    client = open_transport(server.endpoint)
+    server.read(1.0)
+    fd = client.fileno()
+    server.close()  # listener and connection gone
+    assert client.read(1.0) == b""  # the orderly close is read as end of stream
+    assert not client.connected and client.stats.notes["peer_closed"] == 1
+    with selectors.DefaultSelector() as sel:
+        sel.register(fd, selectors.EVENT_READ)
+        assert sel.select(0.1) == []  # parked on the idle pipe: no busy loop
+    host, port = client.remote
+    server2 = open_transport(f"tcpin:{host}:{port}")
+    import link.transports.tcp as tcp
+
+    client._next_attempt = 0.0  # skip the once-a-second pacing
+    client.write(b"first")  # starts the reconnect; on loopback it may complete at once
+    for _ in range(50):
+        server2.read(0.05)
+        client.write(b"")
+        client._before_write()
+        if client.connected and server2.connected:
+            break
+    assert client.connected and client.fileno() == fd and client.stats.notes["reconnects"] >= 1
+    client.write(b"again")
+    got = _read_exactly(server2, 5)
+    assert got in (b"again", b"firstagain") or _read_exactly(server2, 5) == b"again"
+    server2.write(b"back")
+    assert _read_exactly(client, 4) == b"back"
+    assert tcp.RECONNECT_INTERVAL_S > 0
+    client.close()
+    server2.close()
+
+
+def test_tcpin_serves_the_next_peer_after_the_first_leaves():
+    with open_transport("tcpin:127.0.0.1:0") as server:
+        with open_transport(server.endpoint) as a:
+            server.read(1.0)
+            a.write(b"a")
+            assert _read_exactly(server, 1) == b"a"
+        assert server.read(1.0) == b""  # a's close
+        assert not server.connected
+        with open_transport(server.endpoint) as b:
+            server.read(1.0)
+            server.write(b"to b")
+            assert _read_exactly(b, 4) == b"to b"
