@@ -51,7 +51,7 @@ class VehicleParams:
     # (DO_CHANGE_SPEED), and a throttle in SET_ATTITUDE_TARGET is flown as a throttle.
     command_profiles: tuple[str, ...] = ()
     # "ardupilot": a forced throttle lapses this long after the setpoint that carried it
-    # (ArduPlane GUIDED_TIMEOUT, ModeGuided::update); the airspeed target flies again
+    # (ArduPlane's fixed 3 s, ModeGuided::update); the airspeed target flies again
     guided_timeout_s: float = GUIDED_TIMEOUT_S
     # GPS dropouts (the fleet's [[fault]] gps_dropout): (vehicle index, start s, end s); in a
     # window the vehicle's GPS gives no new fix, so it reports none (its latest fix is held)

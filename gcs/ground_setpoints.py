@@ -5,7 +5,8 @@ command profile (``link/wire/``, "Command profiles"; ``StationVehicle.command_pr
   ``type_mask`` = body rates ignored (7, as MAVSDK), ``q`` from (phi, theta, psi) by
   ``wire.euler_to_quaternion``, ``thrust`` = ``wire.airspeed_to_thrust(U)`` (Eq. 4's U);
 - profile "ardupilot" (:func:`ardupilot_setpoint`): ``type_mask`` = ``wire.TYPEMASK_ARDUPILOT``
-  (body rates and throttle ignored: ArduPlane flies roll and pitch, TECS the throttle),
+  (body rates and throttle ignored: ArduPlane flies roll and pitch, TECS the throttle), yaw 0
+  (ArduPlane reads the yaw as its rudder: 0 is neutral),
   ``thrust`` 0, and, in the same write, COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED
   (``wire.change_speed_params(U)``) when ``gcs/speed_command.py`` says it is due (U moved by
   more than ``[guidance] speed_deadband_mps``, or the last is unacknowledged; at most once per
@@ -39,8 +40,14 @@ def paper_setpoint(
 
 
 def ardupilot_setpoint(mav, sysid: int, now_s: float, phi_rad: float, theta_rad: float, psi_rad: float):
-    """Profile "ardupilot": roll and pitch (throttle ignored; the airspeed goes by DO_CHANGE_SPEED)."""
-    q = wire.euler_to_quaternion(phi_rad, theta_rad, psi_rad)
+    """Profile "ardupilot": roll and pitch (throttle ignored; the airspeed goes by DO_CHANGE_SPEED).
+
+    The yaw is sent as 0 whatever ``psi_rad`` is: ArduPlane's GUIDED takes the quaternion's yaw
+    as its rudder demand (``Plane::calc_nav_yaw_coordinated``, ``link.wire`` "Command
+    profiles"), and no mask bit turns that off, so 0 is the neutral rudder. ``psi_rad`` is kept
+    in the signature so both profiles are called alike."""
+    del psi_rad
+    q = wire.euler_to_quaternion(phi_rad, theta_rad, 0.0)
     return wire.Setpoint(now_s, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q).encode(mav)
 
 

@@ -104,19 +104,25 @@ Each vehicle has one (the fleet file's ``command_profile``, per ``[[vehicle]]``,
     100`` (percent). Each axis is stamped with its own time (``last_forced_rpy_ms.x/y/z``,
     ``last_forced_throttle_ms``). :func:`ardupilot_axes` is that decision.
   * ``ArduPlane/mode_guided.cpp`` ``ModeGuided::update``: a forced roll younger than
-    ``GUIDED_TIMEOUT`` (default 3 s, ``ArduPlane/Parameters.cpp`` ParametersG2; hard-coded 3000 ms
-    in older releases, ``Plane::calc_nav_roll``) becomes ``nav_roll_cd``, clamped to
+    3 s (a fixed 3000 ms in ArduPlane 4.6 and 4.7-dev: there is no GUIDED_TIMEOUT parameter;
+    measured on 4.6.2 SITL, wings left level 3.08 s after the last setpoint) becomes
+    ``nav_roll_cd``, clamped to
     +-``roll_limit_cd``; a forced pitch becomes ``nav_pitch_cd`` within the pitch limits; a
     forced throttle is output directly (only when ``THR_CRUISE`` > 1), else TECS
-    (``calc_throttle``) flies the airspeed target. The forced *yaw* is stored and read by no
-    fixed-wing controller: heading follows from the bank (coordinated turn).
+    (``calc_throttle``) flies the airspeed target. The forced *yaw* is **the rudder**:
+    ``ArduPlane/Attitude.cpp`` ``Plane::calc_nav_yaw_coordinated`` outputs
+    ``forced_rpy_cd.z`` (the quaternion's yaw in centidegrees) as the rudder demand for 3 s,
+    in place of the yaw damper. Its selection bit cannot turn it off while the attitude bit is
+    clear (``mask & 0b10000100`` is then true), so the neutral rudder is a quaternion whose
+    yaw is 0: :func:`gcs.ground_setpoints.ardupilot_setpoint` sends roll and pitch with yaw 0
+    (a heading there held full rudder: a plane so commanded skidded 103 deg in 8 s).
   * ``GCS_MAVLINK_Plane::handle_command_DO_CHANGE_SPEED`` and ``Plane::do_change_speed``
     (``ArduPlane/commands_logic.cpp``): refused (MAV_RESULT_FAILED) outside GUIDED / AUTO;
     speed type 0 sets the airspeed target (``new_airspeed_cm``) when within ARSPD_FBW_MIN..MAX
     (-2: back to the default), announcing "Set airspeed N m/s" in a STATUSTEXT; a throttle
     param3 in 0 < % <= 100 sets THR_CRUISE.
 
-  So under "ardupilot" the ground sends roll and pitch in ``q`` (the heading too, unflown),
+  So under "ardupilot" the ground sends roll and pitch in ``q`` (yaw 0: neutral rudder),
   THROTTLE_IGNORE set (:data:`TYPEMASK_ARDUPILOT`), and the airspeed with DO_CHANGE_SPEED
   (``gcs/ground_endpoint.py``: when it moved by more than a deadband, at most once per
   interval). A sender that clears THROTTLE_IGNORE flies a throttle fraction 0..1

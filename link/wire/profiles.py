@@ -22,7 +22,9 @@ from link.wire.identity import (
 
 # -- command profiles (module docstring, "Command profiles") -----------------------------------
 COMMAND_PROFILES = ("paper", "ardupilot")
-GUIDED_TIMEOUT_S = 3.0  # confirmed: ArduPlane GUIDED_TIMEOUT default (ParametersG2, Parameters.cpp)
+# confirmed: the fixed 3000 ms of ModeGuided::update and calc_nav_yaw_coordinated (ArduPlane 4.6,
+# 4.7-dev; no GUIDED_TIMEOUT parameter exists there)
+GUIDED_TIMEOUT_S = 3.0
 #: the "ardupilot" profile's SET_ATTITUDE_TARGET mask: body rates and throttle ignored (7 | 64);
 #: ArduPlane then takes roll, pitch and yaw from q (attitude bit clear) and keeps TECS on throttle
 TYPEMASK_ARDUPILOT = TYPEMASK_BODY_RATES_IGNORE | TYPEMASK_THROTTLE_IGNORE
@@ -37,7 +39,7 @@ class ArdupilotAxes:
 
     roll: bool
     pitch: bool
-    yaw: bool  # stored by ArduPlane, flown by no fixed-wing controller
+    yaw: bool  # ArduPlane's rudder demand (calc_nav_yaw_coordinated): the yaw in centidegrees
     throttle: bool
 
 
