@@ -45,6 +45,9 @@ class VehicleFacts:
     bank_max_deg: float  # the coordinated-turn bank limit
     roll_rate_max_dps: float  # the bank's rate limit
     heading_gain_per_s: float  # heading error -> turn rate gain of the vehicle's own heading loop
+    # the speed it is told (SET_ATTITUDE_TARGET thrust, DO_CHANGE_SPEED) is an airspeed: over
+    # the ground it flies that times the ratio the station estimates (ArduPlane: True)
+    speed_is_airspeed: bool = True
 
 
 @dataclass(frozen=True)

@@ -96,6 +96,10 @@ class FormationGuidance:
             trim = max(f.airspeed_trim_mps for f in config.facts)
             lo, hi = max(g.U_min_mps, self.model.U_min_mps), min(g.U_max_mps, self.model.U_max_mps)
             half = min(trim - lo, hi - trim)
+            if not half > 0.0:  # the fleet file refuses this first (hil/fleet/build.py speed_band)
+                raise ValueError(
+                    f"the speed band is empty: {lo:g}..{hi:g} m/s around the cruise airspeed {trim:g} m/s"
+                )
             self.U_band = (trim - half, trim + half)
             self.dU_max = self.model.decel_mps2 * self.hold_s
         self._centre0 = np.asarray(config.centre0_m, dtype=float)

@@ -32,6 +32,7 @@ from firmware_model.description import describe_vehicle
 from firmware_model.firmware.endpoint import EndpointParams
 from firmware_model.vehicle_params import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
+from hil.fleet.schema import GPS_CLASSES
 from link.budget import slot_times
 from link.signing import (
     LinkSigning,
@@ -179,9 +180,29 @@ def centre_at(fleet: FleetConfig, t_s: float) -> npt.NDArray[np.float64]:
 
 
 def vehicle_facts(fleet: FleetConfig) -> tuple[VehicleFacts, ...]:
-    """What each vehicle publishes about itself (every vehicle of a fleet is the same airframe)."""
-    facts = VehicleFacts(**describe_vehicle(vehicle_params(fleet)))
-    return tuple(facts for _ in fleet.vehicles)
+    """What each vehicle publishes about itself: the emulated Savanna's (its airframe and
+    sensor tables), over which each ``[[vehicle]] airframe`` table's facts are laid (span,
+    airspeed range and cruise, bank limit, GPS class, whether speed is airspeed)."""
+    base = describe_vehicle(vehicle_params(fleet))
+    out = []
+    for v in fleet.vehicles:
+        facts = dict(base)
+        af = v.airframe_facts
+        for key, name in (
+            ("wingspan_m", "wingspan_m"),
+            ("airspeed_min_mps", "airspeed_min_mps"),
+            ("airspeed_cruise_mps", "airspeed_trim_mps"),
+            ("airspeed_max_mps", "airspeed_max_mps"),
+            ("bank_max_deg", "bank_max_deg"),
+            ("speed_is_airspeed", "speed_is_airspeed"),
+        ):
+            if key in af:
+                facts[name] = af[key]
+        gps = GPS_CLASSES.get(af.get("gps", "eb-85a"))
+        if gps is not None:
+            facts["gps_accuracy_m"], facts["gps_relative_m"] = gps
+        out.append(VehicleFacts(**facts))
+    return tuple(out)
 
 
 def station_config(fleet: FleetConfig) -> StationConfig:

@@ -25,6 +25,7 @@ from gcs.potential import Pattern
 from hil.fleet.config import FaultSpec, FleetConfig, LinkSettings, VehicleSpec
 from hil.fleet.errors import Fail, KeyPath
 from hil.fleet.schema import (
+    AUTOPILOTS,
     BUDGET_KEYS,
     DEFAULT_AVIONICS,
     DEFAULT_CENTRE_M,
@@ -121,6 +122,8 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
     loop_rate = vdef.loop_rate_hz if vdef.loop_rate_hz is not None else DEFAULT_LOOP_RATE_HZ
     avionics = vdef.avionics or DEFAULT_AVIONICS
     profile = vdef.command_profile or wire.COMMAND_PROFILES[0]
+    autopilot = vdef.autopilot or AUTOPILOTS[0]
+    airframe0 = {} if vdef.airframe is None else vdef.airframe.model_dump(exclude_none=True)
     vehicles: list[VehicleSpec] = []
     sysids: set[int] = set()
     for k, v in enumerate(doc.vehicle):
@@ -134,6 +137,12 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
         if sysid > wire.SYSID_MAX:  # a default past the range: too many vehicles without sysids
             raise Fail((*where, "sysid"), f"the default (its index + 1) is past {wire.SYSID_MAX}; give one")
         key_file = v.signing_key_file
+        airframe = dict(airframe0)
+        if v.airframe is not None:
+            airframe.update(v.airframe.model_dump(exclude_none=True))
+        _check_airframe(
+            airframe, (*where, "airframe") if v.airframe is not None else ("vehicles", "airframe")
+        )
         spec = VehicleSpec(
             name=v.name,
             sysid=sysid,
@@ -148,7 +157,14 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
             if key_file is None
             else _signing_key(key_file, base_dir, (*where, "signing_key_file")),
             signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
+            autopilot=v.autopilot or autopilot,
+            airframe=tuple(sorted(airframe.items())),
         )
+        if spec.autopilot != "emulated" and spec.gcs_url is not None:
+            raise Fail(
+                (*where, "gcs_url"),
+                f"autopilot {spec.autopilot!r} is started by the bench, which sets its URL",
+            )
         first = vehicles[0] if vehicles else spec
         if (spec.loop_rate_hz, spec.avionics) != (first.loop_rate_hz, first.avionics):
             key = "loop_rate_hz" if spec.loop_rate_hz != first.loop_rate_hz else "avionics"
@@ -159,6 +175,82 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
             )
         vehicles.append(spec)
     return vehicles
+
+
+def airspeed_limits(airframe: dict) -> tuple[float, float, float]:
+    """(min, cruise, max) airspeed of a vehicle's airframe facts; the emulated Savanna's where
+    the fleet file gives none (``link.wire`` AIRSPEED_MIN/TRIM/MAX_MPS)."""
+    return (
+        float(airframe.get("airspeed_min_mps", wire.AIRSPEED_MIN_MPS)),
+        float(airframe.get("airspeed_cruise_mps", wire.AIRSPEED_TRIM_MPS)),
+        float(airframe.get("airspeed_max_mps", wire.AIRSPEED_MAX_MPS)),
+    )
+
+
+def _check_airframe(airframe: dict, where: KeyPath) -> None:
+    lo, cruise, hi = airspeed_limits(airframe)
+    if not lo < cruise < hi:
+        raise Fail(
+            where,
+            "airspeed_min_mps < airspeed_cruise_mps < airspeed_max_mps must hold "
+            f"(given or the emulated airframe's); got {lo:g} / {cruise:g} / {hi:g} m/s",
+        )
+
+
+def speed_band(guidance: GuidanceParams, vehicles) -> tuple[float, float, float]:
+    """(lo, cruise, hi): the airspeeds every vehicle may be commanded, [guidance] U_min/U_max_mps
+    within each vehicle's airframe range, and the fastest cruise (the link law's centre)."""
+    limits = [airspeed_limits(v.airframe_facts) for v in vehicles]
+    lo = max([guidance.U_min_mps] + [a for a, _, _ in limits])
+    hi = min([guidance.U_max_mps] + [c for _, _, c in limits])
+    return lo, max(b for _, b, _ in limits), hi
+
+
+def _guidance_for(g, guidance: GuidanceParams, vehicles) -> GuidanceParams:
+    """[guidance] U_min/U_max_mps default to the vehicles' common airspeed range when any vehicle
+    states its airframe (else the emulated Savanna's, GuidanceParams' own defaults)."""
+    if not any(v.airframe for v in vehicles):
+        return guidance
+    limits = [airspeed_limits(v.airframe_facts) for v in vehicles]
+    changes = {}
+    if g is None or g.U_min_mps is None:
+        changes["U_min_mps"] = max(a for a, _, _ in limits)
+    if g is None or g.U_max_mps is None:
+        changes["U_max_mps"] = min(c for _, _, c in limits)
+    return dataclasses.replace(guidance, **changes) if changes else guidance
+
+
+def _check_speed_band(g, guidance: GuidanceParams, vehicles, pattern_speeds) -> None:
+    """An empty or inverted band is the fleet file's error, never a silent clip: the station
+    would otherwise command one end of it to every vehicle without a word."""
+    lo, cruise, hi = speed_band(guidance, vehicles)
+    given_key = g is not None and (g.U_min_mps is not None or g.U_max_mps is not None)
+    where = ("guidance", "U_min_mps") if given_key else ("vehicle", 0, "airframe")
+    if not any(v.airframe for v in vehicles) and not given_key:
+        where = ("guidance",)
+    ranges = "; ".join(
+        f"{v.name} {a:g}..{c:g}"
+        for v, (a, _, c) in zip(vehicles, (airspeed_limits(v.airframe_facts) for v in vehicles))
+    )
+    if not lo < hi:
+        raise Fail(
+            where,
+            f"the speed band is empty: [guidance] U_min_mps..U_max_mps {guidance.U_min_mps:g}..{guidance.U_max_mps:g} "
+            f"within the vehicles' airspeed ranges ({ranges} m/s) leaves {lo:g}..{hi:g} m/s",
+        )
+    if not lo < cruise < hi and guidance.law == "link":
+        raise Fail(
+            ("guidance", "law"),
+            f'law "link" centres its band on the cruise airspeed {cruise:g} m/s, outside the '
+            f"speed band {lo:g}..{hi:g} m/s",
+        )
+    for k, u in pattern_speeds:
+        if not lo <= u <= hi:
+            raise Fail(
+                k,
+                f"the formation speed {u:g} m/s is outside the speed band {lo:g}..{hi:g} m/s "
+                f"([guidance] U_min/U_max_mps within the vehicles' airspeed ranges: {ranges} m/s)",
+            )
 
 
 def _link(doc_link, guidance_rate_hz: float, n_vehicles: int) -> LinkSettings:
@@ -277,6 +369,13 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
     guidance = core(GuidanceParams, given(g, GUIDANCE_KEYS), ("guidance",))
 
     vehicles = _vehicles(doc, phases[0].pattern.course_deg, base_dir)
+    guidance = _guidance_for(g, guidance, vehicles)
+    if any(v.airframe for v in vehicles) or (
+        g is not None and (g.U_min_mps is not None or g.U_max_mps is not None)
+    ):
+        speeds = [(("formation", "speed_mps"), phases[0].pattern.speed_mps)]
+        speeds += [(("schedule", k, "speed_mps"), ph.pattern.speed_mps) for k, ph in enumerate(phases[1:])]
+        _check_speed_band(g, guidance, vehicles, speeds)
     wind = None if doc.wind is None else core(WindParams, _tuples(given(doc.wind, WIND_KEYS)), ("wind",))
     gps = core(GpsParams, given(doc.gps, GPS_KEYS), ("gps",))
     link = _link(doc.link, rate, len(vehicles))

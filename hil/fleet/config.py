@@ -32,6 +32,14 @@ class VehicleSpec:
     # its own MAVLink 2 signing key ([[vehicle]] signing_key_file), or None: the fleet's, if any
     signing_key: bytes | None = field(default=None, repr=False)
     signing_key_file: Path | None = None
+    autopilot: str = "emulated"  # hil.fleet.schema.AUTOPILOTS
+    # the [[vehicle]] airframe facts given (over [vehicles] airframe), key -> value; the rest are
+    # the emulated Savanna's (hil.compose.vehicle_facts)
+    airframe: tuple[tuple[str, object], ...] = ()
+
+    @property
+    def airframe_facts(self) -> dict:
+        return dict(self.airframe)
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,17 @@ from link.transports.udp import parse_host_port
 DEFAULT_FLEET = "paper-ideal.toml"
 POSITION_SOURCES = ("truth", "gps")
 LINK_MODES = ("direct", "mavlink", "radio")
+# [[vehicle]] autopilot: what flies the vehicle. "emulated": the bench's firmware-model (or, with
+# gcs_url, whatever is at that URL); "arduplane-sitl": an ArduPlane SITL process the bench
+# starts (hil/bench/sitl.py; the binary from --sitl PATH or ARDUPLANE_SITL).
+AUTOPILOTS = ("emulated", "arduplane-sitl")
+# [[vehicle]] airframe.gps: receiver classes as (stated accuracy m, the part two receivers of the
+# class do not share m) for the safety distance and the plausibility gate.
+GPS_CLASSES: dict[str, tuple[float, float] | None] = {
+    "eb-85a": None,  # the emulated receiver: its numbers come from the [gps] model
+    "ublox-m8": (2.5, 1.0),  # 2.5 m CEP (datasheet); 1.0 m between two (assumed)
+    "sitl": (0.3, 0.05),  # ArduPilot SITL's simulated GPS: no noise by default (assumed margin)
+}
 TOPOLOGIES = ("star", "mesh")
 ARRAY_TABLES = ("schedule", "vehicle", "fault")
 FAULT_KINDS = ("radio_outage", "gps_dropout")
@@ -99,6 +110,12 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),
+    # [[vehicle]] airframe = { ... } (gcs.config.VehicleFacts)
+    ("airframe", "wingspan_m"): (0.05, 50.0, "m", "the wing span"),
+    ("airframe", "airspeed_min_mps"): (0.0, 100.0, "m/s", "the lowest airspeed it flies"),
+    ("airframe", "airspeed_cruise_mps"): (0.0, 100.0, "m/s", "its cruise airspeed"),
+    ("airframe", "airspeed_max_mps"): (0.0, 100.0, "m/s", "the highest airspeed it flies"),
+    ("airframe", "bank_max_deg"): (1.0, 89.0, "deg", "its bank limit"),
     # [wind] (firmware_model.world.wind.WindParams)
     ("wind", "steady_ned_mps"): (-50.0, 50.0, "m/s", "the steady wind, each element"),
     ("wind", "altitude_m"): (0.0, 20_000.0, "m", "the altitude of the gust model"),
@@ -367,7 +384,21 @@ Guidance = create_model(
 )
 
 
+class Airframe(_Table):
+    """A vehicle's published facts where they are not the emulated Savanna's (VehicleFacts)."""
+
+    wingspan_m: _ranged("airframe", "wingspan_m") | None = None
+    airspeed_min_mps: _ranged("airframe", "airspeed_min_mps") | None = None
+    airspeed_cruise_mps: _ranged("airframe", "airspeed_cruise_mps") | None = None
+    airspeed_max_mps: _ranged("airframe", "airspeed_max_mps") | None = None
+    bank_max_deg: _ranged("airframe", "bank_max_deg") | None = None
+    gps: Literal[tuple(GPS_CLASSES)] | None = None
+    speed_is_airspeed: bool | None = None  # the speed it is told is an airspeed (ArduPlane: yes)
+
+
 class VehicleDefaults(_Table):
+    airframe: Airframe | None = None
+    autopilot: Literal[AUTOPILOTS] | None = None
     loop_rate_hz: LoopRate | None = None
     avionics: Avionics | None = None
     command_profile: CommandProfile | None = None
@@ -389,6 +420,8 @@ class Vehicle(_Table):
     gcs_url: Url | None = None
     firmware_url: Url | None = None
     signing_key_file: Str | None = None
+    autopilot: Literal[AUTOPILOTS] | None = None
+    airframe: Airframe | None = None
 
 
 Wind = create_model("Wind", __base__=_Table, **_core_fields(WindParams, "wind"))
@@ -443,7 +476,9 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
     ("schedule",): tuple(Schedule.model_fields),
     ("guidance",): tuple(Guidance.model_fields),
     ("vehicles",): tuple(VehicleDefaults.model_fields),
+    ("vehicles", "airframe"): tuple(Airframe.model_fields),
     ("vehicle",): tuple(Vehicle.model_fields),
+    ("vehicle", "airframe"): tuple(Airframe.model_fields),
     ("wind",): tuple(Wind.model_fields),
     ("gps",): tuple(Gps.model_fields),
     ("link",): tuple(Link.model_fields),

@@ -45,7 +45,7 @@ VARIANTS = {
     "no vehicles": PAPER.split("[[vehicle]]")[0],
     "vehicle as a table": PAPER.split("[[vehicle]]")[0] + '[vehicle]\nname = "A"\n',
     "old connect key": _swap('name = "B"\n', 'name = "B"\nconnect = "udpin:127.0.0.1:0"\n'),
-    "bad gcs_url": _swap('name = "B"\n', 'name = "B"\ngcs_url = "tcp:127.0.0.1:5760"\n'),
+    "bad gcs_url": _swap('name = "B"\n', 'name = "B"\ngcs_url = "tcpx:127.0.0.1:5760"\n'),
     "bad firmware_url": _swap('name = "B"\n', 'name = "B"\nfirmware_url = "udpin:127.0.0.1:port"\n'),
     "bad link key": PAPER + "\n[link]\nairbps = 4800\n",
     "bad link value": PAPER + "\n[link]\nber = 0.7\n",
