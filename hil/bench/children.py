@@ -28,7 +28,9 @@ class ChildError(RuntimeError):
 class Child:
     """One spawned process with line queues on its stdout and stderr."""
 
-    def __init__(self, name: str, argv: list[str], env: dict | None = None, stdin: bool = False) -> None:
+    def __init__(
+        self, name: str, argv: list[str], env: dict | None = None, stdin: bool = False, cwd: str | None = None
+    ) -> None:
         self.name = name
         self.argv = argv
         self.proc = subprocess.Popen(
@@ -40,6 +42,7 @@ class Child:
             bufsize=1,
             start_new_session=True,
             env=env,
+            cwd=cwd,
         )
         self.stdout: queue.Queue[str | None] = queue.Queue()
         self.stderr_tail: deque[str] = deque(maxlen=TAIL_LINES)
@@ -138,9 +141,9 @@ class Children:
     def __init__(self) -> None:
         self.all: list[Child] = []
 
-    def start(self, name: str, argv: list[str], stdin: bool = False) -> Child:
+    def start(self, name: str, argv: list[str], stdin: bool = False, cwd: str | None = None) -> Child:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        child = Child(name, argv, env=env, stdin=stdin)
+        child = Child(name, argv, env=env, stdin=stdin, cwd=cwd)
         self.all.append(child)
         return child
 

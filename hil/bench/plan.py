@@ -1,7 +1,9 @@
 """What a fleet file asks the bench to start, and how the pieces connect.
 
 A vehicle with a URL (``[[vehicle]] gcs_url`` or ``gcs --connect NAME=URL``) is connected, not
-spawned: a real airframe, or an emulator someone else started. Every other vehicle is flown by
+spawned: a real airframe, or an emulator someone else started. A vehicle with ``autopilot =
+"arduplane-sitl"`` is one ArduPlane SITL process the bench starts (``sitl.py``), reached over
+its TCP SERIAL0 as a connected vehicle is (never through the radio model). Every other vehicle is flown by
 one ``firmware-model`` process for the whole fleet (one process: the vehicles share its clock
 and the GPS model's fleet-common error, as in lockstep). When ``[link] mode = "radio"``, the
 spawned vehicles talk to the station through one ``link-emu`` (the MU-2-429 model), else
@@ -32,6 +34,7 @@ class BenchPlan:
     connected: dict[str, str]  # vehicle name -> URL, connected as given
     radio: bool  # a link-emu between the station and the spawned vehicles
     transport: str  # "udp" | "pty"
+    sitl: tuple[str, ...] = ()  # vehicle names flown by ArduPlane SITL processes the bench starts
 
     @property
     def spawns(self) -> bool:
@@ -42,14 +45,18 @@ def plan(config, connect: dict[str, str], transport: str) -> BenchPlan:
     """The bench for ``config`` (a ``hil.fleet.FleetConfig``) and ``--connect``."""
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {TRANSPORTS}; got {transport!r}")
-    connected, spawned = {}, []
+    connected, spawned, sitl = {}, [], []
     for v in config.vehicles:
         url = connect.get(v.name) or v.gcs_url
-        if url:
+        if v.autopilot == "arduplane-sitl" and not url:
+            sitl.append(v.name)
+        elif url:
             connected[v.name] = url
         else:
             spawned.append(v.name)
-    return BenchPlan(tuple(spawned), connected, config.link.mode == "radio" and bool(spawned), transport)
+    return BenchPlan(
+        tuple(spawned), connected, config.link.mode == "radio" and bool(spawned), transport, tuple(sitl)
+    )
 
 
 def station_url(endpoint: str) -> str:

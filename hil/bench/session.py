@@ -99,6 +99,8 @@ class BenchSession:
         fleet_file: str | None = None,
         overrides: list[str] = (),
         signing=None,
+        sitl_path: str | None = None,
+        takeoff: bool = False,
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -115,6 +117,13 @@ class BenchSession:
         self.fleet_file = fleet_file or fleet_path(config)
         self.overrides = list(overrides)
         self.signing = signing  # the station's link.signing.LinkSigning (the fleet's key), or None
+        self.sitl_path = sitl_path  # gcs --sitl (else $ARDUPLANE_SITL), for arduplane-sitl vehicles
+        self.takeoff = takeoff  # gcs --takeoff: the bring-up may arm and take off (never by default)
+        self.engagement = None  # the SITL fleet's engagement (centre NED, station time), once engaged
+        if self.plan.sitl and self.plan.radio:
+            raise BenchError(
+                "SITL vehicles through the radio model are not supported yet: use [link] mode mavlink"
+            )
         self.station_cfg = station_config(config)
         self.schedule = report_schedule(config, radio=self.plan.radio)
         facts = self.station_cfg.facts
@@ -168,6 +177,7 @@ class BenchSession:
             self.alarms = AlarmLog(screen.note)
             tmp = Path(tmpdir)
             try:
+                sitl_ports = self._bring_up_sitl(kids, tmp) if self.plan.sitl else []
                 truth = open_transport("udpin:127.0.0.1:0")
                 truth_url = station_url(truth.endpoint)
                 station_urls = dict(self.plan.connected)
@@ -184,8 +194,10 @@ class BenchSession:
                 else:
                     for n in self.plan.spawned:
                         vehicle_urls[n] = "pty:"
-                fm, printed = start_vehicles(self, kids, vehicle_urls, truth_url)
-                self._fm_pid = fm.proc.pid
+                fm, printed = None, {}
+                if self.plan.spawned:
+                    fm, printed = start_vehicles(self, kids, vehicle_urls, truth_url)
+                    self._fm_pid = fm.proc.pid
                 if not self.plan.radio and self.transport == "pty":
                     for n in self.plan.spawned:
                         station_urls[n] = station_url(printed[n])
@@ -193,7 +205,8 @@ class BenchSession:
                     ports = ports_with(self.station_cfg, station_urls, listen)
                 else:
                     ports = open_ports(self.station_cfg, station_urls)
-                all_spawned = not self.plan.connected
+                ports += sitl_ports
+                all_spawned = not self.plan.connected and not self.plan.sitl
                 params = RealtimeParams(
                     speedup=self.speedup,
                     duration_s=self.duration_s,
@@ -210,7 +223,8 @@ class BenchSession:
                     st.stop()
                 attach_views(self, st, monitor, all_truth=len(spawned_idx) == len(cfg.vehicles))
                 t0 = time.monotonic() + START_LEAD_S
-                fm.send(f"start {t0!r}")
+                if fm is not None:
+                    fm.send(f"start {t0!r}")
                 if (
                     self.radio_child is not None
                 ):  # the radio on the same epoch: its fault windows are fleet time
@@ -220,6 +234,8 @@ class BenchSession:
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
             except ChildError as exc:
+                self.dead_child = str(exc)
+            except BenchError as exc:
                 self.dead_child = str(exc)
             finally:
                 if self.station is not None:
@@ -236,7 +252,7 @@ class BenchSession:
             if record is None:
                 screen.note(f"gcs: the bench could not start: {self.dead_child}")
                 return ExitCode.CHILD_DIED
-            summary = bench_summary(cfg, record, monitor, self.views)
+            summary = bench_summary(self.config, record, monitor, self.views)
             bench_facts(self, summary, record, monitor, codes)
             self.alarms.finish(record.station_run_s)
             summary["alarms"] = self.alarms.summary()
@@ -261,6 +277,64 @@ class BenchSession:
             if not self.quiet:
                 final_note(self, summary, code)
         return code
+
+    def _bring_up_sitl(self, kids: Children, tmp: Path) -> list:
+        """Start the fleet's SITL processes, open their TCP links and bring them to the
+        formation's start (``hil/bench/sitl.py``, ``gcs/bringup.py``); the station's
+        formation then starts at the engagement, centred on the vehicles' centroid."""
+        import dataclasses
+
+        from gcs.bringup import BringupParams
+        from gcs.realtime_station import Port
+        from hil.bench import sitl
+        from hil.compose import station_config
+        from link.transports import TransportError, open_transport
+
+        cfg = self.config
+        binary = sitl.sitl_binary(self.sitl_path)
+        names = list(self.plan.sitl)
+        takeoff_alt = -cfg.centre0_m[2]  # the formation's height above the origin
+        vehicles = sitl.start_sitl(kids, binary, cfg, names, tmp, takeoff_alt)
+        transports = {}
+        try:
+            for v in vehicles:
+                transports[v.name] = open_transport(v.url)
+        except TransportError as exc:
+            for t in transports.values():
+                t.close()
+            raise BenchError(f"SITL: {exc}") from None
+        ports = [Port(v.url, transports[v.name], [v.name], [v.sysid]) for v in vehicles]
+        params = BringupParams(
+            takeoff=self.takeoff,
+            guidance_rate_hz=cfg.guidance_rate_hz,
+            simstate=True,
+            takeoff_alt_m=takeoff_alt,
+        )
+        holds = sitl.hold_points(cfg, names, takeoff_alt) if self.takeoff else None
+        try:
+            bring = sitl.run_bringup(
+                transports,
+                vehicles,
+                params,
+                holds,
+                kids,
+                note=self.screen.note,
+                stop=lambda: self.stop_requested,
+            )
+        except BenchError:
+            for p in ports:
+                p.transport.close()
+            raise
+        centre = sitl.engagement_centre_ned(bring, cfg.origin_lla)
+        self.engagement = {"centre_m": centre, "states": [v.history for v in bring.vehicles.values()]}
+        self.screen.note(
+            "engaged: formation time 0 now, centre N {:.1f} E {:.1f} D {:.1f} m (the vehicles' centroid)".format(
+                *centre
+            )
+        )
+        self.config = dataclasses.replace(cfg, centre0_m=centre)
+        self.station_cfg = station_config(self.config)
+        return ports
 
     def _truth_vouch(self, source) -> bool:
         """Only a socket of the firmware-model process this bench started may send the truth."""

@@ -121,6 +121,19 @@ def _fly_arguments(ap: CliParser) -> None:
         "until SIGINT or SIGTERM)",
     )
     rt.add_argument(
+        "--sitl",
+        metavar="PATH",
+        default=None,
+        help='the ArduPlane SITL binary for the fleet\'s autopilot = "arduplane-sitl" vehicles '
+        "(default: $ARDUPLANE_SITL)",
+    )
+    rt.add_argument(
+        "--takeoff",
+        action="store_true",
+        help="let the bring-up arm and take off the SITL or real vehicles and fly them to their "
+        "hold points (never by default: without it the station engages vehicles already loitering)",
+    )
+    rt.add_argument(
         "--transport",
         choices=("udp", "pty"),
         default="udp",
@@ -247,6 +260,14 @@ def _fly(args) -> int:
             raise fail(PROG, f"argument --signing-key: {exc}") from None
     if args.lockstep and (args.connect or args.listen or args.duration is not None or args.speedup != 1.0):
         raise fail(PROG, "--connect, --listen, --speedup and --duration apply only without --lockstep")
+    if not args.lockstep and any(v.autopilot == "arduplane-sitl" for v in config.vehicles):
+        from hil.bench.sitl import sitl_binary
+        from hil.bench.spawn import BenchError
+
+        try:
+            sitl_binary(args.sitl)
+        except BenchError as exc:
+            raise fail(PROG, f"argument --sitl: {exc}") from None
     out_dir = _out_dir(args, config)
     if args.lockstep:
         _claim_out_dir(args, out_dir)
@@ -282,6 +303,8 @@ def _bench(args, config, out_dir: Path) -> int:
         quiet=args.quiet or args.json,
         fleet_file=args.fleet,
         signing=_station_signing(config),
+        sitl_path=args.sitl,
+        takeoff=args.takeoff,
     )
     with stop_on_signals(session.stop):
         code = session.run()

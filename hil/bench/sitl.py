@@ -1,0 +1,237 @@
+"""ArduPlane SITL vehicles for the bench: ``[[vehicle]] autopilot = "arduplane-sitl"``.
+
+Each such vehicle is one ArduPlane SITL process the bench starts and stops (``children.py``:
+its process group is ended however the run ends), with
+
+- its own scratch directory (the process's working directory: eeprom.bin, logs/, the
+  parameter file below), inside the bench's temporary directory;
+- its own instance number ``-I N``, hence its own ports: SERIAL0 on TCP ``5760 + 10 N`` (the
+  station's link, ``tcp:127.0.0.1:PORT``), and the simulator's ``5501 + 10 N`` and up; the first
+  ``N`` whose ports are all free is taken;
+- its own sysid: ``SYSID_THISMAV`` in a parameter file laid over the plane model's defaults
+  (``--defaults @ROMFS/models/plane.parm,FILE``), with ``TKOFF_ALT`` for the bring-up;
+- its own home (``--home LAT,LON,ALT,HDG``): the fleet origin moved by the vehicle's
+  ``position_m`` north and east, on the ground, facing its ``heading_deg``.
+
+The binary is ``gcs --sitl PATH`` or the ``ARDUPLANE_SITL`` environment variable: the bench
+never builds ArduPilot (its source is public; build it yourself: README, "ArduPlane SITL").
+Then ``run_bringup`` brings the fleet to the formation's start (``gcs.bringup``) over the
+same TCP transports the station then flies it through, and returns the engagement.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil.bench.spawn import BenchError
+
+SITL_ENV = "ARDUPLANE_SITL"
+SERIAL0_BASE_PORT = 5760  # SITL's SERIAL0 (tcp:0): 5760 + 10 x instance
+SIM_BASE_PORT = 5501  # the simulator's own ports: 5501 + 10 x instance and up
+INSTANCE_MAX = 60
+DEFAULTS_ROMFS = "@ROMFS/models/plane.parm"  # the default plane model's parameters, in the binary
+BRINGUP_TIMEOUT_S = 300.0  # assumed: GPS + EKF (~30 s) + takeoff and climb (~60 s) + the hold
+
+
+@dataclass(frozen=True)
+class SitlVehicle:
+    name: str
+    sysid: int
+    instance: int
+    home_lla: tuple[float, float, float]
+    heading_deg: float
+    scratch: Path
+
+    @property
+    def port(self) -> int:
+        return SERIAL0_BASE_PORT + 10 * self.instance
+
+    @property
+    def url(self) -> str:
+        # the SITL waits for this connection before it boots; it listens within a second
+        return f"tcp:127.0.0.1:{self.port}?timeout=30"
+
+
+def sitl_binary(path: str | None) -> Path:
+    """The SITL binary: ``path`` (``--sitl``), else ``$ARDUPLANE_SITL``; BenchError if neither
+    names an executable file."""
+    given = path or os.environ.get(SITL_ENV)
+    if not given:
+        raise BenchError(
+            'the fleet has autopilot = "arduplane-sitl" vehicles: give the ArduPlane SITL binary '
+            f"with --sitl PATH or {SITL_ENV}=PATH (build/sitl/bin/arduplane of an ArduPilot build)"
+        )
+    p = Path(given)
+    if not p.is_file() or not os.access(p, os.X_OK):
+        raise BenchError(f"ArduPlane SITL binary {given}: not an executable file")
+    return p
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instances(count: int, start: int = 0) -> list[int]:
+    """``count`` instance numbers whose SERIAL0 and simulator ports are free."""
+    out = []
+    for i in range(start, INSTANCE_MAX):
+        ports = [SERIAL0_BASE_PORT + 10 * i + k for k in range(4)] + [
+            SIM_BASE_PORT + 10 * i + k for k in range(3)
+        ]
+        if all(_port_free(p) for p in ports):
+            out.append(i)
+            if len(out) == count:
+                return out
+    raise BenchError(f"no {count} free SITL instances (ports {SERIAL0_BASE_PORT}+10 N) below {INSTANCE_MAX}")
+
+
+def home_of(fleet, spec) -> tuple[float, float, float]:
+    """The vehicle's home: the origin moved by its position_m north and east, on the ground."""
+    from link.wire.units import ned_to_geodetic
+
+    n, e, _ = spec.offset_m
+    return ned_to_geodetic((n, e, 0.0), fleet.origin_lla)
+
+
+def param_file_text(sysid: int, takeoff_alt_m: float) -> str:
+    return "\n".join(
+        [
+            f"SYSID_THISMAV {sysid}",
+            f"TKOFF_ALT {takeoff_alt_m:g}",
+            "",
+        ]
+    )
+
+
+def sitl_argv(binary: Path, v: SitlVehicle, param_file: Path) -> list[str]:
+    lat, lon, alt = v.home_lla
+    return [
+        str(binary),
+        "--model",
+        "plane",
+        "--speedup",
+        "1",
+        "-I",
+        str(v.instance),
+        "--home",
+        f"{lat:.8f},{lon:.8f},{alt:.2f},{v.heading_deg % 360.0:.1f}",
+        "--defaults",
+        f"{DEFAULTS_ROMFS},{param_file}",
+    ]
+
+
+def start_sitl(
+    kids, binary: Path, fleet, names: list[str], tmp: Path, takeoff_alt_m: float
+) -> list[SitlVehicle]:
+    """Start one SITL process per named vehicle (module docstring); returns them in order."""
+    specs = [v for v in fleet.vehicles if v.name in names]
+    instances = free_instances(len(specs))
+    out = []
+    for spec, inst in zip(specs, instances):
+        scratch = tmp / f"sitl-{spec.name}"
+        scratch.mkdir()
+        pf = scratch / "bench.parm"
+        pf.write_text(param_file_text(spec.sysid, takeoff_alt_m))
+        v = SitlVehicle(spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch)
+        kids.start(f"sitl-{spec.name}", sitl_argv(binary, v, pf), cwd=str(scratch))
+        out.append(v)
+    return out
+
+
+def hold_points(fleet, names: list[str], alt_agl_m: float) -> dict[str, tuple[float, float, float]]:
+    """Each vehicle's hold point: above its home (its start offset from the fleet file) at the
+    takeoff altitude plus its own ``position_m`` down offset (so holds may be stacked)."""
+    from link.wire.units import ned_to_geodetic
+
+    out = {}
+    for spec in fleet.vehicles:
+        if spec.name in names:
+            n, e, d = spec.offset_m
+            lat, lon, _ = ned_to_geodetic((n, e, 0.0), fleet.origin_lla)
+            out[spec.name] = (lat, lon, fleet.origin_lla[2] + alt_agl_m - d)
+    return out
+
+
+def run_bringup(
+    transports: dict[str, object],
+    vehicles: list[SitlVehicle],
+    params,
+    holds: dict[str, tuple[float, float, float]] | None,
+    kids,
+    note=print,
+    timeout_s: float = BRINGUP_TIMEOUT_S,
+    stop=lambda: False,
+):
+    """Drive ``gcs.bringup`` over the open transports until every vehicle is READY.
+
+    Returns the :class:`gcs.bringup.Bringup` (its ``engagement()`` is where they are). Raises
+    BenchError on the timeout or when a SITL process dies."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from gcs.bringup import Bringup, VehicleBringup
+
+    class _Sink:
+        def write(self, data):  # pymavlink's file: unused, the caller writes the bytes
+            return len(data)
+
+    mav = mavlink.MAVLink(_Sink(), srcSystem=255, srcComponent=190)
+    parsers = {v.name: mavlink.MAVLink(None, srcSystem=255, srcComponent=190) for v in vehicles}
+    for p in parsers.values():
+        p.robust_parsing = True
+    bring = Bringup(
+        [VehicleBringup(v.name, v.sysid, None if holds is None else holds[v.name]) for v in vehicles],
+        params,
+        mav,
+    )
+    by_sysid = {v.sysid: v.name for v in vehicles}
+    t0 = time.monotonic()
+    last = {}
+    heartbeat = mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    next_hb = 0.0
+    while not bring.ready:
+        now = time.monotonic() - t0
+        if now > timeout_s:
+            raise BenchError(f"bring-up: not ready after {timeout_s:g} s: {bring.states()}")
+        if stop():
+            raise BenchError("bring-up: stopped")
+        dead = kids.dead()
+        if dead is not None:
+            raise BenchError(f"bring-up: {dead.died()}")
+        for name, t in transports.items():
+            data = t.read(0.02)
+            if not data:
+                continue
+            for msg in parsers[name].parse_buffer(data) or []:
+                if msg.get_type() != "BAD_DATA":
+                    bring.on_message(msg, now)
+        if now >= next_hb:
+            next_hb = now + 1.0
+            for t in transports.values():
+                t.write(heartbeat.pack(mav))
+        for sysid, msgs in bring.commands(now).items():
+            t = transports[by_sysid[sysid]]
+            for m in msgs:
+                t.write(m.pack(mav))
+        states = bring.states()
+        if states != last:
+            note("bring-up: " + ", ".join(f"{k} {s}" for k, s in states.items()) + f" ({now:.0f} s)")
+            last = states
+    return bring
+
+
+def engagement_centre_ned(bring, origin_lla) -> tuple[float, float, float]:
+    """The formation's centre at the engagement: the vehicles' centroid, NED from the origin."""
+    from link.wire.units import geodetic_to_ned
+
+    pts = [geodetic_to_ned(*lla, origin_lla) for lla in bring.engagement()]
+    n = len(pts)
+    return tuple(sum(p[k] for p in pts) / n for k in range(3))
