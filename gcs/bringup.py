@@ -5,7 +5,7 @@ Per vehicle, the states and what moves it on (every wait is re-asked every ``ret
     HEARD      waiting for the autopilot's HEARTBEAT (sysid, compid 1)
       | heartbeat     -> ask the streams (SET_MESSAGE_INTERVAL): GLOBAL_POSITION_INT at the
       v                  guidance rate, GPS_RAW_INT, EKF_STATUS_REPORT and SYS_STATUS at 1 Hz,
-    NAV                  SIMSTATE at the guidance rate when asked (the SITL truth channel)
+    NAV                  SIM_STATE at the guidance rate when asked (the SITL truth channel)
       | GPS fix >= 3D, EKF attitude + horizontal velocity + absolute position (horizontal and
       | vertical) flags, pre-arm checks healthy (SYS_STATUS), a GLOBAL_POSITION_INT seen
       v
@@ -67,7 +67,9 @@ class State(enum.Enum):
 class BringupParams:
     takeoff: bool = False  # arm and take off (--takeoff); never by default
     guidance_rate_hz: float = 10.0  # GLOBAL_POSITION_INT (and SIMSTATE) rate asked for
-    simstate: bool = False  # ask for SIMSTATE (SITL's true position) too
+    # ask for SIM_STATE too: SITL's true state (position, altitude, velocity, attitude); its
+    # SIMSTATE has no altitude, so the 3-D truth is SIM_STATE's
+    simstate: bool = False
     takeoff_alt_m: float = 60.0  # TKOFF_ALT the SITL is given (above home)
     alt_tolerance_m: float = 8.0  # assumed: TECS settles within this of its target
     hold_radius_m: float = 150.0  # assumed: the loiter circle (WP_LOITER_RAD 60 m) and its approach
@@ -215,7 +217,7 @@ class Bringup:
                 self._interval(v, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
             ]
             if p.simstate:
-                msgs.append(self._interval(v, mavlink.MAVLINK_MSG_ID_SIMSTATE, p.guidance_rate_hz))
+                msgs.append(self._interval(v, mavlink.MAVLINK_MSG_ID_SIM_STATE, p.guidance_rate_hz))
             return msgs
         if s is State.TAKEOFF_MODE:
             return [self._mode(v, PLANE_MODE_TAKEOFF)]

@@ -31,6 +31,7 @@ and the station estimates each offset as it does without the bench.
 
 from __future__ import annotations
 
+import math
 import sys
 import tempfile
 import time
@@ -138,6 +139,17 @@ class BenchSession:
         self.dead_child: str | None = None
         self.radio_child = None  # link-emu, for radio fleets
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
+        # the alarm from the station's own view, for every vehicle the bench does not emulate
+        from hil.bench.view_separation import ViewSeparation
+
+        self.view_names = [v.name for v in config.vehicles if v.name not in self.plan.spawned]
+        vf = [facts[[v.name for v in config.vehicles].index(n)] for n in self.view_names]
+        self.view_separation = ViewSeparation(
+            self.view_names,
+            self.safety_m,
+            [f.gps_relative_m for f in vf],
+            [f.accel_max_mps2 + 9.80665 * math.tan(math.radians(f.bank_max_deg)) for f in vf],
+        )
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -154,10 +166,12 @@ class BenchSession:
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
         sysids = [v.sysid for v in cfg.vehicles]
-        spawned_idx = [names.index(n) for n in self.plan.spawned]
-        monitor = SeparationMonitor(
+        # the truth: the emulators' side channel, and each SITL's SIM_STATE on its own link
+        truthful = list(self.plan.spawned) + list(self.plan.sitl)
+        spawned_idx = [names.index(n) for n in truthful]
+        self.monitor = monitor = SeparationMonitor(
             [sysids[i] for i in spawned_idx],
-            list(self.plan.spawned),
+            truthful,
             self.safety_m,
             # a station turn up to a wall second late still takes the frames that came meanwhile
             time_slack_s=TIME_SLACK_S + self.speedup,
@@ -256,6 +270,7 @@ class BenchSession:
             bench_facts(self, summary, record, monitor, codes)
             self.alarms.finish(record.station_run_s)
             summary["alarms"] = self.alarms.summary()
+            summary["view_separation"] = self.view_separation.summary()
             unheard = [
                 v.name
                 for v in self.station.ground.vehicles
@@ -264,6 +279,7 @@ class BenchSession:
             heard = len(unheard) < len(self.station.ground.vehicles)
             summary["checks"] += flight_failures(cfg, summary, unheard)
             write_summary(summary, self.out_dir)
+            self._write_sitl_truth()
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
                 code = ExitCode.CHILD_DIED
@@ -303,7 +319,11 @@ class BenchSession:
             for t in transports.values():
                 t.close()
             raise BenchError(f"SITL: {exc}") from None
-        ports = [Port(v.url, transports[v.name], [v.name], [v.sysid]) for v in vehicles]
+        self.sitl_truth_rows: list[tuple] = []
+        ports = [
+            Port(v.url, sitl.SimStateTap(transports[v.name], self._sim_state), [v.name], [v.sysid])
+            for v in vehicles
+        ]
         params = BringupParams(
             takeoff=self.takeoff,
             guidance_rate_hz=cfg.guidance_rate_hz,
@@ -336,6 +356,37 @@ class BenchSession:
         self.station_cfg = station_config(self.config)
         return ports
 
+    def _sim_state(self, sysid: int, lla, vel_ned, roll_rad: float) -> None:
+        """A SITL's SIM_STATE (its true state) once the formation flies: the separation
+        monitor's truth, its alarm, and a row of sitl_truth.csv."""
+        if self.station is None:
+            return
+        from link.wire.units import geodetic_to_ned
+
+        now = self.station.station_now()
+        pos = geodetic_to_ned(*lla, self.config.origin_lla)
+        was = self.monitor.alarms
+        self.monitor.observe(sysid, pos, vel_ned, now)
+        if self.monitor.alarms > was:
+            t, sep = self.monitor.last_alarm
+            self.alarms.alarm(
+                "separation",
+                t,
+                f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance {self.monitor.safety_m:.2f} m",
+            )
+        if len(self.sitl_truth_rows) < 2_000_000:
+            self.sitl_truth_rows.append((now, sysid, *pos, roll_rad))
+
+    def _write_sitl_truth(self) -> None:
+        rows = getattr(self, "sitl_truth_rows", None)
+        if not rows:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.out_dir / "sitl_truth.csv", "w") as fh:
+            fh.write("station_s,sysid,north_m,east_m,down_m,roll_rad\n")
+            for r in rows:
+                fh.write("{:.3f},{},{:.3f},{:.3f},{:.3f},{:.5f}\n".format(*r))
+
     def _truth_vouch(self, source) -> bool:
         """Only a socket of the firmware-model process this bench started may send the truth."""
         return self._fm_pid is not None and owned_by(self._fm_pid, source)
@@ -353,11 +404,25 @@ class BenchSession:
             self.screen.note(f"gcs: {self.dead_child}; stopping")
             self.station.stop()
         drain_radio_stats(self, kids)
+        if len(self.view_names) >= 2:
+            self._view_alarms()
         wall = time.monotonic()
         if wall >= self._next_view:
             self._next_view = wall + (0.25 if self.screen.live else 1.0)
             if not self.quiet:
                 self.screen.show(self.view(monitor))
+
+    def _view_alarms(self) -> None:
+        vehicles = {v.name: v for v in self.station.ground.vehicles}
+        reports = [vehicles[n].report for n in self.view_names]
+        for a in self.view_separation.update(reports, self.station.station_now()):
+            self.alarms.alarm(
+                "view-separation",
+                a.time_s,
+                f"[{a.time_s:7.2f} s] ALARM {a.pair[0]}-{a.pair[1]} {a.separation_m:.2f} m apart in the "
+                f"station's view, within its error bound {a.bound_m:.2f} m of the safety distance "
+                f"{self.safety_m:.2f} m",
+            )
 
     def view(self, monitor: SeparationMonitor) -> dict:
         """What the screen shows, as plain data (``view.py``)."""

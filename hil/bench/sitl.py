@@ -235,3 +235,36 @@ def engagement_centre_ned(bring, origin_lla) -> tuple[float, float, float]:
     pts = [geodetic_to_ned(*lla, origin_lla) for lla in bring.engagement()]
     n = len(pts)
     return tuple(sum(p[k] for p in pts) / n for k in range(3))
+
+
+class SimStateTap:
+    """A SITL vehicle's transport, read through: every SIM_STATE frame in the bytes the station
+    reads is also handed to ``on_state(sysid, lla, vel_ned, roll_rad)`` (the truth channel).
+
+    Everything else is the wrapped transport's (the station's selector, writes, stats)."""
+
+    def __init__(self, transport, on_state) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        self._t = transport
+        self._on_state = on_state
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.frames = 0
+
+    def __getattr__(self, name):
+        return getattr(self._t, name)
+
+    def read(self, timeout_s: float = 0.0, max_bytes: int | None = None) -> bytes:
+        data = self._t.read(timeout_s, max_bytes)
+        if data:
+            for msg in self._parser.parse_buffer(data) or []:
+                if msg.get_type() == "SIM_STATE":
+                    self.frames += 1
+                    # ArduPilot sends degrees x 1e7 in both lat and lat_int (SIM::sim_state_send)
+                    lat = (msg.lat_int or msg.lat) * 1e-7
+                    lon = (msg.lon_int or msg.lon) * 1e-7
+                    self._on_state(
+                        msg.get_srcSystem(), (lat, lon, float(msg.alt)), (msg.vn, msg.ve, msg.vd), msg.roll
+                    )
+        return data

@@ -226,6 +226,16 @@ class SeparationMonitor:
                 ex["max_s"] = max(ex["max_s"], float(np.max(np.abs(dt[before | after]))))
         return out
 
+    def observe(self, sysid: int, pos_ned_m, vel_ned_mps, now_s: float) -> None:
+        """A true state from another channel than the side channel (an ArduPlane SITL's
+        SIM_STATE on its own link), at station time ``now_s``: the same separation and track."""
+        k = self.index.get(sysid)
+        if k is None:
+            self.foreign += 1
+            return
+        self.update(k, pos_ned_m, now_s)
+        self._record(k, now_s, tuple(pos_ned_m), tuple(vel_ned_mps))
+
     def update(self, k: int, pos_ned_m, now_s: float) -> None:
         self.pos[k] = pos_ned_m
         self.time_s[k] = now_s

@@ -95,7 +95,7 @@ def test_takeoff_path_in_order_with_its_commands():
     assert v.state is State.NAV
     asked = commands_of(b.commands(0.2), 1)
     ids = {int(p1) for kind, cmd, p1, _ in asked if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
-    assert ids == {33, 24, 193, 1, 164}  # position, GPS, EKF, SYS_STATUS, SIMSTATE
+    assert ids == {33, 24, 193, 1, 108}  # position, GPS, EKF, SYS_STATUS, SIM_STATE (the truth)
     rate = next(p2 for kind, cmd, p1, p2 in asked if p1 == 33)
     assert rate == pytest.approx(1e6 / 10.0)
     feed(b, plane.nav(fix=2), 1.0)
