@@ -125,6 +125,7 @@ class GroundEndpoint:
         profiles=None,
         speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
         speed_interval_s: float = GuidanceParams.speed_interval_s,
+        speed_ratio_tau_s: float = GuidanceParams.speed_ratio_tau_s,
         signing=None,
         facts=None,
     ) -> None:
@@ -158,7 +159,9 @@ class GroundEndpoint:
         self.intake = TelemetryIntake(
             self.vehicles, p, self.clocks, self.mode_rule, self.alarm_log, self.slowdown, self.counters
         )
-        self.speed = SpeedCommands([v.sysid for v in self.vehicles], speed_deadband_mps, speed_interval_s)
+        self.speed = SpeedCommands(
+            [v.sysid for v in self.vehicles], speed_deadband_mps, speed_interval_s, speed_ratio_tau_s
+        )
         for v, state in zip(self.vehicles, self.speed.vehicles):
             v.commands[mavlink.MAV_CMD_DO_CHANGE_SPEED] = state.retry  # its ACKs find it by id
         self.setpoints = Setpoints(
@@ -195,6 +198,7 @@ class GroundEndpoint:
             profiles=[v.command_profile for v in config.vehicles],
             speed_deadband_mps=g.speed_deadband_mps,
             speed_interval_s=g.speed_interval_s,
+            speed_ratio_tau_s=g.speed_ratio_tau_s,
             signing=signing,
             facts=config.facts,
         )

@@ -111,8 +111,9 @@ class Setpoints:
             U_mps = float(c.U_mps[i])
             if self.profiles[i] == "ardupilot":
                 frames = self.pack(ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi), now_s)
-                if self.speed.due(i, U_mps, now_s):
-                    frames += self.pack(self.speed.send(i, self.mav, U_mps, now_s), now_s)
+                U_air = self.speed.airspeed_for(i, U_mps, v.report, now_s)
+                if self.speed.due(i, U_air, now_s):
+                    frames += self.pack(self.speed.send(i, self.mav, U_air, now_s), now_s)
             else:
                 frames = self.pack(paper_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, U_mps), now_s)
             out[v.sysid] = frames

@@ -79,6 +79,12 @@ class GuidanceParams:
     # COMMAND_ACK and ArduPlane's "Set airspeed" STATUSTEXT on the downlink); an unacknowledged
     # one is re-sent after it
     speed_interval_s: float = 1.0
+    # command profile "ardupilot": ArduPlane flies DO_CHANGE_SPEED as an airspeed, so over the
+    # ground it goes that times its ground/air ratio (1.068 measured on SITL at 22 m/s: the
+    # airspeed is equivalent, not true, at the field's altitude). With this > 0 the station
+    # estimates each vehicle's ratio from its reports (gcs/speed_command.py, first-order
+    # filter of this time constant) and sends U / ratio; 0: off, U is sent as it is
+    speed_ratio_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
         check = Check(self)
@@ -90,6 +96,7 @@ class GuidanceParams:
         check.number("lead_s", ge=0, le=5)
         check.number("speed_deadband_mps", ge=0, le=5)
         check.number("speed_interval_s", ge=0, le=60)
+        check.number("speed_ratio_tau_s", ge=0, le=600)
         check.rule(
             self.U_max_mps > self.U_min_mps,
             f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}",

@@ -28,6 +28,9 @@ from gcs.command_retry import CommandRetry
 from link import wire
 from link.wire import mavlink
 
+RATIO_MIN, RATIO_MAX = 0.8, 1.25  # assumed: a ground/air ratio outside is wind or a bad report
+RATIO_SETTLE_S = 3.0  # assumed: TECS reaches a new airspeed target within this
+
 
 class SpeedCommandState:
     """What the ground last told one vehicle of its airspeed: a DO_CHANGE_SPEED ``CommandRetry``."""
@@ -65,7 +68,7 @@ class SpeedCommands:
     a refusal leaves it pending, so it is sent again after the interval.
     """
 
-    def __init__(self, sysids, deadband_mps: float, interval_s: float) -> None:
+    def __init__(self, sysids, deadband_mps: float, interval_s: float, ratio_tau_s: float = 0.0) -> None:
         if not (math.isfinite(deadband_mps) and deadband_mps >= 0):
             raise ValueError(f"deadband_mps must be >= 0; got {deadband_mps!r}")
         if not (math.isfinite(interval_s) and interval_s >= 0):
@@ -73,6 +76,34 @@ class SpeedCommands:
         self.deadband_mps = float(deadband_mps)
         self.interval_s = float(interval_s)
         self.vehicles = [SpeedCommandState(s) for s in sysids]
+        if not (math.isfinite(ratio_tau_s) and ratio_tau_s >= 0):
+            raise ValueError(f"ratio_tau_s must be >= 0; got {ratio_tau_s!r}")
+        self.ratio_tau_s = float(ratio_tau_s)
+        n = len(self.vehicles)
+        self.ratio = [1.0] * n  # each vehicle's ground speed / airspeed commanded, estimated
+        self._ratio_t = [None] * n  # the time of validity of the report last used
+
+    def airspeed_for(self, i: int, ground_mps: float, report, now_s: float) -> float:
+        """The airspeed to send vehicle i for the ground speed ``ground_mps`` of Eq. 4: divided
+        by its estimated ground/air ratio (``ratio_tau_s`` > 0; else unchanged).
+
+        The ratio is filtered (first order, ``ratio_tau_s``) from each new ``report``
+        (``gcs.ground_vehicle.PositionReport``) while an accepted airspeed is in force: the
+        report's horizontal ground speed over that airspeed, within [RATIO_MIN, RATIO_MAX]."""
+        if self.ratio_tau_s <= 0.0:
+            return ground_mps
+        s = self.vehicles[i]
+        if report is not None and s.acked and s.sent_mps and now_s - s.sent_s > RATIO_SETTLE_S:
+            t = report.time_station_s
+            last = self._ratio_t[i]
+            if last is None or t > last:
+                vel = report.vel_ned_mps
+                measured = min(max(math.hypot(vel[0], vel[1]) / s.sent_mps, RATIO_MIN), RATIO_MAX)
+                # the first sample moves the prior (1) a tenth of the way
+                alpha = 0.1 if last is None else min(1.0, (t - last) / self.ratio_tau_s)
+                self.ratio[i] += alpha * (measured - self.ratio[i])
+                self._ratio_t[i] = t
+        return ground_mps / self.ratio[i]
 
     def due(self, i: int, airspeed_mps: float, now_s: float) -> bool:
         """True when vehicle i should be sent ``airspeed_mps`` now."""
@@ -97,4 +128,5 @@ class SpeedCommands:
             "speed_accepted": s.accepted,
             "speed_refused": s.refused,
             "speed_last_mps": s.sent_mps,
+            "speed_ratio": self.ratio[i],
         }

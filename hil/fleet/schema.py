@@ -107,6 +107,7 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("guidance", "command_latency_s"): (0.0, 10.0, "s", "the command latency predicted"),
     ("guidance", "speed_deadband_mps"): (0.0, 100.0, "m/s", "the speed command's dead band"),
     ("guidance", "speed_interval_s"): (0.0, 3600.0, "s", "the speed command's interval"),
+    ("guidance", "speed_ratio_tau_s"): (0.0, 600.0, "s", "the ground/air speed ratio filter's time constant"),
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),

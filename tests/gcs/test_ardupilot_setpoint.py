@@ -21,3 +21,33 @@ def test_ardupilot_setpoint_sends_neutral_rudder_whatever_the_heading(psi_deg):
     rudder_cd = math.degrees(psi) * 100.0  # ArduPlane: degrees(q.get_euler_yaw()) * 100
     assert abs(rudder_cd) < 1e-3
     assert phi == pytest.approx(math.radians(20.0)) and theta == pytest.approx(math.radians(-3.0))
+
+
+def test_speed_ratio_estimate_divides_the_airspeed_sent():
+    """ArduPlane flies DO_CHANGE_SPEED as an airspeed and goes 1.068 times faster over the ground
+    (SITL at 22 m/s): with speed_ratio_tau_s the station learns the ratio from the reports and
+    sends U / ratio, so the ground speed is the U asked for; without it, U unchanged."""
+    import numpy as np
+
+    from gcs.ground_vehicle import PositionReport
+    from gcs.speed_command import SpeedCommands
+
+    off = SpeedCommands([1], 0.25, 1.0)
+    assert off.airspeed_for(0, 20.0, None, 0.0) == 20.0
+    sc = SpeedCommands([1], 0.0, 0.0, ratio_tau_s=5.0)
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_RESULT_ACCEPTED)
+    sent = sc.airspeed_for(0, 20.0, None, 0.0)
+    sc.send(0, mav, sent, 0.0)
+    sc.vehicles[0].retry.answer(ack)
+    t = 0.0
+    for _ in range(600):  # 60 s of 10 Hz reports from a plane flying 1.068 x its airspeed
+        t += 0.1
+        gs = 1.068 * sc.vehicles[0].sent_mps
+        rep = PositionReport(t, t, t, np.zeros(3), np.array([gs, 0.0, 0.0]))
+        u = sc.airspeed_for(0, 20.0, rep, t)
+        if sc.due(0, u, t):
+            sc.send(0, mav, u, t)
+            sc.vehicles[0].retry.answer(ack)
+    assert sc.ratio[0] == pytest.approx(1.068, abs=0.005)
+    assert sc.vehicles[0].sent_mps == pytest.approx(20.0 / 1.068, abs=0.1)
