@@ -47,6 +47,48 @@ def test_sitl_without_a_binary_is_refused_before_anything_starts(tmp_path):
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_the_sitl_path_with_a_stand_in_binary(tmp_path):
+    """The bench's SITL path end to end with tests/support/fake_arduplane.py in place of the
+    binary: three processes on their own ports and sysids, the bring-up with --takeoff, the
+    engagement, the formation, SIM_STATE as the truth, every process stopped at the end."""
+    fake = tmp_path / "arduplane"
+    fake.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests/support/fake_arduplane.py"} "$@"\n')
+    fake.chmod(0o755)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli.gcs", "--fleet", str(ROOT / "examples/arduplane-sitl.toml")]
+        + ["--takeoff", "--sitl", str(fake), "--out", str(out), "--duration", "8"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    kids = set()
+    while proc.poll() is None:  # the stand-ins it started, seen while they run
+        try:
+            kids |= {k.pid for k in psutil.Process(proc.pid).children(recursive=True)}
+        except psutil.Error:
+            pass
+        try:
+            proc.wait(timeout=0.5)
+        except subprocess.TimeoutExpired:
+            pass
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stdout[-3000:] + stderr[-2000:]
+    assert "bring-up: A READY, B READY, C READY" in stdout
+    assert "engaged: formation time 0 now" in stdout and "mode_lost" not in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["true_min_separation_m"] > 10.0  # SIM_STATE reached the monitor (holds 200 m apart)
+    assert summary["true_min_separation_pair"] is not None
+    assert summary["view_separation"]["view_separation_alarms"] == 0
+    rows = (out / "sitl_truth.csv").read_text().splitlines()
+    assert rows[0] == "station_s,sysid,north_m,east_m,down_m,roll_rad" and len(rows) > 3 * 8 * 3
+    assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3"}
+    assert len(kids) >= 3 and not [
+        k for k in kids if psutil.pid_exists(k) and psutil.Process(k).status() != "zombie"
+    ]
+
+
 @pytest.mark.skipif(
     not (BINARY and os.access(BINARY, os.X_OK)),
     reason="ArduPlane SITL binary not available: set ARDUPLANE_SITL to build/sitl/bin/arduplane "
