@@ -123,10 +123,12 @@ class SpeedCommands:
 
     def summary(self, i: int) -> dict:
         s = self.vehicles[i]
-        return {
+        out = {
             "speed_commands": s.commands,
             "speed_accepted": s.accepted,
             "speed_refused": s.refused,
             "speed_last_mps": s.sent_mps,
-            "speed_ratio": self.ratio[i],
         }
+        if self.ratio_tau_s > 0.0:  # the ground/air ratio estimate is in use
+            out["speed_ratio"] = self.ratio[i]
+        return out
