@@ -8,7 +8,7 @@ its process group is ended however the run ends), with
 - its own instance number ``-I N``, hence its own ports: SERIAL0 on TCP ``5760 + 10 N`` (the
   station's link, ``tcp:127.0.0.1:PORT``), and the simulator's ``5501 + 10 N`` and up; the first
   ``N`` whose ports are all free is taken;
-- its own sysid: ``SYSID_THISMAV`` in a parameter file laid over the plane model's defaults
+- its own sysid: ``SYSID_THISMAV`` (4.6; ``MAV_SYSID`` from 4.7: both are written) in a parameter file laid over the plane model's defaults
   (``--defaults @ROMFS/models/plane.parm,FILE``), with ``TKOFF_ALT`` for the bring-up;
 - its own home (``--home LAT,LON,ALT,HDG``): the fleet origin moved by the vehicle's
   ``position_m`` north and east, on the ground, facing its ``heading_deg``.
@@ -105,7 +105,8 @@ def home_of(fleet, spec) -> tuple[float, float, float]:
 def param_file_text(sysid: int, takeoff_alt_m: float) -> str:
     return "\n".join(
         [
-            f"SYSID_THISMAV {sysid}",
+            f"SYSID_THISMAV {sysid}",  # ArduPlane 4.6 and older
+            f"MAV_SYSID {sysid}",  # its name from 4.7 (each release ignores the other's name)
             f"TKOFF_ALT {takeoff_alt_m:g}",
             "",
         ]

@@ -46,7 +46,7 @@ def main() -> int:
             k, _, v = line.partition(" ")
             if k:
                 params[k] = float(v)
-    sysid = int(params.get("SYSID_THISMAV", 1))
+    sysid = int(params.get("MAV_SYSID", params.get("SYSID_THISMAV", 1)))
     tkoff = params.get("TKOFF_ALT", 50.0)
     lat0, lon0, alt0, hdg = (float(x) for x in a.home.split(","))
     srv = socket.socket()
