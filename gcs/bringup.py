@@ -16,7 +16,9 @@ Per vehicle, the states and what moves it on (every wait is re-asked every ``ret
                          -> CLIMB (until ``takeoff_alt_m`` less ``alt_tolerance_m``)
                          -> HOLD (DO_SET_MODE GUIDED, then MAV_CMD_DO_REPOSITION to the
                             vehicle's hold point; until within ``hold_radius_m`` and
-                            ``alt_tolerance_m`` of it) -> READY
+                            ``alt_tolerance_m`` of it; or, with ``course_deg``, to a point
+                            far along the course, until its ground course is on the
+                            course: the fleet lined up) -> READY
 
 The fleet is engaged together: :attr:`Bringup.ready` is true once every vehicle is READY (and
 stays so: a READY vehicle is never demoted). The caller then starts the formation, whose time 0
@@ -75,6 +77,14 @@ class BringupParams:
     hold_radius_m: float = 150.0  # assumed: the loiter circle (WP_LOITER_RAD 60 m) and its approach
     min_alt_m: float = 20.0  # without takeoff: a vehicle this far above home is flying
     retry_s: float = 2.0  # a command not yet answered is sent again this often
+    # None: hold by loitering at the hold point. A course (deg): line up instead, each vehicle
+    # sent to a point ``line_up_m`` past its hold point along the course, READY once its
+    # ground course is within ``course_tolerance_deg`` of it (at the hold altitude): engaged
+    # from a loiter, a plane heading away runs a long tail chase of a centre moving at cruise
+    course_deg: float | None = None
+    line_up_m: float = 5000.0
+    course_tolerance_deg: float = 15.0
+    line_up_min_s: float = 8.0  # assumed: the turn onto the course and the roll's settling
 
 
 @dataclass
@@ -178,8 +188,14 @@ class Bringup:
             v.enter(State.HOLD, now_s)
         elif s is State.HOLD and v.custom_mode == PLANE_MODE_GUIDED and v.lla is not None:
             horiz, vert = _distance_m(v.lla, v.hold_lla)
-            if horiz <= p.hold_radius_m and vert <= p.alt_tolerance_m:
-                v.enter(State.READY, now_s)
+            if p.course_deg is None:
+                if horiz <= p.hold_radius_m and vert <= p.alt_tolerance_m:
+                    v.enter(State.READY, now_s)
+            elif vert <= p.alt_tolerance_m and now_s - v.since_s >= p.line_up_min_s:
+                vn, ve, _ = v.vel_ned_mps
+                err = (math.degrees(math.atan2(ve, vn)) - p.course_deg + 180.0) % 360.0 - 180.0
+                if math.hypot(vn, ve) > 1.0 and abs(err) <= p.course_tolerance_deg:
+                    v.enter(State.READY, now_s)
 
     # -- commands out ------------------------------------------------------------------------
     def commands(self, now_s: float) -> dict[int, list]:
@@ -228,6 +244,10 @@ class Bringup:
             if v.custom_mode != PLANE_MODE_GUIDED:
                 return [self._mode(v, PLANE_MODE_GUIDED)]
             lat, lon, alt = v.hold_lla
+            if p.course_deg is not None:  # the line-up point, far along the course
+                c = math.radians(p.course_deg)
+                lat += math.degrees(p.line_up_m * math.cos(c) / 6_378_137.0)
+                lon += math.degrees(p.line_up_m * math.sin(c) / (6_378_137.0 * math.cos(math.radians(lat))))
             return [
                 self.mav.command_int_encode(
                     v.sysid,

@@ -126,6 +126,7 @@ class GroundEndpoint:
         speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
         speed_interval_s: float = GuidanceParams.speed_interval_s,
         speed_ratio_tau_s: float = GuidanceParams.speed_ratio_tau_s,
+        ardupilot_pitch: bool = GuidanceParams.ardupilot_pitch,
         signing=None,
         facts=None,
     ) -> None:
@@ -165,7 +166,14 @@ class GroundEndpoint:
         for v, state in zip(self.vehicles, self.speed.vehicles):
             v.commands[mavlink.MAV_CMD_DO_CHANGE_SPEED] = state.retry  # its ACKs find it by id
         self.setpoints = Setpoints(
-            self.vehicles, p, profiles, self.speed, self.slowdown, self.mav, self._pack
+            self.vehicles,
+            p,
+            profiles,
+            self.speed,
+            self.slowdown,
+            self.mav,
+            self._pack,
+            roll_only=not ardupilot_pitch,
         )
         self.profiles = self.setpoints.profiles  # command profiles (link.wire.COMMAND_PROFILES)
         self.alarm_counts = self.alarm_log.counts  # alarm kind -> how many
@@ -199,6 +207,7 @@ class GroundEndpoint:
             speed_deadband_mps=g.speed_deadband_mps,
             speed_interval_s=g.speed_interval_s,
             speed_ratio_tau_s=g.speed_ratio_tau_s,
+            ardupilot_pitch=g.ardupilot_pitch,
             signing=signing,
             facts=config.facts,
         )

@@ -39,16 +39,25 @@ def paper_setpoint(
     ).encode(mav)
 
 
-def ardupilot_setpoint(mav, sysid: int, now_s: float, phi_rad: float, theta_rad: float, psi_rad: float):
+def ardupilot_setpoint(
+    mav, sysid: int, now_s: float, phi_rad: float, theta_rad: float, psi_rad: float, roll_only: bool = False
+):
     """Profile "ardupilot": roll and pitch (throttle ignored; the airspeed goes by DO_CHANGE_SPEED).
 
     The yaw is sent as 0 whatever ``psi_rad`` is: ArduPlane's GUIDED takes the quaternion's yaw
     as its rudder demand (``Plane::calc_nav_yaw_coordinated``, ``link.wire`` "Command
     profiles"), and no mask bit turns that off, so 0 is the neutral rudder. ``psi_rad`` is kept
-    in the signature so both profiles are called alike."""
+    in the signature so both profiles are called alike.
+
+    ``roll_only`` (``[guidance] ardupilot_pitch = false``): ``wire.TYPEMASK_ARDUPILOT_ROLL``, so
+    ArduPlane takes the roll alone; its TECS then flies the pitch for the airspeed target and the
+    guided altitude. A forced pitch fixes the speed instead: flown on SITL, a plane held at the
+    level-flight pitch of 20 m/s made 20.7 m/s over the ground whatever airspeed it was told
+    (23.2-23.7 m/s)."""
     del psi_rad
     q = wire.euler_to_quaternion(phi_rad, theta_rad, 0.0)
-    return wire.Setpoint(now_s, sysid, wire.VEHICLE_COMPID, wire.TYPEMASK_ARDUPILOT, q).encode(mav)
+    mask = wire.TYPEMASK_ARDUPILOT_ROLL if roll_only else wire.TYPEMASK_ARDUPILOT
+    return wire.Setpoint(now_s, sysid, wire.VEHICLE_COMPID, mask, q).encode(mav)
 
 
 class Setpoints:
@@ -77,7 +86,9 @@ class Setpoints:
         slowdown: StreamSlowdown,
         mav,
         pack,
+        roll_only: bool = False,
     ) -> None:
+        self.roll_only = roll_only  # "ardupilot": roll alone, pitch to TECS (ardupilot_setpoint)
         self.vehicles = vehicles
         self.params = params
         n = len(vehicles)
@@ -110,7 +121,9 @@ class Setpoints:
             phi, theta, psi = float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i])
             U_mps = float(c.U_mps[i])
             if self.profiles[i] == "ardupilot":
-                frames = self.pack(ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi), now_s)
+                frames = self.pack(
+                    ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, self.roll_only), now_s
+                )
                 U_air = self.speed.airspeed_for(i, U_mps, v.report, now_s)
                 if self.speed.due(i, U_air, now_s):
                     frames += self.pack(self.speed.send(i, self.mav, U_air, now_s), now_s)

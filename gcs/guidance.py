@@ -85,6 +85,9 @@ class GuidanceParams:
     # estimates each vehicle's ratio from its reports (gcs/speed_command.py, first-order
     # filter of this time constant) and sends U / ratio; 0: off, U is sent as it is
     speed_ratio_tau_s: float = 0.0
+    # command profile "ardupilot": send the pitch too (True), or the roll alone (False: pitch and
+    # throttle to ArduPlane's TECS, flying the DO_CHANGE_SPEED airspeed and the guided altitude)
+    ardupilot_pitch: bool = True
 
     def __post_init__(self) -> None:
         check = Check(self)

@@ -329,6 +329,7 @@ class BenchSession:
             guidance_rate_hz=cfg.guidance_rate_hz,
             simstate=True,
             takeoff_alt_m=takeoff_alt,
+            course_deg=cfg.phases[0].pattern.course_deg,  # line up on the formation's course
         )
         holds = sitl.hold_points(cfg, names, takeoff_alt) if self.takeoff else None
         try:

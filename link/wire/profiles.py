@@ -28,6 +28,14 @@ GUIDED_TIMEOUT_S = 3.0
 #: the "ardupilot" profile's SET_ATTITUDE_TARGET mask: body rates and throttle ignored (7 | 64);
 #: ArduPlane then takes roll, pitch and yaw from q (attitude bit clear) and keeps TECS on throttle
 TYPEMASK_ARDUPILOT = TYPEMASK_BODY_RATES_IGNORE | TYPEMASK_THROTTLE_IGNORE
+#: roll only (attitude, pitch and yaw rate bits, throttle ignored: 198): ArduPlane takes the
+#: roll and leaves pitch to TECS (airspeed and the guided altitude) and the rudder to its yaw damper
+TYPEMASK_ARDUPILOT_ROLL = (
+    TYPEMASK_ATTITUDE_IGNORE
+    | TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | TYPEMASK_BODY_YAW_RATE_IGNORE
+    | TYPEMASK_THROTTLE_IGNORE
+)
 SPEED_TYPE_AIRSPEED = 0  # MAV_CMD_DO_CHANGE_SPEED param1 (SPEED_TYPE_AIRSPEED)
 SPEED_DEFAULT = -2.0  # DO_CHANGE_SPEED param2: back to the default airspeed (Plane::do_change_speed)
 _NO_CHANGE = -1.0  # DO_CHANGE_SPEED param3 (throttle): no change

@@ -51,3 +51,14 @@ def test_speed_ratio_estimate_divides_the_airspeed_sent():
             sc.vehicles[0].retry.answer(ack)
     assert sc.ratio[0] == pytest.approx(1.068, abs=0.005)
     assert sc.vehicles[0].sent_mps == pytest.approx(20.0 / 1.068, abs=0.1)
+
+
+def test_roll_only_leaves_pitch_and_rudder_to_arduplane():
+    """[guidance] ardupilot_pitch = false: ArduPlane's reading of the mask takes the roll and
+    neither the pitch (TECS flies it for the airspeed) nor the yaw (the rudder stays its own)."""
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = ardupilot_setpoint(mav, 3, 1.0, math.radians(25.0), math.radians(-3.0), 1.0, roll_only=True)
+    a = wire.ardupilot_axes(msg.type_mask)
+    assert (a.roll, a.pitch, a.yaw, a.throttle) == (True, False, False, False)
+    assert msg.type_mask == 198
+    assert wire.quaternion_to_euler(msg.q)[0] == pytest.approx(math.radians(25.0))

@@ -175,3 +175,23 @@ def test_other_senders_are_ignored_and_takeoff_needs_hold_points():
     with pytest.raises(ValueError, match="hold point"):
         Bringup([VehicleBringup("A", 1)], BringupParams(takeoff=True), station())
     assert math.isinf(b.vehicles[1].last_sent_s)
+
+
+def test_line_up_sends_each_plane_along_the_course_and_waits_for_its_heading():
+    plane = Plane(1)
+    hold = (35.0, 139.0, 110.0)
+    params = BringupParams(takeoff=True, takeoff_alt_m=100.0, course_deg=90.0, line_up_m=5000.0)
+    b = Bringup([VehicleBringup("A", 1, hold)], params, station())
+    v = b.vehicles[1]
+    v.enter(State.HOLD, 0.0)
+    plane.mode, plane.armed = PLANE_MODE_GUIDED, True
+    plane.lla, plane.rel = (35.0, 139.0, 108.0), 98.0
+    feed(b, [plane.heartbeat(), plane.position()], 1.0)  # heading north (vx > 0), at altitude
+    (repos,) = b.commands(1.0)[1]
+    east = math.radians(repos.y * 1e-7 - 139.0) * 6_378_137.0 * math.cos(math.radians(35.0))
+    assert repos.x == 350000000 and east == pytest.approx(5000.0, rel=1e-3)
+    feed(b, [plane.position()], 10.0)
+    assert v.state is State.HOLD  # north is 90 deg off the course
+    east_pos = plane.tx.global_position_int_encode(0, 350000000, 1390000000, 108000, 98000, 0, 2000, 0, 0)
+    feed(b, [plane.rx.decode(bytearray(east_pos.pack(plane.tx)))], 11.0)
+    assert v.state is State.READY
