@@ -75,7 +75,7 @@ def test_help_explains_every_option():
         (["--avionics", "perfect"], "--avionics"),
         (["--loop-rate", "5000"], "--loop-rate"),
         (["--rt-priority", "0"], "--rt-priority"),  # refused by VehicleParams, named as the option
-        (["--connect", "tcp:127.0.0.1:5760"], "--connect"),
+        (["--connect", "tcpx:127.0.0.1:5760"], "--connect"),
         (["--connect", "udpin:127.0.0.1:{port}"], "--connect"),
         (["--fleet", "x.toml", "--sysid", "2"], "--sysid"),
         (["--bogus"], "--bogus"),
