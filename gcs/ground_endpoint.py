@@ -67,6 +67,7 @@ from gcs.ground_setpoints import Setpoints
 from gcs.ground_summary import ground_summary
 from gcs.ground_vehicle import STATUSTEXT_KEEP, PositionReport, VehicleLink, vehicle_links
 from gcs.guidance import GuidanceParams
+from gcs.safety import safety_distance
 from gcs.speed_command import SpeedCommands
 from gcs.stream_slowdown import StreamSlowdown
 from link import wire
@@ -137,6 +138,8 @@ class GroundEndpoint:
         profiles=None,
         speed_deadband_mps: float = GuidanceParams.speed_deadband_mps,
         speed_interval_s: float = GuidanceParams.speed_interval_s,
+        speed_ratio_tau_s: float = GuidanceParams.speed_ratio_tau_s,
+        ardupilot_pitch: bool = GuidanceParams.ardupilot_pitch,
         signing=None,
         facts=None,
     ) -> None:
@@ -170,11 +173,20 @@ class GroundEndpoint:
         self.intake = TelemetryIntake(
             self.vehicles, p, self.clocks, self.mode_rule, self.alarm_log, self.slowdown, self.counters
         )
-        self.speed = SpeedCommands([v.sysid for v in self.vehicles], speed_deadband_mps, speed_interval_s)
+        self.speed = SpeedCommands(
+            [v.sysid for v in self.vehicles], speed_deadband_mps, speed_interval_s, speed_ratio_tau_s
+        )
         for v, state in zip(self.vehicles, self.speed.vehicles):
             v.commands[mavlink.MAV_CMD_DO_CHANGE_SPEED] = state.retry  # its ACKs find it by id
         self.setpoints = Setpoints(
-            self.vehicles, p, profiles, self.speed, self.slowdown, self.mav, self._pack
+            self.vehicles,
+            p,
+            profiles,
+            self.speed,
+            self.slowdown,
+            self.mav,
+            self._pack,
+            roll_only=not ardupilot_pitch,
         )
         self.profiles = self.setpoints.profiles  # command profiles (link.wire.COMMAND_PROFILES)
         self.alarm_counts = self.alarm_log.counts  # alarm kind -> how many
@@ -214,13 +226,15 @@ class GroundEndpoint:
             profiles=[v.command_profile for v in config.vehicles],
             speed_deadband_mps=g.speed_deadband_mps,
             speed_interval_s=g.speed_interval_s,
+            speed_ratio_tau_s=g.speed_ratio_tau_s,
+            ardupilot_pitch=g.ardupilot_pitch,
             signing=signing,
             facts=config.facts,
         )
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
         if config.guidance_where == "onboard":
             centre = FormationGuidance(config).centre_at
-            safety = max(f.wingspan_m for f in config.facts) + max(f.gps_relative_m for f in config.facts)
+            safety = safety_distance(config.facts).safety_m  # span + 95 % relative error
             ground.command_formation(formation_changes(config.phases, centre), safety)
         return ground
 

@@ -36,6 +36,7 @@ from firmware_model.firmware.endpoint import EndpointParams
 from firmware_model.firmware.onboard import OnboardParams
 from firmware_model.vehicle_params import InitialCondition, VehicleParams
 from gcs.config import StationConfig, StationLink, StationVehicle, VehicleFacts
+from hil.fleet.schema import GPS_CLASSES
 from hil.onboard_law import FieldLaw
 from link.budget import slot_times
 from link.signing import (
@@ -222,9 +223,52 @@ def centre_at(fleet: FleetConfig, t_s: float) -> npt.NDArray[np.float64]:
 
 
 def vehicle_facts(fleet: FleetConfig) -> tuple[VehicleFacts, ...]:
-    """What each vehicle publishes about itself (every vehicle of a fleet is the same airframe)."""
-    facts = VehicleFacts(**describe_vehicle(vehicle_params(fleet)))
-    return tuple(facts for _ in fleet.vehicles)
+    """What each vehicle publishes about itself: the emulated Savanna's (its airframe and
+    sensor tables), over which each ``[[vehicle]] airframe`` table's facts are laid (span,
+    airspeed range and cruise, bank limit, GPS class, whether speed is airspeed)."""
+    base = describe_vehicle(vehicle_params(fleet))
+    out = []
+    for v in fleet.vehicles:
+        facts = dict(base)
+        af = v.airframe_facts
+        for key, name in (
+            ("wingspan_m", "wingspan_m"),
+            ("airspeed_min_mps", "airspeed_min_mps"),
+            ("airspeed_cruise_mps", "airspeed_trim_mps"),
+            ("airspeed_max_mps", "airspeed_max_mps"),
+            ("bank_max_deg", "bank_max_deg"),
+            ("speed_is_airspeed", "speed_is_airspeed"),
+        ):
+            if key in af:
+                facts[name] = af[key]
+        gps = GPS_CLASSES.get(af.get("gps", "eb-85a"))
+        if gps is not None:
+            facts["gps_accuracy_m"], facts["gps_relative_m"] = gps
+            facts.update(gps_class_model(*gps))
+        out.append(VehicleFacts(**facts))
+    return tuple(out)
+
+
+# A circular Gaussian's CEP is sqrt(2 ln 2) = 1.1774 of its per-axis sigma; a receiver's
+# vertical sigma is taken as 1.5 x its horizontal one, as for the EB-85A (firmware_model/sensors).
+CEP_PER_SIGMA = math.sqrt(2.0 * math.log(2.0))
+VERTICAL_PER_HORIZONTAL = 1.5
+
+
+def gps_class_model(accuracy_cep_m: float, relative_cep_m: float) -> dict[str, Any]:
+    """The GPS error model (``VehicleFacts.gps_*``) of a receiver class stated as two CEPs: one
+    receiver's own accuracy, and that of the difference between two receivers of the class.
+    The safety distance (``gcs/safety.py``) takes its 95 % bound from this model, so a class's
+    stated figures, both medians, are never used as the bound themselves."""
+    sigma_h = accuracy_cep_m / CEP_PER_SIGMA
+    own_h = min(sigma_h, relative_cep_m / CEP_PER_SIGMA / math.sqrt(2.0))  # the difference adds two
+    common = 1.0 - (own_h / sigma_h) ** 2 if sigma_h > 0 else 0.0
+    return {
+        "gps_sigma_ned_m": (sigma_h, sigma_h, VERTICAL_PER_HORIZONTAL * sigma_h),
+        "gps_common_fraction": common,
+        "gps_own_correlation": 0.0,
+        "gps_resolution_ned_m": (0.0, 0.0, 0.0),
+    }
 
 
 def station_config(fleet: FleetConfig) -> StationConfig:

@@ -29,16 +29,16 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as _dialect  # its enums name every field's values
 
+from gcs.safety import safety_distance
 from gcs.shape import shape_error
 
 SCHEMA = "formation-hil.web/1"
 
 
 def safety_distance_m(config) -> float:
-    """The repulsion's safety distance: the largest wingspan plus the largest relative GPS
-    error of the fleet (two vehicles closer than this may touch)."""
-    facts = config.facts
-    return max(f.wingspan_m for f in facts) + max(f.gps_relative_m for f in facts)
+    """The fleet's safety distance (``gcs/safety.py``): the largest wingspan plus the 95 % radius
+    of two receivers' relative error (two vehicles closer than this may touch)."""
+    return safety_distance(config.facts).safety_m
 
 
 def hello_message(config, duration_s: float | None = None, safety_m: float | None = None) -> dict:

@@ -31,6 +31,7 @@ and the station estimates each offset as it does without the bench.
 
 from __future__ import annotations
 
+import math
 import sys
 import tempfile
 import time
@@ -102,6 +103,8 @@ class BenchSession:
         signing=None,
         web: str | None = None,
         mirrors: list = (),
+        sitl_path: str | None = None,
+        takeoff: bool = False,
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -118,6 +121,13 @@ class BenchSession:
         self.fleet_file = fleet_file or fleet_path(config)
         self.overrides = list(overrides)
         self.signing = signing  # the station's link.signing.LinkSigning (the fleet's key), or None
+        self.sitl_path = sitl_path  # gcs --sitl (else $ARDUPLANE_SITL), for arduplane-sitl vehicles
+        self.takeoff = takeoff  # gcs --takeoff: the bring-up may arm and take off (never by default)
+        self.engagement = None  # the SITL fleet's engagement (centre NED, station time), once engaged
+        if self.plan.sitl and self.plan.radio:
+            raise BenchError(
+                "SITL vehicles through the radio model are not supported yet: use [link] mode mavlink"
+            )
         self.station_cfg = station_config(config)
         self.schedule = report_schedule(config, radio=self.plan.radio)
         facts = self.station_cfg.facts
@@ -135,6 +145,17 @@ class BenchSession:
         self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
         self.web_feed = None
         self.mirrors = list(mirrors)  # gcs.mirror.Mirror, open: the station closes them
+        # the alarm from the station's own view, for every vehicle the bench does not emulate
+        from hil.bench.view_separation import ViewSeparation
+
+        self.view_names = [v.name for v in config.vehicles if v.name not in self.plan.spawned]
+        vf = [facts[[v.name for v in config.vehicles].index(n)] for n in self.view_names]
+        self.view_separation = ViewSeparation(
+            self.view_names,
+            self.safety_m,
+            [f.gps_relative_m for f in vf],
+            [f.accel_max_mps2 + 9.80665 * math.tan(math.radians(f.bank_max_deg)) for f in vf],
+        )
 
     def stop(self) -> None:
         """Stop the run (safe from a signal handler)."""
@@ -151,10 +172,12 @@ class BenchSession:
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
         sysids = [v.sysid for v in cfg.vehicles]
-        spawned_idx = [names.index(n) for n in self.plan.spawned]
-        monitor = SeparationMonitor(
+        # the truth: the emulators' side channel, and each SITL's SIM_STATE on its own link
+        truthful = list(self.plan.spawned) + list(self.plan.sitl)
+        spawned_idx = [names.index(n) for n in truthful]
+        self.monitor = monitor = SeparationMonitor(
             [sysids[i] for i in spawned_idx],
-            list(self.plan.spawned),
+            truthful,
             self.safety_m,
             # a station turn up to a wall second late still takes the frames that came meanwhile
             time_slack_s=TIME_SLACK_S + self.speedup,
@@ -174,6 +197,7 @@ class BenchSession:
             self.alarms = AlarmLog(screen.note)
             tmp = Path(tmpdir)
             try:
+                sitl_ports = self._bring_up_sitl(kids, tmp) if self.plan.sitl else []
                 truth = open_transport("udpin:127.0.0.1:0")
                 truth_url = station_url(truth.endpoint)
                 station_urls = dict(self.plan.connected)
@@ -190,8 +214,10 @@ class BenchSession:
                 else:
                     for n in self.plan.spawned:
                         vehicle_urls[n] = "pty:"
-                fm, printed = start_vehicles(self, kids, vehicle_urls, truth_url)
-                self._fm_pid = fm.proc.pid
+                fm, printed = None, {}
+                if self.plan.spawned:
+                    fm, printed = start_vehicles(self, kids, vehicle_urls, truth_url)
+                    self._fm_pid = fm.proc.pid
                 if not self.plan.radio and self.transport == "pty":
                     for n in self.plan.spawned:
                         station_urls[n] = station_url(printed[n])
@@ -199,7 +225,8 @@ class BenchSession:
                     ports = ports_with(self.station_cfg, station_urls, listen)
                 else:
                     ports = open_ports(self.station_cfg, station_urls)
-                all_spawned = not self.plan.connected
+                ports += sitl_ports
+                all_spawned = not self.plan.connected and not self.plan.sitl
                 params = RealtimeParams(
                     speedup=self.speedup,
                     duration_s=self.duration_s,
@@ -224,7 +251,8 @@ class BenchSession:
                 if self.web is not None:
                     self._start_web(st, monitor)
                 t0 = time.monotonic() + START_LEAD_S
-                fm.send(f"start {t0!r}")
+                if fm is not None:
+                    fm.send(f"start {t0!r}")
                 if (
                     self.radio_child is not None
                 ):  # the radio on the same epoch: its fault windows are fleet time
@@ -234,6 +262,8 @@ class BenchSession:
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
             except ChildError as exc:
+                self.dead_child = str(exc)
+            except BenchError as exc:
                 self.dead_child = str(exc)
             finally:
                 if self.web_feed is not None:
@@ -254,10 +284,11 @@ class BenchSession:
             if record is None:
                 screen.note(f"gcs: the bench could not start: {self.dead_child}")
                 return ExitCode.CHILD_DIED
-            summary = bench_summary(cfg, record, monitor, self.views)
+            summary = bench_summary(self.config, record, monitor, self.views)
             bench_facts(self, summary, record, monitor, codes)
             self.alarms.finish(record.station_run_s)
             summary["alarms"] = self.alarms.summary()
+            summary["view_separation"] = self.view_separation.summary()
             unheard = [
                 v.name
                 for v in self.station.ground.vehicles
@@ -266,6 +297,7 @@ class BenchSession:
             heard = len(unheard) < len(self.station.ground.vehicles)
             summary["checks"] += flight_failures(cfg, summary, unheard)
             write_summary(summary, self.out_dir)
+            self._write_sitl_truth()
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
                 code = ExitCode.CHILD_DIED
@@ -294,6 +326,100 @@ class BenchSession:
         )
         self.screen.note(f"web {self.web_feed.url}")
 
+    def _bring_up_sitl(self, kids: Children, tmp: Path) -> list:
+        """Start the fleet's SITL processes, open their TCP links and bring them to the
+        formation's start (``hil/bench/sitl.py``, ``gcs/bringup.py``); the station's
+        formation then starts at the engagement, centred on the vehicles' centroid."""
+        import dataclasses
+
+        from gcs.bringup import BringupParams
+        from gcs.realtime_station import Port
+        from hil.bench import sitl
+        from hil.compose import station_config
+        from link.transports import TransportError, open_transport
+
+        cfg = self.config
+        binary = sitl.sitl_binary(self.sitl_path)
+        names = list(self.plan.sitl)
+        takeoff_alt = -cfg.centre0_m[2]  # the formation's height above the origin
+        vehicles = sitl.start_sitl(kids, binary, cfg, names, tmp, takeoff_alt)
+        transports = {}
+        try:
+            for v in vehicles:
+                transports[v.name] = open_transport(v.url)
+        except TransportError as exc:
+            for t in transports.values():
+                t.close()
+            raise BenchError(f"SITL: {exc}") from None
+        self.sitl_truth_rows: list[tuple] = []
+        ports = [
+            Port(v.url, sitl.SimStateTap(transports[v.name], self._sim_state), [v.name], [v.sysid])
+            for v in vehicles
+        ]
+        params = BringupParams(
+            takeoff=self.takeoff,
+            guidance_rate_hz=cfg.guidance_rate_hz,
+            simstate=True,
+            takeoff_alt_m=takeoff_alt,
+            course_deg=cfg.phases[0].pattern.course_deg,  # line up on the formation's course
+        )
+        holds = sitl.hold_points(cfg, names, takeoff_alt) if self.takeoff else None
+        try:
+            bring = sitl.run_bringup(
+                transports,
+                vehicles,
+                params,
+                holds,
+                kids,
+                note=self.screen.note,
+                stop=lambda: self.stop_requested,
+            )
+        except BenchError:
+            for p in ports:
+                p.transport.close()
+            raise
+        centre = sitl.engagement_centre_ned(bring, cfg.origin_lla)
+        self.engagement = {"centre_m": centre, "states": [v.history for v in bring.vehicles.values()]}
+        self.screen.note(
+            "engaged: formation time 0 now, centre N {:.1f} E {:.1f} D {:.1f} m (the vehicles' centroid)".format(
+                *centre
+            )
+        )
+        self.config = dataclasses.replace(cfg, centre0_m=centre)
+        self.station_cfg = station_config(self.config)
+        return ports
+
+    def _sim_state(self, sysid: int, lla, vel_ned, roll_rad: float) -> None:
+        """A SITL's SIM_STATE (its true state) once the formation flies: the separation
+        monitor's truth, its alarm, and a row of sitl_truth.csv."""
+        if self.station is None:
+            return
+        from link.wire.units import geodetic_to_ned
+
+        now = self.station.station_now()
+        pos = geodetic_to_ned(*lla, self.config.origin_lla)
+        was = self.monitor.alarms
+        self.monitor.observe(sysid, pos, vel_ned, now)
+        if self.monitor.alarms > was:
+            t, sep = self.monitor.last_alarm
+            self.alarms.alarm(
+                "separation",
+                t,
+                f"[{t:7.2f} s] ALARM separation {sep:.2f} m below the safety distance {self.monitor.safety_m:.2f} m",
+            )
+        if len(self.sitl_truth_rows) < 2_000_000:
+            self.sitl_truth_rows.append((now, sysid, *pos, roll_rad))
+
+    def _write_sitl_truth(self) -> None:
+        rows = getattr(self, "sitl_truth_rows", None)
+        if not rows:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.out_dir / "sitl_truth.csv", "w") as fh:
+            fh.write("station_s,sysid,north_m,east_m,down_m,roll_rad\n")
+            for r in rows:
+                fh.write("{:.3f},{},{:.3f},{:.3f},{:.3f},{:.5f}\n".format(*r))
+
     def _truth_vouch(self, source) -> bool:
         """Only a socket of the firmware-model process this bench started may send the truth."""
         return self._fm_pid is not None and owned_by(self._fm_pid, source)
@@ -311,11 +437,25 @@ class BenchSession:
             self.screen.note(f"gcs: {self.dead_child}; stopping")
             self.station.stop()
         drain_radio_stats(self, kids)
+        if len(self.view_names) >= 2:
+            self._view_alarms()
         wall = time.monotonic()
         if wall >= self._next_view:
             self._next_view = wall + (0.25 if self.screen.live else 1.0)
             if not self.quiet:
                 self.screen.show(self.view(monitor))
+
+    def _view_alarms(self) -> None:
+        vehicles = {v.name: v for v in self.station.ground.vehicles}
+        reports = [vehicles[n].report for n in self.view_names]
+        for a in self.view_separation.update(reports, self.station.station_now()):
+            self.alarms.alarm(
+                "view-separation",
+                a.time_s,
+                f"[{a.time_s:7.2f} s] ALARM {a.pair[0]}-{a.pair[1]} {a.separation_m:.2f} m apart in the "
+                f"station's view, within its error bound {a.bound_m:.2f} m of the safety distance "
+                f"{self.safety_m:.2f} m",
+            )
 
     def view(self, monitor: SeparationMonitor) -> dict:
         """What the screen shows, as plain data (``view.py``)."""

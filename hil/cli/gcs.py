@@ -147,6 +147,19 @@ def _fly_arguments(ap: CliParser) -> None:
         "address is printed); docs/guide/web-view.md",
     )
     rt.add_argument(
+        "--sitl",
+        metavar="PATH",
+        default=None,
+        help='the ArduPlane SITL binary for the fleet\'s autopilot = "arduplane-sitl" vehicles '
+        "(default: $ARDUPLANE_SITL)",
+    )
+    rt.add_argument(
+        "--takeoff",
+        action="store_true",
+        help="let the bring-up arm and take off the SITL or real vehicles and fly them to their "
+        "hold points (never by default: without it the station engages vehicles already loitering)",
+    )
+    rt.add_argument(
         "--transport",
         choices=("udp", "pty"),
         default="udp",
@@ -304,6 +317,14 @@ def _fly(args) -> int:
         )
     if args.mirror_allow_commands and not args.mirror:
         raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
+    if not args.lockstep and any(v.autopilot == "arduplane-sitl" for v in config.vehicles):
+        from hil.bench.sitl import sitl_binary
+        from hil.bench.spawn import BenchError
+
+        try:
+            sitl_binary(args.sitl)
+        except BenchError as exc:
+            raise fail(PROG, f"argument --sitl: {exc}") from None
     out_dir = _out_dir(args, config)
     if args.lockstep:
         _claim_out_dir(args, out_dir)
@@ -341,6 +362,8 @@ def _bench(args, config, out_dir: Path) -> int:
         signing=_station_signing(config),
         web=args.web,
         mirrors=_open_mirrors(args),
+        sitl_path=args.sitl,
+        takeoff=args.takeoff,
     )
     from gcs.web import WebError
 

@@ -40,6 +40,17 @@ GUIDANCE_WHERE = ("ground", "onboard")
 # [guidance] onboard_failsafe: FS_LONG_ACTN of an onboard vehicle that has lost every neighbour
 ONBOARD_FAILSAFES = ("loiter", "rtl")
 LINK_MODES = ("direct", "mavlink", "radio")
+# [[vehicle]] autopilot: what flies the vehicle. "emulated": the bench's firmware-model (or, with
+# gcs_url, whatever is at that URL); "arduplane-sitl": an ArduPlane SITL process the bench
+# starts (hil/bench/sitl.py; the binary from --sitl PATH or ARDUPLANE_SITL).
+AUTOPILOTS = ("emulated", "arduplane-sitl")
+# [[vehicle]] airframe.gps: receiver classes as (stated accuracy m, the part two receivers of the
+# class do not share m) for the safety distance and the plausibility gate.
+GPS_CLASSES: dict[str, tuple[float, float] | None] = {
+    "eb-85a": None,  # the emulated receiver: its numbers come from the [gps] model
+    "ublox-m8": (2.5, 1.0),  # 2.5 m CEP (datasheet); 1.0 m between two (assumed)
+    "sitl": (0.3, 0.05),  # ArduPilot SITL's simulated GPS: no noise by default (assumed margin)
+}
 TOPOLOGIES = ("star", "mesh")
 ARRAY_TABLES = ("schedule", "vehicle", "fault")
 FAULT_KINDS = ("radio_outage", "gps_dropout", "radio_silence")
@@ -111,9 +122,16 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
         "m/s",
         "the onboard field's bound on the relative speed",
     ),
+    ("guidance", "speed_ratio_tau_s"): (0.0, 600.0, "s", "the ground/air speed ratio filter's time constant"),
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),
+    # [[vehicle]] airframe = { ... } (gcs.config.VehicleFacts)
+    ("airframe", "wingspan_m"): (0.05, 50.0, "m", "the wing span"),
+    ("airframe", "airspeed_min_mps"): (0.0, 100.0, "m/s", "the lowest airspeed it flies"),
+    ("airframe", "airspeed_cruise_mps"): (0.0, 100.0, "m/s", "its cruise airspeed"),
+    ("airframe", "airspeed_max_mps"): (0.0, 100.0, "m/s", "the highest airspeed it flies"),
+    ("airframe", "bank_max_deg"): (1.0, 89.0, "deg", "its bank limit"),
     # [wind] (firmware_model.world.wind.WindParams)
     ("wind", "steady_ned_mps"): (-50.0, 50.0, "m/s", "the steady wind, each element"),
     ("wind", "altitude_m"): (0.0, 20_000.0, "m", "the altitude of the gust model"),
@@ -298,14 +316,17 @@ def _check_sysid(sysid: int) -> int:
 def check_transport_url(url: str) -> str:
     """``url`` if it follows ``link.transports.URL_GRAMMAR`` (nothing is opened); else TransportError.
 
-    The scheme, and for UDP the options and ``HOST:PORT``, are checked here; a device or a busy
+    The scheme, and for UDP and TCP the options and ``HOST:PORT``, are checked here; a device or a busy
     port can only be found out by opening it.
     """
     scheme, rest, options = parse_url(url)
     if scheme not in SCHEMES:
         raise TransportError(f"unknown transport scheme {scheme!r} in {url!r}; {URL_GRAMMAR}")
-    if scheme in ("udpin", "udpout"):
+    if scheme in ("udpin", "udpout", "tcpin"):
         check_options(url, options, ())
+        parse_host_port(url, rest)
+    elif scheme == "tcp":
+        check_options(url, options, ("timeout",))
         parse_host_port(url, rest)
     return url
 
@@ -388,7 +409,21 @@ Guidance = create_model(
 )
 
 
+class Airframe(_Table):
+    """A vehicle's published facts where they are not the emulated Savanna's (VehicleFacts)."""
+
+    wingspan_m: _ranged("airframe", "wingspan_m") | None = None
+    airspeed_min_mps: _ranged("airframe", "airspeed_min_mps") | None = None
+    airspeed_cruise_mps: _ranged("airframe", "airspeed_cruise_mps") | None = None
+    airspeed_max_mps: _ranged("airframe", "airspeed_max_mps") | None = None
+    bank_max_deg: _ranged("airframe", "bank_max_deg") | None = None
+    gps: Literal[tuple(GPS_CLASSES)] | None = None
+    speed_is_airspeed: bool | None = None  # the speed it is told is an airspeed (ArduPlane: yes)
+
+
 class VehicleDefaults(_Table):
+    airframe: Airframe | None = None
+    autopilot: Literal[AUTOPILOTS] | None = None
     loop_rate_hz: LoopRate | None = None
     avionics: Avionics | None = None
     command_profile: CommandProfile | None = None
@@ -410,6 +445,8 @@ class Vehicle(_Table):
     gcs_url: Url | None = None
     firmware_url: Url | None = None
     signing_key_file: Str | None = None
+    autopilot: Literal[AUTOPILOTS] | None = None
+    airframe: Airframe | None = None
 
 
 Wind = create_model("Wind", __base__=_Table, **_core_fields(WindParams, "wind"))
@@ -464,7 +501,9 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
     ("schedule",): tuple(Schedule.model_fields),
     ("guidance",): tuple(Guidance.model_fields),
     ("vehicles",): tuple(VehicleDefaults.model_fields),
+    ("vehicles", "airframe"): tuple(Airframe.model_fields),
     ("vehicle",): tuple(Vehicle.model_fields),
+    ("vehicle", "airframe"): tuple(Airframe.model_fields),
     ("wind",): tuple(Wind.model_fields),
     ("gps",): tuple(Gps.model_fields),
     ("link",): tuple(Link.model_fields),
