@@ -29,6 +29,8 @@ across). Every value is SI and comes from this package's parameter tables:
   resolution (GLOBAL_POSITION_INT: 1e-7 deg of latitude and longitude, 1 mm of altitude;
   half a step per axis, the longest degree of latitude): :data:`POSITION_REPORT_ERROR_M`,
   7.9 mm.
+- ``speed_is_airspeed``: True; the speed the station commands is an airspeed, as ArduPlane's
+  DO_CHANGE_SPEED is (in still air it is the ground speed too).
 - ``airspeed_min_mps`` / ``airspeed_trim_mps`` / ``airspeed_max_mps``: the speed envelope of
   the wire contract (``link.wire``), which the firmware's command shaper enforces.
 - ``accel_max_mps2`` / ``decel_max_mps2`` / ``bank_max_deg`` / ``roll_rate_max_dps`` /
@@ -92,4 +94,6 @@ def describe_vehicle(params: VehicleParams, airframe: Airframe | None = None) ->
             float(gps.alt_resolution_m),
         ),
         "position_report_error_m": POSITION_REPORT_ERROR_M,
+        # DO_CHANGE_SPEED is an airspeed target, as ArduPlane's (the command shaper holds it)
+        "speed_is_airspeed": True,
     }

@@ -63,11 +63,13 @@ class VehicleFacts:
         """The GPS error model for ``gcs.safety.safety_distance`` (None: no GPS error)."""
         if self.gps_sigma_ned_m is None:
             return None
+        sn, se, sd = self.gps_sigma_ned_m
+        rn, re_, rd = self.gps_resolution_ned_m
         return GpsErrorModel(
-            tuple(self.gps_sigma_ned_m),
+            (float(sn), float(se), float(sd)),
             self.gps_common_fraction,
             self.gps_own_correlation,
-            tuple(self.gps_resolution_ned_m),
+            (float(rn), float(re_), float(rd)),
         )
 
 

@@ -73,7 +73,10 @@ class FormationChange:
 
     def centre_at(self, t_s: float) -> np.ndarray:
         """The virtual centre (NED m) at fleet time ``t_s``: moved from its epoch state."""
-        return np.asarray(self.centre_ned_m) + np.asarray(self.centre_vel_ned_mps) * (t_s - self.epoch_s)
+        centre: np.ndarray = np.asarray(self.centre_ned_m) + np.asarray(self.centre_vel_ned_mps) * (
+            t_s - self.epoch_s
+        )
+        return centre
 
     def command_params(self) -> tuple[tuple[int, tuple[float, ...]], ...]:
         """The three (MAV_CMD, params 1-7) that carry it."""
@@ -89,10 +92,14 @@ class FormationChange:
         parts = FormationParts()
         for command, params in self.command_params():
             parts.take(command, tuple(_f32(p) for p in params))
-        return parts.complete(self.index)
+        change = parts.complete(self.index)
+        assert change is not None  # all three parts were just taken
+        return change
 
     @classmethod
-    def from_parts(cls, p1: tuple, p2: tuple, p3: tuple) -> FormationChange:
+    def from_parts(
+        cls, p1: tuple[float, ...], p2: tuple[float, ...], p3: tuple[float, ...]
+    ) -> FormationChange:
         """A change from the params of its three commands (each params 1-7)."""
         return cls(
             index=int(p1[0]),
@@ -107,7 +114,7 @@ class FormationChange:
         )
 
 
-def change_index(params: tuple) -> int | None:
+def change_index(params: tuple[float, ...]) -> int | None:
     """The change index of a part's params (param1), or None if it is not one."""
     k = params[0]
     if not math.isfinite(k) or k != int(k) or not 0 <= k <= INDEX_MAX:
@@ -119,9 +126,9 @@ class FormationParts:
     """The parts of changes received so far, by index; a change is complete with all three."""
 
     def __init__(self) -> None:
-        self._parts: dict[int, dict[int, tuple]] = {}
+        self._parts: dict[int, dict[int, tuple[float, ...]]] = {}
 
-    def take(self, command: int, params: tuple) -> int | None:
+    def take(self, command: int, params: tuple[float, ...]) -> int | None:
         """Keep one part; returns its index, or None if the part is malformed (refused)."""
         if command not in FORMATION_COMMANDS or len(params) != 7:
             return None

@@ -22,7 +22,8 @@ def test_keys_are_exactly_the_station_facts_fields():
     assert set(d) == {f.name for f in dataclasses.fields(VehicleFacts)}
     facts = VehicleFacts(**d)  # the composition layer's move, field for field
     vectors = ("gps_sigma_ned_m", "gps_resolution_ned_m")
-    assert all(isinstance(getattr(facts, k), float) for k in d if k not in vectors)
+    assert all(isinstance(getattr(facts, k), float) for k in d if k not in vectors + ("speed_is_airspeed",))
+    assert facts.speed_is_airspeed is True  # DO_CHANGE_SPEED is an airspeed, as ArduPlane's
     assert all(isinstance(v, float) for v in d["gps_resolution_ned_m"])
     emulated = describe_vehicle(VehicleParams(avionics="emulated"))["gps_sigma_ned_m"]
     assert len(emulated) == 3 and all(isinstance(v, float) for v in emulated)
