@@ -24,7 +24,9 @@ def test_lockstep_run_writes_every_output(tmp_path, repo_root):
         "--check",
     )
     assert r.returncode == 0, r.stderr
-    assert "preflight warning" in r.stderr and "1.04 m apart" in r.stderr  # ERRATA: the cluster is tight
+    # ERRATA: the cluster is tight (1.04 m apart), but these vehicles report their truth, so their
+    # safety distance is the 0.93 m span plus the reports' resolution (0.95 m): no warning
+    assert "preflight warning" not in r.stderr
     assert "[PASS]" in r.stdout and "[FAIL]" not in r.stdout
     for name in ("summary.json", "timeseries.npz", "timeseries.csv", "fig7.png", "fig8.png", "fig9.png"):
         assert (out / name).stat().st_size > 0, name
