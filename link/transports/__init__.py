@@ -80,6 +80,13 @@ class TransportStats:
     def count(self, cause: str, n: int = 1) -> None:
         self.notes[cause] = self.notes.get(cause, 0) + n
 
+    def wrote(self, offered: int, written: int) -> None:
+        """One write() call: ``written`` of the ``offered`` bytes delivered, the rest dropped."""
+        self.writes += 1
+        self.bytes_written += written
+        if written < offered:
+            self.bytes_dropped += offered - written
+
 
 class Transport:
     """Base class: an open byte stream with a printable endpoint.

@@ -76,10 +76,7 @@ class SerialTransport(Transport):
             n = 0
             self.stats.write_errors += 1
             self.stats.count("write_error")
-        self.stats.writes += 1
-        self.stats.bytes_written += n
-        if n < len(data):
-            self.stats.bytes_dropped += len(data) - n
+        self.stats.wrote(len(data), n)
 
     def fileno(self) -> int:
         return self.port.fileno()

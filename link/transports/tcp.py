@@ -105,10 +105,7 @@ class _TcpTransport(Transport):
                 self._lost("peer_closed")
             else:
                 self.stats.count("write_oserror")
-        self.stats.writes += 1
-        self.stats.bytes_written += n
-        if n < len(data):
-            self.stats.bytes_dropped += len(data) - n
+        self.stats.wrote(len(data), n)
 
     def _before_write(self) -> None:
         pass

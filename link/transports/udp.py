@@ -89,8 +89,7 @@ class _UdpTransport(Transport):
             self.stats.bytes_dropped += len(data)
             self.stats.count("write_oserror")
             return
-        self.stats.writes += 1
-        self.stats.bytes_written += len(data)
+        self.stats.wrote(len(data), len(data))
 
     def fileno(self) -> int:
         return self.sock.fileno()
