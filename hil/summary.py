@@ -204,39 +204,68 @@ def phase_table(
         if sel.size == 0:
             continue
         last = sel[-1]
-        p = ph.pattern
         rows.append(
-            {
-                "index": k,
-                "rho_d": p.rho_d,
-                "mu": p.mu,
-                "T": list(p.T),
-                "euler_deg": list(p.euler_deg),
-                "start_s": float(start),
-                "end_s": float(end),
-                "complete": bool(t[last] >= end - complete_tol_s - 1e-9),
-                "last_sample_s": float(t[last]),
-                "max_abs_radius_error_m_at_end": float(np.max(np.abs(err[last]))),
-                "radius_error_m_at_end": {nm: float(err[last, i]) for i, nm in enumerate(names)},
-                "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel[last], axis=1))),
-                "settle_s": settle_time_s(t[sel], err[sel], start),
-            }
+            _phase_row(
+                k,
+                ph,
+                end,
+                t[last],
+                err[last],
+                rel[last],
+                names,
+                complete_tol_s,
+                settle_time_s(t[sel], err[sel], start),
+            )
         )
         if shape is not None:
-            se = shape["shape_error_m"]
             co = shape["centroid_offset_m"]
             rows[-1].update(
-                {
-                    "target_rho_m": float(shape["target_rho_m"][last]),
-                    "shape_error_m_at_end": shape_at_end(shape, last, names),
-                    **budget_at_end(shape, last, names),
-                    "shape_settle_s": settle_time_s(t[sel], se[sel], start),
-                    "centroid_offset_m_at_end": float(co[last]),
-                    "max_centroid_offset_m": float(np.max(co[sel])),
-                    "median_abs_radius_error_m_at_end": float(np.median(np.abs(err[last]))),
-                }
+                _shape_keys(
+                    shape["target_rho_m"][last],
+                    shape,
+                    last,
+                    names,
+                    settle_time_s(t[sel], shape["shape_error_m"][sel], start),
+                    co[last],
+                    np.max(co[sel]),
+                    err[last],
+                )
             )
     return rows
+
+
+def _phase_row(k, ph, end_s, t_last, err_last, rel_last, names, complete_tol_s, settle_s) -> dict:
+    """A phase row's keys without the shape keys, from its last sample (``err_last`` (n,),
+    ``rel_last`` (n, 3)): :func:`phase_table`'s and :meth:`StationView.phase_rows`' alike."""
+    p = ph.pattern
+    return {
+        "index": k,
+        "rho_d": p.rho_d,
+        "mu": p.mu,
+        "T": list(p.T),
+        "euler_deg": list(p.euler_deg),
+        "start_s": float(ph.start_s),
+        "end_s": float(end_s),
+        "complete": bool(t_last >= end_s - complete_tol_s - 1e-9),
+        "last_sample_s": float(t_last),
+        "max_abs_radius_error_m_at_end": float(np.max(np.abs(err_last))),
+        "radius_error_m_at_end": {nm: float(err_last[i]) for i, nm in enumerate(names)},
+        "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel_last, axis=1))),
+        "settle_s": settle_s,
+    }
+
+
+def _shape_keys(target_rho_m, shape, i, names, shape_settle_s, co_last, co_max, err_last) -> dict:
+    """A phase row's shape keys: ``shape``'s series at row ``i`` (``gcs.shape.shape_series``)."""
+    return {
+        "target_rho_m": float(target_rho_m),
+        "shape_error_m_at_end": shape_at_end(shape, i, names),
+        **budget_at_end(shape, i, names),
+        "shape_settle_s": shape_settle_s,
+        "centroid_offset_m_at_end": float(co_last),
+        "max_centroid_offset_m": float(co_max),
+        "median_abs_radius_error_m_at_end": float(np.median(np.abs(err_last))),
+    }
 
 
 _SHAPE_ROW_KEYS = ("shape_error_m", "shape_in_plane_m", "shape_out_of_plane_m")
@@ -320,31 +349,12 @@ class StationView:
             if st is None:
                 continue
             t_last, err, rel, sh, co, target = st["last"]
-            start, end, p = ph.start_s, st["end"], ph.pattern
-            rows.append(
-                {
-                    "index": k,
-                    "rho_d": p.rho_d,
-                    "mu": p.mu,
-                    "T": list(p.T),
-                    "euler_deg": list(p.euler_deg),
-                    "start_s": float(start),
-                    "end_s": float(end),
-                    "complete": bool(t_last >= end - complete_tol_s - 1e-9),
-                    "last_sample_s": float(t_last),
-                    "max_abs_radius_error_m_at_end": float(np.max(np.abs(err))),
-                    "radius_error_m_at_end": {nm: float(err[i]) for i, nm in enumerate(names)},
-                    "max_distance_from_centre_m_at_end": float(np.max(np.linalg.norm(rel, axis=1))),
-                    "settle_s": st["radius"].settle_s(start),
-                    "target_rho_m": float(target),
-                    "shape_error_m_at_end": shape_at_end(sh, 0, names),
-                    **budget_at_end(sh, 0, names),
-                    "shape_settle_s": st["shape"].settle_s(start),
-                    "centroid_offset_m_at_end": float(co),
-                    "max_centroid_offset_m": float(st["max_co"]),
-                    "median_abs_radius_error_m_at_end": float(np.median(np.abs(err))),
-                }
+            start = ph.start_s
+            row = _phase_row(
+                k, ph, st["end"], t_last, err, rel, names, complete_tol_s, st["radius"].settle_s(start)
             )
+            row.update(_shape_keys(target, sh, 0, names, st["shape"].settle_s(start), co, st["max_co"], err))
+            rows.append(row)
         return rows
 
 
