@@ -64,7 +64,7 @@ def plot_shape(ts: Mapping[str, np.ndarray], path) -> Figure:
         ax.axhline(0.0, color="k", lw=0.8)
     ax_s.set_ylabel("shape error [m]")
     ax_s.set_title("(a) shape error, 3-D: distance from the target pattern (the field's equilibrium) about the "
-                   "fleet's centroid; in plane ρ − target ρ (--), out of plane (-.)")  # fmt: skip
+                   "fleet's centroid\nits parts: in plane ρ − target ρ (--), out of plane (-.)")  # fmt: skip
     ax_c.plot(t, c_off, color="k", lw=1.8, label="|c − centre| (3-D)")
     for a, lab in enumerate(("north", "east", "down")):
         ax_c.plot(t, c_rel[:, a], color=f"C{a + 5}", lw=1.0, ls="--", label=f"{lab} component")
