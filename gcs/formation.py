@@ -40,6 +40,13 @@ guidance period, and the vehicles' published model (``VehicleFacts``). Per updat
    up and down alike, so a speed-up is never easier than the slow-down that must undo it;
 3. the heading loop's course is the predicted course at the command's effect time.
 
+Track law (``[guidance] law = "track"``, ``gcs/reference_tracker.py``). Designed for ArduPlane's
+GUIDED: the field moves a kinematic reference formation (the paper's Eqs. 1-3 taken literally,
+``dr/dt = v``), and each vehicle tracks its reference point with the reference's velocity as
+feed-forward, cross-track through the heading loop's roll and along-track through the airspeed
+(with an integral for the airspeed-to-ground-speed bias). The field's stiffness is then never
+closed on the airframe; the tracking gains are.
+
 The field itself (and so its stiffness C_h) is the fleet file's; ``gcs.preflight.loop_margin``
 gives the guidance loop's stability margin for a stiffness at the link's delay and hold.
 
@@ -57,6 +64,7 @@ from gcs.config import StationConfig
 from gcs.guidance import AttitudeCommands, attitude_commands
 from gcs.potential import Pattern, pattern_rho, velocity_field
 from gcs.predictor import CommandHistory, FollowModel, advance, predict, state_from_reports
+from gcs.reference_tracker import ReferenceTracker, TrackParams
 
 
 @dataclass
@@ -102,6 +110,16 @@ class FormationGuidance:
                 )
             self.U_band = (trim - half, trim + half)
             self.dU_max = self.model.decel_mps2 * self.hold_s
+        if self.law == "track":
+            self.tracker = ReferenceTracker(
+                self.n,
+                TrackParams(
+                    k_along_per_s=g.track_k_along_per_s,
+                    ki_along_per_s2=g.track_ki_along_per_s2,
+                    k_cross_per_s=g.track_k_cross_per_s,
+                    leash_m=g.track_leash_m,
+                ),
+            )
         self._centre0 = np.asarray(config.centre0_m, dtype=float)
         # centre position at each phase start, for the piecewise-linear path
         starts = [ph.start_s for ph in config.phases]
@@ -156,7 +174,9 @@ class FormationGuidance:
         if self.law == "link":
             return self._guidance_link(now_s, k, pattern, centre, rel)
         lead = self.config.guidance.lead_s
-        if lead > 0:
+        if self.law == "track":
+            v_des = self.tracker.desired_velocity(now_s, rel, pattern)
+        elif lead > 0:
             # look-ahead: the field at where each vehicle will be, relative to the moving centre
             v_rel = self.report_vel - self._vel[k]
             v_des = velocity_field(rel + v_rel * lead, pattern)

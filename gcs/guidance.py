@@ -48,7 +48,7 @@ from link.units import GRAVITY_MPS2
 from link.validate import Check
 from link.wire import AIRSPEED_MAX_MPS, AIRSPEED_MIN_MPS
 
-LAWS = ("paper", "link")
+LAWS = ("paper", "link", "track")
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,11 @@ class GuidanceParams:
     # estimates each vehicle's ratio from its reports (gcs/speed_command.py, first-order
     # filter of this time constant) and sends U / ratio; 0: off, U is sent as it is
     speed_ratio_tau_s: float = 0.0
+    # law "track" (gcs/reference_tracker.py): the tracking loop's gains and the reference's leash
+    track_k_along_per_s: float = 0.15
+    track_ki_along_per_s2: float = 0.01
+    track_k_cross_per_s: float = 0.25
+    track_leash_m: float = 25.0
     # command profile "ardupilot": send the pitch too (True), or the roll alone (False: pitch and
     # throttle to ArduPlane's TECS, flying the DO_CHANGE_SPEED airspeed and the guided altitude)
     ardupilot_pitch: bool = True
@@ -100,6 +105,10 @@ class GuidanceParams:
         check.number("speed_deadband_mps", ge=0, le=5)
         check.number("speed_interval_s", ge=0, le=60)
         check.number("speed_ratio_tau_s", ge=0, le=600)
+        check.number("track_k_along_per_s", ge=0, le=10)
+        check.number("track_ki_along_per_s2", ge=0, le=10)
+        check.number("track_k_cross_per_s", ge=0, le=10)
+        check.positive("track_leash_m")
         check.rule(
             self.U_max_mps > self.U_min_mps,
             f"U_max_mps must exceed U_min_mps ({self.U_min_mps}); got {self.U_max_mps}",

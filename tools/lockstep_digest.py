@@ -9,7 +9,8 @@ Flies each fleet file in ``examples/`` (and the embedded default) in lockstep at
 every field of ``summary.json`` except those that measure the machine rather than the flight
 (wall-clock times and the real-time factor, ``MACHINE_KEYS``). ``--compare`` prints every
 field that differs, by fleet and dotted path, and exits 1 if any does; floats are compared
-exactly, as their JSON text. ``--fleets`` narrows the set (glob over ``examples/``).
+exactly, as their JSON text. ``--fleets`` narrows the set (glob over ``examples/``). Fleets of
+ArduPlane SITL vehicles are left out: only the bench flies them (``gcs --lockstep`` refuses).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+from hil.fleet import load_fleet
 
 ROOT = Path(__file__).resolve().parent.parent
 #: summary keys that measure the machine, not the flight (any depth)
@@ -99,7 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     fleets: list[str | None] = [
         None,
-        *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "examples").glob(args.fleets)),
+        *sorted(
+            str(p.relative_to(ROOT))
+            for p in (ROOT / "examples").glob(args.fleets)
+            if not any(v.autopilot == "arduplane-sitl" for v in load_fleet(p).vehicles)
+        ),
     ]
     with ThreadPoolExecutor(max_workers=2) as pool:
         results = dict(

@@ -317,7 +317,17 @@ def _fly(args) -> int:
         )
     if args.mirror_allow_commands and not args.mirror:
         raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
-    if not args.lockstep and any(v.autopilot == "arduplane-sitl" for v in config.vehicles):
+    sitl = [v.name for v in config.vehicles if v.autopilot == "arduplane-sitl"]
+    if args.lockstep and sitl:
+        # the lockstep simulation flies emulated airframes only: it would fly the paper's Savanna
+        # in an ArduPlane's place, at the wrong speeds, and report figures of nothing real
+        raise fail(
+            PROG,
+            f"--lockstep: {', '.join(sitl)} {'is' if len(sitl) == 1 else 'are'} ArduPlane SITL "
+            f'(autopilot = "arduplane-sitl"), which only the bench flies; drop --lockstep and give '
+            "--sitl PATH (or ARDUPLANE_SITL)",
+        )
+    if not args.lockstep and sitl:
         from hil.bench.sitl import sitl_binary
         from hil.bench.spawn import BenchError
 

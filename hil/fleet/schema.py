@@ -123,6 +123,10 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
         "the onboard field's bound on the relative speed",
     ),
     ("guidance", "speed_ratio_tau_s"): (0.0, 600.0, "s", "the ground/air speed ratio filter's time constant"),
+    ("guidance", "track_k_along_per_s"): (0.0, 10.0, "1/s", "the track law's along-track gain"),
+    ("guidance", "track_ki_along_per_s2"): (0.0, 10.0, "1/s^2", "the track law's along-track integral gain"),
+    ("guidance", "track_k_cross_per_s"): (0.0, 10.0, "1/s", "the track law's cross-track gain"),
+    ("guidance", "track_leash_m"): (0.1, 10_000.0, "m", "the track law's reference leash"),
     # [[vehicle]]
     ("vehicle", "position_m"): (-100_000.0, 100_000.0, "m", "the start offset, each element"),
     ("vehicle", "heading_deg"): (-360.0, 360.0, "deg", "the start heading"),

@@ -211,11 +211,16 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
     span = None
     if g.law == "link" and fleet.guidance_where == "ground":
         span = age + g.command_latency_s + 0.5 * delays.hold_s
-    stiff = [
-        (ph["index"], ph["field"]["stiffness_per_s"])
-        for ph in phases
-        if ph["field"]["stiffness_per_s"] is not None and ph["field"]["stiffness_per_s"] > 0
-    ]
+    if g.law == "track":
+        # the field moves the reference formation, not the airframe: the loop closed through the
+        # vehicle is the tracking loop's, its stiffness the cross-track gain (gcs/reference_tracker.py)
+        stiff = [(ph["index"], g.track_k_cross_per_s) for ph in phases]
+    else:
+        stiff = [
+            (ph["index"], ph["field"]["stiffness_per_s"])
+            for ph in phases
+            if ph["field"]["stiffness_per_s"] is not None and ph["field"]["stiffness_per_s"] > 0
+        ]
 
     def margin(k: float, report_age: float, predicted: float = 0.0):
         return loop_margin(
@@ -287,15 +292,16 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
         if_prediction_exact=None if exact is None else _margin_doc(exact),
     )
     for ph in phases:
-        s = ph["field"]["stiffness_per_s"]
+        s = g.track_k_cross_per_s if g.law == "track" else ph["field"]["stiffness_per_s"]
         ph["loop"] = None if s is None or s <= 0 else {"stiffness_per_s": s, **_margin_doc(margin(s, age))}
     if fleet.guidance_where == "onboard":
         onboard_doc, onboard_checks = _onboard_loops(fleet, phases, delays, gain, k, k_phase)
         doc["onboard"] = onboard_doc
         return doc, [*checks, *onboard_checks]
+    what = "the track law's cross-track gain" if g.law == "track" else "stiffest phase's stiffness"
     checks.append(
         Check(
-            f"guidance loop: stiffest phase's stiffness <= largest with {MIN_MARGIN_DEG:g} deg margin",
+            f"guidance loop: {what} <= largest with {MIN_MARGIN_DEG:g} deg margin",
             k,
             m.max_stiffness_per_s,
             "<=",

@@ -47,6 +47,20 @@ def test_sitl_without_a_binary_is_refused_before_anything_starts(tmp_path):
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_lockstep_refuses_a_sitl_fleet_it_has_no_model_of(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli.gcs", "--fleet", str(ROOT / "examples/arduplane-sitl.toml")]
+        + ["--lockstep", "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    assert "--lockstep: A, B, C are ArduPlane SITL" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_the_sitl_path_with_a_stand_in_binary(tmp_path):
     """The bench's SITL path end to end with tests/support/fake_arduplane.py in place of the
     binary: three processes on their own ports and sysids, the bring-up with --takeoff, the
@@ -109,3 +123,11 @@ def test_one_command_flies_three_sitl_planes_and_leaves_nothing(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["phases"]) == 2
     assert set(_sitl_processes(BINARY)) <= before  # every SITL process it started is gone
+    # the direct-link targets: shape error, roll band and true separation (tools/sitl_figures.py)
+    figures = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "sitl_figures.py"), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert figures.returncode == 0, figures.stdout + figures.stderr
