@@ -5,9 +5,11 @@ Per vehicle, the states and what moves it on (every wait is re-asked every ``ret
     HEARD      waiting for the autopilot's HEARTBEAT (sysid, compid 1)
       | heartbeat     -> ask the streams (SET_MESSAGE_INTERVAL): GLOBAL_POSITION_INT at the
       v                  guidance rate, GPS_RAW_INT, EKF_STATUS_REPORT and SYS_STATUS at 1 Hz,
-    NAV                  SIM_STATE at the guidance rate when asked (the SITL truth channel)
+    NAV                  SIM_STATE at the guidance rate when asked (the SITL truth channel);
+      |                  and PARAM_SET each of ``param_sets`` until its PARAM_VALUE echoes it
       | GPS fix >= 3D, EKF attitude + horizontal velocity + absolute position (horizontal and
-      | vertical) flags, pre-arm checks healthy (SYS_STATUS), a GLOBAL_POSITION_INT seen
+      | vertical) flags, pre-arm checks healthy (SYS_STATUS), a GLOBAL_POSITION_INT seen,
+      | every parameter set
       v
       +-- takeoff=False: LOITER_WAIT (armed, in LOITER / GUIDED / CIRCLE / AUTO, at least
       |                   ``min_alt_m`` above home: brought up by the user) -> READY
@@ -85,6 +87,10 @@ class BringupParams:
     line_up_m: float = 5000.0
     course_tolerance_deg: float = 15.0
     line_up_min_s: float = 8.0  # assumed: the turn onto the course and the roll's settling
+    # parameters to set in NAV: (names, value), the names one parameter's across releases (the
+    # first that echoes counts: ArduPilot answers a PARAM_SET of a name it has, and ignores one
+    # it has not), e.g. (("SR0_POSITION", "MAV1_POSITION"), 0.0)
+    param_sets: tuple[tuple[tuple[str, ...], float], ...] = ()
 
 
 @dataclass
@@ -106,6 +112,7 @@ class VehicleBringup:
     vel_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     last_sent_s: float = -math.inf
     history: list[tuple[float, str]] = field(default_factory=list)  # (time, state) entered
+    params_set: set[int] = field(default_factory=set)  # indices of BringupParams.param_sets echoed
 
     def enter(self, state: State, now_s: float) -> None:
         self.state, self.since_s, self.last_sent_s = state, now_s, -math.inf
@@ -157,6 +164,11 @@ class Bringup:
         elif kind == "SYS_STATUS":
             if msg.onboard_control_sensors_present & PREARM_BIT:
                 v.prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_BIT)
+        elif kind == "PARAM_VALUE":
+            pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
+            for k, (names, value) in enumerate(self.params.param_sets):
+                if pid in names and math.isclose(float(msg.param_value), value, abs_tol=1e-6):
+                    v.params_set.add(k)
         elif kind == "GLOBAL_POSITION_INT":
             v.lla = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
             v.relative_alt_m = msg.relative_alt * 1e-3
@@ -170,6 +182,7 @@ class Bringup:
             and not (v.ekf_flags & mavlink.EKF_UNINITIALIZED)
             and v.prearm_ok is not False
             and v.lla is not None
+            and len(v.params_set) == len(self.params.param_sets)
         )
 
     def _advance(self, v: VehicleBringup, now_s: float) -> None:
@@ -234,6 +247,14 @@ class Bringup:
             ]
             if p.simstate:
                 msgs.append(self._interval(v, mavlink.MAVLINK_MSG_ID_SIM_STATE, p.guidance_rate_hz))
+            for k, (names, value) in enumerate(p.param_sets):
+                if k not in v.params_set:
+                    msgs += [
+                        self.mav.param_set_encode(
+                            v.sysid, 1, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32
+                        )
+                        for name in names
+                    ]
             return msgs
         if s is State.TAKEOFF_MODE:
             return [self._mode(v, PLANE_MODE_TAKEOFF)]

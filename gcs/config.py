@@ -96,6 +96,7 @@ class StationLink:
     position_rate_hz: float | None  # the vehicles' GLOBAL_POSITION_INT rate; None: one per fix
     vehicle_heartbeat_rate_hz: float
     ground_heartbeat_rate_hz: float
+    reports: str = "stream"  # "polled": the ground polls each report (gcs/report_polls.py)
 
 
 @dataclass(frozen=True)

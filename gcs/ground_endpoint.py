@@ -67,6 +67,7 @@ from gcs.ground_setpoints import Setpoints
 from gcs.ground_summary import ground_summary
 from gcs.ground_vehicle import STATUSTEXT_KEEP, PositionReport, VehicleLink, vehicle_links
 from gcs.guidance import GuidanceParams
+from gcs.report_polls import ReportPolls
 from gcs.safety import safety_distance
 from gcs.speed_command import SpeedCommands
 from gcs.stream_slowdown import StreamSlowdown
@@ -199,6 +200,7 @@ class GroundEndpoint:
             mavlink.MAVLINK_MSG_ID_STATUSTEXT: self.intake.on_statustext,
         }
         self.commander: FormationCommander | None = None  # onboard guidance (command_formation)
+        self.polls: ReportPolls | None = None  # polled reports (GroundParams.poll_reports, from_config)
         # the per-vehicle timers in a heap (gcs/due_index.py), so a loop turn costs O(log N):
         # touched when a vehicle is heard, sent to, taken over or handed back; all of them
         # once, when the last vehicle's first position makes the fleet "all reported"
@@ -232,6 +234,9 @@ class GroundEndpoint:
             facts=config.facts,
         )
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
+        if ground.params.poll_reports:
+            sysids = [v.sysid for v in config.vehicles]
+            ground.polls = ReportPolls(sysids, ground.setpoint_period_s, float(now_s))
         if config.guidance_where == "onboard":
             centre = FormationGuidance(config).centre_at
             safety = safety_distance(config.facts).safety_m  # span + 95 % relative error
@@ -396,6 +401,8 @@ class GroundEndpoint:
         t = min(self.handshake.next_heartbeat_s, self._due.first_s())
         if self.commander is not None:
             t = min(t, self.commander.next_event_s())
+        if self.polls is not None:
+            t = min(t, self.polls.next_s())
         return max(t, self.now_s)
 
     def poll(self, now_s: float) -> dict[int, bytes]:
@@ -416,6 +423,10 @@ class GroundEndpoint:
         self.handshake.requests(now_s, not self._unreported, out, due)
         if self.commander is not None:
             self.commander.requests(now_s, out)
+        if self.polls is not None:
+            for sysid in self.polls.take_due(now_s):
+                frame = self._pack(ReportPolls.request(self.mav, sysid), now_s)
+                out.setdefault(sysid, bytearray()).extend(frame)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)
@@ -442,9 +453,15 @@ class GroundEndpoint:
         if self.commander is not None:
             self.commander.monitor(float(now_s))
             return {}
+        if self.polls is not None:
+            self.polls.anchor(float(now_s))
         return self.setpoints.commands(step, float(now_s), self.setpoint_period_s)
 
     # -- summary ---------------------------------------------------------------------------------
     def summary(self, now_s: float) -> dict:
         """What the ground saw, per vehicle and in total (JSON-serialisable; ``gcs/ground_summary.py``)."""
-        return ground_summary(self, now_s)
+        out = ground_summary(self, now_s)
+        if self.polls is not None:
+            names = {v.sysid: v.name for v in self.vehicles}
+            out["report_polls"] = {names[s]: n for s, n in self.polls.sent.items()}
+        return out

@@ -43,6 +43,9 @@ class GroundParams:
     # txbuf slows the setpoint stream down when the modem's buffer fills, never to a gap longer
     # than backoff_gap_max_s (assumed: three quarters of the emulated firmware's 2 s command-loss
     # timeout, EndpointParams.failsafe_timeout_s)
+    # True: polled position reports (gcs/report_polls.py): the ground asks each vehicle for its
+    # GLOBAL_POSITION_INT in its own slot of the guidance period, and asks for no report stream
+    poll_reports: bool = False
     radio_backoff: bool = True
     backoff_gap_max_s: float = 1.5
 

@@ -219,7 +219,11 @@ class RealtimeStation:
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
         gp = GroundParams.for_link(
             s,
-            request_position_rate_hz=s.position_rate_hz if params.request_position_rate else None,
+            # polled reports: no stream is asked for, the ground polls (gcs/report_polls.py)
+            request_position_rate_hz=s.position_rate_hz
+            if params.request_position_rate and s.reports != "polled"
+            else None,
+            poll_reports=s.reports == "polled",
             clock_offset_s=params.clock_offset_s,
             slotted=params.slotted,
         )

@@ -295,6 +295,7 @@ def station_config(fleet: FleetConfig) -> StationConfig:
             position_rate_hz=link.position_rate_hz,
             vehicle_heartbeat_rate_hz=link.vehicle_heartbeat_rate_hz,
             ground_heartbeat_rate_hz=link.ground_heartbeat_rate_hz,
+            reports=link.reports,
         ),
         facts=vehicle_facts(fleet),
         guidance_where=fleet.guidance_where,

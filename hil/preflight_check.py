@@ -113,6 +113,8 @@ def run_preflight(fleet) -> dict:
     JSON-ready document ``{"fleet", "pass", "checks", "vehicles", "phases", "link", "loop"}``."""
     config = station_config(fleet)
     vehicles, c1 = vehicle_analysis(fleet)
+    if all(v.autopilot == "arduplane-sitl" for v in fleet.vehicles):
+        c1 = []  # the servo and estimator are the emulated firmware's: no vehicle here flies them
     phases, c23 = phase_analysis(fleet, config)
     link, c4, rep = link_analysis(fleet)
     delays = loop_delays(fleet, rep)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import selectors
 import sys
 import time
@@ -78,6 +79,28 @@ class Relay:
         self._registered: dict[str, int] = {}  # name -> selector event mask
         # lateness of each model event after it was due, model seconds (the relay's health)
         self.lag = Samples(threshold=LATE_S * self.speedup)
+        self.dropped_before_start = 0  # bytes the endpoints held at the start (drain_before_start)
+
+    def drain_before_start(self) -> int:
+        """Discard what the endpoints received before the start: the radios were off then. A
+        peer that talks before the start (an ArduPlane SITL streams from its boot, through the
+        bring-up on its side channel) would otherwise have the radio carry minutes of stale
+        frames at 4800 bps once it starts. An endpoint bound on first use binds to its first
+        valid sender here, as it would on the first read. Returns the bytes dropped."""
+        n = 0
+        for t in self.transports.values():
+            # read while the descriptor is readable: a read may return nothing for a datagram
+            # it refused (a foreign or unbound sender) with more behind it
+            # (bounded: a stream whose peer is gone stays readable with nothing to read)
+            for _ in range(100_000):
+                if not select.select([t.fileno()], [], [], 0.0)[0]:
+                    break
+                data = t.read(0.0)
+                n += len(data)
+                if not data and not t.datagram:
+                    break
+        self.dropped_before_start += n
+        return n
 
     def model_now_s(self) -> float:
         return self.model_clock.now_s()
@@ -170,6 +193,7 @@ class Relay:
         ``LATE_S`` wall seconds late; ``lag_s``, the lateness quantiles (model seconds)."""
         return {
             "turns": self.turns,
+            "dropped_before_start_bytes": self.dropped_before_start,
             "max_lag_s": max(0.0, self.lag.max),
             "late_events": self.lag.above,
             "speedup": self.speedup,

@@ -3,11 +3,13 @@
 A vehicle with a URL (``[[vehicle]] gcs_url`` or ``gcs --connect NAME=URL``) is connected, not
 spawned: a real airframe, or an emulator someone else started. A vehicle with ``autopilot =
 "arduplane-sitl"`` is one ArduPlane SITL process the bench starts (``sitl.py``), reached over
-its TCP SERIAL0 as a connected vehicle is (never through the radio model). Every other vehicle is flown by
+its TCP SERIAL0 as a connected vehicle is, or, when ``[link] mode = "radio"``, through the
+radio model like a spawned vehicle (its SERIAL0 a UDP client of its link-emu endpoint; the
+bring-up and the truth on its SERIAL1). Every other vehicle is flown by
 one ``firmware-model`` process for the whole fleet (one process: the vehicles share its clock
 and the GPS model's fleet-common error, as in lockstep). When ``[link] mode = "radio"``, the
-spawned vehicles talk to the station through one ``link-emu`` (the MU-2-429 model), else
-directly:
+spawned and SITL vehicles talk to the station through one ``link-emu`` (the MU-2-429 model),
+else directly:
 
 ===========  ==================================================================================
 transport    radio: station -- link-emu gcs endpoint -- radio model -- vehicle endpoints -- firmware-model
@@ -32,7 +34,7 @@ TRANSPORTS = ("udp", "pty")
 class BenchPlan:
     spawned: tuple[str, ...]  # vehicle names flown by the spawned firmware-model
     connected: dict[str, str]  # vehicle name -> URL, connected as given
-    radio: bool  # a link-emu between the station and the spawned vehicles
+    radio: bool  # a link-emu between the station and the spawned and SITL vehicles
     transport: str  # "udp" | "pty"
     sitl: tuple[str, ...] = ()  # vehicle names flown by ArduPlane SITL processes the bench starts
 
@@ -54,9 +56,8 @@ def plan(config, connect: dict[str, str], transport: str) -> BenchPlan:
             connected[v.name] = url
         else:
             spawned.append(v.name)
-    return BenchPlan(
-        tuple(spawned), connected, config.link.mode == "radio" and bool(spawned), transport, tuple(sitl)
-    )
+    radio = config.link.mode == "radio" and bool(spawned or sitl)
+    return BenchPlan(tuple(spawned), connected, radio, transport, tuple(sitl))
 
 
 def station_url(endpoint: str) -> str:

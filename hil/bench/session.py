@@ -124,9 +124,10 @@ class BenchSession:
         self.sitl_path = sitl_path  # gcs --sitl (else $ARDUPLANE_SITL), for arduplane-sitl vehicles
         self.takeoff = takeoff  # gcs --takeoff: the bring-up may arm and take off (never by default)
         self.engagement = None  # the SITL fleet's engagement (centre NED, station time), once engaged
-        if self.plan.sitl and self.plan.radio:
+        if self.plan.sitl and self.plan.radio and transport != "udp":
             raise BenchError(
-                "SITL vehicles through the radio model are not supported yet: use [link] mode mavlink"
+                "SITL vehicles through the radio model need --transport udp (their SERIAL0 is a "
+                "UDP client of link-emu)"
             )
         self.station_cfg = station_config(config)
         self.schedule = report_schedule(config, radio=self.plan.radio)
@@ -196,17 +197,22 @@ class BenchSession:
             self.screen = screen
             self.alarms = AlarmLog(screen.note)
             tmp = Path(tmpdir)
+            sitl_taps = []  # through the radio: each SITL's side channel, read for SIM_STATE
             try:
-                sitl_ports = self._bring_up_sitl(kids, tmp) if self.plan.sitl else []
+                eps = start_radio(self, kids, tmp) if self.plan.radio else {}
+                sitl_ports = self._bring_up_sitl(kids, tmp, eps) if self.plan.sitl else []
                 truth = open_transport("udpin:127.0.0.1:0")
                 truth_url = station_url(truth.endpoint)
                 station_urls = dict(self.plan.connected)
                 vehicle_urls: dict[str, str] = {}
                 if self.plan.radio:
-                    eps = start_radio(self, kids, tmp)
                     for n in self.plan.spawned:
                         station_urls[n] = station_url(eps["gcs"])
                         vehicle_urls[n] = station_url(eps[n])
+                    for n in self.plan.sitl:
+                        station_urls[n] = station_url(eps["gcs"])
+                    sitl_taps = [p.transport for p in sitl_ports]
+                    sitl_ports = []
                 elif self.transport == "udp":
                     listen = open_transport("udpin:127.0.0.1:0")
                     for n in self.plan.spawned:
@@ -260,6 +266,8 @@ class BenchSession:
                     self.radio_child.send(" ".join([f"start {t0!r}", *peers]))
                 st.start_at(t0)
                 st.add_reader(truth.fileno(), lambda now: self._read_truth(truth, monitor, now))
+                for tap in sitl_taps:  # SIM_STATE only: the rest of the side channel is dropped
+                    st.add_reader(tap.fileno(), lambda now, tap=tap: tap.read(0.0))
                 record = st.run(hook=lambda: self._turn(kids, monitor))
             except ChildError as exc:
                 self.dead_child = str(exc)
@@ -279,6 +287,8 @@ class BenchSession:
                         listen.close()
                 if truth is not None:
                     truth.close()
+                for tap in sitl_taps:
+                    tap.close()
                 codes = kids.stop_all()
                 collect(self, kids)
             if record is None:
@@ -326,7 +336,7 @@ class BenchSession:
         )
         self.screen.note(f"web {self.web_feed.url}")
 
-    def _bring_up_sitl(self, kids: Children, tmp: Path) -> list:
+    def _bring_up_sitl(self, kids: Children, tmp: Path, radio_eps: dict[str, str]) -> list:
         """Start the fleet's SITL processes, open their TCP links and bring them to the
         formation's start (``hil/bench/sitl.py``, ``gcs/bringup.py``); the station's
         formation then starts at the engagement, centred on the vehicles' centroid."""
@@ -342,7 +352,10 @@ class BenchSession:
         binary = sitl.sitl_binary(self.sitl_path)
         names = list(self.plan.sitl)
         takeoff_alt = -cfg.centre0_m[2]  # the formation's height above the origin
-        vehicles = sitl.start_sitl(kids, binary, cfg, names, tmp, takeoff_alt)
+        radio_urls = None
+        if self.plan.radio:  # SERIAL0 to the vehicle's link-emu endpoint (udp:HOST:PORT)
+            radio_urls = {n: "udpclient:" + radio_eps[n].removeprefix("udp:") for n in names}
+        vehicles = sitl.start_sitl(kids, binary, cfg, names, tmp, takeoff_alt, radio_urls)
         transports = {}
         try:
             for v in vehicles:
@@ -362,6 +375,9 @@ class BenchSession:
             simstate=True,
             takeoff_alt_m=takeoff_alt,
             course_deg=cfg.phases[0].pattern.course_deg,  # line up on the formation's course
+            # through the radio: nothing streamed on SERIAL0 (the defaults file's SR0_* / MAV1_*
+            # are not applied by 4.7, whose per-channel parameters exist only after boot)
+            param_sets=sitl.radio_param_sets() if self.plan.radio else (),
         )
         holds = sitl.hold_points(cfg, names, takeoff_alt) if self.takeoff else None
         try:

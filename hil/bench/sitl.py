@@ -13,6 +13,14 @@ its process group is ended however the run ends), with
 - its own home (``--home LAT,LON,ALT,HDG``): the fleet origin moved by the vehicle's
   ``position_m`` north and east, on the ground, facing its ``heading_deg``.
 
+Through the radio model (``[link] mode = "radio"``): SERIAL0 is the vehicle's telemetry radio,
+``--serial0 udpclient:HOST:PORT`` to its ``link-emu`` endpoint, with every SR0_* stream rate 0
+(``MAV1_*`` from 4.7) and TERRAIN_ENABLE 0 (else ArduPlane sends some 30 message types and its terrain requests over
+the 4800 bps channel: what goes on air is the station's polls' answers, heartbeats and command
+answers). SERIAL1 (TCP ``5762 + 10 N``, MAVLink 2) is the bench's side channel, off the air: the
+bring-up runs over it (a bench convenience: a real plane's bring-up goes over its radio), and
+SIM_STATE, the truth, comes over it while the formation flies.
+
 The binary is ``gcs --sitl PATH`` or the ``ARDUPLANE_SITL`` environment variable: the bench
 never builds ArduPilot (its source is public; build it yourself: README, "ArduPlane SITL").
 Then ``run_bringup`` brings the fleet to the formation's start (``gcs.bringup``) over the
@@ -31,6 +39,20 @@ from hil.bench.spawn import BenchError
 
 SITL_ENV = "ARDUPLANE_SITL"
 SERIAL0_BASE_PORT = 5760  # SITL's SERIAL0 (tcp:0): 5760 + 10 x instance
+SERIAL1_OFFSET = 2  # SITL's SERIAL1 (tcp:2): 5762 + 10 x instance
+# the SR0_* stream groups of ArduPlane (GCS_MAVLINK_Parameters): 0 on a radio's SERIAL0
+SR0_STREAMS = (
+    "RAW_SENS",
+    "EXT_STAT",
+    "RC_CHAN",
+    "RAW_CTRL",
+    "POSITION",
+    "EXTRA1",
+    "EXTRA2",
+    "EXTRA3",
+    "PARAMS",
+    "ADSB",
+)
 SIM_BASE_PORT = 5501  # the simulator's own ports: 5501 + 10 x instance and up
 INSTANCE_MAX = 60
 DEFAULTS_ROMFS = "@ROMFS/models/plane.parm"  # the default plane model's parameters, in the binary
@@ -45,10 +67,13 @@ class SitlVehicle:
     home_lla: tuple[float, float, float]
     heading_deg: float
     scratch: Path
+    radio_url: str | None = None  # SERIAL0 to link-emu (udpclient:HOST:PORT); None: SERIAL0 is the link
 
     @property
     def port(self) -> int:
-        return SERIAL0_BASE_PORT + 10 * self.instance
+        """The station's (or, through the radio, the bench's side channel's) TCP port."""
+        offset = 0 if self.radio_url is None else SERIAL1_OFFSET
+        return SERIAL0_BASE_PORT + 10 * self.instance + offset
 
     @property
     def url(self) -> str:
@@ -102,15 +127,23 @@ def home_of(fleet, spec) -> tuple[float, float, float]:
     return ned_to_geodetic((n, e, 0.0), fleet.origin_lla)
 
 
-def param_file_text(sysid: int, takeoff_alt_m: float) -> str:
-    return "\n".join(
-        [
-            f"SYSID_THISMAV {sysid}",  # ArduPlane 4.6 and older
-            f"MAV_SYSID {sysid}",  # its name from 4.7 (each release ignores the other's name)
-            f"TKOFF_ALT {takeoff_alt_m:g}",
-            "",
-        ]
-    )
+def param_file_text(sysid: int, takeoff_alt_m: float, radio: bool = False) -> str:
+    lines = [
+        f"SYSID_THISMAV {sysid}",  # ArduPlane 4.6 and older
+        f"MAV_SYSID {sysid}",  # its name from 4.7 (each release ignores the other's name)
+        f"TKOFF_ALT {takeoff_alt_m:g}",
+    ]
+    if radio:  # SERIAL0 is the 4800 bps radio: nothing on it but what is asked (module docstring)
+        lines += [f"SR0_{s} 0" for s in SR0_STREAMS]  # ArduPlane 4.6 and older
+        lines += [f"MAV1_{s} 0" for s in SR0_STREAMS]  # their names from 4.7 (MAVn: SERIAL channel n - 1)
+        lines += ["TERRAIN_ENABLE 0", "SERIAL1_PROTOCOL 2"]
+    return "\n".join([*lines, ""])
+
+
+def radio_param_sets() -> tuple[tuple[tuple[str, ...], float], ...]:
+    """SERIAL0's stream rates, 0, set in the bring-up (``gcs.bringup.BringupParams.param_sets``):
+    each by its 4.6 name (SR0_*) and its 4.7 name (MAV1_*)."""
+    return tuple(((f"SR0_{s}", f"MAV1_{s}"), 0.0) for s in SR0_STREAMS)
 
 
 def sitl_argv(binary: Path, v: SitlVehicle, param_file: Path) -> list[str]:
@@ -127,13 +160,22 @@ def sitl_argv(binary: Path, v: SitlVehicle, param_file: Path) -> list[str]:
         f"{lat:.8f},{lon:.8f},{alt:.2f},{v.heading_deg % 360.0:.1f}",
         "--defaults",
         f"{DEFAULTS_ROMFS},{param_file}",
+        *(["--serial0", v.radio_url] if v.radio_url is not None else []),
     ]
 
 
 def start_sitl(
-    kids, binary: Path, fleet, names: list[str], tmp: Path, takeoff_alt_m: float
+    kids,
+    binary: Path,
+    fleet,
+    names: list[str],
+    tmp: Path,
+    takeoff_alt_m: float,
+    radio_urls: dict[str, str] | None = None,
 ) -> list[SitlVehicle]:
-    """Start one SITL process per named vehicle (module docstring); returns them in order."""
+    """Start one SITL process per named vehicle (module docstring); returns them in order.
+
+    ``radio_urls``: each vehicle's SERIAL0 to its link-emu endpoint (``udpclient:HOST:PORT``)."""
     specs = [v for v in fleet.vehicles if v.name in names]
     instances = free_instances(len(specs))
     out = []
@@ -141,8 +183,11 @@ def start_sitl(
         scratch = tmp / f"sitl-{spec.name}"
         scratch.mkdir()
         pf = scratch / "bench.parm"
-        pf.write_text(param_file_text(spec.sysid, takeoff_alt_m))
-        v = SitlVehicle(spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch)
+        radio_url = None if radio_urls is None else radio_urls[spec.name]
+        pf.write_text(param_file_text(spec.sysid, takeoff_alt_m, radio=radio_url is not None))
+        v = SitlVehicle(
+            spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch, radio_url
+        )
         kids.start(f"sitl-{spec.name}", sitl_argv(binary, v, pf), cwd=str(scratch))
         out.append(v)
     return out

@@ -509,6 +509,7 @@ def run(args) -> int:
                 relay.model_clock.anchor(0.0, start)  # the bench's epoch
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
                 time.sleep(max(0.0, start - time.monotonic()))
+                relay.drain_before_start()
             wall_s = (
                 None if args.duration is None else args.duration / args.speedup
             )  # Relay.run: wall seconds

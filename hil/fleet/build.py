@@ -39,6 +39,7 @@ from hil.fleet.schema import (
     PATTERN_KEYS,
     POSITION_SOURCES,
     RADIO_KEYS,
+    REPORTS,
     REQUIRED_PATTERN_KEYS,
     TOPOLOGIES,
     WIND_KEYS,
@@ -266,6 +267,7 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int, guidance_where: st
     mode = (link.mode if link is not None else None) or LINK_MODES[0]
     preset = link.preset if link is not None else None
     topology = (link.topology if link is not None else None) or TOPOLOGIES[0]
+    reports = (link.reports if link is not None else None) or REPORTS[0]
     base = RadioParams() if preset is None else dataclasses.replace(RadioParams(), **PRESETS[preset])
     radio = core(lambda **kw: dataclasses.replace(base, **kw), given(link, RADIO_KEYS), where)
     keys = given(link, BUDGET_KEYS)
@@ -310,6 +312,7 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int, guidance_where: st
         mavlink_version=int(budget.mavlink_version),
         radio=radio,
         topology=topology,
+        reports=reports,
         position_rate_hz=position_rate,
         vehicle_heartbeat_rate_hz=budget.rate(budget.downlink.get("HEARTBEAT", 1.0)),
         ground_heartbeat_rate_hz=budget.rate(budget.ground.get("HEARTBEAT", 1.0)),
@@ -443,6 +446,14 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
     faults = _faults(doc.fault, duration, {v.name for v in vehicles}, link.mode)
     if guidance_where == "onboard":
         _onboard(doc, link)
+    emulated = [v.name for v in vehicles if v.autopilot == "emulated" and v.gcs_url is None]
+    if link.reports == "polled" and emulated:
+        raise Fail(
+            ("link", "reports"),
+            f'"polled" is for autopilots whose report streams cannot be phased (ArduPlane SITL, '
+            f"connected airframes); {', '.join(emulated)} {'is' if len(emulated) == 1 else 'are'} "
+            "emulated, and the emulated firmware streams its reports in its own slot",
+        )
     onboard = {
         k: getattr(g, k)
         for k in ("onboard_rate_hz", "neighbour_timeout_s", "onboard_failsafe", "onboard_relative_speed_mps")

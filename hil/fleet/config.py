@@ -70,6 +70,9 @@ class LinkSettings:
     mavlink_version: int
     radio: RadioParams
     topology: str
+    # "stream": each vehicle streams its reports; "polled": the ground asks for each in its slot
+    # (gcs/report_polls.py), for autopilots whose streams cannot be phased (ArduPlane)
+    reports: str
     position_rate_hz: float | None  # vehicles' GLOBAL_POSITION_INT rate; None: one per GPS fix
     vehicle_heartbeat_rate_hz: float
     ground_heartbeat_rate_hz: float

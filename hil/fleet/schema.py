@@ -52,6 +52,9 @@ GPS_CLASSES: dict[str, tuple[float, float] | None] = {
     "sitl": (0.3, 0.05),  # ArduPilot SITL's simulated GPS: no noise by default (assumed margin)
 }
 TOPOLOGIES = ("star", "mesh")
+# how the vehicles' reports go: their own stream, or each polled by the ground in its slot
+# (gcs/report_polls.py)
+REPORTS = ("stream", "polled")
 ARRAY_TABLES = ("schedule", "vehicle", "fault")
 FAULT_KINDS = ("radio_outage", "gps_dropout", "radio_silence")
 # The schema's own defaults (keys that belong to no core dataclass).
@@ -465,6 +468,7 @@ Link = create_model(
     mode=(Optional[Literal[LINK_MODES]], None),
     preset=(Optional[Literal[tuple(PRESETS)]], None),
     topology=(Optional[Literal[TOPOLOGIES]], None),
+    reports=(Optional[Literal[REPORTS]], None),
     **_core_fields(RadioParams, "link"),
     **_core_fields(BudgetConfig, "link", skip=("n_vehicles", "radio", "guidance_rate_hz", "onboard")),
 )

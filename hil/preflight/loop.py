@@ -207,6 +207,9 @@ def _margin_doc(m) -> dict:
 def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tuple[dict, list[Check]]:
     gain = min(f.heading_gain_per_s for f in config.facts)
     g = fleet.guidance
+    if any(v.command_profile == "ardupilot" for v in config.vehicles):
+        # ArduPlane flies the roll the ground sends: the heading loop is the ground's, at k_psi
+        gain = min(gain, g.k_psi_per_s)
     age = delays.mean_report_age_s
     span = None
     if g.law == "link" and fleet.guidance_where == "ground":

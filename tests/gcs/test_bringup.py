@@ -195,3 +195,31 @@ def test_line_up_sends_each_plane_along_the_course_and_waits_for_its_heading():
     east_pos = plane.tx.global_position_int_encode(0, 350000000, 1390000000, 108000, 98000, 0, 2000, 0, 0)
     feed(b, [plane.rx.decode(bytearray(east_pos.pack(plane.tx)))], 11.0)
     assert v.state is State.READY
+
+
+def test_param_sets_are_sent_until_one_of_their_names_echoes():
+    """Through the radio the bench zeroes SERIAL0's streams in NAV: each parameter by its 4.6
+    and its 4.7 name, re-sent until a PARAM_VALUE of either echoes the value; not before, no
+    engagement."""
+    plane = Plane(1)
+    sets = ((("SR0_POSITION", "MAV1_POSITION"), 0.0), (("SR0_EXTRA1", "MAV1_EXTRA1"), 0.0))
+    b = Bringup([VehicleBringup("A", 1)], BringupParams(param_sets=sets), station())
+    v = b.vehicles[1]
+    feed(b, [plane.heartbeat()], 0.1)
+    sent = [m.param_id for m in b.commands(0.2)[1] if m.get_type() == "PARAM_SET"]
+    assert sent == ["SR0_POSITION", "MAV1_POSITION", "SR0_EXTRA1", "MAV1_EXTRA1"]
+    feed(b, plane.nav(), 1.0)
+    assert v.state is State.NAV  # navigation is good, the parameters are not set yet
+    echo = plane._msg(plane.tx.param_value_encode(b"MAV1_POSITION", 0.0, mavlink.MAV_PARAM_TYPE_INT8, 900, 1))
+    feed(b, [echo], 1.5)
+    wrong = plane._msg(plane.tx.param_value_encode(b"MAV1_EXTRA1", 4.0, mavlink.MAV_PARAM_TYPE_INT8, 900, 2))
+    feed(b, [wrong], 1.6)
+    assert v.state is State.NAV
+    again = [m.param_id for m in b.commands(2.5)[1] if m.get_type() == "PARAM_SET"]
+    assert again == ["SR0_EXTRA1", "MAV1_EXTRA1"]  # only what has not echoed
+    feed(
+        b,
+        [plane._msg(plane.tx.param_value_encode(b"SR0_EXTRA1", 0.0, mavlink.MAV_PARAM_TYPE_INT8, 900, 3))],
+        3.0,
+    )
+    assert v.state is State.LOITER_WAIT

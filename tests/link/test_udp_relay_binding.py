@@ -121,3 +121,39 @@ def test_an_empty_datagram_announces_the_first_peer_and_nothing_after_moves_it()
         attacker.close()
         station.close()
         relay.close()
+
+
+def test_what_a_peer_sent_before_the_start_is_dropped_not_relayed():
+    """An ArduPlane SITL streams from its boot, minutes before the radio starts: the relay drops
+    that backlog at the start (the radios were off), counts it, and relays from then on; the
+    endpoint binds to that peer, its first valid sender, and a third process's empty datagram in
+    the backlog does not stop the drain."""
+    ground, vehicle = open_transport("udpin:127.0.0.1:0"), open_transport("udpin:127.0.0.1:0")
+    relay = Relay({"gcs": ground, "A": vehicle}, IdealLink(["gcs", "A"]))
+    station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
+    plane = open_transport("udpout:" + vehicle.endpoint.removeprefix("udp:"))
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        frame = _heartbeat(1)
+        for k in range(200):  # the backlog
+            plane.write(frame)
+            if k == 3:
+                attacker.sendto(b"", _addr(vehicle))
+        time.sleep(0.05)
+        dropped = relay.drain_before_start()
+        assert dropped == 200 * len(frame)
+        assert relay.stats()["dropped_before_start_bytes"] == dropped
+        station.write(_heartbeat(255))
+        for _ in range(20):
+            relay.turn(0.005)
+        assert station.read(0.0) == b""  # nothing of the backlog reaches the station
+        plane.write(frame)
+        got = b""
+        for _ in range(40):
+            relay.turn(0.005)
+            got += station.read(0.0)
+        assert got == frame  # the first frame after the start does
+    finally:
+        attacker.close()
+        for t in (ground, vehicle, station, plane):
+            t.close()

@@ -1,0 +1,84 @@
+"""Polled position reports: the ground asks each vehicle for its GLOBAL_POSITION_INT in that
+vehicle's own slot, sans-IO.
+
+Why. Over a shared half-duplex radio (the MU-2) reports that the vehicles stream on their own
+clocks key up at random phases and collide: ArduPlane's streams (SRx_* rates, or
+SET_MESSAGE_INTERVAL) cannot be phased. The emulated firmware phases its stream to a slot after
+the ground's burst (``link/stream_phases.py``, "slotted"); a real autopilot cannot. So the
+ground polls instead: one ``COMMAND_LONG MAV_CMD_REQUEST_MESSAGE(GLOBAL_POSITION_INT)`` per
+vehicle and guidance period, vehicle k of n at ``(k + 1) / (n + 1)`` of the period after the
+guidance update (the "staggered" rule: the ground's burst keeps phase 0). ArduPilot answers a
+REQUEST_MESSAGE at once (``GCS_MAVLINK::handle_command_request_message``): the report and a
+COMMAND_ACK, in the vehicle's slot and nowhere else, so the channel's schedule is the ground's.
+The budget prices both (``[link] uplink`` COMMAND_LONG and ``downlink`` COMMAND_ACK at the
+guidance rate).
+
+The grid. Until the first guidance update the polls run on a grid from the endpoint's start
+(the station needs every vehicle's position before it can guide any); from the first update on,
+on the updates' grid (:meth:`ReportPolls.anchor`). A poll whose report does not come is not
+repeated: the next period's poll is the retry.
+"""
+
+from __future__ import annotations
+
+import math
+
+from link import wire
+from link.wire import mavlink
+
+
+class ReportPolls:
+    """The polls of the module docstring for the vehicles ``sysids`` (fleet order)."""
+
+    def __init__(self, sysids, period_s: float, start_s: float) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s must be > 0; got {period_s!r}")
+        self.sysids = [int(s) for s in sysids]
+        self.period_s = float(period_s)
+        n = len(self.sysids)
+        self.offsets_s = [(k + 1) * self.period_s / (n + 1) for k in range(n)]
+        self.origin_s = float(start_s)
+        self.anchored = False
+        self.sent = dict.fromkeys(self.sysids, 0)
+        self._next = [self.origin_s + o for o in self.offsets_s]
+
+    def anchor(self, update_s: float) -> None:
+        """The first guidance update was at ``update_s``: poll on its grid from now on."""
+        if self.anchored:
+            return
+        self.anchored = True
+        self.origin_s = float(update_s)
+        self._next = [self.origin_s + o for o in self.offsets_s]
+
+    def next_s(self) -> float:
+        """The earliest poll due (station time)."""
+        return min(self._next) if self._next else math.inf
+
+    def take_due(self, now_s: float) -> list[int]:
+        """The sysids whose poll is due by ``now_s``; each moves to its next period (a missed
+        period is skipped, never sent late in a burst)."""
+        out = []
+        for k, t in enumerate(self._next):
+            if t <= now_s:
+                out.append(self.sysids[k])
+                self.sent[self.sysids[k]] += 1
+                periods = math.floor((now_s - t) / self.period_s) + 1
+                self._next[k] = t + periods * self.period_s
+        return out
+
+    @staticmethod
+    def request(mav, sysid: int):
+        """The poll for vehicle ``sysid``: REQUEST_MESSAGE(GLOBAL_POSITION_INT), a pymavlink message."""
+        return mav.command_long_encode(
+            sysid,
+            wire.VEHICLE_COMPID,
+            mavlink.MAV_CMD_REQUEST_MESSAGE,
+            0,
+            float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )

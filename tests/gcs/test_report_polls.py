@@ -1,0 +1,67 @@
+"""Polled position reports (gcs/report_polls.py): each vehicle asked in its own slot of the
+guidance period, on the updates' grid once guidance runs; through the ground endpoint's poll()."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from gcs.ground_endpoint import GroundEndpoint
+from gcs.ground_params import GroundParams
+from gcs.report_polls import ReportPolls
+
+
+def test_each_vehicle_is_polled_once_a_period_in_its_slot():
+    polls = ReportPolls([1, 2, 3], period_s=2.0, start_s=10.0)
+    assert polls.offsets_s == [0.5, 1.0, 1.5]  # (k + 1) / (n + 1) of the period
+    seen = []
+    t = 10.0
+    while t < 16.0:
+        t = polls.next_s()
+        seen += [(round(t, 6), s) for s in polls.take_due(t)]
+    assert seen[:6] == [(10.5, 1), (11.0, 2), (11.5, 3), (12.5, 1), (13.0, 2), (13.5, 3)]
+    assert max(polls.sent.values()) - min(polls.sent.values()) <= 1 and min(polls.sent.values()) >= 3
+
+
+def test_the_first_guidance_update_moves_the_polls_onto_its_grid():
+    polls = ReportPolls([7, 8], period_s=1.0, start_s=0.0)
+    polls.anchor(3.3)
+    assert math.isclose(polls.next_s(), 3.3 + 1.0 / 3.0)
+    polls.anchor(9.0)  # only the first update anchors
+    assert math.isclose(polls.next_s(), 3.3 + 1.0 / 3.0)
+
+
+def test_a_late_turn_sends_a_poll_once_and_skips_the_missed_periods():
+    polls = ReportPolls([1], period_s=1.0, start_s=0.0)
+    assert polls.take_due(5.2) == [1]  # due at 0.5, 1.5, ..., 4.5: one poll, not five
+    assert math.isclose(polls.next_s(), 5.5)
+
+
+def test_the_period_must_be_positive():
+    with pytest.raises(ValueError, match="period_s"):
+        ReportPolls([1], period_s=0.0, start_s=0.0)
+
+
+def _parse(data: bytes):
+    mav = mavlink.MAVLink(None)
+    return [m for m in mav.parse_buffer(data) or []]
+
+
+def test_the_ground_endpoint_sends_request_message_in_each_slot():
+    ground = GroundEndpoint([("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True))
+    ground.setpoint_period_s = 1.0
+    ground.polls = ReportPolls([1, 2], 1.0, 0.0)
+    assert math.isclose(ground.next_event_s(), 0.0)  # the first heartbeat
+    ground.poll(0.0)
+    assert math.isclose(ground.next_event_s(), 1.0 / 3.0)
+    out = ground.poll(1.0 / 3.0)
+    (msg,) = [m for m in _parse(out[1]) if m.get_type() == "COMMAND_LONG"]
+    assert msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+    assert msg.param1 == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    assert (msg.target_system, msg.target_component) == (1, 1)
+    assert 2 not in out
+    out = ground.poll(2.0 / 3.0)
+    assert [m.target_system for m in _parse(out[2]) if m.get_type() == "COMMAND_LONG"] == [2]
+    assert ground.summary(1.0)["report_polls"] == {"A": 1, "B": 1}
