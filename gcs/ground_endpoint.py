@@ -53,6 +53,7 @@ timestamp next to the key (``link/signing.py``). The runner routes a vehicle's f
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 
 from gcs.config import StationConfig
@@ -141,6 +142,7 @@ class GroundEndpoint:
         speed_interval_s: float = GuidanceParams.speed_interval_s,
         speed_ratio_tau_s: float = GuidanceParams.speed_ratio_tau_s,
         ardupilot_pitch: bool = GuidanceParams.ardupilot_pitch,
+        bank_max_deg: float = GuidanceParams.phi_max_deg,
         signing=None,
         facts=None,
     ) -> None:
@@ -188,6 +190,7 @@ class GroundEndpoint:
             self.mav,
             self._pack,
             roll_only=not ardupilot_pitch,
+            bank_max_rad=math.radians(bank_max_deg),
         )
         self.profiles = self.setpoints.profiles  # command profiles (link.wire.COMMAND_PROFILES)
         self.alarm_counts = self.alarm_log.counts  # alarm kind -> how many
@@ -230,6 +233,7 @@ class GroundEndpoint:
             speed_interval_s=g.speed_interval_s,
             speed_ratio_tau_s=g.speed_ratio_tau_s,
             ardupilot_pitch=g.ardupilot_pitch,
+            bank_max_deg=g.phi_max_deg,
             signing=signing,
             facts=config.facts,
         )
@@ -423,10 +427,11 @@ class GroundEndpoint:
         self.handshake.requests(now_s, not self._unreported, out, due)
         if self.commander is not None:
             self.commander.requests(now_s, out)
-        if self.polls is not None:
+        if self.polls is not None:  # each vehicle's guidance and its poll, in its slot
             for sysid in self.polls.take_due(now_s):
-                frame = self._pack(ReportPolls.request(self.mav, sysid), now_s)
-                out.setdefault(sysid, bytearray()).extend(frame)
+                frames = out.setdefault(sysid, bytearray())
+                frames.extend(self.polls.held.pop(sysid, b""))
+                frames.extend(self._pack(ReportPolls.request(self.mav, sysid), now_s))
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)
@@ -453,8 +458,10 @@ class GroundEndpoint:
         if self.commander is not None:
             self.commander.monitor(float(now_s))
             return {}
-        if self.polls is not None:
+        if self.polls is not None:  # held for each vehicle's slot (gcs/report_polls.py)
             self.polls.anchor(float(now_s))
+            self.polls.hold(self.setpoints.commands(step, float(now_s), self.setpoint_period_s))
+            return {}
         return self.setpoints.commands(step, float(now_s), self.setpoint_period_s)
 
     # -- summary ---------------------------------------------------------------------------------

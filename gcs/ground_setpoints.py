@@ -10,7 +10,10 @@ command profile (``link/wire/``, "Command profiles"; ``StationVehicle.command_pr
   ``thrust`` 0, and, in the same write, COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED
   (``wire.change_speed_params(U)``) when ``gcs/speed_command.py`` says it is due (U moved by
   more than ``[guidance] speed_deadband_mps``, or the last is unacknowledged; at most once per
-  ``speed_interval_s``).
+  ``speed_interval_s``);
+- profile "ardupilot-course" (:func:`ardupilot_course_command`): no SET_ATTITUDE_TARGET but a
+  COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING with Eq. 5's course, ArduPlane holding it on board
+  (``link/wire/`` "Command profiles"), and DO_CHANGE_SPEED as under "ardupilot".
 
 Setpoints go to every vehicle of the step, guided or not yet (PX4 wants the stream before the
 switch; ArduPlane and the emulated firmware refuse them until GUIDED), except with the slotted
@@ -21,11 +24,15 @@ than ``GroundParams.backoff_gap_max_s``. Sans-IO: ``now_s`` is given.
 
 from __future__ import annotations
 
+import math
+
 from gcs.ground_params import GroundParams
 from gcs.ground_vehicle import VehicleLink
 from gcs.speed_command import SpeedCommands
 from gcs.stream_slowdown import StreamSlowdown
 from link import wire
+from link.units import GRAVITY_MPS2
+from link.wire import mavlink
 
 
 def paper_setpoint(
@@ -60,6 +67,31 @@ def ardupilot_setpoint(
     return wire.Setpoint(now_s, sysid, wire.VEHICLE_COMPID, mask, q).encode(mav)
 
 
+def ardupilot_course_command(mav, sysid: int, psi_rad: float, bank_max_rad: float):
+    """Profile "ardupilot-course": COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING, the course over
+    ground psi (deg in [0, 360)) and the lateral acceleration limit g tan(bank_max) (``link.wire``
+    "Command profiles"); a pymavlink message."""
+    deg = math.degrees(psi_rad) % 360.0
+    if deg >= 360.0 - 1e-4:  # a hair below 360 is 360.0 as the wire's float32: ArduPlane refuses it
+        deg = 0.0
+    accel = GRAVITY_MPS2 * math.tan(bank_max_rad)
+    return mav.command_int_encode(
+        sysid,
+        wire.VEHICLE_COMPID,
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_CMD_GUIDED_CHANGE_HEADING,
+        0,
+        0,
+        float(mavlink.HEADING_TYPE_COURSE_OVER_GROUND),
+        deg,
+        accel,
+        0.0,
+        0,
+        0,
+        0.0,
+    )
+
+
 class Setpoints:
     """The setpoint stream of the module docstring, for every vehicle.
 
@@ -87,7 +119,9 @@ class Setpoints:
         mav,
         pack,
         roll_only: bool = False,
+        bank_max_rad: float = math.radians(30.0),
     ) -> None:
+        self.bank_max_rad = bank_max_rad  # "ardupilot-course": the turn's bank limit
         self.roll_only = roll_only  # "ardupilot": roll alone, pitch to TECS (ardupilot_setpoint)
         self.vehicles = vehicles
         self.params = params
@@ -120,10 +154,12 @@ class Setpoints:
             i = v.index
             phi, theta, psi = float(c.phi_rad[i]), float(c.theta_rad[i]), float(c.psi_rad[i])
             U_mps = float(c.U_mps[i])
-            if self.profiles[i] == "ardupilot":
-                frames = self.pack(
-                    ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, self.roll_only), now_s
-                )
+            if self.profiles[i] in ("ardupilot", "ardupilot-course"):
+                if self.profiles[i] == "ardupilot":
+                    msg = ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, self.roll_only)
+                else:
+                    msg = ardupilot_course_command(self.mav, v.sysid, psi, self.bank_max_rad)
+                frames = self.pack(msg, now_s)
                 U_air = self.speed.airspeed_for(i, U_mps, v.report, now_s)
                 if self.speed.due(i, U_air, now_s):
                     frames += self.pack(self.speed.send(i, self.mav, U_air, now_s), now_s)

@@ -13,6 +13,14 @@ COMMAND_ACK, in the vehicle's slot and nowhere else, so the channel's schedule i
 The budget prices both (``[link] uplink`` COMMAND_LONG and ``downlink`` COMMAND_ACK at the
 guidance rate).
 
+The guidance goes in the slot too. A vehicle answers every command at once (COMMAND_ACK), so a
+burst of commands to every vehicle at phase 0 draws every vehicle's answer at the same instant,
+where they collide (measured through the MU-2 model with three ArduPlane SITL planes: 58
+collisions in 72 s). So under polling the ground holds each vehicle's guidance frames
+(:meth:`ReportPolls.hold`) and sends them with that vehicle's poll, in its slot: the vehicle's
+answers (the commands' ACKs, the report) go on air one vehicle after another. The price is
+latency: vehicle k's command waits (k + 1) / (n + 1) of the period.
+
 The grid. Until the first guidance update the polls run on a grid from the endpoint's start
 (the station needs every vehicle's position before it can guide any); from the first update on,
 on the updates' grid (:meth:`ReportPolls.anchor`). A poll whose report does not come is not
@@ -41,6 +49,14 @@ class ReportPolls:
         self.anchored = False
         self.sent = dict.fromkeys(self.sysids, 0)
         self._next = [self.origin_s + o for o in self.offsets_s]
+        self.held: dict[int, bytes] = {}  # sysid -> guidance frames to send with its next poll
+
+    def hold(self, frames: dict[int, bytes]) -> None:
+        """The guidance frames of an update ({sysid: bytes}), each sent with its vehicle's next
+        poll (a newer update's frames replace older ones not yet sent)."""
+        for sysid, b in frames.items():
+            if b:
+                self.held[sysid] = b
 
     def anchor(self, update_s: float) -> None:
         """The first guidance update was at ``update_s``: poll on its grid from now on."""

@@ -1,6 +1,7 @@
 """The bench's alarm lines: every alarm counted, the lines bounded and rate-limited.
 
-An alarm has a kind (``separation``, ``truth-foreign``, ``truth-time``, ``radio-foreign``) and a
+An alarm has a kind (``separation``, ``view-separation``, ``truth-foreign``, ``truth-time``,
+``radio-foreign``) and a
 line. The first ``FIRST_LINES`` of each kind are shown as they come; after that, at most one
 summary line per kind per ``SUMMARY_EVERY_S`` (station seconds) says how many more there were,
 and :meth:`AlarmLog.finish` says what is left. A flood of forged frames therefore costs a few

@@ -102,9 +102,14 @@ def final_note(session, summary: dict, code: int) -> None:
             f"  radio: channel {radio.get('utilisation_over_run', radio.get('utilisation', 0)):.1%}, "
             f"{radio.get('collided_transmissions', 0)} collisions"
         )
-    foreign = {
-        k: n for k, n in summary.get("alarms", {}).get("by_kind", {}).items() if k != "separation" and n
-    }
+    kinds = summary.get("alarms", {}).get("by_kind", {})
+    if kinds.get("view-separation"):
+        lines.append(
+            f"  separation alarms from the station's own view: {kinds['view-separation']} "
+            "(two vehicles' reported positions within their error bound of the safety distance)"
+        )
+    # every other kind but the truth's separation alarm is foreign traffic refused
+    foreign = {k: n for k, n in kinds.items() if k not in ("separation", "view-separation") and n}
     if foreign:
         lines.append(
             "  ATTACKED: foreign traffic refused ("

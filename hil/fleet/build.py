@@ -162,6 +162,16 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
             autopilot=v.autopilot or autopilot,
             airframe=tuple(sorted(airframe.items())),
         )
+        if (
+            spec.command_profile in wire.ARDUPLANE_ONLY_PROFILES
+            and spec.autopilot == "emulated"
+            and not spec.gcs_url
+        ):
+            raise Fail(
+                (*where, "command_profile"),
+                f"{spec.command_profile!r} is flown by ArduPlane's own heading hold, which the "
+                'emulated firmware does not have: give autopilot = "arduplane-sitl" or a gcs_url',
+            )
         if spec.autopilot != "emulated" and spec.gcs_url is not None:
             raise Fail(
                 (*where, "gcs_url"),

@@ -16,6 +16,8 @@ from hil.compose import report_schedule
 from hil.preflight.checks import MIN_MARGIN_DEG, REPORT_AGE_UPDATES, Check
 from hil.preflight.link_budget import budget_config
 from link import budget as bud
+from link.units import GRAVITY_MPS2
+from link.wire import GUIDED_HEADING_P_DEG_PER_RAD
 
 
 @dataclass(frozen=True)
@@ -106,9 +108,12 @@ def loop_delays(fleet, budget_report: bud.BudgetReport | None = None) -> LoopDel
         budget_report if budget_report is not None else (bud.compute(budget_config(fleet)) if radio else None)
     )
     if radio:
-        latency = rep.latency["SET_ATTITUDE_TARGET up"]["fixed_s"]
+        # the guidance command's: SET_ATTITUDE_TARGET, or the course command of profile
+        # "ardupilot-course" (a COMMAND_INT) when the uplink carries no setpoint
+        command = "SET_ATTITUDE_TARGET" if "SET_ATTITUDE_TARGET up" in rep.latency else "COMMAND_INT"
+        latency = rep.latency[f"{command} up"]["fixed_s"]
         latency_source = (
-            "link budget: SET_ATTITUDE_TARGET's fixed latency, last frame of the ground's burst "
+            f"link budget: {command}'s fixed latency, last frame of the ground's burst "
             "(UART, flush gap, carrier sense, air time; no queueing in the slotted schedule)"
         )
         down = rep.latency.get("GLOBAL_POSITION_INT down", {}).get("fixed_s", 0.0)
@@ -210,6 +215,10 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
     if any(v.command_profile == "ardupilot" for v in config.vehicles):
         # ArduPlane flies the roll the ground sends: the heading loop is the ground's, at k_psi
         gain = min(gain, g.k_psi_per_s)
+    if any(v.command_profile == "ardupilot-course" for v in config.vehicles):
+        # ArduPlane holds the course: its GUIDED_P heading gain at the fastest cruise
+        v_max = max(f.airspeed_trim_mps for f in config.facts)
+        gain = min(gain, math.radians(GUIDED_HEADING_P_DEG_PER_RAD) * GRAVITY_MPS2 / v_max)
     age = delays.mean_report_age_s
     span = None
     if g.law == "link" and fleet.guidance_where == "ground":

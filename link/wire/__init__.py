@@ -125,6 +125,19 @@ Each vehicle has one (the fleet file's ``command_profile``, per ``[[vehicle]]``,
     (-2: back to the default), announcing "Set airspeed N m/s" in a STATUSTEXT; a throttle
     param3 in 0 < % <= 100 sets THR_CRUISE.
 
+- ``"ardupilot-course"``: ArduPlane holds the course itself. Per guidance update the ground
+  sends no SET_ATTITUDE_TARGET but a COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING (43002): param1
+  HEADING_TYPE_COURSE_OVER_GROUND, param2 the course psi of Eq. 5 in [0, 360) deg, param3 the
+  lateral acceleration limit g tan(phi_max). ``GCS_MAVLINK_Plane::handle_command_int_guided_slew_commands``
+  (ArduPlane 4.1+, COMMAND_INT only, only in GUIDED) stores it, and ``ModeGuided::update``
+  banks by the ``GUIDED_`` PID on the course error at the autopilot's loop rate, the bank
+  limited to atan(param3 / g), for as long as no forced roll (a SET_ATTITUDE_TARGET younger
+  than 3 s) overrides it. So the heading loop is closed on board, not through the link: what
+  a slow radio needs. There is no timeout: a plane that stops hearing the ground keeps its
+  course until ArduPlane's own GCS failsafe (FS_GCS_ENABL, off by default) acts. The airspeed
+  goes by DO_CHANGE_SPEED as under "ardupilot". Only a real ArduPlane flies it: the fleet file
+  refuses it for emulated vehicles.
+
   So under "ardupilot" the ground sends roll and pitch in ``q`` (yaw 0: neutral rudder),
   THROTTLE_IGNORE set (:data:`TYPEMASK_ARDUPILOT`), and the airspeed with DO_CHANGE_SPEED
   (``gcs/ground_endpoint.py``: when it moved by more than a deadband, at most once per
@@ -184,7 +197,9 @@ from link.wire.identity import (
 )
 from link.wire.position import HDG_UNKNOWN, GlobalPosition
 from link.wire.profiles import (
+    ARDUPLANE_ONLY_PROFILES,
     COMMAND_PROFILES,
+    GUIDED_HEADING_P_DEG_PER_RAD,
     GUIDED_TIMEOUT_S,
     SPEED_DEFAULT,
     SPEED_TYPE_AIRSPEED,
@@ -255,6 +270,8 @@ __all__ = [
     "thrust_body_x",
     "boot_ms",
     "COMMAND_PROFILES",
+    "ARDUPLANE_ONLY_PROFILES",
+    "GUIDED_HEADING_P_DEG_PER_RAD",
     "GUIDED_TIMEOUT_S",
     "TYPEMASK_ARDUPILOT",
     "TYPEMASK_ARDUPILOT_ROLL",

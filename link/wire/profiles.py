@@ -1,4 +1,5 @@
-"""Command profiles: what a SET_ATTITUDE_TARGET means to the vehicle ("paper" or "ardupilot").
+"""Command profiles: what a SET_ATTITUDE_TARGET means to the vehicle ("paper" or "ardupilot"),
+or which command carries the heading instead ("ardupilot-course": MAV_CMD_GUIDED_CHANGE_HEADING).
 
 ArduPlane's reading of ``type_mask`` (:func:`ardupilot_axes`), the throttle fraction, and the
 DO_CHANGE_SPEED parameters; the sources are cited in the ``link.wire`` package docstring,
@@ -21,7 +22,13 @@ from link.wire.identity import (
 )
 
 # -- command profiles (module docstring, "Command profiles") -----------------------------------
-COMMAND_PROFILES = ("paper", "ardupilot")
+COMMAND_PROFILES = ("paper", "ardupilot", "ardupilot-course")
+#: the profiles only a real ArduPlane flies (the emulated firmware has no onboard heading hold)
+ARDUPLANE_ONLY_PROFILES = ("ardupilot-course",)
+#: ArduPlane's GUIDED heading hold (``g2.guidedHeading``, GUIDED_P default 5000 cd of bank per
+#: rad of course error, ArduPlane/Parameters.h): 50 deg of bank per rad, its turn rate
+#: g tan(bank) / V, so near a straight course a heading gain of GUIDED_P g / V (0.47 /s at 18 m/s)
+GUIDED_HEADING_P_DEG_PER_RAD = 50.0
 # confirmed: the fixed 3000 ms of ModeGuided::update and calc_nav_yaw_coordinated (ArduPlane 4.6,
 # 4.7-dev; no GUIDED_TIMEOUT parameter exists there)
 GUIDED_TIMEOUT_S = 3.0

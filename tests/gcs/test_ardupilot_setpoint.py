@@ -62,3 +62,44 @@ def test_roll_only_leaves_pitch_and_rudder_to_arduplane():
     assert (a.roll, a.pitch, a.yaw, a.throttle) == (True, False, False, False)
     assert msg.type_mask == 198
     assert wire.quaternion_to_euler(msg.q)[0] == pytest.approx(math.radians(25.0))
+
+
+@pytest.mark.parametrize(
+    ("psi_deg", "course_deg"), [(0.0, 0.0), (90.0, 90.0), (-135.0, 225.0), (-1e-13, 0.0), (359.9, 359.9)]
+)
+def test_the_course_profile_sends_guided_change_heading_as_arduplane_takes_it(psi_deg, course_deg):
+    """Profile "ardupilot-course": a COMMAND_INT (ArduPlane takes GUIDED_CHANGE_HEADING only
+    as COMMAND_INT, handle_command_int_guided_slew_commands) with the course over ground in
+    [0, 360) (it refuses 360 and negatives: MAV_RESULT_DENIED) and the lateral acceleration of
+    the bank limit (the bank it may use is atan(param3 / g))."""
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    from gcs.ground_setpoints import ardupilot_course_command
+
+    mav = ardupilotmega.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = ardupilot_course_command(mav, 2, math.radians(psi_deg), math.radians(45.0))
+    frame = ardupilotmega.MAVLink(None).decode(bytearray(msg.pack(mav)))
+    assert frame.get_type() == "COMMAND_INT"
+    assert frame.command == ardupilotmega.MAV_CMD_GUIDED_CHANGE_HEADING
+    assert (frame.target_system, frame.target_component) == (2, 1)
+    assert frame.param1 == ardupilotmega.HEADING_TYPE_COURSE_OVER_GROUND
+    assert 0.0 <= frame.param2 < 360.0 and frame.param2 == pytest.approx(course_deg, abs=1e-4)
+    assert math.degrees(math.atan(frame.param3 / 9.80665)) == pytest.approx(45.0, abs=1e-4)
+
+
+def test_the_course_profile_is_refused_for_an_emulated_vehicle(tmp_path):
+    """The emulated firmware has no onboard heading hold: a fleet that gives it the profile is a
+    fleet error naming the key, never a silent fallback to another profile."""
+    from pathlib import Path
+
+    from hil.fleet import FleetError, load_fleet
+
+    root = Path(__file__).resolve().parents[2]
+    text = (root / "examples" / "paper-ardupilot.toml").read_text()
+    assert 'command_profile = "ardupilot"' in text
+    path = tmp_path / "f.toml"
+    path.write_text(text.replace('command_profile = "ardupilot"', 'command_profile = "ardupilot-course"'))
+    with pytest.raises(
+        FleetError, match=r"command_profile: 'ardupilot-course' is flown by ArduPlane's own heading hold"
+    ):
+        load_fleet(path)

@@ -65,3 +65,34 @@ def test_the_ground_endpoint_sends_request_message_in_each_slot():
     out = ground.poll(2.0 / 3.0)
     assert [m.target_system for m in _parse(out[2]) if m.get_type() == "COMMAND_LONG"] == [2]
     assert ground.summary(1.0)["report_polls"] == {"A": 1, "B": 1}
+
+
+def test_guidance_frames_wait_for_their_vehicles_slot():
+    """Under polling an update's frames go out with each vehicle's poll, not in one burst that
+    every vehicle would answer at the same instant."""
+    polls = ReportPolls([1, 2], period_s=1.0, start_s=0.0)
+    polls.anchor(0.0)
+    polls.hold({1: b"one", 2: b"two"})
+    polls.hold({2: b"TWO", 1: b""})  # a newer update replaces what is not sent yet; empty keeps
+    assert polls.held == {1: b"one", 2: b"TWO"}
+
+
+def test_the_ground_endpoint_sends_each_vehicles_setpoint_with_its_poll():
+    import numpy as np
+
+    from gcs.formation import GuidanceStep
+    from gcs.guidance import AttitudeCommands
+
+    ground = GroundEndpoint(
+        [("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True), profiles=["paper", "paper"]
+    )
+    ground.setpoint_period_s = 1.0
+    ground.polls = ReportPolls([1, 2], 1.0, 0.0)
+    cmds = AttitudeCommands(np.full(2, 12.5), np.zeros(2), np.zeros(2), np.zeros(2))
+    step = GuidanceStep(0.0, 0, None, np.zeros(3), np.zeros((2, 3)), np.zeros((2, 3)), cmds)
+    assert ground.commands(step, 0.0) == {}  # held, not sent in a burst
+    out = ground.poll(1.0 / 3.0)
+    assert [m.get_type() for m in _parse(out[1])] == ["SET_ATTITUDE_TARGET", "COMMAND_LONG"]
+    assert 2 not in out
+    out = ground.poll(2.0 / 3.0)
+    assert [m.get_type() for m in _parse(out[2])] == ["SET_ATTITUDE_TARGET", "COMMAND_LONG"]

@@ -176,6 +176,12 @@ def test_the_schema_takes_the_vehicle_defaults_and_loop_rate_range_from_the_vehi
             "one of 'direct', 'mavlink' or 'radio'",
         ),
         (lambda d: d.update(link={"topology": "ring"}), "[link] topology", "one of"),
+        (lambda d: d.update(link={"reports": "sometimes"}), "[link] reports", "one of"),
+        (
+            lambda d: d.update(link={"mode": "radio", "reports": "polled"}),
+            "[link] reports",
+            '"polled" is for autopilots whose report streams cannot be phased',
+        ),
         (
             lambda d: d.update(link={"mavlink_version": 3}),
             "[link] mavlink_version",
