@@ -143,6 +143,8 @@ class GroundEndpoint:
         speed_ratio_tau_s: float = GuidanceParams.speed_ratio_tau_s,
         ardupilot_pitch: bool = GuidanceParams.ardupilot_pitch,
         bank_max_deg: float = GuidanceParams.phi_max_deg,
+        course_deadband_deg: float = GuidanceParams.course_deadband_deg,
+        course_refresh_s: float = GuidanceParams.course_refresh_s,
         signing=None,
         facts=None,
     ) -> None:
@@ -191,6 +193,8 @@ class GroundEndpoint:
             self._pack,
             roll_only=not ardupilot_pitch,
             bank_max_rad=math.radians(bank_max_deg),
+            course_deadband_deg=course_deadband_deg,
+            course_refresh_s=course_refresh_s,
         )
         self.profiles = self.setpoints.profiles  # command profiles (link.wire.COMMAND_PROFILES)
         self.alarm_counts = self.alarm_log.counts  # alarm kind -> how many
@@ -234,6 +238,8 @@ class GroundEndpoint:
             speed_ratio_tau_s=g.speed_ratio_tau_s,
             ardupilot_pitch=g.ardupilot_pitch,
             bank_max_deg=g.phi_max_deg,
+            course_deadband_deg=g.course_deadband_deg,
+            course_refresh_s=g.course_refresh_s,
             signing=signing,
             facts=config.facts,
         )

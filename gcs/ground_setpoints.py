@@ -92,6 +92,33 @@ def ardupilot_course_command(mav, sysid: int, psi_rad: float, bank_max_rad: floa
     )
 
 
+class CourseCommands:
+    """When profile "ardupilot-course" sends a vehicle its course: ArduPlane holds the last one
+    it took, so a new one only when the course moved by more than ``deadband_deg`` from the one
+    sent, or ``refresh_s`` after it (a command lost on the radio is not acknowledged back to this
+    rule: the refresh replaces it). Each costs a COMMAND_INT up and a COMMAND_ACK down, which on
+    a shared half-duplex channel contend with everything else (measured through the MU-2 model
+    with three SITL planes: 72-76 % of the channel and 160-220 collisions in 240 s with a
+    command every update). Sans-IO."""
+
+    def __init__(self, n: int, deadband_deg: float, refresh_s: float) -> None:
+        self.deadband_rad = math.radians(deadband_deg)
+        self.refresh_s = float(refresh_s)
+        self.last_rad = [math.nan] * n
+        self.last_s = [-math.inf] * n
+        self.count = [0] * n
+
+    def due(self, i: int, psi_rad: float, now_s: float) -> bool:
+        if now_s - self.last_s[i] >= self.refresh_s or math.isnan(self.last_rad[i]):
+            return True
+        d = (psi_rad - self.last_rad[i] + math.pi) % (2.0 * math.pi) - math.pi
+        return abs(d) > self.deadband_rad
+
+    def sent(self, i: int, psi_rad: float, now_s: float) -> None:
+        self.last_rad[i], self.last_s[i] = float(psi_rad), float(now_s)
+        self.count[i] += 1
+
+
 class Setpoints:
     """The setpoint stream of the module docstring, for every vehicle.
 
@@ -120,8 +147,11 @@ class Setpoints:
         pack,
         roll_only: bool = False,
         bank_max_rad: float = math.radians(30.0),
+        course_deadband_deg: float = 1.0,
+        course_refresh_s: float = 4.0,
     ) -> None:
         self.bank_max_rad = bank_max_rad  # "ardupilot-course": the turn's bank limit
+        self.course = CourseCommands(len(vehicles), course_deadband_deg, course_refresh_s)
         self.roll_only = roll_only  # "ardupilot": roll alone, pitch to TECS (ardupilot_setpoint)
         self.vehicles = vehicles
         self.params = params
@@ -157,14 +187,19 @@ class Setpoints:
             if self.profiles[i] in ("ardupilot", "ardupilot-course"):
                 if self.profiles[i] == "ardupilot":
                     msg = ardupilot_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, self.roll_only)
-                else:
+                    frames = self.pack(msg, now_s)
+                elif self.course.due(i, psi, now_s):  # ArduPlane holds the last one: only a change
                     msg = ardupilot_course_command(self.mav, v.sysid, psi, self.bank_max_rad)
-                frames = self.pack(msg, now_s)
+                    self.course.sent(i, psi, now_s)
+                    frames = self.pack(msg, now_s)
+                else:
+                    frames = b""
                 U_air = self.speed.airspeed_for(i, U_mps, v.report, now_s)
                 if self.speed.due(i, U_air, now_s):
                     frames += self.pack(self.speed.send(i, self.mav, U_air, now_s), now_s)
             else:
                 frames = self.pack(paper_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, U_mps), now_s)
-            out[v.sysid] = frames
-            v.setpoints_sent += 1
+            if frames:
+                out[v.sysid] = frames
+                v.setpoints_sent += 1
         return out

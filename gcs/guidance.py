@@ -85,6 +85,10 @@ class GuidanceParams:
     # estimates each vehicle's ratio from its reports (gcs/speed_command.py, first-order
     # filter of this time constant) and sends U / ratio; 0: off, U is sent as it is
     speed_ratio_tau_s: float = 0.0
+    # command profile "ardupilot-course" (gcs/ground_setpoints.py CourseCommands): a new course
+    # when it moved by more than this since the last one sent, or this long after it
+    course_deadband_deg: float = 1.0
+    course_refresh_s: float = 4.0
     # law "track" (gcs/reference_tracker.py): the tracking loop's gains and the reference's leash
     track_k_along_per_s: float = 0.15
     track_ki_along_per_s2: float = 0.01
@@ -105,6 +109,8 @@ class GuidanceParams:
         check.number("speed_deadband_mps", ge=0, le=5)
         check.number("speed_interval_s", ge=0, le=60)
         check.number("speed_ratio_tau_s", ge=0, le=600)
+        check.number("course_deadband_deg", ge=0, le=90)
+        check.number("course_refresh_s", gt=0, le=600)
         check.number("track_k_along_per_s", ge=0, le=10)
         check.number("track_ki_along_per_s2", ge=0, le=10)
         check.number("track_k_cross_per_s", ge=0, le=10)

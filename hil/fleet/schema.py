@@ -126,6 +126,8 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
         "the onboard field's bound on the relative speed",
     ),
     ("guidance", "speed_ratio_tau_s"): (0.0, 600.0, "s", "the ground/air speed ratio filter's time constant"),
+    ("guidance", "course_deadband_deg"): (0.0, 90.0, "deg", "the course command's dead band"),
+    ("guidance", "course_refresh_s"): (0.0, 600.0, "s", "the course command's refresh interval"),
     ("guidance", "track_k_along_per_s"): (0.0, 10.0, "1/s", "the track law's along-track gain"),
     ("guidance", "track_ki_along_per_s2"): (0.0, 10.0, "1/s^2", "the track law's along-track integral gain"),
     ("guidance", "track_k_cross_per_s"): (0.0, 10.0, "1/s", "the track law's cross-track gain"),

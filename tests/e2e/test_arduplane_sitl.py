@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import psutil
@@ -101,6 +102,43 @@ def test_the_sitl_path_with_a_stand_in_binary(tmp_path):
     assert len(kids) >= 3 and not [
         k for k in kids if psutil.pid_exists(k) and psutil.Process(k).status() != "zombie"
     ]
+
+
+def test_the_sitl_path_through_the_radio_with_a_stand_in_binary(tmp_path):
+    """examples/arduplane-sitl-radio.toml with the stand-in: each plane's SERIAL0 a UDP client
+    of link-emu, the bring-up and SIM_STATE on SERIAL1; SERIAL0's default stream zeroed in the
+    bring-up and what it sent before the start dropped (not one SERVO_OUTPUT_RAW reaches the
+    station); each plane polled in its slot and answering; the course commands taken."""
+    from pymavlink import mavutil
+
+    fake = tmp_path / "arduplane"
+    fake.write_text(f'#!/bin/sh\nexec {sys.executable} {ROOT / "tests/support/fake_arduplane.py"} "$@"\n')
+    fake.chmod(0o755)
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli.gcs", "--fleet", str(ROOT / "examples/arduplane-sitl-radio.toml")]
+        + ["--takeoff", "--sitl", str(fake), "--out", str(out), "--duration", "24", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["link"]["radio"]["channel"]["transmissions"] > 0  # through link-emu
+    ground = summary["link"]["ground"]
+    polls = ground["report_polls"]
+    assert set(polls) == {"A", "B", "C"} and min(polls.values()) >= 8  # 0.5 Hz for 24 s
+    for name, v in ground["vehicles"].items():
+        assert v["rx_frames_by_type"].get("GLOBAL_POSITION_INT", 0) >= 0.6 * polls[name], name
+    types = Counter()
+    conn = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
+    while (m := conn.recv_match()) is not None:
+        types[(m.get_type(), getattr(m, "command", None))] += 1
+    assert not [k for k in types if k[0] == "SERVO_OUTPUT_RAW"]
+    assert types[("COMMAND_INT", 43002)] >= 3 and types[("COMMAND_LONG", 512)] >= 24
+    rows = (out / "sitl_truth.csv").read_text().splitlines()
+    assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3"}  # the truth from SERIAL1
 
 
 @pytest.mark.skipif(

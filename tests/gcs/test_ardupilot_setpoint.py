@@ -103,3 +103,17 @@ def test_the_course_profile_is_refused_for_an_emulated_vehicle(tmp_path):
         FleetError, match=r"command_profile: 'ardupilot-course' is flown by ArduPlane's own heading hold"
     ):
         load_fleet(path)
+
+
+def test_the_course_command_goes_only_when_it_moved_or_is_due_again():
+    """ArduPlane holds the last course it took: a new one when it moved past the dead band
+    (wrapped: 359.5 -> 0.2 deg is 0.7 deg), or when the refresh is due (a lost one is replaced)."""
+    from gcs.ground_setpoints import CourseCommands
+
+    c = CourseCommands(1, deadband_deg=1.0, refresh_s=4.0)
+    assert c.due(0, 0.0, 0.0)  # never sent
+    c.sent(0, math.radians(359.5), 0.0)
+    assert not c.due(0, math.radians(0.2), 2.0)  # 0.7 deg across north
+    assert c.due(0, math.radians(1.0), 2.0)  # 1.5 deg
+    assert c.due(0, math.radians(359.5), 4.0)  # unchanged, but 4 s on: refreshed
+    assert c.count == [1]
