@@ -135,6 +135,31 @@ def _phase_margin_rad(k: float, delay_s: float, lag_s: float) -> tuple[float, fl
     return w, float(np.pi / 2 - w * delay_s - np.arctan(w * lag_s))
 
 
+def _phase_margin_response(k: float, delay_s: float, response) -> tuple[float, float]:
+    """Crossover and phase margin of L(s) = k e^{-s delay} H(s) / s for a heading response
+    ``H(jw)`` given as a function (``gcs.heading_id.HeadingResponse``), evaluated on a log grid:
+    the crossover is the highest frequency where |L| falls through 1 (H may peak above 1), the
+    margin the smallest over every such crossing, the phase unwrapped from H(0) = 1."""
+    w = _W_GRID
+    h = response(w)
+    mag = k * np.abs(h) / w
+    phase = -np.pi / 2 - w * delay_s + np.unwrap(np.angle(h))
+    above = mag >= 1.0
+    cross = np.nonzero(above[:-1] & ~above[1:])[0]
+    if cross.size == 0:
+        return float(w[0]), float(np.pi + phase[0])
+    margins = []
+    for i in cross:  # interpolate each crossing in log |L| over log w
+        f = np.log(mag[i]) / (np.log(mag[i]) - np.log(mag[i + 1]))
+        wc = float(np.exp(np.log(w[i]) + f * (np.log(w[i + 1]) - np.log(w[i]))))
+        margins.append((np.pi + phase[i] + f * (phase[i + 1] - phase[i]), wc))
+    pm, wc = min(margins)
+    return wc, float(pm)
+
+
+_W_GRID = np.logspace(-4, 3, 4000)
+
+
 def loop_margin(
     stiffness_per_s: float,
     report_age_s: float,
@@ -143,6 +168,7 @@ def loop_margin(
     heading_gain_per_s: float,
     predicted_s: float = 0.0,
     min_margin_deg: float = 30.0,
+    heading_response=None,
 ) -> LoopMargin:
     """Phase margin of the formation's position loop at the link's delay and hold.
 
@@ -159,6 +185,12 @@ def loop_margin(
     Measured against it (tools/paper_radio_seeds.py, ideal avionics, paper law, 1 Hz radio):
     C_h = 2 and 1 have no margin and the fleet does not settle; C_h = 0.5 has about 34 deg and it
     settles (docs/results/paper-radio.md).
+
+    ``heading_response``: a heading response identified from a flight log
+    (``gcs.heading_id.HeadingResponse``: the station's heading loop closed around the vehicle's
+    identified roll lag and delay) used in place of the first-order ``1 / (1 + s / k)``; the
+    loop is then ``L(s) = C_h e^{-s tau} H(s) / s``, evaluated numerically
+    (:func:`_phase_margin_response`), and ``lag_s`` is the identified roll lag.
     """
     for name, v in (("stiffness_per_s", stiffness_per_s), ("heading_gain_per_s", heading_gain_per_s)):
         if not (np.isfinite(v) and v > 0):
@@ -172,13 +204,23 @@ def loop_margin(
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0; got {v!r}")
     delay = max(report_age_s + command_latency_s + 0.5 * hold_s - predicted_s, 0.0)
-    lag = 1.0 / heading_gain_per_s
-    w, pm = _phase_margin_rad(stiffness_per_s, delay, lag)
+    if heading_response is None:
+        lag = 1.0 / heading_gain_per_s
+
+        def margin_at(k: float) -> tuple[float, float]:
+            return _phase_margin_rad(k, delay, lag)
+    else:
+        lag = float(heading_response.lag_s)
+
+        def margin_at(k: float) -> tuple[float, float]:
+            return _phase_margin_response(k, delay, heading_response)
+
+    w, pm = margin_at(stiffness_per_s)
     target = np.radians(min_margin_deg)
     lo, hi = 1e-4, 100.0
     for _ in range(80):  # the margin falls monotonically with k
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _phase_margin_rad(mid, delay, lag)[1] >= target else (lo, mid)
+        lo, hi = (mid, hi) if margin_at(mid)[1] >= target else (lo, mid)
     return LoopMargin(
         float(stiffness_per_s),
         float(delay),

@@ -60,7 +60,11 @@ Where the loop's numbers come from (:func:`loop_delays`):
   (``gcs --fleet examples/paper.toml --lockstep`` measures 0.70, 0.50 and 0.33 s, mean 0.51 s,
   ``summary.json`` link.per_vehicle.*.report_age_at_use_s). The loop is evaluated at the
   fleet's mean report age; the vehicle with the oldest reports is shown beside it;
-- **heading gain**: the smallest ``VehicleFacts.heading_gain_per_s`` (the slowest vehicle).
+- **heading gain**: the smallest ``VehicleFacts.heading_gain_per_s`` (the slowest vehicle), a
+  first-order heading lag ``1 / gain``; or, with a heading response identified from a flight log
+  (``gcs check --heading-log``, ``gcs/heading_id.py``), the station's heading loop
+  ``[guidance] k_psi_per_s`` closed around each vehicle's identified roll lag and delay, the
+  vehicle whose response allows the smallest stiffness taken.
 
 Prediction. ``[guidance] law = "link"`` predicts each vehicle over its report age, the
 configured ``command_latency_s`` and half the hold (``gcs/predictor.py``). That span is
@@ -108,15 +112,18 @@ __all__ = [
 
 
 # -- the document ------------------------------------------------------------------------------------
-def run_preflight(fleet) -> dict:
+def run_preflight(fleet, heading_fits: dict | None = None) -> dict:
     """Every check of the module docstring for a validated ``hil.fleet.FleetConfig``: one
-    JSON-ready document ``{"fleet", "pass", "checks", "vehicles", "phases", "link", "loop"}``."""
+    JSON-ready document ``{"fleet", "pass", "checks", "vehicles", "phases", "link", "loop"}``.
+
+    ``heading_fits``: vehicle name -> ``gcs.heading_id.HeadingFit`` identified from a flight log;
+    the loop's margin is then closed on the slowest identified response (``loop_analysis``)."""
     config = station_config(fleet)
     vehicles, c1 = vehicle_analysis(fleet)
     phases, c23 = phase_analysis(fleet, config)
     link, c4, rep = link_analysis(fleet)
     delays = loop_delays(fleet, rep)
-    loop, c5 = loop_analysis(fleet, config, phases, delays)
+    loop, c5 = loop_analysis(fleet, config, phases, delays, heading_fits)
     checks = [c.to_dict() for c in (*c1, *c23, *c4, *c5)]
     doc = {
         "fleet": {

@@ -204,8 +204,61 @@ def _margin_doc(m) -> dict:
     }
 
 
-def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tuple[dict, list[Check]]:
+def identified_response(config, heading_fits: dict, delays: LoopDelays):
+    """From the vehicles' heading responses identified from a flight log (name ->
+    ``gcs.heading_id.HeadingFit``), the slowest one's: the vehicle whose response, closed by the
+    station's heading loop ``k_psi``, allows the smallest stiffness at the loop's delay. Returns
+    ``(name, HeadingResponse, doc)``."""
+    k_psi = config.guidance.k_psi_per_s
+    age = delays.mean_report_age_s
+    per, worst = {}, None
+    for name, fit in heading_fits.items():
+        resp = fit.heading_response(k_psi)
+        m = loop_margin(
+            1.0,
+            age,
+            delays.command_latency_s,
+            delays.hold_s,
+            1.0,
+            min_margin_deg=MIN_MARGIN_DEG,
+            heading_response=resp,
+        )
+        per[name] = {
+            "sysid": fit.sysid,
+            "lag_s": fit.lag_s,
+            "delay_s": fit.delay_s,
+            "gain": fit.gain,
+            "bias_deg_s": fit.bias_deg_s,
+            "r2": fit.r2,
+            "rms_deg_s": fit.rms_deg_s,
+            "samples": fit.samples,
+            "duration_s": fit.duration_s,
+            "roll_cmd_std_deg": fit.roll_cmd_std_deg,
+            "roll_cmd_range_deg": list(fit.roll_cmd_range_deg),
+            "max_stiffness_per_s": m.max_stiffness_per_s,
+            "text": fit.describe(),
+        }
+        if worst is None or m.max_stiffness_per_s < per[worst[0]]["max_stiffness_per_s"]:
+            worst = (name, resp)
+    doc = {
+        "model": "phi = lag tau of phi_cmd(t - d); chi_dot = a g tan(phi) / V + c (gcs/heading_id.py)",
+        "k_psi_per_s": k_psi,
+        "vehicles": per,
+        "used": worst[0],
+    }
+    return worst[0], worst[1], doc
+
+
+def loop_analysis(
+    fleet, config, phases: list[dict], delays: LoopDelays, heading_fits: dict | None = None
+) -> tuple[dict, list[Check]]:
+    """The guidance loop's margin (module docstring); ``heading_fits`` (name ->
+    ``gcs.heading_id.HeadingFit``) replaces the assumed first-order heading lag with the slowest
+    identified response (:func:`identified_response`)."""
     gain = min(f.heading_gain_per_s for f in config.facts)
+    response, identified = None, None
+    if heading_fits:
+        _, response, identified = identified_response(config, heading_fits, delays)
     g = fleet.guidance
     age = delays.mean_report_age_s
     span = None
@@ -231,6 +284,7 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
             gain,
             predicted_s=predicted,
             min_margin_deg=MIN_MARGIN_DEG,
+            heading_response=response,
         )
 
     doc = {
@@ -245,7 +299,8 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
         "report_age_source": delays.report_age_source,
         "report_send_phases_s": delays.send_phases_s,
         "heading_gain_per_s": gain,
-        "lag_s": 1.0 / gain,
+        "lag_s": 1.0 / gain if response is None else response.lag_s,
+        "heading_response": identified,
         "predicted_s": 0.0,
         "prediction_span_s": span,
         "configured_command_latency_s": g.command_latency_s,
@@ -307,7 +362,8 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
             "<=",
             "1/s",
             f"phase {k_phase}: margin {m.phase_margin_deg:+.1f} deg at {m.crossover_rad_s:.3f} rad/s, "
-            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s",
+            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s"
+            + ("" if identified is None else f" (identified from the log: {identified['used']}'s response)"),
         )
     )
     return doc, checks

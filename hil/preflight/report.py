@@ -138,7 +138,20 @@ def format_report(doc: dict) -> str:
     add(f"  command latency {lp['command_latency_s']:.3f} s: {lp['command_latency_source']}")
     ages = ", ".join(f"{k} {v:.3f}" for k, v in lp["report_age_per_vehicle_s"].items())
     add(f"  report age {lp['report_age_s']:.3f} s mean ({ages} s): {lp['report_age_source']}")
-    add(f"  vehicle lag {lp['lag_s']:.2f} s (1 / heading gain {lp['heading_gain_per_s']:g} 1/s)")
+    hr = lp.get("heading_response")
+    if hr is None:
+        add(f"  vehicle lag {lp['lag_s']:.2f} s (1 / heading gain {lp['heading_gain_per_s']:g} 1/s)")
+    else:
+        add(f"  heading response identified from the flight log: {hr['model']}")
+        for name, v in hr["vehicles"].items():
+            add(
+                f"    {name} (sysid {v['sysid']}): {v['text']}; largest stiffness {v['max_stiffness_per_s']:.3f} 1/s"
+            )
+        add(
+            f"  the loop closed on {hr['used']}'s (the slowest): the station's heading loop k_psi "
+            f"{hr['k_psi_per_s']:g} 1/s around its roll lag and delay, in place of the assumed "
+            f"{1.0 / lp['heading_gain_per_s']:.2f} s first-order heading lag"
+        )
     if lp["stiffness_per_s"] is None:
         add("  no phase has a stable pattern with positive stiffness: no loop to close")
     else:
