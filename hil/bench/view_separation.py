@@ -19,6 +19,7 @@ import numpy as np
 
 ALARM_HYSTERESIS = 0.1  # assumed, as the truth monitor's: clears 10 % above the distance
 MAX_REPORT_AGE_S = 3.0  # assumed: an older report bounds nothing useful (the pair is skipped)
+ALARMS_LISTED = 32  # the summary lists the first this many alarms (all are counted)
 
 
 @dataclass(frozen=True)
@@ -83,4 +84,9 @@ class ViewSeparation:
             "view_min_separation_m": None if math.isinf(self.min_separation_m) else self.min_separation_m,
             "view_min_margin_m": None if math.isinf(self.min_margin_m) else self.min_margin_m,
             "view_separation_alarms": len(self.alarms),
+            # each excursion's first moment: station time, pair, separation in the view, its bound
+            "view_separation_alarms_at": [
+                {"time_s": a.time_s, "pair": list(a.pair), "separation_m": a.separation_m, "bound_m": a.bound_m}
+                for a in self.alarms[:ALARMS_LISTED]
+            ],
         }

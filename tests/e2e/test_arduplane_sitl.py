@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import psutil
@@ -131,3 +132,130 @@ def test_one_command_flies_three_sitl_planes_and_leaves_nothing(tmp_path):
         timeout=60,
     )
     assert figures.returncode == 0, figures.stdout + figures.stderr
+
+
+def _children_while_running(proc: subprocess.Popen, timeout_s: float) -> tuple[set[int], set[int]]:
+    """Wait for ``proc``, collecting the pids of its descendants as they run: (every one seen,
+    those still alive and not zombies at the end)."""
+    kids: set[int] = set()
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None:
+        try:
+            kids |= {k.pid for k in psutil.Process(proc.pid).children(recursive=True)}
+        except psutil.Error:
+            pass
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"gcs still running after {timeout_s:g} s")
+        try:
+            proc.wait(timeout=0.5)
+        except subprocess.TimeoutExpired:
+            pass
+    alive = set()
+    for k in kids:
+        try:
+            if psutil.Process(k).status() != psutil.STATUS_ZOMBIE:
+                alive.add(k)
+        except psutil.Error:
+            pass
+    return kids, alive
+
+
+def _true_separations(rows: list[dict], names_by_sysid: dict[int, str], dt_s: float = 0.05):
+    """(times, {pair: separations}) of the SIM_STATE truth (sitl_truth.csv rows), every pair's
+    positions interpolated onto one grid within the span every vehicle covers."""
+    import numpy as np
+
+    tracks = {}
+    for sid in names_by_sysid:
+        mine = [r for r in rows if int(r["sysid"]) == sid]
+        t = np.array([float(r["station_s"]) for r in mine])
+        p = np.array([[float(r[k]) for k in ("north_m", "east_m", "down_m")] for r in mine])
+        tracks[sid] = (t, p)
+    lo = max(t[0] for t, _ in tracks.values())
+    hi = min(t[-1] for t, _ in tracks.values())
+    grid = np.arange(lo, hi, dt_s)
+    at = {
+        sid: np.column_stack([np.interp(grid, t, p[:, k]) for k in range(3)])
+        for sid, (t, p) in tracks.items()
+    }
+    sids = sorted(at)
+    seps = {
+        (names_by_sysid[a], names_by_sysid[b]): np.linalg.norm(at[a] - at[b], axis=1)
+        for i, a in enumerate(sids)
+        for b in sids[i + 1 :]
+    }
+    return grid, seps
+
+
+@pytest.mark.skipif(
+    not (BINARY and os.access(BINARY, os.X_OK)),
+    reason="ArduPlane SITL binary not available: set ARDUPLANE_SITL to build/sitl/bin/arduplane "
+    "of an ArduPilot SITL build (README, 'ArduPlane SITL'); ArduPilot is not part of this repository",
+)
+def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path):
+    """The fault: examples/arduplane-sitl.toml, shorter, with the pattern collapsed to a point
+    (rho_d = 0) and no repulsion (C_r = 0) or ring spacing (C_s = 0): every reference point goes
+    to the centre, so the planes (in separate simulators, they cannot touch) close within the
+    safety distance. The station's alarm from its own view must fire, and when: no later than
+    the true separation (SIM_STATE, sitl_truth.csv) falls below the safety distance, and not
+    before the truth is within the view's error bound of it."""
+    import csv
+    import tomllib
+
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from fleet_toml import dump_fleet
+
+    data = tomllib.loads((ROOT / "examples/arduplane-sitl.toml").read_text())
+    data["fleet"].update(name="arduplane-sitl-too-close", duration_s=60.0)
+    # C_h 5: the references close the 160 m between the homes in about 30 s
+    data["formation"].update(rho_d=0.0, C_r=0.0, C_s=0.0, C_h=5.0)
+    data.pop("schedule")
+    fleet = tmp_path / "too-close.toml"
+    fleet.write_text(dump_fleet(data))
+    out = tmp_path / "out"
+    log = tmp_path / "gcs.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "hil.cli.gcs", "--fleet", str(fleet)]
+            + ["--takeoff", "--sitl", BINARY, "--out", str(out), "--quiet"],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            cwd=tmp_path,
+        )
+        kids, alive = _children_while_running(proc, timeout_s=900.0)
+    # every process it started is gone (its own: another SITL fleet may be flying beside it)
+    assert len(kids) >= 3 and not alive, (kids, alive)
+    assert (out / "summary.json").exists(), log.read_text()[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    safety = summary["truth"]["safety_distance_m"]
+    names = {v["sysid"]: v["name"] for v in data["vehicle"]}
+    with open(out / "sitl_truth.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if float(r["station_s"]) >= 0.0]
+    grid, seps = _true_separations(rows, names)
+    crossings = {pair: grid[np.argmax(s < safety)] for pair, s in seps.items() if np.any(s < safety)}
+    assert crossings, (
+        f"no pair came within {safety:.2f} m: { ({p: float(s.min()) for p, s in seps.items()}) }"
+    )
+    first_pair = min(crossings, key=crossings.get)
+    # the station's alarms: its own view's, and the truth monitor's
+    assert summary["alarms"]["by_kind"].get("view-separation", 0) >= 1, summary["alarms"]
+    assert summary["alarms"]["by_kind"].get("separation", 0) >= 1, summary["alarms"]
+    view = summary["view_separation"]
+    assert view["view_separation_alarms"] >= 1
+    first = view["view_separation_alarms_at"][0]
+    t_alarm, bound = first["time_s"], first["bound_m"]
+    assert tuple(first["pair"]) == first_pair, (first, crossings)
+    # when: no later than the truth crossed the safety distance (one report period of slack) ...
+    assert t_alarm <= crossings[first_pair] + 0.2, (t_alarm, crossings)
+    # ... and not before the truth was within the view's error bound of it (1 m for the view's
+    # report age at the closing speed)
+    true_at_alarm = float(np.interp(t_alarm, grid, seps[first_pair]))
+    assert true_at_alarm <= safety + bound + 1.0, (true_at_alarm, safety, bound)
+    print(
+        f"alarm {first_pair} at {t_alarm:.2f} s (view {first['separation_m']:.2f} m, bound {bound:.2f} m); "
+        f"true {true_at_alarm:.2f} m then, below the {safety:.2f} m safety distance at "
+        f"{crossings[first_pair]:.2f} s; exit {proc.returncode}"
+    )

@@ -24,6 +24,12 @@ def test_two_planes_flown_too_close_raise_one_alarm_per_excursion():
     assert len(view.update([report(3.0, (0, 0, -100)), report(3.0, (0, 1.0, -100))], 3.0)) == 1
     s = view.summary()
     assert s["view_separation_alarms"] == 2 and s["view_min_separation_m"] == 1.0
+    # when each excursion began, for a test to hold against the truth
+    assert [(a["time_s"], a["pair"]) for a in s["view_separation_alarms_at"]] == [
+        (1.0, ["A", "B"]),
+        (3.0, ["A", "B"]),
+    ]
+    assert abs(s["view_separation_alarms_at"][1]["separation_m"] - 1.0) < 1e-9
 
 
 def test_the_bound_grows_with_the_reports_age_and_stale_reports_bound_nothing():
