@@ -193,6 +193,30 @@ def _lagged(u: np.ndarray, lag_s: float) -> np.ndarray:
     return y
 
 
+def _basis(t: np.ndarray, v: np.ndarray, t0: float, lagged: np.ndarray, delay_s: float) -> np.ndarray:
+    """The model's regressors at times ``t``: g tan(phi) / V and 1, with ``phi`` the lagged held
+    command (on the fine grid from ``t0``) ``delay_s`` earlier."""
+    phi = np.interp(t - delay_s - t0, FINE_DT_S * np.arange(lagged.size), lagged)
+    return np.column_stack([GRAVITY_MPS2 * np.tan(phi) / v, np.ones_like(t)])
+
+
+def predict(fit: HeadingFit, series: HeadingSeries) -> tuple[np.ndarray, np.ndarray]:
+    """The course rate ``fit``'s model predicts for ``series``'s commands at its used report
+    times: ``(measured, predicted)`` (rad/s), for scoring one fit on another record."""
+    use = _used(series)
+    t, y, v = series.t_s[use], series.course_rate_rad_s[use], series.speed_mps[use]
+    t0, u = _held_command(series)
+    return y, _basis(t, v, t0, _lagged(u, fit.lag_s), fit.delay_s) @ np.array(
+        [fit.gain, np.radians(fit.bias_deg_s)]
+    )
+
+
+def r2(measured: np.ndarray, predicted: np.ndarray) -> float:
+    """The coefficient of determination of ``predicted`` for ``measured``."""
+    ss = float(np.sum((measured - measured.mean()) ** 2))
+    return 1.0 - float(np.sum((measured - predicted) ** 2)) / ss if ss > 0 else float("nan")
+
+
 def _used(series: HeadingSeries) -> np.ndarray:
     """The reports the fit uses: after the warm-up, within ``MAX_HOLD_S`` of a command."""
     t = series.t_s
@@ -224,9 +248,7 @@ def fit_series(series: HeadingSeries) -> HeadingFit:
     ss_tot = float(np.sum((y - y.mean()) ** 2))
 
     def solve(lag: float, delay: float, lagged: np.ndarray | None = None):
-        x = _lagged(u, lag) if lagged is None else lagged
-        phi = np.interp(t - delay - t0, FINE_DT_S * np.arange(x.size), x)
-        basis = np.column_stack([GRAVITY_MPS2 * np.tan(phi) / v, np.ones_like(t)])
+        basis = _basis(t, v, t0, _lagged(u, lag) if lagged is None else lagged, delay)
         coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
         res = y - basis @ coef
         return float(res @ res), coef

@@ -86,7 +86,12 @@ class ViewSeparation:
             "view_separation_alarms": len(self.alarms),
             # each excursion's first moment: station time, pair, separation in the view, its bound
             "view_separation_alarms_at": [
-                {"time_s": a.time_s, "pair": list(a.pair), "separation_m": a.separation_m, "bound_m": a.bound_m}
+                {
+                    "time_s": a.time_s,
+                    "pair": list(a.pair),
+                    "separation_m": a.separation_m,
+                    "bound_m": a.bound_m,
+                }
                 for a in self.alarms[:ALARMS_LISTED]
             ],
         }

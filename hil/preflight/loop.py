@@ -204,14 +204,21 @@ def _margin_doc(m) -> dict:
     }
 
 
+# assumed: below this share of the course rate's variance explained, the log (a vehicle that
+# hardly turned in it) does not identify the response the margin is then closed on
+MIN_HEADING_FIT_R2 = 0.5
+
+
 def identified_response(config, heading_fits: dict, delays: LoopDelays):
     """From the vehicles' heading responses identified from a flight log (name ->
     ``gcs.heading_id.HeadingFit``), the slowest one's: the vehicle whose response, closed by the
-    station's heading loop ``k_psi``, allows the smallest stiffness at the loop's delay. Returns
-    ``(name, HeadingResponse, doc)``."""
+    station's heading loop ``k_psi``, allows the smallest stiffness at the loop's delay, among
+    the fits of at least ``MIN_HEADING_FIT_R2`` (all of them if none is; either way a poor fit
+    fails its own check). Returns ``(name, HeadingResponse, doc)``."""
     k_psi = config.guidance.k_psi_per_s
     age = delays.mean_report_age_s
     per, worst = {}, None
+    good = {n for n, f in heading_fits.items() if f.r2 >= MIN_HEADING_FIT_R2} or set(heading_fits)
     for name, fit in heading_fits.items():
         resp = fit.heading_response(k_psi)
         m = loop_margin(
@@ -238,13 +245,14 @@ def identified_response(config, heading_fits: dict, delays: LoopDelays):
             "max_stiffness_per_s": m.max_stiffness_per_s,
             "text": fit.describe(),
         }
-        if worst is None or m.max_stiffness_per_s < per[worst[0]]["max_stiffness_per_s"]:
+        if name in good and (worst is None or m.max_stiffness_per_s < per[worst[0]]["max_stiffness_per_s"]):
             worst = (name, resp)
     doc = {
         "model": "phi = lag tau of phi_cmd(t - d); chi_dot = a g tan(phi) / V + c (gcs/heading_id.py)",
         "k_psi_per_s": k_psi,
         "vehicles": per,
         "used": worst[0],
+        "min_r2": MIN_HEADING_FIT_R2,
     }
     return worst[0], worst[1], doc
 
@@ -307,6 +315,18 @@ def loop_analysis(
         "min_margin_deg": MIN_MARGIN_DEG,
     }
     checks = []
+    if identified is not None:
+        for name, v in identified["vehicles"].items():
+            checks.append(
+                Check(
+                    f"heading response of {name} identified from the flight log: fit R^2",
+                    v["r2"],
+                    MIN_HEADING_FIT_R2,
+                    ">=",
+                    "",
+                    v["text"],
+                )
+            )
     if not stiff:
         doc.update(
             stiffness_per_s=None,

@@ -148,7 +148,8 @@ def format_report(doc: dict) -> str:
                 f"    {name} (sysid {v['sysid']}): {v['text']}; largest stiffness {v['max_stiffness_per_s']:.3f} 1/s"
             )
         add(
-            f"  the loop closed on {hr['used']}'s (the slowest): the station's heading loop k_psi "
+            f"  the loop closed on {hr['used']}'s (the slowest of the fits with R^2 >= {hr['min_r2']:g}): "
+            f"the station's heading loop k_psi "
             f"{hr['k_psi_per_s']:g} 1/s around its roll lag and delay, in place of the assumed "
             f"{1.0 / lp['heading_gain_per_s']:.2f} s first-order heading lag"
         )

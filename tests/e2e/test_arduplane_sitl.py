@@ -205,8 +205,7 @@ def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path)
 
     import numpy as np
 
-    sys.path.insert(0, str(ROOT / "tests"))
-    from fleet_toml import dump_fleet
+    from tests.fleet_toml import dump_fleet
 
     data = tomllib.loads((ROOT / "examples/arduplane-sitl.toml").read_text())
     data["fleet"].update(name="arduplane-sitl-too-close", duration_s=60.0)

@@ -324,3 +324,27 @@ def test_controllability_and_observability_matrices_are_python_controls():
     for A, B, C in cases:
         assert ctrb(A, B).tobytes() == np.asarray(control.ctrb(A, B)).tobytes()
         assert obsv(A, C).tobytes() == np.asarray(control.obsv(A, C)).tobytes()
+
+
+def _fit(sysid: int, lag_s: float, delay_s: float, r2: float):
+    from gcs.heading_id import HeadingFit
+
+    return HeadingFit(sysid, lag_s, delay_s, 1.0, 0.0, r2, 0.5, 1000, 100.0, 3.0, (-10.0, 10.0))
+
+
+def test_identified_heading_responses_replace_the_assumed_lag_and_a_poor_fit_fails():
+    fleet = load_fleet("examples/arduplane-sitl.toml")
+    assumed = run_preflight(fleet)["loop"]
+    fits = {"A": _fit(1, 0.1, 0.2, 0.9), "B": _fit(2, 0.6, 0.5, 0.3), "C": _fit(3, 0.3, 0.3, 0.8)}
+    doc = run_preflight(fleet, heading_fits=fits)
+    loop = doc["loop"]
+    hr = loop["heading_response"]
+    # B's response is the slowest, but its fit explains too little: the margin is closed on C's
+    assert hr["vehicles"]["B"]["max_stiffness_per_s"] < hr["vehicles"]["C"]["max_stiffness_per_s"]
+    assert hr["used"] == "C" and loop["lag_s"] == 0.3
+    assert loop["max_stiffness_per_s"] == hr["vehicles"]["C"]["max_stiffness_per_s"]
+    assert loop["max_stiffness_per_s"] != assumed["max_stiffness_per_s"]
+    fit_checks = {
+        c["name"].split(" ")[3]: c["pass"] for c in doc["checks"] if c["name"].startswith("heading response")
+    }
+    assert fit_checks == {"A": True, "B": False, "C": True} and doc["pass"] is False
