@@ -209,8 +209,69 @@ def _margin_doc(m) -> dict:
     }
 
 
-def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tuple[dict, list[Check]]:
+# assumed: below this share of the course rate's variance explained, the log (a vehicle that
+# hardly turned in it) does not identify the response the margin is then closed on
+MIN_HEADING_FIT_R2 = 0.5
+
+
+def identified_response(config, heading_fits: dict, delays: LoopDelays):
+    """From the vehicles' heading responses identified from a flight log (name ->
+    ``gcs.heading_id.HeadingFit``), the slowest one's: the vehicle whose response, closed by the
+    station's heading loop ``k_psi``, allows the smallest stiffness at the loop's delay, among
+    the fits of at least ``MIN_HEADING_FIT_R2`` (all of them if none is; either way a poor fit
+    fails its own check). Returns ``(name, HeadingResponse, doc)``."""
+    k_psi = config.guidance.k_psi_per_s
+    age = delays.mean_report_age_s
+    per, worst = {}, None
+    good = {n for n, f in heading_fits.items() if f.r2 >= MIN_HEADING_FIT_R2} or set(heading_fits)
+    for name, fit in heading_fits.items():
+        resp = fit.heading_response(k_psi)
+        m = loop_margin(
+            1.0,
+            age,
+            delays.command_latency_s,
+            delays.hold_s,
+            1.0,
+            min_margin_deg=MIN_MARGIN_DEG,
+            heading_response=resp,
+        )
+        per[name] = {
+            "sysid": fit.sysid,
+            "lag_s": fit.lag_s,
+            "delay_s": fit.delay_s,
+            "gain": fit.gain,
+            "bias_deg_s": fit.bias_deg_s,
+            "r2": fit.r2,
+            "rms_deg_s": fit.rms_deg_s,
+            "samples": fit.samples,
+            "duration_s": fit.duration_s,
+            "roll_cmd_std_deg": fit.roll_cmd_std_deg,
+            "roll_cmd_range_deg": list(fit.roll_cmd_range_deg),
+            "max_stiffness_per_s": m.max_stiffness_per_s,
+            "text": fit.describe(),
+        }
+        if name in good and (worst is None or m.max_stiffness_per_s < per[worst[0]]["max_stiffness_per_s"]):
+            worst = (name, resp)
+    doc = {
+        "model": "phi = lag tau of phi_cmd(t - d); chi_dot = a g tan(phi) / V + c (gcs/heading_id.py)",
+        "k_psi_per_s": k_psi,
+        "vehicles": per,
+        "used": worst[0],
+        "min_r2": MIN_HEADING_FIT_R2,
+    }
+    return worst[0], worst[1], doc
+
+
+def loop_analysis(
+    fleet, config, phases: list[dict], delays: LoopDelays, heading_fits: dict | None = None
+) -> tuple[dict, list[Check]]:
+    """The guidance loop's margin (module docstring); ``heading_fits`` (name ->
+    ``gcs.heading_id.HeadingFit``) replaces the assumed first-order heading lag with the slowest
+    identified response (:func:`identified_response`)."""
     gain = min(f.heading_gain_per_s for f in config.facts)
+    response, identified = None, None
+    if heading_fits:
+        _, response, identified = identified_response(config, heading_fits, delays)
     g = fleet.guidance
     if any(v.command_profile == "ardupilot" for v in config.vehicles):
         # ArduPlane flies the roll the ground sends: the heading loop is the ground's, at k_psi
@@ -243,6 +304,7 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
             gain,
             predicted_s=predicted,
             min_margin_deg=MIN_MARGIN_DEG,
+            heading_response=response,
         )
 
     doc = {
@@ -257,13 +319,26 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
         "report_age_source": delays.report_age_source,
         "report_send_phases_s": delays.send_phases_s,
         "heading_gain_per_s": gain,
-        "lag_s": 1.0 / gain,
+        "lag_s": 1.0 / gain if response is None else response.lag_s,
+        "heading_response": identified,
         "predicted_s": 0.0,
         "prediction_span_s": span,
         "configured_command_latency_s": g.command_latency_s,
         "min_margin_deg": MIN_MARGIN_DEG,
     }
     checks = []
+    if identified is not None:
+        for name, v in identified["vehicles"].items():
+            checks.append(
+                Check(
+                    f"heading response of {name} identified from the flight log: fit R^2",
+                    v["r2"],
+                    MIN_HEADING_FIT_R2,
+                    ">=",
+                    "",
+                    v["text"],
+                )
+            )
     if not stiff:
         doc.update(
             stiffness_per_s=None,
@@ -319,7 +394,8 @@ def loop_analysis(fleet, config, phases: list[dict], delays: LoopDelays) -> tupl
             "<=",
             "1/s",
             f"phase {k_phase}: margin {m.phase_margin_deg:+.1f} deg at {m.crossover_rad_s:.3f} rad/s, "
-            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s",
+            f"delay {m.delay_s:.3f} s, lag {m.lag_s:.2f} s"
+            + ("" if identified is None else f" (identified from the log: {identified['used']}'s response)"),
         )
     )
     return doc, checks
