@@ -261,6 +261,8 @@ class RealtimeRunner:
             "oversize_datagrams": self.oversize_datagrams,
             "tx_bytes": self.tx_bytes,
             "counters": [dict(ep.counters, sysid=ep.sysid) for ep in self.endpoints],
+            # onboard guidance (firmware/onboard.py): each vehicle's own counters, None if it has none
+            "onboard": [None if ep.onboard is None else ep.onboard.summary() for ep in self.endpoints],
             "peer_binding": [
                 dict(self.bindings[id(tr)].summary(), sysid=ep.sysid)
                 for ep, tr in zip(self.endpoints, self.transports)

@@ -616,6 +616,8 @@ class RealtimeStation:
         }
         if self.mirrors:
             link["mirrors"] = [m.summary() for m in self.mirrors]
+        if self.ground.commander is not None:  # onboard guidance: the formation's delivery
+            link["onboard"] = {"formation": self.ground.commander.summary()}
         return StationRecord(
             t_s=u.t_form_s,
             station_s=u.station_s,

@@ -68,6 +68,11 @@ def bench_facts(session, summary: dict, record, monitor: SeparationMonitor, code
                 session.firmware_summary.get("names", []), session.firmware_summary.get("counters", [])
             )
         }
+        onboard = session.firmware_summary.get("onboard") or []
+        if any(onboard) and "onboard" in summary["link"]:  # as the lockstep run has them
+            summary["link"]["onboard"]["vehicles"] = dict(
+                zip(session.firmware_summary.get("names", []), onboard)
+            )
         summary["firmware_timing"] = {
             k: session.firmware_summary.get(k)
             for k in ("ticks", "sim_time_s", "lateness_ms", "period_jitter_ms", "overruns", "slips")
@@ -111,6 +116,10 @@ def final_note(session, summary: dict, code: int) -> None:
             + ", ".join(f"{k} {n}" for k, n in foreign.items())
             + "); every port stayed bound to its own peer"
         )
+    if link.get("onboard"):
+        from hil.cli.gcs import formation_line  # the lockstep table's line, on the bench too
+
+        lines.append(f"  {formation_line(link['onboard'])}")
     fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
     lines.append(f"  failsafes {fs}")
     lines += [f"  {ln}" for ln in fault_lines(summary.get("faults", []))]

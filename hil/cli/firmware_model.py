@@ -11,8 +11,11 @@ file prints one line naming the option (or file, line and key) and the problem, 
 A fleet file is read whole through the one schema (``hil/fleet/``), so this program
 refuses what ``gcs`` and ``link-emu`` refuse. What a vehicle uses of it: ``[fleet] seed,
 origin``; ``[formation] centre_m`` and the vehicles' start (``position_m`` from the centre,
-``heading_deg``); ``[vehicles]`` / ``[[vehicle]] loop_rate_hz, avionics``; ``[wind]``; and each
-vehicle's ``firmware_url`` (else the ``--connect`` template).
+``heading_deg``); ``[vehicles]`` / ``[[vehicle]] loop_rate_hz, avionics``; ``[wind]``; the
+``[link]`` rates and report schedule; under ``[guidance] where = "onboard"`` each vehicle's own
+guidance (``hil.compose.onboard_guidance``: the field law, its rate, the neighbour timeout and
+failsafe), its neighbours every other vehicle of the fleet, heard through whatever its transport
+delivers (link-emu's mesh); and each vehicle's ``firmware_url`` (else the ``--connect`` template).
 """
 
 from __future__ import annotations
@@ -402,9 +405,10 @@ def run(args) -> int:
             )
         fleet_cfg = settings["fleet"]
         phases = [0.0] * len(vehicles)
+        onboard = None
         if fleet_cfg is not None:
             # the fleet's [link] rates and report schedule, as the lockstep run (hil/compose.py)
-            from hil.compose import endpoint_params, report_schedule
+            from hil.compose import endpoint_params, onboard_guidance, report_schedule
 
             schedule = report_schedule(fleet_cfg, radio=fleet_cfg.link.mode == "radio")
             phases = list(schedule.phases_s)
@@ -412,6 +416,9 @@ def run(args) -> int:
             if args.position_rate:
                 changes["position_rate_hz"] = args.position_rate
             eparams = endpoint_params(fleet_cfg, schedule, **changes)
+            # [guidance] where = "onboard": each vehicle flies the field itself, its neighbours
+            # every other vehicle of the fleet (in this process or not), as in lockstep
+            onboard = onboard_guidance(fleet_cfg)
         else:
             eparams = EndpointParams(
                 failsafe_timeout_s=args.failsafe_timeout, position_rate_hz=args.position_rate
@@ -455,7 +462,14 @@ def run(args) -> int:
             signings = _signings(settings, len(vehicles))
             endpoints = [
                 VehicleEndpoint(
-                    fleet, i, v.sysid, args.mavlink, eparams, now_s=phases[i], signing=signings[i]
+                    fleet,
+                    i,
+                    v.sysid,
+                    args.mavlink,
+                    eparams,
+                    now_s=phases[i],
+                    signing=signings[i],
+                    **({} if onboard is None else onboard.kwargs()),  # one law per vehicle
                 )
                 for i, v in enumerate(vehicles)
             ]

@@ -177,7 +177,8 @@ def formation_line(onboard: dict) -> str:
         if not missing
         else "NOT acknowledged: " + ", ".join(f"{name} change {k}" for name, k in missing)
     )
-    dropouts = ", ".join(f"{n} {v['neighbour_dropouts']}" for n, v in onboard["vehicles"].items())
+    # the vehicles' own counters (none from vehicles the bench did not start)
+    dropouts = ", ".join(f"{n} {v['neighbour_dropouts']}" for n, v in onboard.get("vehicles", {}).items())
     return (
         f"onboard guidance: {f['changes']} formation changes, {who}; {f['late']} late; "
         f"neighbour dropouts {dropouts}; separation alarms {f['separation_alarms']}"
