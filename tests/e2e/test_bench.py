@@ -234,3 +234,50 @@ def test_the_radio_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
     for lat in s["bench"]["setpoint_latency_s"].values():
         assert abs(lat - 0.475) < 0.1
     b.assert_nothing_left()
+
+
+def test_the_onboard_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
+    """docs/guide/bench.md, "Onboard guidance on the bench": examples/paper-radio-onboard.toml
+    (seed 1, its whole schedule: three formation changes) on the bench at 4x and in lockstep.
+    Each firmware-model vehicle flies the field itself from the neighbours' reports link-emu's
+    mesh relays; the station only commands the formation. Bounds: shape error at every phase end
+    within 0.15 m of lockstep's, centroid offset and true minimum separation within 0.1 m; every
+    vehicle holds every change, none late, each acknowledged in the report slot lockstep's was
+    or the next, and sent once (no retry); every neighbour report heard (within 2 of lockstep's
+    count), none timed out; no failsafe, no collision."""
+    from hil.fleet import load_fleet
+    from hil.lockstep.simulation import run_lockstep
+
+    fleet = ROOT / "examples" / "paper-radio-onboard.toml"
+    lock = run_lockstep(load_fleet(fleet, seed=1)).summary
+    b = Bench(["--fleet", str(fleet), "--seed", "1", "--speedup", "4"], tmp_path)
+    code, out, s = b.finish()
+    assert code == 0, out[-3000:]
+    assert "every vehicle holds every change; 0 late" in out
+    link, ref = s["link"], lock["link"]
+    # the vehicles took the formation changes (a vehicle without onboard guidance refuses them)
+    for name, counters in link["vehicles"].items():
+        assert counters["unsupported_commands"] == 0, (name, counters)
+        assert counters["failsafe_engaged"] == 0, (name, counters)
+    form, ref_form = link["onboard"]["formation"], ref["onboard"]["formation"]
+    assert form["unacknowledged"] == [] and form["late"] == 0, form
+    for name, d in form["vehicles"].items():
+        # A's slot opens as the burst that carries a part ends: its ACK makes that slot or the next
+        for k, t in ref_form["vehicles"][name]["held_at_s"].items():
+            assert -0.25 < d["held_at_s"][k] - t < 1.25, (name, k, d["held_at_s"][k], t)
+        assert d["parts_sent"] == ref_form["vehicles"][name]["parts_sent"], (name, d)
+    # each flew the field from its neighbours' overheard reports, as in lockstep
+    for name, v in link["onboard"]["vehicles"].items():
+        r = ref["onboard"]["vehicles"][name]
+        assert v["changes_held"] == 3 and v["neighbour_dropouts"] == 0 and v["no_neighbours"] == 0, v
+        assert abs(v["neighbour_reports"] - r["neighbour_reports"]) <= 2, (name, v, r)
+        assert abs(v["updates"] - r["updates"]) <= 0.02 * r["updates"], (name, v, r)
+    assert len(s["phases"]) == len(lock["phases"]) == 3
+    for ph, rp in zip(s["phases"], lock["phases"]):
+        assert ph["complete"], ph
+        assert abs(ph["shape_error_m_at_end"]["max"] - rp["shape_error_m_at_end"]["max"]) < 0.15, (ph, rp)
+        assert abs(ph["centroid_offset_m_at_end"] - rp["centroid_offset_m_at_end"]) < 0.1, (ph, rp)
+    assert abs(s["true_min_separation_m"] - lock["true_min_separation_m"]) < 0.1
+    assert s["true_min_separation_m"] > form["separation_alarm_m"]  # the safety distance
+    assert link["radio"]["channel"]["collided_transmissions"] == 0
+    b.assert_nothing_left()
