@@ -25,6 +25,15 @@ The split alone at the fleet's own rate and law (60 runs)::
         --set gps.common_fraction=0,0.5,0.8,0.9,0.9573,1.0 --seeds 1-10 --out out/fidelity-split
     python tools/fidelity_map.py out/fidelity-split --png docs/fidelity-split.png
 
+Ground against onboard guidance: give several campaigns, one per fleet, at the same link, GPS
+split and seeds; each row says where its field is evaluated (``[guidance] where``, the
+campaign's base fleet or its varied key), its stiffness C_h and the uplink's air time (the
+ground radio's share of the run on air, ``link.radio.radios.gcs.air_utilisation``)::
+
+    gcs sweep --fleet examples/paper-radio-onboard.toml \
+        --set gps.common_fraction=0,0.5,0.8,0.9,0.9573,1.0 --seeds 1-10 --out out/fidelity-onboard
+    python tools/fidelity_map.py out/fidelity-split out/fidelity-onboard --png docs/fidelity-onboard.png
+
 It prints the table of medians and writes the figure (against the rate when the campaign
 varies it, else against the split). The shape error of a run is the worst phase's 3-D shape
 error, max over the vehicles at its end (``summary.json`` ``phases[k].shape_error_m_at_end``),
@@ -36,8 +45,10 @@ model's utilisation.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
+import tomllib
 from pathlib import Path
 
 import matplotlib
@@ -55,6 +66,8 @@ from hil.campaign.table import read_table  # noqa: E402
 RATE = "guidance.rate_hz"
 LAW = "guidance.law"
 SPLIT = "gps.common_fraction"
+WHERE = "guidance.where"
+C_H = "formation.C_h"
 
 
 def _col(t: dict, key: str) -> np.ndarray:
@@ -79,9 +92,21 @@ def _seed_range(seeds) -> str:
     return f"{s[0]}-{s[-1]}" if s == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
 
 
+def _base_fleet(out_dir: Path) -> dict:
+    """The campaign's base fleet file, parsed (``campaign.json`` keeps its text); {}: none kept."""
+    path = out_dir / "campaign.json"
+    if not path.exists():
+        return {}
+    base = json.loads(path.read_text()).get("base_fleet")
+    if isinstance(base, str):  # older campaigns kept its repr
+        return {}
+    return tomllib.loads((base or {}).get("text") or "")
+
+
 def figures(out_dir: Path) -> tuple[list[dict], float]:
-    """One row per (law, split, rate): medians and spreads over the seeds."""
+    """One row per (where, C_h, law, split, rate): medians and spreads over the seeds."""
     t = read_table(out_dir).to_pydict()
+    base = _base_fleet(out_dir)
     n_phases = sum(1 for k in t if k.endswith(".shape_error_m_at_end.max") and k.startswith("phases."))
 
     def worst_phase(key: str) -> np.ndarray:
@@ -109,38 +134,48 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
     rate = _col(t, RATE) if RATE in t else np.full(n, np.nan)
     law = np.array(t[LAW]) if LAW in t else np.array(["link"] * n)
     split = _col(t, SPLIT) if SPLIT in t else np.full(n, np.nan)
+    where = (
+        np.array(t[WHERE]) if WHERE in t else np.array([base.get("guidance", {}).get("where", "ground")] * n)
+    )
+    c_h = _col(t, C_H) if C_H in t else np.full(n, float(base.get("formation", {}).get("C_h", math.nan)))
+    key = "link.radio.radios.gcs.air_utilisation"
+    uplink = _col(t, key) if key in t else np.full(n, np.nan)
+    fleet = str(t["fleet"][0]) if t.get("fleet") else out_dir.name
+    medians = {"uplink": uplink, "channel": chan, "collisions": coll, "failsafes": fs, "sat": sat}
     rows = []
-    for lw in sorted(set(law.tolist())):
-        for sp in _levels(split):
-            for r in _levels(rate):
-                m = _same(law, lw) & _same(split, sp) & _same(rate, r) & ~err
-                if not m.any():
-                    continue
-                rows.append(
-                    {
-                        "law": lw,
-                        "common_fraction": sp,
-                        "rate_hz": r,
-                        "seeds": int(m.sum()),
-                        "seed_range": _seed_range(seed[m]),
-                        "shape_med": float(np.median(shape[m])),
-                        "shape_min": float(shape[m].min()),
-                        "shape_max": float(shape[m].max()),
-                        "sep_med": float(np.median(sep[m])),
-                        "sep_min": float(sep[m].min()),
-                        "sep_max": float(sep[m].max()),
-                        "centroid_med": float(np.median(centroid[m])),
-                        **{
-                            f"{k}_med": float(np.nanmedian(v[m])) if np.isfinite(v[m]).any() else math.nan
-                            for k, v in parts.items()
-                        },
-                        "channel_med": float(np.median(chan[m])),
-                        "collisions_med": float(np.median(coll[m])),
-                        "failsafes_med": float(np.median(fs[m])),
-                        "sat_med": float(np.median(sat[m])),
-                    }
-                )
+    for wh in sorted(set(where.tolist())):
+        for ch in _levels(c_h):
+            for lw in sorted(set(law.tolist())):
+                for sp in _levels(split):
+                    for r in _levels(rate):
+                        m = (where == wh) & _same(c_h, ch) & _same(law, lw) & _same(split, sp)
+                        m &= _same(rate, r) & ~err
+                        if not m.any():
+                            continue
+                        rows.append(
+                            {
+                                "fleet": fleet,
+                                "where": wh,
+                                "C_h": ch,
+                                "law": lw,
+                                "common_fraction": sp,
+                                "rate_hz": r,
+                                "seeds": int(m.sum()),
+                                "seed_range": _seed_range(seed[m]),
+                                **{f"shape_{k}": float(f(shape[m])) for k, f in SPREAD.items()},
+                                **{f"sep_{k}": float(f(sep[m])) for k, f in SPREAD.items()},
+                                "centroid_med": float(np.median(centroid[m])),
+                                **{f"{k}_med": _median(v[m]) for k, v in {**parts, **medians}.items()},
+                            }
+                        )
     return rows, float(err.sum())
+
+
+SPREAD = {"med": np.median, "min": np.min, "max": np.max}
+
+
+def _median(v: np.ndarray) -> float:
+    return float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
 
 
 def draw(rows: list[dict], png: Path) -> Path:
@@ -150,33 +185,41 @@ def draw(rows: list[dict], png: Path) -> Path:
     fig, (ax1, ax2, ax3, ax4) = plt.subplots(4, 1, figsize=(8, 12), sharex=True)
     law_color = {"paper": "tab:red", "link": "tab:blue"}
     groups = sorted(
-        {(r["law"], r[group_key]) for r in rows}, key=lambda g: (g[0], -1 if math.isnan(g[1]) else g[1])
+        {(r["where"], r["C_h"], r["law"], r[group_key]) for r in rows},
+        key=lambda g: (g[0], g[2], -1 if math.isnan(g[3]) else g[3]),
     )
-    levels = sorted({g[1] for g in groups if math.isfinite(g[1])})
+    levels = sorted({g[3] for g in groups if math.isfinite(g[3])})
     styles = ["--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1)), "-"]
     seed_text = sorted({r["seed_range"] for r in rows})
-    for lw, gv in groups:
+    both = len({g[0] for g in groups}) > 1  # ground and onboard: say which in every label
+    for wh, ch, lw, gv in groups:
         rs = sorted(
-            (r for r in rows if r["law"] == lw and _same(np.array([r[group_key]]), gv)[0]),
+            (
+                r
+                for r in rows
+                if (r["where"], r["law"]) == (wh, lw)
+                and _same(np.array([r["C_h"]]), ch)[0]
+                and _same(np.array([r[group_key]]), gv)[0]
+            ),
             key=lambda r: r[x_key],
         )
-        if not rs:
-            continue
-        color = law_color.get(lw, "tab:green")
+        color = "tab:green" if wh == "onboard" else law_color.get(lw, "tab:purple")
         ls = styles[levels.index(gv) % len(styles)] if gv in levels else "-"
         x = np.array([r[x_key] for r in rs])
-        label = f"law {lw}" + (
-            f", GPS common {gv:g}" if group_key == "common_fraction" and math.isfinite(gv) else ""
-        )
+        label = (f"{wh}, C_h {ch:g}, " if both else "") + f"law {lw}"
+        label += f", GPS common {gv:g}" if group_key == "common_fraction" and math.isfinite(gv) else ""
         if x_key == "common_fraction":
-            ax1.plot(x, [r["floor_med"] for r in rs], ":", color="k", marker=".", label="GPS floor (median)")
+            what = f", {wh}" if both else ""
+            ax1.plot(
+                x, [r["floor_med"] for r in rs], ":", color="k", marker=".", label=f"GPS floor (median){what}"
+            )
             ax1.plot(
                 x,
                 [r["residual_med"] for r in rs],
                 "--",
-                color="0.4",
+                color=color if both else "0.4",
                 marker=".",
-                label="guidance residual (median)",
+                label=f"guidance residual (median){what}",
             )
         for ax, key in ((ax1, "shape"), (ax2, "sep")):
             med = np.array([r[f"{key}_med"] for r in rs])
@@ -185,6 +228,15 @@ def draw(rows: list[dict], png: Path) -> Path:
                 x, [r[f"{key}_min"] for r in rs], [r[f"{key}_max"] for r in rs], color=color, alpha=0.1
             )
         ax3.plot(x, [100 * r["channel_med"] for r in rs], linestyle=ls, color=color, marker="s", label=label)
+        ax3.plot(
+            x,
+            [100 * r["uplink_med"] for r in rs],
+            linestyle=ls,
+            color=color,
+            marker="^",
+            alpha=0.6,
+            label=f"uplink air time, {label}",
+        )
         ax4.plot(
             x,
             [r["failsafes_med"] for r in rs],
@@ -206,7 +258,8 @@ def draw(rows: list[dict], png: Path) -> Path:
     ax1.set_yscale("log")
     ax2.set_ylabel("true minimum separation (m)")
     ax3.axhline(80, color="grey", lw=0.8, ls=":")
-    ax3.set_ylabel("MU-2 channel utilisation (%)")
+    ax3.set_ylabel("MU-2 channel utilisation (%)\nand the uplink's air time (%)")
+    ax3.legend(fontsize=6, ncol=2)
     ax4.set_ylabel("per run (median):\nfailsafes, collisions")
     ax4.set_yscale("symlog", linthresh=1)
     ax4.set_ylim(bottom=0)
@@ -220,7 +273,8 @@ def draw(rows: list[dict], png: Path) -> Path:
         ax4.set_xlabel("[gps] common_fraction: the fleet-common share of the GPS error variance")
     ax1.legend(fontsize=7, ncol=2)
     ax4.legend(fontsize=6, ncol=2)
-    ax1.set_title(f"paper-radio.toml over the MU-2, seeds {', '.join(seed_text)}: median (band: min..max)")
+    fleets = " against ".join(sorted({r["fleet"] for r in rows}))
+    ax1.set_title(f"{fleets} over the MU-2, seeds {', '.join(seed_text)}: median (band: min..max)")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
@@ -230,27 +284,37 @@ def draw(rows: list[dict], png: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("campaign", help="the campaign folder (gcs sweep --out)")
-    ap.add_argument("--png", default=None, help="figure path (default CAMPAIGN/fidelity-map.png)")
+    ap.add_argument(
+        "campaign",
+        nargs="+",
+        help="the campaign folder (gcs sweep --out); several: one per fleet, side by side",
+    )
+    ap.add_argument("--png", default=None, help="figure path (default CAMPAIGN/fidelity-map.png, the first)")
     args = ap.parse_args(argv)
-    out = Path(args.campaign)
-    rows, errors = figures(out)
+    outs = [Path(c) for c in args.campaign]
+    rows, errors = [], 0.0
+    for out in outs:
+        r, e = figures(out)
+        rows += r
+        errors += e
     print(
-        f"{'law':5} {'GPS common':>10} {'rate':>5} {'seeds':>11} {'3-D shape med (min..max)':>24} "
+        f"{'where':7} {'C_h':>4} {'law':5} {'GPS common':>10} {'rate':>5} {'seeds':>11} {'3-D shape med (min..max)':>24} "
         f"{'in pl.':>6} {'out pl.':>7} {'floor':>5} {'resid.':>6} "
-        f"{'sep med (min..max)':>20} {'centroid':>8} {'channel':>7} {'coll':>5} {'fs':>4} {'sat':>6}"
+        f"{'sep med (min..max)':>20} {'centroid':>8} {'channel':>7} {'uplink':>6} {'coll':>5} {'fs':>4} {'sat':>6}"
     )
     for r in rows:
         print(
+            f"{r['where']:7} {r['C_h']:>4g} "
             f"{r['law']:5} {r['common_fraction']:>10g} {r['rate_hz']:>5g} {r['seed_range']:>7} ({r['seeds']:>2}) "
             f"{r['shape_med']:>9.2f} ({r['shape_min']:.2f}..{r['shape_max']:.2f}) "
             f"{r['in_plane_med']:>6.2f} {r['out_of_plane_med']:>7.2f} {r['floor_med']:>5.2f} {r['residual_med']:>6.2f} "
             f"{r['sep_med']:>7.2f} ({r['sep_min']:.2f}..{r['sep_max']:.2f}) {r['centroid_med']:>8.2f} "
-            f"{100 * r['channel_med']:>6.1f}% {r['collisions_med']:>5g} {r['failsafes_med']:>4g} {r['sat_med']:>6.3f}"
+            f"{100 * r['channel_med']:>6.1f}% {100 * r['uplink_med']:>5.1f}% "
+            f"{r['collisions_med']:>5g} {r['failsafes_med']:>4g} {r['sat_med']:>6.3f}"
         )
     if errors:
         print(f"runs with an error: {errors:g}")
-    png = draw(rows, Path(args.png) if args.png else out / "fidelity-map.png")
+    png = draw(rows, Path(args.png) if args.png else outs[0] / "fidelity-map.png")
     print(f"wrote {png}")
     return 0
 
