@@ -62,7 +62,7 @@ class BenchScreen:
         run = view["run"]
         vs = " | ".join(
             f"{v['name']} {v['link']} {v['mode']} age {_f(v['age_s'], '.2f')}s rho_err {_f(v['rho_err_m'], '+.2f')}m "
-            f"lat {_f(v['setpoint_latency_s'], '.3f')}s"
+            + _last(run, v)
             for v in view["vehicles"]
         )
         return (
@@ -93,7 +93,7 @@ class BenchScreen:
             "U",
             "phi",
             "psi",
-            "setpoint latency",
+            "setpoint latency" if run.get("changes") is None else "changes held",
         ):
             t.add_column(col, justify="right" if col not in ("vehicle", "link", "mode") else "left")
         for v in view["vehicles"]:
@@ -108,10 +108,21 @@ class BenchScreen:
                 _f(v["U_mps"], ".1f") + " m/s",
                 _f(v["phi_deg"], "+.1f") + " deg",
                 _f(v["psi_deg"], "+.1f") + " deg",
-                _f(v["setpoint_latency_s"], ".3f") + " s",
+                _last(run, v, table=True),
             )
         alarms = Text(
             "\n".join(view["alarm_lines"][-5:]) or "no alarms",
             style="bold red" if view["alarm_lines"] else "green",
         )
         return Group(head, t, alarms)
+
+
+def _last(run: dict, v: dict, table: bool = False) -> str:
+    """A vehicle's last figure: its setpoint latency, or under onboard guidance (no setpoints)
+    how many of the formation's changes it has acknowledged."""
+    n = run.get("changes")
+    if n is not None:
+        return f"{v['changes_held']}/{n}" if table else f"held {v['changes_held']}/{n}"
+    return (
+        _f(v["setpoint_latency_s"], ".3f") + " s" if table else f"lat {_f(v['setpoint_latency_s'], '.3f')}s"
+    )

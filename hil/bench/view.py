@@ -26,9 +26,11 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
     ch = (session.radio_stats or {}).get("channel", {})
     rows = []
     spawned = list(session.plan.spawned)
+    commander = st.ground.commander  # onboard guidance: the formation's delivery, not setpoints
     for v in st.ground.vehicles:
         i = v.index
         lat = monitor.setpoint_latency_s[spawned.index(v.name)] if v.name in spawned else None
+        held = None if commander is None else len(commander.deliveries[i].held_s)
         rows.append(
             {
                 "name": v.name,
@@ -42,6 +44,7 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
                 "phi_deg": None if step is None else math.degrees(float(step.commands.phi_rad[i])),
                 "psi_deg": None if step is None else math.degrees(float(step.commands.psi_rad[i])),
                 "setpoint_latency_s": lat,
+                "changes_held": held,  # onboard: formation changes it has acknowledged
             }
         )
     return {
@@ -59,6 +62,7 @@ def bench_view(session, monitor: SeparationMonitor) -> dict:
             "min_separation_m": None if math.isinf(monitor.min_m) else monitor.min_m,
             "safety_m": session.safety_m,
             "alarms": monitor.alarms,
+            "changes": None if commander is None else len(commander.changes),
         },
         "vehicles": rows,
         "alarm_lines": list(session.alarms.lines) if session.alarms is not None else [],

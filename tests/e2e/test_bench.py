@@ -254,6 +254,7 @@ def test_the_onboard_bench_matches_lockstep_within_the_stated_bounds(tmp_path):
     code, out, s = b.finish()
     assert code == 0, out[-3000:]
     assert "every vehicle holds every change; 0 late" in out
+    assert "A LIVE GUIDED" in out and "held 3/3" in out and "lat -s" not in out  # the status lines
     link, ref = s["link"], lock["link"]
     # the vehicles took the formation changes (a vehicle without onboard guidance refuses them)
     for name, counters in link["vehicles"].items():

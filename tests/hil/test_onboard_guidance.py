@@ -135,3 +135,44 @@ def test_the_run_table_shows_who_has_not_acknowledged():
     assert "NOT acknowledged: B change 2" in line and "neighbour dropouts A 0, B 1" in line
     onboard["formation"]["unacknowledged"] = []
     assert "every vehicle holds every change" in formation_line(onboard)
+
+
+def test_the_bench_screen_shows_each_vehicles_changes_held_instead_of_a_setpoint_latency():
+    """Under onboard guidance the ground sends no setpoint, so the bench screen's last figure is
+    how many formation changes each vehicle has acknowledged (hil/bench/view.py, screen.py)."""
+    import io
+
+    from rich.console import Console
+
+    from hil.bench.screen import BenchScreen
+
+    def view(changes, held, latency):
+        run = {
+            "station_s": 12.0,
+            "t_form_s": 12.0,
+            "phase": 0,
+            "rho_d": 5.0,
+            "duration_s": 120.0,
+            "speedup": 1.0,
+            "channel_utilisation": 0.45,
+            "collisions": 0,
+            "min_separation_m": 4.8,
+            "safety_m": 3.15,
+            "alarms": 0,
+            "changes": changes,
+        }
+        row = dict.fromkeys(
+            ("age_s", "rho_err_m", "shape_err_m", "shape_h_m", "U_mps", "phi_deg", "psi_deg"), 0.5
+        )
+        vehicles = [
+            dict(row, name=n, link="LIVE", mode="GUIDED", changes_held=h, setpoint_latency_s=latency)
+            for n, h in zip("AB", held)
+        ]
+        return {"fleet": "f", "run": run, "vehicles": vehicles, "alarm_lines": []}
+
+    line = BenchScreen.line(view(3, (3, 1), None))
+    assert "A LIVE GUIDED" in line and "held 3/3" in line and "held 1/3" in line and "lat" not in line
+    assert "lat 0.475s" in BenchScreen.line(view(None, (None, None), 0.475))
+    out = io.StringIO()
+    Console(file=out, width=200).print(BenchScreen.render(view(3, (3, 1), None)))
+    assert "changes held" in out.getvalue() and "1/3" in out.getvalue()
