@@ -34,6 +34,8 @@ ground radio's share of the run on air, ``link.radio.radios.gcs.air_utilisation`
         --set gps.common_fraction=0,0.5,0.8,0.9,0.9573,1.0 --seeds 1-10 --out out/fidelity-onboard
     python tools/fidelity_map.py out/fidelity-split out/fidelity-onboard --png docs/fidelity-onboard.png
 
+(docs/results/paper-radio-onboard.md, "Ground against onboard over the GPS split").
+
 It prints the table of medians and writes the figure (against the rate when the campaign
 varies it, else against the split). The shape error of a run is the worst phase's 3-D shape
 error, max over the vehicles at its end (``summary.json`` ``phases[k].shape_error_m_at_end``),
@@ -131,12 +133,11 @@ def figures(out_dir: Path) -> tuple[list[dict], float]:
     sat = _col(t, "saturated_fraction")
     err = np.array([bool(e) for e in t["error"]])
     n = len(t["error"])
-    rate = _col(t, RATE) if RATE in t else np.full(n, np.nan)
-    law = np.array(t[LAW]) if LAW in t else np.array(["link"] * n)
+    g = base.get("guidance", {})  # the base fleet's, where the campaign does not vary them
+    rate = _col(t, RATE) if RATE in t else np.full(n, float(g.get("rate_hz", math.nan)))
+    law = np.array(t[LAW]) if LAW in t else np.array([g.get("law", "link")] * n)
     split = _col(t, SPLIT) if SPLIT in t else np.full(n, np.nan)
-    where = (
-        np.array(t[WHERE]) if WHERE in t else np.array([base.get("guidance", {}).get("where", "ground")] * n)
-    )
+    where = np.array(t[WHERE]) if WHERE in t else np.array([g.get("where", "ground")] * n)
     c_h = _col(t, C_H) if C_H in t else np.full(n, float(base.get("formation", {}).get("C_h", math.nan)))
     key = "link.radio.radios.gcs.air_utilisation"
     uplink = _col(t, key) if key in t else np.full(n, np.nan)
@@ -176,6 +177,11 @@ SPREAD = {"med": np.median, "min": np.min, "max": np.max}
 
 def _median(v: np.ndarray) -> float:
     return float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
+
+
+def _order(v):
+    """A sort key for a row's level (NaN, a level the campaign does not set, last)."""
+    return (1, 0.0) if isinstance(v, float) and math.isnan(v) else (0, v)
 
 
 def draw(rows: list[dict], png: Path) -> Path:
@@ -274,7 +280,7 @@ def draw(rows: list[dict], png: Path) -> Path:
     ax1.legend(fontsize=7, ncol=2)
     ax4.legend(fontsize=6, ncol=2)
     fleets = " against ".join(sorted({r["fleet"] for r in rows}))
-    ax1.set_title(f"{fleets} over the MU-2, seeds {', '.join(seed_text)}: median (band: min..max)")
+    ax1.set_title(f"{fleets} over the MU-2\nseeds {', '.join(seed_text)}: median (band: min..max)")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=110)
@@ -297,6 +303,9 @@ def main(argv: list[str] | None = None) -> int:
         r, e = figures(out)
         rows += r
         errors += e
+    rows.sort(
+        key=lambda r: tuple(_order(r[k]) for k in ("where", "C_h", "law", "common_fraction", "rate_hz"))
+    )
     print(
         f"{'where':7} {'C_h':>4} {'law':5} {'GPS common':>10} {'rate':>5} {'seeds':>11} {'3-D shape med (min..max)':>24} "
         f"{'in pl.':>6} {'out pl.':>7} {'floor':>5} {'resid.':>6} "
