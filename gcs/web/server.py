@@ -11,7 +11,9 @@ station back.
 Routes:
 
 - ``GET /``: the page (``static/index.html``), ``GET /static/NAME``: its modules and style;
-- ``GET /ws``: the page's feed, a ``hello`` then one ``update`` per guidance update;
+- ``GET /ws``: the page's feed, a ``hello`` then one ``update`` per guidance update; what the
+  page sends on it goes to ``on_control`` when one is given (the replay's controls), else
+  nowhere;
 - ``GET /api/hello``, ``GET /api/latest``: the same as JSON documents (for scripts and tests);
 - ``GET /v1/ws/mavlink[?filter=REGEX]``: mavlink2rest's WebSocket, one MAVLink message per
   text frame, ``{"header": ..., "message": ...}``, filtered by message name;
@@ -107,11 +109,18 @@ class WebFeed:
         Where to listen (port 0: any free port; :attr:`port` is the one bound).
     hello : dict
         The ``hello`` message (``message.hello_message``).
+    on_control : callable, optional
+        Called in the server's thread with each JSON object a page sends on ``/ws`` (the
+        replay's seek, pause, play and speed, ``hil/replay.py``). Without it the feed is
+        read-only: what a page sends is read and dropped.
     """
 
-    def __init__(self, host: str, port: int, hello: dict, queue_len: int = QUEUE_LEN) -> None:
+    def __init__(
+        self, host: str, port: int, hello: dict, queue_len: int = QUEUE_LEN, on_control=None
+    ) -> None:
         self.host, self.port = host, int(port)
         self.hello = hello
+        self.on_control = on_control
         self.hello_text = json.dumps(hello)
         self._queue: deque = deque(maxlen=queue_len)
         self._lock = threading.Lock()
@@ -294,9 +303,11 @@ class WebFeed:
         pages.add(page)
         sender = asyncio.ensure_future(self._send_loop(page))
         try:
-            async for m in ws:  # the page sends nothing the station acts on: read-only
+            async for m in ws:  # live, the page sends nothing the station acts on: read-only
                 if m.type == WSMsgType.ERROR:
                     break
+                if m.type == WSMsgType.TEXT and self.on_control is not None and pages is self.pages:
+                    self._control(m.data)
         finally:
             pages.discard(page)
             sender.cancel()
@@ -305,6 +316,14 @@ class WebFeed:
             except (asyncio.CancelledError, ConnectionError):
                 pass
         return ws
+
+    def _control(self, text: str) -> None:
+        try:
+            msg = json.loads(text)
+        except ValueError:
+            return
+        if isinstance(msg, dict):
+            self.on_control(msg)
 
     async def _ws(self, request):
         return await self._client(request, self.pages, PAGE_QUEUE_LEN, self.hello_text)

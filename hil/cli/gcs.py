@@ -6,6 +6,8 @@
         [--duration S] [--out DIR]      the real-time ground station over MAVLink
     gcs check [--fleet FILE] [--seed N] [--json]   the preflight that flies nothing (hil/preflight_check.py)
     gcs warmup [--quiet]                fill the kernel and design caches (hil/warmup.py)
+    gcs replay RUN_DIR --web [HOST:]PORT [--speed X]   a finished run through the live view's page
+                                        (hil/cli/replay.py)
 
 ``fly`` is the default command: ``gcs --fleet F --lockstep`` is ``gcs fly --fleet F --lockstep``
 (the table :data:`COMMANDS` has room for more). Without ``--fleet`` it flies the embedded
@@ -556,6 +558,12 @@ COMMANDS = {
         "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
         "hil.cli.gcs_check:add_check_arguments",
         "hil.cli.gcs_check:check_main",
+    ),
+    "replay": (
+        "play a finished run folder (telemetry.tlog, summary.json, the time series) through the live "
+        "view's page, at any speed, with a time slider",
+        "hil.cli.replay:add_replay_arguments",
+        "hil.cli.replay:replay_main",
     ),
     "warmup": (
         "fill the numba kernel cache and the design cache, so that the first flight starts warm "

@@ -3,6 +3,10 @@
 // update, at most DRAW_EVERY_MS apart (software-rendered canvases are the page's main cost, and
 // a browser on the station's machine competes with it for the CPU); the tables are refreshed
 // ten times a second. window.__web holds counters for tests.
+// A replay (`gcs replay RUN_DIR --web`, hil/replay.py) sends the same messages with a `replay`
+// object on each: the page then shows a time slider, play/pause and the speed, and sends
+// {"type": "seek" | "pause" | "play" | "speed", ...} back on the same WebSocket; an update
+// marked `cut` (after a seek) starts the trails afresh.
 import { Extent, colour, drawChannel, drawFormation, drawGround, drawTimeline } from "./views.js";
 
 const DRAW_EVERY_MS = 40, TRAIL_FORM = 250, TRAIL_GROUND = 1500, TABLE_EVERY_MS = 100, CHANNEL_EVERY_S = 0.5, CHANNEL_KEEP = 240;
@@ -10,8 +14,9 @@ const $ = (id) => document.getElementById(id);
 const st = {
   hello: null, msg: null, dirty: false, trails: [], ground: [], channel: [], lastChannel: null,
   extents: { plan: new Extent(8), side: new Extent(8), ground: new Extent(30) }, tableAt: 0, drawAt: 0,
+  ws: null, dragging: false,
 };
-window.__web = { updates: 0, seq: null, latencies_ms: [], hello: null };
+window.__web = { updates: 0, seq: null, latencies_ms: [], hello: null, replay: null };
 
 const fmt = (x, d = 2, unit = "") => (x === null || x === undefined ? "–" : `${x.toFixed(d)}${unit}`);
 
@@ -30,6 +35,7 @@ function onHello(h) {
       return tr;
     }));
   };
+  setupReplay(h.replay);
   rows($("vehicles").tBodies[0], ["name", "sysid num", "mode", "link", "shape num", "rho num", "north num", "east num", "speed num"]);
   rows($("link").tBodies[0], ["name", "age num", "latency num", "link", "mode"]);
   [...$("vehicles").tBodies[0].rows].forEach((tr, i) => { tr.cells[1].textContent = h.vehicles[i].sysid; });
@@ -40,10 +46,15 @@ function onUpdate(m) {
   w.updates += 1; w.seq = m.seq;
   const lat = Date.now() - m.wall_s * 1000;
   w.latencies_ms.push(lat); if (w.latencies_ms.length > 2000) w.latencies_ms.shift();
+  if (m.replay) {
+    w.replay = m.replay;
+    if (m.replay.cut) { st.trails = st.hello.vehicles.map(() => []); st.ground = st.hello.vehicles.map(() => []); st.channel = []; st.lastChannel = null; }
+    showReplay(m.replay);
+  }
   st.msg = m; st.dirty = true;
   m.vehicles.forEach((v, i) => {
     const t = st.trails[i], g = st.ground[i];
-    if (!t) return;
+    if (!t || !v.rel_ned_m || !v.ned_m) return;
     t.push(v.rel_ned_m); if (t.length > TRAIL_FORM) t.shift();
     const last = g[g.length - 1];
     if (!last || Math.hypot(v.ned_m[0] - last[0], v.ned_m[1] - last[1]) > 0.5) { g.push(v.ned_m); if (g.length > TRAIL_GROUND) g.shift(); }
@@ -72,8 +83,8 @@ function refreshTables(m) {
     r.cells[3].textContent = v.link; r.cells[3].className = `link state-${v.link}`;
     r.cells[4].textContent = fmt(v.shape_err_m, 2, " m");
     r.cells[5].textContent = fmt(v.rho_err_m, 2, " m");
-    r.cells[6].textContent = fmt(v.ned_m[0], 1, " m");
-    r.cells[7].textContent = fmt(v.ned_m[1], 1, " m");
+    r.cells[6].textContent = v.ned_m ? fmt(v.ned_m[0], 1, " m") : "–";
+    r.cells[7].textContent = v.ned_m ? fmt(v.ned_m[1], 1, " m") : "–";
     r.cells[8].textContent = fmt(v.U_mps, 2, " m/s");
     l.cells[1].textContent = fmt(v.age_s, 2, " s");
     l.cells[2].textContent = v.setpoint_latency_s === null ? "–" : fmt(v.setpoint_latency_s * 1000, 0, " ms");
@@ -95,6 +106,37 @@ function refreshTables(m) {
   void h;
 }
 
+// The replay's controls (hidden for a live run).
+function setupReplay(r) {
+  const bar = $("replay-bar");
+  bar.hidden = !r;
+  if (!r) return;
+  const slider = $("replay-slider"), play = $("replay-play"), speed = $("replay-speed");
+  slider.min = r.start_s; slider.max = r.end_s; slider.step = Math.max(0.001, 1 / st.hello.guidance_rate_hz);
+  $("connection").className = "replay";
+  document.title = `formation-hil: replay of ${st.hello.fleet}`;
+  if (![...speed.options].some((o) => Number(o.value) === r.speed)) speed.add(new Option(`×${r.speed}`, String(r.speed)));
+  speed.value = String(r.speed);
+  if (bar.dataset.wired) return;
+  bar.dataset.wired = "1";
+  slider.addEventListener("pointerdown", () => { st.dragging = true; });
+  slider.addEventListener("pointerup", () => { st.dragging = false; });
+  slider.addEventListener("input", () => send({ type: "seek", t_s: Number(slider.value) }));
+  slider.addEventListener("change", () => { st.dragging = false; send({ type: "seek", t_s: Number(slider.value) }); });
+  play.addEventListener("click", () => send({ type: window.__web.replay && window.__web.replay.paused ? "play" : "pause" }));
+  speed.addEventListener("change", () => send({ type: "speed", speed: Number(speed.value) }));
+}
+
+function send(obj) { if (st.ws && st.ws.readyState === WebSocket.OPEN) st.ws.send(JSON.stringify(obj)); }
+
+function showReplay(r) {
+  const h = st.hello.replay;
+  if (!st.dragging) $("replay-slider").value = r.t_s;
+  $("replay-play").textContent = r.paused ? "play" : "pause";
+  $("replay-time").textContent = `replay ${r.t_s.toFixed(2)} of ${h.start_s.toFixed(1)}–${h.end_s.toFixed(1)} s · ×${r.speed}` + (r.paused ? " · paused" : "");
+  $("connection").textContent = `replay of ${h.run} (${h.runner})`;
+}
+
 function frame(now) {
   if (st.dirty && st.msg && now - st.drawAt >= DRAW_EVERY_MS) {
     st.dirty = false; st.drawAt = now;
@@ -111,8 +153,9 @@ function frame(now) {
 
 function connect() {
   const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  st.ws = ws;
   const conn = $("connection");
-  ws.onopen = () => { conn.textContent = "live"; conn.className = "live"; };
+  ws.onopen = () => { if (!(st.hello && st.hello.replay)) { conn.textContent = "live"; conn.className = "live"; } };
   ws.onmessage = (e) => {
     const m = JSON.parse(e.data);
     if (m.type === "hello") onHello(m); else if (m.type === "update" && st.hello) onUpdate(m);

@@ -104,7 +104,7 @@ export function drawFormation(canvas, hello, msg, trails, extent, axes) {
   const A = axes === "plan" ? (p) => p[1] : (p) => p[0];
   const B = axes === "plan" ? (p) => p[0] : (p) => -p[2];
   let need = Math.max(phase.rho_d, hello.safety_m * 2, 5);
-  for (const v of msg.vehicles) need = Math.max(need, Math.abs(A(v.rel_ned_m)), Math.abs(B(v.rel_ned_m)));
+  for (const v of msg.vehicles) if (v.rel_ned_m) need = Math.max(need, Math.abs(A(v.rel_ned_m)), Math.abs(B(v.rel_ned_m)));
   const half = extent.update(need);
   const f = frame(w, h, 0, 0, half);
   const step = grid(g, w, h, f, 0, 0, half, axes === "plan" ? "E → , N ↑" : "N → , up ↑");
@@ -127,6 +127,7 @@ export function drawFormation(canvas, hello, msg, trails, extent, axes) {
     g.strokeStyle = c; g.globalAlpha = 0.45; g.lineWidth = 1.2;
     polyline(g, tr, (p) => f.x(A(p)), (p) => f.y(B(p)));
     g.globalAlpha = 1;
+    if (!v.rel_ned_m) return;  // no report yet (a replay's start)
     const x = f.x(A(v.rel_ned_m)), y = f.y(B(v.rel_ned_m));
     if (axes === "plan") {  // the repulsion's safety circle: two circles touch at the safety distance
       g.setLineDash([4, 4]); g.strokeStyle = c; g.lineWidth = 1;
@@ -142,7 +143,7 @@ export function drawGround(canvas, hello, msg, trails, extent) {
   const { g, w, h } = prepare(canvas);
   if (!hello || !msg) return;
   let need = 20;
-  for (const v of msg.vehicles) need = Math.max(need, Math.abs(v.ned_m[0]), Math.abs(v.ned_m[1]));
+  for (const v of msg.vehicles) if (v.ned_m) need = Math.max(need, Math.abs(v.ned_m[0]), Math.abs(v.ned_m[1]));
   const half = extent.update(need);
   const f = frame(w, h, 0, 0, half);
   const step = grid(g, w, h, f, 0, 0, half, `E → , N ↑  origin ${hello.origin_lla[0].toFixed(5)}°, ${hello.origin_lla[1].toFixed(5)}°`);
@@ -155,6 +156,7 @@ export function drawGround(canvas, hello, msg, trails, extent) {
     g.strokeStyle = c; g.globalAlpha = 0.6; g.lineWidth = 1.2;
     polyline(g, tr, (p) => f.x(p[1]), (p) => f.y(p[0]));
     g.globalAlpha = 1; g.fillStyle = c;
+    if (!v.ned_m) return;
     const x = f.x(v.ned_m[1]), y = f.y(v.ned_m[0]);
     g.beginPath(); g.arc(x, y, 4, 0, 2 * Math.PI); g.fill();
     g.fillStyle = FG; g.font = "11px system-ui"; g.fillText(v.name, x + 6, y - 6);
