@@ -169,3 +169,98 @@ def test_page_shows_the_bench_live(tmp_path):
         lines.all(10)
         proc.stderr.close()
         proc.stdout.close()
+
+
+def _north_cells(page) -> list[str]:
+    return page.eval_on_selector_all("#vehicles tbody tr td.north", "tds => tds.map(td => td.textContent)")
+
+
+def test_the_replay_slider_moves_the_view(tmp_path):
+    """``gcs replay`` of a short lockstep run made here, paused at its start: the page shows the
+    replay's bar; moving the time slider seeks the replay, and the vehicles' table, the clock
+    and the drawings move to that time; play runs it on."""
+    chromium = _chromium()
+    from playwright.sync_api import sync_playwright
+
+    from tests.support.run_folder import lockstep_run_folder_cli
+
+    run_dir = lockstep_run_folder_cli(tmp_path)
+    proc = subprocess.Popen(
+        GCS + ["replay", str(run_dir), "--web", "127.0.0.1:0", "--paused"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    lines = Lines(proc)
+    try:
+        first = lines.first(1, 60)
+        assert first and first[0].startswith("web http://127.0.0.1:"), first
+        url = first[0].split()[1]
+        with sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                str(tmp_path / "profile"),
+                executable_path=chromium,
+                headless=True,
+                args=CHROMIUM_ARGS,
+                viewport={"width": 1600, "height": 1000},
+            )
+            try:
+                page = ctx.new_page()
+                blocked = []
+                page.on("request", lambda r: None if r.url.startswith(url) else blocked.append(r.url))
+                page.goto(url)
+                page.wait_for_function(
+                    "() => [...document.querySelectorAll('#vehicles tbody tr td.north')]"
+                    ".filter((td) => td.textContent.endsWith(' m')).length === 3",
+                    timeout=10_000,
+                )
+                assert page.is_visible("#replay-slider") and page.text_content("#replay-play") == "play"
+                assert page.evaluate("() => window.__web.replay.t_s") == 0.0
+                before = _north_cells(page)
+                plan_before = page.evaluate("() => document.getElementById('plan').toDataURL()")
+                page.locator("#replay-slider").fill("3")  # the slider moved to 3 s
+                page.wait_for_function(
+                    "() => window.__web.replay && Math.abs(window.__web.replay.t_s - 3) < 1e-6",
+                    timeout=10_000,
+                )
+                page.wait_for_function(
+                    "() => document.querySelector('#clock').textContent.includes('station 3.00 s')",
+                    timeout=10_000,
+                )
+                latest = _latest(url)
+                assert latest["station_s"] == 3.0 and latest["replay"]["paused"] is True
+                want = [f"{v['ned_m'][0]:.1f} m" for v in latest["vehicles"]]
+                page.wait_for_function(
+                    "(w) => JSON.stringify([...document.querySelectorAll('#vehicles tbody tr td.north')].map(td => td.textContent)) === JSON.stringify(w)",
+                    arg=want,
+                    timeout=10_000,
+                )
+                after = _north_cells(page)
+                assert after == want and after != before
+                assert "phase 1" in page.text_content("#clock")
+                assert page.evaluate("() => document.getElementById('plan').toDataURL()") != plan_before
+                page.click("#replay-play")  # play on from 3 s, into the 20 m ring at 4 s
+                page.wait_for_function(
+                    "() => !window.__web.replay.paused && window.__web.replay.t_s > 4.8", timeout=10_000
+                )
+                assert page.text_content("#replay-play") == "pause"
+                assert "phase 2" in page.text_content("#clock")
+                shot = Path(os.environ.get("WEB_REPLAY_SCREENSHOT") or tmp_path / "web-replay.png")
+                page.screenshot(path=str(shot))
+                assert shot.stat().st_size > 10_000
+                assert blocked == [], f"the page asked for something not served by the replay: {blocked}"
+            finally:
+                ctx.close()
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            assert proc.wait(timeout=30) == 130
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            lines.all(10)
+            proc.stderr.close()
+            proc.stdout.close()
