@@ -6,7 +6,8 @@
 - ``server.py``: :class:`WebFeed`, an aiohttp server in its own thread and event loop, fed
   through a bounded drop-oldest queue, so that a slow page or a stalled socket never delays
   the guidance loop; it serves the page (``static/``: plain HTML and JavaScript modules, no
-  build step, nothing loaded from elsewhere) and the WebSocket feeds.
+  build step, nothing loaded from elsewhere) and the WebSocket feeds. ``gcs replay``
+  (``hil/replay.py``) serves a finished run through the same server and page.
 
 The schema is documented in ``docs/guide/web-view.md``.
 """
