@@ -8,7 +8,10 @@ clock, the transports and the terminal, nothing else.
 Clock. Station time is ``(time.monotonic() - t0) * speedup`` (``--speedup K`` to match
 ``firmware-model --speedup K``); every rate and timeout is in station (simulated) seconds. The
 formation schedule runs on the vehicles' clock: its t = 0 is the first reporting vehicle's boot
-(``GroundEndpoint.formation_time``), since the fleet file places the vehicles at t = 0.
+(``GroundEndpoint.formation_time``), since the fleet file places the vehicles at t = 0. With
+``RealtimeParams.rt_priority`` (``--rt-priority N``) the loop runs under SCHED_FIFO while it
+flies (``link.loop.fifo_priority``): another process on the same cores, such as a browser
+drawing the live view, then waits for the loop instead of the loop for it.
 
 Transports (``link.transports.open_transport``), one per distinct URL:
 
@@ -63,7 +66,7 @@ from gcs.ground_endpoint import RADIO_SYSID, GroundEndpoint, GroundParams
 from gcs.shape import centroid_offset, shape_components, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
-from link.loop import SpeedupClock, TickStats, open_selector, wait
+from link.loop import SpeedupClock, TickStats, fifo_priority, open_selector, wait
 from link.validate import Check, ParamError
 
 # What one loop turn reads from one transport, at most: the reading is budgeted so that bytes
@@ -100,12 +103,17 @@ class RealtimeParams:
     slotted: bool = False
     # ask the vehicles for the fleet's position rate (False: they were started with it)
     request_position_rate: bool = True
+    # the loop under SCHED_FIFO at this priority while it flies (link.loop.fifo_priority);
+    # None: the default scheduler
+    rt_priority: int | None = None
 
     def __post_init__(self) -> None:
         check = Check(self, error=RealtimeError)
         check.number("speedup", gt=0, label="argument --speedup:")
         check.number("duration_s", gt=0, optional=True, label="argument --duration:")
         check.number("status_every_s", ge=0)
+        if self.rt_priority is not None and not 1 <= self.rt_priority <= 99:
+            raise RealtimeError(f"argument --rt-priority: {self.rt_priority} is not within 1..99")
 
 
 @dataclass
@@ -469,18 +477,8 @@ class RealtimeStation:
         next_status = self.clock() + every if every > 0 else math.inf
         self._print_endpoints()
         try:
-            while not self._stop:
-                if self.params.duration_s is not None and self.station_now() >= self.params.duration_s:
-                    break
-                self.turn()
-                self._print_changes()
-                if hook is not None:
-                    hook()
-                if self.clock() >= next_status:
-                    self._print_status()
-                    next_status += every
-                    if next_status <= self.clock():
-                        next_status = self.clock() + every
+            with fifo_priority(self.params.rt_priority):
+                self._fly(hook, every, next_status)
         finally:
             self.now_s = self.station_now()
             self.tlog.close()
@@ -494,6 +492,21 @@ class RealtimeStation:
             if self.mirrors:
                 self.stream.flush()
         return self.record()
+
+    def _fly(self, hook, every: float, next_status: float) -> None:
+        """The loop of :meth:`run`: a turn at a time until stopped or at ``duration_s``."""
+        while not self._stop:
+            if self.params.duration_s is not None and self.station_now() >= self.params.duration_s:
+                break
+            self.turn()
+            self._print_changes()
+            if hook is not None:
+                hook()
+            if self.clock() >= next_status:
+                self._print_status()
+                next_status += every
+                if next_status <= self.clock():
+                    next_status = self.clock() + every
 
     def close(self) -> None:
         self.ground.codec.close()  # signing: persist the last timestamp (a crash is covered by the store's bound)

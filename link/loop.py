@@ -17,6 +17,9 @@ Owns what a thin real-time runner (``link/relay.py``, ``firmware_model/runner.py
 - :class:`Samples` and :class:`TickStats`: lateness, period jitter and work time in bounded
   ring buffers (memory fixed however long the run), with quantiles and counts.
 - ``MAX_WAIT_S``: the longest any runner waits before looking at its stop flag and deadlines.
+- :func:`fifo_priority`: the calling thread under the SCHED_FIFO real-time scheduler for a
+  block, so that another process on the same cores (a browser drawing the live view) cannot
+  delay the loop's wake-ups; processes it forks meanwhile start with the default policy.
 
 Nothing here knows MAVLink, radios or vehicles.
 """
@@ -24,15 +27,34 @@ Nothing here knows MAVLink, radios or vehicles.
 from __future__ import annotations
 
 import math
+import os
 import selectors
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
 MAX_WAIT_S = 0.05  # wall seconds: a loop looks at its stop flag and deadlines at least this often
 FD_SETSIZE = 1024  # select() handles descriptors below this (Linux/glibc fd_set)
 SAMPLES = 1 << 16  # samples kept per statistic (~11 min of a 100 Hz loop)
+
+
+@contextmanager
+def fifo_priority(priority: int | None) -> Iterator[None]:
+    """Within the block the calling thread runs under SCHED_FIFO at ``priority`` (1..99; None:
+    unchanged), then under its policy from before. Threads it starts meanwhile inherit the
+    policy; processes it forks start with the default one (SCHED_RESET_ON_FORK). Raises
+    OSError when the system refuses it (it needs root or CAP_SYS_NICE)."""
+    if priority is None:
+        yield
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(priority)))
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, policy & ~os.SCHED_RESET_ON_FORK, param)
 
 
 class SpeedupClock:

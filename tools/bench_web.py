@@ -12,13 +12,19 @@
 
 Each run is the default 3-vehicle bench at 50 Hz guidance for ``--duration`` seconds. Chromium
 is Debian's (``/usr/bin/chromium``), driven by Playwright's Python API, as in
-``tests/e2e/test_web_view.py``.
+``tests/e2e/test_web_view.py``. ``--client ws`` watches with a plain WebSocket reader instead
+(the server's own cost), ``--client ws-deflate`` with one that asks for permessage-deflate as
+Chromium does; ``--browser-nice N`` runs the browser at a lower priority (``nice -n N``), and
+``--rt-priority N`` passes ``gcs --rt-priority N`` (the guidance loop under SCHED_FIFO) to both
+runs of each pair. Each run also reports the CPU the station's process, the vehicles' processes
+and the browser used (psutil, sampled every 0.5 s), and the machine's load average.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -39,15 +45,72 @@ def _q(values, q):
     return v[min(len(v) - 1, int(q * len(v)))] if v else None
 
 
-def _ws_client(url: str, proc) -> dict:
-    """A plain WebSocket reader in this process (no browser): the server's own cost."""
+class CpuSampler:
+    """CPU seconds used by the station's process, its children (the vehicles) and the browser
+    (this process's chromium children), sampled every ``every_s`` in a thread."""
+
+    def __init__(self, pid: int, every_s: float = 0.5) -> None:
+        import threading
+
+        import psutil
+
+        self.psutil = psutil
+        self.station = psutil.Process(pid)
+        self.seen: dict[tuple[str, int], float] = {}
+        self.load: list[float] = []
+        self.t0 = time.monotonic()
+        self.wall_s = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(every_s,), daemon=True)
+        self._thread.start()
+
+    def _cpu(self, who: str, p) -> None:
+        try:
+            t = p.cpu_times()
+            self.seen[(who, p.pid)] = t.user + t.system
+        except (self.psutil.NoSuchProcess, self.psutil.AccessDenied):
+            pass
+
+    def _run(self, every_s: float) -> None:
+        me = self.psutil.Process()
+        while not self._stop.is_set():
+            self._cpu("station", self.station)
+            try:
+                for c in self.station.children(recursive=True):
+                    self._cpu("vehicles", c)
+            except self.psutil.NoSuchProcess:
+                pass
+            for c in me.children(recursive=True):
+                try:
+                    if "chrom" in c.name():
+                        self._cpu("browser", c)
+                except self.psutil.NoSuchProcess:
+                    pass
+            self.load.append(os.getloadavg()[0])
+            self.wall_s = time.monotonic() - self.t0
+            self._stop.wait(every_s)
+
+    def stop(self) -> dict:
+        self._stop.set()
+        self._thread.join(5.0)
+        out = {}
+        for who in ("station", "vehicles", "browser"):
+            cpu = sum(v for (w, _pid), v in self.seen.items() if w == who)
+            out[f"{who}_cpu_pct"] = 100.0 * cpu / max(self.wall_s, 1e-9)
+        out["load_avg"] = statistics.median(self.load) if self.load else float("nan")
+        return out
+
+
+def _ws_client(url: str, proc, compress: int = 0) -> dict:
+    """A plain WebSocket reader in this process (no browser): the server's own cost; with
+    ``compress`` (15) it asks for permessage-deflate, as Chromium does."""
     import asyncio
 
     import aiohttp
 
     async def read():
         lat = []
-        async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
+        async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws", compress=compress) as ws:
             t_end = None
             async for m in ws:
                 msg = json.loads(m.data)
@@ -75,12 +138,22 @@ def _ws_client(url: str, proc) -> dict:
     }
 
 
-def run(duration_s: float, web: bool, out: Path, client: str = "chromium") -> dict:
+def run(
+    duration_s: float,
+    web: bool,
+    out: Path,
+    client: str = "chromium",
+    browser_nice: int = 0,
+    rt_priority: int | None = None,
+) -> dict:
     argv = GCS + ["--duration", str(duration_s), "--no-figures", "--force", "--out", str(out)]
+    if rt_priority is not None:
+        argv += ["--rt-priority", str(rt_priority)]
     if web:
         argv += ["--web", "127.0.0.1:0"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     page = {}
+    sampler = CpuSampler(proc.pid)
     try:
         if web:
             url = None
@@ -88,9 +161,13 @@ def run(duration_s: float, web: bool, out: Path, client: str = "chromium") -> di
                 if line.startswith("web http://"):
                     url = line.split()[1]
                     break
-            page = _watch(url, proc) if client == "chromium" else _ws_client(url, proc)
+            if client == "chromium":
+                page = _watch(url, proc, browser_nice)
+            else:
+                page = _ws_client(url, proc, compress=15 if client == "ws-deflate" else 0)
         proc.communicate(timeout=duration_s + 120)
     finally:
+        cpu = sampler.stop()
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
@@ -100,11 +177,24 @@ def run(duration_s: float, web: bool, out: Path, client: str = "chromium") -> di
         "web": web,
         "lateness_p99_ms": lateness["p99_s"] * 1e3,
         "lateness_p50_ms": lateness["p50_s"] * 1e3,
+        **cpu,
         **page,
     }
 
 
-def _watch(url: str, proc) -> dict:
+def _renice_browser(nice: int) -> None:
+    """Lower the scheduling priority of this process's chromium children (``nice`` 1-19)."""
+    import psutil
+
+    for c in psutil.Process().children(recursive=True):
+        try:
+            if "chrom" in c.name():
+                c.nice(nice)
+        except psutil.NoSuchProcess:
+            pass
+
+
+def _watch(url: str, proc, browser_nice: int = 0) -> dict:
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
@@ -115,6 +205,8 @@ def _watch(url: str, proc) -> dict:
             page = ctx.new_page()
             t0 = time.monotonic()
             page.goto(url)
+            if browser_nice:
+                _renice_browser(browser_nice)  # after goto: the renderer of the page exists
             page.wait_for_function(
                 "() => document.querySelectorAll('#vehicles tbody tr').length > 0", timeout=60_000
             )
@@ -155,16 +247,42 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument(
         "--client",
-        choices=("chromium", "ws"),
+        choices=("chromium", "ws", "ws-deflate"),
         default="chromium",
-        help="what watches: the page in headless Chromium, or a plain WebSocket reader (the server's cost alone)",
+        help="what watches: the page in headless Chromium, or a plain WebSocket reader (the "
+        "server's cost alone), or one that asks for permessage-deflate as Chromium does",
+    )
+    ap.add_argument(
+        "--browser-nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the browser at nice N (1-19), as `nice -n N chromium` would: the page's CPU "
+        "then gives way to the station's loop",
+    )
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pass --rt-priority N to every station (its guidance loop under SCHED_FIFO), with "
+        "the page and without",
     )
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp:
         for k in range(args.pairs):
             for web in (False, True) if k % 2 == 0 else (True, False):
-                rows.append(run(args.duration, web, Path(tmp) / f"run{len(rows)}", args.client))
+                rows.append(
+                    run(
+                        args.duration,
+                        web,
+                        Path(tmp) / f"run{len(rows)}",
+                        args.client,
+                        args.browser_nice,
+                        args.rt_priority,
+                    )
+                )
     without = [r["lateness_p99_ms"] for r in rows if not r["web"]]
     with_ = [r["lateness_p99_ms"] for r in rows if r["web"]]
     doc = {
@@ -174,6 +292,9 @@ def main(argv=None) -> int:
         "lateness_ratio": statistics.median(with_) / statistics.median(without),
         "latency_p95_ms": statistics.median(r["latency_p95_ms"] for r in rows if r["web"]),
         "latency_p50_ms": statistics.median(r["latency_p50_ms"] for r in rows if r["web"]),
+        "browser_cpu_pct": statistics.median(r["browser_cpu_pct"] for r in rows if r["web"]),
+        "station_cpu_pct_without": statistics.median(r["station_cpu_pct"] for r in rows if not r["web"]),
+        "station_cpu_pct_with": statistics.median(r["station_cpu_pct"] for r in rows if r["web"]),
     }
     if args.json:
         print(json.dumps(doc, indent=2))
@@ -187,12 +308,16 @@ def main(argv=None) -> int:
                 else ""
             )
             print(
-                f"{'with page   ' if r['web'] else 'without web '} loop lateness p99 {r['lateness_p99_ms']:.2f} ms{extra}"
+                f"{'with page   ' if r['web'] else 'without web '} loop lateness p99 {r['lateness_p99_ms']:.3f} ms; "
+                f"CPU station {r['station_cpu_pct']:.0f} %, vehicles {r['vehicles_cpu_pct']:.0f} %, browser "
+                f"{r['browser_cpu_pct']:.0f} %, load {r['load_avg']:.1f}{extra}"
             )
         print(
-            f"p99 lateness: without {doc['lateness_p99_ms_without']:.2f} ms, with the page "
-            f"{doc['lateness_p99_ms_with']:.2f} ms (ratio {doc['lateness_ratio']:.3f}); update-to-page latency "
-            f"p50 {doc['latency_p50_ms']:.1f} ms, p95 {doc['latency_p95_ms']:.1f} ms"
+            f"p99 lateness: without {doc['lateness_p99_ms_without']:.3f} ms, with the page "
+            f"{doc['lateness_p99_ms_with']:.3f} ms (ratio {doc['lateness_ratio']:.3f}); update-to-page latency "
+            f"p50 {doc['latency_p50_ms']:.1f} ms, p95 {doc['latency_p95_ms']:.1f} ms; CPU: browser "
+            f"{doc['browser_cpu_pct']:.0f} %, station {doc['station_cpu_pct_without']:.0f} -> "
+            f"{doc['station_cpu_pct_with']:.0f} %"
         )
     return 0
 

@@ -105,6 +105,7 @@ class BenchSession:
         mirrors: list = (),
         sitl_path: str | None = None,
         takeoff: bool = False,
+        rt_priority: int | None = None,
     ) -> None:
         from hil.compose import report_schedule, station_config
 
@@ -143,6 +144,7 @@ class BenchSession:
         self.radio_child = None  # link-emu, for radio fleets
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
         self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
+        self.rt_priority = rt_priority  # --rt-priority N: the station's loop under SCHED_FIFO
         self.web_feed = None
         self.mirrors = list(mirrors)  # gcs.mirror.Mirror, open: the station closes them
         # the alarm from the station's own view, for every vehicle the bench does not emulate
@@ -234,6 +236,7 @@ class BenchSession:
                     clock_offset_s=0.0 if all_spawned else None,
                     slotted=self.schedule.slotted and all_spawned,
                     request_position_rate=not all_spawned,
+                    rt_priority=self.rt_priority,
                 )
                 # the station warms up (compiles) before the epoch is chosen: its first update on time
                 self.station = st = RealtimeStation(

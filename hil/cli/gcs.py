@@ -36,6 +36,7 @@ from hil.cli.common import (
     CliParser,
     fail,
     name_url,
+    number,
     run_subcommand,
     seed,
     stop_on_signals,
@@ -147,6 +148,16 @@ def _fly_arguments(ap: CliParser) -> None:
         help="serve the live view (the formation, the ground track, the link, the vehicles) "
         "and its WebSocket feed on HOST:PORT, loopback unless HOST is given (PORT 0: any; the "
         "address is printed); docs/guide/web-view.md",
+    )
+    rt.add_argument(
+        "--rt-priority",
+        type=number(int, ge=1, le=99),
+        metavar="N",
+        default=None,
+        help="fly the station's guidance loop under the SCHED_FIFO real-time scheduler at "
+        "priority N (1..99; needs root or CAP_SYS_NICE): another process on the same cores, "
+        "such as a browser showing --web, then cannot delay it (the vehicles and the web "
+        "server keep the default scheduler)",
     )
     rt.add_argument(
         "--sitl",
@@ -312,11 +323,15 @@ def _fly(args) -> int:
         or args.speedup != 1.0
         or args.web
         or args.mirror
+        or args.rt_priority is not None
     ):
         raise fail(
             PROG,
-            "--connect, --listen, --speedup, --duration, --web and --mirror apply only without --lockstep",
+            "--connect, --listen, --speedup, --duration, --web, --mirror and --rt-priority apply "
+            "only without --lockstep",
         )
+    if args.rt_priority is not None:
+        _check_rt_priority(args.rt_priority)
     if args.mirror_allow_commands and not args.mirror:
         raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
     if not args.lockstep and any(v.autopilot == "arduplane-sitl" for v in config.vehicles):
@@ -366,6 +381,7 @@ def _bench(args, config, out_dir: Path) -> int:
         mirrors=_open_mirrors(args),
         sitl_path=args.sitl,
         takeoff=args.takeoff,
+        rt_priority=args.rt_priority,
     )
     from gcs.web import WebError
 
@@ -414,7 +430,10 @@ def _realtime(args, config, out_dir: Path) -> int:
     station_cfg = station_config(config)
     try:
         params = RealtimeParams(
-            speedup=args.speedup, duration_s=args.duration, status_every_s=0.0 if args.quiet else 1.0
+            speedup=args.speedup,
+            duration_s=args.duration,
+            status_every_s=0.0 if args.quiet else 1.0,
+            rt_priority=args.rt_priority,
         )
         urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
         ports = open_ports(station_cfg, urls)
@@ -498,6 +517,17 @@ def _realtime(args, config, out_dir: Path) -> int:
     else:
         code = ExitCode.OK
     return code
+
+
+def _check_rt_priority(priority: int) -> None:
+    """Refuse --rt-priority before anything starts when the system would refuse SCHED_FIFO."""
+    from link.loop import fifo_priority
+
+    try:
+        with fifo_priority(priority):
+            pass
+    except (OSError, AttributeError) as exc:
+        raise fail(PROG, f"argument --rt-priority: SCHED_FIFO refused ({exc})") from None
 
 
 def _open_mirrors(args) -> list:

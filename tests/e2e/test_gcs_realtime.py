@@ -291,6 +291,8 @@ def test_per_vehicle_transports_without_demultiplexing(tmp_path, repo_root):
             "--speedup: must be a finite number within 0.1..32",
         ),
         (["--listen", "udpin:127.0.0.1:0", "--lockstep"], "apply only without --lockstep"),
+        (["--rt-priority", "5", "--lockstep"], "apply only without --lockstep"),
+        (["--rt-priority", "100"], "--rt-priority: must be an integer within 1..99"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, repo_root, args, needle):

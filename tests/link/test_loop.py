@@ -1,16 +1,26 @@
 """The real-time loop utility (link/loop.py) on a fake clock: speed-up, re-anchoring, slips,
-bounded statistics, and the selector choice."""
+bounded statistics, the selector choice, and the SCHED_FIFO block."""
 
 from __future__ import annotations
 
 import math
+import os
 import selectors
 import socket
 
 import numpy as np
 import pytest
 
-from link.loop import FD_SETSIZE, MAX_WAIT_S, Samples, SpeedupClock, TickStats, open_selector, wait
+from link.loop import (
+    FD_SETSIZE,
+    MAX_WAIT_S,
+    Samples,
+    SpeedupClock,
+    TickStats,
+    fifo_priority,
+    open_selector,
+    wait,
+)
 
 
 class FakeClock:
@@ -180,3 +190,50 @@ def test_wait_returns_the_ready_descriptors():
         sel.close()
         a.close()
         b.close()
+
+
+def _fifo_allowed() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (OSError, AttributeError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "SCHED_FIFO") or not _fifo_allowed(), reason="SCHED_FIFO needs root or CAP_SYS_NICE"
+)
+def test_fifo_priority_holds_for_the_block_and_children_start_with_the_default(tmp_path):
+    """The station's --rt-priority: its thread under SCHED_FIFO within the block, a child forked
+    meanwhile (a vehicle the bench starts) under the default policy, the old policy after."""
+    import subprocess
+    import sys
+
+    before = os.sched_getscheduler(0)
+    with fifo_priority(7):
+        assert os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+        assert os.sched_getparam(0).sched_priority == 7
+        child = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "import os; print(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert child.stdout.split() == [str(os.SCHED_OTHER), "0"]
+    assert os.sched_getscheduler(0) == before and os.sched_getparam(0).sched_priority == 0
+    with fifo_priority(None):
+        assert os.sched_getscheduler(0) == before
+
+
+def test_fifo_priority_refused_is_an_os_error(monkeypatch):
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with pytest.raises(OSError), fifo_priority(5):
+        pass

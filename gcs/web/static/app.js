@@ -14,11 +14,15 @@ const $ = (id) => document.getElementById(id);
 const st = {
   hello: null, msg: null, dirty: false, trails: [], ground: [], channel: [], lastChannel: null,
   extents: { plan: new Extent(8), side: new Extent(8), ground: new Extent(30) }, tableAt: 0, drawAt: 0,
-  ws: null, dragging: false,
+  ws: null, dragging: false, framePending: false, timer: null, alarmsKey: null,
 };
 window.__web = { updates: 0, seq: null, latencies_ms: [], hello: null, replay: null };
 
 const fmt = (x, d = 2, unit = "") => (x === null || x === undefined ? "–" : `${x.toFixed(d)}${unit}`);
+// A DOM write only when it changes something: each write costs the browser a style, layout and
+// paint pass, and most cells stay the same from one refresh to the next.
+const setText = (el, text) => { if (el.textContent !== text) el.textContent = text; };
+const setClass = (el, name) => { if (el.className !== name) el.className = name; };
 
 function onHello(h) {
   st.hello = h; window.__web.hello = h;
@@ -51,7 +55,7 @@ function onUpdate(m) {
     if (m.replay.cut) { st.trails = st.hello.vehicles.map(() => []); st.ground = st.hello.vehicles.map(() => []); st.channel = []; st.lastChannel = null; }
     showReplay(m.replay);
   }
-  st.msg = m; st.dirty = true;
+  st.msg = m; st.dirty = true; schedule();
   m.vehicles.forEach((v, i) => {
     const t = st.trails[i], g = st.ground[i];
     if (!t || !v.rel_ned_m || !v.ned_m) return;
@@ -70,40 +74,39 @@ function onUpdate(m) {
 }
 
 function refreshTables(m) {
-  const h = st.hello;
-  $("clock").textContent = `station ${m.station_s.toFixed(2)} s · formation ${m.t_form_s.toFixed(2)} s · phase ${m.phase} (ρd ${m.rho_d} m) · update ${m.seq}`;
-  $("next-change").textContent = m.next_change
+  setText($("clock"), `station ${m.station_s.toFixed(2)} s · formation ${m.t_form_s.toFixed(2)} s · phase ${m.phase} (ρd ${m.rho_d} m) · update ${m.seq}`);
+  setText($("next-change"), m.next_change
     ? `next: ρd ${m.next_change.rho_d} m at ${m.next_change.at_s} s (in ${m.next_change.in_s.toFixed(1)} s)`
-    : "last phase";
+    : "last phase");
   const vrows = $("vehicles").tBodies[0].rows, lrows = $("link").tBodies[0].rows;
   m.vehicles.forEach((v, i) => {
     const r = vrows[i], l = lrows[i];
     if (!r) return;
-    r.cells[2].textContent = v.mode ?? "–";
-    r.cells[3].textContent = v.link; r.cells[3].className = `link state-${v.link}`;
-    r.cells[4].textContent = fmt(v.shape_err_m, 2, " m");
-    r.cells[5].textContent = fmt(v.rho_err_m, 2, " m");
-    r.cells[6].textContent = v.ned_m ? fmt(v.ned_m[0], 1, " m") : "–";
-    r.cells[7].textContent = v.ned_m ? fmt(v.ned_m[1], 1, " m") : "–";
-    r.cells[8].textContent = fmt(v.U_mps, 2, " m/s");
-    l.cells[1].textContent = fmt(v.age_s, 2, " s");
-    l.cells[2].textContent = v.setpoint_latency_s === null ? "–" : fmt(v.setpoint_latency_s * 1000, 0, " ms");
-    l.cells[3].textContent = v.link; l.cells[3].className = `link state-${v.link}`;
-    l.cells[4].textContent = v.mode ?? "–";
+    setText(r.cells[2], v.mode ?? "–");
+    setText(r.cells[3], v.link); setClass(r.cells[3], `link state-${v.link}`);
+    setText(r.cells[4], fmt(v.shape_err_m, 2, " m"));
+    setText(r.cells[5], fmt(v.rho_err_m, 2, " m"));
+    setText(r.cells[6], v.ned_m ? fmt(v.ned_m[0], 1, " m") : "–");
+    setText(r.cells[7], v.ned_m ? fmt(v.ned_m[1], 1, " m") : "–");
+    setText(r.cells[8], fmt(v.U_mps, 2, " m/s"));
+    setText(l.cells[1], fmt(v.age_s, 2, " s"));
+    setText(l.cells[2], v.setpoint_latency_s === null ? "–" : fmt(v.setpoint_latency_s * 1000, 0, " ms"));
+    setText(l.cells[3], v.link); setClass(l.cells[3], `link state-${v.link}`);
+    setText(l.cells[4], v.mode ?? "–");
   });
   const L = m.link || {};
-  $("channel-note").textContent = L.channel_utilisation === null || L.channel_utilisation === undefined
-    ? "no radio model on this link (no channel figures)"
+  setText($("channel-note"), L.channel_utilisation === null || L.channel_utilisation === undefined
+    ? "no radio model on this link (no channel figures)" +
+      (L.min_separation_m !== null && L.min_separation_m !== undefined ? ` · min separation ${L.min_separation_m.toFixed(2)} m` : "")
     : `utilisation ${(100 * L.channel_utilisation).toFixed(1)} % · collisions ${L.collisions ?? "–"}` +
-      (L.min_separation_m !== null && L.min_separation_m !== undefined ? ` · min separation ${L.min_separation_m.toFixed(2)} m` : "");
-  const al = m.alarms || [];
-  const items = al.slice(-10).reverse().map((a) => {
-    const li = document.createElement("li");
-    li.textContent = typeof a === "string" ? a : `[${a.t_s.toFixed(2)} s] ${a.who} ${a.kind}: ${a.text}`;
-    return li;
-  });
-  $("alarms").replaceChildren(...items);
-  void h;
+      (L.min_separation_m !== null && L.min_separation_m !== undefined ? ` · min separation ${L.min_separation_m.toFixed(2)} m` : ""));
+  const lines = (m.alarms || []).slice(-10).reverse()
+    .map((a) => (typeof a === "string" ? a : `[${a.t_s.toFixed(2)} s] ${a.who} ${a.kind}: ${a.text}`));
+  const key = lines.join("\n");
+  if (key !== st.alarmsKey) {  // the list is rebuilt only when an alarm came
+    st.alarmsKey = key;
+    $("alarms").replaceChildren(...lines.map((t) => { const li = document.createElement("li"); li.textContent = t; return li; }));
+  }
 }
 
 // The replay's controls (hidden for a live run).
@@ -131,24 +134,33 @@ function send(obj) { if (st.ws && st.ws.readyState === WebSocket.OPEN) st.ws.sen
 
 function showReplay(r) {
   const h = st.hello.replay;
-  if (!st.dragging) $("replay-slider").value = r.t_s;
-  $("replay-play").textContent = r.paused ? "play" : "pause";
-  $("replay-time").textContent = `replay ${r.t_s.toFixed(2)} of ${h.start_s.toFixed(1)}–${h.end_s.toFixed(1)} s · ×${r.speed}` + (r.paused ? " · paused" : "");
-  $("connection").textContent = `replay of ${h.run} (${h.runner})`;
+  const slider = $("replay-slider");
+  if (!st.dragging && Number(slider.value) !== r.t_s) slider.value = r.t_s;
+  setText($("replay-play"), r.paused ? "play" : "pause");
+  setText($("replay-time"), `replay ${r.t_s.toFixed(2)} of ${h.start_s.toFixed(1)}–${h.end_s.toFixed(1)} s · ×${r.speed}` + (r.paused ? " · paused" : ""));
+  setText($("connection"), `replay of ${h.run} (${h.runner})`);
+}
+
+// Frames are asked for only when an update came (a standing requestAnimationFrame loop makes
+// the browser run its whole frame pipeline 60 times a second for nothing), and drawn at most
+// every DRAW_EVERY_MS.
+function schedule() {
+  if (!st.framePending) { st.framePending = true; requestAnimationFrame(frame); }
 }
 
 function frame(now) {
-  if (st.dirty && st.msg && now - st.drawAt >= DRAW_EVERY_MS) {
-    st.dirty = false; st.drawAt = now;
-    const m = st.msg;
-    drawFormation($("plan"), st.hello, m, st.trails, st.extents.plan, "plan");
-    drawFormation($("side"), st.hello, m, st.trails, st.extents.side, "side");
-    drawGround($("ground"), st.hello, m, st.ground, st.extents.ground);
-    drawTimeline($("timeline"), st.hello, m.t_form_s);
-    drawChannel($("channel"), st.channel);
-    if (now - st.tableAt >= TABLE_EVERY_MS) { st.tableAt = now; refreshTables(m); }
-  }
-  requestAnimationFrame(frame);
+  st.framePending = false;
+  if (!st.dirty || !st.msg) return;
+  const wait = DRAW_EVERY_MS - (now - st.drawAt);
+  if (wait > 0) { if (!st.timer) st.timer = setTimeout(() => { st.timer = null; schedule(); }, wait); return; }
+  st.dirty = false; st.drawAt = now;
+  const m = st.msg;
+  drawFormation($("plan"), st.hello, m, st.trails, st.extents.plan, "plan");
+  drawFormation($("side"), st.hello, m, st.trails, st.extents.side, "side");
+  drawGround($("ground"), st.hello, m, st.ground, st.extents.ground);
+  drawTimeline($("timeline"), st.hello, m.t_form_s);
+  drawChannel($("channel"), st.channel);
+  if (now - st.tableAt >= TABLE_EVERY_MS) { st.tableAt = now; refreshTables(m); }
 }
 
 function connect() {
@@ -164,4 +176,3 @@ function connect() {
 }
 
 connect();
-requestAnimationFrame(frame);
