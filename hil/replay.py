@@ -34,7 +34,7 @@ formation's start to the run's last frame. At each:
 
 A replay-only ``replay`` object rides on both messages (the run's span, the replay time, its
 speed, paused, and ``cut``: the update does not follow the previous one, so the page drops its
-trails); the live page ignores nothing it needs.
+trails); everything else is the live schema (``docs/guide/web-view.md``).
 """
 
 from __future__ import annotations
@@ -402,22 +402,15 @@ def _ned_arrays(lat, lon, alt, origin, scalar):
 
 
 def _running_min_separation(ned: np.ndarray) -> np.ndarray:
-    """(K,) the least distance between two vehicles up to each update (NaN until known)."""
+    """(K,) the least distance between two vehicles up to each update (NaN until a pair is known)."""
     K, n = ned.shape[:2]
     if n < 2:
         return np.full(K, np.nan)
-    d = np.linalg.norm(ned[:, :, None, :] - ned[:, None, :, :], axis=-1)
-    iu = np.triu_indices(n, 1)
-    pair = d[:, iu[0], iu[1]]
-    with np.errstate(invalid="ignore"):
-        least = np.where(
-            np.isfinite(pair).any(axis=1),
-            np.nanmin(np.where(np.isfinite(pair), pair, np.inf), axis=1),
-            np.nan,
-        )
-    least = np.where(np.isinf(least), np.nan, least)
-    out = np.fmin.accumulate(np.where(np.isfinite(least), least, np.inf))
-    return np.where(np.isinf(out), np.nan, out)
+    iu, ju = np.triu_indices(n, 1)
+    pair = np.linalg.norm(ned[:, iu, :] - ned[:, ju, :], axis=-1)  # (K, pairs), NaN if unknown
+    least = np.where(np.isfinite(pair), pair, np.inf).min(axis=1)
+    so_far = np.minimum.accumulate(least)
+    return np.where(np.isfinite(so_far), so_far, np.nan)
 
 
 # -- the messages --------------------------------------------------------------------------------

@@ -83,6 +83,14 @@ def test_updates_are_the_runs_records_at_their_times(run, folder):
             assert v["link"] == "LIVE"
             if t >= 1.0:  # the heartbeat after the switch to the station's setpoints
                 assert v["mode"] == "GUIDED"
+        assert msg["link"]["min_separation_m"] == pytest.approx(
+            np.min(
+                np.linalg.norm(
+                    ts["pos_ned_m"][: j + 1, [0, 0, 1]] - ts["pos_ned_m"][: j + 1, [1, 2, 2]], axis=-1
+                )
+            ),
+            abs=0.05,  # the least so far over the updates (50 Hz) against every loop step (100 Hz)
+        )
         nxt = [c for c in CHANGES_S if c > t + 1e-9]
         assert (msg["next_change"] is None) == (not nxt)
         if nxt:
