@@ -6,6 +6,8 @@
         [--duration S] [--out DIR]      the real-time ground station over MAVLink
     gcs check [--fleet FILE] [--seed N] [--json]   the preflight that flies nothing (hil/preflight_check.py)
     gcs warmup [--quiet]                fill the kernel and design caches (hil/warmup.py)
+    gcs replay RUN_DIR --web [HOST:]PORT [--speed X]   a finished run through the live view's page
+                                        (hil/cli/replay.py)
 
 ``fly`` is the default command: ``gcs --fleet F --lockstep`` is ``gcs fly --fleet F --lockstep``
 (the table :data:`COMMANDS` has room for more). Without ``--fleet`` it flies the embedded
@@ -34,6 +36,7 @@ from hil.cli.common import (
     CliParser,
     fail,
     name_url,
+    number,
     run_subcommand,
     seed,
     stop_on_signals,
@@ -145,6 +148,16 @@ def _fly_arguments(ap: CliParser) -> None:
         help="serve the live view (the formation, the ground track, the link, the vehicles) "
         "and its WebSocket feed on HOST:PORT, loopback unless HOST is given (PORT 0: any; the "
         "address is printed); docs/guide/web-view.md",
+    )
+    rt.add_argument(
+        "--rt-priority",
+        type=number(int, ge=1, le=99),
+        metavar="N",
+        default=None,
+        help="fly the station's guidance loop under the SCHED_FIFO real-time scheduler at "
+        "priority N (1..99; needs root or CAP_SYS_NICE): another process on the same cores, "
+        "such as a browser showing --web, then cannot delay it (the vehicles and the web "
+        "server keep the default scheduler)",
     )
     rt.add_argument(
         "--sitl",
@@ -311,11 +324,15 @@ def _fly(args) -> int:
         or args.speedup != 1.0
         or args.web
         or args.mirror
+        or args.rt_priority is not None
     ):
         raise fail(
             PROG,
-            "--connect, --listen, --speedup, --duration, --web and --mirror apply only without --lockstep",
+            "--connect, --listen, --speedup, --duration, --web, --mirror and --rt-priority apply "
+            "only without --lockstep",
         )
+    if args.rt_priority is not None:
+        _check_rt_priority(args.rt_priority)
     if args.mirror_allow_commands and not args.mirror:
         raise fail(PROG, "--mirror-allow-commands needs a --mirror URL")
     sitl = [v.name for v in config.vehicles if v.autopilot == "arduplane-sitl"]
@@ -375,6 +392,7 @@ def _bench(args, config, out_dir: Path) -> int:
         mirrors=_open_mirrors(args),
         sitl_path=args.sitl,
         takeoff=args.takeoff,
+        rt_priority=args.rt_priority,
     )
     from gcs.web import WebError
 
@@ -423,7 +441,10 @@ def _realtime(args, config, out_dir: Path) -> int:
     station_cfg = station_config(config)
     try:
         params = RealtimeParams(
-            speedup=args.speedup, duration_s=args.duration, status_every_s=0.0 if args.quiet else 1.0
+            speedup=args.speedup,
+            duration_s=args.duration,
+            status_every_s=0.0 if args.quiet else 1.0,
+            rt_priority=args.rt_priority,
         )
         urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
         ports = open_ports(station_cfg, urls)
@@ -509,6 +530,17 @@ def _realtime(args, config, out_dir: Path) -> int:
     return code
 
 
+def _check_rt_priority(priority: int) -> None:
+    """Refuse --rt-priority before anything starts when the system would refuse SCHED_FIFO."""
+    from link.loop import fifo_priority
+
+    try:
+        with fifo_priority(priority):
+            pass
+    except (OSError, AttributeError) as exc:
+        raise fail(PROG, f"argument --rt-priority: SCHED_FIFO refused ({exc})") from None
+
+
 def _open_mirrors(args) -> list:
     """The ``--mirror`` transports (``gcs/mirror.py``), opened before anything flies."""
     from gcs.mirror import open_mirrors
@@ -567,6 +599,12 @@ COMMANDS = {
         "and mu*, spacing against the safety distance, the link budget, the guidance loop's margin",
         "hil.cli.gcs_check:add_check_arguments",
         "hil.cli.gcs_check:check_main",
+    ),
+    "replay": (
+        "play a finished run folder (telemetry.tlog, summary.json, the time series) through the live "
+        "view's page, at any speed, with a time slider",
+        "hil.cli.replay:add_replay_arguments",
+        "hil.cli.replay:replay_main",
     ),
     "warmup": (
         "fill the numba kernel cache and the design cache, so that the first flight starts warm "
