@@ -68,10 +68,12 @@ docs: $(STAMP)
 wheel: $(STAMP)
 	PYTHON=$(BIN)/python tools/wheel_check.sh
 
-# The benchmark harness (tools/bench.py, pyperf): start-up and warm loop figures against their
-# targets, as a table; the raw values and the machine's state in out/bench/bench.json.
-# BENCH_BASELINE=TREE (a checkout of an earlier commit) measures its start-up in the same run;
-# BENCH_ARGS are pyperf's (default --fast; --rigorous for more processes and values).
+# The benchmark harness (tools/bench.py, pyperf): start-up, warm loops, campaigns on 2 workers and
+# the real-time station's CPU per vehicle, as one table against the speed targets; the raw
+# values and the machine's state in out/bench/bench.json. BENCH_BASELINE=TREE (a checkout of an
+# earlier commit) measures its start-up, campaigns and station in the same run; BENCH_ARGS are
+# pyperf's (default --fast; --rigorous for more processes and values; --only campaign/ for one
+# group).
 BENCH_ARGS ?= --fast
 bench: $(STAMP)
 	mkdir -p out/bench && rm -f out/bench/bench.json

@@ -18,23 +18,43 @@ Benchmarks (each a pyperf benchmark of its own name):
 - ``start/check-paper-radio``: ``gcs check --fleet examples/paper-radio.toml``;
 - ``loop/ideal`` and ``loop/paper``: the event loop alone (``summary["wall_s"]``) of a warm
   ``run_lockstep`` in a worker that has flown the fleet once, for the embedded fleet and
-  ``examples/paper.toml``; the table shows them as simulated seconds per wall second.
+  ``examples/paper.toml``; the table shows them as simulated seconds per wall second;
+- ``campaign/ideal`` and ``campaign/paper-radio``: a campaign (``hil.campaign.run.execute``,
+  the table written as it grows) of ``examples/paper-ideal.toml`` / ``examples/paper-radio.toml``
+  on a LocalCluster of :data:`CAMPAIGN_WORKERS` worker processes, in a child process that
+  starts the cluster and flies a warm-up campaign first (the workers' set-up, not timed): the
+  wall seconds per flight of the timed campaign, shown as flights per minute (what
+  ``tools/bench_campaign.py``'s throughput section measures, without its breakdown);
+- ``station/250``: the real-time station (``tools/bench_station.py``'s ``run_station``: 250
+  synthetic vehicles over loopback UDP, guidance at 1 Hz, :data:`STATION_S` seconds) in a child
+  process: its CPU seconds per guidance update per vehicle over the steady-state updates.
 
 ``--baseline TREE`` (a checkout of another commit, e.g. ``git worktree add /tmp/base d6c4bca``
 or ``git archive d6c4bca | tar -x -C /tmp/base``) adds each ``start/*`` benchmark run on that
 tree (``PYTHONPATH=TREE``, this interpreter and its packages) in the same run, so both are
-measured under the same load; the table puts them side by side. The loops are this tree's only.
+measured under the same load; the table puts them side by side. The ``campaign/*`` and
+``station/*`` benchmarks run the baseline tree's code the same way (its cluster's workers
+inherit ``PYTHONPATH``); the loops are this tree's only.
 
-The table's targets are those of the start-up and loop rows of the speed issue's table; the
-campaign and station rows are ``tools/bench_campaign.py``'s and ``tools/bench_station.py``'s.
+The benchmarks that are one long child process a value (campaigns, the station) run in
+:data:`FEW_PROCESSES` worker processes of one value each, without pyperf's warm-up value (the
+child warms itself up) and without loop calibration, whatever ``--fast`` or ``--rigorous`` say:
+a value takes 10-30 s. ``--only PREFIX`` picks benchmarks by name (``start/``, ``loop/``,
+``campaign/``, ``station/``).
+
+The table's rows and targets are those of the speed issue's table ("now" is that table's
+figure, measured before this harness on the same 2-core machine); the station's row also
+shows the largest fleet one core would carry at 1 Hz at that cost.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import pyperf
@@ -54,15 +74,73 @@ def _commands(out: str, tree: Path) -> dict[str, list[str]]:
     }
 
 
-# name -> (what, target, unit): "s" is whole-process seconds (lower is better), "x" is
-# simulated seconds per wall second (higher is better)
-TARGETS = {
-    "start/no-figures": ("gcs --lockstep --no-figures, whole process, ideal fleet", 1.0, "s"),
-    "start/figures": ("the same with figures", 3.0, "s"),
-    "start/check-paper-radio": ("gcs check --fleet examples/paper-radio.toml, whole process", 1.5, "s"),
-    "loop/ideal": ("ideal loop, warm", 1000.0, "x"),
-    "loop/paper": ("examples/paper.toml loop, warm", 300.0, "x"),
+CAMPAIGN_WORKERS = 2  # the issue's campaign figures are on 2 cores
+# name -> (fleet file, timed flights a value)
+CAMPAIGN_FLIGHTS = {
+    "campaign/ideal": ("paper-ideal.toml", 40),
+    "campaign/paper-radio": ("paper-radio.toml", 12),
 }
+STATION_N = 250  # vehicles: one MAVLink network's worth
+STATION_S = 12.0  # station seconds a value
+FEW_PROCESSES = 3  # worker processes of the child-process benchmarks (one value each)
+
+# name -> (what, the issue's "now", target, unit): "s" is whole-process seconds (lower is
+# better), "x" simulated seconds per wall second (higher is better), "/min" flights per minute
+# (higher), "ms" station CPU milliseconds per vehicle per update (lower)
+TARGETS = {
+    "start/no-figures": ("gcs --lockstep --no-figures, whole process, ideal fleet", "5.8 s", 1.0, "s"),
+    "start/figures": ("the same with figures", "18.9 s", 3.0, "s"),
+    "start/check-paper-radio": (
+        "gcs check --fleet examples/paper-radio.toml, whole process",
+        "3.4 s CPU",
+        1.5,
+        "s",
+    ),
+    "loop/ideal": ("ideal loop, warm", "160-366x", 1000.0, "x"),
+    "loop/paper": ("examples/paper.toml loop, warm", "91-109x", 300.0, "x"),
+    "campaign/ideal": ("campaign, ideal fleet, 2 cores", "561-852/min", 3000.0, "/min"),
+    "campaign/paper-radio": ("campaign, examples/paper-radio.toml, 2 cores", "140-269/min", 600.0, "/min"),
+    f"station/{STATION_N}": (
+        "station CPU per vehicle per 1 Hz update",
+        "1.13-1.43 ms",
+        0.3,
+        "ms",
+    ),
+}
+
+# A campaign in a child process (this interpreter, the tree's code): the cluster, a warm-up
+# campaign (the workers' set-up and first flights), then the timed one; prints wall s a flight.
+_CAMPAIGN = r"""
+import json, sys, tempfile, time
+from pathlib import Path
+from hil.campaign.run import execute, open_client
+from hil.campaign.spec import BaseFleet, Run, run_id
+from hil.campaign.table import CampaignTable
+fleet, n, workers = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+base = BaseFleet.read(fleet)
+def runs(tag, k):
+    return [Run((), s, run_id(base.sha256, (("bench", tag),), s), 0) for s in range(1, k + 1)]
+with tempfile.TemporaryDirectory() as tmp, open_client(n_workers=workers) as client:
+    execute(client, base, runs("warm", 2 * workers), CampaignTable(Path(tmp) / "warm", []))
+    t0 = time.perf_counter()
+    out = execute(client, base, runs("timed", n), CampaignTable(Path(tmp) / "timed", []))
+    wall = time.perf_counter() - t0
+if out.failed or out.flown != n:
+    raise SystemExit(f"{out.failed} of {out.flown} flights failed: {out.errors}")
+print(json.dumps({"value": wall / n}))
+"""
+
+# The real-time station with synthetic vehicles (tools/bench_station.py of the tree).
+_STATION = r"""
+import importlib.util, json, sys
+spec = importlib.util.spec_from_file_location("bench_station", sys.argv[1])
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+r = mod.run_station(int(sys.argv[2]), float(sys.argv[3]), True)
+if "cpu_per_update_per_vehicle_s" not in r:
+    raise SystemExit(f"no steady-state figure: {r['updates']} updates")
+print(json.dumps({"value": r["cpu_per_update_per_vehicle_s"]}))
+"""
 
 
 def _loop_time(loops: int, fleet: str | None) -> float:
@@ -94,6 +172,57 @@ def _command_cpu(loops: int, command: list[str], env_extra: dict, cwd: str) -> f
     return total
 
 
+def _child_value(loops: int, command: list[str], env_extra: dict, cwd: str) -> float:
+    """pyperf's time function for a benchmark that is a child process printing its own
+    figure (``{"value": ...}`` on its last line): the sum of ``loops`` runs' figures."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", **env_extra}
+    total = 0.0
+    for _ in range(loops):
+        proc = subprocess.run(command, capture_output=True, text=True, env=env, cwd=cwd)
+        if proc.returncode != 0:
+            raise RuntimeError(
+                f"{command[:3]} exited {proc.returncode}: {(proc.stderr or proc.stdout)[-600:]}"
+            )
+        total += json.loads(proc.stdout.strip().splitlines()[-1])["value"]
+    return total
+
+
+def _child_commands(tree: Path) -> dict[str, list[str]]:
+    """The child-process benchmarks on ``tree``: argv after ``python -c``."""
+    out = {
+        name: [
+            _CAMPAIGN,
+            str(tree / "examples" / fleet),
+            str(n),
+            str(CAMPAIGN_WORKERS),
+        ]
+        for name, (fleet, n) in CAMPAIGN_FLIGHTS.items()
+    }
+    out[f"station/{STATION_N}"] = [
+        _STATION,
+        str(tree / "tools" / "bench_station.py"),
+        str(STATION_N),
+        str(STATION_S),
+    ]
+    return out
+
+
+@contextmanager
+def _few_values(runner):
+    """A benchmark of :data:`FEW_PROCESSES` processes of one value, no warm-up, no loop
+    calibration. Set in the master only: it passes them to its workers on their command line."""
+    args = runner.args
+    if args.worker:
+        yield
+        return
+    saved = (args.processes, args.values, args.warmups, args.loops)
+    args.processes, args.values, args.warmups, args.loops = FEW_PROCESSES, 1, 0, 1
+    try:
+        yield
+    finally:
+        args.processes, args.values, args.warmups, args.loops = saved
+
+
 def _add_cmdline_args(cmd: list[str], args) -> None:
     if args.wall:
         cmd.append("--wall")
@@ -116,24 +245,30 @@ def _start(runner, name: str, tree: Path | None, argv: list[str], wall: bool):
     return runner.bench_time_func(name, _command_cpu, command, env_extra, cwd)
 
 
+def _figure(unit: str, median: float) -> tuple[float, str]:
+    """A benchmark's median (seconds, as pyperf keeps it) as the table's figure and its text."""
+    if unit == "x":
+        return SIM_S / median, f"{SIM_S / median:.0f}x"
+    if unit == "/min":
+        return 60.0 / median, f"{60.0 / median:.0f}/min"
+    if unit == "ms":
+        return median * 1e3, f"{median * 1e3:.3f} ms ({1.0 / median:,.0f} vehicles a core)"
+    return median, f"{median:.2f} s"
+
+
 def _row(name: str, results: dict, baseline: dict) -> str:
-    what, target, unit = TARGETS[name]
+    what, issue_now, target, unit = TARGETS[name]
+    higher = unit in ("x", "/min")
+    goal = f">= {target:g}{unit}" if higher else f"<= {target:g} {unit}"
     bench = results.get(name)
     if bench is None:
-        return f"| {what} | | | | {target:g} {unit} | not run |"
-    med = bench.median()
-    if unit == "x":
-        now, met = SIM_S / med, SIM_S / med >= target
-        fig = f"{now:.0f}x"
-        before = ""
-        goal = f">= {target:g}x"
-    else:
-        now, met = med, med <= target
-        fig = f"{now:.2f} s"
-        before = f"{baseline[name].median():.2f} s" if name in baseline else ""
-        goal = f"<= {target:g} s"
+        return f"| {what} | {issue_now} | | | | {goal} | not run |"
+    now, fig = _figure(unit, bench.median())
+    met = now >= target if higher else now <= target
+    before = _figure(unit, baseline[name].median())[1] if name in baseline else ""
     return (
-        f"| {what} | {before} | {fig} | {len(bench.get_values())} | {goal} | {'met' if met else 'NOT met'} |"
+        f"| {what} | {issue_now} | {before} | {fig} | {len(bench.get_values())} | {goal} | "
+        f"{'met' if met else 'NOT met'} |"
     )
 
 
@@ -141,10 +276,12 @@ def print_table(results: dict, baseline: dict, baseline_tree: str | None, clock:
     print()
     print(
         f"before: {baseline_tree or '(no --baseline)'}; after: {ROOT}; medians of pyperf's values; "
-        f"start-up in {clock} seconds of the whole process, loops in simulated per wall seconds"
+        f"start-up in {clock} seconds of the whole process, loops in simulated per wall seconds, "
+        f"campaigns in flights per wall minute on {CAMPAIGN_WORKERS} workers, the station in CPU "
+        f"per vehicle per update at {STATION_N} vehicles"
     )
-    print("| what | before | after | values | target | |")
-    print("|---|---|---|---|---|---|")
+    print("| what | the issue's now | before | after | values | target | |")
+    print("|---|---|---|---|---|---|---|")
     for name in TARGETS:
         print(_row(name, results, baseline))
 
@@ -158,7 +295,9 @@ def main() -> int:
         "--wall", action="store_true", help="time the start-up in wall seconds, not the process's CPU seconds"
     )
     runner.argparser.add_argument(
-        "--only", metavar="PREFIX", help="only the benchmarks whose name starts with PREFIX (start/, loop/)"
+        "--only",
+        metavar="PREFIX",
+        help="only the benchmarks whose name starts with PREFIX (start/, loop/, campaign/, station/)",
     )
     args = runner.parse_args()
     out = tempfile.mkdtemp(prefix="bench-gcs-")
@@ -180,6 +319,24 @@ def main() -> int:
         if args.only and not name.startswith(args.only):
             continue
         r = runner.bench_time_func(name, _loop_time, fleet)
+        if r is not None:
+            results[name] = r
+    for name, argv in _child_commands(ROOT).items():
+        if args.only and not name.startswith(args.only):
+            continue
+        with _few_values(runner):
+            if baseline_tree is not None:
+                base_argv = _child_commands(baseline_tree)[name]
+                b = runner.bench_time_func(
+                    f"{name} (baseline)",
+                    _child_value,
+                    [sys.executable, "-c", *base_argv],
+                    {"PYTHONPATH": str(baseline_tree)},
+                    str(baseline_tree),
+                )
+                if b is not None:
+                    baseline[name] = b
+            r = runner.bench_time_func(name, _child_value, [sys.executable, "-c", *argv], {}, str(ROOT))
         if r is not None:
             results[name] = r
     if not args.worker:
