@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern
 from gcs.safety import GpsErrorModel
@@ -130,4 +132,14 @@ def phase_index_at(phases: Sequence[Phase], t_s: float) -> int:
     for k, ph in enumerate(phases):
         if ph.start_s <= t_s + 1e-12:
             idx = k
+    return idx
+
+
+def phase_indices_at(phases: Sequence[Phase], t_s) -> np.ndarray:
+    """:func:`phase_index_at` of every time in ``t_s`` (int64), by the same comparisons: a
+    run's time series is tens of thousands of rows, one Python call each would be 10-100 ms."""
+    t = np.asarray(t_s, dtype=float)
+    idx = np.zeros(t.shape, dtype=np.int64)
+    for k, ph in enumerate(phases):
+        idx[ph.start_s <= t + 1e-12] = k
     return idx

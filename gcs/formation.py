@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.config import StationConfig
+from gcs.config import StationConfig, phase_indices_at
 from gcs.guidance import AttitudeCommands, attitude_commands
 from gcs.potential import Pattern, pattern_rho, velocity_field
 from gcs.predictor import CommandHistory, FollowModel, advance, predict, state_from_reports
@@ -117,6 +117,13 @@ class FormationGuidance:
         if k is None:
             k = self.config.phase_index_at(t_s)
         return self._centre_at_start[k] + self._vel[k] * (t_s - self._starts[k])
+
+    def centres_at(self, t_s) -> np.ndarray:
+        """:meth:`centre_at` of every time in ``t_s``, as rows (len, 3): the same arithmetic
+        element by element, so the same bits."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        k = phase_indices_at(self.config.phases, t)
+        return self._centre_at_start[k] + self._vel[k] * (t - self._starts[k])[:, None]
 
     def report(self, i: int, time_s: float, pos_ned_m, vel_ned_mps) -> None:
         """Latest position fix of vehicle i (time of validity, NED position and velocity)."""

@@ -89,6 +89,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.world.airframe import SURFACES
+from gcs.config import phase_indices_at
 from gcs.shape import shape_series, shape_targets
 
 SETTLE_TOL_M = 1.0
@@ -303,7 +304,7 @@ class StationView:
         if t.size == 0:
             return
         cfg = self.config
-        phase_idx = np.array([cfg.phase_index_at(x) for x in t], dtype=int)
+        phase_idx = phase_indices_at(cfg.phases, t)
         shape = shape_series(cfg.phases, phase_idx, rel, self.targets)
         sep = _min_separation(rel, t)
         if sep["min_separation_m"] is not None and (

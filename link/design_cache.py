@@ -53,8 +53,11 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir(APP_NAME)) / "designs"
 
 
+@lru_cache(maxsize=64)
 def library_versions(*names: str) -> tuple[str, ...]:
-    """``name==version`` of each installed distribution (read from its metadata, not imported)."""
+    """``name==version`` of each installed distribution (read from its metadata, not imported).
+    Read once per process: parsing a distribution's metadata costs 1-2 ms, and every vehicle
+    build asks for it (half of a warm campaign flight's set-up)."""
     out = []
     for name in names:
         try:

@@ -243,6 +243,9 @@ def _cubic_eval(x, scale, coef, out):
     return outside
 
 
+_FIT_CHECKED: dict[tuple, float] = {}  # LocalGeodetic fits checked in this process -> their error
+
+
 class LocalGeodetic:
     """Local NED about ``origin_lla`` <-> WGS-84 geodetic, via pymap3d (see module docstring)."""
 
@@ -272,7 +275,13 @@ class LocalGeodetic:
             self._fit,
         )
         self._coef_fwd, self._scale_lla, self._coef_inv = fit["coef_fwd"], fit["scale_lla"], fit["coef_inv"]
-        self.max_fit_error_m = self._check_fit()
+        # the check is a pure function of the fit: once per process and fit (every vehicle
+        # build of a campaign's flights makes the same ones)
+        checked = (self.origin_lla, *(a.tobytes() for a in (self._scale_ned, *fit.values())))
+        err = _FIT_CHECKED.get(checked)
+        if err is None:
+            err = _FIT_CHECKED[checked] = self._check_fit()
+        self.max_fit_error_m = err
 
     def _fit(self) -> dict[str, np.ndarray]:
         """The two least-squares fits over a 9 x 9 x 9 grid (kept in the design cache,

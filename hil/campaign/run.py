@@ -6,10 +6,15 @@
   by ``dask scheduler`` / ``dask worker``, dask-jobqueue (SLURM, PBS), dask-kubernetes, ...
   Workers need this package installed; nothing else is copied to them. What runs on a worker
   is ``hil/campaign/worker.py``.
-- **The tasks.** One per run not yet in the table, keyed ``hil-flight-<run id>``: a retried or
-  duplicated task is the same task and gives the same row. They are submitted lazily, a few per
-  worker thread at a time (:func:`execute`), so that a campaign of any size is a small graph. A task Dask itself gives up on (a
-  worker lost three times while flying it: KilledWorker) becomes a row with that error too.
+- **The tasks.** One per batch of runs not yet in the table: up to :data:`MAX_BATCH` seeds of
+  one variation, consecutive in the campaign's order, flown in a loop by one worker
+  (``hil.campaign.worker.fly_batch``: the variation checked once), keyed by a hash of their run
+  ids (``hil-flight-<run id>`` for a batch of one): a retried or duplicated task is the same
+  task and gives the same rows. Batches are small enough that every worker thread gets
+  :data:`BATCHES_PER_THREAD` of them (the campaign's tail stays short). They are submitted
+  lazily, a few per worker thread at a time (:func:`execute`), so that a campaign of any size
+  is a small graph. A task Dask itself gives up on (a worker lost three times while flying
+  it: KilledWorker) becomes a row with that error for each of its runs.
 - **Ctrl-C** (or SIGTERM): nothing more is submitted, the tasks on the cluster are cancelled,
   the rows done are written, the cluster is closed; the same command resumes (rows in the
   table are skipped).
@@ -18,6 +23,7 @@
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import importlib.util
 import logging
 import os
@@ -33,7 +39,7 @@ from distributed import Client, LocalCluster, wait
 from hil.campaign.progress import Progress
 from hil.campaign.spec import BaseFleet, Run
 from hil.campaign.table import CampaignTable
-from hil.campaign.worker import CampaignSetup, error_text, fly, lead_columns, unpack_row
+from hil.campaign.worker import CampaignSetup, error_text, failed_row, fly, fly_batch, unpack_row
 
 TASK_PREFIX = "hil-flight-"
 CONNECT_TIMEOUT = "30s"  # to reach an existing scheduler
@@ -42,6 +48,8 @@ QUICK_CLOSE_S = 0.5  # an interrupted campaign's workers: time to leave the flig
 POLL_S = 0.2  # how often the flight loop looks at the stop request
 MIN_WINDOW = 8  # tasks kept on the cluster at least, whatever its size
 WINDOW_PER_THREAD = 4  # and per worker thread: a few queued behind each running flight
+MAX_BATCH = 8  # seeds of one variation in one task at most
+BATCHES_PER_THREAD = 4  # batches per worker thread at least, when the campaign is that large
 
 
 # -- the cluster ----------------------------------------------------------------------------------
@@ -167,33 +175,60 @@ class Outcome:
     errors: dict[str, int] = field(default_factory=dict)  # error text -> count (the first few)
 
 
-def _window(client: Client) -> int:
+def _threads(client: Client) -> int:
+    try:
+        return sum(w.get("nthreads", 0) for w in client.scheduler_info().get("workers", {}).values())
+    except Exception:  # noqa: BLE001 - a count is only a size hint
+        return 0
+
+
+def _window(threads: int) -> int:
     """How many tasks to keep submitted at once: a few per worker thread, so that no worker
     waits for its next task while the client holds the rest back."""
-    try:
-        threads = sum(w.get("nthreads", 0) for w in client.scheduler_info().get("workers", {}).values())
-    except Exception:  # noqa: BLE001 - a count is only a size hint
-        threads = 0
     return max(MIN_WINDOW, WINDOW_PER_THREAD * threads)
 
 
-def _row_of(future, run: Run) -> dict:
-    """The row of a finished task: its own, or one whose ``error`` says why it has none."""
+def batch_size(n_runs: int, threads: int) -> int:
+    """Seeds per task: up to :data:`MAX_BATCH`, while every worker thread still gets
+    :data:`BATCHES_PER_THREAD` tasks of the ``n_runs``."""
+    return max(1, min(MAX_BATCH, n_runs // (BATCHES_PER_THREAD * max(threads, 1))))
+
+
+def batches(runs: list[Run], size: int) -> Iterator[list[Run]]:
+    """``runs`` in order, cut into lists of at most ``size`` runs of one variation each."""
+    chunk: list[Run] = []
+    for run in runs:
+        if chunk and (len(chunk) == size or run.overrides != chunk[0].overrides):
+            yield chunk
+            chunk = []
+        chunk.append(run)
+    if chunk:
+        yield chunk
+
+
+def batch_key(batch: list[Run]) -> str:
+    """A batch's task key: its runs' ids hashed (a batch of one: ``hil-flight-<run id>``)."""
+    if len(batch) == 1:
+        return TASK_PREFIX + batch[0].run_id
+    digest = hashlib.sha256(" ".join(r.run_id for r in batch).encode()).hexdigest()[:16]
+    return f"{TASK_PREFIX}{len(batch)}-{digest}"
+
+
+def _rows_of(future, batch: list[Run]) -> list[dict]:
+    """The rows of a finished task, one per run of its batch: its own, or rows whose ``error``
+    says why there are none."""
     if future.status == "finished":
         result = future.result()
-        if isinstance(result, (bytes, dict)):
-            return unpack_row(result)
-        exc: object = f"the task returned {type(result).__name__}, not a row"
-    elif future.status == "error":  # the flight raised, or Dask gave up (KilledWorker)
+        rows = unpack_row(result) if isinstance(result, bytes) else result
+        if isinstance(rows, list) and [r.get("run_id") for r in rows] == [r.run_id for r in batch]:
+            return rows
+        exc: object = f"the task returned {type(rows).__name__}, not the rows of its runs"
+    elif future.status == "error":  # the task raised, or Dask gave up (KilledWorker)
         exc = future.exception()
     else:
         exc = f"the task was {future.status}"
-    return {
-        **lead_columns(run.run_id, run.seed, run.overrides),
-        "error": error_text(exc) if isinstance(exc, BaseException) else str(exc),
-        "run_wall_s": None,
-        "worker": None,
-    }
+    text = error_text(exc) if isinstance(exc, BaseException) else str(exc)
+    return [failed_row(r.run_id, r.seed, r.overrides, text) for r in batch]
 
 
 def _register_setup(client: Client, setup: CampaignSetup, stop: threading.Event) -> None:
@@ -227,11 +262,14 @@ def execute(
     task: Callable = fly,
     stop: threading.Event | None = None,
     window: int | None = None,
+    batch: int | None = None,
 ) -> Outcome:
     """Fly every run not in ``table`` on ``client``'s cluster, adding the rows to ``table``.
 
-    The tasks are submitted lazily: at most ``window`` (default: a few per worker thread) are
-    on the cluster at once, and each finished one makes room for the next, so that a campaign
+    ``task`` is the flight task (``hil.campaign.worker.fly``, or a stand-in of its signature);
+    the cluster runs it through ``fly_batch``, ``batch`` seeds of one variation a task (default:
+    :func:`batch_size`). The tasks are submitted lazily: at most ``window`` (default: a few
+    per worker thread) are on the cluster at once, and each finished one makes room for the next, so that a campaign
     of any size is a small graph on the scheduler and a small set of futures here. The table
     is flushed as it grows (``CampaignTable.due``), and at the end sorted in the campaign's
     order. ``stop`` set (by the SIGINT/SIGTERM handler of ``gcs sweep``; it is polled every
@@ -241,36 +279,38 @@ def execute(
     """
     t0 = time.monotonic()
     order = {r.run_id: i for i, r in enumerate(runs)}
-    todo = iter([r for r in runs if r.run_id not in table.done])
-    n_todo = len(runs) - sum(1 for r in runs if r.run_id in table.done)
+    pending_runs = [r for r in runs if r.run_id not in table.done]
+    n_todo = len(pending_runs)
     outcome = Outcome(
         total=len(runs), skipped=len(runs) - n_todo, flown=0, failed=0, interrupted=False, wall_s=0.0
     )
     stop = stop or threading.Event()
-    inflight: dict = {}  # future -> its run
+    inflight: dict = {}  # future -> its batch of runs
     if progress is not None:
         progress.total, progress.t0 = n_todo, time.monotonic()
 
     def top_up() -> None:
         while len(inflight) < size and not stop.is_set():
-            run = next(todo, None)
-            if run is None:
+            chunk = next(todo, None)
+            if chunk is None:
                 return
             future = client.submit(
+                fly_batch,
                 task,
                 base.sha256,
-                run.overrides,
-                run.seed,
-                run.run_id,
+                chunk[0].overrides,
+                tuple((r.seed, r.run_id) for r in chunk),
                 keep_dir,
-                key=TASK_PREFIX + run.run_id,
+                key=batch_key(chunk),
             )
-            inflight[future] = run
+            inflight[future] = chunk
 
     try:
         if n_todo:
             _register_setup(client, CampaignSetup(base, warm), stop)
-        size = window or _window(client)
+        threads = _threads(client)
+        size = window or _window(threads)
+        todo = batches(pending_runs, batch or batch_size(n_todo, threads))
         top_up()
         while inflight and not stop.is_set():
             try:
@@ -278,17 +318,17 @@ def execute(
             except TimeoutError:
                 continue
             for future in done:
-                run = inflight.pop(future)
-                row = _row_of(future, run)
+                rows = _rows_of(future, inflight.pop(future))
                 future.release()
-                if table.add(row):
-                    outcome.flown += 1
-                    if row.get("error"):
-                        outcome.failed += 1
-                        if len(outcome.errors) < 5 or row["error"] in outcome.errors:
-                            outcome.errors[row["error"]] = outcome.errors.get(row["error"], 0) + 1
-                    if progress is not None:
-                        progress.update(failed=bool(row.get("error")))
+                for row in rows:
+                    if table.add(row):
+                        outcome.flown += 1
+                        if row.get("error"):
+                            outcome.failed += 1
+                            if len(outcome.errors) < 5 or row["error"] in outcome.errors:
+                                outcome.errors[row["error"]] = outcome.errors.get(row["error"], 0) + 1
+                        if progress is not None:
+                            progress.update(failed=bool(row.get("error")))
             if table.due():
                 table.flush(order, csv=False)  # the CSV at the end: it is for people, not for resuming
             top_up()

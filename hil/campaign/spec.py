@@ -55,18 +55,22 @@ Command-line options add to or replace what the file says. Errors are :class:`Sp
 naming where (``--set``, ``--seeds``, the file and key) and what is wrong.
 
 :class:`BaseFleet` is the base fleet file's content; ``BaseFleet.config(overrides, seed)`` is the
-FleetConfig a run flies, the same as ``hil.fleet.load_fleet(FILE, seed=, overrides=)``.
+FleetConfig a run flies, the same as ``hil.fleet.load_fleet(FILE, seed=, overrides=)``;
+``BaseFleet.variation(overrides)`` checks a variation once and hands out that FleetConfig for
+each of its seeds (``[fleet] seed`` sets only the config's ``seed`` and its copy in ``raw``).
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -417,6 +421,22 @@ class BaseFleet:
         if seed is not None:
             changes["fleet.seed"] = seed
         return parse_fleet(apply_overrides(self.data, changes, source=self.source), self.source)
+
+    def variation(self, overrides: dict[str, Any]) -> Callable[[int], FleetConfig]:
+        """``seed -> self.config(overrides, seed)``, with the variation parsed and checked once
+        (raises as ``config`` does): the validation is a campaign flight's largest set-up cost
+        after the vehicles' own. A seed outside 0..MAX_SEED goes through ``config``, which
+        refuses it as a single flight would."""
+        checked = self.config(overrides)
+
+        def at(seed: int) -> FleetConfig:
+            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+                return self.config(overrides, seed)
+            raw = copy.deepcopy(checked.raw)  # each flight's own document, as a parse gives it
+            raw.setdefault("fleet", {})["seed"] = seed
+            return replace(checked, seed=seed, raw=raw)
+
+        return at
 
 
 # -- the runs ---------------------------------------------------------------------------------------

@@ -13,6 +13,13 @@
   ``keep_dir``, the run's folder is written there too (``hil.summary.write_outputs``, no
   figures). Any exception of the flight becomes the row's ``error``. The row travels back as
   one pickled blob (:func:`pack_row`).
+- **Several seeds of one variation in one task.** :func:`fly_batch` is what the campaign
+  submits: a variation and a few of its seeds. With :func:`fly` it checks the variation once
+  (``BaseFleet.variation``) and flies the seeds in a loop, each from that checked
+  configuration; the designs, the airframe and the preflight forecast are this process's
+  already, so what a flight still builds is what its seed draws (the vehicles' start state and
+  noise streams, the station's estimates). Every row is the row :func:`fly` gives for that
+  seed alone. One task for several flights also pays the scheduler's round trip once.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import os
 import pickle
 import socket
 import time
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
@@ -120,23 +128,84 @@ def unpack_row(result: bytes | dict) -> dict:
     return pickle.loads(result) if isinstance(result, bytes) else result
 
 
+def _base(base_sha256: str) -> BaseFleet:
+    base = _BASES.get(base_sha256)
+    if base is None:
+        raise RuntimeError(
+            f"this worker was not given the campaign's base fleet {base_sha256[:16]} "
+            "(its CampaignSetup plugin did not run)"
+        )
+    return base
+
+
+def _flown_row(row: dict, config: FleetConfig, overrides: tuple, run_id: str, keep_dir: str | None) -> None:
+    result = fly_config(config)
+    if keep_dir is not None:
+        write_outputs(result, Path(keep_dir) / run_id, figures=False)
+    row.update(summary_row(result.summary, {k for k, _ in overrides}))
+
+
 def fly(base_sha256: str, overrides: tuple, seed: int, run_id: str, keep_dir: str | None = None) -> bytes:
     """The flight task: one row of the table (see hil/campaign/table.py), packed (:func:`pack_row`)."""
     t0 = time.perf_counter()
     row = lead_columns(run_id, seed, overrides)
     row.update(error=None, run_wall_s=None, worker=_worker_name())
     try:
-        base = _BASES.get(base_sha256)
-        if base is None:
-            raise RuntimeError(
-                f"this worker was not given the campaign's base fleet {base_sha256[:16]} "
-                "(its CampaignSetup plugin did not run)"
-            )
-        result = fly_config(base.config(dict(overrides), seed))
-        if keep_dir is not None:
-            write_outputs(result, Path(keep_dir) / run_id, figures=False)
-        row.update(summary_row(result.summary, {k for k, _ in overrides}))
+        _flown_row(row, _base(base_sha256).config(dict(overrides), seed), overrides, run_id, keep_dir)
     except Exception as exc:  # noqa: BLE001 - a failed flight is a row, not the campaign's end
         row["error"] = error_text(exc)
     row["run_wall_s"] = time.perf_counter() - t0
     return pack_row(row)
+
+
+def failed_row(run_id: str, seed: int, overrides: tuple, error: str) -> dict:
+    """The row of a flight that gave none: its lead columns and why."""
+    return {**lead_columns(run_id, seed, overrides), "error": error, "run_wall_s": None, "worker": None}
+
+
+def _fly_seeds(base_sha256: str, overrides: tuple, seeds: tuple, keep_dir: str | None) -> list[dict]:
+    """:func:`fly`'s rows for each (seed, run id), the variation checked once."""
+    t0 = time.perf_counter()
+    worker = _worker_name()
+    try:
+        at, failure = _base(base_sha256).variation(dict(overrides)), None
+    except Exception as exc:  # noqa: BLE001 - the variation's error is each of its rows'
+        at, failure = None, error_text(exc)
+    rows = []
+    for seed, run_id in seeds:
+        row = lead_columns(run_id, seed, overrides)
+        row.update(error=failure, run_wall_s=None, worker=worker)
+        if at is not None:
+            try:
+                _flown_row(row, at(seed), overrides, run_id, keep_dir)
+            except Exception as exc:  # noqa: BLE001 - a failed flight is a row, not the campaign's end
+                row["error"] = error_text(exc)
+        t1 = time.perf_counter()
+        row["run_wall_s"], t0 = t1 - t0, t1
+        rows.append(row)
+    return rows
+
+
+def fly_batch(
+    task: Callable, base_sha256: str, overrides: tuple, seeds: tuple, keep_dir: str | None = None
+) -> bytes:
+    """The campaign's task: the rows of one variation at each (seed, run id) of ``seeds``, in
+    order, packed as one list (:func:`pack_row`). ``task`` is the flight task (:func:`fly`, or a
+    stand-in of its signature); with :func:`fly` the variation is checked once for all the
+    seeds (module docstring). A flight task that raises gives its flight a row with the error."""
+    if task is fly:
+        return pack_row(_fly_seeds(base_sha256, overrides, tuple(seeds), keep_dir))
+    rows = []
+    for seed, run_id in seeds:
+        try:
+            result = task(base_sha256, overrides, seed, run_id, keep_dir)
+        except Exception as exc:  # noqa: BLE001 - a failed flight is a row, not the campaign's end
+            rows.append(failed_row(run_id, seed, overrides, error_text(exc)))
+            continue
+        if isinstance(result, (bytes, dict)):
+            rows.append(unpack_row(result))
+        else:
+            rows.append(
+                failed_row(run_id, seed, overrides, f"the task returned {type(result).__name__}, not a row")
+            )
+    return pack_row(rows)

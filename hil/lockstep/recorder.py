@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.vehicle import VehicleBatch
+from gcs.config import phase_indices_at
 from gcs.formation import FormationGuidance, GuidanceStep
 from gcs.potential import pattern_rho
 from gcs.shape import budget_series, shape_series, shape_targets
@@ -86,8 +87,8 @@ class Recorder:
         k = self.k
         cfg, st = self.config, self.station
         t = self.t[:k]
-        phase_idx = np.array([cfg.phase_index_at(x) for x in t])
-        centre = np.array([st.centre_at(x) for x in t])
+        phase_idx = phase_indices_at(cfg.phases, t)
+        centre = st.centres_at(t)
         pos = self.pos[:k]
         rel = pos - centre[:, None, :]
         n = pos.shape[1]
@@ -147,7 +148,7 @@ class Recorder:
         T, n = pos.shape[:2]
         have = np.isfinite(fix_t)
         j = np.clip(np.searchsorted(t, np.where(have, fix_t, 0.0) - 0.5 * self._tick_s(t)), 0, max(T - 1, 0))
-        centre_v = np.array([self.station.centre_at(x) for x in np.where(have, fix_t, 0.0)]).reshape(T, 3)
+        centre_v = self.station.centres_at(np.where(have, fix_t, 0.0)).reshape(T, 3)
         truth_rel = pos[j] - centre_v[:, None, :]
         nav_rel = np.where(have[:, None, None], fix_pos - centre_v[:, None, :], np.nan)
         budget = budget_series(self.config.phases, phase_idx, truth_rel, nav_rel, targets)

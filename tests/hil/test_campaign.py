@@ -17,7 +17,7 @@ import pytest
 from gcs.preflight import forecast
 from hil.campaign import plots
 from hil.campaign.progress import Progress
-from hil.campaign.run import execute
+from hil.campaign.run import batch_size, batches, execute
 from hil.campaign.spec import (
     BaseFleet,
     SpecError,
@@ -41,11 +41,11 @@ from hil.campaign.table import (
     summary_row,
     varied_keys,
 )
-from hil.campaign.worker import CampaignSetup, prepare_worker, unpack_row
+from hil.campaign.worker import CampaignSetup, fly_batch, prepare_worker, unpack_row
 from hil.campaign.worker import fly as packed_fly
 from hil.cli import sweep as cli
 from hil.compose import station_config
-from hil.fleet import load_fleet
+from hil.fleet import FleetError, load_fleet
 from hil.lockstep.simulation import run_lockstep
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -381,6 +381,58 @@ def test_a_row_equals_the_single_flight_of_its_variation_and_seed(tmp_path):
     kept = flatten(json.loads((tmp_path / "runs" / "id4" / "summary.json").read_text()))
     assert {k: other[k] for k in compared} == {k: kept[k] for k in compared}
     assert (tmp_path / "runs" / "id4" / "timeseries.npz").exists()
+
+
+def test_a_variation_checked_once_gives_each_seed_the_config_of_a_single_flight():
+    for path in (PAPER_IDEAL, PAPER, ROOT / "examples" / "paper-radio.toml"):
+        base = BaseFleet.read(path)
+        overrides = {"guidance.rate_hz": 10.0, "formation.C_r": 2.5}
+        at = base.variation(overrides)
+        for seed in (0, 3, 2**32 - 1):
+            config = at(seed)
+            assert config == base.config(overrides, seed) == load_fleet(path, seed=seed, overrides=overrides)
+            assert config.raw["fleet"]["seed"] == seed
+        assert at(3).raw is not at(3).raw  # each flight its own document
+        with pytest.raises(FleetError, match="seed"):
+            at(2**32)  # refused as a single flight refuses it
+    with pytest.raises(FleetError):
+        BaseFleet.read(PAPER_IDEAL).variation({"guidance.rate_hz": -1.0})
+
+
+def test_a_batch_of_seeds_is_the_rows_of_its_single_flights(tmp_path):
+    """A worker checks the variation once and flies its seeds in a loop: each row is the row of
+    that seed's flight alone, in the batch's order (a seed twice: the same row twice)."""
+    path = short_fleet(tmp_path)
+    base = BaseFleet.read(path)
+    prepare_worker(base, warm=False)
+    overrides = (("guidance.rate_hz", 10.0), ("formation.C_r", 2.5))
+    seeds = ((4, "id4"), (3, "id3"), (4, "id4b"))
+    batch = unpack_row(fly_batch(packed_fly, base.sha256, overrides, seeds))
+    assert [(r["run_id"], r["seed"], r["error"]) for r in batch] == [
+        ("id4", 4, None),
+        ("id3", 3, None),
+        ("id4b", 4, None),
+    ]
+    singles = [fly(base.sha256, overrides, seed, rid) for seed, rid in seeds]
+    compared = [k for k in singles[0] if k not in TIMING_COLUMNS and k != "worker"]
+    assert len(compared) > 100
+    for got, single in zip(batch, singles):
+        assert list(got) == list(single)  # the same columns in the same order
+        assert {k: got[k] for k in compared} == {k: single[k] for k in compared}
+    assert batch[0]["min_separation_m"] != batch[1]["min_separation_m"]  # the seed flies
+    bad = unpack_row(fly_batch(packed_fly, base.sha256, (("guidance.rate_hz", -1.0),), seeds[:2]))
+    assert [r["run_id"] for r in bad] == ["id4", "id3"]
+    assert bad[0]["error"] and bad[0]["error"] == bad[1]["error"] and "rate_hz" in bad[0]["error"]
+
+
+def test_batches_are_consecutive_seeds_of_one_variation():
+    campaign = runs("0" * 64, points((parse_set("guidance.rate_hz=5,10"),), None), parse_seeds("1-5"))
+    cut = list(batches(campaign, 3))
+    assert [len(b) for b in cut] == [3, 2, 3, 2]
+    assert [r for b in cut for r in b] == campaign
+    assert all(len({r.overrides for r in b}) == 1 for b in cut)
+    assert batch_size(10, 2) == 1 and batch_size(64, 2) == 8 and batch_size(10_000, 2) == 8
+    assert batch_size(40, 2) == 5 and batch_size(3, 0) == 1
 
 
 def test_a_failing_flight_is_a_row_with_its_error(tmp_path, monkeypatch):
