@@ -36,10 +36,11 @@ measured under the same load; the table puts them side by side. The ``campaign/*
 ``station/*`` benchmarks run the baseline tree's code the same way (its cluster's workers
 inherit ``PYTHONPATH``); the loops are this tree's only.
 
-The benchmarks that are one long child process a value (campaigns, the station) run in
-:data:`FEW_PROCESSES` worker processes of one value each, without pyperf's warm-up value (the
-child warms itself up) and without loop calibration, whatever ``--fast`` or ``--rigorous`` say:
-a value takes 10-30 s. ``--only PREFIX`` picks benchmarks by name (``start/``, ``loop/``,
+The benchmarks that are one long child process a value (campaigns, the station: 10-30 s a
+value) are run by the master itself, :data:`ROUNDS` rounds (``--rounds N``), each round the
+baseline's value then this tree's, so that before and after see the same load; no pyperf
+warm-up value (each child warms itself up first) and no loop calibration. Their values go into
+the same JSON record as pyperf benchmarks. ``--only PREFIX`` picks benchmarks by name (``start/``, ``loop/``,
 ``campaign/``, ``station/``).
 
 The table's rows and targets are those of the speed issue's table ("now" is that table's
@@ -54,7 +55,6 @@ import os
 import subprocess
 import sys
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import pyperf
@@ -77,12 +77,12 @@ def _commands(out: str, tree: Path) -> dict[str, list[str]]:
 CAMPAIGN_WORKERS = 2  # the issue's campaign figures are on 2 cores
 # name -> (fleet file, timed flights a value)
 CAMPAIGN_FLIGHTS = {
-    "campaign/ideal": ("paper-ideal.toml", 40),
-    "campaign/paper-radio": ("paper-radio.toml", 12),
+    "campaign/ideal": ("paper-ideal.toml", 64),
+    "campaign/paper-radio": ("paper-radio.toml", 24),
 }
 STATION_N = 250  # vehicles: one MAVLink network's worth
 STATION_S = 12.0  # station seconds a value
-FEW_PROCESSES = 3  # worker processes of the child-process benchmarks (one value each)
+ROUNDS = 3  # values of each child-process benchmark (a child process each), per tree
 
 # name -> (what, the issue's "now", target, unit): "s" is whole-process seconds (lower is
 # better), "x" simulated seconds per wall second (higher is better), "/min" flights per minute
@@ -207,20 +207,37 @@ def _child_commands(tree: Path) -> dict[str, list[str]]:
     return out
 
 
-@contextmanager
-def _few_values(runner):
-    """A benchmark of :data:`FEW_PROCESSES` processes of one value, no warm-up, no loop
-    calibration. Set in the master only: it passes them to its workers on their command line."""
-    args = runner.args
-    if args.worker:
-        yield
-        return
-    saved = (args.processes, args.values, args.warmups, args.loops)
-    args.processes, args.values, args.warmups, args.loops = FEW_PROCESSES, 1, 0, 1
-    try:
-        yield
-    finally:
-        args.processes, args.values, args.warmups, args.loops = saved
+def _child_run(name: str, tree: Path, label: str) -> pyperf.Run:
+    """One value of a child-process benchmark on ``tree``, as a pyperf run (with the machine's
+    state when it ended: load average, CPU frequency, ...)."""
+    argv = _child_commands(tree)[name]
+    env_extra = {} if tree == ROOT else {"PYTHONPATH": str(tree)}
+    value = _child_value(1, [sys.executable, "-c", *argv], env_extra, str(tree))
+    meta = {"name": name + label, "unit": "second", "loops": 1, "tree": str(tree)}
+    return pyperf.Run([value], metadata=meta)
+
+
+def _rounds(names: list[str], baseline_tree: Path | None, rounds: int, output: str | None):
+    """The child-process benchmarks, interleaved: ``rounds`` times, each benchmark's baseline
+    value then this tree's, so that both see the machine in the same state (on a shared machine
+    its speed drifts by tens of % within minutes; pyperf's runner would run all of one tree's
+    values before the other's). Each value is a fresh child process; its figure is its own
+    (after its own warm-up). The runs go into ``output`` as pyperf benchmarks."""
+    runs: dict[tuple[str, str], list] = {}
+    trees = ([(baseline_tree, " (baseline)")] if baseline_tree is not None else []) + [(ROOT, "")]
+    for k in range(rounds):
+        for name in names:
+            for tree, label in trees:
+                run = _child_run(name, tree, label)
+                runs.setdefault((name, label), []).append(run)
+                print(f"{name}{label}: round {k + 1}/{rounds}: {run.values[0]:.4g} s", flush=True)
+    results, baseline = {}, {}
+    for (name, label), these in runs.items():
+        bench = pyperf.Benchmark(these)
+        if output:
+            pyperf.add_runs(output, bench)
+        (baseline if label else results)[name] = bench
+    return results, baseline
 
 
 def _add_cmdline_args(cmd: list[str], args) -> None:
@@ -230,6 +247,7 @@ def _add_cmdline_args(cmd: list[str], args) -> None:
         cmd.extend(["--baseline", args.baseline])
     if args.only:
         cmd.extend(["--only", args.only])
+    cmd.extend(["--rounds", str(args.rounds)])
 
 
 def _start(runner, name: str, tree: Path | None, argv: list[str], wall: bool):
@@ -299,6 +317,12 @@ def main() -> int:
         metavar="PREFIX",
         help="only the benchmarks whose name starts with PREFIX (start/, loop/, campaign/, station/)",
     )
+    runner.argparser.add_argument(
+        "--rounds",
+        type=int,
+        default=ROUNDS,
+        help=f"values of each campaign and station benchmark, interleaved with the baseline's (default {ROUNDS})",
+    )
     args = runner.parse_args()
     out = tempfile.mkdtemp(prefix="bench-gcs-")
     baseline_tree = Path(args.baseline).resolve() if args.baseline else None
@@ -321,24 +345,11 @@ def main() -> int:
         r = runner.bench_time_func(name, _loop_time, fleet)
         if r is not None:
             results[name] = r
-    for name, argv in _child_commands(ROOT).items():
-        if args.only and not name.startswith(args.only):
-            continue
-        with _few_values(runner):
-            if baseline_tree is not None:
-                base_argv = _child_commands(baseline_tree)[name]
-                b = runner.bench_time_func(
-                    f"{name} (baseline)",
-                    _child_value,
-                    [sys.executable, "-c", *base_argv],
-                    {"PYTHONPATH": str(baseline_tree)},
-                    str(baseline_tree),
-                )
-                if b is not None:
-                    baseline[name] = b
-            r = runner.bench_time_func(name, _child_value, [sys.executable, "-c", *argv], {}, str(ROOT))
-        if r is not None:
-            results[name] = r
+    if not args.worker:  # the child-process benchmarks run from the master alone (_rounds)
+        names = [n for n in _child_commands(ROOT) if not args.only or n.startswith(args.only)]
+        got = _rounds(names, baseline_tree, args.rounds, args.output)
+        results.update(got[0])
+        baseline.update(got[1])
     if not args.worker:
         print_table(results, baseline, args.baseline, "wall" if args.wall else "CPU")
     return 0
