@@ -24,7 +24,10 @@ Benchmarks (each a pyperf benchmark of its own name):
   on a LocalCluster of :data:`CAMPAIGN_WORKERS` worker processes, in a child process that
   starts the cluster and flies a warm-up campaign first (the workers' set-up, not timed): the
   wall seconds per flight of the timed campaign, shown as flights per minute (what
-  ``tools/bench_campaign.py``'s throughput section measures, without its breakdown);
+  ``tools/bench_campaign.py``'s throughput section measures, without its breakdown), and
+  ``campaign/* (CPU)``, the CPU seconds a flight of the campaign's processes (client,
+  scheduler, workers), shown as the flights a minute those cores would fly free of other work:
+  on a shared machine the wall figure mostly measures the others;
 - ``station/250``: the real-time station (``tools/bench_station.py``'s ``run_station``: 250
   synthetic vehicles over loopback UDP, guidance at 1 Hz, :data:`STATION_S` seconds) in a child
   process: its CPU seconds per guidance update per vehicle over the steady-state updates.
@@ -77,8 +80,8 @@ def _commands(out: str, tree: Path) -> dict[str, list[str]]:
 CAMPAIGN_WORKERS = 2  # the issue's campaign figures are on 2 cores
 # name -> (fleet file, timed flights a value)
 CAMPAIGN_FLIGHTS = {
-    "campaign/ideal": ("paper-ideal.toml", 64),
-    "campaign/paper-radio": ("paper-radio.toml", 24),
+    "campaign/ideal": ("paper-ideal.toml", 32),
+    "campaign/paper-radio": ("paper-radio.toml", 8),
 }
 STATION_N = 250  # vehicles: one MAVLink network's worth
 STATION_S = 12.0  # station seconds a value
@@ -113,6 +116,7 @@ TARGETS = {
 _CAMPAIGN = r"""
 import json, sys, tempfile, time
 from pathlib import Path
+import psutil
 from hil.campaign.run import execute, open_client
 from hil.campaign.spec import BaseFleet, Run, run_id
 from hil.campaign.table import CampaignTable
@@ -120,14 +124,23 @@ fleet, n, workers = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 base = BaseFleet.read(fleet)
 def runs(tag, k):
     return [Run((), s, run_id(base.sha256, (("bench", tag),), s), 0) for s in range(1, k + 1)]
+def cpu():  # this process (client, scheduler) and the cluster's processes, user + system
+    me = psutil.Process()
+    total = sum(me.cpu_times()[:2])
+    for child in me.children(recursive=True):
+        try:
+            total += sum(child.cpu_times()[:2])
+        except psutil.NoSuchProcess:
+            pass
+    return total
 with tempfile.TemporaryDirectory() as tmp, open_client(n_workers=workers) as client:
     execute(client, base, runs("warm", 2 * workers), CampaignTable(Path(tmp) / "warm", []))
-    t0 = time.perf_counter()
+    c0, t0 = cpu(), time.perf_counter()
     out = execute(client, base, runs("timed", n), CampaignTable(Path(tmp) / "timed", []))
-    wall = time.perf_counter() - t0
+    wall, busy = time.perf_counter() - t0, cpu() - c0
 if out.failed or out.flown != n:
     raise SystemExit(f"{out.failed} of {out.flown} flights failed: {out.errors}")
-print(json.dumps({"value": wall / n}))
+print(json.dumps({"value": wall / n, "cpu": busy / n}))
 """
 
 # The real-time station with synthetic vehicles (tools/bench_station.py of the tree).
@@ -172,19 +185,14 @@ def _command_cpu(loops: int, command: list[str], env_extra: dict, cwd: str) -> f
     return total
 
 
-def _child_value(loops: int, command: list[str], env_extra: dict, cwd: str) -> float:
-    """pyperf's time function for a benchmark that is a child process printing its own
-    figure (``{"value": ...}`` on its last line): the sum of ``loops`` runs' figures."""
+def _child_figures(command: list[str], env_extra: dict, cwd: str) -> dict:
+    """A benchmark that is a child process printing its own figures (a JSON object on its
+    last line: ``value``, and for a campaign ``cpu``)."""
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", **env_extra}
-    total = 0.0
-    for _ in range(loops):
-        proc = subprocess.run(command, capture_output=True, text=True, env=env, cwd=cwd)
-        if proc.returncode != 0:
-            raise RuntimeError(
-                f"{command[:3]} exited {proc.returncode}: {(proc.stderr or proc.stdout)[-600:]}"
-            )
-        total += json.loads(proc.stdout.strip().splitlines()[-1])["value"]
-    return total
+    proc = subprocess.run(command, capture_output=True, text=True, env=env, cwd=cwd)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{command[:3]} exited {proc.returncode}: {(proc.stderr or proc.stdout)[-600:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def _child_commands(tree: Path) -> dict[str, list[str]]:
@@ -207,14 +215,19 @@ def _child_commands(tree: Path) -> dict[str, list[str]]:
     return out
 
 
-def _child_run(name: str, tree: Path, label: str) -> pyperf.Run:
-    """One value of a child-process benchmark on ``tree``, as a pyperf run (with the machine's
-    state when it ended: load average, CPU frequency, ...)."""
+def _child_runs(name: str, tree: Path, label: str) -> dict[str, pyperf.Run]:
+    """One value of a child-process benchmark on ``tree``, as pyperf runs (with the machine's
+    state when it ended: load average, CPU frequency, ...): its figure under ``name``, and a
+    campaign's CPU seconds a flight (client, scheduler and workers) under ``name (CPU)``."""
     argv = _child_commands(tree)[name]
     env_extra = {} if tree == ROOT else {"PYTHONPATH": str(tree)}
-    value = _child_value(1, [sys.executable, "-c", *argv], env_extra, str(tree))
-    meta = {"name": name + label, "unit": "second", "loops": 1, "tree": str(tree)}
-    return pyperf.Run([value], metadata=meta)
+    figures = _child_figures([sys.executable, "-c", *argv], env_extra, str(tree))
+    out = {}
+    for key, suffix in (("value", ""), ("cpu", " (CPU)")):
+        if key in figures:
+            meta = {"name": name + suffix + label, "unit": "second", "loops": 1, "tree": str(tree)}
+            out[name + suffix] = pyperf.Run([figures[key]], metadata=meta)
+    return out
 
 
 def _rounds(names: list[str], baseline_tree: Path | None, rounds: int, output: str | None):
@@ -228,9 +241,9 @@ def _rounds(names: list[str], baseline_tree: Path | None, rounds: int, output: s
     for k in range(rounds):
         for name in names:
             for tree, label in trees:
-                run = _child_run(name, tree, label)
-                runs.setdefault((name, label), []).append(run)
-                print(f"{name}{label}: round {k + 1}/{rounds}: {run.values[0]:.4g} s", flush=True)
+                for key, run in _child_runs(name, tree, label).items():
+                    runs.setdefault((key, label), []).append(run)
+                    print(f"{key}{label}: round {k + 1}/{rounds}: {run.values[0]:.4g} s", flush=True)
     results, baseline = {}, {}
     for (name, label), these in runs.items():
         bench = pyperf.Benchmark(these)
@@ -274,6 +287,12 @@ def _figure(unit: str, median: float) -> tuple[float, str]:
     return median, f"{median:.2f} s"
 
 
+def _free_cores(cpu_s: float) -> str:
+    """A campaign's CPU seconds a flight as the flights a minute its cores would fly if they
+    were free of other work and perfectly shared."""
+    return f"{cpu_s * 1e3:.0f} ms a flight = {CAMPAIGN_WORKERS * 60.0 / cpu_s:.0f}/min on free cores"
+
+
 def _row(name: str, results: dict, baseline: dict) -> str:
     what, issue_now, target, unit = TARGETS[name]
     higher = unit in ("x", "/min")
@@ -284,6 +303,11 @@ def _row(name: str, results: dict, baseline: dict) -> str:
     now, fig = _figure(unit, bench.median())
     met = now >= target if higher else now <= target
     before = _figure(unit, baseline[name].median())[1] if name in baseline else ""
+    cpu = results.get(name + " (CPU)")
+    if cpu is not None:  # what the workers' own CPU would give on free cores
+        fig += f"; CPU {_free_cores(cpu.median())}"
+        if name + " (CPU)" in baseline:
+            before += f"; CPU {_free_cores(baseline[name + ' (CPU)'].median())}"
     return (
         f"| {what} | {issue_now} | {before} | {fig} | {len(bench.get_values())} | {goal} | "
         f"{'met' if met else 'NOT met'} |"
