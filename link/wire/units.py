@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from functools import lru_cache
 
 import numpy as np
 import pymap3d
@@ -96,9 +97,22 @@ def ned_to_geodetic(
     return float(lat), float(lon), float(alt)
 
 
+@lru_cache(maxsize=64)
+def _origin_ecef(lat0: float, lon0: float, h0: float) -> tuple[float, float, float]:
+    x, y, z = pymap3d.geodetic2ecef(lat0, lon0, h0)
+    return x, y, z
+
+
 def geodetic_to_ned(
     lat_deg: float, lon_deg: float, alt_m: float, origin_lla: tuple[float, float, float]
 ) -> tuple[float, float, float]:
-    """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d)."""
-    n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, *origin_lla)
-    return float(n), float(e), float(d)
+    """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d).
+
+    ``pymap3d.geodetic2ned``'s own steps (the point's ECEF minus the origin's, rotated into the
+    origin's ENU), with the origin's ECEF computed once per origin: it is half the cost, and the
+    station converts every position report (the same bits: the same calls on the same numbers)."""
+    lat0, lon0, h0 = origin_lla
+    x1, y1, z1 = pymap3d.geodetic2ecef(lat_deg, lon_deg, alt_m)
+    x2, y2, z2 = _origin_ecef(lat0, lon0, h0)
+    e, n, u = pymap3d.uvw2enu(x1 - x2, y1 - y2, z1 - z2, lat0, lon0)
+    return float(n), float(e), float(-u)
