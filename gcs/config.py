@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern
@@ -136,7 +137,7 @@ def phase_index_at(phases: Sequence[Phase], t_s: float) -> int:
     return idx
 
 
-def phase_indices_at(phases: Sequence[Phase], t_s) -> np.ndarray:
+def phase_indices_at(phases: Sequence[Phase], t_s: npt.ArrayLike) -> np.ndarray:
     """:func:`phase_index_at` of every time in ``t_s`` (int64), by the same comparisons: a
     run's time series is tens of thousands of rows, one Python call each would be 10-100 ms."""
     t = np.asarray(t_s, dtype=float)

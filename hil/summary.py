@@ -590,6 +590,23 @@ def summarise_station_view(
     return jsonable(out)
 
 
+def formation_line(onboard: dict) -> str:
+    """Onboard guidance: the formation's changes, who holds them, and who has not acknowledged."""
+    f = onboard["formation"]
+    missing = f["unacknowledged"]
+    who = (
+        "every vehicle holds every change"
+        if not missing
+        else "NOT acknowledged: " + ", ".join(f"{name} change {k}" for name, k in missing)
+    )
+    # the vehicles' own counters (none from vehicles the bench did not start)
+    dropouts = ", ".join(f"{n} {v['neighbour_dropouts']}" for n, v in onboard.get("vehicles", {}).items())
+    return (
+        f"onboard guidance: {f['changes']} formation changes, {who}; {f['late']} late; "
+        f"neighbour dropouts {dropouts}; separation alarms {f['separation_alarms']}"
+    )
+
+
 def write_summary(summary: dict, out_dir: str | Path) -> Path:
     """Write ``summary.json`` atomically (a temporary file renamed over it): a reader never
     sees half a file, whatever stops the process."""

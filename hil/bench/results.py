@@ -11,6 +11,7 @@ from __future__ import annotations
 from hil.bench.truth_monitor import SeparationMonitor
 from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines, fault_report
+from hil.summary import formation_line
 
 
 def attach_views(session, st, monitor: SeparationMonitor, all_truth: bool) -> None:
@@ -122,8 +123,6 @@ def final_note(session, summary: dict, code: int) -> None:
             + "); every port stayed bound to its own peer"
         )
     if link.get("onboard"):
-        from hil.cli.gcs import formation_line  # the lockstep table's line, on the bench too
-
         lines.append(f"  {formation_line(link['onboard'])}")
     fs = sum(v.get("failsafe_engaged", 0) for v in link.get("vehicles", {}).values())
     lines.append(f"  failsafes {fs}")

@@ -181,23 +181,6 @@ def _fly_arguments(ap: CliParser) -> None:
     )
 
 
-def formation_line(onboard: dict) -> str:
-    """Onboard guidance: the formation's changes, who holds them, and who has not acknowledged."""
-    f = onboard["formation"]
-    missing = f["unacknowledged"]
-    who = (
-        "every vehicle holds every change"
-        if not missing
-        else "NOT acknowledged: " + ", ".join(f"{name} change {k}" for name, k in missing)
-    )
-    # the vehicles' own counters (none from vehicles the bench did not start)
-    dropouts = ", ".join(f"{n} {v['neighbour_dropouts']}" for n, v in onboard.get("vehicles", {}).items())
-    return (
-        f"onboard guidance: {f['changes']} formation changes, {who}; {f['late']} late; "
-        f"neighbour dropouts {dropouts}; separation alarms {f['separation_alarms']}"
-    )
-
-
 def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
     print(f"fleet {summary['fleet']} ({summary['source']}): {len(summary['vehicles'])} vehicles")
     print(
@@ -224,6 +207,8 @@ def _print_table(summary: dict, out_dir: Path, written: list[Path]) -> None:
         print(line)
     onboard = (summary.get("link") or {}).get("onboard")
     if onboard:
+        from hil.summary import formation_line
+
         print(formation_line(onboard))
     for c in summary["checks"]:
         print(f"  [{'PASS' if c['pass'] else 'FAIL'}] {c['name']}: {c['value']:.3f}")

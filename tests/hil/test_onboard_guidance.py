@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.cli.gcs import formation_line
 from hil.cli.gcs import main as gcs_main
 from hil.cli.link_emu import main as link_emu_main
 from hil.compose import station_config
 from hil.fleet import load_fleet
 from hil.fleet.errors import FleetError
 from hil.lockstep.simulation import run_lockstep
+from hil.summary import formation_line
 from link import budget as bud
 
 ROOT = Path(__file__).resolve().parents[2]
