@@ -102,6 +102,22 @@ class Relay:
         self.dropped_before_start += n
         return n
 
+    def drain_until(self, start_s: float, clock=time.monotonic) -> int:
+        """:meth:`drain_before_start` until the monotonic instant ``start_s``, waking for each
+        datagram, and not after it: what a peer sends at or after the start is relayed (a
+        drain after the sleep dropped the first frames of peers that started on time, and any
+        frame sent once a start already past was read). A start already past drains nothing.
+        Returns the bytes dropped."""
+        n = 0
+        fds = [t.fileno() for t in self.transports.values()]
+        while (left := start_s - clock()) > 0:
+            if select.select(fds, [], [], left)[0] and clock() < start_s:
+                got = self.drain_before_start()
+                n += got
+                if not got:  # readable with nothing to read (a stream whose peer is gone)
+                    time.sleep(min(0.01, max(0.0, start_s - clock())))
+        return n
+
     def model_now_s(self) -> float:
         return self.model_clock.now_s()
 

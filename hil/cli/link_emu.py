@@ -38,7 +38,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
 
 import numpy as np
 
@@ -508,8 +507,7 @@ def run(args) -> int:
                     t.bind_to(addr)
                 relay.model_clock.anchor(0.0, start)  # the bench's epoch
                 stop_on_stdin_eof(stop)  # the bench is gone: stop, do not relay on as an orphan
-                time.sleep(max(0.0, start - time.monotonic()))
-                relay.drain_before_start()
+                relay.drain_until(start)  # the radios were off: what came before the start is dropped
             wall_s = (
                 None if args.duration is None else args.duration / args.speedup
             )  # Relay.run: wall seconds

@@ -552,7 +552,7 @@ def test_command_profile_per_vehicle_with_a_fleet_default(tmp_path, paper_text, 
     assert err.key == "[[vehicle]] #3 command_profile" and err.line == first_changed
     assert (
         str(err)
-        == f"{f}:{first_changed}: [[vehicle]] #3 command_profile: must be one of 'paper' or 'ardupilot'; got 'px4'"
+        == f"{f}:{first_changed}: [[vehicle]] #3 command_profile: must be one of 'paper', 'ardupilot' or 'ardupilot-course'; got 'px4'"
     )
     # and as a dotted override, for a run without editing the file
     over = load_fleet(

@@ -157,3 +157,36 @@ def test_what_a_peer_sent_before_the_start_is_dropped_not_relayed():
         attacker.close()
         for t in (ground, vehicle, station, plane):
             t.close()
+
+
+def test_drain_until_drops_what_came_before_the_start_and_relays_what_comes_after():
+    """link-emu drains until the start instant, not after it: a frame sent while it waits is
+    dropped, the first frame at the start reaches the station (a drain after the sleep dropped
+    it when the peer started on time)."""
+    import threading
+
+    ground, vehicle = open_transport("udpin:127.0.0.1:0"), open_transport("udpin:127.0.0.1:0")
+    relay = Relay({"gcs": ground, "A": vehicle}, IdealLink(["gcs", "A"]))
+    station = open_transport("udpout:" + ground.endpoint.removeprefix("udp:"))
+    plane = open_transport("udpout:" + vehicle.endpoint.removeprefix("udp:"))
+    try:
+        frame = _heartbeat(1)
+        plane.write(frame)  # before the call
+        late = threading.Timer(0.1, plane.write, (frame,))  # while it waits
+        late.start()
+        start = time.monotonic() + 0.4
+        dropped = relay.drain_until(start)
+        late.join()
+        assert time.monotonic() >= start
+        assert dropped == 2 * len(frame) and relay.stats()["dropped_before_start_bytes"] == dropped
+        assert relay.drain_until(time.monotonic() - 1.0) == 0  # a start already past drains nothing
+        station.write(_heartbeat(255))
+        plane.write(frame)  # at the start
+        got = b""
+        for _ in range(40):
+            relay.turn(0.005)
+            got += station.read(0.0)
+        assert got == frame
+    finally:
+        for t in (ground, vehicle, station, plane):
+            t.close()

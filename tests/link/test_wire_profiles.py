@@ -52,4 +52,7 @@ def test_change_speed_round_trip():
         wire.decode_change_speed((0.0, math.inf, -1.0))
     with pytest.raises(ValueError):
         wire.change_speed_params(math.nan)
-    assert wire.COMMAND_PROFILES == ("paper", "ardupilot") and wire.GUIDED_TIMEOUT_S == 3.0
+    assert (
+        wire.COMMAND_PROFILES == ("paper", "ardupilot", "ardupilot-course") and wire.GUIDED_TIMEOUT_S == 3.0
+    )
+    assert wire.ARDUPLANE_ONLY_PROFILES == ("ardupilot-course",)
