@@ -1,6 +1,7 @@
 """The live web view's two targets, measured on a real bench (``gcs --web``) in headless Chromium.
 
     python tools/bench_web.py [--duration 30] [--pairs 2] [--json]
+    python tools/bench_web.py --vehicles 100 --rate-hz 10 --pairs 1   # the 100-vehicle target
 
 1. **Update-to-page latency** (target <= 150 ms on loopback): the page's receive time
    (``Date.now()`` in its WebSocket handler) minus the station's ``wall_s`` stamp, taken when the
@@ -10,7 +11,10 @@
    of the same bench without ``--web``): ``summary.json`` link.lateness_s.p99_s of runs with and
    without the page, alternated in ``--pairs`` pairs so that the machine's load falls on both.
 
-Each run is the default 3-vehicle bench at 50 Hz guidance for ``--duration`` seconds. Chromium
+Each run is the default 3-vehicle bench at 50 Hz guidance for ``--duration`` seconds; with
+``--vehicles N`` it is a fleet of N ideal vehicles on one ring at ``--rate-hz`` (the fleet of
+``tools/bench_station.py``, no radio), for the target of at least 10 updates a second on the
+page for 100 vehicles. Chromium
 is Debian's (``/usr/bin/chromium``), driven by Playwright's Python API, as in
 ``tests/e2e/test_web_view.py``. ``--client ws`` watches with a plain WebSocket reader instead
 (the server's own cost), ``--client ws-deflate`` with one that asks for permessage-deflate as
@@ -29,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -50,8 +55,6 @@ class CpuSampler:
     (this process's chromium children), sampled every ``every_s`` in a thread."""
 
     def __init__(self, pid: int, every_s: float = 0.5) -> None:
-        import threading
-
         import psutil
 
         self.psutil = psutil
@@ -145,8 +148,12 @@ def run(
     client: str = "chromium",
     browser_nice: int = 0,
     rt_priority: int | None = None,
+    fleet: Path | None = None,
+    n_vehicles: int = 3,
 ) -> dict:
     argv = GCS + ["--duration", str(duration_s), "--no-figures", "--force", "--out", str(out)]
+    if fleet is not None:
+        argv += ["--fleet", str(fleet)]
     if rt_priority is not None:
         argv += ["--rt-priority", str(rt_priority)]
     if web:
@@ -161,11 +168,14 @@ def run(
                 if line.startswith("web http://"):
                     url = line.split()[1]
                     break
+            # read the rest: a station whose stdout pipe fills (one status line a second, 6 kB
+            # of it at 100 vehicles) blocks in its write, and its run never ends
+            threading.Thread(target=proc.stdout.read, daemon=True).start()
             if client == "chromium":
-                page = _watch(url, proc, browser_nice)
+                page = _watch(url, proc, browser_nice, n_vehicles)
             else:
                 page = _ws_client(url, proc, compress=15 if client == "ws-deflate" else 0)
-        proc.communicate(timeout=duration_s + 120)
+        proc.wait(timeout=duration_s + 120) if web else proc.communicate(timeout=duration_s + 120)
     finally:
         cpu = sampler.stop()
         if proc.poll() is None:
@@ -177,6 +187,7 @@ def run(
         "web": web,
         "lateness_p99_ms": lateness["p99_s"] * 1e3,
         "lateness_p50_ms": lateness["p50_s"] * 1e3,
+        "guidance_hz": summary["link"].get("achieved_guidance_rate_hz"),
         **cpu,
         **page,
     }
@@ -194,7 +205,7 @@ def _renice_browser(nice: int) -> None:
             pass
 
 
-def _watch(url: str, proc, browser_nice: int = 0) -> dict:
+def _watch(url: str, proc, browser_nice: int = 0, n_vehicles: int = 1) -> dict:
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
@@ -207,15 +218,16 @@ def _watch(url: str, proc, browser_nice: int = 0) -> dict:
             page.goto(url)
             if browser_nice:
                 _renice_browser(browser_nice)  # after goto: the renderer of the page exists
-            page.wait_for_function(
-                "() => document.querySelectorAll('#vehicles tbody tr').length > 0", timeout=60_000
+            page.wait_for_function(  # every vehicle in the table
+                f"() => document.querySelectorAll('#vehicles tbody tr').length >= {n_vehicles}",
+                timeout=60_000,
             )
             shown_s = time.monotonic() - t0
             time.sleep(3.0)
-            page.evaluate(
-                "() => { window.__web.latencies_ms = []; window.__web.updates0 = window.__web.updates; }"
+            t1_ms = page.evaluate(
+                "() => { window.__web.latencies_ms = []; window.__web.updates0 = window.__web.updates;"
+                " return Date.now(); }"
             )
-            t1 = time.monotonic()
             while proc.poll() is None:
                 got = page.evaluate(
                     "() => [window.__web.latencies_ms.length, window.__web.updates - window.__web.updates0]"
@@ -223,10 +235,13 @@ def _watch(url: str, proc, browser_nice: int = 0) -> dict:
                 if got[0] > 1900:
                     break
                 time.sleep(0.5)
-            lat, n = page.evaluate(
-                "() => [window.__web.latencies_ms, window.__web.updates - window.__web.updates0]"
+            lat, n, last_ms = page.evaluate(
+                "() => [window.__web.latencies_ms, window.__web.updates - window.__web.updates0,"
+                " window.__web.last_ms]"
             )
-            rate = n / max(1e-9, time.monotonic() - t1)
+            # over the window up to the last update the page got: the run's end (the station
+            # stops updating, then exits) is not the page's rate
+            rate = n / max(1e-9, (last_ms - t1_ms) / 1e3)
         finally:
             ctx.close()
     return {
@@ -268,9 +283,17 @@ def main(argv=None) -> int:
         help="pass --rt-priority N to every station (its guidance loop under SCHED_FIFO), with "
         "the page and without",
     )
+    ap.add_argument("--vehicles", type=int, default=3, help="N > 3: a fleet of N ideal vehicles on one ring")
+    ap.add_argument("--rate-hz", type=float, default=10.0, help="the guidance rate of the --vehicles fleet")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp:
+        fleet = None
+        if args.vehicles != 3:
+            from tools.bench_station import fleet_text
+
+            fleet = Path(tmp) / f"ring-{args.vehicles}.toml"
+            fleet.write_text(fleet_text(args.vehicles, args.rate_hz)[0])
         for k in range(args.pairs):
             for web in (False, True) if k % 2 == 0 else (True, False):
                 rows.append(
@@ -281,6 +304,8 @@ def main(argv=None) -> int:
                         args.client,
                         args.browser_nice,
                         args.rt_priority,
+                        fleet,
+                        args.vehicles,
                     )
                 )
     without = [r["lateness_p99_ms"] for r in rows if not r["web"]]
@@ -310,7 +335,7 @@ def main(argv=None) -> int:
             print(
                 f"{'with page   ' if r['web'] else 'without web '} loop lateness p99 {r['lateness_p99_ms']:.3f} ms; "
                 f"CPU station {r['station_cpu_pct']:.0f} %, vehicles {r['vehicles_cpu_pct']:.0f} %, browser "
-                f"{r['browser_cpu_pct']:.0f} %, load {r['load_avg']:.1f}{extra}"
+                f"{r['browser_cpu_pct']:.0f} %, load {r['load_avg']:.1f}; guidance {r['guidance_hz'] or float('nan'):.2f} Hz{extra}"
             )
         print(
             f"p99 lateness: without {doc['lateness_p99_ms_without']:.3f} ms, with the page "

@@ -47,7 +47,7 @@ function onHello(h) {
 
 function onUpdate(m) {
   const w = window.__web;
-  w.updates += 1; w.seq = m.seq;
+  w.updates += 1; w.seq = m.seq; w.last_ms = Date.now();
   const lat = Date.now() - m.wall_s * 1000;
   w.latencies_ms.push(lat); if (w.latencies_ms.length > 2000) w.latencies_ms.shift();
   if (m.replay) {
