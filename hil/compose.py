@@ -141,7 +141,11 @@ def onboard_guidance(fleet: FleetConfig) -> OnboardSetup | None:
         return None
     return OnboardSetup(
         fleet,
-        OnboardParams(rate_hz=fleet.onboard_rate_hz, neighbour_timeout_s=fleet.neighbour_timeout_s),
+        OnboardParams(
+            rate_hz=fleet.onboard_rate_hz,
+            neighbour_timeout_s=fleet.neighbour_timeout_s,
+            neighbour_hold_s=fleet.neighbour_hold_s,
+        ),
         tuple(v.sysid for v in fleet.vehicles),
     )
 

@@ -28,8 +28,13 @@ that the vehicle's radio delivers is a neighbour's report: its ``time_boot_ms`` 
 of validity on the fleet clock (the vehicles keep fleet time from their GPS; the emulation's share
 it), its position and velocity. At each evaluation a neighbour is predicted to now,
 ``p + v (now - t_fix)``; one whose latest report was received more than
-``OnboardParams.neighbour_timeout_s`` ago drops out of the repulsion sum (Eq. 8), and its next
-report brings it back. A report older than the one held is dropped (out of order).
+``OnboardParams.neighbour_timeout_s`` ago is lost (counted; every neighbour lost stops the law,
+below), and one unheard for more than ``OnboardParams.neighbour_hold_s`` (by default the same)
+drops out of the repulsion sum (Eq. 8): a lost neighbour may stay in the sum, predicted, for
+longer than it takes to call it lost, since a silent neighbour flies on with the formation (a
+5 s silence in the cluster cost 0.9 m of separation when its neighbours dropped it after 3 s,
+none when they held it: ``docs/results/paper-radio-onboard.md``). Its next report brings it
+back. A report older than the one held is dropped (out of order).
 
 Rate and failsafe. The law runs every ``1 / rate_hz`` in GUIDED (or the wings-level failsafe,
 which its next output resumes), when the vehicle holds a formation change in force (its
@@ -61,7 +66,7 @@ ONBOARD_COUNTERS = (
     "neighbour_reports",  # GLOBAL_POSITION_INT taken from a neighbour
     "neighbour_stale_reports",  # older than the one held: dropped
     "neighbour_unknown",  # from a sysid that is not the fleet's
-    "neighbour_dropouts",  # a neighbour timed out of the sum
+    "neighbour_dropouts",  # a neighbour timed out (lost; it leaves the sum after neighbour_hold_s)
     "neighbour_returns",  # ... and came back
     "changes_held",  # formation changes complete
     "change_parts_refused",  # malformed parts (DENIED)
@@ -76,10 +81,25 @@ class OnboardParams:
     # assumed: three reports at the MU-2's 1 Hz report rate: one lost report (a collision) keeps
     # the neighbour, a silent radio drops it after 3 s
     neighbour_timeout_s: float = 3.0
+    # how long an unheard neighbour stays in the repulsion sum, predicted from its last report
+    # (None: neighbour_timeout_s); never shorter than the timeout
+    neighbour_hold_s: float | None = None
 
     def __post_init__(self) -> None:
         check = Check(self, "onboard.")
         check.positive("rate_hz", "neighbour_timeout_s")
+        if self.neighbour_hold_s is not None:
+            check.positive("neighbour_hold_s")
+            if self.neighbour_hold_s < self.neighbour_timeout_s:
+                raise ValueError(
+                    f"onboard.neighbour_hold_s {self.neighbour_hold_s!r} is shorter than "
+                    f"neighbour_timeout_s {self.neighbour_timeout_s!r}: a neighbour would leave the "
+                    "sum while it still counts as heard"
+                )
+
+    @property
+    def hold_s(self) -> float:
+        return self.neighbour_timeout_s if self.neighbour_hold_s is None else self.neighbour_hold_s
 
 
 @runtime_checkable
@@ -106,9 +126,12 @@ class OnboardLaw(Protocol):
 class NeighbourTable:
     """The latest report of every neighbour (module docstring, "Neighbours")."""
 
-    def __init__(self, sysids, timeout_s: float, counters: dict[str, int]) -> None:
+    def __init__(
+        self, sysids, timeout_s: float, counters: dict[str, int], hold_s: float | None = None
+    ) -> None:
         self.sysids = tuple(int(s) for s in sysids)
         self.timeout_s = float(timeout_s)
+        self.hold_s = self.timeout_s if hold_s is None else max(float(hold_s), self.timeout_s)
         self.counters = counters
         n = len(self.sysids)
         self._index = {s: k for k, s in enumerate(self.sysids)}
@@ -144,8 +167,13 @@ class NeighbourTable:
         self._live = live
         return live
 
+    def held(self, now_s: float) -> np.ndarray:
+        """(n,) bool: in the repulsion sum: heard within ``hold_s`` (a superset of :meth:`live`)."""
+        return (now_s - self.heard_s) <= self.hold_s
+
     def predicted(self, now_s: float, live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The live neighbours' positions predicted to ``now_s`` and their velocities, (m, 3)."""
+        """The ``live`` (a mask: :meth:`held`) neighbours' positions predicted to ``now_s`` and
+        their velocities, (m, 3)."""
         age = np.maximum(now_s - self.fix_time[live], 0.0)[:, None]
         return self.pos[live] + self.vel[live] * age, self.vel[live].copy()
 
@@ -192,7 +220,7 @@ class OnboardGuidance:
         self.origin_lla = tuple(float(x) for x in origin_lla)
         self.counters: dict[str, int] = {k: 0 for k in ONBOARD_COUNTERS}
         others = [s for s in fleet_sysids if int(s) != self.sysid]
-        self.neighbours = NeighbourTable(others, params.neighbour_timeout_s, self.counters)
+        self.neighbours = NeighbourTable(others, params.neighbour_timeout_s, self.counters, params.hold_s)
         self.alone = not others
         self.parts = wire.FormationParts()
         self.changes: dict[int, wire.FormationChange] = {}  # held, by index
@@ -256,7 +284,7 @@ class OnboardGuidance:
         if fix is None:
             return
         own_pos = fix.pos_ned_m + fix.vel_ned_mps * max(0.0, now_s - fix.time_s)
-        nb_pos, nb_vel = self.neighbours.predicted(now_s, live)
+        nb_pos, nb_vel = self.neighbours.predicted(now_s, self.neighbours.held(now_s))
         U, phi, theta, psi = self.law.setpoint(now_s, change, own_pos, fix.vel_ned_mps, nb_pos, nb_vel)
         self.batch.set_setpoint(self.index, U, phi, theta, psi)
         self.navigation.setpoint_taken(psi, now_s)

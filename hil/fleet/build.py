@@ -466,9 +466,22 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
         )
     onboard = {
         k: getattr(g, k)
-        for k in ("onboard_rate_hz", "neighbour_timeout_s", "onboard_failsafe", "onboard_relative_speed_mps")
+        for k in (
+            "onboard_rate_hz",
+            "neighbour_timeout_s",
+            "neighbour_hold_s",
+            "onboard_failsafe",
+            "onboard_relative_speed_mps",
+        )
         if g is not None and getattr(g, k) is not None
     }
+    timeout = onboard.get("neighbour_timeout_s", FleetConfig.neighbour_timeout_s)
+    if onboard.get("neighbour_hold_s") is not None and onboard["neighbour_hold_s"] < timeout:
+        raise Fail(
+            ("guidance", "neighbour_hold_s"),
+            f"{onboard['neighbour_hold_s']!r} s is shorter than neighbour_timeout_s ({timeout!r} s): "
+            "a neighbour would leave the repulsion sum while it still counts as heard",
+        )
     return FleetConfig(
         source=source,
         name=fleet.name if fleet.name is not None else Path(source).stem,

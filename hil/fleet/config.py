@@ -110,6 +110,7 @@ class FleetConfig:
     guidance_where: str = "ground"
     onboard_rate_hz: float = 10.0
     neighbour_timeout_s: float = 3.0
+    neighbour_hold_s: float | None = None  # in the repulsion sum while unheard (None: the timeout)
     onboard_failsafe: str = "loiter"
     onboard_relative_speed_mps: float | None = (
         None  # the onboard field's far-field bound (hil/onboard_law.py)

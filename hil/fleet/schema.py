@@ -118,7 +118,8 @@ RANGES: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("guidance", "speed_deadband_mps"): (0.0, 100.0, "m/s", "the speed command's dead band"),
     ("guidance", "speed_interval_s"): (0.0, 3600.0, "s", "the speed command's interval"),
     ("guidance", "onboard_rate_hz"): (0.0, 1000.0, "Hz", "the rate of the vehicles' own field evaluation"),
-    ("guidance", "neighbour_timeout_s"): (0.0, 3600.0, "s", "how long an unheard neighbour stays in the sum"),
+    ("guidance", "neighbour_timeout_s"): (0.0, 3600.0, "s", "how long until an unheard neighbour is lost"),
+    ("guidance", "neighbour_hold_s"): (0.0, 3600.0, "s", "how long an unheard neighbour stays in the sum"),
     ("guidance", "onboard_relative_speed_mps"): (
         0.0,
         100.0,
@@ -409,6 +410,7 @@ Guidance = create_model(
     where=(Optional[Literal[GUIDANCE_WHERE]], None),
     onboard_rate_hz=(Optional[Annotated[_ranged("guidance", "onboard_rate_hz"), Field(gt=0)]], None),
     neighbour_timeout_s=(Optional[Annotated[_ranged("guidance", "neighbour_timeout_s"), Field(gt=0)]], None),
+    neighbour_hold_s=(Optional[Annotated[_ranged("guidance", "neighbour_hold_s"), Field(gt=0)]], None),
     onboard_failsafe=(Optional[Literal[ONBOARD_FAILSAFES]], None),
     onboard_relative_speed_mps=(
         Optional[Annotated[_ranged("guidance", "onboard_relative_speed_mps"), Field(gt=0)]],

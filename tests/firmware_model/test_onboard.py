@@ -51,7 +51,7 @@ def change(index: int = 0, at_s: float = 0.0) -> wire.FormationChange:
 class Air:
     """The vehicle, a ground codec and a neighbour's codec on one in-memory channel."""
 
-    def __init__(self, action: int = 2) -> None:
+    def __init__(self, action: int = 2, hold_s: float | None = None, fleet=(ME, NEIGHBOUR)) -> None:
         params = VehicleParams(origin_lla=ORIGIN)
         self.batch = VehicleBatch([InitialCondition(pos_ned_m=(0.0, 0.0, -100.0), heading_rad=0.0)], params)
         self.law = RecordingLaw()
@@ -61,8 +61,8 @@ class Air:
             ME,
             params=EndpointParams(failsafe_action=action, initial_mode="GUIDED", origin_lla=ORIGIN),
             onboard_law=self.law,
-            onboard_params=OnboardParams(rate_hz=10.0, neighbour_timeout_s=3.0),
-            fleet_sysids=(ME, NEIGHBOUR),
+            onboard_params=OnboardParams(rate_hz=10.0, neighbour_timeout_s=3.0, neighbour_hold_s=hold_s),
+            fleet_sysids=fleet,
             now_s=0.0,
         )
         self.gcs = wire.WireCodec(wire.GCS_SYSID, wire.GCS_COMPID, 2)
@@ -74,10 +74,11 @@ class Air:
             msg = self.gcs.mav.command_long_encode(ME, 1, command, 0, *params)
             self.ep.receive(self.gcs.pack(msg), self.batch.time_s)
 
-    def neighbour_report(self, fix_time_s: float, pos_ned, vel_ned) -> None:
+    def neighbour_report(self, fix_time_s: float, pos_ned, vel_ned, codec=None) -> None:
+        codec = self.nb if codec is None else codec
         lat, lon, alt = wire.ned_to_geodetic(pos_ned, ORIGIN)
         gp = wire.GlobalPosition(fix_time_s, lat, lon, alt, alt, tuple(vel_ned), 0.0)
-        self.ep.receive(self.nb.pack(gp.encode(self.nb.mav)), self.batch.time_s)
+        self.ep.receive(codec.pack(gp.encode(codec.mav)), self.batch.time_s)
 
     def run(self, duration_s: float, report_every_s: float | None = None) -> None:
         for _ in range(int(round(duration_s / self.batch.dt_s))):
@@ -159,6 +160,39 @@ def test_a_silent_neighbour_leaves_the_sum_and_losing_all_of_them_loiters():
     assert len(air.law.calls) == stopped
     assert air.ep.mode.state is Mode.LOITER and air.ep.failsafe
     assert air.ep.counters["failsafe_engaged"] == 1
+
+
+@pytest.mark.parametrize("hold_s", [None, 6.0])
+def test_a_lost_neighbour_stays_in_the_sum_predicted_until_its_hold(hold_s):
+    """neighbour_timeout_s calls a neighbour lost; neighbour_hold_s (default: the timeout) is how
+    long it stays in the repulsion sum, predicted from its last report, while another is heard."""
+    third = wire.WireCodec(3, wire.VEHICLE_COMPID, 2)
+    air = Air(hold_s=hold_s, fleet=(ME, NEIGHBOUR, 3))
+    air.send_change(change())
+    rows, times = {}, {}
+    for k in range(9):  # NEIGHBOUR reports every second; 3 at 0 and 1 s, then falls silent
+        t = air.batch.time_s
+        air.neighbour_report(t, (t * 12.5 + 8.0, 0.0, -100.0), (12.5, 0.0, 0.0))
+        if k <= 1:
+            air.neighbour_report(t, (t * 12.5 - 8.0, 0.0, -100.0), (12.5, 0.0, 0.0), codec=third)
+        air.run(1.0)
+        times[k], rows[k] = air.law.calls[-1][0], air.law.calls[-1][3]
+    assert air.ep.onboard.counters["neighbour_dropouts"] == 1  # lost at 4 s either way
+    assert len(rows[2]) == 2  # 2.9 s unheard: in
+    if hold_s is None:
+        assert len(rows[4]) == 1  # 4.9 s: lost and out of the sum
+    else:
+        assert len(rows[4]) == 2 and len(rows[6]) == 2  # lost, still in the sum until 7 s
+        t = times[6]  # the last evaluation of second 6 (t ~ 6.9 s)
+        silent = rows[6][1]  # the silent one, predicted from its report at 1 s
+        assert silent[0] == pytest.approx(1.0 * 12.5 - 8.0 + 12.5 * (t - 1.0), abs=0.05)  # predicted
+        assert len(rows[7]) == 1  # 7.9 s: past the hold, out
+    assert air.ep.mode.state is Mode.GUIDED and air.ep.onboard.counters["no_neighbours"] == 0
+
+
+def test_a_hold_shorter_than_the_timeout_is_refused():
+    with pytest.raises(ValueError, match="shorter than neighbour_timeout_s"):
+        OnboardParams(neighbour_timeout_s=3.0, neighbour_hold_s=2.0)
 
 
 def test_no_formation_in_force_no_output():

@@ -71,7 +71,17 @@ def test_no_failsafe_and_the_true_separation_stays_safe(silenced):
     assert all(v["failsafe_engaged"] == 0 for v in res.summary["link"]["vehicles"].values())
 
 
-def test_a_silent_neighbour_leaves_the_sum_and_comes_back(silenced):
+def test_dropping_the_silent_neighbour_from_the_sum_is_what_costs_separation(silenced, tmp_path):
+    """The example holds a lost neighbour in the repulsion sum, predicted, for 30 s; dropped at
+    its 3 s timeout instead, the same silence brings the vehicles closer (seed 3: 3.36 m held,
+    below the 3.15 m safety distance dropped; docs/results/paper-radio-onboard.md)."""
+    _config, held = silenced
+    path = fleet_with(tmp_path, SILENCE, replace=("neighbour_hold_s = 30.0", "neighbour_hold_s = 3.0"))
+    dropped = run_lockstep(load_fleet(path, seed=3))
+    assert dropped.summary["true_min_separation_m"] < held.summary["true_min_separation_m"] - 0.3
+
+
+def test_a_silent_neighbour_is_lost_and_comes_back(silenced):
     _config, res = silenced
     link = res.summary["link"]
     assert link["silenced_bytes"]["B"] > 0 and link["silenced_bytes"]["A"] == 0
