@@ -51,8 +51,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.special import erf
 
 PROBABILITY = 0.95
 _NODES = 48  # Gauss-Legendre nodes per axis: R95 to better than 1e-6 relative
@@ -117,6 +115,8 @@ def _inside(radius: float, s: np.ndarray) -> float:
     else:
         y, wy = np.zeros((z.size, 1)), np.ones((z.size, 1))
     half = np.sqrt(np.maximum(ry[:, None] ** 2 - y**2, 0.0))
+    from scipy.special import erf  # here: a fleet with no GPS error never needs scipy (0.2 s to import)
+
     return float(np.einsum("k,kj,kj->", wz, wy, erf(half / (s1 * math.sqrt(2.0)))))
 
 
@@ -126,6 +126,8 @@ def _r95(s: tuple[float, float, float], p: float) -> float:
     if arr[0] <= 0:
         return 0.0
     hi = 8.0 * float(np.linalg.norm(arr))
+    from scipy.optimize import brentq  # here: see _inside
+
     return float(brentq(lambda r: _inside(r, arr) - p, 1e-9 * hi, hi, xtol=1e-10 * hi))
 
 

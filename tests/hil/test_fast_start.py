@@ -14,7 +14,18 @@ import numpy as np
 
 from link import design_cache
 
-HEAVY = ("control", "dask", "distributed", "pyarrow", "matplotlib", "hil.campaign", "scipy.signal")
+# scipy.optimize and scipy.special: the safety distance's root-find, needless for a fleet with no GPS error
+HEAVY = (
+    "control",
+    "dask",
+    "distributed",
+    "pyarrow",
+    "matplotlib",
+    "hil.campaign",
+    "scipy.signal",
+    "scipy.optimize",
+    "scipy.special",
+)
 
 _FLY = """
 import json, sys
