@@ -22,6 +22,37 @@ def _f(x, fmt: str, none: str = "-") -> str:
     return none if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
 
+PLAIN_VEHICLES_MAX = 8  # a plain line names every vehicle up to this many
+
+
+def _vehicle_part(run: dict, v: dict) -> str:
+    return (
+        f"{v['name']} {v['link']} {v['mode']} age {_f(v['age_s'], '.2f')}s rho_err {_f(v['rho_err_m'], '+.2f')}m "
+        + _last(run, v)
+    )
+
+
+def _worst(vehicles: list[dict], key: str, unit: str) -> str:
+    known = [v for v in vehicles if v[key] is not None and math.isfinite(v[key])]
+    if not known:
+        return "-"
+    v = max(known, key=lambda v: abs(v[key]))
+    return f"{abs(v[key]):.2f} {unit} ({v['name']})"
+
+
+def _fleet_tally(vehicles: list[dict]) -> str:
+    def count(key: str) -> str:
+        n: dict[str, int] = {}
+        for v in vehicles:
+            n[str(v[key])] = n.get(str(v[key]), 0) + 1
+        return " ".join(f"{k} {c}" for k, c in sorted(n.items(), key=lambda kv: -kv[1]))
+
+    return (
+        f"{len(vehicles)} vehicles: {count('link')}; {count('mode')}; age max {_worst(vehicles, 'age_s', 's')}; "
+        f"|rho_err| max {_worst(vehicles, 'rho_err_m', 'm')}"
+    )
+
+
 class BenchScreen:
     """Renders :meth:`view` of a bench session; live on a terminal, else plain lines."""
 
@@ -59,12 +90,21 @@ class BenchScreen:
 
     @staticmethod
     def line(view: dict) -> str:
+        """One plain line: every vehicle up to :data:`PLAIN_VEHICLES_MAX`; a larger fleet as a
+        tally (link states, modes, the largest report age and radius error, with whose) and the
+        first of the vehicles that are not LIVE and GUIDED, so that a line stays readable (100
+        vehicles in full were 6 kB a second)."""
         run = view["run"]
-        vs = " | ".join(
-            f"{v['name']} {v['link']} {v['mode']} age {_f(v['age_s'], '.2f')}s rho_err {_f(v['rho_err_m'], '+.2f')}m "
-            + _last(run, v)
-            for v in view["vehicles"]
-        )
+        vehicles = view["vehicles"]
+        if len(vehicles) <= PLAIN_VEHICLES_MAX:
+            vs = " | ".join(_vehicle_part(run, v) for v in vehicles)
+        else:
+            odd = [v for v in vehicles if v["link"] != "LIVE" or v["mode"] != "GUIDED"]
+            vs = _fleet_tally(vehicles) + "".join(
+                " | " + _vehicle_part(run, v) for v in odd[:PLAIN_VEHICLES_MAX]
+            )
+            if len(odd) > PLAIN_VEHICLES_MAX:
+                vs += f" | and {len(odd) - PLAIN_VEHICLES_MAX} more not LIVE and GUIDED"
         return (
             f"[{run['station_s']:7.2f} s] t_form {run['t_form_s']:6.2f} phase {run['phase']} "
             f"chan {_f(run['channel_utilisation'], '.0%')} coll {_f(run['collisions'], 'd')} "
