@@ -134,8 +134,11 @@ def test_the_sitl_path_through_the_radio_with_a_stand_in_binary(tmp_path):
         assert v["rx_frames_by_type"].get("GLOBAL_POSITION_INT", 0) >= 0.6 * polls[name], name
     types = Counter()
     conn = mavutil.mavlink_connection(str(out / "telemetry.tlog"))
-    while (m := conn.recv_match()) is not None:
-        types[(m.get_type(), getattr(m, "command", None))] += 1
+    try:
+        while (m := conn.recv_match()) is not None:
+            types[(m.get_type(), getattr(m, "command", None))] += 1
+    finally:
+        conn.close()  # else its file is closed by the collector, in whichever test runs then
     assert not [k for k in types if k[0] == "SERVO_OUTPUT_RAW"]
     assert types[("COMMAND_INT", 43002)] >= 3 and types[("COMMAND_LONG", 512)] >= 24
     rows = (out / "sitl_truth.csv").read_text().splitlines()

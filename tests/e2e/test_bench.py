@@ -49,9 +49,11 @@ def _descendants(pid: int) -> dict[int, str]:
     return out
 
 
-def _ptys(pids) -> set[str]:
-    """The /dev/pts/N devices the processes hold open (psutil lists regular files only)."""
-    paths = set()
+def _ptys(pids) -> dict[str, int]:
+    """The /dev/pts/N devices the processes hold open (psutil lists regular files only), each
+    with its node's creation time (st_ctime_ns): a number freed is soon another process's pty
+    (another test's, on a parallel worker), a new node with a new time."""
+    paths: dict[str, int] = {}
     for pid in pids:
         try:
             fds = os.listdir(f"/proc/{pid}/fd")
@@ -62,8 +64,11 @@ def _ptys(pids) -> set[str]:
                 target = os.readlink(f"/proc/{pid}/fd/{fd}")
             except OSError:
                 continue
-            if target.startswith("/dev/pts/"):
-                paths.add(target)
+            if target.startswith("/dev/pts/") and target not in paths:
+                try:
+                    paths[target] = os.stat(target).st_ctime_ns
+                except OSError:
+                    continue
     return paths
 
 
@@ -92,7 +97,7 @@ class Bench:
             cwd=tmp_path,
         )
         self.kids: dict[int, str] = {}
-        self.ptys: set[str] = set()
+        self.ptys: dict[str, int] = {}
         self.chunks: list[str] = []
         self.reader = threading.Thread(
             target=lambda: self.chunks.append(self.proc.stdout.read()), daemon=True
@@ -104,7 +109,7 @@ class Bench:
         while self.proc.poll() is None and time.monotonic() < end and not until(self):
             kids = _descendants(self.proc.pid)
             self.kids.update(kids)
-            self.ptys |= _ptys([self.proc.pid, *kids])
+            self.ptys = {**_ptys([self.proc.pid, *kids]), **self.ptys}  # the first sight's time
             time.sleep(0.3)
 
     def finish(self, timeout: float = 240) -> tuple[int, str, dict | None]:
@@ -124,7 +129,17 @@ class Bench:
     def assert_nothing_left(self) -> None:
         assert self.kids, "the bench started no process"
         assert _alive(self.kids) == [], {p: self.kids[p] for p in _alive(self.kids)}
-        assert not any(os.path.exists(p) for p in self.ptys), self.ptys  # a pty goes with its master
+        assert not [p for p, t in self.ptys.items() if _ctime_ns(p) == t], (
+            self.ptys
+        )  # a pty goes with its master
+
+
+def _ctime_ns(path: str) -> int | None:
+    """The node's creation time, None once it is gone."""
+    try:
+        return os.stat(path).st_ctime_ns
+    except OSError:
+        return None
 
 
 def test_the_ideal_fleet_passes_the_lockstep_checks_in_real_time(tmp_path):
