@@ -126,12 +126,10 @@ class OnboardLaw(Protocol):
 class NeighbourTable:
     """The latest report of every neighbour (module docstring, "Neighbours")."""
 
-    def __init__(
-        self, sysids, timeout_s: float, counters: dict[str, int], hold_s: float | None = None
-    ) -> None:
+    def __init__(self, sysids, timeout_s: float, hold_s: float, counters: dict[str, int]) -> None:
         self.sysids = tuple(int(s) for s in sysids)
         self.timeout_s = float(timeout_s)
-        self.hold_s = self.timeout_s if hold_s is None else max(float(hold_s), self.timeout_s)
+        self.hold_s = float(hold_s)  # OnboardParams.hold_s: never shorter than the timeout
         self.counters = counters
         n = len(self.sysids)
         self._index = {s: k for k, s in enumerate(self.sysids)}
@@ -171,11 +169,11 @@ class NeighbourTable:
         """(n,) bool: in the repulsion sum: heard within ``hold_s`` (a superset of :meth:`live`)."""
         return (now_s - self.heard_s) <= self.hold_s
 
-    def predicted(self, now_s: float, live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The ``live`` (a mask: :meth:`held`) neighbours' positions predicted to ``now_s`` and
-        their velocities, (m, 3)."""
-        age = np.maximum(now_s - self.fix_time[live], 0.0)[:, None]
-        return self.pos[live] + self.vel[live] * age, self.vel[live].copy()
+    def predicted(self, now_s: float, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The positions of the neighbours in ``mask`` (:meth:`held`) predicted to ``now_s``
+        and their velocities, (m, 3)."""
+        age = np.maximum(now_s - self.fix_time[mask], 0.0)[:, None]
+        return self.pos[mask] + self.vel[mask] * age, self.vel[mask].copy()
 
 
 class OnboardGuidance:
@@ -220,7 +218,7 @@ class OnboardGuidance:
         self.origin_lla = tuple(float(x) for x in origin_lla)
         self.counters: dict[str, int] = {k: 0 for k in ONBOARD_COUNTERS}
         others = [s for s in fleet_sysids if int(s) != self.sysid]
-        self.neighbours = NeighbourTable(others, params.neighbour_timeout_s, self.counters, params.hold_s)
+        self.neighbours = NeighbourTable(others, params.neighbour_timeout_s, params.hold_s, self.counters)
         self.alone = not others
         self.parts = wire.FormationParts()
         self.changes: dict[int, wire.FormationChange] = {}  # held, by index

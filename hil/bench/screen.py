@@ -11,6 +11,7 @@ distance, and the alarms.
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -42,10 +43,7 @@ def _worst(vehicles: list[dict], key: str, unit: str) -> str:
 
 def _fleet_tally(vehicles: list[dict]) -> str:
     def count(key: str) -> str:
-        n: dict[str, int] = {}
-        for v in vehicles:
-            n[str(v[key])] = n.get(str(v[key]), 0) + 1
-        return " ".join(f"{k} {c}" for k, c in sorted(n.items(), key=lambda kv: -kv[1]))
+        return " ".join(f"{k} {c}" for k, c in Counter(str(v[key]) for v in vehicles).most_common())
 
     return (
         f"{len(vehicles)} vehicles: {count('link')}; {count('mode')}; age max {_worst(vehicles, 'age_s', 's')}; "
