@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -51,6 +52,26 @@ def _chromium() -> str:
         if path and os.access(path, os.X_OK):
             return path
     pytest.skip("no Chromium binary (apt-get install chromium; make install does it as root)")
+
+
+@contextmanager
+def _browser_page(pw, chromium: str, tmp_path: Path, url: str):
+    """Headless Chromium (its own profile) and one page, with the list of every request the page
+    made outside ``url`` (the page must load nothing from elsewhere)."""
+    ctx = pw.chromium.launch_persistent_context(
+        str(tmp_path / "profile"),
+        executable_path=chromium,
+        headless=True,
+        args=CHROMIUM_ARGS,
+        viewport={"width": 1600, "height": 1000},
+    )
+    try:
+        page = ctx.new_page()
+        blocked: list[str] = []
+        page.on("request", lambda r: None if r.url.startswith(url) else blocked.append(r.url))
+        yield page, blocked
+    finally:
+        ctx.close()
 
 
 def _latest(url: str) -> dict | None:
@@ -102,62 +123,47 @@ def test_page_shows_the_bench_live(tmp_path):
         else:
             raise AssertionError("the station published no update with every vehicle's mode")
 
-        with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(
-                str(tmp_path / "profile"),
-                executable_path=chromium,
-                headless=True,
-                args=CHROMIUM_ARGS,
-                viewport={"width": 1600, "height": 1000},
+        with sync_playwright() as pw, _browser_page(pw, chromium, tmp_path, url) as (page, blocked):
+            page.goto("about:blank")  # the browser and its renderer up: then the page is opened
+            t0 = time.monotonic()
+            page.goto(url)
+            page.wait_for_function(
+                "() => [...document.querySelectorAll('#vehicles tbody tr td.north')]"
+                ".filter((td) => td.textContent.endsWith(' m')).length === 3",
+                timeout=10_000,
             )
-            try:
-                page = ctx.new_page()
-                blocked = []
-                page.on("request", lambda r: None if r.url.startswith(url) else blocked.append(r.url))
-                page.goto("about:blank")  # the browser and its renderer up: then the page is opened
-                t0 = time.monotonic()
-                page.goto(url)
-                page.wait_for_function(
-                    "() => [...document.querySelectorAll('#vehicles tbody tr td.north')]"
-                    ".filter((td) => td.textContent.endsWith(' m')).length === 3",
-                    timeout=10_000,
-                )
-                shown_s = time.monotonic() - t0
-                names = page.eval_on_selector_all(
-                    "#vehicles tbody tr", "rows => rows.map(r => r.dataset.name)"
-                )
-                assert names == ["A", "B", "C"]
-                assert shown_s <= 2.0, f"the page showed the three vehicles {shown_s:.2f} s after opening"
-                changes = page.evaluate(COUNT_CHANGES, 2000)
-                assert changes / 2.0 >= 5.0, f"positions changed {changes} times in 2 s"
-                stats = page.evaluate(
-                    "() => { const l = [...window.__web.latencies_ms].sort((a, b) => a - b);"
-                    " return {n: l.length, p50: l[Math.floor(l.length / 2)],"
-                    " p95: l[Math.floor(l.length * 0.95)], updates: window.__web.updates}; }"
-                )
-                assert stats["n"] > 50
-                assert stats["p50"] <= 150.0, f"update-to-page latency {stats}"
-                for row in page.eval_on_selector_all(
-                    "#vehicles tbody tr", "rows => rows.map(r => [...r.cells].map(c => c.textContent))"
-                ):
-                    assert row[2] not in ("", "–") and row[3] in ("LIVE", "STALE", "UNKNOWN", "FAILSAFE")
-                # the canvases hold a drawing (not one colour)
-                drawn = page.evaluate(
-                    "() => ['plan', 'side', 'ground'].map((id) => { const c = document.getElementById(id);"
-                    " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
-                    " let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n; })"
-                )
-                assert all(n > 500 for n in drawn), drawn
-                shot = Path(os.environ.get("WEB_VIEW_SCREENSHOT") or tmp_path / "web-view.png")
-                page.screenshot(path=str(shot))
-                assert shot.stat().st_size > 10_000
-                assert blocked == [], f"the page asked for something not served by the station: {blocked}"
-                print(
-                    f"web view: three vehicles {shown_s:.2f} s after opening; {changes / 2.0:.1f} position "
-                    f"changes/s; latency p50 {stats['p50']:.1f} ms p95 {stats['p95']:.1f} ms"
-                )
-            finally:
-                ctx.close()
+            shown_s = time.monotonic() - t0
+            names = page.eval_on_selector_all("#vehicles tbody tr", "rows => rows.map(r => r.dataset.name)")
+            assert names == ["A", "B", "C"]
+            assert shown_s <= 2.0, f"the page showed the three vehicles {shown_s:.2f} s after opening"
+            changes = page.evaluate(COUNT_CHANGES, 2000)
+            assert changes / 2.0 >= 5.0, f"positions changed {changes} times in 2 s"
+            stats = page.evaluate(
+                "() => { const l = [...window.__web.latencies_ms].sort((a, b) => a - b);"
+                " return {n: l.length, p50: l[Math.floor(l.length / 2)],"
+                " p95: l[Math.floor(l.length * 0.95)], updates: window.__web.updates}; }"
+            )
+            assert stats["n"] > 50
+            assert stats["p50"] <= 150.0, f"update-to-page latency {stats}"
+            for row in page.eval_on_selector_all(
+                "#vehicles tbody tr", "rows => rows.map(r => [...r.cells].map(c => c.textContent))"
+            ):
+                assert row[2] not in ("", "–") and row[3] in ("LIVE", "STALE", "UNKNOWN", "FAILSAFE")
+            # the canvases hold a drawing (not one colour)
+            drawn = page.evaluate(
+                "() => ['plan', 'side', 'ground'].map((id) => { const c = document.getElementById(id);"
+                " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+                " let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n; })"
+            )
+            assert all(n > 500 for n in drawn), drawn
+            shot = Path(os.environ.get("WEB_VIEW_SCREENSHOT") or tmp_path / "web-view.png")
+            page.screenshot(path=str(shot))
+            assert shot.stat().st_size > 10_000
+            assert blocked == [], f"the page asked for something not served by the station: {blocked}"
+            print(
+                f"web view: three vehicles {shown_s:.2f} s after opening; {changes / 2.0:.1f} position "
+                f"changes/s; latency p50 {stats['p50']:.1f} ms p95 {stats['p95']:.1f} ms"
+            )
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -197,61 +203,48 @@ def test_the_replay_slider_moves_the_view(tmp_path):
         first = lines.first(1, 60)
         assert first and first[0].startswith("web http://127.0.0.1:"), first
         url = first[0].split()[1]
-        with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(
-                str(tmp_path / "profile"),
-                executable_path=chromium,
-                headless=True,
-                args=CHROMIUM_ARGS,
-                viewport={"width": 1600, "height": 1000},
+        with sync_playwright() as pw, _browser_page(pw, chromium, tmp_path, url) as (page, blocked):
+            page.goto(url)
+            page.wait_for_function(
+                "() => [...document.querySelectorAll('#vehicles tbody tr td.north')]"
+                ".filter((td) => td.textContent.endsWith(' m')).length === 3",
+                timeout=10_000,
             )
-            try:
-                page = ctx.new_page()
-                blocked = []
-                page.on("request", lambda r: None if r.url.startswith(url) else blocked.append(r.url))
-                page.goto(url)
-                page.wait_for_function(
-                    "() => [...document.querySelectorAll('#vehicles tbody tr td.north')]"
-                    ".filter((td) => td.textContent.endsWith(' m')).length === 3",
-                    timeout=10_000,
-                )
-                assert page.is_visible("#replay-slider") and page.text_content("#replay-play") == "play"
-                assert page.evaluate("() => window.__web.replay.t_s") == 0.0
-                before = _north_cells(page)
-                plan_before = page.evaluate("() => document.getElementById('plan').toDataURL()")
-                page.locator("#replay-slider").fill("3")  # the slider moved to 3 s
-                page.wait_for_function(
-                    "() => window.__web.replay && Math.abs(window.__web.replay.t_s - 3) < 1e-6",
-                    timeout=10_000,
-                )
-                page.wait_for_function(
-                    "() => document.querySelector('#clock').textContent.includes('station 3.00 s')",
-                    timeout=10_000,
-                )
-                latest = _latest(url)
-                assert latest["station_s"] == 3.0 and latest["replay"]["paused"] is True
-                want = [f"{v['ned_m'][0]:.1f} m" for v in latest["vehicles"]]
-                page.wait_for_function(
-                    "(w) => JSON.stringify([...document.querySelectorAll('#vehicles tbody tr td.north')].map(td => td.textContent)) === JSON.stringify(w)",
-                    arg=want,
-                    timeout=10_000,
-                )
-                after = _north_cells(page)
-                assert after == want and after != before
-                assert "phase 1" in page.text_content("#clock")
-                assert page.evaluate("() => document.getElementById('plan').toDataURL()") != plan_before
-                page.click("#replay-play")  # play on from 3 s, into the 20 m ring at 4 s
-                page.wait_for_function(
-                    "() => !window.__web.replay.paused && window.__web.replay.t_s > 4.8", timeout=10_000
-                )
-                assert page.text_content("#replay-play") == "pause"
-                assert "phase 2" in page.text_content("#clock")
-                shot = Path(os.environ.get("WEB_REPLAY_SCREENSHOT") or tmp_path / "web-replay.png")
-                page.screenshot(path=str(shot))
-                assert shot.stat().st_size > 10_000
-                assert blocked == [], f"the page asked for something not served by the replay: {blocked}"
-            finally:
-                ctx.close()
+            assert page.is_visible("#replay-slider") and page.text_content("#replay-play") == "play"
+            assert page.evaluate("() => window.__web.replay.t_s") == 0.0
+            before = _north_cells(page)
+            plan_before = page.evaluate("() => document.getElementById('plan').toDataURL()")
+            page.locator("#replay-slider").fill("3")  # the slider moved to 3 s
+            page.wait_for_function(
+                "() => window.__web.replay && Math.abs(window.__web.replay.t_s - 3) < 1e-6",
+                timeout=10_000,
+            )
+            page.wait_for_function(
+                "() => document.querySelector('#clock').textContent.includes('station 3.00 s')",
+                timeout=10_000,
+            )
+            latest = _latest(url)
+            assert latest["station_s"] == 3.0 and latest["replay"]["paused"] is True
+            want = [f"{v['ned_m'][0]:.1f} m" for v in latest["vehicles"]]
+            page.wait_for_function(
+                "(w) => JSON.stringify([...document.querySelectorAll('#vehicles tbody tr td.north')].map(td => td.textContent)) === JSON.stringify(w)",
+                arg=want,
+                timeout=10_000,
+            )
+            after = _north_cells(page)
+            assert after == want and after != before
+            assert "phase 1" in page.text_content("#clock")
+            assert page.evaluate("() => document.getElementById('plan').toDataURL()") != plan_before
+            page.click("#replay-play")  # play on from 3 s, into the 20 m ring at 4 s
+            page.wait_for_function(
+                "() => !window.__web.replay.paused && window.__web.replay.t_s > 4.8", timeout=10_000
+            )
+            assert page.text_content("#replay-play") == "pause"
+            assert "phase 2" in page.text_content("#clock")
+            shot = Path(os.environ.get("WEB_REPLAY_SCREENSHOT") or tmp_path / "web-replay.png")
+            page.screenshot(path=str(shot))
+            assert shot.stat().st_size > 10_000
+            assert blocked == [], f"the page asked for something not served by the replay: {blocked}"
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
