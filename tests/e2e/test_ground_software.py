@@ -40,16 +40,10 @@ def _stop(proc: subprocess.Popen) -> None:
         proc.communicate()
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
-def test_mavproxy_shows_parameters_and_modes(tmp_path):
-    port = _free_udp_port()
-    mpx = subprocess.Popen(
-        [
-            shutil.which("mavproxy.py"),
-            f"--master=udp:127.0.0.1:{port}",
-            "--nowait",
-            f"--state-basedir={tmp_path}",
-        ],
+def _mavproxy(master: str, tmp_path) -> subprocess.Popen:
+    """MAVProxy on ``master``, its state in ``tmp_path``, driven through stdin, read on stdout."""
+    return subprocess.Popen(
+        [shutil.which("mavproxy.py"), f"--master={master}", "--nowait", f"--state-basedir={tmp_path}"],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -57,6 +51,12 @@ def test_mavproxy_shows_parameters_and_modes(tmp_path):
         cwd=tmp_path,
         env=dict(os.environ, TERM="dumb"),
     )
+
+
+@pytest.mark.skipif(shutil.which("mavproxy.py") is None, reason="MAVProxy is not installed")
+def test_mavproxy_shows_parameters_and_modes(tmp_path):
+    port = _free_udp_port()
+    mpx = _mavproxy(f"udp:127.0.0.1:{port}", tmp_path)
     fm = spawn("--connect", f"udpout:127.0.0.1:{port}", "--speedup", "1")
     lines = Lines(mpx)
     try:
@@ -141,20 +141,7 @@ def test_mavproxy_on_a_mirror_sees_every_vehicle_and_its_command_is_refused(tmp_
     import sys
 
     port = _free_udp_port()
-    mpx = subprocess.Popen(
-        [
-            shutil.which("mavproxy.py"),
-            f"--master=udpin:127.0.0.1:{port}",
-            "--nowait",
-            f"--state-basedir={tmp_path}",
-        ],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        cwd=tmp_path,
-        env=dict(os.environ, TERM="dumb"),
-    )
+    mpx = _mavproxy(f"udpin:127.0.0.1:{port}", tmp_path)
     out = tmp_path / "out"
     bench = subprocess.Popen(
         [sys.executable, "-m", "hil.cli.gcs", "--mirror", f"udpout:127.0.0.1:{port}", "--duration", "25"]
