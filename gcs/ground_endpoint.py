@@ -408,7 +408,12 @@ class GroundEndpoint:
 
     def next_event_s(self) -> float:
         """Earliest station time at which :meth:`poll` has something to do."""
-        t = min(self.handshake.next_heartbeat_s, self._due.first_s())
+        # under polled reports the heartbeat waits for a poll's burst (ground_handshake.py)
+        t = (
+            self._due.first_s()
+            if self.polls is not None
+            else min(self.handshake.next_heartbeat_s, self._due.first_s())
+        )
         if self.commander is not None:
             t = min(t, self.commander.next_event_s())
         if self.polls is not None:
@@ -425,7 +430,9 @@ class GroundEndpoint:
         now_s = float(now_s)
         self.now_s = max(self.now_s, now_s)
         out: dict[int, bytearray] = {}
-        self.handshake.heartbeat(now_s, out)
+        polled = self.polls.take_due(now_s) if self.polls is not None else None
+        if polled is None or polled:  # polled reports: only in a poll's burst, in a slot
+            self.handshake.heartbeat(now_s, out)
         due_index = self._due.take_due(now_s + _DUE_MARGIN_S)
         self._changed.update(due_index)
         due = [self.vehicles[i] for i in due_index]
@@ -433,11 +440,13 @@ class GroundEndpoint:
         self.handshake.requests(now_s, not self._unreported, out, due)
         if self.commander is not None:
             self.commander.requests(now_s, out)
-        if self.polls is not None:  # each vehicle's guidance and its poll, in its slot
-            for sysid in self.polls.take_due(now_s):
+        if polled:  # each vehicle's guidance, its poll and its heartbeat's phase, in its slot
+            for sysid in polled:
                 frames = out.setdefault(sysid, bytearray())
                 frames.extend(self.polls.held.pop(sysid, b""))
                 frames.extend(self._pack(ReportPolls.request(self.mav, sysid), now_s))
+                if self.polls.anchored:  # on the guidance grid: the phase it keeps from now on
+                    self.handshake.heartbeat_phase(self.by_sysid[sysid], now_s, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)

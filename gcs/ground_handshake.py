@@ -15,6 +15,11 @@ Sent (sysid 255, compid 190, ``wire.GCS_SYSID`` / ``GCS_COMPID``), by :meth:`Han
   (``request_position_rate_hz``), until acknowledged; vehicle i's first request goes out at
   i / n of the position period, and retries at whole periods, so vehicles that apply it on
   receipt report at staggered phases and do not key their radios up together;
+- under polled reports (``gcs/report_polls.py``) the same command for HEARTBEAT instead
+  (``vehicle_heartbeat_interval_s``), sent by :meth:`Handshake.heartbeat_phase` with each poll
+  until answered: the vehicle's heartbeat then keeps its slot's phase. The station's own
+  heartbeat goes with the polls then too (the endpoint calls :meth:`Handshake.heartbeat` only
+  in a poll's burst), never on its own clock between the slots;
 - when the clock offset is estimated: COMMAND_LONG MAV_CMD_REQUEST_MESSAGE(ATTITUDE) to each
   heard vehicle, every ``mode_retry_s``, until ``clock_probes`` answers (the clock probes of
   ``gcs/ground_intake.py``); a refusal stops them (the offset then comes from positions).
@@ -88,7 +93,7 @@ class Handshake:
         self.probing = p.clock_offset_s is None and p.clock_probes > 0
         for v in vehicles:
             v.mode = CommandRetry(mavlink.MAV_CMD_DO_SET_MODE, v.sysid, p.mode_retry_s, first_s=now_s)
-            v.stream = CommandRetry(
+            v.stream = CommandRetry(  # under polled reports: HEARTBEAT's phase (heartbeat_phase)
                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                 v.sysid,
                 stream_retry_s,
@@ -174,6 +179,17 @@ class Handshake:
             if probing and v.probe_samples < probes and due_s >= v.probe.next_s:
                 msg = v.probe.send(mav, now_s, float(mavlink.MAVLINK_MSG_ID_ATTITUDE))
                 out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+
+    def heartbeat_phase(self, v: VehicleLink, now_s: float, out: dict) -> None:
+        """Under polled reports: SET_MESSAGE_INTERVAL(HEARTBEAT, ``vehicle_heartbeat_interval_s``)
+        to ``v`` into ``out``, until it is answered (the endpoint calls this in ``v``'s slot)."""
+        interval_s = self.params.vehicle_heartbeat_interval_s
+        if interval_s is None or v.stream.result is not None:
+            return
+        msg = v.stream.send(
+            self.codec.mav, now_s, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), float(round(interval_s * 1e6))
+        )
+        out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
 
     # -- in --------------------------------------------------------------------------------------
     def on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:

@@ -46,6 +46,12 @@ class GroundParams:
     # True: polled position reports (gcs/report_polls.py): the ground asks each vehicle for its
     # GLOBAL_POSITION_INT in its own slot of the guidance period, and asks for no report stream
     poll_reports: bool = False
+    # under polled reports: the interval each vehicle is asked to send its HEARTBEAT at
+    # (SET_MESSAGE_INTERVAL, with its poll until answered; None: not asked). ArduPilot counts
+    # the interval from the command's receipt and keeps that clock (GCS_MAVLINK::
+    # set_ap_message_interval, deferred messages), so a whole number of guidance periods puts
+    # every heartbeat in the vehicle's slot, after its report, instead of at its boot's phase
+    vehicle_heartbeat_interval_s: float | None = None
     radio_backoff: bool = True
     backoff_gap_max_s: float = 1.5
 
@@ -55,6 +61,7 @@ class GroundParams:
         check.one_of("mavlink_version", (1, 2))
         check.number("clock_offset_s", optional=True)
         check.number("request_position_rate_hz", gt=0, optional=True)
+        check.number("vehicle_heartbeat_interval_s", gt=0, optional=True)
         check.integer("clock_probes", ge=0)
 
     @classmethod

@@ -232,6 +232,7 @@ class RealtimeStation:
             if params.request_position_rate and s.reports != "polled"
             else None,
             poll_reports=s.reports == "polled",
+            vehicle_heartbeat_interval_s=1.0 / s.vehicle_heartbeat_rate_hz if s.reports == "polled" else None,
             clock_offset_s=params.clock_offset_s,
             slotted=params.slotted,
         )

@@ -21,6 +21,17 @@ collisions in 72 s). So under polling the ground holds each vehicle's guidance f
 answers (the commands' ACKs, the report) go on air one vehicle after another. The price is
 latency: vehicle k's command waits (k + 1) / (n + 1) of the period.
 
+The heartbeats go in the slots too. A vehicle's own HEARTBEAT (ArduPilot's, 1 Hz on every
+channel) keys its radio up at its boot's phase, wherever the slots are: with three ArduPlane
+SITL planes through the MU-2 model, 153 of 1518 transmissions collided, most of them
+heartbeats. So with its first polls the ground asks each vehicle for its HEARTBEAT at a whole
+number of guidance periods (``GroundParams.vehicle_heartbeat_interval_s``, the budget's
+``downlink`` HEARTBEAT rate; ``gcs/ground_handshake.py`` ``heartbeat_phase``), from the polls'
+anchoring on the guidance grid (below) until answered:
+ArduPilot counts a deferred message's interval from the command's receipt and keeps that
+clock (``GCS_MAVLINK::set_ap_message_interval``), so each heartbeat then follows the vehicle's
+report in its own slot. The station's own heartbeat goes out only with a poll's burst.
+
 The grid. Until the first guidance update the polls run on a grid from the endpoint's start
 (the station needs every vehicle's position before it can guide any); from the first update on,
 on the updates' grid (:meth:`ReportPolls.anchor`). A poll whose report does not come is not

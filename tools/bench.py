@@ -53,8 +53,10 @@ shows the largest fleet one core would carry at 1 Hz at that cost.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -348,7 +350,8 @@ def main() -> int:
         help=f"values of each campaign and station benchmark, interleaved with the baseline's (default {ROUNDS})",
     )
     args = runner.parse_args()
-    out = tempfile.mkdtemp(prefix="bench-gcs-")
+    out = tempfile.mkdtemp(prefix="bench-gcs-")  # each pyperf worker process makes its own
+    atexit.register(shutil.rmtree, out, ignore_errors=True)
     baseline_tree = Path(args.baseline).resolve() if args.baseline else None
     results: dict = {}
     baseline: dict = {}

@@ -2,16 +2,21 @@
 
 ``bench_summary`` is the lockstep schema's summary, from the truth when every vehicle is
 emulated (``truth_rows``, fed as the run goes by ``attach_views``); ``bench_facts`` adds the
-bench's own figures; ``final_note`` shows the result, with an ``ATTACKED`` line when foreign
+bench's own figures (with the radio's, the air log's summary: which packets collided);
+``copy_air_log`` puts link-emu's air log in the run folder; ``final_note`` shows the result, with an ``ATTACKED`` line when foreign
 traffic was refused.
 """
 
 from __future__ import annotations
 
+import csv
+import shutil
+
 from hil.bench.truth_monitor import SeparationMonitor
 from hil.exit_codes import ExitCode
 from hil.fault_report import fault_lines, fault_report
 from hil.summary import formation_line
+from link.radio.air_log import summarise as summarise_air_log
 
 
 def attach_views(session, st, monitor: SeparationMonitor, all_truth: bool) -> None:
@@ -62,6 +67,9 @@ def bench_facts(session, summary: dict, record, monitor: SeparationMonitor, code
         ch = radio.get("channel", {})
         if "busy_s" in ch and record.station_run_s > 0:
             ch["utilisation_over_run"] = ch["busy_s"] / (record.station_run_s)
+        if session.air_log is not None and session.air_log.exists():
+            with open(session.air_log, newline="") as fh:  # which packets collided, with what
+                radio["air"] = summarise_air_log(csv.DictReader(fh))
     if session.firmware_summary is not None:
         summary["link"]["vehicles"] = {
             n: {k: v for k, v in c.items() if k != "sysid"}
@@ -80,6 +88,13 @@ def bench_facts(session, summary: dict, record, monitor: SeparationMonitor, code
         }
     if cfg.faults:
         summary["faults"] = fault_report(cfg, summary)
+
+
+def copy_air_log(session) -> None:
+    """link-emu's air log into the run folder as ``air.csv`` (radio fleets)."""
+    if session.air_log is not None and session.air_log.exists():
+        session.out_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(session.air_log, session.out_dir / "air.csv")
 
 
 def final_note(session, summary: dict, code: int) -> None:

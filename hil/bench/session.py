@@ -43,7 +43,7 @@ from hil.bench.children import ChildError, Children
 from hil.bench.plan import plan as make_plan
 from hil.bench.plan import station_url
 from hil.bench.reports import collect, drain_radio_stats, read_truth
-from hil.bench.results import attach_views, bench_facts, bench_summary, final_note
+from hil.bench.results import attach_views, bench_facts, bench_summary, copy_air_log, final_note
 from hil.bench.screen import BenchScreen
 from hil.bench.spawn import BenchError, ports_with, radio_peers, start_radio, start_vehicles
 from hil.bench.truth_monitor import TIME_SLACK_S, SeparationMonitor, owned_by
@@ -143,6 +143,7 @@ class BenchSession:
         self.radio_foreign: dict[str, int] = {}  # link-emu's foreign datagrams per port, so far
         self.dead_child: str | None = None
         self.radio_child = None  # link-emu, for radio fleets
+        self.air_log: Path | None = None  # link-emu's --air-log, in the bench's scratch folder
         self.views = (None, None)  # hil.summary.StationView of the station and of the truth
         self.web = web  # --web [HOST:]PORT: the live view (hil/web_view.py), or None
         self.rt_priority = rt_priority  # --rt-priority N: the station's loop under SCHED_FIFO
@@ -311,6 +312,7 @@ class BenchSession:
             summary["checks"] += flight_failures(cfg, summary, unheard)
             write_summary(summary, self.out_dir)
             self._write_sitl_truth()
+            copy_air_log(self)
             checks_ok = all(c["pass"] for c in summary["checks"])
             if self.dead_child:
                 code = ExitCode.CHILD_DIED

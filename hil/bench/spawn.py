@@ -39,6 +39,8 @@ def start_radio(session, kids: Children, tmp: Path) -> dict[str, str]:
         "--seed",
         str(session.config.seed),
     ]
+    session.air_log = tmp / "air.csv"  # copied into the run folder at the end (results.py)
+    argv += ["--air-log", str(session.air_log)]
     if session.transport == "pty":
         (tmp / "radio").mkdir()
         argv += ["--link-dir", str(tmp / "radio")]

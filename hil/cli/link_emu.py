@@ -63,6 +63,7 @@ from hil.fleet import load_fleet
 from hil.preflight_check import run_preflight
 from link import budget as bud
 from link.ideal import IdealLink
+from link.radio.air_log import AirLog
 from link.radio.network import RadioNetwork
 from link.radio.params import PRESETS, RadioParams, params_from_mapping
 from link.relay import Relay, print_endpoints
@@ -224,6 +225,12 @@ def _run_arguments(p: CliParser) -> None:
         help="also print stats every SECONDS of wall time (final stats are always printed)",
     )
     out.add_argument("--duration", type=DURATION, metavar="S", help=DURATION_HELP)
+    out.add_argument(
+        "--air-log",
+        metavar="FILE",
+        help="write one CSV line per packet on air (sender, times, bytes, collided, its MAVLink"
+        " messages; link/radio/air_log.py)",
+    )
     model.add_argument(
         "--start-on-stdin",
         action="store_true",
@@ -455,6 +462,14 @@ def run(args) -> int:
         else:
             urls[name] = f"pty:?link={args.link_dir.rstrip('/')}/{name}" if args.link_dir else "pty:"
 
+    air_file = None
+    if args.air_log:
+        if args.ideal:
+            raise fail(prog, "argument --air-log: --ideal has no air to log")
+        try:
+            air_file = open(args.air_log, "w", newline="")  # noqa: SIM115 (closed with the relay)
+        except OSError as exc:
+            raise fail(prog, f"argument --air-log: {exc.strerror}: {args.air_log}") from None
     transports: dict = {}
     try:
         for name in all_names:
@@ -462,6 +477,8 @@ def run(args) -> int:
     except TransportError as exc:
         for t in transports.values():
             t.close()
+        if air_file is not None:
+            air_file.close()
         raise fail(prog, f"endpoint {name}: {exc}") from None
 
     hub = None if (args.mesh or topology == "mesh") else args.gcs_name
@@ -469,6 +486,8 @@ def run(args) -> int:
         model = IdealLink(all_names, hub=hub)
     else:
         model = RadioNetwork(all_names, radio, rng=np.random.default_rng(args.seed), hub=hub, outages=outages)
+    if air_file is not None:
+        model.channel.on_finish = AirLog(model.names, air_file)
     relay = Relay(
         transports,
         model,
@@ -516,6 +535,8 @@ def run(args) -> int:
         model.poll(relay.model_now_s())
         emit(dict(model.stats(), relay=relay.stats()), final=True)
         relay.close()
+        if air_file is not None:
+            air_file.close()
     return 0
 
 

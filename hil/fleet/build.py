@@ -317,6 +317,22 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int, guidance_where: st
         position_rate = budget.rate(budget.downlink.get("GLOBAL_POSITION_INT", GUIDANCE))  # the default
     else:
         position_rate = None
+    vehicle_hb = budget.rate(budget.downlink.get("HEARTBEAT", 1.0))
+    ground_hb = budget.rate(budget.ground.get("HEARTBEAT", 1.0))
+    if reports == "polled":  # the heartbeats go in the slots (gcs/report_polls.py)
+        for side, table, hz in (
+            ("downlink", budget.downlink, vehicle_hb),
+            ("ground", budget.ground, ground_hb),
+        ):
+            periods = guidance_rate_hz / hz
+            if abs(periods - round(periods)) > 1e-6 or round(periods) < 1:
+                raise Fail(
+                    (*where, side, "HEARTBEAT"),
+                    f'with reports = "polled" the heartbeat goes in the slots of the guidance '
+                    f"period, so its period must be a whole number of guidance periods "
+                    f'({1 / guidance_rate_hz:g} s): "guidance", or the guidance rate divided by a '
+                    f"whole number; got {table.get('HEARTBEAT', 1.0)!r} ({hz:g} Hz)",
+                )
     return LinkSettings(
         mode=mode,
         mavlink_version=int(budget.mavlink_version),
@@ -324,8 +340,8 @@ def _link(doc_link, guidance_rate_hz: float, n_vehicles: int, guidance_where: st
         topology=topology,
         reports=reports,
         position_rate_hz=position_rate,
-        vehicle_heartbeat_rate_hz=budget.rate(budget.downlink.get("HEARTBEAT", 1.0)),
-        ground_heartbeat_rate_hz=budget.rate(budget.ground.get("HEARTBEAT", 1.0)),
+        vehicle_heartbeat_rate_hz=vehicle_hb,
+        ground_heartbeat_rate_hz=ground_hb,
         budget=budget,
     )
 

@@ -27,10 +27,14 @@ Rules (parameters in ``params.py``):
 * Addressing: with a ``hub`` (the ground radio, MU-2 destination IDs, assumed) vehicle radios
   deliver only the hub's packets and the hub delivers everyone's; without one every radio
   delivers everything it hears. Unaddressed packets still occupy the channel and collide.
+
+Each transmission's end is told to ``on_finish`` (tx, collided), when set: link-emu's air log
+(``air_log.py``) writes one line per packet on air from it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,6 +88,8 @@ class Channel:
         self._busy_until = -np.inf
         self.transmissions = 0
         self.collided = 0  # transmissions overlapped by another on the same channel index
+        # called with (tx, collided) as each transmission ends: link-emu's air log
+        self.on_finish: Callable[[Transmission, bool], None] | None = None
 
     # -- geometry ------------------------------------------------------------------------
     def set_position(self, index: int, pos_m) -> None:
@@ -144,8 +150,12 @@ class Channel:
         overlapping = [
             q for q in self._recent if q is not tx and q.start_s < tx.end_s and q.deaf_end_s > tx.start_s
         ]
-        if any(q.channel == tx.channel and q.src != tx.src and q.end_s > tx.start_s for q in overlapping):
-            self.collided += 1
+        collided = any(
+            q.channel == tx.channel and q.src != tx.src and q.end_s > tx.start_s for q in overlapping
+        )
+        self.collided += collided
+        if self.on_finish is not None:
+            self.on_finish(tx, collided)
         fates = []
         for dst in range(self.n):
             if dst == tx.src or self.params[dst].channel != tx.channel or not self.addressed(tx.src, dst):

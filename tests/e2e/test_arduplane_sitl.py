@@ -5,6 +5,7 @@ repository, so without it the test skips and says why."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -141,8 +142,20 @@ def test_the_sitl_path_through_the_radio_with_a_stand_in_binary(tmp_path):
         conn.close()  # else its file is closed by the collector, in whichever test runs then
     assert not [k for k in types if k[0] == "SERVO_OUTPUT_RAW"]
     assert types[("COMMAND_INT", 43002)] >= 3 and types[("COMMAND_LONG", 512)] >= 24
+    # each plane asked once for its heartbeat every 2 s, in its slot (a retry only if unanswered)
+    assert 3 <= types[("COMMAND_LONG", 511)] <= 6
     rows = (out / "sitl_truth.csv").read_text().splitlines()
     assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3"}  # the truth from SERIAL1
+    # the air log: one heartbeat a 2 s period from each plane once asked (1 Hz before), and the
+    # station's with a poll
+    with (out / "air.csv").open(newline="") as fh:
+        air = list(csv.DictReader(fh))
+    end = max(float(r["start_s"]) for r in air)
+    late = [r for r in air if float(r["start_s"]) > end - 12.0]
+    for name in ("A", "B", "C", "gcs"):
+        beats = sum(r["frames"].split("+").count("HEARTBEAT") for r in late if r["radio"] == name)
+        assert 5 <= beats <= 7, (name, beats)
+    assert summary["link"]["radio"]["air"]["transmissions"] == len(air)
 
 
 @pytest.mark.skipif(

@@ -413,6 +413,8 @@ def test_help_explains_every_option():
         (["--param", "carrier_sense_s=nan"], "RadioParams.carrier_sense_s must be a finite number"),
         (["run", "--port-base", "70000"], "argument --port-base: must be an integer within 0..65535"),
         (["--bogus"], "link-emu: error: unrecognized arguments: --bogus"),
+        (["--ideal", "--air-log", "/tmp/x.csv"], "argument --air-log: --ideal has no air to log"),
+        (["--air-log", "/nonexistent/dir/air.csv"], "argument --air-log: No such file or directory"),
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(args, words):

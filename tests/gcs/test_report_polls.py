@@ -53,10 +53,10 @@ def test_the_ground_endpoint_sends_request_message_in_each_slot():
     ground = GroundEndpoint([("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True))
     ground.setpoint_period_s = 1.0
     ground.polls = ReportPolls([1, 2], 1.0, 0.0)
-    assert math.isclose(ground.next_event_s(), 0.0)  # the first heartbeat
-    ground.poll(0.0)
-    assert math.isclose(ground.next_event_s(), 1.0 / 3.0)
+    assert math.isclose(ground.next_event_s(), 1.0 / 3.0)  # the first poll: nothing before it
+    assert ground.poll(0.0) == {}  # not even the heartbeat: it waits for a poll's burst
     out = ground.poll(1.0 / 3.0)
+    assert [m.get_type() for m in _parse(out[0])] == ["HEARTBEAT"]  # with vehicle 1's poll
     (msg,) = [m for m in _parse(out[1]) if m.get_type() == "COMMAND_LONG"]
     assert msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
     assert msg.param1 == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
@@ -96,3 +96,55 @@ def test_the_ground_endpoint_sends_each_vehicles_setpoint_with_its_poll():
     assert 2 not in out
     out = ground.poll(2.0 / 3.0)
     assert [m.get_type() for m in _parse(out[2])] == ["SET_ATTITUDE_TARGET", "COMMAND_LONG"]
+
+
+def _heartbeat_phases(out: dict) -> list:
+    return [
+        (m.target_system, m.param1, m.param2)
+        for b in out.values()
+        for m in _parse(b)
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    ]
+
+
+def test_the_station_heartbeat_goes_only_with_a_poll_at_its_rate():
+    """Polled reports: the station's HEARTBEAT never keys the ground radio up between the slots;
+    at 0.5 Hz with polls at 1/3 and 2/3 of a 2 s period it rides one poll's burst a period."""
+    ground = GroundEndpoint(
+        [("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True, heartbeat_rate_hz=0.5)
+    )
+    ground.setpoint_period_s = 2.0
+    ground.polls = ReportPolls([1, 2], 2.0, 0.0)
+    beats = []
+    while (t := ground.next_event_s()) < 20.0:
+        out = ground.poll(t)
+        polled = [s for s in (1, 2) if any(m.get_type() == "COMMAND_LONG" for m in _parse(out.get(s, b"")))]
+        if any(m.get_type() == "HEARTBEAT" for m in _parse(out.get(0, b""))):
+            assert polled, f"a heartbeat at {t:.3f} s without a poll"
+            beats.append(round(t, 6))
+    assert len(beats) == 10 and all(math.isclose(b % 2.0, 2.0 / 3.0, abs_tol=1e-5) for b in beats)  # A's slot
+
+
+def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
+    """From the polls' anchoring on the guidance grid, SET_MESSAGE_INTERVAL(HEARTBEAT, 2 s) goes
+    with each vehicle's poll, until that vehicle's COMMAND_ACK; never before the anchoring (the
+    grid moves then, and the phase with it)."""
+    ground = GroundEndpoint(
+        [("A", 1), ("B", 2)],
+        (35.0, 139.0, 0.0),
+        GroundParams(poll_reports=True, vehicle_heartbeat_interval_s=2.0),
+    )
+    for v in ground.vehicles:
+        v.heard_s = 0.0
+    ground.setpoint_period_s = 2.0
+    ground.polls = ReportPolls([1, 2], 2.0, 0.0)
+    assert _heartbeat_phases(ground.poll(2.0 / 3.0)) == []  # the start's grid: not yet
+    ground.polls.anchor(1.0)
+    out = ground.poll(1.0 + 2.0 / 3.0)
+    assert _heartbeat_phases(out) == [(1, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), 2e6)]
+    assert _heartbeat_phases(ground.poll(1.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
+    ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0)
+    ack.target_system = 255
+    ground.handshake.on_command_ack(ground.by_sysid[1], ack, 2.5)  # A answered, B did not
+    assert _heartbeat_phases(ground.poll(3.0 + 2.0 / 3.0)) == []
+    assert _heartbeat_phases(ground.poll(3.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]

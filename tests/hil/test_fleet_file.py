@@ -686,3 +686,22 @@ def test_tcp_urls_are_checked_like_udp(paper):
     data["vehicle"][0].update(gcs_url="tcp:127.0.0.1")
     with pytest.raises(FleetError, match=r"gcs_url: expected HOST:PORT"):
         parse_fleet(data, "f.toml")
+
+
+@pytest.mark.parametrize(
+    ("side", "rate", "words"),
+    [
+        ("downlink", 1.0, "[link] downlink.HEARTBEAT"),  # 1 s against a 2 s guidance period
+        ("ground", 0.3, "[link] ground.HEARTBEAT"),
+    ],
+)
+def test_polled_heartbeats_must_keep_to_whole_guidance_periods(repo_root, tmp_path, side, rate, words):
+    """Under reports = "polled" the heartbeats go in the slots (gcs/report_polls.py): a period
+    that is not a whole number of guidance periods would drift through every slot."""
+    doc = tomllib.loads((repo_root / "examples" / "arduplane-sitl-radio.toml").read_text())
+    doc["link"][side]["HEARTBEAT"] = rate
+    with pytest.raises(FleetError) as info:
+        parse_fleet(doc, source=str(tmp_path / "f.toml"))
+    assert words in str(info.value) and "whole number of guidance periods (2 s)" in str(info.value)
+    doc["link"][side]["HEARTBEAT"] = 0.25  # every other period: fine
+    assert parse_fleet(doc, source=str(tmp_path / "f.toml")).link.reports == "polled"

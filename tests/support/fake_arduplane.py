@@ -17,7 +17,8 @@ climb is 20 m/s, so a bring-up takes seconds. It is no model of ArduPlane's dyna
 On the radio (SERIAL0 as a UDP client), as ArduPlane 4.7 does: HEARTBEAT at 1 Hz, and
 SERVO_OUTPUT_RAW at 4 Hz (its default RC_CHAN stream) until PARAM_SET MAV1_RC_CHAN 0 (echoed
 with PARAM_VALUE; the 4.6 name SR0_RC_CHAN is ignored, as 4.7 ignores it); REQUEST_MESSAGE
-answered with the message and a COMMAND_ACK on the channel it came on; COMMAND_INT
+answered with the message and a COMMAND_ACK on the channel it came on; SET_MESSAGE_INTERVAL
+applied to that channel, its interval counted from receipt (-1 off, 0 default); COMMAND_INT
 GUIDED_CHANGE_HEADING (course over ground) held by a bank of 50 deg per rad of course error.
 """
 
@@ -169,9 +170,13 @@ def main() -> int:
                     )
             elif kind == "COMMAND_LONG" and m.target_system == sysid:
                 c = m.command
-                if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                    intervals[int(m.param1)] = m.param2 / 1e6
-                    ack(c)
+                if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:  # on the channel it came on, as ArduPilot
+                    table, sent = (radio_intervals, radio_sent) if on_radio else (intervals, last_sent)
+                    table[int(m.param1)] = (
+                        0.0 if m.param2 == -1 else (1.0 if m.param2 == 0 else m.param2 / 1e6)
+                    )
+                    sent[int(m.param1)] = t  # the interval is counted from the command's receipt
+                    ack(c, on_radio=on_radio)
                 elif c == mavlink.MAV_CMD_DO_SET_MODE:
                     mode = int(m.param2)
                     ack(c)
@@ -246,7 +251,9 @@ def main() -> int:
         if radio is not None:
             for mid, period in radio_intervals.items():
                 if period > 0 and t - radio_sent.get(mid, -1e9) >= period:
-                    radio_sent[mid] = t
+                    # ArduPilot's regular clock: the next is due a period after the last was due
+                    due_s = radio_sent.get(mid, -1e9) + period
+                    radio_sent[mid] = due_s if t - due_s < period else t
                     if mid == 0:
                         send(heartbeat, True)
                     else:
