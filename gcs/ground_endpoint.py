@@ -246,12 +246,30 @@ class GroundEndpoint:
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
         if ground.params.poll_reports:
             sysids = [v.sysid for v in config.vehicles]
-            ground.polls = ReportPolls(sysids, ground.setpoint_period_s, float(now_s))
+            ground.poll_reports_with(ReportPolls(sysids, ground.setpoint_period_s, float(now_s)))
         if config.guidance_where == "onboard":
             centre = FormationGuidance(config).centre_at
             safety = safety_distance(config.facts).safety_m  # span + 95 % relative error
             ground.command_formation(formation_changes(config.phases, centre), safety)
         return ground
+
+    def poll_reports_with(self, polls: ReportPolls) -> None:
+        """Polled reports (``gcs/report_polls.py``): ``polls`` decides when each vehicle is asked,
+        and hears each report and heartbeat (a heartbeat out of phase is asked for again)."""
+        self.polls = polls
+        on_heartbeat, on_position = self.intake.on_heartbeat, self.intake.on_global_position
+
+        def heartbeat(v, msg, now_s: float) -> None:
+            on_heartbeat(v, msg, now_s)
+            if polls.heartbeat_heard(v.sysid, now_s) and v.stream.result is not None:
+                v.stream.result = None  # heartbeat_phase sends it again, with the next poll
+
+        def position(v, msg, now_s: float) -> None:
+            on_position(v, msg, now_s)
+            polls.report_heard(v.sysid, now_s)
+
+        self._handlers[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = heartbeat
+        self._handlers[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = position
 
     def command_formation(self, changes, safety_m: float) -> None:
         """Onboard guidance: send ``changes`` (``link.wire.FormationChange``, schedule order)
@@ -486,4 +504,5 @@ class GroundEndpoint:
         if self.polls is not None:
             names = {v.sysid: v.name for v in self.vehicles}
             out["report_polls"] = {names[s]: n for s, n in self.polls.sent.items()}
+            out["heartbeats_rephased"] = {names[s]: n for s, n in self.polls.rephased.items()}
         return out

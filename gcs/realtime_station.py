@@ -233,6 +233,10 @@ class RealtimeStation:
             else None,
             poll_reports=s.reports == "polled",
             vehicle_heartbeat_interval_s=1.0 / s.vehicle_heartbeat_rate_hz if s.reports == "polled" else None,
+            # polled: each report is answered on receipt, as a probe's ATTITUDE is, so the clock
+            # offset comes from the reports; probes sent outside the slots were answered by every
+            # plane at once (collisions through the MU-2 model, ArduPlane SITL)
+            **({"clock_probes": 0} if s.reports == "polled" else {}),
             clock_offset_s=params.clock_offset_s,
             slotted=params.slotted,
         )

@@ -32,6 +32,13 @@ ArduPilot counts a deferred message's interval from the command's receipt and ke
 clock (``GCS_MAVLINK::set_ap_message_interval``), so each heartbeat then follows the vehicle's
 report in its own slot. The station's own heartbeat goes out only with a poll's burst.
 
+That phase is the receipt's, and the receipt may not be in the slot: with three ArduPlane SITL
+planes the ground's first polls queued behind the start's traffic and went out in one packet,
+and all three heartbeats then came at one phase (colliding every few periods). So the ground
+checks each heartbeat against the vehicle's latest polled report (:meth:`ReportPolls.
+heartbeat_heard`): one more than ``PHASE_TOLERANCE`` of a slot away from it is out of phase,
+and the ground asks again with the next poll (``rephased`` counts these).
+
 The grid. Until the first guidance update the polls run on a grid from the endpoint's start
 (the station needs every vehicle's position before it can guide any); from the first update on,
 on the updates' grid (:meth:`ReportPolls.anchor`). A poll whose report does not come is not
@@ -44,6 +51,10 @@ import math
 
 from link import wire
 from link.wire import mavlink
+
+PHASE_TOLERANCE = (
+    0.5  # assumed: of a slot, period / (n + 1): a heartbeat this far from its report is out of phase
+)
 
 
 class ReportPolls:
@@ -61,6 +72,9 @@ class ReportPolls:
         self.sent = dict.fromkeys(self.sysids, 0)
         self._next = [self.origin_s + o for o in self.offsets_s]
         self.held: dict[int, bytes] = {}  # sysid -> guidance frames to send with its next poll
+        self.report_rx_s: dict[int, float] = {}  # sysid -> when its latest report came
+        self.rephased = dict.fromkeys(self.sysids, 0)  # heartbeats found out of phase
+        self.tolerance_s = PHASE_TOLERANCE * self.period_s / (n + 1)
 
     def hold(self, frames: dict[int, bytes]) -> None:
         """The guidance frames of an update ({sysid: bytes}), each sent with its vehicle's next
@@ -92,6 +106,22 @@ class ReportPolls:
                 periods = math.floor((now_s - t) / self.period_s) + 1
                 self._next[k] = t + periods * self.period_s
         return out
+
+    def report_heard(self, sysid: int, now_s: float) -> None:
+        """Vehicle ``sysid``'s GLOBAL_POSITION_INT came at ``now_s`` (its answer to a poll)."""
+        self.report_rx_s[sysid] = float(now_s)
+
+    def heartbeat_heard(self, sysid: int, now_s: float) -> bool:
+        """Vehicle ``sysid``'s HEARTBEAT came at ``now_s``: is it out of phase with its report
+        (more than ``tolerance_s`` from it, modulo the period)? Counted in ``rephased``."""
+        last = self.report_rx_s.get(sysid)
+        if last is None or not self.anchored:
+            return False
+        d = (float(now_s) - last + 0.5 * self.period_s) % self.period_s - 0.5 * self.period_s
+        if abs(d) <= self.tolerance_s:
+            return False
+        self.rephased[sysid] = self.rephased.get(sysid, 0) + 1
+        return True
 
     @staticmethod
     def request(mav, sysid: int):

@@ -351,7 +351,6 @@ class BenchSession:
         from gcs.realtime_station import Port
         from hil.bench import sitl
         from hil.compose import station_config
-        from link.transports import TransportError, open_transport
 
         cfg = self.config
         binary = sitl.sitl_binary(self.sitl_path)
@@ -361,14 +360,7 @@ class BenchSession:
         if self.plan.radio:  # SERIAL0 to the vehicle's link-emu endpoint (udp:HOST:PORT)
             radio_urls = {n: "udpclient:" + radio_eps[n].removeprefix("udp:") for n in names}
         vehicles = sitl.start_sitl(kids, binary, cfg, names, tmp, takeoff_alt, radio_urls)
-        transports = {}
-        try:
-            for v in vehicles:
-                transports[v.name] = open_transport(v.url)
-        except TransportError as exc:
-            for t in transports.values():
-                t.close()
-            raise BenchError(f"SITL: {exc}") from None
+        transports = {v.name: v.link for v in vehicles}  # each SITL connects to its own
         self.sitl_truth_rows: list[tuple] = []
         ports = [
             Port(v.url, sitl.SimStateTap(transports[v.name], self._sim_state), [v.name], [v.sysid])
@@ -474,8 +466,8 @@ class BenchSession:
                 "view-separation",
                 a.time_s,
                 f"[{a.time_s:7.2f} s] ALARM {a.pair[0]}-{a.pair[1]} {a.separation_m:.2f} m apart in the "
-                f"station's view, within its error bound {a.bound_m:.2f} m of the safety distance "
-                f"{self.safety_m:.2f} m",
+                f"station's view at {a.at_s:.2f} s, within its error bound {a.bound_m:.2f} m of the "
+                f"safety distance {self.safety_m:.2f} m",
             )
 
     def view(self, monitor: SeparationMonitor) -> dict:

@@ -5,9 +5,17 @@ its process group is ended however the run ends), with
 
 - its own scratch directory (the process's working directory: eeprom.bin, logs/, the
   parameter file below), inside the bench's temporary directory;
-- its own instance number ``-I N``, hence its own ports: SERIAL0 on TCP ``5760 + 10 N`` (the
-  station's link, ``tcp:127.0.0.1:PORT``), and the simulator's ``5501 + 10 N`` and up; the first
-  ``N`` whose ports are all free is taken;
+- its own instance number ``-I N`` (the first ``N`` whose SITL ports, ``5760 + 10 N`` and
+  ``5501 + 10 N`` and up, are free);
+- its link to the bench, a TCP client: the bench listens on an ephemeral loopback port
+  (``tcpin:127.0.0.1:0``) and gives it as ``--serial0 tcpclient:127.0.0.1:PORT`` (the station's
+  link; through the radio, SERIAL1, below), and it serves only a connection from the SITL process
+  it started (``hil.bench.truth_monitor.owned_by``; another process's is closed and counted as
+  refused). Every other serial port is ``none``. SITL's own ``tcp:`` listeners (its defaults:
+  SERIAL0, 1 and 2 on TCP ``5760``, ``5762``, ``5763 + 10 N``) bind every interface
+  (``AP_HAL_SITL/UARTDriver.cpp`` binds INADDR_ANY), which would let any host on the network
+  command the plane. What the bench cannot close: SITL's RC input, UDP ``5501 + 10 N``, also on
+  every interface (``SITL_State.cpp``), with no option to bind it to loopback;
 - its own sysid: ``SYSID_THISMAV`` (4.6; ``MAV_SYSID`` from 4.7: both are written) in a parameter file laid over the plane model's defaults
   (``--defaults @ROMFS/models/plane.parm,FILE``), with ``TKOFF_ALT`` for the bring-up;
 - its own home (``--home LAT,LON,ALT,HDG``): the fleet origin moved by the vehicle's
@@ -17,7 +25,7 @@ Through the radio model (``[link] mode = "radio"``): SERIAL0 is the vehicle's te
 ``--serial0 udpclient:HOST:PORT`` to its ``link-emu`` endpoint, with every SR0_* stream rate 0
 (``MAV1_*`` from 4.7) and TERRAIN_ENABLE 0 (else ArduPlane sends some 30 message types and its terrain requests over
 the 4800 bps channel: what goes on air is the station's polls' answers, heartbeats and command
-answers). SERIAL1 (TCP ``5762 + 10 N``, MAVLink 2) is the bench's side channel, off the air: the
+answers). SERIAL1 (the bench's TCP link above, MAVLink 2) is the side channel, off the air: the
 bring-up runs over it (a bench convenience: a real plane's bring-up goes over its radio), and
 SIM_STATE, the truth, comes over it while the formation flies.
 
@@ -39,7 +47,6 @@ from hil.bench.spawn import BenchError
 
 SITL_ENV = "ARDUPLANE_SITL"
 SERIAL0_BASE_PORT = 5760  # SITL's SERIAL0 (tcp:0): 5760 + 10 x instance
-SERIAL1_OFFSET = 2  # SITL's SERIAL1 (tcp:2): 5762 + 10 x instance
 # the SR0_* stream groups of ArduPlane (GCS_MAVLINK_Parameters): 0 on a radio's SERIAL0
 SR0_STREAMS = (
     "RAW_SENS",
@@ -53,6 +60,8 @@ SR0_STREAMS = (
     "PARAMS",
     "ADSB",
 )
+SERIAL_NO_FORWARD_OLD = 1 << 10  # SERIALn_OPTIONS "don't forward MAVLink" (4.6; 4.7 converts it)
+MAV_NO_FORWARD = 1 << 1  # MAVn_OPTIONS NO_FORWARD (4.7): a private channel
 SIM_BASE_PORT = 5501  # the simulator's own ports: 5501 + 10 x instance and up
 INSTANCE_MAX = 60
 DEFAULTS_ROMFS = "@ROMFS/models/plane.parm"  # the default plane model's parameters, in the binary
@@ -67,18 +76,21 @@ class SitlVehicle:
     home_lla: tuple[float, float, float]
     heading_deg: float
     scratch: Path
+    link: object  # the bench's tcpin transport the SITL connects to (the station's, or the side channel)
     radio_url: str | None = None  # SERIAL0 to link-emu (udpclient:HOST:PORT); None: SERIAL0 is the link
 
     @property
-    def port(self) -> int:
-        """The station's (or, through the radio, the bench's side channel's) TCP port."""
-        offset = 0 if self.radio_url is None else SERIAL1_OFFSET
-        return SERIAL0_BASE_PORT + 10 * self.instance + offset
+    def url(self) -> str:
+        """Where the SITL connects: the bench's listening loopback socket."""
+        return self.link.endpoint
 
     @property
-    def url(self) -> str:
-        # the SITL waits for this connection before it boots; it listens within a second
-        return f"tcp:127.0.0.1:{self.port}?timeout=30"
+    def serial_args(self) -> list[str]:
+        """SITL's --serialN: the bench's link (and the radio), every other port none."""
+        back = "tcpclient:" + self.link.endpoint.removeprefix("tcp:")
+        if self.radio_url is None:
+            return ["--serial0", back, "--serial1", "none", "--serial2", "none"]
+        return ["--serial0", self.radio_url, "--serial1", back, "--serial2", "none"]
 
 
 def sitl_binary(path: str | None) -> Path:
@@ -137,6 +149,11 @@ def param_file_text(sysid: int, takeoff_alt_m: float, radio: bool = False) -> st
         lines += [f"SR0_{s} 0" for s in SR0_STREAMS]  # ArduPlane 4.6 and older
         lines += [f"MAV1_{s} 0" for s in SR0_STREAMS]  # their names from 4.7 (MAVn: SERIAL channel n - 1)
         lines += ["TERRAIN_ENABLE 0", "SERIAL1_PROTOCOL 2"]
+        # SERIAL0 private (no forwarding): no TIMESYNC every 10 s and no broadcast PARAM_VALUE
+        # on the radio (GCS_MAVLINK::update_send, GCS::send_to_active_channels skip private
+        # channels; flown: 16 and 12 of 38 collisions in 240 s). 4.6's SERIAL0_OPTIONS bit 10,
+        # which 4.7 moves into MAV1_OPTIONS (NO_FORWARD, bit 1) at first boot
+        lines += [f"SERIAL0_OPTIONS {SERIAL_NO_FORWARD_OLD}", f"MAV1_OPTIONS {MAV_NO_FORWARD}"]
     return "\n".join([*lines, ""])
 
 
@@ -160,7 +177,7 @@ def sitl_argv(binary: Path, v: SitlVehicle, param_file: Path) -> list[str]:
         f"{lat:.8f},{lon:.8f},{alt:.2f},{v.heading_deg % 360.0:.1f}",
         "--defaults",
         f"{DEFAULTS_ROMFS},{param_file}",
-        *(["--serial0", v.radio_url] if v.radio_url is not None else []),
+        *v.serial_args,
     ]
 
 
@@ -176,20 +193,30 @@ def start_sitl(
     """Start one SITL process per named vehicle (module docstring); returns them in order.
 
     ``radio_urls``: each vehicle's SERIAL0 to its link-emu endpoint (``udpclient:HOST:PORT``)."""
+    from hil.bench.truth_monitor import owned_by
+    from link.transports import TransportError, open_transport
+
     specs = [v for v in fleet.vehicles if v.name in names]
     instances = free_instances(len(specs))
-    out = []
-    for spec, inst in zip(specs, instances):
-        scratch = tmp / f"sitl-{spec.name}"
-        scratch.mkdir()
-        pf = scratch / "bench.parm"
-        radio_url = None if radio_urls is None else radio_urls[spec.name]
-        pf.write_text(param_file_text(spec.sysid, takeoff_alt_m, radio=radio_url is not None))
-        v = SitlVehicle(
-            spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch, radio_url
-        )
-        kids.start(f"sitl-{spec.name}", sitl_argv(binary, v, pf), cwd=str(scratch))
-        out.append(v)
+    out: list[SitlVehicle] = []
+    try:
+        for spec, inst in zip(specs, instances):
+            scratch = tmp / f"sitl-{spec.name}"
+            scratch.mkdir()
+            pf = scratch / "bench.parm"
+            radio_url = None if radio_urls is None else radio_urls[spec.name]
+            pf.write_text(param_file_text(spec.sysid, takeoff_alt_m, radio=radio_url is not None))
+            link = open_transport("tcpin:127.0.0.1:0")
+            v = SitlVehicle(
+                spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch, link, radio_url
+            )
+            out.append(v)
+            child = kids.start(f"sitl-{spec.name}", sitl_argv(binary, v, pf), cwd=str(scratch))
+            link.vouch = lambda addr, pid=child.proc.pid: owned_by(pid, addr, "tcp")
+    except (TransportError, OSError) as exc:
+        for v in out:
+            v.link.close()
+        raise BenchError(f"SITL: {exc}") from None
     return out
 
 

@@ -289,15 +289,15 @@ def _hermite(t0, x0, t1, x1, t) -> np.ndarray:
     return h00 * x0[:, :3] + h10 * h * x0[:, 3:] + h01 * x1[:, :3] + h11 * h * x1[:, 3:]
 
 
-def owned_by(pid: int, source) -> bool:
-    """Is ``source`` (host, port) a UDP socket of process ``pid``? Linux ``/proc``: the socket's
-    inode from ``/proc/net/udp`` (IPv4) or ``udp6``, then ``pid``'s descriptors. False when the
-    answer cannot be had."""
-    if not (isinstance(source, tuple) and len(source) >= 2):
+def owned_by(pid: int, source, proto: str = "udp") -> bool:
+    """Is ``source`` (host, port) a ``proto`` ("udp" or "tcp") socket of process ``pid``? Linux
+    ``/proc``: the socket's inode from ``/proc/net/udp`` (IPv4) or ``udp6`` (``tcp``, ``tcp6``),
+    then ``pid``'s descriptors. False when the answer cannot be had."""
+    if not (isinstance(source, tuple) and len(source) >= 2) or proto not in ("udp", "tcp"):
         return False
     port = int(source[1])
     inodes = set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
+    for table in (f"/proc/net/{proto}", f"/proc/net/{proto}6"):
         try:
             with open(table) as fh:
                 next(fh, None)

@@ -241,6 +241,10 @@ class TcpServerTransport(_TcpTransport):
     when that peer leaves, the next connection is accepted. Writes before a peer has connected
     are dropped and counted as ``not_connected``. ``endpoint`` is the listening address
     (``tcp:HOST:PORT``; attach with ``tcp:HOST:PORT``). No options.
+
+    ``vouch``, when set, is asked of every connection's peer address before it is served: one it
+    refuses is closed at once and counted as ``refused`` (the bench's SITL links take only the
+    SITL process they started: any other process on the host may connect to a loopback port).
     """
 
     scheme = "tcpin"
@@ -262,6 +266,7 @@ class TcpServerTransport(_TcpTransport):
         t.listener = listener
         t.endpoint = _format(listener.getsockname())
         t.peer: tuple | None = None
+        t.vouch = None  # (peer address) -> bool: whom to serve (class docstring)
         t._on_lost()
         return t
 
@@ -276,6 +281,10 @@ class TcpServerTransport(_TcpTransport):
             return b""
         except OSError:
             self.stats.read_errors += 1
+            return b""
+        if self.vouch is not None and not self.vouch(addr):
+            conn.close()
+            self.stats.count("refused")
             return b""
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)

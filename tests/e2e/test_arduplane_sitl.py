@@ -247,13 +247,17 @@ def _true_separations(rows: list[dict], names_by_sysid: dict[int, str], dt_s: fl
     reason="ArduPlane SITL binary not available: set ARDUPLANE_SITL to build/sitl/bin/arduplane "
     "of an ArduPilot SITL build (README, 'ArduPlane SITL'); ArduPilot is not part of this repository",
 )
-def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path):
-    """The fault: examples/arduplane-sitl.toml, shorter, with the pattern collapsed to a point
-    (rho_d = 0) and no repulsion (C_r = 0) or ring spacing (C_s = 0): every reference point goes
-    to the centre, so the planes (in separate simulators, they cannot touch) close within the
-    safety distance. The station's alarm from its own view must fire, and when: no later than
-    the true separation (SIM_STATE, sitl_truth.csv) falls below the safety distance, and not
-    before the truth is within the view's error bound of it."""
+@pytest.mark.parametrize(
+    ("example", "duration_s"), [("arduplane-sitl.toml", 60.0), ("arduplane-sitl-radio.toml", 90.0)]
+)
+def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path, example, duration_s):
+    """The fault: the example fleet (direct, and through the MU-2 model with polled reports),
+    shorter, with the pattern collapsed to a point (rho_d = 0) and no repulsion (C_r = 0) or ring
+    spacing (C_s = 0): every reference point goes to the centre, so the planes (in separate
+    simulators, they cannot touch) close within the safety distance. The station's alarm from
+    its own view must fire, and when: its view (of the pair's newer report) no later than the
+    true separation (SIM_STATE, sitl_truth.csv) falls below the safety distance, seen at most a
+    guidance period after that, and not before the truth is within the view's error bound of it."""
     import csv
     import tomllib
 
@@ -261,8 +265,9 @@ def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path)
 
     from tests.fleet_toml import dump_fleet
 
-    data = tomllib.loads((ROOT / "examples/arduplane-sitl.toml").read_text())
-    data["fleet"].update(name="arduplane-sitl-too-close", duration_s=60.0)
+    data = tomllib.loads((ROOT / "examples" / example).read_text())
+    data["fleet"].update(name="arduplane-sitl-too-close", duration_s=duration_s)
+    period = 1.0 / data["guidance"]["rate_hz"]
     # C_h 5: the references close the 160 m between the homes in about 30 s
     data["formation"].update(rho_d=0.0, C_r=0.0, C_s=0.0, C_h=5.0)
     data.pop("schedule")
@@ -299,16 +304,19 @@ def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path)
     view = summary["view_separation"]
     assert view["view_separation_alarms"] >= 1
     first = view["view_separation_alarms_at"][0]
-    t_alarm, bound = first["time_s"], first["bound_m"]
+    t_alarm, t_view, bound = first["time_s"], first["at_s"], first["bound_m"]
     assert tuple(first["pair"]) == first_pair, (first, crossings)
-    # when: no later than the truth crossed the safety distance (one report period of slack) ...
-    assert t_alarm <= crossings[first_pair] + 0.2, (t_alarm, crossings)
+    # when: the view no later than the truth crossed the safety distance (0.2 s of slack for the
+    # view's own report), seen within a guidance period of it ...
+    assert t_view <= crossings[first_pair] + 0.2, (t_view, crossings)
+    assert t_alarm <= crossings[first_pair] + period + 0.2, (t_alarm, crossings)
     # ... and not before the truth was within the view's error bound of it (1 m for the view's
     # report age at the closing speed)
-    true_at_alarm = float(np.interp(t_alarm, grid, seps[first_pair]))
+    true_at_alarm = float(np.interp(t_view, grid, seps[first_pair]))
     assert true_at_alarm <= safety + bound + 1.0, (true_at_alarm, safety, bound)
     print(
-        f"alarm {first_pair} at {t_alarm:.2f} s (view {first['separation_m']:.2f} m, bound {bound:.2f} m); "
+        f"{example}: alarm {first_pair} at {t_alarm:.2f} s (view of {t_view:.2f} s: "
+        f"{first['separation_m']:.2f} m, bound {bound:.2f} m); "
         f"true {true_at_alarm:.2f} m then, below the {safety:.2f} m safety distance at "
         f"{crossings[first_pair]:.2f} s; exit {proc.returncode}"
     )

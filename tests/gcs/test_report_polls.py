@@ -52,7 +52,7 @@ def _parse(data: bytes):
 def test_the_ground_endpoint_sends_request_message_in_each_slot():
     ground = GroundEndpoint([("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True))
     ground.setpoint_period_s = 1.0
-    ground.polls = ReportPolls([1, 2], 1.0, 0.0)
+    ground.poll_reports_with(ReportPolls([1, 2], 1.0, 0.0))
     assert math.isclose(ground.next_event_s(), 1.0 / 3.0)  # the first poll: nothing before it
     assert ground.poll(0.0) == {}  # not even the heartbeat: it waits for a poll's burst
     out = ground.poll(1.0 / 3.0)
@@ -87,7 +87,7 @@ def test_the_ground_endpoint_sends_each_vehicles_setpoint_with_its_poll():
         [("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True), profiles=["paper", "paper"]
     )
     ground.setpoint_period_s = 1.0
-    ground.polls = ReportPolls([1, 2], 1.0, 0.0)
+    ground.poll_reports_with(ReportPolls([1, 2], 1.0, 0.0))
     cmds = AttitudeCommands(np.full(2, 12.5), np.zeros(2), np.zeros(2), np.zeros(2))
     step = GuidanceStep(0.0, 0, None, np.zeros(3), np.zeros((2, 3)), np.zeros((2, 3)), cmds)
     assert ground.commands(step, 0.0) == {}  # held, not sent in a burst
@@ -114,7 +114,7 @@ def test_the_station_heartbeat_goes_only_with_a_poll_at_its_rate():
         [("A", 1), ("B", 2)], (35.0, 139.0, 0.0), GroundParams(poll_reports=True, heartbeat_rate_hz=0.5)
     )
     ground.setpoint_period_s = 2.0
-    ground.polls = ReportPolls([1, 2], 2.0, 0.0)
+    ground.poll_reports_with(ReportPolls([1, 2], 2.0, 0.0))
     beats = []
     while (t := ground.next_event_s()) < 20.0:
         out = ground.poll(t)
@@ -137,7 +137,7 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
     for v in ground.vehicles:
         v.heard_s = 0.0
     ground.setpoint_period_s = 2.0
-    ground.polls = ReportPolls([1, 2], 2.0, 0.0)
+    ground.poll_reports_with(ReportPolls([1, 2], 2.0, 0.0))
     assert _heartbeat_phases(ground.poll(2.0 / 3.0)) == []  # the start's grid: not yet
     ground.polls.anchor(1.0)
     out = ground.poll(1.0 + 2.0 / 3.0)
@@ -148,3 +148,41 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
     ground.handshake.on_command_ack(ground.by_sysid[1], ack, 2.5)  # A answered, B did not
     assert _heartbeat_phases(ground.poll(3.0 + 2.0 / 3.0)) == []
     assert _heartbeat_phases(ground.poll(3.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
+
+
+def test_a_heartbeat_out_of_phase_with_its_report_is_asked_for_again():
+    """ArduPilot phases the heartbeat from the command's receipt, which may not be in the slot
+    (the first polls queued and went out together): a heartbeat more than half a slot from the
+    vehicle's report, modulo the period, has SET_MESSAGE_INTERVAL sent again with the next poll."""
+    ground = GroundEndpoint(
+        [("A", 1), ("B", 2)],
+        (35.0, 139.0, 0.0),
+        GroundParams(poll_reports=True, vehicle_heartbeat_interval_s=2.0),
+    )
+    for v in ground.vehicles:
+        v.heard_s = 0.0
+    ground.setpoint_period_s = 2.0
+    polls = ReportPolls([1, 2], 2.0, 0.0)
+    ground.poll_reports_with(polls)
+    polls.anchor(0.0)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def hear(msg, t):
+        ground.receive(msg.pack(mav), t)
+
+    ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 0, 0, 255, 190)
+    assert _heartbeat_phases(ground.poll(2.0 / 3.0))  # asked
+    hear(ack, 0.9)
+    position = mavlink.MAVLink_global_position_int_message(
+        900, 350000000, 1390000000, 100000, 100000, 0, 0, 0, 0
+    )
+    heartbeat = mavlink.MAVLink_heartbeat_message(1, 3, 217, 15, 4, 3)
+    hear(position, 0.95)
+    hear(heartbeat, 1.05)  # with its report: in phase
+    a_only = lambda out: [p for p in _heartbeat_phases(out) if p[0] == 1]  # noqa: E731 (B never answers)
+    assert polls.rephased[1] == 0 and a_only(ground.poll(2.0 + 2.0 / 3.0)) == []
+    hear(position, 2.95)
+    hear(heartbeat, 4.10)  # 1.15 s after it, modulo 2 s: out (tolerance 0.33 s)
+    assert polls.rephased[1] == 1
+    assert a_only(ground.poll(4.0 + 2.0 / 3.0)) == [(1, 0.0, 2e6)]
+    assert ground.summary(5.0)["heartbeats_rephased"] == {"A": 1, "B": 0}

@@ -318,3 +318,47 @@ def test_tcpin_serves_the_next_peer_after_the_first_leaves():
             server.read(1.0)
             server.write(b"to b")
             assert _read_exactly(b, 4) == b"to b"
+
+
+def test_tcpin_with_a_vouch_serves_only_the_process_it_names():
+    """The bench's SITL links (hil/bench/sitl.py): a loopback port any local process may connect
+    to serves only the SITL process the bench started; a third process's connection, here a
+    child's that connects first, is closed at once and counted, and the named one is served."""
+    import os
+    import subprocess
+    import sys
+
+    from hil.bench.truth_monitor import owned_by
+
+    with open_transport("tcpin:127.0.0.1:0") as server:
+        server.vouch = lambda addr: owned_by(os.getpid(), addr, "tcp")
+        host, port = server.endpoint.removeprefix("tcp:").rsplit(":", 1)
+        intruder = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                "import socket, sys; s = socket.create_connection((sys.argv[1], int(sys.argv[2])));"
+                " s.sendall(b'forged'); print(s.recv(10), flush=True)",
+                host,
+                port,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,  # a reset on its recv: the unread bytes make the close an RST
+            text=True,
+        )
+        try:
+            for _ in range(100):
+                server.read(0.05)
+                if server.stats.notes.get("refused"):
+                    break
+            out, _ = intruder.communicate(timeout=20)
+        finally:
+            if intruder.poll() is None:
+                intruder.kill()
+                intruder.communicate()
+        assert server.stats.notes.get("refused") == 1 and not server.connected
+        assert out.strip() in ("b''", "")  # closed on it (an EOF or a reset), nothing served
+        with open_transport(server.endpoint) as mine:  # this process's socket: served
+            server.read(1.0)
+            mine.write(b"ours")
+            assert _read_exactly(server, 4) == b"ours"

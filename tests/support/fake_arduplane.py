@@ -4,9 +4,9 @@
         --defaults @ROMFS/models/plane.parm,FILE
 
 It takes the arguments hil/bench/sitl.py gives the real binary, reads SYSID_THISMAV from the
-defaults FILE, listens on TCP 5760 + 10 N as SITL's SERIAL0 does (with ``--serial0
-udpclient:HOST:PORT``: SERIAL0 is that UDP peer, the radio, and the TCP listener is SERIAL1 on
-5762 + 10 N, the bench's side channel), and speaks ArduPlane's side
+defaults FILE, connects to the bench's ``--serial0 tcpclient:HOST:PORT`` (else listens on TCP
+5760 + 10 N as SITL's SERIAL0 does; with ``--serial0 udpclient:HOST:PORT`` SERIAL0 is that UDP
+peer, the radio, and the bench's side channel is ``--serial1``, or TCP 5762 + 10 N), and speaks ArduPlane's side
 of the bring-up and of GUIDED: HEARTBEAT (custom mode, armed flag), GPS_RAW_INT,
 EKF_STATUS_REPORT, SYS_STATUS (pre-arm bit), GLOBAL_POSITION_INT and SIM_STATE at the rates
 asked with SET_MESSAGE_INTERVAL (else 1 Hz / 4 Hz); DO_SET_MODE, COMPONENT_ARM_DISARM,
@@ -43,6 +43,8 @@ def main() -> int:
     ap.add_argument("--home")
     ap.add_argument("--defaults")
     ap.add_argument("--serial0")
+    ap.add_argument("--serial1")
+    ap.add_argument("--serial2")
     argv = sys.argv[1:]
     for k in range(len(argv) - 1):  # getopt takes "--home -35.3,..." as the real binary does
         if argv[k] == "--home":
@@ -65,12 +67,17 @@ def main() -> int:
         radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         radio.connect((host, int(port)))
         radio.setblocking(False)
-    srv = socket.socket()
-    srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    srv.bind(("127.0.0.1", 5760 + 10 * a.I + (2 if radio is not None else 0)))
-    srv.listen(1)
-    print("Waiting for connection ....", flush=True)
-    conn, _ = srv.accept()
+    link = a.serial0 if radio is None else a.serial1  # the station's, or the side channel
+    if link is not None and link.startswith("tcpclient:"):  # as the bench starts it
+        host, port = link.removeprefix("tcpclient:").rsplit(":", 1)
+        conn = socket.create_connection((host, int(port)))
+    else:  # SITL's default: a TCP listener (on loopback here; the real binary's binds every interface)
+        srv = socket.socket()
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(("127.0.0.1", 5760 + 10 * a.I + (2 if radio is not None else 0)))
+        srv.listen(1)
+        print("Waiting for connection ....", flush=True)
+        conn, _ = srv.accept()
     conn.setblocking(False)
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
     mav.robust_parsing = True
