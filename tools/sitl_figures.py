@@ -116,6 +116,13 @@ def main(argv: list[str] | None = None) -> int:
             f"[{'met' if collided == 0 else 'MISSED'}: no collision]; reports received / polls sent: "
             f"{answered or 'n/a'}"
         )
+        air = radio.get("air")
+        if air and air.get("collided"):  # the air log (OUT/air.csv): what collided
+            frames = ", ".join(f"{k} {n}" for k, n in air["collided_by_frame"].items())
+            print(f"  collided packets held: {frames}")
+        rephased = ground.get("heartbeats_rephased")
+        if rephased:
+            print("  heartbeats re-phased: " + ", ".join(f"{n} {k}" for n, k in rephased.items()))
     return 0 if ok else 1
 
 
