@@ -5,7 +5,7 @@ Per vehicle, the states and what moves it on (every wait is re-asked every ``ret
     HEARD      waiting for the autopilot's HEARTBEAT (sysid, compid 1)
       | heartbeat     -> ask the streams (SET_MESSAGE_INTERVAL): GLOBAL_POSITION_INT at the
       v                  guidance rate, GPS_RAW_INT, EKF_STATUS_REPORT and SYS_STATUS at 1 Hz,
-    NAV                  SIM_STATE at the guidance rate when asked (the SITL truth channel);
+    NAV                  SIM_STATE at ``simstate_rate_hz`` when asked (the SITL truth channel);
       |                  and PARAM_SET each of ``param_sets`` until its PARAM_VALUE echoes it
       | GPS fix >= 3D, EKF attitude + horizontal velocity + absolute position (horizontal and
       | vertical) flags, pre-arm checks healthy (SYS_STATUS), a GLOBAL_POSITION_INT seen,
@@ -70,10 +70,14 @@ class State(enum.Enum):
 @dataclass(frozen=True)
 class BringupParams:
     takeoff: bool = False  # arm and take off (--takeoff); never by default
-    guidance_rate_hz: float = 10.0  # GLOBAL_POSITION_INT (and SIMSTATE) rate asked for
+    guidance_rate_hz: float = 10.0  # GLOBAL_POSITION_INT rate asked for
     # ask for SIM_STATE too: SITL's true state (position, altitude, velocity, attitude); its
     # SIMSTATE has no altitude, so the 3-D truth is SIM_STATE's
     simstate: bool = False
+    # its rate, whatever the guidance's: at the radio fleet's 0.5 Hz the truth monitor compared
+    # samples up to 2 s apart and missed a crossing of the safety distance (3.48 m seen, below
+    # 2.04 m between samples); the truth goes over a side channel, off the air
+    simstate_rate_hz: float = 10.0
     takeoff_alt_m: float = 60.0  # TKOFF_ALT the SITL is given (above home)
     alt_tolerance_m: float = 8.0  # assumed: TECS settles within this of its target
     hold_radius_m: float = 150.0  # assumed: the loiter circle (WP_LOITER_RAD 60 m) and its approach
@@ -246,7 +250,7 @@ class Bringup:
                 self._interval(v, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
             ]
             if p.simstate:
-                msgs.append(self._interval(v, mavlink.MAVLINK_MSG_ID_SIM_STATE, p.guidance_rate_hz))
+                msgs.append(self._interval(v, mavlink.MAVLINK_MSG_ID_SIM_STATE, p.simstate_rate_hz))
             for k, (names, value) in enumerate(p.param_sets):
                 if k not in v.params_set:
                     msgs += [

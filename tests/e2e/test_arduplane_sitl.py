@@ -303,20 +303,25 @@ def test_the_separation_alarm_fires_when_two_sitl_planes_fly_too_close(tmp_path,
     assert summary["alarms"]["by_kind"].get("separation", 0) >= 1, summary["alarms"]
     view = summary["view_separation"]
     assert view["view_separation_alarms"] >= 1
-    first = view["view_separation_alarms_at"][0]
+    listed = view["view_separation_alarms_at"]
+    # every alarm is honest: the truth was within the view's error bound of the safety distance
+    # at the instant its view is of (1 m for the view's report age at the closing speed). A slow
+    # view (polled at 0.5 Hz: the pair's reports up to 1.5 s apart) may alarm for a pair that is
+    # not yet too close, when its bound covers it
+    for a in listed:
+        true_then = float(np.interp(a["at_s"], grid, seps[tuple(a["pair"])]))
+        assert true_then <= safety + a["bound_m"] + 1.0, (a, true_then, safety)
+    first = next(a for a in listed if tuple(a["pair"]) == first_pair)
     t_alarm, t_view, bound = first["time_s"], first["at_s"], first["bound_m"]
-    assert tuple(first["pair"]) == first_pair, (first, crossings)
-    # when: the view no later than the truth crossed the safety distance (0.2 s of slack for the
-    # view's own report), seen within a guidance period of it ...
+    # the pair the truth found first: its view no later than the truth crossed the safety
+    # distance (0.2 s of slack for the view's own report), seen within a guidance period of it
     assert t_view <= crossings[first_pair] + 0.2, (t_view, crossings)
     assert t_alarm <= crossings[first_pair] + period + 0.2, (t_alarm, crossings)
-    # ... and not before the truth was within the view's error bound of it (1 m for the view's
-    # report age at the closing speed)
     true_at_alarm = float(np.interp(t_view, grid, seps[first_pair]))
-    assert true_at_alarm <= safety + bound + 1.0, (true_at_alarm, safety, bound)
     print(
         f"{example}: alarm {first_pair} at {t_alarm:.2f} s (view of {t_view:.2f} s: "
         f"{first['separation_m']:.2f} m, bound {bound:.2f} m); "
         f"true {true_at_alarm:.2f} m then, below the {safety:.2f} m safety distance at "
-        f"{crossings[first_pair]:.2f} s; exit {proc.returncode}"
+        f"{crossings[first_pair]:.2f} s; {len(listed)} alarms, the first at "
+        f"{listed[0]['time_s']:.2f} s for {listed[0]['pair']}; exit {proc.returncode}"
     )

@@ -223,3 +223,13 @@ def test_param_sets_are_sent_until_one_of_their_names_echoes():
         3.0,
     )
     assert v.state is State.LOITER_WAIT
+
+
+def test_the_truth_is_asked_at_its_own_rate_not_the_guidance_rate():
+    """Through the radio the guidance runs at 0.5 Hz; SIM_STATE (the truth, off the air) is
+    still asked at 10 Hz, or the truth monitor compares samples 2 s apart."""
+    plane = Plane(1)
+    b = Bringup([VehicleBringup("A", 1, None)], BringupParams(guidance_rate_hz=0.5, simstate=True), station())
+    feed(b, [plane.heartbeat()], 0.1)
+    asked = {int(p1): p2 for kind, cmd, p1, p2 in commands_of(b.commands(0.2), 1) if cmd == 511}
+    assert asked[33] == pytest.approx(1e6 / 0.5) and asked[108] == pytest.approx(1e6 / 10.0)
