@@ -463,8 +463,7 @@ class GroundEndpoint:
                 frames = out.setdefault(sysid, bytearray())
                 frames.extend(self.polls.held.pop(sysid, b""))
                 frames.extend(self._pack(ReportPolls.request(self.mav, sysid), now_s))
-                if self.polls.anchored:  # on the guidance grid: the phase it keeps from now on
-                    self.handshake.heartbeat_phase(self.by_sysid[sysid], now_s, out)
+                self.handshake.heartbeat_phase(self.by_sysid[sysid], now_s, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)

@@ -26,8 +26,9 @@ channel) keys its radio up at its boot's phase, wherever the slots are: with thr
 SITL planes through the MU-2 model, 153 of 1518 transmissions collided, most of them
 heartbeats. So with its first polls the ground asks each vehicle for its HEARTBEAT at a whole
 number of guidance periods (``GroundParams.vehicle_heartbeat_interval_s``, the budget's
-``downlink`` HEARTBEAT rate; ``gcs/ground_handshake.py`` ``heartbeat_phase``), from the polls'
-anchoring on the guidance grid (below) until answered:
+``downlink`` HEARTBEAT rate; ``gcs/ground_handshake.py`` ``heartbeat_phase``), from its first
+poll until answered (the real-time station's guidance runs on the polls' grid from its start,
+so the anchoring below moves it by the first update's lateness only):
 ArduPilot counts a deferred message's interval from the command's receipt and keeps that
 clock (``GCS_MAVLINK::set_ap_message_interval``), so each heartbeat then follows the vehicle's
 report in its own slot. The station's own heartbeat goes out only with a poll's burst.
@@ -115,7 +116,7 @@ class ReportPolls:
         """Vehicle ``sysid``'s HEARTBEAT came at ``now_s``: is it out of phase with its report
         (more than ``tolerance_s`` from it, modulo the period)? Counted in ``rephased``."""
         last = self.report_rx_s.get(sysid)
-        if last is None or not self.anchored:
+        if last is None:
             return False
         d = (float(now_s) - last + 0.5 * self.period_s) % self.period_s - 0.5 * self.period_s
         if abs(d) <= self.tolerance_s:

@@ -126,9 +126,8 @@ def test_the_station_heartbeat_goes_only_with_a_poll_at_its_rate():
 
 
 def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
-    """From the polls' anchoring on the guidance grid, SET_MESSAGE_INTERVAL(HEARTBEAT, 2 s) goes
-    with each vehicle's poll, until that vehicle's COMMAND_ACK; never before the anchoring (the
-    grid moves then, and the phase with it)."""
+    """From the first poll, SET_MESSAGE_INTERVAL(HEARTBEAT, 2 s) goes with each vehicle's poll,
+    until that vehicle's COMMAND_ACK."""
     ground = GroundEndpoint(
         [("A", 1), ("B", 2)],
         (35.0, 139.0, 0.0),
@@ -138,7 +137,7 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
         v.heard_s = 0.0
     ground.setpoint_period_s = 2.0
     ground.poll_reports_with(ReportPolls([1, 2], 2.0, 0.0))
-    assert _heartbeat_phases(ground.poll(2.0 / 3.0)) == []  # the start's grid: not yet
+    assert _heartbeat_phases(ground.poll(2.0 / 3.0)) == [(1, 0.0, 2e6)]  # on the start's grid
     ground.polls.anchor(1.0)
     out = ground.poll(1.0 + 2.0 / 3.0)
     assert _heartbeat_phases(out) == [(1, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), 2e6)]
