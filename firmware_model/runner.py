@@ -77,6 +77,7 @@ class RealtimeRunner:
         clock=time.monotonic,
         truth=None,
         truth_rate_hz: float = 10.0,
+        truth_networks=None,
     ) -> None:
         if len(endpoints) != len(transports):
             raise ValueError(
@@ -105,7 +106,10 @@ class RealtimeRunner:
         self._stop = False
         # the truth side channel (firmware_model/world/truth_report.py): never the radio
         self.truth = truth
-        self.truth_report = TruthReport([ep.sysid for ep in self.endpoints]) if truth is not None else None
+        # truth_networks: each vehicle's MAVLink network index (the station's; None: all 0)
+        self.truth_report = (
+            TruthReport([ep.sysid for ep in self.endpoints], truth_networks) if truth is not None else None
+        )
         self.truth_every = max(1, round(1.0 / (truth_rate_hz * batch.dt_s)))
         self.ticks = 0
         self.rx_bytes = 0

@@ -88,6 +88,9 @@ class StationVehicle:
     # what its SET_ATTITUDE_TARGET means (link.wire.COMMAND_PROFILES): "paper" (U in thrust,
     # heading flown) or "ardupilot" (roll and pitch flown, airspeed by DO_CHANGE_SPEED)
     command_profile: str = "paper"
+    # its MAVLink network (an index into StationConfig.networks; 0 when the fleet names none):
+    # the station keys the vehicle by (network, sysid), gcs.ground_vehicle.vehicle_key
+    network: int = 0
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,9 @@ class StationConfig:
     # "ground": the station evaluates the field and sends setpoints; "onboard": every vehicle
     # evaluates it and the station commands the formation (gcs/formation_commander.py)
     guidance_where: str = "ground"
+    # the fleet's [[network]] names, in order (a vehicle's ``network`` indexes them); (): one
+    # network, unnamed
+    networks: tuple[str, ...] = ()
 
     def phase_index_at(self, t_s: float) -> int:
         return phase_index_at(self.phases, t_s)

@@ -153,7 +153,7 @@ class FormationCommander:
         return math.inf if nxt is None else max(nxt[0], self.next_send_s)
 
     def requests(self, now_s: float, out: dict) -> None:
-        """The part due by ``now_s``, if the period allows one, into ``out`` ({sysid: bytearray})."""
+        """The part due by ``now_s``, if the period allows one, into ``out`` ({vehicle key: bytearray})."""
         if now_s + _EPS_S < self.next_send_s:
             return
         nxt = self._next_part()
@@ -162,7 +162,7 @@ class FormationCommander:
         _due, k, d, c = nxt
         params = dict(self.changes[k].command_params())[c]
         msg = d.parts[(k, c)].send(self.mav, now_s, *params)
-        out.setdefault(d.v.sysid, bytearray()).extend(self.pack(msg, now_s))
+        out.setdefault(d.v.key, bytearray()).extend(self.pack(msg, now_s))
         self.next_send_s = now_s + self.period_s
 
     # -- in -------------------------------------------------------------------------------------

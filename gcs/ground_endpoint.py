@@ -66,7 +66,13 @@ from gcs.ground_intake import RADIO_SYSID, ClockOffsets, RouteBinding, Telemetry
 from gcs.ground_params import STALE_PERIODS, GroundParams
 from gcs.ground_setpoints import Setpoints
 from gcs.ground_summary import ground_summary
-from gcs.ground_vehicle import STATUSTEXT_KEEP, PositionReport, VehicleLink, vehicle_links
+from gcs.ground_vehicle import (
+    NETWORK_STRIDE,
+    STATUSTEXT_KEEP,
+    PositionReport,
+    VehicleLink,
+    vehicle_links,
+)
 from gcs.guidance import GuidanceParams
 from gcs.report_polls import ReportPolls
 from gcs.safety import safety_distance
@@ -152,7 +158,9 @@ class GroundEndpoint:
         self.origin_lla = tuple(float(v) for v in origin_lla)
         now_s = float(now_s)
         self.vehicles = vehicle_links(vehicles, self.origin_lla, now_s, facts)
-        self.by_sysid = {v.sysid: v for v in self.vehicles}
+        # by vehicle key (network * 256 + sysid, gcs.ground_vehicle.vehicle_key): the sysid on a
+        # station of one network
+        self.by_key = {v.key: v for v in self.vehicles}
         self.counters: dict[str, int] = {k: 0 for k in GROUND_COUNTERS}
         # signing (link.signing.LinkSigning): sign all, accept only correctly signed (+ RADIO_STATUS)
         self.codec = wire.WireCodec(
@@ -161,6 +169,7 @@ class GroundEndpoint:
         self.mav = self.codec.mav
         self.tlog = tlog
         self.start_s = self.now_s = now_s
+        self.networks: tuple[str, ...] = ()  # the fleet's network names (the summary names them)
         self.tx_types: Counter = Counter()
         self.rx_types: Counter = Counter()
         self._held: dict[int, bytearray] = {}  # poll()'s output for the next burst (slotted)
@@ -227,7 +236,7 @@ class GroundEndpoint:
         """The vehicles of a station configuration, in its (the fleet file's) order."""
         g = config.guidance
         ground = cls(
-            [(v.name, v.sysid) for v in config.vehicles],
+            [(v.name, v.sysid, v.network) for v in config.vehicles],
             config.origin_lla,
             params,
             now_s,
@@ -244,9 +253,10 @@ class GroundEndpoint:
             facts=config.facts,
         )
         ground.setpoint_period_s = 1.0 / config.guidance_rate_hz
+        ground.networks = tuple(config.networks)
         if ground.params.poll_reports:
-            sysids = [v.sysid for v in config.vehicles]
-            ground.poll_reports_with(ReportPolls(sysids, ground.setpoint_period_s, float(now_s)))
+            keys = [v.key for v in ground.vehicles]
+            ground.poll_reports_with(ReportPolls(keys, ground.setpoint_period_s, float(now_s)))
         if config.guidance_where == "onboard":
             centre = FormationGuidance(config).centre_at
             safety = safety_distance(config.facts).safety_m  # span + 95 % relative error
@@ -261,12 +271,12 @@ class GroundEndpoint:
 
         def heartbeat(v, msg, now_s: float) -> None:
             on_heartbeat(v, msg, now_s)
-            if polls.heartbeat_heard(v.sysid, now_s) and v.stream.result is not None:
+            if polls.heartbeat_heard(v.key, now_s) and v.stream.result is not None:
                 v.stream.result = None  # heartbeat_phase sends it again, with the next poll
 
         def position(v, msg, now_s: float) -> None:
             on_position(v, msg, now_s)
-            polls.report_heard(v.sysid, now_s)
+            polls.report_heard(v.key, now_s)
 
         self._handlers[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = heartbeat
         self._handlers[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = position
@@ -315,11 +325,14 @@ class GroundEndpoint:
         return self.clocks.formation_time(now_s)
 
     # -- bytes in --------------------------------------------------------------------------------
-    def receive(self, data: bytes, now_s: float, source=None) -> list:
-        """Parse ``data`` (from any vehicle) and act on every complete frame.
+    def receive(self, data: bytes, now_s: float, source=None, network: int = 0) -> list:
+        """Parse ``data`` (from any vehicle of MAVLink network ``network``) and act on every
+        complete frame.
 
         ``source``: where the bytes came from (hashable, e.g. ``(port index, address)``), for
         the identity binding (``gcs/ground_intake.py``, "Identities"); None: one trusted stream.
+        ``network``: which network's sysids the frames carry (the vehicles' ``network``; the
+        runner knows it from the port the bytes came in on).
         Returns the valid messages decoded (pymavlink objects; dropped ones included). Bad
         input is counted in ``counters``, never raised.
         """
@@ -339,13 +352,15 @@ class GroundEndpoint:
                 )
         touched: dict[int, VehicleLink] = {}
         heard: dict[int, VehicleLink] = {}
+        base = network * NETWORK_STRIDE
+        by_key = self.by_key
         for msg in msgs:
             if self.tlog is not None:
                 self.tlog.write(now_s, bytes(msg.get_msgbuf()))
             kind = msg.get_type()
             self.rx_types[kind] += 1
             src = msg.get_srcSystem()
-            v = self.by_sysid.get(src)
+            v = by_key.get(base + src)
             if v is None:
                 if kind == "RADIO_STATUS" and src == RADIO_SYSID:
                     self.intake.on_radio_status(msg)
@@ -378,9 +393,11 @@ class GroundEndpoint:
                     self._due.touch_all()  # all reported: GUIDED may now be asked of every vehicle
         return msgs
 
-    def bound_source(self, sysid: int):
-        """The source a vehicle's sysid is bound to (what the runner routes its frames to), or None."""
-        v = self.by_sysid.get(sysid)
+    def bound_source(self, key: int):
+        """The source vehicle ``key``'s sysid is bound to (what the runner routes its frames to),
+        or None. ``key``: ``gcs.ground_vehicle.vehicle_key(network, sysid)``, the sysid on a
+        station of one network."""
+        v = self.by_key.get(key)
         return None if v is None else v.binding.source
 
     # -- alarms and the operator -----------------------------------------------------------------
@@ -441,7 +458,8 @@ class GroundEndpoint:
     def poll(self, now_s: float) -> dict[int, bytes]:
         """Heartbeat, mode-switch and stream-request retries due by ``now_s``; stale checks.
 
-        Returns ``{0: bytes for every vehicle, sysid: bytes for that vehicle}`` (keys with
+        Returns ``{0: bytes for every vehicle, key: bytes for that vehicle}`` (the vehicle key,
+        ``gcs.ground_vehicle.vehicle_key``: its sysid on a station of one network; keys with
         nothing to send are left out). Only the vehicles the timer heap has due by ``now_s``
         are looked at (in index order); every other one has nothing due.
         """
@@ -459,12 +477,12 @@ class GroundEndpoint:
         if self.commander is not None:
             self.commander.requests(now_s, out)
         if polled:  # each vehicle's guidance, its poll and its heartbeat's phase, in its slot
-            for sysid in polled:
-                frames = out.setdefault(sysid, bytearray())
-                frames.extend(self.polls.held.pop(sysid, b""))
-                frames.extend(self._pack(ReportPolls.request(self.mav, sysid), now_s))
+            for key in polled:  # vehicle keys (the sysids on a station of one network)
+                frames = out.setdefault(key, bytearray())
+                frames.extend(self.polls.held.pop(key, b""))
+                frames.extend(self._pack(ReportPolls.request(self.mav, self.by_key[key].sysid), now_s))
                 if self.polls.anchored:  # on the guidance grid: the phase it keeps from now on
-                    self.handshake.heartbeat_phase(self.by_sysid[sysid], now_s, out)
+                    self.handshake.heartbeat_phase(self.by_key[key], now_s, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)
@@ -485,7 +503,7 @@ class GroundEndpoint:
         return held
 
     def commands(self, step, now_s: float) -> dict[int, bytes]:
-        """The setpoints for a ``gcs.formation.GuidanceStep`` (``gcs/ground_setpoints.py``): {sysid: bytes}.
+        """The setpoints for a ``gcs.formation.GuidanceStep`` (``gcs/ground_setpoints.py``): {vehicle key: bytes}.
 
         Onboard guidance: no setpoints; the reports are checked for the separation alarm."""
         if self.commander is not None:
@@ -502,7 +520,7 @@ class GroundEndpoint:
         """What the ground saw, per vehicle and in total (JSON-serialisable; ``gcs/ground_summary.py``)."""
         out = ground_summary(self, now_s)
         if self.polls is not None:
-            names = {v.sysid: v.name for v in self.vehicles}
+            names = {v.key: v.name for v in self.vehicles}
             out["report_polls"] = {names[s]: n for s, n in self.polls.sent.items()}
             out["heartbeats_rephased"] = {names[s]: n for s, n in self.polls.rephased.items()}
         return out

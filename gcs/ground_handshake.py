@@ -141,7 +141,7 @@ class Handshake:
         hb = gcs_heartbeat(self.codec.mav)
         if signing is not None and signing.per_vehicle:  # no common key: one vehicle per beat, in turn
             v = self.vehicles[self.heartbeats_sent % len(self.vehicles)]
-            out.setdefault(v.sysid, bytearray()).extend(self.pack(hb, now_s, v.sysid))
+            out.setdefault(v.key, bytearray()).extend(self.pack(hb, now_s, v.sysid))
         else:
             out.setdefault(0, bytearray()).extend(self.pack(hb, now_s))
         self.heartbeats_sent += 1
@@ -153,7 +153,7 @@ class Handshake:
     def requests(self, now_s: float, all_reported: bool, out: dict, vehicles=None) -> None:
         """The mode, stream and probe requests due by ``now_s`` to every heard vehicle of
         ``vehicles`` (default: all; the endpoint passes those its timer heap says are due, in
-        index order), into ``out`` ({sysid: bytearray}). The retries' due times are compared
+        index order), into ``out`` ({vehicle key: bytearray}, ``gcs.ground_vehicle.vehicle_key``). The retries' due times are compared
         here, not by a call per retry."""
         mav = self.codec.mav
         due_s = now_s + _EPS_S  # CommandRetry.due
@@ -169,16 +169,16 @@ class Handshake:
                     float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                     float(wire.CUSTOM_MODE_GUIDED),
                 )
-                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+                out.setdefault(v.key, bytearray()).extend(self.pack(msg, now_s))
             if due_s >= v.stream.next_s:
                 interval_us = 1e6 / self.params.request_position_rate_hz
                 msg = v.stream.send(
                     mav, now_s, float(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT), float(interval_us)
                 )
-                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+                out.setdefault(v.key, bytearray()).extend(self.pack(msg, now_s))
             if probing and v.probe_samples < probes and due_s >= v.probe.next_s:
                 msg = v.probe.send(mav, now_s, float(mavlink.MAVLINK_MSG_ID_ATTITUDE))
-                out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+                out.setdefault(v.key, bytearray()).extend(self.pack(msg, now_s))
 
     def heartbeat_phase(self, v: VehicleLink, now_s: float, out: dict) -> None:
         """Under polled reports: SET_MESSAGE_INTERVAL(HEARTBEAT, ``vehicle_heartbeat_interval_s``)
@@ -189,7 +189,7 @@ class Handshake:
         msg = v.stream.send(
             self.codec.mav, now_s, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), float(round(interval_s * 1e6))
         )
-        out.setdefault(v.sysid, bytearray()).extend(self.pack(msg, now_s))
+        out.setdefault(v.key, bytearray()).extend(self.pack(msg, now_s))
 
     # -- in --------------------------------------------------------------------------------------
     def on_command_ack(self, v: VehicleLink, msg, now_s: float) -> None:

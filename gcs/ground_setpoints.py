@@ -165,7 +165,8 @@ class Setpoints:
         self.pack = pack
 
     def commands(self, step, now_s: float, period_s: float | None) -> dict[int, bytes]:
-        """The frames for a ``gcs.formation.GuidanceStep``: {sysid: bytes}.
+        """The frames for a ``gcs.formation.GuidanceStep``: {vehicle key: bytes} (the key is
+        ``gcs.ground_vehicle.vehicle_key(network, sysid)``: the sysid on a station of one network).
 
         ``period_s``: the stream's period (the guidance period); None: no back-off.
         """
@@ -200,6 +201,6 @@ class Setpoints:
             else:
                 frames = self.pack(paper_setpoint(self.mav, v.sysid, now_s, phi, theta, psi, U_mps), now_s)
             if frames:
-                out[v.sysid] = frames
+                out[v.key] = frames
                 v.setpoints_sent += 1
         return out

@@ -21,8 +21,10 @@ def result_name(result: int) -> str:
 
 def vehicle_summary(ground, v, now_s: float) -> dict:
     """One vehicle's entry (``v``: a ``gcs.ground_vehicle.VehicleLink`` of ``ground``)."""
+    networks = getattr(ground, "networks", ())
     return {
         "sysid": v.sysid,
+        **({"network": networks[v.network]} if networks else {}),
         "link_state": v.state.name,
         "time_in_state_s": v.link.durations(now_s),
         "transitions": [(round(t, 6), a.name, e.name, b.name) for t, a, e, b in v.link.history],

@@ -35,6 +35,16 @@ class PositionReport:
     vel_ned_mps: np.ndarray  # (3,)
 
 
+NETWORK_STRIDE = 256  # a vehicle key's network part: key = network * 256 + sysid
+
+
+def vehicle_key(network: int, sysid: int) -> int:
+    """The station's key of vehicle ``sysid`` on MAVLink network ``network`` (an index from 0):
+    ``network * 256 + sysid``. Network 0's keys are its sysids, so a station of one network is
+    keyed as before; 0 stays the broadcast key (no vehicle has sysid 0)."""
+    return network * NETWORK_STRIDE + sysid
+
+
 @dataclass
 class VehicleLink:
     """Everything the ground knows about one vehicle's link."""
@@ -43,6 +53,8 @@ class VehicleLink:
     name: str
     sysid: int
     link: LinkStateMachine
+    network: int = 0  # its MAVLink network (an index; the key is vehicle_key(network, sysid))
+    key: int = -1  # vehicle_key(network, sysid), set by vehicle_links
     status: wire.VehicleStatus | None = None
     heard_s: float | None = None  # last valid frame of any kind
     last_heartbeat_s: float | None = None
@@ -113,22 +125,35 @@ class VehicleLink:
 
 
 def vehicle_links(vehicles, origin_lla, now_s: float, facts=None) -> list[VehicleLink]:
-    """One record per ``(name, sysid)`` of ``vehicles`` (index i: the station's vehicle i), each
-    with its plausibility gate: bounds from ``facts`` (one ``gcs.config.VehicleFacts`` per
-    vehicle), or None: the wire's speed envelope and the EB-85A's error."""
-    vehicles = list(vehicles)
+    """One record per ``(name, sysid)`` or ``(name, sysid, network)`` of ``vehicles`` (index i:
+    the station's vehicle i; network default 0), each with its plausibility gate: bounds from
+    ``facts`` (one ``gcs.config.VehicleFacts`` per vehicle), or None: the wire's speed envelope
+    and the EB-85A's error. A sysid must be unique within its network."""
+    vehicles = [tuple(v) if len(v) == 3 else (*v, 0) for v in vehicles]
     if not vehicles:
         raise ValueError("GroundEndpoint needs at least one vehicle")
-    sysids = [int(s) for _, s in vehicles]
-    if len(set(sysids)) != len(sysids):
-        raise ValueError(f"vehicle sysids must be unique; got {sysids}")
+    keys = [vehicle_key(int(net), int(s)) for _, s, net in vehicles]
+    if len(set(keys)) != len(keys):
+        if all(int(net) == 0 for *_, net in vehicles):
+            raise ValueError(f"vehicle sysids must be unique; got {[int(s) for _, s, _ in vehicles]}")
+        raise ValueError(
+            f"vehicle sysids must be unique within a network; got {[(int(n), int(s)) for _, s, n in vehicles]}"
+        )
     n = len(vehicles)
     if facts is not None and len(facts) != n:
         raise ValueError(f"facts must be one per vehicle ({n}); got {len(facts)}")
     out = []
-    for i, (name, sysid) in enumerate(vehicles):
+    for i, (name, sysid, net) in enumerate(vehicles):
         gate = PlausibilityParams() if facts is None else PlausibilityParams.for_vehicle(facts[i])
         out.append(
-            VehicleLink(i, str(name), int(sysid), LinkStateMachine(now_s), gate=ReportGate(gate, origin_lla))
+            VehicleLink(
+                i,
+                str(name),
+                int(sysid),
+                LinkStateMachine(now_s),
+                network=int(net),
+                key=keys[i],
+                gate=ReportGate(gate, origin_lla),
+            )
         )
     return out

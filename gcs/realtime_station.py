@@ -63,6 +63,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from gcs.config import StationConfig
 from gcs.formation import FormationGuidance
 from gcs.ground_endpoint import RADIO_SYSID, GroundEndpoint, GroundParams
+from gcs.ground_vehicle import NETWORK_STRIDE, vehicle_key
 from gcs.shape import centroid_offset, shape_components, shape_targets
 from gcs.tlog import TlogWriter
 from gcs.update_record import UpdateRecord
@@ -118,13 +119,14 @@ class RealtimeParams:
 
 @dataclass
 class Port:
-    """One open transport and the vehicles behind it."""
+    """One open transport and the vehicles behind it, all of one MAVLink network."""
 
     url: str
     transport: object  # link.transports.Transport
     names: list[str]
     sysids: list[int]
-    peers: dict[int, tuple] = field(default_factory=dict)  # sysid -> its bound address (udpin)
+    peers: dict[int, tuple] = field(default_factory=dict)  # vehicle key -> its bound address (udpin)
+    network: int = 0  # the MAVLink network of its vehicles (an index: StationConfig.networks)
     unrouted_bytes: int = 0
     oversize_datagrams: int = 0  # larger than MAX_DATAGRAM_BYTES: dropped unparsed
     oversize_bytes: int = 0
@@ -138,13 +140,22 @@ class Port:
             self.transport.follow_sender = False
 
     @property
+    def keys(self) -> list[int]:
+        """Its vehicles' keys (``gcs.ground_vehicle.vehicle_key``), in ``sysids`` order."""
+        return [vehicle_key(self.network, s) for s in self.sysids]
+
+    @property
     def demux(self) -> bool:
         """A server socket: replies must be addressed per vehicle (to its bound address)."""
         return self.transport.scheme == "udpin"
 
 
-def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[str, str]:
-    """Vehicle name -> URL: ``--connect`` over ``[[vehicle]] gcs_url`` over ``--listen``."""
+def resolve_urls(
+    config, connect: dict[str, str], listen: str | None, network_listen: dict[int, str] | None = None
+) -> dict[str, str]:
+    """Vehicle name -> URL: ``--connect`` over ``[[vehicle]] gcs_url`` over its network's
+    ``[[network]] listen`` (``network_listen``: network index -> URL) over ``--listen``."""
+    network_listen = network_listen or {}
     names = [v.name for v in config.vehicles]
     for name in connect:
         if name not in names:
@@ -154,7 +165,7 @@ def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[st
             )
     urls = {}
     for v in config.vehicles:
-        url = connect.get(v.name) or v.url or listen
+        url = connect.get(v.name) or v.url or network_listen.get(v.network) or listen
         if not url:
             raise RealtimeError(
                 f"{config.source}: [[vehicle]] {v.name}: no connect URL; give it a gcs_url, "
@@ -164,17 +175,41 @@ def resolve_urls(config, connect: dict[str, str], listen: str | None) -> dict[st
     return urls
 
 
+def group_by_url(config, vehicles, urls: dict[str, str]) -> dict[str, list]:
+    """The vehicles of each distinct URL; a URL is one network's (RealtimeError if the vehicles
+    of two networks would share one transport: their sysids could not be told apart)."""
+    groups: dict[str, list] = {}
+    for v in vehicles:
+        groups.setdefault(urls[v.name], []).append(v)
+    for url, vs in groups.items():
+        nets = sorted({v.network for v in vs})
+        if len(nets) > 1:
+            names = [config.networks[k] if k < len(config.networks) else str(k) for k in nets]
+            raise RealtimeError(
+                f"{config.source}: {url} would carry the vehicles of networks {', '.join(names)}: "
+                "one transport is one MAVLink network (give each network its own listen URL)"
+            )
+    return groups
+
+
 def open_ports(config, urls: dict[str, str]) -> list[Port]:
-    """Open one transport per distinct URL (raises ``link.transports.TransportError``)."""
+    """Open one transport per distinct URL (raises ``link.transports.TransportError``, or
+    RealtimeError if a URL would carry two networks)."""
     from link.transports import open_transport
 
-    groups: dict[str, list] = {}
-    for v in config.vehicles:
-        groups.setdefault(urls[v.name], []).append(v)
+    groups = group_by_url(config, config.vehicles, urls)
     ports: list[Port] = []
     try:
         for url, vs in groups.items():
-            ports.append(Port(url, open_transport(url), [v.name for v in vs], [v.sysid for v in vs]))
+            ports.append(
+                Port(
+                    url,
+                    open_transport(url),
+                    [v.name for v in vs],
+                    [v.sysid for v in vs],
+                    network=vs[0].network,
+                )
+            )
     except Exception:
         for p in ports:
             p.transport.close()
@@ -244,12 +279,12 @@ class RealtimeStation:
         self.station = FormationGuidance(config)
         if params.start_wall_s is not None:
             self.start_at(params.start_wall_s)
-        self.by_sysid = {sid: p for p in ports for sid in p.sysids}
-        # each demux port's sysids heard since its routes were last updated, with their place in
-        # its sysids: a turn updates the routes of those only, not of every vehicle behind it
-        self._route_of = {
-            sid: (k, j) for k, p in enumerate(ports) if p.demux for j, sid in enumerate(p.sysids)
-        }
+        # the port of each vehicle key (gcs.ground_vehicle.vehicle_key: network * 256 + sysid;
+        # the sysid on a station of one network)
+        self.by_key = {key: p for p in ports for key in p.keys}
+        # each demux port's vehicles heard since its routes were last updated, with their place
+        # in its sysids: a turn updates the routes of those only, not of every vehicle behind it
+        self._route_of = {key: (k, j) for k, p in enumerate(ports) if p.demux for j, key in enumerate(p.keys)}
         self._routes_pending: list[set] = [set() for _ in ports]
         self.sel = open_selector(p.transport.fileno() for p in ports)
         for k, p in enumerate(ports):
@@ -308,7 +343,7 @@ class RealtimeStation:
                     else:
                         box.setdefault((id(p), None), (p, None, bytearray()))[2].extend(data)
                 continue
-            p = self.by_sysid.get(key)
+            p = self.by_key.get(key)
             if p is None:
                 continue
             if p.demux:
@@ -337,20 +372,21 @@ class RealtimeStation:
                 key.data[1](now)
                 continue
             p = self.ports[key.data]
-            for sid in self._read_port(key.data, p, now):
-                where = self._route_of.get(sid)
+            for vkey in self._read_port(key.data, p, now):
+                where = self._route_of.get(vkey)
                 if where is not None:
                     self._routes_pending[where[0]].add(where[1])
             if p.demux and self._routes_pending[key.data]:  # route to the addresses the ground has bound
                 pending = self._routes_pending[key.data]
                 order = sorted(pending)
                 pending.clear()
-                for sid in (p.sysids[j] for j in order):  # a binding changes only when its sysid is heard
-                    src = self.ground.bound_source(sid)
+                base = p.network * NETWORK_STRIDE
+                for vkey in (base + p.sysids[j] for j in order):  # a binding changes only when heard
+                    src = self.ground.bound_source(vkey)
                     if src is not None and src[0] == key.data:
-                        p.peers[sid] = src[1]
+                        p.peers[vkey] = src[1]
                     else:
-                        p.peers.pop(sid, None)
+                        p.peers.pop(vkey, None)
         alarms = self.ground.take_alarms()
         for when, who, kind, text in alarms:
             self._out(f"[{when:7.2f} s] ALARM {who} {kind}: {text}")
@@ -361,7 +397,7 @@ class RealtimeStation:
     def _read_port(self, index: int, p: Port, now: float) -> set:
         """Read ``p`` within the turn's budget: READS_PER_TURN reads, READ_BYTES_PER_TURN bytes
         parsed, READ_WALL_S_PER_TURN wall seconds; oversize datagrams are dropped unparsed.
-        Returns the sysids of the messages decoded."""
+        Returns the vehicle keys (``gcs.ground_vehicle.vehicle_key``) of the messages decoded."""
         heard: set = set()
         t = p.transport
         datagram = getattr(t, "datagram", False)
@@ -376,8 +412,9 @@ class RealtimeStation:
                 p.oversize_datagrams += 1
                 p.oversize_bytes += len(data)
             else:
-                msgs = self.ground.receive(data, now, (index, t.last_source if p.demux else None))
-                heard.update(m.get_srcSystem() for m in msgs)
+                msgs = self.ground.receive(data, now, (index, t.last_source if p.demux else None), p.network)
+                base = p.network * NETWORK_STRIDE
+                heard.update(base + m.get_srcSystem() for m in msgs)
                 if self.keep_messages and len(self._messages) < MESSAGES_KEEP:
                     self._messages.extend(msgs)
                 if self.mirrors:
@@ -398,8 +435,9 @@ class RealtimeStation:
         source = (index, p.transport.last_source) if p.demux else None
         for msg in msgs:
             src = msg.get_srcSystem()
-            if self.by_sysid.get(src) is p:
-                if source is not None and self.ground.bound_source(src) != source:
+            key = vehicle_key(p.network, src)
+            if self.by_key.get(key) is p:
+                if source is not None and self.ground.bound_source(key) != source:
                     continue
             elif not (src == RADIO_SYSID and msg.get_type() == "RADIO_STATUS"):
                 continue
@@ -426,8 +464,8 @@ class RealtimeStation:
             return
         out: dict[int, bytearray] = {}
         for msg, frame in items:
-            target = target_of(msg)
-            if target == 0 or target in self.by_sysid:
+            target = target_of(msg)  # a sysid: of the first network (key = sysid), or 0 for all
+            if target == 0 or target in self.by_key:
                 out.setdefault(target, bytearray()).extend(frame)
         box: dict = {}
         self._route({k: bytes(v) for k, v in out.items()}, box)

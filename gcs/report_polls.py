@@ -58,7 +58,9 @@ PHASE_TOLERANCE = (
 
 
 class ReportPolls:
-    """The polls of the module docstring for the vehicles ``sysids`` (fleet order)."""
+    """The polls of the module docstring for the vehicles ``sysids`` (fleet order; the ground
+    endpoint passes its vehicle keys, ``gcs.ground_vehicle.vehicle_key``, which are the sysids on
+    a station of one network)."""
 
     def __init__(self, sysids, period_s: float, start_s: float) -> None:
         if not (math.isfinite(period_s) and period_s > 0):

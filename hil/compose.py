@@ -289,7 +289,13 @@ def station_config(fleet: FleetConfig) -> StationConfig:
         guidance=fleet.guidance,
         vehicles=tuple(
             StationVehicle(
-                v.name, v.sysid, v.offset_m, v.heading_deg, v.gcs_url, command_profile=v.command_profile
+                v.name,
+                v.sysid,
+                v.offset_m,
+                v.heading_deg,
+                v.gcs_url,
+                command_profile=v.command_profile,
+                network=v.network,
             )
             for v in fleet.vehicles
         ),
@@ -303,6 +309,7 @@ def station_config(fleet: FleetConfig) -> StationConfig:
         ),
         facts=vehicle_facts(fleet),
         guidance_where=fleet.guidance_where,
+        networks=tuple(n.name for n in fleet.networks),
     )
 
 
@@ -312,6 +319,10 @@ def with_signing_key_file(fleet: FleetConfig, key_file: str | os.PathLike[str]) 
     Raises ``link.signing.SigningKeyError`` (one line naming the file) for a file that is not a
     private 64-hex-digit key, or when the fleet speaks MAVLink 1. As a fleet file's
     ``[signing] key_file``, it sets the budget's signing (+13 B per frame)."""
+    if len(fleet.networks) > 1:
+        raise SigningKeyError(
+            f"signing key file {key_file}: signing is for one network; the fleet names {len(fleet.networks)}"
+        )
     key = load_key_file(key_file)
     if fleet.link.mavlink_version != 2:
         raise SigningKeyError(

@@ -20,11 +20,19 @@ from __future__ import annotations
 from link import wire
 
 
-class TruthReport:
-    """Encodes every vehicle's true state as LOCAL_POSITION_NED frames."""
+def truth_compid(network: int) -> int:
+    """The component id of a vehicle's truth frames: 1 + its MAVLink network's index (the
+    station's networks each have their own sysids; the one side channel tells them apart by this)."""
+    return wire.VEHICLE_COMPID + int(network)
 
-    def __init__(self, sysids: list[int]) -> None:
-        self.codecs = [wire.WireCodec(sid, wire.VEHICLE_COMPID, 2) for sid in sysids]
+
+class TruthReport:
+    """Encodes every vehicle's true state as LOCAL_POSITION_NED frames (from its sysid and
+    :func:`truth_compid` of its network: ``networks`` one per vehicle, default all 0)."""
+
+    def __init__(self, sysids: list[int], networks: list[int] | None = None) -> None:
+        nets = [0] * len(sysids) if networks is None else list(networks)
+        self.codecs = [wire.WireCodec(sid, truth_compid(k), 2) for sid, k in zip(sysids, nets)]
         self._applied = [0] * len(sysids)
 
     def frames(self, fleet, endpoints=()) -> bytes:

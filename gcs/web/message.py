@@ -68,8 +68,16 @@ def hello_message(config, duration_s: float | None = None, safety_m: float | Non
         "origin_lla": [float(x) for x in config.origin_lla],
         "safety_m": float(safety_distance_m(config) if safety_m is None else safety_m),
         "phases": phases,
-        "vehicles": [{"name": v.name, "sysid": int(v.sysid)} for v in config.vehicles],
+        "vehicles": [
+            {"name": v.name, "sysid": int(v.sysid), **_network(config, v.network)} for v in config.vehicles
+        ],
     }
+
+
+def _network(config, index: int) -> dict:
+    """``{"network": name}`` when the fleet names networks (a sysid is then unique only within
+    its network: a vehicle is keyed by the pair), else nothing (the message as before)."""
+    return {"network": config.networks[index]} if config.networks else {}
 
 
 def _num(x) -> float | None:
@@ -104,6 +112,7 @@ def update_message(station, step, now_s: float, seq: int, extra: dict | None = N
             {
                 "name": v.name,
                 "sysid": v.sysid,
+                **_network(cfg, v.network),
                 "rel_ned_m": rel_l[i],
                 "ned_m": ned[i],
                 "rho_err_m": _num(rho_err[i]),

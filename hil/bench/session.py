@@ -169,13 +169,15 @@ class BenchSession:
 
     # -- starting -------------------------------------------------------------------------------
     def run(self) -> int:
+        from gcs.ground_vehicle import vehicle_key
         from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
         from hil.summary import flight_failures, write_summary
         from link.transports import open_transport
 
         cfg = self.config
         names = [v.name for v in cfg.vehicles]
-        sysids = [v.sysid for v in cfg.vehicles]
+        # each vehicle's key, (network, sysid) as gcs.ground_vehicle.vehicle_key: the sysid on one network
+        sysids = [vehicle_key(v.network, v.sysid) for v in cfg.vehicles]
         # the truth: the emulators' side channel, and each SITL's SIM_STATE on its own link
         truthful = list(self.plan.spawned) + list(self.plan.sitl)
         spawned_idx = [names.index(n) for n in truthful]
@@ -189,7 +191,8 @@ class BenchSession:
         )
         self._fm_pid: int | None = None  # firmware-model's process: the one sender of the truth
         ports = []
-        truth = listen = None
+        truth = None
+        listen: dict = {}  # network index -> the station's socket for its spawned vehicles (udp)
         record = None
         code = ExitCode.OK
         with (
@@ -217,9 +220,14 @@ class BenchSession:
                     sitl_taps = [p.transport for p in sitl_ports]
                     sitl_ports = []
                 elif self.transport == "udp":
-                    listen = open_transport("udpin:127.0.0.1:0")
+                    # one socket per MAVLink network: its [[network]] listen, else any port
+                    nets = {v.name: v.network for v in cfg.vehicles}
                     for n in self.plan.spawned:
-                        vehicle_urls[n] = station_url(listen.endpoint)
+                        k = nets[n]
+                        if k not in listen:
+                            given = self.config.networks[k].listen if self.config.networks else None
+                            listen[k] = open_transport(given or "udpin:127.0.0.1:0")
+                        vehicle_urls[n] = station_url(listen[k].endpoint)
                 else:
                     for n in self.plan.spawned:
                         vehicle_urls[n] = "pty:"
@@ -230,7 +238,7 @@ class BenchSession:
                 if not self.plan.radio and self.transport == "pty":
                     for n in self.plan.spawned:
                         station_urls[n] = station_url(printed[n])
-                if listen is not None:  # the station's socket is already open: hand it over
+                if listen:  # the station's sockets are already open: hand them over
                     ports = ports_with(self.station_cfg, station_urls, listen)
                 else:
                     ports = open_ports(self.station_cfg, station_urls)
@@ -287,8 +295,8 @@ class BenchSession:
                         p.transport.close()
                     for m in self.mirrors:
                         m.transport.close()
-                    if listen is not None:
-                        listen.close()
+                    for sock in listen.values():
+                        sock.close()
                 if truth is not None:
                     truth.close()
                 for tap in sitl_taps:

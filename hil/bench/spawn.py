@@ -91,24 +91,34 @@ def radio_peers(transport: str, eps: dict, ports, printed: dict, spawned) -> lis
 
 
 def ports_with(station_cfg, urls: dict[str, str], listen) -> list:
-    """The station's ports when its listening socket for the spawned vehicles is already open:
-    that socket for them (told apart by sysid), one transport per other URL."""
-    from gcs.realtime_station import Port
+    """The station's ports when its listening sockets for the spawned vehicles are already
+    open (``listen``: network index -> socket, or one socket for network 0): each network's
+    socket for its spawned vehicles (told apart by sysid), one transport per other URL."""
+    from gcs.realtime_station import Port, group_by_url
     from link.transports import open_transport
 
-    groups: dict[str, list] = {}
-    spawned = []
+    if not isinstance(listen, dict):
+        listen = {0: listen}
+    spawned: dict[int, list] = {k: [] for k in listen}
+    others = []
     for v in station_cfg.vehicles:
         if v.name in urls:
-            groups.setdefault(urls[v.name], []).append(v)
+            others.append(v)
         else:
-            spawned.append(v)
-    ports = [Port("udpin:127.0.0.1:0", listen, [v.name for v in spawned], [v.sysid for v in spawned])]
+            spawned[v.network].append(v)
+    groups = group_by_url(station_cfg, others, urls)
+    ports = [
+        Port(sock.url, sock, [v.name for v in vs], [v.sysid for v in vs], network=k)
+        for k, (sock, vs) in ((k, (listen[k], spawned[k])) for k in sorted(listen))
+    ]
+    opened = []
     try:
         for url, vs in groups.items():
-            ports.append(Port(url, open_transport(url), [v.name for v in vs], [v.sysid for v in vs]))
+            t = open_transport(url)
+            opened.append(t)
+            ports.append(Port(url, t, [v.name for v in vs], [v.sysid for v in vs], network=vs[0].network))
     except Exception:
-        for p in ports[1:]:
-            p.transport.close()
+        for t in opened:
+            t.close()
         raise
     return ports

@@ -37,6 +37,7 @@ from collections import deque
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from gcs.ground_vehicle import vehicle_key
 from link import wire
 from link.peer_binding import ACCEPT, BOUND, PeerBinding
 
@@ -94,8 +95,21 @@ class TruthTrack:
         return t, x
 
 
+def truth_key(msg) -> int:
+    """The vehicle key (``gcs.ground_vehicle.vehicle_key``: network * 256 + sysid) of a truth
+    frame: its network is its component id less 1 (``firmware_model.world.truth_report.truth_compid``)."""
+    return vehicle_key(msg.get_srcComponent() - wire.VEHICLE_COMPID, msg.get_srcSystem())
+
+
+# up to this many vehicles the separation is evaluated after every frame, over all pairs (as
+# ever); a larger fleet once per truth datagram, by each vehicle's nearest neighbour (a KD-tree):
+# all pairs after every frame is O(n^3) per datagram and starved the station at 300 vehicles
+PER_FRAME_MAX = 64
+
+
 class SeparationMonitor:
-    """Latest true positions per sysid; the minimum separation so far; alarms."""
+    """Latest true positions per vehicle key (the sysid on one network; :func:`truth_key`); the
+    minimum separation so far; alarms."""
 
     def __init__(
         self,
@@ -136,6 +150,7 @@ class SeparationMonitor:
         # the true track of each vehicle (truth_at), the whole run in bounded memory
         self.tracks = [TruthTrack() for _ in range(n)]
         self.extrapolated = {"before_first": 0, "after_last": 0, "max_s": 0.0}
+        self._pending = False  # a position stored and its separation not yet evaluated
 
     def feed(self, data: bytes, now_s: float, source=None) -> None:
         """One datagram from the side channel, from ``source`` (its address), at station time
@@ -144,7 +159,7 @@ class SeparationMonitor:
         if self.sender.source is None:
             msgs = wire.WireCodec(0, 0).parse(data)  # a parser of its own: nothing buffered
             binding = any(
-                m.get_msgId() == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and m.get_srcSystem() in self.index
+                m.get_msgId() == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED and truth_key(m) in self.index
                 for m in msgs
             )
             if binding and self.vouch is not None:
@@ -160,7 +175,7 @@ class SeparationMonitor:
         else:
             msgs = self.codec.parse(data)
         for msg in msgs:
-            k = self.index.get(msg.get_srcSystem())
+            k = self.index.get(truth_key(msg))
             if k is None:
                 self.foreign += 1
                 continue
@@ -174,6 +189,8 @@ class SeparationMonitor:
                 self._record(k, t_s, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
             elif mid == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT and msg.name == "sp_lat":
                 self.setpoint_latency_s[k] = float(msg.value)
+        if self._pending:
+            self.evaluate(now_s)
 
     def _plausible(self, k: int, t_s: float, now_s: float) -> bool:
         """Vehicle k's clock may not run backwards, nor lead the station's clock by more than
@@ -234,24 +251,43 @@ class SeparationMonitor:
             self.foreign += 1
             return
         self.update(k, pos_ned_m, now_s)
+        if self._pending:
+            self.evaluate(now_s)
         self._record(k, now_s, tuple(pos_ned_m), tuple(vel_ned_mps))
 
     def update(self, k: int, pos_ned_m, now_s: float) -> None:
+        """Vehicle k's true position at station time ``now_s``; then the separation (in a
+        fleet of more than PER_FRAME_MAX vehicles, the caller's :meth:`evaluate` once per datagram)."""
         self.pos[k] = pos_ned_m
         self.time_s[k] = now_s
         self.updates += 1
+        if len(self.pos) <= PER_FRAME_MAX:
+            self.evaluate(now_s)
+        else:
+            self._pending = True
+
+    def evaluate(self, now_s: float) -> None:
+        """The separation of the fresh positions (at most ``max_age_s`` old) and the alarm."""
+        self._pending = False
         fresh = np.flatnonzero(now_s - self.time_s <= self.max_age_s)
         if fresh.size < 2:
             return
         p = self.pos[fresh]
-        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
-        iu = np.triu_indices(fresh.size, 1)
-        j = int(np.argmin(d[iu]))
-        self.current_m = float(d[iu][j])
+        if fresh.size <= PER_FRAME_MAX:
+            d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+            iu = np.triu_indices(fresh.size, 1)
+            j = int(np.argmin(d[iu]))
+            current, a, b = float(d[iu][j]), fresh[iu[0][j]], fresh[iu[1][j]]
+        else:  # all pairs would be O(n^2) per datagram: each vehicle's nearest neighbour (KD-tree)
+            from scipy.spatial import cKDTree
+
+            dist, idx = cKDTree(p).query(p, k=2)
+            j = int(np.argmin(dist[:, 1]))
+            current, a, b = float(dist[j, 1]), fresh[min(j, idx[j, 1])], fresh[max(j, idx[j, 1])]
+        self.current_m = current
         if self.current_m < self.min_m:
             self.min_m = self.current_m
             self.min_at_s = now_s
-            a, b = fresh[iu[0][j]], fresh[iu[1][j]]
             self.min_pair = (int(a), int(b))
         if not self.in_alarm and self.current_m < self.safety_m:
             self.alarms += 1

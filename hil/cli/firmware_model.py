@@ -66,6 +66,7 @@ class VehicleConfig:
     pos_ned_m: tuple[float, float, float]
     heading_deg: float
     url: str
+    network: int = 0  # its MAVLink network in the fleet (an index), for the truth channel
 
 
 def build_parser() -> CliParser:
@@ -311,6 +312,7 @@ def resolve(args) -> tuple[list[VehicleConfig], dict]:
                 tuple(c + o for c, o in zip(config.centre0_m, v.offset_m)),
                 v.heading_deg,
                 given.get(v.name) or v.firmware_url or _url(template, k, v.sysid, v.name),
+                network=v.network,
             )
             for k, v in enumerate(config.vehicles)
         ]
@@ -473,7 +475,14 @@ def run(args) -> int:
                 )
                 for i, v in enumerate(vehicles)
             ]
-            runner = RealtimeRunner(fleet, endpoints, transports, rparams, truth=truth)
+            runner = RealtimeRunner(
+                fleet,
+                endpoints,
+                transports,
+                rparams,
+                truth=truth,
+                truth_networks=[v.network for v in vehicles],
+            )
             _warm_up(fleet, endpoints)
             if stop_requested:
                 runner.stop()

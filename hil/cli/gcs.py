@@ -352,9 +352,17 @@ def _fly(args) -> int:
             )
     _claim_out_dir(args, out_dir)
     connect = dict(args.connect)
-    if args.listen is None and any(not (connect.get(v.name) or v.gcs_url) for v in config.vehicles):
+    listens = _network_listens(config)
+    if args.listen is None and any(
+        not (connect.get(v.name) or v.gcs_url or listens.get(v.network)) for v in config.vehicles
+    ):
         return _bench(args, config, out_dir)
     return _realtime(args, config, out_dir)
+
+
+def _network_listens(config) -> dict[int, str]:
+    """Network index -> its ``[[network]] listen`` URL, for the networks that give one."""
+    return {k: n.listen for k, n in enumerate(config.networks) if n.listen is not None}
 
 
 def _bench(args, config, out_dir: Path) -> int:
@@ -431,7 +439,7 @@ def _realtime(args, config, out_dir: Path) -> int:
             status_every_s=0.0 if args.quiet else 1.0,
             rt_priority=args.rt_priority,
         )
-        urls = resolve_urls(station_cfg, dict(args.connect), args.listen)
+        urls = resolve_urls(station_cfg, dict(args.connect), args.listen, _network_listens(config))
         ports = open_ports(station_cfg, urls)
         try:
             mirrors = _open_mirrors(args)

@@ -22,7 +22,7 @@ from firmware_model.world.wind import WindParams
 from gcs.config import Phase
 from gcs.guidance import GuidanceParams
 from gcs.potential import Pattern
-from hil.fleet.config import FaultSpec, FleetConfig, LinkSettings, VehicleSpec
+from hil.fleet.config import FaultSpec, FleetConfig, LinkSettings, NetworkSpec, VehicleSpec
 from hil.fleet.errors import Fail, KeyPath
 from hil.fleet.schema import (
     AUTOPILOTS,
@@ -36,6 +36,7 @@ from hil.fleet.schema import (
     GUIDANCE_KEYS,
     GUIDANCE_WHERE,
     LINK_MODES,
+    NETWORKS_MAX,
     PATTERN_KEYS,
     POSITION_SOURCES,
     RADIO_KEYS,
@@ -119,7 +120,27 @@ def _signing_key(key_file: str, base_dir: Path, where: KeyPath) -> bytes:
         raise Fail(where, str(exc)) from None
 
 
-def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleSpec]:
+def _networks(doc: Document) -> tuple[NetworkSpec, ...]:
+    """The ``[[network]]`` tables: unique names and listening URLs, at most NETWORKS_MAX."""
+    out: list[NetworkSpec] = []
+    for k, n in enumerate(doc.network):
+        where = ("network", k)
+        if k >= NETWORKS_MAX:
+            raise Fail(where, f"at most {NETWORKS_MAX} networks in one station")
+        if any(n.name == other.name for other in out):
+            raise Fail((*where, "name"), f"duplicate network name {n.name!r}")
+        if n.listen is not None and any(n.listen == other.listen for other in out):
+            raise Fail(
+                (*where, "listen"),
+                f"{n.listen!r} is already network {out[[o.listen for o in out].index(n.listen)].name!r}'s",
+            )
+        out.append(NetworkSpec(n.name, n.listen))
+    return tuple(out)
+
+
+def _vehicles(
+    doc: Document, course_deg: float, base_dir: Path, networks: tuple[NetworkSpec, ...] = ()
+) -> list[VehicleSpec]:
     vdef = doc.vehicles or VehicleDefaults()
     loop_rate = vdef.loop_rate_hz if vdef.loop_rate_hz is not None else DEFAULT_LOOP_RATE_HZ
     avionics = vdef.avionics or DEFAULT_AVIONICS
@@ -127,17 +148,32 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
     autopilot = vdef.autopilot or AUTOPILOTS[0]
     airframe0 = {} if vdef.airframe is None else vdef.airframe.model_dump(exclude_none=True)
     vehicles: list[VehicleSpec] = []
-    sysids: set[int] = set()
+    names = [n.name for n in networks]
+    sysids: list[set[int]] = [set() for _ in networks] or [set()]  # per network
+    placed = [0] * len(sysids)  # vehicles in each network so far
     for k, v in enumerate(doc.vehicle):
         where = ("vehicle", k)
         if any(v.name == other.name for other in vehicles):
             raise Fail((*where, "name"), f"duplicate vehicle name {v.name!r}")
-        sysid = v.sysid if v.sysid is not None else k + 1
-        if sysid in sysids:
-            raise Fail((*where, "sysid"), f"duplicate sysid {sysid}")
-        sysids.add(sysid)
+        if v.network is not None and v.network not in names:
+            raise Fail(
+                (*where, "network"),
+                f"no [[network]] named {v.network!r}"
+                + (f" (networks: {', '.join(names)})" if names else " (the file names no networks)"),
+            )
+        net = names.index(v.network) if v.network is not None else 0
+        sysid = v.sysid if v.sysid is not None else placed[net] + 1
+        placed[net] += 1
+        label = f" in network {names[net]!r}" if names else ""
+        if sysid in sysids[net]:
+            raise Fail((*where, "sysid"), f"duplicate sysid {sysid}{label}")
+        sysids[net].add(sysid)
         if sysid > wire.SYSID_MAX:  # a default past the range: too many vehicles without sysids
-            raise Fail((*where, "sysid"), f"the default (its index + 1) is past {wire.SYSID_MAX}; give one")
+            raise Fail(
+                (*where, "sysid"),
+                f"the default (its place{label} + 1) is past {wire.SYSID_MAX}; give one"
+                + ("" if names else ", or split the fleet over [[network]] tables"),
+            )
         key_file = v.signing_key_file
         airframe = dict(airframe0)
         if v.airframe is not None:
@@ -161,6 +197,7 @@ def _vehicles(doc: Document, course_deg: float, base_dir: Path) -> list[VehicleS
             signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
             autopilot=v.autopilot or autopilot,
             airframe=tuple(sorted(airframe.items())),
+            network=net,
         )
         if (
             spec.command_profile in wire.ARDUPLANE_ONLY_PROFILES
@@ -435,6 +472,34 @@ def _onboard(doc: Document, link: LinkSettings) -> None:
                 )
 
 
+def _several_networks(doc: Document, link: LinkSettings, vehicles, guidance_where: str) -> None:
+    """What one station does not yet do across several MAVLink networks: the radio model (one
+    link-emu network), onboard guidance (the vehicles hear their neighbours by sysid), signing
+    (a stream's replay window is per sysid) and ArduPlane SITL (its ports are per sysid)."""
+    if link.mode == "radio":
+        raise Fail(
+            ("link", "mode"), '"radio" models one radio network; with several [[network]] use "mavlink"'
+        )
+    if guidance_where == "onboard":
+        raise Fail(
+            ("guidance", "where"), '"onboard" needs one network: the vehicles tell neighbours apart by sysid'
+        )
+    if doc.signing is not None:
+        raise Fail(
+            ("signing",),
+            "signing is for one network: with several [[network]] each sysid's replay window would be shared",
+        )
+    for k, v in enumerate(vehicles):
+        if v.signing_key is not None:
+            raise Fail(
+                ("vehicle", k, "signing_key_file"), "signing is for one network (several [[network]] given)"
+            )
+        if v.autopilot != "emulated":
+            raise Fail(
+                ("vehicle", k, "autopilot"), f"{v.autopilot!r} is for one network (several [[network]] given)"
+            )
+
+
 def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig:
     """The FleetConfig of ``doc`` (``data``: the document as parsed; ``base_dir``: where
     relative key files are). Raises :class:`Fail`."""
@@ -454,7 +519,8 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
     position_source = (g.position_source if g is not None else None) or POSITION_SOURCES[0]
     guidance = core(GuidanceParams, given(g, GUIDANCE_KEYS), ("guidance",))
 
-    vehicles = _vehicles(doc, phases[0].pattern.course_deg, base_dir)
+    networks = _networks(doc)
+    vehicles = _vehicles(doc, phases[0].pattern.course_deg, base_dir, networks)
     guidance = _guidance_for(g, guidance, vehicles)
     if any(v.airframe for v in vehicles) or (
         g is not None and (g.U_min_mps is not None or g.U_max_mps is not None)
@@ -472,6 +538,8 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
     faults = _faults(doc.fault, duration, {v.name for v in vehicles}, link.mode)
     if guidance_where == "onboard":
         _onboard(doc, link)
+    if len(networks) > 1:
+        _several_networks(doc, link, vehicles, guidance_where)
     emulated = [v.name for v in vehicles if v.autopilot == "emulated" and v.gcs_url is None]
     if link.reports == "polled" and emulated:
         raise Fail(
@@ -519,5 +587,6 @@ def build(doc: Document, data: dict, source: str, base_dir: Path) -> FleetConfig
         signing_key_file=None if key_file is None else key_file_path(key_file, base_dir),
         faults=faults,
         guidance_where=guidance_where,
+        networks=networks,
         **onboard,
     )

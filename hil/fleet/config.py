@@ -36,10 +36,21 @@ class VehicleSpec:
     # the [[vehicle]] airframe facts given (over [vehicles] airframe), key -> value; the rest are
     # the emulated Savanna's (hil.compose.vehicle_facts)
     airframe: tuple[tuple[str, object], ...] = ()
+    # its MAVLink network: an index into FleetConfig.networks (0 when the fleet names none); the
+    # station keys it by (network, sysid)
+    network: int = 0
 
     @property
     def airframe_facts(self) -> dict:
         return dict(self.airframe)
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """One ``[[network]]``: a MAVLink network of its own (sysids 1..250) behind one endpoint."""
+
+    name: str
+    listen: str | None = None  # the station's udpin: socket for its vehicles without a gcs_url
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,12 @@ class FleetConfig:
     onboard_relative_speed_mps: float | None = (
         None  # the onboard field's far-field bound (hil/onboard_law.py)
     )
+    # the [[network]] tables in the file's order; () when it names none (one network, as before)
+    networks: tuple[NetworkSpec, ...] = ()
+
+    def network_name(self, index: int) -> str | None:
+        """The name of network ``index`` (None: the fleet names no networks)."""
+        return self.networks[index].name if self.networks else None
 
     def fault_windows(self, kind: str, vehicle: str | None = None) -> tuple[tuple[float, float], ...]:
         """(start, end) of every fault of ``kind`` (and ``vehicle``), fleet time, sorted."""

@@ -55,7 +55,10 @@ TOPOLOGIES = ("star", "mesh")
 # how the vehicles' reports go: their own stream, or each polled by the ground in its slot
 # (gcs/report_polls.py)
 REPORTS = ("stream", "polled")
-ARRAY_TABLES = ("schedule", "vehicle", "fault")
+ARRAY_TABLES = ("schedule", "network", "vehicle", "fault")
+# [[network]]: at most this many MAVLink networks in one station (each its own sysid space; the
+# bench's truth side channel tells them apart by the component id 1 + the network's index)
+NETWORKS_MAX = 64
 FAULT_KINDS = ("radio_outage", "gps_dropout", "radio_silence")
 # The schema's own defaults (keys that belong to no core dataclass).
 DEFAULT_CENTRE_M = (0.0, 0.0, -100.0)
@@ -440,8 +443,26 @@ class VehicleDefaults(_Table):
     command_profile: CommandProfile | None = None
 
 
+def _check_listen(url: str) -> str:
+    if not url.startswith("udpin:"):
+        raise ValueError(
+            f"must be a udpin: URL (the station's one server socket for the network's vehicles); got {url!r}"
+        )
+    return url
+
+
+class Network(_Table):
+    """One MAVLink network of the station: its own sysid space (1..250) behind its own endpoint."""
+
+    name: Name
+    # the station's server socket for the network's vehicles without a gcs_url of their own
+    # (as --listen for one network); None: --listen's, or on the bench a socket of its own
+    listen: Annotated[Url, AfterValidator(_check_listen)] | None = None
+
+
 class Vehicle(_Table):
     name: Name
+    network: Name | None = None  # a [[network]] name; default the first network
     sysid: Annotated[Int, AfterValidator(_check_sysid)] | None = None
     position_m: (
         _vector(
@@ -495,6 +516,7 @@ class Document(_Table):
     schedule: list[Schedule] = []
     guidance: Guidance | None = None
     vehicles: VehicleDefaults | None = None
+    network: list[Network] = []
     vehicle: Annotated[list[Vehicle], Field(min_length=1)]
     wind: Wind | None = None
     gps: Gps | None = None
@@ -514,6 +536,7 @@ KNOWN: dict[tuple[str, ...], tuple[str, ...]] = {
     ("guidance",): tuple(Guidance.model_fields),
     ("vehicles",): tuple(VehicleDefaults.model_fields),
     ("vehicles", "airframe"): tuple(Airframe.model_fields),
+    ("network",): tuple(Network.model_fields),
     ("vehicle",): tuple(Vehicle.model_fields),
     ("vehicle", "airframe"): tuple(Airframe.model_fields),
     ("wind",): tuple(Wind.model_fields),
