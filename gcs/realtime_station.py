@@ -175,13 +175,17 @@ def resolve_urls(
     return urls
 
 
-def group_by_url(config, vehicles, urls: dict[str, str]) -> dict[str, list]:
+def group_by_url(config, vehicles, urls: dict[str, str]) -> dict:
     """The vehicles of each distinct URL; a URL is one network's (RealtimeError if the vehicles
-    of two networks would share one transport: their sysids could not be told apart)."""
-    groups: dict[str, list] = {}
+    of two networks would share one transport: their sysids could not be told apart). A server
+    socket on port 0 ("any port") is opened once per network: each network gets its own."""
+    groups: dict = {}
     for v in vehicles:
-        groups.setdefault(urls[v.name], []).append(v)
-    for url, vs in groups.items():
+        url = urls[v.name]
+        key = (url, v.network) if url.startswith("udpin:") and url.endswith(":0") else url
+        groups.setdefault(key, []).append(v)
+    for key, vs in groups.items():
+        url = key[0] if isinstance(key, tuple) else key
         nets = sorted({v.network for v in vs})
         if len(nets) > 1:
             names = [config.networks[k] if k < len(config.networks) else str(k) for k in nets]
@@ -200,7 +204,8 @@ def open_ports(config, urls: dict[str, str]) -> list[Port]:
     groups = group_by_url(config, config.vehicles, urls)
     ports: list[Port] = []
     try:
-        for url, vs in groups.items():
+        for key, vs in groups.items():
+            url = key[0] if isinstance(key, tuple) else key
             ports.append(
                 Port(
                     url,

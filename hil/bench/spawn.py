@@ -113,7 +113,8 @@ def ports_with(station_cfg, urls: dict[str, str], listen) -> list:
     ]
     opened = []
     try:
-        for url, vs in groups.items():
+        for key, vs in groups.items():
+            url = key[0] if isinstance(key, tuple) else key
             t = open_transport(url)
             opened.append(t)
             ports.append(Port(url, t, [v.name for v in vs], [v.sysid for v in vs], network=vs[0].network))

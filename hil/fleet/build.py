@@ -129,7 +129,7 @@ def _networks(doc: Document) -> tuple[NetworkSpec, ...]:
             raise Fail(where, f"at most {NETWORKS_MAX} networks in one station")
         if any(n.name == other.name for other in out):
             raise Fail((*where, "name"), f"duplicate network name {n.name!r}")
-        if n.listen is not None and any(n.listen == other.listen for other in out):
+        if n.listen is not None and not n.listen.endswith(":0") and any(n.listen == o.listen for o in out):
             raise Fail(
                 (*where, "listen"),
                 f"{n.listen!r} is already network {out[[o.listen for o in out].index(n.listen)].name!r}'s",
