@@ -8,8 +8,16 @@ package docstring.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable, Iterable
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
+
+_crc_c: Callable[..., int] | None
+try:  # the C CRC-16/MCRF4XX pymavlink itself uses when it is installed (its dependency)
+    from fastcrc.crc16 import mcrf4xx as _crc_c
+except ImportError:  # pragma: no cover - pymavlink installs fastcrc
+    _crc_c = None
 
 # thrust_body (float[3]) is the extension after the 39-byte base payload of SET_ATTITUDE_TARGET.
 _SET_ATTITUDE_TARGET_BASE_LEN = 39
@@ -29,6 +37,80 @@ _MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2  # 0xFD
 _HEADER_V1 = 6
 _HEADER_V2 = 10
 _SIGNATURE_LEN = 13
+
+
+# -- the fast decoder ------------------------------------------------------------------------------
+# CRC-16/MCRF4XX (MAVLink's X.25 checksum: poly 0x1021 reflected, init 0xFFFF), one table lookup per
+# byte; the C one above when present.
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for b in range(256):
+        crc = b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc16_mcrf4xx_table(data: Iterable[int], crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``data`` from ``crc``, by the precomputed table (the pure-Python path)."""
+    table = _CRC_TABLE
+    for b in data:
+        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
+    return crc
+
+
+crc16_mcrf4xx: Callable[..., int] = _crc_c if _crc_c is not None else crc16_mcrf4xx_table
+
+
+def _plain_messages() -> dict[int, tuple[Any, ...]]:
+    """msgid -> (class, crc_extra, unpacker, field order, payload size) of every message of the
+    dialect with no array and no char field: its decode is one struct unpack in field order."""
+    out = {}
+    for msgid, cls in mavlink.mavlink_map.items():
+        if sum(cls.lengths) == len(cls.lengths) and "char" not in cls.fieldtypes:
+            out[msgid] = (cls, cls.crc_extra, cls.unpacker, tuple(cls.orders), cls.unpacker.size)
+    return out
+
+
+_PLAIN = _plain_messages()
+_Header = mavlink.MAVLink_header
+
+
+def decode_plain_v2(buf: bytearray, i: int, n: int) -> mavlink.MAVLink_message | None:
+    """The message of the unsigned MAVLink 2 frame ``buf[i:i+n]`` (incompatibility flags 0, ``n``
+    its length from the header) if it is of a plain message (no array, no char: the station's
+    HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, COMMAND_ACK, RADIO_STATUS, ...) and its CRC checks;
+    else None, and the caller decodes it with pymavlink (which also counts what is wrong with it).
+
+    The object is what ``pymavlink``'s ``MAVLink.decode`` builds from the same bytes, attribute for
+    attribute (``tests/link/test_fast_decode.py`` holds the two equal on random and garbage
+    frames); it skips decode's general steps (header unpack, array and string handling, a copy per
+    slice)."""
+    spec = _PLAIN.get(buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16)
+    if spec is None:
+        return None
+    cls, crc_extra, unpacker, order, size = spec
+    end = i + n - 2
+    crc = buf[end] | buf[end + 1] << 8
+    if crc16_mcrf4xx(bytes((crc_extra,)), crc16_mcrf4xx(memoryview(buf)[i + 1 : end])) != crc:
+        return None
+    mlen = buf[i + 1]
+    payload = bytes(buf[i + 10 : end])
+    if mlen < size:
+        payload += bytes(size - mlen)  # MAVLink 2 drops trailing zero bytes
+    t = unpacker.unpack_from(payload)
+    m = cls(*[t[k] for k in order])
+    msgbuf = bytearray(buf[i : i + n])
+    m._signed = False
+    m._msgbuf = msgbuf
+    m._payload = msgbuf[6:-2]
+    m._crc = crc
+    m._header = _Header(cls.id, 0, buf[i + 3], mlen, buf[i + 4], buf[i + 5], buf[i + 6])
+    return m
 
 
 def holds_valid_frame(data: bytes) -> bool:
@@ -68,6 +150,9 @@ class FrameParser:
             self.counters.setdefault(key, 0)
         self.buf = bytearray()
         self._bad_until = 0  # index in buf up to which a CRC failure is already counted
+        # the fast decoder (decode_plain_v2) for unsigned plain frames: this dialect's codec only
+        # (signed frames, and every other, are pymavlink's: the reference)
+        self._fast = type(mav) is mavlink.MAVLink
 
     @property
     def pending_bytes(self) -> int:
@@ -89,8 +174,14 @@ class FrameParser:
     def _try_decode(self, i: int, n: int) -> tuple[mavlink.MAVLink_message | None, str | None]:
         """Decode buf[i:i+n]: (message, None) or (None, cause)."""
         buf = self.buf
-        if buf[i] == _MAGIC_V2 and buf[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
-            return None, "bad_flags"
+        if buf[i] == _MAGIC_V2:
+            flags = buf[i + 2]
+            if flags & ~mavlink.MAVLINK_IFLAG_SIGNED:
+                return None, "bad_flags"
+            if not flags and self._fast and self.mav.signing.secret_key is None:
+                msg = decode_plain_v2(buf, i, n)  # None: pymavlink decides (and names the cause)
+                if msg is not None:
+                    return msg, None
         try:
             msg = self.mav.decode(bytearray(buf[i : i + n]))
         except mavlink.MAVError as exc:
