@@ -354,9 +354,9 @@ class GroundEndpoint:
         heard: dict[int, VehicleLink] = {}
         base = network * NETWORK_STRIDE
         by_key = self.by_key
+        if self.tlog is not None:  # the datagram's frames, in one write
+            self.tlog.write_frames(now_s, [m.get_msgbuf() for m in msgs])
         for msg in msgs:
-            if self.tlog is not None:
-                self.tlog.write(now_s, bytes(msg.get_msgbuf()))
             kind = msg.get_type()
             self.rx_types[kind] += 1
             src = msg.get_srcSystem()

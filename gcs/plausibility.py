@@ -268,7 +268,8 @@ class ReportGate:
         rel = alt_m - self.origin_lla[2]
         if not (math.isfinite(rel) and p.alt_band_m[0] <= rel <= p.alt_band_m[1]):
             return "alt_range"
-        speed = math.sqrt(sum(float(v) ** 2 for v in vel_ned_mps))
+        vn, ve, vd = (float(v) for v in vel_ned_mps)
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)  # the sum's bits: 0 + a*a is a*a
         if not (math.isfinite(speed) and speed <= p.ground_speed_max_mps + p.speed_allowance_mps):
             return "speed_range"
         return None
@@ -292,6 +293,6 @@ class ReportGate:
     def _accept(self, boot_s: float, ned, vel_ned_mps) -> None:
         self.last_boot_s = boot_s
         self.last_pos_ned_m = np.asarray(ned, dtype=float)
-        vel = tuple(float(x) for x in vel_ned_mps)
-        speed = math.sqrt(sum(x * x for x in vel))
-        self._anchors.append((boot_s, tuple(float(x) for x in ned), vel, speed))
+        vn, ve, vd = vel = (float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2]))
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        self._anchors.append((boot_s, (float(ned[0]), float(ned[1]), float(ned[2])), vel, speed))

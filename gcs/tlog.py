@@ -71,6 +71,20 @@ class TlogWriter:
         self.records += 1
         self.bytes += _STAMP.size + len(frame)
 
+    def write_frames(self, time_s: float, frames) -> None:
+        """One record per frame of ``frames`` (a datagram's, seen at station time ``time_s``):
+        the records of :meth:`write`, in one ``write`` and one ``flush`` (the loss bound is then
+        the datagram being written, which :func:`read_tlog` reports and drops from its cut)."""
+        if not frames:
+            return
+        stamp = _STAMP.pack(max(0, round((self.epoch_s + time_s * self.scale) * 1e6)))
+        data = b"".join(stamp + bytes(f) for f in frames)
+        self.fh.write(data)
+        if self._flush_each:
+            self.fh.flush()
+        self.records += len(frames)
+        self.bytes += len(data)
+
     def getvalue(self) -> bytes:
         """The bytes written so far (in-memory buffers only)."""
         if not isinstance(self.fh, io.BytesIO):

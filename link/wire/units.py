@@ -103,16 +103,48 @@ def _origin_ecef(lat0: float, lon0: float, h0: float) -> tuple[float, float, flo
     return x, y, z
 
 
+# WGS-84 as pymap3d has it (Ellipsoid.from_name("wgs84")): its geodetic2ecef's constants
+_WGS84_A = 6378137.0
+_WGS84_B = 6356752.31424518
+
+
+@lru_cache(maxsize=64)
+def _origin_rotation(lat0: float, lon0: float) -> tuple[float, float, float, float]:
+    """cos and sin of the origin's latitude and longitude (pymap3d.uvw2enu's, once per origin)."""
+    la, lo = math.radians(lat0), math.radians(lon0)
+    return math.cos(la), math.sin(la), math.cos(lo), math.sin(lo)
+
+
+def _geodetic2ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    """``pymap3d.geodetic2ecef`` on WGS-84 for one point, its steps in its order on Python floats
+    (``math`` for its numpy scalar calls, numpy's hypot: the same bits, a third of the time)."""
+    a, b = _WGS84_A, _WGS84_B
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    cl, sl = math.cos(lat), math.sin(lat)
+    n = a**2 / float(np.hypot(a * cl, b * sl))
+    return (n + alt_m) * cl * math.cos(lon), (n + alt_m) * cl * math.sin(lon), (n * (b / a) ** 2 + alt_m) * sl
+
+
 def geodetic_to_ned(
     lat_deg: float, lon_deg: float, alt_m: float, origin_lla: tuple[float, float, float]
 ) -> tuple[float, float, float]:
-    """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d).
+    """Local NED (m) relative to the fleet origin of a WGS-84 point (pymap3d's answer).
 
     ``pymap3d.geodetic2ned``'s own steps (the point's ECEF minus the origin's, rotated into the
-    origin's ENU), with the origin's ECEF computed once per origin: it is half the cost, and the
-    station converts every position report (the same bits: the same calls on the same numbers)."""
+    origin's ENU), with the origin's ECEF and rotation computed once per origin, and the point's
+    ECEF on Python floats (:func:`_geodetic2ecef`) when it is a geodetic point (finite, latitude
+    and longitude in range): the station converts every position report, and these are the same
+    calls on the same numbers (``tests/link/test_wire_edges.py`` holds them bit for bit)."""
     lat0, lon0, h0 = origin_lla
-    x1, y1, z1 = pymap3d.geodetic2ecef(lat_deg, lon_deg, alt_m)
+    if -90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0 and math.isfinite(alt_m):
+        x1, y1, z1 = _geodetic2ecef(float(lat_deg), float(lon_deg), float(alt_m))
+    else:  # not a point on the Earth: pymap3d's numpy answer (NaN where it has one), as ever
+        x1, y1, z1 = pymap3d.geodetic2ecef(lat_deg, lon_deg, alt_m)
     x2, y2, z2 = _origin_ecef(lat0, lon0, h0)
-    e, n, u = pymap3d.uvw2enu(x1 - x2, y1 - y2, z1 - z2, lat0, lon0)
-    return float(n), float(e), float(-u)
+    u, v, w = x1 - x2, y1 - y2, z1 - z2
+    cla, sla, clo, slo = _origin_rotation(lat0, lon0)
+    t = clo * u + slo * v
+    east = -slo * u + clo * v
+    up = cla * t + sla * w
+    north = -sla * t + cla * w
+    return float(north), float(east), float(-up)

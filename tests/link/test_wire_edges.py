@@ -15,7 +15,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import example, given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import ardupilotmega as apm1
@@ -880,3 +880,35 @@ def test_the_codecs_pymavlink_object_can_send_and_parse_robustly():
     assert codec.mav.seq == 1 and codec.mav.total_packets_sent == 1
     got = codec.mav.parse_buffer(bad_crc(hb_frame()))
     assert [m.get_type() for m in got] == ["BAD_DATA"]
+
+
+@given(
+    st.floats(-90, 90),
+    st.floats(-180, 180),
+    st.floats(-500, 5000),
+    st.floats(-0.2, 0.2),
+    st.floats(-0.2, 0.2),
+    st.floats(-1000, 1000),
+)
+@settings(max_examples=500, deadline=None)
+def test_geodetic_to_ned_is_pymap3d_s_bit_for_bit(lat0, lon0, h0, dlat, dlon, dh):
+    """The station's conversion of every report (link/wire/units.py: its own steps on Python
+    floats) gives pymap3d.geodetic2ned's bits: the lockstep figures depend on them."""
+    import pymap3d
+
+    from link.wire.units import geodetic_to_ned
+
+    lat, lon, alt = max(-90.0, min(90.0, lat0 + dlat)), max(-180.0, min(180.0, lon0 + dlon)), h0 + dh
+    n, e, d = pymap3d.geodetic2ned(lat, lon, alt, lat0, lon0, h0)
+    assert geodetic_to_ned(lat, lon, alt, (lat0, lon0, h0)) == (float(n), float(e), float(d))
+
+
+def test_geodetic_to_ned_off_the_earth_is_pymap3d_s_nan():
+    import warnings
+
+    from link.wire.units import geodetic_to_ned
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = geodetic_to_ned(float("inf"), 8.0, 500.0, (47.0, 8.0, 500.0))
+    assert all(math.isnan(x) for x in out)
