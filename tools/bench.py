@@ -87,6 +87,9 @@ CAMPAIGN_FLIGHTS = {
 }
 STATION_N = 250  # vehicles: one MAVLink network's worth
 STATION_S = 12.0  # station seconds a value
+# the fleet of issue 21: 2000 vehicles over 8 MAVLink networks (one server socket each)
+STATION_BIG_N, STATION_BIG_NETWORKS = 2000, 8
+STATION_BIG = f"station/{STATION_BIG_N}x{STATION_BIG_NETWORKS}"
 ROUNDS = 3  # values of each child-process benchmark (a child process each), per tree
 
 # name -> (what, the issue's "now", target, unit): "s" is whole-process seconds (lower is
@@ -108,6 +111,12 @@ TARGETS = {
     f"station/{STATION_N}": (
         "station CPU per vehicle per 1 Hz update",
         "1.13-1.43 ms",
+        0.3,
+        "ms",
+    ),
+    STATION_BIG: (
+        f"the same, {STATION_BIG_N} vehicles over {STATION_BIG_NETWORKS} networks",
+        "0.400-0.433 ms at 250 (sysids stopped at 250)",
         0.3,
         "ms",
     ),
@@ -145,13 +154,22 @@ if out.failed or out.flown != n:
 print(json.dumps({"value": wall / n, "cpu": busy / n}))
 """
 
-# The real-time station with synthetic vehicles (tools/bench_station.py of the tree).
+# The real-time station with synthetic vehicles (tools/bench_station.py of the tree), over
+# argv[4] MAVLink networks: a tree whose station has one network (no run_station networks=)
+# cannot fly more than 250 and prints no value for more than one network.
 _STATION = r"""
-import importlib.util, json, sys
+import importlib.util, inspect, json, sys
 spec = importlib.util.spec_from_file_location("bench_station", sys.argv[1])
 mod = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mod)
-r = mod.run_station(int(sys.argv[2]), float(sys.argv[3]), True)
+networks = int(sys.argv[4])
+if "networks" not in inspect.signature(mod.run_station).parameters:
+    if networks > 1:
+        print(json.dumps({"skip": "one MAVLink network: sysids stop at 250"}))
+        raise SystemExit(0)
+    r = mod.run_station(int(sys.argv[2]), float(sys.argv[3]), True)
+else:
+    r = mod.run_station(int(sys.argv[2]), float(sys.argv[3]), True, networks=networks)
 if "cpu_per_update_per_vehicle_s" not in r:
     raise SystemExit(f"no steady-state figure: {r['updates']} updates")
 print(json.dumps({"value": r["cpu_per_update_per_vehicle_s"]}))
@@ -213,6 +231,14 @@ def _child_commands(tree: Path) -> dict[str, list[str]]:
         str(tree / "tools" / "bench_station.py"),
         str(STATION_N),
         str(STATION_S),
+        "1",
+    ]
+    out[STATION_BIG] = [
+        _STATION,
+        str(tree / "tools" / "bench_station.py"),
+        str(STATION_BIG_N),
+        str(STATION_S),
+        str(STATION_BIG_NETWORKS),
     ]
     return out
 
@@ -224,6 +250,8 @@ def _child_runs(name: str, tree: Path, label: str) -> dict[str, pyperf.Run]:
     argv = _child_commands(tree)[name]
     env_extra = {} if tree == ROOT else {"PYTHONPATH": str(tree)}
     figures = _child_figures([sys.executable, "-c", *argv], env_extra, str(tree))
+    if "skip" in figures:
+        print(f"{name}{label}: not run on {tree}: {figures['skip']}", flush=True)
     out = {}
     for key, suffix in (("value", ""), ("cpu", " (CPU)")):
         if key in figures:
@@ -304,7 +332,7 @@ def _row(name: str, results: dict, baseline: dict) -> str:
         return f"| {what} | {issue_now} | | | | {goal} | not run |"
     now, fig = _figure(unit, bench.median())
     met = now >= target if higher else now <= target
-    before = _figure(unit, baseline[name].median())[1] if name in baseline else ""
+    before = _figure(unit, baseline[name].median())[1] if name in baseline else ("n/a" if baseline else "")
     cpu = results.get(name + " (CPU)")
     if cpu is not None:  # what the workers' own CPU would give on free cores
         fig += f"; CPU {_free_cores(cpu.median())}"

@@ -1,6 +1,6 @@
 """The real-time station loop's cost per vehicle: prints figures, asserts nothing.
 
-    python tools/bench_station.py [--n 10,100,250] [--duration S] [--sockets per-vehicle|one] [--profile N]
+    python tools/bench_station.py [--n 10,100,250] [--networks K] [--duration S] [--sockets per-vehicle|one] [--profile N]
 
 What is measured: ``gcs.realtime_station.RealtimeStation`` (with its ``GroundEndpoint`` and
 ``FormationGuidance``, as ``gcs --fleet F`` runs them) flying N synthetic vehicles over loopback
@@ -26,8 +26,10 @@ largest fleet one core carries at 1 Hz, ``1 / (CPU s per update per vehicle)``, 
 the per-vehicle cost is flat in N (the figures at several N say whether it is).
 
 MAVLink's system id is one byte and this project's vehicles use 1..250 (``link.wire.SYSID_MAX``;
-0 is broadcast, 251..255 ground software), so one station network addresses at most 250
-vehicles: N = 300 and 1000 cannot be flown through the wire. For them the formation law alone
+0 is broadcast, 251..255 ground software), so one MAVLink network addresses at most 250
+vehicles. ``--networks K`` flies each N over K networks (``[[network]]`` tables, vehicle k in
+network k mod K, one station socket per network: ``python tools/bench_station.py --n 2000
+--networks 8`` is issue 21's fleet); with one network N is at most 250. The formation law alone
 (``FormationGuidance.guidance``: Eqs. 1-8 and 4-5, the KD-tree repulsion above 40 vehicles) is
 timed in-process beside the wire figures, and the wire's per-vehicle cost at the largest N
 measured is carried to larger N (a lower bound: see "Where the time goes").
@@ -44,6 +46,7 @@ import json
 import math
 import os
 import pstats
+import resource
 import subprocess
 import sys
 import tempfile
@@ -65,13 +68,13 @@ from link import wire
 from pymavlink.dialects.v20 import common as mavlink
 job = json.loads(sys.argv[1])
 n, t0, end = job["n"], job["t0"], job["t0"] + job["duration_s"]
-station = ("127.0.0.1", job["port"])
+stations = [("127.0.0.1", p) for p in job["ports"]]  # each vehicle's network's station socket
 offsets, centre0, speed, origin = job["offsets"], job["centre0"], job["speed"], tuple(job["origin"])
 socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n if job["per_vehicle"] else 1)]
 sel = selectors.DefaultSelector()
 for s in socks:
     s.bind(("127.0.0.1", 0)); s.setblocking(False); sel.register(s, selectors.EVENT_READ)
-codecs = [wire.WireCodec(k + 1, 1, 2) for k in range(n)]
+codecs = [wire.WireCodec(s, 1, 2) for s in job["sysids"]]
 parser = wire.WireCodec(0, 0, 2)
 hb = wire.heartbeat_fields(armed=True, guided=True, failsafe=False)
 got = {}
@@ -103,15 +106,17 @@ while time.monotonic() < end:
         pos = wire.GlobalPosition(time_s=t, lat_deg=lat, lon_deg=lon, alt_m=alt, relative_alt_m=-down,
                                   vel_ned_mps=(speed, 0.0, 0.0), course_rad=0.0)
         frames = c.pack(c.mav.heartbeat_encode(**hb)) + c.pack(pos.encode(c.mav))
-        socks[i if job["per_vehicle"] else 0].sendto(frames, station)
+        socks[i if job["per_vehicle"] else 0].sendto(frames, stations[i])
         sent += 2
         k_next += 1
 print(json.dumps({"sent": sent, "received": got}))
 """
 
 
-def fleet_text(n: int, rate_hz: float) -> tuple[str, list, float]:
-    """A fleet file of n ideal vehicles on one ring (no radio); its offsets and ring radius."""
+def fleet_text(n: int, rate_hz: float, networks: int = 1) -> tuple[str, list, float]:
+    """A fleet file of n ideal vehicles on one ring (no radio); its offsets and ring radius.
+    ``networks`` > 1: that many ``[[network]]`` tables, vehicle k in network k mod networks
+    (its sysid its place there + 1)."""
     rho_d = max(MIN_RING_M, SPACING_M * n / (2 * math.pi))
     offsets = [
         [rho_d * math.cos(2 * math.pi * k / n), rho_d * math.sin(2 * math.pi * k / n), 0.0] for k in range(n)
@@ -142,28 +147,46 @@ def fleet_text(n: int, rate_hz: float) -> tuple[str, list, float]:
         'downlink = { GLOBAL_POSITION_INT = "guidance", HEARTBEAT = 1.0 }',
         "ground = { HEARTBEAT = 1.0 }",
     ]
-    for k, off in enumerate(offsets):
-        lines += ["[[vehicle]]", f'name = "V{k + 1}"', f"sysid = {k + 1}", f"position_m = {off!r}"]
+    if networks > 1:
+        for j in range(networks):
+            lines += ["[[network]]", f'name = "n{j + 1}"']
+        for k, off in enumerate(offsets):
+            lines += [
+                "[[vehicle]]",
+                f'name = "V{k + 1}"',
+                f'network = "n{k % networks + 1}"',
+                f"position_m = {off!r}",
+            ]
+    else:
+        for k, off in enumerate(offsets):
+            lines += ["[[vehicle]]", f'name = "V{k + 1}"', f"sysid = {k + 1}", f"position_m = {off!r}"]
     return "\n".join(lines) + "\n", offsets, rho_d
 
 
-def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = False) -> dict:
+def run_station(
+    n: int,
+    duration_s: float,
+    per_vehicle: bool,
+    profile: bool = False,
+    networks: int = 1,
+) -> dict:
     from gcs.realtime_station import RealtimeParams, RealtimeStation, open_ports
     from hil.compose import station_config
     from hil.fleet import load_fleet
 
     with tempfile.TemporaryDirectory(prefix="bench-station-") as tmp:
-        text, offsets, rho_d = fleet_text(n, 1.0)
+        text, offsets, rho_d = fleet_text(n, 1.0, networks)
         path = Path(tmp) / "fleet.toml"
         path.write_text(text)
         fleet = load_fleet(path)
         cfg = station_config(fleet)
+        # one server socket per network (port 0: gcs.realtime_station.group_by_url opens each its own)
         ports = open_ports(cfg, {v.name: "udpin:127.0.0.1:0" for v in cfg.vehicles})
-        port = int(ports[0].transport.endpoint.rsplit(":", 1)[1])
+        port_of = {name: int(p.transport.endpoint.rsplit(":", 1)[1]) for p in ports for name in p.names}
         # the epoch lies ahead of the station's construction (warm-up, shape targets) and of the
         # vehicles' interpreter start
         c0 = time.perf_counter()
-        t0 = time.monotonic() + 3.0 + 0.02 * n
+        t0 = time.monotonic() + 3.0 + min(0.02 * n, 12.0)
         params = RealtimeParams(
             speedup=1.0,
             duration_s=duration_s,
@@ -179,7 +202,8 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
             "n": n,
             "t0": t0,
             "duration_s": duration_s,
-            "port": port,
+            "ports": [port_of[v.name] for v in cfg.vehicles],
+            "sysids": [v.sysid for v in cfg.vehicles],
             "offsets": offsets,
             "centre0": list(fleet.centre0_m),
             "speed": 12.5,
@@ -201,6 +225,7 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
             k = len(station.updates)
             if k >= 2 and "cpu2" not in marks:
                 marks["cpu2"], marks["k2"] = time.process_time(), k
+                marks["ru2"] = resource.getrusage(resource.RUSAGE_SELF)
 
         pr = cProfile.Profile() if profile else None
         try:
@@ -210,6 +235,7 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
             if pr is not None:
                 pr.disable()
             cpu_end = time.process_time()
+            ru_end = resource.getrusage(resource.RUSAGE_SELF)
         finally:
             station.close()
             devnull.close()
@@ -220,6 +246,7 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
     updates = len(record.t_s)
     res = {
         "n": n,
+        "networks": networks,
         "rho_d": rho_d,
         "build_s": build_s,
         "updates": updates,
@@ -231,6 +258,9 @@ def run_station(n: int, duration_s: float, per_vehicle: bool, profile: bool = Fa
     if "cpu2" in marks and updates > marks["k2"]:
         res["cpu_per_update_s"] = (cpu_end - marks["cpu2"]) / (updates - marks["k2"])
         res["cpu_per_update_per_vehicle_s"] = res["cpu_per_update_s"] / n
+        k = (updates - marks["k2"]) * n
+        res["user_per_vehicle_s"] = (ru_end.ru_utime - marks["ru2"].ru_utime) / k
+        res["system_per_vehicle_s"] = (ru_end.ru_stime - marks["ru2"].ru_stime) / k
     if pr is not None:
         s = io.StringIO()
         pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(14)
@@ -347,6 +377,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--profile", type=int, default=None, metavar="N", help="also profile the station at N vehicles"
     )
+    ap.add_argument(
+        "--networks",
+        type=int,
+        default=1,
+        metavar="K",
+        help="fly each fleet over K MAVLink networks (N <= 250 K; default 1)",
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     sizes = [int(x) for x in args.n.split(",") if x]
@@ -358,12 +395,13 @@ def main(argv: list[str] | None = None) -> int:
     print("== the station through the wire (UDP, MAVLink 2, no radio) ==")
     per_vehicle_io = []
     for n in sizes:
-        if n > 250:
+        if n > 250 * args.networks:
             print(
-                f"N = {n}: beyond the 250 system ids MAVLink leaves for vehicles (link.wire.SYSID_MAX); skipped"
+                f"N = {n}: beyond the 250 system ids MAVLink leaves for vehicles (link.wire.SYSID_MAX) "
+                f"on each of {args.networks} network(s); skipped (--networks K)"
             )
             continue
-        r = run_station(n, args.duration, args.sockets == "per-vehicle")
+        r = run_station(n, args.duration, args.sockets == "per-vehicle", networks=args.networks)
         sat = r["vehicles"]["received"].get("SET_ATTITUDE_TARGET", 0)
         if "cpu_per_update_per_vehicle_s" not in r:
             print(
@@ -374,7 +412,9 @@ def main(argv: list[str] | None = None) -> int:
         c = r["cpu_per_update_per_vehicle_s"]
         per_vehicle_io.append((n, c))
         print(
-            f"N = {n:4d}: {r['cpu_per_update_s'] * 1e3:8.2f} ms CPU per update = {c * 1e6:7.1f} us per vehicle; "
+            f"N = {n:4d} ({args.networks} network{'s' if args.networks > 1 else ''}): "
+            f"{r['cpu_per_update_s'] * 1e3:8.2f} ms CPU per update = {c * 1e6:7.1f} us per vehicle "
+            f"(user {r['user_per_vehicle_s'] * 1e6:.0f}, system {r['system_per_vehicle_s'] * 1e6:.0f}); "
             f"{r['updates']} updates at {r['rate_hz'] or 0:.3f} Hz ({r['late']} late, max lateness "
             f"{(r['lateness_max_s'] or 0) * 1e3:.1f} ms); SET_ATTITUDE_TARGET received {sat} "
             f"(~{sat / n:.1f} per vehicle); one core at 1 Hz if the cost per vehicle stayed flat: {1.0 / c:,.0f} vehicles; station built in "
@@ -393,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("== the GroundEndpoint alone (sans-IO, in-process, CPU) ==")
     recv = {}
-    for n in [x for x in sizes if x <= 250]:
+    for n in [x for x in sizes if x <= 250]:  # one network's endpoint
         recv[n] = receive_cost(n)
         print(
             f"N = {n:4d}: receive {recv[n]['per_datagram_s'] * 1e6:7.1f} us per datagram (one vehicle's "
@@ -431,7 +471,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"and per turn grow with N)"
             )
     if args.profile:
-        r = run_station(args.profile, args.duration, args.sockets == "per-vehicle", profile=True)
+        r = run_station(
+            args.profile, args.duration, args.sockets == "per-vehicle", profile=True, networks=args.networks
+        )
         print()
         print(
             f"== cProfile of the station at N = {args.profile} (whole run: by own time, then cumulative) =="
