@@ -304,10 +304,13 @@ def formation_law_cost(n: int, repeats: int) -> float:
     return (time.process_time() - c0) / repeats
 
 
-def receive_cost(n: int, seconds: int = 5) -> dict:
+def receive_cost(n: int, seconds: int = 5, sleep_s: float = 0.0, batch: int = 1) -> dict:
     """The sans-IO ``GroundEndpoint`` in-process: CPU per received datagram (one vehicle's
     HEARTBEAT + GLOBAL_POSITION_INT, as the synthetic vehicles send), and per ``poll`` +
-    ``next_event_s`` (what every turn of the loop runs), for n vehicles all LIVE."""
+    ``next_event_s`` (what every turn of the loop runs), for n vehicles all LIVE.
+
+    ``sleep_s`` > 0: the process sleeps that long before each ``batch`` datagrams, as the
+    real-time loop waits for them; only the receiving is timed (what a wake-up costs)."""
     from gcs.ground_endpoint import GroundEndpoint, GroundParams
     from hil.compose import station_config
     from hil.fleet import load_fleet
@@ -345,10 +348,16 @@ def receive_cost(n: int, seconds: int = 5) -> dict:
     warm = n  # the first second: every vehicle heard, bound and LIVE
     for k, (t, d) in enumerate(datagrams[:warm]):
         ground.receive(d, t, (0, ("127.0.0.1", 1000 + k % n)))
-    c0 = time.process_time()
-    for k, (t, d) in enumerate(datagrams[warm:], start=warm):
-        ground.receive(d, t, (0, ("127.0.0.1", 1000 + k % n)))
-    per_datagram = (time.process_time() - c0) / (len(datagrams) - warm)
+    spent = 0.0
+    rest = list(enumerate(datagrams[warm:], start=warm))
+    for j in range(0, len(rest), batch):
+        if sleep_s > 0.0:
+            time.sleep(sleep_s)
+        c0 = time.process_time()
+        for k, (t, d) in rest[j : j + batch]:
+            ground.receive(d, t, (0, ("127.0.0.1", 1000 + k % n)))
+        spent += time.process_time() - c0
+    per_datagram = spent / len(rest)
     c0 = time.process_time()
     turns = 200
     t_end = datagrams[-1][0]
@@ -440,6 +449,16 @@ def main(argv: list[str] | None = None) -> int:
             f"HEARTBEAT + GLOBAL_POSITION_INT); poll + next_event_s {recv[n]['per_turn_s'] * 1e6:7.1f} us per turn",
             flush=True,
         )
+    if recv:  # what a wake-up costs: the same datagrams after a sleep each, or in batches
+        n_w = max(recv)
+        for sleep_s, batch in ((0.004, 1), (0.04, 10)):
+            w = receive_cost(n_w, seconds=3, sleep_s=sleep_s, batch=batch)
+            print(
+                f"N = {n_w:4d}: receive {w['per_datagram_s'] * 1e6:7.1f} us per datagram when the process "
+                f"sleeps {sleep_s * 1e3:g} ms before each {batch} (back to back: "
+                f"{recv[n_w]['per_datagram_s'] * 1e6:.1f} us)",
+                flush=True,
+            )
     if len(recv) >= 2:
         (n1, r1), (n2, r2) = sorted(recv.items())[0], sorted(recv.items())[-1]
         slope = (r2["per_datagram_s"] - r1["per_datagram_s"]) / (n2 - n1)

@@ -25,8 +25,17 @@ Tables and keys::
                    servo, truth + fixed-point servo, or the SH7145F avionics), and
                    command_profile ("paper" | "ardupilot", default "paper": what the vehicle
                    makes of SET_ATTITUDE_TARGET; link.wire, "Command profiles")
+    [[network]]    optional, one per MAVLink network of the station (at most 64): name
+                   (required; no spaces; unique) and listen (a udpin: URL, the station's one
+                   server socket for the network's vehicles without a gcs_url; default --listen's,
+                   or on the bench a socket of its own). Each network is a sysid space of its own:
+                   the station keys a vehicle by (network, sysid). None named: one network, as
+                   before. Several refuse [link] mode "radio", [guidance] where "onboard",
+                   signing and ArduPlane SITL (not done yet for several networks)
     [[vehicle]]    one per vehicle, at least one: name (required; no spaces; unique),
-                   sysid (1..250, link.wire.SYSID_MIN..SYSID_MAX; unique; default its index + 1),
+                   network (a [[network]] name, default the first),
+                   sysid (1..250, link.wire.SYSID_MIN..SYSID_MAX; unique within its network;
+                   default its place in its network + 1),
                    position_m = [n, e, d] (offset from centre_m at t = 0, default [0, 0, 0]),
                    heading_deg (default [formation] course_deg), loop_rate_hz, avionics (all
                    vehicles share them), command_profile (per vehicle: a fleet may mix a real
