@@ -145,7 +145,7 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
     assert _heartbeat_phases(ground.poll(1.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
     ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0)
     ack.target_system = 255
-    ground.handshake.on_command_ack(ground.by_sysid[1], ack, 2.5)  # A answered, B did not
+    ground.handshake.on_command_ack(ground.by_key[1], ack, 2.5)  # A answered, B did not
     assert _heartbeat_phases(ground.poll(3.0 + 2.0 / 3.0)) == []
     assert _heartbeat_phases(ground.poll(3.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
 
