@@ -220,14 +220,14 @@ class BenchSession:
                     sitl_taps = [p.transport for p in sitl_ports]
                     sitl_ports = []
                 elif self.transport == "udp":
-                    # one socket per MAVLink network: its [[network]] listen, else any port
+                    # one socket per MAVLink network (the first's always, as with one network):
+                    # its [[network]] listen, else any port
                     nets = {v.name: v.network for v in cfg.vehicles}
+                    for k in sorted({0} | {nets[n] for n in self.plan.spawned}):
+                        given = self.config.networks[k].listen if self.config.networks else None
+                        listen[k] = open_transport(given or "udpin:127.0.0.1:0")
                     for n in self.plan.spawned:
-                        k = nets[n]
-                        if k not in listen:
-                            given = self.config.networks[k].listen if self.config.networks else None
-                            listen[k] = open_transport(given or "udpin:127.0.0.1:0")
-                        vehicle_urls[n] = station_url(listen[k].endpoint)
+                        vehicle_urls[n] = station_url(listen[nets[n]].endpoint)
                 else:
                     for n in self.plan.spawned:
                         vehicle_urls[n] = "pty:"

@@ -104,8 +104,8 @@ def ports_with(station_cfg, urls: dict[str, str], listen) -> list:
     for v in station_cfg.vehicles:
         if v.name in urls:
             others.append(v)
-        else:
-            spawned[v.network].append(v)
+        else:  # spawned (or a SITL of the bench's, which has its own port after these: one network)
+            spawned[v.network if v.network in spawned else min(spawned)].append(v)
     groups = group_by_url(station_cfg, others, urls)
     ports = [
         Port(sock.url, sock, [v.name for v in vs], [v.sysid for v in vs], network=k)
