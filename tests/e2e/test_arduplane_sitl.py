@@ -142,8 +142,11 @@ def test_the_sitl_path_through_the_radio_with_a_stand_in_binary(tmp_path):
         conn.close()  # else its file is closed by the collector, in whichever test runs then
     assert not [k for k in types if k[0] == "SERVO_OUTPUT_RAW"]
     assert types[("COMMAND_INT", 43002)] >= 3 and types[("COMMAND_LONG", 512)] >= 24
-    # each plane asked once for its heartbeat every 2 s, in its slot (a retry only if unanswered)
-    assert 3 <= types[("COMMAND_LONG", 511)] <= 6
+    # each plane asked for its heartbeat every 2 s, in its slot: again when unanswered or when a
+    # heartbeat came out of phase with its report (re-phased: counted in the summary)
+    rephased = ground["heartbeats_rephased"]
+    assert set(rephased) == {"A", "B", "C"}
+    assert types[("COMMAND_LONG", 511)] >= 3 + sum(rephased.values())
     rows = (out / "sitl_truth.csv").read_text().splitlines()
     assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3"}  # the truth from SERIAL1
     # the air log: one heartbeat a 2 s period from each plane once asked (1 Hz before), and the
