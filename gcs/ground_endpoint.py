@@ -522,4 +522,5 @@ class GroundEndpoint:
             names = {v.key: v.name for v in self.vehicles}
             out["report_polls"] = {names[s]: n for s, n in self.polls.sent.items()}
             out["heartbeats_rephased"] = {names[s]: n for s, n in self.polls.rephased.items()}
+            out["polls_waited"] = {names[s]: n for s, n in self.polls.waited.items()}
         return out

@@ -40,6 +40,14 @@ checks each heartbeat against the vehicle's latest polled report (:meth:`ReportP
 heartbeat_heard`): one more than ``PHASE_TOLERANCE`` of a slot away from it is out of phase,
 and the ground asks again with the next poll (``rephased`` counts these).
 
+One poll after another. The slots are nearly full (the ground's burst and the vehicle's
+answer, 0.4-0.7 s of a 0.5 s slot with three planes at 0.5 Hz), so an answer that ends late
+meets the next slot's poll; when the two radios key up within the MU-2's 2 ms sensing delay
+they collide (2 of the 7 collisions in 240 s with three ArduPlane SITL planes). So vehicle
+k's poll waits for vehicle k - 1's report of the same round, and ``CHAIN_GUARD_S`` after it,
+but never longer than ``CHAIN_WAIT`` of a slot after its own slot time (a lost answer holds
+nothing up); the first vehicle of a period waits for nothing.
+
 The grid. Until the first guidance update the polls run on a grid from the endpoint's start
 (the station needs every vehicle's position before it can guide any); from the first update on,
 on the updates' grid (:meth:`ReportPolls.anchor`). A poll whose report does not come is not
@@ -53,9 +61,13 @@ import math
 from link import wire
 from link.wire import mavlink
 
-PHASE_TOLERANCE = (
-    0.5  # assumed: of a slot, period / (n + 1): a heartbeat this far from its report is out of phase
-)
+# assumed: of a slot, period / (n + 1): a heartbeat this far from its report is out of phase
+PHASE_TOLERANCE = 0.5
+# hub polling: a poll waits for the previous vehicle's report, and this long after it for the
+# packets that may trail it (the MU-2 model's post-TX backoff is 1-8 slots of 10 ms, then its
+# 2 ms turnaround): assumed
+CHAIN_GUARD_S = 0.1
+CHAIN_WAIT = 0.5  # assumed: of a slot, the longest a poll waits for the previous vehicle's report
 
 
 class ReportPolls:
@@ -78,6 +90,9 @@ class ReportPolls:
         self.report_rx_s: dict[int, float] = {}  # sysid -> when its latest report came
         self.rephased = dict.fromkeys(self.sysids, 0)  # heartbeats found out of phase
         self.tolerance_s = PHASE_TOLERANCE * self.period_s / (n + 1)
+        self.wait_s = CHAIN_WAIT * self.period_s / (n + 1)
+        self._sent_s = [-math.inf] * n  # when each one's latest poll went
+        self.waited = dict.fromkeys(self.sysids, 0)  # polls held for the previous one's report
 
     def hold(self, frames: dict[int, bytes]) -> None:
         """The guidance frames of an update ({sysid: bytes}), each sent with its vehicle's next
@@ -94,18 +109,35 @@ class ReportPolls:
         self.origin_s = float(update_s)
         self._next = [self.origin_s + o for o in self.offsets_s]
 
+    def _due_s(self, k: int) -> float:
+        """When vehicle ``k``'s next poll may go: its slot time, held for vehicle ``k - 1``'s
+        report when that one was polled this round (module docstring, "One poll after another")."""
+        t = self._next[k]
+        if k == 0:
+            return t
+        asked = self._sent_s[k - 1]
+        if asked <= t - self.period_s:  # not polled this round (skipped): nothing to wait for
+            return t
+        heard = self.report_rx_s.get(self.sysids[k - 1], -math.inf)
+        if heard >= asked:
+            return max(t, min(heard + CHAIN_GUARD_S, t + self.wait_s))
+        return t + self.wait_s
+
     def next_s(self) -> float:
         """The earliest poll due (station time)."""
-        return min(self._next) if self._next else math.inf
+        return min(self._due_s(k) for k in range(len(self._next))) if self._next else math.inf
 
     def take_due(self, now_s: float) -> list[int]:
         """The sysids whose poll is due by ``now_s``; each moves to its next period (a missed
         period is skipped, never sent late in a burst)."""
         out = []
         for k, t in enumerate(self._next):
-            if t <= now_s:
+            due = self._due_s(k)
+            if due <= now_s:
                 out.append(self.sysids[k])
                 self.sent[self.sysids[k]] += 1
+                self.waited[self.sysids[k]] += due > t
+                self._sent_s[k] = now_s
                 periods = math.floor((now_s - t) / self.period_s) + 1
                 self._next[k] = t + periods * self.period_s
         return out

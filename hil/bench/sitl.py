@@ -211,6 +211,8 @@ def start_sitl(
                 spec.name, spec.sysid, inst, home_of(fleet, spec), spec.heading_deg, scratch, link, radio_url
             )
             out.append(v)
+            if len(out) > 1:  # boot phases 1/n s apart: their 1 Hz heartbeats, before the station
+                time.sleep(1.0 / len(specs))  # phases them, do not key up together on a radio
             child = kids.start(f"sitl-{spec.name}", sitl_argv(binary, v, pf), cwd=str(scratch))
             link.vouch = lambda addr, pid=child.proc.pid: owned_by(pid, addr, "tcp")
     except (TransportError, OSError) as exc:

@@ -20,7 +20,9 @@ def test_each_vehicle_is_polled_once_a_period_in_its_slot():
     t = 10.0
     while t < 16.0:
         t = polls.next_s()
-        seen += [(round(t, 6), s) for s in polls.take_due(t)]
+        for s in polls.take_due(t):
+            seen.append((round(t, 6), s))
+            polls.report_heard(s, t)  # answered at once: the next poll keeps its slot
     assert seen[:6] == [(10.5, 1), (11.0, 2), (11.5, 3), (12.5, 1), (13.0, 2), (13.5, 3)]
     assert max(polls.sent.values()) - min(polls.sent.values()) <= 1 and min(polls.sent.values()) >= 3
 
@@ -62,6 +64,7 @@ def test_the_ground_endpoint_sends_request_message_in_each_slot():
     assert msg.param1 == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
     assert (msg.target_system, msg.target_component) == (1, 1)
     assert 2 not in out
+    ground.polls.report_heard(1, 0.5)  # A answered: B's poll keeps its slot
     out = ground.poll(2.0 / 3.0)
     assert [m.target_system for m in _parse(out[2]) if m.get_type() == "COMMAND_LONG"] == [2]
     assert ground.summary(1.0)["report_polls"] == {"A": 1, "B": 1}
@@ -94,7 +97,8 @@ def test_the_ground_endpoint_sends_each_vehicles_setpoint_with_its_poll():
     out = ground.poll(1.0 / 3.0)
     assert [m.get_type() for m in _parse(out[1])] == ["SET_ATTITUDE_TARGET", "COMMAND_LONG"]
     assert 2 not in out
-    out = ground.poll(2.0 / 3.0)
+    assert ground.poll(2.0 / 3.0) == {}  # A has not answered: B's poll waits, at most half a slot
+    out = ground.poll(2.0 / 3.0 + 1.0 / 6.0)
     assert [m.get_type() for m in _parse(out[2])] == ["SET_ATTITUDE_TARGET", "COMMAND_LONG"]
 
 
@@ -141,11 +145,13 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
     ground.polls.anchor(1.0)
     out = ground.poll(1.0 + 2.0 / 3.0)
     assert _heartbeat_phases(out) == [(1, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), 2e6)]
+    ground.polls.report_heard(1, 1.9)  # each answers at once: the polls keep their slots
     assert _heartbeat_phases(ground.poll(1.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
     ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0)
     ack.target_system = 255
     ground.handshake.on_command_ack(ground.by_key[1], ack, 2.5)  # A answered, B did not
     assert _heartbeat_phases(ground.poll(3.0 + 2.0 / 3.0)) == []
+    ground.polls.report_heard(1, 3.9)
     assert _heartbeat_phases(ground.poll(3.0 + 4.0 / 3.0)) == [(2, 0.0, 2e6)]
 
 
@@ -185,3 +191,25 @@ def test_a_heartbeat_out_of_phase_with_its_report_is_asked_for_again():
     assert polls.rephased[1] == 1
     assert a_only(ground.poll(4.0 + 2.0 / 3.0)) == [(1, 0.0, 2e6)]
     assert ground.summary(5.0)["heartbeats_rephased"] == {"A": 1, "B": 0}
+
+
+def test_each_poll_waits_for_the_previous_vehicles_report_and_a_guard_after_it():
+    """Hub polling: vehicle 2's poll (slot 1.0 s) goes when vehicle 1's report of this round is
+    in plus CHAIN_GUARD_S, not before its slot, and at most half a slot late when the report
+    never comes; the first vehicle of a period waits for nothing."""
+    from gcs.report_polls import CHAIN_GUARD_S
+
+    polls = ReportPolls([1, 2, 3], period_s=2.0, start_s=0.0)
+    assert polls.take_due(0.5) == [1]
+    assert math.isclose(polls.next_s(), 1.25)  # 1 not answered yet: at most half a slot late
+    polls.report_heard(1, 0.8)
+    assert math.isclose(polls.next_s(), 1.0)  # answered early: at the slot
+    assert polls.take_due(1.0) == [2]
+    polls.report_heard(2, 1.45)  # a late answer: 3 waits for it and the guard
+    assert math.isclose(polls.next_s(), 1.45 + CHAIN_GUARD_S)
+    assert polls.take_due(1.5) == [] and polls.take_due(1.55) == [3]
+    assert math.isclose(polls.next_s(), 2.5)  # the next period's first: no wait
+    assert polls.take_due(2.5) == [1]
+    assert polls.take_due(3.0) == []  # 1's report of this round is not in (0.8 is the last round's)
+    assert polls.take_due(3.25) == [2]
+    assert polls.waited == {1: 0, 2: 1, 3: 1}
