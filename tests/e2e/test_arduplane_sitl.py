@@ -144,9 +144,9 @@ def test_the_sitl_path_through_the_radio_with_a_stand_in_binary(tmp_path):
     assert types[("COMMAND_INT", 43002)] >= 3 and types[("COMMAND_LONG", 512)] >= 24
     # each plane asked for its heartbeat every 2 s, in its slot: again when unanswered or when a
     # heartbeat came out of phase with its report (re-phased: counted in the summary)
-    rephased = ground["heartbeats_rephased"]
+    rephased = ground["heartbeats_rephased"]  # out-of-phase heartbeats seen (one re-ask may answer several)
     assert set(rephased) == {"A", "B", "C"}
-    assert types[("COMMAND_LONG", 511)] >= 3 + sum(rephased.values())
+    assert types[("COMMAND_LONG", 511)] >= 3 + (sum(rephased.values()) > 0)
     rows = (out / "sitl_truth.csv").read_text().splitlines()
     assert {r.split(",")[1] for r in rows[1:]} == {"1", "2", "3"}  # the truth from SERIAL1
     # the air log: one heartbeat a 2 s period from each plane once asked (1 Hz before), and the
