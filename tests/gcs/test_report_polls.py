@@ -129,9 +129,9 @@ def test_the_station_heartbeat_goes_only_with_a_poll_at_its_rate():
     assert len(beats) == 10 and all(math.isclose(b % 2.0, 2.0 / 3.0, abs_tol=1e-5) for b in beats)  # A's slot
 
 
-def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
-    """From the first poll, SET_MESSAGE_INTERVAL(HEARTBEAT, 2 s) goes with each vehicle's poll,
-    until that vehicle's COMMAND_ACK."""
+def _heard_polled_ground() -> GroundEndpoint:
+    """A ground endpoint polling A (1) and B (2) every 2 s, asking their heartbeats every 2 s,
+    both vehicles heard."""
     ground = GroundEndpoint(
         [("A", 1), ("B", 2)],
         (35.0, 139.0, 0.0),
@@ -141,6 +141,13 @@ def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
         v.heard_s = 0.0
     ground.setpoint_period_s = 2.0
     ground.poll_reports_with(ReportPolls([1, 2], 2.0, 0.0))
+    return ground
+
+
+def test_each_vehicle_is_asked_for_its_heartbeat_in_its_slot_until_it_answers():
+    """From the first poll, SET_MESSAGE_INTERVAL(HEARTBEAT, 2 s) goes with each vehicle's poll,
+    until that vehicle's COMMAND_ACK."""
+    ground = _heard_polled_ground()
     assert _heartbeat_phases(ground.poll(2.0 / 3.0)) == [(1, 0.0, 2e6)]  # on the start's grid
     ground.polls.anchor(1.0)
     out = ground.poll(1.0 + 2.0 / 3.0)
@@ -159,16 +166,8 @@ def test_a_heartbeat_out_of_phase_with_its_report_is_asked_for_again():
     """ArduPilot phases the heartbeat from the command's receipt, which may not be in the slot
     (the first polls queued and went out together): a heartbeat more than half a slot from the
     vehicle's report, modulo the period, has SET_MESSAGE_INTERVAL sent again with the next poll."""
-    ground = GroundEndpoint(
-        [("A", 1), ("B", 2)],
-        (35.0, 139.0, 0.0),
-        GroundParams(poll_reports=True, vehicle_heartbeat_interval_s=2.0),
-    )
-    for v in ground.vehicles:
-        v.heard_s = 0.0
-    ground.setpoint_period_s = 2.0
-    polls = ReportPolls([1, 2], 2.0, 0.0)
-    ground.poll_reports_with(polls)
+    ground = _heard_polled_ground()
+    polls = ground.polls
     polls.anchor(0.0)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
