@@ -478,10 +478,11 @@ class GroundEndpoint:
             self.commander.requests(now_s, out)
         if polled:  # each vehicle's guidance, its poll and its heartbeat's phase, in its slot
             for key in polled:  # vehicle keys (the sysids on a station of one network)
+                v = self.by_key[key]
                 frames = out.setdefault(key, bytearray())
                 frames.extend(self.polls.held.pop(key, b""))
-                frames.extend(self._pack(ReportPolls.request(self.mav, self.by_key[key].sysid), now_s))
-                self.handshake.heartbeat_phase(self.by_key[key], now_s, out)
+                frames.extend(self._pack(ReportPolls.request(self.mav, v.sysid), now_s))
+                self.handshake.heartbeat_phase(v, now_s, out)
         if self.params.slotted:
             for k, b in out.items():
                 self._held.setdefault(k, bytearray()).extend(b)

@@ -175,17 +175,16 @@ def resolve_urls(
     return urls
 
 
-def group_by_url(config, vehicles, urls: dict[str, str]) -> dict:
-    """The vehicles of each distinct URL; a URL is one network's (RealtimeError if the vehicles
-    of two networks would share one transport: their sysids could not be told apart). A server
-    socket on port 0 ("any port") is opened once per network: each network gets its own."""
-    groups: dict = {}
+def group_by_url(config, vehicles, urls: dict[str, str]) -> list[tuple[str, list]]:
+    """(URL, its vehicles) for each distinct URL; a URL is one network's (RealtimeError if the
+    vehicles of two networks would share one transport: their sysids could not be told apart).
+    A server socket on port 0 ("any port") is opened once per network: each network gets its own."""
+    groups: dict[tuple[str, int | None], list] = {}
     for v in vehicles:
         url = urls[v.name]
-        key = (url, v.network) if url.startswith("udpin:") and url.endswith(":0") else url
-        groups.setdefault(key, []).append(v)
-    for key, vs in groups.items():
-        url = key[0] if isinstance(key, tuple) else key
+        any_port = url.startswith("udpin:") and url.endswith(":0")
+        groups.setdefault((url, v.network if any_port else None), []).append(v)
+    for (url, _), vs in groups.items():
         nets = sorted({v.network for v in vs})
         if len(nets) > 1:
             names = [config.networks[k] if k < len(config.networks) else str(k) for k in nets]
@@ -193,19 +192,18 @@ def group_by_url(config, vehicles, urls: dict[str, str]) -> dict:
                 f"{config.source}: {url} would carry the vehicles of networks {', '.join(names)}: "
                 "one transport is one MAVLink network (give each network its own listen URL)"
             )
-    return groups
+    return [(url, vs) for (url, _), vs in groups.items()]
 
 
-def open_ports(config, urls: dict[str, str]) -> list[Port]:
-    """Open one transport per distinct URL (raises ``link.transports.TransportError``, or
-    RealtimeError if a URL would carry two networks)."""
+def open_url_ports(config, vehicles, urls: dict[str, str]) -> list[Port]:
+    """Open one transport per distinct URL of ``vehicles`` (``group_by_url``; raises
+    ``link.transports.TransportError``, or RealtimeError if a URL would carry two networks);
+    what was opened is closed again when one fails."""
     from link.transports import open_transport
 
-    groups = group_by_url(config, config.vehicles, urls)
     ports: list[Port] = []
     try:
-        for key, vs in groups.items():
-            url = key[0] if isinstance(key, tuple) else key
+        for url, vs in group_by_url(config, vehicles, urls):
             ports.append(
                 Port(
                     url,
@@ -220,6 +218,11 @@ def open_ports(config, urls: dict[str, str]) -> list[Port]:
             p.transport.close()
         raise
     return ports
+
+
+def open_ports(config, urls: dict[str, str]) -> list[Port]:
+    """Open one transport per distinct URL of the fleet's vehicles (``open_url_ports``)."""
+    return open_url_ports(config, config.vehicles, urls)
 
 
 class RealtimeStation:
@@ -265,18 +268,19 @@ class RealtimeStation:
         self.wall = wall
         self.wall0 = wall()
         self.tlog = TlogWriter.open(self.out_dir / "telemetry.tlog", self.wall0, 1.0 / params.speedup)
+        polled = s.reports == "polled"
         gp = GroundParams.for_link(
             s,
             # polled reports: no stream is asked for, the ground polls (gcs/report_polls.py)
             request_position_rate_hz=s.position_rate_hz
-            if params.request_position_rate and s.reports != "polled"
+            if params.request_position_rate and not polled
             else None,
-            poll_reports=s.reports == "polled",
-            vehicle_heartbeat_interval_s=1.0 / s.vehicle_heartbeat_rate_hz if s.reports == "polled" else None,
+            poll_reports=polled,
+            vehicle_heartbeat_interval_s=1.0 / s.vehicle_heartbeat_rate_hz if polled else None,
             # polled: each report is answered on receipt, as a probe's ATTITUDE is, so the clock
             # offset comes from the reports; probes sent outside the slots were answered by every
             # plane at once (collisions through the MU-2 model, ArduPlane SITL)
-            **({"clock_probes": 0} if s.reports == "polled" else {}),
+            clock_probes=0 if polled else GroundParams.clock_probes,
             clock_offset_s=params.clock_offset_s,
             slotted=params.slotted,
         )

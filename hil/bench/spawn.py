@@ -94,8 +94,7 @@ def ports_with(station_cfg, urls: dict[str, str], listen) -> list:
     """The station's ports when its listening sockets for the spawned vehicles are already
     open (``listen``: network index -> socket, or one socket for network 0): each network's
     socket for its spawned vehicles (told apart by sysid), one transport per other URL."""
-    from gcs.realtime_station import Port, group_by_url
-    from link.transports import open_transport
+    from gcs.realtime_station import Port, open_url_ports
 
     if not isinstance(listen, dict):
         listen = {0: listen}
@@ -106,20 +105,8 @@ def ports_with(station_cfg, urls: dict[str, str], listen) -> list:
             others.append(v)
         else:  # spawned (or a SITL of the bench's, which has its own port after these: one network)
             spawned[v.network if v.network in spawned else min(spawned)].append(v)
-    groups = group_by_url(station_cfg, others, urls)
     ports = [
         Port(sock.url, sock, [v.name for v in vs], [v.sysid for v in vs], network=k)
         for k, (sock, vs) in ((k, (listen[k], spawned[k])) for k in sorted(listen))
     ]
-    opened = []
-    try:
-        for key, vs in groups.items():
-            url = key[0] if isinstance(key, tuple) else key
-            t = open_transport(url)
-            opened.append(t)
-            ports.append(Port(url, t, [v.name for v in vs], [v.sysid for v in vs], network=vs[0].network))
-    except Exception:
-        for t in opened:
-            t.close()
-        raise
-    return ports
+    return ports + open_url_ports(station_cfg, others, urls)
